@@ -1,0 +1,1 @@
+"""opnav EKF: dynamics, measurement models and the filterpy Extended Kalman Filter wrapper."""

@@ -1,0 +1,126 @@
+"""The dataset's frame type: one exposure with calibration, attitude, Sun direction and (optional) truth.
+
+This is what the simulator emits, what the MCAP writer stores and what the reader yields, so
+synthetic runs, tests and real replays share one path.
+
+Frames and conventions
+----------------------
+- ``inertial``: body-centred, axes of ICRF/J2000 equatorial; the spacecraft position is the
+  vector from the body centre to the camera, m.
+- ``body``: body-fixed axes (the ellipsoid's principal axes a, b, c along x, y, z).
+- ``camera``: +z boresight, +x along +u (columns), +y along +v (rows).
+- Quaternions are (x, y, z, w), scalar last (scipy's order); ``q_a_from_b`` rotates vectors
+  from frame b into frame a: v_a = R(q_a_from_b) v_b.
+- ``t_ns``: mid-exposure time, integer nanoseconds since the Unix epoch (UTC, leap seconds
+  ignored, as MCAP log times are).
+- Pixel coordinates in truth are ideal (distortion-free) pinhole pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from opnav.camera import Camera
+
+F64 = NDArray[np.float64]
+
+
+def rotation_from_quat(q_xyzw: F64, *, what: str = "quaternion", tol: float = 1e-6) -> Rotation:
+    """scipy Rotation from an (x, y, z, w) quaternion; rejects NaN and non-unit input with a clear error."""
+    q = np.asarray(q_xyzw, dtype=np.float64)
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"{what}: expected 4 finite numbers (x, y, z, w), got {q.tolist()!r}")
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > tol:
+        raise ValueError(f"{what}: quaternion is not unit (norm {norm:.9g})")
+    return Rotation.from_quat(q)
+
+
+@dataclass(frozen=True)
+class StarTruth:
+    """Background stars rendered into a frame: ideal-pixel centroids (N, 2), electrons (N,),
+    inertial unit directions (N, 3) and visual magnitudes (N,)."""
+
+    uv_px: F64
+    flux_e: F64
+    dir_inertial: F64
+    magnitude: F64
+
+
+@dataclass(frozen=True)
+class FrameTruth:
+    """Simulator truth for one frame.
+
+    ``position_m``/``velocity_mps``: spacecraft relative to the body centre, inertial frame.
+    ``q_inertial_from_cam``: true camera attitude.  ``body_center_cam_m``: body centre in the
+    true camera frame.  ``center_px``: its projection.  ``limb_conic``: exact image conic of the
+    limb (3×3, normalised, interior negative).  ``apparent_radius_rad``: geometric mean of the
+    limb cone's principal half-angles.
+    """
+
+    position_m: F64
+    velocity_mps: F64
+    q_inertial_from_cam: F64
+    body_center_cam_m: F64
+    center_px: F64
+    limb_conic: F64
+    apparent_radius_rad: float
+    stars: StarTruth | None = None
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One exposure.
+
+    ``image``: (H, W) uint16 digital numbers.  ``q_inertial_from_cam``: the *measured* (stored,
+    possibly erroneous) attitude.  ``q_inertial_from_body``: body orientation.
+    ``sun_dir_inertial``: unit vector from the body centre towards the Sun.
+    """
+
+    index: int
+    t_ns: int
+    image: NDArray[np.uint16]
+    camera: Camera
+    exposure_s: float
+    q_inertial_from_cam: F64
+    q_inertial_from_body: F64
+    sun_dir_inertial: F64
+    truth: FrameTruth | None = None
+
+    @property
+    def R_cam_from_inertial(self) -> F64:
+        """Rotation matrix v_cam = R v_inertial from the measured attitude."""
+        return Rotation.from_quat(self.q_inertial_from_cam).inv().as_matrix()
+
+    @property
+    def R_cam_from_body(self) -> F64:
+        """Rotation matrix v_cam = R v_body from the measured attitude and the body orientation."""
+        return (Rotation.from_quat(self.q_inertial_from_cam).inv() * Rotation.from_quat(self.q_inertial_from_body)).as_matrix()
+
+    @property
+    def sun_dir_cam(self) -> F64:
+        """Sun direction (from the body) in the measured camera frame."""
+        return self.R_cam_from_inertial @ np.asarray(self.sun_dir_inertial, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class DatasetInfo:
+    """File-level metadata of a dataset.
+
+    ``body``: catalogue name; ``radii_m`` and ``gm`` are stored too so a file is
+    self-contained.  ``epoch_utc``: ISO-8601 UTC time of ``t_ns`` origin used by the scenario
+    (informative; ``t_ns`` itself is absolute).  ``extra``: further string metadata.
+    """
+
+    body: str
+    radii_m: tuple[float, float, float]
+    gm: float
+    scenario: str = ""
+    seed: int = 0
+    generator: str = ""
+    epoch_utc: str = ""
+    extra: dict[str, str] = field(default_factory=dict)
