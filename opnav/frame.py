@@ -90,6 +90,7 @@ class Frame:
     q_inertial_from_body: F64
     sun_dir_inertial: F64
     truth: FrameTruth | None = None
+    sun_distance_m: float = 0.0  # body centre to Sun, m; 0 when unknown
 
     @property
     def R_cam_from_inertial(self) -> F64:
