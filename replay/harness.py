@@ -1,0 +1,359 @@
+"""The replay frame loop: stream frames, run the stages, score against truth, account for every frame.
+
+Data flow (one frame at a time, constant memory)::
+
+    DatasetReader ──Frame──▶ extract ──ExtractionResult──▶ measure ──Measurement──▶ filter ──FilterStep
+          │                                                                              │
+          └── SkippedFrame (unreadable) ─────────────────────────────┐                   │
+                                                                     ▼                   ▼
+                                                   FrameRecord (full stage records + FrameRow of scalars)
+                                                                     │
+                                           on_record(record) (Rerun logging) ; rows kept for the report
+
+Only the :class:`FrameRow` scalars are kept after a frame has been handed to ``on_record``, so
+memory stays flat with sequence length.  Every frame in the selection ends in exactly one
+:data:`STATUSES` bucket:
+
+- ``measured``: a measurement was produced and the filter used it;
+- ``no_measurement``: extraction or measurement failed (the filter only predicted);
+- ``gated``: a measurement was produced but the filter's NIS gate rejected it;
+- ``unreadable``: the reader could not decode the frame (damaged or truncated file).
+
+Errors are computed against the frame's truth channel (``Frame.truth``) with the exact geometry,
+never against another output of the same algorithm.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from opnav.frame import DatasetInfo, Frame
+
+F64 = NDArray[np.float64]
+
+STATUSES = ("measured", "no_measurement", "gated", "unreadable")
+STAGES = ("decode", "extraction", "measurement", "filter", "logging")
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which frames of a dataset to replay.
+
+    ``frames``: half-open index range [A, B) (``None`` ends open); ``start_ns``/``end_ns``: closed
+    time window on ``t_ns``; ``every``: keep every N-th frame of what remains, counted by index
+    from the first selected index.
+    """
+
+    frame_start: int | None = None
+    frame_end: int | None = None
+    start_ns: int | None = None
+    end_ns: int | None = None
+    every: int = 1
+
+    def __post_init__(self) -> None:
+        if self.every < 1:
+            raise ValueError(f"--every must be a positive integer, got {self.every}")
+        if self.frame_start is not None and self.frame_end is not None and self.frame_end <= self.frame_start:
+            raise ValueError(f"--frames A:B needs B > A, got {self.frame_start}:{self.frame_end}")
+        if self.start_ns is not None and self.end_ns is not None and self.end_ns < self.start_ns:
+            raise ValueError("--end must not be before --start")
+
+    def contains(self, index: int, t_ns: int | None) -> bool:
+        """True if frame ``index`` at ``t_ns`` (``None`` if unknown) is selected."""
+        if self.frame_start is not None and index < self.frame_start:
+            return False
+        if self.frame_end is not None and index >= self.frame_end:
+            return False
+        if t_ns is not None:
+            if self.start_ns is not None and t_ns < self.start_ns:
+                return False
+            if self.end_ns is not None and t_ns > self.end_ns:
+                return False
+        first = self.frame_start or 0
+        return (index - first) % self.every == 0
+
+
+@dataclass(frozen=True)
+class FrameRow:
+    """Scalars kept per frame for the report (all errors are estimate − truth, SI units).
+
+    Pixel errors are in ideal pixels; ``los_error_rad`` is the angle between the measured LOS and
+    the true body-centre direction in the camera frame; position errors are in the inertial frame
+    and also split into along-range (along the true camera→body... see :func:`range_frame`) and two
+    cross-range components.  ``sigma_*`` are filter one-sigmas on the same axes.  NaN where a
+    quantity does not exist for the frame (no truth, no measurement, filter not initialised).
+    """
+
+    index: int
+    t_ns: int
+    status: str
+    reason: str
+    center_px: F64
+    center_true_px: F64
+    center_error_px: F64
+    center_sigma_px: F64
+    radius_error_rad: float
+    los_error_rad: float
+    range_true_m: float
+    meas_position_error_m: F64
+    position_error_m: F64
+    position_sigma_m: F64
+    position_error_rtn_m: F64
+    position_sigma_rtn_m: F64
+    nees: float
+    nis: float
+    nis_dof: int
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """Everything known about one frame after the stages ran: the stage records for logging and its row.
+
+    ``frame`` is ``None`` for an unreadable frame; the stage records are ``None`` when the stage
+    did not run.
+    """
+
+    row: FrameRow
+    frame: Frame | None
+    extraction: object | None
+    measurement: object | None
+    step: object | None
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """Outcome of a replay: dataset metadata, one row per selected frame (time order), and the counts."""
+
+    info: DatasetInfo
+    rows: tuple[FrameRow, ...]
+    counts: dict[str, int]
+    wall_s: float
+    filter_summary: dict
+
+    @property
+    def usable(self) -> bool:
+        """True if at least one frame was read."""
+        return self.counts["total"] > self.counts["unreadable"]
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    """The three stages as callables on one frame; built by :func:`replay.stages.build_pipeline`.
+
+    ``extract(frame) -> ExtractionResult``; ``measure(frame, extraction) -> Measurement``;
+    ``step(frame, measurement or None) -> FilterStep``; ``summary() -> dict`` of the filter.
+    """
+
+    extract: Callable[[Frame], object]
+    measure: Callable[[Frame, object], object]
+    step: Callable[[Frame, object | None], object]
+    summary: Callable[[], dict]
+
+
+def range_frame(position_m: F64) -> F64:
+    """Rows: unit along-range (body→spacecraft), and two cross-range axes (3, 3), inertial frame.
+
+    Cross axis 1 is perpendicular to the range and to inertial +z (or +x when range ∥ z); axis 2
+    completes the right-handed triad.
+    """
+    r = np.asarray(position_m, dtype=np.float64)
+    e_r = r / np.linalg.norm(r)
+    ref = np.array([0.0, 0.0, 1.0]) if abs(e_r[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e_1 = np.cross(ref, e_r)
+    e_1 /= np.linalg.norm(e_1)
+    return np.stack([e_r, e_1, np.cross(e_r, e_1)])
+
+
+def _nan(n: int) -> F64:
+    return np.full(n, np.nan)
+
+
+def score_frame(
+    frame: Frame, measurement: object | None, step: object | None, *, status: str, reason: str, timings_ms: dict[str, float]
+) -> FrameRow:
+    """Compare one frame's measurement and filter state with its truth channel.
+
+    Parameters
+    ----------
+    frame : Frame
+        With ``truth`` (rows get NaN errors without it).
+    measurement : opnav.measurement.Measurement or None
+        In the (physical) camera frame; ``center_px`` in ideal pixels.
+    step : filter step or None
+        Needs ``x_post`` (6,) position/velocity in the inertial frame, m, m/s, and ``P_post`` (6, 6).
+
+    Returns
+    -------
+    FrameRow
+        Centre error (px), apparent-radius error (rad), LOS angle error (rad), the horizon
+        position's error rotated to inertial, the filter position error (inertial and
+        along/cross-range) with one-sigmas, NEES of the position (3 dof) and the step's NIS.
+    """
+    truth = frame.truth
+    center = center_sig = _nan(2)
+    center_true = _nan(2) if truth is None else np.asarray(truth.center_px, dtype=np.float64)
+    radius_err = los_err = float("nan")
+    meas_pos_err = _nan(3)
+    if measurement is not None and bool(measurement):
+        center = np.asarray(measurement.center_px, dtype=np.float64)
+        center_sig = np.sqrt(np.diag(np.asarray(measurement.center_cov_px2, dtype=np.float64)))
+        if truth is not None:
+            r_true = np.asarray(truth.body_center_cam_m, dtype=np.float64)
+            radius_err = float(measurement.apparent_radius_rad - truth.apparent_radius_rad)
+            los = np.asarray(measurement.los_cam, dtype=np.float64)
+            los_err = float(np.arctan2(np.linalg.norm(np.cross(los, r_true)), los @ r_true))
+            pos_cam = np.asarray(measurement.position_cam_m, dtype=np.float64)
+            if np.all(np.isfinite(pos_cam)):
+                # horizon position is the body centre in the true camera frame; spacecraft = −R_i←c r_c
+                R_i_from_true_cam = Rotation.from_quat(truth.q_inertial_from_cam).as_matrix()
+                meas_pos_err = -R_i_from_true_cam @ pos_cam - truth.position_m
+    pos_err = pos_sig = rtn_err = rtn_sig = _nan(3)
+    nees = float("nan")
+    if step is not None and getattr(step, "x_post", None) is not None and truth is not None:
+        x = np.asarray(step.x_post, dtype=np.float64)
+        P = np.asarray(step.P_post, dtype=np.float64)[:3, :3]
+        if np.all(np.isfinite(x[:3])):
+            pos_err = x[:3] - np.asarray(truth.position_m, dtype=np.float64)
+            pos_sig = np.sqrt(np.diag(P))
+            T = range_frame(truth.position_m)
+            rtn_err = T @ pos_err
+            rtn_sig = np.sqrt(np.diag(T @ P @ T.T))
+            nees = float(pos_err @ np.linalg.solve(P, pos_err))
+    nis = float(getattr(step, "nis", float("nan"))) if step is not None else float("nan")
+    innovation = getattr(step, "innovation", None) if step is not None else None
+    nis_dof = 0 if innovation is None or not np.isfinite(nis) else int(np.size(innovation))
+    return FrameRow(
+        index=frame.index,
+        t_ns=frame.t_ns,
+        status=status,
+        reason=reason,
+        center_px=center,
+        center_true_px=center_true,
+        center_error_px=center - center_true,
+        center_sigma_px=center_sig,
+        radius_error_rad=radius_err,
+        los_error_rad=los_err,
+        range_true_m=float("nan") if truth is None else float(np.linalg.norm(truth.position_m)),
+        meas_position_error_m=meas_pos_err,
+        position_error_m=pos_err,
+        position_sigma_m=pos_sig,
+        position_error_rtn_m=rtn_err,
+        position_sigma_rtn_m=rtn_sig,
+        nees=nees,
+        nis=nis,
+        nis_dof=nis_dof,
+        timings_ms=timings_ms,
+    )
+
+
+def unreadable_row(index: int, t_ns: int, reason: str) -> FrameRow:
+    """Row for a frame the reader could not decode (all numbers NaN)."""
+    n2, n3 = _nan(2), _nan(3)
+    return FrameRow(index, int(t_ns), "unreadable", reason, n2, n2, n2, n2, np.nan, np.nan, np.nan, n3, n3, n3, n3, n3, np.nan, np.nan, 0, {})
+
+
+def _classify(measurement: object | None, step: object | None) -> tuple[str, str]:
+    if measurement is None or not bool(measurement):
+        return "no_measurement", "" if measurement is None else f"{measurement.status}: {measurement.reason}"
+    if step is not None and getattr(step, "gated", False):
+        return "gated", str(getattr(step, "reason", "")) or "rejected by the NIS gate"
+    return "measured", ""
+
+
+def _timed(stream: Iterator[Frame]) -> Iterator[tuple[Frame, float]]:
+    """Yield frames with the time spent decoding each one, ms."""
+    while True:
+        t0 = time.perf_counter()
+        try:
+            frame = next(stream)
+        except StopIteration:
+            return
+        yield frame, 1e3 * (time.perf_counter() - t0)
+
+
+def run_replay(
+    info: DatasetInfo,
+    frames: Iterable[Frame],
+    pipeline: Pipeline,
+    *,
+    selection: Selection = Selection(),
+    skipped: list | None = None,
+    on_record: Callable[[FrameRecord], float] | None = None,
+    progress: Callable[[FrameRow], None] | None = None,
+) -> ReplayResult:
+    """Replay frames through the pipeline in time order.
+
+    Parameters
+    ----------
+    info : DatasetInfo
+    frames : iterable of Frame
+        In time order (a ``DatasetReader``); consumed lazily.
+    pipeline : Pipeline
+    selection : Selection
+        Frames outside it are neither run nor counted.
+    skipped : list of SkippedFrame, optional
+        The reader's live ``skipped`` list (``t_ns``, ``index``, ``topic``, ``reason``); entries
+        appended while reading become ``unreadable`` rows at their place in the sequence.
+    on_record : callable, optional
+        Called with each :class:`FrameRecord` (e.g. Rerun logging); returns the time it took, ms
+        (kept as the ``logging`` stage time of that frame's row).
+    progress : callable, optional
+        Called with each finished row (progress bar).
+
+    Returns
+    -------
+    ReplayResult
+    """
+    skipped = [] if skipped is None else skipped
+    n_seen_skipped = 0
+    rows: list[FrameRow] = []
+    counts = {s: 0 for s in STATUSES}
+    wall0 = time.perf_counter()
+
+    def emit(record: FrameRecord) -> None:
+        row = record.row
+        if on_record is not None:
+            log_ms = float(on_record(record))
+            row = FrameRow(**{**row.__dict__, "timings_ms": {**row.timings_ms, "logging": log_ms}})
+        rows.append(row)
+        counts[row.status] += 1
+        if progress is not None:
+            progress(row)
+
+    def drain_skipped() -> None:
+        nonlocal n_seen_skipped
+        for s in skipped[n_seen_skipped:]:
+            if selection.contains(int(s.index), None if s.t_ns is None else int(s.t_ns)):
+                reason = f"{s.topic}: {s.reason}" if s.topic else str(s.reason)
+                emit(FrameRecord(unreadable_row(int(s.index), -1 if s.t_ns is None else int(s.t_ns), reason), None, None, None, None))
+        n_seen_skipped = len(skipped)
+
+    for frame, decode_ms in _timed(iter(frames)):
+        drain_skipped()
+        if not selection.contains(frame.index, frame.t_ns):
+            continue
+        t0 = time.perf_counter()
+        extraction = pipeline.extract(frame)
+        t1 = time.perf_counter()
+        measurement = pipeline.measure(frame, extraction)
+        t2 = time.perf_counter()
+        step = pipeline.step(frame, measurement if bool(measurement) else None)
+        t3 = time.perf_counter()
+        timings = {"decode": decode_ms, "extraction": 1e3 * (t1 - t0), "measurement": 1e3 * (t2 - t1), "filter": 1e3 * (t3 - t2)}
+        for name, ms in (getattr(extraction, "timings_ms", None) or {}).items():
+            timings[f"extraction.{name}"] = float(ms)
+        status, reason = _classify(measurement, step)
+        if status == "no_measurement" and not reason:
+            reason = f"{getattr(extraction, 'status', '')}: {getattr(extraction, 'reason', '')}"
+        row = score_frame(frame, measurement, step, status=status, reason=reason, timings_ms=timings)
+        emit(FrameRecord(row, frame, extraction, measurement, step))
+    drain_skipped()
+    counts["total"] = len(rows)
+    return ReplayResult(info, tuple(rows), counts, time.perf_counter() - wall0, pipeline.summary())

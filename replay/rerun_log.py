@@ -1,0 +1,365 @@
+"""Rerun logging of a replay: one function per stage record, a default blueprint, no global state.
+
+Every function takes an explicit ``rr.RecordingStream`` (tests run in-process and in parallel).
+
+Entity tree
+-----------
+``/world`` — 3D, body-centred inertial frame (ICRF axes), **km** (Rerun stores 3D data as float32:
+km keeps ~1 m resolution out to 10⁴ km, so precise errors are logged as float64 scalars instead)::
+
+    /world/body                 Ellipsoids3D (static half-sizes) under a per-frame body rotation
+    /world/trajectory/true      LineStrips3D, the whole true trajectory (static, logged at the end)
+    /world/trajectory/estimate  LineStrips3D, the filter's posterior positions (static, at the end)
+    /world/truth/position       Points3D, true spacecraft position per frame
+    /world/estimate/position    Points3D, EKF posterior position per frame
+    /world/estimate/covariance  Ellipsoids3D, 3σ position covariance ellipsoid per frame
+    /world/los                  Arrows3D, measured LOS ray from the camera to the measured range
+    /world/camera               Transform3D: true position, measured attitude (the frustum)
+    /world/camera/image         Pinhole (static) + Image (16-bit, lossless) — the 2D view's origin
+
+``/world/camera/image/...`` — 2D overlays in image pixels (u, v)::
+
+    segmentation   Boxes2D, the image block of the chosen blob
+    edges          Points2D, candidate edge pixels kept;  pseudo_edges  Points2D, removed ones
+    limb/points    Points2D, sub-pixel limb points coloured by signed residual to the fit
+    limb/outliers  Points2D, MSAC outliers
+    conic/fit      LineStrips2D, fitted limb conic;  conic/true  LineStrips2D, exact truth conic
+    center/measured, center/true   Points2D;  stars/true  Points2D
+
+``/errors/...``, ``/filter/...``, ``/timing/...`` — float64 ``Scalars`` per frame; ``/log`` — TextLog
+of frames without a measurement, gated or unreadable; ``/dataset`` — static metadata text.
+
+Timelines: ``frame`` (sequence = frame index) and ``time`` (timestamp = mid-exposure t_ns).
+Conics and points are drawn in *image* pixels: ideal-pixel curves are mapped through the
+camera's distortion so they sit on the raw image.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from opnav.bodies import Body
+from opnav.camera import Camera
+from opnav.frame import DatasetInfo, Frame
+from opnav.geometry import conic_to_ellipse
+
+from replay.harness import FrameRecord, FrameRow
+
+F64 = NDArray[np.float64]
+KM = 1e-3
+
+IMAGE = "/world/camera/image"
+COLORS = {
+    "edges": (90, 170, 255),
+    "pseudo_edges": (255, 140, 0),
+    "outliers": (255, 40, 40),
+    "fit": (0, 255, 120),
+    "true": (255, 255, 0),
+    "measured": (0, 255, 120),
+    "stars": (200, 120, 255),
+    "estimate": (0, 200, 255),
+}
+
+
+def new_recording(application_id: str, *, recording_id: str | None = None) -> rr.RecordingStream:
+    """A recording stream that is not the global default (explicit use only)."""
+    return rr.RecordingStream(application_id, recording_id=recording_id, make_default=False, make_thread_default=False)
+
+
+def blueprint() -> rrb.Blueprint:
+    """Default layout: image view and 3D view on top, error plots and the frame log below."""
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(
+                rrb.Spatial2DView(origin=IMAGE, name="image"),
+                rrb.Spatial3DView(origin="/world", name="3D (km)"),
+            ),
+            rrb.Horizontal(
+                rrb.Tabs(
+                    rrb.TimeSeriesView(origin="/errors/center", name="centre error (px)"),
+                    rrb.TimeSeriesView(origin="/errors/position", name="position error (m)"),
+                    rrb.TimeSeriesView(origin="/errors/los", name="LOS / radius error (rad)"),
+                    rrb.TimeSeriesView(origin="/filter", name="NIS / NEES"),
+                    rrb.TimeSeriesView(origin="/timing", name="stage time (ms)"),
+                ),
+                rrb.TextLogView(origin="/log", name="frame log"),
+                column_shares=[3, 2],
+            ),
+            row_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def set_frame_time(rec: rr.RecordingStream, index: int, t_ns: int) -> None:
+    """Both timelines: ``frame`` and the exposure ``time``."""
+    rec.set_time("frame", sequence=int(index))
+    if t_ns >= 0:
+        rec.set_time("time", timestamp=np.datetime64(int(t_ns), "ns"))
+
+
+def ideal_to_image_px(camera: Camera, uv_ideal: F64) -> F64:
+    """Map ideal pinhole pixels (N, 2) to raw image pixels through the camera's distortion."""
+    uv = np.asarray(uv_ideal, dtype=np.float64)
+    if not camera.has_distortion:
+        return uv
+    xn = np.stack([(uv[:, 0] - camera.cx) / camera.fx, (uv[:, 1] - camera.cy) / camera.fy], axis=-1)
+    xd = camera.distort(xn)
+    return np.stack([camera.fx * xd[:, 0] + camera.cx, camera.fy * xd[:, 1] + camera.cy], axis=-1)
+
+
+def _conic_strip(camera: Camera, conic: F64, n: int = 256) -> F64 | None:
+    """Closed polyline (n+1, 2) of an ellipse conic in image pixels, or None if it is not an ellipse."""
+    try:
+        ellipse = conic_to_ellipse(conic)
+    except ValueError:
+        return None
+    pts = ellipse.points(n)
+    return ideal_to_image_px(camera, np.vstack([pts, pts[:1]]))
+
+
+def residual_colors(residual_px: F64, *, scale_px: float = 0.5) -> NDArray[np.uint8]:
+    """Diverging colours for signed residuals: blue (inside) – white (0) – red (outside), saturating at ±scale."""
+    s = np.clip(np.asarray(residual_px, dtype=np.float64) / scale_px, -1.0, 1.0)[:, None]
+    white = np.array([255.0, 255.0, 255.0])
+    red, blue = np.array([230.0, 30.0, 30.0]), np.array([30.0, 90.0, 230.0])
+    rgb = np.where(s >= 0, white + s * (red - white), white - s * (blue - white))
+    return rgb.astype(np.uint8)
+
+
+def sampson_distance(conic: F64, uv: F64) -> F64:
+    """Signed first-order geometric distance (px) of points (N, 2) to a conic, positive outside."""
+    x = np.concatenate([uv, np.ones((len(uv), 1))], axis=1)
+    Cx = x @ np.asarray(conic, dtype=np.float64)
+    alg = np.einsum("ij,ij->i", x, Cx)
+    grad = 2.0 * np.linalg.norm(Cx[:, :2], axis=1)
+    return alg / np.where(grad > 0, grad, np.nan)
+
+
+def log_static(rec: rr.RecordingStream, info: DatasetInfo, body: Body, camera: Camera, *, source: str, options: dict) -> None:
+    """Static entities: body ellipsoid, camera intrinsics (Pinhole), dataset metadata and series styles."""
+    rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log(
+        "/world/body",
+        rr.Ellipsoids3D(half_sizes=[np.asarray(body.radii_m) * KM], colors=[(200, 110, 70)], fill_mode="solid", labels=[body.name]),
+        static=True,
+    )
+    rec.log(
+        IMAGE,
+        rr.Pinhole(
+            image_from_camera=camera.K,
+            resolution=[camera.width, camera.height],
+            camera_xyz=rr.ViewCoordinates.RDF,
+            image_plane_distance=0.05 * body.radii_m[0] * KM,
+        ),
+        static=True,
+    )
+    lines = [f"# {info.scenario or 'dataset'}", "", f"- source: `{source}`", f"- body: {info.body}, radii {info.radii_m} m, GM {info.gm} m³/s²"]
+    lines += [f"- generator: {info.generator}, seed {info.seed}, epoch {info.epoch_utc}"]
+    lines += [f"- camera: {camera.to_dict()}"]
+    lines += [f"- {k}: {v}" for k, v in {**info.extra, **options}.items()]
+    rec.log("/dataset", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
+    styles = {
+        "/errors/center/u": ("centre u", (230, 80, 80)),
+        "/errors/center/v": ("centre v", (80, 140, 230)),
+        "/errors/los/los": ("LOS", (80, 200, 120)),
+        "/errors/los/radius": ("apparent radius", (230, 160, 40)),
+        "/filter/nis": ("NIS", (200, 120, 255)),
+        "/filter/nees": ("NEES (position)", (255, 255, 255)),
+    }
+    for axis, color in zip(("along", "cross1", "cross2"), ((230, 80, 80), (80, 200, 120), (80, 140, 230))):
+        styles[f"/errors/position/{axis}/error"] = (f"{axis} error", color)
+        styles[f"/errors/position/{axis}/plus3sigma"] = (f"{axis} +3σ", tuple(c // 2 for c in color))
+        styles[f"/errors/position/{axis}/minus3sigma"] = (f"{axis} −3σ", tuple(c // 2 for c in color))
+    for path, (name, color) in styles.items():
+        rec.log(path, rr.SeriesLines(names=[name], colors=[color]), static=True)
+
+
+def log_frame(rec: rr.RecordingStream, frame: Frame, *, with_image: bool) -> None:
+    """Camera pose (true position, measured attitude → frustum), the raw 16-bit image, body rotation."""
+    rec.log("/world/body", rr.Transform3D(quaternion=rr.Quaternion(xyzw=frame.q_inertial_from_body)))
+    position = frame.truth.position_m if frame.truth is not None else None
+    if position is not None:
+        rec.log("/world/camera", rr.Transform3D(translation=np.asarray(position) * KM, quaternion=rr.Quaternion(xyzw=frame.q_inertial_from_cam)))
+    if with_image:
+        rec.log(IMAGE, rr.Image(frame.image))
+
+
+def log_truth(rec: rr.RecordingStream, frame: Frame) -> None:
+    """Exact limb conic, projected centre, star centroids (image) and the true position (3D)."""
+    truth = frame.truth
+    if truth is None:
+        return
+    strip = _conic_strip(frame.camera, truth.limb_conic)
+    if strip is not None:
+        rec.log(f"{IMAGE}/conic/true", rr.LineStrips2D([strip], colors=[COLORS["true"]], radii=[0.5], labels=["true limb"]))
+    center = ideal_to_image_px(frame.camera, np.asarray(truth.center_px, dtype=np.float64)[None])
+    rec.log(f"{IMAGE}/center/true", rr.Points2D(center, colors=[COLORS["true"]], radii=[2.0], labels=["true centre"]))
+    if truth.stars is not None and len(truth.stars.uv_px):
+        rec.log(f"{IMAGE}/stars/true", rr.Points2D(ideal_to_image_px(frame.camera, truth.stars.uv_px), colors=[COLORS["stars"]], radii=[3.0]))
+    rec.log("/world/truth/position", rr.Points3D([np.asarray(truth.position_m) * KM], colors=[COLORS["true"]], radii=[-4.0]))
+
+
+def log_extraction(rec: rr.RecordingStream, frame: Frame, result) -> None:
+    """Every extraction stage on the image: block, candidates, pseudo-edges, limb points by residual, outliers, fit.
+
+    ``result`` is an ``opnav.extraction.ExtractionResult``; entities of stages that did not run are cleared.
+    """
+    paths = ("segmentation", "edges", "pseudo_edges", "limb/points", "limb/outliers", "conic/fit")
+    present: set[str] = set()
+    seg = result.segmentation
+    if seg is not None:
+        u0, v0, u1, v1 = seg.bbox
+        rec.log(f"{IMAGE}/segmentation", rr.Boxes2D(mins=[[u0 - 0.5, v0 - 0.5]], sizes=[[u1 - u0, v1 - v0]], labels=[f"block τ={seg.threshold_dn:.0f} DN"]))
+        present.add("segmentation")
+    edges = result.edges
+    if edges is not None and len(edges.uv_px):
+        kept = np.ones(len(edges.uv_px), dtype=bool)
+        if result.pseudo_edges is not None:
+            kept = result.pseudo_edges.kept
+            removed = result.pseudo_edges.removed
+            if removed.any():
+                rec.log(f"{IMAGE}/pseudo_edges", rr.Points2D(edges.uv_px[removed], colors=[COLORS["pseudo_edges"]], radii=[0.6]))
+                present.add("pseudo_edges")
+        if kept.any():
+            rec.log(f"{IMAGE}/edges", rr.Points2D(edges.uv_px[kept], colors=[COLORS["edges"]], radii=[0.4]))
+            present.add("edges")
+    limb, fit = result.limb_points, result.fit
+    if limb is not None and len(limb.uv_px):
+        inliers = np.ones(len(limb.uv_px), dtype=bool) if fit is None else fit.inliers
+        pts = limb.uv_px[inliers]
+        if fit is not None:
+            colors = residual_colors(np.nan_to_num(sampson_distance(fit.conic, limb.uv_ideal_px[inliers])))
+        else:
+            colors = np.full((len(pts), 3), 255, dtype=np.uint8)
+        rec.log(f"{IMAGE}/limb/points", rr.Points2D(pts, colors=colors, radii=[0.5]))
+        present.add("limb/points")
+        if (~inliers).any():
+            rec.log(f"{IMAGE}/limb/outliers", rr.Points2D(limb.uv_px[~inliers], colors=[COLORS["outliers"]], radii=[1.0]))
+            present.add("limb/outliers")
+    if fit is not None:
+        strip = _conic_strip(frame.camera, fit.conic)
+        if strip is not None:
+            rec.log(f"{IMAGE}/conic/fit", rr.LineStrips2D([strip], colors=[COLORS["fit"]], radii=[0.4], labels=["fitted limb"]))
+            present.add("conic/fit")
+    for p in paths:
+        if p not in present:
+            rec.log(f"{IMAGE}/{p}", rr.Clear(recursive=False))
+
+
+def log_measurement(rec: rr.RecordingStream, frame: Frame, measurement) -> None:
+    """Measured centre (image) and LOS ray (3D, from the true camera position to the measured range)."""
+    if measurement is None or not bool(measurement):
+        rec.log(f"{IMAGE}/center/measured", rr.Clear(recursive=False))
+        rec.log("/world/los", rr.Clear(recursive=False))
+        return
+    center = ideal_to_image_px(frame.camera, np.asarray(measurement.center_px, dtype=np.float64)[None])
+    rec.log(f"{IMAGE}/center/measured", rr.Points2D(center, colors=[COLORS["measured"]], radii=[2.0], labels=["measured centre"]))
+    if frame.truth is None:
+        return
+    rng = measurement.range_m if np.isfinite(measurement.range_m) else float(np.linalg.norm(frame.truth.position_m))
+    los_inertial = Rotation.from_quat(frame.q_inertial_from_cam).apply(np.asarray(measurement.los_cam, dtype=np.float64))
+    rec.log(
+        "/world/los",
+        rr.Arrows3D(origins=[np.asarray(frame.truth.position_m) * KM], vectors=[los_inertial * rng * KM], colors=[COLORS["measured"]]),
+    )
+
+
+def log_filter(rec: rr.RecordingStream, step) -> None:
+    """EKF posterior position (3D) and its 3σ covariance ellipsoid."""
+    x = getattr(step, "x_post", None) if step is not None else None
+    if x is None or not np.all(np.isfinite(np.asarray(x)[:3])):
+        return
+    P = np.asarray(step.P_post, dtype=np.float64)[:3, :3]
+    lam, vec = np.linalg.eigh(0.5 * (P + P.T))
+    if np.linalg.det(vec) < 0:
+        vec[:, 2] = -vec[:, 2]
+    q = Rotation.from_matrix(vec).as_quat()
+    pos = np.asarray(x[:3]) * KM
+    rec.log("/world/estimate/position", rr.Points3D([pos], colors=[COLORS["estimate"]], radii=[-4.0]))
+    rec.log(
+        "/world/estimate/covariance",
+        rr.Ellipsoids3D(centers=[pos], half_sizes=[3.0 * np.sqrt(np.maximum(lam, 0.0)) * KM], quaternions=[rr.Quaternion(xyzw=q)], colors=[COLORS["estimate"]]),
+    )
+
+
+def log_row(rec: rr.RecordingStream, row: FrameRow) -> None:
+    """Float64 time series of every error, NIS/NEES, ±3σ bounds and stage times; a log line for non-measured frames."""
+
+    def scalar(path: str, value: float) -> None:
+        if np.isfinite(value):
+            rec.log(path, rr.Scalars(float(value)))
+
+    scalar("/errors/center/u", row.center_error_px[0])
+    scalar("/errors/center/v", row.center_error_px[1])
+    scalar("/errors/los/los", row.los_error_rad)
+    scalar("/errors/los/radius", row.radius_error_rad)
+    scalar("/filter/nis", row.nis)
+    scalar("/filter/nees", row.nees)
+    for i, axis in enumerate(("along", "cross1", "cross2")):
+        scalar(f"/errors/position/{axis}/error", row.position_error_rtn_m[i])
+        scalar(f"/errors/position/{axis}/plus3sigma", 3.0 * row.position_sigma_rtn_m[i])
+        scalar(f"/errors/position/{axis}/minus3sigma", -3.0 * row.position_sigma_rtn_m[i])
+    scalar("/errors/position/norm", float(np.linalg.norm(row.position_error_m)))
+    for stage, ms in row.timings_ms.items():
+        if "." not in stage:
+            scalar(f"/timing/{stage}", ms)
+    if row.status != "measured":
+        level = rr.TextLogLevel.ERROR if row.status == "unreadable" else rr.TextLogLevel.WARN
+        rec.log("/log", rr.TextLog(f"frame {row.index}: {row.status} — {row.reason}", level=level))
+
+
+def log_trajectories(rec: rr.RecordingStream, truth_positions_m: F64, estimate_positions_m: F64) -> None:
+    """Whole true and estimated trajectories as static line strips (km)."""
+    if len(truth_positions_m) > 1:
+        rec.log("/world/trajectory/true", rr.LineStrips3D([truth_positions_m * KM], colors=[COLORS["true"]]), static=True)
+    if len(estimate_positions_m) > 1:
+        rec.log("/world/trajectory/estimate", rr.LineStrips3D([estimate_positions_m * KM], colors=[COLORS["estimate"]]), static=True)
+
+
+class RecordLogger:
+    """Callable for :func:`replay.harness.run_replay`'s ``on_record``: logs one record, returns ms spent.
+
+    Keeps only the true and estimated positions (3 floats each per frame) for the final trajectories.
+    ``image_every``: log the raw image on every N-th logged frame (1 = all; overlays are always logged).
+    """
+
+    def __init__(self, rec: rr.RecordingStream, *, image_every: int = 1) -> None:
+        if image_every < 1:
+            raise ValueError(f"--image-every must be a positive integer, got {image_every}")
+        self.rec = rec
+        self.image_every = image_every
+        self._n = 0
+        self._truth: list[F64] = []
+        self._estimate: list[F64] = []
+
+    def __call__(self, record: FrameRecord) -> float:
+        t0 = time.perf_counter()
+        rec, row, frame = self.rec, record.row, record.frame
+        set_frame_time(rec, row.index, row.t_ns)
+        if frame is not None:
+            log_frame(rec, frame, with_image=self._n % self.image_every == 0)
+            log_truth(rec, frame)
+            if record.extraction is not None:
+                log_extraction(rec, frame, record.extraction)
+            log_measurement(rec, frame, record.measurement)
+            log_filter(rec, record.step)
+            if frame.truth is not None:
+                self._truth.append(np.asarray(frame.truth.position_m, dtype=np.float64))
+            x = getattr(record.step, "x_post", None)
+            if x is not None and np.all(np.isfinite(np.asarray(x)[:3])):
+                self._estimate.append(np.asarray(x[:3], dtype=np.float64))
+            self._n += 1
+        log_row(rec, row)
+        return 1e3 * (time.perf_counter() - t0)
+
+    def finish(self) -> None:
+        """Log the trajectories and flush the stream."""
+        log_trajectories(self.rec, np.array(self._truth).reshape(-1, 3), np.array(self._estimate).reshape(-1, 3))
+        self.rec.flush()
