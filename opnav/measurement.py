@@ -9,9 +9,19 @@ with ``status != "ok"``, a ``reason`` and NaN-filled numbers; it is falsy, so ca
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
+
+from opnav.apparent_size import fit_circular_cone
+from opnav.camera import Camera
+from opnav.geometry import cone_half_angles, limb_cone
+from opnav.horizon import HorizonOptions, solve_horizon
+from opnav.limb_noise import EdgeNoiseModel, edge_noise_dn, edge_sigma_px, limb_point_cov
+
+if TYPE_CHECKING:
+    from opnav.extraction import LimbPoints
 
 F64 = NDArray[np.float64]
 
@@ -111,3 +121,150 @@ class Measurement:
             value = getattr(self, name)
             out[name] = value.tolist() if isinstance(value, np.ndarray) else value
         return out
+
+
+def _apparent_radius(A: F64, r: F64) -> float:
+    half, _ = cone_half_angles(limb_cone(A, r))
+    return float(np.sqrt(half[0] * half[1]))
+
+
+def _center_px(camera: Camera, v: F64, v_cov: F64) -> tuple[F64, F64]:
+    """Ideal-pixel projection K v / v_z of a camera-frame vector and its covariance."""
+    x, y, z = v
+    J = np.array([[camera.fx / z, 0.0, -camera.fx * x / z**2], [0.0, camera.fy / z, -camera.fy * y / z**2]])
+    uv = np.array([camera.fx * x / z + camera.cx, camera.fy * y / z + camera.cy])
+    P = J @ v_cov @ J.T
+    return uv, 0.5 * (P + P.T)
+
+
+def measure_limb(
+    t_ns: int,
+    method: str,
+    camera: Camera,
+    uv_px: ArrayLike,
+    *,
+    sigma_px: ArrayLike | None = None,
+    cov_px2: ArrayLike | None = None,
+    radii_m: ArrayLike | None = None,
+    R_cam_from_body: ArrayLike | None = None,
+    options: HorizonOptions = HorizonOptions(),
+) -> Measurement:
+    """Turn limb points into a :class:`Measurement` with covariances.
+
+    With ``radii_m`` the body centre comes from the horizon solve (:func:`opnav.horizon.solve_horizon`);
+    LOS, range, apparent radius (geometric mean of the limb cone's half-angles, eq. 1 of
+    :mod:`opnav.geometry`) and projected centre are functions of it, their covariances first-order
+    from its covariance (apparent radius through a central-difference Jacobian).  Without a shape,
+    LOS and apparent radius come from the circular-cone solve (:func:`opnav.apparent_size.fit_circular_cone`)
+    and range/position are NaN.
+
+    Parameters
+    ----------
+    t_ns : int — frame time, ns.  method : str — extraction method name, copied to the record.
+    camera : Camera — ``uv_px`` are in its (possibly distorted) pixels.
+    uv_px : (N, 2), px — limb points.
+    sigma_px : float or (N,), px, or cov_px2 : (N, 2, 2), px² — limb-point noise (see :mod:`opnav.limb_noise`).
+    radii_m : (3,), m, optional — body semi-axes.  R_cam_from_body : (3, 3), optional — v_cam = R v_body.
+    options : HorizonOptions
+
+    Returns
+    -------
+    Measurement; falsy (``status`` ≠ "ok") on an expected failure (too few points, degenerate rays).
+    """
+    uv = np.asarray(uv_px, dtype=np.float64)
+    if radii_m is None:
+        size = fit_circular_cone(camera, uv, sigma_px=sigma_px, cov_px2=cov_px2, options=options)
+        if not size:
+            return Measurement.failure(t_ns, method, size.status, size.reason, n_points=size.n_points)
+        center, center_cov = _center_px(camera, size.los_cam, size.los_cov)
+        cone = size.cone
+        return Measurement(
+            t_ns=int(t_ns),
+            method=method,
+            status="ok",
+            reason="",
+            center_px=center,
+            center_cov_px2=center_cov,
+            los_cam=size.los_cam,
+            los_cov=size.los_cov,
+            apparent_radius_rad=size.radius_rad,
+            apparent_radius_sigma_rad=size.radius_sigma_rad,
+            range_m=float("nan"),
+            range_sigma_m=float("nan"),
+            position_cam_m=_nan(3),
+            position_cov_cam_m2=_nan(3, 3),
+            n_points=len(uv),
+            n_rejected=int(np.count_nonzero(~cone.inliers)),
+            inliers=cone.inliers,
+            nis=cone.nis,
+        )
+    fit = solve_horizon(camera, uv, radii_m, R_cam_from_body, sigma_px=sigma_px, cov_px2=cov_px2, options=options)
+    if not fit:
+        return Measurement.failure(t_ns, method, fit.status, fit.reason, n_points=fit.n_points)
+    r, P = fit.position_cam_m, fit.position_cov_cam_m2
+    rng = float(np.linalg.norm(r))
+    los = r / rng
+    Jl = (np.eye(3) - np.outer(los, los)) / rng
+    los_cov = Jl @ P @ Jl.T
+    A = fit.T.T @ fit.T
+    theta = _apparent_radius(A, r)
+    h = 1e-6 * rng
+    Jt = np.array([(_apparent_radius(A, r + h * e) - _apparent_radius(A, r - h * e)) / (2 * h) for e in np.eye(3)])
+    center, center_cov = _center_px(camera, r, P)
+    return Measurement(
+        t_ns=int(t_ns),
+        method=method,
+        status="ok",
+        reason="",
+        center_px=center,
+        center_cov_px2=center_cov,
+        los_cam=los,
+        los_cov=0.5 * (los_cov + los_cov.T),
+        apparent_radius_rad=theta,
+        apparent_radius_sigma_rad=float(np.sqrt(Jt @ P @ Jt)),
+        range_m=rng,
+        range_sigma_m=float(np.sqrt(los @ P @ los)),
+        position_cam_m=r,
+        position_cov_cam_m2=P,
+        n_points=len(uv),
+        n_rejected=fit.n_rejected,
+        inliers=fit.cone.inliers,
+        nis=fit.cone.nis,
+    )
+
+
+def measure_limb_points(
+    t_ns: int,
+    camera: Camera,
+    limb_points: LimbPoints,
+    *,
+    noise_dn: float,
+    radii_m: ArrayLike | None = None,
+    R_cam_from_body: ArrayLike | None = None,
+    noise_model: EdgeNoiseModel = EdgeNoiseModel(),
+    gain_e_per_dn: float | None = None,
+    background_dn: float = 0.0,
+    options: HorizonOptions = HorizonOptions(),
+) -> Measurement:
+    """:func:`measure_limb` on an extraction's ``LimbPoints``, with per-point covariances from the
+    edge-noise model (:mod:`opnav.limb_noise`, eq. N1) evaluated on each point's contrast and blur.
+
+    ``noise_dn`` is the image's background noise (DN); with ``gain_e_per_dn`` the shot noise at the
+    edge midpoint (``background_dn`` + step/2) is added.
+    """
+    if len(limb_points.uv_px) == 0:
+        return Measurement.failure(t_ns, limb_points.method, "too_few_points", "no limb points")
+    step = np.asarray(limb_points.step_dn, dtype=np.float64)
+    noise = edge_noise_dn(noise_dn, background_dn + 0.5 * step, gain_e_per_dn)
+    sigma = edge_sigma_px(noise, step, limb_points.blur_px, model=noise_model)
+    cov = limb_point_cov(limb_points.normal, sigma, model=noise_model)
+    return measure_limb(
+        t_ns,
+        limb_points.method,
+        camera,
+        limb_points.uv_px,
+        cov_px2=cov,
+        radii_m=radii_m,
+        R_cam_from_body=R_cam_from_body,
+        options=options,
+    )

@@ -1,0 +1,149 @@
+"""Limb-point covariance model: edge-location noise from image noise, edge contrast and blur.
+
+Maths
+-----
+Near the limb the image across the edge is a blurred step of contrast h (DN),
+I(x) = b + h Φ((x₀ − x)/σ), with σ² = σ_b² + 1/12 (the Gaussian edge width σ_b plus the
+variance of the pixel's box integration) and white pixel noise σ_n (DN).  The Fisher information
+of the edge position x₀ from all pixels of a window that covers L px along the edge (and the
+whole edge profile across it) is, with unit pixel density,
+
+    F = L/σ_n² ∫ (∂I/∂x₀)² dx = L h² / σ_n² ∫ φ(t/σ)²/σ² dt = L h² / (2√π σ σ_n²),
+
+so an efficient estimator reaches
+
+    σ_edge = κ · (σ_n / h) · √(2√π σ / L)                                              (N1)
+
+along the edge normal, with κ = 1 (Cramér–Rao).  Real sub-pixel operators (Zernike moments,
+gradient interpolation) are not efficient: κ > 1 is their efficiency loss, calibrated against
+Monte Carlo scatter with :func:`calibrate_efficiency` and documented with the pipeline's
+numbers in ``docs/results/measurement.md``.  The error along the tangent does not move the
+point off the limb to first order, so the model puts ``tangent_fraction`` · σ_edge there only
+to keep the 2×2 covariance definite.
+
+With shot noise the pixel variance at the edge is σ_n² = σ_bg² + (b + h/2)/g for a gain g
+(e⁻/DN), see :func:`edge_noise_dn`.  The image's background noise can be estimated robustly with
+:func:`estimate_noise_dn` (Immerkær 1996, the Laplacian-difference mask).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EdgeNoiseModel:
+    """Parameters of eq. (N1).
+
+    Attributes
+    ----------
+    window_px : float
+        Length of limb the sub-pixel operator integrates over, px (≈ the mask size: 5 for the
+        5×5 Zernike operator, 7 for 7×7).
+    efficiency : float
+        κ ≥ 1: ratio of the operator's edge-location σ to the Cramér–Rao bound (1 = efficient).
+        Calibrate with :func:`calibrate_efficiency` for each sub-pixel method.
+    tangent_fraction : float
+        σ along the tangent as a fraction of σ_edge (keeps the covariance full rank; harmless).
+    min_sigma_px : float
+        Floor on σ_edge, px (model error of the edge operator, e.g. residual Zernike bias).
+    """
+
+    window_px: float = 5.0
+    efficiency: float = 1.0
+    tangent_fraction: float = 1.0
+    min_sigma_px: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("window_px", "efficiency"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"EdgeNoiseModel.{name} must be positive, got {getattr(self, name)!r}")
+        if not (self.tangent_fraction >= 0 and self.min_sigma_px >= 0):
+            raise ValueError("EdgeNoiseModel.tangent_fraction and min_sigma_px must be >= 0")
+
+
+def edge_sigma_px(
+    noise_dn: ArrayLike, step_dn: ArrayLike, blur_px: ArrayLike, *, model: EdgeNoiseModel = EdgeNoiseModel()
+) -> F64:
+    """One-sigma edge-location error along the normal (N,), px, from eq. (N1).
+
+    Parameters
+    ----------
+    noise_dn : float or (N,) — pixel noise at the edge, DN.
+    step_dn : (N,) — edge contrast h, DN (positive).
+    blur_px : float or (N,) — Gaussian edge width σ_b, px.
+    model : EdgeNoiseModel
+    """
+    h = np.asarray(step_dn, dtype=np.float64)
+    noise = np.asarray(noise_dn, dtype=np.float64)
+    blur = np.asarray(blur_px, dtype=np.float64)
+    if np.any(~np.isfinite(h)) or np.any(h <= 0):
+        raise ValueError("step_dn must be positive and finite (edge contrast body − background, DN)")
+    if np.any(~np.isfinite(noise)) or np.any(noise <= 0):
+        raise ValueError("noise_dn must be positive and finite")
+    if np.any(~np.isfinite(blur)) or np.any(blur < 0):
+        raise ValueError("blur_px must be >= 0 and finite")
+    sigma = np.sqrt(blur**2 + 1.0 / 12.0)
+    s = model.efficiency * noise / h * np.sqrt(2.0 * np.sqrt(np.pi) * sigma / model.window_px)  # eq. (N1)
+    return np.maximum(s, model.min_sigma_px)
+
+
+def edge_noise_dn(background_noise_dn: float, level_dn: ArrayLike, gain_e_per_dn: float | None = None) -> F64:
+    """Pixel noise at the edge, DN: √(σ_bg² + level/g) with shot noise, σ_bg alone when the gain is unknown.
+
+    ``level_dn`` is the signal above the bias at the edge midpoint (background + h/2).
+    """
+    level = np.asarray(level_dn, dtype=np.float64)
+    if gain_e_per_dn is None:
+        return np.full(level.shape, float(background_noise_dn))
+    if not gain_e_per_dn > 0:
+        raise ValueError(f"gain_e_per_dn must be positive, got {gain_e_per_dn!r}")
+    return np.sqrt(background_noise_dn**2 + np.maximum(level, 0.0) / gain_e_per_dn)
+
+
+def limb_point_cov(normal: ArrayLike, sigma_px: ArrayLike, *, model: EdgeNoiseModel = EdgeNoiseModel()) -> F64:
+    """Per-point covariance (N, 2, 2), px²: σ² n nᵀ + (f σ)² t tᵀ for unit normals n (N, 2)."""
+    nrm = np.asarray(normal, dtype=np.float64)
+    if nrm.ndim != 2 or nrm.shape[1] != 2:
+        raise ValueError(f"normal must have shape (N, 2), got {nrm.shape}")
+    nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    sigma = np.broadcast_to(np.asarray(sigma_px, dtype=np.float64), (nrm.shape[0],))
+    tan = np.stack([-nrm[:, 1], nrm[:, 0]], axis=1)
+    nn = nrm[:, :, None] * nrm[:, None, :]
+    tt = tan[:, :, None] * tan[:, None, :]
+    return sigma[:, None, None] ** 2 * (nn + model.tangent_fraction**2 * tt)
+
+
+def estimate_noise_dn(image: ArrayLike) -> float:
+    """Robust white-noise σ of an image, DN (Immerkær 1996: mean |I ∗ N| · √(π/2) / 6 with the
+    Laplacian-difference mask N), insensitive to smooth structure and edges' small area."""
+    img = np.asarray(image)
+    if img.ndim != 2 or min(img.shape) < 3:
+        raise ValueError(f"image must be 2-D and at least 3×3, got shape {img.shape}")
+    mask = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float64)
+    resp = cv2.filter2D(img.astype(np.float64), cv2.CV_64F, mask)[1:-1, 1:-1]
+    return float(np.sqrt(np.pi / 2.0) * np.mean(np.abs(resp)) / 6.0)
+
+
+def calibrate_efficiency(errors_px: ArrayLike, predicted_sigma_px: ArrayLike) -> float:
+    """κ that makes eq. (N1) match observed errors along the normal: √(mean (e/σ_pred)²), with
+    3.5-σ clipping (iterated) so gross extraction outliers do not inflate it."""
+    e = np.asarray(errors_px, dtype=np.float64)
+    s = np.asarray(predicted_sigma_px, dtype=np.float64)
+    if e.shape != s.shape or e.size < 10:
+        raise ValueError("errors_px and predicted_sigma_px must have the same shape and at least 10 values")
+    z = e / s
+    keep = np.isfinite(z)
+    for _ in range(10):
+        k = float(np.sqrt(np.mean(z[keep] ** 2)))
+        new = np.isfinite(z) & (np.abs(z) < 3.5 * k)
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    return k

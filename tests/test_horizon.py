@@ -1,0 +1,121 @@
+"""Horizon-based position (Christian–Robinson) against the exact limb conic of opnav.geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from limb_fixtures import CAMERA, limb, perturb, rotation
+
+from opnav.apparent_size import range_from_apparent_radius
+from opnav.bodies import get_body
+from opnav.camera import Camera
+from opnav.horizon import HorizonOptions, solve_horizon, whitening
+
+TRIAXIAL = (2000e3, 1500e3, 1000e3)
+CLEAN = HorizonOptions(ransac_iterations=0, inlier_sigma=np.inf)  # plain weighted least squares
+
+SCENARIOS = {
+    "sphere on axis": ((1737.4e3,) * 3, np.eye(3), [0.0, 0.0, 1.2e7], (0.0, 2 * np.pi)),
+    "triaxial off axis": (TRIAXIAL, rotation([30, 40, 10]), [2e6, 1.5e6, 1.2e7], (0.0, 2 * np.pi)),
+    "triaxial crescent": (TRIAXIAL, rotation([-20, 70, 35]), [-0.3e6, 0.2e6, 1.0e7], (0.3, 0.3 + np.radians(110))),
+    "oblate cut by border": (get_body("Jupiter").radii_m, rotation([80, 0, 20]), [0.9e8, 0.2e8, 5e8], (0.0, 2 * np.pi)),
+}
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_noise_free_points_give_exact_position(name):
+    radii, R, r, arc = SCENARIOS[name]
+    truth, uv, _ = limb(radii, R, r, arc=arc)
+    if name.endswith("border"):
+        assert len(uv) < 380  # the limb really is cut by the image border
+    fit = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, options=CLEAN)
+    assert fit
+    err = np.linalg.norm(fit.position_cam_m - truth.body_center_cam_m) / np.linalg.norm(r)
+    assert err < 1e-9
+    assert fit.n_rejected == 0
+
+
+def test_noise_free_with_lens_distortion():
+    cam = Camera(2900.0, 2905.0, 515.0, 508.0, 1024, 1024, dist=(-0.3, 0.1, 5e-4, -3e-4, 0.0))
+    ideal = Camera(cam.fx, cam.fy, cam.cx, cam.cy, 1024, 1024)
+    radii, R, r, _ = SCENARIOS["triaxial off axis"]
+    truth, uv_ideal, _ = limb(radii, R, r, camera=ideal)
+    xn = (uv_ideal - [cam.cx, cam.cy]) / [cam.fx, cam.fy]
+    uv = cam.distort(xn) * [cam.fx, cam.fy] + [cam.cx, cam.cy]
+    assert np.max(np.linalg.norm(uv - uv_ideal, axis=1)) > 5.0  # distortion matters here
+    fit = solve_horizon(cam, uv, radii, R, sigma_px=0.1, options=CLEAN)
+    assert np.linalg.norm(fit.position_cam_m - truth.body_center_cam_m) / np.linalg.norm(r) < 1e-9
+
+
+def test_sphere_reduces_to_closed_form_range():
+    radius = 1737.4e3
+    r = np.array([1.5e6, -1.0e6, 1.6e7])
+    truth, uv, _ = limb((radius,) * 3, rotation([10, 20, 30]), r, arc=(1.0, 3.0))
+    assert len(uv) > 100
+    fit = solve_horizon(CAMERA, uv, (radius,) * 3, None, sigma_px=0.1, options=CLEAN)
+    rng_closed, _ = range_from_apparent_radius(radius, truth.apparent_radius_rad, 0.0)
+    assert np.linalg.norm(fit.position_cam_m) == pytest.approx(rng_closed, rel=1e-10)
+    # ‖n‖ = 1/cos θ for a sphere: the whitened cone vector is the scaled line of sight
+    assert np.linalg.norm(fit.cone.n) == pytest.approx(1.0 / np.cos(truth.apparent_radius_rad), rel=1e-10)
+
+
+@pytest.mark.parametrize("name", ["triaxial off axis", "triaxial crescent"])
+def test_covariance_matches_monte_carlo_scatter(name):
+    radii, R, r, arc = SCENARIOS[name]
+    truth, uv, normal = limb(radii, R, r, arc=arc, n=300)
+    rng = np.random.default_rng(4)
+    sigma = rng.uniform(0.05, 0.2, len(uv))  # heteroscedastic, known per point
+    errs, covs = [], []
+    for _ in range(200):
+        fit = solve_horizon(CAMERA, perturb(uv, normal, sigma, rng), radii, R, sigma_px=sigma, options=CLEAN)
+        errs.append(fit.position_cam_m - truth.body_center_cam_m)
+        covs.append(fit.position_cov_cam_m2)
+    errs = np.array(errs)
+    P = np.mean(covs, axis=0)
+    L = np.linalg.cholesky(P)
+    w = np.linalg.solve(L, errs.T).T  # whitened errors: identity covariance if P is right
+    ratio = np.sqrt(np.linalg.eigvalsh(np.cov(w.T)))
+    assert np.all((ratio > 0.8) & (ratio < 1.2)), ratio
+    nees = np.einsum("ni,ij,nj->n", errs, np.linalg.inv(P), errs).mean()
+    assert 2.55 < nees < 3.5  # 95% chi-square bounds on the mean of 200 χ²(3) draws
+    # the covariance is not trivially large: 1-σ range error is a small fraction of range
+    assert np.sqrt(P[2, 2]) / np.linalg.norm(r) < 1e-3
+
+
+def test_outlier_limb_points_are_rejected():
+    radii, R, r, _ = SCENARIOS["triaxial off axis"]
+    truth, uv, normal = limb(radii, R, r, n=400)
+    rng = np.random.default_rng(7)
+    bad = rng.choice(len(uv), size=60, replace=False)
+    noisy = perturb(uv, normal, 0.1, rng)
+    noisy[bad] -= normal[bad] * rng.uniform(2.0, 30.0, len(bad))[:, None]  # terminator-like inner edges
+    fit = solve_horizon(CAMERA, noisy, radii, R, sigma_px=0.1)
+    flagged = ~fit.cone.inliers
+    assert set(bad) <= set(np.flatnonzero(flagged))
+    assert fit.n_rejected <= len(bad) + 2  # good points are (almost) all kept
+    err = fit.position_cam_m - truth.body_center_cam_m
+    assert err @ np.linalg.solve(fit.position_cov_cam_m2, err) < 16.27  # χ²(3) 99.9%
+    plain = solve_horizon(CAMERA, noisy, radii, R, sigma_px=0.1, options=CLEAN)
+    assert np.linalg.norm(plain.position_cam_m - truth.body_center_cam_m) > 20 * np.linalg.norm(err)
+
+
+def test_expected_failures_are_values_and_misuse_raises():
+    radii, R, r, _ = SCENARIOS["triaxial off axis"]
+    _, uv, _ = limb(radii, R, r, n=400)
+    few = solve_horizon(CAMERA, uv[:4], radii, R, sigma_px=0.1)
+    assert not few and few.status == "too_few_points"
+    with pytest.raises(ValueError, match="uv_px"):
+        solve_horizon(CAMERA, uv[:, :1], radii, R, sigma_px=0.1)
+    with pytest.raises(ValueError, match="sigma_px"):
+        solve_horizon(CAMERA, uv, radii, R)
+    with pytest.raises(ValueError, match="radii_m"):
+        solve_horizon(CAMERA, uv, (1.0, -1.0, 1.0), R, sigma_px=0.1)
+    with pytest.raises(ValueError, match="R_cam_from_body"):
+        solve_horizon(CAMERA, uv, radii, 2 * R, sigma_px=0.1)
+
+
+def test_whitening_factorises_the_shape_matrix():
+    body = get_body("Earth")
+    R = rotation([12, -40, 77])
+    T = whitening(body.radii_m, R)
+    assert np.allclose(T.T @ T, body.shape_matrix(R), rtol=1e-12, atol=0)
