@@ -1,0 +1,196 @@
+"""Ellipse fitting: Fitzgibbon's direct least squares (Du et al. 2016, eq. 26–32) in the numerically
+stable Halir–Flusser form, inside MSAC outlier rejection (Christian & Lightsey 2012).
+
+Halir & Flusser (1998) split the design matrix into the quadratic part D₁ = [x², xy, y²] and the
+linear part D₂ = [x, y, 1]; with S₁ = D₁ᵀD₁, S₂ = D₁ᵀD₂, S₃ = D₂ᵀD₂ the linear coefficients are
+a₂ = T a₁, T = −S₃⁻¹S₂ᵀ, and a₁ is the eigenvector of C₁⁻¹(S₁ + S₂T) with 4a₁₀a₁₂ − a₁₁² > 0
+(the constraint of eq. 27/29, C₁ = [[0,0,2],[0,−1,0],[2,0,0]]).  Points are centred and scaled to
+unit RMS radius first (the scatter matrix otherwise spans ~10¹⁶ for 1000-px ellipses) and the
+conic is mapped back afterwards.
+
+MSAC draws ``iterations`` random 5-point samples (seeded), computes the exact conic through each
+(null vector of the 5×6 design, batched SVD), scores every point by the truncated squared
+Sampson distance min(d², t²), keeps the best, refits Halir–Flusser on its inliers (d < t) twice,
+then refines the conic by Gauss–Newton on the Sampson distances of the inliers (the algebraic fit
+is biased on partial arcs such as crescents).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from opnav.extraction import LimbFit
+from opnav.geometry import conic_to_ellipse, normalize_conic
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FitFailure:
+    """A fit that could not be made (too few points, not an ellipse); falsy."""
+
+    reason: str
+
+    def __bool__(self) -> bool:
+        return False
+
+
+def _normaliser(uv: F64) -> F64:
+    """Similarity H with x_n = H x: centre on the mean, unit RMS radius (conditioning, see note)."""
+    m = uv.mean(axis=0)
+    s = 1.0 / max(float(np.sqrt(np.mean(np.sum((uv - m) ** 2, axis=1)))), 1e-12)
+    return np.array([[s, 0.0, -s * m[0]], [0.0, s, -s * m[1]], [0.0, 0.0, 1.0]])
+
+
+def _coeffs_to_conic(a: F64) -> F64:
+    A, B, C, D, E, F = a
+    return np.array([[A, B / 2, D / 2], [B / 2, C, E / 2], [D / 2, E / 2, F]])
+
+
+def _conic_to_coeffs(C: F64) -> F64:
+    return np.array([C[0, 0], 2 * C[0, 1], C[1, 1], 2 * C[0, 2], 2 * C[1, 2], C[2, 2]])
+
+
+def halir_flusser(uv: F64) -> F64 | FitFailure:
+    """Direct least-squares ellipse (eq. 26–32, Halir–Flusser form) through points (N ≥ 5, 2), px.
+
+    Returns the normalised conic (3×3) or a FitFailure.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    if uv.ndim != 2 or uv.shape[1] != 2:
+        raise ValueError(f"halir_flusser: points must be (N, 2), got shape {uv.shape}")
+    if uv.shape[0] < 5:
+        return FitFailure(f"too_few_points: {uv.shape[0]} points, an ellipse needs 5")
+    H = _normaliser(uv)
+    x = uv[:, 0] * H[0, 0] + H[0, 2]
+    y = uv[:, 1] * H[1, 1] + H[1, 2]
+    D1 = np.stack([x * x, x * y, y * y], axis=1)
+    D2 = np.stack([x, y, np.ones_like(x)], axis=1)
+    S1, S2, S3 = D1.T @ D1, D1.T @ D2, D2.T @ D2
+    try:
+        T = -np.linalg.solve(S3, S2.T)
+    except np.linalg.LinAlgError:
+        return FitFailure("degenerate_points: the points are collinear")
+    M = S1 + S2 @ T
+    M = np.array([M[2] / 2.0, -M[1], M[0] / 2.0])  # C₁⁻¹ M
+    w, v = np.linalg.eig(M)
+    v = np.real(v)
+    cond = 4.0 * v[0] * v[2] - v[1] ** 2  # eq. 27: 4AC − B² > 0
+    ok = np.flatnonzero(cond > 0)
+    if ok.size == 0:
+        return FitFailure("not_an_ellipse: no eigenvector satisfies 4AC − B² > 0")
+    a1 = v[:, ok[np.argmin(np.abs(np.real(w[ok])))]]
+    a = np.concatenate([a1, T @ a1])
+    return normalize_conic(H.T @ _coeffs_to_conic(a) @ H)
+
+
+def sampson_distance(C: F64, uv: F64) -> F64:
+    """First-order geometric distance xᵀCx / |∇(xᵀCx)| of points (N, 2) to conic(s) C (…, 3, 3), px."""
+    x = np.concatenate([uv, np.ones((uv.shape[0], 1))], axis=1)
+    Cx = np.einsum("...ij,nj->...ni", C, x)
+    r = np.einsum("...ni,ni->...n", Cx, x)
+    g = 2.0 * np.linalg.norm(Cx[..., :2], axis=-1)
+    return r / np.maximum(g, 1e-300)
+
+
+def _five_point_conics(xn: F64) -> F64:
+    """Exact conics (K, 3, 3) through 5-point samples (K, 5, 2) (normalised coordinates)."""
+    x, y = xn[..., 0], xn[..., 1]
+    G = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], axis=-1)  # (K, 5, 6), eq. 26 rows
+    _, _, vh = np.linalg.svd(G, full_matrices=True)
+    a = vh[:, -1, :]
+    A, B, Cc, D, E, F = a.T
+    return np.stack(
+        [np.stack([A, B / 2, D / 2], -1), np.stack([B / 2, Cc, E / 2], -1), np.stack([D / 2, E / 2, F], -1)], axis=-2
+    )
+
+
+def _refine_sampson(C0: F64, uv: F64) -> F64:
+    """Gauss–Newton (scipy least_squares) on the Sampson distances, conic in normalised coordinates."""
+    H = _normaliser(uv)
+    xn = uv * H[0, 0] + H[:2, 2]
+    Cn = normalize_conic(np.linalg.inv(H).T @ C0 @ np.linalg.inv(H))
+    a0 = _conic_to_coeffs(Cn)
+
+    def resid(a: F64) -> F64:
+        return sampson_distance(_coeffs_to_conic(a / np.linalg.norm(a)), xn)
+
+    sol = least_squares(resid, a0, method="lm", x_scale="jac", max_nfev=50)
+    return normalize_conic(H.T @ _coeffs_to_conic(sol.x / np.linalg.norm(sol.x)) @ H)
+
+
+def msac_ellipse(
+    uv: F64,
+    *,
+    iterations: int = 200,
+    threshold_px: float = 0.5,
+    seed: int = 0,
+    refine: bool = True,
+) -> LimbFit | FitFailure:
+    """Robust ellipse fit: MSAC around the Halir–Flusser fit (module note).
+
+    Parameters
+    ----------
+    uv : ndarray (N, 2), px
+    iterations : int
+        Random 5-point samples.
+    threshold_px : float
+        Inlier threshold t on the Sampson distance, px.
+    seed : int
+        Sampler seed.
+    refine : bool
+        Final Sampson-distance refinement on the inliers.
+
+    Returns
+    -------
+    LimbFit (conic, ellipse, inlier mask, RMS residual), or a FitFailure.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    if uv.ndim != 2 or uv.shape[1] != 2:
+        raise ValueError(f"msac_ellipse: points must be (N, 2), got shape {uv.shape}")
+    n = uv.shape[0]
+    if n < 6:
+        return FitFailure(f"too_few_points: {n} limb points, MSAC needs at least 6")
+    rng = np.random.default_rng(seed)
+    idx = np.argsort(rng.random((iterations, n)), axis=1)[:, :5] if n <= 64 else rng.integers(0, n, size=(iterations, 5))
+    H = _normaliser(uv)
+    xn = uv * H[0, 0] + H[:2, 2]
+    Cs = _five_point_conics(xn[idx])
+    det2 = Cs[:, 0, 0] * Cs[:, 1, 1] - Cs[:, 0, 1] ** 2
+    distinct = np.array([len(set(r)) == 5 for r in idx])
+    usable = (det2 > 0) & distinct
+    if not usable.any():
+        return FitFailure("not_an_ellipse: no 5-point sample gave an ellipse")
+    Cs_px = np.einsum("ji,kjl,lm->kim", H, Cs[usable], H)  # Hᵀ C H back to pixels
+    d = sampson_distance(Cs_px, uv)
+    cost = np.minimum(d * d, threshold_px**2).sum(axis=1)
+    best = Cs_px[int(np.argmin(cost))]
+    inliers = np.abs(sampson_distance(best, uv)) < threshold_px
+    C = best
+    for _ in range(2):
+        if inliers.sum() < 6:
+            return FitFailure(f"too_few_inliers: {int(inliers.sum())} of {n} points within {threshold_px} px")
+        fit = halir_flusser(uv[inliers])
+        if not isinstance(fit, np.ndarray):
+            return fit
+        C = fit
+        inliers = np.abs(sampson_distance(C, uv)) < threshold_px
+    if refine and inliers.sum() >= 6:
+        C = _refine_sampson(C, uv[inliers])
+        inliers = np.abs(sampson_distance(C, uv)) < threshold_px
+    try:
+        ell = conic_to_ellipse(C)
+    except ValueError as exc:
+        return FitFailure(f"not_an_ellipse: {exc}")
+    r = sampson_distance(C, uv[inliers])
+    return LimbFit(
+        conic=normalize_conic(C),
+        ellipse=ell,
+        inliers=inliers,
+        rms_residual_px=float(np.sqrt(np.mean(r * r))) if r.size else float("nan"),
+        n_iterations=int(iterations),
+    )

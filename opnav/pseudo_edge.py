@@ -1,0 +1,111 @@
+"""Sun-side pseudo-edge removal (Du et al. 2016, eq. 10–11) plus the tests a real limb must pass.
+
+A limb point's outward normal n̂ = −∇I/|∇I| (bright → dark) faces the Sun: the lit limb satisfies
+n̂ · ŝ_img > 0 (eq. 10–11, with the paper's gradient taken bright → dark), where ŝ_img is the Sun
+direction projected into the image *at that point*: for a ray p = (x, y, 1) and the camera-frame
+Sun direction s, d/dε π(p + εs) ∝ (f_x (s_x − x s_z), f_y (s_y − y s_z)).  The terminator's
+outward (dark-ward) normal points away from the Sun and fails the test; a margin ``cos_min``
+drops the cusps where limb and terminator meet.
+
+Eq. 11 alone lets texture edges and star edges through, so a candidate must also
+
+- lie on the boundary band of the chosen blob (within ``band_px`` of its outline; drops stars and
+  interior texture),
+- see background (below τ) at ``probe_px`` along its outward normal (drops texture edges whose
+  dark side is still body), and
+- be farther than ``border_px`` from the image border (drops the straight cut of a body that
+  leaves the field).
+
+When the phase angle is below ``full_phase_rad`` the whole limb is lit and eq. 11 is skipped.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from opnav.camera import Camera
+from opnav.extraction import EdgeCandidates, PseudoEdgeRemoval, Segmentation
+from opnav.gradient import bilinear
+
+F64 = NDArray[np.float64]
+
+
+def sun_direction_px(camera: Camera, uv: F64, sun_dir_cam: F64) -> F64:
+    """Unit image direction (N, 2) of the camera-frame Sun direction at pixels (N, 2) (ideal pinhole)."""
+    s = np.asarray(sun_dir_cam, dtype=np.float64)
+    x = (uv[:, 0] - camera.cx) / camera.fx
+    y = (uv[:, 1] - camera.cy) / camera.fy
+    d = np.stack([camera.fx * (s[0] - x * s[2]), camera.fy * (s[1] - y * s[2])], axis=1)
+    return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+
+
+def phase_angle(camera: Camera, uv_center: F64, sun_dir_cam: F64) -> float:
+    """Sun–body–camera angle, rad, with the body along the ray through ``uv_center``."""
+    los = camera.pixel_to_ray(np.asarray(uv_center, dtype=np.float64)[None])[0]
+    s = np.asarray(sun_dir_cam, dtype=np.float64)
+    return float(np.arccos(np.clip(-los @ s / np.linalg.norm(s), -1.0, 1.0)))
+
+
+def remove_pseudo_edges(
+    image: F64,
+    camera: Camera,
+    seg: Segmentation,
+    edges: EdgeCandidates,
+    *,
+    sun_dir_cam: F64 | None,
+    cos_min: float = 0.05,
+    probe_px: float = 4.0,
+    band_px: int = 3,
+    border_px: int = 4,
+    full_phase_rad: float = np.radians(10.0),
+) -> PseudoEdgeRemoval:
+    """Classify edge candidates into limb (kept) and pseudo-edges (removed).
+
+    Parameters
+    ----------
+    image : ndarray (H, W) float64, DN
+    camera : Camera
+    seg : Segmentation
+    edges : EdgeCandidates
+    sun_dir_cam : ndarray (3,) or None
+        Direction from the body towards the Sun, camera frame. None: skip eq. 11.
+    cos_min, probe_px, band_px, border_px, full_phase_rad
+        See the module note.
+
+    Returns
+    -------
+    PseudoEdgeRemoval with per-cause counts (``border``, ``off_blob``, ``sun_side``, ``texture``).
+    """
+    uv = edges.uv_px
+    n = uv.shape[0]
+    outward = -np.stack([np.cos(edges.direction_rad), np.sin(edges.direction_rad)], axis=1)
+    h, w = image.shape
+    ui, vi = uv[:, 0].astype(np.intp), uv[:, 1].astype(np.intp)
+
+    border = (ui < border_px) | (vi < border_px) | (ui >= w - border_px) | (vi >= h - border_px)
+
+    mask8 = seg.mask.astype(np.uint8)
+    k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * band_px + 1, 2 * band_px + 1))
+    band = cv2.dilate(mask8, k).astype(bool) & ~cv2.erode(mask8, k).astype(bool)
+    off_blob = ~band[vi, ui]
+
+    sun_px = None
+    sun_side = np.zeros(n, dtype=bool)
+    if sun_dir_cam is not None and phase_angle(camera, seg.blob_centroid_px, sun_dir_cam) > full_phase_rad:
+        s_img = sun_direction_px(camera, uv, sun_dir_cam) if n else np.zeros((0, 2))
+        sun_side = np.einsum("ij,ij->i", outward, s_img) <= cos_min  # eq. 11 with a margin
+        sun_px = sun_direction_px(camera, seg.blob_centroid_px[None], sun_dir_cam)[0]
+
+    outside = bilinear(image, uv[:, 0] + probe_px * outward[:, 0], uv[:, 1] + probe_px * outward[:, 1])
+    texture = outside >= seg.threshold_dn
+
+    removed = border | off_blob | sun_side | texture
+    counts = {
+        "border": int(border.sum()),
+        "off_blob": int((off_blob & ~border).sum()),
+        "sun_side": int((sun_side & ~border & ~off_blob).sum()),
+        "texture": int((texture & ~border & ~off_blob & ~sun_side).sum()),
+    }
+    return PseudoEdgeRemoval(kept=~removed, removed=removed, sun_dir_px=sun_px, reason_counts=counts)
