@@ -23,7 +23,7 @@ to keep the 2×2 covariance definite.
 
 With shot noise the pixel variance at the edge is σ_n² = σ_bg² + (b + h/2)/g for a gain g
 (e⁻/DN), see :func:`edge_noise_dn`.  The image's background noise can be estimated robustly with
-:func:`estimate_noise_dn` (Immerkær 1996, the Laplacian-difference mask).
+:func:`estimate_noise_dn` (Immerkær 1996's Laplacian-difference mask, median statistic).
 """
 
 from __future__ import annotations
@@ -121,14 +121,18 @@ def limb_point_cov(normal: ArrayLike, sigma_px: ArrayLike, *, model: EdgeNoiseMo
 
 
 def estimate_noise_dn(image: ArrayLike) -> float:
-    """Robust white-noise σ of an image, DN (Immerkær 1996: mean |I ∗ N| · √(π/2) / 6 with the
-    Laplacian-difference mask N), insensitive to smooth structure and edges' small area."""
+    """Robust white-noise σ of an image, DN.
+
+    The Laplacian-difference mask N of Immerkær (1996) cancels smooth structure (planes and
+    quadrics); its response to white noise has σ·‖N‖ = 6σ.  The median absolute response
+    (× 1.4826, the Gaussian MAD factor) instead of Immerkær's mean keeps edges and stars out.
+    """
     img = np.asarray(image)
     if img.ndim != 2 or min(img.shape) < 3:
         raise ValueError(f"image must be 2-D and at least 3×3, got shape {img.shape}")
     mask = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float64)
     resp = cv2.filter2D(img.astype(np.float64), cv2.CV_64F, mask)[1:-1, 1:-1]
-    return float(np.sqrt(np.pi / 2.0) * np.mean(np.abs(resp)) / 6.0)
+    return float(1.4826 * np.median(np.abs(resp)) / 6.0)
 
 
 def calibrate_efficiency(errors_px: ArrayLike, predicted_sigma_px: ArrayLike) -> float:
