@@ -220,6 +220,42 @@ def straight_trajectory(position0_m: ArrayLike, velocity_mps: ArrayLike, t_s: Ar
     return propagate_two_body(gm, 0.0, position0_m, velocity_mps, t_s)
 
 
+@dataclass(frozen=True)
+class StraightApproach:
+    """Approach from a given state at t = 0, straight (``gm = 0``) or under the body's gravity.
+
+    Attributes
+    ----------
+    position0_m : tuple of 3 floats, m
+        Body centre → spacecraft at the scenario start, inertial.
+    velocity_mps : tuple of 3 floats, m/s
+    gm : float, m³/s²
+        0 for constant velocity; the body's GM to bend the path by eq. (1).
+    """
+
+    position0_m: tuple[float, float, float]
+    velocity_mps: tuple[float, float, float]
+    gm: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("position0_m", "velocity_mps"):
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"StraightApproach.{name} must be 3 finite numbers, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, tuple(v.tolist()))
+        if not (np.isfinite(self.gm) and self.gm >= 0):
+            raise ValueError(f"StraightApproach.gm must be ≥ 0, got {self.gm!r}")
+
+
+def sample_trajectory(spec: HyperbolicFlyby | StraightApproach, t_s: ArrayLike) -> Trajectory:
+    """States of a flyby or an approach at the (increasing) times ``t_s``, s."""
+    if isinstance(spec, HyperbolicFlyby):
+        return flyby_trajectory(spec, t_s)
+    if isinstance(spec, StraightApproach):
+        return straight_trajectory(spec.position0_m, spec.velocity_mps, t_s, gm=spec.gm)
+    raise TypeError(f"unknown trajectory specification {type(spec).__name__}")
+
+
 def orbital_invariants(gm: float, position_m: ArrayLike, velocity_mps: ArrayLike) -> tuple[F64, F64, F64]:
     """Specific energy (N,), angular-momentum vectors (N, 3) and periapsis radius (N,) of states.
 
