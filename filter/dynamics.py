@@ -1,0 +1,191 @@
+"""Spacecraft dynamics about the target body, with the state-transition matrix.
+
+State x = (r, v), (6,): spacecraft position (body centre → spacecraft, m) and velocity (m/s)
+in the body-centred inertial frame.  The acceleration is
+
+    a(r) = −μ r / |r|³                                                    (two-body)
+         − (3/2) J₂ μ R² / |r|⁵ [(1 − 5 z²/|r|²) r + 2 z k],  z = r·k     (J₂, pole k)
+         + μ_☉ [(s − r)/|s − r|³ − s/|s|³]                                 (Sun, third body)
+
+(Vallado, *Fundamentals of Astrodynamics*, eqs. 8-30 (J₂) and 8-36 (third body); Montenbruck &
+Gill, *Satellite Orbits*, eqs. 3.37 and 3.41) with its gradient G = ∂a/∂r written out in
+:func:`acceleration_gradient`.  The state-transition matrix Φ(t, t₀) = ∂x(t)/∂x(t₀) obeys the
+variational equations
+
+    Φ̇ = A Φ,   A = [[0, I], [G(r), 0]],   Φ(t₀, t₀) = I                (Tapley, Schutz & Born,
+                                                                        *Statistical OD*, eq. 4.2.10)
+
+and is integrated with the state by :func:`scipy.integrate.solve_ivp` (42 equations).
+
+Tuning: the defaults (DOP853, rtol 1e-10) keep the propagation error far below metre level over
+days of a Mars approach; loosen ``rtol`` only if profiling shows the propagation dominates.
+The Sun is held fixed at ``sun_position_m`` over the arc (its direction from Mars moves ≈1° a day;
+the tidal term is ~10⁻⁶ of the central one at 10⁵ km), which is documented, not hidden.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.integrate import solve_ivp
+
+from opnav.bodies import Body
+
+F64 = NDArray[np.float64]
+
+GM_SUN = 1.32712440018e20
+"""Sun's gravitational parameter, m³/s² (JPL DE430)."""
+
+
+@dataclass(frozen=True)
+class DynamicsConfig:
+    """Force model and integrator settings.
+
+    Attributes
+    ----------
+    gm : float
+        Central body's gravitational parameter, m³/s².
+    j2 : float
+        Unnormalised second zonal harmonic; 0 switches J₂ off.
+    reference_radius_m : float
+        Radius J₂ refers to, m.
+    pole_inertial : (3,) tuple
+        Unit spin axis of the body in the inertial frame (J₂ symmetry axis).
+    sun_position_m : (3,) tuple or None
+        Body centre → Sun, inertial, m, held constant over the arc; None switches the Sun off.
+    gm_sun : float
+        Sun's gravitational parameter, m³/s².
+    rtol, atol_m : float
+        solve_ivp relative tolerance and absolute position tolerance (m); the velocity and STM
+        absolute tolerances are scaled from it.
+    method : str
+        solve_ivp explicit method ("DOP853" or "RK45").
+    """
+
+    gm: float
+    j2: float = 0.0
+    reference_radius_m: float = 0.0
+    pole_inertial: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    sun_position_m: tuple[float, float, float] | None = None
+    gm_sun: float = GM_SUN
+    rtol: float = 1e-10
+    atol_m: float = 1e-4
+    method: str = "DOP853"
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.gm) and self.gm > 0):
+            raise ValueError(f"DynamicsConfig.gm must be positive, got {self.gm!r}")
+        k = np.asarray(self.pole_inertial, dtype=np.float64)
+        if k.shape != (3,) or not np.isfinite(k).all() or abs(np.linalg.norm(k) - 1.0) > 1e-9:
+            raise ValueError(f"DynamicsConfig.pole_inertial must be a unit 3-vector, got {self.pole_inertial!r}")
+        if self.j2 and not self.reference_radius_m > 0:
+            raise ValueError("DynamicsConfig.reference_radius_m must be positive when j2 is non-zero")
+        if self.sun_position_m is not None:
+            s = np.asarray(self.sun_position_m, dtype=np.float64)
+            if s.shape != (3,) or not np.isfinite(s).all() or not np.linalg.norm(s) > 0:
+                raise ValueError(f"DynamicsConfig.sun_position_m must be a finite non-zero 3-vector, got {self.sun_position_m!r}")
+        if self.method not in ("DOP853", "RK45"):
+            raise ValueError(f"DynamicsConfig.method must be 'DOP853' or 'RK45', got {self.method!r}")
+
+    @classmethod
+    def for_body(cls, body: Body, *, use_j2: bool = True, sun_position_m: ArrayLike | None = None,
+                 pole_inertial: ArrayLike = (0.0, 0.0, 1.0)) -> DynamicsConfig:
+        """Force model of a catalogue body: its GM, optionally its J₂ about ``pole_inertial``, and the Sun."""
+        return cls(
+            gm=body.gm,
+            j2=body.j2 if use_j2 else 0.0,
+            reference_radius_m=body.reference_radius_m,
+            pole_inertial=tuple(float(c) for c in np.asarray(pole_inertial, dtype=float)),
+            sun_position_m=None if sun_position_m is None else tuple(float(c) for c in np.asarray(sun_position_m, dtype=float)),
+        )
+
+
+def acceleration(r: ArrayLike, cfg: DynamicsConfig) -> F64:
+    """Acceleration (3,), m/s², at inertial position ``r`` (3,), m (module equation)."""
+    r = np.asarray(r, dtype=np.float64)
+    rn2 = float(r @ r)
+    rn = np.sqrt(rn2)
+    a = -cfg.gm * r / (rn2 * rn)  # two-body
+    if cfg.j2:
+        k = np.asarray(cfg.pole_inertial)
+        z = float(r @ k)
+        c = -1.5 * cfg.j2 * cfg.gm * cfg.reference_radius_m**2 / rn**5
+        a = a + c * ((1.0 - 5.0 * z * z / rn2) * r + 2.0 * z * k)  # Vallado eq. 8-30 in vector form
+    if cfg.sun_position_m is not None:
+        s = np.asarray(cfg.sun_position_m)
+        d = s - r
+        a = a + cfg.gm_sun * (d / np.linalg.norm(d) ** 3 - s / np.linalg.norm(s) ** 3)  # Vallado eq. 8-36
+    return a
+
+
+def acceleration_gradient(r: ArrayLike, cfg: DynamicsConfig) -> F64:
+    """Gravity gradient G = ∂a/∂r (3, 3), 1/s², at inertial position ``r`` (3,), m."""
+    r = np.asarray(r, dtype=np.float64)
+    rn2 = float(r @ r)
+    rn = np.sqrt(rn2)
+    I3 = np.eye(3)
+    rr = np.outer(r, r)
+    G = -cfg.gm / rn**3 * (I3 - 3.0 * rr / rn2)
+    if cfg.j2:
+        k = np.asarray(cfg.pole_inertial)
+        z = float(r @ k)
+        c = -1.5 * cfg.j2 * cfg.gm * cfg.reference_radius_m**2
+        # d/dr of c [r r⁻⁵ − 5 z² r r⁻⁷ + 2 z k r⁻⁵], term by term
+        t1 = I3 / rn**5 - 5.0 * rr / rn**7
+        t2 = (z * z * I3 + 2.0 * z * np.outer(r, k)) / rn**7 - 7.0 * z * z * rr / rn**9
+        t3 = np.outer(k, k) / rn**5 - 5.0 * z * np.outer(k, r) / rn**7
+        G = G + c * (t1 - 5.0 * t2 + 2.0 * t3)
+    if cfg.sun_position_m is not None:
+        d = np.asarray(cfg.sun_position_m) - r
+        dn = np.linalg.norm(d)
+        G = G - cfg.gm_sun / dn**3 * (I3 - 3.0 * np.outer(d, d) / dn**2)
+    return G
+
+
+def _rhs(_t: float, y: F64, cfg: DynamicsConfig) -> F64:
+    r, v = y[:3], y[3:6]
+    Phi = y[6:].reshape(6, 6)
+    G = acceleration_gradient(r, cfg)
+    dPhi = np.empty((6, 6))
+    dPhi[:3] = Phi[3:]  # Φ̇ = A Φ with A = [[0, I], [G, 0]]
+    dPhi[3:] = G @ Phi[:3]
+    return np.concatenate([v, acceleration(r, cfg), dPhi.ravel()])
+
+
+@dataclass(frozen=True)
+class Propagation:
+    """State ``x`` (6,) after ``dt_s`` seconds and the state-transition matrix ``stm`` (6, 6) = ∂x/∂x₀."""
+
+    x: F64
+    stm: F64
+    dt_s: float
+    n_rhs: int
+
+
+def propagate(x0: ArrayLike, dt_s: float, cfg: DynamicsConfig) -> Propagation:
+    """Propagate the state ``x0`` (6,) by ``dt_s`` seconds (either sign) with its STM.
+
+    Raises
+    ------
+    ValueError
+        If ``x0`` is not 6 finite numbers, or the integrator fails (e.g. the orbit hits the centre).
+    """
+    x0 = np.asarray(x0, dtype=np.float64)
+    if x0.shape != (6,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"propagate: x0 must be 6 finite numbers, got {np.asarray(x0).tolist()!r}")
+    dt_s = float(dt_s)
+    if not np.isfinite(dt_s):
+        raise ValueError(f"propagate: dt_s must be finite, got {dt_s!r}")
+    if dt_s == 0.0:
+        return Propagation(x0.copy(), np.eye(6), 0.0, 0)
+    y0 = np.concatenate([x0, np.eye(6).ravel()])
+    # absolute tolerances: position in m, velocity scaled by the orbital rate, STM entries tiny so rtol governs
+    scale_v = np.sqrt(cfg.gm / float(x0[:3] @ x0[:3]) ** 1.5)
+    atol = np.concatenate([np.full(3, cfg.atol_m), np.full(3, cfg.atol_m * scale_v), np.full(36, 1e-12)])
+    sol = solve_ivp(_rhs, (0.0, dt_s), y0, method=cfg.method, rtol=cfg.rtol, atol=atol, args=(cfg,))
+    if not sol.success:
+        raise ValueError(f"propagate: integration over {dt_s:.6g} s failed: {sol.message}")
+    y = sol.y[:, -1]
+    return Propagation(y[:6].copy(), y[6:].reshape(6, 6).copy(), dt_s, int(sol.nfev))

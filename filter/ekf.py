@@ -1,0 +1,362 @@
+"""Navigation EKF: filterpy's ExtendedKalmanFilter driven one frame at a time.
+
+Each call of :meth:`NavFilter.process` is one step:
+
+1. **Predict** to the frame time t_k (integer ns; any cadence, gaps, repeated times) with our own
+   propagation: x⁻ = φ(x⁺_{k−1}, Δt), F = Φ(t_k, t_{k−1}) from the variational equations
+   (:mod:`filter.dynamics`), P⁻ = F P⁺ Fᵀ + Q with SNC Q (:mod:`filter.process_noise`).  filterpy's
+   ``predict`` (x = F x) and ``predict_update`` (linearises at the pre-prediction state,
+   rlabbe/filterpy#271) are not used; we set ``x``, ``P``, ``F``, ``Q`` and the priors explicitly.
+2. **Gate**: innovation y = z − h(x⁻), S = H P⁻ Hᵀ + R, NIS ε = yᵀ S⁻¹ y (Bar-Shalom et al.,
+   *Estimation with Applications to Tracking and Navigation*, eq. 5.4.1-6).  The update is skipped
+   when ε > χ²_m(p_gate); the step is then a predict-only step flagged ``rejected`` with the reason.
+3. **Update** with ``ExtendedKalmanFilter.update(z, HJacobian, Hx, R)`` — the analytic Jacobian of
+   :mod:`filter.models`, R from the frame's own measurement covariance, Joseph-form covariance
+   P⁺ = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (filterpy's update implements exactly this form).
+
+A frame without a (usable) measurement is a predict-only step.  Every step returns an immutable
+:class:`FilterStep` with prior and posterior, innovation, S, NIS and the gate decision; the filter
+keeps them for :meth:`NavFilter.summary` and for RTS smoothing (:func:`filter.smoother.rts_smooth`).
+
+Tuning: ``gate_probability`` 0.9973 (3σ-equivalent) rejects gross outliers while losing 0.27 % of
+good frames; ``accel_psd_m2_s3`` per :mod:`filter.process_noise`; ``attitude_sigma_rad`` is the star
+tracker's one-sigma per axis (R inflation, :mod:`filter.models`).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from numpy.typing import ArrayLike, NDArray
+from scipy.stats import chi2
+
+from opnav.bodies import Body
+from opnav.camera import Camera
+from opnav.frame import Frame, rotation_from_quat
+from opnav.measurement import Measurement
+
+from filter.dynamics import DynamicsConfig, propagate
+from filter.init import InitConfig, InitMode, PositionFix, Prior, position_fix, state_from_fix_and_velocity, state_from_two_fixes
+from filter.models import (
+    GeometryError,
+    ModelKind,
+    ModelMeasurement,
+    ViewGeometry,
+    measurement_jacobian,
+    predict_measurement,
+    to_model_measurement,
+)
+from filter.process_noise import snc_process_noise
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class NavConfig:
+    """Filter options.
+
+    Attributes
+    ----------
+    model : ModelKind
+        Measurement model: (a) ``LOS_DIAMETER``, (b) ``PIXEL_RADIUS`` or (c) ``POSITION``.
+    accel_psd_m2_s3 : float
+        SNC white-acceleration PSD, m²/s³ (velocity variance grows by q per second).
+    gate_probability : float
+        χ² probability of the NIS gate; an update with NIS above χ²_m(p) is rejected.  1.0 disables gating.
+    attitude_sigma_rad : float
+        One-sigma attitude knowledge error per axis, rad, added to R (0: attitude taken as exact).
+    use_j2 : bool
+        Include the body's J₂ (about ``pole_inertial``) in the dynamics.
+    pole_inertial : (3,) tuple
+        Unit spin axis of the body, inertial frame.
+    sun_position_m : (3,) tuple or None
+        Body → Sun, inertial, m, for the third-body term; None leaves the Sun out.
+    init : InitConfig
+        Initialisation (see :mod:`filter.init`).
+    """
+
+    model: ModelKind = ModelKind.LOS_DIAMETER
+    accel_psd_m2_s3: float = 1e-14
+    gate_probability: float = 0.9973
+    attitude_sigma_rad: float = 0.0
+    use_j2: bool = False
+    pole_inertial: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    sun_position_m: tuple[float, float, float] | None = None
+    init: InitConfig = field(default_factory=InitConfig)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "model", ModelKind(self.model))
+        if not 0.0 < self.gate_probability <= 1.0:
+            raise ValueError(f"NavConfig.gate_probability must be in (0, 1], got {self.gate_probability!r}")
+        if not (np.isfinite(self.attitude_sigma_rad) and self.attitude_sigma_rad >= 0):
+            raise ValueError(f"NavConfig.attitude_sigma_rad must be finite and ≥ 0, got {self.attitude_sigma_rad!r}")
+        if not (np.isfinite(self.accel_psd_m2_s3) and self.accel_psd_m2_s3 >= 0):
+            raise ValueError(f"NavConfig.accel_psd_m2_s3 must be finite and ≥ 0, got {self.accel_psd_m2_s3!r}")
+
+
+def _nan(*shape: int) -> F64:
+    return np.full(shape, np.nan)
+
+
+@dataclass(frozen=True)
+class FilterStep:
+    """One filter step (one frame).
+
+    ``status`` is ``"waiting"`` (not initialised yet), ``"initialised"``, ``"updated"``,
+    ``"predicted"`` (no usable measurement) or ``"rejected"`` (gated); ``code`` is a short
+    machine-readable reason (``""`` when updated), ``reason`` the human-readable one.
+    States are (r m, v m/s), inertial, body-relative; arrays are NaN where a quantity does not
+    exist for the step (e.g. the innovation of a predict-only step).
+    """
+
+    index: int
+    t_ns: int
+    status: str
+    code: str
+    reason: str
+    model: str
+    dt_s: float
+    x_prior: F64  # (6,)
+    P_prior: F64  # (6, 6)
+    x_post: F64  # (6,)
+    P_post: F64  # (6, 6)
+    stm: F64  # (6, 6) Φ from the previous step's posterior time to t_ns
+    Q: F64  # (6, 6)
+    z: F64  # (m,)
+    z_pred: F64  # (m,) h(x⁻)
+    innovation: F64  # (m,) z − h(x⁻)
+    S: F64  # (m, m)
+    nis: float
+    gate_threshold: float
+    gated: bool
+
+    @property
+    def has_state(self) -> bool:
+        return self.status != "waiting"
+
+    @property
+    def sigma_position_m(self) -> F64:
+        """Posterior one-sigma per position axis (3,), m."""
+        return np.sqrt(np.diag(self.P_post)[:3])
+
+
+@dataclass(frozen=True)
+class FilterSummary:
+    """End-of-run statistics.
+
+    ``counts`` maps step status to the number of steps; ``reasons`` maps each non-update code
+    (``"no_measurement"``, ``"gated_nis"``, ``"measurement_<status>"``, ``"missing_<field>"``, …) to
+    its count.  ``mean_nis`` is over updated steps (dimension ``nis_dof`` each) with its two-sided
+    95 % χ² bounds ``mean_nis_bounds``.
+    """
+
+    n_steps: int
+    counts: dict[str, int]
+    reasons: dict[str, int]
+    n_updates: int
+    n_rejected: int
+    mean_nis: float
+    nis_dof: int
+    mean_nis_bounds: tuple[float, float]
+    final_t_ns: int
+    final_x: F64
+    final_P: F64
+
+
+class NavFilter:
+    """Frame-by-frame navigation filter around :class:`filterpy.kalman.ExtendedKalmanFilter`.
+
+    Examples
+    --------
+    >>> nav = NavFilter(NavConfig(model=ModelKind.LOS_DIAMETER), get_body("Mars"))   # doctest: +SKIP
+    >>> for frame, meas in zip(frames, measurements):                                  # doctest: +SKIP
+    ...     step = nav.process_frame(frame, meas)
+    >>> nav.summary()                                                                  # doctest: +SKIP
+    """
+
+    def __init__(self, config: NavConfig, body: Body) -> None:
+        self.config = config
+        self.body = body
+        self.dynamics = DynamicsConfig.for_body(
+            body, use_j2=config.use_j2, sun_position_m=config.sun_position_m, pole_inertial=config.pole_inertial
+        )
+        self._ekf = ExtendedKalmanFilter(dim_x=6, dim_z=3)  # all three models are 3-vectors
+        self._t_ns: int | None = None
+        self._pending_fix: PositionFix | None = None
+        self._steps: list[FilterStep] = []
+        self._gate_cache: dict[int, float] = {}
+        if config.init.mode is InitMode.PRIOR:
+            prior = config.init.prior
+            self._set_state(prior.t_ns, prior.x, prior.P)
+
+    @property
+    def steps(self) -> tuple[FilterStep, ...]:
+        return tuple(self._steps)
+
+    @property
+    def initialised(self) -> bool:
+        return self._t_ns is not None
+
+    def _set_state(self, t_ns: int, x: F64, P: F64) -> None:
+        self._t_ns = int(t_ns)
+        self._ekf.x = np.asarray(x, dtype=np.float64).reshape(6, 1).copy()
+        self._ekf.P = np.asarray(P, dtype=np.float64).copy()
+
+    def _gate(self, dof: int) -> float:
+        if self.config.gate_probability >= 1.0:
+            return float("inf")
+        if dof not in self._gate_cache:
+            self._gate_cache[dof] = float(chi2.ppf(self.config.gate_probability, dof))
+        return self._gate_cache[dof]
+
+    def process_frame(self, frame: Frame, measurement: Measurement | None) -> FilterStep:
+        """:meth:`process` with the time, measured attitude, body orientation and camera of a Frame."""
+        return self.process(frame.t_ns, measurement, frame.q_inertial_from_cam, frame.camera,
+                            q_inertial_from_body=frame.q_inertial_from_body)
+
+    def process(self, t_ns: int, measurement: Measurement | None, q_inertial_from_cam: ArrayLike, camera: Camera,
+                *, q_inertial_from_body: ArrayLike | None = None) -> FilterStep:
+        """Run one step at ``t_ns`` (ns) with an optional measurement.
+
+        Parameters
+        ----------
+        t_ns : int
+            Frame time, ns; must not decrease between calls (the first step may precede a prior).
+        measurement : Measurement or None
+            None (or a failed measurement) makes a predict-only step.
+        q_inertial_from_cam : (4,) (x, y, z, w)
+            The frame's measured attitude (the one the measurement is expressed in).
+        camera : Camera
+        q_inertial_from_body : (4,) or None
+            Body orientation for the apparent-size models; None treats the body as a sphere of its mean radius.
+
+        Raises
+        ------
+        ValueError
+            If time goes backwards, or a quaternion is not a finite unit quaternion.
+        """
+        t_ns = int(t_ns)
+        R_ci = rotation_from_quat(q_inertial_from_cam, what="q_inertial_from_cam").inv().as_matrix()
+        R_bi = None
+        if q_inertial_from_body is not None:
+            R_bi = rotation_from_quat(q_inertial_from_body, what="q_inertial_from_body").inv().as_matrix()
+        last_t = self._steps[-1].t_ns if self._steps else None  # a prior may be later than the first frame
+        if last_t is not None and t_ns < last_t:
+            raise ValueError(f"NavFilter.process: time went backwards ({t_ns} ns after {last_t} ns)")
+        if measurement is not None and int(measurement.t_ns) != t_ns:
+            raise ValueError(f"NavFilter.process: measurement time {measurement.t_ns} ns differs from frame time {t_ns} ns")
+        geom = ViewGeometry(R_ci, camera, np.asarray(self.body.radii_m), R_bi)
+        if not self.initialised:
+            step = self._try_initialise(t_ns, measurement, R_ci)
+        else:
+            step = self._predict_update(t_ns, measurement, geom)
+        self._steps.append(step)
+        return step
+
+    def _record(self, t_ns: int, status: str, code: str, reason: str, **kw) -> FilterStep:
+        m = 3
+        base = dict(
+            dt_s=0.0, x_prior=_nan(6), P_prior=_nan(6, 6), x_post=_nan(6), P_post=_nan(6, 6), stm=_nan(6, 6),
+            Q=_nan(6, 6), z=_nan(m), z_pred=_nan(m), innovation=_nan(m), S=_nan(m, m), nis=float("nan"),
+            gate_threshold=float("nan"), gated=False,
+        )
+        base.update(kw)
+        return FilterStep(len(self._steps), t_ns, status, code, reason, self.config.model.value, **base)
+
+    def _try_initialise(self, t_ns: int, meas: Measurement | None, R_ci: F64) -> FilterStep:
+        cfg = self.config
+        if meas is None or not meas:
+            why = "no measurement" if meas is None else f"measurement status {meas.status!r}: {meas.reason}"
+            return self._record(t_ns, "waiting", "no_measurement" if meas is None else f"measurement_{meas.status}",
+                                f"waiting for initialisation: {why}")
+        fix = position_fix(meas, R_ci, self.body.mean_radius_m, attitude_sigma_rad=cfg.attitude_sigma_rad)
+        if fix is None:
+            return self._record(t_ns, "waiting", "no_position", "waiting for initialisation: measurement gives no position")
+        if cfg.init.mode is InitMode.MEASUREMENT_PRIOR_VELOCITY:
+            prior = state_from_fix_and_velocity(fix, cfg.init)
+        elif self._pending_fix is None or fix.t_ns == self._pending_fix.t_ns:
+            self._pending_fix = fix
+            return self._record(t_ns, "waiting", "first_fix", "first position fix stored; velocity needs a second frame")
+        else:
+            prior = state_from_two_fixes(self._pending_fix, fix, self.dynamics)
+        self._set_state(prior.t_ns, prior.x, prior.P)
+        return self._record(t_ns, "initialised", "", f"initialised ({cfg.init.mode.value})",
+                            x_post=prior.x.copy(), P_post=prior.P.copy())
+
+    def _predict(self, t_ns: int) -> tuple[float, F64, F64]:
+        ekf = self._ekf
+        dt = (t_ns - self._t_ns) * 1e-9
+        prop = propagate(ekf.x.ravel(), dt, self.dynamics)
+        Q = snc_process_noise(dt, self.config.accel_psd_m2_s3)
+        ekf.F = prop.stm
+        ekf.Q = Q
+        P = prop.stm @ ekf.P @ prop.stm.T + Q
+        ekf.x = prop.x.reshape(6, 1)
+        ekf.P = 0.5 * (P + P.T)
+        ekf.x_prior = ekf.x.copy()
+        ekf.P_prior = ekf.P.copy()
+        self._t_ns = t_ns
+        return dt, prop.stm, Q
+
+    def _predict_update(self, t_ns: int, meas: Measurement | None, geom: ViewGeometry) -> FilterStep:
+        ekf = self._ekf
+        dt, stm, Q = self._predict(t_ns)
+        x_prior, P_prior = ekf.x.ravel().copy(), ekf.P.copy()
+        common = dict(dt_s=dt, x_prior=x_prior, P_prior=P_prior, x_post=x_prior, P_post=P_prior, stm=stm, Q=Q)
+        if meas is None:
+            return self._record(t_ns, "predicted", "no_measurement", "no measurement in this frame", **common)
+        mm = to_model_measurement(meas, self.config.model, geom, attitude_sigma_rad=self.config.attitude_sigma_rad)
+        if not mm:
+            return self._record(t_ns, "predicted", mm.code, mm.reason, **common)
+        try:
+            z_pred = predict_measurement(x_prior, mm, geom)
+            H = measurement_jacobian(x_prior, mm, geom)
+        except GeometryError as exc:
+            return self._record(t_ns, "rejected", "geometry", str(exc), **common)
+        y = mm.z - z_pred
+        S = H @ P_prior @ H.T + mm.R
+        nis = float(y @ np.linalg.solve(S, y))
+        gate = self._gate(mm.dim)
+        stats = dict(z=mm.z, z_pred=z_pred, innovation=y, S=S, nis=nis, gate_threshold=gate)
+        if not nis <= gate:
+            return self._record(t_ns, "rejected", "gated_nis",
+                                f"NIS {nis:.4g} > χ²_{mm.dim}({self.config.gate_probability}) = {gate:.4g}",
+                                gated=True, **common, **stats)
+        ekf.update(mm.z.reshape(-1, 1), lambda x: measurement_jacobian(x.ravel(), mm, geom),
+                   lambda x: predict_measurement(x.ravel(), mm, geom).reshape(-1, 1), R=mm.R)
+        x_post = ekf.x.ravel().copy()
+        P_post = 0.5 * (ekf.P + ekf.P.T)
+        ekf.P = P_post.copy()
+        common.update(x_post=x_post, P_post=P_post)
+        return self._record(t_ns, "updated", "", "", **common, **stats)
+
+    def summary(self) -> FilterSummary:
+        """Counts, reasons, mean NIS with its 95 % bounds, and the final state."""
+        counts = Counter(s.status for s in self._steps)
+        reasons = Counter(s.code for s in self._steps if s.status in ("predicted", "rejected", "waiting"))
+        upd = [s for s in self._steps if s.status == "updated"]
+        dof = int(upd[0].innovation.shape[0]) if upd else 0
+        if upd:
+            mean_nis = float(np.mean([s.nis for s in upd]))
+            n = len(upd) * dof
+            bounds = (float(chi2.ppf(0.025, n) / len(upd)), float(chi2.ppf(0.975, n) / len(upd)))
+        else:
+            mean_nis, bounds = float("nan"), (float("nan"), float("nan"))
+        with_state = [s for s in self._steps if s.has_state]
+        last = with_state[-1] if with_state else None
+        return FilterSummary(
+            n_steps=len(self._steps),
+            counts=dict(counts),
+            reasons=dict(reasons),
+            n_updates=len(upd),
+            n_rejected=counts.get("rejected", 0),
+            mean_nis=mean_nis,
+            nis_dof=dof,
+            mean_nis_bounds=bounds,
+            final_t_ns=last.t_ns if last else -1,
+            final_x=last.x_post if last else _nan(6),
+            final_P=last.P_post if last else _nan(6, 6),
+        )

@@ -1,0 +1,161 @@
+"""Filter initialisation: from a dataset prior, or from the first measurement(s).
+
+Position from one measurement, inertial frame (R_ic = R_cam_from_inertialᵀ):
+
+- horizon vector available (finite ``position_cam_m``):  r = −R_ic p,
+  P_rr = R_ic (Σ_p + σ_att² (|p|² I − p pᵀ)) R_icᵀ;
+- else LOS + range, ρ from ``range_m`` or, failing that, from the apparent radius of a sphere of
+  the body's mean radius, ρ = R / sin α with σ_ρ = ρ σ_α / tan α (Mortari et al., eqs. 39–41):
+  r = −ρ R_ic m,  P_rr = R_ic (ρ² (Σ_m + σ_att² (I − m mᵀ)) + σ_ρ² m mᵀ) R_icᵀ.
+
+Velocity, documented initial covariance:
+
+- ``TWO_FRAMES`` (default): from positions r₁, r₂ of the first two usable frames Δt apart, the
+  state is set at the second: v₂ = (r₂ − r₁)/Δt + ½ a(r₂) Δt (Taylor to second order), with
+  P_rr = P₂, P_rv = P₂/Δt, P_vv = (P₁ + P₂)/Δt² (the first-order propagation of both position
+  errors; the neglected jerk term ~ȧ Δt²/6 is added as a variance ``(jerk_term)²`` per axis);
+- ``MEASUREMENT_PRIOR_VELOCITY``: position from the first usable frame, velocity from
+  ``InitConfig.velocity_mps`` with an isotropic ``velocity_sigma_mps``, uncorrelated;
+- ``PRIOR``: a full :class:`Prior` (e.g. from the dataset's header or a ground solution).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from opnav.measurement import Measurement
+
+from filter.dynamics import DynamicsConfig, acceleration
+
+F64 = NDArray[np.float64]
+
+
+class InitMode(str, Enum):
+    """How :class:`filter.ekf.NavFilter` obtains its first state."""
+
+    TWO_FRAMES = "two_frames"
+    MEASUREMENT_PRIOR_VELOCITY = "measurement_prior_velocity"
+    PRIOR = "prior"
+
+
+@dataclass(frozen=True)
+class Prior:
+    """State ``x`` (6,) (r m, v m/s; inertial, body-relative) and covariance ``P`` (6, 6) at ``t_ns``."""
+
+    t_ns: int
+    x: F64
+    P: F64
+
+    def __post_init__(self) -> None:
+        x = np.asarray(self.x, dtype=np.float64)
+        P = np.asarray(self.P, dtype=np.float64)
+        if x.shape != (6,) or not np.isfinite(x).all():
+            raise ValueError(f"Prior.x must be 6 finite numbers, got shape {x.shape}")
+        if P.shape != (6, 6) or not np.isfinite(P).all() or not np.allclose(P, P.T, rtol=1e-9, atol=0):
+            raise ValueError("Prior.P must be a finite symmetric 6×6 matrix")
+        if np.linalg.eigvalsh(P).min() <= 0:
+            raise ValueError("Prior.P must be positive definite")
+        object.__setattr__(self, "x", x)
+        object.__setattr__(self, "P", P)
+        object.__setattr__(self, "t_ns", int(self.t_ns))
+
+
+@dataclass(frozen=True)
+class InitConfig:
+    """Initialisation options.
+
+    Attributes
+    ----------
+    mode : InitMode
+        ``TWO_FRAMES`` (default), ``MEASUREMENT_PRIOR_VELOCITY`` or ``PRIOR``.
+    prior : Prior or None
+        Required for ``PRIOR``.
+    velocity_mps : (3,) tuple
+        A-priori velocity for ``MEASUREMENT_PRIOR_VELOCITY``, inertial, m/s.
+    velocity_sigma_mps : float
+        Its isotropic one-sigma, m/s; make it cover the approach speed uncertainty (km/s when unknown).
+    """
+
+    mode: InitMode = InitMode.TWO_FRAMES
+    prior: Prior | None = None
+    velocity_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    velocity_sigma_mps: float = 5e3
+
+    def __post_init__(self) -> None:
+        if self.mode is InitMode.PRIOR and self.prior is None:
+            raise ValueError("InitConfig: mode PRIOR needs a prior")
+        if not self.velocity_sigma_mps > 0:
+            raise ValueError(f"InitConfig.velocity_sigma_mps must be positive, got {self.velocity_sigma_mps!r}")
+
+
+@dataclass(frozen=True)
+class PositionFix:
+    """Inertial position ``r`` (3,), m, and covariance ``P`` (3, 3), m², from one measurement at ``t_ns``."""
+
+    t_ns: int
+    r: F64
+    P: F64
+
+
+def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_m: float, *,
+                 attitude_sigma_rad: float = 0.0) -> PositionFix | None:
+    """Position fix from one measurement (module notes), or None if it carries no usable position."""
+    if not meas:
+        return None
+    R_ic = np.asarray(R_cam_from_inertial, dtype=np.float64).T
+    s2 = float(attitude_sigma_rad) ** 2
+    p = np.asarray(meas.position_cam_m, dtype=np.float64)
+    Sp = np.asarray(meas.position_cov_cam_m2, dtype=np.float64)
+    if np.isfinite(p).all() and np.isfinite(Sp).all():
+        P = R_ic @ (Sp + s2 * (float(p @ p) * np.eye(3) - np.outer(p, p))) @ R_ic.T
+        return PositionFix(int(meas.t_ns), -R_ic @ p, 0.5 * (P + P.T))
+    m = np.asarray(meas.los_cam, dtype=np.float64)
+    Sm = np.asarray(meas.los_cov, dtype=np.float64)
+    if not (np.isfinite(m).all() and np.isfinite(Sm).all()):
+        return None
+    m = m / np.linalg.norm(m)
+    if np.isfinite(meas.range_m) and np.isfinite(meas.range_sigma_m):
+        rho, s_rho = float(meas.range_m), float(meas.range_sigma_m)
+    elif np.isfinite(meas.apparent_radius_rad) and np.isfinite(meas.apparent_radius_sigma_rad):
+        alpha = float(meas.apparent_radius_rad)
+        rho = mean_radius_m / np.sin(alpha)  # Mortari et al. eq. 39
+        s_rho = rho * float(meas.apparent_radius_sigma_rad) / np.tan(alpha)  # eq. 41
+    else:
+        return None
+    Pc = rho**2 * (Sm + s2 * (np.eye(3) - np.outer(m, m))) + s_rho**2 * np.outer(m, m)
+    P = R_ic @ Pc @ R_ic.T
+    return PositionFix(int(meas.t_ns), -rho * (R_ic @ m), 0.5 * (P + P.T))
+
+
+def state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsConfig) -> Prior:
+    """State and covariance at ``second.t_ns`` from two position fixes (module notes, ``TWO_FRAMES``).
+
+    Raises
+    ------
+    ValueError
+        If the fixes are not in strictly increasing time order.
+    """
+    dt = (second.t_ns - first.t_ns) * 1e-9
+    if not dt > 0:
+        raise ValueError(f"state_from_two_fixes: fixes must be in increasing time, got Δt = {dt} s")
+    a = acceleration(second.r, dyn)
+    v = (second.r - first.r) / dt + 0.5 * a * dt
+    jerk = np.linalg.norm(a) * np.linalg.norm(v) / np.linalg.norm(second.r) * dt**2 / 6.0  # |ȧ| Δt²/6 bound
+    P = np.zeros((6, 6))
+    P[:3, :3] = second.P
+    P[:3, 3:] = second.P / dt
+    P[3:, :3] = second.P / dt
+    P[3:, 3:] = (first.P + second.P) / dt**2 + jerk**2 * np.eye(3)
+    return Prior(second.t_ns, np.concatenate([second.r, v]), 0.5 * (P + P.T))
+
+
+def state_from_fix_and_velocity(fix: PositionFix, cfg: InitConfig) -> Prior:
+    """State at ``fix.t_ns`` from a position fix and the configured a-priori velocity (uncorrelated)."""
+    P = np.zeros((6, 6))
+    P[:3, :3] = fix.P
+    P[3:, 3:] = cfg.velocity_sigma_mps**2 * np.eye(3)
+    return Prior(fix.t_ns, np.concatenate([fix.r, np.asarray(cfg.velocity_mps, dtype=np.float64)]), P)
