@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
 
 from opnav.camera import Camera
 from opnav.geometry import LimbTruth, limb_truth
@@ -30,3 +31,9 @@ def limb(radii, R, r, *, n=400, arc=(0.0, 2 * np.pi), camera=CAMERA) -> tuple[Li
 def perturb(uv, normal, sigma, rng) -> np.ndarray:
     """Points moved along their normals by N(0, σ²) (σ scalar or per point)."""
     return uv + normal * (rng.normal(size=len(uv)) * sigma)[:, None]
+
+
+def mean_chi2_bounds(dof: int, draws: int, p: float = 0.95) -> tuple[float, float]:
+    """Two-sided bounds on the mean of ``draws`` independent χ²(dof) values (the NEES consistency test)."""
+    lo, hi = chi2.ppf([(1 - p) / 2, (1 + p) / 2], dof * draws) / draws
+    return float(lo), float(hi)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from limb_fixtures import CAMERA, limb, perturb, rotation
+from limb_fixtures import CAMERA, limb, mean_chi2_bounds, perturb, rotation
 
 from opnav.apparent_size import range_from_apparent_radius
 from opnav.bodies import get_body
@@ -77,7 +77,8 @@ def test_covariance_matches_monte_carlo_scatter(name):
     ratio = np.sqrt(np.linalg.eigvalsh(np.cov(w.T)))
     assert np.all((ratio > 0.8) & (ratio < 1.2)), ratio
     nees = np.einsum("ni,ij,nj->n", errs, np.linalg.inv(P), errs).mean()
-    assert 2.55 < nees < 3.5  # 95% chi-square bounds on the mean of 200 χ²(3) draws
+    lo, hi = mean_chi2_bounds(3, len(errs))
+    assert lo < nees < hi
     # the covariance is not trivially large: 1-σ range error is a small fraction of range
     assert np.sqrt(P[2, 2]) / np.linalg.norm(r) < 1e-3
 

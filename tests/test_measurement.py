@@ -1,0 +1,146 @@
+"""Measurement assembly: LOS / apparent radius / range / centre from the horizon solve and the cone fits."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from limb_fixtures import CAMERA, limb, mean_chi2_bounds, perturb, rotation
+
+from opnav.apparent_size import apparent_size_from_ellipse, fit_circular_cone, naive_from_ellipse, range_from_apparent_radius
+from opnav.extraction import LimbPoints
+from opnav.horizon import HorizonOptions
+from opnav.limb_noise import EdgeNoiseModel, edge_sigma_px
+from opnav.measurement import Measurement, measure_limb, measure_limb_points
+
+CLEAN = HorizonOptions(ransac_iterations=0, inlier_sigma=np.inf)
+MOON = (1737.4e3,) * 3
+TRIAXIAL = (2000e3, 1500e3, 1000e3)
+
+
+def test_failure_is_falsy_nan_and_json_ready():
+    m = Measurement.failure(5, "du", "no_body", "nothing above threshold", n_points=3)
+    assert not m and m.status == "no_body" and m.n_points == 3
+    assert np.all(np.isnan(m.position_cam_m)) and np.isnan(m.range_m)
+    d = json.loads(json.dumps(m.to_dict()))
+    assert d["reason"] == "nothing above threshold" and len(d["los_cov"]) == 3
+    with pytest.raises(ValueError, match="failure code"):
+        Measurement.failure(5, "du", "ok", "")
+
+
+def test_noise_free_measurement_matches_analytic_truth():
+    R = rotation([30, 40, 10])
+    r = np.array([2e6, 1.5e6, 1.2e7])
+    truth, uv, _ = limb(TRIAXIAL, R, r)
+    m = measure_limb(7, "analytic", CAMERA, uv, sigma_px=0.1, radii_m=TRIAXIAL, R_cam_from_body=R, options=CLEAN)
+    assert m and m.t_ns == 7 and m.method == "analytic" and m.n_points == len(uv) and m.n_rejected == 0
+    assert np.allclose(m.center_px, truth.center_px, atol=1e-7, rtol=0)
+    assert m.apparent_radius_rad == pytest.approx(truth.apparent_radius_rad, rel=1e-9)
+    assert m.range_m == pytest.approx(np.linalg.norm(r), rel=1e-10)
+    assert np.allclose(m.los_cam, r / np.linalg.norm(r), atol=1e-12)
+    assert np.allclose(m.los_cov @ m.los_cam, 0.0, atol=1e-18)  # rank 2: tangent plane only
+    assert np.linalg.matrix_rank(m.los_cov, tol=1e-6 * np.abs(m.los_cov).max()) == 2
+    assert m.range_sigma_m**2 == pytest.approx(m.los_cam @ m.position_cov_cam_m2 @ m.los_cam)
+
+
+def test_reported_sigmas_match_monte_carlo_scatter():
+    R = rotation([10, -30, 50])
+    r = np.array([-1.2e6, 0.8e6, 1.3e7])
+    truth, uv, normal = limb(TRIAXIAL, R, r, n=300)
+    rng = np.random.default_rng(9)
+    los_true = r / np.linalg.norm(r)
+    out = []
+    for _ in range(150):
+        m = measure_limb(0, "mc", CAMERA, perturb(uv, normal, 0.15, rng), sigma_px=0.15, radii_m=TRIAXIAL, R_cam_from_body=R, options=CLEAN)
+        los_err = m.los_cam - los_true
+        out.append(
+            (
+                m.range_m - np.linalg.norm(r),
+                m.apparent_radius_rad - truth.apparent_radius_rad,
+                *(m.center_px - truth.center_px),
+                los_err @ np.linalg.pinv(m.los_cov, rcond=1e-9, hermitian=True) @ los_err,
+            )
+        )
+        last = m
+    out = np.array(out)
+    scatter = np.std(out[:, :4], axis=0, ddof=1)
+    reported = [last.range_sigma_m, last.apparent_radius_sigma_rad, *np.sqrt(np.diag(last.center_cov_px2))]
+    assert np.allclose(scatter, reported, rtol=0.2), (scatter, reported)
+    lo, hi = mean_chi2_bounds(2, len(out))  # LOS NEES is χ²(2): the covariance has rank 2
+    assert lo < out[:, 4].mean() < hi
+
+
+def test_circular_cone_without_shape_gives_los_and_radius_with_honest_sigmas():
+    r = np.array([2.5e6, -1.5e6, 1.4e7])
+    truth, uv, normal = limb(MOON, np.eye(3), r, arc=(0.5, 0.5 + np.radians(160)), n=300)
+    clean = fit_circular_cone(CAMERA, uv, sigma_px=0.1, options=CLEAN)
+    los_true = r / np.linalg.norm(r)
+    assert np.allclose(clean.los_cam, los_true, atol=1e-12)
+    assert clean.radius_rad == pytest.approx(np.arcsin(MOON[0] / np.linalg.norm(r)), rel=1e-10)
+    rng = np.random.default_rng(2)
+    e1 = np.cross(los_true, [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(los_true, e1)
+    errs = []
+    for _ in range(150):
+        s = fit_circular_cone(CAMERA, perturb(uv, normal, 0.1, rng), sigma_px=0.1, options=CLEAN)
+        errs.append((s.los_cam @ e1, s.los_cam @ e2, s.radius_rad - clean.radius_rad))
+    errs = np.array(errs)
+    B = np.array([e1, e2])
+    reported = np.r_[np.sqrt(np.diag(B @ s.los_cov @ B.T)), s.radius_sigma_rad]
+    assert np.allclose(np.std(errs, axis=0, ddof=1), reported, rtol=0.2)
+    m = measure_limb(0, "cone", CAMERA, uv, sigma_px=0.1, options=CLEAN)
+    assert m and np.isnan(m.range_m) and np.all(np.isnan(m.position_cam_m))
+    assert np.allclose(m.center_px, truth.center_px, atol=1e-7)
+
+
+def test_range_from_apparent_radius_agrees_with_mortari_eq_41():
+    radius, D, sigma_r_px = 1737.5e3, 5.0e7, 0.05
+    f_over_d = CAMERA.fx
+    r_px = f_over_d * radius / np.sqrt(D**2 - radius**2)  # Mortari eq. 39
+    theta = np.arctan(r_px / f_over_d)
+    sigma_theta = sigma_r_px / f_over_d * np.cos(theta) ** 2
+    rng, sigma = range_from_apparent_radius(radius, theta, sigma_theta)
+    assert rng == pytest.approx(D, rel=1e-12)
+    assert sigma == pytest.approx((D**2 - radius**2) ** 1.5 / (f_over_d * D * radius) * sigma_r_px, rel=1e-9)  # eq. 41
+    with pytest.raises(ValueError, match="radius_m"):
+        range_from_apparent_radius(0.0, theta, sigma_theta)
+
+
+def test_conic_cone_is_unbiased_where_the_naive_ellipse_centre_is_not():
+    r = np.array([5.0e6, 3.0e6, 1.2e7])  # large, far off axis
+    truth = limb(MOON, np.eye(3), r)[0]
+    los_true = r / np.linalg.norm(r)
+    cone = apparent_size_from_ellipse(CAMERA, truth.ellipse, cov5=np.diag([0.01, 0.01, 0.01, 0.01, 1e-6]))
+    assert np.allclose(cone.los_cam, los_true, atol=1e-9)
+    assert cone.radius_rad == pytest.approx(np.arcsin(MOON[0] / np.linalg.norm(r)), rel=1e-8)
+    assert np.all(np.isfinite(cone.los_cov)) and cone.radius_sigma_rad > 0
+    naive = naive_from_ellipse(CAMERA, truth.ellipse, MOON[0])
+    los_bias_px = np.arccos(np.clip(naive.los_cam @ los_true, -1, 1)) / CAMERA.ifov_rad
+    assert los_bias_px > 5.0  # ellipse centre ≠ projected centre under perspective
+    assert abs(naive.range_m / np.linalg.norm(r) - 1) > 1e-3
+
+
+def test_measure_limb_points_uses_the_edge_noise_model():
+    R = rotation([5, 5, 5])
+    r = np.array([0.4e6, 0.2e6, 1.1e7])
+    truth, uv, normal = limb(TRIAXIAL, R, r, n=300)
+    rng = np.random.default_rng(1)
+    step = rng.uniform(300.0, 3000.0, len(uv))
+    blur = np.full(len(uv), 0.9)
+    model = EdgeNoiseModel(efficiency=2.0)
+    sigma = edge_sigma_px(20.0, step, blur, model=model)
+    errs, covs = [], []
+    for _ in range(100):
+        pts = LimbPoints(perturb(uv, normal, sigma, rng), uv, normal, step, blur, "synthetic")
+        m = measure_limb_points(0, CAMERA, pts, noise_dn=20.0, radii_m=TRIAXIAL, R_cam_from_body=R, noise_model=model)
+        errs.append(m.position_cam_m - r)
+        covs.append(m.position_cov_cam_m2)
+    errs = np.array(errs)
+    nees = np.einsum("ni,nij,nj->n", errs, np.linalg.inv(np.array(covs)), errs).mean()
+    lo, hi = mean_chi2_bounds(3, len(errs))
+    assert lo < nees < hi
+    assert m.method == "synthetic" and 0.5 < m.nis < 1.5
+    empty = LimbPoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), "du")
+    assert not measure_limb_points(0, CAMERA, empty, noise_dn=1.0, radii_m=TRIAXIAL)
