@@ -1,0 +1,610 @@
+"""Physically based rendering of a triaxial ellipsoid (plus background stars) in electrons.
+
+Geometry.  Each sub-pixel sample at pixel (u, v) is a ray d = [x_n, y_n, 1] through the
+undistorted normalised coordinates; it meets the body {(x − r)ᵀA(x − r) = 1} where
+``opnav.geometry.ray_ellipsoid`` finds a root.  Its reduced discriminant is the limb cone
+evaluated on the ray, f(d) = dᵀMd (``opnav.geometry`` eq. 1), positive inside the limb, so the
+signed distance of the sample to the limb is, to first order,
+
+    s = f / |∇_uv f|,   ∇_uv f = 2 (M d)_xy · ∂x_n/∂(u, v)     (px, positive inside)      (1)
+
+and the part of the sample's square sub-cell (side h px) inside the limb is the exact area of a
+square cut by a straight line at distance s with normal n = ∇f/|∇f| (p = |n_x| h/2 ≥ q = |n_y| h/2):
+
+    c(s) = 1 − (p + q − s)² / (8pq)   for p − q < s < p + q,
+    c(s) = ½ + s / (2p)                for |s| ≤ p − q,        c(−s) = 1 − c(s).           (2)
+
+Eq. (2) is exact for a straight limb; the limb's curvature across a sub-cell adds at most its
+sagitta h²/(8ρ) for a limb of curvature radius ρ px (5e-5 px at h = 1/8, ρ = 40 px), so the
+rendered coverage is exact at the 1e-4 level rather than quantised to 1/n² as point sampling
+would be.  Samples whose ray misses but whose cell is partly covered are shaded at the point
+of closest approach projected radially onto the surface, i.e. at the limb.
+
+Sampling.  Only the limb ellipse's bounding box (``limb_truth(...).ellipse``, through the lens
+distortion when there is any, plus a margin) is traced.  A first pass evaluates eq. (1) at pixel
+centres; pixels within ``limb_band_px`` of the limb get ``limb_supersample``² samples, interior
+pixels ``supersample``² samples (the shading is smooth there), outside pixels none.
+
+Radiometry.  With the solar irradiance E = 1361 W m⁻² · (1 AU / d_sun)², a sample's radiance is
+(I/F)·E/π (``opnav.photometry``), and its electrons
+
+    N_e = (I/F) · E/π · A_ap · τ · QE · t_exp · Ω / (h c / λ),   Ω = h_px² cos³θ / (f_x f_y) (3)
+
+with Ω the pinhole solid angle of the sub-cell at field angle θ (times the Jacobian of the
+undistortion), A_ap = π D²/4, τ the optics transmission and λ ≈ 600 nm.  The aperture's
+obliquity (the fourth cosine of natural vignetting) is not modelled, so a body's total signal
+is its irradiance at the aperture times A_ap, as for stars.
+
+PSF.  The body is rendered onto a canvas that extends ⌈4σ⌉ px past the image on every side,
+blurred with a Gaussian (zero padding) and cropped, so the result does not depend on the
+bounding box or on the image border cutting the body.  Stars are added after the blur as
+pixel-integrated Gaussians of the same σ (``opnav.starfield`` eq. 3).
+
+References
+----------
+Christian, J. A. & Robinson, S. B. (2016), Noniterative horizon-based optical navigation by
+Cholesky factorization, JGCD 39(12) (limb cone behind eq. 1).
+McEwen, A. S. (1991), Icarus 92, 298–311 (reflectance models, ``opnav.photometry``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from opnav.bodies import Body
+from opnav.camera import Camera
+from opnav.frame import StarTruth
+from opnav.geometry import conic_to_ellipse, limb_cone, limb_conic, ray_ellipsoid
+from opnav.photometry import get_reflectance, lunar_lambert
+from opnav.sensor import SensorConfig, apply_sensor
+from opnav.starfield import draw_stars, star_photon_flux
+
+F64 = NDArray[np.float64]
+
+SOLAR_IRRADIANCE_1AU_W_M2 = 1361.0
+AU_M = 1.495978707e11
+PLANCK_J_S = 6.62607015e-34
+LIGHT_SPEED_M_S = 299792458.0
+PSF_TRUNCATE_SIGMAS = 4.0
+SAMPLES_PER_CHUNK = 1 << 18
+"""Rays traced per vectorised batch: bounds memory (≈ 100 MB) while keeping numpy calls large."""
+SMALL_BODY_AXIS_PX = 4.0
+"""Below this limb semi-minor axis every box pixel is sampled finely (eq. 1 is first order)."""
+
+
+@dataclass(frozen=True)
+class SurfaceConfig:
+    """Reflectance and albedo of the body's surface.
+
+    Attributes
+    ----------
+    reflectance : str
+        Key of ``opnav.photometry.REFLECTANCE``: "lambert", "lommel_seeliger" or "lunar_lambert".
+    albedo : float
+        Mean albedo, the I/F at normal incidence and emission (≥ 0); ~0.12 Moon, ~0.17 Mars.
+    lunar_lambert_L : float or None
+        Fixed limb parameter L in [0, 1] of the lunar-Lambert model; None uses McEwen's L(α).
+    texture_amplitude : float
+        Relative standard deviation of the albedo texture (≥ 0; 0 = uniform albedo).  The albedo
+        is albedo·max(0, 1 + amplitude·n(x)) with n a unit-variance smooth field on the body.
+    texture_seed : int
+        Seed of the texture field; the same seed gives the same surface.
+    texture_scale : float
+        Largest texture wavelength as a fraction of the body's mean radius (> 0); the field mixes
+        wavelengths from this down to a quarter of it.
+    texture_modes : int
+        Number of plane waves summed into the texture (≥ 1); cost grows linearly with it.
+    """
+
+    reflectance: str = "lunar_lambert"
+    albedo: float = 0.12
+    lunar_lambert_L: float | None = None
+    texture_amplitude: float = 0.0
+    texture_seed: int = 0
+    texture_scale: float = 0.25
+    texture_modes: int = 16
+
+    def __post_init__(self) -> None:
+        get_reflectance(self.reflectance)
+        if not (np.isfinite(self.albedo) and self.albedo >= 0):
+            raise ValueError(f"SurfaceConfig.albedo must be >= 0, got {self.albedo!r}")
+        if self.lunar_lambert_L is not None and not (np.isfinite(self.lunar_lambert_L) and 0 <= self.lunar_lambert_L <= 1):
+            raise ValueError(f"SurfaceConfig.lunar_lambert_L must be in [0, 1] or None, got {self.lunar_lambert_L!r}")
+        if not (np.isfinite(self.texture_amplitude) and self.texture_amplitude >= 0):
+            raise ValueError(f"SurfaceConfig.texture_amplitude must be >= 0, got {self.texture_amplitude!r}")
+        if not (np.isfinite(self.texture_scale) and self.texture_scale > 0):
+            raise ValueError(f"SurfaceConfig.texture_scale must be > 0, got {self.texture_scale!r}")
+        if int(self.texture_modes) != self.texture_modes or self.texture_modes < 1:
+            raise ValueError(f"SurfaceConfig.texture_modes must be an integer >= 1, got {self.texture_modes!r}")
+
+
+@dataclass(frozen=True)
+class OpticsConfig:
+    """Telescope, PSF and sampling.
+
+    Attributes
+    ----------
+    aperture_diameter_m : float
+        Entrance-pupil diameter, m (> 0); signal scales with its square.
+    transmission : float
+        Optics throughput in (0, 1].
+    psf_sigma_px : float
+        Gaussian PSF standard deviation, px (≥ 0; 0 = no blur).  Real cameras: 0.5–1.5.
+    star_sigma_px : float or None
+        PSF σ used for stars; None = ``psf_sigma_px``.  Must be > 0 when stars are drawn
+        (centroids are unbiased to 1e-4 px for σ ≥ 0.6).
+    supersample : int
+        Samples per pixel side for pixels well inside the limb (≥ 1); the shading there is smooth.
+    limb_supersample : int
+        Samples per pixel side for pixels within ``limb_band_px`` of the limb (≥ 1).
+    limb_band_px : float
+        Half-width of the finely sampled band around the limb, px (≥ 0.75 so it covers every
+        pixel the limb crosses).
+    wavelength_m : float
+        Mean wavelength for the photon energy h c / λ, m.
+    """
+
+    aperture_diameter_m: float = 0.05
+    transmission: float = 0.8
+    psf_sigma_px: float = 0.8
+    star_sigma_px: float | None = None
+    supersample: int = 2
+    limb_supersample: int = 8
+    limb_band_px: float = 1.5
+    wavelength_m: float = 600e-9
+
+    def __post_init__(self) -> None:
+        def need(name: str, ok: bool, what: str) -> None:
+            if not ok:
+                raise ValueError(f"OpticsConfig.{name} must be {what}, got {getattr(self, name)!r}")
+
+        need("aperture_diameter_m", np.isfinite(self.aperture_diameter_m) and self.aperture_diameter_m > 0, "> 0")
+        need("transmission", np.isfinite(self.transmission) and 0 < self.transmission <= 1, "in (0, 1]")
+        need("psf_sigma_px", np.isfinite(self.psf_sigma_px) and self.psf_sigma_px >= 0, ">= 0")
+        need("star_sigma_px", self.star_sigma_px is None or (np.isfinite(self.star_sigma_px) and self.star_sigma_px > 0),
+             "> 0 or None")
+        need("supersample", int(self.supersample) == self.supersample and self.supersample >= 1, "an integer >= 1")
+        need("limb_supersample", int(self.limb_supersample) == self.limb_supersample and self.limb_supersample >= 1,
+             "an integer >= 1")
+        need("limb_band_px", np.isfinite(self.limb_band_px) and self.limb_band_px >= 0.75, ">= 0.75")
+        need("wavelength_m", np.isfinite(self.wavelength_m) and self.wavelength_m > 0, "> 0")
+
+    @property
+    def aperture_area_m2(self) -> float:
+        return float(np.pi * 0.25 * self.aperture_diameter_m**2)
+
+    @property
+    def effective_star_sigma_px(self) -> float:
+        return self.psf_sigma_px if self.star_sigma_px is None else float(self.star_sigma_px)
+
+
+@dataclass(frozen=True)
+class Rendered:
+    """One rendered exposure.
+
+    ``image``: (H, W) uint16 digital numbers after the sensor model.  ``signal_e``: (H, W)
+    noise-free expected electrons (after the PSF, before noise; QE applied), for Cramér–Rao
+    bounds.  ``stars``: the stars actually drawn (in front of the camera, centre inside the
+    image, not occulted by the body), or None when no stars were given.
+    """
+
+    image: NDArray[np.uint16]
+    signal_e: F64
+    stars: StarTruth | None
+
+
+@dataclass(frozen=True)
+class _Scene:
+    """Per-frame constants shared by every traced batch (camera frame)."""
+
+    A: F64
+    r: F64
+    Ar: F64
+    c: float
+    M: F64
+    sun: F64
+    R_cam_from_body: F64
+    mean_radius_m: float
+    surface: SurfaceConfig
+    e_per_if_sr: float  # eq. (3) without I/F and Ω: electrons per unit I/F per steradian
+    wave_k: F64 | None  # texture wave vectors (K, 3), per mean radius
+    wave_phase: F64 | None
+    wave_weight: F64 | None
+
+
+def _check_vector(name: str, v: ArrayLike, shape: tuple[int, ...]) -> F64:
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape != shape or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be a finite array of shape {shape}, got shape {a.shape}")
+    return a
+
+
+def _texture_waves(surface: SurfaceConfig) -> tuple[F64, F64, F64]:
+    """Random plane waves of the albedo texture: wave vectors (cycles per mean radius), phases and
+    weights ∝ wavelength, scaled so the summed field has unit variance."""
+    rng = np.random.default_rng(surface.texture_seed)
+    k = int(surface.texture_modes)
+    direction = rng.normal(size=(k, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    wavelength = surface.texture_scale * 4.0 ** (-rng.uniform(size=k))
+    weight = wavelength / np.sqrt(0.5 * np.sum(wavelength**2))  # Σ w²/2 = 1: unit variance
+    return direction / wavelength[:, None], rng.uniform(0.0, 2.0 * np.pi, size=k), weight
+
+
+def _albedo(scene: _Scene, rel_cam: F64) -> F64:
+    """Textured albedo at surface points given relative to the body centre in the camera frame (N, 3)."""
+    s = scene.surface
+    x_body = rel_cam @ scene.R_cam_from_body / scene.mean_radius_m  # v_body = Rᵀ v_cam
+    field = np.cos(2.0 * np.pi * (x_body @ scene.wave_k.T) + scene.wave_phase) @ scene.wave_weight
+    return s.albedo * np.maximum(0.0, 1.0 + s.texture_amplitude * field)
+
+
+def _square_coverage(s: F64, nx: F64, ny: F64, h: float) -> F64:
+    """Fraction of a square of side h on the inner side of a line at signed distance s, eq. (2)."""
+    a = 0.5 * h * np.abs(nx)
+    b = 0.5 * h * np.abs(ny)
+    p, q = np.maximum(a, b), np.minimum(a, b)
+    x = np.abs(s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corner = 1.0 - np.square(np.maximum(p + q - x, 0.0)) / (8.0 * p * q)
+        linear = 0.5 + x / (2.0 * p)
+    inner = np.where(x <= p - q, linear, np.where(x < p + q, corner, 1.0))
+    return np.where(s >= 0, inner, 1.0 - inner)
+
+
+def _rays(camera: Camera, u: F64, v: F64) -> tuple[F64, F64, F64, F64, F64, F64, F64]:
+    """Undistorted normalised coordinates (x_n, y_n) of pixels (u, v), the chain-rule factors
+    ∂x_n/∂u, ∂y_n/∂u, ∂x_n/∂v, ∂y_n/∂v, and |det ∂x_n/∂x_d| for the solid angle (all (N,))."""
+    xd = (u - camera.cx) / camera.fx
+    yd = (v - camera.cy) / camera.fy
+    if not camera.has_distortion:
+        zero = np.zeros(u.shape)
+        return xd, yd, np.full(u.shape, 1.0 / camera.fx), zero, zero, np.full(u.shape, 1.0 / camera.fy), np.ones(u.shape)
+    xn = camera.undistort(np.stack([xd, yd], axis=-1))
+    eps = 1e-7  # central differences of the forward distortion: truncation error ~ eps²
+    jx = (camera.distort(xn + [eps, 0.0]) - camera.distort(xn - [eps, 0.0])) / (2 * eps)  # ∂x_d/∂x_n
+    jy = (camera.distort(xn + [0.0, eps]) - camera.distort(xn - [0.0, eps])) / (2 * eps)  # ∂x_d/∂y_n
+    det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+    # inverse Jacobian ∂x_n/∂x_d, then ∂x_d/∂u = 1/fx, ∂y_d/∂v = 1/fy
+    xu, yu = jy[:, 1] / det / camera.fx, -jx[:, 1] / det / camera.fx
+    xv, yv = -jy[:, 0] / det / camera.fy, jx[:, 0] / det / camera.fy
+    return xn[:, 0], xn[:, 1], xu, yu, xv, yv, 1.0 / np.abs(det)
+
+
+def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64):
+    """Rays d = (x, y, 1), the discriminant f = dᵀMd (the limb cone, ``geometry`` eq. 1; equal to
+    ``geometry.ray_ellipsoid``'s for the ray d), b = dᵀAr, the signed distance s of eq. (1), px,
+    and the unit limb normal (n_u, n_v) in pixels, for pixels (u, v) (N,).
+
+    Written out per component (d_z = 1) rather than with (N, 3) products: 3–4× faster."""
+    x, y, xu, yu, xv, yv, det = _rays(camera, u, v)
+    M, Ar = scene.M, scene.Ar
+    gx = M[0, 0] * x + M[0, 1] * y + M[0, 2]  # ½ ∂f/∂x_n
+    gy = M[0, 1] * x + M[1, 1] * y + M[1, 2]
+    f = x * gx + y * gy + (M[0, 2] * x + M[1, 2] * y + M[2, 2])  # dᵀMd
+    b = Ar[0] * x + Ar[1] * y + Ar[2]
+    gu = 2.0 * (gx * xu + gy * yu)
+    gv = 2.0 * (gx * xv + gy * yv)
+    norm = np.hypot(gu, gv)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(norm > 0, f / norm, np.inf * np.sign(f))  # eq. (1)
+        nu, nv = gu / norm, gv / norm
+    s = np.where(b > 0, s, -np.inf)  # only the tangent cone's forward nappe is the body
+    return x, y, det, f, b, s, nu, nv
+
+
+def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_only: bool) -> F64:
+    """Per-sample weights (N,) for sub-cells of side h px centred at (u, v): covered area in px²
+    (``coverage_only``) or electrons, eqs. (1)–(3)."""
+    x, y, det, f, b, s, nu, nv = _limb_distance(camera, scene, u, v)
+    cov = _square_coverage(s, nu, nv, h)  # eq. (2)
+    cov = np.where(np.isfinite(s), cov, (s > 0).astype(np.float64))
+    if coverage_only:
+        return cov * (h * h)
+    out = np.zeros(u.shape)
+    lit = np.flatnonzero(cov > 0)
+    if lit.size == 0:
+        return out
+    x, y, det, f, b, cov = x[lit], y[lit], det[lit], f[lit], b[lit], cov[lit]
+    a = (b * b - f) / scene.c  # dᵀAd, from f = b² − a·c
+    hit = f >= 0
+    t = np.where(hit, (b - np.sqrt(np.maximum(f, 0.0))) / a, b / a)  # near root, or closest approach
+    r, A = scene.r, scene.A
+    rx, ry, rz = t * x - r[0], t * y - r[1], t - r[2]  # surface point relative to the centre
+    if not np.all(hit):  # rays that just miss: project radially onto the surface, i.e. the limb
+        k = np.where(hit, 1.0, 1.0 / np.sqrt(
+            A[0, 0] * rx * rx + A[1, 1] * ry * ry + A[2, 2] * rz * rz
+            + 2.0 * (A[0, 1] * rx * ry + A[0, 2] * rx * rz + A[1, 2] * ry * rz)))
+        rx, ry, rz = rx * k, ry * k, rz * k
+    nx = A[0, 0] * rx + A[0, 1] * ry + A[0, 2] * rz  # outward normal ∝ A (q − r)
+    ny = A[0, 1] * rx + A[1, 1] * ry + A[1, 2] * rz
+    nz = A[0, 2] * rx + A[1, 2] * ry + A[2, 2] * rz
+    inv_n = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
+    dn = np.sqrt(x * x + y * y + 1.0)
+    sun = scene.sun
+    mu0 = (nx * sun[0] + ny * sun[1] + nz * sun[2]) * inv_n
+    mu = np.maximum(-(nx * x + ny * y + nz) * inv_n / dn, 1e-12)  # limb samples: mu → 0⁺
+    phase = np.arccos(np.clip(-(x * sun[0] + y * sun[1] + sun[2]) / dn, -1.0, 1.0))
+    albedo = _albedo(scene, np.stack([rx, ry, rz], axis=-1)) if scene.wave_k is not None else scene.surface.albedo
+    model = get_reflectance(scene.surface.reflectance)
+    if model is lunar_lambert:
+        i_over_f = model(mu0, mu, phase, albedo=albedo, L=scene.surface.lunar_lambert_L)
+    else:
+        i_over_f = model(mu0, mu, phase, albedo=albedo)
+    omega = (h * h) * det / (dn * dn * dn * camera.fx * camera.fy)  # eq. (3): cos³θ = 1/|d|³
+    out[lit] = i_over_f * (scene.e_per_if_sr * omega * cov)
+    return out
+
+
+def _subsample_offsets(n: int) -> F64:
+    """Centres (n², 2) of an n×n grid of sub-cells in a unit pixel, relative to its centre."""
+    g = (np.arange(n) + 0.5) / n - 0.5
+    uu, vv = np.meshgrid(g, g)
+    return np.stack([uu.ravel(), vv.ravel()], axis=-1)
+
+
+def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: int, *, coverage_only: bool) -> F64:
+    """Sum of the n×n sub-cell weights of each listed pixel (M,), in batches."""
+    offs = _subsample_offsets(n)
+    out = np.empty(cols.size)
+    per = max(1, SAMPLES_PER_CHUNK // (n * n))
+    for i in range(0, cols.size, per):
+        u = (cols[i:i + per, None] + offs[None, :, 0]).ravel()
+        v = (rows[i:i + per, None] + offs[None, :, 1]).ravel()
+        w = _trace(camera, scene, u, v, 1.0 / n, coverage_only=coverage_only)
+        out[i:i + per] = w.reshape(-1, n * n).sum(axis=1)
+    return out
+
+
+def _box(camera: Camera, scene: _Scene, pad: int, margin: float) -> tuple[int, int, int, int]:
+    """Pixel box (u0, u1, v0, v1), end-exclusive, holding the limb plus ``margin`` px, clipped to the
+    image extended by ``pad`` px; the whole extended image when the limb is not a finite ellipse."""
+    lo_u, hi_u, lo_v, hi_v = -pad, camera.width + pad, -pad, camera.height + pad
+    if scene.r[2] <= 0:
+        return lo_u, hi_u, lo_v, hi_v
+    try:
+        ellipse = conic_to_ellipse(limb_conic(camera, scene.A, scene.r))
+    except ValueError:  # limb cone wider than the image plane: hyperbola or parabola
+        return lo_u, hi_u, lo_v, hi_v
+    pts = ellipse.points(720)
+    if camera.has_distortion:
+        xn = np.stack([(pts[:, 0] - camera.cx) / camera.fx, (pts[:, 1] - camera.cy) / camera.fy], axis=-1)
+        xd = camera.distort(xn)
+        pts = np.stack([camera.fx * xd[:, 0] + camera.cx, camera.fy * xd[:, 1] + camera.cy], axis=-1)
+    u0 = int(np.floor(pts[:, 0].min() - margin))
+    u1 = int(np.ceil(pts[:, 0].max() + margin)) + 1
+    v0 = int(np.floor(pts[:, 1].min() - margin))
+    v1 = int(np.ceil(pts[:, 1].max() + margin)) + 1
+    return max(u0, lo_u), min(u1, hi_u), max(v0, lo_v), min(v1, hi_v)
+
+
+def _scene(camera, body, R_cam_from_body, r_cam_m, sun_dir_cam, sun_distance_m, surface, optics, exposure_s, qe):
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera must be an opnav.camera.Camera, got {type(camera).__name__}")
+    if not isinstance(body, Body):
+        raise ValueError(f"body must be an opnav.bodies.Body, got {type(body).__name__}")
+    if not isinstance(surface, SurfaceConfig):
+        raise ValueError(f"surface must be a SurfaceConfig, got {type(surface).__name__}")
+    if not isinstance(optics, OpticsConfig):
+        raise ValueError(f"optics must be an OpticsConfig, got {type(optics).__name__}")
+    R = _check_vector("R_cam_from_body", R_cam_from_body, (3, 3))
+    if np.abs(R @ R.T - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+        raise ValueError("R_cam_from_body must be a proper rotation matrix (orthonormal, det +1)")
+    r = _check_vector("r_cam_m", r_cam_m, (3,))
+    sun = _check_vector("sun_dir_cam", sun_dir_cam, (3,))
+    if abs(np.linalg.norm(sun) - 1.0) > 1e-6:
+        raise ValueError(f"sun_dir_cam must be a unit vector, got norm {np.linalg.norm(sun):.9g}")
+    if not (np.isfinite(sun_distance_m) and sun_distance_m > 0):
+        raise ValueError(f"sun_distance_m must be > 0, got {sun_distance_m!r}")
+    if not (np.isfinite(exposure_s) and exposure_s > 0):
+        raise ValueError(f"exposure_s must be > 0 s, got {exposure_s!r}")
+    if not (np.isfinite(qe) and 0 < qe <= 1):
+        raise ValueError(f"quantum_efficiency must be in (0, 1], got {qe!r}")
+    A = body.shape_matrix(R)
+    Ar = A @ r
+    c = float(r @ Ar - 1.0)
+    if c <= 0:
+        raise ValueError(f"r_cam_m puts the camera inside body {body.name!r}")
+    irradiance = SOLAR_IRRADIANCE_1AU_W_M2 * (AU_M / sun_distance_m) ** 2
+    photon_j = PLANCK_J_S * LIGHT_SPEED_M_S / optics.wavelength_m
+    e_per_if_sr = irradiance / np.pi * optics.aperture_area_m2 * optics.transmission * qe * exposure_s / photon_j
+    waves = _texture_waves(surface) if surface.texture_amplitude > 0 else (None, None, None)
+    return _Scene(A, r, Ar, c, limb_cone(A, r), sun / np.linalg.norm(sun), R, body.mean_radius_m, surface,
+                  float(e_per_if_sr), *waves)
+
+
+def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, *, coverage_only: bool) -> F64:
+    """Body signal on the image extended by ``pad`` px per side, (H + 2 pad, W + 2 pad), unblurred."""
+    canvas = np.zeros((camera.height + 2 * pad, camera.width + 2 * pad))
+    u0, u1, v0, v1 = _box(camera, scene, pad, optics.limb_band_px + 1.0)
+    if u0 >= u1 or v0 >= v1:
+        return canvas
+    cols, rows = np.meshgrid(np.arange(u0, u1), np.arange(v0, v1))
+    cols, rows = cols.ravel(), rows.ravel()
+    s = np.empty(cols.size)
+    per = SAMPLES_PER_CHUNK
+    for i in range(0, cols.size, per):  # first pass: eq. (1) at pixel centres
+        s[i:i + per] = _limb_distance(camera, scene, cols[i:i + per].astype(np.float64),
+                                      rows[i:i + per].astype(np.float64))[5]
+    try:
+        minor = conic_to_ellipse(limb_conic(camera, scene.A, scene.r)).semi_axes_px[1]
+    except ValueError:
+        minor = np.inf
+    band = optics.limb_band_px
+    if minor < SMALL_BODY_AXIS_PX:
+        edge, inner = s > -np.inf, np.zeros(s.shape, bool)
+    else:
+        edge, inner = np.abs(s) < band, s >= band
+    for mask, n in ((inner, optics.supersample), (edge, optics.limb_supersample)):
+        if np.any(mask):
+            w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only)
+            canvas[rows[mask] + pad, cols[mask] + pad] = w
+    return canvas
+
+
+def render_coverage(
+    camera: Camera,
+    body: Body,
+    R_cam_from_body: ArrayLike,
+    r_cam_m: ArrayLike,
+    *,
+    optics: OpticsConfig | None = None,
+) -> F64:
+    """Fraction (H, W) of each pixel covered by the body's disk, with the renderer's sampling
+    (eqs. 1–2) and no PSF: a segmentation truth mask with exact fractional limb pixels.
+
+    Parameters
+    ----------
+    camera, body, R_cam_from_body, r_cam_m
+        As :func:`render_signal`.
+    optics : OpticsConfig, optional
+        Only its sampling fields are used; default ``OpticsConfig()``.
+    """
+    optics = OpticsConfig() if optics is None else optics
+    scene = _scene(camera, body, R_cam_from_body, r_cam_m, np.array([0.0, 0.0, -1.0]), AU_M, SurfaceConfig(),
+                   optics, 1.0, 1.0)
+    return _render_body(camera, scene, optics, 0, coverage_only=True)
+
+
+def _stars(camera: Camera, scene: _Scene, optics: OpticsConfig, exposure_s: float, qe: float,
+           stars_dir_cam, stars_mag, stars_dir_inertial) -> tuple[StarTruth, F64, float]:
+    """Stars to draw (in front, centre inside the image, not behind the body): truth, distorted
+    pixel centres (N, 2) and the PSF sigma."""
+    d = np.asarray(stars_dir_cam, dtype=np.float64)
+    if d.ndim != 2 or d.shape[1] != 3 or not np.all(np.isfinite(d)):
+        raise ValueError(f"stars_dir_cam must be a finite (N, 3) array, got shape {d.shape}")
+    mag = np.asarray(stars_mag, dtype=np.float64).reshape(-1)
+    if mag.shape[0] != d.shape[0] or not np.all(np.isfinite(mag)):
+        raise ValueError(f"stars_mag must be N = {d.shape[0]} finite magnitudes, got shape {mag.shape}")
+    if stars_dir_inertial is None:
+        d_in = np.full(d.shape, np.nan)
+    else:
+        d_in = np.asarray(stars_dir_inertial, dtype=np.float64)
+        if d_in.shape != d.shape:
+            raise ValueError(f"stars_dir_inertial must have shape {d.shape}, got {d_in.shape}")
+    sigma = optics.effective_star_sigma_px
+    if not sigma > 0:
+        raise ValueError("stars need a PSF: set OpticsConfig.psf_sigma_px or star_sigma_px > 0")
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    front = d[:, 2] > 0
+    uv = np.full((d.shape[0], 2), np.nan)
+    uv[front] = camera.project(d[front])
+    t, disc = ray_ellipsoid(d, scene.A, scene.r)
+    occulted = (disc >= 0) & (t > 0)
+    keep = front & camera.in_image(np.nan_to_num(uv, nan=-1e9)) & ~occulted
+    flux = star_photon_flux(mag[keep]) * optics.aperture_area_m2 * optics.transmission * qe * exposure_s
+    ideal = (d[keep] / d[keep, 2:3] @ camera.K.T)[:, :2]
+    return StarTruth(uv_px=ideal, flux_e=flux, dir_inertial=d_in[keep], magnitude=mag[keep]), uv[keep], sigma
+
+
+def render_signal(
+    camera: Camera,
+    body: Body,
+    R_cam_from_body: ArrayLike,
+    r_cam_m: ArrayLike,
+    sun_dir_cam: ArrayLike,
+    sun_distance_m: float,
+    *,
+    surface: SurfaceConfig,
+    optics: OpticsConfig,
+    exposure_s: float,
+    quantum_efficiency: float = 1.0,
+    stars_dir_cam: ArrayLike | None = None,
+    stars_mag: ArrayLike | None = None,
+    stars_dir_inertial: ArrayLike | None = None,
+) -> tuple[F64, StarTruth | None]:
+    """Noise-free expected electrons of the body and stars, pixel-integrated and PSF-convolved.
+
+    Parameters
+    ----------
+    camera : Camera
+    body : Body
+        Triaxial ellipsoid; its radii are along the body-fixed x, y, z axes.
+    R_cam_from_body : array_like (3, 3)
+        Rotation with v_cam = R v_body.
+    r_cam_m : array_like (3,)
+        Body centre in the camera frame, m.
+    sun_dir_cam : array_like (3,)
+        Unit vector from the body towards the Sun, camera frame.
+    sun_distance_m : float
+        Body–Sun distance, m (sets the irradiance 1361 W m⁻² (1 AU / d)²).
+    surface : SurfaceConfig
+    optics : OpticsConfig
+    exposure_s : float
+        Exposure time, s (> 0).
+    quantum_efficiency : float
+        Detector QE in (0, 1]; :func:`render_frame` passes ``sensor.quantum_efficiency``.
+    stars_dir_cam : array_like (N, 3), optional
+        Star directions in the camera frame (normalised here).
+    stars_mag : array_like (N,), optional
+        Their V magnitudes; required with ``stars_dir_cam``.
+    stars_dir_inertial : array_like (N, 3), optional
+        Inertial directions copied into the returned truth (NaN when omitted).
+
+    Returns
+    -------
+    signal_e : ndarray (H, W), float64
+        Expected electrons.  Deterministic: no random numbers are drawn.
+    stars : StarTruth or None
+        Stars drawn: ideal-pixel centres, total electrons of each (a star within ~4σ of the border
+        loses the part that falls outside), directions and magnitudes.  None without stars.
+
+    Raises
+    ------
+    ValueError
+        On a bad parameter (named in the message), e.g. exposure_s ≤ 0 or the camera inside the body.
+    """
+    scene = _scene(camera, body, R_cam_from_body, r_cam_m, sun_dir_cam, sun_distance_m, surface, optics,
+                   exposure_s, quantum_efficiency)
+    sigma = optics.psf_sigma_px
+    pad = int(np.ceil(PSF_TRUNCATE_SIGMAS * sigma)) if sigma > 0 else 0
+    canvas = _render_body(camera, scene, optics, pad, coverage_only=False)
+    if sigma > 0:
+        k = 2 * pad + 1
+        canvas = cv2.GaussianBlur(canvas, (k, k), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_CONSTANT)
+    signal = np.ascontiguousarray(canvas[pad:pad + camera.height, pad:pad + camera.width])
+    if stars_dir_cam is None:
+        if stars_mag is not None:
+            raise ValueError("stars_mag given without stars_dir_cam")
+        return signal, None
+    if stars_mag is None:
+        raise ValueError("stars_dir_cam given without stars_mag")
+    truth, uv_drawn, star_sigma = _stars(camera, scene, optics, exposure_s, quantum_efficiency,
+                                         stars_dir_cam, stars_mag, stars_dir_inertial)
+    draw_stars(signal, uv_drawn, truth.flux_e, star_sigma)
+    return signal, truth
+
+
+def render_frame(
+    camera: Camera,
+    body: Body,
+    R_cam_from_body: ArrayLike,
+    r_cam_m: ArrayLike,
+    sun_dir_cam: ArrayLike,
+    sun_distance_m: float,
+    *,
+    surface: SurfaceConfig,
+    optics: OpticsConfig,
+    sensor: SensorConfig,
+    rng: np.random.Generator,
+    stars_dir_cam: ArrayLike | None = None,
+    stars_mag: ArrayLike | None = None,
+    stars_dir_inertial: ArrayLike | None = None,
+) -> Rendered:
+    """Render one exposure: :func:`render_signal` then the sensor model (``opnav.sensor``).
+
+    Parameters as :func:`render_signal`, with the exposure and QE taken from ``sensor`` and all
+    noise drawn from ``rng`` (same generator state → same bytes).
+    """
+    if not isinstance(sensor, SensorConfig):
+        raise ValueError(f"sensor must be a SensorConfig, got {type(sensor).__name__}")
+    signal, stars = render_signal(
+        camera, body, R_cam_from_body, r_cam_m, sun_dir_cam, sun_distance_m,
+        surface=surface, optics=optics, exposure_s=sensor.exposure_s, quantum_efficiency=sensor.quantum_efficiency,
+        stars_dir_cam=stars_dir_cam, stars_mag=stars_mag, stars_dir_inertial=stars_dir_inertial,
+    )
+    return Rendered(image=apply_sensor(signal, sensor, rng), signal_e=signal, stars=stars)

@@ -1,0 +1,187 @@
+"""Detector model: expected electrons → digital numbers.
+
+Given the noise-free expected signal S (electrons per pixel, quantum efficiency already
+applied) the model draws, in this order:
+
+    e = S + D·t + H                       dark current D (e⁻/s) and fixed hot pixels H   (1)
+    e ~ Poisson(e)                        photon + dark shot noise (if ``shot_noise``)     (2)
+    e += cosmic-ray tracks                Poisson(N_cr) hits per frame                     (3)
+    e = min(e, full_well_e)               pixel saturation (blooming is not modelled)     (4)
+    e += N(0, σ_read²)                    read noise                                       (5)
+    DN = clip(round(e / g + bias), 0, 2^bits − 1)                                          (6)
+
+so that for a flat field the DN mean is S/g + bias and its variance (S + σ_read²)/g² + 1/12
+(the last term from rounding).  Hot pixels are a fixed pattern of the sensor (drawn from
+``hot_pixel_seed``, the same in every frame); everything else comes from the caller's
+generator, so a frame is a deterministic function of (signal, config, rng state).
+
+References
+----------
+Janesick, J. R. (2007), Photon Transfer, SPIE Press, ch. 2–4 (photon-transfer relations above).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Detector and read-out chain.
+
+    Attributes
+    ----------
+    exposure_s : float
+        Exposure time, s (> 0).  Scales the optical signal and the dark current.
+    quantum_efficiency : float
+        Fraction of incident photons that yield an electron, in (0, 1]; applied by the renderer.
+    gain_e_per_dn : float
+        Conversion gain, electrons per digital number (> 0); larger = coarser quantisation.
+    read_noise_e : float
+        Read-noise standard deviation, electrons (≥ 0).
+    bias_dn : float
+        Offset added by the ADC, DN (≥ 0); keeps read noise on dark pixels from clipping at 0.
+    bits : int
+        ADC resolution, 12 or 16; output saturates at 2^bits − 1.
+    full_well_e : float
+        Pixel capacity, electrons (> 0); charge beyond it is lost (no blooming).
+    shot_noise : bool
+        Draw Poisson photon/dark noise; False keeps the expected value (for noise studies).
+    dark_current_e_per_s : float
+        Dark current, electrons per second per pixel (≥ 0).
+    hot_pixel_fraction : float
+        Fraction of pixels that are hot, in [0, 1).
+    hot_pixel_e : float
+        Extra expected electrons per exposure in a hot pixel (≥ 0).
+    hot_pixel_seed : int
+        Seed of the fixed hot-pixel map (a property of the sensor, not of the frame).
+    cosmic_rays_per_frame : float
+        Mean number of cosmic-ray hits per frame (≥ 0), Poisson distributed.
+    cosmic_ray_e : float
+        Mean charge deposited by one hit, electrons (exponentially distributed).
+    cosmic_ray_max_length_px : float
+        Tracks have uniformly random length in [0, this] px and random direction.
+    """
+
+    exposure_s: float = 0.01
+    quantum_efficiency: float = 0.6
+    gain_e_per_dn: float = 2.0
+    read_noise_e: float = 10.0
+    bias_dn: float = 100.0
+    bits: int = 12
+    full_well_e: float = 20000.0
+    shot_noise: bool = True
+    dark_current_e_per_s: float = 0.0
+    hot_pixel_fraction: float = 0.0
+    hot_pixel_e: float = 2000.0
+    hot_pixel_seed: int = 0
+    cosmic_rays_per_frame: float = 0.0
+    cosmic_ray_e: float = 3000.0
+    cosmic_ray_max_length_px: float = 8.0
+
+    def __post_init__(self) -> None:
+        def need(name: str, ok: bool, what: str) -> None:
+            if not ok:
+                raise ValueError(f"SensorConfig.{name} must be {what}, got {getattr(self, name)!r}")
+
+        finite = {n: np.isfinite(float(getattr(self, n))) for n in (
+            "exposure_s", "quantum_efficiency", "gain_e_per_dn", "read_noise_e", "bias_dn", "full_well_e",
+            "dark_current_e_per_s", "hot_pixel_fraction", "hot_pixel_e", "cosmic_rays_per_frame", "cosmic_ray_e",
+            "cosmic_ray_max_length_px")}
+        need("exposure_s", finite["exposure_s"] and self.exposure_s > 0, "> 0 s")
+        need("quantum_efficiency", finite["quantum_efficiency"] and 0 < self.quantum_efficiency <= 1, "in (0, 1]")
+        need("gain_e_per_dn", finite["gain_e_per_dn"] and self.gain_e_per_dn > 0, "> 0")
+        need("read_noise_e", finite["read_noise_e"] and self.read_noise_e >= 0, ">= 0")
+        need("bias_dn", finite["bias_dn"] and self.bias_dn >= 0, ">= 0")
+        need("bits", self.bits in (12, 16), "12 or 16")
+        need("full_well_e", finite["full_well_e"] and self.full_well_e > 0, "> 0")
+        need("dark_current_e_per_s", finite["dark_current_e_per_s"] and self.dark_current_e_per_s >= 0, ">= 0")
+        need("hot_pixel_fraction", finite["hot_pixel_fraction"] and 0 <= self.hot_pixel_fraction < 1, "in [0, 1)")
+        need("hot_pixel_e", finite["hot_pixel_e"] and self.hot_pixel_e >= 0, ">= 0")
+        need("cosmic_rays_per_frame", finite["cosmic_rays_per_frame"] and self.cosmic_rays_per_frame >= 0, ">= 0")
+        need("cosmic_ray_e", finite["cosmic_ray_e"] and self.cosmic_ray_e >= 0, ">= 0")
+        need("cosmic_ray_max_length_px", finite["cosmic_ray_max_length_px"] and self.cosmic_ray_max_length_px >= 0,
+             ">= 0")
+
+    @property
+    def max_dn(self) -> int:
+        """Largest output value, 2^bits − 1."""
+        return (1 << self.bits) - 1
+
+
+def hot_pixel_map(shape: tuple[int, int], sensor: SensorConfig) -> F64:
+    """Fixed-pattern hot-pixel electrons (H, W) of this sensor: ``hot_pixel_e`` at a seeded random
+    ``hot_pixel_fraction`` of the pixels, zero elsewhere (eq. 1)."""
+    hot = np.zeros(shape)
+    n = int(round(sensor.hot_pixel_fraction * shape[0] * shape[1]))
+    if n and sensor.hot_pixel_e > 0:
+        idx = np.random.default_rng(sensor.hot_pixel_seed).choice(shape[0] * shape[1], size=n, replace=False)
+        hot.flat[idx] = sensor.hot_pixel_e
+    return hot
+
+
+def cosmic_ray_electrons(shape: tuple[int, int], sensor: SensorConfig, rng: np.random.Generator) -> F64:
+    """Charge (H, W) deposited by this frame's cosmic rays (eq. 3): Poisson(``cosmic_rays_per_frame``)
+    straight tracks, each with an exponential total charge spread evenly along its length."""
+    out = np.zeros(shape)
+    n = int(rng.poisson(sensor.cosmic_rays_per_frame))
+    if n == 0:
+        return out
+    h, w = shape
+    start = rng.uniform([-0.5, -0.5], [w - 0.5, h - 0.5], size=(n, 2))
+    length = rng.uniform(0.0, sensor.cosmic_ray_max_length_px, size=n)
+    angle = rng.uniform(0.0, 2.0 * np.pi, size=n)
+    charge = rng.exponential(sensor.cosmic_ray_e, size=n)
+    steps = np.maximum(1, np.ceil(2.0 * length).astype(int) + 1)  # samples every ≤ 0.5 px
+    track = np.repeat(np.arange(n), steps)
+    frac = np.concatenate([np.linspace(0.0, 1.0, k) if k > 1 else np.zeros(1) for k in steps])
+    u = start[track, 0] + frac * length[track] * np.cos(angle[track])
+    v = start[track, 1] + frac * length[track] * np.sin(angle[track])
+    col, row = np.rint(u).astype(int), np.rint(v).astype(int)
+    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    np.add.at(out, (row[inside], col[inside]), (charge / steps)[track][inside])
+    return out
+
+
+def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Generator) -> NDArray[np.uint16]:
+    """Turn expected electrons into a uint16 image of digital numbers, eqs. (1)–(6).
+
+    Parameters
+    ----------
+    signal_e : array_like of shape (H, W)
+        Noise-free expected optical signal, electrons (quantum efficiency applied), ≥ 0.
+    sensor : SensorConfig
+    rng : numpy.random.Generator
+        Source of all per-frame randomness; the same state gives the same bytes.
+
+    Returns
+    -------
+    ndarray of shape (H, W), uint16
+        Digital numbers in [0, 2^bits − 1].
+
+    Raises
+    ------
+    ValueError
+        If ``signal_e`` is not a 2-D array of finite non-negative numbers.
+    """
+    s = np.asarray(signal_e, dtype=np.float64)
+    if s.ndim != 2:
+        raise ValueError(f"signal_e must be a 2-D (H, W) array, got shape {s.shape}")
+    if not np.all(np.isfinite(s)) or s.min(initial=0.0) < 0:
+        raise ValueError("signal_e must be finite and non-negative electrons")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    e = s + sensor.dark_current_e_per_s * sensor.exposure_s + hot_pixel_map(s.shape, sensor)  # eq. (1)
+    if sensor.shot_noise:
+        e = rng.poisson(e).astype(np.float64)  # eq. (2)
+    e += cosmic_ray_electrons(s.shape, sensor, rng)  # eq. (3)
+    np.minimum(e, sensor.full_well_e, out=e)  # eq. (4)
+    if sensor.read_noise_e > 0:
+        e += rng.normal(0.0, sensor.read_noise_e, size=e.shape)  # eq. (5)
+    dn = np.rint(e / sensor.gain_e_per_dn + sensor.bias_dn)  # eq. (6)
+    return np.clip(dn, 0, sensor.max_dn).astype(np.uint16)

@@ -1,0 +1,206 @@
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from opnav.bodies import body_from_radii, get_body
+from opnav.camera import Camera
+from opnav.geometry import conic_residual, limb_truth, ray_ellipsoid
+from opnav.render import (
+    OpticsConfig,
+    SurfaceConfig,
+    _limb_distance,
+    _scene,
+    render_coverage,
+    render_frame,
+    render_signal,
+)
+from opnav.sensor import SensorConfig
+
+SUN_1AU = 1.495978707e11
+
+
+def _analytic_coverage(conic, cols, rows, n=200):
+    """Covered fraction of each pixel by dense n×n sampling of xᵀCx < 0 (the exact limb conic)."""
+    g = (np.arange(n) + 0.5) / n - 0.5
+    gu, gv = np.meshgrid(g, g)
+    out = np.empty(cols.size)
+    for i, (c, r) in enumerate(zip(cols, rows)):
+        uv = np.stack([c + gu.ravel(), r + gv.ravel()], axis=-1)
+        out[i] = np.mean(conic_residual(conic, uv) < 0)
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_limb_pixel_coverage_matches_exact_conic(seed):
+    rng = np.random.default_rng(seed)
+    cam = Camera(900.0, 930.0, 80.3, 77.9, 170, 160)
+    body = get_body("jupiter")  # 6.5 % oblate
+    R = Rotation.random(random_state=seed).as_matrix()
+    direction = np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.04, 0.04), 1.0])
+    rho = body.radii_m[0] / np.sin(rng.uniform(35.0, 55.0) / cam.fx)
+    r = rho * direction / np.linalg.norm(direction)
+    cov = render_coverage(cam, body, R, r)
+    truth = limb_truth(cam, body.radii_m, R, r)
+    rows, cols = np.nonzero((cov > 0) & (cov < 1))
+    assert cols.size > 200
+    exact = _analytic_coverage(truth.conic, cols, rows)
+    assert np.abs(cov[rows, cols] - exact).max() < 0.01
+    # pixels the renderer calls full or empty really are
+    inside = conic_residual(truth.conic, np.stack(np.meshgrid(np.arange(cam.width), np.arange(cam.height)), -1)) < 0
+    assert np.all(cov[inside & (cov < 1)] > 0)
+    assert np.isclose(cov.sum(), np.pi * np.prod(truth.ellipse.semi_axes_px), rtol=1e-4)
+
+
+def test_fast_discriminant_equals_ray_ellipsoid():
+    cam = Camera(500.0, 520.0, 64.0, 60.0, 128, 120, dist=(-0.05, 0.01, 1e-4, -2e-4, 0.0))
+    body = get_body("mars")
+    R = Rotation.random(random_state=3).as_matrix()
+    r = np.array([2e5, -1e5, 3e7])
+    scene = _scene(cam, body, R, r, np.array([0.0, 0.0, -1.0]), SUN_1AU, SurfaceConfig(), OpticsConfig(), 1.0, 1.0)
+    uv = np.random.default_rng(0).uniform(0, 128, size=(500, 2))
+    x, y, _, f, b, _, _, _ = _limb_distance(cam, scene, uv[:, 0], uv[:, 1])
+    d = np.stack([x, y, np.ones_like(x)], axis=-1)
+    assert np.allclose(d / np.linalg.norm(d, axis=1, keepdims=True), cam.pixel_to_ray(uv), atol=1e-12)
+    _, disc = ray_ellipsoid(d, body.shape_matrix(R), r)
+    assert np.allclose(f, disc, rtol=1e-9, atol=1e-12 * np.abs(disc).max())
+
+
+def test_border_and_box_do_not_change_the_result():
+    """A body cut by the image border renders the same as in a wider image (PSF padding)."""
+    body = get_body("moon")
+    R = Rotation.from_euler("zyx", [20, 10, 5], degrees=True).as_matrix()
+    sun = np.array([0.6, 0.0, -0.8])
+    small = Camera(800.0, 800.0, 60.0, 50.0, 100, 100)
+    wide = Camera(800.0, 800.0, 60.0, 50.0, 180, 100)
+    r = np.array([0.06, 0.0, 1.0]) * (body.radii_m[0] / np.sin(30.0 / 800.0))  # centre near u = 108
+    kw = dict(surface=SurfaceConfig(), optics=OpticsConfig(psf_sigma_px=1.5), exposure_s=1e-4)
+    a, _ = render_signal(small, body, R, r, sun, SUN_1AU, **kw)
+    b, _ = render_signal(wide, body, R, r, sun, SUN_1AU, **kw)
+    assert a[:, -1].max() > 0.5 * a.max()  # the border really cuts the disk
+    np.testing.assert_allclose(a, b[:, :100], rtol=1e-12, atol=1e-9 * a.max())
+
+
+def test_body_larger_than_image_and_outside_image():
+    cam = Camera(400.0, 400.0, 31.5, 31.5, 64, 64)
+    body = get_body("moon")
+    r_close = np.array([0.0, 0.0, 4.0 * body.radii_m[0]])  # apparent radius ~100 px > image
+    sig, _ = render_signal(cam, body, np.eye(3), r_close, np.array([0.0, 0.0, -1.0]), SUN_1AU,
+                           surface=SurfaceConfig(), optics=OpticsConfig(), exposure_s=1e-5)
+    assert sig.min() > 0.5 * sig.max()
+    r_away = np.array([5.0, 0.0, 1.0]) * 50 * body.radii_m[0]
+    sig, _ = render_signal(cam, body, np.eye(3), r_away, np.array([0.0, 0.0, -1.0]), SUN_1AU,
+                           surface=SurfaceConfig(), optics=OpticsConfig(), exposure_s=1e-5)
+    assert not sig.any()
+
+
+def _star_scene():
+    cam = Camera(600.0, 600.0, 99.5, 89.5, 200, 180)
+    body = get_body("europa")
+    r = np.array([0.0, 0.0, body.radii_m[0] / np.sin(25.0 / 600.0)])
+    rng = np.random.default_rng(7)
+    gu, gv = np.meshgrid(np.arange(20.0, 190.0, 25.0), np.arange(20.0, 170.0, 25.0))  # well separated
+    uv = np.column_stack([gu.ravel(), gv.ravel()]) + rng.uniform(-2.0, 2.0, size=(gu.size, 2))
+    uv = uv[np.hypot(uv[:, 0] - 99.5, uv[:, 1] - 89.5) > 45]  # clear of the disk and its PSF
+    uv = np.vstack([uv, [[99.5, 89.5], [104.0, 92.0]]])  # two stars behind the body
+    dirs = cam.pixel_to_ray(uv)
+    mags = rng.uniform(3.0, 7.0, len(uv))
+    return cam, body, r, uv, dirs, mags
+
+
+def test_stars_centroid_flux_and_occultation():
+    cam, body, r, uv, dirs, mags = _star_scene()
+    optics = OpticsConfig(psf_sigma_px=0.9)
+    sun = np.array([0.0, 0.0, -1.0])
+    sig, stars = render_signal(cam, body, np.eye(3), r, sun, SUN_1AU, surface=SurfaceConfig(), optics=optics,
+                               exposure_s=0.01, quantum_efficiency=0.7, stars_dir_cam=dirs, stars_mag=mags,
+                               stars_dir_inertial=dirs)
+    body_only, none = render_signal(cam, body, np.eye(3), r, sun, SUN_1AU, surface=SurfaceConfig(), optics=optics,
+                                    exposure_s=0.01, quantum_efficiency=0.7)
+    assert none is None
+    assert len(stars.flux_e) == len(uv) - 2  # the two occulted ones are absent
+    np.testing.assert_allclose(stars.uv_px, uv[:-2], atol=1e-9)
+    expected = 8.8e9 * 10 ** (-0.4 * mags[:-2]) * optics.aperture_area_m2 * 0.8 * 0.7 * 0.01
+    np.testing.assert_allclose(stars.flux_e, expected, rtol=1e-12)
+    star_img = sig - body_only
+    assert np.abs(star_img[80:100, 90:110]).max() < 1e-9 * sig.max()  # nothing drawn behind the body
+    for (u0, v0), flux in zip(stars.uv_px, stars.flux_e):
+        c, rr = int(round(u0)), int(round(v0))
+        w = star_img[rr - 8:rr + 9, c - 8:c + 9]
+        vv, uu = np.mgrid[rr - 8:rr + 9, c - 8:c + 9]
+        assert abs((w * uu).sum() / w.sum() - u0) < 0.01
+        assert abs((w * vv).sum() / w.sum() - v0) < 0.01
+        assert w.sum() == pytest.approx(flux, rel=1e-5)
+
+
+def test_render_frame_is_deterministic_by_seed():
+    cam, body, r, uv, dirs, mags = _star_scene()
+    kw = dict(surface=SurfaceConfig(texture_amplitude=0.3, texture_seed=4), optics=OpticsConfig(),
+              sensor=SensorConfig(exposure_s=1e-3, hot_pixel_fraction=1e-3, cosmic_rays_per_frame=3.0),
+              stars_dir_cam=dirs, stars_mag=mags)
+    sun = np.array([0.5, 0.0, -np.sqrt(0.75)])
+    R = Rotation.from_euler("x", 30, degrees=True).as_matrix()
+    a = render_frame(cam, body, R, r, sun, SUN_1AU, rng=np.random.default_rng(11), **kw)
+    b = render_frame(cam, body, R, r, sun, SUN_1AU, rng=np.random.default_rng(11), **kw)
+    c = render_frame(cam, body, R, r, sun, SUN_1AU, rng=np.random.default_rng(12), **kw)
+    assert a.image.dtype == np.uint16 and a.image.shape == (cam.height, cam.width)
+    assert a.image.tobytes() == b.image.tobytes()
+    assert a.signal_e.tobytes() == b.signal_e.tobytes()
+    assert a.image.tobytes() != c.image.tobytes()
+    assert np.array_equal(a.signal_e, c.signal_e)  # the noise-free signal does not depend on the rng
+
+
+def test_texture_is_seeded_and_fixed_to_the_body():
+    cam = Camera(600.0, 600.0, 49.5, 49.5, 100, 100)
+    body = body_from_radii([1e6, 1e6, 1e6])
+    r = np.array([0.0, 0.0, 1e6 / np.sin(40.0 / 600.0)])
+    sun = np.array([0.0, 0.0, -1.0])
+    optics = OpticsConfig(psf_sigma_px=0.0)
+
+    def img(surface, R=np.eye(3)):
+        return render_signal(cam, body, R, r, sun, SUN_1AU, surface=surface, optics=optics, exposure_s=1e-4)[0]
+
+    flat = img(SurfaceConfig(reflectance="lommel_seeliger"))
+    t1 = img(SurfaceConfig(reflectance="lommel_seeliger", texture_amplitude=0.2, texture_seed=1))
+    t1b = img(SurfaceConfig(reflectance="lommel_seeliger", texture_amplitude=0.2, texture_seed=1))
+    t2 = img(SurfaceConfig(reflectance="lommel_seeliger", texture_amplitude=0.2, texture_seed=2))
+    core = np.hypot(*np.mgrid[-49.5:50.5, -49.5:50.5]) < 25
+    rel = t1[core] / flat[core] - 1.0
+    assert np.array_equal(t1, t1b) and not np.allclose(t1, t2)
+    assert 0.03 < rel.std() < 0.4
+    # a half turn of the body about the line of sight turns the image of its texture by 180°
+    half = Rotation.from_euler("z", 180, degrees=True).as_matrix()
+    spun = img(SurfaceConfig(reflectance="lommel_seeliger", texture_amplitude=0.2, texture_seed=1), half)
+    np.testing.assert_allclose(spun[core], t1[::-1, ::-1][core], rtol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(exposure_s=-1.0), "exposure_s"),
+        (dict(surface=None), "reflectance"),
+        (dict(sun_dir_cam=np.array([0.0, 0.0, 2.0])), "sun_dir_cam"),
+        (dict(r_cam_m=np.array([0.0, 0.0, 1e5])), "r_cam_m"),
+    ],
+)
+def test_bad_parameters_raise_value_error_naming_them(kwargs, name):
+    cam = Camera(100.0, 100.0, 15.5, 15.5, 32, 32)
+    body = get_body("moon")
+    args = dict(camera=cam, body=body, R_cam_from_body=np.eye(3), r_cam_m=np.array([0.0, 0.0, 1e8]),
+                sun_dir_cam=np.array([0.0, 0.0, -1.0]), sun_distance_m=SUN_1AU, optics=OpticsConfig(),
+                exposure_s=1e-3)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=name):
+        if args.pop("surface", SurfaceConfig()) is None:
+            SurfaceConfig(reflectance="phong")
+        render_signal(surface=SurfaceConfig(), **args)
+
+
+def test_bad_config_values_name_the_field():
+    with pytest.raises(ValueError, match="bits"):
+        SensorConfig(bits=14)
+    with pytest.raises(ValueError, match="exposure_s"):
+        SensorConfig(exposure_s=0.0)
+    with pytest.raises(ValueError, match="psf_sigma_px"):
+        OpticsConfig(psf_sigma_px=-1.0)
+    with pytest.raises(ValueError, match="supersample"):
+        OpticsConfig(supersample=0)
