@@ -20,11 +20,15 @@ Pixel convention: (u, v) = (column, row), centre of the top-left pixel at (0, 0)
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from opnav.bodies import Body
+from opnav.camera import Camera
 from opnav.geometry import Ellipse
 
 F64 = NDArray[np.float64]
@@ -60,7 +64,9 @@ class ExtractionConfig:
     expected_weight : float
         When ``expected`` is given, blob score = area-likeness + this × distance cost.
     gradient_threshold : float
-        Prewitt magnitude threshold t (eq. 9) as a fraction of the block's 99th-percentile magnitude.
+        Prewitt magnitude threshold t (eq. 9) as a fraction of the block's 99.5th-percentile magnitude.
+    gradient_noise_k : float
+        Lower bound on t in units of the Prewitt noise response √6·σ_bg; 4 keeps noise maxima out.
     sun_cos_min : float
         Keep edge points whose outward normal (bright → dark) makes cos > this with the projected Sun
         direction (eq. 11 with a margin). 0 is the paper's rule; a small margin drops the cusps.
@@ -93,6 +99,7 @@ class ExtractionConfig:
     block_margin_px: int = 8
     expected_weight: float = 1.0
     gradient_threshold: float = 0.15
+    gradient_noise_k: float = 4.0
     sun_cos_min: float = 0.05
     dark_probe_px: float = 4.0
     zernike_size: int = 5
@@ -248,3 +255,244 @@ class ExtractionResult:
 
     def __bool__(self) -> bool:
         return self.status == "ok"
+
+
+def _fail(method: str, status_reason: str, timings: dict[str, float], **stages) -> ExtractionResult:
+    code, _, reason = status_reason.partition(": ")
+    return ExtractionResult(method=method, status=code, reason=reason or code, timings_ms=timings, **stages)
+
+
+def _validate(image, camera) -> tuple[F64 | None, str]:
+    """Float64 copy of a valid image, or (None, "invalid_image: why")."""
+    arr = np.asarray(image)
+    if arr.dtype.kind not in "uif":
+        return None, f"invalid_image: image dtype {arr.dtype} is not an integer or float type"
+    if arr.ndim != 2:
+        return None, f"invalid_image: image must be 2-D (H, W) monochrome, got shape {arr.shape}"
+    if arr.shape != (camera.height, camera.width):
+        return None, f"invalid_image: image shape {arr.shape} does not match the camera's {camera.height}x{camera.width} (H x W)"
+    img = arr.astype(np.float64)
+    bad = ~np.isfinite(img)
+    if bad.any():
+        return None, f"invalid_image: image contains {int(bad.sum())} NaN or infinite pixels"
+    if img.max() <= img.min():
+        return None, f"no_body: the image is uniform ({img.min():.6g} DN): blank or saturated"
+    return img, ""
+
+
+def _outward_normals(img: F64, uv_int: F64) -> F64:
+    """Unit outward (bright → dark) normals at integer pixels from 3×3 Prewitt patches."""
+    from opnav.gradient import PREWITT_H, PREWITT_V
+    from opnav.zernike import gather_patches
+
+    patches, _ = gather_patches(img, uv_int, 3)
+    g = np.stack([np.einsum("nij,ij->n", patches, PREWITT_H), np.einsum("nij,ij->n", patches, PREWITT_V)], axis=1)
+    return -g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
+
+
+def _step_dn(img: F64, uv: F64, normal: F64, probe_px: float) -> F64:
+    """Edge contrast: image inside minus outside at ``probe_px`` along the normal (bilinear)."""
+    from opnav.gradient import bilinear
+
+    inside = bilinear(img, uv[:, 0] - probe_px * normal[:, 0], uv[:, 1] - probe_px * normal[:, 1])
+    outside = bilinear(img, uv[:, 0] + probe_px * normal[:, 0], uv[:, 1] + probe_px * normal[:, 1])
+    return inside - outside
+
+
+def _ideal(camera: Camera, uv: F64) -> F64:
+    """Measured (distorted) pixels → ideal pinhole pixels."""
+    if not camera.has_distortion:
+        return uv.copy()
+    xd = np.stack([(uv[:, 0] - camera.cx) / camera.fx, (uv[:, 1] - camera.cy) / camera.fy], axis=1)
+    xn = camera.undistort(xd)
+    return np.stack([camera.fx * xn[:, 0] + camera.cx, camera.fy * xn[:, 1] + camera.cy], axis=1)
+
+
+def _finish(method, camera, config, body, R_cam_from_body, points, timings, stages) -> ExtractionResult:
+    from opnav.conic_los import measure_from_conic
+    from opnav.ellipse_fit import msac_ellipse
+
+    t0 = time.perf_counter()
+    fit = msac_ellipse(
+        points.uv_ideal_px, iterations=config.msac_iterations, threshold_px=config.msac_threshold_px, seed=config.seed
+    )
+    timings["fit"] = 1e3 * (time.perf_counter() - t0)
+    if not fit:
+        return _fail(method, fit.reason, timings, limb_points=points, **stages)
+    t0 = time.perf_counter()
+    meas = measure_from_conic(
+        fit.conic,
+        camera,
+        radii_m=None if body is None else body.radii_m,
+        R_cam_from_body=R_cam_from_body,
+    )
+    timings["measure"] = 1e3 * (time.perf_counter() - t0)
+    return ExtractionResult(
+        method=method, status="ok", reason="", limb_points=points, fit=fit, measurement=meas, timings_ms=timings, **stages
+    )
+
+
+def _extract_canny(img: F64, camera: Camera, config: ExtractionConfig, body, R_cam_from_body, timings) -> ExtractionResult:
+    """Baseline: Canny on the whole 8-bit-scaled image, then cv2.fitEllipse on every edge pixel."""
+    from opnav.conic_los import measure_from_conic
+    from opnav.ellipse_fit import sampson_distance
+    from opnav.geometry import ellipse_to_conic
+
+    t0 = time.perf_counter()
+    lo, hi = float(img.min()), float(img.max())
+    u8 = np.clip((img - lo) * (255.0 / (hi - lo)), 0, 255).astype(np.uint8)
+    edges = cv2.Canny(u8, 255.0 * config.canny_low, 255.0 * config.canny_high, L2gradient=True)
+    v, u = np.nonzero(edges)
+    uv = np.stack([u, v], axis=1).astype(np.float64)
+    timings["edges"] = 1e3 * (time.perf_counter() - t0)
+    if uv.shape[0] < 5:
+        return _fail("canny", f"too_few_points: Canny found {uv.shape[0]} edge pixels, an ellipse needs 5", timings)
+    t0 = time.perf_counter()
+    normal = _outward_normals(img, uv)
+    points = LimbPoints(
+        uv_px=uv,
+        uv_ideal_px=_ideal(camera, uv),
+        normal=normal,
+        step_dn=_step_dn(img, uv, normal, config.dark_probe_px),
+        blur_px=np.full(uv.shape[0], np.nan),
+        method="canny",
+    )
+    timings["subpixel"] = 1e3 * (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    (cx, cy), (w, h), ang = cv2.fitEllipse(points.uv_ideal_px.astype(np.float32))
+    timings["fit"] = 1e3 * (time.perf_counter() - t0)
+    if not (np.isfinite([cx, cy, w, h]).all() and w > 0 and h > 0):
+        return _fail("canny", "not_an_ellipse: cv2.fitEllipse returned a degenerate ellipse", timings, limb_points=points)
+    a, b, theta = (w / 2, h / 2, np.radians(ang)) if w >= h else (h / 2, w / 2, np.radians(ang) + np.pi / 2)
+    ell = Ellipse(np.array([cx, cy], dtype=np.float64), np.array([a, b], dtype=np.float64), float(np.mod(theta, np.pi)))
+    conic = ellipse_to_conic(ell)
+    r = sampson_distance(conic, points.uv_ideal_px)
+    fit = LimbFit(conic, ell, np.ones(uv.shape[0], dtype=bool), float(np.sqrt(np.mean(r * r))), 0)
+    t0 = time.perf_counter()
+    meas = measure_from_conic(conic, camera, radii_m=None if body is None else body.radii_m, R_cam_from_body=R_cam_from_body)
+    timings["measure"] = 1e3 * (time.perf_counter() - t0)
+    return ExtractionResult(method="canny", status="ok", reason="", limb_points=points, fit=fit, measurement=meas, timings_ms=timings)
+
+
+def extract(
+    image,
+    camera: Camera,
+    config: ExtractionConfig | None = None,
+    *,
+    sun_dir_cam=None,
+    body: Body | None = None,
+    R_cam_from_body=None,
+    expected: ExpectedBody | None = None,
+) -> ExtractionResult:
+    """Extract the limb of one body from one image and measure its LOS, centre and size.
+
+    Parameters
+    ----------
+    image : array_like (H, W), integer or float DN
+        Monochrome image matching ``camera`` (H = camera.height, W = camera.width).
+    camera : Camera
+    config : ExtractionConfig, optional
+        Method and knobs; default ``ExtractionConfig()`` (method ``du``).
+    sun_dir_cam : array_like (3,), optional
+        Unit vector from the body towards the Sun, camera frame (enables eq. 10–11).
+    body : Body, optional
+        Target shape; gives the position and range, and the exact triaxial LOS.
+    R_cam_from_body : array_like (3, 3), optional
+        Body orientation (v_cam = R v_body); identity when omitted.
+    expected : ExpectedBody, optional
+        Prior centre/radius to pick the target among several blobs.
+
+    Returns
+    -------
+    ExtractionResult
+        ``status`` "ok", or a failure code (``invalid_image``, ``no_body``, ``body_exceeds_image``,
+        ``too_few_points``, ``too_few_inliers``, ``not_an_ellipse``, ``degenerate_points``) with a reason.
+        A readable image never raises; a bad ``config``/``camera`` type does.
+    """
+    from opnav.gradient import edge_candidates
+    from opnav.pseudo_edge import remove_pseudo_edges
+    from opnav.segmentation import segment
+    from opnav.subpixel_baselines import gaussian_subpixel, polynomial_subpixel
+    from opnav.zernike import estimate_blur_px, gather_patches, step_model, zernike_subpixel
+
+    config = ExtractionConfig() if config is None else config
+    if not isinstance(config, ExtractionConfig):
+        raise ValueError(f"config must be an ExtractionConfig, got {type(config).__name__}")
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera must be an opnav.camera.Camera, got {type(camera).__name__}")
+    if sun_dir_cam is not None:
+        sun_dir_cam = np.asarray(sun_dir_cam, dtype=np.float64)
+        if sun_dir_cam.shape != (3,) or not np.all(np.isfinite(sun_dir_cam)) or np.linalg.norm(sun_dir_cam) == 0:
+            raise ValueError(f"sun_dir_cam must be a finite non-zero 3-vector, got {sun_dir_cam.tolist()!r}")
+    method = config.method
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    img, why = _validate(image, camera)
+    timings["validate"] = 1e3 * (time.perf_counter() - t0)
+    if img is None:
+        return _fail(method, why, timings)
+    if method == "canny":
+        return _extract_canny(img, camera, config, body, R_cam_from_body, timings)
+
+    t0 = time.perf_counter()
+    seg = segment(img, config, expected=expected)
+    timings["segmentation"] = 1e3 * (time.perf_counter() - t0)
+    if isinstance(seg, str):
+        return _fail(method, seg, timings)
+    u0, v0, u1, v1 = seg.bbox
+    t0 = time.perf_counter()
+    block = img[v0:v1, u0:u1]
+    edges, fh, fv = edge_candidates(
+        block, noise_dn=seg.noise_dn, frac=config.gradient_threshold, noise_k=config.gradient_noise_k, offset_uv=(u0, v0)
+    )
+    timings["edges"] = 1e3 * (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    half = max(config.zernike_size // 2, 1)
+    pseudo = remove_pseudo_edges(
+        img, camera, seg, edges, sun_dir_cam=sun_dir_cam, cos_min=config.sun_cos_min, probe_px=config.dark_probe_px,
+        border_px=half + 2,
+    )
+    timings["pseudo_edges"] = 1e3 * (time.perf_counter() - t0)
+    stages = {"segmentation": seg, "edges": edges, "pseudo_edges": pseudo, "noise_dn": seg.noise_dn}
+    uv_int = edges.uv_px[pseudo.kept]
+    if uv_int.shape[0] < 6:
+        return _fail(method, f"too_few_points: {uv_int.shape[0]} limb edge points after pseudo-edge removal, the fit needs 6",
+                     timings, **stages)
+
+    t0 = time.perf_counter()
+    size = config.zernike_size
+    if method == "du":
+        uv, normal, _, sigma, valid = zernike_subpixel(
+            img, uv_int, size=size, blur_px=config.edge_blur_px, max_offset_px=config.max_offset_px
+        )
+    else:
+        local = uv_int - np.array([u0, v0], dtype=np.float64)
+        mag = np.hypot(fh, fv)
+        refine = polynomial_subpixel if method == "du-poly" else gaussian_subpixel
+        uv, valid = refine(mag, fh, fv, local, max_offset_px=config.max_offset_px)
+        uv = uv + np.array([u0, v0], dtype=np.float64)
+        normal = _outward_normals(img, uv_int)
+        sigma = estimate_blur_px(step_model(gather_patches(img, uv_int, size)[0], size), size)
+    uv, normal = uv[valid], normal[valid]
+    points = LimbPoints(
+        uv_px=uv,
+        uv_ideal_px=_ideal(camera, uv),
+        normal=normal,
+        step_dn=_step_dn(img, uv, normal, config.dark_probe_px),
+        blur_px=np.full(uv.shape[0], sigma),
+        method=method,
+    )
+    timings["subpixel"] = 1e3 * (time.perf_counter() - t0)
+    return _finish(method, camera, config, body, R_cam_from_body, points, timings, stages)
+
+
+@dataclass(frozen=True)
+class LimbExtractor:
+    """The pipeline object: holds a config and runs :func:`extract` with it (no state between calls)."""
+
+    config: ExtractionConfig = field(default_factory=ExtractionConfig)
+
+    def __call__(self, image, camera: Camera, *, sun_dir_cam=None, body: Body | None = None, R_cam_from_body=None,
+                 expected: ExpectedBody | None = None) -> ExtractionResult:
+        return extract(image, camera, self.config, sun_dir_cam=sun_dir_cam, body=body, R_cam_from_body=R_cam_from_body,
+                       expected=expected)
