@@ -148,7 +148,7 @@ class OpticsConfig:
         Mean wavelength for the photon energy h c / λ, m.
     """
 
-    aperture_diameter_m: float = 0.05
+    aperture_diameter_m: float = 0.01
     transmission: float = 0.8
     psf_sigma_px: float = 0.8
     star_sigma_px: float | None = None

@@ -68,7 +68,7 @@ class SensorConfig:
         Tracks have uniformly random length in [0, this] px and random direction.
     """
 
-    exposure_s: float = 0.01
+    exposure_s: float = 5e-5
     quantum_efficiency: float = 0.6
     gain_e_per_dn: float = 2.0
     read_noise_e: float = 10.0
