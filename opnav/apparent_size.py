@@ -43,6 +43,7 @@ from opnav.horizon import (
     ConeFit,
     HorizonFailure,
     HorizonOptions,
+    bias_sensitivity,
     check_points,
     fit_cone,
     point_covariances,
@@ -87,6 +88,8 @@ def fit_circular_cone(
     *,
     sigma_px: ArrayLike | None = None,
     cov_px2: ArrayLike | None = None,
+    normal: ArrayLike | None = None,
+    bias_sigma_px: float = 0.0,
     options: HorizonOptions = HorizonOptions(),
 ) -> ApparentSize | HorizonFailure:
     """Line of sight and apparent radius from limb points by the circular-cone solve (eq. A1).
@@ -96,6 +99,8 @@ def fit_circular_cone(
     camera : Camera
     uv_px : (N, 2), px — limb points in the camera's pixels, any arc.
     sigma_px : float or (N,), px, or cov_px2 : (N, 2, 2), px² — limb-point noise.
+    normal : (N, 2), optional, and bias_sigma_px : float, px — a common bias of all points along
+        their outward normals, added as a consider parameter (eq. H4 of :mod:`opnav.horizon`).
     options : HorizonOptions — robust-rejection knobs (shared with the horizon solve).
 
     Returns
@@ -108,7 +113,13 @@ def fit_circular_cone(
     cone = fit_cone(s, ds, cov, options=options)
     if not cone:
         return cone
-    e, e_cov, theta, sigma_theta = los_and_radius_from_m(cone.n, cone.n_cov)
+    m_cov = cone.n_cov
+    if bias_sigma_px > 0:
+        if normal is None:
+            raise ValueError("bias_sigma_px > 0 needs the limb normals (normal=...)")
+        dm = bias_sensitivity(cone, s, ds, cov, normal)
+        m_cov = m_cov + bias_sigma_px**2 * np.outer(dm, dm)
+    e, e_cov, theta, sigma_theta = los_and_radius_from_m(cone.n, m_cov)
     return ApparentSize(e, e_cov, theta, sigma_theta, cone)
 
 

@@ -37,6 +37,15 @@ re-weighted least squares that drops |zᵢ| > ``inlier_sigma`` until the inlier 
 ``inlier_sigma`` (default 4) trades a 6e-5 false-rejection rate of good points against the
 smallest outlier it removes; it is only meaningful if the limb-point covariance is honest
 (check ``nis`` ≈ 1).
+
+Common radial bias (consider parameter)
+---------------------------------------
+Random limb-point noise averages down as 1/√N; a bias b shared by all points along their outward
+normals (the photometric offset of the intensity edge from the geometric limb, an edge operator's
+blur bias) does not, and it is invisible in the residuals because it mimics a range change.  Its
+first-order effect is δyᵢ = jᵢ·nᵢ b, δn = −P_n Hᵀ W δy, δr = J δn (eq. H3); with a one-sigma
+``bias_sigma_px`` the reported covariance adds σ_b² (∂r/∂b)(∂r/∂b)ᵀ                           (H4)
+and ``bias_sensitivity_m_per_px`` = ∂r/∂b is returned either way when normals are given.
 """
 
 from __future__ import annotations
@@ -102,13 +111,16 @@ class HorizonFit:
     """Body centre in the camera frame from the horizon solve.
 
     ``position_cam_m`` (3,), m; ``position_cov_cam_m2`` (3, 3), m², first-order from the
-    limb-point covariance (eq. H3); ``cone`` the underlying whitened solve; ``T`` the whitening.
+    limb-point covariance (eq. H3) plus the common-bias term (eq. H4); ``cone`` the underlying
+    whitened solve; ``T`` the whitening; ``bias_sensitivity_m_per_px`` (3,) ∂r/∂b for a common
+    outward shift b of all limb points (NaN without normals).
     """
 
     position_cam_m: F64
     position_cov_cam_m2: F64
     cone: ConeFit
     T: F64
+    bias_sensitivity_m_per_px: F64
 
     def __bool__(self) -> bool:
         return True
@@ -258,6 +270,19 @@ def fit_cone(sw: F64, dsw: F64, cov: F64, *, options: HorizonOptions = HorizonOp
     return ConeFit(n=n, n_cov=n_cov, inliers=inl, z=z, nis=float(np.sum(z[inl] ** 2) / dof))
 
 
+def bias_sensitivity(cone: ConeFit, sw: F64, dsw: F64, cov: F64, normal: ArrayLike) -> F64:
+    """∂n/∂b (3,) of the cone solve for a common shift b (px) of all points along their unit
+    ``normal`` (N, 2), first order: δyᵢ = jᵢ·nᵢ b, δn = −P_n Hᵀ W δy (eq. H4)."""
+    nrm = np.asarray(normal, dtype=np.float64)
+    if nrm.shape != (sw.shape[0], 2) or not np.all(np.isfinite(nrm)):
+        raise ValueError(f"normal must be finite with shape ({sw.shape[0]}, 2), got {nrm.shape}")
+    inl = cone.inliers
+    j = np.einsum("c,ncd->nd", cone.n, dsw[inl])  # ∂yᵢ/∂(u, v)
+    dy = np.einsum("nd,nd->n", j, nrm[inl])
+    w = 1.0 / np.einsum("nd,nde,ne->n", j, cov[inl], j)
+    return -cone.n_cov @ (sw[inl].T @ (w * dy))
+
+
 def check_points(uv_px: ArrayLike) -> F64:
     """Limb points as float64 (N, 2); raises ValueError on a wrong shape or non-finite values."""
     uv = np.asarray(uv_px, dtype=np.float64)
@@ -276,6 +301,8 @@ def solve_horizon(
     *,
     sigma_px: ArrayLike | None = None,
     cov_px2: ArrayLike | None = None,
+    normal: ArrayLike | None = None,
+    bias_sigma_px: float = 0.0,
     options: HorizonOptions = HorizonOptions(),
 ) -> HorizonFit | HorizonFailure:
     """Body centre in the camera frame from limb points, in closed form, with its covariance.
@@ -294,6 +321,11 @@ def solve_horizon(
         Isotropic one-sigma limb-point noise; or
     cov_px2 : (N, 2, 2), px², optional
         Full per-point covariance (e.g. from :func:`opnav.limb_noise.limb_point_cov`).
+    normal : (N, 2), optional
+        Unit outward limb normals; needed for the common-bias term (eq. H4).
+    bias_sigma_px : float, px
+        One-sigma of a bias shared by all points along their normals, added to the covariance
+        as a consider parameter (eq. H4); 0 adds nothing.
     options : HorizonOptions
 
     Returns
@@ -307,6 +339,10 @@ def solve_horizon(
     """
     uv = check_points(uv_px)
     cov = point_covariances(uv, sigma_px, cov_px2)
+    if not (np.isfinite(bias_sigma_px) and bias_sigma_px >= 0):
+        raise ValueError(f"bias_sigma_px must be >= 0, got {bias_sigma_px!r}")
+    if bias_sigma_px > 0 and normal is None:
+        raise ValueError("bias_sigma_px > 0 needs the limb normals (normal=...)")
     T = whitening(radii_m, R_cam_from_body)
     s, ds = rays_and_jacobians(camera, uv)
     sw, dsw = whiten_rays(T, s, ds)
@@ -320,4 +356,7 @@ def solve_horizon(
     r = Tinv @ r_w
     J = Tinv @ (np.eye(3) - np.outer(n, n) / k) / np.sqrt(k)  # eq. (H3)
     P = J @ cone.n_cov @ J.T
-    return HorizonFit(position_cam_m=r, position_cov_cam_m2=0.5 * (P + P.T), cone=cone, T=T)
+    dr_db = np.full(3, np.nan) if normal is None else J @ bias_sensitivity(cone, sw, dsw, cov, normal)
+    if bias_sigma_px > 0:
+        P = P + bias_sigma_px**2 * np.outer(dr_db, dr_db)  # eq. (H4)
+    return HorizonFit(r, 0.5 * (P + P.T), cone, T, dr_db)

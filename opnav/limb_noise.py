@@ -53,19 +53,25 @@ class EdgeNoiseModel:
         σ along the tangent as a fraction of σ_edge (keeps the covariance full rank; harmless).
     min_sigma_px : float
         Floor on σ_edge, px (model error of the edge operator, e.g. residual Zernike bias).
+    bias_sigma_px : float
+        One-sigma of an offset shared by all points along the normal, px: the photometric offset of
+        the intensity edge from the geometric limb plus the operator's blur bias.  It does not
+        average down, so it is carried as a consider parameter (eq. H4 of :mod:`opnav.horizon`);
+        set it from the benchmark's measured limb-offset spread for the scene type.
     """
 
     window_px: float = 5.0
     efficiency: float = 1.0
     tangent_fraction: float = 1.0
     min_sigma_px: float = 0.0
+    bias_sigma_px: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("window_px", "efficiency"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"EdgeNoiseModel.{name} must be positive, got {getattr(self, name)!r}")
-        if not (self.tangent_fraction >= 0 and self.min_sigma_px >= 0):
-            raise ValueError("EdgeNoiseModel.tangent_fraction and min_sigma_px must be >= 0")
+        if not (self.tangent_fraction >= 0 and self.min_sigma_px >= 0 and self.bias_sigma_px >= 0):
+            raise ValueError("EdgeNoiseModel.tangent_fraction, min_sigma_px and bias_sigma_px must be >= 0")
 
 
 def edge_sigma_px(

@@ -147,6 +147,8 @@ def measure_limb(
     cov_px2: ArrayLike | None = None,
     radii_m: ArrayLike | None = None,
     R_cam_from_body: ArrayLike | None = None,
+    normal: ArrayLike | None = None,
+    bias_sigma_px: float = 0.0,
     options: HorizonOptions = HorizonOptions(),
 ) -> Measurement:
     """Turn limb points into a :class:`Measurement` with covariances.
@@ -165,6 +167,8 @@ def measure_limb(
     uv_px : (N, 2), px — limb points.
     sigma_px : float or (N,), px, or cov_px2 : (N, 2, 2), px² — limb-point noise (see :mod:`opnav.limb_noise`).
     radii_m : (3,), m, optional — body semi-axes.  R_cam_from_body : (3, 3), optional — v_cam = R v_body.
+    normal : (N, 2), optional — unit outward normals; with ``bias_sigma_px`` > 0 a common bias of all
+        points along them is added to the covariances (eq. H4 of :mod:`opnav.horizon`).
     options : HorizonOptions
 
     Returns
@@ -173,7 +177,9 @@ def measure_limb(
     """
     uv = np.asarray(uv_px, dtype=np.float64)
     if radii_m is None:
-        size = fit_circular_cone(camera, uv, sigma_px=sigma_px, cov_px2=cov_px2, options=options)
+        size = fit_circular_cone(
+            camera, uv, sigma_px=sigma_px, cov_px2=cov_px2, normal=normal, bias_sigma_px=bias_sigma_px, options=options
+        )
         if not size:
             return Measurement.failure(t_ns, method, size.status, size.reason, n_points=size.n_points)
         center, center_cov = _center_px(camera, size.los_cam, size.los_cov)
@@ -198,7 +204,17 @@ def measure_limb(
             inliers=cone.inliers,
             nis=cone.nis,
         )
-    fit = solve_horizon(camera, uv, radii_m, R_cam_from_body, sigma_px=sigma_px, cov_px2=cov_px2, options=options)
+    fit = solve_horizon(
+        camera,
+        uv,
+        radii_m,
+        R_cam_from_body,
+        sigma_px=sigma_px,
+        cov_px2=cov_px2,
+        normal=normal,
+        bias_sigma_px=bias_sigma_px,
+        options=options,
+    )
     if not fit:
         return Measurement.failure(t_ns, method, fit.status, fit.reason, n_points=fit.n_points)
     r, P = fit.position_cam_m, fit.position_cov_cam_m2
@@ -247,7 +263,8 @@ def measure_limb_points(
     options: HorizonOptions = HorizonOptions(),
 ) -> Measurement:
     """:func:`measure_limb` on an extraction's ``LimbPoints``, with per-point covariances from the
-    edge-noise model (:mod:`opnav.limb_noise`, eq. N1) evaluated on each point's contrast and blur.
+    edge-noise model (:mod:`opnav.limb_noise`, eq. N1) evaluated on each point's contrast and blur,
+    and the model's common limb bias ``bias_sigma_px`` as a consider parameter.
 
     ``noise_dn`` is the image's background noise (DN); with ``gain_e_per_dn`` the shot noise at the
     edge midpoint (``background_dn`` + step/2) is added.
@@ -266,5 +283,7 @@ def measure_limb_points(
         cov_px2=cov,
         radii_m=radii_m,
         R_cam_from_body=R_cam_from_body,
+        normal=limb_points.normal,
+        bias_sigma_px=noise_model.bias_sigma_px,
         options=options,
     )

@@ -120,3 +120,20 @@ def test_whitening_factorises_the_shape_matrix():
     R = rotation([12, -40, 77])
     T = whitening(body.radii_m, R)
     assert np.allclose(T.T @ T, body.shape_matrix(R), rtol=1e-12, atol=0)
+
+
+def test_common_radial_bias_sensitivity_and_consider_covariance():
+    radii, R, r, arc = SCENARIOS["triaxial crescent"]
+    truth, uv, normal = limb(radii, R, r, arc=arc)
+    fit = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, options=CLEAN)
+    b = 0.05
+    shifted = solve_horizon(CAMERA, uv + b * normal, radii, R, sigma_px=0.1, options=CLEAN)
+    moved = shifted.position_cam_m - fit.position_cam_m
+    assert np.linalg.norm(moved) > 500.0  # a 0.05 px common bias is ~1e-4 of range here
+    assert np.allclose(moved, b * fit.bias_sensitivity_m_per_px, rtol=0.02, atol=0.0)
+    assert moved[2] < 0  # a larger-looking body is a closer body
+    consider = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, bias_sigma_px=0.1, options=CLEAN)
+    extra = consider.position_cov_cam_m2 - fit.position_cov_cam_m2
+    assert np.allclose(extra, 0.01 * np.outer(fit.bias_sensitivity_m_per_px, fit.bias_sensitivity_m_per_px))
+    with pytest.raises(ValueError, match="normal"):
+        solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, bias_sigma_px=0.1)
