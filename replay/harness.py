@@ -26,7 +26,7 @@ never against another output of the same algorithm.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,6 +63,10 @@ class Selection:
             raise ValueError(f"--frames A:B needs B > A, got {self.frame_start}:{self.frame_end}")
         if self.start_ns is not None and self.end_ns is not None and self.end_ns < self.start_ns:
             raise ValueError("--end must not be before --start")
+
+    def contains_time(self, t_ns: int) -> bool:
+        """True if ``t_ns`` is inside the time window (for frames of unknown index)."""
+        return (self.start_ns is None or t_ns >= self.start_ns) and (self.end_ns is None or t_ns <= self.end_ns)
 
     def contains(self, index: int, t_ns: int | None) -> bool:
         """True if frame ``index`` at ``t_ns`` (``None`` if unknown) is selected."""
@@ -129,11 +133,13 @@ class FrameRecord:
 
 @dataclass(frozen=True)
 class ReplayResult:
-    """Outcome of a replay: dataset metadata, one row per selected frame (time order), and the counts."""
+    """Outcome of a replay: dataset metadata, one row per selected frame (time order), the counts and
+    notes of file damage that could not be tied to a frame."""
 
     info: DatasetInfo
     rows: tuple[FrameRow, ...]
     counts: dict[str, int]
+    damage: tuple[str, ...]
     wall_s: float
     filter_summary: dict
 
@@ -260,10 +266,19 @@ def unreadable_row(index: int, t_ns: int, reason: str) -> FrameRow:
 
 
 def _classify(measurement: object | None, step: object | None) -> tuple[str, str]:
+    """Status bucket of a processed frame.
+
+    A measurement that the filter's model could not use (step status ``predicted``) counts as
+    ``no_measurement``; one the filter rejected (``rejected``: NIS gate or impossible geometry)
+    as ``gated``; one used for initialisation or an update as ``measured``.
+    """
     if measurement is None or not bool(measurement):
         return "no_measurement", "" if measurement is None else f"{measurement.status}: {measurement.reason}"
-    if step is not None and getattr(step, "gated", False):
-        return "gated", str(getattr(step, "reason", "")) or "rejected by the NIS gate"
+    status = getattr(step, "status", "updated")
+    if status == "rejected":
+        return "gated", f"{step.code}: {step.reason}"
+    if status == "predicted":
+        return "no_measurement", f"{step.code}: {step.reason}"
     return "measured", ""
 
 
@@ -284,8 +299,9 @@ def run_replay(
     pipeline: Pipeline,
     *,
     selection: Selection = Selection(),
-    skipped: list | None = None,
+    skipped: Callable[[], Sequence] | None = None,
     on_record: Callable[[FrameRecord], float] | None = None,
+    on_damage: Callable[[str], None] | None = None,
     progress: Callable[[FrameRow], None] | None = None,
 ) -> ReplayResult:
     """Replay frames through the pipeline in time order.
@@ -298,9 +314,13 @@ def run_replay(
     pipeline : Pipeline
     selection : Selection
         Frames outside it are neither run nor counted.
-    skipped : list of SkippedFrame, optional
-        The reader's live ``skipped`` list (``t_ns``, ``index``, ``topic``, ``reason``); entries
-        appended while reading become ``unreadable`` rows at their place in the sequence.
+    skipped : callable returning a list of SkippedFrame, optional
+        Returns the reader's live ``skipped`` list (``lambda: reader.skipped``: the reader replaces
+        the list when iteration starts).  Entries with a time become ``unreadable`` rows at their
+        place in the sequence (index −1 when unknown); entries without one are damage to the file
+        (a truncated tail, a damaged chunk of unknown content), kept in ``ReplayResult.damage``.
+    on_damage : callable, optional
+        Called with the reason of each file-damage note as it is found.
     on_record : callable, optional
         Called with each :class:`FrameRecord` (e.g. Rerun logging); returns the time it took, ms
         (kept as the ``logging`` stage time of that frame's row).
@@ -311,8 +331,9 @@ def run_replay(
     -------
     ReplayResult
     """
-    skipped = [] if skipped is None else skipped
+    skipped = skipped or (lambda: ())
     n_seen_skipped = 0
+    damage: list[str] = []
     rows: list[FrameRow] = []
     counts = {s: 0 for s in STATUSES}
     wall0 = time.perf_counter()
@@ -329,11 +350,18 @@ def run_replay(
 
     def drain_skipped() -> None:
         nonlocal n_seen_skipped
-        for s in skipped[n_seen_skipped:]:
-            if selection.contains(int(s.index), None if s.t_ns is None else int(s.t_ns)):
-                reason = f"{s.topic}: {s.reason}" if s.topic else str(s.reason)
-                emit(FrameRecord(unreadable_row(int(s.index), -1 if s.t_ns is None else int(s.t_ns), reason), None, None, None, None))
-        n_seen_skipped = len(skipped)
+        entries = skipped()
+        for s in entries[n_seen_skipped:]:
+            if s.t_ns is None:
+                # damage to the file itself (e.g. a truncated tail): not a frame, reported as a note
+                damage.append(str(s.reason))
+                if on_damage is not None:
+                    on_damage(str(s.reason))
+                continue
+            index = -1 if s.index is None else int(s.index)
+            if selection.contains(index, int(s.t_ns)) if s.index is not None else selection.contains_time(int(s.t_ns)):
+                emit(FrameRecord(unreadable_row(index, int(s.t_ns), str(s.reason)), None, None, None, None))
+        n_seen_skipped = len(entries)
 
     for frame, decode_ms in _timed(iter(frames)):
         drain_skipped()
@@ -356,4 +384,4 @@ def run_replay(
         emit(FrameRecord(row, frame, extraction, measurement, step))
     drain_skipped()
     counts["total"] = len(rows)
-    return ReplayResult(info, tuple(rows), counts, time.perf_counter() - wall0, pipeline.summary())
+    return ReplayResult(info, tuple(rows), counts, tuple(damage), time.perf_counter() - wall0, pipeline.summary())

@@ -11,7 +11,7 @@ Statistics (all errors are estimate − truth from the dataset's truth channel):
   the true range;
 - NEES of the position (3 dof per frame): mean and the two-sided 95% chi-square bounds of the
   mean over N frames, χ²₃ₙ(0.025)/N and χ²₃ₙ(0.975)/N (Bar-Shalom et al. 2001, §5.4); NIS likewise
-  with each frame's measurement dimension;
+  with each frame's measurement dimension, over the frames whose update was used (not gated);
 - stage times: median ms per frame of each stage (decode, extraction and its sub-stages,
   measurement, filter, logging).
 
@@ -111,7 +111,8 @@ def compute_metrics(result: ReplayResult) -> dict:
     meas_pos = np.array([np.linalg.norm(r.meas_position_error_m) for r in measured])
     meas_frac = np.array([np.linalg.norm(r.meas_position_error_m) / r.range_true_m for r in measured])
     nees = _chi2_mean_bounds(np.array([r.nees for r in rows]), np.full(len(rows), 3))
-    nis = _chi2_mean_bounds(np.array([r.nis for r in rows]), np.array([r.nis_dof for r in rows]))
+    used = [r for r in rows if r.status == "measured"]  # gated frames' NIS is the gate's business, not consistency
+    nis = _chi2_mean_bounds(np.array([r.nis for r in used]), np.array([r.nis_dof for r in used]))
     stages = sorted({k for r in rows for k in r.timings_ms})
     timing = {k: float(np.median([r.timings_ms[k] for r in rows if k in r.timings_ms])) for k in stages}
     processed = [r for r in rows if r.status != "unreadable"]
@@ -239,12 +240,42 @@ def _fmt(v, spec: str = ".4g") -> str:
     return "—" if v is None else format(v, spec)
 
 
-def write_report(result: ReplayResult, out_dir: str | Path, *, title: str, options: dict) -> dict:
-    """Write ``metrics.json``, ``frames.csv``, PNG plots and ``report.md`` to ``out_dir``; return the metrics."""
+def write_failure_report(out_dir: str | Path, *, title: str, error: str, options: dict) -> dict:
+    """Report for a file that could not be opened at all: zero frames and the error."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    empty = {"mean": None, "rms": None, "max": None, "n": 0}
+    metrics = {
+        "version": METRICS_VERSION,
+        "error": error,
+        "frames": {"total": 0, **{s: 0 for s in STATUSES}},
+        "center_error_px": empty,
+        "position_error_m": {"final": None, "rms": None},
+        "position_error_frac_range": {"final": None},
+        "position_sigma_frac_range": {"final": None},
+        "nees": {"mean": None, "lower95": None, "upper95": None, "n": 0},
+        "timing_ms": {},
+        "options": options,
+    }
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    (out / "report.md").write_text(f"# Replay report — {title}\n\nNothing was read: {error}\n\nFrames: 0 of 0 processed.\n")
+    return metrics
+
+
+def write_report(result: ReplayResult, out_dir: str | Path, *, title: str, options: dict, reader_summary: dict | None = None) -> dict:
+    """Write ``metrics.json``, ``frames.csv``, PNG plots and ``report.md`` to ``out_dir``; return the metrics.
+
+    ``reader_summary`` (``DatasetReader.summary()``) adds ``frames.in_file_index`` (the frame count
+    the file's index announces, None without an index) and the damage notes.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     metrics = compute_metrics(result)
     metrics["options"] = options
+    metrics["damage"] = list(result.damage)
+    if reader_summary is not None:
+        metrics["frames"]["in_file_index"] = reader_summary.get("frames_in_index")
+        metrics["read_sequentially"] = bool(reader_summary.get("read_sequentially"))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True, allow_nan=False) + "\n")
     with open(out / "frames.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -298,6 +329,8 @@ def write_report(result: ReplayResult, out_dir: str | Path, *, title: str, optio
     lines += ["", "## Time per stage (median ms per frame)", "", "| stage | ms |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in metrics["timing_ms"].items()]
     lines += ["", f"Throughput: {_fmt(metrics['throughput_fps'], '.1f')} frames/s (wall clock, including logging).", ""]
+    if result.damage:
+        lines += ["## File damage not tied to a frame", ""] + [f"- {d}" for d in result.damage] + [""]
     problems = [r for r in result.rows if r.status != "measured"]
     if problems:
         lines += ["## Frames without a used measurement", "", "| frame | status | reason |", "|---|---|---|"]

@@ -156,7 +156,7 @@ def log_static(rec: rr.RecordingStream, info: DatasetInfo, body: Body, camera: C
             image_from_camera=camera.K,
             resolution=[camera.width, camera.height],
             camera_xyz=rr.ViewCoordinates.RDF,
-            image_plane_distance=0.05 * body.radii_m[0] * KM,
+            image_plane_distance=5.0 * body.radii_m[0] * KM,  # a frustum visible next to the body
         ),
         static=True,
     )
@@ -198,9 +198,9 @@ def log_truth(rec: rr.RecordingStream, frame: Frame) -> None:
         return
     strip = _conic_strip(frame.camera, truth.limb_conic)
     if strip is not None:
-        rec.log(f"{IMAGE}/conic/true", rr.LineStrips2D([strip], colors=[COLORS["true"]], radii=[0.5], labels=["true limb"]))
+        rec.log(f"{IMAGE}/conic/true", rr.LineStrips2D([strip], colors=[COLORS["true"]], radii=[0.5]))
     center = ideal_to_image_px(frame.camera, np.asarray(truth.center_px, dtype=np.float64)[None])
-    rec.log(f"{IMAGE}/center/true", rr.Points2D(center, colors=[COLORS["true"]], radii=[2.0], labels=["true centre"]))
+    rec.log(f"{IMAGE}/center/true", rr.Points2D(center, colors=[COLORS["true"]], radii=[2.0]))
     if truth.stars is not None and len(truth.stars.uv_px):
         rec.log(f"{IMAGE}/stars/true", rr.Points2D(ideal_to_image_px(frame.camera, truth.stars.uv_px), colors=[COLORS["stars"]], radii=[3.0]))
     rec.log("/world/truth/position", rr.Points3D([np.asarray(truth.position_m) * KM], colors=[COLORS["true"]], radii=[-4.0]))
@@ -216,7 +216,7 @@ def log_extraction(rec: rr.RecordingStream, frame: Frame, result) -> None:
     seg = result.segmentation
     if seg is not None:
         u0, v0, u1, v1 = seg.bbox
-        rec.log(f"{IMAGE}/segmentation", rr.Boxes2D(mins=[[u0 - 0.5, v0 - 0.5]], sizes=[[u1 - u0, v1 - v0]], labels=[f"block τ={seg.threshold_dn:.0f} DN"]))
+        rec.log(f"{IMAGE}/segmentation", rr.Boxes2D(mins=[[u0 - 0.5, v0 - 0.5]], sizes=[[u1 - u0, v1 - v0]]))
         present.add("segmentation")
     edges = result.edges
     if edges is not None and len(edges.uv_px):
@@ -246,7 +246,7 @@ def log_extraction(rec: rr.RecordingStream, frame: Frame, result) -> None:
     if fit is not None:
         strip = _conic_strip(frame.camera, fit.conic)
         if strip is not None:
-            rec.log(f"{IMAGE}/conic/fit", rr.LineStrips2D([strip], colors=[COLORS["fit"]], radii=[0.4], labels=["fitted limb"]))
+            rec.log(f"{IMAGE}/conic/fit", rr.LineStrips2D([strip], colors=[COLORS["fit"]], radii=[0.4]))
             present.add("conic/fit")
     for p in paths:
         if p not in present:
@@ -260,7 +260,7 @@ def log_measurement(rec: rr.RecordingStream, frame: Frame, measurement) -> None:
         rec.log("/world/los", rr.Clear(recursive=False))
         return
     center = ideal_to_image_px(frame.camera, np.asarray(measurement.center_px, dtype=np.float64)[None])
-    rec.log(f"{IMAGE}/center/measured", rr.Points2D(center, colors=[COLORS["measured"]], radii=[2.0], labels=["measured centre"]))
+    rec.log(f"{IMAGE}/center/measured", rr.Points2D(center, colors=[COLORS["measured"]], radii=[2.0]))
     if frame.truth is None:
         return
     rng = measurement.range_m if np.isfinite(measurement.range_m) else float(np.linalg.norm(frame.truth.position_m))
@@ -315,6 +315,11 @@ def log_row(rec: rr.RecordingStream, row: FrameRow) -> None:
         rec.log("/log", rr.TextLog(f"frame {row.index}: {row.status} — {row.reason}", level=level))
 
 
+def log_damage(rec: rr.RecordingStream, reason: str) -> None:
+    """A log line for damage to the file that is not tied to one frame (e.g. a truncated tail)."""
+    rec.log("/log", rr.TextLog(f"file damage: {reason}", level=rr.TextLogLevel.ERROR))
+
+
 def log_trajectories(rec: rr.RecordingStream, truth_positions_m: F64, estimate_positions_m: F64) -> None:
     """Whole true and estimated trajectories as static line strips (km)."""
     if len(truth_positions_m) > 1:
@@ -357,7 +362,9 @@ class RecordLogger:
                 self._estimate.append(np.asarray(x[:3], dtype=np.float64))
             self._n += 1
         log_row(rec, row)
-        return 1e3 * (time.perf_counter() - t0)
+        elapsed_ms = 1e3 * (time.perf_counter() - t0)
+        rec.log("/timing/logging", rr.Scalars(elapsed_ms))
+        return elapsed_ms
 
     def finish(self) -> None:
         """Log the trajectories and flush the stream."""

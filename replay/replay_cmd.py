@@ -1,0 +1,286 @@
+"""``opnav replay DATASET.mcap``: extraction → measurement → EKF on every frame, Rerun recording and report.
+
+Defaults with only the dataset: Du's pipeline, the horizon-position measurement, stored attitude,
+every frame, the recording written next to the dataset (``DATASET.rrd``) and the report in
+``DATASET_report/``.
+
+Times for ``--start``/``--end``: seconds from the first frame (``120``, ``1.5e3``) or an absolute
+ISO-8601 UTC time (``2026-03-01T12:00:00``).  ``--frames A:B`` is the half-open index range [A, B)
+(either side may be empty).
+
+Exit status: 0 when at least one frame was read (damaged frames are reported, not fatal);
+1 when nothing usable was read; 2 for bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+from tqdm import tqdm
+
+from opnav.mcap_format import DatasetError, DatasetReader
+
+from replay import rerun_log
+from replay.harness import FrameRow, ReplayResult, Selection, run_replay
+from replay.report import write_failure_report, write_report
+from replay.stages import build_pipeline, check_star_attitude
+
+MEASUREMENTS = ("los-diameter", "pixel", "horizon")
+ATTITUDES = ("stored", "stars")
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    """Everything ``opnav replay`` takes besides the dataset path."""
+
+    method: str = "du"
+    measurement: str = "horizon"
+    attitude: str = "stored"
+    selection: Selection = Selection()
+    start: str | None = None
+    end: str | None = None
+    image_every: int = 1
+
+    def as_dict(self) -> dict:
+        sel = self.selection
+        frames = f"{'' if sel.frame_start is None else sel.frame_start}:{'' if sel.frame_end is None else sel.frame_end}"
+        return {
+            "method": self.method,
+            "measurement": self.measurement,
+            "attitude": self.attitude,
+            "frames": frames,
+            "start": self.start,
+            "end": self.end,
+            "every": sel.every,
+            "image_every": self.image_every,
+        }
+
+
+def parse_frames(text: str) -> tuple[int | None, int | None]:
+    """``A:B`` → (A, B) with empty sides as None."""
+    if ":" not in text:
+        raise argparse.ArgumentTypeError(f"--frames expects A:B (half-open index range), got {text!r}")
+    a, b = text.split(":", 1)
+    try:
+        return (int(a) if a.strip() else None, int(b) if b.strip() else None)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--frames expects integer indices A:B, got {text!r}") from None
+
+
+def parse_time(text: str | None, t_first_ns: int) -> int | None:
+    """Seconds from the first frame, or an ISO-8601 UTC time, to absolute ns."""
+    if text is None:
+        return None
+    try:
+        return t_first_ns + int(round(float(text) * 1e9))
+    except ValueError:
+        pass
+    try:
+        return int(np.datetime64(text.rstrip("Z"), "ns").astype(np.int64))
+    except ValueError:
+        raise ValueError(f"--start/--end: {text!r} is neither seconds from the first frame nor an ISO-8601 UTC time") from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dataset", type=Path, help="dataset MCAP file (see datasets/README.md)")
+    parser.add_argument("--method", default="du", help="limb extraction method (du, canny, …; default du)")
+    parser.add_argument("--measurement", choices=MEASUREMENTS, default="horizon", help="EKF measurement model (default horizon)")
+    out = parser.add_mutually_exclusive_group()
+    out.add_argument("--rrd", type=Path, help="write the Rerun recording here (default: DATASET.rrd)")
+    out.add_argument("--spawn", action="store_true", help="stream to a newly spawned native Rerun viewer")
+    out.add_argument("--serve-web", action="store_true", help="serve the recording to a web viewer (gRPC + HTTP)")
+    parser.add_argument("--report", type=Path, help="report directory (default: DATASET_report/)")
+    parser.add_argument("--start", help="first time to replay: seconds from the first frame or ISO-8601 UTC")
+    parser.add_argument("--end", help="last time to replay: seconds from the first frame or ISO-8601 UTC")
+    parser.add_argument("--frames", type=parse_frames, help="frame index range A:B (half-open)")
+    parser.add_argument("--every", type=int, default=1, help="replay every N-th frame (default 1)")
+    parser.add_argument("--image-every", type=int, default=1, help="log the raw image every N-th replayed frame (default 1)")
+    parser.add_argument("--attitude", choices=ATTITUDES, default="stored", help="camera attitude source (default stored)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+class Progress:
+    """tqdm bar with frames/s and the running error (centre px; EKF position once available)."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.bar = tqdm(unit="frame", disable=not enabled, dynamic_ncols=True, file=sys.stderr)
+
+    def __call__(self, row: FrameRow) -> None:
+        self.bar.update(1)
+        post = {"status": row.status}
+        if np.all(np.isfinite(row.center_error_px)):
+            post["centre_err_px"] = f"{np.linalg.norm(row.center_error_px):.3f}"
+        if np.all(np.isfinite(row.position_error_m)):
+            post["pos_err_m"] = f"{np.linalg.norm(row.position_error_m):.3g}"
+        self.bar.set_postfix(post, refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def open_sink(rec, args_rrd: Path | None, *, spawn: bool, serve_web: bool, blueprint) -> str:
+    """Attach the recording to its sink; returns a human description of where it goes."""
+    if spawn:
+        rec.spawn(default_blueprint=blueprint)
+        return "a spawned Rerun viewer"
+    if serve_web:
+        url = rec.serve_grpc(default_blueprint=blueprint)
+        rr.serve_web_viewer(connect_to=url, open_browser=False)
+        return f"the web viewer (gRPC {url}); keep this process running, Ctrl-C to stop"
+    args_rrd.parent.mkdir(parents=True, exist_ok=True)
+    rec.save(args_rrd, default_blueprint=blueprint)
+    return str(args_rrd)
+
+
+@dataclass(frozen=True)
+class ReplayOutcome:
+    """What :func:`replay_dataset` produced: the result, the metrics and where the outputs went."""
+
+    result: ReplayResult
+    metrics: dict
+    report_dir: Path
+    recording: str
+    error: str = ""
+
+
+def replay_dataset(
+    dataset: Path,
+    options: ReplayOptions,
+    *,
+    rrd: Path | None = None,
+    report_dir: Path | None = None,
+    spawn: bool = False,
+    serve_web: bool = False,
+    progress: bool = True,
+) -> ReplayOutcome:
+    """Open, replay, log and report one dataset (the body of ``opnav replay``; also used by ``opnav demo``).
+
+    A file that cannot be opened at all still gets a report (zero frames, the error in
+    ``metrics["error"]``); it is returned with ``error`` set instead of raising.
+    """
+    dataset = Path(dataset)
+    rrd = dataset.with_suffix(".rrd") if rrd is None else Path(rrd)
+    report_dir = dataset.with_name(dataset.stem + "_report") if report_dir is None else Path(report_dir)
+    try:
+        reader = DatasetReader(dataset)
+    except DatasetError as exc:
+        metrics = write_failure_report(report_dir, title=str(dataset), error=str(exc), options=options.as_dict())
+        return ReplayOutcome(None, metrics, report_dir, "", str(exc))
+    pipeline, body = build_pipeline(reader.info, options)
+    rec = rerun_log.new_recording("opnav_replay", recording_id=f"{dataset.stem}-{options.method}-{options.measurement}")
+    where = open_sink(rec, rrd, spawn=spawn, serve_web=serve_web, blueprint=rerun_log.blueprint())
+    logger = rerun_log.RecordLogger(rec, image_every=options.image_every)
+    bar = Progress(progress)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # damage is reported through reader.skipped, once, in the report and the log
+        stream = iter(reader)
+        first = next(stream, None)
+        frames = stream if first is None else itertools.chain([first], stream)
+        t_first = first.t_ns if first is not None else 0
+        selection = options.selection
+        selection = Selection(
+            selection.frame_start, selection.frame_end, parse_time(options.start, t_first), parse_time(options.end, t_first), selection.every
+        )
+        logged_static = False
+        if first is not None:
+            rerun_log.log_static(rec, reader.info, body, first.camera, source=str(dataset), options=options.as_dict())
+            logged_static = True
+        result = run_replay(
+            reader.info,
+            frames,
+            pipeline,
+            selection=selection,
+            skipped=lambda: reader.skipped,
+            on_record=logger,
+            on_damage=lambda reason: rerun_log.log_damage(rec, reason),
+            progress=bar,
+        )
+    bar.close()
+    if not logged_static:
+        rerun_log.log_damage(rec, f"{dataset}: no readable frame")
+    logger.finish()
+    metrics = write_report(result, report_dir, title=str(dataset), options=options.as_dict(), reader_summary=reader.summary())
+    if not serve_web:
+        rec.disconnect()
+    return ReplayOutcome(result, metrics, report_dir, where)
+
+
+def options_from_args(args: argparse.Namespace) -> ReplayOptions:
+    a, b = args.frames if args.frames else (None, None)
+    return ReplayOptions(
+        method=args.method,
+        measurement=args.measurement,
+        attitude=args.attitude,
+        selection=Selection(frame_start=a, frame_end=b, every=args.every),
+        start=args.start,
+        end=args.end,
+        image_every=args.image_every,
+    )
+
+
+def summary_table(metrics: dict) -> str:
+    """Short markdown summary of a replay's metrics (printed by replay and demo)."""
+
+    def f(v, spec=".4g"):
+        return "—" if v is None else format(v, spec)
+
+    fr, c = metrics["frames"], metrics["center_error_px"]
+    p, frac = metrics["position_error_m"], metrics["position_error_frac_range"]
+    rows = [
+        ("frames (total / measured / no meas. / gated / unreadable)",
+         f"{fr['total']} / {fr['measured']} / {fr['no_measurement']} / {fr['gated']} / {fr['unreadable']}"),
+        ("centre error ‖Δ(u,v)‖ mean / RMS / max, px", f"{f(c['mean'])} / {f(c['rms'])} / {f(c['max'])}"),
+        ("LOS error RMS, rad", f(metrics["los_error_rad"]["rms"])),
+        ("final EKF position error, m (fraction of range)", f"{f(p['final'])} ({f(frac['final'])})"),
+        ("final EKF 1σ / range", f(metrics["position_sigma_frac_range"]["final"])),
+        ("mean NEES (95% bounds)",
+         f"{f(metrics['nees']['mean'], '.3f')} ({f(metrics['nees']['lower95'], '.3f')}–{f(metrics['nees']['upper95'], '.3f')})"),
+        ("throughput, frames/s", f(metrics.get("throughput_fps"), ".1f")),
+    ]  # fmt: skip
+    lines = ["| quantity | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows]
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        options = options_from_args(args)
+        if options.attitude == "stars":
+            check_star_attitude()
+    except ValueError as exc:
+        print(f"opnav replay: error: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    try:
+        outcome = replay_dataset(
+            args.dataset, options, rrd=args.rrd, report_dir=args.report, spawn=args.spawn, serve_web=args.serve_web,
+            progress=not args.no_progress,
+        )  # fmt: skip
+    except ValueError as exc:
+        print(f"opnav replay: error: {exc}", file=sys.stderr)
+        return 2
+    if outcome.error:
+        print(f"opnav replay: error: {outcome.error}", file=sys.stderr)
+        print(f"report (no frames): {outcome.report_dir}", file=sys.stderr)
+        return 1
+    print(summary_table(outcome.metrics))
+    for note in outcome.result.damage:
+        print(f"file damage: {note}", file=sys.stderr)
+    print(f"recording: {outcome.recording}\nreport: {outcome.report_dir / 'report.md'}  ({time.perf_counter() - t0:.1f} s)")
+    if args.serve_web:
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+    if not outcome.result.usable:
+        print("opnav replay: error: no usable frame was read", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,91 @@
+"""Wire the opnav stages into the replay harness: extraction → measurement → EKF, one frame at a time.
+
+Per frame, with the frame's *stored* (measured) attitude:
+
+1. ``opnav.extraction.extract`` on the raw image with the Sun direction and the body orientation in
+   the camera frame (``Frame.sun_dir_cam``, ``Frame.R_cam_from_body``) and the catalogue body;
+2. ``opnav.measurement.measure_limb_points`` on all sub-pixel limb points (the horizon solve does
+   its own covariance-aware outlier rejection), per-point covariances from the edge-noise model
+   and the image noise the segmentation measured;
+3. ``filter.ekf.NavFilter.process_frame`` with the chosen measurement model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from opnav.bodies import BODIES, Body, body_from_radii
+from opnav.extraction import METHODS, ExtractionConfig, extract
+from opnav.frame import DatasetInfo, Frame
+from opnav.measurement import Measurement, measure_limb_points
+
+from filter.ekf import NavConfig, NavFilter
+from filter.models import ModelKind
+
+from replay.harness import Pipeline
+
+MODEL_KINDS = {"los-diameter": ModelKind.LOS_DIAMETER, "pixel": ModelKind.PIXEL_RADIUS, "horizon": ModelKind.POSITION}
+
+
+def dataset_body(info: DatasetInfo) -> Body:
+    """The catalogue body named by the dataset (its stored radii and GM win), or a custom body."""
+    known = BODIES.get(info.body.lower())
+    if known is None:
+        return body_from_radii(info.radii_m, name=info.body or "custom", gm=info.gm)
+    return Body(known.name, tuple(info.radii_m), info.gm or known.gm, known.j2, known.reference_radius_m, known.naif_id)
+
+
+def check_star_attitude() -> None:
+    """``--attitude stars`` needs a star-identification attitude estimator, which opnav does not have yet."""
+    raise ValueError(
+        "--attitude stars is not available: opnav has no star-identification attitude estimator yet "
+        "(stars are rendered and stored as truth, but not matched to a catalogue); use --attitude stored"
+    )
+
+
+def summary_dict(summary) -> dict:
+    """JSON-ready view of ``filter.ekf.FilterSummary``."""
+    return {
+        "n_steps": summary.n_steps,
+        "counts": dict(summary.counts),
+        "reasons": dict(summary.reasons),
+        "n_updates": summary.n_updates,
+        "n_rejected": summary.n_rejected,
+        "mean_nis": summary.mean_nis,
+        "nis_dof": summary.nis_dof,
+        "mean_nis_bounds": list(summary.mean_nis_bounds),
+        "final_t_ns": summary.final_t_ns,
+        "final_x": np.asarray(summary.final_x).tolist(),
+    }
+
+
+def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
+    """The stage callables for ``options`` (a ``replay.replay_cmd.ReplayOptions``) and the dataset's body.
+
+    Raises
+    ------
+    ValueError
+        Unknown ``--method`` or ``--measurement``, or ``--attitude stars``.
+    """
+    if options.method not in METHODS:
+        raise ValueError(f"--method {options.method!r} is not available; choose one of {', '.join(METHODS)}")
+    if options.measurement not in MODEL_KINDS:
+        raise ValueError(f"--measurement {options.measurement!r} is unknown; choose one of {', '.join(MODEL_KINDS)}")
+    if options.attitude == "stars":
+        check_star_attitude()
+    body = dataset_body(info)
+    config = ExtractionConfig(method=options.method)
+    nav = NavFilter(NavConfig(model=MODEL_KINDS[options.measurement]), body)
+
+    def run_extract(frame: Frame):
+        return extract(frame.image, frame.camera, config, sun_dir_cam=frame.sun_dir_cam, body=body, R_cam_from_body=frame.R_cam_from_body)
+
+    def run_measure(frame: Frame, extraction) -> Measurement:
+        if extraction.limb_points is None or not bool(extraction):
+            return Measurement.failure(frame.t_ns, options.method, extraction.status or "failed", extraction.reason or "extraction failed")
+        return measure_limb_points(
+            frame.t_ns, frame.camera, extraction.limb_points, noise_dn=extraction.noise_dn, radii_m=body.radii_m,
+            R_cam_from_body=frame.R_cam_from_body,
+        )  # fmt: skip
+
+    return Pipeline(run_extract, run_measure, nav.process_frame, lambda: summary_dict(nav.summary())), body
