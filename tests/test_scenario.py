@@ -1,0 +1,133 @@
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scenario_fixtures import TINY_TOML, write_tiny
+
+from opnav.scenario import ScenarioError, load_scenario, parse_scenario, with_overrides
+from opnav.trajectory import HyperbolicFlyby, StraightApproach
+
+DATASETS = Path(__file__).resolve().parents[1] / "datasets"
+
+
+def test_tiny_scenario_parses_into_typed_values(tmp_path):
+    sc = load_scenario(write_tiny(tmp_path))
+    assert sc.name == "tiny" and sc.seed == 11
+    assert sc.body.name == "Mars"
+    assert (sc.camera.width, sc.camera.height, sc.camera.fx, sc.camera.fy) == (64, 64, 200.0, 200.0)
+    assert (sc.camera.cx, sc.camera.cy) == (31.5, 31.5)  # image centre by default
+    assert sc.time.start_utc == "2026-10-01T00:00:00Z"
+    assert sc.time.start_ns == 1790812800 * 10**9
+    assert sc.time.t_ns.tolist() == [sc.time.start_ns + k * 600 * 10**9 for k in range(3)]
+    assert isinstance(sc.trajectory, HyperbolicFlyby)
+    assert sc.trajectory.periapsis_radius_m == pytest.approx(3396.19e3 + 8.0e6)
+    assert sc.attitude.error_sigma_rad == (1e-4, 1e-4, 1e-4)
+    assert sc.attitude.up_inertial == (0.0, 0.0, 1.0)
+    assert sc.optics.limb_supersample == 4 and sc.sensor.gain_e_per_dn == 8.0
+    assert sc.surface.albedo == 0.17 and sc.surface.reflectance == "lunar_lambert"  # default kept
+    assert sc.stars.enabled and sc.stars.count == 3000 and sc.stars.seed is None
+    assert sc.text == TINY_TOML
+
+
+@pytest.mark.parametrize("name", ["default", "mars_flyby", "moon_approach", "enceladus_crescent"])
+def test_shipped_scenarios_parse(name):
+    sc = load_scenario(DATASETS / f"{name}.toml")
+    assert sc.name == name
+    assert sc.time.n_frames >= 3
+
+
+def test_straight_approach_and_fixed_sun():
+    text = TINY_TOML.replace(
+        """type = "hyperbolic"
+v_inf_mps = 3000.0
+periapsis_altitude_m = 8.0e6
+inclination_rad = 2.443461
+raan_rad = 1.047198
+arg_periapsis_rad = 4.712389
+t_periapsis_s = 46180.0""",
+        """type = "straight"
+position_m = [1.0e8, 0.0, 0.0]
+velocity_mps = [-2000.0, 10.0, 0.0]
+gravity = true""",
+    ).replace('source = "ephemeris"', 'source = "fixed"\ndirection = [0.0, 3.0, 4.0]\ndistance_m = 2.2e11')
+    sc = parse_scenario(text, source="x.toml")
+    assert isinstance(sc.trajectory, StraightApproach)
+    assert sc.trajectory.gm == sc.body.gm
+    assert sc.sun.direction == pytest.approx((0.0, 0.6, 0.8))
+    assert sc.sun.distance_m == 2.2e11
+
+
+def test_overrides():
+    sc = parse_scenario(TINY_TOML, source="tiny.toml")
+    sc2 = with_overrides(sc, n_frames=7, seed=3)
+    assert sc2.time.n_frames == 7 and sc2.seed == 3 and sc.time.n_frames == 3
+    with pytest.raises(ScenarioError, match=re.escape("tiny.toml: --frames = 0 must be an integer >= 1")):
+        with_overrides(sc, n_frames=0)
+
+
+def _sub(old: str, new: str) -> str:
+    assert old in TINY_TOML, old
+    return TINY_TOML.replace(old, new, 1)
+
+
+BAD = [
+    (_sub("fx = 200.0", "fx = -3"), "tiny.toml: camera.fx = -3 must be > 0"),
+    (_sub("fx = 200.0", "fx = 200.0\nfxx = 3"), "tiny.toml: camera.fxx = 3 is not a known key"),
+    (_sub("width = 64", "width = 64.5"), "tiny.toml: camera.width = 64.5 must be an integer"),
+    (_sub("width = 64\n", ""), "tiny.toml: camera.width is missing (required)"),
+    (_sub('name = "Mars"', 'name = "Vulcan"'), 'tiny.toml: body.name = "Vulcan" is not in the catalogue'),
+    (_sub('start_utc = "2026-10-01T00:00:00Z"', 'start_utc = "yesterday"'), 'tiny.toml: time.start_utc = "yesterday" must be an ISO 8601'),
+    (_sub('start_utc = "2026-10-01T00:00:00Z"', 'start_utc = "2026-10-01T02:00:00+02:00"'), "must be in UTC"),
+    (_sub("cadence_s = 600.0", "cadence_s = 0"), "tiny.toml: time.cadence_s = 0 must be > 0"),
+    (_sub("n_frames = 3", "n_frames = 0"), "tiny.toml: time.n_frames = 0 must be >= 1"),
+    (_sub('type = "hyperbolic"', 'type = "spiral"'), "tiny.toml: trajectory.type = \"spiral\" must be one of 'hyperbolic', 'straight'"),
+    (_sub("v_inf_mps = 3000.0", "v_inf_mps = -1.0"), "tiny.toml: trajectory.v_inf_mps = -1.0 must be > 0"),
+    (_sub("periapsis_altitude_m = 8.0e6", "periapsis_radius_m = 1.0e6"), "trajectory.periapsis_radius_m = 1000000.0 must exceed the body's largest radius"),
+    (_sub("periapsis_altitude_m = 8.0e6\n", ""), "needs exactly one of periapsis_altitude_m and periapsis_radius_m"),
+    (_sub("inclination_rad = 2.443461", "inclination_rad = 4.0"), "tiny.toml: trajectory.inclination_rad = 4.0 must be <= 3.14159"),
+    (_sub("offset_rad = [0.02, -0.01]", "offset_rad = [0.02]"), "tiny.toml: attitude.offset_rad = [0.02] must be a list of 2 finite numbers"),
+    (_sub("offset_rad = [0.02, -0.01]", "offset_rad = [2.0, 0.0]"), "attitude.offset_rad = [2.0, 0.0] must be within ±π/2"),
+    (_sub("error_sigma_rad = 1.0e-4", "error_sigma_rad = -1.0e-4"), "tiny.toml: attitude.error_sigma_rad = -0.0001 must be >= 0"),
+    (_sub("error_sigma_rad = 1.0e-4", "error_sigma_rad = [1e-4, 2e-4]"), "attitude.error_sigma_rad = [0.0001, 0.0002] must be a list of 3"),
+    (_sub("error_sigma_rad = 1.0e-4", 'error_sigma_rad = "big"'), 'tiny.toml: attitude.error_sigma_rad = "big" must be a finite number'),
+    (_sub('source = "ephemeris"', 'source = "fixed"'), "tiny.toml: sun.direction is missing (required)"),
+    (_sub('source = "ephemeris"', 'source = "fixed"\ndirection = [0, 0, 0]\ndistance_m = 1e11'), "sun.direction = [0, 0, 0] must not be the zero vector"),
+    (_sub("albedo = 0.17", "albedo = -0.5"), "tiny.toml: surface.albedo = -0.5 is rejected: SurfaceConfig.albedo must be >= 0"),
+    (_sub("albedo = 0.17", 'reflectance = "chalk"'), 'tiny.toml: surface.reflectance = "chalk" is rejected'),
+    (_sub("albedo = 0.17", "colour = 3"), "tiny.toml: surface.colour = 3 is not a known key"),
+    (_sub("supersample = 1\n", "supersample = 0\n"), "tiny.toml: optics.supersample = 0 is rejected"),
+    (_sub("exposure_s = 1.6e-4", "exposure_s = -1"), "tiny.toml: sensor.exposure_s = -1 is rejected: SensorConfig.exposure_s must be > 0 s"),
+    (_sub("gain_e_per_dn = 8.0", "bits = 14"), "tiny.toml: sensor.bits = 14 is rejected"),
+    (_sub("gain_e_per_dn = 8.0", "bits = true"), "tiny.toml: sensor.bits = true must be an integer"),
+    (_sub("mag_max = -3.0", "mag_max = -8.0"), "tiny.toml: stars.mag_max = -8.0 must be > stars.mag_min = -7"),
+    (_sub("count = 3000", "count = -1"), "tiny.toml: stars.count = -1 must be >= 0"),
+    (_sub("[stars]", "[star]"), "tiny.toml: star = "),
+    (_sub("seed = 11", "seed = -4"), "tiny.toml: seed = -4 must be >= 0"),
+    (_sub("seed = 11", "seed = 11\ncamera = 5").replace("[camera]", "[cam]"), "tiny.toml: camera = 5 must be a table"),
+    (_sub("fx = 200.0", "fx = 200.0 x"), "tiny.toml: not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("text, message", BAD, ids=[m[:48] for _, m in BAD])
+def test_bad_scenarios_name_file_key_and_value(tmp_path, text, message):
+    path = write_tiny(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert message in str(info.value)
+
+
+def test_missing_file_is_named(tmp_path):
+    with pytest.raises(ScenarioError, match="nope.toml: cannot read scenario file"):
+        load_scenario(tmp_path / "nope.toml")
+
+
+def test_custom_body_by_radii():
+    text = _sub('name = "Mars"\n', 'radii_m = [300.0e3, 250.0e3, 200.0e3]\ngm_m3ps2 = 1.0e10\n').replace(
+        'source = "ephemeris"', 'source = "fixed"\ndirection = [1, 0, 0]\ndistance_m = 1.5e11'
+    )
+    sc = parse_scenario(text, source="c.toml")
+    assert sc.body.radii_m == (300e3, 250e3, 200e3) and sc.body.gm == 1e10
+    assert np.isclose(sc.trajectory.periapsis_radius_m, 300e3 + 8e6)
+    with pytest.raises(ScenarioError, match=re.escape('c.toml: sun.source = "ephemeris" needs a body with a NAIF id')):
+        parse_scenario(_sub('name = "Mars"\n', 'radii_m = [3.0e5, 2.5e5, 2.0e5]\ngm_m3ps2 = 1.0e10\n'), source="c.toml")
