@@ -221,3 +221,54 @@ def test_write_dataset_is_atomic(tmp_path):
     assert path.read_bytes() == before  # the old file survives a failed rewrite
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.mcap"]
     assert len(list(DatasetReader(path))) == 2
+
+
+CARD = Path(__file__).resolve().parents[1] / "datasets" / "README.md"
+
+
+def test_dataset_card_lists_exactly_the_topics_and_schemas():
+    rows = re.findall(r"^\| `(/[\w/]+)` \| `([\w.]+)` \| (yes|no\*?) \|", CARD.read_text(), re.M)
+    assert {(t, schema, req == "yes") for t, schema, req in rows} == {(t.name, t.schema_name, t.required) for t in s.TOPICS}
+
+
+def test_file_written_from_the_card_alone_is_read(tmp_path):
+    """A third-party writer: plain mcap_protobuf + the schema classes, following datasets/README.md only."""
+    from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+    from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+    from mcap_protobuf.writer import Writer
+
+    rng = np.random.default_rng(21)
+    image = rng.integers(0, 4096, size=(6, 8), dtype=np.uint16)
+    q = Rotation.from_euler("zyx", [0.1, 0.2, 0.3]).as_quat()
+    t = 1_700_000_000_000_000_001
+    stamp = dict(timestamp={"seconds": t // 10**9, "nanos": t % 10**9})
+
+    def transform(child):
+        tf = FrameTransform(parent_frame_id="inertial", child_frame_id=child, **stamp)
+        tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = q
+        return tf
+
+    path = tmp_path / "third_party.mcap"
+    with open(path, "wb") as f, Writer(f) as w:
+        w.add_metadata("opnav.generator", {"format_version": "opnav.v1", "generator": "card", "seed": "0"})
+        w.add_metadata("opnav.body", {"name": "Mars", "radius_x_m": "3396190.0", "radius_y_m": "3396190.0",
+                                      "radius_z_m": "3376200.0", "gm_m3_s2": "42828370000000.0"})
+        messages = {
+            "/camera/calibration": CameraCalibration(frame_id="camera", width=8, height=6, distortion_model="plumb_bob",
+                                                     D=[0.0] * 5, K=[100.0, 0, 3.5, 0, 100.0, 2.5, 0, 0, 1], **stamp),
+            "/camera/attitude": transform("camera"),
+            "/camera/exposure": s.Exposure(frame_index=0, exposure_s=0.02, **stamp),
+            "/body/orientation": transform("body"),
+            "/sun": s.SunDirection(frame_id="inertial", direction=s.Vector3(x=0.0, y=1.0, z=0.0), **stamp),
+            "/camera/image": RawImage(frame_id="camera", width=8, height=6, encoding="mono16", step=16,
+                                      data=image.astype("<u2").tobytes(), **stamp),
+        }
+        for topic, msg in messages.items():
+            w.write_message(topic, msg, log_time=t, publish_time=t)
+    reader = DatasetReader(path)
+    (frame,) = list(reader)
+    assert reader.info.body == "Mars" and reader.info.radii_m == (3396190.0, 3396190.0, 3376200.0)
+    assert np.array_equal(frame.image, image) and frame.t_ns == t and frame.truth is None
+    assert frame.camera.K[0, 2] == 3.5 and frame.exposure_s == 0.02
+    assert np.array_equal(frame.q_inertial_from_cam, q) and np.array_equal(frame.sun_dir_inertial, [0.0, 1.0, 0.0])
