@@ -9,7 +9,7 @@ unit RMS radius first (the scatter matrix otherwise spans ~10¹⁶ for 1000-px e
 conic is mapped back afterwards.
 
 MSAC draws ``iterations`` random 5-point samples (seeded), computes the exact conic through each
-(null vector of the 5×6 design, batched SVD), scores every point by the truncated squared
+(null vector of the 5×6 design, batched SVD), scores (a random subset of ≤ 400) points by the truncated squared
 Sampson distance min(d², t²), keeps the best, refits Halir–Flusser on its inliers (d < t) twice,
 then refines the conic by Gauss–Newton on the Sampson distances of the inliers (the algebraic fit
 is biased on partial arcs such as crescents).
@@ -89,12 +89,18 @@ def halir_flusser(uv: F64) -> F64 | FitFailure:
 
 
 def sampson_distance(C: F64, uv: F64) -> F64:
-    """First-order geometric distance xᵀCx / |∇(xᵀCx)| of points (N, 2) to conic(s) C (…, 3, 3), px."""
-    x = np.concatenate([uv, np.ones((uv.shape[0], 1))], axis=1)
-    Cx = np.einsum("...ij,nj->...ni", C, x)
-    r = np.einsum("...ni,ni->...n", Cx, x)
-    g = 2.0 * np.linalg.norm(Cx[..., :2], axis=-1)
-    return r / np.maximum(g, 1e-300)
+    """First-order geometric distance xᵀCx / |∇(xᵀCx)| of points (N, 2) to conic(s) C (…, 3, 3), px.
+
+    Positive outside the conic for conics normalised with a negative interior.
+    """
+    C = np.asarray(C, dtype=np.float64)
+    A, B, Cc = C[..., 0, 0, None], C[..., 0, 1, None], C[..., 1, 1, None]
+    D, E, F = C[..., 0, 2, None], C[..., 1, 2, None], C[..., 2, 2, None]
+    x, y = uv[:, 0], uv[:, 1]
+    gx = A * x + B * y + D  # ½ ∂/∂x of xᵀCx
+    gy = B * x + Cc * y + E
+    r = gx * x + gy * y + D * x + E * y + F
+    return r / np.maximum(2.0 * np.sqrt(gx * gx + gy * gy), 1e-300)
 
 
 def _five_point_conics(xn: F64) -> F64:
@@ -130,6 +136,7 @@ def msac_ellipse(
     threshold_px: float = 0.5,
     seed: int = 0,
     refine: bool = True,
+    max_score_points: int = 400,
 ) -> LimbFit | FitFailure:
     """Robust ellipse fit: MSAC around the Halir–Flusser fit (module note).
 
@@ -144,6 +151,8 @@ def msac_ellipse(
         Sampler seed.
     refine : bool
         Final Sampson-distance refinement on the inliers.
+    max_score_points : int
+        Samples are scored on a random subset of this many points (the refits use all of them).
 
     Returns
     -------
@@ -165,10 +174,10 @@ def msac_ellipse(
     usable = (det2 > 0) & distinct
     if not usable.any():
         return FitFailure("not_an_ellipse: no 5-point sample gave an ellipse")
-    Cs_px = np.einsum("ji,kjl,lm->kim", H, Cs[usable], H)  # Hᵀ C H back to pixels
-    d = sampson_distance(Cs_px, uv)
+    score_idx = rng.choice(n, size=min(n, max_score_points), replace=False) if n > max_score_points else slice(None)
+    d = sampson_distance(Cs[usable], xn[score_idx]) / H[0, 0]  # normalised → px (similarity scale)
     cost = np.minimum(d * d, threshold_px**2).sum(axis=1)
-    best = Cs_px[int(np.argmin(cost))]
+    best = H.T @ Cs[usable][int(np.argmin(cost))] @ H  # back to pixels
     inliers = np.abs(sampson_distance(best, uv)) < threshold_px
     C = best
     for _ in range(2):

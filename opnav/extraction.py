@@ -57,7 +57,9 @@ class ExtractionConfig:
         Side of the square structuring element S of the opening (eq. 4); removes stars and hot pixels
         smaller than it. 5 px removes PSF-sized stars; raise it for bright, bloated stars.
     min_area_px : int
-        Blobs smaller than this after opening are not bodies.
+        Blobs smaller than this (full-resolution px) after opening are not bodies.
+    segmentation_scale : int or None
+        Blob search on an image area-averaged by this factor (speed); None: min(H, W) // 512.
     block_margin_px : int
         Margin added around the chosen blob's bounding box (must exceed the Zernike mask half-size
         plus the edge width).
@@ -87,7 +89,8 @@ class ExtractionConfig:
     seed : int
         Seed of MSAC's sampler (same seed, same result).
     canny_low, canny_high : float
-        Hysteresis thresholds of the Canny baseline, as fractions of the 8-bit-scaled image maximum.
+        Hysteresis thresholds of the Canny baseline as multiples of the Otsu threshold of the
+        8-bit-scaled, 5×5 Gaussian-smoothed image (the common recipe: high = Otsu, low = high/2).
     """
 
     method: str = "du"
@@ -96,6 +99,7 @@ class ExtractionConfig:
     threshold_frac: float = 0.25
     opening_px: int = 5
     min_area_px: int = 30
+    segmentation_scale: int | None = None
     block_margin_px: int = 8
     expected_weight: float = 1.0
     gradient_threshold: float = 0.15
@@ -108,8 +112,8 @@ class ExtractionConfig:
     msac_iterations: int = 200
     msac_threshold_px: float = 0.5
     seed: int = 0
-    canny_low: float = 0.1
-    canny_high: float = 0.3
+    canny_low: float = 0.5
+    canny_high: float = 1.0
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -141,6 +145,7 @@ class Segmentation:
     ``background_dn``/``noise_dn``: robust background level and its standard deviation.
     ``n_blobs``: blobs left after opening and the area cut. ``chosen``: label of the chosen blob.
     ``touches_border``: the blob reaches the image edge (its cut part must not be fitted).
+    ``scale``: down-sampling factor the blob search ran at (the mask is accurate to this many px).
     """
 
     mask: NDArray[np.bool_]
@@ -153,6 +158,7 @@ class Segmentation:
     blob_area_px: int
     blob_centroid_px: F64
     touches_border: bool
+    scale: int = 1
 
 
 @dataclass(frozen=True)
@@ -333,7 +339,8 @@ def _finish(method, camera, config, body, R_cam_from_body, points, timings, stag
 
 
 def _extract_canny(img: F64, camera: Camera, config: ExtractionConfig, body, R_cam_from_body, timings) -> ExtractionResult:
-    """Baseline: Canny on the whole 8-bit-scaled image, then cv2.fitEllipse on every edge pixel."""
+    """Baseline: Gaussian 5×5 + Canny (Otsu-derived thresholds) on the whole 8-bit-scaled image, then
+    cv2.fitEllipse on every edge pixel — what a user tries first."""
     from opnav.conic_los import measure_from_conic
     from opnav.ellipse_fit import sampson_distance
     from opnav.geometry import ellipse_to_conic
@@ -341,7 +348,9 @@ def _extract_canny(img: F64, camera: Camera, config: ExtractionConfig, body, R_c
     t0 = time.perf_counter()
     lo, hi = float(img.min()), float(img.max())
     u8 = np.clip((img - lo) * (255.0 / (hi - lo)), 0, 255).astype(np.uint8)
-    edges = cv2.Canny(u8, 255.0 * config.canny_low, 255.0 * config.canny_high, L2gradient=True)
+    u8 = cv2.GaussianBlur(u8, (5, 5), 1.0)
+    otsu, _ = cv2.threshold(u8, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+    edges = cv2.Canny(u8, config.canny_low * otsu, config.canny_high * otsu, L2gradient=True)
     v, u = np.nonzero(edges)
     uv = np.stack([u, v], axis=1).astype(np.float64)
     timings["edges"] = 1e3 * (time.perf_counter() - t0)
@@ -450,7 +459,7 @@ def extract(
     half = max(config.zernike_size // 2, 1)
     pseudo = remove_pseudo_edges(
         img, camera, seg, edges, sun_dir_cam=sun_dir_cam, cos_min=config.sun_cos_min, probe_px=config.dark_probe_px,
-        border_px=half + 2,
+        band_px=3 + seg.scale, border_px=half + 2,
     )
     timings["pseudo_edges"] = 1e3 * (time.perf_counter() - t0)
     stages = {"segmentation": seg, "edges": edges, "pseudo_edges": pseudo, "noise_dn": seg.noise_dn}

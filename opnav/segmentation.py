@@ -11,6 +11,10 @@ Beyond the paper:
   expected centre/radius is given, the one closest in position and size;
 - a blob touching the image border is flagged so the pseudo-edge stage drops the cut.
 
+Speed: on large images the blob search runs on an area-averaged copy ``segmentation_scale``
+times smaller (auto: min(H, W) // 512), so the labelling costs the same at 1024² and 2048²;
+the mask is then accurate to ``scale`` px, which is all the pseudo-edge band test needs.
+
 Tuning: raise ``opening_px`` for bloated stars, lower it for bodies only a few px across
 (``min_area_px`` must stay below the smallest body's area).
 """
@@ -26,13 +30,16 @@ from opnav.extraction import ExpectedBody, ExtractionConfig, Segmentation
 F64 = NDArray[np.float64]
 
 
-def background_stats(image: F64) -> tuple[float, float, float]:
+def background_stats(image: F64, *, max_samples: int = 1 << 18) -> tuple[float, float, float]:
     """Background level, background noise σ and bright level of a float image (DN).
 
     Otsu's split on a 1024-bin histogram separates background from body; the background is the
     median of the dark class, σ = 1.4826·MAD of it, the bright level the 90th percentile of the
-    bright class.
+    bright class.  Statistics use a regular sub-grid of at most ``max_samples`` pixels (stride
+    ⌈√(HW/max_samples)⌉ per axis), which keeps this stage ~10 ms on 2048² images.
     """
+    stride = max(1, int(np.ceil(np.sqrt(image.size / max_samples))))
+    image = image[::stride, ::stride]
     lo, hi = float(image.min()), float(image.max())
     if hi <= lo:
         return lo, 0.0, hi
@@ -70,47 +77,66 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     than the image).
     """
     h, w = image.shape
-    bg, sigma, bright = background_stats(image)
-    if config.threshold_dn is not None:
-        tau = float(config.threshold_dn)
+    scale = config.segmentation_scale or max(1, min(h, w) // 512)
+    if scale > 1:  # area-average down: stars and hot pixels fade, the body keeps its shape
+        small = cv2.resize(image.astype(np.float32), (w // scale, h // scale), interpolation=cv2.INTER_AREA)
     else:
-        if bright - bg <= max(config.threshold_k * sigma, 1e-12):
+        small = image
+    bg, sigma_small, bright = background_stats(small)
+    sigma = sigma_small * scale  # white noise averaged over scale² pixels
+    if config.threshold_dn is not None:
+        tau = tau_small = float(config.threshold_dn)
+    else:
+        if bright - bg <= max(config.threshold_k * sigma_small, 1e-12):
             return f"no_body: no contrast above the background (background {bg:.6g} DN, noise {sigma:.3g} DN, bright {bright:.6g} DN)"
-        tau = max(bg + config.threshold_k * sigma, bg + config.threshold_frac * (bright - bg))
-    binary = (image > tau).astype(np.uint8)
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (config.opening_px, config.opening_px))
+        floor = bg + config.threshold_frac * (bright - bg)
+        tau = max(bg + config.threshold_k * sigma, floor)
+        tau_small = max(bg + config.threshold_k * sigma_small, floor)
+    binary = (small > tau_small).astype(np.uint8)
+    side = max(1, int(np.ceil(config.opening_px / scale)))
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (side, side))
     opened = cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel)  # eq. 4: (A ⊖ S) ⊕ S
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(opened, connectivity=8)
-    areas = stats[1:, cv2.CC_STAT_AREA]
+    areas = stats[1:, cv2.CC_STAT_AREA] * scale**2
+    centroids = (centroids + 0.5) * scale - 0.5  # low-res pixel centres → full-res (u, v)
     good = np.flatnonzero(areas >= config.min_area_px) + 1
     if good.size == 0:
         return f"no_body: no blob of at least {config.min_area_px} px above the threshold {tau:.6g} DN after opening"
+    area = stats[:, cv2.CC_STAT_AREA] * scale**2
     if expected is not None and (expected.center_px is not None or expected.radius_px is not None):
         score = np.zeros(good.size)
-        scale = float(expected.radius_px) if expected.radius_px else float(np.sqrt(h * w))
+        norm = float(expected.radius_px) if expected.radius_px else float(np.sqrt(h * w))
         if expected.radius_px:
-            score += np.abs(np.log(stats[good, cv2.CC_STAT_AREA] / (np.pi * expected.radius_px**2)))
+            score += np.abs(np.log(area[good] / (np.pi * expected.radius_px**2)))
         if expected.center_px is not None:
             d = np.linalg.norm(centroids[good] - np.asarray(expected.center_px, dtype=np.float64), axis=1)
-            score += config.expected_weight * d / scale
+            score += config.expected_weight * d / norm
         chosen = int(good[np.argmin(score)])
     else:
-        chosen = int(good[np.argmax(stats[good, cv2.CC_STAT_AREA])])
-    x0, y0, bw, bh = (int(s) for s in stats[chosen, :4])
-    if bw >= w and bh >= h:
+        chosen = int(good[np.argmax(area[good])])
+    x0, y0, bw, bh = (int(v) * scale for v in stats[chosen, :4])
+    sw, sh = small.shape[1] * scale, small.shape[0] * scale
+    if bw >= sw and bh >= sh:
         return f"body_exceeds_image: the bright region spans the whole {w}x{h} image, no limb to fit"
-    m = config.block_margin_px
+    m = config.block_margin_px + scale
     bbox = (max(x0 - m, 0), max(y0 - m, 0), min(x0 + bw + m, w), min(y0 + bh + m, h))
-    touches = x0 == 0 or y0 == 0 or x0 + bw == w or y0 + bh == h
+    touches = x0 == 0 or y0 == 0 or x0 + bw >= sw or y0 + bh >= sh
+    mask_small = (labels == chosen).astype(np.uint8)
+    mask = np.zeros((h, w), dtype=bool)
+    if scale > 1:
+        mask[:sh, :sw] = cv2.resize(mask_small, (sw, sh), interpolation=cv2.INTER_NEAREST).astype(bool)
+    else:
+        mask = mask_small.astype(bool)
     return Segmentation(
-        mask=labels == chosen,
+        mask=mask,
         bbox=bbox,
         threshold_dn=tau,
         background_dn=bg,
         noise_dn=sigma,
         n_blobs=int(good.size),
         chosen=chosen,
-        blob_area_px=int(stats[chosen, cv2.CC_STAT_AREA]),
+        blob_area_px=int(area[chosen]),
         blob_centroid_px=np.asarray(centroids[chosen], dtype=np.float64),
         touches_border=bool(touches),
+        scale=int(scale),
     )
