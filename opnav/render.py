@@ -50,10 +50,12 @@ McEwen, A. S. (1991), Icarus 92, 298–311 (reflectance models, ``opnav.photomet
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.ndimage import gaussian_filter, map_coordinates
 
 from opnav.bodies import Body
 from opnav.camera import Camera
@@ -72,6 +74,10 @@ LIGHT_SPEED_M_S = 299792458.0
 PSF_TRUNCATE_SIGMAS = 4.0
 SAMPLES_PER_CHUNK = 1 << 18
 """Rays traced per vectorised batch: bounds memory (≈ 100 MB) while keeping numpy calls large."""
+TEXTURE_EXTENT = 1.05
+"""Half-width of the texture lattice in largest body radii (covers the whole surface)."""
+TEXTURE_MAX_CELLS = 200
+"""Lattice cells per side at most (8e6 cells, 64 MB), reached for texture_scale ≲ 0.026."""
 SMALL_BODY_AXIS_PX = 4.0
 """Below this limb semi-minor axis every box pixel is sampled finely (eq. 1 is first order)."""
 
@@ -94,10 +100,8 @@ class SurfaceConfig:
     texture_seed : int
         Seed of the texture field; the same seed gives the same surface.
     texture_scale : float
-        Largest texture wavelength as a fraction of the body's mean radius (> 0); the field mixes
-        wavelengths from this down to a quarter of it.
-    texture_modes : int
-        Number of plane waves summed into the texture (≥ 1); cost grows linearly with it.
+        Correlation length of the texture's fine component as a fraction of the body's mean radius
+        (> 0, ≥ 0.01); a second component 2.5× coarser is mixed in equal parts.
     """
 
     reflectance: str = "lunar_lambert"
@@ -105,8 +109,7 @@ class SurfaceConfig:
     lunar_lambert_L: float | None = None
     texture_amplitude: float = 0.0
     texture_seed: int = 0
-    texture_scale: float = 0.25
-    texture_modes: int = 16
+    texture_scale: float = 0.05
 
     def __post_init__(self) -> None:
         get_reflectance(self.reflectance)
@@ -116,10 +119,8 @@ class SurfaceConfig:
             raise ValueError(f"SurfaceConfig.lunar_lambert_L must be in [0, 1] or None, got {self.lunar_lambert_L!r}")
         if not (np.isfinite(self.texture_amplitude) and self.texture_amplitude >= 0):
             raise ValueError(f"SurfaceConfig.texture_amplitude must be >= 0, got {self.texture_amplitude!r}")
-        if not (np.isfinite(self.texture_scale) and self.texture_scale > 0):
-            raise ValueError(f"SurfaceConfig.texture_scale must be > 0, got {self.texture_scale!r}")
-        if int(self.texture_modes) != self.texture_modes or self.texture_modes < 1:
-            raise ValueError(f"SurfaceConfig.texture_modes must be an integer >= 1, got {self.texture_modes!r}")
+        if not (np.isfinite(self.texture_scale) and self.texture_scale >= 0.01):
+            raise ValueError(f"SurfaceConfig.texture_scale must be >= 0.01, got {self.texture_scale!r}")
 
 
 @dataclass(frozen=True)
@@ -208,12 +209,10 @@ class _Scene:
     M: F64
     sun: F64
     R_cam_from_body: F64
-    mean_radius_m: float
     surface: SurfaceConfig
     e_per_if_sr: float  # eq. (3) without I/F and Ω: electrons per unit I/F per steradian
-    wave_k: F64 | None  # texture wave vectors (K, 3), per mean radius
-    wave_phase: F64 | None
-    wave_weight: F64 | None
+    texture: F64 | None  # unit-variance field on a body-fixed lattice spanning ±TEXTURE_EXTENT max radii
+    max_radius_m: float
 
 
 def _check_vector(name: str, v: ArrayLike, shape: tuple[int, ...]) -> F64:
@@ -223,23 +222,34 @@ def _check_vector(name: str, v: ArrayLike, shape: tuple[int, ...]) -> F64:
     return a
 
 
-def _texture_waves(surface: SurfaceConfig) -> tuple[F64, F64, F64]:
-    """Random plane waves of the albedo texture: wave vectors (cycles per mean radius), phases and
-    weights ∝ wavelength, scaled so the summed field has unit variance."""
-    rng = np.random.default_rng(surface.texture_seed)
-    k = int(surface.texture_modes)
-    direction = rng.normal(size=(k, 3))
-    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-    wavelength = surface.texture_scale * 4.0 ** (-rng.uniform(size=k))
-    weight = wavelength / np.sqrt(0.5 * np.sum(wavelength**2))  # Σ w²/2 = 1: unit variance
-    return direction / wavelength[:, None], rng.uniform(0.0, 2.0 * np.pi, size=k), weight
+@lru_cache(maxsize=8)
+def _texture_lattice(seed: int, sigma: float) -> F64:
+    """Smooth unit-variance random field on a cubic lattice over [−E, E]³ (E = ``TEXTURE_EXTENT``, in
+    units of the body's largest radius): white noise smoothed by Gaussians of σ and 2.5σ, each
+    scaled to unit variance, summed and rescaled.  A pure function of (seed, σ), memoised because
+    consecutive frames of a scenario share it; the returned array is read-only."""
+    n = int(np.clip(np.ceil(2.0 * TEXTURE_EXTENT / (0.4 * sigma)), 16, TEXTURE_MAX_CELLS))  # ≥ 2.5 cells per σ
+    cell = 2.0 * TEXTURE_EXTENT / (n - 1)
+    noise = np.random.default_rng(seed).standard_normal((n, n, n))
+    parts = []
+    for s in (sigma, 2.5 * sigma):
+        g = gaussian_filter(noise, s / cell, mode="wrap")
+        parts.append(g / g.std())
+    field = (parts[0] + parts[1]) / np.std(parts[0] + parts[1])
+    field.setflags(write=False)
+    return field
 
 
-def _albedo(scene: _Scene, rel_cam: F64) -> F64:
-    """Textured albedo at surface points given relative to the body centre in the camera frame (N, 3)."""
-    s = scene.surface
-    x_body = rel_cam @ scene.R_cam_from_body / scene.mean_radius_m  # v_body = Rᵀ v_cam
-    field = np.cos(2.0 * np.pi * (x_body @ scene.wave_k.T) + scene.wave_phase) @ scene.wave_weight
+def _albedo(scene: _Scene, rx: F64, ry: F64, rz: F64) -> F64:
+    """Textured albedo at surface points given relative to the body centre in the camera frame (N,)
+    each: trilinear lookup of the body-fixed lattice, so the texture turns with the body."""
+    s, lat = scene.surface, scene.texture
+    Rm = scene.R_cam_from_body  # v_body = Rᵀ v_cam
+    n = lat.shape[0]
+    to_index = (n - 1) / (2.0 * TEXTURE_EXTENT * scene.max_radius_m)
+    half = 0.5 * (n - 1)
+    idx = [(rx * Rm[0, j] + ry * Rm[1, j] + rz * Rm[2, j]) * to_index + half for j in range(3)]
+    field = map_coordinates(lat, idx, order=1, mode="nearest", prefilter=False)
     return s.albedo * np.maximum(0.0, 1.0 + s.texture_amplitude * field)
 
 
@@ -275,10 +285,10 @@ def _rays(camera: Camera, u: F64, v: F64) -> tuple[F64, F64, F64, F64, F64, F64,
     return xn[:, 0], xn[:, 1], xu, yu, xv, yv, 1.0 / np.abs(det)
 
 
-def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64):
+def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64, *, with_distance: bool = True):
     """Rays d = (x, y, 1), the discriminant f = dᵀMd (the limb cone, ``geometry`` eq. 1; equal to
-    ``geometry.ray_ellipsoid``'s for the ray d), b = dᵀAr, the signed distance s of eq. (1), px,
-    and the unit limb normal (n_u, n_v) in pixels, for pixels (u, v) (N,).
+    ``geometry.ray_ellipsoid``'s for the ray d), b = dᵀAr, and (``with_distance``) the signed
+    distance s of eq. (1), px, and the unit limb normal (n_u, n_v) in pixels, for pixels (u, v) (N,).
 
     Written out per component (d_z = 1) rather than with (N, 3) products: 3–4× faster."""
     x, y, xu, yu, xv, yv, det = _rays(camera, u, v)
@@ -287,6 +297,8 @@ def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64):
     gy = M[0, 1] * x + M[1, 1] * y + M[1, 2]
     f = x * gx + y * gy + (M[0, 2] * x + M[1, 2] * y + M[2, 2])  # dᵀMd
     b = Ar[0] * x + Ar[1] * y + Ar[2]
+    if not with_distance:
+        return x, y, det, f, b, None, None, None
     gu = 2.0 * (gx * xu + gy * yu)
     gv = 2.0 * (gx * xv + gy * yv)
     norm = np.hypot(gu, gv)
@@ -297,12 +309,18 @@ def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64):
     return x, y, det, f, b, s, nu, nv
 
 
-def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_only: bool) -> F64:
+def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_only: bool,
+           interior: bool = False) -> F64:
     """Per-sample weights (N,) for sub-cells of side h px centred at (u, v): covered area in px²
-    (``coverage_only``) or electrons, eqs. (1)–(3)."""
-    x, y, det, f, b, s, nu, nv = _limb_distance(camera, scene, u, v)
-    cov = _square_coverage(s, nu, nv, h)  # eq. (2)
-    cov = np.where(np.isfinite(s), cov, (s > 0).astype(np.float64))
+    (``coverage_only``) or electrons, eqs. (1)–(3).  ``interior`` samples lie in pixels at least
+    ``limb_band_px`` inside the limb, so their cells are whole and eq. (2) is skipped."""
+    x, y, det, f, b, s, nu, nv = _limb_distance(camera, scene, u, v, with_distance=not interior)
+    if interior:
+        cov = ((f >= 0) & (b > 0)).astype(np.float64)
+    else:
+        cov = (s > 0).astype(np.float64)
+        part = np.flatnonzero(np.abs(s) < h)  # only these cells can be partly covered (|s| < h/√2)
+        cov[part] = _square_coverage(s[part], nu[part], nv[part], h)  # eq. (2)
     if coverage_only:
         return cov * (h * h)
     out = np.zeros(u.shape)
@@ -329,7 +347,7 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
     mu0 = (nx * sun[0] + ny * sun[1] + nz * sun[2]) * inv_n
     mu = np.maximum(-(nx * x + ny * y + nz) * inv_n / dn, 1e-12)  # limb samples: mu → 0⁺
     phase = np.arccos(np.clip(-(x * sun[0] + y * sun[1] + sun[2]) / dn, -1.0, 1.0))
-    albedo = _albedo(scene, np.stack([rx, ry, rz], axis=-1)) if scene.wave_k is not None else scene.surface.albedo
+    albedo = scene.surface.albedo if scene.texture is None else _albedo(scene, rx, ry, rz)
     model = get_reflectance(scene.surface.reflectance)
     if model is lunar_lambert:
         i_over_f = model(mu0, mu, phase, albedo=albedo, L=scene.surface.lunar_lambert_L)
@@ -347,7 +365,8 @@ def _subsample_offsets(n: int) -> F64:
     return np.stack([uu.ravel(), vv.ravel()], axis=-1)
 
 
-def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: int, *, coverage_only: bool) -> F64:
+def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: int, *, coverage_only: bool,
+                interior: bool = False) -> F64:
     """Sum of the n×n sub-cell weights of each listed pixel (M,), in batches."""
     offs = _subsample_offsets(n)
     out = np.empty(cols.size)
@@ -355,7 +374,7 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
     for i in range(0, cols.size, per):
         u = (cols[i:i + per, None] + offs[None, :, 0]).ravel()
         v = (rows[i:i + per, None] + offs[None, :, 1]).ravel()
-        w = _trace(camera, scene, u, v, 1.0 / n, coverage_only=coverage_only)
+        w = _trace(camera, scene, u, v, 1.0 / n, coverage_only=coverage_only, interior=interior)
         out[i:i + per] = w.reshape(-1, n * n).sum(axis=1)
     return out
 
@@ -412,9 +431,12 @@ def _scene(camera, body, R_cam_from_body, r_cam_m, sun_dir_cam, sun_distance_m, 
     irradiance = SOLAR_IRRADIANCE_1AU_W_M2 * (AU_M / sun_distance_m) ** 2
     photon_j = PLANCK_J_S * LIGHT_SPEED_M_S / optics.wavelength_m
     e_per_if_sr = irradiance / np.pi * optics.aperture_area_m2 * optics.transmission * qe * exposure_s / photon_j
-    waves = _texture_waves(surface) if surface.texture_amplitude > 0 else (None, None, None)
-    return _Scene(A, r, Ar, c, limb_cone(A, r), sun / np.linalg.norm(sun), R, body.mean_radius_m, surface,
-                  float(e_per_if_sr), *waves)
+    texture = None
+    if surface.texture_amplitude > 0:
+        sigma = surface.texture_scale * body.mean_radius_m / max(body.radii_m)  # in largest radii
+        texture = _texture_lattice(int(surface.texture_seed), float(sigma))
+    return _Scene(A, r, Ar, c, limb_cone(A, r), sun / np.linalg.norm(sun), R, surface,
+                  float(e_per_if_sr), texture, max(body.radii_m))
 
 
 def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, *, coverage_only: bool) -> F64:
@@ -439,9 +461,10 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
         edge, inner = s > -np.inf, np.zeros(s.shape, bool)
     else:
         edge, inner = np.abs(s) < band, s >= band
-    for mask, n in ((inner, optics.supersample), (edge, optics.limb_supersample)):
+    for mask, n, interior in ((inner, optics.supersample, True), (edge, optics.limb_supersample, False)):
         if np.any(mask):
-            w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only)
+            w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only,
+                            interior=interior)
             canvas[rows[mask] + pad, cols[mask] + pad] = w
     return canvas
 
