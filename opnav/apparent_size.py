@@ -43,6 +43,7 @@ from opnav.horizon import (
     ConeFit,
     HorizonFailure,
     HorizonOptions,
+    offset_variances,
     bias_sensitivity,
     check_points,
     fit_cone,
@@ -90,6 +91,7 @@ def fit_circular_cone(
     cov_px2: ArrayLike | None = None,
     normal: ArrayLike | None = None,
     bias_sigma_px: float = 0.0,
+    harmonic_sigma_px: float = 0.0,
     options: HorizonOptions = HorizonOptions(),
 ) -> ApparentSize | HorizonFailure:
     """Line of sight and apparent radius from limb points by the circular-cone solve (eq. A1).
@@ -99,8 +101,9 @@ def fit_circular_cone(
     camera : Camera
     uv_px : (N, 2), px — limb points in the camera's pixels, any arc.
     sigma_px : float or (N,), px, or cov_px2 : (N, 2, 2), px² — limb-point noise.
-    normal : (N, 2), optional, and bias_sigma_px : float, px — a common bias of all points along
-        their outward normals, added as a consider parameter (eq. H4 of :mod:`opnav.horizon`).
+    normal : (N, 2), optional, and bias_sigma_px, harmonic_sigma_px : float, px — systematic offsets
+        of the points along their outward normals, added as consider parameters (eq. H4 of
+        :mod:`opnav.horizon`).
     options : HorizonOptions — robust-rejection knobs (shared with the horizon solve).
 
     Returns
@@ -109,16 +112,15 @@ def fit_circular_cone(
     """
     uv = check_points(uv_px)
     cov = point_covariances(uv, sigma_px, cov_px2)
+    offset_var = offset_variances(bias_sigma_px, harmonic_sigma_px, normal)
     s, ds = rays_and_jacobians(camera, uv)
     cone = fit_cone(s, ds, cov, options=options)
     if not cone:
         return cone
     m_cov = cone.n_cov
-    if bias_sigma_px > 0:
-        if normal is None:
-            raise ValueError("bias_sigma_px > 0 needs the limb normals (normal=...)")
-        dm = bias_sensitivity(cone, s, ds, cov, normal)
-        m_cov = m_cov + bias_sigma_px**2 * np.outer(dm, dm)
+    if np.any(offset_var > 0):
+        S = bias_sensitivity(cone, s, ds, cov, normal)
+        m_cov = m_cov + (S * offset_var) @ S.T  # eq. (H4) of opnav.horizon
     e, e_cov, theta, sigma_theta = los_and_radius_from_m(cone.n, m_cov)
     return ApparentSize(e, e_cov, theta, sigma_theta, cone)
 

@@ -38,14 +38,20 @@ re-weighted least squares that drops |zᵢ| > ``inlier_sigma`` until the inlier 
 smallest outlier it removes; it is only meaningful if the limb-point covariance is honest
 (check ``nis`` ≈ 1).
 
-Common radial bias (consider parameter)
----------------------------------------
-Random limb-point noise averages down as 1/√N; a bias b shared by all points along their outward
-normals (the photometric offset of the intensity edge from the geometric limb, an edge operator's
-blur bias) does not, and it is invisible in the residuals because it mimics a range change.  Its
-first-order effect is δyᵢ = jᵢ·nᵢ b, δn = −P_n Hᵀ W δy, δr = J δn (eq. H3); with a one-sigma
-``bias_sigma_px`` the reported covariance adds σ_b² (∂r/∂b)(∂r/∂b)ᵀ                           (H4)
-and ``bias_sensitivity_m_per_px`` = ∂r/∂b is returned either way when normals are given.
+Systematic limb offsets (consider parameters)
+---------------------------------------------
+Random limb-point noise averages down as 1/√N; an offset shared by the points along their
+outward normals does not: the photometric offset of the intensity edge from the geometric limb
+(limb brightening or darkening, which varies with the local incidence angle and hence around the
+limb) and an edge operator's blur bias.  It is modelled as the first three Fourier modes of the
+normal angle φᵢ = atan2(nᵢ,v, nᵢ,u): δᵢ = b₀ + b₁ cos φᵢ + b₂ sin φᵢ.  b₀ mimics a range change
+and b₁, b₂ a centre shift, so they are invisible in the residuals.  To first order
+δyᵢ = jᵢ·nᵢ δᵢ, δn = −P_n Hᵀ W δy and δr = J δn (eq. H3); with one-sigmas
+(``bias_sigma_px``, ``harmonic_sigma_px``, ``harmonic_sigma_px``) the covariance adds
+
+    P_r += S diag(σ₀², σ₁², σ₁²) Sᵀ,   S = ∂r/∂(b₀, b₁, b₂)  (3 × 3, m/px)              (H4)
+
+and S is returned as ``bias_sensitivity_m_per_px`` whenever normals are given.
 """
 
 from __future__ import annotations
@@ -72,6 +78,8 @@ class HorizonOptions:
         outliers.
     inlier_sigma : float
         Normalised-residual threshold |yᵢ/σᵢ| for MSAC scoring and final rejection.
+    score_points : int
+        MSAC scores each hypothesis on this many randomly chosen points (all if fewer).
     max_refinements : int
         Maximum re-weight/re-reject passes after MSAC.
     min_points : int
@@ -83,6 +91,7 @@ class HorizonOptions:
 
     ransac_iterations: int = 256
     inlier_sigma: float = 4.0
+    score_points: int = 200
     max_refinements: int = 10
     min_points: int = 5
     seed: int = 0
@@ -111,9 +120,9 @@ class HorizonFit:
     """Body centre in the camera frame from the horizon solve.
 
     ``position_cam_m`` (3,), m; ``position_cov_cam_m2`` (3, 3), m², first-order from the
-    limb-point covariance (eq. H3) plus the common-bias term (eq. H4); ``cone`` the underlying
-    whitened solve; ``T`` the whitening; ``bias_sensitivity_m_per_px`` (3,) ∂r/∂b for a common
-    outward shift b of all limb points (NaN without normals).
+    limb-point covariance (eq. H3) plus the systematic-offset terms (eq. H4); ``cone`` the
+    underlying whitened solve; ``T`` the whitening; ``bias_sensitivity_m_per_px`` (3, 3) the
+    columns ∂r/∂b₀, ∂r/∂b₁, ∂r/∂b₂ of eq. (H4) (NaN without normals).
     """
 
     position_cam_m: F64
@@ -203,8 +212,9 @@ def whiten_rays(T: F64, s: F64, ds: F64) -> tuple[F64, F64]:
 
 def _residual_sigma(n: F64, dsw: F64, cov: F64) -> F64:
     """σ of yᵢ = s'ᵢᵀn − 1 for hypotheses n (..., 3): jᵢ = nᵀ ∂s'ᵢ/∂(u, v), σᵢ² = jᵢ Σᵢ jᵢᵀ."""
-    j = np.einsum("...c,ncd->...nd", n, dsw)
-    return np.sqrt(np.einsum("...nd,nde,...ne->...n", j, cov, j))
+    j = np.tensordot(n, dsw, axes=([-1], [1]))  # (..., N, 2)
+    j0, j1 = j[..., 0], j[..., 1]
+    return np.sqrt(j0 * j0 * cov[:, 0, 0] + 2.0 * j0 * j1 * cov[:, 0, 1] + j1 * j1 * cov[:, 1, 1])
 
 
 def _wls(sw: F64, w: F64) -> tuple[F64, F64]:
@@ -216,7 +226,8 @@ def _wls(sw: F64, w: F64) -> tuple[F64, F64]:
 
 
 def _msac(sw: F64, dsw: F64, cov: F64, options: HorizonOptions) -> NDArray[np.bool_]:
-    """MSAC over random minimal triads of eq. (H1); returns the inlier mask of the best hypothesis."""
+    """MSAC over random minimal triads of eq. (H1), scored on a random subset of ``score_points``
+    points (cost ∝ hypotheses × subset, not × N); returns the best hypothesis' inlier mask over all points."""
     N = sw.shape[0]
     rng = np.random.default_rng(options.seed)
     idx = rng.integers(0, N, size=(options.ransac_iterations, 3))
@@ -225,13 +236,15 @@ def _msac(sw: F64, dsw: F64, cov: F64, options: HorizonOptions) -> NDArray[np.bo
     if not np.any(ok):
         return np.ones(N, dtype=bool)
     nk = np.linalg.solve(Hk[ok], np.ones((int(ok.sum()), 3, 1)))[..., 0]
+    sub = rng.choice(N, size=min(N, options.score_points), replace=False)
     with np.errstate(divide="ignore", invalid="ignore"):
-        z = (nk @ sw.T - 1.0) / _residual_sigma(nk, dsw, cov)
+        z = (nk @ sw[sub].T - 1.0) / _residual_sigma(nk, dsw[sub], cov[sub])
     z = np.where(np.isfinite(z), z, np.inf)
-    t2 = options.inlier_sigma**2
-    cost = np.minimum(z * z, t2).sum(axis=1)
-    best = int(np.argmin(cost))
-    return np.abs(z[best]) < options.inlier_sigma
+    cost = np.minimum(z * z, options.inlier_sigma**2).sum(axis=1)
+    best = nk[int(np.argmin(cost))]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_all = (sw @ best - 1.0) / _residual_sigma(best, dsw, cov)
+    return np.abs(z_all) < options.inlier_sigma
 
 
 def fit_cone(sw: F64, dsw: F64, cov: F64, *, options: HorizonOptions = HorizonOptions()) -> ConeFit | HorizonFailure:
@@ -270,17 +283,36 @@ def fit_cone(sw: F64, dsw: F64, cov: F64, *, options: HorizonOptions = HorizonOp
     return ConeFit(n=n, n_cov=n_cov, inliers=inl, z=z, nis=float(np.sum(z[inl] ** 2) / dof))
 
 
-def bias_sensitivity(cone: ConeFit, sw: F64, dsw: F64, cov: F64, normal: ArrayLike) -> F64:
-    """∂n/∂b (3,) of the cone solve for a common shift b (px) of all points along their unit
-    ``normal`` (N, 2), first order: δyᵢ = jᵢ·nᵢ b, δn = −P_n Hᵀ W δy (eq. H4)."""
+def offset_modes(normal: ArrayLike, n_points: int) -> F64:
+    """Systematic-offset modes (N, 3) [1, cos φ, sin φ] of unit outward normals (N, 2), φ = atan2(n_v, n_u)."""
     nrm = np.asarray(normal, dtype=np.float64)
-    if nrm.shape != (sw.shape[0], 2) or not np.all(np.isfinite(nrm)):
-        raise ValueError(f"normal must be finite with shape ({sw.shape[0]}, 2), got {nrm.shape}")
+    if nrm.shape != (n_points, 2) or not np.all(np.isfinite(nrm)):
+        raise ValueError(f"normal must be finite with shape ({n_points}, 2), got {nrm.shape}")
+    nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    return np.column_stack([np.ones(n_points), nrm[:, 0], nrm[:, 1]])
+
+
+def bias_sensitivity(cone: ConeFit, sw: F64, dsw: F64, cov: F64, normal: ArrayLike) -> F64:
+    """∂n/∂(b₀, b₁, b₂) (3, 3) of the cone solve for offsets δᵢ = b₀ + b₁ cos φᵢ + b₂ sin φᵢ (px) of
+    the points along their unit outward ``normal`` (N, 2), first order: δyᵢ = jᵢ·nᵢ δᵢ,
+    δn = −P_n Hᵀ W δy (eq. H4)."""
+    modes = offset_modes(normal, sw.shape[0])
+    nrm = modes[:, 1:]
     inl = cone.inliers
     j = np.einsum("c,ncd->nd", cone.n, dsw[inl])  # ∂yᵢ/∂(u, v)
-    dy = np.einsum("nd,nd->n", j, nrm[inl])
+    dy = np.einsum("nd,nd->n", j, nrm[inl])[:, None] * modes[inl]  # (N_inl, 3)
     w = 1.0 / np.einsum("nd,nde,ne->n", j, cov[inl], j)
-    return -cone.n_cov @ (sw[inl].T @ (w * dy))
+    return -cone.n_cov @ (sw[inl].T @ (w[:, None] * dy))
+
+
+def offset_variances(bias_sigma_px: float, harmonic_sigma_px: float, normal: ArrayLike | None) -> F64:
+    """diag(σ₀², σ₁², σ₁²) of eq. (H4), checked."""
+    for name, v in (("bias_sigma_px", bias_sigma_px), ("harmonic_sigma_px", harmonic_sigma_px)):
+        if not (np.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be >= 0, got {v!r}")
+    if (bias_sigma_px > 0 or harmonic_sigma_px > 0) and normal is None:
+        raise ValueError("bias_sigma_px / harmonic_sigma_px > 0 need the limb normals (normal=...)")
+    return np.array([bias_sigma_px, harmonic_sigma_px, harmonic_sigma_px]) ** 2
 
 
 def check_points(uv_px: ArrayLike) -> F64:
@@ -303,6 +335,7 @@ def solve_horizon(
     cov_px2: ArrayLike | None = None,
     normal: ArrayLike | None = None,
     bias_sigma_px: float = 0.0,
+    harmonic_sigma_px: float = 0.0,
     options: HorizonOptions = HorizonOptions(),
 ) -> HorizonFit | HorizonFailure:
     """Body centre in the camera frame from limb points, in closed form, with its covariance.
@@ -322,10 +355,10 @@ def solve_horizon(
     cov_px2 : (N, 2, 2), px², optional
         Full per-point covariance (e.g. from :func:`opnav.limb_noise.limb_point_cov`).
     normal : (N, 2), optional
-        Unit outward limb normals; needed for the common-bias term (eq. H4).
-    bias_sigma_px : float, px
-        One-sigma of a bias shared by all points along their normals, added to the covariance
-        as a consider parameter (eq. H4); 0 adds nothing.
+        Unit outward limb normals; needed for the systematic-offset terms (eq. H4).
+    bias_sigma_px, harmonic_sigma_px : float, px
+        One-sigmas of the common offset b₀ and of the first-harmonic offsets b₁, b₂ of all points
+        along their normals, added to the covariance as consider parameters (eq. H4); 0 adds nothing.
     options : HorizonOptions
 
     Returns
@@ -339,10 +372,7 @@ def solve_horizon(
     """
     uv = check_points(uv_px)
     cov = point_covariances(uv, sigma_px, cov_px2)
-    if not (np.isfinite(bias_sigma_px) and bias_sigma_px >= 0):
-        raise ValueError(f"bias_sigma_px must be >= 0, got {bias_sigma_px!r}")
-    if bias_sigma_px > 0 and normal is None:
-        raise ValueError("bias_sigma_px > 0 needs the limb normals (normal=...)")
+    offset_var = offset_variances(bias_sigma_px, harmonic_sigma_px, normal)
     T = whitening(radii_m, R_cam_from_body)
     s, ds = rays_and_jacobians(camera, uv)
     sw, dsw = whiten_rays(T, s, ds)
@@ -356,7 +386,7 @@ def solve_horizon(
     r = Tinv @ r_w
     J = Tinv @ (np.eye(3) - np.outer(n, n) / k) / np.sqrt(k)  # eq. (H3)
     P = J @ cone.n_cov @ J.T
-    dr_db = np.full(3, np.nan) if normal is None else J @ bias_sensitivity(cone, sw, dsw, cov, normal)
-    if bias_sigma_px > 0:
-        P = P + bias_sigma_px**2 * np.outer(dr_db, dr_db)  # eq. (H4)
-    return HorizonFit(r, 0.5 * (P + P.T), cone, T, dr_db)
+    S = np.full((3, 3), np.nan) if normal is None else J @ bias_sensitivity(cone, sw, dsw, cov, normal)
+    if np.any(offset_var > 0):
+        P = P + (S * offset_var) @ S.T  # eq. (H4)
+    return HorizonFit(r, 0.5 * (P + P.T), cone, T, S)

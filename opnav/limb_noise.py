@@ -54,10 +54,14 @@ class EdgeNoiseModel:
     min_sigma_px : float
         Floor on σ_edge, px (model error of the edge operator, e.g. residual Zernike bias).
     bias_sigma_px : float
-        One-sigma of an offset shared by all points along the normal, px: the photometric offset of
-        the intensity edge from the geometric limb plus the operator's blur bias.  It does not
+        One-sigma of an offset b₀ shared by all points along the normal, px: the photometric offset
+        of the intensity edge from the geometric limb plus the operator's blur bias.  It does not
         average down, so it is carried as a consider parameter (eq. H4 of :mod:`opnav.horizon`);
-        set it from the benchmark's measured limb-offset spread for the scene type.
+        set it from the benchmark's measured limb offsets for the scene type.
+    harmonic_sigma_px : float
+        One-sigma of the first-harmonic offsets b₁ cos φ + b₂ sin φ (φ the normal's angle), px: the
+        part of the photometric offset that varies around the limb with the Sun direction and
+        shifts the apparent centre.  Consider parameter like ``bias_sigma_px``.
     """
 
     window_px: float = 5.0
@@ -65,13 +69,15 @@ class EdgeNoiseModel:
     tangent_fraction: float = 1.0
     min_sigma_px: float = 0.0
     bias_sigma_px: float = 0.0
+    harmonic_sigma_px: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("window_px", "efficiency"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"EdgeNoiseModel.{name} must be positive, got {getattr(self, name)!r}")
-        if not (self.tangent_fraction >= 0 and self.min_sigma_px >= 0 and self.bias_sigma_px >= 0):
-            raise ValueError("EdgeNoiseModel.tangent_fraction, min_sigma_px and bias_sigma_px must be >= 0")
+        for name in ("tangent_fraction", "min_sigma_px", "bias_sigma_px", "harmonic_sigma_px"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"EdgeNoiseModel.{name} must be >= 0, got {getattr(self, name)!r}")
 
 
 def edge_sigma_px(

@@ -66,6 +66,10 @@ class Measurement:
     nis : float
         Normalised residual statistic of the kept points, Σ r²/σ² / (n − dof); ≈ 1 when the
         limb-point covariance model is right.  NaN if not computed.
+    position_bias_sensitivity_m_per_px : ndarray (3, 3), m/px
+        Columns ∂position/∂b₀, ∂b₁, ∂b₂ for systematic limb offsets b₀ + b₁ cos φ + b₂ sin φ along
+        the outward normals (eq. H4 of :mod:`opnav.horizon`); NaN when no normals or no body shape
+        were given.
     """
 
     t_ns: int
@@ -86,6 +90,7 @@ class Measurement:
     n_rejected: int
     inliers: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))
     nis: float = float("nan")
+    position_bias_sensitivity_m_per_px: F64 = field(default_factory=lambda: _nan(3, 3))
 
     def __bool__(self) -> bool:
         return self.status == "ok"
@@ -149,6 +154,7 @@ def measure_limb(
     R_cam_from_body: ArrayLike | None = None,
     normal: ArrayLike | None = None,
     bias_sigma_px: float = 0.0,
+    harmonic_sigma_px: float = 0.0,
     options: HorizonOptions = HorizonOptions(),
 ) -> Measurement:
     """Turn limb points into a :class:`Measurement` with covariances.
@@ -167,8 +173,9 @@ def measure_limb(
     uv_px : (N, 2), px — limb points.
     sigma_px : float or (N,), px, or cov_px2 : (N, 2, 2), px² — limb-point noise (see :mod:`opnav.limb_noise`).
     radii_m : (3,), m, optional — body semi-axes.  R_cam_from_body : (3, 3), optional — v_cam = R v_body.
-    normal : (N, 2), optional — unit outward normals; with ``bias_sigma_px`` > 0 a common bias of all
-        points along them is added to the covariances (eq. H4 of :mod:`opnav.horizon`).
+    normal : (N, 2), optional — unit outward normals; with ``bias_sigma_px`` / ``harmonic_sigma_px`` > 0
+        systematic offsets of the points along them are added to the covariances (eq. H4 of
+        :mod:`opnav.horizon`).
     options : HorizonOptions
 
     Returns
@@ -178,7 +185,14 @@ def measure_limb(
     uv = np.asarray(uv_px, dtype=np.float64)
     if radii_m is None:
         size = fit_circular_cone(
-            camera, uv, sigma_px=sigma_px, cov_px2=cov_px2, normal=normal, bias_sigma_px=bias_sigma_px, options=options
+            camera,
+            uv,
+            sigma_px=sigma_px,
+            cov_px2=cov_px2,
+            normal=normal,
+            bias_sigma_px=bias_sigma_px,
+            harmonic_sigma_px=harmonic_sigma_px,
+            options=options,
         )
         if not size:
             return Measurement.failure(t_ns, method, size.status, size.reason, n_points=size.n_points)
@@ -213,6 +227,7 @@ def measure_limb(
         cov_px2=cov_px2,
         normal=normal,
         bias_sigma_px=bias_sigma_px,
+        harmonic_sigma_px=harmonic_sigma_px,
         options=options,
     )
     if not fit:
@@ -246,6 +261,7 @@ def measure_limb(
         n_rejected=fit.n_rejected,
         inliers=fit.cone.inliers,
         nis=fit.cone.nis,
+        position_bias_sensitivity_m_per_px=fit.bias_sensitivity_m_per_px,
     )
 
 
@@ -264,7 +280,8 @@ def measure_limb_points(
 ) -> Measurement:
     """:func:`measure_limb` on an extraction's ``LimbPoints``, with per-point covariances from the
     edge-noise model (:mod:`opnav.limb_noise`, eq. N1) evaluated on each point's contrast and blur,
-    and the model's common limb bias ``bias_sigma_px`` as a consider parameter.
+    and the model's systematic limb offsets (``bias_sigma_px``, ``harmonic_sigma_px``) as consider
+    parameters.
 
     ``noise_dn`` is the image's background noise (DN); with ``gain_e_per_dn`` the shot noise at the
     edge midpoint (``background_dn`` + step/2) is added.
@@ -285,5 +302,6 @@ def measure_limb_points(
         R_cam_from_body=R_cam_from_body,
         normal=limb_points.normal,
         bias_sigma_px=noise_model.bias_sigma_px,
+        harmonic_sigma_px=noise_model.harmonic_sigma_px,
         options=options,
     )

@@ -122,18 +122,26 @@ def test_whitening_factorises_the_shape_matrix():
     assert np.allclose(T.T @ T, body.shape_matrix(R), rtol=1e-12, atol=0)
 
 
-def test_common_radial_bias_sensitivity_and_consider_covariance():
+def test_systematic_offset_sensitivities_and_consider_covariance():
     radii, R, r, arc = SCENARIOS["triaxial crescent"]
     truth, uv, normal = limb(radii, R, r, arc=arc)
     fit = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, options=CLEAN)
-    b = 0.05
-    shifted = solve_horizon(CAMERA, uv + b * normal, radii, R, sigma_px=0.1, options=CLEAN)
-    moved = shifted.position_cam_m - fit.position_cam_m
-    assert np.linalg.norm(moved) > 500.0  # a 0.05 px common bias is ~1e-4 of range here
-    assert np.allclose(moved, b * fit.bias_sensitivity_m_per_px, rtol=0.02, atol=0.0)
-    assert moved[2] < 0  # a larger-looking body is a closer body
-    consider = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, bias_sigma_px=0.1, options=CLEAN)
+    S = fit.bias_sensitivity_m_per_px
+    phi = np.arctan2(normal[:, 1], normal[:, 0])
+    for k, pattern in enumerate((np.ones(len(uv)), np.cos(phi), np.sin(phi))):
+        b = 0.05
+        shifted = solve_horizon(CAMERA, uv + b * pattern[:, None] * normal, radii, R, sigma_px=0.1, options=CLEAN)
+        moved = shifted.position_cam_m - fit.position_cam_m
+        assert np.linalg.norm(moved) > 100.0  # a 0.05 px systematic offset is a large position error
+        assert np.allclose(moved, b * S[:, k], rtol=0.02, atol=1e-3 * np.linalg.norm(moved))
+    common = solve_horizon(CAMERA, uv + 0.05 * normal, radii, R, sigma_px=0.1, options=CLEAN)
+    assert common.position_cam_m[2] < fit.position_cam_m[2]  # a larger-looking body is a closer body
+    consider = solve_horizon(
+        CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, bias_sigma_px=0.1, harmonic_sigma_px=0.2, options=CLEAN
+    )
     extra = consider.position_cov_cam_m2 - fit.position_cov_cam_m2
-    assert np.allclose(extra, 0.01 * np.outer(fit.bias_sensitivity_m_per_px, fit.bias_sensitivity_m_per_px))
+    assert np.allclose(extra, S @ np.diag([0.01, 0.04, 0.04]) @ S.T)
     with pytest.raises(ValueError, match="normal"):
         solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, bias_sigma_px=0.1)
+    with pytest.raises(ValueError, match="harmonic_sigma_px"):
+        solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, harmonic_sigma_px=-1.0)
