@@ -145,13 +145,26 @@ def acceleration_gradient(r: ArrayLike, cfg: DynamicsConfig) -> F64:
 
 
 def _rhs(_t: float, y: F64, cfg: DynamicsConfig) -> F64:
-    r, v = y[:3], y[3:6]
+    r = y[:3]
     Phi = y[6:].reshape(6, 6)
-    G = acceleration_gradient(r, cfg)
-    dPhi = np.empty((6, 6))
+    if cfg.j2 or cfg.sun_position_m is not None:
+        a = acceleration(r, cfg)
+        G = acceleration_gradient(r, cfg)
+    else:  # two-body only: the same formulas, inlined because this runs ~10² times per step
+        rn2 = float(r @ r)
+        k = -cfg.gm / (rn2 * np.sqrt(rn2))
+        a = k * r
+        G = k * (_I3 - (3.0 / rn2) * np.outer(r, r))
+    out = np.empty(42)
+    out[:3] = y[3:6]
+    out[3:6] = a
+    dPhi = out[6:].reshape(6, 6)
     dPhi[:3] = Phi[3:]  # Φ̇ = A Φ with A = [[0, I], [G, 0]]
     dPhi[3:] = G @ Phi[:3]
-    return np.concatenate([v, acceleration(r, cfg), dPhi.ravel()])
+    return out
+
+
+_I3 = np.eye(3)
 
 
 @dataclass(frozen=True)

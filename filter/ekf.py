@@ -39,11 +39,10 @@ from opnav.frame import Frame, rotation_from_quat
 from opnav.measurement import Measurement
 
 from filter.dynamics import DynamicsConfig, propagate
-from filter.init import InitConfig, InitMode, PositionFix, Prior, position_fix, state_from_fix_and_velocity, state_from_two_fixes
+from filter.init import InitConfig, InitMode, PositionFix, position_fix, state_from_fix_and_velocity, state_from_two_fixes
 from filter.models import (
     GeometryError,
     ModelKind,
-    ModelMeasurement,
     ViewGeometry,
     measurement_jacobian,
     predict_measurement,

@@ -1,0 +1,149 @@
+"""Measurement models: Jacobians vs finite differences, apparent size vs exact limb geometry,
+the attitude-error inflation vs simulated attitude errors, and unusable measurements."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from filter.init import position_fix
+from filter.models import (
+    GeometryError,
+    ModelKind,
+    ViewGeometry,
+    apparent_radius,
+    measurement_jacobian,
+    predict_measurement,
+    tangent_basis,
+    to_model_measurement,
+)
+from filter.synthetic import noisy_measurement, pointing_quaternion
+from opnav.bodies import get_body
+from opnav.camera import Camera
+from opnav.geometry import limb_truth
+from opnav.measurement import Measurement
+
+MARS = get_body("Mars")
+CAM = Camera.from_fov(np.radians(20.0), 1024)
+R_BI = Rotation.from_euler("zyx", [40.0, 25.0, -10.0], degrees=True).as_matrix()
+
+
+def _view(r, offset_deg=(3.0, -2.0)):
+    """Camera pointed near the body from inertial position r, body centre off the boresight."""
+    off = Rotation.from_euler("xy", offset_deg, degrees=True)
+    q = pointing_quaternion(r, offset=off)
+    R_ci = Rotation.from_quat(q).inv().as_matrix()
+    geom = ViewGeometry(R_ci, CAM, np.asarray(MARS.radii_m), R_BI)
+    truth = limb_truth(CAM, MARS.radii_m, R_ci @ R_BI.T, R_ci @ -r)
+    meas = noisy_measurement(0, CAM, truth, np.random.default_rng(3), centroid_sigma_px=0.1, radius_sigma_px=0.1)
+    return geom, truth, meas
+
+
+POSITIONS = [np.array([3.0e7, -2.0e7, 1.0e7]), np.array([-6.0e6, 4.0e6, 9.0e6])]
+
+
+@pytest.mark.parametrize("r", POSITIONS, ids=["far", "near"])
+def test_apparent_radius_equals_exact_limb_cone(r):
+    geom, truth, _ = _view(r)
+    alpha, _ = apparent_radius(r, geom)
+    assert alpha == pytest.approx(truth.apparent_radius_rad, rel=1e-12)
+    sphere = ViewGeometry(geom.R_cam_from_inertial, CAM, np.asarray(MARS.radii_m), None)
+    assert apparent_radius(r, sphere)[0] == pytest.approx(np.arcsin(MARS.mean_radius_m / np.linalg.norm(r)), rel=1e-12)
+
+
+@pytest.mark.parametrize("kind", list(ModelKind))
+@pytest.mark.parametrize("r", POSITIONS, ids=["far", "near"])
+@pytest.mark.parametrize("spherical", [False, True], ids=["ellipsoid", "sphere"])
+def test_jacobian_matches_central_differences(kind, r, spherical):
+    geom, _, meas = _view(r)
+    if spherical:
+        geom = ViewGeometry(geom.R_cam_from_inertial, CAM, geom.radii_m, None)
+    mm = to_model_measurement(meas, kind, geom, attitude_sigma_rad=1e-5)
+    x = np.r_[r, 1000.0, -2000.0, 500.0]
+    H = measurement_jacobian(x, mm, geom)
+    h = 1e-6 * np.linalg.norm(r)
+    fd = np.zeros_like(H)
+    for i in range(3):
+        e = np.zeros(6)
+        e[i] = h
+        fd[:, i] = (predict_measurement(x + e, mm, geom) - predict_measurement(x - e, mm, geom)) / (2 * h)
+    np.testing.assert_allclose(H, fd, rtol=1e-6, atol=1e-7 * np.abs(H).max())
+    np.testing.assert_array_equal(H[:, 3:], 0.0)  # position-only observables
+    assert np.abs(H[:, :3]).min(axis=1).max() > 0  # every row depends on position
+
+
+@pytest.mark.parametrize("kind", list(ModelKind))
+def test_prediction_at_truth_reproduces_the_noise_free_measurement(kind):
+    r = POSITIONS[0]
+    geom, truth, _ = _view(r)
+    exact = noisy_measurement(0, CAM, truth, np.random.default_rng(0), centroid_sigma_px=0.0, radius_sigma_px=0.0)
+    mm = to_model_measurement(exact, kind, geom)
+    z_pred = predict_measurement(np.r_[r, 0.0, 0.0, 0.0], mm, geom)
+    scale = np.sqrt(np.diag(to_model_measurement(_view(r)[2], kind, geom).R))
+    assert np.all(np.abs(mm.z - z_pred) < 1e-4 * scale)
+
+
+def test_noise_covariance_comes_from_the_measurement():
+    r = POSITIONS[0]
+    geom, _, meas = _view(r)
+    mm = to_model_measurement(meas, ModelKind.PIXEL_RADIUS, geom)
+    np.testing.assert_allclose(mm.R[:2, :2], meas.center_cov_px2)
+    mm = to_model_measurement(meas, ModelKind.POSITION, geom)
+    np.testing.assert_allclose(mm.R, meas.position_cov_cam_m2)
+    mm = to_model_measurement(meas, ModelKind.LOS_DIAMETER, geom)
+    E = tangent_basis(meas.los_cam)[:, :2]
+    np.testing.assert_allclose(mm.R[:2, :2], E.T @ meas.los_cov @ E)
+    assert mm.R[2, 2] == pytest.approx((2 * meas.apparent_radius_sigma_rad) ** 2)
+    assert np.linalg.eigvalsh(mm.R).min() > 0  # the rank-2 LOS covariance became a regular 2×2 block
+
+
+@pytest.mark.parametrize("kind", list(ModelKind))
+def test_attitude_inflation_matches_simulated_attitude_errors(kind):
+    """Rotate the camera by δθ ~ N(0, σ² I) and compare the scatter of h with the documented R inflation."""
+    r = POSITIONS[0]
+    geom, _, meas = _view(r)
+    sigma = 2e-4
+    mm0 = to_model_measurement(meas, kind, geom)
+    mm1 = to_model_measurement(meas, kind, geom, attitude_sigma_rad=sigma)
+    expected = mm1.R - mm0.R
+    x = np.r_[r, 0.0, 0.0, 0.0]
+    rots = Rotation.from_rotvec(np.random.default_rng(7).normal(0.0, sigma, (2000, 3)))
+    zs = np.array([
+        predict_measurement(x, mm0, ViewGeometry(R @ geom.R_cam_from_inertial, CAM, geom.radii_m, R_BI))
+        for R in rots.as_matrix()
+    ])
+    cov = np.cov(zs.T)
+    top = np.abs(expected).max()
+    np.testing.assert_allclose(cov, expected, atol=0.1 * top)  # 2000 samples: ~3 % scatter on variances
+    assert top > 0
+
+
+def test_unusable_measurements_are_values_not_exceptions():
+    geom, _, meas = _view(POSITIONS[0])
+    failed = Measurement.failure(0, "du", "too_few_points", "3 limb points")
+    res = to_model_measurement(failed, ModelKind.LOS_DIAMETER, geom)
+    assert not res and res.code == "measurement_too_few_points" and "3 limb points" in res.reason
+    no_shape = Measurement(**{**meas.__dict__, "position_cam_m": np.full(3, np.nan)})
+    res = to_model_measurement(no_shape, ModelKind.POSITION, geom)
+    assert not res and res.code == "missing_position_cam_m"
+    assert to_model_measurement(no_shape, ModelKind.LOS_DIAMETER, geom)  # LOS model does not need it
+
+
+def test_geometry_error_when_body_is_behind_the_camera():
+    r = POSITIONS[0]
+    geom, _, meas = _view(r)
+    mm = to_model_measurement(meas, ModelKind.PIXEL_RADIUS, geom)
+    with pytest.raises(GeometryError):
+        predict_measurement(np.r_[-r, 0.0, 0.0, 0.0], mm, geom)
+    with pytest.raises(GeometryError):
+        apparent_radius(np.array([1e5, 0.0, 0.0]), geom)
+
+
+def test_position_fix_from_los_and_apparent_radius():
+    """Without a horizon vector or range the fix uses ρ = R/sin α; it must agree with truth within its σ."""
+    r = POSITIONS[0]
+    geom, _, meas = _view(r)
+    los_only = Measurement(**{**meas.__dict__, "position_cam_m": np.full(3, np.nan), "range_m": float("nan")})
+    for m in (meas, los_only):
+        fix = position_fix(m, geom.R_cam_from_inertial, MARS.mean_radius_m)
+        err = fix.r - r
+        assert err @ np.linalg.solve(fix.P, err) < 30.0  # χ²₃ at 99.9999 %
