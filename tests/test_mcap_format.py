@@ -272,3 +272,24 @@ def test_file_written_from_the_card_alone_is_read(tmp_path):
     assert np.array_equal(frame.image, image) and frame.t_ns == t and frame.truth is None
     assert frame.camera.K[0, 2] == 3.5 and frame.exposure_s == 0.02
     assert np.array_equal(frame.q_inertial_from_cam, q) and np.array_equal(frame.sun_dir_inertial, [0.0, 1.0, 0.0])
+
+
+def test_padded_rows_and_16uc1_alias_are_read(tmp_path):
+    from mcap_synth import frame_items, write_raw
+
+    frames = list(synthetic_frames(2, seed=8, width=10, height=4))
+
+    def mutate(frame, topic, msg):
+        if topic == "/camera/image" and frame.index == 0:  # 6 padding bytes at the end of each row
+            rows = np.frombuffer(msg.data, np.uint8).reshape(4, 20)
+            msg.data = np.hstack([rows, np.full((4, 6), 0xAB, np.uint8)]).tobytes()
+            msg.step = 26
+        if topic == "/camera/image" and frame.index == 1:
+            msg.encoding = "16UC1"
+        return msg
+
+    path = tmp_path / "padded.mcap"
+    write_raw(path, synthetic_info(), frame_items(frames, mutate))
+    out = list(DatasetReader(path))
+    for a, b in zip(frames, out, strict=True):
+        assert_frames_equal(a, b)
