@@ -213,6 +213,7 @@ class _Scene:
     e_per_if_sr: float  # eq. (3) without I/F and Ω: electrons per unit I/F per steradian
     texture: F64 | None  # unit-variance field on a body-fixed lattice spanning ±TEXTURE_EXTENT max radii
     max_radius_m: float
+    min_curvature_radius_m: float
 
 
 def _check_vector(name: str, v: ArrayLike, shape: tuple[int, ...]) -> F64:
@@ -328,12 +329,30 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
     if lit.size == 0:
         return out
     x, y, det, f, b, cov = x[lit], y[lit], det[lit], f[lit], b[lit], cov[lit]
+    rx, ry, rz, mu0, mu, dn, _ = _surface(scene, x, y, f, b)
+    sun = scene.sun
+    phase = np.arccos(np.clip(-(x * sun[0] + y * sun[1] + sun[2]) / dn, -1.0, 1.0))
+    albedo = scene.surface.albedo if scene.texture is None else _albedo(scene, rx, ry, rz)
+    model = get_reflectance(scene.surface.reflectance)
+    if model is lunar_lambert:
+        i_over_f = model(mu0, mu, phase, albedo=albedo, L=scene.surface.lunar_lambert_L)
+    else:
+        i_over_f = model(mu0, mu, phase, albedo=albedo)
+    omega = (h * h) * det / (dn * dn * dn * camera.fx * camera.fy)  # eq. (3): cos³θ = 1/|d|³
+    out[lit] = i_over_f * (scene.e_per_if_sr * omega * cov)
+    return out
+
+
+def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
+    """Surface point (relative to the body centre, camera frame), cos incidence mu0, cos emission mu
+    (≥ 1e-12), |d| and the range parameter t for rays d = (x, y, 1) with discriminant f and b = dᵀAr.
+    Rays that just miss are taken at their closest approach, projected radially onto the surface."""
     a = (b * b - f) / scene.c  # dᵀAd, from f = b² − a·c
     hit = f >= 0
     t = np.where(hit, (b - np.sqrt(np.maximum(f, 0.0))) / a, b / a)  # near root, or closest approach
     r, A = scene.r, scene.A
-    rx, ry, rz = t * x - r[0], t * y - r[1], t - r[2]  # surface point relative to the centre
-    if not np.all(hit):  # rays that just miss: project radially onto the surface, i.e. the limb
+    rx, ry, rz = t * x - r[0], t * y - r[1], t - r[2]
+    if not np.all(hit):
         k = np.where(hit, 1.0, 1.0 / np.sqrt(
             A[0, 0] * rx * rx + A[1, 1] * ry * ry + A[2, 2] * rz * rz
             + 2.0 * (A[0, 1] * rx * ry + A[0, 2] * rx * rz + A[1, 2] * ry * rz)))
@@ -346,16 +365,19 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
     sun = scene.sun
     mu0 = (nx * sun[0] + ny * sun[1] + nz * sun[2]) * inv_n
     mu = np.maximum(-(nx * x + ny * y + nz) * inv_n / dn, 1e-12)  # limb samples: mu → 0⁺
-    phase = np.arccos(np.clip(-(x * sun[0] + y * sun[1] + sun[2]) / dn, -1.0, 1.0))
-    albedo = scene.surface.albedo if scene.texture is None else _albedo(scene, rx, ry, rz)
-    model = get_reflectance(scene.surface.reflectance)
-    if model is lunar_lambert:
-        i_over_f = model(mu0, mu, phase, albedo=albedo, L=scene.surface.lunar_lambert_L)
-    else:
-        i_over_f = model(mu0, mu, phase, albedo=albedo)
-    omega = (h * h) * det / (dn * dn * dn * camera.fx * camera.fy)  # eq. (3): cos³θ = 1/|d|³
-    out[lit] = i_over_f * (scene.e_per_if_sr * omega * cov)
-    return out
+    return rx, ry, rz, mu0, mu, dn, t
+
+
+def _night_pixels(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray) -> NDArray[np.bool_]:
+    """Interior pixels certainly unlit everywhere: mu0 at the centre below minus the largest turn of
+    the surface normal within the pixel, Δθ = ½√2 · (range / f) / (mu · ρ_min) with ρ_min = c²/a the
+    smallest radius of curvature of the ellipsoid (×1.5 for safety)."""
+    u, v = cols.astype(np.float64), rows.astype(np.float64)
+    x, y, det, f, b, _, _, _ = _limb_distance(camera, scene, u, v, with_distance=False)
+    _, _, _, mu0, mu, dn, t = _surface(scene, x, y, f, b)
+    footprint = t * dn * np.sqrt(det) / min(camera.fx, camera.fy)  # m per px at the surface
+    turn = 0.5 * np.sqrt(2.0) * footprint / (mu * scene.min_curvature_radius_m)
+    return mu0 + 1.5 * turn < 0.0
 
 
 def _subsample_offsets(n: int) -> F64:
@@ -436,7 +458,8 @@ def _scene(camera, body, R_cam_from_body, r_cam_m, sun_dir_cam, sun_distance_m, 
         sigma = surface.texture_scale * body.mean_radius_m / max(body.radii_m)  # in largest radii
         texture = _texture_lattice(int(surface.texture_seed), float(sigma))
     return _Scene(A, r, Ar, c, limb_cone(A, r), sun / np.linalg.norm(sun), R, surface,
-                  float(e_per_if_sr), texture, max(body.radii_m))
+                  float(e_per_if_sr), texture, max(body.radii_m),
+                  min(body.radii_m) ** 2 / max(body.radii_m))
 
 
 def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, *, coverage_only: bool) -> F64:
@@ -461,6 +484,11 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
         edge, inner = s > -np.inf, np.zeros(s.shape, bool)
     else:
         edge, inner = np.abs(s) < band, s >= band
+    if not coverage_only and np.any(inner):  # skip the night side (most of a crescent's box)
+        idx = np.flatnonzero(inner)
+        for i in range(0, idx.size, per):
+            j = idx[i:i + per]
+            inner[j[_night_pixels(camera, scene, cols[j], rows[j])]] = False
     for mask, n, interior in ((inner, optics.supersample, True), (edge, optics.limb_supersample, False)):
         if np.any(mask):
             w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only,

@@ -204,3 +204,47 @@ def test_bad_config_values_name_the_field():
         OpticsConfig(psf_sigma_px=-1.0)
     with pytest.raises(ValueError, match="supersample"):
         OpticsConfig(supersample=0)
+
+
+def test_limb_pixel_coverage_with_lens_distortion():
+    """With Brown–Conrady distortion the covered fraction follows the exact conic in ideal pixels:
+    dense samples of each distorted pixel are undistorted (camera.pixel_to_ray) and tested on it."""
+    cam = Camera(700.0, 700.0, 80.0, 75.0, 160, 150, dist=(-0.2, 0.05, 5e-4, -3e-4, 0.0))
+    body = get_body("mars")
+    R = Rotation.random(random_state=5).as_matrix()
+    r = np.array([0.05, -0.03, 1.0]) * (body.radii_m[0] / np.sin(45.0 / 700.0))
+    cov = render_coverage(cam, body, R, r)
+    truth = limb_truth(cam, body.radii_m, R, r)
+    rows, cols = np.nonzero((cov > 0.02) & (cov < 0.98))
+    pick = np.random.default_rng(0).choice(cols.size, 40, replace=False)
+    n = 128
+    g = (np.arange(n) + 0.5) / n - 0.5
+    gu, gv = (a.ravel() for a in np.meshgrid(g, g))
+    for c, rr in zip(cols[pick], rows[pick]):
+        rays = cam.pixel_to_ray(np.stack([c + gu, rr + gv], axis=-1))
+        ideal = (rays / rays[:, 2:3]) @ cam.K.T
+        exact = np.mean(conic_residual(truth.conic, ideal[:, :2]) < 0)
+        assert abs(cov[rr, c] - exact) < 0.01
+
+
+def test_night_side_skipping_drops_no_lit_pixel():
+    """Interior pixels skipped as unlit are dark when traced finely: at equal sampling the render equals
+    brute-force tracing of every pixel."""
+    from opnav.render import _accumulate
+
+    cam = Camera(700.0, 700.0, 59.5, 59.5, 120, 120)
+    body = get_body("enceladus")
+    R = Rotation.from_euler("xyz", [15, -30, 70], degrees=True).as_matrix()
+    r = np.array([0.02, 0.01, 1.0]) * (body.radii_m[0] / np.sin(45.0 / 700.0))
+    to_cam = -r / np.linalg.norm(r)
+    a = np.radians(145.0)
+    sun = np.cos(a) * to_cam + np.sin(a) * np.array([0.0, 1.0, 0.0])
+    sun /= np.linalg.norm(sun)
+    optics = OpticsConfig(psf_sigma_px=0.0, supersample=8, limb_supersample=8)
+    sig, _ = render_signal(cam, body, R, r, sun, SUN_1AU, surface=SurfaceConfig(), optics=optics, exposure_s=1e-3)
+    scene = _scene(cam, body, R, r, sun, SUN_1AU, SurfaceConfig(), optics, 1e-3, 1.0)
+    cols, rows = (g.ravel() for g in np.meshgrid(np.arange(120), np.arange(120)))
+    fine = _accumulate(cam, scene, cols, rows, 8, coverage_only=False).reshape(120, 120)
+    cov = render_coverage(cam, body, R, r)
+    assert np.count_nonzero((cov == 1) & (fine == 0)) > 2000  # a crescent: mostly night side
+    np.testing.assert_allclose(sig, fine, rtol=1e-12, atol=1e-12 * sig.max())
