@@ -140,7 +140,8 @@ class ExpectedBody:
 class Segmentation:
     """§3: threshold, opening (eq. 4) and the image block of the chosen blob.
 
-    ``mask``: (H, W) bool, the chosen blob after opening (full image). ``bbox``: (u0, v0, u1, v1)
+    ``mask``: (H, W) bool, the chosen blob after opening, holes filled (full image). ``hull``: (H, W)
+    bool, its convex hull (the limb lies on the hull's outline). ``bbox``: (u0, v0, u1, v1)
     inclusive-exclusive pixel bounds of the image block (with margin, clipped). ``threshold_dn``: τ.
     ``background_dn``/``noise_dn``: robust background level and its standard deviation.
     ``n_blobs``: blobs left after opening and the area cut. ``chosen``: label of the chosen blob.
@@ -149,6 +150,7 @@ class Segmentation:
     """
 
     mask: NDArray[np.bool_]
+    hull: NDArray[np.bool_]
     bbox: tuple[int, int, int, int]
     threshold_dn: float
     background_dn: float

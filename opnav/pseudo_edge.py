@@ -9,8 +9,8 @@ drops the cusps where limb and terminator meet.
 
 Eq. 11 alone lets texture edges and star edges through, so a candidate must also
 
-- lie on the boundary band of the chosen blob (within ``band_px`` of its outline; drops stars and
-  interior texture),
+- lie on the boundary band of the chosen blob's convex hull (within ``band_px`` of its outline;
+  drops stars, interior texture, dark notches at the limb and a crescent's concave terminator),
 - see background (below τ) at ``probe_px`` along its outward normal (drops texture edges whose
   dark side is still body), and
 - be farther than ``border_px`` from the image border (drops the straight cut of a body that
@@ -86,7 +86,7 @@ def remove_pseudo_edges(
 
     border = (ui < border_px) | (vi < border_px) | (ui >= w - border_px) | (vi >= h - border_px)
 
-    mask8 = seg.mask.astype(np.uint8)
+    mask8 = seg.hull.astype(np.uint8)
     k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * band_px + 1, 2 * band_px + 1))
     band = cv2.dilate(mask8, k).astype(bool) & ~cv2.erode(mask8, k).astype(bool)
     off_blob = ~band[vi, ui]

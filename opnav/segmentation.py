@@ -9,6 +9,9 @@ Beyond the paper:
   a star's PSF core, then by a minimum blob area;
 - several blobs are labelled (8-connectivity); the target is the largest one, or, when an
   expected centre/radius is given, the one closest in position and size;
+- holes in the chosen blob (dark albedo features) are filled and its convex hull is kept: the
+  limb of a convex body lies on the hull's outline, while dark notches of texture and the
+  concave terminator of a crescent lie inside it;
 - a blob touching the image border is flagged so the pseudo-edge stage drops the cut.
 
 Speed: on large images the blob search runs on an area-averaged copy ``segmentation_scale``
@@ -24,6 +27,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import binary_fill_holes
 
 from opnav.extraction import ExpectedBody, ExtractionConfig, Segmentation
 
@@ -57,6 +61,16 @@ def background_stats(image: F64, *, max_samples: int = 1 << 18) -> tuple[float, 
     sigma = float(1.4826 * np.median(np.abs(dark - bg)))
     bright_level = float(np.percentile(bright, 90)) if bright.size else hi
     return bg, sigma, bright_level
+
+
+def _upsample(small: NDArray[np.uint8], scale: int, shape: tuple[int, int]) -> NDArray[np.bool_]:
+    """Nearest-neighbour up-sampling of a low-resolution mask to the full image (edge rows/cols stay False)."""
+    if scale == 1:
+        return small.astype(bool)
+    out = np.zeros(shape, dtype=bool)
+    sh, sw = small.shape[0] * scale, small.shape[1] * scale
+    out[:sh, :sw] = cv2.resize(small, (sw, sh), interpolation=cv2.INTER_NEAREST).astype(bool)
+    return out
 
 
 def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | None = None) -> Segmentation | str:
@@ -121,14 +135,15 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     m = config.block_margin_px + scale
     bbox = (max(x0 - m, 0), max(y0 - m, 0), min(x0 + bw + m, w), min(y0 + bh + m, h))
     touches = x0 == 0 or y0 == 0 or x0 + bw >= sw or y0 + bh >= sh
-    mask_small = (labels == chosen).astype(np.uint8)
-    mask = np.zeros((h, w), dtype=bool)
-    if scale > 1:
-        mask[:sh, :sw] = cv2.resize(mask_small, (sw, sh), interpolation=cv2.INTER_NEAREST).astype(bool)
-    else:
-        mask = mask_small.astype(bool)
+    mask_small = binary_fill_holes(labels == chosen).astype(np.uint8)  # dark texture inside is still body
+    contours, _ = cv2.findContours(mask_small, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    hull_small = np.zeros_like(mask_small)
+    cv2.fillConvexPoly(hull_small, cv2.convexHull(np.vstack(contours)), 1)
+    mask = _upsample(mask_small, scale, (h, w))
+    hull = _upsample(hull_small, scale, (h, w))
     return Segmentation(
         mask=mask,
+        hull=hull,
         bbox=bbox,
         threshold_dn=tau,
         background_dn=bg,

@@ -16,8 +16,8 @@ vector (cos φ, sin φ):
 Edge-width correction: a blurred edge is not a step, and the step formula (24) is biased towards
 the centre pixel for |l| > 0 (and a pixelated step is slightly biased too).  We tabulate, by exact
 rendering of pixel-integrated Gaussian-blurred straight edges, the step-model estimate d̂ against
-the true offset d for a grid of widths σ (px) and edge angles (averaged over 0–45°, the rest follow
-by symmetry), and invert d̂ → d by interpolation at the image's σ.  σ is estimated from the ratio
+the true offset d for a grid of widths σ (px) and edge angles 0–45° (the rest follow by symmetry),
+and invert d̂ → d by interpolation at the image's σ and the point's edge angle.  σ is estimated from the ratio
 of the Prewitt magnitude to the Zernike step height, which falls monotonically with the width.
 """
 
@@ -119,15 +119,16 @@ def _edge_patches(size: int, sigma_px: float, d_px: F64, angle: float, n_sub: in
 
 @lru_cache(maxsize=4)
 def blur_tables(size: int = 5) -> tuple[F64, F64]:
-    """Tables over (SIGMA_GRID_PX, OFFSET_GRID_PX): step-model offset estimate d̂ and Prewitt ratio,
-    averaged over edge angles 0–45°."""
-    dhat = np.zeros((SIGMA_GRID_PX.size, OFFSET_GRID_PX.size))
-    ratio = np.zeros_like(dhat)
+    """Tables over (SIGMA_GRID_PX, ANGLE_GRID_RAD, OFFSET_GRID_PX): the step-model offset estimate d̂
+    and the Prewitt ratio of exactly rendered blurred edges (angles 0–45°; the rest by symmetry)."""
+    shape = (SIGMA_GRID_PX.size, ANGLE_GRID_RAD.size, OFFSET_GRID_PX.size)
+    dhat = np.zeros(shape)
+    ratio = np.zeros(shape)
     for i, sig in enumerate(SIGMA_GRID_PX):
-        for ang in ANGLE_GRID_RAD:
+        for j, ang in enumerate(ANGLE_GRID_RAD):
             z = step_model(_edge_patches(size, float(sig), OFFSET_GRID_PX, float(ang)), size)
-            dhat[i] += z.offset_px / ANGLE_GRID_RAD.size
-            ratio[i] += z.prewitt_ratio / ANGLE_GRID_RAD.size
+            dhat[i, j] = z.offset_px
+            ratio[i, j] = z.prewitt_ratio
     return dhat, ratio
 
 
@@ -140,19 +141,35 @@ def estimate_blur_px(z: ZernikeEdges, size: int = 5) -> float:
         return 0.0
     q = float(np.median(sel))
     centre = np.abs(OFFSET_GRID_PX) < 0.3
-    q_of_sigma = ratio[:, centre].mean(axis=1)  # decreasing in σ
+    q_of_sigma = ratio[:, :, centre].mean(axis=(1, 2))  # decreasing in σ
     return float(np.interp(q, q_of_sigma[::-1], SIGMA_GRID_PX[::-1]))
 
 
-def correct_offsets(dhat_px: F64, sigma_px: float, size: int = 5) -> F64:
-    """Invert the tabulated step-model bias d̂(d; σ) at width σ (linear in σ between grid rows)."""
+def _folded_angle(bright_dir: F64) -> F64:
+    """Edge-normal angle folded into [0, π/4] by the square grid's symmetries."""
+    a = np.abs(bright_dir)
+    return np.arctan2(np.minimum(a[:, 0], a[:, 1]), np.maximum(a[:, 0], a[:, 1]))
+
+
+def correct_offsets(dhat_px: F64, sigma_px: float, size: int = 5, bright_dir: F64 | None = None) -> F64:
+    """Invert the tabulated step-model bias d̂(d; σ, angle): linear in σ between grid rows, and linear
+    in the folded edge angle between the inverses at the tabulated angles (angle-averaged table
+    when ``bright_dir`` is None)."""
     dhat_tab, _ = blur_tables(size)
     s = float(np.clip(sigma_px, SIGMA_GRID_PX[0], SIGMA_GRID_PX[-1]))
     i = min(int(np.searchsorted(SIGMA_GRID_PX, s, side="right")) - 1, SIGMA_GRID_PX.size - 2)
     w = (s - SIGMA_GRID_PX[i]) / (SIGMA_GRID_PX[i + 1] - SIGMA_GRID_PX[i])
-    row = (1 - w) * dhat_tab[i] + w * dhat_tab[i + 1]
-    order = np.argsort(row)
-    return np.interp(dhat_px, row[order], OFFSET_GRID_PX[order], left=np.nan, right=np.nan)
+    rows = (1 - w) * dhat_tab[i] + w * dhat_tab[i + 1]  # (n_angles, n_offsets)
+    inv = []
+    for row in rows:
+        order = np.argsort(row)
+        inv.append(np.interp(dhat_px, row[order], OFFSET_GRID_PX[order], left=np.nan, right=np.nan))
+    inv = np.asarray(inv)
+    if bright_dir is None:
+        return inv.mean(axis=0)
+    a = _folded_angle(bright_dir)
+    weights = np.clip(1.0 - np.abs(a[None, :] - ANGLE_GRID_RAD[:, None]) / np.diff(ANGLE_GRID_RAD)[0], 0.0, None)
+    return np.sum(weights * inv, axis=0)
 
 
 def gather_patches(image: F64, uv_int: F64, size: int) -> tuple[F64, NDArray[np.bool_]]:
@@ -197,7 +214,7 @@ def zernike_subpixel(
     patches, valid = gather_patches(image, uv_int, size)
     z = step_model(patches, size)
     sigma = estimate_blur_px(z, size) if blur_px is None else float(blur_px)
-    d = correct_offsets(z.offset_px, sigma, size)
+    d = correct_offsets(z.offset_px, sigma, size, z.bright_dir)
     valid = valid & np.isfinite(d) & (np.abs(d) <= max_offset_px) & (z.step_dn > 0)
     d = np.where(np.isfinite(d), d, 0.0)
     uv = uv_int + d[:, None] * z.bright_dir  # eq. 25
