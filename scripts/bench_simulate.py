@@ -11,8 +11,12 @@ Accuracy section (``accuracy``): for the same scenes at 1024², the largest limb
 error against dense sampling of the exact conic, and the pixel-signal and centroid errors of
 the default and the scenario sampling against a finely sampled reference.
 
+End-to-end section (``simulate``): ``datasets/default.toml`` (or ``--scenario``) through
+``opnav.simulator.simulate`` and ``opnav.mcap_format.write_dataset`` into a temporary file, as
+``opnav simulate`` does; median of ``--sim-repeats`` runs, with the per-frame render cost, the
+MCAP write cost and the sensor-model floor timed in the same run.
+
 Run ``python scripts/bench_simulate.py`` (add ``--quick`` for one repeat at 1024² only).
-Other sections (end-to-end simulation) may be added as further functions called from ``main``.
 """
 
 from __future__ import annotations
@@ -20,12 +24,17 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import tempfile
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
 from opnav.bodies import get_body
+from opnav.mcap_format import write_dataset
+from opnav.scenario import load_scenario
+from opnav.simulator import dataset_info, plan_simulation, simulate, simulate_frame
 from opnav.camera import Camera
 from opnav.geometry import conic_residual, limb_truth
 from opnav.render import AU_M, OpticsConfig, SurfaceConfig, _accumulate, _scene, render_coverage, render_frame, render_signal
@@ -149,12 +158,60 @@ def accuracy_section() -> None:
     print()
 
 
+DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "datasets" / "default.toml"
+
+
+def simulate_section(scenario_path: Path, repeats: int) -> None:
+    """End-to-end simulate + MCAP write of a scenario file, with its parts timed separately."""
+    sc = load_scenario(scenario_path)
+    n = sc.time.n_frames
+    print(f"## End-to-end simulation ({scenario_path.name}: {n} frames, "
+          f"{sc.camera.width}×{sc.camera.height}, stars {'on' if sc.stars.enabled else 'off'})\n")
+    _, plan_cpu = _median_time(lambda: plan_simulation(sc), repeats)
+    plan = plan_simulation(sc)
+    frame_cpu = []
+    frames = []
+    for i in range(n):
+        c0 = time.process_time()
+        frames.append(simulate_frame(plan, i))
+        frame_cpu.append(time.process_time() - c0)
+    sig = np.full((sc.camera.height, sc.camera.width), 5000.0)
+    _, sensor_cpu = _median_time(lambda: apply_sensor(sig, sc.sensor, np.random.default_rng(0)), 5)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "bench.mcap"
+        write_wall, write_cpu = _median_time(lambda: write_dataset(out, dataset_info(sc), frames), repeats)
+        size_mb = out.stat().st_size / 2**20
+
+        def end_to_end():
+            info, it = simulate(sc)
+            write_dataset(out, info, it)
+
+        wall, cpu = _median_time(end_to_end, repeats)
+    print(f"median of {repeats} runs (wall and CPU); per-frame numbers from one pass over all frames\n")
+    print("| part | CPU s | per frame CPU ms | share of end-to-end CPU |")
+    print("|---|---|---|---|")
+    print(f"| plan (trajectory, ephemeris, attitude, truth for all frames) | {plan_cpu:.3f} | {1e3 * plan_cpu / n:.1f} |"
+          f" {plan_cpu / cpu:.1%} |")
+    print(f"| render + sensor (simulate_frame), sum | {sum(frame_cpu):.2f} | median {1e3 * statistics.median(frame_cpu):.0f},"
+          f" first {1e3 * frame_cpu[0]:.0f}, last {1e3 * frame_cpu[-1]:.0f} | {sum(frame_cpu) / cpu:.1%} |")
+    print(f"| MCAP write of the rendered frames (zstd, {size_mb:.1f} MiB) | {write_cpu:.2f} | {1e3 * write_cpu / n:.1f} |"
+          f" {write_cpu / cpu:.1%} |")
+    print(f"| baseline: sensor model alone, one frame | {sensor_cpu:.3f} | {1e3 * sensor_cpu:.0f} |"
+          f" ×{n}: {n * sensor_cpu / cpu:.1%} |")
+    print(f"\n**End to end** (simulate + write_dataset, as `opnav simulate`): wall {wall:.1f} s "
+          f"({n / wall:.2f} frames/s), CPU {cpu:.1f} s ({n / cpu:.2f} frames/s); "
+          f"end-to-end CPU / sensor-only floor = {cpu / (n * sensor_cpu):.1f}.\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[1024, 2048], help="image widths (square images)")
     p.add_argument("--repeats", type=int, default=5, help="runs per timing (median reported)")
     p.add_argument("--quick", action="store_true", help="one repeat at 1024² only, no accuracy section")
-    p.add_argument("--sections", nargs="+", default=["render", "accuracy"], choices=["render", "accuracy"])
+    p.add_argument("--sections", nargs="+", default=["render", "accuracy", "simulate"],
+                   choices=["render", "accuracy", "simulate"])
+    p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario of the simulate section")
+    p.add_argument("--sim-repeats", type=int, default=3, help="end-to-end runs of the simulate section (median)")
     args = p.parse_args(argv)
     if args.quick:
         args.sizes, args.repeats, args.sections = [1024], 1, ["render"]
@@ -162,6 +219,8 @@ def main(argv: list[str] | None = None) -> int:
         render_section(args.sizes, args.repeats)
     if "accuracy" in args.sections:
         accuracy_section()
+    if "simulate" in args.sections:
+        simulate_section(args.scenario, args.sim_repeats)
     return 0
 
 
