@@ -99,7 +99,8 @@ def test_truncated_inside_a_frame_reports_that_frame(tmp_path, frames):
     _check_intact(frames, out, set(range(4, N)))
     (partial,) = [k for k in reader.skipped if k.t_ns == frames[4].t_ns]
     assert (partial.index, partial.topic) == (4, s.IMAGE.name)
-    assert str(cut) in partial.reason and "file ends" in partial.reason
+    assert partial.reason.startswith(f"{cut}: record at byte {split[-1].chunk_start_offset} declares")
+    assert "(file truncated?)" in partial.reason
     assert "/camera/image at log_time" in partial.reason and "required topic is missing" in partial.reason
 
 
@@ -124,6 +125,22 @@ def test_corrupted_chunks_cost_only_their_frames(tmp_path, frames, damaged):
     for k in reader.skipped:
         assert str(path) in k.reason and "damaged" in k.reason and f"log_time {k.t_ns} ns" in k.reason
     assert reader.summary()["frames_skipped"] == len(damaged)
+
+
+def test_damaged_chunk_header_costs_only_its_frame(tmp_path, frames):
+    path = tmp_path / "header.mcap"
+    write_dataset(path, synthetic_info(), frames, chunk_size=2048)
+    (chunk,) = _chunks_by_frame(path, frames)[6]
+    data = bytearray(path.read_bytes())
+    at = chunk.chunk_start_offset + 9 + 8 + 8 + 8 + 4  # the chunk's compression-name length field
+    data[at : at + 4] = b"\xff\xff\xff\x7f"
+    path.write_bytes(bytes(data))
+    with pytest.warns(DatasetWarning):
+        reader, out = _read(path)
+    _check_intact(frames, out, {6})
+    (k,) = reader.skipped
+    assert k.t_ns == frames[6].t_ns
+    assert k.reason.startswith(f"{path}: chunk record at byte {chunk.chunk_start_offset} is damaged")
 
 
 def test_missing_required_channel(tmp_path, frames):

@@ -8,10 +8,11 @@ Reading strategy
    chunk plus one frame.
 2. Recovery path, used when the file has no readable summary (truncated tail, damaged footer)
    or when the indexed path hits damage (a chunk failing its CRC or decompression, a message
-   that does not decode): a sequential ``mcap.stream_reader.StreamReader`` pass that takes the
-   file chunk by chunk, decodes message by message, notes each damaged chunk (and, from the
-   message indexes that follow it, the exposure times it held) and stops cleanly at a
-   truncated record.  It resumes after the last exposure the indexed path already delivered.
+   that does not decode): a sequential pass that cuts the file into records by their length
+   prefixes (so damage inside one record cannot misalign the rest), unpacks chunk by chunk
+   (``mcap.stream_reader.breakup_chunk`` with the CRC check), decodes message by message, notes
+   each damaged chunk (and, from the message indexes that follow it, the exposure times it
+   held) and stops cleanly at a truncated record.  It resumes after the last exposure the indexed path already delivered.
    It relies on the file's messages being in non-decreasing log time, as the writer makes them.
 
 Messages with the same log time form one exposure.  An exposure that is incomplete, damaged or
@@ -21,6 +22,7 @@ file, the topic and the log time; every intact exposure is still yielded.
 
 from __future__ import annotations
 
+import io
 import struct
 import warnings
 from collections.abc import Iterator
@@ -31,10 +33,12 @@ from typing import IO, Any
 import numpy as np
 import zstandard
 from google.protobuf.message import DecodeError
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, MessageIndex, Metadata, Schema
-from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
+from mcap.stream_reader import MAGIC_SIZE, breakup_chunk
 from mcap.summary import Summary
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -64,12 +68,22 @@ class _Msg:
 
 @dataclass
 class _Damage:
-    """Lost file content covering log times [t_start, t_end] (t_end None: to the end of the file)."""
+    """Lost file content: the exposure times it held (from the message indexes after a damaged
+    chunk), else the chunk's declared time range; ``to_end``: the rest of the file is unreadable."""
 
-    t_start: int
-    t_end: int | None
     reason: str
-    lost_times: list[int] = field(default_factory=list)
+    lost_times: set[int] = field(default_factory=set)
+    t_range: tuple[int, int] | None = None
+    to_end: bool = False
+
+    def covers(self, t: int) -> bool:
+        if self.lost_times:
+            return t in self.lost_times
+        return self.t_range is not None and self.t_range[0] <= t <= self.t_range[1]
+
+
+class _Truncated(Exception):
+    pass
 
 
 @dataclass
@@ -152,14 +166,13 @@ class DatasetReader:
                 return records
             except _READ_ERRORS:
                 records.clear()  # damaged index: fall through to the sequential scan
-        f.seek(0)
         try:
-            for record in StreamReader(f, emit_chunks=True, record_size_limit=self._size).records:
+            for _, _, record, _ in _framed_records(f, self._size):
                 if isinstance(record, Metadata):
                     records[record.name] = dict(record.metadata)
                     if wanted <= records.keys():
                         break
-        except _READ_ERRORS:
+        except _Truncated:
             pass  # damage after the metadata is the frame reader's business; missing records are reported below
         return records
 
@@ -198,12 +211,14 @@ class DatasetReader:
                 replay_until = done_t
             elif isinstance(event, _Damage):
                 warnings.warn(event.reason, DatasetWarning, stacklevel=2)
-                if event.t_end is None:
-                    tail = event.reason
+                if event.to_end or (not event.lost_times and event.t_range is None):
                     self.skipped.append(SkippedFrame(None, None, "", event.reason))
-                    break
+                    if event.to_end:
+                        tail = event.reason
+                        break
+                    continue
                 damaged.append(event)
-                for t in sorted(set(event.lost_times)):
+                for t in sorted(event.lost_times):
                     if t <= done_t or (group_t is not None and t <= group_t):
                         continue
                     frame = flush()
@@ -261,59 +276,56 @@ class DatasetReader:
         self.ignored_topics[topic] = self.ignored_topics.get(topic, 0) + n
 
     def _scan(self, *, count_unknown: bool = True) -> Iterator[_Msg | _Damage]:
-        """Sequential pass over the file, chunk by chunk and message by message."""
-        schemas: dict[int, Schema] = {}
+        """Sequential pass over the file, record by record, chunk by chunk, message by message."""
+        schemas: dict[int, Schema] = dict(self._summary.schemas) if self._summary else {}
         channels: dict[int, Channel] = dict(self._summary.channels) if self._summary else {}
         decoders: dict[int, Any] = {}
         factory = DecoderFactory()
         last_t = 0
-        pending: _Damage | None = None  # damaged chunk collecting its message indexes
+        pending: _Damage | None = None  # damaged chunk collecting the times from its message indexes
         with open(self.path, "rb") as f:
-            records = StreamReader(f, emit_chunks=True, record_size_limit=self._size).records
-            while True:
-                try:
-                    record = next(records)
-                except StopIteration:
-                    break
-                except _READ_ERRORS as exc:
+            try:
+                for offset, opcode, record, error in _framed_records(f, self._size):
+                    if isinstance(record, MessageIndex) and pending is not None:
+                        pending.lost_times.update(t for t, _ in record.records)
+                        continue
                     if pending is not None:
                         yield pending
-                    yield _Damage(
-                        last_t,
-                        None,
-                        f"{self.path}: file ends or is unreadable near byte {f.tell()} ({type(exc).__name__}: {exc}); "
-                        f"exposures after log_time {last_t} ns are lost",
-                    )
-                    return
-                if isinstance(record, MessageIndex) and pending is not None:
-                    pending.lost_times.extend(t for t, _ in record.records)
-                    continue
+                        pending = None
+                    if error is not None:
+                        what = f"{self.path}: {Opcode(opcode).name.lower()} record at byte {offset} is damaged ({type(error).__name__}: {error})"
+                        if opcode == Opcode.CHUNK:
+                            pending = _Damage(f"{what}; its messages are lost")
+                        else:
+                            yield _Damage(what)
+                        continue
+                    if isinstance(record, Chunk):
+                        try:
+                            inner = breakup_chunk(record, validate_crc=True)
+                        except _READ_ERRORS as exc:
+                            pending = _Damage(
+                                f"{self.path}: chunk at byte {offset} with log times {record.message_start_time}.."
+                                f"{record.message_end_time} ns is damaged ({type(exc).__name__}: {exc}); its messages are lost",
+                                t_range=(record.message_start_time, record.message_end_time),
+                            )
+                            continue
+                    else:
+                        inner = [record]
+                    for r in inner:
+                        if isinstance(r, Schema):
+                            schemas[r.id] = r
+                        elif isinstance(r, Channel):
+                            channels[r.id] = r
+                        elif isinstance(r, Message):
+                            last_t = max(last_t, r.log_time)
+                            msg = self._decode(r, channels, schemas, decoders, factory, count_unknown)
+                            if msg is not None:
+                                yield msg
+            except _Truncated as exc:
                 if pending is not None:
                     yield pending
                     pending = None
-                if isinstance(record, Chunk):
-                    try:
-                        inner = breakup_chunk(record, validate_crc=True)
-                    except _READ_ERRORS as exc:
-                        pending = _Damage(
-                            record.message_start_time,
-                            record.message_end_time,
-                            f"{self.path}: chunk with log times {record.message_start_time}..{record.message_end_time} ns "
-                            f"is damaged ({type(exc).__name__}: {exc}); its messages are lost",
-                        )
-                        continue
-                else:
-                    inner = [record]
-                for r in inner:
-                    if isinstance(r, Schema):
-                        schemas[r.id] = r
-                    elif isinstance(r, Channel):
-                        channels[r.id] = r
-                    elif isinstance(r, Message):
-                        last_t = max(last_t, r.log_time)
-                        msg = self._decode(r, channels, schemas, decoders, factory, count_unknown)
-                        if msg is not None:
-                            yield msg
+                yield _Damage(f"{self.path}: {exc} (file truncated?); exposures after log_time {last_t} ns are lost", to_end=True)
         if pending is not None:
             yield pending
 
@@ -333,7 +345,7 @@ class DatasetReader:
             if count_unknown:
                 self._ignore(channel.topic, 1)
             return None
-        schema = schemas.get(channel.schema_id) or (self._summary.schemas.get(channel.schema_id) if self._summary else None)
+        schema = schemas.get(channel.schema_id)
         msg = _Msg(channel.topic, schema.name if schema else "", r.log_time, r.publish_time)
         try:
             decoder = decoders.get(channel.id) or factory.decoder_for(channel.message_encoding, schema)
@@ -426,10 +438,7 @@ class DatasetReader:
 
 # ---------------------------------------------------------------------- helpers (pure)
 def _damage_reason(damaged: list[_Damage], t: int) -> str:
-    for d in damaged:
-        if d.t_start <= t and (d.t_end is None or t <= d.t_end):
-            return d.reason
-    return ""
+    return next((d.reason for d in damaged if d.covers(t)), "")
 
 
 def _frame_index(group: dict[str, list[_Msg]]) -> int | None:
@@ -530,6 +539,47 @@ def _truth(pose: Any, state: Any, stars: Any) -> FrameTruth | None:
         apparent_radius_rad=float(state.apparent_radius_rad),
         stars=star_truth,
     )
+
+
+_PARSERS = {
+    Opcode.CHUNK: Chunk.read,
+    Opcode.MESSAGE_INDEX: MessageIndex.read,
+    Opcode.SCHEMA: Schema.read,
+    Opcode.CHANNEL: Channel.read,
+    Opcode.METADATA: Metadata.read,
+}
+
+
+def _framed_records(f: IO[bytes], size: int) -> Iterator[tuple[int, int, Any, Exception | None]]:
+    """Top-level MCAP records as (byte offset, opcode, parsed record or None, parse error or None).
+
+    Each record is cut out by its own length prefix before it is parsed, so damage inside one
+    record (a chunk, say) cannot misalign the records after it.  Stops at the footer; raises
+    ``_Truncated`` when a record runs past the end of the file.  Record types the reader does not
+    need (indexes, statistics, attachments) come back as None.
+    """
+    f.seek(MAGIC_SIZE)
+    offset = MAGIC_SIZE
+    while True:
+        head = f.read(9)
+        if len(head) < 9:
+            raise _Truncated(f"file ends inside the record header at byte {offset}")
+        opcode, length = struct.unpack("<BQ", head)
+        if opcode == Opcode.FOOTER:
+            return
+        if length > size - offset - 9:
+            raise _Truncated(f"record at byte {offset} declares {length} bytes, more than the file holds")
+        body = f.read(length)
+        record, error = None, None
+        try:
+            if opcode == Opcode.MESSAGE:
+                record = Message.read(ReadDataStream(io.BytesIO(body)), length)
+            elif opcode in _PARSERS:
+                record = _PARSERS[opcode](ReadDataStream(io.BytesIO(body)))
+        except _READ_ERRORS as exc:
+            error = exc
+        yield offset, opcode, record, error
+        offset += 9 + length
 
 
 def _parse_info(path: Path, records: dict[str, dict[str, str]]) -> DatasetInfo:
