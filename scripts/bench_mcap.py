@@ -103,8 +103,8 @@ def main() -> None:
         for n in args.memory_sweep:
             path = Path(tmp) / f"m{n}.mcap"
             write_dataset(path, info, make_frames(n, 128, args.seed), chunk_size=16384)
-            reader = DatasetReader(path)
             tracemalloc.start()
+            reader = DatasetReader(path)
             for _ in reader:
                 pass
             _, peak_n = tracemalloc.get_traced_memory()

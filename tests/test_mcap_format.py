@@ -158,8 +158,8 @@ def test_checked_in_proto_matches_runtime_descriptor():
 
 
 def _peak_bytes_reading(path: Path) -> int:
-    reader = DatasetReader(path)
     tracemalloc.start()
+    reader = DatasetReader(path)
     n = sum(1 for _ in reader)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()

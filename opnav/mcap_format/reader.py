@@ -93,6 +93,21 @@ class _Restart:
     reason: str
 
 
+@dataclass(frozen=True)
+class _Index:
+    """What the reader keeps of the MCAP summary (not the per-chunk indexes, which grow with the file)."""
+
+    schemas: dict[int, Schema]
+    channels: dict[int, Channel]
+    message_counts: dict[int, int]
+    n_chunks: int
+
+    @classmethod
+    def of(cls, summary: Summary) -> _Index:
+        counts = dict(summary.statistics.channel_message_counts) if summary.statistics else {}
+        return cls(dict(summary.schemas), dict(summary.channels), counts, len(summary.chunk_indexes))
+
+
 class _BadMessage(Exception):
     def __init__(self, topic: str, text: str) -> None:
         super().__init__(text)
@@ -101,7 +116,10 @@ class _BadMessage(Exception):
 
 
 class DatasetReader:
-    """Iterate the Frames of an opnav MCAP dataset in time order, in constant memory.
+    """Iterate the Frames of an opnav MCAP dataset in time order, streaming.
+
+    Memory: one chunk plus one exposure, and the mcap library's chunk index (about 1 KiB per
+    chunk) while iterating; frames are not retained.
 
     Parameters
     ----------
@@ -134,8 +152,9 @@ class DatasetReader:
             head = f.read(MAGIC_SIZE)
             if head != MCAP_MAGIC:
                 raise DatasetError(f"{self.path}: not an MCAP file (starts with {head!r}, expected {MCAP_MAGIC!r})")
-            self._summary, self._summary_problem = self._read_summary(f)
-            records = self._read_metadata(f)
+            summary, self._summary_problem = self._read_summary(f)
+            records = self._read_metadata(f, summary)
+        self._index = _Index.of(summary) if summary is not None else None
         self.info = _parse_info(self.path, records)
         self.skipped: list[SkippedFrame] = []
         self.frames_read = 0
@@ -155,10 +174,10 @@ class DatasetReader:
             return None, f"{self.path}: unreadable summary section ({exc}); reading sequentially"
         return summary, ""
 
-    def _read_metadata(self, f: IO[bytes]) -> dict[str, dict[str, str]]:
+    def _read_metadata(self, f: IO[bytes], summary: Summary | None) -> dict[str, dict[str, str]]:
         wanted = {s.META_BODY, s.META_FRAMES, s.META_UNITS, s.META_SCENARIO, s.META_GENERATOR, s.META_EXTRA}
         records: dict[str, dict[str, str]] = {}
-        if self._summary is not None and self._summary.metadata_indexes:
+        if summary is not None and summary.metadata_indexes:
             f.seek(0)
             try:
                 for record in make_reader(f).iter_metadata():
@@ -250,17 +269,16 @@ class DatasetReader:
             yield frame
 
     def _events(self) -> Iterator[_Msg | _Damage | _Restart]:
-        summary = self._summary
-        if summary is None or not summary.chunk_indexes:
+        index = self._index
+        if index is None or not index.n_chunks:
             if self._summary_problem:
                 yield _Restart(self._summary_problem)
             yield from self._scan()
             return
-        known = [c.topic for c in summary.channels.values() if c.topic in s.TOPICS_BY_NAME]
-        counts = summary.statistics.channel_message_counts if summary.statistics else {}
-        for channel in summary.channels.values():
+        known = [c.topic for c in index.channels.values() if c.topic in s.TOPICS_BY_NAME]
+        for channel in index.channels.values():
             if channel.topic not in s.TOPICS_BY_NAME:
-                self._ignore(channel.topic, counts.get(channel.id, 0))
+                self._ignore(channel.topic, index.message_counts.get(channel.id, 0))
         try:
             with open(self.path, "rb") as f:
                 reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
@@ -277,8 +295,8 @@ class DatasetReader:
 
     def _scan(self, *, count_unknown: bool = True) -> Iterator[_Msg | _Damage]:
         """Sequential pass over the file, record by record, chunk by chunk, message by message."""
-        schemas: dict[int, Schema] = dict(self._summary.schemas) if self._summary else {}
-        channels: dict[int, Channel] = dict(self._summary.channels) if self._summary else {}
+        schemas: dict[int, Schema] = dict(self._index.schemas) if self._index else {}
+        channels: dict[int, Channel] = dict(self._index.channels) if self._index else {}
         decoders: dict[int, Any] = {}
         factory = DecoderFactory()
         last_t = 0
@@ -420,14 +438,15 @@ class DatasetReader:
     def summary(self) -> dict[str, Any]:
         """Counts of the current (or last) iteration: frames read and skipped, reasons, ignored topics."""
         frames_skipped = [k for k in self.skipped if k.t_ns is not None]
-        stats = self._summary.statistics if self._summary is not None else None
-        image_channels = [c.id for c in self._summary.channels.values() if c.topic == s.IMAGE.name] if self._summary else []
+        index = self._index
         return {
             "path": str(self.path),
             "frames_read": self.frames_read,
             "frames_skipped": len(frames_skipped),
             "frames_in_index": (
-                sum(stats.channel_message_counts.get(c, 0) for c in image_channels) if stats is not None else None
+                sum(n for c, n in index.message_counts.items() if index.channels[c].topic == s.IMAGE.name)
+                if index is not None and index.message_counts
+                else None
             ),
             "damage": [k.reason for k in self.skipped if k.t_ns is None],
             "skipped": [k.reason for k in frames_skipped],
