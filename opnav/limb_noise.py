@@ -21,9 +21,11 @@ numbers in ``docs/results/measurement.md``.  The error along the tangent does no
 point off the limb to first order, so the model puts ``tangent_fraction`` · σ_edge there only
 to keep the 2×2 covariance definite.
 
-With shot noise the pixel variance at the edge is σ_n² = σ_bg² + (b + h/2)/g for a gain g
-(e⁻/DN), see :func:`edge_noise_dn`.  The image's background noise can be estimated robustly with
-:func:`estimate_noise_dn` (Immerkær 1996's Laplacian-difference mask, median statistic).
+With shot noise the pixel variance at the edge is σ_n² = σ_bg² + (h/2)/g for a gain g (e⁻/DN)
+and a signal h/2 above the background at the edge midpoint, see :func:`edge_noise_dn`.  The
+image's background noise can be estimated robustly with :func:`estimate_noise_dn` (Immerkær
+1996's Laplacian-difference mask, median statistic) and an unknown gain from the same frame by
+photon transfer, :func:`estimate_gain_e_per_dn`.
 """
 
 from __future__ import annotations
@@ -80,6 +82,14 @@ class EdgeNoiseModel:
                 raise ValueError(f"EdgeNoiseModel.{name} must be >= 0, got {getattr(self, name)!r}")
 
 
+DU_ZERNIKE5 = EdgeNoiseModel(window_px=5.0, efficiency=4.74, bias_sigma_px=0.134, harmonic_sigma_px=0.062)
+"""The model calibrated for the ``du`` pipeline (5×5 Zernike) on rendered smooth lunar-Lambert bodies
+(PSF σ 0.8 px, 1024², apparent radius ≈ 240 px, phases 2°–125°, seeds 1000–1009 of each scenario):
+κ from the per-point scatter, σ₀/σ₁ from the RMS photometric limb offsets.  Reproduce with
+``python scripts/bench_measurement.py --seeds 100 --cal-seeds 10``; numbers in
+``docs/results/measurement.md``."""
+
+
 def edge_sigma_px(
     noise_dn: ArrayLike, step_dn: ArrayLike, blur_px: ArrayLike, *, model: EdgeNoiseModel = EdgeNoiseModel()
 ) -> F64:
@@ -132,8 +142,8 @@ def limb_point_cov(normal: ArrayLike, sigma_px: ArrayLike, *, model: EdgeNoiseMo
     return sigma[:, None, None] ** 2 * (nn + model.tangent_fraction**2 * tt)
 
 
-def estimate_noise_dn(image: ArrayLike) -> float:
-    """Robust white-noise σ of an image, DN.
+def estimate_noise_dn(image: ArrayLike, mask: ArrayLike | None = None) -> float:
+    """Robust white-noise σ of an image (or of the pixels under a boolean ``mask``), DN.
 
     The Laplacian-difference mask N of Immerkær (1996) cancels smooth structure (planes and
     quadrics); its response to white noise has σ·‖N‖ = 6σ.  The median absolute response
@@ -142,9 +152,39 @@ def estimate_noise_dn(image: ArrayLike) -> float:
     img = np.asarray(image)
     if img.ndim != 2 or min(img.shape) < 3:
         raise ValueError(f"image must be 2-D and at least 3×3, got shape {img.shape}")
-    mask = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float64)
-    resp = cv2.filter2D(img.astype(np.float64), cv2.CV_64F, mask)[1:-1, 1:-1]
+    kernel = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float64)
+    resp = cv2.filter2D(img.astype(np.float64), cv2.CV_64F, kernel)[1:-1, 1:-1]
+    if mask is not None:
+        m = np.asarray(mask, dtype=bool)
+        if m.shape != img.shape:
+            raise ValueError(f"mask shape {m.shape} does not match the image shape {img.shape}")
+        resp = resp[m[1:-1, 1:-1]]
+        if resp.size < 100:
+            raise ValueError(f"mask selects {resp.size} interior pixels, need at least 100 for a noise estimate")
     return float(1.4826 * np.median(np.abs(resp)) / 6.0)
+
+
+def estimate_gain_e_per_dn(
+    image: ArrayLike, body_mask: ArrayLike, background_dn: float, background_noise_dn: float, *, erode_px: int = 7
+) -> float | None:
+    """Conversion gain from one frame by photon transfer: g = (level − background) / (σ_body² − σ_bg²).
+
+    ``body_mask`` (H, W) bool is the segmented body; it is eroded by ``erode_px`` so the limb is
+    excluded, and σ_body is the Laplacian-difference noise of the remaining interior, which cancels
+    smooth shading.  Albedo texture finer than the mask inflates σ_body, i.e. underestimates g and
+    overestimates shot noise (the safe side).  Returns None when no shot noise is detectable
+    (σ_body ≤ σ_bg, e.g. a dim body) or the interior is too small.
+    """
+    img = np.asarray(image, dtype=np.float64)
+    kernel = np.ones((erode_px, erode_px), np.uint8)
+    interior = cv2.erode(np.asarray(body_mask, dtype=np.uint8), kernel).astype(bool)
+    if interior.sum() < 100:
+        return None
+    level = float(np.median(img[interior])) - background_dn
+    excess = estimate_noise_dn(img, interior) ** 2 - background_noise_dn**2
+    if level <= 0 or excess <= 0:
+        return None
+    return level / excess
 
 
 def calibrate_efficiency(errors_px: ArrayLike, predicted_sigma_px: ArrayLike) -> float:

@@ -8,7 +8,7 @@ with ``status != "ok"``, a ``reason`` and NaN-filled numbers; it is falsy, so ca
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,10 +18,18 @@ from opnav.apparent_size import fit_circular_cone
 from opnav.camera import Camera
 from opnav.geometry import cone_half_angles, limb_cone
 from opnav.horizon import HorizonOptions, solve_horizon
-from opnav.limb_noise import EdgeNoiseModel, edge_noise_dn, edge_sigma_px, limb_point_cov
+from opnav.limb_noise import (
+    DU_ZERNIKE5,
+    EdgeNoiseModel,
+    edge_noise_dn,
+    edge_sigma_px,
+    estimate_gain_e_per_dn,
+    estimate_noise_dn,
+    limb_point_cov,
+)
 
 if TYPE_CHECKING:
-    from opnav.extraction import LimbPoints
+    from opnav.extraction import ExtractionResult, LimbPoints
 
 F64 = NDArray[np.float64]
 
@@ -273,7 +281,7 @@ def measure_limb_points(
     noise_dn: float,
     radii_m: ArrayLike | None = None,
     R_cam_from_body: ArrayLike | None = None,
-    noise_model: EdgeNoiseModel = EdgeNoiseModel(),
+    noise_model: EdgeNoiseModel = DU_ZERNIKE5,
     gain_e_per_dn: float | None = None,
     background_dn: float = 0.0,
     options: HorizonOptions = HorizonOptions(),
@@ -284,24 +292,89 @@ def measure_limb_points(
     parameters.
 
     ``noise_dn`` is the image's background noise (DN); with ``gain_e_per_dn`` the shot noise at the
-    edge midpoint (``background_dn`` + step/2) is added.
+    edge midpoint (``background_dn`` + step/2, DN above the bias) is added.  Pixel-level points
+    (``blur_px`` NaN, e.g. the Canny baseline) get the model σ at zero blur plus the 1/12 px²
+    variance of integer quantisation.  Points whose contrast is not positive (``step_dn`` ≤ 0: not
+    a bright-to-dark edge) are dropped and counted as rejected.
     """
-    if len(limb_points.uv_px) == 0:
-        return Measurement.failure(t_ns, limb_points.method, "too_few_points", "no limb points")
     step = np.asarray(limb_points.step_dn, dtype=np.float64)
+    good = np.isfinite(step) & (step > 0)
+    if good.sum() == 0:
+        return Measurement.failure(t_ns, limb_points.method, "too_few_points", "no limb points with positive contrast")
+    step = step[good]
+    blur = np.asarray(limb_points.blur_px, dtype=np.float64)[good]
+    pixel_level = ~np.isfinite(blur)
     noise = edge_noise_dn(noise_dn, background_dn + 0.5 * step, gain_e_per_dn)
-    sigma = edge_sigma_px(noise, step, limb_points.blur_px, model=noise_model)
-    cov = limb_point_cov(limb_points.normal, sigma, model=noise_model)
-    return measure_limb(
+    sigma = edge_sigma_px(noise, step, np.where(pixel_level, 0.0, blur), model=noise_model)
+    sigma = np.where(pixel_level, np.sqrt(sigma**2 + 1.0 / 12.0), sigma)
+    normal = np.asarray(limb_points.normal, dtype=np.float64)[good]
+    cov = limb_point_cov(normal, sigma, model=noise_model)
+    meas = measure_limb(
         t_ns,
         limb_points.method,
         camera,
-        limb_points.uv_px,
+        np.asarray(limb_points.uv_px, dtype=np.float64)[good],
         cov_px2=cov,
         radii_m=radii_m,
         R_cam_from_body=R_cam_from_body,
-        normal=limb_points.normal,
+        normal=normal,
         bias_sigma_px=noise_model.bias_sigma_px,
         harmonic_sigma_px=noise_model.harmonic_sigma_px,
+        options=options,
+    )
+    if not meas or good.all():
+        return meas
+    inliers = np.zeros(len(good), dtype=bool)
+    inliers[good] = meas.inliers
+    return replace(meas, n_points=len(good), n_rejected=int(np.count_nonzero(~inliers)), inliers=inliers)
+
+
+def measure_extraction(
+    t_ns: int,
+    camera: Camera,
+    result: ExtractionResult,
+    *,
+    image: ArrayLike | None = None,
+    radii_m: ArrayLike | None = None,
+    R_cam_from_body: ArrayLike | None = None,
+    noise_model: EdgeNoiseModel = DU_ZERNIKE5,
+    gain_e_per_dn: float | None = None,
+    options: HorizonOptions = HorizonOptions(),
+) -> Measurement:
+    """The measurement of one :func:`opnav.extraction.extract` result (what replay and ``opnav measure`` call).
+
+    A failed extraction gives a failed Measurement with its status and reason.  The pixel noise is
+    the extraction's background noise (or, when it has none, :func:`opnav.limb_noise.estimate_noise_dn`
+    of ``image``) plus shot noise with ``gain_e_per_dn`` (e⁻/DN); when the gain is not given it is
+    estimated from ``image`` by photon transfer (:func:`opnav.limb_noise.estimate_gain_e_per_dn`),
+    and without an image shot noise is left out (σ too small on bright bodies: check ``nis``).
+
+    Parameters
+    ----------
+    t_ns : int — frame time, ns.  camera : Camera.  result : ExtractionResult.
+    image : (H, W), DN, optional — the image the extraction ran on.
+    radii_m : (3,), m, optional — body semi-axes (position, range).  R_cam_from_body : (3, 3), optional.
+    noise_model : EdgeNoiseModel — default the calibrated ``DU_ZERNIKE5``.
+    gain_e_per_dn : float, optional.  options : HorizonOptions.
+    """
+    if not result or result.limb_points is None:
+        return Measurement.failure(t_ns, result.method, result.status, result.reason)
+    seg = result.segmentation
+    noise = float(result.noise_dn)
+    if not (np.isfinite(noise) and noise > 0) and image is not None:
+        noise = estimate_noise_dn(image)
+    if not (np.isfinite(noise) and noise > 0):
+        return Measurement.failure(t_ns, result.method, "no_noise_estimate", "no image noise level (pass the image)")
+    if gain_e_per_dn is None and image is not None and seg is not None:
+        gain_e_per_dn = estimate_gain_e_per_dn(image, seg.mask, seg.background_dn, noise)
+    return measure_limb_points(
+        t_ns,
+        camera,
+        result.limb_points,
+        noise_dn=noise,
+        radii_m=radii_m,
+        R_cam_from_body=R_cam_from_body,
+        noise_model=noise_model,
+        gain_e_per_dn=gain_e_per_dn,
         options=options,
     )

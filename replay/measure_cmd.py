@@ -3,7 +3,12 @@
 Camera: ``--camera CAMERA.json`` (keys of ``opnav.camera.Camera.to_dict``) or ``--fx --fy --cx --cy``
 (image size from the file).  ``--sun-dir X Y Z``: direction from the body towards the Sun, camera
 frame (enables sun-side pseudo-edge removal).  ``--body NAME`` or ``--body-radii A B C`` (m) gives
-range and position; ``--body-rotation`` the 9 row-major entries of R_cam_from_body (identity).
+range and position; the body orientation R_cam_from_body (v_camera = R v_body, identity when
+omitted) is ``--body-quat X Y Z W`` (scipy's ``Rotation.from_quat([x, y, z, w])``) or
+``--body-rotation`` with its 9 row-major entries.  With a body, the horizon solve
+(``opnav.measurement.measure_extraction``) gives ``position_cam_m``, ``range_m`` and the
+covariances ``position_cov_cam_m2``, ``los_cov``, ``apparent_radius_sigma_rad``; the conic-based
+position of the extraction stays as ``conic_position_cam_m``/``conic_range_m``.
 
 Exit codes: 0 measured, 1 the extraction failed (status and reason printed), 2 bad flags or an
 unreadable file.  With ``--json`` one JSON object is printed on stdout; ``measurement_fields``
@@ -22,7 +27,9 @@ import numpy as np
 from opnav.bodies import Body, body_from_radii, get_body
 from opnav.camera import Camera
 from opnav.extraction import METHODS, ExtractionConfig, ExtractionResult, extract
+from opnav.frame import rotation_from_quat
 from opnav.imageio import ImageReadError, read_image
+from opnav.measurement import Measurement, measure_extraction
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,6 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     body.add_argument("--body-radii", type=float, nargs=3, metavar=("A", "B", "C"), help="body semi-axes, m")
     parser.add_argument("--body-rotation", type=float, nargs=9, metavar="R",
                         help="R_cam_from_body, 9 numbers row-major (default identity)")
+    parser.add_argument("--body-quat", type=float, nargs=4, metavar=("X", "Y", "Z", "W"),
+                        help="body orientation quaternion (x, y, z, w): v_camera = R v_body (default identity)")
+    parser.add_argument("--gain", type=float, default=None,
+                        help="sensor gain, e-/DN, for the limb-point shot noise (default: estimated from the image)")
     parser.add_argument("--method", default="du", choices=METHODS, help="extraction method (default du)")
     parser.add_argument("--zernike-size", type=int, default=5, choices=(5, 7), help="Zernike mask size")
     parser.add_argument("--edge-blur", type=float, default=None, help="edge width σ, px (default: estimated)")
@@ -78,8 +89,12 @@ def _body(args: argparse.Namespace) -> Body | None:
     return None
 
 
-def measurement_fields(result: ExtractionResult) -> dict:
-    """The JSON object of ``opnav measure`` (NaN-free: missing values are null)."""
+def measurement_fields(result: ExtractionResult, horizon: Measurement | None = None) -> dict:
+    """The JSON object of ``opnav measure`` (NaN-free: missing values are null).
+
+    ``horizon`` is the horizon-solve measurement (with a body): it supplies ``position_cam_m``,
+    ``range_m`` and the covariances; the conic-based position is kept as ``conic_*``.
+    """
     def arr(x):
         return None if x is None else np.asarray(x, dtype=float).tolist()
 
@@ -99,8 +114,40 @@ def measurement_fields(result: ExtractionResult) -> dict:
     if m is not None and m.position_cam_m is not None:
         out["range_m"] = float(m.range_m)
         out["position_cam_m"] = arr(m.position_cam_m)
+    if horizon is not None:
+        out["conic_range_m"] = out.pop("range_m", None)
+        out["conic_position_cam_m"] = out.pop("position_cam_m", None)
+        out.update(_horizon_fields(horizon))
     out["timings_ms"] = {k: round(float(v), 3) for k, v in result.timings_ms.items()}
     return out
+
+
+def _horizon_fields(h: Measurement) -> dict:
+    """Horizon-solve fields of the JSON object; the conic-based range/position move to ``conic_*``."""
+    def val(x):
+        a = np.asarray(x, dtype=float)
+        return None if not np.all(np.isfinite(a)) else (a.tolist() if a.ndim else float(a))
+
+    out = {"horizon_status": h.status, "horizon_reason": h.reason}
+    for key in ("position_cam_m", "position_cov_cam_m2", "range_m", "range_sigma_m", "los_cov",
+                "apparent_radius_sigma_rad", "center_cov_px2"):
+        out[key] = val(getattr(h, key)) if h else None
+    out["horizon_n_rejected"] = int(h.n_rejected)
+    out["horizon_nis"] = val(h.nis) if h else None
+    return out
+
+
+def _rotation(args: argparse.Namespace) -> np.ndarray | None:
+    if args.body_rotation is not None and args.body_quat is not None:
+        raise ValueError("give --body-rotation or --body-quat, not both")
+    if args.body_quat is not None:
+        return rotation_from_quat(np.asarray(args.body_quat, dtype=float), what="--body-quat").as_matrix()
+    if args.body_rotation is None:
+        return None
+    R = np.asarray(args.body_rotation, dtype=float).reshape(3, 3)
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+        raise ValueError("--body-rotation is not a rotation matrix (R Rᵀ ≠ I)")
+    return R
 
 
 def run(args: argparse.Namespace) -> int:
@@ -111,9 +158,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         camera = _camera(args, image.shape)
         body = _body(args)
-        R = None if args.body_rotation is None else np.asarray(args.body_rotation, dtype=float).reshape(3, 3)
-        if R is not None and not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
-            raise ValueError("--body-rotation is not a rotation matrix (R Rᵀ ≠ I)")
+        R = _rotation(args)
+        if args.gain is not None and not (np.isfinite(args.gain) and args.gain > 0):
+            raise ValueError(f"--gain must be a positive number of e-/DN, got {args.gain}")
         sun = None if args.sun_dir is None else np.asarray(args.sun_dir, dtype=float)
         if sun is not None and not (np.all(np.isfinite(sun)) and np.linalg.norm(sun) > 0):
             raise ValueError(f"--sun-dir must be a finite non-zero vector, got {args.sun_dir}")
@@ -121,7 +168,12 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return _error(str(exc))
     result = extract(image, camera, config, sun_dir_cam=sun, body=body, R_cam_from_body=R)
-    fields = measurement_fields(result)
+    horizon = None
+    if body is not None:
+        horizon = measure_extraction(
+            0, camera, result, image=image, radii_m=body.radii_m, R_cam_from_body=R, gain_e_per_dn=args.gain
+        )
+    fields = measurement_fields(result, horizon)
     if args.json:
         print(json.dumps(fields))
     else:

@@ -144,3 +144,59 @@ def test_measure_limb_points_uses_the_edge_noise_model():
     assert m.method == "synthetic" and 0.5 < m.nis < 1.5
     empty = LimbPoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), "du")
     assert not measure_limb_points(0, CAMERA, empty, noise_dn=1.0, radii_m=TRIAXIAL)
+
+
+def _render_triaxial_tiff(path):
+    """A 384² frame of a rotated triaxial body (radius ≈ 110 px) and its truth."""
+    import tifffile
+    from scipy.spatial.transform import Rotation
+
+    from opnav.bodies import body_from_radii
+    from opnav.camera import Camera
+    from opnav.render import AU_M, OpticsConfig, SurfaceConfig, render_signal
+    from opnav.sensor import SensorConfig, apply_sensor
+
+    cam = Camera.from_fov(np.radians(12.0), 384)
+    body = body_from_radii(TRIAXIAL)
+    rot = Rotation.from_euler("xyz", [35, -50, 20], degrees=True)
+    r = np.array([0.3e6, -0.2e6, 2.2e7])
+    to_cam = -r / np.linalg.norm(r)
+    sun = np.cos(0.5) * to_cam + np.sin(0.5) * np.array([1.0, 0.0, 0.0])
+    sun /= np.linalg.norm(sun)
+    signal, _ = render_signal(cam, body, rot.as_matrix(), r, sun, AU_M, surface=SurfaceConfig(), optics=OpticsConfig(),
+                              exposure_s=1e-6, quantum_efficiency=0.6)
+    scale = 4800.0 / signal.max()
+    image = apply_sensor(signal * scale, SensorConfig(exposure_s=1e-6 * scale), np.random.default_rng(3))
+    tifffile.imwrite(path, image)
+    return cam, rot, r, sun
+
+
+def test_opnav_measure_cli_reports_horizon_position_with_covariance(tmp_path, capsys):
+    from replay.cli import main
+
+    path = tmp_path / "frame.tif"
+    cam, rot, r, sun = _render_triaxial_tiff(path)
+    base = [str(path), "--fx", str(cam.fx), "--fy", str(cam.fy), "--cx", str(cam.cx), "--cy", str(cam.cy),
+            "--sun-dir", *map(str, sun), "--body-radii", *map(str, TRIAXIAL), "--json"]
+
+    def run(extra):
+        code = main(["measure", *base, *extra])
+        return code, json.loads(capsys.readouterr().out)
+
+    code, out = run(["--body-quat", *map(str, rot.as_quat())])
+    assert code == 0 and out["horizon_status"] == "ok"
+    for key in ("position_cam_m", "position_cov_cam_m2", "los_cov", "apparent_radius_sigma_rad", "range_m", "conic_position_cam_m"):
+        assert out[key] is not None, key
+    err = np.asarray(out["position_cam_m"]) - r
+    P = np.asarray(out["position_cov_cam_m2"])
+    assert err @ np.linalg.solve(P, err) < 16.27  # χ²(3) 99.9%
+    assert abs(out["range_m"] / np.linalg.norm(r) - 1) < 2e-3
+    los = np.asarray(out["position_cam_m"]) / out["range_m"]
+    assert np.allclose(np.asarray(out["los_cov"]) @ los, 0.0, atol=1e-15)
+    # the orientation matters: the same frame with the identity orientation is far off
+    code, wrong = run([])
+    assert code == 0 and np.linalg.norm(np.asarray(wrong["position_cam_m"]) - r) > 20 * np.linalg.norm(err)
+    assert main(["measure", *base, "--body-quat", "0", "0", "0", "2"]) == 2
+    assert "not unit" in capsys.readouterr().err
+    assert main(["measure", *base, "--body-quat", "0", "0", "0", "1", "--body-rotation", *["1", "0", "0", "0", "1", "0", "0", "0", "1"]]) == 2
+    assert "not both" in capsys.readouterr().err
