@@ -51,8 +51,8 @@ class ExtractionConfig:
     threshold_k : float
         Background-noise multiple for the automatic threshold; 6 keeps false blobs out at σ_bg.
     threshold_frac : float
-        Lower bound on the automatic threshold as a fraction of (bright − background); 0.25 keeps
-        dim texture inside the blob while staying above the night side of a soft terminator.
+        Lower bound on the automatic threshold as a fraction of (bright − background); 0.1 keeps
+        dark albedo features at the limb inside the blob (so its hull reaches the true limb).
     opening_px : int
         Side of the square structuring element S of the opening (eq. 4); removes stars and hot pixels
         smaller than it. 5 px removes PSF-sized stars; raise it for bright, bloated stars.
@@ -74,7 +74,7 @@ class ExtractionConfig:
         direction (eq. 11 with a margin). 0 is the paper's rule; a small margin drops the cusps.
     dark_probe_px : float
         Distance along the outward normal where a limb point must see background (below τ), and along
-        the inward normal where it must see the lit body; texture edges fail the first test.
+        the inward normal where it must see the lit body (above τ); texture edges fail one of them.
     zernike_size : int
         5 (paper, Figs 8–9) or 7.
     edge_blur_px : float or None
@@ -96,7 +96,7 @@ class ExtractionConfig:
     method: str = "du"
     threshold_dn: float | None = None
     threshold_k: float = 6.0
-    threshold_frac: float = 0.25
+    threshold_frac: float = 0.1
     opening_px: int = 5
     min_area_px: int = 30
     segmentation_scale: int | None = None
@@ -461,7 +461,7 @@ def extract(
     half = max(config.zernike_size // 2, 1)
     pseudo = remove_pseudo_edges(
         img, camera, seg, edges, sun_dir_cam=sun_dir_cam, cos_min=config.sun_cos_min, probe_px=config.dark_probe_px,
-        band_px=3 + seg.scale, border_px=half + 2,
+        band_px=2 + seg.scale, border_px=half + 2,
     )
     timings["pseudo_edges"] = 1e3 * (time.perf_counter() - t0)
     stages = {"segmentation": seg, "edges": edges, "pseudo_edges": pseudo, "noise_dn": seg.noise_dn}

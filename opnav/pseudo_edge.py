@@ -11,8 +11,9 @@ Eq. 11 alone lets texture edges and star edges through, so a candidate must also
 
 - lie on the boundary band of the chosen blob's convex hull (within ``band_px`` of its outline;
   drops stars, interior texture, dark notches at the limb and a crescent's concave terminator),
-- see background (below τ) at ``probe_px`` along its outward normal (drops texture edges whose
-  dark side is still body), and
+- see background (below τ) at ``probe_px`` along its outward normal and lit body (above τ) at
+  ``probe_px`` along the inward normal (drops texture edges whose dark side is still body or
+  whose bright side is a small spot), and
 - be farther than ``border_px`` from the image border (drops the straight cut of a body that
   leaves the field).
 
@@ -99,7 +100,8 @@ def remove_pseudo_edges(
         sun_px = sun_direction_px(camera, seg.blob_centroid_px[None], sun_dir_cam)[0]
 
     outside = bilinear(image, uv[:, 0] + probe_px * outward[:, 0], uv[:, 1] + probe_px * outward[:, 1])
-    texture = outside >= seg.threshold_dn
+    inside = bilinear(image, uv[:, 0] - probe_px * outward[:, 0], uv[:, 1] - probe_px * outward[:, 1])
+    texture = (outside >= seg.threshold_dn) | (inside < seg.threshold_dn)
 
     removed = border | off_blob | sun_side | texture
     counts = {

@@ -1,0 +1,56 @@
+"""Halir–Flusser direct fit and MSAC against exact ellipses."""
+
+import numpy as np
+import pytest
+
+from opnav.ellipse_fit import FitFailure, halir_flusser, msac_ellipse, sampson_distance
+from opnav.geometry import Ellipse, conic_to_ellipse, ellipse_to_conic
+
+ELLIPSES = [
+    Ellipse(np.array([512.3, 400.7]), np.array([300.0, 200.0]), 0.4),
+    Ellipse(np.array([1500.2, -20.5]), np.array([1200.0, 1199.0]), 2.9),  # nearly circular, large, off-image
+    Ellipse(np.array([30.0, 40.0]), np.array([12.0, 5.0]), 1.2),
+]
+
+
+@pytest.mark.parametrize("e", ELLIPSES)
+def test_noise_free_points_give_the_exact_conic(e):
+    p = e.points(50, t=np.linspace(0.2, 4.0, 50))  # a partial arc
+    C = halir_flusser(p)
+    np.testing.assert_allclose(C, ellipse_to_conic(e), atol=1e-7)
+    got = conic_to_ellipse(C)
+    np.testing.assert_allclose(got.center_px, e.center_px, atol=1e-5 * e.semi_axes_px[0])
+    np.testing.assert_allclose(got.semi_axes_px, e.semi_axes_px, rtol=1e-7)
+
+
+def test_sampson_distance_is_geometric_for_a_circle():
+    e = Ellipse(np.array([10.0, 20.0]), np.array([50.0, 50.0]), 0.0)
+    pts = np.array([[60.5, 20.0], [10.0, 69.0]])
+    np.testing.assert_allclose(sampson_distance(ellipse_to_conic(e), pts), [0.5, -1.0], atol=0.02)
+
+
+def test_msac_with_30_percent_outliers():
+    rng = np.random.default_rng(7)
+    e = ELLIPSES[0]
+    p = e.points(600) + rng.normal(0, 0.05, (600, 2))
+    out = rng.random(600) < 0.3
+    p[out] += rng.normal(0, 15.0, (out.sum(), 2)) + 3.0 * np.sign(rng.normal(size=(out.sum(), 1)))
+    fit = msac_ellipse(p, seed=1)
+    assert fit
+    np.testing.assert_allclose(fit.ellipse.center_px, e.center_px, atol=0.02)
+    np.testing.assert_allclose(fit.ellipse.semi_axes_px, e.semi_axes_px, atol=0.03)
+    far = np.abs(sampson_distance(e.to_conic(), p)) > 1.0
+    assert not np.any(fit.inliers & far)  # no real outlier kept
+    assert fit.inliers[~out].mean() > 0.99
+    assert fit.rms_residual_px < 0.08
+    again = msac_ellipse(p, seed=1)
+    np.testing.assert_array_equal(again.conic, fit.conic)  # same seed, same result
+
+
+def test_failures_are_values():
+    assert isinstance(msac_ellipse(np.zeros((4, 2))), FitFailure)
+    assert not msac_ellipse(np.zeros((4, 2)))
+    line = np.c_[np.linspace(0, 10, 20), np.linspace(0, 5, 20)]
+    assert not msac_ellipse(line)
+    with pytest.raises(ValueError, match="points must be"):
+        msac_ellipse(np.zeros((10, 3)))
