@@ -1,0 +1,237 @@
+"""NavFilter on synthetic flybys: Monte Carlo consistency (NEES/NIS), ±3σ containment, outlier gating,
+a 6-hour data gap, initialisation, predict-only steps and RTS smoothing.
+
+Truth: analytic two-body hyperbola (universal-variable Kepler) and exact limb geometry
+(``opnav.geometry.limb_truth``); noise: Gaussian with each measurement's stated covariance.
+"""
+
+from functools import lru_cache
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from filter.ekf import NavConfig, NavFilter
+from filter.init import InitConfig, InitMode, Prior
+from filter.models import ModelKind
+from filter.smoother import rts_smooth
+from filter.synthetic import flyby_scenario, measure_scenario
+from opnav.bodies import get_body
+from opnav.camera import Camera
+from opnav.measurement import Measurement
+
+MARS = get_body("Mars")
+CAM = Camera.from_fov(np.radians(20.0), 1024)
+Q_BODY = Rotation.from_euler("x", 25.2, degrees=True).as_quat()  # Mars' obliquity-like pole tilt
+POLE = tuple(Rotation.from_quat(Q_BODY).apply([0.0, 0.0, 1.0]))
+P0 = np.diag([50e3**2] * 3 + [5.0**2] * 3)
+N_RUNS = 50
+NOISE = dict(centroid_sigma_px=0.1, radius_sigma_px=0.1)
+
+
+def _scenario(t_rel_s, seed=0):
+    return flyby_scenario(MARS, CAM, t_rel_s, v_inf_mps=3000.0, periapsis_m=MARS.mean_radius_m + 2000e3,
+                          plane=Rotation.from_euler("x", 30.0, degrees=True), q_inertial_from_body=Q_BODY,
+                          pointing_offset_rad=np.radians(2.0), seed=seed)
+
+
+def _irregular_times(n, cadence_s, seed):
+    """Approach times from two days out, irregular cadence (±25 % jitter, integer seconds)."""
+    rng = np.random.default_rng(seed)
+    steps = np.round(cadence_s * rng.uniform(0.75, 1.25, n - 1))
+    return -2 * 86400.0 + np.r_[0.0, np.cumsum(steps)]
+
+
+def _config(kind, prior=None, **kw):
+    init = InitConfig(mode=InitMode.PRIOR, prior=prior) if prior is not None else InitConfig()
+    return NavConfig(model=kind, init=init, pole_inertial=POLE, **kw)
+
+
+def _run(nav, scn, meas, q_meas):
+    return [nav.process(int(t), m, q, CAM, q_inertial_from_body=scn.q_inertial_from_body)
+            for t, m, q in zip(scn.t_ns, meas, q_meas)]
+
+
+def _nees(steps, x_true):
+    return np.array([(s.x_post - x) @ np.linalg.solve(s.P_post, s.x_post - x) for s, x in zip(steps, x_true)])
+
+
+@lru_cache(maxsize=None)
+def _monte_carlo(kind, n_steps):
+    """N_RUNS runs from priors sampled around truth; returns the scenario and each run's steps."""
+    scn = _scenario(_irregular_times(n_steps, 3600.0, seed=11))
+    runs = []
+    for k in range(N_RUNS):
+        rng = np.random.default_rng(1000 + k)
+        meas, q_meas, _ = measure_scenario(scn, rng, **NOISE)
+        x0 = scn.x_true[0] + np.linalg.cholesky(P0) @ rng.normal(size=6)
+        nav = NavFilter(_config(kind, Prior(int(scn.t_ns[0]), x0, P0)), MARS)
+        runs.append((_run(nav, scn, meas, q_meas), nav.summary()))
+    return scn, runs
+
+
+def _band(dof, n_runs=N_RUNS, p=0.95):
+    return chi2.ppf([(1 - p) / 2, (1 + p) / 2], dof * n_runs) / n_runs
+
+
+@pytest.mark.parametrize("kind, n_steps", [(ModelKind.LOS_DIAMETER, 20), (ModelKind.PIXEL_RADIUS, 12), (ModelKind.POSITION, 12)])
+def test_monte_carlo_consistency(kind, n_steps):
+    scn, runs = _monte_carlo(kind, n_steps)
+    nees = np.array([_nees(steps, scn.x_true) for steps, _ in runs])  # (runs, steps)
+    lo, hi = _band(6)
+    avg = nees.mean(axis=0)
+    assert np.mean((avg >= lo) & (avg <= hi)) >= 0.9, avg
+    assert lo <= avg.mean() <= hi
+    nis = np.array([[s.nis if s.status == "updated" else np.nan for s in steps] for steps, _ in runs])
+    assert np.mean(np.isnan(nis)) < 0.01  # almost every frame updates
+    nis_avg = np.nanmean(nis, axis=0)
+    lo3, hi3 = _band(3)
+    assert np.mean((nis_avg >= lo3) & (nis_avg <= hi3)) >= 0.9, nis_avg
+    assert lo3 <= nis_avg.mean() <= hi3
+    err = np.array([[s.x_post - x for s, x in zip(steps, scn.x_true)] for steps, _ in runs])
+    sig = np.array([[np.sqrt(np.diag(s.P_post)) for s in steps] for steps, _ in runs])
+    assert np.mean(np.abs(err) <= 3 * sig) >= 0.99
+    # the filter actually learns: the final position covariance is far below the prior propagated alone
+    for steps, _ in runs:
+        Phi = np.linalg.multi_dot([s.stm for s in steps[::-1]])
+        P_free = Phi @ P0 @ Phi.T
+        assert np.trace(steps[-1].P_post[:3, :3]) < 0.5 * np.trace(P_free[:3, :3])
+        assert np.sqrt(np.linalg.eigvalsh(steps[-1].P_post[:3, :3]).min()) < 0.2 * 50e3  # cross-range from the LOS
+
+
+def test_summary_reports_counts_and_mean_nis():
+    _, runs = _monte_carlo(ModelKind.POSITION, 12)
+    steps, summary = runs[0]
+    assert summary.n_steps == 12 and summary.nis_dof == 3
+    assert summary.n_updates + summary.n_rejected + summary.counts.get("predicted", 0) == 12
+    assert summary.mean_nis == pytest.approx(np.mean([s.nis for s in steps if s.status == "updated"]))
+    np.testing.assert_array_equal(summary.final_x, steps[-1].x_post)
+
+
+def test_rts_smoother_is_consistent_and_tighter():
+    scn, runs = _monte_carlo(ModelKind.POSITION, 12)
+    nees, shrink, first_shrink, err_f, err_s = [], [], [], [], []
+    for steps, _ in runs:
+        sm = rts_smooth(steps)
+        e = sm.x - scn.x_true
+        nees.append(np.einsum("ni,nij,nj->n", e, np.linalg.inv(sm.P), e))
+        shrink.append(np.sqrt(np.einsum("nii->ni", sm.P)[:, :3]) / np.array([s.sigma_position_m for s in steps]))
+        # principal position σ of the first state, smoothed / filtered (ascending: cross-range first)
+        first_shrink.append(np.sqrt(np.linalg.eigvalsh(sm.P[0, :3, :3]) / np.linalg.eigvalsh(steps[0].P_post[:3, :3])))
+        err_f.append(steps[0].x_post[:3] - scn.x_true[0, :3])
+        err_s.append(e[0, :3])
+    lo, hi = _band(6)
+    avg = np.mean(nees, axis=0)
+    assert np.mean((avg >= lo) & (avg <= hi)) >= 0.9, avg
+    assert np.all(np.array(shrink) <= 1.0 + 1e-9)
+    assert np.all(np.array(first_shrink)[:, :2] < 0.7)  # later frames pin the first state's cross-range
+    assert np.sqrt(np.mean(np.square(err_s))) < np.sqrt(np.mean(np.square(err_f)))
+    np.testing.assert_allclose(rts_smooth(runs[0][0]).x[-1], runs[0][0][-1].x_post)  # last state is unchanged
+
+
+def test_outliers_are_gated_without_divergence():
+    scn = _scenario(_irregular_times(120, 1200.0, seed=5), seed=5)
+    rng = np.random.default_rng(42)
+    meas, q_meas, outliers = measure_scenario(scn, rng, outlier_fraction=0.1, outlier_px=20.0, **NOISE)
+    assert 6 <= outliers.sum() <= 20
+    nav = NavFilter(_config(ModelKind.LOS_DIAMETER), MARS)  # default two-frame initialisation
+    steps = _run(nav, scn, meas, q_meas)
+    first_live = next(i for i, s in enumerate(steps) if s.has_state)
+    outlier_steps = [s for s, o in zip(steps[first_live + 1:], outliers[first_live + 1:]) if o]
+    assert all(s.status == "rejected" and s.code == "gated_nis" and s.gated for s in outlier_steps)
+    good_rejected = sum(s.status == "rejected" for s, o in zip(steps, outliers) if not o)
+    assert good_rejected <= 2
+    summary = nav.summary()
+    assert summary.reasons["gated_nis"] == len(outlier_steps) + good_rejected
+    assert "NIS" in outlier_steps[0].reason and "χ²" in outlier_steps[0].reason
+    nees = _nees(steps[first_live:], scn.x_true[first_live:])
+    assert nees[-1] < chi2.ppf(0.999, 6)
+    assert np.mean(nees < chi2.ppf(0.999, 6)) >= 0.98
+    # without the gate the same data drives the filter off (so the gate is what keeps it consistent)
+    ungated = NavFilter(_config(ModelKind.LOS_DIAMETER, gate_probability=1.0), MARS)
+    nees_ungated = _nees(_run(ungated, scn, meas, q_meas)[first_live:], scn.x_true[first_live:])
+    assert np.mean(nees_ungated > chi2.ppf(0.999, 6)) > 0.2
+
+
+def test_six_hour_gap():
+    """20-min frames for 12 h, then 3 h of frames without a measurement, 3 h without frames, then 6 h more."""
+    before = -2 * 86400.0 + np.arange(0, 12 * 3600, 1200.0)
+    blind = before[-1] + np.arange(1200.0, 3 * 3600 + 1, 1200.0)
+    after = before[-1] + 6 * 3600.0 + 1200.0 + np.arange(0, 6 * 3600, 1200.0)
+    scn = _scenario(np.r_[before, blind, after])
+    n_b, n_blind = len(before), len(blind)
+    nees_after, sig_ratio = [], []
+    for k in range(10):
+        rng = np.random.default_rng(200 + k)
+        meas, q_meas, _ = measure_scenario(scn, rng, **NOISE)
+        meas = meas[:n_b] + [None] * n_blind + meas[n_b + n_blind:]
+        x0 = scn.x_true[0] + np.linalg.cholesky(P0) @ rng.normal(size=6)
+        nav = NavFilter(_config(ModelKind.LOS_DIAMETER, Prior(int(scn.t_ns[0]), x0, P0)), MARS)
+        steps = _run(nav, scn, meas, q_meas)
+        assert [s.status for s in steps[n_b:n_b + n_blind]] == ["predicted"] * n_blind
+        assert all(s.code == "no_measurement" for s in steps[n_b:n_b + n_blind])
+        first_after = steps[n_b + n_blind]
+        assert first_after.dt_s == pytest.approx(3 * 3600.0 + 1200.0)
+        assert first_after.status == "updated"
+        sig_ratio.append(np.trace(first_after.P_prior[:3, :3]) / np.trace(steps[n_b - 1].P_post[:3, :3]))
+        nees_after.append(_nees(steps[n_b + n_blind:], scn.x_true[n_b + n_blind:]))
+        assert nav.summary().reasons["no_measurement"] == n_blind
+    assert min(sig_ratio) > 1.0  # the uncertainty grows over the gap
+    lo, hi = _band(6, n_runs=10, p=0.99)
+    avg = np.mean(nees_after, axis=0)
+    assert np.mean((avg >= lo) & (avg <= hi)) >= 0.9, avg
+
+
+@pytest.mark.parametrize("mode", [InitMode.TWO_FRAMES, InitMode.MEASUREMENT_PRIOR_VELOCITY])
+def test_initialisation_from_measurements_is_consistent(mode):
+    scn = _scenario(-2 * 86400.0 + np.arange(0.0, 4 * 3600.0, 3600.0))
+    v_true = scn.x_true[0, 3:]
+    nees = []
+    for k in range(40):
+        rng = np.random.default_rng(300 + k)
+        meas, q_meas, _ = measure_scenario(scn, rng, **NOISE)
+        v_prior = v_true + rng.normal(0.0, 500.0, 3)
+        init = InitConfig(mode=mode, velocity_mps=tuple(v_prior), velocity_sigma_mps=500.0)
+        nav = NavFilter(NavConfig(model=ModelKind.POSITION, init=init), MARS)
+        steps = _run(nav, scn, meas, q_meas)
+        k0 = 1 if mode is InitMode.TWO_FRAMES else 0
+        assert [s.status for s in steps[:k0 + 1]] == ["waiting"] * k0 + ["initialised"]
+        assert np.all(np.isnan(steps[0].x_post)) == (k0 == 1)
+        nees.append(_nees(steps[k0:], scn.x_true[k0:]))
+    lo, hi = _band(6, n_runs=40, p=0.99)
+    avg = np.mean(nees, axis=0)
+    assert np.all((avg >= lo) & (avg <= hi)), avg
+
+
+def test_failed_and_missing_measurements_are_predict_only_steps():
+    scn = _scenario(-2 * 86400.0 + np.arange(0.0, 5 * 3600.0, 3600.0))
+    meas, q_meas, _ = measure_scenario(scn, np.random.default_rng(1), **NOISE)
+    prior = Prior(int(scn.t_ns[0]), scn.x_true[0], P0)
+    nav = NavFilter(_config(ModelKind.POSITION, prior), MARS)
+    failed = Measurement.failure(int(scn.t_ns[2]), "du", "too_few_points", "only 3 limb points")
+    no_shape = Measurement(**{**meas[3].__dict__, "position_cam_m": np.full(3, np.nan)})
+    steps = _run(nav, scn, [meas[0], None, failed, no_shape, meas[4]], q_meas)
+    assert [s.status for s in steps] == ["updated", "predicted", "predicted", "predicted", "updated"]
+    assert [s.code for s in steps[1:4]] == ["no_measurement", "measurement_too_few_points", "missing_position_cam_m"]
+    assert "only 3 limb points" in steps[2].reason
+    np.testing.assert_array_equal(steps[2].x_post, steps[2].x_prior)
+    assert np.isnan(steps[1].nis) and np.isfinite(steps[4].nis)
+    assert nav.summary().reasons == {"no_measurement": 1, "measurement_too_few_points": 1, "missing_position_cam_m": 1}
+
+
+def test_misuse_raises():
+    scn = _scenario(-2 * 86400.0 + np.arange(0.0, 3 * 3600.0, 3600.0))
+    meas, q_meas, _ = measure_scenario(scn, np.random.default_rng(1), **NOISE)
+    nav = NavFilter(_config(ModelKind.POSITION, Prior(int(scn.t_ns[0]), scn.x_true[0], P0)), MARS)
+    nav.process(int(scn.t_ns[1]), meas[1], q_meas[1], CAM)
+    with pytest.raises(ValueError, match="time went backwards"):
+        nav.process(int(scn.t_ns[0]), meas[0], q_meas[0], CAM)
+    with pytest.raises(ValueError, match="differs from frame time"):
+        nav.process(int(scn.t_ns[2]), meas[1], q_meas[2], CAM)
+    with pytest.raises(ValueError, match="q_inertial_from_cam"):
+        nav.process(int(scn.t_ns[2]), meas[2], np.array([0.0, 0.0, 0.0, 2.0]), CAM)
+    with pytest.raises(ValueError, match="gate_probability"):
+        NavConfig(gate_probability=0.0)
+    with pytest.raises(ValueError, match="needs a prior"):
+        InitConfig(mode=InitMode.PRIOR)
