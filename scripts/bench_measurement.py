@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -101,6 +101,19 @@ def render(sc: Scenario) -> tuple[np.ndarray, SensorConfig, np.ndarray]:
     return signal * scale, SensorConfig(exposure_s=ref_exposure * scale), sun
 
 
+def systematic_offsets(sc: Scenario, signal, sensor, sun):
+    """Limb offsets (px, + outward) of the extraction on the noise-free frame, sorted by normal angle:
+    the deterministic photometric + operator offset, without pixel noise."""
+    quiet = replace(sensor, shot_noise=False, read_noise_e=0.0)
+    img = apply_sensor(signal, quiet, np.random.default_rng(0))
+    res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sun, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    truth = limb_truth(sc.camera, sc.body.radii_m, sc.R_cam_from_body, sc.r_cam_m)
+    off = sampson_distance(truth.conic, res.limb_points.uv_ideal_px)
+    phi = np.arctan2(res.limb_points.normal[:, 1], res.limb_points.normal[:, 0])
+    order = np.argsort(phi)
+    return phi[order], off[order]
+
+
 @dataclass
 class Run:
     """Per-seed results of one scenario."""
@@ -114,13 +127,15 @@ class Run:
     rejected: list
     n_points: list
     dr_db: list
+    oracle_err: list
+    oracle_cov: list
     t_extract: list
     t_horizon: list
     t_naive: list
     failures: int = 0
 
 
-def run_seed(sc, signal, sensor, sun, seed, model):
+def run_seed(sc, signal, sensor, sun, seed, model, systematic):
     img = apply_sensor(signal, sensor, np.random.default_rng(seed))
     t0 = time.perf_counter()
     res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sun, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
@@ -142,7 +157,19 @@ def run_seed(sc, signal, sensor, sun, seed, model):
     offsets = sampson_distance(truth.conic, lp.uv_ideal_px)  # + outward, px
     noise = edge_noise_dn(res.noise_dn, bg + 0.5 * lp.step_dn, sensor.gain_e_per_dn)
     sigma1 = edge_sigma_px(noise, lp.step_dn, lp.blur_px, model=EdgeNoiseModel(window_px=model.window_px))
-    return dict(res=res, meas=meas, naive=naive, offsets=offsets, sigma1=sigma1, t=(t_ext, t_hor, t_nai)), "ok"
+    # oracle: the systematic offset of the noise-free frame at each point's normal angle removed,
+    # random-noise model only
+    phi_sys, off_sys = systematic
+    phi = np.arctan2(lp.normal[:, 1], lp.normal[:, 0])
+    shift = np.interp(phi, phi_sys, off_sys, period=2 * np.pi)[:, None] * lp.normal
+    oracle_pts = replace(lp, uv_px=lp.uv_px - shift, uv_ideal_px=lp.uv_ideal_px - shift)
+    oracle = measure_limb_points(
+        0, sc.camera, oracle_pts, noise_dn=res.noise_dn, radii_m=sc.body.radii_m, R_cam_from_body=sc.R_cam_from_body,
+        noise_model=replace(model, bias_sigma_px=0.0, harmonic_sigma_px=0.0), gain_e_per_dn=sensor.gain_e_per_dn,
+        background_dn=bg,
+    )
+    return dict(res=res, meas=meas, naive=naive, oracle=oracle, offsets=offsets, sigma1=sigma1,
+                t=(t_ext, t_hor, t_nai)), "ok"
 
 
 def offset_harmonics(offsets, normal):
@@ -154,7 +181,7 @@ def offset_harmonics(offsets, normal):
     return b, keep, offsets - modes @ b
 
 
-def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, list]:
+def calibrate(scs, cache, cache_sys, n_seeds) -> tuple[EdgeNoiseModel, list]:
     """κ from the per-point scatter about each frame's fitted offset harmonics; σ₀, σ₁ from the RMS of
     the harmonics over all calibration frames of all scenarios (one scene-agnostic model)."""
     z_all, bs, rows = [], [], []
@@ -162,7 +189,7 @@ def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, list]:
         signal, sensor, sun = cache[sc.name]
         frame_b = []
         for k in range(n_seeds):
-            out, status = run_seed(sc, signal, sensor, sun, 1000 + k, EdgeNoiseModel())
+            out, status = run_seed(sc, signal, sensor, sun, 1000 + k, EdgeNoiseModel(), cache_sys[sc.name])
             if out is None:
                 continue
             b, keep, resid = offset_harmonics(out["offsets"], out["res"].limb_points.normal)
@@ -188,6 +215,7 @@ def main(argv=None) -> int:
     scs = [s for s in scenarios() if args.only is None or s.name in args.only]
     t0 = time.perf_counter()
     cache = {sc.name: render(sc) for sc in scs}
+    cache_sys = {sc.name: systematic_offsets(sc, *cache[sc.name]) for sc in scs}
     t_render = time.perf_counter() - t0
     for sc in scs:
         lt = limb_truth(sc.camera, sc.body.radii_m, sc.R_cam_from_body, sc.r_cam_m)
@@ -196,7 +224,7 @@ def main(argv=None) -> int:
               f"{np.linalg.norm(lt.ellipse.center_px - lt.center_px):.2f} px, phase {sc.phase_deg:.0f}°, range {np.linalg.norm(sc.r_cam_m) / 1e3:.0f} km")
     print(f"\nrendered {len(scs)} noise-free signals in {t_render:.1f} s\n")
 
-    model, cal_rows = calibrate(scs, cache, args.cal_seeds)
+    model, cal_rows = calibrate(scs, cache, cache_sys, args.cal_seeds)
     print(f"## Calibration ({args.cal_seeds} seeds per scenario, seeds 1000+)\n")
     print("| scenario | limb offset b₀, px (+ outward) | b₁ (cos φ), px | b₂ (sin φ), px | frame-to-frame std of b₀, b₁, b₂, px |")
     print("|---|---|---|---|---|")
@@ -209,9 +237,9 @@ def main(argv=None) -> int:
     runs = {}
     for sc in scs:
         signal, sensor, sun = cache[sc.name]
-        run = Run(*[[] for _ in range(12)])
+        run = Run(*[[] for _ in range(14)])
         for seed in range(args.seeds):
-            out, status = run_seed(sc, signal, sensor, sun, seed, model)
+            out, status = run_seed(sc, signal, sensor, sun, seed, model, cache_sys[sc.name])
             if out is None or not out["meas"]:
                 run.failures += 1
                 continue
@@ -226,6 +254,8 @@ def main(argv=None) -> int:
             run.rejected.append(m.n_rejected)
             run.n_points.append(m.n_points)
             run.dr_db.append(m.position_bias_sensitivity_m_per_px)
+            run.oracle_err.append(out["oracle"].position_cam_m - sc.r_cam_m)
+            run.oracle_cov.append(out["oracle"].position_cov_cam_m2)
             run.t_extract.append(out["t"][0])
             run.t_horizon.append(out["t"][1])
             run.t_naive.append(out["t"][2])
@@ -258,6 +288,21 @@ def main(argv=None) -> int:
         print(f"| {sc.name} | {len(run.err)} | {mean_a:+.4f} | {rms:.4f} | {rms_a:.4f} | {sig_los:.4f} | {nees.mean():.2f} | "
               f"{nees_random.mean():.1f} | {np.mean(nees < 7.81):.2f} | {np.median(run.nis):.2f} | "
               f"{np.median(run.rejected):.0f} / {np.median(run.n_points):.0f} |")
+
+    print("\n## Limiting factor: the same points with the noise-free frame's limb offsets (at their normal angle) removed (oracle)\n")
+    print(f"| scenario | mean along-LOS error, % | RMS ‖error‖, % range | reported 1σ along LOS, % | mean NEES, random model (95%: {lo3:.2f}–{hi3:.2f}) |")
+    print("|---|---|---|---|---|")
+    for sc in scs:
+        run = runs[sc.name]
+        if not run.err:
+            continue
+        rng = np.linalg.norm(sc.r_cam_m)
+        los = sc.r_cam_m / rng
+        mean_a, rms, _ = stats(run.oracle_err, rng, los)
+        err, cov = np.asarray(run.oracle_err), np.asarray(run.oracle_cov)
+        nees = np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov), err)
+        sig_los = 100 * np.sqrt(np.median(np.einsum("i,nij,j->n", los, cov, los))) / rng
+        print(f"| {sc.name} | {mean_a:+.5f} | {rms:.5f} | {sig_los:.5f} | {nees.mean():.2f} |")
 
     print("\n## Horizon vs naive ellipse centre-and-size vs extraction's conic position (same limb points)\n")
     print("| scenario | horizon: mean along-LOS, % | horizon: RMS cross-LOS, px | naive: mean along-LOS, % | naive: RMS cross-LOS, px | "
