@@ -279,9 +279,36 @@ def write_dataset(
 ) -> int:
     """Write a dataset atomically and return the number of frames written.
 
-    The file is written to a temporary file in the destination directory and renamed onto
-    ``path`` only when complete; on any exception (including one raised by the ``frames``
-    iterable) the temporary file is removed and nothing appears at ``path``.
+    Parameters
+    ----------
+    path : str or path-like
+        Output ``.mcap`` file; its directory must exist.  An existing file is replaced only on
+        success.
+    info : DatasetInfo
+        File metadata (body, scenario, seed, ...); ``info.extra["scenario_toml"]`` goes to the
+        ``opnav.scenario`` record as ``toml``.
+    frames : iterable of Frame
+        Exposures in strictly increasing ``t_ns``; consumed lazily (one frame in memory at a time).
+    chunk_size : int, optional
+        MCAP chunk size, bytes.
+
+    Returns
+    -------
+    int
+        Number of frames written.
+
+    Raises
+    ------
+    ValueError
+        A frame that cannot be stored faithfully (message names the frame index and time).
+    FileNotFoundError
+        The output directory does not exist.
+
+    Notes
+    -----
+    The data go to a temporary file in the destination directory, which is fsynced and renamed
+    onto ``path`` only when complete; on any exception (including one raised by the ``frames``
+    iterable) the temporary file is removed and nothing new appears at ``path``.
     """
     path = Path(path)
     if not path.parent.is_dir():
