@@ -347,7 +347,12 @@ def _extract_canny(img: F64, camera: Camera, config: ExtractionConfig, body, R_c
     from opnav.ellipse_fit import sampson_distance
     from opnav.geometry import ellipse_to_conic
 
+    from opnav.segmentation import background_stats
+
     t0 = time.perf_counter()
+    bg, sigma, bright = background_stats(img)
+    if bright - bg <= config.threshold_k * sigma:
+        return _fail("canny", f"no_body: no contrast above the background (background {bg:.6g} DN, noise {sigma:.3g} DN)", timings)
     lo, hi = float(img.min()), float(img.max())
     u8 = np.clip((img - lo) * (255.0 / (hi - lo)), 0, 255).astype(np.uint8)
     u8 = cv2.GaussianBlur(u8, (5, 5), 1.0)

@@ -1,0 +1,132 @@
+"""The whole pipeline on rendered images (truth from opnav.geometry.limb_truth) and on bad input."""
+
+import numpy as np
+import pytest
+
+from opnav.bodies import get_body
+from opnav.camera import Camera
+from opnav.ellipse_fit import sampson_distance
+from opnav.extraction import METHODS, ExtractionConfig, LimbExtractor, extract
+from opnav.limb_scenarios import LimbScenario, build, noisy_image
+
+
+@pytest.fixture(scope="module")
+def full_disk():
+    return build(LimbScenario("t_full", size=320, focal_px=4000.0, radius_px=90.0, center_px=(170.3, 150.6)))
+
+
+@pytest.fixture(scope="module")
+def gibbous():
+    return build(LimbScenario("t_gib", size=320, focal_px=4000.0, radius_px=90.0, center_px=(150.3, 170.6), phase_deg=50.0))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_full_disk_centre_radius_and_position(full_disk, method):
+    sc = full_disk
+    res = extract(noisy_image(sc, 1), sc.camera, ExtractionConfig(method=method), sun_dir_cam=sc.sun_dir_cam,
+                  body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    assert res.status == "ok" and res.reason == ""
+    tol = 0.05 if method != "canny" else 0.2
+    np.testing.assert_allclose(res.measurement.center_px, sc.truth.center_px, atol=tol)
+    r_err_px = (res.measurement.apparent_radius_rad - sc.truth.apparent_radius_rad) * sc.camera.fx
+    assert abs(r_err_px) < (0.2 if method != "canny" else 0.6)
+    rng_err = res.measurement.range_m / np.linalg.norm(sc.r_cam_m) - 1.0
+    assert abs(rng_err) < 0.003
+    assert np.all(np.isfinite(res.limb_points.uv_px)) and res.limb_points.normal.shape == res.limb_points.uv_px.shape
+    assert set(res.timings_ms) >= {"edges", "fit", "measure"}
+    assert np.allclose(np.linalg.norm(res.limb_points.normal, axis=1), 1.0)
+
+
+def test_du_points_lie_on_the_true_limb(full_disk):
+    sc = full_disk
+    res = extract(noisy_image(sc, 2), sc.camera, ExtractionConfig())
+    d = sampson_distance(sc.truth.conic, res.limb_points.uv_ideal_px)
+    assert abs(np.median(d)) < 0.12 and np.sqrt(np.mean((d - np.median(d)) ** 2)) < 0.08
+    assert abs(res.limb_points.blur_px[0] - 0.8) < 0.15  # the renderer's PSF σ
+    step = np.median(res.limb_points.step_dn)
+    assert 0.5 * noisy_image(sc, 2).max() < step + 100 < 1.2 * noisy_image(sc, 2).max()
+
+
+def test_gibbous_with_sun_beats_the_canny_baseline(gibbous):
+    sc = gibbous
+    img = noisy_image(sc, 3)
+    du = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam)
+    cn = extract(img, sc.camera, ExtractionConfig(method="canny"), sun_dir_cam=sc.sun_dir_cam)
+    e_du = np.linalg.norm(du.measurement.center_px - sc.truth.center_px)
+    e_cn = np.linalg.norm(cn.measurement.center_px - sc.truth.center_px)
+    assert e_du < 0.3 < e_cn
+    assert du.pseudo_edges.reason_counts["sun_side"] > 0
+
+
+def test_pipeline_object_is_deterministic(full_disk):
+    sc = full_disk
+    run = LimbExtractor(ExtractionConfig(seed=4))
+    a = run(noisy_image(sc, 5), sc.camera)
+    b = run(noisy_image(sc, 5), sc.camera)
+    np.testing.assert_array_equal(a.fit.conic, b.fit.conic)
+
+
+CAM = Camera(500.0, 500.0, 63.5, 47.5, 128, 96)
+
+
+def _disk(r, c=(64.0, 48.0), level=2000.0):
+    yy, xx = np.mgrid[0:96, 0:128]
+    return 100.0 + level * ((xx - c[0]) ** 2 + (yy - c[1]) ** 2 <= r * r)
+
+
+TINY = _disk(1.2)
+
+
+@pytest.mark.parametrize(
+    "image, status",
+    [
+        (np.zeros((96, 128)), "no_body"),  # blank
+        (np.full((96, 128), 4095, dtype=np.uint16), "no_body"),  # saturated
+        (np.where(_disk(30) > 0, np.nan, 0.0), "invalid_image"),  # NaN
+        (_disk(30).astype(np.complex128), "invalid_image"),  # wrong dtype
+        (np.array([["a"] * 128] * 96), "invalid_image"),  # strings
+        (np.dstack([_disk(30)] * 3), "invalid_image"),  # colour / wrong ndim
+        (_disk(30)[:, :100], "invalid_image"),  # does not match the camera
+        (100.0 + np.random.default_rng(0).normal(0, 2, (96, 128)), "no_body"),  # noise only
+        (_disk(400), "no_body"),  # body larger than the image: uniform
+        (TINY, "no_body"),  # a few pixels: below the blob area
+    ],
+    ids=["blank", "saturated", "nan", "complex", "strings", "rgb", "shape", "noise", "huge", "tiny"],
+)
+def test_bad_images_give_status_and_reason(image, status):
+    # the Canny baseline has no blob-size test: a 1-px-radius speck is a body to it
+    for method in METHODS[:3] if image is TINY else METHODS:
+        res = extract(image, CAM, ExtractionConfig(method=method))
+        assert not res and res.reason
+        assert res.status == status or (method == "canny" and res.status in ("no_body", "too_few_points", "invalid_image"))
+
+
+def test_body_exceeding_the_image_and_too_few_points():
+    img = _disk(400)
+    img[40:50, 60:70] = 100.0  # a dark spot: not uniform any more, still no limb
+    res = extract(img, CAM)
+    assert res.status in ("body_exceeds_image", "too_few_points") and res.reason
+    res = extract(_disk(1.5), CAM, ExtractionConfig(min_area_px=5, opening_px=1))
+    assert res.status == "too_few_points" and "points" in res.reason
+
+
+def test_misuse_raises():
+    with pytest.raises(ValueError, match="method"):
+        ExtractionConfig(method="sobel")
+    with pytest.raises(ValueError, match="sun_dir_cam"):
+        extract(_disk(30), CAM, sun_dir_cam=[0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="camera"):
+        extract(_disk(30), "not a camera")
+
+
+def test_triaxial_body_position_is_exact_under_perspective():
+    s = LimbScenario("t_tri", size=320, focal_px=400.0, radius_px=50.0, center_px=(250.2, 70.4), body="Enceladus",
+                     euler_deg=(30.0, 50.0, 10.0))
+    sc = build(s)
+    res = extract(noisy_image(sc, 0), sc.camera, ExtractionConfig(), body=get_body("Enceladus"),
+                  R_cam_from_body=sc.R_cam_from_body)
+    offset = np.linalg.norm(sc.truth.ellipse.center_px - sc.truth.center_px)
+    err = np.linalg.norm(res.measurement.center_px - sc.truth.center_px)
+    assert offset > 2.0 and err < 0.05  # the ellipse centre is the wrong answer, the cone axis is right
+    los_err = np.arccos(np.clip(res.measurement.los_cam @ sc.r_cam_m / np.linalg.norm(sc.r_cam_m), -1, 1))
+    assert los_err < 0.05 / 400.0
