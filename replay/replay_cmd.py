@@ -160,6 +160,7 @@ def replay_dataset(
     spawn: bool = False,
     serve_web: bool = False,
     progress: bool = True,
+    plots: bool = True,
 ) -> ReplayOutcome:
     """Open, replay, log and report one dataset (the body of ``opnav replay``; also used by ``opnav demo``).
 
@@ -207,7 +208,7 @@ def replay_dataset(
     if not logged_static:
         rerun_log.log_damage(rec, f"{dataset}: no readable frame")
     logger.finish()
-    metrics = write_report(result, report_dir, title=str(dataset), options=options.as_dict(), reader_summary=reader.summary())
+    metrics = write_report(result, report_dir, title=str(dataset), options=options.as_dict(), reader_summary=reader.summary(), plots=plots)
     if not serve_web:
         rec.disconnect()
     return ReplayOutcome(result, metrics, report_dir, where)

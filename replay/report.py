@@ -262,8 +262,11 @@ def write_failure_report(out_dir: str | Path, *, title: str, error: str, options
     return metrics
 
 
-def write_report(result: ReplayResult, out_dir: str | Path, *, title: str, options: dict, reader_summary: dict | None = None) -> dict:
-    """Write ``metrics.json``, ``frames.csv``, PNG plots and ``report.md`` to ``out_dir``; return the metrics.
+def write_report(
+    result: ReplayResult, out_dir: str | Path, *, title: str, options: dict, reader_summary: dict | None = None, plots: bool = True
+) -> dict:
+    """Write ``metrics.json``, ``frames.csv``, PNG plots (unless ``plots`` is False) and ``report.md``
+    to ``out_dir``; return the metrics.
 
     ``reader_summary`` (``DatasetReader.summary()``) adds ``frames.in_file_index`` (the frame count
     the file's index announces, None without an index) and the damage notes.
@@ -282,7 +285,7 @@ def write_report(result: ReplayResult, out_dir: str | Path, *, title: str, optio
         w.writerow(CSV_COLUMNS)
         for r in result.rows:
             w.writerow(_csv_row(r))
-    plots = _plots(result, out, metrics)
+    plots = _plots(result, out, metrics) if plots else []
     fr, c, p = metrics["frames"], metrics["center_error_px"], metrics["position_error_m"]
     lines = [
         f"# Replay report — {title}",

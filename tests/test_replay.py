@@ -1,0 +1,143 @@
+"""Replay harness: frame loop, selection, frame accounting on damaged files, CLI exit codes and messages."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from replay_fixtures import chunks_of_frame, corrupt_chunk, make_dataset
+
+from opnav.mcap_format import DatasetReader
+from replay.cli import main
+from replay.harness import STATUSES, Selection, range_frame
+from replay.replay_cmd import ReplayOptions, replay_dataset
+
+N = 6
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    return make_dataset(tmp_path_factory.mktemp("replay") / "small.mcap", N, chunk_size=16384)  # one chunk per frame
+
+
+def _truth_frames(path: Path) -> list:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return list(DatasetReader(path))
+
+
+def _check_accounting(metrics: dict, result) -> None:
+    fr = metrics["frames"]
+    assert fr["total"] == sum(fr[s] for s in STATUSES) == len(result.rows)
+    for s in STATUSES:
+        assert fr[s] == sum(r.status == s for r in result.rows)
+
+
+def test_replay_runs_every_stage_and_accounts_for_every_frame(dataset, tmp_path):
+    out = replay_dataset(dataset, ReplayOptions(), rrd=tmp_path / "r.rrd", report_dir=tmp_path / "rep", progress=False, plots=False)
+    assert out.error == "" and out.result.usable
+    _check_accounting(out.metrics, out.result)
+    assert out.metrics["frames"]["total"] == N and out.metrics["frames"]["unreadable"] == 0
+    assert [r.index for r in out.result.rows] == list(range(N))
+    # every frame has a measurement here (full lit limb at ~40 px radius), so centre errors exist for all
+    assert out.metrics["center_error_px"]["n"] == N
+    assert out.metrics["center_error_px"]["max"] < 3.0
+    # the filter initialises from the first two fixes and then carries a state on every frame
+    assert np.all(np.isfinite([r.position_error_m for r in out.result.rows[1:]]))
+    for stage in ("decode", "extraction", "measurement", "filter", "logging"):
+        assert out.metrics["timing_ms"][stage] > 0
+    assert (tmp_path / "r.rrd").stat().st_size > 0
+
+
+def test_selection_frames_every_and_time_window(dataset, tmp_path):
+    opts = ReplayOptions(selection=Selection(frame_start=1, frame_end=5, every=2))
+    out = replay_dataset(dataset, opts, rrd=tmp_path / "a.rrd", report_dir=tmp_path / "a", progress=False, plots=False)
+    assert [r.index for r in out.result.rows] == [1, 3]
+    frames = _truth_frames(dataset)
+    dt_s = (frames[1].t_ns - frames[0].t_ns) * 1e-9
+    # seconds from the first frame: frames 2 and 3 only
+    opts = ReplayOptions(start=f"{1.5 * dt_s}", end=f"{3.2 * dt_s}")
+    out = replay_dataset(dataset, opts, rrd=tmp_path / "b.rrd", report_dir=tmp_path / "b", progress=False, plots=False)
+    assert [r.index for r in out.result.rows] == [2, 3]
+    iso = str(np.datetime64(frames[4].t_ns, "ns"))
+    out = replay_dataset(dataset, ReplayOptions(start=iso), rrd=tmp_path / "c.rrd", report_dir=tmp_path / "c", progress=False, plots=False)
+    assert [r.index for r in out.result.rows] == [4, 5]
+
+
+def test_selection_rejects_bad_ranges():
+    with pytest.raises(ValueError, match="--every"):
+        Selection(every=0)
+    with pytest.raises(ValueError, match="--frames"):
+        Selection(frame_start=5, frame_end=2)
+
+
+def test_range_frame_is_orthonormal_with_along_range_first():
+    r = np.array([3.0e7, -4.0e7, 1.2e7])
+    T = range_frame(r)
+    np.testing.assert_allclose(T @ T.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(T[0], r / np.linalg.norm(r), atol=1e-15)
+    assert np.linalg.det(T) == pytest.approx(1.0)
+
+
+def test_corrupted_frames_and_truncated_tail_are_each_counted_once(dataset, tmp_path):
+    frames = _truth_frames(dataset)
+    data = bytearray(dataset.read_bytes())
+    for k in (2,):
+        (chunk,) = chunks_of_frame(dataset, frames[k].t_ns)
+        corrupt_chunk(data, chunk)
+    (last,) = chunks_of_frame(dataset, frames[N - 1].t_ns)
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data[: last.chunk_start_offset + last.chunk_length // 2]))  # tail cut inside frame 5
+    report = tmp_path / "report"
+    rc = main(["replay", str(damaged), "--rrd", str(tmp_path / "d.rrd"), "--report", str(report), "--no-progress"])
+    assert rc == 0  # intact frames were read
+    metrics = json.loads((report / "metrics.json").read_text())
+    fr = metrics["frames"]
+    assert fr["unreadable"] == 1  # frame 2, damaged chunk
+    assert fr["total"] == fr["measured"] + fr["no_measurement"] + fr["gated"] + fr["unreadable"] == N - 1
+    assert any("truncated" in d or "lost" in d for d in metrics["damage"])  # the cut tail, not a frame
+    rows = (report / "frames.csv").read_text().splitlines()[1:]
+    indices = [int(line.split(",")[0]) for line in rows]
+    statuses = [line.split(",")[2] for line in rows]
+    assert sorted(i for i in indices if i >= 0) == [0, 1, 3, 4] and statuses.count("unreadable") == 1
+    md = (report / "report.md").read_text()
+    assert "File damage" in md and "unreadable" in md and str(damaged) in md
+
+
+@pytest.mark.parametrize("content", [b"", b"not an mcap file\n" * 20])
+def test_unreadable_file_gives_clear_error_report_and_exit_1(tmp_path, capsys, content):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(content)
+    report = tmp_path / "rep"
+    rc = main(["replay", str(bad), "--rrd", str(tmp_path / "x.rrd"), "--report", str(report), "--no-progress"])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert str(bad) in err and "not an MCAP file" in err
+    metrics = json.loads((report / "metrics.json").read_text())
+    assert metrics["frames"]["total"] == 0 and "not an MCAP file" in metrics["error"]
+
+
+def test_missing_file_and_bad_flags(tmp_path, capsys, dataset):
+    assert main(["replay", str(tmp_path / "none.mcap"), "--report", str(tmp_path / "r"), "--no-progress"]) == 1
+    assert "no such file" in capsys.readouterr().err
+    assert main(["replay", str(dataset), "--attitude", "stars", "--no-progress"]) == 2
+    assert "--attitude stars is not available" in capsys.readouterr().err
+    assert main(["replay", str(dataset), "--method", "nope", "--report", str(tmp_path / "r2"), "--no-progress"]) == 2
+    assert "--method 'nope'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["replay", str(dataset), "--frames", "3"])
+    assert "--frames expects A:B" in capsys.readouterr().err
+    assert main(["replay", str(dataset), "--every", "0", "--no-progress"]) == 2
+    assert "--every" in capsys.readouterr().err
+
+
+def test_cli_prints_summary_and_how_to_open(dataset, tmp_path, capsys):
+    rrd = tmp_path / "cli.rrd"
+    rc = main(["replay", str(dataset), "--rrd", str(rrd), "--report", str(tmp_path / "rep"), "--frames", "0:3", "--no-progress"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "| frames (total / measured / no meas. / gated / unreadable) | 3 /" in out
+    assert f"recording: {rrd}" in out

@@ -1,0 +1,86 @@
+"""The Rerun recording of a replay: valid file, expected entities and timelines, lossless images, float64 series."""
+
+from __future__ import annotations
+
+import subprocess
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+from replay_fixtures import make_dataset, rrd_column, rrd_entities
+
+from opnav.mcap_format import DatasetReader
+from replay.replay_cmd import ReplayOptions, replay_dataset
+
+N = 4
+IMAGE = "/world/camera/image"
+
+
+@pytest.fixture(scope="module")
+def replayed(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("rec")
+    dataset = make_dataset(tmp / "small.mcap", N)
+    rrd = tmp / "small.rrd"
+    out = replay_dataset(dataset, ReplayOptions(image_every=2), rrd=rrd, report_dir=tmp / "rep", progress=False, plots=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        frames = list(DatasetReader(dataset))
+    return rrd, out, frames
+
+
+def test_rrd_verify_passes(replayed):
+    rrd, _, _ = replayed
+    proc = subprocess.run(["rerun", "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_expected_entities_timelines_and_blueprint(replayed):
+    rrd, out, _ = replayed
+    ents = rrd_entities(rrd)
+    per_frame = [
+        IMAGE, f"{IMAGE}/segmentation", f"{IMAGE}/edges", f"{IMAGE}/limb/points", f"{IMAGE}/conic/fit",
+        f"{IMAGE}/conic/true", f"{IMAGE}/center/measured", f"{IMAGE}/center/true", f"{IMAGE}/stars/true",
+        "/world/body", "/world/camera", "/world/los", "/world/truth/position", "/world/estimate/position",
+        "/world/estimate/covariance", "/errors/center/u", "/errors/center/v", "/errors/los/los", "/errors/los/radius",
+        "/errors/position/along/error", "/errors/position/along/plus3sigma", "/errors/position/cross1/minus3sigma",
+        "/filter/nees", "/timing/extraction", "/timing/filter", "/timing/decode", "/timing/logging",
+    ]  # fmt: skip
+    for entity in per_frame:
+        assert entity in ents, f"{entity} missing from the recording"
+        assert {"frame", "time"} <= ents[entity], f"{entity} lacks the frame/time timelines: {ents[entity]}"
+    for static in ("/dataset", "/world/trajectory/true", "/world/trajectory/estimate"):
+        assert static in ents
+    if out.metrics["frames"]["gated"] or out.metrics["frames"]["no_measurement"]:
+        assert "/log" in ents
+    reader = rr.chunk.RrdReader(rrd)
+    assert len(reader.blueprints()) == 1
+
+
+def test_images_are_lossless_uint16_and_thinned_by_image_every(replayed):
+    rrd, _, frames = replayed
+    buffers = rrd_column(rrd, IMAGE, "Image:buffer")
+    assert sorted(buffers) == [0, 2]  # --image-every 2
+    for k, value in buffers.items():
+        raw = np.asarray(value.values.flatten().to_numpy(zero_copy_only=False), dtype=np.uint8)
+        img = raw.view("<u2").reshape(frames[k].image.shape)
+        np.testing.assert_array_equal(img, frames[k].image)
+
+
+def test_error_series_are_float64_and_match_the_report(replayed):
+    rrd, out, _ = replayed
+    series = rrd_column(rrd, "/errors/center/u", "Scalars:scalars")
+    assert series, "no centre-error series"
+    rows = {r.index: r for r in out.result.rows}
+    for k, value in series.items():
+        assert str(value.type.value_type) == "double"
+        assert value.values.to_numpy()[0] == rows[k].center_error_px[0]  # float64, bit-exact
+
+
+def test_3d_positions_are_body_centred_km(replayed):
+    rrd, _, frames = replayed
+    pts = rrd_column(rrd, "/world/truth/position", "Points3D:positions")
+    for k, value in pts.items():
+        logged = np.asarray(value.values.to_pylist()[0], dtype=np.float64)
+        np.testing.assert_allclose(logged, frames[k].truth.position_m * 1e-3, rtol=1e-6)  # float32 in km
