@@ -1,8 +1,9 @@
 """Physically based rendering of a triaxial ellipsoid (plus background stars) in electrons.
 
 Geometry.  Each sub-pixel sample at pixel (u, v) is a ray d = [x_n, y_n, 1] through the
-undistorted normalised coordinates; it meets the body {(x − r)ᵀA(x − r) = 1} where
-``opnav.geometry.ray_ellipsoid`` finds a root.  Its reduced discriminant is the limb cone
+undistorted normalised coordinates; it meets the body {(x − r)ᵀA(x − r) = 1} at the near root
+of the quadratic of ``opnav.geometry.ray_ellipsoid`` (written out per component here for speed;
+a test checks the two agree).  Its reduced discriminant is the limb cone
 evaluated on the ray, f(d) = dᵀMd (``opnav.geometry`` eq. 1), positive inside the limb, so the
 signed distance of the sample to the limb is, to first order,
 
@@ -23,7 +24,17 @@ of closest approach projected radially onto the surface, i.e. at the limb.
 Sampling.  Only the limb ellipse's bounding box (``limb_truth(...).ellipse``, through the lens
 distortion when there is any, plus a margin) is traced.  A first pass evaluates eq. (1) at pixel
 centres; pixels within ``limb_band_px`` of the limb get ``limb_supersample``² samples, interior
-pixels ``supersample``² samples (the shading is smooth there), outside pixels none.
+pixels ``supersample``² samples (the shading is smooth there) except those within
+``near_limb_band_px``, where cos(emission) ∝ √(distance to the limb) varies fastest and
+max(supersample, limb_supersample // 2)² are used; outside pixels get none.  Interior
+pixels whose centre is unlit by more than the largest turn of the surface normal across the
+pixel are skipped (most of a crescent's box).  At the terminator the interior sampling can miss
+a lit sliver smaller than one sub-cell (≲ 1e-3 of the peak signal at supersample = 2); the
+limb is what carries the sub-pixel truth, and it is always finely sampled.
+
+Texture.  The albedo is modulated by a smooth random field stored on a body-fixed cubic lattice
+(Gaussian-filtered white noise, seeded) and looked up trilinearly at each sample's surface
+point, so the texture turns with the body and is the same in every frame.
 
 Radiometry.  With the solar irradiance E = 1361 W m⁻² · (1 AU / d_sun)², a sample's radiance is
 (I/F)·E/π (``opnav.photometry``), and its electrons
@@ -101,7 +112,7 @@ class SurfaceConfig:
         Seed of the texture field; the same seed gives the same surface.
     texture_scale : float
         Correlation length of the texture's fine component as a fraction of the body's mean radius
-        (> 0, ≥ 0.01); a second component 2.5× coarser is mixed in equal parts.
+        (≥ 0.01); a second component 2.5× coarser is mixed in equal parts.
     """
 
     reflectance: str = "lunar_lambert"
@@ -145,6 +156,9 @@ class OpticsConfig:
     limb_band_px : float
         Half-width of the finely sampled band around the limb, px (≥ 0.75 so it covers every
         pixel the limb crosses).
+    near_limb_band_px : float
+        Interior pixels closer than this to the limb (and beyond ``limb_band_px``), where the
+        emission angle changes fastest, get max(supersample, limb_supersample // 2) samples per side.
     wavelength_m : float
         Mean wavelength for the photon energy h c / λ, m.
     """
@@ -156,6 +170,7 @@ class OpticsConfig:
     supersample: int = 2
     limb_supersample: int = 8
     limb_band_px: float = 1.5
+    near_limb_band_px: float = 6.0
     wavelength_m: float = 600e-9
 
     def __post_init__(self) -> None:
@@ -172,6 +187,8 @@ class OpticsConfig:
         need("limb_supersample", int(self.limb_supersample) == self.limb_supersample and self.limb_supersample >= 1,
              "an integer >= 1")
         need("limb_band_px", np.isfinite(self.limb_band_px) and self.limb_band_px >= 0.75, ">= 0.75")
+        need("near_limb_band_px", np.isfinite(self.near_limb_band_px) and self.near_limb_band_px >= self.limb_band_px,
+             ">= limb_band_px")
         need("wavelength_m", np.isfinite(self.wavelength_m) and self.wavelength_m > 0, "> 0")
 
     @property
@@ -489,7 +506,11 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
         for i in range(0, idx.size, per):
             j = idx[i:i + per]
             inner[j[_night_pixels(camera, scene, cols[j], rows[j])]] = False
-    for mask, n, interior in ((inner, optics.supersample, True), (edge, optics.limb_supersample, False)):
+    near = inner & (s < optics.near_limb_band_px)
+    inner &= ~near
+    n_near = max(optics.supersample, optics.limb_supersample // 2)
+    tiers = ((inner, optics.supersample, True), (near, n_near, True), (edge, optics.limb_supersample, False))
+    for mask, n, interior in tiers:
         if np.any(mask):
             w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only,
                             interior=interior)

@@ -131,8 +131,9 @@ def accuracy_section() -> None:
         print(f"| {n} | {err.max():.2e} | {err.mean():.2e} |")
     print("\nSignal vs a reference rendered at supersample=8, limb_supersample=32 (no PSF, untextured"
           " lunar-Lambert; the centroid is the intensity-weighted image centroid):\n")
-    print("| scene | sampling | max rel. error, limb band | max rel. error, interior | centroid shift px |")
-    print("|---|---|---|---|---|")
+    print("| scene | sampling | limb band: max | limb band: 99th pct | interior: max | interior: 99th pct |"
+          " centroid shift px |")
+    print("|---|---|---|---|---|---|---|")
     surface = SurfaceConfig(reflectance="lunar_lambert", albedo=0.12)
     base = replace(OPTICS, psf_sigma_px=0.0)
     vv, uu = np.mgrid[0:1024, 0:1024]
@@ -153,7 +154,9 @@ def accuracy_section() -> None:
             rel = np.abs(img - ref) / ref.max()
             c_ref = np.array([(ref * uu).sum(), (ref * vv).sum()]) / ref.sum()
             c_img = np.array([(img * uu).sum(), (img * vv).sum()]) / img.sum()
-            print(f"| {label} | {name} | {rel[near & lit].max():.1e} | {rel[~near & lit].max():.1e} | "
+            band_err, inner_err = rel[near & lit], rel[~near & lit]
+            print(f"| {label} | {name} | {band_err.max():.1e} | {np.percentile(band_err, 99):.1e} | "
+                  f"{inner_err.max():.1e} | {np.percentile(inner_err, 99):.1e} | "
                   f"{np.hypot(*(c_img - c_ref)):.1e} |")
     print()
 
