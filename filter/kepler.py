@@ -63,7 +63,13 @@ def kepler_propagate(x0: ArrayLike, dt_s: ArrayLike, gm: float, *, tol: float = 
     sqmu = np.sqrt(gm)
     alpha = 2.0 / r0 - float(v0v @ v0v) / gm
     sigma0 = float(r0v @ v0v) / sqmu
-    chi = sqmu * dt / r0  # crude start; Laguerre's iteration converges from it for every conic
+    chi = sqmu * dt / r0  # ellipse/parabola start; Laguerre's iteration converges from it
+    if alpha < -1e-12:  # hyperbola: Vallado's logarithmic start avoids cosh overflow on long arcs
+        a = 1.0 / alpha
+        sgn = np.where(dt >= 0, 1.0, -1.0)
+        den = r0v @ v0v + sgn * np.sqrt(-gm * a) * (1.0 - r0 * alpha)
+        arg = np.abs(-2.0 * gm * alpha * dt / den)
+        chi = np.where(arg > 1.0, sgn * np.sqrt(-a) * np.log(np.maximum(arg, 1.0)), chi)
     n = 5.0  # Laguerre–Conway order (Conway 1986)
     done = np.zeros(dt.shape, dtype=bool)
     for _ in range(max_iter):

@@ -140,3 +140,14 @@ def test_snc_matches_integral_of_white_acceleration():
 def test_bad_input_is_rejected_with_a_named_parameter(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+@pytest.mark.parametrize("dt", [-4 * 86400.0, -3600.0, 2 * 86400.0])
+def test_kepler_from_periapsis_over_long_hyperbolic_arcs(dt):
+    """Long arcs from periapsis (large |χ|): Kepler against the numerical propagator, relative 1e-8."""
+    mu, rp, v_inf = MARS.gm, MARS.mean_radius_m + 1000e3, 3000.0
+    x_p = np.array([rp, 0.0, 0.0, 0.0, np.sqrt(v_inf**2 + 2 * mu / rp), 0.0])
+    truth = kepler_propagate(x_p, [dt], mu)[0]
+    prop = propagate(x_p, dt, DynamicsConfig(gm=mu, rtol=1e-12))
+    assert np.linalg.norm(prop.x[:3] - truth[:3]) < 1e-8 * np.linalg.norm(truth[:3])
+    assert np.linalg.norm(truth[:3]) > rp
