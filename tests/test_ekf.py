@@ -235,3 +235,22 @@ def test_misuse_raises():
         NavConfig(gate_probability=0.0)
     with pytest.raises(ValueError, match="needs a prior"):
         InitConfig(mode=InitMode.PRIOR)
+
+
+def test_process_frame_equals_process_and_repeated_times_are_allowed():
+    from opnav.frame import Frame
+
+    scn = _scenario(-2 * 86400.0 + np.array([0.0, 3600.0, 3600.0, 7200.0]))
+    meas, q_meas, _ = measure_scenario(scn, np.random.default_rng(2), **NOISE)
+    prior = Prior(int(scn.t_ns[0]) + 1800 * 10**9, scn.x_true[0], P0)  # prior later than the first frame
+    a = NavFilter(_config(ModelKind.LOS_DIAMETER, prior), MARS)
+    b = NavFilter(_config(ModelKind.LOS_DIAMETER, prior), MARS)
+    for i, (t, m, q) in enumerate(zip(scn.t_ns, meas, q_meas)):
+        frame = Frame(i, int(t), np.zeros((4, 4), np.uint16), CAM, 0.01, q, scn.q_inertial_from_body, np.array([1.0, 0, 0]))
+        sa = a.process_frame(frame, m)
+        sb = b.process(int(t), m, q, CAM, q_inertial_from_body=scn.q_inertial_from_body)
+        np.testing.assert_array_equal(sa.x_post, sb.x_post)
+        assert sa.status == "updated"
+    assert a.steps[0].dt_s == pytest.approx(-1800.0)  # predicted backwards from the prior
+    assert a.steps[2].dt_s == 0.0 and np.array_equal(a.steps[2].stm, np.eye(6))
+    assert np.trace(a.steps[2].P_post) < np.trace(a.steps[1].P_post)  # a second image at the same time still informs
