@@ -246,6 +246,7 @@ class ExtractionResult:
     """All stage results of one image. ``status`` is "ok" or a failure code; ``reason`` explains it.
 
     Stages that did not run are None. ``timings_ms`` maps stage name → wall time, ms.
+    ``noise_dn``: background noise σ, DN (at least the rounding noise 1/√12 for integer images).
     Falsy when the extraction failed, so callers can write ``if not result:``.
     """
 
@@ -469,7 +470,9 @@ def extract(
         band_px=2 + seg.scale, border_px=half + 2,
     )
     timings["pseudo_edges"] = 1e3 * (time.perf_counter() - t0)
-    stages = {"segmentation": seg, "edges": edges, "pseudo_edges": pseudo, "noise_dn": seg.noise_dn}
+    # integer images carry at least the rounding noise 1/√12 DN (a MAD of 0 on a flat 8-bit sky)
+    noise = max(seg.noise_dn, 1.0 / np.sqrt(12.0)) if np.asarray(image).dtype.kind in "ui" else seg.noise_dn
+    stages = {"segmentation": seg, "edges": edges, "pseudo_edges": pseudo, "noise_dn": noise}
     uv_int = edges.uv_px[pseudo.kept]
     if uv_int.shape[0] < 6:
         return _fail(method, f"too_few_points: {uv_int.shape[0]} limb edge points after pseudo-edge removal, the fit needs 6",

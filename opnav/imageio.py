@@ -4,7 +4,7 @@ Readers: TIFF with ``tifffile``; FITS with ``astropy.io.fits`` (first HDU holdin
 BSCALE applied); PNG and JPEG with OpenCV (``IMREAD_UNCHANGED`` keeps 16-bit PNG), falling back
 to Pillow.  The values are returned unchanged in their native dtype — no rescaling — so DN keep
 their meaning.  Colour images (H, W, 3|4) are converted to luminance (ITU-R BT.601 weights, alpha
-dropped), since the pipeline is monochrome.
+dropped; grey images stored as colour keep their native values), since the pipeline is monochrome.
 
 This module does file I/O and belongs at the edge of the library (like ``opnav.mcap_format``);
 the algorithms never call it.
@@ -36,6 +36,8 @@ class ImageReadError(ValueError):
 def _to_mono(arr: NDArray, path: Path) -> NDArray:
     arr = np.squeeze(arr)
     if arr.ndim == 3 and arr.shape[-1] in (3, 4):
+        if np.array_equal(arr[..., 0], arr[..., 1]) and np.array_equal(arr[..., 0], arr[..., 2]):
+            return arr[..., 0]  # grey stored as colour (common for JPEG): keep the native DN
         rgb = arr[..., :3].astype(np.float64)
         return rgb @ np.array([0.299, 0.587, 0.114])
     if arr.ndim != 2:

@@ -69,7 +69,7 @@ def _camera(args: argparse.Namespace, shape: tuple[int, int]) -> Camera:
             d = json.loads(Path(args.camera).read_text())
         except FileNotFoundError:
             raise ValueError(f"{args.camera}: no such camera file") from None
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise ValueError(f"{args.camera}: not valid JSON ({exc})") from None
         if not isinstance(d, dict):
             raise ValueError(f"{args.camera}: expected a JSON object with fx, fy, cx, cy, width, height")

@@ -1,0 +1,112 @@
+"""``opnav measure`` on simulated images in every supported format, and its error paths."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+import tifffile
+from astropy.io import fits
+
+from opnav.limb_scenarios import LimbScenario, build, noisy_image
+from replay.cli import main
+
+KEYS = {"method", "center_px", "semi_axes_px", "angle_rad", "conic", "los_cam", "apparent_radius_rad",
+        "n_edge_points", "timings_ms", "status", "reason"}
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return build(LimbScenario("cli", size=256, focal_px=3000.0, radius_px=60.0, center_px=(140.3, 110.8), phase_deg=40.0))
+
+
+@pytest.fixture(scope="module")
+def files(scene, tmp_path_factory):
+    d = tmp_path_factory.mktemp("measure")
+    img = noisy_image(scene, 0)
+    out = {}
+    out["png16"] = d / "frame16.png"
+    cv2.imwrite(str(out["png16"]), img)
+    out["tiff16"] = d / "frame.tif"
+    tifffile.imwrite(out["tiff16"], img)
+    out["fits"] = d / "frame.fits"
+    fits.PrimaryHDU(img.astype(np.int32)).writeto(out["fits"])
+    img8 = np.clip((img.astype(float) - 100) / 16.0, 0, 255).astype(np.uint8)
+    out["png8"] = d / "frame8.png"
+    cv2.imwrite(str(out["png8"]), img8)
+    out["jpeg"] = d / "frame.jpg"
+    cv2.imwrite(str(out["jpeg"]), cv2.cvtColor(img8, cv2.COLOR_GRAY2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
+    cam = d / "camera.json"
+    cam.write_text(json.dumps(scene.camera.to_dict()))
+    out["camera"] = cam
+    return out
+
+
+def _run(capsys, argv):
+    rc = main(argv)
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+@pytest.mark.parametrize("fmt, tol", [("png16", 0.25), ("tiff16", 0.25), ("fits", 0.25), ("png8", 0.35), ("jpeg", 0.5)])
+# tolerances: the gibbous photometric limb bias (docs/results/extraction.md) plus 8-bit quantisation
+def test_measure_json_on_each_format(scene, files, capsys, fmt, tol):
+    sun = [f"{x:.12f}" for x in scene.sun_dir_cam]
+    rc, out, _ = _run(capsys, ["measure", str(files[fmt]), "--camera", str(files["camera"]), "--sun-dir", *sun,
+                               "--body", "Moon", "--json"])
+    assert rc == 0
+    d = json.loads(out)
+    assert KEYS <= set(d) and d["status"] == "ok" and d["method"] == "du"
+    np.testing.assert_allclose(d["center_px"], scene.truth.center_px, atol=tol)
+    assert np.array(d["conic"]).shape == (3, 3) and d["n_edge_points"] > 100
+    np.testing.assert_allclose(d["position_cam_m"], scene.r_cam_m, rtol=0.01)
+    assert abs(d["range_m"] / np.linalg.norm(scene.r_cam_m) - 1) < 0.01
+    np.testing.assert_allclose(np.linalg.norm(d["los_cam"]), 1.0)
+    assert {"segmentation", "edges", "subpixel", "fit"} <= set(d["timings_ms"])
+
+
+def test_intrinsics_flags_radii_and_methods(scene, files, capsys):
+    c = scene.camera
+    for method in ("canny", "du-poly", "du-gauss"):
+        rc, out, _ = _run(capsys, ["measure", str(files["tiff16"]), "--fx", str(c.fx), "--fy", str(c.fy), "--cx", str(c.cx),
+                                   "--cy", str(c.cy), "--body-radii", "1738100", "1738100", "1736000", "--method", method,
+                                   "--json"])
+        d = json.loads(out)
+        assert rc == 0 and d["method"] == method and "range_m" in d
+
+
+def test_failed_extraction_exits_1_with_status(files, tmp_path, capsys):
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.zeros((64, 64), np.uint16))
+    rc, out, err = _run(capsys, ["measure", str(blank), "--fx", "100", "--fy", "100", "--cx", "31.5", "--cy", "31.5", "--json"])
+    assert rc == 1 and json.loads(out)["status"] == "no_body" and "no_body" in err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["missing.png", "--fx", "1", "--fy", "1", "--cx", "0", "--cy", "0"], "no such file"),
+        (["{junk}", "--fx", "1", "--fy", "1", "--cx", "0", "--cy", "0"], "not a readable PNG"),
+        (["{tiff}"], "a camera is needed"),
+        (["{tiff}", "--fx", "100"], "a camera is needed"),
+        (["{tiff}", "--camera", "{tiff}"], "not valid JSON"),
+        (["{tiff}", "--fx", "-5", "--fy", "1", "--cx", "0", "--cy", "0"], "focal lengths must be positive"),
+        (["{tiff}", "--fx", "1", "--fy", "1", "--cx", "0", "--cy", "0", "--body", "Vulcan"], "unknown body"),
+        (["{tiff}", "--fx", "1", "--fy", "1", "--cx", "0", "--cy", "0", "--sun-dir", "0", "0", "0"], "--sun-dir"),
+        (["{txt}", "--fx", "1", "--fy", "1", "--cx", "0", "--cy", "0"], "unsupported image type"),
+    ],
+)
+def test_bad_files_and_flags_exit_2_with_a_message(files, tmp_path, capsys, argv, message):
+    junk = tmp_path / "junk.png"
+    junk.write_bytes(b"not an image")
+    txt = tmp_path / "notes.txt"
+    txt.write_text("x")
+    argv = [a.format(junk=junk, tiff=files["tiff16"], txt=txt) for a in argv]
+    rc, _, err = _run(capsys, ["measure", *argv])
+    assert rc == 2 and message in err
+
+
+def test_argparse_rejects_unknown_method(files):
+    with pytest.raises(SystemExit) as exc:
+        main(["measure", str(files["tiff16"]), "--fx", "1", "--fy", "1", "--cx", "0", "--cy", "0", "--method", "sobel"])
+    assert exc.value.code == 2
