@@ -72,7 +72,7 @@ def test_truth_is_the_projection_with_the_true_attitude():
         err = (Rotation.from_quat(f.truth.q_inertial_from_cam).inv() * Rotation.from_quat(f.q_inertial_from_cam)).magnitude()
         assert 0 < err < 6e-4
         # Sun from DE421 at the frame time, body orientation from the pole
-        sun = sun_from_body(4, [f.t_ns])
+        sun = sun_from_body(sc.body.naif_id, [f.t_ns])
         np.testing.assert_allclose(f.sun_dir_inertial, sun.direction[0], atol=1e-15)
         assert f.sun_distance_m == pytest.approx(sun.distance_m[0], rel=1e-15)
         pole = Rotation.from_quat(f.q_inertial_from_body).apply([0, 0, 1])
