@@ -72,3 +72,15 @@ def test_bad_inputs():
         sun_from_body(606, [0])
     with pytest.raises(ValueError, match="outside the ephemeris span"):
         sun_from_body(399, [_ns("2080-01-01T00:00:00")])
+
+
+def test_barycentre_approximation_error_is_bounded_by_orbit_radius_over_sun_distance():
+    # the documented bound a/d, checked where DE421 has both: the Moon (301) vs the Earth–Moon barycentre (3)
+    t = _ns("2025-01-01T00:00:00") + np.arange(0, 30 * 24, 12, dtype=np.int64) * (DAY_NS // 24)  # a month, 12 h steps
+    moon, emb = sun_from_body(301, t), sun_from_body(3, t)
+    angle = np.arccos(np.clip(np.einsum("ij,ij->i", moon.direction, emb.direction), -1, 1))
+    offset_m = np.linalg.norm(moon.direction * moon.distance_m[:, None] - emb.direction * emb.distance_m[:, None], axis=1)
+    bound = offset_m / emb.distance_m
+    assert np.all(angle <= bound * (1 + 1e-6))
+    assert angle.max() > 0.9 * bound.max()  # and it is reached when the offset is across the Sun line
+    assert 3.5e8 < offset_m.min() and offset_m.max() < 4.1e8  # the Moon's distance from the EMB (perigee–apogee)
