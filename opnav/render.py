@@ -339,6 +339,15 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
         cov = (s > 0).astype(np.float64)
         part = np.flatnonzero(np.abs(s) < h)  # only these cells can be partly covered (|s| < h/√2)
         cov[part] = _square_coverage(s[part], nu[part], nv[part], h)  # eq. (2)
+        if not coverage_only:
+            # Shade a cut cell at depth δ* = 4/9 of its covered depth w = s + (p + q): near the limb
+            # cos(emission) ∝ √δ, whose mean over [0, w] is √(4w/9); the centre (or the limb point
+            # for a centre outside) would bias the limb pixels of Lommel–Seeliger-like models.
+            cut = part[(cov[part] > 0) & (cov[part] < 1)]
+            reach = 0.5 * h * (np.abs(nu[cut]) + np.abs(nv[cut]))
+            step = 4.0 / 9.0 * (s[cut] + reach) - s[cut]  # px along the inward normal
+            x[cut], y[cut], _, f[cut], b[cut], _, _, _ = _limb_distance(
+                camera, scene, u[cut] + step * nu[cut], v[cut] + step * nv[cut], with_distance=False)
     if coverage_only:
         return cov * (h * h)
     out = np.zeros(u.shape)
