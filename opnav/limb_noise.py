@@ -86,8 +86,12 @@ DU_ZERNIKE5 = EdgeNoiseModel(window_px=5.0, efficiency=4.74, bias_sigma_px=0.134
 """The model calibrated for the ``du`` pipeline (5×5 Zernike) on rendered smooth lunar-Lambert bodies
 (PSF σ 0.8 px, 1024², apparent radius ≈ 240 px, phases 2°–125°, seeds 1000–1009 of each scenario):
 κ from the per-point scatter, σ₀/σ₁ from the RMS photometric limb offsets.  Reproduce with
-``python scripts/bench_measurement.py --seeds 100 --cal-seeds 10``; numbers in
+``python scripts/bench_measurement.py --seeds 100 --cal-seeds 10 --mismatch-seeds 30``; numbers in
 ``docs/results/measurement.md``."""
+
+DU_ZERNIKE5_CORRECTED = EdgeNoiseModel(window_px=5.0, efficiency=4.82, bias_sigma_px=0.0104, harmonic_sigma_px=0.0076)
+"""As ``DU_ZERNIKE5``, for points corrected with the predicted photometric limb offset
+(:mod:`opnav.limb_bias`, right reflectance law): σ₀/σ₁ are the RMS offsets left after correction."""
 
 
 def edge_sigma_px(

@@ -18,6 +18,7 @@ from opnav.apparent_size import fit_circular_cone
 from opnav.camera import Camera
 from opnav.geometry import cone_half_angles, limb_cone
 from opnav.horizon import HorizonOptions, solve_horizon
+from opnav.limb_bias import LimbOffsetProfile, correct_limb_points
 from opnav.limb_noise import (
     DU_ZERNIKE5,
     EdgeNoiseModel,
@@ -339,6 +340,7 @@ def measure_extraction(
     R_cam_from_body: ArrayLike | None = None,
     noise_model: EdgeNoiseModel = DU_ZERNIKE5,
     gain_e_per_dn: float | None = None,
+    limb_offsets: LimbOffsetProfile | None = None,
     options: HorizonOptions = HorizonOptions(),
 ) -> Measurement:
     """The measurement of one :func:`opnav.extraction.extract` result (what replay and ``opnav measure`` call).
@@ -354,8 +356,13 @@ def measure_extraction(
     t_ns : int — frame time, ns.  camera : Camera.  result : ExtractionResult.
     image : (H, W), DN, optional — the image the extraction ran on.
     radii_m : (3,), m, optional — body semi-axes (position, range).  R_cam_from_body : (3, 3), optional.
-    noise_model : EdgeNoiseModel — default the calibrated ``DU_ZERNIKE5``.
-    gain_e_per_dn : float, optional.  options : HorizonOptions.
+    noise_model : EdgeNoiseModel — default the calibrated ``DU_ZERNIKE5``; use ``DU_ZERNIKE5_CORRECTED``
+        with ``limb_offsets``.
+    gain_e_per_dn : float, optional.
+    limb_offsets : LimbOffsetProfile, optional — predicted photometric limb offsets
+        (:func:`opnav.limb_bias.predict_limb_offsets` at a first estimate); the points are moved
+        inward by them before the solve (:func:`opnav.limb_bias.correct_limb_points`).
+    options : HorizonOptions.
     """
     if not result or result.limb_points is None:
         return Measurement.failure(t_ns, result.method, result.status, result.reason)
@@ -367,10 +374,11 @@ def measure_extraction(
         return Measurement.failure(t_ns, result.method, "no_noise_estimate", "no image noise level (pass the image)")
     if gain_e_per_dn is None and image is not None and seg is not None:
         gain_e_per_dn = estimate_gain_e_per_dn(image, seg.mask, seg.background_dn, noise)
+    points = result.limb_points if limb_offsets is None else correct_limb_points(result.limb_points, limb_offsets)
     return measure_limb_points(
         t_ns,
         camera,
-        result.limb_points,
+        points,
         noise_dn=noise,
         radii_m=radii_m,
         R_cam_from_body=R_cam_from_body,

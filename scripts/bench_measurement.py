@@ -1,30 +1,34 @@
 """Monte Carlo of the measurement stage on rendered frames: Du extraction → horizon solve.
 
 For each scenario the noise-free signal is rendered once (``opnav.render.render_signal``) and
-each seed adds sensor noise (``opnav.sensor.apply_sensor``), then runs the ``du`` extraction
-(``opnav.extraction.extract``) and, on the same limb points,
+each seed adds sensor noise (``opnav.sensor.apply_sensor``), runs the ``du`` extraction
+(``opnav.extraction.extract``) and then, on the same limb points:
 
-- the horizon solve with covariance (``opnav.measurement.measure_limb_points``),
-- the naive ellipse-centre-and-size conversion (``opnav.apparent_size.naive_from_ellipse``),
-- the extraction's own conic-based position (``ExtractionResult.measurement``), for reference.
+- ``raw``: the horizon solve with covariance (``opnav.measurement.measure_extraction``) and the
+  uncorrected-offset model (consider σ₀, σ₁ of eq. H4 cover the photometric limb offset);
+- ``corrected``: the photometric limb offset predicted at the raw estimate by render-and-extract
+  (``opnav.limb_bias``, the scene's reflectance law, PSF σ = the extraction's blur estimate)
+  removed from the points, then the horizon solve with the corrected-offset model;
+- ``mismatched`` (first ``--mismatch-seeds`` seeds): the same correction with a deliberately
+  wrong photometric model (lunar-Lambert L fixed at 0.5 instead of McEwen's L(α), PSF σ × 1.25);
+- the naive ellipse-centre-and-size conversion (``opnav.apparent_size.naive_from_ellipse``) and the
+  extraction's own conic position, for comparison;
+- an oracle: the noise-free frame's own limb offsets removed (isolates the random floor).
 
-The edge-noise model is calibrated first on separate seeds (``--cal-seeds``, seeds from 1000):
-the signed distances of the extracted points to the exact limb conic are fitted per frame with
-b₀ + b₁ cos φ + b₂ sin φ (φ the normal angle); κ comes from the per-point scatter about that fit
-and the consider σ₀, σ₁ of eq. H4 (``opnav.horizon``) from the RMS of the harmonics over all
-calibration frames of all scenarios.  The evaluation seeds 0…N−1 then use that one model.
+Calibration first, on separate seeds (``--cal-seeds``, from 1000): the signed distances of the
+extracted (raw or corrected) points to the exact limb conic are fitted per frame with
+b₀ + b₁ cos φ + b₂ sin φ; κ comes from the per-point scatter about that fit and σ₀, σ₁ from the
+RMS of the harmonics over all calibration frames of all scenarios (one scene-agnostic model per
+pipeline).  The evaluation seeds 0…N−1 then use those models.
 
-Prints markdown tables: position error as a fraction of range (mean along-LOS bias, RMS), NEES
-against the 95% χ² bounds, horizon vs naive vs conic, limb offsets and timings.
-
-    python scripts/bench_measurement.py --seeds 100 --cal-seeds 10
+    python scripts/bench_measurement.py --seeds 100 --cal-seeds 10 --mismatch-seeds 30
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -37,14 +41,18 @@ from opnav.ellipse_fit import sampson_distance
 from opnav.extraction import ExtractionConfig, extract
 from opnav.geometry import limb_truth
 from opnav.horizon import offset_modes
+from opnav.limb_bias import LimbOffsetProfile, correct_limb_points, predict_limb_offsets
 from opnav.limb_noise import EdgeNoiseModel, calibrate_efficiency, edge_noise_dn, edge_sigma_px
-from opnav.measurement import measure_limb_points
+from opnav.measurement import measure_extraction
 from opnav.render import AU_M, OpticsConfig, SurfaceConfig, render_signal
 from opnav.sensor import SensorConfig, apply_sensor
 
 PEAK_E = 4800.0  # body peak signal, electrons: ~60% of the 12-bit range at gain 2 e⁻/DN
 NARROW = Camera.from_fov(np.radians(10.0), 1024)
 WIDE = Camera.from_fov(np.radians(40.0), 1024)
+SURFACE = SurfaceConfig()  # smooth lunar-Lambert, McEwen L(α): the scenes and the correct model
+WRONG_SURFACE = SurfaceConfig(lunar_lambert_L=0.5)
+WRONG_PSF_FACTOR = 1.25
 
 
 @dataclass(frozen=True)
@@ -70,15 +78,15 @@ def scenarios() -> list[Scenario]:
     moon, jupiter = get_body("Moon"), get_body("Jupiter")
     tilt = Rotation.from_euler("xz", [60.0, 25.0], degrees=True).as_matrix()  # pole well inside the image plane
     c = NARROW.cx
-    out = [
-        Scenario("full", NARROW, moon, np.eye(3), _direction(NARROW, c, c) * _range_for_radius(moon, 250, NARROW), 2.0),
-        Scenario("gibbous", NARROW, moon, np.eye(3), _direction(NARROW, c - 40, c + 30) * _range_for_radius(moon, 250, NARROW), 50.0),
-        Scenario("crescent", NARROW, moon, np.eye(3), _direction(NARROW, c + 60, c - 20) * _range_for_radius(moon, 250, NARROW), 125.0),
-        Scenario("cut by border", NARROW, moon, np.eye(3), _direction(NARROW, c + 450, c + 40) * _range_for_radius(moon, 250, NARROW), 30.0),
+    d_moon = _range_for_radius(moon, 250, NARROW)
+    return [
+        Scenario("full", NARROW, moon, np.eye(3), _direction(NARROW, c, c) * d_moon, 2.0),
+        Scenario("gibbous", NARROW, moon, np.eye(3), _direction(NARROW, c - 40, c + 30) * d_moon, 50.0),
+        Scenario("crescent", NARROW, moon, np.eye(3), _direction(NARROW, c + 60, c - 20) * d_moon, 125.0),
+        Scenario("cut by border", NARROW, moon, np.eye(3), _direction(NARROW, c + 450, c + 40) * d_moon, 30.0),
         Scenario("oblate off-axis", WIDE, jupiter, tilt, _direction(WIDE, 723.0, 652.0) * _range_for_radius(jupiter, 240, WIDE), 20.0),
         Scenario("sphere off-axis (wide)", WIDE, moon, np.eye(3), _direction(WIDE, 723.0, 652.0) * _range_for_radius(moon, 240, WIDE), 20.0),
     ]
-    return out
 
 
 def sun_direction(r_cam_m: np.ndarray, phase_deg: float) -> np.ndarray:
@@ -95,15 +103,15 @@ def render(sc: Scenario) -> tuple[np.ndarray, SensorConfig, np.ndarray]:
     ref_exposure = 1e-6
     signal, _ = render_signal(
         sc.camera, sc.body, sc.R_cam_from_body, sc.r_cam_m, sun, AU_M,
-        surface=SurfaceConfig(), optics=OpticsConfig(), exposure_s=ref_exposure, quantum_efficiency=0.6,
+        surface=SURFACE, optics=OpticsConfig(), exposure_s=ref_exposure, quantum_efficiency=0.6,
     )
     scale = PEAK_E / signal.max()  # signal is linear in exposure (no dark current here)
     return signal * scale, SensorConfig(exposure_s=ref_exposure * scale), sun
 
 
-def systematic_offsets(sc: Scenario, signal, sensor, sun):
-    """Limb offsets (px, + outward) of the extraction on the noise-free frame, sorted by normal angle:
-    the deterministic photometric + operator offset, without pixel noise."""
+def systematic_offsets(sc: Scenario, signal, sensor, sun) -> LimbOffsetProfile:
+    """Limb offsets (px, + outward) of the extraction on this scenario's own noise-free frame:
+    the deterministic photometric + operator offset without pixel noise (the oracle)."""
     quiet = replace(sensor, shot_noise=False, read_noise_e=0.0)
     img = apply_sensor(signal, quiet, np.random.default_rng(0))
     res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sun, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
@@ -111,65 +119,7 @@ def systematic_offsets(sc: Scenario, signal, sensor, sun):
     off = sampson_distance(truth.conic, res.limb_points.uv_ideal_px)
     phi = np.arctan2(res.limb_points.normal[:, 1], res.limb_points.normal[:, 0])
     order = np.argsort(phi)
-    return phi[order], off[order]
-
-
-@dataclass
-class Run:
-    """Per-seed results of one scenario."""
-
-    err: list
-    cov: list
-    naive_err: list
-    conic_err: list
-    offsets_mean: list
-    nis: list
-    rejected: list
-    n_points: list
-    dr_db: list
-    oracle_err: list
-    oracle_cov: list
-    t_extract: list
-    t_horizon: list
-    t_naive: list
-    failures: int = 0
-
-
-def run_seed(sc, signal, sensor, sun, seed, model, systematic):
-    img = apply_sensor(signal, sensor, np.random.default_rng(seed))
-    t0 = time.perf_counter()
-    res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sun, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
-    t_ext = time.perf_counter() - t0
-    if not res:
-        return None, res.status
-    lp = res.limb_points
-    bg = res.segmentation.background_dn - sensor.bias_dn
-    t0 = time.perf_counter()
-    meas = measure_limb_points(
-        0, sc.camera, lp, noise_dn=res.noise_dn, radii_m=sc.body.radii_m, R_cam_from_body=sc.R_cam_from_body,
-        noise_model=model, gain_e_per_dn=sensor.gain_e_per_dn, background_dn=bg,
-    )
-    t_hor = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    naive = naive_from_ellipse(sc.camera, res.fit.ellipse, sc.body.mean_radius_m)
-    t_nai = time.perf_counter() - t0
-    truth = limb_truth(sc.camera, sc.body.radii_m, sc.R_cam_from_body, sc.r_cam_m)
-    offsets = sampson_distance(truth.conic, lp.uv_ideal_px)  # + outward, px
-    noise = edge_noise_dn(res.noise_dn, bg + 0.5 * lp.step_dn, sensor.gain_e_per_dn)
-    sigma1 = edge_sigma_px(noise, lp.step_dn, lp.blur_px, model=EdgeNoiseModel(window_px=model.window_px))
-    # oracle: the systematic offset of the noise-free frame at each point's normal angle removed,
-    # random-noise model only
-    phi_sys, off_sys = systematic
-    phi = np.arctan2(lp.normal[:, 1], lp.normal[:, 0])
-    shift = np.interp(phi, phi_sys, off_sys, period=2 * np.pi)[:, None] * lp.normal
-    oracle_pts = replace(lp, uv_px=lp.uv_px - shift, uv_ideal_px=lp.uv_ideal_px - shift)
-    oracle = measure_limb_points(
-        0, sc.camera, oracle_pts, noise_dn=res.noise_dn, radii_m=sc.body.radii_m, R_cam_from_body=sc.R_cam_from_body,
-        noise_model=replace(model, bias_sigma_px=0.0, harmonic_sigma_px=0.0), gain_e_per_dn=sensor.gain_e_per_dn,
-        background_dn=bg,
-    )
-    return dict(res=res, meas=meas, naive=naive, oracle=oracle, offsets=offsets, sigma1=sigma1,
-                t=(t_ext, t_hor, t_nai)), "ok"
+    return LimbOffsetProfile(phi[order], off[order])
 
 
 def offset_harmonics(offsets, normal):
@@ -181,158 +131,222 @@ def offset_harmonics(offsets, normal):
     return b, keep, offsets - modes @ b
 
 
-def calibrate(scs, cache, cache_sys, n_seeds) -> tuple[EdgeNoiseModel, list]:
-    """κ from the per-point scatter about each frame's fitted offset harmonics; σ₀, σ₁ from the RMS of
-    the harmonics over all calibration frames of all scenarios (one scene-agnostic model)."""
-    z_all, bs, rows = [], [], []
+@dataclass
+class Frame:
+    """One noisy frame of a scenario: extraction, truth offsets, the model-predicted offset profile."""
+
+    image: np.ndarray
+    res: object
+    offsets: np.ndarray
+    sigma1: np.ndarray
+    profile: LimbOffsetProfile | None
+    t_extract: float
+    t_predict: float
+
+
+def measure(sc, frame, sensor, model, points_profile=None):
+    t0 = time.perf_counter()
+    m = measure_extraction(0, sc.camera, frame.res, image=frame.image, radii_m=sc.body.radii_m,
+                           R_cam_from_body=sc.R_cam_from_body, noise_model=model,
+                           gain_e_per_dn=sensor.gain_e_per_dn, limb_offsets=points_profile)
+    return m, time.perf_counter() - t0
+
+
+def observe(sc, signal, sensor, sun, seed, *, surface=SURFACE, psf_factor=1.0, raw_model=EdgeNoiseModel()):
+    """Noisy frame → extraction → truth offsets → raw solve → predicted offset profile at the raw estimate."""
+    img = apply_sensor(signal, sensor, np.random.default_rng(seed))
+    t0 = time.perf_counter()
+    res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sun, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    t_ext = time.perf_counter() - t0
+    if not res:
+        return None
+    lp = res.limb_points
+    truth = limb_truth(sc.camera, sc.body.radii_m, sc.R_cam_from_body, sc.r_cam_m)
+    offsets = sampson_distance(truth.conic, lp.uv_ideal_px)  # + outward, px
+    bg = res.segmentation.background_dn - sensor.bias_dn
+    noise = edge_noise_dn(res.noise_dn, bg + 0.5 * lp.step_dn, sensor.gain_e_per_dn)
+    sigma1 = edge_sigma_px(noise, lp.step_dn, lp.blur_px, model=EdgeNoiseModel(window_px=raw_model.window_px))
+    frame = Frame(img, res, offsets, sigma1, None, t_ext, 0.0)
+    first, _ = measure(sc, frame, sensor, raw_model)
+    if not first:
+        return frame
+    t0 = time.perf_counter()
+    profile = predict_limb_offsets(sc.camera, sc.body, sc.R_cam_from_body, first.position_cam_m, sun, surface=surface,
+                                   psf_sigma_px=psf_factor * float(np.median(lp.blur_px)))
+    frame.t_predict = time.perf_counter() - t0
+    frame.profile = profile if profile else None
+    return frame
+
+
+def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, EdgeNoiseModel, list]:
+    """Raw and corrected models: κ from the per-point scatter about each frame's fitted offset
+    harmonics, σ₀ and σ₁ from the RMS of the harmonics over all calibration frames."""
+    acc = {"raw": ([], []), "corrected": ([], [])}
+    rows = []
     for sc in scs:
-        signal, sensor, sun = cache[sc.name]
-        frame_b = []
+        signal, sensor, sun, _ = cache[sc.name]
+        per = {"raw": [], "corrected": []}
         for k in range(n_seeds):
-            out, status = run_seed(sc, signal, sensor, sun, 1000 + k, EdgeNoiseModel(), cache_sys[sc.name])
-            if out is None:
+            fr = observe(sc, signal, sensor, sun, 1000 + k)
+            if fr is None or fr.profile is None:
                 continue
-            b, keep, resid = offset_harmonics(out["offsets"], out["res"].limb_points.normal)
-            frame_b.append(b)
-            z_all.append(resid[keep] / out["sigma1"][keep])
-        frame_b = np.asarray(frame_b)
-        bs.append(frame_b)
-        rows.append((sc.name, frame_b.mean(axis=0), frame_b.std(axis=0)))
-    bs = np.concatenate(bs)
-    z = np.concatenate(z_all)
-    kappa = calibrate_efficiency(z, np.ones_like(z))
-    sigma0 = float(np.sqrt(np.mean(bs[:, 0] ** 2)))
-    sigma1 = float(np.sqrt(np.mean(bs[:, 1:] ** 2)))
-    return EdgeNoiseModel(efficiency=kappa, bias_sigma_px=sigma0, harmonic_sigma_px=sigma1), rows
+            normal = fr.res.limb_points.normal
+            for name, off in (("raw", fr.offsets), ("corrected", fr.offsets - fr.profile.at(normal))):
+                b, keep, resid = offset_harmonics(off, normal)
+                per[name].append(b)
+                acc[name][0].append(b)
+                acc[name][1].append(resid[keep] / fr.sigma1[keep])
+        rows.append((sc.name, np.mean(per["raw"], axis=0), np.mean(per["corrected"], axis=0)))
+    models = []
+    for name in ("raw", "corrected"):
+        bs, zs = np.asarray(acc[name][0]), np.concatenate(acc[name][1])
+        kappa = calibrate_efficiency(zs, np.ones_like(zs))
+        models.append(EdgeNoiseModel(efficiency=kappa, bias_sigma_px=float(np.sqrt(np.mean(bs[:, 0] ** 2))),
+                                     harmonic_sigma_px=float(np.sqrt(np.mean(bs[:, 1:] ** 2)))))
+    return models[0], models[1], rows
+
+
+@dataclass
+class Errors:
+    """Position errors (m) and reported covariances (m²) of one pipeline over the seeds."""
+
+    err: list = field(default_factory=list)
+    cov: list = field(default_factory=list)
+    nis: list = field(default_factory=list)
+    rejected: list = field(default_factory=list)
+    points: list = field(default_factory=list)
+
+    def add(self, meas, truth):
+        self.err.append(meas.position_cam_m - truth)
+        self.cov.append(meas.position_cov_cam_m2)
+        self.nis.append(meas.nis)
+        self.rejected.append(meas.n_rejected)
+        self.points.append(meas.n_points)
+
+
+def pct_stats(errs, r):
+    rng = np.linalg.norm(r)
+    los = r / rng
+    e = np.asarray(errs) / rng
+    along = e @ los
+    cross = np.linalg.norm(e - along[:, None] * los[None], axis=1)  # rad (fraction of range)
+    return 100 * np.mean(along), 100 * np.sqrt(np.mean(np.sum(e * e, axis=1))), 100 * np.std(along, ddof=1), cross
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=100, help="evaluation seeds per scenario (0..N-1)")
     ap.add_argument("--cal-seeds", type=int, default=10, help="calibration seeds per scenario (1000..)")
+    ap.add_argument("--mismatch-seeds", type=int, default=30, help="seeds with the wrong photometric model")
     ap.add_argument("--only", nargs="*", default=None, help="scenario names to run (default: all)")
     args = ap.parse_args(argv)
     scs = [s for s in scenarios() if args.only is None or s.name in args.only]
     t0 = time.perf_counter()
-    cache = {sc.name: render(sc) for sc in scs}
-    cache_sys = {sc.name: systematic_offsets(sc, *cache[sc.name]) for sc in scs}
+    cache = {}
+    for sc in scs:
+        signal, sensor, sun = render(sc)
+        cache[sc.name] = (signal, sensor, sun, systematic_offsets(sc, signal, sensor, sun))
     t_render = time.perf_counter() - t0
+    print("### Scenarios (1024², PSF σ 0.8 px, smooth lunar-Lambert, peak 4800 e⁻, gain 2 e⁻/DN, read noise 10 e⁻)\n")
     for sc in scs:
         lt = limb_truth(sc.camera, sc.body.radii_m, sc.R_cam_from_body, sc.r_cam_m)
         print(f"- {sc.name}: {sc.body.name}, fx = {sc.camera.fx:.0f} px, apparent radius {lt.apparent_radius_rad / sc.camera.ifov_rad:.0f} px, "
-              f"centre ({lt.center_px[0]:.0f}, {lt.center_px[1]:.0f}), ellipse centre offset "
+              f"centre ({lt.center_px[0]:.0f}, {lt.center_px[1]:.0f}) px, ellipse centre − projected centre "
               f"{np.linalg.norm(lt.ellipse.center_px - lt.center_px):.2f} px, phase {sc.phase_deg:.0f}°, range {np.linalg.norm(sc.r_cam_m) / 1e3:.0f} km")
-    print(f"\nrendered {len(scs)} noise-free signals in {t_render:.1f} s\n")
+    print(f"\nrendered {len(scs)} noise-free signals (+ their noise-free extraction) in {t_render:.1f} s\n")
 
-    model, cal_rows = calibrate(scs, cache, cache_sys, args.cal_seeds)
-    print(f"## Calibration ({args.cal_seeds} seeds per scenario, seeds 1000+)\n")
-    print("| scenario | limb offset b₀, px (+ outward) | b₁ (cos φ), px | b₂ (sin φ), px | frame-to-frame std of b₀, b₁, b₂, px |")
-    print("|---|---|---|---|---|")
-    for name, m, sd in cal_rows:
-        print(f"| {name} | {m[0]:+.4f} | {m[1]:+.4f} | {m[2]:+.4f} | {sd[0]:.4f}, {sd[1]:.4f}, {sd[2]:.4f} |")
-    print(f"\nedge-noise efficiency κ = {model.efficiency:.2f} (eq. N1 × κ matches the per-point scatter about the harmonics); "
-          f"consider σ₀ = {model.bias_sigma_px:.4f} px, σ₁ = {model.harmonic_sigma_px:.4f} px (RMS of the harmonics, all scenarios)\n")
+    raw_model, cor_model, cal_rows = calibrate(scs, cache, args.cal_seeds)
+    print(f"### Calibration ({args.cal_seeds} seeds per scenario, seeds 1000+): mean limb offsets b₀ + b₁ cos φ + b₂ sin φ, px (+ outward)\n")
+    print("| scenario | raw b₀ | raw b₁ | raw b₂ | corrected b₀ | corrected b₁ | corrected b₂ |")
+    print("|---|---|---|---|---|---|---|")
+    for name, br, bc in cal_rows:
+        print(f"| {name} | {br[0]:+.4f} | {br[1]:+.4f} | {br[2]:+.4f} | {bc[0]:+.4f} | {bc[1]:+.4f} | {bc[2]:+.4f} |")
+    for label, m in (("raw", raw_model), ("corrected", cor_model)):
+        print(f"\n{label} model: κ = {m.efficiency:.2f}, σ₀ = {m.bias_sigma_px:.4f} px, σ₁ = {m.harmonic_sigma_px:.4f} px")
+    print()
 
     lo3, hi3 = chi2.ppf([0.025, 0.975], 3 * args.seeds) / args.seeds
-    runs = {}
+    pipes = ("raw", "corrected", "mismatched", "oracle", "naive", "conic")
+    results = {sc.name: {p: Errors() for p in pipes} for sc in scs}
+    timing = {sc.name: {"extract": [], "solve": [], "predict": [], "naive": []} for sc in scs}
+    failures = {sc.name: 0 for sc in scs}
+    oracle_model = replace(cor_model, bias_sigma_px=0.0, harmonic_sigma_px=0.0)
     for sc in scs:
-        signal, sensor, sun = cache[sc.name]
-        run = Run(*[[] for _ in range(14)])
+        signal, sensor, sun, noise_free = cache[sc.name]
+        R = results[sc.name]
         for seed in range(args.seeds):
-            out, status = run_seed(sc, signal, sensor, sun, seed, model, cache_sys[sc.name])
-            if out is None or not out["meas"]:
-                run.failures += 1
+            fr = observe(sc, signal, sensor, sun, seed, raw_model=raw_model)
+            if fr is None or fr.profile is None:
+                failures[sc.name] += 1
                 continue
-            m = out["meas"]
-            run.err.append(m.position_cam_m - sc.r_cam_m)
-            run.cov.append(m.position_cov_cam_m2)
-            run.naive_err.append(out["naive"].position_cam_m - sc.r_cam_m)
-            cm = out["res"].measurement
-            run.conic_err.append(cm.position_cam_m - sc.r_cam_m)
-            run.offsets_mean.append(float(np.median(out["offsets"])))
-            run.nis.append(m.nis)
-            run.rejected.append(m.n_rejected)
-            run.n_points.append(m.n_points)
-            run.dr_db.append(m.position_bias_sensitivity_m_per_px)
-            run.oracle_err.append(out["oracle"].position_cam_m - sc.r_cam_m)
-            run.oracle_cov.append(out["oracle"].position_cov_cam_m2)
-            run.t_extract.append(out["t"][0])
-            run.t_horizon.append(out["t"][1])
-            run.t_naive.append(out["t"][2])
-        runs[sc.name] = run
+            raw, t_solve = measure(sc, fr, sensor, raw_model)
+            cor, _ = measure(sc, fr, sensor, cor_model, fr.profile)
+            orc, _ = measure(sc, fr, sensor, oracle_model, noise_free)
+            if not (raw and cor and orc):
+                failures[sc.name] += 1
+                continue
+            R["raw"].add(raw, sc.r_cam_m)
+            R["corrected"].add(cor, sc.r_cam_m)
+            R["oracle"].add(orc, sc.r_cam_m)
+            t0 = time.perf_counter()
+            naive = naive_from_ellipse(sc.camera, fr.res.fit.ellipse, sc.body.mean_radius_m)
+            timing[sc.name]["naive"].append(time.perf_counter() - t0)
+            R["naive"].err.append(naive.position_cam_m - sc.r_cam_m)
+            R["conic"].err.append(fr.res.measurement.position_cam_m - sc.r_cam_m)
+            timing[sc.name]["extract"].append(fr.t_extract)
+            timing[sc.name]["solve"].append(t_solve)
+            timing[sc.name]["predict"].append(fr.t_predict)
+            if seed < args.mismatch_seeds:
+                wrong = predict_limb_offsets(sc.camera, sc.body, sc.R_cam_from_body, raw.position_cam_m, sun,
+                                             surface=WRONG_SURFACE,
+                                             psf_sigma_px=WRONG_PSF_FACTOR * float(np.median(fr.res.limb_points.blur_px)))
+                mis, _ = measure(sc, fr, sensor, cor_model, wrong) if wrong else (None, 0)
+                if mis:
+                    R["mismatched"].add(mis, sc.r_cam_m)
 
-    def stats(err, rng, los):
-        e = np.asarray(err) / rng
-        along = e @ los
-        return 100 * np.mean(along), 100 * np.sqrt(np.mean(np.sum(e * e, axis=1))), 100 * np.sqrt(np.mean(along**2))
-
-    print(f"## Horizon solve ({args.seeds} seeds per scenario)\n")
-    print("| scenario | ok | mean along-LOS error, % range | RMS ‖error‖, % range | RMS along-LOS, % | reported 1σ along LOS, % | "
-          f"mean NEES (95%: {lo3:.2f}–{hi3:.2f}) | NEES, random part only | frac NEES < 7.81 | median NIS | median rejected / points |")
+    print(f"### Horizon position error ({args.seeds} seeds per scenario; mismatched: first {args.mismatch_seeds})\n")
+    print("Errors as % of range: mean along the line of sight (bias), RMS of ‖error‖, seed-to-seed std along the LOS; "
+          f"NEES = eᵀP⁻¹e of the reported covariance, mean over seeds (95% bounds for {args.seeds} seeds: {lo3:.2f}–{hi3:.2f}).\n")
+    print("| scenario | pipeline | ok | mean along-LOS, % | RMS ‖e‖, % | std along-LOS, % | reported 1σ along LOS, % | mean NEES | frac NEES < 7.81 | median NIS | rejected / points (median) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for sc in scs:
-        run = runs[sc.name]
-        if not run.err:
-            print(f"| {sc.name} | 0 | — | — | — | — | — | — | — | — | — |")
-            continue
         rng = np.linalg.norm(sc.r_cam_m)
         los = sc.r_cam_m / rng
-        mean_a, rms, rms_a = stats(run.err, rng, los)
-        err, cov = np.asarray(run.err), np.asarray(run.cov)
-        nees = np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov), err)
-        sig_los = 100 * np.sqrt(np.median(np.einsum("i,nij,j->n", los, cov, los))) / rng
-        S = np.asarray(run.dr_db)  # the same errors against the random part only (no consider terms)
-        var = np.array([model.bias_sigma_px, model.harmonic_sigma_px, model.harmonic_sigma_px]) ** 2
-        cov_random = cov - np.einsum("nik,k,njk->nij", S, var, S)
-        nees_random = np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov_random), err)
-        print(f"| {sc.name} | {len(run.err)} | {mean_a:+.4f} | {rms:.4f} | {rms_a:.4f} | {sig_los:.4f} | {nees.mean():.2f} | "
-              f"{nees_random.mean():.1f} | {np.mean(nees < 7.81):.2f} | {np.median(run.nis):.2f} | "
-              f"{np.median(run.rejected):.0f} / {np.median(run.n_points):.0f} |")
+        for p in ("raw", "corrected", "mismatched", "oracle"):
+            E = results[sc.name][p]
+            if not E.err:
+                continue
+            mean_a, rms, std_a, _ = pct_stats(E.err, sc.r_cam_m)
+            err, cov = np.asarray(E.err), np.asarray(E.cov)
+            nees = np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov), err)
+            sig = 100 * np.sqrt(np.median(np.einsum("i,nij,j->n", los, cov, los))) / rng
+            print(f"| {sc.name} | {p} | {len(err)} | {mean_a:+.4f} | {rms:.4f} | {std_a:.4f} | {sig:.4f} | {nees.mean():.2f} | "
+                  f"{np.mean(nees < 7.81):.2f} | {np.median(E.nis):.2f} | {np.median(E.rejected):.0f} / {np.median(E.points):.0f} |")
 
-    print("\n## Limiting factor: the same points with the noise-free frame's limb offsets (at their normal angle) removed (oracle)\n")
-    print(f"| scenario | mean along-LOS error, % | RMS ‖error‖, % range | reported 1σ along LOS, % | mean NEES, random model (95%: {lo3:.2f}–{hi3:.2f}) |")
-    print("|---|---|---|---|---|")
+    print("\n### Horizon solve vs naive ellipse centre-and-size vs the extraction's conic position (same raw limb points)\n")
+    print("| scenario | horizon (raw): mean along-LOS, % | cross-LOS RMS, px | naive: mean along-LOS, % | cross-LOS RMS, px | conic: mean along-LOS, % | cross-LOS RMS, px | horizon (corrected): mean along-LOS, % | cross-LOS RMS, px |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for sc in scs:
-        run = runs[sc.name]
-        if not run.err:
-            continue
-        rng = np.linalg.norm(sc.r_cam_m)
-        los = sc.r_cam_m / rng
-        mean_a, rms, _ = stats(run.oracle_err, rng, los)
-        err, cov = np.asarray(run.oracle_err), np.asarray(run.oracle_cov)
-        nees = np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov), err)
-        sig_los = 100 * np.sqrt(np.median(np.einsum("i,nij,j->n", los, cov, los))) / rng
-        print(f"| {sc.name} | {mean_a:+.5f} | {rms:.5f} | {sig_los:.5f} | {nees.mean():.2f} |")
-
-    print("\n## Horizon vs naive ellipse centre-and-size vs extraction's conic position (same limb points)\n")
-    print("| scenario | horizon: mean along-LOS, % | horizon: RMS cross-LOS, px | naive: mean along-LOS, % | naive: RMS cross-LOS, px | "
-          "conic: mean along-LOS, % | conic: RMS cross-LOS, px |")
-    print("|---|---|---|---|---|---|---|")
-    for sc in scs:
-        run = runs[sc.name]
-        if not run.err:
-            continue
-        rng = np.linalg.norm(sc.r_cam_m)
-        los = sc.r_cam_m / rng
         cells = []
-        for errs in (run.err, run.naive_err, run.conic_err):
-            e = np.asarray(errs)
-            along = e @ los
-            cross = e - along[:, None] * los[None]
-            cross_px = np.linalg.norm(cross, axis=1) / rng / sc.camera.ifov_rad
-            cells += [f"{100 * np.mean(along) / rng:+.4f}", f"{np.sqrt(np.mean(cross_px**2)):.3f}"]
+        for p in ("raw", "naive", "conic", "corrected"):
+            E = results[sc.name][p]
+            if not E.err:
+                cells += ["—", "—"]
+                continue
+            mean_a, _, _, cross = pct_stats(E.err, sc.r_cam_m)
+            cells += [f"{mean_a:+.4f}", f"{np.sqrt(np.mean(cross**2)) / sc.camera.ifov_rad:.3f}"]
         print(f"| {sc.name} | " + " | ".join(cells) + " |")
 
-    print("\n## Timings (median per frame, same run)\n")
-    print("| scenario | extraction (du), ms | horizon solve + covariance, ms | naive conversion, ms | horizon / extraction |")
-    print("|---|---|---|---|---|")
+    print("\n### Timings (median per frame, same run)\n")
+    print("| scenario | extraction (du), ms | horizon solve + covariance, ms | offset prediction (render + extract), ms | naive conversion, ms | solve / extraction |")
+    print("|---|---|---|---|---|---|")
     for sc in scs:
-        run = runs[sc.name]
-        if not run.err:
+        T = timing[sc.name]
+        if not T["extract"]:
             continue
-        te, th, tn = (1e3 * np.median(x) for x in (run.t_extract, run.t_horizon, run.t_naive))
-        print(f"| {sc.name} | {te:.0f} | {th:.1f} | {tn:.3f} | {th / te:.3f} |")
-    print(f"\nfailures: " + ", ".join(f"{sc.name}: {runs[sc.name].failures}" for sc in scs))
+        te, ts, tp, tn = (1e3 * np.median(T[k]) for k in ("extract", "solve", "predict", "naive"))
+        print(f"| {sc.name} | {te:.0f} | {ts:.1f} | {tp:.0f} | {tn:.3f} | {ts / te:.3f} |")
+    print("\nfailures (extraction or solve): " + ", ".join(f"{k}: {v}" for k, v in failures.items()))
     return 0
 
 
