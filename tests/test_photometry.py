@@ -30,7 +30,7 @@ def test_mcewen_L_polynomial():
 
 
 def _render(reflectance, rho, *, L=None, camera=None, sun=None):
-    cam = camera or Camera(30000.0, 30000.0, 63.5, 63.5, 128, 128)
+    cam = camera or Camera(3.0e5, 3.0e5, 63.5, 63.5, 128, 128)
     sun = np.array([0.0, 0.0, -1.0]) if sun is None else sun
     optics = OpticsConfig(psf_sigma_px=0.0, aperture_diameter_m=0.1, transmission=0.9)
     surface = SurfaceConfig(reflectance=reflectance, albedo=0.25, lunar_lambert_L=L)
@@ -42,18 +42,19 @@ def _render(reflectance, rho, *, L=None, camera=None, sun=None):
 
 @pytest.mark.parametrize("reflectance, disk_factor", [("lambert", 2.0 / 3.0), ("lommel_seeliger", 1.0)])
 def test_total_flux_matches_analytic_and_falls_as_inverse_square(reflectance, disk_factor):
-    rho = 1.0e6 / np.sin(40.0 / 30000.0)  # 40 px apparent radius
+    rho = 1.0e6 / np.sin(40.0 / 3.0e5)  # 40 px apparent radius
     near, e_per_w, _ = _render(reflectance, rho)
     far, _, _ = _render(reflectance, 2.0 * rho)
     # zero-phase sphere: irradiance at the aperture = E_sun · albedo · disk_factor · (R/ρ)²
-    # (geometric albedo 2A/3 for Lambert, A for Lommel–Seeliger); E_sun at 2 AU
+    # (geometric albedo 2A/3 for Lambert, A for Lommel–Seeliger); E_sun at 2 AU.  The finite
+    # distance tilts the Sun line from the view line by up to R/ρ = 1.3e-4 rad, an O(R/ρ) correction.
     irradiance = 1361.0 / 4.0 * 0.25 * disk_factor * (1.0e6 / rho) ** 2
-    assert near.sum() == pytest.approx(irradiance * e_per_w, rel=2e-3)
+    assert near.sum() == pytest.approx(irradiance * e_per_w, rel=3e-4)
     assert near.sum() / far.sum() == pytest.approx(4.0, rel=1e-3)
 
 
 def test_zero_phase_disk_lommel_seeliger_flat_lambert_darkened_lunar_lambert_between():
-    rho = 1.0e6 / np.sin(40.0 / 30000.0)
+    rho = 1.0e6 / np.sin(40.0 / 3.0e5)
     ls, _, cam = _render("lommel_seeliger", rho)
     lam, _, _ = _render("lambert", rho)
     ll_half, _, _ = _render("lunar_lambert", rho, L=0.5)
@@ -68,14 +69,14 @@ def test_zero_phase_disk_lommel_seeliger_flat_lambert_darkened_lunar_lambert_bet
     assert lam[rad < 0.5].min() > lam[(rad > 0.8) & interior].max()
     np.testing.assert_allclose(ll_half, 0.5 * (ls + lam), rtol=1e-12, atol=1e-9 * centre)
     assert np.all(lam[interior] < ll_half[interior]) and np.all(ll_half[interior] < ls[interior])
-    # McEwen's L(0) = 1: lunar-Lambert → Lommel–Seeliger (per-point phase here ≤ 0.08°, L ≥ 0.998)
-    np.testing.assert_allclose(ll_default[interior], ls[interior], rtol=3e-3)
+    # McEwen's L(0) = 1: lunar-Lambert → Lommel–Seeliger (per-point phase here ≤ 0.008°)
+    np.testing.assert_allclose(ll_default[interior], ls[interior], rtol=3e-4)
     assert np.all(ll_default[interior] <= ls[interior])
 
 
 def test_lit_fraction_follows_phase():
     """Half-lit sphere at 90° phase: the lit half of the disk only, terminator through the centre."""
-    rho = 1.0e6 / np.sin(40.0 / 30000.0)
+    rho = 1.0e6 / np.sin(40.0 / 3.0e5)
     sig, _, _ = _render("lambert", rho, sun=np.array([1.0, 0.0, 0.0]))
     assert sig[:, :63].sum() == 0.0
     assert sig[64, 66:100].min() > 0.0
