@@ -131,3 +131,9 @@ def test_custom_body_by_radii():
     assert np.isclose(sc.trajectory.periapsis_radius_m, 300e3 + 8e6)
     with pytest.raises(ScenarioError, match=re.escape('c.toml: sun.source = "ephemeris" needs a body with a NAIF id')):
         parse_scenario(_sub('name = "Mars"\n', 'radii_m = [3.0e5, 2.5e5, 2.0e5]\ngm_m3ps2 = 1.0e10\n'), source="c.toml")
+
+
+def test_bare_toml_datetime_is_accepted():
+    sc = parse_scenario(_sub('start_utc = "2026-10-01T00:00:00Z"', "start_utc = 2026-10-01T00:00:00.25Z"), source="t.toml")
+    assert sc.time.start_ns == 1790812800 * 10**9 + 250_000_000
+    assert sc.time.start_utc == "2026-10-01T00:00:00.250000Z"
