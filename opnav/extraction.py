@@ -82,6 +82,9 @@ class ExtractionConfig:
         (median of the per-point estimates); 0: pure step model (the paper).
     max_offset_px : float
         Sub-pixel relocations longer than this are rejected (a point far from its pixel is not an edge).
+    profile_refine : bool
+        ``du`` only: after the Zernike step, refine each point by least squares on its patch with a
+        pixel-integrated blurred-step model (``opnav.edge_profile``); False is Zernike alone.
     msac_iterations : int
         Number of random 5-point samples.
     msac_threshold_px : float
@@ -109,6 +112,7 @@ class ExtractionConfig:
     zernike_size: int = 5
     edge_blur_px: float | None = None
     max_offset_px: float = 1.5
+    profile_refine: bool = True
     msac_iterations: int = 200
     msac_threshold_px: float = 0.5
     seed: int = 0
@@ -281,11 +285,13 @@ def _validate(image, camera) -> tuple[F64 | None, str]:
     if arr.shape != (camera.height, camera.width):
         return None, f"invalid_image: image shape {arr.shape} does not match the camera's {camera.height}x{camera.width} (H x W)"
     img = arr.astype(np.float64)
-    bad = ~np.isfinite(img)
-    if bad.any():
-        return None, f"invalid_image: image contains {int(bad.sum())} NaN or infinite pixels"
-    if img.max() <= img.min():
-        return None, f"no_body: the image is uniform ({img.min():.6g} DN): blank or saturated"
+    if arr.dtype.kind == "f":
+        bad = ~np.isfinite(img)
+        if bad.any():
+            return None, f"invalid_image: image contains {int(bad.sum())} NaN or infinite pixels"
+    lo, hi, _, _ = cv2.minMaxLoc(img)
+    if hi <= lo:
+        return None, f"no_body: the image is uniform ({lo:.6g} DN): blank or saturated"
     return img, ""
 
 
@@ -484,6 +490,16 @@ def extract(
         uv, normal, _, sigma, valid = zernike_subpixel(
             img, uv_int, size=size, blur_px=config.edge_blur_px, max_offset_px=config.max_offset_px
         )
+        if config.profile_refine:
+            from opnav.edge_profile import refine_edges
+
+            d0 = np.einsum("ij,ij->i", uv - uv_int, normal)
+            d, _, _, ok = refine_edges(
+                gather_patches(img, uv_int, size)[0], uv_int, normal, d0, sigma_px=sigma,
+                radius_px=float(np.sqrt(seg.blob_area_px / np.pi)),
+            )
+            uv = uv_int + d[:, None] * normal
+            valid = valid & ok
     else:
         local = uv_int - np.array([u0, v0], dtype=np.float64)
         mag = np.hypot(fh, fv)

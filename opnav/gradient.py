@@ -23,10 +23,10 @@ PREWITT_V = PREWITT_H.T.copy()  # eq. 6
 
 
 def prewitt(block: F64) -> tuple[F64, F64]:
-    """Prewitt derivatives (F_h, F_v) of eq. 5–6, same shape as ``block`` (borders replicated)."""
-    src = np.ascontiguousarray(block, dtype=np.float64)
-    fh = cv2.filter2D(src, cv2.CV_64F, PREWITT_H, borderType=cv2.BORDER_REPLICATE)
-    fv = cv2.filter2D(src, cv2.CV_64F, PREWITT_V, borderType=cv2.BORDER_REPLICATE)
+    """Prewitt derivatives (F_h, F_v) of eq. 5–6, float32, same shape as ``block`` (borders replicated)."""
+    src = np.ascontiguousarray(block, dtype=np.float32)  # float32: 2× faster, ample for DN ≤ 2¹⁶
+    fh = cv2.filter2D(src, cv2.CV_32F, PREWITT_H, borderType=cv2.BORDER_REPLICATE)
+    fv = cv2.filter2D(src, cv2.CV_32F, PREWITT_V, borderType=cv2.BORDER_REPLICATE)
     return fh, fv
 
 
@@ -77,7 +77,7 @@ def edge_candidates(
     (EdgeCandidates, F_h, F_v) — the derivative arrays are returned for the later stages.
     """
     fh, fv = prewitt(block)
-    mag = np.hypot(fh, fv)  # eq. 7
+    mag = cv2.magnitude(fh, fv)  # eq. 7
     sub = mag[::2, ::2].ravel()  # the percentile on a 2× sub-grid: same value, a quarter of the work
     p995 = float(np.partition(sub, int(0.995 * (sub.size - 1)))[int(0.995 * (sub.size - 1))])
     t = max(frac * p995, noise_k * np.sqrt(6.0) * noise_dn)
@@ -85,13 +85,13 @@ def edge_candidates(
     inner = np.zeros_like(mag, dtype=bool)
     inner[1:-1, 1:-1] = mag[1:-1, 1:-1] > t  # eq. 9
     v, u = np.nonzero(inner)
-    gx = fh[v, u] / mag[v, u]
-    gy = fv[v, u] / mag[v, u]
-    m0 = mag[v, u]
+    m0 = mag[v, u].astype(np.float64)
+    gx = fh[v, u] / m0
+    gy = fv[v, u] / m0
     fwd = _bilinear(mag, u + gx, v + gy)
     bwd = _bilinear(mag, u - gx, v - gy)
     keep = (m0 >= fwd) & (m0 > bwd)
     u, v, m0 = u[keep], v[keep], m0[keep]
-    theta = np.arctan2(fv[v, u], fh[v, u])  # eq. 8
+    theta = np.arctan2(fv[v, u].astype(np.float64), fh[v, u].astype(np.float64))  # eq. 8
     uv = np.stack([u + offset_uv[0], v + offset_uv[1]], axis=1).astype(np.float64)
     return EdgeCandidates(uv_px=uv, magnitude=m0, direction_rad=theta, threshold=float(t)), fh, fv

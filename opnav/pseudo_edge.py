@@ -87,10 +87,13 @@ def remove_pseudo_edges(
 
     border = (ui < border_px) | (vi < border_px) | (ui >= w - border_px) | (vi >= h - border_px)
 
-    mask8 = seg.hull.astype(np.uint8)
+    u0, v0, u1, v1 = seg.bbox  # the band only matters inside the image block
+    mask8 = seg.hull[v0:v1, u0:u1].astype(np.uint8)
     k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * band_px + 1, 2 * band_px + 1))
     band = cv2.dilate(mask8, k).astype(bool) & ~cv2.erode(mask8, k).astype(bool)
-    off_blob = ~band[vi, ui]
+    inside_block = (ui >= u0) & (ui < u1) & (vi >= v0) & (vi < v1)
+    off_blob = ~inside_block
+    off_blob[inside_block] = ~band[vi[inside_block] - v0, ui[inside_block] - u0]
 
     sun_px = None
     sun_side = np.zeros(n, dtype=bool)

@@ -97,3 +97,37 @@ def test_curved_edge_and_blur_estimate():
     assert abs(sig_est - sig) < 0.15
     radial = np.hypot(*(uv[valid] - c0).T) - r0
     assert abs(radial.mean()) < 0.04 and radial.std() < 0.03
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.8])
+def test_profile_refinement_is_exact_and_beats_zernike_noise(sigma):
+    from opnav.edge_profile import refine_edges
+    from opnav.zernike import gather_patches
+
+    rng = np.random.default_rng(11)
+    err_z, err_r = [], []
+    for i in range(40):
+        d, a = rng.uniform(-0.5, 0.5), rng.uniform(-np.pi, np.pi)
+        clean = 20.0 + 100.0 * edge_image(d, a, sigma)
+        img = clean + (rng.normal(0, 10.0, clean.shape) if i else 0.0)  # first case noise-free
+        px = np.array([[7.0, 7.0]])
+        uv, normal, _, _, _ = zernike_subpixel(img, px, blur_px=sigma)
+        d0 = (uv - px) @ normal[0]
+        dr, kappa, b, ok = refine_edges(gather_patches(img, px, 5)[0], px, normal, d0, sigma_px=sigma)
+        true_d = -d  # along the outward normal −(cos a, sin a)
+        if i == 0:
+            assert ok[0] and abs(dr[0] - true_d) < 0.01 and abs(kappa[0] - 100) < 1 and abs(b[0] - 20) < 1
+            continue
+        err_z.append(d0[0] - true_d)
+        err_r.append(dr[0] - true_d)
+    rms_z, rms_r = np.sqrt(np.mean(np.square(err_z))), np.sqrt(np.mean(np.square(err_r)))
+    # Cramér–Rao bound of d for (b, κ, d) on a 5×5 patch, noise 10, κ = 100, edge through the centre, 30°
+    from opnav.edge_profile import step_profile
+
+    off = np.arange(-2, 3.0)
+    dx, dy = np.meshgrid(off, off)
+    n = np.array([np.cos(0.5), np.sin(0.5)])
+    F, dF = step_profile((dx * n[0] + dy * n[1]).ravel(), abs(n[0]), abs(n[1]), max(sigma, 0.05))
+    J = np.stack([np.ones_like(F), F, -100.0 * dF], axis=1)
+    crlb = np.sqrt(np.linalg.inv(J.T @ J / 10.0**2)[2, 2])
+    assert rms_r < 0.7 * rms_z and rms_r < 1.6 * crlb, (rms_z, rms_r, crlb)
