@@ -20,7 +20,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
+from filter.dynamics import DynamicsConfig, propagate
 from filter.ekf import NavConfig, NavFilter
+from filter.kepler import kepler_propagate
 from filter.models import ModelKind
 from filter.synthetic import flyby_scenario, measure_scenario
 from opnav.bodies import get_body
@@ -48,6 +50,7 @@ def main() -> None:
     ap.add_argument("--v-inf", type=float, default=3000.0, help="hyperbolic excess speed, m/s")
     ap.add_argument("--periapsis-alt-km", type=float, default=1000.0)
     ap.add_argument("--days", type=float, default=3.0, help="arc length before the last frame, days")
+    ap.add_argument("--plot", default="", help="PNG path: run 0's along/cross-range errors with ±3σ per model, last 36 h")
     args = ap.parse_args()
 
     mars = get_body("Mars")
@@ -71,7 +74,7 @@ def main() -> None:
           f"{rho[0] / 1e3:,.0f} → {rho[-1] / 1e3:,.0f} km (last frame {-t_last / 3600:.2f} h before periapsis); "
           f"{args.runs} runs per model, 0.1 px centroid and radius noise, 1024² px, 20° FOV\n")
 
-    rows = []
+    rows, series = [], {}
     for att in args.attitude_arcsec:
         draws = []
         for k in range(args.runs):
@@ -90,6 +93,8 @@ def main() -> None:
                 step_times.append((time.perf_counter() - t0) / len(steps))
                 live = [(i, s) for i, s in enumerate(steps) if s.has_state]
                 e = np.array([s.x_post - scn.x_true[i] for i, s in live])
+                if not series.get((att, kind.value)):
+                    series[(att, kind.value)] = range_errors(live, e, r_true, scn.t_ns)
                 nees_all.append([ei @ np.linalg.solve(s.P_post, ei) for ei, (_, s) in zip(e, live)])
                 nis_all.extend(s.nis for s in steps if s.status == "updated")
                 n_rej += nav.summary().n_rejected
@@ -131,6 +136,78 @@ def main() -> None:
               f"| {r['nees_final']:.2f} ({r['nees_mean']:.2f}) [{r['nees_band'][0]:.2f}, {r['nees_band'][1]:.2f}] "
               f"| {r['nees_in']:.0f} % | {r['nis']:.3f} [{r['nis_band'][0]:.3f}, {r['nis_band'][1]:.3f}] "
               f"| {r['rej']:.1f} | {r['ms']:.1f} |")
+
+
+    print()
+    print(timing_table(scn, rows))
+    if args.plot:
+        plot_series(series, args.plot)
+        print(f"\nplot: {args.plot}")
+
+
+def timing_table(scn, rows) -> str:
+    """Median cost of one 30-min propagation with STM (solve_ivp) against analytic Kepler, same run."""
+    x0 = scn.x_true[len(scn.x_true) // 2]
+    dyn = DynamicsConfig(gm=scn.body.gm)
+    dyn_j2 = DynamicsConfig.for_body(scn.body, use_j2=True)
+
+    def median_ms(fn, n=100):
+        out = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - t0)
+        return np.median(out) * 1e3
+
+    kep = median_ms(lambda: kepler_propagate(x0, [1800.0], scn.body.gm))
+    two = median_ms(lambda: propagate(x0, 1800.0, dyn))
+    j2 = median_ms(lambda: propagate(x0, 1800.0, dyn_j2))
+    step = np.median([r["ms"] for r in rows])
+    lines = [
+        "| operation (30-min step) | median ms | ratio to Kepler |",
+        "|---|---|---|",
+        f"| analytic Kepler, state only (baseline) | {kep:.3f} | 1.0 |",
+        f"| solve_ivp DOP853 state + STM, two-body | {two:.3f} | {two / kep:.0f} |",
+        f"| solve_ivp DOP853 state + STM, two-body + J₂ | {j2:.3f} | {j2 / kep:.0f} |",
+        f"| full NavFilter.process step (J₂ on, median over models) | {step:.3f} | {step / kep:.0f} |",
+    ]
+    return "\n".join(lines)
+
+
+def range_errors(live, e, r_true, t_ns):
+    """Run's position errors and 1σ in (along-range, cross 1, cross 2) axes; time in hours to the last frame."""
+    out = []
+    for (i, s), ei in zip(live, e):
+        u = r_true[i] / np.linalg.norm(r_true[i])
+        c1 = np.cross([0.0, 0.0, 1.0], u)
+        c1 /= np.linalg.norm(c1)
+        B = np.stack([u, c1, np.cross(u, c1)])
+        out.append(np.r_[(t_ns[i] - t_ns[-1]) / 3.6e12, B @ ei[:3], np.sqrt(np.diag(B @ s.P_post[:3, :3] @ B.T))])
+    return np.array(out)
+
+
+def plot_series(series, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = [k for k in series if k[0] == min(k[0] for k in series)]
+    fig, axes = plt.subplots(len(keys), 3, figsize=(13, 3 * len(keys)), sharex=True, squeeze=False)
+    for row, key in zip(axes, keys):
+        d = series[key]
+        d = d[d[:, 0] >= -36.0]  # the last 36 h, where the scale is set by the final σ
+        for j, (ax, name) in enumerate(zip(row, ("along-range", "cross-range 1", "cross-range 2"))):
+            ax.plot(d[:, 0], d[:, 1 + j] / 1e3, "k.", ms=2, label="error")
+            ax.fill_between(d[:, 0], -3 * d[:, 4 + j] / 1e3, 3 * d[:, 4 + j] / 1e3, color="C0", alpha=0.25, label="±3σ")
+            ax.set_title(f"{key[1]}: {name}", fontsize=9)
+            ax.set_ylim(-6 * np.median(d[-20:, 4 + j]) / 1e3, 6 * np.median(d[-20:, 4 + j]) / 1e3)
+            ax.set_ylabel("km")
+    for ax in axes[-1]:
+        ax.set_xlabel("hours to last frame")
+    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
 
 
 if __name__ == "__main__":
