@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -94,6 +95,12 @@ class NavConfig:
             raise ValueError(f"NavConfig.attitude_sigma_rad must be finite and ≥ 0, got {self.attitude_sigma_rad!r}")
         if not (np.isfinite(self.accel_psd_m2_s3) and self.accel_psd_m2_s3 >= 0):
             raise ValueError(f"NavConfig.accel_psd_m2_s3 must be finite and ≥ 0, got {self.accel_psd_m2_s3!r}")
+
+
+@lru_cache(maxsize=64)
+def nis_gate(probability: float, dof: int) -> float:
+    """χ²_dof quantile at ``probability``: the NIS above which an update is rejected (inf for probability 1)."""
+    return float("inf") if probability >= 1.0 else float(chi2.ppf(probability, dof))
 
 
 def _nan(*shape: int) -> F64:
@@ -186,7 +193,6 @@ class NavFilter:
         self._t_ns: int | None = None
         self._pending_fix: PositionFix | None = None
         self._steps: list[FilterStep] = []
-        self._gate_cache: dict[int, float] = {}
         if config.init.mode is InitMode.PRIOR:
             prior = config.init.prior
             self._set_state(prior.t_ns, prior.x, prior.P)
@@ -203,13 +209,6 @@ class NavFilter:
         self._t_ns = int(t_ns)
         self._ekf.x = np.asarray(x, dtype=np.float64).reshape(6, 1).copy()
         self._ekf.P = np.asarray(P, dtype=np.float64).copy()
-
-    def _gate(self, dof: int) -> float:
-        if self.config.gate_probability >= 1.0:
-            return float("inf")
-        if dof not in self._gate_cache:
-            self._gate_cache[dof] = float(chi2.ppf(self.config.gate_probability, dof))
-        return self._gate_cache[dof]
 
     def process_frame(self, frame: Frame, measurement: Measurement | None) -> FilterStep:
         """:meth:`process` with the time, measured attitude, body orientation and camera of a Frame."""
@@ -318,7 +317,7 @@ class NavFilter:
         y = mm.z - z_pred
         S = H @ P_prior @ H.T + mm.R
         nis = float(y @ np.linalg.solve(S, y))
-        gate = self._gate(mm.dim)
+        gate = nis_gate(self.config.gate_probability, mm.dim)
         stats = dict(z=mm.z, z_pred=z_pred, innovation=y, S=S, nis=nis, gate_threshold=gate)
         if not nis <= gate:
             return self._record(t_ns, "rejected", "gated_nis",
