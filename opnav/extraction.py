@@ -71,7 +71,11 @@ class ExtractionConfig:
         Lower bound on t in units of the Prewitt noise response √6·σ_bg; 4 keeps noise maxima out.
     sun_cos_min : float
         Keep edge points whose outward normal (bright → dark) makes cos > this with the projected Sun
-        direction (eq. 11 with a margin). 0 is the paper's rule; a small margin drops the cusps.
+        direction (eq. 11 with a margin). 0 is the paper's rule. 0.2 drops the cusps, where grazing
+        illumination moves the photometric edge outward (lunar-Lambert, σ = 0.8 px: +0.02 px at
+        cos 0.9, +0.12–0.20 px at cos 0.1) and the terminator meets the limb. Larger values remove
+        more of that bias (0.5: gibbous/crescent centre bias 0.002/0.05 px) but leave an arc too
+        short for a 5-parameter ellipse on small, cut or textured bodies (see docs/results/extraction.md).
     dark_probe_px : float
         Distance along the outward normal where a limb point must see background (below τ), and along
         the inward normal where it must see the lit body (above τ); texture edges fail one of them.
@@ -107,7 +111,7 @@ class ExtractionConfig:
     expected_weight: float = 1.0
     gradient_threshold: float = 0.15
     gradient_noise_k: float = 4.0
-    sun_cos_min: float = 0.05
+    sun_cos_min: float = 0.2
     dark_probe_px: float = 4.0
     zernike_size: int = 5
     edge_blur_px: float | None = None

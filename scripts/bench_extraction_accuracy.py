@@ -7,6 +7,9 @@ apparent-radius error, the LOS error and the median time per frame; for Du's sta
 also the edge-point RMS (distance of every limb point to the true circle).
 
     python scripts/bench_extraction_accuracy.py --seeds 50 > /tmp/accuracy.md
+
+``du-zernike-only`` is ``du`` without the per-point profile refinement (the paper's Zernike step
+with the edge-width correction alone).
 """
 
 from __future__ import annotations
@@ -45,6 +48,15 @@ def scenario_crlb(sc: Scene) -> float:
     return center_bound(J).sigma_px
 
 
+VARIANTS = {"du-zernike-only": ("du", {"profile_refine": False})}
+"""Benchmark-only method names: a pipeline method with changed options."""
+
+
+def config_for(method: str, cfg_kw: dict) -> ExtractionConfig:
+    base, extra = VARIANTS.get(method, (method, {}))
+    return ExtractionConfig(method=base, **{**cfg_kw, **extra})
+
+
 def run(names, methods, seeds, cfg_kw):
     rows = []
     edge_rows = []
@@ -58,7 +70,7 @@ def run(names, methods, seeds, cfg_kw):
         for seed in range(seeds):
             img = noisy_image(sc, seed)
             for m in methods:
-                cfg = ExtractionConfig(method=m, **cfg_kw)
+                cfg = config_for(m, cfg_kw)
                 t = time.perf_counter()
                 res = extract(img, sc.camera, cfg, sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
                 dt = time.perf_counter() - t
@@ -95,7 +107,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=50)
     p.add_argument("--scenarios", nargs="*", default=list(SCENARIOS))
-    p.add_argument("--methods", nargs="*", default=list(METHODS))
+    p.add_argument("--methods", nargs="*", default=["du", "du-zernike-only", *METHODS[1:]])
     p.add_argument("--zernike-size", type=int, default=5)
     a = p.parse_args(argv)
     rows, edge_rows = run(a.scenarios, a.methods, a.seeds, {"zernike_size": a.zernike_size})
