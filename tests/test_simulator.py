@@ -1,4 +1,5 @@
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -6,8 +7,9 @@ from scenario_fixtures import TINY_TOML
 from scipy.spatial.transform import Rotation
 
 from opnav.ephemeris import sun_from_body
-from opnav.scenario import parse_scenario, with_overrides
+from opnav.scenario import load_scenario, parse_scenario, with_overrides
 from opnav.simulator import SimulationError, plan_simulation, simulate, simulate_frame
+from opnav.trajectory import StraightApproach
 
 
 def _tiny(text: str = TINY_TOML):
@@ -149,3 +151,30 @@ def test_frame_index_checked():
     plan = plan_simulation(_tiny())
     with pytest.raises(IndexError, match="frame index 3"):
         simulate_frame(plan, 3)
+
+
+DATASETS = Path(__file__).resolve().parents[1] / "datasets"
+
+
+def _geometry(name):
+    sc = load_scenario(DATASETS / f"{name}.toml")
+    plan = plan_simulation(sc)
+    pos = plan.trajectory.position_m
+    rng = np.linalg.norm(pos, axis=1)
+    phase = np.degrees(np.arccos(np.einsum("ij,ij->i", pos / rng[:, None], plan.sun.direction)))
+    radius_px = np.array([t.apparent_radius_rad for t in plan.truth]) * sc.camera.fx
+    inside = all(sc.camera.in_image(t.ellipse.points(64)).all() for t in plan.truth)
+    return sc, rng, phase, radius_px, inside
+
+
+def test_shipped_scenarios_have_the_geometry_they_promise():
+    sc, rng, phase, radius, inside = _geometry("default")
+    assert (sc.camera.width, sc.camera.height) == (1024, 1024) and 60 <= sc.time.n_frames <= 100 and sc.stars.enabled
+    assert 75 < radius[0] < 85 and 290 < radius[-1] < 310 and np.all(np.diff(rng) < 0) and inside
+    assert 30 < phase.min() and phase.max() < 40
+    sc, rng, phase, radius, inside = _geometry("mars_flyby")
+    assert 1e8 <= rng[0] <= 1e9 and 2e7 <= rng[-1] <= 5e7 and 10 < radius[0] < 100 and 200 < radius[-1] < 500 and inside
+    sc, rng, phase, radius, inside = _geometry("moon_approach")
+    assert isinstance(sc.trajectory, StraightApproach) and inside
+    sc, rng, phase, radius, inside = _geometry("enceladus_crescent")
+    assert 110 < phase.min() and phase.max() < 130 and inside
