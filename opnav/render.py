@@ -28,9 +28,9 @@ pixels ``supersample``² samples (the shading is smooth there) except those with
 ``near_limb_band_px``, where cos(emission) ∝ √(distance to the limb) varies fastest and
 max(supersample, limb_supersample // 2)² are used; outside pixels get none.  Interior
 pixels whose centre is unlit by more than the largest turn of the surface normal across the
-pixel are skipped (most of a crescent's box).  At the terminator the interior sampling can miss
-a lit sliver smaller than one sub-cell (≲ 1e-3 of the peak signal at supersample = 2); the
-limb is what carries the sub-pixel truth, and it is always finely sampled.
+pixel are skipped (most of a crescent's box); pixels the terminator may cross get
+``limb_supersample``² samples, because the kink of max(mu0, 0) biases the midpoint rule by
+−h²/24 per unit slope jump, the same sign all along the terminator.
 
 Texture.  The albedo is modulated by a smooth random field stored on a body-fixed cubic lattice
 (Gaussian-filtered white noise, seeded) and looked up trilinearly at each sample's surface
@@ -327,6 +327,34 @@ def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64, *, with_distan
     return x, y, det, f, b, s, nu, nv
 
 
+_GL_T, _GL_W = np.polynomial.legendre.leggauss(16)
+
+
+def _cut_cell_depth(s: F64, nu: F64, nv: F64, h: float) -> F64:
+    """Depth δ* inside the limb (px) at which to shade a sub-cell the limb cuts (eq. 4).
+
+    Near the limb cos(emission) grows as √δ with the depth δ, so the cell's mean radiance is
+    taken at the δ* with √δ* = mean of √δ over the covered part of the cell:
+
+        √δ* = ∫ √(s + z) ρ(z) dz / ∫ ρ(z) dz   over z ≥ −s,                              (4)
+
+    ρ the trapezoidal density of the square's area along the normal (ramps of width 2q).  With
+    δ = t² both integrands are smooth in t; 16-point Gauss–Legendre.  Shading at the cell centre
+    (or at the limb point when the centre is outside) instead biases limb pixels of
+    Lommel–Seeliger-like models by up to a few per cent at limb_supersample = 4."""
+    a, b = 0.5 * h * np.abs(nu), 0.5 * h * np.abs(nv)
+    p, q = np.maximum(a, b), np.minimum(a, b)
+    t_hi = np.sqrt(np.maximum(s + p + q, 0.0))[:, None]
+    t_lo = np.sqrt(np.maximum(s - p - q, 0.0))[:, None]
+    t = t_lo + (t_hi - t_lo) * (0.5 * (_GL_T + 1.0))  # (N, 16) nodes in t = √δ
+    z = t * t - s[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = np.where(q[:, None] > 0, np.clip((p + q)[:, None] - np.abs(z), 0.0, None) / (2.0 * q[:, None]), 1.0)
+    rho = np.minimum(rho, 1.0) * (np.abs(z) <= (p + q)[:, None])
+    w = _GL_W * rho * t  # dδ = 2t dt (the 2 cancels)
+    return np.square(np.sum(w * t, axis=1) / np.sum(w, axis=1))
+
+
 def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_only: bool,
            interior: bool = False) -> F64:
     """Per-sample weights (N,) for sub-cells of side h px centred at (u, v): covered area in px²
@@ -340,12 +368,8 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
         part = np.flatnonzero(np.abs(s) < h)  # only these cells can be partly covered (|s| < h/√2)
         cov[part] = _square_coverage(s[part], nu[part], nv[part], h)  # eq. (2)
         if not coverage_only:
-            # Shade a cut cell at depth δ* = 4/9 of its covered depth w = s + (p + q): near the limb
-            # cos(emission) ∝ √δ, whose mean over [0, w] is √(4w/9); the centre (or the limb point
-            # for a centre outside) would bias the limb pixels of Lommel–Seeliger-like models.
             cut = part[(cov[part] > 0) & (cov[part] < 1)]
-            reach = 0.5 * h * (np.abs(nu[cut]) + np.abs(nv[cut]))
-            step = 4.0 / 9.0 * (s[cut] + reach) - s[cut]  # px along the inward normal
+            step = _cut_cell_depth(s[cut], nu[cut], nv[cut], h) - s[cut]  # px along the inward normal
             x[cut], y[cut], _, f[cut], b[cut], _, _, _ = _limb_distance(
                 camera, scene, u[cut] + step * nu[cut], v[cut] + step * nv[cut], with_distance=False)
     if coverage_only:
@@ -394,16 +418,18 @@ def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
     return rx, ry, rz, mu0, mu, dn, t
 
 
-def _night_pixels(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray) -> NDArray[np.bool_]:
-    """Interior pixels certainly unlit everywhere: mu0 at the centre below minus the largest turn of
-    the surface normal within the pixel, Δθ = ½√2 · (range / f) / (mu · ρ_min) with ρ_min = c²/a the
-    smallest radius of curvature of the ellipsoid (×1.5 for safety)."""
+def _lighting_class(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray) -> tuple[NDArray, NDArray]:
+    """Interior pixels certainly unlit everywhere (night) and pixels the terminator may cross.
+
+    The surface normal turns by at most Δθ = ½√2 · (range / f) / (mu · ρ_min) within a pixel
+    (ρ_min = c²/a, the smallest radius of curvature of the ellipsoid), so mu0 stays within
+    1.5 Δθ (a safety factor) of its value at the centre."""
     u, v = cols.astype(np.float64), rows.astype(np.float64)
     x, y, det, f, b, _, _, _ = _limb_distance(camera, scene, u, v, with_distance=False)
     _, _, _, mu0, mu, dn, t = _surface(scene, x, y, f, b)
     footprint = t * dn * np.sqrt(det) / min(camera.fx, camera.fy)  # m per px at the surface
-    turn = 0.5 * np.sqrt(2.0) * footprint / (mu * scene.min_curvature_radius_m)
-    return mu0 + 1.5 * turn < 0.0
+    turn = 1.5 * 0.5 * np.sqrt(2.0) * footprint / (mu * scene.min_curvature_radius_m)
+    return mu0 + turn < 0.0, np.abs(mu0) <= turn
 
 
 def _subsample_offsets(n: int) -> F64:
@@ -510,15 +536,20 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
         edge, inner = s > -np.inf, np.zeros(s.shape, bool)
     else:
         edge, inner = np.abs(s) < band, s >= band
+    terminator = np.zeros(s.shape, bool)
     if not coverage_only and np.any(inner):  # skip the night side (most of a crescent's box)
         idx = np.flatnonzero(inner)
         for i in range(0, idx.size, per):
             j = idx[i:i + per]
-            inner[j[_night_pixels(camera, scene, cols[j], rows[j])]] = False
+            night, term = _lighting_class(camera, scene, cols[j], rows[j])
+            inner[j[night]] = False
+            terminator[j[term]] = True
+    inner &= ~terminator
     near = inner & (s < optics.near_limb_band_px)
     inner &= ~near
     n_near = max(optics.supersample, optics.limb_supersample // 2)
-    tiers = ((inner, optics.supersample, True), (near, n_near, True), (edge, optics.limb_supersample, False))
+    tiers = ((inner, optics.supersample, True), (near, n_near, True), (terminator, optics.limb_supersample, True),
+             (edge, optics.limb_supersample, False))
     for mask, n, interior in tiers:
         if np.any(mask):
             w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only,

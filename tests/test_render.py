@@ -248,3 +248,18 @@ def test_night_side_skipping_drops_no_lit_pixel():
     cov = render_coverage(cam, body, R, r)
     assert np.count_nonzero((cov == 1) & (fine == 0)) > 2000  # a crescent: mostly night side
     np.testing.assert_allclose(sig, fine, rtol=1e-12, atol=1e-12 * sig.max())
+
+
+def test_cut_cell_shading_depth_is_the_mean_sqrt_depth():
+    from opnav.render import _cut_cell_depth
+
+    rng = np.random.default_rng(3)
+    h = 0.25
+    g = ((np.arange(1000) + 0.5) / 1000 - 0.5) * h
+    X, Y = np.meshgrid(g, g)
+    angle = rng.uniform(0, 2 * np.pi, 8)
+    s = rng.uniform(-0.17, 0.17, 8)
+    got = _cut_cell_depth(s, np.cos(angle), np.sin(angle), h)
+    for k in range(8):
+        depth = s[k] + X * np.cos(angle[k]) + Y * np.sin(angle[k])
+        assert got[k] == pytest.approx(np.sqrt(depth[depth > 0]).mean() ** 2, rel=5e-3)
