@@ -532,8 +532,10 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     except ValueError:
         minor = np.inf
     band = optics.limb_band_px
-    if minor < SMALL_BODY_AXIS_PX:
+    n_edge = optics.limb_supersample
+    if minor < SMALL_BODY_AXIS_PX:  # sample the whole box finely: sub-cells ≤ 1/16 of the minor axis
         edge, inner = s > -np.inf, np.zeros(s.shape, bool)
+        n_edge = int(min(64, max(n_edge, np.ceil(16.0 / max(minor, 1e-3)))))
     else:
         edge, inner = np.abs(s) < band, s >= band
     terminator = np.zeros(s.shape, bool)
@@ -549,7 +551,7 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     inner &= ~near
     n_near = max(optics.supersample, optics.limb_supersample // 2)
     tiers = ((inner, optics.supersample, True), (near, n_near, True), (terminator, optics.limb_supersample, True),
-             (edge, optics.limb_supersample, False))
+             (edge, n_edge, False))
     for mask, n, interior in tiers:
         if np.any(mask):
             w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only,

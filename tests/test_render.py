@@ -263,3 +263,29 @@ def test_cut_cell_shading_depth_is_the_mean_sqrt_depth():
     for k in range(8):
         depth = s[k] + X * np.cos(angle[k]) + Y * np.sin(angle[k])
         assert got[k] == pytest.approx(np.sqrt(depth[depth > 0]).mean() ** 2, rel=5e-3)
+
+
+@pytest.mark.parametrize("radius_px", [0.4, 2.0])
+def test_tiny_body_keeps_its_area(radius_px):
+    cam = Camera(500.0, 500.0, 31.5, 31.5, 64, 64)
+    moon = get_body("moon")
+    r = np.array([0.013, -0.007, 1.0]) * moon.radii_m[0] / np.sin(radius_px / 500.0)
+    cov = render_coverage(cam, moon, np.eye(3), r)
+    area = np.pi * np.prod(limb_truth(cam, moon.radii_m, np.eye(3), r).ellipse.semi_axes_px)
+    assert cov.sum() == pytest.approx(area, rel=3e-3)
+
+
+def test_horizon_view_with_the_body_centre_behind_the_camera():
+    """Camera 2 km above the Moon looking along the horizon: the limb conic is not an ellipse, the
+    whole image is traced, and the horizon sits where the tangent cone puts it."""
+    cam = Camera(500.0, 500.0, 63.5, 63.5, 128, 128)
+    moon = body_from_radii([1738.0e3] * 3)  # a sphere, so the horizon angle is asin(R/|r|)
+    r = np.array([0.0, -(moon.radii_m[0] + 2e3), -2e4])
+    cov = render_coverage(cam, moon, np.eye(3), r)
+    # the horizon is the cone's edge: angle asin(R/|r|) from the centre direction
+    centre_angle = np.arctan2(np.hypot(r[0], r[1]), r[2])  # from +z
+    horizon = centre_angle - np.arcsin(moon.radii_m[0] / np.linalg.norm(r))  # from +z toward −y
+    v_horizon = 63.5 - 500.0 * np.tan(horizon)
+    column = cov[:, 64]
+    assert column[: int(v_horizon) - 1].min() == 1.0 and column[int(v_horizon) + 2:].max() == 0.0
+    assert column.sum() - 0.5 == pytest.approx(v_horizon, abs=0.02)
