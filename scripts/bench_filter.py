@@ -93,7 +93,7 @@ def main() -> None:
                 step_times.append((time.perf_counter() - t0) / len(steps))
                 live = [(i, s) for i, s in enumerate(steps) if s.has_state]
                 e = np.array([s.x_post - scn.x_true[i] for i, s in live])
-                if not series.get((att, kind.value)):
+                if (att, kind.value) not in series:
                     series[(att, kind.value)] = range_errors(live, e, r_true, scn.t_ns)
                 nees_all.append([ei @ np.linalg.solve(s.P_post, ei) for ei, (_, s) in zip(e, live)])
                 nis_all.extend(s.nis for s in steps if s.status == "updated")
