@@ -13,7 +13,7 @@ Velocity, documented initial covariance:
 - ``TWO_FRAMES`` (default): from positions r₁, r₂ of the first two usable frames Δt apart, the
   state is set at the second: v₂ = (r₂ − r₁)/Δt + ½ a(r₂) Δt (Taylor to second order), with
   P_rr = P₂, P_rv = P₂/Δt, P_vv = (P₁ + P₂)/Δt² (the first-order propagation of both position
-  errors; the neglected jerk term ~ȧ Δt²/6 is added as a variance ``(jerk_term)²`` per axis);
+  errors; the neglected third-order term |ȧ| Δt²/6, ȧ the two-body jerk, is added as a variance per axis);
 - ``MEASUREMENT_PRIOR_VELOCITY``: position from the first usable frame, velocity from
   ``InitConfig.velocity_mps`` with an isotropic ``velocity_sigma_mps``, uncorrelated;
 - ``PRIOR``: a full :class:`Prior` (e.g. from the dataset's header or a ground solution).
@@ -144,7 +144,10 @@ def state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsC
         raise ValueError(f"state_from_two_fixes: fixes must be in increasing time, got Δt = {dt} s")
     a = acceleration(second.r, dyn)
     v = (second.r - first.r) / dt + 0.5 * a * dt
-    jerk = np.linalg.norm(a) * np.linalg.norm(v) / np.linalg.norm(second.r) * dt**2 / 6.0  # |ȧ| Δt²/6 bound
+    rn = np.linalg.norm(second.r)
+    u = second.r / rn
+    a_dot = -dyn.gm * (v - 3.0 * (u @ v) * u) / rn**3  # two-body jerk, d/dt(−μ r/|r|³)
+    jerk = np.linalg.norm(a_dot) * dt**2 / 6.0  # neglected third-order term of v₂
     P = np.zeros((6, 6))
     P[:3, :3] = second.P
     P[:3, 3:] = second.P / dt
