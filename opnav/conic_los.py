@@ -84,3 +84,35 @@ def measure_from_conic(
         position_cam_m=None if radii_m is None else r,
         range_m=None if radii_m is None else float(np.linalg.norm(r)),
     )
+
+
+def fit_position(
+    uv: ArrayLike,
+    camera: Camera,
+    radii_m: ArrayLike,
+    R_cam_from_body: ArrayLike | None,
+    r0_m: ArrayLike,
+) -> F64:
+    """Body position r (camera frame, m) whose exact limb conic best fits ideal-pixel limb points.
+
+    Minimises Σ dᵢ² of the Sampson distances (px) of the points to C(r) = K⁻ᵀ M(r) K⁻¹
+    (``opnav.geometry.limb_conic``) over the 3 components of r, from ``r0_m`` (e.g. the cone solution
+    of :func:`measure_from_conic`).  With the body's shape known, the limb has 3 unknowns instead
+    of the general ellipse's 5, which matters on short arcs (crescents, cut or textured limbs).
+    """
+    from scipy.optimize import least_squares
+
+    from opnav.ellipse_fit import sampson_distance
+    from opnav.geometry import limb_conic
+
+    uv = np.asarray(uv, dtype=np.float64)
+    R = np.eye(3) if R_cam_from_body is None else np.asarray(R_cam_from_body, dtype=np.float64)
+    A = R @ np.diag(1.0 / np.square(np.asarray(radii_m, dtype=np.float64))) @ R.T
+    r0 = np.asarray(r0_m, dtype=np.float64)
+    scale = float(np.linalg.norm(r0))
+
+    def resid(x: F64) -> F64:
+        return sampson_distance(limb_conic(camera, A, x * scale), uv)
+
+    sol = least_squares(resid, r0 / scale, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=200)
+    return sol.x * scale

@@ -86,6 +86,10 @@ class ExtractionConfig:
         (median of the per-point estimates); 0: pure step model (the paper).
     max_offset_px : float
         Sub-pixel relocations longer than this are rejected (a point far from its pixel is not an edge).
+    shape_constrained_fit : bool
+        With a ``body``: after MSAC, refit the inliers as the exact limb conic of the known ellipsoid
+        at an unknown position (3 parameters instead of the ellipse's 5; ``conic_los.fit_position``).
+        False keeps the paper's free ellipse.
     profile_refine : bool
         ``du`` only: after the Zernike step, refine each point by least squares on its patch with a
         pixel-integrated blurred-step model (``opnav.edge_profile``); False is Zernike alone.
@@ -117,6 +121,7 @@ class ExtractionConfig:
     edge_blur_px: float | None = None
     max_offset_px: float = 1.5
     profile_refine: bool = True
+    shape_constrained_fit: bool = True
     msac_iterations: int = 200
     msac_threshold_px: float = 0.5
     seed: int = 0
@@ -345,10 +350,37 @@ def _finish(method, camera, config, body, R_cam_from_body, points, timings, stag
         radii_m=None if body is None else body.radii_m,
         R_cam_from_body=R_cam_from_body,
     )
+    if body is not None and config.shape_constrained_fit:
+        fit, meas = _shape_constrained(camera, config, body, R_cam_from_body, points, fit, meas)
     timings["measure"] = 1e3 * (time.perf_counter() - t0)
     return ExtractionResult(
         method=method, status="ok", reason="", limb_points=points, fit=fit, measurement=meas, timings_ms=timings, **stages
     )
+
+
+def _shape_constrained(camera, config, body, R_cam_from_body, points, fit, meas):
+    """Refit the MSAC inliers as the exact limb of the known ellipsoid (3 unknowns, ``conic_los.fit_position``),
+    re-select inliers at the MSAC threshold once, and return the updated fit and measurement."""
+    from opnav.conic_los import fit_position, measure_from_conic
+    from opnav.ellipse_fit import sampson_distance
+    from opnav.geometry import conic_to_ellipse, limb_conic
+
+    R = np.eye(3) if R_cam_from_body is None else np.asarray(R_cam_from_body, dtype=np.float64)
+    A = body.shape_matrix(R)
+    uv = points.uv_ideal_px
+    inliers = fit.inliers
+    r = meas.position_cam_m
+    for _ in range(2):
+        r = fit_position(uv[inliers], camera, body.radii_m, R, r)
+        conic = limb_conic(camera, A, r)
+        d = sampson_distance(conic, uv)
+        inliers = np.abs(d) < config.msac_threshold_px
+        if inliers.sum() < 6:
+            return fit, meas
+    rms = float(np.sqrt(np.mean(d[inliers] ** 2)))
+    new_fit = LimbFit(conic=conic, ellipse=conic_to_ellipse(conic), inliers=inliers, rms_residual_px=rms,
+                      n_iterations=fit.n_iterations)
+    return new_fit, measure_from_conic(conic, camera, radii_m=body.radii_m, R_cam_from_body=R)
 
 
 def _extract_canny(img: F64, camera: Camera, config: ExtractionConfig, body, R_cam_from_body, timings) -> ExtractionResult:

@@ -8,8 +8,9 @@ also the edge-point RMS (distance of every limb point to the true circle).
 
     python scripts/bench_extraction_accuracy.py --seeds 50 > /tmp/accuracy.md
 
-``du-zernike-only`` is ``du`` without the per-point profile refinement (the paper's Zernike step
-with the edge-width correction alone).
+Variants: ``du-zernike-only`` is ``du`` without the per-point profile refinement (Zernike with the
+edge-width correction alone); ``du-free-ellipse`` without the shape-constrained refit (the paper's
+free 5-parameter ellipse); ``du-paper`` neither, with the paper's eq. 11 (cos > 0).
 """
 
 from __future__ import annotations
@@ -48,7 +49,11 @@ def scenario_crlb(sc: Scene) -> float:
     return center_bound(J).sigma_px
 
 
-VARIANTS = {"du-zernike-only": ("du", {"profile_refine": False})}
+VARIANTS = {
+    "du-zernike-only": ("du", {"profile_refine": False}),
+    "du-free-ellipse": ("du", {"shape_constrained_fit": False}),
+    "du-paper": ("du", {"profile_refine": False, "shape_constrained_fit": False, "sun_cos_min": 0.0}),
+}
 """Benchmark-only method names: a pipeline method with changed options."""
 
 
@@ -107,7 +112,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=50)
     p.add_argument("--scenarios", nargs="*", default=list(SCENARIOS))
-    p.add_argument("--methods", nargs="*", default=["du", "du-zernike-only", *METHODS[1:]])
+    p.add_argument("--methods", nargs="*", default=["du", "du-zernike-only", "du-free-ellipse", "du-paper", *METHODS[1:]])
     p.add_argument("--zernike-size", type=int, default=5)
     a = p.parse_args(argv)
     rows, edge_rows = run(a.scenarios, a.methods, a.seeds, {"zernike_size": a.zernike_size})

@@ -130,3 +130,29 @@ def test_triaxial_body_position_is_exact_under_perspective():
     assert offset > 2.0 and err < 0.05  # the ellipse centre is the wrong answer, the cone axis is right
     los_err = np.arccos(np.clip(res.measurement.los_cam @ sc.r_cam_m / np.linalg.norm(sc.r_cam_m), -1, 1))
     assert los_err < 0.05 / 400.0
+
+
+def test_fit_position_recovers_the_pose_from_exact_limb_points():
+    from opnav.conic_los import fit_position
+
+    s = LimbScenario("t_fp", size=320, focal_px=400.0, radius_px=50.0, center_px=(250.2, 70.4), body="Enceladus",
+                     euler_deg=(30.0, 50.0, 10.0))
+    sc = build(s)
+    pts = sc.truth.ellipse.points(60, t=np.linspace(0.3, 2.0, 60))  # a short arc
+    r = fit_position(pts, sc.camera, sc.body.radii_m, sc.R_cam_from_body, sc.r_cam_m * 1.02 + 1e3)
+    np.testing.assert_allclose(r, sc.r_cam_m, rtol=1e-7)
+
+
+def test_shape_constrained_fit_on_a_cut_body():
+    s = LimbScenario("t_cut", size=320, focal_px=4000.0, radius_px=90.0, center_px=(260.3, 150.6), phase_deg=30.0,
+                     sun_azimuth_deg=0.0)
+    sc = build(s)
+    img = noisy_image(sc, 0)
+    kw = dict(sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    free = extract(img, sc.camera, ExtractionConfig(shape_constrained_fit=False), **kw)
+    shaped = extract(img, sc.camera, ExtractionConfig(), **kw)
+    e_free = np.linalg.norm(free.measurement.center_px - sc.truth.center_px)
+    e_shaped = np.linalg.norm(shaped.measurement.center_px - sc.truth.center_px)
+    assert e_shaped < 0.1 and e_shaped < e_free
+    d = sampson_distance(shaped.fit.conic, shaped.limb_points.uv_ideal_px[shaped.fit.inliers])
+    assert np.sqrt(np.mean(d**2)) < 0.1
