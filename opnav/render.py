@@ -89,6 +89,8 @@ TEXTURE_EXTENT = 1.05
 """Half-width of the texture lattice in largest body radii (covers the whole surface)."""
 TEXTURE_MAX_CELLS = 200
 """Lattice cells per side at most (8e6 cells, 64 MB), reached for texture_scale ≲ 0.026."""
+BLOCK_PX = 8
+"""Side of the pixel blocks classified first (deep inside / outside / night decided per block)."""
 SMALL_BODY_AXIS_PX = 4.0
 """Below this limb semi-minor axis every box pixel is sampled finely (eq. 1 is first order)."""
 
@@ -418,17 +420,18 @@ def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
     return rx, ry, rz, mu0, mu, dn, t
 
 
-def _lighting_class(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray) -> tuple[NDArray, NDArray]:
+def _lighting_class(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, *,
+                    scale: float = 1.0) -> tuple[NDArray, NDArray]:
     """Interior pixels certainly unlit everywhere (night) and pixels the terminator may cross.
 
     The surface normal turns by at most Δθ = ½√2 · (range / f) / (mu · ρ_min) within a pixel
     (ρ_min = c²/a, the smallest radius of curvature of the ellipsoid), so mu0 stays within
-    1.5 Δθ (a safety factor) of its value at the centre."""
+    1.5 Δθ (a safety factor) of its value at the centre; ``scale`` px wide cells turn ``scale`` times more."""
     u, v = cols.astype(np.float64), rows.astype(np.float64)
     x, y, det, f, b, _, _, _ = _limb_distance(camera, scene, u, v, with_distance=False)
     _, _, _, mu0, mu, dn, t = _surface(scene, x, y, f, b)
     footprint = t * dn * np.sqrt(det) / min(camera.fx, camera.fy)  # m per px at the surface
-    turn = 1.5 * 0.5 * np.sqrt(2.0) * footprint / (mu * scene.min_curvature_radius_m)
+    turn = 1.5 * 0.5 * np.sqrt(2.0) * scale * footprint / (mu * scene.min_curvature_radius_m)
     return mu0 + turn < 0.0, np.abs(mu0) <= turn
 
 
@@ -514,40 +517,82 @@ def _scene(camera, body, R_cam_from_body, r_cam_m, sun_dir_cam, sun_distance_m, 
                   min(body.radii_m) ** 2 / max(body.radii_m))
 
 
+def _chunked(fn, cols: NDArray, rows: NDArray, n_out: int) -> tuple[NDArray, ...]:
+    """Apply ``fn(cols, rows) -> tuple of (N,) arrays`` in batches of ``SAMPLES_PER_CHUNK`` pixels."""
+    outs = [np.empty(cols.size, dtype=np.float64) for _ in range(n_out)]
+    for i in range(0, cols.size, SAMPLES_PER_CHUNK):
+        res = fn(cols[i:i + SAMPLES_PER_CHUNK], rows[i:i + SAMPLES_PER_CHUNK])
+        for o, r in zip(outs, res):
+            o[i:i + SAMPLES_PER_CHUNK] = r
+    return tuple(outs)
+
+
+def _centre_distance(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray) -> F64:
+    """Signed limb distance of eq. (1) at pixel centres, px (positive inside)."""
+    return _chunked(lambda c, r: (_limb_distance(camera, scene, c.astype(np.float64), r.astype(np.float64))[5],),
+                    cols, rows, 1)[0]
+
+
+def _centre_lighting(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, scale: float):
+    """(night, terminator) masks of :func:`_lighting_class` for cells ``scale`` px wide centred on
+    the given points (``scale`` = 1 for pixels, the block size for blocks)."""
+    def fn(c, r):
+        night, term = _lighting_class(camera, scene, c, r, scale=scale)
+        return night, term
+
+    night, term = _chunked(fn, cols, rows, 2)
+    return night.astype(bool), term.astype(bool)
+
+
 def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, *, coverage_only: bool) -> F64:
-    """Body signal on the image extended by ``pad`` px per side, (H + 2 pad, W + 2 pad), unblurred."""
+    """Body signal on the image extended by ``pad`` px per side, (H + 2 pad, W + 2 pad), unblurred.
+
+    Classification runs on blocks of ``BLOCK_PX``² pixels first: a block whose centre lies deep
+    inside (s ≥ 2(near_limb_band_px + B/√2)) or well outside (s ≤ −(limb_band_px + B/√2); eq. 1
+    underestimates outside distances) is decided whole, and only blocks near the limb are
+    classified pixel by pixel; likewise for the night side and the terminator."""
     canvas = np.zeros((camera.height + 2 * pad, camera.width + 2 * pad))
     u0, u1, v0, v1 = _box(camera, scene, pad, optics.limb_band_px + 1.0)
     if u0 >= u1 or v0 >= v1:
         return canvas
-    cols, rows = np.meshgrid(np.arange(u0, u1), np.arange(v0, v1))
-    cols, rows = cols.ravel(), rows.ravel()
-    s = np.empty(cols.size)
-    per = SAMPLES_PER_CHUNK
-    for i in range(0, cols.size, per):  # first pass: eq. (1) at pixel centres
-        s[i:i + per] = _limb_distance(camera, scene, cols[i:i + per].astype(np.float64),
-                                      rows[i:i + per].astype(np.float64))[5]
+    cols, rows = (g.ravel() for g in np.meshgrid(np.arange(u0, u1), np.arange(v0, v1)))
     try:
         minor = conic_to_ellipse(limb_conic(camera, scene.A, scene.r)).semi_axes_px[1]
     except ValueError:
         minor = np.inf
-    band = optics.limb_band_px
+    band, near_band = optics.limb_band_px, optics.near_limb_band_px
     n_edge = optics.limb_supersample
+    B = BLOCK_PX
+    half = B / np.sqrt(2.0)
+    block = ((rows - v0) // B) * ((u1 - u0 + B - 1) // B) + (cols - u0) // B  # block index of each pixel
+    n_blocks = int(block.max()) + 1
+    bcols = u0 + (np.arange(n_blocks) % ((u1 - u0 + B - 1) // B)) * B + 0.5 * (B - 1)
+    brows = v0 + (np.arange(n_blocks) // ((u1 - u0 + B - 1) // B)) * B + 0.5 * (B - 1)
     if minor < SMALL_BODY_AXIS_PX:  # sample the whole box finely: sub-cells ≤ 1/16 of the minor axis
-        edge, inner = s > -np.inf, np.zeros(s.shape, bool)
+        s = np.full(cols.size, 0.0)
+        deep_blk = np.zeros(n_blocks, bool)
         n_edge = int(min(64, max(n_edge, np.ceil(16.0 / max(minor, 1e-3)))))
+        edge, inner = np.ones(cols.size, bool), np.zeros(cols.size, bool)
     else:
+        s_blk = _centre_distance(camera, scene, bcols, brows)
+        deep_blk = s_blk >= 2.0 * (near_band + half)
+        out_blk = s_blk <= -(band + half)
+        s = np.where(deep_blk[block], np.inf, -np.inf)
+        todo = np.flatnonzero(~deep_blk[block] & ~out_blk[block])
+        s[todo] = _centre_distance(camera, scene, cols[todo], rows[todo])
         edge, inner = np.abs(s) < band, s >= band
-    terminator = np.zeros(s.shape, bool)
+    terminator = np.zeros(cols.size, bool)
     if not coverage_only and np.any(inner):  # skip the night side (most of a crescent's box)
-        idx = np.flatnonzero(inner)
-        for i in range(0, idx.size, per):
-            j = idx[i:i + per]
-            night, term = _lighting_class(camera, scene, cols[j], rows[j])
-            inner[j[night]] = False
-            terminator[j[term]] = True
+        night_blk, term_blk = np.zeros(n_blocks, bool), np.ones(n_blocks, bool)  # undecided: per pixel
+        ub = np.flatnonzero(deep_blk)  # only deep blocks, where mu varies little across the block
+        night_blk[ub], term_blk[ub] = _centre_lighting(camera, scene, bcols[ub], brows[ub], float(B))
+        inner &= ~night_blk[block]
+        mixed = np.flatnonzero(inner & term_blk[block])  # blocks the terminator may cross: per pixel
+        night, term = _centre_lighting(camera, scene, cols[mixed], rows[mixed], 1.0)
+        inner[mixed[night]] = False
+        terminator[mixed[term]] = True
     inner &= ~terminator
-    near = inner & (s < optics.near_limb_band_px)
+    near = inner & (s < near_band)
     inner &= ~near
     n_near = max(optics.supersample, optics.limb_supersample // 2)
     tiers = ((inner, optics.supersample, True), (near, n_near, True), (terminator, optics.limb_supersample, True),
