@@ -23,6 +23,7 @@ Janesick, J. R. (2007), Photon Transfer, SPIE Press, ch. 2–4 (photon-transfer 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -114,14 +115,17 @@ class SensorConfig:
         return (1 << self.bits) - 1
 
 
+@lru_cache(maxsize=4)
 def hot_pixel_map(shape: tuple[int, int], sensor: SensorConfig) -> F64:
     """Fixed-pattern hot-pixel electrons (H, W) of this sensor: ``hot_pixel_e`` at a seeded random
-    ``hot_pixel_fraction`` of the pixels, zero elsewhere (eq. 1)."""
+    ``hot_pixel_fraction`` of the pixels, zero elsewhere (eq. 1).  A pure function of its arguments,
+    memoised (drawing the pattern costs ~50 ms at 2048²); the returned array is read-only."""
     hot = np.zeros(shape)
     n = int(round(sensor.hot_pixel_fraction * shape[0] * shape[1]))
     if n and sensor.hot_pixel_e > 0:
         idx = np.random.default_rng(sensor.hot_pixel_seed).choice(shape[0] * shape[1], size=n, replace=False)
         hot.flat[idx] = sensor.hot_pixel_e
+    hot.setflags(write=False)
     return hot
 
 
@@ -176,7 +180,7 @@ def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Gener
         raise ValueError("signal_e must be finite and non-negative electrons")
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    e = s + sensor.dark_current_e_per_s * sensor.exposure_s + hot_pixel_map(s.shape, sensor)  # eq. (1)
+    e = s + sensor.dark_current_e_per_s * sensor.exposure_s + hot_pixel_map(tuple(s.shape), sensor)  # eq. (1)
     if sensor.shot_noise:
         e = rng.poisson(e).astype(np.float64)  # eq. (2)
     e += cosmic_ray_electrons(s.shape, sensor, rng)  # eq. (3)
