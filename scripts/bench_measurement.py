@@ -17,9 +17,10 @@ each seed adds sensor noise (``opnav.sensor.apply_sensor``), runs the ``du`` ext
 
 Calibration first, on separate seeds (``--cal-seeds``, from 1000): the signed distances of the
 extracted (raw or corrected) points to the exact limb conic are fitted per frame with
-b₀ + b₁ cos φ + b₂ sin φ; κ comes from the per-point scatter about that fit and σ₀, σ₁ from the
-RMS of the harmonics over all calibration frames of all scenarios (one scene-agnostic model per
-pipeline).  The evaluation seeds 0…N−1 then use those models.
+b₀ + b₁ cos φ + b₂ sin φ; κ comes from the per-point scatter about that fit, σ₀ from the RMS of the
+frames' mean offsets and σ₁ from the RMS of b₁, b₂ (frames whose arc spans > 150°) over all
+calibration frames of all scenarios (one scene-agnostic model per pipeline).  The evaluation
+seeds 0…N−1 then use those models.
 
     python scripts/bench_measurement.py --seeds 100 --cal-seeds 10 --mismatch-seeds 30
 """
@@ -178,10 +179,19 @@ def observe(sc, signal, sensor, sun, seed, *, surface=SURFACE, psf_factor=1.0, r
     return frame
 
 
+def _span_rad(normal) -> float:
+    """Angular extent of the normal angles (rad): 2π minus the largest gap between sorted angles."""
+    phi = np.sort(np.arctan2(normal[:, 1], normal[:, 0]))
+    gaps = np.diff(np.r_[phi, phi[0] + 2 * np.pi])
+    return float(2 * np.pi - gaps.max())
+
+
 def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, EdgeNoiseModel, list]:
-    """Raw and corrected models: κ from the per-point scatter about each frame's fitted offset
-    harmonics, σ₀ and σ₁ from the RMS of the harmonics over all calibration frames."""
-    acc = {"raw": ([], []), "corrected": ([], [])}
+    """Raw and corrected models.  κ from the per-point scatter about each frame's fitted offset
+    harmonics; σ₀ from the RMS of the frames' mean offsets; σ₁ from the RMS of b₁, b₂ of the frames
+    whose limb arc spans more than 150° (on a shorter arc b₀ and b₁ are nearly collinear and the
+    fitted pair is meaningless, while their effect is already carried by σ₀)."""
+    acc = {"raw": ([], [], []), "corrected": ([], [], [])}
     rows = []
     for sc in scs:
         signal, sensor, sun, _ = cache[sc.name]
@@ -191,18 +201,22 @@ def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, EdgeNoiseModel, list
             if fr is None or fr.profile is None:
                 continue
             normal = fr.res.limb_points.normal
+            wide = _span_rad(normal) > np.radians(150.0)
             for name, off in (("raw", fr.offsets), ("corrected", fr.offsets - fr.profile.at(normal))):
                 b, keep, resid = offset_harmonics(off, normal)
-                per[name].append(b)
-                acc[name][0].append(b)
-                acc[name][1].append(resid[keep] / fr.sigma1[keep])
-        rows.append((sc.name, np.mean(per["raw"], axis=0), np.mean(per["corrected"], axis=0)))
+                mean = float(np.mean(off[keep]))
+                per[name].append([mean, *b[1:]] if wide else [mean, np.nan, np.nan])
+                acc[name][0].append(mean)
+                if wide:
+                    acc[name][1].extend(b[1:])
+                acc[name][2].append(resid[keep] / fr.sigma1[keep])
+        rows.append((sc.name, np.nanmean(per["raw"], axis=0), np.nanmean(per["corrected"], axis=0)))
     models = []
     for name in ("raw", "corrected"):
-        bs, zs = np.asarray(acc[name][0]), np.concatenate(acc[name][1])
+        means, harm, zs = np.asarray(acc[name][0]), np.asarray(acc[name][1]), np.concatenate(acc[name][2])
         kappa = calibrate_efficiency(zs, np.ones_like(zs))
-        models.append(EdgeNoiseModel(efficiency=kappa, bias_sigma_px=float(np.sqrt(np.mean(bs[:, 0] ** 2))),
-                                     harmonic_sigma_px=float(np.sqrt(np.mean(bs[:, 1:] ** 2)))))
+        models.append(EdgeNoiseModel(efficiency=kappa, bias_sigma_px=float(np.sqrt(np.mean(means**2))),
+                                     harmonic_sigma_px=float(np.sqrt(np.mean(harm**2)))))
     return models[0], models[1], rows
 
 
@@ -256,7 +270,7 @@ def main(argv=None) -> int:
     print(f"\nrendered {len(scs)} noise-free signals (+ their noise-free extraction) in {t_render:.1f} s\n")
 
     raw_model, cor_model, cal_rows = calibrate(scs, cache, args.cal_seeds)
-    print(f"### Calibration ({args.cal_seeds} seeds per scenario, seeds 1000+): mean limb offsets b₀ + b₁ cos φ + b₂ sin φ, px (+ outward)\n")
+    print(f"### Calibration ({args.cal_seeds} seeds per scenario, seeds 1000+): limb offsets, px (+ outward): mean b₀ and first harmonics b₁ cos φ + b₂ sin φ (nan: arc < 150°)\n")
     print("| scenario | raw b₀ | raw b₁ | raw b₂ | corrected b₀ | corrected b₁ | corrected b₂ |")
     print("|---|---|---|---|---|---|---|")
     for name, br, bc in cal_rows:
