@@ -115,17 +115,22 @@ class SensorConfig:
         return (1 << self.bits) - 1
 
 
-@lru_cache(maxsize=4)
-def hot_pixel_map(shape: tuple[int, int], sensor: SensorConfig) -> F64:
-    """Fixed-pattern hot-pixel electrons (H, W) of this sensor: ``hot_pixel_e`` at a seeded random
-    ``hot_pixel_fraction`` of the pixels, zero elsewhere (eq. 1).  A pure function of its arguments,
-    memoised (drawing the pattern costs ~50 ms at 2048²); the returned array is read-only."""
-    hot = np.zeros(shape)
+@lru_cache(maxsize=8)
+def hot_pixel_indices(shape: tuple[int, int], sensor: SensorConfig) -> NDArray[np.intp]:
+    """Flat indices of this sensor's hot pixels: a seeded random ``hot_pixel_fraction`` of an image of
+    ``shape``.  A pure function of its arguments, memoised (drawing the pattern costs ~50 ms at
+    2048²); the returned array is read-only."""
     n = int(round(sensor.hot_pixel_fraction * shape[0] * shape[1]))
-    if n and sensor.hot_pixel_e > 0:
-        idx = np.random.default_rng(sensor.hot_pixel_seed).choice(shape[0] * shape[1], size=n, replace=False)
-        hot.flat[idx] = sensor.hot_pixel_e
-    hot.setflags(write=False)
+    idx = np.random.default_rng(sensor.hot_pixel_seed).choice(shape[0] * shape[1], size=n, replace=False)
+    idx.setflags(write=False)
+    return idx
+
+
+def hot_pixel_map(shape: tuple[int, int], sensor: SensorConfig) -> F64:
+    """Fixed-pattern hot-pixel electrons (H, W) of this sensor: ``hot_pixel_e`` at the pixels of
+    :func:`hot_pixel_indices`, zero elsewhere (eq. 1)."""
+    hot = np.zeros(shape)
+    hot.flat[hot_pixel_indices(tuple(shape), sensor)] = sensor.hot_pixel_e
     return hot
 
 
@@ -180,7 +185,8 @@ def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Gener
         raise ValueError("signal_e must be finite and non-negative electrons")
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    e = s + sensor.dark_current_e_per_s * sensor.exposure_s + hot_pixel_map(tuple(s.shape), sensor)  # eq. (1)
+    e = s + sensor.dark_current_e_per_s * sensor.exposure_s  # eq. (1)
+    e.flat[hot_pixel_indices(tuple(s.shape), sensor)] += sensor.hot_pixel_e
     if sensor.shot_noise:
         e = rng.poisson(e).astype(np.float64)  # eq. (2)
     e += cosmic_ray_electrons(s.shape, sensor, rng)  # eq. (3)
