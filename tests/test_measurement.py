@@ -200,3 +200,24 @@ def test_opnav_measure_cli_reports_horizon_position_with_covariance(tmp_path, ca
     assert "not unit" in capsys.readouterr().err
     assert main(["measure", *base, "--body-quat", "0", "0", "0", "1", "--body-rotation", *["1", "0", "0", "0", "1", "0", "0", "0", "1"]]) == 2
     assert "not both" in capsys.readouterr().err
+
+
+def test_pixel_level_points_and_non_edges_in_limb_points():
+    R = rotation([5, 5, 5])
+    r = np.array([0.4e6, 0.2e6, 1.1e7])
+    truth, uv, normal = limb(TRIAXIAL, R, r, n=300)
+    step = np.full(len(uv), 1000.0)
+    model = EdgeNoiseModel(bias_sigma_px=0.0, harmonic_sigma_px=0.0)
+    sub = LimbPoints(uv, uv, normal, step, np.full(len(uv), 0.9), "du")
+    pix = LimbPoints(uv, uv, normal, step, np.full(len(uv), np.nan), "canny")
+    m_sub = measure_limb_points(0, CAMERA, sub, noise_dn=5.0, radii_m=TRIAXIAL, R_cam_from_body=R, noise_model=model, options=CLEAN)
+    m_pix = measure_limb_points(0, CAMERA, pix, noise_dn=5.0, radii_m=TRIAXIAL, R_cam_from_body=R, noise_model=model, options=CLEAN)
+    sigma_sub = float(edge_sigma_px(5.0, 1000.0, 0.9, model=model))
+    sigma_pix = float(np.sqrt(edge_sigma_px(5.0, 1000.0, 0.0, model=model) ** 2 + 1.0 / 12.0))
+    ratio = np.sqrt(m_pix.position_cov_cam_m2[2, 2] / m_sub.position_cov_cam_m2[2, 2])
+    assert ratio == pytest.approx(sigma_pix / sigma_sub, rel=1e-6)  # quantisation variance 1/12 px² added
+    bad = step.copy()
+    bad[:7] = -50.0  # dark-to-bright: not a limb edge
+    m_bad = measure_limb_points(0, CAMERA, LimbPoints(uv, uv, normal, bad, sub.blur_px, "du"), noise_dn=5.0,
+                                radii_m=TRIAXIAL, R_cam_from_body=R, noise_model=model, options=CLEAN)
+    assert m_bad.n_points == len(uv) and m_bad.n_rejected == 7 and not m_bad.inliers[:7].any()
