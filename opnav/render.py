@@ -18,8 +18,10 @@ square cut by a straight line at distance s with normal n = ∇f/|∇f| (p = |n_
 Eq. (2) is exact for a straight limb; the limb's curvature across a sub-cell adds at most its
 sagitta h²/(8ρ) for a limb of curvature radius ρ px (5e-5 px at h = 1/8, ρ = 40 px), so the
 rendered coverage is exact at the 1e-4 level rather than quantised to 1/n² as point sampling
-would be.  Samples whose ray misses but whose cell is partly covered are shaded at the point
-of closest approach projected radially onto the surface, i.e. at the limb.
+would be.  A cell the limb cuts is shaded not at its centre but at the depth where √depth equals
+its mean over the covered part (eq. 4, ``_cut_cell_depth``), because cos(emission) grows as
+√depth there; a shading ray that still misses is taken at its closest approach, projected
+radially onto the surface.
 
 Sampling.  Only the limb ellipse's bounding box (``limb_truth(...).ellipse``, through the lens
 distortion when there is any, plus a margin) is traced.  A first pass evaluates eq. (1) at pixel
