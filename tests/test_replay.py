@@ -141,3 +141,48 @@ def test_cli_prints_summary_and_how_to_open(dataset, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| frames (total / measured / no meas. / gated / unreadable) | 3 /" in out
     assert f"recording: {rrd}" in out
+
+
+def _rewrite(dataset: Path, path: Path, mutate) -> Path:
+    from mcap_synth import frame_items, write_raw
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = DatasetReader(dataset)
+        frames = list(reader)
+    write_raw(path, reader.info, frame_items(frames, mutate))
+    return path
+
+
+def test_bad_messages_become_unreadable_frames_named_in_the_report(dataset, tmp_path):
+    from opnav.mcap_format import schemas as s
+
+    def mutate(frame, topic, msg):
+        if frame.index == 1 and topic == s.IMAGE.name:
+            return None  # missing channel
+        if frame.index == 3 and topic == s.ATTITUDE.name:
+            msg.rotation.x = float("nan")  # NaN quaternion
+        if frame.index == 4 and topic == s.CALIBRATION.name:
+            return b"\xff\xfe not protobuf"  # undecodable message
+        return msg
+
+    bad = _rewrite(dataset, tmp_path / "bad_messages.mcap", mutate)
+    report = tmp_path / "rep"
+    assert main(["replay", str(bad), "--rrd", str(tmp_path / "b.rrd"), "--report", str(report), "--no-progress"]) == 0
+    metrics = json.loads((report / "metrics.json").read_text())
+    assert metrics["frames"]["total"] == N and metrics["frames"]["unreadable"] == 3
+    assert metrics["frames"]["measured"] + metrics["frames"]["gated"] + metrics["frames"]["no_measurement"] == N - 3
+    md = (report / "report.md").read_text()
+    for topic in (s.IMAGE.name, s.ATTITUDE.name, s.CALIBRATION.name):
+        assert topic in md
+
+
+def test_nothing_usable_exits_1_with_a_full_report(dataset, tmp_path, capsys):
+    from opnav.mcap_format import schemas as s
+
+    bad = _rewrite(dataset, tmp_path / "no_images.mcap", lambda f, topic, m: None if topic == s.IMAGE.name else m)
+    report = tmp_path / "rep"
+    assert main(["replay", str(bad), "--rrd", str(tmp_path / "n.rrd"), "--report", str(report), "--no-progress"]) == 1
+    assert "no usable frame" in capsys.readouterr().err
+    metrics = json.loads((report / "metrics.json").read_text())
+    assert metrics["frames"]["total"] == metrics["frames"]["unreadable"] == N
