@@ -12,6 +12,7 @@ import io
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import time
@@ -31,6 +32,22 @@ CHROMIUM_FLAGS = [
     "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
     "--window-size=1280,800", "--remote-debugging-pipe",
 ]  # fmt: skip
+
+
+def _stop_group(proc: subprocess.Popen) -> None:
+    """Stop a process started with ``start_new_session=True`` and everything it spawned (its process group).
+
+    ``rerun`` is a Python entry point that runs the real viewer binary as a child, and the
+    ``chromium`` wrapper may do the same: terminating only the parent would leave them running.
+    """
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    except ProcessLookupError:
+        pass
 
 
 def _free_port() -> int:
@@ -54,6 +71,7 @@ class DevTools:
         self.proc = subprocess.Popen(
             [CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={user_data_dir}", url],
             preexec_fn=child_fds, close_fds=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            start_new_session=True,
         )  # fmt: skip
         os.close(r_cmd)
         os.close(w_res)
@@ -84,11 +102,7 @@ class DevTools:
         return self.call("Target.attachToTarget", {"targetId": pages[0]["targetId"], "flatten": True})["sessionId"]
 
     def close(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
+        _stop_group(self.proc)
         os.close(self._w_cmd)
         os.close(self._r_res)
 
@@ -129,7 +143,7 @@ def test_web_viewer_shows_the_image_view(tmp_path):
     web_port, grpc_port = _free_port(), _free_port()
     server = subprocess.Popen(
         ["rerun", "--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port), "--port", str(grpc_port), str(rrd)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
     )  # fmt: skip
     browser = None
     try:
@@ -150,8 +164,7 @@ def test_web_viewer_shows_the_image_view(tmp_path):
     finally:
         if browser is not None:
             browser.close()
-        server.terminate()
-        server.wait(10)
+        _stop_group(server)
     assert shot.std() > 10, f"blank page; screenshot {tmp_path / 'viewer.png'}"
     assert found is not None, f"no image in the image view; screenshot {tmp_path / 'viewer.png'}"
     dark, lit = found
