@@ -6,11 +6,14 @@ Per frame, with the frame's *stored* (measured) attitude:
    the camera frame (``Frame.sun_dir_cam``, ``Frame.R_cam_from_body``) and the catalogue body;
 2. ``opnav.measurement.measure_limb_points`` on all sub-pixel limb points (the horizon solve does
    its own covariance-aware outlier rejection), per-point covariances from the edge-noise model
-   and the image noise the segmentation measured;
+   with the image noise the segmentation measured plus shot noise when the dataset states the
+   sensor gain (:func:`sensor_model`);
 3. ``filter.ekf.NavFilter.process_frame`` with the chosen measurement model.
 """
 
 from __future__ import annotations
+
+import tomllib
 
 import numpy as np
 
@@ -33,6 +36,24 @@ def dataset_body(info: DatasetInfo) -> Body:
     if known is None:
         return body_from_radii(info.radii_m, name=info.body or "custom", gm=info.gm)
     return Body(known.name, tuple(info.radii_m), info.gm or known.gm, known.j2, known.reference_radius_m, known.naif_id)
+
+
+def sensor_model(info: DatasetInfo) -> tuple[float | None, float]:
+    """Gain (e⁻/DN) and bias (DN) of the camera, for the shot-noise term of the limb-point covariance.
+
+    From the dataset metadata: ``extra`` keys ``gain_e_per_dn``/``bias_dn``, else the ``[sensor]``
+    table of the scenario TOML the simulator embeds (``extra["scenario_toml"]``).  (None, 0) when
+    unknown: the limb-point noise is then the background noise alone (overconfident on bright limbs).
+    """
+    extra = info.extra
+    if "gain_e_per_dn" in extra:
+        return float(extra["gain_e_per_dn"]), float(extra.get("bias_dn", 0.0))
+    try:
+        sensor = tomllib.loads(extra.get("scenario_toml", "")).get("sensor", {})
+    except tomllib.TOMLDecodeError:
+        return None, 0.0
+    gain = sensor.get("gain_e_per_dn")
+    return (None if gain is None else float(gain)), float(sensor.get("bias_dn", 0.0))
 
 
 def check_star_attitude() -> None:
@@ -74,6 +95,7 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
     if options.attitude == "stars":
         check_star_attitude()
     body = dataset_body(info)
+    gain, bias = sensor_model(info)
     config = ExtractionConfig(method=options.method)
     nav = NavFilter(NavConfig(model=MODEL_KINDS[options.measurement]), body)
 
@@ -83,9 +105,11 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
     def run_measure(frame: Frame, extraction) -> Measurement:
         if extraction.limb_points is None or not bool(extraction):
             return Measurement.failure(frame.t_ns, options.method, extraction.status or "failed", extraction.reason or "extraction failed")
+        seg = extraction.segmentation
+        sky_dn = 0.0 if seg is None else max(seg.background_dn - bias, 0.0)  # signal above the bias off the body
         return measure_limb_points(
             frame.t_ns, frame.camera, extraction.limb_points, noise_dn=extraction.noise_dn, radii_m=body.radii_m,
-            R_cam_from_body=frame.R_cam_from_body,
+            R_cam_from_body=frame.R_cam_from_body, gain_e_per_dn=gain, background_dn=sky_dn,
         )  # fmt: skip
 
     return Pipeline(run_extract, run_measure, nav.process_frame, lambda: summary_dict(nav.summary())), body

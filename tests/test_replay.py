@@ -186,3 +186,14 @@ def test_nothing_usable_exits_1_with_a_full_report(dataset, tmp_path, capsys):
     assert "no usable frame" in capsys.readouterr().err
     metrics = json.loads((report / "metrics.json").read_text())
     assert metrics["frames"]["total"] == metrics["frames"]["unreadable"] == N
+
+
+def test_sensor_model_from_dataset_metadata():
+    from opnav.frame import DatasetInfo
+    from replay.stages import sensor_model
+
+    base = dict(body="Mars", radii_m=(1.0, 1.0, 1.0), gm=1.0)
+    assert sensor_model(DatasetInfo(**base, extra={"gain_e_per_dn": "2.5", "bias_dn": "90"})) == (2.5, 90.0)
+    toml = "[camera]\nwidth = 8\n[sensor]\ngain_e_per_dn = 6.0\nbias_dn = 100.0\n"
+    assert sensor_model(DatasetInfo(**base, extra={"scenario_toml": toml})) == (6.0, 100.0)
+    assert sensor_model(DatasetInfo(**base)) == (None, 0.0)
