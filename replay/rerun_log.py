@@ -26,7 +26,8 @@ km keeps ~1 m resolution out to 10⁴ km, so precise errors are logged as float6
     conic/fit      LineStrips2D, fitted limb conic;  conic/true  LineStrips2D, exact truth conic
     center/measured, center/true   Points2D;  stars/true  Points2D
 
-``/errors/...``, ``/filter/...``, ``/timing/...`` — float64 ``Scalars`` per frame; ``/log`` — TextLog
+``/errors/...``, ``/filter/...`` (EKF NIS and position NEES; the measurement's limb-point NIS),
+``/timing/...`` — float64 ``Scalars`` per frame; ``/log`` — TextLog
 of frames without a measurement, gated or unreadable; ``/dataset`` — static metadata text.
 
 Timelines: ``frame`` (sequence = frame index) and ``time`` (timestamp = mid-exposure t_ns).
@@ -172,6 +173,7 @@ def log_static(rec: rr.RecordingStream, info: DatasetInfo, body: Body, camera: C
         "/errors/los/radius": ("apparent radius", (230, 160, 40)),
         "/filter/nis": ("NIS", (200, 120, 255)),
         "/filter/nees": ("NEES (position)", (255, 255, 255)),
+        "/filter/limb_nis": ("limb-point NIS of the measurement", (120, 220, 220)),
     }
     for axis, color in zip(("along", "cross1", "cross2"), ((230, 80, 80), (80, 200, 120), (80, 140, 230))):
         styles[f"/errors/position/{axis}/error"] = (f"{axis} error", color)
@@ -259,6 +261,8 @@ def log_measurement(rec: rr.RecordingStream, frame: Frame, measurement) -> None:
         rec.log(f"{IMAGE}/center/measured", rr.Clear(recursive=False))
         rec.log("/world/los", rr.Clear(recursive=False))
         return
+    if np.isfinite(measurement.nis):
+        rec.log("/filter/limb_nis", rr.Scalars(float(measurement.nis)))  # limb-point residual statistic (≈ 1)
     center = ideal_to_image_px(frame.camera, np.asarray(measurement.center_px, dtype=np.float64)[None])
     rec.log(f"{IMAGE}/center/measured", rr.Points2D(center, colors=[COLORS["measured"]], radii=[2.0]))
     if frame.truth is None:
