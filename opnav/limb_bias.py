@@ -121,14 +121,15 @@ def predict_limb_offsets(
 
 
 def smooth_profile(phi_sorted: F64, offset: F64, *, group: int = 25) -> LimbOffsetProfile:
-    """Median offset of consecutive groups of ``group`` points in φ order (at their mean angle).
+    """Median offset of consecutive groups of ``group`` points in φ order (at their mean angle);
+    arcs with fewer than 8 groups' worth of points get up to 8 groups of at least 5 points.
 
     The pointwise offsets carry the operator's pixel-phase error (±0.03 px for the 5×5 Zernike
     operator), which depends on where the limb crosses the pixel grid and so does not transfer from
     the predicted frame to the real one; the photometric part varies slowly with φ and survives.
     """
     n = len(offset)
-    k = max(n // group, 1)
+    k = max(n // group, min(n // 5, 8), 1)  # short arcs: up to 8 groups of ≥ 5 points
     edges = np.linspace(0, n, k + 1).astype(int)
     phi_g = np.array([phi_sorted[a:b].mean() for a, b in zip(edges[:-1], edges[1:])])
     off_g = np.array([np.median(offset[a:b]) for a, b in zip(edges[:-1], edges[1:])])

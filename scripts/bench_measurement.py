@@ -18,7 +18,7 @@ each seed adds sensor noise (``opnav.sensor.apply_sensor``), runs the ``du`` ext
 Calibration first, on separate seeds (``--cal-seeds``, from 1000): the signed distances of the
 extracted (raw or corrected) points to the exact limb conic are fitted per frame with
 b₀ + b₁ cos φ + b₂ sin φ; κ comes from the per-point scatter about that fit, σ₀ from the RMS of the
-frames' mean offsets and σ₁ from the RMS of b₁, b₂ (frames whose arc spans > 150°) over all
+frames' mean offsets and σ₁ from the RMS of b₁, b₂ (frames whose arc resolves them) over all
 calibration frames of all scenarios (one scene-agnostic model per pipeline).  The evaluation
 seeds 0…N−1 then use those models.
 
@@ -179,18 +179,16 @@ def observe(sc, signal, sensor, sun, seed, *, surface=SURFACE, psf_factor=1.0, r
     return frame
 
 
-def _span_rad(normal) -> float:
-    """Angular extent of the normal angles (rad): 2π minus the largest gap between sorted angles."""
-    phi = np.sort(np.arctan2(normal[:, 1], normal[:, 0]))
-    gaps = np.diff(np.r_[phi, phi[0] + 2 * np.pi])
-    return float(2 * np.pi - gaps.max())
+def _harmonics_resolved(normal) -> bool:
+    """True when b₀, b₁, b₂ are separable on this arc: condition number of the mode matrix < 10."""
+    return bool(np.linalg.cond(offset_modes(normal, len(normal))) < 10.0)
 
 
 def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, EdgeNoiseModel, list]:
     """Raw and corrected models.  κ from the per-point scatter about each frame's fitted offset
     harmonics; σ₀ from the RMS of the frames' mean offsets; σ₁ from the RMS of b₁, b₂ of the frames
-    whose limb arc spans more than 150° (on a shorter arc b₀ and b₁ are nearly collinear and the
-    fitted pair is meaningless, while their effect is already carried by σ₀)."""
+    whose arc resolves them (mode-matrix condition number < 10: on a short arc b₀ and b₁ are
+    nearly collinear and the fitted pair is meaningless, while their effect is carried by σ₀)."""
     acc = {"raw": ([], [], []), "corrected": ([], [], [])}
     rows = []
     for sc in scs:
@@ -201,7 +199,7 @@ def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, EdgeNoiseModel, list
             if fr is None or fr.profile is None:
                 continue
             normal = fr.res.limb_points.normal
-            wide = _span_rad(normal) > np.radians(150.0)
+            wide = _harmonics_resolved(normal)
             for name, off in (("raw", fr.offsets), ("corrected", fr.offsets - fr.profile.at(normal))):
                 b, keep, resid = offset_harmonics(off, normal)
                 mean = float(np.mean(off[keep]))
@@ -270,7 +268,7 @@ def main(argv=None) -> int:
     print(f"\nrendered {len(scs)} noise-free signals (+ their noise-free extraction) in {t_render:.1f} s\n")
 
     raw_model, cor_model, cal_rows = calibrate(scs, cache, args.cal_seeds)
-    print(f"### Calibration ({args.cal_seeds} seeds per scenario, seeds 1000+): limb offsets, px (+ outward): mean b₀ and first harmonics b₁ cos φ + b₂ sin φ (nan: arc < 150°)\n")
+    print(f"### Calibration ({args.cal_seeds} seeds per scenario, seeds 1000+): limb offsets, px (+ outward): mean b₀ and first harmonics b₁ cos φ + b₂ sin φ (nan: not resolved on the arc)\n")
     print("| scenario | raw b₀ | raw b₁ | raw b₂ | corrected b₀ | corrected b₁ | corrected b₂ |")
     print("|---|---|---|---|---|---|---|")
     for name, br, bc in cal_rows:
