@@ -102,7 +102,8 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
         tau = tau_small = float(config.threshold_dn)
     else:
         if bright - bg <= max(config.threshold_k * sigma_small, 1e-12):
-            return f"no_body: no contrast above the background (background {bg:.6g} DN, noise {sigma:.3g} DN, bright {bright:.6g} DN)"
+            return (f"no_body: nothing stands out from the background (dark level {bg:.6g} DN, noise {sigma:.3g} DN, "
+                    f"bright level {bright:.6g} DN): a blank or uniform image, or a body filling the whole field")
         floor = bg + config.threshold_frac * (bright - bg)
         tau = max(bg + config.threshold_k * sigma, floor)
         tau_small = max(bg + config.threshold_k * sigma_small, floor)
