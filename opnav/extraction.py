@@ -4,18 +4,24 @@ Stages, each a pure function in its own module, each returning a frozen dataclas
 so that replay can log every stage to Rerun:
 
     segmentation (§3)  →  Prewitt + NMS (eq. 5–9)  →  sun-side pseudo-edge removal (eq. 10–11)
-    →  sub-pixel relocation (Zernike eq. 12–25, or a baseline)  →  Halir–Flusser + MSAC (eq. 26–36)
+    →  sub-pixel relocation (Zernike eq. 12–25 + profile refinement, or a baseline)
+    →  Halir–Flusser + MSAC (eq. 26–36)  →  [with a body: shape-constrained refit, 3 unknowns]
     →  perspective-exact LOS / position from the conic and the body shape (``opnav.conic_los``)
 
 Methods (``ExtractionConfig.method``):
 
-- ``du``: the paper's pipeline with the 5×5 (or 7×7) Zernike operator and an edge-width correction;
+- ``du``: the paper's pipeline with the 5×5 (or 7×7) Zernike operator and an edge-width correction,
+  followed by a per-point least-squares fit of a pixel-integrated blurred step (``opnav.edge_profile``;
+  ``profile_refine``) and, when the body is known, a refit of the MSAC inliers as that body's exact
+  limb (``shape_constrained_fit``) — both switchable off to get the paper's method;
 - ``du-poly`` / ``du-gauss``: the same pipeline with Du's comparison sub-pixel methods
   (quadratic interpolation of the gradient magnitude along the gradient; Gaussian surface fit);
 - ``canny``: the baseline a user tries first — ``cv2.Canny`` on the whole image and ``cv2.fitEllipse``
   on all edge pixels (no segmentation, no pseudo-edge removal, pixel-level points).
 
 Pixel convention: (u, v) = (column, row), centre of the top-left pixel at (0, 0).
+The stage modules import the result types from here, so this module imports them inside the
+functions that run them (no import cycle).  Measured accuracy and speed: docs/results/extraction.md.
 """
 
 from __future__ import annotations
