@@ -38,6 +38,8 @@ F64 = NDArray[np.float64]
 GM_SUN = 1.32712440018e20
 """Sun's gravitational parameter, m³/s² (JPL DE430)."""
 
+_I3 = np.eye(3)
+
 
 @dataclass(frozen=True)
 class DynamicsConfig:
@@ -102,54 +104,51 @@ class DynamicsConfig:
         )
 
 
-def acceleration(r: ArrayLike, cfg: DynamicsConfig) -> F64:
-    """Acceleration (3,), m/s², at inertial position ``r`` (3,), m (module equation)."""
+def acceleration_and_gradient(r: ArrayLike, cfg: DynamicsConfig) -> tuple[F64, F64]:
+    """Acceleration a (3,), m/s², and gravity gradient G = ∂a/∂r (3, 3), 1/s², at inertial ``r`` (3,), m.
+
+    The J₂ gradient is d/dr of c r⁻⁵ [(1 − 5 z²/r²) r + 2 z k], c = −(3/2) J₂ μ R²:
+    c r⁻⁵ [(1 − 5z²/r²) I − 5 (1 − 7z²/r²) r rᵀ/r² − 10 z (r kᵀ + k rᵀ)/r² + 2 k kᵀ].
+    """
     r = np.asarray(r, dtype=np.float64)
     rn2 = float(r @ r)
     rn = np.sqrt(rn2)
-    a = -cfg.gm * r / (rn2 * rn)  # two-body
+    rr = np.outer(r, r) / rn2
+    k0 = -cfg.gm / (rn2 * rn)
+    a = k0 * r  # two-body
+    G = k0 * (_I3 - 3.0 * rr)
     if cfg.j2:
         k = np.asarray(cfg.pole_inertial)
-        z = float(r @ k)
+        zr = float(r @ k) / rn  # z / r
         c = -1.5 * cfg.j2 * cfg.gm * cfg.reference_radius_m**2 / rn**5
-        a = a + c * ((1.0 - 5.0 * z * z / rn2) * r + 2.0 * z * k)  # Vallado eq. 8-30 in vector form
+        a = a + c * ((1.0 - 5.0 * zr * zr) * r + 2.0 * zr * rn * k)  # Vallado eq. 8-30 in vector form
+        rk = np.outer(r, k) / rn
+        G = G + c * ((1.0 - 5.0 * zr * zr) * _I3 - 5.0 * (1.0 - 7.0 * zr * zr) * rr
+                     - 10.0 * zr * (rk + rk.T) + 2.0 * np.outer(k, k))
     if cfg.sun_position_m is not None:
-        s = np.asarray(cfg.sun_position_m)
-        d = s - r
-        a = a + cfg.gm_sun * (d / np.linalg.norm(d) ** 3 - s / np.linalg.norm(s) ** 3)  # Vallado eq. 8-36
-    return a
+        sv = np.asarray(cfg.sun_position_m)
+        d = sv - r
+        dn = np.linalg.norm(d)
+        a = a + cfg.gm_sun * (d / dn**3 - sv / np.linalg.norm(sv) ** 3)  # Vallado eq. 8-36
+        G = G - cfg.gm_sun / dn**3 * (_I3 - 3.0 * np.outer(d, d) / dn**2)
+    return a, G
+
+
+def acceleration(r: ArrayLike, cfg: DynamicsConfig) -> F64:
+    """Acceleration (3,), m/s², at inertial position ``r`` (3,), m (module equation)."""
+    return acceleration_and_gradient(r, cfg)[0]
 
 
 def acceleration_gradient(r: ArrayLike, cfg: DynamicsConfig) -> F64:
     """Gravity gradient G = ∂a/∂r (3, 3), 1/s², at inertial position ``r`` (3,), m."""
-    r = np.asarray(r, dtype=np.float64)
-    rn2 = float(r @ r)
-    rn = np.sqrt(rn2)
-    I3 = np.eye(3)
-    rr = np.outer(r, r)
-    G = -cfg.gm / rn**3 * (I3 - 3.0 * rr / rn2)
-    if cfg.j2:
-        k = np.asarray(cfg.pole_inertial)
-        z = float(r @ k)
-        c = -1.5 * cfg.j2 * cfg.gm * cfg.reference_radius_m**2
-        # d/dr of c [r r⁻⁵ − 5 z² r r⁻⁷ + 2 z k r⁻⁵], term by term
-        t1 = I3 / rn**5 - 5.0 * rr / rn**7
-        t2 = (z * z * I3 + 2.0 * z * np.outer(r, k)) / rn**7 - 7.0 * z * z * rr / rn**9
-        t3 = np.outer(k, k) / rn**5 - 5.0 * z * np.outer(k, r) / rn**7
-        G = G + c * (t1 - 5.0 * t2 + 2.0 * t3)
-    if cfg.sun_position_m is not None:
-        d = np.asarray(cfg.sun_position_m) - r
-        dn = np.linalg.norm(d)
-        G = G - cfg.gm_sun / dn**3 * (I3 - 3.0 * np.outer(d, d) / dn**2)
-    return G
+    return acceleration_and_gradient(r, cfg)[1]
 
 
 def _rhs(_t: float, y: F64, cfg: DynamicsConfig) -> F64:
     r = y[:3]
     Phi = y[6:].reshape(6, 6)
     if cfg.j2 or cfg.sun_position_m is not None:
-        a = acceleration(r, cfg)
-        G = acceleration_gradient(r, cfg)
+        a, G = acceleration_and_gradient(r, cfg)
     else:  # two-body only: the same formulas, inlined because this runs ~10² times per step
         rn2 = float(r @ r)
         k = -cfg.gm / (rn2 * np.sqrt(rn2))
@@ -162,9 +161,6 @@ def _rhs(_t: float, y: F64, cfg: DynamicsConfig) -> F64:
     dPhi[:3] = Phi[3:]  # Φ̇ = A Φ with A = [[0, I], [G, 0]]
     dPhi[3:] = G @ Phi[:3]
     return out
-
-
-_I3 = np.eye(3)
 
 
 @dataclass(frozen=True)
