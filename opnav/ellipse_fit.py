@@ -12,7 +12,9 @@ MSAC draws ``iterations`` random 5-point samples (seeded), computes the exact co
 (null vector of the 5×6 design, batched SVD), scores (a random subset of ≤ 400) points by the truncated squared
 Sampson distance min(d², t²), keeps the best, refits Halir–Flusser on its inliers (d < t) twice,
 then refines the conic by Gauss–Newton on the Sampson distances of the inliers (the algebraic fit
-is biased on partial arcs such as crescents).
+is biased on partial arcs such as crescents).  Centre, semi-axes and angle (eq. 33–36) come from
+``opnav.geometry.conic_to_ellipse``, the eigen-decomposition form of the same expressions (no
+case split on B = 0 or A ≷ C).
 """
 
 from __future__ import annotations
