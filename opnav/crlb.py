@@ -6,8 +6,9 @@ information is
 
     J_ij = Σ_k (∂μ_k/∂θ_i)(∂μ_k/∂θ_j) / σ_k²,        Cov(θ̂) ⪰ J⁻¹                       (1)
 
-(Kay 1993, §3.9; the dependence of σ_k² on θ adds a term (∂σ²)²/(2σ⁴) that is negligible for
-shot-noise-limited edges and is omitted, so the bound is slightly conservative-free).  The
+(Kay 1993, §3.9).  The dependence of σ_k² on θ adds a term (∂σ²/∂θ)²/(2σ⁴); relative to the
+first it is 1/(2σ²) in electrons (< 1e-3 at the limb here), so it is omitted and the quoted bound
+is larger than the exact one by at most that fraction.  The
 derivatives are central differences of a caller-supplied renderer.  The centre's bound is the
 (u, v) block of J⁻¹ with the other parameters (range, brightness) as nuisances; its
 ``sigma_px = √(tr Σ_uv)`` is what an RMS centre error |ê − e| is compared with.
