@@ -26,9 +26,16 @@ km keeps ~1 m resolution out to 10⁴ km, so precise errors are logged as float6
     conic/fit      LineStrips2D, fitted limb conic;  conic/true  LineStrips2D, exact truth conic
     center/measured, center/true   Points2D;  stars/true  Points2D
 
-``/errors/...``, ``/filter/...`` (EKF NIS and position NEES; the measurement's limb-point NIS),
-``/timing/...`` — float64 ``Scalars`` per frame; ``/log`` — TextLog
-of frames without a measurement, gated or unreadable; ``/dataset`` — static metadata text.
+Float64 ``Scalars`` per frame (several series on one entity where they share a plot, which keeps
+the chunk count and thus the recording's footer small)::
+
+    /errors/center            [Δu, Δv] px            /errors/los/los, /errors/los/radius   rad
+    /errors/position/<axis>   [error, +3σ, −3σ] m for axis along, cross1, cross2;  /errors/position/norm
+    /filter/nis, /filter/nees (position, 3 dof), /filter/limb_nis (the measurement's limb-point NIS)
+    /timing/stages            [decode, extraction, measurement, filter] ms;  /timing/logging
+
+``/log`` — TextLog of frames without a measurement, gated or unreadable, and file damage;
+``/dataset`` — static metadata text.
 
 Timelines: ``frame`` (sequence = frame index) and ``time`` (timestamp = mid-exposure t_ns).
 Conics and points are drawn in *image* pixels: ideal-pixel curves are mapped through the
@@ -37,6 +44,7 @@ camera's distortion so they sit on the raw image.
 
 from __future__ import annotations
 
+import datetime
 import time
 
 import numpy as np
@@ -56,6 +64,8 @@ F64 = NDArray[np.float64]
 KM = 1e-3
 
 IMAGE = "/world/camera/image"
+POSITION_AXES = ("along", "cross1", "cross2")
+TIMED_STAGES = ("decode", "extraction", "measurement", "filter")
 COLORS = {
     "edges": (90, 170, 255),
     "pseudo_edges": (255, 140, 0),
@@ -68,9 +78,25 @@ COLORS = {
 }
 
 
+def batcher_config() -> rr.ChunkBatcherConfig:
+    """Chunks of up to 1 s or 16 MiB instead of Rerun's 200 ms / 2 MiB.
+
+    The ``.rrd`` footer keeps one manifest entry per chunk in memory until the file is closed, and
+    the batcher cuts one chunk per entity per flush: at the default tick a long replay's memory
+    grows by ~100 KiB per frame (measured in ``scripts/bench_replay.py memory``); fewer, larger
+    chunks cut that and compress better.  Live viewers see data up to 1 s late.
+    """
+    config = rr.ChunkBatcherConfig.DEFAULT()
+    config.flush_tick = datetime.timedelta(seconds=1.0)
+    config.flush_num_bytes = 16 << 20
+    return config
+
+
 def new_recording(application_id: str, *, recording_id: str | None = None) -> rr.RecordingStream:
-    """A recording stream that is not the global default (explicit use only)."""
-    return rr.RecordingStream(application_id, recording_id=recording_id, make_default=False, make_thread_default=False)
+    """A recording stream that is not the global default (explicit use only), with :func:`batcher_config`."""
+    return rr.RecordingStream(
+        application_id, recording_id=recording_id, make_default=False, make_thread_default=False, batcher_config=batcher_config()
+    )
 
 
 def blueprint() -> rrb.Blueprint:
@@ -167,20 +193,21 @@ def log_static(rec: rr.RecordingStream, info: DatasetInfo, body: Body, camera: C
     lines += [f"- {k}: {v}" for k, v in {**info.extra, **options}.items()]
     rec.log("/dataset", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
     styles = {
-        "/errors/center/u": ("centre u", (230, 80, 80)),
-        "/errors/center/v": ("centre v", (80, 140, 230)),
-        "/errors/los/los": ("LOS", (80, 200, 120)),
-        "/errors/los/radius": ("apparent radius", (230, 160, 40)),
-        "/filter/nis": ("NIS", (200, 120, 255)),
-        "/filter/nees": ("NEES (position)", (255, 255, 255)),
-        "/filter/limb_nis": ("limb-point NIS of the measurement", (120, 220, 220)),
+        "/errors/center": (["centre u", "centre v"], [(230, 80, 80), (80, 140, 230)]),
+        "/errors/los/los": (["LOS"], [(80, 200, 120)]),
+        "/errors/los/radius": (["apparent radius"], [(230, 160, 40)]),
+        "/errors/position/norm": (["‖error‖"], [(255, 255, 255)]),
+        "/filter/nis": (["NIS"], [(200, 120, 255)]),
+        "/filter/nees": (["NEES (position)"], [(255, 255, 255)]),
+        "/filter/limb_nis": (["limb-point NIS of the measurement"], [(120, 220, 220)]),
+        "/timing/stages": (list(TIMED_STAGES), [(230, 80, 80), (80, 200, 120), (80, 140, 230), (230, 160, 40)]),
+        "/timing/logging": (["logging"], [(200, 120, 255)]),
     }
-    for axis, color in zip(("along", "cross1", "cross2"), ((230, 80, 80), (80, 200, 120), (80, 140, 230))):
-        styles[f"/errors/position/{axis}/error"] = (f"{axis} error", color)
-        styles[f"/errors/position/{axis}/plus3sigma"] = (f"{axis} +3σ", tuple(c // 2 for c in color))
-        styles[f"/errors/position/{axis}/minus3sigma"] = (f"{axis} −3σ", tuple(c // 2 for c in color))
-    for path, (name, color) in styles.items():
-        rec.log(path, rr.SeriesLines(names=[name], colors=[color]), static=True)
+    for axis, color in zip(POSITION_AXES, ((230, 80, 80), (80, 200, 120), (80, 140, 230))):
+        dim = tuple(c // 2 for c in color)
+        styles[f"/errors/position/{axis}"] = ([f"{axis} error", f"{axis} +3σ", f"{axis} −3σ"], [color, dim, dim])
+    for path, (names, colors) in styles.items():
+        rec.log(path, rr.SeriesLines(names=names, colors=colors), static=True)
 
 
 def log_frame(rec: rr.RecordingStream, frame: Frame, *, with_image: bool) -> None:
@@ -296,24 +323,21 @@ def log_filter(rec: rr.RecordingStream, step) -> None:
 def log_row(rec: rr.RecordingStream, row: FrameRow) -> None:
     """Float64 time series of every error, NIS/NEES, ±3σ bounds and stage times; a log line for non-measured frames."""
 
-    def scalar(path: str, value: float) -> None:
-        if np.isfinite(value):
-            rec.log(path, rr.Scalars(float(value)))
+    def scalars(path: str, *values: float) -> None:
+        if np.all(np.isfinite(values)):
+            rec.log(path, rr.Scalars(np.asarray(values, dtype=np.float64)))
 
-    scalar("/errors/center/u", row.center_error_px[0])
-    scalar("/errors/center/v", row.center_error_px[1])
-    scalar("/errors/los/los", row.los_error_rad)
-    scalar("/errors/los/radius", row.radius_error_rad)
-    scalar("/filter/nis", row.nis)
-    scalar("/filter/nees", row.nees)
-    for i, axis in enumerate(("along", "cross1", "cross2")):
-        scalar(f"/errors/position/{axis}/error", row.position_error_rtn_m[i])
-        scalar(f"/errors/position/{axis}/plus3sigma", 3.0 * row.position_sigma_rtn_m[i])
-        scalar(f"/errors/position/{axis}/minus3sigma", -3.0 * row.position_sigma_rtn_m[i])
-    scalar("/errors/position/norm", float(np.linalg.norm(row.position_error_m)))
-    for stage, ms in row.timings_ms.items():
-        if "." not in stage:
-            scalar(f"/timing/{stage}", ms)
+    scalars("/errors/center", *row.center_error_px)
+    scalars("/errors/los/los", row.los_error_rad)
+    scalars("/errors/los/radius", row.radius_error_rad)
+    scalars("/filter/nis", row.nis)
+    scalars("/filter/nees", row.nees)
+    for i, axis in enumerate(POSITION_AXES):
+        e, s3 = row.position_error_rtn_m[i], 3.0 * row.position_sigma_rtn_m[i]
+        scalars(f"/errors/position/{axis}", e, s3, -s3)
+    scalars("/errors/position/norm", float(np.linalg.norm(row.position_error_m)))
+    if all(k in row.timings_ms for k in TIMED_STAGES):
+        scalars("/timing/stages", *(row.timings_ms[k] for k in TIMED_STAGES))
     if row.status != "measured":
         level = rr.TextLogLevel.ERROR if row.status == "unreadable" else rr.TextLogLevel.WARN
         rec.log("/log", rr.TextLog(f"frame {row.index}: {row.status} — {row.reason}", level=level))

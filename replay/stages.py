@@ -20,6 +20,7 @@ import numpy as np
 from opnav.bodies import BODIES, Body, body_from_radii
 from opnav.extraction import METHODS, ExtractionConfig, extract
 from opnav.frame import DatasetInfo, Frame
+from opnav.limb_noise import estimate_noise_dn
 from opnav.measurement import Measurement, measure_limb_points
 
 from filter.ekf import NavConfig, NavFilter
@@ -107,8 +108,10 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
             return Measurement.failure(frame.t_ns, options.method, extraction.status or "failed", extraction.reason or "extraction failed")
         seg = extraction.segmentation
         sky_dn = 0.0 if seg is None else max(seg.background_dn - bias, 0.0)  # signal above the bias off the body
+        # methods without a segmentation stage (canny) measure no background noise: estimate it from the image
+        noise_dn = extraction.noise_dn if np.isfinite(extraction.noise_dn) else estimate_noise_dn(frame.image)
         return measure_limb_points(
-            frame.t_ns, frame.camera, extraction.limb_points, noise_dn=extraction.noise_dn, radii_m=body.radii_m,
+            frame.t_ns, frame.camera, extraction.limb_points, noise_dn=noise_dn, radii_m=body.radii_m,
             R_cam_from_body=frame.R_cam_from_body, gain_e_per_dn=gain, background_dn=sky_dn,
         )  # fmt: skip
 

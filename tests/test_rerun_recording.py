@@ -43,9 +43,9 @@ def test_expected_entities_timelines_and_blueprint(replayed):
         IMAGE, f"{IMAGE}/segmentation", f"{IMAGE}/edges", f"{IMAGE}/limb/points", f"{IMAGE}/conic/fit",
         f"{IMAGE}/conic/true", f"{IMAGE}/center/measured", f"{IMAGE}/center/true", f"{IMAGE}/stars/true",
         "/world/body", "/world/camera", "/world/los", "/world/truth/position", "/world/estimate/position",
-        "/world/estimate/covariance", "/errors/center/u", "/errors/center/v", "/errors/los/los", "/errors/los/radius",
-        "/errors/position/along/error", "/errors/position/along/plus3sigma", "/errors/position/cross1/minus3sigma",
-        "/filter/nees", "/timing/extraction", "/timing/filter", "/timing/decode", "/timing/logging",
+        "/world/estimate/covariance", "/errors/center", "/errors/los/los", "/errors/los/radius",
+        "/errors/position/along", "/errors/position/cross1", "/errors/position/cross2", "/errors/position/norm",
+        "/filter/nees", "/filter/nis", "/filter/limb_nis", "/timing/stages", "/timing/logging",
     ]  # fmt: skip
     for entity in per_frame:
         assert entity in ents, f"{entity} missing from the recording"
@@ -70,12 +70,17 @@ def test_images_are_lossless_uint16_and_thinned_by_image_every(replayed):
 
 def test_error_series_are_float64_and_match_the_report(replayed):
     rrd, out, _ = replayed
-    series = rrd_column(rrd, "/errors/center/u", "Scalars:scalars")
+    series = rrd_column(rrd, "/errors/center", "Scalars:scalars")
     assert series, "no centre-error series"
     rows = {r.index: r for r in out.result.rows}
     for k, value in series.items():
         assert str(value.type.value_type) == "double"
-        assert value.values.to_numpy()[0] == rows[k].center_error_px[0]  # float64, bit-exact
+        np.testing.assert_array_equal(value.values.to_numpy(), rows[k].center_error_px)  # float64, bit-exact
+    along = rrd_column(rrd, "/errors/position/along", "Scalars:scalars")
+    assert along
+    for k, value in along.items():
+        e, plus, minus = value.values.to_numpy()
+        assert e == rows[k].position_error_rtn_m[0] and plus == -minus == 3.0 * rows[k].position_sigma_rtn_m[0]
 
 
 def test_3d_positions_are_body_centred_km(replayed):
