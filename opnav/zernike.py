@@ -109,8 +109,9 @@ def _edge_patches(size: int, sigma_px: float, d_px: F64, angle: float, n_sub: in
     c = size // 2
     sub = (np.arange(n_sub) + 0.5) / n_sub - 0.5
     px = np.arange(size) - c
-    x = (px[None, :, None, None] + sub[None, None, None, :]) + 0 * sub[None, None, :, None]
-    y = (px[:, None, None, None] + sub[None, None, :, None]) + 0 * sub[None, None, None, :]
+    # sample coordinates, axes (row, column, sub-row, sub-column)
+    x = px[None, :, None, None] + sub[None, None, None, :] + np.zeros((size, 1, n_sub, 1))
+    y = px[:, None, None, None] + sub[None, None, :, None] + np.zeros((1, size, 1, n_sub))
     s = x * np.cos(angle) + y * np.sin(angle)  # (size, size, n_sub, n_sub)
     t = s[None] - d_px[:, None, None, None, None]
     vals = (t > 0).astype(np.float64) + 0.5 * (t == 0) if sigma_px == 0 else ndtr(t / sigma_px)
