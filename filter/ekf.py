@@ -45,6 +45,7 @@ from filter.models import (
     GeometryError,
     ModelKind,
     ViewGeometry,
+    attitude_sigmas,
     measurement_jacobian,
     predict_measurement,
     to_model_measurement,
@@ -66,8 +67,10 @@ class NavConfig:
         SNC white-acceleration PSD, m²/s³ (velocity variance grows by q per second).
     gate_probability : float
         χ² probability of the NIS gate; an update with NIS above χ²_m(p) is rejected.  1.0 disables gating.
-    attitude_sigma_rad : float
-        One-sigma attitude knowledge error per axis, rad, added to R (0: attitude taken as exact).
+    attitude_sigma_rad : float or (3,) tuple
+        One-sigma attitude knowledge error, rad, isotropic or about the camera x, y, z axes (roll
+        about the boresight last), added to R (0: attitude taken as exact).  Set it from the star
+        tracker's (or the dataset's) attitude error budget.
     use_j2 : bool
         Include the body's J₂ (about ``pole_inertial``) in the dynamics.
     pole_inertial : (3,) tuple
@@ -81,7 +84,7 @@ class NavConfig:
     model: ModelKind = ModelKind.LOS_DIAMETER
     accel_psd_m2_s3: float = 1e-14
     gate_probability: float = 0.9973
-    attitude_sigma_rad: float = 0.0
+    attitude_sigma_rad: float | tuple[float, float, float] = 0.0
     use_j2: bool = False
     pole_inertial: tuple[float, float, float] = (0.0, 0.0, 1.0)
     sun_position_m: tuple[float, float, float] | None = None
@@ -91,8 +94,11 @@ class NavConfig:
         object.__setattr__(self, "model", ModelKind(self.model))
         if not 0.0 < self.gate_probability <= 1.0:
             raise ValueError(f"NavConfig.gate_probability must be in (0, 1], got {self.gate_probability!r}")
-        if not (np.isfinite(self.attitude_sigma_rad) and self.attitude_sigma_rad >= 0):
-            raise ValueError(f"NavConfig.attitude_sigma_rad must be finite and ≥ 0, got {self.attitude_sigma_rad!r}")
+        try:
+            sig = attitude_sigmas(self.attitude_sigma_rad)
+        except ValueError as exc:
+            raise ValueError(f"NavConfig.{exc}") from None
+        object.__setattr__(self, "attitude_sigma_rad", float(sig[0]) if np.ndim(self.attitude_sigma_rad) == 0 else tuple(sig.tolist()))
         if not (np.isfinite(self.accel_psd_m2_s3) and self.accel_psd_m2_s3 >= 0):
             raise ValueError(f"NavConfig.accel_psd_m2_s3 must be finite and ≥ 0, got {self.accel_psd_m2_s3!r}")
 

@@ -3,10 +3,10 @@
 Position from one measurement, inertial frame (R_ic = R_cam_from_inertialᵀ):
 
 - horizon vector available (finite ``position_cam_m``):  r = −R_ic p,
-  P_rr = R_ic (Σ_p + σ_att² (|p|² I − p pᵀ)) R_icᵀ;
+  P_rr = R_ic (Σ_p + A(p)) R_icᵀ, A the attitude-error term of :mod:`filter.models`;
 - else LOS + range, ρ from ``range_m`` or, failing that, from the apparent radius of a sphere of
   the body's mean radius, ρ = R / sin α with σ_ρ = ρ σ_α / tan α (Mortari et al., eqs. 39–41):
-  r = −ρ R_ic m,  P_rr = R_ic (ρ² (Σ_m + σ_att² (I − m mᵀ)) + σ_ρ² m mᵀ) R_icᵀ.
+  r = −ρ R_ic m,  P_rr = R_ic (ρ² (Σ_m + A(m)) + σ_ρ² m mᵀ) R_icᵀ.
 
 Velocity, documented initial covariance:
 
@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from opnav.measurement import Measurement
 
 from filter.dynamics import DynamicsConfig, acceleration
+from filter.models import attitude_covariance
 
 F64 = NDArray[np.float64]
 
@@ -102,16 +103,15 @@ class PositionFix:
 
 
 def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_m: float, *,
-                 attitude_sigma_rad: float = 0.0) -> PositionFix | None:
+                 attitude_sigma_rad: float | ArrayLike = 0.0) -> PositionFix | None:
     """Position fix from one measurement (module notes), or None if it carries no usable position."""
     if not meas:
         return None
     R_ic = np.asarray(R_cam_from_inertial, dtype=np.float64).T
-    s2 = float(attitude_sigma_rad) ** 2
     p = np.asarray(meas.position_cam_m, dtype=np.float64)
     Sp = np.asarray(meas.position_cov_cam_m2, dtype=np.float64)
     if np.isfinite(p).all() and np.isfinite(Sp).all():
-        P = R_ic @ (Sp + s2 * (float(p @ p) * np.eye(3) - np.outer(p, p))) @ R_ic.T
+        P = R_ic @ (Sp + attitude_covariance(p, attitude_sigma_rad)) @ R_ic.T
         return PositionFix(int(meas.t_ns), -R_ic @ p, 0.5 * (P + P.T))
     m = np.asarray(meas.los_cam, dtype=np.float64)
     Sm = np.asarray(meas.los_cov, dtype=np.float64)
@@ -126,7 +126,7 @@ def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_
         s_rho = rho * float(meas.apparent_radius_sigma_rad) / np.tan(alpha)  # eq. 41
     else:
         return None
-    Pc = rho**2 * (Sm + s2 * (np.eye(3) - np.outer(m, m))) + s_rho**2 * np.outer(m, m)
+    Pc = rho**2 * (Sm + attitude_covariance(m, attitude_sigma_rad)) + s_rho**2 * np.outer(m, m)
     P = R_ic @ Pc @ R_ic.T
     return PositionFix(int(meas.t_ns), -rho * (R_ic @ m), 0.5 * (P + P.T))
 

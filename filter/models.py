@@ -26,11 +26,12 @@ definition of ``Measurement.apparent_radius_rad`` (asin(R/|r|) for a sphere).  I
 first-order eigenvalue perturbation, ∂λᵢ/∂s = 2 (vᵢ·A s) A vᵢ − 2 (vᵢᵀ A vᵢ) A s, which is well
 defined for a sphere too because α is symmetric in (λ₁, λ₂).
 
-Attitude knowledge.  If the attitude is known to σ_att per axis (small rotation δθ ~ N(0, σ² I)),
-a camera-frame vector p moves by δθ × p, adding σ² (|p|² I − p pᵀ) to its covariance: σ² I₂ to the
-LOS angles, J σ² (I − m mᵀ) Jᵀ to the pixel centroid, σ² (|p|² I − p pᵀ) to the position.  The
-apparent size is rotation-invariant.  This optional R inflation (``attitude_sigma_rad``) is how a
-star-tracker error budget enters; it is zero by default.
+Attitude knowledge.  If the attitude is known to σ = (σ_x, σ_y, σ_z) about the camera axes (small
+rotation δθ ~ N(0, Σ_θ), Σ_θ = diag σ²), a camera-frame vector p moves by δθ × p = −[p]× δθ, adding
+A(p) = [p]× Σ_θ [p]×ᵀ to its covariance: Eᵀ A(m) E to the LOS angles, J A(m) Jᵀ to the pixel
+centroid, A(p) to the position (for an isotropic σ, A(p) = σ² (|p|² I − p pᵀ)).  The apparent size is
+rotation-invariant.  This optional R inflation (``attitude_sigma_rad``, a scalar or one value per
+camera axis, roll about +z last) is how a star-tracker error budget enters; it is zero by default.
 
 Measurement noise always comes from the frame's own ``Measurement`` covariances.
 """
@@ -127,6 +128,28 @@ def tangent_basis(m: ArrayLike) -> F64:
     return np.stack([e1, e2, m], axis=1)
 
 
+def attitude_sigmas(attitude_sigma_rad: float | ArrayLike) -> F64:
+    """One-sigma attitude error (3,) about the camera x, y, z axes from a scalar or 3 values, rad.
+
+    Raises
+    ------
+    ValueError
+        If the values are negative, not finite, or not 1 or 3 of them.
+    """
+    s = np.broadcast_to(np.asarray(attitude_sigma_rad, dtype=np.float64), (3,)) if np.ndim(attitude_sigma_rad) == 0 \
+        else np.asarray(attitude_sigma_rad, dtype=np.float64)
+    if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s < 0):
+        raise ValueError(f"attitude_sigma_rad must be one or three finite values ≥ 0, got {attitude_sigma_rad!r}")
+    return np.array(s)
+
+
+def attitude_covariance(p: ArrayLike, attitude_sigma_rad: float | ArrayLike) -> F64:
+    """A(p) = [p]× diag(σ²) [p]×ᵀ (3, 3): covariance a camera attitude error adds to camera-frame vector ``p``."""
+    p = np.asarray(p, dtype=np.float64)
+    px = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+    return px @ np.diag(attitude_sigmas(attitude_sigma_rad) ** 2) @ px.T
+
+
 def _pixel_jacobian(camera: Camera, p: F64) -> F64:
     """∂(u, v)/∂p (2, 3) of the ideal pinhole at camera-frame point p."""
     x, y, z = p
@@ -137,7 +160,7 @@ def _pixel_jacobian(camera: Camera, p: F64) -> F64:
 
 
 def to_model_measurement(meas: Measurement, kind: ModelKind, geom: ViewGeometry, *,
-                         attitude_sigma_rad: float = 0.0) -> ModelMeasurement | Unusable:
+                         attitude_sigma_rad: float | ArrayLike = 0.0) -> ModelMeasurement | Unusable:
     """Reduce ``meas`` to the model's vector and noise; a falsy :class:`Unusable` if it cannot be used.
 
     Parameters
@@ -146,20 +169,20 @@ def to_model_measurement(meas: Measurement, kind: ModelKind, geom: ViewGeometry,
         Camera frame of the measured attitude, SI; failed measurements (``status != "ok"``) are unusable.
     kind : ModelKind
     geom : ViewGeometry
-    attitude_sigma_rad : float, optional
-        One-sigma attitude knowledge error per axis, rad; inflates R as in the module notes.
+    attitude_sigma_rad : float or (3,), optional
+        One-sigma attitude knowledge error, rad, isotropic or about camera x, y, z; inflates R as in
+        the module notes.
     """
     if not meas:
         return Unusable(f"measurement_{meas.status}", f"measurement status {meas.status!r}: {meas.reason}")
     for name in _FIELDS[kind]:
         if not np.all(np.isfinite(getattr(meas, name))):
             return Unusable("missing_" + name, f"model {kind.value} needs finite {name}, got NaN/inf")
-    s2 = float(attitude_sigma_rad) ** 2
     if kind is ModelKind.LOS_DIAMETER:
         basis = tangent_basis(meas.los_cam)
         E = basis[:, :2]
         R = np.zeros((3, 3))
-        R[:2, :2] = E.T @ np.asarray(meas.los_cov) @ E + s2 * np.eye(2)
+        R[:2, :2] = E.T @ (np.asarray(meas.los_cov) + attitude_covariance(basis[:, 2], attitude_sigma_rad)) @ E
         R[2, 2] = (2.0 * meas.apparent_radius_sigma_rad) ** 2
         z = np.array([0.0, 0.0, 2.0 * meas.apparent_radius_rad])
         return ModelMeasurement(kind, z, R, basis)
@@ -170,12 +193,12 @@ def to_model_measurement(meas: Measurement, kind: ModelKind, geom: ViewGeometry,
         m = np.asarray(meas.los_cam) / np.linalg.norm(meas.los_cam)
         J = _pixel_jacobian(cam, m)
         R = np.zeros((3, 3))
-        R[:2, :2] = np.asarray(meas.center_cov_px2) + s2 * J @ (np.eye(3) - np.outer(m, m)) @ J.T
+        R[:2, :2] = np.asarray(meas.center_cov_px2) + J @ attitude_covariance(m, attitude_sigma_rad) @ J.T
         R[2, 2] = (f / np.cos(alpha) ** 2 * meas.apparent_radius_sigma_rad) ** 2  # d(f tan α)/dα
         z = np.array([meas.center_px[0], meas.center_px[1], f * np.tan(alpha)])
         return ModelMeasurement(kind, z, R)
     p = np.asarray(meas.position_cam_m, dtype=np.float64)
-    R = np.asarray(meas.position_cov_cam_m2, dtype=np.float64) + s2 * (float(p @ p) * np.eye(3) - np.outer(p, p))
+    R = np.asarray(meas.position_cov_cam_m2, dtype=np.float64) + attitude_covariance(p, attitude_sigma_rad)
     return ModelMeasurement(kind, p.copy(), R)
 
 

@@ -96,17 +96,17 @@ def test_noise_covariance_comes_from_the_measurement():
     assert np.linalg.eigvalsh(mm.R).min() > 0  # the rank-2 LOS covariance became a regular 2×2 block
 
 
+@pytest.mark.parametrize("sigma", [2e-4, (1e-4, 2e-4, 6e-4)], ids=["isotropic", "per_axis"])
 @pytest.mark.parametrize("kind", list(ModelKind))
-def test_attitude_inflation_matches_simulated_attitude_errors(kind):
-    """Rotate the camera by δθ ~ N(0, σ² I) and compare the scatter of h with the documented R inflation."""
+def test_attitude_inflation_matches_simulated_attitude_errors(kind, sigma):
+    """Rotate the camera by δθ ~ N(0, diag σ²) (camera axes) and compare the scatter of h with the R inflation."""
     r = POSITIONS[0]
     geom, _, meas = _view(r)
-    sigma = 2e-4
     mm0 = to_model_measurement(meas, kind, geom)
     mm1 = to_model_measurement(meas, kind, geom, attitude_sigma_rad=sigma)
     expected = mm1.R - mm0.R
     x = np.r_[r, 0.0, 0.0, 0.0]
-    rots = Rotation.from_rotvec(np.random.default_rng(7).normal(0.0, sigma, (2000, 3)))
+    rots = Rotation.from_rotvec(np.random.default_rng(7).normal(0.0, np.broadcast_to(sigma, (3,)), (2000, 3)))
     zs = np.array([
         predict_measurement(x, mm0, ViewGeometry(R @ geom.R_cam_from_inertial, CAM, geom.radii_m, R_BI))
         for R in rots.as_matrix()
@@ -147,3 +147,11 @@ def test_position_fix_from_los_and_apparent_radius():
         fix = position_fix(m, geom.R_cam_from_inertial, MARS.mean_radius_m)
         err = fix.r - r
         assert err @ np.linalg.solve(fix.P, err) < 30.0  # χ²₃ at 99.9999 %
+
+
+@pytest.mark.parametrize("bad", [-1e-5, (1e-5, 2e-5), (1e-5, np.nan, 0.0)])
+def test_bad_attitude_sigma_is_rejected(bad):
+    from filter.ekf import NavConfig
+
+    with pytest.raises(ValueError, match="attitude_sigma_rad"):
+        NavConfig(attitude_sigma_rad=bad)
