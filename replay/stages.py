@@ -8,7 +8,8 @@ Per frame, with the frame's *stored* (measured) attitude:
    its own covariance-aware outlier rejection), per-point covariances from the edge-noise model
    with the image noise the segmentation measured plus shot noise when the dataset states the
    sensor gain (:func:`sensor_model`);
-3. ``filter.ekf.NavFilter.process_frame`` with the chosen measurement model.
+3. ``filter.ekf.NavFilter.process_frame`` with the chosen measurement model and the dataset's
+   attitude-knowledge error (:func:`attitude_sigma`) added to each measurement's covariance.
 """
 
 from __future__ import annotations
@@ -57,6 +58,27 @@ def sensor_model(info: DatasetInfo) -> tuple[float | None, float]:
     return (None if gain is None else float(gain)), float(sensor.get("bias_dn", 0.0))
 
 
+def attitude_sigma(info: DatasetInfo) -> float | tuple[float, float, float]:
+    """One-sigma knowledge error of the stored attitude, rad (isotropic, or about camera x, y, z).
+
+    From ``extra["attitude_sigma_rad"]`` (one number or three, comma-separated), else the
+    ``[attitude] error_sigma_rad`` of the embedded scenario TOML; 0 (attitude taken as exact) when
+    the dataset does not say.  The EKF adds it to each measurement's covariance.
+    """
+    if "attitude_sigma_rad" in info.extra:
+        values = [float(v) for v in info.extra["attitude_sigma_rad"].split(",")]
+    else:
+        try:
+            table = tomllib.loads(info.extra.get("scenario_toml", "")).get("attitude", {})
+        except tomllib.TOMLDecodeError:
+            return 0.0
+        raw = table.get("error_sigma_rad", 0.0)
+        values = [float(v) for v in raw] if isinstance(raw, list) else [float(raw)]
+    if len(values) not in (1, 3):
+        raise ValueError(f"dataset attitude_sigma_rad must be one number or three, got {values!r}")
+    return values[0] if len(values) == 1 else (values[0], values[1], values[2])
+
+
 def check_star_attitude() -> None:
     """``--attitude stars`` needs a star-identification attitude estimator, which opnav does not have yet."""
     raise ValueError(
@@ -98,7 +120,7 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
     body = dataset_body(info)
     gain, bias = sensor_model(info)
     config = ExtractionConfig(method=options.method)
-    nav = NavFilter(NavConfig(model=MODEL_KINDS[options.measurement]), body)
+    nav = NavFilter(NavConfig(model=MODEL_KINDS[options.measurement], attitude_sigma_rad=attitude_sigma(info)), body)
 
     def run_extract(frame: Frame):
         return extract(frame.image, frame.camera, config, sun_dir_cam=frame.sun_dir_cam, body=body, R_cam_from_body=frame.R_cam_from_body)

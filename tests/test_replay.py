@@ -197,3 +197,14 @@ def test_sensor_model_from_dataset_metadata():
     toml = "[camera]\nwidth = 8\n[sensor]\ngain_e_per_dn = 6.0\nbias_dn = 100.0\n"
     assert sensor_model(DatasetInfo(**base, extra={"scenario_toml": toml})) == (6.0, 100.0)
     assert sensor_model(DatasetInfo(**base)) == (None, 0.0)
+
+
+def test_attitude_sigma_from_dataset_metadata():
+    from opnav.frame import DatasetInfo
+    from replay.stages import attitude_sigma
+
+    base = dict(body="Mars", radii_m=(1.0, 1.0, 1.0), gm=1.0)
+    assert attitude_sigma(DatasetInfo(**base, extra={"attitude_sigma_rad": "1e-5"})) == 1e-5
+    toml = "[attitude]\nerror_sigma_rad = [3.0e-5, 3.0e-5, 1.0e-4]\n"
+    assert attitude_sigma(DatasetInfo(**base, extra={"scenario_toml": toml})) == (3e-5, 3e-5, 1e-4)
+    assert attitude_sigma(DatasetInfo(**base)) == 0.0
