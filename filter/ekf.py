@@ -79,6 +79,11 @@ class NavConfig:
         Body → Sun, inertial, m, for the third-body term; None leaves the Sun out.
     init : InitConfig
         Initialisation (see :mod:`filter.init`).
+    max_consecutive_rejections : int
+        After this many consecutive rejected updates the state is taken as lost (a diverged filter
+        gates every frame and never recovers): the filter re-initialises from the rejected frame's
+        position fix and the next usable one (two-frame, or fix + a-priori velocity in
+        ``MEASUREMENT_PRIOR_VELOCITY`` mode).  0 disables the reset.
     """
 
     model: ModelKind = ModelKind.LOS_DIAMETER
@@ -89,11 +94,14 @@ class NavConfig:
     pole_inertial: tuple[float, float, float] = (0.0, 0.0, 1.0)
     sun_position_m: tuple[float, float, float] | None = None
     init: InitConfig = field(default_factory=InitConfig)
+    max_consecutive_rejections: int = 5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "model", ModelKind(self.model))
         if not 0.0 < self.gate_probability <= 1.0:
             raise ValueError(f"NavConfig.gate_probability must be in (0, 1], got {self.gate_probability!r}")
+        if int(self.max_consecutive_rejections) != self.max_consecutive_rejections or self.max_consecutive_rejections < 0:
+            raise ValueError(f"NavConfig.max_consecutive_rejections must be an integer ≥ 0, got {self.max_consecutive_rejections!r}")
         try:
             sig = attitude_sigmas(self.attitude_sigma_rad)
         except ValueError as exc:
@@ -117,8 +125,9 @@ def _nan(*shape: int) -> F64:
 class FilterStep:
     """One filter step (one frame).
 
-    ``status`` is ``"waiting"`` (not initialised yet), ``"initialised"``, ``"updated"``,
-    ``"predicted"`` (no usable measurement) or ``"rejected"`` (gated); ``code`` is a short
+    ``status`` is ``"waiting"`` (not initialised yet), ``"initialised"`` (also after a reset),
+    ``"updated"``, ``"predicted"`` (no usable measurement) or ``"rejected"`` (gated; code
+    ``"gated_nis_reset"`` when it triggered a re-initialisation); ``code`` is a short
     machine-readable reason (``""`` when updated), ``reason`` the human-readable one.
     States are (r m, v m/s), inertial, body-relative; arrays are NaN where a quantity does not
     exist for the step (e.g. the innovation of a predict-only step).
@@ -198,6 +207,7 @@ class NavFilter:
         self._ekf = ExtendedKalmanFilter(dim_x=6, dim_z=3)  # all three models are 3-vectors
         self._t_ns: int | None = None
         self._pending_fix: PositionFix | None = None
+        self._n_rejected_in_row = 0
         self._steps: list[FilterStep] = []
         if config.init.mode is InitMode.PRIOR:
             prior = config.init.prior
@@ -326,9 +336,16 @@ class NavFilter:
         gate = nis_gate(self.config.gate_probability, mm.dim)
         stats = dict(z=mm.z, z_pred=z_pred, innovation=y, S=S, nis=nis, gate_threshold=gate)
         if not nis <= gate:
-            return self._record(t_ns, "rejected", "gated_nis",
-                                f"NIS {nis:.4g} > χ²_{mm.dim}({self.config.gate_probability}) = {gate:.4g}",
-                                gated=True, **common, **stats)
+            reason = f"NIS {nis:.4g} > χ²_{mm.dim}({self.config.gate_probability}) = {gate:.4g}"
+            self._n_rejected_in_row += 1
+            limit = self.config.max_consecutive_rejections
+            if limit and self._n_rejected_in_row >= limit:
+                self._reset(meas, geom)
+                return self._record(t_ns, "rejected", "gated_nis_reset",
+                                    f"{reason}; {limit} consecutive rejections: re-initialising from the measurements",
+                                    gated=True, **common, **stats)
+            return self._record(t_ns, "rejected", "gated_nis", reason, gated=True, **common, **stats)
+        self._n_rejected_in_row = 0
         ekf.update(mm.z.reshape(-1, 1), lambda x: measurement_jacobian(x.ravel(), mm, geom),
                    lambda x: predict_measurement(x.ravel(), mm, geom).reshape(-1, 1), R=mm.R)
         x_post = ekf.x.ravel().copy()
@@ -336,6 +353,13 @@ class NavFilter:
         ekf.P = P_post.copy()
         common.update(x_post=x_post, P_post=P_post)
         return self._record(t_ns, "updated", "", "", **common, **stats)
+
+    def _reset(self, meas: Measurement, geom: ViewGeometry) -> None:
+        """Drop the (lost) state; this frame's position fix becomes the first of a new initialisation."""
+        self._t_ns = None
+        self._n_rejected_in_row = 0
+        self._pending_fix = position_fix(meas, geom.R_cam_from_inertial, self.body.mean_radius_m,
+                                         attitude_sigma_rad=self.config.attitude_sigma_rad)
 
     def summary(self) -> FilterSummary:
         """Counts, reasons, mean NIS with its 95 % bounds, and the final state."""

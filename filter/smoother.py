@@ -42,19 +42,26 @@ def rts_smooth(steps: Sequence[FilterStep]) -> SmoothedTrack:
     Raises
     ------
     ValueError
-        If no step carries a state, or the steps are not one run's consecutive records.
+        If no step carries a state, or the steps are not one run's records in order.
+
+    Notes
+    -----
+    Smoothing does not cross a (re-)initialisation or a gap without a state: each such segment is
+    smoothed on its own.
     """
     live = [s for s in steps if s.has_state]
     if not live:
         raise ValueError("rts_smooth: no step carries a state (the filter never initialised)")
     idx = np.array([s.index for s in live])
-    if np.any(np.diff(idx) != 1):
-        raise ValueError("rts_smooth: steps must be consecutive records of one run")
+    if np.any(np.diff(idx) <= 0):
+        raise ValueError("rts_smooth: steps must be one run's records in order")
     n = len(live)
     xs = np.array([s.x_post for s in live])
     Ps = np.array([s.P_post for s in live])
     for k in range(n - 2, -1, -1):
         nxt = live[k + 1]
+        if nxt.status == "initialised" or nxt.index != live[k].index + 1:
+            continue  # a (re-)initialisation starts a new segment: its last state keeps the filtered value
         # C = P Φᵀ P⁻⁻¹ via a solve with the symmetric predicted covariance
         C = np.linalg.solve(nxt.P_prior, nxt.stm @ live[k].P_post).T
         xs[k] = live[k].x_post + C @ (xs[k + 1] - nxt.x_prior)

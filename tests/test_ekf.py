@@ -254,3 +254,22 @@ def test_process_frame_equals_process_and_repeated_times_are_allowed():
     assert a.steps[0].dt_s == pytest.approx(-1800.0)  # predicted backwards from the prior
     assert a.steps[2].dt_s == 0.0 and np.array_equal(a.steps[2].stm, np.eye(6))
     assert np.trace(a.steps[2].P_post) < np.trace(a.steps[1].P_post)  # a second image at the same time still informs
+
+
+def test_lost_filter_resets_after_consecutive_rejections_and_recovers():
+    """A confidently wrong prior (1000 km off, 1 km σ) gates every frame; after 5 rejections the filter
+    re-initialises from the measurements and becomes consistent again.  With the reset disabled it stays lost."""
+    scn = _scenario(_irregular_times(40, 1800.0, seed=9), seed=9)
+    meas, q_meas, _ = measure_scenario(scn, np.random.default_rng(8), **NOISE)
+    bad = Prior(int(scn.t_ns[0]), scn.x_true[0] + np.r_[1e6, 0, 0, 0, 0, 0], np.diag([1e3**2] * 3 + [0.1**2] * 3))
+    nav = NavFilter(_config(ModelKind.LOS_DIAMETER, bad), MARS)
+    steps = _run(nav, scn, meas, q_meas)
+    assert [s.code for s in steps[:5]] == ["gated_nis"] * 4 + ["gated_nis_reset"]
+    assert steps[5].status == "initialised"
+    assert nav.summary().reasons["gated_nis_reset"] == 1
+    nees = _nees(steps[5:], scn.x_true[5:])
+    assert np.mean(nees < chi2.ppf(0.999, 6)) >= 0.95 and nees[-1] < chi2.ppf(0.999, 6)
+    sm = rts_smooth(steps)  # smoothing runs per segment and does not cross the reset
+    np.testing.assert_array_equal(sm.x[4], steps[4].x_post)
+    stuck = NavFilter(_config(ModelKind.LOS_DIAMETER, bad, max_consecutive_rejections=0), MARS)
+    assert all(s.status == "rejected" for s in _run(stuck, scn, meas, q_meas))
