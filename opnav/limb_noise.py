@@ -82,16 +82,18 @@ class EdgeNoiseModel:
                 raise ValueError(f"EdgeNoiseModel.{name} must be >= 0, got {getattr(self, name)!r}")
 
 
-DU_ZERNIKE5 = EdgeNoiseModel(window_px=5.0, efficiency=4.74, bias_sigma_px=0.134, harmonic_sigma_px=0.062)
-"""The model calibrated for the ``du`` pipeline (5×5 Zernike) on rendered smooth lunar-Lambert bodies
-(PSF σ 0.8 px, 1024², apparent radius ≈ 240 px, phases 2°–125°, seeds 1000–1009 of each scenario):
-κ from the per-point scatter, σ₀/σ₁ from the RMS photometric limb offsets.  Reproduce with
+DU_ZERNIKE5 = EdgeNoiseModel(window_px=5.0, efficiency=2.34, bias_sigma_px=0.0828, harmonic_sigma_px=0.0659)
+"""The model calibrated for the ``du`` pipeline (5×5 Zernike + ML refinement, commit ec9d692) on rendered
+smooth lunar-Lambert bodies (PSF σ 0.8 px, 1024², apparent radius ≈ 240 px, phases 2°–125°, seeds
+1000–1009 of six scenarios): κ from the per-point scatter, σ₀/σ₁ from the RMS photometric limb offsets.  Reproduce with
 ``python scripts/bench_measurement.py --seeds 100 --cal-seeds 10 --mismatch-seeds 30``; numbers in
 ``docs/results/measurement.md``."""
 
-DU_ZERNIKE5_CORRECTED = EdgeNoiseModel(window_px=5.0, efficiency=4.82, bias_sigma_px=0.0104, harmonic_sigma_px=0.0076)
+DU_ZERNIKE5_CORRECTED = EdgeNoiseModel(window_px=5.0, efficiency=2.13, bias_sigma_px=0.0031, harmonic_sigma_px=0.0032)
 """As ``DU_ZERNIKE5``, for points corrected with the predicted photometric limb offset
-(:mod:`opnav.limb_bias`, right reflectance law): σ₀/σ₁ are the RMS offsets left after correction."""
+(:mod:`opnav.limb_bias`, right reflectance law): σ₀/σ₁ are the RMS offsets left after correction.
+They do not cover an error in the photometric model itself (see the "mismatched" rows of
+``docs/results/measurement.md``): with an uncertain reflectance law use ``DU_ZERNIKE5``."""
 
 
 def edge_sigma_px(
