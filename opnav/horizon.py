@@ -15,7 +15,8 @@ r'ᵀr' = nᵀn / (nᵀn − 1), hence
 
     r' = n / √(nᵀn − 1),    r = T⁻¹ r' = R D r'                                        (H2)
 
-(Christian & Robinson 2016, eqs. 19–27, derived here from the tangency condition; the sign is
+(Christian & Robinson 2016; the paper is not in the project's seeds, so this is derived here from
+the tangency condition and checked against ``opnav.geometry.limb_truth`` to 1e-9; the sign is
 fixed by s'ᵢᵀ n = +1 > 0, i.e. the body is in front of the camera.)  For a sphere of radius ρ,
 T = I/ρ, s' = s and ‖n‖ = 1/cos θ, so ‖r‖ = ρ ‖n‖/√(nᵀn − 1) = ρ / sin θ: the classical range
 from apparent size (Mortari et al., eq. 39).
@@ -74,8 +75,8 @@ class HorizonOptions:
     ----------
     ransac_iterations : int
         Number of random 3-point hypotheses for MSAC; 0 disables the robust start (use when the
-        points are known clean).  256 finds a clean triad with 99.9% probability up to ~60%
-        outliers.
+        points are known clean).  256 draws contain a clean triad with ≥ 99.9% probability up to
+        70% outliers (1 − (1 − 0.3³)²⁵⁶).
     inlier_sigma : float
         Normalised-residual threshold |yᵢ/σᵢ| for MSAC scoring and final rejection.
     score_points : int
@@ -367,8 +368,9 @@ def solve_horizon(
 
     References
     ----------
-    Christian & Robinson 2016, JGCD 39(6), eqs. 19–27 (whitened tangency and the linear solve);
-    Christian 2017 (first-order limb covariance).  Module docstring eqs. (H1)–(H3).
+    Christian & Robinson 2016, "Noniterative horizon-based optical navigation by Cholesky
+    factorization", JGCD (whitened tangency and the linear solve); Christian 2017 (first-order limb
+    covariance).  Derivation and equation labels (H1)–(H4) in the module docstring.
     """
     uv = check_points(uv_px)
     cov = point_covariances(uv, sigma_px, cov_px2)
