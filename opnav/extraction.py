@@ -16,6 +16,9 @@ Methods (``ExtractionConfig.method``):
   limb (``shape_constrained_fit``) — both switchable off to get the paper's method;
 - ``du-poly`` / ``du-gauss``: the same pipeline with Du's comparison sub-pixel methods
   (quadratic interpolation of the gradient magnitude along the gradient; Gaussian surface fit);
+- any of the ``du`` methods with ``ExtractionConfig.photometric``: the limb points moved inward by the
+  predicted photometric offset profile (``opnav.limb_bias``, render-and-extract at the first fit) and
+  fitted again — needs the body, its orientation and the Sun direction;
 - ``canny``: the baseline a user tries first — ``cv2.Canny`` on the whole image and ``cv2.fitEllipse``
   on all edge pixels (no segmentation, no pseudo-edge removal, pixel-level points).
 
@@ -27,7 +30,8 @@ functions that run them (no import cycle).  Measured accuracy and speed: docs/re
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -36,10 +40,46 @@ from numpy.typing import NDArray
 from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.geometry import Ellipse
+from opnav.render import SurfaceConfig
+
+if TYPE_CHECKING:
+    from opnav.limb_bias import LimbOffsetProfile
 
 F64 = NDArray[np.float64]
 
 METHODS = ("du", "du-poly", "du-gauss", "canny")
+
+
+@dataclass(frozen=True)
+class PhotometricModel:
+    """What is believed about the limb's photometry, for the photometric offset correction.
+
+    The lit limb of a lunar-Lambert (or Lommel–Seeliger) body is a bright rim narrower than the PSF,
+    so every step-edge locator puts the edge outside the geometric limb, by an amount that varies
+    along the arc with the local illumination (``docs/results/extraction.md``).  With this model the
+    extraction predicts that offset profile by render-and-extract (``opnav.limb_bias``) and refits.
+
+    Attributes
+    ----------
+    surface : SurfaceConfig
+        Reflectance law of the body (``opnav.render.SurfaceConfig``; the albedo level does not matter).
+    psf_sigma_px : float or None
+        Gaussian PSF σ, px, of the predicted frame. None: the extraction's edge-width estimate.
+    group : int
+        Points per median group of the tabulated offset profile (``opnav.limb_bias.smooth_profile``).
+    """
+
+    surface: SurfaceConfig = field(default_factory=SurfaceConfig)
+    psf_sigma_px: float | None = None
+    group: int = 25
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.surface, SurfaceConfig):
+            raise ValueError(f"PhotometricModel.surface must be an opnav.render.SurfaceConfig, got {type(self.surface).__name__}")
+        if self.psf_sigma_px is not None and not (np.isfinite(self.psf_sigma_px) and self.psf_sigma_px >= 0):
+            raise ValueError(f"PhotometricModel.psf_sigma_px must be None or >= 0, got {self.psf_sigma_px!r}")
+        if self.group < 1:
+            raise ValueError(f"PhotometricModel.group must be >= 1, got {self.group!r}")
 
 
 @dataclass(frozen=True)
@@ -108,6 +148,11 @@ class ExtractionConfig:
     canny_low, canny_high : float
         Hysteresis thresholds of the Canny baseline as multiples of the Otsu threshold of the
         8-bit-scaled, 5×5 Gaussian-smoothed image (the common recipe: high = Otsu, low = high/2).
+    photometric : PhotometricModel or None
+        ``du``/``du-poly``/``du-gauss`` with a known ``body`` and ``sun_dir_cam``: after the fit,
+        predict the photometric limb offset profile at the fitted position (render-and-extract,
+        ``opnav.limb_bias.predict_limb_offsets``), move the points inward by it and fit again.
+        None (default): no correction — the result then depends on no photometric assumption.
     """
 
     method: str = "du"
@@ -133,6 +178,7 @@ class ExtractionConfig:
     seed: int = 0
     canny_low: float = 0.5
     canny_high: float = 1.0
+    photometric: PhotometricModel | None = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -145,6 +191,10 @@ class ExtractionConfig:
             raise ValueError(f"ExtractionConfig.msac_iterations must be >= 1, got {self.msac_iterations!r}")
         if self.edge_blur_px is not None and not (np.isfinite(self.edge_blur_px) and self.edge_blur_px >= 0):
             raise ValueError(f"ExtractionConfig.edge_blur_px must be None or >= 0, got {self.edge_blur_px!r}")
+        if self.photometric is not None and not isinstance(self.photometric, PhotometricModel):
+            raise ValueError(f"ExtractionConfig.photometric must be None or a PhotometricModel, got {type(self.photometric).__name__}")
+        if self.photometric is not None and self.method == "canny":
+            raise ValueError("ExtractionConfig.photometric is not available for method 'canny' (pixel-level points)")
 
 
 @dataclass(frozen=True)
@@ -266,6 +316,9 @@ class ExtractionResult:
 
     Stages that did not run are None. ``timings_ms`` maps stage name → wall time, ms.
     ``noise_dn``: background noise σ, DN (at least the rounding noise 1/√12 for integer images).
+    ``limb_offsets``: with ``ExtractionConfig.photometric``, the predicted offset profile
+    (``opnav.limb_bias.LimbOffsetProfile``); ``limb_points`` are then the corrected points the fit used
+    (the raw ones are ``uv + δ(φ)·n``).
     Falsy when the extraction failed, so callers can write ``if not result:``.
     """
 
@@ -280,6 +333,7 @@ class ExtractionResult:
     measurement: ConicMeasurement | None = None
     noise_dn: float = float("nan")
     timings_ms: dict[str, float] = field(default_factory=dict)
+    limb_offsets: LimbOffsetProfile | None = None
 
     def __bool__(self) -> bool:
         return self.status == "ok"
@@ -471,7 +525,8 @@ def extract(
     -------
     ExtractionResult
         ``status`` "ok", or a failure code (``invalid_image``, ``no_body``, ``body_exceeds_image``,
-        ``too_few_points``, ``too_few_inliers``, ``not_an_ellipse``, ``degenerate_points``) with a reason.
+        ``too_few_points``, ``too_few_inliers``, ``not_an_ellipse``, ``degenerate_points``,
+        ``photometric_failed``) with a reason.
         A readable image never raises; a bad ``config``/``camera`` type does.
     """
     from opnav.gradient import edge_candidates
@@ -489,6 +544,8 @@ def extract(
         sun_dir_cam = np.asarray(sun_dir_cam, dtype=np.float64)
         if sun_dir_cam.shape != (3,) or not np.all(np.isfinite(sun_dir_cam)) or np.linalg.norm(sun_dir_cam) == 0:
             raise ValueError(f"sun_dir_cam must be a finite non-zero 3-vector, got {sun_dir_cam.tolist()!r}")
+    if config.photometric is not None and (body is None or sun_dir_cam is None):
+        raise ValueError("ExtractionConfig.photometric needs the body and sun_dir_cam (the offset profile is predicted from them)")
     method = config.method
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -560,7 +617,33 @@ def extract(
         method=method,
     )
     timings["subpixel"] = 1e3 * (time.perf_counter() - t0)
-    return _finish(method, camera, config, body, R_cam_from_body, points, timings, stages)
+    res = _finish(method, camera, config, body, R_cam_from_body, points, timings, stages)
+    if config.photometric is None or not res:
+        return res
+    return _photometric_refit(res, camera, config, body, R_cam_from_body, sun_dir_cam, timings, stages)
+
+
+def _photometric_refit(res, camera, config, body, R_cam_from_body, sun_dir_cam, timings, stages) -> ExtractionResult:
+    """Predict the photometric limb offset profile at the fitted position (``opnav.limb_bias``), move the
+    limb points inward by it and run the fit again; a predicted frame that cannot be extracted is a
+    ``photometric_failed`` result (the uncorrected fit is kept in its stages)."""
+    from opnav.limb_bias import correct_limb_points, predict_limb_offsets
+
+    model = config.photometric
+    pts = res.limb_points
+    t0 = time.perf_counter()
+    psf = float(np.median(pts.blur_px)) if model.psf_sigma_px is None else model.psf_sigma_px
+    R = np.eye(3) if R_cam_from_body is None else np.asarray(R_cam_from_body, dtype=np.float64)
+    profile = predict_limb_offsets(
+        camera, body, R, res.measurement.position_cam_m, sun_dir_cam, surface=model.surface, psf_sigma_px=psf,
+        config=replace(config, photometric=None), group=model.group,
+    )
+    timings["photometric"] = 1e3 * (time.perf_counter() - t0)
+    if not profile:
+        return _fail(res.method, f"photometric_failed: {profile.reason}", timings, limb_points=pts, fit=res.fit,
+                     measurement=res.measurement, **stages)
+    out = _finish(res.method, camera, config, body, R, correct_limb_points(pts, profile), timings, stages)
+    return replace(out, limb_offsets=profile)
 
 
 @dataclass(frozen=True)
