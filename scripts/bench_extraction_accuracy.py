@@ -11,6 +11,11 @@ also the edge-point RMS (distance of every limb point to the true circle).
 Variants: ``du-zernike-only`` is ``du`` without the per-point profile refinement (Zernike with the
 edge-width correction alone); ``du-free-ellipse`` without the shape-constrained refit (the paper's
 free 5-parameter ellipse); ``du-paper`` neither, with the paper's eq. 11 (cos > 0).
+``du+photometric`` is ``du`` with the photometric limb-offset correction (``ExtractionConfig.photometric``)
+using the scenario's reflectance law without its albedo texture (what can be known of a body) and the
+extraction's own edge-width estimate as PSF; ``du+photometric-mismatched`` the same with a deliberately
+wrong model (lunar-Lambert L fixed at 0.5 instead of McEwen's L(α), PSF σ 1.0 px instead of 0.8).
+Both need a rendered photometric scene: on the unit-step ``du_circle`` they are not run.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import numpy as np
 
 from opnav.crlb import center_bound, fisher_information, sensor_variance_dn2
 from opnav.ellipse_fit import sampson_distance
-from opnav.extraction import METHODS, ExtractionConfig, extract
+from opnav.extraction import METHODS, ExtractionConfig, PhotometricModel, extract
 from opnav.limb_scenarios import SCENARIOS, Scene, build, noisy_image, signal
 
 
@@ -57,7 +62,21 @@ VARIANTS = {
 """Benchmark-only method names: a pipeline method with changed options."""
 
 
-def config_for(method: str, cfg_kw: dict) -> ExtractionConfig:
+PHOTOMETRIC = ("du+photometric", "du+photometric-mismatched")
+"""Variants with the photometric correction; their model is built from the scenario (:func:`photometric_for`)."""
+
+
+def photometric_for(method: str, sc: Scene) -> PhotometricModel:
+    """The believed photometric model: the scenario's law without texture, or the deliberately wrong one."""
+    smooth = replace(sc.scenario.surface, texture_amplitude=0.0)
+    if method == "du+photometric":
+        return PhotometricModel(surface=smooth)
+    return PhotometricModel(surface=replace(smooth, lunar_lambert_L=0.5), psf_sigma_px=1.0)
+
+
+def config_for(method: str, cfg_kw: dict, sc: Scene) -> ExtractionConfig:
+    if method in PHOTOMETRIC:
+        return ExtractionConfig(method="du", photometric=photometric_for(method, sc), **cfg_kw)
     base, extra = VARIANTS.get(method, (method, {}))
     return ExtractionConfig(method=base, **{**cfg_kw, **extra})
 
@@ -70,12 +89,13 @@ def run(names, methods, seeds, cfg_kw):
         sc = build(name)
         crlb = scenario_crlb(sc)
         print(f"[{name}] built + CRLB in {time.perf_counter() - t0:.1f} s (CRLB {crlb:.4f} px)", file=sys.stderr)
-        stats = {m: {"e": [], "r": [], "los": [], "t": [], "fail": 0, "edge": []} for m in methods}
+        run_methods = [m for m in methods if not (m in PHOTOMETRIC and sc.scenario.unit_step_noise_var is not None)]
+        stats = {m: {"e": [], "r": [], "los": [], "t": [], "fail": 0, "edge": []} for m in run_methods}
         true_los = sc.r_cam_m / np.linalg.norm(sc.r_cam_m)
         for seed in range(seeds):
             img = noisy_image(sc, seed)
-            for m in methods:
-                cfg = config_for(m, cfg_kw)
+            for m in run_methods:
+                cfg = config_for(m, cfg_kw, sc)
                 t = time.perf_counter()
                 res = extract(img, sc.camera, cfg, sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
                 dt = time.perf_counter() - t
@@ -89,7 +109,7 @@ def run(names, methods, seeds, cfg_kw):
                 st["los"].append(float(np.arccos(np.clip(res.measurement.los_cam @ true_los, -1.0, 1.0))))
                 if sc.scenario.unit_step_noise_var is not None:
                     st["edge"].append(sampson_distance(sc.truth.conic, res.limb_points.uv_ideal_px[res.fit.inliers]))
-        for m in methods:
+        for m in run_methods:
             st = stats[m]
             e = np.array(st["e"]).reshape(-1, 2)
             n_ok = e.shape[0]
@@ -112,7 +132,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=50)
     p.add_argument("--scenarios", nargs="*", default=list(SCENARIOS))
-    p.add_argument("--methods", nargs="*", default=["du", "du-zernike-only", "du-free-ellipse", "du-paper", *METHODS[1:]])
+    p.add_argument("--methods", nargs="*",
+                   default=["du", "du-zernike-only", "du-free-ellipse", "du-paper", *METHODS[1:], *PHOTOMETRIC])
     p.add_argument("--zernike-size", type=int, default=5)
     a = p.parse_args(argv)
     rows, edge_rows = run(a.scenarios, a.methods, a.seeds, {"zernike_size": a.zernike_size})

@@ -6,8 +6,9 @@ import pytest
 from opnav.bodies import get_body
 from opnav.camera import Camera
 from opnav.ellipse_fit import sampson_distance
-from opnav.extraction import METHODS, ExtractionConfig, LimbExtractor, extract
+from opnav.extraction import METHODS, ExtractionConfig, LimbExtractor, PhotometricModel, extract
 from opnav.limb_scenarios import LimbScenario, build, noisy_image
+from opnav.render import SurfaceConfig
 
 
 @pytest.fixture(scope="module")
@@ -156,3 +157,55 @@ def test_shape_constrained_fit_on_a_cut_body():
     assert e_shaped < 0.1 and e_shaped < e_free
     d = sampson_distance(shaped.fit.conic, shaped.limb_points.uv_ideal_px[shaped.fit.inliers])
     assert np.sqrt(np.mean(d**2)) < 0.1
+
+
+@pytest.fixture(scope="module")
+def crescent():
+    return build(LimbScenario("t_cres", size=320, focal_px=4000.0, radius_px=90.0, center_px=(150.3, 170.6),
+                              phase_deg=120.0))
+
+
+def _centre_and_radius_errors(sc, config, seed):
+    res = extract(noisy_image(sc, seed), sc.camera, config, sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                  R_cam_from_body=sc.R_cam_from_body)
+    assert res.status == "ok", res.reason
+    e = np.linalg.norm(res.measurement.center_px - sc.truth.center_px)
+    dr = (res.measurement.apparent_radius_rad - sc.truth.apparent_radius_rad) * sc.camera.fx
+    return e, dr, res
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_photometric_correction_recovers_the_gibbous_limb(gibbous, seed):
+    # phase 50°: the bright lunar-Lambert rim pulls the raw edge ~0.1 px outward, unevenly along the arc
+    e_raw, dr_raw, _ = _centre_and_radius_errors(gibbous, ExtractionConfig(), seed)
+    e_fix, dr_fix, res = _centre_and_radius_errors(gibbous, ExtractionConfig(photometric=PhotometricModel()), seed)
+    assert e_raw > 0.06 and dr_raw > 0.08
+    assert e_fix < 0.04 and e_fix < e_raw / 2.5
+    assert abs(dr_fix) < 0.04
+    # the stored points are the raw ones moved inward by the stored profile
+    _, _, raw = _centre_and_radius_errors(gibbous, ExtractionConfig(), seed)
+    delta = res.limb_offsets.at(res.limb_points.normal)
+    assert np.all(delta > 0) and np.allclose(res.limb_points.uv_px + delta[:, None] * res.limb_points.normal,
+                                             raw.limb_points.uv_px)
+    # a wrong reflectance law (Lambert darkens towards the limb) predicts the wrong offsets: worse than none
+    e_lam, _, _ = _centre_and_radius_errors(
+        gibbous, ExtractionConfig(photometric=PhotometricModel(surface=SurfaceConfig(reflectance="lambert"))), seed)
+    assert e_lam > e_raw
+
+
+def test_photometric_correction_on_a_crescent(crescent):
+    e_raw, dr_raw, _ = _centre_and_radius_errors(crescent, ExtractionConfig(), 1)
+    e_fix, dr_fix, _ = _centre_and_radius_errors(crescent, ExtractionConfig(photometric=PhotometricModel()), 1)
+    assert e_raw > 0.2 and dr_raw > 0.25
+    assert e_fix < 0.12 and e_fix < e_raw / 2 and abs(dr_fix) < 0.12
+
+
+def test_photometric_option_misuse_raises(gibbous):
+    sc = gibbous
+    cfg = ExtractionConfig(photometric=PhotometricModel())
+    with pytest.raises(ValueError, match="body and sun_dir_cam"):
+        extract(noisy_image(sc, 1), sc.camera, cfg, sun_dir_cam=sc.sun_dir_cam)
+    with pytest.raises(ValueError, match="canny"):
+        ExtractionConfig(method="canny", photometric=PhotometricModel())
+    with pytest.raises(ValueError, match="psf_sigma_px"):
+        PhotometricModel(psf_sigma_px=-1.0)
