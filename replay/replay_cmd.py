@@ -21,6 +21,7 @@ import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from urllib.parse import quote
 
 import numpy as np
 import rerun as rr
@@ -34,6 +35,7 @@ from replay.report import write_failure_report, write_report
 from replay.stages import build_pipeline, check_star_attitude
 
 MEASUREMENTS = ("los-diameter", "pixel", "horizon")
+WEB_PORT = 9090  # --serve-web: HTTP port of the web viewer (Rerun's default)
 ATTITUDES = ("stored", "stars")
 
 
@@ -133,8 +135,9 @@ def open_sink(rec, args_rrd: Path | None, *, spawn: bool, serve_web: bool, bluep
         return "a spawned Rerun viewer"
     if serve_web:
         url = rec.serve_grpc(default_blueprint=blueprint)
-        rr.serve_web_viewer(connect_to=url, open_browser=False)
-        return f"the web viewer (gRPC {url}); keep this process running, Ctrl-C to stop"
+        rr.serve_web_viewer(web_port=WEB_PORT, connect_to=url, open_browser=False)
+        viewer = f"http://localhost:{WEB_PORT}/?url={quote(url, safe='')}"
+        return f"the web viewer at {viewer} (add &renderer=webgl without a GPU); keep this process running, Ctrl-C to stop"
     args_rrd.parent.mkdir(parents=True, exist_ok=True)
     rec.save(args_rrd, default_blueprint=blueprint)
     return str(args_rrd)
@@ -176,7 +179,9 @@ def replay_dataset(
         metrics = write_failure_report(report_dir, title=str(dataset), error=str(exc), options=options.as_dict())
         return ReplayOutcome(None, metrics, report_dir, "", str(exc))
     pipeline, body = build_pipeline(reader.info, options)
-    rec = rerun_log.new_recording("opnav_replay", recording_id=f"{dataset.stem}-{options.method}-{options.measurement}")
+    rec = rerun_log.new_recording(
+        "opnav_replay", recording_id=f"{dataset.stem}-{options.method}-{options.measurement}", live=spawn or serve_web
+    )
     where = open_sink(rec, rrd, spawn=spawn, serve_web=serve_web, blueprint=rerun_log.blueprint())
     logger = rerun_log.RecordLogger(rec, image_every=options.image_every)
     bar = Progress(progress)

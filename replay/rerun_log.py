@@ -78,25 +78,27 @@ COLORS = {
 }
 
 
-def batcher_config() -> rr.ChunkBatcherConfig:
-    """Chunks of up to 1 s or 16 MiB instead of Rerun's 200 ms / 2 MiB.
+def batcher_config(*, live: bool) -> rr.ChunkBatcherConfig:
+    """Rerun's default batching (200 ms / 2 MiB chunks) for live viewers; 5 s / 16 MiB chunks for files.
 
     The ``.rrd`` footer keeps one manifest entry per chunk in memory until the file is closed, and
     the batcher cuts one chunk per entity per flush: at the default tick a long replay's memory
-    grows by ~100 KiB per frame (measured in ``scripts/bench_replay.py memory``); fewer, larger
-    chunks cut that and compress better.  Live viewers see data up to 1 s late.
+    grows by ~100 KiB per frame, at 5 s by ~8 KiB (``scripts/bench_replay.py memory``,
+    ``docs/results/replay.md``).  Larger chunks also compress better.
     """
     config = rr.ChunkBatcherConfig.DEFAULT()
-    config.flush_tick = datetime.timedelta(seconds=1.0)
-    config.flush_num_bytes = 16 << 20
+    if not live:
+        config.flush_tick = datetime.timedelta(seconds=5.0)
+        config.flush_num_bytes = 16 << 20
     return config
 
 
-def new_recording(application_id: str, *, recording_id: str | None = None) -> rr.RecordingStream:
-    """A recording stream that is not the global default (explicit use only), with :func:`batcher_config`."""
+def new_recording(application_id: str, *, recording_id: str | None = None, live: bool = False) -> rr.RecordingStream:
+    """A recording stream that is not the global default (explicit use only); ``live`` for a viewer sink."""
     return rr.RecordingStream(
-        application_id, recording_id=recording_id, make_default=False, make_thread_default=False, batcher_config=batcher_config()
-    )
+        application_id, recording_id=recording_id, make_default=False, make_thread_default=False,
+        batcher_config=batcher_config(live=live),
+    )  # fmt: skip
 
 
 def blueprint() -> rrb.Blueprint:
