@@ -87,11 +87,14 @@ class Selection:
 class FrameRow:
     """Scalars kept per frame for the report (all errors are estimate − truth, SI units).
 
-    Pixel errors are in ideal pixels; ``los_error_rad`` is the angle between the measured LOS and
-    the true body-centre direction in the camera frame; position errors are in the inertial frame
-    and also split into along-range (along the true camera→body... see :func:`range_frame`) and two
-    cross-range components.  ``sigma_*`` are filter one-sigmas on the same axes.  NaN where a
-    quantity does not exist for the frame (no truth, no measurement, filter not initialised).
+    ``center_*`` are ideal pixels (``center_sigma_px``: the measurement's reported 1σ per axis);
+    ``los_error_rad`` is the angle between the measured LOS and the true body-centre direction in
+    the camera frame; ``meas_position_error_m`` is the horizon position's error (inertial, through
+    the true attitude, so only the image measurement is scored).  Filter position errors and
+    one-sigmas are inertial (``position_*``) and along-range / two cross-range
+    (``position_*_rtn_m``, axes of :func:`range_frame`); ``nees`` is the position NEES (3 dof),
+    ``nis``/``nis_dof`` the filter step's NIS and measurement dimension.  NaN where a quantity does
+    not exist for the frame (no truth, no measurement, filter not initialised).
     """
 
     index: int
