@@ -279,6 +279,11 @@ def run(args: argparse.Namespace) -> int:
     print(summary_table(outcome.metrics))
     for note in outcome.result.damage:
         print(f"file damage: {note}", file=sys.stderr)
+    unreadable = [r for r in outcome.result.rows if r.status == "unreadable"]
+    for r in unreadable[:5]:
+        print(f"unreadable frame {r.index if r.index >= 0 else '?'}: {r.reason}", file=sys.stderr)
+    if len(unreadable) > 5:
+        print(f"… {len(unreadable) - 5} more unreadable frames, all listed in {outcome.report_dir / 'report.md'}", file=sys.stderr)
     print(f"recording: {outcome.recording}\nreport: {outcome.report_dir / 'report.md'}  ({time.perf_counter() - t0:.1f} s)")
     if args.serve_web:
         try:

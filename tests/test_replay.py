@@ -154,7 +154,7 @@ def _rewrite(dataset: Path, path: Path, mutate) -> Path:
     return path
 
 
-def test_bad_messages_become_unreadable_frames_named_in_the_report(dataset, tmp_path):
+def test_bad_messages_become_unreadable_frames_named_in_the_report(dataset, tmp_path, capsys):
     from opnav.mcap_format import schemas as s
 
     def mutate(frame, topic, msg):
@@ -169,6 +169,8 @@ def test_bad_messages_become_unreadable_frames_named_in_the_report(dataset, tmp_
     bad = _rewrite(dataset, tmp_path / "bad_messages.mcap", mutate)
     report = tmp_path / "rep"
     assert main(["replay", str(bad), "--rrd", str(tmp_path / "b.rrd"), "--report", str(report), "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("unreadable frame") == 3 and str(bad) in err and s.ATTITUDE.name in err
     metrics = json.loads((report / "metrics.json").read_text())
     assert metrics["frames"]["total"] == N and metrics["frames"]["unreadable"] == 3
     assert metrics["frames"]["measured"] + metrics["frames"]["gated"] + metrics["frames"]["no_measurement"] == N - 3
