@@ -115,13 +115,26 @@ def predict_limb_offsets(
     truth = limb_truth(camera, body.radii_m, R, r)
     pts = res.limb_points
     offset = sampson_distance(truth.conic, pts.uv_ideal_px)  # + outward, px
-    phi = np.arctan2(pts.normal[:, 1], pts.normal[:, 0])
+    phi = unwrap_arc(np.arctan2(pts.normal[:, 1], pts.normal[:, 0]))
     order = np.argsort(phi)
     return smooth_profile(phi[order], offset[order], group=group)
 
 
+def unwrap_arc(phi: F64) -> F64:
+    """Angles (rad) shifted by multiples of 2π so that the largest empty gap of the circle lies at the ends.
+
+    A partial limb arc whose middle faces φ = ±π (Sun towards −u) would otherwise be split by the
+    atan2 cut, and a median group of :func:`smooth_profile` would straddle the arc's two far ends.
+    """
+    s = np.sort(np.mod(phi, 2.0 * np.pi))
+    gaps = np.diff(np.append(s, s[0] + 2.0 * np.pi))
+    start = s[(int(np.argmax(gaps)) + 1) % s.size]
+    return start + np.mod(phi - start, 2.0 * np.pi)
+
+
 def smooth_profile(phi_sorted: F64, offset: F64, *, group: int = 25) -> LimbOffsetProfile:
-    """Median offset of consecutive groups of ``group`` points in φ order (at their mean angle);
+    """Median offset of consecutive groups of ``group`` points in φ order (at their mean angle; φ must be
+    contiguous along the arc, see :func:`unwrap_arc`);
     arcs with fewer than 8 groups' worth of points get up to 8 groups of at least 5 points.
 
     The pointwise offsets carry the operator's pixel-phase error (±0.03 px for the 5×5 Zernike

@@ -180,8 +180,8 @@ def test_photometric_correction_recovers_the_gibbous_limb(gibbous, seed):
     e_raw, dr_raw, _ = _centre_and_radius_errors(gibbous, ExtractionConfig(), seed)
     e_fix, dr_fix, res = _centre_and_radius_errors(gibbous, ExtractionConfig(photometric=PhotometricModel()), seed)
     assert e_raw > 0.06 and dr_raw > 0.08
-    assert e_fix < 0.04 and e_fix < e_raw / 2.5
-    assert abs(dr_fix) < 0.04
+    assert e_fix < 0.03 and e_fix < e_raw / 4
+    assert abs(dr_fix) < 0.03
     # the stored points are the raw ones moved inward by the stored profile
     _, _, raw = _centre_and_radius_errors(gibbous, ExtractionConfig(), seed)
     delta = res.limb_offsets.at(res.limb_points.normal)
@@ -197,7 +197,7 @@ def test_photometric_correction_on_a_crescent(crescent):
     e_raw, dr_raw, _ = _centre_and_radius_errors(crescent, ExtractionConfig(), 1)
     e_fix, dr_fix, _ = _centre_and_radius_errors(crescent, ExtractionConfig(photometric=PhotometricModel()), 1)
     assert e_raw > 0.2 and dr_raw > 0.25
-    assert e_fix < 0.12 and e_fix < e_raw / 2 and abs(dr_fix) < 0.12
+    assert e_fix < 0.07 and e_fix < e_raw / 4 and abs(dr_fix) < 0.07
 
 
 def test_photometric_option_misuse_raises(gibbous):

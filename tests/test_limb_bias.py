@@ -59,3 +59,18 @@ def test_correct_limb_points_moves_points_inward_along_the_normal():
     moved = correct_limb_points(pts, flat)
     step = np.einsum("ni,ni->n", moved.uv_px - pts.uv_px, pts.normal)
     assert np.allclose(step, -0.25) and np.allclose(moved.uv_ideal_px - pts.uv_ideal_px, moved.uv_px - pts.uv_px)
+
+
+def test_arc_facing_minus_u_is_grouped_along_the_arc():
+    from opnav.limb_bias import smooth_profile, unwrap_arc
+
+    # an arc of ±1.2 rad around φ = π + 0.2 (split unevenly by the atan2 cut), offsets largest at its two ends (the cusps)
+    phi = np.mod(np.pi + 0.2 + np.linspace(-1.2, 1.2, 200) + np.pi, 2.0 * np.pi) - np.pi
+    offset = 0.1 + 0.1 * (np.linspace(-1.2, 1.2, 200) / 1.2) ** 2
+    un = unwrap_arc(phi)
+    order = np.argsort(un)
+    assert np.ptp(un) < 2.5 and np.all(np.diff(un[order]) < 0.02)
+    profile = smooth_profile(un[order], offset[order], group=20)
+    inner = (un > profile.phi_rad[0]) & (un < profile.phi_rad[-1])  # beyond the end nodes: flat across the gap
+    normals = np.stack([np.cos(phi), np.sin(phi)], axis=1)[inner]
+    assert np.max(np.abs(profile.at(normals) - offset[inner])) < 0.005
