@@ -136,7 +136,12 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     m = config.block_margin_px + scale
     bbox = (max(x0 - m, 0), max(y0 - m, 0), min(x0 + bw + m, w), min(y0 + bh + m, h))
     touches = x0 == 0 or y0 == 0 or x0 + bw >= sw or y0 + bh >= sh
-    mask_small = binary_fill_holes(labels == chosen).astype(np.uint8)  # dark texture inside is still body
+    # dark texture inside is still body; holes are filled on the blob's box only (1 px of sky around it)
+    sx, sy, sbw, sbh = (int(v) for v in stats[chosen, :4])
+    ys = slice(max(sy - 1, 0), sy + sbh + 1)
+    xs = slice(max(sx - 1, 0), sx + sbw + 1)
+    mask_small = np.zeros(labels.shape, dtype=np.uint8)
+    mask_small[ys, xs] = binary_fill_holes(labels[ys, xs] == chosen)
     contours, _ = cv2.findContours(mask_small, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     hull_small = np.zeros_like(mask_small)
     cv2.fillConvexPoly(hull_small, cv2.convexHull(np.vstack(contours)), 1)
