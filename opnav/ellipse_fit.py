@@ -105,6 +105,29 @@ def sampson_distance(C: F64, uv: F64) -> F64:
     return r / np.maximum(2.0 * np.sqrt(gx * gx + gy * gy), 1e-300)
 
 
+def sampson_jacobian(C: F64, uv: F64) -> F64:
+    """Derivatives (N, 6) of :func:`sampson_distance` with respect to the coefficients (A, B, C, D, E, F)
+    of Ax² + Bxy + Cy² + Dx + Ey + F (``C[0, 1] = B/2``, ``C[0, 2] = D/2``, ``C[1, 2] = E/2``).
+
+    With r = φ·a, φ = (x², xy, y², x, y, 1) (the design row of eq. 26) and ∇ = (P_x, P_y) =
+    (2Ax + By + D, Bx + 2Cy + E): d = r/|∇| and ∂d/∂a = φ/|∇| − r (P_x ∂P_x/∂a + P_y ∂P_y/∂a)/|∇|³.
+    """
+    C = np.asarray(C, dtype=np.float64)
+    x, y = uv[:, 0], uv[:, 1]
+    px = 2.0 * (C[0, 0] * x + C[0, 1] * y + C[0, 2])
+    py = 2.0 * (C[0, 1] * x + C[1, 1] * y + C[1, 2])
+    r = (C[0, 0] * x + 2.0 * C[0, 1] * y + 2.0 * C[0, 2]) * x + (C[1, 1] * y + 2.0 * C[1, 2]) * y + C[2, 2]
+    g2 = np.maximum(px * px + py * py, 1e-300)
+    g = np.sqrt(g2)
+    k = r / (g2 * g)
+    one = np.ones_like(x)
+    zero = np.zeros_like(x)
+    phi = np.stack([x * x, x * y, y * y, x, y, one], axis=1)
+    dpx = np.stack([2.0 * x, y, zero, one, zero, zero], axis=1)
+    dpy = np.stack([zero, x, 2.0 * y, zero, one, zero], axis=1)
+    return phi / g[:, None] - k[:, None] * (px[:, None] * dpx + py[:, None] * dpy)
+
+
 def _five_point_conics(xn: F64) -> F64:
     """Exact conics (K, 3, 3) through 5-point samples (K, 5, 2) (normalised coordinates)."""
     x, y = xn[..., 0], xn[..., 1]
@@ -127,7 +150,10 @@ def _refine_sampson(C0: F64, uv: F64) -> F64:
     def resid(a: F64) -> F64:
         return sampson_distance(_coeffs_to_conic(a / np.linalg.norm(a)), xn)
 
-    sol = least_squares(resid, a0, method="lm", x_scale="jac", max_nfev=50)
+    def jac(a: F64) -> F64:  # d is invariant to the scale of a, so ∂d/∂a needs no normalisation term
+        return sampson_jacobian(_coeffs_to_conic(a), xn)
+
+    sol = least_squares(resid, a0, jac=jac, method="lm", x_scale="jac", max_nfev=50)
     return normalize_conic(H.T @ _coeffs_to_conic(sol.x / np.linalg.norm(sol.x)) @ H)
 
 
@@ -172,7 +198,8 @@ def msac_ellipse(
     xn = uv * H[0, 0] + H[:2, 2]
     Cs = _five_point_conics(xn[idx])
     det2 = Cs[:, 0, 0] * Cs[:, 1, 1] - Cs[:, 0, 1] ** 2
-    distinct = np.array([len(set(r)) == 5 for r in idx])
+    srt = np.sort(idx, axis=1)
+    distinct = np.all(srt[:, 1:] != srt[:, :-1], axis=1)
     usable = (det2 > 0) & distinct
     if not usable.any():
         return FitFailure("not_an_ellipse: no 5-point sample gave an ellipse")
