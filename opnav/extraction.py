@@ -67,11 +67,13 @@ class PhotometricModel:
         Gaussian PSF σ, px, of the predicted frame. None: the extraction's edge-width estimate.
     group : int
         Points per median group of the tabulated offset profile (``opnav.limb_bias.smooth_profile``).
+        10 follows the steep rise of the offset towards the cusps (groups of 25, the measurement
+        stage's default, leave 0.009 px centre bias on the gibbous 60° scenario, 10 leaves < 0.002 px).
     """
 
     surface: SurfaceConfig = field(default_factory=SurfaceConfig)
     psf_sigma_px: float | None = None
-    group: int = 25
+    group: int = 10
 
     def __post_init__(self) -> None:
         if not isinstance(self.surface, SurfaceConfig):
