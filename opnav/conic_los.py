@@ -102,17 +102,31 @@ def fit_position(
     """
     from scipy.optimize import least_squares
 
-    from opnav.ellipse_fit import sampson_distance
-    from opnav.geometry import limb_conic
+    from opnav.ellipse_fit import sampson_distance, sampson_jacobian
+    from opnav.geometry import limb_cone, limb_conic
 
     uv = np.asarray(uv, dtype=np.float64)
     R = np.eye(3) if R_cam_from_body is None else np.asarray(R_cam_from_body, dtype=np.float64)
     A = R @ np.diag(1.0 / np.square(np.asarray(radii_m, dtype=np.float64))) @ R.T
     r0 = np.asarray(r0_m, dtype=np.float64)
     scale = float(np.linalg.norm(r0))
+    Kinv = camera.K_inv
 
     def resid(x: F64) -> F64:
         return sampson_distance(limb_conic(camera, A, x * scale), uv)
 
-    sol = least_squares(resid, r0 / scale, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=200)
+    def jac(x: F64) -> F64:
+        # d is invariant to the conic's positive scale, so differentiate the unnormalised K⁻ᵀ M K⁻¹ and
+        # carry the sign normalize_conic picks; ∂M/∂r_k = a_k (Ar)ᵀ + (Ar) a_kᵀ − 2 (Ar)_k A (eq. 1)
+        r = x * scale
+        C = Kinv.T @ limb_cone(A, r) @ Kinv
+        sign = 1.0 if np.trace(C[:2, :2]) >= 0 else -1.0
+        Ar = A @ r
+        dM = A[:, :, None] * Ar[None, None, :]
+        dM = dM.transpose(1, 0, 2) + dM.transpose(1, 2, 0) - 2.0 * Ar[:, None, None] * A[None, :, :]  # (k, 3, 3)
+        dC = Kinv.T @ dM @ Kinv
+        dcoef = np.stack([dC[:, 0, 0], 2 * dC[:, 0, 1], dC[:, 1, 1], 2 * dC[:, 0, 2], 2 * dC[:, 1, 2], dC[:, 2, 2]], axis=0)
+        return sign * scale * (sampson_jacobian(C, uv) @ dcoef)
+
+    sol = least_squares(resid, r0 / scale, jac=jac, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=200)
     return sol.x * scale
