@@ -93,7 +93,9 @@ class FrameRow:
     the true attitude, so only the image measurement is scored).  Filter position errors and
     one-sigmas are inertial (``position_*``) and along-range / two cross-range
     (``position_*_rtn_m``, axes of :func:`range_frame`); ``nees`` is the position NEES (3 dof),
-    ``nis``/``nis_dof`` the filter step's NIS and measurement dimension.  NaN where a quantity does
+    ``nis``/``nis_dof`` the filter step's NIS and measurement dimension.  ``center_nees`` (2 dof)
+    and ``meas_position_nees`` (3 dof) are the measurement's own normalised errors against its
+    reported covariances (≈ dof on average when those are honest).  NaN where a quantity does
     not exist for the frame (no truth, no measurement, filter not initialised).
     """
 
@@ -117,6 +119,8 @@ class FrameRow:
     nis: float
     nis_dof: int
     timings_ms: dict[str, float] = field(default_factory=dict)
+    center_nees: float = float("nan")
+    meas_position_nees: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -184,6 +188,17 @@ def _nan(n: int) -> F64:
     return np.full(n, np.nan)
 
 
+def _normalised_error(e: F64, cov) -> float:
+    """eᵀ Σ⁻¹ e, or NaN when Σ is missing or singular."""
+    cov = np.asarray(cov, dtype=np.float64)
+    if not (np.all(np.isfinite(e)) and np.all(np.isfinite(cov))):
+        return float("nan")
+    try:
+        return float(e @ np.linalg.solve(cov, e))
+    except np.linalg.LinAlgError:
+        return float("nan")
+
+
 def score_frame(
     frame: Frame, measurement: object | None, step: object | None, *, status: str, reason: str, timings_ms: dict[str, float]
 ) -> FrameRow:
@@ -210,6 +225,7 @@ def score_frame(
     center_true = _nan(2) if truth is None else np.asarray(truth.center_px, dtype=np.float64)
     radius_err = los_err = float("nan")
     meas_pos_err = _nan(3)
+    center_nees = meas_pos_nees = float("nan")
     if measurement is not None and bool(measurement):
         center = np.asarray(measurement.center_px, dtype=np.float64)
         center_sig = np.sqrt(np.diag(np.asarray(measurement.center_cov_px2, dtype=np.float64)))
@@ -218,11 +234,13 @@ def score_frame(
             radius_err = float(measurement.apparent_radius_rad - truth.apparent_radius_rad)
             los = np.asarray(measurement.los_cam, dtype=np.float64)
             los_err = float(np.arctan2(np.linalg.norm(np.cross(los, r_true)), los @ r_true))
+            center_nees = _normalised_error(center - center_true, measurement.center_cov_px2)
             pos_cam = np.asarray(measurement.position_cam_m, dtype=np.float64)
             if np.all(np.isfinite(pos_cam)):
                 # horizon position is the body centre in the true camera frame; spacecraft = −R_i←c r_c
                 R_i_from_true_cam = Rotation.from_quat(truth.q_inertial_from_cam).as_matrix()
                 meas_pos_err = -R_i_from_true_cam @ pos_cam - truth.position_m
+                meas_pos_nees = _normalised_error(pos_cam - r_true, measurement.position_cov_cam_m2)
     pos_err = pos_sig = rtn_err = rtn_sig = _nan(3)
     nees = float("nan")
     if step is not None and getattr(step, "x_post", None) is not None and truth is not None:
@@ -259,6 +277,8 @@ def score_frame(
         nis=nis,
         nis_dof=nis_dof,
         timings_ms=timings_ms,
+        center_nees=center_nees,
+        meas_position_nees=meas_pos_nees,
     )
 
 

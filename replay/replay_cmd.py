@@ -245,6 +245,10 @@ def summary_table(metrics: dict) -> str:
          f"{fr['total']} / {fr['measured']} / {fr['no_measurement']} / {fr['gated']} / {fr['unreadable']}"),
         ("centre error ‖Δ(u,v)‖ mean / RMS / max, px", f"{f(c['mean'])} / {f(c['rms'])} / {f(c['max'])}"),
         ("LOS error RMS, rad", f(metrics["los_error_rad"]["rms"])),
+        ("measurement centre NEES mean (2 dof; 95% bounds)",
+         f"{f(metrics['measurement_consistency']['center_nees']['mean'], '.3g')} "
+         f"({f(metrics['measurement_consistency']['center_nees']['lower95'], '.3f')}–"
+         f"{f(metrics['measurement_consistency']['center_nees']['upper95'], '.3f')})"),
         ("final EKF position error, m (fraction of range)", f"{f(p['final'])} ({f(frac['final'])})"),
         ("final EKF 1σ / range", f(metrics["position_sigma_frac_range"]["final"])),
         ("mean NEES (95% bounds)",

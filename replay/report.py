@@ -9,6 +9,8 @@ Statistics (all errors are estimate − truth from the dataset's truth channel):
   the RMS of the norm over all frames with an estimate; ``position_error_frac_range.final`` and
   ``position_sigma_frac_range.final`` divide the final error and the final 1σ (√trace P_pos) by
   the true range;
+- measurement consistency: the centre NEES eᵀΣ⁻¹e (2 dof) and the horizon position NEES (3 dof)
+  of each measurement against its own reported covariance, mean with the same χ² bounds;
 - NEES of the position (3 dof per frame): mean and the two-sided 95% chi-square bounds of the
   mean over N frames, χ²₃ₙ(0.025)/N and χ²₃ₙ(0.975)/N (Bar-Shalom et al. 2001, §5.4); NIS likewise
   with each frame's measurement dimension, over the frames whose update was used (not gated);
@@ -111,6 +113,10 @@ def compute_metrics(result: ReplayResult) -> dict:
     meas_pos = np.array([np.linalg.norm(r.meas_position_error_m) for r in measured])
     meas_frac = np.array([np.linalg.norm(r.meas_position_error_m) / r.range_true_m for r in measured])
     nees = _chi2_mean_bounds(np.array([r.nees for r in rows]), np.full(len(rows), 3))
+    consistency = {
+        "center_nees": _chi2_mean_bounds(np.array([r.center_nees for r in measured]), np.full(len(measured), 2)),
+        "position_nees": _chi2_mean_bounds(np.array([r.meas_position_nees for r in measured]), np.full(len(measured), 3)),
+    }
     used = [r for r in rows if r.status == "measured"]  # gated frames' NIS is the gate's business, not consistency
     nis = _chi2_mean_bounds(np.array([r.nis for r in used]), np.array([r.nis_dof for r in used]))
     stages = sorted({k for r in rows for k in r.timings_ms})
@@ -131,6 +137,7 @@ def compute_metrics(result: ReplayResult) -> dict:
         "position_sigma_frac_range": sig_frac,
         "nees": nees,
         "nis": nis,
+        "measurement_consistency": consistency,
         "timing_ms": timing,
         "throughput_fps": float(len(processed) / result.wall_s) if result.wall_s > 0 else None,
         "per_frame_ms_median": float(np.median(per_frame_total)) if per_frame_total else None,
@@ -145,7 +152,7 @@ CSV_COLUMNS = (
     "meas_pos_err_x_m", "meas_pos_err_y_m", "meas_pos_err_z_m",
     "pos_err_x_m", "pos_err_y_m", "pos_err_z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m",
     "err_along_m", "err_cross1_m", "err_cross2_m", "sigma_along_m", "sigma_cross1_m", "sigma_cross2_m",
-    "nees", "nis", "nis_dof",
+    "nees", "nis", "nis_dof", "center_nees", "meas_position_nees",
 )  # fmt: skip
 
 
@@ -154,7 +161,7 @@ def _csv_row(r: FrameRow) -> list:
         r.index, r.t_ns, r.status, r.reason, *r.center_px, *r.center_true_px, *r.center_sigma_px,
         r.radius_error_rad, r.los_error_rad, r.range_true_m, *r.meas_position_error_m,
         *r.position_error_m, *r.position_sigma_m, *r.position_error_rtn_m, *r.position_sigma_rtn_m,
-        r.nees, r.nis, r.nis_dof,
+        r.nees, r.nis, r.nis_dof, r.center_nees, r.meas_position_nees,
     ]  # fmt: skip
 
 
@@ -312,6 +319,20 @@ def write_report(
         "",
         f"Centre bias (u, v): {_fmt(c['bias_u'])}, {_fmt(c['bias_v'])} px; RMS of the reported 1σ (‖σ_u, σ_v‖): "
         f"{_fmt(c['reported_sigma_rms'])} px — compare with the RMS error above.",
+        "",
+        "Measurement consistency (the measurement's own normalised errors against its reported covariances; "
+        "≈ dof when honest):",
+        "",
+        "| quantity | mean (95% bounds of the mean) | frames inside their own 95% interval |",
+        "|---|---|---|",
+    ]
+    for key, label in (("center_nees", "centre NEES (2 dof)"), ("position_nees", "horizon position NEES (3 dof)")):
+        m = metrics["measurement_consistency"][key]
+        lines.append(
+            f"| {label} | {_fmt(m['mean'], '.3g')} ({_fmt(m['lower95'], '.3f')}–{_fmt(m['upper95'], '.3f')}) | "
+            f"{_fmt(m['fraction_inside95'], '.1%')} |"
+        )
+    lines += [
         "",
         "## Filter",
         "",

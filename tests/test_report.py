@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 
@@ -112,6 +113,7 @@ def test_metric_definitions_on_hand_made_rows():
         _row(2, "unreadable", None, None, None, np.nan, np.nan, 0),
         _row(3, "measured", [0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 0.0, 4.0, 3),  # |Δc| = 0, |Δr| = 0
     )
+    rows = tuple(dataclasses.replace(r, center_nees=v, meas_position_nees=2 * v) for r, v in zip(rows, (1.0, 3.0, np.nan, 8.0)))
     counts = {"measured": 2, "no_measurement": 0, "gated": 1, "unreadable": 1, "total": 4}
     result = ReplayResult(DatasetInfo("Mars", (1.0, 1.0, 1.0), 1.0), rows, counts, (), 2.0, {})
     m = compute_metrics(result)
@@ -129,4 +131,7 @@ def test_metric_definitions_on_hand_made_rows():
     assert m["nees"]["upper95"] == pytest.approx(chi2.ppf(0.975, 9) / 3)
     assert m["nis"]["mean"] == pytest.approx(3.0)  # the gated frame's NIS 50 is not a consistency sample
     assert m["timing_ms"]["extraction"] == pytest.approx(2.0)  # median of 0, 2, 6
+    assert m["measurement_consistency"]["center_nees"]["mean"] == pytest.approx(4.0)  # measured and gated frames
+    assert m["measurement_consistency"]["center_nees"]["upper95"] == pytest.approx(chi2.ppf(0.975, 6) / 3)
+    assert m["measurement_consistency"]["position_nees"]["mean"] == pytest.approx(8.0)
     assert m["throughput_fps"] == pytest.approx(1.5)  # 3 processed frames in 2 s
