@@ -141,9 +141,13 @@ def main() -> None:
             f"{f(m['nis']['mean'])} ({f(m['nis']['lower95'])}–{f(m['nis']['upper95'])}) |"
         )
     c = metrics["horizon"]
+    mc = c["measurement_consistency"]
     print(f"\nmeasurement errors (same for all models): centre RMS {f(c['center_error_px']['rms'])} px, "
           f"LOS RMS {f(c['los_error_rad']['rms'])} rad, horizon position RMS "
-          f"{f(c['measurement_position_error_frac_range']['rms'])} of range")  # fmt: skip
+          f"{f(c['measurement_position_error_frac_range']['rms'])} of range; measurement NEES against its own "
+          f"covariance: centre {f(mc['center_nees']['mean'])} (2 dof, 95% {f(mc['center_nees']['lower95'])}–"
+          f"{f(mc['center_nees']['upper95'])}), horizon position {f(mc['position_nees']['mean'])} (3 dof, 95% "
+          f"{f(mc['position_nees']['lower95'])}–{f(mc['position_nees']['upper95'])})")  # fmt: skip
 
 
 if __name__ == "__main__":
