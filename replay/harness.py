@@ -15,7 +15,8 @@ memory stays flat with sequence length.  Every frame in the selection ends in ex
 :data:`STATUSES` bucket:
 
 - ``measured``: a measurement was produced and the filter used it;
-- ``no_measurement``: extraction or measurement failed (the filter only predicted);
+- ``no_measurement``: extraction or measurement failed (the filter only predicted) — including a
+  stage that raised on this frame, which is named in the reason instead of ending the replay;
 - ``gated``: a measurement was produced but the filter's NIS gate rejected it;
 - ``unreadable``: the reader could not decode the frame (damaged or truncated file).
 
@@ -390,18 +391,29 @@ def run_replay(
         drain_skipped()
         if not selection.contains(frame.index, frame.t_ns):
             continue
+        error = ""
+        extraction = measurement = None
         t0 = time.perf_counter()
-        extraction = pipeline.extract(frame)
+        try:
+            extraction = pipeline.extract(frame)
+        except Exception as exc:  # a stage bug on one frame must not cost the whole replay: counted and named
+            error = f"extraction raised {type(exc).__name__}: {exc}"
         t1 = time.perf_counter()
-        measurement = pipeline.measure(frame, extraction)
+        if extraction is not None:
+            try:
+                measurement = pipeline.measure(frame, extraction)
+            except Exception as exc:
+                error = f"measurement raised {type(exc).__name__}: {exc}"
         t2 = time.perf_counter()
-        step = pipeline.step(frame, measurement if bool(measurement) else None)
+        step = pipeline.step(frame, measurement if measurement is not None and bool(measurement) else None)
         t3 = time.perf_counter()
         timings = {"decode": decode_ms, "extraction": 1e3 * (t1 - t0), "measurement": 1e3 * (t2 - t1), "filter": 1e3 * (t3 - t2)}
         for name, ms in (getattr(extraction, "timings_ms", None) or {}).items():
             timings[f"extraction.{name}"] = float(ms)
         status, reason = _classify(measurement, step)
-        if status == "no_measurement" and not reason:
+        if error:
+            reason = error
+        elif status == "no_measurement" and not reason:
             reason = f"{getattr(extraction, 'status', '')}: {getattr(extraction, 'reason', '')}"
         row = score_frame(frame, measurement, step, status=status, reason=reason, timings_ms=timings)
         emit(FrameRecord(row, frame, extraction, measurement, step))

@@ -210,3 +210,26 @@ def test_attitude_sigma_from_dataset_metadata():
     toml = "[attitude]\nerror_sigma_rad = [3.0e-5, 3.0e-5, 1.0e-4]\n"
     assert attitude_sigma(DatasetInfo(**base, extra={"scenario_toml": toml})) == (3e-5, 3e-5, 1e-4)
     assert attitude_sigma(DatasetInfo(**base)) == 0.0
+
+
+def test_a_stage_raising_on_one_frame_is_counted_and_named(dataset, tmp_path):
+    import dataclasses
+
+    from replay import harness
+    from replay.stages import build_pipeline
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = DatasetReader(dataset)
+        real, _ = build_pipeline(reader.info, ReplayOptions())
+
+        def extract(frame):
+            if frame.index == 2:
+                raise RuntimeError("boom on frame 2")
+            return real.extract(frame)
+
+        result = harness.run_replay(reader.info, reader, dataclasses.replace(real, extract=extract), skipped=lambda: reader.skipped)
+    row = result.rows[2]
+    assert row.status == "no_measurement" and row.reason == "extraction raised RuntimeError: boom on frame 2"
+    assert result.counts["total"] == N and sum(result.counts[s] for s in STATUSES) == N
+    assert np.all(np.isfinite(row.position_error_m))  # the filter predicted through the failed frame
