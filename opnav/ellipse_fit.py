@@ -9,7 +9,7 @@ unit RMS radius first (the scatter matrix otherwise spans ~10¹⁶ for 1000-px e
 conic is mapped back afterwards.
 
 MSAC draws ``iterations`` random 5-point samples (seeded), computes the exact conic through each
-(null vector of the 5×6 design, batched SVD), scores (a random subset of ≤ 400) points by the truncated squared
+(null vector of the 5×6 design, by cofactors), scores (a random subset of ≤ 400) points by the truncated squared
 Sampson distance min(d², t²), keeps the best, refits Halir–Flusser on its inliers (d < t) twice,
 then refines the conic by Gauss–Newton on the Sampson distances of the inliers (the algebraic fit
 is biased on partial arcs such as crescents).  Centre, semi-axes and angle (eq. 33–36) come from
@@ -128,12 +128,16 @@ def sampson_jacobian(C: F64, uv: F64) -> F64:
     return phi / g[:, None] - k[:, None] * (px[:, None] * dpx + py[:, None] * dpy)
 
 
+_MINOR_COLUMNS = np.array([[c for c in range(6) if c != j] for j in range(6)])  # (6, 5)
+_COFACTOR_SIGNS = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+
+
 def _five_point_conics(xn: F64) -> F64:
     """Exact conics (K, 3, 3) through 5-point samples (K, 5, 2) (normalised coordinates)."""
     x, y = xn[..., 0], xn[..., 1]
     G = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], axis=-1)  # (K, 5, 6), eq. 26 rows
-    _, _, vh = np.linalg.svd(G, full_matrices=True)
-    a = vh[:, -1, :]
+    # null vector of each 5×6 system by cofactors: a_j = (−1)^j det(G without column j) (one batched LU)
+    a = np.linalg.det(G[:, :, _MINOR_COLUMNS].transpose(0, 2, 1, 3)) * _COFACTOR_SIGNS
     A, B, Cc, D, E, F = a.T
     return np.stack(
         [np.stack([A, B / 2, D / 2], -1), np.stack([B / 2, Cc, E / 2], -1), np.stack([D / 2, E / 2, F], -1)], axis=-2

@@ -34,6 +34,31 @@ from opnav.extraction import ExpectedBody, ExtractionConfig, Segmentation
 F64 = NDArray[np.float64]
 
 
+def _median(x: NDArray) -> np.floating:
+    """Exactly ``np.median`` of a 1-D array (same value and dtype), by counting instead of partitioning
+    the whole array.
+
+    x is binned on a monotone map (floor of the scaled offset from the minimum), so the order
+    statistics n//2 (and n//2 − 1) lie in the bins where the cumulative count crosses them; only
+    those bins' values are partitioned.  About 2× faster than ``np.median`` on 2.5·10⁵ values.
+    """
+    n = x.size
+    lo, hi = x.min(), x.max()
+    if n < 4096 or hi <= lo:
+        return np.median(x)
+    bins = 4096
+    idx = ((x - lo) * (bins / (float(hi) - float(lo)))).astype(np.intp)
+    np.minimum(idx, bins - 1, out=idx)
+    cum = np.cumsum(np.bincount(idx, minlength=bins))
+    ks = [n // 2 - 1, n // 2] if n % 2 == 0 else [n // 2]
+    vals = []
+    for k in ks:
+        b = int(np.searchsorted(cum, k, side="right"))
+        start = int(cum[b - 1]) if b else 0
+        vals.append(np.partition(x[idx == b], k - start)[k - start])
+    return np.mean(np.array(vals, dtype=x.dtype))
+
+
 def background_stats(image: F64, *, max_samples: int = 1 << 18) -> tuple[float, float, float]:
     """Background level, background noise σ and bright level of a float image (DN).
 
@@ -57,19 +82,24 @@ def background_stats(image: F64, *, max_samples: int = 1 << 18) -> tuple[float, 
     split = centers[int(np.nanargmax(between[:-1]))]
     dark = image[image <= split]
     bright = image[image > split]
-    bg = float(np.median(dark))
-    sigma = float(1.4826 * np.median(np.abs(dark - bg)))
+    bg = float(_median(dark))
+    sigma = float(1.4826 * _median(np.abs(dark - bg)))
     bright_level = float(np.percentile(bright, 90)) if bright.size else hi
     return bg, sigma, bright_level
 
 
-def _upsample(small: NDArray[np.uint8], scale: int, shape: tuple[int, int]) -> NDArray[np.bool_]:
-    """Nearest-neighbour up-sampling of a low-resolution mask to the full image (edge rows/cols stay False)."""
+def _upsample(small: NDArray[np.uint8], scale: int, shape: tuple[int, int], box: tuple[slice, slice]) -> NDArray[np.bool_]:
+    """Nearest-neighbour up-sampling of a low-resolution mask that is zero outside ``box`` (row, column
+    slices of ``small``) to the full image; only the box is resized (edge rows/cols stay False)."""
     if scale == 1:
         return small.astype(bool)
     out = np.zeros(shape, dtype=bool)
-    sh, sw = small.shape[0] * scale, small.shape[1] * scale
-    out[:sh, :sw] = cv2.resize(small, (sw, sh), interpolation=cv2.INTER_NEAREST).astype(bool)
+    ys, xs = box
+    part = small[ys, xs]
+    y0, x0 = ys.start * scale, xs.start * scale
+    out[y0:y0 + part.shape[0] * scale, x0:x0 + part.shape[1] * scale] = cv2.resize(
+        part, (part.shape[1] * scale, part.shape[0] * scale), interpolation=cv2.INTER_NEAREST
+    ).astype(bool)
     return out
 
 
@@ -145,8 +175,9 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     contours, _ = cv2.findContours(mask_small, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     hull_small = np.zeros_like(mask_small)
     cv2.fillConvexPoly(hull_small, cv2.convexHull(np.vstack(contours)), 1)
-    mask = _upsample(mask_small, scale, (h, w))
-    hull = _upsample(hull_small, scale, (h, w))
+    box = (slice(ys.start, min(ys.stop, labels.shape[0])), slice(xs.start, min(xs.stop, labels.shape[1])))
+    mask = _upsample(mask_small, scale, (h, w), box)
+    hull = _upsample(hull_small, scale, (h, w), box)
     return Segmentation(
         mask=mask,
         hull=hull,
