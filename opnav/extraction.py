@@ -346,6 +346,9 @@ def _fail(method: str, status_reason: str, timings: dict[str, float], **stages) 
     return ExtractionResult(method=method, status=code, reason=reason or code, timings_ms=timings, **stages)
 
 
+_CV_MINMAX_DTYPES = tuple(np.dtype(t) for t in (np.uint8, np.int8, np.uint16, np.int16, np.int32, np.float32, np.float64))
+
+
 def _validate(image, camera) -> tuple[F64 | None, str]:
     """Float64 copy of a valid image, or (None, "invalid_image: why")."""
     arr = np.asarray(image)
@@ -360,7 +363,7 @@ def _validate(image, camera) -> tuple[F64 | None, str]:
         bad = ~np.isfinite(img)
         if bad.any():
             return None, f"invalid_image: image contains {int(bad.sum())} NaN or infinite pixels"
-    lo, hi, _, _ = cv2.minMaxLoc(img)
+    lo, hi, _, _ = cv2.minMaxLoc(arr if arr.dtype in _CV_MINMAX_DTYPES else img)  # the raw array is faster, same extremes
     if hi <= lo:
         return None, f"no_body: the image is uniform ({lo:.6g} DN): blank or saturated"
     return img, ""
