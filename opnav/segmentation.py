@@ -46,6 +46,22 @@ def _median(x: NDArray) -> np.floating:
     return np.mean(np.array([part[:k].max(), part[k]], dtype=x.dtype))
 
 
+def _histogram(x: NDArray, bins: int, lo: float, hi: float) -> tuple[NDArray[np.intp], NDArray]:
+    """``np.histogram(x, bins, range=(lo, hi))`` for data within [lo, hi], lo < hi: same counts, same edges.
+
+    numpy's own equal-bin rule (scaled offset, then a one-ULP correction against the edges, the last
+    bin closed) with 32-bit indices, ``np.take`` gathers and an OpenCV count of the (exact, integer)
+    bin numbers; numpy's 64-bit float → int cast and ``bincount`` are most of its time.
+    """
+    edges = np.linspace(lo, hi, bins + 1, endpoint=True, dtype=np.result_type(lo, hi, x))
+    idx = ((x - lo) / (hi - lo) * bins).astype(np.int32)
+    idx[idx == bins] -= 1
+    idx[x < np.take(edges, idx)] -= 1
+    idx[(x >= np.take(edges, idx + 1)) & (idx != bins - 1)] += 1
+    counts = cv2.calcHist([idx.astype(np.uint16).reshape(1, -1)], [0], None, [bins], [0, bins])
+    return counts.ravel().astype(np.intp), edges
+
+
 def background_stats(image: F64, *, max_samples: int = 1 << 18) -> tuple[float, float, float]:
     """Background level, background noise σ and bright level of a float image (DN).
 
@@ -59,7 +75,7 @@ def background_stats(image: F64, *, max_samples: int = 1 << 18) -> tuple[float, 
     lo, hi = float(image.min()), float(image.max())
     if hi <= lo:
         return lo, 0.0, hi
-    hist, edges = np.histogram(image, bins=1024, range=(lo, hi))
+    hist, edges = _histogram(image.ravel(), 1024, lo, hi)
     p = hist.astype(np.float64) / hist.sum()
     centers = 0.5 * (edges[:-1] + edges[1:])
     w0 = np.cumsum(p)

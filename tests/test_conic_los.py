@@ -55,3 +55,15 @@ def test_fisher_information_of_a_gaussian_spot():
     np.testing.assert_allclose(J[0, 0], jx, rtol=1e-6)
     b = center_bound(J)
     np.testing.assert_allclose(b.sigma_px, np.sqrt(2.0 / jx), rtol=1e-3)
+
+
+def test_fit_position_recovers_the_body_from_exact_limb_points():
+    from opnav.conic_los import fit_position
+
+    radii = (3000e3, 2500e3, 2000e3)
+    R = Rotation.from_euler("xyz", (20, 50, -30), degrees=True).as_matrix()
+    r = np.array([6000e3, 5000e3, 15000e3])
+    t = limb_truth(CAM, radii, R, r)
+    uv = t.ellipse.points(60, t=np.linspace(0.3, 2.5, 60))  # a partial arc of the exact limb
+    got = fit_position(uv, CAM, radii, R, r * 1.03 + np.array([2e5, -1e5, 0.0]))
+    np.testing.assert_allclose(got, r, rtol=1e-9)

@@ -54,3 +54,20 @@ def test_failures_are_values():
     assert not msac_ellipse(line)
     with pytest.raises(ValueError, match="points must be"):
         msac_ellipse(np.zeros((10, 3)))
+
+
+def test_sampson_jacobian_matches_central_differences():
+    from opnav.ellipse_fit import sampson_jacobian
+
+    rng = np.random.default_rng(5)
+    a = np.array([1.0, 0.3, 0.7, -0.4, 0.2, -0.9])
+    pts = rng.normal(0.0, 1.2, (25, 2))
+
+    def conic(c):
+        A, B, C, D, E, F = c
+        return np.array([[A, B / 2, D / 2], [B / 2, C, E / 2], [D / 2, E / 2, F]])
+
+    h = 1e-6
+    num = np.stack([(sampson_distance(conic(a + h * e), pts) - sampson_distance(conic(a - h * e), pts)) / (2 * h)
+                    for e in np.eye(6)], axis=1)
+    np.testing.assert_allclose(sampson_jacobian(conic(a), pts), num, atol=1e-7 * np.abs(num).max())

@@ -65,3 +65,25 @@ def test_downsampled_search_matches_full_resolution():
     assert b.scale == 2
     np.testing.assert_allclose(a.blob_centroid_px, b.blob_centroid_px, atol=1.0)
     assert np.mean(a.mask != b.mask) < 0.002
+
+
+def test_fast_histogram_and_median_equal_numpy():
+    from opnav.segmentation import _histogram, _median
+
+    rng = np.random.default_rng(3)
+    cases = [
+        rng.integers(0, 1025, 70001).astype(np.float32),  # integers on the bin edges of [0, 1024]
+        (np.round((100 + 3 * rng.standard_normal(65536)) * 4) / 4).astype(np.float32),  # ties, 2×2 means of DN
+        rng.uniform(-5.0, 7.0, 40000),  # float64
+        np.r_[100 + 3 * rng.standard_normal(9999), 4000.0].astype(np.float32),  # odd count, one far value
+    ]
+    for x in cases:
+        lo, hi = float(x.min()), float(x.max())
+        counts, edges = _histogram(x, 1024, lo, hi)
+        want, want_edges = np.histogram(x, bins=1024, range=(lo, hi))
+        np.testing.assert_array_equal(counts, want)
+        np.testing.assert_array_equal(edges, want_edges)
+        assert edges.dtype == want_edges.dtype
+        for y in (x, x[1:], np.abs(x - np.float32(101.3))):
+            m = _median(y)
+            assert m == np.median(y) and m.dtype == np.median(y).dtype
