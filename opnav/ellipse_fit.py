@@ -118,14 +118,27 @@ def sampson_jacobian(C: F64, uv: F64) -> F64:
     py = 2.0 * (C[0, 1] * x + C[1, 1] * y + C[1, 2])
     r = (C[0, 0] * x + 2.0 * C[0, 1] * y + 2.0 * C[0, 2]) * x + (C[1, 1] * y + 2.0 * C[1, 2]) * y + C[2, 2]
     g2 = np.maximum(px * px + py * py, 1e-300)
-    g = np.sqrt(g2)
-    k = r / (g2 * g)
-    one = np.ones_like(x)
-    zero = np.zeros_like(x)
-    phi = np.stack([x * x, x * y, y * y, x, y, one], axis=1)
-    dpx = np.stack([2.0 * x, y, zero, one, zero, zero], axis=1)
-    dpy = np.stack([zero, x, 2.0 * y, zero, one, zero], axis=1)
-    return phi / g[:, None] - k[:, None] * (px[:, None] * dpx + py[:, None] * dpy)
+    ig = 1.0 / np.sqrt(g2)
+    kx = r * ig / g2 * px  # r P_x / |∇|³
+    ky = r * ig / g2 * py
+    J = np.empty((x.size, 6))
+    J[:, 3] = x * ig - kx  # ∂P_x/∂D = 1
+    J[:, 4] = y * ig - ky  # ∂P_y/∂E = 1
+    J[:, 5] = ig
+    J[:, 0] = x * J[:, 3] - x * kx  # φ_A = x², ∂P_x/∂A = 2x
+    J[:, 1] = x * y * ig - kx * y - ky * x  # ∂P_x/∂B = y, ∂P_y/∂B = x
+    J[:, 2] = y * J[:, 4] - y * ky  # φ_C = y², ∂P_y/∂C = 2y
+    return J
+
+
+def _sampson_table(Cs: F64, uv: F64) -> F64:
+    """Sampson distances (N, K) of points (N, 2) to conics (K, 3, 3), as :func:`sampson_distance`
+    (transposed) but with the three linear forms as matrix products (MSAC scoring)."""
+    p = np.column_stack([uv, np.ones(uv.shape[0])])  # (N, 3) homogeneous points
+    gx = p @ Cs[:, 0, :].T  # ½ ∂/∂x of xᵀCx, (N, K)
+    gy = p @ Cs[:, 1, :].T
+    r = uv[:, 0, None] * gx + uv[:, 1, None] * gy + p @ Cs[:, 2, :].T
+    return r / np.maximum(2.0 * np.sqrt(gx * gx + gy * gy), 1e-300)
 
 
 _MINOR_COLUMNS = np.array([[c for c in range(6) if c != j] for j in range(6)])  # (6, 5)
@@ -208,8 +221,8 @@ def msac_ellipse(
     if not usable.any():
         return FitFailure("not_an_ellipse: no 5-point sample gave an ellipse")
     score_idx = rng.choice(n, size=min(n, max_score_points), replace=False) if n > max_score_points else slice(None)
-    d = sampson_distance(Cs[usable], xn[score_idx]) / H[0, 0]  # normalised → px (similarity scale)
-    cost = np.minimum(d * d, threshold_px**2).sum(axis=1)
+    d = _sampson_table(Cs[usable], xn[score_idx]) / H[0, 0]  # normalised → px (similarity scale)
+    cost = np.minimum(d * d, threshold_px**2).sum(axis=0)
     best = H.T @ Cs[usable][int(np.argmin(cost))] @ H  # back to pixels
     inliers = np.abs(sampson_distance(best, uv)) < threshold_px
     C = best
