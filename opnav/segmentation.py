@@ -47,7 +47,8 @@ def _median(x: NDArray) -> np.floating:
 
 
 def _histogram(x: NDArray, bins: int, lo: float, hi: float) -> tuple[NDArray[np.intp], NDArray]:
-    """``np.histogram(x, bins, range=(lo, hi))`` for data within [lo, hi], lo < hi: same counts, same edges.
+    """``np.histogram(x, bins, range=(lo, hi))`` of a 1-D or 2-D array with data within [lo, hi], lo < hi:
+    same counts, same edges.
 
     numpy's own equal-bin rule (scaled offset, then a one-ULP correction against the edges, the last
     bin closed) with 32-bit indices, ``np.take`` gathers and an OpenCV count of the (exact, integer)
@@ -56,9 +57,9 @@ def _histogram(x: NDArray, bins: int, lo: float, hi: float) -> tuple[NDArray[np.
     edges = np.linspace(lo, hi, bins + 1, endpoint=True, dtype=np.result_type(lo, hi, x))
     idx = ((x - lo) / (hi - lo) * bins).astype(np.int32)
     idx[idx == bins] -= 1
-    idx[x < np.take(edges, idx)] -= 1
-    idx[(x >= np.take(edges, idx + 1)) & (idx != bins - 1)] += 1
-    counts = cv2.calcHist([idx.astype(np.uint16).reshape(1, -1)], [0], None, [bins], [0, bins])
+    idx[x < np.take(edges, idx, mode="wrap")] -= 1  # indices are in range: "wrap" only skips the check
+    idx[(x >= np.take(edges, idx + 1, mode="wrap")) & (idx != bins - 1)] += 1
+    counts = cv2.calcHist([idx.astype(np.uint16)], [0], None, [bins], [0, bins])
     return counts.ravel().astype(np.intp), edges
 
 
@@ -75,7 +76,7 @@ def background_stats(image: F64, *, max_samples: int = 1 << 18) -> tuple[float, 
     lo, hi = float(image.min()), float(image.max())
     if hi <= lo:
         return lo, 0.0, hi
-    hist, edges = _histogram(image.ravel(), 1024, lo, hi)
+    hist, edges = _histogram(image, 1024, lo, hi)
     p = hist.astype(np.float64) / hist.sum()
     centers = 0.5 * (edges[:-1] + edges[1:])
     w0 = np.cumsum(p)
