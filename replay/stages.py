@@ -7,7 +7,8 @@ Per frame, with the frame's *stored* (measured) attitude:
 2. ``opnav.measurement.measure_limb_points`` on all sub-pixel limb points (the horizon solve does
    its own covariance-aware outlier rejection), per-point covariances from the edge-noise model
    with the image noise the segmentation measured plus shot noise when the dataset states the
-   sensor gain (:func:`sensor_model`);
+   sensor gain (:func:`sensor_model`), and the systematic limb-offset consider terms of
+   :data:`NOISE_MODEL`;
 3. ``filter.ekf.NavFilter.process_frame`` with the chosen measurement model and the dataset's
    attitude-knowledge error (:func:`attitude_sigma`) added to each measurement's covariance.
 """
@@ -21,13 +22,17 @@ import numpy as np
 from opnav.bodies import BODIES, Body, body_from_radii
 from opnav.extraction import METHODS, ExtractionConfig, extract
 from opnav.frame import DatasetInfo, Frame
-from opnav.limb_noise import estimate_noise_dn
+from opnav.limb_noise import DU_ZERNIKE5_WIDE, EdgeNoiseModel, estimate_noise_dn
 from opnav.measurement import Measurement, measure_limb_points
 
 from filter.ekf import NavConfig, NavFilter
 from filter.models import ModelKind
 
 from replay.harness import Pipeline
+
+NOISE_MODEL: EdgeNoiseModel = DU_ZERNIKE5_WIDE
+"""Limb-point noise model of replay's measurements: the ``du`` model with the systematic limb-offset
+consider terms calibrated on rendered wide-field frames of 20–300 px apparent radius."""
 
 MODEL_KINDS = {"los-diameter": ModelKind.LOS_DIAMETER, "pixel": ModelKind.PIXEL_RADIUS, "horizon": ModelKind.POSITION}
 
@@ -134,7 +139,7 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
         noise_dn = extraction.noise_dn if np.isfinite(extraction.noise_dn) else estimate_noise_dn(frame.image)
         return measure_limb_points(
             frame.t_ns, frame.camera, extraction.limb_points, noise_dn=noise_dn, radii_m=body.radii_m,
-            R_cam_from_body=frame.R_cam_from_body, gain_e_per_dn=gain, background_dn=sky_dn,
+            R_cam_from_body=frame.R_cam_from_body, noise_model=NOISE_MODEL, gain_e_per_dn=gain, background_dn=sky_dn,
         )  # fmt: skip
 
     return Pipeline(run_extract, run_measure, nav.process_frame, lambda: summary_dict(nav.summary())), body
