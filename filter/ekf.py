@@ -16,7 +16,10 @@ Each call of :meth:`NavFilter.process` is one step:
 
 A frame without a (usable) measurement is a predict-only step.  Every step returns an immutable
 :class:`FilterStep` with prior and posterior, innovation, S, NIS and the gate decision; the filter
-keeps them for :meth:`NavFilter.summary` and for RTS smoothing (:func:`filter.smoother.rts_smooth`).
+keeps them (``keep_steps=True``, the default) for RTS smoothing (:func:`filter.smoother.rts_smooth`).
+:meth:`NavFilter.summary` comes from running counts and sums, so it is the same with
+``keep_steps=False`` (flat memory on long replays: about 2 KiB per step is not kept).  The
+``keep_steps`` attribute may be switched off later (steps already kept stay).
 
 Tuning: ``gate_probability`` 0.9973 (3σ-equivalent) rejects gross outliers while losing 0.27 % of
 good frames; ``accel_psd_m2_s3`` per :mod:`filter.process_noise`; ``attitude_sigma_rad`` is the star
@@ -198,8 +201,9 @@ class NavFilter:
     >>> nav.summary()                                                                  # doctest: +SKIP
     """
 
-    def __init__(self, config: NavConfig, body: Body) -> None:
+    def __init__(self, config: NavConfig, body: Body, *, keep_steps: bool = True) -> None:
         self.config = config
+        self.keep_steps = bool(keep_steps)
         self.body = body
         self.dynamics = DynamicsConfig.for_body(
             body, use_j2=config.use_j2, sun_position_m=config.sun_position_m, pole_inertial=config.pole_inertial
@@ -209,12 +213,20 @@ class NavFilter:
         self._pending_fix: PositionFix | None = None
         self._n_rejected_in_row = 0
         self._steps: list[FilterStep] = []
+        self._n_steps = 0
+        self._last_t_ns: int | None = None
+        self._counts: Counter[str] = Counter()
+        self._reasons: Counter[str] = Counter()
+        self._nis_sum = 0.0
+        self._nis_dof = 0
+        self._last_with_state: FilterStep | None = None
         if config.init.mode is InitMode.PRIOR:
             prior = config.init.prior
             self._set_state(prior.t_ns, prior.x, prior.P)
 
     @property
     def steps(self) -> tuple[FilterStep, ...]:
+        """Every step so far (empty when the filter was made with ``keep_steps=False``)."""
         return tuple(self._steps)
 
     @property
@@ -257,7 +269,7 @@ class NavFilter:
         R_bi = None
         if q_inertial_from_body is not None:
             R_bi = rotation_from_quat(q_inertial_from_body, what="q_inertial_from_body").inv().as_matrix()
-        last_t = self._steps[-1].t_ns if self._steps else None  # a prior may be later than the first frame
+        last_t = self._last_t_ns  # a prior may be later than the first frame
         if last_t is not None and t_ns < last_t:
             raise ValueError(f"NavFilter.process: time went backwards ({t_ns} ns after {last_t} ns)")
         if measurement is not None and int(measurement.t_ns) != t_ns:
@@ -267,8 +279,24 @@ class NavFilter:
             step = self._try_initialise(t_ns, measurement, R_ci)
         else:
             step = self._predict_update(t_ns, measurement, geom)
-        self._steps.append(step)
+        self._account(step)
         return step
+
+    def _account(self, step: FilterStep) -> None:
+        """Running statistics for :meth:`summary`; the step itself is kept only with ``keep_steps``."""
+        self._n_steps += 1
+        self._last_t_ns = step.t_ns
+        self._counts[step.status] += 1
+        if step.status in ("predicted", "rejected", "waiting"):
+            self._reasons[step.code] += 1
+        if step.status == "updated":
+            if not self._nis_dof:
+                self._nis_dof = int(step.innovation.shape[0])
+            self._nis_sum += step.nis
+        if step.has_state:
+            self._last_with_state = step
+        if self.keep_steps:
+            self._steps.append(step)
 
     def _record(self, t_ns: int, status: str, code: str, reason: str, **kw) -> FilterStep:
         m = 3
@@ -278,7 +306,7 @@ class NavFilter:
             gate_threshold=float("nan"), gated=False,
         )
         base.update(kw)
-        return FilterStep(len(self._steps), t_ns, status, code, reason, self.config.model.value, **base)
+        return FilterStep(self._n_steps, t_ns, status, code, reason, self.config.model.value, **base)
 
     def _try_initialise(self, t_ns: int, meas: Measurement | None, R_ci: F64) -> FilterStep:
         cfg = self.config
@@ -362,26 +390,24 @@ class NavFilter:
                                          attitude_sigma_rad=self.config.attitude_sigma_rad)
 
     def summary(self) -> FilterSummary:
-        """Counts, reasons, mean NIS with its 95 % bounds, and the final state."""
-        counts = Counter(s.status for s in self._steps)
-        reasons = Counter(s.code for s in self._steps if s.status in ("predicted", "rejected", "waiting"))
-        upd = [s for s in self._steps if s.status == "updated"]
-        dof = int(upd[0].innovation.shape[0]) if upd else 0
-        if upd:
-            mean_nis = float(np.mean([s.nis for s in upd]))
-            n = len(upd) * dof
-            bounds = (float(chi2.ppf(0.025, n) / len(upd)), float(chi2.ppf(0.975, n) / len(upd)))
+        """Counts, reasons, mean NIS with its 95 % bounds, and the final state (from running sums: the
+        same with or without ``keep_steps``)."""
+        n_upd = self._counts.get("updated", 0)
+        dof = self._nis_dof
+        if n_upd:
+            mean_nis = self._nis_sum / n_upd
+            n = n_upd * dof
+            bounds = (float(chi2.ppf(0.025, n) / n_upd), float(chi2.ppf(0.975, n) / n_upd))
         else:
             mean_nis, bounds = float("nan"), (float("nan"), float("nan"))
-        with_state = [s for s in self._steps if s.has_state]
-        last = with_state[-1] if with_state else None
+        last = self._last_with_state
         return FilterSummary(
-            n_steps=len(self._steps),
-            counts=dict(counts),
-            reasons=dict(reasons),
-            n_updates=len(upd),
-            n_rejected=counts.get("rejected", 0),
-            mean_nis=mean_nis,
+            n_steps=self._n_steps,
+            counts=dict(self._counts),
+            reasons=dict(self._reasons),
+            n_updates=n_upd,
+            n_rejected=self._counts.get("rejected", 0),
+            mean_nis=float(mean_nis),
             nis_dof=dof,
             mean_nis_bounds=bounds,
             final_t_ns=last.t_ns if last else -1,

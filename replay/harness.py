@@ -8,10 +8,12 @@ Data flow (one frame at a time, constant memory)::
                                                                      ▼                   ▼
                                                    FrameRecord (full stage records + FrameRow of scalars)
                                                                      │
-                                           on_record(record) (Rerun logging) ; rows kept for the report
+                                 on_record(record) (Rerun logging) ; row → RowSpool (frames.csv) or kept
 
-Only the :class:`FrameRow` scalars are kept after a frame has been handed to ``on_record``, so
-memory stays flat with sequence length.  Every frame in the selection ends in exactly one
+Only the :class:`FrameRow` scalars outlive a frame once it has been handed to ``on_record``; with a
+:class:`RowSpool` they are streamed to ``frames.csv``/``timings.csv`` as they come and not kept, so
+memory stays flat with sequence length (the report reads the columns back at the end).  Every frame
+in the selection ends in exactly one
 :data:`STATUSES` bucket:
 
 - ``measured``: a measurement was produced and the filter used it;
@@ -26,9 +28,11 @@ never against another output of the same algorithm.
 
 from __future__ import annotations
 
+import csv
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -124,6 +128,113 @@ class FrameRow:
     meas_position_nees: float = float("nan")
 
 
+FRAME_COLUMNS = (
+    "index", "t_ns", "status", "reason", "center_u_px", "center_v_px", "true_u_px", "true_v_px",
+    "center_sigma_u_px", "center_sigma_v_px", "radius_error_rad", "los_error_rad", "range_true_m",
+    "meas_pos_err_x_m", "meas_pos_err_y_m", "meas_pos_err_z_m",
+    "pos_err_x_m", "pos_err_y_m", "pos_err_z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m",
+    "err_along_m", "err_cross1_m", "err_cross2_m", "sigma_along_m", "sigma_cross1_m", "sigma_cross2_m",
+    "nees", "nis", "nis_dof", "center_nees", "meas_position_nees",
+)  # fmt: skip
+"""Columns of ``frames.csv``, one line per :class:`FrameRow` (floats written exactly, ``nan`` where absent)."""
+
+_INT_COLUMNS = ("index", "t_ns", "nis_dof")
+_STR_COLUMNS = ("status", "reason")
+
+
+def frame_values(r: FrameRow) -> list:
+    """The :data:`FRAME_COLUMNS` values of one row (Python ints, floats and strings)."""
+    floats = (
+        *r.center_px, *r.center_true_px, *r.center_sigma_px, r.radius_error_rad, r.los_error_rad, r.range_true_m,
+        *r.meas_position_error_m, *r.position_error_m, *r.position_sigma_m, *r.position_error_rtn_m,
+        *r.position_sigma_rtn_m, r.nees, r.nis,
+    )  # fmt: skip
+    return [int(r.index), int(r.t_ns), r.status, r.reason, *map(float, floats), int(r.nis_dof),
+            float(r.center_nees), float(r.meas_position_nees)]  # fmt: skip
+
+
+class RowSpool:
+    """Streams rows to ``<directory>/frames.csv`` (:data:`FRAME_COLUMNS`) and ``timings.csv`` (one line
+    ``row, stage, ms`` per stage time, ``row`` the 0-based line of ``frames.csv``) as they come.
+
+    Python's ``csv`` writes floats with ``repr``, so reading back gives the same bits.  Use as a
+    context manager or call :meth:`close`.
+    """
+
+    def __init__(self, directory: str | Path) -> None:
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.frames_csv = self.directory / "frames.csv"
+        self.timings_csv = self.directory / "timings.csv"
+        self._frames = open(self.frames_csv, "w", newline="")
+        self._timings = open(self.timings_csv, "w", newline="")
+        self._fw, self._tw = csv.writer(self._frames), csv.writer(self._timings)
+        self._fw.writerow(FRAME_COLUMNS)
+        self._tw.writerow(("row", "stage", "ms"))
+        self.n_rows = 0
+
+    def write(self, row: FrameRow) -> None:
+        self._fw.writerow(frame_values(row))
+        self._tw.writerows((self.n_rows, k, float(v)) for k, v in row.timings_ms.items())
+        self.n_rows += 1
+
+    def close(self) -> None:
+        self._frames.close()
+        self._timings.close()
+
+    def __enter__(self) -> RowSpool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _parse(name: str, text: str):
+    if name in _STR_COLUMNS:
+        return text
+    return int(text) if name in _INT_COLUMNS else float(text)
+
+
+def read_frame_values(frames_csv: str | Path) -> Iterator[list]:
+    """The rows of a ``frames.csv`` written by :class:`RowSpool`, parsed, one list per line.
+
+    Raises
+    ------
+    ValueError
+        If the header is not :data:`FRAME_COLUMNS`.
+    """
+    with open(frames_csv, newline="") as f:
+        reader = csv.reader(f)
+        header = tuple(next(reader, ()))
+        if header != FRAME_COLUMNS:
+            raise ValueError(f"{frames_csv}: not a replay frames.csv (header {header[:4]}…)")
+        for line in reader:
+            yield [_parse(n, t) for n, t in zip(FRAME_COLUMNS, line)]
+
+
+def read_timings(timings_csv: str | Path) -> Iterator[tuple[int, str, float]]:
+    """``(row, stage, ms)`` triples of a ``timings.csv`` written by :class:`RowSpool`, in file order."""
+    with open(timings_csv, newline="") as f:
+        reader = csv.reader(f)
+        next(reader, None)
+        for row, stage, ms in reader:
+            yield int(row), stage, float(ms)
+
+
+def row_from_values(values: Sequence, timings_ms: dict[str, float]) -> FrameRow:
+    """Inverse of :func:`frame_values` (``center_error_px`` is ``center − true`` as in :func:`score_frame`)."""
+    v = dict(zip(FRAME_COLUMNS, values))
+    a = lambda *names: np.array([v[n] for n in names], dtype=np.float64)  # noqa: E731
+    center, true = a("center_u_px", "center_v_px"), a("true_u_px", "true_v_px")
+    return FrameRow(
+        v["index"], v["t_ns"], v["status"], v["reason"], center, true, center - true, a("center_sigma_u_px", "center_sigma_v_px"),
+        v["radius_error_rad"], v["los_error_rad"], v["range_true_m"], a("meas_pos_err_x_m", "meas_pos_err_y_m", "meas_pos_err_z_m"),
+        a("pos_err_x_m", "pos_err_y_m", "pos_err_z_m"), a("sigma_x_m", "sigma_y_m", "sigma_z_m"),
+        a("err_along_m", "err_cross1_m", "err_cross2_m"), a("sigma_along_m", "sigma_cross1_m", "sigma_cross2_m"),
+        v["nees"], v["nis"], v["nis_dof"], timings_ms, v["center_nees"], v["meas_position_nees"],
+    )  # fmt: skip
+
+
 @dataclass(frozen=True)
 class FrameRecord:
     """Everything known about one frame after the stages ran: the stage records for logging and its row.
@@ -141,15 +252,40 @@ class FrameRecord:
 
 @dataclass(frozen=True)
 class ReplayResult:
-    """Outcome of a replay: dataset metadata, one row per selected frame (time order), the counts and
-    notes of file damage that could not be tied to a frame."""
+    """Outcome of a replay: dataset metadata, the rows kept in memory (``kept_rows``, empty when they
+    were spooled), the counts and notes of file damage that could not be tied to a frame.
+
+    ``spool`` is the directory of the :class:`RowSpool` the rows were streamed to (None: kept);
+    :attr:`rows` gives one row per selected frame (time order) either way.
+    """
 
     info: DatasetInfo
-    rows: tuple[FrameRow, ...]
+    kept_rows: tuple[FrameRow, ...]
     counts: dict[str, int]
     damage: tuple[str, ...]
     wall_s: float
     filter_summary: dict
+    spool: Path | None = None
+
+    @property
+    def rows(self) -> tuple[FrameRow, ...]:
+        """Every row in time order (read back from the spool when there is one: O(frames) memory;
+        :meth:`iter_rows` streams them)."""
+        return self.kept_rows if self.spool is None else tuple(self.iter_rows())
+
+    def iter_rows(self) -> Iterator[FrameRow]:
+        """The rows one at a time, in time order (from the spool without holding them all)."""
+        if self.spool is None:
+            yield from self.kept_rows
+            return
+        timings = read_timings(self.spool / "timings.csv")
+        pending = next(timings, None)
+        for i, values in enumerate(read_frame_values(self.spool / "frames.csv")):
+            row_timings: dict[str, float] = {}
+            while pending is not None and pending[0] == i:
+                row_timings[pending[1]] = pending[2]
+                pending = next(timings, None)
+            yield row_from_values(values, row_timings)
 
     @property
     def usable(self) -> bool:
@@ -327,6 +463,7 @@ def run_replay(
     on_record: Callable[[FrameRecord], float] | None = None,
     on_damage: Callable[[str], None] | None = None,
     progress: Callable[[FrameRow], None] | None = None,
+    spool: RowSpool | None = None,
 ) -> ReplayResult:
     """Replay frames through the pipeline in time order.
 
@@ -350,6 +487,9 @@ def run_replay(
         (kept as the ``logging`` stage time of that frame's row).
     progress : callable, optional
         Called with each finished row (progress bar).
+    spool : RowSpool, optional
+        Rows are written to it as they come instead of being kept (flat memory on long sequences);
+        it is closed at the end and ``ReplayResult.spool`` names its directory.
 
     Returns
     -------
@@ -359,7 +499,7 @@ def run_replay(
     n_seen_skipped = 0
     damage: list[str] = []
     rows: list[FrameRow] = []
-    counts = {s: 0 for s in STATUSES}
+    counts = {s: 0 for s in STATUSES} | {"total": 0}
     wall0 = time.perf_counter()
 
     def emit(record: FrameRecord) -> None:
@@ -367,7 +507,11 @@ def run_replay(
         if on_record is not None:
             log_ms = float(on_record(record))
             row = FrameRow(**{**row.__dict__, "timings_ms": {**row.timings_ms, "logging": log_ms}})
-        rows.append(row)
+        if spool is None:
+            rows.append(row)
+        else:
+            spool.write(row)
+        counts["total"] += 1
         counts[row.status] += 1
         if progress is not None:
             progress(row)
@@ -418,5 +562,7 @@ def run_replay(
         row = score_frame(frame, measurement, step, status=status, reason=reason, timings_ms=timings)
         emit(FrameRecord(row, frame, extraction, measurement, step))
     drain_skipped()
-    counts["total"] = len(rows)
-    return ReplayResult(info, tuple(rows), counts, tuple(damage), time.perf_counter() - wall0, pipeline.summary())
+    if spool is not None:
+        spool.close()
+    wall_s = time.perf_counter() - wall0
+    return ReplayResult(info, tuple(rows), counts, tuple(damage), wall_s, pipeline.summary(), None if spool is None else spool.directory)

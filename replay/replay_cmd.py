@@ -29,8 +29,10 @@ from tqdm import tqdm
 
 from opnav.mcap_format import DatasetError, DatasetReader
 
+from filter.ekf import NavFilter
+
 from replay import rerun_log
-from replay.harness import FrameRow, ReplayResult, Selection, run_replay
+from replay.harness import FrameRow, ReplayResult, RowSpool, Selection, run_replay
 from replay.report import write_failure_report, write_report
 from replay.stages import build_pipeline, check_star_attitude
 
@@ -179,6 +181,9 @@ def replay_dataset(
         metrics = write_failure_report(report_dir, title=str(dataset), error=str(exc), options=options.as_dict())
         return ReplayOutcome(None, metrics, report_dir, "", str(exc))
     pipeline, body = build_pipeline(reader.info, options)
+    nav = getattr(pipeline.step, "__self__", None)
+    if isinstance(nav, NavFilter):
+        nav.keep_steps = False  # replay does not smooth; the filter summary comes from running sums
     rec = rerun_log.new_recording(
         "opnav_replay", recording_id=f"{dataset.stem}-{options.method}-{options.measurement}", live=spawn or serve_web
     )
@@ -208,6 +213,7 @@ def replay_dataset(
             on_record=logger,
             on_damage=lambda reason: rerun_log.log_damage(rec, reason),
             progress=bar,
+            spool=RowSpool(report_dir),
         )
     bar.close()
     if not logged_static:
@@ -283,7 +289,7 @@ def run(args: argparse.Namespace) -> int:
     print(summary_table(outcome.metrics))
     for note in outcome.result.damage:
         print(f"file damage: {note}", file=sys.stderr)
-    unreadable = [r for r in outcome.result.rows if r.status == "unreadable"]
+    unreadable = [r for r in outcome.result.iter_rows() if r.status == "unreadable"]
     for r in unreadable[:5]:
         print(f"unreadable frame {r.index if r.index >= 0 else '?'}: {r.reason}", file=sys.stderr)
     if len(unreadable) > 5:

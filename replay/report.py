@@ -23,9 +23,12 @@ Statistics (all errors are estimate − truth from the dataset's truth channel):
 
 from __future__ import annotations
 
-import csv
 import json
 import math
+import shutil
+from array import array
+from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -35,7 +38,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.stats import chi2  # noqa: E402
 
-from replay.harness import STATUSES, FrameRow, ReplayResult  # noqa: E402
+from replay.harness import FRAME_COLUMNS, STATUSES, ReplayResult, RowSpool, frame_values, read_frame_values, read_timings  # noqa: E402
 
 METRICS_VERSION = 1
 
@@ -78,58 +81,123 @@ def _clean(obj):
     return obj
 
 
-def compute_metrics(result: ReplayResult) -> dict:
-    """The ``metrics.json`` content (see the module note for every definition)."""
-    rows = result.rows
+@dataclass(frozen=True)
+class _Table:
+    """The report's view of the rows, in columns (read back from the spool, or from the kept rows)."""
+
+    col: dict[str, np.ndarray]  # FRAME_COLUMNS except the strings
+    status: np.ndarray  # (N,) str
+    center_error_px: np.ndarray  # (N, 2)
+    timing: dict[str, list[float]]  # stage -> ms of every row that has it
+    per_frame_total_ms: list[float]  # processed rows: sum of the top-level stages
+    problems: list[tuple[int, str, str]]  # first MAX_PROBLEMS rows not "measured": (index, status, reason)
+    n_problems: int
+
+    def vec(self, *names: str) -> np.ndarray:
+        return np.stack([self.col[n] for n in names], axis=1)
+
+
+MAX_PROBLEMS = 200
+
+
+def _table(result: ReplayResult) -> _Table:
+    """Columns of every row with bounded overhead: one typed array per column, no per-row objects."""
+    if result.spool is None:
+        rows = result.kept_rows
+        values: Iterable[list] = (frame_values(r) for r in rows)
+        timings: Iterable[tuple[int, str, float]] = ((i, k, float(v)) for i, r in enumerate(rows) for k, v in r.timings_ms.items())
+        center_error = np.array([r.center_error_px for r in rows], dtype=np.float64).reshape(-1, 2)
+    else:
+        values = read_frame_values(result.spool / "frames.csv")
+        timings = read_timings(result.spool / "timings.csv")
+        center_error = None
+    numeric = [(i, n) for i, n in enumerate(FRAME_COLUMNS) if n not in ("status", "reason")]
+    store = {n: array("q" if n in ("index", "t_ns", "nis_dof") else "d") for _, n in numeric}
+    status: list[str] = []
+    problems: list[tuple[int, str, str]] = []
+    n_problems = 0
+    i_status, i_reason = FRAME_COLUMNS.index("status"), FRAME_COLUMNS.index("reason")
+    for v in values:
+        for i, n in numeric:
+            store[n].append(v[i])
+        status.append(v[i_status])
+        if v[i_status] != "measured":
+            n_problems += 1
+            if len(problems) < MAX_PROBLEMS:
+                problems.append((v[0], v[i_status], v[i_reason]))
+    col = {n: np.array(a, dtype=np.int64 if a.typecode == "q" else np.float64) for n, a in store.items()}
+    if center_error is None:
+        center_error = np.stack([col["center_u_px"] - col["true_u_px"], col["center_v_px"] - col["true_v_px"]], axis=1)
+    status_arr = np.array(status, dtype=str)
+    timing: dict[str, list[float]] = {}
+    totals: dict[int, float] = {}
+    for row, stage, ms in timings:
+        timing.setdefault(stage, []).append(ms)
+        if "." not in stage:
+            totals[row] = totals.get(row, 0) + ms
+    processed = np.flatnonzero(status_arr != "unreadable")
+    per_frame_total = [totals.get(int(i), 0) for i in processed]
+    return _Table(col, status_arr, center_error, timing, per_frame_total, problems, n_problems)
+
+
+def compute_metrics(result: ReplayResult, table: _Table | None = None) -> dict:
+    """The ``metrics.json`` content (see the module note for every definition).
+
+    Computed from the rows' columns, whether kept in memory or spooled to ``frames.csv``/``timings.csv``
+    (the same numbers either way: the spool stores floats exactly).
+    """
+    t = _table(result) if table is None else table
+    c = t.col
     counts = {s: int(result.counts[s]) for s in STATUSES}
     counts["total"] = int(result.counts["total"])
-    measured = [r for r in rows if r.status == "measured" or r.status == "gated"]
-    cerr = np.array([r.center_error_px for r in measured]).reshape(-1, 2)
+    measured = (t.status == "measured") | (t.status == "gated")
+    cerr = t.center_error_px[measured]
     cnorm = np.linalg.norm(cerr, axis=1)
-    csig = np.array([r.center_sigma_px for r in measured]).reshape(-1, 2)
+    csig = t.vec("center_sigma_u_px", "center_sigma_v_px")[measured]
     center = _stats(cnorm)
     center["bias_u"] = _stats(cerr[:, 0])["mean"]
     center["bias_v"] = _stats(cerr[:, 1])["mean"]
     center["reported_sigma_rms"] = _stats(np.linalg.norm(csig, axis=1))["rms"]
-    est = [r for r in rows if np.all(np.isfinite(r.position_error_m))]
+    pos_err = t.vec("pos_err_x_m", "pos_err_y_m", "pos_err_z_m")
+    est = np.flatnonzero(np.all(np.isfinite(pos_err), axis=1))
     pos = {"final": None, "rms": None, "max": None, "final_sigma": None, "final_along": None, "final_sigma_along": None}
     frac = {"final": None}
     sig_frac = {"final": None}
-    if est:
-        pnorm = np.array([np.linalg.norm(r.position_error_m) for r in est])
-        last = est[-1]
-        final_sigma = float(np.linalg.norm(last.position_sigma_m))
+    if est.size:
+        pnorm = np.linalg.norm(pos_err[est], axis=1)
+        last = int(est[-1])
+        final_sigma = float(np.linalg.norm(t.vec("sigma_x_m", "sigma_y_m", "sigma_z_m")[last]))
+        range_last = float(c["range_true_m"][last])
         pos = {
             "final": float(pnorm[-1]),
             "rms": float(np.sqrt(np.mean(pnorm**2))),
             "max": float(pnorm.max()),
             "final_sigma": final_sigma,
-            "final_along": float(last.position_error_rtn_m[0]),
-            "final_sigma_along": float(last.position_sigma_rtn_m[0]),
-            "final_index": int(last.index),
+            "final_along": float(c["err_along_m"][last]),
+            "final_sigma_along": float(c["sigma_along_m"][last]),
+            "final_index": int(c["index"][last]),
         }
-        frac = {"final": float(pnorm[-1] / last.range_true_m)}
-        sig_frac = {"final": float(final_sigma / last.range_true_m)}
-    meas_pos = np.array([np.linalg.norm(r.meas_position_error_m) for r in measured])
-    meas_frac = np.array([np.linalg.norm(r.meas_position_error_m) / r.range_true_m for r in measured])
-    nees = _chi2_mean_bounds(np.array([r.nees for r in rows]), np.full(len(rows), 3))
+        frac = {"final": float(pnorm[-1] / range_last)}
+        sig_frac = {"final": float(final_sigma / range_last)}
+    meas_pos = np.linalg.norm(t.vec("meas_pos_err_x_m", "meas_pos_err_y_m", "meas_pos_err_z_m")[measured], axis=1)
+    meas_frac = meas_pos / c["range_true_m"][measured]
+    nees = _chi2_mean_bounds(c["nees"], np.full(c["nees"].size, 3))
+    n_meas = int(measured.sum())
     consistency = {
-        "center_nees": _chi2_mean_bounds(np.array([r.center_nees for r in measured]), np.full(len(measured), 2)),
-        "position_nees": _chi2_mean_bounds(np.array([r.meas_position_nees for r in measured]), np.full(len(measured), 3)),
+        "center_nees": _chi2_mean_bounds(c["center_nees"][measured], np.full(n_meas, 2)),
+        "position_nees": _chi2_mean_bounds(c["meas_position_nees"][measured], np.full(n_meas, 3)),
     }
-    used = [r for r in rows if r.status == "measured"]  # gated frames' NIS is the gate's business, not consistency
-    nis = _chi2_mean_bounds(np.array([r.nis for r in used]), np.array([r.nis_dof for r in used]))
-    stages = sorted({k for r in rows for k in r.timings_ms})
-    timing = {k: float(np.median([r.timings_ms[k] for r in rows if k in r.timings_ms])) for k in stages}
-    processed = [r for r in rows if r.status != "unreadable"]
-    per_frame_total = [sum(v for k, v in r.timings_ms.items() if "." not in k) for r in processed]
+    used = t.status == "measured"  # gated frames' NIS is the gate's business, not consistency
+    nis = _chi2_mean_bounds(c["nis"][used], c["nis_dof"][used])
+    timing = {k: float(np.median(t.timing[k])) for k in sorted(t.timing)}
+    n_processed = len(t.per_frame_total_ms)
     metrics = {
         "version": METRICS_VERSION,
         "dataset": {"body": result.info.body, "scenario": result.info.scenario, "seed": result.info.seed},
         "frames": counts,
         "center_error_px": center,
-        "radius_error_rad": _stats(np.array([r.radius_error_rad for r in measured])),
-        "los_error_rad": _stats(np.array([r.los_error_rad for r in measured])),
+        "radius_error_rad": _stats(c["radius_error_rad"][measured]),
+        "los_error_rad": _stats(c["los_error_rad"][measured]),
         "measurement_position_error_m": _stats(meas_pos),
         "measurement_position_error_frac_range": _stats(meas_frac),
         "position_error_m": pos,
@@ -139,55 +207,37 @@ def compute_metrics(result: ReplayResult) -> dict:
         "nis": nis,
         "measurement_consistency": consistency,
         "timing_ms": timing,
-        "throughput_fps": float(len(processed) / result.wall_s) if result.wall_s > 0 else None,
-        "per_frame_ms_median": float(np.median(per_frame_total)) if per_frame_total else None,
+        "throughput_fps": float(n_processed / result.wall_s) if result.wall_s > 0 else None,
+        "per_frame_ms_median": float(np.median(t.per_frame_total_ms)) if t.per_frame_total_ms else None,
         "filter": result.filter_summary,
     }
     return _clean(metrics)
 
 
-CSV_COLUMNS = (
-    "index", "t_ns", "status", "reason", "center_u_px", "center_v_px", "true_u_px", "true_v_px",
-    "center_sigma_u_px", "center_sigma_v_px", "radius_error_rad", "los_error_rad", "range_true_m",
-    "meas_pos_err_x_m", "meas_pos_err_y_m", "meas_pos_err_z_m",
-    "pos_err_x_m", "pos_err_y_m", "pos_err_z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m",
-    "err_along_m", "err_cross1_m", "err_cross2_m", "sigma_along_m", "sigma_cross1_m", "sigma_cross2_m",
-    "nees", "nis", "nis_dof", "center_nees", "meas_position_nees",
-)  # fmt: skip
-
-
-def _csv_row(r: FrameRow) -> list:
-    return [
-        r.index, r.t_ns, r.status, r.reason, *r.center_px, *r.center_true_px, *r.center_sigma_px,
-        r.radius_error_rad, r.los_error_rad, r.range_true_m, *r.meas_position_error_m,
-        *r.position_error_m, *r.position_sigma_m, *r.position_error_rtn_m, *r.position_sigma_rtn_m,
-        r.nees, r.nis, r.nis_dof, r.center_nees, r.meas_position_nees,
-    ]  # fmt: skip
-
-
-def _plots(result: ReplayResult, out: Path, metrics: dict) -> list[str]:
-    rows = [r for r in result.rows if r.status != "unreadable"]
-    if not rows:
+def _plots(t: _Table, out: Path, metrics: dict) -> list[str]:
+    keep = t.status != "unreadable"
+    if not keep.any():
         return []
-    t0 = rows[0].t_ns
-    t = np.array([(r.t_ns - t0) * 1e-9 for r in rows])
+    c = {k: v[keep] for k, v in t.col.items()}
+    status = t.status[keep]
+    tt = (c["t_ns"] - c["t_ns"][0]) * 1e-9
     names = []
 
     fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    cerr = np.array([r.center_error_px for r in rows])
-    csig = np.array([r.center_sigma_px for r in rows])
-    for i, (lab, c) in enumerate((("u", "C3"), ("v", "C0"))):
-        ax[0].plot(t, cerr[:, i], ".", color=c, label=f"Δ{lab}")
-        ax[0].plot(t, 3 * csig[:, i], "-", color=c, lw=0.6, alpha=0.6)
-        ax[0].plot(t, -3 * csig[:, i], "-", color=c, lw=0.6, alpha=0.6)
+    cerr = t.center_error_px[keep]
+    csig = np.stack([c["center_sigma_u_px"], c["center_sigma_v_px"]], axis=1)
+    for i, (lab, col) in enumerate((("u", "C3"), ("v", "C0"))):
+        ax[0].plot(tt, cerr[:, i], ".", color=col, label=f"Δ{lab}")
+        ax[0].plot(tt, 3 * csig[:, i], "-", color=col, lw=0.6, alpha=0.6)
+        ax[0].plot(tt, -3 * csig[:, i], "-", color=col, lw=0.6, alpha=0.6)
     ax[0].set_ylabel("centre error, px (±3σ reported)")
     ax[0].legend(loc="upper right")
-    ax[1].semilogy(t, np.abs([r.los_error_rad for r in rows]), ".", label="LOS")
-    ax[1].semilogy(t, np.abs([r.radius_error_rad for r in rows]), ".", label="apparent radius")
+    ax[1].semilogy(tt, np.abs(c["los_error_rad"]), ".", label="LOS")
+    ax[1].semilogy(tt, np.abs(c["radius_error_rad"]), ".", label="apparent radius")
     ax[1].set_ylabel("|error|, rad")
     ax[1].legend(loc="upper right")
     status_code = {s: i for i, s in enumerate(STATUSES)}
-    ax[2].plot(t, [status_code[r.status] for r in rows], "|", ms=12)
+    ax[2].plot(tt, [status_code[s] for s in status], "|", ms=12)
     ax[2].set_yticks(range(len(STATUSES)), STATUSES)
     ax[2].set_xlabel("time since first frame, s")
     fig.suptitle("measurement errors against truth")
@@ -196,18 +246,20 @@ def _plots(result: ReplayResult, out: Path, metrics: dict) -> list[str]:
     plt.close(fig)
     names.append("measurement_errors.png")
 
-    err = np.array([r.position_error_rtn_m for r in rows])
-    sig = np.array([r.position_sigma_rtn_m for r in rows])
+    err = np.stack([c["err_along_m"], c["err_cross1_m"], c["err_cross2_m"]], axis=1)
+    sig = np.stack([c["sigma_along_m"], c["sigma_cross1_m"], c["sigma_cross2_m"]], axis=1)
     if np.isfinite(err).any():
         fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
         for i, lab in enumerate(("along-range", "cross-range 1", "cross-range 2")):
-            ax[i].plot(t, err[:, i], "-", color="C0", label="error")
-            ax[i].fill_between(t, -3 * sig[:, i], 3 * sig[:, i], color="C0", alpha=0.2, label="±3σ")
+            ax[i].plot(tt, err[:, i], "-", color="C0", label="error")
+            ax[i].fill_between(tt, -3 * sig[:, i], 3 * sig[:, i], color="C0", alpha=0.2, label="±3σ")
             ax[i].set_ylabel(f"{lab}, m")
             ax[i].legend(loc="upper right")
-        rng = np.array([r.range_true_m for r in rows])
-        ax[3].semilogy(t, np.linalg.norm([r.position_error_m for r in rows], axis=1) / rng, label="‖error‖ / range")
-        ax[3].semilogy(t, np.linalg.norm([r.position_sigma_m for r in rows], axis=1) / rng, label="1σ / range")
+        rng = c["range_true_m"]
+        pos_err = np.stack([c["pos_err_x_m"], c["pos_err_y_m"], c["pos_err_z_m"]], axis=1)
+        pos_sig = np.stack([c["sigma_x_m"], c["sigma_y_m"], c["sigma_z_m"]], axis=1)
+        ax[3].semilogy(tt, np.linalg.norm(pos_err, axis=1) / rng, label="‖error‖ / range")
+        ax[3].semilogy(tt, np.linalg.norm(pos_sig, axis=1) / rng, label="1σ / range")
         ax[3].set_ylabel("fraction of range")
         ax[3].set_xlabel("time since first frame, s")
         ax[3].legend(loc="upper right")
@@ -219,7 +271,7 @@ def _plots(result: ReplayResult, out: Path, metrics: dict) -> list[str]:
 
         fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
         for a, key, label in ((ax[0], "nees", "NEES (position, 3 dof)"), (ax[1], "nis", "NIS")):
-            a.semilogy(t, [getattr(r, key) for r in rows], ".", label=label)
+            a.semilogy(tt, c[key], ".", label=label)
             m = metrics[key]
             if m["n"]:
                 a.axhline(m["mean"], color="k", lw=1, label=f"mean {m['mean']:.2f}")
@@ -280,19 +332,22 @@ def write_report(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    metrics = compute_metrics(result)
+    table = _table(result)
+    metrics = compute_metrics(result, table)
     metrics["options"] = options
     metrics["damage"] = list(result.damage)
     if reader_summary is not None:
         metrics["frames"]["in_file_index"] = reader_summary.get("frames_in_index")
         metrics["read_sequentially"] = bool(reader_summary.get("read_sequentially"))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True, allow_nan=False) + "\n")
-    with open(out / "frames.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(CSV_COLUMNS)
-        for r in result.rows:
-            w.writerow(_csv_row(r))
-    plots = _plots(result, out, metrics) if plots else []
+    if result.spool is None:
+        with RowSpool(out) as spool:
+            for r in result.kept_rows:
+                spool.write(r)
+    elif result.spool.resolve() != out.resolve():
+        for name in ("frames.csv", "timings.csv"):
+            shutil.copyfile(result.spool / name, out / name)
+    plots = _plots(table, out, metrics) if plots else []
     fr, c, p = metrics["frames"], metrics["center_error_px"], metrics["position_error_m"]
     lines = [
         f"# Replay report — {title}",
@@ -355,12 +410,11 @@ def write_report(
     lines += ["", f"Throughput: {_fmt(metrics['throughput_fps'], '.1f')} frames/s (wall clock, including logging).", ""]
     if result.damage:
         lines += ["## File damage not tied to a frame", ""] + [f"- {d}" for d in result.damage] + [""]
-    problems = [r for r in result.rows if r.status != "measured"]
-    if problems:
+    if table.problems:
         lines += ["## Frames without a used measurement", "", "| frame | status | reason |", "|---|---|---|"]
-        lines += [f"| {r.index} | {r.status} | {r.reason.replace('|', '/')} |" for r in problems[:200]]
-        if len(problems) > 200:
-            lines.append(f"| … | {len(problems) - 200} more in frames.csv | |")
+        lines += [f"| {index} | {status} | {reason.replace('|', '/')} |" for index, status, reason in table.problems]
+        if table.n_problems > len(table.problems):
+            lines.append(f"| … | {table.n_problems - len(table.problems)} more in frames.csv | |")
         lines.append("")
     lines += ["## Plots", ""] + [f"![{n}]({n})" for n in plots] + [""]
     (out / "report.md").write_text("\n".join(lines))

@@ -273,3 +273,30 @@ def test_lost_filter_resets_after_consecutive_rejections_and_recovers():
     np.testing.assert_array_equal(sm.x[4], steps[4].x_post)
     stuck = NavFilter(_config(ModelKind.LOS_DIAMETER, bad, max_consecutive_rejections=0), MARS)
     assert all(s.status == "rejected" for s in _run(stuck, scn, meas, q_meas))
+
+
+def test_summary_without_step_history_is_identical():
+    """keep_steps=False keeps no FilterStep, and the summary (running sums) equals the one with history,
+    which in turn equals the statistics recomputed from the kept steps."""
+    scn = _scenario(_irregular_times(12, 1200.0, seed=5), seed=5)
+    meas, q_meas, outliers = measure_scenario(scn, np.random.default_rng(3), outlier_fraction=0.3, outlier_px=20.0, **NOISE)
+    assert outliers[3:].any()
+    meas = list(meas)
+    meas[4] = None  # a predict-only step
+    summaries = []
+    for keep in (True, False):
+        nav = NavFilter(_config(ModelKind.LOS_DIAMETER, Prior(int(scn.t_ns[0]), scn.x_true[0], P0)), MARS, keep_steps=keep)
+        steps = _run(nav, scn, meas, q_meas)
+        assert len(nav.steps) == (12 if keep else 0)
+        summaries.append(nav.summary())
+    full, lean = summaries
+    for name in ("n_steps", "counts", "reasons", "n_updates", "n_rejected", "mean_nis", "nis_dof", "mean_nis_bounds", "final_t_ns"):
+        assert getattr(full, name) == getattr(lean, name), name
+    np.testing.assert_array_equal(full.final_x, lean.final_x)
+    np.testing.assert_array_equal(full.final_P, lean.final_P)
+    upd = [s for s in steps if s.status == "updated"]
+    assert full.counts == {st: sum(s.status == st for s in steps) for st in {s.status for s in steps}}
+    assert full.counts.get("rejected", 0) >= 1 and full.counts.get("predicted", 0) >= 1 and len(upd) >= 5
+    assert full.mean_nis == pytest.approx(np.mean([s.nis for s in upd]), rel=1e-12)
+    assert [s.index for s in steps] == list(range(12))
+    np.testing.assert_array_equal(full.final_x, [s for s in steps if s.has_state][-1].x_post)

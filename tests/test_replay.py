@@ -39,6 +39,9 @@ def _check_accounting(metrics: dict, result) -> None:
 def test_replay_runs_every_stage_and_accounts_for_every_frame(dataset, tmp_path):
     out = replay_dataset(dataset, ReplayOptions(), rrd=tmp_path / "r.rrd", report_dir=tmp_path / "rep", progress=False, plots=False)
     assert out.error == "" and out.result.usable
+    assert out.result.kept_rows == () and out.result.spool == tmp_path / "rep"  # rows streamed to the report, not kept
+    assert [r.index for r in out.result.iter_rows()] == list(range(N))
+    assert out.metrics["filter"]["n_steps"] == N
     _check_accounting(out.metrics, out.result)
     assert out.metrics["frames"]["total"] == N and out.metrics["frames"]["unreadable"] == 0
     assert [r.index for r in out.result.rows] == list(range(N))

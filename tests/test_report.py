@@ -15,7 +15,7 @@ from scipy.stats import chi2
 from opnav.frame import DatasetInfo
 from opnav.geometry import limb_truth
 from opnav.mcap_format import DatasetReader
-from replay.harness import FrameRow, ReplayResult
+from replay.harness import STATUSES, FrameRow, ReplayResult, RowSpool
 from replay.replay_cmd import ReplayOptions, replay_dataset
 from replay.report import compute_metrics
 from replay.stages import dataset_body
@@ -135,3 +135,71 @@ def test_metric_definitions_on_hand_made_rows():
     assert m["measurement_consistency"]["center_nees"]["upper95"] == pytest.approx(chi2.ppf(0.975, 6) / 3)
     assert m["measurement_consistency"]["position_nees"]["mean"] == pytest.approx(8.0)
     assert m["throughput_fps"] == pytest.approx(1.5)  # 3 processed frames in 2 s
+
+
+def _random_rows(n: int, seed: int) -> tuple[FrameRow, ...]:
+    """Rows with every field filled (seeded), NaN where a status has no such quantity, varied timings."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(n):
+        status = str(rng.choice(["measured", "measured", "measured", "gated", "no_measurement", "unreadable"]))
+        v = lambda k, scale=1.0: rng.normal(scale=scale, size=k)  # noqa: E731
+        has_meas = status in ("measured", "gated")
+        has_state = status != "unreadable" and i > 2
+        nan = lambda k: np.full(k, np.nan)  # noqa: E731
+        center = 500.0 + v(2, 30.0) if has_meas else nan(2)
+        true = 500.0 + v(2, 30.0)
+        timings = {} if status == "unreadable" else {"decode": rng.exponential(2.0), "extraction": rng.exponential(30.0),
+                                                       "extraction.edges": rng.exponential(5.0), "filter": rng.exponential(1.0)}
+        if status != "unreadable" and i % 3:
+            timings["logging"] = rng.exponential(4.0)
+        rows.append(FrameRow(
+            i, 10**9 * i + int(rng.integers(1000)), status, f"reason, {i} | x" if status != "measured" else "",
+            center, true, center - true, np.abs(v(2, 0.2)) if has_meas else nan(2),
+            float(rng.normal(scale=1e-5)) if has_meas else np.nan, float(abs(rng.normal(scale=1e-5))) if has_meas else np.nan,
+            float(1e7 + rng.uniform(0, 1e6)), v(3, 1e3) if has_meas else nan(3),
+            v(3, 5e2) if has_state else nan(3), np.abs(v(3, 5e2)) if has_state else nan(3),
+            v(3, 5e2) if has_state else nan(3), np.abs(v(3, 5e2)) if has_state else nan(3),
+            float(rng.chisquare(3)) if has_state else np.nan, float(rng.chisquare(3)) if has_meas else np.nan,
+            3 if has_meas else 0, timings, float(rng.chisquare(2)) if has_meas else np.nan,
+            float(rng.chisquare(3)) if has_meas else np.nan,
+        ))  # fmt: skip
+    return tuple(rows)
+
+
+def _same_row(a: FrameRow, b: FrameRow) -> bool:
+    return all(
+        np.array_equal(x, y, equal_nan=True) if isinstance(x, (np.ndarray, float)) else x == y
+        for x, y in zip(dataclasses.astuple(a), dataclasses.astuple(b))
+    )
+
+
+def test_spooled_rows_give_the_same_metrics_as_the_full_table(tmp_path):
+    rows = _random_rows(400, seed=5)
+    counts = {s: sum(r.status == s for r in rows) for s in STATUSES} | {"total": len(rows)}
+    info = DatasetInfo("Mars", (1.0, 1.0, 1.0), 1.0)
+    full = ReplayResult(info, rows, counts, (), 3.0, {"n_steps": 1})
+    with RowSpool(tmp_path / "spool") as spool:
+        for r in rows:
+            spool.write(r)
+    streamed = ReplayResult(info, (), counts, (), 3.0, {"n_steps": 1}, tmp_path / "spool")
+    m_full, m_streamed = compute_metrics(full), compute_metrics(streamed)
+    assert m_streamed == m_full  # exactly: the spool keeps every float's bits
+    assert all(_same_row(a, b) for a, b in zip(streamed.iter_rows(), rows)) and len(streamed.rows) == len(rows)
+    # and both match the definitions computed directly from the row objects
+    meas = [r for r in rows if r.status in ("measured", "gated")]
+    cn = np.array([np.linalg.norm(r.center_error_px) for r in meas])
+    assert m_full["center_error_px"]["mean"] == pytest.approx(cn.mean(), rel=1e-12)
+    assert m_full["center_error_px"]["rms"] == pytest.approx(np.sqrt(np.mean(cn**2)), rel=1e-12)
+    assert m_full["center_error_px"]["max"] == cn.max()
+    est = [r for r in rows if np.all(np.isfinite(r.position_error_m))]
+    pn = np.array([np.linalg.norm(r.position_error_m) for r in est])
+    assert m_full["position_error_m"]["rms"] == pytest.approx(np.sqrt(np.mean(pn**2)), rel=1e-12)
+    assert m_full["position_error_m"]["final_index"] == est[-1].index
+    used = [r.nis for r in rows if r.status == "measured"]
+    assert m_full["nis"]["mean"] == pytest.approx(np.mean(used), rel=1e-12) and m_full["nis"]["n"] == len(used)
+    processed = [r for r in rows if r.status != "unreadable"]
+    assert m_full["timing_ms"]["logging"] == np.median([r.timings_ms["logging"] for r in processed if "logging" in r.timings_ms])
+    totals = [sum(v for k, v in r.timings_ms.items() if "." not in k) for r in processed]
+    assert m_full["per_frame_ms_median"] == pytest.approx(np.median(totals), rel=1e-12)
+    assert m_full["throughput_fps"] == len(processed) / 3.0
