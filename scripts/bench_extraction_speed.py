@@ -2,6 +2,12 @@
 Canny + cv2.fitEllipse baseline timed in the same run (medians over repeats, interleaved).
 
     python scripts/bench_extraction_speed.py --repeats 15 > /tmp/speed.md
+    opnav simulate datasets/default.toml -o /tmp/default.mcap --frames 8
+    python scripts/bench_extraction_speed.py --repeats 5 --dataset /tmp/default.mcap --methods du canny
+
+With ``--dataset`` the frames of an opnav MCAP dataset are timed instead of the synthetic scenes
+(every frame, every repeat, methods interleaved; medians over frames × repeats), each frame with its
+Sun direction, body orientation and the dataset's body radii, as replay passes them.
 
 Stages: validate (dtype/NaN checks, float64 copy), segmentation (§3), edges (Prewitt + NMS on the
 image block; for Canny the whole Canny call), pseudo_edges (eq. 10–11 and the band/probe tests),
@@ -20,6 +26,7 @@ import time
 
 import numpy as np
 
+from opnav.bodies import body_from_radii
 from opnav.extraction import METHODS, ExtractionConfig, extract
 from opnav.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.zernike import blur_tables
@@ -34,10 +41,46 @@ def scenes():
                                        center_px=(0.55 * size + 0.3, 0.47 * size + 0.7), phase_deg=40.0))
 
 
+def time_methods(cases, methods, repeats):
+    """Per-stage times (ms) per method over ``cases`` (label, image, camera, extract keywords)."""
+    times = {m: {s: [] for s in STAGES + ("total",)} for m in methods}
+    for _ in range(repeats):
+        for label, img, camera, kw in cases:
+            for m in methods:  # interleaved so that machine load hits all methods alike
+                t = time.perf_counter()
+                res = extract(img, camera, ExtractionConfig(method=m), **kw)
+                total = time.perf_counter() - t
+                if not res:
+                    raise RuntimeError(f"{m} failed on {label}: {res.status}: {res.reason}")
+                for s in STAGES:
+                    times[m][s].append(res.timings_ms.get(s, 0.0))
+                times[m]["total"].append(1e3 * total)
+    return times
+
+
+def print_rows(label, times):
+    base = float(np.median(times["canny"]["total"])) if "canny" in times else float("nan")
+    for m, t in times.items():
+        med = {s: float(np.median(v)) for s, v in t.items()}
+        cells = " | ".join(f"{med[s]:.1f}" for s in STAGES)
+        print(f"| {label} | {m} | {cells} | {med['total']:.1f} | {med['total'] / base:.2f} |")
+
+
+def dataset_cases(path):
+    from opnav.mcap_format import DatasetReader
+
+    reader = DatasetReader(path)
+    body = body_from_radii(reader.info.radii_m, name=reader.info.body or "custom")
+    for i, f in enumerate(reader):
+        kw = {"sun_dir_cam": f.sun_dir_cam, "body": body, "R_cam_from_body": f.R_cam_from_body}
+        yield f"frame {i}", np.asarray(f.image), f.camera, kw
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=15)
     p.add_argument("--methods", nargs="*", default=list(METHODS))
+    p.add_argument("--dataset", help="time the frames of this opnav MCAP dataset instead of the synthetic scenes")
     a = p.parse_args(argv)
     t = time.perf_counter()
     blur_tables(5)
@@ -45,25 +88,14 @@ def main(argv=None) -> int:
     print(f"One-time Zernike 5×5 edge-width table construction: {1e3 * t_tables:.0f} ms (cached per process).\n")
     print("| image | method | " + " | ".join(STAGES) + " | total (ms) | ratio to canny |")
     print("|---|---|" + "---|" * len(STAGES) + "---|---|")
+    if a.dataset:
+        cases = list(dataset_cases(a.dataset))
+        h, w = cases[0][1].shape
+        print_rows(f"{a.dataset} ({len(cases)} frames, {w}×{h})", time_methods(cases, a.methods, a.repeats))
+        return 0
     for size, sc in scenes():
-        img = noisy_image(sc, 0)
-        times = {m: {s: [] for s in STAGES + ("total",)} for m in a.methods}
-        for _ in range(a.repeats):
-            for m in a.methods:  # interleaved so that machine load hits all methods alike
-                cfg = ExtractionConfig(method=m)
-                t = time.perf_counter()
-                res = extract(img, sc.camera, cfg, sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
-                total = time.perf_counter() - t
-                if not res:
-                    raise RuntimeError(f"{m} failed on the {size}² scene: {res.status}: {res.reason}")
-                for s in STAGES:
-                    times[m][s].append(res.timings_ms.get(s, 0.0))
-                times[m]["total"].append(1e3 * total)
-        base = float(np.median(times["canny"]["total"])) if "canny" in times else float("nan")
-        for m in a.methods:
-            med = {s: float(np.median(v)) for s, v in times[m].items()}
-            cells = " | ".join(f"{med[s]:.1f}" for s in STAGES)
-            print(f"| {size}² | {m} | {cells} | {med['total']:.1f} | {med['total'] / base:.2f} |")
+        kw = {"sun_dir_cam": sc.sun_dir_cam, "body": sc.body, "R_cam_from_body": sc.R_cam_from_body}
+        print_rows(f"{size}²", time_methods([(f"the {size}² scene", noisy_image(sc, 0), sc.camera, kw)], a.methods, a.repeats))
     return 0
 
 
