@@ -27,7 +27,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import binary_fill_holes
 
 from opnav.extraction import ExpectedBody, ExtractionConfig, Segmentation
 
@@ -107,6 +106,14 @@ def _upsample(small: NDArray[np.uint8], scale: int, shape: tuple[int, int], box:
     return out
 
 
+def _fill_holes(blob: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """``scipy.ndimage.binary_fill_holes`` (background 4-connected, the array edge counts as outside)
+    by one OpenCV flood fill of the background from a 1-px frame of sky around the array."""
+    framed = np.pad(blob.astype(np.uint8), 1)
+    cv2.floodFill(framed, None, (0, 0), 2, flags=4)
+    return framed[1:-1, 1:-1] != 2
+
+
 def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | None = None) -> Segmentation | str:
     """Segment the target body.
 
@@ -175,7 +182,7 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     ys = slice(max(sy - 1, 0), sy + sbh + 1)
     xs = slice(max(sx - 1, 0), sx + sbw + 1)
     mask_small = np.zeros(labels.shape, dtype=np.uint8)
-    mask_small[ys, xs] = binary_fill_holes(labels[ys, xs] == chosen)
+    mask_small[ys, xs] = _fill_holes(labels[ys, xs] == chosen)
     contours, _ = cv2.findContours(mask_small, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     hull_small = np.zeros_like(mask_small)
     cv2.fillConvexPoly(hull_small, cv2.convexHull(np.vstack(contours)), 1)

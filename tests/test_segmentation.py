@@ -87,3 +87,19 @@ def test_fast_histogram_and_median_equal_numpy():
         for y in (x, x[1:], np.abs(x - np.float32(101.3))):
             m = _median(y)
             assert m == np.median(y) and m.dtype == np.median(y).dtype
+
+
+def test_fill_holes_equals_scipy():
+    from scipy.ndimage import binary_fill_holes
+
+    from opnav.segmentation import _fill_holes
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        blob = rng.random((int(rng.integers(3, 40)), int(rng.integers(3, 40)))) < rng.uniform(0.3, 0.8)
+        np.testing.assert_array_equal(_fill_holes(blob), binary_fill_holes(blob))
+    ring = np.ones((5, 5), dtype=bool)
+    ring[2, 2] = False  # one hole; a notch open to the array edge is not a hole
+    ring[0, 2] = ring[1, 2] = False
+    ring[3, 3] = False
+    assert _fill_holes(ring)[3, 3] and not _fill_holes(ring)[1, 2]
