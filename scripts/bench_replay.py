@@ -3,7 +3,7 @@
 Usage::
 
     python scripts/bench_replay.py throughput [--frames 24] [--repeats 1]
-    python scripts/bench_replay.py memory [--frames 10000] [--width 128] [--image-every 500]
+    python scripts/bench_replay.py memory [--frames 10000] [--width 128] [--image-every 500] [--no-footer]
 
 ``throughput`` simulates ``--frames`` frames of ``datasets/default.toml`` (1024², Mars) once, then
 replays the file in the same process: decode only (the reader alone: the baseline), Du + Rerun
@@ -11,8 +11,9 @@ logging to a file (the product), Du without logging, and Canny + ``fitEllipse`` 
 baseline method).  It prints median milliseconds per frame for each stage and frames/s.
 
 ``memory`` generates a long stream in-process (the simulator's generator on a small camera, no file)
-and replays it through every stage with logging to a file, images logged every ``--image-every``
-frames; it prints the process's resident memory (RSS, from /proc/self/statm) at checkpoints, so
+and replays it as ``opnav replay`` does (rows streamed to the report directory, no filter step
+history) through every stage with logging to a file, images logged every ``--image-every``
+frames (``--no-footer``: the ``.rrd`` without its footer), then writes the report; it prints the process's resident memory (RSS, from /proc/self/statm) at checkpoints, so
 flatness with sequence length can be read off directly.
 
 Both print markdown tables; ``docs/results/replay.md`` holds the numbers and the commands.
@@ -35,8 +36,9 @@ from opnav.mcap_format import DatasetReader, write_dataset
 from opnav.scenario import parse_scenario
 from opnav.simulator import simulate
 from replay import rerun_log
-from replay.harness import Selection, run_replay
-from replay.replay_cmd import ReplayOptions
+from replay.harness import RowSpool, Selection, run_replay
+from replay.replay_cmd import ReplayOptions, drop_step_history
+from replay.report import write_report
 from replay.stages import build_pipeline
 
 REPO = Path(__file__).resolve().parent.parent
@@ -53,6 +55,12 @@ def scenario_text(n_frames: int, *, width: int | None = None, cadence_s: float |
     if cadence_s is not None:
         text = re.sub(r"(?m)^cadence_s = .*$", f"cadence_s = {cadence_s}", text)
     return text
+
+
+def peak_rss_mib() -> float:
+    """The process's peak resident memory (VmHWM), MiB."""
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:")) / 1024
 
 
 def rss_mib() -> float:
@@ -130,12 +138,13 @@ def throughput(args: argparse.Namespace) -> None:
 
 
 def memory(args: argparse.Namespace) -> None:
-    checkpoints = sorted({int(c) for c in np.geomspace(100, args.frames, 6)})
+    checkpoints = sorted({int(c) for c in np.geomspace(100, args.frames, 6)} | ({1000} if args.frames > 1000 else set()))
     info, frames = simulate(parse_scenario(scenario_text(args.frames, width=args.width, cadence_s=args.cadence), source="default.toml"))
     pipeline, body = build_pipeline(info, ReplayOptions())
+    drop_step_history(pipeline)  # as opnav replay does
     tmp = Path(tempfile.mkdtemp(prefix="bench_replay_mem_"))
     rec = rerun_log.new_recording("bench_replay_memory")
-    rec.save(tmp / "long.rrd", default_blueprint=rerun_log.blueprint())
+    rec.save(tmp / "long.rrd", default_blueprint=rerun_log.blueprint(), write_footer=not args.no_footer)
     logger = rerun_log.RecordLogger(rec, image_every=args.image_every)
     samples: list[tuple[int, float, float]] = []
     t0 = time.perf_counter()
@@ -147,16 +156,19 @@ def memory(args: argparse.Namespace) -> None:
         yield from frames
 
     def progress(row) -> None:
-        n = len(samples_seen) + 1
-        samples_seen.append(None)
+        seen[0] += 1
+        n = seen[0]
         if n in checkpoints:
             samples.append((n, rss_mib(), time.perf_counter() - t0))
             print(f"  {n} frames: RSS {samples[-1][1]:.1f} MiB, {samples[-1][2]:.0f} s", file=sys.stderr, flush=True)
 
-    samples_seen: list[None] = []
-    result = run_replay(info, stream(), pipeline, on_record=logger, progress=progress)
+    seen = [0]
+    result = run_replay(info, stream(), pipeline, on_record=logger, progress=progress, spool=RowSpool(tmp / "report"))
     logger.finish()
     rec.disconnect()
+    rss_closed = rss_mib()
+    write_report(result, tmp / "report", title="generated", options={})
+    rss_report = rss_mib()
     size = (tmp / "long.rrd").stat().st_size
     print(f"{args.frames} generated frames at {args.width}², images logged every {args.image_every}; load average {load_average()}\n")
     print("| frames replayed | RSS MiB | RSS growth since first checkpoint, MiB | KiB per frame since first checkpoint | elapsed s |")
@@ -165,7 +177,13 @@ def memory(args: argparse.Namespace) -> None:
     for n, m, t in samples:
         per = (m - m0) * 1024 / (n - n0) if n > n0 else 0.0
         print(f"| {n} | {m:.1f} | {m - m0:+.1f} | {per:.2f} | {t:.0f} |")
-    print(f"\nframes: {result.counts}; recording {size / 2**20:.1f} MiB ({size / args.frames / 1024:.1f} KiB per frame)")
+    at_1000 = [m for n, m, _ in samples if n == 1000]
+    if at_1000:
+        print(f"\ngrowth from frame 1,000 to {n}: {m - at_1000[0]:+.1f} MiB ({(m - at_1000[0]) * 1024 / (n - 1000):.2f} KiB per frame)")
+    print(f"\nafter closing the recording: RSS {rss_closed:.1f} MiB; after the report (metrics, frames.csv, plots): "
+          f"{rss_report:.1f} MiB (peak RSS of the process {peak_rss_mib():.1f} MiB)")
+    print(f"frames: {result.counts}; recording {size / 2**20:.1f} MiB ({size / args.frames / 1024:.1f} KiB per frame), "
+          f"footer {'off' if args.no_footer else 'on'}; outputs in {tmp}")
 
 
 def main() -> None:
@@ -179,6 +197,7 @@ def main() -> None:
     p.add_argument("--width", type=int, default=128)
     p.add_argument("--cadence", type=float, default=4.0, help="s between frames (10,000 × 4 s spans the approach leg)")
     p.add_argument("--image-every", type=int, default=500)
+    p.add_argument("--no-footer", action="store_true", help="save the .rrd without its footer (write_footer=False)")
     args = parser.parse_args()
     throughput(args) if args.what == "throughput" else memory(args)
 
