@@ -89,17 +89,19 @@ smooth lunar-Lambert bodies (PSF σ 0.8 px, 1024², apparent radius ≈ 240 px, 
 ``python scripts/bench_measurement.py --seeds 100 --cal-seeds 10 --mismatch-seeds 30``; numbers in
 ``docs/results/measurement.md``."""
 
-DU_ZERNIKE5_WIDE = EdgeNoiseModel(window_px=5.0, efficiency=2.25, bias_sigma_px=0.61, harmonic_sigma_px=0.61)
-"""The ``du`` model for wide-field cameras and small-to-medium bodies (what replay uses, see
-:data:`replay.stages.NOISE_MODEL`), calibrated on rendered Mars-like frames with analytic truth:
-f = 3500 px, 1024², PSF σ 1.0 px, lunar-Lambert albedo 0.17 with 0.2 albedo texture, hot pixels,
-apparent radius 20–300 px, phase 35° and 60°, Sun azimuth, centre and texture varied (16 frames
-per radius).  κ is the per-point scatter about the true limb over the Cramér–Rao bound (2.1–2.5);
-σ₀ = σ₁ is the median over radii of the consider σ that makes each radius's mean position NEES
-equal 3 (0.45–2.0 px, no significant trend with size, so one constant).  The offsets depend on the
-Sun azimuth and texture of the scene, not on the image noise: they are the same from frame to frame
-of one flyby (a slowly varying bias, not white noise).  Reproduce with
-``python scripts/calibrate_limb_offsets.py --seeds 8``; numbers in ``docs/results/flyby_nav.md``."""
+DU_ZERNIKE5_WIDE = EdgeNoiseModel(window_px=5.0, efficiency=2.34, min_sigma_px=0.134, bias_sigma_px=0.361, harmonic_sigma_px=0.361)
+"""The ``du`` model for wide-field cameras, textured bodies and small-to-medium apparent sizes (what
+replay uses, :data:`replay.stages.NOISE_MODEL`), calibrated on rendered Mars-like frames with
+analytic truth: f = 3500 px, 1024², PSF σ 1.0 px, lunar-Lambert albedo 0.17 with 0.2 albedo
+texture, hot pixels, apparent radius 20–300 px, phase 35° and 60°, Sun azimuth, centre and texture
+varied (84 frames).  κ as ``DU_ZERNIKE5``.  The floor σ_min = 0.134 px is the edge shift of the
+albedo texture, which the shot-noise σ (≈ 0.01–0.03 px at these signal levels) does not cover; it
+makes the median NIS 1, and without it the solve's outlier test rejects 40–65 % of the limb and
+sometimes keeps a wrong subset (px-level errors).  σ₀ = σ₁ = 0.361 px makes the mean position NEES
+3 over all frames; per radius it is 0.31–0.39 px with no significant size trend.  These offsets
+come from the scene (photometry and texture at the limb), not the image noise, so they are
+correlated from frame to frame (``Measurement.offset_sigma_px``).  Reproduce with
+``python scripts/calibrate_limb_offsets.py --seeds 6``; numbers in ``docs/results/flyby_nav.md``."""
 
 DU_ZERNIKE5_CORRECTED = EdgeNoiseModel(window_px=5.0, efficiency=2.13, bias_sigma_px=0.0031, harmonic_sigma_px=0.0032)
 """As ``DU_ZERNIKE5``, for points corrected with the predicted photometric limb offset

@@ -79,6 +79,12 @@ class Measurement:
         Columns ∂position/∂b₀, ∂b₁, ∂b₂ for systematic limb offsets b₀ + b₁ cos φ + b₂ sin φ along
         the outward normals (eq. H4 of :mod:`opnav.horizon`); NaN when no normals or no body shape
         were given.
+    offset_sigma_px : ndarray (3,), px
+        One-sigmas (σ₀, σ₁, σ₁) of those offsets, the consider part already included in
+        ``position_cov_cam_m2`` as S diag(σ²) Sᵀ.  The offsets come from the scene (photometry,
+        albedo texture at the limb), not from the image noise, so they are correlated from frame to
+        frame: a filter that estimates them as bias states uses S and these σs, and removes
+        S diag(σ²) Sᵀ from the white measurement noise.  Zeros when no consider term was applied.
     """
 
     t_ns: int
@@ -100,6 +106,7 @@ class Measurement:
     inliers: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))
     nis: float = float("nan")
     position_bias_sensitivity_m_per_px: F64 = field(default_factory=lambda: _nan(3, 3))
+    offset_sigma_px: F64 = field(default_factory=lambda: np.zeros(3))
 
     def __bool__(self) -> bool:
         return self.status == "ok"
@@ -271,6 +278,7 @@ def measure_limb(
         inliers=fit.cone.inliers,
         nis=fit.cone.nis,
         position_bias_sensitivity_m_per_px=fit.bias_sensitivity_m_per_px,
+        offset_sigma_px=np.array([bias_sigma_px, harmonic_sigma_px, harmonic_sigma_px]),
     )
 
 

@@ -64,6 +64,7 @@ def frame_row(frame, ext, meas, noise_model, gain, bias) -> dict | None:
         median_sigma=float(np.median(sig)),
         n=int(keep.sum()),
         nees_c=nees_c, z_r=float(z_r),
+        e_r=(meas.apparent_radius_rad - frame.truth.apparent_radius_rad) * frame.camera.fx,
         ex=de[0], ey=de[1],
         sc=float(np.sqrt(np.trace(meas.center_cov_px2) / 2)),
         nis=meas.nis,
@@ -107,6 +108,17 @@ def main() -> None:
             f"{np.mean(arr['z_r'][m] ** 2):.1f} | {float(np.sqrt(np.mean(arr['ex'][m]**2 + arr['ey'][m]**2)/1)):.3f} | "
             f"{np.median(arr['sc'][m]):.3f} | {np.median(arr['nis'][m]):.2f} |"
         )
+    print(
+        f"\nall {len(rows)} frames: centre NEES mean {arr['nees_c'].mean():.2f} (2 dof), radius z² mean "
+        f"{np.mean(arr['z_r'] ** 2):.2f}; lag-1 autocorrelation of the errors: centre u {lag1(arr['ex']):.2f}, "
+        f"v {lag1(arr['ey']):.2f}, radius {lag1(arr['e_r']):.2f}"
+    )
+
+
+def lag1(x: np.ndarray) -> float:
+    """Lag-1 autocorrelation of a series (consecutive frames)."""
+    x = x - x.mean()
+    return float(np.sum(x[1:] * x[:-1]) / np.sum(x * x))
 
 
 if __name__ == "__main__":
