@@ -81,10 +81,10 @@ def edge_candidates(
     sub = mag[::2, ::2].ravel()  # the percentile on a 2× sub-grid: same value, a quarter of the work
     p995 = float(np.partition(sub, int(0.995 * (sub.size - 1)))[int(0.995 * (sub.size - 1))])
     t = max(frac * p995, noise_k * np.sqrt(6.0) * noise_dn)
-    h, w = block.shape
-    inner = np.zeros_like(mag, dtype=bool)
-    inner[1:-1, 1:-1] = mag[1:-1, 1:-1] > t  # eq. 9
-    v, u = np.nonzero(inner)
+    above = (mag[1:-1, 1:-1] > t).view(np.uint8)  # eq. 9, inner pixels
+    nz = cv2.findNonZero(above)  # row-major like np.nonzero, a fraction of its time
+    nz = np.zeros((0, 2), dtype=np.intp) if nz is None else nz.reshape(-1, 2).astype(np.intp)
+    u, v = nz[:, 0] + 1, nz[:, 1] + 1
     m0 = mag[v, u].astype(np.float64)
     gx = fh[v, u] / m0
     gy = fv[v, u] / m0
