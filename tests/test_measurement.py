@@ -221,3 +221,37 @@ def test_pixel_level_points_and_non_edges_in_limb_points():
     m_bad = measure_limb_points(0, CAMERA, LimbPoints(uv, uv, normal, bad, sub.blur_px, "du"), noise_dn=5.0,
                                 radii_m=TRIAXIAL, R_cam_from_body=R, noise_model=model, options=CLEAN)
     assert m_bad.n_points == len(uv) and m_bad.n_rejected == 7 and not m_bad.inliers[:7].any()
+
+
+def _wide_frame_nees(radius_px: float, phase_deg: float, seed: int) -> float:
+    """Position NEES (3 dof) of replay's measurement model on one rendered Mars-like wide-field frame (textured
+    lunar-Lambert, PSF σ 1 px, hot pixels), against the analytic truth of the rendered pose."""
+    from opnav.extraction import ExtractionConfig, extract
+    from opnav.limb_noise import DU_ZERNIKE5_WIDE
+    from opnav.limb_scenarios import LimbScenario, build, noisy_image
+    from opnav.render import OpticsConfig, SurfaceConfig
+
+    rng = np.random.default_rng(seed)
+    scene = build(LimbScenario(
+        f"wide_r{radius_px:g}", focal_px=3500.0, radius_px=radius_px, center_px=tuple(rng.uniform(380, 640, 2)),
+        phase_deg=phase_deg, sun_azimuth_deg=float(rng.uniform(0, 360)), body="Mars",
+        surface=SurfaceConfig(albedo=0.17, texture_amplitude=0.2, texture_seed=int(rng.integers(1000))),
+        optics=OpticsConfig(aperture_diameter_m=0.005, psf_sigma_px=1.0, limb_supersample=4),
+        peak_e=20000.0, read_noise_e=8.0, hot_pixel_fraction=2e-5,
+    ))  # fmt: skip
+    ext = extract(noisy_image(scene, seed), scene.camera, ExtractionConfig(method="du"), sun_dir_cam=scene.sun_dir_cam,
+                  body=scene.body, R_cam_from_body=scene.R_cam_from_body)  # fmt: skip
+    sky = max(ext.segmentation.background_dn - scene.sensor.bias_dn, 0.0)
+    m = measure_limb_points(0, scene.camera, ext.limb_points, noise_dn=ext.noise_dn, radii_m=scene.body.radii_m,
+                            R_cam_from_body=scene.R_cam_from_body, noise_model=DU_ZERNIKE5_WIDE,
+                            gain_e_per_dn=scene.sensor.gain_e_per_dn, background_dn=sky)  # fmt: skip
+    e = m.position_cam_m - scene.r_cam_m  # truth: the rendered pose, not the algorithm
+    return float(e @ np.linalg.solve(m.position_cov_cam_m2, e))
+
+
+@pytest.mark.parametrize("radius_px", [40.0, 150.0])
+def test_wide_model_sigma_matches_rendered_scatter(radius_px):
+    # seeds disjoint from the calibration's (scripts/calibrate_limb_offsets.py uses 100·R + seed + phase)
+    nees = [_wide_frame_nees(radius_px, phase, 7 * int(radius_px) + s + int(phase)) for phase in (35.0, 60.0) for s in range(4)]
+    ratio = np.sqrt(np.mean(nees) / 3.0)  # actual scatter / reported σ
+    assert 0.75 < ratio < 1.25, (ratio, nees)
