@@ -439,9 +439,13 @@ def _shape_constrained(camera, config, body, R_cam_from_body, points, fit, meas)
         r = fit_position(uv[inliers], camera, body.radii_m, R, r)
         conic = limb_conic(camera, A, r)
         d = sampson_distance(conic, uv)
-        inliers = np.abs(d) < config.msac_threshold_px
+        selected = np.abs(d) < config.msac_threshold_px
+        unchanged = np.array_equal(selected, inliers)
+        inliers = selected
         if inliers.sum() < 6:
             return fit, meas
+        if unchanged:  # refitting the same points from their optimum would not move it
+            break
     rms = float(np.sqrt(np.mean(d[inliers] ** 2)))
     new_fit = LimbFit(conic=conic, ellipse=conic_to_ellipse(conic), inliers=inliers, rms_residual_px=rms,
                       n_iterations=fit.n_iterations)
