@@ -55,9 +55,9 @@ def _histogram(x: NDArray, bins: int, lo: float, hi: float) -> tuple[NDArray[np.
     """
     edges = np.linspace(lo, hi, bins + 1, endpoint=True, dtype=np.result_type(lo, hi, x))
     idx = ((x - lo) / (hi - lo) * bins).astype(np.int32)
-    idx[idx == bins] -= 1
+    np.minimum(idx, bins - 1, out=idx)  # x = hi lands on bins exactly (never above): the closed last bin
     idx[x < np.take(edges, idx, mode="wrap")] -= 1  # indices are in range: "wrap" only skips the check
-    idx[(x >= np.take(edges, idx + 1, mode="wrap")) & (idx != bins - 1)] += 1
+    idx[(x >= np.take(edges[1:], idx, mode="wrap")) & (idx != bins - 1)] += 1
     counts = cv2.calcHist([idx.astype(np.uint16)], [0], None, [bins], [0, bins])
     return counts.ravel().astype(np.intp), edges
 
