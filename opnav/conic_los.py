@@ -100,7 +100,7 @@ def fit_position(
     of :func:`measure_from_conic`).  With the body's shape known, the limb has 3 unknowns instead
     of the general ellipse's 5, which matters on short arcs (crescents, cut or textured limbs).
     """
-    from scipy.optimize import least_squares
+    from scipy.optimize import leastsq
 
     from opnav.ellipse_fit import sampson_distance, sampson_jacobian
     from opnav.geometry import limb_cone, limb_conic
@@ -128,5 +128,6 @@ def fit_position(
         dcoef = np.stack([dC[:, 0, 0], 2 * dC[:, 0, 1], dC[:, 1, 1], 2 * dC[:, 0, 2], 2 * dC[:, 1, 2], dC[:, 2, 2]], axis=0)
         return sign * scale * (sampson_jacobian(C, uv) @ dcoef)
 
-    sol = least_squares(resid, r0 / scale, jac=jac, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=200)
-    return sol.x * scale
+    # MINPACK's LM directly (least_squares(method="lm", x_scale="jac") bit for bit, less overhead)
+    x = leastsq(resid, r0 / scale, Dfun=jac, full_output=True, ftol=1e-12, xtol=1e-12, gtol=1e-8, maxfev=200)[0]
+    return x * scale

@@ -11,7 +11,7 @@ conic is mapped back afterwards.
 MSAC draws ``iterations`` random 5-point samples (seeded), computes the exact conic through each
 (null vector of the 5×6 design, by cofactors), scores (a random subset of ≤ 400) points by the truncated squared
 Sampson distance min(d², t²), keeps the best, refits Halir–Flusser on its inliers (d < t) twice,
-then refines the conic by Gauss–Newton on the Sampson distances of the inliers (the algebraic fit
+then refines the conic by Levenberg–Marquardt (MINPACK) on the Sampson distances of the inliers (the algebraic fit
 is biased on partial arcs such as crescents).  Centre, semi-axes and angle (eq. 33–36) come from
 ``opnav.geometry.conic_to_ellipse``, the eigen-decomposition form of the same expressions (no
 case split on B = 0 or A ≷ C).
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
+from scipy.optimize import leastsq
 
 from opnav.extraction import LimbFit
 from opnav.geometry import conic_to_ellipse, normalize_conic
@@ -158,7 +158,7 @@ def _five_point_conics(xn: F64) -> F64:
 
 
 def _refine_sampson(C0: F64, uv: F64) -> F64:
-    """Gauss–Newton (scipy least_squares) on the Sampson distances, conic in normalised coordinates."""
+    """Levenberg–Marquardt (MINPACK lmder) on the Sampson distances, conic in normalised coordinates."""
     H = _normaliser(uv)
     xn = uv * H[0, 0] + H[:2, 2]
     Cn = normalize_conic(np.linalg.inv(H).T @ C0 @ np.linalg.inv(H))
@@ -170,8 +170,10 @@ def _refine_sampson(C0: F64, uv: F64) -> F64:
     def jac(a: F64) -> F64:  # d is invariant to the scale of a, so ∂d/∂a needs no normalisation term
         return sampson_jacobian(_coeffs_to_conic(a), xn)
 
-    sol = least_squares(resid, a0, jac=jac, method="lm", x_scale="jac", max_nfev=50)
-    return normalize_conic(H.T @ _coeffs_to_conic(sol.x / np.linalg.norm(sol.x)) @ H)
+    # MINPACK's LM (lmder, automatic scaling) directly: what least_squares(method="lm", x_scale="jac",
+    # max_nfev=50) runs, bit for bit, without its per-evaluation wrapper
+    a = leastsq(resid, a0, Dfun=jac, full_output=True, ftol=1e-8, xtol=1e-8, gtol=1e-8, maxfev=50)[0]
+    return normalize_conic(H.T @ _coeffs_to_conic(a / np.linalg.norm(a)) @ H)
 
 
 def msac_ellipse(
