@@ -14,7 +14,8 @@ image block; for Canny the whole Canny call), pseudo_edges (eq. 10–11 and the 
 subpixel (Zernike / polynomial / Gaussian; for Canny the normals and step probes), fit (MSAC +
 Halir–Flusser + refinement; ``cv2.fitEllipse``), measure (cone → LOS/position, and for the ``du*``
 methods the shape-constrained refit of the known body).  Every method gets the Sun direction and
-the body, as replay passes them.  The one-time
+the body, as replay passes them.  "CPU time" is the process CPU time of the whole call (all threads),
+less sensitive than wall time to other jobs on a saturated machine.  The one-time
 construction of the Zernike edge-width tables is reported separately (it is cached per process).
 """
 
@@ -43,18 +44,19 @@ def scenes():
 
 def time_methods(cases, methods, repeats):
     """Per-stage times (ms) per method over ``cases`` (label, image, camera, extract keywords)."""
-    times = {m: {s: [] for s in STAGES + ("total",)} for m in methods}
+    times = {m: {s: [] for s in STAGES + ("total", "cpu")} for m in methods}
     for _ in range(repeats):
         for label, img, camera, kw in cases:
             for m in methods:  # interleaved so that machine load hits all methods alike
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 res = extract(img, camera, ExtractionConfig(method=m), **kw)
-                total = time.perf_counter() - t
+                total, cpu = time.perf_counter() - t, time.process_time() - c
                 if not res:
                     raise RuntimeError(f"{m} failed on {label}: {res.status}: {res.reason}")
                 for s in STAGES:
                     times[m][s].append(res.timings_ms.get(s, 0.0))
                 times[m]["total"].append(1e3 * total)
+                times[m]["cpu"].append(1e3 * cpu)
     return times
 
 
@@ -63,7 +65,7 @@ def print_rows(label, times):
     for m, t in times.items():
         med = {s: float(np.median(v)) for s, v in t.items()}
         cells = " | ".join(f"{med[s]:.1f}" for s in STAGES)
-        print(f"| {label} | {m} | {cells} | {med['total']:.1f} | {med['total'] / base:.2f} |")
+        print(f"| {label} | {m} | {cells} | {med['total']:.1f} | {med['total'] / base:.2f} | {med['cpu']:.1f} |")
 
 
 def dataset_cases(path):
@@ -86,8 +88,8 @@ def main(argv=None) -> int:
     blur_tables(5)
     t_tables = time.perf_counter() - t
     print(f"One-time Zernike 5×5 edge-width table construction: {1e3 * t_tables:.0f} ms (cached per process).\n")
-    print("| image | method | " + " | ".join(STAGES) + " | total (ms) | ratio to canny |")
-    print("|---|---|" + "---|" * len(STAGES) + "---|---|")
+    print("| image | method | " + " | ".join(STAGES) + " | total (ms) | ratio to canny | CPU time (ms) |")
+    print("|---|---|" + "---|" * len(STAGES) + "---|---|---|")
     if a.dataset:
         cases = list(dataset_cases(a.dataset))
         h, w = cases[0][1].shape
