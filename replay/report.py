@@ -1,4 +1,5 @@
-"""Replay report: ``metrics.json`` (stable keys for scripts), ``frames.csv`` and ``timings.csv`` (the rows, streamed during the replay), ``report.md`` and PNG plots.
+"""Replay report: ``metrics.json`` (stable keys for scripts), ``frames.csv`` and ``timings.csv`` (the rows,
+streamed during the replay), ``report.md`` and PNG plots.
 
 Statistics (all errors are estimate − truth from the dataset's truth channel):
 
