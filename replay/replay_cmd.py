@@ -29,7 +29,6 @@ from tqdm import tqdm
 
 from opnav.mcap_format import DatasetError, DatasetReader
 
-from filter.ekf import NavFilter
 
 from replay import rerun_log
 from replay.harness import FrameRow, ReplayResult, RowSpool, Selection, run_replay
@@ -130,14 +129,6 @@ class Progress:
         self.bar.close()
 
 
-def drop_step_history(pipeline) -> None:
-    """Make the pipeline's :class:`NavFilter` keep no ``FilterStep`` history (replay does not smooth;
-    the filter summary comes from running sums), so memory stays flat with sequence length."""
-    nav = getattr(pipeline.step, "__self__", None)
-    if isinstance(nav, NavFilter):
-        nav.keep_steps = False
-
-
 def open_sink(rec, args_rrd: Path | None, *, spawn: bool, serve_web: bool, blueprint) -> str:
     """Attach the recording to its sink; returns a human description of where it goes."""
     if spawn:
@@ -189,7 +180,6 @@ def replay_dataset(
         metrics = write_failure_report(report_dir, title=str(dataset), error=str(exc), options=options.as_dict())
         return ReplayOutcome(None, metrics, report_dir, "", str(exc))
     pipeline, body = build_pipeline(reader.info, options)
-    drop_step_history(pipeline)
     rec = rerun_log.new_recording(
         "opnav_replay", recording_id=f"{dataset.stem}-{options.method}-{options.measurement}", live=spawn or serve_web
     )

@@ -125,7 +125,10 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
     body = dataset_body(info)
     gain, bias = sensor_model(info)
     config = ExtractionConfig(method=options.method)
-    nav = NavFilter(NavConfig(model=MODEL_KINDS[options.measurement], attitude_sigma_rad=attitude_sigma(info)), body)
+    # replay does not smooth, and the summary comes from running sums: keep no step history (flat memory)
+    nav = NavFilter(
+        NavConfig(model=MODEL_KINDS[options.measurement], attitude_sigma_rad=attitude_sigma(info)), body, keep_steps=False
+    )
 
     def run_extract(frame: Frame):
         return extract(frame.image, frame.camera, config, sun_dir_cam=frame.sun_dir_cam, body=body, R_cam_from_body=frame.R_cam_from_body)

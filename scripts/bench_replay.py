@@ -37,7 +37,7 @@ from opnav.scenario import parse_scenario
 from opnav.simulator import simulate
 from replay import rerun_log
 from replay.harness import RowSpool, Selection, run_replay
-from replay.replay_cmd import ReplayOptions, drop_step_history
+from replay.replay_cmd import ReplayOptions
 from replay.report import write_report
 from replay.stages import build_pipeline
 
@@ -141,7 +141,6 @@ def memory(args: argparse.Namespace) -> None:
     checkpoints = sorted({int(c) for c in np.geomspace(100, args.frames, 6)} | ({1000} if args.frames > 1000 else set()))
     info, frames = simulate(parse_scenario(scenario_text(args.frames, width=args.width, cadence_s=args.cadence), source="default.toml"))
     pipeline, body = build_pipeline(info, ReplayOptions())
-    drop_step_history(pipeline)  # as opnav replay does
     tmp = Path(tempfile.mkdtemp(prefix="bench_replay_mem_"))
     rec = rerun_log.new_recording("bench_replay_memory")
     rec.save(tmp / "long.rrd", default_blueprint=rerun_log.blueprint(), write_footer=not args.no_footer)
