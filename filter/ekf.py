@@ -14,6 +14,16 @@ Each call of :meth:`NavFilter.process` is one step:
    :mod:`filter.models`, R from the frame's own measurement covariance, Joseph-form covariance
    P⁺ = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (filterpy's update implements exactly this form).
 
+Limb-offset bias states (``NavConfig.limb_bias_states``).  The horizon solve's systematic limb
+offsets b = (b₀, b₁, b₂) px (``Measurement.offset_sigma_px``, eq. H4 of :mod:`opnav.horizon`) are the
+same scene effect from frame to frame, so treating their consider term S diag(σ²) Sᵀ as white noise
+averages a bias down by √N.  With the option on the state is x = [r, v, b] (9,); b is first-order
+Gauss–Markov, ḃ = −b/τ + white, Φ_bb = e^{−Δt/τ} I, Q_bb = Σ_b (1 − e^{−2Δt/τ}) (τ = inf: a random
+constant), Σ_b = diag σ² of the first measurement, prior b ~ N(0, Σ_b) correlated with the initial
+position as in :mod:`filter.init`.  The measurement is z = h(r) + J S b + w with J = ∂z/∂p
+(:func:`filter.models.model_from_position_jacobian`, I for the position model) and the white R of
+:func:`filter.models.with_bias_states`.  With the option off the filter is the 6-state one above.
+
 A frame without a (usable) measurement is a predict-only step.  Every step returns an immutable
 :class:`FilterStep` with prior and posterior, innovation, S, NIS and the gate decision; the filter
 keeps them (``keep_steps=True``, the default) for RTS smoothing (:func:`filter.smoother.rts_smooth`).
@@ -43,15 +53,26 @@ from opnav.frame import Frame, rotation_from_quat
 from opnav.measurement import Measurement
 
 from filter.dynamics import DynamicsConfig, propagate
-from filter.init import InitConfig, InitMode, PositionFix, position_fix, state_from_fix_and_velocity, state_from_two_fixes
+from filter.init import (
+    InitConfig,
+    InitMode,
+    PositionFix,
+    biased_state_from_fix_and_velocity,
+    biased_state_from_two_fixes,
+    position_fix,
+    state_from_fix_and_velocity,
+    state_from_two_fixes,
+)
 from filter.models import (
     GeometryError,
     ModelKind,
+    ModelMeasurement,
     ViewGeometry,
     attitude_sigmas,
     measurement_jacobian,
     predict_measurement,
     to_model_measurement,
+    with_bias_states,
 )
 from filter.process_noise import snc_process_noise
 
@@ -87,6 +108,11 @@ class NavConfig:
         gates every frame and never recovers): the filter re-initialises from the rejected frame's
         position fix and the next usable one (two-frame, or fix + a-priori velocity in
         ``MEASUREMENT_PRIOR_VELOCITY`` mode).  0 disables the reset.
+    limb_bias_states : bool
+        Estimate the limb-offset biases b (3 px) as states (module notes); off: 6 states, the
+        consider term stays in R.
+    limb_bias_tau_s : float
+        Gauss–Markov correlation time of b, s (> 0; inf: random constant).
     """
 
     model: ModelKind = ModelKind.LOS_DIAMETER
@@ -98,6 +124,8 @@ class NavConfig:
     sun_position_m: tuple[float, float, float] | None = None
     init: InitConfig = field(default_factory=InitConfig)
     max_consecutive_rejections: int = 5
+    limb_bias_states: bool = False
+    limb_bias_tau_s: float = float("inf")
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "model", ModelKind(self.model))
@@ -112,12 +140,21 @@ class NavConfig:
         object.__setattr__(self, "attitude_sigma_rad", float(sig[0]) if np.ndim(self.attitude_sigma_rad) == 0 else tuple(sig.tolist()))
         if not (np.isfinite(self.accel_psd_m2_s3) and self.accel_psd_m2_s3 >= 0):
             raise ValueError(f"NavConfig.accel_psd_m2_s3 must be finite and ≥ 0, got {self.accel_psd_m2_s3!r}")
+        if not self.limb_bias_tau_s > 0:
+            raise ValueError(f"NavConfig.limb_bias_tau_s must be > 0 (inf: random constant), got {self.limb_bias_tau_s!r}")
 
 
 @lru_cache(maxsize=64)
 def nis_gate(probability: float, dof: int) -> float:
     """χ²_dof quantile at ``probability``: the NIS above which an update is rejected (inf for probability 1)."""
     return float("inf") if probability >= 1.0 else float(chi2.ppf(probability, dof))
+
+
+def _biased_h_and_H(x: F64, mm: ModelMeasurement, geom: ViewGeometry, JS: F64) -> tuple[F64, F64]:
+    """h(x) = h(r) + J S b and H = [∂h/∂(r, v), J S] (m, n) for a state with k = JS.shape[1] bias
+    states after (r, v) (k = 0: the 6-state model unchanged)."""
+    return (predict_measurement(x[:6], mm, geom) + JS @ x[6:],
+            np.hstack([measurement_jacobian(x[:6], mm, geom), JS]))
 
 
 def _nan(*shape: int) -> F64:
@@ -132,7 +169,8 @@ class FilterStep:
     ``"updated"``, ``"predicted"`` (no usable measurement) or ``"rejected"`` (gated; code
     ``"gated_nis_reset"`` when it triggered a re-initialisation); ``code`` is a short
     machine-readable reason (``""`` when updated), ``reason`` the human-readable one.
-    States are (r m, v m/s), inertial, body-relative; arrays are NaN where a quantity does not
+    States are (r m, v m/s), inertial, body-relative, followed by the limb-offset biases b (px) when
+    ``NavConfig.limb_bias_states`` is on (n = 9, else n = 6); arrays are NaN where a quantity does not
     exist for the step (e.g. the innovation of a predict-only step).
     """
 
@@ -143,12 +181,12 @@ class FilterStep:
     reason: str
     model: str
     dt_s: float
-    x_prior: F64  # (6,)
-    P_prior: F64  # (6, 6)
-    x_post: F64  # (6,)
-    P_post: F64  # (6, 6)
-    stm: F64  # (6, 6) Φ from the previous step's posterior time to t_ns
-    Q: F64  # (6, 6)
+    x_prior: F64  # (n,)
+    P_prior: F64  # (n, n)
+    x_post: F64  # (n,)
+    P_post: F64  # (n, n)
+    stm: F64  # (n, n) Φ from the previous step's posterior time to t_ns
+    Q: F64  # (n, n)
     z: F64  # (m,)
     z_pred: F64  # (m,) h(x⁻)
     innovation: F64  # (m,) z − h(x⁻)
@@ -208,7 +246,9 @@ class NavFilter:
         self.dynamics = DynamicsConfig.for_body(
             body, use_j2=config.use_j2, sun_position_m=config.sun_position_m, pole_inertial=config.pole_inertial
         )
-        self._ekf = ExtendedKalmanFilter(dim_x=6, dim_z=3)  # all three models are 3-vectors
+        self._n = 9 if config.limb_bias_states else 6
+        self._ekf = ExtendedKalmanFilter(dim_x=self._n, dim_z=3)  # all three models are 3-vectors
+        self._bias_sigma: F64 | None = None  # σ_b of the first measurement (bias states only)
         self._t_ns: int | None = None
         self._pending_fix: PositionFix | None = None
         self._n_rejected_in_row = 0
@@ -234,9 +274,22 @@ class NavFilter:
         return self._t_ns is not None
 
     def _set_state(self, t_ns: int, x: F64, P: F64) -> None:
+        """Set the state; a 6-state ``x``, ``P`` gets b̂ = 0 with variance 0 until the first
+        measurement gives Σ_b (:meth:`_start_bias`) when bias states are on."""
+        x = np.asarray(x, dtype=np.float64).ravel()
+        P = np.asarray(P, dtype=np.float64)
+        if x.shape[0] < self._n:
+            x = np.concatenate([x, np.zeros(self._n - x.shape[0])])
+            P = np.pad(P, (0, self._n - P.shape[0]))
         self._t_ns = int(t_ns)
-        self._ekf.x = np.asarray(x, dtype=np.float64).reshape(6, 1).copy()
-        self._ekf.P = np.asarray(P, dtype=np.float64).copy()
+        self._ekf.x = x.reshape(self._n, 1).copy()
+        self._ekf.P = P.copy()
+
+    def _start_bias(self, meas: Measurement) -> None:
+        """Σ_b from the first usable measurement; the bias block of a PRIOR state becomes N(0, Σ_b)."""
+        self._bias_sigma = np.asarray(meas.offset_sigma_px, dtype=np.float64).copy()
+        if not np.any(self._ekf.P[6:, 6:]):
+            self._ekf.P[6:, 6:] = np.diag(self._bias_sigma**2)
 
     def process_frame(self, frame: Frame, measurement: Measurement | None) -> FilterStep:
         """:meth:`process` with the time, measured attitude, body orientation and camera of a Frame."""
@@ -299,10 +352,10 @@ class NavFilter:
             self._steps.append(step)
 
     def _record(self, t_ns: int, status: str, code: str, reason: str, **kw) -> FilterStep:
-        m = 3
+        m, n = 3, self._n
         base = dict(
-            dt_s=0.0, x_prior=_nan(6), P_prior=_nan(6, 6), x_post=_nan(6), P_post=_nan(6, 6), stm=_nan(6, 6),
-            Q=_nan(6, 6), z=_nan(m), z_pred=_nan(m), innovation=_nan(m), S=_nan(m, m), nis=float("nan"),
+            dt_s=0.0, x_prior=_nan(n), P_prior=_nan(n, n), x_post=_nan(n), P_post=_nan(n, n), stm=_nan(n, n),
+            Q=_nan(n, n), z=_nan(m), z_pred=_nan(m), innovation=_nan(m), S=_nan(m, m), nis=float("nan"),
             gate_threshold=float("nan"), gated=False,
         )
         base.update(kw)
@@ -318,30 +371,49 @@ class NavFilter:
         if fix is None:
             return self._record(t_ns, "waiting", "no_position", "waiting for initialisation: measurement gives no position")
         if cfg.init.mode is InitMode.MEASUREMENT_PRIOR_VELOCITY:
-            prior = state_from_fix_and_velocity(fix, cfg.init)
+            first = fix
+            if cfg.limb_bias_states:
+                x, P = biased_state_from_fix_and_velocity(fix, cfg.init)
+            else:
+                prior = state_from_fix_and_velocity(fix, cfg.init)
+                x, P = prior.x, prior.P
         elif self._pending_fix is None or fix.t_ns == self._pending_fix.t_ns:
             self._pending_fix = fix
             return self._record(t_ns, "waiting", "first_fix", "first position fix stored; velocity needs a second frame")
         else:
-            prior = state_from_two_fixes(self._pending_fix, fix, self.dynamics)
-        self._set_state(prior.t_ns, prior.x, prior.P)
+            first = self._pending_fix
+            if cfg.limb_bias_states:
+                x, P = biased_state_from_two_fixes(first, fix, self.dynamics, cfg.limb_bias_tau_s)
+            else:
+                prior = state_from_two_fixes(first, fix, self.dynamics)
+                x, P = prior.x, prior.P
+        self._bias_sigma = first.offset_sigma_px.copy()
+        self._set_state(t_ns, x, P)
         return self._record(t_ns, "initialised", "", f"initialised ({cfg.init.mode.value})",
-                            x_post=prior.x.copy(), P_post=prior.P.copy())
+                            x_post=np.array(x), P_post=np.array(P))
 
     def _predict(self, t_ns: int) -> tuple[float, F64, F64]:
         ekf = self._ekf
         dt = (t_ns - self._t_ns) * 1e-9
-        prop = propagate(ekf.x.ravel(), dt, self.dynamics)
-        Q = snc_process_noise(dt, self.config.accel_psd_m2_s3)
-        ekf.F = prop.stm
+        x = ekf.x.ravel()
+        prop = propagate(x[:6], dt, self.dynamics)
+        stm, Q = prop.stm, snc_process_noise(dt, self.config.accel_psd_m2_s3)
+        x_new = prop.x
+        if self._n > 6:
+            decay = float(np.exp(-dt / self.config.limb_bias_tau_s))
+            sigma = self._bias_sigma if self._bias_sigma is not None else np.zeros(3)
+            stm = np.block([[stm, np.zeros((6, 3))], [np.zeros((3, 6)), decay * np.eye(3)]])
+            Q = np.block([[Q, np.zeros((6, 3))], [np.zeros((3, 6)), np.diag(sigma**2) * (1.0 - decay**2)]])
+            x_new = np.concatenate([prop.x, decay * x[6:]])
+        ekf.F = stm
         ekf.Q = Q
-        P = prop.stm @ ekf.P @ prop.stm.T + Q
-        ekf.x = prop.x.reshape(6, 1)
+        P = stm @ ekf.P @ stm.T + Q
+        ekf.x = x_new.reshape(self._n, 1)
         ekf.P = 0.5 * (P + P.T)
         ekf.x_prior = ekf.x.copy()
         ekf.P_prior = ekf.P.copy()
         self._t_ns = t_ns
-        return dt, prop.stm, Q
+        return dt, stm, Q
 
     def _predict_update(self, t_ns: int, meas: Measurement | None, geom: ViewGeometry) -> FilterStep:
         ekf = self._ekf
@@ -354,8 +426,15 @@ class NavFilter:
         if not mm:
             return self._record(t_ns, "predicted", mm.code, mm.reason, **common)
         try:
-            z_pred = predict_measurement(x_prior, mm, geom)
-            H = measurement_jacobian(x_prior, mm, geom)
+            if self._n > 6:
+                if self._bias_sigma is None:
+                    self._start_bias(meas)
+                    P_prior = ekf.P.copy()
+                    common.update(P_prior=P_prior, P_post=P_prior)
+                mm, JS = with_bias_states(mm, meas, geom)
+            else:
+                JS = np.zeros((3, 0))
+            z_pred, H = _biased_h_and_H(x_prior, mm, geom, JS)
         except GeometryError as exc:
             return self._record(t_ns, "rejected", "geometry", str(exc), **common)
         y = mm.z - z_pred
@@ -374,8 +453,8 @@ class NavFilter:
                                     gated=True, **common, **stats)
             return self._record(t_ns, "rejected", "gated_nis", reason, gated=True, **common, **stats)
         self._n_rejected_in_row = 0
-        ekf.update(mm.z.reshape(-1, 1), lambda x: measurement_jacobian(x.ravel(), mm, geom),
-                   lambda x: predict_measurement(x.ravel(), mm, geom).reshape(-1, 1), R=mm.R)
+        ekf.update(mm.z.reshape(-1, 1), lambda x: _biased_h_and_H(x.ravel(), mm, geom, JS)[1],
+                   lambda x: _biased_h_and_H(x.ravel(), mm, geom, JS)[0].reshape(-1, 1), R=mm.R)
         x_post = ekf.x.ravel().copy()
         P_post = 0.5 * (ekf.P + ekf.P.T)
         ekf.P = P_post.copy()
@@ -411,6 +490,6 @@ class NavFilter:
             nis_dof=dof,
             mean_nis_bounds=bounds,
             final_t_ns=last.t_ns if last else -1,
-            final_x=last.x_post if last else _nan(6),
-            final_P=last.P_post if last else _nan(6, 6),
+            final_x=last.x_post if last else _nan(self._n),
+            final_P=last.P_post if last else _nan(self._n, self._n),
         )

@@ -17,6 +17,15 @@ Velocity, documented initial covariance:
 - ``MEASUREMENT_PRIOR_VELOCITY``: position from the first usable frame, velocity from
   ``InitConfig.velocity_mps`` with an isotropic ``velocity_sigma_mps``, uncorrelated;
 - ``PRIOR``: a full :class:`Prior` (e.g. from the dataset's header or a ground solution).
+
+Limb-offset bias states (``NavConfig.limb_bias_states``).  A horizon fix is p = p_true + S b + w
+(``Measurement.position_bias_sensitivity_m_per_px`` S, offsets b ~ N(0, Σ_b = diag σ_b²), white w with
+the covariance of :func:`filter.models.white_position_covariance`), so its inertial error is
+e_r = G b + u with G = R_ic S and u ~ N(0, P_w).  The state [r, v, b] starts at b̂ = 0 with the
+covariance of the linear map of the independent inputs: with one fix, P = M diag(P_w, Σ_b) Mᵀ
+(+ the a-priori velocity variance); with two fixes, b₁ = ρ b₂ + n (first-order Gauss–Markov,
+ρ = exp(−Δt/τ), n ~ N(0, (1 − ρ²) Σ_b)) and e_v = (e_r₂ − e_r₁)/Δt, P = M diag(P_w₁, P_w₂, Σ_b,
+(1 − ρ²) Σ_b) Mᵀ (+ the jerk variance).  With G = 0 this is the 6-state covariance above, bordered.
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from opnav.measurement import Measurement
 
 from filter.dynamics import DynamicsConfig, acceleration
-from filter.models import attitude_covariance
+from filter.models import attitude_covariance, bias_sensitivity, white_position_covariance
 
 F64 = NDArray[np.float64]
 
@@ -95,11 +104,19 @@ class InitConfig:
 
 @dataclass(frozen=True)
 class PositionFix:
-    """Inertial position ``r`` (3,), m, and covariance ``P`` (3, 3), m², from one measurement at ``t_ns``."""
+    """Inertial position ``r`` (3,), m, and covariance ``P`` (3, 3), m², from one measurement at ``t_ns``.
+
+    ``P_white`` (3, 3) is the part of ``P`` without the limb-offset consider term, ``G`` (3, 3) = R_ic S
+    the inertial position error per px of offset and ``offset_sigma_px`` (3,) the offsets' one-sigmas
+    (module notes; P = P_white + G diag(σ²) Gᵀ, G zero when the measurement has no consider term).
+    """
 
     t_ns: int
     r: F64
     P: F64
+    P_white: F64
+    G: F64
+    offset_sigma_px: F64
 
 
 def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_m: float, *,
@@ -111,8 +128,11 @@ def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_
     p = np.asarray(meas.position_cam_m, dtype=np.float64)
     Sp = np.asarray(meas.position_cov_cam_m2, dtype=np.float64)
     if np.isfinite(p).all() and np.isfinite(Sp).all():
-        P = R_ic @ (Sp + attitude_covariance(p, attitude_sigma_rad)) @ R_ic.T
-        return PositionFix(int(meas.t_ns), -R_ic @ p, 0.5 * (P + P.T))
+        A = attitude_covariance(p, attitude_sigma_rad)
+        P = R_ic @ (Sp + A) @ R_ic.T
+        Pw = R_ic @ (white_position_covariance(meas) + A) @ R_ic.T
+        return PositionFix(int(meas.t_ns), -R_ic @ p, 0.5 * (P + P.T), 0.5 * (Pw + Pw.T),
+                           R_ic @ bias_sensitivity(meas), np.asarray(meas.offset_sigma_px, dtype=np.float64).copy())
     m = np.asarray(meas.los_cam, dtype=np.float64)
     Sm = np.asarray(meas.los_cov, dtype=np.float64)
     if not (np.isfinite(m).all() and np.isfinite(Sm).all()):
@@ -128,7 +148,8 @@ def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_
         return None
     Pc = rho**2 * (Sm + attitude_covariance(m, attitude_sigma_rad)) + s_rho**2 * np.outer(m, m)
     P = R_ic @ Pc @ R_ic.T
-    return PositionFix(int(meas.t_ns), -rho * (R_ic @ m), 0.5 * (P + P.T))
+    P = 0.5 * (P + P.T)
+    return PositionFix(int(meas.t_ns), -rho * (R_ic @ m), P, P, np.zeros((3, 3)), np.zeros(3))
 
 
 def state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsConfig) -> Prior:
@@ -142,18 +163,66 @@ def state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsC
     dt = (second.t_ns - first.t_ns) * 1e-9
     if not dt > 0:
         raise ValueError(f"state_from_two_fixes: fixes must be in increasing time, got Δt = {dt} s")
-    a = acceleration(second.r, dyn)
-    v = (second.r - first.r) / dt + 0.5 * a * dt
-    rn = np.linalg.norm(second.r)
-    u = second.r / rn
-    a_dot = -dyn.gm * (v - 3.0 * (u @ v) * u) / rn**3  # two-body jerk, d/dt(−μ r/|r|³)
-    jerk = np.linalg.norm(a_dot) * dt**2 / 6.0  # neglected third-order term of v₂
+    v, jerk = _two_fix_velocity(first, second, dyn, dt)
     P = np.zeros((6, 6))
     P[:3, :3] = second.P
     P[:3, 3:] = second.P / dt
     P[3:, :3] = second.P / dt
     P[3:, 3:] = (first.P + second.P) / dt**2 + jerk**2 * np.eye(3)
     return Prior(second.t_ns, np.concatenate([second.r, v]), 0.5 * (P + P.T))
+
+
+def _two_fix_velocity(first: PositionFix, second: PositionFix, dyn: DynamicsConfig, dt: float) -> tuple[F64, float]:
+    """v₂ to second order and the one-sigma of its neglected third-order term |ȧ| Δt²/6 (module notes)."""
+    a = acceleration(second.r, dyn)
+    v = (second.r - first.r) / dt + 0.5 * a * dt
+    rn = np.linalg.norm(second.r)
+    u = second.r / rn
+    a_dot = -dyn.gm * (v - 3.0 * (u @ v) * u) / rn**3  # two-body jerk, d/dt(−μ r/|r|³)
+    return v, float(np.linalg.norm(a_dot) * dt**2 / 6.0)
+
+
+def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsConfig,
+                                tau_s: float) -> tuple[F64, F64]:
+    """State [r, v, b] (9,) and covariance (9, 9) at ``second.t_ns`` with limb-offset bias states.
+
+    Σ_b from ``first.offset_sigma_px``; b₁ and b₂ are correlated by ρ = exp(−Δt/τ) (module notes).
+
+    Raises
+    ------
+    ValueError
+        If the fixes are not in strictly increasing time order.
+    """
+    dt = (second.t_ns - first.t_ns) * 1e-9
+    if not dt > 0:
+        raise ValueError(f"biased_state_from_two_fixes: fixes must be in increasing time, got Δt = {dt} s")
+    v, jerk = _two_fix_velocity(first, second, dyn, dt)
+    rho = float(np.exp(-dt / tau_s))
+    Sb = np.diag(first.offset_sigma_px**2)
+    I, Z = np.eye(3), np.zeros((3, 3))
+    M = np.block([
+        [Z, I, second.G, Z],
+        [-I / dt, I / dt, (second.G - rho * first.G) / dt, -first.G / dt],
+        [Z, Z, I, Z],
+    ])
+    inputs = np.zeros((12, 12))
+    for k, block in enumerate((first.P_white, second.P_white, Sb, (1.0 - rho**2) * Sb)):
+        inputs[3 * k:3 * k + 3, 3 * k:3 * k + 3] = block
+    P = M @ inputs @ M.T
+    P[3:6, 3:6] += jerk**2 * np.eye(3)
+    return np.concatenate([second.r, v, np.zeros(3)]), 0.5 * (P + P.T)
+
+
+def biased_state_from_fix_and_velocity(fix: PositionFix, cfg: InitConfig) -> tuple[F64, F64]:
+    """State [r, v, b] (9,) and covariance (9, 9) at ``fix.t_ns``: e_r = G b + u, a-priori velocity."""
+    Sb = np.diag(fix.offset_sigma_px**2)
+    P = np.zeros((9, 9))
+    P[:3, :3] = fix.P_white + fix.G @ Sb @ fix.G.T
+    P[:3, 6:] = fix.G @ Sb
+    P[6:, :3] = P[:3, 6:].T
+    P[3:6, 3:6] = cfg.velocity_sigma_mps**2 * np.eye(3)
+    P[6:, 6:] = Sb
+    return np.concatenate([fix.r, np.asarray(cfg.velocity_mps, dtype=np.float64), np.zeros(3)]), 0.5 * (P + P.T)
 
 
 def state_from_fix_and_velocity(fix: PositionFix, cfg: InitConfig) -> Prior:

@@ -279,3 +279,67 @@ def _h_and_H(x: ArrayLike, mm: ModelMeasurement, geom: ViewGeometry) -> tuple[F6
     H[:2, :3] = _pixel_jacobian(cam, p) @ dp_dr
     H[2, :3] = f / np.cos(alpha) ** 2 * dalpha_dr
     return h, H
+
+
+def white_position_covariance(meas: Measurement) -> F64:
+    """White part R_w = Σ_p − S diag(σ²) Sᵀ (3, 3) of the horizon position covariance, m².
+
+    ``Measurement.position_cov_cam_m2`` contains the consider term S diag(σ²) Sᵀ of the limb offsets
+    (``opnav.horizon`` eq. H4); a filter that estimates the offsets as bias states must not count it
+    twice.  The difference is symmetrised and its eigenvalues clipped at zero (round-off can make
+    the difference slightly indefinite when the consider term dominates).
+    """
+    S = bias_sensitivity(meas)
+    W = np.asarray(meas.position_cov_cam_m2, dtype=np.float64) - S @ np.diag(np.asarray(meas.offset_sigma_px) ** 2) @ S.T
+    lam, V = np.linalg.eigh(0.5 * (W + W.T))
+    return (V * np.clip(lam, 0.0, None)) @ V.T
+
+
+def bias_sensitivity(meas: Measurement) -> F64:
+    """S = ∂position_cam/∂b (3, 3), m/px, zeros where the measurement has none (no consider term)."""
+    S = np.asarray(meas.position_bias_sensitivity_m_per_px, dtype=np.float64)
+    return S if np.isfinite(S).all() else np.zeros((3, 3))
+
+
+def model_from_position_jacobian(mm: ModelMeasurement, meas: Measurement, geom: ViewGeometry) -> F64:
+    """J = ∂z/∂p (m, 3) of the model's measured vector z with respect to the horizon position p.
+
+    The LOS, apparent radius and centroid of a horizon measurement are functions of its position p,
+    so a limb-offset bias δp = S b moves z by J S b (chain rule through the Jacobians of
+    :func:`measurement_jacobian`, evaluated at the measured p): J = I for (c); for (a) the gnomonic
+    angles (2) give ∂(ξ, η)/∂p = [e₁ e₂]ᵀ / (m·p) and ∂(2α)/∂p = −2 ∂α/∂r R_ciᵀ; for (b) the pinhole
+    Jacobian and ∂(f tan α)/∂p = −f/cos²α ∂α/∂r R_ciᵀ.
+    """
+    if mm.kind is ModelKind.POSITION:
+        return np.eye(3)
+    p = np.asarray(meas.position_cam_m, dtype=np.float64)
+    Rci = np.asarray(geom.R_cam_from_inertial, dtype=np.float64)
+    alpha, dalpha_dr = apparent_radius(-Rci.T @ p, geom)
+    dalpha_dp = -dalpha_dr @ Rci.T
+    J = np.empty((3, 3))
+    if mm.kind is ModelKind.LOS_DIAMETER:
+        e1, e2, m = mm.basis.T
+        mp = float(m @ p)
+        for i, e in enumerate((e1, e2)):
+            J[i] = (e * mp - (e @ p) * m) / mp**2
+        J[2] = 2.0 * dalpha_dp
+        return J
+    cam = geom.camera
+    f = np.sqrt(cam.fx * cam.fy)
+    J[:2] = _pixel_jacobian(cam, p)
+    J[2] = f / np.cos(alpha) ** 2 * dalpha_dp
+    return J
+
+
+def with_bias_states(mm: ModelMeasurement, meas: Measurement, geom: ViewGeometry) -> tuple[ModelMeasurement, F64]:
+    """The model measurement with white noise only, and its bias Jacobian ∂z/∂b = J S (m, 3).
+
+    R_w,z = R_z − J S diag(σ²) Sᵀ Jᵀ (symmetrised, PSD-clipped), the white part of the model's R
+    (:func:`white_position_covariance` mapped by J of :func:`model_from_position_jacobian`).
+    """
+    S = bias_sensitivity(meas)
+    J = model_from_position_jacobian(mm, meas, geom)
+    JS = J @ S
+    W = mm.R - JS @ np.diag(np.asarray(meas.offset_sigma_px) ** 2) @ JS.T
+    lam, V = np.linalg.eigh(0.5 * (W + W.T))
+    return ModelMeasurement(mm.kind, mm.z, (V * np.clip(lam, 0.0, None)) @ V.T, mm.basis), JS

@@ -126,8 +126,11 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
     gain, bias = sensor_model(info)
     config = ExtractionConfig(method=options.method)
     # replay does not smooth, and the summary comes from running sums: keep no step history (flat memory)
+    # limb-offset bias states, Gauss–Markov τ = 7,000 s: lag-1 autocorrelation ≈ 0.8 at the flyby's 1,555 s cadence
     nav = NavFilter(
-        NavConfig(model=MODEL_KINDS[options.measurement], attitude_sigma_rad=attitude_sigma(info)), body, keep_steps=False
+        NavConfig(model=MODEL_KINDS[options.measurement], attitude_sigma_rad=attitude_sigma(info),
+                  limb_bias_states=True, limb_bias_tau_s=7000.0),
+        body, keep_steps=False,
     )
 
     def run_extract(frame: Frame):

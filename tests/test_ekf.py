@@ -5,6 +5,7 @@ Truth: analytic two-body hyperbola (universal-variable Kepler) and exact limb ge
 (``opnav.geometry.limb_truth``); noise: Gaussian with each measurement's stated covariance.
 """
 
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -14,7 +15,7 @@ from scipy.stats import chi2
 
 from filter.ekf import NavConfig, NavFilter
 from filter.init import InitConfig, InitMode, Prior
-from filter.models import ModelKind
+from filter.models import ModelKind, tangent_basis
 from filter.smoother import rts_smooth
 from filter.synthetic import flyby_scenario, measure_scenario
 from opnav.bodies import get_body
@@ -300,3 +301,87 @@ def test_summary_without_step_history_is_identical():
     assert full.mean_nis == pytest.approx(np.mean([s.nis for s in upd]), rel=1e-12)
     assert [s.index for s in steps] == list(range(12))
     np.testing.assert_array_equal(full.final_x, [s for s in steps if s.has_state][-1].x_post)
+
+
+BIAS_SIGMA_PX = np.array([1.0, 0.5, 0.5])
+
+
+def _biased(meas, rng):
+    """Add one constant limb-offset bias b ~ N(0, diag σ²) to every horizon position: p + S b, with
+    S = [m a₀, e₁ a₁, e₂ a₁] per frame (tangent basis of the LOS) so that the consider term
+    S diag(σ²) Sᵀ is 9× the white range and cross-range variances, as on the flyby (≈ 90 % of Σ_p)."""
+    b = BIAS_SIGMA_PX * rng.normal(size=3)
+    out = []
+    for m in meas:
+        basis = tangent_basis(m.los_cam)
+        s_lat = m.range_m * np.sqrt(np.linalg.eigvalsh(m.los_cov)[-1])
+        S = np.stack([3.0 * m.range_sigma_m / BIAS_SIGMA_PX[0] * basis[:, 2],
+                      3.0 * s_lat / BIAS_SIGMA_PX[1] * basis[:, 0], 3.0 * s_lat / BIAS_SIGMA_PX[2] * basis[:, 1]], axis=1)
+        out.append(replace(m, position_cam_m=m.position_cam_m + S @ b,
+                           position_cov_cam_m2=m.position_cov_cam_m2 + S @ np.diag(BIAS_SIGMA_PX**2) @ S.T,
+                           position_bias_sensitivity_m_per_px=S, offset_sigma_px=BIAS_SIGMA_PX.copy()))
+    return out
+
+
+@lru_cache(maxsize=None)
+def _bias_monte_carlo(bias_states, mode, n_runs=30, n_steps=15):
+    """Position NEES (runs, steps − 1; from the second frame on) with a constant common limb-offset
+    bias in every measurement."""
+    scn = _scenario(_irregular_times(n_steps, 3600.0, seed=21))
+    nees = []
+    for k in range(n_runs):
+        rng = np.random.default_rng(2000 + k)
+        meas, q_meas, _ = measure_scenario(scn, rng, **NOISE)
+        meas = _biased(meas, rng)
+        if mode is InitMode.PRIOR:
+            x0 = scn.x_true[0] + np.linalg.cholesky(P0) @ rng.normal(size=6)
+            init = InitConfig(mode=InitMode.PRIOR, prior=Prior(int(scn.t_ns[0]), x0, P0))
+        else:
+            init = InitConfig(mode=mode)
+        nav = NavFilter(NavConfig(model=ModelKind.POSITION, init=init, pole_inertial=POLE, limb_bias_states=bias_states), MARS)
+        steps = _run(nav, scn, meas, q_meas)
+        assert all(s.has_state for s in steps[1:])  # the two-frame start waits for the first frame only
+        nees.append([(s.x_post[:3] - x[:3]) @ np.linalg.solve(s.P_post[:3, :3], s.x_post[:3] - x[:3])
+                     for s, x in zip(steps[1:], scn.x_true[1:])])
+    return np.array(nees)
+
+
+@pytest.mark.parametrize("mode", [InitMode.PRIOR, InitMode.TWO_FRAMES])
+def test_bias_states_make_a_common_limb_bias_consistent(mode):
+    n_runs = 30
+    lo, hi = _band(3, n_runs)
+    avg = _bias_monte_carlo(True, mode, n_runs).mean(axis=0)
+    assert np.mean((avg >= lo) & (avg <= hi)) >= 0.9, avg
+    assert lo <= avg.mean() <= hi, avg
+    white = _bias_monte_carlo(False, mode, n_runs).mean(axis=0)  # 6 states, bias taken as white noise
+    assert white[-5:].min() > hi and white.mean() > hi, white  # outside the 95 % band: inconsistent
+
+
+def test_bias_states_off_is_the_six_state_filter_and_bias_state_shapes():
+    scn = _scenario(_irregular_times(6, 3600.0, seed=5))
+    meas, q_meas, _ = measure_scenario(scn, np.random.default_rng(7), **NOISE)
+    six = _run(NavFilter(_config(ModelKind.POSITION), MARS), scn, meas, q_meas)
+    nine = _run(NavFilter(_config(ModelKind.POSITION, limb_bias_states=True), MARS), scn, meas, q_meas)
+    # no consider term in these measurements (σ_b = 0): the bias states stay at zero and change nothing
+    for a, b in zip(six, nine):
+        assert b.x_post.shape == (9,) and b.P_post.shape == (9, 9) and b.stm.shape == (9, 9)
+        np.testing.assert_allclose(b.x_post[:6], a.x_post, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(b.P_post[:6, :6], a.P_post, rtol=1e-9, atol=1e-12)
+        if b.has_state:
+            np.testing.assert_array_equal(b.x_post[6:], 0.0)
+    with pytest.raises(ValueError, match="limb_bias_tau_s"):
+        NavConfig(limb_bias_states=True, limb_bias_tau_s=0.0)
+
+
+def test_gauss_markov_bias_decays_with_its_time_constant():
+    scn = _scenario(_irregular_times(8, 3600.0, seed=5))
+    meas, q_meas, _ = measure_scenario(scn, np.random.default_rng(8), **NOISE)
+    meas = _biased(meas, np.random.default_rng(9))
+    tau = 7200.0
+    nav = NavFilter(_config(ModelKind.POSITION, limb_bias_states=True, limb_bias_tau_s=tau), MARS)
+    steps = _run(nav, scn, meas, q_meas)
+    for s in steps[2:]:
+        decay = np.exp(-s.dt_s / tau)
+        np.testing.assert_allclose(s.stm[6:, 6:], decay * np.eye(3), rtol=1e-12)
+        np.testing.assert_allclose(s.Q[6:, 6:], np.diag(BIAS_SIGMA_PX**2) * (1 - decay**2), rtol=1e-12)
+        np.testing.assert_allclose(s.x_prior[6:], decay * steps[s.index - 1].x_post[6:], rtol=1e-12)

@@ -12,10 +12,14 @@ from filter.models import (
     ViewGeometry,
     apparent_radius,
     measurement_jacobian,
+    model_from_position_jacobian,
     predict_measurement,
     tangent_basis,
     to_model_measurement,
+    white_position_covariance,
+    with_bias_states,
 )
+from dataclasses import replace
 from filter.synthetic import noisy_measurement, pointing_quaternion
 from opnav.bodies import get_body
 from opnav.camera import Camera
@@ -155,3 +159,47 @@ def test_bad_attitude_sigma_is_rejected(bad):
 
     with pytest.raises(ValueError, match="attitude_sigma_rad"):
         NavConfig(attitude_sigma_rad=bad)
+
+
+def _with_consider(meas, seed=4):
+    """The measurement with a random bias sensitivity S and σ_b, Σ_p = Σ_w + S diag(σ²) Sᵀ."""
+    rng = np.random.default_rng(seed)
+    S = rng.normal(size=(3, 3)) * np.sqrt(np.trace(meas.position_cov_cam_m2))
+    sigma = np.array([0.3, 0.2, 0.2])
+    return replace(meas, position_cov_cam_m2=meas.position_cov_cam_m2 + S @ np.diag(sigma**2) @ S.T,
+                   position_bias_sensitivity_m_per_px=S, offset_sigma_px=sigma)
+
+
+@pytest.mark.parametrize("kind", list(ModelKind))
+@pytest.mark.parametrize("r", POSITIONS, ids=["far", "near"])
+def test_bias_chain_rule_jacobian_matches_central_differences(kind, r):
+    """∂z/∂p of each model against central differences of its own prediction as a function of p = −R_ci r."""
+    geom, _, meas = _view(r)
+    mm = to_model_measurement(meas, kind, geom)
+    J = model_from_position_jacobian(mm, meas, geom)
+    Rci = geom.R_cam_from_inertial
+    p = np.asarray(meas.position_cam_m)
+    z = lambda q: predict_measurement(np.r_[-Rci.T @ q, 0.0, 0.0, 0.0], mm, geom)  # noqa: E731
+    h = 1e-6 * np.linalg.norm(p)
+    fd = np.stack([(z(p + h * e) - z(p - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
+    np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-7 * np.abs(J).max())
+
+
+@pytest.mark.parametrize("kind", list(ModelKind))
+def test_white_noise_excludes_the_consider_term(kind):
+    geom, _, meas = _view(POSITIONS[0])
+    biased = _with_consider(meas)
+    np.testing.assert_allclose(white_position_covariance(biased), meas.position_cov_cam_m2,
+                               rtol=1e-6, atol=1e-9 * np.abs(meas.position_cov_cam_m2).max())
+    mm_white, JS = with_bias_states(to_model_measurement(biased, kind, geom), biased, geom)
+    J = model_from_position_jacobian(mm_white, biased, geom)
+    np.testing.assert_allclose(JS, J @ biased.position_bias_sensitivity_m_per_px, rtol=1e-12)
+    if kind is ModelKind.POSITION:
+        np.testing.assert_allclose(mm_white.R, to_model_measurement(meas, kind, geom).R,
+                                   rtol=1e-6, atol=1e-9 * np.abs(meas.position_cov_cam_m2).max())
+    lam = np.linalg.eigvalsh(mm_white.R)
+    assert lam.min() >= -1e-12 * lam.max()  # PSD-clipped (up to round-off of the eigen-reconstruction)
+    # no consider term: nothing to remove, no bias sensitivity
+    mm0, JS0 = with_bias_states(to_model_measurement(meas, kind, geom), meas, geom)
+    np.testing.assert_array_equal(JS0, 0.0)
+    np.testing.assert_allclose(mm0.R, to_model_measurement(meas, kind, geom).R, rtol=1e-9, atol=1e-15)
