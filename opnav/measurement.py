@@ -199,17 +199,16 @@ def measure_limb(
     Measurement; falsy (``status`` ≠ "ok") on an expected failure (too few points, degenerate rays).
     """
     uv = np.asarray(uv_px, dtype=np.float64)
+    noise = dict(
+        sigma_px=sigma_px,
+        cov_px2=cov_px2,
+        normal=normal,
+        bias_sigma_px=bias_sigma_px,
+        harmonic_sigma_px=harmonic_sigma_px,
+        options=options,
+    )
     if radii_m is None:
-        size = fit_circular_cone(
-            camera,
-            uv,
-            sigma_px=sigma_px,
-            cov_px2=cov_px2,
-            normal=normal,
-            bias_sigma_px=bias_sigma_px,
-            harmonic_sigma_px=harmonic_sigma_px,
-            options=options,
-        )
+        size = fit_circular_cone(camera, uv, **noise)
         if not size:
             return Measurement.failure(t_ns, method, size.status, size.reason, n_points=size.n_points)
         center, center_cov = _center_px(camera, size.los_cam, size.los_cov)
@@ -234,18 +233,7 @@ def measure_limb(
             inliers=cone.inliers,
             nis=cone.nis,
         )
-    fit = solve_horizon(
-        camera,
-        uv,
-        radii_m,
-        R_cam_from_body,
-        sigma_px=sigma_px,
-        cov_px2=cov_px2,
-        normal=normal,
-        bias_sigma_px=bias_sigma_px,
-        harmonic_sigma_px=harmonic_sigma_px,
-        options=options,
-    )
+    fit = solve_horizon(camera, uv, radii_m, R_cam_from_body, **noise)
     if not fit:
         return Measurement.failure(t_ns, method, fit.status, fit.reason, n_points=fit.n_points)
     r, P = fit.position_cam_m, fit.position_cov_cam_m2
