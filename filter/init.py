@@ -160,9 +160,7 @@ def state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsC
     ValueError
         If the fixes are not in strictly increasing time order.
     """
-    dt = (second.t_ns - first.t_ns) * 1e-9
-    if not dt > 0:
-        raise ValueError(f"state_from_two_fixes: fixes must be in increasing time, got Δt = {dt} s")
+    dt = _fix_interval_s(first, second, "state_from_two_fixes")
     v, jerk = _two_fix_velocity(first, second, dyn, dt)
     P = np.zeros((6, 6))
     P[:3, :3] = second.P
@@ -170,6 +168,14 @@ def state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsC
     P[3:, :3] = second.P / dt
     P[3:, 3:] = (first.P + second.P) / dt**2 + jerk**2 * np.eye(3)
     return Prior(second.t_ns, np.concatenate([second.r, v]), 0.5 * (P + P.T))
+
+
+def _fix_interval_s(first: PositionFix, second: PositionFix, caller: str) -> float:
+    """Time from ``first`` to ``second``, s; ValueError naming ``caller`` unless it is positive."""
+    dt = (second.t_ns - first.t_ns) * 1e-9
+    if not dt > 0:
+        raise ValueError(f"{caller}: fixes must be in increasing time, got Δt = {dt} s")
+    return dt
 
 
 def _two_fix_velocity(first: PositionFix, second: PositionFix, dyn: DynamicsConfig, dt: float) -> tuple[F64, float]:
@@ -193,9 +199,7 @@ def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: Dy
     ValueError
         If the fixes are not in strictly increasing time order.
     """
-    dt = (second.t_ns - first.t_ns) * 1e-9
-    if not dt > 0:
-        raise ValueError(f"biased_state_from_two_fixes: fixes must be in increasing time, got Δt = {dt} s")
+    dt = _fix_interval_s(first, second, "biased_state_from_two_fixes")
     v, jerk = _two_fix_velocity(first, second, dyn, dt)
     rho = float(np.exp(-dt / tau_s))
     Sb = np.diag(first.offset_sigma_px**2)
