@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from opnav.apparent_size import fit_circular_cone
 from opnav.camera import Camera
 from opnav.geometry import cone_half_angles, limb_cone
-from opnav.horizon import HorizonOptions, solve_horizon
+from opnav.horizon import HorizonOptions, bias_sensitivity, point_covariances, rays_and_jacobians, solve_horizon
 from opnav.limb_bias import LimbOffsetProfile, correct_limb_points
 from opnav.limb_noise import (
     DU_ZERNIKE5,
@@ -85,6 +85,12 @@ class Measurement:
         albedo texture at the limb), not from the image noise, so they are correlated from frame to
         frame: a filter that estimates them as bias states uses S and these σs, and removes
         S diag(σ²) Sᵀ from the white measurement noise.  Zeros when no consider term was applied.
+        Without a body shape the consider part is in ``los_cov`` and ``apparent_radius_sigma_rad``.
+    los_bias_sensitivity_per_px : ndarray (3, 3), 1/px
+        Without a body shape (circular-cone solve): columns ∂los_cam/∂b₀, ∂b₁, ∂b₂; NaN otherwise
+        (a horizon measurement's LOS moves through ``position_bias_sensitivity_m_per_px``).
+    radius_bias_sensitivity_rad_per_px : ndarray (3,), rad/px
+        Without a body shape: ∂apparent_radius_rad/∂(b₀, b₁, b₂); NaN otherwise.
     """
 
     t_ns: int
@@ -107,6 +113,8 @@ class Measurement:
     nis: float = float("nan")
     position_bias_sensitivity_m_per_px: F64 = field(default_factory=lambda: _nan(3, 3))
     offset_sigma_px: F64 = field(default_factory=lambda: np.zeros(3))
+    los_bias_sensitivity_per_px: F64 = field(default_factory=lambda: _nan(3, 3))
+    radius_bias_sensitivity_rad_per_px: F64 = field(default_factory=lambda: _nan(3))
 
     def __bool__(self) -> bool:
         return self.status == "ok"
@@ -147,6 +155,18 @@ class Measurement:
 def _apparent_radius(A: F64, r: F64) -> float:
     half, _ = cone_half_angles(limb_cone(A, r))
     return float(np.sqrt(half[0] * half[1]))
+
+
+def _cone_bias_sensitivity(camera: Camera, uv: F64, size, sigma_px, cov_px2, normal) -> tuple[F64, F64]:
+    """∂los/∂b (3, 3) and ∂θ/∂b (3,) of a circular-cone solve ``size`` for limb offsets b along the
+    normals: ∂m/∂b of eq. H4 (:func:`opnav.horizon.bias_sensitivity`) through eq. A2 of
+    :mod:`opnav.apparent_size`, ∂e/∂m = (I − e eᵀ)/‖m‖, ∂θ/∂m = mᵀ/(‖m‖³ sin θ)."""
+    s, ds = rays_and_jacobians(camera, uv)
+    S = bias_sensitivity(size.cone, s, ds, point_covariances(uv, sigma_px, cov_px2), normal)
+    m = size.cone.n
+    norm = float(np.linalg.norm(m))
+    e = m / norm
+    return ((np.eye(3) - np.outer(e, e)) / norm) @ S, (m / (norm**3 * np.sin(size.radius_rad))) @ S
 
 
 def _center_px(camera: Camera, v: F64, v_cov: F64) -> tuple[F64, F64]:
@@ -213,6 +233,10 @@ def measure_limb(
             return Measurement.failure(t_ns, method, size.status, size.reason, n_points=size.n_points)
         center, center_cov = _center_px(camera, size.los_cam, size.los_cov)
         cone = size.cone
+        if normal is None:
+            los_S, radius_S = _nan(3, 3), _nan(3)
+        else:
+            los_S, radius_S = _cone_bias_sensitivity(camera, uv, size, sigma_px, cov_px2, normal)
         return Measurement(
             t_ns=int(t_ns),
             method=method,
@@ -232,6 +256,9 @@ def measure_limb(
             n_rejected=int(np.count_nonzero(~cone.inliers)),
             inliers=cone.inliers,
             nis=cone.nis,
+            offset_sigma_px=np.array([bias_sigma_px, harmonic_sigma_px, harmonic_sigma_px]),
+            los_bias_sensitivity_per_px=los_S,
+            radius_bias_sensitivity_rad_per_px=radius_S,
         )
     fit = solve_horizon(camera, uv, radii_m, R_cam_from_body, **noise)
     if not fit:
