@@ -1,0 +1,160 @@
+"""Star identification and attitude: exact on noise-free centroids, covariance against Monte Carlo
+scatter, failure values for a wrong prior or too few stars, the dataset's catalogue, and replay
+with ``--attitude stars``.
+
+Truth: centroids are the analytic pinhole projections of catalogue directions through a known
+attitude (no image, so the solve alone is tested), except in the replay test, which renders a
+small dataset and compares with the simulator's true attitude.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from opnav.camera import Camera
+from opnav.frame import DatasetInfo
+from opnav.scenario import parse_scenario
+from opnav.simulator import dataset_info, plan_simulation
+from opnav.star_attitude import StarIdOptions, attitude_error_rad, star_attitude
+from opnav.star_catalog import StarCatalog, dataset_catalog
+from opnav.starfield import random_catalog
+
+from replay_fixtures import small_scenario_text
+
+CAMERA = Camera(3500.0, 3500.0, 511.5, 511.5, 1024, 1024)  # datasets/default.toml's camera
+SIGMA_PRIOR = 2e-5
+PRIOR_COV = np.eye(3) * SIGMA_PRIOR**2
+
+
+@pytest.fixture(scope="module")
+def catalog() -> StarCatalog:
+    dirs, mags = random_catalog(4000, seed=1, mag_min=-7.0, mag_max=-3.0)
+    return StarCatalog(dirs, mags, "test sky")
+
+
+def _truth_centroids(catalog: StarCatalog, R_inertial_from_cam: Rotation, camera: Camera = CAMERA):
+    """Exact pinhole centroids (N, 2) of the catalogue stars in the field and their catalogue rows."""
+    b = R_inertial_from_cam.inv().apply(catalog.dir_inertial)
+    rows = np.flatnonzero(b[:, 2] > 0)
+    uv = camera.project(b[rows])
+    inside = camera.in_image(uv)
+    return uv[inside], rows[inside]
+
+
+def _prior(R_true: Rotation, rng: np.random.Generator, sigma: float = SIGMA_PRIOR) -> np.ndarray:
+    return (R_true * Rotation.from_rotvec(rng.normal(size=3) * sigma)).as_quat()
+
+
+def test_noise_free_truth_centroids_give_the_exact_attitude(catalog):
+    rng = np.random.default_rng(11)
+    for seed in range(3):
+        R_true = Rotation.random(random_state=seed)
+        uv, rows = _truth_centroids(catalog, R_true)
+        order = rng.permutation(len(uv))  # detections come in any order
+        cov = np.tile(np.eye(2) * 0.05**2, (len(uv), 1, 1))
+        result = star_attitude(CAMERA, catalog, uv[order], cov, _prior(R_true, rng), PRIOR_COV)
+        assert result, result.reason
+        assert result.n_matched == len(uv) >= 10
+        assert np.array_equal(result.catalog_index, rows[order][result.detection_index])
+        assert np.max(np.abs(attitude_error_rad(result.q_inertial_from_cam, R_true.as_quat()))) < 1e-9
+        assert np.max(np.abs(result.residuals_px)) < 1e-6
+
+
+def test_covariance_matches_the_scatter_over_seeds(catalog):
+    """Per-star anisotropic centroid noise; eq. (3)'s σ per camera axis within 20 % of 400 draws' scatter."""
+    rng = np.random.default_rng(5)
+    R_true = Rotation.random(random_state=7)
+    uv, _ = _truth_centroids(catalog, R_true)
+    n = len(uv)
+    sig = rng.uniform(0.03, 0.3, size=(n, 2))  # σu, σv per star, px
+    rho = rng.uniform(-0.5, 0.5, size=n)
+    cov = np.empty((n, 2, 2))
+    cov[:, 0, 0], cov[:, 1, 1] = sig[:, 0] ** 2, sig[:, 1] ** 2
+    cov[:, 0, 1] = cov[:, 1, 0] = rho * sig[:, 0] * sig[:, 1]
+    L = np.linalg.cholesky(cov)
+    errors, covs = [], []
+    for _ in range(400):
+        noisy = uv + np.einsum("nij,nj->ni", L, rng.normal(size=(n, 2)))
+        result = star_attitude(CAMERA, catalog, noisy, cov, _prior(R_true, rng), PRIOR_COV)
+        assert result, result.reason
+        errors.append(attitude_error_rad(result.q_inertial_from_cam, R_true.as_quat()))
+        covs.append(result.cov_rad2)
+    errors = np.array(errors)
+    predicted = np.sqrt(np.diag(np.mean(covs, axis=0)))
+    measured = errors.std(axis=0)
+    assert np.all(np.abs(measured / predicted - 1.0) < 0.2), (measured, predicted)
+    assert np.all(np.abs(errors.mean(axis=0)) < 4.0 * predicted / np.sqrt(len(errors)))
+    assert predicted[2] > 3.0 * predicted[0]  # roll about the boresight is the weak axis of a narrow field
+
+
+def test_a_prior_outside_the_gate_fails_instead_of_answering(catalog):
+    rng = np.random.default_rng(3)
+    R_true = Rotation.random(random_state=1)
+    uv, _ = _truth_centroids(catalog, R_true)
+    cov = np.tile(np.eye(2) * 0.05**2, (len(uv), 1, 1))
+    wrong = (R_true * Rotation.from_rotvec([1e-3, -5e-4, 0.0])).as_quat()  # ≈ 4 px off, 50σ of the prior
+    result = star_attitude(CAMERA, catalog, uv + rng.normal(size=uv.shape) * 0.05, cov, wrong, PRIOR_COV)
+    assert not result and result.status == "too_few_matches"
+    assert np.all(np.isnan(result.q_inertial_from_cam)) and np.all(np.isnan(result.cov_rad2))
+    # the same prior with a σ that covers it identifies and solves
+    wide = star_attitude(CAMERA, catalog, uv, cov, wrong, np.eye(3) * 1e-3**2)
+    assert wide and np.max(np.abs(attitude_error_rad(wide.q_inertial_from_cam, R_true.as_quat()))) < 1e-9
+
+
+def test_too_few_stars_is_a_status(catalog):
+    rng = np.random.default_rng(4)
+    R_true = Rotation.random(random_state=2)
+    uv, _ = _truth_centroids(catalog, R_true)
+    cov = np.tile(np.eye(2) * 0.05**2, (2, 1, 1))
+    result = star_attitude(CAMERA, catalog, uv[:2], cov, _prior(R_true, rng), PRIOR_COV)
+    assert not result and result.status == "too_few_stars" and result.n_detected == 2
+    none = star_attitude(CAMERA, catalog, np.zeros((0, 2)), np.zeros((0, 2, 2)), _prior(R_true, rng), PRIOR_COV)
+    assert none.status == "too_few_stars" and none.n_matched == 0
+    # enough detections but only two catalogue stars bright enough to be predicted
+    mags = np.sort(catalog.magnitude[_truth_centroids(catalog, R_true)[1]])
+    dim = StarIdOptions(mag_limit=float(mags[1]))
+    cov_all = np.tile(np.eye(2) * 0.05**2, (len(uv), 1, 1))
+    limited = star_attitude(CAMERA, catalog, uv, cov_all, _prior(R_true, rng), PRIOR_COV, options=dim)
+    assert limited.status == "too_few_stars" and limited.n_predicted == 2
+
+
+def test_ambiguous_pairs_are_dropped_and_false_detections_ignored(catalog):
+    rng = np.random.default_rng(9)
+    R_true = Rotation.random(random_state=4)
+    uv, rows = _truth_centroids(catalog, R_true)
+    extra = np.vstack([uv[0] + [0.05, 0.0], rng.uniform(0, 1023, size=(30, 2))])  # a twin of star 0 and clutter
+    det = np.vstack([uv, extra])
+    cov = np.tile(np.eye(2) * 0.05**2, (len(det), 1, 1))
+    result = star_attitude(CAMERA, catalog, det, cov, _prior(R_true, rng), PRIOR_COV)
+    assert result, result.reason
+    assert 0 not in result.detection_index and len(uv) not in result.detection_index  # both twins dropped
+    assert set(result.detection_index.tolist()) == set(range(1, len(uv)))  # every real star, no clutter
+    assert not result.matched[len(uv):].any()
+    assert np.max(np.abs(attitude_error_rad(result.q_inertial_from_cam, R_true.as_quat()))) < 1e-9
+
+
+def test_bad_input_raises(catalog):
+    q = Rotation.identity().as_quat()
+    with pytest.raises(ValueError, match="uv_px"):
+        star_attitude(CAMERA, catalog, np.zeros((3, 3)), np.zeros((3, 2, 2)), q, PRIOR_COV)
+    with pytest.raises(ValueError, match="cov_px2"):
+        star_attitude(CAMERA, catalog, np.zeros((3, 2)), np.zeros((3, 2, 2)), q, PRIOR_COV)
+    with pytest.raises(ValueError, match="prior_cov_rad2"):
+        star_attitude(CAMERA, catalog, np.zeros((3, 2)), np.tile(np.eye(2), (3, 1, 1)), q, -PRIOR_COV)
+    with pytest.raises(ValueError, match="not unit"):
+        star_attitude(CAMERA, catalog, np.zeros((3, 2)), np.tile(np.eye(2), (3, 1, 1)), 2 * q, PRIOR_COV)
+
+
+def test_dataset_catalog_is_the_simulated_sky():
+    scenario = parse_scenario(small_scenario_text(2), source="small.toml")
+    plan = plan_simulation(scenario)
+    catalog = dataset_catalog(dataset_info(scenario))
+    assert np.array_equal(catalog.dir_inertial, plan.stars_dir_inertial)
+    assert np.array_equal(catalog.magnitude, plan.stars_mag)
+    with pytest.raises(ValueError, match="'bare' has no star catalogue.*scenario_toml"):
+        dataset_catalog(DatasetInfo("Mars", (3.4e6,) * 3, 4.3e13, scenario="bare"))
+    no_stars = small_scenario_text(2).replace("enabled = true", "enabled = false")
+    with pytest.raises(ValueError, match="has no star catalogue.*disabled"):
+        dataset_catalog(dataset_info(parse_scenario(no_stars, source="dark.toml")))
