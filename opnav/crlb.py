@@ -12,6 +12,19 @@ is larger than the exact one by at most that fraction.  The
 derivatives are central differences of a caller-supplied renderer.  The centre's bound is the
 (u, v) block of J⁻¹ with the other parameters (range, brightness) as nuisances; its
 ``sigma_px = √(tr Σ_uv)`` is what an RMS centre error |ê − e| is compared with.
+
+Translation model (:func:`body_bound`).  Re-rendering the scene for every parameter costs two
+renders per parameter.  To first order a small move of the body translates its noise-free image
+and a small range change scales it about the projected centre c, so with the image gradient ∇μ
+
+    ∂μ/∂c = −∇μ,    ∂μ/∂s = −∇μ · (x − c),    ∂μ/∂b = μ                                  (2)
+
+for the centre c = (u, v), the log scale s (R → R·eˢ, so σ_R = R σ_s) and the log brightness b
+(a nuisance).  Eq. (2) ignores the change of shading and perspective with the move (a second-order
+effect for a distant body); ``tests/test_crlb_truth.py`` checks it against the re-rendered
+central differences of :func:`fisher_information` within 5 %.  ∇μ is the 8th-order central
+difference (9 taps, ``GRADIENT_TAPS``): on a blurred, pixel-integrated edge of PSF σ = 0.8 px
+it recovers 98.5 % of the exact Fisher information, where the 2-tap difference recovers 82 %.
 """
 
 from __future__ import annotations
@@ -21,8 +34,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.ndimage import correlate1d
 
 F64 = NDArray[np.float64]
+
+GRADIENT_TAPS = np.array([1 / 280, -4 / 105, 1 / 5, -4 / 5, 0.0, 4 / 5, -1 / 5, 4 / 105, -1 / 280])
+"""8th-order central-difference derivative, ∂f/∂x ≈ Σ_j w_j f(x + j − 4) (eq. 2's ∇μ)."""
 
 
 @dataclass(frozen=True)
@@ -66,3 +83,75 @@ def sensor_variance_dn2(signal_e: ArrayLike, *, gain_e_per_dn: float, read_noise
     """Per-pixel DN variance (S + σ_read²)/g² + 1/12 of the sensor model (``opnav.sensor`` eq. 1–6)."""
     s = np.asarray(signal_e, dtype=np.float64)
     return (s + read_noise_e**2) / gain_e_per_dn**2 + 1.0 / 12.0
+
+
+@dataclass(frozen=True)
+class BodyBound:
+    """CRLB of the projected body centre and apparent radius from one noise-free image (eq. 1–2).
+
+    ``center_cov_px2``: (2, 2) px², (u, v) block of J⁻¹; ``radius_sigma_px``: 1σ of the limb's
+    geometric-mean semi-axis ``radius_px`` (σ_R = R σ_s); brightness is a nuisance parameter.
+    """
+
+    center_cov_px2: F64
+    radius_sigma_px: float
+    radius_px: float
+
+    @property
+    def center_sigma_px(self) -> float:
+        """√(tr Σ_uv), the bound an RMS centre error ‖ê − e‖ is compared with."""
+        return float(np.sqrt(np.trace(self.center_cov_px2)))
+
+
+def body_bound(body_dn: ArrayLike, variance_dn2: ArrayLike, center_px: ArrayLike, radius_px: float,
+               *, origin_px: tuple[int, int] = (0, 0), informative: ArrayLike | None = None) -> BodyBound:
+    """Eq. (1) with the translation/scale derivatives of eq. (2).
+
+    Parameters
+    ----------
+    body_dn : array_like (h, w)
+        Noise-free image of the body alone, DN above the bias (stars, sky and hot pixels excluded:
+        they do not move with the body), over a window that holds all of its signal plus
+        ``GRADIENT_TAPS.size // 2`` px where the image allows.
+    variance_dn2 : array_like (h, w)
+        Per-pixel noise variance over the same window, DN² (:func:`sensor_variance_dn2`), > 0.
+    center_px : array_like (2,)
+        Centre of the scaling in image pixels (the projected body centre), (u, v) = (column, row).
+    radius_px : float
+        Apparent radius the scale refers to (> 0), px; ``radius_sigma_px`` is in its units.
+    origin_px : (int, int)
+        Image (column, row) of the window's first pixel.
+    informative : array_like (h, w) of bool, optional
+        False where a pixel carries no information (saturated); its derivatives are zeroed.
+
+    Returns
+    -------
+    BodyBound
+
+    Raises
+    ------
+    ValueError
+        On mismatched shapes, a non-positive variance or radius, or a window without body signal.
+    """
+    m = np.asarray(body_dn, dtype=np.float64)
+    v = np.asarray(variance_dn2, dtype=np.float64)
+    if m.ndim != 2 or v.shape != m.shape:
+        raise ValueError(f"body_dn {m.shape} and variance_dn2 {v.shape} must be the same 2-D shape")
+    if not (np.isfinite(radius_px) and radius_px > 0):
+        raise ValueError(f"radius_px must be > 0, got {radius_px!r}")
+    if not np.any(m):
+        raise ValueError("body_dn has no body signal")
+    if np.any(v <= 0):
+        raise ValueError("variance_dn2 must be positive in every pixel")
+    gx = correlate1d(m, GRADIENT_TAPS, axis=1, mode="nearest")
+    gy = correlate1d(m, GRADIENT_TAPS, axis=0, mode="nearest")
+    if informative is not None:
+        ok = np.asarray(informative, dtype=bool)
+        gx, gy, m = gx * ok, gy * ok, m * ok
+    cu, cv = (float(c) for c in np.asarray(center_px, dtype=np.float64))
+    x = np.arange(m.shape[1], dtype=np.float64)[None, :] + (origin_px[0] - cu)
+    y = np.arange(m.shape[0], dtype=np.float64)[:, None] + (origin_px[1] - cv)
+    G = np.stack([-gx, -gy, -(gx * x + gy * y), m]).reshape(4, -1)  # eq. (2): ∂μ/∂(u, v, s, b)
+    J = (G / v.ravel()[None, :]) @ G.T  # eq. (1)
+    cov = np.linalg.inv(J)
+    return BodyBound(center_cov_px2=cov[:2, :2], radius_sigma_px=float(radius_px * np.sqrt(cov[2, 2])), radius_px=float(radius_px))

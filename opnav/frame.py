@@ -59,7 +59,10 @@ class FrameTruth:
     ``q_inertial_from_cam``: true camera attitude.  ``body_center_cam_m``: body centre in the
     true camera frame.  ``center_px``: its projection.  ``limb_conic``: exact image conic of the
     limb (3×3, normalised, interior negative).  ``apparent_radius_rad``: geometric mean of the
-    limb cone's principal half-angles.
+    limb cone's principal half-angles.  ``crlb_center_cov_px2`` (2×2, px²) and
+    ``crlb_radius_sigma_px``: Cramér–Rao bound of the projected centre (u, v) and 1σ bound of the
+    limb's geometric-mean semi-axis, px, from the noise-free body image (``opnav.crlb.body_bound``);
+    None when not computed (real data, older files).
     """
 
     position_m: F64
@@ -70,6 +73,8 @@ class FrameTruth:
     limb_conic: F64
     apparent_radius_rad: float
     stars: StarTruth | None = None
+    crlb_center_cov_px2: F64 | None = None
+    crlb_radius_sigma_px: float | None = None
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,11 @@ For frame i at time t_i (``Scenario.time``) the simulator
    (``opnav.pointing.look_at``) — the *true* attitude — and orients the body (pole + spin),
 3. computes the analytic truth with the true attitude (``opnav.geometry.limb_truth``: projected
    centre, limb conic, apparent radius),
-4. renders the image (``opnav.render.render_frame``) and
-5. stores the *measured* attitude, the true one rotated by a seeded knowledge error.
+4. renders the image (``opnav.render.render_frame``),
+5. bounds the body's centre and radius from the noise-free body signal (Cramér–Rao,
+   ``opnav.crlb.body_bound``; stars, hot pixels and cosmic rays do not move with the body and do
+   not enter its derivatives, their light enters the noise) and
+6. stores the *measured* attitude, the true one rotated by a seeded knowledge error.
 
 Steps 1–3 for all frames form a :class:`SimulationPlan`, computed once (one trajectory
 propagation, one ephemeris call) and checked before any image is rendered, so a scenario whose
@@ -27,14 +30,15 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 import opnav
+from opnav.crlb import GRADIENT_TAPS, BodyBound, body_bound, sensor_variance_dn2
 from opnav.ephemeris import SunGeometry, sun_from_body
 from opnav.frame import DatasetInfo, Frame, FrameTruth
 from opnav.geometry import LimbTruth, limb_truth
 from opnav.mcap_format.schemas import SCENARIO_TOML_KEY
 from opnav.pointing import look_at, perturb_attitude
-from opnav.render import render_frame
+from opnav.render import PSF_TRUNCATE_SIGMAS, Rendered, render_frame
 from opnav.scenario import Scenario
-from opnav.starfield import random_catalog
+from opnav.starfield import draw_stars, random_catalog
 from opnav.trajectory import Trajectory, sample_trajectory
 
 F64 = NDArray[np.float64]
@@ -150,6 +154,52 @@ def plan_simulation(scenario: Scenario) -> SimulationPlan:
     return SimulationPlan(scenario, t_ns, traj, sun, q_cam, q_body, tuple(truths), dirs, mags)
 
 
+def _body_window(camera, truth: LimbTruth, psf_sigma_px: float) -> tuple[slice, slice] | None:
+    """(rows, cols) of the image holding all of the body's blurred signal plus the derivative
+    stencil's reach: the limb ellipse's box in image pixels, grown by the PSF support (as
+    ``opnav.render``) and ``GRADIENT_TAPS.size // 2``; None when it misses the image."""
+    ideal = truth.ellipse.points(256)
+    uv = camera.project(np.column_stack([ideal, np.ones(len(ideal))]) @ camera.K_inv.T)
+    pad = int(np.ceil(PSF_TRUNCATE_SIGMAS * psf_sigma_px)) + GRADIENT_TAPS.size // 2 + 2
+    lo = np.floor(uv.min(axis=0)).astype(int) - pad
+    hi = np.ceil(uv.max(axis=0)).astype(int) + pad + 1
+    c0, r0 = max(lo[0], 0), max(lo[1], 0)
+    c1, r1 = min(hi[0], camera.width), min(hi[1], camera.height)
+    if c1 <= c0 or r1 <= r0:
+        return None
+    return slice(r0, r1), slice(c0, c1)
+
+
+def frame_bound(scenario: Scenario, rendered: Rendered, truth: LimbTruth, R_cam_from_inertial: F64) -> BodyBound | None:
+    """Cramér–Rao bound of the body's projected centre and apparent radius in one rendered frame.
+
+    The body's noise-free signal is ``rendered.signal_e`` with the drawn stars taken out again
+    (same positions, flux and PSF as ``opnav.render``); the noise variance is the sensor's
+    (``opnav.crlb.sensor_variance_dn2`` on all the light, dark current included); pixels at full
+    well or at the ADC's top code carry no information.  The radius is the limb ellipse's
+    geometric-mean semi-axis √(ab).  In image pixels (the ideal pixels of the truth when the camera
+    has no distortion).  None when the body left no signal in the image.
+    """
+    sensor, camera = scenario.sensor, scenario.camera
+    window = _body_window(camera, truth, scenario.optics.psf_sigma_px)
+    if window is None:
+        return None
+    total_e = rendered.signal_e[window] + sensor.dark_current_e_per_s * sensor.exposure_s
+    body_e = rendered.signal_e[window].copy()
+    stars = rendered.stars
+    if stars is not None and len(stars.flux_e):
+        uv = camera.project(stars.dir_inertial @ R_cam_from_inertial.T) - [window[1].start, window[0].start]
+        draw_stars(body_e, uv, -stars.flux_e, scenario.optics.effective_star_sigma_px)
+    if not np.any(body_e > 0):
+        return None
+    g = sensor.gain_e_per_dn
+    variance = sensor_variance_dn2(total_e if sensor.shot_noise else np.zeros_like(total_e), gain_e_per_dn=g, read_noise_e=sensor.read_noise_e)
+    informative = (total_e < sensor.full_well_e) & (total_e / g + sensor.bias_dn < sensor.max_dn)
+    center = camera.project(truth.body_center_cam_m[None])[0]
+    radius = float(np.sqrt(np.prod(truth.ellipse.semi_axes_px)))
+    return body_bound(body_e / g, variance, center, radius, origin_px=(window[1].start, window[0].start), informative=informative)
+
+
 def simulate_frame(plan: SimulationPlan, index: int) -> Frame:
     """Render frame ``index`` of a plan (the same bytes whether or not other frames were rendered)."""
     if not 0 <= index < plan.n_frames:
@@ -176,6 +226,7 @@ def simulate_frame(plan: SimulationPlan, index: int) -> Frame:
         stars_mag=plan.stars_mag,
         stars_dir_inertial=plan.stars_dir_inertial,
     )
+    bound = frame_bound(sc, rendered, truth, R_cam_from_inertial)
     q_measured = perturb_attitude(
         plan.q_inertial_from_cam[index], sc.attitude.error_sigma_rad, frame_rng(sc.seed, index, STREAM_ATTITUDE)
     )
@@ -198,6 +249,8 @@ def simulate_frame(plan: SimulationPlan, index: int) -> Frame:
             limb_conic=truth.conic,
             apparent_radius_rad=truth.apparent_radius_rad,
             stars=rendered.stars,
+            crlb_center_cov_px2=None if bound is None else bound.center_cov_px2,
+            crlb_radius_sigma_px=None if bound is None else bound.radius_sigma_px,
         ),
     )
 

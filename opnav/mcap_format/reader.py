@@ -541,6 +541,12 @@ def _truth(pose: Any, state: Any, stars: Any) -> FrameTruth | None:
         )
     if len(state.limb_conic) != 9:
         raise _BadMessage(s.TRUTH_STATE.name, f"limb_conic has {len(state.limb_conic)} values, expected 9")
+    crlb_cov = crlb_radius = None
+    if state.HasField("crlb"):
+        if len(state.crlb.center_cov_px2) != 4:
+            raise _BadMessage(s.TRUTH_STATE.name, f"crlb.center_cov_px2 has {len(state.crlb.center_cov_px2)} values, expected 4")
+        crlb_cov = np.array(state.crlb.center_cov_px2, dtype=np.float64).reshape(2, 2)
+        crlb_radius = float(state.crlb.radius_sigma_px)
     star_truth = None
     if stars is not None:
         columns = [np.array(getattr(stars, n), dtype=np.float64) for n in ("u_px", "v_px", "flux_e", "dir_x", "dir_y", "dir_z", "magnitude")]
@@ -557,6 +563,8 @@ def _truth(pose: Any, state: Any, stars: Any) -> FrameTruth | None:
         limb_conic=np.array(state.limb_conic, dtype=np.float64).reshape(3, 3),
         apparent_radius_rad=float(state.apparent_radius_rad),
         stars=star_truth,
+        crlb_center_cov_px2=crlb_cov,
+        crlb_radius_sigma_px=crlb_radius,
     )
 
 

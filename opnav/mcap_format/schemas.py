@@ -45,6 +45,7 @@ MESSAGE_FIELDS: dict[str, list[tuple[str, int, int, bool, str]]] = {
         ("frame_index", 2, _INT64, False, ""),
         ("exposure_s", 3, _DOUBLE, False, ""),
     ],
+    "CramerRaoBound": [("center_cov_px2", 1, _DOUBLE, True, ""), ("radius_sigma_px", 2, _DOUBLE, False, "")],
     "TruthState": [
         ("timestamp", 1, _MESSAGE, False, _TIMESTAMP),
         ("frame_id", 2, _STRING, False, ""),
@@ -54,6 +55,7 @@ MESSAGE_FIELDS: dict[str, list[tuple[str, int, int, bool, str]]] = {
         ("center_px", 6, _MESSAGE, False, ".opnav.v1.PixelPoint"),
         ("limb_conic", 7, _DOUBLE, True, ""),
         ("apparent_radius_rad", 8, _DOUBLE, False, ""),
+        ("crlb", 9, _MESSAGE, False, ".opnav.v1.CramerRaoBound"),
     ],
     "StarTruth": [
         ("timestamp", 1, _MESSAGE, False, _TIMESTAMP),
@@ -105,6 +107,7 @@ Vector3 = _CLASSES["Vector3"]
 PixelPoint = _CLASSES["PixelPoint"]
 SunDirection = _CLASSES["SunDirection"]
 Exposure = _CLASSES["Exposure"]
+CramerRaoBound = _CLASSES["CramerRaoBound"]
 TruthState = _CLASSES["TruthState"]
 StarTruth = _CLASSES["StarTruth"]
 

@@ -104,6 +104,14 @@ def _check_frame(frame: Frame) -> None:
         ):
             if np.shape(getattr(truth, name)) != shape:
                 raise ValueError(f"{where}: truth.{name} must have shape {shape}, got {np.shape(getattr(truth, name))}")
+        if (truth.crlb_center_cov_px2 is None) != (truth.crlb_radius_sigma_px is None):
+            raise ValueError(f"{where}: truth.crlb_center_cov_px2 and truth.crlb_radius_sigma_px must be given together")
+        if truth.crlb_center_cov_px2 is not None:
+            cov = np.asarray(truth.crlb_center_cov_px2, dtype=np.float64)
+            if cov.shape != (2, 2) or not np.all(np.isfinite(cov)):
+                raise ValueError(f"{where}: truth.crlb_center_cov_px2 must be a finite (2, 2) array, got {cov.tolist()!r}")
+            if not (np.isfinite(truth.crlb_radius_sigma_px) and truth.crlb_radius_sigma_px > 0):
+                raise ValueError(f"{where}: truth.crlb_radius_sigma_px must be > 0, got {truth.crlb_radius_sigma_px!r}")
         stars = truth.stars
         if stars is not None:
             n = np.shape(stars.flux_e)[0] if np.ndim(stars.flux_e) == 1 else -1
@@ -158,6 +166,9 @@ def frame_messages(frame: Frame) -> list[tuple[str, Any]]:
             limb_conic=np.asarray(truth.limb_conic, dtype=np.float64).ravel().tolist(),
             apparent_radius_rad=float(truth.apparent_radius_rad),
         )
+        if truth.crlb_center_cov_px2 is not None:
+            state.crlb.center_cov_px2.extend(np.asarray(truth.crlb_center_cov_px2, dtype=np.float64).ravel().tolist())
+            state.crlb.radius_sigma_px = float(truth.crlb_radius_sigma_px)
         _stamp(state, t)
         messages.append((s.TRUTH_STATE.name, state))
         if truth.stars is not None:
