@@ -6,7 +6,8 @@ Position from one measurement, inertial frame (R_ic = R_cam_from_inertialᵀ):
   P_rr = R_ic (Σ_p + A(p)) R_icᵀ, A the attitude-error term of :mod:`filter.models`;
 - else LOS + range, ρ from ``range_m`` or, failing that, from the apparent radius of a sphere of
   the body's mean radius, ρ = R / sin α with σ_ρ = ρ σ_α / tan α (Mortari et al., eqs. 39–41):
-  r = −ρ R_ic m,  P_rr = R_ic (ρ² (Σ_m + A(m)) + σ_ρ² m mᵀ) R_icᵀ.
+  r = −ρ R_ic m,  P_rr = R_ic (ρ² (Σ_m + A(m)) + σ_ρ² m mᵀ) R_icᵀ; a shape-free measurement's
+  limb-offset sensitivities give G = ∂r/∂b = −R_ic (ρ ∂m/∂b − m ρ/tan α ∂α/∂b) (bias states below).
 
 Velocity, documented initial covariance:
 
@@ -39,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from opnav.measurement import Measurement
 
 from filter.dynamics import DynamicsConfig, acceleration
-from filter.models import attitude_covariance, bias_sensitivity, white_position_covariance
+from filter.models import attitude_covariance, bias_sensitivity, psd_difference, white_position_covariance
 
 F64 = NDArray[np.float64]
 
@@ -138,18 +139,24 @@ def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_
     if not (np.isfinite(m).all() and np.isfinite(Sm).all()):
         return None
     m = m / np.linalg.norm(m)
+    G = np.zeros((3, 3))
     if np.isfinite(meas.range_m) and np.isfinite(meas.range_sigma_m):
         rho, s_rho = float(meas.range_m), float(meas.range_sigma_m)
     elif np.isfinite(meas.apparent_radius_rad) and np.isfinite(meas.apparent_radius_sigma_rad):
         alpha = float(meas.apparent_radius_rad)
         rho = mean_radius_m / np.sin(alpha)  # Mortari et al. eq. 39
         s_rho = rho * float(meas.apparent_radius_sigma_rad) / np.tan(alpha)  # eq. 41
+        L = np.asarray(meas.los_bias_sensitivity_per_px, dtype=np.float64)
+        d_alpha = np.asarray(meas.radius_bias_sensitivity_rad_per_px, dtype=np.float64)
+        if np.isfinite(L).all() and np.isfinite(d_alpha).all():
+            G = -R_ic @ (rho * L - np.outer(m, rho / np.tan(alpha) * d_alpha))  # ∂r/∂b, r = −ρ R_ic m
     else:
         return None
     Pc = rho**2 * (Sm + attitude_covariance(m, attitude_sigma_rad)) + s_rho**2 * np.outer(m, m)
     P = R_ic @ Pc @ R_ic.T
     P = 0.5 * (P + P.T)
-    return PositionFix(int(meas.t_ns), -rho * (R_ic @ m), P, P, np.zeros((3, 3)), np.zeros(3))
+    sigma = np.asarray(meas.offset_sigma_px, dtype=np.float64).copy() if G.any() else np.zeros(3)
+    return PositionFix(int(meas.t_ns), -rho * (R_ic @ m), P, psd_difference(P, G, sigma), G, sigma)
 
 
 def state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsConfig) -> Prior:

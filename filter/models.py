@@ -290,7 +290,14 @@ def white_position_covariance(meas: Measurement) -> F64:
     the difference slightly indefinite when the consider term dominates).
     """
     S = bias_sensitivity(meas)
-    W = np.asarray(meas.position_cov_cam_m2, dtype=np.float64) - S @ np.diag(np.asarray(meas.offset_sigma_px) ** 2) @ S.T
+    return psd_difference(np.asarray(meas.position_cov_cam_m2, dtype=np.float64), S, meas.offset_sigma_px)
+
+
+def psd_difference(C: ArrayLike, G: ArrayLike, sigma: ArrayLike) -> F64:
+    """C − G diag(σ²) Gᵀ, symmetrised, eigenvalues clipped at zero (the white part of a covariance C
+    whose consider term is G diag(σ²) Gᵀ; round-off can make the difference slightly indefinite)."""
+    G = np.asarray(G, dtype=np.float64)
+    W = np.asarray(C, dtype=np.float64) - G @ np.diag(np.asarray(sigma, dtype=np.float64) ** 2) @ G.T
     lam, V = np.linalg.eigh(0.5 * (W + W.T))
     return (V * np.clip(lam, 0.0, None)) @ V.T
 
@@ -331,15 +338,39 @@ def model_from_position_jacobian(mm: ModelMeasurement, meas: Measurement, geom: 
     return J
 
 
-def with_bias_states(mm: ModelMeasurement, meas: Measurement, geom: ViewGeometry) -> tuple[ModelMeasurement, F64]:
-    """The model measurement with white noise only, and its bias Jacobian ∂z/∂b = J S (m, 3).
+def shape_free_bias_jacobian(mm: ModelMeasurement, meas: Measurement, geom: ViewGeometry) -> F64:
+    """∂z/∂b (3, 3) of a measurement made without the body shape (circular-cone solve), from its
+    ``los_bias_sensitivity_per_px`` L = ∂m/∂b and ``radius_bias_sensitivity_rad_per_px`` ρ = ∂α/∂b.
 
-    R_w,z = R_z − J S diag(σ²) Sᵀ Jᵀ (symmetrised, PSD-clipped), the white part of the model's R
-    (:func:`white_position_covariance` mapped by J of :func:`model_from_position_jacobian`).
+    (a) at the measured LOS (ξ = η = 0) ∂(ξ, η)/∂m = [e₁ e₂]ᵀ, ∂(2α)/∂b = 2ρ; (b) the pinhole Jacobian
+    at m, ∂(f tan α)/∂b = f/cos²α ρ.  Zeros when the measurement carries no sensitivities.
     """
-    S = bias_sensitivity(meas)
-    J = model_from_position_jacobian(mm, meas, geom)
-    JS = J @ S
-    W = mm.R - JS @ np.diag(np.asarray(meas.offset_sigma_px) ** 2) @ JS.T
-    lam, V = np.linalg.eigh(0.5 * (W + W.T))
-    return ModelMeasurement(mm.kind, mm.z, (V * np.clip(lam, 0.0, None)) @ V.T, mm.basis), JS
+    L = np.asarray(meas.los_bias_sensitivity_per_px, dtype=np.float64)
+    rho = np.asarray(meas.radius_bias_sensitivity_rad_per_px, dtype=np.float64)
+    if mm.kind is ModelKind.POSITION or not (np.isfinite(L).all() and np.isfinite(rho).all()):
+        return np.zeros((mm.dim, 3))
+    JS = np.empty((3, 3))
+    if mm.kind is ModelKind.LOS_DIAMETER:
+        JS[:2] = mm.basis[:, :2].T @ L
+        JS[2] = 2.0 * rho
+        return JS
+    cam = geom.camera
+    m = np.asarray(meas.los_cam, dtype=np.float64)
+    JS[:2] = _pixel_jacobian(cam, m / np.linalg.norm(m)) @ L
+    JS[2] = np.sqrt(cam.fx * cam.fy) / np.cos(meas.apparent_radius_rad) ** 2 * rho
+    return JS
+
+
+def with_bias_states(mm: ModelMeasurement, meas: Measurement, geom: ViewGeometry) -> tuple[ModelMeasurement, F64]:
+    """The model measurement with white noise only, and its bias Jacobian ∂z/∂b (m, 3).
+
+    ∂z/∂b = J S for a horizon measurement (J of :func:`model_from_position_jacobian`, S its position
+    sensitivity) and :func:`shape_free_bias_jacobian` for one without a position (circular-cone
+    solve).  R_w,z = R_z − (∂z/∂b) diag(σ²) (∂z/∂b)ᵀ (:func:`psd_difference`), the white part of the
+    model's R.
+    """
+    if np.isfinite(meas.position_cam_m).all():
+        JS = model_from_position_jacobian(mm, meas, geom) @ bias_sensitivity(meas)
+    else:
+        JS = shape_free_bias_jacobian(mm, meas, geom)
+    return ModelMeasurement(mm.kind, mm.z, psd_difference(mm.R, JS, meas.offset_sigma_px), mm.basis), JS

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python scripts/calibrate_limb_offsets.py [--seeds 6]
+    python scripts/calibrate_limb_offsets.py [--seeds 6] [--photometric lunar_lambert]
 
 Rendered Mars-like frames with analytic truth (``opnav.limb_scenarios``, truth from
 ``opnav.geometry.limb_truth``): f = 3500 px, 1024², PSF σ 1.0 px, lunar-Lambert albedo 0.17 with
@@ -18,7 +18,10 @@ then re-run per candidate model:
    against the truth 3 (bisection), and the same over all frames (the value used).
 
 Prints the table and a power-law fit σ_sys(R) = σ₁₀₀ (100 px / R)^p as a test for a size trend;
-the model is ``opnav.limb_noise.DU_ZERNIKE5_WIDE``.
+the model is ``opnav.limb_noise.DU_ZERNIKE5_WIDE``.  With ``--photometric LAW`` the frames are
+extracted with the photometric limb-offset correction assuming that reflectance law
+(``ExtractionConfig.photometric``; the frames are rendered lunar-Lambert, so ``lunar_lambert`` is the
+right law): the calibration of the corrected model ``WIDE_CORRECTED`` of ``scripts/flyby_nav.py``.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from opnav.extraction import ExtractionConfig, extract
+from opnav.extraction import ExtractionConfig, PhotometricModel, extract
 from opnav.limb_noise import DU_ZERNIKE5
 from opnav.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.measurement import measure_limb_points
@@ -52,11 +55,13 @@ def scenario(radius_px: float, phase_deg: float, seed: int) -> LimbScenario:
     )  # fmt: skip
 
 
-def extract_frame(radius_px: float, phase_deg: float, seed: int):
-    """Render (with noise) and extract one calibration frame: (scene, extraction) or None."""
+def extract_frame(radius_px: float, phase_deg: float, seed: int, photometric: str | None = None):
+    """Render (with noise) and extract one calibration frame (photometric correction assuming the
+    reflectance law ``photometric``, None: raw): (scene, extraction) or None."""
     scene = build(scenario(radius_px, phase_deg, seed))
-    ext = extract(noisy_image(scene, seed), scene.camera, ExtractionConfig(method="du"), sun_dir_cam=scene.sun_dir_cam,
-                  body=scene.body, R_cam_from_body=scene.R_cam_from_body)  # fmt: skip
+    model = None if photometric is None else PhotometricModel(surface=SurfaceConfig(reflectance=photometric))
+    ext = extract(noisy_image(scene, seed), scene.camera, ExtractionConfig(method="du", photometric=model),
+                  sun_dir_cam=scene.sun_dir_cam, body=scene.body, R_cam_from_body=scene.R_cam_from_body)  # fmt: skip
     return (scene, ext) if ext and ext.limb_points is not None else None
 
 
@@ -93,10 +98,12 @@ def bisect(fn, target: float, lo: float, hi: float, *, decreasing: bool = True) 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=6)
+    ap.add_argument("--photometric", help="reflectance law assumed by the photometric correction (default: raw points)")
     args = ap.parse_args()
     t0 = time.perf_counter()
     by_radius = {
-        radius: [f for phase in PHASES for seed in range(args.seeds) if (f := extract_frame(radius, phase, 100 * int(radius) + seed + int(phase)))]
+        radius: [f for phase in PHASES for seed in range(args.seeds)
+                 if (f := extract_frame(radius, phase, 100 * int(radius) + seed + int(phase), args.photometric))]
         for radius in RADII
     }  # fmt: skip
     frames = [f for fs in by_radius.values() for f in fs]

@@ -1,26 +1,38 @@
-"""End-to-end navigation on the simulated Mars flyby, comparing the three EKF measurement models.
+"""End-to-end navigation on the simulated Mars flyby: three EKF measurement models, raw or
+photometrically corrected limbs, filtered and (optionally) RTS-smoothed.
 
 Usage::
 
     opnav simulate datasets/mars_flyby.toml -o out/mars_flyby.mcap      # once
-    python scripts/flyby_nav.py out/mars_flyby.mcap --out docs/results/flyby_nav
+    python scripts/flyby_nav.py out/mars_flyby.mcap --out docs/results/flyby_nav \\
+        [--photometric lunar_lambert] [--noise-model corrected-wide] [--smooth]
 
-Images → Du extraction → measurement (horizon solve with covariance) → EKF with (a) ``los-diameter``,
-(b) ``pixel`` and (c) ``horizon``.  Extraction and measurement do not depend on the filter model,
-so they run once per frame; the three filters then replay the same measurements through the
-harness (:func:`replay.harness.run_replay`), which scores every frame against the truth channel.
+Per frame: Du extraction, optionally with the photometric limb-offset correction
+(``ExtractionConfig.photometric``; ``--photometric LAW`` is the reflectance law the correction
+*assumes* — an input, the dataset's truth is not read; the PSF σ is the extraction's own estimate).
+Extraction is the slow part (0.05 s raw, 0.2–0.8 s corrected per frame on a quiet core), so the
+limb points are cached under ``--cache`` (one pickle per dataset, method and law); the measurements
+are then recomputed from them with ``--noise-model`` in seconds:
 
-Writes, under ``--out``: one report directory per model (``report.md``, ``metrics.json``,
-``frames.csv``, plots with ±3σ) and ``comparison.png`` (position error and 1σ as fractions of
-range against time, all models), and prints a markdown table with, per model, the position error
-and 1σ at the last image before closest approach (the last frame), as a fraction of range, and the
-NEES consistency.
+- (c) ``horizon``: the horizon solve with the body's shape (``opnav.measurement.measure_limb_points``
+  with the radii), body-centre vector with covariance;
+- (a) ``los-diameter`` and (b) ``pixel``: the circular-cone solve *without* the shape
+  (``measure_limb_points`` without radii, eq. A1 of ``opnav.apparent_size``): LOS, projected centre
+  and apparent radius measured from the limb alone, so they are not reparametrisations of (c).
+
+Each model runs through a ``filter.ekf.NavFilter`` configured as replay does (dataset attitude σ,
+limb-offset bias states, ``--tau``), scored frame by frame against the truth channel by the replay
+harness (``replay.harness.run_replay``).  Writes under ``--out`` one report directory per model
+(``report.md``, ``metrics.json``, ``frames.csv``, plots with ±3σ) and ``comparison.png``, and prints a
+markdown table per model at the last image before closest approach (the last frame); with
+``--smooth`` also the RTS-smoothed track's error and NEES against the truth (``filter.smoother``).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import pickle
 import time
 import warnings
 from pathlib import Path
@@ -30,55 +42,131 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from scipy.stats import chi2  # noqa: E402
 
+from filter.ekf import NavConfig, NavFilter  # noqa: E402
+from filter.smoother import rts_smooth  # noqa: E402
+from opnav.extraction import ExtractionConfig, PhotometricModel, extract  # noqa: E402
+from opnav.limb_noise import DU_ZERNIKE5_CORRECTED, DU_ZERNIKE5_WIDE, EdgeNoiseModel  # noqa: E402
 from opnav.mcap_format import DatasetReader  # noqa: E402
+from opnav.measurement import Measurement, measure_limb_points  # noqa: E402
+from opnav.render import SurfaceConfig  # noqa: E402
 from replay.harness import Pipeline, run_replay  # noqa: E402
-from replay.replay_cmd import ReplayOptions  # noqa: E402
 from replay.report import write_report  # noqa: E402
-from replay.stages import build_pipeline  # noqa: E402
+from replay.stages import MODEL_KINDS, attitude_sigma, dataset_body, sensor_model, summary_dict  # noqa: E402
 
 MODELS = ("los-diameter", "pixel", "horizon")
+LAWS = ("none", "lunar_lambert", "lommel_seeliger", "lambert")
+
+NOISE_MODELS: dict[str, EdgeNoiseModel] = {
+    "wide": DU_ZERNIKE5_WIDE,
+    "corrected": DU_ZERNIKE5_CORRECTED,
+}
 
 
 def f(v, spec: str = ".3g") -> str:
-    return "—" if v is None else format(v, spec)
+    return "—" if v is None or not np.isfinite(v) else format(v, spec)
 
 
-def measure_all(path: Path, method: str) -> tuple[object, list, dict, dict]:
-    """One pass over the file: frames without their images, extraction summaries and measurements by index."""
+def extract_all(path: Path, method: str, law: str, cache_dir: Path) -> dict:
+    """Frames without images and the extraction of each (limb points kept, image-sized stages
+    dropped), from the cache when it exists; one pass over the file otherwise."""
+    cache = cache_dir / f"{path.stem}_{method}_{law}.pkl"
+    if cache.exists() and cache.stat().st_mtime > path.stat().st_mtime:
+        with cache.open("rb") as fh:
+            return pickle.load(fh)
+    photometric = None if law == "none" else PhotometricModel(surface=SurfaceConfig(reflectance=law))
+    config = ExtractionConfig(method=method, photometric=photometric)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         reader = DatasetReader(path)
-        pipeline, _ = build_pipeline(reader.info, ReplayOptions(method=method))
-        frames, extractions, measurements = [], {}, {}
+        body = dataset_body(reader.info)
+        frames, extractions, sky_dn = [], {}, {}
         for frame in reader:
             t0 = time.perf_counter()
-            ext = pipeline.extract(frame)
-            t1 = time.perf_counter()
-            meas = pipeline.measure(frame, ext)
-            t2 = time.perf_counter()
-            # keep the status and stage times only (the stage arrays are for logging, not needed here)
-            timings = {**ext.timings_ms, "total": 1e3 * (t1 - t0), "measurement": 1e3 * (t2 - t1)}
+            ext = extract(frame.image, frame.camera, config, sun_dir_cam=frame.sun_dir_cam, body=body,
+                          R_cam_from_body=frame.R_cam_from_body)  # fmt: skip
+            timings = {**ext.timings_ms, "total": 1e3 * (time.perf_counter() - t0)}
+            seg = ext.segmentation
+            sky_dn[frame.index] = None if seg is None else float(seg.background_dn)
             extractions[frame.index] = dataclasses.replace(
-                ext, segmentation=None, edges=None, pseudo_edges=None, limb_points=None, fit=None, timings_ms=timings
+                ext, segmentation=None, edges=None, pseudo_edges=None, fit=None, limb_offsets=None, timings_ms=timings
             )
-            measurements[frame.index] = meas
             frames.append(dataclasses.replace(frame, image=np.zeros((0, 0), dtype=np.uint16)))
-            print(f"\r  measured frame {frame.index} ({timings['total']:.0f} ms)", end="", flush=True)
+            print(f"\r  extracted frame {frame.index} ({timings['total']:.0f} ms)", end="", flush=True)
     print()
-    return reader, frames, extractions, measurements
+    data = dict(info=reader.info, summary=reader.summary(), skipped=list(reader.skipped), frames=frames,
+                extractions=extractions, sky_dn=sky_dn)  # fmt: skip
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    with cache.open("wb") as fh:
+        pickle.dump(data, fh)
+    return data
 
 
-def run_model(reader, frames, extractions, measurements, model: str, method: str):
-    """Replay the cached measurements through a fresh filter with ``model``."""
-    stages, _ = build_pipeline(reader.info, ReplayOptions(method=method, measurement=model))
-    pipeline = Pipeline(
-        extract=lambda f: extractions[f.index], measure=lambda f, e: measurements[f.index], step=stages.step, summary=stages.summary
-    )
-    return run_replay(reader.info, frames, pipeline, skipped=lambda: reader.skipped)
+def measure_all(data: dict, noise_model: EdgeNoiseModel, *, with_shape: bool) -> dict[int, Measurement]:
+    """Measurements of every frame from the cached limb points: horizon solve (``with_shape``) or
+    the shape-free circular-cone solve, as replay's measurement stage does otherwise."""
+    info = data["info"]
+    body = dataset_body(info)
+    gain, bias = sensor_model(info)
+    out = {}
+    for frame in data["frames"]:
+        ext = data["extractions"][frame.index]
+        if not ext or ext.limb_points is None:
+            out[frame.index] = Measurement.failure(frame.t_ns, ext.method, ext.status or "failed", ext.reason or "extraction failed")
+            continue
+        sky = data["sky_dn"][frame.index]
+        out[frame.index] = measure_limb_points(
+            frame.t_ns, frame.camera, ext.limb_points, noise_dn=ext.noise_dn,
+            radii_m=body.radii_m if with_shape else None, R_cam_from_body=frame.R_cam_from_body if with_shape else None,
+            noise_model=noise_model, gain_e_per_dn=gain, background_dn=0.0 if sky is None else max(sky - bias, 0.0),
+        )  # fmt: skip
+    return out
 
 
-def comparison_plot(results: dict, out: Path) -> None:
+def run_model(data: dict, measurements: dict, model: str, tau_s: float, bias_states: bool):
+    """Replay the cached extractions and ``measurements`` through a fresh filter; (result, filter)."""
+    info = data["info"]
+    nav = NavFilter(
+        NavConfig(model=MODEL_KINDS[model], attitude_sigma_rad=attitude_sigma(info), limb_bias_states=bias_states,
+                  limb_bias_tau_s=tau_s),
+        dataset_body(info),
+    )  # fmt: skip
+    ext = data["extractions"]
+    pipeline = Pipeline(extract=lambda fr: ext[fr.index], measure=lambda fr, e: measurements[fr.index],
+                        step=nav.process_frame, summary=lambda: summary_dict(nav.summary()))  # fmt: skip
+    return run_replay(info, data["frames"], pipeline, skipped=lambda: data["skipped"]), nav
+
+
+def smoothed_scores(nav: NavFilter, frames) -> dict:
+    """RTS-smoothed position error and NEES against the truth, with the filtered ones on the same steps."""
+    track = rts_smooth(nav.steps)
+    truth = {fr.t_ns: fr.truth.position_m for fr in frames if fr.truth is not None}
+    steps = nav.steps
+    rows = []
+    for k, idx in enumerate(track.index):
+        r_true = truth.get(int(track.t_ns[k]))
+        if r_true is None:
+            continue
+        rng = float(np.linalg.norm(r_true))
+        scores = []
+        for x, P in ((track.x[k], track.P[k]), (steps[idx].x_post, steps[idx].P_post)):
+            e = x[:3] - r_true
+            scores += [float(np.linalg.norm(e)) / rng, float(e @ np.linalg.solve(P[:3, :3], e)),
+                       float(np.sqrt(np.trace(P[:3, :3]))) / rng]  # fmt: skip
+        rows.append(scores)
+    a = np.array(rows)
+    n = len(a)
+    return dict(
+        n=n, rms_err_smooth=float(np.sqrt(np.mean(a[:, 0] ** 2))), rms_err_filter=float(np.sqrt(np.mean(a[:, 3] ** 2))),
+        nees_smooth=float(a[:, 1].mean()), nees_filter=float(a[:, 4].mean()),
+        sigma_smooth_med=float(np.median(a[:, 2])), sigma_filter_med=float(np.median(a[:, 5])),
+        bounds=(float(chi2.ppf(0.025, 3 * n) / n), float(chi2.ppf(0.975, 3 * n) / n)),
+        final_err_smooth=float(a[-1, 0]), final_sigma_smooth=float(a[-1, 2]),
+    )  # fmt: skip
+
+
+def comparison_plot(results: dict, out: Path, title: str) -> None:
     fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     for k, (model, result) in enumerate(results.items()):
         rows = [r for r in result.rows if np.all(np.isfinite(r.position_error_m))]
@@ -101,7 +189,7 @@ def comparison_plot(results: dict, out: Path) -> None:
     axes[1].set_ylabel("along-range error / range (±3σ shaded)")
     axes[1].set_xlabel("hours relative to the last image")
     axes[1].legend(fontsize=7)
-    fig.suptitle("Mars flyby: EKF position error by measurement model")
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(out / "comparison.png", dpi=90)
     plt.close(fig)
@@ -112,42 +200,69 @@ def main() -> None:
     parser.add_argument("dataset", type=Path)
     parser.add_argument("--out", type=Path, default=Path("docs/results/flyby_nav"))
     parser.add_argument("--method", default="du")
+    parser.add_argument("--photometric", choices=LAWS, default="none",
+                        help="reflectance law the photometric limb-offset correction assumes (none: no correction)")
+    parser.add_argument("--noise-model", choices=sorted(NOISE_MODELS), default="wide")
+    parser.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS))
+    parser.add_argument("--tau", type=float, default=7000.0, help="Gauss–Markov time constant of the bias states, s")
+    parser.add_argument("--no-bias-states", action="store_true", help="6-state filter (consider term in R)")
+    parser.add_argument("--smooth", action="store_true", help="also RTS-smooth each run and score it")
+    parser.add_argument("--cache", type=Path, default=Path("out/flyby_cache"))
+    parser.add_argument("--no-plots", action="store_true")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    reader, frames, extractions, measurements = measure_all(args.dataset, args.method)
-    t_measure = time.perf_counter() - t0
-    results, metrics = {}, {}
-    for model in MODELS:
-        results[model] = run_model(reader, frames, extractions, measurements, model, args.method)
-        metrics[model] = write_report(
-            results[model], args.out / model, title=f"{args.dataset} — {model}",
-            options={"method": args.method, "measurement": model}, reader_summary=reader.summary(),
-        )  # fmt: skip
-    comparison_plot(results, args.out)
-    last = frames[-1]
-    print(f"\n{len(frames)} frames; extraction + measurement {t_measure:.0f} s; last image at range "
+    data = extract_all(args.dataset, args.method, args.photometric, args.cache)
+    t_extract = time.perf_counter() - t0
+    noise = NOISE_MODELS[args.noise_model]
+    meas = {shape: measure_all(data, noise, with_shape=shape) for shape in {m == "horizon" for m in args.models}}
+    results, metrics, smooth = {}, {}, {}
+    for model in args.models:
+        results[model], nav = run_model(data, meas[model == "horizon"], model, args.tau, not args.no_bias_states)
+        options = {"method": args.method, "measurement": model, "photometric": args.photometric, "noise_model": args.noise_model,
+                   "tau_s": args.tau, "bias_states": not args.no_bias_states}  # fmt: skip
+        metrics[model] = write_report(results[model], args.out / model, title=f"{args.dataset} — {model}", options=options,
+                                      reader_summary=data["summary"], plots=not args.no_plots)  # fmt: skip
+        if args.smooth:
+            smooth[model] = smoothed_scores(nav, data["frames"])
+    if not args.no_plots:
+        comparison_plot(results, args.out, f"Mars flyby: EKF position error by model (photometric {args.photometric}, "
+                                           f"noise {args.noise_model})")  # fmt: skip
+    last = data["frames"][-1]
+    ms = [e.timings_ms["total"] for e in data["extractions"].values()]
+    print(f"\n{len(data['frames'])} frames; extraction (cached: {t_extract:.0f} s to load) median {np.median(ms):.0f} ms/frame "
+          f"when run; photometric {args.photometric}, noise model {args.noise_model}, τ {args.tau:g} s, "
+          f"{'6 states' if args.no_bias_states else '9 states'}; last image at range "
           f"{np.linalg.norm(last.truth.position_m) / 1e3:.0f} km\n")  # fmt: skip
-    print("| model | measured / gated / no meas. | final ‖error‖ m | final ‖error‖ / range | final 1σ / range "
-          "| final along-range error / 1σ | mean NEES (95% bounds) | mean NIS (95% bounds) |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|")
+    print("| model | measured / gated / no meas. | final ‖error‖ / range | final 1σ / range | final along-range error / 1σ "
+          "| mean NEES (95% bounds) | mean NIS (95% bounds) | meas. centre NEES (2 dof) | meas. centre RMS px |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
     for model, m in metrics.items():
         fr, p = m["frames"], m["position_error_m"]
         along = None if p["final_sigma_along"] in (None, 0) else p["final_along"] / p["final_sigma_along"]
+        mc = m["measurement_consistency"]
         print(
-            f"| {model} | {fr['measured']} / {fr['gated']} / {fr['no_measurement']} | {f(p['final'])} | "
-            f"{f(m['position_error_frac_range']['final'])} | {f(m['position_sigma_frac_range']['final'])} | {f(along)} | "
-            f"{f(m['nees']['mean'])} ({f(m['nees']['lower95'])}–{f(m['nees']['upper95'])}) | "
-            f"{f(m['nis']['mean'])} ({f(m['nis']['lower95'])}–{f(m['nis']['upper95'])}) |"
+            f"| {model} | {fr['measured']} / {fr['gated']} / {fr['no_measurement']} | "
+            f"{f(100 * m['position_error_frac_range']['final'])} % | {f(100 * m['position_sigma_frac_range']['final'])} % | "
+            f"{f(along)} | {f(m['nees']['mean'])} ({f(m['nees']['lower95'])}–{f(m['nees']['upper95'])}) | "
+            f"{f(m['nis']['mean'])} ({f(m['nis']['lower95'])}–{f(m['nis']['upper95'])}) | "
+            f"{f(mc['center_nees']['mean'])} | {f(m['center_error_px']['rms'])} |"
         )
-    c = metrics["horizon"]
-    mc = c["measurement_consistency"]
-    print(f"\nmeasurement errors (same for all models): centre RMS {f(c['center_error_px']['rms'])} px, "
-          f"LOS RMS {f(c['los_error_rad']['rms'])} rad, horizon position RMS "
-          f"{f(c['measurement_position_error_frac_range']['rms'])} of range; measurement NEES against its own "
-          f"covariance: centre {f(mc['center_nees']['mean'])} (2 dof, 95% {f(mc['center_nees']['lower95'])}–"
-          f"{f(mc['center_nees']['upper95'])}), horizon position {f(mc['position_nees']['mean'])} (3 dof, 95% "
-          f"{f(mc['position_nees']['lower95'])}–{f(mc['position_nees']['upper95'])})")  # fmt: skip
+    if "horizon" in metrics:
+        c = metrics["horizon"]
+        mc = c["measurement_consistency"]
+        print(f"\nhorizon measurements: position RMS {f(100 * c['measurement_position_error_frac_range']['rms'])} % of range, "
+              f"position NEES {f(mc['position_nees']['mean'])} (3 dof, 95% {f(mc['position_nees']['lower95'])}–"
+              f"{f(mc['position_nees']['upper95'])})")  # fmt: skip
+    if smooth:
+        print("\n| model | steps | RMS ‖error‖/range filtered → smoothed | median 1σ/range filtered → smoothed "
+              "| mean NEES filtered → smoothed (95% bounds) | final ‖error‖/range smoothed, 1σ |")  # fmt: skip
+        print("|---|---|---|---|---|---|")
+        for model, s in smooth.items():
+            print(f"| {model} | {s['n']} | {100 * s['rms_err_filter']:.4f} → {100 * s['rms_err_smooth']:.4f} % | "
+                  f"{100 * s['sigma_filter_med']:.4f} → {100 * s['sigma_smooth_med']:.4f} % | {s['nees_filter']:.2f} → "
+                  f"{s['nees_smooth']:.2f} ({s['bounds'][0]:.2f}–{s['bounds'][1]:.2f}) | "
+                  f"{100 * s['final_err_smooth']:.4f} %, {100 * s['final_sigma_smooth']:.4f} % |")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -309,7 +309,8 @@ BIAS_SIGMA_PX = np.array([1.0, 0.5, 0.5])
 def _biased(meas, rng):
     """Add one constant limb-offset bias b ~ N(0, diag σ²) to every horizon position: p + S b, with
     S = [m a₀, e₁ a₁, e₂ a₁] per frame (tangent basis of the LOS) so that the consider term
-    S diag(σ²) Sᵀ is 9× the white range and cross-range variances, as on the flyby (≈ 90 % of Σ_p)."""
+    S diag(σ²) Sᵀ is 9× the white range and cross-range variances, as on the flyby (≈ 90 % of Σ_p).
+    Returns the measurements and b."""
     b = BIAS_SIGMA_PX * rng.normal(size=3)
     out = []
     for m in meas:
@@ -320,19 +321,19 @@ def _biased(meas, rng):
         out.append(replace(m, position_cam_m=m.position_cam_m + S @ b,
                            position_cov_cam_m2=m.position_cov_cam_m2 + S @ np.diag(BIAS_SIGMA_PX**2) @ S.T,
                            position_bias_sensitivity_m_per_px=S, offset_sigma_px=BIAS_SIGMA_PX.copy()))
-    return out
+    return out, b
 
 
 @lru_cache(maxsize=None)
-def _bias_monte_carlo(bias_states, mode, n_runs=30, n_steps=15):
-    """Position NEES (runs, steps − 1; from the second frame on) with a constant common limb-offset
-    bias in every measurement."""
+def _bias_runs(bias_states, mode, n_runs=30, n_steps=15):
+    """Runs with a constant common limb-offset bias in every measurement: the scenario and, per run,
+    (steps, true bias b)."""
     scn = _scenario(_irregular_times(n_steps, 3600.0, seed=21))
-    nees = []
+    runs = []
     for k in range(n_runs):
         rng = np.random.default_rng(2000 + k)
         meas, q_meas, _ = measure_scenario(scn, rng, **NOISE)
-        meas = _biased(meas, rng)
+        meas, b = _biased(meas, rng)
         if mode is InitMode.PRIOR:
             x0 = scn.x_true[0] + np.linalg.cholesky(P0) @ rng.normal(size=6)
             init = InitConfig(mode=InitMode.PRIOR, prior=Prior(int(scn.t_ns[0]), x0, P0))
@@ -341,9 +342,41 @@ def _bias_monte_carlo(bias_states, mode, n_runs=30, n_steps=15):
         nav = NavFilter(NavConfig(model=ModelKind.POSITION, init=init, pole_inertial=POLE, limb_bias_states=bias_states), MARS)
         steps = _run(nav, scn, meas, q_meas)
         assert all(s.has_state for s in steps[1:])  # the two-frame start waits for the first frame only
-        nees.append([(s.x_post[:3] - x[:3]) @ np.linalg.solve(s.P_post[:3, :3], s.x_post[:3] - x[:3])
-                     for s, x in zip(steps[1:], scn.x_true[1:])])
-    return np.array(nees)
+        runs.append((steps, b))
+    return scn, runs
+
+
+def _bias_monte_carlo(bias_states, mode, n_runs=30):
+    """Position NEES (runs, steps − 1; from the second frame on) of :func:`_bias_runs`."""
+    scn, runs = _bias_runs(bias_states, mode, n_runs)
+    return np.array([[(s.x_post[:3] - x[:3]) @ np.linalg.solve(s.P_post[:3, :3], s.x_post[:3] - x[:3])
+                      for s, x in zip(steps[1:], scn.x_true[1:])] for steps, _ in runs])
+
+
+def test_rts_smoother_with_bias_states_is_consistent_and_better():
+    """RTS over the 9-state runs (constant common limb bias, 30 runs): the smoothed 9-state NEES
+    (position, velocity and the bias against the true b) is inside its 95 % band, the smoothed
+    position error (RMS over runs and steps) is below the filtered one, and so is the bias error."""
+    scn, runs = _bias_runs(True, InitMode.PRIOR)
+    n_runs = len(runs)
+    nees, err_f, err_s, b_f, b_s = [], [], [], [], []
+    for steps, b in runs:
+        sm = rts_smooth(steps)
+        assert sm.x.shape == (len(steps), 9) and sm.P.shape == (len(steps), 9, 9)
+        truth = np.hstack([scn.x_true, np.broadcast_to(b, (len(steps), 3))])
+        e = sm.x - truth
+        nees.append(np.einsum("ni,nij,nj->n", e, np.linalg.inv(sm.P), e)[1:])
+        err_s.append(e[1:, :3])
+        err_f.append(np.array([s.x_post[:3] for s in steps[1:]]) - scn.x_true[1:, :3])
+        b_s.append(e[1:, 6:])
+        b_f.append(np.array([s.x_post[6:] for s in steps[1:]]) - b)
+    lo, hi = _band(9, n_runs)
+    avg = np.mean(nees, axis=0)
+    assert np.mean((avg >= lo) & (avg <= hi)) >= 0.9, avg
+    assert lo <= avg.mean() <= hi, avg
+    rms = lambda a: float(np.sqrt(np.mean(np.square(a))))  # noqa: E731
+    assert rms(err_s) < rms(err_f), (rms(err_s), rms(err_f))
+    assert rms(b_s) < rms(b_f), (rms(b_s), rms(b_f))
 
 
 @pytest.mark.parametrize("mode", [InitMode.PRIOR, InitMode.TWO_FRAMES])
@@ -376,7 +409,7 @@ def test_bias_states_off_is_the_six_state_filter_and_bias_state_shapes():
 def test_gauss_markov_bias_decays_with_its_time_constant():
     scn = _scenario(_irregular_times(8, 3600.0, seed=5))
     meas, q_meas, _ = measure_scenario(scn, np.random.default_rng(8), **NOISE)
-    meas = _biased(meas, np.random.default_rng(9))
+    meas, _ = _biased(meas, np.random.default_rng(9))
     tau = 7200.0
     nav = NavFilter(_config(ModelKind.POSITION, limb_bias_states=True, limb_bias_tau_s=tau), MARS)
     steps = _run(nav, scn, meas, q_meas)
