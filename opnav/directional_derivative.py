@@ -1,0 +1,61 @@
+"""Second-order directional derivative (SDD) of Zhang et al. 2019 (§III-B-1, eq. 8–10).
+
+With the Hessian entries I_xx, I_yy, I_xy of the ring-filtered image, the second derivative along
+the direction θ is (eq. 8; the OCR drops the minus of the cos 2θ term)
+
+    d²I/dθ² = ½(I_xx + I_yy) + ½(I_xx − I_yy) cos 2θ + I_xy sin 2θ,
+
+whose extremes over θ are the Hessian eigenvalues (eq. 9–10)
+
+    SDD_max/min = ½(I_xx + I_yy) ± ½ √((I_xx − I_yy)² + 4 I_xy²).
+
+A point-like peak (star, noise spike) has SDD_max < 0: every direction curves down (rule a).
+A line-like structure (the response on either side of an edge, texture ridges) has one SDD
+near 0 (along the line) and one large.  The derivatives are the 3-point central second
+differences (x = u = column, y = v = row).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+_DXX = np.array([[1.0, -2.0, 1.0]])
+_DXY = np.array([[0.25, 0.0, -0.25], [0.0, 0.0, 0.0], [-0.25, 0.0, 0.25]])
+
+
+def hessian(image: F64) -> tuple[F64, F64, F64]:
+    """(I_xx, I_yy, I_xy) of a 2-D array by central second differences (borders replicated)."""
+    img = np.asarray(image, dtype=np.float64)
+    if img.ndim != 2:
+        raise ValueError(f"hessian: image must be 2-D, got shape {img.shape}")
+    b = cv2.BORDER_REPLICATE
+    ixx = cv2.filter2D(img, cv2.CV_64F, _DXX, borderType=b)
+    iyy = cv2.filter2D(img, cv2.CV_64F, _DXX.T, borderType=b)
+    ixy = cv2.filter2D(img, cv2.CV_64F, _DXY, borderType=b)
+    return ixx, iyy, ixy
+
+
+def sdd(ixx: F64, iyy: F64, ixy: F64, theta_rad: F64) -> F64:
+    """Second derivative along the direction θ (from +u toward +v), eq. 8."""
+    return 0.5 * (ixx + iyy) + 0.5 * (ixx - iyy) * np.cos(2 * theta_rad) + ixy * np.sin(2 * theta_rad)
+
+
+def sdd_extrema(ixx: F64, iyy: F64, ixy: F64) -> tuple[F64, F64]:
+    """(SDD_max, SDD_min) over all directions, eq. 9–10 (the Hessian eigenvalues)."""
+    mean = 0.5 * (ixx + iyy)
+    rad = 0.5 * np.sqrt((ixx - iyy) ** 2 + 4.0 * ixy**2)
+    return mean + rad, mean - rad
+
+
+def hessian_at(image: F64, u: NDArray[np.intp], v: NDArray[np.intp]) -> tuple[F64, F64, F64]:
+    """(I_xx, I_yy, I_xy) of :func:`hessian` at interior integer pixels (u, v) only (no full-image pass)."""
+    img = np.asarray(image, dtype=np.float64)
+    c = img[v, u]
+    ixx = img[v, u + 1] - 2.0 * c + img[v, u - 1]
+    iyy = img[v + 1, u] - 2.0 * c + img[v - 1, u]
+    ixy = 0.25 * (img[v + 1, u + 1] - img[v + 1, u - 1] - img[v - 1, u + 1] + img[v - 1, u - 1])
+    return ixx, iyy, ixy
