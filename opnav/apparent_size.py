@@ -92,6 +92,7 @@ def fit_circular_cone(
     normal: ArrayLike | None = None,
     bias_sigma_px: float = 0.0,
     harmonic_sigma_px: float = 0.0,
+    point_corr=None,
     options: HorizonOptions = HorizonOptions(),
 ) -> ApparentSize | HorizonFailure:
     """Line of sight and apparent radius from limb points by the circular-cone solve (eq. A1).
@@ -104,6 +105,7 @@ def fit_circular_cone(
     normal : (N, 2), optional, and bias_sigma_px, harmonic_sigma_px : float, px — systematic offsets
         of the points along their outward normals, added as consider parameters (eq. H4 of
         :mod:`opnav.horizon`).
+    point_corr : (N, N) sparse, optional — correlation of the points' errors (eq. H5 of :mod:`opnav.horizon`).
     options : HorizonOptions — robust-rejection knobs (shared with the horizon solve).
 
     Returns
@@ -114,7 +116,7 @@ def fit_circular_cone(
     cov = point_covariances(uv, sigma_px, cov_px2)
     offset_var = offset_variances(bias_sigma_px, harmonic_sigma_px, normal)
     s, ds = rays_and_jacobians(camera, uv)
-    cone = fit_cone(s, ds, cov, options=options)
+    cone = fit_cone(s, ds, cov, corr=point_corr, options=options)
     if not cone:
         return cone
     m_cov = cone.n_cov

@@ -53,6 +53,17 @@ and b₁, b₂ a centre shift, so they are invisible in the residuals.  To first
     P_r += S diag(σ₀², σ₁², σ₁²) Sᵀ,   S = ∂r/∂(b₀, b₁, b₂)  (3 × 3, m/px)              (H4)
 
 and S is returned as ``bias_sensitivity_m_per_px`` whenever normals are given.
+
+Correlated limb-point errors
+----------------------------
+Neighbouring points share pixels of their operator windows, so their errors are correlated
+(ρᵢⱼ, eq. N2 of :mod:`opnav.limb_noise`).  The weighted solve keeps its weights W = diag(σᵢ⁻²)
+(the residual test and MSAC only need σᵢ), and its covariance becomes the sandwich
+
+    P_n = (HᵀWH)⁻¹ (HᵀW Σ_y W H) (HᵀWH)⁻¹,   (Σ_y)ᵢⱼ = σᵢ σⱼ ρᵢⱼ                          (H5)
+
+which reduces to (HᵀWH)⁻¹ for independent points; the offset sensitivities of eq. (H4) use the
+gain (HᵀWH)⁻¹ Hᵀ W of the estimator, not P_n.
 """
 
 from __future__ import annotations
@@ -61,6 +72,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
 
 from opnav.camera import Camera
 
@@ -102,8 +114,10 @@ class HorizonOptions:
 class ConeFit:
     """Solution of sᵢ'ᵀ n = 1 (eq. H1) on whitened limb rays.
 
-    ``n`` (3,) and ``n_cov`` (3, 3) in the whitened frame; ``inliers`` (N,) mask; ``z`` (N,)
-    normalised residuals of all points at the final n; ``nis`` = Σ_inliers z² / (n_inliers − 3).
+    ``n`` (3,) and ``n_cov`` (3, 3) in the whitened frame (eq. H5 when the points are correlated);
+    ``inliers`` (N,) mask; ``z`` (N,) normalised residuals of all points at the final n;
+    ``nis`` = Σ_inliers z² / (n_inliers − 3); ``wls_cov`` (3, 3) = (HᵀWH)⁻¹, the estimator's gain
+    matrix (equal to ``n_cov`` for independent points).
     """
 
     n: F64
@@ -111,6 +125,7 @@ class ConeFit:
     inliers: NDArray[np.bool_]
     z: F64
     nis: float
+    wls_cov: F64
 
     def __bool__(self) -> bool:
         return True
@@ -248,12 +263,16 @@ def _msac(sw: F64, dsw: F64, cov: F64, options: HorizonOptions) -> NDArray[np.bo
     return np.abs(z_all) < options.inlier_sigma
 
 
-def fit_cone(sw: F64, dsw: F64, cov: F64, *, options: HorizonOptions = HorizonOptions()) -> ConeFit | HorizonFailure:
+def fit_cone(
+    sw: F64, dsw: F64, cov: F64, *, corr: sparse.spmatrix | None = None, options: HorizonOptions = HorizonOptions()
+) -> ConeFit | HorizonFailure:
     """Robust weighted solve of s'ᵢᵀ n = 1 (eq. H1) on whitened rays with first-order weights.
 
     Parameters
     ----------
     sw : (N, 3) whitened unit rays; dsw : (N, 3, 2) their pixel Jacobians; cov : (N, 2, 2) px².
+    corr : (N, N) sparse, optional — correlation of the points' errors (eq. N2 of
+        :mod:`opnav.limb_noise`); the covariance is then the sandwich of eq. (H5).
 
     Returns
     -------
@@ -281,7 +300,15 @@ def fit_cone(sw: F64, dsw: F64, cov: F64, *, options: HorizonOptions = HorizonOp
     if n @ n <= 1.0:
         return HorizonFailure("degenerate", f"rays do not form a limb cone (nᵀn = {n @ n:.6g} ≤ 1)", N)
     dof = max(int(inl.sum()) - 3, 1)
-    return ConeFit(n=n, n_cov=n_cov, inliers=inl, z=z, nis=float(np.sum(z[inl] ** 2) / dof))
+    wls_cov = n_cov
+    if corr is not None:
+        if corr.shape != (N, N):
+            raise ValueError(f"corr must have shape ({N}, {N}), got {corr.shape}")
+        G = sw[inl] / sigma[inl][:, None]  # W^½ H
+        M = G.T @ (sparse.csr_matrix(corr)[inl][:, inl] @ G)  # Hᵀ W Σ_y W H
+        n_cov = wls_cov @ M @ wls_cov  # eq. (H5)
+        n_cov = 0.5 * (n_cov + n_cov.T)
+    return ConeFit(n=n, n_cov=n_cov, inliers=inl, z=z, nis=float(np.sum(z[inl] ** 2) / dof), wls_cov=wls_cov)
 
 
 def offset_modes(normal: ArrayLike, n_points: int) -> F64:
@@ -303,7 +330,7 @@ def bias_sensitivity(cone: ConeFit, sw: F64, dsw: F64, cov: F64, normal: ArrayLi
     j = np.einsum("c,ncd->nd", cone.n, dsw[inl])  # ∂yᵢ/∂(u, v)
     dy = np.einsum("nd,nd->n", j, nrm[inl])[:, None] * modes[inl]  # (N_inl, 3)
     w = 1.0 / np.einsum("nd,nde,ne->n", j, cov[inl], j)
-    return -cone.n_cov @ (sw[inl].T @ (w[:, None] * dy))
+    return -cone.wls_cov @ (sw[inl].T @ (w[:, None] * dy))
 
 
 def offset_variances(bias_sigma_px: float, harmonic_sigma_px: float, normal: ArrayLike | None) -> F64:
@@ -337,6 +364,7 @@ def solve_horizon(
     normal: ArrayLike | None = None,
     bias_sigma_px: float = 0.0,
     harmonic_sigma_px: float = 0.0,
+    point_corr: sparse.spmatrix | None = None,
     options: HorizonOptions = HorizonOptions(),
 ) -> HorizonFit | HorizonFailure:
     """Body centre in the camera frame from limb points, in closed form, with its covariance.
@@ -360,6 +388,9 @@ def solve_horizon(
     bias_sigma_px, harmonic_sigma_px : float, px
         One-sigmas of the common offset b₀ and of the first-harmonic offsets b₁, b₂ of all points
         along their normals, added to the covariance as consider parameters (eq. H4); 0 adds nothing.
+    point_corr : (N, N) sparse, optional
+        Correlation of the points' errors (:func:`opnav.limb_noise.limb_point_correlation`); the
+        covariance is then the sandwich of eq. (H5).
     options : HorizonOptions
 
     Returns
@@ -378,7 +409,7 @@ def solve_horizon(
     T = whitening(radii_m, R_cam_from_body)
     s, ds = rays_and_jacobians(camera, uv)
     sw, dsw = whiten_rays(T, s, ds)
-    cone = fit_cone(sw, dsw, cov, options=options)
+    cone = fit_cone(sw, dsw, cov, corr=point_corr, options=options)
     if not cone:
         return cone
     n = cone.n

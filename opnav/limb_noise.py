@@ -26,6 +26,25 @@ and a signal h/2 above the background at the edge midpoint, see :func:`edge_nois
 image's background noise can be estimated robustly with :func:`estimate_noise_dn` (Immerkær
 1996's Laplacian-difference mask, median statistic) and an unknown gain from the same frame by
 photon transfer, :func:`estimate_gain_e_per_dn`.
+
+Correlation along the limb.  Neighbouring limb points are located from overlapping windows (the
+5×5 Zernike patch and the profile fit share most of their pixels), so their errors are
+correlated: measured on rendered frames (``docs/results/measurement.md``) the correlation of two
+points d px apart falls from ≈ 0.7 at 1 px to 0 at ≈ 5 px.  It is modelled with the spherical
+correlation function (positive definite in the plane, so any point set gives a valid matrix)
+
+    ρ(d) = a (1 − 3d/(2L) + d³/(2L³))  for 0 < d < L,   0 for d ≥ L,   ρ(0) = 1          (N2)
+
+with amplitude a ≤ 1 (1 − a is the part of each point's error it does not share) and range L,
+see :func:`limb_point_correlation`.  Ignoring it makes the white part of a limb solve ≈ 4× too
+confident in variance on a long arc (the effective number of independent points is N/4).
+
+Systematic offsets by photometric state.  The consider σ₀, σ₁ of the offsets b₀ + b₁ cos φ +
+b₂ sin φ (eq. H4 of :mod:`opnav.horizon`) depend on the phase angle α: the photometric offset of
+the intensity edge from the geometric limb follows the local incidence at the limb,
+μ₀ ≈ sin α cos(φ − φ_sun), so its first harmonic grows with α.  :meth:`EdgeNoiseModel.offset_sigmas`
+interpolates a table σ₀(α), σ₁(α) calibrated on rendered frames of the model's photometric state
+(reflectance law, PSF, corrected or not) and falls back to the pooled constants when α is unknown.
 """
 
 from __future__ import annotations
@@ -35,6 +54,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
+from scipy.spatial import cKDTree
 
 F64 = NDArray[np.float64]
 
@@ -64,6 +85,15 @@ class EdgeNoiseModel:
         One-sigma of the first-harmonic offsets b₁ cos φ + b₂ sin φ (φ the normal's angle), px: the
         part of the photometric offset that varies around the limb with the Sun direction and
         shifts the apparent centre.  Consider parameter like ``bias_sigma_px``.
+    pattern_sigma_px : float
+        Per-point error added in quadrature to eq. (N1), px: the operator's pixel-phase pattern
+        (where the limb crosses the pixel grid) and the photometric offset's shape beyond the first
+        harmonic.  Unlike ``min_sigma_px`` it adds to the noise instead of flooring it.
+    correlation_amplitude, correlation_length_px : float
+        a and L of the along-limb correlation (eq. N2); L = 0 treats the points as independent.
+    phase_deg, bias_sigma_by_phase_px, harmonic_sigma_by_phase_px : tuple of float
+        Table σ₀(α), σ₁(α) of the offset one-sigmas against the phase angle (deg, increasing),
+        used by :meth:`offset_sigmas` when the phase is known; empty: the pooled constants.
     """
 
     window_px: float = 5.0
@@ -72,14 +102,39 @@ class EdgeNoiseModel:
     min_sigma_px: float = 0.0
     bias_sigma_px: float = 0.0
     harmonic_sigma_px: float = 0.0
+    pattern_sigma_px: float = 0.0
+    correlation_amplitude: float = 0.0
+    correlation_length_px: float = 0.0
+    phase_deg: tuple[float, ...] = ()
+    bias_sigma_by_phase_px: tuple[float, ...] = ()
+    harmonic_sigma_by_phase_px: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("window_px", "efficiency"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"EdgeNoiseModel.{name} must be positive, got {getattr(self, name)!r}")
-        for name in ("tangent_fraction", "min_sigma_px", "bias_sigma_px", "harmonic_sigma_px"):
+        for name in ("tangent_fraction", "min_sigma_px", "bias_sigma_px", "harmonic_sigma_px", "pattern_sigma_px",
+                     "correlation_length_px"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"EdgeNoiseModel.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0.0 <= self.correlation_amplitude <= 1.0:
+            raise ValueError(f"EdgeNoiseModel.correlation_amplitude must be in [0, 1], got {self.correlation_amplitude!r}")
+        table = (self.phase_deg, self.bias_sigma_by_phase_px, self.harmonic_sigma_by_phase_px)
+        if len({len(t) for t in table}) != 1:
+            raise ValueError("EdgeNoiseModel.phase_deg, bias_sigma_by_phase_px and harmonic_sigma_by_phase_px must have equal lengths")
+        if self.phase_deg and (np.any(np.diff(self.phase_deg) <= 0) or np.any(np.asarray(table[1:]) < 0)):
+            raise ValueError("EdgeNoiseModel.phase_deg must increase and the σ tables must be >= 0")
+
+    def offset_sigmas(self, phase_rad: float | None = None) -> tuple[float, float]:
+        """(σ₀, σ₁), px, of the systematic offsets at phase angle ``phase_rad`` (linear in the table,
+        constant beyond its ends); the pooled ``bias_sigma_px``, ``harmonic_sigma_px`` without a phase or table."""
+        if phase_rad is None or not self.phase_deg:
+            return self.bias_sigma_px, self.harmonic_sigma_px
+        if not (np.isfinite(phase_rad) and 0.0 <= phase_rad <= np.pi):
+            raise ValueError(f"phase_rad must be in [0, π], got {phase_rad!r}")
+        a = np.degrees(phase_rad)
+        return (float(np.interp(a, self.phase_deg, self.bias_sigma_by_phase_px)),
+                float(np.interp(a, self.phase_deg, self.harmonic_sigma_by_phase_px)))
 
 
 DU_ZERNIKE5 = EdgeNoiseModel(window_px=5.0, efficiency=2.34, bias_sigma_px=0.0828, harmonic_sigma_px=0.0659)
@@ -133,7 +188,30 @@ def edge_sigma_px(
         raise ValueError("blur_px must be >= 0 and finite")
     sigma = np.sqrt(blur**2 + 1.0 / 12.0)
     s = model.efficiency * noise / h * np.sqrt(2.0 * np.sqrt(np.pi) * sigma / model.window_px)  # eq. (N1)
-    return np.maximum(s, model.min_sigma_px)
+    return np.maximum(np.sqrt(s**2 + model.pattern_sigma_px**2), model.min_sigma_px)
+
+
+def spherical_correlation(distance_px: ArrayLike, amplitude: float, length_px: float) -> F64:
+    """ρ(d) of eq. (N2) for distances d > 0 (px): a (1 − 3d/2L + d³/2L³) inside L, 0 outside."""
+    x = np.asarray(distance_px, dtype=np.float64) / length_px
+    return np.where(x < 1.0, amplitude * (1.0 - 1.5 * x + 0.5 * x**3), 0.0)
+
+
+def limb_point_correlation(uv_px: ArrayLike, *, model: EdgeNoiseModel) -> sparse.csr_matrix | None:
+    """Correlation matrix (N, N, sparse) of the limb points' errors, eq. (N2) on their pixel distances;
+    None when the model has no correlation (``correlation_length_px`` or ``correlation_amplitude`` 0)."""
+    uv = np.asarray(uv_px, dtype=np.float64)
+    if uv.ndim != 2 or uv.shape[1] != 2:
+        raise ValueError(f"uv_px must have shape (N, 2), got {uv.shape}")
+    if model.correlation_length_px == 0 or model.correlation_amplitude == 0:
+        return None
+    n = uv.shape[0]
+    pairs = cKDTree(uv).query_pairs(model.correlation_length_px, output_type="ndarray")
+    rho = spherical_correlation(np.linalg.norm(uv[pairs[:, 0]] - uv[pairs[:, 1]], axis=1),
+                                model.correlation_amplitude, model.correlation_length_px)
+    i = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)])
+    j = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)])
+    return sparse.csr_matrix((np.concatenate([rho, rho, np.ones(n)]), (i, j)), shape=(n, n))
 
 
 def edge_noise_dn(background_noise_dn: float, level_dn: ArrayLike, gain_e_per_dn: float | None = None) -> F64:

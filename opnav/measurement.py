@@ -21,11 +21,13 @@ from opnav.horizon import HorizonOptions, bias_sensitivity, point_covariances, r
 from opnav.limb_bias import LimbOffsetProfile, correct_limb_points
 from opnav.limb_noise import (
     DU_ZERNIKE5,
+    DU_ZERNIKE5_CORRECTED,
     EdgeNoiseModel,
     edge_noise_dn,
     edge_sigma_px,
     estimate_gain_e_per_dn,
     estimate_noise_dn,
+    limb_point_correlation,
     limb_point_cov,
 )
 
@@ -191,6 +193,7 @@ def measure_limb(
     normal: ArrayLike | None = None,
     bias_sigma_px: float = 0.0,
     harmonic_sigma_px: float = 0.0,
+    point_corr=None,
     options: HorizonOptions = HorizonOptions(),
 ) -> Measurement:
     """Turn limb points into a :class:`Measurement` with covariances.
@@ -212,6 +215,8 @@ def measure_limb(
     normal : (N, 2), optional — unit outward normals; with ``bias_sigma_px`` / ``harmonic_sigma_px`` > 0
         systematic offsets of the points along them are added to the covariances (eq. H4 of
         :mod:`opnav.horizon`).
+    point_corr : (N, N) sparse, optional — correlation of the points' errors
+        (:func:`opnav.limb_noise.limb_point_correlation`, eq. H5 of :mod:`opnav.horizon`).
     options : HorizonOptions
 
     Returns
@@ -225,6 +230,7 @@ def measure_limb(
         normal=normal,
         bias_sigma_px=bias_sigma_px,
         harmonic_sigma_px=harmonic_sigma_px,
+        point_corr=point_corr,
         options=options,
     )
     if radii_m is None:
@@ -308,12 +314,14 @@ def measure_limb_points(
     noise_model: EdgeNoiseModel = DU_ZERNIKE5,
     gain_e_per_dn: float | None = None,
     background_dn: float = 0.0,
+    phase_rad: float | None = None,
     options: HorizonOptions = HorizonOptions(),
 ) -> Measurement:
     """:func:`measure_limb` on an extraction's ``LimbPoints``, with per-point covariances from the
     edge-noise model (:mod:`opnav.limb_noise`, eq. N1) evaluated on each point's contrast and blur,
-    and the model's systematic limb offsets (``bias_sigma_px``, ``harmonic_sigma_px``) as consider
-    parameters.
+    their along-limb correlation (eq. N2), and the model's systematic limb offsets as consider
+    parameters: σ₀, σ₁ at the phase angle ``phase_rad`` (:meth:`EdgeNoiseModel.offset_sigmas`; the
+    pooled ``bias_sigma_px``, ``harmonic_sigma_px`` when it is None).
 
     ``noise_dn`` is the image's background noise (DN); with ``gain_e_per_dn`` the shot noise at the
     edge midpoint (``background_dn`` + step/2, DN above the bias) is added.  Pixel-level points
@@ -333,17 +341,20 @@ def measure_limb_points(
     sigma = np.where(pixel_level, np.sqrt(sigma**2 + 1.0 / 12.0), sigma)
     normal = np.asarray(limb_points.normal, dtype=np.float64)[good]
     cov = limb_point_cov(normal, sigma, model=noise_model)
+    uv = np.asarray(limb_points.uv_px, dtype=np.float64)[good]
+    sigma0, sigma1 = noise_model.offset_sigmas(phase_rad)
     meas = measure_limb(
         t_ns,
         limb_points.method,
         camera,
-        np.asarray(limb_points.uv_px, dtype=np.float64)[good],
+        uv,
         cov_px2=cov,
         radii_m=radii_m,
         R_cam_from_body=R_cam_from_body,
         normal=normal,
-        bias_sigma_px=noise_model.bias_sigma_px,
-        harmonic_sigma_px=noise_model.harmonic_sigma_px,
+        bias_sigma_px=sigma0,
+        harmonic_sigma_px=sigma1,
+        point_corr=limb_point_correlation(uv, model=noise_model),
         options=options,
     )
     if not meas or good.all():
@@ -361,9 +372,10 @@ def measure_extraction(
     image: ArrayLike | None = None,
     radii_m: ArrayLike | None = None,
     R_cam_from_body: ArrayLike | None = None,
-    noise_model: EdgeNoiseModel = DU_ZERNIKE5,
+    noise_model: EdgeNoiseModel | None = None,
     gain_e_per_dn: float | None = None,
     limb_offsets: LimbOffsetProfile | None = None,
+    sun_dir_cam: ArrayLike | None = None,
     options: HorizonOptions = HorizonOptions(),
 ) -> Measurement:
     """The measurement of one :func:`opnav.extraction.extract` result (what replay and ``opnav measure`` call).
@@ -379,12 +391,16 @@ def measure_extraction(
     t_ns : int — frame time, ns.  camera : Camera.  result : ExtractionResult.
     image : (H, W), DN, optional — the image the extraction ran on.
     radii_m : (3,), m, optional — body semi-axes (position, range).  R_cam_from_body : (3, 3), optional.
-    noise_model : EdgeNoiseModel — default the calibrated ``DU_ZERNIKE5``; use ``DU_ZERNIKE5_CORRECTED``
-        with ``limb_offsets``.
+    noise_model : EdgeNoiseModel, optional — default the calibrated ``DU_ZERNIKE5_CORRECTED`` when the
+        points are photometrically corrected (``limb_offsets`` given, or the extraction ran with
+        ``ExtractionConfig.photometric``), else ``DU_ZERNIKE5``.
     gain_e_per_dn : float, optional.
     limb_offsets : LimbOffsetProfile, optional — predicted photometric limb offsets
         (:func:`opnav.limb_bias.predict_limb_offsets` at a first estimate); the points are moved
         inward by them before the solve (:func:`opnav.limb_bias.correct_limb_points`).
+    sun_dir_cam : (3,), optional — unit vector body → Sun, camera frame; with it the consider σs
+        are taken at the phase angle between it and the extraction's line of sight (eq. H4,
+        :meth:`opnav.limb_noise.EdgeNoiseModel.offset_sigmas`).
     options : HorizonOptions.
     """
     if not result or result.limb_points is None:
@@ -398,6 +414,9 @@ def measure_extraction(
     if gain_e_per_dn is None and image is not None and seg is not None:
         gain_e_per_dn = estimate_gain_e_per_dn(image, seg.mask, seg.background_dn, noise)
     points = result.limb_points if limb_offsets is None else correct_limb_points(result.limb_points, limb_offsets)
+    if noise_model is None:
+        corrected = limb_offsets is not None or result.limb_offsets is not None
+        noise_model = DU_ZERNIKE5_CORRECTED if corrected else DU_ZERNIKE5
     return measure_limb_points(
         t_ns,
         camera,
@@ -407,5 +426,21 @@ def measure_extraction(
         R_cam_from_body=R_cam_from_body,
         noise_model=noise_model,
         gain_e_per_dn=gain_e_per_dn,
+        phase_rad=_phase_rad(result, sun_dir_cam),
         options=options,
     )
+
+
+def _phase_rad(result: ExtractionResult, sun_dir_cam: ArrayLike | None) -> float | None:
+    """Phase angle, rad, between the body → Sun and body → camera directions at the extraction's
+    line of sight; None without a Sun direction or a line of sight."""
+    if sun_dir_cam is None or result.measurement is None:
+        return None
+    sun = np.asarray(sun_dir_cam, dtype=np.float64)
+    los = np.asarray(result.measurement.los_cam, dtype=np.float64)
+    if sun.shape != (3,) or not np.all(np.isfinite(sun)) or np.linalg.norm(sun) == 0:
+        raise ValueError(f"sun_dir_cam must be a finite non-zero 3-vector, got {sun.tolist()!r}")
+    if not np.all(np.isfinite(los)):
+        return None
+    c = -(los @ sun) / (np.linalg.norm(los) * np.linalg.norm(sun))
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))

@@ -32,6 +32,8 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
@@ -43,7 +45,7 @@ from opnav.extraction import ExtractionConfig, extract
 from opnav.geometry import limb_truth
 from opnav.horizon import offset_modes
 from opnav.limb_bias import LimbOffsetProfile, correct_limb_points, predict_limb_offsets
-from opnav.limb_noise import EdgeNoiseModel, calibrate_efficiency, edge_noise_dn, edge_sigma_px
+from opnav.limb_noise import EdgeNoiseModel, calibrate_efficiency, edge_noise_dn, edge_sigma_px, spherical_correlation
 from opnav.measurement import measure_extraction
 from opnav.render import AU_M, OpticsConfig, SurfaceConfig, render_signal
 from opnav.sensor import SensorConfig, apply_sensor
@@ -64,6 +66,7 @@ class Scenario:
     R_cam_from_body: np.ndarray
     r_cam_m: np.ndarray
     phase_deg: float
+    sun_azimuth_deg: float = 0.0
 
 
 def _direction(camera: Camera, u: float, v: float) -> np.ndarray:
@@ -90,17 +93,44 @@ def scenarios() -> list[Scenario]:
     ]
 
 
-def sun_direction(r_cam_m: np.ndarray, phase_deg: float) -> np.ndarray:
-    """Unit body → Sun vector at phase angle α from the body → camera direction, lit side towards +u."""
+def calibration_scenarios() -> list[Scenario]:
+    """The calibration set of the state-dependent model: other poses, Sun azimuths and phases than
+    :func:`scenarios` (phases 0–150° in 15° steps on both cameras, two border cuts, two oblate
+    bodies), seeded, so that the evaluation scenes are held out as well as their seeds."""
+    moon, jupiter = get_body("Moon"), get_body("Jupiter")
+    rng = np.random.default_rng(2024)
+    out = []
+    for cam, tag in ((NARROW, "narrow"), (WIDE, "wide")):
+        for phase in range(0, 151, 15):
+            r_px = rng.uniform(200, 290)
+            u, v = rng.uniform(420, 604, 2)
+            out.append(Scenario(f"cal {tag} {phase}°", cam, moon, np.eye(3), _direction(cam, u, v) * _range_for_radius(moon, r_px, cam),
+                                float(phase), float(rng.uniform(0, 360))))
+    c = NARROW.cx
+    d_moon = _range_for_radius(moon, 240, NARROW)
+    out.append(Scenario("cal cut 40°", NARROW, moon, np.eye(3), _direction(NARROW, c - 440, c - 60) * d_moon, 40.0, 180.0))
+    out.append(Scenario("cal cut 70°", NARROW, moon, np.eye(3), _direction(NARROW, c + 30, c + 445) * d_moon, 70.0, 90.0))
+    for k, (phase, az) in enumerate(((35.0, 120.0), (75.0, 300.0))):
+        tilt = Rotation.from_euler("xz", [50.0 + 20 * k, -30.0 + 50 * k], degrees=True).as_matrix()
+        out.append(Scenario(f"cal oblate {phase:.0f}°", WIDE, jupiter, tilt,
+                            _direction(WIDE, 330.0 + 300 * k, 400.0 + 150 * k) * _range_for_radius(jupiter, 230, WIDE), phase, az))
+    return out
+
+
+def sun_direction(r_cam_m: np.ndarray, phase_deg: float, azimuth_deg: float = 0.0) -> np.ndarray:
+    """Unit body → Sun vector at phase angle α from the body → camera direction, lit side towards
+    image azimuth ``azimuth_deg`` (0: +u, 90: +v)."""
     to_cam = -r_cam_m / np.linalg.norm(r_cam_m)
-    side = np.array([1.0, 0.0, 0.0]) - to_cam[0] * to_cam
+    az = np.radians(azimuth_deg)
+    side = np.array([np.cos(az), np.sin(az), 0.0])
+    side = side - (side @ to_cam) * to_cam
     side /= np.linalg.norm(side)
     a = np.radians(phase_deg)
     return np.cos(a) * to_cam + np.sin(a) * side
 
 
 def render(sc: Scenario) -> tuple[np.ndarray, SensorConfig, np.ndarray]:
-    sun = sun_direction(sc.r_cam_m, sc.phase_deg)
+    sun = sun_direction(sc.r_cam_m, sc.phase_deg, sc.sun_azimuth_deg)
     ref_exposure = 1e-6
     signal, _ = render_signal(
         sc.camera, sc.body, sc.R_cam_from_body, sc.r_cam_m, sun, AU_M,
@@ -110,14 +140,17 @@ def render(sc: Scenario) -> tuple[np.ndarray, SensorConfig, np.ndarray]:
     return signal * scale, SensorConfig(exposure_s=ref_exposure * scale), sun
 
 
-def systematic_offsets(sc: Scenario, signal, sensor, sun) -> LimbOffsetProfile:
+def systematic_offsets(sc: Scenario, signal, sensor, sun, *, raw: bool = False):
     """Limb offsets (px, + outward) of the extraction on this scenario's own noise-free frame:
-    the deterministic photometric + operator offset without pixel noise (the oracle)."""
+    the deterministic photometric + operator offset without pixel noise (the oracle), as a profile
+    against the normal angle, or with ``raw`` as (points (N, 2), offsets (N,))."""
     quiet = replace(sensor, shot_noise=False, read_noise_e=0.0)
     img = apply_sensor(signal, quiet, np.random.default_rng(0))
     res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sun, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
     truth = limb_truth(sc.camera, sc.body.radii_m, sc.R_cam_from_body, sc.r_cam_m)
     off = sampson_distance(truth.conic, res.limb_points.uv_ideal_px)
+    if raw:
+        return res.limb_points.uv_px, off
     phi = np.arctan2(res.limb_points.normal[:, 1], res.limb_points.normal[:, 0])
     order = np.argsort(phi)
     return LimbOffsetProfile(phi[order], off[order])
@@ -145,11 +178,11 @@ class Frame:
     t_predict: float
 
 
-def measure(sc, frame, sensor, model, points_profile=None):
+def measure(sc, frame, sensor, model, points_profile=None, sun=None):
     t0 = time.perf_counter()
     m = measure_extraction(0, sc.camera, frame.res, image=frame.image, radii_m=sc.body.radii_m,
                            R_cam_from_body=sc.R_cam_from_body, noise_model=model,
-                           gain_e_per_dn=sensor.gain_e_per_dn, limb_offsets=points_profile)
+                           gain_e_per_dn=sensor.gain_e_per_dn, limb_offsets=points_profile, sun_dir_cam=sun)
     return m, time.perf_counter() - t0
 
 
@@ -218,6 +251,114 @@ def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, EdgeNoiseModel, list
     return models[0], models[1], rows
 
 
+PHASE_NODES_DEG = (0.0, 30.0, 60.0, 90.0, 120.0, 150.0)
+PHASE_KERNEL_DEG = 20.0  # Gaussian kernel of the σ₀(α), σ₁(α) table: calibration frames within ~20° of a node
+CORR_MAX_PX = 12.0
+
+
+def _noise_part(frame, nf_points, nf_offsets):
+    """Per-point noise (px): offset minus the noise-free frame's offset at the same edge pixel (matched
+    within 0.7 px; NaN where unmatched)."""
+    d, j = cKDTree(nf_points).query(frame.res.limb_points.uv_px)
+    return np.where(d < 0.7, frame.offsets - nf_offsets[j], np.nan)
+
+
+def _pair_products(uv, z):
+    """Distances (px) and products zᵢ zⱼ of all point pairs closer than CORR_MAX_PX."""
+    pairs = cKDTree(uv).query_pairs(CORR_MAX_PX, output_type="ndarray")
+    return np.linalg.norm(uv[pairs[:, 0]] - uv[pairs[:, 1]], axis=1), z[pairs[:, 0]] * z[pairs[:, 1]]
+
+
+def fit_correlation(dist, prod, var):
+    """(a, L) of eq. N2 fitted to the binned pair correlations (1-px bins, weighted by √count), and the bins."""
+    edges = np.arange(0.0, CORR_MAX_PX + 1e-9, 1.0)
+    k = np.digitize(dist, edges) - 1
+    cnt = np.bincount(k, minlength=len(edges) - 1)[: len(edges) - 1]
+    rho = np.bincount(k, prod, minlength=len(edges) - 1)[: len(edges) - 1] / np.maximum(cnt, 1) / var
+    dm = np.bincount(k, dist, minlength=len(edges) - 1)[: len(edges) - 1] / np.maximum(cnt, 1)
+    use = cnt > 0
+    fit = least_squares(lambda p: np.sqrt(cnt[use]) * (spherical_correlation(dm[use], p[0], p[1]) - rho[use]),
+                        x0=[0.8, 5.0], bounds=([0.0, 1.0], [1.0, CORR_MAX_PX]))
+    return float(fit.x[0]), float(fit.x[1]), dm[use], rho[use]
+
+
+def _kernel_rms(phase, values, nodes):
+    """RMS of ``values`` at each node, Gaussian-weighted by the frames' phase distance (PHASE_KERNEL_DEG)."""
+    w = np.exp(-0.5 * ((np.asarray(nodes)[:, None] - np.asarray(phase)[None]) / PHASE_KERNEL_DEG) ** 2)
+    return np.sqrt((w @ np.asarray(values) ** 2) / w.sum(axis=1))
+
+
+def calibrate_state(cal_scs, n_seeds, baseline_raw):
+    """The state-dependent raw and corrected models on the calibration scenes (seeds 2000+):
+
+    - κ from the per-point *noise* (offset minus the noise-free frame's offset at the same edge pixel),
+      not from the scatter about the harmonics, which also holds the frame's fixed pixel-phase pattern;
+    - σ_pattern: that pattern, the per-point scatter about each frame's b₀ + b₁ cos φ + b₂ sin φ fit
+      beyond the noise, in quadrature (RMS over frames, 4-σ clipped);
+    - (a, L) of the along-limb correlation (eq. N2) fitted to the pair products of those normalised
+      residuals (pairs within 12 px, same frame);
+    - σ₀(α), σ₁(α) at PHASE_NODES_DEG: Gaussian-kernel RMS of the frames' b₀ and of b₁, b₂ (arcs that
+      resolve them) against the phase; the pooled constants are the plain RMS over all frames.
+    Returns the two models and per-frame rows (phase, pipeline, b₀, b₁, b₂) for the table."""
+    zn, sn = [], []
+    acc = {name: {"phase": [], "b0": [], "ph1": [], "b12": [], "resid": [], "s1": [], "uv": []} for name in ("raw", "corrected")}
+    rows = []
+    for sc in cal_scs:
+        signal, sensor, sun = render(sc)
+        nf = systematic_offsets(sc, signal, sensor, sun, raw=True)
+        for k in range(n_seeds):
+            fr = observe(sc, signal, sensor, sun, 2000 + k, raw_model=baseline_raw)
+            if fr is None or fr.profile is None:
+                continue
+            lp = fr.res.limb_points
+            noise = _noise_part(fr, *nf)
+            ok = np.isfinite(noise)
+            zn.append(noise[ok])
+            sn.append(fr.sigma1[ok])
+            wide = _harmonics_resolved(lp.normal)
+            for name, off in (("raw", fr.offsets), ("corrected", fr.offsets - fr.profile.at(lp.normal))):
+                b, keep, resid = offset_harmonics(off, lp.normal)
+                A = acc[name]
+                A["phase"].append(sc.phase_deg)
+                A["b0"].append(float(np.mean(off[keep])))
+                if wide:
+                    A["ph1"].extend([sc.phase_deg] * 2)
+                    A["b12"].extend(b[1:])
+                A["resid"].append(resid[keep])
+                A["s1"].append(fr.sigma1[keep])
+                A["uv"].append(lp.uv_px[keep])
+                rows.append((sc.name, sc.phase_deg, name, A["b0"][-1], *(b[1:] if wide else (np.nan, np.nan))))
+    kappa = calibrate_efficiency(np.concatenate(zn), np.concatenate(sn))
+    models, corr_rows = [], []
+    for name in ("raw", "corrected"):
+        A = acc[name]
+        r, s1 = np.concatenate(A["resid"]), kappa * np.concatenate(A["s1"])
+        pat = 0.0
+        for _ in range(20):  # σ_pattern² = mean(r² − (κσ)²) over points inside 4 total σ
+            keep = np.abs(r) < 4.0 * np.sqrt(s1**2 + pat**2)
+            pat = float(np.sqrt(max(np.mean(r[keep] ** 2 - s1[keep] ** 2), 0.0)))
+        dist, prod = [], []
+        for res_f, s_f, uv_f in zip(A["resid"], A["s1"], A["uv"]):
+            z = res_f / np.sqrt((kappa * s_f) ** 2 + pat**2)
+            z = np.where(np.abs(z) < 4.0, z, 0.0)
+            d, pr = _pair_products(uv_f, z)
+            dist.append(d)
+            prod.append(pr)
+        zall = np.concatenate([res_f / np.sqrt((kappa * s_f) ** 2 + pat**2) for res_f, s_f in zip(A["resid"], A["s1"])])
+        var = float(np.mean(np.where(np.abs(zall) < 4.0, zall, 0.0) ** 2))
+        a, L, dm, rho = fit_correlation(np.concatenate(dist), np.concatenate(prod), var)
+        corr_rows.append((name, dm, rho, a, L))
+        b0, b12 = np.asarray(A["b0"]), np.asarray(A["b12"])
+        models.append(EdgeNoiseModel(
+            efficiency=kappa, pattern_sigma_px=pat, correlation_amplitude=a, correlation_length_px=L,
+            bias_sigma_px=float(np.sqrt(np.mean(b0**2))), harmonic_sigma_px=float(np.sqrt(np.mean(b12**2))),
+            phase_deg=PHASE_NODES_DEG,
+            bias_sigma_by_phase_px=tuple(round(float(x), 4) for x in _kernel_rms(A["phase"], b0, PHASE_NODES_DEG)),
+            harmonic_sigma_by_phase_px=tuple(round(float(x), 4) for x in _kernel_rms(A["ph1"], b12, PHASE_NODES_DEG)),
+        ))  # fmt: skip
+    return models[0], models[1], rows, corr_rows
+
+
 @dataclass
 class Errors:
     """Position errors (m) and reported covariances (m²) of one pipeline over the seeds."""
@@ -228,12 +369,54 @@ class Errors:
     rejected: list = field(default_factory=list)
     points: list = field(default_factory=list)
 
-    def add(self, meas, truth):
+    sens: list = field(default_factory=list)
+    osig: list = field(default_factory=list)
+    b: list = field(default_factory=list)
+
+    def add(self, meas, truth, offsets=None, normal=None, sigma=None):
+        """Record one measurement; with the points' truth ``offsets`` (px), ``normal`` and σ (px) also the
+        weighted fit b = (b₀, b₁, b₂) of those offsets over the solve's inliers (for the decomposition)."""
         self.err.append(meas.position_cam_m - truth)
         self.cov.append(meas.position_cov_cam_m2)
         self.nis.append(meas.nis)
         self.rejected.append(meas.n_rejected)
         self.points.append(meas.n_points)
+        self.sens.append(meas.position_bias_sensitivity_m_per_px)
+        self.osig.append(meas.offset_sigma_px)
+        if offsets is not None:
+            inl = meas.inliers
+            modes = offset_modes(normal[inl], int(inl.sum())) / sigma[inl][:, None]
+            self.b.append(np.linalg.lstsq(modes, offsets[inl] / sigma[inl], rcond=None)[0])
+
+
+def axes(r):
+    """Unit axes (3, 3): along the line of sight, cross-range towards +u, cross-range towards +v."""
+    los = r / np.linalg.norm(r)
+    cu = np.array([1.0, 0.0, 0.0]) - los[0] * los
+    cu /= np.linalg.norm(cu)
+    return np.array([los, cu, np.cross(los, cu)])
+
+
+def decomposition(E, r):
+    """Split each error into the part the fitted offsets explain, e_sys = S b, and the rest, and the
+    reported covariance into P_white = P − S diag(σ²) Sᵀ and the consider part; per axis (LOS, u, v) the
+    RMS (% of range) of e_sys, e_rest and the reported σ (median) of each part; NEES of e_rest against
+    P_white; mean z² of b₀ and of b₁, b₂ against their σ; reported total σ / RMS error per axis."""
+    rng = np.linalg.norm(r)
+    A = axes(r)
+    err, cov, S, sig, b = (np.asarray(x) for x in (E.err, E.cov, E.sens, E.osig, E.b))
+    Pc = np.einsum("nij,nj,nkj->nik", S, sig**2, S)
+    Pw = cov - Pc
+    e_sys = np.einsum("nij,nj->ni", S, b)
+    e_rest = err - e_sys
+    pct = lambda x: 100 * np.sqrt(np.mean(x**2, axis=0)) / rng  # noqa: E731
+    sd = lambda P: 100 * np.sqrt(np.median(np.einsum("ai,nij,aj->na", A, P, A), axis=0)) / rng  # noqa: E731
+    nees_w = np.einsum("ni,nij,nj->n", e_rest, np.linalg.inv(Pw), e_rest)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z0 = np.mean((b[:, 0] / sig[:, 0]) ** 2)
+        z1 = np.mean((b[:, 1] ** 2 + b[:, 2] ** 2) / (2 * sig[:, 1] ** 2))
+    ratio = sd(cov) / pct(err @ A.T)
+    return pct(e_sys @ A.T), pct(e_rest @ A.T), sd(Pw), sd(Pc), float(nees_w.mean()), float(z0), float(z1), ratio
 
 
 def pct_stats(errs, r):
@@ -250,6 +433,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=100, help="evaluation seeds per scenario (0..N-1)")
     ap.add_argument("--cal-seeds", type=int, default=10, help="calibration seeds per scenario (1000..)")
     ap.add_argument("--mismatch-seeds", type=int, default=30, help="seeds with the wrong photometric model")
+    ap.add_argument("--state-cal-seeds", type=int, default=2, help="seeds per calibration scene of the state-dependent model (2000..)")
     ap.add_argument("--only", nargs="*", default=None, help="scenario names to run (default: all)")
     args = ap.parse_args(argv)
     scs = [s for s in scenarios() if args.only is None or s.name in args.only]
@@ -267,22 +451,50 @@ def main(argv=None) -> int:
               f"{np.linalg.norm(lt.ellipse.center_px - lt.center_px):.2f} px, phase {sc.phase_deg:.0f}°, range {np.linalg.norm(sc.r_cam_m) / 1e3:.0f} km")
     print(f"\nrendered {len(scs)} noise-free signals (+ their noise-free extraction) in {t_render:.1f} s\n")
 
-    raw_model, cor_model, cal_rows = calibrate(scs, cache, args.cal_seeds)
-    print(f"### Calibration ({args.cal_seeds} seeds per scenario, seeds 1000+): limb offsets, px (+ outward): mean b₀ and first harmonics b₁ cos φ + b₂ sin φ (nan: not resolved on the arc)\n")
+    base_raw, base_cor, cal_rows = calibrate(scs, cache, args.cal_seeds)
+    print(f"### Baseline calibration: pooled, independent points ({args.cal_seeds} seeds per evaluation scenario, seeds 1000+): limb offsets, px (+ outward): mean b₀ and first harmonics b₁ cos φ + b₂ sin φ (nan: not resolved on the arc)\n")
     print("| scenario | raw b₀ | raw b₁ | raw b₂ | corrected b₀ | corrected b₁ | corrected b₂ |")
     print("|---|---|---|---|---|---|---|")
     for name, br, bc in cal_rows:
         print(f"| {name} | {br[0]:+.4f} | {br[1]:+.4f} | {br[2]:+.4f} | {bc[0]:+.4f} | {bc[1]:+.4f} | {bc[2]:+.4f} |")
-    for label, m in (("raw", raw_model), ("corrected", cor_model)):
-        print(f"\n{label} model: κ = {m.efficiency:.2f}, σ₀ = {m.bias_sigma_px:.4f} px, σ₁ = {m.harmonic_sigma_px:.4f} px")
+    for label, m in (("raw", base_raw), ("corrected", base_cor)):
+        print(f"\nbaseline {label} model: κ = {m.efficiency:.2f}, σ₀ = {m.bias_sigma_px:.4f} px, σ₁ = {m.harmonic_sigma_px:.4f} px")
     print()
 
+    t0 = time.perf_counter()
+    cal_scs = calibration_scenarios()
+    raw_model, cor_model, state_rows, corr_rows = calibrate_state(cal_scs, args.state_cal_seeds, base_raw)
+    print(f"### State-dependent calibration ({len(cal_scs)} calibration scenes × {args.state_cal_seeds} seeds, seeds 2000+, {time.perf_counter() - t0:.0f} s)\n")
+    print("Per-frame limb offsets of the calibration scenes, px (mean over the seeds; nan: harmonics not resolved on the arc):\n")
+    print("| scene | phase, ° | raw b₀ | raw b₁ | raw b₂ | corrected b₀ | corrected b₁ | corrected b₂ |")
+    print("|---|---|---|---|---|---|---|---|")
+    names = list(dict.fromkeys(r[0] for r in state_rows))
+    for nm in names:
+        rr = np.nanmean([r[3:] for r in state_rows if r[0] == nm and r[2] == "raw"], axis=0)
+        rc = np.nanmean([r[3:] for r in state_rows if r[0] == nm and r[2] == "corrected"], axis=0)
+        ph = next(r[1] for r in state_rows if r[0] == nm)
+        print(f"| {nm} | {ph:.0f} | " + " | ".join(f"{x:+.4f}" for x in (*rr, *rc)) + " |")
+    print("\nAlong-limb correlation of the normalised residuals about each frame's harmonic fit (pairs within 12 px), and the fitted eq. N2:\n")
+    print("| pipeline | " + " | ".join(f"{d:.1f} px" for d in corr_rows[0][1]) + " | a | L, px |")
+    print("|---|" + "---|" * (len(corr_rows[0][1]) + 2))
+    for name, dm, rho, a, L in corr_rows:
+        print(f"| {name} | " + " | ".join(f"{x:+.2f}" for x in rho) + f" | {a:.3f} | {L:.2f} |")
+    for label, m in (("raw", raw_model), ("corrected", cor_model)):
+        print(f"\n{label} model: κ = {m.efficiency:.3f}, σ_pattern = {m.pattern_sigma_px:.4f} px, a = {m.correlation_amplitude:.3f}, "
+              f"L = {m.correlation_length_px:.2f} px, pooled σ₀ = {m.bias_sigma_px:.4f} px, σ₁ = {m.harmonic_sigma_px:.4f} px")
+        print("| phase, ° | " + " | ".join(f"{a:.0f}" for a in m.phase_deg) + " |")
+        print("|---|" + "---|" * len(m.phase_deg))
+        print("| σ₀, px | " + " | ".join(f"{x:.4f}" for x in m.bias_sigma_by_phase_px) + " |")
+        print("| σ₁, px | " + " | ".join(f"{x:.4f}" for x in m.harmonic_sigma_by_phase_px) + " |")
+    print(f"\nmodels (repr, for opnav/limb_noise.py):\nraw = {raw_model!r}\ncorrected = {cor_model!r}\n")
+
     lo3, hi3 = chi2.ppf([0.025, 0.975], 3 * args.seeds) / args.seeds
-    pipes = ("raw", "corrected", "mismatched", "oracle", "naive", "conic")
+    pipes = ("raw", "corrected", "raw (baseline)", "corrected (baseline)", "mismatched", "oracle", "naive", "conic")
     results = {sc.name: {p: Errors() for p in pipes} for sc in scs}
     timing = {sc.name: {"extract": [], "solve": [], "predict": [], "naive": []} for sc in scs}
     failures = {sc.name: 0 for sc in scs}
-    oracle_model = replace(cor_model, bias_sigma_px=0.0, harmonic_sigma_px=0.0)
+    oracle_model = replace(cor_model, bias_sigma_px=0.0, harmonic_sigma_px=0.0, phase_deg=(), bias_sigma_by_phase_px=(),
+                           harmonic_sigma_by_phase_px=())
     for sc in scs:
         signal, sensor, sun, noise_free = cache[sc.name]
         R = results[sc.name]
@@ -291,15 +503,21 @@ def main(argv=None) -> int:
             if fr is None or fr.profile is None:
                 failures[sc.name] += 1
                 continue
-            raw, t_solve = measure(sc, fr, sensor, raw_model)
-            cor, _ = measure(sc, fr, sensor, cor_model, fr.profile)
+            raw, t_solve = measure(sc, fr, sensor, raw_model, sun=sun)
+            cor, _ = measure(sc, fr, sensor, cor_model, fr.profile, sun=sun)
+            raw0, _ = measure(sc, fr, sensor, base_raw)
+            cor0, _ = measure(sc, fr, sensor, base_cor, fr.profile)
             orc, _ = measure(sc, fr, sensor, oracle_model, noise_free)
-            if not (raw and cor and orc):
+            if not (raw and cor and orc and raw0 and cor0):
                 failures[sc.name] += 1
                 continue
-            R["raw"].add(raw, sc.r_cam_m)
-            R["corrected"].add(cor, sc.r_cam_m)
-            R["oracle"].add(orc, sc.r_cam_m)
+            nrm, s1 = fr.res.limb_points.normal, fr.sigma1
+            cor_off = fr.offsets - fr.profile.at(nrm)
+            R["raw"].add(raw, sc.r_cam_m, fr.offsets, nrm, s1)
+            R["corrected"].add(cor, sc.r_cam_m, cor_off, nrm, s1)
+            R["raw (baseline)"].add(raw0, sc.r_cam_m, fr.offsets, nrm, s1)
+            R["corrected (baseline)"].add(cor0, sc.r_cam_m, cor_off, nrm, s1)
+            R["oracle"].add(orc, sc.r_cam_m, fr.offsets - noise_free.at(nrm), nrm, s1)
             t0 = time.perf_counter()
             naive = naive_from_ellipse(sc.camera, fr.res.fit.ellipse, sc.body.mean_radius_m)
             timing[sc.name]["naive"].append(time.perf_counter() - t0)
@@ -312,7 +530,7 @@ def main(argv=None) -> int:
                 wrong = predict_limb_offsets(sc.camera, sc.body, sc.R_cam_from_body, raw.position_cam_m, sun,
                                              surface=WRONG_SURFACE,
                                              psf_sigma_px=WRONG_PSF_FACTOR * float(np.median(fr.res.limb_points.blur_px)))
-                mis, _ = measure(sc, fr, sensor, cor_model, wrong) if wrong else (None, 0)
+                mis, _ = measure(sc, fr, sensor, cor_model, wrong, sun=sun) if wrong else (None, 0)
                 if mis:
                     R["mismatched"].add(mis, sc.r_cam_m)
 
@@ -324,7 +542,7 @@ def main(argv=None) -> int:
     for sc in scs:
         rng = np.linalg.norm(sc.r_cam_m)
         los = sc.r_cam_m / rng
-        for p in ("raw", "corrected", "mismatched", "oracle"):
+        for p in ("raw", "corrected", "raw (baseline)", "corrected (baseline)", "mismatched", "oracle"):
             E = results[sc.name][p]
             if not E.err:
                 continue
@@ -334,6 +552,23 @@ def main(argv=None) -> int:
             sig = 100 * np.sqrt(np.median(np.einsum("i,nij,j->n", los, cov, los))) / rng
             print(f"| {sc.name} | {p} | {len(err)} | {mean_a:+.4f} | {rms:.4f} | {std_a:.4f} | {sig:.4f} | {nees.mean():.2f} | "
                   f"{np.mean(nees < 7.81):.2f} | {np.median(E.nis):.2f} | {np.median(E.rejected):.0f} / {np.median(E.points):.0f} |")
+
+    print("\n### Where the covariance is off: decomposition per axis (LOS, cross-range u, cross-range v)\n")
+    print("e_sys = S b with b the weighted fit of the points' true offsets to b₀ + b₁ cos φ + b₂ sin φ (the consider "
+          "part's share of the error), e_rest = e − e_sys (what the white part must cover); RMS and reported σ as % of range; "
+          "NEES_white = e_restᵀ P_white⁻¹ e_rest (mean); z²(b₀), z²(b₁,₂): mean (b/σ)² of the offsets against the consider σs "
+          "(1 = honest); σ/RMS: reported total σ over the RMS error per axis (1 = honest, target 0.8–1.2).\n")
+    print("| scenario | pipeline | RMS e_sys LOS / u / v, % | RMS e_rest LOS / u / v, % | σ_white LOS / u / v, % | σ_consider LOS / u / v, % | NEES_white | z²(b₀) | z²(b₁,₂) | σ/RMS LOS / u / v |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    f3 = lambda x: " / ".join(f"{v:.4f}" for v in x)  # noqa: E731
+    for sc in scs:
+        for p in ("raw", "corrected", "raw (baseline)", "corrected (baseline)", "oracle"):
+            E = results[sc.name][p]
+            if not E.err:
+                continue
+            es, er, sw, sc_, nw, z0, z1, ratio = decomposition(E, sc.r_cam_m)
+            print(f"| {sc.name} | {p} | {f3(es)} | {f3(er)} | {f3(sw)} | {f3(sc_)} | {nw:.2f} | {z0:.2f} | {z1:.2f} | "
+                  + " / ".join(f"{v:.2f}" for v in ratio) + " |")
 
     print("\n### Horizon solve vs naive ellipse centre-and-size vs the extraction's conic position (same raw limb points)\n")
     print("| scenario | horizon (raw): mean along-LOS, % | cross-LOS RMS, px | naive: mean along-LOS, % | cross-LOS RMS, px | conic: mean along-LOS, % | cross-LOS RMS, px | horizon (corrected): mean along-LOS, % | cross-LOS RMS, px |")
