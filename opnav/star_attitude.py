@@ -42,7 +42,7 @@ Wahba, G. (1965), SIAM Review 7(3), 409 (the loss minimised).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -52,6 +52,7 @@ from scipy.stats import chi2
 from opnav.camera import Camera
 from opnav.frame import rotation_from_quat
 from opnav.horizon import rays_and_jacobians
+from opnav.measurement import Measurement
 from opnav.star_catalog import StarCatalog
 
 F64 = NDArray[np.float64]
@@ -319,3 +320,36 @@ def star_attitude(
 def attitude_error_rad(q_estimate: ArrayLike, q_true: ArrayLike) -> F64:
     """Rotation-vector error δθ (3,), rad, camera frame, of an (x, y, z, w) estimate: R_est = R_true exp([δθ]×)."""
     return (Rotation.from_quat(q_true).inv() * Rotation.from_quat(q_estimate)).as_rotvec()
+
+
+def with_attitude_covariance(measurement: Measurement, cov_rad2: ArrayLike, camera: Camera) -> Measurement:
+    """The measurement as seen through an uncertain attitude: its camera-frame covariances plus the
+    attitude term, for a filter that maps it to the inertial frame with that attitude.
+
+    A rotation-vector error δθ ~ N(0, Σ_θ) of the camera attitude moves a camera-frame vector p by
+    [p]× δθ (``filter.models`` module notes, there for a diagonal Σ_θ), adding
+    A(p) = [p]× Σ_θ [p]×ᵀ to ``position_cov_cam_m2`` (p = ``position_cam_m``), A(m) to ``los_cov``
+    (m = ``los_cam``) and J A(m) Jᵀ to ``center_cov_px2`` (J = ∂(u, v)/∂m of the ideal pinhole).
+
+    Parameters
+    ----------
+    measurement : Measurement
+        An ``ok`` measurement (a failed one is returned unchanged).
+    cov_rad2 : array_like (3, 3), rad²
+        Σ_θ, camera frame (e.g. ``StarAttitude.cov_rad2``).
+    camera : Camera
+    """
+    if not measurement:
+        return measurement
+    sigma = np.asarray(cov_rad2, dtype=np.float64)
+    m = np.asarray(measurement.los_cam, dtype=np.float64)[None]
+    p = np.asarray(measurement.position_cam_m, dtype=np.float64)[None]
+    Sm, Sp = _skew(m), _skew(p)
+    A_m = (Sm @ sigma @ np.swapaxes(Sm, 1, 2))[0]
+    J = _pixel_jacobian(camera, m)[0]
+    return replace(
+        measurement,
+        los_cov=np.asarray(measurement.los_cov) + A_m,
+        center_cov_px2=np.asarray(measurement.center_cov_px2) + J @ A_m @ J.T,
+        position_cov_cam_m2=np.asarray(measurement.position_cov_cam_m2) + (Sp @ sigma @ np.swapaxes(Sp, 1, 2))[0],
+    )

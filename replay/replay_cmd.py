@@ -33,11 +33,10 @@ from opnav.mcap_format import DatasetError, DatasetReader
 from replay import rerun_log
 from replay.harness import FrameRow, ReplayResult, RowSpool, Selection, run_replay
 from replay.report import write_failure_report, write_report
-from replay.stages import build_pipeline, check_star_attitude
+from replay.stages import ATTITUDES, build_pipeline
 
 MEASUREMENTS = ("los-diameter", "pixel", "horizon")
 WEB_PORT = 9090  # --serve-web: HTTP port of the web viewer (Rerun's default)
-ATTITUDES = ("stored", "stars")
 
 
 @dataclass(frozen=True)
@@ -264,8 +263,6 @@ def summary_table(metrics: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     try:
         options = options_from_args(args)
-        if options.attitude == "stars":
-            check_star_attitude()
     except ValueError as exc:
         print(f"opnav replay: error: {exc}", file=sys.stderr)
         return 2

@@ -25,12 +25,14 @@ km keeps ~1 m resolution out to 10⁴ km, so precise errors are logged as float6
     limb/outliers  Points2D, MSAC outliers
     conic/fit      LineStrips2D, fitted limb conic;  conic/true  LineStrips2D, exact truth conic
     center/measured, center/true   Points2D;  stars/true  Points2D
+    stars/matched, stars/unmatched Points2D, detected stars (``--attitude stars``) identified or not
 
 Float64 ``Scalars`` per frame (several series on one entity where they share a plot, which keeps
 the chunk count and thus the recording's footer small)::
 
     /errors/center            [Δu, Δv] px            /errors/los/los, /errors/los/radius   rad
     /errors/position/<axis>   [error, +3σ, −3σ] m for axis along, cross1, cross2;  /errors/position/norm
+    /errors/attitude/stars, /errors/attitude/stored   [δθx, δθy, δθz] rad, camera frame (``--attitude stars``)
     /filter/nis, /filter/nees (position, 3 dof), /filter/limb_nis (the measurement's limb-point NIS)
     /timing/stages            [decode, extraction, measurement, filter] ms;  /timing/logging
 
@@ -57,6 +59,7 @@ from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.frame import DatasetInfo, Frame
 from opnav.geometry import conic_to_ellipse
+from opnav.star_attitude import attitude_error_rad
 
 from replay.harness import FrameRecord, FrameRow
 
@@ -75,6 +78,8 @@ COLORS = {
     "measured": (0, 255, 120),
     "stars": (200, 120, 255),
     "estimate": (0, 200, 255),
+    "stars_matched": (0, 255, 120),
+    "stars_unmatched": (150, 150, 150),
 }
 
 
@@ -114,6 +119,7 @@ def blueprint() -> rrb.Blueprint:
                     rrb.TimeSeriesView(origin="/errors/center", name="centre error (px)"),
                     rrb.TimeSeriesView(origin="/errors/position", name="position error (m)"),
                     rrb.TimeSeriesView(origin="/errors/los", name="LOS / radius error (rad)"),
+                    rrb.TimeSeriesView(origin="/errors/attitude", name="attitude error (rad)"),
                     rrb.TimeSeriesView(origin="/filter", name="NIS / NEES"),
                     rrb.TimeSeriesView(origin="/timing", name="stage time (ms)"),
                 ),
@@ -208,6 +214,8 @@ def log_static(rec: rr.RecordingStream, info: DatasetInfo, body: Body, camera: C
     for axis, color in zip(POSITION_AXES, ((230, 80, 80), (80, 200, 120), (80, 140, 230))):
         dim = tuple(c // 2 for c in color)
         styles[f"/errors/position/{axis}"] = ([f"{axis} error", f"{axis} +3σ", f"{axis} −3σ"], [color, dim, dim])
+    for source in ("stars", "stored"):
+        styles[f"/errors/attitude/{source}"] = ([f"{source} δθ{a}" for a in "xyz"], [(230, 80, 80), (80, 200, 120), (80, 140, 230)])
     for path, (names, colors) in styles.items():
         rec.log(path, rr.SeriesLines(names=names, colors=colors), static=True)
 
@@ -322,6 +330,35 @@ def log_filter(rec: rr.RecordingStream, step) -> None:
     )
 
 
+def log_star_attitude(rec: rr.RecordingStream, frame: Frame, attitude) -> None:
+    """Detected stars on the image (matched / unmatched), the attitude errors against truth, a log line on fallback.
+
+    ``attitude`` is a ``replay.stages.AttitudeUsed``.  The errors are rotation vectors δθ of
+    R_est = R_true exp([δθ]×), camera frame, rad (float64): the star solve's (when it succeeded) and
+    the stored attitude's, on the same plot.
+    """
+    det, solve = attitude.detections, attitude.solve
+    present: set[str] = set()
+    if det is not None and len(det):
+        matched = solve.matched if solve is not None else np.zeros(len(det), dtype=bool)
+        for name, mask in (("matched", matched), ("unmatched", ~matched)):
+            if mask.any():
+                rec.log(f"{IMAGE}/stars/{name}", rr.Points2D(det.uv_px[mask], colors=[COLORS[f"stars_{name}"]], radii=[4.0]))
+                present.add(name)
+    for name in ("matched", "unmatched"):
+        if name not in present:
+            rec.log(f"{IMAGE}/stars/{name}", rr.Clear(recursive=False))
+    if attitude.reason:
+        rec.log("/log", rr.TextLog(f"frame {frame.index}: stored attitude used — {attitude.reason}", level=rr.TextLogLevel.WARN))
+    if frame.truth is None:
+        return
+    estimates = {"stored": frame.q_inertial_from_cam}
+    if attitude.source == "stars":
+        estimates["stars"] = attitude.q_inertial_from_cam
+    for source, q in estimates.items():
+        rec.log(f"/errors/attitude/{source}", rr.Scalars(attitude_error_rad(q, frame.truth.q_inertial_from_cam)))
+
+
 def log_row(rec: rr.RecordingStream, row: FrameRow) -> None:
     """Float64 time series of every error, NIS/NEES, ±3σ bounds and stage times; a log line for non-measured frames."""
 
@@ -383,6 +420,8 @@ class RecordLogger:
             log_truth(rec, frame)
             if record.extraction is not None:
                 log_extraction(rec, frame, record.extraction)
+                if getattr(record.extraction, "attitude", None) is not None:
+                    log_star_attitude(rec, frame, record.extraction.attitude)
             log_measurement(rec, frame, record.measurement)
             log_filter(rec, record.step)
             if frame.truth is not None:

@@ -11,28 +11,49 @@ Per frame, with the frame's *stored* (measured) attitude:
    :data:`NOISE_MODEL`;
 3. ``filter.ekf.NavFilter.process_frame`` with the chosen measurement model and the dataset's
    attitude-knowledge error (:func:`attitude_sigma`) added to each measurement's covariance.
+
+With ``--attitude stars`` the attitude comes from the stars in the same image (:func:`solve_attitude`,
+run inside the extraction stage so it runs wherever extraction runs): stars are detected off the
+body (``opnav.zhang.detect_stars``, the segmented disk grown by :data:`EXCLUDE_GROW_PX` excluded),
+identified against the dataset's catalogue (``opnav.star_catalog``) with the stored attitude and
+its σ as the prior, and solved by weighted Wahba (``opnav.star_attitude``).  The measurement is then
+made with the estimated attitude (``R_cam_from_body``) and the filter gets the estimated attitude
+and its covariance (``opnav.star_attitude.with_attitude_covariance``) instead of the stored one and
+the dataset's σ.  A frame whose solve fails uses the stored attitude and σ; the reason is logged
+and counted (``metrics.json`` → ``filter.attitude``).  Extraction itself runs with the stored
+attitude (it only steers the Sun-side pseudo-edge test, insensitive at the 1e-4 rad level).
 """
 
 from __future__ import annotations
 
+import time
 import tomllib
+from collections import Counter
+from dataclasses import dataclass, fields, replace
 
+import cv2
 import numpy as np
+from numpy.typing import NDArray
 
 from opnav.bodies import BODIES, Body, body_from_radii
-from opnav.extraction import METHODS, ExtractionConfig, extract
+from opnav.extraction import METHODS, ExtractionConfig, ExtractionResult, extract
 from opnav.frame import DatasetInfo, Frame
 from opnav.limb_noise import DU_ZERNIKE5_WIDE, EdgeNoiseModel, estimate_noise_dn
 from opnav.measurement import Measurement, measure_limb_points
+from opnav.star_attitude import StarAttitude, star_attitude, with_attitude_covariance
+from opnav.star_catalog import StarCatalog, dataset_catalog
+from opnav.zhang import StarDetections, detect_stars
 
 from filter.ekf import NavConfig, NavFilter
-from filter.models import ModelKind
+from filter.models import ModelKind, attitude_sigmas
 
 from replay.harness import Pipeline
 
 NOISE_MODEL: EdgeNoiseModel = DU_ZERNIKE5_WIDE
 """Limb-point noise model of replay's measurements: the ``du`` model with the systematic limb-offset
 consider terms calibrated on rendered wide-field frames of 20–300 px apparent radius."""
+
+ATTITUDES = ("stored", "stars")
 
 MODEL_KINDS = {"los-diameter": ModelKind.LOS_DIAMETER, "pixel": ModelKind.PIXEL_RADIUS, "horizon": ModelKind.POSITION}
 
@@ -84,12 +105,89 @@ def attitude_sigma(info: DatasetInfo) -> float | tuple[float, float, float]:
     return values[0] if len(values) == 1 else (values[0], values[1], values[2])
 
 
-def check_star_attitude() -> None:
-    """``--attitude stars`` needs a star-identification attitude estimator, which opnav does not have yet."""
-    raise ValueError(
-        "--attitude stars is not available: opnav has no star-identification attitude estimator yet "
-        "(stars are rendered and stored as truth, but not matched to a catalogue); use --attitude stored"
-    )
+EXCLUDE_GROW_PX = 6
+"""The segmented body (its convex hull) grown by this many px is excluded from star detection: the
+detector's 9-px window must not straddle the limb."""
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class AttitudeUsed:
+    """The camera attitude a frame's measurement and filter step used, and where it came from.
+
+    ``source``: ``"stars"`` or ``"stored"``; ``q_inertial_from_cam`` (x, y, z, w) and ``cov_rad2``
+    (3, 3), the camera-frame rotation-vector covariance, rad² (the star solve's, or diag σ² of the
+    dataset's stored-attitude σ).  ``reason``: why the stored attitude was used ("" with stars).
+    ``solve`` and ``detections``: the star solve and the detected stars (None when not run).
+    """
+
+    source: str
+    q_inertial_from_cam: F64
+    cov_rad2: F64
+    reason: str
+    solve: StarAttitude | None
+    detections: StarDetections | None
+
+
+@dataclass(frozen=True)
+class StarExtraction(ExtractionResult):
+    """An extraction record that also carries the frame's attitude (``--attitude stars``)."""
+
+    attitude: AttitudeUsed | None = None
+
+
+@dataclass(frozen=True)
+class StarMeasurement(Measurement):
+    """A measurement record that also carries the attitude it is expressed in (``--attitude stars``)."""
+
+    attitude: AttitudeUsed | None = None
+
+
+def stored_attitude_cov(info: DatasetInfo) -> F64:
+    """diag(σ²) (3, 3), rad², of the dataset's stored-attitude σ (:func:`attitude_sigma`)."""
+    return np.diag(attitude_sigmas(attitude_sigma(info)) ** 2)
+
+
+def exclusion_mask(extraction: ExtractionResult, shape: tuple[int, int]) -> NDArray[np.bool_] | None:
+    """The segmented body's hull grown by :data:`EXCLUDE_GROW_PX`, or None without a segmentation."""
+    seg = extraction.segmentation
+    if seg is None or seg.hull.shape != shape:
+        return None
+    k = 2 * EXCLUDE_GROW_PX + 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    return cv2.dilate(seg.hull.astype(np.uint8), kernel).astype(bool)
+
+
+def solve_attitude(
+    frame: Frame, extraction: ExtractionResult, catalog: StarCatalog, prior_cov_rad2: F64, *, gain_e_per_dn: float | None
+) -> AttitudeUsed:
+    """Detect, identify and solve the frame's attitude from its stars; the stored attitude when that fails.
+
+    ``prior_cov_rad2`` (3, 3), rad²: covariance of the stored attitude (identification prior and
+    the fallback's covariance).  Noise for the detector: the extraction's background σ, else
+    ``estimate_noise_dn`` of the image.
+    """
+    stored = AttitudeUsed("stored", np.asarray(frame.q_inertial_from_cam, dtype=np.float64), prior_cov_rad2, "", None, None)
+    noise_dn = extraction.noise_dn if np.isfinite(extraction.noise_dn) else estimate_noise_dn(frame.image)
+    if not noise_dn > 0:
+        return replace(stored, reason=f"no_noise_estimate: image background noise {noise_dn!r} DN")
+    detections = detect_stars(frame.image, noise_dn=float(noise_dn), exclude_mask=exclusion_mask(extraction, frame.image.shape),
+                              gain_e_per_dn=gain_e_per_dn)  # fmt: skip
+    solve = star_attitude(frame.camera, catalog, detections.uv_px, detections.cov_px2, frame.q_inertial_from_cam, prior_cov_rad2)
+    if not solve:
+        return replace(stored, reason=f"{solve.status}: {solve.reason}", solve=solve, detections=detections)
+    return AttitudeUsed("stars", solve.q_inertial_from_cam, solve.cov_rad2, "", solve, detections)
+
+
+def attitude_frame(frame: Frame, attitude: AttitudeUsed | None) -> Frame:
+    """The frame with its stored attitude replaced by ``attitude`` (unchanged for None)."""
+    return frame if attitude is None else replace(frame, q_inertial_from_cam=attitude.q_inertial_from_cam)
+
+
+def _with_attitude(record, cls, attitude: AttitudeUsed):
+    """``record`` (a dataclass) as its subclass ``cls`` carrying ``attitude``."""
+    return cls(**{f.name: getattr(record, f.name) for f in fields(record)}, attitude=attitude)
 
 
 def summary_dict(summary) -> dict:
@@ -111,41 +209,80 @@ def summary_dict(summary) -> dict:
 def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
     """The stage callables for ``options`` (a ``replay.replay_cmd.ReplayOptions``) and the dataset's body.
 
+    With ``options.attitude == "stars"`` extraction records are :class:`StarExtraction`,
+    measurements :class:`StarMeasurement` (both carrying the :class:`AttitudeUsed`), and the filter
+    summary has an ``attitude`` entry counting the frames with a measurement by attitude source and
+    the fallback reasons.
+
     Raises
     ------
     ValueError
-        Unknown ``--method`` or ``--measurement``, or ``--attitude stars``.
+        Unknown ``--method``, ``--measurement`` or ``--attitude``, or ``--attitude stars`` on a
+        dataset without a star catalogue.
     """
     if options.method not in METHODS:
         raise ValueError(f"--method {options.method!r} is not available; choose one of {', '.join(METHODS)}")
     if options.measurement not in MODEL_KINDS:
         raise ValueError(f"--measurement {options.measurement!r} is unknown; choose one of {', '.join(MODEL_KINDS)}")
-    if options.attitude == "stars":
-        check_star_attitude()
+    if options.attitude not in ATTITUDES:
+        raise ValueError(f"--attitude {options.attitude!r} is unknown; choose one of {', '.join(ATTITUDES)}")
+    stars = options.attitude == "stars"
+    catalog = dataset_catalog(info) if stars else None
     body = dataset_body(info)
     gain, bias = sensor_model(info)
     config = ExtractionConfig(method=options.method)
     # replay does not smooth, and the summary comes from running sums: keep no step history (flat memory)
     # limb-offset bias states, Gauss–Markov τ = 7,000 s: lag-1 autocorrelation ≈ 0.8 at the flyby's 1,555 s cadence
     nav = NavFilter(
-        NavConfig(model=MODEL_KINDS[options.measurement], attitude_sigma_rad=attitude_sigma(info),
+        # with stars each measurement carries its own attitude covariance (with_attitude_covariance)
+        NavConfig(model=MODEL_KINDS[options.measurement], attitude_sigma_rad=0.0 if stars else attitude_sigma(info),
                   limb_bias_states=True, limb_bias_tau_s=7000.0),
         body, keep_steps=False,
     )
 
+    prior_cov = stored_attitude_cov(info)
+    attitude_counts: Counter[str] = Counter()
+    fallback_reasons: Counter[str] = Counter()
+
     def run_extract(frame: Frame):
-        return extract(frame.image, frame.camera, config, sun_dir_cam=frame.sun_dir_cam, body=body, R_cam_from_body=frame.R_cam_from_body)
+        extraction = extract(frame.image, frame.camera, config, sun_dir_cam=frame.sun_dir_cam, body=body, R_cam_from_body=frame.R_cam_from_body)
+        if not stars:
+            return extraction
+        t0 = time.perf_counter()
+        attitude = solve_attitude(frame, extraction, catalog, prior_cov, gain_e_per_dn=gain)
+        timed = replace(extraction, timings_ms={**extraction.timings_ms, "stars": 1e3 * (time.perf_counter() - t0)})
+        return _with_attitude(timed, StarExtraction, attitude)
 
     def run_measure(frame: Frame, extraction) -> Measurement:
+        attitude = getattr(extraction, "attitude", None)
+        frame = attitude_frame(frame, attitude)
         if extraction.limb_points is None or not bool(extraction):
-            return Measurement.failure(frame.t_ns, options.method, extraction.status or "failed", extraction.reason or "extraction failed")
-        seg = extraction.segmentation
-        sky_dn = 0.0 if seg is None else max(seg.background_dn - bias, 0.0)  # signal above the bias off the body
-        # methods without a segmentation stage (canny) measure no background noise: estimate it from the image
-        noise_dn = extraction.noise_dn if np.isfinite(extraction.noise_dn) else estimate_noise_dn(frame.image)
-        return measure_limb_points(
-            frame.t_ns, frame.camera, extraction.limb_points, noise_dn=noise_dn, radii_m=body.radii_m,
-            R_cam_from_body=frame.R_cam_from_body, noise_model=NOISE_MODEL, gain_e_per_dn=gain, background_dn=sky_dn,
-        )  # fmt: skip
+            meas = Measurement.failure(frame.t_ns, options.method, extraction.status or "failed", extraction.reason or "extraction failed")
+        else:
+            seg = extraction.segmentation
+            sky_dn = 0.0 if seg is None else max(seg.background_dn - bias, 0.0)  # signal above the bias off the body
+            # methods without a segmentation stage (canny) measure no background noise: estimate it from the image
+            noise_dn = extraction.noise_dn if np.isfinite(extraction.noise_dn) else estimate_noise_dn(frame.image)
+            meas = measure_limb_points(
+                frame.t_ns, frame.camera, extraction.limb_points, noise_dn=noise_dn, radii_m=body.radii_m,
+                R_cam_from_body=frame.R_cam_from_body, noise_model=NOISE_MODEL, gain_e_per_dn=gain, background_dn=sky_dn,
+            )  # fmt: skip
+        return meas if attitude is None else _with_attitude(meas, StarMeasurement, attitude)
 
-    return Pipeline(run_extract, run_measure, nav.process_frame, lambda: summary_dict(nav.summary())), body
+    def run_step(frame: Frame, measurement):
+        attitude = getattr(measurement, "attitude", None)
+        if attitude is None:  # stored attitude, or a predict-only step
+            return nav.process_frame(frame, measurement)
+        attitude_counts[attitude.source] += 1
+        if attitude.reason:
+            fallback_reasons[attitude.reason.partition(":")[0]] += 1
+        return nav.process_frame(attitude_frame(frame, attitude), with_attitude_covariance(measurement, attitude.cov_rad2, frame.camera))
+
+    def summary() -> dict:
+        out = summary_dict(nav.summary())
+        if stars:
+            out["attitude"] = {"source": "stars", "catalogue": catalog.source, "frames_with_measurement": dict(attitude_counts),
+                               "stored_fallback_reasons": dict(fallback_reasons)}  # fmt: skip
+        return out
+
+    return Pipeline(run_extract, run_measure, run_step, summary), body

@@ -126,8 +126,6 @@ def test_unreadable_file_gives_clear_error_report_and_exit_1(tmp_path, capsys, c
 def test_missing_file_and_bad_flags(tmp_path, capsys, dataset):
     assert main(["replay", str(tmp_path / "none.mcap"), "--report", str(tmp_path / "r"), "--no-progress"]) == 1
     assert "no such file" in capsys.readouterr().err
-    assert main(["replay", str(dataset), "--attitude", "stars", "--no-progress"]) == 2
-    assert "--attitude stars is not available" in capsys.readouterr().err
     assert main(["replay", str(dataset), "--method", "nope", "--report", str(tmp_path / "r2"), "--no-progress"]) == 2
     assert "--method 'nope'" in capsys.readouterr().err
     with pytest.raises(SystemExit):

@@ -9,19 +9,26 @@ small dataset and compares with the simulator's true attitude.
 
 from __future__ import annotations
 
+import warnings
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from opnav.camera import Camera
 from opnav.frame import DatasetInfo
+from opnav.mcap_format import DatasetReader, write_dataset
 from opnav.scenario import parse_scenario
-from opnav.simulator import dataset_info, plan_simulation
+from opnav.simulator import dataset_info, plan_simulation, simulate
 from opnav.star_attitude import StarIdOptions, attitude_error_rad, star_attitude
 from opnav.star_catalog import StarCatalog, dataset_catalog
 from opnav.starfield import random_catalog
 
-from replay_fixtures import small_scenario_text
+from replay.cli import main
+from replay.replay_cmd import ReplayOptions, replay_dataset
+from replay.stages import build_pipeline
+from replay_fixtures import rrd_column, rrd_entities, small_scenario_text
 
 CAMERA = Camera(3500.0, 3500.0, 511.5, 511.5, 1024, 1024)  # datasets/default.toml's camera
 SIGMA_PRIOR = 2e-5
@@ -158,3 +165,58 @@ def test_dataset_catalog_is_the_simulated_sky():
     no_stars = small_scenario_text(2).replace("enabled = true", "enabled = false")
     with pytest.raises(ValueError, match="has no star catalogue.*disabled"):
         dataset_catalog(dataset_info(parse_scenario(no_stars, source="dark.toml")))
+
+
+def _star_dataset(path: Path, text: str) -> Path:
+    info, frames = simulate(parse_scenario(text, source=path.stem + ".toml"))
+    write_dataset(path, info, frames)
+    return path
+
+
+N_REPLAY = 4
+
+
+@pytest.fixture(scope="module")
+def star_dataset(tmp_path_factory) -> Path:
+    """The default scenario at its full 1024² (the star field needs the resolution), 4 frames, a denser sky."""
+    text = small_scenario_text(N_REPLAY, width=1024, fx=3500.0).replace("count = 4000", "count = 12000")
+    return _star_dataset(tmp_path_factory.mktemp("stars") / "stars.mcap", text)
+
+
+def test_replay_with_star_attitude_beats_the_stored_pointing_and_logs_the_stars(star_dataset, tmp_path):
+    out = replay_dataset(star_dataset, ReplayOptions(attitude="stars"), rrd=tmp_path / "s.rrd", report_dir=tmp_path / "rep",
+                         progress=False, plots=False)  # fmt: skip
+    assert out.metrics["frames"]["total"] == N_REPLAY and out.metrics["frames"]["measured"] == N_REPLAY
+    att = out.metrics["filter"]["attitude"]
+    assert att["frames_with_measurement"] == {"stars": N_REPLAY} and att["stored_fallback_reasons"] == {}
+    entities = rrd_entities(tmp_path / "s.rrd")
+    for path in ("/world/camera/image/stars/matched", "/errors/attitude/stars", "/errors/attitude/stored"):
+        assert "frame" in entities.get(path, set()), path
+    # the logged errors are the star solve's, scored here against the simulator's true attitude
+    logged = rrd_column(tmp_path / "s.rrd", "/errors/attitude/stars", "Scalars:scalars")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = DatasetReader(star_dataset)
+        pipeline, _ = build_pipeline(reader.info, ReplayOptions(attitude="stars"))
+        stars_err, stored_err, sigma = [], [], []
+        for frame in reader:
+            attitude = pipeline.extract(frame).attitude
+            assert attitude.source == "stars" and attitude.solve.n_matched >= 10, attitude.reason
+            stars_err.append(attitude_error_rad(attitude.q_inertial_from_cam, frame.truth.q_inertial_from_cam))
+            stored_err.append(attitude_error_rad(frame.q_inertial_from_cam, frame.truth.q_inertial_from_cam))
+            sigma.append(np.sqrt(np.diag(attitude.cov_rad2)))
+            assert np.allclose(np.asarray(logged[frame.index].values), stars_err[-1], rtol=0, atol=1e-15)
+    stars_err, stored_err, sigma = np.array(stars_err), np.array(stored_err), np.array(sigma)
+    # pointing (rotation about camera x and y) is what carries the body's LOS: the stars beat the stored attitude there
+    rms = lambda e: float(np.sqrt(np.mean(e[:, :2] ** 2)))  # noqa: E731
+    assert rms(stars_err) < 0.5 * rms(stored_err), (stars_err, stored_err)
+    assert np.all(sigma[:, :2] < 2e-5)  # and say so: the solve's σ is below the dataset's 2e-5 rad
+    assert np.all(np.abs(stars_err) < 4.0 * sigma)  # errors inside their reported 4σ, roll included
+
+
+def test_replay_with_stars_on_a_starless_dataset_is_a_clear_error(tmp_path, capsys):
+    text = small_scenario_text(2).replace("enabled = true", "enabled = false")
+    path = _star_dataset(tmp_path / "dark.mcap", text)
+    assert main(["replay", str(path), "--attitude", "stars", "--report", str(tmp_path / "r"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "'default' has no star catalogue" in err and "[stars] table is disabled" in err
