@@ -7,7 +7,9 @@ Position from one measurement, inertial frame (R_ic = R_cam_from_inertialᵀ):
 - else LOS + range, ρ from ``range_m`` or, failing that, from the apparent radius of a sphere of
   the body's mean radius, ρ = R / sin α with σ_ρ = ρ σ_α / tan α (Mortari et al., eqs. 39–41):
   r = −ρ R_ic m,  P_rr = R_ic (ρ² (Σ_m + A(m)) + σ_ρ² m mᵀ) R_icᵀ; a shape-free measurement's
-  limb-offset sensitivities give G = ∂r/∂b = −R_ic (ρ ∂m/∂b − m ρ/tan α ∂α/∂b) (bias states below).
+  limb-offset sensitivities give G = ∂r/∂b = −R_ic (ρ ∂m/∂b − m ρ/tan α ∂α/∂b) (bias states below;
+  the consider term is removed from P_rr by blocks, across and along the LOS, as P_rr has no
+  LOS–range correlation).
 
 Velocity, documented initial covariance:
 
@@ -40,7 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from opnav.measurement import Measurement
 
 from filter.dynamics import DynamicsConfig, acceleration
-from filter.models import attitude_covariance, bias_sensitivity, psd_difference, white_position_covariance
+from filter.models import attitude_covariance, bias_sensitivity, consider_term, psd_difference, white_position_covariance
 
 F64 = NDArray[np.float64]
 
@@ -139,7 +141,7 @@ def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_
     if not (np.isfinite(m).all() and np.isfinite(Sm).all()):
         return None
     m = m / np.linalg.norm(m)
-    G = np.zeros((3, 3))
+    Gc = np.zeros((3, 3))  # ∂p/∂b, camera frame
     if np.isfinite(meas.range_m) and np.isfinite(meas.range_sigma_m):
         rho, s_rho = float(meas.range_m), float(meas.range_sigma_m)
     elif np.isfinite(meas.apparent_radius_rad) and np.isfinite(meas.apparent_radius_sigma_rad):
@@ -149,14 +151,18 @@ def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_
         L = np.asarray(meas.los_bias_sensitivity_per_px, dtype=np.float64)
         d_alpha = np.asarray(meas.radius_bias_sensitivity_rad_per_px, dtype=np.float64)
         if np.isfinite(L).all() and np.isfinite(d_alpha).all():
-            G = -R_ic @ (rho * L - np.outer(m, rho / np.tan(alpha) * d_alpha))  # ∂r/∂b, r = −ρ R_ic m
+            Gc = rho * L - np.outer(m, rho / np.tan(alpha) * d_alpha)  # p = ρ m, ρ = R / sin α
     else:
         return None
     Pc = rho**2 * (Sm + attitude_covariance(m, attitude_sigma_rad)) + s_rho**2 * np.outer(m, m)
     P = R_ic @ Pc @ R_ic.T
-    P = 0.5 * (P + P.T)
-    sigma = np.asarray(meas.offset_sigma_px, dtype=np.float64).copy() if G.any() else np.zeros(3)
-    return PositionFix(int(meas.t_ns), -rho * (R_ic @ m), P, psd_difference(P, G, sigma), G, sigma)
+    sigma = np.asarray(meas.offset_sigma_px, dtype=np.float64).copy() if Gc.any() else np.zeros(3)
+    # Pc has no LOS–range correlation (the Measurement carries none): remove the consider term block by block
+    C = consider_term(Gc, sigma)
+    along = np.outer(m, m)
+    across = np.eye(3) - along
+    Pw = R_ic @ psd_difference(Pc, across @ C @ across + along @ C @ along) @ R_ic.T
+    return PositionFix(int(meas.t_ns), -rho * (R_ic @ m), 0.5 * (P + P.T), 0.5 * (Pw + Pw.T), -R_ic @ Gc, sigma)
 
 
 def state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsConfig) -> Prior:

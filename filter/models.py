@@ -289,15 +289,19 @@ def white_position_covariance(meas: Measurement) -> F64:
     twice.  The difference is symmetrised and its eigenvalues clipped at zero (round-off can make
     the difference slightly indefinite when the consider term dominates).
     """
-    S = bias_sensitivity(meas)
-    return psd_difference(np.asarray(meas.position_cov_cam_m2, dtype=np.float64), S, meas.offset_sigma_px)
+    return psd_difference(meas.position_cov_cam_m2, consider_term(bias_sensitivity(meas), meas.offset_sigma_px))
 
 
-def psd_difference(C: ArrayLike, G: ArrayLike, sigma: ArrayLike) -> F64:
-    """C − G diag(σ²) Gᵀ, symmetrised, eigenvalues clipped at zero (the white part of a covariance C
-    whose consider term is G diag(σ²) Gᵀ; round-off can make the difference slightly indefinite)."""
+def consider_term(G: ArrayLike, sigma: ArrayLike) -> F64:
+    """G diag(σ²) Gᵀ: the covariance the limb offsets b ~ N(0, diag σ²) add through the sensitivity G."""
     G = np.asarray(G, dtype=np.float64)
-    W = np.asarray(C, dtype=np.float64) - G @ np.diag(np.asarray(sigma, dtype=np.float64) ** 2) @ G.T
+    return G @ np.diag(np.asarray(sigma, dtype=np.float64) ** 2) @ G.T
+
+
+def psd_difference(C: ArrayLike, consider: ArrayLike) -> F64:
+    """C − consider, symmetrised, eigenvalues clipped at zero (the white part of a covariance C that
+    contains a consider term; round-off can make the difference slightly indefinite)."""
+    W = np.asarray(C, dtype=np.float64) - np.asarray(consider, dtype=np.float64)
     lam, V = np.linalg.eigh(0.5 * (W + W.T))
     return (V * np.clip(lam, 0.0, None)) @ V.T
 
@@ -367,10 +371,15 @@ def with_bias_states(mm: ModelMeasurement, meas: Measurement, geom: ViewGeometry
     ∂z/∂b = J S for a horizon measurement (J of :func:`model_from_position_jacobian`, S its position
     sensitivity) and :func:`shape_free_bias_jacobian` for one without a position (circular-cone
     solve).  R_w,z = R_z − (∂z/∂b) diag(σ²) (∂z/∂b)ᵀ (:func:`psd_difference`), the white part of the
-    model's R.
+    model's R.  The R of (a) and (b) carries no LOS–size correlation (:func:`to_model_measurement`:
+    the Measurement has none), so there the consider term is removed block by block (LOS or centre,
+    size); the bias states carry its cross terms through ∂z/∂b.
     """
     if np.isfinite(meas.position_cam_m).all():
         JS = model_from_position_jacobian(mm, meas, geom) @ bias_sensitivity(meas)
     else:
         JS = shape_free_bias_jacobian(mm, meas, geom)
-    return ModelMeasurement(mm.kind, mm.z, psd_difference(mm.R, JS, meas.offset_sigma_px), mm.basis), JS
+    C = consider_term(JS, meas.offset_sigma_px)
+    if mm.kind is not ModelKind.POSITION:
+        C[:2, 2] = C[2, :2] = 0.0
+    return ModelMeasurement(mm.kind, mm.z, psd_difference(mm.R, C), mm.basis), JS

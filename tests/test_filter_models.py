@@ -14,6 +14,7 @@ from filter.models import (
     measurement_jacobian,
     model_from_position_jacobian,
     predict_measurement,
+    shape_free_bias_jacobian,
     tangent_basis,
     to_model_measurement,
     white_position_covariance,
@@ -24,7 +25,7 @@ from filter.synthetic import noisy_measurement, pointing_quaternion
 from opnav.bodies import get_body
 from opnav.camera import Camera
 from opnav.geometry import limb_truth
-from opnav.measurement import Measurement
+from opnav.measurement import Measurement, measure_limb
 
 MARS = get_body("Mars")
 CAM = Camera.from_fov(np.radians(20.0), 1024)
@@ -203,3 +204,72 @@ def test_white_noise_excludes_the_consider_term(kind):
     mm0, JS0 = with_bias_states(to_model_measurement(meas, kind, geom), meas, geom)
     np.testing.assert_array_equal(JS0, 0.0)
     np.testing.assert_allclose(mm0.R, to_model_measurement(meas, kind, geom).R, rtol=1e-9, atol=1e-15)
+
+
+def _shape_free(r, shift_px=(0.0, 0.0, 0.0), sigma_px=(0.3, 0.2)):
+    """Shape-free measurement (circular-cone solve, no radii) of 150 noisy points on a 200° arc of the
+    true limb circle of ``_view(r)``, moved by b₀ + b₁ cos φ + b₂ sin φ along their normals."""
+    geom, truth, _ = _view(r)
+    phi = np.linspace(-1.5, 2.0, 150)
+    n = np.column_stack([np.cos(phi), np.sin(phi)])
+    rad_px = CAM.fx * np.tan(truth.apparent_radius_rad)
+    noise = np.random.default_rng(5).normal(0.0, 0.05, (150, 2))
+    delta = np.column_stack([np.ones(150), n]) @ np.asarray(shift_px)
+    uv = np.asarray(truth.center_px) + (rad_px + delta)[:, None] * n + noise
+    meas = measure_limb(0, "du", CAM, uv, sigma_px=0.05, normal=n, bias_sigma_px=sigma_px[0], harmonic_sigma_px=sigma_px[1])
+    return geom, meas
+
+
+def _los_z(meas, basis):
+    """(ξ, η, 2α) of a measurement in a fixed tangent basis (eq. 2 of filter.models)."""
+    e1, e2, m = basis.T
+    los = meas.los_cam
+    return np.array([e1 @ los / (m @ los), e2 @ los / (m @ los), 2.0 * meas.apparent_radius_rad])
+
+
+@pytest.mark.parametrize("kind", [ModelKind.LOS_DIAMETER, ModelKind.PIXEL_RADIUS])
+@pytest.mark.parametrize("r", POSITIONS, ids=["far", "near"])
+def test_shape_free_bias_jacobian_matches_refits(kind, r):
+    """∂z/∂b of a circular-cone measurement against central differences of z over refits of the
+    points moved along their normals (the measurement's own sensitivities, chained into each model)."""
+    geom, meas = _shape_free(r)
+    assert not np.isfinite(meas.position_cam_m).any()
+    mm = to_model_measurement(meas, kind, geom)
+    JS = shape_free_bias_jacobian(mm, meas, geom)
+    h = 1e-3
+    if kind is ModelKind.LOS_DIAMETER:
+        z = lambda m: _los_z(m, mm.basis)  # noqa: E731
+    else:
+        z = lambda m: to_model_measurement(m, kind, geom).z  # noqa: E731
+    fd = np.stack([(z(_shape_free(r, h * e)[1]) - z(_shape_free(r, -h * e)[1])) / (2 * h) for e in np.eye(3)], axis=1)
+    np.testing.assert_allclose(JS, fd, rtol=1e-3, atol=1e-3 * np.abs(JS).max())  # first order: the refits move the weights too
+    assert np.abs(JS).max() > 0
+
+
+@pytest.mark.parametrize("kind", [ModelKind.LOS_DIAMETER, ModelKind.PIXEL_RADIUS])
+def test_shape_free_white_noise_excludes_the_consider_term(kind):
+    """With bias states the white R of a shape-free measurement equals the R of the same points
+    measured without the consider term (σ_b = 0)."""
+    geom, biased = _shape_free(POSITIONS[0])
+    _, white = _shape_free(POSITIONS[0], sigma_px=(0.0, 0.0))
+    R0 = to_model_measurement(white, kind, geom).R
+    mm_w, JS = with_bias_states(to_model_measurement(biased, kind, geom), biased, geom)
+    assert np.trace(to_model_measurement(biased, kind, geom).R) > 5 * np.trace(R0)  # the consider term dominates
+    np.testing.assert_allclose(mm_w.R, R0, rtol=1e-5, atol=1e-6 * np.abs(R0).max())
+    np.testing.assert_allclose(JS, shape_free_bias_jacobian(mm_w, biased, geom), rtol=1e-12)
+
+
+def test_shape_free_position_fix_bias_sensitivity():
+    """The position fix of a shape-free measurement (range from the apparent radius, mean radius):
+    G = ∂r/∂b against central differences over refits, and P_white = P of the σ_b = 0 measurement."""
+    r = POSITIONS[1]
+    geom, meas = _shape_free(r)
+    Rci = geom.R_cam_from_inertial
+    fix = position_fix(meas, Rci, MARS.mean_radius_m)
+    h = 1e-3
+    fd = np.stack([(position_fix(_shape_free(r, h * e)[1], Rci, MARS.mean_radius_m).r
+                    - position_fix(_shape_free(r, -h * e)[1], Rci, MARS.mean_radius_m).r) / (2 * h) for e in np.eye(3)], axis=1)
+    np.testing.assert_allclose(fix.G, fd, rtol=1e-3, atol=1e-4 * np.abs(fd).max())
+    np.testing.assert_array_equal(fix.offset_sigma_px, [0.3, 0.2, 0.2])
+    white = position_fix(_shape_free(r, sigma_px=(0.0, 0.0))[1], Rci, MARS.mean_radius_m)
+    np.testing.assert_allclose(fix.P_white, white.P, rtol=1e-5, atol=1e-6 * np.abs(white.P).max())
