@@ -47,7 +47,7 @@ if TYPE_CHECKING:
 
 F64 = NDArray[np.float64]
 
-METHODS = ("du", "du-poly", "du-gauss", "canny")
+METHODS = ("du", "du-poly", "du-gauss", "canny", "mortari", "zhang")
 
 
 @dataclass(frozen=True)
@@ -564,6 +564,16 @@ def extract(
         return _fail(method, why, timings)
     if method == "canny":
         return _extract_canny(img, camera, config, body, R_cam_from_body, timings)
+    if method == "zhang":  # Zhang et al. 2019, ring filter + SDD + 1-D energy deviation (opnav.zhang)
+        from opnav.zhang import extract_zhang
+
+        return extract_zhang(img, camera, config, sun_dir_cam=sun_dir_cam, body=body, R_cam_from_body=R_cam_from_body,
+                             expected=expected, integer_dn=np.asarray(image).dtype.kind in "ui", timings=timings)
+    if method == "mortari":  # Mortari et al., image derivative + CSF-LS (opnav.mortari)
+        from opnav.mortari import extract_mortari
+
+        return extract_mortari(img, camera, config, sun_dir_cam=sun_dir_cam, body=body, R_cam_from_body=R_cam_from_body,
+                               expected=expected, integer_dn=np.asarray(image).dtype.kind in "ui", timings=timings)
 
     t0 = time.perf_counter()
     seg = segment(img, config, expected=expected)
