@@ -154,9 +154,13 @@ def exclusion_mask(extraction: ExtractionResult, shape: tuple[int, int]) -> NDAr
     seg = extraction.segmentation
     if seg is None or seg.hull.shape != shape:
         return None
-    k = 2 * EXCLUDE_GROW_PX + 1
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-    return cv2.dilate(seg.hull.astype(np.uint8), kernel).astype(bool)
+    g = EXCLUDE_GROW_PX
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * g + 1, 2 * g + 1))
+    u0, v0, u1, v1 = seg.bbox  # the hull lies inside the block: dilate the block grown by g only
+    u0, v0, u1, v1 = max(u0 - g, 0), max(v0 - g, 0), min(u1 + g, shape[1]), min(v1 + g, shape[0])
+    mask = np.zeros(shape, dtype=bool)
+    mask[v0:v1, u0:u1] = cv2.dilate(seg.hull[v0:v1, u0:u1].astype(np.uint8), kernel).astype(bool)
+    return mask
 
 
 def solve_attitude(

@@ -176,6 +176,18 @@ def _star_dataset(path: Path, text: str) -> Path:
 N_REPLAY = 4
 
 
+def _log_texts(rrd: Path) -> list[str]:
+    """Every TextLog line on ``/log`` (several per frame possible)."""
+    import rerun as rr
+
+    texts = []
+    for chunk in rr.chunk.RrdReader(rrd).stream().filter(content="/log").to_chunks():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == "/log" and "TextLog:text" in batch.schema.names:
+            texts += [t for row in batch.column("TextLog:text").to_pylist() for t in row]
+    return texts
+
+
 @pytest.fixture(scope="module")
 def star_dataset(tmp_path_factory) -> Path:
     """The default scenario at its full 1024² (the star field needs the resolution), 4 frames, a denser sky."""
@@ -220,3 +232,42 @@ def test_replay_with_stars_on_a_starless_dataset_is_a_clear_error(tmp_path, caps
     assert main(["replay", str(path), "--attitude", "stars", "--report", str(tmp_path / "r"), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "'default' has no star catalogue" in err and "[stars] table is disabled" in err
+
+
+def test_a_failed_star_solve_falls_back_to_the_stored_attitude_counted_and_logged(star_dataset, tmp_path):
+    """The last frame's stored attitude is moved 1 mrad (far outside its 2e-5 rad σ): identification finds
+    no pair, the frame is measured with the stored attitude, counted by reason and logged."""
+    import dataclasses
+
+    from replay import harness, rerun_log
+
+    LAST = N_REPLAY - 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = DatasetReader(star_dataset)
+        pipeline, _ = build_pipeline(reader.info, ReplayOptions(attitude="stars"))
+        off = Rotation.from_rotvec([1e-3, 0.0, 0.0])
+
+        def frames():
+            for frame in reader:
+                if frame.index == LAST:
+                    frame = dataclasses.replace(frame, q_inertial_from_cam=(Rotation.from_quat(frame.q_inertial_from_cam) * off).as_quat())
+                yield frame
+
+        rec = rerun_log.new_recording("star-fallback")
+        rec.save(tmp_path / "f.rrd")
+        records = []
+        logger = rerun_log.RecordLogger(rec)
+        result = harness.run_replay(reader.info, frames(), pipeline, on_record=lambda r: (records.append(r), logger(r))[1])
+        logger.finish()
+        rec.disconnect()
+    assert result.counts["measured"] >= N_REPLAY - 1  # the 1-mrad frame may be gated by the filter: it is wrong
+    att = result.filter_summary["attitude"]
+    assert att["frames_with_measurement"] == {"stars": N_REPLAY - 1, "stored": 1}
+    assert att["stored_fallback_reasons"] == {"too_few_matches": 1}
+    used = records[LAST].measurement.attitude
+    assert used.source == "stored" and used.reason.startswith("too_few_matches: 0 of")
+    assert np.array_equal(used.q_inertial_from_cam, records[LAST].frame.q_inertial_from_cam)
+    assert np.allclose(used.cov_rad2, np.eye(3) * 2e-5**2, rtol=1e-12, atol=0)
+    texts = _log_texts(tmp_path / "f.rrd")
+    assert any(f"frame {LAST}: stored attitude used — too_few_matches" in t for t in texts), texts
