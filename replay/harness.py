@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from opnav.frame import DatasetInfo, Frame
+from opnav.geometry import conic_to_ellipse
 
 F64 = NDArray[np.float64]
 
@@ -100,8 +101,10 @@ class FrameRow:
     (``position_*_rtn_m``, axes of :func:`range_frame`); ``nees`` is the position NEES (3 dof),
     ``nis``/``nis_dof`` the filter step's NIS and measurement dimension.  ``center_nees`` (2 dof)
     and ``meas_position_nees`` (3 dof) are the measurement's own normalised errors against its
-    reported covariances (≈ dof on average when those are honest).  NaN where a quantity does
-    not exist for the frame (no truth, no measurement, filter not initialised).
+    reported covariances (≈ dof on average when those are honest).  ``center_crlb_px`` (√tr of the
+    truth's centre bound, px) and ``radius_crlb_rad`` (its apparent-radius bound in rad) are the
+    simulator's Cramér–Rao bounds (``FrameTruth.crlb_*``).  NaN where a quantity does
+    not exist for the frame (no truth or no bound, no measurement, filter not initialised).
     """
 
     index: int
@@ -126,6 +129,8 @@ class FrameRow:
     timings_ms: dict[str, float] = field(default_factory=dict)
     center_nees: float = float("nan")
     meas_position_nees: float = float("nan")
+    center_crlb_px: float = float("nan")
+    radius_crlb_rad: float = float("nan")
 
 
 FRAME_COLUMNS = (
@@ -134,7 +139,7 @@ FRAME_COLUMNS = (
     "meas_pos_err_x_m", "meas_pos_err_y_m", "meas_pos_err_z_m",
     "pos_err_x_m", "pos_err_y_m", "pos_err_z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m",
     "err_along_m", "err_cross1_m", "err_cross2_m", "sigma_along_m", "sigma_cross1_m", "sigma_cross2_m",
-    "nees", "nis", "nis_dof", "center_nees", "meas_position_nees",
+    "nees", "nis", "nis_dof", "center_nees", "meas_position_nees", "center_crlb_px", "radius_crlb_rad",
 )  # fmt: skip
 """Columns of ``frames.csv``, one line per :class:`FrameRow` (floats written exactly, ``nan`` where absent)."""
 
@@ -150,7 +155,7 @@ def frame_values(r: FrameRow) -> list:
         *r.position_sigma_rtn_m, r.nees, r.nis,
     )  # fmt: skip
     return [int(r.index), int(r.t_ns), r.status, r.reason, *map(float, floats), int(r.nis_dof),
-            float(r.center_nees), float(r.meas_position_nees)]  # fmt: skip
+            float(r.center_nees), float(r.meas_position_nees), float(r.center_crlb_px), float(r.radius_crlb_rad)]  # fmt: skip
 
 
 class RowSpool:
@@ -232,6 +237,7 @@ def row_from_values(values: Sequence, timings_ms: dict[str, float]) -> FrameRow:
         a("pos_err_x_m", "pos_err_y_m", "pos_err_z_m"), a("sigma_x_m", "sigma_y_m", "sigma_z_m"),
         a("err_along_m", "err_cross1_m", "err_cross2_m"), a("sigma_along_m", "sigma_cross1_m", "sigma_cross2_m"),
         v["nees"], v["nis"], v["nis_dof"], timings_ms, v["center_nees"], v["meas_position_nees"],
+        v["center_crlb_px"], v["radius_crlb_rad"],
     )  # fmt: skip
 
 
@@ -336,6 +342,19 @@ def _normalised_error(e: F64, cov) -> float:
         return float("nan")
 
 
+def crlb_of(truth) -> tuple[float, float]:
+    """(√tr of the centre bound, px; apparent-radius bound, rad) of a frame's truth, NaN without a bound.
+
+    The radius bound σ_R (px, on the limb ellipse's √(ab) = R) is relative, σ_R / R, and so in rad
+    ``apparent_radius_rad · σ_R / R``.
+    """
+    if truth is None or truth.crlb_center_cov_px2 is None:
+        return float("nan"), float("nan")
+    center = float(np.sqrt(np.trace(np.asarray(truth.crlb_center_cov_px2, dtype=np.float64))))
+    radius_px = float(np.sqrt(np.prod(conic_to_ellipse(truth.limb_conic).semi_axes_px)))
+    return center, float(truth.apparent_radius_rad * truth.crlb_radius_sigma_px / radius_px)
+
+
 def score_frame(
     frame: Frame, measurement: object | None, step: object | None, *, status: str, reason: str, timings_ms: dict[str, float]
 ) -> FrameRow:
@@ -390,6 +409,7 @@ def score_frame(
             rtn_err = T @ pos_err
             rtn_sig = np.sqrt(np.diag(T @ P @ T.T))
             nees = float(pos_err @ np.linalg.solve(P, pos_err))
+    center_crlb, radius_crlb = crlb_of(truth)
     nis = float(getattr(step, "nis", float("nan"))) if step is not None else float("nan")
     innovation = getattr(step, "innovation", None) if step is not None else None
     nis_dof = 0 if innovation is None or not np.isfinite(nis) else int(np.size(innovation))
@@ -416,6 +436,8 @@ def score_frame(
         timings_ms=timings_ms,
         center_nees=center_nees,
         meas_position_nees=meas_pos_nees,
+        center_crlb_px=center_crlb,
+        radius_crlb_rad=radius_crlb,
     )
 
 

@@ -16,7 +16,13 @@ Statistics (all errors are estimate − truth from the dataset's truth channel):
   mean over N frames, χ²₃ₙ(0.025)/N and χ²₃ₙ(0.975)/N (Bar-Shalom et al. 2001, §5.4); NIS likewise
   with each frame's measurement dimension, over the frames whose update was used (not gated);
 - stage times: median ms per frame of each stage (decode, extraction and its sub-stages,
-  measurement, filter, logging).
+  measurement, filter, logging);
+- against the Cramér–Rao bound (simulated data, whose truth carries it: ``FrameTruth.crlb_*``):
+  ``center_crlb_px.rms`` is the RMS over measured frames of σ_CRLB = √tr Σ_CRLB, the bound an
+  RMS of ‖Δ(u, v)‖ is compared with; ``center_error_over_crlb`` the median and RMS over frames
+  of ‖Δ(u, v)‖ / σ_CRLB (≥ 1 on average for any unbiased estimator; the RMS is the efficiency
+  ratio RMS/CRLB when the bound changes little); ``radius_error_over_crlb`` likewise for
+  |Δ apparent radius| / σ_CRLB,radius (``radius_crlb_rad.rms``: RMS of that bound, rad).  All None ("n/a" in ``report.md``) without a bound.
 
 ``frames.total`` counts every selected frame exactly once; it equals
 ``measured + no_measurement + gated + unreadable``.
@@ -69,6 +75,21 @@ def _chi2_mean_bounds(values: np.ndarray, dofs: np.ndarray) -> dict[str, float |
         "dof_per_frame": float(total_dof / n),
         "fraction_inside95": float(per_frame_inside.mean()),
     }
+
+
+def _rms_of_bound(bound: np.ndarray) -> dict[str, float | None]:
+    """RMS over frames of a per-frame bound where it exists (None when no frame has one)."""
+    b = bound[np.isfinite(bound)]
+    return {"rms": float(np.sqrt(np.mean(b * b))) if b.size else None, "n": int(b.size)}
+
+
+def _ratio_stats(err: np.ndarray, bound: np.ndarray) -> dict[str, float | None]:
+    """Median and RMS over frames of |err| / bound where both exist (None for both when none do)."""
+    ok = np.isfinite(err) & np.isfinite(bound) & (bound > 0)
+    if not ok.any():
+        return {"median": None, "rms": None, "n": 0}
+    r = np.abs(err[ok]) / bound[ok]
+    return {"median": float(np.median(r)), "rms": float(np.sqrt(np.mean(r * r))), "n": int(ok.sum())}
 
 
 def _clean(obj):
@@ -182,6 +203,7 @@ def compute_metrics(result: ReplayResult, table: _Table | None = None) -> dict:
         sig_frac = {"final": float(final_sigma / range_last)}
     meas_pos = np.linalg.norm(t.vec("meas_pos_err_x_m", "meas_pos_err_y_m", "meas_pos_err_z_m")[measured], axis=1)
     meas_frac = meas_pos / c["range_true_m"][measured]
+    crlb = c["center_crlb_px"][measured]
     nees = _chi2_mean_bounds(c["nees"], np.full(c["nees"].size, 3))
     n_meas = int(measured.sum())
     consistency = {
@@ -199,6 +221,10 @@ def compute_metrics(result: ReplayResult, table: _Table | None = None) -> dict:
         "center_error_px": center,
         "radius_error_rad": _stats(c["radius_error_rad"][measured]),
         "los_error_rad": _stats(c["los_error_rad"][measured]),
+        "center_crlb_px": _rms_of_bound(crlb),
+        "radius_crlb_rad": _rms_of_bound(c["radius_crlb_rad"][measured]),
+        "center_error_over_crlb": _ratio_stats(cnorm, crlb),
+        "radius_error_over_crlb": _ratio_stats(c["radius_error_rad"][measured], c["radius_crlb_rad"][measured]),
         "measurement_position_error_m": _stats(meas_pos),
         "measurement_position_error_frac_range": _stats(meas_frac),
         "position_error_m": pos,
@@ -285,6 +311,21 @@ def _plots(t: _Table, out: Path, metrics: dict) -> list[str]:
         plt.close(fig)
         names.append("consistency.png")
 
+    crlb = c["center_crlb_px"]
+    if np.isfinite(crlb).any():
+        fig, ax = plt.subplots(figsize=(9, 4))
+        ax.semilogy(tt, np.linalg.norm(cerr, axis=1) / crlb, ".", color="C3", label="‖Δ(u,v)‖ / σ_CRLB")
+        ax.semilogy(tt, np.abs(c["radius_error_rad"]) / c["radius_crlb_rad"], ".", color="C1", label="|Δ radius| / σ_CRLB")
+        ax.axhline(1.0, color="k", lw=1, label="the bound")
+        ax.set_ylabel("error / Cramér–Rao bound")
+        ax.set_xlabel("time since first frame, s")
+        ax.legend(loc="upper right")
+        fig.suptitle("measurement errors against the Cramér–Rao bound of the truth")
+        fig.tight_layout()
+        fig.savefig(out / "crlb.png", dpi=90)
+        plt.close(fig)
+        names.append("crlb.png")
+
     timing = {k: v for k, v in metrics["timing_ms"].items()}
     fig, ax = plt.subplots(figsize=(8, 0.4 * len(timing) + 1.5))
     ax.barh(list(timing), list(timing.values()))
@@ -310,6 +351,8 @@ def write_failure_report(out_dir: str | Path, *, title: str, error: str, options
         "error": error,
         "frames": {"total": 0, **{s: 0 for s in STATUSES}},
         "center_error_px": empty,
+        "center_crlb_px": {"rms": None, "n": 0},
+        "center_error_over_crlb": {"median": None, "rms": None, "n": 0},
         "position_error_m": {"final": None, "rms": None},
         "position_error_frac_range": {"final": None},
         "position_sigma_frac_range": {"final": None},
@@ -388,6 +431,17 @@ def write_report(
             f"| {label} | {_fmt(m['mean'], '.3g')} ({_fmt(m['lower95'], '.3f')}–{_fmt(m['upper95'], '.3f')}) | "
             f"{_fmt(m['fraction_inside95'], '.1%')} |"
         )
+    cb, cr, rr_ = metrics["center_crlb_px"], metrics["center_error_over_crlb"], metrics["radius_error_over_crlb"]
+    na = lambda v, spec=".3g": "n/a" if v is None else format(v, spec)  # noqa: E731
+    lines += [
+        "",
+        "Against the Cramér–Rao bound of the truth (per frame error / σ_CRLB; n/a when the dataset carries no bound):",
+        "",
+        "| channel | RMS of σ_CRLB | median error/CRLB | RMS error/CRLB | n |",
+        "|---|---|---|---|---|",
+        f"| centre ‖Δ(u,v)‖, px | {na(cb['rms'], '.4g')} | {na(cr['median'])} | {na(cr['rms'])} | {cr['n']} |",
+        f"| apparent radius, rad | {na(metrics['radius_crlb_rad']['rms'], '.4g')} | {na(rr_['median'])} | {na(rr_['rms'])} | {rr_['n']} |",
+    ]
     lines += [
         "",
         "## Filter",

@@ -31,6 +31,7 @@ Float64 ``Scalars`` per frame (several series on one entity where they share a p
 the chunk count and thus the recording's footer small)::
 
     /errors/center            [Δu, Δv] px            /errors/los/los, /errors/los/radius   rad
+    /errors/center/crlb       σ_CRLB px (√tr of the truth's Cramér–Rao bound; simulated data only)
     /errors/position/<axis>   [error, +3σ, −3σ] m for axis along, cross1, cross2;  /errors/position/norm
     /errors/attitude/stars, /errors/attitude/stored   [δθx, δθy, δθz] rad, camera frame (``--attitude stars``)
     /filter/nis, /filter/nees (position, 3 dof), /filter/limb_nis (the measurement's limb-point NIS)
@@ -202,6 +203,7 @@ def log_static(rec: rr.RecordingStream, info: DatasetInfo, body: Body, camera: C
     rec.log("/dataset", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
     styles = {
         "/errors/center": (["centre u", "centre v"], [(230, 80, 80), (80, 140, 230)]),
+        "/errors/center/crlb": (["centre CRLB σ"], [(255, 255, 255)]),
         "/errors/los/los": (["LOS"], [(80, 200, 120)]),
         "/errors/los/radius": (["apparent radius"], [(230, 160, 40)]),
         "/errors/position/norm": (["‖error‖"], [(255, 255, 255)]),
@@ -382,6 +384,12 @@ def log_row(rec: rr.RecordingStream, row: FrameRow) -> None:
         rec.log("/log", rr.TextLog(f"frame {row.index}: {row.status} — {row.reason}", level=level))
 
 
+def log_crlb(rec: rr.RecordingStream, row: FrameRow) -> None:
+    """The truth's Cramér–Rao bound of the centre, σ_CRLB = √tr Σ px, beside the centre error (when the truth has one)."""
+    if np.isfinite(row.center_crlb_px):
+        rec.log("/errors/center/crlb", rr.Scalars(np.float64(row.center_crlb_px)))
+
+
 def log_damage(rec: rr.RecordingStream, reason: str) -> None:
     """A log line for damage to the file that is not tied to one frame (e.g. a truncated tail)."""
     rec.log("/log", rr.TextLog(f"file damage: {reason}", level=rr.TextLogLevel.ERROR))
@@ -431,6 +439,7 @@ class RecordLogger:
                 self._estimate.append(np.asarray(x[:3], dtype=np.float64))
             self._n += 1
         log_row(rec, row)
+        log_crlb(rec, row)
         elapsed_ms = 1e3 * (time.perf_counter() - t0)
         rec.log("/timing/logging", rr.Scalars(elapsed_ms))
         return elapsed_ms

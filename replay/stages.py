@@ -29,7 +29,7 @@ from __future__ import annotations
 import time
 import tomllib
 from collections import Counter
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 
 import cv2
 import numpy as np
@@ -120,6 +120,7 @@ class AttitudeUsed:
     (3, 3), the camera-frame rotation-vector covariance, rad² (the star solve's, or diag σ² of the
     dataset's stored-attitude σ).  ``reason``: why the stored attitude was used ("" with stars).
     ``solve`` and ``detections``: the star solve and the detected stars (None when not run).
+    ``timings_ms``: ``detect`` (star detection) and ``solve`` (identification and Wahba), ms.
     """
 
     source: str
@@ -128,6 +129,7 @@ class AttitudeUsed:
     reason: str
     solve: StarAttitude | None
     detections: StarDetections | None
+    timings_ms: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -173,15 +175,18 @@ def solve_attitude(
     ``estimate_noise_dn`` of the image.
     """
     stored = AttitudeUsed("stored", np.asarray(frame.q_inertial_from_cam, dtype=np.float64), prior_cov_rad2, "", None, None)
+    t0 = time.perf_counter()
     noise_dn = extraction.noise_dn if np.isfinite(extraction.noise_dn) else estimate_noise_dn(frame.image)
     if not noise_dn > 0:
         return replace(stored, reason=f"no_noise_estimate: image background noise {noise_dn!r} DN")
     detections = detect_stars(frame.image, noise_dn=float(noise_dn), exclude_mask=exclusion_mask(extraction, frame.image.shape),
                               gain_e_per_dn=gain_e_per_dn)  # fmt: skip
+    t1 = time.perf_counter()
     solve = star_attitude(frame.camera, catalog, detections.uv_px, detections.cov_px2, frame.q_inertial_from_cam, prior_cov_rad2)
+    timings = {"detect": 1e3 * (t1 - t0), "solve": 1e3 * (time.perf_counter() - t1)}
     if not solve:
-        return replace(stored, reason=f"{solve.status}: {solve.reason}", solve=solve, detections=detections)
-    return AttitudeUsed("stars", solve.q_inertial_from_cam, solve.cov_rad2, "", solve, detections)
+        return replace(stored, reason=f"{solve.status}: {solve.reason}", solve=solve, detections=detections, timings_ms=timings)
+    return AttitudeUsed("stars", solve.q_inertial_from_cam, solve.cov_rad2, "", solve, detections, timings)
 
 
 def attitude_frame(frame: Frame, attitude: AttitudeUsed | None) -> Frame:
@@ -252,10 +257,9 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
         extraction = extract(frame.image, frame.camera, config, sun_dir_cam=frame.sun_dir_cam, body=body, R_cam_from_body=frame.R_cam_from_body)
         if not stars:
             return extraction
-        t0 = time.perf_counter()
         attitude = solve_attitude(frame, extraction, catalog, prior_cov, gain_e_per_dn=gain)
-        timed = replace(extraction, timings_ms={**extraction.timings_ms, "stars": 1e3 * (time.perf_counter() - t0)})
-        return _with_attitude(timed, StarExtraction, attitude)
+        star_ms = {f"stars_{k}": v for k, v in attitude.timings_ms.items()}
+        return _with_attitude(replace(extraction, timings_ms={**extraction.timings_ms, **star_ms}), StarExtraction, attitude)
 
     def run_measure(frame: Frame, extraction) -> Measurement:
         attitude = getattr(extraction, "attitude", None)

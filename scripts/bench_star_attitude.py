@@ -80,8 +80,8 @@ def main() -> None:
         truth = frame.truth
         n_true.append(0 if truth.stars is None else len(truth.stars.uv_px))
         n_det.append(len(attitude.detections) if attitude.detections is not None else 0)
-        star_ms.append(extraction.timings_ms["stars"])
-        extract_ms.append(sum(v for k, v in extraction.timings_ms.items() if k != "stars"))
+        star_ms.append([attitude.timings_ms.get("detect", np.nan), attitude.timings_ms.get("solve", np.nan)])
+        extract_ms.append(sum(v for k, v in extraction.timings_ms.items() if not k.startswith("stars_")))
         e_stored = attitude_error_rad(frame.q_inertial_from_cam, truth.q_inertial_from_cam)
         err["stored"].append(e_stored)
         nees["stored"].append(float(e_stored @ np.linalg.solve(prior_cov, e_stored)))
@@ -121,8 +121,10 @@ def main() -> None:
     print(f"| true stars in the field | {np.median(n_true):.0f} |")
     print(f"| stars detected | {np.median(n_det):.0f} |")
     print(f"| stars matched (solved frames) | {np.median(n_match) if n_match else float('nan'):.0f} |")
-    print(f"| star stage (detection + identification + solve), ms | {np.median(star_ms):.1f} |")
-    print(f"| extraction (limb) in the same run, ms | {np.median(extract_ms):.1f} |")
+    detect_ms, solve_ms = np.median(np.array(star_ms), axis=0)
+    print(f"| star detection (`opnav.zhang.detect_stars`), ms | {detect_ms:.1f} |")
+    print(f"| identification + Wahba (`opnav.star_attitude.star_attitude`), ms | {solve_ms:.1f} |")
+    print(f"| limb extraction in the same run, ms | {np.median(extract_ms):.1f} |")
 
 
 if __name__ == "__main__":
