@@ -10,6 +10,12 @@ Data flow (one frame at a time, constant memory)::
                                                                      │
                                  on_record(record) (Rerun logging) ; row → RowSpool (frames.csv) or kept
 
+Extraction and measurement are pure functions of the frame, so with :class:`Workers` they run for
+frames k+1, k+2, … (threads or processes, a bounded number in flight) while the calling thread runs
+the stateful filter step, scoring and logging of frame k; results are taken back in frame order,
+so every output is the same as in-process.  A worker that fails (raises outside the stages,
+crashes) costs that frame a ``no_measurement`` row naming the failure, never the replay.
+
 Only the :class:`FrameRow` scalars outlive a frame once it has been handed to ``on_record``; with a
 :class:`RowSpool` they are streamed to ``frames.csv``/``timings.csv`` as they come and not kept, so
 memory stays flat with sequence length (the report reads the columns back at the end).  Every frame
@@ -29,9 +35,12 @@ never against another output of the same algorithm.
 from __future__ import annotations
 
 import csv
+import multiprocessing
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import dataclass, field, is_dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -313,6 +322,135 @@ class Pipeline:
     summary: Callable[[], dict]
 
 
+@dataclass(frozen=True)
+class Analysis:
+    """The pure per-frame stages' output (extraction → measurement), wherever they ran.
+
+    ``error`` names a stage that raised (its record is then None); times are wall ms in the thread
+    or process that ran the stage.
+    """
+
+    extraction: object | None
+    measurement: object | None
+    error: str
+    extraction_ms: float
+    measurement_ms: float
+
+
+def analyse(pipeline: Pipeline, frame: Frame) -> Analysis:
+    """Run ``pipeline.extract`` then ``pipeline.measure`` on one frame; a stage that raises is named, not raised."""
+    error = ""
+    extraction = measurement = None
+    t0 = time.perf_counter()
+    try:
+        extraction = pipeline.extract(frame)
+    except Exception as exc:  # a stage bug on one frame must not cost the whole replay: counted and named
+        error = f"extraction raised {type(exc).__name__}: {exc}"
+    t1 = time.perf_counter()
+    if extraction is not None:
+        try:
+            measurement = pipeline.measure(frame, extraction)
+        except Exception as exc:
+            error = f"measurement raised {type(exc).__name__}: {exc}"
+    return Analysis(extraction, measurement, error, 1e3 * (t1 - t0), 1e3 * (time.perf_counter() - t1))
+
+
+WORKER_KINDS = ("thread", "process")
+
+
+@dataclass(frozen=True)
+class Workers:
+    """Where :func:`analyse` runs: ``n = 0`` in the calling thread, else ``n`` threads or processes.
+
+    Threads share the pipeline but run Python under one GIL (the Du extraction holds it most of the
+    time: 2 threads gave 1.12× here); processes are forked from the caller (Linux), so they run the
+    caller's ``pipeline.extract``/``measure`` with its warm caches and nothing has to be pickled but
+    the frames and the results.  At most ``in_flight`` frames (default ``2 n``) are handed out ahead
+    of the calling thread, which bounds memory.
+    """
+
+    n: int = 0
+    kind: str = "process"
+    in_flight: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.n < 0:
+            raise ValueError(f"--workers must be 0 (in-process) or a positive integer, got {self.n}")
+        if self.kind not in WORKER_KINDS:
+            raise ValueError(f"worker kind {self.kind!r} is unknown; choose one of {', '.join(WORKER_KINDS)}")
+        if self.kind == "process" and self.n and "fork" not in multiprocessing.get_all_start_methods():
+            raise ValueError("process workers are forked from the replay and this platform cannot fork; use thread workers")
+        if self.in_flight is not None and self.in_flight < 1:
+            raise ValueError(f"in_flight must be a positive integer, got {self.in_flight}")
+
+    @property
+    def max_in_flight(self) -> int:
+        """Frames submitted but not yet taken back (0 in-process)."""
+        return 0 if self.n == 0 else (2 * self.n if self.in_flight is None else self.in_flight)
+
+
+_WORKER_PIPELINE: Pipeline | None = None  # set once per worker process by _init_worker
+
+
+def _init_worker(pipeline: Pipeline) -> None:
+    global _WORKER_PIPELINE
+    _WORKER_PIPELINE = pipeline
+
+
+def _analyse_in_worker(frame: Frame) -> Analysis:
+    return _packed(analyse(_WORKER_PIPELINE, frame))
+
+
+def _packed(a: Analysis) -> Analysis:
+    """The analysis with the segmentation's full-image boolean masks bit-packed (8× less to send back)."""
+    seg = getattr(a.extraction, "segmentation", None)
+    if not (is_dataclass(a.extraction) and is_dataclass(seg) and isinstance(getattr(seg, "mask", None), np.ndarray)):
+        return a
+    seg = replace(seg, mask=_PackedBool.of(seg.mask), hull=_PackedBool.of(seg.hull))
+    return replace(a, extraction=replace(a.extraction, segmentation=seg))
+
+
+def _unpacked(a: Analysis) -> Analysis:
+    """Inverse of :func:`_packed` (bit-exact)."""
+    seg = getattr(a.extraction, "segmentation", None)
+    if seg is None or not isinstance(seg.mask, _PackedBool):
+        return a
+    seg = replace(seg, mask=seg.mask.array(), hull=seg.hull.array())
+    return replace(a, extraction=replace(a.extraction, segmentation=seg))
+
+
+@dataclass(frozen=True)
+class _PackedBool:
+    bits: NDArray[np.uint8]
+    shape: tuple[int, ...]
+
+    @staticmethod
+    def of(mask: NDArray[np.bool_]) -> _PackedBool:
+        return _PackedBool(np.packbits(mask, axis=None), mask.shape)
+
+    def array(self) -> NDArray[np.bool_]:
+        return np.unpackbits(self.bits, count=int(np.prod(self.shape))).astype(bool).reshape(self.shape)
+
+
+def _executor(workers: Workers, pipeline: Pipeline) -> Executor | None:
+    if workers.n == 0:
+        return None
+    if workers.kind == "thread":
+        return ThreadPoolExecutor(workers.n, thread_name_prefix="replay-analyse")
+    # fork, not spawn: a spawned worker re-imports numpy/scipy/OpenCV and rebuilds the Zernike tables
+    # (2–8 s here, longer than a short replay) and needs a picklable pipeline; a forked one starts in
+    # 0.04 s with the caller's pipeline (closures and all, never pickled) and its warm caches.  The
+    # child runs only the opnav stages, never Rerun or the reader, so the parent's other threads
+    # (Rerun's batcher and sink) being copied mid-work do not concern it.
+    return ProcessPoolExecutor(workers.n, mp_context=multiprocessing.get_context("fork"), initializer=_init_worker, initargs=(pipeline,))
+
+
+def _ready(value: Analysis) -> Future:
+    future: Future = Future()
+    future.set_result(value)
+    return future
+
+
 def range_frame(position_m: F64) -> F64:
     """Rows: unit along-range (body→spacecraft), and two cross-range axes (3, 3), inertial frame.
 
@@ -486,6 +624,7 @@ def run_replay(
     on_damage: Callable[[str], None] | None = None,
     progress: Callable[[FrameRow], None] | None = None,
     spool: RowSpool | None = None,
+    workers: Workers = Workers(),
 ) -> ReplayResult:
     """Replay frames through the pipeline in time order.
 
@@ -493,7 +632,8 @@ def run_replay(
     ----------
     info : DatasetInfo
     frames : iterable of Frame
-        In time order (a ``DatasetReader``); consumed lazily.
+        In time order (a ``DatasetReader``); consumed lazily (up to ``workers.max_in_flight``
+        frames ahead of the filter).
     pipeline : Pipeline
     selection : Selection
         Frames outside it are neither run nor counted.
@@ -503,7 +643,7 @@ def run_replay(
         place in the sequence (index −1 when unknown); entries without one are damage to the file
         (a truncated tail, a damaged chunk of unknown content), kept in ``ReplayResult.damage``.
     on_damage : callable, optional
-        Called with the reason of each file-damage note as it is found.
+        Called with the reason of each file-damage note, in stream order.
     on_record : callable, optional
         Called with each :class:`FrameRecord` (e.g. Rerun logging); returns the time it took, ms
         (kept as the ``logging`` stage time of that frame's row).
@@ -512,6 +652,9 @@ def run_replay(
     spool : RowSpool, optional
         Rows are written to it as they come instead of being kept (flat memory on long sequences);
         it is closed at the end and ``ReplayResult.spool`` names its directory.
+    workers : Workers
+        Where extraction and measurement run (default: in the calling thread).  The filter, the
+        scoring, ``on_record`` and the row order are the same for every choice.
 
     Returns
     -------
@@ -523,6 +666,11 @@ def run_replay(
     rows: list[FrameRow] = []
     counts = {s: 0 for s in STATUSES} | {"total": 0}
     wall0 = time.perf_counter()
+    # in stream order: ("record", FrameRecord) unreadable, ("damage", reason), ("frame", frame, decode_ms, Future)
+    queue: deque[tuple] = deque()
+    n_queued_frames = 0
+    executor = _executor(workers, pipeline)
+    analyse_fn = _analyse_in_worker if workers.kind == "process" else (lambda frame: analyse(pipeline, frame))
 
     def emit(record: FrameRecord) -> None:
         row = record.row
@@ -538,52 +686,75 @@ def run_replay(
         if progress is not None:
             progress(row)
 
-    def drain_skipped() -> None:
+    def queue_skipped() -> None:
         nonlocal n_seen_skipped
         entries = skipped()
         for s in entries[n_seen_skipped:]:
             if s.t_ns is None:
                 # damage to the file itself (e.g. a truncated tail): not a frame, reported as a note
-                damage.append(str(s.reason))
-                if on_damage is not None:
-                    on_damage(str(s.reason))
+                queue.append(("damage", str(s.reason)))
                 continue
             index = -1 if s.index is None else int(s.index)
             if selection.contains(index, int(s.t_ns)) if s.index is not None else selection.contains_time(int(s.t_ns)):
-                emit(FrameRecord(unreadable_row(index, int(s.t_ns), str(s.reason)), None, None, None, None))
+                queue.append(("record", FrameRecord(unreadable_row(index, int(s.t_ns), str(s.reason)), None, None, None, None)))
         n_seen_skipped = len(entries)
 
-    for frame, decode_ms in _timed(iter(frames)):
-        drain_skipped()
-        if not selection.contains(frame.index, frame.t_ns):
-            continue
-        error = ""
-        extraction = measurement = None
-        t0 = time.perf_counter()
-        try:
-            extraction = pipeline.extract(frame)
-        except Exception as exc:  # a stage bug on one frame must not cost the whole replay: counted and named
-            error = f"extraction raised {type(exc).__name__}: {exc}"
-        t1 = time.perf_counter()
-        if extraction is not None:
+    def submit(frame: Frame) -> Future:
+        nonlocal executor
+        if executor is not None:
             try:
-                measurement = pipeline.measure(frame, extraction)
-            except Exception as exc:
-                error = f"measurement raised {type(exc).__name__}: {exc}"
-        t2 = time.perf_counter()
+                return executor.submit(analyse_fn, frame)
+            except RuntimeError:  # a broken pool (a worker process died): the rest runs in-process
+                executor.shutdown(wait=False, cancel_futures=True)
+                executor = None
+        return _ready(analyse(pipeline, frame))
+
+    def finish(frame: Frame, decode_ms: float, future: Future) -> None:
+        try:
+            a = _unpacked(future.result())
+        except Exception as exc:  # the worker itself failed (crashed, could not send the result): this frame only
+            a = Analysis(None, None, f"extraction worker failed on frame {frame.index}: {type(exc).__name__}: {exc}", np.nan, np.nan)
+        extraction, measurement = a.extraction, a.measurement
+        t0 = time.perf_counter()
         step = pipeline.step(frame, measurement if measurement is not None and bool(measurement) else None)
-        t3 = time.perf_counter()
-        timings = {"decode": decode_ms, "extraction": 1e3 * (t1 - t0), "measurement": 1e3 * (t2 - t1), "filter": 1e3 * (t3 - t2)}
+        timings = {"decode": decode_ms, "extraction": a.extraction_ms, "measurement": a.measurement_ms, "filter": 1e3 * (time.perf_counter() - t0)}
         for name, ms in (getattr(extraction, "timings_ms", None) or {}).items():
             timings[f"extraction.{name}"] = float(ms)
         status, reason = _classify(measurement, step)
-        if error:
-            reason = error
+        if a.error:
+            reason = a.error
         elif status == "no_measurement" and not reason:
             reason = f"{getattr(extraction, 'status', '')}: {getattr(extraction, 'reason', '')}"
         row = score_frame(frame, measurement, step, status=status, reason=reason, timings_ms=timings)
         emit(FrameRecord(row, frame, extraction, measurement, step))
-    drain_skipped()
+
+    def drain(limit: int) -> None:
+        """Take back queue items in order while more than ``limit`` frames are in flight."""
+        nonlocal n_queued_frames
+        while queue and (queue[0][0] != "frame" or n_queued_frames > limit):
+            item = queue.popleft()
+            if item[0] == "frame":
+                n_queued_frames -= 1
+                finish(*item[1:])
+            elif item[0] == "record":
+                emit(item[1])
+            else:
+                damage.append(item[1])
+                if on_damage is not None:
+                    on_damage(item[1])
+
+    try:
+        for frame, decode_ms in _timed(iter(frames)):
+            queue_skipped()
+            if selection.contains(frame.index, frame.t_ns):
+                queue.append(("frame", frame, decode_ms, submit(frame)))
+                n_queued_frames += 1
+            drain(workers.max_in_flight)
+        queue_skipped()
+        drain(0)
+    finally:
+        if executor is not None:
+            executor.shutdown(wait=True, cancel_futures=True)
     if spool is not None:
         spool.close()
     wall_s = time.perf_counter() - wall0

@@ -31,12 +31,15 @@ from opnav.mcap_format import DatasetError, DatasetReader
 
 
 from replay import rerun_log
-from replay.harness import FrameRow, ReplayResult, RowSpool, Selection, run_replay
+from replay.harness import FrameRow, ReplayResult, RowSpool, Selection, Workers, run_replay
 from replay.report import write_failure_report, write_report
 from replay.stages import ATTITUDES, build_pipeline
 
 MEASUREMENTS = ("los-diameter", "pixel", "horizon")
 WEB_PORT = 9090  # --serve-web: HTTP port of the web viewer (Rerun's default)
+DEFAULT_WORKERS = 1
+"""``--workers`` default: one forked process runs extraction and measurement of the next frames
+while this one filters and logs (the fastest here, ``docs/results/replay.md``)."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image-every", type=int, default=1, help="log the raw image every N-th replayed frame (default 1)")
     parser.add_argument("--attitude", choices=ATTITUDES, default="stored", help="camera attitude source (default stored)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--workers", type=int, default=DEFAULT_WORKERS,
+        help=f"processes running extraction + measurement ahead of the filter (0 = in-process; default {DEFAULT_WORKERS})",
+    )  # fmt: skip
 
 
 class Progress:
@@ -164,11 +171,13 @@ def replay_dataset(
     serve_web: bool = False,
     progress: bool = True,
     plots: bool = True,
+    workers: Workers = Workers(DEFAULT_WORKERS),
 ) -> ReplayOutcome:
     """Open, replay, log and report one dataset (the body of ``opnav replay``; also used by ``opnav demo``).
 
     A file that cannot be opened at all still gets a report (zero frames, the error in
-    ``metrics["error"]``); it is returned with ``error`` set instead of raising.
+    ``metrics["error"]``); it is returned with ``error`` set instead of raising.  ``workers`` only
+    changes where extraction and measurement run, never the outputs (except stage times).
     """
     dataset = Path(dataset)
     rrd = dataset.with_suffix(".rrd") if rrd is None else Path(rrd)
@@ -183,7 +192,8 @@ def replay_dataset(
         "opnav_replay", recording_id=f"{dataset.stem}-{options.method}-{options.measurement}", live=spawn or serve_web
     )
     where = open_sink(rec, rrd, spawn=spawn, serve_web=serve_web, blueprint=rerun_log.blueprint())
-    logger = rerun_log.RecordLogger(rec, image_every=options.image_every)
+    # a live viewer gets every frame at once; a file one chunk per entity per DEFAULT_FRAMES frames (flat memory)
+    logger = rerun_log.RecordLogger(rec, image_every=options.image_every, frames_per_chunk=1 if spawn or serve_web else rerun_log.DEFAULT_FRAMES)
     bar = Progress(progress)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # damage is reported through reader.skipped, once, in the report and the log
@@ -206,9 +216,10 @@ def replay_dataset(
             selection=selection,
             skipped=lambda: reader.skipped,
             on_record=logger,
-            on_damage=lambda reason: rerun_log.log_damage(rec, reason),
+            on_damage=logger.damage,
             progress=bar,
             spool=RowSpool(report_dir),
+            workers=workers,
         )
     bar.close()
     if not logged_static:
@@ -270,7 +281,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         outcome = replay_dataset(
             args.dataset, options, rrd=args.rrd, report_dir=args.report, spawn=args.spawn, serve_web=args.serve_web,
-            progress=not args.no_progress,
+            progress=not args.no_progress, workers=Workers(args.workers),
         )  # fmt: skip
     except ValueError as exc:
         print(f"opnav replay: error: {exc}", file=sys.stderr)

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import datetime
 import time
+from array import array
 
 import numpy as np
 import rerun as rr
@@ -63,6 +64,7 @@ from opnav.geometry import conic_to_ellipse
 from opnav.star_attitude import attitude_error_rad
 
 from replay.harness import FrameRecord, FrameRow
+from replay.rerun_columns import DEFAULT_FRAMES, ColumnBatcher
 
 F64 = NDArray[np.float64]
 KM = 1e-3
@@ -406,22 +408,27 @@ def log_trajectories(rec: rr.RecordingStream, truth_positions_m: F64, estimate_p
 class RecordLogger:
     """Callable for :func:`replay.harness.run_replay`'s ``on_record``: logs one record, returns ms spent.
 
-    Keeps only the true and estimated positions (3 floats each per frame) for the final trajectories.
+    The per-frame entities go through a :class:`replay.rerun_columns.ColumnBatcher` (``out``): one
+    chunk per entity every ``frames_per_chunk`` frames (1 for a live viewer), raw images at once.
+    The time returned includes the flush on the frames that flush (the mean over frames is the
+    cost per frame).  Keeps only the true and estimated positions (3 floats each per frame, in
+    ``array('d')``) for the final trajectories.
     ``image_every``: log the raw image on every N-th logged frame (1 = all; overlays are always logged).
     """
 
-    def __init__(self, rec: rr.RecordingStream, *, image_every: int = 1) -> None:
+    def __init__(self, rec: rr.RecordingStream, *, image_every: int = 1, frames_per_chunk: int = DEFAULT_FRAMES) -> None:
         if image_every < 1:
             raise ValueError(f"--image-every must be a positive integer, got {image_every}")
         self.rec = rec
+        self.out = ColumnBatcher(rec, frames=frames_per_chunk)
         self.image_every = image_every
         self._n = 0
-        self._truth: list[F64] = []
-        self._estimate: list[F64] = []
+        self._truth = array("d")
+        self._estimate = array("d")
 
     def __call__(self, record: FrameRecord) -> float:
         t0 = time.perf_counter()
-        rec, row, frame = self.rec, record.row, record.frame
+        rec, row, frame = self.out, record.row, record.frame
         set_frame_time(rec, row.index, row.t_ns)
         if frame is not None:
             log_frame(rec, frame, with_image=self._n % self.image_every == 0)

@@ -1,0 +1,146 @@
+"""Columnar Rerun logging: per-frame ``log`` calls collected and sent as one chunk per entity per batch.
+
+Why (measured in ``docs/results/replay.md``): a ``.rrd`` file keeps one footer-manifest entry per
+chunk in memory until it is closed, and Rerun's row batcher cuts one chunk per entity per flush tick,
+so a 10,000-frame replay grew by ~2.9 KiB per frame in the manifest alone, plus the batcher's
+per-row overhead.  :class:`ColumnBatcher` stands in for the ``rr.RecordingStream`` that the
+``replay.rerun_log`` functions log to: ``set_time`` and ``log`` record rows (archetype → arrow
+component arrays at the current times) grouped by entity path and component set, and every
+``frames`` frames :meth:`ColumnBatcher.flush` sends each group with one ``rr.send_columns`` call,
+i.e. one chunk holding ``frames`` rows.  Static data and large payloads (images) go out at once.
+
+What a reader of the recording sees is the same as with ``rec.log``: the same entities,
+components and ``frame``/``time`` values (without Rerun's automatic ``log_tick``/``log_time``
+timelines, which ``send_columns`` does not add).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+
+DEFAULT_FRAMES = 500
+"""Frames per chunk for file sinks: at the 128² long-stream benchmark ≈ 30 chunks per 500 frames."""
+
+
+@dataclass
+class _Group:
+    """Rows of one entity with one component set and one set of timelines."""
+
+    descriptors: tuple
+    timelines: tuple[tuple[str, str], ...]
+    times: list[tuple[int, ...]] = field(default_factory=list)
+    arrays: list[list[pa.Array]] = field(default_factory=list)
+
+
+class _Values:
+    """A concatenated arrow array in the ``ComponentBatchLike`` shape ``rr.ComponentColumn`` takes."""
+
+    def __init__(self, array: pa.Array) -> None:
+        self._array = array
+
+    def as_arrow_array(self) -> pa.Array:
+        return self._array
+
+
+def _component_batches(entities) -> list:
+    """Described component batches of archetypes and/or component batches, in order."""
+    out = []
+    for e in entities:
+        out.extend(e.as_component_batches() if hasattr(e, "as_component_batches") else [e])
+    return out
+
+
+class ColumnBatcher:
+    """Drop-in for the ``rr.RecordingStream`` methods the logging functions use: ``set_time`` and ``log``.
+
+    Parameters
+    ----------
+    rec : rr.RecordingStream
+        Where the chunks go.
+    frames : int
+        Flush (one chunk per entity and component set) after this many calls to :meth:`end_frame`;
+        1 sends every frame at once (live viewers).
+    max_bytes : int
+        Also flush when this many bytes of component data are buffered (bounds memory at large images).
+    direct_bytes : int
+        A ``log`` call with more component data than this (a raw image) is sent at once as its own
+        one-row chunk instead of being buffered.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, *, frames: int = DEFAULT_FRAMES, max_bytes: int = 16 << 20, direct_bytes: int = 256 << 10) -> None:
+        if frames < 1:
+            raise ValueError(f"frames per chunk must be a positive integer, got {frames}")
+        self.rec = rec
+        self.frames = frames
+        self.max_bytes = max_bytes
+        self.direct_bytes = direct_bytes
+        self._time: dict[str, tuple[str, int]] = {}
+        self._groups: dict[tuple, _Group] = {}
+        self._n_frames = 0
+        self._n_bytes = 0
+        self.n_chunks = 0
+        """Chunks sent so far (``send_columns`` calls)."""
+
+    def set_time(self, timeline: str, *, sequence: int | None = None, timestamp=None) -> None:
+        """Current time of ``timeline`` for the rows that follow: a ``sequence`` int or a ``timestamp``
+        (``np.datetime64`` or int ns since the epoch)."""
+        if (sequence is None) == (timestamp is None):
+            raise ValueError(f"set_time({timeline!r}) needs exactly one of sequence= or timestamp=")
+        if sequence is not None:
+            self._time[timeline] = ("sequence", int(sequence))
+        else:
+            self._time[timeline] = ("timestamp", int(np.datetime64(timestamp, "ns").astype(np.int64)))
+
+    def log(self, entity_path: str, *entities, static: bool = False) -> None:
+        """Record one row on ``entity_path`` at the current times (static data is sent at once)."""
+        if static:
+            self.rec.log(entity_path, *entities, static=True)
+            return
+        batches = _component_batches(entities)
+        descriptors = tuple(b.component_descriptor() for b in batches)
+        arrays = [b.as_arrow_array() for b in batches]
+        timelines = tuple(sorted((name, kind) for name, (kind, _) in self._time.items()))
+        times = tuple(self._time[name][1] for name, _ in timelines)
+        n_bytes = sum(a.nbytes for a in arrays)
+        if n_bytes > self.direct_bytes:
+            self._send(entity_path, _Group(descriptors, timelines, [times], [arrays]))
+            return
+        key = (entity_path, descriptors, timelines)
+        group = self._groups.get(key)
+        if group is None:
+            group = self._groups[key] = _Group(descriptors, timelines)
+        group.times.append(times)
+        group.arrays.append(arrays)
+        self._n_bytes += n_bytes
+
+    def end_frame(self) -> None:
+        """One frame's rows are in: flush if ``frames`` frames or ``max_bytes`` bytes are buffered."""
+        self._n_frames += 1
+        if self._n_frames >= self.frames or self._n_bytes >= self.max_bytes:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send every buffered group as one chunk (``rr.send_columns``), then forget it."""
+        for (path, _, _), group in self._groups.items():
+            self._send(path, group)
+        self._groups.clear()
+        self._n_frames = 0
+        self._n_bytes = 0
+
+    def _send(self, path: str, group: _Group) -> None:
+        times = np.asarray(group.times, dtype=np.int64).reshape(len(group.times), len(group.timelines))
+        indexes = [
+            rr.TimeColumn(name, sequence=times[:, i]) if kind == "sequence" else rr.TimeColumn(name, timestamp=times[:, i].astype("datetime64[ns]"))
+            for i, (name, kind) in enumerate(group.timelines)
+        ]  # fmt: skip
+        columns = []
+        for i, descriptor in enumerate(group.descriptors):
+            parts = [row[i] for row in group.arrays]
+            values = pa.concat_arrays(parts) if len(parts) > 1 else parts[0]
+            columns.append(rr.ComponentColumn(descriptor, _Values(values), lengths=[len(p) for p in parts]))
+        rr.send_columns(path, indexes=indexes, columns=columns, recording=self.rec)
+        self.n_chunks += 1
