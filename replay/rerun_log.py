@@ -440,18 +440,24 @@ class RecordLogger:
             log_measurement(rec, frame, record.measurement)
             log_filter(rec, record.step)
             if frame.truth is not None:
-                self._truth.append(np.asarray(frame.truth.position_m, dtype=np.float64))
+                self._truth.extend(np.asarray(frame.truth.position_m, dtype=np.float64))
             x = getattr(record.step, "x_post", None)
             if x is not None and np.all(np.isfinite(np.asarray(x)[:3])):
-                self._estimate.append(np.asarray(x[:3], dtype=np.float64))
+                self._estimate.extend(np.asarray(x[:3], dtype=np.float64))
             self._n += 1
         log_row(rec, row)
         log_crlb(rec, row)
+        rec.end_frame()
         elapsed_ms = 1e3 * (time.perf_counter() - t0)
         rec.log("/timing/logging", rr.Scalars(elapsed_ms))
         return elapsed_ms
 
+    def damage(self, reason: str) -> None:
+        """:func:`log_damage` at the current frame (``run_replay``'s ``on_damage``)."""
+        log_damage(self.out, reason)
+
     def finish(self) -> None:
-        """Log the trajectories and flush the stream."""
-        log_trajectories(self.rec, np.array(self._truth).reshape(-1, 3), np.array(self._estimate).reshape(-1, 3))
+        """Send the buffered rows, log the trajectories and flush the stream."""
+        self.out.flush()
+        log_trajectories(self.rec, np.frombuffer(self._truth).reshape(-1, 3), np.frombuffer(self._estimate).reshape(-1, 3))
         self.rec.flush()
