@@ -69,6 +69,20 @@ def test_noise_free_truth_centroids_give_the_exact_attitude(catalog):
         assert np.max(np.abs(result.residuals_px)) < 1e-6
 
 
+def test_distorted_camera_centroids_on_the_raw_image_give_the_exact_attitude(catalog):
+    camera = Camera(3500.0, 3490.0, 515.0, 508.0, 1024, 1024, dist=(-0.12, 0.03, 2e-4, -1e-4, 0.0))
+    rng = np.random.default_rng(12)
+    R_true = Rotation.random(random_state=21)
+    uv, rows = _truth_centroids(catalog, R_true, camera)  # Camera.project applies the distortion
+    b = R_true.inv().apply(catalog.dir_inertial[rows])
+    ideal_shift = np.max(np.linalg.norm(uv - (b / b[:, 2:3] @ camera.K.T)[:, :2], axis=1))
+    cov = np.tile(np.eye(2) * 0.05**2, (len(uv), 1, 1))
+    result = star_attitude(camera, catalog, uv, cov, _prior(R_true, rng), PRIOR_COV)
+    assert result and result.n_matched == len(uv)
+    assert np.max(np.abs(attitude_error_rad(result.q_inertial_from_cam, R_true.as_quat()))) < 1e-9
+    assert ideal_shift > 1.0  # the distortion is large enough to break the identification if it were ignored
+
+
 def test_covariance_matches_the_scatter_over_seeds(catalog):
     """Per-star anisotropic centroid noise; eq. (3)'s σ per camera axis within 20 % of 400 draws' scatter."""
     rng = np.random.default_rng(5)
