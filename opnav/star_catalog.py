@@ -30,9 +30,6 @@ class StarCatalog:
     magnitude: F64
     source: str
 
-    def __len__(self) -> int:
-        return int(self.magnitude.shape[0])
-
 
 def dataset_catalog(info: DatasetInfo) -> StarCatalog:
     """The star catalogue of a dataset, from the ``[stars]`` table of its embedded scenario.

@@ -285,3 +285,31 @@ def test_a_failed_star_solve_falls_back_to_the_stored_attitude_counted_and_logge
     assert np.allclose(used.cov_rad2, np.eye(3) * 2e-5**2, rtol=1e-12, atol=0)
     texts = _log_texts(tmp_path / "f.rrd")
     assert any(f"frame {LAST}: stored attitude used — too_few_matches" in t for t in texts), texts
+
+
+def test_attitude_covariance_of_a_measurement_matches_the_filters_diagonal_model():
+    """For a diagonal Σ_θ, with_attitude_covariance then an exact-attitude model gives the R that
+    filter.models builds from the same σ itself (an independent implementation of eq. A(p))."""
+    from filter.models import ModelKind, ViewGeometry, to_model_measurement
+    from opnav.measurement import Measurement
+    from opnav.star_attitude import with_attitude_covariance
+
+    rng = np.random.default_rng(2)
+    p = np.array([4.0e6, -2.5e6, 9.0e7])
+    m = p / np.linalg.norm(p)
+    A = rng.normal(size=(3, 3))
+    pos_cov = A @ A.T * 1e6
+    e = np.linalg.svd(np.eye(3) - np.outer(m, m))[0][:, :2]
+    los_cov = e @ np.array([[4e-11, 1e-11], [1e-11, 2e-11]]) @ e.T
+    center = (CAMERA.K @ m)[:2] / m[2]
+    meas = Measurement(7, "du", "ok", "", center, np.array([[0.01, 0.002], [0.002, 0.02]]), m, los_cov, 0.02, 1e-6,
+                       float(np.linalg.norm(p)), 1e3, p, pos_cov, 100, 0)  # fmt: skip
+    sigma = np.array([2e-5, 3e-5, 7e-5])
+    inflated = with_attitude_covariance(meas, np.diag(sigma**2), CAMERA)
+    geom = ViewGeometry(np.eye(3), CAMERA, np.array([3.4e6] * 3))
+    for kind in ModelKind:
+        theirs = to_model_measurement(meas, kind, geom, attitude_sigma_rad=tuple(sigma))
+        ours = to_model_measurement(inflated, kind, geom)
+        assert np.allclose(ours.R, theirs.R, rtol=1e-10, atol=0), kind
+        assert not np.allclose(ours.R, to_model_measurement(meas, kind, geom).R, rtol=1e-3, atol=0), kind
+    assert with_attitude_covariance(Measurement.failure(7, "du", "no_body", "x"), np.eye(3), CAMERA).status == "no_body"
