@@ -31,10 +31,17 @@ per pixel (duplicates of a pixel are dropped), as NMS gives for ``du``.  ``step_
 step, ``blur_px`` the CSF-LS width without the pixel box.  The calibrated covariance model of these
 points is :data:`MORTARI_NOISE`.
 
-Deviations from the paper, each measured in ``docs/results/mortari.md``: a 5×5 median image is used
-for the top-gradient selection only (``despeckle``: the paper's cropped Moon images have no star
-field; without it hot pixels and stars take all N slots), and the number N of top-gradient pixels
-scales with the expected lit-limb length (the paper's N = 1500 was for ≈ 400 px crops).
+Choices where the paper is silent or its setting differs (``docs/results/mortari.md`` has the numbers):
+
+- a 5×5 median image is used for the top-gradient selection and the box test only (``despeckle``:
+  the paper's cropped Moon images have no star field; hot pixels and stars would take the N slots);
+- the number N of top-gradient pixels scales with the expected lit-limb length (the paper's
+  N = 1500 was for ≈ 400 px crops), and everything runs on the lit pixels' bounding box;
+- the CSF-LS step may vary along the limb (``harmonics``, ``opnav.sigmoid_fit``) and its pixel band
+  is re-selected around the last fit (``csf_passes``): with the paper's constant step and one band
+  around Taubin's circle the gibbous 60° centre is off by 1.1 px;
+- the RANSAC inliers' angular coverage (and, when partly lit, the Sun side with ``sun_cos_min``)
+  limits the CSF-LS band and the limb points, so the terminator and dark limb are never fitted.
 
 Pixel convention: (u, v) = (column, row), centre of the top-left pixel at (0, 0).
 """
@@ -76,9 +83,16 @@ from opnav.zernike import gather_patches
 
 F64 = NDArray[np.float64]
 
-MORTARI_NOISE = EdgeNoiseModel(window_px=5.0, efficiency=1.0)
-"""Edge-noise model of the ``mortari`` limb points: not calibrated yet (κ = 1, the Cramér–Rao bound, no
-systematic offsets); ``scripts/bench_mortari.py --calibrate`` measures it."""
+MORTARI_NOISE = EdgeNoiseModel(window_px=5.0, efficiency=1.97, bias_sigma_px=0.0989, harmonic_sigma_px=0.0765)
+"""Edge-noise model (``opnav.limb_noise`` eq. N1) of the ``mortari`` limb points, calibrated on the eight
+rendered scenes of ``opnav.limb_scenarios`` (1024², PSF σ 0.8 px, lunar-Lambert, phases 0°–120°,
+apparent radius 15–300 px; seeds 1000–1007): κ from the per-point scatter about each frame's offset
+harmonics (3.5-σ clipped), σ₀/σ₁ from the RMS photometric limb offsets b₀ and b₁, b₂.  Per scene κ is
+1.4–2.3, except the albedo-textured Jupiter scene (κ ≈ 30: its texture moves the edge by ≈ 0.3 px,
+which image noise does not explain; the clipping keeps it out of the pooled value, so on textured
+bodies this model is overconfident — add a floor ``min_sigma_px`` as ``DU_ZERNIKE5_WIDE`` does).
+Reproduce with ``python scripts/bench_mortari.py --calibrate --cal-seeds 8``; numbers in
+``docs/results/mortari.md``."""
 
 
 @dataclass(frozen=True)
@@ -171,8 +185,8 @@ class MortariStages:
     the rough p_r and centre.  ``candidates``: top-gradient pixels (strongest first) with magnitude and
     direction.  ``sun_side``: (N,) candidates on the lit side.  ``box``: the box test over the
     candidates that passed the Sun test.  ``ransac``: over the box survivors.  ``selection``: the
-    PseudoEdgeRemoval record over all candidates (kept = RANSAC inliers).  ``initial``: Taubin circle
-    or Halir–Flusser ellipse.  ``sigmoid``: the CSF-LS fit.  ``limb_points``: the refined points.
+    PseudoEdgeRemoval record over all candidates (kept = RANSAC inliers).  ``initial``: Taubin's circle,
+    or the fixed-shape ellipse CSF-LS starts from (``MortariOptions.ellipse_min_axis_diff_px``).  ``sigmoid``: the CSF-LS fit.  ``limb_points``: the refined points.
     ``noise_dn``: background noise σ.
     """
 
@@ -218,7 +232,8 @@ def _curve_samples(shape: Circle | Ellipse, spacing_px: float) -> tuple[F64, F64
     return uv, g / np.linalg.norm(g, axis=1, keepdims=True)
 
 
-def _mean_radius(shape: Circle | Ellipse) -> float:
+def mean_radius_px(shape: Circle | Ellipse) -> float:
+    """Radius of a circle, geometric-mean radius √(ab) of an ellipse, px."""
     return float(shape.radius_px if isinstance(shape, Circle) else np.sqrt(np.prod(shape.semi_axes_px)))
 
 
@@ -309,18 +324,20 @@ def mortari_stages(
     contrast = bright - bg
     if contrast <= config.threshold_k * max(noise, 1e-300):
         return fail(f"no_body: no contrast above the background (background {bg:.6g} DN, noise {noise:.3g} DN)")
-    lit = cv2.morphologyEx((img > bg + 0.5 * contrast).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    step = 2 if min(img.shape) >= 512 else 1  # the rough size and centre on every other pixel (speed)
+    lit = cv2.morphologyEx((img[::step, ::step] > bg + 0.5 * contrast).astype(np.uint8), cv2.MORPH_OPEN,
+                           np.ones((3, 3), np.uint8))
     mom = cv2.moments(lit, binaryImage=True)
     if mom["m00"] < 3:
         return fail("no_body: fewer than 3 pixels above half the contrast")
-    centre = np.array([mom["m10"], mom["m01"]]) / mom["m00"]
+    centre = step * np.array([mom["m10"], mom["m01"]]) / mom["m00"]
     if expected is not None and expected.center_px is not None:
         centre = np.asarray(expected.center_px, dtype=np.float64)
     area_fraction = 1.0
     if sun_dir_cam is not None:
         cos_t = float(-np.asarray(sun_dir_cam) @ camera.pixel_to_ray(centre[None])[0] / np.linalg.norm(sun_dir_cam))
         area_fraction = max(0.5 * (1.0 + cos_t), 0.05)  # lit fraction of the disk, orthographic
-    radius = float(np.sqrt(mom["m00"] / (np.pi * area_fraction)))
+    radius = float(step * np.sqrt(mom["m00"] / (np.pi * area_fraction)))
     if expected is not None and expected.radius_px is not None:
         radius = float(expected.radius_px)
     illum = None
@@ -330,8 +347,8 @@ def mortari_stages(
             return fail(f"no_body: new phase (ϑ = {np.degrees(illum.theta_rad):.1f}°, lit extent p_i = 0)")
     stages.update(illumination=illum, radius_guess_px=radius, center_guess_px=centre)
     # the work region: the lit pixels' bounding box with room for the box test and the stencil
-    bx, by, bw, bh = cv2.boundingRect(lit)
-    margin = 24
+    bx, by, bw, bh = (step * x for x in cv2.boundingRect(lit))
+    margin = 24 + step
     h, w = img.shape
     cu0, cv0 = max(bx - margin, 0), max(by - margin, 0)
     cu1, cv1 = min(bx + bw + margin, w), min(by + bh + margin, h)
@@ -348,10 +365,10 @@ def mortari_stages(
     partial = illum is not None and not illum.full
     limb_len = (np.pi if partial else 2.0 * np.pi) * radius
     flat = grad.magnitude.ravel()
-    n_top = int(min(options.max_points, max(np.ceil(options.points_per_px * limb_len), 30), flat.size))
-    top = np.argpartition(flat, flat.size - n_top)[flat.size - n_top:]
+    nonzero = np.flatnonzero(flat > 0)  # flat sky and unlit body: many exact zeros, which slow argpartition 10×
+    n_top = int(min(options.max_points, max(np.ceil(options.points_per_px * limb_len), 30), nonzero.size))
+    top = nonzero[np.argpartition(flat[nonzero], nonzero.size - n_top)[nonzero.size - n_top:]] if n_top else nonzero
     top = top[np.argsort(-flat[top], kind="stable")]  # descending order
-    top = top[flat[top] > 0]
     v_i, u_i = np.divmod(top, select.shape[1])
     uv_crop = np.column_stack([u_i, v_i]).astype(np.float64)
     uv_c = uv_crop + np.array([cu0, cv0], dtype=np.float64)
@@ -382,8 +399,9 @@ def mortari_stages(
         return fail(f"too_few_points: {idx_box.size} candidates passed the box test, RANSAC needs 3")
 
     t0 = time.perf_counter()
+    r_lo, r_hi = 0.5 * radius, 4.0 * radius  # admissible limb radii: half to 4× the lit area's radius
     ran = ransac_circle(uv_c[idx_box], n_tests=options.ransac_tests, d_min_px=options.ransac_d_min_px,
-                        radius_range_px=(0.5 * radius, 4.0 * radius))  # admissible sizes, see below
+                        radius_range_px=(r_lo, r_hi))
     if not ran:
         return fail(ran.reason)
     stages["ransac"] = ran
@@ -396,15 +414,15 @@ def mortari_stages(
     circle = taubin_circle(inl)  # eq. 22–31
     if not circle:
         return fail(circle.reason)
-    r_lo, r_hi = 0.5 * radius, 4.0 * radius
     if not r_lo <= circle.radius_px <= r_hi:
         return fail(f"not_a_circle: Taubin radius {circle.radius_px:.4g} px of the RANSAC inliers is outside "
                     f"[{r_lo:.4g}, {r_hi:.4g}] px (half to 4× the lit area's radius)")
     c0 = circle.center_px
-    n_bins = int(np.clip(round(2 * np.pi * circle.radius_px / 4.0), 16, 720))
+    n_bins = int(np.clip(round(2 * np.pi * circle.radius_px / 4.0), 16, 720))  # ≈ 4 px of arc per bin
     ang_inl = np.arctan2(inl[:, 1] - c0[1], inl[:, 0] - c0[0])
-    initial = _limb_shape(circle, inl, _covered(np.linspace(-np.pi, np.pi, n_bins, endpoint=False) + np.pi / n_bins,
-                                                ang_inl, n_bins).mean(), camera, body, R_cam_from_body, options)
+    bin_centres = (np.arange(n_bins) + 0.5) * (2 * np.pi / n_bins)
+    coverage = float(_covered(bin_centres, ang_inl, n_bins).mean())  # fraction of the limb's angle with inliers
+    initial = _limb_shape(circle, inl, coverage, camera, body, R_cam_from_body, options)
     stages["initial"] = initial
     timings["ransac"] = 1e3 * (time.perf_counter() - t0)
 
@@ -432,8 +450,8 @@ def mortari_stages(
     timings["csf_ls"] = 1e3 * (time.perf_counter() - t0)
     if not csf:
         return fail(csf.reason)
-    if not r_lo <= _mean_radius(csf.shape) <= r_hi:
-        return fail(f"not_a_circle: CSF-LS radius {_mean_radius(csf.shape):.4g} px is outside [{r_lo:.4g}, {r_hi:.4g}] px")
+    if not r_lo <= mean_radius_px(csf.shape) <= r_hi:
+        return fail(f"not_a_circle: CSF-LS radius {mean_radius_px(csf.shape):.4g} px is outside [{r_lo:.4g}, {r_hi:.4g}] px")
     stages["sigmoid"] = csf
 
     t0 = time.perf_counter()
@@ -454,7 +472,7 @@ def mortari_stages(
     patches, inside = gather_patches(img, q_int, 5)
     d0 = np.einsum("ij,ij->i", q - q_int, nrm)
     blur = float(np.sqrt(max(csf.edge_sigma_px**2 - 1.0 / 12.0, 0.0)))  # the pixel box is in eq. 2 of edge_profile
-    radius_c = _mean_radius(csf.shape)
+    radius_c = mean_radius_px(csf.shape)
     d, step, _, ok = refine_edges(patches, q_int, nrm, d0, sigma_px=blur, radius_px=radius_c,
                                   max_shift_px=options.max_shift_px)
     ok &= inside & (step > options.min_step_fraction * csf.step_dn) & (step > 6.0 * noise)

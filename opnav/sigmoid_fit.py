@@ -99,12 +99,13 @@ def _profile(name: str, t: F64) -> tuple[F64, F64]:
     return ndtr(t), _INV_SQRT2PI * np.exp(-0.5 * t * t)
 
 
-def _modes(phi: F64, k_max: int) -> F64:
-    """(N, 2K) columns cos φ, sin φ, cos 2φ, sin 2φ, … of the step's harmonics."""
-    k = np.arange(1, k_max + 1)
-    kp = phi[:, None] * k[None, :]
-    out = np.empty((phi.size, 2 * k_max))
-    out[:, 0::2], out[:, 1::2] = np.cos(kp), np.sin(kp)
+def _modes(c: F64, s: F64, k_max: int) -> F64:
+    """(N, 2K) columns cos φ, sin φ, cos 2φ, sin 2φ, … from c = cos φ, s = sin φ (angle-addition recurrence)."""
+    out = np.empty((c.size, 2 * k_max))
+    ck, sk = c, s
+    for k in range(k_max):
+        out[:, 2 * k], out[:, 2 * k + 1] = ck, sk
+        ck, sk = ck * c - sk * s, sk * c + ck * s
     return out
 
 
@@ -135,12 +136,15 @@ class _Model:
     def _parts(self, th: F64):
         yv = (self.uv - th[:2]) @ self.T.T  # y = T (x − c)
         rho = np.maximum(np.hypot(yv[:, 0], yv[:, 1]), 1e-12)
-        modes = _modes(np.arctan2(yv[:, 1], yv[:, 0]), self.k)
+        modes = _modes(yv[:, 0] / rho, yv[:, 1] / rho, self.k)
         h = th[4] + modes @ th[5 : 5 + 2 * self.k]
         s = np.exp(th[-1])
         t = (th[2] - rho) / s
         S, dS = _profile(self.profile, t)
         return yv, rho, modes, h, s, t, S, dS
+
+    def step_modes(self, th: F64) -> F64:
+        return self._parts(th)[2]
 
     def residuals(self, th: F64) -> F64:
         _, _, _, h, _, _, S, _ = self._parts(th)
@@ -223,7 +227,7 @@ def fit_sigmoid(
     if not sol.success or not np.all(np.isfinite(sol.x)):
         return SigmoidFailure(f"not_converged: CSF-LS stopped after {sol.nfev} evaluations ({sol.message})")
     th = sol.x
-    h_data = th[4] + _modes(np.arctan2(p[:, 1] - th[1], p[:, 0] - th[0]), harmonics) @ th[5 : 5 + 2 * harmonics]
+    h_data = th[4] + model.step_modes(th) @ th[5 : 5 + 2 * harmonics]
     if np.mean(h_data) <= 0:
         return SigmoidFailure(f"not_an_edge: fitted step {np.mean(h_data):.4g} DN is not brighter inside")
     if th[2] <= 0:

@@ -1,0 +1,188 @@
+"""Accuracy and speed of the ``mortari`` extraction against ``du`` on the scenes of ``opnav.limb_scenarios``,
+and the calibration of its edge-noise model (``opnav.mortari.MORTARI_NOISE``).
+
+For every scene (rendered once, sensor noise redrawn per seed) and both methods, in the same run:
+projected-centre error (RMS, bias) against the analytic truth (``opnav.geometry.limb_truth``), the
+centre CRLB of the noise-free image (``scenario_crlb`` of ``bench_extraction_accuracy``) and RMS/CRLB,
+apparent-radius error, edge-point RMS (signed distance of the fit's inlier points to the exact limb
+conic: RMS about zero and the mean, px) and the median wall and CPU time per frame.  For ``mortari``
+also the CSF-LS stage alone (circle/ellipse fitted to the intensities, centre against the true limb
+ellipse's centre), the number the paper reports (≈ 0.01 px full disk, ≈ 0.2 px partial).
+
+``--calibrate``: on seeds 1000+ of the rendered scenes (not the unit-step ``du_circle``), the signed
+offsets of the ``mortari`` limb points from the exact limb are fitted per frame with
+b₀ + b₁ cos φ + b₂ sin φ (``opnav.horizon.offset_modes``); κ comes from the per-point scatter about
+that fit divided by eq. N1's σ at κ = 1 (``opnav.limb_noise.calibrate_efficiency``), σ₀ from the RMS
+of the frames' b₀ and σ₁ from the RMS of b₁, b₂ of the frames whose arc resolves them (mode-matrix
+condition number < 10) — the procedure of ``scripts/bench_measurement.py``.  The evaluation seeds then
+report the horizon solve's position NEES with ``MORTARI_NOISE`` (3 when consistent).
+
+    python scripts/bench_mortari.py --seeds 20 --calibrate --cal-seeds 6 > /tmp/mortari.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from bench_extraction_accuracy import scenario_crlb
+from opnav.ellipse_fit import sampson_distance
+from opnav.extraction import ExtractionConfig, extract
+from opnav.horizon import offset_modes
+from opnav.limb_noise import EdgeNoiseModel, calibrate_efficiency, edge_noise_dn, edge_sigma_px
+from opnav.limb_scenarios import SCENARIOS, Scene, build, noisy_image
+from opnav.measurement import measure_extraction
+from opnav.mortari import MORTARI_NOISE, mean_radius_px, mortari_stages
+from opnav.segmentation import background_stats
+
+METHODS = ("du", "mortari")
+
+
+def _extract(sc: Scene, img, method: str):
+    return extract(img, sc.camera, ExtractionConfig(method=method), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                   R_cam_from_body=sc.R_cam_from_body)
+
+
+def _gain(sc: Scene) -> float | None:
+    return None if sc.scenario.unit_step_noise_var is not None else sc.sensor.gain_e_per_dn
+
+
+def evaluate(names, seeds):
+    rows, csf_rows = [], []
+    for name in names:
+        t0 = time.perf_counter()
+        sc = build(name)
+        crlb = scenario_crlb(sc)
+        print(f"[{name}] built + CRLB in {time.perf_counter() - t0:.1f} s (CRLB {crlb:.4f} px)", file=sys.stderr)
+        st = {m: {"e": [], "r": [], "d": [], "t": [], "cpu": [], "nees": [], "fail": 0} for m in METHODS}
+        csf = {"e": [], "r": [], "n": [], "fail": 0}
+        r_true = float(np.sqrt(np.prod(sc.truth.ellipse.semi_axes_px)))
+        for seed in range(seeds):
+            img = noisy_image(sc, seed)
+            for m in METHODS:
+                t, c = time.perf_counter(), time.process_time()
+                res = _extract(sc, img, m)
+                st[m]["t"].append(time.perf_counter() - t)
+                st[m]["cpu"].append(time.process_time() - c)
+                if not res:
+                    st[m]["fail"] += 1
+                    continue
+                st[m]["e"].append(res.measurement.center_px - sc.truth.center_px)
+                st[m]["r"].append((res.measurement.apparent_radius_rad - sc.truth.apparent_radius_rad) * sc.camera.fx)
+                st[m]["d"].append(sampson_distance(sc.truth.conic, res.limb_points.uv_ideal_px[res.fit.inliers]))
+                if m == "mortari" and sc.scenario.unit_step_noise_var is None:
+                    meas = measure_extraction(0, sc.camera, res, image=img, radii_m=sc.body.radii_m,
+                                              R_cam_from_body=sc.R_cam_from_body, noise_model=MORTARI_NOISE,
+                                              gain_e_per_dn=_gain(sc))
+                    if meas:
+                        e = meas.position_cam_m - sc.r_cam_m
+                        st[m]["nees"].append(float(e @ np.linalg.solve(meas.position_cov_cam_m2, e)))
+            stages = mortari_stages(np.asarray(img, dtype=np.float64), sc.camera, ExtractionConfig(method="mortari"),
+                                    sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                                    integer_dn=np.asarray(img).dtype.kind in "ui")
+            if not stages:
+                csf["fail"] += 1
+                continue
+            csf["e"].append(stages.sigmoid.shape.center_px - sc.truth.ellipse.center_px)
+            csf["r"].append(mean_radius_px(stages.sigmoid.shape) - r_true)
+            csf["n"].append(stages.sigmoid.n_evaluations)
+        for m in METHODS:
+            s = st[m]
+            ok = seeds - s["fail"]
+            t_ms, cpu_ms = 1e3 * float(np.median(s["t"])), 1e3 * float(np.median(s["cpu"]))
+            if not ok:
+                rows.append((name, m, f"0/{seeds}", *([np.nan] * 8), crlb, np.nan, t_ms, cpu_ms))
+                continue
+            e = np.array(s["e"])
+            rms = float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+            d = np.concatenate(s["d"])
+            r = np.array(s["r"])
+            nees = float(np.mean(s["nees"])) if s["nees"] else np.nan
+            rows.append((name, m, f"{ok}/{seeds}", rms, float(np.linalg.norm(e.mean(axis=0))), float(r.mean()),
+                         float(r.std()), float(np.sqrt(np.mean(d**2))), float(np.mean(d)), float(np.std(d)), nees,
+                         crlb, rms / crlb, t_ms, cpu_ms))
+        e = np.array(csf["e"]).reshape(-1, 2)
+        csf_rows.append((name, f"{e.shape[0]}/{seeds}", float(np.sqrt(np.mean(np.sum(e**2, axis=1)))) if e.size else np.nan,
+                         float(np.max(np.linalg.norm(e, axis=1))) if e.size else np.nan,
+                         float(np.mean(csf["r"])) if csf["r"] else np.nan, float(np.std(csf["r"])) if csf["r"] else np.nan,
+                         float(np.mean(csf["n"])) if csf["n"] else np.nan))
+    return rows, csf_rows
+
+
+def calibrate(names, n_seeds):
+    """κ, σ₀, σ₁ of the ``mortari`` points (module note); also per scene."""
+    pooled = {"z": [], "b0": [], "b12": []}
+    per_scene = []
+    for name in names:
+        sc = build(name)
+        z, b0 = [], []
+        for k in range(n_seeds):
+            img = noisy_image(sc, 1000 + k)
+            res = _extract(sc, img, "mortari")
+            if not res:
+                continue
+            lp = res.limb_points
+            off = sampson_distance(sc.truth.conic, lp.uv_ideal_px)  # + outward, px
+            bg = background_stats(np.asarray(img, dtype=np.float64))[0] - sc.sensor.bias_dn
+            noise = edge_noise_dn(res.noise_dn, bg + 0.5 * lp.step_dn, _gain(sc))
+            sigma1 = edge_sigma_px(noise, lp.step_dn, lp.blur_px, model=EdgeNoiseModel(window_px=MORTARI_NOISE.window_px))
+            keep = np.abs(off - np.median(off)) < 1.0  # gross outliers are the MSAC's business
+            modes = offset_modes(lp.normal, len(off))
+            b, *_ = np.linalg.lstsq(modes[keep], off[keep], rcond=None)
+            z.append(((off - modes @ b) / sigma1)[keep])
+            b0.append(b[0])
+            if np.linalg.cond(modes) < 10.0:
+                pooled["b12"].extend(b[1:])
+        if not z:
+            continue
+        zs = np.concatenate(z)
+        per_scene.append((name, len(z), calibrate_efficiency(zs, np.ones_like(zs)), float(np.sqrt(np.mean(np.square(b0))))))
+        pooled["z"].append(zs)
+        pooled["b0"].extend(b0)
+        print(f"[calibrate {name}] {len(z)} frames", file=sys.stderr)
+    zs = np.concatenate(pooled["z"])
+    model = EdgeNoiseModel(window_px=MORTARI_NOISE.window_px, efficiency=calibrate_efficiency(zs, np.ones_like(zs)),
+                           bias_sigma_px=float(np.sqrt(np.mean(np.square(pooled["b0"])))),
+                           harmonic_sigma_px=float(np.sqrt(np.mean(np.square(pooled["b12"])))) if pooled["b12"] else 0.0)
+    return model, per_scene
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--scenarios", nargs="*", default=list(SCENARIOS))
+    p.add_argument("--calibrate", action="store_true")
+    p.add_argument("--cal-seeds", type=int, default=6)
+    a = p.parse_args(argv)
+    if a.calibrate:
+        names = [n for n in a.scenarios if SCENARIOS[n].unit_step_noise_var is None]
+        model, per = calibrate(names, a.cal_seeds)
+        print(f"### Calibration ({a.cal_seeds} seeds per scene, seeds 1000+)\n")
+        print("| scene | frames | κ | σ₀ (RMS b₀, px) |\n|---|---|---|---|")
+        for r in per:
+            print(f"| {r[0]} | {r[1]} | {r[2]:.2f} | {r[3]:.4f} |")
+        print(f"\nPooled: EdgeNoiseModel(window_px={model.window_px}, efficiency={model.efficiency:.2f}, "
+              f"bias_sigma_px={model.bias_sigma_px:.4f}, harmonic_sigma_px={model.harmonic_sigma_px:.4f})\n")
+    rows, csf_rows = evaluate(a.scenarios, a.seeds)
+    print(f"### mortari vs du, {a.seeds} seeds per scene (same run); px unless noted\n")
+    print("Centre truth = projected body centre; edge = signed distance of the fit's inlier points to the exact limb "
+          "(+ outward); NEES = horizon-solve position NEES with MORTARI_NOISE (3 when consistent).\n")
+    print("| scene | method | ok | centre RMS | bias | radius err mean | radius err std | edge RMS | edge mean | edge std "
+          "| NEES | CRLB σ | RMS/CRLB | ms/frame | CPU ms/frame |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.4f} | {r[4]:.4f} | {r[5]:+.4f} | {r[6]:.4f} | {r[7]:.4f} | {r[8]:+.4f} "
+              f"| {r[9]:.4f} | {r[10]:.2f} | {r[11]:.4f} | {r[12]:.1f} | {r[13]:.0f} | {r[14]:.0f} |")
+    print("\n### CSF-LS stage alone (mortari): fitted curve vs the true limb ellipse\n")
+    print("| scene | ok | centre RMS | centre max | radius err mean | radius err std | solver evaluations |")
+    print("|---|---|---|---|---|---|---|")
+    for r in csf_rows:
+        print(f"| {r[0]} | {r[1]} | {r[2]:.4f} | {r[3]:.4f} | {r[4]:+.4f} | {r[5]:.4f} | {r[6]:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
