@@ -36,8 +36,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
-from opnav.directional_derivative import hessian_at, sdd_extrema
+from opnav.directional_derivative import hessian, hessian_at, sdd_extrema
 from opnav.energy_deviation import energy_center, energy_center_gradient
+from opnav.limb_noise import EdgeNoiseModel
 from opnav.ring_filter import ring_filter, ring_noise_gain
 from opnav.segmentation import background_stats
 
@@ -436,3 +437,273 @@ def _merge_and_sort(det: StarDetections, merge_px: float) -> StarDetections:
     idx = order[keep]
     return StarDetections(det.uv_px[idx], det.flux_dn[idx], det.snr[idx], det.cov_px2[idx], det.sigma_px[idx], det.peak_px[idx],
                           det.saturated[idx])
+
+
+# ---------------------------------------------------------------- limb (method "zhang")
+
+
+@dataclass(frozen=True)
+class LimbOptions:
+    """Knobs of the limb part (§III-B-2 (b), §III-C-2) that ``ExtractionConfig`` has no field for.
+
+    Attributes
+    ----------
+    extreme_px : float
+        P1 / P8 are the bright- / dark-side points 0.5, 1, … ``extreme_px`` px from the edge pixel P0
+        along the gradient (bilinear samples of the SDD fields) with the most negative SDD_min / most
+        positive SDD_max.  For N = 3 the response of a blurred step is ≈ −5 × its second difference at
+        2 px spacing: it peaks ≈ 1 px from the edge and has its inflection at ≈ 2 px, so the paper's
+        fixed T_c corner pixels (2 px, 2.8 px on a diagonal) often land on the inflection (on a rendered
+        15 px disk they dropped 90 % of the diagonal limb).
+    probe_px : int
+        Distance along the gradient to P9 (bright side) and P10 (dark side), tested in the original
+        image against τ_edge and τ_bg (3: just outside T_c).
+    balance_max : float
+        SDD_max(P8) / |SDD_min(P1)| must lie in [1 / balance_max, balance_max] (the paper's ≈).
+    isotropy_min : float
+        P1 is a star, not an edge, when SDD_max(P1) ≤ isotropy_min · SDD_min(P1) < 0 (point-like);
+        such candidates are dropped.  On rendered limbs SDD_max/SDD_min at P1 is below 0.26 for 95 %
+        of the points (noise along the ridge), a star's is ≈ 0.5–1.
+    sdd_k : float
+        Noise floor of the SDD strength test in units of σ_SDD (the SDD of white pixel noise,
+        38.9 σ for N = 3).  Second derivatives are noisy (the paper's §IV-C-3): at Du's standard
+        circle (step 1, σ 0.1) the limb's strength is only ≈ 1–3 σ_SDD, so the noise gate is the
+        Prewitt floor (``ExtractionConfig.gradient_noise_k``) and this test only drops the weakest.
+    edge_level : float
+        τ_edge = P5 + edge_level · (P95 − P5) of the candidate edge pixels' grey values; 0.5 is the
+        paper's ½(max + min) with percentiles for robustness.  P9 > τ_edge drops the terminator (its
+        bright side is dimly lit) and also limb points of dark albedo features.
+    star_clearance_px : float
+        Limb candidates closer than this to a star detected in the block are dropped.
+    """
+
+    extreme_px: float = 2.0
+    probe_px: int = 3
+    balance_max: float = 4.0
+    isotropy_min: float = 0.5
+    sdd_k: float = 0.5
+    edge_level: float = 0.5
+    star_clearance_px: float = 4.0
+
+
+_DIRS = np.array([[1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]], dtype=np.intp)
+"""The 8 quantised directions (du, dv) of the four edge types of Fig. 4(b), both senses."""
+
+
+def _sdd_noise_gain(n: int = 3) -> float:
+    """σ of SDD (I_xx of the ring-filtered image) per unit white pixel noise: ‖T_ring ⊛ [1 −2 1]‖."""
+    from scipy.signal import convolve2d
+
+    from opnav.ring_filter import ring_kernel
+
+    return float(np.linalg.norm(convolve2d(ring_kernel(n), np.array([[1.0, -2.0, 1.0]]))))
+
+
+def limb_edge_pixels(block: F64, *, noise_dn: float, sky_dn: float, frac: float, noise_k: float,
+                     search_mask: NDArray[np.bool_] | None = None, options: LimbOptions = LimbOptions()):
+    """Pixel-level limb edge candidates of one image block by the SDD and specific-area rules (§III-B-2 (b)).
+
+    A pixel P0 is an edge pixel when the ring response I_conv changes sign between P0 and its
+    neighbour along the quantised gradient (eight directions, the four edge types of Fig. 4b) and
+    |I_conv(P0)| is the smaller of the two; when at P1 (bright side, ≤ ``extreme_px`` along the
+    gradient) SDD_min < −t and at P8 (dark side) SDD_max > t with SDD_max(P8) ≈ |SDD_min(P1)| (ratio within
+    ``balance_max``); and when P1 is line-like, not a star.  It is a lit-limb (circular arc) point
+    when P9 = P0 + 3·d in the image exceeds τ_edge and P10 = P0 − 3·d is below τ_bg.
+
+    Thresholds (beyond the paper, which gives none for t): t = max(``sdd_k`` · σ_SDD,
+    frac · P99.5 of the crossing pixels' strength min(−SDD_min(P1), SDD_max(P8))), σ_SDD the SDD
+    noise of white pixel noise; τ_bg = sky + noise_k · noise; τ_edge = ½(P5 + P95) of the
+    candidates' grey values at P0 (the paper's ½(max + min) of the edge grey values, with
+    percentiles for robustness).
+
+    ``search_mask`` (block shape, bool) restricts P0 to where a limb can be (the segmented body's
+    hull band); None searches the whole block.
+
+    Returns
+    -------
+    (uv (N, 2) float block pixels, direction (N,) rad dark → bright (Prewitt), strength (N,),
+    threshold t)
+    """
+    from opnav.gradient import bilinear, prewitt
+
+    o = options
+    h, w = block.shape
+    conv = ring_filter(block, 3)
+    fh, fv = prewitt(block)
+    mag = cv2.magnitude(fh, fv)
+    m = o.probe_px + 1
+    floor = noise_k * np.sqrt(6.0) * noise_dn  # Prewitt noise floor, as eq. 9's
+    sel = np.zeros(block.shape, dtype=bool)
+    sel[m:h - m, m:w - m] = mag[m:h - m, m:w - m] > floor
+    if search_mask is not None:
+        sel &= search_mask
+    v, u = np.nonzero(sel)
+    theta = np.arctan2(fv[v, u], fh[v, u]).astype(np.float64)  # dark → bright
+    k = np.mod(np.rint(theta / (np.pi / 4)).astype(np.intp), 8)
+    d = _DIRS[k]  # bright-side step of the quantised gradient
+    c0 = conv[v, u]
+    c_dark = conv[v - d[:, 1], u - d[:, 0]]
+    c_bright = conv[v + d[:, 1], u + d[:, 0]]
+    crossing = ((c0 >= 0) & (c_dark < 0) & (np.abs(c0) <= np.abs(c_dark))) | (
+        (c0 < 0) & (c_bright >= 0) & (np.abs(c0) < np.abs(c_bright)))
+    u, v, d, theta = u[crossing], v[crossing], d[crossing], theta[crossing]
+    # P1 / P8: the bright- and dark-side extremes of the SDD along the gradient, sampled (bilinear) at
+    # 0.5 … extreme_px px from P0: the response's extremes lie ≈ 1 px from the edge and its inflection at
+    # ≈ 2 px, so the paper's fixed lattice pixels (2 px, or 2.8 px on a diagonal) often miss them
+    smax_f, smin_f = sdd_extrema(*hessian(conv))  # eq. 8–10 over the block (cheap next to the sampling)
+    n_u, n_v = np.cos(theta), np.sin(theta)
+    smin1, smax1 = np.full(u.size, np.inf), np.zeros(u.size)
+    smax8 = np.full(u.size, -np.inf)
+    for r in np.arange(0.5, o.extreme_px + 0.25, 0.5):
+        mn = bilinear(smin_f, u + r * n_u, v + r * n_v)
+        better = mn < smin1
+        smin1 = np.where(better, mn, smin1)
+        smax1 = np.where(better, bilinear(smax_f, u + r * n_u, v + r * n_v), smax1)
+        smax8 = np.maximum(smax8, bilinear(smax_f, u - r * n_u, v - r * n_v))
+    strength = np.minimum(-smin1, smax8)
+    ok = strength > 0
+    t_noise = o.sdd_k * _sdd_noise_gain(3) * noise_dn
+    t_rel = 0.0
+    if ok.any():
+        s = strength[ok]
+        t_rel = frac * float(np.percentile(s, 99.5))
+    t = max(t_noise, t_rel)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        balance = smax8 / -smin1
+    ok &= (strength > t) & (balance > 1.0 / o.balance_max) & (balance < o.balance_max)
+    ok &= ~((smax1 < 0) & (smax1 <= o.isotropy_min * smin1))  # P1 point-like: a star, not an edge
+    u, v, d, theta, strength = u[ok], v[ok], d[ok], theta[ok], strength[ok]
+    p9 = block[v + o.probe_px * d[:, 1], u + o.probe_px * d[:, 0]]
+    p10 = block[v - o.probe_px * d[:, 1], u - o.probe_px * d[:, 0]]
+    tau_bg = sky_dn + noise_k * noise_dn
+    lo, hi = np.percentile(block[v, u], [5, 95]) if u.size else (np.inf, np.inf)
+    tau_edge = lo + o.edge_level * (hi - lo)  # the paper's ½(max + min) of the edge pixels' grey values
+    arc = (p9 > max(tau_edge, tau_bg)) & (p10 < tau_bg)
+    uv = np.stack([u[arc], v[arc]], axis=1).astype(np.float64)
+    return uv, theta[arc], strength[arc], float(t)
+
+
+def subpixel_edges(image: F64, uv_int: F64, direction_rad: F64, *, max_offset_px: float) -> tuple[F64, F64, NDArray[np.bool_]]:
+    """Sub-pixel edge points by the 1-D energy deviation on a (N + 4) × 3 template with the quadratic correction.
+
+    The template runs along u when |cos θ| ≥ |sin θ| (gradient nearer the u axis), else along v
+    (§III-C-2; the paper's angle ranges refer to its own axes).  Each of its three lines gives a
+    position by :func:`opnav.energy_deviation.edge_center` (9 samples → 7 differences, eq. 25–27);
+    eq. 29–34 turn them into the crossing of the middle line, c.
+
+    Returns (uv (N, 2) sub-pixel points, blur σ_b (N,) px, valid (N,)).
+    """
+    from opnav.energy_deviation import edge_center, quadratic_edge
+
+    h, w = image.shape
+    u = uv_int[:, 0].astype(np.intp)
+    v = uv_int[:, 1].astype(np.intp)
+    along_u = np.abs(np.cos(direction_rad)) >= np.abs(np.sin(direction_rad))
+    s = np.arange(-4, 5)
+    lines = np.array([-1, 0, 1])
+    # along u: rows v−1, v, v+1, samples u−4 … u+4; along v: columns u−1, u, u+1, samples v−4 … v+4
+    uu = np.where(along_u[:, None, None], u[:, None, None] + s[None, None, :], u[:, None, None] + lines[None, :, None])
+    vv = np.where(along_u[:, None, None], v[:, None, None] + lines[None, :, None], v[:, None, None] + s[None, None, :])
+    inside = (uu.min(axis=(1, 2)) >= 0) & (vv.min(axis=(1, 2)) >= 0) & (uu.max(axis=(1, 2)) < w) & (vv.max(axis=(1, 2)) < h)
+    prof = image[np.clip(vv, 0, h - 1), np.clip(uu, 0, w - 1)]  # (N, 3, 9)
+    x1, sig, ok = edge_center(prof)  # eq. 25–27, 12–22 per line
+    _, b, c = quadratic_edge(x1[:, 0], x1[:, 1], x1[:, 2])  # eq. 29–34
+    valid = inside & ok.all(axis=1) & (np.abs(c) <= max_offset_px)
+    c = np.where(valid, c, 0.0)
+    out = uv_int.astype(np.float64).copy()
+    out[:, 0] += np.where(along_u, c, 0.0)
+    out[:, 1] += np.where(along_u, 0.0, c)
+    # width: the difference profile is the edge spread ⊛ a 2-px box (variance 1/3) along the axis;
+    # the axis is inclined to the normal by the edge slope b (eq. 33), which stretches it by √(1 + b²)
+    sig_axis = np.sqrt(np.maximum(sig[:, 1] ** 2 - 1.0 / 3.0, 0.0))
+    blur = np.where(valid, sig_axis / np.sqrt(1.0 + np.where(valid, b, 0.0) ** 2), np.nan)
+    return out, blur, valid
+
+
+def extract_zhang(img: F64, camera, config, *, sun_dir_cam=None, body=None, R_cam_from_body=None, expected=None,
+                  integer_dn: bool = False, timings: dict[str, float] | None = None, options: LimbOptions = LimbOptions()):
+    """Method ``zhang`` of :func:`opnav.extraction.extract`: Zhang et al.'s edge classification and
+    1-D energy-deviation sub-pixel limb, then the same fit and measurement path as ``du``.
+
+    Stages: segmentation (``opnav.segmentation``, picks the target body and its block) → hot-pixel
+    repair → ring filter + SDD limb classification (:func:`limb_edge_pixels`) → stars in the block
+    (:func:`detect_stars`) and the candidates near them dropped → Du's pseudo-edge tests
+    (``opnav.pseudo_edge``: Sun side, hull band, border) → :func:`subpixel_edges` → MSAC ellipse,
+    shape-constrained refit with a body, LOS/position (``extraction._finish``).
+
+    ``img`` is the validated float64 image; ``integer_dn``: the input was integer (noise floor 1/√12 DN).
+    Returns an ``ExtractionResult`` (failures as values, like every method).
+    """
+    import time
+
+    from opnav.extraction import EdgeCandidates, LimbPoints, _fail, _finish, _ideal, _outward_normals, _step_dn
+    from opnav.pseudo_edge import remove_pseudo_edges
+    from opnav.segmentation import segment
+
+    if config.photometric is not None:
+        raise ValueError("ExtractionConfig.photometric is not available for method 'zhang'")
+    timings = {} if timings is None else timings
+    method = "zhang"
+    t0 = time.perf_counter()
+    seg = segment(img, config, expected=expected)
+    timings["segmentation"] = 1e3 * (time.perf_counter() - t0)
+    if isinstance(seg, str):
+        return _fail(method, seg, timings)
+    noise = max(seg.noise_dn, 1.0 / np.sqrt(12.0)) if integer_dn else seg.noise_dn
+    if not noise > 0:
+        return _fail(method, "no_body: the background has no measurable noise (synthetic image without noise?)", timings,
+                     segmentation=seg)
+    u0, v0, u1, v1 = seg.bbox
+    t0 = time.perf_counter()
+    block, _ = repair_hot_pixels(img[v0:v1, u0:u1], noise)
+    hull8 = seg.hull[v0:v1, u0:u1].astype(np.uint8)
+    k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * (3 + seg.scale) + 1,) * 2)
+    band = cv2.dilate(hull8, k).astype(bool) & ~cv2.erode(hull8, k).astype(bool)  # pseudo_edge's band, 1 px wider
+    uv_b, theta, strength, thr = limb_edge_pixels(
+        block, noise_dn=noise, sky_dn=seg.background_dn, frac=config.gradient_threshold, noise_k=config.gradient_noise_k,
+        search_mask=band, options=options)
+    stars = detect_stars(block, noise_dn=noise)
+    if len(stars) and uv_b.shape[0]:
+        near, _ = cKDTree(stars.uv_px).query(uv_b, distance_upper_bound=options.star_clearance_px)
+        keep = ~np.isfinite(near)
+        uv_b, theta, strength = uv_b[keep], theta[keep], strength[keep]
+    edges = EdgeCandidates(uv_px=uv_b + np.array([u0, v0], dtype=np.float64), magnitude=strength, direction_rad=theta,
+                           threshold=thr)
+    timings["edges"] = 1e3 * (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    full = img.copy()
+    full[v0:v1, u0:u1] = block
+    pseudo = remove_pseudo_edges(
+        full, camera, seg, edges, sun_dir_cam=sun_dir_cam, cos_min=config.sun_cos_min, probe_px=config.dark_probe_px,
+        band_px=2 + seg.scale, border_px=6,
+    )
+    timings["pseudo_edges"] = 1e3 * (time.perf_counter() - t0)
+    stages = {"segmentation": seg, "edges": edges, "pseudo_edges": pseudo, "noise_dn": noise}
+    uv_int = edges.uv_px[pseudo.kept]
+    if uv_int.shape[0] < 6:
+        return _fail(method, f"too_few_points: {uv_int.shape[0]} limb edge points after pseudo-edge removal, the fit needs 6",
+                     timings, **stages)
+    t0 = time.perf_counter()
+    uv, blur, valid = subpixel_edges(full, uv_int, edges.direction_rad[pseudo.kept], max_offset_px=config.max_offset_px)
+    uv, uv_int = uv[valid], uv_int[valid]
+    normal = _outward_normals(full, uv_int)
+    sigma = float(np.median(blur[valid])) if valid.any() else 0.0
+    points = LimbPoints(
+        uv_px=uv,
+        uv_ideal_px=_ideal(camera, uv),
+        normal=normal,
+        step_dn=_step_dn(full, uv, normal, config.dark_probe_px),
+        blur_px=np.full(uv.shape[0], sigma),
+        method=method,
+    )
+    timings["subpixel"] = 1e3 * (time.perf_counter() - t0)
+    return _finish(method, camera, config, body, R_cam_from_body, points, timings, stages)
+
+
+ZHANG_NOISE = EdgeNoiseModel(window_px=3.0, efficiency=2.53, bias_sigma_px=0.0731, harmonic_sigma_px=0.0783)
+"""Edge-noise model (``opnav.limb_noise`` eq. N1) of the ``zhang`` limb points: the template's three
+lines along the edge (window 3 px); κ from the per-point scatter about each frame's offset harmonics,
+σ₀/σ₁ from the RMS of the frames' mean and first-harmonic limb offsets, on rendered smooth
+lunar-Lambert scenes of ``opnav.limb_scenarios`` (full_1024, gibbous_60, crescent_120, low_snr,
+small_r15; seeds 1000–1004; PSF σ 0.8 px).  Reproduce with ``python scripts/bench_zhang.py
+--sections calibrate --seeds 10``; numbers in ``docs/results/zhang.md``."""

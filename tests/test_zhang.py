@@ -200,3 +200,84 @@ def test_exclude_mask_and_bad_input():
     with pytest.raises(ValueError, match="min_pixels"):
         StarOptions(min_pixels=10)
     assert len(detect_stars(np.zeros((5, 5)), noise_dn=1.0)) == 0
+
+
+# ---------------------------------------------------------------- limb (method "zhang")
+
+from opnav.extraction import METHODS, ExtractionConfig, PhotometricModel, extract  # noqa: E402
+from opnav.zhang import ZHANG_NOISE  # noqa: E402
+from opnav.ellipse_fit import sampson_distance  # noqa: E402
+from opnav.limb_noise import EdgeNoiseModel  # noqa: E402
+
+
+def _small(name, **kw):
+    return build(replace(SCENARIOS[name], size=384, radius_px=120.0, center_px=(190.3, 200.7), **kw))
+
+
+def test_zhang_limb_centre_on_rendered_full_disk():
+    sc = _small("full_1024")
+    errs = []
+    for seed in range(3):
+        res = extract(noisy_image(sc, seed), sc.camera, ExtractionConfig(method="zhang"), sun_dir_cam=sc.sun_dir_cam,
+                      body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+        assert res, res.reason
+        assert res.method == "zhang" and res.limb_points.method == "zhang"
+        assert {"segmentation", "edges", "subpixel", "fit", "measure"} <= set(res.timings_ms)
+        lp = res.limb_points
+        assert lp.uv_px.shape[0] > 0.9 * 2 * np.pi * 120  # the whole limb (measured 1.16 points per px of arc)
+        d = sampson_distance(sc.truth.conic, lp.uv_ideal_px[res.fit.inliers])
+        assert 0.0 < np.median(d) < 0.06  # the lunar-Lambert bright rim puts the edge outside: measured 0.027 px
+        assert np.all(np.abs(lp.blur_px - 0.8) < 0.1)  # PSF σ 0.8 px
+        assert np.allclose(np.linalg.norm(lp.normal, axis=1), 1.0)
+        errs.append(res.measurement.center_px - sc.truth.center_px)
+    assert np.sqrt(np.mean(np.sum(np.square(errs), axis=1))) < 0.006  # measured 0.0016 px (du: 0.0021)
+
+
+def test_zhang_crescent_keeps_the_lit_limb_only():
+    sc = _small("crescent_120")
+    res = extract(noisy_image(sc, 0), sc.camera, ExtractionConfig(method="zhang"), sun_dir_cam=sc.sun_dir_cam,
+                  body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    assert res, res.reason
+    d = sampson_distance(sc.truth.conic, res.limb_points.uv_ideal_px)
+    assert np.mean(np.abs(d) < 0.5) > 0.97  # no terminator points
+    assert np.linalg.norm(res.measurement.center_px - sc.truth.center_px) < 0.03  # measured 0.008 (du: ≈ 0.13 at 1024²)
+
+
+def test_zhang_stars_next_to_the_limb_are_not_limb_points():
+    sc = _small("stars_hot_pixels", n_stars=60)
+    res = extract(noisy_image(sc, 0), sc.camera, ExtractionConfig(method="zhang"), sun_dir_cam=sc.sun_dir_cam,
+                  body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    assert res, res.reason
+    stars = sc.camera.project(sc.stars_dir_cam)
+    r_star = np.linalg.norm(stars - sc.truth.center_px, axis=1) - 120.0
+    near = stars[(r_star > 1.0) & (r_star < 8.0)]  # stars just outside the disk
+    assert near.shape[0] >= 1
+    dist, _ = cKDTree(near).query(res.limb_points.uv_px)
+    assert np.all(dist > 2.0)  # measured: nearest limb point 4.7 px from such a star
+    d = sampson_distance(sc.truth.conic, res.limb_points.uv_ideal_px[res.fit.inliers])
+    assert np.abs(d).max() < 0.5
+
+
+def test_zhang_bad_input_is_a_failure_value():
+    sc = _small("full_1024")
+    cfg = ExtractionConfig(method="zhang")
+    assert "zhang" in METHODS
+    res = extract(np.zeros((sc.camera.height, sc.camera.width), np.uint16), sc.camera, cfg)
+    assert not res and res.status == "no_body"
+    res = extract(np.zeros((10, 10)), sc.camera, cfg)
+    assert not res and res.status == "invalid_image" and "shape" in res.reason
+    img = noisy_image(sc, 0).astype(np.float64)
+    img[5, 5] = np.nan
+    res = extract(img, sc.camera, cfg)
+    assert not res and res.status == "invalid_image" and "NaN" in res.reason
+    flat_sky = np.full((sc.camera.height, sc.camera.width), 100.0) + np.random.default_rng(0).normal(0, 2, (384, 384))
+    res = extract(flat_sky, sc.camera, cfg)
+    assert not res and res.status == "no_body"
+    with pytest.raises(ValueError, match="photometric"):
+        extract(noisy_image(sc, 0), sc.camera, ExtractionConfig(method="zhang", photometric=PhotometricModel()),
+                sun_dir_cam=sc.sun_dir_cam, body=sc.body)
+
+
+def test_zhang_noise_model_is_calibrated():
+    assert isinstance(ZHANG_NOISE, EdgeNoiseModel)
+    assert ZHANG_NOISE.window_px == 3.0 and ZHANG_NOISE.efficiency > 1.0 and ZHANG_NOISE.bias_sigma_px > 0
