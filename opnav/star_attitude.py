@@ -229,7 +229,7 @@ def _check_inputs(uv_px, cov_px2, prior_cov_rad2) -> tuple[F64, F64, F64]:
     cov = np.asarray(cov_px2, dtype=np.float64)
     if cov.shape != (uv.shape[0], 2, 2) or not np.all(np.isfinite(cov)):
         raise ValueError(f"cov_px2 must be finite (N, 2, 2) = ({uv.shape[0]}, 2, 2), got shape {cov.shape}")
-    if uv.shape[0] and np.any(np.linalg.det(cov) <= 0):
+    if uv.shape[0] and np.any(np.linalg.eigvalsh(0.5 * (cov + np.swapaxes(cov, 1, 2))) <= 0):
         raise ValueError("cov_px2: every centroid covariance must be positive definite")
     prior = np.asarray(prior_cov_rad2, dtype=np.float64)
     if prior.shape != (3, 3) or not np.all(np.isfinite(prior)) or np.any(np.linalg.eigvalsh(0.5 * (prior + prior.T)) < 0):

@@ -21,7 +21,8 @@ made with the estimated attitude (``R_cam_from_body``) and the filter gets the e
 and its covariance (``opnav.star_attitude.with_attitude_covariance``) instead of the stored one and
 the dataset's σ.  A frame whose solve fails uses the stored attitude and σ; the reason is logged
 and counted (``metrics.json`` → ``filter.attitude``).  Extraction itself runs with the stored
-attitude (it only steers the Sun-side pseudo-edge test, insensitive at the 1e-4 rad level).
+attitude (its segmentation gives the body mask the star detection needs; the attitude only steers
+its Sun-side pseudo-edge test and body-shape options, insensitive to 1e-4 rad).
 """
 
 from __future__ import annotations

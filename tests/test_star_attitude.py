@@ -162,6 +162,8 @@ def test_bad_input_raises(catalog):
         star_attitude(CAMERA, catalog, np.zeros((3, 3)), np.zeros((3, 2, 2)), q, PRIOR_COV)
     with pytest.raises(ValueError, match="cov_px2"):
         star_attitude(CAMERA, catalog, np.zeros((3, 2)), np.zeros((3, 2, 2)), q, PRIOR_COV)
+    with pytest.raises(ValueError, match="positive definite"):
+        star_attitude(CAMERA, catalog, np.zeros((3, 2)), np.tile(-np.eye(2), (3, 1, 1)), q, PRIOR_COV)
     with pytest.raises(ValueError, match="prior_cov_rad2"):
         star_attitude(CAMERA, catalog, np.zeros((3, 2)), np.tile(np.eye(2), (3, 1, 1)), q, -PRIOR_COV)
     with pytest.raises(ValueError, match="not unit"):
