@@ -50,9 +50,13 @@ and b₁, b₂ a centre shift, so they are invisible in the residuals.  To first
 δyᵢ = jᵢ·nᵢ δᵢ, δn = −P_n Hᵀ W δy and δr = J δn (eq. H3); with one-sigmas
 (``bias_sigma_px``, ``harmonic_sigma_px``, ``harmonic_sigma_px``) the covariance adds
 
-    P_r += S diag(σ₀², σ₁², σ₁²) Sᵀ,   S = ∂r/∂(b₀, b₁, b₂)  (3 × 3, m/px)              (H4)
+    P_r += S diag(σ₀², σ₁², σ₂²) Sᵀ,   S = ∂r/∂(b₀, b₁, b₂)  (3 × 3, m/px)              (H4)
 
-and S is returned as ``bias_sensitivity_m_per_px`` whenever normals are given.
+and S is returned as ``bias_sensitivity_m_per_px`` whenever normals are given.  The harmonic
+modes may be taken about a reference angle ψ, δᵢ = b₀ + b₁ cos(φᵢ − ψ) + b₂ sin(φᵢ − ψ): with ψ
+the Sun's azimuth in the image, b₁ is the photometric offset's harmonic towards the Sun and b₂
+the much smaller one across it (σ₂ ≪ σ₁, ``docs/results/measurement.md``); ψ = 0 (default) and
+σ₂ = σ₁ is the isotropic case.
 
 Correlated limb-point errors
 ----------------------------
@@ -311,21 +315,26 @@ def fit_cone(
     return ConeFit(n=n, n_cov=n_cov, inliers=inl, z=z, nis=float(np.sum(z[inl] ** 2) / dof), wls_cov=wls_cov)
 
 
-def offset_modes(normal: ArrayLike, n_points: int) -> F64:
-    """Systematic-offset modes (N, 3) [1, cos φ, sin φ] of unit outward normals (N, 2), φ = atan2(n_v, n_u)."""
+def offset_modes(normal: ArrayLike, n_points: int, reference_rad: float = 0.0) -> F64:
+    """Systematic-offset modes (N, 3) [1, cos(φ − ψ), sin(φ − ψ)] of unit outward normals (N, 2),
+    φ = atan2(n_v, n_u), ψ = ``reference_rad``."""
     nrm = np.asarray(normal, dtype=np.float64)
     if nrm.shape != (n_points, 2) or not np.all(np.isfinite(nrm)):
         raise ValueError(f"normal must be finite with shape ({n_points}, 2), got {nrm.shape}")
+    if not np.isfinite(reference_rad):
+        raise ValueError(f"reference_rad must be finite, got {reference_rad!r}")
     nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
-    return np.column_stack([np.ones(n_points), nrm[:, 0], nrm[:, 1]])
+    c, s = np.cos(reference_rad), np.sin(reference_rad)
+    return np.column_stack([np.ones(n_points), c * nrm[:, 0] + s * nrm[:, 1], c * nrm[:, 1] - s * nrm[:, 0]])
 
 
-def bias_sensitivity(cone: ConeFit, sw: F64, dsw: F64, cov: F64, normal: ArrayLike) -> F64:
-    """∂n/∂(b₀, b₁, b₂) (3, 3) of the cone solve for offsets δᵢ = b₀ + b₁ cos φᵢ + b₂ sin φᵢ (px) of
-    the points along their unit outward ``normal`` (N, 2), first order: δyᵢ = jᵢ·nᵢ δᵢ,
-    δn = −P_n Hᵀ W δy (eq. H4)."""
-    modes = offset_modes(normal, sw.shape[0])
-    nrm = modes[:, 1:]
+def bias_sensitivity(cone: ConeFit, sw: F64, dsw: F64, cov: F64, normal: ArrayLike, reference_rad: float = 0.0) -> F64:
+    """∂n/∂(b₀, b₁, b₂) (3, 3) of the cone solve for offsets δᵢ = b₀ + b₁ cos(φᵢ − ψ) + b₂ sin(φᵢ − ψ)
+    (px, ψ = ``reference_rad``) of the points along their unit outward ``normal`` (N, 2), first order:
+    δyᵢ = jᵢ·nᵢ δᵢ, δn = −(HᵀWH)⁻¹ Hᵀ W δy (eq. H4)."""
+    modes = offset_modes(normal, sw.shape[0], reference_rad)
+    nrm = np.asarray(normal, dtype=np.float64)
+    nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
     inl = cone.inliers
     j = np.einsum("c,ncd->nd", cone.n, dsw[inl])  # ∂yᵢ/∂(u, v)
     dy = np.einsum("nd,nd->n", j, nrm[inl])[:, None] * modes[inl]  # (N_inl, 3)
@@ -333,14 +342,18 @@ def bias_sensitivity(cone: ConeFit, sw: F64, dsw: F64, cov: F64, normal: ArrayLi
     return -cone.wls_cov @ (sw[inl].T @ (w[:, None] * dy))
 
 
-def offset_variances(bias_sigma_px: float, harmonic_sigma_px: float, normal: ArrayLike | None) -> F64:
-    """diag(σ₀², σ₁², σ₁²) of eq. (H4), checked."""
-    for name, v in (("bias_sigma_px", bias_sigma_px), ("harmonic_sigma_px", harmonic_sigma_px)):
+def offset_variances(
+    bias_sigma_px: float, harmonic_sigma_px: float, normal: ArrayLike | None, cross_harmonic_sigma_px: float | None = None
+) -> F64:
+    """diag(σ₀², σ₁², σ₂²) of eq. (H4), checked; σ₂ = ``cross_harmonic_sigma_px``, σ₁ when None."""
+    sigma2 = harmonic_sigma_px if cross_harmonic_sigma_px is None else cross_harmonic_sigma_px
+    for name, v in (("bias_sigma_px", bias_sigma_px), ("harmonic_sigma_px", harmonic_sigma_px),
+                    ("cross_harmonic_sigma_px", sigma2)):
         if not (np.isfinite(v) and v >= 0):
             raise ValueError(f"{name} must be >= 0, got {v!r}")
-    if (bias_sigma_px > 0 or harmonic_sigma_px > 0) and normal is None:
+    if (bias_sigma_px > 0 or harmonic_sigma_px > 0 or sigma2 > 0) and normal is None:
         raise ValueError("bias_sigma_px / harmonic_sigma_px > 0 need the limb normals (normal=...)")
-    return np.array([bias_sigma_px, harmonic_sigma_px, harmonic_sigma_px]) ** 2
+    return np.array([bias_sigma_px, harmonic_sigma_px, sigma2]) ** 2
 
 
 def check_points(uv_px: ArrayLike) -> F64:
@@ -364,6 +377,8 @@ def solve_horizon(
     normal: ArrayLike | None = None,
     bias_sigma_px: float = 0.0,
     harmonic_sigma_px: float = 0.0,
+    cross_harmonic_sigma_px: float | None = None,
+    harmonic_reference_rad: float = 0.0,
     point_corr: sparse.spmatrix | None = None,
     options: HorizonOptions = HorizonOptions(),
 ) -> HorizonFit | HorizonFailure:
@@ -388,6 +403,10 @@ def solve_horizon(
     bias_sigma_px, harmonic_sigma_px : float, px
         One-sigmas of the common offset b₀ and of the first-harmonic offsets b₁, b₂ of all points
         along their normals, added to the covariance as consider parameters (eq. H4); 0 adds nothing.
+    cross_harmonic_sigma_px : float, px, optional
+        One-sigma σ₂ of the harmonic b₂ (default: ``harmonic_sigma_px``, isotropic).
+    harmonic_reference_rad : float, rad
+        Reference angle ψ of the harmonic modes cos(φ − ψ), sin(φ − ψ) (e.g. the Sun's image azimuth); 0: cos φ, sin φ.
     point_corr : (N, N) sparse, optional
         Correlation of the points' errors (:func:`opnav.limb_noise.limb_point_correlation`); the
         covariance is then the sandwich of eq. (H5).
@@ -405,7 +424,7 @@ def solve_horizon(
     """
     uv = check_points(uv_px)
     cov = point_covariances(uv, sigma_px, cov_px2)
-    offset_var = offset_variances(bias_sigma_px, harmonic_sigma_px, normal)
+    offset_var = offset_variances(bias_sigma_px, harmonic_sigma_px, normal, cross_harmonic_sigma_px)
     T = whitening(radii_m, R_cam_from_body)
     s, ds = rays_and_jacobians(camera, uv)
     sw, dsw = whiten_rays(T, s, ds)
@@ -419,7 +438,7 @@ def solve_horizon(
     r = Tinv @ r_w
     J = Tinv @ (np.eye(3) - np.outer(n, n) / k) / np.sqrt(k)  # eq. (H3)
     P = J @ cone.n_cov @ J.T
-    S = np.full((3, 3), np.nan) if normal is None else J @ bias_sensitivity(cone, sw, dsw, cov, normal)
+    S = np.full((3, 3), np.nan) if normal is None else J @ bias_sensitivity(cone, sw, dsw, cov, normal, harmonic_reference_rad)
     if np.any(offset_var > 0):
         P = P + (S * offset_var) @ S.T  # eq. (H4)
     return HorizonFit(r, 0.5 * (P + P.T), cone, T, S)

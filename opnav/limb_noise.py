@@ -42,9 +42,11 @@ confident in variance on a long arc (the effective number of independent points 
 Systematic offsets by photometric state.  The consider σ₀, σ₁ of the offsets b₀ + b₁ cos φ +
 b₂ sin φ (eq. H4 of :mod:`opnav.horizon`) depend on the phase angle α: the photometric offset of
 the intensity edge from the geometric limb follows the local incidence at the limb,
-μ₀ ≈ sin α cos(φ − φ_sun), so its first harmonic grows with α.  :meth:`EdgeNoiseModel.offset_sigmas`
-interpolates a table σ₀(α), σ₁(α) calibrated on rendered frames of the model's photometric state
-(reflectance law, PSF, corrected or not) and falls back to the pooled constants when α is unknown.
+μ₀ ≈ sin α cos(φ − φ_sun), so its first harmonic points at the Sun's image azimuth φ_sun and grows
+with α.  :meth:`EdgeNoiseModel.offset_sigmas` interpolates a table σ₀(α), σ₁(α) (harmonic along
+φ_sun) and σ₂(α) (across it) calibrated on rendered frames of the model's photometric state
+(reflectance law, PSF, corrected or not), and falls back to the pooled isotropic constants when the
+illumination is unknown; :class:`LimbIllumination` carries α and φ_sun.
 """
 
 from __future__ import annotations
@@ -91,9 +93,10 @@ class EdgeNoiseModel:
         harmonic.  Unlike ``min_sigma_px`` it adds to the noise instead of flooring it.
     correlation_amplitude, correlation_length_px : float
         a and L of the along-limb correlation (eq. N2); L = 0 treats the points as independent.
-    phase_deg, bias_sigma_by_phase_px, harmonic_sigma_by_phase_px : tuple of float
-        Table σ₀(α), σ₁(α) of the offset one-sigmas against the phase angle (deg, increasing),
-        used by :meth:`offset_sigmas` when the phase is known; empty: the pooled constants.
+    phase_deg, bias_sigma_by_phase_px, harmonic_sigma_by_phase_px, cross_harmonic_sigma_by_phase_px : tuple of float
+        Table σ₀(α), σ₁(α), σ₂(α) of the offset one-sigmas against the phase angle (deg, increasing):
+        b₀, the harmonic towards the Sun's image azimuth and the one across it; used by
+        :meth:`offset_sigmas` when the illumination is known; empty: the pooled constants.
     """
 
     window_px: float = 5.0
@@ -108,6 +111,7 @@ class EdgeNoiseModel:
     phase_deg: tuple[float, ...] = ()
     bias_sigma_by_phase_px: tuple[float, ...] = ()
     harmonic_sigma_by_phase_px: tuple[float, ...] = ()
+    cross_harmonic_sigma_by_phase_px: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("window_px", "efficiency"):
@@ -119,22 +123,69 @@ class EdgeNoiseModel:
                 raise ValueError(f"EdgeNoiseModel.{name} must be >= 0, got {getattr(self, name)!r}")
         if not 0.0 <= self.correlation_amplitude <= 1.0:
             raise ValueError(f"EdgeNoiseModel.correlation_amplitude must be in [0, 1], got {self.correlation_amplitude!r}")
-        table = (self.phase_deg, self.bias_sigma_by_phase_px, self.harmonic_sigma_by_phase_px)
+        table = (self.phase_deg, self.bias_sigma_by_phase_px, self.harmonic_sigma_by_phase_px,
+                 self.cross_harmonic_sigma_by_phase_px)
         if len({len(t) for t in table}) != 1:
-            raise ValueError("EdgeNoiseModel.phase_deg, bias_sigma_by_phase_px and harmonic_sigma_by_phase_px must have equal lengths")
+            raise ValueError("EdgeNoiseModel.phase_deg and the three *_sigma_by_phase_px tables must have equal lengths")
         if self.phase_deg and (np.any(np.diff(self.phase_deg) <= 0) or np.any(np.asarray(table[1:]) < 0)):
             raise ValueError("EdgeNoiseModel.phase_deg must increase and the σ tables must be >= 0")
 
-    def offset_sigmas(self, phase_rad: float | None = None) -> tuple[float, float]:
-        """(σ₀, σ₁), px, of the systematic offsets at phase angle ``phase_rad`` (linear in the table,
-        constant beyond its ends); the pooled ``bias_sigma_px``, ``harmonic_sigma_px`` without a phase or table."""
+    @property
+    def sun_aligned(self) -> bool:
+        """True when the model has a phase table, i.e. its harmonics are taken about the Sun's azimuth."""
+        return bool(self.phase_deg)
+
+    def offset_sigmas(self, phase_rad: float | None = None) -> tuple[float, float, float]:
+        """(σ₀, σ₁, σ₂), px, of the systematic offsets at phase angle ``phase_rad`` (linear in the table,
+        constant beyond its ends; σ₁ towards the Sun's image azimuth, σ₂ across it); the pooled isotropic
+        (``bias_sigma_px``, ``harmonic_sigma_px``, ``harmonic_sigma_px``) without a phase or a table."""
         if phase_rad is None or not self.phase_deg:
-            return self.bias_sigma_px, self.harmonic_sigma_px
+            return self.bias_sigma_px, self.harmonic_sigma_px, self.harmonic_sigma_px
         if not (np.isfinite(phase_rad) and 0.0 <= phase_rad <= np.pi):
             raise ValueError(f"phase_rad must be in [0, π], got {phase_rad!r}")
         a = np.degrees(phase_rad)
-        return (float(np.interp(a, self.phase_deg, self.bias_sigma_by_phase_px)),
-                float(np.interp(a, self.phase_deg, self.harmonic_sigma_by_phase_px)))
+        return tuple(float(np.interp(a, self.phase_deg, t)) for t in (  # type: ignore[return-value]
+            self.bias_sigma_by_phase_px, self.harmonic_sigma_by_phase_px, self.cross_harmonic_sigma_by_phase_px))
+
+
+@dataclass(frozen=True)
+class LimbIllumination:
+    """What the offset model needs to know about the illumination of one frame.
+
+    Attributes
+    ----------
+    phase_rad : float
+        Phase angle α between body → Sun and body → camera, rad, in [0, π].
+    sun_azimuth_rad : float
+        Image azimuth φ_sun = atan2(Δv, Δu) of the direction from the body's centre towards the Sun
+        (the outward normal angle of the most lit limb point), rad.
+    """
+
+    phase_rad: float
+    sun_azimuth_rad: float
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.phase_rad) and 0.0 <= self.phase_rad <= np.pi):
+            raise ValueError(f"LimbIllumination.phase_rad must be in [0, π], got {self.phase_rad!r}")
+        if not np.isfinite(self.sun_azimuth_rad):
+            raise ValueError(f"LimbIllumination.sun_azimuth_rad must be finite, got {self.sun_azimuth_rad!r}")
+
+    @classmethod
+    def from_directions(cls, sun_dir_cam: ArrayLike, los_cam: ArrayLike, fx: float = 1.0, fy: float = 1.0) -> LimbIllumination:
+        """From the unit body → Sun vector and the camera → body line of sight (camera frame): α = acos(−ŝ·l̂);
+        φ_sun from the image motion of the centre point moved towards the Sun, d(u, v) ∝ (fx (s_x − s_z l_x/l_z),
+        fy (s_y − s_z l_y/l_z))."""
+        s = np.asarray(sun_dir_cam, dtype=np.float64)
+        los = np.asarray(los_cam, dtype=np.float64)
+        for name, v in (("sun_dir_cam", s), ("los_cam", los)):
+            if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) == 0:
+                raise ValueError(f"{name} must be a finite non-zero 3-vector, got {v.tolist()!r}")
+        if los[2] <= 0:
+            raise ValueError(f"los_cam must point in front of the camera (z > 0), got {los.tolist()!r}")
+        s, los = s / np.linalg.norm(s), los / np.linalg.norm(los)
+        phase = float(np.arccos(np.clip(-(s @ los), -1.0, 1.0)))
+        du, dv = fx * (s[0] - s[2] * los[0] / los[2]), fy * (s[1] - s[2] * los[1] / los[2])
+        return cls(phase, float(np.arctan2(dv, du)))
 
 
 DU_ZERNIKE5 = EdgeNoiseModel(window_px=5.0, efficiency=2.34, bias_sigma_px=0.0828, harmonic_sigma_px=0.0659)

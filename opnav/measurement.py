@@ -23,6 +23,7 @@ from opnav.limb_noise import (
     DU_ZERNIKE5,
     DU_ZERNIKE5_CORRECTED,
     EdgeNoiseModel,
+    LimbIllumination,
     edge_noise_dn,
     edge_sigma_px,
     estimate_gain_e_per_dn,
@@ -159,12 +160,12 @@ def _apparent_radius(A: F64, r: F64) -> float:
     return float(np.sqrt(half[0] * half[1]))
 
 
-def _cone_bias_sensitivity(camera: Camera, uv: F64, size, sigma_px, cov_px2, normal) -> tuple[F64, F64]:
+def _cone_bias_sensitivity(camera: Camera, uv: F64, size, sigma_px, cov_px2, normal, reference_rad) -> tuple[F64, F64]:
     """∂los/∂b (3, 3) and ∂θ/∂b (3,) of a circular-cone solve ``size`` for limb offsets b along the
     normals: ∂m/∂b of eq. H4 (:func:`opnav.horizon.bias_sensitivity`) through eq. A2 of
     :mod:`opnav.apparent_size`, ∂e/∂m = (I − e eᵀ)/‖m‖, ∂θ/∂m = mᵀ/(‖m‖³ sin θ)."""
     s, ds = rays_and_jacobians(camera, uv)
-    S = bias_sensitivity(size.cone, s, ds, point_covariances(uv, sigma_px, cov_px2), normal)
+    S = bias_sensitivity(size.cone, s, ds, point_covariances(uv, sigma_px, cov_px2), normal, reference_rad)
     m = size.cone.n
     norm = float(np.linalg.norm(m))
     e = m / norm
@@ -193,6 +194,8 @@ def measure_limb(
     normal: ArrayLike | None = None,
     bias_sigma_px: float = 0.0,
     harmonic_sigma_px: float = 0.0,
+    cross_harmonic_sigma_px: float | None = None,
+    harmonic_reference_rad: float = 0.0,
     point_corr=None,
     options: HorizonOptions = HorizonOptions(),
 ) -> Measurement:
@@ -215,6 +218,8 @@ def measure_limb(
     normal : (N, 2), optional — unit outward normals; with ``bias_sigma_px`` / ``harmonic_sigma_px`` > 0
         systematic offsets of the points along them are added to the covariances (eq. H4 of
         :mod:`opnav.horizon`).
+    cross_harmonic_sigma_px : float, optional, and harmonic_reference_rad : float — σ₂ of the harmonic b₂
+        (default σ₁) and the reference angle ψ of the modes cos(φ − ψ), sin(φ − ψ) (eq. H4).
     point_corr : (N, N) sparse, optional — correlation of the points' errors
         (:func:`opnav.limb_noise.limb_point_correlation`, eq. H5 of :mod:`opnav.horizon`).
     options : HorizonOptions
@@ -230,9 +235,13 @@ def measure_limb(
         normal=normal,
         bias_sigma_px=bias_sigma_px,
         harmonic_sigma_px=harmonic_sigma_px,
+        cross_harmonic_sigma_px=cross_harmonic_sigma_px,
+        harmonic_reference_rad=harmonic_reference_rad,
         point_corr=point_corr,
         options=options,
     )
+    sigma2 = harmonic_sigma_px if cross_harmonic_sigma_px is None else cross_harmonic_sigma_px
+    offset_sigma = np.array([bias_sigma_px, harmonic_sigma_px, sigma2])
     if radii_m is None:
         size = fit_circular_cone(camera, uv, **noise)
         if not size:
@@ -242,7 +251,7 @@ def measure_limb(
         if normal is None:
             los_S, radius_S = _nan(3, 3), _nan(3)
         else:
-            los_S, radius_S = _cone_bias_sensitivity(camera, uv, size, sigma_px, cov_px2, normal)
+            los_S, radius_S = _cone_bias_sensitivity(camera, uv, size, sigma_px, cov_px2, normal, harmonic_reference_rad)
         return Measurement(
             t_ns=int(t_ns),
             method=method,
@@ -262,7 +271,7 @@ def measure_limb(
             n_rejected=int(np.count_nonzero(~cone.inliers)),
             inliers=cone.inliers,
             nis=cone.nis,
-            offset_sigma_px=np.array([bias_sigma_px, harmonic_sigma_px, harmonic_sigma_px]),
+            offset_sigma_px=offset_sigma,
             los_bias_sensitivity_per_px=los_S,
             radius_bias_sensitivity_rad_per_px=radius_S,
         )
@@ -299,7 +308,7 @@ def measure_limb(
         inliers=fit.cone.inliers,
         nis=fit.cone.nis,
         position_bias_sensitivity_m_per_px=fit.bias_sensitivity_m_per_px,
-        offset_sigma_px=np.array([bias_sigma_px, harmonic_sigma_px, harmonic_sigma_px]),
+        offset_sigma_px=offset_sigma,
     )
 
 
@@ -314,14 +323,15 @@ def measure_limb_points(
     noise_model: EdgeNoiseModel = DU_ZERNIKE5,
     gain_e_per_dn: float | None = None,
     background_dn: float = 0.0,
-    phase_rad: float | None = None,
+    illumination: LimbIllumination | None = None,
     options: HorizonOptions = HorizonOptions(),
 ) -> Measurement:
     """:func:`measure_limb` on an extraction's ``LimbPoints``, with per-point covariances from the
     edge-noise model (:mod:`opnav.limb_noise`, eq. N1) evaluated on each point's contrast and blur,
     their along-limb correlation (eq. N2), and the model's systematic limb offsets as consider
-    parameters: σ₀, σ₁ at the phase angle ``phase_rad`` (:meth:`EdgeNoiseModel.offset_sigmas`; the
-    pooled ``bias_sigma_px``, ``harmonic_sigma_px`` when it is None).
+    parameters: with ``illumination`` and a model with a phase table, σ₀, σ₁, σ₂ at its phase angle
+    with the harmonics about the Sun's image azimuth (:meth:`EdgeNoiseModel.offset_sigmas`), else the
+    pooled isotropic ``bias_sigma_px``, ``harmonic_sigma_px`` about φ = 0.
 
     ``noise_dn`` is the image's background noise (DN); with ``gain_e_per_dn`` the shot noise at the
     edge midpoint (``background_dn`` + step/2, DN above the bias) is added.  Pixel-level points
@@ -342,7 +352,8 @@ def measure_limb_points(
     normal = np.asarray(limb_points.normal, dtype=np.float64)[good]
     cov = limb_point_cov(normal, sigma, model=noise_model)
     uv = np.asarray(limb_points.uv_px, dtype=np.float64)[good]
-    sigma0, sigma1 = noise_model.offset_sigmas(phase_rad)
+    lit = illumination is not None and noise_model.sun_aligned
+    sigma0, sigma1, sigma2 = noise_model.offset_sigmas(illumination.phase_rad if lit else None)
     meas = measure_limb(
         t_ns,
         limb_points.method,
@@ -354,6 +365,8 @@ def measure_limb_points(
         normal=normal,
         bias_sigma_px=sigma0,
         harmonic_sigma_px=sigma1,
+        cross_harmonic_sigma_px=sigma2,
+        harmonic_reference_rad=illumination.sun_azimuth_rad if lit else 0.0,
         point_corr=limb_point_correlation(uv, model=noise_model),
         options=options,
     )
@@ -399,8 +412,8 @@ def measure_extraction(
         (:func:`opnav.limb_bias.predict_limb_offsets` at a first estimate); the points are moved
         inward by them before the solve (:func:`opnav.limb_bias.correct_limb_points`).
     sun_dir_cam : (3,), optional — unit vector body → Sun, camera frame; with it the consider σs
-        are taken at the phase angle between it and the extraction's line of sight (eq. H4,
-        :meth:`opnav.limb_noise.EdgeNoiseModel.offset_sigmas`).
+        are taken at the phase angle and Sun azimuth of the extraction's line of sight (eq. H4,
+        :class:`opnav.limb_noise.LimbIllumination`, :meth:`opnav.limb_noise.EdgeNoiseModel.offset_sigmas`).
     options : HorizonOptions.
     """
     if not result or result.limb_points is None:
@@ -426,21 +439,17 @@ def measure_extraction(
         R_cam_from_body=R_cam_from_body,
         noise_model=noise_model,
         gain_e_per_dn=gain_e_per_dn,
-        phase_rad=_phase_rad(result, sun_dir_cam),
+        illumination=_illumination(camera, result, sun_dir_cam),
         options=options,
     )
 
 
-def _phase_rad(result: ExtractionResult, sun_dir_cam: ArrayLike | None) -> float | None:
-    """Phase angle, rad, between the body → Sun and body → camera directions at the extraction's
-    line of sight; None without a Sun direction or a line of sight."""
+def _illumination(camera: Camera, result: ExtractionResult, sun_dir_cam: ArrayLike | None) -> LimbIllumination | None:
+    """Phase angle and Sun image azimuth at the extraction's line of sight; None without a Sun
+    direction or a line of sight."""
     if sun_dir_cam is None or result.measurement is None:
         return None
-    sun = np.asarray(sun_dir_cam, dtype=np.float64)
     los = np.asarray(result.measurement.los_cam, dtype=np.float64)
-    if sun.shape != (3,) or not np.all(np.isfinite(sun)) or np.linalg.norm(sun) == 0:
-        raise ValueError(f"sun_dir_cam must be a finite non-zero 3-vector, got {sun.tolist()!r}")
-    if not np.all(np.isfinite(los)):
+    if not (np.all(np.isfinite(los)) and los[2] > 0):
         return None
-    c = -(los @ sun) / (np.linalg.norm(los) * np.linalg.norm(sun))
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+    return LimbIllumination.from_directions(sun_dir_cam, los, camera.fx, camera.fy)

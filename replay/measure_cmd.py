@@ -10,6 +10,14 @@ omitted) is ``--body-quat X Y Z W`` (scipy's ``Rotation.from_quat([x, y, z, w])`
 covariances ``position_cov_cam_m2``, ``los_cov``, ``apparent_radius_sigma_rad``; the conic-based
 position of the extraction stays as ``conic_position_cam_m``/``conic_range_m``.
 
+``--photometric`` removes the predicted photometric limb offset before the fit
+(``ExtractionConfig.photometric``: render-and-extract at the first fit, ``opnav.limb_bias``) with the
+reflectance law ``--reflectance`` (``--lunar-lambert-l`` fixes its limb parameter, default McEwen's
+L(α)) and PSF σ ``--psf-sigma`` (default: the extraction's edge-width estimate); it needs
+``--sun-dir`` and a body.  The measurement then uses the corrected noise model
+(``opnav.limb_noise.DU_ZERNIKE5_CORRECTED``).  With ``--sun-dir`` the consider σs of the limb
+offsets are taken at the frame's phase angle (``offset_sigma_px`` in the output).
+
 Exit codes: 0 measured, 1 the extraction failed (status and reason printed), 2 bad flags or an
 unreadable file.  With ``--json`` one JSON object is printed on stdout; ``measurement_fields``
 builds it, so other fields can be added in one place.
@@ -26,10 +34,12 @@ import numpy as np
 
 from opnav.bodies import Body, body_from_radii, get_body
 from opnav.camera import Camera
-from opnav.extraction import METHODS, ExtractionConfig, ExtractionResult, extract
+from opnav.extraction import METHODS, ExtractionConfig, ExtractionResult, PhotometricModel, extract
 from opnav.frame import rotation_from_quat
 from opnav.imageio import ImageReadError, read_image
 from opnav.measurement import Measurement, measure_extraction
+from opnav.photometry import REFLECTANCE
+from opnav.render import SurfaceConfig
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,6 +62,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="du", choices=METHODS, help="extraction method (default du)")
     parser.add_argument("--zernike-size", type=int, default=5, choices=(5, 7), help="Zernike mask size")
     parser.add_argument("--edge-blur", type=float, default=None, help="edge width σ, px (default: estimated)")
+    phot = parser.add_argument_group("photometric limb-offset correction (needs --sun-dir and --body/--body-radii)")
+    phot.add_argument("--photometric", action="store_true",
+                      help="remove the predicted photometric limb offset (render-and-extract) before the fit")
+    phot.add_argument("--reflectance", default="lunar_lambert", choices=sorted(REFLECTANCE),
+                      help="reflectance law of the body for --photometric (default lunar_lambert)")
+    phot.add_argument("--lunar-lambert-l", type=float, default=None, metavar="L",
+                      help="fixed lunar-Lambert limb parameter L in [0, 1] (default: McEwen's L(phase))")
+    phot.add_argument("--psf-sigma", type=float, default=None,
+                      help="PSF σ, px, of the predicted frame (default: the extraction's edge-width estimate)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -134,7 +153,31 @@ def _horizon_fields(h: Measurement) -> dict:
         out[key] = val(getattr(h, key)) if h else None
     out["horizon_n_rejected"] = int(h.n_rejected)
     out["horizon_nis"] = val(h.nis) if h else None
+    out["offset_sigma_px"] = val(h.offset_sigma_px) if h else None
     return out
+
+
+def _photometric(args: argparse.Namespace, body: Body | None, sun: np.ndarray | None) -> PhotometricModel | None:
+    """The ``--photometric`` model, None without the flag; ValueError naming the missing input."""
+    if not args.photometric:
+        extra = [f for f, v in (("--lunar-lambert-l", args.lunar_lambert_l), ("--psf-sigma", args.psf_sigma)) if v is not None]
+        if extra:
+            raise ValueError(f"{', '.join(extra)} only apply with --photometric")
+        return None
+    if sun is None:
+        raise ValueError("--photometric needs --sun-dir (the Sun direction decides where the limb is lit)")
+    if body is None:
+        raise ValueError("--photometric needs the body: --body NAME or --body-radii A B C")
+    if args.method == "canny":
+        raise ValueError("--photometric is not available with --method canny (pixel-level points)")
+    if args.reflectance != "lunar_lambert" and args.lunar_lambert_l is not None:
+        raise ValueError(f"--lunar-lambert-l applies to --reflectance lunar_lambert, not {args.reflectance}")
+    if args.lunar_lambert_l is not None and not (np.isfinite(args.lunar_lambert_l) and 0 <= args.lunar_lambert_l <= 1):
+        raise ValueError(f"--lunar-lambert-l must be in [0, 1], got {args.lunar_lambert_l}")
+    if args.psf_sigma is not None and not (np.isfinite(args.psf_sigma) and args.psf_sigma >= 0):
+        raise ValueError(f"--psf-sigma must be a number of px >= 0, got {args.psf_sigma}")
+    surface = SurfaceConfig(reflectance=args.reflectance, lunar_lambert_L=args.lunar_lambert_l)
+    return PhotometricModel(surface=surface, psf_sigma_px=args.psf_sigma)
 
 
 def _rotation(args: argparse.Namespace) -> np.ndarray | None:
@@ -164,16 +207,20 @@ def run(args: argparse.Namespace) -> int:
         sun = None if args.sun_dir is None else np.asarray(args.sun_dir, dtype=float)
         if sun is not None and not (np.all(np.isfinite(sun)) and np.linalg.norm(sun) > 0):
             raise ValueError(f"--sun-dir must be a finite non-zero vector, got {args.sun_dir}")
-        config = ExtractionConfig(method=args.method, zernike_size=args.zernike_size, edge_blur_px=args.edge_blur)
+        photometric = _photometric(args, body, sun)
+        config = ExtractionConfig(method=args.method, zernike_size=args.zernike_size, edge_blur_px=args.edge_blur,
+                                  photometric=photometric)
     except ValueError as exc:
         return _error(str(exc))
     result = extract(image, camera, config, sun_dir_cam=sun, body=body, R_cam_from_body=R)
     horizon = None
     if body is not None:
         horizon = measure_extraction(
-            0, camera, result, image=image, radii_m=body.radii_m, R_cam_from_body=R, gain_e_per_dn=args.gain
+            0, camera, result, image=image, radii_m=body.radii_m, R_cam_from_body=R, gain_e_per_dn=args.gain,
+            sun_dir_cam=sun,
         )
     fields = measurement_fields(result, horizon)
+    fields["photometric"] = photometric is not None
     if args.json:
         print(json.dumps(fields))
     else:

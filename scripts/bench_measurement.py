@@ -45,7 +45,14 @@ from opnav.extraction import ExtractionConfig, extract
 from opnav.geometry import limb_truth
 from opnav.horizon import offset_modes
 from opnav.limb_bias import LimbOffsetProfile, correct_limb_points, predict_limb_offsets
-from opnav.limb_noise import EdgeNoiseModel, calibrate_efficiency, edge_noise_dn, edge_sigma_px, spherical_correlation
+from opnav.limb_noise import (
+    EdgeNoiseModel,
+    LimbIllumination,
+    calibrate_efficiency,
+    edge_noise_dn,
+    edge_sigma_px,
+    spherical_correlation,
+)
 from opnav.measurement import measure_extraction
 from opnav.render import AU_M, OpticsConfig, SurfaceConfig, render_signal
 from opnav.sensor import SensorConfig, apply_sensor
@@ -129,6 +136,11 @@ def sun_direction(r_cam_m: np.ndarray, phase_deg: float, azimuth_deg: float = 0.
     return np.cos(a) * to_cam + np.sin(a) * side
 
 
+def sun_azimuth(sc: Scenario, sun: np.ndarray) -> float:
+    """The Sun's image azimuth ψ at the true line of sight (:class:`opnav.limb_noise.LimbIllumination`), rad."""
+    return LimbIllumination.from_directions(sun, sc.r_cam_m, sc.camera.fx, sc.camera.fy).sun_azimuth_rad
+
+
 def render(sc: Scenario) -> tuple[np.ndarray, SensorConfig, np.ndarray]:
     sun = sun_direction(sc.r_cam_m, sc.phase_deg, sc.sun_azimuth_deg)
     ref_exposure = 1e-6
@@ -156,11 +168,11 @@ def systematic_offsets(sc: Scenario, signal, sensor, sun, *, raw: bool = False):
     return LimbOffsetProfile(phi[order], off[order])
 
 
-def offset_harmonics(offsets, normal):
-    """Least-squares b₀ + b₁ cos φ + b₂ sin φ of limb offsets (px) against the normal angle, with
+def offset_harmonics(offsets, normal, reference_rad=0.0):
+    """Least-squares b₀ + b₁ cos(φ − ψ) + b₂ sin(φ − ψ) of limb offsets (px) against the normal angle, with
     points more than 1 px from the median left out (gross extraction outliers go to the MSAC)."""
     keep = np.abs(offsets - np.median(offsets)) < 1.0
-    modes = offset_modes(normal, len(offsets))
+    modes = offset_modes(normal, len(offsets), reference_rad)
     b, *_ = np.linalg.lstsq(modes[keep], offsets[keep], rcond=None)
     return b, keep, offsets - modes @ b
 
@@ -297,11 +309,13 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
       beyond the noise, in quadrature (RMS over frames, 4-σ clipped);
     - (a, L) of the along-limb correlation (eq. N2) fitted to the pair products of those normalised
       residuals (pairs within 12 px, same frame);
-    - σ₀(α), σ₁(α) at PHASE_NODES_DEG: Gaussian-kernel RMS of the frames' b₀ and of b₁, b₂ (arcs that
-      resolve them) against the phase; the pooled constants are the plain RMS over all frames.
+    - σ₀(α), σ₁(α), σ₂(α) at PHASE_NODES_DEG: Gaussian-kernel RMS against the phase of the frames' b₀
+      and of their harmonics about the Sun's image azimuth ψ, b₁ (towards the Sun) and b₂ (across),
+      from the arcs that resolve them; the pooled isotropic constants are the plain RMS over all frames.
     Returns the two models and per-frame rows (phase, pipeline, b₀, b₁, b₂) for the table."""
     zn, sn = [], []
-    acc = {name: {"phase": [], "b0": [], "ph1": [], "b12": [], "resid": [], "s1": [], "uv": []} for name in ("raw", "corrected")}
+    acc = {name: {"phase": [], "b0": [], "ph1": [], "b1": [], "b2": [], "resid": [], "s1": [], "uv": []}
+           for name in ("raw", "corrected")}
     rows = []
     for sc in cal_scs:
         signal, sensor, sun = render(sc)
@@ -316,14 +330,16 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
             zn.append(noise[ok])
             sn.append(fr.sigma1[ok])
             wide = _harmonics_resolved(lp.normal)
+            psi = sun_azimuth(sc, sun)
             for name, off in (("raw", fr.offsets), ("corrected", fr.offsets - fr.profile.at(lp.normal))):
-                b, keep, resid = offset_harmonics(off, lp.normal)
+                b, keep, resid = offset_harmonics(off, lp.normal, psi)
                 A = acc[name]
                 A["phase"].append(sc.phase_deg)
                 A["b0"].append(float(np.mean(off[keep])))
                 if wide:
-                    A["ph1"].extend([sc.phase_deg] * 2)
-                    A["b12"].extend(b[1:])
+                    A["ph1"].append(sc.phase_deg)
+                    A["b1"].append(b[1])
+                    A["b2"].append(b[2])
                 A["resid"].append(resid[keep])
                 A["s1"].append(fr.sigma1[keep])
                 A["uv"].append(lp.uv_px[keep])
@@ -348,13 +364,14 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
         var = float(np.mean(np.where(np.abs(zall) < 4.0, zall, 0.0) ** 2))
         a, L, dm, rho = fit_correlation(np.concatenate(dist), np.concatenate(prod), var)
         corr_rows.append((name, dm, rho, a, L))
-        b0, b12 = np.asarray(A["b0"]), np.asarray(A["b12"])
+        b0, b1, b2 = np.asarray(A["b0"]), np.asarray(A["b1"]), np.asarray(A["b2"])
+        table = lambda ph, v: tuple(round(float(x), 4) for x in _kernel_rms(ph, v, PHASE_NODES_DEG))  # noqa: E731
         models.append(EdgeNoiseModel(
-            efficiency=kappa, pattern_sigma_px=pat, correlation_amplitude=a, correlation_length_px=L,
-            bias_sigma_px=float(np.sqrt(np.mean(b0**2))), harmonic_sigma_px=float(np.sqrt(np.mean(b12**2))),
-            phase_deg=PHASE_NODES_DEG,
-            bias_sigma_by_phase_px=tuple(round(float(x), 4) for x in _kernel_rms(A["phase"], b0, PHASE_NODES_DEG)),
-            harmonic_sigma_by_phase_px=tuple(round(float(x), 4) for x in _kernel_rms(A["ph1"], b12, PHASE_NODES_DEG)),
+            efficiency=round(kappa, 3), pattern_sigma_px=round(pat, 4), correlation_amplitude=round(a, 3),
+            correlation_length_px=round(L, 2), bias_sigma_px=round(float(np.sqrt(np.mean(b0**2))), 4),
+            harmonic_sigma_px=round(float(np.sqrt(np.mean(np.r_[b1, b2] ** 2))), 4),
+            phase_deg=PHASE_NODES_DEG, bias_sigma_by_phase_px=table(A["phase"], b0),
+            harmonic_sigma_by_phase_px=table(A["ph1"], b1), cross_harmonic_sigma_by_phase_px=table(A["ph1"], b2),
         ))  # fmt: skip
     return models[0], models[1], rows, corr_rows
 
@@ -373,9 +390,10 @@ class Errors:
     osig: list = field(default_factory=list)
     b: list = field(default_factory=list)
 
-    def add(self, meas, truth, offsets=None, normal=None, sigma=None):
+    def add(self, meas, truth, offsets=None, normal=None, sigma=None, reference_rad=0.0):
         """Record one measurement; with the points' truth ``offsets`` (px), ``normal`` and σ (px) also the
-        weighted fit b = (b₀, b₁, b₂) of those offsets over the solve's inliers (for the decomposition)."""
+        weighted fit b = (b₀, b₁, b₂) of those offsets over the solve's inliers, harmonics about
+        ``reference_rad`` as in the solve (for the decomposition)."""
         self.err.append(meas.position_cam_m - truth)
         self.cov.append(meas.position_cov_cam_m2)
         self.nis.append(meas.nis)
@@ -385,7 +403,7 @@ class Errors:
         self.osig.append(meas.offset_sigma_px)
         if offsets is not None:
             inl = meas.inliers
-            modes = offset_modes(normal[inl], int(inl.sum())) / sigma[inl][:, None]
+            modes = offset_modes(normal[inl], int(inl.sum()), reference_rad) / sigma[inl][:, None]
             self.b.append(np.linalg.lstsq(modes, offsets[inl] / sigma[inl], rcond=None)[0])
 
 
@@ -398,25 +416,28 @@ def axes(r):
 
 
 def decomposition(E, r):
-    """Split each error into the part the fitted offsets explain, e_sys = S b, and the rest, and the
-    reported covariance into P_white = P − S diag(σ²) Sᵀ and the consider part; per axis (LOS, u, v) the
-    RMS (% of range) of e_sys, e_rest and the reported σ (median) of each part; NEES of e_rest against
-    P_white; mean z² of b₀ and of b₁, b₂ against their σ; reported total σ / RMS error per axis."""
+    """Where the covariance is off, per axis (LOS, cross-range u, cross-range v), in ppm of range: the
+    mean error ē over the seeds (the scene's fixed part, which the consider terms and the per-point
+    pattern must cover) and the seed-to-seed std (what the noise part must cover) against the
+    reported σ of the white part P_white = P − S diag(σ²) Sᵀ and of the consider part (medians);
+    NEES_white = mean (e − ē)ᵀ P_white⁻¹ (e − ē); z² of the mean fitted offsets b̄₀ and b̄₁, b̄₂ against
+    their consider σs; and the reported total σ over the RMS error per axis."""
     rng = np.linalg.norm(r)
     A = axes(r)
     err, cov, S, sig, b = (np.asarray(x) for x in (E.err, E.cov, E.sens, E.osig, E.b))
     Pc = np.einsum("nij,nj,nkj->nik", S, sig**2, S)
     Pw = cov - Pc
-    e_sys = np.einsum("nij,nj->ni", S, b)
-    e_rest = err - e_sys
-    pct = lambda x: 100 * np.sqrt(np.mean(x**2, axis=0)) / rng  # noqa: E731
-    sd = lambda P: 100 * np.sqrt(np.median(np.einsum("ai,nij,aj->na", A, P, A), axis=0)) / rng  # noqa: E731
-    nees_w = np.einsum("ni,nij,nj->n", e_rest, np.linalg.inv(Pw), e_rest)
+    ea = err @ A.T
+    sd = lambda P: 1e6 * np.sqrt(np.median(np.einsum("ai,nij,aj->na", A, P, A), axis=0)) / rng  # noqa: E731
+    d = err - err.mean(axis=0)
+    nees_w = np.einsum("ni,nij,nj->n", d, np.linalg.inv(Pw), d)
+    bm, sm = b.mean(axis=0), np.median(sig, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        z0 = np.mean((b[:, 0] / sig[:, 0]) ** 2)
-        z1 = np.mean((b[:, 1] ** 2 + b[:, 2] ** 2) / (2 * sig[:, 1] ** 2))
-    ratio = sd(cov) / pct(err @ A.T)
-    return pct(e_sys @ A.T), pct(e_rest @ A.T), sd(Pw), sd(Pc), float(nees_w.mean()), float(z0), float(z1), ratio
+        z0 = (bm[0] / sm[0]) ** 2
+        z1 = ((bm[1] / sm[1]) ** 2 + (bm[2] / sm[2]) ** 2) / 2
+    rms = 1e6 * np.sqrt(np.mean(ea**2, axis=0)) / rng
+    return (1e6 * ea.mean(axis=0) / rng, 1e6 * ea.std(axis=0, ddof=1) / rng, sd(Pw), sd(Pc), float(nees_w.mean()),
+            float(z0), float(z1), sd(cov) / rms)
 
 
 def pct_stats(errs, r):
@@ -465,7 +486,8 @@ def main(argv=None) -> int:
     cal_scs = calibration_scenarios()
     raw_model, cor_model, state_rows, corr_rows = calibrate_state(cal_scs, args.state_cal_seeds, base_raw)
     print(f"### State-dependent calibration ({len(cal_scs)} calibration scenes × {args.state_cal_seeds} seeds, seeds 2000+, {time.perf_counter() - t0:.0f} s)\n")
-    print("Per-frame limb offsets of the calibration scenes, px (mean over the seeds; nan: harmonics not resolved on the arc):\n")
+    print("Per-frame limb offsets of the calibration scenes, px (mean over the seeds; b₁ towards the Sun's image azimuth, "
+          "b₂ across it; nan: harmonics not resolved on the arc):\n")
     print("| scene | phase, ° | raw b₀ | raw b₁ | raw b₂ | corrected b₀ | corrected b₁ | corrected b₂ |")
     print("|---|---|---|---|---|---|---|---|")
     names = list(dict.fromkeys(r[0] for r in state_rows))
@@ -485,7 +507,8 @@ def main(argv=None) -> int:
         print("| phase, ° | " + " | ".join(f"{a:.0f}" for a in m.phase_deg) + " |")
         print("|---|" + "---|" * len(m.phase_deg))
         print("| σ₀, px | " + " | ".join(f"{x:.4f}" for x in m.bias_sigma_by_phase_px) + " |")
-        print("| σ₁, px | " + " | ".join(f"{x:.4f}" for x in m.harmonic_sigma_by_phase_px) + " |")
+        print("| σ₁ (towards the Sun), px | " + " | ".join(f"{x:.4f}" for x in m.harmonic_sigma_by_phase_px) + " |")
+        print("| σ₂ (across), px | " + " | ".join(f"{x:.4f}" for x in m.cross_harmonic_sigma_by_phase_px) + " |")
     print(f"\nmodels (repr, for opnav/limb_noise.py):\nraw = {raw_model!r}\ncorrected = {cor_model!r}\n")
 
     lo3, hi3 = chi2.ppf([0.025, 0.975], 3 * args.seeds) / args.seeds
@@ -494,7 +517,7 @@ def main(argv=None) -> int:
     timing = {sc.name: {"extract": [], "solve": [], "predict": [], "naive": []} for sc in scs}
     failures = {sc.name: 0 for sc in scs}
     oracle_model = replace(cor_model, bias_sigma_px=0.0, harmonic_sigma_px=0.0, phase_deg=(), bias_sigma_by_phase_px=(),
-                           harmonic_sigma_by_phase_px=())
+                           harmonic_sigma_by_phase_px=(), cross_harmonic_sigma_by_phase_px=())
     for sc in scs:
         signal, sensor, sun, noise_free = cache[sc.name]
         R = results[sc.name]
@@ -513,8 +536,9 @@ def main(argv=None) -> int:
                 continue
             nrm, s1 = fr.res.limb_points.normal, fr.sigma1
             cor_off = fr.offsets - fr.profile.at(nrm)
-            R["raw"].add(raw, sc.r_cam_m, fr.offsets, nrm, s1)
-            R["corrected"].add(cor, sc.r_cam_m, cor_off, nrm, s1)
+            psi = sun_azimuth(sc, sun)
+            R["raw"].add(raw, sc.r_cam_m, fr.offsets, nrm, s1, psi)
+            R["corrected"].add(cor, sc.r_cam_m, cor_off, nrm, s1, psi)
             R["raw (baseline)"].add(raw0, sc.r_cam_m, fr.offsets, nrm, s1)
             R["corrected (baseline)"].add(cor0, sc.r_cam_m, cor_off, nrm, s1)
             R["oracle"].add(orc, sc.r_cam_m, fr.offsets - noise_free.at(nrm), nrm, s1)
@@ -554,13 +578,14 @@ def main(argv=None) -> int:
                   f"{np.mean(nees < 7.81):.2f} | {np.median(E.nis):.2f} | {np.median(E.rejected):.0f} / {np.median(E.points):.0f} |")
 
     print("\n### Where the covariance is off: decomposition per axis (LOS, cross-range u, cross-range v)\n")
-    print("e_sys = S b with b the weighted fit of the points' true offsets to b₀ + b₁ cos φ + b₂ sin φ (the consider "
-          "part's share of the error), e_rest = e − e_sys (what the white part must cover); RMS and reported σ as % of range; "
-          "NEES_white = e_restᵀ P_white⁻¹ e_rest (mean); z²(b₀), z²(b₁,₂): mean (b/σ)² of the offsets against the consider σs "
-          "(1 = honest); σ/RMS: reported total σ over the RMS error per axis (1 = honest, target 0.8–1.2).\n")
-    print("| scenario | pipeline | RMS e_sys LOS / u / v, % | RMS e_rest LOS / u / v, % | σ_white LOS / u / v, % | σ_consider LOS / u / v, % | NEES_white | z²(b₀) | z²(b₁,₂) | σ/RMS LOS / u / v |")
+    print("ē: mean error over the seeds (the scene's fixed part: consider terms and per-point pattern must cover it); "
+          "std: seed-to-seed scatter (the noise part must cover it); σ_white, σ_consider: reported one-sigmas of the two parts "
+          "(medians); all in ppm of range (10⁻⁶; 100 ppm = 0.01 %).  NEES_white = mean (e − ē)ᵀ P_white⁻¹ (e − ē) (3 = honest noise part); z²(b̄₀), z²(b̄₁,₂): "
+          "squared mean fitted offsets over their consider σ² (1 = honest on average over scenes); σ/RMS: reported total σ over "
+          "the RMS error per axis (1 = honest, target 0.8–1.2).\n")
+    print("| scenario | pipeline | ē LOS / u / v, ppm | std LOS / u / v, ppm | σ_white LOS / u / v, ppm | σ_consider LOS / u / v, ppm | NEES_white | z²(b̄₀) | z²(b̄₁,₂) | σ/RMS LOS / u / v |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    f3 = lambda x: " / ".join(f"{v:.4f}" for v in x)  # noqa: E731
+    f3 = lambda x: " / ".join(f"{v:+.1f}" for v in x)  # noqa: E731
     for sc in scs:
         for p in ("raw", "corrected", "raw (baseline)", "corrected (baseline)", "oracle"):
             E = results[sc.name][p]

@@ -10,6 +10,7 @@ from opnav.apparent_size import range_from_apparent_radius
 from opnav.bodies import get_body
 from opnav.camera import Camera
 from opnav.horizon import HorizonOptions, solve_horizon, whitening
+from opnav.limb_noise import EdgeNoiseModel, limb_point_correlation
 
 TRIAXIAL = (2000e3, 1500e3, 1000e3)
 CLEAN = HorizonOptions(ransac_iterations=0, inlier_sigma=np.inf)  # plain weighted least squares
@@ -145,3 +146,47 @@ def test_systematic_offset_sensitivities_and_consider_covariance():
         solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, bias_sigma_px=0.1)
     with pytest.raises(ValueError, match="harmonic_sigma_px"):
         solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, harmonic_sigma_px=-1.0)
+
+
+def test_correlated_limb_noise_needs_the_sandwich_covariance():
+    """Noise correlated along the limb (eq. N2: neighbours 1 px apart share ≈ 0.7 of it): the sandwich
+    covariance (eq. H5) matches the Monte Carlo scatter; the independent-point covariance is ≈ 3× too small
+    in variance (points 1.4 px apart)."""
+    radii, R, r, arc = SCENARIOS["triaxial crescent"]
+    truth, uv, normal = limb(radii, R, r, arc=arc, n=600)
+    model = EdgeNoiseModel(correlation_amplitude=0.7, correlation_length_px=6.0)
+    corr = limb_point_correlation(uv, model=model)
+    chol = np.linalg.cholesky(corr.toarray())
+    rng = np.random.default_rng(21)
+    nees_sandwich, nees_indep = [], []
+    for _ in range(150):
+        noisy = uv + normal * (0.1 * chol @ rng.normal(size=len(uv)))[:, None]
+        fit = solve_horizon(CAMERA, noisy, radii, R, sigma_px=0.1, point_corr=corr, options=CLEAN)
+        indep = solve_horizon(CAMERA, noisy, radii, R, sigma_px=0.1, options=CLEAN)
+        e = fit.position_cam_m - truth.body_center_cam_m
+        nees_sandwich.append(e @ np.linalg.solve(fit.position_cov_cam_m2, e))
+        nees_indep.append(e @ np.linalg.solve(indep.position_cov_cam_m2, e))
+        assert np.allclose(fit.position_cam_m, indep.position_cam_m)  # same estimator, only its covariance differs
+    lo, hi = mean_chi2_bounds(3, len(nees_sandwich))
+    assert lo < np.mean(nees_sandwich) < hi
+    assert np.mean(nees_indep) > 2 * hi
+    # the offset sensitivities are those of the estimator, not of its covariance
+    with_corr = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, point_corr=corr, options=CLEAN)
+    without = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, options=CLEAN)
+    assert np.allclose(with_corr.bias_sensitivity_m_per_px, without.bias_sensitivity_m_per_px)
+
+
+def test_harmonic_modes_about_a_reference_angle_are_a_rotation_of_the_plain_ones():
+    """b₁ cos(φ − ψ) + b₂ sin(φ − ψ) is the plain pair rotated by ψ: S_ψ = S₀ M(ψ); the consider term
+    uses σ₂ for the mode across ψ."""
+    radii, R, r, arc = SCENARIOS["triaxial crescent"]
+    _, uv, normal = limb(radii, R, r, arc=arc)
+    psi = np.radians(35.0)
+    plain = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, options=CLEAN)
+    rot = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, harmonic_reference_rad=psi,
+                        bias_sigma_px=0.1, harmonic_sigma_px=0.2, cross_harmonic_sigma_px=0.01, options=CLEAN)
+    c, s = np.cos(psi), np.sin(psi)
+    M = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    S = rot.bias_sensitivity_m_per_px
+    assert np.allclose(S, plain.bias_sensitivity_m_per_px @ M, rtol=1e-9, atol=1e-9 * np.abs(S).max())
+    assert np.allclose(rot.position_cov_cam_m2 - plain.position_cov_cam_m2, S @ np.diag([0.01, 0.04, 1e-4]) @ S.T)

@@ -9,11 +9,14 @@ from scipy.stats import norm
 
 from opnav.limb_noise import (
     EdgeNoiseModel,
+    LimbIllumination,
     calibrate_efficiency,
     edge_noise_dn,
     edge_sigma_px,
     estimate_noise_dn,
+    limb_point_correlation,
     limb_point_cov,
+    spherical_correlation,
 )
 
 
@@ -96,3 +99,62 @@ def test_bad_input_raises_with_the_parameter_name():
         EdgeNoiseModel(window_px=0.0)
     with pytest.raises(ValueError, match="normal"):
         limb_point_cov(np.ones(3), 0.1)
+
+
+def test_limb_point_correlation_is_the_spherical_model_and_positive_definite():
+    rng = np.random.default_rng(4)
+    t = np.sort(rng.uniform(0, 2.5, 400))  # an uneven arc with close pairs and gaps, plus a second arc nearby
+    uv = np.r_[np.c_[300 + 200 * np.cos(t), 300 + 200 * np.sin(t)], np.c_[300 + 203 * np.cos(t[::3]), 300 + 203 * np.sin(t[::3])]]
+    model = EdgeNoiseModel(correlation_amplitude=0.7, correlation_length_px=6.0)
+    C = limb_point_correlation(uv, model=model).toarray()
+    d = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
+    x = d / 6.0
+    expected = np.where(x < 1, 0.7 * (1 - 1.5 * x + 0.5 * x**3), 0.0)
+    np.fill_diagonal(expected, 1.0)
+    assert np.allclose(C, expected, atol=1e-12)
+    assert np.linalg.eigvalsh(C).min() > 0.29  # ≥ 1 − a: the unshared part keeps it well conditioned
+    assert spherical_correlation(6.0, 0.7, 6.0) == 0.0 and spherical_correlation(1e-9, 0.7, 6.0) == pytest.approx(0.7)
+    assert limb_point_correlation(uv, model=EdgeNoiseModel()) is None
+
+
+def test_offset_sigmas_follow_the_phase_table_and_fall_back_to_the_pooled_constants():
+    model = EdgeNoiseModel(bias_sigma_px=0.08, harmonic_sigma_px=0.06, phase_deg=(0.0, 60.0, 120.0),
+                           bias_sigma_by_phase_px=(0.09, 0.06, 0.12), harmonic_sigma_by_phase_px=(0.02, 0.06, 0.12),
+                           cross_harmonic_sigma_by_phase_px=(0.002, 0.004, 0.01))
+    assert model.sun_aligned and not EdgeNoiseModel().sun_aligned
+    assert model.offset_sigmas() == (0.08, 0.06, 0.06)
+    assert model.offset_sigmas(np.radians(30.0)) == pytest.approx((0.075, 0.04, 0.003))
+    assert model.offset_sigmas(np.radians(170.0)) == pytest.approx((0.12, 0.12, 0.01))  # constant beyond the table
+    assert EdgeNoiseModel(bias_sigma_px=0.1).offset_sigmas(1.0) == (0.1, 0.0, 0.0)
+    with pytest.raises(ValueError, match="phase_rad"):
+        model.offset_sigmas(-0.1)
+    with pytest.raises(ValueError, match="equal lengths"):
+        EdgeNoiseModel(phase_deg=(0.0, 10.0), bias_sigma_by_phase_px=(0.1, 0.1), harmonic_sigma_by_phase_px=(0.1, 0.1))
+    with pytest.raises(ValueError, match="increase"):
+        EdgeNoiseModel(phase_deg=(10.0, 0.0), bias_sigma_by_phase_px=(0.1, 0.1), harmonic_sigma_by_phase_px=(0.1, 0.1),
+                       cross_harmonic_sigma_by_phase_px=(0.1, 0.1))
+    with pytest.raises(ValueError, match="correlation_amplitude"):
+        EdgeNoiseModel(correlation_amplitude=1.5)
+
+
+@pytest.mark.parametrize("azimuth_deg", [0.0, 90.0, -135.0])
+def test_illumination_from_directions(azimuth_deg):
+    """Sun at phase 40° towards image azimuth ψ of a body 5° off axis: α and ψ come back (ψ to the
+    perspective tilt of the off-axis image plane, < 0.5°)."""
+    los = np.array([np.sin(np.radians(5.0)), 0.0, np.cos(np.radians(5.0))])
+    az = np.radians(azimuth_deg)
+    side = np.array([np.cos(az), np.sin(az), 0.0])
+    side -= (side @ los) * los
+    side /= np.linalg.norm(side)
+    sun = np.cos(np.radians(40.0)) * -los + np.sin(np.radians(40.0)) * side
+    lit = LimbIllumination.from_directions(sun, 7.0 * los, fx=1000.0, fy=1000.0)
+    assert lit.phase_rad == pytest.approx(np.radians(40.0), abs=1e-12)
+    assert np.degrees(np.angle(np.exp(1j * (lit.sun_azimuth_rad - az)))) == pytest.approx(0.0, abs=0.5)
+    with pytest.raises(ValueError, match="los_cam"):
+        LimbIllumination.from_directions(sun, -los)
+
+
+def test_pattern_sigma_adds_in_quadrature():
+    base = float(edge_sigma_px(10.0, 100.0, 1.0, model=EdgeNoiseModel()))
+    both = float(edge_sigma_px(10.0, 100.0, 1.0, model=EdgeNoiseModel(pattern_sigma_px=0.02)))
+    assert both == pytest.approx(np.hypot(base, 0.02))

@@ -110,3 +110,44 @@ def test_argparse_rejects_unknown_method(files):
     with pytest.raises(SystemExit) as exc:
         main(["measure", str(files["tiff16"]), "--fx", "1", "--fy", "1", "--cx", "0", "--cy", "0", "--method", "sobel"])
     assert exc.value.code == 2
+
+
+def test_photometric_flag_removes_the_limb_offset(scene, files, capsys):
+    """The lunar-Lambert rim puts the raw limb outside the geometric limb (range too short); --photometric
+    with the scene's law removes most of it, and its covariance (corrected model) covers the error."""
+    sun = [f"{x:.12f}" for x in scene.sun_dir_cam]
+    base = ["measure", str(files["tiff16"]), "--camera", str(files["camera"]), "--sun-dir", *sun, "--body", "Moon", "--json"]
+    rc_raw, out_raw, _ = _run(capsys, base)
+    rc, out, _ = _run(capsys, [*base, "--photometric", "--reflectance", "lunar_lambert"])
+    assert rc_raw == 0 and rc == 0
+    raw, cor = json.loads(out_raw), json.loads(out)
+    assert cor["photometric"] is True and raw["photometric"] is False
+    rng = np.linalg.norm(scene.r_cam_m)
+    err_raw = np.linalg.norm(np.subtract(raw["position_cam_m"], scene.r_cam_m)) / rng
+    err = np.subtract(cor["position_cam_m"], scene.r_cam_m)
+    assert np.linalg.norm(err) / rng < err_raw / 3, (np.linalg.norm(err) / rng, err_raw)
+    assert err @ np.linalg.solve(np.asarray(cor["position_cov_cam_m2"]), err) < 16.27  # χ²(3) 99.9 %
+    assert cor["offset_sigma_px"][0] < raw["offset_sigma_px"][0]
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--photometric", "--body", "Moon"], "--photometric needs --sun-dir"),
+        (["--photometric", "--sun-dir", "1", "0", "0"], "--photometric needs the body"),
+        (["--psf-sigma", "0.8", "--body", "Moon"], "--psf-sigma only apply with --photometric"),
+        (["--photometric", "--sun-dir", "1", "0", "0", "--body", "Moon", "--lunar-lambert-l", "2"], "--lunar-lambert-l must be in [0, 1]"),
+        (["--photometric", "--sun-dir", "1", "0", "0", "--body", "Moon", "--reflectance", "lambert", "--lunar-lambert-l", "0.5"],
+         "--lunar-lambert-l applies to --reflectance lunar_lambert"),
+        (["--photometric", "--sun-dir", "1", "0", "0", "--body", "Moon", "--method", "canny"], "not available with --method canny"),
+    ],
+)
+def test_photometric_flag_errors_name_the_missing_input(files, capsys, extra, message):
+    rc, _, err = _run(capsys, ["measure", str(files["tiff16"]), "--camera", str(files["camera"]), *extra])
+    assert rc == 2 and message in err, err
+
+
+def test_argparse_rejects_unknown_reflectance(files):
+    with pytest.raises(SystemExit) as exc:
+        main(["measure", str(files["tiff16"]), "--camera", str(files["camera"]), "--photometric", "--reflectance", "phong"])
+    assert exc.value.code == 2
