@@ -11,11 +11,13 @@ Sections (``--sections``):
   figure: 0.0286 px mean error at noise variance 0.01, peak level 0.6.
 - ``limb``: ``zhang`` vs ``du`` on the ``opnav.limb_scenarios`` scenes (centre error, RMS/CRLB,
   LOS, ms per frame; CRLB from ``scripts/bench_extraction_accuracy.py``).
+- ``speed``: ``detect_stars`` per 1024² frame (``stars_hot_pixels``: 40 stars, a disk, hot pixels)
+  against the ring filter alone and ``opnav.segmentation.background_stats`` timed in the same run.
 - ``calibrate``: the ``EdgeNoiseModel`` of the ``zhang`` limb points (κ from the per-point scatter
   about each frame's offset harmonics, σ₀/σ₁ from the frames' mean / first-harmonic offsets),
   as ``scripts/bench_measurement.py`` does for ``du``; prints the values of ``opnav.zhang.ZHANG_NOISE``.
 
-    python scripts/bench_zhang.py --sections stars limb calibrate --seeds 20 --star-images 20 > /tmp/zhang.md
+    python scripts/bench_zhang.py --sections stars speed limb calibrate --seeds 20 --star-images 20 > /tmp/zhang.md
 """
 
 from __future__ import annotations
@@ -201,9 +203,36 @@ def run_calibrate(names, seeds: int) -> None:
           f"({len(means)} frames, {len(harm) // 2} with resolved harmonics)\n")
 
 
+def run_speed(repeats: int) -> None:
+    from opnav.limb_noise import estimate_noise_dn
+    from opnav.ring_filter import ring_filter
+    from opnav.segmentation import background_stats
+
+    print("## Star detection time per frame (1024², `stars_hot_pixels`)\n")
+    sc = build("stars_hot_pixels")
+    img = noisy_image(sc, 0)
+    f = img.astype(np.float64)
+    noise = estimate_noise_dn(img)
+    cases = {"detect_stars": lambda: detect_stars(img, noise_dn=noise, gain_e_per_dn=sc.sensor.gain_e_per_dn),
+             "ring filter alone (eq. 6–7)": lambda: ring_filter(f), "background_stats alone": lambda: background_stats(f)}
+    times = {k: [] for k in cases}
+    for _ in range(repeats):
+        for k, fn in cases.items():
+            t0 = time.process_time()
+            fn()
+            times[k].append(time.process_time() - t0)
+    base = float(np.median(times["ring filter alone (eq. 6–7)"]))
+    print("| stage | CPU ms (median) | × ring filter |")
+    print("|---|---|---|")
+    for k, t in times.items():
+        print(f"| {k} | {1e3 * float(np.median(t)):.1f} | {float(np.median(t)) / base:.1f} |")
+    print(f"\n{len(detect_stars(img, noise_dn=noise))} stars detected; {repeats} repeats, CPU time (process_time).\n")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--sections", nargs="*", default=["stars", "limb", "calibrate"], choices=["stars", "limb", "calibrate"])
+    p.add_argument("--sections", nargs="*", default=["stars", "speed", "limb", "calibrate"],
+                   choices=["stars", "speed", "limb", "calibrate"])
     p.add_argument("--seeds", type=int, default=20, help="noise seeds per limb scene")
     p.add_argument("--star-images", type=int, default=20, help="images per star case")
     p.add_argument("--scenarios", nargs="*", default=[n for n in SCENARIOS if n != "du_circle"] + ["du_circle"])
@@ -211,6 +240,8 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if "stars" in a.sections:
         run_stars(a.star_images)
+    if "speed" in a.sections:
+        run_speed(10)
     if "limb" in a.sections:
         run_limb(a.scenarios, a.seeds)
     if "calibrate" in a.sections:
