@@ -20,7 +20,10 @@ same scene effect from frame to frame, so treating their consider term S diag(σ
 averages a bias down by √N.  With the option on the state is x = [r, v, b] (9,); b is first-order
 Gauss–Markov, ḃ = −b/τ + white, Φ_bb = e^{−Δt/τ} I, Q_bb = Σ_b (1 − e^{−2Δt/τ}) (τ = inf: a random
 constant), Σ_b = diag σ² of the first measurement, prior b ~ N(0, Σ_b) correlated with the initial
-position as in :mod:`filter.init`.  The measurement is z = h(r) + J S b + w with J = ∂z/∂p
+position as in :mod:`filter.init`.  With ``limb_bias_constant_fraction`` f > 0 the offset is the sum
+b = c + g of a random constant c ~ N(0, f Σ_b) (the part of the scene's offset that persists over
+the whole pass) and the Gauss–Markov g with variance (1 − f) Σ_b: x = [r, v, c, g] (12,), Φ_cc = I,
+Q_cc = 0, and b enters the measurement as c + g.  The measurement is z = h(r) + J S b + w with J = ∂z/∂p
 (:func:`filter.models.model_from_position_jacobian`, I for the position model) and the white R of
 :func:`filter.models.with_bias_states`.  With the option off the filter is the 6-state one above.
 
@@ -113,6 +116,9 @@ class NavConfig:
         consider term stays in R.
     limb_bias_tau_s : float
         Gauss–Markov correlation time of b, s (> 0; inf: random constant).
+    limb_bias_constant_fraction : float
+        f in [0, 1): the fraction of each offset variance that is a random constant over the pass
+        (module notes; 0: b is Gauss–Markov alone, 9 states).
     """
 
     model: ModelKind = ModelKind.LOS_DIAMETER
@@ -126,6 +132,7 @@ class NavConfig:
     max_consecutive_rejections: int = 5
     limb_bias_states: bool = False
     limb_bias_tau_s: float = float("inf")
+    limb_bias_constant_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "model", ModelKind(self.model))
@@ -142,6 +149,13 @@ class NavConfig:
             raise ValueError(f"NavConfig.accel_psd_m2_s3 must be finite and ≥ 0, got {self.accel_psd_m2_s3!r}")
         if not self.limb_bias_tau_s > 0:
             raise ValueError(f"NavConfig.limb_bias_tau_s must be > 0 (inf: random constant), got {self.limb_bias_tau_s!r}")
+        if not 0.0 <= self.limb_bias_constant_fraction < 1.0:
+            raise ValueError(f"NavConfig.limb_bias_constant_fraction must be in [0, 1), got {self.limb_bias_constant_fraction!r}")
+
+    @property
+    def bias_blocks(self) -> int:
+        """Number of 3-vectors of bias states: 0 (off), 1 (b Gauss–Markov) or 2 (c constant, g Gauss–Markov)."""
+        return 0 if not self.limb_bias_states else 1 + (self.limb_bias_constant_fraction > 0)
 
 
 @lru_cache(maxsize=64)
@@ -157,6 +171,14 @@ def _biased_h_and_H(x: F64, mm: ModelMeasurement, geom: ViewGeometry, JS: F64) -
             np.hstack([measurement_jacobian(x[:6], mm, geom), JS]))
 
 
+def bias_prior_covariance(sigma: F64, constant_fraction: float, blocks: int) -> F64:
+    """Prior covariance (3k, 3k) of the bias states: diag σ² (k = 1) or diag(f σ², (1 − f) σ²) for [c, g] (k = 2)."""
+    Sb = np.diag(np.asarray(sigma, dtype=np.float64) ** 2)
+    if blocks == 1:
+        return Sb
+    return np.block([[constant_fraction * Sb, np.zeros((3, 3))], [np.zeros((3, 3)), (1.0 - constant_fraction) * Sb]])
+
+
 def _nan(*shape: int) -> F64:
     return np.full(shape, np.nan)
 
@@ -170,7 +192,7 @@ class FilterStep:
     ``"gated_nis_reset"`` when it triggered a re-initialisation); ``code`` is a short
     machine-readable reason (``""`` when updated), ``reason`` the human-readable one.
     States are (r m, v m/s), inertial, body-relative, followed by the limb-offset biases b (px) when
-    ``NavConfig.limb_bias_states`` is on (n = 9, else n = 6); arrays are NaN where a quantity does not
+    ``NavConfig.limb_bias_states`` is on (n = 9, or 12 with a constant part, else n = 6); arrays are NaN where a quantity does not
     exist for the step (e.g. the innovation of a predict-only step).
     """
 
@@ -246,7 +268,8 @@ class NavFilter:
         self.dynamics = DynamicsConfig.for_body(
             body, use_j2=config.use_j2, sun_position_m=config.sun_position_m, pole_inertial=config.pole_inertial
         )
-        self._n = 9 if config.limb_bias_states else 6
+        self._k = config.bias_blocks
+        self._n = 6 + 3 * self._k
         self._ekf = ExtendedKalmanFilter(dim_x=self._n, dim_z=3)  # all three models are 3-vectors
         self._bias_sigma: F64 | None = None  # σ_b of the first measurement (bias states only)
         self._t_ns: int | None = None
@@ -289,7 +312,7 @@ class NavFilter:
         """Σ_b from the first usable measurement; the bias block of a PRIOR state becomes N(0, Σ_b)."""
         self._bias_sigma = np.asarray(meas.offset_sigma_px, dtype=np.float64).copy()
         if not np.any(self._ekf.P[6:, 6:]):
-            self._ekf.P[6:, 6:] = np.diag(self._bias_sigma**2)
+            self._ekf.P[6:, 6:] = bias_prior_covariance(self._bias_sigma, self.config.limb_bias_constant_fraction, self._k)
 
     def process_frame(self, frame: Frame, measurement: Measurement | None) -> FilterStep:
         """:meth:`process` with the time, measured attitude, body orientation and camera of a Frame."""
@@ -373,7 +396,7 @@ class NavFilter:
         if cfg.init.mode is InitMode.MEASUREMENT_PRIOR_VELOCITY:
             first = fix
             if cfg.limb_bias_states:
-                x, P = biased_state_from_fix_and_velocity(fix, cfg.init)
+                x, P = biased_state_from_fix_and_velocity(fix, cfg.init, cfg.limb_bias_constant_fraction)
             else:
                 prior = state_from_fix_and_velocity(fix, cfg.init)
                 x, P = prior.x, prior.P
@@ -383,7 +406,8 @@ class NavFilter:
         else:
             first = self._pending_fix
             if cfg.limb_bias_states:
-                x, P = biased_state_from_two_fixes(first, fix, self.dynamics, cfg.limb_bias_tau_s)
+                x, P = biased_state_from_two_fixes(first, fix, self.dynamics, cfg.limb_bias_tau_s,
+                                                   cfg.limb_bias_constant_fraction)
             else:
                 prior = state_from_two_fixes(first, fix, self.dynamics)
                 x, P = prior.x, prior.P
@@ -399,12 +423,17 @@ class NavFilter:
         prop = propagate(x[:6], dt, self.dynamics)
         stm, Q = prop.stm, snc_process_noise(dt, self.config.accel_psd_m2_s3)
         x_new = prop.x
-        if self._n > 6:
+        if self._k:
             decay = float(np.exp(-dt / self.config.limb_bias_tau_s))
             sigma = self._bias_sigma if self._bias_sigma is not None else np.zeros(3)
-            stm = np.block([[stm, np.zeros((6, 3))], [np.zeros((3, 6)), decay * np.eye(3)]])
-            Q = np.block([[Q, np.zeros((6, 3))], [np.zeros((3, 6)), np.diag(sigma**2) * (1.0 - decay**2)]])
-            x_new = np.concatenate([prop.x, decay * x[6:]])
+            f = self.config.limb_bias_constant_fraction
+            k = 3 * self._k
+            phi_b = np.diag(np.r_[np.ones(k - 3), np.full(3, decay)])  # c constant, g (last) Gauss–Markov
+            q_b = np.zeros((k, k))
+            q_b[-3:, -3:] = np.diag(sigma**2) * (1.0 - f) * (1.0 - decay**2)
+            stm = np.block([[stm, np.zeros((6, k))], [np.zeros((k, 6)), phi_b]])
+            Q = np.block([[Q, np.zeros((6, k))], [np.zeros((k, 6)), q_b]])
+            x_new = np.concatenate([prop.x, phi_b @ x[6:]])
         ekf.F = stm
         ekf.Q = Q
         P = stm @ ekf.P @ stm.T + Q
@@ -426,12 +455,13 @@ class NavFilter:
         if not mm:
             return self._record(t_ns, "predicted", mm.code, mm.reason, **common)
         try:
-            if self._n > 6:
+            if self._k:
                 if self._bias_sigma is None:
                     self._start_bias(meas)
                     P_prior = ekf.P.copy()
                     common.update(P_prior=P_prior, P_post=P_prior)
                 mm, JS = with_bias_states(mm, meas, geom)
+                JS = np.hstack([JS] * self._k)  # b = c + g
             else:
                 JS = np.zeros((3, 0))
             z_pred, H = _biased_h_and_H(x_prior, mm, geom, JS)

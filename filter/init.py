@@ -201,11 +201,22 @@ def _two_fix_velocity(first: PositionFix, second: PositionFix, dyn: DynamicsConf
     return v, float(np.linalg.norm(a_dot) * dt**2 / 6.0)
 
 
-def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsConfig,
-                                tau_s: float) -> tuple[F64, F64]:
-    """State [r, v, b] (9,) and covariance (9, 9) at ``second.t_ns`` with limb-offset bias states.
+def _linear_map(M: F64, blocks: list[F64]) -> F64:
+    """M diag(blocks) Mᵀ (independent 3 × 3 input blocks), symmetrised."""
+    inputs = np.zeros((3 * len(blocks), 3 * len(blocks)))
+    for k, block in enumerate(blocks):
+        inputs[3 * k:3 * k + 3, 3 * k:3 * k + 3] = block
+    P = M @ inputs @ M.T
+    return 0.5 * (P + P.T)
 
-    Σ_b from ``first.offset_sigma_px``; b₁ and b₂ are correlated by ρ = exp(−Δt/τ) (module notes).
+
+def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsConfig,
+                                tau_s: float, constant_fraction: float = 0.0) -> tuple[F64, F64]:
+    """State [r, v, b] (9,) and covariance (9, 9) at ``second.t_ns`` with limb-offset bias states, or
+    [r, v, c, g] (12,) with a constant part (``constant_fraction`` f > 0, b = c + g).
+
+    Σ_b from ``first.offset_sigma_px``; the Gauss–Markov parts at the two fixes are correlated by
+    ρ = exp(−Δt/τ): g₁ = ρ g₂ + n, n ~ N(0, (1 − ρ²)(1 − f) Σ_b), c ~ N(0, f Σ_b) (module notes).
 
     Raises
     ------
@@ -216,30 +227,39 @@ def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: Dy
     v, jerk = _two_fix_velocity(first, second, dyn, dt)
     rho = float(np.exp(-dt / tau_s))
     Sb = np.diag(first.offset_sigma_px**2)
+    f = constant_fraction
     I, Z = np.eye(3), np.zeros((3, 3))
+    G1, G2 = first.G, second.G
+    # inputs u₁, u₂, c, g₂, n; b₂ = c + g₂, b₁ = c + ρ g₂ + n
     M = np.block([
-        [Z, I, second.G, Z],
-        [-I / dt, I / dt, (second.G - rho * first.G) / dt, -first.G / dt],
-        [Z, Z, I, Z],
+        [Z, I, G2, G2, Z],
+        [-I / dt, I / dt, (G2 - G1) / dt, (G2 - rho * G1) / dt, -G1 / dt],
+        [Z, Z, I, Z, Z],
+        [Z, Z, Z, I, Z],
     ])
-    inputs = np.zeros((12, 12))
-    for k, block in enumerate((first.P_white, second.P_white, Sb, (1.0 - rho**2) * Sb)):
-        inputs[3 * k:3 * k + 3, 3 * k:3 * k + 3] = block
-    P = M @ inputs @ M.T
+    blocks = [first.P_white, second.P_white, f * Sb, (1.0 - f) * Sb, (1.0 - rho**2) * (1.0 - f) * Sb]
+    if f == 0:  # b = g: drop the constant's row and column
+        M = np.delete(np.delete(M, np.s_[6:9], axis=1), np.s_[6:9], axis=0)
+        blocks = [blocks[i] for i in (0, 1, 3, 4)]
+    P = _linear_map(M, blocks)
     P[3:6, 3:6] += jerk**2 * np.eye(3)
-    return np.concatenate([second.r, v, np.zeros(3)]), 0.5 * (P + P.T)
+    return np.concatenate([second.r, v, np.zeros(M.shape[0] - 6)]), P
 
 
-def biased_state_from_fix_and_velocity(fix: PositionFix, cfg: InitConfig) -> tuple[F64, F64]:
-    """State [r, v, b] (9,) and covariance (9, 9) at ``fix.t_ns``: e_r = G b + u, a-priori velocity."""
+def biased_state_from_fix_and_velocity(fix: PositionFix, cfg: InitConfig, constant_fraction: float = 0.0) -> tuple[F64, F64]:
+    """State [r, v, b] (9,) and covariance at ``fix.t_ns``: e_r = G b + u, a-priori velocity; with a
+    constant part (f > 0) [r, v, c, g] (12,), b = c + g."""
     Sb = np.diag(fix.offset_sigma_px**2)
-    P = np.zeros((9, 9))
-    P[:3, :3] = fix.P_white + fix.G @ Sb @ fix.G.T
-    P[:3, 6:] = fix.G @ Sb
-    P[6:, :3] = P[:3, 6:].T
-    P[3:6, 3:6] = cfg.velocity_sigma_mps**2 * np.eye(3)
-    P[6:, 6:] = Sb
-    return np.concatenate([fix.r, np.asarray(cfg.velocity_mps, dtype=np.float64), np.zeros(3)]), 0.5 * (P + P.T)
+    f = constant_fraction
+    I, Z = np.eye(3), np.zeros((3, 3))
+    if f == 0:
+        M = np.block([[I, Z, fix.G], [Z, I, Z], [Z, Z, I]])
+        blocks = [fix.P_white, cfg.velocity_sigma_mps**2 * I, Sb]
+    else:
+        M = np.block([[I, Z, fix.G, fix.G], [Z, I, Z, Z], [Z, Z, I, Z], [Z, Z, Z, I]])
+        blocks = [fix.P_white, cfg.velocity_sigma_mps**2 * I, f * Sb, (1.0 - f) * Sb]
+    x = np.concatenate([fix.r, np.asarray(cfg.velocity_mps, dtype=np.float64), np.zeros(M.shape[0] - 6)])
+    return x, _linear_map(M, blocks)
 
 
 def state_from_fix_and_velocity(fix: PositionFix, cfg: InitConfig) -> Prior:

@@ -306,19 +306,19 @@ def test_summary_without_step_history_is_identical():
 BIAS_SIGMA_PX = np.array([1.0, 0.5, 0.5])
 
 
-def _biased(meas, rng):
-    """Add one constant limb-offset bias b ~ N(0, diag σ²) to every horizon position: p + S b, with
-    S = [m a₀, e₁ a₁, e₂ a₁] per frame (tangent basis of the LOS) so that the consider term
-    S diag(σ²) Sᵀ is 9× the white range and cross-range variances, as on the flyby (≈ 90 % of Σ_p).
-    Returns the measurements and b."""
-    b = BIAS_SIGMA_PX * rng.normal(size=3)
+def _biased(meas, rng, offsets=None):
+    """Add one constant limb-offset bias b ~ N(0, diag σ²) (or the per-frame ``offsets`` (n, 3)) to
+    every horizon position: p + S b, with S = [m a₀, e₁ a₁, e₂ a₁] per frame (tangent basis of the
+    LOS) so that the consider term S diag(σ²) Sᵀ is 9× the white range and cross-range variances, as
+    on the flyby (≈ 90 % of Σ_p).  Returns the measurements and b."""
+    b = BIAS_SIGMA_PX * rng.normal(size=3) if offsets is None else offsets
     out = []
-    for m in meas:
+    for k, m in enumerate(meas):
         basis = tangent_basis(m.los_cam)
         s_lat = m.range_m * np.sqrt(np.linalg.eigvalsh(m.los_cov)[-1])
         S = np.stack([3.0 * m.range_sigma_m / BIAS_SIGMA_PX[0] * basis[:, 2],
                       3.0 * s_lat / BIAS_SIGMA_PX[1] * basis[:, 0], 3.0 * s_lat / BIAS_SIGMA_PX[2] * basis[:, 1]], axis=1)
-        out.append(replace(m, position_cam_m=m.position_cam_m + S @ b,
+        out.append(replace(m, position_cam_m=m.position_cam_m + S @ (b if b.ndim == 1 else b[k]),
                            position_cov_cam_m2=m.position_cov_cam_m2 + S @ np.diag(BIAS_SIGMA_PX**2) @ S.T,
                            position_bias_sensitivity_m_per_px=S, offset_sigma_px=BIAS_SIGMA_PX.copy()))
     return out, b
@@ -418,3 +418,47 @@ def test_gauss_markov_bias_decays_with_its_time_constant():
         np.testing.assert_allclose(s.stm[6:, 6:], decay * np.eye(3), rtol=1e-12)
         np.testing.assert_allclose(s.Q[6:, 6:], np.diag(BIAS_SIGMA_PX**2) * (1 - decay**2), rtol=1e-12)
         np.testing.assert_allclose(s.x_prior[6:], decay * steps[s.index - 1].x_post[6:], rtol=1e-12)
+
+
+def _constant_plus_markov(t_s, f, tau_s, rng):
+    """Offsets b_k = c + g_k (n, 3): c ~ N(0, f Σ_b) fixed, g first-order Gauss–Markov with variance
+    (1 − f) Σ_b and time constant τ, exact discretisation at the times ``t_s``."""
+    sig_g = np.sqrt(1.0 - f) * BIAS_SIGMA_PX
+    g = [sig_g * rng.normal(size=3)]
+    for dt in np.diff(t_s):
+        rho = np.exp(-dt / tau_s)
+        g.append(rho * g[-1] + np.sqrt(1.0 - rho**2) * sig_g * rng.normal(size=3))
+    return np.sqrt(f) * BIAS_SIGMA_PX * rng.normal(size=3) + np.array(g)
+
+
+@lru_cache(maxsize=None)
+def _constant_plus_markov_nees(model_fraction, n_runs=30, n_steps=15, f=0.5, tau_s=2000.0):
+    """Mean position NEES per step (from the second) over runs whose offsets are constant + Gauss–Markov,
+    filtered with constant fraction ``model_fraction`` (0: Gauss–Markov alone, same total σ and τ)."""
+    scn = _scenario(_irregular_times(n_steps, 3600.0, seed=31))
+    t_s = (scn.t_ns - scn.t_ns[0]) * 1e-9
+    nees = []
+    for k in range(n_runs):
+        rng = np.random.default_rng(3000 + k)
+        meas, q_meas, _ = measure_scenario(scn, rng, **NOISE)
+        meas, _ = _biased(meas, rng, _constant_plus_markov(t_s, f, tau_s, rng))
+        nav = NavFilter(NavConfig(model=ModelKind.POSITION, pole_inertial=POLE, limb_bias_states=True, limb_bias_tau_s=tau_s,
+                                  limb_bias_constant_fraction=model_fraction), MARS)
+        steps = _run(nav, scn, meas, q_meas)
+        assert steps[-1].x_post.shape == ((12,) if model_fraction else (9,))
+        nees.append([(s.x_post[:3] - x[:3]) @ np.linalg.solve(s.P_post[:3, :3], s.x_post[:3] - x[:3])
+                     for s, x in zip(steps[1:], scn.x_true[1:])])
+    return np.mean(nees, axis=0)
+
+
+def test_constant_plus_gauss_markov_offsets_need_the_constant_states():
+    """Offsets half constant, half Gauss–Markov (τ = 2,000 s at ~1 h cadence): the 12-state filter
+    with f = 0.5 is consistent (position NEES in its 95 % band), Gauss–Markov alone with the same total
+    σ and τ forgets the constant part and is overconfident."""
+    lo, hi = _band(3, 30)
+    avg = _constant_plus_markov_nees(0.5)
+    assert np.mean((avg >= lo) & (avg <= hi)) >= 0.9 and lo <= avg.mean() <= hi, avg
+    gm = _constant_plus_markov_nees(0.0)
+    assert gm[-5:].mean() > hi, gm
+    with pytest.raises(ValueError, match="limb_bias_constant_fraction"):
+        NavConfig(limb_bias_states=True, limb_bias_constant_fraction=1.0)
