@@ -52,10 +52,14 @@ def sdd_extrema(ixx: F64, iyy: F64, ixy: F64) -> tuple[F64, F64]:
 
 
 def hessian_at(image: F64, u: NDArray[np.intp], v: NDArray[np.intp]) -> tuple[F64, F64, F64]:
-    """(I_xx, I_yy, I_xy) of :func:`hessian` at interior integer pixels (u, v) only (no full-image pass)."""
-    img = np.asarray(image, dtype=np.float64)
-    c = img[v, u]
-    ixx = img[v, u + 1] - 2.0 * c + img[v, u - 1]
-    iyy = img[v + 1, u] - 2.0 * c + img[v - 1, u]
-    ixy = 0.25 * (img[v + 1, u + 1] - img[v + 1, u - 1] - img[v - 1, u + 1] + img[v - 1, u - 1])
+    """(I_xx, I_yy, I_xy) of :func:`hessian` at interior integer pixels (u, v) only (no full-image pass), float64."""
+    img = np.asarray(image)
+
+    def at(dv: int, du: int) -> F64:
+        return img[v + dv, u + du].astype(np.float64)
+
+    c = at(0, 0)
+    ixx = at(0, 1) - 2.0 * c + at(0, -1)
+    iyy = at(1, 0) - 2.0 * c + at(-1, 0)
+    ixy = 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1))
     return ixx, iyy, ixy

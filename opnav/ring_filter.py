@@ -40,12 +40,16 @@ def ring_noise_gain(n: int = 3) -> float:
     return float(np.linalg.norm(ring_kernel(n)))
 
 
-def ring_filter(image: ArrayLike, n: int = 3) -> F64:
-    """I_conv = I * T_ring (eq. 6–7), float64, same shape as ``image`` (borders replicated).
+def ring_filter(image: ArrayLike, n: int = 3) -> NDArray[np.floating]:
+    """I_conv = I * T_ring (eq. 6–7), same shape as ``image`` (borders replicated); float32 for a
+    float32 image (half the time, ample for detection thresholds), float64 otherwise.
 
     The kernel is symmetric, so OpenCV's correlation equals the convolution of eq. 6.
     """
-    img = np.asarray(image, dtype=np.float64)
+    img = np.asarray(image)
+    if img.dtype != np.float32:
+        img = img.astype(np.float64)
     if img.ndim != 2:
         raise ValueError(f"ring_filter: image must be 2-D, got shape {img.shape}")
-    return cv2.filter2D(img, cv2.CV_64F, ring_kernel(n), borderType=cv2.BORDER_REPLICATE)
+    depth = cv2.CV_32F if img.dtype == np.float32 else cv2.CV_64F
+    return cv2.filter2D(img, depth, ring_kernel(n).astype(img.dtype), borderType=cv2.BORDER_REPLICATE)

@@ -309,12 +309,30 @@ def detect_stars(
         exclude = exclude.astype(bool)
     if min(h, w) < STAR_WINDOW_PX:
         return _empty_stars()
-    img, _ = repair_hot_pixels(img, noise_dn)
-    sky, _, _ = background_stats(img)
-    u, v = _star_candidates(img, noise_dn, sky, exclude, options)
+    img32 = img.astype(np.float32)
+    conv = ring_filter(img32, options.feature_px)  # eq. 6–7, float32 for the detection stage
+    v, u, val = _spikes(img32, conv, noise_dn, 8.0, 0.15)  # = repair_hot_pixels, sharing I_conv
+    _ring_update(conv, v, u, val - img[v, u])
+    img[v, u] = val
+    sky, _, _ = background_stats(img, max_samples=1 << 16)
+    u, v = _star_candidates(img, conv, noise_dn, sky, exclude, options)
     if u.size == 0:
         return _empty_stars()
     return _measure_stars(img, u, v, noise_dn, sky, gain_e_per_dn, saturation_dn, options)
+
+
+def _spikes(image: NDArray[np.floating], conv: NDArray[np.floating], noise_dn: float, k: float, ratio: float):
+    """Interior one-pixel spikes (v, u) and their replacement values (see :func:`repair_hot_pixels`)."""
+    excess = conv / 16.0  # I − mean of the 5 × 5 ring
+    ring8 = np.ones((3, 3), np.uint8)
+    ring8[1, 1] = 0
+    nb_max = cv2.dilate(image, ring8) - (image - excess)
+    spike = (excess > k * noise_dn) & (nb_max < ratio * excess)
+    v, u = np.nonzero(spike[1:-1, 1:-1])
+    v, u = v + 1, u + 1
+    off = np.array([-1, 0, 1])
+    nb = image[v[:, None, None] + off[None, :, None], u[:, None, None] + off[None, None, :]].reshape(-1, 9)
+    return v, u, np.median(np.delete(nb, 4, axis=1), axis=1).astype(np.float64)
 
 
 def repair_hot_pixels(image: F64, noise_dn: float, *, k: float = 8.0, ratio: float = 0.15) -> tuple[F64, NDArray[np.bool_]]:
@@ -326,31 +344,34 @@ def repair_hot_pixels(image: F64, noise_dn: float, *, k: float = 8.0, ratio: flo
     PSF σ ≥ 0.5 px (0.41 at σ = 0.671).  Beyond the paper, whose rule (a) of §III-B-2 only keeps
     spikes from being detected: repaired, they also stay out of the templates of nearby stars.
 
-    Returns (repaired copy, (H, W) bool mask of the replaced pixels).
+    Returns (repaired float64 copy, (H, W) bool mask of the replaced pixels).
     """
-    conv = ring_filter(image, 3)
-    excess = conv / 16.0  # I − mean of the 5 × 5 ring
-    ring8 = np.ones((3, 3), np.uint8)
-    ring8[1, 1] = 0
-    nb_max = cv2.dilate(image, ring8) - (image - excess)
-    spike = (excess > k * noise_dn) & (nb_max < ratio * excess)
-    v, u = np.nonzero(spike[1:-1, 1:-1])
-    v, u = v + 1, u + 1
-    out = image.copy()
-    if u.size:
-        off = np.array([-1, 0, 1])
-        nb = image[v[:, None, None] + off[None, :, None], u[:, None, None] + off[None, None, :]].reshape(-1, 9)
-        out[v, u] = np.median(np.delete(nb, 4, axis=1), axis=1)
-    mask = np.zeros(image.shape, dtype=bool)
+    img = np.asarray(image, dtype=np.float64)
+    v, u, val = _spikes(img, ring_filter(img, 3), noise_dn, k, ratio)
+    out = img.copy()
+    out[v, u] = val
+    mask = np.zeros(img.shape, dtype=bool)
     mask[v, u] = True
     return out, mask
 
 
-def _star_candidates(img: F64, noise_dn: float, sky_dn: float, exclude: NDArray[np.bool_] | None, o: StarOptions):
+def _ring_update(conv: NDArray[np.floating], v: NDArray[np.intp], u: NDArray[np.intp], delta: F64) -> None:
+    """Add the ring-filter response of pixel changes ``delta`` at (v, u) to ``conv`` in place (eq. 7 is linear)."""
+    h, w = conv.shape
+    conv[v, u] += (16.0 * delta).astype(conv.dtype)
+    r = np.arange(-2, 3)
+    dv = np.concatenate([np.full(5, -2), np.full(5, 2), r[1:-1], r[1:-1]])
+    du = np.concatenate([r, r, np.full(3, -2), np.full(3, 2)])
+    vv, uu = v[:, None] + dv[None, :], u[:, None] + du[None, :]
+    ok = (vv >= 0) & (vv < h) & (uu >= 0) & (uu < w)
+    np.add.at(conv, (vv[ok], uu[ok]), np.broadcast_to(-delta[:, None], vv.shape)[ok].astype(conv.dtype))
+
+
+def _star_candidates(img: F64, conv: NDArray[np.floating], noise_dn: float, sky_dn: float, exclude: NDArray[np.bool_] | None,
+                     o: StarOptions):
     """Integer peaks (u, v) that are point-like in the ring-filtered image (eq. 6–10, T_s rule (a)) on
     dark sky: the mean of the star window's border (summed-area table) within ``background_k`` σ of the sky."""
     half = STAR_WINDOW_PX // 2
-    conv = ring_filter(img, o.feature_px)  # eq. 6–7
     s_conv = ring_noise_gain(o.feature_px) * noise_dn
     lit = (conv > o.pixel_k * s_conv).astype(np.float32)
     count = cv2.boxFilter(lit, -1, (o.feature_px, o.feature_px), normalize=False, borderType=cv2.BORDER_CONSTANT)
