@@ -39,7 +39,20 @@ F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
 
 
-def energy_center(profiles: ArrayLike) -> tuple[F64, F64, B]:
+def _fractions(p: F64, tail_floor) -> tuple[F64, F64, F64]:
+    """(S, L, U) of eq. 13–16 with the tails L and 1 − U raised to at least ``tail_floor`` (None: 0)."""
+    c = p.shape[-1] // 2
+    total = p.sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        low = p[..., :c].sum(axis=-1) / total  # L, eq. 13
+        upto = low + p[..., c] / total  # L + F₀, eq. 14–16
+    if tail_floor is not None:
+        f = np.asarray(tail_floor, dtype=np.float64)
+        low, upto = np.maximum(low, f), np.minimum(upto, 1.0 - f)
+    return total, low, upto
+
+
+def energy_center(profiles: ArrayLike, *, tail_floor: ArrayLike | None = None) -> tuple[F64, F64, B]:
     """Centre and width of pixel-integrated Gaussian profiles by the 1-D energy deviation (eq. 12–22).
 
     Parameters
@@ -47,6 +60,11 @@ def energy_center(profiles: ArrayLike) -> tuple[F64, F64, B]:
     profiles : array_like (..., M), M odd ≥ 3
         Background-free samples (any positive scale; the sign of the total is divided out), the
         centre pixel at index M // 2.
+    tail_floor : array_like (...), optional
+        Lower bound on the tail fractions L and 1 − U (beyond the paper).  A star centred near a
+        pixel boundary leaves ≈ 5–8 % of its mass in the far tail, which pixel noise can make ≤ 0
+        (no Φ⁻¹); raised to the tail's noise level the estimate stays bounded (it tends to ±½ px)
+        and its propagated variance (:func:`energy_center_gradient` with the same floor) is large.
 
     Returns
     -------
@@ -61,11 +79,8 @@ def energy_center(profiles: ArrayLike) -> tuple[F64, F64, B]:
     m = p.shape[-1]
     if p.ndim < 1 or m < 3 or m % 2 == 0:
         raise ValueError(f"energy_center: profiles must have an odd last axis >= 3, got shape {p.shape}")
-    c = m // 2
-    total = p.sum(axis=-1)
+    total, low, upto = _fractions(p, tail_floor)
     with np.errstate(invalid="ignore", divide="ignore"):
-        low = p[..., :c].sum(axis=-1) / total  # L, eq. 13
-        upto = low + p[..., c] / total  # L + F₀, eq. 14–16
         valid = np.isfinite(low) & np.isfinite(upto) & (low > 0) & (upto > low) & (upto < 1)
         data1 = ndtri(np.where(valid, upto, 0.5))  # eq. 19, 21
         data2 = ndtri(np.where(valid, low, 0.25))  # eq. 20, 21
@@ -74,21 +89,21 @@ def energy_center(profiles: ArrayLike) -> tuple[F64, F64, B]:
     return np.where(valid, x1, np.nan), np.where(valid, sigma, np.nan), valid
 
 
-def energy_center_gradient(profiles: ArrayLike) -> F64:
+def energy_center_gradient(profiles: ArrayLike, *, tail_floor: ArrayLike | None = None) -> F64:
     """∂x₁/∂p_i (..., M) of :func:`energy_center`: first-order error propagation of eq. 22 to the samples.
 
     With S = Σ p, L = Σ_{i<c} p_i / S, U = L + p_c / S, data1 = Φ⁻¹(U), data2 = Φ⁻¹(L):
     ∂x₁/∂data1 = data2/(data1 − data2)², ∂x₁/∂data2 = −data1/(data1 − data2)², ∂data/∂(U, L) = 1/φ(data),
     ∂U/∂p_i = ([i ≤ c] − U)/S, ∂L/∂p_i = ([i < c] − L)/S.  NaN where :func:`energy_center` is invalid.
+    With ``tail_floor`` the derivative is taken at the raised fractions (a floored tail then has the
+    large sensitivity of a tail at its noise level, not the zero of the clamp).
     """
     p = np.asarray(profiles, dtype=np.float64)
     m = p.shape[-1]
     c = m // 2
-    total = p.sum(axis=-1, keepdims=True)
+    total, low, upto = (x[..., None] for x in _fractions(p, tail_floor))
     idx = np.arange(m)
     with np.errstate(invalid="ignore", divide="ignore"):
-        low = p[..., :c].sum(axis=-1, keepdims=True) / total
-        upto = low + p[..., c:c + 1] / total
         d1, d2 = ndtri(upto), ndtri(low)
         den = (d1 - d2) ** 2
         pdf1 = np.exp(-0.5 * d1 * d1) / np.sqrt(2.0 * np.pi)

@@ -75,6 +75,11 @@ class StarOptions:
         ``"weighted"`` (default): inverse-variance mean of the three rows' (columns') centres;
         ``"mean"``: the paper's plain mean (eq. 23–24), which drops a star whose faint side row
         fails.  See :func:`_combine`.
+    tail_floor_k : float
+        Raise each line's tail fractions to this many noise σ of the 3-pixel tail (over the line's
+        sum) before eq. 19–22 (:func:`opnav.energy_deviation.energy_center`); without it (0, the
+        paper) a star within ≈ 0.1 px of a pixel boundary is lost whenever noise drives its far
+        tail to ≤ 0.
     consistency_k : float
         The three rows' (columns') energy centres must agree within this many σ (+ 0.05 px);
         a hot pixel or cosmic-ray hit in the template breaks the agreement and the star is dropped.
@@ -91,6 +96,7 @@ class StarOptions:
     max_offset_px: float = 1.0
     efficiency: float = 1.0
     combine: str = "weighted"
+    tail_floor_k: float = 1.0
     consistency_k: float = 5.0
     merge_px: float = 2.0
 
@@ -100,6 +106,8 @@ class StarOptions:
         for name in ("detect_k", "pixel_k", "background_k", "max_offset_px", "efficiency", "consistency_k", "merge_px"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"StarOptions.{name} must be positive, got {getattr(self, name)!r}")
+        if not (np.isfinite(self.tail_floor_k) and self.tail_floor_k >= 0):
+            raise ValueError(f"StarOptions.tail_floor_k must be >= 0, got {self.tail_floor_k!r}")
         if not 1 <= self.min_pixels <= self.feature_px**2:
             raise ValueError(f"StarOptions.min_pixels must be in [1, {self.feature_px ** 2}], got {self.min_pixels!r}")
         if self.combine not in ("weighted", "mean"):
@@ -185,7 +193,8 @@ def centroid_crlb(offset_px: F64, sigma_px: F64, flux_dn: F64, noise_dn: float, 
     return np.linalg.inv(J)
 
 
-def _combine(x: F64, valid: NDArray[np.bool_], templates: F64, var_pix: F64, *, weighted: bool, k: float):
+def _combine(x: F64, valid: NDArray[np.bool_], templates: F64, var_pix: F64, tail_floor: F64 | None, *, weighted: bool,
+             k: float):
     """Combine the three rows' (or columns') energy centres into one coordinate (eq. 23–24).
 
     ``templates`` (n, 3, 7) and their pixel variances ``var_pix`` (n, 3, 7) give each centre's σ by
@@ -197,7 +206,7 @@ def _combine(x: F64, valid: NDArray[np.bool_], templates: F64, var_pix: F64, *, 
 
     Returns (coordinate (n,), gradient (n, 3, 7) of the coordinate w.r.t. the template pixels, ok (n,)).
     """
-    g = np.nan_to_num(energy_center_gradient(templates))
+    g = np.nan_to_num(energy_center_gradient(templates, tail_floor=tail_floor))
     var = np.einsum("nri,nri->nr", g**2, var_pix)
     if weighted:
         w = np.where(valid & (var > 0), 1.0 / np.where(var > 0, var, 1.0), 0.0)
@@ -413,12 +422,16 @@ def _measure_stars(img: F64, u, v, noise_dn: float, sky: float, gain_e_per_dn: f
     c = inner.size // 2
     cols = sub[:, :, c - 1:c + 2].transpose(0, 2, 1)  # G_L, G_M, G_R: (n, 3, 7) along v
     rows = sub[:, c - 1:c + 2, :]  # top, centre, bottom rows: (n, 3, 7) along u
-    yv, sv, okv = energy_center(cols)  # eq. 12–22 per column
-    xu, su, oku = energy_center(rows)
+    n_tail = cols.shape[-1] // 2
+    floor_v = o.tail_floor_k * noise_dn * np.sqrt(n_tail) / np.abs(cols.sum(axis=-1)) if o.tail_floor_k > 0 else None
+    floor_u = o.tail_floor_k * noise_dn * np.sqrt(n_tail) / np.abs(rows.sum(axis=-1)) if o.tail_floor_k > 0 else None
+    yv, sv, okv = energy_center(cols, tail_floor=floor_v)  # eq. 12–22 per column
+    xu, su, oku = energy_center(rows, tail_floor=floor_u)
     var_pix = noise_dn**2 + (np.zeros(sub.shape) if gain_e_per_dn is None else np.maximum(sub, 0.0) / gain_e_per_dn)
     weighted = o.combine == "weighted"
-    du, g_rows, ok_u = _combine(xu, oku, rows, var_pix[:, c - 1:c + 2, :], weighted=weighted, k=o.consistency_k)  # eq. 23
-    dv, g_cols, ok_v = _combine(yv, okv, cols, var_pix[:, :, c - 1:c + 2].transpose(0, 2, 1), weighted=weighted,
+    du, g_rows, ok_u = _combine(xu, oku, rows, var_pix[:, c - 1:c + 2, :], floor_u, weighted=weighted,
+                                k=o.consistency_k)  # eq. 23
+    dv, g_cols, ok_v = _combine(yv, okv, cols, var_pix[:, :, c - 1:c + 2].transpose(0, 2, 1), floor_v, weighted=weighted,
                                 k=o.consistency_k)  # eq. 24
     ok = flat & ok_u & ok_v & okv[:, 1] & oku[:, 1]
     ok &= (np.abs(du) <= o.max_offset_px) & (np.abs(dv) <= o.max_offset_px)

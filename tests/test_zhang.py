@@ -83,6 +83,20 @@ def test_edge_center_unbiased_on_blurred_step(sigma):
     assert np.allclose(x1r, -x1, atol=1e-12)
 
 
+def test_energy_center_tail_floor_keeps_boundary_stars():
+    p = _gauss_pixels(np.arange(-3, 4), 0.45, 0.671) * 1000.0
+    p[:3] = [-3.0, -2.0, -1.0]  # noise has driven the far tail below zero
+    x1, _, ok = energy_center(p)
+    assert not ok  # the paper's eq. 19–22 have no solution
+    x1, _, ok = energy_center(p, tail_floor=0.01)
+    assert ok and 0.4 < x1 < 0.6  # bounded near the boundary (measured 0.515; truth 0.45)
+    g = energy_center_gradient(p, tail_floor=0.01)
+    g0 = energy_center_gradient(_gauss_pixels(np.arange(-3, 4), 0.45, 0.671) * 1000.0)
+    assert np.sum(g**2) > 4 * np.sum(g0**2)  # a floored tail carries a large variance
+    x_ok, _, _ = energy_center(_gauss_pixels(np.arange(-3, 4), 0.2, 0.671), tail_floor=0.01)
+    assert x_ok == pytest.approx(0.2, abs=1e-4)  # the floor does not touch a star with both tails
+
+
 def test_energy_center_gradient_matches_finite_differences():
     rng = np.random.default_rng(3)
     p = _gauss_pixels(np.arange(-3, 4), 0.27, 0.8) * 1000.0 + rng.normal(0, 2, 7)
