@@ -326,8 +326,8 @@ class Pipeline:
 class Analysis:
     """The pure per-frame stages' output (extraction → measurement), wherever they ran.
 
-    ``error`` names a stage that raised (its record is then None); times are wall ms in the thread
-    or process that ran the stage.
+    ``error`` names a stage that raised (its record is then None); times are wall ms and CPU ms
+    (``time.thread_time``) of the thread that ran the stage.
     """
 
     extraction: object | None
@@ -335,24 +335,27 @@ class Analysis:
     error: str
     extraction_ms: float
     measurement_ms: float
+    extraction_cpu_ms: float = float("nan")
+    measurement_cpu_ms: float = float("nan")
 
 
 def analyse(pipeline: Pipeline, frame: Frame) -> Analysis:
     """Run ``pipeline.extract`` then ``pipeline.measure`` on one frame; a stage that raises is named, not raised."""
     error = ""
     extraction = measurement = None
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     try:
         extraction = pipeline.extract(frame)
     except Exception as exc:  # a stage bug on one frame must not cost the whole replay: counted and named
         error = f"extraction raised {type(exc).__name__}: {exc}"
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.thread_time()
     if extraction is not None:
         try:
             measurement = pipeline.measure(frame, extraction)
         except Exception as exc:
             error = f"measurement raised {type(exc).__name__}: {exc}"
-    return Analysis(extraction, measurement, error, 1e3 * (t1 - t0), 1e3 * (time.perf_counter() - t1))
+    t2, c2 = time.perf_counter(), time.thread_time()
+    return Analysis(extraction, measurement, error, 1e3 * (t1 - t0), 1e3 * (t2 - t1), 1e3 * (c1 - c0), 1e3 * (c2 - c1))
 
 
 WORKER_KINDS = ("thread", "process")
@@ -602,15 +605,15 @@ def _classify(measurement: object | None, step: object | None) -> tuple[str, str
     return "measured", ""
 
 
-def _timed(stream: Iterator[Frame]) -> Iterator[tuple[Frame, float]]:
-    """Yield frames with the time spent decoding each one, ms."""
+def _timed(stream: Iterator[Frame]) -> Iterator[tuple[Frame, dict[str, float]]]:
+    """Yield frames with the time spent decoding each one: ``{"decode": wall ms, "cpu.decode": CPU ms}``."""
     while True:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             frame = next(stream)
         except StopIteration:
             return
-        yield frame, 1e3 * (time.perf_counter() - t0)
+        yield frame, {"decode": 1e3 * (time.perf_counter() - t0), "cpu.decode": 1e3 * (time.thread_time() - c0)}
 
 
 def run_replay(
@@ -675,8 +678,10 @@ def run_replay(
     def emit(record: FrameRecord) -> None:
         row = record.row
         if on_record is not None:
+            c0 = time.thread_time()
             log_ms = float(on_record(record))
-            row = FrameRow(**{**row.__dict__, "timings_ms": {**row.timings_ms, "logging": log_ms}})
+            log_cpu_ms = 1e3 * (time.thread_time() - c0)
+            row = FrameRow(**{**row.__dict__, "timings_ms": {**row.timings_ms, "logging": log_ms, "cpu.logging": log_cpu_ms}})
         if spool is None:
             rows.append(row)
         else:
@@ -709,15 +714,19 @@ def run_replay(
                 executor = None
         return _ready(analyse(pipeline, frame))
 
-    def finish(frame: Frame, decode_ms: float, future: Future) -> None:
+    def finish(frame: Frame, decode: dict[str, float], future: Future) -> None:
         try:
             a = _unpacked(future.result())
         except Exception as exc:  # the worker itself failed (crashed, could not send the result): this frame only
             a = Analysis(None, None, f"extraction worker failed on frame {frame.index}: {type(exc).__name__}: {exc}", np.nan, np.nan)
         extraction, measurement = a.extraction, a.measurement
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         step = pipeline.step(frame, measurement if measurement is not None and bool(measurement) else None)
-        timings = {"decode": decode_ms, "extraction": a.extraction_ms, "measurement": a.measurement_ms, "filter": 1e3 * (time.perf_counter() - t0)}
+        filter_ms, filter_cpu_ms = 1e3 * (time.perf_counter() - t0), 1e3 * (time.thread_time() - c0)
+        timings = {"decode": decode["decode"], "extraction": a.extraction_ms, "measurement": a.measurement_ms, "filter": filter_ms}
+        timings |= {"cpu.decode": decode["cpu.decode"], "cpu.extraction": a.extraction_cpu_ms, "cpu.measurement": a.measurement_cpu_ms,
+                    "cpu.filter": filter_cpu_ms}  # fmt: skip
+        timings = {k: v for k, v in timings.items() if np.isfinite(v)}  # a failed worker measured nothing
         for name, ms in (getattr(extraction, "timings_ms", None) or {}).items():
             timings[f"extraction.{name}"] = float(ms)
         status, reason = _classify(measurement, step)
@@ -744,10 +753,10 @@ def run_replay(
                     on_damage(item[1])
 
     try:
-        for frame, decode_ms in _timed(iter(frames)):
+        for frame, decode in _timed(iter(frames)):
             queue_skipped()
             if selection.contains(frame.index, frame.t_ns):
-                queue.append(("frame", frame, decode_ms, submit(frame)))
+                queue.append(("frame", frame, decode, submit(frame)))
                 n_queued_frames += 1
             drain(workers.max_in_flight)
         queue_skipped()

@@ -7,7 +7,7 @@ per-row overhead.  :class:`ColumnBatcher` stands in for the ``rr.RecordingStream
 ``replay.rerun_log`` functions log to: ``set_time`` and ``log`` record rows (archetype → arrow
 component arrays at the current times) grouped by entity path and component set, and every
 ``frames`` frames :meth:`ColumnBatcher.flush` sends each group with one ``rr.send_columns`` call,
-i.e. one chunk holding ``frames`` rows.  Static data and large payloads (images) go out at once.
+i.e. one chunk holding ``frames`` rows.  Static data and large payloads (images) go to ``rec.log`` at once.
 
 What a reader of the recording sees is the same as with ``rec.log``: the same entities,
 components and ``frame``/``time`` values (without Rerun's automatic ``log_tick``/``log_time``
@@ -16,8 +16,10 @@ timelines, which ``send_columns`` does not add).
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass, field
 
+import attrs
 import numpy as np
 import pyarrow as pa
 import rerun as rr
@@ -25,15 +27,37 @@ import rerun as rr
 DEFAULT_FRAMES = 500
 """Frames per chunk for file sinks: at the 128² long-stream benchmark ≈ 30 chunks per 500 frames."""
 
+COMPACT_ROWS = 32
+"""A group's per-row arrow arrays are concatenated every this many rows: one small arrow array per
+row and component costs ~1 KiB of allocations, which for 500 frames × ~30 entities is ~15 MiB."""
+
 
 @dataclass
 class _Group:
-    """Rows of one entity with one component set and one set of timelines."""
+    """Rows of one entity with one component set and one set of timelines.
+
+    ``parts[i]``: arrow arrays of component ``i`` (concatenated every :data:`COMPACT_ROWS` rows);
+    ``lengths[i]``: its length in every row; ``times``: the timeline values, row-major.
+    """
 
     descriptors: tuple
     timelines: tuple[tuple[str, str], ...]
-    times: list[tuple[int, ...]] = field(default_factory=list)
-    arrays: list[list[pa.Array]] = field(default_factory=list)
+    times: array = field(default_factory=lambda: array("q"))
+    parts: list[list[pa.Array]] = field(default_factory=list)
+    lengths: list[array] = field(default_factory=list)
+    n_rows: int = 0
+
+    def append(self, times: tuple[int, ...], arrays: list[pa.Array]) -> None:
+        if not self.parts:
+            self.parts = [[] for _ in arrays]
+            self.lengths = [array("i") for _ in arrays]
+        self.times.extend(times)
+        for parts, lengths, a in zip(self.parts, self.lengths, arrays):
+            parts.append(a)
+            lengths.append(len(a))
+        self.n_rows += 1
+        if self.parts and len(self.parts[0]) >= COMPACT_ROWS:
+            self.parts = [[pa.concat_arrays(parts)] for parts in self.parts]
 
 
 class _Values:
@@ -46,11 +70,35 @@ class _Values:
         return self._array
 
 
-def _component_batches(entities) -> list:
-    """Described component batches of archetypes and/or component batches, in order."""
+_DESCRIPTORS: dict[tuple[type, str], rr.ComponentDescriptor] = {}
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
+def _components(entities) -> list[tuple[rr.ComponentDescriptor, pa.Array]]:
+    """(descriptor, arrow array) of every component of archetypes and/or component batches, in order.
+
+    Same descriptors as ``Archetype.as_component_batches`` (which rebuilds them on every call, 47 µs
+    for a ``Points2D``); here they are built once per archetype class and field.
+    """
     out = []
     for e in entities:
-        out.extend(e.as_component_batches() if hasattr(e, "as_component_batches") else [e])
+        cls = type(e)
+        if not (attrs.has(cls) and hasattr(cls, "archetype_short_name")):  # not an archetype: a component batch or AnyValues
+            out.extend((b.component_descriptor(), b.as_arrow_array()) for b in (e.as_component_batches() if hasattr(e, "as_component_batches") else [e]))
+            continue
+        names = _FIELDS.get(cls)
+        if names is None:
+            names = _FIELDS[cls] = tuple(f.name for f in attrs.fields(cls) if "component" in f.metadata)
+        for name in names:
+            comp = getattr(e, name)
+            if comp is None:
+                continue
+            descriptor = _DESCRIPTORS.get((cls, name))
+            if descriptor is None:
+                descriptor = _DESCRIPTORS[(cls, name)] = rr.ComponentDescriptor(
+                    f"{e.archetype_short_name()}:{name}", component_type=comp._COMPONENT_TYPE, archetype=e.archetype()
+                )
+            out.append((descriptor, comp.as_arrow_array()))
     return out
 
 
@@ -67,8 +115,8 @@ class ColumnBatcher:
     max_bytes : int
         Also flush when this many bytes of component data are buffered (bounds memory at large images).
     direct_bytes : int
-        A ``log`` call with more component data than this (a raw image) is sent at once as its own
-        one-row chunk instead of being buffered.
+        A ``log`` call with more component data than this (a raw image) goes straight to
+        ``rec.log`` at the current times instead of being buffered.
     """
 
     def __init__(self, rec: rr.RecordingStream, *, frames: int = DEFAULT_FRAMES, max_bytes: int = 16 << 20, direct_bytes: int = 256 << 10) -> None:
@@ -100,21 +148,27 @@ class ColumnBatcher:
         if static:
             self.rec.log(entity_path, *entities, static=True)
             return
-        batches = _component_batches(entities)
-        descriptors = tuple(b.component_descriptor() for b in batches)
-        arrays = [b.as_arrow_array() for b in batches]
+        components = _components(entities)
+        descriptors = tuple(d for d, _ in components)
+        arrays = [a for _, a in components]
         timelines = tuple(sorted((name, kind) for name, (kind, _) in self._time.items()))
         times = tuple(self._time[name][1] for name, _ in timelines)
-        n_bytes = sum(a.nbytes for a in arrays)
+        n_bytes = sum(a.get_total_buffer_size() for a in arrays)  # (Array.nbytes is 10× slower)
         if n_bytes > self.direct_bytes:
-            self._send(entity_path, _Group(descriptors, timelines, [times], [arrays]))
+            # through Rerun's own batcher, which encodes in its thread: a one-row send_columns of a
+            # 1024² image encodes in this one (8 ms against 2 ms for rec.log, measured)
+            for name, (kind, value) in self._time.items():
+                if kind == "sequence":
+                    self.rec.set_time(name, sequence=value)
+                else:
+                    self.rec.set_time(name, timestamp=np.datetime64(value, "ns"))
+            self.rec.log(entity_path, *entities)
             return
         key = (entity_path, descriptors, timelines)
         group = self._groups.get(key)
         if group is None:
             group = self._groups[key] = _Group(descriptors, timelines)
-        group.times.append(times)
-        group.arrays.append(arrays)
+        group.append(times, arrays)
         self._n_bytes += n_bytes
 
     def end_frame(self) -> None:
@@ -132,15 +186,14 @@ class ColumnBatcher:
         self._n_bytes = 0
 
     def _send(self, path: str, group: _Group) -> None:
-        times = np.asarray(group.times, dtype=np.int64).reshape(len(group.times), len(group.timelines))
+        times = np.frombuffer(group.times, dtype=np.int64).reshape(group.n_rows, len(group.timelines))
         indexes = [
             rr.TimeColumn(name, sequence=times[:, i]) if kind == "sequence" else rr.TimeColumn(name, timestamp=times[:, i].astype("datetime64[ns]"))
             for i, (name, kind) in enumerate(group.timelines)
         ]  # fmt: skip
         columns = []
-        for i, descriptor in enumerate(group.descriptors):
-            parts = [row[i] for row in group.arrays]
+        for descriptor, parts, lengths in zip(group.descriptors, group.parts, group.lengths):
             values = pa.concat_arrays(parts) if len(parts) > 1 else parts[0]
-            columns.append(rr.ComponentColumn(descriptor, _Values(values), lengths=[len(p) for p in parts]))
+            columns.append(rr.ComponentColumn(descriptor, _Values(values), lengths=np.frombuffer(lengths, dtype=np.int32)))
         rr.send_columns(path, indexes=indexes, columns=columns, recording=self.rec)
         self.n_chunks += 1

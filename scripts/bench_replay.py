@@ -2,19 +2,27 @@
 
 Usage::
 
-    python scripts/bench_replay.py throughput [--frames 24] [--repeats 1]
-    python scripts/bench_replay.py memory [--frames 10000] [--width 128] [--image-every 500] [--no-footer]
+    python scripts/bench_replay.py throughput [--frames 48] [--repeats 1]
+    python scripts/bench_replay.py memory [--frames 10000] [--width 128] [--image-every 500] [--workers 1] [--no-footer]
 
-``throughput`` simulates ``--frames`` frames of ``datasets/default.toml`` (1024², Mars) once, then
-replays the file in the same process: decode only (the reader alone: the baseline), Du + Rerun
-logging to a file (the product), Du without logging, and Canny + ``fitEllipse`` with logging (the
-baseline method).  It prints median milliseconds per frame for each stage and frames/s.
+``throughput`` simulates ``--frames`` frames of ``datasets/default.toml`` (1024², Mars) once, warms
+the extraction's tables, then replays the file in the same process, in turn: decode only (the
+reader alone), Du + Rerun logging to a file in-process (``--workers 0``: the baseline), the same
+with 1 and 2 forked worker processes (the product default is 1) and with 2 worker threads, Du
+without logging, and Canny + ``fitEllipse`` with logging.  It prints per-stage medians of wall
+and CPU milliseconds per frame (CPU: ``time.thread_time`` of the thread that ran the stage, so
+extraction and measurement are the worker's), the main process's CPU per frame (all its threads,
+Rerun's encoder included), frames/s (wall, whole replay including the recording's close) and the
+ratio to the in-process baseline, with the load average at the start of each run.
 
 ``memory`` generates a long stream in-process (the simulator's generator on a small camera, no file)
 and replays it as ``opnav replay`` does (rows streamed to the report directory, no filter step
-history) through every stage with logging to a file, images logged every ``--image-every``
-frames (``--no-footer``: the ``.rrd`` without its footer), then writes the report; it prints the process's resident memory (RSS, from /proc/self/statm) at checkpoints, so
-flatness with sequence length can be read off directly.
+history, ``--workers`` forked workers, logging through the column batcher) through every stage with
+logging to a file, images logged every ``--image-every`` frames (``--no-footer``: the ``.rrd``
+without its footer), then writes the report; it prints the resident memory (RSS, from
+/proc/PID/statm) of the replay process and of its worker at checkpoints, so flatness with sequence
+length can be read off directly.  Checkpoints at multiples of 1,000 frames fall right after a
+flush of the column batcher (500 frames per chunk).
 
 Both print markdown tables; ``docs/results/replay.md`` holds the numbers and the commands.
 """
@@ -22,6 +30,7 @@ Both print markdown tables; ``docs/results/replay.md`` holds the numbers and the
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import re
 import sys
@@ -36,8 +45,8 @@ from opnav.mcap_format import DatasetReader, write_dataset
 from opnav.scenario import parse_scenario
 from opnav.simulator import simulate
 from replay import rerun_log
-from replay.harness import RowSpool, Selection, run_replay
-from replay.replay_cmd import ReplayOptions
+from replay.harness import RowSpool, Selection, Workers, analyse, run_replay
+from replay.replay_cmd import DEFAULT_WORKERS, ReplayOptions
 from replay.report import write_report
 from replay.stages import build_pipeline
 
@@ -63,8 +72,9 @@ def peak_rss_mib() -> float:
         return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:")) / 1024
 
 
-def rss_mib() -> float:
-    with open("/proc/self/statm") as f:
+def rss_mib(pid: int | str = "self") -> float:
+    """Resident memory of a process (this one by default), MiB."""
+    with open(f"/proc/{pid}/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
@@ -72,40 +82,61 @@ def load_average() -> str:
     return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
-def replay_once(path: Path, method: str, *, log: bool, rrd: Path | None) -> tuple[dict[str, float], float, int]:
-    """Replay ``path``; returns (median ms per stage, frames/s wall clock, frames)."""
+def replay_once(path: Path, method: str, *, log: bool, rrd: Path, workers: Workers) -> dict:
+    """Replay ``path``; per-stage medians (wall and CPU ms), frames/s wall, main-process CPU ms per frame."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         reader = DatasetReader(path)
         pipeline, body = build_pipeline(reader.info, ReplayOptions(method=method))
         logger = None
+        t0, c0 = time.perf_counter(), time.process_time()
         if log:
             rec = rerun_log.new_recording("bench_replay")
             rec.save(rrd, default_blueprint=rerun_log.blueprint())
             logger = rerun_log.RecordLogger(rec)
-        t0 = time.perf_counter()
-        result = run_replay(reader.info, reader, pipeline, selection=Selection(), skipped=lambda: reader.skipped, on_record=logger)
+        result = run_replay(reader.info, reader, pipeline, selection=Selection(), skipped=lambda: reader.skipped, on_record=logger, workers=workers)
         if logger is not None:
             logger.finish()
             rec.disconnect()
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     rows = [r for r in result.rows if r.status != "unreadable"]
-    med = {s: float(np.median([r.timings_ms.get(s, 0.0) for r in rows])) for s in STAGES}
-    return med, len(rows) / wall, len(rows)
+    med = lambda key: float(np.median([r.timings_ms.get(key, 0.0) for r in rows]))  # noqa: E731
+    return {
+        "wall": {s: med(s) for s in STAGES},
+        "cpu": {s: med(f"cpu.{s}") for s in STAGES},
+        "fps": len(rows) / wall,
+        "main_cpu_ms": 1e3 * cpu / len(rows),
+        "n": len(rows),
+        "load": os.getloadavg()[0],
+    }
 
 
-def decode_only(path: Path) -> tuple[float, float]:
+def decode_only(path: Path) -> dict:
     """Median ms per frame and frames/s of the reader alone."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         reader = DatasetReader(path)
         times, t_last = [], time.perf_counter()
-        t0 = t_last
+        t0, c0 = t_last, time.process_time()
         for _ in reader:
             now = time.perf_counter()
             times.append(1e3 * (now - t_last))
             t_last = now
-    return float(np.median(times)), len(times) / (time.perf_counter() - t0)
+    n = len(times)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"wall": {"decode": float(np.median(times))}, "cpu": {}, "fps": n / wall, "main_cpu_ms": 1e3 * cpu / n, "n": n, "load": os.getloadavg()[0]}
+
+
+THROUGHPUT_RUNS = (
+    ("decode only (reader)", None, False, Workers(0)),
+    ("du + logging, in-process (baseline)", "du", True, Workers(0)),
+    ("du + logging, 1 worker process (default)", "du", True, Workers(1, "process")),
+    ("du + logging, 2 worker processes", "du", True, Workers(2, "process")),
+    ("du + logging, 2 worker threads", "du", True, Workers(2, "thread")),
+    ("du, no logging, 1 worker process", "du", False, Workers(1, "process")),
+    ("du, no logging, in-process", "du", False, Workers(0)),
+    ("canny + fitEllipse + logging, 1 worker process", "canny", True, Workers(1, "process")),
+)
 
 
 def throughput(args: argparse.Namespace) -> None:
@@ -115,37 +146,46 @@ def throughput(args: argparse.Namespace) -> None:
     info, frames = simulate(parse_scenario(scenario_text(args.frames), source="default.toml"))
     write_dataset(path, info, frames)
     print(f"simulated {args.frames} frames at 1024² in {time.perf_counter() - t0:.1f} s; load average {load_average()}\n")
-    runs = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = DatasetReader(path)
+        first = next(iter(reader))
+        for method in ("du", "canny"):  # warm the extraction's tables (forked workers inherit them)
+            analyse(build_pipeline(reader.info, ReplayOptions(method=method))[0], first)
+    runs: dict[str, list[dict]] = {label: [] for label, *_ in THROUGHPUT_RUNS}
     for _ in range(args.repeats):
-        dec_ms, dec_fps = decode_only(path)
-        runs.append(("decode only (reader; baseline)", {"decode": dec_ms}, dec_fps))
-        for label, method, log in (
-            ("du + Rerun logging to file", "du", True),
-            ("du, no logging", "du", False),
-            ("canny + fitEllipse + logging", "canny", True),
-        ):
-            med, fps, n = replay_once(path, method, log=log, rrd=tmp / f"{method}.rrd")
-            runs.append((label, med, fps))
+        for label, method, log, workers in THROUGHPUT_RUNS:
+            if method is None:
+                runs[label].append(decode_only(path))
+            else:
+                runs[label].append(replay_once(path, method, log=log, rrd=tmp / f"{method}.rrd", workers=workers))
     size = (tmp / "du.rrd").stat().st_size
-    base_fps = runs[0][2]
-    print("| run | " + " | ".join(f"{s} ms" for s in STAGES) + " | sum of medians ms | frames/s (wall) | vs decode-only |")
-    print("|---|" + "---|" * (len(STAGES) + 3))
-    for label, med, fps in runs:
-        cells = " | ".join(f"{med[s]:.1f}" if s in med else "—" for s in STAGES)
-        print(f"| {label} | {cells} | {sum(med.values()):.1f} | {fps:.2f} | {fps / base_fps:.3f} |")
-    print(f"\nrecording size with every 1024² image: {size / args.frames / 2**20:.2f} MiB per frame "
-          f"({size / 2**20:.1f} MiB for {args.frames} frames); load average {load_average()}")  # fmt: skip
+    median = lambda label, f: float(np.median([f(r) for r in runs[label]]))  # noqa: E731
+    base = median(THROUGHPUT_RUNS[1][0], lambda r: r["fps"])
+    print("| run | " + " | ".join(f"{s} ms" for s in STAGES) + " | CPU ms: " + " / ".join(STAGES)
+          + " | main process CPU ms / frame | frames/s (wall) | vs in-process | load at start |")  # fmt: skip
+    print("|---|" + "---|" * (len(STAGES) + 5))
+    for label, *_ in THROUGHPUT_RUNS:
+        rs = runs[label]
+        wall = " | ".join(f"{median(label, lambda r: r['wall'][s]):.1f}" if s in rs[0]["wall"] else "—" for s in STAGES)
+        cpu = " / ".join(f"{median(label, lambda r: r['cpu'][s]):.1f}" if s in rs[0]["cpu"] else "—" for s in STAGES)
+        fps = median(label, lambda r: r["fps"])
+        print(f"| {label} | {wall} | {cpu} | {median(label, lambda r: r['main_cpu_ms']):.1f} | {fps:.2f} | {fps / base:.2f} | "
+              f"{min(r['load'] for r in rs):.1f}–{max(r['load'] for r in rs):.1f} |")  # fmt: skip
+    print(f"\n{args.repeats} repeat(s), medians over repeats; recording size with every 1024² image: "
+          f"{size / args.frames / 2**20:.2f} MiB per frame; load average at the end {load_average()}")  # fmt: skip
 
 
 def memory(args: argparse.Namespace) -> None:
-    checkpoints = sorted({int(c) for c in np.geomspace(100, args.frames, 6)} | ({1000} if args.frames > 1000 else set()))
+    early = {int(c) for c in np.geomspace(100, min(args.frames, 1000), 4)}
+    checkpoints = sorted(early | set(range(1000, args.frames + 1, 1000)) | {args.frames})
     info, frames = simulate(parse_scenario(scenario_text(args.frames, width=args.width, cadence_s=args.cadence), source="default.toml"))
     pipeline, body = build_pipeline(info, ReplayOptions())
     tmp = Path(tempfile.mkdtemp(prefix="bench_replay_mem_"))
     rec = rerun_log.new_recording("bench_replay_memory")
     rec.save(tmp / "long.rrd", default_blueprint=rerun_log.blueprint(), write_footer=not args.no_footer)
     logger = rerun_log.RecordLogger(rec, image_every=args.image_every)
-    samples: list[tuple[int, float, float]] = []
+    samples: list[tuple[int, float, float, float]] = []
     t0 = time.perf_counter()
     first = next(frames)
     rerun_log.log_static(rec, info, body, first.camera, source="generated", options={})
@@ -158,27 +198,32 @@ def memory(args: argparse.Namespace) -> None:
         seen[0] += 1
         n = seen[0]
         if n in checkpoints:
-            samples.append((n, rss_mib(), time.perf_counter() - t0))
-            print(f"  {n} frames: RSS {samples[-1][1]:.1f} MiB, {samples[-1][2]:.0f} s", file=sys.stderr, flush=True)
+            children = multiprocessing.active_children()
+            worker = sum(rss_mib(c.pid) for c in children) if children else float("nan")
+            samples.append((n, rss_mib(), worker, time.perf_counter() - t0))
+            print(f"  {n} frames: RSS {samples[-1][1]:.1f} MiB, worker {worker:.1f} MiB, {samples[-1][3]:.0f} s", file=sys.stderr, flush=True)
 
     seen = [0]
-    result = run_replay(info, stream(), pipeline, on_record=logger, progress=progress, spool=RowSpool(tmp / "report"))
+    workers = Workers(args.workers, "process")
+    result = run_replay(info, stream(), pipeline, on_record=logger, progress=progress, spool=RowSpool(tmp / "report"), workers=workers)
     logger.finish()
     rec.disconnect()
     rss_closed = rss_mib()
     write_report(result, tmp / "report", title="generated", options={})
     rss_report = rss_mib()
     size = (tmp / "long.rrd").stat().st_size
-    print(f"{args.frames} generated frames at {args.width}², images logged every {args.image_every}; load average {load_average()}\n")
-    print("| frames replayed | RSS MiB | RSS growth since first checkpoint, MiB | KiB per frame since first checkpoint | elapsed s |")
-    print("|---|---|---|---|---|")
-    n0, m0, _ = samples[0]
-    for n, m, t in samples:
+    print(f"{args.frames} generated frames at {args.width}², images logged every {args.image_every}, {args.workers} worker process(es), "
+          f"{logger.out.n_chunks} chunks sent by the column batcher; load average {load_average()}\n")  # fmt: skip
+    print("| frames replayed | RSS MiB | growth since first checkpoint, MiB | KiB per frame since first checkpoint | worker RSS MiB | elapsed s |")
+    print("|---|---|---|---|---|---|")
+    n0, m0, _, _ = samples[0]
+    for n, m, w, t in samples:
         per = (m - m0) * 1024 / (n - n0) if n > n0 else 0.0
-        print(f"| {n} | {m:.1f} | {m - m0:+.1f} | {per:.2f} | {t:.0f} |")
-    at_1000 = [m for n, m, _ in samples if n == 1000]
+        print(f"| {n} | {m:.1f} | {m - m0:+.1f} | {per:.2f} | {w:.1f} | {t:.0f} |")
+    at_1000 = [(m, w) for n, m, w, _ in samples if n == 1000]
     if at_1000:
-        print(f"\ngrowth from frame 1,000 to {n}: {m - at_1000[0]:+.1f} MiB ({(m - at_1000[0]) * 1024 / (n - 1000):.2f} KiB per frame)")
+        (m1, w1), (n, m, w, _) = at_1000[0], samples[-1]
+        print(f"\ngrowth from frame 1,000 to {n}: {m - m1:+.1f} MiB ({(m - m1) * 1024 / (n - 1000):.2f} KiB per frame); worker {w - w1:+.1f} MiB")
     print(f"\nafter closing the recording: RSS {rss_closed:.1f} MiB; after the report (metrics, frames.csv, plots): "
           f"{rss_report:.1f} MiB (peak RSS of the process {peak_rss_mib():.1f} MiB)")
     print(f"frames: {result.counts}; recording {size / 2**20:.1f} MiB ({size / args.frames / 1024:.1f} KiB per frame), "
@@ -189,13 +234,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="what", required=True)
     p = sub.add_parser("throughput")
-    p.add_argument("--frames", type=int, default=24)
+    p.add_argument("--frames", type=int, default=48)
     p.add_argument("--repeats", type=int, default=1)
     p = sub.add_parser("memory")
     p.add_argument("--frames", type=int, default=10000)
     p.add_argument("--width", type=int, default=128)
     p.add_argument("--cadence", type=float, default=4.0, help="s between frames (10,000 × 4 s spans the approach leg)")
     p.add_argument("--image-every", type=int, default=500)
+    p.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help=f"worker processes (default {DEFAULT_WORKERS}, as opnav replay)")
     p.add_argument("--no-footer", action="store_true", help="save the .rrd without its footer (write_footer=False)")
     args = parser.parse_args()
     throughput(args) if args.what == "throughput" else memory(args)

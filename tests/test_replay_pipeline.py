@@ -138,7 +138,7 @@ def test_column_batcher_sends_one_chunk_per_entity_per_batch_with_the_same_rows(
         else:
             out.log("/p", rr.Points2D(points[k], colors=[(1, 2, 3)]))
         if k == 5:
-            out.log("/img", rr.Image(rng.integers(0, 4096, size=(64, 64), dtype=np.uint16)))  # 8 KiB: sent at once
+            out.log("/img", rr.Image(rng.integers(0, 4096, size=(64, 64), dtype=np.uint16)))  # 8 KiB: straight to rec.log
         out.end_frame()
     out.flush()
     rec.flush()
@@ -158,7 +158,7 @@ def test_column_batcher_sends_one_chunk_per_entity_per_batch_with_the_same_rows(
     assert sorted(c.entity_path for c in chunks) == ["/p"] * 6 + ["/s"] * 3
     for c in chunks:
         assert {"frame", "time"} <= set(c.timeline_names)
-    assert out.n_chunks == 10
+    assert out.n_chunks == 9  # the image went through rec.log
     proc = subprocess.run(["rerun", "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
