@@ -63,8 +63,10 @@ def energy_center(profiles: ArrayLike, *, tail_floor: ArrayLike | None = None) -
     tail_floor : array_like (...), optional
         Lower bound on the tail fractions L and 1 − U (beyond the paper).  A star centred near a
         pixel boundary leaves ≈ 5–8 % of its mass in the far tail, which pixel noise can make ≤ 0
-        (no Φ⁻¹); raised to the tail's noise level the estimate stays bounded (it tends to ±½ px)
-        and its propagated variance (:func:`energy_center_gradient` with the same floor) is large.
+        (no Φ⁻¹); raised to the tail's noise level the estimate stays bounded (it tends to ±½ px).
+        :func:`energy_center_gradient` with the same floor propagates the noise at the raised
+        fractions; on the benchmark stars the resulting covariance stays consistent (mean NEES/2
+        0.8–0.9 where floors are active, ``docs/results/zhang.md``).
 
     Returns
     -------
@@ -95,8 +97,8 @@ def energy_center_gradient(profiles: ArrayLike, *, tail_floor: ArrayLike | None 
     With S = Σ p, L = Σ_{i<c} p_i / S, U = L + p_c / S, data1 = Φ⁻¹(U), data2 = Φ⁻¹(L):
     ∂x₁/∂data1 = data2/(data1 − data2)², ∂x₁/∂data2 = −data1/(data1 − data2)², ∂data/∂(U, L) = 1/φ(data),
     ∂U/∂p_i = ([i ≤ c] − U)/S, ∂L/∂p_i = ([i < c] − L)/S.  NaN where :func:`energy_center` is invalid.
-    With ``tail_floor`` the derivative is taken at the raised fractions (a floored tail then has the
-    large sensitivity of a tail at its noise level, not the zero of the clamp).
+    With ``tail_floor`` the derivative is taken at the raised fractions (the formula of a tail at its
+    noise level, not the zero derivative of the clamp).
     """
     p = np.asarray(profiles, dtype=np.float64)
     m = p.shape[-1]
