@@ -110,10 +110,10 @@ def extract_zhang(img: F64, camera, config, *, sun_dir_cam=None, body=None, R_ca
     return _finish(method, camera, config, body, R_cam_from_body, points, timings, stages)
 
 
-ZHANG_NOISE = EdgeNoiseModel(window_px=3.0, efficiency=2.53, bias_sigma_px=0.0731, harmonic_sigma_px=0.0783)
+ZHANG_NOISE = EdgeNoiseModel(window_px=3.0, efficiency=2.54, bias_sigma_px=0.0728, harmonic_sigma_px=0.0764)
 """Edge-noise model (``opnav.limb_noise`` eq. N1) of the ``zhang`` limb points: the template's three
 lines along the edge (window 3 px); κ from the per-point scatter about each frame's offset harmonics,
 σ₀/σ₁ from the RMS of the frames' mean and first-harmonic limb offsets, on rendered smooth
 lunar-Lambert scenes of ``opnav.limb_scenarios`` (full_1024, gibbous_60, crescent_120, low_snr,
-small_r15; seeds 1000–1004; PSF σ 0.8 px).  Reproduce with ``python scripts/bench_zhang.py
---sections calibrate --seeds 10``; numbers in ``docs/results/zhang.md``."""
+small_r15; seeds 1000–1009, 50 frames; PSF σ 0.8 px).  Reproduce with ``python scripts/bench_zhang.py
+--sections calibrate --seeds 20``; numbers in ``docs/results/zhang.md``."""
