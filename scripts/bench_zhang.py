@@ -76,8 +76,8 @@ def run_stars(n_images: int) -> None:
     print("## Star centroids (paper §IV-B set-up: σ_PSF 0.671 px, normalised 0–1, 0.05-px offset lattice)\n")
     print(f"{n_images} images of 81 stars (9 × 9 grid, 12 px apart) per row; error = |ê − e| (eq. 36), px, over matched stars (≤ 1 px); "
           "detection rate over all drawn stars; false = unmatched detections per image.\n")
-    print("| peak level | noise var | method | detected | false/img | mean err | RMS err | CRLB σ (median) | RMS/CRLB | cov NEES/2 |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| peak level | noise var | method | detected | false/img | mean err | RMS err | bias ‖mean e‖ | CRLB σ (median) | RMS/CRLB | cov NEES/2 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     cases = [(b, 0.001) for b in (0.1, 0.2, 0.4, 0.6, 1.0)] + [(0.6, v) for v in (0.002, 0.005, 0.01)]
     variants = {"zhang": StarOptions(), "zhang paper-mean": StarOptions(combine="mean"),
                 "zhang detect_k=3": StarOptions(detect_k=3.0, pixel_k=1.5)}
@@ -111,14 +111,16 @@ def run_stars(n_images: int) -> None:
                     b["crlb"].append(a["crlb"][-1])
         for name, a in acc.items():
             if not a["e"]:
-                print(f"| {peak} | {var} | {name} | 0/{n_total} | {a['false'] / n_images:.2f} | – | – | – | – | – |")
+                print(f"| {peak} | {var} | {name} | 0/{n_total} | {a['false'] / n_images:.2f} | – | – | – | – | – | – |")
                 continue
-            en = np.linalg.norm(np.concatenate(a["e"]), axis=1)
+            e_all = np.concatenate(a["e"])
+            en = np.linalg.norm(e_all, axis=1)
             rms = float(np.sqrt(np.mean(en**2)))
             crlb = float(np.median(np.concatenate(a["crlb"])))
             nees = f"{np.mean(np.concatenate(a['nees'])) / 2:.2f}" if a["nees"] else "–"
             false = f"{a['false'] / n_images:.2f}" if name != "5×5 intensity centroid" else "(same peaks)"
-            print(f"| {peak} | {var} | {name} | {a['det']}/{n_total} | {false} | {en.mean():.4f} | {rms:.4f} | {crlb:.4f} | "
+            print(f"| {peak} | {var} | {name} | {a['det']}/{n_total} | {false} | {en.mean():.4f} | {rms:.4f} | "
+                  f"{np.linalg.norm(e_all.mean(axis=0)):.4f} | {crlb:.4f} | "
                   f"{rms / crlb:.2f} | {nees} |")
     print()
 
