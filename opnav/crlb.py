@@ -32,9 +32,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import correlate1d
 
 F64 = NDArray[np.float64]
 
@@ -143,15 +143,24 @@ def body_bound(body_dn: ArrayLike, variance_dn2: ArrayLike, center_px: ArrayLike
         raise ValueError("body_dn has no body signal")
     if np.any(v <= 0):
         raise ValueError("variance_dn2 must be positive in every pixel")
-    gx = correlate1d(m, GRADIENT_TAPS, axis=1, mode="nearest")
-    gy = correlate1d(m, GRADIENT_TAPS, axis=0, mode="nearest")
+    one = np.ones(1)
+    # correlation with replicated borders: ∂μ/∂u along rows, ∂μ/∂v along columns
+    gx = cv2.sepFilter2D(m, cv2.CV_64F, GRADIENT_TAPS, one, borderType=cv2.BORDER_REPLICATE)
+    gy = cv2.sepFilter2D(m, cv2.CV_64F, one, GRADIENT_TAPS, borderType=cv2.BORDER_REPLICATE)
+    w = 1.0 / v
     if informative is not None:
-        ok = np.asarray(informative, dtype=bool)
-        gx, gy, m = gx * ok, gy * ok, m * ok
+        w = w * np.asarray(informative, dtype=bool)  # a pixel without information has zero weight
     cu, cv = (float(c) for c in np.asarray(center_px, dtype=np.float64))
     x = np.arange(m.shape[1], dtype=np.float64)[None, :] + (origin_px[0] - cu)
     y = np.arange(m.shape[0], dtype=np.float64)[:, None] + (origin_px[1] - cv)
-    G = np.stack([-gx, -gy, -(gx * x + gy * y), m]).reshape(4, -1)  # eq. (2): ∂μ/∂(u, v, s, b)
-    J = (G / v.ravel()[None, :]) @ G.T  # eq. (1)
+    # eq. (2): ∂μ/∂(u, v, s, b) up to the sign of the first three, which J's inverse does not see
+    # beyond the signs of cross terms, so they are applied to the dot products (no 4×N stack)
+    d = [gx.ravel(), gy.ravel(), (gx * x + gy * y).ravel(), m.ravel()]
+    sign = np.array([-1.0, -1.0, -1.0, 1.0])
+    J = np.empty((4, 4))
+    for i in range(4):
+        dw = d[i] * w.ravel()
+        for j in range(i + 1):
+            J[i, j] = J[j, i] = sign[i] * sign[j] * float(np.einsum("k,k->", dw, d[j]))  # eq. (1); einsum: no BLAS threads
     cov = np.linalg.inv(J)
     return BodyBound(center_cov_px2=cov[:2, :2], radius_sigma_px=float(radius_px * np.sqrt(cov[2, 2])), radius_px=float(radius_px))

@@ -14,6 +14,7 @@ the default and the scenario sampling against a finely sampled reference.
 End-to-end section (``simulate``): ``datasets/default.toml`` (or ``--scenario``) through
 ``opnav.simulator.simulate`` and ``opnav.mcap_format.write_dataset`` into a temporary file, as
 ``opnav simulate`` does; median of ``--sim-repeats`` runs, with the per-frame render cost, the
+part of it spent on the Cramér–Rao bound of the body (``opnav.simulator.frame_bound``), the
 MCAP write cost and the sensor-model floor timed in the same run.
 
 Run ``python scripts/bench_simulate.py`` (add ``--quick`` for one repeat at 1024² only).
@@ -27,6 +28,7 @@ import sys
 import tempfile
 import time
 from dataclasses import replace
+from unittest import mock
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +36,7 @@ import numpy as np
 from opnav.bodies import get_body
 from opnav.mcap_format import write_dataset
 from opnav.scenario import load_scenario
+from opnav import simulator
 from opnav.simulator import dataset_info, plan_simulation, simulate, simulate_frame
 from opnav.camera import Camera
 from opnav.geometry import conic_residual, limb_truth
@@ -173,11 +176,21 @@ def simulate_section(scenario_path: Path, repeats: int) -> None:
     _, plan_cpu = _median_time(lambda: plan_simulation(sc), repeats)
     plan = plan_simulation(sc)
     frame_cpu = []
+    bound_cpu = []
     frames = []
-    for i in range(n):
+
+    def timed_bound(*args):
         c0 = time.process_time()
-        frames.append(simulate_frame(plan, i))
-        frame_cpu.append(time.process_time() - c0)
+        bound = frame_bound(*args)
+        bound_cpu.append(time.process_time() - c0)
+        return bound
+
+    frame_bound = simulator.frame_bound
+    with mock.patch.object(simulator, "frame_bound", timed_bound):  # the CRLB's share of each simulate_frame
+        for i in range(n):
+            c0 = time.process_time()
+            frames.append(simulate_frame(plan, i))
+            frame_cpu.append(time.process_time() - c0)
     sig = np.full((sc.camera.height, sc.camera.width), 5000.0)
     _, sensor_cpu = _median_time(lambda: apply_sensor(sig, sc.sensor, np.random.default_rng(0)), 5)
     with tempfile.TemporaryDirectory() as tmp:
@@ -197,6 +210,9 @@ def simulate_section(scenario_path: Path, repeats: int) -> None:
           f" {plan_cpu / cpu:.1%} |")
     print(f"| render + sensor (simulate_frame), sum | {sum(frame_cpu):.2f} | median {1e3 * statistics.median(frame_cpu):.0f},"
           f" first {1e3 * frame_cpu[0]:.0f}, last {1e3 * frame_cpu[-1]:.0f} | {sum(frame_cpu) / cpu:.1%} |")
+    rest = sum(frame_cpu) - sum(bound_cpu)
+    print(f"| of which the Cramér–Rao bound of the body (frame_bound), sum | {sum(bound_cpu):.2f} | median "
+          f"{1e3 * statistics.median(bound_cpu):.1f} | {sum(bound_cpu) / cpu:.1%} (+{sum(bound_cpu) / rest:.1%} on the rest of simulate_frame) |")
     print(f"| MCAP write of the rendered frames (zstd, {size_mb:.1f} MiB) | {write_cpu:.2f} | {1e3 * write_cpu / n:.1f} |"
           f" {write_cpu / cpu:.1%} |")
     print(f"| baseline: sensor model alone, one frame | {sensor_cpu:.3f} | {1e3 * sensor_cpu:.0f} |"
