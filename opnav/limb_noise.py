@@ -27,17 +27,25 @@ image's background noise can be estimated robustly with :func:`estimate_noise_dn
 1996's Laplacian-difference mask, median statistic) and an unknown gain from the same frame by
 photon transfer, :func:`estimate_gain_e_per_dn`.
 
-Correlation along the limb.  Neighbouring limb points are located from overlapping windows (the
-5×5 Zernike patch and the profile fit share most of their pixels), so their errors are
-correlated: measured on rendered frames (``docs/results/measurement.md``) the correlation of two
-points d px apart falls from ≈ 0.7 at 1 px to 0 at ≈ 5 px.  It is modelled with the spherical
-correlation function (positive definite in the plane, so any point set gives a valid matrix)
+Correlation along the limb.  A point's error has two parts: the image noise through eq. (N1)
+(σ_n,i) and the operator's pixel-phase pattern (σ_p, ``pattern_sigma_px``: where the limb crosses
+the pixel grid and which edge pixel the search starts from, plus the photometric offset's shape
+beyond the first harmonic).  Neighbouring points are located from overlapping windows (the 5×5
+Zernike patch and the profile fit share most of their pixels), and the pattern varies slowly
+along the limb, so both parts are correlated between points d px apart.  Each is modelled with the
+spherical correlation function (positive definite in the plane, so any point set gives a valid
+matrix)
 
-    ρ(d) = a (1 − 3d/(2L) + d³/(2L³))  for 0 < d < L,   0 for d ≥ L,   ρ(0) = 1          (N2)
+    ρ(d; a, L) = a (1 − 3d/(2L) + d³/(2L³))  for 0 < d < L,   0 for d ≥ L              (N2)
 
-with amplitude a ≤ 1 (1 − a is the part of each point's error it does not share) and range L,
-see :func:`limb_point_correlation`.  Ignoring it makes the white part of a limb solve ≈ 4× too
-confident in variance on a long arc (the effective number of independent points is N/4).
+(amplitude a ≤ 1: 1 − a is the part of the error a point does not share; range L), and the
+points' correlation is the mix
+
+    Cᵢⱼ = (σ_n,i σ_n,j ρ(dᵢⱼ; a_n, L_n) + σ_p² ρ(dᵢⱼ; a_p, L_p)) / (σᵢ σⱼ),   σᵢ² = σ_n,i² + σ_p²   (N3)
+
+see :func:`limb_point_correlation`.  Measured on rendered frames (``docs/results/measurement.md``)
+the noise correlation falls from ≈ 0.7 at 1 px to 0 at ≈ 6 px; ignoring it makes the white part of
+a limb solve ≈ 3–4× too confident in variance on a long arc.
 
 Systematic offsets by photometric state.  The consider σ₀, σ₁ of the offsets b₀ + b₁ cos φ +
 b₂ sin φ (eq. H4 of :mod:`opnav.horizon`) depend on the phase angle α: the photometric offset of
@@ -92,7 +100,9 @@ class EdgeNoiseModel:
         (where the limb crosses the pixel grid) and the photometric offset's shape beyond the first
         harmonic.  Unlike ``min_sigma_px`` it adds to the noise instead of flooring it.
     correlation_amplitude, correlation_length_px : float
-        a and L of the along-limb correlation (eq. N2); L = 0 treats the points as independent.
+        a_n and L_n (px) of the along-limb correlation of the noise part (eq. N2, N3); L = 0: independent.
+    pattern_correlation_amplitude, pattern_correlation_length_px : float
+        a_p and L_p (px) of the pattern part's correlation (eq. N3).
     phase_deg, bias_sigma_by_phase_px, harmonic_sigma_by_phase_px, cross_harmonic_sigma_by_phase_px : tuple of float
         Table σ₀(α), σ₁(α), σ₂(α) of the offset one-sigmas against the phase angle (deg, increasing):
         b₀, the harmonic towards the Sun's image azimuth and the one across it; used by
@@ -108,6 +118,8 @@ class EdgeNoiseModel:
     pattern_sigma_px: float = 0.0
     correlation_amplitude: float = 0.0
     correlation_length_px: float = 0.0
+    pattern_correlation_amplitude: float = 0.0
+    pattern_correlation_length_px: float = 0.0
     phase_deg: tuple[float, ...] = ()
     bias_sigma_by_phase_px: tuple[float, ...] = ()
     harmonic_sigma_by_phase_px: tuple[float, ...] = ()
@@ -118,11 +130,12 @@ class EdgeNoiseModel:
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"EdgeNoiseModel.{name} must be positive, got {getattr(self, name)!r}")
         for name in ("tangent_fraction", "min_sigma_px", "bias_sigma_px", "harmonic_sigma_px", "pattern_sigma_px",
-                     "correlation_length_px"):
+                     "correlation_length_px", "pattern_correlation_length_px"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"EdgeNoiseModel.{name} must be >= 0, got {getattr(self, name)!r}")
-        if not 0.0 <= self.correlation_amplitude <= 1.0:
-            raise ValueError(f"EdgeNoiseModel.correlation_amplitude must be in [0, 1], got {self.correlation_amplitude!r}")
+        for name in ("correlation_amplitude", "pattern_correlation_amplitude"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"EdgeNoiseModel.{name} must be in [0, 1], got {getattr(self, name)!r}")
         table = (self.phase_deg, self.bias_sigma_by_phase_px, self.harmonic_sigma_by_phase_px,
                  self.cross_harmonic_sigma_by_phase_px)
         if len({len(t) for t in table}) != 1:
@@ -248,21 +261,39 @@ def spherical_correlation(distance_px: ArrayLike, amplitude: float, length_px: f
     return np.where(x < 1.0, amplitude * (1.0 - 1.5 * x + 0.5 * x**3), 0.0)
 
 
-def limb_point_correlation(uv_px: ArrayLike, *, model: EdgeNoiseModel) -> sparse.csr_matrix | None:
-    """Correlation matrix (N, N, sparse) of the limb points' errors, eq. (N2) on their pixel distances;
-    None when the model has no correlation (``correlation_length_px`` or ``correlation_amplitude`` 0)."""
+def limb_point_correlation(uv_px: ArrayLike, sigma_px: ArrayLike, *, model: EdgeNoiseModel) -> sparse.csr_matrix | None:
+    """Correlation matrix (N, N, sparse) of the limb points' errors, eq. (N3) on their pixel distances.
+
+    ``sigma_px`` (N,) are the points' total σ (eq. N1 with the pattern in quadrature, as
+    :func:`edge_sigma_px` returns); their noise part is √(σᵢ² − σ_p²).  None when the model has no
+    correlation (both ranges or amplitudes 0).
+    """
     uv = np.asarray(uv_px, dtype=np.float64)
     if uv.ndim != 2 or uv.shape[1] != 2:
         raise ValueError(f"uv_px must have shape (N, 2), got {uv.shape}")
-    if model.correlation_length_px == 0 or model.correlation_amplitude == 0:
+    sig = np.broadcast_to(np.asarray(sigma_px, dtype=np.float64), (uv.shape[0],))
+    if not np.all(np.isfinite(sig)) or np.any(sig <= 0):
+        raise ValueError("sigma_px must be positive and finite")
+    parts = [(model.correlation_amplitude, model.correlation_length_px),
+             (model.pattern_correlation_amplitude, model.pattern_correlation_length_px)]
+    if all(a == 0 or L == 0 for a, L in parts):
         return None
     n = uv.shape[0]
-    pairs = cKDTree(uv).query_pairs(model.correlation_length_px, output_type="ndarray")
-    rho = spherical_correlation(np.linalg.norm(uv[pairs[:, 0]] - uv[pairs[:, 1]], axis=1),
-                                model.correlation_amplitude, model.correlation_length_px)
-    i = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)])
-    j = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)])
-    return sparse.csr_matrix((np.concatenate([rho, rho, np.ones(n)]), (i, j)), shape=(n, n))
+    reach = max(L for a, L in parts if a > 0 and L > 0)
+    pairs = cKDTree(uv).query_pairs(reach, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = np.linalg.norm(uv[i] - uv[j], axis=1)
+    pat2 = min(model.pattern_sigma_px**2, float(np.min(sig**2)))
+    sn = np.sqrt(sig**2 - pat2)
+    cov = np.zeros(len(d))
+    if parts[0][0] > 0 and parts[0][1] > 0:
+        cov += sn[i] * sn[j] * spherical_correlation(d, *parts[0])
+    if parts[1][0] > 0 and parts[1][1] > 0:
+        cov += pat2 * spherical_correlation(d, *parts[1])
+    rho = cov / (sig[i] * sig[j])  # eq. (N3)
+    rows = np.concatenate([i, j, np.arange(n)])
+    cols = np.concatenate([j, i, np.arange(n)])
+    return sparse.csr_matrix((np.concatenate([rho, rho, np.ones(n)]), (rows, cols)), shape=(n, n))
 
 
 def edge_noise_dn(background_noise_dn: float, level_dn: ArrayLike, gain_e_per_dn: float | None = None) -> F64:

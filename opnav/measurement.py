@@ -328,7 +328,7 @@ def measure_limb_points(
 ) -> Measurement:
     """:func:`measure_limb` on an extraction's ``LimbPoints``, with per-point covariances from the
     edge-noise model (:mod:`opnav.limb_noise`, eq. N1) evaluated on each point's contrast and blur,
-    their along-limb correlation (eq. N2), and the model's systematic limb offsets as consider
+    their along-limb correlation (eq. N3), and the model's systematic limb offsets as consider
     parameters: with ``illumination`` and a model with a phase table, σ₀, σ₁, σ₂ at its phase angle
     with the harmonics about the Sun's image azimuth (:meth:`EdgeNoiseModel.offset_sigmas`), else the
     pooled isotropic ``bias_sigma_px``, ``harmonic_sigma_px`` about φ = 0.
@@ -367,7 +367,7 @@ def measure_limb_points(
         harmonic_sigma_px=sigma1,
         cross_harmonic_sigma_px=sigma2,
         harmonic_reference_rad=illumination.sun_azimuth_rad if lit else 0.0,
-        point_corr=limb_point_correlation(uv, model=noise_model),
+        point_corr=limb_point_correlation(uv, sigma, model=noise_model),
         options=options,
     )
     if not meas or good.all():

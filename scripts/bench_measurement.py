@@ -265,7 +265,7 @@ def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, EdgeNoiseModel, list
 
 PHASE_NODES_DEG = (0.0, 30.0, 60.0, 90.0, 120.0, 150.0)
 PHASE_KERNEL_DEG = 20.0  # Gaussian kernel of the σ₀(α), σ₁(α) table: calibration frames within ~20° of a node
-CORR_MAX_PX = 12.0
+CORR_MAX_PX = 20.0
 
 
 def _noise_part(frame, nf_points, nf_offsets):
@@ -300,22 +300,47 @@ def _kernel_rms(phase, values, nodes):
     return np.sqrt((w @ np.asarray(values) ** 2) / w.sum(axis=1))
 
 
-def calibrate_state(cal_scs, n_seeds, baseline_raw):
-    """The state-dependent raw and corrected models on the calibration scenes (seeds 2000+):
+def _clipped_rms(x, k=4.0):
+    """RMS of x with values beyond k·RMS left out (iterated)."""
+    keep = np.isfinite(x)
+    for _ in range(20):
+        rms = float(np.sqrt(np.mean(x[keep] ** 2)))
+        new = np.isfinite(x) & (np.abs(x) < k * rms)
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    return rms
 
-    - κ from the per-point *noise* (offset minus the noise-free frame's offset at the same edge pixel),
-      not from the scatter about the harmonics, which also holds the frame's fixed pixel-phase pattern;
-    - σ_pattern: that pattern, the per-point scatter about each frame's b₀ + b₁ cos φ + b₂ sin φ fit
-      beyond the noise, in quadrature (RMS over frames, 4-σ clipped);
-    - (a, L) of the along-limb correlation (eq. N2) fitted to the pair products of those normalised
-      residuals (pairs within 12 px, same frame);
-    - σ₀(α), σ₁(α), σ₂(α) at PHASE_NODES_DEG: Gaussian-kernel RMS against the phase of the frames' b₀
-      and of their harmonics about the Sun's image azimuth ψ, b₁ (towards the Sun) and b₂ (across),
-      from the arcs that resolve them; the pooled isotropic constants are the plain RMS over all frames.
-    Returns the two models and per-frame rows (phase, pipeline, b₀, b₁, b₂) for the table."""
-    zn, sn = [], []
-    acc = {name: {"phase": [], "b0": [], "ph1": [], "b1": [], "b2": [], "resid": [], "s1": [], "uv": []}
-           for name in ("raw", "corrected")}
+
+def _fit_pairs(frames, scale):
+    """(a, L) of eq. N2 fitted to the pair products of per-frame values (v, uv) divided by ``scale`` (a
+    number or per-frame arrays), values beyond 4 σ set to 0; and the binned correlations."""
+    dist, prod, zs = [], [], []
+    for k, (v, uv) in enumerate(frames):
+        z = v / (scale[k] if isinstance(scale, list) else scale)
+        z = np.where(np.abs(z) < 4.0, z, 0.0)
+        d, pr = _pair_products(uv, z)
+        dist.append(d)
+        prod.append(pr)
+        zs.append(z)
+    return fit_correlation(np.concatenate(dist), np.concatenate(prod), float(np.mean(np.concatenate(zs) ** 2)))
+
+
+def calibrate_state(cal_scs, n_seeds, baseline_raw):
+    """The state-dependent raw and corrected models on the calibration scenes (seeds 2000+).  Each
+    point's offset from the exact limb is split into the frame's b₀ + b₁ cos(φ − ψ) + b₂ sin(φ − ψ)
+    (ψ the Sun's image azimuth), the noise (offset minus the noise-free frame's offset at the same
+    edge pixel, matched within 0.7 px) and the rest, the pattern (pixel phase, the edge pixel the
+    search starts from, photometric shape beyond the first harmonic):
+
+    - κ from the noise against eq. N1 (clipped RMS); (a_n, L_n) of eq. N2 from its pair products;
+    - σ_p = clipped RMS of the pattern, (a_p, L_p) from its pair products (per pipeline);
+    - σ₀(α), σ₁(α), σ₂(α) at PHASE_NODES_DEG: Gaussian-kernel RMS against the phase of the frames' b₀,
+      b₁ (towards the Sun) and b₂ (across), harmonics from the arcs that resolve them; the pooled
+      isotropic constants are the plain RMS over all frames.
+    Returns the two models, per-frame rows (scene, phase, pipeline, b₀, b₁, b₂) and the correlation rows."""
+    zn, sn, noise_frames = [], [], []
+    acc = {name: {"phase": [], "b0": [], "ph1": [], "b1": [], "b2": [], "pattern": []} for name in ("raw", "corrected")}
     rows = []
     for sc in cal_scs:
         signal, sensor, sun = render(sc)
@@ -326,9 +351,10 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
                 continue
             lp = fr.res.limb_points
             noise = _noise_part(fr, *nf)
-            ok = np.isfinite(noise)
+            ok = np.isfinite(noise) & (np.abs(noise) < 1.0)
             zn.append(noise[ok])
             sn.append(fr.sigma1[ok])
+            noise_frames.append((noise[ok], fr.sigma1[ok], lp.uv_px[ok]))
             wide = _harmonics_resolved(lp.normal)
             psi = sun_azimuth(sc, sun)
             for name, off in (("raw", fr.offsets), ("corrected", fr.offsets - fr.profile.at(lp.normal))):
@@ -340,35 +366,25 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
                     A["ph1"].append(sc.phase_deg)
                     A["b1"].append(b[1])
                     A["b2"].append(b[2])
-                A["resid"].append(resid[keep])
-                A["s1"].append(fr.sigma1[keep])
-                A["uv"].append(lp.uv_px[keep])
+                use = keep & ok
+                A["pattern"].append(((resid - noise)[use], lp.uv_px[use]))
                 rows.append((sc.name, sc.phase_deg, name, A["b0"][-1], *(b[1:] if wide else (np.nan, np.nan))))
     kappa = calibrate_efficiency(np.concatenate(zn), np.concatenate(sn))
-    models, corr_rows = [], []
+    a_n, L_n, dm, rho = _fit_pairs([(v, uv) for v, _, uv in noise_frames], [kappa * s for _, s, _ in noise_frames])
+    corr_rows = [("noise", dm, rho, a_n, L_n)]
+    models = []
     for name in ("raw", "corrected"):
         A = acc[name]
-        r, s1 = np.concatenate(A["resid"]), kappa * np.concatenate(A["s1"])
-        pat = 0.0
-        for _ in range(20):  # σ_pattern² = mean(r² − (κσ)²) over points inside 4 total σ
-            keep = np.abs(r) < 4.0 * np.sqrt(s1**2 + pat**2)
-            pat = float(np.sqrt(max(np.mean(r[keep] ** 2 - s1[keep] ** 2), 0.0)))
-        dist, prod = [], []
-        for res_f, s_f, uv_f in zip(A["resid"], A["s1"], A["uv"]):
-            z = res_f / np.sqrt((kappa * s_f) ** 2 + pat**2)
-            z = np.where(np.abs(z) < 4.0, z, 0.0)
-            d, pr = _pair_products(uv_f, z)
-            dist.append(d)
-            prod.append(pr)
-        zall = np.concatenate([res_f / np.sqrt((kappa * s_f) ** 2 + pat**2) for res_f, s_f in zip(A["resid"], A["s1"])])
-        var = float(np.mean(np.where(np.abs(zall) < 4.0, zall, 0.0) ** 2))
-        a, L, dm, rho = fit_correlation(np.concatenate(dist), np.concatenate(prod), var)
-        corr_rows.append((name, dm, rho, a, L))
+        pat = _clipped_rms(np.concatenate([v for v, _ in A["pattern"]]))
+        a_p, L_p, dm, rho = _fit_pairs(A["pattern"], pat)
+        corr_rows.append((f"{name} pattern", dm, rho, a_p, L_p))
         b0, b1, b2 = np.asarray(A["b0"]), np.asarray(A["b1"]), np.asarray(A["b2"])
         table = lambda ph, v: tuple(round(float(x), 4) for x in _kernel_rms(ph, v, PHASE_NODES_DEG))  # noqa: E731
         models.append(EdgeNoiseModel(
-            efficiency=round(kappa, 3), pattern_sigma_px=round(pat, 4), correlation_amplitude=round(a, 3),
-            correlation_length_px=round(L, 2), bias_sigma_px=round(float(np.sqrt(np.mean(b0**2))), 4),
+            efficiency=round(kappa, 3), pattern_sigma_px=round(pat, 4),
+            correlation_amplitude=round(a_n, 3), correlation_length_px=round(L_n, 2),
+            pattern_correlation_amplitude=round(a_p, 3), pattern_correlation_length_px=round(L_p, 2),
+            bias_sigma_px=round(float(np.sqrt(np.mean(b0**2))), 4),
             harmonic_sigma_px=round(float(np.sqrt(np.mean(np.r_[b1, b2] ** 2))), 4),
             phase_deg=PHASE_NODES_DEG, bias_sigma_by_phase_px=table(A["phase"], b0),
             harmonic_sigma_by_phase_px=table(A["ph1"], b1), cross_harmonic_sigma_by_phase_px=table(A["ph1"], b2),
@@ -496,14 +512,15 @@ def main(argv=None) -> int:
         rc = np.nanmean([r[3:] for r in state_rows if r[0] == nm and r[2] == "corrected"], axis=0)
         ph = next(r[1] for r in state_rows if r[0] == nm)
         print(f"| {nm} | {ph:.0f} | " + " | ".join(f"{x:+.4f}" for x in (*rr, *rc)) + " |")
-    print("\nAlong-limb correlation of the normalised residuals about each frame's harmonic fit (pairs within 12 px), and the fitted eq. N2:\n")
-    print("| pipeline | " + " | ".join(f"{d:.1f} px" for d in corr_rows[0][1]) + " | a | L, px |")
+    print("\nAlong-limb correlation of the per-point noise and pattern (pair products within a frame, 1-px distance bins), and the fitted eq. N2:\n")
+    print("| part | " + " | ".join(f"{d:.1f} px" for d in corr_rows[0][1]) + " | a | L, px |")
     print("|---|" + "---|" * (len(corr_rows[0][1]) + 2))
     for name, dm, rho, a, L in corr_rows:
         print(f"| {name} | " + " | ".join(f"{x:+.2f}" for x in rho) + f" | {a:.3f} | {L:.2f} |")
     for label, m in (("raw", raw_model), ("corrected", cor_model)):
-        print(f"\n{label} model: κ = {m.efficiency:.3f}, σ_pattern = {m.pattern_sigma_px:.4f} px, a = {m.correlation_amplitude:.3f}, "
-              f"L = {m.correlation_length_px:.2f} px, pooled σ₀ = {m.bias_sigma_px:.4f} px, σ₁ = {m.harmonic_sigma_px:.4f} px")
+        print(f"\n{label} model: κ = {m.efficiency:.3f}, a_n = {m.correlation_amplitude:.3f}, L_n = {m.correlation_length_px:.2f} px, "
+              f"σ_p = {m.pattern_sigma_px:.4f} px, a_p = {m.pattern_correlation_amplitude:.3f}, L_p = {m.pattern_correlation_length_px:.2f} px, "
+              f"pooled σ₀ = {m.bias_sigma_px:.4f} px, σ₁ = {m.harmonic_sigma_px:.4f} px")
         print("| phase, ° | " + " | ".join(f"{a:.0f}" for a in m.phase_deg) + " |")
         print("|---|" + "---|" * len(m.phase_deg))
         print("| σ₀, px | " + " | ".join(f"{x:.4f}" for x in m.bias_sigma_by_phase_px) + " |")

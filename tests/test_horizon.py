@@ -155,7 +155,7 @@ def test_correlated_limb_noise_needs_the_sandwich_covariance():
     radii, R, r, arc = SCENARIOS["triaxial crescent"]
     truth, uv, normal = limb(radii, R, r, arc=arc, n=600)
     model = EdgeNoiseModel(correlation_amplitude=0.7, correlation_length_px=6.0)
-    corr = limb_point_correlation(uv, model=model)
+    corr = limb_point_correlation(uv, 0.1, model=model)
     chol = np.linalg.cholesky(corr.toarray())
     rng = np.random.default_rng(21)
     nees_sandwich, nees_indep = [], []

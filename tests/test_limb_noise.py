@@ -101,20 +101,29 @@ def test_bad_input_raises_with_the_parameter_name():
         limb_point_cov(np.ones(3), 0.1)
 
 
-def test_limb_point_correlation_is_the_spherical_model_and_positive_definite():
+def test_limb_point_correlation_is_the_spherical_mix_and_positive_definite():
     rng = np.random.default_rng(4)
     t = np.sort(rng.uniform(0, 2.5, 400))  # an uneven arc with close pairs and gaps, plus a second arc nearby
     uv = np.r_[np.c_[300 + 200 * np.cos(t), 300 + 200 * np.sin(t)], np.c_[300 + 203 * np.cos(t[::3]), 300 + 203 * np.sin(t[::3])]]
-    model = EdgeNoiseModel(correlation_amplitude=0.7, correlation_length_px=6.0)
-    C = limb_point_correlation(uv, model=model).toarray()
+    sigma = rng.uniform(0.02, 0.05, len(uv))
+    model = EdgeNoiseModel(pattern_sigma_px=0.015, correlation_amplitude=0.7, correlation_length_px=6.0,
+                           pattern_correlation_amplitude=0.5, pattern_correlation_length_px=10.0)
+    C = limb_point_correlation(uv, sigma, model=model).toarray()
     d = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
-    x = d / 6.0
-    expected = np.where(x < 1, 0.7 * (1 - 1.5 * x + 0.5 * x**3), 0.0)
+
+    def sph(a, L):
+        x = d / L
+        return np.where(x < 1, a * (1 - 1.5 * x + 0.5 * x**3), 0.0)
+
+    sn = np.sqrt(sigma**2 - 0.015**2)
+    expected = (np.outer(sn, sn) * sph(0.7, 6.0) + 0.015**2 * sph(0.5, 10.0)) / np.outer(sigma, sigma)  # eq. (N3)
     np.fill_diagonal(expected, 1.0)
     assert np.allclose(C, expected, atol=1e-12)
-    assert np.linalg.eigvalsh(C).min() > 0.29  # ≥ 1 − a: the unshared part keeps it well conditioned
+    assert np.linalg.eigvalsh(C).min() > 0.25  # the unshared parts keep it well conditioned
     assert spherical_correlation(6.0, 0.7, 6.0) == 0.0 and spherical_correlation(1e-9, 0.7, 6.0) == pytest.approx(0.7)
-    assert limb_point_correlation(uv, model=EdgeNoiseModel()) is None
+    assert limb_point_correlation(uv, sigma, model=EdgeNoiseModel()) is None
+    with pytest.raises(ValueError, match="sigma_px"):
+        limb_point_correlation(uv, -sigma, model=model)
 
 
 def test_offset_sigmas_follow_the_phase_table_and_fall_back_to_the_pooled_constants():
