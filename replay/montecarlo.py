@@ -16,7 +16,10 @@ Ensemble statistics over the M runs that produced a filter estimate (Bar-Shalom,
 - per axis (along-range, two cross-range, :func:`replay.harness.range_frame`) the error RMS over
   runs √((1/M) Σ_r e_rk²) against the mean reported 1σ (1/M) Σ_r σ_rk: a ratio ≈ 1 when the
   reported covariance is honest;
-- the fraction of runs whose final error lies inside ±3σ, per axis and on all three at once.
+- the fraction of runs whose final error lies inside ±3σ, per axis and on all three at once;
+- the centre error split per frame into its mean over runs (the bias, the same in every run) and
+  the scatter about it, √tr of the sample covariance over runs, which is what the Cramér–Rao σ
+  bounds (``center_scatter_over_crlb`` ≥ 1 for any unbiased estimator, up to sampling error).
 
 ``metrics.json`` holds no wall-clock times, so the same seed gives the same bytes whatever the
 number of worker processes (the runs are independent and collected in run order).
@@ -73,7 +76,7 @@ class RunResult:
 
     Traces are over the run's rows in time order (frame index ``index``): position error and
     reported 1σ along/cross range (N, 3), m; NEES (N,), NaN where the filter had no estimate; true
-    range (N,), m; centre error norm and its Cramér–Rao bound (N,), px.  ``metrics`` is the
+    range (N,), m; centre error (N, 2) and its Cramér–Rao bound σ = √tr Σ (N,), px.  ``metrics`` is the
     replay report's :func:`replay.report.compute_metrics` of the run (None when it failed before).
     """
 
@@ -94,8 +97,8 @@ class RunResult:
 
 
 def _failed(run: int, seed: int, reason: str, sim_s: float = 0.0, replay_s: float = 0.0, metrics: dict | None = None) -> RunResult:
-    e3, e1 = np.empty((0, 3)), np.empty(0)
-    return RunResult(run, seed, False, reason, np.empty(0, dtype=np.int64), e3, e3, e1, e1, e1, e1, metrics, sim_s, replay_s)
+    e3, e2, e1 = np.empty((0, 3)), np.empty((0, 2)), np.empty(0)
+    return RunResult(run, seed, False, reason, np.empty(0, dtype=np.int64), e3, e3, e1, e1, e2, e1, metrics, sim_s, replay_s)
 
 
 def run_one(scenario_path: str, run: int, seed: int, options: StudyOptions, runs_dir: str) -> RunResult:
@@ -136,7 +139,7 @@ def run_one(scenario_path: str, run: int, seed: int, options: StudyOptions, runs
         np.array([r.position_sigma_rtn_m for r in rows], dtype=np.float64),
         nees,
         np.array([r.range_true_m for r in rows], dtype=np.float64),
-        np.array([np.linalg.norm(r.center_error_px) for r in rows], dtype=np.float64),
+        np.array([r.center_error_px for r in rows], dtype=np.float64).reshape(-1, 2),
         np.array([r.center_crlb_px for r in rows], dtype=np.float64),
         metrics, t1 - t0, replay_s,
     )  # fmt: skip
@@ -153,7 +156,9 @@ def nees_bounds(n_runs: int, dof: int = 3, *, confidence: float = 0.95) -> tuple
 @dataclass(frozen=True)
 class Ensemble:
     """Ensemble traces over frame indices ``index`` (K,): runs with an estimate ``n_runs`` (K,),
-    time-wise average NEES and its 95 % bounds (K,), error RMS over runs and mean reported 1σ (K, 3)."""
+    time-wise average NEES and its 95 % bounds (K,), error RMS over runs and mean reported 1σ (K, 3);
+    the centre error's mean over runs (bias, (K, 2) px), its scatter about that mean √tr Cov over
+    runs (K,) px (unbiased, NaN with fewer than two runs) and the mean Cramér–Rao σ (K,) px."""
 
     index: NDArray[np.int64]
     n_runs: NDArray[np.int64]
@@ -162,6 +167,9 @@ class Ensemble:
     upper95: F64
     error_rms_m: F64
     mean_sigma_m: F64
+    center_bias_px: F64
+    center_scatter_px: F64
+    center_crlb_px: F64
 
 
 def ensemble(runs: Sequence[RunResult]) -> Ensemble:
@@ -172,9 +180,12 @@ def ensemble(runs: Sequence[RunResult]) -> Ensemble:
     nees = np.full((len(ok), K), np.nan)
     err = np.full((len(ok), K, 3), np.nan)
     sig = np.full((len(ok), K, 3), np.nan)
+    cerr = np.full((len(ok), K, 2), np.nan)
+    crlb = np.full((len(ok), K), np.nan)
     for j, r in enumerate(ok):
         k = np.searchsorted(index, r.index)
         nees[j, k], err[j, k], sig[j, k] = r.nees, r.error_rtn_m, r.sigma_rtn_m
+        cerr[j, k], crlb[j, k] = r.center_error_px, r.center_crlb_px
     have = np.isfinite(nees)
     n = have.sum(axis=0)
     lo, hi = np.full(K, np.nan), np.full(K, np.nan)
@@ -186,7 +197,22 @@ def ensemble(runs: Sequence[RunResult]) -> Ensemble:
         m3 = np.maximum(n, 1)[:, None]
         rms = np.where(n[:, None] > 0, np.sqrt(np.sum(np.where(hv, err**2, 0.0), axis=0) / m3), np.nan)
         msig = np.where(n[:, None] > 0, np.sum(np.where(hv, sig, 0.0), axis=0) / m3, np.nan)
-    return Ensemble(index, n.astype(np.int64), mean_nees, lo, hi, rms, msig)
+        hc = np.all(np.isfinite(cerr), axis=2)
+        nc = hc.sum(axis=0)
+        bias = np.where(nc[:, None] > 0, np.sum(np.where(hc[:, :, None], cerr, 0.0), axis=0) / np.maximum(nc, 1)[:, None], np.nan)
+        dev2 = np.where(hc, np.sum((cerr - bias) ** 2, axis=2), 0.0)
+        scatter = np.where(nc > 1, np.sqrt(np.sum(dev2, axis=0) / np.maximum(nc - 1, 1)), np.nan)
+        hb = np.isfinite(crlb)
+        mcrlb = np.where(hb.any(axis=0), np.sum(np.where(hb, crlb, 0.0), axis=0) / np.maximum(hb.sum(axis=0), 1), np.nan)
+    return Ensemble(index, n.astype(np.int64), mean_nees, lo, hi, rms, msig, bias, scatter, mcrlb)
+
+
+def _spread(values: F64) -> dict:
+    """Median, min and max over frames of a per-frame quantity (None where no frame has it)."""
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return {"median": None, "min": None, "max": None, "n": 0}
+    return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max()), "n": int(v.size)}
 
 
 def _final(r: RunResult) -> int:
@@ -244,7 +270,7 @@ def study_metrics(runs: Sequence[RunResult], *, scenario: str, seed: int, option
     rms_final = np.sqrt(np.mean(final_e**2, axis=0))
     mean_sig_final = np.mean(final_s, axis=0)
     lo, hi = nees_bounds(len(ok))
-    cerr = np.concatenate([r.center_error_px for r in ok])
+    cerr = np.concatenate([np.linalg.norm(r.center_error_px, axis=1) for r in ok])
     ccrlb = np.concatenate([r.center_crlb_px for r in ok])
     has = np.isfinite(cerr) & np.isfinite(ccrlb) & (ccrlb > 0)
     ratio = cerr[has] / ccrlb[has]
@@ -267,6 +293,9 @@ def study_metrics(runs: Sequence[RunResult], *, scenario: str, seed: int, option
         },
         "center_error_over_crlb": {"median": _num(np.median(ratio)), "rms": _num(np.sqrt(np.mean(ratio**2))), "n": int(ratio.size)}
         if ratio.size else {"median": None, "rms": None, "n": 0},
+        "center_scatter_over_crlb": _spread(ens.center_scatter_px / ens.center_crlb_px),
+        "center_bias_px": _spread(np.linalg.norm(ens.center_bias_px, axis=1)),
+        "center_scatter_px": _spread(ens.center_scatter_px),
     }  # fmt: skip
     return out
 
@@ -298,7 +327,7 @@ def _plots(runs: Sequence[RunResult], ens: Ensemble, out: Path) -> list[str]:
     ax.axhline(3.0, color="k", lw=0.8)
     ax.set_xlabel("frame")
     ax.set_ylabel("NEES (position, 3 dof)")
-    ax.legend(loc="upper right")
+    ax.legend(loc="best")
     fig.tight_layout()
     fig.savefig(out / "nees.png", dpi=90)
     plt.close(fig)
@@ -397,6 +426,10 @@ def write_study(runs: Sequence[RunResult], out_dir: str | Path, *, scenario: str
             f"| runs inside ±3σ at the last frame, all three axes | {_f(fin['fraction_inside_3sigma']['all'], '.0%')} |",
             f"| centre error / CRLB over all frames, median (RMS) | {_f(e['center_error_over_crlb']['median'], '.3g')} "
             f"({_f(e['center_error_over_crlb']['rms'], '.3g')}) |",
+            f"| centre bias ‖mean over runs‖ per frame, median (min–max), px | {_f(e['center_bias_px']['median'])} "
+            f"({_f(e['center_bias_px']['min'])}–{_f(e['center_bias_px']['max'])}) |",
+            f"| centre scatter over runs √tr Cov / CRLB σ per frame, median (min–max) | {_f(e['center_scatter_over_crlb']['median'], '.3g')} "
+            f"({_f(e['center_scatter_over_crlb']['min'], '.3g')}–{_f(e['center_scatter_over_crlb']['max'], '.3g')}) |",
             "",
             "Last frame, per axis (along range, two cross range):",
             "",

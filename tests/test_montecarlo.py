@@ -39,11 +39,12 @@ def tiny_toml(tmp_path_factory):
     return path
 
 
-def _run(run: int, index, nees, err, sig, *, ok: bool = True) -> RunResult:
+def _run(run: int, index, nees, err, sig, *, ok: bool = True, center=None) -> RunResult:
     index = np.asarray(index, dtype=np.int64)
     n = index.size
+    center = np.full((n, 2), 0.1) if center is None else np.asarray(center, float).reshape(n, 2)
     return RunResult(run, 100 + run, ok, "" if ok else "broken", index, np.asarray(err, float).reshape(n, 3),
-                     np.asarray(sig, float).reshape(n, 3), np.asarray(nees, float), np.full(n, 1e8), np.full(n, 0.1),
+                     np.asarray(sig, float).reshape(n, 3), np.asarray(nees, float), np.full(n, 1e8), center,
                      np.full(n, 0.01), None)  # fmt: skip
 
 
@@ -68,8 +69,9 @@ def test_nees_bounds_are_the_chi_square_quantiles_of_the_run_average():
 
 def test_ensemble_averages_over_the_runs_that_have_an_estimate():
     # run 1 has no estimate at frame 0 and misses frame 2; run 2 failed and must not count
-    a = _run(0, [0, 1, 2], [2.0, 3.0, 4.0], [[1, 2, 3], [2, 2, 2], [1, 1, 1]], [[1, 1, 1], [2, 2, 2], [1, 1, 1]])
-    b = _run(1, [0, 1], [np.nan, 5.0], [[np.nan] * 3, [0, 0, 4]], [[np.nan] * 3, [4, 4, 4]])
+    a = _run(0, [0, 1, 2], [2.0, 3.0, 4.0], [[1, 2, 3], [2, 2, 2], [1, 1, 1]], [[1, 1, 1], [2, 2, 2], [1, 1, 1]],
+             center=[[0.1, 0.0], [0.3, 0.2], [0.1, 0.1]])
+    b = _run(1, [0, 1], [np.nan, 5.0], [[np.nan] * 3, [0, 0, 4]], [[np.nan] * 3, [4, 4, 4]], center=[[0.3, 0.0], [0.1, 0.2]])
     c = _run(2, [0, 1, 2], [100.0] * 3, np.full((3, 3), 9.0), np.ones((3, 3)), ok=False)
     ens = ensemble([a, b, c])
     np.testing.assert_array_equal(ens.index, [0, 1, 2])
@@ -80,12 +82,17 @@ def test_ensemble_averages_over_the_runs_that_have_an_estimate():
         assert ens.upper95[k] == pytest.approx(chi2.ppf(0.975, 3 * m) / m)
     np.testing.assert_allclose(ens.error_rms_m[1], np.sqrt([2.0, 2.0, 10.0]))
     np.testing.assert_allclose(ens.mean_sigma_m[1], [3.0, 3.0, 3.0])
+    # centre: bias = mean over runs, scatter = √(Σ‖e − bias‖² / (M − 1)), NaN with one run
+    np.testing.assert_allclose(ens.center_bias_px[:2], [[0.2, 0.0], [0.2, 0.2]])
+    np.testing.assert_allclose(ens.center_scatter_px[:2], [np.sqrt(0.02), np.sqrt(0.02)])
+    assert np.isnan(ens.center_scatter_px[2])
     m = study_metrics([a, b, c], scenario="hand-made", seed=100, options=StudyOptions())
     assert m["runs"] == {"total": 3, "ok": 2, "failed": [{"run": 2, "seed": 102, "reason": "broken"}]}
     fin = m["ensemble"]["final"]  # finals: run 0 at frame 2 (e = 1, σ = 1), run 1 at frame 1 (e = (0, 0, 4), σ = 4)
     assert fin["error_rms_m"] == pytest.approx({"along": np.sqrt(0.5), "cross1": np.sqrt(0.5), "cross2": np.sqrt(8.5)})
     assert fin["fraction_inside_3sigma"] == {"along": 1.0, "cross1": 1.0, "cross2": 1.0, "all": 1.0}
     assert m["ensemble"]["nees"]["lower95"] == pytest.approx(chi2.ppf(0.025, 6) / 2)
+    assert m["ensemble"]["center_scatter_over_crlb"]["median"] == pytest.approx(np.sqrt(0.02) / 0.01)
     assert m["ensemble"]["nees"]["fraction_of_steps_inside95"] == pytest.approx(
         np.mean([(lo <= x <= hi) for x, lo, hi in zip(ens.mean_nees, ens.lower95, ens.upper95)]))
 
