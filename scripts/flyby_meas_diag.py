@@ -2,9 +2,10 @@
 
 Usage::
 
-    python scripts/flyby_meas_diag.py out/mars_flyby.mcap [--csv /tmp/diag.csv]
+    python scripts/flyby_meas_diag.py out/mars_flyby.mcap [--photometric LAW] [--noise-model NAME] [--csv /tmp/diag.csv]
 
-For every frame, replay's extraction + measurement (:func:`replay.stages.build_pipeline`), then,
+For every frame, the extraction of ``scripts/flyby_nav.py`` (its cache under ``--cache``; raw or
+photometrically corrected points) and the horizon measurement with ``--noise-model``, then,
 against the truth channel (the true limb conic, ideal pixels):
 
 - each limb point's signed offset along its outward normal from the true limb (Sampson distance to
@@ -24,11 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
+from flyby_nav import LAWS, NOISE_MODELS, extract_all, lag1, measure_all
 from opnav.geometry import conic_residual
-from opnav.mcap_format import DatasetReader
 from opnav.limb_noise import edge_noise_dn, edge_sigma_px
-from replay.replay_cmd import ReplayOptions
-from replay.stages import NOISE_MODEL, build_pipeline, sensor_model
+from replay.stages import sensor_model
 
 
 def sampson_px(C: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -38,7 +38,7 @@ def sampson_px(C: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return conic_residual(C, uv) / np.linalg.norm(grad, axis=1)
 
 
-def frame_row(frame, ext, meas, noise_model, gain, bias) -> dict | None:
+def frame_row(frame, ext, meas, noise_model, gain, bias, background_dn) -> dict | None:
     if not meas or frame.truth is None or ext.limb_points is None:
         return None
     lp = ext.limb_points
@@ -49,8 +49,7 @@ def frame_row(frame, ext, meas, noise_model, gain, bias) -> dict | None:
     modes = np.column_stack([np.ones(len(d)), lp.normal[:, 0], lp.normal[:, 1]])[keep]
     b, *_ = np.linalg.lstsq(modes, d[keep], rcond=None)
     resid = d[keep] - modes @ b
-    seg = ext.segmentation
-    sky = 0.0 if seg is None else max(seg.background_dn - bias, 0.0)
+    sky = 0.0 if background_dn is None else max(background_dn - bias, 0.0)
     step = lp.step_dn[keep]
     sig = edge_sigma_px(edge_noise_dn(ext.noise_dn, sky + 0.5 * step, gain), step, lp.blur_px[keep], model=noise_model)
     de = meas.center_px - frame.truth.center_px
@@ -75,18 +74,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("mcap", type=Path)
     ap.add_argument("--method", default="du")
+    ap.add_argument("--photometric", choices=LAWS, default="none")
+    ap.add_argument("--noise-model", choices=sorted(NOISE_MODELS), default="wide")
+    ap.add_argument("--cache", type=Path, default=Path("out/flyby_cache"))
     ap.add_argument("--csv", type=Path)
     args = ap.parse_args()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        reader = DatasetReader(args.mcap)
-        pipeline, _ = build_pipeline(reader.info, ReplayOptions(method=args.method))
-        gain, bias = sensor_model(reader.info)
+        data = extract_all(args.mcap, args.method, args.photometric, args.cache)
+        model = NOISE_MODELS[args.noise_model]
+        measurements = measure_all(data, model, with_shape=True)
+        gain, bias = sensor_model(data["info"])
         rows = []
-        for frame in reader:
-            ext = pipeline.extract(frame)
-            meas = pipeline.measure(frame, ext)
-            row = frame_row(frame, ext, meas, NOISE_MODEL, gain, bias)
+        for frame in data["frames"]:
+            row = frame_row(frame, data["extractions"][frame.index], measurements[frame.index], model, gain, bias,
+                            data["sky_dn"][frame.index])  # fmt: skip
             if row is not None:
                 rows.append(row)
     keys = list(rows[0])
@@ -113,12 +115,6 @@ def main() -> None:
         f"{np.mean(arr['z_r'] ** 2):.2f}; lag-1 autocorrelation of the errors: centre u {lag1(arr['ex']):.2f}, "
         f"v {lag1(arr['ey']):.2f}, radius {lag1(arr['e_r']):.2f}"
     )
-
-
-def lag1(x: np.ndarray) -> float:
-    """Lag-1 autocorrelation of a series (consecutive frames)."""
-    x = x - x.mean()
-    return float(np.sum(x[1:] * x[:-1]) / np.sum(x * x))
 
 
 if __name__ == "__main__":

@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+from dataclasses import replace
 import pickle
 import time
 import warnings
@@ -42,6 +44,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from scipy.optimize import brentq  # noqa: E402
 from scipy.stats import chi2  # noqa: E402
 
 from filter.ekf import NavConfig, NavFilter  # noqa: E402
@@ -124,12 +127,81 @@ def measure_all(data: dict, noise_model: EdgeNoiseModel, *, with_shape: bool) ->
     return out
 
 
-def run_model(data: dict, measurements: dict, model: str, tau_s: float, bias_states: bool):
+def lag1(x: np.ndarray) -> float:
+    """Lag-1 autocorrelation of a series (consecutive frames)."""
+    x = x - x.mean()
+    return float(np.sum(x[1:] * x[:-1]) / np.sum(x * x))
+
+
+def measurement_errors(data: dict, model: EdgeNoiseModel, *, with_shape: bool = True) -> dict[str, np.ndarray]:
+    """Per measured frame, against the truth: centre error (px, 2) and its NEES (2 dof), the size
+    error as a px-equivalent radius offset and its z.  Horizon measurement (``with_shape``): range
+    error Δρ, offset −(Δρ/ρ) R_px, z = Δρ/σ_ρ; shape-free: apparent-radius error Δα, offset
+    f Δα / cos²α, z = Δα/σ_α.  Image-plane and size quantities only: the attitude knowledge error
+    does not enter."""
+    meas = measure_all(data, model, with_shape=with_shape)
+    rows = []
+    for fr in data["frames"]:
+        m = meas[fr.index]
+        if not m or fr.truth is None:
+            continue
+        de = m.center_px - fr.truth.center_px
+        alpha = fr.truth.apparent_radius_rad
+        if with_shape:
+            rng = float(np.linalg.norm(fr.truth.body_center_cam_m))
+            offset, z = -(m.range_m - rng) / rng * fr.camera.fx * np.tan(alpha), (m.range_m - rng) / m.range_sigma_m
+        else:
+            d_alpha = m.apparent_radius_rad - alpha
+            offset, z = fr.camera.fx * d_alpha / np.cos(alpha) ** 2, d_alpha / m.apparent_radius_sigma_rad
+        rows.append([*de, float(de @ np.linalg.solve(m.center_cov_px2, de)), offset, z])
+    a = np.array(rows)
+    return dict(center=a[:, :2], center_nees=a[:, 2], offset=a[:, 3], size_z=a[:, 4])
+
+
+def calibrate_offsets(sets: list[dict], base: EdgeNoiseModel, *, with_shape: bool = True) -> tuple[EdgeNoiseModel, float, float, dict]:
+    """σ₀, σ₁ of the limb-offset consider terms, the constant fraction f and the Gauss–Markov τ of
+    the bias states, from *calibration* flybys' truth (sibling scenarios, never the flyby being
+    navigated; pooled over ``sets``).
+
+    σ₁ makes the mean centre NEES (2 dof) 2, then σ₀ the mean size z² 1 (range for the horizon
+    measurement, apparent radius shape-free, ``with_shape``; one pass: σ₀ moves the centre NEES a
+    little, the result reports both at the end).  For the time structure each error series (centre u, v and the
+    range as a radius offset, one per flyby) is split into its mean over the pass and the rest:
+    f = Σ mean² / Σ mean square (the part that persists over a pass: the constant c), and
+    τ = −Δt / ln ρ₁ with ρ₁ the pooled lag-1 autocorrelation of the de-meaned series at the cadence
+    Δt (first-order Gauss–Markov g, ρ₁ = e^{−Δt/τ}).
+    """
+    s0, s1 = base.bias_sigma_px, base.harmonic_sigma_px
+
+    def pooled(model, key):
+        return np.concatenate([measurement_errors(d, model, with_shape=with_shape)[key] for d in sets])
+
+    def root(fn, target):
+        g = lambda s: fn(s) - target  # noqa: E731
+        return 0.0 if g(1e-4) <= 0 else brentq(g, 1e-4, 1.5, xtol=3e-3)
+
+    s1 = root(lambda s: pooled(replace(base, bias_sigma_px=s0, harmonic_sigma_px=s), "center_nees").mean(), 2.0)
+    s0 = root(lambda s: np.mean(pooled(replace(base, bias_sigma_px=s, harmonic_sigma_px=s1), "size_z") ** 2), 1.0)
+    model = replace(base, bias_sigma_px=s0, harmonic_sigma_px=s1)
+    errs = [measurement_errors(d, model, with_shape=with_shape) for d in sets]
+    series = [x for e in errs for x in (e["center"][:, 0], e["center"][:, 1], e["offset"])]
+    f = float(sum(x.mean() ** 2 * len(x) for x in series) / sum(np.sum(x**2) for x in series))
+    num = sum(np.sum((x[1:] - x.mean()) * (x[:-1] - x.mean())) for x in series)
+    rho = float(num / sum(np.sum((x - x.mean()) ** 2) for x in series))
+    dt = float(np.median(np.diff([fr.t_ns for fr in sets[0]["frames"]]))) * 1e-9
+    tau = -dt / np.log(rho) if 0.0 < rho < 1.0 else (float("inf") if rho >= 1.0 else dt)
+    stats = dict(sigma0=s0, sigma1=s1, f=f, rho=rho, dt=dt, tau=tau, n=sum(len(e["offset"]) for e in errs),
+                 center_nees=float(np.concatenate([e["center_nees"] for e in errs]).mean()),
+                 size_z2=float(np.mean(np.concatenate([e["size_z"] for e in errs]) ** 2)))  # fmt: skip
+    return model, f, tau, stats
+
+
+def run_model(data: dict, measurements: dict, model: str, tau_s: float, bias_states: bool, constant_fraction: float):
     """Replay the cached extractions and ``measurements`` through a fresh filter; (result, filter)."""
     info = data["info"]
     nav = NavFilter(
         NavConfig(model=MODEL_KINDS[model], attitude_sigma_rad=attitude_sigma(info), limb_bias_states=bias_states,
-                  limb_bias_tau_s=tau_s),
+                  limb_bias_tau_s=tau_s, limb_bias_constant_fraction=constant_fraction),
         dataset_body(info),
     )  # fmt: skip
     ext = data["extractions"]
@@ -204,9 +276,12 @@ def main() -> None:
                         help="reflectance law the photometric limb-offset correction assumes (none: no correction)")
     parser.add_argument("--noise-model", choices=sorted(NOISE_MODELS), default="wide")
     parser.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS))
-    parser.add_argument("--tau", type=float, default=7000.0, help="Gauss–Markov time constant of the bias states, s")
+    parser.add_argument("--tau", type=float, help="Gauss–Markov time constant of the bias states, s (default 7,000 or calibrated)")
     parser.add_argument("--no-bias-states", action="store_true", help="6-state filter (consider term in R)")
     parser.add_argument("--smooth", action="store_true", help="also RTS-smooth each run and score it")
+    parser.add_argument("--constant-fraction", type=float, help="constant part f of the bias states (default 0 or calibrated)")
+    parser.add_argument("--calibrate-on", type=Path, nargs="+", metavar="DATASET",
+                        help="calibrate σ₀, σ₁ (over --noise-model), f and τ on these sibling flybys' truth and use them")
     parser.add_argument("--cache", type=Path, default=Path("out/flyby_cache"))
     parser.add_argument("--no-plots", action="store_true")
     args = parser.parse_args()
@@ -214,25 +289,47 @@ def main() -> None:
     t0 = time.perf_counter()
     data = extract_all(args.dataset, args.method, args.photometric, args.cache)
     t_extract = time.perf_counter() - t0
-    noise = NOISE_MODELS[args.noise_model]
-    meas = {shape: measure_all(data, noise, with_shape=shape) for shape in {m == "horizon" for m in args.models}}
+    shapes = sorted({m == "horizon" for m in args.models})
+    setup = {shape: (NOISE_MODELS[args.noise_model], 0.0, 7000.0, args.noise_model) for shape in shapes}
+    if args.calibrate_on is not None:
+        sets = [extract_all(p, args.method, args.photometric, args.cache) for p in args.calibrate_on]
+        for shape in shapes:
+            key = f"{'_'.join(p.stem for p in args.calibrate_on)}_{args.method}_{args.photometric}_{args.noise_model}_{shape}"
+            cache = args.cache / f"calibration_{key}.json"
+            if cache.exists():
+                cal = json.loads(cache.read_text())
+                noise = replace(NOISE_MODELS[args.noise_model], bias_sigma_px=cal["sigma0"], harmonic_sigma_px=cal["sigma1"])
+                f_const, tau = cal["f"], cal["tau"]
+            else:
+                noise, f_const, tau, cal = calibrate_offsets(sets, NOISE_MODELS[args.noise_model], with_shape=shape)
+                cache.write_text(json.dumps(cal))
+            setup[shape] = (noise, f_const, tau, f"{args.noise_model} σ₀ {cal['sigma0']:.3f} σ₁ {cal['sigma1']:.3f} px (calibrated)")
+            print(f"calibration ({'horizon' if shape else 'shape-free'}) on {len(sets)} sibling flybys ({cal['n']} frames): "
+                  f"σ₀ = {cal['sigma0']:.3f} px, σ₁ = {cal['sigma1']:.3f} px (centre NEES {cal['center_nees']:.2f} / 2, size z² "
+                  f"{cal['size_z2']:.2f} / 1); constant fraction f = {cal['f']:.2f}; lag-1 autocorrelation of the rest "
+                  f"{cal['rho']:.2f} at {cal['dt']:.0f} s → τ = {cal['tau']:.0f} s")  # fmt: skip
+    for shape, (noise, f_const, tau, label) in setup.items():  # explicit --constant-fraction / --tau win (sensitivity runs)
+        setup[shape] = (noise, f_const if args.constant_fraction is None else args.constant_fraction,
+                        tau if args.tau is None else args.tau, label)
+    meas = {shape: measure_all(data, setup[shape][0], with_shape=shape) for shape in shapes}
     results, metrics, smooth = {}, {}, {}
     for model in args.models:
-        results[model], nav = run_model(data, meas[model == "horizon"], model, args.tau, not args.no_bias_states)
-        options = {"method": args.method, "measurement": model, "photometric": args.photometric, "noise_model": args.noise_model,
-                   "tau_s": args.tau, "bias_states": not args.no_bias_states}  # fmt: skip
+        _, f_const, tau, label = setup[model == "horizon"]
+        results[model], nav = run_model(data, meas[model == "horizon"], model, tau, not args.no_bias_states, f_const)
+        options = {"method": args.method, "measurement": model, "photometric": args.photometric, "noise_model": label,
+                   "tau_s": tau, "constant_fraction": f_const, "bias_states": not args.no_bias_states}  # fmt: skip
         metrics[model] = write_report(results[model], args.out / model, title=f"{args.dataset} — {model}", options=options,
                                       reader_summary=data["summary"], plots=not args.no_plots)  # fmt: skip
         if args.smooth:
             smooth[model] = smoothed_scores(nav, data["frames"])
     if not args.no_plots:
         comparison_plot(results, args.out, f"Mars flyby: EKF position error by model (photometric {args.photometric}, "
-                                           f"noise {args.noise_model})")  # fmt: skip
+                                           f"noise {args.noise_model}{', calibrated' if args.calibrate_on else ''})")  # fmt: skip
     last = data["frames"][-1]
     ms = [e.timings_ms["total"] for e in data["extractions"].values()]
-    print(f"\n{len(data['frames'])} frames; extraction (cached: {t_extract:.0f} s to load) median {np.median(ms):.0f} ms/frame "
-          f"when run; photometric {args.photometric}, noise model {args.noise_model}, τ {args.tau:g} s, "
-          f"{'6 states' if args.no_bias_states else '9 states'}; last image at range "
+    print(f"\n{len(data['frames'])} frames; extraction (or cache load) {t_extract:.0f} s, median {np.median(ms):.0f} ms/frame "
+          f"when run; photometric {args.photometric}, noise model {args.noise_model}{' (calibrated)' if args.calibrate_on else ''}; "
+          f"last image at range "
           f"{np.linalg.norm(last.truth.position_m) / 1e3:.0f} km\n")  # fmt: skip
     print("| model | measured / gated / no meas. | final ‖error‖ / range | final 1σ / range | final along-range error / 1σ "
           "| mean NEES (95% bounds) | mean NIS (95% bounds) | meas. centre NEES (2 dof) | meas. centre RMS px |")  # fmt: skip
