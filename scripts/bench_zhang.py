@@ -127,35 +127,37 @@ def run_stars(n_images: int) -> None:
 
 def run_limb(names, seeds: int) -> None:
     print("## Limb centre: `zhang` vs `du` (opnav.limb_scenarios, analytic truth)\n")
-    print(f"{seeds} noise seeds per scene; errors px; centre truth = projected body centre; CRLB from the noise-free image.\n")
-    print("| scenario | method | ok | centre RMS | bias | CRLB σ | RMS/CRLB | LOS RMS (rad) | points | ms/frame (median) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print(f"{seeds} noise seeds per scene; errors px; centre truth = projected body centre; CRLB from the noise-free image; "
+          "times are medians per frame (CPU = process time, robust to the shared machine's load).\n")
+    print("| scenario | method | ok | centre RMS | bias | CRLB σ | RMS/CRLB | LOS RMS (rad) | points | wall ms/frame | CPU ms/frame |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name in names:
         sc = build(name)
         crlb = scenario_crlb(sc)
         true_los = sc.r_cam_m / np.linalg.norm(sc.r_cam_m)
         for method in ("du", "zhang"):
             cfg = ExtractionConfig(method=method)
-            e, los, t, npts, fail = [], [], [], [], []
+            e, los, t, cpu, npts, fail = [], [], [], [], [], []
             for seed in range(seeds):
                 img = noisy_image(sc, seed)
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 res = extract(img, sc.camera, cfg, sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
                 t.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
                 if not res:
                     fail.append(res.status)
                     continue
                 e.append(res.measurement.center_px - sc.truth.center_px)
                 los.append(float(np.arccos(np.clip(res.measurement.los_cam @ true_los, -1, 1))))
                 npts.append(int(res.fit.inliers.sum()))
-            ms = 1e3 * float(np.median(t))
+            ms = f"{1e3 * float(np.median(t)):.0f} | {1e3 * float(np.median(cpu)):.0f}"
             if not e:
-                print(f"| {name} | {method} | 0/{seeds} ({', '.join(sorted(set(fail)))}) | – | – | {crlb:.4f} | – | – | – | {ms:.0f} |")
+                print(f"| {name} | {method} | 0/{seeds} ({', '.join(sorted(set(fail)))}) | – | – | {crlb:.4f} | – | – | – | {ms} |")
                 continue
             e = np.array(e)
             rms = float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
             print(f"| {name} | {method} | {len(e)}/{seeds} | {rms:.4f} | {np.linalg.norm(e.mean(axis=0)):.4f} | {crlb:.4f} | "
-                  f"{rms / crlb:.1f} | {np.sqrt(np.mean(np.square(los))):.2e} | {int(np.median(npts))} | {ms:.0f} |")
+                  f"{rms / crlb:.1f} | {np.sqrt(np.mean(np.square(los))):.2e} | {int(np.median(npts))} | {ms} |")
         print(f"[{name}] done", file=sys.stderr)
     print()
 
