@@ -40,6 +40,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from multiprocessing.shared_memory import SharedMemory
 from dataclasses import dataclass, field, is_dataclass, replace
 from pathlib import Path
 
@@ -401,7 +402,61 @@ def _init_worker(pipeline: Pipeline) -> None:
 
 
 def _analyse_in_worker(frame: Frame) -> Analysis:
+    if isinstance(frame.image, _SharedImage):
+        frame = replace(frame, image=frame.image.view())
     return _packed(analyse(_WORKER_PIPELINE, frame))
+
+
+_ATTACHED: dict[str, SharedMemory] = {}  # a worker's open shared-memory slots, by name
+
+
+@dataclass(frozen=True)
+class _SharedImage:
+    """A frame image parked in a shared-memory slot: what is sent to a worker instead of the pixels."""
+
+    name: str
+    shape: tuple[int, ...]
+    dtype: str
+
+    def view(self) -> NDArray:
+        shm = _ATTACHED.get(self.name)
+        if shm is None:  # (a forked worker shares the replay's resource tracker, which the replay's unlink updates)
+            shm = _ATTACHED[self.name] = SharedMemory(self.name)
+        return np.ndarray(self.shape, np.dtype(self.dtype), buffer=shm.buf)
+
+
+class _ImageSlots:
+    """Round-robin shared-memory slots for the images of the frames in flight to worker processes.
+
+    Pickling a 1024² frame through the pool's pipe cost 4.5 ms of the replay's CPU and 2.7 ms of
+    the worker's (measured); a copy into shared memory costs one memcpy.  ``n`` must exceed the
+    frames in flight: slot ``i`` is reused ``n`` submissions later, after its frame was taken back.
+    """
+
+    def __init__(self, n: int) -> None:
+        self._slots: list[SharedMemory | None] = [None] * n
+        self._next = 0
+
+    def put(self, image: NDArray) -> _SharedImage:
+        image = np.ascontiguousarray(image)
+        i, self._next = self._next, (self._next + 1) % len(self._slots)
+        shm = self._slots[i]
+        if shm is None or shm.size < image.nbytes:
+            self._release(i)
+            shm = self._slots[i] = SharedMemory(create=True, size=max(image.nbytes, 1))
+        np.ndarray(image.shape, image.dtype, buffer=shm.buf)[...] = image
+        return _SharedImage(shm.name, image.shape, image.dtype.str)
+
+    def _release(self, i: int) -> None:
+        shm = self._slots[i]
+        if shm is not None:
+            shm.close()
+            shm.unlink()
+            self._slots[i] = None
+
+    def close(self) -> None:
+        for i in range(len(self._slots)):
+            self._release(i)
 
 
 def _packed(a: Analysis) -> Analysis:
@@ -673,7 +728,9 @@ def run_replay(
     queue: deque[tuple] = deque()
     n_queued_frames = 0
     executor = _executor(workers, pipeline)
-    analyse_fn = _analyse_in_worker if workers.kind == "process" else (lambda frame: analyse(pipeline, frame))
+    processes = executor is not None and workers.kind == "process"
+    slots = _ImageSlots(workers.max_in_flight + 1) if processes else None
+    analyse_fn = _analyse_in_worker if processes else (lambda frame: analyse(pipeline, frame))
 
     def emit(record: FrameRecord) -> None:
         row = record.row
@@ -708,7 +765,7 @@ def run_replay(
         nonlocal executor
         if executor is not None:
             try:
-                return executor.submit(analyse_fn, frame)
+                return executor.submit(analyse_fn, frame if slots is None else replace(frame, image=slots.put(frame.image)))
             except RuntimeError:  # a broken pool (a worker process died): the rest runs in-process
                 executor.shutdown(wait=False, cancel_futures=True)
                 executor = None
@@ -764,6 +821,8 @@ def run_replay(
     finally:
         if executor is not None:
             executor.shutdown(wait=True, cancel_futures=True)
+        if slots is not None:
+            slots.close()
     if spool is not None:
         spool.close()
     wall_s = time.perf_counter() - wall0

@@ -7,7 +7,7 @@ per-row overhead.  :class:`ColumnBatcher` stands in for the ``rr.RecordingStream
 ``replay.rerun_log`` functions log to: ``set_time`` and ``log`` record rows (archetype → arrow
 component arrays at the current times) grouped by entity path and component set, and every
 ``frames`` frames :meth:`ColumnBatcher.flush` sends each group with one ``rr.send_columns`` call,
-i.e. one chunk holding ``frames`` rows.  Static data and large payloads (images) go to ``rec.log`` at once.
+i.e. one chunk holding ``frames`` rows.  Static data and large payloads (images) go out at once.
 
 What a reader of the recording sees is the same as with ``rec.log``: the same entities,
 components and ``frame``/``time`` values (without Rerun's automatic ``log_tick``/``log_time``
@@ -115,8 +115,8 @@ class ColumnBatcher:
     max_bytes : int
         Also flush when this many bytes of component data are buffered (bounds memory at large images).
     direct_bytes : int
-        A ``log`` call with more component data than this (a raw image) goes straight to
-        ``rec.log`` at the current times instead of being buffered.
+        A ``log`` call with more component data than this (a raw image) is sent at once as its own
+        one-row chunk instead of being buffered.
     """
 
     def __init__(self, rec: rr.RecordingStream, *, frames: int = DEFAULT_FRAMES, max_bytes: int = 16 << 20, direct_bytes: int = 256 << 10) -> None:
@@ -155,14 +155,11 @@ class ColumnBatcher:
         times = tuple(self._time[name][1] for name, _ in timelines)
         n_bytes = sum(a.get_total_buffer_size() for a in arrays)  # (Array.nbytes is 10× slower)
         if n_bytes > self.direct_bytes:
-            # through Rerun's own batcher, which encodes in its thread: a one-row send_columns of a
-            # 1024² image encodes in this one (8 ms against 2 ms for rec.log, measured)
-            for name, (kind, value) in self._time.items():
-                if kind == "sequence":
-                    self.rec.set_time(name, sequence=value)
-                else:
-                    self.rec.set_time(name, timestamp=np.datetime64(value, "ns"))
-            self.rec.log(entity_path, *entities)
+            # its own one-row chunk at once: for a 1024² image 9–11 ms of process CPU against 13–19 ms
+            # through rec.log, whose batcher copies the images of a flush into one chunk (measured)
+            single = _Group(descriptors, timelines)
+            single.append(times, arrays)
+            self._send(entity_path, single)
             return
         key = (entity_path, descriptors, timelines)
         group = self._groups.get(key)

@@ -162,13 +162,28 @@ def _conic_strip(camera: Camera, conic: F64, n: int = 256) -> F64 | None:
     return ideal_to_image_px(camera, np.vstack([pts, pts[:1]]))
 
 
-def residual_colors(residual_px: F64, *, scale_px: float = 0.5) -> NDArray[np.uint8]:
-    """Diverging colours for signed residuals: blue (inside) – white (0) – red (outside), saturating at ±scale."""
+def packed_rgba(rgb) -> NDArray[np.uint32]:
+    """Colours (N, 3) or one (3,) uint8-range RGB as Rerun's packed 0xRRGGBBAA (N,) uint32, opaque.
+
+    Rerun packs u8 triples in Python on every log call (~70 µs per archetype, measured); packed
+    values pass straight through.
+    """
+    c = np.atleast_2d(np.asarray(rgb)).astype(np.uint32)
+    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | np.uint32(0xFF)
+
+
+PACKED = {name: packed_rgba(rgb) for name, rgb in COLORS.items()}
+""":data:`COLORS` packed once (``colors=PACKED["edges"]``)."""
+
+
+def residual_colors(residual_px: F64, *, scale_px: float = 0.5) -> NDArray[np.uint32]:
+    """Diverging colours for signed residuals: blue (inside) – white (0) – red (outside), saturating at ±scale;
+    packed RGBA (:func:`packed_rgba`)."""
     s = np.clip(np.asarray(residual_px, dtype=np.float64) / scale_px, -1.0, 1.0)[:, None]
     white = np.array([255.0, 255.0, 255.0])
     red, blue = np.array([230.0, 30.0, 30.0]), np.array([30.0, 90.0, 230.0])
     rgb = np.where(s >= 0, white + s * (red - white), white - s * (blue - white))
-    return rgb.astype(np.uint8)
+    return packed_rgba(rgb.astype(np.uint8))
 
 
 def sampson_distance(conic: F64, uv: F64) -> F64:
@@ -241,12 +256,12 @@ def log_truth(rec: rr.RecordingStream, frame: Frame) -> None:
         return
     strip = _conic_strip(frame.camera, truth.limb_conic)
     if strip is not None:
-        rec.log(f"{IMAGE}/conic/true", rr.LineStrips2D([strip], colors=[COLORS["true"]], radii=[0.5]))
+        rec.log(f"{IMAGE}/conic/true", rr.LineStrips2D([strip], colors=PACKED["true"], radii=[0.5]))
     center = ideal_to_image_px(frame.camera, np.asarray(truth.center_px, dtype=np.float64)[None])
-    rec.log(f"{IMAGE}/center/true", rr.Points2D(center, colors=[COLORS["true"]], radii=[2.0]))
+    rec.log(f"{IMAGE}/center/true", rr.Points2D(center, colors=PACKED["true"], radii=[2.0]))
     if truth.stars is not None and len(truth.stars.uv_px):
-        rec.log(f"{IMAGE}/stars/true", rr.Points2D(ideal_to_image_px(frame.camera, truth.stars.uv_px), colors=[COLORS["stars"]], radii=[3.0]))
-    rec.log("/world/truth/position", rr.Points3D([np.asarray(truth.position_m) * KM], colors=[COLORS["true"]], radii=[-4.0]))
+        rec.log(f"{IMAGE}/stars/true", rr.Points2D(ideal_to_image_px(frame.camera, truth.stars.uv_px), colors=PACKED["stars"], radii=[3.0]))
+    rec.log("/world/truth/position", rr.Points3D([np.asarray(truth.position_m) * KM], colors=PACKED["true"], radii=[-4.0]))
 
 
 def log_extraction(rec: rr.RecordingStream, frame: Frame, result) -> None:
@@ -268,10 +283,10 @@ def log_extraction(rec: rr.RecordingStream, frame: Frame, result) -> None:
             kept = result.pseudo_edges.kept
             removed = result.pseudo_edges.removed
             if removed.any():
-                rec.log(f"{IMAGE}/pseudo_edges", rr.Points2D(edges.uv_px[removed], colors=[COLORS["pseudo_edges"]], radii=[0.6]))
+                rec.log(f"{IMAGE}/pseudo_edges", rr.Points2D(edges.uv_px[removed], colors=PACKED["pseudo_edges"], radii=[0.6]))
                 present.add("pseudo_edges")
         if kept.any():
-            rec.log(f"{IMAGE}/edges", rr.Points2D(edges.uv_px[kept], colors=[COLORS["edges"]], radii=[0.4]))
+            rec.log(f"{IMAGE}/edges", rr.Points2D(edges.uv_px[kept], colors=PACKED["edges"], radii=[0.4]))
             present.add("edges")
     limb, fit = result.limb_points, result.fit
     if limb is not None and len(limb.uv_px):
@@ -280,16 +295,16 @@ def log_extraction(rec: rr.RecordingStream, frame: Frame, result) -> None:
         if fit is not None:
             colors = residual_colors(np.nan_to_num(sampson_distance(fit.conic, limb.uv_ideal_px[inliers])))
         else:
-            colors = np.full((len(pts), 3), 255, dtype=np.uint8)
+            colors = np.full(len(pts), 0xFFFFFFFF, dtype=np.uint32)
         rec.log(f"{IMAGE}/limb/points", rr.Points2D(pts, colors=colors, radii=[0.5]))
         present.add("limb/points")
         if (~inliers).any():
-            rec.log(f"{IMAGE}/limb/outliers", rr.Points2D(limb.uv_px[~inliers], colors=[COLORS["outliers"]], radii=[1.0]))
+            rec.log(f"{IMAGE}/limb/outliers", rr.Points2D(limb.uv_px[~inliers], colors=PACKED["outliers"], radii=[1.0]))
             present.add("limb/outliers")
     if fit is not None:
         strip = _conic_strip(frame.camera, fit.conic)
         if strip is not None:
-            rec.log(f"{IMAGE}/conic/fit", rr.LineStrips2D([strip], colors=[COLORS["fit"]], radii=[0.4]))
+            rec.log(f"{IMAGE}/conic/fit", rr.LineStrips2D([strip], colors=PACKED["fit"], radii=[0.4]))
             present.add("conic/fit")
     for p in paths:
         if p not in present:
@@ -305,14 +320,14 @@ def log_measurement(rec: rr.RecordingStream, frame: Frame, measurement) -> None:
     if np.isfinite(measurement.nis):
         rec.log("/filter/limb_nis", rr.Scalars(float(measurement.nis)))  # limb-point residual statistic (≈ 1)
     center = ideal_to_image_px(frame.camera, np.asarray(measurement.center_px, dtype=np.float64)[None])
-    rec.log(f"{IMAGE}/center/measured", rr.Points2D(center, colors=[COLORS["measured"]], radii=[2.0]))
+    rec.log(f"{IMAGE}/center/measured", rr.Points2D(center, colors=PACKED["measured"], radii=[2.0]))
     if frame.truth is None:
         return
     rng = measurement.range_m if np.isfinite(measurement.range_m) else float(np.linalg.norm(frame.truth.position_m))
     los_inertial = Rotation.from_quat(frame.q_inertial_from_cam).apply(np.asarray(measurement.los_cam, dtype=np.float64))
     rec.log(
         "/world/los",
-        rr.Arrows3D(origins=[np.asarray(frame.truth.position_m) * KM], vectors=[los_inertial * rng * KM], colors=[COLORS["measured"]]),
+        rr.Arrows3D(origins=[np.asarray(frame.truth.position_m) * KM], vectors=[los_inertial * rng * KM], colors=PACKED["measured"]),
     )
 
 
@@ -327,10 +342,10 @@ def log_filter(rec: rr.RecordingStream, step) -> None:
         vec[:, 2] = -vec[:, 2]
     q = Rotation.from_matrix(vec).as_quat()
     pos = np.asarray(x[:3]) * KM
-    rec.log("/world/estimate/position", rr.Points3D([pos], colors=[COLORS["estimate"]], radii=[-4.0]))
+    rec.log("/world/estimate/position", rr.Points3D([pos], colors=PACKED["estimate"], radii=[-4.0]))
     rec.log(
         "/world/estimate/covariance",
-        rr.Ellipsoids3D(centers=[pos], half_sizes=[3.0 * np.sqrt(np.maximum(lam, 0.0)) * KM], quaternions=[rr.Quaternion(xyzw=q)], colors=[COLORS["estimate"]]),
+        rr.Ellipsoids3D(centers=[pos], half_sizes=[3.0 * np.sqrt(np.maximum(lam, 0.0)) * KM], quaternions=[rr.Quaternion(xyzw=q)], colors=PACKED["estimate"]),
     )
 
 
@@ -400,9 +415,9 @@ def log_damage(rec: rr.RecordingStream, reason: str) -> None:
 def log_trajectories(rec: rr.RecordingStream, truth_positions_m: F64, estimate_positions_m: F64) -> None:
     """Whole true and estimated trajectories as static line strips (km)."""
     if len(truth_positions_m) > 1:
-        rec.log("/world/trajectory/true", rr.LineStrips3D([truth_positions_m * KM], colors=[COLORS["true"]]), static=True)
+        rec.log("/world/trajectory/true", rr.LineStrips3D([truth_positions_m * KM], colors=PACKED["true"]), static=True)
     if len(estimate_positions_m) > 1:
-        rec.log("/world/trajectory/estimate", rr.LineStrips3D([estimate_positions_m * KM], colors=[COLORS["estimate"]]), static=True)
+        rec.log("/world/trajectory/estimate", rr.LineStrips3D([estimate_positions_m * KM], colors=PACKED["estimate"]), static=True)
 
 
 class RecordLogger:

@@ -138,7 +138,7 @@ def test_column_batcher_sends_one_chunk_per_entity_per_batch_with_the_same_rows(
         else:
             out.log("/p", rr.Points2D(points[k], colors=[(1, 2, 3)]))
         if k == 5:
-            out.log("/img", rr.Image(rng.integers(0, 4096, size=(64, 64), dtype=np.uint16)))  # 8 KiB: straight to rec.log
+            out.log("/img", rr.Image(rng.integers(0, 4096, size=(64, 64), dtype=np.uint16)))  # 8 KiB: sent at once
         out.end_frame()
     out.flush()
     rec.flush()
@@ -158,7 +158,7 @@ def test_column_batcher_sends_one_chunk_per_entity_per_batch_with_the_same_rows(
     assert sorted(c.entity_path for c in chunks) == ["/p"] * 6 + ["/s"] * 3
     for c in chunks:
         assert {"frame", "time"} <= set(c.timeline_names)
-    assert out.n_chunks == 9  # the image went through rec.log
+    assert out.n_chunks == 10  # 9 batches + the image, sent at once
     proc = subprocess.run(["rerun", "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
@@ -169,3 +169,11 @@ def test_column_batcher_rejects_bad_settings(tmp_path):
         ColumnBatcher(rec, frames=0)
     with pytest.raises(ValueError, match="exactly one"):
         ColumnBatcher(rec).set_time("frame")
+
+
+def test_packed_colours_are_what_rerun_makes_of_rgb_triples():
+    rgb = np.random.default_rng(5).integers(0, 256, size=(7, 3)).astype(np.uint8)
+    ours = rr.Points2D(np.zeros((7, 2)), colors=rerun_log.packed_rgba(rgb)).colors.as_arrow_array().to_numpy()
+    theirs = rr.Points2D(np.zeros((7, 2)), colors=rgb).colors.as_arrow_array().to_numpy()
+    np.testing.assert_array_equal(ours, theirs)
+    assert rerun_log.residual_colors(np.array([0.0]))[0] == 0xFFFFFFFF  # zero residual: white, opaque
