@@ -73,6 +73,7 @@ from opnav.extraction import (
     _ideal,
 )
 from opnav.geometry import Ellipse, conic_to_ellipse, limb_conic
+from opnav.gradient import bilinear
 from opnav.illumination import Illumination, illumination
 from opnav.image_derivative import image_gradient
 from opnav.limb_noise import EdgeNoiseModel
@@ -83,12 +84,12 @@ from opnav.zernike import gather_patches
 
 F64 = NDArray[np.float64]
 
-MORTARI_NOISE = EdgeNoiseModel(window_px=5.0, efficiency=1.97, bias_sigma_px=0.0989, harmonic_sigma_px=0.0765)
+MORTARI_NOISE = EdgeNoiseModel(window_px=5.0, efficiency=1.95, bias_sigma_px=0.0956, harmonic_sigma_px=0.0472)
 """Edge-noise model (``opnav.limb_noise`` eq. N1) of the ``mortari`` limb points, calibrated on the eight
 rendered scenes of ``opnav.limb_scenarios`` (1024², PSF σ 0.8 px, lunar-Lambert, phases 0°–120°,
 apparent radius 15–300 px; seeds 1000–1007): κ from the per-point scatter about each frame's offset
 harmonics (3.5-σ clipped), σ₀/σ₁ from the RMS photometric limb offsets b₀ and b₁, b₂.  Per scene κ is
-1.4–2.3, except the albedo-textured Jupiter scene (κ ≈ 30: its texture moves the edge by ≈ 0.3 px,
+1.4–2.3, except the albedo-textured Jupiter scene (κ ≈ 29: its texture moves the edge by ≈ 0.25 px,
 which image noise does not explain; the clipping keeps it out of the pooled value, so on textured
 bodies this model is overconfident — add a floor ``min_sigma_px`` as ``DU_ZERNIKE5_WIDE`` does).
 Reproduce with ``python scripts/bench_mortari.py --calibrate --cal-seeds 8``; numbers in
@@ -135,7 +136,8 @@ class MortariOptions:
     csf_half_width_px : float
         CSF-LS uses the pixels within this distance of the limb, px.
     csf_passes : int
-        CSF-LS fits at most this many times, each on the band around the previous fit.
+        CSF-LS fits at most this many times, each on the band around the previous fit (the first on every
+        4th pixel of the band, the others on all of it; at least two).
     csf_tolerance_px : float
         ... and stops when the fitted curve moved less than this, px.
     point_spacing_px : float
@@ -145,6 +147,10 @@ class MortariOptions:
     min_step_fraction : float
         ... and one whose fitted step is below this fraction of the CSF-LS mean step (or 6 σ of the
         noise): the unlit or texture-darkened limb, where the 1-D fit would follow noise.
+    probe_inside_fraction, probe_outside_fraction : float
+        A limb point must see more than the first fraction of the CSF-LS mean step above the background
+        at ``ExtractionConfig.dark_probe_px`` inside, and less than the second outside (an albedo edge
+        near the limb fails one of them).
     """
 
     richardson: bool = True
@@ -165,6 +171,8 @@ class MortariOptions:
     point_spacing_px: float = 1.0
     max_shift_px: float = 1.0
     min_step_fraction: float = 0.2
+    probe_inside_fraction: float = 0.5
+    probe_outside_fraction: float = 0.1
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -172,6 +180,8 @@ class MortariOptions:
         for name in ("points_per_px", "ransac_d_min_px", "csf_half_width_px", "point_spacing_px", "max_shift_px"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"MortariOptions.{name} must be positive, got {getattr(self, name)!r}")
+        if self.csf_passes < 2:
+            raise ValueError(f"MortariOptions.csf_passes must be >= 2 (the first pass is subsampled), got {self.csf_passes!r}")
         if self.max_points < 10 or self.ransac_tests < 1:
             raise ValueError(f"MortariOptions.max_points must be >= 10 and ransac_tests >= 1, got "
                              f"{self.max_points!r}, {self.ransac_tests!r}")
@@ -429,8 +439,10 @@ def mortari_stages(
     t0 = time.perf_counter()
     csf = None
     shape = initial
-    for _ in range(options.csf_passes):  # re-select the band around the last fit: a band off-centre biases S1
+    for k in range(options.csf_passes):  # re-select the band around the last fit: a band off-centre biases S1
         pix = _band_pixels(shape, options.csf_half_width_px, img.shape)
+        if k == 0:  # the first pass only brings the band onto the limb: every 4th pixel is enough (speed)
+            pix = pix[::4]
         pix = pix[_covered(np.arctan2(pix[:, 1] - c0[1], pix[:, 0] - c0[0]), ang_inl, n_bins)]
         pu, pv = pix[:, 0].astype(np.intp), pix[:, 1].astype(np.intp)
         vals = img[pv, pu]
@@ -445,7 +457,7 @@ def mortari_stages(
             break
         moved = float(np.max(np.abs(_distance(shape, _curve_samples(csf.shape, 8.0)[0]))))
         shape = csf.shape
-        if moved < options.csf_tolerance_px:
+        if k > 0 and moved < options.csf_tolerance_px:
             break
     timings["csf_ls"] = 1e3 * (time.perf_counter() - t0)
     if not csf:
@@ -476,7 +488,14 @@ def mortari_stages(
     d, step, _, ok = refine_edges(patches, q_int, nrm, d0, sigma_px=blur, radius_px=radius_c,
                                   max_shift_px=options.max_shift_px)
     ok &= inside & (step > options.min_step_fraction * csf.step_dn) & (step > 6.0 * noise)
-    uv = q_int[ok] + d[ok, None] * nrm[ok]
+    uv_all = q_int + d[:, None] * nrm
+    # body-to-space test at the refined point (the box test's red pixels, with the CSF-LS step): drops points
+    # that locked onto an albedo edge near the limb (textured Jupiter scene: centre error 0.25 → 0.04 px)
+    probe = config.dark_probe_px
+    inner = bilinear(img, uv_all[:, 0] - probe * nrm[:, 0], uv_all[:, 1] - probe * nrm[:, 1]) - bg
+    outer = bilinear(img, uv_all[:, 0] + probe * nrm[:, 0], uv_all[:, 1] + probe * nrm[:, 1]) - bg
+    ok &= (inner > options.probe_inside_fraction * csf.step_dn) & (outer < options.probe_outside_fraction * csf.step_dn)
+    uv = uv_all[ok]
     points = LimbPoints(uv_px=uv, uv_ideal_px=_ideal(camera, uv), normal=nrm[ok], step_dn=step[ok],
                         blur_px=np.full(int(ok.sum()), blur), method="mortari")
     timings["subpixel"] = 1e3 * (time.perf_counter() - t0)

@@ -15,9 +15,17 @@ b₀ + b₁ cos φ + b₂ sin φ (``opnav.horizon.offset_modes``); κ comes from
 that fit divided by eq. N1's σ at κ = 1 (``opnav.limb_noise.calibrate_efficiency``), σ₀ from the RMS
 of the frames' b₀ and σ₁ from the RMS of b₁, b₂ of the frames whose arc resolves them (mode-matrix
 condition number < 10) — the procedure of ``scripts/bench_measurement.py``.  The evaluation seeds then
-report the horizon solve's position NEES with ``MORTARI_NOISE`` (3 when consistent).
+report the horizon solve's position NEES with that model (without ``--calibrate``: ``MORTARI_NOISE``;
+3 when consistent).
 
-    python scripts/bench_mortari.py --seeds 20 --calibrate --cal-seeds 6 > /tmp/mortari.md
+``--variants``: the ``mortari`` pipeline with one choice changed at a time (``VARIANTS``: the paper's
+constant CSF-LS step, no Richardson extrapolation, no despeckling, the logistic sigmoid, one CSF-LS pass,
+fewer top-gradient pixels, no body-to-space probe on the points), centre RMS of the final measurement and
+of the CSF-LS stage.
+
+    python scripts/bench_mortari.py --seeds 20 --calibrate --cal-seeds 8 > /tmp/mortari.md
+    python scripts/bench_mortari.py --variants --seeds 8 --scenarios full_1024 gibbous_60 crescent_120 \
+        textured_oblate_corner stars_hot_pixels > /tmp/mortari_variants.md
 """
 
 from __future__ import annotations
@@ -30,15 +38,26 @@ import numpy as np
 
 from bench_extraction_accuracy import scenario_crlb
 from opnav.ellipse_fit import sampson_distance
-from opnav.extraction import ExtractionConfig, extract
+from opnav.extraction import ExtractionConfig, _finish, extract
 from opnav.horizon import offset_modes
 from opnav.limb_noise import EdgeNoiseModel, calibrate_efficiency, edge_noise_dn, edge_sigma_px
 from opnav.limb_scenarios import SCENARIOS, Scene, build, noisy_image
 from opnav.measurement import measure_extraction
-from opnav.mortari import MORTARI_NOISE, mean_radius_px, mortari_stages
+from opnav.mortari import MORTARI_NOISE, MortariOptions, mean_radius_px, mortari_stages
 from opnav.segmentation import background_stats
 
 METHODS = ("du", "mortari")
+VARIANTS = {
+    "default": MortariOptions(),
+    "constant CSF step (paper, K = 0)": MortariOptions(harmonics=0),
+    "no Richardson (paper's tests)": MortariOptions(richardson=False),
+    "no despeckle": MortariOptions(despeckle=False),
+    "logistic sigmoid": MortariOptions(profile="logistic"),
+    "CSF-LS: 2 passes max": MortariOptions(csf_passes=2),
+    "2 top-gradient px per px of limb": MortariOptions(points_per_px=2.0),
+    "no body-to-space probe": MortariOptions(probe_inside_fraction=1e-9, probe_outside_fraction=1e9),
+}
+"""Benchmark-only option sets of ``--variants`` (one choice changed at a time)."""
 
 
 def _extract(sc: Scene, img, method: str):
@@ -50,7 +69,7 @@ def _gain(sc: Scene) -> float | None:
     return None if sc.scenario.unit_step_noise_var is not None else sc.sensor.gain_e_per_dn
 
 
-def evaluate(names, seeds):
+def evaluate(names, seeds, noise_model=MORTARI_NOISE):
     rows, csf_rows = [], []
     for name in names:
         t0 = time.perf_counter()
@@ -75,7 +94,7 @@ def evaluate(names, seeds):
                 st[m]["d"].append(sampson_distance(sc.truth.conic, res.limb_points.uv_ideal_px[res.fit.inliers]))
                 if m == "mortari" and sc.scenario.unit_step_noise_var is None:
                     meas = measure_extraction(0, sc.camera, res, image=img, radii_m=sc.body.radii_m,
-                                              R_cam_from_body=sc.R_cam_from_body, noise_model=MORTARI_NOISE,
+                                              R_cam_from_body=sc.R_cam_from_body, noise_model=noise_model,
                                               gain_e_per_dn=_gain(sc))
                     if meas:
                         e = meas.position_cam_m - sc.r_cam_m
@@ -150,13 +169,46 @@ def calibrate(names, n_seeds):
     return model, per_scene
 
 
+def variants(names, seeds):
+    """Centre RMS (final, CSF-LS) and failures per variant and scene."""
+    cfg = ExtractionConfig(method="mortari")
+    rows = []
+    for name in names:
+        sc = build(name)
+        for label, opts in VARIANTS.items():
+            e, ec, fail = [], [], 0
+            for seed in range(seeds):
+                img = noisy_image(sc, seed)
+                st = mortari_stages(np.asarray(img, dtype=np.float64), sc.camera, cfg, sun_dir_cam=sc.sun_dir_cam,
+                                    body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                                    integer_dn=np.asarray(img).dtype.kind in "ui", options=opts)
+                res = _finish("mortari", sc.camera, cfg, sc.body, sc.R_cam_from_body, st.limb_points, {}, {}) if st else st
+                if not (st and res):  # the same stages → fit as extract_mortari, run once
+                    fail += 1
+                    continue
+                e.append(res.measurement.center_px - sc.truth.center_px)
+                ec.append(st.sigmoid.shape.center_px - sc.truth.ellipse.center_px)
+            rms = (lambda x: float(np.sqrt(np.mean(np.sum(np.square(x), axis=1)))) if x else np.nan)
+            rows.append((name, label, f"{seeds - fail}/{seeds}", rms(e), rms(ec)))
+        print(f"[variants {name}] done", file=sys.stderr)
+    return rows
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=20)
     p.add_argument("--scenarios", nargs="*", default=list(SCENARIOS))
     p.add_argument("--calibrate", action="store_true")
     p.add_argument("--cal-seeds", type=int, default=6)
+    p.add_argument("--variants", action="store_true")
     a = p.parse_args(argv)
+    if a.variants:
+        print(f"### mortari variants, {a.seeds} seeds per scene: centre RMS, px\n")
+        print("| scene | variant | ok | final centre RMS | CSF-LS centre RMS |\n|---|---|---|---|---|")
+        for r in variants(a.scenarios, a.seeds):
+            print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.4f} | {r[4]:.4f} |")
+        return 0
+    model = MORTARI_NOISE
     if a.calibrate:
         names = [n for n in a.scenarios if SCENARIOS[n].unit_step_noise_var is None]
         model, per = calibrate(names, a.cal_seeds)
@@ -166,10 +218,11 @@ def main(argv=None) -> int:
             print(f"| {r[0]} | {r[1]} | {r[2]:.2f} | {r[3]:.4f} |")
         print(f"\nPooled: EdgeNoiseModel(window_px={model.window_px}, efficiency={model.efficiency:.2f}, "
               f"bias_sigma_px={model.bias_sigma_px:.4f}, harmonic_sigma_px={model.harmonic_sigma_px:.4f})\n")
-    rows, csf_rows = evaluate(a.scenarios, a.seeds)
+    rows, csf_rows = evaluate(a.scenarios, a.seeds, model)
     print(f"### mortari vs du, {a.seeds} seeds per scene (same run); px unless noted\n")
     print("Centre truth = projected body centre; edge = signed distance of the fit's inlier points to the exact limb "
-          "(+ outward); NEES = horizon-solve position NEES with MORTARI_NOISE (3 when consistent).\n")
+          "(+ outward); NEES = horizon-solve position NEES with "
+          f"{'the model calibrated above' if a.calibrate else 'MORTARI_NOISE'} (3 when consistent).\n")
     print("| scene | method | ok | centre RMS | bias | radius err mean | radius err std | edge RMS | edge mean | edge std "
           "| NEES | CRLB σ | RMS/CRLB | ms/frame | CPU ms/frame |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
