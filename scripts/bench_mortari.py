@@ -23,9 +23,14 @@ constant CSF-LS step, no Richardson extrapolation, no despeckling, the logistic 
 fewer top-gradient pixels, no body-to-space probe on the points), centre RMS of the final measurement and
 of the CSF-LS stage.
 
+``--dataset PATH``: both methods on every frame of an MCAP dataset (``opnav.mcap_format``), centre error
+against the frame's truth and CPU time (e.g. the main job's Mars approach, wide field with stars).
+
     python scripts/bench_mortari.py --seeds 20 --calibrate --cal-seeds 8 > /tmp/mortari.md
     python scripts/bench_mortari.py --variants --seeds 8 --scenarios full_1024 gibbous_60 crescent_120 \
         textured_oblate_corner stars_hot_pixels > /tmp/mortari_variants.md
+    opnav simulate datasets/default.toml -o /tmp/default16.mcap --frames 16
+    python scripts/bench_mortari.py --dataset /tmp/default16.mcap
 """
 
 from __future__ import annotations
@@ -194,6 +199,30 @@ def variants(names, seeds):
     return rows
 
 
+def dataset(path):
+    """Per method: frames, failures, centre error RMS/median/max (px) against the frame truth, median CPU ms."""
+    from opnav.bodies import body_from_radii
+    from opnav.mcap_format import DatasetReader
+
+    reader = DatasetReader(path)
+    body = body_from_radii(reader.info.radii_m, name=reader.info.body or "custom")
+    err = {m: [] for m in METHODS}
+    cpu = {m: [] for m in METHODS}
+    fail = dict.fromkeys(METHODS, 0)
+    for f in reader:
+        for m in METHODS:
+            c = time.process_time()
+            res = extract(np.asarray(f.image), f.camera, ExtractionConfig(method=m), sun_dir_cam=f.sun_dir_cam, body=body,
+                          R_cam_from_body=f.R_cam_from_body)
+            cpu[m].append(time.process_time() - c)
+            if res:
+                err[m].append(float(np.linalg.norm(res.measurement.center_px - f.truth.center_px)))
+            else:
+                fail[m] += 1
+    return [(m, len(cpu[m]), fail[m], float(np.sqrt(np.mean(np.square(err[m])))), float(np.median(err[m])),
+             float(np.max(err[m])), 1e3 * float(np.median(cpu[m]))) for m in METHODS]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=20)
@@ -201,7 +230,14 @@ def main(argv=None) -> int:
     p.add_argument("--calibrate", action="store_true")
     p.add_argument("--cal-seeds", type=int, default=6)
     p.add_argument("--variants", action="store_true")
+    p.add_argument("--dataset", default=None)
     a = p.parse_args(argv)
+    if a.dataset:
+        print(f"### {a.dataset}: centre error against the frame truth, px\n")
+        print("| method | frames | failed | centre RMS | median | max | CPU ms/frame |\n|---|---|---|---|---|---|---|")
+        for r in dataset(a.dataset):
+            print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.3f} | {r[4]:.3f} | {r[5]:.3f} | {r[6]:.0f} |")
+        return 0
     if a.variants:
         print(f"### mortari variants, {a.seeds} seeds per scene: centre RMS, px\n")
         print("| scene | variant | ok | final centre RMS | CSF-LS centre RMS |\n|---|---|---|---|---|")
