@@ -228,3 +228,18 @@ def test_new_phase_and_misuse():
                 sun_dir_cam=[0.0, 0.0, -1.0])
     with pytest.raises(ValueError, match="profile"):
         MortariOptions(profile="tanh")
+
+
+def test_end_to_end_oblate_body_uses_the_ellipse_form():
+    sc = build(LimbScenario("t_mobl", size=320, focal_px=4000.0, body="Jupiter", radius_px=90.0, center_px=(160.2, 150.7),
+                            phase_deg=30.0, euler_deg=(70.0, 20.0, 30.0)))
+    img = noisy_image(sc, 0)
+    st = mortari_stages(img.astype(float), sc.camera, ExtractionConfig(method="mortari"), sun_dir_cam=sc.sun_dir_cam,
+                        body=sc.body, R_cam_from_body=sc.R_cam_from_body, integer_dn=True)
+    assert isinstance(st.sigmoid.shape, Ellipse) and st.illumination.phase == "gibbous"
+    true_axes = sc.truth.ellipse.semi_axes_px
+    assert true_axes[0] - true_axes[1] > 3.0  # 6.5 % flattening: a circle would be off by px
+    res = extract(img, sc.camera, ExtractionConfig(method="mortari"), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                  R_cam_from_body=sc.R_cam_from_body)
+    # measured 0.048–0.062 px on seeds 0–4 (du: 0.052–0.065): the lunar-Lambert rim offset on a partial arc
+    assert res and np.linalg.norm(res.measurement.center_px - sc.truth.center_px) < 0.1
