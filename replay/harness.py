@@ -487,7 +487,7 @@ class _PackedBool:
         return _PackedBool(np.packbits(mask, axis=None), mask.shape)
 
     def array(self) -> NDArray[np.bool_]:
-        return np.unpackbits(self.bits, count=int(np.prod(self.shape))).astype(bool).reshape(self.shape)
+        return np.unpackbits(self.bits, count=int(np.prod(self.shape))).view(np.bool_).reshape(self.shape)  # 0/1 bytes
 
 
 def _executor(workers: Workers, pipeline: Pipeline) -> Executor | None:

@@ -152,14 +152,19 @@ def ideal_to_image_px(camera: Camera, uv_ideal: F64) -> F64:
     return np.stack([camera.fx * xd[:, 0] + camera.cx, camera.fy * xd[:, 1] + camera.cy], axis=-1)
 
 
+def _ellipse_strip(camera: Camera, ellipse, n: int = 256) -> F64:
+    """Closed polyline (n+1, 2) in image pixels of an ``opnav.geometry.Ellipse`` in ideal pixels."""
+    pts = ellipse.points(n)
+    return ideal_to_image_px(camera, np.vstack([pts, pts[:1]]))
+
+
 def _conic_strip(camera: Camera, conic: F64, n: int = 256) -> F64 | None:
     """Closed polyline (n+1, 2) of an ellipse conic in image pixels, or None if it is not an ellipse."""
     try:
         ellipse = conic_to_ellipse(conic)
     except ValueError:
         return None
-    pts = ellipse.points(n)
-    return ideal_to_image_px(camera, np.vstack([pts, pts[:1]]))
+    return _ellipse_strip(camera, ellipse, n)
 
 
 def packed_rgba(rgb) -> NDArray[np.uint32]:
@@ -301,11 +306,9 @@ def log_extraction(rec: rr.RecordingStream, frame: Frame, result) -> None:
         if (~inliers).any():
             rec.log(f"{IMAGE}/limb/outliers", rr.Points2D(limb.uv_px[~inliers], colors=PACKED["outliers"], radii=[1.0]))
             present.add("limb/outliers")
-    if fit is not None:
-        strip = _conic_strip(frame.camera, fit.conic)
-        if strip is not None:
-            rec.log(f"{IMAGE}/conic/fit", rr.LineStrips2D([strip], colors=PACKED["fit"], radii=[0.4]))
-            present.add("conic/fit")
+    if fit is not None:  # the fit carries its ellipse (eq. 33–36): no conic_to_ellipse again
+        rec.log(f"{IMAGE}/conic/fit", rr.LineStrips2D([_ellipse_strip(frame.camera, fit.ellipse)], colors=PACKED["fit"], radii=[0.4]))
+        present.add("conic/fit")
     for p in paths:
         if p not in present:
             rec.log(f"{IMAGE}/{p}", rr.Clear(recursive=False))

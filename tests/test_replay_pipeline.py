@@ -177,3 +177,23 @@ def test_packed_colours_are_what_rerun_makes_of_rgb_triples():
     theirs = rr.Points2D(np.zeros((7, 2)), colors=rgb).colors.as_arrow_array().to_numpy()
     np.testing.assert_array_equal(ours, theirs)
     assert rerun_log.residual_colors(np.array([0.0]))[0] == 0xFFFFFFFF  # zero residual: white, opaque
+
+
+def test_stage_records_from_a_worker_process_equal_the_in_process_ones(damaged):
+    records = {}
+    for name, workers in (("in-process", Workers(0)), ("process", Workers(1, "process"))):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            reader = DatasetReader(damaged.with_name("small.mcap"))
+            pipeline, _ = build_pipeline(reader.info, ReplayOptions())
+            got = []
+            harness.run_replay(reader.info, reader, pipeline, on_record=lambda r: got.append(r) or 0.0, workers=workers)
+        records[name] = got
+    for a, b in zip(records["in-process"], records["process"], strict=True):
+        sa, sb = a.extraction.segmentation, b.extraction.segmentation
+        assert sb.mask.dtype == bool and sb.mask.shape == a.frame.image.shape
+        np.testing.assert_array_equal(sa.mask, sb.mask)  # bit-packed for the trip back, exact
+        np.testing.assert_array_equal(sa.hull, sb.hull)
+        np.testing.assert_array_equal(a.extraction.limb_points.uv_px, b.extraction.limb_points.uv_px)
+        np.testing.assert_array_equal(b.frame.image, a.frame.image)  # the record keeps the real image, not the shared slot
+        assert a.measurement.center_px.tolist() == b.measurement.center_px.tolist()
