@@ -11,11 +11,13 @@ Pipeline (each stage its own module, every stage result kept in :class:`MortariS
        [+ Sun side: outward normal · projected Sun > ``sun_cos_min`` when partly lit]
     →  box-based outlier test (Fig. 8, ``opnav.box_outliers``)
     →  RANSAC over non-repeating (Pyramid) triads (``opnav.circle_fit``)
-    →  Taubin circle (eq. 22–31); Halir–Flusser ellipse (eq. 32–38, ``opnav.ellipse_fit``) instead
-       when the limb is measurably not a circle
+    →  Taubin circle (eq. 22–31); a fixed-shape ellipse instead when the limb is measurably not a
+       circle (axis ratio and angle of the known body's predicted limb — the paper's Earth with
+       known orientation — or of Halir–Flusser, eq. 32–38, ``opnav.ellipse_fit``, on a long arc)
     →  CSF-LS: circular-sigmoid least squares on the intensities around the limb (``opnav.sigmoid_fit``)
-    →  limb points (below)  →  the standard fit/measurement of ``opnav.extraction._finish``
-       (MSAC ellipse, with a body the shape-constrained refit, then ``conic_los``).
+    →  limb points (below), each tested for body inside / space outside (the box test's red pixels)
+    →  the standard fit/measurement of ``opnav.extraction._finish`` (MSAC ellipse, with a body the
+       shape-constrained refit, then ``conic_los``).
 
 From CSF-LS to limb points
 --------------------------
@@ -334,20 +336,20 @@ def mortari_stages(
     contrast = bright - bg
     if contrast <= config.threshold_k * max(noise, 1e-300):
         return fail(f"no_body: no contrast above the background (background {bg:.6g} DN, noise {noise:.3g} DN)")
-    step = 2 if min(img.shape) >= 512 else 1  # the rough size and centre on every other pixel (speed)
-    lit = cv2.morphologyEx((img[::step, ::step] > bg + 0.5 * contrast).astype(np.uint8), cv2.MORPH_OPEN,
+    dec = 2 if min(img.shape) >= 512 else 1  # the rough size and centre on every other pixel (speed)
+    lit = cv2.morphologyEx((img[::dec, ::dec] > bg + 0.5 * contrast).astype(np.uint8), cv2.MORPH_OPEN,
                            np.ones((3, 3), np.uint8))
     mom = cv2.moments(lit, binaryImage=True)
     if mom["m00"] < 3:
         return fail("no_body: fewer than 3 pixels above half the contrast")
-    centre = step * np.array([mom["m10"], mom["m01"]]) / mom["m00"]
+    centre = dec * np.array([mom["m10"], mom["m01"]]) / mom["m00"]
     if expected is not None and expected.center_px is not None:
         centre = np.asarray(expected.center_px, dtype=np.float64)
     area_fraction = 1.0
     if sun_dir_cam is not None:
         cos_t = float(-np.asarray(sun_dir_cam) @ camera.pixel_to_ray(centre[None])[0] / np.linalg.norm(sun_dir_cam))
         area_fraction = max(0.5 * (1.0 + cos_t), 0.05)  # lit fraction of the disk, orthographic
-    radius = float(step * np.sqrt(mom["m00"] / (np.pi * area_fraction)))
+    radius = float(dec * np.sqrt(mom["m00"] / (np.pi * area_fraction)))
     if expected is not None and expected.radius_px is not None:
         radius = float(expected.radius_px)
     illum = None
@@ -357,8 +359,8 @@ def mortari_stages(
             return fail(f"no_body: new phase (ϑ = {np.degrees(illum.theta_rad):.1f}°, lit extent p_i = 0)")
     stages.update(illumination=illum, radius_guess_px=radius, center_guess_px=centre)
     # the work region: the lit pixels' bounding box with room for the box test and the stencil
-    bx, by, bw, bh = (step * x for x in cv2.boundingRect(lit))
-    margin = 24 + step
+    bx, by, bw, bh = (dec * x for x in cv2.boundingRect(lit))
+    margin = 24 + dec
     h, w = img.shape
     cu0, cv0 = max(bx - margin, 0), max(by - margin, 0)
     cu1, cv1 = min(bx + bw + margin, w), min(by + bh + margin, h)
