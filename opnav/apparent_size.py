@@ -93,7 +93,7 @@ def fit_circular_cone(
     bias_sigma_px: float = 0.0,
     harmonic_sigma_px: float = 0.0,
     cross_harmonic_sigma_px: float | None = None,
-    harmonic_reference_rad: float = 0.0,
+    offset_basis=None,
     point_corr=None,
     options: HorizonOptions = HorizonOptions(),
 ) -> ApparentSize | HorizonFailure:
@@ -107,8 +107,8 @@ def fit_circular_cone(
     normal : (N, 2), optional, and bias_sigma_px, harmonic_sigma_px : float, px — systematic offsets
         of the points along their outward normals, added as consider parameters (eq. H4 of
         :mod:`opnav.horizon`).
-    cross_harmonic_sigma_px, harmonic_reference_rad : σ₂ and the reference angle ψ of the harmonic modes
-        (as :func:`opnav.horizon.solve_horizon`).
+    cross_harmonic_sigma_px, offset_basis : σ of the third offset coefficient and the basis of the offset
+        modes (as :func:`opnav.horizon.solve_horizon`).
     point_corr : (N, N) sparse, optional — correlation of the points' errors (eq. H5 of :mod:`opnav.horizon`).
     options : HorizonOptions — robust-rejection knobs (shared with the horizon solve).
 
@@ -125,7 +125,7 @@ def fit_circular_cone(
         return cone
     m_cov = cone.n_cov
     if np.any(offset_var > 0):
-        S = bias_sensitivity(cone, s, ds, cov, normal, harmonic_reference_rad)
+        S = bias_sensitivity(cone, s, ds, cov, normal, offset_basis)
         m_cov = m_cov + (S * offset_var) @ S.T  # eq. (H4) of opnav.horizon
     e, e_cov, theta, sigma_theta = los_and_radius_from_m(cone.n, m_cov)
     return ApparentSize(e, e_cov, theta, sigma_theta, cone)

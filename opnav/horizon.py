@@ -52,11 +52,13 @@ and b₁, b₂ a centre shift, so they are invisible in the residuals.  To first
 
     P_r += S diag(σ₀², σ₁², σ₂²) Sᵀ,   S = ∂r/∂(b₀, b₁, b₂)  (3 × 3, m/px)              (H4)
 
-and S is returned as ``bias_sensitivity_m_per_px`` whenever normals are given.  The harmonic
-modes may be taken about a reference angle ψ, δᵢ = b₀ + b₁ cos(φᵢ − ψ) + b₂ sin(φᵢ − ψ): with ψ
-the Sun's azimuth in the image, b₁ is the photometric offset's harmonic towards the Sun and b₂
-the much smaller one across it (σ₂ ≪ σ₁, ``docs/results/measurement.md``); ψ = 0 (default) and
-σ₂ = σ₁ is the isotropic case.
+and S is returned as ``bias_sensitivity_m_per_px`` whenever normals are given.  The offsets may
+be expressed in another basis B (3 × 3), δᵢ = [1, cos φᵢ, sin φᵢ] B c with independent
+coefficients c ~ N(0, diag σ²): with B = M(ψ) (:func:`harmonic_basis`) the modes are
+1, cos(φᵢ − ψ), sin(φᵢ − ψ), i.e. for ψ the Sun's azimuth in the image the photometric offset's
+harmonic towards the Sun and the much smaller one across it (``docs/results/measurement.md``);
+B = M(ψ) V with V the eigenvectors of a calibrated offset covariance decorrelates b₀ from b₁.
+B = I (default) and σ₂ = σ₁ is the isotropic case.
 
 Correlated limb-point errors
 ----------------------------
@@ -315,24 +317,35 @@ def fit_cone(
     return ConeFit(n=n, n_cov=n_cov, inliers=inl, z=z, nis=float(np.sum(z[inl] ** 2) / dof), wls_cov=wls_cov)
 
 
-def offset_modes(normal: ArrayLike, n_points: int, reference_rad: float = 0.0) -> F64:
-    """Systematic-offset modes (N, 3) [1, cos(φ − ψ), sin(φ − ψ)] of unit outward normals (N, 2),
-    φ = atan2(n_v, n_u), ψ = ``reference_rad``."""
+def harmonic_basis(reference_rad: float) -> F64:
+    """M(ψ) (3, 3) with [1, cos φ, sin φ] M = [1, cos(φ − ψ), sin(φ − ψ)]."""
+    if not np.isfinite(reference_rad):
+        raise ValueError(f"reference_rad must be finite, got {reference_rad!r}")
+    c, s = np.cos(reference_rad), np.sin(reference_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def offset_modes(normal: ArrayLike, n_points: int, basis: ArrayLike | None = None) -> F64:
+    """Systematic-offset modes (N, 3) [1, cos φ, sin φ] B of unit outward normals (N, 2), φ = atan2(n_v, n_u),
+    B = ``basis`` (3, 3; identity when None)."""
     nrm = np.asarray(normal, dtype=np.float64)
     if nrm.shape != (n_points, 2) or not np.all(np.isfinite(nrm)):
         raise ValueError(f"normal must be finite with shape ({n_points}, 2), got {nrm.shape}")
-    if not np.isfinite(reference_rad):
-        raise ValueError(f"reference_rad must be finite, got {reference_rad!r}")
     nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
-    c, s = np.cos(reference_rad), np.sin(reference_rad)
-    return np.column_stack([np.ones(n_points), c * nrm[:, 0] + s * nrm[:, 1], c * nrm[:, 1] - s * nrm[:, 0]])
+    modes = np.column_stack([np.ones(n_points), nrm[:, 0], nrm[:, 1]])
+    if basis is None:
+        return modes
+    B = np.asarray(basis, dtype=np.float64)
+    if B.shape != (3, 3) or not np.all(np.isfinite(B)):
+        raise ValueError(f"offset basis must be a finite (3, 3) matrix, got shape {B.shape}")
+    return modes @ B
 
 
-def bias_sensitivity(cone: ConeFit, sw: F64, dsw: F64, cov: F64, normal: ArrayLike, reference_rad: float = 0.0) -> F64:
-    """∂n/∂(b₀, b₁, b₂) (3, 3) of the cone solve for offsets δᵢ = b₀ + b₁ cos(φᵢ − ψ) + b₂ sin(φᵢ − ψ)
-    (px, ψ = ``reference_rad``) of the points along their unit outward ``normal`` (N, 2), first order:
+def bias_sensitivity(cone: ConeFit, sw: F64, dsw: F64, cov: F64, normal: ArrayLike, basis: ArrayLike | None = None) -> F64:
+    """∂n/∂c (3, 3) of the cone solve for offsets δᵢ = [1, cos φᵢ, sin φᵢ] B c (px; B = ``basis``, identity:
+    c = (b₀, b₁, b₂)) of the points along their unit outward ``normal`` (N, 2), first order:
     δyᵢ = jᵢ·nᵢ δᵢ, δn = −(HᵀWH)⁻¹ Hᵀ W δy (eq. H4)."""
-    modes = offset_modes(normal, sw.shape[0], reference_rad)
+    modes = offset_modes(normal, sw.shape[0], basis)
     nrm = np.asarray(normal, dtype=np.float64)
     nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
     inl = cone.inliers
@@ -378,7 +391,7 @@ def solve_horizon(
     bias_sigma_px: float = 0.0,
     harmonic_sigma_px: float = 0.0,
     cross_harmonic_sigma_px: float | None = None,
-    harmonic_reference_rad: float = 0.0,
+    offset_basis: ArrayLike | None = None,
     point_corr: sparse.spmatrix | None = None,
     options: HorizonOptions = HorizonOptions(),
 ) -> HorizonFit | HorizonFailure:
@@ -404,9 +417,11 @@ def solve_horizon(
         One-sigmas of the common offset b₀ and of the first-harmonic offsets b₁, b₂ of all points
         along their normals, added to the covariance as consider parameters (eq. H4); 0 adds nothing.
     cross_harmonic_sigma_px : float, px, optional
-        One-sigma σ₂ of the harmonic b₂ (default: ``harmonic_sigma_px``, isotropic).
-    harmonic_reference_rad : float, rad
-        Reference angle ψ of the harmonic modes cos(φ − ψ), sin(φ − ψ) (e.g. the Sun's image azimuth); 0: cos φ, sin φ.
+        One-sigma σ₂ of the third coefficient (default: ``harmonic_sigma_px``, isotropic).
+    offset_basis : (3, 3), optional
+        Basis B of the offset modes [1, cos φ, sin φ] B whose coefficients have the one-sigmas
+        (``bias_sigma_px``, ``harmonic_sigma_px``, ``cross_harmonic_sigma_px``); identity when omitted
+        (see the module note; :func:`harmonic_basis` for modes about the Sun's image azimuth).
     point_corr : (N, N) sparse, optional
         Correlation of the points' errors (:func:`opnav.limb_noise.limb_point_correlation`); the
         covariance is then the sandwich of eq. (H5).
@@ -438,7 +453,7 @@ def solve_horizon(
     r = Tinv @ r_w
     J = Tinv @ (np.eye(3) - np.outer(n, n) / k) / np.sqrt(k)  # eq. (H3)
     P = J @ cone.n_cov @ J.T
-    S = np.full((3, 3), np.nan) if normal is None else J @ bias_sensitivity(cone, sw, dsw, cov, normal, harmonic_reference_rad)
+    S = np.full((3, 3), np.nan) if normal is None else J @ bias_sensitivity(cone, sw, dsw, cov, normal, offset_basis)
     if np.any(offset_var > 0):
         P = P + (S * offset_var) @ S.T  # eq. (H4)
     return HorizonFit(r, 0.5 * (P + P.T), cone, T, S)

@@ -107,6 +107,13 @@ class EdgeNoiseModel:
         Table σ₀(α), σ₁(α), σ₂(α) of the offset one-sigmas against the phase angle (deg, increasing):
         b₀, the harmonic towards the Sun's image azimuth and the one across it; used by
         :meth:`offset_sigmas` when the illumination is known; empty: the pooled constants.
+    bias_harmonic_correlation_by_phase : tuple of float
+        Correlation ρ₀₁(α) of b₀ and b₁ on the lit arc (the table's phases; empty: 0), see
+        :meth:`offset_covariance`.
+    short_arc_factor : float
+        Factor on the table's σs for arcs too short to resolve the harmonics (condition number of the
+        mode matrix > :data:`SHORT_ARC_CONDITION`: bodies cut by the border, thin crescents), whose
+        offsets the table (calibrated on resolved arcs) under-predicts.
     """
 
     window_px: float = 5.0
@@ -124,9 +131,11 @@ class EdgeNoiseModel:
     bias_sigma_by_phase_px: tuple[float, ...] = ()
     harmonic_sigma_by_phase_px: tuple[float, ...] = ()
     cross_harmonic_sigma_by_phase_px: tuple[float, ...] = ()
+    bias_harmonic_correlation_by_phase: tuple[float, ...] = ()
+    short_arc_factor: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("window_px", "efficiency"):
+        for name in ("window_px", "efficiency", "short_arc_factor"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"EdgeNoiseModel.{name} must be positive, got {getattr(self, name)!r}")
         for name in ("tangent_fraction", "min_sigma_px", "bias_sigma_px", "harmonic_sigma_px", "pattern_sigma_px",
@@ -142,6 +151,9 @@ class EdgeNoiseModel:
             raise ValueError("EdgeNoiseModel.phase_deg and the three *_sigma_by_phase_px tables must have equal lengths")
         if self.phase_deg and (np.any(np.diff(self.phase_deg) <= 0) or np.any(np.asarray(table[1:]) < 0)):
             raise ValueError("EdgeNoiseModel.phase_deg must increase and the σ tables must be >= 0")
+        rho = self.bias_harmonic_correlation_by_phase
+        if rho and (len(rho) != len(self.phase_deg) or np.any(np.abs(rho) >= 1)):
+            raise ValueError("EdgeNoiseModel.bias_harmonic_correlation_by_phase must match phase_deg and lie in (-1, 1)")
 
     @property
     def sun_aligned(self) -> bool:
@@ -159,6 +171,50 @@ class EdgeNoiseModel:
         a = np.degrees(phase_rad)
         return tuple(float(np.interp(a, self.phase_deg, t)) for t in (  # type: ignore[return-value]
             self.bias_sigma_by_phase_px, self.harmonic_sigma_by_phase_px, self.cross_harmonic_sigma_by_phase_px))
+
+
+    def offset_covariance(self, phase_rad: float | None = None, *, short_arc: bool = False) -> F64:
+        """Covariance (3, 3), px², of (b₀, b₁, b₂) at ``phase_rad``: diag(σ₀², σ₁², σ₂²) of
+        :meth:`offset_sigmas` with the correlation ρ₀₁(α) of b₀ and b₁ (0 without a table or phase);
+        σs × ``short_arc_factor`` for a ``short_arc`` with a phase."""
+        s = np.asarray(self.offset_sigmas(phase_rad))
+        if short_arc and phase_rad is not None and self.phase_deg:
+            s = s * self.short_arc_factor
+        P = np.diag(s**2)
+        if phase_rad is not None and self.bias_harmonic_correlation_by_phase:
+            rho = float(np.interp(np.degrees(phase_rad), self.phase_deg, self.bias_harmonic_correlation_by_phase))
+            P[0, 1] = P[1, 0] = rho * s[0] * s[1]
+        return P
+
+
+SHORT_ARC_CONDITION = 10.0
+"""Condition number of the offset mode matrix [1, cos φ, sin φ] above which an arc does not resolve
+b₀ from the harmonics (on such arcs they are nearly collinear)."""
+
+
+def is_short_arc(normal: ArrayLike) -> bool:
+    """True when the points' unit normals (N, 2) span too little of the limb to separate b₀, b₁, b₂."""
+    n = np.asarray(normal, dtype=np.float64)
+    if n.ndim != 2 or n.shape[1] != 2 or n.shape[0] < 3:
+        raise ValueError(f"normal must have shape (N >= 3, 2), got {n.shape}")
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    return bool(np.linalg.cond(np.column_stack([np.ones(len(n)), n])) > SHORT_ARC_CONDITION)
+
+
+def decorrelated_offsets(cov_px2: ArrayLike) -> tuple[F64, F64]:
+    """Eigen-basis V (3, 3) and one-sigmas σ (3,) with cov = V diag(σ²) Vᵀ: independent offset coefficients
+    c = Vᵀ b.  Column k is the eigenvector whose largest component is mode k where that assignment is
+    unique (so c ≈ b for weak correlations), with that component positive."""
+    P = np.asarray(cov_px2, dtype=np.float64)
+    if P.shape != (3, 3) or not np.allclose(P, P.T):
+        raise ValueError(f"cov_px2 must be a symmetric (3, 3) matrix, got shape {P.shape}")
+    lam, V = np.linalg.eigh(P)
+    order = np.argmax(np.abs(V), axis=0)
+    if len(set(order.tolist())) == 3:
+        perm = np.argsort(order)
+        lam, V = lam[perm], V[:, perm]
+    V = V * np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(3)])
+    return V, np.sqrt(np.maximum(lam, 0.0))
 
 
 @dataclass(frozen=True)

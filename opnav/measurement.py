@@ -17,17 +17,26 @@ from numpy.typing import ArrayLike, NDArray
 from opnav.apparent_size import fit_circular_cone
 from opnav.camera import Camera
 from opnav.geometry import cone_half_angles, limb_cone
-from opnav.horizon import HorizonOptions, bias_sensitivity, point_covariances, rays_and_jacobians, solve_horizon
+from opnav.horizon import (
+    HorizonOptions,
+    bias_sensitivity,
+    harmonic_basis,
+    point_covariances,
+    rays_and_jacobians,
+    solve_horizon,
+)
 from opnav.limb_bias import LimbOffsetProfile, correct_limb_points
 from opnav.limb_noise import (
     DU_ZERNIKE5,
     DU_ZERNIKE5_CORRECTED,
     EdgeNoiseModel,
     LimbIllumination,
+    decorrelated_offsets,
     edge_noise_dn,
     edge_sigma_px,
     estimate_gain_e_per_dn,
     estimate_noise_dn,
+    is_short_arc,
     limb_point_correlation,
     limb_point_cov,
 )
@@ -79,11 +88,15 @@ class Measurement:
         Normalised residual statistic of the kept points, Σ r²/σ² / (n − dof); ≈ 1 when the
         limb-point covariance model is right.  NaN if not computed.
     position_bias_sensitivity_m_per_px : ndarray (3, 3), m/px
-        Columns ∂position/∂b₀, ∂b₁, ∂b₂ for systematic limb offsets b₀ + b₁ cos φ + b₂ sin φ along
-        the outward normals (eq. H4 of :mod:`opnav.horizon`); NaN when no normals or no body shape
-        were given.
+        Columns ∂position/∂c for systematic limb offsets [1, cos φ, sin φ] B c along the outward normals
+        (eq. H4 of :mod:`opnav.horizon`; B = ``offset_basis``, with B = I: c = (b₀, b₁, b₂) of
+        b₀ + b₁ cos φ + b₂ sin φ); NaN when no normals or no body shape were given.
+    offset_basis : ndarray (3, 3)
+        B: identity for the pooled isotropic model; with a sun-aligned model and the illumination
+        (:class:`opnav.limb_noise.LimbIllumination`) the rotation to the Sun's image azimuth times
+        the eigenvectors of the calibrated offset covariance, so the coefficients c are independent.
     offset_sigma_px : ndarray (3,), px
-        One-sigmas (σ₀, σ₁, σ₁) of those offsets, the consider part already included in
+        One-sigmas of the coefficients c (σ₀, σ₁, σ₁ for the pooled model), the consider part already included in
         ``position_cov_cam_m2`` as S diag(σ²) Sᵀ.  The offsets come from the scene (photometry,
         albedo texture at the limb), not from the image noise, so they are correlated from frame to
         frame: a filter that estimates them as bias states uses S and these σs, and removes
@@ -116,6 +129,7 @@ class Measurement:
     nis: float = float("nan")
     position_bias_sensitivity_m_per_px: F64 = field(default_factory=lambda: _nan(3, 3))
     offset_sigma_px: F64 = field(default_factory=lambda: np.zeros(3))
+    offset_basis: F64 = field(default_factory=lambda: np.eye(3))
     los_bias_sensitivity_per_px: F64 = field(default_factory=lambda: _nan(3, 3))
     radius_bias_sensitivity_rad_per_px: F64 = field(default_factory=lambda: _nan(3))
 
@@ -160,12 +174,12 @@ def _apparent_radius(A: F64, r: F64) -> float:
     return float(np.sqrt(half[0] * half[1]))
 
 
-def _cone_bias_sensitivity(camera: Camera, uv: F64, size, sigma_px, cov_px2, normal, reference_rad) -> tuple[F64, F64]:
+def _cone_bias_sensitivity(camera: Camera, uv: F64, size, sigma_px, cov_px2, normal, basis) -> tuple[F64, F64]:
     """∂los/∂b (3, 3) and ∂θ/∂b (3,) of a circular-cone solve ``size`` for limb offsets b along the
     normals: ∂m/∂b of eq. H4 (:func:`opnav.horizon.bias_sensitivity`) through eq. A2 of
     :mod:`opnav.apparent_size`, ∂e/∂m = (I − e eᵀ)/‖m‖, ∂θ/∂m = mᵀ/(‖m‖³ sin θ)."""
     s, ds = rays_and_jacobians(camera, uv)
-    S = bias_sensitivity(size.cone, s, ds, point_covariances(uv, sigma_px, cov_px2), normal, reference_rad)
+    S = bias_sensitivity(size.cone, s, ds, point_covariances(uv, sigma_px, cov_px2), normal, basis)
     m = size.cone.n
     norm = float(np.linalg.norm(m))
     e = m / norm
@@ -195,7 +209,7 @@ def measure_limb(
     bias_sigma_px: float = 0.0,
     harmonic_sigma_px: float = 0.0,
     cross_harmonic_sigma_px: float | None = None,
-    harmonic_reference_rad: float = 0.0,
+    offset_basis: ArrayLike | None = None,
     point_corr=None,
     options: HorizonOptions = HorizonOptions(),
 ) -> Measurement:
@@ -218,8 +232,9 @@ def measure_limb(
     normal : (N, 2), optional — unit outward normals; with ``bias_sigma_px`` / ``harmonic_sigma_px`` > 0
         systematic offsets of the points along them are added to the covariances (eq. H4 of
         :mod:`opnav.horizon`).
-    cross_harmonic_sigma_px : float, optional, and harmonic_reference_rad : float — σ₂ of the harmonic b₂
-        (default σ₁) and the reference angle ψ of the modes cos(φ − ψ), sin(φ − ψ) (eq. H4).
+    cross_harmonic_sigma_px : float, optional, and offset_basis : (3, 3), optional — σ of the third offset
+        coefficient (default ``harmonic_sigma_px``) and the basis B of the offset modes [1, cos φ, sin φ] B
+        (eq. H4 of :mod:`opnav.horizon`; identity when omitted).
     point_corr : (N, N) sparse, optional — correlation of the points' errors
         (:func:`opnav.limb_noise.limb_point_correlation`, eq. H5 of :mod:`opnav.horizon`).
     options : HorizonOptions
@@ -236,12 +251,13 @@ def measure_limb(
         bias_sigma_px=bias_sigma_px,
         harmonic_sigma_px=harmonic_sigma_px,
         cross_harmonic_sigma_px=cross_harmonic_sigma_px,
-        harmonic_reference_rad=harmonic_reference_rad,
+        offset_basis=offset_basis,
         point_corr=point_corr,
         options=options,
     )
     sigma2 = harmonic_sigma_px if cross_harmonic_sigma_px is None else cross_harmonic_sigma_px
     offset_sigma = np.array([bias_sigma_px, harmonic_sigma_px, sigma2])
+    basis = np.eye(3) if offset_basis is None else np.asarray(offset_basis, dtype=np.float64)
     if radii_m is None:
         size = fit_circular_cone(camera, uv, **noise)
         if not size:
@@ -251,7 +267,7 @@ def measure_limb(
         if normal is None:
             los_S, radius_S = _nan(3, 3), _nan(3)
         else:
-            los_S, radius_S = _cone_bias_sensitivity(camera, uv, size, sigma_px, cov_px2, normal, harmonic_reference_rad)
+            los_S, radius_S = _cone_bias_sensitivity(camera, uv, size, sigma_px, cov_px2, normal, offset_basis)
         return Measurement(
             t_ns=int(t_ns),
             method=method,
@@ -272,6 +288,7 @@ def measure_limb(
             inliers=cone.inliers,
             nis=cone.nis,
             offset_sigma_px=offset_sigma,
+            offset_basis=basis,
             los_bias_sensitivity_per_px=los_S,
             radius_bias_sensitivity_rad_per_px=radius_S,
         )
@@ -309,6 +326,7 @@ def measure_limb(
         nis=fit.cone.nis,
         position_bias_sensitivity_m_per_px=fit.bias_sensitivity_m_per_px,
         offset_sigma_px=offset_sigma,
+        offset_basis=basis,
     )
 
 
@@ -352,8 +370,12 @@ def measure_limb_points(
     normal = np.asarray(limb_points.normal, dtype=np.float64)[good]
     cov = limb_point_cov(normal, sigma, model=noise_model)
     uv = np.asarray(limb_points.uv_px, dtype=np.float64)[good]
-    lit = illumination is not None and noise_model.sun_aligned
-    sigma0, sigma1, sigma2 = noise_model.offset_sigmas(illumination.phase_rad if lit else None)
+    if illumination is not None and noise_model.sun_aligned:
+        short = len(normal) >= 3 and is_short_arc(normal)
+        V, (sigma0, sigma1, sigma2) = decorrelated_offsets(noise_model.offset_covariance(illumination.phase_rad, short_arc=short))
+        basis = harmonic_basis(illumination.sun_azimuth_rad) @ V
+    else:
+        (sigma0, sigma1, sigma2), basis = noise_model.offset_sigmas(), np.eye(3)
     meas = measure_limb(
         t_ns,
         limb_points.method,
@@ -366,7 +388,7 @@ def measure_limb_points(
         bias_sigma_px=sigma0,
         harmonic_sigma_px=sigma1,
         cross_harmonic_sigma_px=sigma2,
-        harmonic_reference_rad=illumination.sun_azimuth_rad if lit else 0.0,
+        offset_basis=basis,
         point_corr=limb_point_correlation(uv, sigma, model=noise_model),
         options=options,
     )

@@ -43,12 +43,13 @@ from opnav.camera import Camera
 from opnav.ellipse_fit import sampson_distance
 from opnav.extraction import ExtractionConfig, extract
 from opnav.geometry import limb_truth
-from opnav.horizon import offset_modes
+from opnav.horizon import harmonic_basis, offset_modes
 from opnav.limb_bias import LimbOffsetProfile, correct_limb_points, predict_limb_offsets
 from opnav.limb_noise import (
     EdgeNoiseModel,
     LimbIllumination,
     calibrate_efficiency,
+    is_short_arc,
     edge_noise_dn,
     edge_sigma_px,
     spherical_correlation,
@@ -172,7 +173,7 @@ def offset_harmonics(offsets, normal, reference_rad=0.0):
     """Least-squares b₀ + b₁ cos(φ − ψ) + b₂ sin(φ − ψ) of limb offsets (px) against the normal angle, with
     points more than 1 px from the median left out (gross extraction outliers go to the MSAC)."""
     keep = np.abs(offsets - np.median(offsets)) < 1.0
-    modes = offset_modes(normal, len(offsets), reference_rad)
+    modes = offset_modes(normal, len(offsets), harmonic_basis(reference_rad))
     b, *_ = np.linalg.lstsq(modes[keep], offsets[keep], rcond=None)
     return b, keep, offsets - modes @ b
 
@@ -225,8 +226,8 @@ def observe(sc, signal, sensor, sun, seed, *, surface=SURFACE, psf_factor=1.0, r
 
 
 def _harmonics_resolved(normal) -> bool:
-    """True when b₀, b₁, b₂ are separable on this arc: condition number of the mode matrix < 10."""
-    return bool(np.linalg.cond(offset_modes(normal, len(normal))) < 10.0)
+    """True when b₀, b₁, b₂ are separable on this arc (:func:`opnav.limb_noise.is_short_arc`)."""
+    return not is_short_arc(normal)
 
 
 def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, EdgeNoiseModel, list]:
@@ -263,9 +264,10 @@ def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, EdgeNoiseModel, list
     return models[0], models[1], rows
 
 
-PHASE_NODES_DEG = (0.0, 30.0, 60.0, 90.0, 120.0, 150.0)
-PHASE_KERNEL_DEG = 20.0  # Gaussian kernel of the σ₀(α), σ₁(α) table: calibration frames within ~20° of a node
+PHASE_NODES_DEG = tuple(float(a) for a in range(0, 151, 15))  # the calibration scenes' phases
+PHASE_KERNEL_DEG = 10.0  # Gaussian kernel of the σ(α) table: mostly the node's own scenes, some of the neighbours
 CORR_MAX_PX = 20.0
+RHO_MAX = 0.9  # |ρ(b₀, b₁)| cap: a node fed by a few similar frames would otherwise claim one combination is known
 
 
 def _noise_part(frame, nf_points, nf_offsets):
@@ -294,10 +296,11 @@ def fit_correlation(dist, prod, var):
     return float(fit.x[0]), float(fit.x[1]), dm[use], rho[use]
 
 
-def _kernel_rms(phase, values, nodes):
-    """RMS of ``values`` at each node, Gaussian-weighted by the frames' phase distance (PHASE_KERNEL_DEG)."""
+def _kernel_moments(phase, b, nodes):
+    """Second moments E[b bᵀ] (nodes, 3, 3) of the frames' offset vectors b (n, 3) at each node,
+    Gaussian-weighted by the frames' phase distance (PHASE_KERNEL_DEG)."""
     w = np.exp(-0.5 * ((np.asarray(nodes)[:, None] - np.asarray(phase)[None]) / PHASE_KERNEL_DEG) ** 2)
-    return np.sqrt((w @ np.asarray(values) ** 2) / w.sum(axis=1))
+    return np.einsum("kn,ni,nj->kij", w, b, b) / w.sum(axis=1)[:, None, None]
 
 
 def _clipped_rms(x, k=4.0):
@@ -335,12 +338,15 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
 
     - κ from the noise against eq. N1 (clipped RMS); (a_n, L_n) of eq. N2 from its pair products;
     - σ_p = clipped RMS of the pattern, (a_p, L_p) from its pair products (per pipeline);
-    - σ₀(α), σ₁(α), σ₂(α) at PHASE_NODES_DEG: Gaussian-kernel RMS against the phase of the frames' b₀,
-      b₁ (towards the Sun) and b₂ (across), harmonics from the arcs that resolve them; the pooled
-      isotropic constants are the plain RMS over all frames.
+    - σ₀(α), σ₁(α), σ₂(α), ρ₀₁(α) at PHASE_NODES_DEG: Gaussian-kernel second moments against the phase
+      of the least-squares b₀, b₁ (towards the Sun), b₂ (across) of the frames whose arc resolves them
+      (the coefficients the solve's sensitivities S refer to; b₀ and b₁ are strongly correlated on the
+      lit half-limb); the pooled isotropic constants are the plain RMS over those frames (σ₀ over all
+      frames' mean offsets, as the baseline).  Short arcs (border cuts, thin crescents) do not enter
+      the table; they are checked against it (``check_rows``).
     Returns the two models, per-frame rows (scene, phase, pipeline, b₀, b₁, b₂) and the correlation rows."""
     zn, sn, noise_frames = [], [], []
-    acc = {name: {"phase": [], "b0": [], "ph1": [], "b1": [], "b2": [], "pattern": []} for name in ("raw", "corrected")}
+    acc = {name: {"phase": [], "mean": [], "ph1": [], "b": [], "pattern": [], "short": []} for name in ("raw", "corrected")}
     rows = []
     for sc in cal_scs:
         signal, sensor, sun = render(sc)
@@ -361,14 +367,16 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
                 b, keep, resid = offset_harmonics(off, lp.normal, psi)
                 A = acc[name]
                 A["phase"].append(sc.phase_deg)
-                A["b0"].append(float(np.mean(off[keep])))
+                A["mean"].append(float(np.mean(off[keep])))
                 if wide:
                     A["ph1"].append(sc.phase_deg)
-                    A["b1"].append(b[1])
-                    A["b2"].append(b[2])
+                    A["b"].append(b)
+                else:
+                    A["short"].append((sc.name, sc.phase_deg, A["mean"][-1], offset_modes(lp.normal[keep], int(keep.sum()),
+                                                                                          harmonic_basis(psi)).mean(axis=0)))
                 use = keep & ok
                 A["pattern"].append(((resid - noise)[use], lp.uv_px[use]))
-                rows.append((sc.name, sc.phase_deg, name, A["b0"][-1], *(b[1:] if wide else (np.nan, np.nan))))
+                rows.append((sc.name, sc.phase_deg, name, *(b if wide else (A["mean"][-1], np.nan, np.nan))))
     kappa = calibrate_efficiency(np.concatenate(zn), np.concatenate(sn))
     a_n, L_n, dm, rho = _fit_pairs([(v, uv) for v, _, uv in noise_frames], [kappa * s for _, s, _ in noise_frames])
     corr_rows = [("noise", dm, rho, a_n, L_n)]
@@ -378,18 +386,30 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
         pat = _clipped_rms(np.concatenate([v for v, _ in A["pattern"]]))
         a_p, L_p, dm, rho = _fit_pairs(A["pattern"], pat)
         corr_rows.append((f"{name} pattern", dm, rho, a_p, L_p))
-        b0, b1, b2 = np.asarray(A["b0"]), np.asarray(A["b1"]), np.asarray(A["b2"])
-        table = lambda ph, v: tuple(round(float(x), 4) for x in _kernel_rms(ph, v, PHASE_NODES_DEG))  # noqa: E731
+        b = np.asarray(A["b"])
+        m2 = _kernel_moments(A["ph1"], b, PHASE_NODES_DEG)  # (nodes, 3, 3) second moments
+        sig = np.sqrt(np.einsum("kii->ki", m2))
         models.append(EdgeNoiseModel(
             efficiency=round(kappa, 3), pattern_sigma_px=round(pat, 4),
             correlation_amplitude=round(a_n, 3), correlation_length_px=round(L_n, 2),
             pattern_correlation_amplitude=round(a_p, 3), pattern_correlation_length_px=round(L_p, 2),
-            bias_sigma_px=round(float(np.sqrt(np.mean(b0**2))), 4),
-            harmonic_sigma_px=round(float(np.sqrt(np.mean(np.r_[b1, b2] ** 2))), 4),
-            phase_deg=PHASE_NODES_DEG, bias_sigma_by_phase_px=table(A["phase"], b0),
-            harmonic_sigma_by_phase_px=table(A["ph1"], b1), cross_harmonic_sigma_by_phase_px=table(A["ph1"], b2),
+            bias_sigma_px=round(float(np.sqrt(np.mean(np.asarray(A["mean"]) ** 2))), 4),
+            harmonic_sigma_px=round(float(np.sqrt(np.mean(b[:, 1:] ** 2))), 4),
+            phase_deg=PHASE_NODES_DEG, bias_sigma_by_phase_px=tuple(round(float(x), 4) for x in sig[:, 0]),
+            harmonic_sigma_by_phase_px=tuple(round(float(x), 4) for x in sig[:, 1]),
+            cross_harmonic_sigma_by_phase_px=tuple(round(float(x), 4) for x in sig[:, 2]),
+            bias_harmonic_correlation_by_phase=tuple(round(float(x), 3) for x in np.clip(m2[:, 0, 1] / (sig[:, 0] * sig[:, 1]),
+                                                                                          -RHO_MAX, RHO_MAX)),
         ))  # fmt: skip
-    return models[0], models[1], rows, corr_rows
+    check_rows = []
+    for k, name in enumerate(("raw", "corrected")):
+        ratios = []
+        for scene, phase, mean, mbar in acc[name]["short"]:
+            implied = float(np.sqrt(mbar @ models[k].offset_covariance(np.radians(phase)) @ mbar))
+            ratios.append(mean / implied)
+            check_rows.append((scene, phase, name, mean, implied))
+        models[k] = replace(models[k], short_arc_factor=round(max(float(np.sqrt(np.mean(np.square(ratios)))), 1.0), 2))
+    return models[0], models[1], rows, corr_rows, check_rows
 
 
 @dataclass
@@ -406,10 +426,10 @@ class Errors:
     osig: list = field(default_factory=list)
     b: list = field(default_factory=list)
 
-    def add(self, meas, truth, offsets=None, normal=None, sigma=None, reference_rad=0.0):
+    def add(self, meas, truth, offsets=None, normal=None, sigma=None):
         """Record one measurement; with the points' truth ``offsets`` (px), ``normal`` and σ (px) also the
-        weighted fit b = (b₀, b₁, b₂) of those offsets over the solve's inliers, harmonics about
-        ``reference_rad`` as in the solve (for the decomposition)."""
+        weighted fit of those offsets over the solve's inliers to the solve's offset modes
+        (``Measurement.offset_basis``), for the decomposition."""
         self.err.append(meas.position_cam_m - truth)
         self.cov.append(meas.position_cov_cam_m2)
         self.nis.append(meas.nis)
@@ -419,7 +439,7 @@ class Errors:
         self.osig.append(meas.offset_sigma_px)
         if offsets is not None:
             inl = meas.inliers
-            modes = offset_modes(normal[inl], int(inl.sum()), reference_rad) / sigma[inl][:, None]
+            modes = offset_modes(normal[inl], int(inl.sum()), meas.offset_basis) / sigma[inl][:, None]
             self.b.append(np.linalg.lstsq(modes, offsets[inl] / sigma[inl], rcond=None)[0])
 
 
@@ -436,7 +456,7 @@ def decomposition(E, r):
     mean error ē over the seeds (the scene's fixed part, which the consider terms and the per-point
     pattern must cover) and the seed-to-seed std (what the noise part must cover) against the
     reported σ of the white part P_white = P − S diag(σ²) Sᵀ and of the consider part (medians);
-    NEES_white = mean (e − ē)ᵀ P_white⁻¹ (e − ē); z² of the mean fitted offsets b̄₀ and b̄₁, b̄₂ against
+    NEES_white = mean (e − ē)ᵀ P_white⁻¹ (e − ē); z² of the mean fitted offset coefficients c̄ against
     their consider σs; and the reported total σ over the RMS error per axis."""
     rng = np.linalg.norm(r)
     A = axes(r)
@@ -500,10 +520,10 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     cal_scs = calibration_scenarios()
-    raw_model, cor_model, state_rows, corr_rows = calibrate_state(cal_scs, args.state_cal_seeds, base_raw)
+    raw_model, cor_model, state_rows, corr_rows, check_rows = calibrate_state(cal_scs, args.state_cal_seeds, base_raw)
     print(f"### State-dependent calibration ({len(cal_scs)} calibration scenes × {args.state_cal_seeds} seeds, seeds 2000+, {time.perf_counter() - t0:.0f} s)\n")
-    print("Per-frame limb offsets of the calibration scenes, px (mean over the seeds; b₁ towards the Sun's image azimuth, "
-          "b₂ across it; nan: harmonics not resolved on the arc):\n")
+    print("Limb offsets of the calibration scenes, px (mean over the seeds): least-squares b₀ + b₁ cos(φ − ψ) + b₂ sin(φ − ψ), "
+          "ψ the Sun's image azimuth; where the arc does not resolve the harmonics, the mean offset in the b₀ column and nan:\n")
     print("| scene | phase, ° | raw b₀ | raw b₁ | raw b₂ | corrected b₀ | corrected b₁ | corrected b₂ |")
     print("|---|---|---|---|---|---|---|---|")
     names = list(dict.fromkeys(r[0] for r in state_rows))
@@ -526,6 +546,14 @@ def main(argv=None) -> int:
         print("| σ₀, px | " + " | ".join(f"{x:.4f}" for x in m.bias_sigma_by_phase_px) + " |")
         print("| σ₁ (towards the Sun), px | " + " | ".join(f"{x:.4f}" for x in m.harmonic_sigma_by_phase_px) + " |")
         print("| σ₂ (across), px | " + " | ".join(f"{x:.4f}" for x in m.cross_harmonic_sigma_by_phase_px) + " |")
+        print("| ρ(b₀, b₁) | " + " | ".join(f"{x:+.3f}" for x in m.bias_harmonic_correlation_by_phase) + " |")
+    print("\nShort arcs (not in the table): mean offset against the σ the table implies for it, √(m̄ᵀ Σ_b(α) m̄) "
+          "with m̄ the arc's mean mode vector; short_arc_factor = RMS of their ratio (≥ 1):\n")
+    print("| scene | phase, ° | pipeline | mean offset, px | implied σ, px |")
+    print("|---|---|---|---|---|")
+    for scene, phase, name, mean, implied in check_rows:
+        print(f"| {scene} | {phase:.0f} | {name} | {mean:+.4f} | {implied:.4f} |")
+    print(f"\nshort_arc_factor: raw {raw_model.short_arc_factor:.2f}, corrected {cor_model.short_arc_factor:.2f}")
     print(f"\nmodels (repr, for opnav/limb_noise.py):\nraw = {raw_model!r}\ncorrected = {cor_model!r}\n")
 
     lo3, hi3 = chi2.ppf([0.025, 0.975], 3 * args.seeds) / args.seeds
@@ -534,7 +562,8 @@ def main(argv=None) -> int:
     timing = {sc.name: {"extract": [], "solve": [], "predict": [], "naive": []} for sc in scs}
     failures = {sc.name: 0 for sc in scs}
     oracle_model = replace(cor_model, bias_sigma_px=0.0, harmonic_sigma_px=0.0, phase_deg=(), bias_sigma_by_phase_px=(),
-                           harmonic_sigma_by_phase_px=(), cross_harmonic_sigma_by_phase_px=())
+                           harmonic_sigma_by_phase_px=(), cross_harmonic_sigma_by_phase_px=(),
+                           bias_harmonic_correlation_by_phase=())
     for sc in scs:
         signal, sensor, sun, noise_free = cache[sc.name]
         R = results[sc.name]
@@ -553,9 +582,8 @@ def main(argv=None) -> int:
                 continue
             nrm, s1 = fr.res.limb_points.normal, fr.sigma1
             cor_off = fr.offsets - fr.profile.at(nrm)
-            psi = sun_azimuth(sc, sun)
-            R["raw"].add(raw, sc.r_cam_m, fr.offsets, nrm, s1, psi)
-            R["corrected"].add(cor, sc.r_cam_m, cor_off, nrm, s1, psi)
+            R["raw"].add(raw, sc.r_cam_m, fr.offsets, nrm, s1)
+            R["corrected"].add(cor, sc.r_cam_m, cor_off, nrm, s1)
             R["raw (baseline)"].add(raw0, sc.r_cam_m, fr.offsets, nrm, s1)
             R["corrected (baseline)"].add(cor0, sc.r_cam_m, cor_off, nrm, s1)
             R["oracle"].add(orc, sc.r_cam_m, fr.offsets - noise_free.at(nrm), nrm, s1)
@@ -597,10 +625,11 @@ def main(argv=None) -> int:
     print("\n### Where the covariance is off: decomposition per axis (LOS, cross-range u, cross-range v)\n")
     print("ē: mean error over the seeds (the scene's fixed part: consider terms and per-point pattern must cover it); "
           "std: seed-to-seed scatter (the noise part must cover it); σ_white, σ_consider: reported one-sigmas of the two parts "
-          "(medians); all in ppm of range (10⁻⁶; 100 ppm = 0.01 %).  NEES_white = mean (e − ē)ᵀ P_white⁻¹ (e − ē) (3 = honest noise part); z²(b̄₀), z²(b̄₁,₂): "
-          "squared mean fitted offsets over their consider σ² (1 = honest on average over scenes); σ/RMS: reported total σ over "
+          "(medians); all in ppm of range (10⁻⁶; 100 ppm = 0.01 %).  NEES_white = mean (e − ē)ᵀ P_white⁻¹ (e − ē) (3 = honest noise part); z²(c̄₀), z²(c̄₁,₂): "
+          "squared mean fitted offset coefficients in the solve's basis (Measurement.offset_basis) over their consider σ² "
+          "(1 = honest on average over scenes); σ/RMS: reported total σ over "
           "the RMS error per axis (1 = honest, target 0.8–1.2).\n")
-    print("| scenario | pipeline | ē LOS / u / v, ppm | std LOS / u / v, ppm | σ_white LOS / u / v, ppm | σ_consider LOS / u / v, ppm | NEES_white | z²(b̄₀) | z²(b̄₁,₂) | σ/RMS LOS / u / v |")
+    print("| scenario | pipeline | ē LOS / u / v, ppm | std LOS / u / v, ppm | σ_white LOS / u / v, ppm | σ_consider LOS / u / v, ppm | NEES_white | z²(c̄₀) | z²(c̄₁,₂) | σ/RMS LOS / u / v |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     f3 = lambda x: " / ".join(f"{v:+.1f}" for v in x)  # noqa: E731
     for sc in scs:

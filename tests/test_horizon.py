@@ -9,7 +9,7 @@ from limb_fixtures import CAMERA, limb, mean_chi2_bounds, perturb, rotation
 from opnav.apparent_size import range_from_apparent_radius
 from opnav.bodies import get_body
 from opnav.camera import Camera
-from opnav.horizon import HorizonOptions, solve_horizon, whitening
+from opnav.horizon import HorizonOptions, harmonic_basis, solve_horizon, whitening
 from opnav.limb_noise import EdgeNoiseModel, limb_point_correlation
 
 TRIAXIAL = (2000e3, 1500e3, 1000e3)
@@ -183,7 +183,7 @@ def test_harmonic_modes_about_a_reference_angle_are_a_rotation_of_the_plain_ones
     _, uv, normal = limb(radii, R, r, arc=arc)
     psi = np.radians(35.0)
     plain = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, options=CLEAN)
-    rot = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, harmonic_reference_rad=psi,
+    rot = solve_horizon(CAMERA, uv, radii, R, sigma_px=0.1, normal=normal, offset_basis=harmonic_basis(psi),
                         bias_sigma_px=0.1, harmonic_sigma_px=0.2, cross_harmonic_sigma_px=0.01, options=CLEAN)
     c, s = np.cos(psi), np.sin(psi)
     M = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])

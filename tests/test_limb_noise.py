@@ -11,6 +11,7 @@ from opnav.limb_noise import (
     EdgeNoiseModel,
     LimbIllumination,
     calibrate_efficiency,
+    decorrelated_offsets,
     edge_noise_dn,
     edge_sigma_px,
     estimate_noise_dn,
@@ -167,3 +168,18 @@ def test_pattern_sigma_adds_in_quadrature():
     base = float(edge_sigma_px(10.0, 100.0, 1.0, model=EdgeNoiseModel()))
     both = float(edge_sigma_px(10.0, 100.0, 1.0, model=EdgeNoiseModel(pattern_sigma_px=0.02)))
     assert both == pytest.approx(np.hypot(base, 0.02))
+
+
+def test_offset_covariance_and_its_decorrelated_basis():
+    model = EdgeNoiseModel(phase_deg=(0.0, 90.0), bias_sigma_by_phase_px=(0.1, 0.1), harmonic_sigma_by_phase_px=(0.02, 0.08),
+                           cross_harmonic_sigma_by_phase_px=(0.002, 0.004), bias_harmonic_correlation_by_phase=(0.0, -0.8))
+    P = model.offset_covariance(np.radians(45.0))
+    s0, s1, s2 = 0.1, 0.05, 0.003
+    assert np.allclose(P, [[s0**2, -0.4 * s0 * s1, 0], [-0.4 * s0 * s1, s1**2, 0], [0, 0, s2**2]])
+    V, sig = decorrelated_offsets(P)
+    assert np.allclose(V @ np.diag(sig**2) @ V.T, P) and np.allclose(V.T @ V, np.eye(3))
+    assert np.argmax(np.abs(V[:, 0])) == 0 and V[0, 0] > 0 and sig[2] == pytest.approx(s2)  # c ≈ b ordering
+    assert np.allclose(model.offset_covariance(), np.diag([0.0, 0.0, 0.0]))  # no pooled constants set
+    with pytest.raises(ValueError, match="bias_harmonic_correlation"):
+        EdgeNoiseModel(phase_deg=(0.0,), bias_sigma_by_phase_px=(0.1,), harmonic_sigma_by_phase_px=(0.1,),
+                       cross_harmonic_sigma_by_phase_px=(0.1,), bias_harmonic_correlation_by_phase=(1.0,))
