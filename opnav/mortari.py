@@ -301,9 +301,12 @@ def _band_pixels(shape: Circle | Ellipse, half_width_px: float, image_shape: tup
 
 def _covered(angles: F64, ref_angles: F64, n_bins: int) -> NDArray[np.bool_]:
     """Which ``angles`` fall in an angular bin (of ``n_bins``) that holds at least one of ``ref_angles``."""
+    def bin_of(a: F64) -> NDArray[np.intp]:
+        return np.floor(np.mod(a, 2 * np.pi) * (n_bins / (2 * np.pi))).astype(np.intp) % n_bins
+
     occupied = np.zeros(n_bins, dtype=bool)
-    occupied[(np.floor(np.mod(ref_angles, 2 * np.pi) / (2 * np.pi) * n_bins).astype(np.intp)) % n_bins] = True
-    return occupied[(np.floor(np.mod(angles, 2 * np.pi) / (2 * np.pi) * n_bins).astype(np.intp)) % n_bins]
+    occupied[bin_of(ref_angles)] = True
+    return occupied[bin_of(angles)]
 
 
 def mortari_stages(
