@@ -92,7 +92,9 @@ def batcher_config(*, live: bool) -> rr.ChunkBatcherConfig:
     The ``.rrd`` footer keeps one manifest entry per chunk in memory until the file is closed, and
     the batcher cuts one chunk per entity per flush: at the default tick a long replay's memory
     grows by ~100 KiB per frame, at 5 s by ~8 KiB (``scripts/bench_replay.py memory``,
-    ``docs/results/replay.md``).  Larger chunks also compress better.
+    ``docs/results/replay.md``).  Larger chunks also compress better.  The per-frame entities of
+    :class:`RecordLogger` bypass it (``replay.rerun_columns``: one chunk per entity per 500 frames);
+    what still goes through it is the static data and the end-of-replay messages.
     """
     config = rr.ChunkBatcherConfig.DEFAULT()
     if not live:
