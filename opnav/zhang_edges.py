@@ -35,8 +35,9 @@ class LimbOptions:
         along the gradient (bilinear samples of the SDD fields) with the most negative SDD_min / most
         positive SDD_max.  For N = 3 the response of a blurred step is ≈ −5 × its second difference at
         2 px spacing: it peaks ≈ 1 px from the edge and has its inflection at ≈ 2 px, so the paper's
-        fixed T_c corner pixels (2 px, 2.8 px on a diagonal) often land on the inflection (on a rendered
-        15 px disk they dropped 90 % of the diagonal limb).
+        fixed T_c corner pixels (2 px, 2.8 px on a diagonal) often land on the inflection (on a 15-px
+        disk, sharp coverage image, the strength and balance tests passed 10–18 % of the diagonal
+        candidates with one fixed step).
     probe_px : int
         Distance along the gradient to P9 (bright side) and P10 (dark side), tested in the original
         image against τ_edge and τ_bg (3: just outside T_c).
@@ -44,8 +45,8 @@ class LimbOptions:
         SDD_max(P8) / |SDD_min(P1)| must lie in [1 / balance_max, balance_max] (the paper's ≈).
     isotropy_min : float
         P1 is a star, not an edge, when SDD_max(P1) ≤ isotropy_min · SDD_min(P1) < 0 (point-like);
-        such candidates are dropped.  On rendered limbs SDD_max/SDD_min at P1 is below 0.26 for 95 %
-        of the points (noise along the ridge), a star's is ≈ 0.5–1.
+        such candidates are dropped.  On the rendered ``full_1024`` limb SDD_max/SDD_min at P1 is below
+        0.26 for 95 % of the points (noise along the ridge); a star's is ≈ 0.5–1.
     sdd_k : float
         Noise floor of the SDD strength test in units of σ_SDD (the SDD of white pixel noise,
         38.9 σ for N = 3).  Second derivatives are noisy (the paper's §IV-C-3): at Du's standard
@@ -66,6 +67,18 @@ class LimbOptions:
     sdd_k: float = 0.5
     edge_level: float = 0.5
     star_clearance_px: float = 4.0
+
+    def __post_init__(self) -> None:
+        for name in ("extreme_px", "balance_max", "star_clearance_px"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"LimbOptions.{name} must be positive, got {getattr(self, name)!r}")
+        if int(self.probe_px) != self.probe_px or self.probe_px < 1:
+            raise ValueError(f"LimbOptions.probe_px must be an integer >= 1, got {self.probe_px!r}")
+        for name in ("isotropy_min", "edge_level"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"LimbOptions.{name} must be in [0, 1], got {getattr(self, name)!r}")
+        if not (np.isfinite(self.sdd_k) and self.sdd_k >= 0):
+            raise ValueError(f"LimbOptions.sdd_k must be >= 0, got {self.sdd_k!r}")
 
 
 _DIRS = np.array([[1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]], dtype=np.intp)

@@ -290,6 +290,15 @@ def test_zhang_bad_input_is_a_failure_value():
                 sun_dir_cam=sc.sun_dir_cam, body=sc.body)
 
 
+def test_limb_options_reject_bad_values():
+    from opnav.zhang import LimbOptions
+
+    with pytest.raises(ValueError, match="edge_level"):
+        LimbOptions(edge_level=1.5)
+    with pytest.raises(ValueError, match="probe_px"):
+        LimbOptions(probe_px=0)
+
+
 def test_zhang_noise_model_is_calibrated():
     assert isinstance(ZHANG_NOISE, EdgeNoiseModel)
     assert ZHANG_NOISE.window_px == 3.0 and ZHANG_NOISE.efficiency > 1.0 and ZHANG_NOISE.bias_sigma_px > 0
