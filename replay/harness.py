@@ -103,6 +103,8 @@ class Selection:
 class FrameRow:
     """Scalars kept per frame for the report (all errors are estimate − truth, SI units).
 
+    ``reason`` says why a frame is not ``measured`` and, with ``--attitude stars``, why its stored
+    attitude was used (``"stored attitude used — <solve status>: …"``, joined with ``"; "``).
     ``center_*`` are ideal pixels (``center_sigma_px``: the measurement's reported 1σ per axis);
     ``los_error_rad`` is the angle between the measured LOS and the true body-centre direction in
     the camera frame; ``meas_position_error_m`` is the horizon position's error (inertial, through
@@ -660,6 +662,16 @@ def _classify(measurement: object | None, step: object | None) -> tuple[str, str
     return "measured", ""
 
 
+def _attitude_note(record: object | None) -> str:
+    """Why a frame replayed with ``--attitude stars`` used the stored attitude ("" otherwise).
+
+    The record's ``attitude`` is a ``replay.stages.AttitudeUsed`` (``--attitude stars``), whose
+    ``reason`` is set exactly when the star solve failed and the stored attitude was used.
+    """
+    fallback = getattr(getattr(record, "attitude", None), "reason", "")
+    return f"stored attitude used — {fallback}" if fallback else ""
+
+
 def _timed(stream: Iterator[Frame]) -> Iterator[tuple[Frame, dict[str, float]]]:
     """Yield frames with the time spent decoding each one: ``{"decode": wall ms, "cpu.decode": CPU ms}``."""
     while True:
@@ -791,6 +803,7 @@ def run_replay(
             reason = a.error
         elif status == "no_measurement" and not reason:
             reason = f"{getattr(extraction, 'status', '')}: {getattr(extraction, 'reason', '')}"
+        reason = "; ".join(filter(None, (reason, _attitude_note(measurement if measurement is not None else extraction))))
         row = score_frame(frame, measurement, step, status=status, reason=reason, timings_ms=timings)
         emit(FrameRecord(row, frame, extraction, measurement, step))
 

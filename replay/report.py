@@ -337,6 +337,20 @@ def _plots(t: _Table, out: Path, metrics: dict) -> list[str]:
     return names
 
 
+def _attitude_lines(attitude: dict | None) -> list[str]:
+    """The report's attitude section (``metrics["filter"]["attitude"]``, ``--attitude stars``); none without it."""
+    if not attitude:
+        return []
+    counts, reasons = attitude["frames_with_measurement"], attitude["stored_fallback_reasons"]
+    lines = ["", f"## Attitude (from the stars in each image; catalogue `{attitude['catalogue']}`)", "",
+             "| attitude used by the measurement | frames |", "|---|---|"]  # fmt: skip
+    lines += [f"| {label} | {counts.get(key, 0)} |" for key, label in (("stars", "star solve"), ("stored", "stored (the solve failed)"))]
+    if reasons:
+        lines += ["", "| why the solve failed | frames |", "|---|---|"] + [f"| {k} | {v} |" for k, v in sorted(reasons.items())]
+        lines += ["", "Each such frame's reason is in `frames.csv` (`stored attitude used — …`) and in the recording's log."]
+    return lines
+
+
 def _fmt(v, spec: str = ".4g") -> str:
     return "—" if v is None else format(v, spec)
 
@@ -460,6 +474,7 @@ def write_report(
             f"| mean {key.upper()} (95% bounds) | {_fmt(m['mean'], '.3f')} ({_fmt(m['lower95'], '.3f')}–{_fmt(m['upper95'], '.3f')}), "
             f"{_fmt(m['fraction_inside95'], '.1%')} of frames inside their own 95% interval |"
         )
+    lines += _attitude_lines(metrics["filter"].get("attitude"))
     lines += ["", "## Time per stage (median ms per frame)", "", "| stage | ms |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in metrics["timing_ms"].items()]
     lines += ["", f"Throughput: {_fmt(metrics['throughput_fps'], '.1f')} frames/s (wall clock, including logging).", ""]

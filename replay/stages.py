@@ -7,8 +7,8 @@ Per frame, with the frame's *stored* (measured) attitude:
 2. ``opnav.measurement.measure_limb_points`` on all sub-pixel limb points (the horizon solve does
    its own covariance-aware outlier rejection), per-point covariances from the edge-noise model
    with the image noise the segmentation measured plus shot noise when the dataset states the
-   sensor gain (:func:`sensor_model`), and the systematic limb-offset consider terms of
-   :data:`NOISE_MODEL`;
+   sensor gain (:func:`sensor_model`), and the systematic limb-offset consider terms of the method's
+   :func:`noise_model`;
 3. ``filter.ekf.NavFilter.process_frame`` with the chosen measurement model and the dataset's
    attitude-knowledge error (:func:`attitude_sigma`) added to each measurement's covariance.
 
@@ -41,9 +41,10 @@ from opnav.extraction import METHODS, ExtractionConfig, ExtractionResult, extrac
 from opnav.frame import DatasetInfo, Frame
 from opnav.limb_noise import DU_ZERNIKE5_WIDE, EdgeNoiseModel, estimate_noise_dn
 from opnav.measurement import Measurement, measure_limb_points
+from opnav.mortari import MORTARI_NOISE
 from opnav.star_attitude import StarAttitude, star_attitude, with_attitude_covariance
 from opnav.star_catalog import StarCatalog, dataset_catalog
-from opnav.zhang import StarDetections, detect_stars
+from opnav.zhang import ZHANG_NOISE, StarDetections, detect_stars
 
 from filter.ekf import NavConfig, NavFilter
 from filter.models import ModelKind, attitude_sigmas
@@ -51,8 +52,29 @@ from filter.models import ModelKind, attitude_sigmas
 from replay.harness import Pipeline
 
 NOISE_MODEL: EdgeNoiseModel = DU_ZERNIKE5_WIDE
-"""Limb-point noise model of replay's measurements: the ``du`` model with the systematic limb-offset
-consider terms calibrated on rendered wide-field frames of 20–300 px apparent radius."""
+"""Limb-point noise model of replay's ``du`` measurements (also ``du-poly``, ``du-gauss`` and ``canny``,
+which have no calibration of their own): the ``du`` model with the texture floor and the systematic
+limb-offset consider terms calibrated on rendered wide-field frames of 20–300 px apparent radius."""
+
+METHOD_NOISE: dict[str, EdgeNoiseModel] = {"mortari": MORTARI_NOISE, "zhang": ZHANG_NOISE}
+"""Methods with an edge-noise model of their own (window and κ calibrated on smooth rendered bodies)."""
+
+
+def noise_model(method: str) -> EdgeNoiseModel:
+    """Limb-point noise model of ``method``'s measurements in replay.
+
+    The per-point operator terms of eq. (N1) — window and efficiency κ — are the method's own
+    (:data:`METHOD_NOISE`); the scene terms — the texture floor σ_min and the limb-offset consider
+    σ₀, σ₁ — come from the wide-field calibration (:data:`NOISE_MODEL`): the methods' own σ₀, σ₁
+    (0.07–0.10 px) were calibrated on smooth bodies, like ``DU_ZERNIKE5``'s 0.08 / 0.07 px, which the
+    textured wide-field frames of replay's datasets raise to 0.36 px for ``du``, and those offsets
+    come from the scene's photometry and texture at the limb, not from the edge operator.  Methods
+    without a model of their own use :data:`NOISE_MODEL` unchanged.
+    """
+    own = METHOD_NOISE.get(method)
+    if own is None:
+        return NOISE_MODEL
+    return replace(NOISE_MODEL, window_px=own.window_px, efficiency=own.efficiency)
 
 ATTITUDES = ("stored", "stars")
 
@@ -241,6 +263,7 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
     body = dataset_body(info)
     gain, bias = sensor_model(info)
     config = ExtractionConfig(method=options.method)
+    limb_noise = noise_model(options.method)
     # replay does not smooth, and the summary comes from running sums: keep no step history (flat memory)
     # limb-offset bias states, Gauss–Markov τ = 7,000 s: lag-1 autocorrelation ≈ 0.8 at the flyby's 1,555 s cadence
     nav = NavFilter(
@@ -274,7 +297,7 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
             noise_dn = extraction.noise_dn if np.isfinite(extraction.noise_dn) else estimate_noise_dn(frame.image)
             meas = measure_limb_points(
                 frame.t_ns, frame.camera, extraction.limb_points, noise_dn=noise_dn, radii_m=body.radii_m,
-                R_cam_from_body=frame.R_cam_from_body, noise_model=NOISE_MODEL, gain_e_per_dn=gain, background_dn=sky_dn,
+                R_cam_from_body=frame.R_cam_from_body, noise_model=limb_noise, gain_e_per_dn=gain, background_dn=sky_dn,
             )  # fmt: skip
         return meas if attitude is None else _with_attitude(meas, StarMeasurement, attitude)
 

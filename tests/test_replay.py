@@ -234,3 +234,64 @@ def test_a_stage_raising_on_one_frame_is_counted_and_named(dataset, tmp_path):
     assert row.status == "no_measurement" and row.reason == "extraction raised RuntimeError: boom on frame 2"
     assert result.counts["total"] == N and sum(result.counts[s] for s in STATUSES) == N
     assert np.all(np.isfinite(row.position_error_m))  # the filter predicted through the failed frame
+
+
+def test_a_star_solve_fallback_is_the_rows_reason_and_counted_in_the_report(dataset, tmp_path):
+    """Frame 3's stored attitude is moved 1 mrad (its σ is 2e-5 rad): no star is identified, the frame
+    uses the stored attitude, and says so in frames.csv; report.md shows the attitude counts."""
+    import dataclasses
+
+    from scipy.spatial.transform import Rotation
+
+    from replay import harness
+    from replay.report import write_report
+    from replay.stages import build_pipeline
+
+    off = Rotation.from_rotvec([1e-3, 0.0, 0.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = DatasetReader(dataset)
+        pipeline, _ = build_pipeline(reader.info, ReplayOptions(attitude="stars"))
+        frames = (
+            dataclasses.replace(f, q_inertial_from_cam=(Rotation.from_quat(f.q_inertial_from_cam) * off).as_quat()) if f.index == 3 else f
+            for f in reader
+        )  # fmt: skip
+        result = harness.run_replay(reader.info, frames, pipeline, spool=harness.RowSpool(tmp_path / "rep"))
+    metrics = write_report(result, tmp_path / "rep", title="fallback", options={}, plots=False)
+    att = metrics["filter"]["attitude"]
+    assert att["frames_with_measurement"] == {"stars": N - 1, "stored": 1} and att["stored_fallback_reasons"] == {"too_few_matches": 1}
+    rows = list(harness.read_frame_values(tmp_path / "rep" / "frames.csv"))
+    reasons = {v[0]: v[harness.FRAME_COLUMNS.index("reason")] for v in rows}
+    assert "stored attitude used — too_few_matches: 0 of" in reasons[3], reasons[3]
+    assert all("stored attitude" not in r for i, r in reasons.items() if i != 3), reasons
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "| star solve | 5 |" in md and "| stored (the solve failed) | 1 |" in md and "| too_few_matches | 1 |" in md
+
+
+def test_each_method_measures_with_its_own_noise_model(dataset, monkeypatch):
+    """mortari and zhang: their own window and κ with the wide-field scene terms; the rest the du wide model."""
+    from opnav.limb_noise import DU_ZERNIKE5_WIDE
+    from opnav.mortari import MORTARI_NOISE
+    from opnav.zhang import ZHANG_NOISE
+    from replay import stages
+
+    scene = lambda m: (m.min_sigma_px, m.bias_sigma_px, m.harmonic_sigma_px)  # noqa: E731
+    for method, own in (("mortari", MORTARI_NOISE), ("zhang", ZHANG_NOISE)):
+        model = stages.noise_model(method)
+        assert (model.window_px, model.efficiency) == (own.window_px, own.efficiency)
+        assert scene(model) == scene(DU_ZERNIKE5_WIDE) == (0.134, 0.361, 0.361)
+    assert stages.noise_model("zhang") != stages.noise_model("mortari") != DU_ZERNIKE5_WIDE
+    for method in ("du", "du-poly", "du-gauss", "canny"):
+        assert stages.noise_model(method) == DU_ZERNIKE5_WIDE
+    used = []
+    real = stages.measure_limb_points
+    monkeypatch.setattr(stages, "measure_limb_points", lambda *a, **k: (used.append(k["noise_model"]), real(*a, **k))[1])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = DatasetReader(dataset)
+        frame = next(iter(reader))
+        for method, own in (("mortari", MORTARI_NOISE), ("zhang", ZHANG_NOISE), ("du", DU_ZERNIKE5_WIDE)):
+            pipeline, _ = stages.build_pipeline(reader.info, ReplayOptions(method=method))
+            assert pipeline.measure(frame, pipeline.extract(frame)), method
+            assert used[-1].efficiency == own.efficiency and used[-1].window_px == own.window_px, method
+            assert scene(used[-1]) == scene(DU_ZERNIKE5_WIDE), method
