@@ -50,7 +50,7 @@ from scipy.stats import chi2  # noqa: E402
 from filter.ekf import NavConfig, NavFilter  # noqa: E402
 from filter.smoother import rts_smooth  # noqa: E402
 from opnav.extraction import ExtractionConfig, PhotometricModel, extract  # noqa: E402
-from opnav.limb_noise import DU_ZERNIKE5_CORRECTED, DU_ZERNIKE5_WIDE, EdgeNoiseModel  # noqa: E402
+from opnav.limb_noise import DU_ZERNIKE5_CORRECTED, DU_ZERNIKE5_WIDE, EdgeNoiseModel, LimbIllumination  # noqa: E402
 from opnav.mcap_format import DatasetReader  # noqa: E402
 from opnav.measurement import Measurement, measure_limb_points  # noqa: E402
 from opnav.render import SurfaceConfig  # noqa: E402
@@ -106,9 +106,19 @@ def extract_all(path: Path, method: str, law: str, cache_dir: Path) -> dict:
     return data
 
 
+def illumination(frame, ext) -> LimbIllumination | None:
+    """Phase angle and Sun image azimuth at the extraction's line of sight (as ``opnav.measurement.measure``
+    does); None without a Sun direction or a line of sight."""
+    los = None if ext.measurement is None else np.asarray(ext.measurement.los_cam, dtype=np.float64)
+    if frame.sun_dir_cam is None or los is None or not (np.all(np.isfinite(los)) and los[2] > 0):
+        return None
+    return LimbIllumination.from_directions(frame.sun_dir_cam, los, frame.camera.fx, frame.camera.fy)
+
+
 def measure_all(data: dict, noise_model: EdgeNoiseModel, *, with_shape: bool) -> dict[int, Measurement]:
     """Measurements of every frame from the cached limb points: horizon solve (``with_shape``) or
-    the shape-free circular-cone solve, as replay's measurement stage does otherwise."""
+    the shape-free circular-cone solve, as replay's measurement stage does otherwise; a model with a
+    phase table gets each frame's illumination (offset harmonics about the Sun's image azimuth)."""
     info = data["info"]
     body = dataset_body(info)
     gain, bias = sensor_model(info)
@@ -123,6 +133,7 @@ def measure_all(data: dict, noise_model: EdgeNoiseModel, *, with_shape: bool) ->
             frame.t_ns, frame.camera, ext.limb_points, noise_dn=ext.noise_dn,
             radii_m=body.radii_m if with_shape else None, R_cam_from_body=frame.R_cam_from_body if with_shape else None,
             noise_model=noise_model, gain_e_per_dn=gain, background_dn=0.0 if sky is None else max(sky - bias, 0.0),
+            illumination=illumination(frame, ext) if noise_model.sun_aligned else None,
         )  # fmt: skip
     return out
 
@@ -133,66 +144,148 @@ def lag1(x: np.ndarray) -> float:
     return float(np.sum(x[1:] * x[:-1]) / np.sum(x * x))
 
 
-def measurement_errors(data: dict, model: EdgeNoiseModel, *, with_shape: bool = True) -> dict[str, np.ndarray]:
-    """Per measured frame, against the truth: centre error (px, 2) and its NEES (2 dof), the size
-    error as a px-equivalent radius offset and its z.  Horizon measurement (``with_shape``): range
-    error Δρ, offset −(Δρ/ρ) R_px, z = Δρ/σ_ρ; shape-free: apparent-radius error Δα, offset
-    f Δα / cos²α, z = Δα/σ_α.  Image-plane and size quantities only: the attitude knowledge error
-    does not enter."""
-    meas = measure_all(data, model, with_shape=with_shape)
-    rows = []
+def offset_model(base: EdgeNoiseModel, sigma, phase_deg=None) -> EdgeNoiseModel:
+    """``base`` with offset one-sigmas ``sigma``: (σ₀, σ₁) pooled isotropic about φ = 0 (``phase_deg``
+    None), or a table (σ₀, σ₁, σ₂) per phase node (K, 3) with the harmonics about the Sun's image
+    azimuth (``EdgeNoiseModel.offset_sigmas``; one node: constant in phase)."""
+    if phase_deg is None:
+        return replace(base, bias_sigma_px=float(sigma[0]), harmonic_sigma_px=float(sigma[1]))
+    s = np.atleast_2d(np.asarray(sigma, dtype=np.float64))
+    return replace(base, phase_deg=tuple(float(a) for a in phase_deg), bias_sigma_by_phase_px=tuple(s[:, 0]),
+                   harmonic_sigma_by_phase_px=tuple(s[:, 1]), cross_harmonic_sigma_by_phase_px=tuple(s[:, 2]),
+                   bias_harmonic_correlation_by_phase=())  # fmt: skip
+
+
+def error_parts(data: dict, base: EdgeNoiseModel, *, with_shape: bool, sun: bool) -> dict[str, np.ndarray]:
+    """Per measured frame, against the truth: centre error (px, 2), the size error in its own unit and
+    as a px-equivalent radius offset, the Sun's image azimuth ψ and phase α, and the covariances of
+    centre and size split as cov(σ) = W + Σ_k σ_k² C_k — the white part W and one consider part per
+    offset mode (eq. H4 of :mod:`opnav.horizon` is linear in σ², the estimates do not depend on σ), so
+    any σ is scored without re-solving.  Modes (σ₀, σ₁) pooled isotropic, or (σ₀, σ₁, σ₂) about the
+    Sun azimuth (``sun``).  Size: horizon (``with_shape``) range error Δρ, offset −(Δρ/ρ) R_px;
+    shape-free apparent-radius error Δα, offset f Δα / cos²α.  Image-plane and size quantities only:
+    the attitude knowledge error does not enter."""
+    k = 3 if sun else 2
+    units = np.vstack([np.zeros(k), np.eye(k)])
+    runs = [measure_all(data, offset_model(base, u, (0.0,) if sun else None), with_shape=with_shape) for u in units]
+    rows, cc, vv = [], [], []
     for fr in data["frames"]:
-        m = meas[fr.index]
-        if not m or fr.truth is None:
+        ms = [r[fr.index] for r in runs]
+        if not ms[0] or fr.truth is None:
             continue
+        m = ms[0]
         de = m.center_px - fr.truth.center_px
         alpha = fr.truth.apparent_radius_rad
         if with_shape:
             rng = float(np.linalg.norm(fr.truth.body_center_cam_m))
-            offset, z = -(m.range_m - rng) / rng * fr.camera.fx * np.tan(alpha), (m.range_m - rng) / m.range_sigma_m
+            d, offset, var = m.range_m - rng, -(m.range_m - rng) / rng * fr.camera.fx * np.tan(alpha), [x.range_sigma_m**2 for x in ms]
         else:
-            d_alpha = m.apparent_radius_rad - alpha
-            offset, z = fr.camera.fx * d_alpha / np.cos(alpha) ** 2, d_alpha / m.apparent_radius_sigma_rad
-        rows.append([*de, float(de @ np.linalg.solve(m.center_cov_px2, de)), offset, z])
+            d = m.apparent_radius_rad - alpha
+            offset, var = fr.camera.fx * d / np.cos(alpha) ** 2, [x.apparent_radius_sigma_rad**2 for x in ms]
+        ill = illumination(fr, data["extractions"][fr.index])
+        rows.append([*de, d, offset, np.nan if ill is None else ill.sun_azimuth_rad, np.nan if ill is None else ill.phase_rad])
+        cc.append([ms[0].center_cov_px2] + [x.center_cov_px2 - ms[0].center_cov_px2 for x in ms[1:]])
+        vv.append([var[0]] + [v - var[0] for v in var[1:]])
     a = np.array(rows)
-    return dict(center=a[:, :2], center_nees=a[:, 2], offset=a[:, 3], size_z=a[:, 4])
+    return dict(center=a[:, :2], size=a[:, 2], offset=a[:, 3], psi=a[:, 4], phase=a[:, 5], center_cov=np.array(cc),
+                size_var=np.array(vv))  # fmt: skip
 
 
-def calibrate_offsets(sets: list[dict], base: EdgeNoiseModel, *, with_shape: bool = True) -> tuple[EdgeNoiseModel, float, float, dict]:
-    """σ₀, σ₁ of the limb-offset consider terms, the constant fraction f and the Gauss–Markov τ of
-    the bias states, from *calibration* flybys' truth (sibling scenarios, never the flyby being
-    navigated; pooled over ``sets``).
+def scores(parts: dict, sigma) -> dict[str, np.ndarray]:
+    """Normalised errors of :func:`error_parts` at offset one-sigmas ``sigma`` (one per mode, or (N, k) per
+    frame): centre NEES (2 dof), centre z along and across the Sun azimuth, size z."""
+    s2 = np.broadcast_to(np.asarray(sigma, dtype=np.float64) ** 2, (len(parts["size"]), parts["size_var"].shape[1] - 1))
+    C = parts["center_cov"][:, 0] + np.einsum("nk,nkij->nij", s2, parts["center_cov"][:, 1:])
+    var = parts["size_var"][:, 0] + np.sum(s2 * parts["size_var"][:, 1:], axis=1)
+    de = parts["center"]
+    u = np.column_stack([np.cos(parts["psi"]), np.sin(parts["psi"])])
+    w = np.column_stack([-u[:, 1], u[:, 0]])
+    along = lambda e: np.einsum("ni,ni->n", e, de) / np.sqrt(np.einsum("ni,nij,nj->n", e, C, e))  # noqa: E731
+    return dict(center_nees=np.einsum("ni,ni->n", de, np.linalg.solve(C, de[..., None])[..., 0]),
+                z_sun=along(u), z_cross=along(w), size_z=parts["size"] / np.sqrt(var))  # fmt: skip
 
-    σ₁ makes the mean centre NEES (2 dof) 2, then σ₀ the mean size z² 1 (range for the horizon
-    measurement, apparent radius shape-free, ``with_shape``; one pass: σ₀ moves the centre NEES a
-    little, the result reports both at the end).  For the time structure each error series (centre u, v and the
-    range as a radius offset, one per flyby) is split into its mean over the pass and the rest:
-    f = Σ mean² / Σ mean square (the part that persists over a pass: the constant c), and
-    τ = −Δt / ln ρ₁ with ρ₁ the pooled lag-1 autocorrelation of the de-meaned series at the cadence
-    Δt (first-order Gauss–Markov g, ρ₁ = e^{−Δt/τ}).
-    """
-    s0, s1 = base.bias_sigma_px, base.harmonic_sigma_px
 
-    def pooled(model, key):
-        return np.concatenate([measurement_errors(d, model, with_shape=with_shape)[key] for d in sets])
+def solve_sigmas(parts: dict, k: int) -> np.ndarray:
+    """σ per mode making the normalised errors unit over ``parts``: σ₀ the mean size z² 1, and either the
+    mean centre NEES 2 (σ₁ = σ₂, pooled, ``k`` 2) or the mean centre z² 1 along and across the Sun
+    azimuth (σ₁, σ₂, ``k`` 3); coordinate-wise roots, repeated until they stop moving (they couple
+    only weakly)."""
+    targets = [("size_z", 1.0), ("center_nees", 2.0)] if k == 2 else [("size_z", 1.0), ("z_sun", 1.0), ("z_cross", 1.0)]
+    sigma = np.full(k, 0.2)
+    for _ in range(20):
+        old = sigma.copy()
+        for i, (key, target) in enumerate(targets):
+            def g(s, i=i, key=key, target=target):
+                trial = sigma.copy()
+                trial[i] = s
+                x = scores(parts, trial)[key]
+                return float(np.mean(x**2 if key != "center_nees" else x)) - target
 
-    def root(fn, target):
-        g = lambda s: fn(s) - target  # noqa: E731
-        return 0.0 if g(1e-4) <= 0 else brentq(g, 1e-4, 1.5, xtol=3e-3)
+            sigma[i] = 0.0 if g(0.0) <= 0 else brentq(g, 0.0, 5.0, xtol=1e-5)
+        if np.max(np.abs(sigma - old)) < 1e-4:
+            break
+    return sigma
 
-    s1 = root(lambda s: pooled(replace(base, bias_sigma_px=s0, harmonic_sigma_px=s), "center_nees").mean(), 2.0)
-    s0 = root(lambda s: np.mean(pooled(replace(base, bias_sigma_px=s, harmonic_sigma_px=s1), "size_z") ** 2), 1.0)
-    model = replace(base, bias_sigma_px=s0, harmonic_sigma_px=s1)
-    errs = [measurement_errors(d, model, with_shape=with_shape) for d in sets]
-    series = [x for e in errs for x in (e["center"][:, 0], e["center"][:, 1], e["offset"])]
-    f = float(sum(x.mean() ** 2 * len(x) for x in series) / sum(np.sum(x**2) for x in series))
-    num = sum(np.sum((x[1:] - x.mean()) * (x[:-1] - x.mean())) for x in series)
-    rho = float(num / sum(np.sum((x - x.mean()) ** 2) for x in series))
-    dt = float(np.median(np.diff([fr.t_ns for fr in sets[0]["frames"]]))) * 1e-9
+
+def time_structure(parts: list[dict], sun: bool, dt: float) -> tuple[float, float, float, list[float]]:
+    """Constant fraction f, lag-1 autocorrelation ρ₁ and τ of the offsets from the error series of each
+    flyby (centre along u, v — or along and across the Sun azimuth with ``sun`` — and the size as a radius
+    offset): f = Σ mean² / Σ mean square (the part that persists over a pass: the constant c), τ = −Δt / ln ρ₁
+    with ρ₁ the pooled lag-1 autocorrelation of the de-meaned series at the cadence Δt (first-order
+    Gauss–Markov g, ρ₁ = e^{−Δt/τ}); also f per series kind."""
+    def series(p):
+        c = p["center"]
+        if sun:
+            u = np.column_stack([np.cos(p["psi"]), np.sin(p["psi"])])
+            c = np.column_stack([np.einsum("ni,ni->n", c, u), u[:, 0] * c[:, 1] - u[:, 1] * c[:, 0]])
+        return [c[:, 0], c[:, 1], p["offset"]]
+
+    groups = list(zip(*[series(p) for p in parts]))
+    ratio = lambda xs: float(sum(x.mean() ** 2 * len(x) for x in xs) / sum(np.sum(x**2) for x in xs))  # noqa: E731
+    xs = [x for g in groups for x in g]
+    rho = float(sum(np.sum((x[1:] - x.mean()) * (x[:-1] - x.mean())) for x in xs) / sum(np.sum((x - x.mean()) ** 2) for x in xs))
     tau = -dt / np.log(rho) if 0.0 < rho < 1.0 else (float("inf") if rho >= 1.0 else dt)
-    stats = dict(sigma0=s0, sigma1=s1, f=f, rho=rho, dt=dt, tau=tau, n=sum(len(e["offset"]) for e in errs),
-                 center_nees=float(np.concatenate([e["center_nees"] for e in errs]).mean()),
-                 size_z2=float(np.mean(np.concatenate([e["size_z"] for e in errs]) ** 2)))  # fmt: skip
+    return ratio(xs), rho, tau, [ratio(g) for g in groups]
+
+
+def calibrate_offsets(sets: list[dict], base: EdgeNoiseModel, *, with_shape: bool = True, offsets: str = "pooled"):
+    """σ of the limb-offset consider terms, the constant fraction f and the Gauss–Markov τ of the bias
+    states, from *calibration* flybys' truth (sibling scenarios, never the flyby being navigated).
+
+    ``offsets``: ``pooled`` — σ₀, σ₁ = σ₂ about φ = 0 over all sets; ``sun`` — σ₀, σ₁, σ₂ with the
+    harmonics about the Sun's image azimuth, one constant table node; ``sun-phase`` — the same per
+    set, as a table against each set's median phase angle (sets closer than 5° in phase pooled).
+    σ by :func:`solve_sigmas`, f and τ by :func:`time_structure`.  Returns (model, f, τ, stats).
+    """
+    sun = offsets != "pooled"
+    parts = [error_parts(d, base, with_shape=with_shape, sun=sun) for d in sets]
+    pool = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    k = 3 if sun else 2
+    if offsets == "sun-phase":
+        phases = np.array([np.degrees(np.median(p["phase"])) for p in parts])
+        order = np.argsort(phases)
+        groups: list[list[int]] = []
+        for i in order:
+            if groups and phases[i] - phases[groups[-1][-1]] < 5.0:
+                groups[-1].append(int(i))
+            else:
+                groups.append([int(i)])
+        nodes = [float(np.mean(phases[g])) for g in groups]
+        table = np.array([solve_sigmas({key: np.concatenate([parts[i][key] for i in g]) for key in pool}, k) for g in groups])
+        model = offset_model(base, table, nodes)
+        per_frame = np.array([model.offset_sigmas(a) for a in pool["phase"]])
+    else:
+        sigma = solve_sigmas(pool, k)
+        nodes, table = ([0.0] if sun else None), sigma[None]
+        model = offset_model(base, sigma, nodes)
+        per_frame = sigma
+    dt = float(np.median(np.diff([fr.t_ns for fr in sets[0]["frames"]]))) * 1e-9
+    f, rho, tau, f_by = time_structure(parts, sun, dt)
+    sc = scores(pool, per_frame)
+    stats = dict(offsets=offsets, phase_deg=nodes, sigma=table.tolist(), sigma0=float(table[:, 0].mean()),
+                 sigma1=float(table[:, 1].mean()), f=f, f_by_series=f_by, rho=rho, dt=dt, tau=tau, n=len(pool["size"]),
+                 center_nees=float(sc["center_nees"].mean()), size_z2=float(np.mean(sc["size_z"] ** 2)),
+                 z_sun2=float(np.mean(sc["z_sun"] ** 2)), z_cross2=float(np.mean(sc["z_cross"] ** 2)))  # fmt: skip
     return model, f, tau, stats
 
 
@@ -282,6 +375,12 @@ def main() -> None:
     parser.add_argument("--constant-fraction", type=float, help="constant part f of the bias states (default 0 or calibrated)")
     parser.add_argument("--calibrate-on", type=Path, nargs="+", metavar="DATASET",
                         help="calibrate σ₀, σ₁ (over --noise-model), f and τ on these sibling flybys' truth and use them")
+    parser.add_argument("--calibration-law", choices=LAWS,
+                        help="photometric law of the calibration extractions (default --photometric; set it to the believed law "
+                             "to see what a wrong --photometric does to a filter calibrated under the right one)")
+    parser.add_argument("--offsets", choices=("pooled", "sun", "sun-phase"), default="pooled",
+                        help="calibrated offset model: σ₀, σ₁ = σ₂ about φ = 0; σ₀, σ₁, σ₂ about the Sun's image azimuth; "
+                             "the same per sibling as a table against phase")
     parser.add_argument("--cache", type=Path, default=Path("out/flyby_cache"))
     parser.add_argument("--no-plots", action="store_true")
     args = parser.parse_args()
@@ -292,22 +391,27 @@ def main() -> None:
     shapes = sorted({m == "horizon" for m in args.models})
     setup = {shape: (NOISE_MODELS[args.noise_model], 0.0, 7000.0, args.noise_model) for shape in shapes}
     if args.calibrate_on is not None:
-        sets = [extract_all(p, args.method, args.photometric, args.cache) for p in args.calibrate_on]
+        cal_law = args.calibration_law or args.photometric
+        sets = [extract_all(p, args.method, cal_law, args.cache) for p in args.calibrate_on]
         for shape in shapes:
-            key = f"{'_'.join(p.stem for p in args.calibrate_on)}_{args.method}_{args.photometric}_{args.noise_model}_{shape}"
+            key = f"{'_'.join(p.stem for p in args.calibrate_on)}_{args.method}_{cal_law}_{args.noise_model}_{args.offsets}_{shape}"
             cache = args.cache / f"calibration_{key}.json"
             if cache.exists():
                 cal = json.loads(cache.read_text())
-                noise = replace(NOISE_MODELS[args.noise_model], bias_sigma_px=cal["sigma0"], harmonic_sigma_px=cal["sigma1"])
+                noise = offset_model(NOISE_MODELS[args.noise_model], cal["sigma"] if cal["phase_deg"] else cal["sigma"][0], cal["phase_deg"])
                 f_const, tau = cal["f"], cal["tau"]
             else:
-                noise, f_const, tau, cal = calibrate_offsets(sets, NOISE_MODELS[args.noise_model], with_shape=shape)
+                noise, f_const, tau, cal = calibrate_offsets(sets, NOISE_MODELS[args.noise_model], with_shape=shape, offsets=args.offsets)
                 cache.write_text(json.dumps(cal))
-            setup[shape] = (noise, f_const, tau, f"{args.noise_model} σ₀ {cal['sigma0']:.3f} σ₁ {cal['sigma1']:.3f} px (calibrated)")
-            print(f"calibration ({'horizon' if shape else 'shape-free'}) on {len(sets)} sibling flybys ({cal['n']} frames): "
-                  f"σ₀ = {cal['sigma0']:.3f} px, σ₁ = {cal['sigma1']:.3f} px (centre NEES {cal['center_nees']:.2f} / 2, size z² "
-                  f"{cal['size_z2']:.2f} / 1); constant fraction f = {cal['f']:.2f}; lag-1 autocorrelation of the rest "
-                  f"{cal['rho']:.2f} at {cal['dt']:.0f} s → τ = {cal['tau']:.0f} s")  # fmt: skip
+            table = "; ".join(f"{a:.0f}°: " * bool(cal["phase_deg"]) + " ".join(f"{x:.3f}" for x in row)
+                              for a, row in zip(cal["phase_deg"] or [0.0], cal["sigma"]))  # fmt: skip
+            setup[shape] = (noise, f_const, tau, f"{args.noise_model} {args.offsets} σ {table} px (calibrated)")
+            print(f"calibration ({'horizon' if shape else 'shape-free'}, offsets {args.offsets}) on {len(sets)} sibling flybys "
+                  f"({cal['n']} frames): σ = {table} px (centre NEES {cal['center_nees']:.2f} / 2, z² along / across the Sun "
+                  f"{cal['z_sun2']:.2f} / {cal['z_cross2']:.2f}, size z² {cal['size_z2']:.2f} / 1); constant fraction "
+                  f"f = {cal['f']:.2f} (centre {cal['f_by_series'][0]:.2f}, {cal['f_by_series'][1]:.2f}, size "
+                  f"{cal['f_by_series'][2]:.2f}); lag-1 autocorrelation of the rest {cal['rho']:.2f} at {cal['dt']:.0f} s "
+                  f"→ τ = {cal['tau']:.0f} s")  # fmt: skip
     for shape, (noise, f_const, tau, label) in setup.items():  # explicit --constant-fraction / --tau win (sensitivity runs)
         setup[shape] = (noise, f_const if args.constant_fraction is None else args.constant_fraction,
                         tau if args.tau is None else args.tau, label)
