@@ -257,11 +257,29 @@ class LimbIllumination:
         return cls(phase, float(np.arctan2(dv, du)))
 
 
-DU_ZERNIKE5 = EdgeNoiseModel(window_px=5.0, efficiency=2.34, bias_sigma_px=0.0828, harmonic_sigma_px=0.0659)
-"""The model calibrated for the ``du`` pipeline (5×5 Zernike + ML refinement, commit ec9d692) on rendered
-smooth lunar-Lambert bodies (PSF σ 0.8 px, 1024², apparent radius ≈ 240 px, phases 2°–125°, seeds
-1000–1009 of six scenarios): κ from the per-point scatter, σ₀/σ₁ from the RMS photometric limb offsets.  Reproduce with
-``python scripts/bench_measurement.py --seeds 100 --cal-seeds 10 --mismatch-seeds 30``; numbers in
+PHASE_TABLE_DEG = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0, 105.0, 120.0, 135.0, 150.0)
+"""Phase nodes of the calibrated σ(α) tables, deg."""
+
+DU_ZERNIKE5 = EdgeNoiseModel(
+    window_px=5.0, efficiency=1.472, bias_sigma_px=0.1073, harmonic_sigma_px=0.0814, pattern_sigma_px=0.0166,
+    correlation_amplitude=0.836, correlation_length_px=6.23, pattern_correlation_amplitude=0.478,
+    pattern_correlation_length_px=20.0, phase_deg=PHASE_TABLE_DEG,
+    bias_sigma_by_phase_px=(0.1102, 0.1092, 0.1041, 0.1012, 0.1029, 0.1106, 0.1118, 0.1318, 0.2307, 0.3304, 0.3592),
+    harmonic_sigma_by_phase_px=(0.0187, 0.0417, 0.0632, 0.0731, 0.0851, 0.0945, 0.0929, 0.098, 0.1728, 0.2471, 0.2684),
+    cross_harmonic_sigma_by_phase_px=(0.002, 0.0028, 0.0024, 0.002, 0.0022, 0.0028, 0.002, 0.0016, 0.0034, 0.0049, 0.0053),
+    bias_harmonic_correlation_by_phase=(-0.486, -0.849, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9),
+    short_arc_factor=1.31,
+)  # fmt: skip
+"""The model calibrated for the ``du`` pipeline (5×5 Zernike + ML refinement) on rendered smooth
+lunar-Lambert Moons and Jupiters (McEwen L(α), PSF σ 0.8 px, 1024², apparent radius 200–290 px): the
+26 held-out calibration scenes of ``scripts/bench_measurement.py`` (phases 0–150° in 15° steps on a
+narrow and a wide camera, two border cuts, two oblate bodies; seeds 2000–2001), not its evaluation
+scenes.  κ from the noise part of the per-point offsets (offset minus the noise-free frame's), the
+noise and pattern correlations (eq. N2, N3) from their pair products, σ₀(α), σ₁(α), σ₂(α), ρ₀₁(α)
+from the least-squares offset harmonics about the Sun's image azimuth, the short-arc factor from the
+border cuts and the 150° crescents.  The pooled constants (used without a Sun direction) are the
+RMS over all calibration frames.  Reproduce with ``python scripts/bench_measurement.py --seeds 100
+--cal-seeds 10 --mismatch-seeds 30`` ("models (repr, ...)" line); numbers in
 ``docs/results/measurement.md``."""
 
 DU_ZERNIKE5_WIDE = EdgeNoiseModel(window_px=5.0, efficiency=2.34, min_sigma_px=0.134, bias_sigma_px=0.361, harmonic_sigma_px=0.361)
@@ -269,7 +287,8 @@ DU_ZERNIKE5_WIDE = EdgeNoiseModel(window_px=5.0, efficiency=2.34, min_sigma_px=0
 replay uses, :data:`replay.stages.NOISE_MODEL`), calibrated on rendered Mars-like frames with
 analytic truth: f = 3500 px, 1024², PSF σ 1.0 px, lunar-Lambert albedo 0.17 with 0.2 albedo
 texture, hot pixels, apparent radius 20–300 px, phase 35° and 60°, Sun azimuth, centre and texture
-varied (84 frames).  κ as ``DU_ZERNIKE5``.  The floor σ_min = 0.134 px is the edge shift of the
+varied (84 frames).  κ = 2.34: the pooled independent-point κ of the first ``DU_ZERNIKE5``
+calibration (commit c902a12).  The floor σ_min = 0.134 px is the edge shift of the
 albedo texture, which the shot-noise σ (≈ 0.01–0.03 px at these signal levels) does not cover; it
 makes the median NIS 1, and without it the solve's outlier test rejects 40–65 % of the limb and
 sometimes keeps a wrong subset (px-level errors).  σ₀ = σ₁ = 0.361 px makes the mean position NEES
@@ -278,9 +297,19 @@ come from the scene (photometry and texture at the limb), not the image noise, s
 correlated from frame to frame (``Measurement.offset_sigma_px``).  Reproduce with
 ``python scripts/calibrate_limb_offsets.py --seeds 6``; numbers in ``docs/results/flyby_nav.md``."""
 
-DU_ZERNIKE5_CORRECTED = EdgeNoiseModel(window_px=5.0, efficiency=2.13, bias_sigma_px=0.0031, harmonic_sigma_px=0.0032)
-"""As ``DU_ZERNIKE5``, for points corrected with the predicted photometric limb offset
-(:mod:`opnav.limb_bias`, right reflectance law): σ₀/σ₁ are the RMS offsets left after correction.
+DU_ZERNIKE5_CORRECTED = EdgeNoiseModel(
+    window_px=5.0, efficiency=1.472, bias_sigma_px=0.0155, harmonic_sigma_px=0.0091, pattern_sigma_px=0.014,
+    correlation_amplitude=0.836, correlation_length_px=6.23, pattern_correlation_amplitude=0.505,
+    pattern_correlation_length_px=4.96, phase_deg=PHASE_TABLE_DEG,
+    bias_sigma_by_phase_px=(0.0017, 0.0022, 0.0028, 0.0031, 0.0046, 0.0059, 0.0066, 0.0101, 0.0219, 0.0359, 0.0399),
+    harmonic_sigma_by_phase_px=(0.0017, 0.003, 0.0039, 0.0045, 0.0058, 0.007, 0.0081, 0.0106, 0.0196, 0.031, 0.0344),
+    cross_harmonic_sigma_by_phase_px=(0.0022, 0.0018, 0.002, 0.0019, 0.0027, 0.0028, 0.0019, 0.0015, 0.0028, 0.0042, 0.0046),
+    bias_harmonic_correlation_by_phase=(-0.258, -0.547, -0.882, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9),
+    short_arc_factor=3.21,
+)  # fmt: skip
+"""As ``DU_ZERNIKE5`` (same calibration scenes and seeds, κ and noise correlation), for points corrected
+with the predicted photometric limb offset (:mod:`opnav.limb_bias`, right reflectance law): the
+pattern, its correlation and σ₀(α), σ₁(α), σ₂(α) are those of the offsets left after correction.
 They do not cover an error in the photometric model itself (see the "mismatched" rows of
 ``docs/results/measurement.md``): with an uncertain reflectance law use ``DU_ZERNIKE5``."""
 

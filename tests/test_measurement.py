@@ -11,7 +11,7 @@ from limb_fixtures import CAMERA, limb, mean_chi2_bounds, perturb, rotation
 from opnav.apparent_size import apparent_size_from_ellipse, fit_circular_cone, naive_from_ellipse, range_from_apparent_radius
 from opnav.extraction import LimbPoints
 from opnav.horizon import HorizonOptions
-from opnav.limb_noise import EdgeNoiseModel, edge_sigma_px
+from opnav.limb_noise import EdgeNoiseModel, edge_noise_dn, edge_sigma_px
 from opnav.measurement import Measurement, measure_limb, measure_limb_points
 
 CLEAN = HorizonOptions(ransac_iterations=0, inlier_sigma=np.inf)
@@ -255,3 +255,100 @@ def test_wide_model_sigma_matches_rendered_scatter(radius_px):
     nees = [_wide_frame_nees(radius_px, phase, 7 * int(radius_px) + s + int(phase)) for phase in (35.0, 60.0) for s in range(4)]
     ratio = np.sqrt(np.mean(nees) / 3.0)  # actual scatter / reported σ
     assert 0.75 < ratio < 1.25, (ratio, nees)
+
+
+def _narrow_scene(phase_deg: float):
+    """A rendered smooth lunar-Lambert Moon of 250 px radius (f = 5852 px, PSF σ 0.8 px, 1024², peak 4800 e⁻):
+    the photometric state of ``DU_ZERNIKE5`` at a pose and phase that are not among its calibration scenes."""
+    from opnav.limb_scenarios import LimbScenario, build
+
+    return build(LimbScenario(f"narrow_{phase_deg:g}", focal_px=5852.0, radius_px=250.0, center_px=(530.3, 470.8),
+                              phase_deg=phase_deg, sun_azimuth_deg=200.0, peak_e=4800.0))
+
+
+def _extract(scene, image):
+    from opnav.extraction import ExtractionConfig, extract
+
+    return extract(image, scene.camera, ExtractionConfig(), sun_dir_cam=scene.sun_dir_cam, body=scene.body,
+                   R_cam_from_body=scene.R_cam_from_body)
+
+
+@pytest.mark.parametrize("phase_deg", [20.0, 100.0])
+def test_calibrated_noise_correlation_matches_rendered_seed_scatter(phase_deg):
+    """The per-point noise of the du extraction (offset minus the noise-free frame's offset at the same edge
+    pixel; points beyond 4 σ left out, as the solve's residual test does) summed along the limb with the b₀
+    and cos(φ − ψ) modes: its seed-to-seed std over 60 seeds (±9 % sampling error) matches √(mᵀ C m) of
+    eq. N1–N3 (κ and the noise correlation of DU_ZERNIKE5, calibrated on other scenes) within 20 %;
+    treating the points as independent under-predicts it by ≥ 1.8×."""
+    from dataclasses import replace
+
+    from scipy.spatial import cKDTree
+
+    from opnav.ellipse_fit import sampson_distance
+    from opnav.horizon import harmonic_basis, offset_modes
+    from opnav.limb_noise import DU_ZERNIKE5, LimbIllumination, limb_point_correlation
+    from opnav.limb_scenarios import noisy_image
+    from opnav.sensor import apply_sensor
+
+    scene = _narrow_scene(phase_deg)
+    noise_only = replace(DU_ZERNIKE5, pattern_sigma_px=0.0, pattern_correlation_amplitude=0.0)
+    quiet = apply_sensor(scene.signal_e, replace(scene.sensor, shot_noise=False, read_noise_e=0.0), np.random.default_rng(0))
+    ref = _extract(scene, quiet).limb_points
+    ref_off = sampson_distance(scene.truth.conic, ref.uv_ideal_px)
+    psi = LimbIllumination.from_directions(scene.sun_dir_cam, scene.r_cam_m, scene.camera.fx, scene.camera.fy).sun_azimuth_rad
+    sums, model, indep = [], [], []
+    for seed in range(60):
+        ext = _extract(scene, noisy_image(scene, 100 + seed))
+        lp = ext.limb_points
+        d, j = cKDTree(ref.uv_px).query(lp.uv_px)
+        noise = sampson_distance(scene.truth.conic, lp.uv_ideal_px) - ref_off[j]  # truth: the exact limb conic
+        sky = ext.segmentation.background_dn - scene.sensor.bias_dn
+        sigma = edge_sigma_px(edge_noise_dn(ext.noise_dn, sky + 0.5 * lp.step_dn, scene.sensor.gain_e_per_dn),
+                              lp.step_dn, lp.blur_px, model=noise_only)
+        ok = (d < 0.7) & (np.abs(noise) < 4.0 * sigma)
+        C = limb_point_correlation(lp.uv_px[ok], sigma[ok], model=noise_only)
+        modes = offset_modes(lp.normal[ok], int(ok.sum()), harmonic_basis(psi))[:, :2]
+        m = modes * sigma[ok, None]
+        sums.append(noise[ok] @ modes)
+        model.append(np.sqrt(np.einsum("nk,nk->k", m, C @ m)))
+        indep.append(np.sqrt(np.sum(m * m, axis=0)))
+    ratio = np.std(sums, axis=0, ddof=1) / np.mean(model, axis=0)
+    assert np.all((ratio > 0.8) & (ratio < 1.2)), ratio
+    assert np.all(np.std(sums, axis=0, ddof=1) / np.mean(indep, axis=0) > 1.8)
+
+
+def test_sun_aligned_offset_harmonic_grows_with_phase_as_the_model_says():
+    """On noise-free rendered frames at 20° and 100° (held out: other pose, Sun azimuth and phases than the
+    calibration scenes) the least-squares limb-offset harmonic towards the Sun grows with the phase, is
+    within 3× of the model's σ₁(α) at both, and the one across the Sun stays below 0.1 of it; the
+    measurement carries the model's covariance in its decorrelated basis."""
+    from dataclasses import replace
+
+    from opnav.ellipse_fit import sampson_distance
+    from opnav.horizon import harmonic_basis, offset_modes
+    from opnav.limb_noise import DU_ZERNIKE5, LimbIllumination
+    from opnav.measurement import measure_extraction
+    from opnav.sensor import apply_sensor
+
+    b1 = {}
+    for phase in (20.0, 100.0):
+        scene = _narrow_scene(phase)
+        quiet = apply_sensor(scene.signal_e, replace(scene.sensor, shot_noise=False, read_noise_e=0.0), np.random.default_rng(0))
+        ext = _extract(scene, quiet)
+        lp = ext.limb_points
+        lit = LimbIllumination.from_directions(scene.sun_dir_cam, scene.r_cam_m, scene.camera.fx, scene.camera.fy)
+        modes = offset_modes(lp.normal, len(lp.normal), harmonic_basis(lit.sun_azimuth_rad))
+        b = np.linalg.lstsq(modes, sampson_distance(scene.truth.conic, lp.uv_ideal_px), rcond=None)[0]
+        s0, s1, _ = DU_ZERNIKE5.offset_sigmas(lit.phase_rad)
+        assert 1 / 3 < abs(b[1]) / s1 < 3 and 1 / 3 < abs(b[0]) / s0 < 3, (phase, b, s0, s1)
+        assert abs(b[2]) < 0.1 * abs(b[1])
+        b1[phase] = (abs(b[1]), s1)
+        meas = measure_extraction(0, scene.camera, ext, image=quiet, radii_m=scene.body.radii_m,
+                                  R_cam_from_body=scene.R_cam_from_body, noise_model=DU_ZERNIKE5,
+                                  gain_e_per_dn=scene.sensor.gain_e_per_dn, sun_dir_cam=scene.sun_dir_cam)
+        B = meas.offset_basis
+        M = harmonic_basis(LimbIllumination.from_directions(scene.sun_dir_cam, meas.los_cam, scene.camera.fx,
+                                                            scene.camera.fy).sun_azimuth_rad)
+        assert np.allclose(B @ np.diag(meas.offset_sigma_px**2) @ B.T, M @ DU_ZERNIKE5.offset_covariance(
+            LimbIllumination.from_directions(scene.sun_dir_cam, meas.los_cam).phase_rad) @ M.T, atol=1e-10)
+    assert b1[100.0][0] > 1.3 * b1[20.0][0] and b1[100.0][1] > 1.3 * b1[20.0][1]
