@@ -399,6 +399,23 @@ def measure_limb_points(
     return replace(meas, n_points=len(good), n_rejected=int(np.count_nonzero(~inliers)), inliers=inliers)
 
 
+def default_noise_model(method: str, *, corrected: bool = False) -> EdgeNoiseModel:
+    """The calibrated edge-noise model of an extraction method: ``MORTARI_NOISE`` (:mod:`opnav.mortari`),
+    ``ZHANG_NOISE`` (:mod:`opnav.zhang`), else the ``du`` model (``DU_ZERNIKE5``, or ``DU_ZERNIKE5_CORRECTED``
+    for photometrically ``corrected`` points), which ``du-poly``, ``du-gauss`` and ``canny`` borrow
+    (not calibrated for them).  ``mortari`` and ``zhang`` have no corrected model: their raw one is
+    returned (conservative after a correction)."""
+    if method == "mortari":
+        from opnav.mortari import MORTARI_NOISE
+
+        return MORTARI_NOISE
+    if method == "zhang":
+        from opnav.zhang import ZHANG_NOISE
+
+        return ZHANG_NOISE
+    return DU_ZERNIKE5_CORRECTED if corrected else DU_ZERNIKE5
+
+
 def measure_extraction(
     t_ns: int,
     camera: Camera,
@@ -426,9 +443,9 @@ def measure_extraction(
     t_ns : int — frame time, ns.  camera : Camera.  result : ExtractionResult.
     image : (H, W), DN, optional — the image the extraction ran on.
     radii_m : (3,), m, optional — body semi-axes (position, range).  R_cam_from_body : (3, 3), optional.
-    noise_model : EdgeNoiseModel, optional — default the calibrated ``DU_ZERNIKE5_CORRECTED`` when the
-        points are photometrically corrected (``limb_offsets`` given, or the extraction ran with
-        ``ExtractionConfig.photometric``), else ``DU_ZERNIKE5``.
+    noise_model : EdgeNoiseModel, optional — default :func:`default_noise_model` of the extraction's
+        method (corrected when ``limb_offsets`` is given or the extraction ran with
+        ``ExtractionConfig.photometric``).
     gain_e_per_dn : float, optional.
     limb_offsets : LimbOffsetProfile, optional — predicted photometric limb offsets
         (:func:`opnav.limb_bias.predict_limb_offsets` at a first estimate); the points are moved
@@ -450,8 +467,7 @@ def measure_extraction(
         gain_e_per_dn = estimate_gain_e_per_dn(image, seg.mask, seg.background_dn, noise)
     points = result.limb_points if limb_offsets is None else correct_limb_points(result.limb_points, limb_offsets)
     if noise_model is None:
-        corrected = limb_offsets is not None or result.limb_offsets is not None
-        noise_model = DU_ZERNIKE5_CORRECTED if corrected else DU_ZERNIKE5
+        noise_model = default_noise_model(result.method, corrected=limb_offsets is not None or result.limb_offsets is not None)
     return measure_limb_points(
         t_ns,
         camera,

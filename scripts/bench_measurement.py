@@ -28,6 +28,7 @@ seeds 0…N−1 then use those models.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from dataclasses import dataclass, field, replace
 
@@ -494,6 +495,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="*", default=None, help="scenario names to run (default: all)")
     args = ap.parse_args(argv)
     scs = [s for s in scenarios() if args.only is None or s.name in args.only]
+    t_start, c_start = time.perf_counter(), time.process_time()
+    print("load average at start: " + ", ".join(f"{x:.2f}" for x in os.getloadavg()) + "\n")
     t0 = time.perf_counter()
     cache = {}
     for sc in scs:
@@ -665,6 +668,8 @@ def main(argv=None) -> int:
         te, ts, tp, tn = (1e3 * np.median(T[k]) for k in ("extract", "solve", "predict", "naive"))
         print(f"| {sc.name} | {te:.0f} | {ts:.1f} | {tp:.0f} | {tn:.3f} | {ts / te:.3f} |")
     print("\nfailures (extraction or solve): " + ", ".join(f"{k}: {v}" for k, v in failures.items()))
+    print(f"\ntotal {time.perf_counter() - t_start:.0f} s wall, {time.process_time() - c_start:.0f} s CPU; load average at end: "
+          + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     return 0
 
 

@@ -75,6 +75,36 @@ def test_intrinsics_flags_radii_and_methods(scene, files, capsys):
         assert rc == 0 and d["method"] == method and "range_m" in d
 
 
+@pytest.mark.parametrize("method", ["du", "mortari", "zhang", "canny"])
+def test_every_method_reports_the_horizon_measurement_with_its_noise_model(scene, files, capsys, method):
+    """With a body every method prints position_cam_m, position_cov_cam_m2, los_cov, apparent_radius_sigma_rad
+    and range_m; the consider σs are those of the method's calibrated model (``default_noise_model``); for
+    the calibrated methods the position error is inside the 99.9 % χ² ellipse of the reported covariance."""
+    from opnav.limb_noise import LimbIllumination, decorrelated_offsets
+    from opnav.measurement import default_noise_model
+
+    sun = [f"{x:.12f}" for x in scene.sun_dir_cam]
+    rc, out, _ = _run(capsys, ["measure", str(files["tiff16"]), "--camera", str(files["camera"]), "--sun-dir", *sun,
+                               "--body", "Moon", "--method", method, "--json"])
+    d = json.loads(out)
+    assert rc == 0 and d["method"] == method and d["horizon_status"] == "ok"
+    r, P, L = (np.asarray(d[k]) for k in ("position_cam_m", "position_cov_cam_m2", "los_cov"))
+    assert r.shape == (3,) and P.shape == (3, 3) and L.shape == (3, 3)
+    assert np.allclose(P, P.T) and np.all(np.linalg.eigvalsh(P) > 0)
+    assert abs(d["range_m"] / np.linalg.norm(scene.r_cam_m) - 1) < 0.01 and d["range_m"] == pytest.approx(np.linalg.norm(r))
+    assert np.allclose(L @ (r / d["range_m"]), 0.0, atol=1e-15) and d["apparent_radius_sigma_rad"] > 0
+    model = default_noise_model(method)
+    if model.sun_aligned:
+        phase = LimbIllumination.from_directions(scene.sun_dir_cam, r).phase_rad
+        expected = decorrelated_offsets(model.offset_covariance(phase))[1]
+    else:
+        expected = np.asarray(model.offset_sigmas())
+    np.testing.assert_allclose(d["offset_sigma_px"], expected, rtol=0.02)
+    err = r - scene.r_cam_m
+    if method != "canny":  # canny borrows the du model (pixel-level points, not calibrated for them)
+        assert err @ np.linalg.solve(P, err) < 16.27  # χ²(3) 99.9 %
+
+
 def test_failed_extraction_exits_1_with_status(files, tmp_path, capsys):
     blank = tmp_path / "blank.png"
     cv2.imwrite(str(blank), np.zeros((64, 64), np.uint16))
