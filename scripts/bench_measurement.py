@@ -126,6 +126,31 @@ def calibration_scenarios() -> list[Scenario]:
     return out
 
 
+JITTER = {  # name: (centre ± px (u, v), radius factor ±, phase ± deg, Sun azimuth ± deg); the pose tilt ± 15° for oblate bodies
+    "full": ((60.0, 60.0), 0.15, 2.0, 180.0),
+    "gibbous": ((60.0, 60.0), 0.15, 10.0, 180.0),
+    "crescent": ((60.0, 60.0), 0.15, 10.0, 180.0),
+    "cut by border": ((15.0, 15.0), 0.05, 10.0, 15.0),  # the lit limb stays cut by the right border (the du fit needs both arcs)
+    "oblate off-axis": ((40.0, 40.0), 0.15, 10.0, 180.0),
+    "sphere off-axis (wide)": ((40.0, 40.0), 0.15, 10.0, 180.0),
+}
+
+
+def randomised(sc: Scenario, rng: np.random.Generator) -> Scenario:
+    """A random scene of the scenario's type (:data:`JITTER` about its centre, apparent size, phase, Sun
+    azimuth and, for oblate bodies, pose): the draws over which a consider σ (a spread over scenes) can be
+    checked with χ² bounds; one noise seed per scene."""
+    dc, dr, dp, da = JITTER[sc.name]
+    u, v = sc.camera.project(sc.r_cam_m[None])[0] + rng.uniform(-1.0, 1.0, 2) * dc
+    radius_px = np.tan(np.arcsin(sc.body.mean_radius_m / np.linalg.norm(sc.r_cam_m))) * sc.camera.fx * rng.uniform(1 - dr, 1 + dr)
+    R = sc.R_cam_from_body
+    if len(set(np.round(sc.body.radii_m, 3))) > 1:
+        R = Rotation.from_euler("xyz", rng.uniform(-15.0, 15.0, 3), degrees=True).as_matrix() @ R
+    return replace(sc, R_cam_from_body=R, r_cam_m=_direction(sc.camera, u, v) * _range_for_radius(sc.body, radius_px, sc.camera),
+                   phase_deg=float(np.clip(sc.phase_deg + rng.uniform(-dp, dp), 0.0, 150.0)),
+                   sun_azimuth_deg=float(sc.sun_azimuth_deg + rng.uniform(-da, da)))
+
+
 def sun_direction(r_cam_m: np.ndarray, phase_deg: float, azimuth_deg: float = 0.0) -> np.ndarray:
     """Unit body → Sun vector at phase angle α from the body → camera direction, lit side towards
     image azimuth ``azimuth_deg`` (0: +u, 90: +v)."""
@@ -477,6 +502,31 @@ def decomposition(E, r):
             float(z0), float(z1), sd(cov) / rms)
 
 
+def evaluate_random(scs, n_scenes, models) -> tuple[dict, dict, dict]:
+    """Each pipeline's Errors on ``n_scenes`` random scenes per scenario (:func:`randomised`, scene rng
+    3000 + 1000·i + k, noise seed 3000 + k), the scenes' true positions and the failure counts (extraction
+    or solve); ``models`` maps a pipeline name to (noise model, corrected)."""
+    results = {sc.name: {p: Errors() for p in models} for sc in scs}
+    truth = {sc.name: [] for sc in scs}
+    failures = {sc.name: 0 for sc in scs}
+    for i, sc in enumerate(scs):
+        for k in range(n_scenes):
+            rs = randomised(sc, np.random.default_rng(3000 + 1000 * i + k))
+            signal, sensor, sun = render(rs)
+            fr = observe(rs, signal, sensor, sun, 3000 + k, raw_model=models["raw"][0])
+            if fr is None or fr.profile is None:
+                failures[sc.name] += 1
+                continue
+            ms = {p: measure(rs, fr, sensor, m, fr.profile if cor else None, sun=sun)[0] for p, (m, cor) in models.items()}
+            if not all(ms.values()):
+                failures[sc.name] += 1
+                continue
+            for p, m in ms.items():
+                results[sc.name][p].add(m, rs.r_cam_m)
+            truth[sc.name].append(rs.r_cam_m)
+    return results, truth, failures
+
+
 def pct_stats(errs, r):
     rng = np.linalg.norm(r)
     los = r / rng
@@ -492,6 +542,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cal-seeds", type=int, default=10, help="calibration seeds per scenario (1000..)")
     ap.add_argument("--mismatch-seeds", type=int, default=30, help="seeds with the wrong photometric model")
     ap.add_argument("--state-cal-seeds", type=int, default=2, help="seeds per calibration scene of the state-dependent model (2000..)")
+    ap.add_argument("--random-scenes", type=int, default=100, help="random scenes per scenario type (JITTER; seeds 3000..)")
     ap.add_argument("--only", nargs="*", default=None, help="scenario names to run (default: all)")
     args = ap.parse_args(argv)
     scs = [s for s in scenarios() if args.only is None or s.name in args.only]
@@ -668,6 +719,34 @@ def main(argv=None) -> int:
         te, ts, tp, tn = (1e3 * np.median(T[k]) for k in ("extract", "solve", "predict", "naive"))
         print(f"| {sc.name} | {te:.0f} | {ts:.1f} | {tp:.0f} | {tn:.3f} | {ts / te:.3f} |")
     print("\nfailures (extraction or solve): " + ", ".join(f"{k}: {v}" for k, v in failures.items()))
+
+    if args.random_scenes:
+        t0 = time.perf_counter()
+        pipes_r = {"raw": (raw_model, False), "corrected": (cor_model, True),
+                   "raw (baseline)": (base_raw, False), "corrected (baseline)": (base_cor, True)}
+        res_r, truth_r, fail_r = evaluate_random(scs, args.random_scenes, pipes_r)
+        print(f"\n### Random scenes of each type ({args.random_scenes} per scenario, one noise seed each; {time.perf_counter() - t0:.0f} s)\n")
+        print("Scene drawn about the scenario (centre ± du / dv px, apparent radius ± %, phase ± °, Sun azimuth ± °; "
+              "oblate: pose ± 15° per axis): " + "; ".join(f"{k}: ±{v[0][0]:g}/{v[0][1]:g} px, ±{100 * v[1]:g} %, ±{v[2]:g}°, ±{v[3]:g}°"
+                                                          for k, v in JITTER.items() if k in res_r) + ".  "
+              "NEES over scenes and noise together: the consider σs describe a spread over scenes, so this is where "
+              "their χ² bounds apply.\n")
+        print("| scenario | pipeline | ok | mean along-LOS, % | RMS ‖e‖, % | mean NEES | 95 % bounds | frac NEES < 7.81 | median NIS |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for sc in scs:
+            T = np.asarray(truth_r[sc.name])
+            for p in pipes_r:
+                E = res_r[sc.name][p]
+                if not E.err:
+                    continue
+                err, cov = np.asarray(E.err), np.asarray(E.cov)
+                rng_ = np.linalg.norm(T, axis=1)
+                along = np.einsum("ni,ni->n", err, T) / rng_**2
+                nees = np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov), err)
+                lo, hi = chi2.ppf([0.025, 0.975], 3 * len(err)) / len(err)
+                print(f"| {sc.name} | {p} | {len(err)} | {100 * along.mean():+.4f} | {100 * np.sqrt(np.mean(np.sum(err**2, axis=1) / rng_**2)):.4f} | "
+                      f"{nees.mean():.2f} | {lo:.2f}–{hi:.2f} | {np.mean(nees < 7.81):.2f} | {np.median(E.nis):.2f} |")
+        print("\nfailures (extraction or solve): " + ", ".join(f"{k}: {v}" for k, v in fail_r.items()))
     print(f"\ntotal {time.perf_counter() - t_start:.0f} s wall, {time.process_time() - c_start:.0f} s CPU; load average at end: "
           + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     return 0
