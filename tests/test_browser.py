@@ -11,6 +11,7 @@ import base64
 import io
 import json
 import os
+import select
 import shutil
 import signal
 import socket
@@ -78,12 +79,14 @@ class DevTools:
         self._buf = b""
         self._id = 0
 
-    def call(self, method: str, params: dict | None = None, session: str | None = None) -> dict:
+    def call(self, method: str, params: dict | None = None, session: str | None = None, *, timeout_s: float = 120.0) -> dict:
+        """Send one command and wait (at most ``timeout_s``: a screenshot at load 10 takes seconds) for its reply."""
         self._id += 1
         msg = {"id": self._id, "method": method, "params": params or {}}
         if session:
             msg["sessionId"] = session
         os.write(self._w_cmd, json.dumps(msg).encode() + b"\0")
+        deadline = time.monotonic() + timeout_s
         while True:
             while b"\0" in self._buf:
                 raw, self._buf = self._buf.split(b"\0", 1)
@@ -92,10 +95,16 @@ class DevTools:
                     if "error" in reply:
                         raise RuntimeError(f"DevTools {method}: {reply['error']}")
                     return reply["result"]
+            if not select.select([self._r_res], [], [], max(deadline - time.monotonic(), 0.0))[0]:
+                raise AssertionError(f"chromium did not answer DevTools {method} within {timeout_s:.0f} s")
             chunk = os.read(self._r_res, 1 << 20)
             if not chunk:
                 raise RuntimeError("chromium closed the DevTools pipe")
             self._buf += chunk
+
+    def evaluate(self, expression: str, session: str):
+        """The value of a JavaScript expression in the page."""
+        return self.call("Runtime.evaluate", {"expression": expression, "returnByValue": True}, session)["result"].get("value")
 
     def page_session(self) -> str:
         pages = [t for t in self.call("Target.getTargets")["targetInfos"] if t["type"] == "page"]
@@ -122,6 +131,16 @@ def _image_in_view(panel: np.ndarray) -> tuple[float, float] | None:
     return float((box < 40).mean()), float((box > 215).mean())
 
 
+def _shows_frame(shot: np.ndarray, found: tuple[float, float] | None) -> bool:
+    """The screenshot shows the recording: the image view holds the 256² frame — dark sky (~100 DN of
+    4095) with the bright, saturated planet disk (~40 px radius → ~8 %) — and the rest of the viewer
+    (3D view, plots, log) is drawn too."""
+    if found is None or shot.std() <= 10:
+        return False
+    dark, lit = found
+    return dark > 0.6 and 0.02 < lit < 0.3 and shot[400:, :].std() > 5
+
+
 def _wait_http(url: str, timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -132,6 +151,50 @@ def _wait_http(url: str, timeout_s: float) -> None:
         except OSError:
             time.sleep(0.3)
     raise AssertionError(f"the web viewer did not answer at {url}")
+
+
+def _wait_tcp(port: int, timeout_s: float) -> None:
+    """Wait until something accepts connections on 127.0.0.1:``port``.
+
+    The viewer connects to the recording's gRPC proxy once, when its app starts: if the proxy is not
+    listening yet (the server starts it after its web port under load) it shows the welcome screen
+    for good, so the browser is opened only once both ports answer.
+    """
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=2):
+                return
+        except OSError:
+            time.sleep(0.3)
+    raise AssertionError(f"the recording's gRPC server did not listen on port {port} within {timeout_s:.0f} s")
+
+
+APP_STATE_JS = (
+    "(document.getElementById('center_text') || {innerText: ''}).innerText.trim() + '|' + "
+    "!document.getElementById('the_canvas_id')?.classList.contains('hidden')"
+)
+"""The viewer page's loading text (``Loading Application Bundle… 63%`` while the wasm downloads and
+compiles; empty once the app runs) and whether its canvas is shown."""
+
+APP_START_S = 300
+"""Bound on the wasm download + compile under SwiftShader: ~10 s here at load 9, minutes at heavier load."""
+
+IMAGE_DRAWN_S = 180
+"""Bound on the first drawn image once the app runs (the recording streams in from the gRPC proxy)."""
+
+
+def _wait_app(browser: DevTools, session: str) -> None:
+    """Wait (cheaply: no screenshots) until the viewer's app has started: no loading text, canvas shown."""
+    deadline = time.monotonic() + APP_START_S
+    state = ""
+    while time.monotonic() < deadline:
+        state = browser.evaluate(APP_STATE_JS, session) or ""
+        text, _, canvas = state.rpartition("|")
+        if canvas == "true" and not text:
+            return
+        time.sleep(2)
+    raise AssertionError(f"the viewer app did not start within {APP_START_S} s; page state {state!r}")
 
 
 def test_web_viewer_shows_the_image_view(tmp_path):
@@ -147,28 +210,29 @@ def test_web_viewer_shows_the_image_view(tmp_path):
     )  # fmt: skip
     browser = None
     try:
-        _wait_http(f"http://127.0.0.1:{web_port}/", 60)
+        _wait_http(f"http://127.0.0.1:{web_port}/", 120)
+        _wait_tcp(grpc_port, 120)
         proxy = quote(f"rerun+http://127.0.0.1:{grpc_port}/proxy", safe="")
         browser = DevTools(f"http://127.0.0.1:{web_port}/?url={proxy}&renderer=webgl", tmp_path / "chromium-profile")
         session = browser.page_session()
-        # The viewer needs a few seconds (wasm download + compile under SwiftShader); poll until the image is drawn.
-        deadline = time.monotonic() + 120
+        _wait_app(browser, session)
+        # then poll screenshots (each one a software render: seconds under load) until the image is drawn:
+        # a just-started canvas is black for a while, which must not pass for the dark sky
+        deadline = time.monotonic() + IMAGE_DRAWN_S
         while True:
-            time.sleep(3)
             png = base64.b64decode(browser.call("Page.captureScreenshot", {"format": "png"}, session)["data"])
             shot = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=np.float64)
             found = _image_in_view(shot[40:390, 0:640])  # the image view's panel in the default blueprint
-            if found is not None or time.monotonic() > deadline:
+            if _shows_frame(shot, found) or time.monotonic() > deadline:
                 break
+            time.sleep(3)
         (tmp_path / "viewer.png").write_bytes(png)
     finally:
         if browser is not None:
             browser.close()
         _stop_group(server)
-    assert shot.std() > 10, f"blank page; screenshot {tmp_path / 'viewer.png'}"
-    assert found is not None, f"no image in the image view; screenshot {tmp_path / 'viewer.png'}"
+    where = f"{IMAGE_DRAWN_S} s after the app started; screenshot {tmp_path / 'viewer.png'}"
+    assert shot.std() > 10, f"blank page {where}"
+    assert found is not None, f"no image in the image view {where}"
     dark, lit = found
-    # the 256² frame: dark sky (~100 DN of 4095) with the bright, saturated planet disk (~40 px radius → ~8 %)
-    assert dark > 0.6 and 0.02 < lit < 0.3, (dark, lit)
-    # the rest of the viewer (3D view, plots, log) is drawn too, not just the image
-    assert shot[400:, :].std() > 5
+    assert _shows_frame(shot, found), f"the image view does not show the frame (dark {dark:.2f}, lit {lit:.3f}) {where}"
