@@ -5,7 +5,8 @@ Usage::
 
     opnav simulate datasets/mars_flyby.toml -o out/mars_flyby.mcap      # once
     python scripts/flyby_nav.py out/mars_flyby.mcap --out docs/results/flyby_nav \\
-        [--photometric lunar_lambert] [--noise-model corrected-wide] [--smooth]
+        [--photometric lunar_lambert] [--noise-model wide|corrected] [--calibrate-on SIBLING.mcap ...]
+        [--offsets pooled|sun|sun-phase] [--smooth]
 
 Per frame: Du extraction, optionally with the photometric limb-offset correction
 (``ExtractionConfig.photometric``; ``--photometric LAW`` is the reflectance law the correction
@@ -24,8 +25,13 @@ Each model runs through a ``filter.ekf.NavFilter`` configured as replay does (da
 limb-offset bias states, ``--tau``), scored frame by frame against the truth channel by the replay
 harness (``replay.harness.run_replay``).  Writes under ``--out`` one report directory per model
 (``report.md``, ``metrics.json``, ``frames.csv``, plots with ±3σ) and ``comparison.png``, and prints a
-markdown table per model at the last image before closest approach (the last frame); with
-``--smooth`` also the RTS-smoothed track's error and NEES against the truth (``filter.smoother``).
+markdown table per model at the last image before closest approach (the last frame), with the
+mean NEES against both the χ² band of independent steps and the band of one run of correlated
+errors (``filter.nees_band``, eq. B1); with ``--smooth`` also the RTS-smoothed track's error and
+NEES against the truth (``filter.smoother``).
+
+``--calibrate-on`` sets the offset consider σs, the constant fraction f and τ from sibling flybys'
+truth (:func:`calibrate_offsets`; ``--offsets`` pooled isotropic, or about the Sun's image azimuth).
 """
 
 from __future__ import annotations
@@ -48,6 +54,7 @@ from scipy.optimize import brentq  # noqa: E402
 from scipy.stats import chi2  # noqa: E402
 
 from filter.ekf import NavConfig, NavFilter  # noqa: E402
+from filter.nees_band import nees_band  # noqa: E402
 from filter.smoother import rts_smooth  # noqa: E402
 from opnav.extraction import ExtractionConfig, PhotometricModel, extract  # noqa: E402
 from opnav.limb_noise import DU_ZERNIKE5_CORRECTED, DU_ZERNIKE5_WIDE, EdgeNoiseModel, LimbIllumination  # noqa: E402
@@ -416,7 +423,7 @@ def main() -> None:
         setup[shape] = (noise, f_const if args.constant_fraction is None else args.constant_fraction,
                         tau if args.tau is None else args.tau, label)
     meas = {shape: measure_all(data, setup[shape][0], with_shape=shape) for shape in shapes}
-    results, metrics, smooth = {}, {}, {}
+    results, metrics, smooth, bands = {}, {}, {}, {}
     for model in args.models:
         _, f_const, tau, label = setup[model == "horizon"]
         results[model], nav = run_model(data, meas[model == "horizon"], model, tau, not args.no_bias_states, f_const)
@@ -424,6 +431,7 @@ def main() -> None:
                    "tau_s": tau, "constant_fraction": f_const, "bias_states": not args.no_bias_states}  # fmt: skip
         metrics[model] = write_report(results[model], args.out / model, title=f"{args.dataset} — {model}", options=options,
                                       reader_summary=data["summary"], plots=not args.no_plots)  # fmt: skip
+        bands[model] = nees_band(nav.steps)
         if args.smooth:
             smooth[model] = smoothed_scores(nav, data["frames"])
     if not args.no_plots:
@@ -436,8 +444,9 @@ def main() -> None:
           f"last image at range "
           f"{np.linalg.norm(last.truth.position_m) / 1e3:.0f} km\n")  # fmt: skip
     print("| model | measured / gated / no meas. | final ‖error‖ / range | final 1σ / range | final along-range error / 1σ "
-          "| mean NEES (95% bounds) | mean NIS (95% bounds) | meas. centre NEES (2 dof) | meas. centre RMS px |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| mean NEES (95% χ² bounds) | one-run 95% band, eq. B1 (independent steps) | mean NIS (95% bounds) "
+          "| meas. centre NEES (2 dof) | meas. centre RMS px |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for model, m in metrics.items():
         fr, p = m["frames"], m["position_error_m"]
         along = None if p["final_sigma_along"] in (None, 0) else p["final_along"] / p["final_sigma_along"]
@@ -446,6 +455,7 @@ def main() -> None:
             f"| {model} | {fr['measured']} / {fr['gated']} / {fr['no_measurement']} | "
             f"{f(100 * m['position_error_frac_range']['final'])} % | {f(100 * m['position_sigma_frac_range']['final'])} % | "
             f"{f(along)} | {f(m['nees']['mean'])} ({f(m['nees']['lower95'])}–{f(m['nees']['upper95'])}) | "
+            f"{bands[model].lower:.2f}–{bands[model].upper:.2f} ({bands[model].effective_steps:.0f} of {bands[model].n_steps}) | "
             f"{f(m['nis']['mean'])} ({f(m['nis']['lower95'])}–{f(m['nis']['upper95'])}) | "
             f"{f(mc['center_nees']['mean'])} | {f(m['center_error_px']['rms'])} |"
         )

@@ -13,9 +13,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
-from filter.ekf import NavConfig, NavFilter
+from filter.ekf import FilterStep, NavConfig, NavFilter
 from filter.init import InitConfig, InitMode, Prior
 from filter.models import ModelKind, tangent_basis
+from filter.nees_band import nees_band
 from filter.smoother import rts_smooth
 from filter.synthetic import flyby_scenario, measure_scenario
 from opnav.bodies import get_body
@@ -462,3 +463,49 @@ def test_constant_plus_gauss_markov_offsets_need_the_constant_states():
     assert gm[-5:].mean() > hi, gm
     with pytest.raises(ValueError, match="limb_bias_constant_fraction"):
         NavConfig(limb_bias_states=True, limb_bias_constant_fraction=1.0)
+
+
+def _steps(P_post, P_prior, stm, status="updated"):
+    """FilterSteps (6 states) with the given covariances and transitions, all else NaN."""
+    nan, n = np.full(3, np.nan), P_post[0].shape[0]
+    return [FilterStep(k, k, status if k else "initialised", "", "", "position", 1.0, np.zeros(n), Pm, np.zeros(n), P, F,
+                       np.zeros((n, n)), nan, nan, nan, np.full((3, 3), np.nan), np.nan, np.nan, False)
+            for k, (P, Pm, F) in enumerate(zip(P_post, P_prior, stm))]  # fmt: skip
+
+
+@pytest.mark.parametrize("a", [0.0, 0.6, 0.9])
+def test_nees_band_matches_the_analytic_ar1_variance(a):
+    """Stationary P = I, Φ = a I, P⁻ = I: e_k = a e_{k−1} + √(1 − a²) u (eq. B1), so the mean of n position
+    NEES values |e_k|² has mean 3 and variance (6/n²) Σ_jk a^{2|j−k|}; a = 0 gives the χ² band."""
+    n, eye = 40, np.eye(6)
+    band = nees_band(_steps([eye] * n, [eye] * n, [a * eye] * n), draws=20000, seed=1)
+    lags = np.abs(np.subtract.outer(np.arange(n), np.arange(n)))
+    var = 6.0 / n**2 * np.sum(a ** (2.0 * lags))
+    assert band.effective_steps == pytest.approx(6.0 / var, rel=0.05)
+    assert band.median == pytest.approx(3.0, abs=3 * np.sqrt(var) / 10)
+    if a == 0.0:
+        np.testing.assert_allclose([band.lower, band.upper], _band(3, n), rtol=0.03)
+
+
+def test_nees_band_of_a_frozen_error_is_the_single_chi2():
+    """No update and no process noise (P = P⁻ = Φ P Φᵀ, Φ = I): one error repeated n times, so the mean
+    NEES is one χ²₃ draw whatever n."""
+    P, eye = np.diag([4.0, 1.0, 9.0, 1.0, 1.0, 1.0]), np.eye(6)
+    band = nees_band(_steps([P] * 25, [P] * 25, [eye] * 25), draws=20000, seed=2)
+    np.testing.assert_allclose([band.lower, band.upper], chi2.ppf([0.025, 0.975], 3), rtol=0.05)
+    assert band.effective_steps == pytest.approx(1.0, rel=0.05)
+
+
+def test_nees_band_covers_the_monte_carlo_spread_of_one_runs_mean_nees():
+    """The 30 runs with a constant common limb bias (9 states): the spread of each run's mean NEES is
+    far wider than the χ² band of independent steps, and the band of eq. (B1) from one run's own
+    records predicts it — its variance within a factor 2 of the runs' and ≥ 26 of 30 runs inside."""
+    scn, runs = _bias_runs(True, InitMode.PRIOR)
+    means = np.array([np.mean([(s.x_post[:3] - x[:3]) @ np.linalg.solve(s.P_post[:3, :3], s.x_post[:3] - x[:3])
+                               for s, x in zip(steps, scn.x_true)]) for steps, _ in runs])  # fmt: skip
+    band = nees_band(runs[0][0], draws=4000, seed=3)
+    assert band.n_steps == len(scn.t_ns)
+    lo, hi = _band(3, band.n_steps)
+    assert band.lower < lo and band.upper > hi and band.effective_steps < 0.5 * band.n_steps
+    assert 0.5 < np.var(means) / (6.0 / band.effective_steps) < 2.0, (np.var(means), band)
+    assert np.sum((means >= band.lower) & (means <= band.upper)) >= 26, (means, band)
