@@ -3,26 +3,33 @@
 Usage::
 
     python scripts/bench_replay.py throughput [--frames 48] [--repeats 1]
-    python scripts/bench_replay.py memory [--frames 10000] [--width 128] [--image-every 500] [--workers 1] [--no-footer]
+    python scripts/bench_replay.py memory [--frames 10000] [--width 128] [--image-every 500] [--workers 1] [--no-footer | --no-logging]
 
 ``throughput`` simulates ``--frames`` frames of ``datasets/default.toml`` (1024², Mars) once, warms
 the extraction's tables, then replays the file in the same process, in turn: decode only (the
 reader alone), Du + Rerun logging to a file in-process (``--workers 0``: the baseline), the same
-with 1 and 2 forked worker processes (the product default is 1) and with 2 worker threads, Du
-without logging, and Canny + ``fitEllipse`` with logging.  It prints per-stage medians of wall
-and CPU milliseconds per frame (CPU: ``time.thread_time`` of the thread that ran the stage, so
-extraction and measurement are the worker's), the main process's CPU per frame (all its threads,
-Rerun's encoder included), frames/s (wall, whole replay including the recording's close) and the
-ratio to the in-process baseline, with the load average at the start of each run.
+with 1 forked worker process (the product default; also with 4 frames in flight instead of 2) and 2,
+and with 2 worker threads, Du without logging, and Canny + ``fitEllipse`` with logging.  It prints
+per-stage medians of wall and CPU milliseconds per frame (CPU: ``time.thread_time`` of the thread
+that ran the stage, so extraction and measurement are the worker's), the main process's CPU per
+frame (all its threads, Rerun's encoder included) and the worker processes' (their rusage once
+joined), the frame rate that this CPU time allows on 2 cores (2 / total CPU s per frame: what a
+quiet machine could reach with the work spread perfectly), frames/s (wall, whole replay including
+the recording's close) and the ratio to the in-process baseline, with the load average at the start
+of each run (the machine is shared: wall rates follow the other jobs' load, CPU times much less).
 
 ``memory`` generates a long stream in-process (the simulator's generator on a small camera, no file)
 and replays it as ``opnav replay`` does (rows streamed to the report directory, no filter step
 history, ``--workers`` forked workers, logging through the column batcher) through every stage with
 logging to a file, images logged every ``--image-every`` frames (``--no-footer``: the ``.rrd``
-without its footer), then writes the report; it prints the resident memory (RSS, from
-/proc/PID/statm) of the replay process and of its worker at checkpoints, so flatness with sequence
-length can be read off directly.  Checkpoints at multiples of 1,000 frames fall right after a
-flush of the column batcher (500 frames per chunk).
+without its footer; ``--no-logging``: no per-frame Rerun logging, to tell its share of the growth),
+then writes the report.  It prints the resident memory (RSS, from /proc/PID/statm) of the replay
+process and of its worker at checkpoints, with pyarrow's allocated bytes (the column batcher's
+buffers) and Python's allocated block count beside it to tell where growth sits.  Checkpoints at
+multiples of 1,000 frames fall right after a flush of the column batcher (500 frames per chunk),
+when RSS is at a transient high (±10 MiB from one checkpoint to the next); the RSS is also sampled
+every 50 frames and the table gives its median and maximum over the batch period before each
+checkpoint, which is what the growth is read from.
 
 Both print markdown tables; ``docs/results/replay.md`` holds the numbers and the commands.
 """
@@ -40,17 +47,21 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+from numpy.typing import NDArray
 
 from opnav.mcap_format import DatasetReader, write_dataset
 from opnav.scenario import parse_scenario
 from opnav.simulator import simulate
 from replay import rerun_log
+from replay.rerun_columns import DEFAULT_FRAMES
 from replay.harness import RowSpool, Selection, Workers, analyse, run_replay
 from replay.replay_cmd import DEFAULT_WORKERS, ReplayOptions
 from replay.report import write_report
 from replay.stages import build_pipeline
 
 REPO = Path(__file__).resolve().parent.parent
+SAMPLE_EVERY = 50  # frames between RSS samples in ``memory``
 STAGES = ("decode", "extraction", "measurement", "filter", "logging")
 
 
@@ -78,6 +89,12 @@ def rss_mib(pid: int | str = "self") -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
+def children_cpu_s() -> float:
+    """User + system CPU seconds of this process's reaped children (the worker processes, once joined)."""
+    t = os.times()
+    return t.children_user + t.children_system
+
+
 def load_average() -> str:
     return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
@@ -89,7 +106,7 @@ def replay_once(path: Path, method: str, *, log: bool, rrd: Path, workers: Worke
         reader = DatasetReader(path)
         pipeline, body = build_pipeline(reader.info, ReplayOptions(method=method))
         logger = None
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0, c0, k0 = time.perf_counter(), time.process_time(), children_cpu_s()
         if log:
             rec = rerun_log.new_recording("bench_replay")
             rec.save(rrd, default_blueprint=rerun_log.blueprint())
@@ -98,7 +115,7 @@ def replay_once(path: Path, method: str, *, log: bool, rrd: Path, workers: Worke
         if logger is not None:
             logger.finish()
             rec.disconnect()
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        wall, cpu, workers_cpu = time.perf_counter() - t0, time.process_time() - c0, children_cpu_s() - k0
     rows = [r for r in result.rows if r.status != "unreadable"]
     med = lambda key: float(np.median([r.timings_ms.get(key, 0.0) for r in rows]))  # noqa: E731
     return {
@@ -106,6 +123,7 @@ def replay_once(path: Path, method: str, *, log: bool, rrd: Path, workers: Worke
         "cpu": {s: med(f"cpu.{s}") for s in STAGES},
         "fps": len(rows) / wall,
         "main_cpu_ms": 1e3 * cpu / len(rows),
+        "worker_cpu_ms": 1e3 * workers_cpu / len(rows),
         "n": len(rows),
         "load": os.getloadavg()[0],
     }
@@ -124,13 +142,15 @@ def decode_only(path: Path) -> dict:
             t_last = now
     n = len(times)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return {"wall": {"decode": float(np.median(times))}, "cpu": {}, "fps": n / wall, "main_cpu_ms": 1e3 * cpu / n, "n": n, "load": os.getloadavg()[0]}
+    return {"wall": {"decode": float(np.median(times))}, "cpu": {}, "fps": n / wall, "main_cpu_ms": 1e3 * cpu / n, "worker_cpu_ms": 0.0, "n": n,
+            "load": os.getloadavg()[0]}  # fmt: skip
 
 
 THROUGHPUT_RUNS = (
     ("decode only (reader)", None, False, Workers(0)),
     ("du + logging, in-process (baseline)", "du", True, Workers(0)),
     ("du + logging, 1 worker process (default)", "du", True, Workers(1, "process")),
+    ("du + logging, 1 worker process, 4 frames in flight", "du", True, Workers(1, "process", in_flight=4)),
     ("du + logging, 2 worker processes", "du", True, Workers(2, "process")),
     ("du + logging, 2 worker threads", "du", True, Workers(2, "thread")),
     ("du, no logging, 1 worker process", "du", False, Workers(1, "process")),
@@ -163,14 +183,16 @@ def throughput(args: argparse.Namespace) -> None:
     median = lambda label, f: float(np.median([f(r) for r in runs[label]]))  # noqa: E731
     base = median(THROUGHPUT_RUNS[1][0], lambda r: r["fps"])
     print("| run | " + " | ".join(f"{s} ms" for s in STAGES) + " | CPU ms: " + " / ".join(STAGES)
-          + " | main process CPU ms / frame | frames/s (wall) | vs in-process | load at start |")  # fmt: skip
-    print("|---|" + "---|" * (len(STAGES) + 5))
+          + " | main process CPU ms / frame | worker processes CPU ms / frame | frames/s the CPU allows on 2 cores | frames/s (wall) "
+          + "| vs in-process | load at start |")  # fmt: skip
+    print("|---|" + "---|" * (len(STAGES) + 7))
     for label, *_ in THROUGHPUT_RUNS:
         rs = runs[label]
         wall = " | ".join(f"{median(label, lambda r: r['wall'][s]):.1f}" if s in rs[0]["wall"] else "—" for s in STAGES)
         cpu = " / ".join(f"{median(label, lambda r: r['cpu'][s]):.1f}" if s in rs[0]["cpu"] else "—" for s in STAGES)
         fps = median(label, lambda r: r["fps"])
-        print(f"| {label} | {wall} | {cpu} | {median(label, lambda r: r['main_cpu_ms']):.1f} | {fps:.2f} | {fps / base:.2f} | "
+        main_ms, workers_ms = median(label, lambda r: r["main_cpu_ms"]), median(label, lambda r: r["worker_cpu_ms"])
+        print(f"| {label} | {wall} | {cpu} | {main_ms:.1f} | {workers_ms:.1f} | {2e3 / (main_ms + workers_ms):.1f} | {fps:.2f} | {fps / base:.2f} | "
               f"{min(r['load'] for r in rs):.1f}–{max(r['load'] for r in rs):.1f} |")  # fmt: skip
     print(f"\n{args.repeats} repeat(s), medians over repeats; recording size with every 1024² image: "
           f"{size / args.frames / 2**20:.2f} MiB per frame; load average at the end {load_average()}")  # fmt: skip
@@ -184,8 +206,9 @@ def memory(args: argparse.Namespace) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bench_replay_mem_"))
     rec = rerun_log.new_recording("bench_replay_memory")
     rec.save(tmp / "long.rrd", default_blueprint=rerun_log.blueprint(), write_footer=not args.no_footer)
-    logger = rerun_log.RecordLogger(rec, image_every=args.image_every)
-    samples: list[tuple[int, float, float, float]] = []
+    logger = None if args.no_logging else rerun_log.RecordLogger(rec, image_every=args.image_every)
+    every: list[tuple[int, float]] = []  # (frames replayed, RSS MiB) every SAMPLE_EVERY frames
+    samples: list[tuple[int, float, float, float, float, int]] = []  # at checkpoints: frames, RSS, worker RSS, s, pyarrow MiB, Python blocks
     t0 = time.perf_counter()
     first = next(frames)
     rerun_log.log_static(rec, info, body, first.camera, source="generated", options={})
@@ -197,33 +220,45 @@ def memory(args: argparse.Namespace) -> None:
     def progress(row) -> None:
         seen[0] += 1
         n = seen[0]
+        if n % SAMPLE_EVERY == 0 or n in checkpoints:
+            every.append((n, rss_mib()))
         if n in checkpoints:
             children = multiprocessing.active_children()
             worker = sum(rss_mib(c.pid) for c in children) if children else float("nan")
-            samples.append((n, rss_mib(), worker, time.perf_counter() - t0))
+            samples.append((n, every[-1][1], worker, time.perf_counter() - t0, pa.total_allocated_bytes() / 2**20, sys.getallocatedblocks()))
             print(f"  {n} frames: RSS {samples[-1][1]:.1f} MiB, worker {worker:.1f} MiB, {samples[-1][3]:.0f} s", file=sys.stderr, flush=True)
+
+    def window(n: int) -> NDArray[np.float64]:
+        """RSS samples of the batch period (DEFAULT_FRAMES frames) ending at frame n."""
+        return np.array([m for k, m in every if n - DEFAULT_FRAMES < k <= n])
 
     seen = [0]
     workers = Workers(args.workers, "process")
     result = run_replay(info, stream(), pipeline, on_record=logger, progress=progress, spool=RowSpool(tmp / "report"), workers=workers)
-    logger.finish()
+    if logger is not None:
+        logger.finish()
     rec.disconnect()
     rss_closed = rss_mib()
     write_report(result, tmp / "report", title="generated", options={})
     rss_report = rss_mib()
     size = (tmp / "long.rrd").stat().st_size
     print(f"{args.frames} generated frames at {args.width}², images logged every {args.image_every}, {args.workers} worker process(es), "
-          f"{logger.out.n_chunks} chunks sent by the column batcher; load average {load_average()}\n")  # fmt: skip
-    print("| frames replayed | RSS MiB | growth since first checkpoint, MiB | KiB per frame since first checkpoint | worker RSS MiB | elapsed s |")
-    print("|---|---|---|---|---|---|")
-    n0, m0, _, _ = samples[0]
-    for n, m, w, t in samples:
-        per = (m - m0) * 1024 / (n - n0) if n > n0 else 0.0
-        print(f"| {n} | {m:.1f} | {m - m0:+.1f} | {per:.2f} | {w:.1f} | {t:.0f} |")
-    at_1000 = [(m, w) for n, m, w, _ in samples if n == 1000]
+          f"{'no per-frame Rerun logging' if logger is None else f'{logger.out.n_chunks} chunks sent by the column batcher'}; "
+          f"load average {load_average()}\n")  # fmt: skip
+    print(f"| frames replayed | RSS MiB | median / max RSS over the last {DEFAULT_FRAMES} frames, MiB | growth of the median since the first "
+          "checkpoint, MiB | worker RSS MiB | pyarrow allocated MiB | Python heap blocks | elapsed s |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
+    med0 = float(np.median(window(samples[0][0])))
+    for n, m, w, t, arrow, blocks in samples:
+        win = window(n)
+        med = float(np.median(win))
+        print(f"| {n} | {m:.1f} | {med:.1f} / {win.max():.1f} | {med - med0:+.1f} | {w:.1f} | {arrow:.2f} | {blocks:,} | {t:.0f} |")
+    at_1000 = [s for s in samples if s[0] == 1000]
     if at_1000:
-        (m1, w1), (n, m, w, _) = at_1000[0], samples[-1]
-        print(f"\ngrowth from frame 1,000 to {n}: {m - m1:+.1f} MiB ({(m - m1) * 1024 / (n - 1000):.2f} KiB per frame); worker {w - w1:+.1f} MiB")
+        (_, m1, w1, *_), (n, m, w, *_) = at_1000[0], samples[-1]
+        g = float(np.median(window(n)) - np.median(window(1000)))
+        print(f"\ngrowth from frame 1,000 to {n}: {m - m1:+.1f} MiB at the checkpoints (right after a batch flush), {g:+.1f} MiB in the "
+              f"median over the batch period ({g * 1024 / (n - 1000):.2f} KiB per frame); worker {w - w1:+.1f} MiB")  # fmt: skip
     print(f"\nafter closing the recording: RSS {rss_closed:.1f} MiB; after the report (metrics, frames.csv, plots): "
           f"{rss_report:.1f} MiB (peak RSS of the process {peak_rss_mib():.1f} MiB)")
     print(f"frames: {result.counts}; recording {size / 2**20:.1f} MiB ({size / args.frames / 1024:.1f} KiB per frame), "
@@ -242,7 +277,10 @@ def main() -> None:
     p.add_argument("--cadence", type=float, default=4.0, help="s between frames (10,000 × 4 s spans the approach leg)")
     p.add_argument("--image-every", type=int, default=500)
     p.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help=f"worker processes (default {DEFAULT_WORKERS}, as opnav replay)")
-    p.add_argument("--no-footer", action="store_true", help="save the .rrd without its footer (write_footer=False)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--no-footer", action="store_true", help="save the .rrd without its footer (write_footer=False)")
+    group.add_argument("--no-logging", action="store_true",
+                       help="replay without per-frame Rerun logging, static entities only (diagnosis: the harness's own growth)")  # fmt: skip
     args = parser.parse_args()
     throughput(args) if args.what == "throughput" else memory(args)
 
