@@ -6,14 +6,16 @@ Typical use, one frame at a time (see :mod:`filter.ekf`)::
     step = nav.process_frame(frame, measurement_or_None)      # -> FilterStep
     summary = nav.summary()                                   # -> FilterSummary
     track = rts_smooth(nav.steps)                             # optional, post-flight
+    band = nees_band(nav.steps)                               # one run's NEES band (correlated errors)
 """
 
 from filter.ekf import FilterStep, FilterSummary, NavConfig, NavFilter
 from filter.init import InitConfig, InitMode, Prior
 from filter.models import ModelKind
+from filter.nees_band import NeesBand, nees_band
 from filter.smoother import SmoothedTrack, rts_smooth
 
 __all__ = [
-    "FilterStep", "FilterSummary", "InitConfig", "InitMode", "ModelKind", "NavConfig", "NavFilter", "Prior",
-    "SmoothedTrack", "rts_smooth",
+    "FilterStep", "FilterSummary", "InitConfig", "InitMode", "ModelKind", "NavConfig", "NavFilter", "NeesBand", "Prior",
+    "SmoothedTrack", "nees_band", "rts_smooth",
 ]

@@ -50,7 +50,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from scipy.optimize import brentq  # noqa: E402
+from scipy.optimize import brentq, minimize_scalar  # noqa: E402
 from scipy.stats import chi2  # noqa: E402
 
 from filter.ekf import NavConfig, NavFilter  # noqa: E402
@@ -151,31 +151,41 @@ def lag1(x: np.ndarray) -> float:
     return float(np.sum(x[1:] * x[:-1]) / np.sum(x * x))
 
 
-def offset_model(base: EdgeNoiseModel, sigma, phase_deg=None) -> EdgeNoiseModel:
+def offset_model(base: EdgeNoiseModel, sigma, phase_deg=None, rho=None) -> EdgeNoiseModel:
     """``base`` with offset one-sigmas ``sigma``: (σ₀, σ₁) pooled isotropic about φ = 0 (``phase_deg``
     None), or a table (σ₀, σ₁, σ₂) per phase node (K, 3) with the harmonics about the Sun's image
-    azimuth (``EdgeNoiseModel.offset_sigmas``; one node: constant in phase)."""
+    azimuth (``EdgeNoiseModel.offset_sigmas``; one node: constant in phase) and the b₀–b₁ correlation
+    ``rho`` per node (None: 0)."""
     if phase_deg is None:
         return replace(base, bias_sigma_px=float(sigma[0]), harmonic_sigma_px=float(sigma[1]))
     s = np.atleast_2d(np.asarray(sigma, dtype=np.float64))
     return replace(base, phase_deg=tuple(float(a) for a in phase_deg), bias_sigma_by_phase_px=tuple(s[:, 0]),
                    harmonic_sigma_by_phase_px=tuple(s[:, 1]), cross_harmonic_sigma_by_phase_px=tuple(s[:, 2]),
-                   bias_harmonic_correlation_by_phase=())  # fmt: skip
+                   bias_harmonic_correlation_by_phase=() if rho is None else tuple(float(r) for r in rho))  # fmt: skip
 
 
 def error_parts(data: dict, base: EdgeNoiseModel, *, with_shape: bool, sun: bool) -> dict[str, np.ndarray]:
     """Per measured frame, against the truth: centre error (px, 2), the size error in its own unit and
     as a px-equivalent radius offset, the Sun's image azimuth ψ and phase α, and the covariances of
-    centre and size split as cov(σ) = W + Σ_k σ_k² C_k — the white part W and one consider part per
-    offset mode (eq. H4 of :mod:`opnav.horizon` is linear in σ², the estimates do not depend on σ), so
-    any σ is scored without re-solving.  Modes (σ₀, σ₁) pooled isotropic, or (σ₀, σ₁, σ₂) about the
-    Sun azimuth (``sun``).  Size: horizon (``with_shape``) range error Δρ, offset −(Δρ/ρ) R_px;
+    centre and size split as cov(σ) = W + Σ_k σ_k² C_k + ρ σ₀ σ₁ X — the white part W, one consider
+    part per offset mode and the b₀–b₁ cross part X (eq. H4 of :mod:`opnav.horizon` is linear in the
+    offset covariance, the estimates do not depend on it), so any σ, ρ is scored without re-solving.
+    Modes (σ₀, σ₁) pooled isotropic, or (σ₀, σ₁, σ₂) about the Sun azimuth (``sun``; X from one more
+    solve at σ₀ = σ₁ = 1, ρ = ½).  Size: horizon (``with_shape``) range error Δρ, offset −(Δρ/ρ) R_px,
+    and the camera-frame position error with its covariance parts (the joint of centre and range);
     shape-free apparent-radius error Δα, offset f Δα / cos²α.  Image-plane and size quantities only:
     the attitude knowledge error does not enter."""
     k = 3 if sun else 2
-    units = np.vstack([np.zeros(k), np.eye(k)])
-    runs = [measure_all(data, offset_model(base, u, (0.0,) if sun else None), with_shape=with_shape) for u in units]
-    rows, cc, vv = [], [], []
+    models = [offset_model(base, u, (0.0,) if sun else None) for u in np.vstack([np.zeros(k), np.eye(k)])]
+    if sun:
+        models.append(offset_model(base, [1.0, 1.0, 0.0], (0.0,), (0.5,)))
+    runs = [measure_all(data, model, with_shape=with_shape) for model in models]
+    rows, cc, vv, pp = [], [], [], []
+
+    def split(covs):  # W, C_1..C_k and, with ``sun``, X = 2 (cov(1, 1, 0; ½) − W − C₀ − C₁)
+        parts = [covs[0]] + [c - covs[0] for c in covs[1 : k + 1]]
+        return parts + ([2.0 * (covs[-1] - covs[0] - parts[1] - parts[2])] if sun else [])
+
     for fr in data["frames"]:
         ms = [r[fr.index] for r in runs]
         if not ms[0] or fr.truth is None:
@@ -186,52 +196,81 @@ def error_parts(data: dict, base: EdgeNoiseModel, *, with_shape: bool, sun: bool
         if with_shape:
             rng = float(np.linalg.norm(fr.truth.body_center_cam_m))
             d, offset, var = m.range_m - rng, -(m.range_m - rng) / rng * fr.camera.fx * np.tan(alpha), [x.range_sigma_m**2 for x in ms]
+            dp = m.position_cam_m - fr.truth.body_center_cam_m
         else:
             d = m.apparent_radius_rad - alpha
             offset, var = fr.camera.fx * d / np.cos(alpha) ** 2, [x.apparent_radius_sigma_rad**2 for x in ms]
+            dp = np.full(3, np.nan)
         ill = illumination(fr, data["extractions"][fr.index])
-        rows.append([*de, d, offset, np.nan if ill is None else ill.sun_azimuth_rad, np.nan if ill is None else ill.phase_rad])
-        cc.append([ms[0].center_cov_px2] + [x.center_cov_px2 - ms[0].center_cov_px2 for x in ms[1:]])
-        vv.append([var[0]] + [v - var[0] for v in var[1:]])
+        rows.append([*de, d, offset, np.nan if ill is None else ill.sun_azimuth_rad, np.nan if ill is None else ill.phase_rad, *dp])
+        cc.append(split([x.center_cov_px2 for x in ms]))
+        vv.append(split(var))
+        pp.append(split([x.position_cov_cam_m2 for x in ms]))
     a = np.array(rows)
-    return dict(center=a[:, :2], size=a[:, 2], offset=a[:, 3], psi=a[:, 4], phase=a[:, 5], center_cov=np.array(cc),
-                size_var=np.array(vv))  # fmt: skip
+    return dict(center=a[:, :2], size=a[:, 2], offset=a[:, 3], psi=a[:, 4], phase=a[:, 5], position=a[:, 6:9],
+                center_cov=np.array(cc), size_var=np.array(vv), position_cov=np.array(pp))  # fmt: skip
 
 
-def scores(parts: dict, sigma) -> dict[str, np.ndarray]:
+def scores(parts: dict, sigma, rho: float = 0.0) -> dict[str, np.ndarray]:
     """Normalised errors of :func:`error_parts` at offset one-sigmas ``sigma`` (one per mode, or (N, k) per
-    frame): centre NEES (2 dof), centre z along and across the Sun azimuth, size z."""
-    s2 = np.broadcast_to(np.asarray(sigma, dtype=np.float64) ** 2, (len(parts["size"]), parts["size_var"].shape[1] - 1))
-    C = parts["center_cov"][:, 0] + np.einsum("nk,nkij->nij", s2, parts["center_cov"][:, 1:])
-    var = parts["size_var"][:, 0] + np.sum(s2 * parts["size_var"][:, 1:], axis=1)
-    de = parts["center"]
+    frame) and b₀–b₁ correlation ``rho`` (Sun-aligned parts only): centre NEES (2 dof), centre z along and
+    across the Sun azimuth, size z, and the horizon position NEES (3 dof; NaN shape-free)."""
+    n, k = len(parts["size"]), np.shape(sigma)[-1]
+    s = np.broadcast_to(np.asarray(sigma, dtype=np.float64), (n, k))
+    w = np.hstack([s**2, (rho * s[:, 0] * s[:, 1])[:, None]]) if parts["size_var"].shape[1] > k + 1 else s**2
+
+    def cov(key):
+        c = parts[key]
+        return c[:, 0] + np.einsum("nk,nk...->n...", w, c[:, 1:])
+
+    C, var, Pp = cov("center_cov"), cov("size_var"), cov("position_cov")
+    de, dp = parts["center"], parts["position"]
     u = np.column_stack([np.cos(parts["psi"]), np.sin(parts["psi"])])
-    w = np.column_stack([-u[:, 1], u[:, 0]])
+    v = np.column_stack([-u[:, 1], u[:, 0]])
     along = lambda e: np.einsum("ni,ni->n", e, de) / np.sqrt(np.einsum("ni,nij,nj->n", e, C, e))  # noqa: E731
+    pos = np.full(n, np.nan)
+    if np.isfinite(dp).all():
+        pos = np.einsum("ni,ni->n", dp, np.linalg.solve(Pp, dp[..., None])[..., 0])
     return dict(center_nees=np.einsum("ni,ni->n", de, np.linalg.solve(C, de[..., None])[..., 0]),
-                z_sun=along(u), z_cross=along(w), size_z=parts["size"] / np.sqrt(var))  # fmt: skip
+                z_sun=along(u), z_cross=along(v), size_z=parts["size"] / np.sqrt(var), position_nees=pos)  # fmt: skip
 
 
-def solve_sigmas(parts: dict, k: int) -> np.ndarray:
+def position_loglik(parts: dict, sigma, rho: float) -> float:
+    """Gaussian log-likelihood (up to a constant) of the horizon position errors of :func:`error_parts`
+    under offset one-sigmas ``sigma`` and b₀–b₁ correlation ``rho``: −½ Σ (log det P + eᵀ P⁻¹ e)."""
+    s2 = np.r_[np.asarray(sigma, dtype=np.float64) ** 2, rho * sigma[0] * sigma[1]]
+    P = parts["position_cov"][:, 0] + np.einsum("k,nkij->nij", s2, parts["position_cov"][:, 1:])
+    return float(-0.5 * (np.sum(np.linalg.slogdet(P)[1]) + np.sum(scores(parts, sigma, rho)["position_nees"])))
+
+
+def solve_sigmas(parts: dict, k: int, *, correlate: bool = False) -> tuple[np.ndarray, float]:
     """σ per mode making the normalised errors unit over ``parts``: σ₀ the mean size z² 1, and either the
     mean centre NEES 2 (σ₁ = σ₂, pooled, ``k`` 2) or the mean centre z² 1 along and across the Sun
-    azimuth (σ₁, σ₂, ``k`` 3); coordinate-wise roots, repeated until they stop moving (they couple
-    only weakly)."""
+    azimuth (σ₁, σ₂, ``k`` 3); with ``correlate`` (horizon, Sun-aligned) also the b₀–b₁ correlation ρ
+    of maximum likelihood of the position errors (:func:`position_loglik`, the joint of centre and
+    range; |ρ| ≤ 0.95).  Coordinate-wise
+    roots, repeated until they stop moving (they couple only weakly).  Returns (σ, ρ)."""
     targets = [("size_z", 1.0), ("center_nees", 2.0)] if k == 2 else [("size_z", 1.0), ("z_sun", 1.0), ("z_cross", 1.0)]
-    sigma = np.full(k, 0.2)
-    for _ in range(20):
-        old = sigma.copy()
+    sigma, rho = np.full(k, 0.2), 0.0
+
+    def mean(x, key):
+        return float(np.mean(x**2 if key in ("size_z", "z_sun", "z_cross") else x))
+
+    for _ in range(30):
+        old = np.r_[sigma, rho]
         for i, (key, target) in enumerate(targets):
             def g(s, i=i, key=key, target=target):
                 trial = sigma.copy()
                 trial[i] = s
-                x = scores(parts, trial)[key]
-                return float(np.mean(x**2 if key != "center_nees" else x)) - target
+                return mean(scores(parts, trial, rho)[key], key) - target
 
             sigma[i] = 0.0 if g(0.0) <= 0 else brentq(g, 0.0, 5.0, xtol=1e-5)
-        if np.max(np.abs(sigma - old)) < 1e-4:
+        if correlate:
+            rho = float(minimize_scalar(lambda r: -position_loglik(parts, sigma, r), bounds=(-0.95, 0.95), method="bounded",
+                                        options=dict(xatol=1e-4)).x)  # fmt: skip
+        if np.max(np.abs(np.r_[sigma, rho] - old)) < 1e-4:
             break
-    return sigma
+    return sigma, rho
 
 
 def time_structure(parts: list[dict], sun: bool, dt: float) -> tuple[float, float, float, list[float]]:
@@ -260,14 +299,17 @@ def calibrate_offsets(sets: list[dict], base: EdgeNoiseModel, *, with_shape: boo
     states, from *calibration* flybys' truth (sibling scenarios, never the flyby being navigated).
 
     ``offsets``: ``pooled`` — σ₀, σ₁ = σ₂ about φ = 0 over all sets; ``sun`` — σ₀, σ₁, σ₂ with the
-    harmonics about the Sun's image azimuth, one constant table node; ``sun-phase`` — the same per
-    set, as a table against each set's median phase angle (sets closer than 5° in phase pooled).
-    σ by :func:`solve_sigmas`, f and τ by :func:`time_structure`.  Returns (model, f, τ, stats).
+    harmonics about the Sun's image azimuth, one constant table node; ``sun-corr`` — the same with the
+    b₀–b₁ correlation ρ (horizon solve only: the shape-free measurement has no joint centre–size
+    covariance to calibrate it on, ρ = 0 there); ``sun-phase`` — σ₀, σ₁, σ₂ per set, as a table against
+    each set's median phase angle (sets closer than 5° in phase pooled).  σ, ρ by :func:`solve_sigmas`,
+    f and τ by :func:`time_structure`.  Returns (model, f, τ, stats).
     """
     sun = offsets != "pooled"
     parts = [error_parts(d, base, with_shape=with_shape, sun=sun) for d in sets]
     pool = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
     k = 3 if sun else 2
+    rho = 0.0
     if offsets == "sun-phase":
         phases = np.array([np.degrees(np.median(p["phase"])) for p in parts])
         order = np.argsort(phases)
@@ -278,21 +320,22 @@ def calibrate_offsets(sets: list[dict], base: EdgeNoiseModel, *, with_shape: boo
             else:
                 groups.append([int(i)])
         nodes = [float(np.mean(phases[g])) for g in groups]
-        table = np.array([solve_sigmas({key: np.concatenate([parts[i][key] for i in g]) for key in pool}, k) for g in groups])
+        table = np.array([solve_sigmas({key: np.concatenate([parts[i][key] for i in g]) for key in pool}, k)[0] for g in groups])
         model = offset_model(base, table, nodes)
         per_frame = np.array([model.offset_sigmas(a) for a in pool["phase"]])
     else:
-        sigma = solve_sigmas(pool, k)
+        sigma, rho = solve_sigmas(pool, k, correlate=offsets == "sun-corr" and with_shape)
         nodes, table = ([0.0] if sun else None), sigma[None]
-        model = offset_model(base, sigma, nodes)
+        model = offset_model(base, sigma, nodes, [rho] if rho else None)
         per_frame = sigma
     dt = float(np.median(np.diff([fr.t_ns for fr in sets[0]["frames"]]))) * 1e-9
-    f, rho, tau, f_by = time_structure(parts, sun, dt)
-    sc = scores(pool, per_frame)
-    stats = dict(offsets=offsets, phase_deg=nodes, sigma=table.tolist(), sigma0=float(table[:, 0].mean()),
-                 sigma1=float(table[:, 1].mean()), f=f, f_by_series=f_by, rho=rho, dt=dt, tau=tau, n=len(pool["size"]),
+    f, rho1, tau, f_by = time_structure(parts, sun, dt)
+    sc = scores(pool, per_frame, rho)
+    stats = dict(offsets=offsets, phase_deg=nodes, sigma=table.tolist(), rho01=rho, sigma0=float(table[:, 0].mean()),
+                 sigma1=float(table[:, 1].mean()), f=f, f_by_series=f_by, rho=rho1, dt=dt, tau=tau, n=len(pool["size"]),
                  center_nees=float(sc["center_nees"].mean()), size_z2=float(np.mean(sc["size_z"] ** 2)),
-                 z_sun2=float(np.mean(sc["z_sun"] ** 2)), z_cross2=float(np.mean(sc["z_cross"] ** 2)))  # fmt: skip
+                 z_sun2=float(np.mean(sc["z_sun"] ** 2)), z_cross2=float(np.mean(sc["z_cross"] ** 2)),
+                 position_nees=float(np.mean(sc["position_nees"])))  # fmt: skip
     return model, f, tau, stats
 
 
@@ -385,9 +428,9 @@ def main() -> None:
     parser.add_argument("--calibration-law", choices=LAWS,
                         help="photometric law of the calibration extractions (default --photometric; set it to the believed law "
                              "to see what a wrong --photometric does to a filter calibrated under the right one)")
-    parser.add_argument("--offsets", choices=("pooled", "sun", "sun-phase"), default="pooled",
+    parser.add_argument("--offsets", choices=("pooled", "sun", "sun-corr", "sun-phase"), default="pooled",
                         help="calibrated offset model: σ₀, σ₁ = σ₂ about φ = 0; σ₀, σ₁, σ₂ about the Sun's image azimuth; "
-                             "the same per sibling as a table against phase")
+                             "the same with the b₀–b₁ correlation (horizon); the same per sibling as a table against phase")
     parser.add_argument("--cache", type=Path, default=Path("out/flyby_cache"))
     parser.add_argument("--no-plots", action="store_true")
     args = parser.parse_args()
@@ -405,7 +448,8 @@ def main() -> None:
             cache = args.cache / f"calibration_{key}.json"
             if cache.exists():
                 cal = json.loads(cache.read_text())
-                noise = offset_model(NOISE_MODELS[args.noise_model], cal["sigma"] if cal["phase_deg"] else cal["sigma"][0], cal["phase_deg"])
+                noise = offset_model(NOISE_MODELS[args.noise_model], cal["sigma"] if cal["phase_deg"] else cal["sigma"][0],
+                                     cal["phase_deg"], [cal["rho01"]] if cal.get("rho01") else None)  # fmt: skip
                 f_const, tau = cal["f"], cal["tau"]
             else:
                 noise, f_const, tau, cal = calibrate_offsets(sets, NOISE_MODELS[args.noise_model], with_shape=shape, offsets=args.offsets)
@@ -415,7 +459,8 @@ def main() -> None:
             setup[shape] = (noise, f_const, tau, f"{args.noise_model} {args.offsets} σ {table} px (calibrated)")
             print(f"calibration ({'horizon' if shape else 'shape-free'}, offsets {args.offsets}) on {len(sets)} sibling flybys "
                   f"({cal['n']} frames): σ = {table} px (centre NEES {cal['center_nees']:.2f} / 2, z² along / across the Sun "
-                  f"{cal['z_sun2']:.2f} / {cal['z_cross2']:.2f}, size z² {cal['size_z2']:.2f} / 1); constant fraction "
+                  f"{cal['z_sun2']:.2f} / {cal['z_cross2']:.2f}, size z² {cal['size_z2']:.2f} / 1, position NEES "
+                  f"{cal['position_nees']:.2f} / 3; b₀–b₁ correlation {cal['rho01']:+.2f}); constant fraction "
                   f"f = {cal['f']:.2f} (centre {cal['f_by_series'][0]:.2f}, {cal['f_by_series'][1]:.2f}, size "
                   f"{cal['f_by_series'][2]:.2f}); lag-1 autocorrelation of the rest {cal['rho']:.2f} at {cal['dt']:.0f} s "
                   f"→ τ = {cal['tau']:.0f} s")  # fmt: skip
