@@ -182,14 +182,14 @@ def render(sc: Scenario) -> tuple[np.ndarray, SensorConfig, np.ndarray]:
 def systematic_offsets(sc: Scenario, signal, sensor, sun, *, raw: bool = False):
     """Limb offsets (px, + outward) of the extraction on this scenario's own noise-free frame:
     the deterministic photometric + operator offset without pixel noise (the oracle), as a profile
-    against the normal angle, or with ``raw`` as (points (N, 2), offsets (N,))."""
+    against the normal angle, or with ``raw`` as (points (N, 2), offsets (N,), the extraction result, the image)."""
     quiet = replace(sensor, shot_noise=False, read_noise_e=0.0)
     img = apply_sensor(signal, quiet, np.random.default_rng(0))
     res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sun, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
     truth = limb_truth(sc.camera, sc.body.radii_m, sc.R_cam_from_body, sc.r_cam_m)
     off = sampson_distance(truth.conic, res.limb_points.uv_ideal_px)
     if raw:
-        return res.limb_points.uv_px, off
+        return res.limb_points.uv_px, off, res, img
     phi = np.arctan2(res.limb_points.normal[:, 1], res.limb_points.normal[:, 0])
     order = np.argsort(phi)
     return LimbOffsetProfile(phi[order], off[order])
@@ -365,44 +365,54 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
     - κ from the noise against eq. N1 (clipped RMS); (a_n, L_n) of eq. N2 from its pair products;
     - σ_p = clipped RMS of the pattern, (a_p, L_p) from its pair products (per pipeline);
     - σ₀(α), σ₁(α), σ₂(α), ρ₀₁(α) at PHASE_NODES_DEG: Gaussian-kernel second moments against the phase
-      of the least-squares b₀, b₁ (towards the Sun), b₂ (across) of the frames whose arc resolves them
-      (the coefficients the solve's sensitivities S refer to; b₀ and b₁ are strongly correlated on the
-      lit half-limb); the pooled isotropic constants are the plain RMS over those frames (σ₀ over all
-      frames' mean offsets, as the baseline).  Short arcs (border cuts, thin crescents) do not enter
+      of the least-squares b₀, b₁ (towards the Sun), b₂ (across) of the scenes' noise-free frames whose
+      arc resolves them (raw; corrected: minus the offsets predicted at the noise-free frame's raw
+      solve).  These are the scene-fixed offsets only: the noise in a noisy frame's b is the white
+      part's, which the solve's covariance already carries.  b₀ and b₁ are strongly correlated on the
+      lit half-limb.  The pooled isotropic constants are the plain RMS over those scenes (σ₀ over all
+      scenes' mean offsets, as the baseline).  Short arcs (border cuts, thin crescents) do not enter
       the table; they are checked against it (``check_rows``).
-    Returns the two models, per-frame rows (scene, phase, pipeline, b₀, b₁, b₂) and the correlation rows."""
+    Returns the two models, per-scene rows (scene, phase, pipeline, b₀, b₁, b₂), the correlation rows
+    and the short-arc rows."""
     zn, sn, noise_frames = [], [], []
     acc = {name: {"phase": [], "mean": [], "ph1": [], "b": [], "pattern": [], "short": []} for name in ("raw", "corrected")}
     rows = []
     for sc in cal_scs:
         signal, sensor, sun = render(sc)
-        nf = systematic_offsets(sc, signal, sensor, sun, raw=True)
+        nf_uv, nf_off, nf_res, nf_img = systematic_offsets(sc, signal, sensor, sun, raw=True)
+        psi = sun_azimuth(sc, sun)
+        nf_lp = nf_res.limb_points
+        first, _ = measure(sc, Frame(nf_img, nf_res, nf_off, None, None, 0.0, 0.0), sensor, baseline_raw)
+        profile = predict_limb_offsets(sc.camera, sc.body, sc.R_cam_from_body, first.position_cam_m, sun, surface=SURFACE,
+                                       psf_sigma_px=float(np.median(nf_lp.blur_px))) if first else None
+        if not profile:
+            continue
+        wide = _harmonics_resolved(nf_lp.normal)
+        for name, off in (("raw", nf_off), ("corrected", nf_off - profile.at(nf_lp.normal))):
+            b, keep, _ = offset_harmonics(off, nf_lp.normal, psi)
+            A = acc[name]
+            A["phase"].append(sc.phase_deg)
+            A["mean"].append(float(np.mean(off[keep])))
+            if wide:
+                A["ph1"].append(sc.phase_deg)
+                A["b"].append(b)
+            else:
+                A["short"].append((sc.name, sc.phase_deg, A["mean"][-1], offset_modes(nf_lp.normal[keep], int(keep.sum()),
+                                                                                      harmonic_basis(psi)).mean(axis=0)))
+            rows.append((sc.name, sc.phase_deg, name, *(b if wide else (A["mean"][-1], np.nan, np.nan))))
         for k in range(n_seeds):
             fr = observe(sc, signal, sensor, sun, 2000 + k, raw_model=baseline_raw)
             if fr is None or fr.profile is None:
                 continue
             lp = fr.res.limb_points
-            noise = _noise_part(fr, *nf)
+            noise = _noise_part(fr, nf_uv, nf_off)
             ok = np.isfinite(noise) & (np.abs(noise) < 1.0)
             zn.append(noise[ok])
             sn.append(fr.sigma1[ok])
             noise_frames.append((noise[ok], fr.sigma1[ok], lp.uv_px[ok]))
-            wide = _harmonics_resolved(lp.normal)
-            psi = sun_azimuth(sc, sun)
             for name, off in (("raw", fr.offsets), ("corrected", fr.offsets - fr.profile.at(lp.normal))):
-                b, keep, resid = offset_harmonics(off, lp.normal, psi)
-                A = acc[name]
-                A["phase"].append(sc.phase_deg)
-                A["mean"].append(float(np.mean(off[keep])))
-                if wide:
-                    A["ph1"].append(sc.phase_deg)
-                    A["b"].append(b)
-                else:
-                    A["short"].append((sc.name, sc.phase_deg, A["mean"][-1], offset_modes(lp.normal[keep], int(keep.sum()),
-                                                                                          harmonic_basis(psi)).mean(axis=0)))
-                use = keep & ok
-                A["pattern"].append(((resid - noise)[use], lp.uv_px[use]))
-                rows.append((sc.name, sc.phase_deg, name, *(b if wide else (A["mean"][-1], np.nan, np.nan))))
+                _, keep, resid = offset_harmonics(off, lp.normal, psi)
+                acc[name]["pattern"].append(((resid - noise)[keep & ok], lp.uv_px[keep & ok]))
     kappa = calibrate_efficiency(np.concatenate(zn), np.concatenate(sn))
     a_n, L_n, dm, rho = _fit_pairs([(v, uv) for v, _, uv in noise_frames], [kappa * s for _, s, _ in noise_frames])
     corr_rows = [("noise", dm, rho, a_n, L_n)]
@@ -576,7 +586,7 @@ def main(argv=None) -> int:
     cal_scs = calibration_scenarios()
     raw_model, cor_model, state_rows, corr_rows, check_rows = calibrate_state(cal_scs, args.state_cal_seeds, base_raw)
     print(f"### State-dependent calibration ({len(cal_scs)} calibration scenes × {args.state_cal_seeds} seeds, seeds 2000+, {time.perf_counter() - t0:.0f} s)\n")
-    print("Limb offsets of the calibration scenes, px (mean over the seeds): least-squares b₀ + b₁ cos(φ − ψ) + b₂ sin(φ − ψ), "
+    print("Limb offsets of the calibration scenes' noise-free frames, px: least-squares b₀ + b₁ cos(φ − ψ) + b₂ sin(φ − ψ), "
           "ψ the Sun's image azimuth; where the arc does not resolve the harmonics, the mean offset in the b₀ column and nan:\n")
     print("| scene | phase, ° | raw b₀ | raw b₁ | raw b₂ | corrected b₀ | corrected b₁ | corrected b₂ |")
     print("|---|---|---|---|---|---|---|---|")
