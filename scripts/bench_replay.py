@@ -4,6 +4,7 @@ Usage::
 
     python scripts/bench_replay.py throughput [--frames 48] [--repeats 1]
     python scripts/bench_replay.py memory [--frames 10000] [--width 128] [--image-every 500] [--workers 1] [--no-footer | --no-logging]
+                                         [--malloc-trim]
 
 ``throughput`` simulates ``--frames`` frames of ``datasets/default.toml`` (1024², Mars) once, warms
 the extraction's tables, then replays the file in the same process, in turn: decode only (the
@@ -22,8 +23,9 @@ of each run (the machine is shared: wall rates follow the other jobs' load, CPU 
 and replays it as ``opnav replay`` does (rows streamed to the report directory, no filter step
 history, ``--workers`` forked workers, logging through the column batcher) through every stage with
 logging to a file, images logged every ``--image-every`` frames (``--no-footer``: the ``.rrd``
-without its footer; ``--no-logging``: no per-frame Rerun logging, to tell its share of the growth),
-then writes the report.  It prints the resident memory (RSS, from /proc/PID/statm) of the replay
+without its footer; ``--no-logging``: no per-frame Rerun logging, to tell its share of the growth;
+``--malloc-trim``: glibc's free heap pages returned before each checkpoint, to tell fragmentation
+from live memory), then writes the report.  It prints the resident memory (RSS, from /proc/PID/statm) of the replay
 process and of its worker at checkpoints, with pyarrow's allocated bytes (the column batcher's
 buffers) and Python's allocated block count beside it to tell where growth sits.  Checkpoints at
 multiples of 1,000 frames fall right after a flush of the column batcher (500 frames per chunk),
@@ -37,6 +39,7 @@ Both print markdown tables; ``docs/results/replay.md`` holds the numbers and the
 from __future__ import annotations
 
 import argparse
+import ctypes
 import multiprocessing
 import os
 import re
@@ -220,6 +223,8 @@ def memory(args: argparse.Namespace) -> None:
     def progress(row) -> None:
         seen[0] += 1
         n = seen[0]
+        if n in checkpoints and args.malloc_trim:
+            ctypes.CDLL("libc.so.6").malloc_trim(0)  # diagnosis: return the C heap's free pages first
         if n % SAMPLE_EVERY == 0 or n in checkpoints:
             every.append((n, rss_mib()))
         if n in checkpoints:
@@ -262,7 +267,7 @@ def memory(args: argparse.Namespace) -> None:
     print(f"\nafter closing the recording: RSS {rss_closed:.1f} MiB; after the report (metrics, frames.csv, plots): "
           f"{rss_report:.1f} MiB (peak RSS of the process {peak_rss_mib():.1f} MiB)")
     print(f"frames: {result.counts}; recording {size / 2**20:.1f} MiB ({size / args.frames / 1024:.1f} KiB per frame), "
-          f"footer {'off' if args.no_footer else 'on'}; outputs in {tmp}")
+          f"footer {'off' if args.no_footer else 'on'}{', malloc_trim at checkpoints' if args.malloc_trim else ''}; outputs in {tmp}")
 
 
 def main() -> None:
@@ -279,6 +284,7 @@ def main() -> None:
     p.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help=f"worker processes (default {DEFAULT_WORKERS}, as opnav replay)")
     group = p.add_mutually_exclusive_group()
     group.add_argument("--no-footer", action="store_true", help="save the .rrd without its footer (write_footer=False)")
+    p.add_argument("--malloc-trim", action="store_true", help="call glibc malloc_trim(0) at each checkpoint (diagnosis: heap fragmentation)")
     group.add_argument("--no-logging", action="store_true",
                        help="replay without per-frame Rerun logging, static entities only (diagnosis: the harness's own growth)")  # fmt: skip
     args = parser.parse_args()
