@@ -367,7 +367,7 @@ def log_star_attitude(rec: rr.RecordingStream, frame: Frame, attitude) -> None:
         matched = solve.matched if solve is not None else np.zeros(len(det), dtype=bool)
         for name, mask in (("matched", matched), ("unmatched", ~matched)):
             if mask.any():
-                rec.log(f"{IMAGE}/stars/{name}", rr.Points2D(det.uv_px[mask], colors=[COLORS[f"stars_{name}"]], radii=[4.0]))
+                rec.log(f"{IMAGE}/stars/{name}", rr.Points2D(det.uv_px[mask], colors=PACKED[f"stars_{name}"], radii=[4.0]))
                 present.add(name)
     for name in ("matched", "unmatched"):
         if name not in present:
