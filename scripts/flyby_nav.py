@@ -6,7 +6,7 @@ Usage::
     opnav simulate datasets/mars_flyby.toml -o out/mars_flyby.mcap      # once
     python scripts/flyby_nav.py out/mars_flyby.mcap --out docs/results/flyby_nav \\
         [--photometric lunar_lambert] [--noise-model wide|corrected] [--calibrate-on SIBLING.mcap ...]
-        [--offsets pooled|sun|sun-phase] [--smooth]
+        [--offsets pooled|sun|sun-corr|sun-phase] [--smooth]
 
 Per frame: Du extraction, optionally with the photometric limb-offset correction
 (``ExtractionConfig.photometric``; ``--photometric LAW`` is the reflectance law the correction
