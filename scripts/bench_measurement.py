@@ -104,8 +104,9 @@ def scenarios() -> list[Scenario]:
 
 def calibration_scenarios() -> list[Scenario]:
     """The calibration set of the state-dependent model: other poses, Sun azimuths and phases than
-    :func:`scenarios` (phases 0–150° in 15° steps on both cameras, two border cuts, two oblate
-    bodies), seeded, so that the evaluation scenes are held out as well as their seeds."""
+    :func:`scenarios` (phases 0–150° in 15° steps on both cameras, six border cuts on all four borders
+    and both cameras, two oblate bodies), seeded, so that the evaluation scenes are held out as well as
+    their seeds."""
     moon, jupiter = get_body("Moon"), get_body("Jupiter")
     rng = np.random.default_rng(2024)
     out = []
@@ -119,6 +120,12 @@ def calibration_scenarios() -> list[Scenario]:
     d_moon = _range_for_radius(moon, 240, NARROW)
     out.append(Scenario("cal cut 40°", NARROW, moon, np.eye(3), _direction(NARROW, c - 440, c - 60) * d_moon, 40.0, 180.0))
     out.append(Scenario("cal cut 70°", NARROW, moon, np.eye(3), _direction(NARROW, c + 30, c + 445) * d_moon, 70.0, 90.0))
+    out.append(Scenario("cal cut 25°", NARROW, moon, np.eye(3), _direction(NARROW, c - 50, c - 450) * d_moon, 25.0, 270.0))
+    out.append(Scenario("cal cut 55°", NARROW, moon, np.eye(3), _direction(NARROW, c + 445, c + 70) * d_moon, 55.0, 0.0))
+    out.append(Scenario("cal cut 35° (260 px)", NARROW, moon, np.eye(3),
+                        _direction(NARROW, c - 455, c + 20) * _range_for_radius(moon, 260, NARROW), 35.0, 180.0))
+    out.append(Scenario("cal cut 50° (wide)", WIDE, moon, np.eye(3), _direction(WIDE, c + 20, c + 450) * _range_for_radius(moon, 240, WIDE),
+                        50.0, 90.0))
     for k, (phase, az) in enumerate(((35.0, 120.0), (75.0, 300.0))):
         tilt = Rotation.from_euler("xz", [50.0 + 20 * k, -30.0 + 50 * k], degrees=True).as_matrix()
         out.append(Scenario(f"cal oblate {phase:.0f}°", WIDE, jupiter, tilt,
@@ -186,6 +193,8 @@ def systematic_offsets(sc: Scenario, signal, sensor, sun, *, raw: bool = False):
     quiet = replace(sensor, shot_noise=False, read_noise_e=0.0)
     img = apply_sensor(signal, quiet, np.random.default_rng(0))
     res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sun, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    if not res:
+        raise RuntimeError(f"scenario {sc.name!r}: the noise-free extraction failed ({res.status}: {res.reason})")
     truth = limb_truth(sc.camera, sc.body.radii_m, sc.R_cam_from_body, sc.r_cam_m)
     off = sampson_distance(truth.conic, res.limb_points.uv_ideal_px)
     if raw:
