@@ -66,10 +66,11 @@ def noise_model(method: str) -> EdgeNoiseModel:
     The per-point operator terms of eq. (N1) — window and efficiency κ — are the method's own
     (:data:`METHOD_NOISE`); the scene terms — the texture floor σ_min and the limb-offset consider
     σ₀, σ₁ — come from the wide-field calibration (:data:`NOISE_MODEL`): the methods' own σ₀, σ₁
-    (0.07–0.10 px) were calibrated on smooth bodies, like ``DU_ZERNIKE5``'s 0.08 / 0.07 px, which the
-    textured wide-field frames of replay's datasets raise to 0.36 px for ``du``, and those offsets
-    come from the scene's photometry and texture at the limb, not from the edge operator.  Methods
-    without a model of their own use :data:`NOISE_MODEL` unchanged.
+    (0.05–0.10 px) were calibrated on smooth bodies, like ``DU_ZERNIKE5``'s (0.11 / 0.08 px), which
+    the textured wide-field frames of replay's datasets raise to 0.36 px for ``du``, and those
+    offsets come from the scene's photometry and texture at the limb, not from the edge operator.
+    Methods without a model of their own use :data:`NOISE_MODEL` unchanged
+    (``docs/results/replay.md`` compares the choices on ``datasets/default.toml``).
     """
     own = METHOD_NOISE.get(method)
     if own is None:
