@@ -261,19 +261,19 @@ PHASE_TABLE_DEG = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0, 105.0, 120.0, 135.0,
 """Phase nodes of the calibrated σ(α) tables, deg."""
 
 DU_ZERNIKE5 = EdgeNoiseModel(
-    window_px=5.0, efficiency=1.472, bias_sigma_px=0.1071, harmonic_sigma_px=0.0813, pattern_sigma_px=0.0166,
-    correlation_amplitude=0.836, correlation_length_px=6.23, pattern_correlation_amplitude=0.478,
+    window_px=5.0, efficiency=1.471, bias_sigma_px=0.1058, harmonic_sigma_px=0.0813, pattern_sigma_px=0.0166,
+    correlation_amplitude=0.836, correlation_length_px=6.22, pattern_correlation_amplitude=0.478,
     pattern_correlation_length_px=20.0, phase_deg=PHASE_TABLE_DEG,
     bias_sigma_by_phase_px=(0.1104, 0.1095, 0.1041, 0.1019, 0.1028, 0.1094, 0.1125, 0.1334, 0.2298, 0.3303, 0.3595),
     harmonic_sigma_by_phase_px=(0.0188, 0.0416, 0.0634, 0.0747, 0.0855, 0.0932, 0.093, 0.0993, 0.1714, 0.2465, 0.2682),
     cross_harmonic_sigma_by_phase_px=(0.0016, 0.002, 0.0017, 0.0018, 0.0011, 0.0008, 0.0006, 0.001, 0.0028, 0.0046, 0.0051),
     bias_harmonic_correlation_by_phase=(-0.491, -0.851, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9),
-    short_arc_factor=1.29,
+    short_arc_factor=1.17,
 )  # fmt: skip
 """The model calibrated for the ``du`` pipeline (5×5 Zernike + ML refinement) on rendered smooth
 lunar-Lambert Moons and Jupiters (McEwen L(α), PSF σ 0.8 px, 1024², apparent radius 200–290 px): the
-26 held-out calibration scenes of ``scripts/bench_measurement.py`` (phases 0–150° in 15° steps on a
-narrow and a wide camera, two border cuts, two oblate bodies; seeds 2000–2001), not its evaluation
+30 held-out calibration scenes of ``scripts/bench_measurement.py`` (phases 0–150° in 15° steps on a
+narrow and a wide camera, six border cuts, two oblate bodies; seeds 2000–2001), not its evaluation
 scenes.  κ from the noise part of the per-point offsets (offset minus the noise-free frame's), the
 noise and pattern correlations (eq. N2, N3) from their pair products, σ₀(α), σ₁(α), σ₂(α), ρ₀₁(α)
 from the least-squares offset harmonics about the Sun's image azimuth of the scenes' noise-free
@@ -299,14 +299,14 @@ correlated from frame to frame (``Measurement.offset_sigma_px``).  Reproduce wit
 ``python scripts/calibrate_limb_offsets.py --seeds 6``; numbers in ``docs/results/flyby_nav.md``."""
 
 DU_ZERNIKE5_CORRECTED = EdgeNoiseModel(
-    window_px=5.0, efficiency=1.472, bias_sigma_px=0.0161, harmonic_sigma_px=0.0083, pattern_sigma_px=0.014,
-    correlation_amplitude=0.836, correlation_length_px=6.23, pattern_correlation_amplitude=0.505,
+    window_px=5.0, efficiency=1.471, bias_sigma_px=0.0152, harmonic_sigma_px=0.0083, pattern_sigma_px=0.014,
+    correlation_amplitude=0.836, correlation_length_px=6.22, pattern_correlation_amplitude=0.509,
     pattern_correlation_length_px=4.96, phase_deg=PHASE_TABLE_DEG,
     bias_sigma_by_phase_px=(0.0017, 0.0017, 0.0016, 0.0028, 0.0037, 0.0035, 0.0034, 0.0073, 0.0215, 0.0368, 0.0411),
     harmonic_sigma_by_phase_px=(0.0016, 0.0023, 0.0027, 0.0044, 0.0047, 0.0041, 0.0043, 0.0064, 0.0179, 0.0309, 0.0346),
     cross_harmonic_sigma_by_phase_px=(0.0018, 0.0013, 0.0014, 0.0014, 0.0017, 0.0013, 0.0009, 0.0009, 0.0014, 0.0021, 0.0023),
     bias_harmonic_correlation_by_phase=(-0.304, -0.553, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9),
-    short_arc_factor=2.89,
+    short_arc_factor=3.62,
 )  # fmt: skip
 """As ``DU_ZERNIKE5`` (same calibration scenes and seeds, κ and noise correlation), for points corrected
 with the predicted photometric limb offset (:mod:`opnav.limb_bias`, right reflectance law): the
