@@ -15,14 +15,18 @@ each seed adds sensor noise (``opnav.sensor.apply_sensor``), runs the ``du`` ext
   extraction's own conic position, for comparison;
 - an oracle: the noise-free frame's own limb offsets removed (isolates the random floor).
 
-Calibration first, on separate seeds (``--cal-seeds``, from 1000): the signed distances of the
-extracted (raw or corrected) points to the exact limb conic are fitted per frame with
-b₀ + b₁ cos φ + b₂ sin φ; κ comes from the per-point scatter about that fit, σ₀ from the RMS of the
-frames' mean offsets and σ₁ from the RMS of b₁, b₂ (frames whose arc resolves them) over all
-calibration frames of all scenarios (one scene-agnostic model per pipeline).  The evaluation
-seeds 0…N−1 then use those models.
+Calibration first, never on the evaluation seeds or scenes.  The baseline (pooled, independent
+points; ``--cal-seeds`` from 1000 of the evaluation scenes): the signed distances of the extracted
+points to the exact limb conic fitted per frame with b₀ + b₁ cos φ + b₂ sin φ; κ from the per-point
+scatter about that fit, σ₀ from the RMS of the frames' mean offsets, σ₁ from the RMS of b₁, b₂.  The
+state-dependent models (``calibrate_state``, what ``DU_ZERNIKE5*`` hold) on 30 other scenes
+(``calibration_scenarios``, ``--state-cal-seeds`` from 2000): κ and the noise / pattern correlations
+(eq. N1–N3) from the noisy seeds, σ₀(α), σ₁(α), σ₂(α), ρ₀₁(α) about the Sun's azimuth from the scenes'
+noise-free frames, the short-arc factor from the border cuts and 150° crescents.  The evaluation
+seeds 0…N−1 of the six scenarios then use those models, and ``--random-scenes`` draws new scenes of
+each type (seeds 3000+), where the consider σs' χ² bounds apply.
 
-    python scripts/bench_measurement.py --seeds 100 --cal-seeds 10 --mismatch-seeds 30
+    python scripts/bench_measurement.py --seeds 100 --cal-seeds 10 --mismatch-seeds 30 --random-scenes 100
 """
 
 from __future__ import annotations
