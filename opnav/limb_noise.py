@@ -344,7 +344,7 @@ def edge_sigma_px(
 def spherical_correlation(distance_px: ArrayLike, amplitude: float, length_px: float) -> F64:
     """ρ(d) of eq. (N2) for distances d > 0 (px): a (1 − 3d/2L + d³/2L³) inside L, 0 outside."""
     x = np.asarray(distance_px, dtype=np.float64) / length_px
-    return np.where(x < 1.0, amplitude * (1.0 - 1.5 * x + 0.5 * x**3), 0.0)
+    return np.where(x < 1.0, amplitude * (1.0 - x * (1.5 - 0.5 * x * x)), 0.0)  # x*x, not x**3: pow is slow
 
 
 def limb_point_correlation(uv_px: ArrayLike, sigma_px: ArrayLike, *, model: EdgeNoiseModel) -> sparse.csr_matrix | None:
