@@ -15,7 +15,7 @@ each seed adds sensor noise (``opnav.sensor.apply_sensor``), runs the ``du`` ext
   extraction's own conic position, for comparison;
 - an oracle: the noise-free frame's own limb offsets removed (isolates the random floor).
 
-Calibration first, never on the evaluation seeds or scenes.  The baseline (pooled, independent
+Calibration first, never on the evaluation seeds.  The baseline (pooled, independent
 points; ``--cal-seeds`` from 1000 of the evaluation scenes): the signed distances of the extracted
 points to the exact limb conic fitted per frame with b₀ + b₁ cos φ + b₂ sin φ; κ from the per-point
 scatter about that fit, σ₀ from the RMS of the frames' mean offsets, σ₁ from the RMS of b₁, b₂.  The
