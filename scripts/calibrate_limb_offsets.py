@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from opnav.extraction import ExtractionConfig, PhotometricModel, extract
-from opnav.limb_noise import DU_ZERNIKE5
+from opnav.limb_noise import DU_ZERNIKE5_WIDE
 from opnav.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.measurement import measure_limb_points
 from opnav.render import OpticsConfig, SurfaceConfig
@@ -107,7 +107,7 @@ def main() -> None:
         for radius in RADII
     }  # fmt: skip
     frames = [f for fs in by_radius.values() for f in fs]
-    base = replace(DU_ZERNIKE5, bias_sigma_px=0.0, harmonic_sigma_px=0.0)
+    base = replace(DU_ZERNIKE5_WIDE, min_sigma_px=0.0, bias_sigma_px=0.0, harmonic_sigma_px=0.0)  # its κ and window, terms re-fitted
     floor = bisect(lambda x: median_nis(frames, replace(base, min_sigma_px=x)), 1.0, 0.0, 1.0)
     base = replace(base, min_sigma_px=floor)
     print(f"per-point floor σ_min = {floor:.3f} px (median NIS 1 over {len(frames)} frames; κ = {base.efficiency})\n")
