@@ -37,9 +37,11 @@ from replay.stages import ATTITUDES, build_pipeline
 
 MEASUREMENTS = ("los-diameter", "pixel", "horizon")
 WEB_PORT = 9090  # --serve-web: HTTP port of the web viewer (Rerun's default)
-DEFAULT_WORKERS = 1
-"""``--workers`` default: one forked process runs extraction and measurement of the next frames
-while this one filters and logs (the fastest here, ``docs/results/replay.md``)."""
+DEFAULT_WORKERS = 2
+"""``--workers`` default: two forked processes run extraction and measurement of the next frames
+(4 in flight) while this one decodes, filters and logs.  With logging to a file at 1024² it was the
+fastest of 0, 1 and 2 processes and 2 threads in every paired run here: 37.1 frames/s against 32.6
+with one process at load 1.2–1.3, +1 % to +34 % at load 2–8 (``docs/results/replay.md``)."""
 
 
 @dataclass(frozen=True)

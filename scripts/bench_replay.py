@@ -9,7 +9,7 @@ Usage::
 ``throughput`` simulates ``--frames`` frames of ``datasets/default.toml`` (1024², Mars) once, warms
 the extraction's tables, then replays the file in the same process, in turn: decode only (the
 reader alone), Du + Rerun logging to a file in-process (``--workers 0``: the baseline), the same
-with 1 forked worker process (the product default; also with 4 frames in flight instead of 2) and 2,
+with 1 forked worker process (also with 4 frames in flight instead of 2) and 2 (the product default),
 and with 2 worker threads, Du without logging, and Canny + ``fitEllipse`` with logging.  It prints
 per-stage medians of wall and CPU milliseconds per frame (CPU: ``time.thread_time`` of the thread
 that ran the stage, so extraction and measurement are the worker's), the main process's CPU per
@@ -152,9 +152,9 @@ def decode_only(path: Path) -> dict:
 THROUGHPUT_RUNS = (
     ("decode only (reader)", None, False, Workers(0)),
     ("du + logging, in-process (baseline)", "du", True, Workers(0)),
-    ("du + logging, 1 worker process (default)", "du", True, Workers(1, "process")),
+    ("du + logging, 1 worker process", "du", True, Workers(1, "process")),
     ("du + logging, 1 worker process, 4 frames in flight", "du", True, Workers(1, "process", in_flight=4)),
-    ("du + logging, 2 worker processes", "du", True, Workers(2, "process")),
+    ("du + logging, 2 worker processes (default)", "du", True, Workers(2, "process")),
     ("du + logging, 2 worker threads", "du", True, Workers(2, "thread")),
     ("du, no logging, 1 worker process", "du", False, Workers(1, "process")),
     ("du, no logging, in-process", "du", False, Workers(0)),
