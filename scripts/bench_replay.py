@@ -3,7 +3,7 @@
 Usage::
 
     python scripts/bench_replay.py throughput [--frames 48] [--repeats 1]
-    python scripts/bench_replay.py memory [--frames 10000] [--width 128] [--image-every 500] [--workers 1] [--no-footer | --no-logging]
+    python scripts/bench_replay.py memory [--frames 10000] [--width 128] [--image-every 500] [--workers N] [--no-footer | --no-logging]
                                          [--malloc-trim]
 
 ``throughput`` simulates ``--frames`` frames of ``datasets/default.toml`` (1024², Mars) once, warms
@@ -25,8 +25,8 @@ history, ``--workers`` forked workers, logging through the column batcher) throu
 logging to a file, images logged every ``--image-every`` frames (``--no-footer``: the ``.rrd``
 without its footer; ``--no-logging``: no per-frame Rerun logging, to tell its share of the growth;
 ``--malloc-trim``: glibc's free heap pages returned before each checkpoint, to tell fragmentation
-from live memory), then writes the report.  It prints the resident memory (RSS, from /proc/PID/statm) of the replay
-process and of its worker at checkpoints, with pyarrow's allocated bytes (the column batcher's
+from live memory), then writes the report.  It prints the resident memory (RSS, from
+/proc/PID/statm) of the replay process and of its workers at checkpoints, with pyarrow's allocated bytes (the column batcher's
 buffers) and Python's allocated block count beside it to tell where growth sits.  Checkpoints at
 multiples of 1,000 frames fall right after a flush of the column batcher (500 frames per chunk),
 when RSS is at a transient high (±10 MiB from one checkpoint to the next); the RSS is also sampled
@@ -57,10 +57,10 @@ from opnav.mcap_format import DatasetReader, write_dataset
 from opnav.scenario import parse_scenario
 from opnav.simulator import simulate
 from replay import rerun_log
-from replay.rerun_columns import DEFAULT_FRAMES
 from replay.harness import RowSpool, Selection, Workers, analyse, run_replay
 from replay.replay_cmd import DEFAULT_WORKERS, ReplayOptions
 from replay.report import write_report
+from replay.rerun_columns import DEFAULT_FRAMES
 from replay.stages import build_pipeline
 
 REPO = Path(__file__).resolve().parent.parent
