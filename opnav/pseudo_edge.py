@@ -17,7 +17,16 @@ Eq. 11 alone lets texture edges and star edges through, so a candidate must also
 - be farther than ``border_px`` from the image border (drops the straight cut of a body that
   leaves the field).
 
-When the phase angle is below ``full_phase_rad`` the whole limb is lit and eq. 11 is skipped.
+At small phase eq. 11 needs no special case.  For a Sun behind the camera (s_z < 0) ŝ_img points away
+from v = (s_x/s_z, s_y/s_z), the image of the antisolar direction −s, which lies α from the body centre
+(α: phase angle).  So v is inside the disk iff α < θ = asin(R/d), the apparent angular radius; then
+every outward limb normal points away from v and the whole limb passes, with
+min over the limb of n̂ · ŝ_img = √(1 − (α/θ)²) (narrow field; checked on the analytic limb conic).
+That is the exact "whole limb lit" condition: a limb point lies 90° − θ from the body → camera
+direction, so min p̂ · ŝ = cos(90° − θ + α) > 0 iff α < θ.  For α > θ the anti-Sun side of the outline
+is terminator, r (1 − cos(α − θ)) px inside the limb (r: limb radius, px), and eq. 11 removes it (a
+fixed "full below 10°" skip of eq. 11 kept it: docs/results/extraction.md).  ``cos_min`` also drops
+the grazing, dim limb for α > θ √(1 − cos_min²) (0.98 θ at cos_min = 0.2).
 """
 
 from __future__ import annotations
@@ -42,13 +51,6 @@ def sun_direction_px(camera: Camera, uv: F64, sun_dir_cam: F64) -> F64:
     return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
 
 
-def phase_angle(camera: Camera, uv_center: F64, sun_dir_cam: F64) -> float:
-    """Sun–body–camera angle, rad, with the body along the ray through ``uv_center``."""
-    los = camera.pixel_to_ray(np.asarray(uv_center, dtype=np.float64)[None])[0]
-    s = np.asarray(sun_dir_cam, dtype=np.float64)
-    return float(np.arccos(np.clip(-los @ s / np.linalg.norm(s), -1.0, 1.0)))
-
-
 def remove_pseudo_edges(
     image: F64,
     camera: Camera,
@@ -60,7 +62,6 @@ def remove_pseudo_edges(
     probe_px: float = 4.0,
     band_px: int = 3,
     border_px: int = 4,
-    full_phase_rad: float = np.radians(10.0),
 ) -> PseudoEdgeRemoval:
     """Classify edge candidates into limb (kept) and pseudo-edges (removed).
 
@@ -72,7 +73,7 @@ def remove_pseudo_edges(
     edges : EdgeCandidates
     sun_dir_cam : ndarray (3,) or None
         Direction from the body towards the Sun, camera frame. None: skip eq. 11.
-    cos_min, probe_px, band_px, border_px, full_phase_rad
+    cos_min, probe_px, band_px, border_px
         See the module note.
 
     Returns
@@ -97,7 +98,7 @@ def remove_pseudo_edges(
 
     sun_px = None
     sun_side = np.zeros(n, dtype=bool)
-    if sun_dir_cam is not None and phase_angle(camera, seg.blob_centroid_px, sun_dir_cam) > full_phase_rad:
+    if sun_dir_cam is not None:
         s_img = sun_direction_px(camera, uv, sun_dir_cam) if n else np.zeros((0, 2))
         sun_side = np.einsum("ij,ij->i", outward, s_img) <= cos_min  # eq. 11 with a margin
         sun_px = sun_direction_px(camera, seg.blob_centroid_px[None], sun_dir_cam)[0]

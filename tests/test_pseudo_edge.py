@@ -11,7 +11,7 @@ from opnav.render import SurfaceConfig
 
 
 def small(name, **kw):
-    return LimbScenario(name, size=256, focal_px=4000.0, radius_px=70.0, center_px=(128.4, 120.7), **kw)
+    return LimbScenario(name, **{"size": 256, "focal_px": 4000.0, "radius_px": 70.0, "center_px": (128.4, 120.7), **kw})
 
 
 @pytest.mark.parametrize(
@@ -42,3 +42,56 @@ def test_without_sun_direction_the_terminator_stays():
     sc = build(small("crescent_nosun", phase_deg=120.0))
     res = extract(noisy_image(sc, 0), sc.camera, ExtractionConfig(msac_iterations=50), sun_dir_cam=None)
     assert res.pseudo_edges.sun_dir_px is None and res.pseudo_edges.reason_counts["sun_side"] == 0
+
+
+def _limb_harmonics(sc, res):
+    """Fit-centre error (px) and b₀, b₁, b₂ (px) of the kept limb points' signed distances to the analytic
+    limb conic, b₁ along the Sun's azimuth."""
+    lp = res.limb_points
+    d = sampson_distance(sc.truth.conic, lp.uv_ideal_px)
+    psi = np.radians(sc.scenario.sun_azimuth_deg)
+    phi = np.arctan2(lp.normal[:, 1], lp.normal[:, 0]) - psi
+    b = np.linalg.lstsq(np.stack([np.ones_like(phi), np.cos(phi), np.sin(phi)], axis=1), d, rcond=None)[0]
+    return float(np.linalg.norm(res.fit.ellipse.center_px - sc.truth.ellipse.center_px)), b
+
+
+@pytest.mark.parametrize("phase_deg", [6.0, 9.0])
+def test_near_full_disk_above_the_angular_radius_drops_the_terminator(phase_deg):
+    # θ = atan(100/4000) = 1.43° < α < 10°: the anti-Sun side of the outline is terminator, up to
+    # r (1 − cos(α − θ)) = 0.3 / 0.9 px inside the limb; the old fixed-10° rule kept it (centre 0.39 / 0.77 px off)
+    sc = build(small("near_full", phase_deg=phase_deg, sun_azimuth_deg=30.0, radius_px=100.0))
+    assert np.degrees(sc.truth.apparent_radius_rad) < phase_deg
+    for seed in range(3):
+        res = extract(noisy_image(sc, seed), sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam)
+        centre_err, b = _limb_harmonics(sc, res)
+        assert centre_err < 0.2 and abs(b[1]) < 0.15, (seed, centre_err, b)
+        assert res.pseudo_edges.reason_counts["sun_side"] > 100
+
+
+@pytest.mark.parametrize(("focal_px", "phase_deg"), [(4000.0, 0.8), (400.0, 8.0)])
+def test_phase_below_the_angular_radius_keeps_the_whole_limb(focal_px, phase_deg):
+    # α < θ (1.43° at f = 4000 px, 14° at f = 400 px): every limb point is lit, eq. 11 is skipped
+    sc = build(small("full", focal_px=focal_px, radius_px=100.0, phase_deg=phase_deg, sun_azimuth_deg=30.0))
+    assert phase_deg < np.degrees(sc.truth.apparent_radius_rad)
+    res = extract(noisy_image(sc, 0), sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam)
+    assert res.pseudo_edges.reason_counts["sun_side"] == 0
+    phi = np.sort(np.arctan2(res.limb_points.normal[:, 1], res.limb_points.normal[:, 0]))
+    assert np.max(np.diff(np.r_[phi, phi[0] + 2 * np.pi])) < np.radians(5.0)  # normals all round the limb
+    centre_err, b = _limb_harmonics(sc, res)
+    assert centre_err < 0.2 and abs(b[1]) < 0.15, (centre_err, b)
+
+
+@pytest.mark.parametrize("ratio", [0.0, 0.5, 0.9, 0.99, 1.05, 1.5])
+def test_sun_side_test_passes_the_whole_limb_iff_phase_below_angular_radius(ratio):
+    # analytic limb conic of a sphere, θ = 1.43°: min over the limb of n̂ · ŝ_img = √(1 − (α/θ)²) for α < θ
+    # (the antisolar point inside the disk); for α > θ part of the outline faces away from the Sun
+    sc = build(small("geom", phase_deg=ratio * np.degrees(np.arctan(100.0 / 4000.0)), sun_azimuth_deg=30.0, radius_px=100.0))
+    p = sc.truth.ellipse.points(3600)
+    n = (np.c_[p, np.ones(len(p))] @ sc.truth.conic.T)[:, :2]
+    n /= np.linalg.norm(n, axis=1, keepdims=True) * np.sign(np.einsum("ij,ij->i", n, p - sc.truth.ellipse.center_px))[:, None]
+    c = np.einsum("ij,ij->i", n, sun_direction_px(sc.camera, p, sc.sun_dir_cam)).min()
+    rho = np.radians(sc.scenario.phase_deg) / sc.truth.apparent_radius_rad
+    if rho < 1.0:
+        assert abs(c - np.sqrt(1.0 - rho**2)) < 0.01, (c, rho)
+    else:
+        assert c < -0.9, (c, rho)
