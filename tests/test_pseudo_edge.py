@@ -70,7 +70,7 @@ def test_near_full_disk_above_the_angular_radius_drops_the_terminator(phase_deg)
 
 @pytest.mark.parametrize(("focal_px", "phase_deg"), [(4000.0, 0.8), (400.0, 8.0)])
 def test_phase_below_the_angular_radius_keeps_the_whole_limb(focal_px, phase_deg):
-    # α < θ (1.43° at f = 4000 px, 14° at f = 400 px): every limb point is lit, eq. 11 is skipped
+    # α < θ (1.43° at f = 4000 px, 14° at f = 400 px): every limb point is lit and passes eq. 11
     sc = build(small("full", focal_px=focal_px, radius_px=100.0, phase_deg=phase_deg, sun_azimuth_deg=30.0))
     assert phase_deg < np.degrees(sc.truth.apparent_radius_rad)
     res = extract(noisy_image(sc, 0), sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam)
