@@ -5,7 +5,8 @@ so that replay can log every stage to Rerun:
 
     segmentation (§3)  →  Prewitt + NMS (eq. 5–9)  →  sun-side pseudo-edge removal (eq. 10–11)
     →  sub-pixel relocation (Zernike eq. 12–25 + profile refinement, or a baseline)
-    →  Halir–Flusser + MSAC (eq. 26–36)  →  [with a body: shape-constrained refit, 3 unknowns]
+    →  Halir–Flusser + MSAC (eq. 26–36)  →  [with a body: shape-constrained refit, 3 unknowns;
+       seeded from a RANSAC circle when a short arc's conic is not an ellipse]
     →  perspective-exact LOS / position from the conic and the body shape (``opnav.conic_los``)
 
 Methods (``ExtractionConfig.method``):
@@ -145,6 +146,9 @@ class ExtractionConfig:
         Number of random 5-point samples.
     msac_threshold_px : float
         MSAC inlier threshold on the Sampson (approximately geometric) distance, px.
+    circle_threshold_px : float
+        With a ``body``, when the general conic is not an ellipse (short arcs): inlier threshold of the
+        RANSAC circle that seeds the constrained fit instead, px (covers the limb's departure from a circle).
     seed : int
         Seed of MSAC's sampler (same seed, same result).
     canny_low, canny_high : float
@@ -177,6 +181,7 @@ class ExtractionConfig:
     shape_constrained_fit: bool = True
     msac_iterations: int = 200
     msac_threshold_px: float = 0.5
+    circle_threshold_px: float = 2.0
     seed: int = 0
     canny_low: float = 0.5
     canny_high: float = 1.0
@@ -189,6 +194,8 @@ class ExtractionConfig:
             raise ValueError(f"ExtractionConfig.zernike_size must be 5 or 7, got {self.zernike_size!r}")
         if self.opening_px < 1:
             raise ValueError(f"ExtractionConfig.opening_px must be >= 1, got {self.opening_px!r}")
+        if not (np.isfinite(self.circle_threshold_px) and self.circle_threshold_px > 0):
+            raise ValueError(f"ExtractionConfig.circle_threshold_px must be > 0, got {self.circle_threshold_px!r}")
         if self.msac_iterations < 1:
             raise ValueError(f"ExtractionConfig.msac_iterations must be >= 1, got {self.msac_iterations!r}")
         if self.edge_blur_px is not None and not (np.isfinite(self.edge_blur_px) and self.edge_blur_px >= 0):
@@ -406,6 +413,8 @@ def _finish(method, camera, config, body, R_cam_from_body, points, timings, stag
         points.uv_ideal_px, iterations=config.msac_iterations, threshold_px=config.msac_threshold_px, seed=config.seed
     )
     timings["fit"] = 1e3 * (time.perf_counter() - t0)
+    if not fit and fit.reason.startswith("not_an_ellipse") and body is not None and config.shape_constrained_fit:
+        return _constrained_from_circle(method, camera, config, body, R_cam_from_body, points, fit.reason, timings, stages)
     if not fit:
         return _fail(method, fit.reason, timings, limb_points=points, **stages)
     t0 = time.perf_counter()
@@ -416,16 +425,42 @@ def _finish(method, camera, config, body, R_cam_from_body, points, timings, stag
         R_cam_from_body=R_cam_from_body,
     )
     if body is not None and config.shape_constrained_fit:
-        fit, meas = _shape_constrained(camera, config, body, R_cam_from_body, points, fit, meas)
+        refit = _shape_constrained(camera, config, body, R_cam_from_body, points, fit.inliers, meas.position_cam_m, fit.n_iterations)
+        if refit is not None:
+            fit, meas = refit
     timings["measure"] = 1e3 * (time.perf_counter() - t0)
     return ExtractionResult(
         method=method, status="ok", reason="", limb_points=points, fit=fit, measurement=meas, timings_ms=timings, **stages
     )
 
 
-def _shape_constrained(camera, config, body, R_cam_from_body, points, fit, meas):
-    """Refit the MSAC inliers as the exact limb of the known ellipsoid (3 unknowns, ``conic_los.fit_position``),
-    re-select inliers at the MSAC threshold once, and return the updated fit and measurement."""
+def _constrained_from_circle(method, camera, config, body, R_cam_from_body, points, reason, timings, stages):
+    """The general conic of a short arc is not an ellipse: seed the body-constrained limb fit from a
+    RANSAC circle of the points instead (``opnav.circle_fit``; centre → line of sight, radius → range),
+    then refit as :func:`_shape_constrained` does; fails with the conic's reason when that gives no limb."""
+    from opnav.circle_fit import ransac_circle
+
+    t0 = time.perf_counter()
+    rc = ransac_circle(points.uv_ideal_px, n_tests=config.msac_iterations, d_min_px=config.circle_threshold_px)
+    if not rc or rc.inliers.sum() < 6:
+        return _fail(method, reason, timings, limb_points=points, **stages)
+    c = rc.circle
+    los = camera.K_inv @ np.array([c.center_px[0], c.center_px[1], 1.0])
+    r0 = los / np.linalg.norm(los) * body.mean_radius_m / np.sin(np.arctan(c.radius_px / camera.fx))
+    refit = _shape_constrained(camera, config, body, R_cam_from_body, points, rc.inliers, r0, rc.n_tests)
+    timings["fit"] += 1e3 * (time.perf_counter() - t0)
+    if refit is None:
+        return _fail(method, reason, timings, limb_points=points, **stages)
+    fit, meas = refit
+    return ExtractionResult(
+        method=method, status="ok", reason="", limb_points=points, fit=fit, measurement=meas, timings_ms=timings, **stages
+    )
+
+
+def _shape_constrained(camera, config, body, R_cam_from_body, points, inliers, r, n_iterations):
+    """Refit the ``inliers`` as the exact limb of the known ellipsoid from the position ``r`` (m; 3 unknowns,
+    ``conic_los.fit_position``), re-select inliers at the MSAC threshold once, and return the new fit and
+    measurement, or None when fewer than 6 inliers are left."""
     from opnav.conic_los import fit_position, measure_from_conic
     from opnav.ellipse_fit import sampson_distance
     from opnav.geometry import conic_to_ellipse, limb_conic
@@ -433,8 +468,6 @@ def _shape_constrained(camera, config, body, R_cam_from_body, points, fit, meas)
     R = np.eye(3) if R_cam_from_body is None else np.asarray(R_cam_from_body, dtype=np.float64)
     A = body.shape_matrix(R)
     uv = points.uv_ideal_px
-    inliers = fit.inliers
-    r = meas.position_cam_m
     for _ in range(2):
         r = fit_position(uv[inliers], camera, body.radii_m, R, r)
         conic = limb_conic(camera, A, r)
@@ -443,12 +476,12 @@ def _shape_constrained(camera, config, body, R_cam_from_body, points, fit, meas)
         unchanged = np.array_equal(selected, inliers)
         inliers = selected
         if inliers.sum() < 6:
-            return fit, meas
+            return None
         if unchanged:  # refitting the same points from their optimum would not move it
             break
     rms = float(np.sqrt(np.mean(d[inliers] ** 2)))
     new_fit = LimbFit(conic=conic, ellipse=conic_to_ellipse(conic), inliers=inliers, rms_residual_px=rms,
-                      n_iterations=fit.n_iterations)
+                      n_iterations=n_iterations)
     return new_fit, measure_from_conic(conic, camera, radii_m=body.radii_m, R_cam_from_body=R)
 
 

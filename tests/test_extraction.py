@@ -5,9 +5,10 @@ import pytest
 
 from opnav.bodies import get_body
 from opnav.camera import Camera
-from opnav.ellipse_fit import sampson_distance
+from opnav.ellipse_fit import msac_ellipse, sampson_distance
 from opnav.extraction import METHODS, ExtractionConfig, LimbExtractor, PhotometricModel, extract
 from opnav.limb_scenarios import LimbScenario, build, noisy_image
+from opnav.measurement import measure_extraction
 from opnav.render import SurfaceConfig
 
 
@@ -114,6 +115,8 @@ def test_body_exceeding_the_image_and_too_few_points():
 def test_misuse_raises():
     with pytest.raises(ValueError, match="method"):
         ExtractionConfig(method="sobel")
+    with pytest.raises(ValueError, match="circle_threshold_px"):
+        ExtractionConfig(circle_threshold_px=0.0)
     with pytest.raises(ValueError, match="sun_dir_cam"):
         extract(_disk(30), CAM, sun_dir_cam=[0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="camera"):
@@ -157,6 +160,29 @@ def test_shape_constrained_fit_on_a_cut_body():
     assert e_shaped < 0.1 and e_shaped < e_free
     d = sampson_distance(shaped.fit.conic, shaped.limb_points.uv_ideal_px[shaped.fit.inliers])
     assert np.sqrt(np.mean(d**2)) < 0.1
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_short_arc_without_an_ellipse_falls_back_to_the_known_shape(seed):
+    # one ~35 px lit arc of a 250 px Moon cut by the right border (a scene of bench_measurement's
+    # "cut by border" type): the general conic is a hyperbola, the known shape still gives the limb
+    s = LimbScenario("t_short_arc", focal_px=5852.2, radius_px=250.0, center_px=(965.0, 566.0), phase_deg=34.4,
+                     sun_azimuth_deg=-4.4)
+    sc = build(s)
+    img = noisy_image(sc, seed)
+    free = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam)
+    assert free.status == "not_an_ellipse"
+    assert msac_ellipse(free.limb_points.uv_ideal_px).reason.startswith("not_an_ellipse")
+    kw = dict(sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    assert extract(img, sc.camera, ExtractionConfig(shape_constrained_fit=False), **kw).status == "not_an_ellipse"
+    res = extract(img, sc.camera, ExtractionConfig(), **kw)
+    assert res.status == "ok" and res.fit.inliers.sum() >= 30
+    m = measure_extraction(0, sc.camera, res, image=img, radii_m=sc.body.radii_m, R_cam_from_body=sc.R_cam_from_body,
+                           gain_e_per_dn=sc.sensor.gain_e_per_dn)
+    e = res.measurement.center_px - sc.truth.center_px
+    assert np.sqrt(e @ np.linalg.solve(m.center_cov_px2, e)) < 3.0  # the limb's σ: ~1 px across, ~7 px along the arc
+    assert np.linalg.norm(e) < 8.0
+    assert abs(res.measurement.range_m - np.linalg.norm(sc.r_cam_m)) < 3.0 * m.range_sigma_m
 
 
 @pytest.fixture(scope="module")
