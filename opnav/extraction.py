@@ -460,7 +460,7 @@ def _constrained_from_circle(method, camera, config, body, R_cam_from_body, poin
 def _shape_constrained(camera, config, body, R_cam_from_body, points, inliers, r, n_iterations):
     """Refit the ``inliers`` as the exact limb of the known ellipsoid from the position ``r`` (m; 3 unknowns,
     ``conic_los.fit_position``), re-select inliers at the MSAC threshold once, and return the new fit and
-    measurement, or None when fewer than 6 inliers are left."""
+    measurement, or None when fewer than 6 inliers are left or the fitted limb is not an ellipse."""
     from opnav.conic_los import fit_position, measure_from_conic
     from opnav.ellipse_fit import sampson_distance
     from opnav.geometry import conic_to_ellipse, limb_conic
@@ -479,9 +479,12 @@ def _shape_constrained(camera, config, body, R_cam_from_body, points, inliers, r
             return None
         if unchanged:  # refitting the same points from their optimum would not move it
             break
+    try:
+        ellipse = conic_to_ellipse(conic)
+    except ValueError:  # the fit converged to a position whose limb is not an ellipse: no limb
+        return None
     rms = float(np.sqrt(np.mean(d[inliers] ** 2)))
-    new_fit = LimbFit(conic=conic, ellipse=conic_to_ellipse(conic), inliers=inliers, rms_residual_px=rms,
-                      n_iterations=n_iterations)
+    new_fit = LimbFit(conic=conic, ellipse=ellipse, inliers=inliers, rms_residual_px=rms, n_iterations=n_iterations)
     return new_fit, measure_from_conic(conic, camera, radii_m=body.radii_m, R_cam_from_body=R)
 
 

@@ -185,6 +185,25 @@ def test_short_arc_without_an_ellipse_falls_back_to_the_known_shape(seed):
     assert abs(res.measurement.range_m - np.linalg.norm(sc.r_cam_m)) < 3.0 * m.range_sigma_m
 
 
+def test_constrained_fit_without_an_elliptic_limb_is_a_failure_not_an_exception(monkeypatch):
+    # the short-arc fallback's position fit can converge where the limb conic is not definite
+    # (conic_to_ellipse raises, as it did on a random border cut of bench_measurement): that must end
+    # as the conic's not_an_ellipse failure, as without the fallback, not as an exception
+    import opnav.geometry
+
+    def not_definite(conic):
+        raise ValueError("conic is not an ellipse (its 2×2 block is not definite)")
+
+    s = LimbScenario("t_short_arc", focal_px=5852.2, radius_px=250.0, center_px=(965.0, 566.0), phase_deg=34.4,
+                     sun_azimuth_deg=-4.4)
+    sc = build(s)
+    img = noisy_image(sc, 0)
+    monkeypatch.setattr(opnav.geometry, "conic_to_ellipse", not_definite)
+    res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                  R_cam_from_body=sc.R_cam_from_body)
+    assert res.status == "not_an_ellipse" and res.measurement is None
+
+
 @pytest.fixture(scope="module")
 def crescent():
     return build(LimbScenario("t_cres", size=320, focal_px=4000.0, radius_px=90.0, center_px=(150.3, 170.6),
