@@ -49,7 +49,7 @@ from opnav.ellipse_fit import sampson_distance
 from opnav.extraction import ExtractionConfig, extract
 from opnav.geometry import limb_truth
 from opnav.horizon import harmonic_basis, offset_modes
-from opnav.limb_bias import LimbOffsetProfile, correct_limb_points, predict_limb_offsets
+from opnav.limb_bias import LimbOffsetProfile, predict_limb_offsets
 from opnav.limb_noise import (
     EdgeNoiseModel,
     LimbIllumination,
