@@ -39,12 +39,11 @@ from numpy.typing import NDArray
 from opnav.bodies import BODIES, Body, body_from_radii
 from opnav.extraction import METHODS, ExtractionConfig, ExtractionResult, extract
 from opnav.frame import DatasetInfo, Frame
-from opnav.limb_noise import DU_ZERNIKE5_WIDE, EdgeNoiseModel, estimate_noise_dn
-from opnav.measurement import Measurement, measure_limb_points
-from opnav.mortari import MORTARI_NOISE
+from opnav.limb_noise import DU_ZERNIKE5, DU_ZERNIKE5_WIDE, EdgeNoiseModel, estimate_noise_dn
+from opnav.measurement import Measurement, default_noise_model, measure_limb_points
 from opnav.star_attitude import StarAttitude, star_attitude, with_attitude_covariance
 from opnav.star_catalog import StarCatalog, dataset_catalog
-from opnav.zhang import ZHANG_NOISE, StarDetections, detect_stars
+from opnav.zhang import StarDetections, detect_stars
 
 from filter.ekf import NavConfig, NavFilter
 from filter.models import ModelKind, attitude_sigmas
@@ -56,24 +55,22 @@ NOISE_MODEL: EdgeNoiseModel = DU_ZERNIKE5_WIDE
 which have no calibration of their own): the ``du`` model with the texture floor and the systematic
 limb-offset consider terms calibrated on rendered wide-field frames of 20–300 px apparent radius."""
 
-METHOD_NOISE: dict[str, EdgeNoiseModel] = {"mortari": MORTARI_NOISE, "zhang": ZHANG_NOISE}
-"""Methods with an edge-noise model of their own (window and κ calibrated on smooth rendered bodies)."""
-
 
 def noise_model(method: str) -> EdgeNoiseModel:
     """Limb-point noise model of ``method``'s measurements in replay.
 
     The per-point operator terms of eq. (N1) — window and efficiency κ — are the method's own
-    (:data:`METHOD_NOISE`); the scene terms — the texture floor σ_min and the limb-offset consider
-    σ₀, σ₁ — come from the wide-field calibration (:data:`NOISE_MODEL`): the methods' own σ₀, σ₁
-    (0.05–0.10 px) were calibrated on smooth bodies, like ``DU_ZERNIKE5``'s (0.11 / 0.08 px), which
-    the textured wide-field frames of replay's datasets raise to 0.36 px for ``du``, and those
-    offsets come from the scene's photometry and texture at the limb, not from the edge operator.
+    (:func:`opnav.measurement.default_noise_model`: ``mortari`` and ``zhang``); the scene terms — the
+    texture floor σ_min and the limb-offset consider σ₀, σ₁ — come from the wide-field calibration
+    (:data:`NOISE_MODEL`): the methods' own σ₀, σ₁ (0.05–0.10 px) were calibrated on smooth bodies, like
+    ``DU_ZERNIKE5``'s (0.11 / 0.08 px), which the textured wide-field frames of replay's datasets raise to
+    0.36 px for ``du``, and those offsets come from the scene's photometry and texture at the limb, not
+    from the edge operator.
     Methods without a model of their own use :data:`NOISE_MODEL` unchanged
     (``docs/results/replay.md`` compares the choices on ``datasets/default.toml``).
     """
-    own = METHOD_NOISE.get(method)
-    if own is None:
+    own = default_noise_model(method)
+    if own is DU_ZERNIKE5:  # du and the methods that borrow its model
         return NOISE_MODEL
     return replace(NOISE_MODEL, window_px=own.window_px, efficiency=own.efficiency)
 
