@@ -54,7 +54,10 @@ the intensity edge from the geometric limb follows the local incidence at the li
 with α.  :meth:`EdgeNoiseModel.offset_sigmas` interpolates a table σ₀(α), σ₁(α) (harmonic along
 φ_sun) and σ₂(α) (across it) calibrated on rendered frames of the model's photometric state
 (reflectance law, PSF, corrected or not), and falls back to the pooled isotropic constants when the
-illumination is unknown; :class:`LimbIllumination` carries α and φ_sun.
+illumination is unknown; :class:`LimbIllumination` carries α, φ_sun and the apparent angular radius θ.
+More exactly the incidence along the limb is cos i(φ) = sin θ cos α + cos θ sin α cos(φ − φ_sun): the
+whole limb is lit iff α < θ, and near α ≈ θ (a full disk seen from far) the anti-Sun limb is grazing, so
+the table may be two-dimensional, σ(θ, α) (:attr:`EdgeNoiseModel.angular_radius_deg`).
 """
 
 from __future__ import annotations
@@ -103,13 +106,20 @@ class EdgeNoiseModel:
         a_n and L_n (px) of the along-limb correlation of the noise part (eq. N2, N3); L = 0: independent.
     pattern_correlation_amplitude, pattern_correlation_length_px : float
         a_p and L_p (px) of the pattern part's correlation (eq. N3).
-    phase_deg, bias_sigma_by_phase_px, harmonic_sigma_by_phase_px, cross_harmonic_sigma_by_phase_px : tuple of float
+    phase_deg, bias_sigma_by_phase_px, harmonic_sigma_by_phase_px, cross_harmonic_sigma_by_phase_px : tuple
         Table σ₀(α), σ₁(α), σ₂(α) of the offset one-sigmas against the phase angle (deg, increasing):
         b₀, the harmonic towards the Sun's image azimuth and the one across it; used by
-        :meth:`offset_sigmas` when the illumination is known; empty: the pooled constants.
-    bias_harmonic_correlation_by_phase : tuple of float
-        Correlation ρ₀₁(α) of b₀ and b₁ on the lit arc (the table's phases; empty: 0), see
-        :meth:`offset_covariance`.
+        :meth:`offset_sigmas` when the illumination is known; empty: the pooled constants.  With
+        ``angular_radius_deg`` each table is one row of floats per θ node (σ(θ, α)).
+    bias_harmonic_correlation_by_phase : tuple
+        Correlation ρ₀₁(α) of b₀ and b₁ on the lit arc (the table's phases, rows per θ node as above;
+        empty: 0), see :meth:`offset_covariance`.
+    angular_radius_deg : tuple of float
+        θ nodes (deg, increasing) of a two-dimensional table σ(θ, α): the apparent angular radius sets
+        the incidence along the limb, cos i(φ) = sin θ cos α + cos θ sin α cos(φ − φ_sun), so at the
+        same phase a near body (large θ) shows another offset than a far one, most where α ≈ θ (the
+        terminator reaches the limb) and at high phase.  Linear in ln θ between nodes, constant
+        beyond; empty: σ(α) alone.
     short_arc_factor : float
         Factor on the table's σs for arcs too short to resolve the harmonics (condition number of the
         mode matrix > :data:`SHORT_ARC_CONDITION`: bodies cut by the border, thin crescents), whose
@@ -128,11 +138,12 @@ class EdgeNoiseModel:
     pattern_correlation_amplitude: float = 0.0
     pattern_correlation_length_px: float = 0.0
     phase_deg: tuple[float, ...] = ()
-    bias_sigma_by_phase_px: tuple[float, ...] = ()
-    harmonic_sigma_by_phase_px: tuple[float, ...] = ()
-    cross_harmonic_sigma_by_phase_px: tuple[float, ...] = ()
-    bias_harmonic_correlation_by_phase: tuple[float, ...] = ()
+    bias_sigma_by_phase_px: tuple = ()
+    harmonic_sigma_by_phase_px: tuple = ()
+    cross_harmonic_sigma_by_phase_px: tuple = ()
+    bias_harmonic_correlation_by_phase: tuple = ()
     short_arc_factor: float = 1.0
+    angular_radius_deg: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("window_px", "efficiency", "short_arc_factor"):
@@ -145,44 +156,63 @@ class EdgeNoiseModel:
         for name in ("correlation_amplitude", "pattern_correlation_amplitude"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"EdgeNoiseModel.{name} must be in [0, 1], got {getattr(self, name)!r}")
-        table = (self.phase_deg, self.bias_sigma_by_phase_px, self.harmonic_sigma_by_phase_px,
-                 self.cross_harmonic_sigma_by_phase_px)
-        if len({len(t) for t in table}) != 1:
-            raise ValueError("EdgeNoiseModel.phase_deg and the three *_sigma_by_phase_px tables must have equal lengths")
-        if self.phase_deg and (np.any(np.diff(self.phase_deg) <= 0) or np.any(np.asarray(table[1:]) < 0)):
+        rows = len(self.angular_radius_deg) or 1
+        shape = (rows, len(self.phase_deg)) if self.angular_radius_deg else (len(self.phase_deg),)
+        names = ("bias_sigma_by_phase_px", "harmonic_sigma_by_phase_px", "cross_harmonic_sigma_by_phase_px")
+        for name in names:
+            if np.shape(getattr(self, name)) != shape:
+                raise ValueError(f"EdgeNoiseModel.{name} must have shape {shape} (θ nodes × phase_deg), "
+                                 f"got {np.shape(getattr(self, name))}")
+        if self.phase_deg and (np.any(np.diff(self.phase_deg) <= 0) or min(np.min(getattr(self, n)) for n in names) < 0):
             raise ValueError("EdgeNoiseModel.phase_deg must increase and the σ tables must be >= 0")
+        if self.angular_radius_deg and (not self.phase_deg or np.any(np.diff(self.angular_radius_deg) <= 0)
+                                        or self.angular_radius_deg[0] <= 0):
+            raise ValueError("EdgeNoiseModel.angular_radius_deg must be positive and increasing, with a phase table")
         rho = self.bias_harmonic_correlation_by_phase
-        if rho and (len(rho) != len(self.phase_deg) or np.any(np.abs(rho) >= 1)):
-            raise ValueError("EdgeNoiseModel.bias_harmonic_correlation_by_phase must match phase_deg and lie in (-1, 1)")
+        if rho and (np.shape(rho) != shape or np.any(np.abs(rho) >= 1)):
+            raise ValueError(f"EdgeNoiseModel.bias_harmonic_correlation_by_phase must have shape {shape} and lie in (-1, 1)")
+
+    def _at(self, table, phase_rad: float, angular_radius_rad: float | None) -> float:
+        """``table`` interpolated at α (linear) and, for a θ table, at ln θ (linear; when θ is unknown, the
+        value of largest magnitude over the θ nodes: the conservative σ)."""
+        a = np.degrees(phase_rad)
+        if not self.angular_radius_deg:
+            return float(np.interp(a, self.phase_deg, table))
+        per_row = np.array([np.interp(a, self.phase_deg, row) for row in table])
+        if angular_radius_rad is None:
+            return float(per_row[np.argmax(np.abs(per_row))])
+        if not (np.isfinite(angular_radius_rad) and 0.0 < angular_radius_rad < np.pi / 2):
+            raise ValueError(f"angular_radius_rad must be in (0, π/2), got {angular_radius_rad!r}")
+        return float(np.interp(np.log(np.degrees(angular_radius_rad)), np.log(self.angular_radius_deg), per_row))
 
     @property
     def sun_aligned(self) -> bool:
         """True when the model has a phase table, i.e. its harmonics are taken about the Sun's azimuth."""
         return bool(self.phase_deg)
 
-    def offset_sigmas(self, phase_rad: float | None = None) -> tuple[float, float, float]:
-        """(σ₀, σ₁, σ₂), px, of the systematic offsets at phase angle ``phase_rad`` (linear in the table,
-        constant beyond its ends; σ₁ towards the Sun's image azimuth, σ₂ across it); the pooled isotropic
+    def offset_sigmas(self, phase_rad: float | None = None, angular_radius_rad: float | None = None) -> tuple[float, float, float]:
+        """(σ₀, σ₁, σ₂), px, of the systematic offsets at phase angle ``phase_rad`` and apparent angular
+        radius ``angular_radius_rad`` (rad, used by a θ table; linear in the table, constant beyond its
+        ends; σ₁ towards the Sun's image azimuth, σ₂ across it); the pooled isotropic
         (``bias_sigma_px``, ``harmonic_sigma_px``, ``harmonic_sigma_px``) without a phase or a table."""
         if phase_rad is None or not self.phase_deg:
             return self.bias_sigma_px, self.harmonic_sigma_px, self.harmonic_sigma_px
         if not (np.isfinite(phase_rad) and 0.0 <= phase_rad <= np.pi):
             raise ValueError(f"phase_rad must be in [0, π], got {phase_rad!r}")
-        a = np.degrees(phase_rad)
-        return tuple(float(np.interp(a, self.phase_deg, t)) for t in (  # type: ignore[return-value]
+        return tuple(self._at(t, phase_rad, angular_radius_rad) for t in (  # type: ignore[return-value]
             self.bias_sigma_by_phase_px, self.harmonic_sigma_by_phase_px, self.cross_harmonic_sigma_by_phase_px))
 
-
-    def offset_covariance(self, phase_rad: float | None = None, *, short_arc: bool = False) -> F64:
-        """Covariance (3, 3), px², of (b₀, b₁, b₂) at ``phase_rad``: diag(σ₀², σ₁², σ₂²) of
-        :meth:`offset_sigmas` with the correlation ρ₀₁(α) of b₀ and b₁ (0 without a table or phase);
+    def offset_covariance(self, phase_rad: float | None = None, angular_radius_rad: float | None = None, *,
+                          short_arc: bool = False) -> F64:
+        """Covariance (3, 3), px², of (b₀, b₁, b₂) at ``phase_rad`` and ``angular_radius_rad``: diag(σ₀², σ₁², σ₂²)
+        of :meth:`offset_sigmas` with the correlation ρ₀₁ of b₀ and b₁ (0 without a table or phase);
         σs × ``short_arc_factor`` for a ``short_arc`` with a phase."""
-        s = np.asarray(self.offset_sigmas(phase_rad))
+        s = np.asarray(self.offset_sigmas(phase_rad, angular_radius_rad))
         if short_arc and phase_rad is not None and self.phase_deg:
             s = s * self.short_arc_factor
         P = np.diag(s**2)
         if phase_rad is not None and self.bias_harmonic_correlation_by_phase:
-            rho = float(np.interp(np.degrees(phase_rad), self.phase_deg, self.bias_harmonic_correlation_by_phase))
+            rho = self._at(self.bias_harmonic_correlation_by_phase, phase_rad, angular_radius_rad)
             P[0, 1] = P[1, 0] = rho * s[0] * s[1]
         return P
 
@@ -228,22 +258,30 @@ class LimbIllumination:
     sun_azimuth_rad : float
         Image azimuth φ_sun = atan2(Δv, Δu) of the direction from the body's centre towards the Sun
         (the outward normal angle of the most lit limb point), rad.
+    angular_radius_rad : float, optional
+        Apparent angular radius θ of the body, rad, in (0, π/2) (for a θ table, see
+        :attr:`EdgeNoiseModel.angular_radius_deg`); None when unknown.
     """
 
     phase_rad: float
     sun_azimuth_rad: float
+    angular_radius_rad: float | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.phase_rad) and 0.0 <= self.phase_rad <= np.pi):
             raise ValueError(f"LimbIllumination.phase_rad must be in [0, π], got {self.phase_rad!r}")
         if not np.isfinite(self.sun_azimuth_rad):
             raise ValueError(f"LimbIllumination.sun_azimuth_rad must be finite, got {self.sun_azimuth_rad!r}")
+        t = self.angular_radius_rad
+        if t is not None and not (np.isfinite(t) and 0.0 < t < np.pi / 2):
+            raise ValueError(f"LimbIllumination.angular_radius_rad must be in (0, π/2), got {t!r}")
 
     @classmethod
-    def from_directions(cls, sun_dir_cam: ArrayLike, los_cam: ArrayLike, fx: float = 1.0, fy: float = 1.0) -> LimbIllumination:
+    def from_directions(cls, sun_dir_cam: ArrayLike, los_cam: ArrayLike, fx: float = 1.0, fy: float = 1.0,
+                        angular_radius_rad: float | None = None) -> LimbIllumination:
         """From the unit body → Sun vector and the camera → body line of sight (camera frame): α = acos(−ŝ·l̂);
         φ_sun from the image motion of the centre point moved towards the Sun, d(u, v) ∝ (fx (s_x − s_z l_x/l_z),
-        fy (s_y − s_z l_y/l_z))."""
+        fy (s_y − s_z l_y/l_z)); θ passed through."""
         s = np.asarray(sun_dir_cam, dtype=np.float64)
         los = np.asarray(los_cam, dtype=np.float64)
         for name, v in (("sun_dir_cam", s), ("los_cam", los)):
@@ -254,34 +292,53 @@ class LimbIllumination:
         s, los = s / np.linalg.norm(s), los / np.linalg.norm(los)
         phase = float(np.arccos(np.clip(-(s @ los), -1.0, 1.0)))
         du, dv = fx * (s[0] - s[2] * los[0] / los[2]), fy * (s[1] - s[2] * los[1] / los[2])
-        return cls(phase, float(np.arctan2(dv, du)))
+        return cls(phase, float(np.arctan2(dv, du)), angular_radius_rad)
 
 
-PHASE_TABLE_DEG = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0, 105.0, 120.0, 135.0, 150.0)
-"""Phase nodes of the calibrated σ(α) tables, deg."""
+PHASE_TABLE_DEG = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0, 105.0, 120.0, 135.0, 150.0)
+"""Phase nodes of the calibrated σ(θ, α) tables, deg: dense up to 15°, where the terminator reaches the limb."""
+
+ANGULAR_RADIUS_TABLE_DEG = (2.4, 4.82, 9.88)
+"""θ nodes of the calibrated tables, deg: a 245 px body on 10°, 20° and 40° fields of view at 1024²."""
 
 DU_ZERNIKE5 = EdgeNoiseModel(
-    window_px=5.0, efficiency=1.471, bias_sigma_px=0.1058, harmonic_sigma_px=0.0813, pattern_sigma_px=0.0166,
-    correlation_amplitude=0.836, correlation_length_px=6.22, pattern_correlation_amplitude=0.478,
-    pattern_correlation_length_px=20.0, phase_deg=PHASE_TABLE_DEG,
-    bias_sigma_by_phase_px=(0.1104, 0.1095, 0.1041, 0.1019, 0.1028, 0.1094, 0.1125, 0.1334, 0.2298, 0.3303, 0.3595),
-    harmonic_sigma_by_phase_px=(0.0188, 0.0416, 0.0634, 0.0747, 0.0855, 0.0932, 0.093, 0.0993, 0.1714, 0.2465, 0.2682),
-    cross_harmonic_sigma_by_phase_px=(0.0016, 0.002, 0.0017, 0.0018, 0.0011, 0.0008, 0.0006, 0.001, 0.0028, 0.0046, 0.0051),
-    bias_harmonic_correlation_by_phase=(-0.491, -0.851, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9),
-    short_arc_factor=1.17,
+    window_px=5.0, efficiency=1.484, bias_sigma_px=0.107, harmonic_sigma_px=0.0732, pattern_sigma_px=0.0171,
+    correlation_amplitude=0.849, correlation_length_px=6.31, pattern_correlation_amplitude=0.523,
+    pattern_correlation_length_px=20.0, short_arc_factor=1.41, phase_deg=PHASE_TABLE_DEG, angular_radius_deg=ANGULAR_RADIUS_TABLE_DEG,
+    bias_sigma_by_phase_px=(
+        (0.1075, 0.0952, 0.0943, 0.0993, 0.1068, 0.1049, 0.1164, 0.1153, 0.1171, 0.1049, 0.1044, 0.1106, 0.1143, 0.087, 0.1886, 0.3133, 0.5315),
+        (0.1181, 0.1126, 0.1027, 0.1048, 0.1053, 0.1085, 0.1105, 0.1111, 0.1077, 0.1024, 0.0987, 0.1031, 0.1107, 0.0913, 0.2028, 0.3369, 0.5231),
+        (0.1113, 0.1073, 0.1078, 0.1048, 0.0988, 0.0947, 0.0997, 0.1005, 0.096, 0.0915, 0.0962, 0.1077, 0.111, 0.1001, 0.2209, 0.4076, 0.4134),
+    ),
+    harmonic_sigma_by_phase_px=(
+        (0.0104, 0.0344, 0.0333, 0.023, 0.0031, 0.006, 0.0209, 0.0264, 0.0725, 0.0789, 0.0862, 0.0938, 0.0969, 0.0582, 0.1435, 0.2304, 0.3848),
+        (0.0029, 0.0129, 0.0253, 0.0139, 0.0002, 0.0134, 0.0219, 0.0286, 0.0666, 0.0774, 0.0821, 0.0877, 0.0948, 0.0594, 0.1512, 0.2513, 0.3816),
+        (0.0011, 0.0073, 0.0131, 0.0167, 0.0059, 0.0144, 0.0268, 0.0332, 0.0636, 0.0713, 0.079, 0.0931, 0.0962, 0.0642, 0.1617, 0.3098, 0.3137),
+    ),
+    cross_harmonic_sigma_by_phase_px=(
+        (0.0002, 0.0002, 0.0002, 0.0009, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.003, 0.0002),
+        (0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0016, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0032, 0.0002),
+        (0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002, 0.0002),
+    ),
+    bias_harmonic_correlation_by_phase=(
+        (0.413, 0.839, 0.977, 0.963, 0.999, 0.621, -0.994, -0.911, -0.998, -0.999, -0.999, -0.999, -0.999, -0.999, -0.999, -0.999, -0.999),
+        (0.441, 0.578, 0.796, 0.714, 0.999, -0.957, -0.99, -0.954, -0.998, -0.999, -0.999, -0.999, -0.999, -0.999, -0.999, -0.999, -0.999),
+        (0.093, -0.809, -0.616, -0.836, -0.876, -0.829, -0.989, -0.954, -0.999, -0.999, -0.999, -0.999, -0.999, -0.999, -0.999, -0.999, -0.999),
+    ),
 )  # fmt: skip
 """The model calibrated for the ``du`` pipeline (5×5 Zernike + ML refinement) on rendered smooth
 lunar-Lambert Moons and Jupiters (McEwen L(α), PSF σ 0.8 px, 1024², apparent radius 200–290 px): the
-30 held-out calibration scenes of ``scripts/bench_measurement.py`` (phases 0–150° in 15° steps on a
-narrow and a wide camera, six border cuts, two oblate bodies; seeds 2000–2001), not its evaluation
-scenes.  κ from the noise part of the per-point offsets (offset minus the noise-free frame's), the
-noise and pattern correlations (eq. N2, N3) from their pair products, σ₀(α), σ₁(α), σ₂(α), ρ₀₁(α)
-from the least-squares offset harmonics about the Sun's image azimuth of the scenes' noise-free
-frames (the scene-fixed part; the noise is the white part's), the short-arc factor from the border
-cuts and the 150° crescents.  The pooled constants (used without a Sun direction) are the RMS over
-all calibration scenes.  Reproduce with ``python scripts/bench_measurement.py --seeds 100
---cal-seeds 10 --mismatch-seeds 30 --random-scenes 100`` (its "models (repr, ...)" lines); numbers
-in ``docs/results/measurement.md``."""
+158 held-out calibration scenes of ``scripts/bench_measurement.py`` (10°, 20° and 40° fields of view,
+two scenes at each of ten phases 0–12° and three at each of 15–150°; six border cuts, two oblate
+bodies; seeds 2000–2001), not its evaluation scenes.  κ from the noise part of the per-point offsets
+(offset minus the noise-free frame's), the noise and pattern correlations (eq. N2, N3) from their pair
+products, σ₀, σ₁, σ₂, ρ₀₁ over (θ, α) from kernel averages of the least-squares offset harmonics about
+the Sun's image azimuth of the scenes' noise-free frames (b bᵀ less the pattern's share,
+:func:`pattern_mode_covariance`: the solve's per-point covariance carries the pattern), the
+short-arc factor from the border cuts and the 150° crescents.  The pooled constants (used without a
+Sun direction) are the RMS over all calibration scenes.  Reproduce with ``python
+scripts/bench_measurement.py --seeds 100 --cal-seeds 10 --mismatch-seeds 30 --random-scenes 100`` (its
+"models (repr, ...)" lines); numbers in ``docs/results/measurement.md``."""
 
 DU_ZERNIKE5_WIDE = EdgeNoiseModel(window_px=5.0, efficiency=2.34, min_sigma_px=0.134, bias_sigma_px=0.361, harmonic_sigma_px=0.361)
 """The ``du`` model for wide-field cameras, textured bodies and small-to-medium apparent sizes (what
@@ -299,20 +356,38 @@ correlated from frame to frame (``Measurement.offset_sigma_px``).  Reproduce wit
 ``python scripts/calibrate_limb_offsets.py --seeds 6``; numbers in ``docs/results/flyby_nav.md``."""
 
 DU_ZERNIKE5_CORRECTED = EdgeNoiseModel(
-    window_px=5.0, efficiency=1.471, bias_sigma_px=0.0152, harmonic_sigma_px=0.0083, pattern_sigma_px=0.014,
-    correlation_amplitude=0.836, correlation_length_px=6.22, pattern_correlation_amplitude=0.509,
-    pattern_correlation_length_px=4.96, phase_deg=PHASE_TABLE_DEG,
-    bias_sigma_by_phase_px=(0.0017, 0.0017, 0.0016, 0.0028, 0.0037, 0.0035, 0.0034, 0.0073, 0.0215, 0.0368, 0.0411),
-    harmonic_sigma_by_phase_px=(0.0016, 0.0023, 0.0027, 0.0044, 0.0047, 0.0041, 0.0043, 0.0064, 0.0179, 0.0309, 0.0346),
-    cross_harmonic_sigma_by_phase_px=(0.0018, 0.0013, 0.0014, 0.0014, 0.0017, 0.0013, 0.0009, 0.0009, 0.0014, 0.0021, 0.0023),
-    bias_harmonic_correlation_by_phase=(-0.304, -0.553, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9, -0.9),
-    short_arc_factor=3.62,
+    window_px=5.0, efficiency=1.484, bias_sigma_px=0.0119, harmonic_sigma_px=0.0085, pattern_sigma_px=0.0137,
+    correlation_amplitude=0.849, correlation_length_px=6.31, pattern_correlation_amplitude=0.601,
+    pattern_correlation_length_px=4.44, short_arc_factor=3.61, phase_deg=PHASE_TABLE_DEG, angular_radius_deg=ANGULAR_RADIUS_TABLE_DEG,
+    bias_sigma_by_phase_px=(
+        (0.0018, 0.001, 0.0015, 0.0016, 0.0031, 0.0009, 0.0005, 0.0009, 0.0097, 0.0002, 0.0052, 0.0016, 0.0033, 0.0012, 0.0076, 0.0389, 0.0761),
+        (0.0032, 0.0022, 0.0018, 0.0016, 0.0019, 0.0031, 0.003, 0.0031, 0.004, 0.0018, 0.0035, 0.0032, 0.0025, 0.0034, 0.0104, 0.0422, 0.0682),
+        (0.0032, 0.0024, 0.0022, 0.0027, 0.0022, 0.0016, 0.0015, 0.0015, 0.0024, 0.0014, 0.0011, 0.001, 0.004, 0.0026, 0.0077, 0.0363, 0.0375),
+    ),
+    harmonic_sigma_by_phase_px=(
+        (0.0002, 0.0005, 0.0015, 0.0002, 0.0038, 0.0014, 0.0002, 0.0013, 0.0115, 0.0002, 0.0071, 0.0009, 0.0037, 0.0002, 0.0069, 0.036, 0.0603),
+        (0.0002, 0.0014, 0.0015, 0.0002, 0.0014, 0.0002, 0.0039, 0.0024, 0.0042, 0.0026, 0.0055, 0.004, 0.0019, 0.0027, 0.01, 0.0375, 0.0533),
+        (0.0002, 0.0008, 0.0007, 0.0002, 0.0005, 0.0002, 0.002, 0.0018, 0.0017, 0.003, 0.0013, 0.0002, 0.0047, 0.0041, 0.0042, 0.0299, 0.0307),
+    ),
+    cross_harmonic_sigma_by_phase_px=(
+        (0.0015, 0.0008, 0.0011, 0.0014, 0.0016, 0.0017, 0.0002, 0.0015, 0.0028, 0.0007, 0.0029, 0.0008, 0.0002, 0.0009, 0.0004, 0.0046, 0.0002),
+        (0.0016, 0.0008, 0.0012, 0.0014, 0.0018, 0.0019, 0.0012, 0.0013, 0.0017, 0.0007, 0.0008, 0.0009, 0.0005, 0.0002, 0.0019, 0.0055, 0.0014),
+        (0.0015, 0.0017, 0.0009, 0.0006, 0.0014, 0.0009, 0.0017, 0.0013, 0.0018, 0.0002, 0.0002, 0.0009, 0.0018, 0.0002, 0.001, 0.0032, 0.0031),
+    ),
+    bias_harmonic_correlation_by_phase=(
+        (0.812, 0.999, 0.999, 0.999, -0.755, 0.999, 0.999, 0.999, -0.999, 0.999, -0.999, -0.999, -0.995, -0.999, -0.991, -0.998, -0.998),
+        (0.999, 0.715, 0.729, 0.999, 0.581, -0.07, -0.557, -0.511, -0.999, -0.91, -0.999, -0.999, -0.999, -0.999, -0.986, -0.999, -0.997),
+        (0.999, 0.983, 0.394, -0.389, 0.999, 0.999, 0.257, -0.059, -0.999, -0.999, -0.765, -0.999, -0.999, -0.995, -0.999, -0.999, -0.999),
+    ),
 )  # fmt: skip
 """As ``DU_ZERNIKE5`` (same calibration scenes and seeds, κ and noise correlation), for points corrected
 with the predicted photometric limb offset (:mod:`opnav.limb_bias`, right reflectance law): the
-pattern, its correlation and σ₀(α), σ₁(α), σ₂(α) are those of the offsets left after correction.
-They do not cover an error in the photometric model itself (see the "mismatched" rows of
-``docs/results/measurement.md``): with an uncertain reflectance law use ``DU_ZERNIKE5``."""
+pattern, its correlation and the σ(θ, α) tables are those of the offsets the correction leaves as run —
+the noise-free offsets at each noisy frame's points minus the profile predicted at that frame's own raw
+estimate, so the correction's error from a noisy first estimate (large on short arcs near the cusps) is
+in them, the pixel noise is not.  They do not cover an error in the photometric model itself (see the
+"mismatched" rows of ``docs/results/measurement.md``): with an uncertain reflectance law use
+``DU_ZERNIKE5``."""
 
 
 def edge_sigma_px(
@@ -380,6 +455,35 @@ def limb_point_correlation(uv_px: ArrayLike, sigma_px: ArrayLike, *, model: Edge
     rows = np.concatenate([i, j, np.arange(n)])
     cols = np.concatenate([j, i, np.arange(n)])
     return sparse.csr_matrix((np.concatenate([rho, rho, np.ones(n)]), (rows, cols)), shape=(n, n))
+
+
+def pattern_mode_covariance(uv_px: ArrayLike, modes: ArrayLike, *, model: EdgeNoiseModel) -> F64:
+    """Covariance (k, k), px², that the pattern part of eq. (N3) alone puts into the least-squares
+    coefficients c of offsets ≈ M c on these points: G C_p Gᵀ with G = (MᵀM)⁻¹Mᵀ and
+    (C_p)ᵢⱼ = σ_p² ρ(dᵢⱼ; a_p, L_p) (1 on the diagonal).
+
+    ``modes`` (N, k) is the mode matrix M of the points (:func:`opnav.horizon.offset_modes`; a column of
+    ones for the mean offset).  A solve
+    already carries the pattern through its per-point covariance, which scales with the number of points;
+    a calibration of the consider σs from a frame's scene-fixed offsets (pattern included) subtracts this
+    so that the pattern is not counted twice, and what is left, the photometric offset, does not depend on
+    the body's apparent size."""
+    uv = np.asarray(uv_px, dtype=np.float64)
+    M = np.asarray(modes, dtype=np.float64)
+    if uv.ndim != 2 or uv.shape[1] != 2 or M.ndim != 2 or M.shape[0] != uv.shape[0] or not 0 < M.shape[1] < uv.shape[0]:
+        raise ValueError(f"uv_px (N, 2) and modes (N, k < N) must match, got {uv.shape} and {M.shape}")
+    n = uv.shape[0]
+    a, L = model.pattern_correlation_amplitude, model.pattern_correlation_length_px
+    if a > 0 and L > 0:
+        pairs = cKDTree(uv).query_pairs(L, output_type="ndarray")
+        rho = spherical_correlation(np.linalg.norm(uv[pairs[:, 0]] - uv[pairs[:, 1]], axis=1), a, L)
+        C = sparse.csr_matrix((np.concatenate([rho, rho, np.ones(n)]),
+                               (np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)]),
+                                np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)]))), shape=(n, n))
+    else:
+        C = sparse.identity(n, format="csr")
+    G = np.linalg.solve(M.T @ M, M.T)
+    return model.pattern_sigma_px**2 * (G @ (C @ G.T))
 
 
 def edge_noise_dn(background_noise_dn: float, level_dn: ArrayLike, gain_e_per_dn: float | None = None) -> F64:

@@ -347,9 +347,10 @@ def measure_limb_points(
     """:func:`measure_limb` on an extraction's ``LimbPoints``, with per-point covariances from the
     edge-noise model (:mod:`opnav.limb_noise`, eq. N1) evaluated on each point's contrast and blur,
     their along-limb correlation (eq. N3), and the model's systematic limb offsets as consider
-    parameters: with ``illumination`` and a model with a phase table, σ₀, σ₁, σ₂ at its phase angle
-    with the harmonics about the Sun's image azimuth (:meth:`EdgeNoiseModel.offset_sigmas`), else the
-    pooled isotropic ``bias_sigma_px``, ``harmonic_sigma_px`` about φ = 0.
+    parameters: with ``illumination`` and a model with a phase table, σ₀, σ₁, σ₂ at its phase angle and
+    apparent angular radius with the harmonics about the Sun's image azimuth
+    (:meth:`EdgeNoiseModel.offset_sigmas`), else the pooled isotropic ``bias_sigma_px``,
+    ``harmonic_sigma_px`` about φ = 0.
 
     ``noise_dn`` is the image's background noise (DN); with ``gain_e_per_dn`` the shot noise at the
     edge midpoint (``background_dn`` + step/2, DN above the bias) is added.  Pixel-level points
@@ -372,7 +373,8 @@ def measure_limb_points(
     uv = np.asarray(limb_points.uv_px, dtype=np.float64)[good]
     if illumination is not None and noise_model.sun_aligned:
         short = len(normal) >= 3 and is_short_arc(normal)
-        V, (sigma0, sigma1, sigma2) = decorrelated_offsets(noise_model.offset_covariance(illumination.phase_rad, short_arc=short))
+        P_b = noise_model.offset_covariance(illumination.phase_rad, illumination.angular_radius_rad, short_arc=short)
+        V, (sigma0, sigma1, sigma2) = decorrelated_offsets(P_b)
         basis = harmonic_basis(illumination.sun_azimuth_rad) @ V
     else:
         (sigma0, sigma1, sigma2), basis = noise_model.offset_sigmas(), np.eye(3)
@@ -477,17 +479,19 @@ def measure_extraction(
         R_cam_from_body=R_cam_from_body,
         noise_model=noise_model,
         gain_e_per_dn=gain_e_per_dn,
-        illumination=_illumination(camera, result, sun_dir_cam),
+        illumination=extraction_illumination(camera, result, sun_dir_cam),
         options=options,
     )
 
 
-def _illumination(camera: Camera, result: ExtractionResult, sun_dir_cam: ArrayLike | None) -> LimbIllumination | None:
-    """Phase angle and Sun image azimuth at the extraction's line of sight; None without a Sun
-    direction or a line of sight."""
+def extraction_illumination(camera: Camera, result: ExtractionResult, sun_dir_cam: ArrayLike | None) -> LimbIllumination | None:
+    """Phase angle, Sun image azimuth and apparent angular radius at the extraction's line of sight and
+    conic; None without a Sun direction or a line of sight."""
     if sun_dir_cam is None or result.measurement is None:
         return None
     los = np.asarray(result.measurement.los_cam, dtype=np.float64)
     if not (np.all(np.isfinite(los)) and los[2] > 0):
         return None
-    return LimbIllumination.from_directions(sun_dir_cam, los, camera.fx, camera.fy)
+    theta = float(result.measurement.apparent_radius_rad)
+    return LimbIllumination.from_directions(sun_dir_cam, los, camera.fx, camera.fy,
+                                            theta if np.isfinite(theta) and 0.0 < theta < np.pi / 2 else None)

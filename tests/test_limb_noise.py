@@ -16,6 +16,7 @@ from opnav.limb_noise import (
     edge_sigma_px,
     estimate_noise_dn,
     limb_point_correlation,
+    pattern_mode_covariance,
     limb_point_cov,
     spherical_correlation,
 )
@@ -127,6 +128,33 @@ def test_limb_point_correlation_is_the_spherical_mix_and_positive_definite():
         limb_point_correlation(uv, -sigma, model=model)
 
 
+def test_pattern_mode_covariance_matches_monte_carlo_fits_and_grows_on_fewer_points():
+    """Correlated pattern draws (eq. N3's pattern term, Cholesky of the dense matrix) on a 140° arc: the sample
+    covariance of the least-squares mode coefficients matches G C_p Gᵀ (each σ within 10 %, correlations
+    within 0.1), and on a body of half the size (half the points) the σs are larger by ≈ √2."""
+    from opnav.horizon import offset_modes
+
+    model = EdgeNoiseModel(pattern_sigma_px=0.02, pattern_correlation_amplitude=0.6, pattern_correlation_length_px=12.0)
+    t = np.linspace(0.2, 0.2 + np.radians(140.0), 500)
+    uv = np.c_[500 + 250 * np.cos(t), 500 + 250 * np.sin(t)]
+    normal = np.c_[np.cos(t), np.sin(t)]
+    M = offset_modes(normal, len(t))
+    P = pattern_mode_covariance(uv, M, model=model)
+    d = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
+    C = 0.02**2 * np.where(d < 12.0, 0.6 * (1 - 1.5 * d / 12.0 + 0.5 * (d / 12.0) ** 3), 0.0)
+    np.fill_diagonal(C, 0.02**2)
+    draws = np.random.default_rng(5).normal(size=(4000, len(t))) @ np.linalg.cholesky(C).T
+    c = np.linalg.lstsq(M, draws.T, rcond=None)[0].T
+    S = np.cov(c.T)
+    assert np.allclose(np.sqrt(np.diag(S)) / np.sqrt(np.diag(P)), 1.0, atol=0.1)
+    corr = lambda X: X / np.sqrt(np.outer(np.diag(X), np.diag(X)))  # noqa: E731
+    assert np.allclose(corr(S), corr(P), atol=0.1)
+    small = pattern_mode_covariance(uv[::2] * 0.5 + 250, M[::2], model=model)  # same arc, half the size
+    assert np.allclose(np.sqrt(np.diag(small) / np.diag(P)), np.sqrt(2.0), rtol=0.15)
+    with pytest.raises(ValueError, match="modes"):
+        pattern_mode_covariance(uv, M[:10], model=model)
+
+
 def test_offset_sigmas_follow_the_phase_table_and_fall_back_to_the_pooled_constants():
     model = EdgeNoiseModel(bias_sigma_px=0.08, harmonic_sigma_px=0.06, phase_deg=(0.0, 60.0, 120.0),
                            bias_sigma_by_phase_px=(0.09, 0.06, 0.12), harmonic_sigma_by_phase_px=(0.02, 0.06, 0.12),
@@ -138,13 +166,40 @@ def test_offset_sigmas_follow_the_phase_table_and_fall_back_to_the_pooled_consta
     assert EdgeNoiseModel(bias_sigma_px=0.1).offset_sigmas(1.0) == (0.1, 0.0, 0.0)
     with pytest.raises(ValueError, match="phase_rad"):
         model.offset_sigmas(-0.1)
-    with pytest.raises(ValueError, match="equal lengths"):
+    with pytest.raises(ValueError, match="cross_harmonic_sigma_by_phase_px must have shape"):
         EdgeNoiseModel(phase_deg=(0.0, 10.0), bias_sigma_by_phase_px=(0.1, 0.1), harmonic_sigma_by_phase_px=(0.1, 0.1))
     with pytest.raises(ValueError, match="increase"):
         EdgeNoiseModel(phase_deg=(10.0, 0.0), bias_sigma_by_phase_px=(0.1, 0.1), harmonic_sigma_by_phase_px=(0.1, 0.1),
                        cross_harmonic_sigma_by_phase_px=(0.1, 0.1))
     with pytest.raises(ValueError, match="correlation_amplitude"):
         EdgeNoiseModel(correlation_amplitude=1.5)
+
+
+def test_angular_radius_table_interpolates_in_log_theta_and_is_conservative_when_theta_is_unknown():
+    """σ(θ, α): linear in α per θ row, linear in ln θ between rows, constant beyond; the largest-magnitude row
+    value when θ is unknown; ρ₀₁ interpolated the same way."""
+    model = EdgeNoiseModel(phase_deg=(0.0, 90.0), angular_radius_deg=(2.0, 8.0),
+                           bias_sigma_by_phase_px=((0.10, 0.20), (0.30, 0.40)),
+                           harmonic_sigma_by_phase_px=((0.01, 0.03), (0.05, 0.07)),
+                           cross_harmonic_sigma_by_phase_px=((0.001, 0.001), (0.002, 0.002)),
+                           bias_harmonic_correlation_by_phase=((0.5, -0.5), (-0.8, -0.8)))
+    a = np.radians(45.0)
+    assert model.offset_sigmas(a, np.radians(2.0)) == pytest.approx((0.15, 0.02, 0.001))
+    assert model.offset_sigmas(a, np.radians(4.0)) == pytest.approx((0.25, 0.04, 0.0015))  # ln 4 halfway
+    assert model.offset_sigmas(a, np.radians(1.0)) == pytest.approx((0.15, 0.02, 0.001))  # constant below the nodes
+    assert model.offset_sigmas(a) == pytest.approx((0.35, 0.06, 0.002))
+    P = model.offset_covariance(np.radians(0.0), np.radians(4.0))
+    assert P[0, 1] / np.sqrt(P[0, 0] * P[1, 1]) == pytest.approx(-0.15)
+    with pytest.raises(ValueError, match="angular_radius_rad"):
+        model.offset_sigmas(a, -0.1)
+    with pytest.raises(ValueError, match="must have shape \\(2, 2\\)"):
+        EdgeNoiseModel(phase_deg=(0.0, 90.0), angular_radius_deg=(2.0, 8.0), bias_sigma_by_phase_px=(0.1, 0.2),
+                       harmonic_sigma_by_phase_px=((0.1, 0.1), (0.1, 0.1)), cross_harmonic_sigma_by_phase_px=((0.1, 0.1), (0.1, 0.1)))
+    with pytest.raises(ValueError, match="angular_radius_deg"):
+        EdgeNoiseModel(phase_deg=(0.0, 90.0), angular_radius_deg=(8.0, 2.0), bias_sigma_by_phase_px=((0.1, 0.1), (0.1, 0.1)),
+                       harmonic_sigma_by_phase_px=((0.1, 0.1), (0.1, 0.1)), cross_harmonic_sigma_by_phase_px=((0.1, 0.1), (0.1, 0.1)))
+    with pytest.raises(ValueError, match="angular_radius_rad"):
+        LimbIllumination(0.5, 0.0, 2.0)
 
 
 @pytest.mark.parametrize("azimuth_deg", [0.0, 90.0, -135.0])

@@ -95,8 +95,8 @@ def test_every_method_reports_the_horizon_measurement_with_its_noise_model(scene
     assert np.allclose(L @ (r / d["range_m"]), 0.0, atol=1e-15) and d["apparent_radius_sigma_rad"] > 0
     model = default_noise_model(method)
     if model.sun_aligned:
-        phase = LimbIllumination.from_directions(scene.sun_dir_cam, r).phase_rad
-        expected = decorrelated_offsets(model.offset_covariance(phase))[1]
+        lit = LimbIllumination.from_directions(scene.sun_dir_cam, r, angular_radius_rad=d["apparent_radius_rad"])
+        expected = decorrelated_offsets(model.offset_covariance(lit.phase_rad, lit.angular_radius_rad))[1]
     else:
         expected = np.asarray(model.offset_sigmas())
     np.testing.assert_allclose(d["offset_sigma_px"], expected, rtol=0.02)

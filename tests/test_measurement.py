@@ -327,7 +327,7 @@ def test_sun_aligned_offset_harmonic_grows_with_phase_as_the_model_says():
     from opnav.ellipse_fit import sampson_distance
     from opnav.horizon import harmonic_basis, offset_modes
     from opnav.limb_noise import DU_ZERNIKE5, LimbIllumination
-    from opnav.measurement import measure_extraction
+    from opnav.measurement import extraction_illumination, measure_extraction
     from opnav.sensor import apply_sensor
 
     b1 = {}
@@ -336,10 +336,11 @@ def test_sun_aligned_offset_harmonic_grows_with_phase_as_the_model_says():
         quiet = apply_sensor(scene.signal_e, replace(scene.sensor, shot_noise=False, read_noise_e=0.0), np.random.default_rng(0))
         ext = _extract(scene, quiet)
         lp = ext.limb_points
-        lit = LimbIllumination.from_directions(scene.sun_dir_cam, scene.r_cam_m, scene.camera.fx, scene.camera.fy)
+        theta = float(np.arcsin(scene.body.mean_radius_m / np.linalg.norm(scene.r_cam_m)))
+        lit = LimbIllumination.from_directions(scene.sun_dir_cam, scene.r_cam_m, scene.camera.fx, scene.camera.fy, theta)
         modes = offset_modes(lp.normal, len(lp.normal), harmonic_basis(lit.sun_azimuth_rad))
         b = np.linalg.lstsq(modes, sampson_distance(scene.truth.conic, lp.uv_ideal_px), rcond=None)[0]
-        s0, s1, _ = DU_ZERNIKE5.offset_sigmas(lit.phase_rad)
+        s0, s1, _ = DU_ZERNIKE5.offset_sigmas(lit.phase_rad, lit.angular_radius_rad)
         assert 1 / 3 < abs(b[1]) / s1 < 3 and 1 / 3 < abs(b[0]) / s0 < 3, (phase, b, s0, s1)
         assert abs(b[2]) < 0.1 * abs(b[1])
         b1[phase] = (abs(b[1]), s1)
@@ -347,8 +348,10 @@ def test_sun_aligned_offset_harmonic_grows_with_phase_as_the_model_says():
                                   R_cam_from_body=scene.R_cam_from_body, noise_model=DU_ZERNIKE5,
                                   gain_e_per_dn=scene.sensor.gain_e_per_dn, sun_dir_cam=scene.sun_dir_cam)
         B = meas.offset_basis
-        M = harmonic_basis(LimbIllumination.from_directions(scene.sun_dir_cam, meas.los_cam, scene.camera.fx,
-                                                            scene.camera.fy).sun_azimuth_rad)
+        used = extraction_illumination(scene.camera, ext, scene.sun_dir_cam)  # α, ψ, θ at the extraction's conic
+        assert used.angular_radius_rad == pytest.approx(theta, rel=1e-3)
+        M = harmonic_basis(used.sun_azimuth_rad)
         assert np.allclose(B @ np.diag(meas.offset_sigma_px**2) @ B.T, M @ DU_ZERNIKE5.offset_covariance(
-            LimbIllumination.from_directions(scene.sun_dir_cam, meas.los_cam).phase_rad) @ M.T, atol=1e-10)
+            used.phase_rad, used.angular_radius_rad) @ M.T, atol=1e-10)
     assert b1[100.0][0] > 1.3 * b1[20.0][0] and b1[100.0][1] > 1.3 * b1[20.0][1]
+
