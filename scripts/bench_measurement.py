@@ -51,10 +51,13 @@ from opnav.geometry import limb_truth
 from opnav.horizon import harmonic_basis, offset_modes
 from opnav.limb_bias import LimbOffsetProfile, predict_limb_offsets
 from opnav.limb_noise import (
+    ANGULAR_RADIUS_TABLE_DEG,
+    PHASE_TABLE_DEG,
     EdgeNoiseModel,
     LimbIllumination,
     calibrate_efficiency,
     is_short_arc,
+    pattern_mode_covariance,
     edge_noise_dn,
     edge_sigma_px,
     spherical_correlation,
@@ -65,6 +68,7 @@ from opnav.sensor import SensorConfig, apply_sensor
 
 PEAK_E = 4800.0  # body peak signal, electrons: ~60% of the 12-bit range at gain 2 e⁻/DN
 NARROW = Camera.from_fov(np.radians(10.0), 1024)
+MID = Camera.from_fov(np.radians(20.0), 1024)  # calibration only: a θ node between the two evaluation cameras
 WIDE = Camera.from_fov(np.radians(40.0), 1024)
 SURFACE = SurfaceConfig()  # smooth lunar-Lambert, McEwen L(α): the scenes and the correct model
 WRONG_SURFACE = SurfaceConfig(lunar_lambert_L=0.5)
@@ -108,18 +112,21 @@ def scenarios() -> list[Scenario]:
 
 def calibration_scenarios() -> list[Scenario]:
     """The calibration set of the state-dependent model: other poses, Sun azimuths and phases than
-    :func:`scenarios` (phases 0–150° in 15° steps on both cameras, six border cuts on all four borders
-    and both cameras, two oblate bodies), seeded, so that the evaluation scenes are held out as well as
-    their seeds."""
+    :func:`scenarios` (on a narrow, a mid and a wide camera: two scenes at each of ten phases 0–12°, where
+    the terminator reaches the limb, and three at each of 15–150° in 15° steps; six border cuts on all four borders
+    and both evaluation cameras, two oblate bodies), seeded, so that the evaluation scenes are held out as
+    well as their seeds."""
     moon, jupiter = get_body("Moon"), get_body("Jupiter")
     rng = np.random.default_rng(2024)
     out = []
-    for cam, tag in ((NARROW, "narrow"), (WIDE, "wide")):
-        for phase in range(0, 151, 15):
+    phases = (*(a for a in (0, 1, 2, 3, 4, 5, 6, 8, 10, 12) for _ in range(2)), *(a for a in range(15, 151, 15) for _ in range(3)))
+    for cam, tag in ((NARROW, "narrow"), (MID, "mid"), (WIDE, "wide")):
+        for k, phase in enumerate(phases):
             r_px = rng.uniform(200, 290)
             u, v = rng.uniform(420, 604, 2)
-            out.append(Scenario(f"cal {tag} {phase}°", cam, moon, np.eye(3), _direction(cam, u, v) * _range_for_radius(moon, r_px, cam),
-                                float(phase), float(rng.uniform(0, 360))))
+            twin = " bc"[phases[:k].count(phase)].strip()
+            out.append(Scenario(f"cal {tag} {phase}°{' ' + twin if twin else ''}", cam, moon, np.eye(3),
+                                _direction(cam, u, v) * _range_for_radius(moon, r_px, cam), float(phase), float(rng.uniform(0, 360))))
     c = NARROW.cx
     d_moon = _range_for_radius(moon, 240, NARROW)
     out.append(Scenario("cal cut 40°", NARROW, moon, np.eye(3), _direction(NARROW, c - 440, c - 60) * d_moon, 40.0, 180.0))
@@ -303,10 +310,28 @@ def calibrate(scs, cache, n_seeds) -> tuple[EdgeNoiseModel, EdgeNoiseModel, list
     return models[0], models[1], rows
 
 
-PHASE_NODES_DEG = tuple(float(a) for a in range(0, 151, 15))  # the calibration scenes' phases
-PHASE_KERNEL_DEG = 10.0  # Gaussian kernel of the σ(α) table: mostly the node's own scenes, some of the neighbours
+PHASE_NODES_DEG = PHASE_TABLE_DEG  # the calibration scenes' phases, dense where the terminator reaches the limb
+ANGULAR_RADIUS_NODES_DEG = ANGULAR_RADIUS_TABLE_DEG  # a 245 px body on NARROW, MID and WIDE
+LOG_THETA_KERNEL = 0.35  # Gaussian kernel of the table in ln θ: the nodes are ln 2 apart
+
+
+def phase_kernel_deg(nodes) -> np.ndarray:
+    """Per-node Gaussian kernel widths of the σ(α) table, deg: 1/3 of the mean gap to the neighbouring nodes
+    (5° on the 15° grid, 0.7° where the nodes are dense): the node's own scenes.  The raw offsets are an almost
+    deterministic function of (θ, α) whose direction in (b₀, b₁) turns with α, so averaging scenes over a wider
+    phase range would invent a spread across that direction that no single phase shows."""
+    gaps = np.diff(np.asarray(nodes, dtype=np.float64))
+    return np.concatenate([[gaps[0]], 0.5 * (gaps[:-1] + gaps[1:]), [gaps[-1]]]) / 3.0
+
+
+def angular_radius_deg(sc: Scenario) -> float:
+    """The scene's apparent angular radius θ (mean radius), deg."""
+    return float(np.degrees(np.arcsin(sc.body.mean_radius_m / np.linalg.norm(sc.r_cam_m))))
+
 CORR_MAX_PX = 20.0
-RHO_MAX = 0.9  # |ρ(b₀, b₁)| cap: a node fed by a few similar frames would otherwise claim one combination is known
+RHO_MAX = 0.999  # |ρ(b₀, b₁)| < 1 keeps the table valid: the offsets at one (θ, α) are nearly rank one (raw |ρ| ≈ 0.998,
+# corrected at 120–150° too); the old cap 0.9 made the minor combination's σ 16× the calibration scenes' spread
+SIGMA_FLOOR_PX = 2e-4  # floor of a table σ where the pattern's share explains all of the scenes' offsets
 
 
 def _noise_part(frame, nf_points, nf_offsets):
@@ -335,11 +360,14 @@ def fit_correlation(dist, prod, var):
     return float(fit.x[0]), float(fit.x[1]), dm[use], rho[use]
 
 
-def _kernel_moments(phase, b, nodes):
-    """Second moments E[b bᵀ] (nodes, 3, 3) of the frames' offset vectors b (n, 3) at each node,
-    Gaussian-weighted by the frames' phase distance (PHASE_KERNEL_DEG)."""
-    w = np.exp(-0.5 * ((np.asarray(nodes)[:, None] - np.asarray(phase)[None]) / PHASE_KERNEL_DEG) ** 2)
-    return np.einsum("kn,ni,nj->kij", w, b, b) / w.sum(axis=1)[:, None, None]
+def _kernel_moments(phase, theta, second):
+    """Kernel averages (θ nodes, phase nodes, 3, 3) of the frames' second moments (n, 3, 3), weighted by
+    Gaussian kernels in the phase (:func:`phase_kernel_deg`) and in ln θ (LOG_THETA_KERNEL) about each node."""
+    nodes = np.asarray(PHASE_NODES_DEG)
+    wa = np.exp(-0.5 * ((nodes[:, None] - np.asarray(phase)[None]) / phase_kernel_deg(nodes)[:, None]) ** 2)
+    wt = np.exp(-0.5 * ((np.log(ANGULAR_RADIUS_NODES_DEG)[:, None] - np.log(theta)[None]) / LOG_THETA_KERNEL) ** 2)
+    w = wt[:, None, :] * wa[None, :, :]
+    return np.einsum("tkn,nij->tkij", w, second) / w.sum(axis=2)[:, :, None, None]
 
 
 def _clipped_rms(x, k=4.0):
@@ -377,42 +405,46 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
 
     - κ from the noise against eq. N1 (clipped RMS); (a_n, L_n) of eq. N2 from its pair products;
     - σ_p = clipped RMS of the pattern, (a_p, L_p) from its pair products (per pipeline);
-    - σ₀(α), σ₁(α), σ₂(α), ρ₀₁(α) at PHASE_NODES_DEG: Gaussian-kernel second moments against the phase
-      of the least-squares b₀, b₁ (towards the Sun), b₂ (across) of the scenes' noise-free frames whose
-      arc resolves them (raw; corrected: minus the offsets predicted at the noise-free frame's raw
-      solve).  These are the scene-fixed offsets only: the noise in a noisy frame's b is the white
-      part's, which the solve's covariance already carries.  b₀ and b₁ are strongly correlated on the
-      lit half-limb.  The pooled isotropic constants are the plain RMS over those scenes (σ₀ over all
-      scenes' mean offsets, as the baseline).  Short arcs (border cuts, thin crescents) do not enter
-      the table; they are checked against it (``check_rows``).
+    - σ₀, σ₁, σ₂, ρ₀₁ at the nodes (θ, α) of ANGULAR_RADIUS_NODES_DEG × PHASE_NODES_DEG: kernel second
+      moments (:func:`_kernel_moments`) of the least-squares b₀, b₁ (towards the Sun), b₂ (across) of the
+      scene-fixed offsets on arcs that resolve them.  Raw: the scenes' noise-free frames.  Corrected: the
+      noise-free offsets at each noisy frame's points minus the profile predicted at that frame's own raw
+      estimate, i.e. what the correction leaves as run, including its error from a noisy first estimate
+      (large on short arcs near the cusps), but not the pixel noise, which the solve's white part already
+      carries.  Each frame's b bᵀ less the pattern's share G C_p Gᵀ (:func:`opnav.limb_noise.pattern_mode_covariance`):
+      the solve's per-point covariance carries the pattern (eq. N3) and scales it with the number of points,
+      so the table keeps the photometric offset alone, which does not depend on the body's size.  b₀ and b₁
+      are strongly correlated on the lit half-limb.  The pooled isotropic constants are the plain RMS over
+      those scenes (σ₀ over all scenes' mean offsets, as the baseline).  Short arcs (border cuts, thin
+      crescents) do not enter the table; they are checked against it (``check_rows``), less the pattern's
+      variance of their mean offset.
     Returns the two models, per-scene rows (scene, phase, pipeline, b₀, b₁, b₂), the correlation rows
     and the short-arc rows."""
     zn, sn, noise_frames = [], [], []
-    acc = {name: {"phase": [], "mean": [], "ph1": [], "b": [], "pattern": [], "short": []} for name in ("raw", "corrected")}
+    acc = {name: {"phase": [], "mean": [], "ph1": [], "th1": [], "b": [], "fit_points": [], "pattern": [], "short": []}
+           for name in ("raw", "corrected")}
     rows = []
+
+    def add(name, sc, off, normal, uv, psi):
+        b, keep, _ = offset_harmonics(off, normal, psi)
+        A = acc[name]
+        A["phase"].append(sc.phase_deg)
+        A["mean"].append(float(np.mean(off[keep])))
+        modes = offset_modes(normal[keep], int(keep.sum()), harmonic_basis(psi))
+        if _harmonics_resolved(normal):
+            A["ph1"].append(sc.phase_deg)
+            A["th1"].append(angular_radius_deg(sc))
+            A["b"].append(b)
+            A["fit_points"].append((uv[keep], modes))
+        else:
+            A["short"].append((sc.name, sc.phase_deg, angular_radius_deg(sc), A["mean"][-1], modes.mean(axis=0), uv[keep]))
+        rows.append((sc.name, sc.phase_deg, name, *(b if _harmonics_resolved(normal) else (A["mean"][-1], np.nan, np.nan))))
+
     for sc in cal_scs:
         signal, sensor, sun = render(sc)
-        nf_uv, nf_off, nf_res, nf_img = systematic_offsets(sc, signal, sensor, sun, raw=True)
+        nf_uv, nf_off, nf_res, _ = systematic_offsets(sc, signal, sensor, sun, raw=True)
         psi = sun_azimuth(sc, sun)
-        nf_lp = nf_res.limb_points
-        first, _ = measure(sc, Frame(nf_img, nf_res, nf_off, None, None, 0.0, 0.0), sensor, baseline_raw)
-        profile = predict_limb_offsets(sc.camera, sc.body, sc.R_cam_from_body, first.position_cam_m, sun, surface=SURFACE,
-                                       psf_sigma_px=float(np.median(nf_lp.blur_px))) if first else None
-        if not profile:
-            continue
-        wide = _harmonics_resolved(nf_lp.normal)
-        for name, off in (("raw", nf_off), ("corrected", nf_off - profile.at(nf_lp.normal))):
-            b, keep, _ = offset_harmonics(off, nf_lp.normal, psi)
-            A = acc[name]
-            A["phase"].append(sc.phase_deg)
-            A["mean"].append(float(np.mean(off[keep])))
-            if wide:
-                A["ph1"].append(sc.phase_deg)
-                A["b"].append(b)
-            else:
-                A["short"].append((sc.name, sc.phase_deg, A["mean"][-1], offset_modes(nf_lp.normal[keep], int(keep.sum()),
-                                                                                      harmonic_basis(psi)).mean(axis=0)))
-            rows.append((sc.name, sc.phase_deg, name, *(b if wide else (A["mean"][-1], np.nan, np.nan))))
+        add("raw", sc, nf_off, nf_res.limb_points.normal, nf_uv, psi)
         for k in range(n_seeds):
             fr = observe(sc, signal, sensor, sun, 2000 + k, raw_model=baseline_raw)
             if fr is None or fr.profile is None:
@@ -423,6 +455,9 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
             zn.append(noise[ok])
             sn.append(fr.sigma1[ok])
             noise_frames.append((noise[ok], fr.sigma1[ok], lp.uv_px[ok]))
+            scene_fixed = (fr.offsets - noise)[ok] - fr.profile.at(lp.normal[ok])  # noise-free offset − predicted
+            if ok.sum() >= 6:
+                add("corrected", sc, scene_fixed, lp.normal[ok], lp.uv_px[ok], psi)
             for name, off in (("raw", fr.offsets), ("corrected", fr.offsets - fr.profile.at(lp.normal))):
                 _, keep, resid = offset_harmonics(off, lp.normal, psi)
                 acc[name]["pattern"].append(((resid - noise)[keep & ok], lp.uv_px[keep & ok]))
@@ -430,34 +465,39 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
     a_n, L_n, dm, rho = _fit_pairs([(v, uv) for v, _, uv in noise_frames], [kappa * s for _, s, _ in noise_frames])
     corr_rows = [("noise", dm, rho, a_n, L_n)]
     models = []
+    nest = lambda x, nd: tuple(tuple(round(float(v), nd) for v in row) for row in x)  # noqa: E731
     for name in ("raw", "corrected"):
         A = acc[name]
         pat = _clipped_rms(np.concatenate([v for v, _ in A["pattern"]]))
         a_p, L_p, dm, rho = _fit_pairs(A["pattern"], pat)
         corr_rows.append((f"{name} pattern", dm, rho, a_p, L_p))
         b = np.asarray(A["b"])
-        m2 = _kernel_moments(A["ph1"], b, PHASE_NODES_DEG)  # (nodes, 3, 3) second moments
-        sig = np.sqrt(np.einsum("kii->ki", m2))
+        pattern = EdgeNoiseModel(pattern_sigma_px=pat, pattern_correlation_amplitude=a_p, pattern_correlation_length_px=L_p)
+        # the pattern's share of each frame's b bᵀ is carried by the solve's per-point covariance (eq. N3)
+        photometric = np.einsum("ni,nj->nij", b, b) - np.array([pattern_mode_covariance(uv, M, model=pattern)
+                                                                for uv, M in A["fit_points"]])
+        m2 = _kernel_moments(A["ph1"], A["th1"], photometric)  # (θ nodes, phase nodes, 3, 3)
+        sig = np.sqrt(np.maximum(np.einsum("tkii->tki", m2), SIGMA_FLOOR_PX**2))
         models.append(EdgeNoiseModel(
             efficiency=round(kappa, 3), pattern_sigma_px=round(pat, 4),
             correlation_amplitude=round(a_n, 3), correlation_length_px=round(L_n, 2),
             pattern_correlation_amplitude=round(a_p, 3), pattern_correlation_length_px=round(L_p, 2),
             bias_sigma_px=round(float(np.sqrt(np.mean(np.asarray(A["mean"]) ** 2))), 4),
             harmonic_sigma_px=round(float(np.sqrt(np.mean(b[:, 1:] ** 2))), 4),
-            phase_deg=PHASE_NODES_DEG, bias_sigma_by_phase_px=tuple(round(float(x), 4) for x in sig[:, 0]),
-            harmonic_sigma_by_phase_px=tuple(round(float(x), 4) for x in sig[:, 1]),
-            cross_harmonic_sigma_by_phase_px=tuple(round(float(x), 4) for x in sig[:, 2]),
-            bias_harmonic_correlation_by_phase=tuple(round(float(x), 3) for x in np.clip(m2[:, 0, 1] / (sig[:, 0] * sig[:, 1]),
-                                                                                          -RHO_MAX, RHO_MAX)),
+            phase_deg=PHASE_NODES_DEG, angular_radius_deg=ANGULAR_RADIUS_NODES_DEG,
+            bias_sigma_by_phase_px=nest(sig[..., 0], 4), harmonic_sigma_by_phase_px=nest(sig[..., 1], 4),
+            cross_harmonic_sigma_by_phase_px=nest(sig[..., 2], 4),
+            bias_harmonic_correlation_by_phase=nest(np.clip(m2[..., 0, 1] / (sig[..., 0] * sig[..., 1]), -RHO_MAX, RHO_MAX), 3),
         ))  # fmt: skip
     check_rows = []
     for k, name in enumerate(("raw", "corrected")):
         ratios = []
-        for scene, phase, mean, mbar in acc[name]["short"]:
-            implied = float(np.sqrt(mbar @ models[k].offset_covariance(np.radians(phase)) @ mbar))
-            ratios.append(mean / implied)
-            check_rows.append((scene, phase, name, mean, implied))
-        models[k] = replace(models[k], short_arc_factor=round(max(float(np.sqrt(np.mean(np.square(ratios)))), 1.0), 2))
+        for scene, phase, theta, mean, mbar, uv in acc[name]["short"]:
+            implied = float(np.sqrt(mbar @ models[k].offset_covariance(np.radians(phase), np.radians(theta)) @ mbar))
+            v_pat = float(pattern_mode_covariance(uv, np.ones((len(uv), 1)), model=models[k])[0, 0])  # the pattern's, in the solve
+            ratios.append((mean**2 - v_pat) / implied**2)
+            check_rows.append((scene, phase, name, mean, np.sqrt(v_pat), implied))  # corrected: one row per noisy frame
+        models[k] = replace(models[k], short_arc_factor=round(max(float(np.sqrt(np.mean(ratios))), 1.0), 2))
     return models[0], models[1], rows, corr_rows, check_rows
 
 
@@ -599,16 +639,19 @@ def main(argv=None) -> int:
     cal_scs = calibration_scenarios()
     raw_model, cor_model, state_rows, corr_rows, check_rows = calibrate_state(cal_scs, args.state_cal_seeds, base_raw)
     print(f"### State-dependent calibration ({len(cal_scs)} calibration scenes × {args.state_cal_seeds} seeds, seeds 2000+, {time.perf_counter() - t0:.0f} s)\n")
-    print("Limb offsets of the calibration scenes' noise-free frames, px: least-squares b₀ + b₁ cos(φ − ψ) + b₂ sin(φ − ψ), "
-          "ψ the Sun's image azimuth; where the arc does not resolve the harmonics, the mean offset in the b₀ column and nan:\n")
-    print("| scene | phase, ° | raw b₀ | raw b₁ | raw b₂ | corrected b₀ | corrected b₁ | corrected b₂ |")
-    print("|---|---|---|---|---|---|---|---|")
-    names = list(dict.fromkeys(r[0] for r in state_rows))
-    for nm in names:
+    print("Scene-fixed limb offsets of the calibration scenes, px: least-squares b₀ + b₁ cos(φ − ψ) + b₂ sin(φ − ψ), "
+          "ψ the Sun's image azimuth (raw: the noise-free frame; corrected: the noise-free offsets at the noisy frames' points "
+          "minus the profile predicted at their raw estimates, mean over the seeds); θ the apparent angular radius; where the "
+          "arc does not resolve the harmonics, the mean offset in the b₀ column and nan:\n")
+    print("| scene | phase, ° | θ, ° | raw b₀ | raw b₁ | raw b₂ | corrected b₀ | corrected b₁ | corrected b₂ |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    theta_of = {sc.name: angular_radius_deg(sc) for sc in cal_scs}
+    for nm in dict.fromkeys(r[0] for r in state_rows):
         rr = np.nanmean([r[3:] for r in state_rows if r[0] == nm and r[2] == "raw"], axis=0)
-        rc = np.nanmean([r[3:] for r in state_rows if r[0] == nm and r[2] == "corrected"], axis=0)
+        rc = [r[3:] for r in state_rows if r[0] == nm and r[2] == "corrected"]
+        rc = np.nanmean(rc, axis=0) if rc else np.full(3, np.nan)
         ph = next(r[1] for r in state_rows if r[0] == nm)
-        print(f"| {nm} | {ph:.0f} | " + " | ".join(f"{x:+.4f}" for x in (*rr, *rc)) + " |")
+        print(f"| {nm} | {ph:.0f} | {theta_of[nm]:.2f} | " + " | ".join(f"{x:+.4f}" for x in (*rr, *rc)) + " |")
     print("\nAlong-limb correlation of the per-point noise and pattern (pair products within a frame, 1-px distance bins), and the fitted eq. N2:\n")
     print("| part | " + " | ".join(f"{d:.1f} px" for d in corr_rows[0][1]) + " | a | L, px |")
     print("|---|" + "---|" * (len(corr_rows[0][1]) + 2))
@@ -618,18 +661,21 @@ def main(argv=None) -> int:
         print(f"\n{label} model: κ = {m.efficiency:.3f}, a_n = {m.correlation_amplitude:.3f}, L_n = {m.correlation_length_px:.2f} px, "
               f"σ_p = {m.pattern_sigma_px:.4f} px, a_p = {m.pattern_correlation_amplitude:.3f}, L_p = {m.pattern_correlation_length_px:.2f} px, "
               f"pooled σ₀ = {m.bias_sigma_px:.4f} px, σ₁ = {m.harmonic_sigma_px:.4f} px")
-        print("| phase, ° | " + " | ".join(f"{a:.0f}" for a in m.phase_deg) + " |")
-        print("|---|" + "---|" * len(m.phase_deg))
-        print("| σ₀, px | " + " | ".join(f"{x:.4f}" for x in m.bias_sigma_by_phase_px) + " |")
-        print("| σ₁ (towards the Sun), px | " + " | ".join(f"{x:.4f}" for x in m.harmonic_sigma_by_phase_px) + " |")
-        print("| σ₂ (across), px | " + " | ".join(f"{x:.4f}" for x in m.cross_harmonic_sigma_by_phase_px) + " |")
-        print("| ρ(b₀, b₁) | " + " | ".join(f"{x:+.3f}" for x in m.bias_harmonic_correlation_by_phase) + " |")
-    print("\nShort arcs (not in the table): mean offset against the σ the table implies for it, √(m̄ᵀ Σ_b(α) m̄) "
-          "with m̄ the arc's mean mode vector; short_arc_factor = RMS of their ratio (≥ 1):\n")
-    print("| scene | phase, ° | pipeline | mean offset, px | implied σ, px |")
-    print("|---|---|---|---|---|")
-    for scene, phase, name, mean, implied in check_rows:
-        print(f"| {scene} | {phase:.0f} | {name} | {mean:+.4f} | {implied:.4f} |")
+        print("\n| θ, ° | phase, ° | " + " | ".join(f"{a:.0f}" for a in m.phase_deg) + " |")
+        print("|---|---|" + "---|" * len(m.phase_deg))
+        for j, theta in enumerate(m.angular_radius_deg):
+            for label_, table, fmt in (("σ₀, px", m.bias_sigma_by_phase_px, ".4f"),
+                                       ("σ₁ (towards the Sun), px", m.harmonic_sigma_by_phase_px, ".4f"),
+                                       ("σ₂ (across), px", m.cross_harmonic_sigma_by_phase_px, ".4f"),
+                                       ("ρ(b₀, b₁)", m.bias_harmonic_correlation_by_phase, "+.3f")):
+                print(f"| {theta:.2f} | {label_} | " + " | ".join(f"{x:{fmt}}" for x in table[j]) + " |")
+    print("\nShort arcs (not in the table): mean offset m against the σ the table implies for it, √(m̄ᵀ Σ_b(θ, α) m̄) "
+          "with m̄ the arc's mean mode vector, and the pattern's σ_pat of the arc's mean (eq. N3, carried by the solve's "
+          "per-point covariance); short_arc_factor = √(mean of (m² − σ_pat²) / implied²) (≥ 1):\n")
+    print("| scene | phase, ° | pipeline | mean offset, px | pattern σ_pat, px | implied σ, px |")
+    print("|---|---|---|---|---|---|")
+    for scene, phase, name, mean, s_pat, implied in check_rows:
+        print(f"| {scene} | {phase:.0f} | {name} | {mean:+.4f} | {s_pat:.4f} | {implied:.4f} |")
     print(f"\nshort_arc_factor: raw {raw_model.short_arc_factor:.2f}, corrected {cor_model.short_arc_factor:.2f}")
     print(f"\nmodels (repr, for opnav/limb_noise.py):\nraw = {raw_model!r}\ncorrected = {cor_model!r}\n")
 
@@ -638,7 +684,7 @@ def main(argv=None) -> int:
     results = {sc.name: {p: Errors() for p in pipes} for sc in scs}
     timing = {sc.name: {"extract": [], "solve": [], "predict": [], "naive": []} for sc in scs}
     failures = {sc.name: 0 for sc in scs}
-    oracle_model = replace(cor_model, bias_sigma_px=0.0, harmonic_sigma_px=0.0, phase_deg=(), bias_sigma_by_phase_px=(),
+    oracle_model = replace(cor_model, bias_sigma_px=0.0, harmonic_sigma_px=0.0, phase_deg=(), angular_radius_deg=(), bias_sigma_by_phase_px=(),
                            harmonic_sigma_by_phase_px=(), cross_harmonic_sigma_by_phase_px=(),
                            bias_harmonic_correlation_by_phase=())
     for sc in scs:

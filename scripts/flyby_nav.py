@@ -57,9 +57,9 @@ from filter.ekf import NavConfig, NavFilter  # noqa: E402
 from filter.nees_band import nees_band  # noqa: E402
 from filter.smoother import rts_smooth  # noqa: E402
 from opnav.extraction import ExtractionConfig, PhotometricModel, extract  # noqa: E402
-from opnav.limb_noise import DU_ZERNIKE5_CORRECTED, DU_ZERNIKE5_WIDE, EdgeNoiseModel, LimbIllumination  # noqa: E402
+from opnav.limb_noise import DU_ZERNIKE5_CORRECTED, DU_ZERNIKE5_WIDE, EdgeNoiseModel  # noqa: E402
 from opnav.mcap_format import DatasetReader  # noqa: E402
-from opnav.measurement import Measurement, measure_limb_points  # noqa: E402
+from opnav.measurement import Measurement, extraction_illumination, measure_limb_points  # noqa: E402
 from opnav.render import SurfaceConfig  # noqa: E402
 from replay.harness import Pipeline, run_replay  # noqa: E402
 from replay.report import write_report  # noqa: E402
@@ -113,15 +113,6 @@ def extract_all(path: Path, method: str, law: str, cache_dir: Path) -> dict:
     return data
 
 
-def illumination(frame, ext) -> LimbIllumination | None:
-    """Phase angle and Sun image azimuth at the extraction's line of sight (as ``opnav.measurement.measure``
-    does); None without a Sun direction or a line of sight."""
-    los = None if ext.measurement is None else np.asarray(ext.measurement.los_cam, dtype=np.float64)
-    if frame.sun_dir_cam is None or los is None or not (np.all(np.isfinite(los)) and los[2] > 0):
-        return None
-    return LimbIllumination.from_directions(frame.sun_dir_cam, los, frame.camera.fx, frame.camera.fy)
-
-
 def measure_all(data: dict, noise_model: EdgeNoiseModel, *, with_shape: bool) -> dict[int, Measurement]:
     """Measurements of every frame from the cached limb points: horizon solve (``with_shape``) or
     the shape-free circular-cone solve, as replay's measurement stage does otherwise; a model with a
@@ -140,7 +131,7 @@ def measure_all(data: dict, noise_model: EdgeNoiseModel, *, with_shape: bool) ->
             frame.t_ns, frame.camera, ext.limb_points, noise_dn=ext.noise_dn,
             radii_m=body.radii_m if with_shape else None, R_cam_from_body=frame.R_cam_from_body if with_shape else None,
             noise_model=noise_model, gain_e_per_dn=gain, background_dn=0.0 if sky is None else max(sky - bias, 0.0),
-            illumination=illumination(frame, ext) if noise_model.sun_aligned else None,
+            illumination=extraction_illumination(frame.camera, ext, frame.sun_dir_cam) if noise_model.sun_aligned else None,
         )  # fmt: skip
     return out
 
@@ -201,7 +192,7 @@ def error_parts(data: dict, base: EdgeNoiseModel, *, with_shape: bool, sun: bool
             d = m.apparent_radius_rad - alpha
             offset, var = fr.camera.fx * d / np.cos(alpha) ** 2, [x.apparent_radius_sigma_rad**2 for x in ms]
             dp = np.full(3, np.nan)
-        ill = illumination(fr, data["extractions"][fr.index])
+        ill = extraction_illumination(fr.camera, data["extractions"][fr.index], fr.sun_dir_cam)
         rows.append([*de, d, offset, np.nan if ill is None else ill.sun_azimuth_rad, np.nan if ill is None else ill.phase_rad, *dp])
         cc.append(split([x.center_cov_px2 for x in ms]))
         vv.append(split(var))
