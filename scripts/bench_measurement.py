@@ -113,18 +113,18 @@ def scenarios() -> list[Scenario]:
 def calibration_scenarios() -> list[Scenario]:
     """The calibration set of the state-dependent model: other poses, Sun azimuths and phases than
     :func:`scenarios` (on a narrow, a mid and a wide camera: two scenes at each of ten phases 0–12°, where
-    the terminator reaches the limb, and three at each of 15–150° in 15° steps; six border cuts on all four borders
+    the terminator reaches the limb, and six at each of 15–150° in 15° steps; six border cuts on all four borders
     and both evaluation cameras, two oblate bodies), seeded, so that the evaluation scenes are held out as
     well as their seeds."""
     moon, jupiter = get_body("Moon"), get_body("Jupiter")
     rng = np.random.default_rng(2024)
     out = []
-    phases = (*(a for a in (0, 1, 2, 3, 4, 5, 6, 8, 10, 12) for _ in range(2)), *(a for a in range(15, 151, 15) for _ in range(3)))
+    phases = (*(a for a in (0, 1, 2, 3, 4, 5, 6, 8, 10, 12) for _ in range(2)), *(a for a in range(15, 151, 15) for _ in range(6)))
     for cam, tag in ((NARROW, "narrow"), (MID, "mid"), (WIDE, "wide")):
         for k, phase in enumerate(phases):
             r_px = rng.uniform(200, 290)
             u, v = rng.uniform(420, 604, 2)
-            twin = " bc"[phases[:k].count(phase)].strip()
+            twin = " bcdef"[phases[:k].count(phase)].strip()
             out.append(Scenario(f"cal {tag} {phase}°{' ' + twin if twin else ''}", cam, moon, np.eye(3),
                                 _direction(cam, u, v) * _range_for_radius(moon, r_px, cam), float(phase), float(rng.uniform(0, 360))))
     c = NARROW.cx
