@@ -384,8 +384,8 @@ DU_ZERNIKE5_CORRECTED = EdgeNoiseModel(
 with the predicted photometric limb offset (:mod:`opnav.limb_bias`, right reflectance law): the
 pattern, its correlation and the σ(θ, α) tables are those of the offsets the correction leaves as run —
 the noise-free offsets at each noisy frame's points minus the profile predicted at that frame's own raw
-estimate, so the correction's error from a noisy first estimate (large on short arcs near the cusps) is
-in them, the pixel noise is not.  They do not cover an error in the photometric model itself (see the
+estimate (less the pattern's share, as for ``DU_ZERNIKE5``), so the correction's error from a noisy
+first estimate (large on short arcs near the cusps) is in them, the pixel noise is not.  They do not cover an error in the photometric model itself (see the
 "mismatched" rows of ``docs/results/measurement.md``): with an uncertain reflectance law use
 ``DU_ZERNIKE5``."""
 
@@ -463,11 +463,10 @@ def pattern_mode_covariance(uv_px: ArrayLike, modes: ArrayLike, *, model: EdgeNo
     (C_p)ᵢⱼ = σ_p² ρ(dᵢⱼ; a_p, L_p) (1 on the diagonal).
 
     ``modes`` (N, k) is the mode matrix M of the points (:func:`opnav.horizon.offset_modes`; a column of
-    ones for the mean offset).  A solve
-    already carries the pattern through its per-point covariance, which scales with the number of points;
-    a calibration of the consider σs from a frame's scene-fixed offsets (pattern included) subtracts this
-    so that the pattern is not counted twice, and what is left, the photometric offset, does not depend on
-    the body's apparent size."""
+    ones for the mean offset).  A solve already carries the pattern through its per-point covariance,
+    which scales with the number of points; a calibration of the consider σs from a frame's scene-fixed
+    offsets (pattern included) subtracts this so that the pattern is not counted twice, and what is left,
+    the photometric offset, does not depend on the body's apparent size."""
     uv = np.asarray(uv_px, dtype=np.float64)
     M = np.asarray(modes, dtype=np.float64)
     if uv.ndim != 2 or uv.shape[1] != 2 or M.ndim != 2 or M.shape[0] != uv.shape[0] or not 0 < M.shape[1] < uv.shape[0]:
