@@ -439,11 +439,7 @@ def limb_point_correlation(uv_px: ArrayLike, sigma_px: ArrayLike, *, model: Edge
              (model.pattern_correlation_amplitude, model.pattern_correlation_length_px)]
     if all(a == 0 or L == 0 for a, L in parts):
         return None
-    n = uv.shape[0]
-    reach = max(L for a, L in parts if a > 0 and L > 0)
-    pairs = cKDTree(uv).query_pairs(reach, output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    d = np.linalg.norm(uv[i] - uv[j], axis=1)
+    i, j, d = _close_pairs(uv, max(L for a, L in parts if a > 0 and L > 0))
     pat2 = min(model.pattern_sigma_px**2, float(np.min(sig**2)))
     sn = np.sqrt(sig**2 - pat2)
     cov = np.zeros(len(d))
@@ -451,10 +447,21 @@ def limb_point_correlation(uv_px: ArrayLike, sigma_px: ArrayLike, *, model: Edge
         cov += sn[i] * sn[j] * spherical_correlation(d, *parts[0])
     if parts[1][0] > 0 and parts[1][1] > 0:
         cov += pat2 * spherical_correlation(d, *parts[1])
-    rho = cov / (sig[i] * sig[j])  # eq. (N3)
+    return _unit_diagonal_matrix(uv.shape[0], i, j, cov / (sig[i] * sig[j]))  # eq. (N3)
+
+
+def _close_pairs(uv: F64, reach_px: float) -> tuple[NDArray[np.intp], NDArray[np.intp], F64]:
+    """Index pairs (i < j) of the points closer than ``reach_px`` and their distances, px."""
+    pairs = cKDTree(uv).query_pairs(reach_px, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    return i, j, np.linalg.norm(uv[i] - uv[j], axis=1)
+
+
+def _unit_diagonal_matrix(n: int, i: NDArray[np.intp], j: NDArray[np.intp], values: F64) -> sparse.csr_matrix:
+    """Symmetric sparse (n, n) matrix with ``values`` at (i, j) and (j, i) and ones on the diagonal."""
     rows = np.concatenate([i, j, np.arange(n)])
     cols = np.concatenate([j, i, np.arange(n)])
-    return sparse.csr_matrix((np.concatenate([rho, rho, np.ones(n)]), (rows, cols)), shape=(n, n))
+    return sparse.csr_matrix((np.concatenate([values, values, np.ones(n)]), (rows, cols)), shape=(n, n))
 
 
 def pattern_mode_covariance(uv_px: ArrayLike, modes: ArrayLike, *, model: EdgeNoiseModel) -> F64:
@@ -474,11 +481,8 @@ def pattern_mode_covariance(uv_px: ArrayLike, modes: ArrayLike, *, model: EdgeNo
     n = uv.shape[0]
     a, L = model.pattern_correlation_amplitude, model.pattern_correlation_length_px
     if a > 0 and L > 0:
-        pairs = cKDTree(uv).query_pairs(L, output_type="ndarray")
-        rho = spherical_correlation(np.linalg.norm(uv[pairs[:, 0]] - uv[pairs[:, 1]], axis=1), a, L)
-        C = sparse.csr_matrix((np.concatenate([rho, rho, np.ones(n)]),
-                               (np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)]),
-                                np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)]))), shape=(n, n))
+        i, j, d = _close_pairs(uv, L)
+        C = _unit_diagonal_matrix(n, i, j, spherical_correlation(d, a, L))
     else:
         C = sparse.identity(n, format="csr")
     G = np.linalg.solve(M.T @ M, M.T)

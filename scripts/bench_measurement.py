@@ -431,14 +431,15 @@ def calibrate_state(cal_scs, n_seeds, baseline_raw):
         A["phase"].append(sc.phase_deg)
         A["mean"].append(float(np.mean(off[keep])))
         modes = offset_modes(normal[keep], int(keep.sum()), harmonic_basis(psi))
-        if _harmonics_resolved(normal):
+        resolved = _harmonics_resolved(normal)
+        if resolved:
             A["ph1"].append(sc.phase_deg)
             A["th1"].append(angular_radius_deg(sc))
             A["b"].append(b)
             A["fit_points"].append((uv[keep], modes))
         else:
             A["short"].append((sc.name, sc.phase_deg, angular_radius_deg(sc), A["mean"][-1], modes.mean(axis=0), uv[keep]))
-        rows.append((sc.name, sc.phase_deg, name, *(b if _harmonics_resolved(normal) else (A["mean"][-1], np.nan, np.nan))))
+        rows.append((sc.name, sc.phase_deg, name, *(b if resolved else (A["mean"][-1], np.nan, np.nan))))
 
     for sc in cal_scs:
         signal, sensor, sun = render(sc)
