@@ -38,6 +38,8 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.signal import fftconvolve
+from threadpoolctl import ThreadpoolController
 
 from opnav.bodies import Body
 from opnav.camera import Camera
@@ -138,7 +140,14 @@ def blurred_profiles(geom: LimbGeometry, radiance: Radiance, psf_sigma_px: float
     mu0 = rho * geom.cos_limb_sun[:, None] + mu * geom.cos_phase[:, None]
     alpha = np.broadcast_to(np.arccos(np.clip(geom.cos_phase, -1.0, 1.0))[:, None], mu.shape)
     I = np.where(mu0 > 0, radiance(np.maximum(mu0, 0.0), mu, alpha), 0.0)
-    return t, np.einsum("kn,mn->km", I, G)  # no BLAS threads for a small product (they stall on a busy machine)
+    with _blas().limit(limits=1, user_api="blas"):  # a small product: BLAS threads only wait on a busy machine
+        return t, I @ G.T
+
+
+@lru_cache(maxsize=1)
+def _blas() -> ThreadpoolController:
+    """The process's BLAS thread pools (found once)."""
+    return ThreadpoolController()
 
 
 @lru_cache(maxsize=64)
@@ -157,41 +166,63 @@ def _blur_kernel(sigma: float, extent_px: float) -> tuple[F64, F64, F64]:
     return t, x, G
 
 
-class _BoxAverage:
-    """E[B_j(d + U)], U = a u₁ + c u₂ with u₁, u₂ ~ U(−½, ½) (the pixel box projected on the normal), for rows j of
-    profiles B (J, M) on the uniform grid t: from B's first and second running integrals C₁, C₂,
+def _box_average_exact(B: F64, h: float, a: F64, c: F64) -> F64:
+    """E_j = E[B_j(t + U)] at the nodes of B's uniform grid (step ``h``), U = a_j u₁ + c_j u₂ with u₁, u₂ ~ U(−½, ½)
+    (a pixel box whose normal is (±a_j, ±c_j), projected on the normal), for the rows j of the piecewise-linear B
+    (J, M), from B's exact first and second running integrals C₁, C₂:
 
-        E = [C₂(d + (a+c)/2) − C₂(d + (a−c)/2) − C₂(d − (a−c)/2) + C₂(d − (a+c)/2)] / (a c),
+        E = [C₂(t + (a+c)/2) − C₂(t + (a−c)/2) − C₂(t − (a−c)/2) + C₂(t − (a+c)/2)] / (a c),
 
-    or [C₁(d + a/2) − C₁(d − a/2)] / a when c is small (a ≥ c by symmetry; a² + c² = 1).  B is extended by
-    its end values beyond the grid, and d is clipped to the grid, where the profile is flat."""
+    or [C₁(t + a/2) − C₁(t − a/2)] / a when c is small (a ≥ c by symmetry; a² + c² = 1).  B is extended by its
+    end values beyond the grid."""
+    a, c = np.maximum(a, c), np.minimum(a, c)
+    pad = int(np.ceil(1.0 / h)) + 1  # > the box's half-width √2/2
+    Bp = np.pad(B, ((0, 0), (pad, pad)), mode="edge")
+    dB = np.diff(Bp, axis=1)
+    zero = np.zeros((B.shape[0], 1))
+    c1 = np.concatenate([zero, np.cumsum(h * Bp[:, :-1] + 0.5 * h * dB, axis=1)], axis=1)
+    c2 = np.concatenate([zero, np.cumsum(h * c1[:, :-1] + h * h * (Bp[:, :-1] / 2.0 + dB / 6.0), axis=1)], axis=1)
+    rows = np.arange(B.shape[0])[:, None]
+    grid = np.arange(B.shape[1])[None, :] + pad  # B's nodes in the padded tables
 
-    PAD_PX = 2.0
+    def at(second: bool, shift_px: F64) -> F64:  # C₁ or C₂ at the nodes + shift (one shift per row), exactly
+        f = grid + (shift_px / h)[:, None]
+        i = np.clip(np.floor(f).astype(np.intp), 0, Bp.shape[1] - 2)
+        f -= i
+        b, db, i1 = Bp[rows, i], dB[rows, i], c1[rows, i]
+        if not second:
+            return i1 + h * f * (b + 0.5 * f * db)
+        return c2[rows, i] + h * f * (i1 + h * f * (b / 2.0 + f * db / 6.0))
 
-    def __init__(self, t: F64, B: F64) -> None:
-        h = float(t[1] - t[0])
-        pad = int(np.ceil(self.PAD_PX / h))
-        Bp = np.pad(B, ((0, 0), (pad, pad)), mode="edge")
-        self.t0, self.h, self.lo, self.hi = float(t[0]) - pad * h, h, float(t[0]), float(t[-1])
-        c1 = np.concatenate([np.zeros((B.shape[0], 1)), np.cumsum(0.5 * (Bp[:, 1:] + Bp[:, :-1]) * h, axis=1)], axis=1)
-        c2 = np.concatenate([np.zeros((B.shape[0], 1)), np.cumsum(0.5 * (c1[:, 1:] + c1[:, :-1]) * h, axis=1)], axis=1)
-        self.c1, self.c2 = c1, c2
+    wide = c > 0.05
+    cw = np.where(wide, c, 1.0)
+    narrow = (at(False, 0.5 * a) - at(False, -0.5 * a)) / a[:, None]
+    trap = (at(True, 0.5 * (a + cw)) - at(True, 0.5 * (a - cw)) - at(True, -0.5 * (a - cw)) + at(True, -0.5 * (a + cw))) / (a * cw)[:, None]
+    return np.where(wide[:, None], trap, narrow)
 
-    def _at(self, table: F64, row: NDArray[np.intp], x: F64) -> F64:
-        f = (x - self.t0) / self.h
-        i = np.clip(np.floor(f).astype(np.intp), 0, table.shape[1] - 2)
-        f = f - i
-        return table[row, i] * (1.0 - f) + table[row, i + 1] * f
 
-    def __call__(self, row: NDArray[np.intp], d: F64, a: F64, c: F64) -> F64:
-        a, c = np.maximum(a, c), np.minimum(a, c)
-        d = np.clip(d, self.lo, self.hi)
-        wide = c > 0.05
-        out = (self._at(self.c1, row, d + 0.5 * a) - self._at(self.c1, row, d - 0.5 * a)) / a
-        cw = np.where(wide, c, 1.0)
-        trap = (self._at(self.c2, row, d + 0.5 * (a + cw)) - self._at(self.c2, row, d + 0.5 * (a - cw))
-                - self._at(self.c2, row, d - 0.5 * (a - cw)) + self._at(self.c2, row, d - 0.5 * (a + cw))) / (a * cw)
-        return np.where(wide, trap, out)
+def _box_kernels(h: float, a: F64, c: F64) -> F64:
+    """The kernels (J, L) whose convolution with a profile on a grid of step ``h`` is :func:`_box_average_exact`
+    of it (the operator is linear and shift-invariant: its response to a unit node), L = 2·⌈1/h⌉ + 3."""
+    half = int(np.ceil(1.0 / h)) + 1
+    unit = np.zeros((len(a), 2 * half + 1))
+    unit[:, half] = 1.0
+    return _box_average_exact(unit, h, a, c)
+
+
+def _box_profiles(B: F64, kernels: F64) -> F64:
+    """The profiles B (J, M) averaged over their pixel boxes: each row convolved with its kernel of
+    :func:`_box_kernels`, B extended by its end values."""
+    half = kernels.shape[1] // 2
+    return fftconvolve(np.pad(B, ((0, 0), (half, half)), mode="edge"), kernels, mode="valid", axes=1)
+
+
+def _interp_rows(t: F64, E: F64, row: NDArray[np.intp], d: F64) -> F64:
+    """E[row](d) by linear interpolation on the uniform grid t, d clipped to the grid (E is flat beyond it)."""
+    f = (np.clip(d, t[0], t[-1]) - t[0]) / (t[1] - t[0])
+    i = np.minimum(f.astype(np.intp), E.shape[1] - 2)
+    f -= i
+    return E[row, i] * (1.0 - f) + E[row, i + 1] * f
 
 
 def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float) -> tuple[F64, F64, F64]:
@@ -221,11 +252,10 @@ def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float) -> tuple[F64
     k = (pu // T).astype(np.intp)
     du, dv = pu - centre[k, 0], pv - centre[k, 1]
     dist = np.hypot(du, dv) - R[k] + shift[k]
-    w = np.clip(np.angle(np.exp(1j * (np.arctan2(dv, du) - phi[k]))) / delta[k], -1.0, 1.0)
-    box = _BoxAverage(t, B)
-    a, c = np.abs(n[k, 0]), np.abs(n[k, 1])
-    value = ((1.0 - np.abs(w)) * box(k, dist, a, c) + np.maximum(-w, 0.0) * box(K + k, dist, a, c)
-             + np.maximum(w, 0.0) * box(2 * K + k, dist, a, c))
+    w = np.clip(((np.arctan2(dv, du) - phi[k] + np.pi) % (2.0 * np.pi) - np.pi) / delta[k], -1.0, 1.0)
+    E = _box_profiles(B, np.tile(_box_kernels(float(t[1] - t[0]), np.abs(n[:, 0]), np.abs(n[:, 1])), (3, 1)))
+    value = ((1.0 - np.abs(w)) * _interp_rows(t, E, k, dist) + np.maximum(-w, 0.0) * _interp_rows(t, E, K + k, dist)
+             + np.maximum(w, 0.0) * _interp_rows(t, E, 2 * K + k, dist))
     scale = B[:K, ref]
     mosaic = value / np.where(scale > 0, scale, 1.0)[k]
     return mosaic, centre, R
@@ -259,11 +289,12 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
 
     s0, s1 = observed, 0.8 * observed
     m0, m1 = modelled(s0), modelled(s1)
-    for _ in range(2):
+    for step in range(2):
         if m1 == m0:
             break
         s0, s1 = s1, float(np.clip(s1 + (observed - m1) * (s1 - s0) / (m1 - m0), 0.3 * observed, 1.5 * observed))
-        m0, m1 = m1, modelled(s1)
+        if step == 0:  # the last step's σ is the answer: its model is not needed
+            m0, m1 = m1, modelled(s1)
     return float(s1)
 
 

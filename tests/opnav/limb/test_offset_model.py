@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from opnav.limb import ExtractionConfig, extract
+from opnav.limb import offset_model as om
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.fit import fit_limb
 from opnav.limb.offset_model import _consistent, correct, estimate_psf, predict_offsets
 from opnav.limb.points import correct_limb_points
 from opnav.measure.limb_offset import predict_limb_offsets
-from opnav.photometry import ReflectanceLaw
+from opnav.photometry import ReflectanceLaw, lommel_seeliger
 from opnav.sim.limb_scenarios import LimbScenario, build
 from opnav.sim.render import SurfaceConfig
 from opnav.sim.sensor import SensorConfig, apply_sensor
@@ -138,3 +139,22 @@ def test_methods_without_a_model_and_misuse(gibbous):
                   blur_px=res.limb_points.blur_px[:1], uv_ideal_px=res.limb_points.uv_ideal_px[:1], step_dn=res.limb_points.step_dn[:1])
     assert not predict_offsets(few, res.fit.ellipse, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam,
                                radiance=law.radiance_factor)
+
+
+@pytest.mark.parametrize("sigma", [0.5, 1.0])
+def test_pixel_box_average_of_the_profiles_matches_a_dense_average(sigma):
+    """The mosaic's pixel values (a profile averaged over the pixel box projected on the normal) against a
+    300 × 300 sub-sample average of the same piecewise-linear profile: < 2e-4 of the peak at any direction
+    (the linear interpolation of C₁/C₂ this replaced erred by 6–7e-4)."""
+    K = 6
+    geom = om.LimbGeometry(np.zeros(K), np.full(K, 0.3), np.full(K, 0.6), np.full(K, 300.0))
+    t, B = om.blurred_profiles(geom, lambda m0, m, a: lommel_seeliger(m0, m, a, albedo=1.0), sigma, extent_px=om.EXTENT_PX)
+    ang = np.array([0.0, 0.02, np.pi / 4, 0.7, 1.2, np.pi / 2])
+    a, c = np.abs(np.cos(ang)), np.abs(np.sin(ang))
+    d = np.random.default_rng(1).uniform(-4.0, 3.0, (K, 60))
+    u = (np.arange(300) + 0.5) / 300 - 0.5
+    box = (a[:, None, None] * u[None, :, None] + c[:, None, None] * u[None, None, :]).reshape(K, -1)
+    dense = np.array([[np.interp(x + box[k], t, B[k]).mean() for x in d[k]] for k in range(K)])
+    E = om._box_profiles(B, om._box_kernels(float(t[1] - t[0]), a, c))
+    fast = om._interp_rows(t, E, np.repeat(np.arange(K)[:, None], d.shape[1], axis=1), d)
+    assert np.max(np.abs(fast - dense)) < 2e-4 * B.max()

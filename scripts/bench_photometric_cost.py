@@ -1,0 +1,69 @@
+"""Cost of the photometric limb-offset correction against the extraction alone, per frame of a dataset.
+
+    opnav simulate datasets/default.toml -o /tmp/default8.mcap --frames 8
+    python scripts/bench_photometric_cost.py /tmp/default8.mcap --repeats 3 [--methods du mortari zhang]
+
+For each method, interleaved over repeats × frames (so that machine load hits every variant alike): the
+process CPU time of ``photometric_extract`` with the correction off, with the dataset's law given, and with
+the law estimated from the image; medians over frames × repeats, and the ratio to the extraction alone.  The
+"stages" columns split the law-given run by the times ``ExtractionResult.timings_ms`` records (wall ms).
+CPU time is less sensitive than wall time to other jobs; the load average is printed with the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from opnav.mcap_format import DatasetReader
+from opnav.mcap_format.body_photometry import law_from_metadata
+from opnav.measure.pipeline import Photometry, photometric_extract
+from opnav.limb import ExtractionConfig
+from replay.stages import dataset_body
+
+STAGES = ("photometric", "photometric_sigma", "law_fit")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dataset")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--methods", nargs="+", default=["du", "mortari", "zhang"])
+    a = ap.parse_args()
+    reader = DatasetReader(a.dataset)
+    frames = [f for f in reader if hasattr(f, "image")]
+    body = dataset_body(reader.info)
+    law = law_from_metadata(reader.info.extra, source="dataset metadata")
+    variants = {"off": Photometry(enabled=False), "law given": Photometry(law=law), "law estimated": Photometry()}
+    cpu = {(m, v): [] for m in a.methods for v in variants}
+    stage = {(m, s): [] for m in a.methods for s in STAGES}
+    load0 = os.getloadavg()[0]
+    for rep in range(a.repeats + 1):  # the first pass warms the caches and is not counted
+        for f in frames:
+            for m in a.methods:
+                config = ExtractionConfig(method=m)
+                for v, photometry in variants.items():
+                    c = time.process_time()
+                    fe = photometric_extract(f.image, f.camera, config, body=body, R_cam_from_body=f.R_cam_from_body,
+                                             sun_dir_cam=f.sun_dir_cam, photometry=photometry)
+                    if rep:
+                        cpu[m, v].append(1e3 * (time.process_time() - c))
+                        if v == "law given":
+                            for s in STAGES:
+                                stage[m, s].append(fe.extraction.timings_ms.get(s, 0.0))
+    print(f"{len(frames)} frames of {a.dataset} × {a.repeats} repeats; load average {load0:.1f} → {os.getloadavg()[0]:.1f}\n")
+    print("| method | extraction alone, CPU ms | law given, CPU ms (×) | law estimated, CPU ms (×) | "
+          "law given: correction / consider terms, wall ms |")
+    print("|---|---|---|---|---|")
+    for m in a.methods:
+        base = np.median(cpu[m, "off"])
+        given, est = np.median(cpu[m, "law given"]), np.median(cpu[m, "law estimated"])
+        print(f"| {m} | {base:.1f} | {given:.1f} ({given / base:.2f}×) | {est:.1f} ({est / base:.2f}×) | "
+              f"{np.median(stage[m, 'photometric']):.1f} / {np.median(stage[m, 'photometric_sigma']):.1f} |")
+
+
+if __name__ == "__main__":
+    main()
