@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import re
 import sys
 
@@ -46,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; Ctrl-C ends it quietly with exit code 130 (each command's outputs are written
     atomically, so an interrupted one leaves no half-written file)."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    # one BLAS thread per process, set before numpy loads and inherited by worker processes: the stages' matrix
+    # products are small, and extra BLAS threads only spin on a machine whose cores the workers already use
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     args = build_parser(argv).parse_args(argv)
     try:
         return int(args._run(args) or 0)

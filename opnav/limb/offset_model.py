@@ -39,7 +39,6 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import fftconvolve
-from threadpoolctl import ThreadpoolController
 
 from opnav.bodies import Body
 from opnav.camera import Camera
@@ -140,14 +139,7 @@ def blurred_profiles(geom: LimbGeometry, radiance: Radiance, psf_sigma_px: float
     mu0 = rho * geom.cos_limb_sun[:, None] + mu * geom.cos_phase[:, None]
     alpha = np.broadcast_to(np.arccos(np.clip(geom.cos_phase, -1.0, 1.0))[:, None], mu.shape)
     I = np.where(mu0 > 0, radiance(np.maximum(mu0, 0.0), mu, alpha), 0.0)
-    with _blas().limit(limits=1, user_api="blas"):  # a small product: BLAS threads only wait on a busy machine
-        return t, I @ G.T
-
-
-@lru_cache(maxsize=1)
-def _blas() -> ThreadpoolController:
-    """The process's BLAS thread pools (found once)."""
-    return ThreadpoolController()
+    return t, I @ G.T
 
 
 @lru_cache(maxsize=64)
@@ -173,7 +165,7 @@ def _box_average_exact(B: F64, h: float, a: F64, c: F64) -> F64:
 
         E = [C₂(t + (a+c)/2) − C₂(t + (a−c)/2) − C₂(t − (a−c)/2) + C₂(t − (a+c)/2)] / (a c),
 
-    or [C₁(t + a/2) − C₁(t − a/2)] / a when c is small (a ≥ c by symmetry; a² + c² = 1).  B is extended by its
+    or [C₁(t + a/2) − C₁(t − a/2)] / a when c < 1e-3 (a ≥ c by symmetry; a² + c² = 1).  B is extended by its
     end values beyond the grid."""
     a, c = np.maximum(a, c), np.minimum(a, c)
     pad = int(np.ceil(1.0 / h)) + 1  # > the box's half-width √2/2
@@ -194,7 +186,7 @@ def _box_average_exact(B: F64, h: float, a: F64, c: F64) -> F64:
             return i1 + h * f * (b + 0.5 * f * db)
         return c2[rows, i] + h * f * (i1 + h * f * (b / 2.0 + f * db / 6.0))
 
-    wide = c > 0.05
+    wide = c > 1e-3  # the exact C₂ keeps the difference quotient accurate far below this
     cw = np.where(wide, c, 1.0)
     narrow = (at(False, 0.5 * a) - at(False, -0.5 * a)) / a[:, None]
     trap = (at(True, 0.5 * (a + cw)) - at(True, 0.5 * (a - cw)) - at(True, -0.5 * (a - cw)) + at(True, -0.5 * (a + cw))) / (a * cw)[:, None]
@@ -203,11 +195,27 @@ def _box_average_exact(B: F64, h: float, a: F64, c: F64) -> F64:
 
 def _box_kernels(h: float, a: F64, c: F64) -> F64:
     """The kernels (J, L) whose convolution with a profile on a grid of step ``h`` is :func:`_box_average_exact`
-    of it (the operator is linear and shift-invariant: its response to a unit node), L = 2·⌈1/h⌉ + 3."""
+    of it (the operator is linear and shift-invariant: its response to a unit node), L = 2·⌈1/h⌉ + 3: linear
+    interpolation in the box's angle atan(c/a) ∈ [0, π/4] of :func:`_box_kernel_table` (its 0.05° step errs
+    < 1e-6 of a kernel's sum)."""
+    angles, table = _box_kernel_table(round(float(h), 9))
+    x = np.arctan2(np.minimum(a, c), np.maximum(a, c)) / (angles[1] - angles[0])
+    i = np.minimum(x.astype(np.intp), len(angles) - 2)
+    f = (x - i)[:, None]
+    return table[i] * (1.0 - f) + table[i + 1] * f
+
+
+@lru_cache(maxsize=4)
+def _box_kernel_table(h: float) -> tuple[F64, F64]:
+    """Box kernels of :func:`_box_kernels` at box angles 0, 0.05°, …, 45° (a = cos, c = sin)."""
+    angles = np.radians(np.arange(0.0, 45.0 + 1e-9, 0.05))
     half = int(np.ceil(1.0 / h)) + 1
-    unit = np.zeros((len(a), 2 * half + 1))
+    unit = np.zeros((len(angles), 2 * half + 1))
     unit[:, half] = 1.0
-    return _box_average_exact(unit, h, a, c)
+    table = _box_average_exact(unit, h, np.cos(angles), np.sin(angles))
+    for arr in (angles, table):
+        arr.setflags(write=False)
+    return angles, table
 
 
 def _box_profiles(B: F64, kernels: F64) -> F64:
@@ -332,8 +340,9 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
     uv, tile = _refined(mosaic, centre, R, config, blur, fit_radius)
     offset = np.hypot(uv[:, 0] - centre[tile, 0], uv[:, 1] - centre[tile, 1]) - R[tile]
+    med = _tile_medians(offset, tile, K)
     have = np.bincount(tile, minlength=K) >= 3
-    med = np.array([np.median(offset[tile == k]) if have[k] else np.nan for k in range(K)])
+    med[~have] = np.nan
     have &= _consistent(med, config.max_offset_px)
     if have.sum() < 2:
         return Failure(FailureCode.TOO_FEW_POINTS, "the model's tiles gave fewer than two usable azimuths")
@@ -359,11 +368,23 @@ def _consistent(offset: F64, max_offset_px: float) -> NDArray[np.bool_]:
     itself and its two neighbours on either side along the arc (a tile whose operator locked onto its border is
     an outlier)."""
     ok = np.isfinite(offset) & (np.abs(offset) <= max_offset_px)
-    keep = ok.copy()
-    for k in np.flatnonzero(ok):
-        near = offset[max(k - 2, 0):k + 3][ok[max(k - 2, 0):k + 3]]
-        keep[k] = abs(offset[k] - np.median(near)) <= TILE_OUTLIER_PX
-    return keep
+    if not ok.any():
+        return ok
+    padded = np.pad(np.where(ok, offset, np.nan), 2, constant_values=np.nan)
+    near = np.lib.stride_tricks.sliding_window_view(padded, 5)  # (K, 5): each tile and two on either side
+    return ok & (np.abs(offset - np.nanmedian(np.where(ok[:, None], near, 0.0), axis=1)) <= TILE_OUTLIER_PX)
+
+
+def _tile_medians(values: F64, tile: NDArray[np.intp], K: int) -> F64:
+    """The median of ``values`` in each of the ``K`` tiles (NaN for an empty tile), as ``np.median`` per tile."""
+    order = np.lexsort((values, tile))
+    v, counts = values[order], np.bincount(tile, minlength=K)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    lo, hi = start + (counts - 1) // 2, start + counts // 2
+    out = np.full(K, np.nan)
+    have = counts > 0
+    out[have] = 0.5 * (v[lo[have]] + v[hi[have]])
+    return out
 
 
 def _tile_core(uv: F64, K: int) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:

@@ -22,6 +22,7 @@ the fit constrains it through the family's shape — the remaining ambiguity is 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -149,14 +150,22 @@ def estimate_law(image: ArrayLike, camera: Camera, *, shape_matrix: ArrayLike, r
 def _grid(law: ReflectanceLaw, mu0: F64, mu: F64, alpha: F64) -> tuple[F64, F64]:
     """The law's free-parameter values (G,) across its range and the radiance factors (G, N) at them (one row
     for a law without a free parameter)."""
-    name = law.free_parameter
-    if name is None:
+    if law.free_parameter is None:
         return np.array([np.nan]), law.radiance_factor(mu0, mu, alpha)[None, :]
+    values, laws = _grid_laws(law)
+    return values, np.stack([g.radiance_factor(mu0, mu, alpha) for g in laws])
+
+
+@lru_cache(maxsize=16)
+def _grid_laws(law: ReflectanceLaw) -> tuple[F64, tuple[ReflectanceLaw, ...]]:
+    """The ``GRID_POINTS`` values across the range of ``law``'s free parameter and the law at each (made once)."""
+    name = law.free_parameter
     rng = PARAMETER_RANGES[name]
     lo = rng.lo + (1e-6 if rng.lo_open else 0.0)
     hi = rng.hi - (1e-6 if rng.hi_open else 0.0)
     values = np.linspace(lo, hi, GRID_POINTS)
-    return values, np.stack([law.with_parameter(name, float(v)).radiance_factor(mu0, mu, alpha) for v in values])
+    values.setflags(write=False)
+    return values, tuple(law.with_parameter(name, float(v)) for v in values)
 
 
 def _best(grid: tuple[F64, F64], y: F64, use: NDArray[np.bool_]) -> tuple[float, float, float]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -36,3 +37,24 @@ def test_ctrl_c_ends_quietly_with_130(monkeypatch, capsys):
     assert cli.main(["simulate", "datasets/default.toml", "-o", "/nonexistent/x.mcap"]) == 130
     err = capsys.readouterr().err
     assert "opnav simulate: interrupted" in err and "Traceback" not in err
+
+
+def test_one_blas_thread_is_set_before_numpy_loads(tmp_path):
+    """The stages' matrix products are small: the command line asks for one BLAS thread per process (inherited by
+    its workers) before any command module imports numpy, unless the user chose a number."""
+    (tmp_path / "probe_cmd.py").write_text(
+        "import os, sys\n"
+        "def add_arguments(p):\n    pass\n"
+        "def run(args):\n    print('BLAS', os.environ.get('OPENBLAS_NUM_THREADS'), 'numpy' in sys.modules)\n")
+    code = ("import sys; from replay import cli\n"
+            "assert 'numpy' not in sys.modules\n"
+            "cli.COMMANDS['probe'] = ('probe_cmd', 'a probe')\n"
+            "sys.exit(cli.main(['probe']))")
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    env["PYTHONPATH"] = f"{tmp_path}:{env.get('PYTHONPATH', '')}".rstrip(":")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    assert out.returncode == 0, out.stderr
+    assert "BLAS 1 False" in out.stdout
+    env["OPENBLAS_NUM_THREADS"] = "2"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    assert "BLAS 2 False" in out.stdout, out.stdout + out.stderr
