@@ -130,3 +130,49 @@ class DatasetInfo:
     generator: str = ""
     epoch_utc: str = ""
     extra: dict[str, str] = field(default_factory=dict)
+
+
+TRUTH_KIND_KEY = "truth.kind"
+"""``DatasetInfo.extra`` key saying what the frames' truth is (``datasets/README.md``, "Truth provenance")."""
+TRUTH_KIND_SIMULATOR = "simulator"
+"""Exact truth the simulator rendered from; what a file without ``truth.kind`` has."""
+TRUTH_KIND_REFERENCE = "reconstructed reference"
+"""Geometry reconstructed from kernels, headers or a table: a reference with its own uncertainty."""
+TRUTH_SIGMA_KEYS = ("truth.position_sigma_m", "truth.attitude_sigma_rad")
+"""``extra`` keys of a reference's stated 1σ uncertainty (position, m; attitude, rad; or ``unstated``)."""
+
+
+@dataclass(frozen=True)
+class TruthProvenance:
+    """What a dataset's errors are measured against: ``kind`` (simulator or reconstructed reference), the
+    reference's ``source`` and its stated 1σ uncertainties (None when exact or unstated)."""
+
+    kind: str
+    source: str = ""
+    position_sigma_m: float | None = None
+    attitude_sigma_rad: float | None = None
+
+    @property
+    def label(self) -> str:
+        """One line for reports and Rerun: ``simulator truth`` or ``reconstructed reference (SOURCE; σ …)``."""
+        if self.kind == TRUTH_KIND_SIMULATOR:
+            return "simulator truth"
+        sigma = ", ".join(f"{name} {value:.3g} {unit}" for name, value, unit in
+                          (("σ position", self.position_sigma_m, "m"), ("σ attitude", self.attitude_sigma_rad, "rad"))
+                          if value is not None) or "uncertainty unstated"
+        return f"{self.kind} ({self.source}; {sigma})" if self.source else f"{self.kind} ({sigma})"
+
+
+def truth_provenance(info: DatasetInfo) -> TruthProvenance:
+    """The dataset's truth provenance from ``info.extra``; files without ``truth.kind`` are simulator truth."""
+    extra = info.extra
+
+    def sigma(key: str) -> float | None:
+        try:
+            value = float(extra.get(key, "nan"))
+        except ValueError:
+            return None
+        return value if np.isfinite(value) else None
+
+    kind = extra.get(TRUTH_KIND_KEY, TRUTH_KIND_SIMULATOR)
+    return TruthProvenance(kind, extra.get("truth.source", ""), *(sigma(k) for k in TRUTH_SIGMA_KEYS))

@@ -22,7 +22,7 @@ LAYERS = {
     "opnav._lazy": 0, "opnav.failure": 0, "opnav.stats": 0, "opnav.robust": 0, "opnav.photometry": 0,
     "opnav.camera": 0, "opnav.bodies": 0, "opnav.geometry": 0, "opnav.frame": 0,
     "opnav.image": 1,
-    "opnav.sim": 2, "opnav.mcap_format": 2, "opnav.stars.detect": 2,
+    "opnav.sim": 2, "opnav.mcap_format": 2, "opnav.ingest": 3, "opnav.stars.detect": 2,
     "opnav.limb": 3, "opnav.stars.catalog": 3,
     "opnav.measure": 4,
     "opnav.stars": 5,
