@@ -94,12 +94,12 @@ def count_rows(table: Path) -> int:
     return sum(1 for _ in read_rows(table))
 
 
-class _Row:
+class Row:
     """Typed access to one row's cells, every error naming the table, row and image."""
 
-    def __init__(self, row: dict[str, Any], where: str) -> None:
+    def __init__(self, row: dict[str, Any], where: str, *, columns: tuple[str, ...] = COLUMNS) -> None:
         self.row, self.where = row, where
-        unknown = sorted(set(row) - set(COLUMNS))
+        unknown = sorted(set(row) - set(columns))
         if unknown:
             raise IngestError(f"{where}: unknown column {unknown[0]!r}; the columns are listed in datasets/README.md")
 
@@ -109,7 +109,7 @@ class _Row:
     def number(self, name: str, default: float | None = None) -> float:
         if name not in self.row:
             if default is None:
-                raise IngestError(f"{self.where}: column {name!r} is missing")
+                raise IngestError(f"{self.where}: column {name!r} is missing" + (" (or give --exposure)" if name == "exposure_s" else ""))
             return default
         value = self.row[name]
         try:
@@ -127,6 +127,14 @@ class _Row:
         except ValueError:
             raise IngestError(f"{self.where}: column {name!r} is {value!r}, expected an integer") from None
 
+    def time_ns(self) -> int:
+        """The row's time: ``t_ns``, else ``time_utc``."""
+        if self.has("t_ns"):
+            return self.integer("t_ns")
+        if self.has("time_utc"):
+            return utc_to_ns(self.row["time_utc"], where=self.where)
+        raise IngestError(f"{self.where}: column 'time_utc' (or 't_ns') is missing")
+
     def vector(self, names: tuple[str, ...], default: tuple[float, ...] | None = None) -> NDArray[np.float64] | None:
         present = [n in self.row for n in names]
         if not any(present):
@@ -139,15 +147,10 @@ class _Row:
         return np.array([self.number(n) for n in names])
 
 
-def row_geometry(row: _Row, image_shape: tuple[int, int], *, camera: Camera | None, exposure_s: float | None) -> FrameGeometry:
+def row_geometry(row: Row, image_shape: tuple[int, int], *, camera: Camera | None, exposure_s: float | None) -> FrameGeometry:
     """The FrameGeometry one row states (``image_shape`` (H, W) gives the camera size when the row has none)."""
     where = row.where
-    if row.has("t_ns"):
-        t_ns = row.integer("t_ns")
-    elif row.has("time_utc"):
-        t_ns = utc_to_ns(row.row["time_utc"], where=where)
-    else:
-        raise IngestError(f"{where}: column 'time_utc' (or 't_ns') is missing")
+    t_ns = row.time_ns()
     if camera is None:
         if not any(row.has(n) for n in INTRINSICS):
             raise IngestError(f"{where}: columns fx fy cx cy are missing and no camera file was given")
@@ -203,7 +206,7 @@ def table_frames(table: Path, body: Body, read_image: ImageReader, *, camera: Ca
     for index, cells in enumerate(read_rows(table)):
         name = cells.get("image")
         where = f"{table}: row {index + 1} (image {name!r})"
-        row = _Row(cells, where)
+        row = Row(cells, where)
         if name is None:
             raise IngestError(f"{where}: column 'image' is missing")
         try:

@@ -1,0 +1,122 @@
+"""``opnav ingest spice``: kernels written from a simulated pass, ingested back, replay exactly as the simulated
+dataset; missing kernels, times outside coverage and an unknown target exit 2 naming file, frame and what."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from ingest_fixtures import simulated_pass
+from replay.cli import main
+from replay.replay_cmd import ReplayOptions, replay_dataset
+from replay.harness import Workers
+from spice_fixtures import CAM_FRAME, SC_NAME, write_kernels
+
+SCORE_FREE = ("crlb",)
+"""frames.csv columns that differ by design: the simulator's Cramér–Rao bound is not in an ingested truth."""
+
+
+@pytest.fixture(scope="module")
+def kernels(tmp_path_factory):
+    p = simulated_pass(tmp_path_factory.mktemp("pass"))
+    return p, write_kernels(p, p.folder / "kernels")
+
+
+def _args(p, k, out, *extra):
+    s = p.scenario.sensor
+    return ["ingest", "spice", str(k.frames_csv), "--kernels", str(k.meta), "--observer", SC_NAME, "--target", "MARS",
+            "--camera-frame", CAM_FRAME, "--gain", repr(s.gain_e_per_dn), "--bias", repr(s.bias_dn),
+            "--reflectance", p.scenario.surface.law.name, "-o", str(out), "--no-progress", *extra]
+
+
+def _rows(report_dir):
+    with open(report_dir / "frames.csv", newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+REL = 1e-5
+"""Relative tolerance of replayed numbers: the two datasets' attitudes differ by ~1e-16 (one from SPICE's C-matrix,
+one from the simulator's rotation), which the iterative solves (PSF width, reflectance fit) carry to their stopping
+tolerance, ~1e-7 relative in the σs; the truth projections must agree to 1e-9 px."""
+
+
+def _equal_cells(a: str, b: str, column: str) -> bool:
+    try:
+        x, y = float(a), float(b)
+    except ValueError:
+        return a == b
+    if column.startswith("true_"):
+        return abs(x - y) < 1e-9
+    return (np.isnan(x) and np.isnan(y)) or x == pytest.approx(y, rel=REL, abs=1e-9)
+
+
+def test_ingested_kernels_replay_like_the_simulation(kernels, tmp_path, capsys):
+    p, k = kernels
+    out = tmp_path / "spice.mcap"
+    assert main(_args(p, k, out, "--abcorr", "NONE")) == 0, capsys.readouterr().err
+    outcomes = [replay_dataset(path, ReplayOptions(), rrd=tmp_path / f"{path.stem}.rrd", report_dir=tmp_path / path.stem,
+                               progress=False, plots=False, workers=Workers(0))
+                for path in (p.dataset, out)]
+    sim, ingested = (_rows(o.report_dir) for o in outcomes)
+    assert len(sim) == len(ingested) == len(p.frames)
+    assert [r["status"] for r in sim] == ["measured"] * len(p.frames)
+    compared = [c for c in sim[0] if not any(w in c for w in SCORE_FREE) and not c.endswith("_ms") and "time" not in c]
+    assert len(compared) > 20 and {"true_u_px", "center_u_px", "center_sigma_u_px"} <= set(compared)
+    for a, b in zip(sim, ingested):
+        different = [c for c in compared if not _equal_cells(a[c], b[c], c)]
+        assert not different, {c: (a[c], b[c]) for c in different}
+
+
+def _refused(args, out, capsys, *needles):
+    code = main(args)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    for needle in needles:
+        assert needle in err, err
+    assert not out.exists() and not [q for q in out.parent.iterdir() if q.name.startswith(f".{out.name}.")]
+
+
+def test_missing_kernel_is_named(kernels, tmp_path, capsys):
+    p, k = kernels
+    meta = tmp_path / "broken.tm"
+    meta.write_text(k.meta.read_text(encoding="ascii").replace("sim.bc", "absent.bc"), encoding="ascii")
+    out = tmp_path / "o.mcap"
+    args = _args(p, k, out)
+    args[args.index("--kernels") + 1] = str(meta)
+    _refused(args, out, capsys, "broken.tm: the kernels could not be loaded", "absent.bc")
+
+
+def test_time_outside_the_kernels_is_named(kernels, tmp_path, capsys):
+    p, k = kernels
+    frames = tmp_path / "late.csv"
+    lines = k.frames_csv.read_text(encoding="ascii").splitlines()
+    name, t_ns, exposure = lines[-1].split(",")
+    lines.append(f"{name},{int(t_ns) + 86_400_000_000_000},{exposure}")
+    frames.write_text("\n".join(lines) + "\n", encoding="ascii")
+    (tmp_path / name).write_bytes((p.folder / name).read_bytes())
+    for other in p.images:
+        (tmp_path / other).write_bytes((p.folder / other).read_bytes())
+    out = tmp_path / "o.mcap"
+    args = _args(p, k, out, "--abcorr", "NONE")
+    args[2] = str(frames)
+    _refused(args, out, capsys, f"late.csv: row {len(p.frames) + 1} (image '{name}')", "camera position (SPK",
+             "SPKINSUFFDATA")
+
+
+def test_unknown_target_is_named(kernels, tmp_path, capsys):
+    p, k = kernels
+    out = tmp_path / "o.mcap"
+    args = _args(p, k, out)
+    args[args.index("--target") + 1] = "VULCAN"
+    _refused(args, out, capsys, "unknown target 'VULCAN'")
+
+
+def test_camera_not_matching_the_images_is_named(kernels, tmp_path, capsys):
+    p, k = kernels
+    camera = tmp_path / "camera.json"
+    camera.write_text('{"fx": 875.0, "fy": 875.0, "cx": 99.5, "cy": 99.5, "width": 200, "height": 200}', encoding="utf-8")
+    out = tmp_path / "o.mcap"
+    _refused(_args(p, k, out, "--camera", str(camera)), out, capsys, "row 1 (image 'frame_000.png')",
+             "image is 128x128 px (W x H) but the camera is 200x200")
