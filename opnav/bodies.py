@@ -4,7 +4,8 @@ Radii are body-fixed semi-axes (a ≥ b ≥ c along the body's x, y, z), m; ``gm
 gravitational parameter, m³/s²; ``j2`` the unnormalised second zonal harmonic referred
 to ``reference_radius_m``.  ``naif_id`` is the JPL ephemeris target whose position
 stands for the body when computing the Sun direction from DE421 (a barycentre where
-DE421 carries no segment for the body itself).
+DE421 carries no segment for the body itself).  ``self_luminous`` marks a body that emits its light (the
+Sun): its limb is not a reflectance limb, so no photometric (reflectance) correction applies to it.
 
 Values: IAU WGCCRE 2015 radii; GM and J2 from JPL planetary and satellite constants.
 """
@@ -21,7 +22,8 @@ F64 = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Body:
-    """A target body: name, triaxial radii (m), GM (m³/s²), J2 and its reference radius (m)."""
+    """A target body: name, triaxial radii (m), GM (m³/s²), J2 and its reference radius (m), NAIF ID, and
+    whether it emits its own light."""
 
     name: str
     radii_m: tuple[float, float, float]
@@ -29,6 +31,7 @@ class Body:
     j2: float = 0.0
     reference_radius_m: float = 0.0
     naif_id: int = 0
+    self_luminous: bool = False
 
     def __post_init__(self) -> None:
         radii = tuple(float(r) for r in self.radii_m)
@@ -57,7 +60,7 @@ class Body:
 BODIES: dict[str, Body] = {
     b.name.lower(): b
     for b in (
-        Body("Sun", (695700e3, 695700e3, 695700e3), 1.32712440041e20, 2.2e-7, 695700e3, 10),  # IAU 2015 nominal radius
+        Body("Sun", (695700e3, 695700e3, 695700e3), 1.32712440041e20, 2.2e-7, 695700e3, 10, True),  # IAU 2015 nominal radius
         Body("Moon", (1738.1e3, 1738.1e3, 1736.0e3), 4.9028000661e12, 2.0330e-4, 1738.0e3, 301),
         Body("Earth", (6378.137e3, 6378.137e3, 6356.752e3), 3.986004418e14, 1.08262668e-3, 6378.137e3, 399),
         Body("Mars", (3396.19e3, 3396.19e3, 3376.20e3), 4.282837e13, 1.96045e-3, 3396.19e3, 4),

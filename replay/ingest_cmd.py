@@ -65,6 +65,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _common(s)
     f = sub.add_parser("fits", help="full-disk solar FITS images with WCS header geometry")
     f.add_argument("files", type=Path, nargs="+", help="FITS files, in time order")
+    f.add_argument("--exposure", type=float, help="exposure time, s, for headers without EXPTIME")
+    f.add_argument("--binning", type=float, default=1.0,
+                   help="the image was resampled by this factor after CDELT was set (plate scale = CDELT x binning)")
     _common(f)
     d = sub.add_parser("pds", help="PDS3/PDS4 images (pdr) + SPICE kernels")
     d.add_argument("labels", type=Path, nargs="+", help="PDS labels (.lbl/.xml) or attached-label images, in time order")
@@ -126,7 +129,7 @@ def _source(args: argparse.Namespace) -> tuple[DatasetInfo, Iterator[Frame], int
                                            **_meta(args))
         return info, frames, ingest.count_rows(args.frames)
     if args.source == "fits":
-        info, frames = ingest.fits_frames(args.files, **_meta(args))
+        info, frames = ingest.fits_frames(args.files, exposure_s=args.exposure, binning=args.binning, **_meta(args))
         return info, frames, len(args.files)
     options = _spice_options(args)
     info, frames = ingest.pds_frames(args.labels, options, camera=_camera(args), exposure_s=args.exposure, **_meta(args))

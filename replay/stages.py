@@ -92,7 +92,8 @@ def dataset_body(info: DatasetInfo) -> Body:
     known = BODIES.get(info.body.lower())
     if known is None:
         return body_from_radii(info.radii_m, name=info.body or "custom", gm=info.gm)
-    return Body(known.name, tuple(info.radii_m), info.gm or known.gm, known.j2, known.reference_radius_m, known.naif_id)
+    return Body(known.name, tuple(info.radii_m), info.gm or known.gm, known.j2, known.reference_radius_m, known.naif_id,
+                known.self_luminous)
 
 
 def sensor_model(info: DatasetInfo) -> tuple[float | None, float]:

@@ -141,7 +141,7 @@ def target_body(options: SpiceOptions, *, where: str) -> Body:
     gm = float(sp.bodvcd(code, "GM", 1)[1][0]) * 1e9 if sp.bodfnd(code, "GM") else (known.gm if known else 0.0)
     if known is None:
         return Body(name, radii, gm)
-    return Body(known.name, radii, gm, known.j2, known.reference_radius_m, known.naif_id)
+    return Body(known.name, radii, gm, known.j2, known.reference_radius_m, known.naif_id, known.self_luminous)
 
 
 def _pool(name: str) -> NDArray[np.float64] | None:

@@ -108,8 +108,9 @@ def measure_image(t_ns: int, image: ArrayLike, camera: Camera, config: Extractio
     """Extract, correct and measure one image (see the module note).
 
     ``measure_kw`` go to :func:`opnav.measure.measurement.measure_extraction` (noise model, options).
-    Without a body, a Sun direction or a method the offset model covers, no correction is made and
-    ``photometry`` says why.
+    Without a body, a Sun direction or a method the offset model covers, or for a self-luminous body
+    (``Body.self_luminous``, the Sun: its limb is an emission limb, not a reflectance one), no correction is
+    made and ``photometry`` says why.
     """
     fe = photometric_extract(image, camera, config, body=body, R_cam_from_body=R_cam_from_body, sun_dir_cam=sun_dir_cam,
                              photometry=photometry, expected=expected)
@@ -264,6 +265,8 @@ def _corrected(image, camera, config, raw, body, R, sun, photometry):
         return raw, None, None, f"no model for method {config.method!r}"
     if body is None or sun is None:
         return raw, None, None, "needs the body and the Sun direction"
+    if body.self_luminous:
+        return raw, None, None, f"none for a self-luminous body ({body.name}: no reflectance limb)"
     if not raw or raw.measurement is None or raw.measurement.position_cam_m is None:
         return raw, None, None, "extraction failed"
     law, estimate, note = photometry.law, None, "given"

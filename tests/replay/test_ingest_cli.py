@@ -71,3 +71,25 @@ def test_a_bad_last_row_leaves_nothing_written(sim_pass, tmp_path, capsys):
 def test_unknown_body_is_refused(sim_pass, tmp_path, capsys):
     table = write_table(sim_pass, sim_pass.folder / "geometry.csv")
     _assert_refused(["ingest", "table", str(table), "--body", "Vulcan"], tmp_path / "o.mcap", capsys, "unknown body 'Vulcan'")
+
+
+def test_ingest_fits_cli(tmp_path, capsys):
+    sunpy_test = pytest.importorskip("sunpy.data.test")
+    from pathlib import Path
+
+    out = tmp_path / "sun.mcap"
+    code = main(["ingest", "fits", str(Path(sunpy_test.rootdir) / "resampled_hmi.fits"), "--exposure", "0.1", "-o", str(out),
+                 "--no-progress"])
+    assert code == 0, capsys.readouterr().err
+    reader = DatasetReader(out)
+    frame = next(iter(reader))
+    assert reader.info.body == "Sun" and frame.exposure_s == 0.1 and frame.truth is not None
+    assert truth_provenance(reader.info).source.startswith("FITS headers (SDO/HMI")
+
+
+def test_ingest_fits_without_exposure_is_named(tmp_path, capsys):
+    sunpy_test = pytest.importorskip("sunpy.data.test")
+    from pathlib import Path
+
+    _assert_refused(["ingest", "fits", str(Path(sunpy_test.rootdir) / "resampled_hmi.fits")], tmp_path / "o.mcap", capsys,
+                    "resampled_hmi.fits: no EXPTIME in the header")
