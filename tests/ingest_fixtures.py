@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from opnav.frame import DatasetInfo, Frame
+from opnav.ingest.common import ns_to_utc
 from opnav.mcap_format import write_dataset
 from opnav.sim.scenario import Scenario, parse_scenario
 from opnav.sim.simulator import simulate
@@ -65,3 +66,26 @@ def write_table(p: Pass, path: Path, *, position: bool = True) -> Path:
         w.writeheader()
         w.writerows(rows)
     return path
+
+
+def _day_of_year(t_ns: int) -> str:
+    iso = ns_to_utc(t_ns)
+    day = (np.datetime64(iso[:10], "D") - np.datetime64(iso[:4] + "-01-01", "D")).astype(int) + 1
+    return f"{iso[:4]}-{day:03d}{iso[10:]}"
+
+
+def write_pds3(frame, folder, name: str, *, upward: bool, doy: bool) -> Path:
+    """A detached PDS3 label and its MSB uint16 image; stored bottom row first when ``upward``."""
+    image = np.flipud(frame.image) if upward else frame.image
+    image.astype(">u2").tofile(folder / f"{name}.img")
+    half = int(round(frame.exposure_s * 0.5e9))
+    fmt = _day_of_year if doy else ns_to_utc
+    lines = ["PDS_VERSION_ID = PDS3", "RECORD_TYPE = FIXED_LENGTH", f"RECORD_BYTES = {2 * image.shape[1]}",
+             f"FILE_RECORDS = {image.shape[0]}", f'^IMAGE = "{name}.img"', f"START_TIME = {fmt(frame.t_ns - half)}",
+             f"STOP_TIME = {fmt(frame.t_ns + half)}", f"EXPOSURE_DURATION = {frame.exposure_s * 1e3!r} <MS>",
+             "TARGET_NAME = MARS", "OBJECT = IMAGE", f"  LINES = {image.shape[0]}", f"  LINE_SAMPLES = {image.shape[1]}",
+             "  SAMPLE_TYPE = MSB_UNSIGNED_INTEGER", "  SAMPLE_BITS = 16",
+             f"  LINE_DISPLAY_DIRECTION = {'UP' if upward else 'DOWN'}", "END_OBJECT = IMAGE", "END"]
+    label = folder / f"{name}.lbl"
+    label.write_text("\r\n".join(lines) + "\r\n", encoding="ascii")
+    return label

@@ -10,8 +10,8 @@ against the geometry the source states.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
-from datetime import datetime, timezone
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,16 +50,22 @@ class FrameGeometry:
     velocity_mps: F64 | None = None
 
 
+ORDINAL = re.compile(r"^(\d{4})-(\d{3})(?=T|$)")
+"""Day-of-year dates (``2004-061T00:00:10.515``, as PDS3 labels write them)."""
+
+
 def utc_to_ns(text: str, *, where: str) -> int:
-    """ISO-8601 UTC time (``2026-09-15T00:00:00.25Z``; no zone = UTC) → integer ns since the Unix epoch."""
+    """UTC time → integer ns since the Unix epoch, to the nanosecond: ISO-8601 calendar
+    (``2026-09-15T00:00:00.25Z``) or day-of-year (``2026-258T00:00:00.25``) form; no zone = UTC."""
+    t = str(text).strip().removesuffix("Z").replace(" ", "T")
+    m = ORDINAL.match(t)
+    if m:
+        day = np.datetime64(m.group(1), "D") + np.timedelta64(int(m.group(2)) - 1, "D")
+        t = str(day) + t[m.end():]
     try:
-        t = datetime.fromisoformat(str(text).strip().replace("Z", "+00:00"))
+        return int(np.datetime64(t, "ns").astype(np.int64))
     except ValueError:
         raise IngestError(f"{where}: time {text!r} is not an ISO-8601 UTC time (e.g. 2026-09-15T00:00:00Z)") from None
-    if t.tzinfo is None:
-        t = t.replace(tzinfo=timezone.utc)
-    delta = t - datetime(1970, 1, 1, tzinfo=timezone.utc)
-    return (delta.days * 86400 + delta.seconds) * 1_000_000_000 + delta.microseconds * 1000
 
 
 def ns_to_utc(t_ns: int) -> str:

@@ -8,7 +8,8 @@ import csv
 import numpy as np
 import pytest
 
-from ingest_fixtures import simulated_pass
+from ingest_fixtures import simulated_pass, write_pds3
+from opnav.mcap_format import DatasetReader
 from replay.cli import main
 from replay.replay_cmd import ReplayOptions, replay_dataset
 from replay.harness import Workers
@@ -120,3 +121,18 @@ def test_camera_not_matching_the_images_is_named(kernels, tmp_path, capsys):
     out = tmp_path / "o.mcap"
     _refused(_args(p, k, out, "--camera", str(camera)), out, capsys, "row 1 (image 'frame_000.png')",
              "image is 128x128 px (W x H) but the camera is 200x200")
+
+
+def test_ingest_pds_cli(kernels, tmp_path, capsys):
+    p, k = kernels
+    labels = [str(write_pds3(f, tmp_path, f"img{f.index}", upward=False, doy=False)) for f in p.frames]
+    out = tmp_path / "pds.mcap"
+    args = ["ingest", "pds", *labels, "--kernels", str(k.meta), "--observer", SC_NAME, "--target", "MARS",
+            "--camera-frame", CAM_FRAME, "-o", str(out), "--no-progress"]
+    assert main(args) == 0, capsys.readouterr().err
+    frames = list(DatasetReader(out))
+    assert [f.t_ns for f in frames] == [f.t_ns for f in p.frames]
+    args[args.index("--camera-frame") + 1] = "NO_SUCH_FRAME"
+    out = tmp_path / "o.mcap"
+    args[args.index("-o") + 1] = str(out)
+    _refused(args, out, capsys, "unknown camera frame 'NO_SUCH_FRAME'")
