@@ -153,6 +153,11 @@ class TruthProvenance:
     attitude_sigma_rad: float | None = None
 
     @property
+    def against(self) -> str:
+        """Two or three words for view titles: ``simulator truth`` or ``reconstructed reference``."""
+        return "simulator truth" if self.kind == TRUTH_KIND_SIMULATOR else self.kind
+
+    @property
     def label(self) -> str:
         """One line for reports and Rerun: ``simulator truth`` or ``reconstructed reference (SOURCE; σ …)``."""
         if self.kind == TRUTH_KIND_SIMULATOR:

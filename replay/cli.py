@@ -12,8 +12,8 @@ COMMANDS = {
     "measure": ("replay.measure_cmd", "extract the limb from one image and print the measurement"),
     "replay": ("replay.replay_cmd", "replay a dataset: extraction, measurements, EKF, Rerun and report"),
     "demo": ("replay.demo_cmd", "the main job: simulate the default flyby if needed, then replay it"),
-    "ingest": ("replay.ingest_cmd", "real images with table, SPICE, FITS or PDS geometry into an MCAP dataset"),
     "montecarlo": ("replay.montecarlo_cmd", "Monte Carlo study: N noisy simulations of a scenario, replayed, ensemble statistics"),
+    "ingest": ("replay.ingest_cmd", "real images with table, SPICE, FITS or PDS geometry into an MCAP dataset"),
 }
 
 

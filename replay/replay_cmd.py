@@ -27,6 +27,7 @@ import numpy as np
 import rerun as rr
 from tqdm import tqdm
 
+from opnav.frame import truth_provenance
 from opnav.mcap_format import DatasetError, DatasetReader
 from opnav.photometry import LAWS
 
@@ -203,7 +204,7 @@ def replay_dataset(
     rec = rerun_log.new_recording(
         "opnav_replay", recording_id=f"{dataset.stem}-{options.method}-{options.measurement}", live=spawn or serve_web
     )
-    where = open_sink(rec, rrd, spawn=spawn, serve_web=serve_web, blueprint=rerun_log.blueprint())
+    where = open_sink(rec, rrd, spawn=spawn, serve_web=serve_web, blueprint=rerun_log.blueprint(truth_provenance(reader.info).against))
     # a live viewer gets every frame at once; a file one chunk per entity per DEFAULT_FRAMES frames (flat memory)
     logger = rerun_log.RecordLogger(rec, image_every=options.image_every, frames_per_chunk=1 if spawn or serve_web else rerun_log.DEFAULT_FRAMES)
     bar = Progress(progress, options.selection.expected_count(reader.summary()["frames_in_index"]))

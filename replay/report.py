@@ -44,6 +44,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from opnav.frame import truth_provenance  # noqa: E402
 from opnav.stats import mean_chi2_band  # noqa: E402
 from replay.harness import FRAME_COLUMNS, STATUSES, ReplayResult, RowSpool, frame_values, read_frame_values, read_timings  # noqa: E402
 
@@ -243,7 +244,8 @@ def compute_metrics(result: ReplayResult, table: _Table | None = None) -> dict:
     n_processed = len(t.per_frame_total_ms)
     metrics = {
         "version": METRICS_VERSION,
-        "dataset": {"body": result.info.body, "scenario": result.info.scenario, "seed": result.info.seed},
+        "dataset": {"body": result.info.body, "scenario": result.info.scenario, "seed": result.info.seed,
+                    "truth": truth_provenance(result.info).label},
         "frames": counts,
         "center_error_px": center,
         "radius_error_rad": _stats(c["radius_error_rad"][measured]),
@@ -294,7 +296,7 @@ def _plots(t: _Table, out: Path, metrics: dict) -> list[str]:
     ax[2].plot(tt, [status_code[s] for s in status], "|", ms=12)
     ax[2].set_yticks(range(len(STATUSES)), STATUSES)
     ax[2].set_xlabel("time since first frame, s")
-    fig.suptitle("measurement errors against truth")
+    fig.suptitle(f"measurement errors against {metrics['dataset']['truth']}")
     fig.tight_layout()
     fig.savefig(out / "measurement_errors.png", dpi=90)
     plt.close(fig)
@@ -445,7 +447,7 @@ def write_report(
         "|---|---|---|---|---|",
         f"| {fr['total']} | {fr['measured']} | {fr['no_measurement']} | {fr['gated']} | {fr['unreadable']} |",
         "",
-        "## Measurement errors against truth",
+        f"## Measurement errors against {metrics['dataset']['truth']}",
         "",
         "| channel | mean | RMS | max | n |",
         "|---|---|---|---|---|",

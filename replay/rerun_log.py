@@ -59,7 +59,7 @@ from scipy.spatial.transform import Rotation
 
 from opnav.bodies import Body
 from opnav.camera import Camera
-from opnav.frame import DatasetInfo, Frame
+from opnav.frame import DatasetInfo, Frame, truth_provenance
 from opnav.geometry import conic_to_ellipse
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.result import ExtractionResult
@@ -115,8 +115,10 @@ def new_recording(application_id: str, *, recording_id: str | None = None, live:
     )  # fmt: skip
 
 
-def blueprint() -> rrb.Blueprint:
-    """Default layout: image view and 3D view on top, error plots and the frame log below."""
+def blueprint(against: str = "simulator truth") -> rrb.Blueprint:
+    """Default layout: image view and 3D view on top, error plots and the frame log below; the error views'
+    names say what the errors are against (``opnav.frame.TruthProvenance.kind``: simulator truth or a
+    reconstructed reference)."""
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
@@ -125,10 +127,10 @@ def blueprint() -> rrb.Blueprint:
             ),
             rrb.Horizontal(
                 rrb.Tabs(
-                    rrb.TimeSeriesView(origin="/errors/center", name="centre error (px)"),
-                    rrb.TimeSeriesView(origin="/errors/position", name="position error (m)"),
-                    rrb.TimeSeriesView(origin="/errors/los", name="LOS / radius error (rad)"),
-                    rrb.TimeSeriesView(origin="/errors/attitude", name="attitude error (rad)"),
+                    rrb.TimeSeriesView(origin="/errors/center", name=f"centre error vs {against} (px)"),
+                    rrb.TimeSeriesView(origin="/errors/position", name=f"position error vs {against} (m)"),
+                    rrb.TimeSeriesView(origin="/errors/los", name=f"LOS / radius error vs {against} (rad)"),
+                    rrb.TimeSeriesView(origin="/errors/attitude", name=f"attitude error vs {against} (rad)"),
                     rrb.TimeSeriesView(origin="/filter", name="NIS / NEES"),
                     rrb.TimeSeriesView(origin="/timing", name="stage time (ms)"),
                 ),
@@ -215,7 +217,8 @@ def log_static(rec: rr.RecordingStream, info: DatasetInfo, body: Body, camera: C
         ),
         static=True,
     )
-    lines = [f"# {info.scenario or 'dataset'}", "", f"- source: `{source}`", f"- body: {info.body}, radii {info.radii_m} m, GM {info.gm} m³/s²"]
+    lines = [f"# {info.scenario or 'dataset'}", "", f"- source: `{source}`", f"- errors are against: {truth_provenance(info).label}",
+             f"- body: {info.body}, radii {info.radii_m} m, GM {info.gm} m³/s²"]
     lines += [f"- generator: {info.generator}, seed {info.seed}, epoch {info.epoch_utc}"]
     lines += [f"- camera: {camera.to_dict()}"]
     lines += [f"- {k}: {v}" for k, v in {**info.extra, **options}.items()]

@@ -48,24 +48,27 @@ def header_radius_px(path: Path, camera, binning: float) -> float:
     return float(h["SOLAR_R"]) / binning
 
 
-def rows(methods: list[str]) -> list[tuple]:
+def rows(methods: list[str]) -> list[tuple[str, str, float, float, dict[str, str]]]:
+    """Per image: (set, file, header radius from RSUN_REF/DSUN_OBS px, header's own radius px, {method: cell})
+    with cell "Δu, Δv / Δr" in px, or the failure code."""
     out = []
     for label, files, options in sunpy_files():
         info, frames = fits_frames(files, **options)
         for path, frame in zip(files, frames):
             truth = conic_to_ellipse(frame.truth.limb_conic)
             r_true = float(np.sqrt(np.prod(truth.semi_axes_px)))
-            r_header = header_radius_px(path, frame.camera, options.get("binning", 1.0))
+            cells = {}
             for method in methods:
                 fm = measure_image(frame.t_ns, frame.image, frame.camera, ExtractionConfig(method=method),
                                    body=_body(info), R_cam_from_body=frame.R_cam_from_body, sun_dir_cam=frame.sun_dir_cam)
                 fit = fm.extraction.fit if fm.extraction else None
-                if not fm.extraction or fit is None:
-                    out.append((label, path.name, method, r_true, r_header, None, None, None, str(fm.extraction.failure)))
+                if fit is None:
+                    cells[method] = str(fm.extraction.status)
                     continue
                 d = np.asarray(fit.ellipse.center_px) - truth.center_px
                 r = float(np.sqrt(np.prod(fit.ellipse.semi_axes_px)))
-                out.append((label, path.name, method, r_true, r_header, d[0], d[1], r - r_true, fm.photometry))
+                cells[method] = f"{d[0]:+.2f}, {d[1]:+.2f} / {r - r_true:+.2f}"
+            out.append((label, path.name, r_true, header_radius_px(path, frame.camera, options.get("binning", 1.0)), cells))
     return out
 
 
@@ -80,14 +83,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     args = parser.parse_args()
-    print("| image | file | method | header R (px): RSUN_REF/DSUN_OBS | RSUN_OBS or SOLAR_R | centre error Δu, Δv (px) "
-          "| radius error (px) |")
-    print("|---|---|---|---|---|---|---|")
-    for label, name, method, r_true, r_header, du, dv, dr, note in rows(args.methods):
-        if du is None:
-            print(f"| {label} | {name} | {method} | {r_true:.2f} | {r_header:.2f} | failed: {note} | |")
-        else:
-            print(f"| {label} | {name} | {method} | {r_true:.2f} | {r_header:.2f} | {du:+.2f}, {dv:+.2f} | {dr:+.2f} |")
+    print("Centre error Δu, Δv / radius error Δr (px), measured − header; or the extraction's failure code.\n")
+    print("| image | file | header R, px (RSUN_REF, DSUN_OBS) | header's RSUN_OBS or SOLAR_R, px | "
+          + " | ".join(args.methods) + " |")
+    print("|---|---|---|---|" + "---|" * len(args.methods))
+    for label, name, r_true, r_header, cells in rows(args.methods):
+        print(f"| {label} | {name} | {r_true:.2f} | {r_header:.2f} | " + " | ".join(cells[m] for m in args.methods) + " |")
 
 
 if __name__ == "__main__":

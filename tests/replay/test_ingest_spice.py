@@ -68,6 +68,23 @@ def test_ingested_kernels_replay_like_the_simulation(kernels, tmp_path, capsys):
     for a, b in zip(sim, ingested):
         different = [c for c in compared if not _equal_cells(a[c], b[c], c)]
         assert not different, {c: (a[c], b[c]) for c in different}
+    labels = [o.metrics["dataset"]["truth"] for o in outcomes]
+    assert labels == ["simulator truth", "reconstructed reference (SPICE kernels sim.tm, abcorr NONE; uncertainty unstated)"]
+    for outcome, label in zip(outcomes, labels):
+        assert f"## Measurement errors against {label}" in (outcome.report_dir / "report.md").read_text(encoding="utf-8")
+        assert f"- errors are against: {label}" in _dataset_document(tmp_path / f"{outcome.report_dir.name}.rrd")
+
+
+def _dataset_document(rrd) -> str:
+    """The text of the recording's static ``/dataset`` document."""
+    import rerun as rr
+
+    for chunk in rr.chunk.RrdReader(rrd).stream().filter(content="/dataset").to_chunks():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if name.endswith(":text"):
+                return str(batch.column(name)[0][0])
+    return ""
 
 
 def _refused(args, out, capsys, *needles):
