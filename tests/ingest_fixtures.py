@@ -10,13 +10,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from replay_fixtures import small_scenario_text
 
 from opnav.frame import DatasetInfo, Frame
 from opnav.ingest.common import ns_to_utc
 from opnav.mcap_format import write_dataset
 from opnav.sim.scenario import Scenario, parse_scenario
 from opnav.sim.simulator import simulate
-from replay_fixtures import small_scenario_text
 
 
 @dataclass(frozen=True)

@@ -13,9 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import spiceypy as sp
-from scipy.spatial.transform import Rotation
-
 from ingest_fixtures import Pass
+from scipy.spatial.transform import Rotation
 
 SC_ID, SC_NAME = -999, "OPNAV_SIM"
 BUS_ID, BUS_FRAME = -999000, "OPNAV_SIM_BUS"

@@ -16,10 +16,18 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+import opnav
 from opnav.bodies import Body
 from opnav.camera import Camera
-import opnav
-from opnav.frame import TRUTH_KIND_KEY, TRUTH_KIND_REFERENCE, TRUTH_SIGMA_KEYS, DatasetInfo, Frame, FrameTruth, rotation_from_quat
+from opnav.frame import (
+    TRUTH_KIND_KEY,
+    TRUTH_KIND_REFERENCE,
+    TRUTH_SIGMA_KEYS,
+    DatasetInfo,
+    Frame,
+    FrameTruth,
+    rotation_from_quat,
+)
 from opnav.geometry import limb_truth
 from opnav.mcap_format.body_photometry import law_metadata
 from opnav.photometry import ReflectanceLaw

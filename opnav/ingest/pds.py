@@ -57,7 +57,7 @@ def _meta(data: Any, keys: tuple[str, ...]) -> Any:
 
 def product_image(data: Any, path: Path) -> NDArray:
     """The product's first 2-D array, flipped to its display orientation."""
-    for key in data.keys():
+    for key in data.keys():  # pdr's Data is not a dict
         if key in ("LABEL",) or "HEADER" in key.upper():
             continue
         try:

@@ -7,8 +7,8 @@ import json
 
 import numpy as np
 import pytest
-
 from ingest_fixtures import simulated_pass, write_table
+
 from opnav.frame import TRUTH_KIND_REFERENCE, truth_provenance
 from opnav.mcap_format import DatasetReader
 from replay.cli import main

@@ -7,13 +7,13 @@ import csv
 
 import numpy as np
 import pytest
-
 from ingest_fixtures import simulated_pass, write_pds3
+from spice_fixtures import CAM_FRAME, SC_NAME, write_kernels
+
 from opnav.mcap_format import DatasetReader
 from replay.cli import main
-from replay.replay_cmd import ReplayOptions, replay_dataset
 from replay.harness import Workers
-from spice_fixtures import CAM_FRAME, SC_NAME, write_kernels
+from replay.replay_cmd import ReplayOptions, replay_dataset
 
 SCORE_FREE = ("crlb",)
 """frames.csv columns that differ by design: the simulator's Cramér–Rao bound is not in an ingested truth."""
@@ -153,3 +153,13 @@ def test_ingest_pds_cli(kernels, tmp_path, capsys):
     out = tmp_path / "o.mcap"
     args[args.index("-o") + 1] = str(out)
     _refused(args, out, capsys, "unknown camera frame 'NO_SUCH_FRAME'")
+
+
+def test_kernels_without_the_ck_name_the_attitude(kernels, tmp_path, capsys):
+    p, k = kernels
+    meta = tmp_path / "nock.tm"
+    meta.write_text(k.meta.read_text(encoding="ascii").replace("'$K/sim.bc'", ""), encoding="ascii")
+    out = tmp_path / "o.mcap"
+    args = _args(p, k, out)
+    args[args.index("--kernels") + 1] = str(meta)
+    _refused(args, out, capsys, "row 1 (image 'frame_000.png')", "camera attitude (CK + SCLK + FK: J2000 → OPNAV_SIM_CAM)")

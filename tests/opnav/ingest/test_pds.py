@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
-
 from ingest_fixtures import simulated_pass, write_pds3
-from opnav.ingest import IngestError, SpiceOptions, pds_frames
+from scipy.spatial.transform import Rotation
 from spice_fixtures import CAM_FRAME, SC_NAME, write_kernels
+
+from opnav.ingest import IngestError, SpiceOptions, pds_frames
 
 
 @pytest.fixture(scope="module")

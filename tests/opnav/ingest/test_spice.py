@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
-
 from ingest_fixtures import simulated_pass
+from scipy.spatial.transform import Rotation
+from spice_fixtures import CAM_FRAME, SC_NAME, TARGET_VELOCITY_KMS, write_kernels
+
 from opnav.ingest import SpiceOptions, spice_frames
 from replay.imageio import read_image
-from spice_fixtures import CAM_FRAME, SC_NAME, TARGET_VELOCITY_KMS, write_kernels
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +45,7 @@ def test_kernels_give_back_the_simulated_geometry(kernels):
 def test_light_time_correction_moves_the_target_by_its_light_time(kernels):
     """With LT the target is where it was one light time earlier: the camera position relative to it grows by
     v_target·lt (the target moves at TARGET_VELOCITY_KMS relative to the barycentre), the attitude is unchanged."""
-    p, k = kernels
+    _, k = kernels
     geometric, corrected = (
         list(spice_frames(k.frames_csv, SpiceOptions(kernels=k.meta, observer=SC_NAME, target="MARS", camera_frame=CAM_FRAME,
                                                      abcorr=abcorr), read_image)[1])

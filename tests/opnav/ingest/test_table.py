@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from ingest_fixtures import simulated_pass, write_table
+
 from opnav.bodies import get_body
 from opnav.ingest import IngestError, table_frames
 from replay.imageio import read_image
