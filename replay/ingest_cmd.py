@@ -17,15 +17,19 @@ Exit codes: 0 written; 2 bad input (the message names the file, the frame and wh
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 from tqdm import tqdm
 
+from opnav import ingest
 from opnav.bodies import Body, body_from_radii, get_body
 from opnav.camera import Camera
 from opnav.frame import DatasetInfo, Frame
+from opnav.ingest import IngestError
+from opnav.mcap_format import write_dataset
 from opnav.photometry import LAWS, ReflectanceLaw
 from replay.imageio import read_image
 
@@ -97,10 +101,6 @@ def _body(args: argparse.Namespace) -> Body:
 def _camera(args: argparse.Namespace) -> Camera | None:
     if getattr(args, "camera", None) is None:
         return None
-    import json
-
-    from opnav.ingest import IngestError
-
     try:
         return Camera.from_dict(json.loads(args.camera.read_text(encoding="utf-8")))
     except (OSError, ValueError, TypeError, AttributeError) as exc:
@@ -108,14 +108,13 @@ def _camera(args: argparse.Namespace) -> Camera | None:
 
 
 def _meta(args: argparse.Namespace) -> dict:
-    return dict(position_sigma_m=args.position_sigma, attitude_sigma_rad=args.attitude_sigma, gain_e_per_dn=args.gain,
-                bias_dn=args.bias, law=None if args.reflectance is None else ReflectanceLaw(args.reflectance))
+    """The ``ingest_info`` keywords the common options give."""
+    return {"position_sigma_m": args.position_sigma, "attitude_sigma_rad": args.attitude_sigma, "gain_e_per_dn": args.gain,
+            "bias_dn": args.bias, "law": None if args.reflectance is None else ReflectanceLaw(args.reflectance)}
 
 
 def _source(args: argparse.Namespace) -> tuple[DatasetInfo, Iterator[Frame], int]:
     """Metadata, lazy frames and their count for the chosen source."""
-    from opnav import ingest
-
     if args.source == "table":
         body = _body(args)
         info = ingest.ingest_info(body, source="table", name=args.table.stem, truth_source=f"geometry table {args.table.name}",
@@ -136,10 +135,8 @@ def _source(args: argparse.Namespace) -> tuple[DatasetInfo, Iterator[Frame], int
     return info, frames, len(args.labels)
 
 
-def _spice_options(args: argparse.Namespace):
-    from opnav.ingest import SpiceOptions
-
-    return SpiceOptions(kernels=args.kernels, observer=args.observer, target=args.target, camera_frame=args.camera_frame,
+def _spice_options(args: argparse.Namespace) -> ingest.SpiceOptions:
+    return ingest.SpiceOptions(kernels=args.kernels, observer=args.observer, target=args.target, camera_frame=args.camera_frame,
                         body_frame=args.body_frame, abcorr=args.abcorr, body_name=args.body_name)
 
 
@@ -149,9 +146,6 @@ def _error(message: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from opnav.ingest import IngestError
-    from opnav.mcap_format import write_dataset
-
     try:
         info, frames, total = _source(args)
         with tqdm(frames, total=total, unit="frame", disable=args.no_progress, desc="ingest", file=sys.stderr) as bar:
