@@ -20,7 +20,9 @@ same scene effect from frame to frame, so treating their consider term S diag(σ
 averages a bias down by √N.  With the option on the state is x = [r, v, b] (9,); b is first-order
 Gauss–Markov, ḃ = −b/τ + white, Φ_bb = e^{−Δt/τ} I, Q_bb = Σ_b (1 − e^{−2Δt/τ}) (τ = inf: a random
 constant), Σ_b = diag σ² of the first measurement, prior b ~ N(0, Σ_b) correlated with the initial
-position as in :mod:`filter.init`.  With ``limb_bias_constant_fraction`` f > 0 the offset is the sum
+position as in :mod:`filter.init`; a later measurement with a larger σ raises Σ_b and the Gauss–Markov part's
+variance by the difference (its consider term is taken out of its R, so the state must carry it).  With
+``limb_bias_constant_fraction`` f > 0 the offset is the sum
 b = c + g of a random constant c ~ N(0, f Σ_b) (the part of the scene's offset that persists over
 the whole pass) and the Gauss–Markov g with variance (1 − f) Σ_b: x = [r, v, c, g] (12,), Φ_cc = I,
 Q_cc = 0, and b enters the measurement as c + g.  The measurement is z = h(r) + J S b + w with J = ∂z/∂p
@@ -314,6 +316,18 @@ class NavFilter:
         if not np.any(self._ekf.P[6:, 6:]):
             self._ekf.P[6:, 6:] = bias_prior_covariance(self._bias_sigma, self.config.limb_bias_constant_fraction, self._k)
 
+    def _follow_bias_sigma(self, meas: Measurement) -> bool:
+        """Σ_b raised to a later measurement's larger offset σ, per component, and the Gauss–Markov part's variance
+        with it: that frame's consider term leaves its R (:func:`filter.models.with_bias_states`), so the bias
+        state must carry at least as much.  True when Σ_b grew."""
+        grow = np.maximum(np.asarray(meas.offset_sigma_px, dtype=np.float64) ** 2 - self._bias_sigma**2, 0.0)
+        if not np.any(grow > 0):
+            return False
+        g = slice(3 + 3 * self._k, 6 + 3 * self._k)  # the Gauss–Markov states, the last three
+        self._ekf.P[g, g] += np.diag(grow)
+        self._bias_sigma = np.sqrt(self._bias_sigma**2 + grow)
+        return True
+
     def process_frame(self, frame: Frame, measurement: Measurement | None) -> FilterStep:
         """:meth:`process` with the time, measured attitude, body orientation and camera of a Frame."""
         return self.process(frame.t_ns, measurement, frame.q_inertial_from_cam, frame.camera,
@@ -458,6 +472,9 @@ class NavFilter:
             if self._k:
                 if self._bias_sigma is None:
                     self._start_bias(meas)
+                    P_prior = ekf.P.copy()
+                    common.update(P_prior=P_prior, P_post=P_prior)
+                elif self._follow_bias_sigma(meas):
                     P_prior = ekf.P.copy()
                     common.update(P_prior=P_prior, P_post=P_prior)
                 mm, JS = with_bias_states(mm, meas, geom)

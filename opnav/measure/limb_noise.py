@@ -120,6 +120,11 @@ class EdgeNoiseModel:
         same phase a near body (large θ) shows another offset than a far one, most where α ≈ θ (the
         terminator reaches the limb) and at high phase.  Linear in ln θ between nodes, constant
         beyond; empty: σ(α) alone.
+    persistent_bias_sigma_px, persistent_harmonic_sigma_px : float
+        One-sigmas of the mean and first-harmonic limb offsets that the pattern term already carries within a
+        frame but that persist from frame to frame (albedo texture at the limb, seen again in the next frame):
+        not added to the frame's covariance, only to ``Measurement.offset_sigma_px``, whose consider term the
+        filter's limb-offset bias states take out of the frame's R and carry from frame to frame.
     short_arc_factor : float
         Factor on the table's σs for arcs too short to resolve the harmonics (condition number of the
         mode matrix > :data:`SHORT_ARC_CONDITION`: bodies cut by the border, thin crescents), whose
@@ -144,13 +149,16 @@ class EdgeNoiseModel:
     bias_harmonic_correlation_by_phase: tuple = ()
     short_arc_factor: float = 1.0
     angular_radius_deg: tuple[float, ...] = ()
+    persistent_bias_sigma_px: float = 0.0
+    persistent_harmonic_sigma_px: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("window_px", "efficiency", "short_arc_factor"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"EdgeNoiseModel.{name} must be positive, got {getattr(self, name)!r}")
         for name in ("tangent_fraction", "min_sigma_px", "bias_sigma_px", "harmonic_sigma_px", "pattern_sigma_px",
-                     "correlation_length_px", "pattern_correlation_length_px"):
+                     "correlation_length_px", "pattern_correlation_length_px", "persistent_bias_sigma_px",
+                     "persistent_harmonic_sigma_px"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"EdgeNoiseModel.{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("correlation_amplitude", "pattern_correlation_amplitude"):

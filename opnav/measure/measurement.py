@@ -324,7 +324,8 @@ def measure_limb_points(
     parameters: with ``illumination`` and a model with a phase table, σ₀, σ₁, σ₂ at its phase angle and
     apparent angular radius with the harmonics about the Sun's image azimuth
     (:meth:`EdgeNoiseModel.offset_sigmas`), else the pooled isotropic ``bias_sigma_px``,
-    ``harmonic_sigma_px`` about φ = 0.
+    ``harmonic_sigma_px`` about φ = 0.  The model's persistent offsets (``persistent_bias_sigma_px``,
+    ``persistent_harmonic_sigma_px``) are added to ``offset_sigma_px`` only, not to the covariance.
 
     ``noise_dn`` is the image's background noise (DN); with ``gain_e_per_dn`` the shot noise at the
     edge midpoint (``background_dn`` + step/2, DN above the bias) is added.  Pixel-level points
@@ -363,6 +364,9 @@ def measure_limb_points(
     )
     meas = measure_limb(t_ns, limb_points.method, camera, uv, noise=point_noise, radii_m=radii_m,
                         R_cam_from_body=R_cam_from_body, options=options)
+    persistent = np.array([noise_model.persistent_bias_sigma_px] + [noise_model.persistent_harmonic_sigma_px] * 2)
+    if meas and persistent.any():
+        meas = replace(meas, offset_sigma_px=np.hypot(meas.offset_sigma_px, persistent))
     if not meas or good.all():
         return meas
     inliers = np.zeros(len(good), dtype=bool)

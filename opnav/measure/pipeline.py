@@ -201,7 +201,9 @@ def corrected_noise_model(extraction: ExtractionResult, *, scatter_gain: float |
     which no reflectance law predicts) as the correlated pattern term, with its measured correlation
     length: the part of the scatter beyond the operator's own pixel-phase pattern, scaled by
     ``scatter_gain`` (default :data:`SCATTER_GAIN`: the fit absorbs the scatter's long-wavelength part
-    into the limb's position, where the residuals cannot show it), added to that pattern in quadrature.
+    into the limb's position, where the residuals cannot show it), added to that pattern in quadrature; and that
+    scatter's share in the arc's mean and first harmonic (:func:`texture_offset_sigma`) as the persistent offsets
+    the filter's bias states carry from frame to frame.
     """
     own = default_noise_model(extraction.method, corrected=True)
     base = DU_ZERNIKE5_CORRECTED if own is DU_ZERNIKE5_CORRECTED else own
@@ -213,9 +215,28 @@ def corrected_noise_model(extraction: ExtractionResult, *, scatter_gain: float |
     excess = np.sqrt(max(sigma * sigma - model.pattern_sigma_px**2, 0.0))  # beyond the operator's own pattern
     excess *= SCATTER_GAIN if scatter_gain is None else scatter_gain
     if excess > 0:
+        t0, t1 = texture_offset_sigma(extraction, excess, length)
         model = replace(model, pattern_sigma_px=float(np.hypot(model.pattern_sigma_px, excess)),
-                        pattern_correlation_amplitude=SCATTER_CORRELATION, pattern_correlation_length_px=length)
+                        pattern_correlation_amplitude=SCATTER_CORRELATION, pattern_correlation_length_px=length,
+                        persistent_bias_sigma_px=t0, persistent_harmonic_sigma_px=t1)
     return model
+
+
+def texture_offset_sigma(extraction: ExtractionResult, sigma_px: float, length_px: float) -> tuple[float, float]:
+    """(σ₀, σ₁) px: the share of a correlated limb scatter σ (correlation length L along the limb) that moves the
+    limb as a whole — its mean and first harmonic over the arc, the modes b₀ + b₁ cos φ + b₂ sin φ of the offset
+    consider terms.
+
+    For a stationary pattern with exponential correlation over an arc of length S ≫ L, the arc mean has variance
+    σ² · 2L/S and each first-harmonic coefficient 2σ² · 2L/S (eq. T1; capped at σ² for S ≤ 2L).  The albedo
+    pattern at the limb is the same scene from frame to frame while the geometry changes slowly, so this share is a
+    time-correlated error: it reaches the filter's limb-offset bias states (``filter.ekf``) instead of averaging
+    down as white noise.  Within the frame the pattern term already carries it (it is not added twice)."""
+    pts = extraction.limb_points
+    phi = unwrap_arc(np.arctan2(pts.normal[:, 1], pts.normal[:, 0]))
+    arc = float(np.ptp(phi)) * float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
+    s0 = sigma_px * float(np.sqrt(min(1.0, 2.0 * length_px / max(arc, 1e-9))))
+    return s0, float(np.sqrt(2.0)) * s0
 
 
 def limb_scatter(extraction: ExtractionResult) -> tuple[float, float]:
@@ -295,5 +316,4 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
 
 
 __all__ = ["DEFAULT_LAW", "FrameMeasurement", "Photometry", "corrected_noise_model", "limb_scatter", "measure_image", "model_floor",
-           "offset_uncertainty",
-           "photometric_extract"]
+           "offset_uncertainty", "photometric_extract", "texture_offset_sigma"]

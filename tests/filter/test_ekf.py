@@ -511,3 +511,27 @@ def test_nees_band_covers_the_monte_carlo_spread_of_one_runs_mean_nees():
     assert band.lower < lo and band.upper > hi and band.effective_steps < 0.5 * band.n_steps
     assert 0.5 < np.var(means) / (6.0 / band.effective_steps) < 2.0, (np.var(means), band)
     assert np.sum((means >= band.lower) & (means <= band.upper)) >= 26, (means, band)
+
+
+def test_bias_variance_follows_a_later_larger_offset_sigma():
+    """The first frame states a 4× smaller offset σ than the later ones (say a small smooth disk before textured
+    ones), the bias is drawn with the larger σ: the bias state's variance rises to it — each later frame's
+    consider term leaves its R, so the state must carry it — and the position NEES stays in its 95 % band
+    (with Σ_b frozen at the first frame's the mean NEES was far above it)."""
+    scn = _scenario(_irregular_times(15, 3600.0, seed=41))
+    n_runs = 30
+    lo, hi = _band(3, n_runs)
+    nees = []
+    for k in range(n_runs):
+        rng = np.random.default_rng(5000 + k)
+        meas, q_meas, _ = measure_scenario(scn, rng, **NOISE)
+        t_s = (scn.t_ns - scn.t_ns[0]) * 1e-9
+        meas, _ = _biased(meas, rng, _constant_plus_markov(t_s, 0.0, 7000.0, rng))
+        meas[0] = replace(meas[0], offset_sigma_px=BIAS_SIGMA_PX / 4.0)
+        nav = NavFilter(_config(ModelKind.POSITION, limb_bias_states=True, limb_bias_tau_s=7000.0), MARS)
+        steps = _run(nav, scn, meas, q_meas)
+        np.testing.assert_allclose(nav._bias_sigma, BIAS_SIGMA_PX, rtol=1e-12)
+        nees.append([(s.x_post[:3] - x[:3]) @ np.linalg.solve(s.P_post[:3, :3], s.x_post[:3] - x[:3])
+                     for s, x in zip(steps[2:], scn.x_true[2:])])
+    avg = np.mean(nees, axis=0)
+    assert lo <= avg.mean() <= hi and np.mean((avg >= lo) & (avg <= hi)) >= 0.8, avg

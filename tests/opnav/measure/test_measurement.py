@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -147,6 +148,39 @@ def test_measure_limb_points_uses_the_edge_noise_model():
     assert m.method == "synthetic" and 0.5 < m.nis < 1.5
     empty = LimbPoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), "du")
     assert not measure_limb_points(0, CAMERA, empty, noise_dn=1.0, radii_m=TRIAXIAL)
+
+
+def test_persistent_offsets_reach_offset_sigma_only_not_the_covariance():
+    """A model's persistent (frame-to-frame) offset σs are the filter's: the frame's covariance is that of the same
+    model without them, its ``offset_sigma_px`` their root-sum-square with the consider σs."""
+    R = rotation([5, 5, 5])
+    r = np.array([0.4e6, 0.2e6, 1.1e7])
+    _, uv, normal = limb(TRIAXIAL, R, r, n=200)
+    pts = LimbPoints(uv, uv, normal, np.full(len(uv), 2000.0), np.full(len(uv), 0.9), "synthetic")
+    plain = EdgeNoiseModel(efficiency=2.0, bias_sigma_px=0.03, harmonic_sigma_px=0.04)
+    persistent = replace(plain, persistent_bias_sigma_px=0.05, persistent_harmonic_sigma_px=0.07)
+    a, b = (measure_limb_points(0, CAMERA, pts, noise_dn=20.0, radii_m=TRIAXIAL, R_cam_from_body=R, noise_model=m)
+            for m in (plain, persistent))
+    np.testing.assert_array_equal(a.position_cov_cam_m2, b.position_cov_cam_m2)
+    np.testing.assert_allclose(a.offset_sigma_px, [0.03, 0.04, 0.04])
+    np.testing.assert_allclose(b.offset_sigma_px, np.hypot([0.03, 0.04, 0.04], [0.05, 0.07, 0.07]))
+    with pytest.raises(ValueError, match="persistent_bias_sigma_px"):
+        EdgeNoiseModel(persistent_bias_sigma_px=-1.0)
+
+
+def test_texture_share_of_the_arc_mean_and_harmonic_follows_eq_t1():
+    """σ₀ = σ √(2L/S), σ₁ = √2 σ₀ on a full circle of radius 200 px (S = 2π·200), capped at σ for S ≤ 2L."""
+    from types import SimpleNamespace
+
+    from opnav.measure.pipeline import texture_offset_sigma
+
+    phi = np.linspace(-np.pi, np.pi, 721)[:-1]
+    ext = SimpleNamespace(limb_points=SimpleNamespace(normal=np.column_stack([np.cos(phi), np.sin(phi)])),
+                          fit=SimpleNamespace(ellipse=SimpleNamespace(semi_axes_px=np.array([200.0, 200.0]))))
+    s0, s1 = texture_offset_sigma(ext, 0.1, 10.0)
+    arc = np.ptp(np.unwrap(phi)) * 200.0
+    assert s0 == pytest.approx(0.1 * np.sqrt(20.0 / arc)) and s1 == pytest.approx(np.sqrt(2.0) * s0)
+    assert texture_offset_sigma(ext, 0.1, 1e4)[0] == pytest.approx(0.1)
 
 
 def _render_triaxial_tiff(path):
