@@ -1,5 +1,6 @@
-"""Speed benchmark: per-stage wall time of each extraction method at 1024² and 2048², against the
-Canny + cv2.fitEllipse baseline timed in the same run (medians over repeats, interleaved).
+"""Speed benchmark: per-stage wall time of each extraction method at 1024² and 2048², against the plain OpenCV
+baseline (8-bit image, 5×5 Gaussian, Canny, fitEllipse on all edge pixels: :func:`opencv_baseline`) timed in the
+same run (medians over repeats, interleaved).
 
     python scripts/bench_extraction_speed.py --repeats 15 > /tmp/speed.md
     opnav simulate datasets/default.toml -o /tmp/default.mcap --frames 8
@@ -25,6 +26,7 @@ import argparse
 import sys
 import time
 
+import cv2
 import numpy as np
 
 from opnav.bodies import body_from_radii
@@ -42,11 +44,29 @@ def scenes():
                                        center_px=(0.55 * size + 0.3, 0.47 * size + 0.7), phase_deg=40.0))
 
 
+BASELINE = "opencv-baseline"
+
+
+def opencv_baseline(img: np.ndarray):
+    """What a user tries first (issue 17's yardstick): the image scaled to 8 bits, a 5×5 Gaussian, ``cv2.Canny``
+    with Otsu's level and half of it as thresholds, ``cv2.fitEllipse`` on all edge pixels."""
+    lo, hi = float(img.min()), float(img.max())
+    u8 = cv2.convertScaleAbs(img, alpha=255.0 / (hi - lo), beta=-255.0 * lo / (hi - lo))
+    blur = cv2.GaussianBlur(u8, (5, 5), 0)
+    otsu, _ = cv2.threshold(blur, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    return cv2.fitEllipse(cv2.findNonZero(cv2.Canny(blur, 0.5 * otsu, otsu)))
+
+
 def time_methods(cases, methods, repeats):
-    """Per-stage times (ms) per method over ``cases`` (label, image, camera, extract keywords)."""
-    times = {m: {s: [] for s in STAGES + ("total", "cpu")} for m in methods}
+    """Per-stage times (ms) per method over ``cases`` (label, image, camera, extract keywords), and the
+    :func:`opencv_baseline`'s total."""
+    times = {m: {s: [] for s in STAGES + ("total", "cpu")} for m in (BASELINE, *methods)}
     for _ in range(repeats):
         for label, img, camera, kw in cases:
+            t, c = time.perf_counter(), time.process_time()
+            opencv_baseline(img)
+            times[BASELINE]["total"].append(1e3 * (time.perf_counter() - t))
+            times[BASELINE]["cpu"].append(1e3 * (time.process_time() - c))
             for m in methods:  # interleaved so that machine load hits all methods alike
                 t, c = time.perf_counter(), time.process_time()
                 res = extract(img, camera, ExtractionConfig(method=m), **kw)
@@ -61,10 +81,10 @@ def time_methods(cases, methods, repeats):
 
 
 def print_rows(label, times):
-    base = float(np.median(times["canny"]["total"])) if "canny" in times else float("nan")
+    base = float(np.median(times[BASELINE]["total"]))
     for m, t in times.items():
-        med = {s: float(np.median(v)) for s, v in t.items()}
-        cells = " | ".join(f"{med[s]:.1f}" for s in STAGES)
+        med = {s: float(np.median(v)) if v else float("nan") for s, v in t.items()}
+        cells = " | ".join("—" if np.isnan(med[s]) else f"{med[s]:.1f}" for s in STAGES)
         print(f"| {label} | {m} | {cells} | {med['total']:.1f} | {med['total'] / base:.2f} | {med['cpu']:.1f} |")
 
 
@@ -88,7 +108,7 @@ def main(argv=None) -> int:
     blur_tables(5)
     t_tables = time.perf_counter() - t
     print(f"One-time Zernike 5×5 edge-width table construction: {1e3 * t_tables:.0f} ms (cached per process).\n")
-    print("| image | method | " + " | ".join(STAGES) + " | total (ms) | ratio to canny | CPU time (ms) |")
+    print("| image | method | " + " | ".join(STAGES) + " | total (ms) | ratio to the OpenCV baseline | CPU time (ms) |")
     print("|---|---|" + "---|" * len(STAGES) + "---|---|---|")
     if a.dataset:
         cases = list(dataset_cases(a.dataset))
