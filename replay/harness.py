@@ -67,6 +67,14 @@ F64 = NDArray[np.float64]
 
 STATUSES = ("measured", "no_measurement", "gated", "unreadable")
 STAGES = ("decode", "extraction", "measurement", "filter", "logging")
+INNOVATION_SLOTS = 3
+"""Innovation components kept per row (every measurement model of ``filter.models`` has 3)."""
+INNOVATION_COMPONENTS = {
+    "los_diameter": (("LOS α", "rad"), ("LOS β", "rad"), ("angular diameter", "rad")),
+    "pixel_radius": (("centre u", "px"), ("centre v", "px"), ("apparent radius", "px")),
+    "position": (("body centre x_cam", "m"), ("body centre y_cam", "m"), ("body centre z_cam", "m")),
+}
+"""(name, unit) of each innovation component by ``FilterStep.model`` (``filter.models.ModelKind`` value)."""
 
 
 @dataclass(frozen=True)
@@ -140,7 +148,11 @@ class FrameRow:
     ``attitude_error_stars_rad`` (3,) are the rotation-vector errors δθ (R_est = R_true exp([δθ]×),
     camera frame, rad) of the stored attitude and of the star solve, scored with ``--attitude stars``
     only (the star one when the solve succeeded); the recording plots them, ``frames.csv`` has no
-    columns for them (rows read back from it have NaN there).  NaN where a quantity does not exist
+    columns for them (rows read back from it have NaN there).  ``velocity_*_rtn_mps`` are the filter's
+    velocity error and 1σ on the same along/cross-range axes, m/s; ``meas_position_*_rtn_m`` the
+    horizon position's error and its reported 1σ there, m; ``innovation`` and ``innovation_sigma``
+    the step's innovation z − h(x⁻) and √diag S per measurement component (units of the model:
+    :data:`INNOVATION_COMPONENTS`; NaN past its dimension).  NaN where a quantity does not exist
     for the frame (no truth or no bound, no measurement, filter not initialised).
     """
 
@@ -170,6 +182,12 @@ class FrameRow:
     radius_crlb_rad: float = float("nan")
     attitude_error_stored_rad: F64 = field(default_factory=lambda: _nan(3))
     attitude_error_stars_rad: F64 = field(default_factory=lambda: _nan(3))
+    velocity_error_rtn_mps: F64 = field(default_factory=lambda: _nan(3))
+    velocity_sigma_rtn_mps: F64 = field(default_factory=lambda: _nan(3))
+    meas_position_error_rtn_m: F64 = field(default_factory=lambda: _nan(3))
+    meas_position_sigma_rtn_m: F64 = field(default_factory=lambda: _nan(3))
+    innovation: F64 = field(default_factory=lambda: _nan(INNOVATION_SLOTS))
+    innovation_sigma: F64 = field(default_factory=lambda: _nan(INNOVATION_SLOTS))
 
 
 FRAME_COLUMNS = (
@@ -179,6 +197,11 @@ FRAME_COLUMNS = (
     "pos_err_x_m", "pos_err_y_m", "pos_err_z_m", "sigma_x_m", "sigma_y_m", "sigma_z_m",
     "err_along_m", "err_cross1_m", "err_cross2_m", "sigma_along_m", "sigma_cross1_m", "sigma_cross2_m",
     "nees", "nis", "nis_dof", "center_nees", "meas_position_nees", "center_crlb_px", "radius_crlb_rad",
+    "vel_err_along_mps", "vel_err_cross1_mps", "vel_err_cross2_mps",
+    "vel_sigma_along_mps", "vel_sigma_cross1_mps", "vel_sigma_cross2_mps",
+    "meas_err_along_m", "meas_err_cross1_m", "meas_err_cross2_m",
+    "meas_sigma_along_m", "meas_sigma_cross1_m", "meas_sigma_cross2_m",
+    "innovation_0", "innovation_1", "innovation_2", "innovation_sigma_0", "innovation_sigma_1", "innovation_sigma_2",
 )  # fmt: skip
 """Columns of ``frames.csv``, one line per :class:`FrameRow` (floats written exactly, ``nan`` where absent)."""
 
@@ -193,8 +216,11 @@ def frame_values(r: FrameRow) -> list:
         *r.meas_position_error_m, *r.position_error_m, *r.position_sigma_m, *r.position_error_rtn_m,
         *r.position_sigma_rtn_m, r.nees, r.nis,
     )  # fmt: skip
+    extra = (*r.velocity_error_rtn_mps, *r.velocity_sigma_rtn_mps, *r.meas_position_error_rtn_m, *r.meas_position_sigma_rtn_m,
+             *r.innovation, *r.innovation_sigma)  # fmt: skip
     return [int(r.index), int(r.t_ns), r.status, r.reason, *map(float, floats), int(r.nis_dof),
-            float(r.center_nees), float(r.meas_position_nees), float(r.center_crlb_px), float(r.radius_crlb_rad)]  # fmt: skip
+            float(r.center_nees), float(r.meas_position_nees), float(r.center_crlb_px), float(r.radius_crlb_rad),
+            *map(float, extra)]  # fmt: skip
 
 
 class RowSpool:
@@ -277,6 +303,12 @@ def row_from_values(values: Sequence, timings_ms: dict[str, float]) -> FrameRow:
         a("err_along_m", "err_cross1_m", "err_cross2_m"), a("sigma_along_m", "sigma_cross1_m", "sigma_cross2_m"),
         v["nees"], v["nis"], v["nis_dof"], timings_ms, v["center_nees"], v["meas_position_nees"],
         v["center_crlb_px"], v["radius_crlb_rad"],
+        velocity_error_rtn_mps=a("vel_err_along_mps", "vel_err_cross1_mps", "vel_err_cross2_mps"),
+        velocity_sigma_rtn_mps=a("vel_sigma_along_mps", "vel_sigma_cross1_mps", "vel_sigma_cross2_mps"),
+        meas_position_error_rtn_m=a("meas_err_along_m", "meas_err_cross1_m", "meas_err_cross2_m"),
+        meas_position_sigma_rtn_m=a("meas_sigma_along_m", "meas_sigma_cross1_m", "meas_sigma_cross2_m"),
+        innovation=a(*(f"innovation_{i}" for i in range(INNOVATION_SLOTS))),
+        innovation_sigma=a(*(f"innovation_sigma_{i}" for i in range(INNOVATION_SLOTS))),
     )  # fmt: skip
 
 
@@ -663,6 +695,7 @@ def score_frame(
     radius_err = los_err = float("nan")
     meas_pos_err = _nan(3)
     center_nees = meas_pos_nees = float("nan")
+    meas_rtn_err = meas_rtn_sig = _nan(3)
     if measurement:
         center = np.asarray(measurement.center_px, dtype=np.float64)
         center_sig = np.sqrt(np.diag(np.asarray(measurement.center_cov_px2, dtype=np.float64)))
@@ -678,11 +711,15 @@ def score_frame(
                 R_i_from_true_cam = Rotation.from_quat(truth.q_inertial_from_cam).as_matrix()
                 meas_pos_err = -R_i_from_true_cam @ pos_cam - truth.position_m
                 meas_pos_nees = _normalised_error(pos_cam - r_true, measurement.position_cov_cam_m2)
-    pos_err = pos_sig = rtn_err = rtn_sig = _nan(3)
+                T_meas = range_frame(truth.position_m) @ R_i_from_true_cam
+                meas_rtn_err = range_frame(truth.position_m) @ meas_pos_err
+                meas_rtn_sig = np.sqrt(np.diag(T_meas @ np.asarray(measurement.position_cov_cam_m2, dtype=np.float64) @ T_meas.T))
+    pos_err = pos_sig = rtn_err = rtn_sig = vel_err = vel_sig = _nan(3)
     nees = float("nan")
     if step is not None and truth is not None:
         x = np.asarray(step.x_post, dtype=np.float64)
-        P = np.asarray(step.P_post, dtype=np.float64)[:3, :3]
+        P_all = np.asarray(step.P_post, dtype=np.float64)
+        P = P_all[:3, :3]
         if np.all(np.isfinite(x[:3])):
             pos_err = x[:3] - np.asarray(truth.position_m, dtype=np.float64)
             pos_sig = np.sqrt(np.diag(P))
@@ -690,6 +727,10 @@ def score_frame(
             rtn_err = T @ pos_err
             rtn_sig = np.sqrt(np.diag(T @ P @ T.T))
             nees = float(pos_err @ np.linalg.solve(P, pos_err))
+        if np.all(np.isfinite(x[3:6])):
+            T = range_frame(truth.position_m)
+            vel_err = T @ (x[3:6] - np.asarray(truth.velocity_mps, dtype=np.float64))
+            vel_sig = np.sqrt(np.diag(T @ P_all[3:6, 3:6] @ T.T))
     att_stored = att_stars = _nan(3)
     if attitude is not None and truth is not None:
         att_stored = attitude_error_rad(frame.q_inertial_from_cam, truth.q_inertial_from_cam)
@@ -698,6 +739,12 @@ def score_frame(
     center_crlb, radius_crlb = crlb_of(truth)
     nis = float("nan") if step is None else float(step.nis)
     nis_dof = 0 if step is None or not np.isfinite(nis) else int(np.size(step.innovation))
+    innovation = innovation_sigma = _nan(INNOVATION_SLOTS)
+    if step is not None and 0 < np.size(step.innovation) <= INNOVATION_SLOTS:
+        m = np.size(step.innovation)
+        innovation = np.concatenate([np.asarray(step.innovation, dtype=np.float64), _nan(INNOVATION_SLOTS - m)])
+        s_diag = np.diag(np.asarray(step.S, dtype=np.float64))
+        innovation_sigma = np.concatenate([np.sqrt(np.where(s_diag >= 0, s_diag, np.nan)), _nan(INNOVATION_SLOTS - m)])
     return FrameRow(
         index=frame.index,
         t_ns=frame.t_ns,
@@ -725,6 +772,12 @@ def score_frame(
         radius_crlb_rad=radius_crlb,
         attitude_error_stored_rad=att_stored,
         attitude_error_stars_rad=att_stars,
+        velocity_error_rtn_mps=vel_err,
+        velocity_sigma_rtn_mps=vel_sig,
+        meas_position_error_rtn_m=meas_rtn_err,
+        meas_position_sigma_rtn_m=meas_rtn_sig,
+        innovation=innovation,
+        innovation_sigma=innovation_sigma,
     )
 
 

@@ -205,7 +205,8 @@ def replay_dataset(
     )
     where = open_sink(rec, rrd, spawn=spawn, serve_web=serve_web, blueprint=rerun_log.blueprint())
     # a live viewer gets every frame at once; a file one chunk per entity per DEFAULT_FRAMES frames (flat memory)
-    logger = rerun_log.RecordLogger(rec, image_every=options.image_every, frames_per_chunk=1 if spawn or serve_web else rerun_log.DEFAULT_FRAMES)
+    logger = rerun_log.RecordLogger(rec, image_every=options.image_every, frames_per_chunk=1 if spawn or serve_web else rerun_log.DEFAULT_FRAMES,
+                                     body_radius_m=float(max(body.radii_m)))
     bar = Progress(progress, options.selection.expected_count(reader.summary()["frames_in_index"]))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # damage is reported through reader.skipped, once, in the report and the log

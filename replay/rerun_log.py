@@ -33,11 +33,16 @@ the chunk count and thus the recording's footer small)::
     /errors/center            [Δu, Δv] px            /errors/los/los, /errors/los/radius   rad
     /errors/center/crlb       σ_CRLB px (√tr of the truth's Cramér–Rao bound; simulated data only)
     /errors/position/<axis>   [error, +3σ, −3σ] m for axis along, cross1, cross2;  /errors/position/norm
+    /errors/velocity/<axis>   [error, +3σ, −3σ] m/s, the same axes (along-range = body → spacecraft,
+                              cross-range 1 ⊥ range and inertial +z, cross-range 2 completes the triad)
+    /errors/horizon/<axis>    [error, +3σ, −3σ] m: the horizon measurement's position against its reported σ
+    /filter/innovation/<k>    [z − h(x⁻), +3√S, −3√S] per measurement component (units of the model)
     /errors/attitude/stars, /errors/attitude/stored   [δθx, δθy, δθz] rad, camera frame (``--attitude stars``)
-    /filter/nis, /filter/nees (position, 3 dof), /filter/limb_nis (the measurement's limb-point NIS)
+    /filter/nis [NIS, χ² 2.5 %, χ² 97.5 % of its dof], /filter/nees [NEES (position), χ²₃ 2.5 %, 97.5 %]
+    /filter/limb_nis (the measurement's limb-point NIS)
     /timing/stages            [decode, extraction, measurement, filter] ms;  /timing/logging
 
-``/log`` — TextLog of frames without a measurement, gated or unreadable, and file damage;
+``/log`` — TextLog, one line per frame (status, errors, NIS; the reason of a frame not measured) and file damage;
 ``/dataset`` — static metadata text.
 
 Timelines: ``frame`` (sequence = frame index) and ``time`` (timestamp = mid-exposure t_ns).
@@ -67,7 +72,9 @@ from opnav.measure.measurement import Measurement
 
 from filter.ekf import FilterStep
 
-from replay.harness import AttitudeUsed, FrameRecord, FrameRow
+from opnav.stats import mean_chi2_band
+from replay.stages import MODEL_KINDS
+from replay.harness import INNOVATION_COMPONENTS, INNOVATION_SLOTS, AttitudeUsed, FrameRecord, FrameRow
 from replay.rerun_columns import DEFAULT_FRAMES, ColumnBatcher
 
 F64 = NDArray[np.float64]
@@ -115,28 +122,79 @@ def new_recording(application_id: str, *, recording_id: str | None = None, live:
     )  # fmt: skip
 
 
-def blueprint() -> rrb.Blueprint:
-    """Default layout: image view and 3D view on top, error plots and the frame log below."""
+WHOLE_PASS = rrb.VisibleTimeRange("time", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+"""Every time-series view queries the whole pass (on the ``time`` timeline, and ``frame`` likewise)."""
+
+PLOTS = (
+    ("/errors/center", "centre error (px)"),
+    ("/errors/position", "position error (m)"),
+    ("/errors/velocity", "velocity error (m/s)"),
+    ("/filter/innovation", "innovation (±3√S)"),
+    ("/filter", "NIS / NEES (χ² 95 %)"),
+    ("/errors/horizon", "horizon position (m)"),
+    ("/errors/los", "LOS / radius (rad)"),
+    ("/errors/attitude", "attitude (rad)"),
+)
+"""The time-series views of the default blueprint, (origin, title), in its grid order."""
+
+
+def time_series(origin: str, name: str, contents: str | list[str] = "$origin/**") -> rrb.TimeSeriesView:
+    """A time-series view whose x axis always shows the whole pass.
+
+    Rerun's default x range follows the time cursor (about one minute around it on a timestamp
+    timeline, so a 9.7 h pass at 555 s cadence showed one flat segment); here both the queried
+    range and the axis' view range are unbounded, and the legend sits in the top-left corner.
+    """
+    whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+    frames = rrb.VisibleTimeRange("frame", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+    return rrb.TimeSeriesView(
+        origin=origin, contents=contents, name=name, time_ranges=[WHOLE_PASS, frames],
+        axis_x=rrb.TimeAxis(view_range=whole), plot_legend=rrb.PlotLegend(corner="LeftTop"),
+    )  # fmt: skip
+
+
+def eye_on(body_radius_m: float, positions_m: F64) -> rrb.EyeControls3D:
+    """An orbital eye that sees the body and the whole trajectory (``positions_m`` (N, 3), m, body-centred).
+
+    It looks at the centre of their bounding box, from 2.5 × their extent, along the direction in
+    which the points spread least (the normal of the trajectory's best plane, by SVD), tilted 25°
+    so that a straight approach leg is not seen end-on; with no points, from 8 body radii.
+    """
+    p = np.vstack([np.zeros((1, 3)), np.asarray(positions_m, dtype=np.float64).reshape(-1, 3)])
+    centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
+    extent = max(float(np.linalg.norm(p - centre, axis=1).max()), 4.0 * body_radius_m)
+    _, _, vt = np.linalg.svd(p - p.mean(axis=0))
+    normal, spread = vt[2], vt[0]
+    direction = np.cos(np.radians(25)) * normal + np.sin(np.radians(25)) * np.cross(normal, spread)
+    return rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, look_target=centre * KM, position=(centre + 2.5 * extent * direction) * KM,
+                             eye_up=spread)  # fmt: skip
+
+
+def blueprint(eye: rrb.EyeControls3D | None = None) -> rrb.Blueprint:
+    """Default layout: image, 3D view (``eye``: :func:`eye_on`) and the frame log on top; below, a grid of
+    every time-series plot over the whole pass (:data:`PLOTS`); the time panel on the ``time`` timeline.
+
+    The plots sit side by side rather than in tabs so that each is seen at once (and the browser
+    test checks each one spans the pass).  The stage times are a tab beside the frame log.
+    """
+    plots = [time_series(origin, name) for origin, name in PLOTS]
+    plots[4] = time_series("/filter", PLOTS[4][1], contents=["/filter/nis/**", "/filter/nees/**", "/filter/limb_nis"])
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
                 rrb.Spatial2DView(origin=IMAGE, name="image"),
-                rrb.Spatial3DView(origin="/world", name="3D (km)"),
-            ),
-            rrb.Horizontal(
+                rrb.Spatial3DView(origin="/world", name="3D (km): body, camera, trajectory", eye_controls=eye),
                 rrb.Tabs(
-                    rrb.TimeSeriesView(origin="/errors/center", name="centre error (px)"),
-                    rrb.TimeSeriesView(origin="/errors/position", name="position error (m)"),
-                    rrb.TimeSeriesView(origin="/errors/los", name="LOS / radius error (rad)"),
-                    rrb.TimeSeriesView(origin="/errors/attitude", name="attitude error (rad)"),
-                    rrb.TimeSeriesView(origin="/filter", name="NIS / NEES"),
-                    rrb.TimeSeriesView(origin="/timing", name="stage time (ms)"),
+                    rrb.TextLogView(origin="/log", name="frame log"),
+                    time_series("/timing", "stage time (ms, wall)"),
+                    rrb.TextDocumentView(origin="/dataset", name="dataset"),
                 ),
-                rrb.TextLogView(origin="/log", name="frame log"),
-                column_shares=[3, 2],
+                column_shares=[2, 2, 2],
             ),
-            row_shares=[3, 2],
+            rrb.Grid(*plots, grid_columns=4),
+            row_shares=[1, 1],
         ),
+        rrb.TimePanel(timeline="time", state="collapsed"),
         collapse_panels=True,
     )
 
@@ -220,25 +278,58 @@ def log_static(rec: rr.RecordingStream, info: DatasetInfo, body: Body, camera: C
     lines += [f"- camera: {camera.to_dict()}"]
     lines += [f"- {k}: {v}" for k, v in {**info.extra, **options}.items()]
     rec.log("/dataset", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
+    for path, (names, colors) in series_styles(options.get("measurement")).items():
+        # a line through the frames and a dot on each one: with a cadence of minutes the dots show where frames are
+        rec.log(path, rr.SeriesLines(names=names, colors=colors),
+                rr.SeriesPoints(names=names, colors=colors, marker_sizes=[MARKER_SIZE] * len(names)), static=True)
+
+
+MARKER_SIZE = 2.5
+"""Radius of the dot on each frame of a time series, UI points."""
+AXIS_COLORS = ((230, 80, 80), (60, 170, 90), (80, 120, 230))
+"""along / cross1 / cross2 (and x, y, z): red, green, blue."""
+STORED_COLORS = ((150, 60, 150), (200, 150, 30), (40, 170, 190))
+"""The stored attitude's δθx, δθy, δθz: purple, ochre, teal — never the star solve's red, green, blue."""
+BOUND_GREY = (120, 120, 120)
+"""χ² bounds and ‖error‖: a mid grey, visible on the viewer's light and dark themes (white is not)."""
+
+
+def series_styles(measurement: str | None = None) -> dict[str, tuple[list[str], list[tuple[int, int, int]]]]:
+    """Entity → (series names, colours) of every float64 series; ``measurement`` (a ``--measurement``
+    value) names the innovation components."""
     styles = {
-        "/errors/center": (["centre u", "centre v"], [(230, 80, 80), (80, 140, 230)]),
-        "/errors/center/crlb": (["centre CRLB σ"], [(255, 255, 255)]),
-        "/errors/los/los": (["LOS"], [(80, 200, 120)]),
+        "/errors/center": (["centre Δu", "centre Δv"], [AXIS_COLORS[0], AXIS_COLORS[2]]),
+        "/errors/center/crlb": (["centre CRLB σ"], [BOUND_GREY]),
+        "/errors/los/los": (["LOS angle"], [AXIS_COLORS[1]]),
         "/errors/los/radius": (["apparent radius"], [(230, 160, 40)]),
-        "/errors/position/norm": (["‖error‖"], [(255, 255, 255)]),
-        "/filter/nis": (["NIS"], [(200, 120, 255)]),
-        "/filter/nees": (["NEES (position)"], [(255, 255, 255)]),
-        "/filter/limb_nis": (["limb-point NIS of the measurement"], [(120, 220, 220)]),
-        "/timing/stages": (list(TIMED_STAGES), [(230, 80, 80), (80, 200, 120), (80, 140, 230), (230, 160, 40)]),
-        "/timing/logging": (["logging"], [(200, 120, 255)]),
+        "/errors/position/norm": (["‖error‖"], [BOUND_GREY]),
+        "/filter/nis": (["NIS", "NIS χ² 2.5 % (its dof)", "NIS χ² 97.5 % (its dof)"], [(150, 70, 230), (190, 160, 230), (190, 160, 230)]),
+        "/filter/nees": (["NEES (position, 3 dof)", "NEES χ²₃ 2.5 %", "NEES χ²₃ 97.5 %"], [(230, 110, 0), (240, 190, 130), (240, 190, 130)]),
+        "/filter/limb_nis": (["limb-point NIS of the measurement"], [(40, 170, 190)]),
+        "/timing/stages": ([f"{s} (wall)" for s in TIMED_STAGES], [AXIS_COLORS[0], AXIS_COLORS[1], AXIS_COLORS[2], (230, 160, 40)]),
+        "/timing/logging": (["logging (wall)"], [(150, 70, 230)]),
     }
-    for axis, color in zip(POSITION_AXES, ((230, 80, 80), (80, 200, 120), (80, 140, 230))):
-        dim = tuple(c // 2 for c in color)
+    for axis, color in zip(POSITION_AXES, AXIS_COLORS):
+        dim = tuple((c + 2 * 200) // 3 for c in color)
         styles[f"/errors/position/{axis}"] = ([f"{axis} error", f"{axis} +3σ", f"{axis} −3σ"], [color, dim, dim])
-    for source in ("stars", "stored"):
-        styles[f"/errors/attitude/{source}"] = ([f"{source} δθ{a}" for a in "xyz"], [(230, 80, 80), (80, 200, 120), (80, 140, 230)])
-    for path, (names, colors) in styles.items():
-        rec.log(path, rr.SeriesLines(names=names, colors=colors), static=True)
+        styles[f"/errors/velocity/{axis}"] = ([f"{axis} velocity error", f"{axis} +3σ", f"{axis} −3σ"], [color, dim, dim])
+        styles[f"/errors/horizon/{axis}"] = ([f"{axis} horizon position error", f"{axis} +3σ (reported)", f"{axis} −3σ (reported)"],
+                                              [color, dim, dim])  # fmt: skip
+    styles["/errors/attitude/stars"] = ([f"star solve δθ{a}" for a in "xyz"], list(AXIS_COLORS))
+    styles["/errors/attitude/stored"] = ([f"stored δθ{a}" for a in "xyz"], list(STORED_COLORS))
+    for k, (name, unit) in enumerate(innovation_components(measurement)):
+        color = AXIS_COLORS[k]
+        dim = tuple((c + 2 * 200) // 3 for c in color)
+        styles[f"/filter/innovation/{k}"] = ([f"{name} ({unit})", f"{name} +3√S", f"{name} −3√S"], [color, dim, dim])
+    return styles
+
+
+def innovation_components(measurement: str | None) -> tuple[tuple[str, str], ...]:
+    """(name, unit) of each innovation component for a ``--measurement`` value (generic names when unknown)."""
+    kind = MODEL_KINDS.get(measurement or "")
+    if kind is None:
+        return tuple((f"component {k}", "model units") for k in range(INNOVATION_SLOTS))
+    return INNOVATION_COMPONENTS[kind.value]
 
 
 def log_frame(rec: rr.RecordingStream, frame: Frame, *, with_image: bool) -> None:
@@ -377,7 +468,8 @@ def log_filter(rec: rr.RecordingStream, step: FilterStep | None) -> None:
 
 
 def log_star_attitude(rec: rr.RecordingStream, frame: Frame, attitude: AttitudeUsed, row: FrameRow) -> None:
-    """Detected stars on the image (matched / unmatched), the attitude errors against truth, a log line on fallback.
+    """Detected stars on the image (matched / unmatched) and the attitude errors against truth (a fallback to the
+    stored attitude is in the row's reason, so in the frame's log line).
 
     The errors are the row's (:func:`replay.harness.score_frame`): rotation vectors δθ of
     R_est = R_true exp([δθ]×), camera frame, rad (float64), the star solve's (when it succeeded) and
@@ -394,15 +486,14 @@ def log_star_attitude(rec: rr.RecordingStream, frame: Frame, attitude: AttitudeU
     for name in ("matched", "unmatched"):
         if name not in present:
             rec.log(f"{IMAGE}/stars/{name}", rr.Clear(recursive=False))
-    if attitude.fallback is not None:
-        rec.log("/log", rr.TextLog(f"frame {frame.index}: stored attitude used — {attitude.fallback}", level=rr.TextLogLevel.WARN))
     for source, error in (("stored", row.attitude_error_stored_rad), ("stars", row.attitude_error_stars_rad)):
         if np.all(np.isfinite(error)):
             rec.log(f"/errors/attitude/{source}", rr.Scalars(error))
 
 
 def log_row(rec: rr.RecordingStream, row: FrameRow) -> None:
-    """Float64 time series of every error, NIS/NEES, ±3σ bounds and stage times; a log line for non-measured frames."""
+    """Float64 time series of every error with its ±3σ, NIS/NEES with their per-step χ² 95 % bounds, the
+    innovations with ±3√S, stage times; one frame-log line per frame (:func:`frame_line`)."""
 
     def scalars(path: str, *values: float) -> None:
         if np.all(np.isfinite(values)):
@@ -411,17 +502,45 @@ def log_row(rec: rr.RecordingStream, row: FrameRow) -> None:
     scalars("/errors/center", *row.center_error_px)
     scalars("/errors/los/los", row.los_error_rad)
     scalars("/errors/los/radius", row.radius_error_rad)
-    scalars("/filter/nis", row.nis)
-    scalars("/filter/nees", row.nees)
+    if row.nis_dof > 0:
+        scalars("/filter/nis", row.nis, *chi2_bounds(row.nis_dof))
+    scalars("/filter/nees", row.nees, *chi2_bounds(3))
     for i, axis in enumerate(POSITION_AXES):
-        e, s3 = row.position_error_rtn_m[i], 3.0 * row.position_sigma_rtn_m[i]
-        scalars(f"/errors/position/{axis}", e, s3, -s3)
+        for path, e, s in (("position", row.position_error_rtn_m[i], row.position_sigma_rtn_m[i]),
+                           ("velocity", row.velocity_error_rtn_mps[i], row.velocity_sigma_rtn_mps[i]),
+                           ("horizon", row.meas_position_error_rtn_m[i], row.meas_position_sigma_rtn_m[i])):  # fmt: skip
+            scalars(f"/errors/{path}/{axis}", e, 3.0 * s, -3.0 * s)
+    for k in range(INNOVATION_SLOTS):
+        scalars(f"/filter/innovation/{k}", row.innovation[k], 3.0 * row.innovation_sigma[k], -3.0 * row.innovation_sigma[k])
     scalars("/errors/position/norm", float(np.linalg.norm(row.position_error_m)))
     if all(k in row.timings_ms for k in TIMED_STAGES):
         scalars("/timing/stages", *(row.timings_ms[k] for k in TIMED_STAGES))
-    if row.status != "measured":
-        level = rr.TextLogLevel.ERROR if row.status == "unreadable" else rr.TextLogLevel.WARN
-        rec.log("/log", rr.TextLog(f"frame {row.index}: {row.status} — {row.reason}", level=level))
+    level = {"measured": rr.TextLogLevel.INFO, "unreadable": rr.TextLogLevel.ERROR}.get(row.status, rr.TextLogLevel.WARN)
+    rec.log("/log", rr.TextLog(frame_line(row), level=level))
+
+
+def chi2_bounds(dof: int) -> tuple[float, float]:
+    """Two-sided 95 % interval of one χ²(dof) value (``opnav.stats.mean_chi2_band(dof, 1)``)."""
+    return mean_chi2_band(int(dof), 1).bounds
+
+
+def frame_line(row: FrameRow) -> str:
+    """The frame log's line: status, then the centre, position and velocity errors and NIS where they exist,
+    then the reason of a frame that was not measured."""
+    parts = [f"frame {row.index}: {row.status}"]
+    if np.all(np.isfinite(row.center_error_px)):
+        parts.append(f"centre err {np.linalg.norm(row.center_error_px):.3g} px")
+    if np.all(np.isfinite(row.position_error_m)):
+        parts.append(f"position err {np.linalg.norm(row.position_error_m):.3g} m")
+    if np.all(np.isfinite(row.velocity_error_rtn_mps)):
+        parts.append(f"velocity err {np.linalg.norm(row.velocity_error_rtn_mps):.3g} m/s")
+    if np.isfinite(row.nis) and row.nis_dof > 0:
+        lo, hi = chi2_bounds(row.nis_dof)
+        parts.append(f"NIS {row.nis:.3g} ({row.nis_dof} dof, 95 % {lo:.2g}–{hi:.2g})")
+    if np.isfinite(row.nees):
+        parts.append(f"NEES {row.nees:.3g}")
+    line = ", ".join(parts)
+    return f"{line} — {row.reason}" if row.reason else line
 
 
 def log_crlb(rec: rr.RecordingStream, row: FrameRow) -> None:
@@ -452,14 +571,18 @@ class RecordLogger:
     cost per frame).  Keeps only the true and estimated positions (3 floats each per frame, in
     ``array('d')``) for the final trajectories.
     ``image_every``: log the raw image on every N-th logged frame (1 = all; overlays are always logged).
+    ``body_radius_m``: with it, :meth:`finish` sends the default blueprint again with the 3D eye framed on
+    the body and the whole trajectory (:func:`eye_on`), which is known only then.
     """
 
-    def __init__(self, rec: rr.RecordingStream, *, image_every: int = 1, frames_per_chunk: int = DEFAULT_FRAMES) -> None:
+    def __init__(self, rec: rr.RecordingStream, *, image_every: int = 1, frames_per_chunk: int = DEFAULT_FRAMES,
+                 body_radius_m: float | None = None) -> None:  # fmt: skip
         if image_every < 1:
             raise ValueError(f"--image-every must be a positive integer, got {image_every}")
         self.rec = rec
         self.out = ColumnBatcher(rec, frames=frames_per_chunk)
         self.image_every = image_every
+        self.body_radius_m = body_radius_m
         self._n = 0
         self._truth = array("d")
         self._estimate = array("d")
@@ -495,7 +618,10 @@ class RecordLogger:
         log_damage(self.out, reason)
 
     def finish(self) -> None:
-        """Send the buffered rows, log the trajectories and flush the stream."""
+        """Send the buffered rows, log the trajectories, the blueprint framed on them, and flush the stream."""
         self.out.flush()
-        log_trajectories(self.rec, np.frombuffer(self._truth).reshape(-1, 3), np.frombuffer(self._estimate).reshape(-1, 3))
+        truth = np.frombuffer(self._truth).reshape(-1, 3)
+        log_trajectories(self.rec, truth, np.frombuffer(self._estimate).reshape(-1, 3))
+        if self.body_radius_m is not None:
+            self.rec.send_blueprint(blueprint(eye_on(self.body_radius_m, truth)), make_active=True, make_default=True)
         self.rec.flush()

@@ -8,6 +8,7 @@ JSON on file descriptors 3 and 4), so no extra Python package is needed.  Softwa
 from __future__ import annotations
 
 import base64
+import contextlib
 import io
 import json
 import os
@@ -23,8 +24,10 @@ from urllib.parse import quote
 
 import numpy as np
 from PIL import Image
+from scipy import ndimage
 from replay_fixtures import make_dataset
 
+from replay import rerun_log
 from replay.replay_cmd import ReplayOptions, replay_dataset
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -141,6 +144,33 @@ def _shows_frame(shot: np.ndarray, found: tuple[float, float] | None) -> bool:
     return dark > 0.6 and 0.02 < lit < 0.3 and shot[400:, :].std() > 5
 
 
+def frames_seen(cell: np.ndarray) -> int:
+    """Distinct x positions of the series' dots in one plot's pixels (RGB): the frames the plot shows.
+
+    Every series has a dot of its colour on each frame (``replay.rerun_log.MARKER_SIZE``): coloured
+    pixels (not the greys of text, grid and bounds' lines) opened with a 3 × 3 square keep the dots and
+    drop the 1–2 px lines; dots closer than 6 px in x are one frame.
+    """
+    coloured = (cell.max(axis=2) - cell.min(axis=2)) > 40
+    dots = ndimage.binary_opening(coloured, structure=np.ones((3, 3)))
+    labels, n = ndimage.label(dots)
+    if n == 0:
+        return 0
+    xs = np.sort([c[1] for c in ndimage.center_of_mass(dots, labels, range(1, n + 1))])
+    return 1 + int(np.sum(np.diff(xs) > 6))
+
+
+def plot_cells(rgb: np.ndarray) -> dict[str, np.ndarray]:
+    """Title → the plotting area (below the title bar) of each view of the blueprint's grid of plots."""
+    top, height, width = PLOT_GRID
+    cells = {}
+    for k, (_, title) in enumerate(rerun_log.PLOTS):
+        r, c = divmod(k, 4)
+        y0, x0 = top + r * height + 25, c * width
+        cells[title] = rgb[y0 : y0 + height - 27, x0 + 5 : x0 + width - 5]
+    return cells
+
+
 def _wait_http(url: str, timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -170,6 +200,19 @@ def _wait_tcp(port: int, timeout_s: float) -> None:
     raise AssertionError(f"the recording's gRPC server did not listen on port {port} within {timeout_s:.0f} s")
 
 
+N_FRAMES = 16
+"""Frames of the browser test's dataset: 555 s apart (2.3 h), so a plot showing a one-minute window holds one frame."""
+
+PLOT_GRID = (335, 147, 320)
+"""Top row, row height and column width (px) of the default blueprint's 2 × 4 grid of plots in the screenshot."""
+
+MIN_FRAMES_SEEN = 6
+"""Distinct frame times a plot must show dots at: 5 gaps of 555 s, 46 min of the pass, where a
+one-minute window shows one (the legend's swatches, in one column, add one more)."""
+
+IMAGE_PANEL = np.s_[40:330, 0:430]
+"""The image view's panel in the default blueprint at Chromium's 1280-px-wide window."""
+
 APP_STATE_JS = (
     "(document.getElementById('center_text') || {innerText: ''}).innerText.trim() + '|' + "
     "!document.getElementById('the_canvas_id')?.classList.contains('hidden')"
@@ -197,12 +240,10 @@ def _wait_app(browser: DevTools, session: str) -> None:
     raise AssertionError(f"the viewer app did not start within {APP_START_S} s; page state {state!r}")
 
 
-def test_web_viewer_shows_the_image_view(tmp_path):
-    assert Path(CHROMIUM).exists(), "chromium is missing: install it with scripts/test.sh (apt-get install chromium)"
-    dataset = make_dataset(tmp_path / "small.mcap", 2)
-    rrd = tmp_path / "small.rrd"
-    out = replay_dataset(dataset, ReplayOptions(), rrd=rrd, report_dir=tmp_path / "rep", progress=False, plots=False)
-    assert out.result.usable
+@contextlib.contextmanager
+def _viewer(rrd: Path, tmp_path: Path):
+    """``rerun --web-viewer`` serving ``rrd`` and headless Chromium on it: yields (browser, page session) once
+    the viewer app runs; stops both afterwards."""
     web_port, grpc_port = _free_port(), _free_port()
     server = subprocess.Popen(
         ["rerun", "--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port), "--port", str(grpc_port), str(rrd)],
@@ -216,23 +257,46 @@ def test_web_viewer_shows_the_image_view(tmp_path):
         browser = DevTools(f"http://127.0.0.1:{web_port}/?url={proxy}&renderer=webgl", tmp_path / "chromium-profile")
         session = browser.page_session()
         _wait_app(browser, session)
-        # then poll screenshots (each one a software render: seconds under load) until the image is drawn:
-        # a just-started canvas is black for a while, which must not pass for the dark sky
-        deadline = time.monotonic() + IMAGE_DRAWN_S
-        while True:
-            png = base64.b64decode(browser.call("Page.captureScreenshot", {"format": "png"}, session)["data"])
-            shot = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=np.float64)
-            found = _image_in_view(shot[40:390, 0:640])  # the image view's panel in the default blueprint
-            if _shows_frame(shot, found) or time.monotonic() > deadline:
-                break
-            time.sleep(3)
-        (tmp_path / "viewer.png").write_bytes(png)
+        yield browser, session
     finally:
         if browser is not None:
             browser.close()
         _stop_group(server)
+
+
+def _screenshot(browser: DevTools, session: str) -> tuple[bytes, np.ndarray]:
+    """A PNG of the page and its RGB pixels (H, W, 3) as float64."""
+    png = base64.b64decode(browser.call("Page.captureScreenshot", {"format": "png"}, session)["data"])
+    return png, np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.float64)
+
+
+def test_web_viewer_shows_the_image_and_every_plot_over_the_whole_pass(tmp_path):
+    """The default blueprint in the real viewer: the image view holds the frame, and each of the grid's plots
+    (``--attitude stars``, so the attitude plot has data too) shows dots on most of the pass's frames
+    — Rerun's own default x range, about a minute around the time cursor, would show one."""
+    assert Path(CHROMIUM).exists(), "chromium is missing: install it with scripts/test.sh (apt-get install chromium)"
+    dataset = make_dataset(tmp_path / "small.mcap", N_FRAMES)
+    rrd = tmp_path / "small.rrd"
+    out = replay_dataset(dataset, ReplayOptions(attitude="stars"), rrd=rrd, report_dir=tmp_path / "rep", progress=False, plots=False)
+    assert out.result.usable
+    with _viewer(rrd, tmp_path) as (browser, session):
+        # poll screenshots (each one a software render: seconds under load) until the image and every plot are
+        # drawn: a just-started canvas is black for a while, which must not pass for the dark sky
+        deadline = time.monotonic() + IMAGE_DRAWN_S
+        while True:
+            png, rgb = _screenshot(browser, session)
+            shot = rgb.mean(axis=2)
+            found = _image_in_view(shot[IMAGE_PANEL])
+            seen = {title: frames_seen(cell) for title, cell in plot_cells(rgb).items()}
+            drawn = _shows_frame(shot, found) and min(seen.values()) >= MIN_FRAMES_SEEN
+            if drawn or time.monotonic() > deadline:
+                break
+            time.sleep(3)
+        (tmp_path / "viewer.png").write_bytes(png)
     where = f"{IMAGE_DRAWN_S} s after the app started; screenshot {tmp_path / 'viewer.png'}"
     assert shot.std() > 10, f"blank page {where}"
     assert found is not None, f"no image in the image view {where}"
     dark, lit = found
     assert _shows_frame(shot, found), f"the image view does not show the frame (dark {dark:.2f}, lit {lit:.3f}) {where}"
+    short = {title: n for title, n in seen.items() if n < MIN_FRAMES_SEEN}
+    assert not short, f"plots showing fewer than {MIN_FRAMES_SEEN} of {N_FRAMES} frames (not the whole pass): {short} {where}"

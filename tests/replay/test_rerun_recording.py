@@ -6,6 +6,7 @@ import subprocess
 import warnings
 
 import numpy as np
+from scipy.stats import chi2
 import pytest
 import rerun as rr
 from replay_fixtures import make_dataset, rrd_column, rrd_entities
@@ -45,16 +46,55 @@ def test_expected_entities_timelines_and_blueprint(replayed):
         "/world/estimate/covariance", "/errors/center", "/errors/los/los", "/errors/los/radius",
         "/errors/position/along", "/errors/position/cross1", "/errors/position/cross2", "/errors/position/norm",
         "/filter/nees", "/filter/nis", "/filter/limb_nis", "/timing/stages", "/timing/logging",
+        "/errors/velocity/along", "/errors/horizon/along", "/filter/innovation/0", "/filter/innovation/2", "/log",
     ]  # fmt: skip
     for entity in per_frame:
         assert entity in ents, f"{entity} missing from the recording"
         assert {"frame", "time"} <= ents[entity], f"{entity} lacks the frame/time timelines: {ents[entity]}"
     for static in ("/dataset", "/world/trajectory/true", "/world/trajectory/estimate"):
         assert static in ents
-    if out.metrics["frames"]["gated"] or out.metrics["frames"]["no_measurement"]:
-        assert "/log" in ents
     reader = rr.chunk.RrdReader(rrd)
-    assert len(reader.blueprints()) == 1
+    # the one sent when the file opens, and the one framed on the trajectory at the end (made active)
+    assert len(reader.blueprints()) == 2
+
+
+def test_frame_log_has_one_line_per_frame_and_bounds_beside_nis_nees(replayed):
+    rrd, out, _ = replayed
+    lines = rrd_column(rrd, "/log", "TextLog:text")
+    rows = {r.index: r for r in out.result.rows}
+    assert sorted(lines) == sorted(rows)  # clean frames too, not only failures
+    for k, value in lines.items():
+        text = value[0].as_py()
+        assert text.startswith(f"frame {k}: {rows[k].status}")
+        if np.isfinite(rows[k].nis):
+            assert f"NIS {rows[k].nis:.3g} ({rows[k].nis_dof} dof" in text
+    nees = rrd_column(rrd, "/filter/nees", "Scalars:scalars")
+    assert nees
+    lo, hi = chi2.ppf([0.025, 0.975], 3)
+    for k, value in nees.items():
+        v = value.values.to_numpy()
+        assert v[0] == rows[k].nees
+        np.testing.assert_allclose(v[1:], [lo, hi], rtol=1e-12)
+    nis = rrd_column(rrd, "/filter/nis", "Scalars:scalars")
+    assert nis
+    for k, value in nis.items():
+        np.testing.assert_allclose(value.values.to_numpy()[1:], chi2.ppf([0.025, 0.975], rows[k].nis_dof), rtol=1e-12)
+
+
+def test_velocity_horizon_and_innovation_series_are_the_rows(replayed):
+    rrd, out, _ = replayed
+    rows = {r.index: r for r in out.result.rows}
+    checked = 0
+    for path, err, sig in (("/errors/velocity/cross1", "velocity_error_rtn_mps", "velocity_sigma_rtn_mps"),
+                           ("/errors/horizon/along", "meas_position_error_rtn_m", "meas_position_sigma_rtn_m"),
+                           ("/filter/innovation/1", "innovation", "innovation_sigma")):  # fmt: skip
+        k_axis = 0 if path.endswith("along") else 1
+        for k, value in rrd_column(rrd, path, "Scalars:scalars").items():
+            e, up, down = value.values.to_numpy()
+            assert e == getattr(rows[k], err)[k_axis]
+            assert up == -down == 3.0 * getattr(rows[k], sig)[k_axis]
+            checked += 1
+    assert checked >= 3 * (N - 2)
 
 
 def test_images_are_lossless_uint16_and_thinned_by_image_every(replayed):
