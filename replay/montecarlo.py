@@ -30,11 +30,12 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing
+import textwrap
 import time
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import matplotlib
@@ -50,7 +51,7 @@ from opnav.sim.simulator import simulate  # noqa: E402
 from opnav.stats import mean_chi2_band  # noqa: E402
 
 from replay.harness import RowSpool, run_replay  # noqa: E402
-from replay.report import add_verdicts, compute_metrics, verdict  # noqa: E402
+from replay.report import AXES_NOTE, TIME_LABEL, add_verdicts, compute_metrics, verdict  # noqa: E402
 from replay.stages import build_pipeline  # noqa: E402
 
 F64 = NDArray[np.float64]
@@ -83,8 +84,10 @@ class RunResult:
 
     Traces are over the run's rows in time order (frame index ``index``): position error and
     reported 1σ along/cross range (N, 3), m; NEES (N,), NaN where the filter had no estimate; true
-    range (N,), m; centre error (N, 2) and its Cramér–Rao bound σ = √tr Σ (N,), px.  ``metrics`` is the
-    replay report's :func:`replay.report.compute_metrics` of the run (None when it failed before).
+    range (N,), m; centre error (N, 2) and its Cramér–Rao bound σ = √tr Σ (N,), px; ``time_s`` (N,) the
+    frames' times since the dataset's first frame, s (the x axis of the plots, as in a replay report).
+    ``metrics`` is the replay report's :func:`replay.report.compute_metrics` of the run (None when it
+    failed before).
     """
 
     run: int
@@ -101,6 +104,7 @@ class RunResult:
     metrics: dict | None
     sim_s: float = 0.0
     replay_s: float = 0.0
+    time_s: F64 = field(default_factory=lambda: np.empty(0))
 
 
 def _failed(run: int, seed: int, reason: str, sim_s: float = 0.0, replay_s: float = 0.0, metrics: dict | None = None) -> RunResult:
@@ -153,6 +157,7 @@ def run_one(scenario_path: str, run: int, seed: int, options: StudyOptions, runs
         np.array([r.center_error_px for r in rows], dtype=np.float64).reshape(-1, 2),
         np.array([r.center_crlb_px for r in rows], dtype=np.float64),
         metrics, t1 - t0, replay_s,
+        1e-9 * (np.array([r.t_ns for r in rows], dtype=np.int64) - rows[0].t_ns),
     )  # fmt: skip
 
 
@@ -168,7 +173,8 @@ class Ensemble:
     """Ensemble traces over frame indices ``index`` (K,): runs with an estimate ``n_runs`` (K,),
     time-wise average NEES and its 95 % bounds (K,), error RMS over runs and mean reported 1σ (K, 3);
     the centre error's mean over runs (bias, (K, 2) px), its scatter about that mean √tr Cov over
-    runs (K,) px (unbiased, NaN with fewer than two runs) and the mean Cramér–Rao σ (K,) px."""
+    runs (K,) px (unbiased, NaN with fewer than two runs) and the mean Cramér–Rao σ (K,) px;
+    ``time_s`` (K,) each frame's time since the first frame, s (the runs share the scenario's times)."""
 
     index: NDArray[np.int64]
     n_runs: NDArray[np.int64]
@@ -180,6 +186,7 @@ class Ensemble:
     center_bias_px: F64
     center_scatter_px: F64
     center_crlb_px: F64
+    time_s: F64 = field(default_factory=lambda: np.empty(0))
 
 
 def ensemble(runs: Sequence[RunResult]) -> Ensemble:
@@ -192,8 +199,11 @@ def ensemble(runs: Sequence[RunResult]) -> Ensemble:
     sig = np.full((len(ok), K, 3), np.nan)
     cerr = np.full((len(ok), K, 2), np.nan)
     crlb = np.full((len(ok), K), np.nan)
+    time_s = np.full(K, np.nan)
     for j, r in enumerate(ok):
         k = np.searchsorted(index, r.index)
+        if r.time_s.size == k.size:
+            time_s[k] = np.where(np.isfinite(time_s[k]), time_s[k], r.time_s)
         nees[j, k], err[j, k], sig[j, k] = r.nees, r.error_rtn_m, r.sigma_rtn_m
         cerr[j, k], crlb[j, k] = r.center_error_px, r.center_crlb_px
     have = np.isfinite(nees)
@@ -214,7 +224,7 @@ def ensemble(runs: Sequence[RunResult]) -> Ensemble:
         scatter = np.where(nc > 1, np.sqrt(np.sum(dev2, axis=0) / np.maximum(nc - 1, 1)), np.nan)
         hb = np.isfinite(crlb)
         mcrlb = np.where(hb.any(axis=0), np.sum(np.where(hb, crlb, 0.0), axis=0) / np.maximum(hb.sum(axis=0), 1), np.nan)
-    return Ensemble(index, n.astype(np.int64), mean_nees, lo, hi, rms, msig, bias, scatter, mcrlb)
+    return Ensemble(index, n.astype(np.int64), mean_nees, lo, hi, rms, msig, bias, scatter, mcrlb, time_s)
 
 
 def _spread(values: F64) -> dict:
@@ -318,26 +328,27 @@ def _plots(runs: Sequence[RunResult], ens: Ensemble, out: Path) -> list[str]:
     fig, ax = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
     for i, axis in enumerate(AXES):
         for r in ok:
-            ax[i].plot(r.index, r.error_rtn_m[:, i], "-", color="C0", lw=0.6, alpha=0.5)
-        ax[i].fill_between(ens.index, -3 * ens.mean_sigma_m[:, i], 3 * ens.mean_sigma_m[:, i], color="C1", alpha=0.2,
+            ax[i].plot(r.time_s, r.error_rtn_m[:, i], "-", color="C0", lw=0.6, alpha=0.5)
+        ax[i].fill_between(ens.time_s, -3 * ens.mean_sigma_m[:, i], 3 * ens.mean_sigma_m[:, i], color="C1", alpha=0.2,
                            label="±3σ (mean reported)")
-        ax[i].plot(ens.index, ens.error_rms_m[:, i], "--", color="k", lw=1, label="RMS over runs")
+        ax[i].plot(ens.time_s, ens.error_rms_m[:, i], "--", color="k", lw=1, label="RMS over runs")
         ax[i].set_ylabel(f"{axis} error, m")
-        ax[i].legend(loc="upper right")
-    ax[2].set_xlabel("frame")
-    fig.suptitle(f"position error of {len(ok)} runs (along / cross range)")
+        ax[i].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    ax[2].set_xlabel(TIME_LABEL)
+    fig.suptitle(f"position error of {len(ok)} runs against truth\n{textwrap.fill(AXES_NOTE, 100)}", fontsize="medium")
     fig.tight_layout()
     fig.savefig(out / "errors.png", dpi=90)
     plt.close(fig)
     names.append("errors.png")
 
     fig, ax = plt.subplots(figsize=(9, 4))
-    ax.semilogy(ens.index, ens.mean_nees, ".-", label="time-wise average NEES over runs")
-    ax.fill_between(ens.index, ens.lower95, ens.upper95, color="C2", alpha=0.3, step="mid", label="95 % bounds (χ²(3N)/N)")
+    ax.semilogy(ens.time_s, ens.mean_nees, ".-", label="time-wise average NEES over runs")
+    ax.fill_between(ens.time_s, ens.lower95, ens.upper95, color="C2", alpha=0.3, step="mid", label="95 % bounds (χ²(3N)/N)")
     ax.axhline(3.0, color="k", lw=0.8)
-    ax.set_xlabel("frame")
+    ax.set_xlabel(TIME_LABEL)
     ax.set_ylabel("NEES (position, 3 dof)")
-    ax.legend(loc="best")
+    ax.set_title(f"time-wise average NEES over {len(ok)} runs")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     fig.tight_layout()
     fig.savefig(out / "nees.png", dpi=90)
     plt.close(fig)
@@ -442,7 +453,7 @@ def write_study(runs: Sequence[RunResult], out_dir: str | Path, *, scenario: str
             f"| centre scatter over runs √tr Cov / CRLB σ per frame, median (min–max) | {_f(e['center_scatter_over_crlb']['median'], '.3g')} "
             f"({_f(e['center_scatter_over_crlb']['min'], '.3g')}–{_f(e['center_scatter_over_crlb']['max'], '.3g')}) |",
             "",
-            "Last frame, per axis (along range, two cross range):",
+            f"Last frame, per axis ({AXES_NOTE}):",
             "",
             "| axis | error RMS over runs, m | mean reported 1σ, m | RMS / 1σ | runs inside ±3σ |",
             "|---|---|---|---|---|",

@@ -33,6 +33,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import textwrap
 from array import array
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -45,7 +46,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from opnav.stats import mean_chi2_band  # noqa: E402
-from replay.harness import FRAME_COLUMNS, STATUSES, ReplayResult, RowSpool, frame_values, read_frame_values, read_timings  # noqa: E402
+from replay.harness import (  # noqa: E402
+    FRAME_COLUMNS, INNOVATION_SLOTS, STATUSES, ReplayResult, RowSpool, frame_values, read_frame_values, read_timings,
+)  # fmt: skip
+from replay.stages import innovation_components  # noqa: E402
 
 METRICS_VERSION = 1
 
@@ -293,7 +297,7 @@ def _plots(t: _Table, out: Path, metrics: dict) -> list[str]:
     status_code = {s: i for i, s in enumerate(STATUSES)}
     ax[2].plot(tt, [status_code[s] for s in status], "|", ms=12)
     ax[2].set_yticks(range(len(STATUSES)), STATUSES)
-    ax[2].set_xlabel("time since first frame, s")
+    ax[2].set_xlabel(TIME_LABEL)
     fig.suptitle("measurement errors against truth")
     fig.tight_layout()
     fig.savefig(out / "measurement_errors.png", dpi=90)
@@ -304,39 +308,69 @@ def _plots(t: _Table, out: Path, metrics: dict) -> list[str]:
     sig = np.stack([c["sigma_along_m"], c["sigma_cross1_m"], c["sigma_cross2_m"]], axis=1)
     if np.isfinite(err).any():
         fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
-        for i, lab in enumerate(("along-range", "cross-range 1", "cross-range 2")):
-            ax[i].plot(tt, err[:, i], "-", color="C0", label="error")
-            ax[i].fill_between(tt, -3 * sig[:, i], 3 * sig[:, i], color="C0", alpha=0.2, label="±3σ")
-            ax[i].set_ylabel(f"{lab}, m")
-            ax[i].legend(loc="upper right")
+        _error_panels(ax[:3], tt, err, sig, "m", "error")
         rng = c["range_true_m"]
         pos_err = np.stack([c["pos_err_x_m"], c["pos_err_y_m"], c["pos_err_z_m"]], axis=1)
         pos_sig = np.stack([c["sigma_x_m"], c["sigma_y_m"], c["sigma_z_m"]], axis=1)
         ax[3].semilogy(tt, np.linalg.norm(pos_err, axis=1) / rng, label="‖error‖ / range")
         ax[3].semilogy(tt, np.linalg.norm(pos_sig, axis=1) / rng, label="1σ / range")
         ax[3].set_ylabel("fraction of range")
-        ax[3].set_xlabel("time since first frame, s")
-        ax[3].legend(loc="upper right")
-        fig.suptitle("EKF position error (inertial, along/cross range)")
+        ax[3].set_xlabel(TIME_LABEL)
+        ax[3].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+        fig.suptitle("EKF position error against truth, with ±3σ\n" + textwrap.fill(AXES_NOTE, 100), fontsize="medium")
         fig.tight_layout()
         fig.savefig(out / "position_error.png", dpi=90)
         plt.close(fig)
         names.append("position_error.png")
 
         fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-        for a, key, label in ((ax[0], "nees", "NEES (position, 3 dof)"), (ax[1], "nis", "NIS")):
-            a.semilogy(tt, c[key], ".", label=label)
+        dof = np.where(c["nis_dof"] > 0, c["nis_dof"], 0)
+        nis_dofs = sorted({int(d) for d in dof[status == "measured"] if d > 0})
+        nis_label = f"NIS ({', '.join(map(str, nis_dofs))} dof)" if nis_dofs else "NIS"
+        for a, key, label, dofs in ((ax[0], "nees", "NEES (position, 3 dof)", np.full(tt.size, 3)), (ax[1], "nis", nis_label, dof)):
+            a.semilogy(tt, c[key], ".", color="C0", label=f"{label}, per step")
+            lo, hi = _per_step_band(dofs)
+            a.plot(tt, lo, "-", color="C1", lw=0.8, label="per-step χ² 95 % bounds")
+            a.plot(tt, hi, "-", color="C1", lw=0.8)
             m = metrics[key]
             if m["n"]:
-                a.axhline(m["mean"], color="k", lw=1, label=f"mean {m['mean']:.2f}")
-                a.axhspan(m["lower95"], m["upper95"], color="C2", alpha=0.3, label="95% bounds of the mean")
+                a.axhspan(m["lower95"], m["upper95"], color="C2", alpha=0.3,
+                          label=f"95 % bounds of the mean ({m['n']} steps)")  # fmt: skip
+                a.axhline(m["mean"], color="k", lw=1, label=f"mean {m['mean']:.3g}: {verdict(add_verdicts(m))}")
             a.set_ylabel(label)
-            a.legend(loc="upper right")
-        ax[1].set_xlabel("time since first frame, s")
+            a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+        ax[1].set_xlabel(TIME_LABEL)
+        fig.suptitle("filter consistency: NEES against truth, NIS of the used updates")
         fig.tight_layout()
         fig.savefig(out / "consistency.png", dpi=90)
         plt.close(fig)
         names.append("consistency.png")
+
+    vel = np.stack([c["vel_err_along_mps"], c["vel_err_cross1_mps"], c["vel_err_cross2_mps"]], axis=1)
+    if np.isfinite(vel).any():
+        vsig = np.stack([c["vel_sigma_along_mps"], c["vel_sigma_cross1_mps"], c["vel_sigma_cross2_mps"]], axis=1)
+        names.append(_error_figure(out / "velocity_error.png", tt, vel, vsig, "m/s", "EKF velocity error against truth, with ±3σ"))
+    hor = np.stack([c["meas_err_along_m"], c["meas_err_cross1_m"], c["meas_err_cross2_m"]], axis=1)
+    if np.isfinite(hor).any():
+        hsig = np.stack([c["meas_sigma_along_m"], c["meas_sigma_cross1_m"], c["meas_sigma_cross2_m"]], axis=1)
+        names.append(_error_figure(out / "horizon_position_error.png", tt, hor, hsig, "m",
+                                   "horizon measurement's position error against truth, with ±3σ it reports", style="."))  # fmt: skip
+    innov = np.stack([c[f"innovation_{k}"] for k in range(INNOVATION_SLOTS)], axis=1)
+    if np.isfinite(innov).any():
+        isig = np.stack([c[f"innovation_sigma_{k}"] for k in range(INNOVATION_SLOTS)], axis=1)
+        components = innovation_components(metrics.get("options", {}).get("measurement"))
+        fig, ax = plt.subplots(INNOVATION_SLOTS, 1, figsize=(9, 8), sharex=True)
+        for k, (name, unit) in enumerate(components):
+            ax[k].plot(tt, innov[:, k], ".", color="C0", label="innovation z − h(x⁻)")
+            ax[k].fill_between(tt, -3 * isig[:, k], 3 * isig[:, k], color="C0", alpha=0.2, label="±3√S")
+            ax[k].set_ylabel(f"{name}, {unit}")
+            ax[k].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+        ax[-1].set_xlabel(TIME_LABEL)
+        fig.suptitle("filter innovations per measurement component, with ±3√S (gated steps included)")
+        fig.tight_layout()
+        fig.savefig(out / "innovation.png", dpi=90)
+        plt.close(fig)
+        names.append("innovation.png")
 
     crlb = c["center_crlb_px"]
     if np.isfinite(crlb).any():
@@ -345,7 +379,7 @@ def _plots(t: _Table, out: Path, metrics: dict) -> list[str]:
         ax.semilogy(tt, np.abs(c["radius_error_rad"]) / c["radius_crlb_rad"], ".", color="C1", label="|Δ radius| / σ_CRLB")
         ax.axhline(1.0, color="k", lw=1, label="the bound")
         ax.set_ylabel("error / Cramér–Rao bound")
-        ax.set_xlabel("time since first frame, s")
+        ax.set_xlabel(TIME_LABEL)
         ax.legend(loc="upper right")
         fig.suptitle("measurement errors against the Cramér–Rao bound of the truth")
         fig.tight_layout()
@@ -353,15 +387,92 @@ def _plots(t: _Table, out: Path, metrics: dict) -> list[str]:
         plt.close(fig)
         names.append("crlb.png")
 
-    timing = {k: v for k, v in metrics["timing_ms"].items()}
-    fig, ax = plt.subplots(figsize=(8, 0.4 * len(timing) + 1.5))
-    ax.barh(list(timing), list(timing.values()))
-    ax.set_xlabel("median ms per frame")
-    fig.tight_layout()
-    fig.savefig(out / "timing.png", dpi=90)
-    plt.close(fig)
-    names.append("timing.png")
+    names.append(_timing_figure(out / "timing.png", metrics["timing_ms"]))
     return names
+
+
+TIME_LABEL = "time since the first frame, s"
+AXES_NOTE = ("along-range: body → spacecraft; cross-range 1: ⊥ range and inertial +z (+x when the range is within "
+             "26° of z); cross-range 2: completes the right-handed triad")
+"""The definition of the along/cross-range axes (``replay.harness.range_frame``), printed on each plot using them."""
+AXIS_NAMES = ("along-range", "cross-range 1", "cross-range 2")
+
+
+def _per_step_band(dofs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step two-sided 95 % χ² bounds of one value with each step's dof (NaN where dof is 0)."""
+    lo, hi = np.full(dofs.size, np.nan), np.full(dofs.size, np.nan)
+    for d in np.unique(dofs[dofs > 0]):
+        band = mean_chi2_band(int(d), 1)
+        lo[dofs == d], hi[dofs == d] = band.lower, band.upper
+    return lo, hi
+
+
+def _error_panels(ax, tt: np.ndarray, err: np.ndarray, sig: np.ndarray, unit: str, what: str, style: str = "-") -> None:
+    for i, lab in enumerate(AXIS_NAMES):
+        ax[i].plot(tt, err[:, i], style, color="C0", label=what)
+        ax[i].fill_between(tt, -3 * sig[:, i], 3 * sig[:, i], color="C0", alpha=0.2, label="±3σ")
+        ax[i].set_ylabel(f"{lab}, {unit}")
+        ax[i].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+
+
+def _error_figure(path: Path, tt: np.ndarray, err: np.ndarray, sig: np.ndarray, unit: str, title: str, style: str = "-") -> str:
+    """Three along/cross-range panels of an error with its ±3σ band; returns the file name."""
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    _error_panels(ax, tt, err, sig, unit, "error", style)
+    ax[-1].set_xlabel(TIME_LABEL)
+    fig.suptitle(f"{title}\n{textwrap.fill(AXES_NOTE, 100)}", fontsize="medium")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path.name
+
+
+def _timing_figure(path: Path, timing_ms: dict[str, float]) -> str:
+    """Median ms per frame: each top-level stage's wall-clock time beside the CPU time of the thread that ran
+    it (``cpu.<stage>``), and the extraction's sub-stages (wall clock) below."""
+    stages = [k for k in timing_ms if "." not in k]
+    subs = [k for k in timing_ms if k.startswith("extraction.")]
+    fig, ax = plt.subplots(2, 1, figsize=(9, 0.35 * (len(stages) + len(subs)) + 3), height_ratios=[max(len(stages), 1), max(len(subs), 1)])
+    y = np.arange(len(stages))
+    ax[0].barh(y - 0.2, [timing_ms[k] for k in stages], height=0.4, color="C0", label="wall clock")
+    ax[0].barh(y + 0.2, [timing_ms.get(f"cpu.{k}", np.nan) for k in stages], height=0.4, color="C1", label="CPU (its thread)")
+    ax[0].set_yticks(y, stages)
+    ax[0].invert_yaxis()
+    ax[0].set_xlabel("median ms per frame")
+    ax[0].legend(loc="lower right", fontsize="small")
+    ax[0].set_title("stages: wall clock and CPU time")
+    ax[1].barh(subs, [timing_ms[k] for k in subs], color="C0")
+    ax[1].invert_yaxis()
+    ax[1].set_xlabel("median ms per frame (wall clock)")
+    ax[1].set_title("extraction sub-stages")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path.name
+
+
+def _tuning_lines(summary: dict) -> list[str]:
+    """The report's filter-tuning and final-state section (``metrics["filter"]["tuning"]``, ``state_labels``)."""
+    tuning, labels = summary.get("tuning"), summary.get("state_labels")
+    lines = []
+    if tuning:
+        g, b = tuning["gating"], tuning["limb_bias_states"]
+        gate = "off" if g["nis_threshold"] is None else f"NIS > {g['nis_threshold']:.4g} (χ²_{g['dof']}({g['probability']})) rejected"
+        lines += ["", "## Filter tuning", "", "| setting | value |", "|---|---|",
+                  f"| measurement model | `{tuning['model']}` |",
+                  f"| Q: {tuning['Q']['kind']} PSD, m²/s³ | {tuning['Q']['accel_psd_m2_s3']:.4g} |",
+                  f"| gate | {gate}; re-initialise after {g['max_consecutive_rejections_before_reset']} consecutive rejections |",
+                  f"| attitude σ added to R, rad | {tuning['attitude_sigma_rad']} |",
+                  f"| limb-bias states | {'on' if b['enabled'] else 'off'} (τ = {b['tau_s']:.4g} s, constant fraction {b['constant_fraction']:.3g}) |",
+                  f"| initialisation | `{tuning['init']['mode']}` |"]  # fmt: skip
+        if tuning["P0_sigma"]:
+            lines.append(f"| P₀ one-sigmas (frame {tuning['P0_index']}) | "
+                         + ", ".join(f"{k} {v:.3g}" for k, v in zip(labels or [], tuning["P0_sigma"])) + " |")
+    if labels and summary.get("final_x") and all(v is not None for v in summary["final_x"]):
+        lines += ["", "Final state (`metrics.json` `filter.final_x`, `final_sigma`, in the order of `filter.state_labels`):", "",
+                  "| state | estimate | 1σ |", "|---|---|---|"]  # fmt: skip
+        lines += [f"| {k} | {_fmt(x, '.6g')} | {_fmt(sd, '.3g')} |" for k, x, sd in zip(labels, summary["final_x"], summary["final_sigma"])]
+    return lines
 
 
 def _attitude_lines(attitude: dict | None) -> list[str]:
@@ -437,7 +548,8 @@ def write_report(
     lines = [
         f"# Replay report — {title}",
         "",
-        "Options: " + ", ".join(f"`{k}={v}`" for k, v in options.items()),
+        "Options: " + ", ".join(f"`{k}={v}`" for k, v in options.items() if v is not None)
+        + ("" if options.get("start") is not None or options.get("end") is not None else " (no time window: every frame in the selection)"),
         "",
         "## Frame accounting (every selected frame counted once)",
         "",
@@ -502,6 +614,8 @@ def write_report(
             f"{verdict(add_verdicts(m))}, "
             f"{_fmt(m['fraction_inside95'], '.1%')} of frames inside their own 95% interval |"
         )
+    lines += _tuning_lines(metrics["filter"])
+    lines += ["", f"Axes of the along/cross-range errors (plots and `frames.csv`): {AXES_NOTE}."]
     lines += _attitude_lines(metrics["filter"].get("attitude"))
     lines += ["", "## Time per stage (median ms per frame)", "", "| stage | ms |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in metrics["timing_ms"].items()]

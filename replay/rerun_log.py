@@ -73,8 +73,8 @@ from opnav.measure.measurement import Measurement
 from filter.ekf import FilterStep
 
 from opnav.stats import mean_chi2_band
-from replay.stages import MODEL_KINDS
-from replay.harness import INNOVATION_COMPONENTS, INNOVATION_SLOTS, AttitudeUsed, FrameRecord, FrameRow
+from replay.stages import innovation_components
+from replay.harness import INNOVATION_SLOTS, AttitudeUsed, FrameRecord, FrameRow
 from replay.rerun_columns import DEFAULT_FRAMES, ColumnBatcher
 
 F64 = NDArray[np.float64]
@@ -322,14 +322,6 @@ def series_styles(measurement: str | None = None) -> dict[str, tuple[list[str], 
         dim = tuple((c + 2 * 200) // 3 for c in color)
         styles[f"/filter/innovation/{k}"] = ([f"{name} ({unit})", f"{name} +3√S", f"{name} −3√S"], [color, dim, dim])
     return styles
-
-
-def innovation_components(measurement: str | None) -> tuple[tuple[str, str], ...]:
-    """(name, unit) of each innovation component for a ``--measurement`` value (generic names when unknown)."""
-    kind = MODEL_KINDS.get(measurement or "")
-    if kind is None:
-        return tuple((f"component {k}", "model units") for k in range(INNOVATION_SLOTS))
-    return INNOVATION_COMPONENTS[kind.value]
 
 
 def log_frame(rec: rr.RecordingStream, frame: Frame, *, with_image: bool) -> None:

@@ -38,6 +38,7 @@ from dataclasses import replace
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import chi2
 
 from opnav.bodies import BODIES, Body, body_from_radii
 from opnav.failure import Failure, FailureCode
@@ -56,7 +57,7 @@ from opnav.stars.detect import detect_stars
 from filter.ekf import FilterStep, NavConfig, NavFilter
 from filter.models import ModelKind, attitude_sigmas
 
-from replay.harness import AttitudeUsed, Pipeline, stored_attitude
+from replay.harness import INNOVATION_COMPONENTS, INNOVATION_SLOTS, AttitudeUsed, Pipeline, stored_attitude
 
 NOISE_MODEL: EdgeNoiseModel = DU_ZERNIKE5_WIDE
 """Limb-point noise model of replay's ``du`` measurements (also ``du-poly``, ``du-gauss`` and ``canny``,
@@ -208,8 +209,55 @@ def attitude_frame(frame: Frame, attitude: AttitudeUsed | None) -> Frame:
     return frame if attitude is None else replace(frame, q_inertial_from_cam=attitude.q_inertial_from_cam)
 
 
+def innovation_components(measurement: str | None) -> tuple[tuple[str, str], ...]:
+    """(name, unit) of each innovation component for a ``--measurement`` value (generic names when unknown)."""
+    kind = MODEL_KINDS.get(measurement or "")
+    if kind is None:
+        return tuple((f"component {k}", "model units") for k in range(INNOVATION_SLOTS))
+    return INNOVATION_COMPONENTS[kind.value]
+
+
+MEASUREMENT_DOF = 3
+"""Components of every measurement model's innovation (``filter.models``)."""
+
+
+def state_labels(n: int) -> list[str]:
+    """Name and unit of each element of an n-state filter vector (``filter.ekf.FilterStep``): position and
+    velocity (inertial, body-relative), then the limb-offset biases b (9 states) or their random-constant
+    part c and Gauss–Markov part g (12 states)."""
+    labels = [f"r_{a} (m)" for a in "xyz"] + [f"v_{a} (m/s)" for a in "xyz"]
+    if n == 9:
+        labels += [f"limb bias b_{k} (px)" for k in range(3)]
+    elif n == 12:
+        labels += [f"limb bias constant c_{k} (px)" for k in range(3)] + [f"limb bias Gauss–Markov g_{k} (px)" for k in range(3)]
+    if len(labels) != n:
+        raise ValueError(f"no state labels for a {n}-state filter")
+    return labels
+
+
+def tuning_dict(config: NavConfig, first: FilterStep | None) -> dict:
+    """The filter's tuning for the report: process noise, gate, attitude σ, bias states, initialisation and the
+    initial one-sigmas √diag P₀ of the first initialised step (None before one), in the order of
+    :func:`state_labels`."""
+    gate = float(chi2.ppf(config.gate_probability, MEASUREMENT_DOF)) if config.gate_probability < 1 else None
+    p0 = None if first is None else np.sqrt(np.diag(np.asarray(first.P_post, dtype=np.float64))).tolist()
+    return {
+        "model": config.model.value,
+        "Q": {"kind": "SNC white acceleration", "accel_psd_m2_s3": config.accel_psd_m2_s3},
+        "gating": {"probability": config.gate_probability, "nis_threshold": gate, "dof": MEASUREMENT_DOF,
+                   "max_consecutive_rejections_before_reset": config.max_consecutive_rejections},
+        "attitude_sigma_rad": config.attitude_sigma_rad,
+        "limb_bias_states": {"enabled": config.limb_bias_states, "tau_s": config.limb_bias_tau_s,
+                             "constant_fraction": config.limb_bias_constant_fraction},
+        "init": {"mode": config.init.mode.value, "velocity_sigma_mps": config.init.velocity_sigma_mps},
+        "P0_sigma": p0,
+        "P0_index": None if first is None else int(first.index),
+    }  # fmt: skip
+
+
 def summary_dict(summary) -> dict:
-    """JSON-ready view of ``filter.ekf.FilterSummary``."""
+    """JSON-ready view of ``filter.ekf.FilterSummary`` (``final_x``/``final_sigma``: labelled by ``state_labels``)."""
+    x = np.asarray(summary.final_x, dtype=np.float64)
     return {
         "n_steps": summary.n_steps,
         "counts": dict(summary.counts),
@@ -220,7 +268,9 @@ def summary_dict(summary) -> dict:
         "nis_dof": summary.nis_dof,
         "mean_nis_bounds": list(summary.mean_nis_bounds),
         "final_t_ns": summary.final_t_ns,
-        "final_x": np.asarray(summary.final_x).tolist(),
+        "final_x": x.tolist(),
+        "final_sigma": np.sqrt(np.diag(np.asarray(summary.final_P, dtype=np.float64))).tolist(),
+        "state_labels": state_labels(x.size),
     }
 
 
@@ -292,16 +342,23 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
             noise_model=noise, gain_e_per_dn=gain, bias_dn=bias, sun_dir_cam=frame.sun_dir_cam,
         )  # fmt: skip
 
+    first_init: list[FilterStep] = []
+
     def run_step(frame: Frame, measurement: Measurement | None, attitude: AttitudeUsed | None = None) -> FilterStep:
         if attitude is None or measurement is None:  # stored attitude, or a predict-only step
-            return nav.process_frame(frame, measurement)
-        attitude_counts[attitude.source] += 1
-        if attitude.fallback is not None:
-            fallback_reasons[str(attitude.fallback.code)] += 1
-        return nav.process_frame(attitude_frame(frame, attitude), with_attitude_covariance(measurement, attitude.cov_rad2, frame.camera))
+            step = nav.process_frame(frame, measurement)
+        else:
+            attitude_counts[attitude.source] += 1
+            if attitude.fallback is not None:
+                fallback_reasons[str(attitude.fallback.code)] += 1
+            step = nav.process_frame(attitude_frame(frame, attitude), with_attitude_covariance(measurement, attitude.cov_rad2, frame.camera))
+        if not first_init and step.status == "initialised":
+            first_init.append(step)
+        return step
 
     def summary() -> dict:
         out = summary_dict(nav.summary())
+        out["tuning"] = tuning_dict(nav.config, first_init[0] if first_init else None)
         if stars:
             out["attitude"] = {"source": "stars", "catalogue": catalog.source, "frames_with_measurement": dict(attitude_counts),
                                "stored_fallback_reasons": dict(fallback_reasons)}  # fmt: skip

@@ -118,6 +118,9 @@ def test_study_is_reproducible_whatever_the_number_of_workers(tiny_toml, tmp_pat
         assert (tmp_path / "w2" / name).stat().st_size > 0, name
     md = (tmp_path / "w2" / "montecarlo.md").read_text()
     assert "95 % bounds for 3 runs" in md and "| 2 | 7 | ok |" in md
+    # the plots' time axis is the replay's: seconds since the first frame, the scenario's cadence apart
+    cadence = float(re.search(r"(?m)^cadence_s = (\S+)", _tiny_text()).group(1))
+    np.testing.assert_allclose(ensemble(serial).time_s, cadence * ensemble(serial).index, rtol=1e-12)
 
 
 def test_run_datasets_are_deleted_unless_kept(tiny_toml, tmp_path):

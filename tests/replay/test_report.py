@@ -87,7 +87,8 @@ def test_report_files_and_accounting(replayed):
     assert len(lines) == N + 1
     md = (rep / "report.md").read_text()
     assert f"| {N} | {fr['measured']} | {fr['no_measurement']} | {fr['gated']} | {fr['unreadable']} |" in md
-    for png in ("measurement_errors.png", "position_error.png", "consistency.png", "timing.png"):
+    for png in ("measurement_errors.png", "position_error.png", "consistency.png", "timing.png", "velocity_error.png",
+                "horizon_position_error.png", "innovation.png"):
         data = (rep / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
         assert f"]({png})" in md
@@ -237,3 +238,32 @@ def test_a_replay_report_states_its_verdicts(replayed):
     assert found and all("inside_band" in b for b in found)
     text = (rep / "report.md").read_text()
     assert ("inside" in text) or ("OUTSIDE" in text)
+
+
+def test_per_step_chi2_band_is_the_single_value_interval_of_each_dof():
+    from replay.report import _per_step_band
+
+    lo, hi = _per_step_band(np.array([3, 0, 2, 3]))
+    np.testing.assert_allclose(lo[[0, 2, 3]], chi2.ppf(0.025, [3, 2, 3]), rtol=1e-12)
+    np.testing.assert_allclose(hi[[0, 2, 3]], chi2.ppf(0.975, [3, 2, 3]), rtol=1e-12)
+    assert np.isnan(lo[1]) and np.isnan(hi[1])
+
+
+def test_metrics_label_the_state_and_report_the_tuning(replayed):
+    out, frames, _, tmp = replayed
+    metrics = json.loads((tmp / "report" / "metrics.json").read_text())
+    f = metrics["filter"]
+    assert len(f["state_labels"]) == len(f["final_x"]) == len(f["final_sigma"]) == 9
+    assert f["state_labels"][:6] == ["r_x (m)", "r_y (m)", "r_z (m)", "v_x (m/s)", "v_y (m/s)", "v_z (m/s)"]
+    # the final velocity is the filter's estimate of the truth's (a 1σ-scale error, not a 9-vector of unknowns)
+    last = next(fr for fr in frames if fr.t_ns == f["final_t_ns"])
+    v_err = np.asarray(f["final_x"][3:6]) - last.truth.velocity_mps
+    assert np.all(np.abs(v_err) < 10 * np.asarray(f["final_sigma"][3:6]))
+    t = f["tuning"]
+    assert t["Q"]["accel_psd_m2_s3"] > 0 and t["gating"]["probability"] == 0.9973
+    assert t["gating"]["nis_threshold"] == pytest.approx(chi2.ppf(0.9973, 3), rel=1e-12)
+    assert len(t["P0_sigma"]) == 9 and all(v > 0 for v in t["P0_sigma"])
+    assert t["P0_sigma"][0] > f["final_sigma"][0]  # the filter learnt the position over the pass
+    md = (tmp / "report" / "report.md").read_text()
+    assert "## Filter tuning" in md and "| v_x (m/s) |" in md and "cross-range 1: ⊥ range and inertial +z" in md
+    assert "start=None" not in md and "end=None" not in md

@@ -287,7 +287,7 @@ def test_a_failed_star_solve_falls_back_to_the_stored_attitude_counted_and_logge
     assert np.array_equal(used.q_inertial_from_cam, records[LAST].frame.q_inertial_from_cam)
     assert np.allclose(used.cov_rad2, np.eye(3) * 2e-5**2, rtol=1e-12, atol=0)
     texts = _log_texts(tmp_path / "f.rrd")
-    assert any(f"frame {LAST}: stored attitude used — too_few_matches" in t for t in texts), texts
+    assert any(t.startswith(f"frame {LAST}: ") and "stored attitude used — too_few_matches" in t for t in texts), texts
 
 
 def test_attitude_covariance_of_a_measurement_matches_the_filters_diagonal_model():
