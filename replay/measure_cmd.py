@@ -19,6 +19,12 @@ edge width the image shows).  The measurement's consider σs of the limb offsets
 (``offset_sigma_px``: model floor, law and PSF uncertainty).  This is the function replay calls
 (``opnav.measure.pipeline.measure_image``): the two give the same numbers on the same frame.
 
+``opnav measure DATASET.mcap --frame N`` measures frame N of a dataset the way ``opnav replay`` does
+(its extraction and measurement stages, ``replay.stages.build_pipeline``): camera, attitude, Sun
+direction, body and its orientation, sensor gain and the stated reflectance law all come from the
+dataset (giving any of them as a flag is refused), and the frame's truth scores the result
+(``truth``: centre, apparent-radius, LOS and horizon-position errors, the measurement's NEES).
+
 Exit codes: 0 measured, 1 the extraction failed (status and reason printed), 2 bad flags or an
 unreadable file.  With ``--json`` one JSON object is printed on stdout; ``measurement_fields``
 builds it, so other fields can be added in one place.
@@ -44,7 +50,9 @@ from replay.imageio import ImageReadError, read_image
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("image", type=Path, help="PNG/TIFF (8/16-bit), FITS or JPEG image")
+    parser.add_argument("image", type=Path, help="PNG/TIFF (8/16-bit), FITS or JPEG image, or a dataset MCAP with --frame N")
+    parser.add_argument("--frame", type=int, metavar="N",
+                        help="with a dataset: the frame index to measure (camera, attitude, Sun and body from the dataset)")
     cam = parser.add_argument_group("camera (either --camera or all of --fx --fy --cx --cy)")
     cam.add_argument("--camera", type=Path, help="camera JSON (fx, fy, cx, cy, width, height, dist)")
     for name in ("fx", "fy", "cx", "cy"):
@@ -65,8 +73,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--edge-blur", type=float, default=None, help="edge width σ, px (default: estimated)")
     phot = parser.add_argument_group("photometric limb-offset correction (on by default; needs --sun-dir and a body)")
     phot.add_argument("--no-photometric", action="store_true", help="measure the raw limb (no offset correction)")
-    phot.add_argument("--reflectance", default="estimate", choices=("estimate", *LAWS),
-                      help="reflectance law of the body (default: estimated from the lit disk)")
+    phot.add_argument("--reflectance", default=None, choices=("dataset", "estimate", *LAWS),
+                      help="reflectance law of the body (default: estimated from the lit disk; for a dataset frame "
+                           "the dataset's stated law, as replay)")
     phot.add_argument("--lunar-lambert-l", type=float, default=None, metavar="L",
                       help="fixed lunar-Lambert limb parameter L in [0, 1] (default: McEwen's L(phase))")
     phot.add_argument("--minnaert-k", type=float, default=None, metavar="K", help="Minnaert exponent k in [0, 1]")
@@ -148,7 +157,7 @@ def _horizon_fields(h: Measurement) -> dict:
         a = np.asarray(x, dtype=float)
         return None if not np.all(np.isfinite(a)) else (a.tolist() if a.ndim else float(a))
 
-    out = {"horizon_status": h.status, "horizon_reason": h.reason}
+    out = {"horizon_status": h.status, "horizon_reason": h.reason, "horizon_center_px": val(h.center_px) if h else None}
     for key in ("position_cam_m", "position_cov_cam_m2", "range_m", "range_sigma_m", "los_cov",
                 "apparent_radius_sigma_rad", "center_cov_px2"):
         out[key] = val(getattr(h, key)) if h else None
@@ -161,7 +170,7 @@ def _horizon_fields(h: Measurement) -> dict:
 def _photometry(args: argparse.Namespace) -> Photometry:
     """The correction the flags ask for; ValueError naming the flag that does not apply."""
     if args.no_photometric:
-        extra = [f for f, v in (("--reflectance", None if args.reflectance == "estimate" else args.reflectance),
+        extra = [f for f, v in (("--reflectance", None if args.reflectance in (None, "estimate") else args.reflectance),
                                 ("--lunar-lambert-l", args.lunar_lambert_l), ("--minnaert-k", args.minnaert_k),
                                 ("--psf-sigma", args.psf_sigma)) if v is not None]
         if extra:
@@ -173,8 +182,10 @@ def _photometry(args: argparse.Namespace) -> Photometry:
         raise ValueError(f"--minnaert-k applies to --reflectance minnaert, not {args.reflectance}")
     if args.psf_sigma is not None and not (np.isfinite(args.psf_sigma) and args.psf_sigma > 0):
         raise ValueError(f"--psf-sigma must be a number of px > 0, got {args.psf_sigma}")
+    if args.reflectance == "dataset":
+        raise ValueError("--reflectance dataset applies to a dataset frame (DATASET.mcap --frame N)")
     law = None
-    if args.reflectance != "estimate":
+    if args.reflectance not in (None, "estimate"):
         params = {"lunar_lambert_L": args.lunar_lambert_l} if args.reflectance == "lunar_lambert" else {}
         if args.minnaert_k is not None:
             params["minnaert_k"] = args.minnaert_k
@@ -200,7 +211,105 @@ def _rotation(args: argparse.Namespace) -> np.ndarray | None:
     return R
 
 
+IMAGE_ONLY = ("camera", "fx", "fy", "cx", "cy", "sun_dir", "body", "body_radii", "body_rotation", "body_quat", "gain",
+              "zernike_size", "edge_blur", "lunar_lambert_l", "minnaert_k", "psf_sigma")
+"""Flags that describe an image's geometry or the extraction's tuning: a dataset frame takes them from the
+dataset and replay's stages, so they are refused with ``--frame``."""
+
+
+def _dataset_frame(path: Path, index: int):
+    """(reader info, frame ``index``) of a dataset; ValueError naming the file and the frame when absent or unreadable."""
+    import warnings
+
+    from opnav.mcap_format import DatasetError, DatasetReader
+
+    try:
+        reader = DatasetReader(path)
+    except DatasetError as exc:
+        raise ValueError(str(exc)) from None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        last = -1
+        for frame in reader:
+            if frame.index == index:
+                return reader.info, frame
+            last = max(last, frame.index)
+        bad = [sk for sk in reader.skipped if sk.index == index]
+    if bad:
+        raise ValueError(f"{path}: frame {index} is unreadable: {bad[0].reason}")
+    raise ValueError(f"{path}: no frame {index} (its frames are 0–{last})" if last >= 0 else f"{path}: no readable frame")
+
+
+def truth_fields(row) -> dict:
+    """The ``truth`` object of a dataset frame's JSON: the measurement's errors against the frame's truth
+    (``replay.harness.score_frame``'s row; null where a quantity does not exist)."""
+    def val(x):
+        a = np.asarray(x, dtype=float)
+        return None if not np.all(np.isfinite(a)) else (a.tolist() if a.ndim else float(a))
+
+    err = np.asarray(row.center_error_px, dtype=float)
+    return {
+        "center_px": val(row.center_true_px),
+        "center_error_px": val(err),
+        "center_error_norm_px": val(np.linalg.norm(err)),
+        "apparent_radius_error_rad": val(row.radius_error_rad),
+        "los_error_rad": val(row.los_error_rad),
+        "range_m": val(row.range_true_m),
+        "horizon_position_error_m": val(row.meas_position_error_m),
+        "horizon_position_error_frac_range": val(np.linalg.norm(row.meas_position_error_m) / row.range_true_m),
+        "horizon_position_error_rtn_m": val(row.meas_position_error_rtn_m),
+        "horizon_position_sigma_rtn_m": val(row.meas_position_sigma_rtn_m),
+        "center_nees": val(row.center_nees),
+        "position_nees": val(row.meas_position_nees),
+    }
+
+
+def run_dataset_frame(args: argparse.Namespace) -> int:
+    """``opnav measure DATASET.mcap --frame N``: replay's extraction and measurement of one frame, scored against its truth."""
+    from replay.harness import score_frame
+    from replay.replay_cmd import ReplayOptions
+    from replay.stages import build_pipeline
+
+    given = [f"--{n.replace('_', '-')}" for n in IMAGE_ONLY if getattr(args, n) != (5 if n == "zernike_size" else None)]
+    if given:
+        return _error(f"{', '.join(given)} do not apply to a dataset frame: the dataset and replay's stages give them")
+    if args.frame is None:
+        return _error(f"{args.image} is a dataset: name the frame to measure with --frame N")
+    if args.no_photometric and args.reflectance is not None:
+        return _error("--reflectance does not apply with --no-photometric")
+    try:
+        info, frame = _dataset_frame(args.image, args.frame)
+        options = ReplayOptions(method=args.method, photometric=not args.no_photometric, reflectance=args.reflectance or "dataset")
+        pipeline, _ = build_pipeline(info, options)
+    except ValueError as exc:
+        return _error(str(exc))
+    extraction = pipeline.extract(frame)
+    measurement = pipeline.measure(frame, extraction, None)
+    fields = {"dataset": str(args.image), "frame": frame.index, "t_ns": frame.t_ns, **measurement_fields(extraction, measurement)}
+    fields["photometric"] = extraction.limb_offsets is not None
+    fields["truth"] = None
+    if frame.truth is not None:
+        fields["truth"] = truth_fields(score_frame(frame, measurement, None, status="", reason="", timings_ms={}))
+    return _print(args, fields, extraction)
+
+
+def _print(args: argparse.Namespace, fields: dict, result: ExtractionResult) -> int:
+    if args.json:
+        print(json.dumps(fields))
+    else:
+        for key, value in fields.items():
+            print(f"{key}: {value}")
+    if not result:
+        print(f"opnav measure: extraction failed: {result.status}: {result.reason}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.image.suffix.lower() == ".mcap":
+        return run_dataset_frame(args)
+    if args.frame is not None:
+        return _error(f"--frame applies to a dataset MCAP, not {args.image}")
     try:
         image = read_image(args.image)
     except ImageReadError as exc:
@@ -235,12 +344,4 @@ def run(args: argparse.Namespace) -> int:
     fields["photometric"] = result.limb_offsets is not None
     fields["photometric_note"] = note
     fields["reflectance"] = None if law is None else {"law": law.name, **law.parameters()}
-    if args.json:
-        print(json.dumps(fields))
-    else:
-        for key, value in fields.items():
-            print(f"{key}: {value}")
-    if not result:
-        print(f"opnav measure: extraction failed: {result.status}: {result.reason}", file=sys.stderr)
-        return 1
-    return 0
+    return _print(args, fields, result)

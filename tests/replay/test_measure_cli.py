@@ -245,3 +245,48 @@ def test_a_sun_direction_of_any_length_is_a_direction(scene, files, capsys):
     rc2, out2, _ = _run(capsys, [*base, *(f"{x * 1e305:.12e}" for x in sun)])
     assert rc1 == rc2 == 0
     assert np.allclose(json.loads(out1)["position_cam_m"], json.loads(out2)["position_cam_m"], rtol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def replayed_dataset(tmp_path_factory):
+    from replay_fixtures import make_dataset
+
+    from replay.replay_cmd import ReplayOptions, replay_dataset
+
+    d = tmp_path_factory.mktemp("measure_ds")
+    dataset = make_dataset(d / "ds.mcap", 3)
+    out = replay_dataset(dataset, ReplayOptions(), rrd=d / "ds.rrd", report_dir=d / "rep", progress=False, plots=False)
+    return dataset, {r.index: r for r in out.result.iter_rows()}
+
+
+def test_measure_a_dataset_frame_gives_replays_numbers_and_scores_them_against_truth(replayed_dataset, capsys):
+    dataset, rows = replayed_dataset
+    rc, out, err = _run(capsys, ["measure", str(dataset), "--frame", "2", "--json"])
+    assert rc == 0, err
+    d = json.loads(out)
+    row = rows[2]
+    assert d["frame"] == 2 and d["t_ns"] == row.t_ns and d["status"] == "ok" and d["horizon_status"] == "ok"
+    assert d["horizon_center_px"] == row.center_px.tolist()  # replay's own stages on the same frame: the same bits
+    assert d["truth"]["center_error_px"] == row.center_error_px.tolist()
+    assert d["truth"]["center_px"] == row.center_true_px.tolist()
+    assert d["truth"]["los_error_rad"] == row.los_error_rad
+    assert d["truth"]["position_nees"] == row.meas_position_nees
+    np.testing.assert_allclose(d["truth"]["horizon_position_error_m"], row.meas_position_error_m, rtol=0, atol=0)
+    assert d["photometric"] is True
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--frame", "9"], "no frame 9 (its frames are 0–2)"),
+    ([], "name the frame to measure with --frame N"),
+    (["--frame", "0", "--fx", "100", "--body", "Mars"], "--fx, --body do not apply to a dataset frame"),
+    (["--frame", "0", "--reflectance", "dataset", "--no-photometric"], "does not apply with --no-photometric"),
+])  # fmt: skip
+def test_measure_a_dataset_frame_refuses_what_does_not_apply(replayed_dataset, capsys, argv, message):
+    dataset, _ = replayed_dataset
+    rc, out, err = _run(capsys, ["measure", str(dataset), *argv])
+    assert rc == 2 and message in err and out == "", err
+
+
+def test_frame_needs_a_dataset(files, capsys):
+    rc, _, err = _run(capsys, ["measure", str(files["png16"]), "--frame", "1", "--camera", str(files["camera"])])
+    assert rc == 2 and "--frame applies to a dataset MCAP" in err
