@@ -25,8 +25,8 @@ direction, body and its orientation, sensor gain and the stated reflectance law 
 dataset (giving any of them as a flag is refused), and the frame's truth scores the result
 (``truth``: centre, apparent-radius, LOS and horizon-position errors, the measurement's NEES).
 
-Exit codes: 0 measured, 1 the extraction failed (status and reason printed), 2 bad flags or an
-unreadable file.  With ``--json`` one JSON object is printed on stdout; ``measurement_fields``
+Exit codes: 0 measured, 1 the extraction or the horizon solve failed (``status`` and ``reason`` say which
+and why), 2 bad flags or an unreadable file.  With ``--json`` one JSON object is printed on stdout; ``measurement_fields``
 builds it, so other fields can be added in one place.
 """
 
@@ -122,7 +122,9 @@ def measurement_fields(result: ExtractionResult, horizon: Measurement | None = N
     """The JSON object of ``opnav measure`` (NaN-free: missing values are null).
 
     ``horizon`` is the horizon-solve measurement (with a body): it supplies ``position_cam_m``,
-    ``range_m`` and the covariances; the conic-based position is kept as ``conic_*``.
+    ``range_m`` and the covariances; the conic-based position is kept as ``conic_*``.  ``status`` is
+    ``ok`` only when everything asked for was measured: a failed horizon solve after a good extraction
+    gives its status and reason.
     """
     def arr(x):
         return None if x is None else np.asarray(x, dtype=float).tolist()
@@ -147,6 +149,8 @@ def measurement_fields(result: ExtractionResult, horizon: Measurement | None = N
         out["conic_range_m"] = out.pop("range_m", None)
         out["conic_position_cam_m"] = out.pop("position_cam_m", None)
         out.update(_horizon_fields(horizon))
+        if result and not horizon:  # the range and position it promises are missing: the status says so, never "ok"
+            out["status"], out["reason"] = horizon.status, f"horizon solve: {horizon.reason}"
     out["timings_ms"] = {k: round(float(v), 3) for k, v in result.timings_ms.items()}
     return out
 
@@ -299,8 +303,8 @@ def _print(args: argparse.Namespace, fields: dict, result: ExtractionResult) -> 
     else:
         for key, value in fields.items():
             print(f"{key}: {value}")
-    if not result:
-        print(f"opnav measure: extraction failed: {result.status}: {result.reason}", file=sys.stderr)
+    if fields["status"] != "ok":
+        print(f"opnav measure: {'extraction' if not result else 'measurement'} failed: {fields['status']}: {fields['reason']}", file=sys.stderr)
         return 1
     return 0
 

@@ -22,13 +22,24 @@ from opnav.limb.types import ExtractionConfig
 
 F64 = NDArray[np.float64]
 
+MAX_RMS_PX = 2.0
+"""Largest RMS Sampson distance of the fit (px) that ``canny`` reports as ``ok``.  Its points are Canny's
+edge pixels (integer positions ±0.5 px, ≈ 0.3 px RMS on a clean limb; ~1 px where the terminator is in the
+fit); beyond 2 px the ellipse was fitted to more than the limb (stars, texture, noise edges — 220–590 px
+on the real JPEGs of issue 13) and its centre and size mean nothing."""
+
 
 def extract_canny(img: F64, camera: Camera, config: ExtractionConfig, body: Body | None, R_cam_from_body,
-                  timings: dict[str, float]) -> ExtractionResult:
+                  timings: dict[str, float], *, integer_dn: bool = False) -> ExtractionResult:
     """Gaussian 5×5 + Canny (Otsu-derived thresholds, ``config.canny_low``/``canny_high``) on the 8-bit-scaled
-    validated image ``img``, then ``cv2.fitEllipse`` on every edge pixel and the conic's LOS/position."""
+    validated image ``img``, then ``cv2.fitEllipse`` on every edge pixel and the conic's LOS/position.
+
+    A fit with an RMS residual above :data:`MAX_RMS_PX` fails (``inconsistent``) with its points and fit.
+    ``noise_dn`` is the background σ (at least the rounding noise 1/√12 DN when ``integer_dn``: a zero-floor
+    or flat quantised sky has a MAD of 0)."""
     t0 = time.perf_counter()
     bg, sigma, bright = background_stats(img)
+    noise = max(sigma, 1.0 / np.sqrt(12.0)) if integer_dn else sigma
     if bright - bg <= config.threshold_k * sigma:
         return ExtractionResult.failed("canny", Failure(
             FailureCode.NO_BODY, f"no contrast above the background (background {bg:.6g} DN, noise {sigma:.3g} DN)"), timings)
@@ -58,10 +69,16 @@ def extract_canny(img: F64, camera: Camera, config: ExtractionConfig, body: Body
     conic = ellipse_to_conic(ell)
     r = sampson_distance(conic, points.uv_ideal_px)
     fit = LimbFit(conic, ell, np.ones(uv.shape[0], dtype=bool), float(np.sqrt(np.mean(r * r))), 0)
+    if not fit.rms_residual_px <= MAX_RMS_PX:
+        return ExtractionResult.failed("canny", Failure(
+            FailureCode.INCONSISTENT, f"the ellipse fits the {uv.shape[0]} edge pixels with an RMS of {fit.rms_residual_px:.3g} px "
+            f"(a limb gives ≲ 1 px, the limit is {MAX_RMS_PX:g} px): it was fitted to more than the limb"), timings,
+            limb_points=points, fit=fit, noise_dn=noise)  # fmt: skip
     t0 = time.perf_counter()
     meas = measure_from_conic(conic, camera, radii_m=None if body is None else body.radii_m, R_cam_from_body=R_cam_from_body)
     timings["measure"] = 1e3 * (time.perf_counter() - t0)
-    return ExtractionResult(method="canny", status="ok", reason="", limb_points=points, fit=fit, measurement=meas, timings_ms=timings)
+    return ExtractionResult(method="canny", status="ok", reason="", limb_points=points, fit=fit, measurement=meas, timings_ms=timings,
+                            noise_dn=noise)
 
 
 __all__ = ["extract_canny"]

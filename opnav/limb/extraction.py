@@ -121,7 +121,7 @@ def extract(
     if isinstance(img, Failure):
         return ExtractionResult.failed(method, img, timings)
     if method == "canny":
-        return extract_canny(img, camera, config, body, R_cam_from_body, timings)
+        return extract_canny(img, camera, config, body, R_cam_from_body, timings, integer_dn=np.asarray(image).dtype.kind in "ui")
     run = _METHODS[method]
     return run(img, camera, config, sun_dir_cam=sun_dir_cam, body=body, R_cam_from_body=R_cam_from_body,
                expected=expected, integer_dn=np.asarray(image).dtype.kind in "ui", timings=timings)

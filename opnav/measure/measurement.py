@@ -389,7 +389,7 @@ def measure_extraction(
 
     A failed extraction gives a failed Measurement with its status and reason.  The pixel noise is
     the extraction's background noise (or, when it has none, :func:`opnav.measure.limb_noise.estimate_noise_dn`
-    of ``image``) plus shot noise with ``gain_e_per_dn`` (e⁻/DN); when the gain is not given it is
+    of ``image``, at least the rounding noise 1/√12 DN of an integer image) plus shot noise with ``gain_e_per_dn`` (e⁻/DN); when the gain is not given it is
     estimated from ``image`` by photon transfer (:func:`opnav.measure.limb_noise.estimate_gain_e_per_dn`),
     and without an image shot noise is left out (σ too small on bright bodies: check ``nis``).  With
     ``bias_dn`` the shot noise also counts the sky off the body (the segmentation's background minus
@@ -419,8 +419,12 @@ def measure_extraction(
     noise = float(result.noise_dn)
     if not (np.isfinite(noise) and noise > 0) and image is not None:
         noise = estimate_noise_dn(image)
+        if not noise > 0 and np.asarray(image).dtype.kind in "ui":  # a flat or zero-floor quantised sky: the rounding noise
+            noise = 1.0 / np.sqrt(12.0)
     if not (np.isfinite(noise) and noise > 0):
-        return Measurement.failure(t_ns, result.method, Failure(FailureCode.NO_NOISE_ESTIMATE, "no image noise level (pass the image)"))
+        why = ("the extraction gave no background noise and no image was given to estimate it" if image is None else
+               "the image's background is exactly flat (noise 0) and not integer-valued, so not even its rounding noise is known")
+        return Measurement.failure(t_ns, result.method, Failure(FailureCode.NO_NOISE_ESTIMATE, f"no image noise level: {why}"))
     if gain_e_per_dn is None and image is not None and seg is not None:
         gain_e_per_dn = estimate_gain_e_per_dn(image, seg.mask, seg.background_dn, noise)
     points = result.limb_points if limb_offsets is None else correct_limb_points(result.limb_points, limb_offsets)

@@ -8,6 +8,7 @@ import pytest
 import tifffile
 from astropy.io import fits
 
+from opnav.limb import METHODS
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from replay.cli import main
 
@@ -290,3 +291,67 @@ def test_measure_a_dataset_frame_refuses_what_does_not_apply(replayed_dataset, c
 def test_frame_needs_a_dataset(files, capsys):
     rc, _, err = _run(capsys, ["measure", str(files["png16"]), "--frame", "1", "--camera", str(files["camera"])])
     assert rc == 2 and "--frame applies to a dataset MCAP" in err
+
+
+@pytest.fixture(scope="module")
+def tiny_images(tmp_path_factory):
+    """A 96² gibbous Moon (25 px radius, 40° phase) as an 8-bit JPEG whose sky is exactly 0 (78 % of the pixels)
+    and as a noise-free 16-bit PNG, with its camera and Sun direction."""
+    d = tmp_path_factory.mktemp("matrix")
+    scene = build(LimbScenario("matrix", size=96, focal_px=1200.0, radius_px=25.0, center_px=(50.3, 44.8), phase_deg=40.0))
+    img = noisy_image(scene, 0).astype(float)
+    zero = np.clip((img - np.median(img) - 5) / 16.0, 0, 255).astype(np.uint8)
+    assert (zero == 0).mean() > 0.7
+    cv2.imwrite(str(d / "zero.jpg"), cv2.cvtColor(zero, cv2.COLOR_GRAY2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
+    cv2.imwrite(str(d / "clean.png"), np.round(scene.signal_e / 8.0).astype(np.uint16))
+    (d / "cam.json").write_text(json.dumps(scene.camera.to_dict()))
+    return d, scene
+
+
+BODY_OPTIONS = {"none": [], "Moon": ["--body", "Moon", "--body-quat", "0", "0", "0", "1"],
+                "radii": ["--body-radii", "1737400", "1737400", "1737400"]}  # fmt: skip
+
+
+@pytest.mark.parametrize("image", ["zero.jpg", "clean.png"])
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_and_option_works_or_refuses_and_its_status_matches_its_outputs(tiny_images, capsys, image, method):
+    """Method × photometric on/off × body options on a zero-floor JPEG and a noise-free PNG: never a traceback;
+    exit 0 exactly when ``status`` is ``ok``; ``ok`` with a body always carries the range and position, within
+    1 % of the truth (4 % for ``canny``, whose fit takes in the terminator)."""
+    d, scene = tiny_images
+    sun = [f"{x:.12f}" for x in scene.sun_dir_cam]
+    true_range = float(np.linalg.norm(scene.r_cam_m))
+    for photometric in ([], ["--no-photometric"]):
+        for body, flags in BODY_OPTIONS.items():
+            argv = ["measure", str(d / image), "--camera", str(d / "cam.json"), "--sun-dir", *sun, "--method", method, *photometric, *flags, "--json"]
+            rc, out, err = _run(capsys, argv)
+            case = f"{image} {method} {photometric} {body}: rc {rc}, {err.strip()[-200:]}"
+            fields = json.loads(out)
+            assert (rc == 0) == (fields["status"] == "ok"), case
+            if rc == 1:
+                assert fields["reason"] and "failed" in err, case
+                continue
+            assert rc == 0 and fields["center_px"] is not None, case
+            if body == "none":
+                assert fields.get("range_m") is None and fields["photometric"] is False, case
+                continue
+            tol = 0.04 if method == "canny" else 0.01
+            assert fields["range_m"] == pytest.approx(true_range, rel=tol), case
+            assert all(np.isfinite(fields["position_cam_m"])) and fields["horizon_status"] == "ok", case
+            if not photometric and method in ("du", "mortari", "zhang"):
+                assert fields["photometric"] is True, case  # the correction ran (the offset model covers these)
+    # on the zero-floor image every method measures the range (it once was dropped for a zero noise estimate)
+    rc, out, _ = _run(capsys, ["measure", str(d / "zero.jpg"), "--camera", str(d / "cam.json"), "--sun-dir", *sun,
+                               "--method", method, *BODY_OPTIONS["Moon"], "--json"])
+    assert rc == 0 and json.loads(out)["range_m"] is not None
+
+
+def test_an_oblate_body_without_orientation_and_options_that_do_not_apply_are_refused(tiny_images, capsys):
+    d, scene = tiny_images
+    base = ["measure", str(d / "zero.jpg"), "--camera", str(d / "cam.json")]
+    rc, out, err = _run(capsys, [*base, "--body", "Mars"])
+    assert rc == 2 and out == "" and "Mars is not a sphere" in err and "--body-quat" in err
+    rc, out, err = _run(capsys, [*base, "--body", "Moon", "--no-photometric", "--psf-sigma", "0.8"])
+    assert rc == 2 and out == "" and "--psf-sigma do not apply with --no-photometric" in err
+    rc, out, err = _run(capsys, [*base, "--reflectance", "dataset"])
+    assert rc == 2 and "applies to a dataset frame" in err

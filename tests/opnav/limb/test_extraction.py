@@ -262,3 +262,40 @@ def test_photometric_option_misuse_raises(gibbous):
                               sun_dir_cam=sc.sun_dir_cam, body=sc.body)
     with pytest.raises(ValueError, match="psf_sigma_px"):
         PhotometricModel(psf_sigma_px=-1.0)
+
+
+def _tiny_moon():
+    return build(LimbScenario("tiny", size=96, focal_px=1200.0, radius_px=25.0, center_px=(50.3, 44.8), phase_deg=40.0))
+
+
+def test_canny_fitted_to_more_than_the_limb_is_inconsistent_not_ok():
+    """Bright specks all over the frame put their edges into canny's single fitEllipse: a fit RMS of many px is
+    reported as ``inconsistent`` (with the fit, for a look), never as ``ok``; the clean disk stays ``ok``."""
+    scene = _tiny_moon()
+    img = noisy_image(scene, 1)
+    clean = extract(img, scene.camera, ExtractionConfig(method="canny"))
+    assert clean.status == "ok" and clean.fit.rms_residual_px < 2.0 and clean.noise_dn > 0
+    specks = img.copy()
+    rng = np.random.default_rng(3)
+    for u, v in rng.integers(2, 94, size=(40, 2)):
+        if np.hypot(u - 50.3, v - 44.8) > 32:
+            specks[v - 1 : v + 2, u - 1 : u + 2] = img.max()
+    result = extract(specks, scene.camera, ExtractionConfig(method="canny"))
+    assert result.status == str(FailureCode.INCONSISTENT), (result.status, result.reason)
+    assert result.fit is not None and result.fit.rms_residual_px > 2.0 and "RMS" in result.reason
+
+
+def test_a_zero_floor_integer_image_without_a_noise_level_still_gives_a_range():
+    """The measurement's fallback noise estimate (median |Laplacian| = 0 on an exactly-zero quantised sky)
+    is floored at the rounding noise 1/√12 DN, so the range is measured; a flat float sky stays unknown."""
+    import dataclasses
+
+    scene = _tiny_moon()
+    img = noisy_image(scene, 0).astype(float)
+    zero = np.clip((img - np.median(img) - 5) / 16.0, 0, 255).astype(np.uint8)
+    result = dataclasses.replace(extract(zero, scene.camera, ExtractionConfig()), noise_dn=float("nan"))
+    radii = get_body("Moon").radii_m
+    meas = measure_extraction(0, scene.camera, result, image=zero, radii_m=radii, R_cam_from_body=np.eye(3))
+    assert meas.status == "ok" and meas.range_m == pytest.approx(np.linalg.norm(scene.r_cam_m), rel=0.01)
+    flat = measure_extraction(0, scene.camera, result, image=zero.astype(np.float64), radii_m=radii, R_cam_from_body=np.eye(3))
+    assert flat.status == str(FailureCode.NO_NOISE_ESTIMATE) and "exactly flat" in flat.reason
