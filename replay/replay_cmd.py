@@ -9,7 +9,8 @@ ISO-8601 UTC time (``2026-03-01T12:00:00``).  ``--frames A:B`` is the half-open 
 (either side may be empty).
 
 Exit status: 0 when at least one frame was read (damaged frames are reported, not fatal);
-1 when nothing usable was read; 2 for bad arguments.
+1 when nothing usable was read; 2 for bad arguments, including a selection (``--start`` past the data,
+``--frames`` beyond it) that keeps no frame of a readable dataset — then no recording or report is left.
 """
 
 from __future__ import annotations
@@ -235,6 +236,12 @@ def replay_dataset(
             workers=workers,
         )
     bar.close()
+    if logged_static and result.counts["total"] == 0:
+        rec.disconnect()
+        _remove_outputs(None if spawn or serve_web else rrd, report_dir)
+        raise EmptySelection(f"{dataset}: the selection ({_selection_text(options)}) holds none of its {reader.summary()['frames_read']} "
+                             f"readable frames (the first at {np.datetime64(first.t_ns, 'ns').astype('datetime64[ms]')} UTC, index {first.index}); "
+                             "nothing was written")  # fmt: skip
     if not logged_static:
         rerun_log.log_damage(rec, f"{dataset}: no readable frame")
     logger.finish()
@@ -242,6 +249,28 @@ def replay_dataset(
     if not serve_web:
         rec.disconnect()
     return ReplayOutcome(result, metrics, report_dir, where)
+
+
+class EmptySelection(ValueError):
+    """``--start``/``--end``/``--frames``/``--every`` keep no frame of a readable dataset."""
+
+
+def _selection_text(options: ReplayOptions) -> str:
+    d = options.as_dict()
+    parts = [f"--{k} {d[k]}" for k in ("start", "end") if d[k] is not None]
+    if d["frames"] != ":":
+        parts.append(f"--frames {d['frames']}")
+    return ", ".join(parts) or "every frame"
+
+
+def _remove_outputs(rrd: Path | None, report_dir: Path) -> None:
+    """Delete a recording and the streamed rows of a replay that selected no frame (so nothing looks like a result)."""
+    if rrd is not None:
+        rrd.unlink(missing_ok=True)
+    for name in ("frames.csv", "timings.csv"):
+        (report_dir / name).unlink(missing_ok=True)
+    if report_dir.is_dir() and not any(report_dir.iterdir()):
+        report_dir.rmdir()
 
 
 def options_from_args(args: argparse.Namespace) -> ReplayOptions:

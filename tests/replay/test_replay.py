@@ -316,7 +316,8 @@ def test_replay_measures_a_frame_as_opnav_measure_does_with_the_same_inputs(data
     given the same inputs — body radii and orientation, the image, the dataset's gain, bias and stated
     reflectance law, the Sun direction — give the same corrected limb and the same Measurement, bit for bit.
 
-    canny has no offset model (raw limb, replay's noise model, no segmentation: no sky term); "sky above
+    canny has no offset model (raw limb, replay's noise model, no segmentation: no sky term) and fails its
+    fit-quality check on these frames (the same failure both ways); "sky above
     bias" lifts the image 40 DN (a sky glow: shot noise of the sky); "no gain stated" leaves the gain to
     the photon-transfer estimate."""
     import dataclasses
@@ -343,7 +344,10 @@ def test_replay_measures_a_frame_as_opnav_measure_does_with_the_same_inputs(data
                            R_cam_from_body=frame.R_cam_from_body, sun_dir_cam=frame.sun_dir_cam,
                            photometry=stages.replay_photometry(info, options), gain_e_per_dn=gain, bias_dn=bias, **raw_kw)
         measured = fm.measurement
-    assert replayed, replayed.reason
+    if method == "canny":  # its one fitEllipse takes in the frame's stars too (RMS ~5 px, centre ~6 px off): refused
+        assert replayed.status == "inconsistent" and "RMS" in replayed.reason, replayed.reason
+    else:
+        assert replayed, replayed.reason
     assert (gain, bias) == ((None, 0.0) if case == "no gain stated" else (8.0, 100.0))
     assert (extraction.segmentation is None) == (method == "canny")
     assert (extraction.limb_offsets is None) == (method == "canny")
@@ -369,3 +373,13 @@ def test_bad_sensor_metadata_is_refused_naming_the_key(extra, message):
                        epoch_utc="2026-01-01T00:00:00Z", extra=extra)
     with pytest.raises(ValueError, match=re.escape(message)):
         sensor_model(info)
+
+
+@pytest.mark.parametrize("flags", [["--start", "1e6"], ["--frames", "50:60"], ["--end", "2000-01-01T00:00:00"]])
+def test_a_selection_past_the_data_leaves_no_output_and_says_why(dataset, tmp_path, capsys, flags):
+    rrd, rep = tmp_path / "out" / "x.rrd", tmp_path / "out" / "rep"
+    rc = main(["replay", str(dataset), *flags, "--rrd", str(rrd), "--report", str(rep), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "the selection (" in err and flags[0] in err and "holds none of its" in err and "nothing was written" in err
+    assert not rrd.exists() and not rep.exists()
