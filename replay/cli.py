@@ -13,6 +13,7 @@ COMMANDS = {
     "replay": ("replay.replay_cmd", "replay a dataset: extraction, measurements, EKF, Rerun and report"),
     "demo": ("replay.demo_cmd", "the main job: simulate the default flyby if needed, then replay it"),
     "montecarlo": ("replay.montecarlo_cmd", "Monte Carlo study: N noisy simulations of a scenario, replayed, ensemble statistics"),
+    "export": ("replay.export_cmd", "write dataset frames as 16-bit PNG/TIFF + camera JSON + geometry JSON"),
 }
 
 
