@@ -22,6 +22,7 @@ import sys
 import tempfile
 import warnings
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -62,6 +63,10 @@ def _write_image(path: Path, image: np.ndarray) -> None:
             raise OSError(f"{path}: OpenCV could not write the PNG")
     else:
         tifffile.imwrite(path, np.ascontiguousarray(image, dtype=np.uint16))
+
+
+def _write_json(path: Path, obj: dict) -> None:
+    path.write_text(json.dumps(obj, indent=2) + "\n")
 
 
 def _numbers(values) -> list[str]:
@@ -119,10 +124,10 @@ def export_frames(dataset: Path, out: Path, selection: Selection, fmt: str = "pn
             out.mkdir(parents=True, exist_ok=True)
             stem = f"frame_{frame.index:06d}"
             image_path, camera_path = out / f"{stem}{FORMATS[fmt]}", out / f"{stem}.camera.json"
-            _atomic_write(image_path, lambda p: _write_image(p, frame.image))
-            _atomic_write(camera_path, lambda p: p.write_text(json.dumps(frame.camera.to_dict(), indent=2) + "\n"))
             geo = geometry(frame, reader.info, image_path.name, camera_path.name)
-            _atomic_write(out / f"{stem}.json", lambda p: p.write_text(json.dumps(geo, indent=2) + "\n"))
+            _atomic_write(image_path, partial(_write_image, image=frame.image))
+            _atomic_write(camera_path, partial(_write_json, obj=frame.camera.to_dict()))
+            _atomic_write(out / f"{stem}.json", partial(_write_json, obj=geo))
             written.append(image_path)
     return written
 

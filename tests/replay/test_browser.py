@@ -24,8 +24,8 @@ from urllib.parse import quote
 
 import numpy as np
 from PIL import Image
-from scipy import ndimage
 from replay_fixtures import make_dataset
+from scipy import ndimage
 
 from replay import rerun_log
 from replay.replay_cmd import ReplayOptions, replay_dataset

@@ -347,7 +347,7 @@ def test_every_method_and_option_works_or_refuses_and_its_status_matches_its_out
 
 
 def test_an_oblate_body_without_orientation_and_options_that_do_not_apply_are_refused(tiny_images, capsys):
-    d, scene = tiny_images
+    d, _ = tiny_images
     base = ["measure", str(d / "zero.jpg"), "--camera", str(d / "cam.json")]
     rc, out, err = _run(capsys, [*base, "--body", "Mars"])
     assert rc == 2 and out == "" and "Mars is not a sphere" in err and "--body-quat" in err

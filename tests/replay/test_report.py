@@ -250,7 +250,7 @@ def test_per_step_chi2_band_is_the_single_value_interval_of_each_dof():
 
 
 def test_metrics_label_the_state_and_report_the_tuning(replayed):
-    out, frames, _, tmp = replayed
+    _, frames, _, tmp = replayed
     metrics = json.loads((tmp / "report" / "metrics.json").read_text())
     f = metrics["filter"]
     assert len(f["state_labels"]) == len(f["final_x"]) == len(f["final_sigma"]) == 9

@@ -6,10 +6,10 @@ import subprocess
 import warnings
 
 import numpy as np
-from scipy.stats import chi2
 import pytest
 import rerun as rr
 from replay_fixtures import make_dataset, rrd_column, rrd_entities
+from scipy.stats import chi2
 
 from opnav.mcap_format import DatasetReader
 from replay.replay_cmd import ReplayOptions, replay_dataset
@@ -37,7 +37,7 @@ def test_rrd_verify_passes(replayed):
 
 
 def test_expected_entities_timelines_and_blueprint(replayed):
-    rrd, out, _ = replayed
+    rrd, _, _ = replayed
     ents = rrd_entities(rrd)
     per_frame = [
         IMAGE, f"{IMAGE}/segmentation", f"{IMAGE}/edges", f"{IMAGE}/limb/points", f"{IMAGE}/conic/fit",
