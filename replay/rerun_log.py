@@ -175,7 +175,8 @@ def blueprint(eye: rrb.EyeControls3D | None = None) -> rrb.Blueprint:
     every time-series plot over the whole pass (:data:`PLOTS`); the time panel on the ``time`` timeline.
 
     The plots sit side by side rather than in tabs so that each is seen at once (and the browser
-    test checks each one spans the pass).  The stage times are a tab beside the frame log.
+    test checks each one spans the pass).  The stage times, the photometric correction's series and the
+    dataset's description are tabs beside the frame log.
     """
     plots = [time_series(origin, name) for origin, name in PLOTS]
     plots[4] = time_series("/filter", PLOTS[4][1], contents=["/filter/nis/**", "/filter/nees/**", "/filter/limb_nis"])
@@ -187,6 +188,7 @@ def blueprint(eye: rrb.EyeControls3D | None = None) -> rrb.Blueprint:
                 rrb.Tabs(
                     rrb.TextLogView(origin="/log", name="frame log"),
                     time_series("/timing", "stage time (ms, wall)"),
+                    time_series("/photometry", "photometric correction (px)"),
                     rrb.TextDocumentView(origin="/dataset", name="dataset"),
                 ),
                 column_shares=[2, 2, 2],

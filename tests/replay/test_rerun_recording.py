@@ -12,6 +12,7 @@ from replay_fixtures import make_dataset, rrd_column, rrd_entities
 from scipy.stats import chi2
 
 from opnav.mcap_format import DatasetReader
+from replay import rerun_log
 from replay.replay_cmd import ReplayOptions, replay_dataset
 
 N = 4
@@ -146,3 +147,26 @@ def test_the_photometric_correction_is_logged_per_point_and_as_series(replayed):
         assert np.all(np.isfinite(delta)) and np.all(np.abs(delta) < 1.5) and len(delta) == len(arrows[k].values)
     psf = rrd_column(rrd, "/photometry/psf_sigma_px", "Scalars:scalars")
     assert all(0.3 < float(np.asarray(v.values)[0]) < 3.0 for v in psf.values())
+
+
+@pytest.mark.parametrize("kind", ["approach", "flyby"])
+def test_the_3d_eye_sees_the_body_and_every_position(kind):
+    """:func:`replay.rerun_log.eye_on` on a straight approach leg (the default scenario's: 148,600 → 39,800 km
+    towards Mars) and on a curved flyby: every position and the body's limb lie within 25° of the eye's line
+    of sight, the eye outside the scene."""
+    radius = 3.39619e6
+    t = np.linspace(0.0, 1.0, 64)[:, None]
+    if kind == "approach":
+        p = np.array([0.3e8, -1.45e8, 0.2e8]) * (1 - t) + np.array([0.8e7, -3.9e7, 0.5e7]) * t
+    else:
+        a = np.pi * (t - 0.5)
+        p = np.hstack([2e7 * np.cos(a) + 1e7, 5e7 * np.sin(a), 3e6 * np.sin(a)])
+    eye = rerun_log.eye_on(radius, p)
+    position = np.asarray(eye.position.as_arrow_array().to_pylist()[0], dtype=float) / rerun_log.KM
+    target = np.asarray(eye.look_target.as_arrow_array().to_pylist()[0], dtype=float) / rerun_log.KM
+    view = (target - position) / np.linalg.norm(target - position)
+    rel = np.vstack([p, np.zeros((1, 3))]) - position
+    angles = np.degrees(np.arccos(np.clip(rel @ view / np.linalg.norm(rel, axis=1), -1, 1)))
+    body_half_angle = np.degrees(np.arcsin(radius / np.linalg.norm(position)))
+    assert angles.max() < 25.0 and angles[-1] + body_half_angle < 25.0
+    assert np.all(rel @ view > 0)  # everything is in front of the eye
