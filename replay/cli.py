@@ -14,6 +14,7 @@ COMMANDS = {
     "replay": ("replay.replay_cmd", "replay a dataset: extraction, measurements, EKF, Rerun and report"),
     "demo": ("replay.demo_cmd", "the main job: simulate the default flyby if needed, then replay it"),
     "montecarlo": ("replay.montecarlo_cmd", "Monte Carlo study: N noisy simulations of a scenario, replayed, ensemble statistics"),
+    "export": ("replay.export_cmd", "write dataset frames as 16-bit PNG/TIFF + camera JSON + geometry JSON"),
     "ingest": ("replay.ingest_cmd", "real images with table, SPICE, FITS or PDS geometry into an MCAP dataset"),
 }
 

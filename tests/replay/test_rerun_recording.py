@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 import rerun as rr
 from replay_fixtures import make_dataset, rrd_column, rrd_entities
+from scipy.stats import chi2
 
 from opnav.mcap_format import DatasetReader
+from replay import rerun_log
 from replay.replay_cmd import ReplayOptions, replay_dataset
 
 N = 4
@@ -36,7 +38,7 @@ def test_rrd_verify_passes(replayed):
 
 
 def test_expected_entities_timelines_and_blueprint(replayed):
-    rrd, out, _ = replayed
+    rrd, _, _ = replayed
     ents = rrd_entities(rrd)
     per_frame = [
         IMAGE, f"{IMAGE}/segmentation", f"{IMAGE}/edges", f"{IMAGE}/limb/points", f"{IMAGE}/conic/fit",
@@ -45,16 +47,55 @@ def test_expected_entities_timelines_and_blueprint(replayed):
         "/world/estimate/covariance", "/errors/center", "/errors/los/los", "/errors/los/radius",
         "/errors/position/along", "/errors/position/cross1", "/errors/position/cross2", "/errors/position/norm",
         "/filter/nees", "/filter/nis", "/filter/limb_nis", "/timing/stages", "/timing/logging",
+        "/errors/velocity/along", "/errors/horizon/along", "/filter/innovation/0", "/filter/innovation/2", "/log",
     ]  # fmt: skip
     for entity in per_frame:
         assert entity in ents, f"{entity} missing from the recording"
         assert {"frame", "time"} <= ents[entity], f"{entity} lacks the frame/time timelines: {ents[entity]}"
     for static in ("/dataset", "/world/trajectory/true", "/world/trajectory/estimate"):
         assert static in ents
-    if out.metrics["frames"]["gated"] or out.metrics["frames"]["no_measurement"]:
-        assert "/log" in ents
     reader = rr.chunk.RrdReader(rrd)
-    assert len(reader.blueprints()) == 1
+    # the one sent when the file opens, and the one framed on the trajectory at the end (made active)
+    assert len(reader.blueprints()) == 2
+
+
+def test_frame_log_has_one_line_per_frame_and_bounds_beside_nis_nees(replayed):
+    rrd, out, _ = replayed
+    lines = rrd_column(rrd, "/log", "TextLog:text")
+    rows = {r.index: r for r in out.result.rows}
+    assert sorted(lines) == sorted(rows)  # clean frames too, not only failures
+    for k, value in lines.items():
+        text = value[0].as_py()
+        assert text.startswith(f"frame {k}: {rows[k].status}")
+        if np.isfinite(rows[k].nis):
+            assert f"NIS {rows[k].nis:.3g} ({rows[k].nis_dof} dof" in text
+    nees = rrd_column(rrd, "/filter/nees", "Scalars:scalars")
+    assert nees
+    lo, hi = chi2.ppf([0.025, 0.975], 3)
+    for k, value in nees.items():
+        v = value.values.to_numpy()
+        assert v[0] == rows[k].nees
+        np.testing.assert_allclose(v[1:], [lo, hi], rtol=1e-12)
+    nis = rrd_column(rrd, "/filter/nis", "Scalars:scalars")
+    assert nis
+    for k, value in nis.items():
+        np.testing.assert_allclose(value.values.to_numpy()[1:], chi2.ppf([0.025, 0.975], rows[k].nis_dof), rtol=1e-12)
+
+
+def test_velocity_horizon_and_innovation_series_are_the_rows(replayed):
+    rrd, out, _ = replayed
+    rows = {r.index: r for r in out.result.rows}
+    checked = 0
+    for path, err, sig in (("/errors/velocity/cross1", "velocity_error_rtn_mps", "velocity_sigma_rtn_mps"),
+                           ("/errors/horizon/along", "meas_position_error_rtn_m", "meas_position_sigma_rtn_m"),
+                           ("/filter/innovation/1", "innovation", "innovation_sigma")):  # fmt: skip
+        k_axis = 0 if path.endswith("along") else 1
+        for k, value in rrd_column(rrd, path, "Scalars:scalars").items():
+            e, up, down = value.values.to_numpy()
+            assert e == getattr(rows[k], err)[k_axis]
+            assert up == -down == 3.0 * getattr(rows[k], sig)[k_axis]
+            checked += 1
+    assert checked >= 3 * (N - 2)
 
 
 def test_images_are_lossless_uint16_and_thinned_by_image_every(replayed):
@@ -106,3 +147,26 @@ def test_the_photometric_correction_is_logged_per_point_and_as_series(replayed):
         assert np.all(np.isfinite(delta)) and np.all(np.abs(delta) < 1.5) and len(delta) == len(arrows[k].values)
     psf = rrd_column(rrd, "/photometry/psf_sigma_px", "Scalars:scalars")
     assert all(0.3 < float(np.asarray(v.values)[0]) < 3.0 for v in psf.values())
+
+
+@pytest.mark.parametrize("kind", ["approach", "flyby"])
+def test_the_3d_eye_sees_the_body_and_every_position(kind):
+    """:func:`replay.rerun_log.eye_on` on a straight approach leg (the default scenario's: 148,600 → 39,800 km
+    towards Mars) and on a curved flyby: every position and the body's limb lie within 25° of the eye's line
+    of sight, the eye outside the scene."""
+    radius = 3.39619e6
+    t = np.linspace(0.0, 1.0, 64)[:, None]
+    if kind == "approach":
+        p = np.array([0.3e8, -1.45e8, 0.2e8]) * (1 - t) + np.array([0.8e7, -3.9e7, 0.5e7]) * t
+    else:
+        a = np.pi * (t - 0.5)
+        p = np.hstack([2e7 * np.cos(a) + 1e7, 5e7 * np.sin(a), 3e6 * np.sin(a)])
+    eye = rerun_log.eye_on(radius, p)
+    position = np.asarray(eye.position.as_arrow_array().to_pylist()[0], dtype=float) / rerun_log.KM
+    target = np.asarray(eye.look_target.as_arrow_array().to_pylist()[0], dtype=float) / rerun_log.KM
+    view = (target - position) / np.linalg.norm(target - position)
+    rel = np.vstack([p, np.zeros((1, 3))]) - position
+    angles = np.degrees(np.arccos(np.clip(rel @ view / np.linalg.norm(rel, axis=1), -1, 1)))
+    body_half_angle = np.degrees(np.arcsin(radius / np.linalg.norm(position)))
+    assert angles.max() < 25.0 and angles[-1] + body_half_angle < 25.0
+    assert np.all(rel @ view > 0)  # everything is in front of the eye
