@@ -458,10 +458,12 @@ def _refined(mosaic: F64, centre: F64, R: F64, config: ExtractionConfig, blur_px
 
 
 def correct(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
-            sun_dir_cam, body: Body | None, R_cam_from_body=None, psf_sigma_px: float | None = None) -> ExtractionResult:
+            sun_dir_cam, body: Body | None, R_cam_from_body=None, psf_sigma_px: float | None = None,
+            n_azimuths: int = 24) -> ExtractionResult:
     """``result`` with its limb points moved inward by the offsets :func:`predict_offsets` gives for ``law``
     and fitted again (``opnav.limb.fit.refit_limb``); the profile is kept as ``limb_offsets`` and the time
-    as ``timings_ms["photometric"]``.  Without ``psf_sigma_px`` the PSF is :func:`estimate_psf` of ``image``.  A failed ``result``, or one the model cannot cover (no arc, too
+    as ``timings_ms["photometric"]``.  Without ``psf_sigma_px`` the PSF is :func:`estimate_psf` of ``image``;
+    ``n_azimuths`` tiles model the profile (:func:`predict_offsets`).  A failed ``result``, or one the model cannot cover (no arc, too
     few usable tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.
     """
     if not result or result.fit is None or config.method not in MODEL_METHODS:
@@ -473,7 +475,7 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
         psf_sigma_px = estimate_psf(image, result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
                                     radiance=law.radiance_factor)
     profile = predict_offsets(result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
-                              radiance=law.radiance_factor, psf_sigma_px=psf_sigma_px, radius_px=radius)
+                              radiance=law.radiance_factor, psf_sigma_px=psf_sigma_px, radius_px=radius, n_azimuths=n_azimuths)
     timings = {**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)}
     if not profile:
         return replace(result, timings_ms=timings)

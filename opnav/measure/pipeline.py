@@ -50,6 +50,8 @@ SCATTER_LENGTH_PX = (2.0, 60.0)
 """Bounds of the scatter's measured correlation length, px of arc."""
 PSF_RELATIVE_SIGMA = 0.03
 """1σ relative error of the PSF σ solved by ``opnav.limb.offset_model.estimate_psf`` (consider term)."""
+LAW_REFIT_AZIMUTHS = 8
+"""Tiles of the coarse correction whose position the law is fitted again with (:func:`photometric_extract`)."""
 SENSITIVITY_AZIMUTHS = 8
 """Tiles of the consider-term profiles (law parameter and PSF perturbed)."""
 
@@ -291,24 +293,43 @@ def _corrected(image, camera, config, raw, body, R, sun, photometry):
     if not raw or raw.measurement is None or raw.measurement.position_cam_m is None:
         return raw, None, None, "extraction failed"
     law, estimate, note = photometry.law, None, "given"
+    image = np.asarray(image, dtype=np.float64)
+
+    def corrected(law: ReflectanceLaw, psf_sigma_px: float | None, n_azimuths: int = 24) -> ExtractionResult:
+        return correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf_sigma_px,
+                       n_azimuths=n_azimuths)
+
     if law is None:
         t0 = time.perf_counter()
-        seg = raw.segmentation
-        fit = estimate_law(image, camera, shape_matrix=body.shape_matrix(R), r_cam_m=raw.measurement.position_cam_m,
-                           sun_dir_cam=sun, background_dn=0.0 if seg is None else seg.background_dn,
-                           radius_px=float(np.sqrt(np.prod(raw.fit.ellipse.semi_axes_px))),
-                           psf_sigma_px=float(np.median(raw.limb_points.blur_px)) if photometry.psf_sigma_px is None
-                           else photometry.psf_sigma_px, bbox=None if seg is None else seg.bbox)
-        raw = _with_time(raw, "law_fit", 1e3 * (time.perf_counter() - t0))
+        fit = _law_fit(image, camera, raw, body, R, sun, photometry, raw.measurement.position_cam_m)
         if fit:
             law, estimate, note = fit.law, fit, "estimated"
+            # the fit maps the disk with the raw limb's position, off by the very offset being corrected (0.6 % of
+            # range on a Lambert full disk, which biased L by 0.02 and the corrected radius by 0.1 px): fitted
+            # again with the position of a first, coarse correction (PSF = the edge width, LAW_REFIT_AZIMUTHS tiles)
+            blur = float(np.median(raw.limb_points.blur_px))
+            first = corrected(law, photometry.psf_sigma_px or blur, LAW_REFIT_AZIMUTHS)
+            if first.limb_offsets is not None and first.measurement is not None and first.measurement.position_cam_m is not None:
+                again = _law_fit(image, camera, raw, body, R, sun, photometry, first.measurement.position_cam_m)
+                if again:
+                    law, estimate = again.law, again
         else:
             law, note = DEFAULT_LAW, f"default ({fit.reason})"
-    result = correct(raw, np.asarray(image, dtype=np.float64), camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R,
-                     psf_sigma_px=photometry.psf_sigma_px)
+        raw = _with_time(raw, "law_fit", 1e3 * (time.perf_counter() - t0))
+    result = corrected(law, photometry.psf_sigma_px)
     if result.limb_offsets is None:
         note = f"{note}; the offset model gave no profile: raw limb"
     return result, law, estimate, note
+
+
+def _law_fit(image, camera, raw, body, R, sun, photometry, r_cam_m):
+    """:func:`estimate_law` on the lit disk of ``raw``'s segmentation, mapped with the position ``r_cam_m``."""
+    seg = raw.segmentation
+    return estimate_law(image, camera, shape_matrix=body.shape_matrix(R), r_cam_m=r_cam_m, sun_dir_cam=sun,
+                        background_dn=0.0 if seg is None else seg.background_dn,
+                        radius_px=float(np.sqrt(np.prod(raw.fit.ellipse.semi_axes_px))),
+                        psf_sigma_px=float(np.median(raw.limb_points.blur_px)) if photometry.psf_sigma_px is None
+                        else photometry.psf_sigma_px, bbox=None if seg is None else seg.bbox)
 
 
 def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResult:
