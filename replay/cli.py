@@ -13,6 +13,7 @@ COMMANDS = {
     "replay": ("replay.replay_cmd", "replay a dataset: extraction, measurements, EKF, Rerun and report"),
     "demo": ("replay.demo_cmd", "the main job: simulate the default flyby if needed, then replay it"),
     "montecarlo": ("replay.montecarlo_cmd", "Monte Carlo study: N noisy simulations of a scenario, replayed, ensemble statistics"),
+    "study": ("replay.study_cmd", "accuracy study: dispersed scenarios × methods × models, local or Dask, resumable, Parquet"),
 }
 
 

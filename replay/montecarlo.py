@@ -49,7 +49,7 @@ from opnav.sim.scenario import load_scenario, with_overrides  # noqa: E402
 from opnav.sim.simulator import simulate  # noqa: E402
 from opnav.stats import mean_chi2_band  # noqa: E402
 
-from replay.harness import RowSpool, run_replay  # noqa: E402
+from replay.harness import FrameRow, RowSpool, run_replay  # noqa: E402
 from replay.report import add_verdicts, compute_metrics, verdict  # noqa: E402
 from replay.stages import build_pipeline  # noqa: E402
 
@@ -137,12 +137,17 @@ def run_one(scenario_path: str, run: int, seed: int, options: StudyOptions, runs
     finally:
         if not options.keep_datasets:
             dataset.unlink(missing_ok=True)
-    replay_s = time.perf_counter() - t1
+    return run_result(run, seed, rows, result.counts, metrics, t1 - t0, time.perf_counter() - t1)
+
+
+def run_result(run: int, seed: int, rows: Sequence[FrameRow], counts: dict, metrics: dict | None, sim_s: float = 0.0,
+               replay_s: float = 0.0) -> RunResult:
+    """The :class:`RunResult` of a replayed run from its rows and counts (``ok=False`` when no row has a filter estimate)."""
     nees = np.array([r.nees for r in rows], dtype=np.float64)
     if not np.isfinite(nees).any():
-        c = result.counts
+        c = counts
         return _failed(run, seed, f"no filter estimate ({c['measured']} of {c['total']} frames measured, {c['gated']} gated, "
-                                  f"{c['unreadable']} unreadable)", t1 - t0, replay_s, metrics)  # fmt: skip
+                                  f"{c['unreadable']} unreadable)", sim_s, replay_s, metrics)  # fmt: skip
     return RunResult(
         run, seed, True, "",
         np.array([r.index for r in rows], dtype=np.int64),
@@ -152,7 +157,7 @@ def run_one(scenario_path: str, run: int, seed: int, options: StudyOptions, runs
         np.array([r.range_true_m for r in rows], dtype=np.float64),
         np.array([r.center_error_px for r in rows], dtype=np.float64).reshape(-1, 2),
         np.array([r.center_crlb_px for r in rows], dtype=np.float64),
-        metrics, t1 - t0, replay_s,
+        metrics, sim_s, replay_s,
     )  # fmt: skip
 
 

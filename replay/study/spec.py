@@ -1,0 +1,221 @@
+"""Study files: TOML → a validated :class:`StudySpec`, and the scenario of each sample.
+
+A study is ``runs`` *samples* of a base scenario crossed with *factor* levels.  Sample i has the noise
+seed ``seed + i`` (sensor noise and attitude-knowledge error, as ``opnav montecarlo``) and one draw of
+every dispersion; it is simulated once and replayed for every combination of the factors (method ×
+measurement model), so a *run* is (sample, method, measurement).
+
+Schema (paths are relative to the study file)::
+
+    [study]
+    name = "mars_flyby_small"        # default: file stem
+    scenario = "../mars_flyby.toml"  # base scenario (required)
+    runs = 4                         # samples (default 1); --runs overrides
+    seed = 1000                      # sample i: scenario seed = seed + i (default: the scenario's seed)
+    [study.overrides]                # fixed changes to the base (dotted scenario keys), e.g. to shrink it
+    "time.n_frames" = 6
+    [factors]                        # crossed: every sample is replayed with each combination
+    method = ["du", "mortari", "zhang"]
+    measurement = ["horizon", "pixel"]
+    [dispersions]                    # per-sample draws of scenario keys, each from its own stream
+    "optics.psf_sigma_px" = { uniform = [0.6, 1.0] }
+    "trajectory.periapsis_altitude_m" = { normal = [8.0e6, 2.0e5] }   # [mean, sigma]
+    "surface" = { choice = [{ reflectance = "lambert" }, { reflectance = "lunar_lambert" }] }
+
+A ``choice`` of tables merges the chosen table into the scenario table (a reflectance law with its
+parameters).  Draws use ``SeedSequence(seed, spawn_key=(i, crc32(key)))``: adding a dispersion changes
+no other key's draws.  A numeric draw for a key whose base value is an integer is rounded.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import tomllib
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from opnav.limb import METHODS
+from opnav.sim.scenario import Scenario, ScenarioError, parse_scenario
+
+from replay.stages import MODEL_KINDS
+
+FACTORS = {"method": tuple(METHODS), "measurement": tuple(MODEL_KINDS)}
+"""Factors a study may cross, with their allowed levels."""
+DISTRIBUTIONS = ("uniform", "normal", "choice")
+
+
+class StudyError(ScenarioError):
+    """A study file that cannot be used; the message names the file, the key and the value."""
+
+
+@dataclass(frozen=True)
+class Dispersion:
+    """One dispersed scenario key: ``kind`` in :data:`DISTRIBUTIONS` with its ``args``."""
+
+    key: str
+    kind: str
+    args: tuple
+
+    def draw(self, seed: int, sample: int) -> Any:
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(sample, zlib.crc32(self.key.encode()))))
+        if self.kind == "uniform":
+            return float(rng.uniform(*self.args))
+        if self.kind == "normal":
+            return float(rng.normal(*self.args))
+        return copy.deepcopy(self.args[int(rng.integers(len(self.args)))])
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """A validated study: base scenario text, samples, factor levels and dispersions."""
+
+    name: str
+    source: str
+    scenario_path: str
+    scenario_text: str
+    runs: int
+    seed: int
+    overrides: tuple[tuple[str, Any], ...]
+    factors: tuple[tuple[str, tuple[str, ...]], ...]
+    dispersions: tuple[Dispersion, ...]
+
+    @property
+    def cells(self) -> list[dict[str, str]]:
+        """Every combination of the factor levels, in file order (e.g. ``{"method": "du", "measurement": "horizon"}``)."""
+        names = [n for n, _ in self.factors]
+        return [dict(zip(names, levels)) for levels in itertools.product(*(v for _, v in self.factors))]
+
+    def with_runs(self, runs: int) -> StudySpec:
+        if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+            raise StudyError(f"{Path(self.source).name}: --runs = {runs!r} must be an integer >= 1")
+        return StudySpec(**{**self.__dict__, "runs": runs})
+
+    def identity(self) -> str:
+        """Hash of everything a run's result depends on except the number of samples (a resumed study must match it)."""
+        blob = json.dumps([self.scenario_text, self.seed, self.overrides, self.factors,
+                           [(d.key, d.kind, d.args) for d in self.dispersions]], default=str, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def draws(self, sample: int) -> dict[str, Any]:
+        """The dispersion values of ``sample`` (key → value)."""
+        return {d.key: d.draw(self.seed, sample) for d in self.dispersions}
+
+    def scenario(self, sample: int) -> Scenario:
+        """The scenario of ``sample``: base + overrides + its draws, seed ``seed + sample``.
+
+        Raises
+        ------
+        ScenarioError
+            A draw the scenario rejects (the message names the key and the drawn value).
+        """
+        data = tomllib.loads(self.scenario_text)
+        for key, value in (*self.overrides, *self.draws(sample).items()):
+            _set(data, key, value)
+        data["seed"] = self.seed + sample
+        return parse_scenario(tomli_w.dumps(data), source=f"{Path(self.scenario_path).name}[sample {sample}]")
+
+
+def _set(data: dict, key: str, value: Any) -> None:
+    *parents, last = key.split(".")
+    table = data
+    for p in parents:
+        table = table.setdefault(p, {})
+    if isinstance(value, dict) and isinstance(table.get(last, {}), dict):
+        table.setdefault(last, {}).update(value)
+        return
+    old = table.get(last)
+    if isinstance(old, int) and not isinstance(old, bool) and isinstance(value, float):
+        value = int(round(value))
+    table[last] = value
+
+
+def _fail(file: str, key: str, value: Any, problem: str) -> StudyError:
+    return StudyError(f"{file}: {key} = {json.dumps(value, default=str)} {problem}")
+
+
+def _dispersion(file: str, key: str, value: Any) -> Dispersion:
+    where = f"dispersions.{json.dumps(key)}"
+    if not isinstance(value, dict) or len(value) != 1 or next(iter(value)) not in DISTRIBUTIONS:
+        raise _fail(file, where, value, f"must be a table with one of {', '.join(DISTRIBUTIONS)}")
+    kind, args = next(iter(value.items()))
+    if kind == "choice":
+        if not isinstance(args, list) or not args or len({type(a) for a in args}) != 1:
+            raise _fail(file, where, value, "choice must be a non-empty list of values of one type")
+        return Dispersion(key, kind, tuple(args))
+    ok = isinstance(args, list) and len(args) == 2 and all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in args)
+    if not ok or (kind == "uniform" and not args[0] < args[1]) or (kind == "normal" and not args[1] >= 0):
+        need = "[low, high] with low < high" if kind == "uniform" else "[mean, sigma] with sigma >= 0"
+        raise _fail(file, where, value, f"{kind} must be {need}")
+    return Dispersion(key, kind, (float(args[0]), float(args[1])))
+
+
+def parse_study(text: str, *, source: str) -> StudySpec:
+    """Parse study TOML ``text`` from file ``source`` (scenario paths are relative to it).
+
+    Raises
+    ------
+    StudyError
+        Bad TOML, unknown keys, bad factor levels or dispersions; ScenarioError: a base scenario (with
+        its overrides, or sample 0's draws) that does not load.
+    """
+    file = Path(source).name
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise StudyError(f"{file}: not valid TOML: {exc}") from None
+    for k in sorted(set(data) - {"study", "factors", "dispersions"}):
+        raise _fail(file, k, data[k], "is not a known table (known: study, factors, dispersions)")
+    study = data.get("study")
+    if not isinstance(study, dict) or "scenario" not in study:
+        raise StudyError(f"{file}: [study] with scenario = \"PATH\" is required")
+    for k in sorted(set(study) - {"name", "scenario", "runs", "seed", "overrides"}):
+        raise _fail(file, f"study.{k}", study[k], "is not a known key (known: name, scenario, runs, seed, overrides)")
+    path = (Path(source).parent / study["scenario"]).resolve()
+    try:
+        scenario_text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise _fail(file, "study.scenario", study["scenario"], f"cannot be read: {exc.strerror or exc}") from None
+    runs, seed = study.get("runs", 1), study.get("seed")
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise _fail(file, "study.runs", runs, "must be an integer >= 1")
+    if seed is None:
+        seed = parse_scenario(scenario_text, source=str(path)).seed
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise _fail(file, "study.seed", seed, "must be an integer >= 0")
+    overrides = study.get("overrides", {})
+    if not isinstance(overrides, dict):
+        raise _fail(file, "study.overrides", overrides, "must be a table of dotted scenario keys")
+    factors_in = data.get("factors", {})
+    factors = []
+    for name in FACTORS:
+        levels = factors_in.get(name, ["du"] if name == "method" else ["horizon"])
+        if not isinstance(levels, list) or not levels or len(set(map(str, levels))) != len(levels):
+            raise _fail(file, f"factors.{name}", levels, "must be a non-empty list of distinct levels")
+        for level in levels:
+            if level not in FACTORS[name]:
+                raise _fail(file, f"factors.{name}", level, f"is not one of {', '.join(FACTORS[name])}")
+        factors.append((name, tuple(levels)))
+    for k in sorted(set(factors_in) - set(FACTORS)):
+        raise _fail(file, f"factors.{k}", factors_in[k], f"is not a known factor (known: {', '.join(FACTORS)})")
+    dispersions = tuple(_dispersion(file, k, v) for k, v in sorted(data.get("dispersions", {}).items()))
+    spec = StudySpec(str(study.get("name", Path(source).stem)), str(source), str(path), scenario_text, runs, seed,
+                     tuple(sorted(overrides.items())), tuple(factors), dispersions)
+    spec.scenario(0)  # a bad override or dispersion key fails here, with the scenario loader's message
+    return spec
+
+
+def load_study(path: str | Path) -> StudySpec:
+    """Read and parse a study file (errors name the file)."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise StudyError(f"{path}: cannot read study file: {exc.strerror or exc}") from None
+    return parse_study(text, source=str(path))
