@@ -64,6 +64,11 @@ class Dispersion:
     kind: str
     args: tuple
 
+    @property
+    def nominal(self) -> Any:
+        """A value the distribution can take (the mean, the low end or the first choice): checks the key at parse time."""
+        return copy.deepcopy(self.args[0])
+
     def draw(self, seed: int, sample: int) -> Any:
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(sample, zlib.crc32(self.key.encode()))))
         if self.kind == "uniform":
@@ -108,8 +113,9 @@ class StudySpec:
         """The dispersion values of ``sample`` (key → value)."""
         return {d.key: d.draw(self.seed, sample) for d in self.dispersions}
 
-    def scenario(self, sample: int) -> Scenario:
-        """The scenario of ``sample``: base + overrides + its draws, seed ``seed + sample``.
+    def scenario(self, sample: int, *, nominal: bool = False) -> Scenario:
+        """The scenario of ``sample``: base + overrides + its draws (``nominal``: each dispersion's
+        :attr:`Dispersion.nominal` instead), seed ``seed + sample``.
 
         Raises
         ------
@@ -117,7 +123,8 @@ class StudySpec:
             A draw the scenario rejects (the message names the key and the drawn value).
         """
         data = tomllib.loads(self.scenario_text)
-        for key, value in (*self.overrides, *self.draws(sample).items()):
+        draws = {d.key: d.nominal for d in self.dispersions} if nominal else self.draws(sample)
+        for key, value in (*self.overrides, *draws.items()):
             _set(data, key, value)
         data["seed"] = self.seed + sample
         return parse_scenario(tomli_w.dumps(data), source=f"{Path(self.scenario_path).name}[sample {sample}]")
@@ -208,7 +215,7 @@ def parse_study(text: str, *, source: str) -> StudySpec:
     dispersions = tuple(_dispersion(file, k, v) for k, v in sorted(data.get("dispersions", {}).items()))
     spec = StudySpec(str(study.get("name", Path(source).stem)), str(source), str(path), scenario_text, runs, seed,
                      tuple(sorted(overrides.items())), tuple(factors), dispersions)
-    spec.scenario(0)  # a bad override or dispersion key fails here, with the scenario loader's message
+    spec.scenario(0, nominal=True)  # a bad override or dispersion key fails here, with the scenario loader's message
     return spec
 
 

@@ -1,0 +1,244 @@
+"""``opnav study``: study files, in-memory runs, the local and Dask executors (a real scheduler and two worker
+processes on loopback), lost workers, failed runs, resuming, the summary."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from opnav.mcap_format import DatasetReader, write_dataset
+from opnav.sim.scenario import ScenarioError
+from opnav.sim.simulator import simulate
+
+from replay.cli import main
+from replay.harness import frame_values, run_replay
+from replay.montecarlo import StudyOptions
+from replay.stages import build_pipeline
+from replay.study.engine import run_study
+from replay.study.spec import StudyError, parse_study
+from replay.study.summary import rms_ci
+
+REPO = Path(__file__).resolve().parents[2]
+STUDY = """\
+[study]
+name = "t"
+scenario = "{scenario}"
+runs = {runs}
+seed = 70
+
+[study.overrides]
+"camera.width" = 96
+"camera.height" = 96
+"camera.fx" = 656.25
+"camera.fy" = 656.25
+"time.n_frames" = 3
+"sensor.exposure_s" = 5.6e-6
+"stars.count" = 800
+
+[factors]
+method = ["mortari", "zhang"]
+measurement = ["horizon"]
+
+[dispersions]
+"optics.psf_sigma_px" = {{ uniform = [0.7, 1.0] }}
+"trajectory.periapsis_altitude_m" = {{ normal = [8.0e6, 2.0e5] }}
+{extra}"""
+
+
+def _study(tmp: Path, runs: int = 4, extra: str = "") -> Path:
+    path = tmp / "study.toml"
+    path.write_text(STUDY.format(scenario=REPO / "datasets" / "default.toml", runs=runs, extra=extra), encoding="utf-8")
+    return path
+
+
+def _spec(tmp: Path, runs: int = 4, extra: str = ""):
+    path = _study(tmp, runs, extra)
+    return parse_study(path.read_text(), source=str(path))
+
+
+def _env() -> dict:
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The 4-sample study run in this process: the table every executor must reproduce."""
+    tmp = tmp_path_factory.mktemp("ref")
+    run_study(_spec(tmp), tmp / "out", workers=1)
+    return tmp / "out"
+
+
+def _same_tables(a: Path, b: Path) -> None:
+    for name in ("frames", "runs"):
+        assert pq.read_table(a / f"{name}.parquet").num_rows > 0
+        assert (a / f"{name}.parquet").read_bytes() == (b / f"{name}.parquet").read_bytes(), name
+
+
+def test_study_file_draws_are_seeded_per_sample_and_key(tmp_path):
+    spec = _spec(tmp_path)
+    assert spec.cells == [{"method": "mortari", "measurement": "horizon"}, {"method": "zhang", "measurement": "horizon"}]
+    d0, d1 = spec.draws(0), spec.draws(1)
+    assert d0 == spec.draws(0) and d0 != d1 and 0.7 <= d0["optics.psf_sigma_px"] <= 1.0
+    # adding a dispersion leaves the others' draws alone
+    more = _spec(tmp_path, extra='"sensor.read_noise_e" = { choice = [5.0, 20.0] }\n')
+    assert {k: v for k, v in more.draws(3).items() if k in d0} == spec.draws(3)
+    sc = spec.scenario(1)
+    assert sc.seed == 71 and sc.optics.psf_sigma_px == d1["optics.psf_sigma_px"] and sc.camera.width == 96
+    assert sc.trajectory.periapsis_radius_m == pytest.approx(max(sc.body.radii_m) + d1["trajectory.periapsis_altitude_m"])
+    assert sc.time.n_frames == 3 and sc.stars.seed == 1  # the base's fixed sky
+    law = _spec(tmp_path, extra='"surface" = { choice = [{ reflectance = "minnaert", minnaert_k = 0.7 }] }\n')
+    assert law.scenario(0).surface.reflectance == "minnaert" and law.scenario(0).surface.albedo == 0.17
+    for extra, match in (('"sensor.read_noise_e" = { gamma = [1, 2] }\n', "one of uniform, normal, choice"),
+                         ('"sensor.read_noise_e" = { uniform = [10.0, 5.0] }\n', "low < high"),
+                         ('"optics.nope" = { uniform = [0.5, 1.0] }\n', r"optics.nope = 0.\d+ is not a known key")):
+        with pytest.raises(ScenarioError, match=match):
+            _spec(tmp_path, extra=extra)
+    bad = _study(tmp_path).read_text().replace('"mortari", "zhang"', '"mortari", "sobel"')
+    with pytest.raises(StudyError, match=r"factors.method = \"sobel\" is not one of"):
+        parse_study(bad, source=str(tmp_path / "study.toml"))
+
+
+def test_in_memory_replay_gives_the_rows_of_the_written_dataset(tmp_path):
+    info, frames = simulate(_spec(tmp_path).scenario(0))
+    frames = list(frames)
+    write_dataset(tmp_path / "d.mcap", info, frames)
+    reader = DatasetReader(tmp_path / "d.mcap")
+    opts = StudyOptions(method="mortari")
+    mem = run_replay(info, frames, build_pipeline(info, opts)[0]).rows
+    disk = run_replay(reader.info, reader, build_pipeline(reader.info, opts)[0], skipped=lambda: reader.skipped).rows
+    assert len(mem) == 3 and any(r.status == "measured" for r in mem)
+    for a, b in zip(mem, disk, strict=True):
+        np.testing.assert_array_equal(np.array(frame_values(a)[4:], float), np.array(frame_values(b)[4:], float))
+        assert frame_values(a)[:4] == frame_values(b)[:4]
+
+
+def test_reference_tables_are_keyed_by_run_and_factor_levels(reference):
+    runs = pq.read_table(reference / "runs.parquet").to_pylist()
+    frames = pq.read_table(reference / "frames.parquet")
+    assert [r["run_id"] for r in runs] == [f"s{s:05d}/{m}/horizon" for s in range(4) for m in ("mortari", "zhang")]
+    assert all(r["ok"] for r in runs) and {r["seed"] for r in runs} == {70, 71, 72, 73}
+    assert frames.num_rows == 8 * 3 and set(frames["run_id"].to_pylist()) == {r["run_id"] for r in runs}
+    # one simulation per sample serves both methods: same truth and draws, different estimates
+    f = frames.to_pylist()
+    a = [r for r in f if r["run_id"] == "s00001/mortari/horizon"]
+    b = [r for r in f if r["run_id"] == "s00001/zhang/horizon"]
+    assert [r["range_true_m"] for r in a] == [r["range_true_m"] for r in b] and [r["center_u_px"] for r in a] != [r["center_u_px"] for r in b]
+    assert runs[2]["disp.optics.psf_sigma_px"] == runs[3]["disp.optics.psf_sigma_px"] != runs[0]["disp.optics.psf_sigma_px"]
+    phase = np.array(frames["phase_rad"].to_pylist())
+    assert np.all((phase > np.radians(30)) & (phase < np.radians(40)))  # default.toml flies at ~35° phase
+
+
+def test_killed_study_resumes_to_the_same_table(reference, tmp_path):
+    """A study killed (SIGKILL) after its first sample is stored, then re-run: the same bytes as in one go."""
+    study, out = _study(tmp_path), tmp_path / "out"
+    cmd = [sys.executable, "-m", "replay.cli", "study", str(study), "--out", str(out), "--workers", "1", "--no-progress"]
+    proc = subprocess.Popen(cmd, env=_env(), cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    t0, deadline = time.perf_counter(), time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if (out / "manifest.json").exists() and json.loads((out / "manifest.json").read_text())["samples"]:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    print(f"first sample stored after {time.perf_counter() - t0:.1f} s")
+    done = json.loads((out / "manifest.json").read_text())["samples"]
+    assert 1 <= len(done) < 4 and not (out / "runs.parquet").exists(), done
+    t0 = time.perf_counter()
+    assert main(["study", str(study), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    print(f"killed after {len(done)} samples; resumed in {time.perf_counter() - t0:.1f} s")
+    _same_tables(reference, out)
+    md = (out / "summary.md").read_text()
+    assert "| mortari | horizon | 4/4 |" in md and ("inside" in md or "OUTSIDE" in md)
+    assert re.search(r"\| zhang \| \d+ \| [\d.]+ \[[\d.]+, [\d.]+\] \|", md), md
+    for p in ("error_vs_range.png", "error_vs_phase.png", "nees.png"):
+        assert (out / p).stat().st_size > 0
+    # another study in the same directory is refused, not mixed in
+    other = _study(tmp_path).read_text().replace("seed = 70", "seed = 71")
+    (tmp_path / "other.toml").write_text(other)
+    assert main(["study", str(tmp_path / "other.toml"), "--out", str(out), "--workers", "1", "--no-progress"]) == 2
+
+
+def test_a_failed_run_is_recorded_and_the_study_goes_on(tmp_path):
+    spec = _spec(tmp_path, runs=4, extra='"surface.albedo" = { choice = [0.17, -1.0] }\n')
+    bad = [s for s in range(4) if spec.draws(s)["surface.albedo"] < 0]
+    assert 0 < len(bad) < 4  # the seed gives both kinds
+    tables = run_study(spec, tmp_path / "out", workers=1)
+    runs = tables["runs"].to_pylist()
+    for r in runs:
+        assert r["ok"] == (r["sample"] not in bad)
+        if r["sample"] in bad:
+            assert r["reason"].startswith("simulation failed: ScenarioError") and "surface.albedo" in r["reason"]
+    assert set(tables["frames"]["sample"].to_pylist()) == set(range(4)) - set(bad)
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert {int(s) for s in manifest["samples"]} == {0, 1, 2, 3} and all(manifest["samples"][str(s)]["failed"] == 2 for s in bad)
+    mtime = (tmp_path / "out" / "parts" / "sample_00000.runs.parquet").stat().st_mtime_ns
+    run_study(spec, tmp_path / "out", workers=1)  # nothing re-run
+    assert (tmp_path / "out" / "parts" / "sample_00000.runs.parquet").stat().st_mtime_ns == mtime
+
+
+def test_rms_interval_resamples_runs():
+    v, lo, hi = rms_ci(np.array([1.0, 4.0, 9.0, 16.0]), np.ones(4))
+    assert v == pytest.approx(np.sqrt(7.5)) and 1.0 <= lo < v < hi <= 4.0
+    assert rms_ci(np.array([4.0]), np.array([1]))[1:] == pytest.approx([np.nan, np.nan], nan_ok=True)
+
+
+@pytest.fixture()
+def dask_cluster(tmp_path):
+    """A ``dask scheduler`` and two ``dask worker`` processes (one thread each, no nanny) on loopback."""
+    sched_file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file",
+                               str(sched_file)], env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        while not sched_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        for _ in range(2):
+            procs.append(subprocess.Popen(["dask", "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard"],
+                                          env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))  # fmt: skip
+        from distributed import Client
+
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=120)
+            yield address, client, procs[1:]
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
+def test_dask_study_equals_the_local_one_though_a_worker_is_killed(dask_cluster, reference, tmp_path):
+    """``opnav study --scheduler``: the worker running a study task is SIGKILLed; the scheduler reruns its task on the
+    other worker, the study finishes with every run once, and the tables are the local executor's bytes."""
+    address, client, workers = dask_cluster
+    pids = client.run(os.getpid)
+    out, box = tmp_path / "out", {}
+    argv = ["study", str(_study(tmp_path)), "--out", str(out), "--scheduler", address, "--no-progress"]
+    thread = threading.Thread(target=lambda: box.setdefault("code", main(argv)))
+    thread.start()
+    victim, deadline = None, time.monotonic() + 120
+    while victim is None and time.monotonic() < deadline:
+        busy = [w for w, keys in client.processing().items() if any(str(k).startswith("opnav-study-") for k in keys)]
+        victim = busy[0] if busy else None
+        time.sleep(0.02)
+    assert victim is not None
+    os.kill(pids[victim], signal.SIGKILL)
+    next(p for p in workers if p.pid == pids[victim]).wait()
+    thread.join(300)
+    assert not thread.is_alive() and box["code"] == 0 and len(client.scheduler_info()["workers"]) == 1
+    runs = pq.read_table(out / "runs.parquet").to_pylist()
+    assert len({r["run_id"] for r in runs}) == len(runs) == 8 and all(r["ok"] for r in runs)
+    manifest = json.loads((out / "manifest.json").read_text())["samples"]
+    assert sorted(manifest, key=int) == ["0", "1", "2", "3"] and all(m == {"runs": 2, "failed": 0} for m in manifest.values())
+    _same_tables(reference, out)
