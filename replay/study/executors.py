@@ -55,7 +55,7 @@ def run_dask(spec: StudySpec, samples: Sequence[int], scheduler: str) -> Iterato
 
     with Client(scheduler, set_as_default=False) as client:
         futures = {client.submit(run_sample, spec, s, key=f"opnav-study-{spec.identity()}-{s:05d}", retries=0): s for s in samples}
-        for fut in as_completed(list(futures)):
+        for fut in as_completed(list(futures), loop=client.loop):
             s = futures[fut]
             try:
                 yield fut.result()

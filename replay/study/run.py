@@ -31,7 +31,8 @@ RUN_SUMMARY = ("final_error_m", "final_sigma_m", "final_error_frac_range", "fina
 @dataclass(frozen=True)
 class SampleResult:
     """The tables of one sample: ``frames`` (one row per run and frame), ``runs`` (one per run) and ``timings``
-    (one per run: simulate and replay seconds, kept apart so the result tables are reproducible bytes)."""
+    (one per run: wall and CPU seconds of its replay and its share of the sample's simulation, kept apart so the
+    result tables are reproducible bytes)."""
 
     sample: int
     frames: pa.Table
@@ -59,18 +60,18 @@ def run_sample(spec: StudySpec, sample: int) -> SampleResult:
     draws = {f"disp.{k}": _draw_value(v) for k, v in spec.draws(sample).items()}
     frame_cols = _frame_columns(spec)
     runs, timings = [], []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         info, stream = simulate(spec.scenario(sample))
         frames = list(stream)
         sim_error = ""
     except Exception as exc:  # a sample that cannot be simulated fails its runs, not the study
         frames, sim_error = [], f"simulation failed: {type(exc).__name__}: {exc}"
-    sim_s = time.perf_counter() - t0
+    sim_s, sim_cpu_s = time.perf_counter() - t0, time.process_time() - c0
     phase = _phase_rad(frames)
     for cell in spec.cells:
         rid = run_id(sample, cell)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         rows = []
         if sim_error:
             result = _failed(sample, seed, sim_error)
@@ -92,7 +93,8 @@ def run_sample(spec: StudySpec, sample: int) -> SampleResult:
         counts = {s: sum(r.status == s for r in rows) for s in ("measured", "no_measurement", "gated", "unreadable")}
         runs.append({"run_id": rid, "sample": sample, "seed": seed, **cell, **draws, "ok": result.ok, "reason": result.reason,
                      "frames": len(rows), **counts, **{k: entry.get(k) for k in RUN_SUMMARY}})
-        timings.append({"run_id": rid, "sample": sample, "simulate_s": sim_s / len(spec.cells), "replay_s": time.perf_counter() - t1})
+        timings.append({"run_id": rid, "sample": sample, "simulate_s": sim_s / len(spec.cells), "replay_s": time.perf_counter() - t1,
+                        "simulate_cpu_s": sim_cpu_s / len(spec.cells), "replay_cpu_s": time.process_time() - c1})
     return SampleResult(sample, _frames_table(frame_cols), _table(runs), _table(timings))
 
 
@@ -102,7 +104,8 @@ def failed_sample(spec: StudySpec, sample: int, reason: str) -> SampleResult:
     counts = dict.fromkeys(("frames", "measured", "no_measurement", "gated", "unreadable"), 0)
     runs = [{"run_id": run_id(sample, c), "sample": sample, "seed": spec.seed + sample, **c, **draws, "ok": False, "reason": reason,
              **counts, **dict.fromkeys(RUN_SUMMARY)} for c in spec.cells]  # fmt: skip
-    timings = [{"run_id": r["run_id"], "sample": sample, "simulate_s": 0.0, "replay_s": 0.0} for r in runs]
+    timings = [{"run_id": r["run_id"], "sample": sample, **dict.fromkeys(("simulate_s", "replay_s", "simulate_cpu_s", "replay_cpu_s"), 0.0)}
+               for r in runs]
     return SampleResult(sample, _frames_table(_frame_columns(spec)), _table(runs), _table(timings))
 
 
@@ -119,7 +122,7 @@ def _frames_table(cols: dict[str, list]) -> pa.Table:
 
 _RUN_TYPES = {"run_id": pa.string(), "sample": pa.int64(), "seed": pa.int64(), "ok": pa.bool_(), "reason": pa.string(),
               "frames": pa.int64(), "measured": pa.int64(), "no_measurement": pa.int64(), "gated": pa.int64(),
-              "unreadable": pa.int64(), "simulate_s": pa.float64(), "replay_s": pa.float64()}  # fmt: skip
+              "unreadable": pa.int64()}  # fmt: skip
 _PY_TYPES = {bool: pa.bool_(), int: pa.int64(), float: pa.float64(), str: pa.string()}
 
 

@@ -209,7 +209,7 @@ def dask_cluster(tmp_path):
                                           env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))  # fmt: skip
         from distributed import Client
 
-        with Client(address, timeout=60) as client:
+        with Client(address, timeout=60, set_as_default=False) as client:  # the study must bring its own
             client.wait_for_workers(2, timeout=120)
             yield address, client, procs[1:]
     finally:
