@@ -3,7 +3,8 @@
 Runs an accuracy study (``replay.study``): the study file's samples of a dispersed scenario, each
 simulated once in memory and replayed for every factor cell (method × measurement model), on W local
 worker processes (default 2) or on the Dask cluster at ``--scheduler``.  Writes ``DIR/frames.parquet``,
-``DIR/runs.parquet``, ``DIR/timings.parquet``, ``DIR/summary.md`` and its plots; ``DIR/manifest.json``
+``DIR/runs.parquet``, ``DIR/timings.parquet``, ``DIR/summary.md`` and its plots (with ``--record-worst K``
+also Rerun recordings of the K worst runs, ``DIR/worst/``); ``DIR/manifest.json``
 and ``DIR/parts/`` make it resumable (running it again runs only the samples not yet done).
 
 Exit status: 0 when at least one run produced a filter estimate, 1 when none did, 2 for bad arguments,
@@ -26,6 +27,7 @@ from replay.study.engine import run_study
 from replay.study.run import SampleResult
 from replay.study.spec import load_study
 from replay.study.summary import write_summary
+from replay.study.worst import record_worst
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,6 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=int, default=None, help="number of samples (default: the study file's runs)")
     parser.add_argument("--workers", type=int, default=2, help="local worker processes (default 2; 1 runs in this process)")
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT (instead of local workers)")
+    parser.add_argument("--record-worst", type=int, default=0, metavar="K",
+                        help="Rerun recordings of the K runs with the largest final error under OUT/worst/ (default 0)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -65,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
     command = shlex.join(["opnav", "study", str(args.study), "--out", str(args.out), "--runs", str(spec.runs),
                           *(["--scheduler", args.scheduler] if args.scheduler else ["--workers", str(args.workers)])])
     write_summary(spec, tables, args.out, command=command, wall_s=wall)
+    for rrd in record_worst(spec, tables["runs"], args.out, args.record_worst):
+        print(f"recording of a worst run: {rrd}")
     runs = tables["runs"]
     ok = sum(runs["ok"].to_pylist())
     for rid, good, reason in zip(runs["run_id"].to_pylist(), runs["ok"].to_pylist(), runs["reason"].to_pylist()):

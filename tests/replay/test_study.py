@@ -155,9 +155,16 @@ def test_killed_study_resumes_to_the_same_table(reference, tmp_path):
     done = json.loads((out / "manifest.json").read_text())["samples"]
     assert 1 <= len(done) < 4 and not (out / "runs.parquet").exists(), done
     t0 = time.perf_counter()
-    assert main(["study", str(study), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    assert main(["study", str(study), "--out", str(out), "--workers", "1", "--record-worst", "1", "--no-progress"]) == 0
     print(f"killed after {len(done)} samples; resumed in {time.perf_counter() - t0:.1f} s")
     _same_tables(reference, out)
+    # the recording of the worst run replays that very run: same final error as its row
+    runs = pq.read_table(out / "runs.parquet").to_pylist()
+    worst = max(runs, key=lambda r: r["final_error_frac_range"])
+    name = worst["run_id"].replace("/", "_")
+    assert (out / "worst" / f"{name}.rrd").stat().st_size > 0 and not list((out / "worst").glob("*.mcap"))
+    metrics = json.loads((out / "worst" / f"{name}_report" / "metrics.json").read_text())
+    assert metrics["position_error_m"]["final"] == pytest.approx(worst["final_error_m"], rel=1e-9)
     md = (out / "summary.md").read_text()
     assert "| mortari | horizon | 4/4 |" in md and ("inside" in md or "OUTSIDE" in md)
     assert re.search(r"\| zhang \| \d+ \| [\d.]+ \[[\d.]+, [\d.]+\] \|", md), md
