@@ -147,7 +147,7 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
             vals = [_fmt_ci(rms_ci(*_per_run_sq(frames, ids, q, all_mask))) for q in quantities.values()]
             lines.append(f"| {level} | {len(ids)} | {vals[0]} | {vals[1]} |")
     plots = []
-    for axis, col, scale, unit in (("range", "range_true_m", 1e-3, "km"), ("phase", "phase_rad", 180 / math.pi, "°")):
+    for axis, col, scale, unit in (("range", "range_true_m", 1e-6, "10³ km"), ("phase", "phase_rad", 180 / math.pi, "°")):
         edges = _edges(frames[col])
         bins = list(zip(edges[:-1], edges[1:]))
         fig, axs = plt.subplots(1, len(quantities), figsize=(11, 4))
