@@ -30,7 +30,8 @@ MANIFEST_VERSION = 1
 TABLES = ("frames", "runs", "timings")
 
 
-def _atomic(path: Path, write: Callable[[Path], None]) -> None:
+def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+    """``write(tmp)`` to a temporary file beside ``path``, then rename it to ``path`` (no half-written file)."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         write(tmp)
@@ -41,7 +42,7 @@ def _atomic(path: Path, write: Callable[[Path], None]) -> None:
 
 def write_table(table: pa.Table, path: Path) -> None:
     """``table`` to Parquet at ``path`` atomically."""
-    _atomic(path, lambda p: pq.write_table(table, p))
+    atomic_write(path, lambda p: pq.write_table(table, p))
 
 
 def _part(out: Path, sample: int, table: str) -> Path:
@@ -68,7 +69,7 @@ class Manifest:
         runs = result.runs
         self.data["samples"][str(result.sample)] = {"runs": runs.num_rows, "failed": runs.num_rows - sum(runs["ok"].to_pylist())}
         text = json.dumps(self.data, indent=1, sort_keys=True) + "\n"
-        _atomic(self.path, lambda p: p.write_text(text))
+        atomic_write(self.path, lambda p: p.write_text(text))
 
 
 def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int = 2, scheduler: str | None = None,

@@ -24,6 +24,7 @@ from scipy.stats import bootstrap  # noqa: E402
 
 from replay.montecarlo import RunResult, StudyOptions, ensemble, study_metrics  # noqa: E402
 from replay.report import add_verdicts, verdict  # noqa: E402
+from replay.study.engine import atomic_write  # noqa: E402
 from replay.study.spec import StudySpec  # noqa: E402
 
 N_BINS = 4
@@ -96,6 +97,7 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
                   wall_s: float | None = None) -> str:
     """Write ``summary.md`` and the plots into ``out_dir``; return the markdown."""
     out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     frames, runs = _columns(tables["frames"]), _columns(tables["runs"])
     names = [n for n, _ in spec.factors]
     cells = spec.cells
@@ -135,12 +137,14 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
             nees_txt = f"{n['mean_over_steps']:.3g}"
             last_txt = f"{n['final']:.3g} ({n['lower95']:.3g}–{n['upper95']:.3g}): {verdict(n)}"
             inside = f"{e['final']['fraction_inside_3sigma']['all']:.0%}"
-        lines.append(f"| {' | '.join(c.values())} | {len(ok)}/{len(ids)} | {_fmt_ci(fin)} | {_fmt_ci(cen)} | {nees_txt} | {last_txt} | {inside} |")
+        cols = (*c.values(), f"{len(ok)}/{len(ids)}", _fmt_ci(fin), _fmt_ci(cen), nees_txt, last_txt, inside)
+        lines.append("| " + " | ".join(cols) + " |")
     all_mask = np.ones(len(frames["run_id"]), bool)
     for name, levels in spec.factors:
         if len(levels) < 2:
             continue
-        lines += ["", f"## By {name} (over all other factors)", "", f"| {name} | runs | centre error RMS, px [95 % CI] | ‖position error‖/range RMS over frames [95 % CI] |",
+        lines += ["", f"## By {name} (over all other factors)", "",
+                  f"| {name} | runs | centre error RMS, px [95 % CI] | ‖position error‖/range RMS over frames [95 % CI] |",
                   "|---|---|---|---|"]  # fmt: skip
         for level in levels:
             ids = [str(r) for r, lv in zip(runs["run_id"], runs[name]) if lv == level]
@@ -152,8 +156,8 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
         bins = list(zip(edges[:-1], edges[1:]))
         fig, axs = plt.subplots(1, len(quantities), figsize=(11, 4))
         for qi, (qname, q) in enumerate(quantities.items()):
-            lines += ["", f"## {qname} against {axis}", "", "| cell | " + " | ".join(f"{lo * scale:.4g}–{hi * scale:.4g} {unit}" for lo, hi in bins) + " |",
-                      "|---|" + "---|" * len(bins)]  # fmt: skip
+            heads = " | ".join(f"{lo * scale:.4g}–{hi * scale:.4g} {unit}" for lo, hi in bins)
+            lines += ["", f"## {qname} against {axis}", "", f"| cell | {heads} |", "|---|" + "---|" * len(bins)]
             for c, ids in zip(cells, cell_ids):
                 vals = []
                 for b, (lo, hi) in enumerate(bins):
@@ -168,7 +172,7 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
             axs[qi].set_yscale("log")
         axs[0].legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(out / f"error_vs_{axis}.png", dpi=80)
+        atomic_write(out / f"error_vs_{axis}.png", lambda p: fig.savefig(p, dpi=80, format="png"))
         plt.close(fig)
         plots.append(f"error_vs_{axis}.png")
     fig, ax = plt.subplots(figsize=(9, 4))
@@ -181,7 +185,7 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
     ax.set_ylabel("time-wise average NEES (3 dof)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "nees.png", dpi=80)
+    atomic_write(out / "nees.png", lambda p: fig.savefig(p, dpi=80, format="png"))
     plt.close(fig)
     plots.append("nees.png")
     failed = [(str(r), str(why)) for r, ok, why in zip(runs["run_id"], runs["ok"], runs["reason"]) if not ok]
@@ -189,5 +193,5 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
         lines += ["", "## Failed runs", "", "| run | reason |", "|---|---|"] + [f"| {r} | {why.replace('|', '/')} |" for r, why in failed]
     lines += ["", "## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]
     text = "\n".join(lines)
-    (out / "summary.md").write_text(text)
+    atomic_write(out / "summary.md", lambda p: p.write_text(text))
     return text

@@ -133,7 +133,8 @@ def test_reference_tables_are_keyed_by_run_and_factor_levels(reference):
     f = frames.to_pylist()
     a = [r for r in f if r["run_id"] == "s00001/mortari/horizon"]
     b = [r for r in f if r["run_id"] == "s00001/zhang/horizon"]
-    assert [r["range_true_m"] for r in a] == [r["range_true_m"] for r in b] and [r["center_u_px"] for r in a] != [r["center_u_px"] for r in b]
+    assert [r["range_true_m"] for r in a] == [r["range_true_m"] for r in b]
+    assert [r["center_u_px"] for r in a] != [r["center_u_px"] for r in b]
     assert runs[2]["disp.optics.psf_sigma_px"] == runs[3]["disp.optics.psf_sigma_px"] != runs[0]["disp.optics.psf_sigma_px"]
     phase = np.array(frames["phase_rad"].to_pylist())
     assert np.all((phase > np.radians(30)) & (phase < np.radians(40)))  # default.toml flies at ~35° phase
@@ -248,4 +249,26 @@ def test_dask_study_equals_the_local_one_though_a_worker_is_killed(dask_cluster,
     assert len({r["run_id"] for r in runs}) == len(runs) == 8 and all(r["ok"] for r in runs)
     manifest = json.loads((out / "manifest.json").read_text())["samples"]
     assert sorted(manifest, key=int) == ["0", "1", "2", "3"] and all(m == {"runs": 2, "failed": 0} for m in manifest.values())
+    _same_tables(reference, out)
+
+
+def test_local_pool_resubmits_the_samples_of_a_killed_worker(reference, tmp_path):
+    """A worker of the local pool SIGKILLed mid-study: the pool is rebuilt, its unfinished samples run again, and the
+    tables are the in-process ones (no sample lost or stored twice)."""
+    import multiprocessing
+
+    out, box = tmp_path / "out", {}
+    thread = threading.Thread(target=lambda: box.setdefault("t", run_study(_spec(tmp_path), out, workers=2)))
+    thread.start()
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and not ((out / "manifest.json").exists() and json.loads((out / "manifest.json").read_text())["samples"]):
+        time.sleep(0.02)
+    victim = multiprocessing.active_children()[0]
+    os.kill(victim.pid, signal.SIGKILL)
+    pending = 4 - len(json.loads((out / "manifest.json").read_text())["samples"])
+    thread.join(300)
+    assert not thread.is_alive() and pending >= 1
+    runs = box["t"]["runs"].to_pylist()
+    assert [r["run_id"] for r in runs] == [f"s{s:05d}/{m}/horizon" for s in range(4) for m in ("mortari", "zhang")]
+    assert all(r["ok"] for r in runs), [r["reason"] for r in runs]
     _same_tables(reference, out)
