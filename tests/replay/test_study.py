@@ -203,9 +203,10 @@ def test_rms_interval_resamples_runs():
 
 @pytest.fixture()
 def dask_cluster(tmp_path):
-    """A ``dask scheduler`` and two ``dask worker`` processes (one thread each, no nanny) on loopback."""
+    """A ``dask scheduler`` and two ``dask worker`` processes (one thread each, no nanny) on loopback (``python -m dask``:
+    whatever is on PATH)."""
     sched_file = tmp_path / "scheduler.json"
-    procs = [subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file",
+    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file",
                                str(sched_file)], env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]  # fmt: skip
     try:
         deadline = time.monotonic() + 60
@@ -213,7 +214,7 @@ def dask_cluster(tmp_path):
             time.sleep(0.1)
         address = json.loads(sched_file.read_text())["address"]
         for _ in range(2):
-            procs.append(subprocess.Popen(["dask", "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard"],
+            procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard"],
                                           env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))  # fmt: skip
         from distributed import Client
 
