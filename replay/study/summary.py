@@ -56,15 +56,25 @@ def _fmt_ci(v: tuple[float, float, float], spec: str = ".3g") -> str:
     return f"{v[0]:{spec}}" + (f" [{v[1]:{spec}}, {v[2]:{spec}}]" if math.isfinite(v[1]) else "")
 
 
-def run_results(frames: dict[str, np.ndarray], runs: dict[str, np.ndarray], ids: Sequence[str]) -> list[RunResult]:
-    """``replay.montecarlo.RunResult`` of the runs ``ids`` from the study's tables (for its ensemble statistics)."""
+def _index_runs(frames: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Each run id's frame rows (in table order, i.e. time order within a run)."""
+    ids, codes = np.unique(frames["run_id"].astype(str), return_inverse=True)
+    order = np.argsort(codes, kind="stable")
+    bounds = np.searchsorted(codes[order], np.arange(ids.size + 1))
+    return {rid: order[bounds[i] : bounds[i + 1]] for i, rid in enumerate(ids)}
+
+
+def run_results(frames: dict[str, np.ndarray], runs: dict[str, np.ndarray], ids: Sequence[str],
+                rows: dict[str, np.ndarray] | None = None) -> list[RunResult]:
+    """``replay.montecarlo.RunResult`` of the runs ``ids`` from the study's tables (for its ensemble statistics);
+    ``rows``: :func:`_index_runs` of ``frames`` if already computed."""
+    rows = _index_runs(frames) if rows is None else rows
+    where = {str(rid): j for j, rid in enumerate(runs["run_id"])}
     out = []
-    order = {rid: np.flatnonzero(frames["run_id"] == rid) for rid in ids}
     for rid in ids:
-        j = int(np.flatnonzero(runs["run_id"] == rid)[0])
-        k = order[rid]
-        f = {c: v[k] for c, v in frames.items()}
-        stack = lambda *names: np.column_stack([f[n] for n in names]).astype(float)  # noqa: E731
+        j = where[rid]
+        f = {c: v[rows.get(rid, np.empty(0, dtype=np.int64))] for c, v in frames.items()}
+        stack = lambda *names: np.column_stack([f[n] for n in names]).astype(float).reshape(-1, len(names))  # noqa: E731
         out.append(RunResult(int(runs["sample"][j]), int(runs["seed"][j]), bool(runs["ok"][j]), str(runs["reason"][j] or ""),
                              f["index"].astype(np.int64), stack("err_along_m", "err_cross1_m", "err_cross2_m"),
                              stack("sigma_along_m", "sigma_cross1_m", "sigma_cross2_m"), f["nees"].astype(float),
@@ -74,12 +84,12 @@ def run_results(frames: dict[str, np.ndarray], runs: dict[str, np.ndarray], ids:
     return out
 
 
-def _per_run_sq(frames: dict, ids: Sequence[str], values: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _per_run_sq(rows: dict[str, np.ndarray], ids: Sequence[str], values: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per run: Σ value² and count over its frames in ``mask`` with a finite value."""
     ok = mask & np.isfinite(values)
-    ss = np.array([np.sum(values[ok & (frames["run_id"] == r)] ** 2) for r in ids])
-    n = np.array([np.sum(ok & (frames["run_id"] == r)) for r in ids])
-    return ss, n
+    empty = np.empty(0, dtype=np.int64)
+    picked = [(k := rows.get(r, empty))[ok[k]] for r in ids]
+    return np.array([np.sum(values[k] ** 2) for k in picked]), np.array([k.size for k in picked])
 
 
 def _quantities(frames: dict) -> dict[str, np.ndarray]:
@@ -104,6 +114,7 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
     cell_ids = [[str(r) for r, *lv in zip(runs["run_id"], *(runs[n] for n in names)) if dict(zip(names, lv)) == c] for c in cells]
     label = lambda c: " / ".join(c.values())  # noqa: E731
     quantities = _quantities(frames)
+    rows = _index_runs(frames)
     n_ok = int(np.sum(runs["ok"]))
     lines = [f"# Study — {spec.name}", ""]
     if command:
@@ -122,13 +133,13 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
               "|" + "---|" * (len(names) + 6)]  # fmt: skip
     ens_by_cell = []
     for c, ids in zip(cells, cell_ids):
-        rr = run_results(frames, runs, ids)
+        rr = run_results(frames, runs, ids, rows)
         ens_by_cell.append(ensemble(rr))
         ok = [r for r in rr if r.ok]
         final = np.array([np.linalg.norm(r.error_rtn_m[np.flatnonzero(np.isfinite(r.nees))[-1]]) /
                           r.range_m[np.flatnonzero(np.isfinite(r.nees))[-1]] for r in ok])  # fmt: skip
         fin = rms_ci(final**2, np.ones(final.size)) if ok else (math.nan,) * 3
-        cen = rms_ci(*_per_run_sq(frames, ids, quantities["centre error, px"], np.ones(len(frames["run_id"]), bool)))
+        cen = rms_ci(*_per_run_sq(rows, ids, quantities["centre error, px"], np.ones(len(frames["run_id"]), bool)))
         e = study_metrics(rr, scenario=spec.name, seed=spec.seed, options=StudyOptions(**c))["ensemble"]
         if e is None:
             nees_txt, last_txt, inside = "n/a", "n/a", "n/a"
@@ -148,7 +159,7 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
                   "|---|---|---|---|"]  # fmt: skip
         for level in levels:
             ids = [str(r) for r, lv in zip(runs["run_id"], runs[name]) if lv == level]
-            vals = [_fmt_ci(rms_ci(*_per_run_sq(frames, ids, q, all_mask))) for q in quantities.values()]
+            vals = [_fmt_ci(rms_ci(*_per_run_sq(rows, ids, q, all_mask))) for q in quantities.values()]
             lines.append(f"| {level} | {len(ids)} | {vals[0]} | {vals[1]} |")
     plots = []
     for axis, col, scale, unit in (("range", "range_true_m", 1e-6, "10³ km"), ("phase", "phase_rad", 180 / math.pi, "°")):
@@ -162,7 +173,7 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
                 vals = []
                 for b, (lo, hi) in enumerate(bins):
                     m = (frames[col] >= lo) & ((frames[col] <= hi) if b == len(bins) - 1 else (frames[col] < hi))
-                    vals.append(rms_ci(*_per_run_sq(frames, ids, q, m)))
+                    vals.append(rms_ci(*_per_run_sq(rows, ids, q, m)))
                 lines.append(f"| {label(c)} | " + " | ".join(_fmt_ci(v) for v in vals) + " |")
                 mid = np.array([(lo + hi) / 2 * scale for lo, hi in bins])
                 v = np.array(vals)
