@@ -3,14 +3,17 @@ scaling efficiency 1 → 2, the cost per run by stage and the result size per ru
 
 Usage::
 
-    python scripts/bench_study.py [--study datasets/studies/tiny.toml] [--runs 12]
+    python scripts/bench_study.py [--study datasets/studies/tiny.toml] [--runs 12] [--repeats 1]
 
 Each configuration runs the same study (``--runs`` samples × the study's cells) into a fresh directory:
 in this process (1 worker), on a spawned pool of 2 (``--workers 2``) and on a ``distributed.LocalCluster``
 of 2 single-threaded worker processes (``--scheduler``).  Rates are runs per minute of wall time
 (a) over the whole study, start-up included, and (b) in steady state: the runs completed after each
 worker's first sample (its imports and the extraction's one-time tables) over the time they took.
-Efficiency = rate(2) / (2 · rate(1)).  The cost per run (wall and CPU seconds, simulation shared by
+Efficiency = rate(2) / (2 · rate(1)).  With ``--repeats R`` the three configurations run R times in turn
+(so a change of the machine's load hits all of them) and each row is one run; the efficiencies are given per
+repeat and their median.  The Dask cluster is started before its timing (the local pool's start-up is inside
+its whole-study time; the steady-state rates leave start-up out for both).  The cost per run (wall and CPU seconds, simulation shared by
 a sample's cells and replay) comes from ``timings.parquet``; the result size is the bytes under ``DIR``
 (tables, parts, manifest) per run.  The machine is shared: the 1-minute load average is printed before
 each configuration, and CPU seconds per run beside the wall ones.
@@ -53,36 +56,42 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--study", type=Path, default=REPO / "datasets" / "studies" / "tiny.toml")
     parser.add_argument("--runs", type=int, default=12, help="samples per configuration")
+    parser.add_argument("--repeats", type=int, default=1, help="times the three configurations are run in turn")
     args = parser.parse_args()
     spec = load_study(args.study).with_runs(args.runs)
-    rows = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        rows["local, 1 worker"] = _measure(spec, Path(tmp) / "w1", 1, workers=1)
-        rows["local, 2 workers"] = _measure(spec, Path(tmp) / "w2", 2, workers=2)
-        from distributed import LocalCluster
+    rows: list[tuple[int, str, dict]] = []
+    same = True
+    from distributed import LocalCluster
 
-        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-            rows["Dask, 2 workers"] = _measure(spec, Path(tmp) / "dask", 2, scheduler=cluster.scheduler_address)
-        same = all((Path(tmp) / d / f"{t}.parquet").read_bytes() == (Path(tmp) / "w1" / f"{t}.parquet").read_bytes()
-                   for d in ("w2", "dask") for t in ("frames", "runs"))  # fmt: skip
+    for rep in range(args.repeats):
+        with tempfile.TemporaryDirectory() as tmp:
+            rows.append((rep, "local, 1 worker", _measure(spec, Path(tmp) / "w1", 1, workers=1)))
+            rows.append((rep, "local, 2 workers", _measure(spec, Path(tmp) / "w2", 2, workers=2)))
+            with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+                rows.append((rep, "Dask, 2 workers", _measure(spec, Path(tmp) / "dask", 2, scheduler=cluster.scheduler_address)))
+            same &= all((Path(tmp) / d / f"{t}.parquet").read_bytes() == (Path(tmp) / "w1" / f"{t}.parquet").read_bytes()
+                        for d in ("w2", "dask") for t in ("frames", "runs"))  # fmt: skip
     n_runs = spec.runs * len(spec.cells)
     print(f"study {spec.name}: {spec.runs} samples × {len(spec.cells)} cells = {n_runs} runs per configuration; "
           f"{os.cpu_count()} CPUs; tables identical across configurations: {same}\n")
-    print("| configuration | load avg (1 min) at start | wall, s | runs/min (whole study) | runs/min (steady state) | "
+    print("| repeat | configuration | load avg (1 min) at start | wall, s | runs/min (whole study) | runs/min (steady state) | "
           "simulate s/run, wall (CPU) | replay s/run, wall (CPU) | result bytes/run (tables only) |")
-    print("|---|---|---|---|---|---|---|---|")
-    for name, r in rows.items():
-        print(f"| {name} | {r['load']:.1f} | {r['wall']:.1f} | {r['rate']:.1f} | {r['steady']:.1f} | "
+    print("|---|---|---|---|---|---|---|---|---|")
+    for rep, name, r in rows:
+        print(f"| {rep} | {name} | {r['load']:.1f} | {r['wall']:.1f} | {r['rate']:.1f} | {r['steady']:.1f} | "
               f"{r['simulate_s']:.3f} ({r['simulate_cpu_s']:.3f}) | {r['replay_s']:.3f} ({r['replay_cpu_s']:.3f}) | "
               f"{r['size']:.0f} ({r['table_size']:.0f}) |")
-    one = rows["local, 1 worker"]
+    by = {(rep, name): r for rep, name, r in rows}
+    print()
     for name in ("local, 2 workers", "Dask, 2 workers"):
-        r = rows[name]
-        print(f"\nscaling efficiency 1 → 2 ({name}): whole study {r['rate'] / (2 * one['rate']):.2f}, steady state "
-              f"{r['steady'] / (2 * one['steady']):.2f}")
-    sim, rep = one["simulate_s"] * len(spec.cells), one["replay_s"]
-    print(f"\nsimulation reuse: one simulation ({sim:.3f} s) serves {len(spec.cells)} cells; a simulation per run would cost "
-          f"{(sim + rep) / (one['simulate_s'] + rep):.2f}× the time per run (1 worker medians)")
+        whole = [by[rep, name]["rate"] / (2 * by[rep, "local, 1 worker"]["rate"]) for rep in range(args.repeats)]
+        steady = [by[rep, name]["steady"] / (2 * by[rep, "local, 1 worker"]["steady"]) for rep in range(args.repeats)]
+        print(f"scaling efficiency 1 → 2 ({name}): whole study {', '.join(f'{x:.2f}' for x in whole)} (median {np.median(whole):.2f}); "
+              f"steady state {', '.join(f'{x:.2f}' for x in steady)} (median {np.median(steady):.2f})")
+    one = by[0, "local, 1 worker"]
+    sim, rep_s = one["simulate_cpu_s"] * len(spec.cells), one["replay_cpu_s"]
+    print(f"\nsimulation reuse: one simulation ({sim:.3f} s CPU) serves {len(spec.cells)} cells; a simulation per run would cost "
+          f"{(sim + rep_s) / (one['simulate_cpu_s'] + rep_s):.2f}× the CPU per run (repeat 0, 1 worker medians)")
 
 
 if __name__ == "__main__":
