@@ -13,7 +13,10 @@ worker's first sample (its imports and the extraction's one-time tables) over th
 Efficiency = rate(2) / (2 · rate(1)).  With ``--repeats R`` the three configurations run R times in turn
 (so a change of the machine's load hits all of them) and each row is one run; the efficiencies are given per
 repeat and their median.  The Dask cluster is started before its timing (the local pool's start-up is inside
-its whole-study time; the steady-state rates leave start-up out for both).  The cost per run (wall and CPU seconds, simulation shared by
+its whole-study time; the steady-state rates leave start-up out for both).  The CPU-bound efficiency,
+CPU s per run with 1 worker / with 2, is what the wall-clock efficiency becomes on two otherwise idle
+cores (start-up aside): with the kernel's autogroup scheduling all processes of one session share one
+CPU share, so on a machine busy with other sessions a second worker process gains no CPU time.  The cost per run (wall and CPU seconds, simulation shared by
 a sample's cells and replay) comes from ``timings.parquet``; the result size is the bytes under ``DIR``
 (tables, parts, manifest) per run.  The machine is shared: the 1-minute load average is printed before
 each configuration, and CPU seconds per run beside the wall ones.
@@ -52,6 +55,11 @@ def _measure(spec, out: Path, n_workers: int, **kwargs) -> dict:
             **{k: float(np.median(v)) for k, v in timings.items() if k.endswith("_s")}}
 
 
+def _cpu(r: dict) -> float:
+    """CPU seconds per run (its simulation share + its replay, medians)."""
+    return r["simulate_cpu_s"] + r["replay_cpu_s"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--study", type=Path, default=REPO / "datasets" / "studies" / "tiny.toml")
@@ -86,8 +94,10 @@ def main() -> None:
     for name in ("local, 2 workers", "Dask, 2 workers"):
         whole = [by[rep, name]["rate"] / (2 * by[rep, "local, 1 worker"]["rate"]) for rep in range(args.repeats)]
         steady = [by[rep, name]["steady"] / (2 * by[rep, "local, 1 worker"]["steady"]) for rep in range(args.repeats)]
+        cpu = [_cpu(by[rep, "local, 1 worker"]) / _cpu(by[rep, name]) for rep in range(args.repeats)]
         print(f"scaling efficiency 1 → 2 ({name}): whole study {', '.join(f'{x:.2f}' for x in whole)} (median {np.median(whole):.2f}); "
-              f"steady state {', '.join(f'{x:.2f}' for x in steady)} (median {np.median(steady):.2f})")
+              f"steady state {', '.join(f'{x:.2f}' for x in steady)} (median {np.median(steady):.2f}); "
+              f"CPU-bound (CPU s/run of 1 worker / of 2) {', '.join(f'{x:.2f}' for x in cpu)} (median {np.median(cpu):.2f})")
     one = by[0, "local, 1 worker"]
     sim, rep_s = one["simulate_cpu_s"] * len(spec.cells), one["replay_cpu_s"]
     print(f"\nsimulation reuse: one simulation ({sim:.3f} s CPU) serves {len(spec.cells)} cells; a simulation per run would cost "
