@@ -148,6 +148,13 @@ def _fail(file: str, key: str, value: Any, problem: str) -> StudyError:
     return StudyError(f"{file}: {key} = {json.dumps(value, default=str)} {problem}")
 
 
+def _check_known(file: str, where: str, data: dict, known: tuple[str, ...]) -> None:
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        key = f"{where}.{unknown[0]}" if where else unknown[0]
+        raise _fail(file, key, data[unknown[0]], f"is not a known key (known: {', '.join(known)})")
+
+
 def _dispersion(file: str, key: str, value: Any) -> Dispersion:
     where = f"dispersions.{json.dumps(key)}"
     if not isinstance(value, dict) or len(value) != 1 or next(iter(value)) not in DISTRIBUTIONS:
@@ -178,13 +185,11 @@ def parse_study(text: str, *, source: str) -> StudySpec:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise StudyError(f"{file}: not valid TOML: {exc}") from None
-    for k in sorted(set(data) - {"study", "factors", "dispersions"}):
-        raise _fail(file, k, data[k], "is not a known table (known: study, factors, dispersions)")
+    _check_known(file, "", data, ("study", "factors", "dispersions"))
     study = data.get("study")
     if not isinstance(study, dict) or "scenario" not in study:
         raise StudyError(f"{file}: [study] with scenario = \"PATH\" is required")
-    for k in sorted(set(study) - {"name", "scenario", "runs", "seed", "overrides"}):
-        raise _fail(file, f"study.{k}", study[k], "is not a known key (known: name, scenario, runs, seed, overrides)")
+    _check_known(file, "study", study, ("name", "scenario", "runs", "seed", "overrides"))
     path = (Path(source).parent / study["scenario"]).resolve()
     try:
         scenario_text = path.read_text(encoding="utf-8")
@@ -200,7 +205,11 @@ def parse_study(text: str, *, source: str) -> StudySpec:
     overrides = study.get("overrides", {})
     if not isinstance(overrides, dict):
         raise _fail(file, "study.overrides", overrides, "must be a table of dotted scenario keys")
-    factors_in = data.get("factors", {})
+    factors_in, dispersions_in = data.get("factors", {}), data.get("dispersions", {})
+    for where, table in (("factors", factors_in), ("dispersions", dispersions_in)):
+        if not isinstance(table, dict):
+            raise _fail(file, where, table, "must be a table")
+    _check_known(file, "factors", factors_in, tuple(FACTORS))
     factors = []
     for name in FACTORS:
         levels = factors_in.get(name, ["du"] if name == "method" else ["horizon"])
@@ -210,9 +219,7 @@ def parse_study(text: str, *, source: str) -> StudySpec:
             if level not in FACTORS[name]:
                 raise _fail(file, f"factors.{name}", level, f"is not one of {', '.join(FACTORS[name])}")
         factors.append((name, tuple(levels)))
-    for k in sorted(set(factors_in) - set(FACTORS)):
-        raise _fail(file, f"factors.{k}", factors_in[k], f"is not a known factor (known: {', '.join(FACTORS)})")
-    dispersions = tuple(_dispersion(file, k, v) for k, v in sorted(data.get("dispersions", {}).items()))
+    dispersions = tuple(_dispersion(file, k, v) for k, v in sorted(dispersions_in.items()))
     spec = StudySpec(str(study.get("name", Path(source).stem)), str(source), str(path), scenario_text, runs, seed,
                      tuple(sorted(overrides.items())), tuple(factors), dispersions)
     spec.scenario(0, nominal=True)  # a bad override or dispersion key fails here, with the scenario loader's message

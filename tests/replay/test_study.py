@@ -104,9 +104,13 @@ def test_study_file_draws_are_seeded_per_sample_and_key(tmp_path):
                          ('"optics.nope" = { uniform = [0.5, 1.0] }\n', r"optics.nope = 0.\d+ is not a known key")):
         with pytest.raises(ScenarioError, match=match):
             _spec(tmp_path, extra=extra)
-    bad = _study(tmp_path).read_text().replace('"mortari", "zhang"', '"mortari", "sobel"')
-    with pytest.raises(StudyError, match=r"factors.method = \"sobel\" is not one of"):
-        parse_study(bad, source=str(tmp_path / "study.toml"))
+    text, source = _study(tmp_path).read_text(), str(tmp_path / "study.toml")
+    for old, new, match in (('"mortari", "zhang"', '"mortari", "sobel"', r'factors.method = "sobel" is not one of'),
+                            ("seed = 70", "seed = 70\nrepeats = 2", r"study.repeats = 2 is not a known key"),
+                            ('measurement = ["horizon"]', 'measurement = ["horizon"]\nphotometric = [true]', "factors.photometric"),
+                            ('runs = 4', 'runs = 0', r"study.runs = 0 must be an integer >= 1")):
+        with pytest.raises(StudyError, match=match):
+            parse_study(text.replace(old, new), source=source)
 
 
 def test_in_memory_replay_gives_the_rows_of_the_written_dataset(tmp_path):
