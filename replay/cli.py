@@ -16,6 +16,7 @@ COMMANDS = {
     "montecarlo": ("replay.montecarlo_cmd", "Monte Carlo study: N noisy simulations of a scenario, replayed, ensemble statistics"),
     "export": ("replay.export_cmd", "write dataset frames as 16-bit PNG/TIFF + camera JSON + geometry JSON"),
     "ingest": ("replay.ingest_cmd", "real images with table, SPICE, FITS or PDS geometry into an MCAP dataset"),
+    "study": ("replay.study_cmd", "accuracy study: dispersed scenarios × methods × models, local or Dask, resumable, Parquet"),
 }
 
 
