@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from opnav.limb import ExtractionConfig, extract
+from opnav.measure.pipeline import Photometry, measure_image
 from opnav.measure.reflectance_fit import estimate_law
+from opnav.photometry import ReflectanceLaw
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.sim.render import SurfaceConfig
 
@@ -39,3 +41,19 @@ def test_estimate_recovers_the_rendered_law(surface, name, parameter, value):
 def test_a_tiny_disk_gives_no_estimate():
     est = _estimate(SurfaceConfig(), radius_px=8.0)
     assert not est and est.code == "too_few_points"
+
+
+def test_law_fitted_with_the_corrected_position_on_a_lambert_full_disk():
+    """At zero phase a Lambert limb fades as √depth and a small lunar-Lambert floor moves the edge: the law fitted
+    with the raw limb's position (0.1 px small here) came out L = 0.0125 and the corrected radius 0.1 px off the
+    law-given one; fitted again with the corrected position it is the given law's radius within 0.01 px."""
+    sc = build(LimbScenario("t_lambert_full", size=640, radius_px=250.0, center_px=(320.3, 318.6), phase_deg=0.0,
+                            surface=SurfaceConfig(reflectance="lambert")))
+    img = noisy_image(sc, 0)
+    radius = {}
+    for name, ph in (("estimated", Photometry()), ("given", Photometry(law=ReflectanceLaw("lambert")))):
+        fm = measure_image(0, img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                           sun_dir_cam=sc.sun_dir_cam, photometry=ph)
+        assert fm.photometry == name, fm.photometry
+        radius[name] = float(np.sqrt(np.prod(fm.extraction.fit.ellipse.semi_axes_px)))
+    assert abs(radius["estimated"] - radius["given"]) < 0.01, radius
