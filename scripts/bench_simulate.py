@@ -11,6 +11,12 @@ Accuracy section (``accuracy``): for the same scenes at 1024², the largest limb
 error against dense sampling of the exact conic, and the pixel-signal and centroid errors of
 the default and the scenario sampling against a finely sampled reference.
 
+Profile section (``profile``): where a 1024² frame's CPU time goes, in the same run — the render's
+sampling tiers (pixels, samples, CPU and ns per sample of each ``_accumulate`` call), the stages of
+``render_frame`` (classification, tracing, PSF, stars, sensor), the sensor's random draws, and a
+cProfile table (CPU clock, ranked by own time); every row also as a ratio to one plain numpy pass
+over a 1024² float64 image (``a * 1.0001``), a yardstick that scales with the machine's load.
+
 End-to-end section (``simulate``): ``datasets/default.toml`` (or ``--scenario``) through
 ``opnav.sim.simulator.simulate`` and ``opnav.mcap_format.write_dataset`` into a temporary file, as
 ``opnav simulate`` does; median of ``--sim-repeats`` runs, with the per-frame render cost, the
@@ -23,6 +29,9 @@ Run ``python scripts/bench_simulate.py`` (add ``--quick`` for one repeat at 1024
 from __future__ import annotations
 
 import argparse
+import cProfile
+import os
+import pstats
 import statistics
 import sys
 import tempfile
@@ -40,6 +49,7 @@ from opnav.sim import simulator
 from opnav.sim.simulator import dataset_info, plan_simulation, simulate, simulate_frame
 from opnav.camera import Camera
 from opnav.geometry import conic_residual, limb_truth
+from opnav.sim import render
 from opnav.sim.render import AU_M, OpticsConfig, SurfaceConfig, _accumulate, _scene, render_coverage, render_frame, render_signal
 from opnav.sim.sensor import SensorConfig, apply_sensor
 from opnav.sim.starfield import random_catalog
@@ -108,6 +118,88 @@ def render_section(sizes: list[int], repeats: int) -> None:
                                                      exposure_s=SENSOR.exposure_s), 1)
     print(f"\nBrute force, 1024² full disk, every pixel at {n}×{n} samples (1 run, CPU): {brute:.2f} s; "
           f"box + adaptive sampling (render_signal, 1 run, CPU): {adaptive:.3f} s — {brute / adaptive:.0f}× less.\n")
+
+
+def _load() -> str:
+    return " / ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def _numpy_pass_cpu(repeats: int = 20) -> float:
+    """CPU s of one plain numpy pass over a 1024² float64 image (the yardstick of the profile)."""
+    a = np.random.default_rng(0).random((1024, 1024))
+    return _median_time(lambda: a * 1.0001, repeats)[1]
+
+
+TIER_NAMES = {(True, "supersample"): "interior", (True, "near"): "near-limb band", (True, "limb"): "terminator",
+              (False, "limb"): "limb band"}
+
+
+def profile_section(repeats: int) -> None:
+    """Per-tier and per-stage CPU of a 1024² full-disk frame and a cProfile table, with the numpy yardstick."""
+    dirs, mags = random_catalog(4000, seed=1, mag_min=-7.0, mag_max=-3.0)
+    yard = _numpy_pass_cpu()
+    print(f"## CPU profile of one 1024² frame (load average {_load()})\n")
+    print(f"Yardstick: one numpy pass over a 1024² float64 image = {1e3 * yard:.2f} ms CPU (median of 20).\n")
+    for label, phase in SCENES.items():
+        cam, R, r, sun = scene(1024, phase)
+        tiers: list[tuple[int, bool, int, float]] = []
+        accumulate = render._accumulate
+
+        def timed_accumulate(camera, sc, cols, rows, n, **kw):
+            c0 = time.process_time()
+            out = accumulate(camera, sc, cols, rows, n, **kw)
+            tiers.append((n, kw.get("interior", False), cols.size, time.process_time() - c0))
+            return out
+
+        def frame():
+            return render_frame(cam, BODY, R, r, sun, AU_M, surface=SURFACE, optics=OPTICS, sensor=SENSOR,
+                                rng=np.random.default_rng(0), stars_dir_cam=dirs, stars_mag=mags)
+
+        signal = frame().signal_e  # also warms the caches (texture lattice, hot-pixel map)
+        runs = []
+        with mock.patch.object(render, "_accumulate", timed_accumulate):
+            for _ in range(repeats):
+                tiers.clear()
+                _, total = _median_time(frame, 1)
+                runs.append((total, list(tiers)))
+        total, tier_rows = sorted(runs, key=lambda x: x[0])[len(runs) // 2]
+        _, sensor = _median_time(lambda: apply_sensor(signal, SENSOR, np.random.default_rng(0)), repeats)
+        rng = np.random.default_rng(0)
+        _, poisson = _median_time(lambda: rng.poisson(signal), repeats)
+        _, normal = _median_time(lambda: rng.normal(0.0, SENSOR.read_noise_e, size=signal.shape), repeats)
+        traced = sum(t for *_, t in tier_rows)
+        print(f"### {label}: render_frame {1e3 * total:.0f} ms CPU (median of {repeats}) = "
+              f"{total / yard:.0f} numpy passes\n")
+        print("| stage / tier | pixels | samples | CPU ms | ns per sample | share of frame | numpy passes |")
+        print("|---|---|---|---|---|---|---|")
+        for n, interior, px, t in tier_rows:
+            kind = "limb" if n == OPTICS.limb_supersample else ("supersample" if n == OPTICS.supersample else "near")
+            name = TIER_NAMES.get((interior, kind), f"n={n}")
+            print(f"| trace: {name} ({n}×{n}) | {px} | {px * n * n} | {1e3 * t:.1f} | {1e9 * t / (px * n * n):.0f} |"
+                  f" {t / total:.1%} | {t / yard:.0f} |")
+        rest = total - traced - sensor
+        print(f"| classification, PSF blur, stars (rest of render_signal) | | | {1e3 * rest:.1f} | | {rest / total:.1%} |"
+              f" {rest / yard:.0f} |")
+        print(f"| sensor model (apply_sensor) | {signal.size} | | {1e3 * sensor:.1f} | | {sensor / total:.1%} |"
+              f" {sensor / yard:.0f} |")
+        print(f"| of which Poisson draws / read-noise draws | | | {1e3 * poisson:.1f} / {1e3 * normal:.1f} | | "
+              f"{poisson / total:.1%} / {normal / total:.1%} | {poisson / yard:.0f} / {normal / yard:.0f} |\n")
+    cam, R, r, sun = scene(1024, 20.0)
+    prof = cProfile.Profile(time.process_time)
+    prof.enable()
+    for _ in range(repeats):
+        render_frame(cam, BODY, R, r, sun, AU_M, surface=SURFACE, optics=OPTICS, sensor=SENSOR,
+                     rng=np.random.default_rng(0), stars_dir_cam=dirs, stars_mag=mags)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    rows = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:14]
+    print(f"### cProfile, full disk, {repeats} frames (CPU clock, own time per frame)\n")
+    print("| function | calls per frame | own CPU ms per frame | cumulative CPU ms per frame |")
+    print("|---|---|---|---|")
+    for (file, line, fn), (_, ncalls, tottime, cumtime, _) in rows:
+        where = f"{Path(file).name}:{line} {fn}" if line else fn
+        print(f"| `{where}` | {ncalls / repeats:.0f} | {1e3 * tottime / repeats:.1f} | {1e3 * cumtime / repeats:.1f} |")
+    print()
 
 
 def _dense_coverage(conic, cols, rows, n=256):
@@ -227,8 +319,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sizes", type=int, nargs="+", default=[1024, 2048], help="image widths (square images)")
     p.add_argument("--repeats", type=int, default=5, help="runs per timing (median reported)")
     p.add_argument("--quick", action="store_true", help="one repeat at 1024² only, no accuracy section")
-    p.add_argument("--sections", nargs="+", default=["render", "accuracy", "simulate"],
-                   choices=["render", "accuracy", "simulate"])
+    p.add_argument("--sections", nargs="+", default=["render", "profile", "accuracy", "simulate"],
+                   choices=["render", "profile", "accuracy", "simulate"])
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario of the simulate section")
     p.add_argument("--sim-repeats", type=int, default=3, help="end-to-end runs of the simulate section (median)")
     args = p.parse_args(argv)
@@ -236,6 +328,8 @@ def main(argv: list[str] | None = None) -> int:
         args.sizes, args.repeats, args.sections = [1024], 1, ["render"]
     if "render" in args.sections:
         render_section(args.sizes, args.repeats)
+    if "profile" in args.sections:
+        profile_section(args.repeats)
     if "accuracy" in args.sections:
         accuracy_section()
     if "simulate" in args.sections:

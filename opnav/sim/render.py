@@ -411,14 +411,18 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
     lit = np.flatnonzero(cov > 0)
     if lit.size == 0:
         return out
-    x, y, det, f, b, cov = x[lit], y[lit], det[lit], f[lit], b[lit], cov[lit]
+    if lit.size < u.size:  # every sample of most batches is lit: no gathers then
+        x, y, det, f, b, cov = x[lit], y[lit], det[lit], f[lit], b[lit], cov[lit]
     rx, ry, rz, mu0, mu, dn, _ = _surface(scene, x, y, f, b)
     sun = scene.sun
     phase = np.arccos(np.clip(-(x * sun[0] + y * sun[1] + sun[2]) / dn, -1.0, 1.0))
     albedo = scene.surface.albedo if scene.texture is None else _albedo(scene, rx, ry, rz)
     i_over_f = scene.surface.law.radiance_factor(mu0, mu, phase, albedo)
     omega = (h * h) * det / (dn * dn * dn * camera.fx * camera.fy)  # eq. (3): cos³θ = 1/|d|³
-    out[lit] = i_over_f * (scene.e_per_if_sr * omega * cov)
+    w = i_over_f * (scene.e_per_if_sr * omega * cov)
+    if lit.size == u.size:
+        return w
+    out[lit] = w
     return out
 
 
@@ -428,10 +432,14 @@ def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
     Rays that just miss are taken at their closest approach, projected radially onto the surface."""
     a = (b * b - f) / scene.c  # dᵀAd, from f = b² − a·c
     hit = f >= 0
-    t = np.where(hit, (b - np.sqrt(np.maximum(f, 0.0))) / a, b / a)  # near root, or closest approach
+    all_hit = bool(np.all(hit))
+    if all_hit:  # interior batches: the near root only
+        t = (b - np.sqrt(f)) / a
+    else:
+        t = np.where(hit, (b - np.sqrt(np.maximum(f, 0.0))) / a, b / a)  # near root, or closest approach
     r, A = scene.r, scene.A
     rx, ry, rz = t * x - r[0], t * y - r[1], t - r[2]
-    if not np.all(hit):
+    if not all_hit:
         k = np.where(hit, 1.0, 1.0 / np.sqrt(
             A[0, 0] * rx * rx + A[1, 1] * ry * ry + A[2, 2] * rz * rz
             + 2.0 * (A[0, 1] * rx * ry + A[0, 2] * rx * rz + A[1, 2] * ry * rz)))
