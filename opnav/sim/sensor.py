@@ -134,13 +134,14 @@ def hot_pixel_map(shape: tuple[int, int], sensor: SensorConfig) -> F64:
     return hot
 
 
-def cosmic_ray_electrons(shape: tuple[int, int], sensor: SensorConfig, rng: np.random.Generator) -> F64:
-    """Charge (H, W) deposited by this frame's cosmic rays (eq. 3): Poisson(``cosmic_rays_per_frame``)
-    straight tracks, each with an exponential total charge spread evenly along its length."""
-    out = np.zeros(shape)
+def cosmic_ray_hits(shape: tuple[int, int], sensor: SensorConfig,
+                    rng: np.random.Generator) -> tuple[NDArray[np.intp], F64]:
+    """Flat pixel indices (unique, sorted) and charge of this frame's cosmic rays (eq. 3):
+    Poisson(``cosmic_rays_per_frame``) straight tracks, each with an exponential total charge spread
+    evenly along its length; a pixel several track samples fall in gets their sum."""
     n = int(rng.poisson(sensor.cosmic_rays_per_frame))
     if n == 0:
-        return out
+        return np.empty(0, dtype=np.intp), np.empty(0)
     h, w = shape
     start = rng.uniform([-0.5, -0.5], [w - 0.5, h - 0.5], size=(n, 2))
     length = rng.uniform(0.0, sensor.cosmic_ray_max_length_px, size=n)
@@ -153,7 +154,17 @@ def cosmic_ray_electrons(shape: tuple[int, int], sensor: SensorConfig, rng: np.r
     v = start[track, 1] + frac * length[track] * np.sin(angle[track])
     col, row = np.rint(u).astype(int), np.rint(v).astype(int)
     inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-    np.add.at(out, (row[inside], col[inside]), (charge / steps)[track][inside])
+    pixels, which = np.unique(row[inside] * w + col[inside], return_inverse=True)
+    deposit = np.zeros(pixels.size)
+    np.add.at(deposit, which, (charge / steps)[track][inside])  # in track order, as onto a zero image
+    return pixels, deposit
+
+
+def cosmic_ray_electrons(shape: tuple[int, int], sensor: SensorConfig, rng: np.random.Generator) -> F64:
+    """Charge (H, W) deposited by this frame's cosmic rays, :func:`cosmic_ray_hits` as an image."""
+    out = np.zeros(shape)
+    pixels, deposit = cosmic_ray_hits(shape, sensor, rng)
+    out.flat[pixels] = deposit
     return out
 
 
@@ -185,13 +196,19 @@ def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Gener
         raise ValueError("signal_e must be finite and non-negative electrons")
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    e = s + sensor.dark_current_e_per_s * sensor.exposure_s  # eq. (1)
+    e = np.ascontiguousarray(s + sensor.dark_current_e_per_s * sensor.exposure_s)  # eq. (1); C order for the flat view
     e.flat[hot_pixel_indices(tuple(s.shape), sensor)] += sensor.hot_pixel_e
-    if sensor.shot_noise:
-        e = rng.poisson(e).astype(np.float64)  # eq. (2)
-    e += cosmic_ray_electrons(s.shape, sensor, rng)  # eq. (3)
+    flat = e.reshape(-1)
+    if sensor.shot_noise:  # eq. (2); a zero mean draws nothing from the generator, so only the lit pixels are drawn
+        lit = np.flatnonzero(flat)
+        flat[lit] = rng.poisson(flat[lit])
+    pixels, deposit = cosmic_ray_hits(s.shape, sensor, rng)  # eq. (3)
+    flat[pixels] += deposit
     np.minimum(e, sensor.full_well_e, out=e)  # eq. (4)
     if sensor.read_noise_e > 0:
         e += rng.normal(0.0, sensor.read_noise_e, size=e.shape)  # eq. (5)
-    dn = np.rint(e / sensor.gain_e_per_dn + sensor.bias_dn)  # eq. (6)
-    return np.clip(dn, 0, sensor.max_dn).astype(np.uint16)
+    e /= sensor.gain_e_per_dn  # eq. (6), in place
+    e += sensor.bias_dn
+    np.rint(e, out=e)
+    np.clip(e, 0, sensor.max_dn, out=e)
+    return e.astype(np.uint16)

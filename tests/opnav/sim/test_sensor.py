@@ -71,3 +71,32 @@ def test_bad_signal_is_rejected():
         apply_sensor(np.zeros(5), SensorConfig(), np.random.default_rng(0))
     with pytest.raises(ValueError, match="signal_e"):
         apply_sensor(-np.ones((4, 4)), SensorConfig(), np.random.default_rng(0))
+
+
+
+def _dense_sensor(signal, sensor, rng, *, cosmic=True):
+    """Eqs. (1)-(6) written densely: Poisson of every pixel, a full cosmic-ray image."""
+    from opnav.sim.sensor import cosmic_ray_electrons, hot_pixel_indices
+
+    e = signal.copy()
+    e.flat[hot_pixel_indices(signal.shape, sensor)] += sensor.hot_pixel_e
+    e = rng.poisson(e).astype(np.float64)
+    hits = cosmic_ray_electrons(signal.shape, sensor, rng)
+    e = e + hits if cosmic else e
+    e = np.minimum(e, sensor.full_well_e) + rng.normal(0.0, sensor.read_noise_e, size=e.shape)
+    return np.clip(np.rint(e / sensor.gain_e_per_dn + sensor.bias_dn), 0, sensor.max_dn).astype(np.uint16)
+
+
+def test_sparse_shot_noise_and_cosmic_rays_equal_the_dense_draws():
+    """apply_sensor draws Poisson noise only for non-zero means (a zero mean draws nothing) and adds
+    cosmic rays pixel-sparse; its bytes equal the dense formulation, also for a Fortran-ordered signal."""
+    from opnav.sim.sensor import apply_sensor
+
+    sensor = SensorConfig(hot_pixel_fraction=1e-3, cosmic_rays_per_frame=30.0, bits=16)
+    signal = np.zeros((64, 80))
+    signal[10:40, 20:60] = np.random.default_rng(1).uniform(0.0, 5000.0, (30, 40))
+    signal[50, 5] = 3.5  # a faint pixel (Poisson's small-mean branch)
+    dense = _dense_sensor(signal, sensor, np.random.default_rng(9))
+    assert not np.array_equal(dense, _dense_sensor(signal, sensor, np.random.default_rng(9), cosmic=False))
+    for sig in (signal, np.asfortranarray(signal)):
+        np.testing.assert_array_equal(apply_sensor(sig, sensor, np.random.default_rng(9)), dense)
