@@ -579,8 +579,10 @@ def _centre_lighting(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray
     return night.astype(bool), term.astype(bool)
 
 
-def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, *, coverage_only: bool) -> F64:
-    """Body signal on the image extended by ``pad`` px per side, (H + 2 pad, W + 2 pad), unblurred.
+def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, *,
+                 coverage_only: bool) -> tuple[F64, tuple[slice, slice] | None]:
+    """Body signal on the image extended by ``pad`` px per side, (H + 2 pad, W + 2 pad), unblurred, and
+    the window of that canvas (rows, cols) holding the traced box grown by ``pad`` px (None: nothing traced).
 
     Classification runs on blocks of ``BLOCK_PX``² pixels first: a block whose centre lies deep
     inside (s ≥ 2(near_limb_band_px + B/√2)) or well outside (s ≤ −(limb_band_px + B/√2); eq. 1
@@ -589,7 +591,7 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     canvas = np.zeros((camera.height + 2 * pad, camera.width + 2 * pad))
     u0, u1, v0, v1 = _box(camera, scene, pad, optics.limb_band_px + 1.0)
     if u0 >= u1 or v0 >= v1:
-        return canvas
+        return canvas, None
     cols, rows = (g.ravel() for g in np.meshgrid(np.arange(u0, u1), np.arange(v0, v1)))
     try:
         minor = conic_to_ellipse(limb_conic(camera, scene.A, scene.r)).semi_axes_px[1]
@@ -637,7 +639,8 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
             w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only,
                             interior=interior)
             canvas[rows[mask] + pad, cols[mask] + pad] = w
-    return canvas
+    window = (slice(max(v0, 0), min(v1 + 2 * pad, canvas.shape[0])), slice(max(u0, 0), min(u1 + 2 * pad, canvas.shape[1])))
+    return canvas, window
 
 
 def render_coverage(
@@ -661,7 +664,7 @@ def render_coverage(
     optics = OpticsConfig() if optics is None else optics
     scene = _scene(camera, body, R_cam_from_body, r_cam_m, np.array([0.0, 0.0, -1.0]), AU_M, SurfaceConfig(),
                    optics, 1.0, 1.0)
-    return _render_body(camera, scene, optics, 0, coverage_only=True)
+    return _render_body(camera, scene, optics, 0, coverage_only=True)[0]
 
 
 def _stars(camera: Camera, scene: _Scene, optics: OpticsConfig, exposure_s: float, qe: float,
@@ -756,10 +759,11 @@ def render_signal(
                    exposure_s, quantum_efficiency)
     sigma = optics.psf_sigma_px
     pad = int(np.ceil(PSF_TRUNCATE_SIGMAS * sigma)) if sigma > 0 else 0
-    canvas = _render_body(camera, scene, optics, pad, coverage_only=False)
-    if sigma > 0:
+    canvas, window = _render_body(camera, scene, optics, pad, coverage_only=False)
+    if sigma > 0 and window is not None:  # the canvas is zero outside the window, so only the window is blurred
         k = 2 * pad + 1
-        canvas = cv2.GaussianBlur(canvas, (k, k), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_CONSTANT)
+        canvas[window] = cv2.GaussianBlur(canvas[window], (k, k), sigmaX=sigma, sigmaY=sigma,
+                                          borderType=cv2.BORDER_CONSTANT)
     signal = np.ascontiguousarray(canvas[pad:pad + camera.height, pad:pad + camera.width])
     if stars_dir_cam is None:
         if stars_mag is not None:
