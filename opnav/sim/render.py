@@ -301,12 +301,12 @@ def _albedo(scene: _Scene, rx: F64, ry: F64, rz: F64) -> F64:
     s, lat = scene.surface, scene.texture
     Rm = scene.R_cam_from_body  # v_body = Rᵀ v_cam
     n = lat.shape[0]
-    to_index = (n - 1) / (2.0 * TEXTURE_EXTENT * scene.max_radius_m)
+    to_index = Rm * ((n - 1) / (2.0 * TEXTURE_EXTENT * scene.max_radius_m))  # camera m → lattice cells
     half = 0.5 * (n - 1)
     base = 0
     frac = []
     for j, stride in enumerate((n * n, n, 1)):
-        c = (rx * Rm[0, j] + ry * Rm[1, j] + rz * Rm[2, j]) * to_index + half
+        c = rx * to_index[0, j] + ry * to_index[1, j] + rz * to_index[2, j] + half
         np.clip(c, 0.0, n - 1.0, out=c)
         k = np.minimum(c.astype(np.intp), n - 2)
         frac.append(c - k)
@@ -471,7 +471,9 @@ def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
     dn = np.sqrt(x * x + y * y + 1.0)
     sun = scene.sun
     mu0 = (nx * sun[0] + ny * sun[1] + nz * sun[2]) * inv_n
-    mu = np.maximum(-(nx * x + ny * y + nz) * inv_n / dn, 1e-12)  # limb samples: mu → 0⁺
+    # −n·d = b − t·dᵀAd = √f at the near root: no cancellation as mu → 0⁺ at the limb
+    cos_e = np.sqrt(f) if all_hit else -(nx * x + ny * y + nz)
+    mu = np.maximum(cos_e * inv_n / dn, 1e-12)
     return rx, ry, rz, mu0, mu, dn, t
 
 
