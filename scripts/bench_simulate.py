@@ -23,6 +23,10 @@ End-to-end section (``simulate``): ``datasets/default.toml`` (or ``--scenario``)
 part of it spent on the Cramér–Rao bound of the body (``opnav.sim.simulator.frame_bound``), the
 MCAP write cost and the sensor-model floor timed in the same run.
 
+``--against REV`` adds, to the render rows, the renderer and sensor model of git revision REV (loaded
+from ``git show``), timed interleaved with the current ones, with the largest signal difference in DN
+and whether the images are byte-identical.
+
 Run ``python scripts/bench_simulate.py`` (add ``--quick`` for one repeat at 1024² only).
 """
 
@@ -33,9 +37,11 @@ import cProfile
 import os
 import pstats
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
+import types
 from dataclasses import replace
 from unittest import mock
 from pathlib import Path
@@ -88,27 +94,71 @@ def _median_time(fn, repeats: int) -> tuple[float, float]:
     return statistics.median(wall), statistics.median(cpu)
 
 
-def render_section(sizes: list[int], repeats: int) -> None:
+def _module_at(rev: str, path: str, name: str) -> types.ModuleType:
+    """Module ``path`` of this repository as of git revision ``rev``, loaded under ``name`` (the reference
+    renderer that the ``--against`` rows time and compare with)."""
+    root = Path(__file__).resolve().parents[1]
+    src = subprocess.run(["git", "-C", str(root), "show", f"{rev}:{path}"], check=True, capture_output=True,
+                         text=True).stdout
+    mod = types.ModuleType(name)
+    sys.modules[name] = mod
+    exec(compile(src, f"{rev}:{path}", "exec"), mod.__dict__)
+    return mod
+
+
+def reference_render_frame(rev: str):
+    """``render_frame`` of revision ``rev`` (its render.py with its sensor.py), taking this tree's configs."""
+    old_render = _module_at(rev, "opnav/sim/render.py", "_reference_render")
+    old_sensor = _module_at(rev, "opnav/sim/sensor.py", "_reference_sensor")
+    old_render.SurfaceConfig, old_render.OpticsConfig = SurfaceConfig, OpticsConfig
+    old_render.apply_sensor = old_sensor.apply_sensor
+    return old_render.render_frame
+
+
+def render_section(sizes: list[int], repeats: int, against: str | None) -> None:
     dirs, mags = random_catalog(4000, seed=1, mag_min=-7.0, mag_max=-3.0)
-    print("## Render throughput (render_frame: trace + PSF + stars + sensor)\n")
+    reference = None if against is None else reference_render_frame(against)
+    print(f"## Render throughput (render_frame: trace + PSF + stars + sensor; load average {_load()})\n")
     print(f"median of {repeats} runs; optics supersample={OPTICS.supersample}, "
-          f"limb_supersample={OPTICS.limb_supersample}; textured lunar-Lambert; 4000-star sky\n")
-    print("| image | scene | render_frame wall s | frames/s (wall) | CPU s | frames/s (CPU) | sensor-only CPU s |"
-          " render / sensor (CPU) |")
-    print("|---|---|---|---|---|---|---|---|")
+          f"limb_supersample={OPTICS.limb_supersample}; textured lunar-Lambert; 4000-star sky. "
+          "numpy passes: CPU per frame over the CPU of one `a * 1.0001` pass over a float64 image of the same size"
+          + ("" if against is None else f"; reference: `render_frame` of revision {against}, timed interleaved") + "\n")
+    head = "| image | scene | wall s | frames/s (wall) | CPU s | frames/s (CPU) | numpy passes | sensor-only CPU s |"
+    rule = "|---|---|---|---|---|---|---|---|"
+    if reference is not None:
+        head += f" {against} CPU s | speed-up (CPU) | max signal difference DN | image bytes equal |"
+        rule += "---|---|---|---|"
+    print(head)
+    print(rule)
     for w in sizes:
+        a = np.random.default_rng(0).random((w, w))
+        _, yard = _median_time(lambda: a * 1.0001, 20)
         for label, phase in SCENES.items():
             cam, R, r, sun = scene(w, phase)
 
-            def frame():
-                return render_frame(cam, BODY, R, r, sun, AU_M, surface=SURFACE, optics=OPTICS, sensor=SENSOR,
-                                    rng=np.random.default_rng(0), stars_dir_cam=dirs, stars_mag=mags)
+            def frame(fn=render_frame):
+                return fn(cam, BODY, R, r, sun, AU_M, surface=SURFACE, optics=OPTICS, sensor=SENSOR,
+                          rng=np.random.default_rng(0), stars_dir_cam=dirs, stars_mag=mags)
 
-            frame()  # warm caches
-            t, c = _median_time(frame, repeats)
+            now = frame()  # warm caches
+            wall, cpu, ref_cpu = [], [], []
+            for _ in range(repeats):
+                t, c = _median_time(frame, 1)
+                wall.append(t)
+                cpu.append(c)
+                if reference is not None:
+                    ref_cpu.append(_median_time(lambda: frame(reference), 1)[1])
+            t, c = statistics.median(wall), statistics.median(cpu)
             sig = np.full((w, w), 5000.0)
             _, cs = _median_time(lambda: apply_sensor(sig, SENSOR, np.random.default_rng(0)), repeats)
-            print(f"| {w}² | {label} | {t:.3f} | {1.0 / t:.2f} | {c:.3f} | {1.0 / c:.2f} | {cs:.3f} | {c / cs:.1f} |")
+            row = (f"| {w}² | {label} | {t:.3f} | {1.0 / t:.2f} | {c:.3f} | {1.0 / c:.2f} | {c / yard:.0f} |"
+                   f" {cs:.3f} |")
+            if reference is not None:
+                old = frame(reference)
+                diff = np.abs(now.signal_e - old.signal_e).max() / SENSOR.gain_e_per_dn
+                rc = statistics.median(ref_cpu)
+                row += f" {rc:.3f} | {rc / c:.2f}× | {diff:.1e} | {'yes' if now.image.tobytes() == old.image.tobytes() else 'no'} |"
+            print(row)
     cam, R, r, sun = scene(1024, 20.0)
     sc = _scene(cam, BODY, R, r, sun, AU_M, SURFACE, OPTICS, SENSOR.exposure_s, SENSOR.quantum_efficiency)
     cols, rows = np.meshgrid(np.arange(1024), np.arange(1024))
@@ -323,11 +373,14 @@ def main(argv: list[str] | None = None) -> int:
                    choices=["render", "profile", "accuracy", "simulate"])
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario of the simulate section")
     p.add_argument("--sim-repeats", type=int, default=3, help="end-to-end runs of the simulate section (median)")
+    p.add_argument("--against", metavar="REV", default=None,
+                   help="also time the renderer and sensor of git revision REV (e.g. db97e98, before issue 17) "
+                        "interleaved with the current ones, and compare their output")
     args = p.parse_args(argv)
     if args.quick:
         args.sizes, args.repeats, args.sections = [1024], 1, ["render"]
     if "render" in args.sections:
-        render_section(args.sizes, args.repeats)
+        render_section(args.sizes, args.repeats, args.against)
     if "profile" in args.sections:
         profile_section(args.repeats)
     if "accuracy" in args.sections:
