@@ -23,7 +23,7 @@ End-to-end section (``simulate``): ``datasets/default.toml`` (or ``--scenario``)
 part of it spent on the Cramér–Rao bound of the body (``opnav.sim.simulator.frame_bound``), the
 MCAP write cost and the sensor-model floor timed in the same run.
 
-``--against REV`` adds, to the render rows, the renderer and sensor model of git revision REV (loaded
+``--against REV`` adds, to the render rows and the end-to-end run, the renderer and sensor model of git revision REV (loaded
 from ``git show``), timed interleaved with the current ones, with the largest signal difference in DN
 and whether the images are byte-identical.
 
@@ -309,7 +309,7 @@ def accuracy_section() -> None:
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "datasets" / "default.toml"
 
 
-def simulate_section(scenario_path: Path, repeats: int) -> None:
+def simulate_section(scenario_path: Path, repeats: int, against: str | None) -> None:
     """End-to-end simulate + MCAP write of a scenario file, with its parts timed separately."""
     sc = load_scenario(scenario_path)
     n = sc.time.n_frames
@@ -345,7 +345,11 @@ def simulate_section(scenario_path: Path, repeats: int) -> None:
             write_dataset(out, info, it)
 
         wall, cpu = _median_time(end_to_end, repeats)
-    print(f"median of {repeats} runs (wall and CPU); per-frame numbers from one pass over all frames\n")
+        if against is not None:
+            with mock.patch.object(simulator, "render_frame", reference_render_frame(against)):
+                ref_wall, ref_cpu = _median_time(end_to_end, repeats)
+    print(f"median of {repeats} runs (wall and CPU); per-frame numbers from one pass over all frames"
+          f" (load average {_load()})\n")
     print("| part | CPU s | per frame CPU ms | share of end-to-end CPU |")
     print("|---|---|---|---|")
     print(f"| plan (trajectory, ephemeris, attitude, truth for all frames) | {plan_cpu:.3f} | {1e3 * plan_cpu / n:.1f} |"
@@ -362,6 +366,9 @@ def simulate_section(scenario_path: Path, repeats: int) -> None:
     print(f"\n**End to end** (simulate + write_dataset, as `opnav simulate`): wall {wall:.1f} s "
           f"({n / wall:.2f} frames/s), CPU {cpu:.1f} s ({n / cpu:.2f} frames/s); "
           f"end-to-end CPU / sensor-only floor = {cpu / (n * sensor_cpu):.1f}.\n")
+    if against is not None:
+        print(f"With the renderer and sensor of {against} (same run, after): wall {ref_wall:.1f} s, CPU {ref_cpu:.1f} s"
+              f" — the current code takes {cpu / ref_cpu:.2f}× its CPU.\n")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -386,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
     if "accuracy" in args.sections:
         accuracy_section()
     if "simulate" in args.sections:
-        simulate_section(args.scenario, args.sim_repeats)
+        simulate_section(args.scenario, args.sim_repeats, args.against)
     return 0
 
 

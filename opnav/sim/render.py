@@ -296,27 +296,26 @@ def _albedo(scene: _Scene, rx: F64, ry: F64, rz: F64) -> F64:
     """Textured albedo at surface points given relative to the body centre in the camera frame (N,)
     each: trilinear lookup of the body-fixed lattice, so the texture turns with the body.
 
-    Written out as eight flat-index gathers and seven lerps, clamped to the lattice like
-    ``scipy.ndimage.map_coordinates(order=1, mode="nearest")`` and equal to it to rounding."""
+    Written out as eight gathers (from views of the flat lattice shifted by each corner's offset) and
+    seven lerps, equal to ``scipy.ndimage.map_coordinates(order=1)`` to rounding.  Surface points lie
+    within the largest radius and the lattice spans ``TEXTURE_EXTENT`` > 1 of it, so no index is clamped."""
     s, lat = scene.surface, scene.texture
-    Rm = scene.R_cam_from_body  # v_body = Rᵀ v_cam
     n = lat.shape[0]
-    to_index = Rm * ((n - 1) / (2.0 * TEXTURE_EXTENT * scene.max_radius_m))  # camera m → lattice cells
+    to_index = scene.R_cam_from_body * ((n - 1) / (2.0 * TEXTURE_EXTENT * scene.max_radius_m))  # v_body = Rᵀ v_cam
     half = 0.5 * (n - 1)
     base = 0
     frac = []
     for j, stride in enumerate((n * n, n, 1)):
-        c = rx * to_index[0, j] + ry * to_index[1, j] + rz * to_index[2, j] + half
-        np.clip(c, 0.0, n - 1.0, out=c)
-        k = np.minimum(c.astype(np.intp), n - 2)
+        c = rx * to_index[0, j] + ry * to_index[1, j] + rz * to_index[2, j] + half  # lattice index, ≥ 0
+        k = c.astype(np.intp)
         frac.append(c - k)
         base = base + k * stride
     tx, ty, tz = frac
     flat = lat.reshape(-1)
 
     def lerp_z(offset: int) -> F64:
-        lo = flat.take(base + offset)
-        return lo + tz * (flat.take(base + (offset + 1)) - lo)
+        lo = flat[offset:].take(base)
+        return lo + tz * (flat[offset + 1:].take(base) - lo)
 
     c00, c01, c10, c11 = lerp_z(0), lerp_z(n), lerp_z(n * n), lerp_z(n * n + n)
     c0 = c00 + ty * (c01 - c00)
