@@ -43,21 +43,29 @@ import tempfile
 import time
 import types
 from dataclasses import replace
-from unittest import mock
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
 from opnav.bodies import get_body
-from opnav.mcap_format import write_dataset
-from opnav.sim.scenario import load_scenario
-from opnav.sim import simulator
-from opnav.sim.simulator import dataset_info, plan_simulation, simulate, simulate_frame
 from opnav.camera import Camera
 from opnav.geometry import conic_residual, limb_truth
-from opnav.sim import render
-from opnav.sim.render import AU_M, OpticsConfig, SurfaceConfig, _accumulate, _scene, render_coverage, render_frame, render_signal
+from opnav.mcap_format import write_dataset
+from opnav.sim import render, simulator
+from opnav.sim.render import (
+    AU_M,
+    OpticsConfig,
+    SurfaceConfig,
+    _accumulate,
+    _scene,
+    render_coverage,
+    render_frame,
+    render_signal,
+)
+from opnav.sim.scenario import load_scenario
 from opnav.sim.sensor import SensorConfig, apply_sensor
+from opnav.sim.simulator import dataset_info, plan_simulation, simulate, simulate_frame
 from opnav.sim.starfield import random_catalog
 
 BODY = get_body("moon")
@@ -344,10 +352,16 @@ def simulate_section(scenario_path: Path, repeats: int, against: str | None) -> 
             info, it = simulate(sc)
             write_dataset(out, info, it)
 
-        wall, cpu = _median_time(end_to_end, repeats)
-        if against is not None:
-            with mock.patch.object(simulator, "render_frame", reference_render_frame(against)):
-                ref_wall, ref_cpu = _median_time(end_to_end, repeats)
+        reference = None if against is None else reference_render_frame(against)
+        runs, ref_runs = [], []
+        for _ in range(repeats):  # interleaved with the reference, so both see the same load
+            runs.append(_median_time(end_to_end, 1))
+            if reference is not None:
+                with mock.patch.object(simulator, "render_frame", reference):
+                    ref_runs.append(_median_time(end_to_end, 1))
+        wall, cpu = (statistics.median(x) for x in zip(*runs))
+        if reference is not None:
+            ref_wall, ref_cpu = (statistics.median(x) for x in zip(*ref_runs))
     print(f"median of {repeats} runs (wall and CPU); per-frame numbers from one pass over all frames"
           f" (load average {_load()})\n")
     print("| part | CPU s | per frame CPU ms | share of end-to-end CPU |")
@@ -367,7 +381,7 @@ def simulate_section(scenario_path: Path, repeats: int, against: str | None) -> 
           f"({n / wall:.2f} frames/s), CPU {cpu:.1f} s ({n / cpu:.2f} frames/s); "
           f"end-to-end CPU / sensor-only floor = {cpu / (n * sensor_cpu):.1f}.\n")
     if against is not None:
-        print(f"With the renderer and sensor of {against} (same run, after): wall {ref_wall:.1f} s, CPU {ref_cpu:.1f} s"
+        print(f"With the renderer and sensor of {against} (same run, interleaved): wall {ref_wall:.1f} s, CPU {ref_cpu:.1f} s"
               f" — the current code takes {cpu / ref_cpu:.2f}× its CPU.\n")
 
 

@@ -660,7 +660,8 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
             w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only,
                             interior=interior)
             canvas[rows[mask] + pad, cols[mask] + pad] = w
-    window = (slice(max(v0, 0), min(v1 + 2 * pad, canvas.shape[0])), slice(max(u0, 0), min(u1 + 2 * pad, canvas.shape[1])))
+    window = (slice(max(v0, 0), min(v1 + 2 * pad, canvas.shape[0])),
+              slice(max(u0, 0), min(u1 + 2 * pad, canvas.shape[1])))
     return canvas, window
 
 

@@ -160,14 +160,6 @@ def cosmic_ray_hits(shape: tuple[int, int], sensor: SensorConfig,
     return pixels, deposit
 
 
-def cosmic_ray_electrons(shape: tuple[int, int], sensor: SensorConfig, rng: np.random.Generator) -> F64:
-    """Charge (H, W) deposited by this frame's cosmic rays, :func:`cosmic_ray_hits` as an image."""
-    out = np.zeros(shape)
-    pixels, deposit = cosmic_ray_hits(shape, sensor, rng)
-    out.flat[pixels] = deposit
-    return out
-
-
 def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Generator) -> NDArray[np.uint16]:
     """Turn expected electrons into a uint16 image of digital numbers, eqs. (1)–(6).
 

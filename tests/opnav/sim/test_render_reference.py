@@ -3,7 +3,6 @@
 
 import numpy as np
 import pytest
-
 from render_reference import PATH, SCENES, SENSOR, render
 
 TOLERANCE_DN = 1e-3

@@ -75,13 +75,15 @@ def test_bad_signal_is_rejected():
 
 
 def _dense_sensor(signal, sensor, rng, *, cosmic=True):
-    """Eqs. (1)-(6) written densely: Poisson of every pixel, a full cosmic-ray image."""
-    from opnav.sim.sensor import cosmic_ray_electrons, hot_pixel_indices
+    """Eqs. (1)-(6) written densely: Poisson of every pixel, a full cosmic-ray image added to all of them."""
+    from opnav.sim.sensor import cosmic_ray_hits, hot_pixel_indices
 
     e = signal.copy()
     e.flat[hot_pixel_indices(signal.shape, sensor)] += sensor.hot_pixel_e
     e = rng.poisson(e).astype(np.float64)
-    hits = cosmic_ray_electrons(signal.shape, sensor, rng)
+    hits = np.zeros(signal.shape)
+    pixels, deposit = cosmic_ray_hits(signal.shape, sensor, rng)
+    hits.flat[pixels] = deposit
     e = e + hits if cosmic else e
     e = np.minimum(e, sensor.full_well_e) + rng.normal(0.0, sensor.read_noise_e, size=e.shape)
     return np.clip(np.rint(e / sensor.gain_e_per_dn + sensor.bias_dn), 0, sensor.max_dn).astype(np.uint16)
