@@ -11,11 +11,21 @@ Accuracy section (``accuracy``): for the same scenes at 1024², the largest limb
 error against dense sampling of the exact conic, and the pixel-signal and centroid errors of
 the default and the scenario sampling against a finely sampled reference.
 
+Profile section (``profile``): where a 1024² frame's CPU time goes, in the same run — the render's
+sampling tiers (pixels, samples, CPU and ns per sample of each ``_accumulate`` call), the stages of
+``render_frame`` (classification, tracing, PSF, stars, sensor), the sensor's random draws, and a
+cProfile table (CPU clock, ranked by own time); every row also as a ratio to one plain numpy pass
+over a 1024² float64 image (``a * 1.0001``), a yardstick that scales with the machine's load.
+
 End-to-end section (``simulate``): ``datasets/default.toml`` (or ``--scenario``) through
 ``opnav.sim.simulator.simulate`` and ``opnav.mcap_format.write_dataset`` into a temporary file, as
 ``opnav simulate`` does; median of ``--sim-repeats`` runs, with the per-frame render cost, the
 part of it spent on the Cramér–Rao bound of the body (``opnav.sim.simulator.frame_bound``), the
 MCAP write cost and the sensor-model floor timed in the same run.
+
+``--against REV`` adds, to the render rows and the end-to-end run, the renderer and sensor model of git revision REV (loaded
+from ``git show``), timed interleaved with the current ones, with the largest signal difference in DN
+and whether the images are byte-identical.
 
 Run ``python scripts/bench_simulate.py`` (add ``--quick`` for one repeat at 1024² only).
 """
@@ -23,25 +33,39 @@ Run ``python scripts/bench_simulate.py`` (add ``--quick`` for one repeat at 1024
 from __future__ import annotations
 
 import argparse
+import cProfile
+import os
+import pstats
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
+import types
 from dataclasses import replace
-from unittest import mock
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
 from opnav.bodies import get_body
-from opnav.mcap_format import write_dataset
-from opnav.sim.scenario import load_scenario
-from opnav.sim import simulator
-from opnav.sim.simulator import dataset_info, plan_simulation, simulate, simulate_frame
 from opnav.camera import Camera
 from opnav.geometry import conic_residual, limb_truth
-from opnav.sim.render import AU_M, OpticsConfig, SurfaceConfig, _accumulate, _scene, render_coverage, render_frame, render_signal
+from opnav.mcap_format import write_dataset
+from opnav.sim import render, simulator
+from opnav.sim.render import (
+    AU_M,
+    OpticsConfig,
+    SurfaceConfig,
+    _accumulate,
+    _scene,
+    render_coverage,
+    render_frame,
+    render_signal,
+)
+from opnav.sim.scenario import load_scenario
 from opnav.sim.sensor import SensorConfig, apply_sensor
+from opnav.sim.simulator import dataset_info, plan_simulation, simulate, simulate_frame
 from opnav.sim.starfield import random_catalog
 
 BODY = get_body("moon")
@@ -78,27 +102,71 @@ def _median_time(fn, repeats: int) -> tuple[float, float]:
     return statistics.median(wall), statistics.median(cpu)
 
 
-def render_section(sizes: list[int], repeats: int) -> None:
+def _module_at(rev: str, path: str, name: str) -> types.ModuleType:
+    """Module ``path`` of this repository as of git revision ``rev``, loaded under ``name`` (the reference
+    renderer that the ``--against`` rows time and compare with)."""
+    root = Path(__file__).resolve().parents[1]
+    src = subprocess.run(["git", "-C", str(root), "show", f"{rev}:{path}"], check=True, capture_output=True,
+                         text=True).stdout
+    mod = types.ModuleType(name)
+    sys.modules[name] = mod
+    exec(compile(src, f"{rev}:{path}", "exec"), mod.__dict__)
+    return mod
+
+
+def reference_render_frame(rev: str):
+    """``render_frame`` of revision ``rev`` (its render.py with its sensor.py), taking this tree's configs."""
+    old_render = _module_at(rev, "opnav/sim/render.py", "_reference_render")
+    old_sensor = _module_at(rev, "opnav/sim/sensor.py", "_reference_sensor")
+    old_render.SurfaceConfig, old_render.OpticsConfig = SurfaceConfig, OpticsConfig
+    old_render.apply_sensor = old_sensor.apply_sensor
+    return old_render.render_frame
+
+
+def render_section(sizes: list[int], repeats: int, against: str | None) -> None:
     dirs, mags = random_catalog(4000, seed=1, mag_min=-7.0, mag_max=-3.0)
-    print("## Render throughput (render_frame: trace + PSF + stars + sensor)\n")
+    reference = None if against is None else reference_render_frame(against)
+    print(f"## Render throughput (render_frame: trace + PSF + stars + sensor; load average {_load()})\n")
     print(f"median of {repeats} runs; optics supersample={OPTICS.supersample}, "
-          f"limb_supersample={OPTICS.limb_supersample}; textured lunar-Lambert; 4000-star sky\n")
-    print("| image | scene | render_frame wall s | frames/s (wall) | CPU s | frames/s (CPU) | sensor-only CPU s |"
-          " render / sensor (CPU) |")
-    print("|---|---|---|---|---|---|---|---|")
+          f"limb_supersample={OPTICS.limb_supersample}; textured lunar-Lambert; 4000-star sky. "
+          "numpy passes: CPU per frame over the CPU of one `a * 1.0001` pass over a float64 image of the same size"
+          + ("" if against is None else f"; reference: `render_frame` of revision {against}, timed interleaved") + "\n")
+    head = "| image | scene | wall s | frames/s (wall) | CPU s | frames/s (CPU) | numpy passes | sensor-only CPU s |"
+    rule = "|---|---|---|---|---|---|---|---|"
+    if reference is not None:
+        head += f" {against} CPU s | speed-up (CPU) | max signal difference DN | image bytes equal |"
+        rule += "---|---|---|---|"
+    print(head)
+    print(rule)
     for w in sizes:
+        a = np.random.default_rng(0).random((w, w))
+        _, yard = _median_time(lambda: a * 1.0001, 20)
         for label, phase in SCENES.items():
             cam, R, r, sun = scene(w, phase)
 
-            def frame():
-                return render_frame(cam, BODY, R, r, sun, AU_M, surface=SURFACE, optics=OPTICS, sensor=SENSOR,
-                                    rng=np.random.default_rng(0), stars_dir_cam=dirs, stars_mag=mags)
+            def frame(fn=render_frame):
+                return fn(cam, BODY, R, r, sun, AU_M, surface=SURFACE, optics=OPTICS, sensor=SENSOR,
+                          rng=np.random.default_rng(0), stars_dir_cam=dirs, stars_mag=mags)
 
-            frame()  # warm caches
-            t, c = _median_time(frame, repeats)
+            now = frame()  # warm caches
+            wall, cpu, ref_cpu = [], [], []
+            for _ in range(repeats):
+                t, c = _median_time(frame, 1)
+                wall.append(t)
+                cpu.append(c)
+                if reference is not None:
+                    ref_cpu.append(_median_time(lambda: frame(reference), 1)[1])
+            t, c = statistics.median(wall), statistics.median(cpu)
             sig = np.full((w, w), 5000.0)
             _, cs = _median_time(lambda: apply_sensor(sig, SENSOR, np.random.default_rng(0)), repeats)
-            print(f"| {w}² | {label} | {t:.3f} | {1.0 / t:.2f} | {c:.3f} | {1.0 / c:.2f} | {cs:.3f} | {c / cs:.1f} |")
+            row = (f"| {w}² | {label} | {t:.3f} | {1.0 / t:.2f} | {c:.3f} | {1.0 / c:.2f} | {c / yard:.0f} |"
+                   f" {cs:.3f} |")
+            if reference is not None:
+                old = frame(reference)
+                diff = np.abs(now.signal_e - old.signal_e).max() / SENSOR.gain_e_per_dn
+                rc = statistics.median(ref_cpu)
+                row += f" {rc:.3f} | {rc / c:.2f}× | {diff:.1e} | {'yes' if now.image.tobytes() == old.image.tobytes() else 'no'} |"
+            print(row)
     cam, R, r, sun = scene(1024, 20.0)
     sc = _scene(cam, BODY, R, r, sun, AU_M, SURFACE, OPTICS, SENSOR.exposure_s, SENSOR.quantum_efficiency)
     cols, rows = np.meshgrid(np.arange(1024), np.arange(1024))
@@ -108,6 +176,88 @@ def render_section(sizes: list[int], repeats: int) -> None:
                                                      exposure_s=SENSOR.exposure_s), 1)
     print(f"\nBrute force, 1024² full disk, every pixel at {n}×{n} samples (1 run, CPU): {brute:.2f} s; "
           f"box + adaptive sampling (render_signal, 1 run, CPU): {adaptive:.3f} s — {brute / adaptive:.0f}× less.\n")
+
+
+def _load() -> str:
+    return " / ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def _numpy_pass_cpu(repeats: int = 20) -> float:
+    """CPU s of one plain numpy pass over a 1024² float64 image (the yardstick of the profile)."""
+    a = np.random.default_rng(0).random((1024, 1024))
+    return _median_time(lambda: a * 1.0001, repeats)[1]
+
+
+TIER_NAMES = {(True, "supersample"): "interior", (True, "near"): "near-limb band", (True, "limb"): "terminator",
+              (False, "limb"): "limb band"}
+
+
+def profile_section(repeats: int) -> None:
+    """Per-tier and per-stage CPU of a 1024² full-disk frame and a cProfile table, with the numpy yardstick."""
+    dirs, mags = random_catalog(4000, seed=1, mag_min=-7.0, mag_max=-3.0)
+    yard = _numpy_pass_cpu()
+    print(f"## CPU profile of one 1024² frame (load average {_load()})\n")
+    print(f"Yardstick: one numpy pass over a 1024² float64 image = {1e3 * yard:.2f} ms CPU (median of 20).\n")
+    for label, phase in SCENES.items():
+        cam, R, r, sun = scene(1024, phase)
+        tiers: list[tuple[int, bool, int, float]] = []
+        accumulate = render._accumulate
+
+        def timed_accumulate(camera, sc, cols, rows, n, **kw):
+            c0 = time.process_time()
+            out = accumulate(camera, sc, cols, rows, n, **kw)
+            tiers.append((n, kw.get("interior", False), cols.size, time.process_time() - c0))
+            return out
+
+        def frame():
+            return render_frame(cam, BODY, R, r, sun, AU_M, surface=SURFACE, optics=OPTICS, sensor=SENSOR,
+                                rng=np.random.default_rng(0), stars_dir_cam=dirs, stars_mag=mags)
+
+        signal = frame().signal_e  # also warms the caches (texture lattice, hot-pixel map)
+        runs = []
+        with mock.patch.object(render, "_accumulate", timed_accumulate):
+            for _ in range(repeats):
+                tiers.clear()
+                _, total = _median_time(frame, 1)
+                runs.append((total, list(tiers)))
+        total, tier_rows = sorted(runs, key=lambda x: x[0])[len(runs) // 2]
+        _, sensor = _median_time(lambda: apply_sensor(signal, SENSOR, np.random.default_rng(0)), repeats)
+        rng = np.random.default_rng(0)
+        _, poisson = _median_time(lambda: rng.poisson(signal), repeats)
+        _, normal = _median_time(lambda: rng.normal(0.0, SENSOR.read_noise_e, size=signal.shape), repeats)
+        traced = sum(t for *_, t in tier_rows)
+        print(f"### {label}: render_frame {1e3 * total:.0f} ms CPU (median of {repeats}) = "
+              f"{total / yard:.0f} numpy passes\n")
+        print("| stage / tier | pixels | samples | CPU ms | ns per sample | share of frame | numpy passes |")
+        print("|---|---|---|---|---|---|---|")
+        for n, interior, px, t in tier_rows:
+            kind = "limb" if n == OPTICS.limb_supersample else ("supersample" if n == OPTICS.supersample else "near")
+            name = TIER_NAMES.get((interior, kind), f"n={n}")
+            print(f"| trace: {name} ({n}×{n}) | {px} | {px * n * n} | {1e3 * t:.1f} | {1e9 * t / (px * n * n):.0f} |"
+                  f" {t / total:.1%} | {t / yard:.0f} |")
+        rest = total - traced - sensor
+        print(f"| classification, PSF blur, stars (rest of render_signal) | | | {1e3 * rest:.1f} | | {rest / total:.1%} |"
+              f" {rest / yard:.0f} |")
+        print(f"| sensor model (apply_sensor) | {signal.size} | | {1e3 * sensor:.1f} | | {sensor / total:.1%} |"
+              f" {sensor / yard:.0f} |")
+        print(f"| of which Poisson draws / read-noise draws | | | {1e3 * poisson:.1f} / {1e3 * normal:.1f} | | "
+              f"{poisson / total:.1%} / {normal / total:.1%} | {poisson / yard:.0f} / {normal / yard:.0f} |\n")
+    cam, R, r, sun = scene(1024, 20.0)
+    prof = cProfile.Profile(time.process_time)
+    prof.enable()
+    for _ in range(repeats):
+        render_frame(cam, BODY, R, r, sun, AU_M, surface=SURFACE, optics=OPTICS, sensor=SENSOR,
+                     rng=np.random.default_rng(0), stars_dir_cam=dirs, stars_mag=mags)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    rows = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:14]
+    print(f"### cProfile, full disk, {repeats} frames (CPU clock, own time per frame)\n")
+    print("| function | calls per frame | own CPU ms per frame | cumulative CPU ms per frame |")
+    print("|---|---|---|---|")
+    for (file, line, fn), (_, ncalls, tottime, cumtime, _) in rows:
+        where = f"{Path(file).name}:{line} {fn}" if line else fn
+        print(f"| `{where}` | {ncalls / repeats:.0f} | {1e3 * tottime / repeats:.1f} | {1e3 * cumtime / repeats:.1f} |")
+    print()
 
 
 def _dense_coverage(conic, cols, rows, n=256):
@@ -167,7 +317,7 @@ def accuracy_section() -> None:
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "datasets" / "default.toml"
 
 
-def simulate_section(scenario_path: Path, repeats: int) -> None:
+def simulate_section(scenario_path: Path, repeats: int, against: str | None) -> None:
     """End-to-end simulate + MCAP write of a scenario file, with its parts timed separately."""
     sc = load_scenario(scenario_path)
     n = sc.time.n_frames
@@ -202,8 +352,18 @@ def simulate_section(scenario_path: Path, repeats: int) -> None:
             info, it = simulate(sc)
             write_dataset(out, info, it)
 
-        wall, cpu = _median_time(end_to_end, repeats)
-    print(f"median of {repeats} runs (wall and CPU); per-frame numbers from one pass over all frames\n")
+        reference = None if against is None else reference_render_frame(against)
+        runs, ref_runs = [], []
+        for _ in range(repeats):  # interleaved with the reference, so both see the same load
+            runs.append(_median_time(end_to_end, 1))
+            if reference is not None:
+                with mock.patch.object(simulator, "render_frame", reference):
+                    ref_runs.append(_median_time(end_to_end, 1))
+        wall, cpu = (statistics.median(x) for x in zip(*runs))
+        if reference is not None:
+            ref_wall, ref_cpu = (statistics.median(x) for x in zip(*ref_runs))
+    print(f"median of {repeats} runs (wall and CPU); per-frame numbers from one pass over all frames"
+          f" (load average {_load()})\n")
     print("| part | CPU s | per frame CPU ms | share of end-to-end CPU |")
     print("|---|---|---|---|")
     print(f"| plan (trajectory, ephemeris, attitude, truth for all frames) | {plan_cpu:.3f} | {1e3 * plan_cpu / n:.1f} |"
@@ -220,6 +380,9 @@ def simulate_section(scenario_path: Path, repeats: int) -> None:
     print(f"\n**End to end** (simulate + write_dataset, as `opnav simulate`): wall {wall:.1f} s "
           f"({n / wall:.2f} frames/s), CPU {cpu:.1f} s ({n / cpu:.2f} frames/s); "
           f"end-to-end CPU / sensor-only floor = {cpu / (n * sensor_cpu):.1f}.\n")
+    if against is not None:
+        print(f"With the renderer and sensor of {against} (same run, interleaved): wall {ref_wall:.1f} s, CPU {ref_cpu:.1f} s"
+              f" — the current code takes {cpu / ref_cpu:.2f}× its CPU.\n")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -227,19 +390,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sizes", type=int, nargs="+", default=[1024, 2048], help="image widths (square images)")
     p.add_argument("--repeats", type=int, default=5, help="runs per timing (median reported)")
     p.add_argument("--quick", action="store_true", help="one repeat at 1024² only, no accuracy section")
-    p.add_argument("--sections", nargs="+", default=["render", "accuracy", "simulate"],
-                   choices=["render", "accuracy", "simulate"])
+    p.add_argument("--sections", nargs="+", default=["render", "profile", "accuracy", "simulate"],
+                   choices=["render", "profile", "accuracy", "simulate"])
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario of the simulate section")
     p.add_argument("--sim-repeats", type=int, default=3, help="end-to-end runs of the simulate section (median)")
+    p.add_argument("--against", metavar="REV", default=None,
+                   help="also time the renderer and sensor of git revision REV (e.g. db97e98, before issue 17) "
+                        "interleaved with the current ones, and compare their output")
     args = p.parse_args(argv)
     if args.quick:
         args.sizes, args.repeats, args.sections = [1024], 1, ["render"]
     if "render" in args.sections:
-        render_section(args.sizes, args.repeats)
+        render_section(args.sizes, args.repeats, args.against)
+    if "profile" in args.sections:
+        profile_section(args.repeats)
     if "accuracy" in args.sections:
         accuracy_section()
     if "simulate" in args.sections:
-        simulate_section(args.scenario, args.sim_repeats)
+        simulate_section(args.scenario, args.sim_repeats, args.against)
     return 0
 
 

@@ -68,7 +68,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import gaussian_filter, map_coordinates
+from scipy.ndimage import gaussian_filter
 
 from opnav.bodies import Body
 from opnav.camera import Camera
@@ -85,8 +85,9 @@ AU_M = 1.495978707e11
 PLANCK_J_S = 6.62607015e-34
 LIGHT_SPEED_M_S = 299792458.0
 PSF_TRUNCATE_SIGMAS = 4.0
-SAMPLES_PER_CHUNK = 1 << 18
-"""Rays traced per vectorised batch: bounds memory (≈ 100 MB) while keeping numpy calls large."""
+SAMPLES_PER_CHUNK = 1 << 15
+"""Rays traced per vectorised batch: each (N,) temporary is 256 KB, so a batch's working set stays in the
+L2 cache (1.3× faster than 2¹⁸ at 1024², the same output) while numpy calls stay large."""
 TEXTURE_EXTENT = 1.05
 """Half-width of the texture lattice in largest body radii (covers the whole surface)."""
 TEXTURE_MAX_CELLS = 200
@@ -293,14 +294,32 @@ def _texture_lattice(seed: int, sigma: float) -> F64:
 
 def _albedo(scene: _Scene, rx: F64, ry: F64, rz: F64) -> F64:
     """Textured albedo at surface points given relative to the body centre in the camera frame (N,)
-    each: trilinear lookup of the body-fixed lattice, so the texture turns with the body."""
+    each: trilinear lookup of the body-fixed lattice, so the texture turns with the body.
+
+    Written out as eight gathers (from views of the flat lattice shifted by each corner's offset) and
+    seven lerps, equal to ``scipy.ndimage.map_coordinates(order=1)`` to rounding.  Surface points lie
+    within the largest radius and the lattice spans ``TEXTURE_EXTENT`` > 1 of it, so no index is clamped."""
     s, lat = scene.surface, scene.texture
-    Rm = scene.R_cam_from_body  # v_body = Rᵀ v_cam
     n = lat.shape[0]
-    to_index = (n - 1) / (2.0 * TEXTURE_EXTENT * scene.max_radius_m)
+    to_index = scene.R_cam_from_body * ((n - 1) / (2.0 * TEXTURE_EXTENT * scene.max_radius_m))  # v_body = Rᵀ v_cam
     half = 0.5 * (n - 1)
-    idx = [(rx * Rm[0, j] + ry * Rm[1, j] + rz * Rm[2, j]) * to_index + half for j in range(3)]
-    field = map_coordinates(lat, idx, order=1, mode="nearest", prefilter=False)
+    base = 0
+    frac = []
+    for j, stride in enumerate((n * n, n, 1)):
+        c = rx * to_index[0, j] + ry * to_index[1, j] + rz * to_index[2, j] + half  # lattice index, ≥ 0
+        k = c.astype(np.intp)
+        frac.append(c - k)
+        base = base + k * stride
+    tx, ty, tz = frac
+    flat = lat.reshape(-1)
+
+    def lerp_z(offset: int) -> F64:
+        lo = flat[offset:].take(base)
+        return lo + tz * (flat[offset + 1:].take(base) - lo)
+
+    c00, c01, c10, c11 = lerp_z(0), lerp_z(n), lerp_z(n * n), lerp_z(n * n + n)
+    c0 = c00 + ty * (c01 - c00)
+    field = c0 + tx * (c10 + ty * (c11 - c10) - c0)
     return s.albedo * np.maximum(0.0, 1.0 + s.texture_amplitude * field)
 
 
@@ -411,14 +430,18 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
     lit = np.flatnonzero(cov > 0)
     if lit.size == 0:
         return out
-    x, y, det, f, b, cov = x[lit], y[lit], det[lit], f[lit], b[lit], cov[lit]
+    if lit.size < u.size:  # every sample of most batches is lit: no gathers then
+        x, y, det, f, b, cov = x[lit], y[lit], det[lit], f[lit], b[lit], cov[lit]
     rx, ry, rz, mu0, mu, dn, _ = _surface(scene, x, y, f, b)
     sun = scene.sun
     phase = np.arccos(np.clip(-(x * sun[0] + y * sun[1] + sun[2]) / dn, -1.0, 1.0))
     albedo = scene.surface.albedo if scene.texture is None else _albedo(scene, rx, ry, rz)
     i_over_f = scene.surface.law.radiance_factor(mu0, mu, phase, albedo)
     omega = (h * h) * det / (dn * dn * dn * camera.fx * camera.fy)  # eq. (3): cos³θ = 1/|d|³
-    out[lit] = i_over_f * (scene.e_per_if_sr * omega * cov)
+    w = i_over_f * (scene.e_per_if_sr * omega * cov)
+    if lit.size == u.size:
+        return w
+    out[lit] = w
     return out
 
 
@@ -428,10 +451,14 @@ def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
     Rays that just miss are taken at their closest approach, projected radially onto the surface."""
     a = (b * b - f) / scene.c  # dᵀAd, from f = b² − a·c
     hit = f >= 0
-    t = np.where(hit, (b - np.sqrt(np.maximum(f, 0.0))) / a, b / a)  # near root, or closest approach
+    all_hit = bool(np.all(hit))
+    if all_hit:  # interior batches: the near root only
+        t = (b - np.sqrt(f)) / a
+    else:
+        t = np.where(hit, (b - np.sqrt(np.maximum(f, 0.0))) / a, b / a)  # near root, or closest approach
     r, A = scene.r, scene.A
     rx, ry, rz = t * x - r[0], t * y - r[1], t - r[2]
-    if not np.all(hit):
+    if not all_hit:
         k = np.where(hit, 1.0, 1.0 / np.sqrt(
             A[0, 0] * rx * rx + A[1, 1] * ry * ry + A[2, 2] * rz * rz
             + 2.0 * (A[0, 1] * rx * ry + A[0, 2] * rx * rz + A[1, 2] * ry * rz)))
@@ -443,7 +470,9 @@ def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
     dn = np.sqrt(x * x + y * y + 1.0)
     sun = scene.sun
     mu0 = (nx * sun[0] + ny * sun[1] + nz * sun[2]) * inv_n
-    mu = np.maximum(-(nx * x + ny * y + nz) * inv_n / dn, 1e-12)  # limb samples: mu → 0⁺
+    # −n·d = b − t·dᵀAd = √f at the near root: no cancellation as mu → 0⁺ at the limb
+    cos_e = np.sqrt(f) if all_hit else -(nx * x + ny * y + nz)
+    mu = np.maximum(cos_e * inv_n / dn, 1e-12)
     return rx, ry, rz, mu0, mu, dn, t
 
 
@@ -571,8 +600,10 @@ def _centre_lighting(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray
     return night.astype(bool), term.astype(bool)
 
 
-def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, *, coverage_only: bool) -> F64:
-    """Body signal on the image extended by ``pad`` px per side, (H + 2 pad, W + 2 pad), unblurred.
+def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, *,
+                 coverage_only: bool) -> tuple[F64, tuple[slice, slice] | None]:
+    """Body signal on the image extended by ``pad`` px per side, (H + 2 pad, W + 2 pad), unblurred, and
+    the window of that canvas (rows, cols) holding the traced box grown by ``pad`` px (None: nothing traced).
 
     Classification runs on blocks of ``BLOCK_PX``² pixels first: a block whose centre lies deep
     inside (s ≥ 2(near_limb_band_px + B/√2)) or well outside (s ≤ −(limb_band_px + B/√2); eq. 1
@@ -581,7 +612,7 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     canvas = np.zeros((camera.height + 2 * pad, camera.width + 2 * pad))
     u0, u1, v0, v1 = _box(camera, scene, pad, optics.limb_band_px + 1.0)
     if u0 >= u1 or v0 >= v1:
-        return canvas
+        return canvas, None
     cols, rows = (g.ravel() for g in np.meshgrid(np.arange(u0, u1), np.arange(v0, v1)))
     try:
         minor = conic_to_ellipse(limb_conic(camera, scene.A, scene.r)).semi_axes_px[1]
@@ -629,7 +660,9 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
             w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only,
                             interior=interior)
             canvas[rows[mask] + pad, cols[mask] + pad] = w
-    return canvas
+    window = (slice(max(v0, 0), min(v1 + 2 * pad, canvas.shape[0])),
+              slice(max(u0, 0), min(u1 + 2 * pad, canvas.shape[1])))
+    return canvas, window
 
 
 def render_coverage(
@@ -653,7 +686,7 @@ def render_coverage(
     optics = OpticsConfig() if optics is None else optics
     scene = _scene(camera, body, R_cam_from_body, r_cam_m, np.array([0.0, 0.0, -1.0]), AU_M, SurfaceConfig(),
                    optics, 1.0, 1.0)
-    return _render_body(camera, scene, optics, 0, coverage_only=True)
+    return _render_body(camera, scene, optics, 0, coverage_only=True)[0]
 
 
 def _stars(camera: Camera, scene: _Scene, optics: OpticsConfig, exposure_s: float, qe: float,
@@ -748,10 +781,11 @@ def render_signal(
                    exposure_s, quantum_efficiency)
     sigma = optics.psf_sigma_px
     pad = int(np.ceil(PSF_TRUNCATE_SIGMAS * sigma)) if sigma > 0 else 0
-    canvas = _render_body(camera, scene, optics, pad, coverage_only=False)
-    if sigma > 0:
+    canvas, window = _render_body(camera, scene, optics, pad, coverage_only=False)
+    if sigma > 0 and window is not None:  # the canvas is zero outside the window, so only the window is blurred
         k = 2 * pad + 1
-        canvas = cv2.GaussianBlur(canvas, (k, k), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_CONSTANT)
+        canvas[window] = cv2.GaussianBlur(canvas[window], (k, k), sigmaX=sigma, sigmaY=sigma,
+                                          borderType=cv2.BORDER_CONSTANT)
     signal = np.ascontiguousarray(canvas[pad:pad + camera.height, pad:pad + camera.width])
     if stars_dir_cam is None:
         if stars_mag is not None:
