@@ -1,5 +1,6 @@
-"""PDS3/PDS4 images → dataset frames: image and timing from the label (read with ``pdr``), geometry from SPICE
-(``opnav.ingest.spice``) at the label's mid-exposure time.
+"""PDS3/PDS4 images → dataset frames: image and timing from the label (read with ``pdr``), geometry from the
+label where it has it (``opnav.ingest.pds_label_geometry``), otherwise from SPICE (``opnav.ingest.spice``) at
+the label's mid-exposure time.
 
 From each product:
 
@@ -12,21 +13,27 @@ From each product:
 - the exposure: ``EXPOSURE_DURATION`` (PDS3, units MS or S; default ms) or PDS4 ``exposure_duration`` (s),
   else the given default, else STOP − START.
 
-Label geometry keywords (e.g. a PDS3 ``GEOMETRY`` group) are not read: the geometry comes from the kernels.
+With label geometry, the camera position is propagated linearly (with the label's velocity, when given) from the
+label's reference time to mid-exposure; the attitude is the label's; the body's axes are taken as J2000's (labels
+do not state the body's orientation — exact for a sphere); the camera is ``--camera`` (or the IK's, with kernels).
+PDS4 products are read by their ``.xml`` label.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.frame import DatasetInfo, Frame
-from opnav.ingest.common import IngestError, ingest_info, make_frame, ns_to_utc, utc_to_ns
+from opnav.ingest.common import FrameGeometry, IngestError, ingest_info, make_frame, ns_to_utc, utc_to_ns
+from opnav.ingest.pds_label_geometry import LabelGeometry, pds3_geometry, pds4_geometry
 from opnav.ingest.spice import SpiceOptions, loaded, spice_geometry, spice_metadata, spice_setup
 
 START_KEYS = ("START_TIME", "start_date_time")
@@ -109,31 +116,60 @@ def product_timing(data: Any, path: Path, default_exposure_s: float | None) -> t
     return mid, exposure
 
 
-def pds_frames(products: Sequence[Path], options: SpiceOptions, *, camera: Camera | None = None,
-               exposure_s: float | None = None, **meta) -> tuple[DatasetInfo, Iterator[Frame]]:
-    """Metadata and lazy frames of PDS products (in time order) with SPICE geometry; ``meta`` goes to
-    :func:`opnav.ingest.common.ingest_info`.
+def label_geometry(data: Any, path: Path, start_ns: int) -> LabelGeometry | None:
+    """The product's label geometry (PDS4 for a ``.xml`` label, else PDS3), or None when the label has none."""
+    if Path(path).suffix.lower() == ".xml":
+        return pds4_geometry(Path(path), start_ns)
+    return pds3_geometry(data, Path(path))
+
+
+def _from_label(g: LabelGeometry, t_ns: int, camera: Camera, exposure: float) -> FrameGeometry:
+    sun = g.sun_from_target_m
+    return FrameGeometry(t_ns=t_ns, camera=camera, exposure_s=exposure, q_inertial_from_cam=g.q_inertial_from_cam,
+                         q_inertial_from_body=np.array([0.0, 0.0, 0.0, 1.0]), sun_dir_inertial=sun / np.linalg.norm(sun),
+                         sun_distance_m=float(np.linalg.norm(sun)), position_m=g.position_at(t_ns), velocity_mps=g.velocity_mps)
+
+
+def pds_frames(products: Sequence[Path], options: SpiceOptions | None = None, *, camera: Camera | None = None,
+               body: Body | None = None, exposure_s: float | None = None, **meta) -> tuple[DatasetInfo, Iterator[Frame]]:
+    """Metadata and lazy frames of PDS products (in time order), with each label's geometry where it has it and
+    SPICE geometry (``options``) otherwise; ``meta`` goes to :func:`opnav.ingest.common.ingest_info`.
+    Without ``options`` every label must carry geometry and ``camera`` and ``body`` are required.
 
     Raises
     ------
     IngestError
-        An unreadable product or label without timing, and every SPICE failure of ``spice_frames``; the
-        message names the product file, the frame and what is missing.
+        An unreadable product, a label without timing, partial or contradictory label geometry, a label without
+        geometry and no kernels, and every SPICE failure of ``spice_frames``; the message names the product file,
+        the frame and what is missing.
     """
     products = [Path(p) for p in products]
     if not products:
         raise IngestError("no PDS products given")
-    body, camera = spice_setup(options, camera, where=str(options.kernels))
-    info = ingest_info(body, source="pds", name=products[0].stem, extra=spice_metadata(options),
-                       truth_source=f"SPICE kernels {Path(options.kernels).name}, abcorr {options.abcorr}", **meta)
+    if options is not None:
+        body, camera = spice_setup(options, camera, where=str(options.kernels))
+        extra = spice_metadata(options)
+        source = f"PDS label geometry where present, else SPICE kernels {Path(options.kernels).name}, abcorr {options.abcorr}"
+    elif camera is None or body is None:
+        raise IngestError(f"{products[0]}: without SPICE kernels, label geometry needs a camera file and a body")
+    else:
+        extra, source = {}, "PDS label geometry"
+    info = ingest_info(body, source="pds", name=products[0].stem, extra=extra, truth_source=source, **meta)
 
     def frames() -> Iterator[Frame]:
-        with loaded(options.kernels):
+        with loaded(options.kernels) if options is not None else nullcontext():
             for index, path in enumerate(products):
                 data = read_product(path)
                 t_ns, exposure = product_timing(data, path, exposure_s)
                 where = f"{path} (frame {index}, {ns_to_utc(t_ns)} UTC)"
-                geometry = spice_geometry(t_ns, options, camera, exposure, where=where)
+                start_ns = utc_to_ns(str(_meta(data, START_KEYS)), where=f"{path}: START_TIME")
+                from_label = label_geometry(data, path, start_ns)
+                if from_label is not None:
+                    geometry = _from_label(from_label, t_ns, camera, exposure)
+                elif options is None:
+                    raise IngestError(f"{where}: the label has no geometry keywords and no SPICE kernels were given")
+                else:
+                    geometry = spice_geometry(t_ns, options, camera, exposure, where=where)
                 yield make_frame(index, product_image(data, path), geometry, body, where=where)
 
     return info, frames()
