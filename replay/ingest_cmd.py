@@ -4,7 +4,8 @@
 - ``spice FRAMES --kernels META.tm --observer --target --camera-frame``: geometry from SPICE kernels
   at the times a frame list gives (``opnav.ingest.spice``);
 - ``fits FILE…``: full-disk solar FITS images, geometry from their WCS headers (``opnav.ingest.fits``);
-- ``pds LABEL…``: PDS3/PDS4 images read with ``pdr``, geometry from SPICE kernels (``opnav.ingest.pds``).
+- ``pds LABEL…``: PDS3/PDS4 images read with ``pdr``, geometry from each label where it has it, else from
+  SPICE kernels (``--kernels``; ``opnav.ingest.pds``, ``opnav.ingest.pds_label_geometry``).
 
 The frames are streamed (one image in memory at a time) into ``write_dataset``, which writes a temporary
 file beside OUT and renames it only when every frame was written, so a bad input leaves nothing at OUT.
@@ -73,17 +74,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     f.add_argument("--binning", type=float, default=1.0,
                    help="the image was resampled by this factor after CDELT was set (plate scale = CDELT x binning)")
     _common(f)
-    d = sub.add_parser("pds", help="PDS3/PDS4 images (pdr) + SPICE kernels")
+    d = sub.add_parser("pds", help="PDS3/PDS4 images (pdr), geometry from the labels or SPICE kernels")
     d.add_argument("labels", type=Path, nargs="+", help="PDS labels (.lbl/.xml) or attached-label images, in time order")
-    _spice_args(d)
+    _spice_args(d, required=False)
+    _body_args(d, required=False)
     _common(d)
 
 
-def _spice_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--kernels", type=Path, required=True, help="SPICE meta-kernel (.tm) or a single kernel")
-    p.add_argument("--observer", required=True, help="SPICE name or ID of the spacecraft")
-    p.add_argument("--target", required=True, help="SPICE name of the target body (its radii come from the PCK)")
-    p.add_argument("--camera-frame", required=True, help="SPICE frame of the camera (+z boresight, +x columns, +y rows)")
+def _spice_args(p: argparse.ArgumentParser, *, required: bool = True) -> None:
+    when = "" if required else " (with --kernels)"
+    p.add_argument("--kernels", type=Path, required=required,
+                   help="SPICE meta-kernel (.tm) or a single kernel" + ("" if required else
+                        "; optional when every label carries its geometry (then --camera and --body are needed)"))
+    p.add_argument("--observer", required=required, help="SPICE name or ID of the spacecraft" + when)
+    p.add_argument("--target", required=required, help="SPICE name of the target body (its radii come from the PCK)" + when)
+    p.add_argument("--camera-frame", required=required, help="SPICE frame of the camera (+z boresight, +x columns, +y rows)" + when)
     p.add_argument("--body-frame", help="body-fixed SPICE frame (default IAU_<TARGET>)")
     p.add_argument("--abcorr", default="LT+S", choices=("NONE", "LT", "LT+S", "CN", "CN+S"),
                    help="aberration correction of the target's position and orientation (default LT+S)")
@@ -130,8 +135,15 @@ def _source(args: argparse.Namespace) -> tuple[DatasetInfo, Iterator[Frame], int
     if args.source == "fits":
         info, frames = ingest.fits_frames(args.files, exposure_s=args.exposure, binning=args.binning, **_meta(args))
         return info, frames, len(args.files)
-    options = _spice_options(args)
-    info, frames = ingest.pds_frames(args.labels, options, camera=_camera(args), exposure_s=args.exposure, **_meta(args))
+    options = None
+    if args.kernels is not None:
+        missing = [f"--{k.replace('_', '-')}" for k in ("observer", "target", "camera_frame") if getattr(args, k) is None]
+        if missing:
+            raise IngestError(f"--kernels {args.kernels} needs {', '.join(missing)}")
+        options = _spice_options(args)
+    body = None if args.body is None and args.body_radii is None else _body(args)
+    info, frames = ingest.pds_frames(args.labels, options, camera=_camera(args), body=body, exposure_s=args.exposure,
+                                     **_meta(args))
     return info, frames, len(args.labels)
 
 
