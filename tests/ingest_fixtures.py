@@ -11,8 +11,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation
 from replay_fixtures import small_scenario_text
+from scipy.spatial.transform import Rotation
 
 from opnav.frame import DatasetInfo, Frame
 from opnav.ingest.common import ns_to_utc
@@ -98,7 +98,7 @@ def label_vectors(frame) -> dict[str, np.ndarray]:
     """A simulated frame's geometry as a label states it at START_TIME (J2000, km, km/s): spacecraft → target,
     spacecraft → Sun, target relative to spacecraft, and the C-matrix quaternion (q0, q1, q2, q3) J2000 → camera."""
     t = frame.truth
-    start = t.position_m - t.velocity_mps * (int(round(frame.exposure_s * 0.5e9)) * 1e-9)
+    start = t.position_m - t.velocity_mps * (round(frame.exposure_s * 0.5e9) * 1e-9)
     sun = -start + frame.sun_dir_inertial * frame.sun_distance_m
     x, y, z, w = Rotation.from_quat(frame.q_inertial_from_cam).inv().as_quat()
     return {"target_km": -start / 1e3, "sun_km": sun / 1e3, "velocity_kms": -t.velocity_mps / 1e3,
@@ -136,7 +136,7 @@ def write_pds4(frame, folder, name: str, *, geometry: str | None = None) -> Path
     """A PDS4 XML label and its MSB uint16 image (New Horizons MVIC layout of the ``geom:`` classes); the label's
     geometry is the frame's unless ``geometry`` (the ``geom:Geometry`` XML) replaces it."""
     frame.image.astype(">u2").tofile(folder / f"{name}.img")
-    half = int(round(frame.exposure_s * 0.5e9))
+    half = round(frame.exposure_s * 0.5e9)
     g = label_vectors(frame)
     q = g["quaternion"]
     if geometry is None:

@@ -146,7 +146,9 @@ def pds3_geometry(data: Any, path: Path) -> LabelGeometry | None:
         missing.append("QUATERNION (or RIGHT_ASCENSION/DECLINATION/TWIST_ANGLE)")
     if missing:
         raise _partial(path, present, missing)
-    at = lambda key: f"{path}: {key}"  # noqa: E731
+    def at(key: str) -> str:
+        return f"{path}: {key}"
+
     target = _vector(raw["SC_TARGET_POSITION_VECTOR"], LENGTH_M, "KM", at("SC_TARGET_POSITION_VECTOR"))
     sun = _vector(raw["SC_SUN_POSITION_VECTOR"], LENGTH_M, "KM", at("SC_SUN_POSITION_VECTOR"))
     velocity = None
@@ -232,7 +234,9 @@ def pds4_geometry(path: Path, default_t_ns: int) -> LabelGeometry | None:
     for name, hits in found.items():
         if len(hits) > 1:
             raise IngestError(f"{path}: {name} appears {len(hits)} times; which one applies is ambiguous")
-    at = lambda key: f"{path}: {key}"  # noqa: E731
+    def at(key: str) -> str:
+        return f"{path}: {key}"
+
     target = _pds4_vector(found[PDS4_CLASSES[0]][0], "position", LENGTH_M, at(PDS4_CLASSES[0]))
     sun_to_target = _pds4_vector(found[PDS4_CLASSES[1]][0], "position", LENGTH_M, at(PDS4_CLASSES[1]))
     velocity = None
