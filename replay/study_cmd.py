@@ -1,7 +1,7 @@
 """``opnav study STUDY.toml --out DIR [--runs N] [--workers N] [--scheduler tcp://HOST:PORT]``.
 
 Runs an accuracy study (``replay.study``): the study file's samples of a dispersed scenario, each
-simulated once in memory and replayed for every factor cell (method × measurement model), on W local
+simulated once in memory, and its given datasets (``study.datasets``), each read from its file, replayed for every factor cell (method × measurement model), on W local
 worker processes (default 2) or on the Dask cluster at ``--scheduler``.  Writes ``DIR/frames.parquet``,
 ``DIR/runs.parquet``, ``DIR/timings.parquet``, ``DIR/summary.md`` and its plots (with ``--record-worst K``
 also Rerun recordings of the K worst runs, ``DIR/worst/``); ``DIR/manifest.json``
@@ -53,20 +53,21 @@ def run(args: argparse.Namespace) -> int:
             spec = spec.with_runs(args.runs)
     except (OSError, ScenarioError) as exc:
         return _fail(str(exc))
-    bar = tqdm(total=spec.runs, unit="sample", file=sys.stderr, desc=spec.name, disable=args.no_progress)
+    bar = tqdm(total=len(spec.units), unit="sample", file=sys.stderr, desc=spec.name, disable=args.no_progress)
 
     def progress(r: SampleResult) -> None:
         bar.update(1)
 
     t0 = time.perf_counter()
     try:
-        tables = run_study(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=progress)
+        tables = run_study(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=progress,
+                           notify=lambda message: print(f"opnav study: {message}", file=sys.stderr))
     except ScenarioError as exc:
         return _fail(str(exc))
     finally:
         bar.close()
     wall = time.perf_counter() - t0
-    command = shlex.join(["opnav", "study", str(args.study), "--out", str(args.out), "--runs", str(spec.runs),
+    command = shlex.join(["opnav", "study", str(args.study), "--out", str(args.out), *(["--runs", str(spec.runs)] if spec.scenario_path else []),
                           *(["--scheduler", args.scheduler] if args.scheduler else ["--workers", str(args.workers)])])
     write_summary(spec, tables, args.out, command=command, wall_s=wall)
     for rrd in record_worst(spec, tables["runs"], args.out, args.record_worst):
@@ -76,6 +77,6 @@ def run(args: argparse.Namespace) -> int:
     for rid, good, reason in zip(runs["run_id"].to_pylist(), runs["ok"].to_pylist(), runs["reason"].to_pylist()):
         if not good:
             print(f"run {rid} failed: {reason}", file=sys.stderr)
-    print(f"{ok} of {runs.num_rows} runs ok ({spec.runs} samples) in {wall:.1f} s")
+    print(f"{ok} of {runs.num_rows} runs ok ({spec.runs} simulated samples, {len(spec.datasets)} given datasets) in {wall:.1f} s")
     print(f"summary: {Path(args.out) / 'summary.md'}  tables: {Path(args.out) / 'frames.parquet'}, {Path(args.out) / 'runs.parquet'}")
     return 0 if ok else 1

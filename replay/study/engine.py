@@ -3,12 +3,15 @@
 Layout of ``DIR``::
 
     manifest.json                    study name and identity, samples done (rewritten atomically after each)
-    parts/sample_XXXXX.{frames,runs,timings}.parquet   one sample's tables (temp file + os.replace)
-    frames.parquet, runs.parquet     all samples 0…runs−1 in sample order (reproducible bytes)
+    parts/sample_XXXXX.{frames,runs,timings}.parquet   one simulated sample's tables (temp file + os.replace)
+    parts/dataset_XXXXX.{frames,runs,timings}.parquet  one given dataset's tables
+    frames.parquet, runs.parquet     all samples 0…runs−1, then the given datasets (reproducible bytes)
     timings.parquet                  simulate/replay seconds per run (wall-clock: not reproducible)
 
 A sample counts as done when the manifest lists it and its parts exist; re-running the study runs only
-the others (so a study can be interrupted at any time, or grown with a larger ``--runs``).  A sample is
+the others (so a study can be interrupted at any time, or grown with a larger ``--runs``).  A given
+dataset is done when the manifest lists it with the SHA-256 the file has now: a file changed since its
+runs were stored is run again, and ``notify`` says so.  A sample is
 written under its own name, so a result that arrives twice replaces itself and no run counts twice.
 """
 
@@ -45,8 +48,8 @@ def write_table(table: pa.Table, path: Path) -> None:
     atomic_write(path, lambda p: pq.write_table(table, p))
 
 
-def _part(out: Path, sample: int, table: str) -> Path:
-    return out / "parts" / f"sample_{sample:05d}.{table}.parquet"
+def _part(out: Path, unit: str, table: str) -> Path:
+    return out / "parts" / f"{'sample' if unit[0] == 's' else 'dataset'}_{unit[1:]}.{table}.parquet"
 
 
 class Manifest:
@@ -54,30 +57,46 @@ class Manifest:
 
     def __init__(self, out: Path, spec: StudySpec) -> None:
         self.path = out / "manifest.json"
-        self.data = {"version": MANIFEST_VERSION, "study": spec.name, "identity": spec.identity(), "samples": {}}
+        self.data = {"version": MANIFEST_VERSION, "study": spec.name, "identity": spec.identity(), "samples": {}, "datasets": {}}
         if self.path.exists():
             old = json.loads(self.path.read_text())
             if old.get("identity") != spec.identity():
                 raise StudyError(f"{out}: holds the results of another study ({old.get('study')!r}, identity "
                                  f"{old.get('identity')}; this one is {spec.identity()}): use another --out")
-            self.data["samples"] = old["samples"]
+            self.data["samples"], self.data["datasets"] = old["samples"], old.get("datasets", {})
 
-    def done(self, sample: int) -> bool:
-        return str(sample) in self.data["samples"] and all(_part(self.path.parent, sample, t).exists() for t in TABLES)
+    def stale(self, spec: StudySpec, unit: str) -> str:
+        """Why given dataset ``unit``'s stored runs no longer stand (its file changed since), or ``""``."""
+        entry, given = self.data["datasets"].get(unit), spec.datasets[int(unit[1:])]
+        if entry is None or entry["sha256"] == given.sha256:
+            return ""
+        return (f"{given.label}: changed since its runs were stored (sha256 {entry['sha256'][:12]}… → "
+                f"{given.sha256[:12] or 'unreadable'}…): its runs are run again")
 
-    def record(self, result: SampleResult) -> None:
+    def done(self, spec: StudySpec, unit: str) -> bool:
+        listed = str(int(unit[1:])) in self.data["samples"] if unit[0] == "s" else unit in self.data["datasets"] and not self.stale(spec, unit)
+        return listed and all(_part(self.path.parent, unit, t).exists() for t in TABLES)
+
+    def record(self, spec: StudySpec, result: SampleResult) -> None:
         runs = result.runs
-        self.data["samples"][str(result.sample)] = {"runs": runs.num_rows, "failed": runs.num_rows - sum(runs["ok"].to_pylist())}
+        entry = {"runs": runs.num_rows, "failed": runs.num_rows - sum(runs["ok"].to_pylist())}
+        if result.unit[0] == "s":
+            self.data["samples"][str(result.sample)] = entry
+        else:
+            given = spec.datasets[result.sample]
+            self.data["datasets"][result.unit] = {**entry, "path": given.label, "sha256": given.sha256}
         text = json.dumps(self.data, indent=1, sort_keys=True) + "\n"
         atomic_write(self.path, lambda p: p.write_text(text))
 
 
 def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int = 2, scheduler: str | None = None,
-              progress: Callable[[SampleResult], None] | None = None) -> dict[str, pa.Table]:
+              progress: Callable[[SampleResult], None] | None = None,
+              notify: Callable[[str], None] | None = None) -> dict[str, pa.Table]:
     """Run the samples of ``spec`` not yet done in ``out_dir`` and return the joined tables (also written there).
 
     ``scheduler``: a Dask scheduler address (``workers`` is then the cluster's business); otherwise ``workers``
-    local processes.  ``progress`` is called with each sample's result as it is stored.
+    local processes.  ``progress`` is called with each sample's result as it is stored, ``notify`` with a message for
+each given dataset whose file changed since its runs were stored (they are run again).
 
     Raises
     ------
@@ -89,16 +108,19 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int = 2, schedul
     out = Path(out_dir)
     (out / "parts").mkdir(parents=True, exist_ok=True)
     manifest = Manifest(out, spec)
-    todo = [s for s in range(spec.runs) if not manifest.done(s)]
+    for unit in spec.units:
+        if unit[0] == "d" and (why := manifest.stale(spec, unit)) and notify is not None:
+            notify(why)
+    todo = [u for u in spec.units if not manifest.done(spec, u)]
     if todo:
         results = run_dask(spec, todo, scheduler) if scheduler else run_local(spec, todo, workers)
         for result in results:
             for name in TABLES:
-                write_table(getattr(result, name), _part(out, result.sample, name))
-            manifest.record(result)
+                write_table(getattr(result, name), _part(out, result.unit, name))
+            manifest.record(spec, result)
             if progress is not None:
                 progress(result)
-    tables = {name: pa.concat_tables([pq.read_table(_part(out, s, name)) for s in range(spec.runs)]) for name in TABLES}
+    tables = {name: pa.concat_tables([pq.read_table(_part(out, u, name)) for u in spec.units]) for name in TABLES}
     for name, table in tables.items():
         write_table(table, out / f"{name}.parquet")
     return tables

@@ -9,8 +9,9 @@ Schema (paths are relative to the study file)::
 
     [study]
     name = "mars_flyby_small"        # default: file stem
-    scenario = "../mars_flyby.toml"  # base scenario (required)
-    runs = 4                         # samples (default 1); --runs overrides
+    scenario = "../mars_flyby.toml"  # base scenario (scenario, datasets or both)
+    datasets = ["runs/*.mcap"]       # given datasets: paths or globs, each one more sample, replayed as is
+    runs = 4                         # simulated samples (default 1 with a scenario); --runs overrides
     seed = 1000                      # sample i: scenario seed = seed + i (default: the scenario's seed)
     [study.overrides]                # fixed changes to the base (dotted scenario keys), e.g. to shrink it
     "time.n_frames" = 6
@@ -23,16 +24,21 @@ Schema (paths are relative to the study file)::
     "surface" = { choice = [{ reflectance = "lambert" }, { reflectance = "lunar_lambert" }] }
 
 A ``choice`` of tables merges the chosen table into the scenario table (a reflectance law with its
-parameters).  Draws use ``SeedSequence(seed, spawn_key=(i, crc32(key)))``: adding a dispersion changes
+parameters).  Given datasets (``study.datasets``) are samples too, after the simulated ones: each file is
+read and replayed for every cell, keyed by its path (relative to the study file) and SHA-256 (hashed
+here; a resumed study re-runs a file whose hash changed).  Dispersions apply to the simulated samples
+only, so a study of given datasets alone refuses them.  Draws use ``SeedSequence(seed, spawn_key=(i, crc32(key)))``: adding a dispersion changes
 no other key's draws.  A numeric draw for a key whose base value is an integer is rounded.
 """
 
 from __future__ import annotations
 
 import copy
+import glob
 import hashlib
 import itertools
 import json
+import os
 import tomllib
 import zlib
 from dataclasses import dataclass
@@ -54,6 +60,30 @@ DISTRIBUTIONS = ("uniform", "normal", "choice")
 
 class StudyError(ScenarioError):
     """A study file that cannot be used; the message names the file, the key and the value."""
+
+
+@dataclass(frozen=True)
+class GivenDataset:
+    """A dataset named by the study file: ``label`` its path relative to the study file (the key in the tables),
+    ``path`` resolved, ``sha256`` of its bytes when the study was loaded (``""``: unreadable then, ``error`` why)."""
+
+    label: str
+    path: str
+    sha256: str
+    error: str = ""
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's bytes, read in chunks (raises OSError)."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def given_dataset(label: str, path: Path) -> GivenDataset:
+    try:
+        return GivenDataset(label, str(path), file_sha256(path))
+    except OSError as exc:
+        return GivenDataset(label, str(path), "", f"{label}: cannot be read: {exc.strerror or exc}")
 
 
 @dataclass(frozen=True)
@@ -91,6 +121,12 @@ class StudySpec:
     overrides: tuple[tuple[str, Any], ...]
     factors: tuple[tuple[str, tuple[str, ...]], ...]
     dispersions: tuple[Dispersion, ...]
+    datasets: tuple[GivenDataset, ...] = ()
+
+    @property
+    def units(self) -> list[str]:
+        """The study's samples in table order: ``s00000``… simulated, then ``d00000``… the given datasets."""
+        return [f"s{i:05d}" for i in range(self.runs)] + [f"d{j:05d}" for j in range(len(self.datasets))]
 
     @property
     def cells(self) -> list[dict[str, str]]:
@@ -99,14 +135,18 @@ class StudySpec:
         return [dict(zip(names, levels)) for levels in itertools.product(*(v for _, v in self.factors))]
 
     def with_runs(self, runs: int) -> StudySpec:
+        if not self.scenario_path:
+            raise StudyError(f"{Path(self.source).name}: --runs needs a scenario to simulate (study.scenario); this study only replays study.datasets")
         if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
             raise StudyError(f"{Path(self.source).name}: --runs = {runs!r} must be an integer >= 1")
         return StudySpec(**{**self.__dict__, "runs": runs})
 
     def identity(self) -> str:
         """Hash of everything a run's result depends on except the number of samples (a resumed study must match it)."""
-        blob = json.dumps([self.scenario_text, self.seed, self.overrides, self.factors,
-                           [(d.key, d.kind, d.args) for d in self.dispersions]], default=str, sort_keys=True)
+        parts = [self.scenario_text, self.seed, self.overrides, self.factors, [(d.key, d.kind, d.args) for d in self.dispersions]]
+        if self.datasets:  # the files' hashes are checked per sample (a changed file re-runs, it is not another study)
+            parts.append([d.label for d in self.datasets])
+        blob = json.dumps(parts, default=str, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def draws(self, sample: int) -> dict[str, Any]:
@@ -187,16 +227,27 @@ def parse_study(text: str, *, source: str) -> StudySpec:
         raise StudyError(f"{file}: not valid TOML: {exc}") from None
     _check_known(file, "", data, ("study", "factors", "dispersions"))
     study = data.get("study")
-    if not isinstance(study, dict) or "scenario" not in study:
-        raise StudyError(f"{file}: [study] with scenario = \"PATH\" is required")
-    _check_known(file, "study", study, ("name", "scenario", "runs", "seed", "overrides"))
-    path = (Path(source).parent / study["scenario"]).resolve()
-    try:
-        scenario_text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise _fail(file, "study.scenario", study["scenario"], f"cannot be read: {exc.strerror or exc}") from None
+    if not isinstance(study, dict) or not ("scenario" in study or "datasets" in study):
+        raise StudyError(f"{file}: [study] with scenario = \"PATH\" and/or datasets = [\"PATH or GLOB\", …] is required")
+    _check_known(file, "study", study, ("name", "scenario", "datasets", "runs", "seed", "overrides"))
+    datasets = _datasets(file, Path(source).parent, study.get("datasets", []))
+    if "scenario" not in study:
+        for key in ("runs", "seed", "overrides"):
+            if key in study:
+                raise _fail(file, f"study.{key}", study[key], "needs a scenario to simulate (study.scenario)")
+        for key, value in sorted(data.get("dispersions", {}).items()) if isinstance(data.get("dispersions"), dict) else ():
+            raise _fail(file, f"dispersions.{json.dumps(key)}", value, "needs re-simulation, which a given dataset (study.datasets) "
+                        "cannot have: add study.scenario to disperse simulated samples")
+        study = {**study, "runs": 0, "seed": 0}
+        path, scenario_text = "", ""
+    else:
+        path = (Path(source).parent / study["scenario"]).resolve()
+        try:
+            scenario_text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise _fail(file, "study.scenario", study["scenario"], f"cannot be read: {exc.strerror or exc}") from None
     runs, seed = study.get("runs", 1), study.get("seed")
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < (0 if path == "" else 1):
         raise _fail(file, "study.runs", runs, "must be an integer >= 1")
     if seed is None:
         seed = parse_scenario(scenario_text, source=str(path)).seed
@@ -221,9 +272,29 @@ def parse_study(text: str, *, source: str) -> StudySpec:
         factors.append((name, tuple(levels)))
     dispersions = tuple(_dispersion(file, k, v) for k, v in sorted(dispersions_in.items()))
     spec = StudySpec(str(study.get("name", Path(source).stem)), str(source), str(path), scenario_text, runs, seed,
-                     tuple(sorted(overrides.items())), tuple(factors), dispersions)
-    spec.scenario(0, nominal=True)  # a bad override or dispersion key fails here, with the scenario loader's message
+                     tuple(sorted(overrides.items())), tuple(factors), dispersions, datasets)
+    if path:
+        spec.scenario(0, nominal=True)  # a bad override or dispersion key fails here, with the scenario loader's message
     return spec
+
+
+def _datasets(file: str, folder: Path, entries: Any) -> tuple[GivenDataset, ...]:
+    """``study.datasets``: paths or globs relative to ``folder`` → the files, sorted within each glob, each once.
+    A glob matching nothing is an error; a plain path is kept even if it cannot be read (its runs fail)."""
+    if isinstance(entries, str):
+        entries = [entries]
+    if not isinstance(entries, list) or not all(isinstance(e, str) and e for e in entries):
+        raise _fail(file, "study.datasets", entries, "must be a list of paths or globs (relative to the study file)")
+    out: dict[str, Path] = {}
+    for entry in entries:
+        if glob.has_magic(entry):
+            found = sorted(Path(p) for p in glob.glob(str(folder / entry)) if Path(p).is_file())
+            if not found:
+                raise _fail(file, "study.datasets", entry, f"matches no file in {folder.resolve()}")
+            out.update({Path(os.path.relpath(p, folder)).as_posix(): p.resolve() for p in found})
+        else:
+            out.setdefault(Path(entry).as_posix(), (folder / entry).resolve())
+    return tuple(given_dataset(label, p) for label, p in out.items())
 
 
 def load_study(path: str | Path) -> StudySpec:

@@ -1,7 +1,7 @@
 """Rerun recordings of a study's K worst runs (largest final ‖error‖ / range), for a look in the viewer.
 
 Each is re-simulated from its sample (the same bytes: the scenario and seed are the study's), written to a
-temporary MCAP beside the recording and replayed by ``opnav replay``'s :func:`replay.replay_cmd.replay_dataset`
+temporary MCAP beside the recording (a given dataset's run: its file as it is) and replayed by ``opnav replay``'s :func:`replay.replay_cmd.replay_dataset`
 with the run's method and measurement model, into ``DIR/worst/<run>.rrd`` and ``DIR/worst/<run>_report/``.
 The recording is written under a temporary name and renamed when complete; one that exists already is kept
 (a resumed study does not redo it).
@@ -39,14 +39,18 @@ def record_worst(spec: StudySpec, runs: pa.Table, out_dir: str | Path, k: int) -
         name = r["run_id"].replace("/", "_")
         rrd = folder / f"{name}.rrd"
         if not rrd.exists():
-            dataset, partial = folder / f"{name}.mcap", folder / f".{name}.rrd.tmp"
+            given = r["run_id"][0] == "d"
+            dataset = Path(spec.datasets[r["sample"]].path) if given else folder / f"{name}.mcap"
+            partial = folder / f".{name}.rrd.tmp"
             try:
-                write_dataset(dataset, *simulate(spec.scenario(r["sample"])))
+                if not given:
+                    write_dataset(dataset, *simulate(spec.scenario(r["sample"])))
                 replay_dataset(dataset, ReplayOptions(method=r["method"], measurement=r["measurement"]), rrd=partial,
                                report_dir=folder / f"{name}_report", progress=False, workers=Workers())
                 os.replace(partial, rrd)
             finally:
-                dataset.unlink(missing_ok=True)
+                if not given:
+                    dataset.unlink(missing_ok=True)
                 partial.unlink(missing_ok=True)
         paths.append(rrd)
     return paths

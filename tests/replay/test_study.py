@@ -277,3 +277,147 @@ def test_local_pool_resubmits_the_samples_of_a_killed_worker(reference, tmp_path
     assert [r["run_id"] for r in runs] == [f"s{s:05d}/{m}/horizon" for s in range(4) for m in ("mortari", "zhang")]
     assert all(r["ok"] for r in runs), [r["reason"] for r in runs]
     _same_tables(reference, out)
+
+
+# ---------------------------------------------------------------- given datasets (study.datasets)
+GIVEN = """\
+[study]
+name = "g"
+datasets = [{datasets}]
+
+[factors]
+method = ["mortari", "zhang"]
+measurement = ["horizon"]
+{extra}"""
+
+
+def _same_rows(a: list[dict], b: list[dict]) -> bool:
+    """Equal row dicts, NaN equal to NaN."""
+    same = lambda x, y: x == y or (isinstance(x, float) and isinstance(y, float) and np.isnan(x) and np.isnan(y))  # noqa: E731
+    return len(a) == len(b) and all(r.keys() == q.keys() and all(same(r[k], q[k]) for k in r) for r, q in zip(a, b))
+
+
+def _write_sample(spec, sample: int, path: Path, *, truth: bool = True) -> None:
+    import dataclasses
+
+    info, frames = simulate(spec.scenario(sample))
+    write_dataset(path, info, [f if truth else dataclasses.replace(f, truth=None) for f in frames])
+
+
+@pytest.fixture(scope="module")
+def given(tmp_path_factory):
+    """Samples 0 and 1 of the reference study written as ``data/a.mcap`` and ``data/b.mcap``, and a study file
+    ``given.toml`` replaying them (glob ``data/*.mcap``)."""
+    tmp = tmp_path_factory.mktemp("given")
+    spec = _spec(tmp)
+    (tmp / "data").mkdir()
+    for sample, name in ((0, "a"), (1, "b")):
+        _write_sample(spec, sample, tmp / "data" / f"{name}.mcap")
+    (tmp / "given.toml").write_text(GIVEN.format(datasets='"data/*.mcap"', extra=""))
+    return tmp
+
+
+def _given_spec(folder: Path, datasets: str = '"data/*.mcap"', extra: str = "", name: str = "given.toml"):
+    path = folder / name
+    path.write_text(GIVEN.format(datasets=datasets, extra=extra))
+    return parse_study(path.read_text(), source=str(path))
+
+
+def _copy_given(given: Path, tmp: Path) -> Path:
+    import shutil
+
+    shutil.copytree(given / "data", tmp / "data")
+    return tmp
+
+
+def test_study_file_names_given_datasets_by_path_or_glob(given, tmp_path):
+    import hashlib
+
+    spec = _given_spec(given)
+    assert [d.label for d in spec.datasets] == ["data/a.mcap", "data/b.mcap"] and spec.units == ["d00000", "d00001"]
+    assert spec.datasets[1].sha256 == hashlib.sha256((given / "data" / "b.mcap").read_bytes()).hexdigest()
+    both = _given_spec(given, '"data/b.mcap", "data/*.mcap", "missing.mcap"', name="both.toml")
+    assert [d.label for d in both.datasets] == ["data/b.mcap", "data/a.mcap", "missing.mcap"]  # each once, in file order
+    assert both.datasets[2].sha256 == "" and "missing.mcap: cannot be read" in both.datasets[2].error
+    with pytest.raises(StudyError, match=r'dispersions."optics.psf_sigma_px" = .* needs re-simulation'):
+        _given_spec(given, extra='[dispersions]\n"optics.psf_sigma_px" = { uniform = [0.7, 1.0] }\n', name="x.toml")
+    with pytest.raises(StudyError, match=r'study.datasets = "nope/\*.mcap" matches no file'):
+        _given_spec(given, '"nope/*.mcap"', name="x.toml")
+    with pytest.raises(StudyError, match=r"study.runs = 3 needs a scenario"):
+        parse_study(GIVEN.format(datasets='"data/a.mcap"', extra="").replace('name = "g"', "runs = 3"), source=str(given / "x.toml"))
+    with pytest.raises(StudyError, match=r"--runs needs a scenario"):
+        spec.with_runs(2)
+    # a scenario and given datasets: the simulated samples first, then the files
+    mixed = _spec(given, runs=1).__class__(**{**_spec(given, runs=1).__dict__, "datasets": spec.datasets[:1]})
+    assert mixed.units == ["s00000", "d00000"]
+
+
+def test_given_datasets_replay_as_their_simulated_samples(given, reference, tmp_path):
+    """Each file is one sample replayed for every cell, keyed by its path and hash; its rows are those of the same
+    sample simulated in memory (the reference study's samples 0 and 1); a corrupted file and one without truth are
+    failed runs naming them; a second run redoes nothing; a changed file is run again, with a message."""
+    import hashlib
+
+    folder = _copy_given(given, tmp_path)
+    (folder / "data" / "c.mcap").write_bytes(b"\x89MCAP0\r\n" + b"garbage" * 100)  # corrupted: magic, no records
+    _write_sample(_spec(tmp_path), 2, folder / "data" / "d.mcap", truth=False)
+    spec = _given_spec(folder)
+    out, notes = tmp_path / "out", []
+    tables = run_study(spec, out, workers=1, notify=notes.append)
+    runs = tables["runs"].to_pylist()
+    assert [r["run_id"] for r in runs] == [f"d{j:05d}/{m}/horizon" for j in range(4) for m in ("mortari", "zhang")]
+    assert [r["dataset"] for r in runs[::2]] == ["data/a.mcap", "data/b.mcap", "data/c.mcap", "data/d.mcap"]
+    for r in runs:
+        assert r["dataset_sha256"] == hashlib.sha256((folder / r["dataset"]).read_bytes()).hexdigest()
+    assert [r["ok"] for r in runs] == [True] * 4 + [False] * 4 and [r["seed"] for r in runs[:4]] == [70, 70, 71, 71]
+    assert all(r["reason"].startswith("data/c.mcap: dataset unreadable") for r in runs[4:6]), runs[4]["reason"]
+    assert all(r["reason"] == "data/d.mcap: no frame has truth (a study scores against it)" for r in runs[6:]), runs[6]
+    frames, ref = tables["frames"].to_pylist(), pq.read_table(reference / "frames.parquet").to_pylist()
+    assert {f["dataset"] for f in frames} == {"data/a.mcap", "data/b.mcap"}
+    for j in range(2):
+        for m in ("mortari", "zhang"):
+            mine = [{k: v for k, v in f.items() if k not in ("run_id", "dataset")} for f in frames if f["run_id"] == f"d{j:05d}/{m}/horizon"]
+            theirs = [{k: v for k, v in f.items() if k != "run_id"} for f in ref if f["run_id"] == f"s{j:05d}/{m}/horizon"]
+            assert len(mine) == 3 and _same_rows(mine, theirs)
+    manifest = json.loads((out / "manifest.json").read_text())["datasets"]
+    assert manifest["d00002"] == {"runs": 2, "failed": 2, "path": "data/c.mcap", "sha256": runs[4]["dataset_sha256"]}
+    parts = {p.name: p.stat().st_mtime_ns for p in (out / "parts").iterdir()}
+    assert run_study(spec, out, workers=1, notify=notes.append)["runs"] == tables["runs"] and not notes
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "parts").iterdir()} == parts  # nothing re-run
+    # b.mcap replaced by sample 3: noticed, only its runs redone, now sample 3's rows
+    _write_sample(_spec(tmp_path), 3, folder / "data" / "b.mcap")
+    again = run_study(_given_spec(folder), out, workers=1, notify=notes.append)
+    assert len(notes) == 1 and notes[0].startswith("data/b.mcap: changed since its runs were stored") and "run again" in notes[0]
+    changed = {n for n, t in parts.items() if (out / "parts" / n).stat().st_mtime_ns != t}
+    assert changed == {f"dataset_00001.{t}.parquet" for t in ("frames", "runs", "timings")}
+    assert again["runs"].to_pylist()[2]["seed"] == 73 and again["runs"].to_pylist()[2]["dataset_sha256"] != runs[2]["dataset_sha256"]
+    summary = main(["study", str(folder / "given.toml"), "--out", str(out), "--workers", "1", "--no-progress"])
+    assert summary == 0 and "4 given datasets (`data/a.mcap`" in (out / "summary.md").read_text()
+
+
+def test_given_datasets_on_the_local_pool_and_dask_give_the_same_tables(given, dask_cluster, tmp_path):
+    address, _, _ = dask_cluster
+    spec = _given_spec(given)
+    run_study(spec, tmp_path / "one", workers=1)
+    run_study(spec, tmp_path / "pool", workers=2)
+    run_study(spec, tmp_path / "dask", scheduler=address)
+    _same_tables(tmp_path / "one", tmp_path / "pool")
+    _same_tables(tmp_path / "one", tmp_path / "dask")
+    assert pq.read_table(tmp_path / "dask" / "runs.parquet")["ok"].to_pylist() == [True] * 4
+
+
+def test_a_study_may_simulate_and_read_given_datasets(given, tmp_path):
+    """A scenario with a dispersion and a given file: the file's draws are nulls of the draws' type, the simulated
+    sample's dataset key is empty."""
+    path = _study(tmp_path, runs=1)
+    path.write_text(path.read_text().replace("seed = 70", f'seed = 70\ndatasets = ["{given / "data" / "a.mcap"}"]'))
+    tables = run_study(parse_study(path.read_text(), source=str(path)), tmp_path / "out", workers=1)
+    runs = tables["runs"].to_pylist()
+    assert [r["run_id"][:6] for r in runs] == ["s00000", "s00000", "d00000", "d00000"] and all(r["ok"] for r in runs)
+    assert [r["dataset"] for r in runs] == ["", "", str(given / "data" / "a.mcap"), str(given / "data" / "a.mcap")]  # as written
+    assert runs[2]["disp.optics.psf_sigma_px"] is None and isinstance(runs[0]["disp.optics.psf_sigma_px"], float)
+    assert tables["runs"].schema.field("disp.optics.psf_sigma_px").type == "double"
+    # the file is sample 0 of this study: same rows as the simulated sample
+    f = tables["frames"].to_pylist()
+    strip = lambda rid: [{k: v for k, v in r.items() if k not in ("run_id", "dataset")} for r in f if r["run_id"] == rid]  # noqa: E731
+    assert len(strip("s00000/mortari/horizon")) == 3 and _same_rows(strip("s00000/mortari/horizon"), strip("d00000/mortari/horizon"))
