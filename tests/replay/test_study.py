@@ -348,8 +348,9 @@ def test_study_file_names_given_datasets_by_path_or_glob(given, tmp_path):
     with pytest.raises(StudyError, match=r"--runs needs a scenario"):
         spec.with_runs(2)
     # a scenario and given datasets: the simulated samples first, then the files
-    mixed = _spec(given, runs=1).__class__(**{**_spec(given, runs=1).__dict__, "datasets": spec.datasets[:1]})
-    assert mixed.units == ["s00000", "d00000"]
+    import dataclasses
+
+    assert dataclasses.replace(_spec(tmp_path, runs=1), datasets=spec.datasets[:1]).units == ["s00000", "d00000"]
 
 
 def test_given_datasets_replay_as_their_simulated_samples(given, reference, tmp_path):
