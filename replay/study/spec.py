@@ -24,11 +24,13 @@ Schema (paths are relative to the study file)::
     "surface" = { choice = [{ reflectance = "lambert" }, { reflectance = "lunar_lambert" }] }
 
 A ``choice`` of tables merges the chosen table into the scenario table (a reflectance law with its
-parameters).  Given datasets (``study.datasets``) are samples too, after the simulated ones: each file is
-read and replayed for every cell, keyed by its path (relative to the study file) and SHA-256 (hashed
-here; a resumed study re-runs a file whose hash changed).  Dispersions apply to the simulated samples
-only, so a study of given datasets alone refuses them.  Draws use ``SeedSequence(seed, spawn_key=(i, crc32(key)))``: adding a dispersion changes
+parameters).  Draws use ``SeedSequence(seed, spawn_key=(i, crc32(key)))``: adding a dispersion changes
 no other key's draws.  A numeric draw for a key whose base value is an integer is rounded.
+
+Given datasets (``study.datasets``) are samples too, after the simulated ones: each file is read and
+replayed for every cell, keyed by its path (as written) and SHA-256 (hashed here; a resumed study
+re-runs a file whose hash changed).  Dispersions apply to the simulated samples only, so a study of
+given datasets alone refuses them.
 """
 
 from __future__ import annotations
@@ -64,7 +66,8 @@ class StudyError(ScenarioError):
 
 @dataclass(frozen=True)
 class GivenDataset:
-    """A dataset named by the study file: ``label`` its path relative to the study file (the key in the tables),
+    """A dataset named by the study file: ``label`` its path as the file gives it (a glob's match: relative to the
+    study file; the key in the tables),
     ``path`` resolved, ``sha256`` of its bytes when the study was loaded (``""``: unreadable then, ``error`` why)."""
 
     label: str
@@ -230,14 +233,16 @@ def parse_study(text: str, *, source: str) -> StudySpec:
     if not isinstance(study, dict) or not ("scenario" in study or "datasets" in study):
         raise StudyError(f"{file}: [study] with scenario = \"PATH\" and/or datasets = [\"PATH or GLOB\", …] is required")
     _check_known(file, "study", study, ("name", "scenario", "datasets", "runs", "seed", "overrides"))
-    datasets = _datasets(file, Path(source).parent, study.get("datasets", []))
+    datasets = _datasets(file, Path(source).parent, study["datasets"]) if "datasets" in study else ()
     if "scenario" not in study:
         for key in ("runs", "seed", "overrides"):
             if key in study:
                 raise _fail(file, f"study.{key}", study[key], "needs a scenario to simulate (study.scenario)")
-        for key, value in sorted(data.get("dispersions", {}).items()) if isinstance(data.get("dispersions"), dict) else ():
-            raise _fail(file, f"dispersions.{json.dumps(key)}", value, "needs re-simulation, which a given dataset (study.datasets) "
-                        "cannot have: add study.scenario to disperse simulated samples")
+        dispersed = data.get("dispersions")
+        if isinstance(dispersed, dict) and dispersed:
+            key = min(dispersed)
+            raise _fail(file, f"dispersions.{json.dumps(key)}", dispersed[key], "needs re-simulation, which a given dataset "
+                        "(study.datasets) cannot have: add study.scenario to disperse simulated samples")
         study = {**study, "runs": 0, "seed": 0}
         path, scenario_text = "", ""
     else:
@@ -283,8 +288,8 @@ def _datasets(file: str, folder: Path, entries: Any) -> tuple[GivenDataset, ...]
     A glob matching nothing is an error; a plain path is kept even if it cannot be read (its runs fail)."""
     if isinstance(entries, str):
         entries = [entries]
-    if not isinstance(entries, list) or not all(isinstance(e, str) and e for e in entries):
-        raise _fail(file, "study.datasets", entries, "must be a list of paths or globs (relative to the study file)")
+    if not isinstance(entries, list) or not entries or not all(isinstance(e, str) and e for e in entries):
+        raise _fail(file, "study.datasets", entries, "must be a non-empty list of paths or globs (relative to the study file)")
     out: dict[str, Path] = {}
     for entry in entries:
         if glob.has_magic(entry):

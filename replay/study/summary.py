@@ -122,8 +122,7 @@ def write_summary(spec: StudySpec, tables: dict[str, pa.Table], out_dir: str | P
     sources = [f"base scenario `{Path(spec.scenario_path).name}`, {spec.runs} samples (seeds {spec.seed}…{spec.seed + spec.runs - 1})"] if spec.scenario_path else []
     sources += [f"{len(spec.datasets)} given datasets (" + ", ".join(f"`{d.label}`" for d in spec.datasets) + ")"] if spec.datasets else []
     head = " + ".join(sources)
-    lines += [f"{head[0].upper()}{head[1:]} × "
-              f"{len(cells)} cells ({' × '.join(names)}) = {len(runs['run_id'])} runs, {n_ok} with a filter estimate."]  # fmt: skip
+    lines += [f"{head[0].upper()}{head[1:]} × {len(cells)} cells ({' × '.join(names)}) = {len(runs['run_id'])} runs, {n_ok} with a filter estimate."]  # fmt: skip
     if spec.overrides:
         lines += ["", "Overrides: " + ", ".join(f"`{k} = {v}`" for k, v in spec.overrides) + "."]
     if spec.dispersions:

@@ -343,6 +343,8 @@ def test_study_file_names_given_datasets_by_path_or_glob(given, tmp_path):
         _given_spec(given, extra='[dispersions]\n"optics.psf_sigma_px" = { uniform = [0.7, 1.0] }\n', name="x.toml")
     with pytest.raises(StudyError, match=r'study.datasets = "nope/\*.mcap" matches no file'):
         _given_spec(given, '"nope/*.mcap"', name="x.toml")
+    with pytest.raises(StudyError, match=r"study.datasets = \[\] must be a non-empty list"):
+        _given_spec(given, "", name="x.toml")
     with pytest.raises(StudyError, match=r"study.runs = 3 needs a scenario"):
         parse_study(GIVEN.format(datasets='"data/a.mcap"', extra="").replace('name = "g"', "runs = 3"), source=str(given / "x.toml"))
     with pytest.raises(StudyError, match=r"--runs needs a scenario"):
@@ -399,11 +401,9 @@ def test_given_datasets_replay_as_their_simulated_samples(given, reference, tmp_
 def test_given_datasets_on_the_local_pool_and_dask_give_the_same_tables(given, dask_cluster, tmp_path):
     address, _, _ = dask_cluster
     spec = _given_spec(given)
-    run_study(spec, tmp_path / "one", workers=1)
     run_study(spec, tmp_path / "pool", workers=2)
     run_study(spec, tmp_path / "dask", scheduler=address)
-    _same_tables(tmp_path / "one", tmp_path / "pool")
-    _same_tables(tmp_path / "one", tmp_path / "dask")
+    _same_tables(tmp_path / "pool", tmp_path / "dask")  # and in-process: the rows of the simulated samples (above)
     assert pq.read_table(tmp_path / "dask" / "runs.parquet")["ok"].to_pylist() == [True] * 4
 
 
