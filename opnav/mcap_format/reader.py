@@ -1,57 +1,56 @@
-"""Read opnav datasets: stream MCAP messages, group them by log time into Frames, survive damage.
+"""Read opnav datasets: group MCAP messages by log time into Frames, survive damage.
 
-Reading strategy
-----------------
-1. Indexed path: ``mcap.reader.make_reader`` (CRCs validated) with
-   ``mcap_protobuf.decoder.DecoderFactory`` and ``iter_decoded_messages(log_time_order=True)``
-   over the known topics.  The library reads one chunk at a time, so memory stays bounded by a
-   chunk plus one frame.
-2. Recovery path, used when the file has no readable summary (truncated tail, damaged footer)
-   or when the indexed path hits damage (a chunk failing its CRC or decompression, a message
-   that does not decode): a sequential pass that cuts the file into records by their length
-   prefixes (so damage inside one record cannot misalign the rest), unpacks chunk by chunk
-   (``mcap.stream_reader.breakup_chunk`` with the CRC check), decodes message by message, notes
-   each damaged chunk (and, from the message indexes that follow it, the exposure times it
-   held) and stops cleanly at a truncated record.  It resumes after the last exposure the indexed path already delivered.
-   It relies on the file's messages being in non-decreasing log time, as the writer makes them.
+Reading strategy (two passes, memory bounded by a chunk plus one exposure)
+--------------------------------------------------------------------------
+1. :func:`opnav.mcap_format.layout.survey` walks the file's records with bounded reads, opens
+   each chunk (declared sizes capped, CRC checked) and notes the exposure times every chunk holds,
+   the schemas and channels, and every damaged stretch with the times it cost.  It does not trust
+   the summary section for anything but the schemas and channels of a lost chunk and the message
+   counts, and uses those only when the summary passes its CRC.
+2. The exposures are then assembled in log-time order from the chunks that hold them (a chunk is
+   opened again when its times come up and dropped after its last one), so out-of-order and
+   repeated chunks neither lose nor double an exposure: identical copies of a message count once.
 
-Messages with the same log time form one exposure.  An exposure that is incomplete, damaged or
-inconsistent becomes a :class:`~opnav.mcap_format.errors.SkippedFrame` whose reason names the
-file, the topic and the log time; every intact exposure is still yielded.
+An exposure that is incomplete, damaged or inconsistent becomes a
+:class:`~opnav.mcap_format.errors.SkippedFrame` whose reason names the file, the topic and the log
+time; every intact exposure is still yielded.  When damage of unknown extent was met (or the
+summary's count disagrees), the frame indices missing from the sequence 0, 1, 2, ... are reported
+as SkippedFrames too, so no exposure vanishes without a word.
+Metadata: every record is checked against the ``opnav.integrity`` CRCs (format v1.1; v1 files
+have none) and a damaged or missing record refuses the file naming it.
 """
 
 from __future__ import annotations
 
-import io
 import struct
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 import zstandard
 from google.protobuf.message import DecodeError
-from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Message, MessageIndex, Metadata, Schema
-from mcap.stream_reader import MAGIC_SIZE, breakup_chunk
-from mcap.summary import Summary
+from mcap.records import Channel, Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from opnav.camera import Camera
 from opnav.frame import DatasetInfo, Frame, FrameTruth, StarTruth, rotation_from_quat
+from opnav.mcap_format import layout as lay
 from opnav.mcap_format import schemas as s
 from opnav.mcap_format.errors import DatasetError, DatasetWarning, SkippedFrame
+from opnav.mcap_format.writer import metadata_crc
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-# What damaged bytes can raise inside the mcap, zstandard and protobuf libraries.
-_READ_ERRORS = (McapError, ValueError, KeyError, IndexError, struct.error, EOFError, zstandard.ZstdError, DecodeError)
+MCAP_MAGIC = lay.MAGIC
+# What a damaged schema or message can raise inside the protobuf and mcap-protobuf libraries
+# (protobuf's descriptor pool raises TypeError for a malformed file descriptor).
+_DECODE_ERRORS = (McapError, ValueError, KeyError, IndexError, TypeError, struct.error, EOFError, zstandard.ZstdError, DecodeError)
 _IMAGE_ENCODINGS = ("mono16", "16UC1")  # foxglove documents 16UC1 as the same layout
 _UNIT_TOL = 1e-6
+READABLE_VERSIONS = (s.FORMAT_VERSION_V1, s.FORMAT_VERSION)
 
 
 @dataclass
@@ -66,48 +65,6 @@ class _Msg:
     error: str = ""
 
 
-@dataclass
-class _Damage:
-    """Lost file content: the exposure times it held (from the message indexes after a damaged
-    chunk), else the chunk's declared time range; ``to_end``: the rest of the file is unreadable."""
-
-    reason: str
-    lost_times: set[int] = field(default_factory=set)
-    t_range: tuple[int, int] | None = None
-    to_end: bool = False
-
-    def covers(self, t: int) -> bool:
-        if self.lost_times:
-            return t in self.lost_times
-        return self.t_range is not None and self.t_range[0] <= t <= self.t_range[1]
-
-
-class _Truncated(Exception):
-    pass
-
-
-@dataclass
-class _Restart:
-    """The indexed path failed; the recovery pass starts from the top of the file."""
-
-    reason: str
-
-
-@dataclass(frozen=True)
-class _Index:
-    """What the reader keeps of the MCAP summary (not the per-chunk indexes, which grow with the file)."""
-
-    schemas: dict[int, Schema]
-    channels: dict[int, Channel]
-    message_counts: dict[int, int]
-    n_chunks: int
-
-    @classmethod
-    def of(cls, summary: Summary) -> _Index:
-        counts = dict(summary.statistics.channel_message_counts) if summary.statistics else {}
-        return cls(dict(summary.schemas), dict(summary.channels), counts, len(summary.chunk_indexes))
-
-
 class _BadMessage(Exception):
     def __init__(self, topic: str, text: str) -> None:
         super().__init__(text)
@@ -116,10 +73,10 @@ class _BadMessage(Exception):
 
 
 class DatasetReader:
-    """Iterate the Frames of an opnav MCAP dataset in time order, streaming.
+    """Iterate the Frames of an opnav MCAP dataset in time order.
 
-    Memory: one chunk plus one exposure, and the mcap library's chunk index (about 1 KiB per
-    chunk) while iterating; frames are not retained.
+    Memory: the exposure times of the file (a few bytes per exposure), one or two chunks and one
+    exposure; frames are not retained.
 
     Parameters
     ----------
@@ -140,7 +97,8 @@ class DatasetReader:
     Raises
     ------
     DatasetError
-        At construction, if the file is missing, is not MCAP, or lacks the opnav metadata.
+        At construction, if the file is missing, is not MCAP, or its opnav metadata is missing,
+        damaged or invalid.
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -149,243 +107,148 @@ class DatasetReader:
             raise DatasetError(f"{self.path}: no such file")
         self._size = self.path.stat().st_size
         with open(self.path, "rb") as f:
-            head = f.read(MAGIC_SIZE)
+            head = f.read(len(MCAP_MAGIC))
             if head != MCAP_MAGIC:
                 raise DatasetError(f"{self.path}: not an MCAP file (starts with {head!r}, expected {MCAP_MAGIC!r})")
-            summary, self._summary_problem = self._read_summary(f)
-            records = self._read_metadata(f, summary)
-        self._index = _Index.of(summary) if summary is not None else None
-        self.info = _parse_info(self.path, records)
+            if self._size < 2 * len(MCAP_MAGIC) + 9:
+                raise DatasetError(f"{self.path}: {self._size} bytes, too short to hold an MCAP header")
+            with lay.open_file(f) as mm:
+                self._summary, self._summary_problem = lay.read_summary(mm)
+                records, problems = lay.metadata(mm)
+        self.info = _parse_info(self.path, _metadata_map(self.path, records, problems))
         self.skipped: list[SkippedFrame] = []
         self.frames_read = 0
         self.ignored_topics: dict[str, int] = {}
-        self._recovered = False
-
-    # ------------------------------------------------------------------ file level
-    def _read_summary(self, f: IO[bytes]) -> tuple[Summary | None, str]:
-        """Summary section, or None with the reason it is unusable ("" when the file has none)."""
-        f.seek(-MAGIC_SIZE, 2)
-        if self._size < 2 * MAGIC_SIZE or f.read(MAGIC_SIZE) != MCAP_MAGIC:
-            return None, f"{self.path}: no closing MCAP magic (file truncated?); reading sequentially"
-        try:
-            f.seek(0)
-            summary = make_reader(f).get_summary()
-        except _READ_ERRORS as exc:
-            return None, f"{self.path}: unreadable summary section ({exc}); reading sequentially"
-        return summary, ""
-
-    def _read_metadata(self, f: IO[bytes], summary: Summary | None) -> dict[str, dict[str, str]]:
-        wanted = {s.META_BODY, s.META_FRAMES, s.META_UNITS, s.META_SCENARIO, s.META_GENERATOR, s.META_EXTRA}
-        records: dict[str, dict[str, str]] = {}
-        if summary is not None and summary.metadata_indexes:
-            f.seek(0)
-            try:
-                for record in make_reader(f).iter_metadata():
-                    records[record.name] = dict(record.metadata)
-                return records
-            except _READ_ERRORS:
-                records.clear()  # damaged index: fall through to the sequential scan
-        try:
-            for _, _, record, _ in _framed_records(f, self._size):
-                if isinstance(record, Metadata):
-                    records[record.name] = dict(record.metadata)
-                    if wanted <= records.keys():
-                        break
-        except _Truncated:
-            pass  # damage after the metadata is the frame reader's business; missing records are reported below
-        return records
+        self._index_times: dict[int, int] = {}
 
     # ------------------------------------------------------------------ iteration
     def __iter__(self) -> Iterator[Frame]:
         self.skipped = []
         self.frames_read = 0
         self.ignored_topics = {}
-        self._recovered = False
-        group_t: int | None = None  # log time of the exposure being collected
-        group: dict[str, list[_Msg]] = {}
-        done_t = -1  # log time of the last exposure already turned into a Frame or a SkippedFrame
-        replay_until = -1  # after a restart, messages up to this time were handled before it
-        damaged: list[_Damage] = []
+        self._index_times = {}
+        if self._summary_problem:
+            warnings.warn(f"{self.path}: {self._summary_problem}; reading without it", DatasetWarning, stacklevel=2)
+        with open(self.path, "rb") as f, lay.open_file(f) as mm:
+            layout = lay.survey(mm, self._summary)
+            self._note_topics(layout)
+            lost: dict[int, str] = {}
+            unknown_extent = False
+            tail = next((d.reason for d in layout.damage if d.to_end), "")
+            for d in layout.damage:
+                warnings.warn(f"{self.path}: {d.reason}", DatasetWarning, stacklevel=2)
+                for t in d.times:
+                    lost.setdefault(t, d.reason)
+                if not d.times:
+                    unknown_extent = True
+                    self.skipped.append(SkippedFrame(None, None, "", f"{self.path}: {d.reason}"))
+            yield from self._exposures(mm, layout, lost, tail)
+        self._reconcile(unknown_extent)
 
-        def flush(tail: str = "") -> Frame | None:
-            nonlocal done_t
-            if group_t is None:
-                return None
-            result = self._assemble(group_t, group, _damage_reason(damaged, group_t))
-            done_t = group_t
-            if isinstance(result, SkippedFrame):
-                if tail:  # the file ended inside this exposure
-                    result = SkippedFrame(result.t_ns, result.index, result.topic, f"{tail}; {result.reason}")
-                self.skipped.append(result)
-                return None
-            self.frames_read += 1
-            return result
+    def _note_topics(self, layout: lay.Layout) -> None:
+        for cid, n in layout.message_counts.items():
+            channel = layout.channels.get(cid)
+            if channel is not None and channel.topic not in s.TOPICS_BY_NAME:
+                if channel.topic not in self.ignored_topics:
+                    warnings.warn(f"{self.path}: ignoring unknown topic {channel.topic!r}", DatasetWarning, stacklevel=3)
+                self.ignored_topics[channel.topic] = self.ignored_topics.get(channel.topic, 0) + n
 
-        tail = ""
-        for event in self._events():
-            if isinstance(event, _Restart):
-                warnings.warn(event.reason, DatasetWarning, stacklevel=2)
-                self._recovered = True
-                group_t, group = None, {}
-                replay_until = done_t
-            elif isinstance(event, _Damage):
-                warnings.warn(event.reason, DatasetWarning, stacklevel=2)
-                if event.to_end or (not event.lost_times and event.t_range is None):
-                    self.skipped.append(SkippedFrame(None, None, "", event.reason))
-                    if event.to_end:
-                        tail = event.reason
-                        break
-                    continue
-                damaged.append(event)
-                for t in sorted(event.lost_times):
-                    if t <= done_t or (group_t is not None and t <= group_t):
-                        continue
-                    frame = flush()
-                    if frame is not None:
-                        yield frame
-                    group_t, group = t, {}
-            elif event.log_time <= replay_until:
-                continue
-            elif event.log_time <= done_t or (group_t is not None and event.log_time < group_t):
-                self.skipped.append(
-                    SkippedFrame(
-                        event.log_time,
-                        None,
-                        event.topic,
-                        f"{self.path}: topic {event.topic} at log_time {event.log_time} ns: message out of log-time "
-                        f"order (after {max(done_t, group_t or -1)} ns); the sequential reader needs non-decreasing "
-                        "log times",
-                    )
-                )
-            else:
-                if event.log_time != group_t:
-                    frame = flush()
-                    if frame is not None:
-                        yield frame
-                    group_t, group = event.log_time, {}
-                group.setdefault(event.topic, []).append(event)
-        frame = flush(tail)
-        if frame is not None:
-            yield frame
-
-    def _events(self) -> Iterator[_Msg | _Damage | _Restart]:
-        index = self._index
-        if index is None or not index.n_chunks:
-            if self._summary_problem:
-                yield _Restart(self._summary_problem)
-            yield from self._scan()
-            return
-        known = [c.topic for c in index.channels.values() if c.topic in s.TOPICS_BY_NAME]
-        for channel in index.channels.values():
-            if channel.topic not in s.TOPICS_BY_NAME:
-                self._ignore(channel.topic, index.message_counts.get(channel.id, 0))
-        try:
-            with open(self.path, "rb") as f:
-                reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
-                for schema, channel, message, decoded in reader.iter_decoded_messages(topics=known, log_time_order=True):
-                    yield _Msg(channel.topic, schema.name if schema else "", message.log_time, message.publish_time, decoded)
-        except _READ_ERRORS as exc:
-            yield _Restart(f"{self.path}: damage found while reading by index ({type(exc).__name__}: {exc}); re-reading sequentially")
-            yield from self._scan(count_unknown=False)
-
-    def _ignore(self, topic: str, n: int) -> None:
-        if topic not in self.ignored_topics:
-            warnings.warn(f"{self.path}: ignoring unknown topic {topic!r}", DatasetWarning, stacklevel=4)
-        self.ignored_topics[topic] = self.ignored_topics.get(topic, 0) + n
-
-    def _scan(self, *, count_unknown: bool = True) -> Iterator[_Msg | _Damage]:
-        """Sequential pass over the file, record by record, chunk by chunk, message by message."""
-        schemas: dict[int, Schema] = dict(self._index.schemas) if self._index else {}
-        channels: dict[int, Channel] = dict(self._index.channels) if self._index else {}
+    def _exposures(self, mm: Any, layout: lay.Layout, lost: dict[int, str], tail: str) -> Iterator[Frame]:
+        times = np.frombuffer(layout.pair_time, dtype=np.uint64) if layout.pair_time else np.zeros(0, np.uint64)
+        sources = np.frombuffer(layout.pair_source, dtype=np.int64) if layout.pair_source else np.zeros(0, np.int64)
+        order = np.argsort(times, kind="stable")
+        times, sources = times[order], sources[order]
+        left = np.bincount(sources, minlength=len(layout.offsets))  # times still to assemble, per source
+        starts = np.flatnonzero(np.r_[True, times[1:] != times[:-1]]) if times.size else np.zeros(0, np.int64)
+        held = dict(zip((int(times[k]) for k in starts), np.split(sources, starts[1:]) if times.size else ()))
+        every = sorted(held.keys() | lost.keys())
+        open_sources: dict[int, dict[int, list[tuple[int, int, bytes]]]] = {}
         decoders: dict[int, Any] = {}
-        factory = DecoderFactory()
-        last_t = 0
-        pending: _Damage | None = None  # damaged chunk collecting the times from its message indexes
-        with open(self.path, "rb") as f:
-            try:
-                for offset, opcode, record, error in _framed_records(f, self._size):
-                    if isinstance(record, MessageIndex) and pending is not None:
-                        pending.lost_times.update(t for t, _ in record.records)
-                        continue
-                    if pending is not None:
-                        yield pending
-                        pending = None
-                    if error is not None:
-                        what = f"{self.path}: {Opcode(opcode).name.lower()} record at byte {offset} is damaged ({type(error).__name__}: {error})"
-                        if opcode == Opcode.CHUNK:
-                            pending = _Damage(f"{what}; its messages are lost")
-                        else:
-                            yield _Damage(what)
-                        continue
-                    if isinstance(record, Chunk):
-                        try:
-                            inner = breakup_chunk(record, validate_crc=True)
-                        except _READ_ERRORS as exc:
-                            pending = _Damage(
-                                f"{self.path}: chunk at byte {offset} with log times {record.message_start_time}.."
-                                f"{record.message_end_time} ns is damaged ({type(exc).__name__}: {exc}); its messages are lost",
-                                t_range=(record.message_start_time, record.message_end_time),
-                            )
-                            continue
-                    else:
-                        inner = [record]
-                    for r in inner:
-                        if isinstance(r, Schema):
-                            schemas[r.id] = r
-                        elif isinstance(r, Channel):
-                            channels[r.id] = r
-                        elif isinstance(r, Message):
-                            last_t = max(last_t, r.log_time)
-                            msg = self._decode(r, channels, schemas, decoders, factory, count_unknown)
-                            if msg is not None:
-                                yield msg
-            except _Truncated as exc:
-                if pending is not None:
-                    yield pending
-                    pending = None
-                yield _Damage(f"{self.path}: {exc} (file truncated?); exposures after log_time {last_t} ns are lost", to_end=True)
-        if pending is not None:
-            yield pending
+        for t in every:
+            raw: list[tuple[int, int, bytes]] = []
+            for i in held.get(t, ()):
+                i = int(i)
+                if i not in open_sources:
+                    open_sources[i] = _messages_by_time(mm, layout.offsets[i])
+                for item in open_sources[i].get(t, ()):
+                    if item not in raw:  # a repeated chunk holds identical copies
+                        raw.append(item)
+                left[i] -= 1
+                if not left[i]:
+                    del open_sources[i]
+            group: dict[str, list[_Msg]] = {}
+            for cid, publish_time, data in raw:
+                msg = self._decode(cid, t, publish_time, data, layout, decoders)
+                if msg is not None:
+                    group.setdefault(msg.topic, []).append(msg)
+            for result in self._assemble(t, group, lost.get(t, "")):
+                if isinstance(result, SkippedFrame):
+                    if tail and t == every[-1]:  # the file ended inside this exposure
+                        result = SkippedFrame(result.t_ns, result.index, result.topic, f"{self.path}: {tail}; {result.reason}")
+                    self.skipped.append(result)
+                else:
+                    self.frames_read += 1
+                    yield result
 
-    def _decode(
-        self,
-        r: Message,
-        channels: dict[int, Channel],
-        schemas: dict[int, Schema],
-        decoders: dict[int, Any],
-        factory: DecoderFactory,
-        count_unknown: bool,
-    ) -> _Msg | None:
-        channel = channels.get(r.channel_id)
+    def _decode(self, cid: int, t: int, publish_time: int, data: bytes, layout: lay.Layout, decoders: dict[int, Any]) -> _Msg | None:
+        channel = layout.channels.get(cid)
         if channel is None:
-            return _Msg(f"<channel {r.channel_id}>", "", r.log_time, r.publish_time, error="message on an undeclared channel")
+            return _Msg(f"<channel {cid}>", "", t, publish_time, error="message on an undeclared channel")
         if channel.topic not in s.TOPICS_BY_NAME:
-            if count_unknown:
-                self._ignore(channel.topic, 1)
             return None
-        schema = schemas.get(channel.schema_id)
-        msg = _Msg(channel.topic, schema.name if schema else "", r.log_time, r.publish_time)
+        schema = layout.schemas.get(channel.schema_id)
+        msg = _Msg(channel.topic, schema.name if schema else "", t, publish_time)
         try:
-            decoder = decoders.get(channel.id) or factory.decoder_for(channel.message_encoding, schema)
+            decoder = decoders.get(cid) or DecoderFactory().decoder_for(channel.message_encoding, schema)
             if decoder is None:
                 msg.error = f"no protobuf decoder for message encoding {channel.message_encoding!r} / schema {msg.schema_name!r}"
                 return msg
-            decoders[channel.id] = decoder
-            msg.decoded = decoder(r.data)
-        except _READ_ERRORS as exc:
+            decoders[cid] = decoder
+            msg.decoded = decoder(data)
+        except _DECODE_ERRORS as exc:
             msg.error = f"cannot decode message ({type(exc).__name__}: {exc})"
         return msg
 
+    def _reconcile(self, unknown_extent: bool) -> None:
+        """After damage of unknown extent (or a summary count that disagrees), report the frame
+        indices missing from 0, 1, 2, ... that no skipped exposure already accounts for."""
+        expected = self.frames_in_index
+        accounted = self.frames_read + sum(1 for k in self.skipped if k.t_ns is not None or k.index is not None)
+        if not unknown_extent and (expected is None or expected == accounted):
+            return
+        seen = set(self._index_times)
+        timed = sorted(k.t_ns for k in self.skipped if k.t_ns is not None and k.index is None)
+        top = max(seen, default=-1)
+        n = max(top + 1, expected or 0)
+        known = sorted(self._index_times.items())  # index -> time of exposures whose index is known
+        missing = [i for i in range(n) if i not in seen]
+        for i in _unexplained(missing, known, timed):
+            self.skipped.append(
+                SkippedFrame(None, i, "", f"{self.path}: exposure index {i} is missing (lost with the damage reported for this file)")
+            )
+        if expected is not None and expected > n:
+            self.skipped.append(SkippedFrame(None, None, "", f"{self.path}: the summary counts {expected} exposures, {accounted} found"))
+
     # ------------------------------------------------------------------ one exposure
-    def _assemble(self, t: int, group: dict[str, list[_Msg]], damage: str) -> Frame | SkippedFrame:
-        index = _frame_index(group)
-        if damage:
-            return SkippedFrame(t, index, "", f"{damage}; exposure at log_time {t} ns skipped")
-        try:
-            frame = self._build(t, group, index)
-        except _BadMessage as bad:
-            return SkippedFrame(t, index, bad.topic, f"{self.path}: topic {bad.topic} at log_time {t} ns: {bad.text}")
-        return frame
+    def _assemble(self, t: int, group: dict[str, list[_Msg]], damage: str) -> list[Frame | SkippedFrame]:
+        """The Frame at log time ``t``, or the SkippedFrame(s) saying why not (one per frame index
+        when several exposures share the time)."""
+        indices = _frame_indices(group)
+        if len(indices) > 1:
+            text = f"{self.path}: exposures {indices} share log_time {t} ns; each skipped"
+            results: list[Frame | SkippedFrame] = [SkippedFrame(t, i, s.EXPOSURE.name, text) for i in indices]
+        elif damage:
+            results = [SkippedFrame(t, indices[0] if indices else None, "", f"{self.path}: {damage}; exposure at log_time {t} ns skipped")]
+        else:
+            index = indices[0] if indices else None
+            try:
+                results = [self._build(t, group, index)]
+            except _BadMessage as bad:
+                results = [SkippedFrame(t, index, bad.topic, f"{self.path}: topic {bad.topic} at log_time {t} ns: {bad.text}")]
+        for r in results:
+            if r.index is not None:
+                self._index_times[r.index] = t
+        return results
 
     def _build(self, t: int, group: dict[str, list[_Msg]], index: int | None) -> Frame:
         for topic in s.TOPICS:
@@ -435,36 +298,90 @@ class DatasetReader:
             sun_distance_m=float(sun.distance_m),
         )
 
+    @property
+    def frames_in_index(self) -> int | None:
+        """Exposures the summary section counts (messages on the image topic), None without a valid summary."""
+        summary = self._summary
+        if summary is None or summary.message_counts is None:
+            return None
+        ids = [c.id for c in summary.channels.values() if c.topic == s.IMAGE.name]
+        return sum(summary.message_counts.get(i, 0) for i in ids)
+
     def summary(self) -> dict[str, Any]:
         """Counts of the current (or last) iteration: frames read and skipped, reasons, ignored topics."""
-        frames_skipped = [k for k in self.skipped if k.t_ns is not None]
-        index = self._index
+        frames_skipped = [k for k in self.skipped if k.t_ns is not None or k.index is not None]
         return {
             "path": str(self.path),
             "frames_read": self.frames_read,
             "frames_skipped": len(frames_skipped),
-            "frames_in_index": (
-                sum(n for c, n in index.message_counts.items() if index.channels[c].topic == s.IMAGE.name)
-                if index is not None and index.message_counts
-                else None
-            ),
-            "damage": [k.reason for k in self.skipped if k.t_ns is None],
+            "frames_in_index": self.frames_in_index,
+            "damage": [k.reason for k in self.skipped if k.t_ns is None and k.index is None],
             "skipped": [k.reason for k in frames_skipped],
             "ignored_topics": dict(self.ignored_topics),
-            "read_sequentially": self._recovered,
+            "read_sequentially": self._summary is None,
+            "summary_problem": self._summary_problem,
         }
 
 
 # ---------------------------------------------------------------------- helpers (pure)
-def _damage_reason(damaged: list[_Damage], t: int) -> str:
-    return next((d.reason for d in damaged if d.covers(t)), "")
-
-
-def _frame_index(group: dict[str, list[_Msg]]) -> int | None:
+def _frame_indices(group: dict[str, list[_Msg]]) -> list[int]:
+    """The distinct frame indices of the readable exposure messages at one log time."""
     msgs = group.get(s.EXPOSURE.name, [])
-    if len(msgs) == 1 and msgs[0].schema_name == s.EXPOSURE.schema_name and not msgs[0].error:
-        return int(msgs[0].decoded.frame_index)
-    return None
+    return sorted({int(m.decoded.frame_index) for m in msgs if m.schema_name == s.EXPOSURE.schema_name and not m.error})
+
+
+def _unexplained(missing: list[int], known: list[tuple[int, int]], timed: list[int]) -> list[int]:
+    """The missing frame indices that the skipped exposures of unknown index (at ``timed`` log
+    times) cannot account for.  Each such skip takes the missing index nearest to the one its
+    time implies (linear in time between the nearest exposures of known index (index, time))."""
+    left = set(missing)
+    for t in timed:
+        if not left:
+            break
+        if len(known) >= 2:
+            (i0, t0), (i1, t1) = known[0], known[-1]
+            ref_i, ref_t = min(known, key=lambda k: abs(k[1] - t))
+            guess = ref_i + (t - ref_t) * (i1 - i0) / (t1 - t0) if t1 != t0 else ref_i
+        else:
+            guess = min(left)
+        left.discard(min(left, key=lambda i: (abs(i - guess), i)))
+    return sorted(left)
+
+
+def _messages_by_time(mm: Any, offset: int) -> dict[int, list[tuple[int, int, bytes]]]:
+    """(channel, publish time, data) of the messages of the source at ``offset``, by log time
+    (the survey opened it already, so it is intact)."""
+    opcode, length = struct.unpack_from("<BQ", mm, offset)
+    body = mm[offset + 9 : offset + 9 + length]
+    inner = lay.chunk_records(body)[2] if opcode == Opcode.CHUNK else [(opcode, body)]
+    out: dict[int, list[tuple[int, int, bytes]]] = {}
+    for op, rec in inner:
+        if op == Opcode.MESSAGE:
+            channel, log_time, publish_time, data = lay.message_head(rec)
+            out.setdefault(log_time, []).append((channel, publish_time, data))
+    return out
+
+
+def _metadata_map(path: Path, records: list[tuple[str, dict[str, str]]], problems: list[str]) -> dict[str, dict[str, str]]:
+    """Metadata records by name, checked against ``opnav.integrity`` when the file has it."""
+    out: dict[str, dict[str, str]] = {}
+    for name, data in records:
+        if name in out and out[name] != data:
+            raise DatasetError(f"{path}: metadata record {name!r} appears twice with different content")
+        out[name] = data
+    if s.META_INTEGRITY not in out:
+        if out.get(s.META_GENERATOR, {}).get("format_version") == s.FORMAT_VERSION:
+            raise DatasetError(f"{path}: metadata record {s.META_INTEGRITY!r} is missing (required by {s.FORMAT_VERSION})")
+        return out
+    crcs = out.pop(s.META_INTEGRITY)
+    for name, data in out.items():
+        if name in crcs and crcs[name] != metadata_crc(data):
+            raise DatasetError(f"{path}: metadata record {name!r} fails its CRC (stored {crcs[name]}, computed {metadata_crc(data)}): damaged")
+    absent = sorted(crcs.keys() - out.keys())
+    if absent:
+        damage = f" ({'; '.join(problems)})" if problems else ""
+        raise DatasetError(f"{path}: metadata record(s) {absent} listed in {s.META_INTEGRITY!r} are missing{damage}")
+    return out
 
 
 def _vec(v: Any) -> np.ndarray:
@@ -568,46 +485,6 @@ def _truth(pose: Any, state: Any, stars: Any) -> FrameTruth | None:
     )
 
 
-_PARSERS = {
-    Opcode.CHUNK: Chunk.read,
-    Opcode.MESSAGE_INDEX: MessageIndex.read,
-    Opcode.SCHEMA: Schema.read,
-    Opcode.CHANNEL: Channel.read,
-    Opcode.METADATA: Metadata.read,
-}
-
-
-def _framed_records(f: IO[bytes], size: int) -> Iterator[tuple[int, int, Any, Exception | None]]:
-    """Top-level MCAP records as (byte offset, opcode, parsed record or None, parse error or None).
-
-    Each record is cut out by its own length prefix before it is parsed, so damage inside one
-    record (a chunk, say) cannot misalign the records after it.  Stops at the footer; raises
-    ``_Truncated`` when a record runs past the end of the file.  Record types the reader does not
-    need (indexes, statistics, attachments) come back as None.
-    """
-    f.seek(MAGIC_SIZE)
-    offset = MAGIC_SIZE
-    while True:
-        head = f.read(9)
-        if len(head) < 9:
-            raise _Truncated(f"file ends inside the record header at byte {offset}")
-        opcode, length = struct.unpack("<BQ", head)
-        if opcode == Opcode.FOOTER:
-            return
-        if length > size - offset - 9:
-            raise _Truncated(f"record at byte {offset} declares {length} bytes, more than the file holds")
-        body = f.read(length)
-        record, error = None, None
-        try:
-            if opcode == Opcode.MESSAGE:
-                record = Message.read(ReadDataStream(io.BytesIO(body)), length)
-            elif opcode in _PARSERS:
-                record = _PARSERS[opcode](ReadDataStream(io.BytesIO(body)))
-        except _READ_ERRORS as exc:
-            error = exc
-        yield offset, opcode, record, error
-        offset += 9 + length
-
 
 def _parse_info(path: Path, records: dict[str, dict[str, str]]) -> DatasetInfo:
     for name in (s.META_GENERATOR, s.META_BODY):
@@ -615,8 +492,8 @@ def _parse_info(path: Path, records: dict[str, dict[str, str]]) -> DatasetInfo:
             raise DatasetError(f"{path}: metadata record {name!r} is missing; not an opnav dataset (or its header is damaged)")
     gen, body = records[s.META_GENERATOR], records[s.META_BODY]
     version = gen.get("format_version", "")
-    if version != s.FORMAT_VERSION:
-        raise DatasetError(f"{path}: metadata {s.META_GENERATOR}/format_version is {version!r}, this reader reads {s.FORMAT_VERSION!r}")
+    if version not in READABLE_VERSIONS:
+        raise DatasetError(f"{path}: metadata {s.META_GENERATOR}/format_version is {version!r}, this reader reads {READABLE_VERSIONS!r}")
 
     def number(record: str, data: dict[str, str], key: str, kind: type) -> Any:
         try:

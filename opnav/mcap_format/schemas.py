@@ -22,7 +22,8 @@ from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
 
-FORMAT_VERSION = "opnav.v1"
+FORMAT_VERSION = "opnav.v1.1"  # what the writer writes (dataset card v1.1)
+FORMAT_VERSION_V1 = "opnav.v1"  # still read: no opnav.integrity record
 PROTO_FILE_NAME = "opnav/v1/opnav.proto"  # relative to datasets/, as in the descriptor
 
 # (name, number, type, repeated, message type) per field, in declaration order.
@@ -172,4 +173,5 @@ META_UNITS = "opnav.units"
 META_SCENARIO = "opnav.scenario"
 META_GENERATOR = "opnav.generator"
 META_EXTRA = "opnav.extra"
+META_INTEGRITY = "opnav.integrity"  # CRC-32 of every other metadata record (card v1.1)
 SCENARIO_TOML_KEY = "scenario_toml"  # DatasetInfo.extra key whose text goes to opnav.scenario/toml

@@ -8,8 +8,10 @@ table and the transform directions are in :mod:`opnav.mcap_format.schemas` and
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
+import zlib
 from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
@@ -17,7 +19,8 @@ from typing import IO, Any
 
 import numpy as np
 from mcap.writer import CompressionType
-from mcap_protobuf.writer import Writer as ProtobufWriter
+from mcap.writer import Writer as McapWriter
+from mcap_protobuf.schema import register_schema
 
 import opnav
 from opnav.frame import DatasetInfo, Frame, rotation_from_quat
@@ -213,7 +216,7 @@ def metadata_records(info: DatasetInfo) -> dict[str, dict[str, str]]:
     scenario = {"name": info.scenario, "epoch_utc": info.epoch_utc}
     if s.SCENARIO_TOML_KEY in info.extra:
         scenario["toml"] = info.extra[s.SCENARIO_TOML_KEY]
-    return {
+    records = {
         s.META_GENERATOR: {
             "format_version": s.FORMAT_VERSION,
             "generator": info.generator,
@@ -232,6 +235,20 @@ def metadata_records(info: DatasetInfo) -> dict[str, dict[str, str]]:
         s.META_UNITS: dict(UNITS),
         s.META_EXTRA: extra,
     }
+    return records | {s.META_INTEGRITY: integrity_record(records)}
+
+
+def integrity_record(records: dict[str, dict[str, str]]) -> dict[str, str]:
+    """The ``opnav.integrity`` metadata record: each record's name to its CRC-32 (see :func:`metadata_crc`)."""
+    return {name: metadata_crc(data) for name, data in records.items()}
+
+
+def metadata_crc(data: dict[str, str]) -> str:
+    """CRC-32 of one metadata record's map, as 8 lower-case hex digits: zlib's crc32 of the UTF-8 of
+    its compact JSON with sorted keys (``json.dumps(data, sort_keys=True, ensure_ascii=False,
+    separators=(",", ":"))``), the definition in datasets/README.md."""
+    text = json.dumps(data, sort_keys=True, ensure_ascii=False, separators=(",", ":"))
+    return f"{zlib.crc32(text.encode('utf-8')):08x}"
 
 
 class DatasetWriter:
@@ -253,9 +270,14 @@ class DatasetWriter:
 
     def __init__(self, f: IO[bytes], info: DatasetInfo, *, chunk_size: int = DEFAULT_CHUNK_SIZE) -> None:
         records = metadata_records(info)
-        self._writer = ProtobufWriter(f, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True)
+        self._writer = McapWriter(
+            f, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True
+        )
+        self._writer.start(profile="", library=f"opnav {opnav.__version__}")
         for name, data in records.items():
             self._writer.add_metadata(name, data)
+        self._channels: dict[str, int] = {}
+        self._finished = False
         self._last_t_ns: int | None = None
         self.frames_written = 0
 
@@ -269,13 +291,21 @@ class DatasetWriter:
             )
         t = int(frame.t_ns)
         for topic, message in frame_messages(frame):
-            self._writer.write_message(topic, message, log_time=t, publish_time=t)
+            self._writer.add_message(self._channel(topic, message), log_time=t, data=message.SerializeToString(), publish_time=t)
         self._last_t_ns = t
         self.frames_written += 1
 
+    def _channel(self, topic: str, message: Any) -> int:
+        if topic not in self._channels:
+            schema_id = register_schema(self._writer, type(message))
+            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=schema_id)
+        return self._channels[topic]
+
     def finish(self) -> None:
         """Write the summary and footer (idempotent)."""
-        self._writer.finish()
+        if not self._finished:
+            self._writer.finish()
+        self._finished = True
 
     def __enter__(self) -> DatasetWriter:
         return self

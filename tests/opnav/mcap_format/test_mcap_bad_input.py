@@ -118,7 +118,6 @@ def test_corrupted_chunks_cost_only_their_frames(tmp_path, frames, damaged):
     with pytest.warns(DatasetWarning) as warned:
         reader, out = _read(path)
     messages = [str(w.message) for w in warned]
-    assert any("re-reading sequentially" in m for m in messages)
     assert sum("is damaged" in m for m in messages) == len(damaged)
     _check_intact(frames, out, set(damaged))
     assert [k.t_ns for k in reader.skipped] == [frames[k].t_ns for k in damaged]
@@ -271,8 +270,7 @@ def test_undecodable_message_costs_one_frame(tmp_path, frames):
 
     path = tmp_path / "garbage.mcap"
     write_raw(path, synthetic_info(), frame_items(frames, mutate))
-    with pytest.warns(DatasetWarning, match="re-reading sequentially"):
-        reader, out = _read(path)
+    reader, out = _read(path)
     _check_intact(frames, out, {6})
     (k,) = reader.skipped
     assert (k.index, k.topic) == (6, s.SUN.name)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import re
+import struct
 import tracemalloc
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -89,12 +92,34 @@ def test_message_layout_times_compression_and_metadata(tmp_path):
         assert sorted(per_time) == sorted(times)
         assert all(len(v) == len(set(v)) for v in per_time.values())
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
-    assert set(metadata) == {"opnav.body", "opnav.frames", "opnav.units", "opnav.scenario", "opnav.generator", "opnav.extra"}
+    assert set(metadata) == {"opnav.body", "opnav.frames", "opnav.units", "opnav.scenario", "opnav.generator", "opnav.extra", "opnav.integrity"}
+    for name, data in metadata.items():  # the card's definition of the integrity CRC, recomputed here
+        text = json.dumps(dict(data), sort_keys=True, ensure_ascii=False, separators=(",", ":"))
+        assert name == "opnav.integrity" or metadata["opnav.integrity"][name] == f"{zlib.crc32(text.encode()):08x}"
     assert metadata["opnav.body"]["name"] == "Moon"
     assert float(metadata["opnav.body"]["gm_m3_s2"]) == 4.9028000661e12
-    assert metadata["opnav.generator"]["seed"] == "1234" and metadata["opnav.generator"]["format_version"] == "opnav.v1"
+    assert metadata["opnav.generator"]["seed"] == "1234" and metadata["opnav.generator"]["format_version"] == "opnav.v1.1"
     assert metadata["opnav.scenario"]["toml"].startswith('name = "synthetic"')
     assert metadata["opnav.units"]["length"] == "m"
+
+
+def test_chunk_data_and_summary_crcs_are_written(tmp_path):
+    path = tmp_path / "crc.mcap"
+    write_dataset(path, synthetic_info(), synthetic_frames(4, seed=2), chunk_size=2048)
+    data = path.read_bytes()
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.chunk_indexes and all(c.compressed_size > 0 for c in summary.chunk_indexes)
+    footer = len(data) - 8 - 29
+    summary_start, _, summary_crc = struct.unpack_from("<QQI", data, footer + 9)
+    assert summary_crc == zlib.crc32(data[summary_start : footer + 9 + 16]) != 0
+    data_end = summary_start - 13
+    assert data[data_end] == 0x0F
+    (data_crc,) = struct.unpack_from("<I", data, data_end + 9)
+    assert data_crc == zlib.crc32(data[:data_end]) != 0
+    for c in summary.chunk_indexes:
+        (crc,) = struct.unpack_from("<I", data, c.chunk_start_offset + 9 + 24)
+        assert crc != 0
 
 
 def test_frame_transform_is_pose_of_child_in_parent(tmp_path):
