@@ -69,6 +69,11 @@ class Camera:
             if not f_min <= value <= MAX_FOCAL_PX:
                 raise ValueError(f"Camera.{name} must be in [{f_min:.4g}, {MAX_FOCAL_PX:g}] px for a {self.width}x{self.height} "
                                  f"image (field of view below 170°), got {value!r}")
+        for name, side in (("cx", self.width), ("cy", self.height)):  # the principal point within ten image sides
+            value = float(getattr(self, name))
+            if not -10 * side <= value <= 11 * side:
+                raise ValueError(f"Camera.{name} must be in [{-10 * side}, {11 * side}] px (within ten image sides of "
+                                 f"the {side} px image), got {value!r}")
         dist = self.dist
         if isinstance(dist, (str, bytes)) or not hasattr(dist, "__len__") or len(dist) != 5 or not all(
                 isinstance(d, (int, float, np.integer, np.floating)) and not isinstance(d, bool) and np.isfinite(d) for d in dist):

@@ -847,13 +847,15 @@ def run_replay(
         nonlocal n_seen_skipped
         entries = skipped()
         for s in entries[n_seen_skipped:]:
-            if s.t_ns is None:
+            if s.t_ns is None and s.index is None:
                 # damage to the file itself (e.g. a truncated tail): not a frame, reported as a note
                 queue.append(("damage", str(s.reason)))
                 continue
             index = -1 if s.index is None else int(s.index)
-            if selection.contains(index, int(s.t_ns)) if s.index is not None else selection.contains_time(int(s.t_ns)):
-                row = unreadable_row(index, int(s.t_ns), str(s.reason))
+            t = None if s.t_ns is None else int(s.t_ns)
+            if selection.contains(index, t) if s.index is not None else selection.contains_time(t):
+                # a time outside int64 ns (the reader refuses it) is stored as unknown (-1); the reason names it
+                row = unreadable_row(index, t if t is not None and 0 <= t < 2**63 else -1, str(s.reason))
                 queue.append(("record", FrameRecord(row, frame=None, extraction=None, attitude=None, measurement=None, step=None)))
         n_seen_skipped = len(entries)
 

@@ -122,6 +122,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image-every", type=int, default=1, help="log the raw image every N-th replayed frame (default 1)")
     parser.add_argument("--attitude", choices=ATTITUDES, default="stored", help="camera attitude source (default stored)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-plots", action="store_true", help="no PNG plots in the report (metrics, CSV and report.md only)")
     parser.add_argument(
         "--workers", type=int, default=DEFAULT_WORKERS,
         help=f"processes running extraction + measurement ahead of the filter (0 = in-process; default {DEFAULT_WORKERS})",
@@ -297,7 +298,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         outcome = replay_dataset(
             args.dataset, options, rrd=args.rrd, report_dir=args.report, spawn=args.spawn, serve_web=args.serve_web,
-            progress=not args.no_progress, workers=Workers(args.workers),
+            progress=not args.no_progress, plots=not args.no_plots, workers=Workers(args.workers),
         )  # fmt: skip
     except ValueError as exc:
         print(f"opnav replay: error: {exc}", file=sys.stderr)

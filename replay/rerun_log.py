@@ -142,9 +142,10 @@ def blueprint() -> rrb.Blueprint:
 
 
 def set_frame_time(rec: rr.RecordingStream, index: int, t_ns: int) -> None:
-    """Both timelines: ``frame`` and the exposure ``time``."""
+    """Both timelines: ``frame`` and the exposure ``time`` (only ``frame`` for a time outside int64 ns,
+    which the reader reports as an unreadable frame)."""
     rec.set_time("frame", sequence=int(index))
-    if t_ns >= 0:
+    if 0 <= t_ns < 2**63:
         rec.set_time("time", timestamp=np.datetime64(int(t_ns), "ns"))
 
 

@@ -119,10 +119,10 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     if compression == "":
         return data
     if compression == "zstd":
-        declared = zstandard.frame_content_size(data) if len(data) >= 4 else -2
-        if declared >= 0 and declared != size:
-            raise Damaged(f"zstd frame holds {declared} bytes, the chunk declares {size}")
         try:
+            declared = zstandard.frame_content_size(data)
+            if declared >= 0 and declared != size:
+                raise Damaged(f"zstd frame holds {declared} bytes, the chunk declares {size}")
             return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
         except zstandard.ZstdError as exc:
             raise Damaged(f"zstd: {exc}") from None

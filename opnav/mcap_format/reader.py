@@ -50,6 +50,9 @@ MCAP_MAGIC = lay.MAGIC
 _DECODE_ERRORS = (McapError, ValueError, KeyError, IndexError, TypeError, struct.error, EOFError, zstandard.ZstdError, DecodeError)
 _IMAGE_ENCODINGS = ("mono16", "16UC1")  # foxglove documents 16UC1 as the same layout
 _UNIT_TOL = 1e-6
+MAX_T_NS = 2**63 - 1  # times are int64 ns downstream (numpy, Rerun)
+MAX_RADIUS_M = 1e10  # body semi-axes (the Sun's is 7e8 m)
+MAX_GM = 1e21  # m³/s² (the Sun's is 1.3e20)
 READABLE_VERSIONS = (s.FORMAT_VERSION_V1, s.FORMAT_VERSION)
 
 
@@ -251,6 +254,8 @@ class DatasetReader:
         return results
 
     def _build(self, t: int, group: dict[str, list[_Msg]], index: int | None) -> Frame:
+        if t > MAX_T_NS:
+            raise _BadMessage(s.EXPOSURE.name, f"log_time {t} ns is beyond {MAX_T_NS} ns (2262-04-11), not representable as int64 ns")
         for topic in s.TOPICS:
             msgs = group.get(topic.name, [])
             if topic.required and not msgs:
@@ -495,11 +500,14 @@ def _parse_info(path: Path, records: dict[str, dict[str, str]]) -> DatasetInfo:
     if version not in READABLE_VERSIONS:
         raise DatasetError(f"{path}: metadata {s.META_GENERATOR}/format_version is {version!r}, this reader reads {READABLE_VERSIONS!r}")
 
-    def number(record: str, data: dict[str, str], key: str, kind: type) -> Any:
+    def number(record: str, data: dict[str, str], key: str, kind: type, low: float | None = None, high: float | None = None) -> Any:
         try:
-            return kind(data[key])
-        except (KeyError, ValueError):
+            value = kind(data[key])
+        except (KeyError, ValueError, OverflowError):
             raise DatasetError(f"{path}: metadata {record}/{key} is {data.get(key)!r}, expected a {kind.__name__}") from None
+        if low is not None and not (np.isfinite(value) and low < value <= high):
+            raise DatasetError(f"{path}: metadata {record}/{key} is {data.get(key)!r}, expected a finite number in ({low:g}, {high:g}]")
+        return value
 
     scenario = records.get(s.META_SCENARIO, {})
     extra = dict(records.get(s.META_EXTRA, {}))
@@ -507,8 +515,8 @@ def _parse_info(path: Path, records: dict[str, dict[str, str]]) -> DatasetInfo:
         extra[s.SCENARIO_TOML_KEY] = scenario["toml"]
     return DatasetInfo(
         body=body.get("name", ""),
-        radii_m=tuple(number(s.META_BODY, body, f"radius_{a}_m", float) for a in "xyz"),
-        gm=number(s.META_BODY, body, "gm_m3_s2", float),
+        radii_m=tuple(number(s.META_BODY, body, f"radius_{a}_m", float, 0.0, MAX_RADIUS_M) for a in "xyz"),
+        gm=number(s.META_BODY, body, "gm_m3_s2", float, -1e-300, MAX_GM),
         scenario=scenario.get("name", ""),
         seed=number(s.META_GENERATOR, gen, "seed", int),
         generator=gen.get("generator", ""),

@@ -78,8 +78,8 @@ def _transform(topic: str, t_ns: int, q_xyzw: Any, translation: Any = (0.0, 0.0,
 def _check_frame(frame: Frame) -> None:
     """Raise ValueError naming the frame if it cannot be stored faithfully."""
     where = f"frame {frame.index} (t_ns={frame.t_ns})"
-    if not isinstance(frame.t_ns, (int, np.integer)) or frame.t_ns < 0:
-        raise ValueError(f"{where}: t_ns must be a non-negative integer (ns since the Unix epoch)")
+    if not isinstance(frame.t_ns, (int, np.integer)) or not 0 <= frame.t_ns < 2**63:
+        raise ValueError(f"{where}: t_ns must be an integer in [0, 2**63) (ns since the Unix epoch)")
     image = frame.image
     if not isinstance(image, np.ndarray) or image.dtype != np.uint16 or image.ndim != 2:
         raise ValueError(f"{where}: image must be a 2-D uint16 array, got {getattr(image, 'dtype', type(image))}")

@@ -136,7 +136,7 @@ class _Table:
             raise self.fail(name, value, f"must be one of {', '.join(map(repr, choices))}")
         return value
 
-    def vector(self, name: str, n: int, default: Any = _MISSING, *, nonzero: bool = False) -> tuple[float, ...]:
+    def vector(self, name: str, n: int, default: Any = _MISSING, *, nonzero: bool = False, bound: float | None = None) -> tuple[float, ...]:
         value = self.raw(name, default)
         ok = isinstance(value, (list, tuple)) and len(value) == n and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in value
@@ -145,6 +145,8 @@ class _Table:
             raise self.fail(name, value, f"must be a list of {n} finite numbers")
         if nonzero and not np.any(np.asarray(value, dtype=float)):
             raise self.fail(name, value, "must not be the zero vector")
+        if bound is not None and max(abs(float(v)) for v in value) > bound:
+            raise self.fail(name, value, f"must have every entry within ±{bound:g}")
         return tuple(float(v) for v in value)
 
     def finish(self) -> None:
@@ -230,6 +232,36 @@ MAX_FRAMES = 1_000_000
 """Most frames a scenario may ask for."""
 MAX_STARS = 1_000_000
 """Most all-sky catalogue stars a scenario may ask for."""
+MAX_DISTANCE_M = 1e13  # ~67 au
+MAX_SPEED_MPS = 3e8
+MAX_SPAN_S = 1e10  # ~300 years
+MAX_RADIUS_M = 1e10
+MAX_GM = 1e21  # m³/s² (the Sun's is 1.3e20)
+MAX_ATTITUDE_SIGMA_RAD = 0.1
+CONFIG_LIMITS = {
+    ("optics", "aperture_diameter_m"): (1e-6, 10.0),
+    ("optics", "psf_sigma_px"): (0.0, 50.0),
+    ("optics", "limb_band_px"): (0.0, 50.0),
+    ("optics", "near_limb_band_px"): (0.0, 200.0),
+    ("optics", "wavelength_m"): (1e-8, 1e-3),
+    ("sensor", "exposure_s"): (1e-9, 1e4),
+    ("sensor", "gain_e_per_dn"): (1e-3, 1e6),
+    ("sensor", "read_noise_e"): (0.0, 1e6),
+    ("sensor", "bias_dn"): (0.0, 65535.0),
+    ("sensor", "full_well_e"): (1.0, 1e9),
+    ("sensor", "bits"): (1, 16),
+    ("sensor", "dark_current_e_per_s"): (0.0, 1e9),
+    ("sensor", "hot_pixel_e"): (0.0, 1e9),
+    ("sensor", "cosmic_rays_per_frame"): (0.0, 1e4),
+    ("sensor", "cosmic_ray_e"): (0.0, 1e9),
+    ("sensor", "cosmic_ray_max_length_px"): (0.0, 1e3),
+    ("surface", "albedo"): (0.0, 10.0),
+    ("surface", "texture_amplitude"): (0.0, 10.0),
+    ("surface", "texture_scale"): (0.0, 1e3),
+    ("surface", "texture_seed"): (0, 2**63 - 1),
+    ("sensor", "hot_pixel_seed"): (0, 2**63 - 1),
+}
+"""Ranges of the render and sensor keys the simulator supports (beyond them it overflows or would not finish)."""
 EPHEMERIS_YEARS = ((1970,), (2053,))
 """Frame times must lie in [1970, 2053): after the Unix epoch (times are ns since 1970) and before the end of
 DE421 (2053-10-09)."""
@@ -261,10 +293,10 @@ def _parse_body(t: _Table) -> tuple[Body, PoleOrientation]:
     if t.has("name") and t.has("radii_m"):
         raise t.fail("radii_m", t.data["radii_m"], "cannot be given together with body.name")
     if t.has("radii_m"):
-        radii = t.vector("radii_m", 3)
+        radii = t.vector("radii_m", 3, bound=MAX_RADIUS_M)
         if min(radii) <= 0:
             raise t.fail("radii_m", list(radii), "must be three positive numbers")
-        gm = t.number("gm_m3ps2", 0.0, lo=0.0)
+        gm = t.number("gm_m3ps2", 0.0, lo=0.0, hi=MAX_GM)
         body = dataclasses.replace(body_from_radii(radii, gm=gm), naif_id=t.integer("naif_id", 0, lo=0))
     else:
         name = t.string("name")
@@ -273,10 +305,10 @@ def _parse_body(t: _Table) -> tuple[Body, PoleOrientation]:
         except ValueError as exc:
             raise t.fail("name", name, f"is not in the catalogue ({exc})") from None
     pole = PoleOrientation(
-        pole_ra_rad=t.number("pole_ra_rad", 0.0),
+        pole_ra_rad=t.number("pole_ra_rad", 0.0, lo=-100.0, hi=100.0),
         pole_dec_rad=t.number("pole_dec_rad", np.pi / 2, lo=-np.pi / 2, hi=np.pi / 2),
-        prime_meridian_rad=t.number("prime_meridian_rad", 0.0),
-        spin_rate_radps=t.number("spin_rate_radps", 0.0),
+        prime_meridian_rad=t.number("prime_meridian_rad", 0.0, lo=-100.0, hi=100.0),
+        spin_rate_radps=t.number("spin_rate_radps", 0.0, lo=-1.0, hi=1.0),
     )
     t.finish()
     return body, pole
@@ -289,14 +321,17 @@ def _parse_camera(t: _Table) -> Camera:
     fy = t.number("fy", fx, lo=0.0, lo_open=True)
     cx = t.number("cx", (width - 1) / 2.0)
     cy = t.number("cy", (height - 1) / 2.0)
-    dist = t.vector("dist", 5, [0.0] * 5)
+    dist = t.vector("dist", 5, [0.0] * 5, bound=10.0)
     t.finish()
-    return Camera(fx, fy, cx, cy, width, height, dist)
+    try:
+        return Camera(fx, fy, cx, cy, width, height, dist)
+    except ValueError as exc:
+        raise ScenarioError(f"{t.file}: [{t.path}] {exc}") from None
 
 
 def _parse_time(t: _Table) -> TimeSpec:
     start_utc, start_ns = _utc_to_ns(t, "start_utc")
-    spec = TimeSpec(start_utc, start_ns, t.number("cadence_s", lo=0.0, lo_open=True), t.integer("n_frames", lo=1, hi=MAX_FRAMES))
+    spec = TimeSpec(start_utc, start_ns, t.number("cadence_s", lo=1e-6, hi=MAX_SPAN_S), t.integer("n_frames", lo=1, hi=MAX_FRAMES))
     t.finish()
     first, last = _dt.datetime(*EPHEMERIS_YEARS[0], 1, 1), _dt.datetime(*EPHEMERIS_YEARS[1], 1, 1)
     end_s = (spec.n_frames - 1) * spec.cadence_s
@@ -315,26 +350,27 @@ def _parse_trajectory(t: _Table, body: Body) -> HyperbolicFlyby | StraightApproa
         if t.has("periapsis_altitude_m") == t.has("periapsis_radius_m"):
             raise ScenarioError(f"{t.file}: {t.path} needs exactly one of periapsis_altitude_m and periapsis_radius_m")
         if t.has("periapsis_radius_m"):
-            r_p = t.number("periapsis_radius_m", lo=0.0, lo_open=True)
+            r_p = t.number("periapsis_radius_m", lo=0.0, lo_open=True, hi=MAX_DISTANCE_M)
             if r_p <= max(body.radii_m):
                 raise t.fail("periapsis_radius_m", r_p, f"must exceed the body's largest radius {max(body.radii_m):g} m")
         else:
-            r_p = max(body.radii_m) + t.number("periapsis_altitude_m", lo=0.0, lo_open=True)
+            r_p = max(body.radii_m) + t.number("periapsis_altitude_m", lo=0.0, lo_open=True, hi=MAX_DISTANCE_M)
         spec: HyperbolicFlyby | StraightApproach = HyperbolicFlyby(
             gm=body.gm,
-            v_inf_mps=t.number("v_inf_mps", lo=0.0, lo_open=True),
+            v_inf_mps=t.number("v_inf_mps", lo=1.0, hi=MAX_SPEED_MPS),
             periapsis_radius_m=r_p,
             inclination_rad=t.number("inclination_rad", 0.0, lo=0.0, hi=np.pi),
-            raan_rad=t.number("raan_rad", 0.0),
-            arg_periapsis_rad=t.number("arg_periapsis_rad", 0.0),
-            t_periapsis_s=t.number("t_periapsis_s"),
+            raan_rad=t.number("raan_rad", 0.0, lo=-100.0, hi=100.0),
+            arg_periapsis_rad=t.number("arg_periapsis_rad", 0.0, lo=-100.0, hi=100.0),
+            t_periapsis_s=t.number("t_periapsis_s", lo=-MAX_SPAN_S, hi=MAX_SPAN_S),
         )
     else:
         gravity = t.boolean("gravity", False)
         if gravity and body.gm <= 0:
             raise t.fail("gravity", gravity, f"needs a body with GM > 0 (body {body.name!r} has gm = {body.gm})")
         spec = StraightApproach(
-            t.vector("position_m", 3, nonzero=True), t.vector("velocity_mps", 3), body.gm if gravity else 0.0
+            t.vector("position_m", 3, nonzero=True, bound=MAX_DISTANCE_M), t.vector("velocity_mps", 3, bound=MAX_SPEED_MPS),
+            body.gm if gravity else 0.0,
         )
     t.finish()
     return spec
@@ -346,15 +382,15 @@ def _parse_attitude(t: _Table) -> AttitudeSpec:
         sigma = t.vector("error_sigma_rad", 3)
     else:
         sigma = (t.number("error_sigma_rad", 0.0),) * 3
-    if min(sigma) < 0:
-        raise t.fail("error_sigma_rad", sigma_raw, "must be >= 0")
+    if min(sigma) < 0 or max(sigma) > MAX_ATTITUDE_SIGMA_RAD:
+        raise t.fail("error_sigma_rad", sigma_raw, f"must be in [0, {MAX_ATTITUDE_SIGMA_RAD:g}] rad")
     offset = t.vector("offset_rad", 2, [0.0, 0.0])
     if max(abs(o) for o in offset) >= np.pi / 2:
         raise t.fail("offset_rad", list(offset), "must be within ±π/2 (the body must stay in front of the camera)")
     spec = AttitudeSpec(
-        up_inertial=t.vector("up", 3, [0.0, 0.0, 1.0], nonzero=True),
+        up_inertial=t.vector("up", 3, [0.0, 0.0, 1.0], nonzero=True, bound=1e6),
         offset_rad=offset,
-        offset_rate_radps=t.vector("offset_rate_radps", 2, [0.0, 0.0]),
+        offset_rate_radps=t.vector("offset_rate_radps", 2, [0.0, 0.0], bound=1.0),
         error_sigma_rad=sigma,
     )
     t.finish()
@@ -364,8 +400,8 @@ def _parse_attitude(t: _Table) -> AttitudeSpec:
 def _parse_sun(t: _Table, body: Body) -> SunSpec:
     source = t.string("source", "ephemeris", choices=("ephemeris", "fixed"))
     if source == "fixed":
-        d = np.asarray(t.vector("direction", 3, nonzero=True))
-        spec = SunSpec("fixed", tuple((d / np.linalg.norm(d)).tolist()), t.number("distance_m", lo=0.0, lo_open=True))
+        d = np.asarray(t.vector("direction", 3, nonzero=True, bound=1e6))
+        spec = SunSpec("fixed", tuple((d / np.linalg.norm(d)).tolist()), t.number("distance_m", lo=0.0, lo_open=True, hi=MAX_DISTANCE_M))
     else:
         if body.naif_id <= 0:
             raise t.fail("source", source, f"needs a body with a NAIF id (body {body.name!r} has none; use \"fixed\")")
@@ -376,8 +412,8 @@ def _parse_sun(t: _Table, body: Body) -> SunSpec:
 
 def _parse_stars(t: _Table) -> StarsSpec:
     enabled = t.boolean("enabled", False)
-    mag_min = t.number("mag_min", 4.0)
-    mag_max = t.number("mag_max", 9.0)
+    mag_min = t.number("mag_min", 4.0, lo=-30.0, hi=30.0)
+    mag_max = t.number("mag_max", 9.0, lo=-30.0, hi=30.0)
     if mag_max <= mag_min:
         raise t.fail("mag_max", mag_max, f"must be > stars.mag_min = {mag_min:g}")
     spec = StarsSpec(enabled, t.integer("count", 5000 if enabled else 0, lo=0, hi=MAX_STARS), mag_min, mag_max,
@@ -422,6 +458,9 @@ def _parse_config(t: _Table, cls: type) -> Any:
             cls(**{name: kwargs[name]})
         except (ValueError, TypeError) as exc:
             raise t.fail(name, value, f"is rejected: {exc}") from None
+        lo, hi = CONFIG_LIMITS.get((t.path, name), (None, None))
+        if hi is not None and not lo <= kwargs[name] <= hi:
+            raise t.fail(name, value, f"must be in [{lo:g}, {hi:g}] (the range the simulator supports)")
     try:
         return cls(**kwargs)
     except (ValueError, TypeError) as exc:

@@ -179,7 +179,8 @@ def frame_bound(scenario: Scenario, rendered: Rendered, truth: LimbTruth, R_cam_
     (``opnav.sim.crlb.sensor_variance_dn2`` on all the light, dark current included); pixels at full
     well or at the ADC's top code carry no information.  The radius is the limb ellipse's
     geometric-mean semi-axis √(ab).  In image pixels (the ideal pixels of the truth when the camera
-    has no distortion).  None when the body left no signal in the image.
+    has no distortion).  None when the body left no signal in the image, or none that carries
+    information (every body pixel saturated).
     """
     sensor, camera = scenario.sensor, scenario.camera
     window = _body_window(camera, truth, scenario.optics.psf_sigma_px)
@@ -198,7 +199,11 @@ def frame_bound(scenario: Scenario, rendered: Rendered, truth: LimbTruth, R_cam_
     informative = (total_e < sensor.full_well_e) & (total_e / g + sensor.bias_dn < sensor.max_dn)
     center = camera.project(truth.body_center_cam_m[None])[0]
     radius = float(np.sqrt(np.prod(truth.ellipse.semi_axes_px)))
-    return body_bound(body_e / g, variance, center, radius, origin_px=(window[1].start, window[0].start), informative=informative)
+    try:
+        bound = body_bound(body_e / g, variance, center, radius, origin_px=(window[1].start, window[0].start), informative=informative)
+    except np.linalg.LinAlgError:  # no pixel carries information on the body (all saturated or no signal): no bound
+        return None
+    return bound if np.all(np.isfinite(bound.center_cov_px2)) and np.isfinite(bound.radius_sigma_px) else None
 
 
 def simulate_frame(plan: SimulationPlan, index: int) -> Frame:
