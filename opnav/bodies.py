@@ -19,6 +19,9 @@ from numpy.typing import ArrayLike, NDArray
 F64 = NDArray[np.float64]
 
 
+MAX_RADIUS_M = 1e10
+"""Largest semi-axis a body may have, m (the Sun's is 7e8 m)."""
+
 @dataclass(frozen=True)
 class Body:
     """A target body: name, triaxial radii (m), GM (m³/s²), J2 and its reference radius (m)."""
@@ -32,8 +35,10 @@ class Body:
 
     def __post_init__(self) -> None:
         radii = tuple(float(r) for r in self.radii_m)
-        if len(radii) != 3 or not all(np.isfinite(r) and r > 0 for r in radii):
-            raise ValueError(f"body {self.name!r}: radii_m must be three positive numbers, got {self.radii_m!r}")
+        if len(radii) != 3 or not all(np.isfinite(r) and 0 < r <= MAX_RADIUS_M for r in radii):
+            raise ValueError(f"body {self.name!r}: radii_m must be three positive numbers up to {MAX_RADIUS_M:g} m, got {self.radii_m!r}")
+        if max(radii) > 1e6 * min(radii):
+            raise ValueError(f"body {self.name!r}: radii_m {self.radii_m!r} differ by more than 1e6 times (not a body)")
         object.__setattr__(self, "radii_m", radii)
         if not self.reference_radius_m:
             object.__setattr__(self, "reference_radius_m", max(radii))

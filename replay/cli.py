@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import re
+import signal
 import sys
+import threading
 
 COMMANDS = {
     "simulate": ("replay.simulate_cmd", "render a scenario file into an MCAP dataset"),
@@ -42,16 +44,33 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that the commands' clean-up runs as for Ctrl-C."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; Ctrl-C ends it quietly with exit code 130 (each command's outputs are written
-    atomically, so an interrupted one leaves no half-written file)."""
+    """Run the command line; Ctrl-C ends it quietly with exit code 130, SIGTERM with 143 (each command's
+    outputs are written atomically and its temporary files removed, so an interrupted one leaves no
+    half-written file and the previous outputs as they were)."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser(argv).parse_args(argv)
+    command = next((a for a in argv if a in COMMANDS), "")
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if threading.current_thread() is threading.main_thread() else None
     try:
+        args = build_parser(argv).parse_args(argv)  # inside: a signal while the sub-command imports is handled too
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
-        print(f"opnav {args.command}: interrupted", file=sys.stderr)
+        print(f"opnav {command}: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print(f"opnav {command}: terminated", file=sys.stderr)
+        return 143
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -40,7 +40,10 @@ never against another output of the same algorithm.
 from __future__ import annotations
 
 import csv
+import ctypes
 import multiprocessing
+import os
+import signal
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -470,9 +473,24 @@ class Workers:
 _WORKER_PIPELINE: Pipeline | None = None  # set once per worker process by _init_worker
 
 
-def _init_worker(pipeline: Pipeline) -> None:
+def _init_worker(pipeline: Pipeline, parent_pid: int) -> None:
     global _WORKER_PIPELINE
     _WORKER_PIPELINE = pipeline
+    _die_with_parent(parent_pid)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Have the kernel kill this worker when the replay dies (Linux ``PR_SET_PDEATHSIG``), so a killed
+    replay leaves no orphan; exit at once if the replay is already gone."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command line's clean-up handler, inherited by the fork
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the replay's to handle; it then ends the pool
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:
+        os._exit(1)
 
 
 def _analyse_in_worker(frame: Frame) -> Analysis:
@@ -574,7 +592,7 @@ def _executor(workers: Workers, pipeline: Pipeline) -> Executor | None:
     # 0.04 s with the caller's pipeline (closures and all, never pickled) and its warm caches.  The
     # child runs only the opnav stages, never Rerun or the reader, so the parent's other threads
     # (Rerun's batcher and sink) being copied mid-work do not concern it.
-    return ProcessPoolExecutor(workers.n, mp_context=multiprocessing.get_context("fork"), initializer=_init_worker, initargs=(pipeline,))
+    return ProcessPoolExecutor(workers.n, mp_context=multiprocessing.get_context("fork"), initializer=_init_worker, initargs=(pipeline, os.getpid()))
 
 
 def _ready(value: Analysis) -> Future:

@@ -55,9 +55,35 @@ def _read_fits(path: Path) -> NDArray:
     raise ImageReadError(f"{path}: the FITS file has no HDU with image data")
 
 
+def _check_intact(path: Path, kind: str) -> None:
+    """Refuse a damaged PNG or JPEG: it must end with its end marker, PIL checks the PNG chunk CRCs
+    and fails on a truncated file (OpenCV would decode what is there and fill the rest with zeros)."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            im.verify()
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        if isinstance(exc, UnidentifiedImageError):
+            raise ImageReadError(f"{path}: not a readable {kind.upper()} image ({exc})") from None
+        raise ImageReadError(f"{path}: damaged {kind.upper()} file ({type(exc).__name__}: {exc})") from None
+    with open(path, "rb") as f:
+        f.seek(max(0, path.stat().st_size - 64))
+        tail = f.read()
+    end = {"png": b"IEND\xaeB`\x82", "jpeg": b"\xff\xd9"}[kind]
+    if not tail.rstrip(b"\0").endswith(end):
+        raise ImageReadError(f"{path}: truncated {kind.upper()} file (it does not end with the {kind.upper()} end marker)")
+    try:
+        with Image.open(path) as im:
+            im.load()
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise ImageReadError(f"{path}: damaged or truncated {kind.upper()} file ({type(exc).__name__}: {exc})") from None
+
+
 def _read_raster(path: Path, kind: str) -> NDArray:
     import cv2
 
+    _check_intact(path, kind)
     arr = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if arr is not None:
         if arr.ndim == 3:

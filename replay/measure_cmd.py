@@ -171,8 +171,8 @@ def _photometry(args: argparse.Namespace) -> Photometry:
         raise ValueError(f"--lunar-lambert-l applies to --reflectance lunar_lambert, not {args.reflectance}")
     if args.minnaert_k is not None and args.reflectance != "minnaert":
         raise ValueError(f"--minnaert-k applies to --reflectance minnaert, not {args.reflectance}")
-    if args.psf_sigma is not None and not (np.isfinite(args.psf_sigma) and args.psf_sigma > 0):
-        raise ValueError(f"--psf-sigma must be a number of px > 0, got {args.psf_sigma}")
+    if args.psf_sigma is not None and not (np.isfinite(args.psf_sigma) and 0 < args.psf_sigma <= 50):
+        raise ValueError(f"--psf-sigma must be a number of px in (0, 50], got {args.psf_sigma}")
     law = None
     if args.reflectance != "estimate":
         params = {"lunar_lambert_L": args.lunar_lambert_l} if args.reflectance == "lunar_lambert" else {}
@@ -209,8 +209,8 @@ def run(args: argparse.Namespace) -> int:
         camera = _camera(args, image.shape)
         body = _body(args)
         R = _rotation(args)
-        if args.gain is not None and not (np.isfinite(args.gain) and args.gain > 0):
-            raise ValueError(f"--gain must be a positive number of e-/DN, got {args.gain}")
+        if args.gain is not None and not (np.isfinite(args.gain) and 0 < args.gain <= 1e6):
+            raise ValueError(f"--gain must be a number of e-/DN in (0, 1e6], got {args.gain}")
         sun = None if args.sun_dir is None else np.asarray(args.sun_dir, dtype=float)
         if sun is not None:
             scale = np.max(np.abs(sun)) if np.all(np.isfinite(sun)) else np.nan

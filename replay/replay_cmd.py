@@ -15,6 +15,7 @@ Exit status: 0 when at least one frame was read (damaged frames are reported, no
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import sys
 import time
@@ -35,6 +36,7 @@ from replay import rerun_log
 from replay.harness import FrameRow, ReplayResult, RowSpool, Selection, Workers, run_replay
 from replay.report import add_verdicts, verdict, write_failure_report, write_report
 from replay.stages import ATTITUDES, build_pipeline
+from replay.staging import Staged
 
 MEASUREMENTS = ("los-diameter", "pixel", "horizon")
 WEB_PORT = 9090  # --serve-web: HTTP port of the web viewer (Rerun's default)
@@ -191,10 +193,40 @@ def replay_dataset(
     A file that cannot be opened at all still gets a report (zero frames, the error in
     ``metrics["error"]``); it is returned with ``error`` set instead of raising.  ``workers`` only
     changes where extraction and measurement run, never the outputs (except stage times).
+    The report folder and the recording are written under hidden temporary names beside their
+    targets and moved into place only when the run completes (:class:`replay.staging.Staged`): an
+    interrupted or failed run leaves the previous report and recording as they were.
     """
     dataset = Path(dataset)
     rrd = dataset.with_suffix(".rrd") if rrd is None else Path(rrd)
     report_dir = dataset.with_name(dataset.stem + "_report") if report_dir is None else Path(report_dir)
+    staged = Staged(report_dir, None if spawn or serve_web else rrd)
+    try:
+        outcome = _replay_into(dataset, options, staged.rrd or rrd, staged.report, spawn=spawn, serve_web=serve_web,
+                               progress=progress, plots=plots, workers=workers)  # fmt: skip
+        staged.commit()
+    finally:
+        staged.discard()
+    result = outcome.result
+    if result is not None and result.spool is not None:
+        result = dataclasses.replace(result, spool=report_dir)
+    recording = str(rrd) if outcome.recording and staged.rrd is not None else outcome.recording
+    return dataclasses.replace(outcome, result=result, report_dir=report_dir, recording=recording)
+
+
+def _replay_into(
+    dataset: Path,
+    options: ReplayOptions,
+    rrd: Path,
+    report_dir: Path,
+    *,
+    spawn: bool,
+    serve_web: bool,
+    progress: bool,
+    plots: bool,
+    workers: Workers,
+) -> ReplayOutcome:
+    """:func:`replay_dataset` with the outputs going to ``rrd`` and ``report_dir`` as given."""
     try:
         reader = DatasetReader(dataset)
     except DatasetError as exc:

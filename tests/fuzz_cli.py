@@ -215,8 +215,10 @@ VECTOR_FLAGS = {"--sun-dir": 3, "--body-radii": 3, "--body-quat": 4, "--body-rot
 
 
 def measure_cases() -> st.SearchStrategy[tuple]:
-    number = st.sampled_from(HOSTILE_NUMBERS) | st.floats(allow_nan=True, allow_infinity=True)
+    number = st.sampled_from(HOSTILE_NUMBERS) | st.floats(allow_nan=True, allow_infinity=True) | st.floats(0.01, 10.0)
     image = st.one_of(
+        st.just(("intact",)),
+        st.just(("intact",)),
         st.just(("intact",)),
         st.tuples(st.just("cut"), st.floats(0, 1)),
         st.tuples(st.just("flip"), st.floats(0, 1), st.integers(1, 255)),
@@ -224,6 +226,8 @@ def measure_cases() -> st.SearchStrategy[tuple]:
         st.tuples(st.just("suffix"), st.sampled_from((".jpg", ".fits", ".tif", ".txt", ""))),
     )
     camera = st.one_of(
+        st.just(None),
+        st.just(None),
         st.just(None),
         st.tuples(st.sampled_from(sorted(camera_json())), st.sampled_from(HOSTILE_VALUES)),
         st.tuples(st.just("text"), st.text(max_size=20)),
@@ -237,9 +241,9 @@ def measure_cases() -> st.SearchStrategy[tuple]:
             st.tuples(st.just("--body"), st.sampled_from(("Moon", "Mars", "Sun", "Pluto?", ""))),
             st.tuples(st.just("--method"), st.sampled_from(("du", "canny", "zernike", "mortari", "zhang"))),
         ),
-        max_size=4,
+        max_size=3,
     )
-    return st.tuples(image, camera, flags, st.booleans())
+    return st.tuples(image, camera, st.just([]) | flags, st.booleans())
 
 
 def _fmt(x: float) -> str:

@@ -21,6 +21,9 @@ METHODS = ("du", "du-poly", "du-gauss", "canny", "mortari", "zhang")
 """The extraction methods :func:`opnav.limb.extraction.extract` dispatches to."""
 
 
+MAX_EDGE_BLUR_PX = 100.0
+"""Widest edge blur σ a configuration may state, px (an edge wider than that is no edge)."""
+
 @dataclass(frozen=True)
 class ExtractionConfig:
     """Options of the extraction pipeline; every knob is here, none is buried in a function body.
@@ -139,8 +142,8 @@ class ExtractionConfig:
             raise ValueError(f"ExtractionConfig.zhang must be a ZhangOptions, got {type(self.zhang).__name__}")
         if self.msac_iterations < 1:
             raise ValueError(f"ExtractionConfig.msac_iterations must be >= 1, got {self.msac_iterations!r}")
-        if self.edge_blur_px is not None and not (np.isfinite(self.edge_blur_px) and self.edge_blur_px >= 0):
-            raise ValueError(f"ExtractionConfig.edge_blur_px must be None or >= 0, got {self.edge_blur_px!r}")
+        if self.edge_blur_px is not None and not (np.isfinite(self.edge_blur_px) and 0 <= self.edge_blur_px <= MAX_EDGE_BLUR_PX):
+            raise ValueError(f"ExtractionConfig.edge_blur_px must be None or in [0, {MAX_EDGE_BLUR_PX:g}] px, got {self.edge_blur_px!r}")
 
 
 @dataclass(frozen=True)

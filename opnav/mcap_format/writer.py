@@ -315,6 +315,18 @@ class DatasetWriter:
             self.finish()
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+UNFINISHED_MAGIC = b"\x89OPNAV.\n"  # the temporary file's first bytes until it is complete
+
+
+def _set_magic(f: IO[bytes], magic: bytes) -> None:
+    """Overwrite the file's first 8 bytes (the writer's CRCs cover the standard magic, not these bytes)."""
+    end = f.tell()
+    f.seek(0)
+    f.write(magic)
+    f.seek(end)
+
+
 def write_dataset(
     path: str | os.PathLike[str], info: DatasetInfo, frames: Iterable[Frame], *, chunk_size: int = DEFAULT_CHUNK_SIZE
 ) -> int:
@@ -348,7 +360,8 @@ def write_dataset(
     Notes
     -----
     The data go to a temporary file in the destination directory, which is fsynced and renamed
-    onto ``path`` only when complete; on any exception (including one raised by the ``frames``
+    onto ``path`` only when complete (until then its first bytes are not the MCAP magic, so a
+    temporary file left by a killed process is not taken for a dataset); on any exception (including one raised by the ``frames``
     iterable) the temporary file is removed and nothing new appears at ``path``.
     """
     path = Path(path)
@@ -358,8 +371,10 @@ def write_dataset(
     try:
         with os.fdopen(fd, "wb") as f:
             with DatasetWriter(f, info, chunk_size=chunk_size) as writer:
+                _set_magic(f, UNFINISHED_MAGIC)  # a killed writer's temporary file does not open as a dataset
                 for frame in frames:
                     writer.write(frame)
+            _set_magic(f, MCAP_MAGIC)
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp_name, 0o644)  # mkstemp creates 0600

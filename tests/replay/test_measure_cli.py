@@ -195,7 +195,7 @@ def test_photometric_correction_is_on_by_default_and_removes_the_limb_offset(sce
         (["--sun-dir", "1", "0", "0", "--body", "Moon", "--reflectance", "lambert", "--lunar-lambert-l", "0.5"],
          "--lunar-lambert-l applies to --reflectance lunar_lambert"),
         (["--sun-dir", "1", "0", "0", "--body", "Moon", "--minnaert-k", "0.5"], "--minnaert-k applies to --reflectance minnaert"),
-        (["--sun-dir", "1", "0", "0", "--body", "Moon", "--psf-sigma", "-1"], "--psf-sigma must be a number of px > 0"),
+        (["--sun-dir", "1", "0", "0", "--body", "Moon", "--psf-sigma", "-1"], "--psf-sigma must be a number of px in (0, 50]"),
     ],
 )
 def test_photometric_flag_errors_name_the_missing_input(files, capsys, extra, message):
