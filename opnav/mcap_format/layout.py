@@ -418,8 +418,11 @@ def survey(mm: mmap.mmap, summary: Summary | None) -> Layout:
             layout.pair_time.extend(sorted(times))
             layout.offsets.append(pos)
             last_t = max(last_t, *times)
-    else:
+    else:  # the walk ended without the DataEnd record
         settle()
+        if not any(d.to_end for d in layout.damage):
+            layout.damage.append(Damage(f"file ends at byte {len(mm)} without the DataEnd record (file truncated?); "
+                                        f"exposures after log_time {last_t} ns are lost", to_end=True))
     settle()
     if summary is not None:  # schemas and channels of a chunk that was lost are repeated in the summary
         for table, extra in ((layout.schemas, summary.schemas), (layout.channels, summary.channels)):
