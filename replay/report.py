@@ -424,6 +424,7 @@ def write_report(
     if reader_summary is not None:
         metrics["frames"]["in_file_index"] = reader_summary.get("frames_in_index")
         metrics["read_sequentially"] = bool(reader_summary.get("read_sequentially"))
+        metrics["truth_flagged"] = list(reader_summary.get("truth_flagged", []))  # frames whose stored truth is inconsistent
     (out / "metrics.json").write_text(json.dumps(add_verdicts(metrics), indent=2, sort_keys=True, allow_nan=False) + "\n")
     if result.spool is None:
         with RowSpool(out) as spool:

@@ -138,16 +138,20 @@ def attitude_sigma(info: DatasetInfo) -> tuple[float, float, float]:
     measurement's covariance.
     """
     if "attitude_sigma_rad" in info.extra:
-        values = [float(v) for v in info.extra["attitude_sigma_rad"].split(",")]
+        key = "opnav.extra attitude_sigma_rad"
+        values = [_metadata_number(v, key) for v in info.extra["attitude_sigma_rad"].split(",")]
     else:
+        key = "scenario TOML attitude.error_sigma_rad"
         try:
             table = tomllib.loads(info.extra.get("scenario_toml", "")).get("attitude", {})
         except tomllib.TOMLDecodeError:
             return (0.0, 0.0, 0.0)
+        if not isinstance(table, dict):
+            raise ValueError(f"dataset metadata: [attitude] of the embedded scenario TOML must be a table, got {table!r}")
         raw = table.get("error_sigma_rad", 0.0)
-        values = [float(v) for v in raw] if isinstance(raw, list) else [float(raw)]
-    if len(values) not in (1, 3):
-        raise ValueError(f"dataset attitude_sigma_rad must be one number or three, got {values!r}")
+        values = [_metadata_number(v, key) for v in raw] if isinstance(raw, list) else [_metadata_number(raw, key)]
+    if len(values) not in (1, 3) or not all(0 <= v <= 0.1 for v in values):
+        raise ValueError(f"dataset metadata: {key} must be one number or three in [0, 0.1] rad, got {values!r}")
     x, y, z = values * 3 if len(values) == 1 else values
     return (x, y, z)
 

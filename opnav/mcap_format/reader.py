@@ -42,6 +42,7 @@ from opnav.frame import DatasetInfo, Frame, FrameTruth, StarTruth, rotation_from
 from opnav.mcap_format import layout as lay
 from opnav.mcap_format import schemas as s
 from opnav.mcap_format.errors import DatasetError, DatasetWarning, SkippedFrame
+from opnav.mcap_format.truth_check import truth_problems
 from opnav.mcap_format.writer import metadata_crc
 
 MCAP_MAGIC = lay.MAGIC
@@ -96,6 +97,9 @@ class DatasetReader:
         Frames yielded so far in the current iteration.
     ignored_topics : dict of str to int
         Unknown topics and how many of their messages were ignored (each also warns once).
+    truth_flags : list of SkippedFrame
+        Frames yielded whose stored truth is inconsistent (:mod:`opnav.mcap_format.truth_check`),
+        with the reason; the frame keeps its truth, the report lists it.
 
     Raises
     ------
@@ -123,6 +127,7 @@ class DatasetReader:
         self.frames_read = 0
         self.ignored_topics: dict[str, int] = {}
         self._index_times: dict[int, int] = {}
+        self.truth_flags: list[SkippedFrame] = []
 
     # ------------------------------------------------------------------ iteration
     def __iter__(self) -> Iterator[Frame]:
@@ -130,6 +135,7 @@ class DatasetReader:
         self.frames_read = 0
         self.ignored_topics = {}
         self._index_times = {}
+        self.truth_flags = []
         if self._summary_problem:
             warnings.warn(f"{self.path}: {self._summary_problem}; reading without it", DatasetWarning, stacklevel=2)
         with open(self.path, "rb") as f, lay.open_file(f) as mm:
@@ -215,7 +221,7 @@ class DatasetReader:
     def _reconcile(self, unknown_extent: bool) -> None:
         """After damage of unknown extent (or a summary count that disagrees), report the frame
         indices missing from 0, 1, 2, ... that no skipped exposure already accounts for."""
-        expected = self.frames_in_index
+        expected = self.frames_in_index if self.frames_in_index is not None else self._declared_frames()
         accounted = self.frames_read + sum(1 for k in self.skipped if k.t_ns is not None or k.index is not None)
         if not unknown_extent and (expected is None or expected == accounted):
             return
@@ -290,7 +296,7 @@ class DatasetReader:
             raise _BadMessage(s.SUN.name, f"direction must be a finite unit vector, got {sun_dir.tolist()!r}")
         if not (np.isfinite(sun.distance_m) and sun.distance_m >= 0):
             raise _BadMessage(s.SUN.name, f"distance_m must be finite and >= 0, got {sun.distance_m!r}")
-        return Frame(
+        frame = Frame(
             index=int(exposure.frame_index),
             t_ns=t,
             image=image,
@@ -302,6 +308,18 @@ class DatasetReader:
             truth=_truth(one(s.TRUTH_POSE), one(s.TRUTH_STATE), one(s.TRUTH_STARS)),
             sun_distance_m=float(sun.distance_m),
         )
+        if frame.truth is not None:
+            problems = truth_problems(frame.truth, camera, frame.q_inertial_from_body, self.info.radii_m)
+            if problems:
+                self.truth_flags.append(SkippedFrame(t, frame.index, s.TRUTH_STATE.name,
+                                                     f"{self.path}: truth at log_time {t} ns (frame {frame.index}) is inconsistent: "
+                                                     + "; ".join(problems)))
+        return frame
+
+    def _declared_frames(self) -> int | None:
+        """The card's ``opnav.extra n_frames`` (exposures the writer wrote), when it is a count."""
+        raw = self.info.extra.get("n_frames", "")
+        return int(raw) if raw.isdigit() else None
 
     @property
     def frames_in_index(self) -> int | None:
@@ -325,6 +343,7 @@ class DatasetReader:
             "ignored_topics": dict(self.ignored_topics),
             "read_sequentially": self._summary is None,
             "summary_problem": self._summary_problem,
+            "truth_flagged": [k.reason for k in self.truth_flags],
         }
 
 

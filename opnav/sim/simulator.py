@@ -271,8 +271,29 @@ def dataset_info(scenario: Scenario) -> DatasetInfo:
         seed=scenario.seed,
         generator=f"opnav.simulator {opnav.__version__}",
         epoch_utc=scenario.time.start_utc,
-        extra={SCENARIO_TOML_KEY: scenario.text, "n_frames": str(scenario.time.n_frames), **law_metadata(scenario.surface.law)},
+        extra={SCENARIO_TOML_KEY: scenario.text, **card_fields(scenario), **law_metadata(scenario.surface.law)},
     )
+
+
+def card_fields(scenario: Scenario) -> dict[str, str]:
+    """The dataset card's documented ``opnav.extra`` fields (v1.1) of a simulated dataset: frame count,
+    attitude-knowledge σ, sensor gain and bias, and the synthetic star catalogue (datasets/README.md)."""
+    fields = {
+        "n_frames": str(scenario.time.n_frames),
+        "attitude_sigma_rad": ",".join(repr(float(s)) for s in scenario.attitude.error_sigma_rad),
+        "gain_e_per_dn": repr(float(scenario.sensor.gain_e_per_dn)),
+        "bias_dn": repr(float(scenario.sensor.bias_dn)),
+    }
+    stars = scenario.stars
+    if stars.enabled and stars.count > 0:
+        fields |= {
+            "stars.catalogue": "synthetic",
+            "stars.count": str(stars.count),
+            "stars.seed": str(scenario.seed if stars.seed is None else stars.seed),
+            "stars.mag_min": repr(float(stars.mag_min)),
+            "stars.mag_max": repr(float(stars.mag_max)),
+        }
+    return fields
 
 
 def simulate(scenario: Scenario) -> tuple[DatasetInfo, Iterator[Frame]]:

@@ -31,8 +31,33 @@ class StarCatalog:
     source: str
 
 
+def _documented_catalog(extra: dict[str, str], name: str) -> StarCatalog:
+    """The catalogue the card v1.1 fields ``stars.*`` of ``opnav.extra`` describe (ValueError naming the key)."""
+    kind = extra["stars.catalogue"]
+    if kind != "synthetic":
+        raise ValueError(f"dataset {name!r}: opnav.extra stars.catalogue = {kind!r}; this reader knows 'synthetic'")
+
+    def value(key: str, cast: type, lo: float, hi: float) -> float:
+        raw = extra.get(f"stars.{key}")
+        try:
+            x = cast(raw)
+        except (TypeError, ValueError):
+            raise ValueError(f"dataset {name!r}: opnav.extra stars.{key} = {raw!r} is not a {cast.__name__}") from None
+        if not (np.isfinite(x) and lo <= x <= hi):
+            raise ValueError(f"dataset {name!r}: opnav.extra stars.{key} = {raw!r} must be in [{lo:g}, {hi:g}]")
+        return x
+
+    count, seed = value("count", int, 1, 1_000_000), value("seed", int, 0, 2**63 - 1)
+    mag_min, mag_max = value("mag_min", float, -30, 30), value("mag_max", float, -30, 30)
+    if mag_max <= mag_min:
+        raise ValueError(f"dataset {name!r}: opnav.extra stars.mag_max = {mag_max:g} must exceed stars.mag_min = {mag_min:g}")
+    dirs, mags = random_catalog(count, seed=seed, mag_min=mag_min, mag_max=mag_max)
+    return StarCatalog(dirs, mags, f"{name}: synthetic catalogue, {count} stars, V {mag_min:g}…{mag_max:g}, seed {seed}")
+
+
 def dataset_catalog(info: DatasetInfo) -> StarCatalog:
-    """The star catalogue of a dataset, from the ``[stars]`` table of its embedded scenario.
+    """The star catalogue of a dataset: from the card's ``stars.*`` fields of ``opnav.extra`` (v1.1),
+    else from the ``[stars]`` table of its embedded scenario (v1 files).
 
     Parameters
     ----------
@@ -51,6 +76,8 @@ def dataset_catalog(info: DatasetInfo) -> StarCatalog:
         zero in number (the message names the dataset and what is missing).
     """
     name = info.scenario or info.body or "dataset"
+    if "stars.catalogue" in info.extra:
+        return _documented_catalog(info.extra, name)
     text = info.extra.get(SCENARIO_TOML_KEY, "")
     if not text:
         raise ValueError(
