@@ -19,8 +19,8 @@ from numpy.typing import ArrayLike, NDArray
 F64 = NDArray[np.float64]
 
 
-MAX_RADIUS_M = 1e10
-"""Largest semi-axis a body may have, m (the Sun's is 7e8 m)."""
+MIN_RADIUS_M, MAX_RADIUS_M = 1.0, 1e10
+"""Semi-axes a body may have, m (the Sun's is 7e8 m)."""
 
 @dataclass(frozen=True)
 class Body:
@@ -35,8 +35,9 @@ class Body:
 
     def __post_init__(self) -> None:
         radii = tuple(float(r) for r in self.radii_m)
-        if len(radii) != 3 or not all(np.isfinite(r) and 0 < r <= MAX_RADIUS_M for r in radii):
-            raise ValueError(f"body {self.name!r}: radii_m must be three positive numbers up to {MAX_RADIUS_M:g} m, got {self.radii_m!r}")
+        if len(radii) != 3 or not all(np.isfinite(r) and MIN_RADIUS_M <= r <= MAX_RADIUS_M for r in radii):
+            raise ValueError(f"body {self.name!r}: radii_m must be three numbers in [{MIN_RADIUS_M:g}, {MAX_RADIUS_M:g}] m, "
+                             f"got {self.radii_m!r}")
         if max(radii) > 1e6 * min(radii):
             raise ValueError(f"body {self.name!r}: radii_m {self.radii_m!r} differ by more than 1e6 times (not a body)")
         object.__setattr__(self, "radii_m", radii)

@@ -894,7 +894,11 @@ def run_replay(
             a = Analysis(None, None, None, f"extraction worker failed on frame {frame.index}: {type(exc).__name__}: {exc}", np.nan, np.nan)
         extraction, attitude, measurement = a.extraction, a.attitude, a.measurement
         t0, c0 = time.perf_counter(), time.thread_time()
-        step = pipeline.step(frame, measurement if measurement else None, attitude)
+        step_error = ""
+        try:
+            step = pipeline.step(frame, measurement if measurement else None, attitude)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # e.g. a time the filter cannot propagate to
+            step, step_error = None, f"filter could not process this frame, not propagated ({type(exc).__name__}: {exc})"
         filter_ms, filter_cpu_ms = 1e3 * (time.perf_counter() - t0), 1e3 * (time.thread_time() - c0)
         timings = {"decode": decode["decode"], "extraction": a.extraction_ms, "measurement": a.measurement_ms, "filter": filter_ms}
         timings |= {"cpu.decode": decode["cpu.decode"], "cpu.extraction": a.extraction_cpu_ms, "cpu.measurement": a.measurement_cpu_ms,
@@ -904,7 +908,7 @@ def run_replay(
             timings |= {f"extraction.{name}": float(ms) for name, ms in extraction.timings_ms.items()}
         if attitude is not None:
             timings |= {f"extraction.stars_{name}": float(ms) for name, ms in attitude.timings_ms.items()}
-        status, reason = _classify(measurement, step)
+        status, reason = ("no_measurement", step_error) if step is None else _classify(measurement, step)
         if a.error:
             reason = a.error
         elif status == "no_measurement" and not reason and extraction is not None:

@@ -22,6 +22,7 @@ regenerated alone, bit for bit, from (scenario, i).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -303,5 +304,45 @@ def simulate(scenario: Scenario) -> tuple[DatasetInfo, Iterator[Frame]]:
     geometric errors surface before any file is opened; images are rendered as the iterator
     is consumed.
     """
+    check_memory(scenario)
     plan = plan_simulation(scenario)
     return dataset_info(scenario), (simulate_frame(plan, i) for i in range(plan.n_frames))
+
+
+def memory_estimate_bytes(scenario: Scenario) -> int:
+    """Peak memory of rendering one frame, bytes, from the sizes the scenario asks for (measured on
+    256²–512² frames: ~6 float64 images, ~1.5 per supersample², the limb band at limb_supersample²,
+    ~150 B per catalogue star), an upper bound for the band since the body's size is not yet known."""
+    cam, optics = scenario.camera, scenario.optics
+    pixels = cam.width * cam.height
+    band = min(pixels, 8 * (cam.width + cam.height) * optics.near_limb_band_px)
+    stars = scenario.stars.count if scenario.stars.enabled else 0
+    return int(8 * pixels * (6 + 1.5 * optics.supersample**2) + 32 * band * optics.limb_supersample**2 + 150 * stars)
+
+
+def available_memory_bytes() -> int | None:
+    """Memory the system can give without swapping (Linux MemAvailable), None where unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(scenario: Scenario, available: int | None = None) -> None:
+    """SimulationError naming the keys when one frame would need more memory than the system has."""
+    need = memory_estimate_bytes(scenario)
+    have = available_memory_bytes() if available is None else available
+    if have is not None and need > 0.8 * have:
+        cam, optics = scenario.camera, scenario.optics
+        raise SimulationError(
+            f"{scenario.source}: one frame needs about {need / 2**30:.3g} GiB (camera.width × camera.height = "
+            f"{cam.width} × {cam.height}, optics.supersample = {optics.supersample}, optics.limb_supersample = "
+            f"{optics.limb_supersample}, stars.count = {scenario.stars.count}), more than the {have / 2**30:.3g} GiB "
+            "this machine has available; reduce them")

@@ -369,3 +369,26 @@ def test_bad_sensor_metadata_is_refused_naming_the_key(extra, message):
                        epoch_utc="2026-01-01T00:00:00Z", extra=extra)
     with pytest.raises(ValueError, match=re.escape(message)):
         sensor_model(info)
+
+
+def test_a_frame_the_filter_cannot_process_is_flagged_not_fatal(dataset):
+    """The filter raising on one frame (e.g. a time it cannot propagate to) costs that frame's step only."""
+    import dataclasses
+
+    from replay import harness
+    from replay.stages import build_pipeline
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = DatasetReader(dataset)
+        real, _ = build_pipeline(reader.info, ReplayOptions())
+
+        def step(frame, measurement, attitude=None):
+            if frame.index == 3:
+                raise ValueError("NavFilter.process: time went backwards")
+            return real.step(frame, measurement, attitude)
+
+        result = harness.run_replay(reader.info, reader, dataclasses.replace(real, step=step), skipped=lambda: reader.skipped)
+    row = result.rows[3]
+    assert row.status == "no_measurement" and "not propagated (ValueError: NavFilter.process: time went backwards)" in row.reason
+    assert result.counts["total"] == N and [r.status for r in result.rows].count("measured") == N - 1

@@ -178,3 +178,22 @@ def test_shipped_scenarios_have_the_geometry_they_promise():
     assert isinstance(sc.trajectory, StraightApproach) and inside
     sc, rng, phase, radius, inside = _geometry("enceladus_crescent")
     assert 110 < phase.min() and phase.max() < 130 and inside
+
+
+def test_a_frame_larger_than_memory_is_refused_before_allocating():
+    import re
+
+    from replay_fixtures import small_scenario_text
+
+    from opnav.sim.scenario import parse_scenario
+    from opnav.sim.simulator import SimulationError, check_memory, memory_estimate_bytes
+
+    text = small_scenario_text(1, width=16384, fx=112000.0)
+    text = re.sub(r"(?m)^supersample = .*$", "supersample = 16", text)
+    scenario = parse_scenario(text, source="huge.toml")
+    assert memory_estimate_bytes(scenario) > 16384**2 * 8 * 16**2  # the supersampled frame alone
+    with pytest.raises(SimulationError, match=r"huge.toml: one frame needs about .* GiB \(camera.width × camera.height = 16384 × 16384, "
+                                              r"optics.supersample = 16"):
+        check_memory(scenario, available=64 * 2**30)
+    small = parse_scenario(small_scenario_text(1, width=64, fx=440.0), source="small.toml")
+    check_memory(small, available=64 * 2**30)
