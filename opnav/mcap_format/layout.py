@@ -76,7 +76,7 @@ class Summary:
 
 def parse(reader: Callable[[ReadDataStream], Any], body: bytes) -> Any:
     """Parse one record body with an mcap ``read``; it must consume exactly the body."""
-    stream = ReadDataStream(io.BytesIO(body))
+    stream = ReadDataStream(io.BytesIO(bytes(body)))
     try:
         record = reader(stream)
     except (ValueError, KeyError, IndexError, EOFError, OverflowError, struct.error, UnicodeDecodeError) as exc:
@@ -92,8 +92,9 @@ def open_file(f: Any) -> mmap.mmap:
     return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
 
 
-def chunk_records(body: bytes) -> tuple[int, int, list[tuple[int, bytes]]]:
-    """(message start, message end, inner records) of a chunk record body; Damaged if unusable."""
+def chunk_records(body: bytes, *, check_crc: bool = True) -> tuple[int, int, list[tuple[int, memoryview]]]:
+    """(message start, message end, inner records as views of the decompressed data) of a chunk
+    record body; Damaged if unusable (``check_crc=False`` for a chunk already checked)."""
     if len(body) < _CHUNK_HEAD.size:
         raise Damaged(f"{len(body)} bytes, shorter than a chunk header")
     start, end, size, crc, clen = _CHUNK_HEAD.unpack_from(body)
@@ -110,14 +111,14 @@ def chunk_records(body: bytes) -> tuple[int, int, list[tuple[int, bytes]]]:
     out = _decompress(compression, data, size)
     if len(out) != size:
         raise Damaged(f"decompresses to {len(out)} bytes, declared {size}")
-    if crc and zlib.crc32(out) != crc:
+    if check_crc and crc and zlib.crc32(out) != crc:
         raise Damaged(f"CRC mismatch (stored {crc:08x}, computed {zlib.crc32(out):08x})")
-    return start, end, list(inner_records(out))
+    return start, end, list(inner_records(memoryview(out)))
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
     if compression == "":
-        return data
+        return bytes(data)
     if compression == "zstd":
         try:
             declared = zstandard.frame_content_size(data)
@@ -139,7 +140,7 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     raise Damaged(f"unknown compression {compression!r}")
 
 
-def inner_records(data: bytes) -> Iterator[tuple[int, bytes]]:
+def inner_records(data: memoryview) -> Iterator[tuple[int, memoryview]]:
     pos = 0
     while pos < len(data):
         if pos + 9 > len(data):
@@ -151,7 +152,7 @@ def inner_records(data: bytes) -> Iterator[tuple[int, bytes]]:
         pos += 9 + length
 
 
-def message_head(body: bytes) -> tuple[int, int, int, bytes]:
+def message_head(body: bytes | memoryview) -> tuple[int, int, int, bytes | memoryview]:
     """(channel id, log time, publish time, data) of a message record body."""
     if len(body) < _MESSAGE_HEAD.size:
         raise Damaged(f"message of {len(body)} bytes, shorter than its header")

@@ -213,7 +213,7 @@ class DatasetReader:
                 msg.error = f"no protobuf decoder for message encoding {channel.message_encoding!r} / schema {msg.schema_name!r}"
                 return msg
             decoders[cid] = decoder
-            msg.decoded = decoder(data)
+            msg.decoded = decoder(bytes(data))
         except _DECODE_ERRORS as exc:
             msg.error = f"cannot decode message ({type(exc).__name__}: {exc})"
         return msg
@@ -377,7 +377,7 @@ def _messages_by_time(mm: Any, offset: int) -> dict[int, list[tuple[int, int, by
     (the survey opened it already, so it is intact)."""
     opcode, length = struct.unpack_from("<BQ", mm, offset)
     body = mm[offset + 9 : offset + 9 + length]
-    inner = lay.chunk_records(body)[2] if opcode == Opcode.CHUNK else [(opcode, body)]
+    inner = lay.chunk_records(body, check_crc=False)[2] if opcode == Opcode.CHUNK else [(opcode, body)]
     out: dict[int, list[tuple[int, int, bytes]]] = {}
     for op, rec in inner:
         if op == Opcode.MESSAGE:
