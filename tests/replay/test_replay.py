@@ -100,13 +100,15 @@ def test_corrupted_frames_and_truncated_tail_are_each_counted_once(dataset, tmp_
     assert rc == 0  # intact frames were read
     metrics = json.loads((report / "metrics.json").read_text())
     fr = metrics["frames"]
-    assert fr["unreadable"] == 1  # frame 2, damaged chunk
-    assert fr["total"] == fr["measured"] + fr["no_measurement"] + fr["gated"] + fr["unreadable"] == N - 1
-    assert any("truncated" in d or "lost" in d for d in metrics["damage"])  # the cut tail, not a frame
+    # frame 2 (damaged chunk, by its time) and frame 5 (cut with the tail, named by its index against the
+    # card's n_frames = 6): every exposure of the file counted once
+    assert fr["unreadable"] == 2
+    assert fr["total"] == fr["measured"] + fr["no_measurement"] + fr["gated"] + fr["unreadable"] == N
+    assert any("truncated" in d or "lost" in d for d in metrics["damage"])  # the cut tail, noted as damage too
     rows = (report / "frames.csv").read_text().splitlines()[1:]
     indices = [int(line.split(",")[0]) for line in rows]
     statuses = [line.split(",")[2] for line in rows]
-    assert sorted(i for i in indices if i >= 0) == [0, 1, 3, 4] and statuses.count("unreadable") == 1
+    assert sorted(i for i in indices if i >= 0) == [0, 1, 3, 4, 5] and statuses.count("unreadable") == 2
     md = (report / "report.md").read_text()
     assert "File damage" in md and "unreadable" in md and str(damaged) in md
 
@@ -332,7 +334,7 @@ def test_replay_measures_a_frame_as_opnav_measure_does_with_the_same_inputs(data
         if case == "sky above bias":
             frame = dataclasses.replace(frame, image=frame.image + np.uint16(40))
         if case == "no gain stated":
-            info = dataclasses.replace(info, extra={k: v for k, v in info.extra.items() if k != "scenario_toml"})
+            info = dataclasses.replace(info, extra={k: v for k, v in info.extra.items() if k not in ("scenario_toml", "gain_e_per_dn", "bias_dn")})
         options = ReplayOptions(method=method)
         pipeline, body = stages.build_pipeline(info, options)
         extraction = pipeline.extract(frame)
