@@ -20,9 +20,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(REPO), str(REPO / "tests")]
 
-import fuzz_cases as fc  # noqa: E402
-import fuzz_cli as fz  # noqa: E402
-from hypothesis import HealthCheck, given, seed, settings  # noqa: E402
+import fuzz_cases as fc
+import fuzz_cli as fz
+from hypothesis import HealthCheck, given, seed, settings
 
 
 def run_target(name: str, n: int, strategy, fn, batch_seed: int) -> dict:

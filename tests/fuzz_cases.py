@@ -184,8 +184,7 @@ def read_all(path: Path) -> tuple[list, list, Exception | None, object]:
         warnings.simplefilter("ignore")
         try:
             reader = DatasetReader(path)
-            for frame in reader:
-                frames.append(frame)
+            frames.extend(reader)
             reader.summary()
         except Exception as exc:  # noqa: BLE001 - the oracle classifies every exception
             return frames, list(reader.skipped) if reader else [], exc, None

@@ -12,16 +12,17 @@ from __future__ import annotations
 
 import io
 import mmap
-from array import array
 import re
 import struct
 import zlib
+from array import array
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import zstandard
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Metadata, Schema, Statistics
 
@@ -79,9 +80,7 @@ def parse(reader: Callable[[ReadDataStream], Any], body: bytes) -> Any:
     stream = ReadDataStream(io.BytesIO(bytes(body)))
     try:
         record = reader(stream)
-    except (ValueError, KeyError, IndexError, EOFError, OverflowError, struct.error, UnicodeDecodeError) as exc:
-        raise Damaged(f"{type(exc).__name__}: {exc}") from None
-    except Exception as exc:  # mcap's EndOfFile derives from Exception directly
+    except (ValueError, KeyError, IndexError, EOFError, EndOfFile, McapError, OverflowError, struct.error) as exc:
         raise Damaged(f"{type(exc).__name__}: {exc}") from None
     if stream.count != len(body):
         raise Damaged(f"fields fill {stream.count} of its {len(body)} bytes")

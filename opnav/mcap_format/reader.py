@@ -34,7 +34,6 @@ import zstandard
 from google.protobuf.message import DecodeError
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from opnav.camera import Camera

@@ -58,7 +58,7 @@ def test_it_replays(third_party, tmp_path):
     report = tmp_path / "report"
     proc = subprocess.run([sys.executable, "-m", "replay.cli", "replay", str(third_party), "--report", str(report), "--rrd",
                            str(tmp_path / "t.rrd"), "--workers", "0", "--no-plots", "--no-progress"],
-                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600, check=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((report / "metrics.json").read_text())
     assert metrics["frames"]["total"] == 6 and metrics["frames"]["measured"] >= 5
