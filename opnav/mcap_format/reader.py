@@ -36,6 +36,7 @@ from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap_protobuf.decoder import DecoderFactory
 
+from opnav.bodies import MAX_RADIUS_M, MIN_RADIUS_M
 from opnav.camera import Camera
 from opnav.frame import DatasetInfo, Frame, FrameTruth, StarTruth, rotation_from_quat
 from opnav.mcap_format import layout as lay
@@ -51,7 +52,6 @@ _DECODE_ERRORS = (McapError, ValueError, KeyError, IndexError, TypeError, struct
 _IMAGE_ENCODINGS = ("mono16", "16UC1")  # foxglove documents 16UC1 as the same layout
 _UNIT_TOL = 1e-6
 MAX_T_NS = 2**63 - 1  # times are int64 ns downstream (numpy, Rerun)
-MAX_RADIUS_M = 1e10  # body semi-axes (the Sun's is 7e8 m)
 MAX_GM = 1e21  # m³/s² (the Sun's is 1.3e20)
 READABLE_VERSIONS = (s.FORMAT_VERSION_V1, s.FORMAT_VERSION)
 
@@ -523,8 +523,8 @@ def _parse_info(path: Path, records: dict[str, dict[str, str]]) -> DatasetInfo:
             value = kind(data[key])
         except (KeyError, ValueError, OverflowError):
             raise DatasetError(f"{path}: metadata {record}/{key} is {data.get(key)!r}, expected a {kind.__name__}") from None
-        if low is not None and not (np.isfinite(value) and low < value <= high):
-            raise DatasetError(f"{path}: metadata {record}/{key} is {data.get(key)!r}, expected a finite number in ({low:g}, {high:g}]")
+        if low is not None and not (np.isfinite(value) and low <= value <= high):
+            raise DatasetError(f"{path}: metadata {record}/{key} is {data.get(key)!r}, expected a finite number in [{low:g}, {high:g}]")
         return value
 
     scenario = records.get(s.META_SCENARIO, {})
@@ -533,8 +533,8 @@ def _parse_info(path: Path, records: dict[str, dict[str, str]]) -> DatasetInfo:
         extra[s.SCENARIO_TOML_KEY] = scenario["toml"]
     return DatasetInfo(
         body=body.get("name", ""),
-        radii_m=tuple(number(s.META_BODY, body, f"radius_{a}_m", float, 0.0, MAX_RADIUS_M) for a in "xyz"),
-        gm=number(s.META_BODY, body, "gm_m3_s2", float, -1e-300, MAX_GM),
+        radii_m=tuple(number(s.META_BODY, body, f"radius_{a}_m", float, MIN_RADIUS_M, MAX_RADIUS_M) for a in "xyz"),
+        gm=number(s.META_BODY, body, "gm_m3_s2", float, 0.0, MAX_GM),
         scenario=scenario.get("name", ""),
         seed=number(s.META_GENERATOR, gen, "seed", int),
         generator=gen.get("generator", ""),
