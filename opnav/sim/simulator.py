@@ -310,14 +310,16 @@ def simulate(scenario: Scenario) -> tuple[DatasetInfo, Iterator[Frame]]:
 
 
 def memory_estimate_bytes(scenario: Scenario) -> int:
-    """Peak memory of rendering one frame, bytes, from the sizes the scenario asks for (measured on
-    256²–512² frames: ~6 float64 images, ~1.5 per supersample², the limb band at limb_supersample²,
-    ~150 B per catalogue star), an upper bound for the band since the body's size is not yet known."""
+    """Peak memory of simulating, bytes, from the sizes the scenario asks for: the plan (~1.7 KiB per
+    frame, measured on 4,000 frames) and one frame's rendering (measured on 256²–512² frames: ~6 float64
+    images, ~1.5 per supersample², the limb band at limb_supersample², ~150 B per catalogue star; an
+    upper bound for the band since the body's size is not yet known)."""
     cam, optics = scenario.camera, scenario.optics
     pixels = cam.width * cam.height
     band = min(pixels, 8 * (cam.width + cam.height) * optics.near_limb_band_px)
     stars = scenario.stars.count if scenario.stars.enabled else 0
-    return int(8 * pixels * (6 + 1.5 * optics.supersample**2) + 32 * band * optics.limb_supersample**2 + 150 * stars)
+    plan = 2048 * scenario.time.n_frames
+    return int(plan + 8 * pixels * (6 + 1.5 * optics.supersample**2) + 32 * band * optics.limb_supersample**2 + 150 * stars)
 
 
 def available_memory_bytes() -> int | None:
@@ -336,13 +338,13 @@ def available_memory_bytes() -> int | None:
 
 
 def check_memory(scenario: Scenario, available: int | None = None) -> None:
-    """SimulationError naming the keys when one frame would need more memory than the system has."""
+    """SimulationError naming the keys when simulating would need more memory than the system has."""
     need = memory_estimate_bytes(scenario)
     have = available_memory_bytes() if available is None else available
     if have is not None and need > 0.8 * have:
         cam, optics = scenario.camera, scenario.optics
         raise SimulationError(
-            f"{scenario.source}: one frame needs about {need / 2**30:.3g} GiB (camera.width × camera.height = "
+            f"{scenario.source}: simulating needs about {need / 2**30:.3g} GiB (camera.width × camera.height = "
             f"{cam.width} × {cam.height}, optics.supersample = {optics.supersample}, optics.limb_supersample = "
-            f"{optics.limb_supersample}, stars.count = {scenario.stars.count}), more than the {have / 2**30:.3g} GiB "
-            "this machine has available; reduce them")
+            f"{optics.limb_supersample}, stars.count = {scenario.stars.count}, time.n_frames = {scenario.time.n_frames}), "
+            f"more than the {have / 2**30:.3g} GiB this machine has available; reduce them")

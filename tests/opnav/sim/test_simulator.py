@@ -192,8 +192,12 @@ def test_a_frame_larger_than_memory_is_refused_before_allocating():
     text = re.sub(r"(?m)^supersample = .*$", "supersample = 16", text)
     scenario = parse_scenario(text, source="huge.toml")
     assert memory_estimate_bytes(scenario) > 16384**2 * 8 * 16**2  # the supersampled frame alone
-    with pytest.raises(SimulationError, match=r"huge.toml: one frame needs about .* GiB \(camera.width × camera.height = 16384 × 16384, "
+    with pytest.raises(SimulationError, match=r"huge.toml: simulating needs about .* GiB \(camera.width × camera.height = 16384 × 16384, "
                                               r"optics.supersample = 16"):
         check_memory(scenario, available=64 * 2**30)
     small = parse_scenario(small_scenario_text(1, width=64, fx=440.0), source="small.toml")
     check_memory(small, available=64 * 2**30)
+    many = parse_scenario(small_scenario_text(1, width=64, fx=440.0).replace("n_frames = 1", "n_frames = 1000000")
+                          .replace("cadence_s = 555.0", "cadence_s = 1.0"), source="many.toml")
+    with pytest.raises(SimulationError, match=r"time.n_frames = 1000000\), more than the 1 GiB"):
+        check_memory(many, available=2**30)
