@@ -40,7 +40,10 @@ never against another output of the same algorithm.
 from __future__ import annotations
 
 import csv
+import ctypes
 import multiprocessing
+import os
+import signal
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -502,9 +505,24 @@ class Workers:
 _WORKER_PIPELINE: Pipeline | None = None  # set once per worker process by _init_worker
 
 
-def _init_worker(pipeline: Pipeline) -> None:
+def _init_worker(pipeline: Pipeline, parent_pid: int) -> None:
     global _WORKER_PIPELINE
     _WORKER_PIPELINE = pipeline
+    _die_with_parent(parent_pid)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Have the kernel kill this worker when the replay dies (Linux ``PR_SET_PDEATHSIG``), so a killed
+    replay leaves no orphan; exit at once if the replay is already gone."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command line's clean-up handler, inherited by the fork
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the replay's to handle; it then ends the pool
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:
+        os._exit(1)
 
 
 def _analyse_in_worker(frame: Frame) -> Analysis:
@@ -606,7 +624,7 @@ def _executor(workers: Workers, pipeline: Pipeline) -> Executor | None:
     # 0.04 s with the caller's pipeline (closures and all, never pickled) and its warm caches.  The
     # child runs only the opnav stages, never Rerun or the reader, so the parent's other threads
     # (Rerun's batcher and sink) being copied mid-work do not concern it.
-    return ProcessPoolExecutor(workers.n, mp_context=multiprocessing.get_context("fork"), initializer=_init_worker, initargs=(pipeline,))
+    return ProcessPoolExecutor(workers.n, mp_context=multiprocessing.get_context("fork"), initializer=_init_worker, initargs=(pipeline, os.getpid()))
 
 
 def _ready(value: Analysis) -> Future:
@@ -900,13 +918,15 @@ def run_replay(
         nonlocal n_seen_skipped
         entries = skipped()
         for s in entries[n_seen_skipped:]:
-            if s.t_ns is None:
+            if s.t_ns is None and s.index is None:
                 # damage to the file itself (e.g. a truncated tail): not a frame, reported as a note
                 queue.append(("damage", str(s.reason)))
                 continue
             index = -1 if s.index is None else int(s.index)
-            if selection.contains(index, int(s.t_ns)) if s.index is not None else selection.contains_time(int(s.t_ns)):
-                row = unreadable_row(index, int(s.t_ns), str(s.reason))
+            t = None if s.t_ns is None else int(s.t_ns)
+            if selection.contains(index, t) if s.index is not None else selection.contains_time(t):
+                # a time outside int64 ns (the reader refuses it) is stored as unknown (-1); the reason names it
+                row = unreadable_row(index, t if t is not None and 0 <= t < 2**63 else -1, str(s.reason))
                 queue.append(("record", FrameRecord(row, frame=None, extraction=None, attitude=None, measurement=None, step=None)))
         n_seen_skipped = len(entries)
 
@@ -927,7 +947,11 @@ def run_replay(
             a = Analysis(None, None, None, f"extraction worker failed on frame {frame.index}: {type(exc).__name__}: {exc}", np.nan, np.nan)
         extraction, attitude, measurement = a.extraction, a.attitude, a.measurement
         t0, c0 = time.perf_counter(), time.thread_time()
-        step = pipeline.step(frame, measurement if measurement else None, attitude)
+        step_error = ""
+        try:
+            step = pipeline.step(frame, measurement if measurement else None, attitude)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # e.g. a time the filter cannot propagate to
+            step, step_error = None, f"filter could not process this frame, not propagated ({type(exc).__name__}: {exc})"
         filter_ms, filter_cpu_ms = 1e3 * (time.perf_counter() - t0), 1e3 * (time.thread_time() - c0)
         timings = {"decode": decode["decode"], "extraction": a.extraction_ms, "measurement": a.measurement_ms, "filter": filter_ms}
         timings |= {"cpu.decode": decode["cpu.decode"], "cpu.extraction": a.extraction_cpu_ms, "cpu.measurement": a.measurement_cpu_ms,
@@ -937,7 +961,7 @@ def run_replay(
             timings |= {f"extraction.{name}": float(ms) for name, ms in extraction.timings_ms.items()}
         if attitude is not None:
             timings |= {f"extraction.stars_{name}": float(ms) for name, ms in attitude.timings_ms.items()}
-        status, reason = _classify(measurement, step)
+        status, reason = ("no_measurement", step_error) if step is None else _classify(measurement, step)
         if a.error:
             reason = a.error
         elif status == "no_measurement" and not reason and extraction is not None:

@@ -8,8 +8,10 @@ table and the transform directions are in :mod:`opnav.mcap_format.schemas` and
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
+import zlib
 from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
@@ -17,7 +19,8 @@ from typing import IO, Any
 
 import numpy as np
 from mcap.writer import CompressionType
-from mcap_protobuf.writer import Writer as ProtobufWriter
+from mcap.writer import Writer as McapWriter
+from mcap_protobuf.schema import register_schema
 
 import opnav
 from opnav.frame import DatasetInfo, Frame, rotation_from_quat
@@ -75,8 +78,8 @@ def _transform(topic: str, t_ns: int, q_xyzw: Any, translation: Any = (0.0, 0.0,
 def _check_frame(frame: Frame) -> None:
     """Raise ValueError naming the frame if it cannot be stored faithfully."""
     where = f"frame {frame.index} (t_ns={frame.t_ns})"
-    if not isinstance(frame.t_ns, (int, np.integer)) or frame.t_ns < 0:
-        raise ValueError(f"{where}: t_ns must be a non-negative integer (ns since the Unix epoch)")
+    if not isinstance(frame.t_ns, (int, np.integer)) or not 0 <= frame.t_ns < 2**63:
+        raise ValueError(f"{where}: t_ns must be an integer in [0, 2**63) (ns since the Unix epoch)")
     image = frame.image
     if not isinstance(image, np.ndarray) or image.dtype != np.uint16 or image.ndim != 2:
         raise ValueError(f"{where}: image must be a 2-D uint16 array, got {getattr(image, 'dtype', type(image))}")
@@ -213,7 +216,7 @@ def metadata_records(info: DatasetInfo) -> dict[str, dict[str, str]]:
     scenario = {"name": info.scenario, "epoch_utc": info.epoch_utc}
     if s.SCENARIO_TOML_KEY in info.extra:
         scenario["toml"] = info.extra[s.SCENARIO_TOML_KEY]
-    return {
+    records = {
         s.META_GENERATOR: {
             "format_version": s.FORMAT_VERSION,
             "generator": info.generator,
@@ -232,6 +235,20 @@ def metadata_records(info: DatasetInfo) -> dict[str, dict[str, str]]:
         s.META_UNITS: dict(UNITS),
         s.META_EXTRA: extra,
     }
+    return records | {s.META_INTEGRITY: integrity_record(records)}
+
+
+def integrity_record(records: dict[str, dict[str, str]]) -> dict[str, str]:
+    """The ``opnav.integrity`` metadata record: each record's name to its CRC-32 (see :func:`metadata_crc`)."""
+    return {name: metadata_crc(data) for name, data in records.items()}
+
+
+def metadata_crc(data: dict[str, str]) -> str:
+    """CRC-32 of one metadata record's map, as 8 lower-case hex digits: zlib's crc32 of the UTF-8 of
+    its compact JSON with sorted keys (``json.dumps(data, sort_keys=True, ensure_ascii=False,
+    separators=(",", ":"))``), the definition in datasets/README.md."""
+    text = json.dumps(data, sort_keys=True, ensure_ascii=False, separators=(",", ":"))
+    return f"{zlib.crc32(text.encode('utf-8')):08x}"
 
 
 class DatasetWriter:
@@ -253,9 +270,14 @@ class DatasetWriter:
 
     def __init__(self, f: IO[bytes], info: DatasetInfo, *, chunk_size: int = DEFAULT_CHUNK_SIZE) -> None:
         records = metadata_records(info)
-        self._writer = ProtobufWriter(f, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True)
+        self._writer = McapWriter(
+            f, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True
+        )
+        self._writer.start(profile="", library=f"opnav {opnav.__version__}")
         for name, data in records.items():
             self._writer.add_metadata(name, data)
+        self._channels: dict[str, int] = {}
+        self._finished = False
         self._last_t_ns: int | None = None
         self.frames_written = 0
 
@@ -269,13 +291,21 @@ class DatasetWriter:
             )
         t = int(frame.t_ns)
         for topic, message in frame_messages(frame):
-            self._writer.write_message(topic, message, log_time=t, publish_time=t)
+            self._writer.add_message(self._channel(topic, message), log_time=t, data=message.SerializeToString(), publish_time=t)
         self._last_t_ns = t
         self.frames_written += 1
 
+    def _channel(self, topic: str, message: Any) -> int:
+        if topic not in self._channels:
+            schema_id = register_schema(self._writer, type(message))
+            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=schema_id)
+        return self._channels[topic]
+
     def finish(self) -> None:
         """Write the summary and footer (idempotent)."""
-        self._writer.finish()
+        if not self._finished:
+            self._writer.finish()
+        self._finished = True
 
     def __enter__(self) -> DatasetWriter:
         return self
@@ -283,6 +313,18 @@ class DatasetWriter:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         if exc_type is None:
             self.finish()
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+UNFINISHED_MAGIC = b"\x89OPNAV.\n"  # the temporary file's first bytes until it is complete
+
+
+def _set_magic(f: IO[bytes], magic: bytes) -> None:
+    """Overwrite the file's first 8 bytes (the writer's CRCs cover the standard magic, not these bytes)."""
+    end = f.tell()
+    f.seek(0)
+    f.write(magic)
+    f.seek(end)
 
 
 def write_dataset(
@@ -318,7 +360,8 @@ def write_dataset(
     Notes
     -----
     The data go to a temporary file in the destination directory, which is fsynced and renamed
-    onto ``path`` only when complete; on any exception (including one raised by the ``frames``
+    onto ``path`` only when complete (until then its first bytes are not the MCAP magic, so a
+    temporary file left by a killed process is not taken for a dataset); on any exception (including one raised by the ``frames``
     iterable) the temporary file is removed and nothing new appears at ``path``.
     """
     path = Path(path)
@@ -328,8 +371,10 @@ def write_dataset(
     try:
         with os.fdopen(fd, "wb") as f:
             with DatasetWriter(f, info, chunk_size=chunk_size) as writer:
+                _set_magic(f, UNFINISHED_MAGIC)  # a killed writer's temporary file does not open as a dataset
                 for frame in frames:
                     writer.write(frame)
+            _set_magic(f, MCAP_MAGIC)
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp_name, 0o644)  # mkstemp creates 0600

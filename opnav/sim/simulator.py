@@ -22,6 +22,7 @@ regenerated alone, bit for bit, from (scenario, i).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -179,7 +180,8 @@ def frame_bound(scenario: Scenario, rendered: Rendered, truth: LimbTruth, R_cam_
     (``opnav.sim.crlb.sensor_variance_dn2`` on all the light, dark current included); pixels at full
     well or at the ADC's top code carry no information.  The radius is the limb ellipse's
     geometric-mean semi-axis √(ab).  In image pixels (the ideal pixels of the truth when the camera
-    has no distortion).  None when the body left no signal in the image.
+    has no distortion).  None when the body left no signal in the image, or none that carries
+    information (every body pixel saturated).
     """
     sensor, camera = scenario.sensor, scenario.camera
     window = _body_window(camera, truth, scenario.optics.psf_sigma_px)
@@ -198,7 +200,11 @@ def frame_bound(scenario: Scenario, rendered: Rendered, truth: LimbTruth, R_cam_
     informative = (total_e < sensor.full_well_e) & (total_e / g + sensor.bias_dn < sensor.max_dn)
     center = camera.project(truth.body_center_cam_m[None])[0]
     radius = float(np.sqrt(np.prod(truth.ellipse.semi_axes_px)))
-    return body_bound(body_e / g, variance, center, radius, origin_px=(window[1].start, window[0].start), informative=informative)
+    try:
+        bound = body_bound(body_e / g, variance, center, radius, origin_px=(window[1].start, window[0].start), informative=informative)
+    except np.linalg.LinAlgError:  # no pixel carries information on the body (all saturated or no signal): no bound
+        return None
+    return bound if np.all(np.isfinite(bound.center_cov_px2)) and np.isfinite(bound.radius_sigma_px) else None
 
 
 def simulate_frame(plan: SimulationPlan, index: int) -> Frame:
@@ -266,8 +272,29 @@ def dataset_info(scenario: Scenario) -> DatasetInfo:
         seed=scenario.seed,
         generator=f"opnav.simulator {opnav.__version__}",
         epoch_utc=scenario.time.start_utc,
-        extra={SCENARIO_TOML_KEY: scenario.text, "n_frames": str(scenario.time.n_frames), **law_metadata(scenario.surface.law)},
+        extra={SCENARIO_TOML_KEY: scenario.text, **card_fields(scenario), **law_metadata(scenario.surface.law)},
     )
+
+
+def card_fields(scenario: Scenario) -> dict[str, str]:
+    """The dataset card's documented ``opnav.extra`` fields (v1.1) of a simulated dataset: frame count,
+    attitude-knowledge σ, sensor gain and bias, and the synthetic star catalogue (datasets/README.md)."""
+    fields = {
+        "n_frames": str(scenario.time.n_frames),
+        "attitude_sigma_rad": ",".join(repr(float(s)) for s in scenario.attitude.error_sigma_rad),
+        "gain_e_per_dn": repr(float(scenario.sensor.gain_e_per_dn)),
+        "bias_dn": repr(float(scenario.sensor.bias_dn)),
+    }
+    stars = scenario.stars
+    if stars.enabled and stars.count > 0:
+        fields |= {
+            "stars.catalogue": "synthetic",
+            "stars.count": str(stars.count),
+            "stars.seed": str(scenario.seed if stars.seed is None else stars.seed),
+            "stars.mag_min": repr(float(stars.mag_min)),
+            "stars.mag_max": repr(float(stars.mag_max)),
+        }
+    return fields
 
 
 def simulate(scenario: Scenario) -> tuple[DatasetInfo, Iterator[Frame]]:
@@ -277,5 +304,47 @@ def simulate(scenario: Scenario) -> tuple[DatasetInfo, Iterator[Frame]]:
     geometric errors surface before any file is opened; images are rendered as the iterator
     is consumed.
     """
+    check_memory(scenario)
     plan = plan_simulation(scenario)
     return dataset_info(scenario), (simulate_frame(plan, i) for i in range(plan.n_frames))
+
+
+def memory_estimate_bytes(scenario: Scenario) -> int:
+    """Peak memory of simulating, bytes, from the sizes the scenario asks for: the plan (~1.7 KiB per
+    frame, measured on 4,000 frames) and one frame's rendering (measured on 256²–512² frames: ~6 float64
+    images, ~1.5 per supersample², the limb band at limb_supersample², ~150 B per catalogue star; an
+    upper bound for the band since the body's size is not yet known)."""
+    cam, optics = scenario.camera, scenario.optics
+    pixels = cam.width * cam.height
+    band = min(pixels, 8 * (cam.width + cam.height) * optics.near_limb_band_px)
+    stars = scenario.stars.count if scenario.stars.enabled else 0
+    plan = 2048 * scenario.time.n_frames
+    return int(plan + 8 * pixels * (6 + 1.5 * optics.supersample**2) + 32 * band * optics.limb_supersample**2 + 150 * stars)
+
+
+def available_memory_bytes() -> int | None:
+    """Memory the system can give without swapping (Linux MemAvailable), None where unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(scenario: Scenario, available: int | None = None) -> None:
+    """SimulationError naming the keys when simulating would need more memory than the system has."""
+    need = memory_estimate_bytes(scenario)
+    have = available_memory_bytes() if available is None else available
+    if have is not None and need > 0.8 * have:
+        cam, optics = scenario.camera, scenario.optics
+        raise SimulationError(
+            f"{scenario.source}: simulating needs about {need / 2**30:.3g} GiB (camera.width × camera.height = "
+            f"{cam.width} × {cam.height}, optics.supersample = {optics.supersample}, optics.limb_supersample = "
+            f"{optics.limb_supersample}, stars.count = {scenario.stars.count}, time.n_frames = {scenario.time.n_frames}), "
+            f"more than the {have / 2**30:.3g} GiB this machine has available; reduce them")
