@@ -30,11 +30,13 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-import pyarrow.parquet as pq
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread per process, as the opnav command line sets it
 
-from replay.study.engine import run_study
-from replay.study.spec import load_study
+import numpy as np  # noqa: E402
+import pyarrow.parquet as pq  # noqa: E402
+
+from replay.study.engine import run_study  # noqa: E402
+from replay.study.spec import load_study  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
