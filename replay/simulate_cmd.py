@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         written = write_dataset(out, info, bar)
     except (SimulationError, ValueError) as exc:
-        return _fail(f"simulation failed, no file written: {exc}")
+        return _fail(f"{args.scenario}: simulation failed, no file written: {exc}")
     finally:
         bar.close()
     elapsed = time.perf_counter() - start

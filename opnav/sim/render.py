@@ -707,7 +707,7 @@ def _stars(camera: Camera, scene: _Scene, optics: OpticsConfig, exposure_s: floa
             raise ValueError(f"stars_dir_inertial must have shape {d.shape}, got {d_in.shape}")
     sigma = optics.effective_star_sigma_px
     if not sigma > 0:
-        raise ValueError("stars need a PSF: set OpticsConfig.psf_sigma_px or star_sigma_px > 0")
+        raise ValueError("stars need a PSF: set optics.psf_sigma_px or optics.star_sigma_px > 0 (OpticsConfig)")
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
     front = d[:, 2] > 0
     uv = np.full((d.shape[0], 2), np.nan)

@@ -100,3 +100,15 @@ def test_missing_output_directory(tmp_path, capsys):
     scenario = write_tiny(tmp_path)
     assert main(["simulate", str(scenario), "-o", str(tmp_path / "no" / "x.mcap"), "--no-progress"]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_a_failure_while_simulating_names_the_scenario_and_the_key(tmp_path, capsys):
+    """Stars with no PSF fail in the renderer, after the scenario loaded: the message still names the file and the
+    scenario keys to set (the long fuzz run classed it as a refusal naming nothing)."""
+    scenario = write_tiny(tmp_path, TINY_TOML.replace("[optics]\n", "[optics]\npsf_sigma_px = 0.0\n"))
+    out = tmp_path / "out.mcap"
+    before = _listing(tmp_path)
+    assert main(["simulate", str(scenario), "-o", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "tiny.toml: simulation failed" in err and "optics.psf_sigma_px" in err, err
+    assert _listing(tmp_path) == before
