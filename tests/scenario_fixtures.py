@@ -58,6 +58,22 @@ mag_max = -3.0
 """
 
 
+TINY_TRAJECTORY = """type = "hyperbolic"
+v_inf_mps = 3000.0
+periapsis_altitude_m = 8.0e6
+inclination_rad = 2.443461
+raan_rad = 1.047198
+arg_periapsis_rad = 4.712389
+t_periapsis_s = 46180.0"""
+"""The body of TINY_TOML's ``[trajectory]`` table."""
+
+
+def with_trajectory(lines: str, text: str = TINY_TOML) -> str:
+    """``text`` with TINY_TOML's hyperbolic ``[trajectory]`` body replaced by ``lines``."""
+    assert TINY_TRAJECTORY in text
+    return text.replace(TINY_TRAJECTORY, lines)
+
+
 def write_tiny(tmp_path: Path, text: str = TINY_TOML, name: str = "tiny.toml") -> Path:
     path = tmp_path / name
     path.write_text(text, encoding="utf-8")

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scenario_fixtures import TINY_TOML, write_tiny
+from scenario_fixtures import TINY_TOML, with_trajectory, write_tiny
 
 from opnav.sim.scenario import ScenarioError, load_scenario, parse_scenario, with_overrides
 from opnav.sim.trajectory import HyperbolicFlyby, StraightApproach
@@ -38,14 +38,7 @@ def test_shipped_scenarios_parse(name):
 
 
 def test_straight_approach_and_fixed_sun():
-    text = TINY_TOML.replace(
-        """type = "hyperbolic"
-v_inf_mps = 3000.0
-periapsis_altitude_m = 8.0e6
-inclination_rad = 2.443461
-raan_rad = 1.047198
-arg_periapsis_rad = 4.712389
-t_periapsis_s = 46180.0""",
+    text = with_trajectory(
         """type = "straight"
 position_m = [1.0e8, 0.0, 0.0]
 velocity_mps = [-2000.0, 10.0, 0.0]

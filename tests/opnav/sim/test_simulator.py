@@ -3,7 +3,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scenario_fixtures import TINY_TOML
+from scenario_fixtures import TINY_TOML, with_trajectory
 from scipy.spatial.transform import Rotation
 
 from opnav.sim.ephemeris import sun_from_body
@@ -121,14 +121,7 @@ def test_measured_attitude_error_statistics_through_the_simulator():
     assert np.all(np.abs(err.std(axis=0) / sigma - 1) < 4 / np.sqrt(2 * n))
 
 
-STRAIGHT = TINY_TOML.replace(
-    """type = "hyperbolic"
-v_inf_mps = 3000.0
-periapsis_altitude_m = 8.0e6
-inclination_rad = 2.443461
-raan_rad = 1.047198
-arg_periapsis_rad = 4.712389
-t_periapsis_s = 46180.0""",
+STRAIGHT = with_trajectory(
     """type = "straight"
 position_m = [1.0e7, 0.0, 0.0]
 velocity_mps = [-6000.0, 0.0, 0.0]""",
