@@ -27,6 +27,15 @@ def _read(path):
     return reader, out
 
 
+def _mutated_reader(path, frames, mutate, lost_indices):
+    """The reader of ``frames`` written to ``path`` with ``mutate`` applied to their messages, after checking that
+    exactly the frames ``lost_indices`` are missing and the others intact."""
+    write_raw(path, synthetic_info(), frame_items(frames, mutate))
+    reader, out = _read(path)
+    _check_intact(frames, out, lost_indices)
+    return reader
+
+
 def _check_intact(frames, out, lost_indices):
     kept = [f for f in frames if f.index not in lost_indices]
     assert [f.index for f in out] == [f.index for f in kept]
@@ -207,9 +216,7 @@ def test_schema_mismatch_on_a_topic(tmp_path, frames):
         return m
 
     path = tmp_path / "mismatch.mcap"
-    write_raw(path, synthetic_info(), frame_items(frames, mutate))
-    reader, out = _read(path)
-    _check_intact(frames, out, {4})
+    reader = _mutated_reader(path, frames, mutate, {4})
     (k,) = reader.skipped
     assert (k.t_ns, k.index, k.topic) == (frames[4].t_ns, 4, s.ATTITUDE.name)
     assert k.reason == (
@@ -229,9 +236,7 @@ def test_non_unit_and_nan_quaternions(tmp_path, frames):
         return m
 
     path = tmp_path / "quat.mcap"
-    write_raw(path, synthetic_info(), frame_items(frames, mutate))
-    reader, out = _read(path)
-    _check_intact(frames, out, {2, 6, 9})
+    reader = _mutated_reader(path, frames, mutate, {2, 6, 9})
     by_index = {k.index: k for k in reader.skipped}
     assert by_index[2].topic == s.ATTITUDE.name and "quaternion is not unit" in by_index[2].reason
     assert by_index[6].topic == s.BODY_ORIENTATION.name and "expected 4 finite numbers" in by_index[6].reason
@@ -254,9 +259,7 @@ def test_image_size_and_encoding_errors(tmp_path, frames):
         return m
 
     path = tmp_path / "image.mcap"
-    write_raw(path, synthetic_info(), frame_items(frames, mutate))
-    reader, out = _read(path)
-    _check_intact(frames, out, {1, 7, 10})
+    reader = _mutated_reader(path, frames, mutate, {1, 7, 10})
     by_index = {k.index: k.reason for k in reader.skipped}
     prefix = f"{path}: topic /camera/image at log_time"
     assert by_index[1] == f"{prefix} {frames[1].t_ns} ns: image size 31x24 disagrees with the calibration 32x24 (W x H)"
@@ -269,9 +272,7 @@ def test_undecodable_message_costs_one_frame(tmp_path, frames):
         return b"\xff\xff\xff\xff\x0f garbage" if (f.index == 6 and topic == s.SUN.name) else m
 
     path = tmp_path / "garbage.mcap"
-    write_raw(path, synthetic_info(), frame_items(frames, mutate))
-    reader, out = _read(path)
-    _check_intact(frames, out, {6})
+    reader = _mutated_reader(path, frames, mutate, {6})
     (k,) = reader.skipped
     assert (k.index, k.topic) == (6, s.SUN.name)
     assert k.reason.startswith(f"{path}: topic /sun at log_time {frames[6].t_ns} ns: cannot decode message")
@@ -288,9 +289,7 @@ def test_timestamp_and_truth_inconsistencies(tmp_path, frames):
         return m
 
     path = tmp_path / "truth.mcap"
-    write_raw(path, synthetic_info(), frame_items(frames, mutate))
-    reader, out = _read(path)
-    _check_intact(frames, out, {0, 3, 5})
+    reader = _mutated_reader(path, frames, mutate, {0, 3, 5})
     by_index = {k.index: k for k in reader.skipped}
     assert by_index[0].topic == s.SUN.name and f"header timestamp {frames[0].t_ns + 1} ns differs" in by_index[0].reason
     assert by_index[3].topic == s.TRUTH_POSE.name and "differs from /truth/state position_m" in by_index[3].reason
