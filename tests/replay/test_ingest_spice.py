@@ -96,13 +96,20 @@ def _refused(args, out, capsys, *needles):
     assert not out.exists() and not [q for q in out.parent.iterdir() if q.name.startswith(f".{out.name}.")]
 
 
-def test_missing_kernel_is_named(kernels, tmp_path, capsys):
-    p, k = kernels
-    meta = tmp_path / "broken.tm"
-    meta.write_text(k.meta.read_text(encoding="ascii").replace("sim.bc", "absent.bc"), encoding="ascii")
-    out = tmp_path / "o.mcap"
+def _args_with_meta(p, k, out, meta, old, new):
+    """The ingest arguments with the meta-kernel replaced by a copy at ``meta`` in which ``old`` became ``new``."""
+    text = k.meta.read_text(encoding="ascii")
+    assert old in text
+    meta.write_text(text.replace(old, new), encoding="ascii")
     args = _args(p, k, out)
     args[args.index("--kernels") + 1] = str(meta)
+    return args
+
+
+def test_missing_kernel_is_named(kernels, tmp_path, capsys):
+    p, k = kernels
+    out = tmp_path / "o.mcap"
+    args = _args_with_meta(p, k, out, tmp_path / "broken.tm", "sim.bc", "absent.bc")
     _refused(args, out, capsys, "broken.tm: the kernels could not be loaded", "absent.bc")
 
 
@@ -157,9 +164,6 @@ def test_ingest_pds_cli(kernels, tmp_path, capsys):
 
 def test_kernels_without_the_ck_name_the_attitude(kernels, tmp_path, capsys):
     p, k = kernels
-    meta = tmp_path / "nock.tm"
-    meta.write_text(k.meta.read_text(encoding="ascii").replace("'$K/sim.bc'", ""), encoding="ascii")
     out = tmp_path / "o.mcap"
-    args = _args(p, k, out)
-    args[args.index("--kernels") + 1] = str(meta)
+    args = _args_with_meta(p, k, out, tmp_path / "nock.tm", "'$K/sim.bc'", "")
     _refused(args, out, capsys, "row 1 (image 'frame_000.png')", "camera attitude (CK + SCLK + FK: J2000 → OPNAV_SIM_CAM)")
