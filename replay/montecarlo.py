@@ -52,7 +52,7 @@ from opnav.stats import mean_chi2_band  # noqa: E402
 
 from replay.harness import FrameRow, RowSpool, run_replay  # noqa: E402
 from replay.report import AXES_NOTE, TIME_LABEL, add_verdicts, compute_metrics, verdict  # noqa: E402
-from replay.stages import build_pipeline  # noqa: E402
+from replay.stages import build_pipeline, calibrate_psf  # noqa: E402
 
 F64 = NDArray[np.float64]
 METRICS_VERSION = 1
@@ -130,9 +130,10 @@ def run_one(scenario_path: str, run: int, seed: int, options: StudyOptions, runs
     t1 = time.perf_counter()
     try:
         reader = DatasetReader(dataset)
-        pipeline, _ = build_pipeline(reader.info, options)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # damage is counted in the rows
+            # the sequence PSF from the first frames, as opnav replay (the reader starts afresh for the replay)
+            pipeline, _ = build_pipeline(reader.info, options, psf=calibrate_psf(iter(reader), reader.info, options))
             result = run_replay(reader.info, reader, pipeline, skipped=lambda: reader.skipped, spool=RowSpool(Path(runs_dir) / name))
         rows = list(result.iter_rows())
         metrics = compute_metrics(result)

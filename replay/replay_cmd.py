@@ -37,7 +37,7 @@ from opnav.photometry import LAWS
 from replay import rerun_log
 from replay.harness import FrameRow, ReplayResult, RowSpool, Selection, Workers, run_replay
 from replay.report import add_verdicts, verdict, write_failure_report, write_report
-from replay.stages import ATTITUDES, build_pipeline
+from replay.stages import ATTITUDES, build_pipeline, calibrate_psf
 from replay.staging import Staged
 
 MEASUREMENTS = ("los-diameter", "pixel", "horizon")
@@ -58,6 +58,7 @@ class ReplayOptions:
     attitude: str = "stored"
     photometric: bool = True
     reflectance: str = "dataset"
+    psf_per_frame: bool = False
     selection: Selection = Selection()
     start: str | None = None
     end: str | None = None
@@ -72,6 +73,7 @@ class ReplayOptions:
             "attitude": self.attitude,
             "photometric": self.photometric,
             "reflectance": self.reflectance,
+            "psf": "per frame" if self.psf_per_frame else "sequence",
             "frames": frames,
             "start": self.start,
             "end": self.end,
@@ -114,6 +116,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reflectance", default="dataset", choices=("dataset", "estimate", *LAWS),
                         help="reflectance law of the correction: the dataset's stated one, else estimated from each "
                              "image (dataset, the default); estimate; or a law at its default parameters")
+    parser.add_argument("--psf-per-frame", action="store_true",
+                        help="solve the PSF of the correction on every frame (default: once, from the first frames "
+                             "of the dataset, replay.stages.calibrate_psf)")
     out = parser.add_mutually_exclusive_group()
     out.add_argument("--rrd", type=Path, help="write the Rerun recording here (default: DATASET.rrd)")
     out.add_argument("--spawn", action="store_true", help="stream to a newly spawned native Rerun viewer")
@@ -234,7 +239,7 @@ def _replay_into(
     except DatasetError as exc:
         metrics = write_failure_report(report_dir, title=str(dataset), error=str(exc), options=options.as_dict())
         return ReplayOutcome(None, metrics, report_dir, "", str(exc))
-    pipeline, body = build_pipeline(reader.info, options)
+    pipeline, body = build_pipeline(reader.info, options, psf=dataset_psf(dataset, reader.info, options))
     rec = rerun_log.new_recording(
         "opnav_replay", recording_id=f"{dataset.stem}-{options.method}-{options.measurement}", live=spawn or serve_web
     )
@@ -286,6 +291,19 @@ def _replay_into(
     return ReplayOutcome(result, metrics, report_dir, where)
 
 
+def dataset_psf(dataset: Path, info, options: ReplayOptions):
+    """:func:`replay.stages.calibrate_psf` on the first frames of ``dataset`` (read with a reader of its own),
+    or None with ``psf_per_frame``."""
+    if options.psf_per_frame:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the replay's own reader reports damage, once
+        try:
+            return calibrate_psf(iter(DatasetReader(dataset)), info, options)
+        except DatasetError:  # the replay's own pass meets the same damage and reports it
+            return None
+
+
 class EmptySelection(ValueError):
     """``--start``/``--end``/``--frames``/``--every`` keep no frame of a readable dataset."""
 
@@ -316,6 +334,7 @@ def options_from_args(args: argparse.Namespace) -> ReplayOptions:
         attitude=args.attitude,
         photometric=args.photometric,
         reflectance=args.reflectance,
+        psf_per_frame=args.psf_per_frame,
         selection=Selection(frame_start=a, frame_end=b, every=args.every),
         start=args.start,
         end=args.end,

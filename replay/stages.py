@@ -33,6 +33,7 @@ from __future__ import annotations
 import time
 import tomllib
 from collections import Counter
+from collections.abc import Iterable
 from dataclasses import replace
 
 import cv2
@@ -44,10 +45,12 @@ from opnav.bodies import BODIES, Body, body_from_radii
 from opnav.failure import Failure, FailureCode
 from opnav.frame import DatasetInfo, Frame
 from opnav.limb import ExtractionConfig, ExtractionResult, METHODS
+from opnav.limb.offset_model import MODEL_METHODS
 from opnav.measure.limb_noise import DU_ZERNIKE5, DU_ZERNIKE5_WIDE, EdgeNoiseModel, estimate_noise_dn
 from opnav.mcap_format.body_photometry import law_from_metadata
 from opnav.measure.measurement import Measurement, measure_extraction
-from opnav.measure.pipeline import Photometry, corrected_noise_model, photometric_extract
+from opnav.measure.pipeline import Photometry, corrected_noise_model, frame_psf, photometric_extract
+from opnav.measure.psf_calibration import CALIBRATION_FRAMES, CALIBRATION_SCAN, PsfCalibration, combine_psf
 from opnav.photometry import ReflectanceLaw
 from opnav.measure.noise_models import default_noise_model
 from opnav.stars.attitude import star_attitude, with_attitude_covariance
@@ -292,8 +295,35 @@ def replay_photometry(info: DatasetInfo, options) -> Photometry:
     return Photometry(law=law_from_metadata(info.extra, source="dataset metadata"))
 
 
-def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
-    """The stage callables for ``options`` (a ``replay.replay_cmd.ReplayOptions``) and the dataset's body.
+def calibrate_psf(frames: Iterable[Frame], info: DatasetInfo, options) -> PsfCalibration | None:
+    """The PSF σ replay corrects every frame with (``opnav.measure.psf_calibration``): the per-frame solves of
+    the first :data:`CALIBRATION_FRAMES` frames of ``frames`` (the dataset from its start) whose limb the
+    correction covered, among the first :data:`CALIBRATION_SCAN`, combined.  None when the correction is off
+    or has no model for the method or body, or no frame gave a solve (each frame then solves its own).  ``opnav measure DATASET --frame N`` calls it the
+    same way, so the two give the same numbers."""
+    photometry = replay_photometry(info, options)
+    if not photometry.enabled or options.method not in MODEL_METHODS:
+        return None
+    body = dataset_body(info)
+    if body.self_luminous:
+        return None
+    config = ExtractionConfig(method=options.method)
+    index, sigma, points = [], [], []
+    for n, frame in enumerate(frames):
+        if n >= CALIBRATION_SCAN or len(index) >= CALIBRATION_FRAMES:
+            break
+        solved = frame_psf(frame.image, frame.camera, config, body=body, R_cam_from_body=frame.R_cam_from_body,
+                           sun_dir_cam=frame.sun_dir_cam, photometry=photometry)
+        if solved is not None and np.isfinite(solved[0]) and solved[0] > 0:  # a zero edge width says nothing of the PSF
+            index.append(frame.index)
+            sigma.append(solved[0])
+            points.append(solved[1])
+    return combine_psf(index, sigma, points) if index else None
+
+
+def build_pipeline(info: DatasetInfo, options, psf: PsfCalibration | None = None) -> tuple[Pipeline, Body]:
+    """The stage callables for ``options`` (a ``replay.replay_cmd.ReplayOptions``) and the dataset's body;
+    ``psf`` (:func:`calibrate_psf`): the sequence's PSF for the photometric correction (None: solved per frame).
 
     With ``options.attitude == "stars"`` the pipeline's attitude stage is :func:`solve_attitude`
     (its :class:`~replay.harness.AttitudeUsed` goes to the measurement and the filter step), and the
@@ -319,6 +349,8 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
     config = ExtractionConfig(method=options.method)
     limb_noise = noise_model(options.method)
     photometry = replay_photometry(info, options)
+    if psf is not None and photometry.enabled:
+        photometry = replace(photometry, solved_psf_px=psf.sigma_px)
     # replay does not smooth, and the summary comes from running sums: keep no step history (flat memory)
     # limb-offset bias states, Gauss–Markov τ = 7,000 s: lag-1 autocorrelation ≈ 0.8 at the flyby's 1,555 s cadence
     nav = NavFilter(
@@ -364,6 +396,8 @@ def build_pipeline(info: DatasetInfo, options) -> tuple[Pipeline, Body]:
     def summary() -> dict:
         out = summary_dict(nav.summary())
         out["tuning"] = tuning_dict(nav.config, first_init[0] if first_init else None)
+        out["psf"] = ({"source": "off"} if not photometry.enabled else {"source": "per frame"} if psf is None
+                      else {"source": "sequence", **psf.as_dict()})
         if stars:
             out["attitude"] = {"source": "stars", "catalogue": catalog.source, "frames_with_measurement": dict(attitude_counts),
                                "stored_fallback_reasons": dict(fallback_reasons)}  # fmt: skip

@@ -49,19 +49,21 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
-import pyarrow as pa
-from numpy.typing import NDArray
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the opnav command line sets it (replay/cli.py), before numpy loads
 
-from opnav.mcap_format import DatasetReader, write_dataset
-from opnav.sim.scenario import parse_scenario
-from opnav.sim.simulator import simulate
-from replay import rerun_log
-from replay.harness import RowSpool, Selection, Workers, analyse, run_replay
-from replay.replay_cmd import DEFAULT_WORKERS, ReplayOptions
-from replay.report import write_report
-from replay.rerun_columns import DEFAULT_FRAMES
-from replay.stages import build_pipeline
+import numpy as np  # noqa: E402
+import pyarrow as pa  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+
+from opnav.mcap_format import DatasetReader, write_dataset  # noqa: E402
+from opnav.sim.scenario import parse_scenario  # noqa: E402
+from opnav.sim.simulator import simulate  # noqa: E402
+from replay import rerun_log  # noqa: E402
+from replay.harness import RowSpool, Selection, Workers, analyse, run_replay  # noqa: E402
+from replay.replay_cmd import DEFAULT_WORKERS, ReplayOptions, dataset_psf  # noqa: E402
+from replay.report import write_report  # noqa: E402
+from replay.rerun_columns import DEFAULT_FRAMES  # noqa: E402
+from replay.stages import build_pipeline  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 SAMPLE_EVERY = 50  # frames between RSS samples in ``memory``
@@ -102,14 +104,16 @@ def load_average() -> str:
     return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
-def replay_once(path: Path, method: str, *, log: bool, rrd: Path, workers: Workers) -> dict:
-    """Replay ``path``; per-stage medians (wall and CPU ms), frames/s wall, main-process CPU ms per frame."""
+def replay_once(path: Path, method: str, *, log: bool, rrd: Path, workers: Workers, psf_per_frame: bool = False) -> dict:
+    """Replay ``path``; per-stage medians (wall and CPU ms), frames/s wall, main-process CPU ms per frame.  The
+    sequence PSF's calibration pass (``replay.replay_cmd.dataset_psf``, unless ``psf_per_frame``) is timed with it."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         reader = DatasetReader(path)
-        pipeline, body = build_pipeline(reader.info, ReplayOptions(method=method))
-        logger = None
         t0, c0, k0 = time.perf_counter(), time.process_time(), children_cpu_s()
+        options = ReplayOptions(method=method, psf_per_frame=psf_per_frame)
+        pipeline, body = build_pipeline(reader.info, options, psf=dataset_psf(path, reader.info, options))
+        logger = None
         if log:
             rec = rerun_log.new_recording("bench_replay")
             rec.save(rrd, default_blueprint=rerun_log.blueprint())
@@ -149,16 +153,17 @@ def decode_only(path: Path) -> dict:
             "load": os.getloadavg()[0]}  # fmt: skip
 
 
-THROUGHPUT_RUNS = (
-    ("decode only (reader)", None, False, Workers(0)),
-    ("du + logging, in-process (baseline)", "du", True, Workers(0)),
-    ("du + logging, 1 worker process", "du", True, Workers(1, "process")),
-    ("du + logging, 1 worker process, 4 frames in flight", "du", True, Workers(1, "process", in_flight=4)),
-    ("du + logging, 2 worker processes (default)", "du", True, Workers(2, "process")),
-    ("du + logging, 2 worker threads", "du", True, Workers(2, "thread")),
-    ("du, no logging, 1 worker process", "du", False, Workers(1, "process")),
-    ("du, no logging, in-process", "du", False, Workers(0)),
-    ("canny + fitEllipse + logging, 1 worker process", "canny", True, Workers(1, "process")),
+THROUGHPUT_RUNS = (  # label, method, logging, workers, PSF solved per frame
+    ("decode only (reader)", None, False, Workers(0), False),
+    ("du + logging, in-process (baseline)", "du", True, Workers(0), False),
+    ("du + logging, 1 worker process", "du", True, Workers(1, "process"), False),
+    ("du + logging, 1 worker process, 4 frames in flight", "du", True, Workers(1, "process", in_flight=4), False),
+    ("du + logging, 2 worker processes (default)", "du", True, Workers(2, "process"), False),
+    ("du + logging, 2 worker processes, PSF solved per frame", "du", True, Workers(2, "process"), True),
+    ("du + logging, 2 worker threads", "du", True, Workers(2, "thread"), False),
+    ("du, no logging, 1 worker process", "du", False, Workers(1, "process"), False),
+    ("du, no logging, in-process", "du", False, Workers(0), False),
+    ("canny + fitEllipse + logging, 1 worker process", "canny", True, Workers(1, "process"), False),
 )
 
 
@@ -177,11 +182,12 @@ def throughput(args: argparse.Namespace) -> None:
             analyse(build_pipeline(reader.info, ReplayOptions(method=method))[0], first)
     runs: dict[str, list[dict]] = {label: [] for label, *_ in THROUGHPUT_RUNS}
     for _ in range(args.repeats):
-        for label, method, log, workers in THROUGHPUT_RUNS:
+        for label, method, log, workers, per_frame in THROUGHPUT_RUNS:
             if method is None:
                 runs[label].append(decode_only(path))
             else:
-                runs[label].append(replay_once(path, method, log=log, rrd=tmp / f"{method}.rrd", workers=workers))
+                runs[label].append(replay_once(path, method, log=log, rrd=tmp / f"{method}.rrd", workers=workers,
+                                               psf_per_frame=per_frame))
     size = (tmp / "du.rrd").stat().st_size
     median = lambda label, f: float(np.median([f(r) for r in runs[label]]))  # noqa: E731
     base = median(THROUGHPUT_RUNS[1][0], lambda r: r["fps"])

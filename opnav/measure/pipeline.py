@@ -21,7 +21,7 @@ from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.extraction import extract
-from opnav.limb.offset_model import MODEL_METHODS, correct, predict_offsets
+from opnav.limb.offset_model import MODEL_METHODS, correct, estimate_psf, predict_offsets
 from opnav.limb.points import LimbOffsetProfile, unwrap_arc
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExpectedBody, ExtractionConfig
@@ -68,19 +68,26 @@ class Photometry:
         The body's reflectance law; None: estimated from the image (:func:`estimate_law`), or
         :data:`DEFAULT_LAW` when the lit disk is too small to constrain it.
     psf_sigma_px : float or None
-        Gaussian PSF σ, px; None: solved through the offset model from the edge width the image shows
-        (``opnav.limb.offset_model.estimate_psf``).
+        Gaussian PSF σ, px, known (the law fit and the correction use it); None: solved through the offset model
+        from the edge width the image shows (``opnav.limb.offset_model.estimate_psf``).
+    solved_psf_px : float or None
+        With ``psf_sigma_px`` None: a PSF σ already solved that way for the sequence
+        (``opnav.measure.psf_calibration``), used instead of this frame's own solve and for nothing else (the law
+        fit keeps the frame's edge width, as without it).
     """
 
     enabled: bool = True
     law: ReflectanceLaw | None = None
     psf_sigma_px: float | None = None
+    solved_psf_px: float | None = None
 
     def __post_init__(self) -> None:
         if self.law is not None and not isinstance(self.law, ReflectanceLaw):
             raise ValueError(f"Photometry.law must be None or an opnav.photometry.ReflectanceLaw, got {type(self.law).__name__}")
         if self.psf_sigma_px is not None and not (np.isfinite(self.psf_sigma_px) and self.psf_sigma_px > 0):
             raise ValueError(f"Photometry.psf_sigma_px must be None or > 0, got {self.psf_sigma_px!r}")
+        if self.solved_psf_px is not None and not (np.isfinite(self.solved_psf_px) and self.solved_psf_px > 0):
+            raise ValueError(f"Photometry.solved_psf_px must be None or > 0, got {self.solved_psf_px!r}")
 
 
 @dataclass(frozen=True)
@@ -282,44 +289,74 @@ def _range(parameter: str) -> tuple[float, float]:
 
 def _corrected(image, camera, config, raw, body, R, sun, photometry):
     """(result, law, law estimate, note) of the photometric step."""
-    if not photometry.enabled:
-        return raw, None, None, "off"
-    if config.method not in MODEL_METHODS:
-        return raw, None, None, f"no model for method {config.method!r}"
-    if body is None or sun is None:
-        return raw, None, None, "needs the body and the Sun direction"
-    if body.self_luminous:
-        return raw, None, None, f"none for a self-luminous body ({body.name}: no reflectance limb)"
-    if not raw or raw.measurement is None or raw.measurement.position_cam_m is None:
-        return raw, None, None, "extraction failed"
-    law, estimate, note = photometry.law, None, "given"
+    why = _no_correction(config, raw, body, sun, photometry)
+    if why:
+        return raw, None, None, why
     image = np.asarray(image, dtype=np.float64)
-
-    def corrected(law: ReflectanceLaw, psf_sigma_px: float | None, n_azimuths: int = 24) -> ExtractionResult:
-        return correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf_sigma_px,
-                       n_azimuths=n_azimuths)
-
-    if law is None:
-        t0 = time.perf_counter()
-        fit = _law_fit(image, camera, raw, body, R, sun, photometry, raw.measurement.position_cam_m)
-        if fit:
-            law, estimate, note = fit.law, fit, "estimated"
-            # the fit maps the disk with the raw limb's position, off by the very offset being corrected (0.6 % of
-            # range on a Lambert full disk, which biased L by 0.02 and the corrected radius by 0.1 px): fitted
-            # again with the position of a first, coarse correction (PSF = the edge width, LAW_REFIT_AZIMUTHS tiles)
-            blur = float(np.median(raw.limb_points.blur_px))
-            first = corrected(law, photometry.psf_sigma_px or blur, LAW_REFIT_AZIMUTHS)
-            if first.limb_offsets is not None and first.measurement is not None and first.measurement.position_cam_m is not None:
-                again = _law_fit(image, camera, raw, body, R, sun, photometry, first.measurement.position_cam_m)
-                if again:
-                    law, estimate = again.law, again
-        else:
-            law, note = DEFAULT_LAW, f"default ({fit.reason})"
-        raw = _with_time(raw, "law_fit", 1e3 * (time.perf_counter() - t0))
-    result = corrected(law, photometry.psf_sigma_px)
+    raw, law, estimate, note = _frame_law(image, camera, config, raw, body, R, sun, photometry)
+    psf = photometry.solved_psf_px if photometry.psf_sigma_px is None else photometry.psf_sigma_px
+    result = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf)
     if result.limb_offsets is None:
         note = f"{note}; the offset model gave no profile: raw limb"
     return result, law, estimate, note
+
+
+def frame_psf(image: ArrayLike, camera: Camera, config: ExtractionConfig | None = None, *, body: Body | None,
+              R_cam_from_body: ArrayLike | None = None, sun_dir_cam: ArrayLike | None = None,
+              photometry: Photometry = Photometry()) -> tuple[float, int] | None:
+    """(PSF σ px, limb points) that :func:`photometric_extract` would solve on this image with ``photometry``'s law
+    (``opnav.limb.offset_model.estimate_psf``, the same law given, estimated or defaulted), without the correction
+    itself; None where no correction would be made.  What a sequence's PSF is calibrated from
+    (``opnav.measure.psf_calibration``)."""
+    config = ExtractionConfig() if config is None else config
+    R = None if R_cam_from_body is None else np.asarray(R_cam_from_body, dtype=np.float64)
+    sun = None if sun_dir_cam is None else np.asarray(sun_dir_cam, dtype=np.float64)
+    raw = extract(image, camera, config, sun_dir_cam=sun, body=body, R_cam_from_body=R)
+    if _no_correction(config, raw, body, sun, photometry) or raw.limb_points is None or raw.fit is None:
+        return None
+    image = np.asarray(image, dtype=np.float64)
+    raw, law, _, _ = _frame_law(image, camera, config, raw, body, R, sun, photometry)
+    sigma = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor)
+    return float(sigma), int(len(raw.limb_points.uv_px))
+
+
+def _no_correction(config, raw, body, sun, photometry) -> str:
+    """Why no photometric correction is made on ``raw`` ("" when one is)."""
+    if not photometry.enabled:
+        return "off"
+    if config.method not in MODEL_METHODS:
+        return f"no model for method {config.method!r}"
+    if body is None or sun is None:
+        return "needs the body and the Sun direction"
+    if body.self_luminous:
+        return f"none for a self-luminous body ({body.name}: no reflectance limb)"
+    if not raw or raw.measurement is None or raw.measurement.position_cam_m is None:
+        return "extraction failed"
+    return ""
+
+
+def _frame_law(image, camera, config, raw, body, R, sun, photometry):
+    """(raw with the law fit's time, law, law estimate, note): the law given, else estimated from the lit disk, else
+    :data:`DEFAULT_LAW`."""
+    if photometry.law is not None:
+        return raw, photometry.law, None, "given"
+    t0 = time.perf_counter()
+    fit = _law_fit(image, camera, raw, body, R, sun, photometry, raw.measurement.position_cam_m)
+    if fit:
+        law, estimate, note = fit.law, fit, "estimated"
+        # the fit maps the disk with the raw limb's position, off by the very offset being corrected (0.6 % of
+        # range on a Lambert full disk, which biased L by 0.02 and the corrected radius by 0.1 px): fitted
+        # again with the position of a first, coarse correction (PSF = the edge width, LAW_REFIT_AZIMUTHS tiles)
+        blur = float(np.median(raw.limb_points.blur_px))
+        first = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R,
+                        psf_sigma_px=photometry.psf_sigma_px or blur, n_azimuths=LAW_REFIT_AZIMUTHS)
+        if first.limb_offsets is not None and first.measurement is not None and first.measurement.position_cam_m is not None:
+            again = _law_fit(image, camera, raw, body, R, sun, photometry, first.measurement.position_cam_m)
+            if again:
+                law, estimate = again.law, again
+    else:
+        law, estimate, note = DEFAULT_LAW, None, f"default ({fit.reason})"
+    return _with_time(raw, "law_fit", 1e3 * (time.perf_counter() - t0)), law, estimate, note
 
 
 def _law_fit(image, camera, raw, body, R, sun, photometry, r_cam_m):
@@ -336,5 +373,5 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
     return replace(result, timings_ms={**result.timings_ms, name: ms})
 
 
-__all__ = ["DEFAULT_LAW", "FrameMeasurement", "Photometry", "corrected_noise_model", "limb_scatter", "measure_image", "model_floor",
+__all__ = ["DEFAULT_LAW", "FrameMeasurement", "Photometry", "corrected_noise_model", "frame_psf", "limb_scatter", "measure_image", "model_floor",
            "offset_uncertainty", "photometric_extract", "texture_offset_sigma"]

@@ -22,7 +22,7 @@ from opnav.sim.simulator import simulate
 from replay.harness import FRAME_COLUMNS, frame_values, run_replay
 from replay.montecarlo import StudyOptions, _failed, run_result, study_metrics
 from replay.report import compute_metrics
-from replay.stages import build_pipeline
+from replay.stages import build_pipeline, calibrate_psf
 from replay.study.spec import FACTORS, Dispersion, GivenDataset, StudySpec, file_sha256
 
 RUN_SUMMARY = ("final_error_m", "final_sigma_m", "final_error_frac_range", "final_nees", "mean_nees",
@@ -111,9 +111,11 @@ def _replay_cells(spec: StudySpec, unit: str, sample: int, seed: int, keys: dict
         else:
             try:
                 info, frames, skipped = source()
-                pipeline, _ = build_pipeline(info, StudyOptions(**cell))
+                options = StudyOptions(**cell)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # damage is counted in the rows
+                    # the sequence PSF from the first frames, as opnav replay (a re-iterable list or reader)
+                    pipeline, _ = build_pipeline(info, options, psf=calibrate_psf(iter(frames), info, options))
                     replayed = run_replay(info, _tap_phase(frames, phase), pipeline, skipped=skipped)
                 rows = list(replayed.rows)
                 if need_truth and not phase:
