@@ -151,6 +151,9 @@ def measurement_fields(result: ExtractionResult, horizon: Measurement | None = N
         out.update(_horizon_fields(horizon))
         if result and not horizon:  # the range and position it promises are missing: the status says so, never "ok"
             out["status"], out["reason"] = horizon.status, f"horizon solve: {horizon.reason}"
+    prof = result.limb_offsets
+    out["psf_sigma_px"] = float(prof.psf_sigma_px) if prof is not None and np.isfinite(prof.psf_sigma_px) else None
+    out["albedo_contrast"] = float(prof.albedo_contrast) if prof is not None and np.isfinite(prof.albedo_contrast) else None
     out["timings_ms"] = {k: round(float(v), 3) for k, v in result.timings_ms.items()}
     return out
 

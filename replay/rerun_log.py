@@ -411,8 +411,8 @@ OFFSET_ARROW_SCALE = 20.0
 def log_limb_offsets(rec: rr.RecordingStream, result: ExtractionResult) -> None:
     """The photometric correction of each limb point: an arrow from the corrected point to where the operator
     put the edge (× ``OFFSET_ARROW_SCALE``), its predicted offset and its residual from the refitted limb
-    (px, + outward) as per-point values; the law's free parameter, the PSF σ and the offset consider σs
-    as series under ``/photometry``."""
+    (px, + outward) as per-point values; the law's free parameter, the PSF σ, the offset consider σs and the
+    lit disk's albedo contrast (``opnav.measure.albedo_contrast``) as series under ``/photometry``."""
     limb, fit, prof = result.limb_points, result.fit, result.limb_offsets
     delta = prof.at(limb.normal)
     residual = np.nan_to_num(sampson_distance(fit.conic, limb.uv_ideal_px)) if fit is not None else np.zeros(len(delta))
@@ -422,6 +422,8 @@ def log_limb_offsets(rec: rr.RecordingStream, result: ExtractionResult) -> None:
     rec.log("/photometry/psf_sigma_px", rr.Scalars(np.float64(prof.psf_sigma_px)))
     rec.log("/photometry/offset_sigma_px", rr.Scalars(np.asarray(prof.sigma_px, dtype=np.float64)))
     rec.log("/photometry/mean_offset_px", rr.Scalars(np.float64(np.mean(delta))))
+    if np.isfinite(prof.albedo_contrast):
+        rec.log("/photometry/albedo_contrast", rr.Scalars(np.float64(prof.albedo_contrast)))
     law = prof.law
     if law is not None and law.free_parameter is not None and getattr(law, law.free_parameter) is not None:
         rec.log(f"/photometry/{law.name}/{law.free_parameter}", rr.Scalars(np.float64(getattr(law, law.free_parameter))))

@@ -3,6 +3,7 @@
 evaluates with.
 
     python scripts/calibrate_offset_model.py [--scenes 24] [--seeds 3] [--seed 7]
+    python scripts/calibrate_offset_model.py --albedo [--scenes 120] [--seed 1]
 
 1. Model floor (``opnav.measure.pipeline.MODEL_FLOOR_PX``): on noise-free, smooth frames at random
    phases, radii and centres (lunar-Lambert, PSF σ 0.8 px) with the law known, the corrected points'
@@ -11,6 +12,11 @@ evaluates with.
 2. Scatter gain (``SCATTER_GAIN``): on noisy, albedo-textured frames (amplitude 0.1–0.35, scale
    0.03–0.1 of the radius) the centre NEES (2 dof) is computed for gains 1–4 of the measured limb
    scatter; the gain whose mean NEES is 2 is printed.
+3. Albedo gain (``--albedo``: ``ALBEDO_OFFSET_GAIN``, ``ALBEDO_RADIUS_EXPONENT``): on noisy frames at random
+   radii (20–300 px), phases (0–90°), laws (lunar-Lambert, Lommel–Seeliger, Lambert), PSF σ (0.6–1.4 px) and
+   textures (contrast 0.05–0.35 on 80 % of them, scale 0.02–0.15 R) with the law known, the corrected limb's
+   mean and first-harmonic offsets from the exact conic are fitted as Student-t (ν = 4) with scale
+   g c (R/100)^(−β), c the measured albedo contrast (``opnav.measure.albedo_contrast``).
 """
 
 from __future__ import annotations
@@ -18,13 +24,14 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+from scipy.optimize import minimize
 
 from opnav.limb import ExtractionConfig
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.measure.measurement import measure_extraction
 from opnav.measure.pipeline import Photometry, corrected_noise_model, photometric_extract
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
-from opnav.sim.render import SurfaceConfig
+from opnav.sim.render import OpticsConfig, SurfaceConfig
 from opnav.sim.sensor import SensorConfig, apply_sensor
 
 GAINS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
@@ -50,13 +57,73 @@ def offset_modes(points, conic) -> tuple[float, float]:
     return float(b[0]), float(np.hypot(b[1], b[2]))
 
 
+def albedo_scenario(rng, name: str) -> LimbScenario:
+    radius = float(np.exp(rng.uniform(np.log(20.0), np.log(300.0))))
+    amp = float(rng.choice([0.0, rng.uniform(0.05, 0.35)], p=[0.2, 0.8]))
+    scale = float(np.exp(rng.uniform(np.log(0.02), np.log(0.15))))
+    law = str(rng.choice(["lunar_lambert", "lommel_seeliger", "lambert"]))
+    psf = float(rng.uniform(0.6, 1.4))
+    margin = radius + 20.0
+    return LimbScenario(name, radius_px=radius, center_px=(float(rng.uniform(margin, 1024 - margin)), float(rng.uniform(margin, 1024 - margin))),
+                        phase_deg=float(rng.uniform(0.0, 90.0)), sun_azimuth_deg=float(rng.uniform(0.0, 360.0)),
+                        surface=SurfaceConfig(reflectance=law, texture_amplitude=amp, texture_seed=int(rng.integers(1 << 16)),
+                                              texture_scale=scale),
+                        optics=OpticsConfig(psf_sigma_px=psf))
+
+
+def t_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, nu: float = 4.0) -> tuple[float, float]:
+    """(g, β) of the Student-t (ν) maximum-likelihood fit of offsets ``b`` with scale g c (R/100)^(−β)."""
+    def nll(p):
+        s = np.exp(p[0]) * (radius / 100.0) ** (-p[1]) * contrast
+        return float(np.sum(np.log(s) + 0.5 * (nu + 1.0) * np.log1p((b / s) ** 2 / nu)))
+    r = minimize(nll, [np.log(0.6), 0.2], method="Nelder-Mead")
+    return float(np.exp(r.x[0])), float(r.x[1])
+
+
+def albedo_gain(scenes: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    config = ExtractionConfig()
+    rows = []
+    for k in range(scenes):
+        sc = build(albedo_scenario(rng, f"albedo_{k}"))
+        if sc.scenario.surface.texture_amplitude == 0:
+            continue
+        img = noisy_image(sc, 1000 + k)
+        fe = photometric_extract(img, sc.camera, config, body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                                 sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
+        e = fe.extraction
+        if e.limb_offsets is None or not np.isfinite(e.limb_offsets.albedo_contrast):
+            continue
+        inl = e.fit.inliers
+        d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px[inl])
+        n = e.limb_points.normal[inl]
+        b, *_ = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)
+        rows.append((float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px))), e.limb_offsets.albedo_contrast, *b))
+    a = np.array(rows)
+    radius, c = a[:, 0], a[:, 1]
+    g0, beta0 = t_scale_fit(a[:, 2], radius, c)
+    g1, beta1 = t_scale_fit(np.r_[a[:, 3], a[:, 4]], np.r_[radius, radius], np.r_[c, c])
+    print(f"albedo gain over {len(a)} textured frames (Student-t ν = 4 scale g·c·(R/100)^−β):")
+    print(f"| offset | g | β |\n|---|---|---|\n| mean b₀ | {g0:.3f} | {beta0:.3f} |\n| first harmonic (each) | {g1:.3f} | {beta1:.3f} |")
+    print("\n| R, px | frames | RMS b₀ / c | RMS b₁,₂ / c |\n|---|---|---|---|")
+    for lo, hi in ((15, 40), (40, 80), (80, 160), (160, 320)):
+        m = (radius >= lo) & (radius < hi)
+        if m.any():
+            z1 = np.r_[a[m, 3], a[m, 4]] / np.r_[c[m], c[m]]
+            print(f"| {lo}–{hi} | {int(m.sum())} | {np.sqrt(np.mean((a[m, 2] / c[m]) ** 2)):.3f} | {np.sqrt(np.mean(z1 ** 2)):.3f} |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", type=int, default=24)
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--floor-only", action="store_true", help="only the model floor (step 1)")
+    ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
     args = ap.parse_args(argv)
+    if args.albedo:
+        albedo_gain(args.scenes, args.seed)
+        return 0
     rng = np.random.default_rng(args.seed)
     config = ExtractionConfig()
     quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,

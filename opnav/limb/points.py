@@ -81,13 +81,16 @@ class LimbOffsetProfile:
     """Predicted offset (px, + outward) of the extracted limb points from the geometric limb,
     tabulated against the outward normal angle φ = atan2(n_v, n_u) (sorted, rad); ``law`` and
     ``psf_sigma_px`` are what it was predicted from (None / NaN when not recorded); ``sigma_px`` the 1σ
-    (σ₀, σ₁) of the mean and first-harmonic offsets it leaves (NaN when not assessed)."""
+    (σ₀, σ₁) of the mean and first-harmonic offsets it leaves (NaN when not assessed); ``albedo_contrast``
+    the lit disk's relative albedo contrast, which the uniform-albedo model does not see
+    (``opnav.measure.albedo_contrast``; NaN when not measured)."""
 
     phi_rad: F64
     offset_px: F64
     law: ReflectanceLaw | None = None
     psf_sigma_px: float = float("nan")
     sigma_px: tuple[float, float] = (float("nan"), float("nan"))
+    albedo_contrast: float = float("nan")
 
     def at(self, normal: ArrayLike) -> F64:
         """Offsets (N,) at unit normals (N, 2), periodic linear interpolation in φ."""

@@ -25,6 +25,7 @@ from opnav.limb.offset_model import MODEL_METHODS, correct, estimate_psf, predic
 from opnav.limb.points import LimbOffsetProfile, unwrap_arc
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExpectedBody, ExtractionConfig
+from opnav.measure.albedo_contrast import albedo_contrast
 from opnav.measure.limb_noise import DU_ZERNIKE5_CORRECTED, EdgeNoiseModel
 from opnav.measure.measurement import Measurement, measure_extraction
 from opnav.measure.noise_models import default_noise_model
@@ -48,6 +49,17 @@ SCATTER_CORRELATION = 0.95
 is spatially correlated (texture), the white part is the image noise's."""
 SCATTER_LENGTH_PX = (2.0, 60.0)
 """Bounds of the scatter's measured correlation length, px of arc."""
+ALBEDO_OFFSET_GAIN = (0.60, 0.61)
+"""(g₀, g₁) px per unit relative albedo contrast at an apparent radius of :data:`ALBEDO_REFERENCE_RADIUS_PX`: the
+scale of the mean and first-harmonic (each component) limb offsets an albedo pattern leaves on the corrected limb
+(eq. C2), fitted with :data:`ALBEDO_RADIUS_EXPONENT` to 104 textured frames of this project's renderer (radius
+20–300 px, contrast 0.05–0.35, texture scale 0.02–0.15 R, three laws, phase 0–90°) as the scale of a Student-t
+(ν = 4: a few frames' offsets are 3–5 times the rest, which a Gaussian σ would be stretched to cover;
+``scripts/calibrate_offset_model.py --albedo``; never the independent renderer)."""
+ALBEDO_REFERENCE_RADIUS_PX = 100.0
+ALBEDO_RADIUS_EXPONENT = 0.4
+"""σ ∝ R^(−0.4): the offsets per unit contrast fall with the radius (fitted 0.43 for the mean, 0.40 for the
+harmonic), about as the √(2R)-px strip an operator's window reads shrinks relative to the disk."""
 PSF_RELATIVE_SIGMA = 0.03
 """1σ relative error of the PSF σ solved by ``opnav.limb.offset_model.estimate_psf`` (consider term)."""
 LAW_REFIT_AZIMUTHS = 8
@@ -144,8 +156,9 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
     if result.limb_offsets is not None:
         t0 = time.perf_counter()
         sigma = offset_uncertainty(result, camera, config, law, estimate, sun, note)
+        contrast = _albedo_contrast(image, camera, result, body, R, sun, law)
         result = replace(_with_time(result, "photometric_sigma", 1e3 * (time.perf_counter() - t0)),
-                         limb_offsets=replace(result.limb_offsets, sigma_px=sigma))
+                         limb_offsets=replace(result.limb_offsets, sigma_px=sigma, albedo_contrast=contrast))
     return FrameMeasurement(result, raw, None, law, estimate, note)
 
 
@@ -223,12 +236,33 @@ def corrected_noise_model(extraction: ExtractionResult, *, scatter_gain: float |
     sigma, length = limb_scatter(extraction)
     excess = np.sqrt(max(sigma * sigma - model.pattern_sigma_px**2, 0.0))  # beyond the operator's own pattern
     excess *= SCATTER_GAIN if scatter_gain is None else scatter_gain
+    t0 = t1 = 0.0
     if excess > 0:
         t0, t1 = texture_offset_sigma(extraction, excess, length)
         model = replace(model, pattern_sigma_px=float(np.hypot(model.pattern_sigma_px, excess)),
                         pattern_correlation_amplitude=SCATTER_CORRELATION, pattern_correlation_length_px=length,
                         persistent_bias_sigma_px=t0, persistent_harmonic_sigma_px=t1)
+    a0, a1 = albedo_offset_sigma(extraction)
+    if a0 > t0 or a1 > t1:  # what the residuals cannot show: the share beyond the scatter's, as consider terms of the frame
+        model = replace(model, bias_sigma_px=float(np.hypot(s0, np.sqrt(max(a0 * a0 - t0 * t0, 0.0)))),
+                        harmonic_sigma_px=float(np.hypot(s1, np.sqrt(max(a1 * a1 - t1 * t1, 0.0)))))
     return model
+
+
+def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
+    """(σ₀, σ₁) px of the arc's mean and (each) first-harmonic limb offset that the lit disk's albedo contrast c
+    (``limb_offsets.albedo_contrast``, ``opnav.measure.albedo_contrast``) leaves on a limb of apparent radius R:
+    σ = g c (R / R_ref)^(−β) (eq. C2; g, R_ref, β: :data:`ALBEDO_OFFSET_GAIN`, :data:`ALBEDO_REFERENCE_RADIUS_PX`,
+    :data:`ALBEDO_RADIUS_EXPONENT`); (0, 0) when c was not measured.  The fit absorbs these modes, so the limb scatter
+    (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
+    offsets (the filter's bias states carry them)."""
+    c = extraction.limb_offsets.albedo_contrast if extraction.limb_offsets is not None else float("nan")
+    if not np.isfinite(c):
+        return 0.0, 0.0
+    radius = float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
+    scale = c * (max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX) ** -ALBEDO_RADIUS_EXPONENT
+    g0, g1 = ALBEDO_OFFSET_GAIN
+    return g0 * scale, g1 * scale
 
 
 def texture_offset_sigma(extraction: ExtractionResult, sigma_px: float, length_px: float) -> tuple[float, float]:
@@ -359,6 +393,26 @@ def _frame_law(image, camera, config, raw, body, R, sun, photometry):
     return _with_time(raw, "law_fit", 1e3 * (time.perf_counter() - t0)), law, estimate, note
 
 
+def _albedo_contrast(image, camera, result, body, R, sun, law) -> float:
+    """:func:`opnav.measure.albedo_contrast.albedo_contrast` of the corrected ``result``'s lit disk (NaN when too
+    few of its pixels are clear of the limb and the terminator)."""
+    if result.measurement is None or result.measurement.position_cam_m is None:
+        return float("nan")
+    ellipse, seg = result.fit.ellipse, result.segmentation
+    radius = float(np.sqrt(np.prod(ellipse.semi_axes_px)))
+    if seg is not None:
+        bbox, background = seg.bbox, seg.background_dn
+    else:  # mortari segments nothing: the fitted limb's box with room for the sky
+        h, w = np.shape(image)
+        reach = float(max(ellipse.semi_axes_px)) + 3.0 * result.limb_offsets.psf_sigma_px + 10.0
+        (cu, cv), background = ellipse.center_px, None
+        bbox = (max(int(cu - reach), 0), max(int(cv - reach), 0), min(int(cu + reach) + 1, w), min(int(cv + reach) + 1, h))
+    c = albedo_contrast(image, camera, law=law, shape_matrix=body.shape_matrix(R), r_cam_m=result.measurement.position_cam_m,
+                        sun_dir_cam=sun, background_dn=background, radius_px=radius, psf_sigma_px=result.limb_offsets.psf_sigma_px,
+                        bbox=bbox, centre_px=ellipse.center_px)
+    return float("nan") if c is None else c
+
+
 def _law_fit(image, camera, raw, body, R, sun, photometry, r_cam_m):
     """:func:`estimate_law` on the lit disk of ``raw``'s segmentation, mapped with the position ``r_cam_m``."""
     seg = raw.segmentation
@@ -373,5 +427,5 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
     return replace(result, timings_ms={**result.timings_ms, name: ms})
 
 
-__all__ = ["DEFAULT_LAW", "FrameMeasurement", "Photometry", "corrected_noise_model", "frame_psf", "limb_scatter", "measure_image", "model_floor",
-           "offset_uncertainty", "photometric_extract", "texture_offset_sigma"]
+__all__ = ["DEFAULT_LAW", "FrameMeasurement", "Photometry", "albedo_offset_sigma", "corrected_noise_model", "frame_psf", "limb_scatter",
+           "measure_image", "model_floor", "offset_uncertainty", "photometric_extract", "texture_offset_sigma"]

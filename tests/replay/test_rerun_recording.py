@@ -133,7 +133,8 @@ def test_3d_positions_are_body_centred_km(replayed):
 
 def test_the_photometric_correction_is_logged_per_point_and_as_series(replayed):
     """Per limb point: the correction arrow and its predicted offset and residual (AnyValues); per frame: the PSF
-    σ, the consider σs and the mean predicted offset under /photometry (the correction is on by default)."""
+    σ, the consider σs, the mean predicted offset and the albedo contrast under /photometry (the correction is on
+    by default)."""
     rrd, _, frames = replayed
     ents = rrd_entities(rrd)
     for entity in (f"{IMAGE}/limb/offsets", "/photometry/psf_sigma_px", "/photometry/offset_sigma_px",
@@ -147,6 +148,8 @@ def test_the_photometric_correction_is_logged_per_point_and_as_series(replayed):
         assert np.all(np.isfinite(delta)) and np.all(np.abs(delta) < 1.5) and len(delta) == len(arrows[k].values)
     psf = rrd_column(rrd, "/photometry/psf_sigma_px", "Scalars:scalars")
     assert all(0.3 < float(np.asarray(v.values)[0]) < 3.0 for v in psf.values())
+    contrast = rrd_column(rrd, "/photometry/albedo_contrast", "Scalars:scalars")  # the scenario's texture, 0.15
+    assert contrast and all(0.05 < float(np.asarray(v.values)[0]) < 0.3 for v in contrast.values())
 
 
 @pytest.mark.parametrize("kind", ["approach", "flyby"])

@@ -1,0 +1,76 @@
+"""The albedo contrast of the lit disk: how far the body departs from the uniform albedo the limb-offset model assumes.
+
+The fast limb-offset model (``opnav.limb.offset_model``) predicts the edge operators' offsets for a body of
+uniform albedo.  An albedo pattern moves the limb as a whole: near the limb a pixel's footprint stretches
+√(2R·t) px across the surface at depth t px inside it, so the operators' 5-px windows read the albedo of a strip
+reaching far into the disk, and every operator puts the edge where the pattern's strip tips the profile.  On
+rendered textured bodies (this project's renderer and the independent one of ``scripts/independent_render.py``
+alike, and ``du``, ``mortari`` and ``zhang`` alike) the arc's mean and first-harmonic offsets move by
+≈ 0.6–1 px per unit relative albedo contrast, in the very modes the limb fit absorbs, so the fit residuals do
+not show it (``docs/results/photometric.md``, "Albedo patterns at the limb").
+
+What the image does show is the contrast itself: with the law and a position, each lit-disk pixel's radiance
+factor f(μ₀, μ, α) is known, and the pixel values over A·f — A the disk's albedo scale, the median ratio —
+scatter by the relative albedo contrast (eq. C1: c = 1.4826·MAD(y / (A f) − 1), on a 3×3 box average so that
+the image noise adds little).  ``opnav.measure.pipeline.corrected_noise_model`` turns c into consider terms of
+the mean and first-harmonic limb offsets.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike
+
+from opnav.camera import Camera
+from opnav.measure.reflectance_fit import MAX_PIXELS, MIN_PIXELS, disk_geometry
+from opnav.photometry import ReflectanceLaw
+
+
+def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, shape_matrix: ArrayLike, r_cam_m: ArrayLike,
+                    sun_dir_cam: ArrayLike, background_dn: float | None, radius_px: float, psf_sigma_px: float,
+                    bbox: tuple[int, int, int, int], centre_px: ArrayLike | None = None) -> float | None:
+    """Relative albedo contrast c of the lit disk (eq. C1 of the module note), None with fewer than
+    ``MIN_PIXELS`` lit pixels clear of the limb and the terminator (the margins of
+    ``opnav.measure.reflectance_fit.estimate_law``).
+
+    Parameters
+    ----------
+    image : (H, W) DN; camera : Camera
+    law : ReflectanceLaw — the law the correction used.
+    shape_matrix, r_cam_m, sun_dir_cam : the body's A in the camera frame, its centre (m) and the Sun direction.
+    background_dn : float or None — sky level; None: the median of the block's pixels farther than the margin
+        outside the limb circle of ``centre_px`` and ``radius_px``.
+    radius_px, psf_sigma_px : float — apparent radius and edge width, px (set the margins).
+    bbox : (u0, v0, u1, v1) — the body's image block.
+    centre_px : (2,), optional — the limb's centre (needed when ``background_dn`` is None).
+    """
+    u0, v0, u1, v1 = bbox
+    block = cv2.blur(np.asarray(image, dtype=np.float64)[v0:v1, u0:u1], (3, 3), borderType=cv2.BORDER_REPLICATE)
+    step = max(1, int(np.sqrt(max(block.size, 1) / (4 * MAX_PIXELS))))
+    vv, uu = np.mgrid[0:block.shape[0]:step, 0:block.shape[1]:step]
+    uv = np.column_stack([uu.ravel() + u0, vv.ravel() + v0]).astype(np.float64)
+    mu0, mu, alpha, hit = disk_geometry(camera, uv, np.asarray(shape_matrix, dtype=np.float64),
+                                        np.asarray(r_cam_m, dtype=np.float64), np.asarray(sun_dir_cam, dtype=np.float64))
+    margin_px = 3.0 * psf_sigma_px + 2.5  # the box average reaches one pixel further
+    use = hit & (mu > np.sqrt(min(2.0 * margin_px / max(radius_px, 1.0), 1.0))) & (mu0 > max(0.05, margin_px / max(radius_px, 1.0)))
+    f = np.zeros(use.size)
+    f[use] = law.radiance_factor(mu0[use], mu[use], alpha[use])
+    use &= f > 0
+    if use.sum() < MIN_PIXELS:
+        return None
+    if background_dn is None:
+        sky = ~hit & (np.hypot(*(uv - np.asarray(centre_px, dtype=np.float64)).T) > radius_px + margin_px)
+        if not sky.any():
+            return None
+        background_dn = float(np.median(block[vv.ravel()[sky], uu.ravel()[sky]]))
+    y = block[vv.ravel()[use], uu.ravel()[use]] - background_dn
+    ratio = y / f[use]
+    scale = float(np.median(ratio))
+    if not scale > 0:
+        return None
+    rel = ratio / scale - 1.0
+    return float(1.4826 * np.median(np.abs(rel - np.median(rel))))
+
+
+__all__ = ["albedo_contrast"]

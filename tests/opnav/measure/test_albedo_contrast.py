@@ -1,0 +1,67 @@
+"""The lit disk's albedo contrast and the limb-offset consider terms it gives (eq. C1, C2)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from opnav.limb import ExtractionConfig
+from opnav.limb.ellipse_fit import sampson_distance
+from opnav.measure import pipeline
+from opnav.measure.pipeline import Photometry, albedo_offset_sigma, corrected_noise_model, photometric_extract
+from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
+from opnav.sim.render import OpticsConfig, SurfaceConfig
+
+
+def _frame(amplitude: float, *, radius_px: float = 100.0, seed: int = 3):
+    sc = build(LimbScenario("albedo", radius_px=radius_px, center_px=(512.3, 500.6), phase_deg=35.0, sun_azimuth_deg=40.0,
+                            surface=SurfaceConfig(texture_amplitude=amplitude, texture_seed=seed), optics=OpticsConfig(psf_sigma_px=1.0)))
+    img = noisy_image(sc, seed)
+    fe = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                             sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
+    return sc, fe.extraction
+
+
+@pytest.mark.parametrize("amplitude", [0.1, 0.3])
+def test_the_measured_contrast_is_the_rendered_albedo_contrast(amplitude):
+    _, smooth = _frame(0.0)
+    _, textured = _frame(amplitude)
+    assert smooth.limb_offsets.albedo_contrast < 0.02  # image noise (box-averaged) and nothing else
+    assert 0.6 * amplitude < textured.limb_offsets.albedo_contrast < 1.3 * amplitude
+
+
+def test_a_disk_too_small_for_the_margins_has_no_contrast():
+    _, tiny = _frame(0.2, radius_px=6.0)
+    assert tiny.limb_offsets is None or np.isnan(tiny.limb_offsets.albedo_contrast)
+
+
+def test_the_offset_sigma_is_the_gain_times_the_contrast_falling_with_the_radius():
+    _, e = _frame(0.2)
+    c = e.limb_offsets.albedo_contrast
+    radius = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
+    g0, g1 = pipeline.ALBEDO_OFFSET_GAIN
+    f = (radius / pipeline.ALBEDO_REFERENCE_RADIUS_PX) ** -pipeline.ALBEDO_RADIUS_EXPONENT
+    assert albedo_offset_sigma(e) == pytest.approx((g0 * c * f, g1 * c * f), rel=1e-12)
+    unmeasured = dataclasses.replace(e, limb_offsets=dataclasses.replace(e.limb_offsets, albedo_contrast=float("nan")))
+    assert albedo_offset_sigma(unmeasured) == (0.0, 0.0)
+
+
+def test_the_frame_covariance_carries_the_albedo_offsets_the_residuals_do_not_show():
+    """On textured frames (seeds the calibration did not draw) the corrected limb's mean offset is several times what the
+    limb scatter alone claims; with the albedo term the stated σ₀ covers it (and a smooth frame is left as it was)."""
+    z_with, z_without = [], []
+    for seed in range(20, 26):
+        sc, e = _frame(0.25, seed=seed)
+        inl = e.fit.inliers
+        d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px[inl])
+        n = e.limb_points.normal[inl]
+        b0 = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)[0][0]
+        model = corrected_noise_model(e)
+        without = corrected_noise_model(dataclasses.replace(e, limb_offsets=dataclasses.replace(e.limb_offsets, albedo_contrast=float("nan"))))
+        z_with.append(b0 / np.hypot(model.bias_sigma_px, model.persistent_bias_sigma_px))
+        z_without.append(b0 / np.hypot(without.bias_sigma_px, without.persistent_bias_sigma_px))
+    rms_with, rms_without = np.sqrt(np.mean(np.square(z_with))), np.sqrt(np.mean(np.square(z_without)))
+    assert rms_without > 1.2 * rms_with and 0.4 < rms_with < 1.6, (rms_with, rms_without)
+    _, smooth = _frame(0.0)
+    plain = corrected_noise_model(dataclasses.replace(smooth, limb_offsets=dataclasses.replace(smooth.limb_offsets, albedo_contrast=float("nan"))))
+    assert corrected_noise_model(smooth).bias_sigma_px == pytest.approx(plain.bias_sigma_px, abs=0.005)
