@@ -22,7 +22,7 @@ towards the sub-solar point: −1.1 px in centre and −0.8 px in radius on the 
 scene, against 0.1 px with K = 2 (``docs/results/mortari.md``).
 
 With x = pixel centres (u, v) and r_k = I(x_k) − I_k, θ = (c_u, c_v, R, b, h₀, α, β, ln s) minimises
-Σ r_k² (``scipy.optimize.least_squares``, Levenberg–Marquardt, analytic Jacobian for the circle):
+Σ r_k² (MINPACK Levenberg–Marquardt, ``scipy.optimize.leastsq``, analytic Jacobian):
 
     ∂I/∂c = h S′(t) (x − c)/(ρ s) + S h′(φ) ∂φ/∂c,  ∂φ/∂c = (x_v − c_v, −(x_u − c_u))/ρ²,
     ∂I/∂R = h S′(t)/s,  ∂I/∂b = 1,  ∂I/∂h₀ = S,  ∂I/∂α_k = S cos kφ,  ∂I/∂β_k = S sin kφ,
@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import least_squares
+from scipy.optimize import leastsq
 from scipy.special import expit, ndtr
 
 from opnav.failure import Failure, FailureCode
@@ -105,6 +105,8 @@ class _Model:
 
     The ellipse form measures distance in the metric that maps the fixed-shape ellipse onto a circle:
     y = T (x − c) with T = R_θ diag(1/q, q) R_θᵀ, q = √(a/b), and ρ = |y| (T = 1 for a circle).
+    The model terms of the last θ are cached (MINPACK asks for the residuals and then the Jacobian at
+    the same point), and the Jacobian is returned transposed, (P, N): MINPACK's column-major layout.
     """
 
     def __init__(self, uv: F64, y: F64, profile: str, k_max: int, ellipse: Ellipse | None):
@@ -116,6 +118,8 @@ class _Model:
             c, s = np.cos(ellipse.angle_rad), np.sin(ellipse.angle_rad)
             rot = np.array([[c, -s], [s, c]])
             self.T = rot @ np.diag([1.0 / q, q]) @ rot.T
+        self._key: bytes | None = None
+        self._parts_of_key: tuple = ()
 
     def shape(self, th: F64) -> Circle | Ellipse:
         if self.ellipse is None:
@@ -124,39 +128,42 @@ class _Model:
         g = th[2] / np.sqrt(a * b)
         return Ellipse(th[:2].copy(), np.array([a * g, b * g]), self.ellipse.angle_rad)
 
-    def _parts(self, th: F64):
-        yv = (self.uv - th[:2]) @ self.T.T  # y = T (x − c)
-        rho = np.maximum(np.hypot(yv[:, 0], yv[:, 1]), 1e-12)
-        modes = _modes(yv[:, 0] / rho, yv[:, 1] / rho, self.k)
-        h = th[4] + modes @ th[5 : 5 + 2 * self.k]
-        s = np.exp(th[-1])
-        t = (th[2] - rho) / s
-        S, dS = _profile(self.profile, t)
-        return yv, rho, modes, h, s, t, S, dS
-
-    def step_modes(self, th: F64) -> F64:
-        return self._parts(th)[2]
+    def parts(self, th: F64):
+        """(y, ρ, modes, h, s, t, S, S′) at θ."""
+        key = th.tobytes()
+        if key != self._key:
+            yv = (self.uv - th[:2]) @ self.T.T  # y = T (x − c)
+            rho = np.maximum(np.hypot(yv[:, 0], yv[:, 1]), 1e-12)
+            modes = _modes(yv[:, 0] / rho, yv[:, 1] / rho, self.k)
+            h = th[4] + modes @ th[5 : 5 + 2 * self.k]
+            s = np.exp(th[-1])
+            t = (th[2] - rho) / s
+            S, dS = _profile(self.profile, t)
+            self._key, self._parts_of_key = key, (yv, rho, modes, h, s, t, S, dS)
+        return self._parts_of_key
 
     def residuals(self, th: F64) -> F64:
-        _, _, _, h, _, _, S, _ = self._parts(th)
+        _, _, _, h, _, _, S, _ = self.parts(th)
         return th[3] + h * S - self.y
 
-    def jacobian(self, th: F64) -> F64:
-        yv, rho, modes, h, s, t, S, dS = self._parts(th)
+    def jacobian_t(self, th: F64) -> F64:
+        """Jᵀ (P, N) of the residuals."""
+        yv, rho, modes, h, s, t, S, dS = self.parts(th)
         kk = np.arange(1, self.k + 1)
         alpha, beta = th[5 : 5 + 2 * self.k : 2], th[6 : 6 + 2 * self.k : 2]
         dh_dphi = (modes[:, 0::2] * kk) @ beta - (modes[:, 1::2] * kk) @ alpha  # h′(φ)
         g = h * dS / s
         r2 = rho * rho
-        J = np.empty((h.size, th.size))
+        Jt = np.empty((th.size, h.size))
         # eq. S2: ∂ρ/∂c = −Tᵀy/ρ, ∂φ/∂c = Tᵀ(y_v, −y_u)/ρ²
-        J[:, 0:2] = ((g / rho)[:, None] * yv + (S * dh_dphi / r2)[:, None] * np.column_stack([yv[:, 1], -yv[:, 0]])) @ self.T
-        J[:, 2] = g
-        J[:, 3] = 1.0
-        J[:, 4] = S
-        J[:, 5 : 5 + 2 * self.k] = S[:, None] * modes
-        J[:, -1] = -h * dS * t
-        return J
+        Jt[0:2] = (((g / rho)[:, None] * yv + (S * dh_dphi / r2)[:, None] * np.column_stack([yv[:, 1], -yv[:, 0]]))
+                   @ self.T).T
+        Jt[2] = g
+        Jt[3] = 1.0
+        Jt[4] = S
+        Jt[5 : 5 + 2 * self.k] = (S[:, None] * modes).T
+        Jt[-1] = -h * dS * t
+        return Jt
 
 
 def fit_sigmoid(
@@ -214,21 +221,23 @@ def fit_sigmoid(
     r0 = initial.radius_px if ellipse is None else float(np.sqrt(np.prod(initial.semi_axes_px)))
     x0 = np.concatenate([initial.center_px, [r0, lo, hi - lo], np.zeros(2 * harmonics), [np.log(s0)]])
     model = _Model(p, y, profile, harmonics, ellipse)
-    sol = least_squares(model.residuals, x0, jac=model.jacobian, method="lm", max_nfev=max_evaluations, x_scale="jac")
-    if not sol.success or not np.all(np.isfinite(sol.x)):
-        return Failure(FailureCode.NOT_CONVERGED, f"CSF-LS stopped after {sol.nfev} evaluations ({sol.message})")
-    th = sol.x
-    h_data = th[4] + model.step_modes(th) @ th[5 : 5 + 2 * harmonics]
+    # MINPACK lmder with scipy least_squares(method="lm", x_scale="jac")'s tolerances, without its wrapper's overhead
+    th, _, info, message, ier = leastsq(model.residuals, x0, Dfun=model.jacobian_t, full_output=True, col_deriv=True,
+                                        ftol=1e-8, xtol=1e-8, gtol=1e-8, maxfev=max_evaluations)
+    if ier not in (1, 2, 3, 4) or not np.all(np.isfinite(th)):
+        return Failure(FailureCode.NOT_CONVERGED, f"CSF-LS stopped after {info['nfev']} evaluations ({message})")
+    fun = model.residuals(th)
+    h_data = model.parts(th)[3]
     if np.mean(h_data) <= 0:
         return Failure(FailureCode.NOT_AN_EDGE, f"fitted step {np.mean(h_data):.4g} DN is not brighter inside")
     if th[2] <= 0:
         return Failure(FailureCode.NOT_A_CIRCLE, f"fitted radius {th[2]:.4g} px")
     dof = max(p.shape[0] - n_par, 1)
-    J = sol.jac
+    J = model.jacobian_t(th).T
     try:
-        cov = float(np.sum(sol.fun**2) / dof) * np.linalg.inv(J.T @ J)[:3, :3]
+        cov = float(np.sum(fun**2) / dof) * np.linalg.inv(J.T @ J)[:3, :3]
     except np.linalg.LinAlgError:
         return Failure(FailureCode.DEGENERATE_POINTS, "the CSF-LS normal matrix is singular")
     width = float(np.exp(th[-1])) * (_LOGISTIC_SIGMA if profile == "logistic" else 1.0)
     return SigmoidFit(model.shape(th), float(th[3]), float(np.mean(h_data)), th[5 : 5 + 2 * harmonics].copy(), width, cov,
-                      float(np.sqrt(np.mean(sol.fun**2))), p.shape[0], int(sol.nfev))
+                      float(np.sqrt(np.mean(fun**2))), p.shape[0], int(info["nfev"]))
