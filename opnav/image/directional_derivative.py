@@ -51,6 +51,29 @@ def sdd_extrema(ixx: F64, iyy: F64, ixy: F64) -> tuple[F64, F64]:
     return mean + rad, mean - rad
 
 
+def sdd_extrema_in(image: F64, mask: NDArray[np.bool_]) -> tuple[F64, F64]:
+    """(SDD_max, SDD_min) of :func:`sdd_extrema` ∘ :func:`hessian` where ``mask`` is set, 0 elsewhere.
+
+    Only the masked pixels are computed (a limb band instead of the whole block); their values are
+    bitwise those of the full-image pair: the same taps summed in ``cv2.filter2D``'s order (kernel
+    rows, then columns), the replicated border as clamped indices.
+    """
+    img = np.asarray(image, dtype=np.float64)
+    if img.ndim != 2 or mask.shape != img.shape:
+        raise ValueError(f"sdd_extrema_in: image must be 2-D and mask of its shape, got {img.shape} and {mask.shape}")
+    h, w = img.shape
+    v, u = np.nonzero(mask)
+    um, up = np.maximum(u - 1, 0), np.minimum(u + 1, w - 1)
+    vm, vp = np.maximum(v - 1, 0), np.minimum(v + 1, h - 1)
+    c = img[v, u]
+    ixx = (img[v, um] + -2.0 * c) + img[v, up]
+    iyy = (img[vm, u] + -2.0 * c) + img[vp, u]
+    ixy = ((0.25 * img[vm, um] + -0.25 * img[vm, up]) + -0.25 * img[vp, um]) + 0.25 * img[vp, up]
+    smax, smin = np.zeros(img.shape), np.zeros(img.shape)
+    smax[v, u], smin[v, u] = sdd_extrema(ixx, iyy, ixy)
+    return smax, smin
+
+
 def hessian_at(image: F64, u: NDArray[np.intp], v: NDArray[np.intp]) -> tuple[F64, F64, F64]:
     """(I_xx, I_yy, I_xy) of :func:`hessian` at interior integer pixels (u, v) only (no full-image pass), float64."""
     img = np.asarray(image)

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from opnav.image.directional_derivative import hessian, sdd_extrema
+from opnav.image.directional_derivative import sdd_extrema_in
 from opnav.image.energy_deviation import edge_center, quadratic_edge
 from opnav.image.gradient import bilinear, prewitt
 from opnav.image.ring_filter import ring_filter, ring_kernel
@@ -145,11 +145,17 @@ def limb_edge_pixels(block: F64, *, noise_dn: float, sky_dn: float, frac: float,
     # P1 / P8: the bright- and dark-side extremes of the SDD along the gradient, sampled (bilinear) at
     # 0.5 … extreme_px px from P0: the response's extremes lie ≈ 1 px from the edge and its inflection at
     # ≈ 2 px, so the paper's fixed lattice pixels (2 px, or 2.8 px on a diagonal) often miss them
-    smax_f, smin_f = sdd_extrema(*hessian(conv))  # eq. 8–10 over the block (cheap next to the sampling)
+    # eq. 8–10 only where the samples' bilinear corners fall: within ⌈r_max⌉ + 1 px of a crossing
+    radii = np.arange(0.5, o.extreme_px + 0.25, 0.5)
+    reach = int(np.ceil(radii[-1])) + 1
+    near = np.zeros(block.shape, dtype=np.uint8)
+    near[v, u] = 1
+    near = cv2.dilate(near, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)).astype(bool)
+    smax_f, smin_f = sdd_extrema_in(conv, near)
     n_u, n_v = np.cos(theta), np.sin(theta)
     smin1, smax1 = np.full(u.size, np.inf), np.zeros(u.size)
     smax8 = np.full(u.size, -np.inf)
-    for r in np.arange(0.5, o.extreme_px + 0.25, 0.5):
+    for r in radii:
         mn = bilinear(smin_f, u + r * n_u, v + r * n_v)
         better = mn < smin1
         smin1 = np.where(better, mn, smin1)

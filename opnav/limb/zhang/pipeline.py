@@ -50,7 +50,9 @@ def extract_zhang(img: F64, camera, config, *, sun_dir_cam=None, body=None, R_ca
     (``opnav.limb.pseudo_edge``: Sun side, hull band, border) → :func:`subpixel_edges` → MSAC ellipse,
     shape-constrained refit with a body, LOS/position (``opnav.limb.fit.fit_limb``).
 
-    ``img`` is the validated float64 image; ``integer_dn``: the input was integer (noise floor 1/√12 DN).
+    ``img`` is the validated float64 image, :func:`~opnav.limb.extraction.extract`'s own copy: the hot
+    pixels repaired in the body's block are written into it.  ``integer_dn``: the input was integer
+    (noise floor 1/√12 DN).
     Returns an ``ExtractionResult`` (failures as values, like every method).
     """
     options = config.zhang
@@ -68,7 +70,7 @@ def extract_zhang(img: F64, camera, config, *, sun_dir_cam=None, body=None, R_ca
             segmentation=seg)
     u0, v0, u1, v1 = seg.bbox
     t0 = time.perf_counter()
-    block, _ = repair_hot_pixels(img[v0:v1, u0:u1], noise)
+    block, repaired = repair_hot_pixels(img[v0:v1, u0:u1], noise)
     hull8 = seg.hull[v0:v1, u0:u1].astype(np.uint8)
     k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * (3 + seg.scale) + 1,) * 2)
     band = cv2.dilate(hull8, k).astype(bool) & ~cv2.erode(hull8, k).astype(bool)  # pseudo_edge's band, 1 px wider
@@ -84,8 +86,8 @@ def extract_zhang(img: F64, camera, config, *, sun_dir_cam=None, body=None, R_ca
                            threshold=thr)
     timings["edges"] = 1e3 * (time.perf_counter() - t0)
     t0 = time.perf_counter()
-    full = img.copy()
-    full[v0:v1, u0:u1] = block
+    full = img  # extract's own float64 copy: the repaired block goes into it, no second full-image copy
+    full[v0:v1, u0:u1][repaired] = block[repaired]
     pseudo = remove_pseudo_edges(
         full, camera, seg, edges, sun_dir_cam=sun_dir_cam, cos_min=config.sun_cos_min, probe_px=config.dark_probe_px,
         band_px=2 + seg.scale, border_px=6,

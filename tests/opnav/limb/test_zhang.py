@@ -13,7 +13,7 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.special import erf
 
-from opnav.image.directional_derivative import hessian, hessian_at, sdd, sdd_extrema
+from opnav.image.directional_derivative import hessian, hessian_at, sdd, sdd_extrema, sdd_extrema_in
 from opnav.image.energy_deviation import edge_center, energy_center, energy_center_gradient, quadratic_edge
 from opnav.sim.limb_scenarios import SCENARIOS, build, noisy_image
 from opnav.measure.limb_noise import estimate_noise_dn
@@ -59,6 +59,19 @@ def test_sdd_extrema_are_the_directional_extremes():
     smax, smin = sdd_extrema(ixx, iyy, ixy)
     assert np.allclose(d.max(axis=0), smax, atol=1e-4 * np.abs(smax).max())
     assert np.allclose(d.min(axis=0), smin, atol=1e-4 * np.abs(smin).max())
+
+
+def test_sdd_extrema_in_a_mask_are_bitwise_the_full_image_ones():
+    rng = np.random.default_rng(1)
+    a = ring_filter(rng.normal(1000.0, 30.0, (41, 37)) + 500.0 * (rng.random((41, 37)) > 0.5))
+    mask = rng.random(a.shape) > 0.6
+    mask[0], mask[-1], mask[:, 0], mask[:, -1] = True, True, True, True  # the replicated border too
+    smax, smin = sdd_extrema(*hessian(a))
+    bmax, bmin = sdd_extrema_in(a, mask)
+    assert np.array_equal(bmax[mask], smax[mask]) and np.array_equal(bmin[mask], smin[mask])
+    assert not bmax[~mask].any() and not bmin[~mask].any()
+    with pytest.raises(ValueError, match="mask"):
+        sdd_extrema_in(a, mask[1:])
 
 
 @pytest.mark.parametrize("sigma", [0.5, 0.671, 0.8])
