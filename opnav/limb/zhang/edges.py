@@ -71,7 +71,9 @@ class ZhangOptions:
     star_clearance_px: float = 4.0
 
     def __post_init__(self) -> None:
-        for name in ("extreme_px", "balance_max", "star_clearance_px"):
+        if not (np.isfinite(self.extreme_px) and self.extreme_px >= 0.5):
+            raise ValueError(f"ZhangOptions.extreme_px must be >= 0.5 px (the first sample), got {self.extreme_px!r}")
+        for name in ("balance_max", "star_clearance_px"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"ZhangOptions.{name} must be positive, got {getattr(self, name)!r}")
         if int(self.probe_px) != self.probe_px or self.probe_px < 1:
@@ -153,14 +155,14 @@ def limb_edge_pixels(block: F64, *, noise_dn: float, sky_dn: float, frac: float,
     near = cv2.dilate(near, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)).astype(bool)
     smax_f, smin_f = sdd_extrema_in(conv, near)
     n_u, n_v = np.cos(theta), np.sin(theta)
-    smin1, smax1 = np.full(u.size, np.inf), np.zeros(u.size)
-    smax8 = np.full(u.size, -np.inf)
-    for r in radii:
-        mn = bilinear(smin_f, u + r * n_u, v + r * n_v)
-        better = mn < smin1
-        smin1 = np.where(better, mn, smin1)
-        smax1 = np.where(better, bilinear(smax_f, u + r * n_u, v + r * n_v), smax1)
-        smax8 = np.maximum(smax8, bilinear(smax_f, u - r * n_u, v - r * n_v))
+    bu, bv = u + radii[:, None] * n_u, v + radii[:, None] * n_v  # (R, N) bright-side samples
+    du, dv = u - radii[:, None] * n_u, v - radii[:, None] * n_v  # dark side
+    mn = bilinear(smin_f, bu, bv)
+    first = np.argmin(mn, axis=0)  # the nearest of equal minima
+    cols = np.arange(u.size)
+    smin1 = mn[first, cols]
+    smax1 = bilinear(smax_f, bu[first, cols], bv[first, cols])
+    smax8 = bilinear(smax_f, du, dv).max(axis=0)
     strength = np.minimum(-smin1, smax8)
     ok = strength > 0
     t_noise = o.sdd_k * _sdd_noise_gain(3) * noise_dn

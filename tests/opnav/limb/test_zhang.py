@@ -308,6 +308,8 @@ def test_limb_options_reject_bad_values():
         ZhangOptions(edge_level=1.5)
     with pytest.raises(ValueError, match="probe_px"):
         ZhangOptions(probe_px=0)
+    with pytest.raises(ValueError, match="extreme_px"):
+        ZhangOptions(extreme_px=0.4)
 
 
 def test_zhang_noise_model_is_calibrated():
