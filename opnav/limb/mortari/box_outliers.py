@@ -152,9 +152,10 @@ def box_filter(
     normal = np.column_stack([-t[:, 1], t[:, 0]])
     flip = np.einsum("ij,ij->i", normal, -grad_uv) < 0  # outward = bright → dark = −∇I
     normal[flip] *= -1.0
-    centre = _ridge(magnitude, uv_int, normal, options.ridge_search_px)
-    ends = np.minimum(_ridge(magnitude, uv_int + k * t, normal, options.ridge_search_px),
-                      _ridge(magnitude, uv_int - k * t, normal, options.ridge_search_px))
+    n = len(uv_int)
+    ridges = _ridge(magnitude, np.concatenate([uv_int, uv_int + k * t, uv_int - k * t]), np.tile(normal, (3, 1)),
+                    options.ridge_search_px)  # at the centre and both box ends, one sampling call
+    centre, ends = ridges[:n], np.minimum(ridges[n : 2 * n], ridges[2 * n :])
     deriv_ratio = ends / np.maximum(centre, 1e-300)  # test 2 (green pixels)
     i_in = bilinear(image, uv_int[:, 0] - k * normal[:, 0], uv_int[:, 1] - k * normal[:, 1]) - background_dn
     i_out = bilinear(image, uv_int[:, 0] + k * normal[:, 0], uv_int[:, 1] + k * normal[:, 1]) - background_dn

@@ -174,11 +174,18 @@ def _distance(shape: Circle | Ellipse, uv: F64) -> F64:
 
 def _band_pixels(shape: Circle | Ellipse, half_width_px: float, image_shape: tuple[int, int]) -> F64:
     """Pixel centres (M, 2) within ``half_width_px`` of the limb curve and inside the image: the band
-    is drawn with ``cv2.circle``/``cv2.ellipse`` (sub-pixel, a little wider) and then cut exactly."""
-    mask = np.zeros(image_shape, dtype=np.uint8)
+    is drawn with ``cv2.circle``/``cv2.ellipse`` (sub-pixel, a little wider) on the curve's bounding box
+    within the image, and then cut exactly (row-major order)."""
     sh = 4  # 1/16-px drawing precision
-    c = tuple(int(round(x * (1 << sh))) for x in shape.center_px)
     thick = int(np.ceil(2 * half_width_px)) + 3
+    reach = (shape.radius_px if isinstance(shape, Circle) else float(np.max(shape.semi_axes_px))) + thick
+    (cu, cv), (h, w) = shape.center_px, image_shape
+    u0, v0 = max(int(np.floor(cu - reach)), 0), max(int(np.floor(cv - reach)), 0)
+    u1, v1 = min(int(np.ceil(cu + reach)) + 1, w), min(int(np.ceil(cv + reach)) + 1, h)
+    if u1 <= u0 or v1 <= v0:
+        return np.zeros((0, 2))
+    mask = np.zeros((v1 - v0, u1 - u0), dtype=np.uint8)
+    c = (int(round(cu * (1 << sh))) - (u0 << sh), int(round(cv * (1 << sh))) - (v0 << sh))
     if isinstance(shape, Circle):
         cv2.circle(mask, c, int(round(shape.radius_px * (1 << sh))), 1, thick, cv2.LINE_8, sh)
     else:
@@ -187,7 +194,7 @@ def _band_pixels(shape: Circle | Ellipse, half_width_px: float, image_shape: tup
     nz = cv2.findNonZero(mask)
     if nz is None:
         return np.zeros((0, 2))
-    pix = nz.reshape(-1, 2).astype(np.float64)
+    pix = nz.reshape(-1, 2).astype(np.float64) + np.array([u0, v0], dtype=np.float64)
     return pix[np.abs(_distance(shape, pix)) < half_width_px]
 
 
@@ -373,7 +380,7 @@ def mortari_stages(
         keep &= np.einsum("ij,ij->i", nrm, sun_direction_px(camera, q, sun_dir_cam)) > config.sun_cos_min
     q, nrm = q[keep], nrm[keep]
     q_int = np.rint(q)
-    _, first = np.unique(q_int, axis=0, return_index=True)  # one point per pixel
+    _, first = np.unique(q_int[:, 1] * (img.shape[1] + 1.0) + q_int[:, 0], return_index=True)  # one point per pixel
     first = np.sort(first)
     q, nrm, q_int = q[first], nrm[first], q_int[first]
     if q.shape[0] < MIN_FIT_POINTS:

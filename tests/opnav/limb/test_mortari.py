@@ -17,7 +17,7 @@ from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.measure.measurement import measure_extraction
 from opnav.measure.noise_models import MORTARI_NOISE
 from opnav.limb import MortariOptions
-from opnav.limb.mortari.pipeline import mortari_stages
+from opnav.limb.mortari.pipeline import _band_pixels, mortari_stages
 from opnav.limb.mortari.sigmoid_fit import fit_sigmoid
 
 
@@ -171,6 +171,16 @@ def test_csf_ls_ellipse_form_recovers_an_ellipse():
 @pytest.fixture(scope="module")
 def small_full_disk():
     return build(LimbScenario("t_mfull", size=320, focal_px=4000.0, radius_px=90.0, center_px=(170.3, 150.6)))
+
+
+@pytest.mark.parametrize("shape", [Circle(np.array([20.3, 61.7]), 35.2),  # partly outside the image
+                                   Ellipse(np.array([70.4, 50.9]), np.array([40.5, 31.2]), 0.6)])
+def test_band_pixels_are_every_pixel_near_the_curve_in_row_major_order(shape):
+    h, w = 100, 130
+    vv, uu = np.mgrid[0:h, 0:w]
+    grid = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)  # row-major, as cv2.findNonZero
+    d = shape.distance(grid) if isinstance(shape, Circle) else sampson_distance(shape.to_conic(), grid)
+    np.testing.assert_array_equal(_band_pixels(shape, 4.0, (h, w)), grid[np.abs(d) < 4.0])
 
 
 def test_end_to_end_full_disk(small_full_disk):
