@@ -56,22 +56,29 @@ def sdd_extrema_in(image: F64, mask: NDArray[np.bool_]) -> tuple[F64, F64]:
 
     Only the masked pixels are computed (a limb band instead of the whole block); their values are
     bitwise those of the full-image pair: the same taps summed in ``cv2.filter2D``'s order (kernel
-    rows, then columns), the replicated border as clamped indices.
+    rows, then columns), on the image with its border replicated when the mask touches the border.
     """
     img = np.asarray(image, dtype=np.float64)
+    mask = np.asarray(mask, dtype=bool)
     if img.ndim != 2 or mask.shape != img.shape:
         raise ValueError(f"sdd_extrema_in: image must be 2-D and mask of its shape, got {img.shape} and {mask.shape}")
     h, w = img.shape
-    v, u = np.nonzero(mask)
-    um, up = np.maximum(u - 1, 0), np.minimum(u + 1, w - 1)
-    vm, vp = np.maximum(v - 1, 0), np.minimum(v + 1, h - 1)
-    c = img[v, u]
-    ixx = (img[v, um] + -2.0 * c) + img[v, up]
-    iyy = (img[vm, u] + -2.0 * c) + img[vp, u]
-    ixy = ((0.25 * img[vm, um] + -0.25 * img[vm, up]) + -0.25 * img[vp, um]) + 0.25 * img[vp, up]
-    smax, smin = np.zeros(img.shape), np.zeros(img.shape)
-    smax[v, u], smin[v, u] = sdd_extrema(ixx, iyy, ixy)
-    return smax, smin
+    i = np.flatnonzero(mask)
+    src, row, j = img.ravel(), w, i
+    if mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any():
+        src, row = cv2.copyMakeBorder(img, 1, 1, 1, 1, cv2.BORDER_REPLICATE).ravel(), w + 2
+        j = i + 2 * (i // w) + row + 1  # the same pixels in the padded image
+
+    def at(dv: int, du: int) -> F64:
+        return src.take(j + (dv * row + du))
+
+    c = src.take(j)
+    ixx = (at(0, -1) + -2.0 * c) + at(0, 1)
+    iyy = (at(-1, 0) + -2.0 * c) + at(1, 0)
+    ixy = ((0.25 * at(-1, -1) + -0.25 * at(-1, 1)) + -0.25 * at(1, -1)) + 0.25 * at(1, 1)
+    smax, smin = np.zeros(h * w), np.zeros(h * w)
+    smax[i], smin[i] = sdd_extrema(ixx, iyy, ixy)
+    return smax.reshape(h, w), smin.reshape(h, w)
 
 
 def hessian_at(image: F64, u: NDArray[np.intp], v: NDArray[np.intp]) -> tuple[F64, F64, F64]:

@@ -133,7 +133,7 @@ def box_filter(
     u0, v0 = max(int(ui.min()) - k, 0), max(int(vi.min()) - k, 0)
     u1, v1 = min(int(ui.max()) + k + 1, w_img), min(int(vi.max()) + k + 1, h_img)
     m = np.maximum(np.asarray(magnitude[v0:v1, u0:u1], dtype=np.float32) - np.float32(options.floor_sigma * noise_sigma), 0)
-    yy, xx = np.mgrid[0 : v1 - v0, 0 : u1 - u0].astype(np.float32)
+    yy, xx = np.arange(v1 - v0, dtype=np.float32)[:, None], np.arange(u1 - u0, dtype=np.float32)[None, :]
     # float32 sums: the central moments (≈ k²) lose at most 1e-3 of their value to cancellation, ample for the ratios
     sums = [cv2.boxFilter(f, cv2.CV_32F, (2 * k + 1, 2 * k + 1), normalize=False, borderType=cv2.BORDER_CONSTANT)
             for f in (m, m * xx, m * yy, m * xx * xx, m * yy * yy, m * xx * yy)]

@@ -134,7 +134,7 @@ def limb_edge_pixels(block: F64, *, noise_dn: float, sky_dn: float, frac: float,
     sel[m:h - m, m:w - m] = mag[m:h - m, m:w - m] > floor
     if search_mask is not None:
         sel &= search_mask
-    v, u = np.nonzero(sel)
+    v, u = np.divmod(np.flatnonzero(sel), w)  # row-major, as np.nonzero, and faster on a sparse mask
     theta = np.arctan2(fv[v, u], fh[v, u]).astype(np.float64)  # dark → bright
     k = np.mod(np.rint(theta / (np.pi / 4)).astype(np.intp), 8)
     d = _DIRS[k]  # bright-side step of the quantised gradient

@@ -61,11 +61,12 @@ def test_sdd_extrema_are_the_directional_extremes():
     assert np.allclose(d.min(axis=0), smin, atol=1e-4 * np.abs(smin).max())
 
 
-def test_sdd_extrema_in_a_mask_are_bitwise_the_full_image_ones():
+@pytest.mark.parametrize("border", [True, False])
+def test_sdd_extrema_in_a_mask_are_bitwise_the_full_image_ones(border):
     rng = np.random.default_rng(1)
     a = ring_filter(rng.normal(1000.0, 30.0, (41, 37)) + 500.0 * (rng.random((41, 37)) > 0.5))
     mask = rng.random(a.shape) > 0.6
-    mask[0], mask[-1], mask[:, 0], mask[:, -1] = True, True, True, True  # the replicated border too
+    mask[0], mask[-1], mask[:, 0], mask[:, -1] = border, border, border, border  # the replicated border too
     smax, smin = sdd_extrema(*hessian(a))
     bmax, bmin = sdd_extrema_in(a, mask)
     assert np.array_equal(bmax[mask], smax[mask]) and np.array_equal(bmin[mask], smin[mask])
