@@ -32,11 +32,22 @@ from opnav.limb.pseudo_edge import remove_pseudo_edges
 from opnav.limb.result import ExtractionResult
 from opnav.limb.segmentation import segment
 from opnav.limb.zhang.edges import limb_edge_pixels, subpixel_edges
-from opnav.stars.detect import detect_stars, repair_hot_pixels
+from opnav.stars.detect import StarOptions, detect_stars, repair_hot_pixels
 
 __all__ = ["extract_zhang"]
 
 F64 = NDArray[np.float64]
+
+
+def _far_from(uv: F64, shape: tuple[int, int], clearance_px: float) -> NDArray[np.bool_]:
+    """Pixels where no star peak can matter to the limb candidates ``uv``: a star is measured ≤ √2·max_offset
+    from its peak and dropped by a brighter one within merge_px, so only peaks within clearance + merge_px +
+    2√2·max_offset of a candidate decide which stars lie within ``clearance_px`` of one (square, a superset)."""
+    o = StarOptions()
+    r = int(np.ceil(clearance_px + o.merge_px + 2.0 * np.sqrt(2.0) * o.max_offset_px)) + 1
+    near = np.zeros(shape, dtype=np.uint8)
+    near[uv[:, 1].astype(np.intp), uv[:, 0].astype(np.intp)] = 1
+    return cv2.dilate(near, np.ones((2 * r + 1, 2 * r + 1), np.uint8)) == 0
 
 
 def extract_zhang(img: F64, camera, config, *, sun_dir_cam=None, body=None, R_cam_from_body=None, expected=None,
@@ -77,7 +88,7 @@ def extract_zhang(img: F64, camera, config, *, sun_dir_cam=None, body=None, R_ca
     uv_b, theta, strength, thr = limb_edge_pixels(
         block, noise_dn=noise, sky_dn=seg.background_dn, frac=config.gradient_threshold, noise_k=config.gradient_noise_k,
         search_mask=band, options=options)
-    stars = detect_stars(block, noise_dn=noise)
+    stars = detect_stars(block, noise_dn=noise, exclude_mask=_far_from(uv_b, block.shape, options.star_clearance_px))
     if len(stars) and uv_b.shape[0]:
         near, _ = cKDTree(stars.uv_px).query(uv_b, distance_upper_bound=options.star_clearance_px)
         keep = ~np.isfinite(near)

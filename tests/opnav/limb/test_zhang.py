@@ -285,6 +285,26 @@ def test_zhang_stars_next_to_the_limb_are_not_limb_points():
     assert np.abs(d).max() < 0.5
 
 
+def test_star_search_only_near_the_limb_finds_the_same_stars_there():
+    from opnav.limb.zhang.pipeline import _far_from
+
+    s = replace(SCENARIOS["stars_hot_pixels"], size=384, radius_px=90.0, center_px=(190.3, 200.8), n_stars=60)
+    sc = build(s)
+    img = noisy_image(sc, 0).astype(np.float64)
+    noise = estimate_noise_dn(img)
+    every = detect_stars(img, noise_dn=noise)
+    limb = np.rint(every.uv_px[::2]) + np.array([3.0, 1.0])  # candidate pixels 3.2 px from every other star
+    some = detect_stars(img, noise_dn=noise, exclude_mask=_far_from(limb, img.shape, 4.0))
+
+    def near(det):
+        d, _ = cKDTree(limb).query(det.uv_px)
+        return det.uv_px[d < 4.0]
+
+    assert near(every).shape[0] >= 1  # the case is exercised: stars within 4 px of the limb
+    assert len(some) < len(every)  # and the far ones were not searched
+    np.testing.assert_array_equal(near(some), near(every))
+
+
 def test_zhang_bad_input_is_a_failure_value():
     sc = _small("full_1024")
     cfg = ExtractionConfig(method="zhang")
