@@ -305,6 +305,16 @@ def test_star_search_only_near_the_limb_finds_the_same_stars_there():
     np.testing.assert_array_equal(near(some), near(every))
 
 
+def test_zhang_repairs_hot_pixels_without_touching_the_callers_image():
+    sc = _small("stars_hot_pixels", hot_pixel_fraction=5e-3)
+    img = noisy_image(sc, 0).astype(np.float64)  # float64 input: extract's validated copy must still be a copy
+    before = img.copy()
+    res = extract(img, sc.camera, ExtractionConfig(method="zhang"), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                  R_cam_from_body=sc.R_cam_from_body)
+    assert res, res.reason
+    np.testing.assert_array_equal(img, before)
+
+
 def test_zhang_bad_input_is_a_failure_value():
     sc = _small("full_1024")
     cfg = ExtractionConfig(method="zhang")
