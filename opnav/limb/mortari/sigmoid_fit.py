@@ -112,7 +112,7 @@ class _Model:
     def __init__(self, uv: F64, y: F64, profile: str, k_max: int, ellipse: Ellipse | None):
         self.uv, self.y = uv, y
         self.profile, self.k, self.ellipse = profile, k_max, ellipse
-        self.T = np.eye(2)
+        self.T = None  # the identity for a circle
         if ellipse is not None:
             q = np.sqrt(ellipse.semi_axes_px[0] / ellipse.semi_axes_px[1])
             c, s = np.cos(ellipse.angle_rad), np.sin(ellipse.angle_rad)
@@ -132,7 +132,7 @@ class _Model:
         """(y, ρ, modes, h, s, t, S, S′) at θ."""
         key = th.tobytes()
         if key != self._key:
-            yv = (self.uv - th[:2]) @ self.T.T  # y = T (x − c)
+            yv = self.uv - th[:2] if self.T is None else (self.uv - th[:2]) @ self.T.T  # y = T (x − c)
             rho = np.maximum(np.hypot(yv[:, 0], yv[:, 1]), 1e-12)
             modes = _modes(yv[:, 0] / rho, yv[:, 1] / rho, self.k)
             h = th[4] + modes @ th[5 : 5 + 2 * self.k]
@@ -156,8 +156,8 @@ class _Model:
         r2 = rho * rho
         Jt = np.empty((th.size, h.size))
         # eq. S2: ∂ρ/∂c = −Tᵀy/ρ, ∂φ/∂c = Tᵀ(y_v, −y_u)/ρ²
-        Jt[0:2] = (((g / rho)[:, None] * yv + (S * dh_dphi / r2)[:, None] * np.column_stack([yv[:, 1], -yv[:, 0]]))
-                   @ self.T).T
+        dc = (g / rho)[:, None] * yv + (S * dh_dphi / r2)[:, None] * np.column_stack([yv[:, 1], -yv[:, 0]])
+        Jt[0:2] = (dc if self.T is None else dc @ self.T).T
         Jt[2] = g
         Jt[3] = 1.0
         Jt[4] = S
