@@ -13,6 +13,7 @@ in :class:`ZhangOptions` and the function notes; measured: ``docs/results/zhang.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import cv2
 import numpy as np
@@ -89,6 +90,7 @@ _DIRS = np.array([[1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [
 """The 8 quantised directions (du, dv) of the four edge types of Fig. 4(b), both senses."""
 
 
+@cache
 def _sdd_noise_gain(n: int = 3) -> float:
     """σ of SDD (I_xx of the ring-filtered image) per unit white pixel noise: ‖T_ring ⊛ [1 −2 1]‖."""
     from scipy.signal import convolve2d
