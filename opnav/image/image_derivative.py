@@ -96,7 +96,7 @@ def image_gradient(image: ArrayLike, *, h: float = 1.0, richardson: bool = True)
     reach = taps.size // 2
     if min(img.shape) < 2 * reach + 1:
         raise ValueError(f"image_gradient: image {img.shape} is smaller than the {taps.size}-tap stencil")
-    src = img.astype(np.float64)
+    src = np.asarray(img, dtype=np.float64)  # no copy of a float64 image (filter2D only reads it)
     if not np.all(np.isfinite(src)):
         raise ValueError("image_gradient: image contains NaN or infinite values")
     kx = (taps / h)[None, :]
