@@ -34,7 +34,7 @@ class ZhangOptions:
     Attributes
     ----------
     extreme_px : float
-        P1 / P8 are the bright- / dark-side points 0.5, 1, … ``extreme_px`` px from the edge pixel P0
+        P1 / P8 are the bright- / dark-side points 0.5, 1, … ``extreme_px`` (≥ 0.5) px from the edge pixel P0
         along the gradient (bilinear samples of the SDD fields) with the most negative SDD_min / most
         positive SDD_max.  For N = 3 the response of a blurred step is ≈ −5 × its second difference at
         2 px spacing: it peaks ≈ 1 px from the edge and has its inflection at ≈ 2 px, so the paper's
