@@ -133,7 +133,7 @@ def box_filter(
     u0, v0 = max(int(ui.min()) - k, 0), max(int(vi.min()) - k, 0)
     u1, v1 = min(int(ui.max()) + k + 1, w_img), min(int(vi.max()) + k + 1, h_img)
     m = np.maximum(np.asarray(magnitude[v0:v1, u0:u1], dtype=np.float32) - np.float32(options.floor_sigma * noise_sigma), 0)
-    yy, xx = np.mgrid[0 : v1 - v0, 0 : u1 - u0].astype(np.float32)
+    yy, xx = np.arange(v1 - v0, dtype=np.float32)[:, None], np.arange(u1 - u0, dtype=np.float32)[None, :]
     # float32 sums: the central moments (≈ k²) lose at most 1e-3 of their value to cancellation, ample for the ratios
     sums = [cv2.boxFilter(f, cv2.CV_32F, (2 * k + 1, 2 * k + 1), normalize=False, borderType=cv2.BORDER_CONSTANT)
             for f in (m, m * xx, m * yy, m * xx * xx, m * yy * yy, m * xx * yy)]
@@ -152,9 +152,10 @@ def box_filter(
     normal = np.column_stack([-t[:, 1], t[:, 0]])
     flip = np.einsum("ij,ij->i", normal, -grad_uv) < 0  # outward = bright → dark = −∇I
     normal[flip] *= -1.0
-    centre = _ridge(magnitude, uv_int, normal, options.ridge_search_px)
-    ends = np.minimum(_ridge(magnitude, uv_int + k * t, normal, options.ridge_search_px),
-                      _ridge(magnitude, uv_int - k * t, normal, options.ridge_search_px))
+    n = len(uv_int)
+    ridges = _ridge(magnitude, np.concatenate([uv_int, uv_int + k * t, uv_int - k * t]), np.tile(normal, (3, 1)),
+                    options.ridge_search_px)  # at the centre and both box ends, one sampling call
+    centre, ends = ridges[:n], np.minimum(ridges[n : 2 * n], ridges[2 * n :])
     deriv_ratio = ends / np.maximum(centre, 1e-300)  # test 2 (green pixels)
     i_in = bilinear(image, uv_int[:, 0] - k * normal[:, 0], uv_int[:, 1] - k * normal[:, 1]) - background_dn
     i_out = bilinear(image, uv_int[:, 0] + k * normal[:, 0], uv_int[:, 1] + k * normal[:, 1]) - background_dn

@@ -13,12 +13,13 @@ in :class:`ZhangOptions` and the function notes; measured: ``docs/results/zhang.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from opnav.image.directional_derivative import hessian, sdd_extrema
+from opnav.image.directional_derivative import sdd_extrema_in
 from opnav.image.energy_deviation import edge_center, quadratic_edge
 from opnav.image.gradient import bilinear, prewitt
 from opnav.image.ring_filter import ring_filter, ring_kernel
@@ -33,7 +34,7 @@ class ZhangOptions:
     Attributes
     ----------
     extreme_px : float
-        P1 / P8 are the bright- / dark-side points 0.5, 1, … ``extreme_px`` px from the edge pixel P0
+        P1 / P8 are the bright- / dark-side points 0.5, 1, … ``extreme_px`` (≥ 0.5) px from the edge pixel P0
         along the gradient (bilinear samples of the SDD fields) with the most negative SDD_min / most
         positive SDD_max.  For N = 3 the response of a blurred step is ≈ −5 × its second difference at
         2 px spacing: it peaks ≈ 1 px from the edge and has its inflection at ≈ 2 px, so the paper's
@@ -71,7 +72,9 @@ class ZhangOptions:
     star_clearance_px: float = 4.0
 
     def __post_init__(self) -> None:
-        for name in ("extreme_px", "balance_max", "star_clearance_px"):
+        if not (np.isfinite(self.extreme_px) and self.extreme_px >= 0.5):
+            raise ValueError(f"ZhangOptions.extreme_px must be >= 0.5 px (the first sample), got {self.extreme_px!r}")
+        for name in ("balance_max", "star_clearance_px"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"ZhangOptions.{name} must be positive, got {getattr(self, name)!r}")
         if int(self.probe_px) != self.probe_px or self.probe_px < 1:
@@ -87,6 +90,7 @@ _DIRS = np.array([[1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [
 """The 8 quantised directions (du, dv) of the four edge types of Fig. 4(b), both senses."""
 
 
+@cache
 def _sdd_noise_gain(n: int = 3) -> float:
     """σ of SDD (I_xx of the ring-filtered image) per unit white pixel noise: ‖T_ring ⊛ [1 −2 1]‖."""
     from scipy.signal import convolve2d
@@ -132,7 +136,7 @@ def limb_edge_pixels(block: F64, *, noise_dn: float, sky_dn: float, frac: float,
     sel[m:h - m, m:w - m] = mag[m:h - m, m:w - m] > floor
     if search_mask is not None:
         sel &= search_mask
-    v, u = np.nonzero(sel)
+    v, u = np.divmod(np.flatnonzero(sel), w)  # row-major, as np.nonzero, and faster on a sparse mask
     theta = np.arctan2(fv[v, u], fh[v, u]).astype(np.float64)  # dark → bright
     k = np.mod(np.rint(theta / (np.pi / 4)).astype(np.intp), 8)
     d = _DIRS[k]  # bright-side step of the quantised gradient
@@ -145,16 +149,22 @@ def limb_edge_pixels(block: F64, *, noise_dn: float, sky_dn: float, frac: float,
     # P1 / P8: the bright- and dark-side extremes of the SDD along the gradient, sampled (bilinear) at
     # 0.5 … extreme_px px from P0: the response's extremes lie ≈ 1 px from the edge and its inflection at
     # ≈ 2 px, so the paper's fixed lattice pixels (2 px, or 2.8 px on a diagonal) often miss them
-    smax_f, smin_f = sdd_extrema(*hessian(conv))  # eq. 8–10 over the block (cheap next to the sampling)
+    # eq. 8–10 only where the samples' bilinear corners fall: within ⌈r_max⌉ + 1 px of a crossing
+    radii = np.arange(0.5, o.extreme_px + 0.25, 0.5)
+    reach = int(np.ceil(radii[-1])) + 1
+    near = np.zeros(block.shape, dtype=np.uint8)
+    near[v, u] = 1
+    near = cv2.dilate(near, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)).astype(bool)
+    smax_f, smin_f = sdd_extrema_in(conv, near)
     n_u, n_v = np.cos(theta), np.sin(theta)
-    smin1, smax1 = np.full(u.size, np.inf), np.zeros(u.size)
-    smax8 = np.full(u.size, -np.inf)
-    for r in np.arange(0.5, o.extreme_px + 0.25, 0.5):
-        mn = bilinear(smin_f, u + r * n_u, v + r * n_v)
-        better = mn < smin1
-        smin1 = np.where(better, mn, smin1)
-        smax1 = np.where(better, bilinear(smax_f, u + r * n_u, v + r * n_v), smax1)
-        smax8 = np.maximum(smax8, bilinear(smax_f, u - r * n_u, v - r * n_v))
+    bu, bv = u + radii[:, None] * n_u, v + radii[:, None] * n_v  # (R, N) bright-side samples
+    du, dv = u - radii[:, None] * n_u, v - radii[:, None] * n_v  # dark side
+    mn = bilinear(smin_f, bu, bv)
+    first = np.argmin(mn, axis=0)  # the nearest of equal minima
+    cols = np.arange(u.size)
+    smin1 = mn[first, cols]
+    smax1 = bilinear(smax_f, bu[first, cols], bv[first, cols])
+    smax8 = bilinear(smax_f, du, dv).max(axis=0)
     strength = np.minimum(-smin1, smax8)
     ok = strength > 0
     t_noise = o.sdd_k * _sdd_noise_gain(3) * noise_dn

@@ -13,7 +13,7 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.special import erf
 
-from opnav.image.directional_derivative import hessian, hessian_at, sdd, sdd_extrema
+from opnav.image.directional_derivative import hessian, hessian_at, sdd, sdd_extrema, sdd_extrema_in
 from opnav.image.energy_deviation import edge_center, energy_center, energy_center_gradient, quadratic_edge
 from opnav.sim.limb_scenarios import SCENARIOS, build, noisy_image
 from opnav.measure.limb_noise import estimate_noise_dn
@@ -59,6 +59,20 @@ def test_sdd_extrema_are_the_directional_extremes():
     smax, smin = sdd_extrema(ixx, iyy, ixy)
     assert np.allclose(d.max(axis=0), smax, atol=1e-4 * np.abs(smax).max())
     assert np.allclose(d.min(axis=0), smin, atol=1e-4 * np.abs(smin).max())
+
+
+@pytest.mark.parametrize("border", [True, False])
+def test_sdd_extrema_in_a_mask_are_bitwise_the_full_image_ones(border):
+    rng = np.random.default_rng(1)
+    a = ring_filter(rng.normal(1000.0, 30.0, (41, 37)) + 500.0 * (rng.random((41, 37)) > 0.5))
+    mask = rng.random(a.shape) > 0.6
+    mask[0], mask[-1], mask[:, 0], mask[:, -1] = border, border, border, border  # the replicated border too
+    smax, smin = sdd_extrema(*hessian(a))
+    bmax, bmin = sdd_extrema_in(a, mask)
+    assert np.array_equal(bmax[mask], smax[mask]) and np.array_equal(bmin[mask], smin[mask])
+    assert not bmax[~mask].any() and not bmin[~mask].any()
+    with pytest.raises(ValueError, match="mask"):
+        sdd_extrema_in(a, mask[1:])
 
 
 @pytest.mark.parametrize("sigma", [0.5, 0.671, 0.8])
@@ -271,6 +285,36 @@ def test_zhang_stars_next_to_the_limb_are_not_limb_points():
     assert np.abs(d).max() < 0.5
 
 
+def test_star_search_only_near_the_limb_finds_the_same_stars_there():
+    from opnav.limb.zhang.pipeline import _far_from
+
+    s = replace(SCENARIOS["stars_hot_pixels"], size=384, radius_px=90.0, center_px=(190.3, 200.8), n_stars=60)
+    sc = build(s)
+    img = noisy_image(sc, 0).astype(np.float64)
+    noise = estimate_noise_dn(img)
+    every = detect_stars(img, noise_dn=noise)
+    limb = np.rint(every.uv_px[::2]) + np.array([3.0, 1.0])  # candidate pixels 3.2 px from every other star
+    some = detect_stars(img, noise_dn=noise, exclude_mask=_far_from(limb, img.shape, 4.0))
+
+    def near(det):
+        d, _ = cKDTree(limb).query(det.uv_px)
+        return det.uv_px[d < 4.0]
+
+    assert near(every).shape[0] >= 1  # the case is exercised: stars within 4 px of the limb
+    assert len(some) < len(every)  # and the far ones were not searched
+    np.testing.assert_array_equal(near(some), near(every))
+
+
+def test_zhang_repairs_hot_pixels_without_touching_the_callers_image():
+    sc = _small("stars_hot_pixels", hot_pixel_fraction=5e-3)
+    img = noisy_image(sc, 0).astype(np.float64)  # float64 input: extract's validated copy must still be a copy
+    before = img.copy()
+    res = extract(img, sc.camera, ExtractionConfig(method="zhang"), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                  R_cam_from_body=sc.R_cam_from_body)
+    assert res, res.reason
+    np.testing.assert_array_equal(img, before)
+
+
 def test_zhang_bad_input_is_a_failure_value():
     sc = _small("full_1024")
     cfg = ExtractionConfig(method="zhang")
@@ -295,6 +339,8 @@ def test_limb_options_reject_bad_values():
         ZhangOptions(edge_level=1.5)
     with pytest.raises(ValueError, match="probe_px"):
         ZhangOptions(probe_px=0)
+    with pytest.raises(ValueError, match="extreme_px"):
+        ZhangOptions(extreme_px=0.4)
 
 
 def test_zhang_noise_model_is_calibrated():
