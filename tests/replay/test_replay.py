@@ -277,7 +277,8 @@ def test_a_star_solve_fallback_is_the_rows_reason_and_counted_in_the_report(data
 
 def test_each_method_measures_with_its_own_noise_model(dataset, monkeypatch):
     """Raw limb (--no-photometric): mortari and zhang their own window and κ with the wide-field scene terms,
-    the rest the du wide model; corrected limb: the method's own operator terms and the frame's offset σs."""
+    the rest the du wide model; corrected limb: the method's own operator terms and the frame's offset σs (with the
+    albedo contrast's share, ``opnav.measure.pipeline.albedo_offset_sigma``)."""
     from opnav.measure.limb_noise import DU_ZERNIKE5_CORRECTED, DU_ZERNIKE5_WIDE
     from opnav.measure.noise_models import MORTARI_NOISE
     from opnav.measure.noise_models import ZHANG_NOISE
@@ -309,7 +310,9 @@ def test_each_method_measures_with_its_own_noise_model(dataset, monkeypatch):
             extraction = pipeline.extract(frame)
             assert extraction.limb_offsets is not None and pipeline.measure(frame, extraction, None), method
             assert used[-1].efficiency == own.efficiency and used[-1].window_px == own.window_px, method
-            assert (used[-1].bias_sigma_px, used[-1].harmonic_sigma_px) == extraction.limb_offsets.sigma_px, method
+            s0, s1 = extraction.limb_offsets.sigma_px  # the offset model's own, then the albedo contrast's share on top
+            assert used[-1] == stages.corrected_noise_model(extraction), method
+            assert used[-1].bias_sigma_px >= s0 and used[-1].harmonic_sigma_px >= s1, method
 
 
 @pytest.mark.parametrize("method, case", [("du", "simulated"), ("canny", "simulated"), ("du", "sky above bias"), ("du", "no gain stated")])
