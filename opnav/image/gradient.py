@@ -58,8 +58,10 @@ def _bilinear(img: F64, u: F64, v: F64) -> F64:
 
 
 def bilinear(img: F64, u: F64, v: F64) -> F64:
-    """Bilinear interpolation of a 2-D array at pixel coordinates (u = column, v = row)."""
-    return _bilinear(np.asarray(img, dtype=np.float64), np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64))
+    """Bilinear interpolation (float64) of a 2-D real array of any dtype at pixel coordinates (u = column,
+    v = row); only the four neighbours are read, the weights are float64, so the result equals that of the
+    array's float64 copy."""
+    return _bilinear(np.asarray(img), np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64))
 
 
 def edge_candidates(

@@ -9,7 +9,8 @@ F64 = NDArray[np.float64]
 
 
 def gather_patches(image: F64, uv_int: F64, size: int) -> tuple[F64, NDArray[np.bool_]]:
-    """Patches (N, size, size) around integer pixels; ``valid`` is False where a patch leaves the image."""
+    """Patches (N, size, size) around integer pixels (float64 for an integer image, else its dtype);
+    ``valid`` is False where a patch leaves the image."""
     h, w = image.shape
     c = size // 2
     u = uv_int[:, 0].astype(np.intp)
@@ -18,7 +19,8 @@ def gather_patches(image: F64, uv_int: F64, size: int) -> tuple[F64, NDArray[np.
     off = np.arange(-c, c + 1)
     uu = np.clip(u[:, None, None] + off[None, None, :], 0, w - 1)
     vv = np.clip(v[:, None, None] + off[None, :, None], 0, h - 1)
-    return image[vv, uu], valid
+    patches = image[vv, uu]
+    return (patches.astype(np.float64) if patches.dtype.kind in "ui" else patches), valid
 
 
 __all__ = ["gather_patches"]

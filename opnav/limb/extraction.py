@@ -38,14 +38,14 @@ from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExpectedBody, ExtractionConfig
 from opnav.limb.zhang.pipeline import extract_zhang
 
-F64 = NDArray[np.float64]
 
 
 _CV_MINMAX_DTYPES = tuple(np.dtype(t) for t in (np.uint8, np.int8, np.uint16, np.int16, np.int32, np.float32, np.float64))
 
 
-def _validate(image, camera) -> F64 | Failure:
-    """Float64 copy of a valid image, or the :class:`Failure` that says why it is not one."""
+def _validate(image, camera) -> NDArray | Failure:
+    """The image as an array, if valid (its own dtype, 64-bit integers as float64: no full-image copy
+    otherwise), or the :class:`Failure` that says why it is not one."""
     arr = np.asarray(image)
     if arr.dtype.kind not in "uif":
         return Failure(FailureCode.INVALID_IMAGE, f"image dtype {arr.dtype} is not an integer or float type")
@@ -53,17 +53,18 @@ def _validate(image, camera) -> F64 | Failure:
         return Failure(FailureCode.INVALID_IMAGE, f"image must be 2-D (H, W) monochrome, got shape {arr.shape}")
     if arr.shape != (camera.height, camera.width):
         return Failure(FailureCode.INVALID_IMAGE, f"image shape {arr.shape} does not match the camera's {camera.height}x{camera.width} (H x W)")
-    img = arr.astype(np.float64)
-    if arr.dtype.kind == "f":
-        bad = ~np.isfinite(img)
-        if bad.any():
-            return Failure(FailureCode.INVALID_IMAGE, f"image contains {int(bad.sum())} NaN or infinite pixels")
-    lo, hi, _, _ = cv2.minMaxLoc(arr if arr.dtype in _CV_MINMAX_DTYPES else img)  # the raw array is faster, same extremes
+    if arr.dtype not in _CV_MINMAX_DTYPES:  # float16, 64-bit integers: OpenCV takes them as float64
+        arr = arr.astype(np.float64)
+    if arr.dtype.kind == "f" and not cv2.checkRange(arr)[0]:
+        bad = ~np.isfinite(arr)
+        return Failure(FailureCode.INVALID_IMAGE, f"image contains {int(bad.sum())} NaN or infinite pixels")
+    lo, hi, _, _ = cv2.minMaxLoc(arr)
     if hi <= lo:
         return Failure(FailureCode.NO_BODY, f"the image is uniform ({lo:.6g} DN): blank or saturated")
-    return img
+    return arr
 
 
+_NATIVE_DTYPE = {"du", "du-poly", "du-gauss"}  # methods that take the image in its own dtype; the others a float64 copy
 _METHODS = {"du": extract_du, "du-poly": extract_du, "du-gauss": extract_du, "mortari": extract_mortari,
             "zhang": extract_zhang}
 
@@ -117,14 +118,18 @@ def extract(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     img = _validate(image, camera)
-    timings["validate"] = 1e3 * (time.perf_counter() - t0)
     if isinstance(img, Failure):
+        timings["validate"] = 1e3 * (time.perf_counter() - t0)
         return ExtractionResult.failed(method, img, timings)
+    integer_dn = np.asarray(image).dtype.kind in "ui"
+    if method not in _NATIVE_DTYPE:
+        img = img.astype(np.float64)
+    timings["validate"] = 1e3 * (time.perf_counter() - t0)
     if method == "canny":
-        return extract_canny(img, camera, config, body, R_cam_from_body, timings, integer_dn=np.asarray(image).dtype.kind in "ui")
+        return extract_canny(img, camera, config, body, R_cam_from_body, timings, integer_dn=integer_dn)
     run = _METHODS[method]
     return run(img, camera, config, sun_dir_cam=sun_dir_cam, body=body, R_cam_from_body=R_cam_from_body,
-               expected=expected, integer_dn=np.asarray(image).dtype.kind in "ui", timings=timings)
+               expected=expected, integer_dn=integer_dn, timings=timings)
 
 
 @dataclass(frozen=True)

@@ -87,12 +87,21 @@ def _fill_holes(blob: NDArray[np.bool_]) -> NDArray[np.bool_]:
     return framed[1:-1, 1:-1] != 2
 
 
+def _quantum(image: NDArray, scale: int) -> float | None:
+    """The step 1/scale² of the area-averaged copy of an integer image when its values are exactly the
+    block sums over scale² (a power of two, at most 16² for 16-bit data so that float32 sums are exact,
+    the image an exact multiple of the block), else None."""
+    exact = scale == 1 or (scale & (scale - 1) == 0 and scale <= 16 and image.dtype.itemsize <= 2
+                           and image.shape[0] % scale == 0 and image.shape[1] % scale == 0)
+    return 1.0 / scale**2 if image.dtype.kind in "ui" and exact else None
+
+
 def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | None = None) -> Segmentation | Failure:
     """Segment the target body.
 
     Parameters
     ----------
-    image : ndarray (H, W) float64, DN
+    image : ndarray (H, W), DN (float, or the integer input: then the statistics count its exact levels)
     config : ExtractionConfig
         Uses ``threshold_dn``, ``threshold_k``, ``threshold_frac``, ``opening_px``, ``min_area_px``,
         ``block_margin_px``, ``expected_weight``.
@@ -107,10 +116,10 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     h, w = image.shape
     scale = config.segmentation_scale or max(1, min(h, w) // 512)
     if scale > 1:  # area-average down: stars and hot pixels fade, the body keeps its shape
-        small = cv2.resize(image.astype(np.float32), (w // scale, h // scale), interpolation=cv2.INTER_AREA)
+        small = cv2.resize(np.asarray(image, dtype=np.float32), (w // scale, h // scale), interpolation=cv2.INTER_AREA)
     else:
-        small = image
-    bg, sigma_small, bright = background_stats(small)
+        small = np.asarray(image, dtype=np.float64)
+    bg, sigma_small, bright = background_stats(small, quantum=_quantum(image, scale))
     sigma = sigma_small * scale  # white noise averaged over scale² pixels
     if config.threshold_dn is not None:
         tau = tau_small = float(config.threshold_dn)

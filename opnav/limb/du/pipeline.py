@@ -75,8 +75,9 @@ def subpixel_points(img: F64, uv_int: F64, config: ExtractionConfig, *, radius_p
 def extract_du(img: F64, camera: Camera, config: ExtractionConfig, *, sun_dir_cam=None, body: Body | None = None,
                R_cam_from_body=None, expected: ExpectedBody | None = None, integer_dn: bool = False,
                timings: dict[str, float]) -> ExtractionResult:
-    """Methods ``du``/``du-poly``/``du-gauss`` on the validated float64 image ``img`` (H, W) of
-    :func:`opnav.limb.extraction.extract`; ``integer_dn``: the input was integer (noise floor 1/√12 DN)."""
+    """Methods ``du``/``du-poly``/``du-gauss`` on the validated image ``img`` (H, W) of
+    :func:`opnav.limb.extraction.extract`, in its own dtype (each stage converts only what it reads);
+    ``integer_dn``: the input was integer (noise floor 1/√12 DN)."""
     method = config.method
     t0 = time.perf_counter()
     seg = segment(img, config, expected=expected)
