@@ -88,20 +88,40 @@ def _counted_percentile(values: NDArray, counts: NDArray[np.intp], q: float) -> 
     return b - diff * (1 - gamma) if gamma >= 0.5 else a + diff * gamma
 
 
+_CV_DTYPES = tuple(np.dtype(t) for t in (np.uint8, np.int8, np.uint16, np.int16, np.float32, np.float64))
+
+
+def _level_counts(image: NDArray, quantum: float) -> tuple[NDArray[np.intp], NDArray[np.intp]] | None:
+    """The distinct levels k (sorted, integers: image = k · quantum) and their counts; None when they span
+    too wide a range to count.  Up to 2¹⁶ levels below 2²⁴ in size (exact in float32): one OpenCV pass
+    to 16-bit keys and ``cv2.calcHist``; else ``np.bincount`` of 64-bit keys."""
+    lo, hi = cv2.minMaxLoc(image)[:2] if image.dtype in _CV_DTYPES else (image.min(), image.max())
+    k0, k1 = int(lo / quantum), int(hi / quantum)  # exact: quantum is a power of two
+    n = k1 - k0 + 1
+    if n <= 1 << 16 and max(abs(k0), abs(k1)) < 1 << 24 and image.dtype in _CV_DTYPES:
+        keys = cv2.addWeighted(image, 1.0 / quantum, image, 0.0, -k0, dtype=cv2.CV_16U)
+        counts = cv2.calcHist([keys], [0], None, [n], [0, n]).ravel().astype(np.intp)
+    elif n <= max(4 * image.size, 1 << 16):
+        keys = (image * (1.0 / quantum) if image.dtype.kind == "f" else image).astype(np.intp)
+        keys -= k0
+        counts = np.bincount(keys.ravel(), minlength=n)
+    else:
+        return None
+    level = np.flatnonzero(counts)
+    return level + k0, counts[level]
+
+
 def _quantised_stats(image: NDArray, quantum: float) -> tuple[float, float, float] | None:
     """:func:`background_stats` of an array of integer multiples of ``quantum`` (a power of two) from one
     count of its integer levels; None when the levels span too wide a range to count."""
-    scaled = image.dtype.kind == "f"
-    keys = (image * (1.0 / quantum) if scaled else image).astype(np.intp)  # exact: quantum is a power of two
-    k0, k1 = int(keys.min()), int(keys.max())
-    if k1 - k0 > max(4 * keys.size, 1 << 16):
+    levels = _level_counts(np.ascontiguousarray(image), quantum)
+    if levels is None:
         return None
-    keys -= k0
-    counts = np.bincount(keys.ravel(), minlength=k1 - k0 + 1)
-    level = np.flatnonzero(counts)
-    counts = counts[level]
-    dtype = image.dtype if scaled else np.dtype(np.float64)
-    values = (level + k0).astype(dtype) * dtype.type(quantum) if scaled else (level + k0).astype(dtype)
+    keys, counts = levels
+    if image.dtype.kind == "f":  # the values exactly as they are in the array
+        values = keys.astype(image.dtype) * image.dtype.type(quantum)
+    else:  # integer input: the general path computes in float64
+        values = keys.astype(np.float64)
     lo, hi = float(values[0]), float(values[-1])
     if hi <= lo:
         return lo, 0.0, hi

@@ -79,6 +79,29 @@ def _upsample(small: NDArray[np.uint8], scale: int, shape: tuple[int, int], box:
     return out
 
 
+def _components(binary: NDArray[np.uint8]) -> tuple[NDArray[np.int32], tuple[int, int], NDArray[np.int32], F64]:
+    """``cv2.connectedComponentsWithStats(binary, connectivity=8)`` on the bounding box of the set pixels
+    grown by 1 px (its origin rounded down to even rows and columns, so that OpenCV's 2×2-block scan
+    numbers the blobs in the same order as on the whole array).
+
+    Returns the labels of that box, its origin (row, column), and the blobs' stats and centroids in
+    whole-array coordinates, the same numbers as on the whole array (centroids from the exact integer
+    coordinate sums); row 0, the background, describes the box only.
+    """
+    x, y, bw, bh = cv2.boundingRect(binary)
+    if bw == 0:
+        _, labels, stats, centroids = cv2.connectedComponentsWithStats(binary, connectivity=8)
+        return labels, (0, 0), stats, centroids
+    x0, y0 = max(x - 1, 0), max(y - 1, 0)
+    x0, y0 = x0 - x0 % 2, y0 - y0 % 2
+    _, labels, stats, centroids = cv2.connectedComponentsWithStats(binary[y0:y + bh + 1, x0:x + bw + 1], connectivity=8)
+    stats[1:, cv2.CC_STAT_LEFT] += x0
+    stats[1:, cv2.CC_STAT_TOP] += y0
+    area = stats[:, cv2.CC_STAT_AREA, None].astype(np.float64)
+    centroids = (np.rint(centroids * area) + area * np.array([x0, y0])) / area  # integer sums over the whole array / area
+    return labels, (y0, x0), stats, centroids
+
+
 def _fill_holes(blob: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """``scipy.ndimage.binary_fill_holes`` (background 4-connected, the array edge counts as outside)
     by one OpenCV flood fill of the background from a 1-px frame of sky around the array."""
@@ -116,7 +139,8 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     h, w = image.shape
     scale = config.segmentation_scale or max(1, min(h, w) // 512)
     if scale > 1:  # area-average down: stars and hot pixels fade, the body keeps its shape
-        small = cv2.resize(np.asarray(image, dtype=np.float32), (w // scale, h // scale), interpolation=cv2.INTER_AREA)
+        single = cv2.add(image, 0.0, dtype=cv2.CV_32F) if image.dtype.kind in "ui" else np.asarray(image, dtype=np.float32)
+        small = cv2.resize(single, (w // scale, h // scale), interpolation=cv2.INTER_AREA)
     else:
         small = np.asarray(image, dtype=np.float64)
     bg, sigma_small, bright = background_stats(small, quantum=_quantum(image, scale))
@@ -134,7 +158,7 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     side = max(1, int(np.ceil(config.opening_px / scale)))
     kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (side, side))
     opened = cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel)  # eq. 4: (A ⊖ S) ⊕ S
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(opened, connectivity=8)
+    labels, (ly, lx), stats, centroids = _components(opened)
     areas = stats[1:, cv2.CC_STAT_AREA] * scale**2
     centroids = (centroids + 0.5) * scale - 0.5  # low-res pixel centres → full-res (u, v)
     good = np.flatnonzero(areas >= config.min_area_px) + 1
@@ -163,12 +187,12 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     sx, sy, sbw, sbh = (int(v) for v in stats[chosen, :4])
     ys = slice(max(sy - 1, 0), sy + sbh + 1)
     xs = slice(max(sx - 1, 0), sx + sbw + 1)
-    mask_small = np.zeros(labels.shape, dtype=np.uint8)
-    mask_small[ys, xs] = _fill_holes(labels[ys, xs] == chosen)
+    mask_small = np.zeros(small.shape, dtype=np.uint8)
+    mask_small[ys, xs] = _fill_holes(labels[ys.start - ly:ys.stop - ly, xs.start - lx:xs.stop - lx] == chosen)
     contours, _ = cv2.findContours(mask_small, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     hull_small = np.zeros_like(mask_small)
     cv2.fillConvexPoly(hull_small, cv2.convexHull(np.vstack(contours)), 1)
-    box = (slice(ys.start, min(ys.stop, labels.shape[0])), slice(xs.start, min(xs.stop, labels.shape[1])))
+    box = (slice(ys.start, min(ys.stop, small.shape[0])), slice(xs.start, min(xs.stop, small.shape[1])))
     mask = _upsample(mask_small, scale, (h, w), box)
     hull = _upsample(hull_small, scale, (h, w), box)
     return Segmentation(

@@ -49,6 +49,8 @@ def test_quantised_background_stats_equal_the_general_path():
         assert background_stats(means, quantum=0.25) == background_stats(means)
         # the sub-grid of max_samples applies to both paths alike
         assert background_stats(img, quantum=1.0, max_samples=500) == background_stats(img.astype(np.float64), max_samples=500)
+    spread = (np.random.default_rng(5).integers(0, 100_000, (200, 200)) * 0.25).astype(np.float32)  # > 2¹⁶ levels
+    assert background_stats(spread, quantum=0.25) == background_stats(spread)
     flat = np.full((10, 10), 7, dtype=np.uint16)
     assert background_stats(flat, quantum=1.0) == background_stats(flat.astype(np.float64)) == (7.0, 0.0, 7.0)
     wide = _scene(rng, (40, 40), np.int32) * 40_000  # levels too far apart to count: the general path

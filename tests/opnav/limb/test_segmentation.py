@@ -104,3 +104,23 @@ def test_fill_holes_equals_scipy():
     ring[0, 2] = ring[1, 2] = False
     ring[3, 3] = False
     assert _fill_holes(ring)[3, 3] and not _fill_holes(ring)[1, 2]
+
+
+def test_components_on_the_bounding_box_equal_the_whole_array():
+    import cv2
+
+    from opnav.limb.segmentation import _components
+
+    rng = np.random.default_rng(6)
+    for i in range(60):
+        h, w = (int(v) for v in rng.integers(5, 90, 2))
+        binary = np.zeros((h, w), dtype=np.uint8)
+        y, x = int(rng.integers(0, h)), int(rng.integers(0, w))
+        binary[y:y + int(rng.integers(1, h)), x:x + int(rng.integers(1, w))] = rng.random() < 0.5  # a box or nothing
+        binary |= (rng.random((h, w)) < rng.uniform(0.0, 0.2)) & (rng.random() < 0.8)  # specks, several blobs
+        n, want_labels, want_stats, want_centroids = cv2.connectedComponentsWithStats(binary, connectivity=8)
+        labels, (ly, lx), stats, centroids = _components(binary)
+        np.testing.assert_array_equal(labels, want_labels[ly:ly + labels.shape[0], lx:lx + labels.shape[1]])
+        assert (want_labels[binary > 0] > 0).all() and stats.shape[0] == n
+        np.testing.assert_array_equal(stats[1:], want_stats[1:])
+        np.testing.assert_array_equal(centroids[1:], want_centroids[1:])
