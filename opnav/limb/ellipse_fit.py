@@ -21,6 +21,7 @@ case split on B = 0 or A ≷ C).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 from numpy.typing import NDArray
@@ -154,7 +155,23 @@ def sampson_jacobian(C: F64, uv: F64) -> F64:
     return J
 
 
-_MINOR_COLUMNS = np.array([[c for c in range(6) if c != j] for j in range(6)])  # (6, 5)
+def _laplace_levels(n_cols: int, n_rows: int) -> list[tuple[NDArray[np.intp], NDArray[np.intp], F64]]:
+    """Index tables of the Laplace expansion along the last row: for k = 2 … ``n_rows``, every k-subset S of
+    the columns (lexicographic, ``itertools.combinations`` order) and position p in S gives the column S[p],
+    the index of S ∖ {S[p]} among the (k−1)-subsets and the sign (−1)^(k−1+p)."""
+    levels = []
+    prev = {c: i for i, c in enumerate(combinations(range(n_cols), 1))}
+    for k in range(2, n_rows + 1):
+        subsets = list(combinations(range(n_cols), k))
+        cols = np.array(subsets, dtype=np.intp)
+        rest = np.array([[prev[sub[:p] + sub[p + 1:]] for p in range(k)] for sub in subsets], dtype=np.intp)
+        signs = np.array([(-1.0) ** (k - 1 + p) for p in range(k)])
+        levels.append((cols, rest, signs))
+        prev = {sub: i for i, sub in enumerate(subsets)}
+    return levels
+
+
+_LAPLACE_5X6 = _laplace_levels(6, 5)  # the last level lists the 5-subsets: all columns but 5, 4, …, 0
 _COFACTOR_SIGNS = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
 
 
@@ -162,8 +179,12 @@ def _five_point_conics(xn: F64) -> F64:
     """Exact conics (K, 3, 3) through 5-point samples (K, 5, 2) (normalised coordinates)."""
     x, y = xn[..., 0], xn[..., 1]
     G = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], axis=-1)  # (K, 5, 6), eq. 26 rows
-    # null vector of each 5×6 system by cofactors: a_j = (−1)^j det(G without column j) (one batched LU)
-    a = np.linalg.det(G[:, :, _MINOR_COLUMNS].transpose(0, 2, 1, 3)) * _COFACTOR_SIGNS
+    # null vector of each 5×6 system by cofactors, a_j = (−1)^j det(G without column j): all minors of
+    # the first k rows from those of the first k − 1 (Laplace along row k), vectorised over the samples
+    minors = G[:, 0, :]
+    for k, (cols, rest, signs) in enumerate(_LAPLACE_5X6, start=1):
+        minors = np.einsum("kst,t->ks", G[:, k, cols] * minors[:, rest], signs)
+    a = minors[:, ::-1] * _COFACTOR_SIGNS  # 5-subset i omits column 5 − i
     A, B, Cc, D, E, F = a.T
     return np.stack(
         [np.stack([A, B / 2, D / 2], -1), np.stack([B / 2, Cc, E / 2], -1), np.stack([D / 2, E / 2, F], -1)], axis=-2

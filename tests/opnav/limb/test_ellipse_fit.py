@@ -84,3 +84,21 @@ def test_sampson_jacobian_matches_central_differences():
     num = np.stack([(sampson_distance(conic(a + h * e), pts) - sampson_distance(conic(a - h * e), pts)) / (2 * h)
                     for e in np.eye(6)], axis=1)
     np.testing.assert_allclose(sampson_jacobian(conic(a), pts), num, atol=1e-7 * np.abs(num).max())
+
+
+def test_five_point_conics_are_the_cofactor_null_vectors():
+    """The Laplace-expansion cofactors equal the 5×5 determinants (LU) and the conics pass through their points."""
+    from opnav.limb.ellipse_fit import _five_point_conics
+
+    rng = np.random.default_rng(8)
+    xn = rng.normal(size=(300, 5, 2))
+    x, y = xn[..., 0], xn[..., 1]
+    G = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], axis=-1)
+    drop = np.array([[c for c in range(6) if c != j] for j in range(6)])
+    want = np.linalg.det(G[:, :, drop].transpose(0, 2, 1, 3)) * np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+    C = _five_point_conics(xn)
+    got = np.stack([C[:, 0, 0], 2 * C[:, 0, 1], C[:, 1, 1], 2 * C[:, 0, 2], 2 * C[:, 1, 2], C[:, 2, 2]], axis=1)
+    scale = np.abs(want).max(axis=1, keepdims=True)
+    np.testing.assert_allclose(got / scale, want / scale, rtol=0, atol=1e-12)
+    p = np.concatenate([xn, np.ones((300, 5, 1))], axis=2)
+    np.testing.assert_allclose(np.einsum("kni,kij,knj->kn", p, C, p) / scale, 0.0, atol=1e-12)
