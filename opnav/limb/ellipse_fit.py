@@ -119,14 +119,23 @@ def sampson_distance(C: F64, uv: F64) -> F64:
         gy = B * x + Cc * y + E
         r = gx * x + gy * y + D * x + E * y + F  # xᵀCx
     elif C.ndim == 3 and C.shape[1:] == (3, 3):
-        p = np.column_stack([uv, np.ones(uv.shape[0])])  # (N, 3) homogeneous points
-        gx = p @ C[:, 0, :].T  # ½ ∂/∂x of xᵀCx, (N, K)
-        gy = p @ C[:, 1, :].T
-        r = uv[:, 0, None] * gx + uv[:, 1, None] * gy + p @ C[:, 2, :].T
+        pt = np.vstack([uv.T, np.ones(uv.shape[0])])  # (3, N) homogeneous points
+        gx = C[:, 0, :] @ pt  # ½ ∂/∂x of xᵀCx, (K, N)
+        gy = C[:, 1, :] @ pt
+        r = C[:, 2, :] @ pt
+        r += gx * pt[0]
+        r += gy * pt[1]
+        gx *= gx  # in place from here: the (K, N) temporaries are most of the cost
+        gy *= gy
+        gx += gy
+        np.sqrt(gx, out=gx)
+        gx *= 2.0
+        np.maximum(gx, 1e-300, out=gx)
+        r /= gx
+        return r
     else:
         raise ValueError(f"sampson_distance: conic must be (3, 3) or (K, 3, 3), got shape {C.shape}")
-    d = r / np.maximum(2.0 * np.sqrt(gx * gx + gy * gy), 1e-300)
-    return d if C.ndim == 2 else d.T
+    return r / np.maximum(2.0 * np.sqrt(gx * gx + gy * gy), 1e-300)
 
 
 def sampson_jacobian(C: F64, uv: F64) -> F64:
