@@ -42,19 +42,21 @@ def prewitt(block: F64) -> tuple[F64, F64]:
 
 
 def _bilinear(img: F64, u: F64, v: F64) -> F64:
-    """Bilinear samples of ``img`` at float (u, v), clamped to the array."""
+    """Bilinear samples of ``img`` at float (u, v), clamped to the array (the four neighbours gathered by
+    flat index when the array is contiguous)."""
     h, w = img.shape
     u = np.clip(u, 0.0, w - 1.000001)
     v = np.clip(v, 0.0, h - 1.000001)
     u0 = np.floor(u).astype(np.intp)
     v0 = np.floor(v).astype(np.intp)
     du, dv = u - u0, v - v0
-    return (
-        img[v0, u0] * (1 - du) * (1 - dv)
-        + img[v0, u0 + 1] * du * (1 - dv)
-        + img[v0 + 1, u0] * (1 - du) * dv
-        + img[v0 + 1, u0 + 1] * du * dv
-    )
+    eu, ev = 1 - du, 1 - dv
+    if img.flags.c_contiguous:
+        flat, i = img.ravel(), v0 * w + u0
+        p00, p01, p10, p11 = flat.take(i), flat.take(i + 1), flat.take(i + w), flat.take(i + (w + 1))
+    else:
+        p00, p01, p10, p11 = img[v0, u0], img[v0, u0 + 1], img[v0 + 1, u0], img[v0 + 1, u0 + 1]
+    return p00 * eu * ev + p01 * du * ev + p10 * eu * dv + p11 * du * dv
 
 
 def bilinear(img: F64, u: F64, v: F64) -> F64:

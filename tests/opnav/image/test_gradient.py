@@ -37,3 +37,26 @@ def test_threshold_keeps_noise_out():
     img = 100.0 + rng.normal(0, 2.0, (64, 64))
     cand, _, _ = edge_candidates(img, noise_dn=2.0)
     assert cand.uv_px.shape[0] < 5
+
+
+def test_bilinear_of_any_dtype_or_layout_equals_the_float64_copy():
+    from opnav.image.gradient import bilinear
+
+    rng = np.random.default_rng(9)
+    img = rng.integers(0, 4000, (40, 50)).astype(np.uint16)
+    u, v = rng.uniform(-2, 52, 500), rng.uniform(-2, 42, 500)  # some outside: clamped
+    want = bilinear(img.astype(np.float64), u, v)
+    uu, vv = np.clip(u, 0, 49 - 1e-6), np.clip(v, 0, 39 - 1e-6)
+    u0, v0 = np.floor(uu).astype(int), np.floor(vv).astype(int)
+    f = img.astype(np.float64)
+    direct = (f[v0, u0] * (1 - (uu - u0)) * (1 - (vv - v0)) + f[v0, u0 + 1] * (uu - u0) * (1 - (vv - v0))
+              + f[v0 + 1, u0] * (1 - (uu - u0)) * (vv - v0) + f[v0 + 1, u0 + 1] * (uu - u0) * (vv - v0))
+    np.testing.assert_allclose(want, direct, rtol=1e-12)
+    for variant in (img, img.astype(np.float32), np.asfortranarray(img), img.astype(np.float64)[:, :]):
+        got = bilinear(variant, u, v)
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got, want)
+    big = np.zeros((60, 70), dtype=np.uint16)
+    big[5:45, 7:57] = img
+    np.testing.assert_array_equal(bilinear(big[5:45, 7:57], u, v), want)  # a non-contiguous view
+
