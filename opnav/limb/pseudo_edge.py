@@ -99,7 +99,6 @@ def remove_pseudo_edges(
     """
     uv = edges.uv_px
     n = uv.shape[0]
-    outward = -np.stack([np.cos(edges.direction_rad), np.sin(edges.direction_rad)], axis=1)
     h, w = image.shape
     ui, vi = uv[:, 0].astype(np.intp), uv[:, 1].astype(np.intp)
 
@@ -113,22 +112,30 @@ def remove_pseudo_edges(
     off_blob = ~inside_block
     off_blob[inside_block] = ~band[vi[inside_block] - v0, ui[inside_block] - u0]
 
+    # the per-point tests below only on the candidates still in play (most candidates of a large,
+    # textured body are interior texture, already off the band): the same masks and counts
+    live = np.flatnonzero(~border & ~off_blob)
+    uv_l = uv[live]
+    outward = -np.stack([np.cos(edges.direction_rad[live]), np.sin(edges.direction_rad[live])], axis=1)
     sun_px = None
     sun_side = np.zeros(n, dtype=bool)
     if sun_dir_cam is not None:
-        s_img = sun_direction_px(camera, uv, sun_dir_cam) if n else np.zeros((0, 2))
-        sun_side = np.einsum("ij,ij->i", outward, s_img) <= cos_min  # eq. 11 with a margin
+        s_img = sun_direction_px(camera, uv_l, sun_dir_cam) if live.size else np.zeros((0, 2))
+        sun_side[live] = np.einsum("ij,ij->i", outward, s_img) <= cos_min  # eq. 11 with a margin
         sun_px = sun_direction_px(camera, seg.blob_centroid_px[None], sun_dir_cam)[0]
-
-    outside = bilinear(image, uv[:, 0] + probe_px * outward[:, 0], uv[:, 1] + probe_px * outward[:, 1])
-    inside = bilinear(image, uv[:, 0] - probe_px * outward[:, 0], uv[:, 1] - probe_px * outward[:, 1])
-    texture = (outside >= seg.threshold_dn) | (inside < seg.threshold_dn)
+    lit = live[~sun_side[live]]
+    out_l = outward[~sun_side[live]]
+    uv_l = uv[lit]
+    outside = bilinear(image, uv_l[:, 0] + probe_px * out_l[:, 0], uv_l[:, 1] + probe_px * out_l[:, 1])
+    inside = bilinear(image, uv_l[:, 0] - probe_px * out_l[:, 0], uv_l[:, 1] - probe_px * out_l[:, 1])
+    texture = np.zeros(n, dtype=bool)
+    texture[lit] = (outside >= seg.threshold_dn) | (inside < seg.threshold_dn)
 
     removed = border | off_blob | sun_side | texture
     counts = {
         "border": int(border.sum()),
         "off_blob": int((off_blob & ~border).sum()),
-        "sun_side": int((sun_side & ~border & ~off_blob).sum()),
-        "texture": int((texture & ~border & ~off_blob & ~sun_side).sum()),
+        "sun_side": int(sun_side.sum()),
+        "texture": int(texture.sum()),
     }
     return PseudoEdgeRemoval(kept=~removed, removed=removed, sun_dir_px=sun_px, reason_counts=counts)
