@@ -105,7 +105,7 @@ def remove_pseudo_edges(
     border = (ui < border_px) | (vi < border_px) | (ui >= w - border_px) | (vi >= h - border_px)
 
     u0, v0, u1, v1 = seg.bbox  # the band only matters inside the image block
-    mask8 = seg.hull[v0:v1, u0:u1].astype(np.uint8)
+    mask8 = seg.hull[v0:v1, u0:u1].view(np.uint8)
     k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * band_px + 1, 2 * band_px + 1))
     band = cv2.dilate(mask8, k).astype(bool) & ~cv2.erode(mask8, k).astype(bool)
     inside_block = (ui >= u0) & (ui < u1) & (vi >= v0) & (vi < v1)

@@ -69,14 +69,13 @@ def _upsample(small: NDArray[np.uint8], scale: int, shape: tuple[int, int], box:
     slices of ``small``) to the full image; only the box is resized (edge rows/cols stay False)."""
     if scale == 1:
         return small.astype(bool)
-    out = np.zeros(shape, dtype=bool)
+    out = np.zeros(shape, dtype=np.uint8)
     ys, xs = box
     part = small[ys, xs]
     y0, x0 = ys.start * scale, xs.start * scale
     out[y0:y0 + part.shape[0] * scale, x0:x0 + part.shape[1] * scale] = cv2.resize(
-        part, (part.shape[1] * scale, part.shape[0] * scale), interpolation=cv2.INTER_NEAREST
-    ).astype(bool)
-    return out
+        part, (part.shape[1] * scale, part.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
+    return out.view(bool)  # the mask holds 0 and 1 only
 
 
 def _components(binary: NDArray[np.uint8]) -> tuple[NDArray[np.int32], tuple[int, int], NDArray[np.int32], F64]:
