@@ -19,7 +19,7 @@ def gather_patches(image: F64, uv_int: F64, size: int) -> tuple[F64, NDArray[np.
     off = np.arange(-c, c + 1)
     uu = np.clip(u[:, None, None] + off[None, None, :], 0, w - 1)
     vv = np.clip(v[:, None, None] + off[None, :, None], 0, h - 1)
-    patches = image[vv, uu]
+    patches = image.ravel().take(vv * w + uu) if image.flags.c_contiguous else image[vv, uu]
     return (patches.astype(np.float64) if patches.dtype.kind in "ui" else patches), valid
 
 

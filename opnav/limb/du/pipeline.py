@@ -51,13 +51,13 @@ def subpixel_points(img: F64, uv_int: F64, config: ExtractionConfig, *, radius_p
     """
     size = config.zernike_size
     if config.method == "du":
+        patches = gather_patches(img, uv_int, size)
         uv, normal, _, sigma, valid = zernike_subpixel(
-            img, uv_int, size=size, blur_px=config.edge_blur_px, max_offset_px=config.max_offset_px
+            img, uv_int, size=size, blur_px=config.edge_blur_px, max_offset_px=config.max_offset_px, patches=patches
         )
         if config.profile_refine:
             d0 = np.einsum("ij,ij->i", uv - uv_int, normal)
-            d, _, _, ok = refine_edges(gather_patches(img, uv_int, size)[0], uv_int, normal, d0, sigma_px=sigma,
-                                       radius_px=radius_px)
+            d, _, _, ok = refine_edges(patches[0], uv_int, normal, d0, sigma_px=sigma, radius_px=radius_px)
             uv = uv_int + d[:, None] * normal
             valid = valid & ok
         return uv, normal, sigma, valid

@@ -181,6 +181,7 @@ def zernike_subpixel(
     size: int = 5,
     blur_px: float | None = None,
     max_offset_px: float = 1.5,
+    patches: tuple[F64, NDArray[np.bool_]] | None = None,
 ) -> tuple[F64, F64, F64, float, NDArray[np.bool_]]:
     """Relocate integer edge pixels to sub-pixel edge points (eq. 25) with the edge-width correction.
 
@@ -195,12 +196,14 @@ def zernike_subpixel(
         Gaussian edge width σ, px; None: estimated (``estimate_blur_px``).
     max_offset_px : float
         Relocations longer than this are flagged invalid.
+    patches : (ndarray (N, size, size), ndarray (N,) bool), optional
+        ``gather_patches(image, uv_int, size)``, when the caller has gathered them already.
 
     Returns
     -------
     uv_sub (N, 2), outward normal (N, 2) (bright → dark), step k (N,) DN, σ used (px), valid (N,).
     """
-    patches, valid = gather_patches(image, uv_int, size)
+    patches, valid = gather_patches(image, uv_int, size) if patches is None else patches
     z = step_model(patches, size)
     sigma = estimate_blur_px(z, size) if blur_px is None else float(blur_px)
     d = correct_offsets(z.offset_px, sigma, size, z.bright_dir)
