@@ -68,6 +68,24 @@ def step_profile(t: F64, a: F64, c: F64, sigma: float) -> tuple[F64, F64]:
     return 1.0 - mean_phi, -d_mean_phi
 
 
+def _solve_sym3(m: tuple, rhs: tuple) -> tuple[F64, F64, F64]:
+    """Solutions (x₀, x₁, x₂) of the symmetric 3×3 systems M x = rhs, M = ((m₀ m₁ m₂) (m₁ m₃ m₄) (m₂ m₄ m₅)),
+    one per element of the (N,) arrays, by the adjugate: a dozen array operations where a batched
+    LAPACK solve pays a call per system (the normal equations here are positive definite)."""
+    a00, a01, a02, a11, a12, a22 = m
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    r0, r1, r2 = rhs
+    with np.errstate(divide="ignore", invalid="ignore"):  # a singular system gives a non-finite step: invalid
+        inv_det = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
+        return ((c00 * r0 + c01 * r1 + c02 * r2) * inv_det, (c01 * r0 + c11 * r1 + c12 * r2) * inv_det,
+                (c02 * r0 + c12 * r1 + c22 * r2) * inv_det)
+
+
 def refine_edges(
     patches: F64,
     center_uv: F64,
@@ -115,7 +133,7 @@ def refine_edges(
             cx = (d[:, None] - radius_px) * nx  # curvature centre relative to the centre pixel
             cy = (d[:, None] - radius_px) * ny
             rx, ry = dx - cx, dy - cy
-            dist = np.hypot(rx, ry)
+            dist = np.sqrt(rx * rx + ry * ry)  # |x_k − c| ≫ 1 px: no over/underflow for hypot to guard against
             t = dist - radius_px
             dt_dd = -(rx * nx + ry * ny) / dist
         else:
@@ -131,16 +149,9 @@ def refine_edges(
             continue
         r = y - (b[:, None] + kappa[:, None] * F)
         g = kappa[:, None] * dF * dt_dd  # ∂I/∂d; the other Jacobian columns are 1 and F
-        JtJ = np.empty((n_pts, 3, 3))
-        JtJ[:, 0, 0] = F.shape[1]
-        JtJ[:, 0, 1] = JtJ[:, 1, 0] = F.sum(1)
-        JtJ[:, 0, 2] = JtJ[:, 2, 0] = g.sum(1)
-        JtJ[:, 1, 1] = (F * F).sum(1)
-        JtJ[:, 1, 2] = JtJ[:, 2, 1] = (F * g).sum(1)
-        JtJ[:, 2, 2] = (g * g).sum(1) + 1e-12
-        Jtr = np.stack([r.sum(1), (r * F).sum(1), (r * g).sum(1)], axis=1)
-        step = np.linalg.solve(JtJ, Jtr[..., None])[..., 0]
-        b, kappa = b + step[:, 0], kappa + step[:, 1]
-        d = d + np.clip(step[:, 2], -0.5, 0.5)
+        normal_eq = (F.shape[1], F.sum(1), g.sum(1), (F * F).sum(1), (F * g).sum(1), (g * g).sum(1) + 1e-12)
+        db, dkappa, dd = _solve_sym3(normal_eq, (r.sum(1), (r * F).sum(1), (r * g).sum(1)))
+        b, kappa = b + db, kappa + dkappa
+        d = d + np.clip(dd, -0.5, 0.5)
     valid = np.isfinite(d) & (kappa > 0) & (np.abs(d - d0_px) <= max_shift_px)
     return d, kappa, b, valid

@@ -131,3 +131,18 @@ def test_profile_refinement_is_exact_and_beats_zernike_noise(sigma):
     J = np.stack([np.ones_like(F), F, -100.0 * dF], axis=1)
     crlb = np.sqrt(np.linalg.inv(J.T @ J / 10.0**2)[2, 2])
     assert rms_r < 0.7 * rms_z and rms_r < 1.6 * crlb, (rms_z, rms_r, crlb)
+
+
+def test_closed_form_symmetric_3x3_solve_matches_lapack():
+    from opnav.limb.edge_profile import _solve_sym3
+
+    rng = np.random.default_rng(12)
+    J = rng.normal(size=(500, 25, 3)) * np.array([1.0, 0.5, 300.0])  # columns of very different scale, as here
+    M = np.einsum("nki,nkj->nij", J, J)
+    rhs = rng.normal(size=(500, 3))
+    want = np.linalg.solve(M, rhs[..., None])[..., 0]
+    m = (M[:, 0, 0], M[:, 0, 1], M[:, 0, 2], M[:, 1, 1], M[:, 1, 2], M[:, 2, 2])
+    got = np.stack(_solve_sym3(m, tuple(rhs.T)), axis=1)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
+    singular = (np.ones(2), np.ones(2), np.ones(2), np.ones(2), np.ones(2), np.ones(2))
+    assert not np.isfinite(np.stack(_solve_sym3(singular, (np.ones(2),) * 3))).any()  # flagged, not raised
