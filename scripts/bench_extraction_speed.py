@@ -5,6 +5,7 @@ same run (medians over repeats, interleaved).
     python scripts/bench_extraction_speed.py --repeats 15 > /tmp/speed.md
     opnav simulate datasets/default.toml -o /tmp/default.mcap --frames 8
     python scripts/bench_extraction_speed.py --repeats 5 --dataset /tmp/default.mcap --methods du canny
+    python scripts/bench_extraction_speed.py --repeats 7 --dataset /tmp/default.mcap --methods du --profile du
 
 With ``--dataset`` the frames of an opnav MCAP dataset are timed instead of the synthetic scenes
 (every frame, every repeat, methods interleaved; medians over frames × repeats), each frame with its
@@ -23,8 +24,11 @@ construction of the Zernike edge-width tables is reported separately (it is cach
 from __future__ import annotations
 
 import argparse
+import cProfile
+import pstats
 import sys
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -34,6 +38,7 @@ from opnav.limb import extract, ExtractionConfig, METHODS
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.limb.du.zernike import blur_tables
 
+ROOT = Path(__file__).resolve().parents[1]
 STAGES = ("validate", "segmentation", "edges", "pseudo_edges", "subpixel", "fit", "measure")
 
 
@@ -98,11 +103,34 @@ def dataset_cases(path):
         yield f"frame {i}", np.asarray(f.image), f.camera, kw
 
 
+def _short_path(file: str) -> str:
+    """A profiled file relative to the repository or to site-packages."""
+    path = Path(file).resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else file.split("site-packages/")[-1]
+
+
+def print_profile(cases, method, repeats, top=15):
+    """cProfile of ``extract`` with ``method`` over ``cases``: the ``top`` functions by own time, per frame."""
+    profile = cProfile.Profile()
+    for label, img, camera, kw in cases * repeats:
+        profile.runcall(extract, img, camera, ExtractionConfig(method=method), **kw)
+    stats = pstats.Stats(profile).stats  # {(file, line, name): (primitive calls, calls, tottime, cumtime, callers)}
+    n = len(cases) * repeats
+    rows = sorted(stats.items(), key=lambda kv: -kv[1][2])[:top]
+    print(f"\ncProfile of `{method}`, {n} calls: top {top} functions by own time (ms per frame; profiler overhead included)\n")
+    print("| function | calls per frame | own (ms) | cumulative (ms) |")
+    print("|---|---|---|---|")
+    for (file, line, name), (_, calls, tottime, cumtime, _) in rows:
+        where = f"{_short_path(file)}:{line}({name})" if line else name
+        print(f"| `{where}` | {calls / n:.1f} | {1e3 * tottime / n:.2f} | {1e3 * cumtime / n:.2f} |")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=15)
     p.add_argument("--methods", nargs="*", default=list(METHODS))
     p.add_argument("--dataset", help="time the frames of this opnav MCAP dataset instead of the synthetic scenes")
+    p.add_argument("--profile", metavar="METHOD", help="also print a cProfile table (top 15 by own time) of this method")
     a = p.parse_args(argv)
     t = time.perf_counter()
     blur_tables(5)
@@ -114,10 +142,14 @@ def main(argv=None) -> int:
         cases = list(dataset_cases(a.dataset))
         h, w = cases[0][1].shape
         print_rows(f"{a.dataset} ({len(cases)} frames, {w}×{h})", time_methods(cases, a.methods, a.repeats))
-        return 0
-    for size, sc in scenes():
-        kw = {"sun_dir_cam": sc.sun_dir_cam, "body": sc.body, "R_cam_from_body": sc.R_cam_from_body}
-        print_rows(f"{size}²", time_methods([(f"the {size}² scene", noisy_image(sc, 0), sc.camera, kw)], a.methods, a.repeats))
+    else:
+        cases = []
+        for size, sc in scenes():
+            kw = {"sun_dir_cam": sc.sun_dir_cam, "body": sc.body, "R_cam_from_body": sc.R_cam_from_body}
+            cases.append((f"the {size}² scene", noisy_image(sc, 0), sc.camera, kw))
+            print_rows(f"{size}²", time_methods(cases[-1:], a.methods, a.repeats))
+    if a.profile:
+        print_profile(cases, a.profile, a.repeats)
     return 0
 
 
