@@ -100,13 +100,15 @@ def edge_candidates(
     nz = cv2.findNonZero(above)  # row-major like np.nonzero, a fraction of its time
     nz = np.zeros((0, 2), dtype=np.intp) if nz is None else nz.reshape(-1, 2).astype(np.intp)
     u, v = nz[:, 0] + 1, nz[:, 1] + 1
-    m0 = mag[v, u].astype(np.float64)
-    gx = fh[v, u] / m0
-    gy = fv[v, u] / m0
+    i = v * mag.shape[1] + u  # flat indices: the derivative arrays are contiguous, one gather each
+    m0 = mag.ravel().take(i).astype(np.float64)
+    h_i, v_i = fh.ravel().take(i), fv.ravel().take(i)
+    gx = h_i / m0
+    gy = v_i / m0
     fwd = _bilinear(mag, u + gx, v + gy)
     bwd = _bilinear(mag, u - gx, v - gy)
     keep = (m0 >= fwd) & (m0 > bwd)
     u, v, m0 = u[keep], v[keep], m0[keep]
-    theta = np.arctan2(fv[v, u].astype(np.float64), fh[v, u].astype(np.float64))  # eq. 8
+    theta = np.arctan2(v_i[keep].astype(np.float64), h_i[keep].astype(np.float64))  # eq. 8
     uv = np.stack([u + offset_uv[0], v + offset_uv[1]], axis=1).astype(np.float64)
     return EdgeCandidates(uv_px=uv, magnitude=m0, direction_rad=theta, threshold=float(t)), fh, fv
