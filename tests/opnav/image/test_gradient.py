@@ -60,3 +60,17 @@ def test_bilinear_of_any_dtype_or_layout_equals_the_float64_copy():
     big[5:45, 7:57] = img
     np.testing.assert_array_equal(bilinear(big[5:45, 7:57], u, v), want)  # a non-contiguous view
 
+
+
+
+def test_edge_magnitude_is_the_float32_ieee_formula():
+    """M = √(F_h² + F_v²) in IEEE float32 operations, so the same in every run (cv2.magnitude's SIMD path
+    differs by 1 ULP on ~10 % of the pixels depending on the output buffer's alignment)."""
+    rng = np.random.default_rng(13)
+    yy, xx = np.mgrid[0:200, 0:240]
+    img = np.round(100.0 + 2000.0 * ((xx - 120.3) ** 2 + (yy - 101.7) ** 2 < 70.0**2) + rng.normal(0, 3.0, (200, 240)))
+    cand, fh, fv = edge_candidates(img, noise_dn=3.0)
+    u, v = cand.uv_px[:, 0].astype(int), cand.uv_px[:, 1].astype(int)
+    want = np.sqrt(fh * fh + fv * fv)[v, u]
+    assert cand.uv_px.shape[0] > 100
+    np.testing.assert_array_equal(cand.magnitude, want.astype(np.float64))
