@@ -92,8 +92,8 @@ def edge_candidates(
     (EdgeCandidates, F_h, F_v) — the derivative arrays are returned for the later stages.
     """
     fh, fv = prewitt(block)
-    mag = fh * fh  # eq. 7, in float32; not cv2.magnitude, whose result depends on the output buffer's
-    mag += fv * fv  # alignment (1 ULP on ~10 % of the pixels), which made the edges differ between runs
+    mag = fh * fh  # eq. 7, in float32; not cv2.magnitude: repeated calls alternate between two results
+    mag += fv * fv  # 1 ULP apart on ~10 % of the pixels (buffer alignment), so the edges differed between runs
     np.sqrt(mag, out=mag)
     sub = mag[::2, ::2].ravel()  # the percentile on a 2× sub-grid: same value, a quarter of the work
     p995 = float(np.partition(sub, int(0.995 * (sub.size - 1)))[int(0.995 * (sub.size - 1))])
