@@ -42,24 +42,28 @@ def prewitt(block: F64) -> tuple[F64, F64]:
 
 
 def _bilinear(img: F64, u: F64, v: F64) -> F64:
-    """Bilinear samples of ``img`` at float (u, v), clamped to the array."""
+    """Bilinear samples of ``img`` at float (u, v), clamped to the array (the four neighbours gathered by
+    flat index when the array is contiguous)."""
     h, w = img.shape
     u = np.clip(u, 0.0, w - 1.000001)
     v = np.clip(v, 0.0, h - 1.000001)
     u0 = np.floor(u).astype(np.intp)
     v0 = np.floor(v).astype(np.intp)
     du, dv = u - u0, v - v0
-    return (
-        img[v0, u0] * (1 - du) * (1 - dv)
-        + img[v0, u0 + 1] * du * (1 - dv)
-        + img[v0 + 1, u0] * (1 - du) * dv
-        + img[v0 + 1, u0 + 1] * du * dv
-    )
+    eu, ev = 1 - du, 1 - dv
+    if img.flags.c_contiguous:
+        flat, i = img.ravel(), v0 * w + u0
+        p00, p01, p10, p11 = flat.take(i), flat.take(i + 1), flat.take(i + w), flat.take(i + (w + 1))
+    else:
+        p00, p01, p10, p11 = img[v0, u0], img[v0, u0 + 1], img[v0 + 1, u0], img[v0 + 1, u0 + 1]
+    return p00 * eu * ev + p01 * du * ev + p10 * eu * dv + p11 * du * dv
 
 
 def bilinear(img: F64, u: F64, v: F64) -> F64:
-    """Bilinear interpolation of a 2-D array at pixel coordinates (u = column, v = row)."""
-    return _bilinear(np.asarray(img, dtype=np.float64), np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64))
+    """Bilinear interpolation (float64) of a 2-D real array of any dtype at pixel coordinates (u = column,
+    v = row); only the four neighbours are read, the weights are float64, so the result equals that of the
+    array's float64 copy."""
+    return _bilinear(np.asarray(img), np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64))
 
 
 def edge_candidates(
@@ -88,7 +92,9 @@ def edge_candidates(
     (EdgeCandidates, F_h, F_v) — the derivative arrays are returned for the later stages.
     """
     fh, fv = prewitt(block)
-    mag = cv2.magnitude(fh, fv)  # eq. 7
+    mag = fh * fh  # eq. 7, in float32; not cv2.magnitude: repeated calls alternate between two results
+    mag += fv * fv  # 1 ULP apart on ~10 % of the pixels (buffer alignment), so the edges differed between runs
+    np.sqrt(mag, out=mag)
     sub = mag[::2, ::2].ravel()  # the percentile on a 2× sub-grid: same value, a quarter of the work
     p995 = float(np.partition(sub, int(0.995 * (sub.size - 1)))[int(0.995 * (sub.size - 1))])
     t = max(frac * p995, noise_k * np.sqrt(6.0) * noise_dn)
@@ -96,13 +102,15 @@ def edge_candidates(
     nz = cv2.findNonZero(above)  # row-major like np.nonzero, a fraction of its time
     nz = np.zeros((0, 2), dtype=np.intp) if nz is None else nz.reshape(-1, 2).astype(np.intp)
     u, v = nz[:, 0] + 1, nz[:, 1] + 1
-    m0 = mag[v, u].astype(np.float64)
-    gx = fh[v, u] / m0
-    gy = fv[v, u] / m0
+    i = v * mag.shape[1] + u  # flat indices: the derivative arrays are contiguous, one gather each
+    m0 = mag.ravel().take(i).astype(np.float64)
+    h_i, v_i = fh.ravel().take(i), fv.ravel().take(i)
+    gx = h_i / m0
+    gy = v_i / m0
     fwd = _bilinear(mag, u + gx, v + gy)
     bwd = _bilinear(mag, u - gx, v - gy)
     keep = (m0 >= fwd) & (m0 > bwd)
     u, v, m0 = u[keep], v[keep], m0[keep]
-    theta = np.arctan2(fv[v, u].astype(np.float64), fh[v, u].astype(np.float64))  # eq. 8
+    theta = np.arctan2(v_i[keep].astype(np.float64), h_i[keep].astype(np.float64))  # eq. 8
     uv = np.stack([u + offset_uv[0], v + offset_uv[1]], axis=1).astype(np.float64)
     return EdgeCandidates(uv_px=uv, magnitude=m0, direction_rad=theta, threshold=float(t)), fh, fv

@@ -99,36 +99,43 @@ def remove_pseudo_edges(
     """
     uv = edges.uv_px
     n = uv.shape[0]
-    outward = -np.stack([np.cos(edges.direction_rad), np.sin(edges.direction_rad)], axis=1)
     h, w = image.shape
     ui, vi = uv[:, 0].astype(np.intp), uv[:, 1].astype(np.intp)
 
     border = (ui < border_px) | (vi < border_px) | (ui >= w - border_px) | (vi >= h - border_px)
 
     u0, v0, u1, v1 = seg.bbox  # the band only matters inside the image block
-    mask8 = seg.hull[v0:v1, u0:u1].astype(np.uint8)
+    mask8 = seg.hull[v0:v1, u0:u1].view(np.uint8)
     k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * band_px + 1, 2 * band_px + 1))
     band = cv2.dilate(mask8, k).astype(bool) & ~cv2.erode(mask8, k).astype(bool)
     inside_block = (ui >= u0) & (ui < u1) & (vi >= v0) & (vi < v1)
     off_blob = ~inside_block
     off_blob[inside_block] = ~band[vi[inside_block] - v0, ui[inside_block] - u0]
 
+    # the per-point tests below only on the candidates still in play (most candidates of a large,
+    # textured body are interior texture, already off the band): the same masks and counts
+    live = np.flatnonzero(~border & ~off_blob)
+    uv_l = uv[live]
+    outward = -np.stack([np.cos(edges.direction_rad[live]), np.sin(edges.direction_rad[live])], axis=1)
     sun_px = None
     sun_side = np.zeros(n, dtype=bool)
     if sun_dir_cam is not None:
-        s_img = sun_direction_px(camera, uv, sun_dir_cam) if n else np.zeros((0, 2))
-        sun_side = np.einsum("ij,ij->i", outward, s_img) <= cos_min  # eq. 11 with a margin
+        s_img = sun_direction_px(camera, uv_l, sun_dir_cam) if live.size else np.zeros((0, 2))
+        sun_side[live] = np.einsum("ij,ij->i", outward, s_img) <= cos_min  # eq. 11 with a margin
         sun_px = sun_direction_px(camera, seg.blob_centroid_px[None], sun_dir_cam)[0]
-
-    outside = bilinear(image, uv[:, 0] + probe_px * outward[:, 0], uv[:, 1] + probe_px * outward[:, 1])
-    inside = bilinear(image, uv[:, 0] - probe_px * outward[:, 0], uv[:, 1] - probe_px * outward[:, 1])
-    texture = (outside >= seg.threshold_dn) | (inside < seg.threshold_dn)
+    lit = live[~sun_side[live]]
+    out_l = outward[~sun_side[live]]
+    uv_l = uv[lit]
+    outside = bilinear(image, uv_l[:, 0] + probe_px * out_l[:, 0], uv_l[:, 1] + probe_px * out_l[:, 1])
+    inside = bilinear(image, uv_l[:, 0] - probe_px * out_l[:, 0], uv_l[:, 1] - probe_px * out_l[:, 1])
+    texture = np.zeros(n, dtype=bool)
+    texture[lit] = (outside >= seg.threshold_dn) | (inside < seg.threshold_dn)
 
     removed = border | off_blob | sun_side | texture
     counts = {
         "border": int(border.sum()),
         "off_blob": int((off_blob & ~border).sum()),
-        "sun_side": int((sun_side & ~border & ~off_blob).sum()),
-        "texture": int((texture & ~border & ~off_blob & ~sun_side).sum()),
+        "sun_side": int(sun_side.sum()),
+        "texture": int(texture.sum()),
     }
     return PseudoEdgeRemoval(kept=~removed, removed=removed, sun_dir_px=sun_px, reason_counts=counts)

@@ -69,14 +69,36 @@ def _upsample(small: NDArray[np.uint8], scale: int, shape: tuple[int, int], box:
     slices of ``small``) to the full image; only the box is resized (edge rows/cols stay False)."""
     if scale == 1:
         return small.astype(bool)
-    out = np.zeros(shape, dtype=bool)
+    out = np.zeros(shape, dtype=np.uint8)
     ys, xs = box
     part = small[ys, xs]
     y0, x0 = ys.start * scale, xs.start * scale
     out[y0:y0 + part.shape[0] * scale, x0:x0 + part.shape[1] * scale] = cv2.resize(
-        part, (part.shape[1] * scale, part.shape[0] * scale), interpolation=cv2.INTER_NEAREST
-    ).astype(bool)
-    return out
+        part, (part.shape[1] * scale, part.shape[0] * scale), interpolation=cv2.INTER_NEAREST)
+    return out.view(bool)  # the mask holds 0 and 1 only
+
+
+def _components(binary: NDArray[np.uint8]) -> tuple[NDArray[np.int32], tuple[int, int], NDArray[np.int32], F64]:
+    """``cv2.connectedComponentsWithStats(binary, connectivity=8)`` on the bounding box of the set pixels
+    grown by 1 px (its origin rounded down to even rows and columns, so that OpenCV's 2×2-block scan
+    numbers the blobs in the same order as on the whole array).
+
+    Returns the labels of that box, its origin (row, column), and the blobs' stats and centroids in
+    whole-array coordinates, the same numbers as on the whole array (centroids from the exact integer
+    coordinate sums); row 0, the background, describes the box only.
+    """
+    x, y, bw, bh = cv2.boundingRect(binary)
+    if bw == 0:
+        _, labels, stats, centroids = cv2.connectedComponentsWithStats(binary, connectivity=8)
+        return labels, (0, 0), stats, centroids
+    x0, y0 = max(x - 1, 0), max(y - 1, 0)
+    x0, y0 = x0 - x0 % 2, y0 - y0 % 2
+    _, labels, stats, centroids = cv2.connectedComponentsWithStats(binary[y0:y + bh + 1, x0:x + bw + 1], connectivity=8)
+    stats[1:, cv2.CC_STAT_LEFT] += x0
+    stats[1:, cv2.CC_STAT_TOP] += y0
+    area = stats[:, cv2.CC_STAT_AREA, None].astype(np.float64)
+    centroids = (np.rint(centroids * area) + area * np.array([x0, y0])) / area  # integer sums over the whole array / area
+    return labels, (y0, x0), stats, centroids
 
 
 def _fill_holes(blob: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -87,12 +109,21 @@ def _fill_holes(blob: NDArray[np.bool_]) -> NDArray[np.bool_]:
     return framed[1:-1, 1:-1] != 2
 
 
+def _quantum(image: NDArray, scale: int) -> float | None:
+    """The step 1/scale² of the area-averaged copy of an integer image when its values are exactly the
+    block sums over scale² (a power of two, at most 16² for 16-bit data so that float32 sums are exact,
+    the image an exact multiple of the block), else None."""
+    exact = scale == 1 or (scale & (scale - 1) == 0 and scale <= 16 and image.dtype.itemsize <= 2
+                           and image.shape[0] % scale == 0 and image.shape[1] % scale == 0)
+    return 1.0 / scale**2 if image.dtype.kind in "ui" and exact else None
+
+
 def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | None = None) -> Segmentation | Failure:
     """Segment the target body.
 
     Parameters
     ----------
-    image : ndarray (H, W) float64, DN
+    image : ndarray (H, W), DN (float, or the integer input: then the statistics count its exact levels)
     config : ExtractionConfig
         Uses ``threshold_dn``, ``threshold_k``, ``threshold_frac``, ``opening_px``, ``min_area_px``,
         ``block_margin_px``, ``expected_weight``.
@@ -107,10 +138,11 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     h, w = image.shape
     scale = config.segmentation_scale or max(1, min(h, w) // 512)
     if scale > 1:  # area-average down: stars and hot pixels fade, the body keeps its shape
-        small = cv2.resize(image.astype(np.float32), (w // scale, h // scale), interpolation=cv2.INTER_AREA)
+        single = cv2.add(image, 0.0, dtype=cv2.CV_32F) if image.dtype.kind in "ui" else np.asarray(image, dtype=np.float32)
+        small = cv2.resize(single, (w // scale, h // scale), interpolation=cv2.INTER_AREA)
     else:
-        small = image
-    bg, sigma_small, bright = background_stats(small)
+        small = np.asarray(image, dtype=np.float64)
+    bg, sigma_small, bright = background_stats(small, quantum=_quantum(image, scale))
     sigma = sigma_small * scale  # white noise averaged over scale² pixels
     if config.threshold_dn is not None:
         tau = tau_small = float(config.threshold_dn)
@@ -125,7 +157,7 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     side = max(1, int(np.ceil(config.opening_px / scale)))
     kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (side, side))
     opened = cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel)  # eq. 4: (A ⊖ S) ⊕ S
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(opened, connectivity=8)
+    labels, (ly, lx), stats, centroids = _components(opened)
     areas = stats[1:, cv2.CC_STAT_AREA] * scale**2
     centroids = (centroids + 0.5) * scale - 0.5  # low-res pixel centres → full-res (u, v)
     good = np.flatnonzero(areas >= config.min_area_px) + 1
@@ -154,12 +186,12 @@ def segment(image: F64, config: ExtractionConfig, *, expected: ExpectedBody | No
     sx, sy, sbw, sbh = (int(v) for v in stats[chosen, :4])
     ys = slice(max(sy - 1, 0), sy + sbh + 1)
     xs = slice(max(sx - 1, 0), sx + sbw + 1)
-    mask_small = np.zeros(labels.shape, dtype=np.uint8)
-    mask_small[ys, xs] = _fill_holes(labels[ys, xs] == chosen)
+    mask_small = np.zeros(small.shape, dtype=np.uint8)
+    mask_small[ys, xs] = _fill_holes(labels[ys.start - ly:ys.stop - ly, xs.start - lx:xs.stop - lx] == chosen)
     contours, _ = cv2.findContours(mask_small, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     hull_small = np.zeros_like(mask_small)
     cv2.fillConvexPoly(hull_small, cv2.convexHull(np.vstack(contours)), 1)
-    box = (slice(ys.start, min(ys.stop, labels.shape[0])), slice(xs.start, min(xs.stop, labels.shape[1])))
+    box = (slice(ys.start, min(ys.stop, small.shape[0])), slice(xs.start, min(xs.stop, small.shape[1])))
     mask = _upsample(mask_small, scale, (h, w), box)
     hull = _upsample(hull_small, scale, (h, w), box)
     return Segmentation(
