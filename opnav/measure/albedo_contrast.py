@@ -11,8 +11,11 @@ not show it (``docs/results/photometric.md``, "Albedo patterns at the limb").
 
 What the image does show is the contrast itself: with the law and a position, each lit-disk pixel's radiance
 factor f(μ₀, μ, α) is known, and the pixel values over A·f — A the disk's albedo scale, the median ratio —
-scatter by the relative albedo contrast (eq. C1: c = 1.4826·MAD(y / (A f) − 1), on a 3×3 box average so that
-the image noise adds little).  ``opnav.measure.pipeline.corrected_noise_model`` turns c into consider terms of
+scatter by the relative albedo contrast.  Only the pattern at the scales a strip reads moves the limb (a pattern
+much larger than the strip tilts the whole profile alike: the independent renderer's ±30 % large-scale Mars
+pattern leaves 0.006 px), so c is taken after the pattern's local mean over a box of twice the strip length
+2√(6R) px is removed (eq. C1: c = 1.4826·MAD(q − ⟨q⟩_box), q = y / (A f) − 1, on a 3×3 box average so that the
+image noise adds little).  ``opnav.measure.pipeline.corrected_noise_model`` turns c into consider terms of
 the mean and first-harmonic limb offsets.
 """
 
@@ -64,13 +67,19 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
         if not sky.any():
             return None
         background_dn = float(np.median(block[vv.ravel()[sky], uu.ravel()[sky]]))
-    y = block[vv.ravel()[use], uu.ravel()[use]] - background_dn
-    ratio = y / f[use]
-    scale = float(np.median(ratio))
+    ratio = np.full(use.size, np.nan)
+    ratio[use] = (block[vv.ravel()[use], uu.ravel()[use]] - background_dn) / f[use]
+    scale = float(np.median(ratio[use]))
     if not scale > 0:
         return None
-    rel = ratio / scale - 1.0
-    return float(1.4826 * np.median(np.abs(rel - np.median(rel))))
+    # the pattern at the scales an operator's strip reads: its mean over a box of twice the strip's √(6R) px removed
+    inside = use.reshape(vv.shape).astype(np.float64)
+    rel = np.where(inside > 0, ratio.reshape(vv.shape) / scale - 1.0, 0.0)
+    k = max(3, int(round(2.0 * np.sqrt(6.0 * max(radius_px, 1.0)) / step)) | 1)
+    local = cv2.blur(rel, (k, k), borderType=cv2.BORDER_CONSTANT) / np.maximum(
+        cv2.blur(inside, (k, k), borderType=cv2.BORDER_CONSTANT), 1e-12)
+    high = (rel - local)[inside > 0]
+    return float(1.4826 * np.median(np.abs(high - np.median(high))))
 
 
 __all__ = ["albedo_contrast"]
