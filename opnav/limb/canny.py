@@ -38,7 +38,7 @@ def extract_canny(img: F64, camera: Camera, config: ExtractionConfig, body: Body
     ``noise_dn`` is the background σ (at least the rounding noise 1/√12 DN when ``integer_dn``: a zero-floor
     or flat quantised sky has a MAD of 0)."""
     t0 = time.perf_counter()
-    bg, sigma, bright = background_stats(img)
+    bg, sigma, bright = background_stats(img, quantum=1.0 if integer_dn else None)  # integer DN: exact level counts
     noise = max(sigma, 1.0 / np.sqrt(12.0)) if integer_dn else sigma
     if bright - bg <= config.threshold_k * sigma:
         return ExtractionResult.failed("canny", Failure(

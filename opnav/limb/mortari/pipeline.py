@@ -232,7 +232,7 @@ def mortari_stages(
         return MortariStopped(failure, stages, timings)
 
     t0 = time.perf_counter()
-    bg, sigma, bright = background_stats(img)
+    bg, sigma, bright = background_stats(img, quantum=1.0 if integer_dn else None)  # integer DN: exact level counts
     noise = max(sigma, 1.0 / np.sqrt(12.0)) if integer_dn else sigma
     stages["noise_dn"] = noise
     contrast = bright - bg
