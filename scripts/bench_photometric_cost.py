@@ -5,7 +5,9 @@
 
 For each method, interleaved over repeats × frames (so that machine load hits every variant alike): the
 process CPU time of ``photometric_extract`` with the correction off, with the dataset's law given, and with
-the law estimated from the image; medians over frames × repeats, and the ratio to the extraction alone.  The
+the law estimated from the image — each with the PSF solved on the frame and with the sequence's PSF solved once
+(``replay.stages.calibrate_psf``, what replay does; its one-time cost is printed apart); medians over
+frames × repeats, and the ratio to the extraction alone.  The
 "stages" columns split the law-given run by the times ``ExtractionResult.timings_ms`` records (wall ms).
 CPU time is less sensitive than wall time to other jobs; the load average is printed with the table.
 """
@@ -22,7 +24,8 @@ from opnav.mcap_format import DatasetReader
 from opnav.mcap_format.body_photometry import law_from_metadata
 from opnav.measure.pipeline import Photometry, photometric_extract
 from opnav.limb import ExtractionConfig
-from replay.stages import dataset_body
+from replay.replay_cmd import ReplayOptions
+from replay.stages import calibrate_psf, dataset_body
 
 STAGES = ("photometric", "photometric_sigma", "law_fit")
 
@@ -37,15 +40,23 @@ def main() -> None:
     frames = [f for f in reader if hasattr(f, "image")]
     body = dataset_body(reader.info)
     law = law_from_metadata(reader.info.extra, source="dataset metadata")
-    variants = {"off": Photometry(enabled=False), "law given": Photometry(law=law), "law estimated": Photometry()}
-    cpu = {(m, v): [] for m in a.methods for v in variants}
+    variants = {m: {"off": Photometry(enabled=False), "law given": Photometry(law=law), "law estimated": Photometry()}
+                for m in a.methods}
+    calibration_ms = {}
+    for m in a.methods:  # replay's sequence PSF, once per method (law as replay takes it: the dataset's)
+        c = time.process_time()
+        psf = calibrate_psf(iter(frames), reader.info, ReplayOptions(method=m))
+        calibration_ms[m] = 1e3 * (time.process_time() - c)
+        variants[m]["law given, sequence PSF"] = Photometry(law=law, solved_psf_px=psf.sigma_px)
+        variants[m]["law estimated, sequence PSF"] = Photometry(solved_psf_px=psf.sigma_px)
+    cpu = {(m, v): [] for m in a.methods for v in variants[m]}
     stage = {(m, s): [] for m in a.methods for s in STAGES}
     load0 = os.getloadavg()[0]
     for rep in range(a.repeats + 1):  # the first pass warms the caches and is not counted
         for f in frames:
             for m in a.methods:
                 config = ExtractionConfig(method=m)
-                for v, photometry in variants.items():
+                for v, photometry in variants[m].items():
                     c = time.process_time()
                     fe = photometric_extract(f.image, f.camera, config, body=body, R_cam_from_body=f.R_cam_from_body,
                                              sun_dir_cam=f.sun_dir_cam, photometry=photometry)
@@ -55,14 +66,15 @@ def main() -> None:
                             for s in STAGES:
                                 stage[m, s].append(fe.extraction.timings_ms.get(s, 0.0))
     print(f"{len(frames)} frames of {a.dataset} × {a.repeats} repeats; load average {load0:.1f} → {os.getloadavg()[0]:.1f}\n")
-    print("| method | extraction alone, CPU ms | law given, CPU ms (×) | law estimated, CPU ms (×) | "
-          "law given: correction / consider terms, wall ms |")
-    print("|---|---|---|---|---|")
+    print("| method | extraction alone, CPU ms | law given, CPU ms (×) | law given, sequence PSF (×) | law estimated (×) | "
+          "law estimated, sequence PSF (×) | law given: correction / consider terms, wall ms | sequence PSF once, CPU ms |")
+    print("|---|---|---|---|---|---|---|---|")
     for m in a.methods:
         base = np.median(cpu[m, "off"])
-        given, est = np.median(cpu[m, "law given"]), np.median(cpu[m, "law estimated"])
-        print(f"| {m} | {base:.1f} | {given:.1f} ({given / base:.2f}×) | {est:.1f} ({est / base:.2f}×) | "
-              f"{np.median(stage[m, 'photometric']):.1f} / {np.median(stage[m, 'photometric_sigma']):.1f} |")
+        cells = " | ".join(f"{np.median(cpu[m, v]):.1f} ({np.median(cpu[m, v]) / base:.2f}×)" for v in
+                           ("law given", "law given, sequence PSF", "law estimated", "law estimated, sequence PSF"))
+        print(f"| {m} | {base:.1f} | {cells} | {np.median(stage[m, 'photometric']):.1f} / "
+              f"{np.median(stage[m, 'photometric_sigma']):.1f} | {calibration_ms[m]:.0f} |")
 
 
 if __name__ == "__main__":

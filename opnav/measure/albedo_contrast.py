@@ -14,8 +14,8 @@ factor f(μ₀, μ, α) is known, and the pixel values over A·f — A the disk'
 scatter by the relative albedo contrast.  Only the pattern at the scales a strip reads moves the limb (a pattern
 much larger than the strip tilts the whole profile alike: the independent renderer's ±30 % large-scale Mars
 pattern leaves 0.006 px), so c is taken after the pattern's local mean over a box of twice the strip length
-2√(6R) px is removed (eq. C1: c = 1.4826·MAD(q − ⟨q⟩_box), q = y / (A f) − 1, on a 3×3 box average so that the
-image noise adds little).  ``opnav.measure.pipeline.corrected_noise_model`` turns c into consider terms of
+2√(6R) px is removed (eq. C1: c = 1.4826·MAD(q − ⟨q⟩_box), q = y / (A f) − 1, on a 3×3 box average), less
+the image noise left in that average, measured from each pixel less its 3×3 mean (eq. C1').  ``opnav.measure.pipeline.corrected_noise_model`` turns c into consider terms of
 the mean and first-harmonic limb offsets.
 """
 
@@ -49,7 +49,8 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
     centre_px : (2,), optional — the limb's centre (needed when ``background_dn`` is None).
     """
     u0, v0, u1, v1 = bbox
-    block = cv2.blur(np.asarray(image, dtype=np.float64)[v0:v1, u0:u1], (3, 3), borderType=cv2.BORDER_REPLICATE)
+    raw = np.asarray(image, dtype=np.float64)[v0:v1, u0:u1]
+    block = cv2.blur(raw, (3, 3), borderType=cv2.BORDER_REPLICATE)
     step = max(1, int(np.sqrt(max(block.size, 1) / (4 * MAX_PIXELS))))
     vv, uu = np.mgrid[0:block.shape[0]:step, 0:block.shape[1]:step]
     uv = np.column_stack([uu.ravel() + u0, vv.ravel() + v0]).astype(np.float64)
@@ -79,7 +80,13 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
     local = cv2.blur(rel, (k, k), borderType=cv2.BORDER_CONSTANT) / np.maximum(
         cv2.blur(inside, (k, k), borderType=cv2.BORDER_CONSTANT), 1e-12)
     high = (rel - local)[inside > 0]
-    return float(1.4826 * np.median(np.abs(high - np.median(high))))
+    c = 1.4826 * float(np.median(np.abs(high - np.median(high))))
+    # the image noise left in the 3×3 average: a pixel less its 3×3 mean has 8/9 of its white-noise variance, and
+    # the PSF leaves the pattern little at that scale (eq. C1')
+    g = vv.ravel()[use], uu.ravel()[use]
+    hf = (raw[g] - block[g]) / (scale * f[use])
+    noise = 1.4826 * float(np.median(np.abs(hf - np.median(hf)))) * np.sqrt(9.0 / 8.0) / 3.0
+    return float(np.sqrt(max(c * c - noise * noise, 0.0)))
 
 
 __all__ = ["albedo_contrast"]
