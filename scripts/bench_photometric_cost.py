@@ -43,7 +43,9 @@ def main() -> None:
     variants = {m: {"off": Photometry(enabled=False), "law given": Photometry(law=law), "law estimated": Photometry()}
                 for m in a.methods}
     calibration_ms = {}
-    for m in a.methods:  # replay's sequence PSF, once per method (law as replay takes it: the dataset's)
+    for m in a.methods:  # replay's sequence PSF, once per method (law as replay takes it: the dataset's), warm
+        photometric_extract(frames[0].image, frames[0].camera, ExtractionConfig(method=m), body=body,
+                            R_cam_from_body=frames[0].R_cam_from_body, sun_dir_cam=frames[0].sun_dir_cam, photometry=Photometry())
         c = time.process_time()
         psf = calibrate_psf(iter(frames), reader.info, ReplayOptions(method=m))
         calibration_ms[m] = 1e3 * (time.process_time() - c)

@@ -49,9 +49,9 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
     centre_px : (2,), optional — the limb's centre (needed when ``background_dn`` is None).
     """
     u0, v0, u1, v1 = bbox
-    raw = np.asarray(image, dtype=np.float64)[v0:v1, u0:u1]
+    raw = np.asarray(image)[v0:v1, u0:u1].astype(np.float64)
     block = cv2.blur(raw, (3, 3), borderType=cv2.BORDER_REPLICATE)
-    step = max(1, int(np.sqrt(max(block.size, 1) / (4 * MAX_PIXELS))))
+    step = max(1, int(np.sqrt(max(block.size, 1) / MAX_PIXELS)))  # ≈ MAX_PIXELS samples of the block
     vv, uu = np.mgrid[0:block.shape[0]:step, 0:block.shape[1]:step]
     uv = np.column_stack([uu.ravel() + u0, vv.ravel() + v0]).astype(np.float64)
     mu0, mu, alpha, hit = disk_geometry(camera, uv, np.asarray(shape_matrix, dtype=np.float64),

@@ -49,7 +49,7 @@ SCATTER_CORRELATION = 0.95
 is spatially correlated (texture), the white part is the image noise's."""
 SCATTER_LENGTH_PX = (2.0, 60.0)
 """Bounds of the scatter's measured correlation length, px of arc."""
-ALBEDO_OFFSET_GAIN = (0.97, 0.96)
+ALBEDO_OFFSET_GAIN = (0.95, 0.94)
 """(g₀, g₁) px per unit relative albedo contrast at an apparent radius of :data:`ALBEDO_REFERENCE_RADIUS_PX`: the
 scale of the mean and first-harmonic (each component) limb offsets an albedo pattern leaves on the corrected limb
 (eq. C2), fitted with :data:`ALBEDO_RADIUS_EXPONENT` to 104 textured frames of this project's renderer (radius
@@ -57,8 +57,8 @@ scale of the mean and first-harmonic (each component) limb offsets an albedo pat
 (ν = 4: a few frames' offsets are 3–5 times the rest, which a Gaussian σ would be stretched to cover;
 ``scripts/calibrate_offset_model.py --albedo``; never the independent renderer)."""
 ALBEDO_REFERENCE_RADIUS_PX = 100.0
-ALBEDO_RADIUS_EXPONENT = 0.13
-"""σ ∝ R^(−0.13): nearly flat once the contrast is taken at the strip's scale (fitted 0.127 for the mean, 0.135 for
+ALBEDO_RADIUS_EXPONENT = 0.14
+"""σ ∝ R^(−0.14): nearly flat once the contrast is taken at the strip's scale (fitted 0.140 for the mean, 0.151 for
 the harmonic)."""
 PSF_RELATIVE_SIGMA = 0.03
 """1σ relative error of the PSF σ solved by ``opnav.limb.offset_model.estimate_psf`` (consider term)."""
