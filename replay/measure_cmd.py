@@ -274,6 +274,7 @@ def truth_fields(row) -> dict:
 def run_dataset_frame(args: argparse.Namespace) -> int:
     """``opnav measure DATASET.mcap --frame N``: replay's extraction and measurement of one frame, scored against its truth."""
     from replay.harness import score_frame
+    from opnav.mcap_format import DatasetReader
     from replay.replay_cmd import ReplayOptions, dataset_psf
     from replay.stages import build_pipeline
 
@@ -287,7 +288,7 @@ def run_dataset_frame(args: argparse.Namespace) -> int:
     try:
         info, frame = _dataset_frame(args.image, args.frame)
         options = ReplayOptions(method=args.method, photometric=not args.no_photometric, reflectance=args.reflectance or "dataset")
-        pipeline, _ = build_pipeline(info, options, psf=dataset_psf(args.image, info, options))
+        pipeline, _ = build_pipeline(info, options, psf=dataset_psf(DatasetReader(args.image), options))
     except ValueError as exc:
         return _error(str(exc))
     extraction = pipeline.extract(frame)

@@ -239,7 +239,7 @@ def _replay_into(
     except DatasetError as exc:
         metrics = write_failure_report(report_dir, title=str(dataset), error=str(exc), options=options.as_dict())
         return ReplayOutcome(None, metrics, report_dir, "", str(exc))
-    pipeline, body = build_pipeline(reader.info, options, psf=dataset_psf(dataset, reader.info, options))
+    pipeline, body = build_pipeline(reader.info, options, psf=dataset_psf(reader, options))
     rec = rerun_log.new_recording(
         "opnav_replay", recording_id=f"{dataset.stem}-{options.method}-{options.measurement}", live=spawn or serve_web
     )
@@ -291,15 +291,15 @@ def _replay_into(
     return ReplayOutcome(result, metrics, report_dir, where)
 
 
-def dataset_psf(dataset: Path, info, options: ReplayOptions):
-    """:func:`replay.stages.calibrate_psf` on the first frames of ``dataset`` (read with a reader of its own),
-    or None with ``psf_per_frame``."""
+def dataset_psf(reader: DatasetReader, options: ReplayOptions):
+    """:func:`replay.stages.calibrate_psf` on the first frames of ``reader``'s dataset (an iteration of its own,
+    before the replay's), or None with ``psf_per_frame``."""
     if options.psf_per_frame:
         return None
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the replay's own reader reports damage, once
+        warnings.simplefilter("ignore")  # the replay's own pass reports the damage, once
         try:
-            return calibrate_psf(iter(DatasetReader(dataset)), info, options)
+            return calibrate_psf(iter(reader), reader.info, options)
         except DatasetError:  # the replay's own pass meets the same damage and reports it
             return None
 

@@ -112,7 +112,7 @@ def replay_once(path: Path, method: str, *, log: bool, rrd: Path, workers: Worke
         reader = DatasetReader(path)
         t0, c0, k0 = time.perf_counter(), time.process_time(), children_cpu_s()
         options = ReplayOptions(method=method, psf_per_frame=psf_per_frame)
-        pipeline, body = build_pipeline(reader.info, options, psf=dataset_psf(path, reader.info, options))
+        pipeline, body = build_pipeline(reader.info, options, psf=dataset_psf(reader, options))
         logger = None
         if log:
             rec = rerun_log.new_recording("bench_replay")

@@ -23,6 +23,7 @@ have none) and a damaged or missing record refuses the file naming it.
 from __future__ import annotations
 
 import struct
+import os
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -127,6 +128,7 @@ class DatasetReader:
         self.ignored_topics: dict[str, int] = {}
         self._index_times: dict[int, int] = {}
         self.truth_flags: list[SkippedFrame] = []
+        self._layout: tuple[tuple[int, int, int], lay.Layout] | None = None
 
     # ------------------------------------------------------------------ iteration
     def __iter__(self) -> Iterator[Frame]:
@@ -138,7 +140,7 @@ class DatasetReader:
         if self._summary_problem:
             warnings.warn(f"{self.path}: {self._summary_problem}; reading without it", DatasetWarning, stacklevel=2)
         with open(self.path, "rb") as f, lay.open_file(f) as mm:
-            layout = lay.survey(mm, self._summary)
+            layout = self._survey(f, mm)
             self._note_topics(layout)
             lost: dict[int, str] = {}
             unknown_extent = False
@@ -152,6 +154,15 @@ class DatasetReader:
                     self.skipped.append(SkippedFrame(None, None, "", f"{self.path}: {d.reason}"))
             yield from self._exposures(mm, layout, lost, tail)
         self._reconcile(unknown_extent)
+
+    def _survey(self, f, mm: Any) -> lay.Layout:
+        """The data section's layout (``lay.survey``), kept for the next iteration while the file's size,
+        modification time and inode are the same (replay reads the first frames once more for its PSF)."""
+        st = os.fstat(f.fileno())
+        key = (st.st_size, st.st_mtime_ns, st.st_ino)
+        if self._layout is None or self._layout[0] != key:
+            self._layout = (key, lay.survey(mm, self._summary))
+        return self._layout[1]
 
     def _note_topics(self, layout: lay.Layout) -> None:
         for cid, n in layout.message_counts.items():

@@ -161,3 +161,28 @@ def test_damaged_summary_schema_is_not_used(tmp_path, base):
     assert len(out) == len(base.frames) and "fails its CRC" in reader.summary()["summary_problem"]
     (footer_crc,) = struct.unpack_from("<I", data, len(data) - 8 - 4)
     assert footer_crc != 0
+
+
+def test_a_second_iteration_reuses_the_survey_until_the_file_changes(tmp_path, base, monkeypatch):
+    """Replay reads the first frames once for its PSF, then the whole file: the layout is surveyed once while the
+    file is the same, and again (with the new damage) once it changed; a partial first pass changes nothing."""
+    from opnav.mcap_format import layout as lay
+
+    chunks = _chunks(base)
+    path = _write(tmp_path, base, ("reverse_chunks",))
+    calls = []
+    real = lay.survey
+    monkeypatch.setattr(lay, "survey", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = DatasetReader(path)
+        first = iter(reader)
+        head = [next(first), next(first)]
+        del first
+        frames = list(reader)
+        assert len(calls) == 1
+        assert [f.index for f in head] == [0, 1] and [f.index for f in frames] == [f.index for f in base.frames]
+        assert reader.summary()["frames_read"] == len(base.frames) and reader.summary()["frames_skipped"] == 0
+        path.write_bytes(fc.apply(base, ("delete", chunks[-1])))
+        frames = list(reader)
+    assert len(calls) == 2 and [f.index for f in frames] == [0, 1, 2, 3, 4]
