@@ -25,10 +25,8 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import pstats
 import sys
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -37,8 +35,8 @@ from opnav.bodies import body_from_radii
 from opnav.limb import extract, ExtractionConfig, METHODS
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.limb.du.zernike import blur_tables
+from profile_table import print_profile_table
 
-ROOT = Path(__file__).resolve().parents[1]
 STAGES = ("validate", "segmentation", "edges", "pseudo_edges", "subpixel", "fit", "measure")
 
 
@@ -103,26 +101,14 @@ def dataset_cases(path):
         yield f"frame {i}", np.asarray(f.image), f.camera, kw
 
 
-def _short_path(file: str) -> str:
-    """A profiled file relative to the repository or to site-packages."""
-    path = Path(file).resolve()
-    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else file.split("site-packages/")[-1]
-
-
 def print_profile(cases, method, repeats, top=15):
     """cProfile of ``extract`` with ``method`` over ``cases``: the ``top`` functions by own time, per frame."""
     profile = cProfile.Profile()
     for label, img, camera, kw in cases * repeats:
         profile.runcall(extract, img, camera, ExtractionConfig(method=method), **kw)
-    stats = pstats.Stats(profile).stats  # {(file, line, name): (primitive calls, calls, tottime, cumtime, callers)}
     n = len(cases) * repeats
-    rows = sorted(stats.items(), key=lambda kv: -kv[1][2])[:top]
     print(f"\ncProfile of `{method}`, {n} calls: top {top} functions by own time (ms per frame; profiler overhead included)\n")
-    print("| function | calls per frame | own (ms) | cumulative (ms) |")
-    print("|---|---|---|---|")
-    for (file, line, name), (_, calls, tottime, cumtime, _) in rows:
-        where = f"{_short_path(file)}:{line}({name})" if line else name
-        print(f"| `{where}` | {calls / n:.1f} | {1e3 * tottime / n:.2f} | {1e3 * cumtime / n:.2f} |")
+    print_profile_table(profile, n, top=top)
 
 
 def main(argv=None) -> int:

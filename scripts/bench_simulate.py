@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import cProfile
 import os
-import pstats
 import statistics
 import subprocess
 import sys
@@ -67,6 +66,7 @@ from opnav.sim.scenario import load_scenario
 from opnav.sim.sensor import SensorConfig, apply_sensor
 from opnav.sim.simulator import dataset_info, plan_simulation, simulate, simulate_frame
 from opnav.sim.starfield import random_catalog
+from profile_table import print_profile_table
 
 BODY = get_body("moon")
 SURFACE = SurfaceConfig(reflectance="lunar_lambert", albedo=0.12, texture_amplitude=0.15, texture_seed=4)
@@ -249,14 +249,8 @@ def profile_section(repeats: int) -> None:
         render_frame(cam, BODY, R, r, sun, AU_M, surface=SURFACE, optics=OPTICS, sensor=SENSOR,
                      rng=np.random.default_rng(0), stars_dir_cam=dirs, stars_mag=mags)
     prof.disable()
-    stats = pstats.Stats(prof)
-    rows = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:14]
     print(f"### cProfile, full disk, {repeats} frames (CPU clock, own time per frame)\n")
-    print("| function | calls per frame | own CPU ms per frame | cumulative CPU ms per frame |")
-    print("|---|---|---|---|")
-    for (file, line, fn), (_, ncalls, tottime, cumtime, _) in rows:
-        where = f"{Path(file).name}:{line} {fn}" if line else fn
-        print(f"| `{where}` | {ncalls / repeats:.0f} | {1e3 * tottime / repeats:.1f} | {1e3 * cumtime / repeats:.1f} |")
+    print_profile_table(prof, repeats, top=14)
     print()
 
 
