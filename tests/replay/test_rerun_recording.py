@@ -148,8 +148,8 @@ def test_the_photometric_correction_is_logged_per_point_and_as_series(replayed):
         assert np.all(np.isfinite(delta)) and np.all(np.abs(delta) < 1.5) and len(delta) == len(arrows[k].values)
     psf = rrd_column(rrd, "/photometry/psf_sigma_px", "Scalars:scalars")
     assert all(0.3 < float(np.asarray(v.values)[0]) < 3.0 for v in psf.values())
-    contrast = rrd_column(rrd, "/photometry/albedo_contrast", "Scalars:scalars")  # the scenario's texture, 0.15
-    assert contrast and all(0.05 < float(np.asarray(v.values)[0]) < 0.3 for v in contrast.values())
+    contrast = rrd_column(rrd, "/photometry/albedo_contrast", "Scalars:scalars")  # measured per frame (test_albedo_contrast)
+    assert set(contrast) == set(psf) and all(0.0 < float(np.asarray(v.values)[0]) < 0.3 for v in contrast.values())
 
 
 @pytest.mark.parametrize("kind", ["approach", "flyby"])
