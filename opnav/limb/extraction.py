@@ -64,7 +64,7 @@ def _validate(image, camera) -> NDArray | Failure:
     return arr
 
 
-_NATIVE_DTYPE = {"du", "du-poly", "du-gauss"}  # methods that take the image in its own dtype; the others a float64 copy
+_NATIVE_DTYPE = {"du", "du-poly", "du-gauss", "zhang"}  # methods that take the image in its own dtype; the others a float64 copy
 _METHODS = {"du": extract_du, "du-poly": extract_du, "du-gauss": extract_du, "mortari": extract_mortari,
             "zhang": extract_zhang}
 

@@ -61,9 +61,9 @@ def extract_zhang(img: F64, camera, config, *, sun_dir_cam=None, body=None, R_ca
     (``opnav.limb.pseudo_edge``: Sun side, hull band, border) → :func:`subpixel_edges` → MSAC ellipse,
     shape-constrained refit with a body, LOS/position (``opnav.limb.fit.fit_limb``).
 
-    ``img`` is the validated float64 image, :func:`~opnav.limb.extraction.extract`'s own copy: the hot
-    pixels repaired in the body's block are written into it.  ``integer_dn``: the input was integer
-    (noise floor 1/√12 DN).
+    ``img`` is the validated image in its own dtype (segmentation counts an integer image's exact levels); the
+    later stages work on a float64 copy of it, into which the hot pixels repaired in the body's block are
+    written (the caller's image is never touched).  ``integer_dn``: the input was integer (noise floor 1/√12 DN).
     Returns an ``ExtractionResult`` (failures as values, like every method).
     """
     options = config.zhang
@@ -74,6 +74,7 @@ def extract_zhang(img: F64, camera, config, *, sun_dir_cam=None, body=None, R_ca
     timings["segmentation"] = 1e3 * (time.perf_counter() - t0)
     if not seg:
         return ExtractionResult.failed(method, seg, timings)
+    img = img.astype(np.float64)  # our own copy: the repaired hot pixels go into it
     noise = max(seg.noise_dn, 1.0 / np.sqrt(12.0)) if integer_dn else seg.noise_dn
     if not noise > 0:
         return ExtractionResult.failed(method, Failure(
@@ -97,7 +98,7 @@ def extract_zhang(img: F64, camera, config, *, sun_dir_cam=None, body=None, R_ca
                            threshold=thr)
     timings["edges"] = 1e3 * (time.perf_counter() - t0)
     t0 = time.perf_counter()
-    full = img  # extract's own float64 copy: the repaired block goes into it, no second full-image copy
+    full = img  # the float64 copy: the repaired block goes into it, no second full-image copy
     full[v0:v1, u0:u1][repaired] = block[repaired]
     pseudo = remove_pseudo_edges(
         full, camera, seg, edges, sun_dir_cam=sun_dir_cam, cos_min=config.sun_cos_min, probe_px=config.dark_probe_px,
