@@ -5,7 +5,10 @@
     →  reflectance law: given (dataset metadata or the command line), or estimated from the lit disk
        (``opnav.measure.reflectance_fit``)
     →  fast limb-offset model and refit (``opnav.limb.offset_model.correct``), on by default for every
-       method it covers (``du``, ``du-poly``, ``du-gauss``, ``mortari``, ``zhang``)
+       method it covers (``du``, ``du-poly``, ``du-gauss``, ``mortari``, ``zhang``); the PSF solved on the frame
+       or, in replay, once for the sequence (``Photometry.solved_psf_px``, ``opnav.measure.psf_calibration``)
+    →  the consider σs of the corrected offsets (:func:`offset_uncertainty`) and the lit disk's albedo contrast
+       (``opnav.measure.albedo_contrast``)
     →  horizon / cone measurement with covariance (``opnav.measure.measurement.measure_extraction``).
 """
 
@@ -225,7 +228,9 @@ def corrected_noise_model(extraction: ExtractionResult, *, scatter_gain: float |
     ``scatter_gain`` (default :data:`SCATTER_GAIN`: the fit absorbs the scatter's long-wavelength part
     into the limb's position, where the residuals cannot show it), added to that pattern in quadrature; and that
     scatter's share in the arc's mean and first harmonic (:func:`texture_offset_sigma`) as the persistent offsets
-    the filter's bias states carry from frame to frame.
+    the filter's bias states carry from frame to frame; and where the lit disk's albedo contrast implies larger
+    mean and first-harmonic offsets than that share (:func:`albedo_offset_sigma`, eq. C2), the excess as consider
+    terms of the frame (they are persistent too: ``Measurement.offset_sigma_px`` carries them to the filter).
     """
     own = default_noise_model(extraction.method, corrected=True)
     base = DU_ZERNIKE5_CORRECTED if own is DU_ZERNIKE5_CORRECTED else own
