@@ -273,8 +273,8 @@ def truth_fields(row) -> dict:
 
 def run_dataset_frame(args: argparse.Namespace) -> int:
     """``opnav measure DATASET.mcap --frame N``: replay's extraction and measurement of one frame, scored against its truth."""
-    from replay.harness import score_frame
     from opnav.mcap_format import DatasetReader
+    from replay.harness import score_frame
     from replay.replay_cmd import ReplayOptions, dataset_psf
     from replay.stages import build_pipeline
 

@@ -299,8 +299,8 @@ def calibrate_psf(frames: Iterable[Frame], info: DatasetInfo, options) -> PsfCal
     """The PSF σ replay corrects every frame with (``opnav.measure.psf_calibration``): the per-frame solves of
     the first :data:`CALIBRATION_FRAMES` frames of ``frames`` (the dataset from its start) whose limb the
     correction covered, among the first :data:`CALIBRATION_SCAN`, combined.  None when the correction is off
-    or has no model for the method or body, or no frame gave a solve (each frame then solves its own).  ``opnav measure DATASET --frame N`` calls it the
-    same way, so the two give the same numbers."""
+    or has no model for the method or body, or no frame gave a solve (each frame then solves its own).
+    ``opnav measure DATASET --frame N``, study and Monte Carlo call it the same way, so they give replay's numbers."""
     photometry = replay_photometry(info, options)
     if not photometry.enabled or options.method not in MODEL_METHODS:
         return None

@@ -21,13 +21,13 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import independent_render as ir  # noqa: E402
+import independent_render as ir
 
-from opnav.bodies import body_from_radii  # noqa: E402
-from opnav.limb import ExtractionConfig  # noqa: E402
-from opnav.limb.ellipse_fit import sampson_distance  # noqa: E402
-from opnav.measure.pipeline import Photometry, corrected_noise_model, photometric_extract  # noqa: E402
-from opnav.photometry import ReflectanceLaw  # noqa: E402
+from opnav.bodies import body_from_radii
+from opnav.limb import ExtractionConfig
+from opnav.limb.ellipse_fit import sampson_distance
+from opnav.measure.pipeline import Photometry, corrected_noise_model, photometric_extract
+from opnav.photometry import ReflectanceLaw
 
 CONFIGS = (  # law, contrast, lattice cells (feature ≈ 2.1/cells radii), radius px
     ("lunar_lambert", 0.2, 42, 30.0),

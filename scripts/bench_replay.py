@@ -51,19 +51,19 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the opnav command line sets it (replay/cli.py), before numpy loads
 
-import numpy as np  # noqa: E402
-import pyarrow as pa  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import numpy as np
+import pyarrow as pa
+from numpy.typing import NDArray
 
-from opnav.mcap_format import DatasetReader, write_dataset  # noqa: E402
-from opnav.sim.scenario import parse_scenario  # noqa: E402
-from opnav.sim.simulator import simulate  # noqa: E402
-from replay import rerun_log  # noqa: E402
-from replay.harness import RowSpool, Selection, Workers, analyse, run_replay  # noqa: E402
-from replay.replay_cmd import DEFAULT_WORKERS, ReplayOptions, dataset_psf  # noqa: E402
-from replay.report import write_report  # noqa: E402
-from replay.rerun_columns import DEFAULT_FRAMES  # noqa: E402
-from replay.stages import build_pipeline  # noqa: E402
+from opnav.mcap_format import DatasetReader, write_dataset
+from opnav.sim.scenario import parse_scenario
+from opnav.sim.simulator import simulate
+from replay import rerun_log
+from replay.harness import RowSpool, Selection, Workers, analyse, run_replay
+from replay.replay_cmd import DEFAULT_WORKERS, ReplayOptions, dataset_psf
+from replay.report import write_report
+from replay.rerun_columns import DEFAULT_FRAMES
+from replay.stages import build_pipeline
 
 REPO = Path(__file__).resolve().parent.parent
 SAMPLE_EVERY = 50  # frames between RSS samples in ``memory``
@@ -124,7 +124,7 @@ def replay_once(path: Path, method: str, *, log: bool, rrd: Path, workers: Worke
             rec.disconnect()
         wall, cpu, workers_cpu = time.perf_counter() - t0, time.process_time() - c0, children_cpu_s() - k0
     rows = [r for r in result.rows if r.status != "unreadable"]
-    med = lambda key: float(np.median([r.timings_ms.get(key, 0.0) for r in rows]))  # noqa: E731
+    med = lambda key: float(np.median([r.timings_ms.get(key, 0.0) for r in rows]))
     return {
         "wall": {s: med(s) for s in STAGES},
         "cpu": {s: med(f"cpu.{s}") for s in STAGES},
@@ -189,7 +189,7 @@ def throughput(args: argparse.Namespace) -> None:
                 runs[label].append(replay_once(path, method, log=log, rrd=tmp / f"{method}.rrd", workers=workers,
                                                psf_per_frame=per_frame))
     size = (tmp / "du.rrd").stat().st_size
-    median = lambda label, f: float(np.median([f(r) for r in runs[label]]))  # noqa: E731
+    median = lambda label, f: float(np.median([f(r) for r in runs[label]]))
     base = median(THROUGHPUT_RUNS[1][0], lambda r: r["fps"])
     print("| run | " + " | ".join(f"{s} ms" for s in STAGES) + " | CPU ms: " + " / ".join(STAGES)
           + " | main process CPU ms / frame | worker processes CPU ms / frame | frames/s the CPU allows on 2 cores | frames/s (wall) "

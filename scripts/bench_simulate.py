@@ -46,6 +46,7 @@ from pathlib import Path
 from unittest import mock
 
 import numpy as np
+from profile_table import print_profile_table
 
 from opnav.bodies import get_body
 from opnav.camera import Camera
@@ -66,7 +67,6 @@ from opnav.sim.scenario import load_scenario
 from opnav.sim.sensor import SensorConfig, apply_sensor
 from opnav.sim.simulator import dataset_info, plan_simulation, simulate, simulate_frame
 from opnav.sim.starfield import random_catalog
-from profile_table import print_profile_table
 
 BODY = get_body("moon")
 SURFACE = SurfaceConfig(reflectance="lunar_lambert", albedo=0.12, texture_amplitude=0.15, texture_seed=4)

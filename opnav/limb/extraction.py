@@ -38,8 +38,6 @@ from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExpectedBody, ExtractionConfig
 from opnav.limb.zhang.pipeline import extract_zhang
 
-
-
 _CV_MINMAX_DTYPES = tuple(np.dtype(t) for t in (np.uint8, np.int8, np.uint16, np.int16, np.int32, np.float32, np.float64))
 
 

@@ -22,8 +22,8 @@ have none) and a damaged or missing record refuses the file naming it.
 
 from __future__ import annotations
 
-import struct
 import os
+import struct
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass

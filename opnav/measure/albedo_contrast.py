@@ -76,7 +76,7 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
     # the pattern at the scales an operator's strip reads: its mean over a box of twice the strip's √(6R) px removed
     inside = use.reshape(vv.shape).astype(np.float64)
     rel = np.where(inside > 0, ratio.reshape(vv.shape) / scale - 1.0, 0.0)
-    k = max(3, int(round(2.0 * np.sqrt(6.0 * max(radius_px, 1.0)) / step)) | 1)
+    k = max(3, round(2.0 * np.sqrt(6.0 * max(radius_px, 1.0)) / step) | 1)
     local = cv2.blur(rel, (k, k), borderType=cv2.BORDER_CONSTANT) / np.maximum(
         cv2.blur(inside, (k, k), borderType=cv2.BORDER_CONSTANT), 1e-12)
     high = (rel - local)[inside > 0]

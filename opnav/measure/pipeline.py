@@ -356,7 +356,7 @@ def frame_psf(image: ArrayLike, camera: Camera, config: ExtractionConfig | None 
     image = np.asarray(image, dtype=np.float64)
     raw, law, _, _ = _frame_law(image, camera, config, raw, body, R, sun, photometry)
     sigma = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor)
-    return float(sigma), int(len(raw.limb_points.uv_px))
+    return float(sigma), len(raw.limb_points.uv_px)
 
 
 def _no_correction(config, raw, body, sun, photometry) -> str:

@@ -13,8 +13,8 @@ cut disk — from moving it).  On the simulated Mars flyby (true σ 1.0 px) sing
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

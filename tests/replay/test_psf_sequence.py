@@ -8,7 +8,6 @@ import pytest
 
 from opnav.mcap_format import DatasetReader
 from opnav.measure.psf_calibration import PsfCalibration
-
 from replay.replay_cmd import ReplayOptions, replay_dataset
 from replay.stages import build_pipeline, calibrate_psf
 

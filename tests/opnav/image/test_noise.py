@@ -44,7 +44,7 @@ def test_quantised_background_stats_equal_the_general_path():
         ref = background_stats(img.astype(np.float64))
         assert background_stats(img, quantum=1.0) == ref
         assert background_stats(img.astype(np.float64), quantum=1.0) == ref
-        assert background_stats(img.astype(np.int16) - 150, quantum=1.0) == background_stats((img.astype(np.float64) - 150))
+        assert background_stats(img.astype(np.int16) - 150, quantum=1.0) == background_stats(img.astype(np.float64) - 150)
         means = (img.astype(np.float32) * np.float32(0.25))  # multiples of 1/4 in float32
         assert background_stats(means, quantum=0.25) == background_stats(means)
         # the sub-grid of max_samples applies to both paths alike
