@@ -15,8 +15,8 @@ from pathlib import Path
 from opnav.mcap_format import write_dataset
 from opnav.sim.scenario import load_scenario
 from opnav.sim.simulator import simulate
-
 from replay.replay_cmd import ReplayOptions, replay_dataset, summary_table
+from replay.simulate_cmd import SIMULATE_WORKERS
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
         except (OSError, ValueError) as exc:
             print(f"opnav demo: error: {exc}", file=sys.stderr)
             return 2
-        info, frames = simulate(scenario)
+        info, frames = simulate(scenario, workers=SIMULATE_WORKERS)
         n = write_dataset(dataset, info, frames)
         print(f"simulated {n} frames of {args.scenario} into {dataset} ({time.perf_counter() - t0:.1f} s)")
     else:

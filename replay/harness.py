@@ -40,22 +40,21 @@ never against another output of the same algorithm.
 from __future__ import annotations
 
 import csv
-import ctypes
 import multiprocessing
 import os
-import signal
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
-from multiprocessing.shared_memory import SharedMemory
 from dataclasses import dataclass, field, replace
+from multiprocessing.shared_memory import SharedMemory
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from filter.ekf import FilterStep
 from opnav.failure import Failure
 from opnav.frame import DatasetInfo, Frame
 from opnav.geometry import conic_to_ellipse
@@ -63,8 +62,7 @@ from opnav.limb.result import ExtractionResult
 from opnav.measure.measurement import Measurement
 from opnav.stars.attitude import StarAttitude, attitude_error_rad
 from opnav.stars.detect import StarDetections
-
-from filter.ekf import FilterStep
+from opnav.workers import die_with_parent
 
 F64 = NDArray[np.float64]
 
@@ -508,21 +506,7 @@ _WORKER_PIPELINE: Pipeline | None = None  # set once per worker process by _init
 def _init_worker(pipeline: Pipeline, parent_pid: int) -> None:
     global _WORKER_PIPELINE
     _WORKER_PIPELINE = pipeline
-    _die_with_parent(parent_pid)
-
-
-def _die_with_parent(parent_pid: int) -> None:
-    """Have the kernel kill this worker when the replay dies (Linux ``PR_SET_PDEATHSIG``), so a killed
-    replay leaves no orphan; exit at once if the replay is already gone."""
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command line's clean-up handler, inherited by the fork
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the replay's to handle; it then ends the pool
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-    if os.getppid() != parent_pid:
-        os._exit(1)
+    die_with_parent(parent_pid)
 
 
 def _analyse_in_worker(frame: Frame) -> Analysis:

@@ -18,6 +18,9 @@ from opnav.mcap_format import write_dataset
 from opnav.sim.scenario import ScenarioError, load_scenario, with_overrides
 from opnav.sim.simulator import SimulationError, simulate
 
+SIMULATE_WORKERS = 2
+"""``--workers`` default: the frames of a 2-core machine rendered two at a time (``opnav.sim.simulator.simulate``)."""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", type=Path, help="scenario TOML file (see datasets/*.toml)")
@@ -25,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=None, help="number of frames (overrides time.n_frames)")
     parser.add_argument("--seed", type=int, default=None, help="random seed (overrides the scenario's seed)")
     parser.add_argument("--no-progress", action="store_true", help="do not draw the progress bar")
+    parser.add_argument("--workers", type=int, default=SIMULATE_WORKERS,
+                        help=f"processes that render frames (the same bytes for any number; default {SIMULATE_WORKERS})")
 
 
 def _fail(message: str) -> int:
@@ -35,7 +40,9 @@ def _fail(message: str) -> int:
 def run(args: argparse.Namespace) -> int:
     try:
         scenario = with_overrides(load_scenario(args.scenario), n_frames=args.frames, seed=args.seed)
-        info, frames = simulate(scenario)
+        if args.workers < 0:
+            return _fail(f"--workers must be >= 0, got {args.workers}")
+        info, frames = simulate(scenario, workers=args.workers)
     except (ScenarioError, SimulationError) as exc:
         return _fail(str(exc))
     out = Path(args.output)

@@ -22,7 +22,9 @@ regenerated alone, bit for bit, from (scenario, i).
 
 from __future__ import annotations
 
+import multiprocessing
 import os
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -42,6 +44,7 @@ from opnav.sim.render import PSF_TRUNCATE_SIGMAS, Rendered, render_frame
 from opnav.sim.scenario import Scenario
 from opnav.sim.starfield import draw_stars, random_catalog
 from opnav.sim.trajectory import Trajectory, sample_trajectory
+from opnav.workers import die_with_parent
 
 F64 = NDArray[np.float64]
 
@@ -297,16 +300,46 @@ def card_fields(scenario: Scenario) -> dict[str, str]:
     return fields
 
 
-def simulate(scenario: Scenario) -> tuple[DatasetInfo, Iterator[Frame]]:
+def simulate(scenario: Scenario, *, workers: int = 0) -> tuple[DatasetInfo, Iterator[Frame]]:
     """Dataset metadata and a lazy iterator over the frames of ``scenario``.
 
     The plan (geometry of all frames) is computed and checked here, before returning, so
     geometric errors surface before any file is opened; images are rendered as the iterator
-    is consumed.
+    is consumed.  ``workers`` > 1: rendered by that many forked processes, in order, at most two frames per
+    worker ahead of the consumer (the same bytes: each frame depends on the plan and its index only); where
+    processes cannot be forked, in this one.
     """
     check_memory(scenario)
     plan = plan_simulation(scenario)
+    if workers < 0:
+        raise ValueError(f"workers must be >= 0, got {workers}")
+    if workers > 1 and plan.n_frames > 1 and "fork" in multiprocessing.get_all_start_methods():
+        return dataset_info(scenario), _forked_frames(plan, workers)
     return dataset_info(scenario), (simulate_frame(plan, i) for i in range(plan.n_frames))
+
+
+_PLAN: SimulationPlan | None = None
+"""The plan forked workers render from (set in the parent before the fork, inherited)."""
+
+
+def _render(index: int) -> Frame:
+    return simulate_frame(_PLAN, index)
+
+
+def _forked_frames(plan: SimulationPlan, workers: int) -> Iterator[Frame]:
+    global _PLAN
+    _PLAN = plan
+    try:
+        with multiprocessing.get_context("fork").Pool(workers, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
+            ahead: deque = deque()
+            for i in range(plan.n_frames):
+                ahead.append(pool.apply_async(_render, (i,)))
+                if len(ahead) >= 2 * workers:
+                    yield ahead.popleft().get()
+            while ahead:
+                yield ahead.popleft().get()
+    finally:
+        _PLAN = None
 
 
 def memory_estimate_bytes(scenario: Scenario) -> int:

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 LAYERS = {
     "opnav._lazy": 0, "opnav.failure": 0, "opnav.stats": 0, "opnav.robust": 0, "opnav.photometry": 0,
-    "opnav.camera": 0, "opnav.bodies": 0, "opnav.geometry": 0, "opnav.frame": 0,
+    "opnav.camera": 0, "opnav.bodies": 0, "opnav.geometry": 0, "opnav.frame": 0, "opnav.workers": 0,
     "opnav.image": 1,
     "opnav.sim": 2, "opnav.mcap_format": 2, "opnav.ingest": 3, "opnav.stars.detect": 2,
     "opnav.limb": 3, "opnav.stars.catalog": 3,

@@ -81,7 +81,7 @@ def test_failure_while_rendering_leaves_no_partial_file(tmp_path, capsys, monkey
         return real(*args, **kwargs)
 
     monkeypatch.setattr(opnav.sim.simulator, "render_frame", flaky)
-    assert main(["simulate", str(scenario), "-o", str(out), "--no-progress"]) == 2
+    assert main(["simulate", str(scenario), "-o", str(out), "--no-progress", "--workers", "0"]) == 2  # counted here
     assert "sensor exploded" in capsys.readouterr().err
     assert len(calls) == 3  # two frames were already written to the temporary file
     assert _listing(tmp_path) == out_before

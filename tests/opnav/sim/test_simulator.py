@@ -194,3 +194,20 @@ def test_a_frame_larger_than_memory_is_refused_before_allocating():
                           .replace("cadence_s = 555.0", "cadence_s = 1.0"), source="many.toml")
     with pytest.raises(SimulationError, match=r"time.n_frames = 1000000\), more than the 1 GiB"):
         check_memory(many, available=2**30)
+
+
+def test_forked_workers_render_the_same_frames_in_order():
+    """``simulate(workers=2)`` renders in forked processes, at most two frames per worker ahead: the same frames, in
+    order, as one process; a negative count is refused."""
+    from replay_fixtures import small_scenario_text
+
+    scenario = parse_scenario(small_scenario_text(7, width=64, fx=440.0), source="small.toml")
+    one = list(simulate(scenario)[1])
+    two = list(simulate(scenario, workers=2)[1])
+    assert [f.index for f in two] == list(range(7))
+    for a, b in zip(one, two, strict=True):
+        assert a.t_ns == b.t_ns and np.array_equal(a.image, b.image) and a.image.dtype == b.image.dtype
+        np.testing.assert_array_equal(a.truth.position_m, b.truth.position_m)
+        np.testing.assert_array_equal(a.q_inertial_from_cam, b.q_inertial_from_cam)
+    with pytest.raises(ValueError, match="workers must be >= 0"):
+        simulate(scenario, workers=-1)
