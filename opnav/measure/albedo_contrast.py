@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from opnav.camera import Camera
-from opnav.measure.reflectance_fit import MAX_PIXELS, MIN_PIXELS, disk_geometry
+from opnav.measure.reflectance_fit import MAX_PIXELS, MIN_PIXELS, clear_of_limb_and_terminator, disk_geometry
 from opnav.photometry import ReflectanceLaw
 
 
@@ -57,7 +57,7 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
     mu0, mu, alpha, hit = disk_geometry(camera, uv, np.asarray(shape_matrix, dtype=np.float64),
                                         np.asarray(r_cam_m, dtype=np.float64), np.asarray(sun_dir_cam, dtype=np.float64))
     margin_px = 3.0 * psf_sigma_px + 2.5  # the box average reaches one pixel further
-    use = hit & (mu > np.sqrt(min(2.0 * margin_px / max(radius_px, 1.0), 1.0))) & (mu0 > max(0.05, margin_px / max(radius_px, 1.0)))
+    use = hit & clear_of_limb_and_terminator(mu0, mu, radius_px=radius_px, margin_px=margin_px)
     f = np.zeros(use.size)
     f[use] = law.radiance_factor(mu0[use], mu[use], alpha[use])
     use &= f > 0

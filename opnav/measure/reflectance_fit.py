@@ -90,6 +90,14 @@ def disk_geometry(camera: Camera, uv: F64, shape_matrix: F64, r_cam_m: F64, sun_
     return mu0, mu, alpha, hit
 
 
+def clear_of_limb_and_terminator(mu0: F64, mu: F64, *, radius_px: float, margin_px: float) -> NDArray[np.bool_]:
+    """Disk pixels (cosines μ₀, μ) farther than ``margin_px`` inside the limb and on the day side of the terminator,
+    on a disk of apparent radius ``radius_px``: the depth inside the limb is ≈ R μ²/2, and μ₀ grows ≈ 1/R per px
+    from the terminator."""
+    r = max(radius_px, 1.0)
+    return (mu > np.sqrt(min(2.0 * margin_px / r, 1.0))) & (mu0 > max(0.05, margin_px / r))
+
+
 def estimate_law(image: ArrayLike, camera: Camera, *, shape_matrix: ArrayLike, r_cam_m: ArrayLike, sun_dir_cam: ArrayLike,
                  background_dn: float, radius_px: float, psf_sigma_px: float, bbox: tuple[int, int, int, int] | None = None,
                  candidates: tuple[ReflectanceLaw, ...] = CANDIDATES) -> LawEstimate | Failure:
@@ -116,10 +124,7 @@ def estimate_law(image: ArrayLike, camera: Camera, *, shape_matrix: ArrayLike, r
     uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
     mu0, mu, alpha, hit = disk_geometry(camera, uv, np.asarray(shape_matrix, dtype=np.float64),
                                         np.asarray(r_cam_m, dtype=np.float64), np.asarray(sun_dir_cam, dtype=np.float64))
-    margin_px = 3.0 * psf_sigma_px + 1.5
-    mu_min = np.sqrt(min(2.0 * margin_px / max(radius_px, 1.0), 1.0))  # depth x ≈ R μ²/2 inside the limb
-    mu0_min = max(0.05, margin_px / max(radius_px, 1.0))  # μ₀ grows ≈ 1/R per px from the terminator
-    use = hit & (mu > mu_min) & (mu0 > mu0_min)
+    use = hit & clear_of_limb_and_terminator(mu0, mu, radius_px=radius_px, margin_px=3.0 * psf_sigma_px + 1.5)
     if use.sum() > MAX_PIXELS:
         use[np.flatnonzero(use)[np.random.default_rng(0).permutation(use.sum())[MAX_PIXELS:]]] = False
     if use.sum() < MIN_PIXELS:
@@ -202,4 +207,4 @@ def _best(grid: tuple[F64, F64], y: F64, use: NDArray[np.bool_]) -> tuple[float,
     return value, Av, rv
 
 
-__all__ = ["CANDIDATES", "LawEstimate", "disk_geometry", "estimate_law"]
+__all__ = ["CANDIDATES", "LawEstimate", "clear_of_limb_and_terminator", "disk_geometry", "estimate_law"]
