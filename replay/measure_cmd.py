@@ -225,7 +225,7 @@ dataset and replay's stages, so they are refused with ``--frame``."""
 
 
 def _dataset_frame(path: Path, index: int):
-    """(reader info, frame ``index``) of a dataset; ValueError naming the file and the frame when absent or unreadable."""
+    """(reader, frame ``index``) of a dataset; ValueError naming the file and the frame when absent or unreadable."""
     import warnings
 
     from opnav.mcap_format import DatasetError, DatasetReader
@@ -239,7 +239,7 @@ def _dataset_frame(path: Path, index: int):
         last = -1
         for frame in reader:
             if frame.index == index:
-                return reader.info, frame
+                return reader, frame
             last = max(last, frame.index)
         bad = [sk for sk in reader.skipped if sk.index == index]
     if bad:
@@ -273,7 +273,6 @@ def truth_fields(row) -> dict:
 
 def run_dataset_frame(args: argparse.Namespace) -> int:
     """``opnav measure DATASET.mcap --frame N``: replay's extraction and measurement of one frame, scored against its truth."""
-    from opnav.mcap_format import DatasetReader
     from replay.harness import score_frame
     from replay.replay_cmd import ReplayOptions, dataset_psf
     from replay.stages import build_pipeline
@@ -286,9 +285,9 @@ def run_dataset_frame(args: argparse.Namespace) -> int:
     if args.no_photometric and args.reflectance is not None:
         return _error("--reflectance does not apply with --no-photometric")
     try:
-        info, frame = _dataset_frame(args.image, args.frame)
+        reader, frame = _dataset_frame(args.image, args.frame)
         options = ReplayOptions(method=args.method, photometric=not args.no_photometric, reflectance=args.reflectance or "dataset")
-        pipeline, _ = build_pipeline(info, options, psf=dataset_psf(DatasetReader(args.image), options))
+        pipeline, _ = build_pipeline(reader.info, options, psf=dataset_psf(reader, options))
     except ValueError as exc:
         return _error(str(exc))
     extraction = pipeline.extract(frame)
