@@ -26,9 +26,9 @@ def small_scenario_text(n_frames: int = 6, *, width: int = 256, fx: float = 1750
     return text
 
 
-def make_dataset(path: Path, n_frames: int = 6, *, chunk_size: int = 1 << 20) -> Path:
-    """Simulate the small scenario into ``path`` (an MCAP file)."""
-    info, frames = simulate(parse_scenario(small_scenario_text(n_frames), source="small-default"))
+def make_dataset(path: Path, n_frames: int = 6, *, chunk_size: int = 1 << 20, text: str | None = None) -> Path:
+    """Simulate the small scenario (or the scenario ``text``) into ``path`` (an MCAP file)."""
+    info, frames = simulate(parse_scenario(small_scenario_text(n_frames) if text is None else text, source="small-default"))
     write_dataset(path, info, frames, chunk_size=chunk_size)
     return path
 

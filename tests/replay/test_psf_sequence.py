@@ -20,15 +20,10 @@ def small(tmp_path_factory):
     camera the exposure was set for, and the disk would sit at full well (a clipped limb looks sharper than its PSF)."""
     import re
 
-    from replay_fixtures import small_scenario_text
-
-    from opnav.mcap_format import write_dataset
-    from opnav.sim.scenario import parse_scenario
-    from opnav.sim.simulator import simulate
+    from replay_fixtures import make_dataset, small_scenario_text
 
     text = re.sub(r"(?m)^exposure_s = \S+", "exposure_s = 1.0e-5", small_scenario_text(6))
-    path = tmp_path_factory.mktemp("psf") / "ds.mcap"
-    write_dataset(path, *simulate(parse_scenario(text, source="small-unsaturated")))
+    path = make_dataset(tmp_path_factory.mktemp("psf") / "ds.mcap", text=text)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         reader = DatasetReader(path)
