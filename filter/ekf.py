@@ -15,13 +15,14 @@ Each call of :meth:`NavFilter.process` is one step:
    P⁺ = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (filterpy's update implements exactly this form).
 
 Limb-offset bias states (``NavConfig.limb_bias_states``).  The horizon solve's systematic limb
-offsets b = (b₀, b₁, b₂) px (``Measurement.offset_sigma_px``, eq. H4 of :mod:`opnav.measure.horizon`) are the
-same scene effect from frame to frame, so treating their consider term S diag(σ²) Sᵀ as white noise
-averages a bias down by √N.  With the option on the state is x = [r, v, b] (9,); b is first-order
-Gauss–Markov, ḃ = −b/τ + white, Φ_bb = e^{−Δt/τ} I, Q_bb = Σ_b (1 − e^{−2Δt/τ}) (τ = inf: a random
-constant), Σ_b = diag σ² of the first measurement, prior b ~ N(0, Σ_b) correlated with the initial
-position as in :mod:`filter.init`; a later measurement with a larger σ raises Σ_b and the Gauss–Markov part's
-variance by the difference (its consider term is taken out of its R, so the state must carry it).  With
+offsets b = (b₀, b₁, b₂) px (covariance ``Measurement.offset_cov_px2``: eq. H4 of :mod:`opnav.measure.horizon`
+and the persistent pattern's share, eq. H6) are the same scene effect from frame to frame, so treating their
+share S P_c Sᵀ of the covariance as white noise averages a bias down by √N.  With the option on the state is
+x = [r, v, b] (9,); b is first-order Gauss–Markov, ḃ = −b/τ + white, Φ_bb = e^{−Δt/τ} I,
+Q_bb = Σ_b (1 − e^{−2Δt/τ}) (τ = inf: a random constant), Σ_b = P_c of the first measurement, prior
+b ~ N(0, Σ_b) correlated with the initial position as in :mod:`filter.init`; a later measurement whose P_c exceeds
+Σ_b in some direction raises Σ_b and the Gauss–Markov part's covariance by the positive part of the difference
+(its share is taken out of its R, so the state must carry it).  With
 ``limb_bias_constant_fraction`` f > 0 the offset is the sum
 b = c + g of a random constant c ~ N(0, f Σ_b) (the part of the scene's offset that persists over
 the whole pass) and the Gauss–Markov g with variance (1 − f) Σ_b: x = [r, v, c, g] (12,), Φ_cc = I,
@@ -75,13 +76,19 @@ from filter.models import (
     ViewGeometry,
     attitude_sigmas,
     measurement_jacobian,
+    offset_covariance,
     predict_measurement,
+    psd_difference,
     to_model_measurement,
     with_bias_states,
 )
 from filter.process_noise import snc_process_noise
 
 F64 = NDArray[np.float64]
+
+BIAS_GROWTH_TOLERANCE = 1e-9
+"""Σ_b grows only when the positive part of a measurement's offset covariance over it exceeds this fraction of its
+trace (round-off in equal covariances is not growth)."""
 
 
 @dataclass(frozen=True)
@@ -173,9 +180,10 @@ def _biased_h_and_H(x: F64, mm: ModelMeasurement, geom: ViewGeometry, JS: F64) -
             np.hstack([measurement_jacobian(x[:6], mm, geom), JS]))
 
 
-def bias_prior_covariance(sigma: F64, constant_fraction: float, blocks: int) -> F64:
-    """Prior covariance (3k, 3k) of the bias states: diag σ² (k = 1) or diag(f σ², (1 − f) σ²) for [c, g] (k = 2)."""
-    Sb = np.diag(np.asarray(sigma, dtype=np.float64) ** 2)
+def bias_prior_covariance(Sb: F64, constant_fraction: float, blocks: int) -> F64:
+    """Prior covariance (3k, 3k) of the bias states from Σ_b (3, 3): Σ_b (k = 1) or blockdiag(f Σ_b, (1 − f) Σ_b) for
+    [c, g] (k = 2)."""
+    Sb = np.asarray(Sb, dtype=np.float64)
     if blocks == 1:
         return Sb
     return np.block([[constant_fraction * Sb, np.zeros((3, 3))], [np.zeros((3, 3)), (1.0 - constant_fraction) * Sb]])
@@ -273,7 +281,7 @@ class NavFilter:
         self._k = config.bias_blocks
         self._n = 6 + 3 * self._k
         self._ekf = ExtendedKalmanFilter(dim_x=self._n, dim_z=3)  # all three models are 3-vectors
-        self._bias_sigma: F64 | None = None  # σ_b of the first measurement (bias states only)
+        self._bias_cov: F64 | None = None  # Σ_b (3, 3), from the first measurement on (bias states only)
         self._t_ns: int | None = None
         self._pending_fix: PositionFix | None = None
         self._n_rejected_in_row = 0
@@ -312,20 +320,20 @@ class NavFilter:
 
     def _start_bias(self, meas: Measurement) -> None:
         """Σ_b from the first usable measurement; the bias block of a PRIOR state becomes N(0, Σ_b)."""
-        self._bias_sigma = np.asarray(meas.offset_sigma_px, dtype=np.float64).copy()
+        self._bias_cov = offset_covariance(meas)
         if not np.any(self._ekf.P[6:, 6:]):
-            self._ekf.P[6:, 6:] = bias_prior_covariance(self._bias_sigma, self.config.limb_bias_constant_fraction, self._k)
+            self._ekf.P[6:, 6:] = bias_prior_covariance(self._bias_cov, self.config.limb_bias_constant_fraction, self._k)
 
-    def _follow_bias_sigma(self, meas: Measurement) -> bool:
-        """Σ_b raised to a later measurement's larger offset σ, per component, and the Gauss–Markov part's variance
-        with it: that frame's consider term leaves its R (:func:`filter.models.with_bias_states`), so the bias
-        state must carry at least as much.  True when Σ_b grew."""
-        grow = np.maximum(np.asarray(meas.offset_sigma_px, dtype=np.float64) ** 2 - self._bias_sigma**2, 0.0)
-        if not np.any(grow > 0):
+    def _follow_bias_cov(self, meas: Measurement) -> bool:
+        """Σ_b raised by the positive part of a later measurement's offset covariance minus Σ_b (so that Σ_b ⪰ both),
+        and the Gauss–Markov part's covariance with it: that frame's offset share leaves its R
+        (:func:`filter.models.with_bias_states`), so the bias state must carry at least as much.  True when Σ_b grew."""
+        grow = psd_difference(offset_covariance(meas), self._bias_cov)
+        if not np.trace(grow) > BIAS_GROWTH_TOLERANCE * np.trace(self._bias_cov):
             return False
         g = slice(3 + 3 * self._k, 6 + 3 * self._k)  # the Gauss–Markov states, the last three
-        self._ekf.P[g, g] += np.diag(grow)
-        self._bias_sigma = np.sqrt(self._bias_sigma**2 + grow)
+        self._ekf.P[g, g] += grow
+        self._bias_cov = self._bias_cov + grow
         return True
 
     def process_frame(self, frame: Frame, measurement: Measurement | None) -> FilterStep:
@@ -425,7 +433,7 @@ class NavFilter:
             else:
                 prior = state_from_two_fixes(first, fix, self.dynamics)
                 x, P = prior.x, prior.P
-        self._bias_sigma = first.offset_sigma_px.copy()
+        self._bias_cov = first.offset_cov_px2.copy()
         self._set_state(t_ns, x, P)
         return self._record(t_ns, "initialised", "", f"initialised ({cfg.init.mode.value})",
                             x_post=np.array(x), P_post=np.array(P))
@@ -439,12 +447,12 @@ class NavFilter:
         x_new = prop.x
         if self._k:
             decay = float(np.exp(-dt / self.config.limb_bias_tau_s))
-            sigma = self._bias_sigma if self._bias_sigma is not None else np.zeros(3)
+            Sb = self._bias_cov if self._bias_cov is not None else np.zeros((3, 3))
             f = self.config.limb_bias_constant_fraction
             k = 3 * self._k
             phi_b = np.diag(np.r_[np.ones(k - 3), np.full(3, decay)])  # c constant, g (last) Gauss–Markov
             q_b = np.zeros((k, k))
-            q_b[-3:, -3:] = np.diag(sigma**2) * (1.0 - f) * (1.0 - decay**2)
+            q_b[-3:, -3:] = Sb * (1.0 - f) * (1.0 - decay**2)
             stm = np.block([[stm, np.zeros((6, k))], [np.zeros((k, 6)), phi_b]])
             Q = np.block([[Q, np.zeros((6, k))], [np.zeros((k, 6)), q_b]])
             x_new = np.concatenate([prop.x, phi_b @ x[6:]])
@@ -470,11 +478,11 @@ class NavFilter:
             return self._record(t_ns, "predicted", mm.code, mm.reason, **common)
         try:
             if self._k:
-                if self._bias_sigma is None:
+                if self._bias_cov is None:
                     self._start_bias(meas)
                     P_prior = ekf.P.copy()
                     common.update(P_prior=P_prior, P_post=P_prior)
-                elif self._follow_bias_sigma(meas):
+                elif self._follow_bias_cov(meas):
                     P_prior = ekf.P.copy()
                     common.update(P_prior=P_prior, P_post=P_prior)
                 mm, JS = with_bias_states(mm, meas, geom)

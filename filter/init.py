@@ -22,7 +22,7 @@ Velocity, documented initial covariance:
 - ``PRIOR``: a full :class:`Prior` (e.g. from the dataset's header or a ground solution).
 
 Limb-offset bias states (``NavConfig.limb_bias_states``).  A horizon fix is p = p_true + S b + w
-(``Measurement.position_bias_sensitivity_m_per_px`` S, offsets b ~ N(0, Σ_b = diag σ_b²), white w with
+(``Measurement.position_bias_sensitivity_m_per_px`` S, offsets b ~ N(0, Σ_b = ``Measurement.offset_cov_px2``), white w with
 the covariance of :func:`filter.models.white_position_covariance`), so its inertial error is
 e_r = G b + u with G = R_ic S and u ~ N(0, P_w).  The state [r, v, b] starts at b̂ = 0 with the
 covariance of the linear map of the independent inputs: with one fix, P = M diag(P_w, Σ_b) Mᵀ
@@ -42,7 +42,14 @@ from numpy.typing import ArrayLike, NDArray
 from opnav.measure.measurement import Measurement
 
 from filter.dynamics import DynamicsConfig, acceleration
-from filter.models import attitude_covariance, bias_sensitivity, consider_term, psd_difference, white_position_covariance
+from filter.models import (
+    attitude_covariance,
+    bias_sensitivity,
+    consider_term,
+    offset_covariance,
+    psd_difference,
+    white_position_covariance,
+)
 
 F64 = NDArray[np.float64]
 
@@ -110,8 +117,8 @@ class PositionFix:
     """Inertial position ``r`` (3,), m, and covariance ``P`` (3, 3), m², from one measurement at ``t_ns``.
 
     ``P_white`` (3, 3) is the part of ``P`` without the limb-offset consider term, ``G`` (3, 3) = R_ic S
-    the inertial position error per px of offset and ``offset_sigma_px`` (3,) the offsets' one-sigmas
-    (module notes; P = P_white + G diag(σ²) Gᵀ, G zero when the measurement has no consider term).
+    the inertial position error per px of offset and ``offset_cov_px2`` (3, 3) the offsets' covariance P_c
+    (module notes; P = P_white + G P_c Gᵀ, G zero when the measurement has no consider term).
     """
 
     t_ns: int
@@ -119,7 +126,7 @@ class PositionFix:
     P: F64
     P_white: F64
     G: F64
-    offset_sigma_px: F64
+    offset_cov_px2: F64
 
 
 def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_m: float, *,
@@ -135,7 +142,7 @@ def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_
         P = R_ic @ (Sp + A) @ R_ic.T
         Pw = R_ic @ (white_position_covariance(meas) + A) @ R_ic.T
         return PositionFix(int(meas.t_ns), -R_ic @ p, 0.5 * (P + P.T), 0.5 * (Pw + Pw.T),
-                           R_ic @ bias_sensitivity(meas), np.asarray(meas.offset_sigma_px, dtype=np.float64).copy())
+                           R_ic @ bias_sensitivity(meas), offset_covariance(meas))
     m = np.asarray(meas.los_cam, dtype=np.float64)
     Sm = np.asarray(meas.los_cov, dtype=np.float64)
     if not (np.isfinite(m).all() and np.isfinite(Sm).all()):
@@ -156,13 +163,13 @@ def position_fix(meas: Measurement, R_cam_from_inertial: ArrayLike, mean_radius_
         return None
     Pc = rho**2 * (Sm + attitude_covariance(m, attitude_sigma_rad)) + s_rho**2 * np.outer(m, m)
     P = R_ic @ Pc @ R_ic.T
-    sigma = np.asarray(meas.offset_sigma_px, dtype=np.float64).copy() if Gc.any() else np.zeros(3)
+    Pb = offset_covariance(meas) if Gc.any() else np.zeros((3, 3))
     # Pc has no LOS–range correlation (the Measurement carries none): remove the consider term block by block
-    C = consider_term(Gc, sigma)
+    C = consider_term(Gc, Pb)
     along = np.outer(m, m)
     across = np.eye(3) - along
     Pw = R_ic @ psd_difference(Pc, across @ C @ across + along @ C @ along) @ R_ic.T
-    return PositionFix(int(meas.t_ns), -rho * (R_ic @ m), 0.5 * (P + P.T), 0.5 * (Pw + Pw.T), -R_ic @ Gc, sigma)
+    return PositionFix(int(meas.t_ns), -rho * (R_ic @ m), 0.5 * (P + P.T), 0.5 * (Pw + Pw.T), -R_ic @ Gc, Pb)
 
 
 def state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsConfig) -> Prior:
@@ -215,7 +222,7 @@ def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: Dy
     """State [r, v, b] (9,) and covariance (9, 9) at ``second.t_ns`` with limb-offset bias states, or
     [r, v, c, g] (12,) with a constant part (``constant_fraction`` f > 0, b = c + g).
 
-    Σ_b from ``first.offset_sigma_px``; the Gauss–Markov parts at the two fixes are correlated by
+    Σ_b = ``first.offset_cov_px2``; the Gauss–Markov parts at the two fixes are correlated by
     ρ = exp(−Δt/τ): g₁ = ρ g₂ + n, n ~ N(0, (1 − ρ²)(1 − f) Σ_b), c ~ N(0, f Σ_b) (module notes).
 
     Raises
@@ -226,7 +233,7 @@ def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: Dy
     dt = _fix_interval_s(first, second, "biased_state_from_two_fixes")
     v, jerk = _two_fix_velocity(first, second, dyn, dt)
     rho = float(np.exp(-dt / tau_s))
-    Sb = np.diag(first.offset_sigma_px**2)
+    Sb = first.offset_cov_px2
     f = constant_fraction
     I, Z = np.eye(3), np.zeros((3, 3))
     G1, G2 = first.G, second.G
@@ -249,7 +256,7 @@ def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: Dy
 def biased_state_from_fix_and_velocity(fix: PositionFix, cfg: InitConfig, constant_fraction: float = 0.0) -> tuple[F64, F64]:
     """State [r, v, b] (9,) and covariance at ``fix.t_ns``: e_r = G b + u, a-priori velocity; with a
     constant part (f > 0) [r, v, c, g] (12,), b = c + g."""
-    Sb = np.diag(fix.offset_sigma_px**2)
+    Sb = fix.offset_cov_px2
     f = constant_fraction
     I, Z = np.eye(3), np.zeros((3, 3))
     if f == 0:

@@ -282,20 +282,29 @@ def _h_and_H(x: ArrayLike, mm: ModelMeasurement, geom: ViewGeometry) -> tuple[F6
 
 
 def white_position_covariance(meas: Measurement) -> F64:
-    """White part R_w = Σ_p − S diag(σ²) Sᵀ (3, 3) of the horizon position covariance, m².
+    """White part R_w = Σ_p − S P_c Sᵀ (3, 3) of the horizon position covariance, m².
 
-    ``Measurement.position_cov_cam_m2`` contains the consider term S diag(σ²) Sᵀ of the limb offsets
-    (``opnav.measure.horizon`` eq. H4); a filter that estimates the offsets as bias states must not count it
-    twice.  The difference is symmetrised and its eigenvalues clipped at zero (round-off can make
-    the difference slightly indefinite when the consider term dominates).
+    ``Measurement.position_cov_cam_m2`` holds the limb offsets' share S P_c Sᵀ (:func:`offset_covariance`: the
+    consider term of ``opnav.measure.horizon`` eq. H4 and the persistent pattern's share, eq. H6); a filter that
+    estimates the offsets as bias states must not count it twice.  The difference is symmetrised and its
+    eigenvalues clipped at zero (round-off).
     """
-    return psd_difference(meas.position_cov_cam_m2, consider_term(bias_sensitivity(meas), meas.offset_sigma_px))
+    return psd_difference(meas.position_cov_cam_m2, consider_term(bias_sensitivity(meas), offset_covariance(meas)))
 
 
-def consider_term(G: ArrayLike, sigma: ArrayLike) -> F64:
-    """G diag(σ²) Gᵀ: the covariance the limb offsets b ~ N(0, diag σ²) add through the sensitivity G."""
+def offset_covariance(meas: Measurement) -> F64:
+    """P_c (3, 3), px²: the covariance of the limb-offset coefficients (``Measurement.offset_cov_px2``, all of it inside
+    the measurement's covariance), or diag(``offset_sigma_px``²) when the measurement does not give it."""
+    P = np.asarray(meas.offset_cov_px2, dtype=np.float64)
+    return P.copy() if np.isfinite(P).all() else np.diag(np.asarray(meas.offset_sigma_px, dtype=np.float64) ** 2)
+
+
+def consider_term(G: ArrayLike, P: ArrayLike) -> F64:
+    """G P Gᵀ: the covariance the limb offsets b ~ N(0, P) add through the sensitivity G; P (3, 3), or the one-sigmas
+    σ (3,) for P = diag σ²."""
     G = np.asarray(G, dtype=np.float64)
-    return G @ np.diag(np.asarray(sigma, dtype=np.float64) ** 2) @ G.T
+    P = np.asarray(P, dtype=np.float64)
+    return G @ (np.diag(P**2) if P.ndim == 1 else P) @ G.T
 
 
 def psd_difference(C: ArrayLike, consider: ArrayLike) -> F64:
@@ -370,7 +379,7 @@ def with_bias_states(mm: ModelMeasurement, meas: Measurement, geom: ViewGeometry
 
     ∂z/∂b = J S for a horizon measurement (J of :func:`model_from_position_jacobian`, S its position
     sensitivity) and :func:`shape_free_bias_jacobian` for one without a position (circular-cone
-    solve).  R_w,z = R_z − (∂z/∂b) diag(σ²) (∂z/∂b)ᵀ (:func:`psd_difference`), the white part of the
+    solve).  R_w,z = R_z − (∂z/∂b) P_c (∂z/∂b)ᵀ (:func:`psd_difference`, :func:`offset_covariance`), the white part of the
     model's R.  The R of (a) and (b) carries no LOS–size correlation (:func:`to_model_measurement`:
     the Measurement has none), so there the consider term is removed block by block (LOS or centre,
     size); the bias states carry its cross terms through ∂z/∂b.
@@ -379,7 +388,7 @@ def with_bias_states(mm: ModelMeasurement, meas: Measurement, geom: ViewGeometry
         JS = model_from_position_jacobian(mm, meas, geom) @ bias_sensitivity(meas)
     else:
         JS = shape_free_bias_jacobian(mm, meas, geom)
-    C = consider_term(JS, meas.offset_sigma_px)
+    C = consider_term(JS, offset_covariance(meas))
     if mm.kind is not ModelKind.POSITION:
         C[:2, 2] = C[2, :2] = 0.0
     return ModelMeasurement(mm.kind, mm.z, psd_difference(mm.R, C), mm.basis), JS

@@ -7,8 +7,9 @@ calibrate), many texture seeds per configuration.
 For each configuration (law, texture contrast and lattice cells, apparent radius) and texture seed (random phase
 10–70° and Sun position angle): the product path's corrected limb (``photometric_extract``, law given, default
 settings), its arc-mean and first-harmonic offsets b₀, b₁, b₂ from the exact limb conic, and the σ₀, σ₁ the
-measurement states for them (``corrected_noise_model``: model floor, law and PSF terms, the scatter's persistent
-share and the albedo-contrast term, eq. C2 of ``opnav.measure.pipeline.albedo_offset_sigma``).  z = b/σ; an honest
+measurement states for them (``Measurement.offset_sigma_px`` of ``measure_image``: model floor, law and PSF terms,
+the persistent pattern's share, eq. H6, and the albedo-contrast floor, eq. C2 of
+``opnav.measure.pipeline.albedo_offset_sigma``).  z = b/σ; an honest
 σ gives an RMS z of 1.  The albedo contrast c measured on the lit disk is printed beside it.
 """
 
@@ -26,7 +27,7 @@ import independent_render as ir
 from opnav.bodies import body_from_radii
 from opnav.limb import ExtractionConfig
 from opnav.limb.ellipse_fit import sampson_distance
-from opnav.measure.pipeline import Photometry, corrected_noise_model, photometric_extract
+from opnav.measure.pipeline import Photometry, measure_image
 from opnav.photometry import ReflectanceLaw
 
 CONFIGS = (  # law, contrast, lattice cells (feature ≈ 2.1/cells radii), radius px
@@ -41,16 +42,14 @@ def offsets(sc, seed: int) -> tuple[float, float, float, float, float, float]:
     """(b₀, b₁, b₂, c, σ₀, σ₁) of one noisy frame of ``sc``."""
     img = ir.noisy_image(sc, seed)
     truth = ir.truth(sc, crlb=False)
-    e = photometric_extract(img, sc.camera(), ExtractionConfig(), body=body_from_radii(sc.radii_m), R_cam_from_body=sc.R,
-                            sun_dir_cam=sc.sun, photometry=Photometry(law=ReflectanceLaw(sc.law, **sc.law_params))).extraction
-    model = corrected_noise_model(e)
+    fm = measure_image(0, img, sc.camera(), ExtractionConfig(), body=body_from_radii(sc.radii_m), R_cam_from_body=sc.R,
+                       sun_dir_cam=sc.sun, photometry=Photometry(law=ReflectanceLaw(sc.law, **sc.law_params)))
+    e, sigma = fm.extraction, fm.measurement.offset_sigma_px
     inl = e.fit.inliers
     d = sampson_distance(truth.conic, e.limb_points.uv_ideal_px[inl])
     n = e.limb_points.normal[inl]
     b, *_ = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)
-    return (float(b[0]), float(b[1]), float(b[2]), e.limb_offsets.albedo_contrast,
-            float(np.hypot(model.bias_sigma_px, model.persistent_bias_sigma_px)),
-            float(np.hypot(model.harmonic_sigma_px, model.persistent_harmonic_sigma_px)))
+    return float(b[0]), float(b[1]), float(b[2]), e.limb_offsets.albedo_contrast, float(sigma[0]), float(sigma[1])
 
 
 def main(argv=None) -> int:

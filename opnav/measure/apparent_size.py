@@ -32,7 +32,7 @@ the benchmark compares against.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -47,6 +47,7 @@ from opnav.measure.horizon import (
     bias_sensitivity,
     check_points,
     fit_cone,
+    persistent_offset_covariance,
     rays_and_jacobians,
 )
 
@@ -58,7 +59,9 @@ class ApparentSize:
     """Line of sight and apparent radius of a body, camera frame.
 
     ``los_cam`` (3,) unit; ``los_cov`` (3, 3) rank 2; ``radius_rad``/``radius_sigma_rad``;
-    ``cone`` the underlying fit when it came from limb points (else None).
+    ``cone`` the underlying fit when it came from limb points (else None); ``persistent_offset_cov_px2`` (3, 3) the
+    persistent offsets' covariance (:func:`opnav.measure.horizon.persistent_offset_covariance`), inside ``los_cov``
+    and ``radius_sigma_rad``.
     """
 
     los_cam: F64
@@ -66,6 +69,7 @@ class ApparentSize:
     radius_rad: float
     radius_sigma_rad: float
     cone: ConeFit | None = None
+    persistent_offset_cov_px2: F64 = field(default_factory=lambda: np.zeros((3, 3)))
 
     def __bool__(self) -> bool:
         return True
@@ -111,11 +115,13 @@ def fit_circular_cone(
     if not cone:
         return cone
     m_cov = cone.n_cov
+    share, rest = persistent_offset_covariance(cone, s, ds, cov, noise)
+    offset_var = offset_var + rest
     if np.any(offset_var > 0):
         S = bias_sensitivity(cone, s, ds, cov, noise.normal, noise.offset_basis)
         m_cov = m_cov + (S * offset_var) @ S.T  # eq. (H4) of opnav.measure.horizon
     e, e_cov, theta, sigma_theta = los_and_radius_from_m(cone.n, m_cov)
-    return ApparentSize(e, e_cov, theta, sigma_theta, cone)
+    return ApparentSize(e, e_cov, theta, sigma_theta, cone, share + np.diag(rest))
 
 
 def range_from_apparent_radius(radius_m: float, theta_rad: float, sigma_theta_rad: float) -> tuple[float, float]:

@@ -74,7 +74,7 @@ gain (HᵀWH)⁻¹ Hᵀ W of the estimator, not P_n.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -152,6 +152,14 @@ class PointNoise:
     point_corr : (N, N) scipy.sparse matrix, optional
         Correlation of the points' errors (:func:`opnav.measure.limb_noise.limb_point_correlation`, eq. N3); the
         solve's covariance is then the sandwich of eq. (H5).  None: independent points.
+    persistent_cov : (N, N) scipy.sparse matrix, px², optional
+        Covariance of the part of the points' errors along their normals that persists from frame to frame (albedo
+        texture at the limb: :func:`opnav.measure.limb_noise.persistent_point_covariance`), already a part of the
+        random noise above; its share in the offset modes is :func:`persistent_offset_covariance`.  None: nothing
+        persists.
+    persistent_sigma_px : ndarray (3,), px, optional
+        One-sigmas of the persistent offset coefficients c the scene implies (albedo contrast at the limb): where the
+        persistent errors' share falls short of one, the rest is added to the consider term (eq. H4).
 
     Raises
     ------
@@ -168,6 +176,8 @@ class PointNoise:
     cross_harmonic_sigma_px: float | None = None
     offset_basis: ArrayLike | None = None
     point_corr: sparse.spmatrix | None = None
+    persistent_cov: sparse.spmatrix | None = None
+    persistent_sigma_px: ArrayLike | None = None
 
     def __post_init__(self) -> None:
         if self.sigma_px is None and self.cov_px2 is None:
@@ -228,7 +238,9 @@ class HorizonFit:
     ``position_cam_m`` (3,), m; ``position_cov_cam_m2`` (3, 3), m², first-order from the
     limb-point covariance (eq. H3) plus the systematic-offset terms (eq. H4); ``cone`` the
     underlying whitened solve; ``T`` the whitening; ``bias_sensitivity_m_per_px`` (3, 3) the
-    columns ∂r/∂b₀, ∂r/∂b₁, ∂r/∂b₂ of eq. (H4) (NaN without normals).
+    columns ∂r/∂b₀, ∂r/∂b₁, ∂r/∂b₂ of eq. (H4) (NaN without normals); ``persistent_offset_cov_px2`` (3, 3) the
+    persistent offsets' covariance (eq. H6 and the rest up to ``PointNoise.persistent_sigma_px``; zeros without them),
+    all of it inside ``position_cov_cam_m2``.
     """
 
     position_cam_m: F64
@@ -236,6 +248,7 @@ class HorizonFit:
     cone: ConeFit
     T: F64
     bias_sensitivity_m_per_px: F64
+    persistent_offset_cov_px2: F64 = field(default_factory=lambda: np.zeros((3, 3)))
 
     def __bool__(self) -> bool:
         return True
@@ -436,6 +449,46 @@ def bias_sensitivity(cone: ConeFit, sw: F64, dsw: F64, cov: F64, normal: ArrayLi
     return -cone.wls_cov @ (sw[inl].T @ (w[:, None] * dy))
 
 
+def persistent_offset_covariance(cone: ConeFit, sw: F64, dsw: F64, cov: F64, noise: PointNoise) -> tuple[F64, F64]:
+    """The persistent offsets of a solve: the share P_c (3, 3), px², that the persistent part of the points' errors
+    (``noise.persistent_cov`` Σ_s) is in the offset coefficients c as the solve sees them, and the variances (3,) px²
+    by which ``noise.persistent_sigma_px`` σ_p exceeds that share (added to the consider term) (eq. H6):
+
+        P_n,s = K Σ_y,s Kᵀ,   K = (HᵀWH)⁻¹ Hᵀ W,   (Σ_y,s)ᵢⱼ = (jᵢ·nᵢ)(jⱼ·nⱼ) (Σ_s)ᵢⱼ,   P_c = B⁺ P_n,s B⁺ᵀ,
+        rest = max(σ_p² − diag P_c, 0)
+
+    with B = ∂n/∂c (:func:`bias_sensitivity`).  The solve has three unknowns and the modes are three, so where B is
+    regular every error pattern moves n as some offset c does, and S P_c Sᵀ is exactly the share of eq. (H5)'s
+    covariance that Σ_s causes: a filter that carries these offsets as bias states takes S (P_c + diag rest) Sᵀ
+    (not a diagonal estimate of it) out of the frame's covariance, which leaves the white part positive
+    semi-definite.  Zeros without normals; P_c zero without ``persistent_cov``, rest zero without σ_p.
+    """
+    share, rest = np.zeros((3, 3)), np.zeros(3)
+    if noise.normal is None:
+        return share, rest
+    n_pts = sw.shape[0]
+    if noise.persistent_cov is not None:
+        if noise.persistent_cov.shape != (n_pts, n_pts):
+            raise ValueError(f"persistent_cov must have shape ({n_pts}, {n_pts}), got {noise.persistent_cov.shape}")
+        inl = cone.inliers
+        nrm = np.asarray(noise.normal, dtype=np.float64)
+        nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+        j = np.einsum("c,ncd->nd", cone.n, dsw[inl])
+        jn = np.einsum("nd,nd->n", j, nrm[inl])
+        w = 1.0 / np.einsum("nd,nde,ne->n", j, cov[inl], j)
+        A = sw[inl] * (w * jn)[:, None]  # Hᵀ W diag(j·n), transposed
+        Pn = cone.wls_cov @ (A.T @ (sparse.csr_matrix(noise.persistent_cov)[inl][:, inl] @ A)) @ cone.wls_cov
+        Binv = np.linalg.pinv(bias_sensitivity(cone, sw, dsw, cov, noise.normal, noise.offset_basis))
+        share = Binv @ Pn @ Binv.T
+        share = 0.5 * (share + share.T)
+    if noise.persistent_sigma_px is not None:
+        floor = np.asarray(noise.persistent_sigma_px, dtype=np.float64)
+        if floor.shape != (3,) or not (np.all(np.isfinite(floor)) and np.all(floor >= 0)):
+            raise ValueError(f"persistent_sigma_px must be 3 numbers >= 0, got {noise.persistent_sigma_px!r}")
+        rest = np.maximum(floor**2 - np.diag(share), 0.0)
+    return share, rest
+
+
 def check_points(uv_px: ArrayLike) -> F64:
     """Limb points as float64 (N, 2); raises ValueError on a wrong shape or non-finite values."""
     uv = np.asarray(uv_px, dtype=np.float64)
@@ -501,6 +554,8 @@ def solve_horizon(
     S = np.full((3, 3), np.nan)
     if noise.normal is not None:
         S = J @ bias_sensitivity(cone, sw, dsw, cov, noise.normal, noise.offset_basis)
+    share, rest = persistent_offset_covariance(cone, sw, dsw, cov, noise)
+    offset_var = offset_var + rest
     if np.any(offset_var > 0):
         P = P + (S * offset_var) @ S.T  # eq. (H4)
-    return HorizonFit(r, 0.5 * (P + P.T), cone, T, S)
+    return HorizonFit(r, 0.5 * (P + P.T), cone, T, S, share + np.diag(rest))

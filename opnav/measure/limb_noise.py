@@ -120,11 +120,17 @@ class EdgeNoiseModel:
         same phase a near body (large θ) shows another offset than a far one, most where α ≈ θ (the
         terminator reaches the limb) and at high phase.  Linear in ln θ between nodes, constant
         beyond; empty: σ(α) alone.
-    persistent_bias_sigma_px, persistent_harmonic_sigma_px : float
-        One-sigmas of the mean and first-harmonic limb offsets that the pattern term already carries within a
-        frame but that persist from frame to frame (albedo texture at the limb, seen again in the next frame):
-        not added to the frame's covariance, only to ``Measurement.offset_sigma_px``, whose consider term the
-        filter's limb-offset bias states take out of the frame's R and carry from frame to frame.
+    persistent_pattern_sigma_px : float
+        The part of ``pattern_sigma_px`` (in quadrature) that is the same scene from frame to frame (albedo texture at
+        the limb), with the pattern's correlation.  Its exact share in the solve's offset modes
+        (:func:`persistent_point_covariance`, ``opnav.measure.horizon.persistent_offset_covariance``) joins
+        ``Measurement.offset_cov_px2``: the filter's limb-offset bias states carry it from frame to frame and take it
+        out of the frame's R (where the pattern term already holds it).
+    persistent_offset_sigma_px : tuple of float
+        (σ₀, σ₁) px of the persistent mean and (each) first-harmonic limb offset the scene implies (albedo contrast at
+        the limb, ``opnav.measure.pipeline.albedo_offset_sigma``, eq. C2): where the persistent pattern's share in a
+        mode (eq. H6) falls short of it, the rest joins the frame's consider term (eq. H4) and
+        ``Measurement.offset_cov_px2``.
     short_arc_factor : float
         Factor on the table's σs for arcs too short to resolve the harmonics (condition number of the
         mode matrix > :data:`SHORT_ARC_CONDITION`: bodies cut by the border, thin crescents), whose
@@ -149,18 +155,23 @@ class EdgeNoiseModel:
     bias_harmonic_correlation_by_phase: tuple = ()
     short_arc_factor: float = 1.0
     angular_radius_deg: tuple[float, ...] = ()
-    persistent_bias_sigma_px: float = 0.0
-    persistent_harmonic_sigma_px: float = 0.0
+    persistent_pattern_sigma_px: float = 0.0
+    persistent_offset_sigma_px: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         for name in ("window_px", "efficiency", "short_arc_factor"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"EdgeNoiseModel.{name} must be positive, got {getattr(self, name)!r}")
         for name in ("tangent_fraction", "min_sigma_px", "bias_sigma_px", "harmonic_sigma_px", "pattern_sigma_px",
-                     "correlation_length_px", "pattern_correlation_length_px", "persistent_bias_sigma_px",
-                     "persistent_harmonic_sigma_px"):
+                     "correlation_length_px", "pattern_correlation_length_px", "persistent_pattern_sigma_px"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"EdgeNoiseModel.{name} must be >= 0, got {getattr(self, name)!r}")
+        floor = np.asarray(self.persistent_offset_sigma_px, dtype=np.float64)
+        if floor.shape != (2,) or not (np.all(np.isfinite(floor)) and np.all(floor >= 0)):
+            raise ValueError(f"EdgeNoiseModel.persistent_offset_sigma_px must be two numbers >= 0, got {self.persistent_offset_sigma_px!r}")
+        if self.persistent_pattern_sigma_px > self.pattern_sigma_px:
+            raise ValueError(f"EdgeNoiseModel.persistent_pattern_sigma_px ({self.persistent_pattern_sigma_px!r}) must not "
+                             f"exceed pattern_sigma_px ({self.pattern_sigma_px!r}): it is a part of the pattern")
         for name in ("correlation_amplitude", "pattern_correlation_amplitude"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"EdgeNoiseModel.{name} must be in [0, 1], got {getattr(self, name)!r}")
@@ -488,15 +499,31 @@ def pattern_mode_covariance(uv_px: ArrayLike, modes: ArrayLike, *, model: EdgeNo
     M = np.asarray(modes, dtype=np.float64)
     if uv.ndim != 2 or uv.shape[1] != 2 or M.ndim != 2 or M.shape[0] != uv.shape[0] or not 0 < M.shape[1] < uv.shape[0]:
         raise ValueError(f"uv_px (N, 2) and modes (N, k < N) must match, got {uv.shape} and {M.shape}")
-    n = uv.shape[0]
-    a, L = model.pattern_correlation_amplitude, model.pattern_correlation_length_px
-    if a > 0 and L > 0:
-        i, j, d = _close_pairs(uv, L)
-        C = _unit_diagonal_matrix(n, i, j, spherical_correlation(d, a, L))
-    else:
-        C = sparse.identity(n, format="csr")
     G = np.linalg.solve(M.T @ M, M.T)
-    return model.pattern_sigma_px**2 * (G @ (C @ G.T))
+    return model.pattern_sigma_px**2 * (G @ (_pattern_correlation(uv, model) @ G.T))
+
+
+def _pattern_correlation(uv: F64, model: EdgeNoiseModel) -> sparse.csr_matrix:
+    """The pattern part's correlation (N, N, sparse) of eq. (N3) on the points' distances, 1 on the diagonal."""
+    a, L = model.pattern_correlation_amplitude, model.pattern_correlation_length_px
+    if not (a > 0 and L > 0):
+        return sparse.identity(uv.shape[0], format="csr")
+    i, j, d = _close_pairs(uv, L)
+    return _unit_diagonal_matrix(uv.shape[0], i, j, spherical_correlation(d, a, L))
+
+
+def persistent_point_covariance(uv_px: ArrayLike, sigma_px: ArrayLike, *, model: EdgeNoiseModel) -> sparse.csr_matrix | None:
+    """Covariance (N, N, sparse), px², of the persistent part of the points' errors along their normals: σ_s² ρ_p(dᵢⱼ)
+    with σ_s = ``persistent_pattern_sigma_px`` and the pattern's correlation (eq. N3), σ_s² capped as the pattern is
+    in :func:`limb_point_correlation` (so it stays a part of what that correlation holds).  None when σ_s = 0.
+
+    ``sigma_px`` (N,) are the points' total σ (as :func:`limb_point_correlation` takes them)."""
+    if model.persistent_pattern_sigma_px == 0:
+        return None
+    uv = np.asarray(uv_px, dtype=np.float64)
+    sig = np.broadcast_to(np.asarray(sigma_px, dtype=np.float64), (uv.shape[0],))
+    share = min(model.persistent_pattern_sigma_px**2, model.pattern_sigma_px**2, float(np.min(sig**2)))
+    return share * _pattern_correlation(uv, model)
 
 
 def edge_noise_dn(background_noise_dn: float, level_dn: ArrayLike, gain_e_per_dn: float | None = None) -> F64:

@@ -39,6 +39,7 @@ from opnav.measure.limb_noise import (
     is_short_arc,
     limb_point_correlation,
     limb_point_cov,
+    persistent_point_covariance,
 )
 from opnav.measure.noise_models import default_noise_model
 
@@ -94,12 +95,16 @@ class Measurement:
         (:class:`opnav.measure.limb_noise.LimbIllumination`) the rotation to the Sun's image azimuth times
         the eigenvectors of the calibrated offset covariance, so the coefficients c are independent.
     offset_sigma_px : ndarray (3,), px
-        One-sigmas of the coefficients c (σ₀, σ₁, σ₁ for the pooled model), the consider part already included in
-        ``position_cov_cam_m2`` as S diag(σ²) Sᵀ.  The offsets come from the scene (photometry,
-        albedo texture at the limb), not from the image noise, so they are correlated from frame to
-        frame: a filter that estimates them as bias states uses S and these σs, and removes
-        S diag(σ²) Sᵀ from the white measurement noise.  Zeros when no consider term was applied.
-        Without a body shape the consider part is in ``los_cov`` and ``apparent_radius_sigma_rad``.
+        One-sigmas of the coefficients c, √diag of ``offset_cov_px2`` (σ₀, σ₁, σ₁ for the pooled model without
+        persistent offsets).  Zeros when no consider term was applied.
+    offset_cov_px2 : ndarray (3, 3), px²
+        Covariance P_c of the coefficients c, all of it already inside ``position_cov_cam_m2`` as S P_c Sᵀ (or, without
+        a body shape, inside ``los_cov`` and ``apparent_radius_sigma_rad``): diag(σ²) of the eq. (H4) consider term
+        plus the exact share of the persistent pattern (albedo texture at the limb, eq. H6 of
+        :mod:`opnav.measure.horizon`).  The offsets come from the scene (photometry, albedo texture), not from the
+        image noise, so they are correlated from frame to frame: a filter that estimates them as bias states takes
+        S P_c Sᵀ out of the measurement's covariance (what is left is its white part) and gives the states P_c.
+        NaN when not known (a Measurement built by hand): diag(``offset_sigma_px``²) then.
     los_bias_sensitivity_per_px : ndarray (3, 3), 1/px
         Without a body shape (circular-cone solve): columns ∂los_cam/∂b₀, ∂b₁, ∂b₂; NaN otherwise
         (a horizon measurement's LOS moves through ``position_bias_sensitivity_m_per_px``).
@@ -128,6 +133,7 @@ class Measurement:
     position_bias_sensitivity_m_per_px: F64 = field(default_factory=lambda: _nan(3, 3))
     offset_sigma_px: F64 = field(default_factory=lambda: np.zeros(3))
     offset_basis: F64 = field(default_factory=lambda: np.eye(3))
+    offset_cov_px2: F64 = field(default_factory=lambda: _nan(3, 3))
     los_bias_sensitivity_per_px: F64 = field(default_factory=lambda: _nan(3, 3))
     radius_bias_sensitivity_rad_per_px: F64 = field(default_factory=lambda: _nan(3))
 
@@ -261,8 +267,8 @@ def measure_limb(
             n_rejected=int(np.count_nonzero(~cone.inliers)),
             inliers=cone.inliers,
             nis=cone.nis,
-            offset_sigma_px=offset_sigma,
             offset_basis=basis,
+            **_offsets(offset_sigma, size.persistent_offset_cov_px2),
             los_bias_sensitivity_per_px=los_S,
             radius_bias_sensitivity_rad_per_px=radius_S,
         )
@@ -299,9 +305,21 @@ def measure_limb(
         inliers=fit.cone.inliers,
         nis=fit.cone.nis,
         position_bias_sensitivity_m_per_px=fit.bias_sensitivity_m_per_px,
-        offset_sigma_px=offset_sigma,
         offset_basis=basis,
+        **_offsets(offset_sigma, fit.persistent_offset_cov_px2),
     )
+
+
+def _persistent_sigmas(model: EdgeNoiseModel) -> F64 | None:
+    """(σ₀, σ₁, σ₁) of the model's ``persistent_offset_sigma_px``, or None when it has none."""
+    s0, s1 = model.persistent_offset_sigma_px
+    return np.array([s0, s1, s1]) if s0 > 0 or s1 > 0 else None
+
+
+def _offsets(consider_sigma: F64, persistent_cov: F64) -> dict[str, F64]:
+    """``offset_cov_px2`` = diag(σ²) of the consider term + the persistent share, and ``offset_sigma_px`` its √diag."""
+    P = np.diag(np.asarray(consider_sigma, dtype=np.float64) ** 2) + persistent_cov
+    return {"offset_cov_px2": P, "offset_sigma_px": np.sqrt(np.diag(P))}
 
 
 def measure_limb_points(
@@ -324,8 +342,10 @@ def measure_limb_points(
     parameters: with ``illumination`` and a model with a phase table, σ₀, σ₁, σ₂ at its phase angle and
     apparent angular radius with the harmonics about the Sun's image azimuth
     (:meth:`EdgeNoiseModel.offset_sigmas`), else the pooled isotropic ``bias_sigma_px``,
-    ``harmonic_sigma_px`` about φ = 0.  The model's persistent offsets (``persistent_bias_sigma_px``,
-    ``persistent_harmonic_sigma_px``) are added to ``offset_sigma_px`` only, not to the covariance.
+    ``harmonic_sigma_px`` about φ = 0.  The model's persistent pattern (``persistent_pattern_sigma_px``: albedo
+    texture at the limb) is a part of the pattern term; its exact share in the offset modes joins
+    ``offset_cov_px2`` (eq. H6 of :mod:`opnav.measure.horizon`), and where ``persistent_offset_sigma_px`` exceeds
+    that share the rest is added to the consider term.
 
     ``noise_dn`` is the image's background noise (DN); with ``gain_e_per_dn`` the shot noise at the
     edge midpoint (``background_dn`` + step/2, DN above the bias) is added.  Pixel-level points
@@ -361,12 +381,11 @@ def measure_limb_points(
         cross_harmonic_sigma_px=sigma2,
         offset_basis=basis,
         point_corr=limb_point_correlation(uv, sigma, model=noise_model),
+        persistent_cov=persistent_point_covariance(uv, sigma, model=noise_model),
+        persistent_sigma_px=_persistent_sigmas(noise_model),
     )
     meas = measure_limb(t_ns, limb_points.method, camera, uv, noise=point_noise, radii_m=radii_m,
                         R_cam_from_body=R_cam_from_body, options=options)
-    persistent = np.array([noise_model.persistent_bias_sigma_px] + [noise_model.persistent_harmonic_sigma_px] * 2)
-    if meas and persistent.any():
-        meas = replace(meas, offset_sigma_px=np.hypot(meas.offset_sigma_px, persistent))
     if not meas or good.all():
         return meas
     inliers = np.zeros(len(good), dtype=bool)

@@ -226,11 +226,12 @@ def corrected_noise_model(extraction: ExtractionResult, *, scatter_gain: float |
     which no reflectance law predicts) as the correlated pattern term, with its measured correlation
     length: the part of the scatter beyond the operator's own pixel-phase pattern, scaled by
     ``scatter_gain`` (default :data:`SCATTER_GAIN`: the fit absorbs the scatter's long-wavelength part
-    into the limb's position, where the residuals cannot show it), added to that pattern in quadrature; and that
-    scatter's share in the arc's mean and first harmonic (:func:`texture_offset_sigma`) as the persistent offsets
-    the filter's bias states carry from frame to frame; and where the lit disk's albedo contrast implies larger
-    mean and first-harmonic offsets than that share (:func:`albedo_offset_sigma`, eq. C2), the excess as consider
-    terms of the frame (they are persistent too: ``Measurement.offset_sigma_px`` carries them to the filter).
+    into the limb's position, where the residuals cannot show it), added to that pattern in quadrature and marked
+    persistent (``persistent_pattern_sigma_px``: the same terrain from frame to frame, so its exact share in the
+    offset modes joins ``Measurement.offset_cov_px2``, which the filter's bias states carry); and the mean and
+    first-harmonic offsets the lit disk's albedo contrast implies (:func:`albedo_offset_sigma`, eq. C2) as the
+    persistent offsets' floor (``persistent_offset_sigma_px``): where the pattern's share in a mode falls short of
+    it, the solve adds the rest to the frame's consider term (eq. H6 of :mod:`opnav.measure.horizon`).
     """
     own = default_noise_model(extraction.method, corrected=True)
     base = DU_ZERNIKE5_CORRECTED if own is DU_ZERNIKE5_CORRECTED else own
@@ -241,17 +242,11 @@ def corrected_noise_model(extraction: ExtractionResult, *, scatter_gain: float |
     sigma, length = limb_scatter(extraction)
     excess = np.sqrt(max(sigma * sigma - model.pattern_sigma_px**2, 0.0))  # beyond the operator's own pattern
     excess *= SCATTER_GAIN if scatter_gain is None else scatter_gain
-    t0 = t1 = 0.0
     if excess > 0:
-        t0, t1 = texture_offset_sigma(extraction, excess, length)
         model = replace(model, pattern_sigma_px=float(np.hypot(model.pattern_sigma_px, excess)),
                         pattern_correlation_amplitude=SCATTER_CORRELATION, pattern_correlation_length_px=length,
-                        persistent_bias_sigma_px=t0, persistent_harmonic_sigma_px=t1)
-    a0, a1 = albedo_offset_sigma(extraction)
-    if a0 > t0 or a1 > t1:  # what the residuals cannot show: the share beyond the scatter's, as consider terms of the frame
-        model = replace(model, bias_sigma_px=float(np.hypot(s0, np.sqrt(max(a0 * a0 - t0 * t0, 0.0)))),
-                        harmonic_sigma_px=float(np.hypot(s1, np.sqrt(max(a1 * a1 - t1 * t1, 0.0)))))
-    return model
+                        persistent_pattern_sigma_px=excess)
+    return replace(model, persistent_offset_sigma_px=albedo_offset_sigma(extraction))
 
 
 def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
@@ -268,23 +263,6 @@ def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
     scale = c * (max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX) ** -ALBEDO_RADIUS_EXPONENT
     g0, g1 = ALBEDO_OFFSET_GAIN
     return g0 * scale, g1 * scale
-
-
-def texture_offset_sigma(extraction: ExtractionResult, sigma_px: float, length_px: float) -> tuple[float, float]:
-    """(σ₀, σ₁) px: the share of a correlated limb scatter σ (correlation length L along the limb) that moves the
-    limb as a whole — its mean and first harmonic over the arc, the modes b₀ + b₁ cos φ + b₂ sin φ of the offset
-    consider terms.
-
-    For a stationary pattern with exponential correlation over an arc of length S ≫ L, the arc mean has variance
-    σ² · 2L/S and each first-harmonic coefficient 2σ² · 2L/S (eq. T1; capped at σ² for S ≤ 2L).  The albedo
-    pattern at the limb is the same scene from frame to frame while the geometry changes slowly, so this share is a
-    time-correlated error: it reaches the filter's limb-offset bias states (``filter.ekf``) instead of averaging
-    down as white noise.  Within the frame the pattern term already carries it (it is not added twice)."""
-    pts = extraction.limb_points
-    phi = unwrap_arc(np.arctan2(pts.normal[:, 1], pts.normal[:, 0]))
-    arc = float(np.ptp(phi)) * float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
-    s0 = sigma_px * float(np.sqrt(min(1.0, 2.0 * length_px / max(arc, 1e-9))))
-    return s0, float(np.sqrt(2.0)) * s0
 
 
 def limb_scatter(extraction: ExtractionResult) -> tuple[float, float]:
@@ -433,4 +411,4 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
 
 
 __all__ = ["DEFAULT_LAW", "FrameMeasurement", "Photometry", "albedo_offset_sigma", "corrected_noise_model", "frame_psf", "limb_scatter",
-           "measure_image", "model_floor", "offset_uncertainty", "photometric_extract", "texture_offset_sigma"]
+           "measure_image", "model_floor", "offset_uncertainty", "photometric_extract"]

@@ -530,7 +530,7 @@ def test_bias_variance_follows_a_later_larger_offset_sigma():
         meas[0] = replace(meas[0], offset_sigma_px=BIAS_SIGMA_PX / 4.0)
         nav = NavFilter(_config(ModelKind.POSITION, limb_bias_states=True, limb_bias_tau_s=7000.0), MARS)
         steps = _run(nav, scn, meas, q_meas)
-        np.testing.assert_allclose(nav._bias_sigma, BIAS_SIGMA_PX, rtol=1e-12)
+        np.testing.assert_allclose(nav._bias_cov, np.diag(BIAS_SIGMA_PX**2), rtol=1e-12, atol=1e-15)
         nees.append([(s.x_post[:3] - x[:3]) @ np.linalg.solve(s.P_post[:3, :3], s.x_post[:3] - x[:3])
                      for s, x in zip(steps[2:], scn.x_true[2:])])
     avg = np.mean(nees, axis=0)

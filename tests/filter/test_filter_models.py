@@ -273,6 +273,6 @@ def test_shape_free_position_fix_bias_sensitivity():
     fd = np.stack([(position_fix(_shape_free(r, h * e)[1], Rci, MARS.mean_radius_m).r
                     - position_fix(_shape_free(r, -h * e)[1], Rci, MARS.mean_radius_m).r) / (2 * h) for e in np.eye(3)], axis=1)
     np.testing.assert_allclose(fix.G, fd, rtol=1e-3, atol=1e-4 * np.abs(fd).max())
-    np.testing.assert_array_equal(fix.offset_sigma_px, [0.3, 0.2, 0.2])
+    np.testing.assert_allclose(fix.offset_cov_px2, np.diag([0.09, 0.04, 0.04]), rtol=1e-12)
     white = position_fix(_shape_free(r, sigma_px=(0.0, 0.0))[1], Rci, MARS.mean_radius_m)
     np.testing.assert_allclose(fix.P_white, white.P, rtol=1e-5, atol=1e-6 * np.abs(white.P).max())

@@ -43,14 +43,18 @@ one from the simulator's rotation), which the iterative solves (PSF width, refle
 tolerance, ~1e-7 relative in the σs; the truth projections must agree to 1e-9 px."""
 
 
-def _equal_cells(a: str, b: str, column: str) -> bool:
+def _equal_cells(a: str, b: str, column: str, row: dict[str, str]) -> bool:
+    """Equal within REL of the value or, for an innovation (a difference of two large numbers, often near zero), of its
+    σ (``innovation_sigma_k``)."""
     try:
         x, y = float(a), float(b)
     except ValueError:
         return a == b
     if column.startswith("true_"):
         return abs(x - y) < 1e-9
-    return (np.isnan(x) and np.isnan(y)) or x == pytest.approx(y, rel=REL, abs=1e-9)
+    sigma = column.replace("innovation_", "innovation_sigma_")
+    scale = abs(float(row[sigma])) if column.startswith("innovation_") and sigma in row else 0.0
+    return (np.isnan(x) and np.isnan(y)) or x == pytest.approx(y, rel=REL, abs=max(1e-9, REL * scale))
 
 
 def test_ingested_kernels_replay_like_the_simulation(kernels, tmp_path, capsys):
@@ -66,7 +70,7 @@ def test_ingested_kernels_replay_like_the_simulation(kernels, tmp_path, capsys):
     compared = [c for c in sim[0] if not any(w in c for w in SCORE_FREE) and not c.endswith("_ms") and "time" not in c]
     assert len(compared) > 20 and {"true_u_px", "center_u_px", "center_sigma_u_px"} <= set(compared)
     for a, b in zip(sim, ingested):
-        different = [c for c in compared if not _equal_cells(a[c], b[c], c)]
+        different = [c for c in compared if not _equal_cells(a[c], b[c], c, a)]
         assert not different, {c: (a[c], b[c]) for c in different}
     labels = [o.metrics["dataset"]["truth"] for o in outcomes]
     assert labels == ["simulator truth", "reconstructed reference (SPICE kernels sim.tm, abcorr NONE; uncertainty unstated)"]

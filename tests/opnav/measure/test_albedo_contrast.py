@@ -8,18 +8,35 @@ import pytest
 from opnav.limb import ExtractionConfig
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.measure import pipeline
-from opnav.measure.pipeline import Photometry, albedo_offset_sigma, corrected_noise_model, photometric_extract
+from opnav.measure.measurement import measure_extraction
+from opnav.measure.pipeline import Photometry, albedo_offset_sigma, corrected_noise_model, measure_image, photometric_extract
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.sim.render import OpticsConfig, SurfaceConfig
 
 
-def _frame(amplitude: float, *, radius_px: float = 100.0, seed: int = 3):
+def _scene(amplitude: float, radius_px: float, seed: int):
     sc = build(LimbScenario("albedo", radius_px=radius_px, center_px=(512.3, 500.6), phase_deg=35.0, sun_azimuth_deg=40.0,
                             surface=SurfaceConfig(texture_amplitude=amplitude, texture_seed=seed), optics=OpticsConfig(psf_sigma_px=1.0)))
-    img = noisy_image(sc, seed)
+    return sc, noisy_image(sc, seed)
+
+
+def _frame(amplitude: float, *, radius_px: float = 100.0, seed: int = 3):
+    sc, img = _scene(amplitude, radius_px, seed)
     fe = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                              sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
     return sc, fe.extraction
+
+
+def _measured(amplitude: float, seed: int):
+    """(scene, corrected extraction, its measurement, the measurement without the albedo term)."""
+    sc, img = _scene(amplitude, 100.0, seed)
+    fm = measure_image(0, img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                       sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
+    e = fm.extraction
+    unmeasured = dataclasses.replace(e, limb_offsets=dataclasses.replace(e.limb_offsets, albedo_contrast=float("nan")))
+    without = measure_extraction(0, sc.camera, e, image=img, radii_m=sc.body.radii_m, R_cam_from_body=sc.R_cam_from_body,
+                                 noise_model=corrected_noise_model(unmeasured), sun_dir_cam=sc.sun_dir_cam)
+    return sc, e, fm.measurement, without
 
 
 @pytest.mark.parametrize("amplitude", [0.1, 0.3])
@@ -46,22 +63,22 @@ def test_the_offset_sigma_is_the_gain_times_the_contrast_falling_with_the_radius
     assert albedo_offset_sigma(unmeasured) == (0.0, 0.0)
 
 
-def test_the_frame_covariance_carries_the_albedo_offsets_the_residuals_do_not_show():
-    """On textured frames (seeds the calibration did not draw) the corrected limb's mean offset is several times what the
-    limb scatter alone claims; with the albedo term the stated σ₀ covers it (and a smooth frame is left as it was)."""
+def test_the_stated_offset_sigma_covers_the_albedo_offsets_and_the_floor_never_lowers_it():
+    """On textured frames (seeds the calibration did not draw) the stated σ₀ (the persistent pattern's share, eq. H6,
+    and the albedo floor, eq. C2) covers the corrected limb's mean offset (RMS z 0.92 here; the share alone gives
+    1.01); the floor only ever raises a σ, and a smooth frame is left as it was."""
     z_with, z_without = [], []
     for seed in range(20, 26):
-        sc, e = _frame(0.25, seed=seed)
+        sc, e, with_albedo, without = _measured(0.25, seed)
         inl = e.fit.inliers
         d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px[inl])
         n = e.limb_points.normal[inl]
         b0 = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)[0][0]
-        model = corrected_noise_model(e)
-        without = corrected_noise_model(dataclasses.replace(e, limb_offsets=dataclasses.replace(e.limb_offsets, albedo_contrast=float("nan"))))
-        z_with.append(b0 / np.hypot(model.bias_sigma_px, model.persistent_bias_sigma_px))
-        z_without.append(b0 / np.hypot(without.bias_sigma_px, without.persistent_bias_sigma_px))
+        z_with.append(b0 / with_albedo.offset_sigma_px[0])
+        z_without.append(b0 / without.offset_sigma_px[0])
+        assert np.all(with_albedo.offset_sigma_px >= without.offset_sigma_px - 1e-12)
     rms_with, rms_without = np.sqrt(np.mean(np.square(z_with))), np.sqrt(np.mean(np.square(z_without)))
-    assert rms_without > 1.2 * rms_with and 0.4 < rms_with < 1.6, (rms_with, rms_without)
+    assert rms_without >= rms_with and 0.5 < rms_with < 1.4, (rms_with, rms_without)
     _, smooth = _frame(0.0)
     plain = corrected_noise_model(dataclasses.replace(smooth, limb_offsets=dataclasses.replace(smooth.limb_offsets, albedo_contrast=float("nan"))))
     assert corrected_noise_model(smooth).bias_sigma_px == pytest.approx(plain.bias_sigma_px, abs=0.005)

@@ -12,7 +12,7 @@ from limb_fixtures import CAMERA, limb, mean_chi2_bounds, perturb, rotation
 from opnav.measure.apparent_size import apparent_size_from_ellipse, fit_circular_cone, naive_from_ellipse, range_from_apparent_radius
 from opnav.limb import LimbPoints
 from opnav.measure.horizon import HorizonOptions, PointNoise
-from opnav.measure.limb_noise import EdgeNoiseModel, edge_noise_dn, edge_sigma_px
+from opnav.measure.limb_noise import EdgeNoiseModel, edge_noise_dn, edge_sigma_px, persistent_point_covariance
 from opnav.measure.measurement import Measurement, measure_limb, measure_limb_points
 from opnav.failure import Failure, FailureCode
 
@@ -150,37 +150,50 @@ def test_measure_limb_points_uses_the_edge_noise_model():
     assert not measure_limb_points(0, CAMERA, empty, noise_dn=1.0, radii_m=TRIAXIAL)
 
 
-def test_persistent_offsets_reach_offset_sigma_only_not_the_covariance():
-    """A model's persistent (frame-to-frame) offset σs are the filter's: the frame's covariance is that of the same
-    model without them, its ``offset_sigma_px`` their root-sum-square with the consider σs."""
+def test_the_persistent_patterns_share_is_what_its_errors_move_the_solve_by():
+    """Marking part of the pattern persistent leaves the frame's covariance as it was and adds its share P (eq. H6) to
+    ``offset_cov_px2``: errors drawn from that part alone (correlated along the limb, eq. N3) move the solved position
+    with covariance S P Sᵀ, and the covariance minus S·offset_cov·Sᵀ (the filter's white part) stays positive.  A
+    persistent floor adds only what the share lacks, to both."""
     R = rotation([5, 5, 5])
     r = np.array([0.4e6, 0.2e6, 1.1e7])
     _, uv, normal = limb(TRIAXIAL, R, r, n=200)
     pts = LimbPoints(uv, uv, normal, np.full(len(uv), 2000.0), np.full(len(uv), 0.9), "synthetic")
-    plain = EdgeNoiseModel(efficiency=2.0, bias_sigma_px=0.03, harmonic_sigma_px=0.04)
-    persistent = replace(plain, persistent_bias_sigma_px=0.05, persistent_harmonic_sigma_px=0.07)
+    plain = EdgeNoiseModel(efficiency=2.0, bias_sigma_px=0.03, harmonic_sigma_px=0.04, pattern_sigma_px=0.08,
+                           pattern_correlation_amplitude=0.9, pattern_correlation_length_px=40.0)
+    model = replace(plain, persistent_pattern_sigma_px=0.07)
     a, b = (measure_limb_points(0, CAMERA, pts, noise_dn=20.0, radii_m=TRIAXIAL, R_cam_from_body=R, noise_model=m)
-            for m in (plain, persistent))
+            for m in (plain, model))
     np.testing.assert_array_equal(a.position_cov_cam_m2, b.position_cov_cam_m2)
-    np.testing.assert_allclose(a.offset_sigma_px, [0.03, 0.04, 0.04])
-    np.testing.assert_allclose(b.offset_sigma_px, np.hypot([0.03, 0.04, 0.04], [0.05, 0.07, 0.07]))
-    with pytest.raises(ValueError, match="persistent_bias_sigma_px"):
-        EdgeNoiseModel(persistent_bias_sigma_px=-1.0)
-
-
-def test_texture_share_of_the_arc_mean_and_harmonic_follows_eq_t1():
-    """σ₀ = σ √(2L/S), σ₁ = √2 σ₀ on a full circle of radius 200 px (S = 2π·200), capped at σ for S ≤ 2L."""
-    from types import SimpleNamespace
-
-    from opnav.measure.pipeline import texture_offset_sigma
-
-    phi = np.linspace(-np.pi, np.pi, 721)[:-1]
-    ext = SimpleNamespace(limb_points=SimpleNamespace(normal=np.column_stack([np.cos(phi), np.sin(phi)])),
-                          fit=SimpleNamespace(ellipse=SimpleNamespace(semi_axes_px=np.array([200.0, 200.0]))))
-    s0, s1 = texture_offset_sigma(ext, 0.1, 10.0)
-    arc = np.ptp(np.unwrap(phi)) * 200.0
-    assert s0 == pytest.approx(0.1 * np.sqrt(20.0 / arc)) and s1 == pytest.approx(np.sqrt(2.0) * s0)
-    assert texture_offset_sigma(ext, 0.1, 1e4)[0] == pytest.approx(0.1)
+    np.testing.assert_allclose(a.offset_cov_px2, np.diag([0.03, 0.04, 0.04]) ** 2)
+    P = b.offset_cov_px2 - a.offset_cov_px2
+    np.testing.assert_allclose(b.offset_sigma_px, np.sqrt(np.diag(b.offset_cov_px2)))
+    assert np.linalg.eigvalsh(P).min() > 0 and np.sqrt(np.diag(P)).max() > 0.005, P
+    S = b.position_bias_sensitivity_m_per_px
+    white = b.position_cov_cam_m2 - S @ b.offset_cov_px2 @ S.T
+    assert np.linalg.eigvalsh(0.5 * (white + white.T)).min() > -1e-9 * np.linalg.eigvalsh(b.position_cov_cam_m2).max()
+    C = persistent_point_covariance(uv, np.ones(len(uv)), model=model).toarray()
+    L = np.linalg.cholesky(C + 1e-12 * np.eye(len(uv)))
+    rng = np.random.default_rng(4)
+    moved = []
+    for _ in range(300):
+        e = L @ rng.standard_normal(len(uv))
+        shifted = LimbPoints(uv + e[:, None] * normal, uv + e[:, None] * normal, normal, pts.step_dn, pts.blur_px, "synthetic")
+        moved.append(measure_limb_points(0, CAMERA, shifted, noise_dn=20.0, radii_m=TRIAXIAL, R_cam_from_body=R,
+                                         noise_model=model).position_cam_m - b.position_cam_m)
+    Winv = np.linalg.inv(np.linalg.cholesky(S @ P @ S.T))
+    ratio = np.linalg.eigvalsh(Winv @ np.cov(np.array(moved).T) @ Winv.T)
+    assert 0.7 < ratio.min() and ratio.max() < 1.4, ratio
+    floor = replace(model, persistent_offset_sigma_px=(0.05, 0.005))  # above the share in b₀, below it in b₁, b₂
+    c = measure_limb_points(0, CAMERA, pts, noise_dn=20.0, radii_m=TRIAXIAL, R_cam_from_body=R, noise_model=floor)
+    rest = np.maximum(np.array([0.05, 0.005, 0.005]) ** 2 - np.diag(P), 0.0)
+    assert rest[0] > 0 and not rest[1:].any()
+    np.testing.assert_allclose(c.offset_cov_px2, b.offset_cov_px2 + np.diag(rest), rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(c.position_cov_cam_m2, b.position_cov_cam_m2 + S @ np.diag(rest) @ S.T, rtol=1e-9)
+    with pytest.raises(ValueError, match="persistent_pattern_sigma_px"):
+        EdgeNoiseModel(pattern_sigma_px=0.01, persistent_pattern_sigma_px=0.02)
+    with pytest.raises(ValueError, match="persistent_offset_sigma_px"):
+        EdgeNoiseModel(persistent_offset_sigma_px=(-0.1, 0.0))
 
 
 def _render_triaxial_tiff(path):
