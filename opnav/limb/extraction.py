@@ -13,6 +13,9 @@ perspective-exact LOS/position of ``opnav.limb.conic_los``):
   classification, 1-D energy-deviation sub-pixel edges;
 - ``canny``: the baseline a user tries first (``opnav.limb.canny``).
 
+Every method's result then carries the image's saturation (level given by ``ExtractionConfig.saturation_dn`` or
+detected) and flags the limb points that see a saturated pixel (``opnav.limb.saturated_points``).
+
 The photometric limb-offset correction needs a reflectance model and the simulator's renderer, so it
 is a measurement-stage step: ``opnav.measure.limb_offset.correct_extraction``.
 Pixel convention: (u, v) = (column, row), centre of the top-left pixel at (0, 0).
@@ -35,6 +38,7 @@ from opnav.limb.canny import extract_canny
 from opnav.limb.du.pipeline import extract_du
 from opnav.limb.mortari.pipeline import extract_mortari
 from opnav.limb.result import ExtractionResult
+from opnav.limb.saturated_points import assess_saturation
 from opnav.limb.types import ExpectedBody, ExtractionConfig
 from opnav.limb.zhang.pipeline import extract_zhang
 
@@ -124,10 +128,14 @@ def extract(
         img = img.astype(np.float64)
     timings["validate"] = 1e3 * (time.perf_counter() - t0)
     if method == "canny":
-        return extract_canny(img, camera, config, body, R_cam_from_body, timings, integer_dn=integer_dn)
-    run = _METHODS[method]
-    return run(img, camera, config, sun_dir_cam=sun_dir_cam, body=body, R_cam_from_body=R_cam_from_body,
-               expected=expected, integer_dn=integer_dn, timings=timings)
+        result = extract_canny(img, camera, config, body, R_cam_from_body, timings, integer_dn=integer_dn)
+    else:
+        result = _METHODS[method](img, camera, config, sun_dir_cam=sun_dir_cam, body=body, R_cam_from_body=R_cam_from_body,
+                                  expected=expected, integer_dn=integer_dn, timings=timings)
+    t0 = time.perf_counter()
+    result = assess_saturation(result, img, camera, config, body=body, R_cam_from_body=R_cam_from_body, integer_dn=integer_dn)
+    result.timings_ms["saturation"] = 1e3 * (time.perf_counter() - t0)
+    return result
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -62,21 +63,21 @@ def fit_limb(method: str, camera: Camera, config: ExtractionConfig, body: Body |
 def refit_limb(result: ExtractionResult, camera: Camera, config: ExtractionConfig, body: Body | None, R_cam_from_body,
                points: LimbPoints, timings: dict[str, float]) -> ExtractionResult:
     """The limb of ``points`` — ``result``'s points moved by a fraction of a pixel (the photometric correction) —
-    fitted again from ``result``'s inliers and position: with a body, the body-constrained refit alone (no new
+    fitted again from ``result``'s inliers and position (its ``saturation`` kept): with a body, the body-constrained refit alone (no new
     MSAC draw: the moved points keep their consensus); otherwise, or when that gives no limb, :func:`fit_limb`."""
     stages = {"segmentation": result.segmentation, "edges": result.edges, "pseudo_edges": result.pseudo_edges,
               "noise_dn": result.noise_dn}
     r0 = None if result.measurement is None else result.measurement.position_cam_m
     if body is None or not config.shape_constrained_fit or r0 is None or result.fit is None:
-        return fit_limb(result.method, camera, config, body, R_cam_from_body, points, timings, stages)
+        return replace(fit_limb(result.method, camera, config, body, R_cam_from_body, points, timings, stages), saturation=result.saturation)
     t0 = time.perf_counter()
     refit = _shape_constrained(camera, config, body, R_cam_from_body, points, result.fit.inliers, r0, result.fit.n_iterations)
     timings["refit"] = 1e3 * (time.perf_counter() - t0)
     if refit is None:
-        return fit_limb(result.method, camera, config, body, R_cam_from_body, points, timings, stages)
+        return replace(fit_limb(result.method, camera, config, body, R_cam_from_body, points, timings, stages), saturation=result.saturation)
     fit, meas = refit
     return ExtractionResult(method=result.method, status="ok", reason="", limb_points=points, fit=fit, measurement=meas,
-                            timings_ms=timings, **stages)
+                            timings_ms=timings, saturation=result.saturation, **stages)
 
 
 def _constrained_from_circle(method, camera, config, body, R_cam_from_body, points, failure: Failure, timings,

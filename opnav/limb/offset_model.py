@@ -24,6 +24,11 @@ method's own candidate pixels of that mosaic.  The offset δ_k of the tile's ref
 known arc (median over the ≈ 7–12 points of a tile, which spans the pixel phases) tabulates δ(φ);
 the real points are moved inward by δ(φᵢ) n̂ᵢ (``opnav.limb.points.correct_limb_points``).
 
+Saturation.  A sensor clips each pixel at its saturation level L (DN); with the body's brightness scale A (DN per
+unit radiance factor, from the unsaturated lit disk) and the sky b, a tile pixel's value is min(B̄, (L − b)/A),
+B̄ the pixel-averaged profile (eq. P2): the clipped edge looks sharper than the PSF and lies outward of where the
+unclipped one would, and the same operators on the clipped tiles see that.
+
 What the model leaves out, and the covariance must carry: albedo variation within the PSF of the
 limb, the law's parameter error, the PSF's shape beyond a Gaussian, the osculating-sphere
 approximation on strongly triaxial bodies (all measured in ``docs/results/photometric.md``).
@@ -82,6 +87,10 @@ TILE_OUTLIER_PX = 0.2
 """A tile's offset farther than this from the median of it and its neighbours is dropped, px."""
 PSF_AZIMUTHS = 8
 """Tiles of the PSF search (:func:`estimate_psf`): the edge width varies little along the limb."""
+CLIP_PSF_MIN = 0.5
+"""A limb clipped below this fraction of its unclipped brightness σ + 2 px inside does not constrain the PSF
+(:func:`estimate_psf`): at 4× over the saturation level the clipped edge's Zernike width is 0.3 px for σ = 0.8 px
+and 0 for σ ≤ 0.6 px (``scripts/bench_saturation.py``)."""
 PROFILE_NODES = 200
 """Quadrature nodes of the blur integral over the depth x (midpoint rule in u, x = X u²)."""
 
@@ -233,14 +242,15 @@ def _interp_rows(t: F64, E: F64, row: NDArray[np.intp], d: F64) -> F64:
     return E[row, i] * (1.0 - f) + E[row, i + 1] * f
 
 
-def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float) -> tuple[F64, F64, F64]:
+def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float | None = None) -> tuple[F64, F64, F64]:
     """The mosaic (TILE_PX, K·TILE_PX) of the K arcs, each arc's centre (K, 2) and radius (K,) in mosaic px.
 
     ``geom`` and ``B`` hold 3K azimuths: the K tile centres φ_k, then φ_k − Δ_k and φ_k + Δ_k with
     Δ_k = ``CORE_PX``/R_k, so the brightness varies along each arc as it does along the limb (linear in
     the pixel's azimuth on either side).  A pixel's value is B at its centre's signed distance, averaged
     over the pixel box projected on the normal (the trapezoid of two boxes of widths |n_u|, |n_v|, as in
-    ``opnav.limb.edge_profile`` eq. 2); each tile is scaled by its centre's brightness σ + 2 px inside
+    ``opnav.limb.edge_profile`` eq. 2), cut at ``clip`` (the sensor's saturation level in the same units, eq. P2 of
+    the module note; None: no clip); each tile is scaled by its centre's brightness σ + 2 px inside, clipped alike
     (the operators do not depend on the scale).
     """
     K = len(geom.phi_rad) // 3
@@ -265,12 +275,15 @@ def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float) -> tuple[F64
     value = ((1.0 - np.abs(w)) * _interp_rows(t, E, k, dist) + np.maximum(-w, 0.0) * _interp_rows(t, E, K + k, dist)
              + np.maximum(w, 0.0) * _interp_rows(t, E, 2 * K + k, dist))
     scale = B[:K, ref]
+    if clip is not None:  # eq. P2: the pixels saturate, after the optics and the pixel's own integration
+        value = np.minimum(value, clip)
+        scale = np.minimum(scale, clip)
     mosaic = value / np.where(scale > 0, scale, 1.0)[k]
     return mosaic, centre, R
 
 
 def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
-                 sun_dir_cam, radiance: Radiance, n_azimuths: int = PSF_AZIMUTHS) -> float:
+                 sun_dir_cam, radiance: Radiance, n_azimuths: int = PSF_AZIMUTHS, clip: float | None = None) -> float:
     """The Gaussian PSF σ (px) whose modelled limb gives the edge width the image shows.
 
     The Zernike edge-width estimate (``opnav.limb.du.zernike.estimate_blur_px``) of a limb is not the
@@ -278,7 +291,9 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
     PSF), a bright rim narrower.  The same estimator runs on the image at the limb points and on the
     model's tiles (K = ``n_azimuths``), and σ is solved from model(σ) = image by secant steps from σ = the
     observed width and 0.8 of it (model(σ) is close to linear in σ; a single unit-slope step left 0.10 px
-    of error on a Lambert full disk).
+    of error on a Lambert full disk).  ``clip``: the saturation level in the law's radiance units (eq. P2), when
+    the limb is clipped; NaN when it clips below :data:`CLIP_PSF_MIN` of the limb's brightness σ + 2 px inside (the
+    clipped edge's width then hardly depends on the PSF: the PSF must be known).
     """
     size = config.zernike_size
     uv_int = np.rint(points.uv_px)
@@ -290,11 +305,15 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
 
     def modelled(sigma: float) -> float:
         t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
-        mosaic, _, _ = _tiles(geom, t, B, sigma)
+        mosaic, _, _ = _tiles(geom, t, B, sigma, clip)
         cand, _, _ = edge_candidates(mosaic, noise_dn=0.0, frac=config.gradient_threshold, noise_k=config.gradient_noise_k)
         _, near = _tile_core(cand.uv_px, n_azimuths)
         return estimate_blur_px(step_model(gather_patches(mosaic, cand.uv_px[near], size)[0], size), size)
 
+    if clip is not None:  # eq. P2: a limb clipped well inside its PSF has an edge width that no longer tells the PSF
+        t, B = blurred_profiles(geom, radiance, max(observed, 0.05), extent_px=EXTENT_PX)
+        if clip < CLIP_PSF_MIN * float(np.median(B[:n_azimuths, int(np.argmin(np.abs(t + max(observed, 0.05) + 2.0)))])):
+            return float("nan")
     s0, s1 = observed, 0.8 * observed
     m0, m1 = modelled(s0), modelled(s1)
     for step in range(2):
@@ -308,7 +327,7 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
 
 def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
                     sun_dir_cam, radiance: Radiance, psf_sigma_px: float | None = None, radius_px: float | None = None,
-                    n_azimuths: int = 24) -> LimbOffsetProfile | Failure:
+                    n_azimuths: int = 24, clip: float | None = None) -> LimbOffsetProfile | Failure:
     """The offset profile δ(φ) (px, + outward) of ``config.method``'s points from the geometric limb.
 
     Parameters
@@ -322,6 +341,8 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     radius_px : float, optional — the curvature radius the method's step fit assumes (the real run's);
         default the ellipse's geometric-mean semi-axis.
     n_azimuths : int — K, the number of tiles along the arc (quantiles of the points' azimuths).
+    clip : float, optional — the sensor's saturation level in the law's radiance units at unit albedo,
+        (L − b)/A (eq. P2): the modelled pixels are cut there, as the image's are.
     """
     if config.method not in MODEL_METHODS:
         raise ValueError(f"the fast offset model covers methods {', '.join(MODEL_METHODS)}, not {config.method!r}")
@@ -336,7 +357,7 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     delta = CORE_PX / R0
     geom = limb_geometry(np.concatenate([phi, phi - delta, phi + delta]), ellipse, camera, sun_dir_cam)
     t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
-    mosaic, centre, R = _tiles(geom, t, B, sigma)
+    mosaic, centre, R = _tiles(geom, t, B, sigma, clip)
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
     uv, tile = _refined(mosaic, centre, R, config, blur, fit_radius)
     offset = np.hypot(uv[:, 0] - centre[tile, 0], uv[:, 1] - centre[tile, 1]) - R[tile]
@@ -459,11 +480,11 @@ def _refined(mosaic: F64, centre: F64, R: F64, config: ExtractionConfig, blur_px
 
 def correct(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
             sun_dir_cam, body: Body | None, R_cam_from_body=None, psf_sigma_px: float | None = None,
-            n_azimuths: int = 24) -> ExtractionResult:
+            n_azimuths: int = 24, clip: float | None = None) -> ExtractionResult:
     """``result`` with its limb points moved inward by the offsets :func:`predict_offsets` gives for ``law``
     and fitted again (``opnav.limb.fit.refit_limb``); the profile is kept as ``limb_offsets`` and the time
     as ``timings_ms["photometric"]``.  Without ``psf_sigma_px`` the PSF is :func:`estimate_psf` of ``image``;
-    ``n_azimuths`` tiles model the profile (:func:`predict_offsets`).  A failed ``result``, or one the model cannot cover (no arc, too
+    ``n_azimuths`` tiles model the profile (:func:`predict_offsets`), cut at ``clip`` (eq. P2).  A failed ``result``, or one the model cannot cover (no arc, too
     few usable tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.
     """
     if not result or result.fit is None or config.method not in MODEL_METHODS:
@@ -473,9 +494,10 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     radius = float(np.sqrt(seg.blob_area_px / np.pi)) if seg is not None and config.method == "du" else None
     if psf_sigma_px is None:
         psf_sigma_px = estimate_psf(image, result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
-                                    radiance=law.radiance_factor)
+                                    radiance=law.radiance_factor, clip=clip)
     profile = predict_offsets(result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
-                              radiance=law.radiance_factor, psf_sigma_px=psf_sigma_px, radius_px=radius, n_azimuths=n_azimuths)
+                              radiance=law.radiance_factor, psf_sigma_px=psf_sigma_px, radius_px=radius, n_azimuths=n_azimuths,
+                              clip=clip)
     timings = {**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)}
     if not profile:
         return replace(result, timings_ms=timings)

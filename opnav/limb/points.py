@@ -28,7 +28,8 @@ class LimbPoints:
     ``uv_ideal_px``: (N, 2) the same points in ideal pinhole pixels (what the fit uses).
     ``normal``: (N, 2) unit outward normal (from the body into space, bright → dark).
     ``step_dn``: (N,) edge contrast (body − background) DN. ``blur_px``: (N,) Gaussian edge width σ, px.
-    ``method``: name of the sub-pixel method.
+    ``method``: name of the sub-pixel method.  ``saturated``: (N,) bool, the point's operator window touches a
+    saturated pixel (``opnav.limb.saturated_points``; None when not assessed).
     """
 
     uv_px: F64
@@ -37,6 +38,7 @@ class LimbPoints:
     step_dn: F64
     blur_px: F64
     method: str
+    saturated: NDArray[np.bool_] | None = None
 
 
 def limb_points(camera: Camera, image: F64, uv: F64, normal: F64, *, blur_px: float, method: str,

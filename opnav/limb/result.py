@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from opnav.failure import Failure, FailureCode
+from opnav.image.saturation import Saturation
 from opnav.image.gradient import EdgeCandidates
 from opnav.limb.conic_los import ConicMeasurement
 from opnav.limb.ellipse_fit import LimbFit
@@ -23,6 +24,8 @@ class ExtractionResult:
     ``limb_offsets``: after a photometric correction (``opnav.measure.limb_offset.correct_extraction``),
     the predicted offset profile; ``limb_points`` are then the corrected points the fit used (the raw
     ones are ``uv + δ(φ)·n``).
+    ``saturation``: the image's saturation level, where it came from and the saturated pixels and limb points
+    (``opnav.limb.saturated_points``; None when the extraction stopped before its limb points).
     Falsy when the extraction failed, so callers can write ``if not result:``.
     """
 
@@ -38,6 +41,7 @@ class ExtractionResult:
     noise_dn: float = float("nan")
     timings_ms: dict[str, float] = field(default_factory=dict)
     limb_offsets: LimbOffsetProfile | None = None
+    saturation: Saturation | None = None
 
     def __bool__(self) -> bool:
         return self.status == "ok"

@@ -21,6 +21,9 @@ METHODS = ("du", "du-poly", "du-gauss", "canny", "mortari", "zhang")
 """The extraction methods :func:`opnav.limb.extraction.extract` dispatches to."""
 
 
+SATURATED_POINTS = ("keep", "drop")
+"""What :func:`opnav.limb.extraction.extract` does with limb points that touch saturated pixels."""
+
 MAX_EDGE_BLUR_PX = 100.0
 """Widest edge blur σ a configuration may state, px (an edge wider than that is no edge)."""
 
@@ -94,6 +97,14 @@ class ExtractionConfig:
     canny_low, canny_high : float
         Hysteresis thresholds of the Canny baseline as multiples of the Otsu threshold of the
         8-bit-scaled, 5×5 Gaussian-smoothed image (the common recipe: high = Otsu, low = high/2).
+    saturation_dn : float or None
+        The sensor's saturation level, DN: min(full well / gain + bias, 2^bits − 1) (dataset metadata
+        ``saturation_dn``, ``--saturation-dn``).  None: detected from the image (a plateau at the body's brightest
+        value, ``opnav.image.saturation``).
+    saturated_points : str
+        Limb points whose operator window touches a saturated pixel: ``"keep"`` (flagged; the photometric
+        correction then models the clipped edge) or ``"drop"`` (left out of the fit when enough others remain,
+        ``opnav.limb.saturated_points``).
     mortari : MortariOptions
         The ``mortari`` method's own knobs (``opnav.limb.mortari.options``).
     zhang : ZhangOptions
@@ -124,6 +135,8 @@ class ExtractionConfig:
     seed: int = 0
     canny_low: float = 0.5
     canny_high: float = 1.0
+    saturation_dn: float | None = None
+    saturated_points: str = "keep"
     mortari: MortariOptions = field(default_factory=MortariOptions)
     zhang: ZhangOptions = field(default_factory=ZhangOptions)
 
@@ -140,6 +153,10 @@ class ExtractionConfig:
             raise ValueError(f"ExtractionConfig.mortari must be a MortariOptions, got {type(self.mortari).__name__}")
         if not isinstance(self.zhang, ZhangOptions):
             raise ValueError(f"ExtractionConfig.zhang must be a ZhangOptions, got {type(self.zhang).__name__}")
+        if self.saturation_dn is not None and not np.isfinite(self.saturation_dn):
+            raise ValueError(f"ExtractionConfig.saturation_dn must be None or a finite DN level, got {self.saturation_dn!r}")
+        if self.saturated_points not in SATURATED_POINTS:
+            raise ValueError(f"ExtractionConfig.saturated_points must be one of {', '.join(SATURATED_POINTS)}, got {self.saturated_points!r}")
         if self.msac_iterations < 1:
             raise ValueError(f"ExtractionConfig.msac_iterations must be >= 1, got {self.msac_iterations!r}")
         if self.edge_blur_px is not None and not (np.isfinite(self.edge_blur_px) and 0 <= self.edge_blur_px <= MAX_EDGE_BLUR_PX):
@@ -154,4 +171,4 @@ class ExpectedBody:
     radius_px: float | None = None
 
 
-__all__ = ["METHODS", "ExpectedBody", "ExtractionConfig"]
+__all__ = ["METHODS", "SATURATED_POINTS", "ExpectedBody", "ExtractionConfig"]

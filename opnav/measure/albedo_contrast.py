@@ -26,13 +26,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from opnav.camera import Camera
+from opnav.image.saturation import NEAR_SATURATION_PX, near_saturation
 from opnav.measure.reflectance_fit import MAX_PIXELS, MIN_PIXELS, clear_of_limb_and_terminator, disk_geometry
 from opnav.photometry import ReflectanceLaw
 
 
 def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, shape_matrix: ArrayLike, r_cam_m: ArrayLike,
                     sun_dir_cam: ArrayLike, background_dn: float | None, radius_px: float, psf_sigma_px: float,
-                    bbox: tuple[int, int, int, int], centre_px: ArrayLike | None = None) -> float | None:
+                    bbox: tuple[int, int, int, int], centre_px: ArrayLike | None = None, saturated_dn: float = np.inf) -> float | None:
     """Relative albedo contrast c of the lit disk (eq. C1 of the module note), None with fewer than
     ``MIN_PIXELS`` lit pixels clear of the limb and the terminator (the margins of
     ``opnav.measure.reflectance_fit.estimate_law``).
@@ -47,6 +48,8 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
     radius_px, psf_sigma_px : float — apparent radius and edge width, px (set the margins).
     bbox : (u0, v0, u1, v1) — the body's image block.
     centre_px : (2,), optional — the limb's centre (needed when ``background_dn`` is None).
+    saturated_dn : float — saturated pixels (at or above it) and their neighbours are left out
+        (``opnav.image.saturation.near_saturation``; default: none are).
     """
     u0, v0, u1, v1 = bbox
     raw = np.asarray(image)[v0:v1, u0:u1].astype(np.float64)
@@ -61,6 +64,8 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
     f = np.zeros(use.size)
     f[use] = law.radiance_factor(mu0[use], mu[use], alpha[use])
     use &= f > 0
+    if np.isfinite(saturated_dn):
+        use &= ~near_saturation(raw, saturated_dn, grow_px=NEAR_SATURATION_PX + 1)[::step, ::step].ravel()  # + the 3×3 box
     if use.sum() < MIN_PIXELS:
         return None
     if background_dn is None:

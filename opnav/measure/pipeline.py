@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike
 
 from opnav.bodies import Body
 from opnav.camera import Camera
+from opnav.failure import Failure, FailureCode
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.extraction import extract
 from opnav.limb.offset_model import MODEL_METHODS, correct, estimate_psf, predict_offsets
@@ -32,7 +33,7 @@ from opnav.measure.albedo_contrast import albedo_contrast
 from opnav.measure.limb_noise import DU_ZERNIKE5_CORRECTED, EdgeNoiseModel
 from opnav.measure.measurement import Measurement, measure_extraction
 from opnav.measure.noise_models import default_noise_model
-from opnav.measure.reflectance_fit import LawEstimate, estimate_law
+from opnav.measure.reflectance_fit import LawEstimate, albedo_scale, estimate_law
 from opnav.photometry import PARAMETER_RANGES, ReflectanceLaw
 
 DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
@@ -63,6 +64,9 @@ ALBEDO_REFERENCE_RADIUS_PX = 100.0
 ALBEDO_RADIUS_EXPONENT = 0.14
 """σ ∝ R^(−0.14): nearly flat once the contrast is taken at the strip's scale (fitted 0.140 for the mean, 0.151 for
 the harmonic)."""
+CLIP_RELATIVE_SIGMA = 0.1
+"""1σ relative error of a clipped limb's brightness scale A (the law fit on the unsaturated lit disk, extrapolated to
+the limb; consider term of :func:`offset_uncertainty`)."""
 PSF_RELATIVE_SIGMA = 0.03
 """1σ relative error of the PSF σ solved by ``opnav.limb.offset_model.estimate_psf`` (consider term)."""
 LAW_REFIT_AZIMUTHS = 8
@@ -155,10 +159,10 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
     R = None if R_cam_from_body is None else np.asarray(R_cam_from_body, dtype=np.float64)
     sun = None if sun_dir_cam is None else np.asarray(sun_dir_cam, dtype=np.float64)
     raw = extract(image, camera, config, sun_dir_cam=sun, body=body, R_cam_from_body=R, expected=expected)
-    result, law, estimate, note = _corrected(image, camera, config, raw, body, R, sun, photometry)
+    result, law, estimate, note, clip = _corrected(image, camera, config, raw, body, R, sun, photometry)
     if result.limb_offsets is not None:
         t0 = time.perf_counter()
-        sigma = offset_uncertainty(result, camera, config, law, estimate, sun, note)
+        sigma = offset_uncertainty(result, camera, config, law, estimate, sun, note, clip=clip)
         contrast = _albedo_contrast(image, camera, result, body, R, sun, law)
         result = replace(_with_time(result, "photometric_sigma", 1e3 * (time.perf_counter() - t0)),
                          limb_offsets=replace(result.limb_offsets, sigma_px=sigma, albedo_contrast=contrast))
@@ -166,12 +170,14 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
 
 
 def offset_uncertainty(result: ExtractionResult, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw,
-                       estimate: LawEstimate | None, sun_dir_cam, note: str) -> tuple[float, float]:
+                       estimate: LawEstimate | None, sun_dir_cam, note: str, *, clip: float | None = None) -> tuple[float, float]:
     """(σ₀, σ₁) px of the mean and first-harmonic limb offsets the correction leaves, for this frame.
 
     Root-sum-square of: the model floor at the frame's phase (:func:`model_floor`); the change of the predicted offsets
     when the law's free parameter moves by its jackknife σ (estimated law), or between Lambert and
-    Lommel–Seeliger (default law); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA`.  Each
+    Lommel–Seeliger (default law); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA`; on a clipped
+    limb (``clip``, eq. P2 of ``opnav.limb.offset_model``) the change when the brightness scale moves by
+    :data:`CLIP_RELATIVE_SIGMA`.  Each
     change δ' − δ is split by least squares over the points into b₀ + b₁ cos φ + b₂ sin φ; σ₀ = |b₀|,
     σ₁ = |(b₁, b₂)|.
     """
@@ -188,11 +194,13 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
         b, *_ = np.linalg.lstsq(modes, other.at(normal) - base, rcond=None)
         return abs(float(b[0])), float(np.hypot(b[1], b[2]))
 
-    def predicted(alt: ReflectanceLaw, sigma_px: float) -> LimbOffsetProfile | object:
+    def predicted(alt: ReflectanceLaw, sigma_px: float, level: float | None = clip) -> LimbOffsetProfile | object:
         return predict_offsets(pts, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
-                               radiance=alt.radiance_factor, psf_sigma_px=sigma_px, n_azimuths=SENSITIVITY_AZIMUTHS)
+                               radiance=alt.radiance_factor, psf_sigma_px=sigma_px, n_azimuths=SENSITIVITY_AZIMUTHS, clip=level)
 
     parts = [model_floor(result, sun_dir_cam), split(predicted(law, psf * (1.0 + PSF_RELATIVE_SIGMA)))]
+    if clip is not None:
+        parts.append(split(predicted(law, psf, clip * (1.0 + CLIP_RELATIVE_SIGMA))))
     if estimate is not None and estimate.parameter is not None and estimate.sigma > 0:
         value = getattr(law, estimate.parameter)
         lo, hi = _range(estimate.parameter)
@@ -327,17 +335,29 @@ def _range(parameter: str) -> tuple[float, float]:
 
 
 def _corrected(image, camera, config, raw, body, R, sun, photometry):
-    """(result, law, law estimate, note) of the photometric step."""
+    """(result, law, law estimate, note, clip of :func:`_clip_level`) of the photometric step; a clipped limb whose
+    brightness scale the image does not give is left raw, the note says why."""
     why = _no_correction(config, raw, body, sun, photometry)
     if why:
-        return raw, None, None, why
+        return raw, None, None, why, None
     image = np.asarray(image, dtype=np.float64)
-    raw, law, estimate, note = _frame_law(image, camera, config, raw, body, R, sun, photometry)
+    raw, law, estimate, note, clip = _frame_law(image, camera, config, raw, body, R, sun, photometry)
+    if isinstance(clip, Failure):
+        return raw, None, None, clip.reason, None
     psf = photometry.solved_psf_px if photometry.psf_sigma_px is None else photometry.psf_sigma_px
-    result = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf)
+    if clip is not None and psf is None:
+        psf = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
+                           clip=clip)
+        if not np.isfinite(psf):
+            return raw, None, None, (f"none: the limb is clipped ({raw.saturation.n_points} of {len(raw.limb_points.uv_px)} points see "
+                                     f"saturated pixels) too deep for its edge width to give the PSF, and no PSF σ is given: "
+                                     "raw limb"), None
+    result = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf, clip=clip)
     if result.limb_offsets is None:
         note = f"{note}; the offset model gave no profile: raw limb"
-    return result, law, estimate, note
+    elif clip is not None:
+        note = f"{note}; clipped edge modelled ({raw.saturation.n_points} of {len(raw.limb_points.uv_px)} points saturated)"
+    return result, law, estimate, note, clip
 
 
 def frame_psf(image: ArrayLike, camera: Camera, config: ExtractionConfig | None = None, *, body: Body | None,
@@ -345,7 +365,8 @@ def frame_psf(image: ArrayLike, camera: Camera, config: ExtractionConfig | None 
               photometry: Photometry = Photometry()) -> tuple[float, int] | None:
     """(PSF σ px, limb points) that :func:`photometric_extract` would solve on this image with ``photometry``'s law
     (``opnav.limb.offset_model.estimate_psf``, the same law given, estimated or defaulted), without the correction
-    itself; None where no correction would be made.  What a sequence's PSF is calibrated from
+    itself (on a clipped limb, the clipped model's); None where no correction would be made or the clipped limb does
+    not constrain the PSF.  What a sequence's PSF is calibrated from
     (``opnav.measure.psf_calibration``)."""
     config = ExtractionConfig() if config is None else config
     R = None if R_cam_from_body is None else np.asarray(R_cam_from_body, dtype=np.float64)
@@ -354,9 +375,12 @@ def frame_psf(image: ArrayLike, camera: Camera, config: ExtractionConfig | None 
     if _no_correction(config, raw, body, sun, photometry) or raw.limb_points is None or raw.fit is None:
         return None
     image = np.asarray(image, dtype=np.float64)
-    raw, law, _, _ = _frame_law(image, camera, config, raw, body, R, sun, photometry)
-    sigma = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor)
-    return float(sigma), len(raw.limb_points.uv_px)
+    raw, law, _, _, clip = _frame_law(image, camera, config, raw, body, R, sun, photometry)
+    if isinstance(clip, Failure):
+        return None
+    sigma = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
+                         clip=clip)
+    return (float(sigma), len(raw.limb_points.uv_px)) if np.isfinite(sigma) else None
 
 
 def _no_correction(config, raw, body, sun, photometry) -> str:
@@ -375,27 +399,29 @@ def _no_correction(config, raw, body, sun, photometry) -> str:
 
 
 def _frame_law(image, camera, config, raw, body, R, sun, photometry):
-    """(raw with the law fit's time, law, law estimate, note): the law given, else estimated from the lit disk, else
-    :data:`DEFAULT_LAW`."""
+    """(raw with the law fit's time, law, law estimate, note, clip): the law given, else estimated from the lit disk
+    (its saturated pixels left out), else :data:`DEFAULT_LAW`; ``clip`` of :func:`_clip_level`."""
     if photometry.law is not None:
-        return raw, photometry.law, None, "given"
+        return raw, photometry.law, None, "given", _clip_level(image, camera, raw, body, R, sun, photometry, photometry.law, None)
     t0 = time.perf_counter()
     fit = _law_fit(image, camera, raw, body, R, sun, photometry, raw.measurement.position_cam_m)
-    if fit:
+    clip = _clip_level(image, camera, raw, body, R, sun, photometry, DEFAULT_LAW, fit if fit else None)
+    if fit and not isinstance(clip, Failure):
         law, estimate, note = fit.law, fit, "estimated"
         # the fit maps the disk with the raw limb's position, off by the very offset being corrected (0.6 % of
         # range on a Lambert full disk, which biased L by 0.02 and the corrected radius by 0.1 px): fitted
         # again with the position of a first, coarse correction (PSF = the edge width, LAW_REFIT_AZIMUTHS tiles)
         blur = float(np.median(raw.limb_points.blur_px))
         first = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R,
-                        psf_sigma_px=photometry.psf_sigma_px or blur, n_azimuths=LAW_REFIT_AZIMUTHS)
+                        psf_sigma_px=photometry.psf_sigma_px or blur, n_azimuths=LAW_REFIT_AZIMUTHS, clip=clip)
         if first.limb_offsets is not None and first.measurement is not None and first.measurement.position_cam_m is not None:
             again = _law_fit(image, camera, raw, body, R, sun, photometry, first.measurement.position_cam_m)
             if again:
                 law, estimate = again.law, again
+                clip = _clip_level(image, camera, raw, body, R, sun, photometry, law, again)
     else:
-        law, estimate, note = DEFAULT_LAW, None, f"default ({fit.reason})"
-    return _with_time(raw, "law_fit", 1e3 * (time.perf_counter() - t0)), law, estimate, note
+        law, estimate, note = DEFAULT_LAW, None, f"default ({fit.reason})" if not fit else "default"
+    return _with_time(raw, "law_fit", 1e3 * (time.perf_counter() - t0)), law, estimate, note, clip
 
 
 def _albedo_contrast(image, camera, result, body, R, sun, law) -> float:
@@ -414,7 +440,7 @@ def _albedo_contrast(image, camera, result, body, R, sun, law) -> float:
         bbox = (max(int(cu - reach), 0), max(int(cv - reach), 0), min(int(cu + reach) + 1, w), min(int(cv + reach) + 1, h))
     c = albedo_contrast(image, camera, law=law, shape_matrix=body.shape_matrix(R), r_cam_m=result.measurement.position_cam_m,
                         sun_dir_cam=sun, background_dn=background, radius_px=radius, psf_sigma_px=result.limb_offsets.psf_sigma_px,
-                        bbox=bbox, centre_px=ellipse.center_px)
+                        bbox=bbox, centre_px=ellipse.center_px, saturated_dn=_saturated_dn(result))
     return float("nan") if c is None else c
 
 
@@ -425,7 +451,38 @@ def _law_fit(image, camera, raw, body, R, sun, photometry, r_cam_m):
                         background_dn=0.0 if seg is None else seg.background_dn,
                         radius_px=float(np.sqrt(np.prod(raw.fit.ellipse.semi_axes_px))),
                         psf_sigma_px=float(np.median(raw.limb_points.blur_px)) if photometry.psf_sigma_px is None
-                        else photometry.psf_sigma_px, bbox=None if seg is None else seg.bbox)
+                        else photometry.psf_sigma_px, bbox=None if seg is None else seg.bbox, saturated_dn=_saturated_dn(raw))
+
+
+def _saturated_dn(result: ExtractionResult) -> float:
+    """The DN at and above which ``result``'s image is saturated (+inf: no level)."""
+    return float("inf") if result.saturation is None else result.saturation.threshold_dn
+
+
+def _clip_level(image, camera, raw, body, R, sun, photometry, law, estimate) -> float | None | Failure:
+    """The saturation level in ``law``'s radiance units, (L − b)/A (eq. P2 of ``opnav.limb.offset_model``), when
+    limb points see saturated pixels; None when none does; a Failure saying why when the lit disk has too few
+    unsaturated pixels to give the brightness scale A (from ``estimate``, the law fit, else
+    :func:`opnav.measure.reflectance_fit.albedo_scale` of ``law``)."""
+    sat, pts = raw.saturation, raw.limb_points
+    if sat is None or sat.level_dn is None or pts.saturated is None or not pts.saturated.any():
+        return None
+    seg = raw.segmentation
+    background = 0.0 if seg is None else seg.background_dn
+    if estimate is not None:
+        scale = estimate.albedo_dn
+    else:
+        scale = albedo_scale(image, camera, law, shape_matrix=body.shape_matrix(R), r_cam_m=raw.measurement.position_cam_m,
+                             sun_dir_cam=sun, background_dn=background, radius_px=float(np.sqrt(np.prod(raw.fit.ellipse.semi_axes_px))),
+                             psf_sigma_px=photometry.psf_sigma_px or float(np.median(pts.blur_px)),
+                             bbox=None if seg is None else seg.bbox, saturated_dn=sat.threshold_dn)
+        if isinstance(scale, Failure):
+            return Failure(FailureCode.TOO_FEW_POINTS, f"none: the limb is clipped ({sat.n_points} of {len(pts.uv_px)} points see "
+                                                       f"pixels saturated at {sat.level_dn:g} DN, {sat.source}) and the lit disk "
+                                                       f"gives no brightness scale to model it ({scale.reason}): raw limb")
+    if not scale > 0:
+        return Failure(FailureCode.TOO_FEW_POINTS, "none: the limb is clipped and the lit disk's brightness scale is not positive: raw limb")
+    return (sat.level_dn - background) / scale
 
 
 def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResult:

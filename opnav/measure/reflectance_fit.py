@@ -10,7 +10,8 @@ with the background b known from the segmentation, the albedo A linear and the l
 p (lunar-Lambert L, Minnaert k, Hapke's w) nonlinear.  For each candidate law, A is solved in closed
 form at every p of a grid across p's range and the residual's minimum is refined by a parabola; the
 law with the smallest residual wins.  Pixels within 3σ_PSF + 1.5 px of the limb or the terminator are left out
-(the PSF mixes them with the sky and the night side).
+(the PSF mixes them with the sky and the night side), and so are saturated pixels and their neighbours (their
+value is the clip level, not the law's; the neighbours are the pixels whose noise the clip truncates).
 
 The residuals are not white (albedo texture is spatially correlated), so the formal least-squares
 σ_p would be far too small.  σ_p is the jackknife over ``SECTORS`` angular sectors of the disk:
@@ -29,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from opnav.camera import Camera
 from opnav.failure import Failure, FailureCode
+from opnav.image.saturation import near_saturation
 from opnav.photometry import PARAMETER_RANGES, ReflectanceLaw
 
 F64 = NDArray[np.float64]
@@ -100,7 +102,7 @@ def clear_of_limb_and_terminator(mu0: F64, mu: F64, *, radius_px: float, margin_
 
 def estimate_law(image: ArrayLike, camera: Camera, *, shape_matrix: ArrayLike, r_cam_m: ArrayLike, sun_dir_cam: ArrayLike,
                  background_dn: float, radius_px: float, psf_sigma_px: float, bbox: tuple[int, int, int, int] | None = None,
-                 candidates: tuple[ReflectanceLaw, ...] = CANDIDATES) -> LawEstimate | Failure:
+                 candidates: tuple[ReflectanceLaw, ...] = CANDIDATES, saturated_dn: float = np.inf) -> LawEstimate | Failure:
     """Fit eq. F1 for each candidate law and return the best (see the module note).
 
     Parameters
@@ -114,26 +116,16 @@ def estimate_law(image: ArrayLike, camera: Camera, *, shape_matrix: ArrayLike, r
     psf_sigma_px : float — edge width, px (sets the margins).
     bbox : (u0, v0, u1, v1), optional — pixels to consider (default the whole image).
     candidates : laws to fit (their free parameter is varied within its range).
+    saturated_dn : float — pixels at or above it are saturated: they and their neighbours
+        (``opnav.image.saturation.near_saturation``) are left out (default: none are).
     """
-    img = np.asarray(image, dtype=np.float64)
-    h, w = img.shape
-    u0, v0, u1, v1 = (0, 0, w, h) if bbox is None else bbox
-    n_box = max((u1 - u0) * (v1 - v0), 1)
-    step = max(1, int(np.sqrt(n_box / (4 * MAX_PIXELS))))
-    vv, uu = np.mgrid[v0:v1:step, u0:u1:step]
-    uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
-    mu0, mu, alpha, hit = disk_geometry(camera, uv, np.asarray(shape_matrix, dtype=np.float64),
-                                        np.asarray(r_cam_m, dtype=np.float64), np.asarray(sun_dir_cam, dtype=np.float64))
-    use = hit & clear_of_limb_and_terminator(mu0, mu, radius_px=radius_px, margin_px=3.0 * psf_sigma_px + 1.5)
-    if use.sum() > MAX_PIXELS:
-        use[np.flatnonzero(use)[np.random.default_rng(0).permutation(use.sum())[MAX_PIXELS:]]] = False
-    if use.sum() < MIN_PIXELS:
-        return Failure(FailureCode.TOO_FEW_POINTS, f"{int(use.sum())} lit-disk pixels clear of the limb and terminator, "
-                                                   f"the law fit needs {MIN_PIXELS}")
-    y = img[uv[use, 1].astype(np.intp), uv[use, 0].astype(np.intp)] - background_dn
-    mu0, mu, alpha = mu0[use], mu[use], alpha[use]
-    centre = uv[use].mean(axis=0)
-    sector = (np.floor((np.arctan2(uv[use, 1] - centre[1], uv[use, 0] - centre[0]) + np.pi) / (2 * np.pi) * SECTORS)
+    samples = _disk_samples(image, camera, shape_matrix, r_cam_m, sun_dir_cam, background_dn, radius_px, psf_sigma_px, bbox,
+                            saturated_dn)
+    if isinstance(samples, Failure):
+        return samples
+    uv, y, mu0, mu, alpha = samples
+    centre = uv.mean(axis=0)
+    sector = (np.floor((np.arctan2(uv[:, 1] - centre[1], uv[:, 0] - centre[0]) + np.pi) / (2 * np.pi) * SECTORS)
               .astype(int) % SECTORS)
     grids = {law.name: _grid(law, mu0, mu, alpha) for law in candidates}
     fits = {name: _best(grid, y, np.ones(y.size, dtype=bool)) for name, grid in grids.items()}
@@ -150,6 +142,47 @@ def estimate_law(image: ArrayLike, camera: Camera, *, shape_matrix: ArrayLike, r
     n = int(y.size)
     return LawEstimate(law, name, sigma, albedo, float(np.sqrt(rss / n)), n,
                        {k: float(np.sqrt(v[2] / n)) for k, v in fits.items()})
+
+
+def albedo_scale(image: ArrayLike, camera: Camera, law: ReflectanceLaw, *, shape_matrix: ArrayLike, r_cam_m: ArrayLike,
+                 sun_dir_cam: ArrayLike, background_dn: float, radius_px: float, psf_sigma_px: float,
+                 bbox: tuple[int, int, int, int] | None = None, saturated_dn: float = np.inf) -> float | Failure:
+    """A of eq. F1 (DN per unit radiance factor) for the given ``law`` on the lit disk's unsaturated pixels (the
+    pixels and margins of :func:`estimate_law`): A = Σ f y / Σ f²."""
+    samples = _disk_samples(image, camera, shape_matrix, r_cam_m, sun_dir_cam, background_dn, radius_px, psf_sigma_px, bbox,
+                            saturated_dn)
+    if isinstance(samples, Failure):
+        return samples
+    _, y, mu0, mu, alpha = samples
+    f = law.radiance_factor(mu0, mu, alpha)
+    ff = float(f @ f)
+    return float(f @ y) / ff if ff > 0 else Failure(FailureCode.TOO_FEW_POINTS, "the law gives no radiance on the lit disk")
+
+
+def _disk_samples(image, camera, shape_matrix, r_cam_m, sun_dir_cam, background_dn, radius_px, psf_sigma_px, bbox, saturated_dn):
+    """(uv (N, 2), y = DN − b (N,), μ₀, μ, α) of the lit-disk pixels the fits use (a regular subsample of ``bbox``
+    clear of the limb, the terminator and saturated pixels, at most ``MAX_PIXELS``), or the Failure of too few."""
+    img = np.asarray(image, dtype=np.float64)
+    h, w = img.shape
+    u0, v0, u1, v1 = (0, 0, w, h) if bbox is None else bbox
+    n_box = max((u1 - u0) * (v1 - v0), 1)
+    step = max(1, int(np.sqrt(n_box / (4 * MAX_PIXELS))))
+    vv, uu = np.mgrid[v0:v1:step, u0:u1:step]
+    uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
+    mu0, mu, alpha, hit = disk_geometry(camera, uv, np.asarray(shape_matrix, dtype=np.float64),
+                                        np.asarray(r_cam_m, dtype=np.float64), np.asarray(sun_dir_cam, dtype=np.float64))
+    use = hit & clear_of_limb_and_terminator(mu0, mu, radius_px=radius_px, margin_px=3.0 * psf_sigma_px + 1.5)
+    n_lit = int(use.sum())
+    if np.isfinite(saturated_dn):
+        use &= ~near_saturation(img[v0:v1, u0:u1], saturated_dn)[::step, ::step].ravel()
+    if use.sum() > MAX_PIXELS:
+        use[np.flatnonzero(use)[np.random.default_rng(0).permutation(use.sum())[MAX_PIXELS:]]] = False
+    if use.sum() < MIN_PIXELS:
+        why = f" ({n_lit - int(use.sum())} of {n_lit} saturated)" if np.isfinite(saturated_dn) and n_lit > use.sum() else ""
+        return Failure(FailureCode.TOO_FEW_POINTS, f"{int(use.sum())} lit-disk pixels clear of the limb and terminator{why}, "
+                                                   f"the law fit needs {MIN_PIXELS}")
+    y = img[uv[use, 1].astype(np.intp), uv[use, 0].astype(np.intp)] - background_dn
+    return uv[use], y, mu0[use], mu[use], alpha[use]
 
 
 def _grid(law: ReflectanceLaw, mu0: F64, mu: F64, alpha: F64) -> tuple[F64, F64]:
@@ -207,4 +240,4 @@ def _best(grid: tuple[F64, F64], y: F64, use: NDArray[np.bool_]) -> tuple[float,
     return value, Av, rv
 
 
-__all__ = ["CANDIDATES", "LawEstimate", "clear_of_limb_and_terminator", "disk_geometry", "estimate_law"]
+__all__ = ["CANDIDATES", "LawEstimate", "albedo_scale", "clear_of_limb_and_terminator", "disk_geometry", "estimate_law"]
