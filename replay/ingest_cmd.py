@@ -41,6 +41,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--attitude-sigma", type=float, help="stated 1σ uncertainty of the reference attitude, rad")
     p.add_argument("--gain", type=float, help="sensor gain, e-/DN (stored for replay's noise model; default: estimated)")
     p.add_argument("--bias", type=float, help="sensor bias, DN (with --gain)")
+    p.add_argument("--saturation-dn", type=float, metavar="DN",
+                   help="sensor saturation level, DN: min(full well/gain + bias, 2^bits - 1) (default: none stated; "
+                        "the extraction detects it from each image)")
     p.add_argument("--reflectance", choices=LAWS, help="body reflectance law to state (default: none; replay estimates it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -115,7 +118,7 @@ def _camera(args: argparse.Namespace) -> Camera | None:
 def _meta(args: argparse.Namespace) -> dict:
     """The ``ingest_info`` keywords the common options give."""
     return {"position_sigma_m": args.position_sigma, "attitude_sigma_rad": args.attitude_sigma, "gain_e_per_dn": args.gain,
-            "bias_dn": args.bias, "law": None if args.reflectance is None else ReflectanceLaw(args.reflectance)}
+            "bias_dn": args.bias, "saturation_dn": args.saturation_dn, "law": None if args.reflectance is None else ReflectanceLaw(args.reflectance)}
 
 
 def _source(args: argparse.Namespace) -> tuple[DatasetInfo, Iterator[Frame], int]:

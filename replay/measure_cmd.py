@@ -21,9 +21,12 @@ edge width the image shows).  The measurement's consider σs of the limb offsets
 
 ``opnav measure DATASET.mcap --frame N`` measures frame N of a dataset the way ``opnav replay`` does
 (its extraction and measurement stages, ``replay.stages.build_pipeline``): camera, attitude, Sun
-direction, body and its orientation, sensor gain and the stated reflectance law all come from the
+direction, body and its orientation, sensor gain, saturation level and the stated reflectance law all come from the
 dataset (giving any of them as a flag is refused), and the frame's truth scores the result
 (``truth``: centre, apparent-radius, LOS and horizon-position errors, the measurement's NEES).
+
+Saturation: ``--saturation-dn`` (a dataset: its ``saturation_dn`` metadata) gives the sensor's clip level, else it is
+detected from the image; ``saturation`` in the output says which, and how many limb points saw saturated pixels.
 
 Exit codes: 0 measured, 1 the extraction or the horizon solve failed (``status`` and ``reason`` say which
 and why), 2 bad flags or an unreadable file.  With ``--json`` one JSON object is printed on stdout; ``measurement_fields``
@@ -68,6 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="body orientation quaternion (x, y, z, w): v_camera = R v_body (default identity)")
     parser.add_argument("--gain", type=float, default=None,
                         help="sensor gain, e-/DN, for the limb-point shot noise (default: estimated from the image)")
+    parser.add_argument("--saturation-dn", type=float, default=None, metavar="DN",
+                        help="sensor saturation level, DN: min(full well/gain + bias, 2^bits - 1) (default: detected from "
+                             "the image, a plateau at the body's brightest value)")
     parser.add_argument("--method", default="du", choices=METHODS, help="extraction method (default du)")
     parser.add_argument("--zernike-size", type=int, default=5, choices=(5, 7), help="Zernike mask size")
     parser.add_argument("--edge-blur", type=float, default=None, help="edge width σ, px (default: estimated)")
@@ -118,13 +124,15 @@ def _body(args: argparse.Namespace) -> Body | None:
     return None
 
 
-def measurement_fields(result: ExtractionResult, horizon: Measurement | None = None) -> dict:
+def measurement_fields(result: ExtractionResult, horizon: Measurement | None = None, *, saturation_from: str = "given") -> dict:
     """The JSON object of ``opnav measure`` (NaN-free: missing values are null).
 
     ``horizon`` is the horizon-solve measurement (with a body): it supplies ``position_cam_m``,
     ``range_m`` and the covariances; the conic-based position is kept as ``conic_*``.  ``status`` is
     ``ok`` only when everything asked for was measured: a failed horizon solve after a good extraction
-    gives its status and reason.
+    gives its status and reason.  ``saturation``: the image's saturation level and its ``source`` — where a given
+    level came from (``saturation_from``), ``detected`` or ``none`` — and how many pixels and limb points it touched
+    (``opnav.image.saturation.Saturation``).
     """
     def arr(x):
         return None if x is None else np.asarray(x, dtype=float).tolist()
@@ -154,6 +162,8 @@ def measurement_fields(result: ExtractionResult, horizon: Measurement | None = N
     prof = result.limb_offsets
     out["psf_sigma_px"] = float(prof.psf_sigma_px) if prof is not None and np.isfinite(prof.psf_sigma_px) else None
     out["albedo_contrast"] = float(prof.albedo_contrast) if prof is not None and np.isfinite(prof.albedo_contrast) else None
+    sat = result.saturation
+    out["saturation"] = None if sat is None else {**sat.as_dict(), "source": saturation_from if sat.source == "given" else sat.source}
     out["timings_ms"] = {k: round(float(v), 3) for k, v in result.timings_ms.items()}
     return out
 
@@ -218,7 +228,7 @@ def _rotation(args: argparse.Namespace) -> np.ndarray | None:
     return R
 
 
-IMAGE_ONLY = ("camera", "fx", "fy", "cx", "cy", "sun_dir", "body", "body_radii", "body_rotation", "body_quat", "gain",
+IMAGE_ONLY = ("camera", "fx", "fy", "cx", "cy", "sun_dir", "body", "body_radii", "body_rotation", "body_quat", "gain", "saturation_dn",
               "zernike_size", "edge_blur", "lunar_lambert_l", "minnaert_k", "psf_sigma")
 """Flags that describe an image's geometry or the extraction's tuning: a dataset frame takes them from the
 dataset and replay's stages, so they are refused with ``--frame``."""
@@ -292,7 +302,8 @@ def run_dataset_frame(args: argparse.Namespace) -> int:
         return _error(str(exc))
     extraction = pipeline.extract(frame)
     measurement = pipeline.measure(frame, extraction, None)
-    fields = {"dataset": str(args.image), "frame": frame.index, "t_ns": frame.t_ns, **measurement_fields(extraction, measurement)}
+    fields = {"dataset": str(args.image), "frame": frame.index, "t_ns": frame.t_ns,
+              **measurement_fields(extraction, measurement, saturation_from="dataset metadata")}
     fields["photometric"] = extraction.limb_offsets is not None
     fields["truth"] = None
     if frame.truth is not None:
@@ -327,6 +338,8 @@ def run(args: argparse.Namespace) -> int:
         R = _rotation(args)
         if args.gain is not None and not (np.isfinite(args.gain) and 0 < args.gain <= 1e6):
             raise ValueError(f"--gain must be a number of e-/DN in (0, 1e6], got {args.gain}")
+        if args.saturation_dn is not None and not (np.isfinite(args.saturation_dn) and args.saturation_dn > 0):
+            raise ValueError(f"--saturation-dn must be a finite positive number of DN, got {args.saturation_dn}")
         sun = None if args.sun_dir is None else np.asarray(args.sun_dir, dtype=float)
         if sun is not None:
             scale = np.max(np.abs(sun)) if np.all(np.isfinite(sun)) else np.nan
@@ -334,7 +347,8 @@ def run(args: argparse.Namespace) -> int:
                 raise ValueError(f"--sun-dir must be a finite non-zero vector, got {args.sun_dir}")
             sun = sun / scale / np.linalg.norm(sun / scale)  # a unit vector, whatever its given length
         photometry = _photometry(args)
-        config = ExtractionConfig(method=args.method, zernike_size=args.zernike_size, edge_blur_px=args.edge_blur)
+        config = ExtractionConfig(method=args.method, zernike_size=args.zernike_size, edge_blur_px=args.edge_blur,
+                                  saturation_dn=args.saturation_dn)
         if body is not None and R is None and len(set(body.radii_m)) > 1:
             raise ValueError(f"{body.name} is not a sphere (radii {', '.join(f'{r:g}' for r in body.radii_m)} m): give its "
                              "orientation with --body-quat X Y Z W or --body-rotation (R_cam_from_body)")
@@ -347,7 +361,7 @@ def run(args: argparse.Namespace) -> int:
         fm = measure_image(0, image, camera, config, body=body, R_cam_from_body=R, sun_dir_cam=sun, photometry=photometry,
                            gain_e_per_dn=args.gain)
         result, horizon, note, law = fm.extraction, fm.measurement, fm.photometry, fm.law
-    fields = measurement_fields(result, horizon)
+    fields = measurement_fields(result, horizon, saturation_from="--saturation-dn")
     fields["photometric"] = result.limb_offsets is not None
     fields["photometric_note"] = note
     fields["reflectance"] = None if law is None else {"law": law.name, **law.parameters()}

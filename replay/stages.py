@@ -48,6 +48,7 @@ from opnav.limb import ExtractionConfig, ExtractionResult, METHODS
 from opnav.limb.offset_model import MODEL_METHODS
 from opnav.measure.limb_noise import DU_ZERNIKE5, DU_ZERNIKE5_WIDE, EdgeNoiseModel, estimate_noise_dn
 from opnav.mcap_format.body_photometry import law_from_metadata
+from opnav.mcap_format.reader import saturation_dn
 from opnav.measure.measurement import Measurement, measure_extraction
 from opnav.measure.pipeline import Photometry, corrected_noise_model, frame_psf, photometric_extract
 from opnav.measure.psf_calibration import CALIBRATION_FRAMES, CALIBRATION_SCAN, PsfCalibration, combine_psf
@@ -201,8 +202,10 @@ def solve_attitude(
     noise_dn = extraction.noise_dn if np.isfinite(extraction.noise_dn) else estimate_noise_dn(frame.image)
     if not noise_dn > 0:
         return replace(stored, fallback=Failure(FailureCode.NO_NOISE_ESTIMATE, f"image background noise {noise_dn!r} DN"))
+    sat = extraction.saturation  # the limb's saturation level (given or detected) flags saturated stars too
     detections = detect_stars(frame.image, noise_dn=float(noise_dn), exclude_mask=exclusion_mask(extraction, frame.image.shape),
-                              gain_e_per_dn=gain_e_per_dn)  # fmt: skip
+                              gain_e_per_dn=gain_e_per_dn,
+                              saturation_dn=None if sat is None or sat.level_dn is None else sat.threshold_dn)  # fmt: skip
     t1 = time.perf_counter()
     solve = star_attitude(frame.camera, catalog, detections.uv_px, detections.cov_px2, frame.q_inertial_from_cam, prior_cov_rad2)
     timings = {"detect": 1e3 * (t1 - t0), "solve": 1e3 * (time.perf_counter() - t1)}
@@ -307,7 +310,7 @@ def calibrate_psf(frames: Iterable[Frame], info: DatasetInfo, options) -> PsfCal
     body = dataset_body(info)
     if body.self_luminous:
         return None
-    config = ExtractionConfig(method=options.method)
+    config = ExtractionConfig(method=options.method, saturation_dn=saturation_dn(info))
     index, sigma, points = [], [], []
     for n, frame in enumerate(frames):
         if n >= CALIBRATION_SCAN or len(index) >= CALIBRATION_FRAMES:
@@ -346,7 +349,7 @@ def build_pipeline(info: DatasetInfo, options, psf: PsfCalibration | None = None
     catalog = dataset_catalog(info) if stars else None
     body = dataset_body(info)
     gain, bias = sensor_model(info)
-    config = ExtractionConfig(method=options.method)
+    config = ExtractionConfig(method=options.method, saturation_dn=saturation_dn(info))
     limb_noise = noise_model(options.method)
     photometry = replay_photometry(info, options)
     if psf is not None and photometry.enabled:

@@ -179,12 +179,15 @@ def reference_truth_metadata(source: str, *, position_sigma_m: float | None, att
 
 def ingest_info(body: Body, *, source: str, name: str, truth_source: str, position_sigma_m: float | None = None,
                 attitude_sigma_rad: float | None = None, gain_e_per_dn: float | None = None, bias_dn: float | None = None,
-                law: ReflectanceLaw | None = None, extra: dict[str, str] | None = None) -> DatasetInfo:
+                saturation_dn: float | None = None, law: ReflectanceLaw | None = None,
+                extra: dict[str, str] | None = None) -> DatasetInfo:
     """File metadata of an ingested dataset: the body, ``generator = "opnav ingest SOURCE"``, the truth's
     provenance (a reconstructed reference from ``truth_source``), and when given the sensor gain/bias
-    (``gain_e_per_dn``/``bias_dn``, read by replay's noise model) and the body's reflectance law."""
+    (``gain_e_per_dn``/``bias_dn``, read by replay's noise model), its saturation level (``saturation_dn``, read by
+    the extraction) and the body's reflectance law."""
     meta = reference_truth_metadata(truth_source, position_sigma_m=position_sigma_m, attitude_sigma_rad=attitude_sigma_rad)
-    for key, value, positive in (("gain_e_per_dn", gain_e_per_dn, True), ("bias_dn", bias_dn, False)):
+    for key, value, positive in (("gain_e_per_dn", gain_e_per_dn, True), ("bias_dn", bias_dn, False),
+                                 ("saturation_dn", saturation_dn, True)):
         if value is None:
             continue
         if not np.isfinite(value) or (positive and value <= 0):

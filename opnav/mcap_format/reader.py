@@ -552,3 +552,43 @@ def _parse_info(path: Path, records: dict[str, dict[str, str]]) -> DatasetInfo:
         epoch_utc=scenario.get("epoch_utc", ""),
         extra=extra,
     )
+
+
+SATURATION_KEY = "saturation_dn"
+"""``opnav.extra`` key of the sensor's saturation level, DN (dataset card v1.1, optional)."""
+
+
+def saturation_dn(info: DatasetInfo) -> float | None:
+    """The sensor's saturation level, DN: ``extra["saturation_dn"]``, else from the ``[sensor]`` table of the scenario
+    TOML the simulator embeds, min(full_well_e / gain_e_per_dn + bias_dn, 2^bits − 1) (datasets written before the
+    field); None when the dataset states neither (the extraction then detects it from each image).
+
+    Raises
+    ------
+    ValueError
+        ``saturation_dn`` is not a finite positive number (the message names the key and the value).
+    """
+    import tomllib
+
+    raw = info.extra.get(SATURATION_KEY)
+    if raw is not None:
+        try:
+            value = float(raw)
+        except (TypeError, ValueError):
+            raise ValueError(f"dataset metadata: opnav.extra {SATURATION_KEY} = {raw!r} is not a number") from None
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"dataset metadata: opnav.extra {SATURATION_KEY} = {raw!r} must be a finite positive number of DN")
+        return value
+    try:
+        sensor = tomllib.loads(info.extra.get(s.SCENARIO_TOML_KEY, "")).get("sensor", {})
+    except tomllib.TOMLDecodeError:
+        return None
+    if not isinstance(sensor, dict) or not {"full_well_e", "gain_e_per_dn"} <= sensor.keys():
+        return None
+    try:
+        well = float(sensor["full_well_e"]) / float(sensor["gain_e_per_dn"]) + float(sensor.get("bias_dn", 0.0))
+        top = float((1 << int(sensor.get("bits", 16))) - 1)
+    except (TypeError, ValueError, ZeroDivisionError):
+        return None
+    level = min(well, top)
+    return level if np.isfinite(level) and level > 0 else None

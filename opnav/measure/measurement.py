@@ -398,6 +398,8 @@ def measure_extraction(
     and without an image shot noise is left out (σ too small on bright bodies: check ``nis``).  With
     ``bias_dn`` the shot noise also counts the sky off the body (the segmentation's background minus
     the bias, :func:`measure_limb_points`' ``background_dn``); without it the sky is left out.
+    A clipped limb left uncorrected (``result.saturation``, no ``limb_offsets``) gets the wider consider σs of
+    :func:`saturated_noise_model`.
 
     Parameters
     ----------
@@ -434,6 +436,8 @@ def measure_extraction(
     points = result.limb_points if limb_offsets is None else correct_limb_points(result.limb_points, limb_offsets)
     if noise_model is None:
         noise_model = default_noise_model(result.method, corrected=limb_offsets is not None or result.limb_offsets is not None)
+    if limb_offsets is None and result.limb_offsets is None:
+        noise_model = saturated_noise_model(noise_model, result)
     sky_dn = 0.0 if bias_dn is None or seg is None else max(seg.background_dn - bias_dn, 0.0)  # signal above the bias off the body
     return measure_limb_points(
         t_ns,
@@ -448,6 +452,29 @@ def measure_extraction(
         illumination=extraction_illumination(camera, result, sun_dir_cam),
         options=options,
     )
+
+
+SATURATED_LIMB_SIGMA_PX = (1.2, 0.3)
+"""(σ₀, σ₁) px of the mean and first-harmonic offsets of a clipped limb left uncorrected (every point saturated):
+its edge sits where the blurred radiance crosses a fraction of the clip level, outward of the limb by
+≈ σ_PSF Φ⁻¹(1 − 1/2r) at r times over the saturation level — radius +0.2 to +1.6 px and centre 0 to 0.4 px
+from 1.2× to 16× over full well at σ_PSF = 0.8 px (``scripts/bench_saturation.py``, raw limb)."""
+
+
+def saturated_noise_model(model: EdgeNoiseModel, result: ExtractionResult) -> EdgeNoiseModel:
+    """``model`` with the consider σs of an uncorrected clipped limb (:data:`SATURATED_LIMB_SIGMA_PX`, scaled by the
+    fraction f of the limb points that see saturated pixels) added in quadrature to its largest tabulated ones;
+    ``model`` itself when no point is saturated."""
+    sat, pts = result.saturation, result.limb_points
+    if sat is None or not sat.n_points or pts is None or not len(pts.uv_px):
+        return model
+    f = sat.n_points / len(pts.uv_px)
+    s0 = max([model.bias_sigma_px, *np.ravel(model.bias_sigma_by_phase_px)])
+    s1 = max([model.harmonic_sigma_px, *np.ravel(model.harmonic_sigma_by_phase_px), *np.ravel(model.cross_harmonic_sigma_by_phase_px)])
+    return replace(model, bias_sigma_px=float(np.hypot(s0, f * SATURATED_LIMB_SIGMA_PX[0])),
+                   harmonic_sigma_px=float(np.hypot(s1, f * SATURATED_LIMB_SIGMA_PX[1])), phase_deg=(),
+                   bias_sigma_by_phase_px=(), harmonic_sigma_by_phase_px=(), cross_harmonic_sigma_by_phase_px=(),
+                   bias_harmonic_correlation_by_phase=(), angular_radius_deg=())
 
 
 def extraction_illumination(camera: Camera, result: ExtractionResult, sun_dir_cam: ArrayLike | None) -> LimbIllumination | None:

@@ -114,6 +114,11 @@ class SensorConfig:
         """Largest output value, 2^bits − 1."""
         return (1 << self.bits) - 1
 
+    @property
+    def saturation_dn(self) -> float:
+        """The DN a saturated pixel reads (before read noise): min(full_well_e / gain + bias, 2^bits − 1), eqs. (4), (6)."""
+        return float(min(self.full_well_e / self.gain_e_per_dn + self.bias_dn, self.max_dn))
+
 
 @lru_cache(maxsize=8)
 def hot_pixel_indices(shape: tuple[int, int], sensor: SensorConfig) -> NDArray[np.intp]:

@@ -281,12 +281,13 @@ def dataset_info(scenario: Scenario) -> DatasetInfo:
 
 def card_fields(scenario: Scenario) -> dict[str, str]:
     """The dataset card's documented ``opnav.extra`` fields (v1.1) of a simulated dataset: frame count,
-    attitude-knowledge σ, sensor gain and bias, and the synthetic star catalogue (datasets/README.md)."""
+    attitude-knowledge σ, sensor gain, bias and saturation level, and the synthetic star catalogue (datasets/README.md)."""
     fields = {
         "n_frames": str(scenario.time.n_frames),
         "attitude_sigma_rad": ",".join(repr(float(s)) for s in scenario.attitude.error_sigma_rad),
         "gain_e_per_dn": repr(float(scenario.sensor.gain_e_per_dn)),
         "bias_dn": repr(float(scenario.sensor.bias_dn)),
+        "saturation_dn": repr(scenario.sensor.saturation_dn),
     }
     stars = scenario.stars
     if stars.enabled and stars.count > 0:
