@@ -27,7 +27,8 @@ the real points are moved inward by δ(φᵢ) n̂ᵢ (``opnav.limb.points.correc
 Saturation.  A sensor clips each pixel at its saturation level L (DN); with the body's brightness scale A (DN per
 unit radiance factor, from the unsaturated lit disk) and the sky b, a tile pixel's value is min(B̄, (L − b)/A),
 B̄ the pixel-averaged profile (eq. P2): the clipped edge looks sharper than the PSF and lies outward of where the
-unclipped one would, and the same operators on the clipped tiles see that.
+unclipped one would, and the same operators on the clipped tiles see that.  When no lit pixel is left unsaturated
+to give A, c is fitted to the edge's profile across the limb with the PSF known (eq. P3, :func:`estimate_clip`).
 
 What the model leaves out, and the covariance must carry: albedo variation within the PSF of the
 limb, the law's parameter error, the PSF's shape beyond a Gaussian, the osculating-sphere
@@ -43,13 +44,14 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import minimize_scalar
 from scipy.signal import fftconvolve
 
 from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.failure import Failure, FailureCode
 from opnav.geometry import Ellipse
-from opnav.image.gradient import edge_candidates
+from opnav.image.gradient import bilinear, edge_candidates
 from opnav.image.patches import gather_patches
 from opnav.limb.du.pipeline import subpixel_points
 from opnav.limb.du.zernike import estimate_blur_px, step_model
@@ -91,6 +93,13 @@ CLIP_PSF_MIN = 0.5
 """A limb clipped below this fraction of its unclipped brightness σ + 2 px inside does not constrain the PSF
 (:func:`estimate_psf`): at 4× over the saturation level the clipped edge's Zernike width is 0.3 px for σ = 0.8 px
 and 0 for σ ≤ 0.6 px (``scripts/bench_saturation.py``)."""
+CLIPPED_REACH_PX = 1.5
+"""A clipped edge lies this much farther outward than ``ExtractionConfig.max_offset_px`` allows a tile's offset
+(eq. P2: ≈ σ Φ⁻¹(1 − 1/2r) at r× over the level, 1.6 px at 16× for σ = 0.8 px)."""
+CLIP_PROFILE_PX = np.arange(-3.0, 4.01, 0.25)
+"""Samples along the normal (px from a limb point, + outward) of the edge profile :func:`estimate_clip` matches."""
+CLIP_SEARCH = (0.01, 3.0)
+"""Range of the clip c searched by :func:`estimate_clip` (in units of the unclipped limb brightness: up to 100× over)."""
 PROFILE_NODES = 200
 """Quadrature nodes of the blur integral over the depth x (midpoint rule in u, x = X u²)."""
 
@@ -325,6 +334,48 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
     return float(s1)
 
 
+def _normal_profile(img: F64, uv: F64, normal: F64) -> F64:
+    """The median over points of ``img`` sampled (bilinear) along each point's normal at :data:`CLIP_PROFILE_PX`."""
+    u = uv[:, 0, None] + CLIP_PROFILE_PX[None, :] * normal[:, 0, None]
+    v = uv[:, 1, None] + CLIP_PROFILE_PX[None, :] * normal[:, 1, None]
+    return np.median(bilinear(img, u.ravel(), v.ravel()).reshape(u.shape), axis=0)
+
+
+def estimate_clip(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
+                  sun_dir_cam, radiance: Radiance, psf_sigma_px: float, background_dn: float, level_dn: float,
+                  radius_px: float | None = None, n_azimuths: int = PSF_AZIMUTHS) -> float:
+    """The clip c of eq. P2 (the saturation level in the law's radiance units) of a limb whose lit disk is saturated
+    throughout, from the shape of its clipped edge, with the PSF σ known (eq. P3).
+
+    The image's profile across the limb, (y − b)/(L − b) sampled along each point's normal at
+    :data:`CLIP_PROFILE_PX` from the point (median over the points), is matched by least squares in ln c with the
+    model tiles' profile sampled the same way around the method's own points on them: how far the PSF's tail reaches
+    outward of the edge, relative to the clip level, tells how far over the level the limb is.  With σ unknown the
+    two trade off against each other (a wide PSF clipped low looks like a narrow one clipped high), so σ must be given.
+    """
+    img = np.asarray(image, dtype=np.float64)
+    observed = (_normal_profile(img, points.uv_px, points.normal) - background_dn) / (level_dn - background_dn)
+    phi_sorted = np.sort(unwrap_arc(np.arctan2(points.normal[:, 1], points.normal[:, 0])))
+    phi = np.quantile(phi_sorted, (np.arange(n_azimuths) + 0.5) / n_azimuths)
+    R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam).radius_px
+    geom = limb_geometry(np.concatenate([phi, phi - CORE_PX / R0, phi + CORE_PX / R0]), ellipse, camera, sun_dir_cam)
+    t, B = blurred_profiles(geom, radiance, psf_sigma_px, extent_px=EXTENT_PX)
+    fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
+
+    def cost(log_clip: float) -> float:
+        mosaic, centre, R = _tiles(geom, t, B, psf_sigma_px, float(np.exp(log_clip)))  # in units of the clip (B_ref > c)
+        uv, tile = _refined(mosaic, centre, R, config, psf_sigma_px, fit_radius)
+        if uv.shape[0] < 3:
+            return float("inf")
+        normal = uv - centre[tile]
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        return float(np.sum((_normal_profile(mosaic, uv, normal) - observed) ** 2))
+
+    lo, hi = CLIP_SEARCH
+    return float(np.exp(minimize_scalar(cost, bounds=(np.log(lo), np.log(hi)), method="bounded",
+                                        options={"xatol": 1e-3}).x))
+
+
 def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
                     sun_dir_cam, radiance: Radiance, psf_sigma_px: float | None = None, radius_px: float | None = None,
                     n_azimuths: int = 24, clip: float | None = None) -> LimbOffsetProfile | Failure:
@@ -364,7 +415,7 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     med = _tile_medians(offset, tile, K)
     have = np.bincount(tile, minlength=K) >= 3
     med[~have] = np.nan
-    have &= _consistent(med, config.max_offset_px)
+    have &= _consistent(med, config.max_offset_px if clip is None else config.max_offset_px + CLIPPED_REACH_PX)
     if have.sum() < 2:
         return Failure(FailureCode.TOO_FEW_POINTS, "the model's tiles gave fewer than two usable azimuths")
     # the arc's end points keep the end tiles' offsets (no interpolation across the unlit gap of the circle)
@@ -505,4 +556,4 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     return replace(out, limb_offsets=replace(profile, law=law)) if out else replace(result, timings_ms=timings)
 
 
-__all__ = ["MODEL_METHODS", "LimbGeometry", "blurred_profiles", "correct", "estimate_psf", "limb_geometry", "predict_offsets"]
+__all__ = ["MODEL_METHODS", "LimbGeometry", "blurred_profiles", "correct", "estimate_clip", "estimate_psf", "limb_geometry", "predict_offsets"]

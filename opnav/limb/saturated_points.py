@@ -66,9 +66,9 @@ def assess_saturation(result: ExtractionResult, image: NDArray, camera: Camera, 
     """``result`` with its :class:`~opnav.image.saturation.Saturation` (level given by ``config.saturation_dn`` or
     detected on the segmented body) and its limb points flagged (``LimbPoints.saturated``); with
     ``config.saturated_points == "drop"`` and enough unaffected points (:data:`DROP_MIN_FRACTION`), the limb fitted
-    again without the affected ones."""
+    again without the affected ones; with ``"ignore"`` ``result`` as it is."""
     seg, pts = result.segmentation, result.limb_points
-    if seg is None and pts is None:
+    if config.saturated_points == "ignore" or (seg is None and pts is None):
         return result
     img = np.asarray(image)
     if seg is not None:

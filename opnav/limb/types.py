@@ -21,7 +21,7 @@ METHODS = ("du", "du-poly", "du-gauss", "canny", "mortari", "zhang")
 """The extraction methods :func:`opnav.limb.extraction.extract` dispatches to."""
 
 
-SATURATED_POINTS = ("keep", "drop")
+SATURATED_POINTS = ("keep", "drop", "ignore")
 """What :func:`opnav.limb.extraction.extract` does with limb points that touch saturated pixels."""
 
 MAX_EDGE_BLUR_PX = 100.0
@@ -104,7 +104,8 @@ class ExtractionConfig:
     saturated_points : str
         Limb points whose operator window touches a saturated pixel: ``"keep"`` (flagged; the photometric
         correction then models the clipped edge) or ``"drop"`` (left out of the fit when enough others remain,
-        ``opnav.limb.saturated_points``).
+        ``opnav.limb.saturated_points``); ``"ignore"``: no level sought, nothing flagged (the behaviour before
+        saturation was handled, for comparisons).
     mortari : MortariOptions
         The ``mortari`` method's own knobs (``opnav.limb.mortari.options``).
     zhang : ZhangOptions

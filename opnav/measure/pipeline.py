@@ -25,7 +25,7 @@ from opnav.camera import Camera
 from opnav.failure import Failure, FailureCode
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.extraction import extract
-from opnav.limb.offset_model import MODEL_METHODS, correct, estimate_psf, predict_offsets
+from opnav.limb.offset_model import MODEL_METHODS, correct, estimate_clip, estimate_psf, predict_offsets
 from opnav.limb.points import LimbOffsetProfile, unwrap_arc
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExpectedBody, ExtractionConfig
@@ -402,10 +402,10 @@ def _frame_law(image, camera, config, raw, body, R, sun, photometry):
     """(raw with the law fit's time, law, law estimate, note, clip): the law given, else estimated from the lit disk
     (its saturated pixels left out), else :data:`DEFAULT_LAW`; ``clip`` of :func:`_clip_level`."""
     if photometry.law is not None:
-        return raw, photometry.law, None, "given", _clip_level(image, camera, raw, body, R, sun, photometry, photometry.law, None)
+        return raw, photometry.law, None, "given", _clip_level(image, camera, config, raw, body, R, sun, photometry, photometry.law, None)
     t0 = time.perf_counter()
     fit = _law_fit(image, camera, raw, body, R, sun, photometry, raw.measurement.position_cam_m)
-    clip = _clip_level(image, camera, raw, body, R, sun, photometry, DEFAULT_LAW, fit if fit else None)
+    clip = _clip_level(image, camera, config, raw, body, R, sun, photometry, DEFAULT_LAW, fit if fit else None)
     if fit and not isinstance(clip, Failure):
         law, estimate, note = fit.law, fit, "estimated"
         # the fit maps the disk with the raw limb's position, off by the very offset being corrected (0.6 % of
@@ -418,7 +418,7 @@ def _frame_law(image, camera, config, raw, body, R, sun, photometry):
             again = _law_fit(image, camera, raw, body, R, sun, photometry, first.measurement.position_cam_m)
             if again:
                 law, estimate = again.law, again
-                clip = _clip_level(image, camera, raw, body, R, sun, photometry, law, again)
+                clip = _clip_level(image, camera, config, raw, body, R, sun, photometry, law, again)
     else:
         law, estimate, note = DEFAULT_LAW, None, f"default ({fit.reason})" if not fit else "default"
     return _with_time(raw, "law_fit", 1e3 * (time.perf_counter() - t0)), law, estimate, note, clip
@@ -459,11 +459,12 @@ def _saturated_dn(result: ExtractionResult) -> float:
     return float("inf") if result.saturation is None else result.saturation.threshold_dn
 
 
-def _clip_level(image, camera, raw, body, R, sun, photometry, law, estimate) -> float | None | Failure:
+def _clip_level(image, camera, config, raw, body, R, sun, photometry, law, estimate) -> float | None | Failure:
     """The saturation level in ``law``'s radiance units, (L − b)/A (eq. P2 of ``opnav.limb.offset_model``), when
     limb points see saturated pixels; None when none does; a Failure saying why when the lit disk has too few
     unsaturated pixels to give the brightness scale A (from ``estimate``, the law fit, else
-    :func:`opnav.measure.reflectance_fit.albedo_scale` of ``law``)."""
+    :func:`opnav.measure.reflectance_fit.albedo_scale` of ``law``) and no PSF σ is known to fit the clip to the edge's
+    shape (``opnav.limb.offset_model.estimate_clip``)."""
     sat, pts = raw.saturation, raw.limb_points
     if sat is None or sat.level_dn is None or pts.saturated is None or not pts.saturated.any():
         return None
@@ -476,10 +477,16 @@ def _clip_level(image, camera, raw, body, R, sun, photometry, law, estimate) -> 
                              sun_dir_cam=sun, background_dn=background, radius_px=float(np.sqrt(np.prod(raw.fit.ellipse.semi_axes_px))),
                              psf_sigma_px=photometry.psf_sigma_px or float(np.median(pts.blur_px)),
                              bbox=None if seg is None else seg.bbox, saturated_dn=sat.threshold_dn)
+        known_psf = photometry.psf_sigma_px or photometry.solved_psf_px
+        if isinstance(scale, Failure) and known_psf:  # a lit disk saturated throughout: the clip from the edge's shape
+            return estimate_clip(image, pts, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
+                                 psf_sigma_px=known_psf, background_dn=background, level_dn=sat.level_dn,
+                                 radius_px=float(np.sqrt(seg.blob_area_px / np.pi)) if seg is not None and config.method == "du" else None)
         if isinstance(scale, Failure):
             return Failure(FailureCode.TOO_FEW_POINTS, f"none: the limb is clipped ({sat.n_points} of {len(pts.uv_px)} points see "
                                                        f"pixels saturated at {sat.level_dn:g} DN, {sat.source}) and the lit disk "
-                                                       f"gives no brightness scale to model it ({scale.reason}): raw limb")
+                                                       f"gives no brightness scale to model it ({scale.reason}) and no PSF σ is given "
+                                                       "to fit it to the edge: raw limb")
     if not scale > 0:
         return Failure(FailureCode.TOO_FEW_POINTS, "none: the limb is clipped and the lit disk's brightness scale is not positive: raw limb")
     return (sat.level_dn - background) / scale
