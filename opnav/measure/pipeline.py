@@ -64,9 +64,21 @@ ALBEDO_REFERENCE_RADIUS_PX = 100.0
 ALBEDO_RADIUS_EXPONENT = 0.14
 """σ ∝ R^(−0.14): nearly flat once the contrast is taken at the strip's scale (fitted 0.140 for the mean, 0.151 for
 the harmonic)."""
-CLIP_RELATIVE_SIGMA = 0.1
-"""1σ relative error of a clipped limb's brightness scale A (the law fit on the unsaturated lit disk, extrapolated to
-the limb; consider term of :func:`offset_uncertainty`)."""
+CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
+"""1σ relative error of a clipped limb's clip level c (eq. P2 of ``opnav.limb.offset_model``; consider term of
+:func:`offset_uncertainty`) by where its brightness scale came from: the law fit on the unsaturated lit disk
+(0.1 % on the benchmark's gibbous renders, 2 % allowed for the law's extrapolation to the limb), or the edge's profile
+with the PSF known (``estimate_clip``: 3–25 % from 1.5× to 16× over the level, ``scripts/bench_saturation.py``)."""
+
+
+@dataclass(frozen=True)
+class Clip:
+    """The saturation level of a clipped limb in the law's radiance units (``level``, eq. P2 of
+    ``opnav.limb.offset_model``) and where its brightness scale came from (``source``: a key of
+    :data:`CLIP_RELATIVE_SIGMA`)."""
+
+    level: float
+    source: str
 PSF_RELATIVE_SIGMA = 0.03
 """1σ relative error of the PSF σ solved by ``opnav.limb.offset_model.estimate_psf`` (consider term)."""
 LAW_REFIT_AZIMUTHS = 8
@@ -162,7 +174,8 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
     result, law, estimate, note, clip = _corrected(image, camera, config, raw, body, R, sun, photometry)
     if result.limb_offsets is not None:
         t0 = time.perf_counter()
-        sigma = offset_uncertainty(result, camera, config, law, estimate, sun, note, clip=clip)
+        clip_for = None if clip is None else (lambda alt: _clip_level(image, camera, config, raw, body, R, sun, photometry, alt, None))
+        sigma = offset_uncertainty(result, camera, config, law, estimate, sun, note, clip=clip, clip_for=clip_for)
         contrast = _albedo_contrast(image, camera, result, body, R, sun, law)
         result = replace(_with_time(result, "photometric_sigma", 1e3 * (time.perf_counter() - t0)),
                          limb_offsets=replace(result.limb_offsets, sigma_px=sigma, albedo_contrast=contrast))
@@ -170,14 +183,17 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
 
 
 def offset_uncertainty(result: ExtractionResult, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw,
-                       estimate: LawEstimate | None, sun_dir_cam, note: str, *, clip: float | None = None) -> tuple[float, float]:
+                       estimate: LawEstimate | None, sun_dir_cam, note: str, *, clip: Clip | None = None,
+                       clip_for=None) -> tuple[float, float]:
     """(σ₀, σ₁) px of the mean and first-harmonic limb offsets the correction leaves, for this frame.
 
     Root-sum-square of: the model floor at the frame's phase (:func:`model_floor`); the change of the predicted offsets
     when the law's free parameter moves by its jackknife σ (estimated law), or between Lambert and
     Lommel–Seeliger (default law); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA`; on a clipped
-    limb (``clip``, eq. P2 of ``opnav.limb.offset_model``) the change when the brightness scale moves by
-    :data:`CLIP_RELATIVE_SIGMA`.  Each
+    limb (``clip``, eq. P2 of ``opnav.limb.offset_model``) the change when the clip level moves by its
+    :data:`CLIP_RELATIVE_SIGMA`, each alternative law with its own clip level (``clip_for(law)``: the same image gives
+    another brightness scale under another law), and the changes taken from the clipped model at the same
+    :data:`SENSITIVITY_AZIMUTHS` (a clipped profile varies faster along the limb than the tiles' spacing).  Each
     change δ' − δ is split by least squares over the points into b₀ + b₁ cos φ + b₂ sin φ; σ₀ = |b₀|,
     σ₁ = |(b₁, b₂)|.
     """
@@ -194,13 +210,20 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
         b, *_ = np.linalg.lstsq(modes, other.at(normal) - base, rcond=None)
         return abs(float(b[0])), float(np.hypot(b[1], b[2]))
 
-    def predicted(alt: ReflectanceLaw, sigma_px: float, level: float | None = clip) -> LimbOffsetProfile | object:
+    def predicted(alt: ReflectanceLaw, sigma_px: float, level: float | None = None) -> LimbOffsetProfile | object:
+        if level is None and clip is not None:
+            other = clip_for(alt) if clip_for is not None and alt != law else clip
+            level = (other if isinstance(other, Clip) else clip).level
         return predict_offsets(pts, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
                                radiance=alt.radiance_factor, psf_sigma_px=sigma_px, n_azimuths=SENSITIVITY_AZIMUTHS, clip=level)
 
+    if clip is not None:
+        same = predicted(law, psf)
+        if isinstance(same, LimbOffsetProfile):
+            base = same.at(normal)
     parts = [model_floor(result, sun_dir_cam), split(predicted(law, psf * (1.0 + PSF_RELATIVE_SIGMA)))]
     if clip is not None:
-        parts.append(split(predicted(law, psf, clip * (1.0 + CLIP_RELATIVE_SIGMA))))
+        parts.append(split(predicted(law, psf, clip.level * (1.0 + CLIP_RELATIVE_SIGMA[clip.source]))))
     if estimate is not None and estimate.parameter is not None and estimate.sigma > 0:
         value = getattr(law, estimate.parameter)
         lo, hi = _range(estimate.parameter)
@@ -347,16 +370,18 @@ def _corrected(image, camera, config, raw, body, R, sun, photometry):
     psf = photometry.solved_psf_px if photometry.psf_sigma_px is None else photometry.psf_sigma_px
     if clip is not None and psf is None:
         psf = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
-                           clip=clip)
+                           clip=clip.level)
         if not np.isfinite(psf):
             return raw, None, None, (f"none: the limb is clipped ({raw.saturation.n_points} of {len(raw.limb_points.uv_px)} points see "
                                      f"saturated pixels) too deep for its edge width to give the PSF, and no PSF σ is given: "
                                      "raw limb"), None
-    result = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf, clip=clip)
+    result = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf,
+                     clip=None if clip is None else clip.level)
     if result.limb_offsets is None:
         note = f"{note}; the offset model gave no profile: raw limb"
     elif clip is not None:
-        note = f"{note}; clipped edge modelled ({raw.saturation.n_points} of {len(raw.limb_points.uv_px)} points saturated)"
+        note = (f"{note}; clipped edge modelled ({raw.saturation.n_points} of {len(raw.limb_points.uv_px)} points saturated, "
+                f"scale from the {clip.source})")
     return result, law, estimate, note, clip
 
 
@@ -379,7 +404,7 @@ def frame_psf(image: ArrayLike, camera: Camera, config: ExtractionConfig | None 
     if isinstance(clip, Failure):
         return None
     sigma = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
-                         clip=clip)
+                         clip=None if clip is None else clip.level)
     return (float(sigma), len(raw.limb_points.uv_px)) if np.isfinite(sigma) else None
 
 
@@ -413,7 +438,8 @@ def _frame_law(image, camera, config, raw, body, R, sun, photometry):
         # again with the position of a first, coarse correction (PSF = the edge width, LAW_REFIT_AZIMUTHS tiles)
         blur = float(np.median(raw.limb_points.blur_px))
         first = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R,
-                        psf_sigma_px=photometry.psf_sigma_px or blur, n_azimuths=LAW_REFIT_AZIMUTHS, clip=clip)
+                        psf_sigma_px=photometry.psf_sigma_px or blur, n_azimuths=LAW_REFIT_AZIMUTHS,
+                        clip=None if clip is None else clip.level)
         if first.limb_offsets is not None and first.measurement is not None and first.measurement.position_cam_m is not None:
             again = _law_fit(image, camera, raw, body, R, sun, photometry, first.measurement.position_cam_m)
             if again:
@@ -459,8 +485,8 @@ def _saturated_dn(result: ExtractionResult) -> float:
     return float("inf") if result.saturation is None else result.saturation.threshold_dn
 
 
-def _clip_level(image, camera, config, raw, body, R, sun, photometry, law, estimate) -> float | None | Failure:
-    """The saturation level in ``law``'s radiance units, (L − b)/A (eq. P2 of ``opnav.limb.offset_model``), when
+def _clip_level(image, camera, config, raw, body, R, sun, photometry, law, estimate) -> Clip | None | Failure:
+    """The :class:`Clip`: the saturation level in ``law``'s radiance units, (L − b)/A (eq. P2 of ``opnav.limb.offset_model``), when
     limb points see saturated pixels; None when none does; a Failure saying why when the lit disk has too few
     unsaturated pixels to give the brightness scale A (from ``estimate``, the law fit, else
     :func:`opnav.measure.reflectance_fit.albedo_scale` of ``law``) and no PSF σ is known to fit the clip to the edge's
@@ -479,9 +505,10 @@ def _clip_level(image, camera, config, raw, body, R, sun, photometry, law, estim
                              bbox=None if seg is None else seg.bbox, saturated_dn=sat.threshold_dn)
         known_psf = photometry.psf_sigma_px or photometry.solved_psf_px
         if isinstance(scale, Failure) and known_psf:  # a lit disk saturated throughout: the clip from the edge's shape
-            return estimate_clip(image, pts, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
-                                 psf_sigma_px=known_psf, background_dn=background, level_dn=sat.level_dn,
-                                 radius_px=float(np.sqrt(seg.blob_area_px / np.pi)) if seg is not None and config.method == "du" else None)
+            return Clip(estimate_clip(image, pts, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
+                                      psf_sigma_px=known_psf, background_dn=background, level_dn=sat.level_dn,
+                                      radius_px=float(np.sqrt(seg.blob_area_px / np.pi)) if seg is not None and config.method == "du"
+                                      else None), "edge profile")
         if isinstance(scale, Failure):
             return Failure(FailureCode.TOO_FEW_POINTS, f"none: the limb is clipped ({sat.n_points} of {len(pts.uv_px)} points see "
                                                        f"pixels saturated at {sat.level_dn:g} DN, {sat.source}) and the lit disk "
@@ -489,12 +516,12 @@ def _clip_level(image, camera, config, raw, body, R, sun, photometry, law, estim
                                                        "to fit it to the edge: raw limb")
     if not scale > 0:
         return Failure(FailureCode.TOO_FEW_POINTS, "none: the limb is clipped and the lit disk's brightness scale is not positive: raw limb")
-    return (sat.level_dn - background) / scale
+    return Clip((sat.level_dn - background) / scale, "lit disk")
 
 
 def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResult:
     return replace(result, timings_ms={**result.timings_ms, name: ms})
 
 
-__all__ = ["DEFAULT_LAW", "FrameMeasurement", "Photometry", "albedo_offset_sigma", "corrected_noise_model", "frame_psf", "limb_scatter",
+__all__ = ["DEFAULT_LAW", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma", "corrected_noise_model", "frame_psf", "limb_scatter",
            "measure_image", "model_floor", "offset_uncertainty", "photometric_extract", "texture_offset_sigma"]
