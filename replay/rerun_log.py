@@ -94,6 +94,7 @@ COLORS = {
     "estimate": (0, 200, 255),
     "stars_matched": (0, 255, 120),
     "stars_unmatched": (150, 150, 150),
+    "saturated": (255, 0, 255),
 }
 
 
@@ -358,10 +359,11 @@ def log_truth(rec: rr.RecordingStream, frame: Frame) -> None:
 def log_extraction(rec: rr.RecordingStream, frame: Frame, result: ExtractionResult) -> None:
     """Every extraction stage on the image: block, candidates, pseudo-edges, limb points by residual, outliers, fit.
 
-    Limb points are coloured by their Sampson distance to the fit (``opnav.limb.ellipse_fit``, + outside);
-    entities of stages that did not run are cleared.
+    Limb points are coloured by their Sampson distance to the fit (``opnav.limb.ellipse_fit``, + outside); those whose
+    operator window touches a saturated pixel are marked again (``limb/saturated``) and counted under
+    ``/photometry/saturated_points``; entities of stages that did not run are cleared.
     """
-    paths = ("segmentation", "edges", "pseudo_edges", "limb/points", "limb/outliers", "limb/offsets", "conic/fit")
+    paths = ("segmentation", "edges", "pseudo_edges", "limb/points", "limb/outliers", "limb/saturated", "limb/offsets", "conic/fit")
     present: set[str] = set()
     seg = result.segmentation
     if seg is not None:
@@ -393,6 +395,11 @@ def log_extraction(rec: rr.RecordingStream, frame: Frame, result: ExtractionResu
         if (~inliers).any():
             rec.log(f"{IMAGE}/limb/outliers", rr.Points2D(limb.uv_px[~inliers], colors=PACKED["outliers"], radii=[1.0]))
             present.add("limb/outliers")
+        if limb.saturated is not None and limb.saturated.any():
+            rec.log(f"{IMAGE}/limb/saturated", rr.Points2D(limb.uv_px[limb.saturated], colors=PACKED["saturated"], radii=[0.8]))
+            present.add("limb/saturated")
+    if result.saturation is not None:  # every frame, so the series shows where saturation starts and ends
+        rec.log("/photometry/saturated_points", rr.Scalars(np.float64(result.saturation.n_points)))
     if fit is not None:  # the fit carries its ellipse (eq. 33–36): no conic_to_ellipse again
         rec.log(f"{IMAGE}/conic/fit", rr.LineStrips2D([_ellipse_strip(frame.camera, fit.ellipse)], colors=PACKED["fit"], radii=[0.4]))
         present.add("conic/fit")
