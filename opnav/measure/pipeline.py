@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.failure import Failure, FailureCode
+from opnav.image.noise import background_stats
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.extraction import extract
 from opnav.limb.offset_model import MODEL_METHODS, correct, estimate_clip, estimate_psf, predict_offsets
@@ -480,6 +481,18 @@ def _law_fit(image, camera, raw, body, R, sun, photometry, r_cam_m):
                         else photometry.psf_sigma_px, bbox=None if seg is None else seg.bbox, saturated_dn=_saturated_dn(raw))
 
 
+def _lit_box(image, result: ExtractionResult) -> tuple[tuple[int, int, int, int], float]:
+    """(bbox, sky DN) of ``result``'s body: the segmentation's; without one (``mortari``) the fitted limb's box with
+    room for the PSF and the sky level of ``opnav.image.noise.background_stats``."""
+    seg = result.segmentation
+    if seg is not None:
+        return seg.bbox, seg.background_dn
+    h, w = np.shape(image)
+    (cu, cv), reach = result.fit.ellipse.center_px, float(max(result.fit.ellipse.semi_axes_px)) + 10.0
+    bbox = (max(int(cu - reach), 0), max(int(cv - reach), 0), min(int(cu + reach) + 1, w), min(int(cv + reach) + 1, h))
+    return bbox, float(background_stats(np.asarray(image, dtype=np.float64))[0])
+
+
 def _saturated_dn(result: ExtractionResult) -> float:
     """The DN at and above which ``result``'s image is saturated (+inf: no level)."""
     return float("inf") if result.saturation is None else result.saturation.threshold_dn
@@ -495,14 +508,14 @@ def _clip_level(image, camera, config, raw, body, R, sun, photometry, law, estim
     if sat is None or sat.level_dn is None or pts.saturated is None or not pts.saturated.any():
         return None
     seg = raw.segmentation
-    background = 0.0 if seg is None else seg.background_dn
+    bbox, background = _lit_box(image, raw)
     if estimate is not None:
         scale = estimate.albedo_dn
     else:
         scale = albedo_scale(image, camera, law, shape_matrix=body.shape_matrix(R), r_cam_m=raw.measurement.position_cam_m,
                              sun_dir_cam=sun, background_dn=background, radius_px=float(np.sqrt(np.prod(raw.fit.ellipse.semi_axes_px))),
-                             psf_sigma_px=photometry.psf_sigma_px or float(np.median(pts.blur_px)),
-                             bbox=None if seg is None else seg.bbox, saturated_dn=sat.threshold_dn)
+                             psf_sigma_px=photometry.psf_sigma_px or float(np.median(pts.blur_px)), bbox=bbox,
+                             saturated_dn=sat.threshold_dn)
         known_psf = photometry.psf_sigma_px or photometry.solved_psf_px
         if isinstance(scale, Failure) and known_psf:  # a lit disk saturated throughout: the clip from the edge's shape
             return Clip(estimate_clip(image, pts, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,

@@ -328,6 +328,7 @@ def test_replay_measures_a_frame_as_opnav_measure_does_with_the_same_inputs(data
     import dataclasses
 
     from opnav.limb import ExtractionConfig
+    from opnav.mcap_format.reader import saturation_dn
     from opnav.measure.pipeline import measure_image
     from replay import stages
 
@@ -345,7 +346,8 @@ def test_replay_measures_a_frame_as_opnav_measure_does_with_the_same_inputs(data
         gain, bias = stages.sensor_model(info)
         replayed = pipeline.measure(frame, extraction, None)
         raw_kw = {} if method != "canny" else {"noise_model": stages.noise_model(method)}
-        fm = measure_image(frame.t_ns, frame.image, frame.camera, ExtractionConfig(method=method), body=body,
+        config = ExtractionConfig(method=method, saturation_dn=saturation_dn(info))  # the dataset's saturation level, as replay
+        fm = measure_image(frame.t_ns, frame.image, frame.camera, config, body=body,
                            R_cam_from_body=frame.R_cam_from_body, sun_dir_cam=frame.sun_dir_cam,
                            photometry=stages.replay_photometry(info, options), gain_e_per_dn=gain, bias_dn=bias, **raw_kw)
         measured = fm.measurement
