@@ -10,7 +10,8 @@ Variants: ``main`` — saturation ignored (``ExtractionConfig(saturated_points="
 handled); ``keep`` — the default: level detected, saturated limb points flagged and the clipped edge modelled (or the
 correction skipped with the reason); ``drop`` — saturated points left out when enough others remain; ``keep, PSF
 given`` — the default with the PSF σ known (``--psf-sigma``, or replay's sequence PSF).  Prints per scene and variant:
-centre error RMS and radius error mean (px), the PSF σ the correction used (median), the mean share of limb points
+centre error RMS and radius error mean (px), the radius error over its stated σ (RMS), the PSF σ the correction used
+(median), the mean share of limb points
 that saw saturated pixels, the level found, and the photometric note of the first seed.
 """
 
@@ -31,7 +32,7 @@ from opnav.sim.sensor import apply_sensor
 FULL_WELL_E = 30000.0
 GAIN = 8.0
 PSF_PX = 0.8
-EXPOSURES = (0.6, 1.5, 4.0, 16.0)
+EXPOSURES = (0.6, 1.2, 1.5, 4.0, 16.0)
 """Brightest pixel's expected charge over the full well."""
 PHASES = {"full": 0.0, "gibbous 60°": 60.0}
 VARIANTS = {
@@ -56,7 +57,7 @@ def run(sc: ls.Scene, seeds: int, method: str) -> dict[str, dict]:
     out = {}
     for name, (knobs, photometry) in VARIANTS.items():
         config = ExtractionConfig(method=method, **knobs)
-        e, dr, psf, share, level, notes, t = [], [], [], [], set(), [], []
+        e, dr, z, psf, share, level, notes, t = [], [], [], [], [], set(), [], []
         for seed in range(seeds):
             img = apply_sensor(sc.signal_e, sc.sensor, np.random.default_rng(seed))
             t0 = time.perf_counter()
@@ -69,12 +70,14 @@ def run(sc: ls.Scene, seeds: int, method: str) -> dict[str, dict]:
                 continue
             e.append(np.linalg.norm(m.center_px - sc.truth.center_px))
             dr.append((m.apparent_radius_rad - sc.truth.apparent_radius_rad) * sc.camera.fx)
+            z.append(abs(m.apparent_radius_rad - sc.truth.apparent_radius_rad) / m.apparent_radius_sigma_rad)
             prof = fm.extraction.limb_offsets
             psf.append(np.nan if prof is None else prof.psf_sigma_px)
             sat = fm.raw.saturation
-            share.append(0.0 if sat is None else sat.n_points / len(fm.raw.limb_points.uv_px))
+            share.append(0.0 if sat is None else sat.n_points / (len(fm.raw.limb_points.uv_px) + sat.n_dropped))
             level.add("—" if sat is None or sat.level_dn is None else f"{sat.level_dn:.0f} {sat.source}")
         out[name] = {"e": np.sqrt(np.mean(np.square(e))) if e else np.nan, "dr": np.mean(dr) if dr else np.nan,
+                     "z": np.sqrt(np.mean(np.square(z))) if z else np.nan,
                      "psf": np.nanmedian(psf) if np.any(np.isfinite(psf)) else np.nan, "share": np.mean(share) if share else np.nan,
                      "level": ", ".join(sorted(level)), "note": notes[0], "fails": seeds - len(e), "s": float(np.median(t))}
     return out
@@ -89,15 +92,16 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     print(f"method {args.method}, {args.size}² px, radius {args.radius:g} px, PSF σ {PSF_PX} px, {args.seeds} noise seeds, "
           f"saturation {FULL_WELL_E / GAIN + 100.0:.0f} DN (full well)\n")
-    print("| scene | × full well | variant | centre RMS px | radius error px | PSF σ used px | saturated points | level | "
-          "fails | s/frame | photometric note (seed 0) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| scene | × full well | variant | centre RMS px | radius error px | radius error / σ, RMS | PSF σ used px | "
+          "saturated points | level | fails | s/frame | photometric note (seed 0) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for label, phase in PHASES.items():
         for over in EXPOSURES:
             sc = scene(phase, over, size=args.size, radius_px=args.radius)
             for name, r in run(sc, args.seeds, args.method).items():
                 note = r["note"] if len(r["note"]) < 90 else r["note"][:87] + "…"
-                print(f"| {label} | {over:g} | {name} | {r['e']:.3f} | {r['dr']:+.3f} | {r['psf']:.3f} | {100 * r['share']:.0f} % | "
+                print(f"| {label} | {over:g} | {name} | {r['e']:.3f} | {r['dr']:+.3f} | {r['z']:.2f} | {r['psf']:.3f} | "
+                      f"{100 * r['share']:.0f} % | "
                       f"{r['level']} | {r['fails']} | {r['s']:.2f} | {note} |")
     return 0
 
