@@ -90,3 +90,18 @@ def test_the_recording_counts_the_saturated_points_of_each_frame(replayed):
     assert sorted(counts) == [0, 1]
     for frame in frames:
         assert counts[frame.index].as_py() == [float(pipeline.extract(frame).saturation.n_points)]
+
+
+def test_star_detection_flags_saturated_stars_at_the_limb_s_level(replayed, monkeypatch):
+    from opnav.stars.catalog import dataset_catalog
+
+    _, _, info, frames, _ = replayed
+    frame = frames[0]
+    pipeline, _ = stages.build_pipeline(info, ReplayOptions())
+    extraction = pipeline.extract(frame)
+    seen = []
+    real = stages.detect_stars
+    monkeypatch.setattr(stages, "detect_stars", lambda *a, **k: (seen.append(k["saturation_dn"]), real(*a, **k))[1])
+    used = stages.solve_attitude(frame, extraction, dataset_catalog(info), stages.stored_attitude_cov(info), gain_e_per_dn=8.0)
+    assert seen == [extraction.saturation.threshold_dn] and seen[0] < LEVEL_DN
+    assert used.detections is not None and len(used.detections.saturated) == len(used.detections.uv_px)
