@@ -36,9 +36,9 @@ EXPOSURES = (0.6, 1.2, 1.5, 4.0, 16.0)
 """Brightest pixel's expected charge over the full well."""
 PHASES = {"full": 0.0, "gibbous 60°": 60.0}
 VARIANTS = {
-    "main": (dict(saturated_points="ignore"), Photometry()),
+    "main": ({"saturated_points": "ignore"}, Photometry()),
     "keep": ({}, Photometry()),
-    "drop": (dict(saturated_points="drop"), Photometry()),
+    "drop": ({"saturated_points": "drop"}, Photometry()),
     "keep, PSF given": ({}, Photometry(psf_sigma_px=PSF_PX)),
 }
 

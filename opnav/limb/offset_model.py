@@ -28,7 +28,9 @@ Saturation.  A sensor clips each pixel at its saturation level L (DN); with the 
 unit radiance factor, from the unsaturated lit disk) and the sky b, a tile pixel's value is min(B̄, (L − b)/A),
 B̄ the pixel-averaged profile (eq. P2): the clipped edge looks sharper than the PSF and lies outward of where the
 unclipped one would, and the same operators on the clipped tiles see that.  When no lit pixel is left unsaturated
-to give A, c is fitted to the edge's profile across the limb with the PSF known (eq. P3, :func:`estimate_clip`).
+to give A, c is fitted to the edge's profile across the limb with the PSF known (eq. P3, :func:`estimate_clip`); with
+c known and the PSF not, the PSF is fitted to that profile the same way (:func:`estimate_clipped_psf`: the clipped
+edge's width no longer tells it).
 
 What the model leaves out, and the covariance must carry: albedo variation within the PSF of the
 limb, the law's parameter error, the PSF's shape beyond a Gaussian, the osculating-sphere
@@ -89,17 +91,17 @@ TILE_OUTLIER_PX = 0.2
 """A tile's offset farther than this from the median of it and its neighbours is dropped, px."""
 PSF_AZIMUTHS = 8
 """Tiles of the PSF search (:func:`estimate_psf`): the edge width varies little along the limb."""
-CLIP_PSF_MIN = 0.5
-"""A limb clipped below this fraction of its unclipped brightness σ + 2 px inside does not constrain the PSF
-(:func:`estimate_psf`): at 4× over the saturation level the clipped edge's Zernike width is 0.3 px for σ = 0.8 px
-and 0 for σ ≤ 0.6 px (``scripts/bench_saturation.py``)."""
 CLIPPED_REACH_PX = 1.5
 """A clipped edge lies this much farther outward than ``ExtractionConfig.max_offset_px`` allows a tile's offset
 (eq. P2: ≈ σ Φ⁻¹(1 − 1/2r) at r× over the level, 1.6 px at 16× for σ = 0.8 px)."""
 CLIP_PROFILE_PX = np.arange(-3.0, 4.01, 0.25)
+CLIP_PROFILE_PX.setflags(write=False)
 """Samples along the normal (px from a limb point, + outward) of the edge profile :func:`estimate_clip` matches."""
+CLIPPED_PSF_SEARCH_PX = (0.2, 3.0)
+"""Range of the PSF σ searched by :func:`estimate_clipped_psf`, px."""
 CLIP_SEARCH = (0.01, 3.0)
-"""Range of the clip c searched by :func:`estimate_clip` (in units of the unclipped limb brightness: up to 100× over)."""
+"""Range of the clip c searched by :func:`estimate_clip`, radiance-factor units at unit albedo (a limb of radiance
+factor ≈ 1 up to 100× over its saturation level)."""
 PROFILE_NODES = 200
 """Quadrature nodes of the blur integral over the depth x (midpoint rule in u, x = X u²)."""
 
@@ -292,7 +294,7 @@ def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float 
 
 
 def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
-                 sun_dir_cam, radiance: Radiance, n_azimuths: int = PSF_AZIMUTHS, clip: float | None = None) -> float:
+                 sun_dir_cam, radiance: Radiance, n_azimuths: int = PSF_AZIMUTHS) -> float:
     """The Gaussian PSF σ (px) whose modelled limb gives the edge width the image shows.
 
     The Zernike edge-width estimate (``opnav.limb.du.zernike.estimate_blur_px``) of a limb is not the
@@ -300,9 +302,8 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
     PSF), a bright rim narrower.  The same estimator runs on the image at the limb points and on the
     model's tiles (K = ``n_azimuths``), and σ is solved from model(σ) = image by secant steps from σ = the
     observed width and 0.8 of it (model(σ) is close to linear in σ; a single unit-slope step left 0.10 px
-    of error on a Lambert full disk).  ``clip``: the saturation level in the law's radiance units (eq. P2), when
-    the limb is clipped; NaN when it clips below :data:`CLIP_PSF_MIN` of the limb's brightness σ + 2 px inside (the
-    clipped edge's width then hardly depends on the PSF: the PSF must be known).
+    of error on a Lambert full disk).  A clipped limb's edge width hardly depends on the PSF (at 4× over the level
+    the clipped edge's Zernike width is 0.3 px for σ = 0.8 px and 0 for σ ≤ 0.6 px): :func:`estimate_clipped_psf`.
     """
     size = config.zernike_size
     uv_int = np.rint(points.uv_px)
@@ -314,15 +315,11 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
 
     def modelled(sigma: float) -> float:
         t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
-        mosaic, _, _ = _tiles(geom, t, B, sigma, clip)
+        mosaic, _, _ = _tiles(geom, t, B, sigma)
         cand, _, _ = edge_candidates(mosaic, noise_dn=0.0, frac=config.gradient_threshold, noise_k=config.gradient_noise_k)
         _, near = _tile_core(cand.uv_px, n_azimuths)
         return estimate_blur_px(step_model(gather_patches(mosaic, cand.uv_px[near], size)[0], size), size)
 
-    if clip is not None:  # eq. P2: a limb clipped well inside its PSF has an edge width that no longer tells the PSF
-        t, B = blurred_profiles(geom, radiance, max(observed, 0.05), extent_px=EXTENT_PX)
-        if clip < CLIP_PSF_MIN * float(np.median(B[:n_azimuths, int(np.argmin(np.abs(t + max(observed, 0.05) + 2.0)))])):
-            return float("nan")
     s0, s1 = observed, 0.8 * observed
     m0, m1 = modelled(s0), modelled(s1)
     for step in range(2):
@@ -341,39 +338,62 @@ def _normal_profile(img: F64, uv: F64, normal: F64) -> F64:
     return np.median(bilinear(img, u.ravel(), v.ravel()).reshape(u.shape), axis=0)
 
 
-def estimate_clip(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
-                  sun_dir_cam, radiance: Radiance, psf_sigma_px: float, background_dn: float, level_dn: float,
-                  radius_px: float | None = None, n_azimuths: int = PSF_AZIMUTHS) -> float:
-    """The clip c of eq. P2 (the saturation level in the law's radiance units) of a limb whose lit disk is saturated
-    throughout, from the shape of its clipped edge, with the PSF σ known (eq. P3).
-
-    The image's profile across the limb, (y − b)/(L − b) sampled along each point's normal at
-    :data:`CLIP_PROFILE_PX` from the point (median over the points), is matched by least squares in ln c with the
-    model tiles' profile sampled the same way around the method's own points on them: how far the PSF's tail reaches
-    outward of the edge, relative to the clip level, tells how far over the level the limb is.  With σ unknown the
-    two trade off against each other (a wide PSF clipped low looks like a narrow one clipped high), so σ must be given.
-    """
+def _clipped_profile_cost(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
+                          sun_dir_cam, radiance: Radiance, background_dn: float, level_dn: float, radius_px: float | None,
+                          n_azimuths: int) -> Callable[[float, float], float]:
+    """cost(σ, c) of eq. P3: the squared misfit between the image's profile across the limb, (y − b)/(L − b) sampled
+    along each point's normal at :data:`CLIP_PROFILE_PX` from the point (median over the points), and the clipped model
+    tiles' profile (in units of the clip) sampled the same way around the method's own points on them."""
     img = np.asarray(image, dtype=np.float64)
     observed = (_normal_profile(img, points.uv_px, points.normal) - background_dn) / (level_dn - background_dn)
     phi_sorted = np.sort(unwrap_arc(np.arctan2(points.normal[:, 1], points.normal[:, 0])))
     phi = np.quantile(phi_sorted, (np.arange(n_azimuths) + 0.5) / n_azimuths)
     R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam).radius_px
     geom = limb_geometry(np.concatenate([phi, phi - CORE_PX / R0, phi + CORE_PX / R0]), ellipse, camera, sun_dir_cam)
-    t, B = blurred_profiles(geom, radiance, psf_sigma_px, extent_px=EXTENT_PX)
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
 
-    def cost(log_clip: float) -> float:
-        mosaic, centre, R = _tiles(geom, t, B, psf_sigma_px, float(np.exp(log_clip)))  # in units of the clip (B_ref > c)
-        uv, tile = _refined(mosaic, centre, R, config, psf_sigma_px, fit_radius)
+    def cost(sigma: float, clip: float) -> float:
+        t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
+        mosaic, centre, R = _tiles(geom, t, B, sigma, clip)
+        uv, tile = _refined(mosaic, centre, R, config, sigma, fit_radius)
         if uv.shape[0] < 3:
             return float("inf")
         normal = uv - centre[tile]
         normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-        return float(np.sum((_normal_profile(mosaic, uv, normal) - observed) ** 2))
+        scale = np.minimum(B[:n_azimuths, int(np.argmin(np.abs(t + sigma + 2.0)))], clip)  # _tiles' scale: back to clip units
+        in_clip = np.median(scale) / clip
+        return float(np.sum((_normal_profile(mosaic, uv, normal) * in_clip - observed) ** 2))
 
+    return cost
+
+
+def estimate_clip(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
+                  sun_dir_cam, radiance: Radiance, psf_sigma_px: float, background_dn: float, level_dn: float,
+                  radius_px: float | None = None, n_azimuths: int = PSF_AZIMUTHS) -> float:
+    """The clip c of eq. P2 (the saturation level in the law's radiance units) of a limb whose lit disk is saturated
+    throughout, from the shape of its clipped edge, with the PSF σ known: eq. P3 least squares in ln c.
+
+    How far the PSF's tail reaches outward of the edge, relative to the clip level, tells how far over the level the
+    limb is.  With σ unknown too the two trade off against each other (a wide PSF clipped low looks like a narrow one
+    clipped high), so one of them must be known.
+    """
+    cost = _clipped_profile_cost(image, points, ellipse, camera, config, sun_dir_cam=sun_dir_cam, radiance=radiance,
+                                 background_dn=background_dn, level_dn=level_dn, radius_px=radius_px, n_azimuths=n_azimuths)
     lo, hi = CLIP_SEARCH
-    return float(np.exp(minimize_scalar(cost, bounds=(np.log(lo), np.log(hi)), method="bounded",
-                                        options={"xatol": 1e-3}).x))
+    return float(np.exp(minimize_scalar(lambda x: cost(psf_sigma_px, float(np.exp(x))), bounds=(np.log(lo), np.log(hi)),
+                                        method="bounded", options={"xatol": 1e-3}).x))
+
+
+def estimate_clipped_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
+                         sun_dir_cam, radiance: Radiance, clip: float, background_dn: float, level_dn: float,
+                         radius_px: float | None = None, n_azimuths: int = PSF_AZIMUTHS) -> float:
+    """The Gaussian PSF σ (px) of a clipped limb whose clip c (eq. P2) is known (from the unsaturated lit disk): eq. P3
+    least squares in σ over :data:`CLIPPED_PSF_SEARCH_PX` (0.78–0.84 px for 0.8 px from 1.5× to 4× over the level,
+    ``scripts/bench_saturation.py``; the edge width :func:`estimate_psf` reads gives 0.18 px at 4×)."""
+    cost = _clipped_profile_cost(image, points, ellipse, camera, config, sun_dir_cam=sun_dir_cam, radiance=radiance,
+                                 background_dn=background_dn, level_dn=level_dn, radius_px=radius_px, n_azimuths=n_azimuths)
+    lo, hi = CLIPPED_PSF_SEARCH_PX
+    return float(minimize_scalar(lambda s: cost(s, clip), bounds=(lo, hi), method="bounded", options={"xatol": 1e-3}).x)
 
 
 def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
@@ -535,17 +555,20 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     """``result`` with its limb points moved inward by the offsets :func:`predict_offsets` gives for ``law``
     and fitted again (``opnav.limb.fit.refit_limb``); the profile is kept as ``limb_offsets`` and the time
     as ``timings_ms["photometric"]``.  Without ``psf_sigma_px`` the PSF is :func:`estimate_psf` of ``image``;
-    ``n_azimuths`` tiles model the profile (:func:`predict_offsets`), cut at ``clip`` (eq. P2).  A failed ``result``, or one the model cannot cover (no arc, too
+    ``n_azimuths`` tiles model the profile (:func:`predict_offsets`), cut at ``clip`` (eq. P2; a clipped limb needs
+    ``psf_sigma_px``: :func:`estimate_clipped_psf`).  A failed ``result``, or one the model cannot cover (no arc, too
     few usable tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.
     """
     if not result or result.fit is None or config.method not in MODEL_METHODS:
         return result
+    if clip is not None and psf_sigma_px is None:
+        raise ValueError("a clipped limb's PSF is not its edge width: give psf_sigma_px (estimate_clipped_psf) with clip")
     t0 = time.perf_counter()
     seg = result.segmentation
     radius = float(np.sqrt(seg.blob_area_px / np.pi)) if seg is not None and config.method == "du" else None
     if psf_sigma_px is None:
         psf_sigma_px = estimate_psf(image, result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
-                                    radiance=law.radiance_factor, clip=clip)
+                                    radiance=law.radiance_factor)
     profile = predict_offsets(result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
                               radiance=law.radiance_factor, psf_sigma_px=psf_sigma_px, radius_px=radius, n_azimuths=n_azimuths,
                               clip=clip)
@@ -556,4 +579,4 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     return replace(out, limb_offsets=replace(profile, law=law)) if out else replace(result, timings_ms=timings)
 
 
-__all__ = ["MODEL_METHODS", "LimbGeometry", "blurred_profiles", "correct", "estimate_clip", "estimate_psf", "limb_geometry", "predict_offsets"]
+__all__ = ["MODEL_METHODS", "LimbGeometry", "blurred_profiles", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_geometry", "predict_offsets"]

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from opnav.bodies import Body
 from opnav.camera import Camera
-from opnav.image.saturation import Saturation, saturation_of
+from opnav.image.saturation import saturation_of
 from opnav.limb.ellipse_fit import MIN_FIT_POINTS
 from opnav.limb.fit import fit_limb
 from opnav.limb.points import LimbPoints

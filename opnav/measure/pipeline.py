@@ -26,7 +26,14 @@ from opnav.failure import Failure, FailureCode
 from opnav.image.noise import background_stats
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.extraction import extract
-from opnav.limb.offset_model import MODEL_METHODS, correct, estimate_clip, estimate_psf, predict_offsets
+from opnav.limb.offset_model import (
+    MODEL_METHODS,
+    correct,
+    estimate_clip,
+    estimate_clipped_psf,
+    estimate_psf,
+    predict_offsets,
+)
 from opnav.limb.points import LimbOffsetProfile, unwrap_arc
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExpectedBody, ExtractionConfig
@@ -70,6 +77,12 @@ CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
 :func:`offset_uncertainty`) by where its brightness scale came from: the law fit on the unsaturated lit disk
 (0.1 % on the benchmark's gibbous renders, 2 % allowed for the law's extrapolation to the limb), or the edge's profile
 with the PSF known (``estimate_clip``: 3–25 % from 1.5× to 16× over the level, ``scripts/bench_saturation.py``)."""
+PSF_RELATIVE_SIGMA = 0.03
+"""1σ relative error of the PSF σ solved by ``opnav.limb.offset_model.estimate_psf`` (consider term)."""
+LAW_REFIT_AZIMUTHS = 8
+"""Tiles of the coarse correction whose position the law is fitted again with (:func:`photometric_extract`)."""
+SENSITIVITY_AZIMUTHS = 8
+"""Tiles of the consider-term profiles (law parameter and PSF perturbed)."""
 
 
 @dataclass(frozen=True)
@@ -80,12 +93,6 @@ class Clip:
 
     level: float
     source: str
-PSF_RELATIVE_SIGMA = 0.03
-"""1σ relative error of the PSF σ solved by ``opnav.limb.offset_model.estimate_psf`` (consider term)."""
-LAW_REFIT_AZIMUTHS = 8
-"""Tiles of the coarse correction whose position the law is fitted again with (:func:`photometric_extract`)."""
-SENSITIVITY_AZIMUTHS = 8
-"""Tiles of the consider-term profiles (law parameter and PSF perturbed)."""
 
 
 @dataclass(frozen=True)
@@ -370,12 +377,7 @@ def _corrected(image, camera, config, raw, body, R, sun, photometry):
         return raw, None, None, clip.reason, None
     psf = photometry.solved_psf_px if photometry.psf_sigma_px is None else photometry.psf_sigma_px
     if clip is not None and psf is None:
-        psf = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
-                           clip=clip.level)
-        if not np.isfinite(psf):
-            return raw, None, None, (f"none: the limb is clipped ({raw.saturation.n_points} of {len(raw.limb_points.uv_px)} points see "
-                                     f"saturated pixels) too deep for its edge width to give the PSF, and no PSF σ is given: "
-                                     "raw limb"), None
+        psf = _clipped_psf(image, camera, config, raw, sun, law, clip)
     result = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf,
                      clip=None if clip is None else clip.level)
     if result.limb_offsets is None:
@@ -391,8 +393,7 @@ def frame_psf(image: ArrayLike, camera: Camera, config: ExtractionConfig | None 
               photometry: Photometry = Photometry()) -> tuple[float, int] | None:
     """(PSF σ px, limb points) that :func:`photometric_extract` would solve on this image with ``photometry``'s law
     (``opnav.limb.offset_model.estimate_psf``, the same law given, estimated or defaulted), without the correction
-    itself (on a clipped limb, the clipped model's); None where no correction would be made or the clipped limb does
-    not constrain the PSF.  What a sequence's PSF is calibrated from
+    itself (on a clipped limb, fitted to its edge profile); None where no correction would be made.  What a sequence's PSF is calibrated from
     (``opnav.measure.psf_calibration``)."""
     config = ExtractionConfig() if config is None else config
     R = None if R_cam_from_body is None else np.asarray(R_cam_from_body, dtype=np.float64)
@@ -404,9 +405,25 @@ def frame_psf(image: ArrayLike, camera: Camera, config: ExtractionConfig | None 
     raw, law, _, _, clip = _frame_law(image, camera, config, raw, body, R, sun, photometry)
     if isinstance(clip, Failure):
         return None
-    sigma = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
-                         clip=None if clip is None else clip.level)
-    return (float(sigma), len(raw.limb_points.uv_px)) if np.isfinite(sigma) else None
+    if clip is None:
+        sigma = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor)
+    else:
+        sigma = _clipped_psf(image, camera, config, raw, sun, law, clip)
+    return float(sigma), len(raw.limb_points.uv_px)
+
+
+def _clipped_psf(image, camera, config, raw, sun, law, clip: Clip) -> float:
+    """The PSF σ of ``raw``'s clipped limb from its edge profile (``opnav.limb.offset_model.estimate_clipped_psf``)."""
+    _, background = _lit_box(image, raw)
+    return estimate_clipped_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
+                                clip=clip.level, background_dn=background, level_dn=raw.saturation.level_dn,
+                                radius_px=_fit_radius(raw, config))
+
+
+def _fit_radius(raw: ExtractionResult, config: ExtractionConfig) -> float | None:
+    """The curvature radius ``du``'s step fit assumed (the blob's equivalent radius), as ``offset_model.correct``."""
+    seg = raw.segmentation
+    return float(np.sqrt(seg.blob_area_px / np.pi)) if seg is not None and config.method == "du" else None
 
 
 def _no_correction(config, raw, body, sun, photometry) -> str:
@@ -507,7 +524,6 @@ def _clip_level(image, camera, config, raw, body, R, sun, photometry, law, estim
     sat, pts = raw.saturation, raw.limb_points
     if sat is None or sat.level_dn is None or pts.saturated is None or not pts.saturated.any():
         return None
-    seg = raw.segmentation
     bbox, background = _lit_box(image, raw)
     if estimate is not None:
         scale = estimate.albedo_dn
@@ -520,8 +536,7 @@ def _clip_level(image, camera, config, raw, body, R, sun, photometry, law, estim
         if isinstance(scale, Failure) and known_psf:  # a lit disk saturated throughout: the clip from the edge's shape
             return Clip(estimate_clip(image, pts, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
                                       psf_sigma_px=known_psf, background_dn=background, level_dn=sat.level_dn,
-                                      radius_px=float(np.sqrt(seg.blob_area_px / np.pi)) if seg is not None and config.method == "du"
-                                      else None), "edge profile")
+                                      radius_px=_fit_radius(raw, config)), "edge profile")
         if isinstance(scale, Failure):
             return Failure(FailureCode.TOO_FEW_POINTS, f"none: the limb is clipped ({sat.n_points} of {len(pts.uv_px)} points see "
                                                        f"pixels saturated at {sat.level_dn:g} DN, {sat.source}) and the lit disk "

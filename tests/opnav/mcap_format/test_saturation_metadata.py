@@ -7,8 +7,8 @@ import warnings
 import pytest
 from replay_fixtures import make_dataset, small_scenario_text
 
-from opnav.ingest.common import ingest_info
 from opnav.bodies import get_body
+from opnav.ingest.common import ingest_info
 from opnav.mcap_format import DatasetReader
 from opnav.mcap_format.reader import saturation_dn
 from opnav.mcap_format.schemas import SCENARIO_TOML_KEY

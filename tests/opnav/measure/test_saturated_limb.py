@@ -13,7 +13,8 @@ from opnav.measure.reflectance_fit import estimate_law
 from opnav.photometry import ReflectanceLaw
 
 
-def _errors(sc, img, photometry=Photometry(), **knobs):
+def _errors(sc, img, photometry=None, **knobs):
+    photometry = Photometry() if photometry is None else photometry
     fm = measure_image(0, img, sc.camera, ExtractionConfig(**knobs), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                        sun_dir_cam=sc.sun_dir_cam, photometry=photometry, gain_e_per_dn=GAIN)
     m = fm.measurement
@@ -57,9 +58,9 @@ def test_the_law_fit_leaves_saturated_pixels_out():
     sc = saturated_scene(60.0, 1.5)
     img = image(sc)
     raw = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
-    kw = dict(shape_matrix=sc.body.shape_matrix(sc.R_cam_from_body), r_cam_m=sc.r_cam_m, sun_dir_cam=sc.sun_dir_cam,
-              background_dn=raw.segmentation.background_dn, radius_px=30.0, psf_sigma_px=PSF_PX, bbox=raw.segmentation.bbox,
-              candidates=(ReflectanceLaw("lunar_lambert"),))
+    kw = {"shape_matrix": sc.body.shape_matrix(sc.R_cam_from_body), "r_cam_m": sc.r_cam_m, "sun_dir_cam": sc.sun_dir_cam,
+          "background_dn": raw.segmentation.background_dn, "radius_px": 30.0, "psf_sigma_px": PSF_PX, "bbox": raw.segmentation.bbox,
+          "candidates": (ReflectanceLaw("lunar_lambert"),)}
     truth = estimate_law(sc.signal_e / GAIN + raw.segmentation.background_dn, sc.camera, **kw).albedo_dn  # noise-free, unclipped
     kept = estimate_law(img, sc.camera, saturated_dn=raw.saturation.threshold_dn, **kw)
     assert kept.albedo_dn == pytest.approx(truth, rel=0.02)
