@@ -454,11 +454,12 @@ def measure_extraction(
     )
 
 
-SATURATED_LIMB_SIGMA_PX = (1.2, 0.3)
+SATURATED_LIMB_SIGMA_PX = (1.6, 0.3)
 """(σ₀, σ₁) px of the mean and first-harmonic offsets of a clipped limb left uncorrected (every point saturated):
 its edge sits where the blurred radiance crosses a fraction of the clip level, outward of the limb by
-≈ σ_PSF Φ⁻¹(1 − 1/2r) at r times over the saturation level — radius +0.2 to +1.6 px and centre 0 to 0.4 px
-from 1.2× to 16× over full well at σ_PSF = 0.8 px (``scripts/bench_saturation.py``, raw limb)."""
+≈ σ_PSF Φ⁻¹(1 − 1/2r) at r times over the saturation level — radius +0.2 to +1.6 px and centre 0 to 0.2 px
+from 1.2× to 16× over full well at σ_PSF = 0.8 px (``scripts/bench_saturation.py``, raw limb): σ₀ covers 16×, the
+over-exposure itself being unknown when the limb is left raw."""
 
 
 def saturated_noise_model(model: EdgeNoiseModel, result: ExtractionResult) -> EdgeNoiseModel:
