@@ -105,3 +105,24 @@ def test_star_detection_flags_saturated_stars_at_the_limb_s_level(replayed, monk
     used = stages.solve_attitude(frame, extraction, dataset_catalog(info), stages.stored_attitude_cov(info), gain_e_per_dn=8.0)
     assert seen == [extraction.saturation.threshold_dn] and seen[0] < LEVEL_DN
     assert used.detections is not None and len(used.detections.saturated) == len(used.detections.uv_px)
+
+
+def test_measure_an_image_says_whether_the_level_was_given_or_detected(tmp_path, capsys):
+    import tifffile
+    from saturation_fixtures import image, saturated_scene
+
+    sc = saturated_scene(60.0, 1.5, size=96, radius_px=24.0)
+    path = tmp_path / "clipped.tif"
+    tifffile.imwrite(path, image(sc))
+    cam = sc.camera
+    base = ["measure", str(path), "--fx", repr(cam.fx), "--fy", repr(cam.fy), "--cx", repr(cam.cx), "--cy", repr(cam.cy),
+            "--body", sc.body.name, "--body-rotation", *map(repr, sc.R_cam_from_body.ravel().tolist()),
+            "--sun-dir", *map(repr, sc.sun_dir_cam.tolist()), "--json"]
+    sources = []
+    for extra in ([], ["--saturation-dn", repr(LEVEL_DN)]):
+        assert main(base + extra) == 0
+        d = json.loads(capsys.readouterr().out)
+        sources.append(d["saturation"]["source"])
+        assert abs(d["saturation"]["level_dn"] - LEVEL_DN) <= 1.0 and d["saturation"]["n_points"] > 0
+    assert sources == ["detected", "--saturation-dn"]
+    assert main(base + ["--saturation-dn", "-5"]) == 2 and "--saturation-dn must be" in capsys.readouterr().err
