@@ -24,6 +24,14 @@ method's own candidate pixels of that mosaic.  The offset δ_k of the tile's ref
 known arc (median over the ≈ 7–12 points of a tile, which spans the pixel phases) tabulates δ(φ);
 the real points are moved inward by δ(φᵢ) n̂ᵢ (``opnav.limb.points.correct_limb_points``).
 
+Saturation.  A sensor clips each pixel at its saturation level L (DN); with the body's brightness scale A (DN per
+unit radiance factor, from the unsaturated lit disk) and the sky b, a tile pixel's value is min(B̄, (L − b)/A),
+B̄ the pixel-averaged profile (eq. P2): the clipped edge looks sharper than the PSF and lies outward of where the
+unclipped one would, and the same operators on the clipped tiles see that.  When no lit pixel is left unsaturated
+to give A, c is fitted to the edge's profile across the limb with the PSF known (eq. P3, :func:`estimate_clip`); with
+c known and the PSF not, the PSF is fitted to that profile the same way (:func:`estimate_clipped_psf`: the clipped
+edge's width no longer tells it).
+
 What the model leaves out, and the covariance must carry: albedo variation within the PSF of the
 limb, the law's parameter error, the PSF's shape beyond a Gaussian, the osculating-sphere
 approximation on strongly triaxial bodies (all measured in ``docs/results/photometric.md``).
@@ -38,13 +46,14 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import minimize_scalar
 from scipy.signal import fftconvolve
 
 from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.failure import Failure, FailureCode
 from opnav.geometry import Ellipse
-from opnav.image.gradient import edge_candidates
+from opnav.image.gradient import bilinear, edge_candidates
 from opnav.image.patches import gather_patches
 from opnav.limb.du.pipeline import subpixel_points
 from opnav.limb.du.zernike import estimate_blur_px, step_model
@@ -82,6 +91,17 @@ TILE_OUTLIER_PX = 0.2
 """A tile's offset farther than this from the median of it and its neighbours is dropped, px."""
 PSF_AZIMUTHS = 8
 """Tiles of the PSF search (:func:`estimate_psf`): the edge width varies little along the limb."""
+CLIPPED_REACH_PX = 1.5
+"""A clipped edge lies this much farther outward than ``ExtractionConfig.max_offset_px`` allows a tile's offset
+(eq. P2: ≈ σ Φ⁻¹(1 − 1/2r) at r× over the level, 1.6 px at 16× for σ = 0.8 px)."""
+CLIP_PROFILE_PX = np.arange(-3.0, 4.01, 0.25)
+CLIP_PROFILE_PX.setflags(write=False)
+"""Samples along the normal (px from a limb point, + outward) of the edge profile :func:`estimate_clip` matches."""
+CLIPPED_PSF_SEARCH_PX = (0.2, 3.0)
+"""Range of the PSF σ searched by :func:`estimate_clipped_psf`, px."""
+CLIP_SEARCH = (0.01, 3.0)
+"""Range of the clip c searched by :func:`estimate_clip`, radiance-factor units at unit albedo (a limb of radiance
+factor ≈ 1 up to 100× over its saturation level)."""
 PROFILE_NODES = 200
 """Quadrature nodes of the blur integral over the depth x (midpoint rule in u, x = X u²)."""
 
@@ -233,14 +253,15 @@ def _interp_rows(t: F64, E: F64, row: NDArray[np.intp], d: F64) -> F64:
     return E[row, i] * (1.0 - f) + E[row, i + 1] * f
 
 
-def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float) -> tuple[F64, F64, F64]:
+def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float | None = None) -> tuple[F64, F64, F64]:
     """The mosaic (TILE_PX, K·TILE_PX) of the K arcs, each arc's centre (K, 2) and radius (K,) in mosaic px.
 
     ``geom`` and ``B`` hold 3K azimuths: the K tile centres φ_k, then φ_k − Δ_k and φ_k + Δ_k with
     Δ_k = ``CORE_PX``/R_k, so the brightness varies along each arc as it does along the limb (linear in
     the pixel's azimuth on either side).  A pixel's value is B at its centre's signed distance, averaged
     over the pixel box projected on the normal (the trapezoid of two boxes of widths |n_u|, |n_v|, as in
-    ``opnav.limb.edge_profile`` eq. 2); each tile is scaled by its centre's brightness σ + 2 px inside
+    ``opnav.limb.edge_profile`` eq. 2), cut at ``clip`` (the sensor's saturation level in the same units, eq. P2 of
+    the module note; None: no clip); each tile is scaled by its centre's brightness σ + 2 px inside, clipped alike
     (the operators do not depend on the scale).
     """
     K = len(geom.phi_rad) // 3
@@ -265,6 +286,9 @@ def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float) -> tuple[F64
     value = ((1.0 - np.abs(w)) * _interp_rows(t, E, k, dist) + np.maximum(-w, 0.0) * _interp_rows(t, E, K + k, dist)
              + np.maximum(w, 0.0) * _interp_rows(t, E, 2 * K + k, dist))
     scale = B[:K, ref]
+    if clip is not None:  # eq. P2: the pixels saturate, after the optics and the pixel's own integration
+        value = np.minimum(value, clip)
+        scale = np.minimum(scale, clip)
     mosaic = value / np.where(scale > 0, scale, 1.0)[k]
     return mosaic, centre, R
 
@@ -278,7 +302,8 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
     PSF), a bright rim narrower.  The same estimator runs on the image at the limb points and on the
     model's tiles (K = ``n_azimuths``), and σ is solved from model(σ) = image by secant steps from σ = the
     observed width and 0.8 of it (model(σ) is close to linear in σ; a single unit-slope step left 0.10 px
-    of error on a Lambert full disk).
+    of error on a Lambert full disk).  A clipped limb's edge width hardly depends on the PSF (at 4× over the level
+    the clipped edge's Zernike width is 0.3 px for σ = 0.8 px and 0 for σ ≤ 0.6 px): :func:`estimate_clipped_psf`.
     """
     size = config.zernike_size
     uv_int = np.rint(points.uv_px)
@@ -306,9 +331,74 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
     return float(s1)
 
 
+def _normal_profile(img: F64, uv: F64, normal: F64) -> F64:
+    """The median over points of ``img`` sampled (bilinear) along each point's normal at :data:`CLIP_PROFILE_PX`."""
+    u = uv[:, 0, None] + CLIP_PROFILE_PX[None, :] * normal[:, 0, None]
+    v = uv[:, 1, None] + CLIP_PROFILE_PX[None, :] * normal[:, 1, None]
+    return np.median(bilinear(img, u.ravel(), v.ravel()).reshape(u.shape), axis=0)
+
+
+def _clipped_profile_cost(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
+                          sun_dir_cam, radiance: Radiance, background_dn: float, level_dn: float, radius_px: float | None,
+                          n_azimuths: int) -> Callable[[float, float], float]:
+    """cost(σ, c) of eq. P3: the squared misfit between the image's profile across the limb, (y − b)/(L − b) sampled
+    along each point's normal at :data:`CLIP_PROFILE_PX` from the point (median over the points), and the clipped model
+    tiles' profile (in units of the clip) sampled the same way around the method's own points on them."""
+    img = np.asarray(image, dtype=np.float64)
+    observed = (_normal_profile(img, points.uv_px, points.normal) - background_dn) / (level_dn - background_dn)
+    phi_sorted = np.sort(unwrap_arc(np.arctan2(points.normal[:, 1], points.normal[:, 0])))
+    phi = np.quantile(phi_sorted, (np.arange(n_azimuths) + 0.5) / n_azimuths)
+    R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam).radius_px
+    geom = limb_geometry(np.concatenate([phi, phi - CORE_PX / R0, phi + CORE_PX / R0]), ellipse, camera, sun_dir_cam)
+    fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
+
+    def cost(sigma: float, clip: float) -> float:
+        t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
+        mosaic, centre, R = _tiles(geom, t, B, sigma, clip)
+        uv, tile = _refined(mosaic, centre, R, config, sigma, fit_radius)
+        if uv.shape[0] < 3:
+            return float("inf")
+        normal = uv - centre[tile]
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        scale = np.minimum(B[:n_azimuths, int(np.argmin(np.abs(t + sigma + 2.0)))], clip)  # _tiles' scale: back to clip units
+        in_clip = np.median(scale) / clip
+        return float(np.sum((_normal_profile(mosaic, uv, normal) * in_clip - observed) ** 2))
+
+    return cost
+
+
+def estimate_clip(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
+                  sun_dir_cam, radiance: Radiance, psf_sigma_px: float, background_dn: float, level_dn: float,
+                  radius_px: float | None = None, n_azimuths: int = PSF_AZIMUTHS) -> float:
+    """The clip c of eq. P2 (the saturation level in the law's radiance units) of a limb whose lit disk is saturated
+    throughout, from the shape of its clipped edge, with the PSF σ known: eq. P3 least squares in ln c.
+
+    How far the PSF's tail reaches outward of the edge, relative to the clip level, tells how far over the level the
+    limb is.  With σ unknown too the two trade off against each other (a wide PSF clipped low looks like a narrow one
+    clipped high), so one of them must be known.
+    """
+    cost = _clipped_profile_cost(image, points, ellipse, camera, config, sun_dir_cam=sun_dir_cam, radiance=radiance,
+                                 background_dn=background_dn, level_dn=level_dn, radius_px=radius_px, n_azimuths=n_azimuths)
+    lo, hi = CLIP_SEARCH
+    return float(np.exp(minimize_scalar(lambda x: cost(psf_sigma_px, float(np.exp(x))), bounds=(np.log(lo), np.log(hi)),
+                                        method="bounded", options={"xatol": 1e-3}).x))
+
+
+def estimate_clipped_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
+                         sun_dir_cam, radiance: Radiance, clip: float, background_dn: float, level_dn: float,
+                         radius_px: float | None = None, n_azimuths: int = PSF_AZIMUTHS) -> float:
+    """The Gaussian PSF σ (px) of a clipped limb whose clip c (eq. P2) is known (from the unsaturated lit disk): eq. P3
+    least squares in σ over :data:`CLIPPED_PSF_SEARCH_PX` (0.78–0.84 px for 0.8 px from 1.5× to 4× over the level,
+    ``scripts/bench_saturation.py``; the edge width :func:`estimate_psf` reads gives 0.18 px at 4×)."""
+    cost = _clipped_profile_cost(image, points, ellipse, camera, config, sun_dir_cam=sun_dir_cam, radiance=radiance,
+                                 background_dn=background_dn, level_dn=level_dn, radius_px=radius_px, n_azimuths=n_azimuths)
+    lo, hi = CLIPPED_PSF_SEARCH_PX
+    return float(minimize_scalar(lambda s: cost(s, clip), bounds=(lo, hi), method="bounded", options={"xatol": 1e-3}).x)
+
+
 def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
                     sun_dir_cam, radiance: Radiance, psf_sigma_px: float | None = None, radius_px: float | None = None,
-                    n_azimuths: int = 24) -> LimbOffsetProfile | Failure:
+                    n_azimuths: int = 24, clip: float | None = None) -> LimbOffsetProfile | Failure:
     """The offset profile δ(φ) (px, + outward) of ``config.method``'s points from the geometric limb.
 
     Parameters
@@ -322,6 +412,8 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     radius_px : float, optional — the curvature radius the method's step fit assumes (the real run's);
         default the ellipse's geometric-mean semi-axis.
     n_azimuths : int — K, the number of tiles along the arc (quantiles of the points' azimuths).
+    clip : float, optional — the sensor's saturation level in the law's radiance units at unit albedo,
+        (L − b)/A (eq. P2): the modelled pixels are cut there, as the image's are.
     """
     if config.method not in MODEL_METHODS:
         raise ValueError(f"the fast offset model covers methods {', '.join(MODEL_METHODS)}, not {config.method!r}")
@@ -336,14 +428,14 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     delta = CORE_PX / R0
     geom = limb_geometry(np.concatenate([phi, phi - delta, phi + delta]), ellipse, camera, sun_dir_cam)
     t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
-    mosaic, centre, R = _tiles(geom, t, B, sigma)
+    mosaic, centre, R = _tiles(geom, t, B, sigma, clip)
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
     uv, tile = _refined(mosaic, centre, R, config, blur, fit_radius)
     offset = np.hypot(uv[:, 0] - centre[tile, 0], uv[:, 1] - centre[tile, 1]) - R[tile]
     med = _tile_medians(offset, tile, K)
     have = np.bincount(tile, minlength=K) >= 3
     med[~have] = np.nan
-    have &= _consistent(med, config.max_offset_px)
+    have &= _consistent(med, config.max_offset_px if clip is None else config.max_offset_px + CLIPPED_REACH_PX)
     if have.sum() < 2:
         return Failure(FailureCode.TOO_FEW_POINTS, "the model's tiles gave fewer than two usable azimuths")
     # the arc's end points keep the end tiles' offsets (no interpolation across the unlit gap of the circle)
@@ -459,15 +551,18 @@ def _refined(mosaic: F64, centre: F64, R: F64, config: ExtractionConfig, blur_px
 
 def correct(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
             sun_dir_cam, body: Body | None, R_cam_from_body=None, psf_sigma_px: float | None = None,
-            n_azimuths: int = 24) -> ExtractionResult:
+            n_azimuths: int = 24, clip: float | None = None) -> ExtractionResult:
     """``result`` with its limb points moved inward by the offsets :func:`predict_offsets` gives for ``law``
     and fitted again (``opnav.limb.fit.refit_limb``); the profile is kept as ``limb_offsets`` and the time
     as ``timings_ms["photometric"]``.  Without ``psf_sigma_px`` the PSF is :func:`estimate_psf` of ``image``;
-    ``n_azimuths`` tiles model the profile (:func:`predict_offsets`).  A failed ``result``, or one the model cannot cover (no arc, too
+    ``n_azimuths`` tiles model the profile (:func:`predict_offsets`), cut at ``clip`` (eq. P2; a clipped limb needs
+    ``psf_sigma_px``: :func:`estimate_clipped_psf`).  A failed ``result``, or one the model cannot cover (no arc, too
     few usable tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.
     """
     if not result or result.fit is None or config.method not in MODEL_METHODS:
         return result
+    if clip is not None and psf_sigma_px is None:
+        raise ValueError("a clipped limb's PSF is not its edge width: give psf_sigma_px (estimate_clipped_psf) with clip")
     t0 = time.perf_counter()
     seg = result.segmentation
     radius = float(np.sqrt(seg.blob_area_px / np.pi)) if seg is not None and config.method == "du" else None
@@ -475,7 +570,8 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
         psf_sigma_px = estimate_psf(image, result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
                                     radiance=law.radiance_factor)
     profile = predict_offsets(result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
-                              radiance=law.radiance_factor, psf_sigma_px=psf_sigma_px, radius_px=radius, n_azimuths=n_azimuths)
+                              radiance=law.radiance_factor, psf_sigma_px=psf_sigma_px, radius_px=radius, n_azimuths=n_azimuths,
+                              clip=clip)
     timings = {**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)}
     if not profile:
         return replace(result, timings_ms=timings)
@@ -483,4 +579,4 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     return replace(out, limb_offsets=replace(profile, law=law)) if out else replace(result, timings_ms=timings)
 
 
-__all__ = ["MODEL_METHODS", "LimbGeometry", "blurred_profiles", "correct", "estimate_psf", "limb_geometry", "predict_offsets"]
+__all__ = ["MODEL_METHODS", "LimbGeometry", "blurred_profiles", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_geometry", "predict_offsets"]
