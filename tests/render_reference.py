@@ -2,10 +2,15 @@
 sampling tier (interior, near-limb band, terminator, limb band), the albedo texture, stars, lens
 distortion and the sensor model, rendered with a fixed seed.
 
-``data/render_reference.npz`` holds the signal and image of each scene as rendered by commit db97e98
-(before the speed work of issue 17, numpy 2.4.6), so the test holds later renderers to that output.
-Rewrite it with the renderer of that commit (the images also depend on numpy's Poisson and normal
-streams, should a numpy release change them)::
+``data/render_reference.npz`` holds, for each scene, the noise-free signal as rendered by commit db97e98
+(before the speed work of issue 17), so the test holds later renderers to that output, and the noisy
+image as rendered by the current renderer and sensor model (numpy 2.4.6), to pin the bytes.  The
+images were rewritten when issue 17 changed the interior rule (render.py eq. 5) and the shot- and
+read-noise draws (sensor.py eqs. 2', 5); rewrite them, keeping the stored signals, with::
+
+    python tests/render_reference.py --images
+
+and the signals with the renderer of db97e98 (the first time, both were from that commit)::
 
     mkdir /tmp/opnav-db97e98 && git archive db97e98 opnav | tar -x -C /tmp/opnav-db97e98
     PYTHONPATH=/tmp/opnav-db97e98 python tests/render_reference.py
@@ -36,9 +41,9 @@ SCENES = {  # name: (width, phase deg, limb radius / width, reflectance, k1, sup
 }
 
 
-def render(name: str):
-    """``render_frame`` of scene ``name`` (textured Moon, 300-star sky, noise seed 7)."""
-    width, phase, radius, law, k1, ss, ls = SCENES[name]
+def geometry(name: str):
+    """Camera, attitude R_cam_from_body, body centre (camera frame, m) and Sun direction of scene ``name``."""
+    width, phase, radius, _, k1, _, _ = SCENES[name]
     cam = Camera.from_fov(np.radians(10.0), width)
     if k1:
         cam = replace(cam, dist=(k1, 0.0, 0.0, 0.0, 0.0))
@@ -49,6 +54,13 @@ def render(name: str):
     sun = np.cos(a) * (-r / rho) + np.sin(a) * np.array([0.8, 0.6, 0.0])
     sun /= np.linalg.norm(sun)
     R = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    return cam, R, r, sun
+
+
+def render(name: str):
+    """``render_frame`` of scene ``name`` (textured Moon, 300-star sky, noise seed 7)."""
+    _, _, _, law, _, ss, ls = SCENES[name]
+    cam, R, r, sun = geometry(name)
     dirs, mags = random_catalog(300, seed=3, mag_min=-12.0, mag_max=-8.0)
     surface = SurfaceConfig(reflectance=law, albedo=0.12, texture_amplitude=0.2, texture_seed=5, texture_scale=0.08)
     optics = OpticsConfig(psf_sigma_px=0.8, supersample=ss, limb_supersample=ls)
@@ -56,11 +68,16 @@ def render(name: str):
                         rng=np.random.default_rng(7), stars_dir_cam=dirs, stars_mag=mags)
 
 
-def main() -> int:
-    arrays = {}
+def main(argv: list[str]) -> int:
+    images_only = argv == ["--images"]
+    if argv and not images_only:
+        print("usage: python tests/render_reference.py [--images]", file=sys.stderr)
+        return 2
+    arrays = dict(np.load(PATH)) if images_only else {}
     for name in SCENES:
         out = render(name)
-        arrays[f"{name}_signal_e"] = out.signal_e
+        if not images_only:
+            arrays[f"{name}_signal_e"] = out.signal_e
         arrays[f"{name}_image"] = out.image
     tmp = PATH.with_suffix(".tmp.npz")
     np.savez_compressed(tmp, **arrays)
@@ -70,4 +87,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

@@ -26,9 +26,20 @@ radially onto the surface.
 Sampling.  Only the limb ellipse's bounding box (``limb_truth(...).ellipse``, through the lens
 distortion when there is any, plus a margin) is traced.  A first pass evaluates eq. (1) at pixel
 centres; pixels within ``limb_band_px`` of the limb get ``limb_supersample``² samples, interior
-pixels ``supersample``² samples (the shading is smooth there) except those within
+pixels ``supersample``² = n² samples (the shading is smooth there) except those within
 ``near_limb_band_px``, where cos(emission) ∝ √(distance to the limb) varies fastest and
-max(supersample, limb_supersample // 2)² are used; outside pixels get none.  Interior
+max(supersample, limb_supersample // 2)² are used; outside pixels get none.  The interior pixels'
+midpoint rule M (the mean of the n² sub-cell values, times the pixel) misses the pixel integral I
+by its leading error term, which the 5-point Laplacian of M over the pixel and its four
+neighbours (Δ₅M = M_left + M_right + M_up + M_down − 4 M) supplies:
+
+    I = M + Δ₅M / (24 n²) + O(n⁻⁴ ∂⁴I)                                                     (5)
+
+so one sample per pixel (the default) is second-order accurate: 2e-6 of the peak against an 8×8
+reference on a smooth disk, 100× better than the plain centre sample.  Across the albedo
+texture's lattice planes (trilinear, C⁰) the rule is first order: on the bench's textured
+1024² disk its largest interior error is 8e-4 of the peak against 3e-4 for the 2×2 midpoint
+rule used before (p99 1.6e-4 against 7.5e-5; 0.1 of the shot noise in the worst pixel).  Interior
 pixels whose centre is unlit by more than the largest turn of the surface normal across the
 pixel are skipped (most of a crescent's box); pixels the terminator may cross get
 ``limb_supersample``² samples, because the kink of max(mu0, 0) biases the midpoint rule by
@@ -183,7 +194,8 @@ class OpticsConfig:
         PSF σ used for stars; None = ``psf_sigma_px``.  Must be > 0 when stars are drawn
         (centroids are unbiased to 1e-4 px for σ ≥ 0.6).
     supersample : int
-        Samples per pixel side for pixels well inside the limb (≥ 1); the shading there is smooth.
+        Samples per pixel side for pixels well inside the limb (≥ 1); the shading there is smooth and
+        the midpoint rule's leading error is removed (eq. 5), so 1 is second-order accurate.
     limb_supersample : int
         Samples per pixel side for pixels within ``limb_band_px`` of the limb (≥ 1).
     limb_band_px : float
@@ -200,7 +212,7 @@ class OpticsConfig:
     transmission: float = 0.8
     psf_sigma_px: float = 0.8
     star_sigma_px: float | None = None
-    supersample: int = 2
+    supersample: int = 1
     limb_supersample: int = 8
     limb_band_px: float = 1.5
     near_limb_band_px: float = 6.0
@@ -512,6 +524,26 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
     return out
 
 
+def _interior(camera: Camera, scene: _Scene, inner: NDArray[np.bool_], u0: int, v0: int, n: int) -> F64:
+    """Signal of the interior pixels (``inner``, a mask over the box whose top-left pixel is (u0, v0)), in
+    row-major order: the n×n midpoint rule M of each pixel and of its 4 neighbours, corrected by its
+    leading error term with the 5-point Laplacian (eq. 5).  A pixel with a dark neighbour (none is, by
+    the lighting bound of ``_lighting_class``) keeps M."""
+    grid = np.pad(inner, 1)
+    need = grid.copy()
+    need[1:] |= grid[:-1]
+    need[:-1] |= grid[1:]
+    need[:, 1:] |= grid[:, :-1]
+    need[:, :-1] |= grid[:, 1:]
+    r, c = np.nonzero(need)
+    m = np.zeros(grid.shape)
+    m[r, c] = _accumulate(camera, scene, c + (u0 - 1), r + (v0 - 1), n, coverage_only=False, interior=True)
+    core, up, down, left, right = m[1:-1, 1:-1], m[:-2, 1:-1], m[2:, 1:-1], m[1:-1, :-2], m[1:-1, 2:]
+    lit = (up > 0) & (down > 0) & (left > 0) & (right > 0)
+    laplacian = np.where(lit, up + down + left + right - 4.0 * core, 0.0)
+    return (core + laplacian / (24.0 * n * n))[inner]
+
+
 def _box(camera: Camera, scene: _Scene, pad: int, margin: float) -> tuple[int, int, int, int]:
     """Pixel box (u0, u1, v0, v1), end-exclusive, holding the limb plus ``margin`` px, clipped to the
     image extended by ``pad`` px; the whole extended image when the limb is not a finite ellipse."""
@@ -653,6 +685,10 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     near = inner & (s < near_band)
     inner &= ~near
     n_near = max(optics.supersample, optics.limb_supersample // 2)
+    if np.any(inner) and not coverage_only:
+        canvas[rows[inner] + pad, cols[inner] + pad] = _interior(
+            camera, scene, inner.reshape(v1 - v0, u1 - u0), u0, v0, optics.supersample)
+        inner = np.zeros_like(inner)
     tiers = ((inner, optics.supersample, True), (near, n_near, True), (terminator, optics.limb_supersample, True),
              (edge, n_edge, False))
     for mask, n, interior in tiers:

@@ -4,16 +4,22 @@ Given the noise-free expected signal S (electrons per pixel, quantum efficiency 
 applied) the model draws, in this order:
 
     e = S + D·t + H                       dark current D (e⁻/s) and fixed hot pixels H   (1)
-    e ~ Poisson(e)                        photon + dark shot noise (if ``shot_noise``)     (2)
+    e ~ Poisson(e)          for e < T      photon + dark shot noise (if ``shot_noise``)     (2)
+    e = round(e + √e · z)   for e ≥ T      its normal approximation, z ~ N(0, 1)           (2')
     e += cosmic-ray tracks                Poisson(N_cr) hits per frame                     (3)
     e = min(e, full_well_e)               pixel saturation (blooming is not modelled)     (4)
-    e += N(0, σ_read²)                    read noise                                       (5)
+    e += σ_read · z'                      read noise, z' ~ N(0, 1) drawn in float32       (5)
     DN = clip(round(e / g + bias), 0, 2^bits − 1)                                          (6)
 
 so that for a flat field the DN mean is S/g + bias and its variance (S + σ_read²)/g² + 1/12
-(the last term from rounding).  Hot pixels are a fixed pattern of the sensor (drawn from
+(the last term from rounding).  Above T = ``POISSON_NORMAL_THRESHOLD_E`` (1000 e⁻) the shot
+noise is the continuity-corrected normal approximation (2'): integer electrons with mean e
+(unbiased to < 1e-12 e⁻) and variance e + 1/12 (8e-5 above Poisson's at T, less beyond), but
+without Poisson's skewness 1/√e (≤ 0.032) — numpy's Poisson sampler costs ≈ 75 ns per draw there,
+a normal ≈ 17.  Hot pixels are a fixed pattern of the sensor (drawn from
 ``hot_pixel_seed``, the same in every frame); everything else comes from the caller's
-generator, so a frame is a deterministic function of (signal, config, rng state).
+generator (the Poisson draws in pixel order, then the normals of eq. 2', the cosmic rays, the
+read noise), so a frame is a deterministic function of (signal, config, rng state).
 
 References
 ----------
@@ -29,6 +35,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 F64 = NDArray[np.float64]
+
+POISSON_NORMAL_THRESHOLD_E = 1000.0
+"""Mean electrons at and above which the shot noise is drawn from the normal approximation (eq. 2')."""
 
 
 @dataclass(frozen=True)
@@ -191,14 +200,18 @@ def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Gener
     e = np.ascontiguousarray(s + sensor.dark_current_e_per_s * sensor.exposure_s)  # eq. (1); C order for the flat view
     e.flat[hot_pixel_indices(tuple(s.shape), sensor)] += sensor.hot_pixel_e
     flat = e.reshape(-1)
-    if sensor.shot_noise:  # eq. (2); a zero mean draws nothing from the generator, so only the lit pixels are drawn
+    if sensor.shot_noise:  # eqs. (2) and (2'); a zero mean draws nothing, so only the lit pixels are drawn
         lit = np.flatnonzero(flat)
-        flat[lit] = rng.poisson(flat[lit])
+        bright = flat[lit] >= POISSON_NORMAL_THRESHOLD_E
+        faint, bright = lit[~bright], lit[bright]
+        flat[faint] = rng.poisson(flat[faint])
+        mean = flat[bright]
+        flat[bright] = np.rint(mean + np.sqrt(mean) * rng.standard_normal(mean.size))
     pixels, deposit = cosmic_ray_hits(s.shape, sensor, rng)  # eq. (3)
     flat[pixels] += deposit
     np.minimum(e, sensor.full_well_e, out=e)  # eq. (4)
     if sensor.read_noise_e > 0:
-        e += rng.normal(0.0, sensor.read_noise_e, size=e.shape)  # eq. (5)
+        e += sensor.read_noise_e * rng.standard_normal(e.shape, dtype=np.float32)  # eq. (5)
     e /= sensor.gain_e_per_dn  # eq. (6), in place
     e += sensor.bias_dn
     np.rint(e, out=e)

@@ -289,3 +289,37 @@ def test_horizon_view_with_the_body_centre_behind_the_camera():
     column = cov[:, 64]
     assert column[: int(v_horizon) - 1].min() == 1.0 and column[int(v_horizon) + 2:].max() == 0.0
     assert column.sum() - 0.5 == pytest.approx(v_horizon, abs=0.02)
+
+
+def test_interior_rule_is_second_order(monkeypatch):
+    """Interior pixels: the centre sample corrected by the 5-point Laplacian (eq. 5) matches a finely
+    sampled reference to < 1e-5 of the peak on a smooth lunar-Lambert disk (measured 2e-6; the plain centre
+    sample of the same pixels, its correction dropped, is ≥ 20× worse: 2e-4); the limb band is untouched by the rule."""
+    from scipy.ndimage import binary_erosion
+
+    from opnav.sim import render
+
+    cam = Camera.from_fov(np.radians(10.0), 200)
+    moon = get_body("moon")
+    r = np.array([0.01, -0.006, 1.0]) * moon.radii_m[0] / np.sin(np.radians(10.0) * 0.3)
+    to_cam = -r / np.linalg.norm(r)
+    sun = np.cos(0.35) * to_cam + np.sin(0.35) * np.array([1.0, 0.0, 0.0])
+    sun /= np.linalg.norm(sun)
+    surface = SurfaceConfig(reflectance="lunar_lambert", albedo=0.12)
+
+    def sig(n):
+        optics = OpticsConfig(psf_sigma_px=0.0, supersample=n)
+        return render_signal(cam, moon, np.eye(3), r, sun / np.linalg.norm(sun), SUN_1AU, surface=surface,
+                             optics=optics, exposure_s=5e-5)[0]
+
+    ref, fast = sig(8), sig(1)
+    cov = render_coverage(cam, moon, np.eye(3), r)
+    interior = binary_erosion(cov == 1, iterations=8)
+    assert np.count_nonzero(interior) > 5000
+    err = np.abs(fast - ref)[interior].max() / ref.max()
+    assert err < 1e-5
+    monkeypatch.setattr(render, "_interior", lambda camera, scene, inner, u0, v0, n: render._accumulate(
+        camera, scene, np.nonzero(inner)[1] + u0, np.nonzero(inner)[0] + v0, n, coverage_only=False, interior=True))
+    plain = sig(1)
+    assert np.abs(plain - ref)[interior].max() / ref.max() > 20.0 * err
+    np.testing.assert_array_equal(plain[cov < 1], fast[cov < 1])

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from scipy.stats import poisson
 
 from opnav.sim.sensor import SensorConfig, apply_sensor, hot_pixel_map
 
@@ -75,22 +76,26 @@ def test_bad_signal_is_rejected():
 
 
 def _dense_sensor(signal, sensor, rng, *, cosmic=True):
-    """Eqs. (1)-(6) written densely: Poisson of every pixel, a full cosmic-ray image added to all of them."""
-    from opnav.sim.sensor import cosmic_ray_hits, hot_pixel_indices
+    """Eqs. (1)-(6) written densely: Poisson of every pixel below the threshold (zero elsewhere), the normal
+    approximation for the rest, a full cosmic-ray image added to all of them."""
+    from opnav.sim.sensor import POISSON_NORMAL_THRESHOLD_E, cosmic_ray_hits, hot_pixel_indices
 
     e = signal.copy()
     e.flat[hot_pixel_indices(signal.shape, sensor)] += sensor.hot_pixel_e
-    e = rng.poisson(e).astype(np.float64)
+    bright = e >= POISSON_NORMAL_THRESHOLD_E
+    shot = rng.poisson(np.where(bright, 0.0, e)).astype(np.float64)
+    shot[bright] = np.rint(e[bright] + np.sqrt(e[bright]) * rng.standard_normal(np.count_nonzero(bright)))
+    e = shot
     hits = np.zeros(signal.shape)
     pixels, deposit = cosmic_ray_hits(signal.shape, sensor, rng)
     hits.flat[pixels] = deposit
     e = e + hits if cosmic else e
-    e = np.minimum(e, sensor.full_well_e) + rng.normal(0.0, sensor.read_noise_e, size=e.shape)
+    e = np.minimum(e, sensor.full_well_e) + sensor.read_noise_e * rng.standard_normal(e.shape, dtype=np.float32)
     return np.clip(np.rint(e / sensor.gain_e_per_dn + sensor.bias_dn), 0, sensor.max_dn).astype(np.uint16)
 
 
 def test_sparse_shot_noise_and_cosmic_rays_equal_the_dense_draws():
-    """apply_sensor draws Poisson noise only for non-zero means (a zero mean draws nothing) and adds
+    """apply_sensor draws shot noise only for non-zero means (a zero mean draws nothing) and adds
     cosmic rays pixel-sparse; its bytes equal the dense formulation, also for a Fortran-ordered signal."""
     from opnav.sim.sensor import apply_sensor
 
@@ -102,3 +107,23 @@ def test_sparse_shot_noise_and_cosmic_rays_equal_the_dense_draws():
     assert not np.array_equal(dense, _dense_sensor(signal, sensor, np.random.default_rng(9), cosmic=False))
     for sig in (signal, np.asfortranarray(signal)):
         np.testing.assert_array_equal(apply_sensor(sig, sensor, np.random.default_rng(9)), dense)
+
+
+@pytest.mark.parametrize("offset", [-0.5, 0.0, 0.5])
+def test_shot_noise_at_the_normal_threshold_has_poisson_mean_and_variance(offset):
+    """Just below the threshold the draw is Poisson, at and above it the rounded normal of eq. (2'):
+    either way integer electrons with mean λ and variance λ (+ 1/12 for the normal, below the
+    sampling error) and the frequency of each count within λ ± 100 equal to Poisson's pmf within 4
+    sampling errors, so the two branches join without a step."""
+    from opnav.sim.sensor import POISSON_NORMAL_THRESHOLD_E
+
+    lam = POISSON_NORMAL_THRESHOLD_E + offset
+    s = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, bias_dn=0.0, bits=16, full_well_e=1e5)
+    e = apply_sensor(_flat(lam), s, np.random.default_rng(3)).astype(np.float64)
+    n = e.size
+    assert e.mean() == pytest.approx(lam, abs=4.0 * np.sqrt(lam / n))
+    assert e.var() == pytest.approx(lam, abs=4.0 * lam * np.sqrt(2.0 / n))
+    assert np.array_equal(e, np.rint(e))
+    k = np.arange(int(lam) - 100, int(lam) + 101)
+    freq = np.array([np.count_nonzero(e == j) for j in k]) / n
+    assert np.abs(freq - poisson.pmf(k, lam)).max() < 4.0 * np.sqrt(poisson.pmf(int(lam), lam) / n)
