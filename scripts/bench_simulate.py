@@ -41,7 +41,7 @@ import sys
 import tempfile
 import time
 import types
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 from unittest import mock
 
@@ -114,18 +114,28 @@ def _module_at(rev: str, path: str, name: str) -> types.ModuleType:
     return mod
 
 
-def reference_render_frame(rev: str):
-    """``render_frame`` of revision ``rev`` (its render.py with its sensor.py), taking this tree's configs."""
+def reference_render_frame(rev: str, *, own_defaults: bool = False):
+    """``render_frame`` of revision ``rev`` (its render.py with its sensor.py), taking this tree's configs;
+    with ``own_defaults`` an optics field left at this tree's default takes revision ``rev``'s default
+    (e.g. ``supersample``, 2 before issue 17's interior rule), so each renderer runs at its own defaults."""
     old_render = _module_at(rev, "opnav/sim/render.py", "_reference_render")
     old_sensor = _module_at(rev, "opnav/sim/sensor.py", "_reference_sensor")
+    old_defaults = {f.name: f.default for f in fields(old_render.OpticsConfig)}
+    changed = {f.name: old_defaults[f.name] for f in fields(OpticsConfig)
+               if f.name in old_defaults and old_defaults[f.name] != f.default}
     old_render.SurfaceConfig, old_render.OpticsConfig = SurfaceConfig, OpticsConfig
     old_render.apply_sensor = old_sensor.apply_sensor
-    return old_render.render_frame
+
+    def render_frame_at_its_defaults(*args, optics, **kwargs):
+        own = {k: v for k, v in changed.items() if getattr(optics, k) == OpticsConfig.__dataclass_fields__[k].default}
+        return old_render.render_frame(*args, optics=replace(optics, **own), **kwargs)
+
+    return render_frame_at_its_defaults if own_defaults else old_render.render_frame
 
 
 def render_section(sizes: list[int], repeats: int, against: str | None) -> None:
     dirs, mags = random_catalog(4000, seed=1, mag_min=-7.0, mag_max=-3.0)
-    reference = None if against is None else reference_render_frame(against)
+    reference = None if against is None else reference_render_frame(against, own_defaults=True)
     print(f"## Render throughput (render_frame: trace + PSF + stars + sensor; load average {_load()})\n")
     print(f"median of {repeats} runs; optics supersample={OPTICS.supersample}, "
           f"limb_supersample={OPTICS.limb_supersample}; textured lunar-Lambert; 4000-star sky. "

@@ -105,6 +105,8 @@ TEXTURE_MAX_CELLS = 200
 """Lattice cells per side at most (8e6 cells, 64 MB), reached for texture_scale ≲ 0.026."""
 BLOCK_PX = 8
 """Side of the pixel blocks classified first (deep inside / outside / night decided per block)."""
+BAND_MARGIN_PX = 0.02
+"""Least margin of the limb band's sub-cell classification (``_accumulate``), px; the limb's curvature adds to it."""
 SMALL_BODY_AXIS_PX = 4.0
 """Below this limb semi-minor axis every box pixel is sampled finely (eq. 1 is first order)."""
 
@@ -350,12 +352,12 @@ def _square_coverage(s: F64, nx: F64, ny: F64, h: float) -> F64:
 
 def _rays(camera: Camera, u: F64, v: F64) -> tuple[F64, F64, F64, F64, F64, F64, F64]:
     """Undistorted normalised coordinates (x_n, y_n) of pixels (u, v), the chain-rule factors
-    ∂x_n/∂u, ∂y_n/∂u, ∂x_n/∂v, ∂y_n/∂v, and |det ∂x_n/∂x_d| for the solid angle (all (N,))."""
+    ∂x_n/∂u, ∂y_n/∂u, ∂x_n/∂v, ∂y_n/∂v, and |det ∂x_n/∂x_d| for the solid angle (all (N,); without
+    distortion the four derivatives are the scalars 1/f_x, 0, 0, 1/f_y)."""
     xd = (u - camera.cx) / camera.fx
     yd = (v - camera.cy) / camera.fy
     if not camera.has_distortion:
-        zero = np.zeros(u.shape)
-        return xd, yd, np.full(u.shape, 1.0 / camera.fx), zero, zero, np.full(u.shape, 1.0 / camera.fy), np.ones(u.shape)
+        return xd, yd, 1.0 / camera.fx, 0.0, 0.0, 1.0 / camera.fy, np.ones(u.shape)
     xn = camera.undistort(np.stack([xd, yd], axis=-1))
     eps = 1e-7  # central differences of the forward distortion: truncation error ~ eps²
     jx = (camera.distort(xn + [eps, 0.0]) - camera.distort(xn - [eps, 0.0])) / (2 * eps)  # ∂x_d/∂x_n
@@ -381,8 +383,12 @@ def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64, *, with_distan
     b = Ar[0] * x + Ar[1] * y + Ar[2]
     if not with_distance:
         return x, y, det, f, b, None, None, None
-    gu = 2.0 * (gx * xu + gy * yu)
-    gv = 2.0 * (gx * xv + gy * yv)
+    if camera.has_distortion:
+        gu = 2.0 * (gx * xu + gy * yu)
+        gv = 2.0 * (gx * xv + gy * yv)
+    else:  # the same numbers: adding gy · 0 leaves every bit
+        gu = 2.0 * (gx * xu)
+        gv = 2.0 * (gy * yv)
     norm = np.hypot(gu, gv)
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.where(norm > 0, f / norm, np.inf * np.sign(f))  # eq. (1)
@@ -511,15 +517,33 @@ def _subsample_offsets(n: int) -> F64:
 
 
 def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: int, *, coverage_only: bool,
-                interior: bool = False) -> F64:
-    """Sum of the n×n sub-cell weights of each listed pixel (M,), in batches."""
+                interior: bool = False, margin: float | None = None) -> F64:
+    """Sum of the n×n sub-cell weights of each listed pixel (M,), in batches.
+
+    With ``margin`` (px; limb pixels only), each sub-cell's eq. (1) distance is first predicted from its
+    pixel's, s_c + n·δ (δ its offset): cells predicted beyond ``margin`` + h/√2 outside the limb weigh
+    nothing and are not traced, those as far inside are whole (eq. 2 skipped), the rest are traced in
+    full.  ``margin`` must bound the prediction's error (the limb's curvature across the pixel)."""
     offs = _subsample_offsets(n)
     out = np.empty(cols.size)
     per = max(1, SAMPLES_PER_CHUNK // (n * n))
+    h = 1.0 / n
     for i in range(0, cols.size, per):
         u = (cols[i:i + per, None] + offs[None, :, 0]).ravel()
         v = (rows[i:i + per, None] + offs[None, :, 1]).ravel()
-        w = _trace(camera, scene, u, v, 1.0 / n, coverage_only=coverage_only, interior=interior)
+        if margin is None:
+            w = _trace(camera, scene, u, v, h, coverage_only=coverage_only, interior=interior)
+        else:
+            c, r = cols[i:i + per].astype(np.float64), rows[i:i + per].astype(np.float64)
+            _, _, _, _, _, s, nu, nv = _limb_distance(camera, scene, c, r)
+            with np.errstate(invalid="ignore"):
+                pred = (s[:, None] + nu[:, None] * offs[None, :, 0] + nv[:, None] * offs[None, :, 1]).ravel()
+            sure = margin + h / np.sqrt(2.0)
+            w = np.zeros(u.size)
+            whole, outside = pred > sure, pred < -sure
+            whole, cut = np.flatnonzero(whole), np.flatnonzero(~whole & ~outside)  # NaN: traced in full
+            w[whole] = _trace(camera, scene, u[whole], v[whole], h, coverage_only=coverage_only, interior=True)
+            w[cut] = _trace(camera, scene, u[cut], v[cut], h, coverage_only=coverage_only)
         out[i:i + per] = w.reshape(-1, n * n).sum(axis=1)
     return out
 
@@ -647,9 +671,9 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
         return canvas, None
     cols, rows = (g.ravel() for g in np.meshgrid(np.arange(u0, u1), np.arange(v0, v1)))
     try:
-        minor = conic_to_ellipse(limb_conic(camera, scene.A, scene.r)).semi_axes_px[1]
+        major, minor = conic_to_ellipse(limb_conic(camera, scene.A, scene.r)).semi_axes_px
     except ValueError:
-        minor = np.inf
+        major = minor = np.inf
     band, near_band = optics.limb_band_px, optics.near_limb_band_px
     n_edge = optics.limb_supersample
     B = BLOCK_PX
@@ -658,7 +682,9 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     n_blocks = int(block.max()) + 1
     bcols = u0 + (np.arange(n_blocks) % ((u1 - u0 + B - 1) // B)) * B + 0.5 * (B - 1)
     brows = v0 + (np.arange(n_blocks) // ((u1 - u0 + B - 1) // B)) * B + 0.5 * (B - 1)
+    margin = None if not np.isfinite(minor) else BAND_MARGIN_PX + 2.0 * (1.4 / minor + 0.4 * major / minor**2)
     if minor < SMALL_BODY_AXIS_PX:  # sample the whole box finely: sub-cells ≤ 1/16 of the minor axis
+        margin = None
         s = np.full(cols.size, 0.0)
         deep_blk = np.zeros(n_blocks, bool)
         n_edge = int(min(64, max(n_edge, np.ceil(16.0 / max(minor, 1e-3)))))
@@ -689,12 +715,12 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
         canvas[rows[inner] + pad, cols[inner] + pad] = _interior(
             camera, scene, inner.reshape(v1 - v0, u1 - u0), u0, v0, optics.supersample)
         inner = np.zeros_like(inner)
-    tiers = ((inner, optics.supersample, True), (near, n_near, True), (terminator, optics.limb_supersample, True),
-             (edge, n_edge, False))
-    for mask, n, interior in tiers:
+    tiers = ((inner, optics.supersample, True, None), (near, n_near, True, None),
+             (terminator, optics.limb_supersample, True, None), (edge, n_edge, False, margin))
+    for mask, n, interior, band_margin in tiers:
         if np.any(mask):
             w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only,
-                            interior=interior)
+                            interior=interior, margin=band_margin)
             canvas[rows[mask] + pad, cols[mask] + pad] = w
     window = (slice(max(v0, 0), min(v1 + 2 * pad, canvas.shape[0])),
               slice(max(u0, 0), min(u1 + 2 * pad, canvas.shape[1])))

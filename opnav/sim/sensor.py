@@ -9,7 +9,7 @@ applied) the model draws, in this order:
     e += cosmic-ray tracks                Poisson(N_cr) hits per frame                     (3)
     e = min(e, full_well_e)               pixel saturation (blooming is not modelled)     (4)
     e += σ_read · z'                      read noise, z' ~ N(0, 1) drawn in float32       (5)
-    DN = clip(round(e / g + bias), 0, 2^bits − 1)                                          (6)
+    DN = clip(round(e / g + bias), 0, 2^bits − 1)   (eqs. 5–6 in float32)                  (6)
 
 so that for a flat field the DN mean is S/g + bias and its variance (S + σ_read²)/g² + 1/12
 (the last term from rounding).  Above T = ``POISSON_NORMAL_THRESHOLD_E`` (1000 e⁻) the shot
@@ -193,7 +193,8 @@ def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Gener
     s = np.asarray(signal_e, dtype=np.float64)
     if s.ndim != 2:
         raise ValueError(f"signal_e must be a 2-D (H, W) array, got shape {s.shape}")
-    if not np.all(np.isfinite(s)) or s.min(initial=0.0) < 0:
+    lo, hi = s.min(initial=0.0), s.max(initial=0.0)  # a NaN propagates to both
+    if not (lo >= 0 and hi < np.inf):
         raise ValueError("signal_e must be finite and non-negative electrons")
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
@@ -201,7 +202,7 @@ def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Gener
     e.flat[hot_pixel_indices(tuple(s.shape), sensor)] += sensor.hot_pixel_e
     flat = e.reshape(-1)
     if sensor.shot_noise:  # eqs. (2) and (2'); a zero mean draws nothing, so only the lit pixels are drawn
-        lit = np.flatnonzero(flat)
+        lit = np.flatnonzero(flat != 0)
         bright = flat[lit] >= POISSON_NORMAL_THRESHOLD_E
         faint, bright = lit[~bright], lit[bright]
         flat[faint] = rng.poisson(flat[faint])
@@ -209,11 +210,14 @@ def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Gener
         flat[bright] = np.rint(mean + np.sqrt(mean) * rng.standard_normal(mean.size))
     pixels, deposit = cosmic_ray_hits(s.shape, sensor, rng)  # eq. (3)
     flat[pixels] += deposit
-    np.minimum(e, sensor.full_well_e, out=e)  # eq. (4)
+    dn = e.astype(np.float32)  # float32 from here on (6e-8 relative; DN < 2¹⁶)
+    np.minimum(dn, np.float32(sensor.full_well_e), out=dn)  # eq. (4)
     if sensor.read_noise_e > 0:
-        e += sensor.read_noise_e * rng.standard_normal(e.shape, dtype=np.float32)  # eq. (5)
-    e /= sensor.gain_e_per_dn  # eq. (6), in place
-    e += sensor.bias_dn
-    np.rint(e, out=e)
-    np.clip(e, 0, sensor.max_dn, out=e)
-    return e.astype(np.uint16)
+        z = rng.standard_normal(e.shape, dtype=np.float32)  # eq. (5)
+        z *= np.float32(sensor.read_noise_e)
+        dn += z
+    dn /= np.float32(sensor.gain_e_per_dn)  # eq. (6), in place
+    dn += np.float32(sensor.bias_dn)
+    np.rint(dn, out=dn)
+    np.clip(dn, 0, sensor.max_dn, out=dn)
+    return dn.astype(np.uint16)

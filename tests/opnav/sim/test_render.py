@@ -323,3 +323,43 @@ def test_interior_rule_is_second_order(monkeypatch):
     plain = sig(1)
     assert np.abs(plain - ref)[interior].max() / ref.max() > 20.0 * err
     np.testing.assert_array_equal(plain[cov < 1], fast[cov < 1])
+
+
+@pytest.mark.parametrize("case", ["oblate", "distorted", "small_elongated"])
+def test_limb_band_subcell_classification_changes_nothing(case, monkeypatch):
+    """Limb-band sub-cells predicted from their pixel to be outside (not traced) or whole (eq. 2 skipped)
+    really are: the signal and the coverage equal tracing every sub-cell in full, on an oblate rotated
+    Jupiter, a Brown–Conrady lens (k1 = −0.2) and a 3:1 body whose limb's minor semi-axis is 5 px."""
+    from opnav.sim import render
+
+    cam = Camera(700.0, 700.0, 80.0, 75.0, 160, 150)
+    body, radius_px = get_body("jupiter"), 45.0
+    if case == "distorted":
+        cam = Camera(700.0, 700.0, 80.0, 75.0, 160, 150, dist=(-0.2, 0.05, 5e-4, -3e-4, 0.0))
+        body = get_body("mars")
+    elif case == "small_elongated":
+        body, radius_px = body_from_radii([3.0e5, 1.0e5, 1.0e5]), 15.0
+    R = Rotation.random(random_state=7).as_matrix()
+    r = np.array([0.05, -0.03, 1.0]) * (max(body.radii_m) / np.sin(radius_px / 700.0))
+    sun = np.array([0.6, 0.0, -0.8])
+    surface = SurfaceConfig(texture_amplitude=0.2, texture_seed=1)
+    optics = OpticsConfig(psf_sigma_px=0.0)
+
+    def both():
+        sig = render_signal(cam, body, R, r, sun, SUN_1AU, surface=surface, optics=optics, exposure_s=1e-3)[0]
+        return sig, render_coverage(cam, body, R, r)
+
+    margins = []
+    accumulate = render._accumulate
+
+    def spy(*args, margin=None, **kwargs):
+        margins.append(margin)
+        return accumulate(*args, margin=margin, **kwargs)
+
+    monkeypatch.setattr(render, "_accumulate", spy)
+    sig, cov = both()
+    assert any(m is not None for m in margins) and np.count_nonzero((cov > 0) & (cov < 1)) > 60
+    monkeypatch.setattr(render, "_accumulate", lambda *args, margin=None, **kwargs: accumulate(*args, **kwargs))
+    full_sig, full_cov = both()
+    np.testing.assert_allclose(sig, full_sig, rtol=1e-12, atol=1e-12 * sig.max())
+    np.testing.assert_allclose(cov, full_cov, rtol=0, atol=1e-14)

@@ -90,8 +90,10 @@ def _dense_sensor(signal, sensor, rng, *, cosmic=True):
     pixels, deposit = cosmic_ray_hits(signal.shape, sensor, rng)
     hits.flat[pixels] = deposit
     e = e + hits if cosmic else e
-    e = np.minimum(e, sensor.full_well_e) + sensor.read_noise_e * rng.standard_normal(e.shape, dtype=np.float32)
-    return np.clip(np.rint(e / sensor.gain_e_per_dn + sensor.bias_dn), 0, sensor.max_dn).astype(np.uint16)
+    e = np.minimum(e.astype(np.float32), np.float32(sensor.full_well_e)) + np.float32(sensor.read_noise_e) * rng.standard_normal(
+        e.shape, dtype=np.float32)
+    dn = e / np.float32(sensor.gain_e_per_dn) + np.float32(sensor.bias_dn)
+    return np.clip(np.rint(dn), 0, sensor.max_dn).astype(np.uint16)
 
 
 def test_sparse_shot_noise_and_cosmic_rays_equal_the_dense_draws():
