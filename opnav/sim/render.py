@@ -669,7 +669,6 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     u0, u1, v0, v1 = _box(camera, scene, pad, optics.limb_band_px + 1.0)
     if u0 >= u1 or v0 >= v1:
         return canvas, None
-    cols, rows = (g.ravel() for g in np.meshgrid(np.arange(u0, u1), np.arange(v0, v1)))
     try:
         major, minor = conic_to_ellipse(limb_conic(camera, scene.A, scene.r)).semi_axes_px
     except ValueError:
@@ -678,50 +677,59 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     n_edge = optics.limb_supersample
     B = BLOCK_PX
     half = B / np.sqrt(2.0)
-    block = ((rows - v0) // B) * ((u1 - u0 + B - 1) // B) + (cols - u0) // B  # block index of each pixel
-    n_blocks = int(block.max()) + 1
-    bcols = u0 + (np.arange(n_blocks) % ((u1 - u0 + B - 1) // B)) * B + 0.5 * (B - 1)
-    brows = v0 + (np.arange(n_blocks) // ((u1 - u0 + B - 1) // B)) * B + 0.5 * (B - 1)
+    shape = (v1 - v0, u1 - u0)  # the box; masks over it are 2-D, pixel lists row-major
+    nby, nbx = -(-shape[0] // B), -(-shape[1] // B)
+    bcols, brows = (g.ravel() for g in np.meshgrid(u0 + np.arange(nbx) * B + 0.5 * (B - 1),
+                                                   v0 + np.arange(nby) * B + 0.5 * (B - 1)))
+
+    def per_pixel(blk: NDArray) -> NDArray:  # a per-block array spread over the block's pixels
+        return blk.reshape(nby, nbx).repeat(B, axis=0).repeat(B, axis=1)[:shape[0], :shape[1]]
+
+    def pixels(mask: NDArray) -> tuple[NDArray, NDArray]:  # (cols, rows) of a box mask's pixels
+        r, c = np.nonzero(mask)
+        return c + u0, r + v0
+
     margin = None if not np.isfinite(minor) else BAND_MARGIN_PX + 2.0 * (1.4 / minor + 0.4 * major / minor**2)
     if minor < SMALL_BODY_AXIS_PX:  # sample the whole box finely: sub-cells ≤ 1/16 of the minor axis
         margin = None
-        s = np.full(cols.size, 0.0)
-        deep_blk = np.zeros(n_blocks, bool)
+        s = np.zeros(shape)
+        deep_blk = np.zeros(nby * nbx, bool)
         n_edge = int(min(64, max(n_edge, np.ceil(16.0 / max(minor, 1e-3)))))
-        edge, inner = np.ones(cols.size, bool), np.zeros(cols.size, bool)
+        edge, inner = np.ones(shape, bool), np.zeros(shape, bool)
     else:
         s_blk = _centre_distance(camera, scene, bcols, brows)
         deep_blk = s_blk >= 2.0 * (near_band + half)
         out_blk = s_blk <= -(band + half)
-        s = np.where(deep_blk[block], np.inf, -np.inf)
-        todo = np.flatnonzero(~deep_blk[block] & ~out_blk[block])
-        s[todo] = _centre_distance(camera, scene, cols[todo], rows[todo])
+        deep = per_pixel(deep_blk)
+        s = np.where(deep, np.inf, -np.inf)
+        todo = ~deep & ~per_pixel(out_blk)
+        s[todo] = _centre_distance(camera, scene, *pixels(todo))
         edge, inner = np.abs(s) < band, s >= band
-    terminator = np.zeros(cols.size, bool)
+    terminator = np.zeros(shape, bool)
     if not coverage_only and np.any(inner):  # skip the night side (most of a crescent's box)
-        night_blk, term_blk = np.zeros(n_blocks, bool), np.ones(n_blocks, bool)  # undecided: per pixel
+        night_blk, term_blk = np.zeros(nby * nbx, bool), np.ones(nby * nbx, bool)  # undecided: per pixel
         ub = np.flatnonzero(deep_blk)  # only deep blocks, where mu varies little across the block
         night_blk[ub], term_blk[ub] = _centre_lighting(camera, scene, bcols[ub], brows[ub], float(B))
-        inner &= ~night_blk[block]
-        mixed = np.flatnonzero(inner & term_blk[block])  # blocks the terminator may cross: per pixel
-        night, term = _centre_lighting(camera, scene, cols[mixed], rows[mixed], 1.0)
-        inner[mixed[night]] = False
-        terminator[mixed[term]] = True
+        inner &= ~per_pixel(night_blk)
+        mixed = inner & per_pixel(term_blk)  # blocks the terminator may cross: per pixel
+        night, term = _centre_lighting(camera, scene, *pixels(mixed), 1.0)
+        where = np.nonzero(mixed)
+        inner[where[0][night], where[1][night]] = False
+        terminator[where[0][term], where[1][term]] = True
     inner &= ~terminator
     near = inner & (s < near_band)
     inner &= ~near
     n_near = max(optics.supersample, optics.limb_supersample // 2)
+    box = canvas[v0 + pad:v1 + pad, u0 + pad:u1 + pad]
     if np.any(inner) and not coverage_only:
-        canvas[rows[inner] + pad, cols[inner] + pad] = _interior(
-            camera, scene, inner.reshape(v1 - v0, u1 - u0), u0, v0, optics.supersample)
+        box[inner] = _interior(camera, scene, inner, u0, v0, optics.supersample)
         inner = np.zeros_like(inner)
     tiers = ((inner, optics.supersample, True, None), (near, n_near, True, None),
              (terminator, optics.limb_supersample, True, None), (edge, n_edge, False, margin))
     for mask, n, interior, band_margin in tiers:
         if np.any(mask):
-            w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only,
-                            interior=interior, margin=band_margin)
-            canvas[rows[mask] + pad, cols[mask] + pad] = w
+            box[mask] = _accumulate(camera, scene, *pixels(mask), int(n), coverage_only=coverage_only,
+                                    interior=interior, margin=band_margin)
     window = (slice(max(v0, 0), min(v1 + 2 * pad, canvas.shape[0])),
               slice(max(u0, 0), min(u1 + 2 * pad, canvas.shape[1])))
     return canvas, window
