@@ -353,11 +353,11 @@ def _square_coverage(s: F64, nx: F64, ny: F64, h: float) -> F64:
 def _rays(camera: Camera, u: F64, v: F64) -> tuple[F64, F64, F64, F64, F64, F64, F64]:
     """Undistorted normalised coordinates (x_n, y_n) of pixels (u, v), the chain-rule factors
     ∂x_n/∂u, ∂y_n/∂u, ∂x_n/∂v, ∂y_n/∂v, and |det ∂x_n/∂x_d| for the solid angle (all (N,); without
-    distortion the four derivatives are the scalars 1/f_x, 0, 0, 1/f_y)."""
+    distortion the four derivatives and the determinant are the scalars 1/f_x, 0, 0, 1/f_y and 1)."""
     xd = (u - camera.cx) / camera.fx
     yd = (v - camera.cy) / camera.fy
     if not camera.has_distortion:
-        return xd, yd, 1.0 / camera.fx, 0.0, 0.0, 1.0 / camera.fy, np.ones(u.shape)
+        return xd, yd, 1.0 / camera.fx, 0.0, 0.0, 1.0 / camera.fy, 1.0
     xn = camera.undistort(np.stack([xd, yd], axis=-1))
     eps = 1e-7  # central differences of the forward distortion: truncation error ~ eps²
     jx = (camera.distort(xn + [eps, 0.0]) - camera.distort(xn - [eps, 0.0])) / (2 * eps)  # ∂x_d/∂x_n
@@ -432,7 +432,8 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
     ``limb_band_px`` inside the limb, so their cells are whole and eq. (2) is skipped."""
     x, y, det, f, b, s, nu, nv = _limb_distance(camera, scene, u, v, with_distance=not interior)
     if interior:
-        cov = ((f >= 0) & (b > 0)).astype(np.float64)
+        inside = (f >= 0) & (b > 0)
+        cov = None if inside.all() else inside.astype(np.float64)  # None: every cell whole (most batches)
     else:
         cov = (s > 0).astype(np.float64)
         part = np.flatnonzero(np.abs(s) < h)  # only these cells can be partly covered (|s| < h/√2)
@@ -443,21 +444,24 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
             x[cut], y[cut], _, f[cut], b[cut], _, _, _ = _limb_distance(
                 camera, scene, u[cut] + step * nu[cut], v[cut] + step * nv[cut], with_distance=False)
     if coverage_only:
-        return cov * (h * h)
-    out = np.zeros(u.shape)
-    lit = np.flatnonzero(cov > 0)
-    if lit.size == 0:
-        return out
-    if lit.size < u.size:  # every sample of most batches is lit: no gathers then
-        x, y, det, f, b, cov = x[lit], y[lit], det[lit], f[lit], b[lit], cov[lit]
+        return np.full(u.shape, h * h) if cov is None else cov * (h * h)
+    out = lit = None
+    if cov is not None:
+        lit = np.flatnonzero(cov > 0)
+        if lit.size == 0:
+            return np.zeros(u.shape)
+        if lit.size < u.size:  # gather the lit samples
+            x, y, f, b, cov = x[lit], y[lit], f[lit], b[lit], cov[lit]
+            det = det[lit] if np.ndim(det) else det
+            out = np.zeros(u.shape)
     rx, ry, rz, mu0, mu, dn, _ = _surface(scene, x, y, f, b)
     sun = scene.sun
     phase = np.arccos(np.clip(-(x * sun[0] + y * sun[1] + sun[2]) / dn, -1.0, 1.0))
     albedo = scene.surface.albedo if scene.texture is None else _albedo(scene, rx, ry, rz)
     i_over_f = scene.surface.law.radiance_factor(mu0, mu, phase, albedo)
     omega = (h * h) * det / (dn * dn * dn * camera.fx * camera.fy)  # eq. (3): cos³θ = 1/|d|³
-    w = i_over_f * (scene.e_per_if_sr * omega * cov)
-    if lit.size == u.size:
+    w = i_over_f * (scene.e_per_if_sr * omega if cov is None else scene.e_per_if_sr * omega * cov)
+    if out is None:
         return w
     out[lit] = w
     return out
@@ -559,9 +563,10 @@ def _interior(camera: Camera, scene: _Scene, inner: NDArray[np.bool_], u0: int, 
     need[:-1] |= grid[1:]
     need[:, 1:] |= grid[:, :-1]
     need[:, :-1] |= grid[:, 1:]
-    r, c = np.nonzero(need)
+    idx = np.flatnonzero(need)
+    r, c = np.divmod(idx, grid.shape[1])
     m = np.zeros(grid.shape)
-    m[r, c] = _accumulate(camera, scene, c + (u0 - 1), r + (v0 - 1), n, coverage_only=False, interior=True)
+    m.flat[idx] = _accumulate(camera, scene, c + (u0 - 1), r + (v0 - 1), n, coverage_only=False, interior=True)
     core, up, down, left, right = m[1:-1, 1:-1], m[:-2, 1:-1], m[2:, 1:-1], m[1:-1, :-2], m[1:-1, 2:]
     lit = (up > 0) & (down > 0) & (left > 0) & (right > 0)
     laplacian = np.where(lit, up + down + left + right - 4.0 * core, 0.0)
@@ -686,7 +691,7 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
         return blk.reshape(nby, nbx).repeat(B, axis=0).repeat(B, axis=1)[:shape[0], :shape[1]]
 
     def pixels(mask: NDArray) -> tuple[NDArray, NDArray]:  # (cols, rows) of a box mask's pixels
-        r, c = np.nonzero(mask)
+        r, c = np.divmod(np.flatnonzero(mask), shape[1])
         return c + u0, r + v0
 
     margin = None if not np.isfinite(minor) else BAND_MARGIN_PX + 2.0 * (1.4 / minor + 0.4 * major / minor**2)
@@ -713,9 +718,9 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
         inner &= ~per_pixel(night_blk)
         mixed = inner & per_pixel(term_blk)  # blocks the terminator may cross: per pixel
         night, term = _centre_lighting(camera, scene, *pixels(mixed), 1.0)
-        where = np.nonzero(mixed)
-        inner[where[0][night], where[1][night]] = False
-        terminator[where[0][term], where[1][term]] = True
+        where = np.flatnonzero(mixed)
+        inner.flat[where[night]] = False
+        terminator.flat[where[term]] = True
     inner &= ~terminator
     near = inner & (s < near_band)
     inner &= ~near
