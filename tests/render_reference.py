@@ -2,18 +2,17 @@
 sampling tier (interior, near-limb band, terminator, limb band), the albedo texture, stars, lens
 distortion and the sensor model, rendered with a fixed seed.
 
-``data/render_reference.npz`` holds, for each scene, the noise-free signal as rendered by commit db97e98
-(before the speed work of issue 17), so the test holds later renderers to that output, and the noisy
-image as rendered by the current renderer and sensor model (numpy 2.4.6), to pin the bytes.  The
-images were rewritten when issue 17 changed the interior rule (render.py eq. 5) and the shot- and
-read-noise draws (sensor.py eqs. 2', 5); rewrite them, keeping the stored signals, with::
+``data/render_reference.npz`` holds, for each scene, the noise-free signal and the noisy image of the
+current renderer and sensor model (numpy 2.4.6), so the test holds later renderers to that output, and
+the signal as rendered by commit db97e98 (before the speed work of issue 17), against which issue 17's
+deliberate changes are measured (render.py eqs. 4–5).  Rewrite the current arrays, keeping db97e98's::
 
-    python tests/render_reference.py --images
+    python tests/render_reference.py
 
-and the signals with the renderer of db97e98 (the first time, both were from that commit)::
+and db97e98's with the renderer of that commit::
 
     mkdir /tmp/opnav-db97e98 && git archive db97e98 opnav | tar -x -C /tmp/opnav-db97e98
-    PYTHONPATH=/tmp/opnav-db97e98 python tests/render_reference.py
+    PYTHONPATH=/tmp/opnav-db97e98 python tests/render_reference.py --db97e98
 """
 
 from __future__ import annotations
@@ -69,16 +68,18 @@ def render(name: str):
 
 
 def main(argv: list[str]) -> int:
-    images_only = argv == ["--images"]
-    if argv and not images_only:
-        print("usage: python tests/render_reference.py [--images]", file=sys.stderr)
+    old = argv == ["--db97e98"]
+    if argv and not old:
+        print("usage: python tests/render_reference.py [--db97e98]", file=sys.stderr)
         return 2
-    arrays = dict(np.load(PATH)) if images_only else {}
+    arrays = dict(np.load(PATH)) if PATH.exists() else {}
     for name in SCENES:
         out = render(name)
-        if not images_only:
+        if old:
+            arrays[f"{name}_signal_e_db97e98"] = out.signal_e
+        else:
             arrays[f"{name}_signal_e"] = out.signal_e
-        arrays[f"{name}_image"] = out.image
+            arrays[f"{name}_image"] = out.image
     tmp = PATH.with_suffix(".tmp.npz")
     np.savez_compressed(tmp, **arrays)
     os.replace(tmp, PATH)

@@ -105,6 +105,9 @@ TEXTURE_MAX_CELLS = 200
 """Lattice cells per side at most (8e6 cells, 64 MB), reached for texture_scale ≲ 0.026."""
 BLOCK_PX = 8
 """Side of the pixel blocks classified first (deep inside / outside / night decided per block)."""
+BAND_SAMPLES_PER_BLOCK = 1 << 18
+"""Limb-band sub-cells classified at once (``_accumulate``): their whole and cut subsets are then traced
+in full-sized batches rather than in fragments of each ``SAMPLES_PER_CHUNK`` batch."""
 BAND_MARGIN_PX = 0.02
 """Least margin of the limb band's sub-cell classification (``_accumulate``), px; the limb's curvature adds to it."""
 SMALL_BODY_AXIS_PX = 4.0
@@ -397,32 +400,34 @@ def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64, *, with_distan
     return x, y, det, f, b, s, nu, nv
 
 
-_GL_T, _GL_W = np.polynomial.legendre.leggauss(16)
-
-
 def _cut_cell_depth(s: F64, nu: F64, nv: F64, h: float) -> F64:
     """Depth δ* inside the limb (px) at which to shade a sub-cell the limb cuts (eq. 4).
 
     Near the limb cos(emission) grows as √δ with the depth δ, so the cell's mean radiance is
     taken at the δ* with √δ* = mean of √δ over the covered part of the cell:
 
-        √δ* = ∫ √(s + z) ρ(z) dz / ∫ ρ(z) dz   over z ≥ −s,                              (4)
+        √δ* = ∫ √δ ρ(δ) dδ / ∫ ρ(δ) dδ   over δ ≥ 0,                                       (4)
 
-    ρ the trapezoidal density of the square's area along the normal (ramps of width 2q).  With
-    δ = t² both integrands are smooth in t; 16-point Gauss–Legendre.  Shading at the cell centre
-    (or at the limb point when the centre is outside) instead biases limb pixels of
-    Lommel–Seeliger-like models by up to a few per cent at limb_supersample = 4."""
+    ρ the trapezoidal density of the square's area along the normal: rising over [s − p − q,
+    s − p + q], flat to s + p − q, falling to s + p + q (q = 0: a rectangle).  On each piece ρ is
+    linear in δ, so both integrals are closed-form sums of δ^{3/2} and δ^{5/2} terms — exact, where
+    the 16-point Gauss–Legendre rule used before erred by up to 0.6 % in δ* at the ramps' kinks.
+    Shading at the cell centre (or at the limb point when the centre is outside) instead biases
+    limb pixels of Lommel–Seeliger-like models by up to a few per cent at limb_supersample = 4."""
     a, b = 0.5 * h * np.abs(nu), 0.5 * h * np.abs(nv)
     p, q = np.maximum(a, b), np.minimum(a, b)
-    t_hi = np.sqrt(np.maximum(s + p + q, 0.0))[:, None]
-    t_lo = np.sqrt(np.maximum(s - p - q, 0.0))[:, None]
-    t = t_lo + (t_hi - t_lo) * (0.5 * (_GL_T + 1.0))  # (N, 16) nodes in t = √δ
-    z = t * t - s[:, None]
+    lo, hi = s - (p + q), s + (p + q)
     with np.errstate(divide="ignore", invalid="ignore"):
-        rho = np.where(q[:, None] > 0, np.clip((p + q)[:, None] - np.abs(z), 0.0, None) / (2.0 * q[:, None]), 1.0)
-    rho = np.minimum(rho, 1.0) * (np.abs(z) <= (p + q)[:, None])
-    w = _GL_W * rho * t  # dδ = 2t dt (the 2 cancels)
-    return np.square(np.sum(w * t, axis=1) / np.sum(w, axis=1))
+        slope = np.where(q > 0, 0.5 / q, 0.0)  # ρ's slope on the ramps (ρ = 1 on the flat part)
+    num = np.zeros(s.shape)
+    den = np.zeros(s.shape)
+    for start, end, alpha, beta in ((lo, s - (p - q), -lo * slope, slope), (s - (p - q), s + (p - q), 1.0, 0.0),
+                                    (s + (p - q), hi, hi * slope, -slope)):  # ρ = α + β δ on [start, end]
+        A, B = np.maximum(start, 0.0), np.maximum(end, 0.0)
+        A3, B3 = A * np.sqrt(A), B * np.sqrt(B)
+        den += alpha * (B - A) + beta * 0.5 * (B * B - A * A)
+        num += alpha * (2.0 / 3.0) * (B3 - A3) + beta * 0.4 * (B * B3 - A * A3)
+    return np.square(num / den)
 
 
 def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_only: bool,
@@ -527,27 +532,29 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
     With ``margin`` (px; limb pixels only), each sub-cell's eq. (1) distance is first predicted from its
     pixel's, s_c + n·δ (δ its offset): cells predicted beyond ``margin`` + h/√2 outside the limb weigh
     nothing and are not traced, those as far inside are whole (eq. 2 skipped), the rest are traced in
-    full.  ``margin`` must bound the prediction's error (the limb's curvature across the pixel)."""
+    full; each kind in batches of ``SAMPLES_PER_CHUNK`` gathered from blocks of ``BAND_SAMPLES_PER_BLOCK``.
+    ``margin`` must bound the prediction's error (the limb's curvature across the pixel)."""
     offs = _subsample_offsets(n)
     out = np.empty(cols.size)
-    per = max(1, SAMPLES_PER_CHUNK // (n * n))
     h = 1.0 / n
+    per = max(1, (SAMPLES_PER_CHUNK if margin is None else BAND_SAMPLES_PER_BLOCK) // (n * n))
     for i in range(0, cols.size, per):
-        u = (cols[i:i + per, None] + offs[None, :, 0]).ravel()
-        v = (rows[i:i + per, None] + offs[None, :, 1]).ravel()
+        c, r = cols[i:i + per], rows[i:i + per]
+        u = (c[:, None] + offs[None, :, 0]).ravel()
+        v = (r[:, None] + offs[None, :, 1]).ravel()
         if margin is None:
             w = _trace(camera, scene, u, v, h, coverage_only=coverage_only, interior=interior)
         else:
-            c, r = cols[i:i + per].astype(np.float64), rows[i:i + per].astype(np.float64)
-            _, _, _, _, _, s, nu, nv = _limb_distance(camera, scene, c, r)
+            _, _, _, _, _, s, nu, nv = _limb_distance(camera, scene, c.astype(np.float64), r.astype(np.float64))
             with np.errstate(invalid="ignore"):
                 pred = (s[:, None] + nu[:, None] * offs[None, :, 0] + nv[:, None] * offs[None, :, 1]).ravel()
             sure = margin + h / np.sqrt(2.0)
-            w = np.zeros(u.size)
             whole, outside = pred > sure, pred < -sure
-            whole, cut = np.flatnonzero(whole), np.flatnonzero(~whole & ~outside)  # NaN: traced in full
-            w[whole] = _trace(camera, scene, u[whole], v[whole], h, coverage_only=coverage_only, interior=True)
-            w[cut] = _trace(camera, scene, u[cut], v[cut], h, coverage_only=coverage_only)
+            w = np.zeros(u.size)
+            for cells, is_whole in ((np.flatnonzero(whole), True), (np.flatnonzero(~whole & ~outside), False)):
+                for k in range(0, cells.size, SAMPLES_PER_CHUNK):  # NaN predictions are traced in full
+                    at = cells[k:k + SAMPLES_PER_CHUNK]
+                    w[at] = _trace(camera, scene, u[at], v[at], h, coverage_only=coverage_only, interior=is_whole)
         out[i:i + per] = w.reshape(-1, n * n).sum(axis=1)
     return out
 

@@ -251,18 +251,28 @@ def test_night_side_skipping_drops_no_lit_pixel():
 
 
 def test_cut_cell_shading_depth_is_the_mean_sqrt_depth():
+    """Eq. (4) in closed form: against the mean of √depth over 2000² points of the covered part for
+    random normals (cells 10–90 % covered; the Gauss–Legendre rule used before missed by up to 6e-3),
+    and exactly (4/9)(s + p) for an axis-aligned normal, where the covered depth is uniform on [0, s + p]."""
     from opnav.sim.render import _cut_cell_depth
 
     rng = np.random.default_rng(3)
     h = 0.25
-    g = ((np.arange(1000) + 0.5) / 1000 - 0.5) * h
+    g = ((np.arange(2000) + 0.5) / 2000 - 0.5) * h
     X, Y = np.meshgrid(g, g)
-    angle = rng.uniform(0, 2 * np.pi, 8)
-    s = rng.uniform(-0.17, 0.17, 8)
+    angle = rng.uniform(0, 2 * np.pi, 12)
+    s = rng.uniform(-0.1, 0.1, 12)
     got = _cut_cell_depth(s, np.cos(angle), np.sin(angle), h)
-    for k in range(8):
+    checked = 0
+    for k in range(angle.size):
         depth = s[k] + X * np.cos(angle[k]) + Y * np.sin(angle[k])
-        assert got[k] == pytest.approx(np.sqrt(depth[depth > 0]).mean() ** 2, rel=5e-3)
+        if 0.1 < np.mean(depth > 0) < 0.9:
+            assert got[k] == pytest.approx(np.sqrt(depth[depth > 0]).mean() ** 2, rel=1e-4)
+            checked += 1
+    assert checked >= 8
+    s_axis = np.array([-0.1, 0.0, 0.07])
+    np.testing.assert_allclose(_cut_cell_depth(s_axis, np.ones(3), np.zeros(3), h), 4.0 / 9.0 * (s_axis + h / 2),
+                               rtol=1e-12)
 
 
 @pytest.mark.parametrize("radius_px", [0.4, 2.0])
