@@ -56,9 +56,11 @@ def geometry(name: str):
     return cam, R, r, sun
 
 
-def render(name: str):
-    """``render_frame`` of scene ``name`` (textured Moon, 300-star sky, noise seed 7)."""
+def render(name: str, sampling: tuple[int, int] | None = None):
+    """``render_frame`` of scene ``name`` (textured Moon, 300-star sky, noise seed 7), at the scene's
+    (supersample, limb_supersample) or at ``sampling``."""
     _, _, _, law, _, ss, ls = SCENES[name]
+    ss, ls = (ss, ls) if sampling is None else sampling
     cam, R, r, sun = geometry(name)
     dirs, mags = random_catalog(300, seed=3, mag_min=-12.0, mag_max=-8.0)
     surface = SurfaceConfig(reflectance=law, albedo=0.12, texture_amplitude=0.2, texture_seed=5, texture_scale=0.08)

@@ -27,19 +27,24 @@ Sampling.  Only the limb ellipse's bounding box (``limb_truth(...).ellipse``, th
 distortion when there is any, plus a margin) is traced.  A first pass evaluates eq. (1) at pixel
 centres; pixels within ``limb_band_px`` of the limb get ``limb_supersample``² samples, interior
 pixels ``supersample``² = n² samples (the shading is smooth there) except those within
-``near_limb_band_px``, where cos(emission) ∝ √(distance to the limb) varies fastest and
-max(supersample, limb_supersample // 2)² are used; outside pixels get none.  The interior pixels'
-midpoint rule M (the mean of the n² sub-cell values, times the pixel) misses the pixel integral I
-by its leading error term, which the 5-point Laplacian of M over the pixel and its four
-neighbours (Δ₅M = M_left + M_right + M_up + M_down − 4 M) supplies:
+``near_limb_band_px``, where cos(emission) ∝ √(distance to the limb) varies fastest; outside pixels
+get none.  The midpoint rule M of a pixel (the mean of its n² sub-cell values, times the pixel)
+misses the pixel integral I by its leading error term, which the 5-point Laplacian of M over the
+pixel and its four neighbours (Δ₅M = M_left + M_right + M_up + M_down − 4 M) supplies:
 
     I = M + Δ₅M / (24 n²) + O(n⁻⁴ ∂⁴I)                                                     (5)
 
-so one sample per pixel (the default) is second-order accurate: 2e-6 of the peak against an 8×8
-reference on a smooth disk, 100× better than the plain centre sample.  Across the albedo
-texture's lattice planes (trilinear, C⁰) the rule is first order: on the bench's textured
-1024² disk its largest interior error is 8e-4 of the peak against 3e-4 for the 2×2 midpoint
-rule used before (p99 1.6e-4 against 7.5e-5; 0.1 of the shot noise in the worst pixel).  Interior
+Interior pixels use eq. (5) with n = ``supersample``: one sample per pixel (the default) is
+second-order accurate, 2e-6 of the peak against an 8×8 reference on a smooth disk, 100× better
+than the plain centre sample.  Across the albedo texture's lattice planes (trilinear, C⁰) the rule
+is first order: on the bench's textured 1024² disk its largest interior error is 8e-4 of the peak
+against 3e-4 for the 2×2 midpoint rule used before (p99 1.6e-4 against 7.5e-5; 0.1 of the shot
+noise in the worst pixel).  Near-limb pixels use eq. (5) with n = max(supersample, 2,
+limb_supersample // 4) where they lie ≥ 1 + 1/√2 px (plus the band margin) inside the limb, so
+their neighbours are whole, and the plain midpoint rule with max(supersample, limb_supersample // 2)
+per side next to the limb band; against the 8×8 / 32×32 reference that is as accurate as the
+4×4 midpoint rule used before there (same largest error; untextured, half the mean error or less;
+textured, p99 and mean within 8 %) at a quarter of the samples.  Interior
 pixels whose centre is unlit by more than the largest turn of the surface normal across the
 pixel are skipped (most of a crescent's box); pixels the terminator may cross get
 ``limb_supersample``² samples, because the kink of max(mu0, 0) biases the midpoint rule by
@@ -208,7 +213,8 @@ class OpticsConfig:
         pixel the limb crosses).
     near_limb_band_px : float
         Interior pixels closer than this to the limb (and beyond ``limb_band_px``), where the
-        emission angle changes fastest, get max(supersample, limb_supersample // 2) samples per side.
+        emission angle changes fastest, get max(supersample, 2, limb_supersample // 4) samples per
+        side and eq. (5), or max(supersample, limb_supersample // 2) next to the limb band.
     wavelength_m : float
         Mean wavelength for the photon energy h c / λ, m.
     """
@@ -560,24 +566,26 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
 
 
 def _interior(camera: Camera, scene: _Scene, inner: NDArray[np.bool_], u0: int, v0: int, n: int) -> F64:
-    """Signal of the interior pixels (``inner``, a mask over the box whose top-left pixel is (u0, v0)), in
-    row-major order: the n×n midpoint rule M of each pixel and of its 4 neighbours, corrected by its
-    leading error term with the 5-point Laplacian (eq. 5).  A pixel with a dark neighbour (none is, by
-    the lighting bound of ``_lighting_class``) keeps M."""
-    grid = np.pad(inner, 1)
-    need = grid.copy()
-    need[1:] |= grid[:-1]
-    need[:-1] |= grid[1:]
-    need[:, 1:] |= grid[:, :-1]
-    need[:, :-1] |= grid[:, 1:]
-    idx = np.flatnonzero(need)
-    r, c = np.divmod(idx, grid.shape[1])
-    m = np.zeros(grid.shape)
-    m.flat[idx] = _accumulate(camera, scene, c + (u0 - 1), r + (v0 - 1), n, coverage_only=False, interior=True)
-    core, up, down, left, right = m[1:-1, 1:-1], m[:-2, 1:-1], m[2:, 1:-1], m[1:-1, :-2], m[1:-1, 2:]
-    lit = (up > 0) & (down > 0) & (left > 0) & (right > 0)
-    laplacian = np.where(lit, up + down + left + right - 4.0 * core, 0.0)
-    return (core + laplacian / (24.0 * n * n))[inner]
+    """Signal of the pixels of ``inner`` (a mask over the box whose top-left pixel is (u0, v0); each of them
+    and its 4 neighbours whole and lit), in row-major order: the n×n midpoint rule M of each pixel and of
+    its neighbours, corrected by its leading error term with the 5-point Laplacian (eq. 5).  A pixel
+    with a dark neighbour (none is, by the lighting bound of ``_lighting_class``) keeps M."""
+    width = inner.shape[1] + 2  # flat indices into the box padded by one pixel on every side
+    r, c = np.divmod(np.flatnonzero(inner), inner.shape[1])
+    at = (r + 1) * width + (c + 1)
+    steps = (-width, width, -1, 1)
+    need = np.zeros((inner.shape[0] + 2) * width, bool)
+    for step in (0, *steps):
+        need[at + step] = True
+    need = np.flatnonzero(need)
+    nr, nc = np.divmod(need, width)
+    m = np.zeros(need[-1] + width + 1)
+    m[need] = _accumulate(camera, scene, nc + (u0 - 1), nr + (v0 - 1), n, coverage_only=False, interior=True)
+    core = m[at]
+    around = [m[at + step] for step in steps]
+    lit = (around[0] > 0) & (around[1] > 0) & (around[2] > 0) & (around[3] > 0)
+    laplacian = np.where(lit, around[0] + around[1] + around[2] + around[3] - 4.0 * core, 0.0)
+    return core + laplacian / (24.0 * n * n)
 
 
 def _box(camera: Camera, scene: _Scene, pad: int, margin: float) -> tuple[int, int, int, int]:
@@ -733,9 +741,13 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     inner &= ~near
     n_near = max(optics.supersample, optics.limb_supersample // 2)
     box = canvas[v0 + pad:v1 + pad, u0 + pad:u1 + pad]
-    if np.any(inner) and not coverage_only:
-        box[inner] = _interior(camera, scene, inner, u0, v0, optics.supersample)
+    if not coverage_only:  # eq. (5) for the interior and the near-limb pixels whose neighbours are whole
+        fitted = near & (s >= (np.inf if margin is None else 1.0 + 1.0 / np.sqrt(2.0) + 2.0 * margin))
+        for mask, n in ((inner, optics.supersample), (fitted, max(optics.supersample, 2, optics.limb_supersample // 4))):
+            if np.any(mask):
+                box[mask] = _interior(camera, scene, mask, u0, v0, n)
         inner = np.zeros_like(inner)
+        near &= ~fitted
     tiers = ((inner, optics.supersample, True, None), (near, n_near, True, None),
              (terminator, optics.limb_supersample, True, None), (edge, n_edge, False, margin))
     for mask, n, interior, band_margin in tiers:

@@ -229,7 +229,8 @@ def test_limb_pixel_coverage_with_lens_distortion():
 
 def test_night_side_skipping_drops_no_lit_pixel():
     """Interior pixels skipped as unlit are dark when traced finely: at equal sampling the render equals
-    brute-force tracing of every pixel."""
+    brute-force tracing of every pixel (up to eq. 5's correction of the midpoint rule), none of whose
+    lit pixels is dark in the render."""
     from opnav.sim.render import _accumulate
 
     cam = Camera(700.0, 700.0, 59.5, 59.5, 120, 120)
@@ -247,7 +248,9 @@ def test_night_side_skipping_drops_no_lit_pixel():
     fine = _accumulate(cam, scene, cols, rows, 8, coverage_only=False).reshape(120, 120)
     cov = render_coverage(cam, body, R, r)
     assert np.count_nonzero((cov == 1) & (fine == 0)) > 2000  # a crescent: mostly night side
-    np.testing.assert_allclose(sig, fine, rtol=1e-12, atol=1e-12 * sig.max())
+    assert not np.any((sig == 0) & (fine > 0))
+    # equal but for eq. (5)'s correction of the plain 8×8 midpoint rule (measured ≤ 3.9e-5 of the peak)
+    np.testing.assert_allclose(sig, fine, rtol=0, atol=1e-4 * sig.max())
 
 
 def test_cut_cell_shading_depth_is_the_mean_sqrt_depth():
