@@ -570,21 +570,22 @@ def _interior(camera: Camera, scene: _Scene, inner: NDArray[np.bool_], u0: int, 
     and its 4 neighbours whole and lit), in row-major order: the n×n midpoint rule M of each pixel and of
     its neighbours, corrected by its leading error term with the 5-point Laplacian (eq. 5).  A pixel
     with a dark neighbour (none is, by the lighting bound of ``_lighting_class``) keeps M."""
-    width = inner.shape[1] + 2  # flat indices into the box padded by one pixel on every side
-    r, c = np.divmod(np.flatnonzero(inner), inner.shape[1])
-    at = (r + 1) * width + (c + 1)
-    steps = (-width, width, -1, 1)
-    need = np.zeros((inner.shape[0] + 2) * width, bool)
-    for step in (0, *steps):
-        need[at + step] = True
+    grid = np.pad(inner, 1)  # the box padded by one pixel on every side, addressed by flat index
+    width = grid.shape[1]
+    need = grid.copy()
+    need[1:] |= grid[:-1]
+    need[:-1] |= grid[1:]
+    need[:, 1:] |= grid[:, :-1]
+    need[:, :-1] |= grid[:, 1:]
     need = np.flatnonzero(need)
-    nr, nc = np.divmod(need, width)
-    m = np.zeros(need[-1] + width + 1)
-    m[need] = _accumulate(camera, scene, nc + (u0 - 1), nr + (v0 - 1), n, coverage_only=False, interior=True)
-    core = m[at]
-    around = [m[at + step] for step in steps]
-    lit = (around[0] > 0) & (around[1] > 0) & (around[2] > 0) & (around[3] > 0)
-    laplacian = np.where(lit, around[0] + around[1] + around[2] + around[3] - 4.0 * core, 0.0)
+    r, c = np.divmod(need, width)
+    m = np.zeros(grid.size)
+    m[need] = _accumulate(camera, scene, c + (u0 - 1), r + (v0 - 1), n, coverage_only=False, interior=True)
+    at = np.flatnonzero(grid)
+    core, up, down, left, right = (m.take(at + step) for step in (0, -width, width, -1, 1))
+    laplacian = up + down + left + right - 4.0 * core
+    if not np.all(m[need] > 0):
+        laplacian[(up <= 0) | (down <= 0) | (left <= 0) | (right <= 0)] = 0.0
     return core + laplacian / (24.0 * n * n)
 
 
