@@ -64,7 +64,7 @@ from opnav.sim.render import (
     render_signal,
 )
 from opnav.sim.scenario import load_scenario
-from opnav.sim.sensor import SensorConfig, apply_sensor
+from opnav.sim.sensor import POISSON_NORMAL_THRESHOLD_E, SensorConfig, apply_sensor
 from opnav.sim.simulator import dataset_info, plan_simulation, simulate, simulate_frame
 from opnav.sim.starfield import random_catalog
 
@@ -198,8 +198,15 @@ def _numpy_pass_cpu(repeats: int = 20) -> float:
     return _median_time(lambda: a * 1.0001, repeats)[1]
 
 
-TIER_NAMES = {(True, "supersample"): "interior", (True, "near"): "near-limb band", (True, "limb"): "terminator",
-              (False, "limb"): "limb band"}
+def _tier_name(n: int, interior: bool) -> str:
+    """The sampling tier of ``render._render_body`` that an ``_accumulate`` call with n samples per side is."""
+    if not interior:
+        return "limb band"
+    names = {OPTICS.limb_supersample: "terminator",
+             max(OPTICS.supersample, OPTICS.limb_supersample // 2): "near-limb band next to the limb band",
+             max(OPTICS.supersample, 2, OPTICS.limb_supersample // 4): "near-limb band, eq. 5 (with its neighbours)",
+             OPTICS.supersample: "interior, eq. 5 (with its neighbours)"}
+    return names.get(n, f"n={n}")
 
 
 def profile_section(repeats: int) -> None:
@@ -233,16 +240,17 @@ def profile_section(repeats: int) -> None:
         total, tier_rows = sorted(runs, key=lambda x: x[0])[len(runs) // 2]
         _, sensor = _median_time(lambda: apply_sensor(signal, SENSOR, np.random.default_rng(0)), repeats)
         rng = np.random.default_rng(0)
-        _, poisson = _median_time(lambda: rng.poisson(signal), repeats)
-        _, normal = _median_time(lambda: rng.normal(0.0, SENSOR.read_noise_e, size=signal.shape), repeats)
+        lit = signal[signal != 0]
+        faint, bright = lit[lit < POISSON_NORMAL_THRESHOLD_E], lit[lit >= POISSON_NORMAL_THRESHOLD_E]
+        _, poisson = _median_time(lambda: (rng.poisson(faint), rng.standard_normal(bright.size)), repeats)
+        _, normal = _median_time(lambda: rng.standard_normal(signal.shape, dtype=np.float32), repeats)
         traced = sum(t for *_, t in tier_rows)
         print(f"### {label}: render_frame {1e3 * total:.0f} ms CPU (median of {repeats}) = "
               f"{total / yard:.0f} numpy passes\n")
         print("| stage / tier | pixels | samples | CPU ms | ns per sample | share of frame | numpy passes |")
         print("|---|---|---|---|---|---|---|")
         for n, interior, px, t in tier_rows:
-            kind = "limb" if n == OPTICS.limb_supersample else ("supersample" if n == OPTICS.supersample else "near")
-            name = TIER_NAMES.get((interior, kind), f"n={n}")
+            name = _tier_name(n, interior)
             print(f"| trace: {name} ({n}×{n}) | {px} | {px * n * n} | {1e3 * t:.1f} | {1e9 * t / (px * n * n):.0f} |"
                   f" {t / total:.1%} | {t / yard:.0f} |")
         rest = total - traced - sensor
@@ -250,7 +258,8 @@ def profile_section(repeats: int) -> None:
               f" {rest / yard:.0f} |")
         print(f"| sensor model (apply_sensor) | {signal.size} | | {1e3 * sensor:.1f} | | {sensor / total:.1%} |"
               f" {sensor / yard:.0f} |")
-        print(f"| of which Poisson draws / read-noise draws | | | {1e3 * poisson:.1f} / {1e3 * normal:.1f} | | "
+        print(f"| of which shot-noise draws ({faint.size} Poisson, {bright.size} normal) / read-noise draws | | |"
+              f" {1e3 * poisson:.1f} / {1e3 * normal:.1f} | | "
               f"{poisson / total:.1%} / {normal / total:.1%} | {poisson / yard:.0f} / {normal / yard:.0f} |\n")
     cam, R, r, sun = scene(1024, 20.0)
     prof = cProfile.Profile(time.process_time)

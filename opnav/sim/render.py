@@ -486,7 +486,8 @@ def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
     hit = f >= 0
     all_hit = bool(np.all(hit))
     if all_hit:  # interior batches: the near root only
-        t = (b - np.sqrt(f)) / a
+        root = np.sqrt(f)
+        t = (b - root) / a
     else:
         t = np.where(hit, (b - np.sqrt(np.maximum(f, 0.0))) / a, b / a)  # near root, or closest approach
     r, A = scene.r, scene.A
@@ -504,7 +505,7 @@ def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
     sun = scene.sun
     mu0 = (nx * sun[0] + ny * sun[1] + nz * sun[2]) * inv_n
     # −n·d = b − t·dᵀAd = √f at the near root: no cancellation as mu → 0⁺ at the limb
-    cos_e = np.sqrt(f) if all_hit else -(nx * x + ny * y + nz)
+    cos_e = root if all_hit else -(nx * x + ny * y + nz)
     mu = np.maximum(cos_e * inv_n / dn, 1e-12)
     return rx, ry, rz, mu0, mu, dn, t
 
@@ -546,8 +547,11 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
     per = max(1, (SAMPLES_PER_CHUNK if margin is None else BAND_SAMPLES_PER_BLOCK) // (n * n))
     for i in range(0, cols.size, per):
         c, r = cols[i:i + per], rows[i:i + per]
-        u = (c[:, None] + offs[None, :, 0]).ravel()
-        v = (r[:, None] + offs[None, :, 1]).ravel()
+        if n == 1:  # the pixel centres themselves
+            u, v = c.astype(np.float64), r.astype(np.float64)
+        else:
+            u = (c[:, None] + offs[None, :, 0]).ravel()
+            v = (r[:, None] + offs[None, :, 1]).ravel()
         if margin is None:
             w = _trace(camera, scene, u, v, h, coverage_only=coverage_only, interior=interior)
         else:
@@ -561,7 +565,7 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
                 for k in range(0, cells.size, SAMPLES_PER_CHUNK):  # NaN predictions are traced in full
                     at = cells[k:k + SAMPLES_PER_CHUNK]
                     w[at] = _trace(camera, scene, u[at], v[at], h, coverage_only=coverage_only, interior=is_whole)
-        out[i:i + per] = w.reshape(-1, n * n).sum(axis=1)
+        out[i:i + per] = w if n == 1 else w.reshape(-1, n * n).sum(axis=1)
     return out
 
 
