@@ -114,16 +114,22 @@ def _module_at(rev: str, path: str, name: str) -> types.ModuleType:
     return mod
 
 
-def reference_render_frame(rev: str, *, own_defaults: bool = False):
-    """``render_frame`` of revision ``rev`` (its render.py with its sensor.py), taking this tree's configs;
-    with ``own_defaults`` an optics field left at this tree's default takes revision ``rev``'s default
-    (e.g. ``supersample``, 2 before issue 17's interior rule), so each renderer runs at its own defaults."""
+def reference_render(rev: str) -> tuple[types.ModuleType, dict]:
+    """render.py of revision ``rev`` taking this tree's configs, and the optics defaults it had that differ."""
     old_render = _module_at(rev, "opnav/sim/render.py", "_reference_render")
-    old_sensor = _module_at(rev, "opnav/sim/sensor.py", "_reference_sensor")
     old_defaults = {f.name: f.default for f in fields(old_render.OpticsConfig)}
     changed = {f.name: old_defaults[f.name] for f in fields(OpticsConfig)
                if f.name in old_defaults and old_defaults[f.name] != f.default}
     old_render.SurfaceConfig, old_render.OpticsConfig = SurfaceConfig, OpticsConfig
+    return old_render, changed
+
+
+def reference_render_frame(rev: str, *, own_defaults: bool = False):
+    """``render_frame`` of revision ``rev`` (its render.py with its sensor.py), taking this tree's configs;
+    with ``own_defaults`` an optics field left at this tree's default takes revision ``rev``'s default
+    (e.g. ``supersample``, 2 before issue 17's interior rule), so each renderer runs at its own defaults."""
+    old_render, changed = reference_render(rev)
+    old_sensor = _module_at(rev, "opnav/sim/sensor.py", "_reference_sensor")
     old_render.apply_sensor = old_sensor.apply_sensor
 
     def render_frame_at_its_defaults(*args, optics, **kwargs):
@@ -282,7 +288,7 @@ def _dense_coverage(conic, cols, rows, n=256):
     return out
 
 
-def accuracy_section() -> None:
+def accuracy_section(against: str | None = None) -> None:
     print("## Render accuracy versus sampling (1024², full disk scene)\n")
     cam, R, r, sun = scene(1024, 20.0)
     truth = limb_truth(cam, BODY.radii_m, R, r)
@@ -295,35 +301,43 @@ def accuracy_section() -> None:
         rows, cols = rows[::7], cols[::7]
         err = np.abs(cov[rows, cols] - _dense_coverage(truth.conic, cols, rows))
         print(f"| {n} | {err.max():.2e} | {err.mean():.2e} |")
-    print("\nSignal vs a reference rendered at supersample=8, limb_supersample=32 (no PSF, untextured"
-          " lunar-Lambert; the centroid is the intensity-weighted image centroid):\n")
-    print("| scene | sampling | limb band: max | limb band: 99th pct | interior: max | interior: 99th pct |"
-          " centroid shift px |")
-    print("|---|---|---|---|---|---|---|")
-    surface = SurfaceConfig(reflectance="lunar_lambert", albedo=0.12)
+    print("\nSignal vs a reference rendered at supersample=8, limb_supersample=32 by the current renderer (no PSF;"
+          " errors relative to the peak; limb band = within 1 px of a fractional-coverage pixel; the centroid is"
+          " the intensity-weighted image centroid)" + ("" if against is None else f"; {against}: its renderer") + ":\n")
+    print("| scene | surface | renderer (supersample, limb_supersample) | limb band: max | limb band: 99th pct |"
+          " interior: max | interior: 99th pct | centroid shift px |")
+    print("|---|---|---|---|---|---|---|---|")
+    old = None if against is None else reference_render(against)[0]
+    samplings = {"default (1, 8)": (1, 8), "(2, 8)": (2, 8), "scenario (1, 4)": (1, 4)}
+    runs = [("current", render_signal, samplings)]
+    if old is not None:
+        runs.append((against, old.render_signal, {"its default (2, 8)": (2, 8), "scenario (1, 4)": (1, 4)}))
     base = replace(OPTICS, psf_sigma_px=0.0)
     vv, uu = np.mgrid[0:1024, 0:1024]
     for label, phase in SCENES.items():
         cam, R, r, sun = scene(1024, phase)
-
-        def sig(optics):
-            return render_signal(cam, BODY, R, r, sun, AU_M, surface=surface, optics=optics, exposure_s=5e-5)[0]
-
-        ref = sig(replace(base, supersample=8, limb_supersample=32))
         cov = render_coverage(cam, BODY, R, r)
         band = (cov > 0) & (cov < 1)
         near = np.zeros_like(band)
         near[1:-1, 1:-1] = band[1:-1, 1:-1] | band[2:, 1:-1] | band[:-2, 1:-1] | band[1:-1, 2:] | band[1:-1, :-2]
-        lit = ref > 1e-3 * ref.max()
-        for name, (ss, ls) in {"default (2, 8)": (2, 8), "scenario (1, 4)": (1, 4)}.items():
-            img = sig(replace(base, supersample=ss, limb_supersample=ls))
-            rel = np.abs(img - ref) / ref.max()
+        for surface_name, surface in (("untextured", SurfaceConfig(reflectance="lunar_lambert", albedo=0.12)),
+                                      ("textured", SURFACE)):
+            def sig(fn, ss, ls):
+                return fn(cam, BODY, R, r, sun, AU_M, surface=surface, optics=replace(base, supersample=ss,
+                          limb_supersample=ls), exposure_s=5e-5)[0]
+
+            ref = sig(render_signal, 8, 32)
+            lit = ref > 1e-3 * ref.max()
             c_ref = np.array([(ref * uu).sum(), (ref * vv).sum()]) / ref.sum()
-            c_img = np.array([(img * uu).sum(), (img * vv).sum()]) / img.sum()
-            band_err, inner_err = rel[near & lit], rel[~near & lit]
-            print(f"| {label} | {name} | {band_err.max():.1e} | {np.percentile(band_err, 99):.1e} | "
-                  f"{inner_err.max():.1e} | {np.percentile(inner_err, 99):.1e} | "
-                  f"{np.hypot(*(c_img - c_ref)):.1e} |")
+            for who, fn, table in runs:
+                for name, (ss, ls) in table.items():
+                    img = sig(fn, ss, ls)
+                    rel = np.abs(img - ref) / ref.max()
+                    c_img = np.array([(img * uu).sum(), (img * vv).sum()]) / img.sum()
+                    band_err, inner_err = rel[near & lit], rel[~near & lit]
+                    print(f"| {label} | {surface_name} | {who} {name} | {band_err.max():.1e} | "
+                          f"{np.percentile(band_err, 99):.1e} | {inner_err.max():.1e} | "
+                          f"{np.percentile(inner_err, 99):.1e} | {np.hypot(*(c_img - c_ref)):.1e} |")
     print()
 
 
@@ -418,7 +432,7 @@ def main(argv: list[str] | None = None) -> int:
     if "profile" in args.sections:
         profile_section(args.repeats)
     if "accuracy" in args.sections:
-        accuracy_section()
+        accuracy_section(args.against)
     if "simulate" in args.sections:
         simulate_section(args.scenario, args.sim_repeats, args.against)
     return 0
