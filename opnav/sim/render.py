@@ -26,9 +26,25 @@ radially onto the surface.
 Sampling.  Only the limb ellipse's bounding box (``limb_truth(...).ellipse``, through the lens
 distortion when there is any, plus a margin) is traced.  A first pass evaluates eq. (1) at pixel
 centres; pixels within ``limb_band_px`` of the limb get ``limb_supersample``² samples, interior
-pixels ``supersample``² samples (the shading is smooth there) except those within
-``near_limb_band_px``, where cos(emission) ∝ √(distance to the limb) varies fastest and
-max(supersample, limb_supersample // 2)² are used; outside pixels get none.  Interior
+pixels ``supersample``² = n² samples (the shading is smooth there) except those within
+``near_limb_band_px``, where cos(emission) ∝ √(distance to the limb) varies fastest; outside pixels
+get none.  The midpoint rule M of a pixel (the mean of its n² sub-cell values, times the pixel)
+misses the pixel integral I by its leading error term, which the 5-point Laplacian of M over the
+pixel and its four neighbours (Δ₅M = M_left + M_right + M_up + M_down − 4 M) supplies:
+
+    I = M + Δ₅M / (24 n²) + O(n⁻⁴ ∂⁴I)                                                     (5)
+
+Interior pixels use eq. (5) with n = ``supersample``: one sample per pixel (the default) is
+second-order accurate, 2e-6 of the peak against an 8×8 reference on a smooth disk, 100× better
+than the plain centre sample.  Across the albedo texture's lattice planes (trilinear, C⁰) the rule
+is first order: on the bench's textured 1024² disk its largest interior error is 8e-4 of the peak
+against 3e-4 for the 2×2 midpoint rule used before (p99 1.6e-4 against 7.5e-5; 0.1 of the shot
+noise in the worst pixel).  Near-limb pixels use eq. (5) with n = max(supersample, 2,
+limb_supersample // 4) where they lie ≥ 1 + 1/√2 px (plus the band margin) inside the limb, so
+their neighbours are whole, and the plain midpoint rule with max(supersample, limb_supersample // 2)
+per side next to the limb band; against the 8×8 / 32×32 reference that is as accurate as the
+4×4 midpoint rule used before there (same largest error; untextured, half the mean error or less;
+textured, p99 and mean within 8 %) at a quarter of the samples.  Interior
 pixels whose centre is unlit by more than the largest turn of the surface normal across the
 pixel are skipped (most of a crescent's box); pixels the terminator may cross get
 ``limb_supersample``² samples, because the kink of max(mu0, 0) biases the midpoint rule by
@@ -94,6 +110,11 @@ TEXTURE_MAX_CELLS = 200
 """Lattice cells per side at most (8e6 cells, 64 MB), reached for texture_scale ≲ 0.026."""
 BLOCK_PX = 8
 """Side of the pixel blocks classified first (deep inside / outside / night decided per block)."""
+BAND_SAMPLES_PER_BLOCK = 1 << 18
+"""Limb-band sub-cells classified at once (``_accumulate``): their whole and cut subsets are then traced
+in full-sized batches rather than in fragments of each ``SAMPLES_PER_CHUNK`` batch."""
+BAND_MARGIN_PX = 0.02
+"""Least margin of the limb band's sub-cell classification (``_accumulate``), px; the limb's curvature adds to it."""
 SMALL_BODY_AXIS_PX = 4.0
 """Below this limb semi-minor axis every box pixel is sampled finely (eq. 1 is first order)."""
 
@@ -183,7 +204,8 @@ class OpticsConfig:
         PSF σ used for stars; None = ``psf_sigma_px``.  Must be > 0 when stars are drawn
         (centroids are unbiased to 1e-4 px for σ ≥ 0.6).
     supersample : int
-        Samples per pixel side for pixels well inside the limb (≥ 1); the shading there is smooth.
+        Samples per pixel side for pixels well inside the limb (≥ 1); the shading there is smooth and
+        the midpoint rule's leading error is removed (eq. 5), so 1 is second-order accurate.
     limb_supersample : int
         Samples per pixel side for pixels within ``limb_band_px`` of the limb (≥ 1).
     limb_band_px : float
@@ -191,7 +213,8 @@ class OpticsConfig:
         pixel the limb crosses).
     near_limb_band_px : float
         Interior pixels closer than this to the limb (and beyond ``limb_band_px``), where the
-        emission angle changes fastest, get max(supersample, limb_supersample // 2) samples per side.
+        emission angle changes fastest, get max(supersample, 2, limb_supersample // 4) samples per
+        side and eq. (5), or max(supersample, limb_supersample // 2) next to the limb band.
     wavelength_m : float
         Mean wavelength for the photon energy h c / λ, m.
     """
@@ -200,7 +223,7 @@ class OpticsConfig:
     transmission: float = 0.8
     psf_sigma_px: float = 0.8
     star_sigma_px: float | None = None
-    supersample: int = 2
+    supersample: int = 1
     limb_supersample: int = 8
     limb_band_px: float = 1.5
     near_limb_band_px: float = 6.0
@@ -338,12 +361,12 @@ def _square_coverage(s: F64, nx: F64, ny: F64, h: float) -> F64:
 
 def _rays(camera: Camera, u: F64, v: F64) -> tuple[F64, F64, F64, F64, F64, F64, F64]:
     """Undistorted normalised coordinates (x_n, y_n) of pixels (u, v), the chain-rule factors
-    ∂x_n/∂u, ∂y_n/∂u, ∂x_n/∂v, ∂y_n/∂v, and |det ∂x_n/∂x_d| for the solid angle (all (N,))."""
+    ∂x_n/∂u, ∂y_n/∂u, ∂x_n/∂v, ∂y_n/∂v, and |det ∂x_n/∂x_d| for the solid angle (all (N,); without
+    distortion the four derivatives and the determinant are the scalars 1/f_x, 0, 0, 1/f_y and 1)."""
     xd = (u - camera.cx) / camera.fx
     yd = (v - camera.cy) / camera.fy
     if not camera.has_distortion:
-        zero = np.zeros(u.shape)
-        return xd, yd, np.full(u.shape, 1.0 / camera.fx), zero, zero, np.full(u.shape, 1.0 / camera.fy), np.ones(u.shape)
+        return xd, yd, 1.0 / camera.fx, 0.0, 0.0, 1.0 / camera.fy, 1.0
     xn = camera.undistort(np.stack([xd, yd], axis=-1))
     eps = 1e-7  # central differences of the forward distortion: truncation error ~ eps²
     jx = (camera.distort(xn + [eps, 0.0]) - camera.distort(xn - [eps, 0.0])) / (2 * eps)  # ∂x_d/∂x_n
@@ -369,8 +392,12 @@ def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64, *, with_distan
     b = Ar[0] * x + Ar[1] * y + Ar[2]
     if not with_distance:
         return x, y, det, f, b, None, None, None
-    gu = 2.0 * (gx * xu + gy * yu)
-    gv = 2.0 * (gx * xv + gy * yv)
+    if camera.has_distortion:
+        gu = 2.0 * (gx * xu + gy * yu)
+        gv = 2.0 * (gx * xv + gy * yv)
+    else:  # the same numbers: adding gy · 0 leaves every bit
+        gu = 2.0 * (gx * xu)
+        gv = 2.0 * (gy * yv)
     norm = np.hypot(gu, gv)
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.where(norm > 0, f / norm, np.inf * np.sign(f))  # eq. (1)
@@ -379,32 +406,34 @@ def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64, *, with_distan
     return x, y, det, f, b, s, nu, nv
 
 
-_GL_T, _GL_W = np.polynomial.legendre.leggauss(16)
-
-
 def _cut_cell_depth(s: F64, nu: F64, nv: F64, h: float) -> F64:
     """Depth δ* inside the limb (px) at which to shade a sub-cell the limb cuts (eq. 4).
 
     Near the limb cos(emission) grows as √δ with the depth δ, so the cell's mean radiance is
     taken at the δ* with √δ* = mean of √δ over the covered part of the cell:
 
-        √δ* = ∫ √(s + z) ρ(z) dz / ∫ ρ(z) dz   over z ≥ −s,                              (4)
+        √δ* = ∫ √δ ρ(δ) dδ / ∫ ρ(δ) dδ   over δ ≥ 0,                                       (4)
 
-    ρ the trapezoidal density of the square's area along the normal (ramps of width 2q).  With
-    δ = t² both integrands are smooth in t; 16-point Gauss–Legendre.  Shading at the cell centre
-    (or at the limb point when the centre is outside) instead biases limb pixels of
-    Lommel–Seeliger-like models by up to a few per cent at limb_supersample = 4."""
+    ρ the trapezoidal density of the square's area along the normal: rising over [s − p − q,
+    s − p + q], flat to s + p − q, falling to s + p + q (q = 0: a rectangle).  On each piece ρ is
+    linear in δ, so both integrals are closed-form sums of δ^{3/2} and δ^{5/2} terms — exact, where
+    the 16-point Gauss–Legendre rule used before erred by up to 0.6 % in δ* at the ramps' kinks.
+    Shading at the cell centre (or at the limb point when the centre is outside) instead biases
+    limb pixels of Lommel–Seeliger-like models by up to a few per cent at limb_supersample = 4."""
     a, b = 0.5 * h * np.abs(nu), 0.5 * h * np.abs(nv)
     p, q = np.maximum(a, b), np.minimum(a, b)
-    t_hi = np.sqrt(np.maximum(s + p + q, 0.0))[:, None]
-    t_lo = np.sqrt(np.maximum(s - p - q, 0.0))[:, None]
-    t = t_lo + (t_hi - t_lo) * (0.5 * (_GL_T + 1.0))  # (N, 16) nodes in t = √δ
-    z = t * t - s[:, None]
+    lo, hi = s - (p + q), s + (p + q)
     with np.errstate(divide="ignore", invalid="ignore"):
-        rho = np.where(q[:, None] > 0, np.clip((p + q)[:, None] - np.abs(z), 0.0, None) / (2.0 * q[:, None]), 1.0)
-    rho = np.minimum(rho, 1.0) * (np.abs(z) <= (p + q)[:, None])
-    w = _GL_W * rho * t  # dδ = 2t dt (the 2 cancels)
-    return np.square(np.sum(w * t, axis=1) / np.sum(w, axis=1))
+        slope = np.where(q > 0, 0.5 / q, 0.0)  # ρ's slope on the ramps (ρ = 1 on the flat part)
+    num = np.zeros(s.shape)
+    den = np.zeros(s.shape)
+    for start, end, alpha, beta in ((lo, s - (p - q), -lo * slope, slope), (s - (p - q), s + (p - q), 1.0, 0.0),
+                                    (s + (p - q), hi, hi * slope, -slope)):  # ρ = α + β δ on [start, end]
+        A, B = np.maximum(start, 0.0), np.maximum(end, 0.0)
+        A3, B3 = A * np.sqrt(A), B * np.sqrt(B)
+        den += alpha * (B - A) + beta * 0.5 * (B * B - A * A)
+        num += alpha * (2.0 / 3.0) * (B3 - A3) + beta * 0.4 * (B * B3 - A * A3)
+    return np.square(num / den)
 
 
 def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_only: bool,
@@ -414,7 +443,8 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
     ``limb_band_px`` inside the limb, so their cells are whole and eq. (2) is skipped."""
     x, y, det, f, b, s, nu, nv = _limb_distance(camera, scene, u, v, with_distance=not interior)
     if interior:
-        cov = ((f >= 0) & (b > 0)).astype(np.float64)
+        inside = (f >= 0) & (b > 0)
+        cov = None if inside.all() else inside.astype(np.float64)  # None: every cell whole (most batches)
     else:
         cov = (s > 0).astype(np.float64)
         part = np.flatnonzero(np.abs(s) < h)  # only these cells can be partly covered (|s| < h/√2)
@@ -425,21 +455,24 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
             x[cut], y[cut], _, f[cut], b[cut], _, _, _ = _limb_distance(
                 camera, scene, u[cut] + step * nu[cut], v[cut] + step * nv[cut], with_distance=False)
     if coverage_only:
-        return cov * (h * h)
-    out = np.zeros(u.shape)
-    lit = np.flatnonzero(cov > 0)
-    if lit.size == 0:
-        return out
-    if lit.size < u.size:  # every sample of most batches is lit: no gathers then
-        x, y, det, f, b, cov = x[lit], y[lit], det[lit], f[lit], b[lit], cov[lit]
+        return np.full(u.shape, h * h) if cov is None else cov * (h * h)
+    out = lit = None
+    if cov is not None:
+        lit = np.flatnonzero(cov > 0)
+        if lit.size == 0:
+            return np.zeros(u.shape)
+        if lit.size < u.size:  # gather the lit samples
+            x, y, f, b, cov = x[lit], y[lit], f[lit], b[lit], cov[lit]
+            det = det[lit] if np.ndim(det) else det
+            out = np.zeros(u.shape)
     rx, ry, rz, mu0, mu, dn, _ = _surface(scene, x, y, f, b)
     sun = scene.sun
     phase = np.arccos(np.clip(-(x * sun[0] + y * sun[1] + sun[2]) / dn, -1.0, 1.0))
     albedo = scene.surface.albedo if scene.texture is None else _albedo(scene, rx, ry, rz)
     i_over_f = scene.surface.law.radiance_factor(mu0, mu, phase, albedo)
     omega = (h * h) * det / (dn * dn * dn * camera.fx * camera.fy)  # eq. (3): cos³θ = 1/|d|³
-    w = i_over_f * (scene.e_per_if_sr * omega * cov)
-    if lit.size == u.size:
+    w = i_over_f * (scene.e_per_if_sr * omega if cov is None else scene.e_per_if_sr * omega * cov)
+    if out is None:
         return w
     out[lit] = w
     return out
@@ -453,7 +486,8 @@ def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
     hit = f >= 0
     all_hit = bool(np.all(hit))
     if all_hit:  # interior batches: the near root only
-        t = (b - np.sqrt(f)) / a
+        root = np.sqrt(f)
+        t = (b - root) / a
     else:
         t = np.where(hit, (b - np.sqrt(np.maximum(f, 0.0))) / a, b / a)  # near root, or closest approach
     r, A = scene.r, scene.A
@@ -471,7 +505,7 @@ def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
     sun = scene.sun
     mu0 = (nx * sun[0] + ny * sun[1] + nz * sun[2]) * inv_n
     # −n·d = b − t·dᵀAd = √f at the near root: no cancellation as mu → 0⁺ at the limb
-    cos_e = np.sqrt(f) if all_hit else -(nx * x + ny * y + nz)
+    cos_e = root if all_hit else -(nx * x + ny * y + nz)
     mu = np.maximum(cos_e * inv_n / dn, 1e-12)
     return rx, ry, rz, mu0, mu, dn, t
 
@@ -499,17 +533,64 @@ def _subsample_offsets(n: int) -> F64:
 
 
 def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: int, *, coverage_only: bool,
-                interior: bool = False) -> F64:
-    """Sum of the n×n sub-cell weights of each listed pixel (M,), in batches."""
+                interior: bool = False, margin: float | None = None) -> F64:
+    """Sum of the n×n sub-cell weights of each listed pixel (M,), in batches.
+
+    With ``margin`` (px; limb pixels only), each sub-cell's eq. (1) distance is first predicted from its
+    pixel's, s_c + n·δ (δ its offset): cells predicted beyond ``margin`` + h/√2 outside the limb weigh
+    nothing and are not traced, those as far inside are whole (eq. 2 skipped), the rest are traced in
+    full; each kind in batches of ``SAMPLES_PER_CHUNK`` gathered from blocks of ``BAND_SAMPLES_PER_BLOCK``.
+    ``margin`` must bound the prediction's error (the limb's curvature across the pixel)."""
     offs = _subsample_offsets(n)
     out = np.empty(cols.size)
-    per = max(1, SAMPLES_PER_CHUNK // (n * n))
+    h = 1.0 / n
+    per = max(1, (SAMPLES_PER_CHUNK if margin is None else BAND_SAMPLES_PER_BLOCK) // (n * n))
     for i in range(0, cols.size, per):
-        u = (cols[i:i + per, None] + offs[None, :, 0]).ravel()
-        v = (rows[i:i + per, None] + offs[None, :, 1]).ravel()
-        w = _trace(camera, scene, u, v, 1.0 / n, coverage_only=coverage_only, interior=interior)
-        out[i:i + per] = w.reshape(-1, n * n).sum(axis=1)
+        c, r = cols[i:i + per], rows[i:i + per]
+        if n == 1:  # the pixel centres themselves
+            u, v = c.astype(np.float64), r.astype(np.float64)
+        else:
+            u = (c[:, None] + offs[None, :, 0]).ravel()
+            v = (r[:, None] + offs[None, :, 1]).ravel()
+        if margin is None:
+            w = _trace(camera, scene, u, v, h, coverage_only=coverage_only, interior=interior)
+        else:
+            _, _, _, _, _, s, nu, nv = _limb_distance(camera, scene, c.astype(np.float64), r.astype(np.float64))
+            with np.errstate(invalid="ignore"):
+                pred = (s[:, None] + nu[:, None] * offs[None, :, 0] + nv[:, None] * offs[None, :, 1]).ravel()
+            sure = margin + h / np.sqrt(2.0)
+            whole, outside = pred > sure, pred < -sure
+            w = np.zeros(u.size)
+            for cells, is_whole in ((np.flatnonzero(whole), True), (np.flatnonzero(~whole & ~outside), False)):
+                for k in range(0, cells.size, SAMPLES_PER_CHUNK):  # NaN predictions are traced in full
+                    at = cells[k:k + SAMPLES_PER_CHUNK]
+                    w[at] = _trace(camera, scene, u[at], v[at], h, coverage_only=coverage_only, interior=is_whole)
+        out[i:i + per] = w if n == 1 else w.reshape(-1, n * n).sum(axis=1)
     return out
+
+
+def _interior(camera: Camera, scene: _Scene, inner: NDArray[np.bool_], u0: int, v0: int, n: int) -> F64:
+    """Signal of the pixels of ``inner`` (a mask over the box whose top-left pixel is (u0, v0); each of them
+    and its 4 neighbours whole and lit), in row-major order: the n×n midpoint rule M of each pixel and of
+    its neighbours, corrected by its leading error term with the 5-point Laplacian (eq. 5).  A pixel
+    with a dark neighbour (none is, by the lighting bound of ``_lighting_class``) keeps M."""
+    grid = np.pad(inner, 1)  # the box padded by one pixel on every side, addressed by flat index
+    width = grid.shape[1]
+    need = grid.copy()
+    need[1:] |= grid[:-1]
+    need[:-1] |= grid[1:]
+    need[:, 1:] |= grid[:, :-1]
+    need[:, :-1] |= grid[:, 1:]
+    need = np.flatnonzero(need)
+    r, c = np.divmod(need, width)
+    m = np.zeros(grid.size)
+    m[need] = _accumulate(camera, scene, c + (u0 - 1), r + (v0 - 1), n, coverage_only=False, interior=True)
+    at = np.flatnonzero(grid)
+    core, up, down, left, right = (m.take(at + step) for step in (0, -width, width, -1, 1))
+    laplacian = up + down + left + right - 4.0 * core
+    if not np.all(m[need] > 0):
+        laplacian[(up <= 0) | (down <= 0) | (left <= 0) | (right <= 0)] = 0.0
+    return core + laplacian / (24.0 * n * n)
 
 
 def _box(camera: Camera, scene: _Scene, pad: int, margin: float) -> tuple[int, int, int, int]:
@@ -613,53 +694,71 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     u0, u1, v0, v1 = _box(camera, scene, pad, optics.limb_band_px + 1.0)
     if u0 >= u1 or v0 >= v1:
         return canvas, None
-    cols, rows = (g.ravel() for g in np.meshgrid(np.arange(u0, u1), np.arange(v0, v1)))
     try:
-        minor = conic_to_ellipse(limb_conic(camera, scene.A, scene.r)).semi_axes_px[1]
+        major, minor = conic_to_ellipse(limb_conic(camera, scene.A, scene.r)).semi_axes_px
     except ValueError:
-        minor = np.inf
+        major = minor = np.inf
     band, near_band = optics.limb_band_px, optics.near_limb_band_px
     n_edge = optics.limb_supersample
     B = BLOCK_PX
     half = B / np.sqrt(2.0)
-    block = ((rows - v0) // B) * ((u1 - u0 + B - 1) // B) + (cols - u0) // B  # block index of each pixel
-    n_blocks = int(block.max()) + 1
-    bcols = u0 + (np.arange(n_blocks) % ((u1 - u0 + B - 1) // B)) * B + 0.5 * (B - 1)
-    brows = v0 + (np.arange(n_blocks) // ((u1 - u0 + B - 1) // B)) * B + 0.5 * (B - 1)
+    shape = (v1 - v0, u1 - u0)  # the box; masks over it are 2-D, pixel lists row-major
+    nby, nbx = -(-shape[0] // B), -(-shape[1] // B)
+    bcols, brows = (g.ravel() for g in np.meshgrid(u0 + np.arange(nbx) * B + 0.5 * (B - 1),
+                                                   v0 + np.arange(nby) * B + 0.5 * (B - 1)))
+
+    def per_pixel(blk: NDArray) -> NDArray:  # a per-block array spread over the block's pixels
+        return blk.reshape(nby, nbx).repeat(B, axis=0).repeat(B, axis=1)[:shape[0], :shape[1]]
+
+    def pixels(mask: NDArray) -> tuple[NDArray, NDArray]:  # (cols, rows) of a box mask's pixels
+        r, c = np.divmod(np.flatnonzero(mask), shape[1])
+        return c + u0, r + v0
+
+    margin = None if not np.isfinite(minor) else BAND_MARGIN_PX + 2.0 * (1.4 / minor + 0.4 * major / minor**2)
     if minor < SMALL_BODY_AXIS_PX:  # sample the whole box finely: sub-cells ≤ 1/16 of the minor axis
-        s = np.full(cols.size, 0.0)
-        deep_blk = np.zeros(n_blocks, bool)
+        margin = None
+        s = np.zeros(shape)
+        deep_blk = np.zeros(nby * nbx, bool)
         n_edge = int(min(64, max(n_edge, np.ceil(16.0 / max(minor, 1e-3)))))
-        edge, inner = np.ones(cols.size, bool), np.zeros(cols.size, bool)
+        edge, inner = np.ones(shape, bool), np.zeros(shape, bool)
     else:
         s_blk = _centre_distance(camera, scene, bcols, brows)
         deep_blk = s_blk >= 2.0 * (near_band + half)
         out_blk = s_blk <= -(band + half)
-        s = np.where(deep_blk[block], np.inf, -np.inf)
-        todo = np.flatnonzero(~deep_blk[block] & ~out_blk[block])
-        s[todo] = _centre_distance(camera, scene, cols[todo], rows[todo])
+        deep = per_pixel(deep_blk)
+        s = np.where(deep, np.inf, -np.inf)
+        todo = ~deep & ~per_pixel(out_blk)
+        s[todo] = _centre_distance(camera, scene, *pixels(todo))
         edge, inner = np.abs(s) < band, s >= band
-    terminator = np.zeros(cols.size, bool)
+    terminator = np.zeros(shape, bool)
     if not coverage_only and np.any(inner):  # skip the night side (most of a crescent's box)
-        night_blk, term_blk = np.zeros(n_blocks, bool), np.ones(n_blocks, bool)  # undecided: per pixel
+        night_blk, term_blk = np.zeros(nby * nbx, bool), np.ones(nby * nbx, bool)  # undecided: per pixel
         ub = np.flatnonzero(deep_blk)  # only deep blocks, where mu varies little across the block
         night_blk[ub], term_blk[ub] = _centre_lighting(camera, scene, bcols[ub], brows[ub], float(B))
-        inner &= ~night_blk[block]
-        mixed = np.flatnonzero(inner & term_blk[block])  # blocks the terminator may cross: per pixel
-        night, term = _centre_lighting(camera, scene, cols[mixed], rows[mixed], 1.0)
-        inner[mixed[night]] = False
-        terminator[mixed[term]] = True
+        inner &= ~per_pixel(night_blk)
+        mixed = inner & per_pixel(term_blk)  # blocks the terminator may cross: per pixel
+        night, term = _centre_lighting(camera, scene, *pixels(mixed), 1.0)
+        where = np.flatnonzero(mixed)
+        inner.flat[where[night]] = False
+        terminator.flat[where[term]] = True
     inner &= ~terminator
     near = inner & (s < near_band)
     inner &= ~near
     n_near = max(optics.supersample, optics.limb_supersample // 2)
-    tiers = ((inner, optics.supersample, True), (near, n_near, True), (terminator, optics.limb_supersample, True),
-             (edge, n_edge, False))
-    for mask, n, interior in tiers:
+    box = canvas[v0 + pad:v1 + pad, u0 + pad:u1 + pad]
+    if not coverage_only:  # eq. (5) for the interior and the near-limb pixels whose neighbours are whole
+        fitted = near & (s >= (np.inf if margin is None else 1.0 + 1.0 / np.sqrt(2.0) + 2.0 * margin))
+        for mask, n in ((inner, optics.supersample), (fitted, max(optics.supersample, 2, optics.limb_supersample // 4))):
+            if np.any(mask):
+                box[mask] = _interior(camera, scene, mask, u0, v0, n)
+        inner = np.zeros_like(inner)
+        near &= ~fitted
+    tiers = ((inner, optics.supersample, True, None), (near, n_near, True, None),
+             (terminator, optics.limb_supersample, True, None), (edge, n_edge, False, margin))
+    for mask, n, interior, band_margin in tiers:
         if np.any(mask):
-            w = _accumulate(camera, scene, cols[mask], rows[mask], int(n), coverage_only=coverage_only,
-                            interior=interior)
-            canvas[rows[mask] + pad, cols[mask] + pad] = w
+            box[mask] = _accumulate(camera, scene, *pixels(mask), int(n), coverage_only=coverage_only,
+                                    interior=interior, margin=band_margin)
     window = (slice(max(v0, 0), min(v1 + 2 * pad, canvas.shape[0])),
               slice(max(u0, 0), min(u1 + 2 * pad, canvas.shape[1])))
     return canvas, window

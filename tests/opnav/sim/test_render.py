@@ -229,7 +229,8 @@ def test_limb_pixel_coverage_with_lens_distortion():
 
 def test_night_side_skipping_drops_no_lit_pixel():
     """Interior pixels skipped as unlit are dark when traced finely: at equal sampling the render equals
-    brute-force tracing of every pixel."""
+    brute-force tracing of every pixel (up to eq. 5's correction of the midpoint rule), none of whose
+    lit pixels is dark in the render."""
     from opnav.sim.render import _accumulate
 
     cam = Camera(700.0, 700.0, 59.5, 59.5, 120, 120)
@@ -247,22 +248,34 @@ def test_night_side_skipping_drops_no_lit_pixel():
     fine = _accumulate(cam, scene, cols, rows, 8, coverage_only=False).reshape(120, 120)
     cov = render_coverage(cam, body, R, r)
     assert np.count_nonzero((cov == 1) & (fine == 0)) > 2000  # a crescent: mostly night side
-    np.testing.assert_allclose(sig, fine, rtol=1e-12, atol=1e-12 * sig.max())
+    assert not np.any((sig == 0) & (fine > 0))
+    # equal but for eq. (5)'s correction of the plain 8×8 midpoint rule (measured ≤ 3.9e-5 of the peak)
+    np.testing.assert_allclose(sig, fine, rtol=0, atol=1e-4 * sig.max())
 
 
 def test_cut_cell_shading_depth_is_the_mean_sqrt_depth():
+    """Eq. (4) in closed form: against the mean of √depth over 2000² points of the covered part for
+    random normals (cells 10–90 % covered; the Gauss–Legendre rule used before missed by up to 6e-3),
+    and exactly (4/9)(s + p) for an axis-aligned normal, where the covered depth is uniform on [0, s + p]."""
     from opnav.sim.render import _cut_cell_depth
 
     rng = np.random.default_rng(3)
     h = 0.25
-    g = ((np.arange(1000) + 0.5) / 1000 - 0.5) * h
+    g = ((np.arange(2000) + 0.5) / 2000 - 0.5) * h
     X, Y = np.meshgrid(g, g)
-    angle = rng.uniform(0, 2 * np.pi, 8)
-    s = rng.uniform(-0.17, 0.17, 8)
+    angle = rng.uniform(0, 2 * np.pi, 12)
+    s = rng.uniform(-0.1, 0.1, 12)
     got = _cut_cell_depth(s, np.cos(angle), np.sin(angle), h)
-    for k in range(8):
+    checked = 0
+    for k in range(angle.size):
         depth = s[k] + X * np.cos(angle[k]) + Y * np.sin(angle[k])
-        assert got[k] == pytest.approx(np.sqrt(depth[depth > 0]).mean() ** 2, rel=5e-3)
+        if 0.1 < np.mean(depth > 0) < 0.9:
+            assert got[k] == pytest.approx(np.sqrt(depth[depth > 0]).mean() ** 2, rel=1e-4)
+            checked += 1
+    assert checked >= 8
+    s_axis = np.array([-0.1, 0.0, 0.07])
+    np.testing.assert_allclose(_cut_cell_depth(s_axis, np.ones(3), np.zeros(3), h), 4.0 / 9.0 * (s_axis + h / 2),
+                               rtol=1e-12)
 
 
 @pytest.mark.parametrize("radius_px", [0.4, 2.0])
@@ -289,3 +302,77 @@ def test_horizon_view_with_the_body_centre_behind_the_camera():
     column = cov[:, 64]
     assert column[: int(v_horizon) - 1].min() == 1.0 and column[int(v_horizon) + 2:].max() == 0.0
     assert column.sum() - 0.5 == pytest.approx(v_horizon, abs=0.02)
+
+
+def test_interior_rule_is_second_order(monkeypatch):
+    """Interior pixels: the centre sample corrected by the 5-point Laplacian (eq. 5) matches a finely
+    sampled reference to < 1e-5 of the peak on a smooth lunar-Lambert disk (measured 2e-6; the plain centre
+    sample of the same pixels, its correction dropped, is ≥ 20× worse: 2e-4); the limb band is untouched by the rule."""
+    from scipy.ndimage import binary_erosion
+
+    from opnav.sim import render
+
+    cam = Camera.from_fov(np.radians(10.0), 200)
+    moon = get_body("moon")
+    r = np.array([0.01, -0.006, 1.0]) * moon.radii_m[0] / np.sin(np.radians(10.0) * 0.3)
+    to_cam = -r / np.linalg.norm(r)
+    sun = np.cos(0.35) * to_cam + np.sin(0.35) * np.array([1.0, 0.0, 0.0])
+    sun /= np.linalg.norm(sun)
+    surface = SurfaceConfig(reflectance="lunar_lambert", albedo=0.12)
+
+    def sig(n):
+        optics = OpticsConfig(psf_sigma_px=0.0, supersample=n)
+        return render_signal(cam, moon, np.eye(3), r, sun / np.linalg.norm(sun), SUN_1AU, surface=surface,
+                             optics=optics, exposure_s=5e-5)[0]
+
+    ref, fast = sig(8), sig(1)
+    cov = render_coverage(cam, moon, np.eye(3), r)
+    interior = binary_erosion(cov == 1, iterations=8)
+    assert np.count_nonzero(interior) > 5000
+    err = np.abs(fast - ref)[interior].max() / ref.max()
+    assert err < 1e-5
+    monkeypatch.setattr(render, "_interior", lambda camera, scene, inner, u0, v0, n: render._accumulate(
+        camera, scene, np.nonzero(inner)[1] + u0, np.nonzero(inner)[0] + v0, n, coverage_only=False, interior=True))
+    plain = sig(1)
+    assert np.abs(plain - ref)[interior].max() / ref.max() > 20.0 * err
+    np.testing.assert_array_equal(plain[cov < 1], fast[cov < 1])
+
+
+@pytest.mark.parametrize("case", ["oblate", "distorted", "small_elongated"])
+def test_limb_band_subcell_classification_changes_nothing(case, monkeypatch):
+    """Limb-band sub-cells predicted from their pixel to be outside (not traced) or whole (eq. 2 skipped)
+    really are: the signal and the coverage equal tracing every sub-cell in full, on an oblate rotated
+    Jupiter, a Brown–Conrady lens (k1 = −0.2) and a 3:1 body whose limb's minor semi-axis is 5 px."""
+    from opnav.sim import render
+
+    cam = Camera(700.0, 700.0, 80.0, 75.0, 160, 150)
+    body, radius_px = get_body("jupiter"), 45.0
+    if case == "distorted":
+        cam = Camera(700.0, 700.0, 80.0, 75.0, 160, 150, dist=(-0.2, 0.05, 5e-4, -3e-4, 0.0))
+        body = get_body("mars")
+    elif case == "small_elongated":
+        body, radius_px = body_from_radii([3.0e5, 1.0e5, 1.0e5]), 15.0
+    R = Rotation.random(random_state=7).as_matrix()
+    r = np.array([0.05, -0.03, 1.0]) * (max(body.radii_m) / np.sin(radius_px / 700.0))
+    sun = np.array([0.6, 0.0, -0.8])
+    surface = SurfaceConfig(texture_amplitude=0.2, texture_seed=1)
+    optics = OpticsConfig(psf_sigma_px=0.0)
+
+    def both():
+        sig = render_signal(cam, body, R, r, sun, SUN_1AU, surface=surface, optics=optics, exposure_s=1e-3)[0]
+        return sig, render_coverage(cam, body, R, r)
+
+    margins = []
+    accumulate = render._accumulate
+
+    def spy(*args, margin=None, **kwargs):
+        margins.append(margin)
+        return accumulate(*args, margin=margin, **kwargs)
+
+    monkeypatch.setattr(render, "_accumulate", spy)
+    sig, cov = both()
+    assert any(m is not None for m in margins) and np.count_nonzero((cov > 0) & (cov < 1)) > 60
+    monkeypatch.setattr(render, "_accumulate", lambda *args, margin=None, **kwargs: accumulate(*args, **kwargs))
+    full_sig, full_cov = both()
+    np.testing.assert_allclose(sig, full_sig, rtol=1e-12, atol=1e-12 * sig.max())
+    np.testing.assert_allclose(cov, full_cov, rtol=0, atol=1e-14)
