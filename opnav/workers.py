@@ -1,10 +1,64 @@
-"""Set-up of a forked worker process (the simulator's frame renderers, replay's extraction workers)."""
+"""Set-up of a forked worker process (the simulator's frame renderers, replay's extraction workers).
+
+A forked worker starts with its parent's signal handlers: a SIGTERM that reaches it before its initializer has
+reset them would run the command line's clean-up handler inside the child, whose exception then escapes the
+fork's bootstrap and leaves the child running a copy of the parent's program.  Within :func:`worker_forks` every
+fork therefore blocks SIGTERM and SIGINT across the fork; the child sets SIGTERM to its default action and ignores
+SIGINT before it unblocks them (``os.register_at_fork``), so a signal sent at any moment ends the worker cleanly.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
+import threading
+from collections.abc import Iterator
+
+_SIGNALS = {signal.SIGTERM, signal.SIGINT}
+_lock = threading.Lock()
+_armed = 0
+_saved_mask: set[signal.Signals] | None = None
+
+
+def _before_fork() -> None:
+    global _saved_mask
+    if _armed:
+        _saved_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+
+
+def _after_fork_in_parent() -> None:
+    global _saved_mask
+    if _saved_mask is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, _saved_mask)
+        _saved_mask = None
+
+
+def _after_fork_in_child() -> None:
+    global _saved_mask, _armed
+    if _saved_mask is not None:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        mask, _saved_mask, _armed = _saved_mask, None, 0
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+
+
+os.register_at_fork(before=_before_fork, after_in_parent=_after_fork_in_parent, after_in_child=_after_fork_in_child)
+
+
+@contextlib.contextmanager
+def worker_forks() -> Iterator[None]:
+    """Within this block, forked children get SIGTERM's default action and ignore SIGINT before either can reach
+    them (module note); forks elsewhere are left alone."""
+    global _armed
+    with _lock:
+        _armed += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _armed -= 1
 
 
 def die_with_parent(parent_pid: int) -> None:
@@ -23,4 +77,4 @@ def die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-__all__ = ["die_with_parent"]
+__all__ = ["die_with_parent", "worker_forks"]

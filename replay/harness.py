@@ -62,7 +62,7 @@ from opnav.limb.result import ExtractionResult
 from opnav.measure.measurement import Measurement
 from opnav.stars.attitude import StarAttitude, attitude_error_rad
 from opnav.stars.detect import StarDetections
-from opnav.workers import die_with_parent
+from opnav.workers import die_with_parent, worker_forks
 
 F64 = NDArray[np.float64]
 
@@ -969,20 +969,21 @@ def run_replay(
                 if on_damage is not None:
                     on_damage(item[1])
 
-    try:
-        for frame, decode in _timed(iter(frames)):
+    with worker_forks():  # the executor forks its workers on demand, during the submits
+        try:
+            for frame, decode in _timed(iter(frames)):
+                queue_skipped()
+                if selection.contains(frame.index, frame.t_ns):
+                    queue.append(("frame", frame, decode, submit(frame)))
+                    n_queued_frames += 1
+                drain(workers.max_in_flight)
             queue_skipped()
-            if selection.contains(frame.index, frame.t_ns):
-                queue.append(("frame", frame, decode, submit(frame)))
-                n_queued_frames += 1
-            drain(workers.max_in_flight)
-        queue_skipped()
-        drain(0)
-    finally:
-        if executor is not None:
-            executor.shutdown(wait=True, cancel_futures=True)
-        if slots is not None:
-            slots.close()
+            drain(0)
+        finally:
+            if executor is not None:
+                executor.shutdown(wait=True, cancel_futures=True)
+            if slots is not None:
+                slots.close()
     if spool is not None:
         spool.close()
     wall_s = time.perf_counter() - wall0

@@ -44,7 +44,7 @@ from opnav.sim.render import PSF_TRUNCATE_SIGMAS, Rendered, render_frame
 from opnav.sim.scenario import Scenario
 from opnav.sim.starfield import draw_stars, random_catalog
 from opnav.sim.trajectory import Trajectory, sample_trajectory
-from opnav.workers import die_with_parent
+from opnav.workers import die_with_parent, worker_forks
 
 F64 = NDArray[np.float64]
 
@@ -331,7 +331,8 @@ def _forked_frames(plan: SimulationPlan, workers: int) -> Iterator[Frame]:
     global _PLAN
     _PLAN = plan
     try:
-        with multiprocessing.get_context("fork").Pool(workers, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
+        with worker_forks(), multiprocessing.get_context("fork").Pool(workers, initializer=die_with_parent,
+                                                                      initargs=(os.getpid(),)) as pool:
             ahead: deque = deque()
             for i in range(plan.n_frames):
                 ahead.append(pool.apply_async(_render, (i,)))

@@ -1,0 +1,51 @@
+"""Forked workers: a SIGTERM at any moment after the fork ends the worker, never the parent's handler in it."""
+
+import os
+import signal
+import time
+
+from opnav.workers import worker_forks
+
+
+def _fork(child) -> int:
+    """Fork, run ``child()`` in the child (its return value is the exit code; it never returns to the caller), and
+    return the raw wait status."""
+    pid = os.fork()
+    if pid == 0:
+        code = 1
+        try:
+            code = child()
+        finally:
+            os._exit(code)
+    return os.waitpid(pid, 0)[1]
+
+
+def test_a_worker_fork_has_the_default_sigterm_before_it_runs_any_code(tmp_path):
+    marker = tmp_path / "handler-ran"
+
+    def handler(signum, frame):  # the command line's clean-up handler, as a forked child would inherit it
+        marker.write_text(str(os.getpid()))
+
+    def child():
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        assert signal.SIGTERM not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5.0)
+        return 0
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        with worker_forks():
+            status = _fork(child)
+        assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGTERM, status
+        assert not marker.exists()
+        assert signal.SIGTERM not in signal.pthread_sigmask(signal.SIG_BLOCK, set())  # the parent's mask restored
+
+        def keeps_handler():
+            return 0 if signal.getsignal(signal.SIGTERM) is handler else 3
+
+        outside = _fork(keeps_handler)  # forks outside the block are left alone
+        assert os.WIFEXITED(outside) and os.WEXITSTATUS(outside) == 0, outside
+    finally:
+        signal.signal(signal.SIGTERM, previous)
