@@ -70,6 +70,16 @@ Neighbouring points share pixels of their operator windows, so their errors are 
 
 which reduces to (HᵀWH)⁻¹ for independent points; the offset sensitivities of eq. (H4) use the
 gain (HᵀWH)⁻¹ Hᵀ W of the estimator, not P_n.
+
+Persistent errors
+-----------------
+Part Σ_s of the correlated errors may be the same scene from frame to frame (albedo texture at the limb).  The
+solve has three unknowns and the offset modes are three, so that part moves n exactly as offsets c with covariance
+
+    P_c = B⁺ K Σ_y,s Kᵀ B⁺ᵀ,   K = (HᵀWH)⁻¹ Hᵀ W,   B = ∂n/∂c                                 (H6)
+
+would (:func:`persistent_offset_covariance`); S P_c Sᵀ is its share of eq. (H5), which a filter with limb-offset
+bias states carries in the states instead of the white noise.
 """
 
 from __future__ import annotations

@@ -9,7 +9,13 @@ from opnav.limb import ExtractionConfig
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.measure import pipeline
 from opnav.measure.measurement import measure_extraction
-from opnav.measure.pipeline import Photometry, albedo_offset_sigma, corrected_noise_model, measure_image, photometric_extract
+from opnav.measure.pipeline import (
+    Photometry,
+    albedo_offset_sigma,
+    corrected_noise_model,
+    measure_image,
+    photometric_extract,
+)
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.sim.render import OpticsConfig, SurfaceConfig
 
