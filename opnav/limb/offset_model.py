@@ -89,6 +89,12 @@ sky test τ_bg = k·noise needs a non-zero noise; 1e-2 is an image with SNR 100 
 scenes give the same offsets over 1e-3–3e-2, docs/results/photometric.md)."""
 TILE_OUTLIER_PX = 0.2
 """A tile's offset farther than this from the median of it and its neighbours is dropped, px."""
+MIN_TILES, POINTS_PER_TILE = 8, 3
+"""Tiles along an arc: one per this many points, at least this many (up to ``n_azimuths``).  A short arc (a small
+disk) needs them: the offset rises steeply towards the cusps and the smoothing degree is a third of the tiles.  On 72
+small disks of this project's renderer (radius 12–25 px, PSF 0.8–1.5 px, Lambert, Lommel–Seeliger, lunar-Lambert,
+phase 30–60°, noise-free) the corrected centre error's RMS fell 0.31 → 0.13 px and its 90th percentile 0.55 → 0.18 px
+against one tile per 6 points, at least 4 (docs/results/photometric.md)."""
 PSF_AZIMUTHS = 8
 """Tiles of the PSF search (:func:`estimate_psf`): the edge width varies little along the limb."""
 CLIPPED_REACH_PX = 1.5
@@ -422,7 +428,7 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     blur = float(np.median(points.blur_px))
     sigma = blur if psf_sigma_px is None else float(psf_sigma_px)
     phi_sorted = np.sort(unwrap_arc(np.arctan2(points.normal[:, 1], points.normal[:, 0])))
-    K = int(min(n_azimuths, max(4, phi_sorted.size // 6)))
+    K = int(min(n_azimuths, max(MIN_TILES, phi_sorted.size // POINTS_PER_TILE)))
     phi = np.quantile(phi_sorted, (np.arange(K) + 0.5) / K)
     R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam).radius_px
     delta = CORE_PX / R0

@@ -17,7 +17,7 @@ from opnav.limb.points import correct_limb_points
 from opnav.measure.limb_offset import predict_limb_offsets
 from opnav.photometry import ReflectanceLaw, lommel_seeliger
 from opnav.sim.limb_scenarios import LimbScenario, build
-from opnav.sim.render import SurfaceConfig
+from opnav.sim.render import OpticsConfig, SurfaceConfig
 from opnav.sim.sensor import SensorConfig, apply_sensor
 
 QUIET = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
@@ -122,6 +122,31 @@ def test_model_follows_a_soft_limb_darkened_edge(method):
     assert cor.limb_offsets is not None
     dr = lambda r: (r.measurement.apparent_radius_rad - sc.truth.apparent_radius_rad) * sc.camera.fx  # noqa: E731
     assert dr(res) < -0.3 and abs(dr(cor)) < 0.05, (dr(res), dr(cor))
+
+
+def test_small_lambert_disks_are_corrected():
+    """Lambert disks of radius 12–25 px (PSF 1.2 px): the raw limb's centre is 0.58–0.64 px off; the corrected one
+    within 0.25 px RMS and at most half the raw error on each (measured 0.10–0.16 px).  With one tile per 6 points,
+    at least 4, the short arcs' tiles were too few for the steep cusp offsets: two of the four were left as they
+    were and the RMS was 0.49 px."""
+    errors = []
+    for radius, phase, azimuth in ((12.0, 30.0, 40.0), (18.0, 60.0, 220.0), (25.0, 30.0, 220.0), (18.0, 30.0, 40.0)):
+        sc = build(LimbScenario("t_om_small", size=128, radius_px=radius, center_px=(64.3, 63.6), phase_deg=phase,
+                                sun_azimuth_deg=azimuth, surface=SurfaceConfig(reflectance="lambert"),
+                                optics=OpticsConfig(psf_sigma_px=1.2)))
+        res = extract(noise_free(sc), sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                      R_cam_from_body=sc.R_cam_from_body)
+        assert res, res.reason
+        prof = predict_offsets(res.limb_points, res.fit.ellipse, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam,
+                               radiance=ReflectanceLaw("lambert").radiance_factor, psf_sigma_px=1.2,
+                               radius_px=float(np.sqrt(np.prod(res.fit.ellipse.semi_axes_px))))
+        assert prof, prof.reason
+        cor = fit_limb("du", sc.camera, ExtractionConfig(), sc.body, sc.R_cam_from_body,
+                       correct_limb_points(res.limb_points, prof), {}, {})
+        raw_error = np.linalg.norm(res.measurement.center_px - sc.truth.center_px)
+        errors.append(np.linalg.norm(cor.measurement.center_px - sc.truth.center_px))
+        assert raw_error > 0.5 and errors[-1] < 0.5 * raw_error, (radius, raw_error, errors[-1])
+    assert np.sqrt(np.mean(np.square(errors))) < 0.25, errors
 
 
 def test_tiles_that_disagree_with_their_neighbours_are_dropped():
