@@ -203,7 +203,8 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     another brightness scale under another law), and the changes taken from the clipped model at the same
     :data:`SENSITIVITY_AZIMUTHS` (a clipped profile varies faster along the limb than the tiles' spacing).  Each
     change δ' − δ is split by least squares over the points into b₀ + b₁ cos φ + b₂ sin φ; σ₀ = |b₀|,
-    σ₁ = |(b₁, b₂)|.
+    σ₁ = |(b₁, b₂)|.  δ is the unperturbed model on the same :data:`SENSITIVITY_AZIMUTHS` tiles as δ' (not the
+    correction's own denser profile, whose other pixel phases and smoothing degree would count as a perturbation).
     """
     prof = result.limb_offsets
     pts = result.limb_points
@@ -225,10 +226,9 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
         return predict_offsets(pts, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
                                radiance=alt.radiance_factor, psf_sigma_px=sigma_px, n_azimuths=SENSITIVITY_AZIMUTHS, clip=level)
 
-    if clip is not None:
-        same = predicted(law, psf)
-        if isinstance(same, LimbOffsetProfile):
-            base = same.at(normal)
+    same = predicted(law, psf)  # the same tiles as the perturbed profiles, so their difference is the perturbation's
+    if isinstance(same, LimbOffsetProfile):
+        base = same.at(normal)
     parts = [model_floor(result, sun_dir_cam), split(predicted(law, psf * (1.0 + PSF_RELATIVE_SIGMA)))]
     if clip is not None:
         parts.append(split(predicted(law, psf, clip.level * (1.0 + CLIP_RELATIVE_SIGMA[clip.source]))))

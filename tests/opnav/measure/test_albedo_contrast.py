@@ -88,3 +88,13 @@ def test_the_stated_offset_sigma_covers_the_albedo_offsets_and_the_floor_never_l
     _, smooth = _frame(0.0)
     plain = corrected_noise_model(dataclasses.replace(smooth, limb_offsets=dataclasses.replace(smooth.limb_offsets, albedo_contrast=float("nan"))))
     assert corrected_noise_model(smooth).bias_sigma_px == pytest.approx(plain.bias_sigma_px, abs=0.005)
+
+
+def test_the_consider_terms_compare_profiles_on_the_same_tiles(monkeypatch):
+    """A zero perturbation of the PSF gives a zero PSF term: the perturbed profile is compared with the unperturbed one
+    on the same tiles, not with the correction's own denser profile (whose different pixel phases and smoothing would
+    count as a PSF error); so with the law given the σ are the model floor alone."""
+    sc, e = _frame(0.0)
+    monkeypatch.setattr(pipeline, "PSF_RELATIVE_SIGMA", 0.0)
+    sigma = pipeline.offset_uncertainty(e, sc.camera, ExtractionConfig(), sc.scenario.surface.law, None, sc.sun_dir_cam, "given")
+    assert sigma == pytest.approx(pipeline.model_floor(e, sc.sun_dir_cam), rel=1e-9, abs=1e-12)
