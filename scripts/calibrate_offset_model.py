@@ -3,6 +3,7 @@
 evaluates with.
 
     python scripts/calibrate_offset_model.py [--scenes 24] [--seeds 3] [--seed 7]
+    python scripts/calibrate_offset_model.py --floor-only --floor-laws all [--scenes 120]
     python scripts/calibrate_offset_model.py --albedo [--scenes 120] [--seed 1]
 
 1. Model floor (``opnav.measure.pipeline.MODEL_FLOOR_PX``): on noise-free, smooth frames at random
@@ -36,6 +37,7 @@ from opnav.sim.sensor import SensorConfig, apply_sensor
 
 GAINS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
 PHASE_BINS = ((0.0, 60.0), (60.0, 100.0), (100.0, 180.0))
+FINE_PHASE_BINS = ((0.0, 60.0), (60.0, 100.0), (100.0, 120.0), (120.0, 135.0), (135.0, 180.0))
 
 
 def random_scenario(rng, name: str, *, textured: bool) -> LimbScenario:
@@ -48,6 +50,20 @@ def random_scenario(rng, name: str, *, textured: bool) -> LimbScenario:
                                 texture_seed=int(rng.integers(1 << 16)))
     return LimbScenario(name, radius_px=radius, center_px=centre, phase_deg=float(rng.uniform(0.0, 120.0)),
                         sun_azimuth_deg=float(rng.uniform(0.0, 360.0)), surface=surface)
+
+
+FLOOR_LAWS = ("lunar_lambert", "lommel_seeliger", "lambert", "minnaert", "hapke")
+
+
+def floor_scenario(rng, name: str) -> LimbScenario:
+    """A smooth floor frame over every law, PSF σ 0.5–1.5 px and phases to 150° (``--floor-laws all``)."""
+    radius = float(np.exp(rng.uniform(np.log(40.0), np.log(300.0))))
+    margin = radius + 20.0
+    centre = (float(rng.uniform(margin, 1024 - margin)), float(rng.uniform(margin, 1024 - margin)))
+    return LimbScenario(name, radius_px=radius, center_px=centre, phase_deg=float(rng.uniform(0.0, 150.0)),
+                        sun_azimuth_deg=float(rng.uniform(0.0, 360.0)),
+                        surface=SurfaceConfig(reflectance=str(rng.choice(FLOOR_LAWS))),
+                        optics=OpticsConfig(psf_sigma_px=float(rng.uniform(0.5, 1.5))))
 
 
 def offset_modes(points, conic) -> tuple[float, float]:
@@ -119,6 +135,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--floor-only", action="store_true", help="only the model floor (step 1)")
+    ap.add_argument("--floor-laws", choices=("lunar_lambert", "all"), default="lunar_lambert",
+                    help="the floor frames' laws: lunar-Lambert at PSF 0.8 px and phase ≤ 120° (the original), or every "
+                         "law, PSF 0.5–1.5 px, phase ≤ 150°")
     ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
     args = ap.parse_args(argv)
     if args.albedo:
@@ -128,9 +147,10 @@ def main(argv=None) -> int:
     config = ExtractionConfig()
     quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
                          quantum_efficiency=1.0)
-    b0, b1, phases = [], [], []
+    b0, b1, phases, laws = [], [], [], []
     for k in range(args.scenes):
-        sc = build(random_scenario(rng, f"floor_{k}", textured=False))
+        name = f"floor_{k}"
+        sc = build(floor_scenario(rng, name) if args.floor_laws == "all" else random_scenario(rng, name, textured=False))
         img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), quiet, np.random.default_rng(0))
         fe = photometric_extract(img, sc.camera, config, body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                  sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
@@ -140,14 +160,25 @@ def main(argv=None) -> int:
         b0.append(m0)
         b1.append(m1)
         phases.append(sc.scenario.phase_deg)
+        laws.append(sc.scenario.surface.reflectance)
     b0, b1, phases = np.array(b0), np.array(b1), np.array(phases)
     print(f"model floor over {len(b0)} noise-free smooth frames: σ0 = RMS b0 = {np.sqrt(np.mean(np.square(b0))):.4f} px, "
           f"σ1 = RMS |b1, b2| = {np.sqrt(np.mean(np.square(b1))):.4f} px (mean b0 {np.mean(b0):+.4f})")
     print("\n| phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|")
-    for lo, hi in PHASE_BINS:
+    bins = FINE_PHASE_BINS if args.floor_laws == "all" else PHASE_BINS
+    for lo, hi in bins:
         m = (phases >= lo) & (phases < hi)
         if m.any():
             print(f"| {lo:g}–{hi:g} | {int(m.sum())} | {np.sqrt(np.mean(b0[m] ** 2)):.4f} | {np.sqrt(np.mean(b1[m] ** 2)):.4f} |")
+    laws = np.array(laws)
+    if len(set(laws)) > 1:
+        print("\n| law | phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|---|")
+        for law in sorted(set(laws)):
+            for lo, hi in bins:
+                m = (laws == law) & (phases >= lo) & (phases < hi)
+                if m.any():
+                    print(f"| {law} | {lo:g}–{hi:g} | {int(m.sum())} | {np.sqrt(np.mean(b0[m] ** 2)):.4f} | "
+                          f"{np.sqrt(np.mean(b1[m] ** 2)):.4f} |")
     if args.floor_only:
         return 0
     nees = {g: [] for g in GAINS}
