@@ -48,11 +48,13 @@ DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
 """Law assumed when none is given and the image does not constrain one (McEwen's lunar-Lambert)."""
 DEFAULT_LAW_SPREAD = (ReflectanceLaw("lambert"), ReflectanceLaw("lommel_seeliger"))
 """With the default law, the offsets are uncertain by the spread between these two extremes."""
-MODEL_FLOOR_PX = ((60.0, 0.009, 0.012), (100.0, 0.007, 0.008), (180.0, 0.026, 0.071))
+MODEL_FLOOR_PX = ((60.0, 0.009, 0.012), (100.0, 0.007, 0.008), (120.0, 0.031, 0.032), (135.0, 0.101, 0.101),
+                  (180.0, 0.338, 0.377))
 """(phase up to, deg; σ₀, σ₁ px): what the offset model leaves of the mean and first-harmonic limb offsets on
-noise-free frames with the law and PSF known, by phase angle — near the cusps of crescents it misses most
-(``scripts/calibrate_offset_model.py --scenes 36`` on this project's renderer, never on the independent
-renderer the benchmark evaluates with)."""
+noise-free frames with the law and PSF known, by phase angle — near the cusps of crescents it misses most.  To 100°:
+lunar-Lambert frames at PSF 0.8 px (``scripts/calibrate_offset_model.py --scenes 36``); beyond, where that run had 5
+frames (all below 120°), the 200 frames past 100° of ``--floor-only --floor-laws all --scenes 600`` (every law, PSF
+0.5–1.5 px, phase to 150°).  This project's renderer only, never the independent one the benchmark evaluates with."""
 SCATTER_GAIN = 2.8
 """Factor on the measured limb scatter (:func:`corrected_noise_model`), calibrated so that the centre
 NEES of textured frames of this project's renderer is χ²(2) (``scripts/calibrate_offset_model.py``)."""
