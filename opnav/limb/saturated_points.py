@@ -11,13 +11,12 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from opnav.bodies import Body
 from opnav.camera import Camera
-from opnav.image.saturation import saturation_of
+from opnav.image.saturation import near_saturation, saturation_of
 from opnav.limb.ellipse_fit import MIN_FIT_POINTS
 from opnav.limb.fit import fit_limb
 from opnav.limb.points import LimbPoints
@@ -50,10 +49,9 @@ def touches_saturation(image: NDArray, uv_px: NDArray, threshold_dn: float, half
     ij = np.rint(uv_px).astype(np.intp)
     u0, v0 = max(int(ij[:, 0].min()) - half_px, 0), max(int(ij[:, 1].min()) - half_px, 0)
     u1, v1 = min(int(ij[:, 0].max()) + half_px + 1, w), min(int(ij[:, 1].max()) + half_px + 1, h)
-    hot = (image[v0:v1, u0:u1] >= threshold_dn).astype(np.uint8)
-    near = cv2.dilate(hot, np.ones((2 * half_px + 1, 2 * half_px + 1), np.uint8))
+    near = near_saturation(image[v0:v1, u0:u1], threshold_dn, grow_px=half_px)
     cu, cv = np.clip(ij[:, 0], u0, u1 - 1) - u0, np.clip(ij[:, 1], v0, v1 - 1) - v0
-    return near[cv, cu].astype(bool)
+    return near[cv, cu]
 
 
 def _subset(points: LimbPoints, keep: NDArray[np.bool_]) -> LimbPoints:
