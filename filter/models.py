@@ -300,11 +300,9 @@ def offset_covariance(meas: Measurement) -> F64:
 
 
 def consider_term(G: ArrayLike, P: ArrayLike) -> F64:
-    """G P Gᵀ: the covariance the limb offsets b ~ N(0, P) add through the sensitivity G; P (3, 3), or the one-sigmas
-    σ (3,) for P = diag σ²."""
+    """G P Gᵀ: the covariance the limb offsets b ~ N(0, P) (P (3, 3)) add through the sensitivity G."""
     G = np.asarray(G, dtype=np.float64)
-    P = np.asarray(P, dtype=np.float64)
-    return G @ (np.diag(P**2) if P.ndim == 1 else P) @ G.T
+    return G @ np.asarray(P, dtype=np.float64) @ G.T
 
 
 def psd_difference(C: ArrayLike, consider: ArrayLike) -> F64:
