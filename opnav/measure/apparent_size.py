@@ -115,10 +115,10 @@ def fit_circular_cone(
     if not cone:
         return cone
     m_cov = cone.n_cov
-    share, rest = persistent_offset_covariance(cone, s, ds, cov, noise)
+    S = None if noise.normal is None else bias_sensitivity(cone, s, ds, cov, noise.normal, noise.offset_basis)
+    share, rest = persistent_offset_covariance(cone, s, ds, cov, noise, S)
     offset_var = offset_var + rest
-    if np.any(offset_var > 0):
-        S = bias_sensitivity(cone, s, ds, cov, noise.normal, noise.offset_basis)
+    if np.any(offset_var > 0):  # (offset σs need the normals: PointNoise checks)
         m_cov = m_cov + (S * offset_var) @ S.T  # eq. (H4) of opnav.measure.horizon
     e, e_cov, theta, sigma_theta = los_and_radius_from_m(cone.n, m_cov)
     return ApparentSize(e, e_cov, theta, sigma_theta, cone, share + np.diag(rest))

@@ -450,16 +450,23 @@ def bias_sensitivity(cone: ConeFit, sw: F64, dsw: F64, cov: F64, normal: ArrayLi
     c = (b₀, b₁, b₂)) of the points along their unit outward ``normal`` (N, 2), first order:
     δyᵢ = jᵢ·nᵢ δᵢ, δn = −(HᵀWH)⁻¹ Hᵀ W δy (eq. H4)."""
     modes = offset_modes(normal, sw.shape[0], basis)
+    jn, w = _normal_weights(cone, dsw, cov, normal)
+    dy = jn[:, None] * modes[cone.inliers]  # (N_inl, 3)
+    return -cone.wls_cov @ (sw[cone.inliers].T @ (w[:, None] * dy))
+
+
+def _normal_weights(cone: ConeFit, dsw: F64, cov: F64, normal: ArrayLike) -> tuple[F64, F64]:
+    """On the inliers: jᵢ·nᵢ, the change of the residual yᵢ per px along the unit outward normal (jᵢ = ∂yᵢ/∂(u, v)),
+    and the solve's weights wᵢ = 1/(jᵢᵀ Σᵢ jᵢ)."""
     nrm = np.asarray(normal, dtype=np.float64)
     nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
     inl = cone.inliers
-    j = np.einsum("c,ncd->nd", cone.n, dsw[inl])  # ∂yᵢ/∂(u, v)
-    dy = np.einsum("nd,nd->n", j, nrm[inl])[:, None] * modes[inl]  # (N_inl, 3)
-    w = 1.0 / np.einsum("nd,nde,ne->n", j, cov[inl], j)
-    return -cone.wls_cov @ (sw[inl].T @ (w[:, None] * dy))
+    j = np.einsum("c,ncd->nd", cone.n, dsw[inl])
+    return np.einsum("nd,nd->n", j, nrm[inl]), 1.0 / np.einsum("nd,nde,ne->n", j, cov[inl], j)
 
 
-def persistent_offset_covariance(cone: ConeFit, sw: F64, dsw: F64, cov: F64, noise: PointNoise) -> tuple[F64, F64]:
+def persistent_offset_covariance(cone: ConeFit, sw: F64, dsw: F64, cov: F64, noise: PointNoise,
+                                 B: F64 | None) -> tuple[F64, F64]:
     """The persistent offsets of a solve: the share P_c (3, 3), px², that the persistent part of the points' errors
     (``noise.persistent_cov`` Σ_s) is in the offset coefficients c as the solve sees them, and the variances (3,) px²
     by which ``noise.persistent_sigma_px`` σ_p exceeds that share (added to the consider term) (eq. H6):
@@ -467,7 +474,7 @@ def persistent_offset_covariance(cone: ConeFit, sw: F64, dsw: F64, cov: F64, noi
         P_n,s = K Σ_y,s Kᵀ,   K = (HᵀWH)⁻¹ Hᵀ W,   (Σ_y,s)ᵢⱼ = (jᵢ·nᵢ)(jⱼ·nⱼ) (Σ_s)ᵢⱼ,   P_c = B⁺ P_n,s B⁺ᵀ,
         rest = max(σ_p² − diag P_c, 0)
 
-    with B = ∂n/∂c (:func:`bias_sensitivity`).  The solve has three unknowns and the modes are three, so where B is
+    with B = ∂n/∂c (:func:`bias_sensitivity`, given by the caller; None without normals).  The solve has three unknowns and the modes are three, so where B is
     regular every error pattern moves n as some offset c does, and S P_c Sᵀ is exactly the share of eq. (H5)'s
     covariance that Σ_s causes: a filter that carries these offsets as bias states takes S (P_c + diag rest) Sᵀ
     (not a diagonal estimate of it) out of the frame's covariance, which leaves the white part positive
@@ -481,14 +488,10 @@ def persistent_offset_covariance(cone: ConeFit, sw: F64, dsw: F64, cov: F64, noi
         if noise.persistent_cov.shape != (n_pts, n_pts):
             raise ValueError(f"persistent_cov must have shape ({n_pts}, {n_pts}), got {noise.persistent_cov.shape}")
         inl = cone.inliers
-        nrm = np.asarray(noise.normal, dtype=np.float64)
-        nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
-        j = np.einsum("c,ncd->nd", cone.n, dsw[inl])
-        jn = np.einsum("nd,nd->n", j, nrm[inl])
-        w = 1.0 / np.einsum("nd,nde,ne->n", j, cov[inl], j)
+        jn, w = _normal_weights(cone, dsw, cov, noise.normal)
         A = sw[inl] * (w * jn)[:, None]  # Hᵀ W diag(j·n), transposed
         Pn = cone.wls_cov @ (A.T @ (sparse.csr_matrix(noise.persistent_cov)[inl][:, inl] @ A)) @ cone.wls_cov
-        Binv = np.linalg.pinv(bias_sensitivity(cone, sw, dsw, cov, noise.normal, noise.offset_basis))
+        Binv = np.linalg.pinv(B)
         share = Binv @ Pn @ Binv.T
         share = 0.5 * (share + share.T)
     if noise.persistent_sigma_px is not None:
@@ -561,10 +564,11 @@ def solve_horizon(
     r = Tinv @ r_w
     J = Tinv @ (np.eye(3) - np.outer(n, n) / k) / np.sqrt(k)  # eq. (H3)
     P = J @ cone.n_cov @ J.T
-    S = np.full((3, 3), np.nan)
+    S, B = np.full((3, 3), np.nan), None
     if noise.normal is not None:
-        S = J @ bias_sensitivity(cone, sw, dsw, cov, noise.normal, noise.offset_basis)
-    share, rest = persistent_offset_covariance(cone, sw, dsw, cov, noise)
+        B = bias_sensitivity(cone, sw, dsw, cov, noise.normal, noise.offset_basis)
+        S = J @ B
+    share, rest = persistent_offset_covariance(cone, sw, dsw, cov, noise, B)
     offset_var = offset_var + rest
     if np.any(offset_var > 0):
         P = P + (S * offset_var) @ S.T  # eq. (H4)
