@@ -555,6 +555,13 @@ def _refined(mosaic: F64, centre: F64, R: F64, config: ExtractionConfig, blur_px
     return uv[valid], tile[valid]
 
 
+def step_fit_radius(result: ExtractionResult, config: ExtractionConfig) -> float | None:
+    """The curvature radius ``du``'s step fit assumed on ``result``'s image (the segmented blob's equivalent radius,
+    ``opnav.limb.du.pipeline``), px; None for the other methods (the fitted ellipse's is used then)."""
+    seg = result.segmentation
+    return float(np.sqrt(seg.blob_area_px / np.pi)) if seg is not None and config.method == "du" else None
+
+
 def correct(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
             sun_dir_cam, body: Body | None, R_cam_from_body=None, psf_sigma_px: float | None = None,
             n_azimuths: int = 24, clip: float | None = None) -> ExtractionResult:
@@ -570,8 +577,7 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     if clip is not None and psf_sigma_px is None:
         raise ValueError("a clipped limb's PSF is not its edge width: give psf_sigma_px (estimate_clipped_psf) with clip")
     t0 = time.perf_counter()
-    seg = result.segmentation
-    radius = float(np.sqrt(seg.blob_area_px / np.pi)) if seg is not None and config.method == "du" else None
+    radius = step_fit_radius(result, config)
     if psf_sigma_px is None:
         psf_sigma_px = estimate_psf(image, result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
                                     radiance=law.radiance_factor)
@@ -585,4 +591,4 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     return replace(out, limb_offsets=replace(profile, law=law)) if out else replace(result, timings_ms=timings)
 
 
-__all__ = ["MODEL_METHODS", "LimbGeometry", "blurred_profiles", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_geometry", "predict_offsets"]
+__all__ = ["MODEL_METHODS", "LimbGeometry", "blurred_profiles", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_geometry", "predict_offsets", "step_fit_radius"]

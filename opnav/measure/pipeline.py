@@ -33,6 +33,7 @@ from opnav.limb.offset_model import (
     estimate_clipped_psf,
     estimate_psf,
     predict_offsets,
+    step_fit_radius,
 )
 from opnav.limb.points import LimbOffsetProfile, unwrap_arc
 from opnav.limb.result import ExtractionResult
@@ -397,13 +398,7 @@ def _clipped_psf(image, camera, config, raw, sun, law, clip: Clip) -> float:
     _, background = _lit_box(image, raw)
     return estimate_clipped_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
                                 clip=clip.level, background_dn=background, level_dn=raw.saturation.level_dn,
-                                radius_px=_fit_radius(raw, config))
-
-
-def _fit_radius(raw: ExtractionResult, config: ExtractionConfig) -> float | None:
-    """The curvature radius ``du``'s step fit assumed (the blob's equivalent radius), as ``offset_model.correct``."""
-    seg = raw.segmentation
-    return float(np.sqrt(seg.blob_area_px / np.pi)) if seg is not None and config.method == "du" else None
+                                radius_px=step_fit_radius(raw, config))
 
 
 def _no_correction(config, raw, body, sun, photometry) -> str:
@@ -516,7 +511,7 @@ def _clip_level(image, camera, config, raw, body, R, sun, photometry, law, estim
         if isinstance(scale, Failure) and known_psf:  # a lit disk saturated throughout: the clip from the edge's shape
             return Clip(estimate_clip(image, pts, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
                                       psf_sigma_px=known_psf, background_dn=background, level_dn=sat.level_dn,
-                                      radius_px=_fit_radius(raw, config)), "edge profile")
+                                      radius_px=step_fit_radius(raw, config)), "edge profile")
         if isinstance(scale, Failure):
             return Failure(FailureCode.TOO_FEW_POINTS, f"none: the limb is clipped ({sat.n_points} of {len(pts.uv_px)} points see "
                                                        f"pixels saturated at {sat.level_dn:g} DN, {sat.source}) and the lit disk "
