@@ -15,20 +15,20 @@ Each call of :meth:`NavFilter.process` is one step:
    P⁺ = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (filterpy's update implements exactly this form).
 
 Limb-offset bias states (``NavConfig.limb_bias_states``).  The horizon solve's systematic limb
-offsets b = (b₀, b₁, b₂) px (covariance ``Measurement.offset_cov_px2``: eq. H4 of :mod:`opnav.measure.horizon`
+offsets b = (b₀, b₁, b₂) px (covariance P_c = ``Measurement.offset_cov_px2``: eq. H4 of :mod:`opnav.measure.horizon`
 and the persistent pattern's share, eq. H6) are the same scene effect from frame to frame, so treating their
-share S P_c Sᵀ of the covariance as white noise averages a bias down by √N.  With the option on the state is
-x = [r, v, b] (9,); b is first-order Gauss–Markov, ḃ = −b/τ + white, Φ_bb = e^{−Δt/τ} I,
-Q_bb = Σ_b (1 − e^{−2Δt/τ}) (τ = inf: a random constant), Σ_b = P_c of the first measurement, prior
-b ~ N(0, Σ_b) correlated with the initial position as in :mod:`filter.init`; a later measurement whose P_c exceeds
-Σ_b in some direction raises Σ_b and the Gauss–Markov part's covariance by the positive part of the difference
-(its share is taken out of its R, so the state must carry it).  With
-``limb_bias_constant_fraction`` f > 0 the offset is the sum
-b = c + g of a random constant c ~ N(0, f Σ_b) (the part of the scene's offset that persists over
-the whole pass) and the Gauss–Markov g with variance (1 − f) Σ_b: x = [r, v, c, g] (12,), Φ_cc = I,
-Q_cc = 0, and b enters the measurement as c + g.  The measurement is z = h(r) + J S b + w with J = ∂z/∂p
-(:func:`filter.models.model_from_position_jacobian`, I for the position model) and the white R of
-:func:`filter.models.with_bias_states`.  With the option off the filter is the 6-state one above.
+share S P_c Sᵀ of the covariance as white noise averages a bias down by √N.  The offsets' size changes along a pass
+(a 20 px disk's offset σ is several times a 400 px disk's), so the states are the offsets in units of each frame's
+own P_c: b_k = L_k g_k, L_k = P_c,k^½ (:func:`filter.models.covariance_square_root`), g ~ N(0, I) first-order
+Gauss–Markov, ġ = −g/τ + white, Φ_gg = e^{−Δt/τ} I, Q_gg = (1 − e^{−2Δt/τ}) I (τ = inf: a random constant).  Each
+frame's b then has exactly its own P_c and the correlation of successive frames' offsets is the states'; a bias
+state in pixels with one Σ_b for the pass would either under-state the early frames or keep the late ones' position
+σ at the early frames' offset σ.  x = [r, v, g] (9,); the prior is g ~ N(0, I), correlated with the initial position
+as in :mod:`filter.init`.  With ``limb_bias_constant_fraction`` f > 0 the offset is b_k = L_k (√f c + √(1 − f) g_k),
+c ~ N(0, I) a random constant (the part of the scene's offset that persists over the whole pass): x = [r, v, c, g]
+(12,), Φ_cc = I, Q_cc = 0.  The measurement is z = h(r) + J S b + w with J = ∂z/∂p
+(:func:`filter.models.model_from_position_jacobian`, I for the position model), so ∂z/∂(c, g) = J S L_k (√f, √(1 − f)),
+and the white R of :func:`filter.models.with_bias_states`.  With the option off the filter is the 6-state one above.
 
 A frame without a (usable) measurement is a predict-only step.  Every step returns an immutable
 :class:`FilterStep` with prior and posterior, innovation, S, NIS and the gate decision; the filter
@@ -76,19 +76,15 @@ from filter.models import (
     ViewGeometry,
     attitude_sigmas,
     measurement_jacobian,
+    covariance_square_root,
     offset_covariance,
     predict_measurement,
-    psd_difference,
     to_model_measurement,
     with_bias_states,
 )
 from filter.process_noise import snc_process_noise
 
 F64 = NDArray[np.float64]
-
-BIAS_GROWTH_TOLERANCE = 1e-9
-"""Σ_b grows only when the positive part of a measurement's offset covariance over it exceeds this fraction of its
-trace (round-off in equal covariances is not growth)."""
 
 
 @dataclass(frozen=True)
@@ -121,10 +117,10 @@ class NavConfig:
         position fix and the next usable one (two-frame, or fix + a-priori velocity in
         ``MEASUREMENT_PRIOR_VELOCITY`` mode).  0 disables the reset.
     limb_bias_states : bool
-        Estimate the limb-offset biases b (3 px) as states (module notes); off: 6 states, the
-        consider term stays in R.
+        Estimate the limb-offset biases as states (3 per part, in units of each frame's offset covariance: module
+        notes); off: 6 states, the consider term stays in R.
     limb_bias_tau_s : float
-        Gauss–Markov correlation time of b, s (> 0; inf: random constant).
+        Gauss–Markov correlation time of g, s (> 0; inf: random constant).
     limb_bias_constant_fraction : float
         f in [0, 1): the fraction of each offset variance that is a random constant over the pass
         (module notes; 0: b is Gauss–Markov alone, 9 states).
@@ -163,7 +159,7 @@ class NavConfig:
 
     @property
     def bias_blocks(self) -> int:
-        """Number of 3-vectors of bias states: 0 (off), 1 (b Gauss–Markov) or 2 (c constant, g Gauss–Markov)."""
+        """Number of 3-vectors of bias states: 0 (off), 1 (g Gauss–Markov) or 2 (c constant, g Gauss–Markov)."""
         return 0 if not self.limb_bias_states else 1 + (self.limb_bias_constant_fraction > 0)
 
 
@@ -180,15 +176,6 @@ def _biased_h_and_H(x: F64, mm: ModelMeasurement, geom: ViewGeometry, JS: F64) -
             np.hstack([measurement_jacobian(x[:6], mm, geom), JS]))
 
 
-def bias_prior_covariance(Sb: F64, constant_fraction: float, blocks: int) -> F64:
-    """Prior covariance (3k, 3k) of the bias states from Σ_b (3, 3): Σ_b (k = 1) or blockdiag(f Σ_b, (1 − f) Σ_b) for
-    [c, g] (k = 2)."""
-    Sb = np.asarray(Sb, dtype=np.float64)
-    if blocks == 1:
-        return Sb
-    return np.block([[constant_fraction * Sb, np.zeros((3, 3))], [np.zeros((3, 3)), (1.0 - constant_fraction) * Sb]])
-
-
 def _nan(*shape: int) -> F64:
     return np.full(shape, np.nan)
 
@@ -201,8 +188,8 @@ class FilterStep:
     ``"updated"``, ``"predicted"`` (no usable measurement) or ``"rejected"`` (gated; code
     ``"gated_nis_reset"`` when it triggered a re-initialisation); ``code`` is a short
     machine-readable reason (``""`` when updated), ``reason`` the human-readable one.
-    States are (r m, v m/s), inertial, body-relative, followed by the limb-offset biases b (px) when
-    ``NavConfig.limb_bias_states`` is on (n = 9, or 12 with a constant part, else n = 6); arrays are NaN where a quantity does not
+    States are (r m, v m/s), inertial, body-relative, followed by the unit limb-offset bias states (g, or c and g;
+    dimensionless, module notes) when ``NavConfig.limb_bias_states`` is on (n = 9, or 12 with a constant part, else n = 6); arrays are NaN where a quantity does not
     exist for the step (e.g. the innovation of a predict-only step).
     """
 
@@ -281,7 +268,6 @@ class NavFilter:
         self._k = config.bias_blocks
         self._n = 6 + 3 * self._k
         self._ekf = ExtendedKalmanFilter(dim_x=self._n, dim_z=3)  # all three models are 3-vectors
-        self._bias_cov: F64 | None = None  # Σ_b (3, 3), from the first measurement on (bias states only)
         self._t_ns: int | None = None
         self._pending_fix: PositionFix | None = None
         self._n_rejected_in_row = 0
@@ -307,34 +293,16 @@ class NavFilter:
         return self._t_ns is not None
 
     def _set_state(self, t_ns: int, x: F64, P: F64) -> None:
-        """Set the state; a 6-state ``x``, ``P`` gets b̂ = 0 with variance 0 until the first
-        measurement gives Σ_b (:meth:`_start_bias`) when bias states are on."""
+        """Set the state; a 6-state ``x``, ``P`` gets zero bias states with their prior N(0, I) when bias states are on."""
         x = np.asarray(x, dtype=np.float64).ravel()
         P = np.asarray(P, dtype=np.float64)
         if x.shape[0] < self._n:
-            x = np.concatenate([x, np.zeros(self._n - x.shape[0])])
-            P = np.pad(P, (0, self._n - P.shape[0]))
+            k = self._n - x.shape[0]
+            x = np.concatenate([x, np.zeros(k)])
+            P = np.block([[P, np.zeros((P.shape[0], k))], [np.zeros((k, P.shape[0])), np.eye(k)]])
         self._t_ns = int(t_ns)
         self._ekf.x = x.reshape(self._n, 1).copy()
         self._ekf.P = P.copy()
-
-    def _start_bias(self, meas: Measurement) -> None:
-        """Σ_b from the first usable measurement; the bias block of a PRIOR state becomes N(0, Σ_b)."""
-        self._bias_cov = offset_covariance(meas)
-        if not np.any(self._ekf.P[6:, 6:]):
-            self._ekf.P[6:, 6:] = bias_prior_covariance(self._bias_cov, self.config.limb_bias_constant_fraction, self._k)
-
-    def _follow_bias_cov(self, meas: Measurement) -> bool:
-        """Σ_b raised by the positive part of a later measurement's offset covariance minus Σ_b (so that Σ_b ⪰ both),
-        and the Gauss–Markov part's covariance with it: that frame's offset share leaves its R
-        (:func:`filter.models.with_bias_states`), so the bias state must carry at least as much.  True when Σ_b grew."""
-        grow = psd_difference(offset_covariance(meas), self._bias_cov)
-        if not np.trace(grow) > BIAS_GROWTH_TOLERANCE * np.trace(self._bias_cov):
-            return False
-        g = slice(3 + 3 * self._k, 6 + 3 * self._k)  # the Gauss–Markov states, the last three
-        self._ekf.P[g, g] += grow
-        self._bias_cov = self._bias_cov + grow
-        return True
 
     def process_frame(self, frame: Frame, measurement: Measurement | None) -> FilterStep:
         """:meth:`process` with the time, measured attitude, body orientation and camera of a Frame."""
@@ -433,7 +401,6 @@ class NavFilter:
             else:
                 prior = state_from_two_fixes(first, fix, self.dynamics)
                 x, P = prior.x, prior.P
-        self._bias_cov = first.offset_cov_px2.copy()
         self._set_state(t_ns, x, P)
         return self._record(t_ns, "initialised", "", f"initialised ({cfg.init.mode.value})",
                             x_post=np.array(x), P_post=np.array(P))
@@ -447,12 +414,9 @@ class NavFilter:
         x_new = prop.x
         if self._k:
             decay = float(np.exp(-dt / self.config.limb_bias_tau_s))
-            Sb = self._bias_cov if self._bias_cov is not None else np.zeros((3, 3))
-            f = self.config.limb_bias_constant_fraction
             k = 3 * self._k
             phi_b = np.diag(np.r_[np.ones(k - 3), np.full(3, decay)])  # c constant, g (last) Gauss–Markov
-            q_b = np.zeros((k, k))
-            q_b[-3:, -3:] = Sb * (1.0 - f) * (1.0 - decay**2)
+            q_b = np.diag(np.r_[np.zeros(k - 3), np.full(3, 1.0 - decay**2)])
             stm = np.block([[stm, np.zeros((6, k))], [np.zeros((k, 6)), phi_b]])
             Q = np.block([[Q, np.zeros((6, k))], [np.zeros((k, 6)), q_b]])
             x_new = np.concatenate([prop.x, phi_b @ x[6:]])
@@ -478,15 +442,10 @@ class NavFilter:
             return self._record(t_ns, "predicted", mm.code, mm.reason, **common)
         try:
             if self._k:
-                if self._bias_cov is None:
-                    self._start_bias(meas)
-                    P_prior = ekf.P.copy()
-                    common.update(P_prior=P_prior, P_post=P_prior)
-                elif self._follow_bias_cov(meas):
-                    P_prior = ekf.P.copy()
-                    common.update(P_prior=P_prior, P_post=P_prior)
                 mm, JS = with_bias_states(mm, meas, geom)
-                JS = np.hstack([JS] * self._k)  # b = c + g
+                JSL = JS @ covariance_square_root(offset_covariance(meas))
+                f = self.config.limb_bias_constant_fraction
+                JS = JSL if self._k == 1 else np.hstack([np.sqrt(f) * JSL, np.sqrt(1.0 - f) * JSL])  # b = L (√f c + √(1 − f) g)
             else:
                 JS = np.zeros((3, 0))
             z_pred, H = _biased_h_and_H(x_prior, mm, geom, JS)

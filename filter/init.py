@@ -22,13 +22,15 @@ Velocity, documented initial covariance:
 - ``PRIOR``: a full :class:`Prior` (e.g. from the dataset's header or a ground solution).
 
 Limb-offset bias states (``NavConfig.limb_bias_states``).  A horizon fix is p = p_true + S b + w
-(``Measurement.position_bias_sensitivity_m_per_px`` S, offsets b ~ N(0, Σ_b = ``Measurement.offset_cov_px2``), white w with
-the covariance of :func:`filter.models.white_position_covariance`), so its inertial error is
-e_r = G b + u with G = R_ic S and u ~ N(0, P_w).  The state [r, v, b] starts at b̂ = 0 with the
-covariance of the linear map of the independent inputs: with one fix, P = M diag(P_w, Σ_b) Mᵀ
-(+ the a-priori velocity variance); with two fixes, b₁ = ρ b₂ + n (first-order Gauss–Markov,
-ρ = exp(−Δt/τ), n ~ N(0, (1 − ρ²) Σ_b)) and e_v = (e_r₂ − e_r₁)/Δt, P = M diag(P_w₁, P_w₂, Σ_b,
-(1 − ρ²) Σ_b) Mᵀ (+ the jerk variance).  With G = 0 this is the 6-state covariance above, bordered.
+(``Measurement.position_bias_sensitivity_m_per_px`` S, offsets b ~ N(0, P_c = ``Measurement.offset_cov_px2``), white w with
+the covariance of :func:`filter.models.white_position_covariance`).  The states are the offsets in units of the
+frame's own P_c: b = L (√f c + √(1 − f) g), L = P_c^½ (:func:`filter.models.covariance_square_root`), c, g ~ N(0, I)
+(:mod:`filter.ekf`), so the fix's inertial error is e_r = G L (√f c + √(1 − f) g) + u with G = R_ic S and
+u ~ N(0, P_w).  The state starts at zero bias with the covariance of the linear map of the independent inputs: with
+one fix, P = M diag(P_w, I, I) Mᵀ (+ the a-priori velocity variance); with two fixes, g₁ = ρ g₂ + n (first-order
+Gauss–Markov, ρ = exp(−Δt/τ), n ~ N(0, (1 − ρ²) I)), each fix with its own L, and e_v = (e_r₂ − e_r₁)/Δt,
+P = M diag(P_w₁, P_w₂, I, I, (1 − ρ²) I) Mᵀ (+ the jerk variance).  f = 0 drops c; with G = 0 this is the 6-state
+covariance above, bordered.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from filter.models import (
     attitude_covariance,
     bias_sensitivity,
     consider_term,
+    covariance_square_root,
     offset_covariance,
     psd_difference,
     white_position_covariance,
@@ -217,13 +220,19 @@ def _linear_map(M: F64, blocks: list[F64]) -> F64:
     return 0.5 * (P + P.T)
 
 
+def unit_bias_jacobians(fix: PositionFix, constant_fraction: float) -> tuple[F64, F64]:
+    """∂e_r/∂c and ∂e_r/∂g (3, 3) of a fix for the unit bias states (module notes): √f G L and √(1 − f) G L."""
+    GL = fix.G @ covariance_square_root(fix.offset_cov_px2)
+    return np.sqrt(constant_fraction) * GL, np.sqrt(1.0 - constant_fraction) * GL
+
+
 def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsConfig,
                                 tau_s: float, constant_fraction: float = 0.0) -> tuple[F64, F64]:
-    """State [r, v, b] (9,) and covariance (9, 9) at ``second.t_ns`` with limb-offset bias states, or
-    [r, v, c, g] (12,) with a constant part (``constant_fraction`` f > 0, b = c + g).
+    """State [r, v, g] (9,) and covariance (9, 9) at ``second.t_ns`` with the unit limb-offset bias states, or
+    [r, v, c, g] (12,) with a constant part (``constant_fraction`` f > 0).
 
-    Σ_b = ``first.offset_cov_px2``; the Gauss–Markov parts at the two fixes are correlated by
-    ρ = exp(−Δt/τ): g₁ = ρ g₂ + n, n ~ N(0, (1 − ρ²)(1 − f) Σ_b), c ~ N(0, f Σ_b) (module notes).
+    Each fix's offsets are b = L (√f c + √(1 − f) g) with its own L; the Gauss–Markov parts at the two fixes are
+    correlated by ρ = exp(−Δt/τ): g₁ = ρ g₂ + n, n ~ N(0, (1 − ρ²) I) (module notes).
 
     Raises
     ------
@@ -233,19 +242,18 @@ def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: Dy
     dt = _fix_interval_s(first, second, "biased_state_from_two_fixes")
     v, jerk = _two_fix_velocity(first, second, dyn, dt)
     rho = float(np.exp(-dt / tau_s))
-    Sb = first.offset_cov_px2
-    f = constant_fraction
     I, Z = np.eye(3), np.zeros((3, 3))
-    G1, G2 = first.G, second.G
-    # inputs u₁, u₂, c, g₂, n; b₂ = c + g₂, b₁ = c + ρ g₂ + n
+    C1, G1 = unit_bias_jacobians(first, constant_fraction)
+    C2, G2 = unit_bias_jacobians(second, constant_fraction)
+    # inputs u₁, u₂, c, g₂, n; e_r₂ = C₂ c + G₂ g₂ + u₂, e_r₁ = C₁ c + G₁ (ρ g₂ + n) + u₁
     M = np.block([
-        [Z, I, G2, G2, Z],
-        [-I / dt, I / dt, (G2 - G1) / dt, (G2 - rho * G1) / dt, -G1 / dt],
+        [Z, I, C2, G2, Z],
+        [-I / dt, I / dt, (C2 - C1) / dt, (G2 - rho * G1) / dt, -G1 / dt],
         [Z, Z, I, Z, Z],
         [Z, Z, Z, I, Z],
     ])
-    blocks = [first.P_white, second.P_white, f * Sb, (1.0 - f) * Sb, (1.0 - rho**2) * (1.0 - f) * Sb]
-    if f == 0:  # b = g: drop the constant's row and column
+    blocks = [first.P_white, second.P_white, I, I, (1.0 - rho**2) * I]
+    if constant_fraction == 0:  # no constant part: drop c's row and column
         M = np.delete(np.delete(M, np.s_[6:9], axis=1), np.s_[6:9], axis=0)
         blocks = [blocks[i] for i in (0, 1, 3, 4)]
     P = _linear_map(M, blocks)
@@ -254,17 +262,16 @@ def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: Dy
 
 
 def biased_state_from_fix_and_velocity(fix: PositionFix, cfg: InitConfig, constant_fraction: float = 0.0) -> tuple[F64, F64]:
-    """State [r, v, b] (9,) and covariance at ``fix.t_ns``: e_r = G b + u, a-priori velocity; with a
-    constant part (f > 0) [r, v, c, g] (12,), b = c + g."""
-    Sb = fix.offset_cov_px2
-    f = constant_fraction
+    """State [r, v, g] (9,) and covariance at ``fix.t_ns`` with the unit bias states (e_r = G L g + u, a-priori
+    velocity); with a constant part (f > 0) [r, v, c, g] (12,) (module notes)."""
     I, Z = np.eye(3), np.zeros((3, 3))
-    if f == 0:
-        M = np.block([[I, Z, fix.G], [Z, I, Z], [Z, Z, I]])
-        blocks = [fix.P_white, cfg.velocity_sigma_mps**2 * I, Sb]
+    C, G = unit_bias_jacobians(fix, constant_fraction)
+    if constant_fraction == 0:
+        M = np.block([[I, Z, G], [Z, I, Z], [Z, Z, I]])
+        blocks = [fix.P_white, cfg.velocity_sigma_mps**2 * I, I]
     else:
-        M = np.block([[I, Z, fix.G, fix.G], [Z, I, Z, Z], [Z, Z, I, Z], [Z, Z, Z, I]])
-        blocks = [fix.P_white, cfg.velocity_sigma_mps**2 * I, f * Sb, (1.0 - f) * Sb]
+        M = np.block([[I, Z, C, G], [Z, I, Z, Z], [Z, Z, I, Z], [Z, Z, Z, I]])
+        blocks = [fix.P_white, cfg.velocity_sigma_mps**2 * I, I, I]
     x = np.concatenate([fix.r, np.asarray(cfg.velocity_mps, dtype=np.float64), np.zeros(M.shape[0] - 6)])
     return x, _linear_map(M, blocks)
 

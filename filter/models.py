@@ -299,6 +299,13 @@ def offset_covariance(meas: Measurement) -> F64:
     return P.copy() if np.isfinite(P).all() else np.diag(np.asarray(meas.offset_sigma_px, dtype=np.float64) ** 2)
 
 
+def covariance_square_root(P: ArrayLike) -> F64:
+    """L = P^½, the symmetric square root of a covariance (eigenvalues clipped at zero): b = L u with u ~ N(0, I) has
+    covariance P.  The filter's bias states are such u for the limb offsets (:mod:`filter.ekf`)."""
+    lam, V = np.linalg.eigh(np.asarray(P, dtype=np.float64))
+    return (V * np.sqrt(np.clip(lam, 0.0, None))) @ V.T
+
+
 def consider_term(G: ArrayLike, P: ArrayLike) -> F64:
     """G P Gᵀ: the covariance the limb offsets b ~ N(0, P) (P (3, 3)) add through the sensitivity G."""
     G = np.asarray(G, dtype=np.float64)

@@ -234,13 +234,13 @@ MEASUREMENT_DOF = 3
 
 def state_labels(n: int) -> list[str]:
     """Name and unit of each element of an n-state filter vector (``filter.ekf.FilterStep``): position and
-    velocity (inertial, body-relative), then the limb-offset biases b (9 states) or their random-constant
-    part c and Gauss–Markov part g (12 states)."""
+    velocity (inertial, body-relative), then the limb-offset bias states in units of each frame's offset covariance
+    (``filter.ekf``): their Gauss–Markov part g (9 states), or a random-constant part c and g (12 states)."""
     labels = [f"r_{a} (m)" for a in "xyz"] + [f"v_{a} (m/s)" for a in "xyz"]
     if n == 9:
-        labels += [f"limb bias b_{k} (px)" for k in range(3)]
+        labels += [f"limb bias Gauss–Markov g_{k} (σ)" for k in range(3)]
     elif n == 12:
-        labels += [f"limb bias constant c_{k} (px)" for k in range(3)] + [f"limb bias Gauss–Markov g_{k} (px)" for k in range(3)]
+        labels += [f"limb bias constant c_{k} (σ)" for k in range(3)] + [f"limb bias Gauss–Markov g_{k} (σ)" for k in range(3)]
     if len(labels) != n:
         raise ValueError(f"no state labels for a {n}-state filter")
     return labels

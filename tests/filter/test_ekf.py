@@ -309,21 +309,23 @@ def test_summary_without_step_history_is_identical():
 BIAS_SIGMA_PX = np.array([1.0, 0.5, 0.5])
 
 
-def _biased(meas, rng, offsets=None):
+def _biased(meas, rng, offsets=None, sigmas=None):
     """Add one constant limb-offset bias b ~ N(0, diag σ²) (or the per-frame ``offsets`` (n, 3)) to
     every horizon position: p + S b, with S = [m a₀, e₁ a₁, e₂ a₁] per frame (tangent basis of the
     LOS) so that the consider term S diag(σ²) Sᵀ is 9× the white range and cross-range variances, as
-    on the flyby (≈ 90 % of Σ_p).  Returns the measurements and b."""
+    on the flyby (≈ 90 % of Σ_p); ``sigmas`` (n, 3) states each frame's own offset σ instead of σ.
+    Returns the measurements and b."""
     b = BIAS_SIGMA_PX * rng.normal(size=3) if offsets is None else offsets
     out = []
     for k, m in enumerate(meas):
+        sig = BIAS_SIGMA_PX if sigmas is None else sigmas[k]
         basis = tangent_basis(m.los_cam)
         s_lat = m.range_m * np.sqrt(np.linalg.eigvalsh(m.los_cov)[-1])
         S = np.stack([3.0 * m.range_sigma_m / BIAS_SIGMA_PX[0] * basis[:, 2],
                       3.0 * s_lat / BIAS_SIGMA_PX[1] * basis[:, 0], 3.0 * s_lat / BIAS_SIGMA_PX[2] * basis[:, 1]], axis=1)
         out.append(replace(m, position_cam_m=m.position_cam_m + S @ (b if b.ndim == 1 else b[k]),
-                           position_cov_cam_m2=m.position_cov_cam_m2 + S @ np.diag(BIAS_SIGMA_PX**2) @ S.T,
-                           position_bias_sensitivity_m_per_px=S, offset_sigma_px=BIAS_SIGMA_PX.copy()))
+                           position_cov_cam_m2=m.position_cov_cam_m2 + S @ np.diag(sig**2) @ S.T,
+                           position_bias_sensitivity_m_per_px=S, offset_sigma_px=np.array(sig, dtype=np.float64)))
     return out, b
 
 
@@ -359,20 +361,21 @@ def _bias_monte_carlo(bias_states, mode, n_runs=30):
 def test_rts_smoother_with_bias_states_is_consistent_and_better():
     """RTS over the 9-state runs (constant common limb bias, 30 runs): the smoothed 9-state NEES
     (position, velocity and the bias against the true b) is inside its 95 % band, the smoothed
-    position error (RMS over runs and steps) is below the filtered one, and so is the bias error."""
+    position error (RMS over runs and steps) is below the filtered one, and so is the bias error in px (the unit states
+    times the frames' offset σ)."""
     scn, runs = _bias_runs(True, InitMode.PRIOR)
     n_runs = len(runs)
     nees, err_f, err_s, b_f, b_s = [], [], [], [], []
     for steps, b in runs:
         sm = rts_smooth(steps)
         assert sm.x.shape == (len(steps), 9) and sm.P.shape == (len(steps), 9, 9)
-        truth = np.hstack([scn.x_true, np.broadcast_to(b, (len(steps), 3))])
+        truth = np.hstack([scn.x_true, np.broadcast_to(b / BIAS_SIGMA_PX, (len(steps), 3))])  # unit bias states
         e = sm.x - truth
         nees.append(np.einsum("ni,nij,nj->n", e, np.linalg.inv(sm.P), e)[1:])
         err_s.append(e[1:, :3])
         err_f.append(np.array([s.x_post[:3] for s in steps[1:]]) - scn.x_true[1:, :3])
-        b_s.append(e[1:, 6:])
-        b_f.append(np.array([s.x_post[6:] for s in steps[1:]]) - b)
+        b_s.append(e[1:, 6:] * BIAS_SIGMA_PX)
+        b_f.append(np.array([s.x_post[6:] for s in steps[1:]]) * BIAS_SIGMA_PX - b)
     lo, hi = _band(9, n_runs)
     avg = np.mean(nees, axis=0)
     assert np.mean((avg >= lo) & (avg <= hi)) >= 0.9, avg
@@ -419,7 +422,7 @@ def test_gauss_markov_bias_decays_with_its_time_constant():
     for s in steps[2:]:
         decay = np.exp(-s.dt_s / tau)
         np.testing.assert_allclose(s.stm[6:, 6:], decay * np.eye(3), rtol=1e-12)
-        np.testing.assert_allclose(s.Q[6:, 6:], np.diag(BIAS_SIGMA_PX**2) * (1 - decay**2), rtol=1e-12)
+        np.testing.assert_allclose(s.Q[6:, 6:], np.eye(3) * (1 - decay**2), rtol=1e-12)  # unit bias states
         np.testing.assert_allclose(s.x_prior[6:], decay * steps[s.index - 1].x_post[6:], rtol=1e-12)
 
 
@@ -513,25 +516,26 @@ def test_nees_band_covers_the_monte_carlo_spread_of_one_runs_mean_nees():
     assert np.sum((means >= band.lower) & (means <= band.upper)) >= 26, (means, band)
 
 
-def test_bias_variance_follows_a_later_larger_offset_sigma():
-    """The first frame states a 4× smaller offset σ than the later ones (say a small smooth disk before textured
-    ones), the bias is drawn with the larger σ: the bias state's variance rises to it — each later frame's
-    consider term leaves its R, so the state must carry it — and the position NEES stays in its 95 % band
-    (with Σ_b frozen at the first frame's the mean NEES was far above it)."""
-    scn = _scenario(_irregular_times(15, 3600.0, seed=41))
-    n_runs = 30
+def test_bias_states_follow_each_frames_offset_sigma():
+    """The offset σ falls 4× along the pass (a small disk's offsets early, a large disk's late, as on the flyby) and
+    the offsets are that σ times a Gauss–Markov sequence: with the states in units of each frame's offset covariance the
+    position NEES is inside its 95 % band, and the last position variance is below the last frame's own fix (median
+    over runs; a bias state carrying the early frames' σ in pixels kept it 4.4× larger, with NEES 1.2)."""
+    n_steps, n_runs, tau = 15, 30, 7000.0
+    scn = _scenario(_irregular_times(n_steps, 3600.0, seed=41))
+    t_s = (scn.t_ns - scn.t_ns[0]) * 1e-9
+    sigmas = BIAS_SIGMA_PX * np.geomspace(1.0, 0.25, n_steps)[:, None]
     lo, hi = _band(3, n_runs)
-    nees = []
+    nees, ratio = [], []
     for k in range(n_runs):
         rng = np.random.default_rng(5000 + k)
         meas, q_meas, _ = measure_scenario(scn, rng, **NOISE)
-        t_s = (scn.t_ns - scn.t_ns[0]) * 1e-9
-        meas, _ = _biased(meas, rng, _constant_plus_markov(t_s, 0.0, 7000.0, rng))
-        meas[0] = replace(meas[0], offset_sigma_px=BIAS_SIGMA_PX / 4.0)
-        nav = NavFilter(_config(ModelKind.POSITION, limb_bias_states=True, limb_bias_tau_s=7000.0), MARS)
-        steps = _run(nav, scn, meas, q_meas)
-        np.testing.assert_allclose(nav._bias_cov, np.diag(BIAS_SIGMA_PX**2), rtol=1e-12, atol=1e-15)
+        unit = _constant_plus_markov(t_s, 0.0, tau, rng) / BIAS_SIGMA_PX
+        meas, _ = _biased(meas, rng, sigmas * unit, sigmas=sigmas)
+        steps = _run(NavFilter(_config(ModelKind.POSITION, limb_bias_states=True, limb_bias_tau_s=tau), MARS), scn, meas, q_meas)
         nees.append([(s.x_post[:3] - x[:3]) @ np.linalg.solve(s.P_post[:3, :3], s.x_post[:3] - x[:3])
                      for s, x in zip(steps[2:], scn.x_true[2:])])
+        ratio.append(np.trace(steps[-1].P_post[:3, :3]) / np.trace(meas[-1].position_cov_cam_m2))
     avg = np.mean(nees, axis=0)
     assert lo <= avg.mean() <= hi and np.mean((avg >= lo) & (avg <= hi)) >= 0.8, avg
+    assert np.median(ratio) < 0.8, ratio
