@@ -3,7 +3,7 @@
 evaluates with.
 
     python scripts/calibrate_offset_model.py [--scenes 24] [--seeds 3] [--seed 7]
-    python scripts/calibrate_offset_model.py --floor-only --floor-laws all [--scenes 120]
+    python scripts/calibrate_offset_model.py --floor-only --floor-laws all [--floor-radius all] [--scenes 120]
     python scripts/calibrate_offset_model.py --albedo [--scenes 120] [--seed 1]
 
 1. Model floor (``opnav.measure.pipeline.MODEL_FLOOR_PX``): on noise-free, smooth frames at random
@@ -55,15 +55,48 @@ def random_scenario(rng, name: str, *, textured: bool) -> LimbScenario:
 FLOOR_LAWS = ("lunar_lambert", "lommel_seeliger", "lambert", "minnaert", "hapke")
 
 
-def floor_scenario(rng, name: str) -> LimbScenario:
+FLOOR_RADII_PX = {"large": (40.0, 300.0), "small": (12.0, 40.0), "all": (12.0, 300.0)}
+"""Apparent-radius ranges of the floor frames (``--floor-radius``), log-uniform."""
+
+
+def floor_scenario(rng, name: str, radii: tuple[float, float] = FLOOR_RADII_PX["large"]) -> LimbScenario:
     """A smooth floor frame over every law, PSF σ 0.5–1.5 px and phases to 150° (``--floor-laws all``)."""
-    radius = float(np.exp(rng.uniform(np.log(40.0), np.log(300.0))))
+    radius = float(np.exp(rng.uniform(np.log(radii[0]), np.log(radii[1]))))
     margin = radius + 20.0
     centre = (float(rng.uniform(margin, 1024 - margin)), float(rng.uniform(margin, 1024 - margin)))
     return LimbScenario(name, radius_px=radius, center_px=centre, phase_deg=float(rng.uniform(0.0, 150.0)),
                         sun_azimuth_deg=float(rng.uniform(0.0, 360.0)),
                         surface=SurfaceConfig(reflectance=str(rng.choice(FLOOR_LAWS))),
                         optics=OpticsConfig(psf_sigma_px=float(rng.uniform(0.5, 1.5))))
+
+
+def radius_law_fit(b: np.ndarray, radius: np.ndarray, dof: int) -> tuple[float, float]:
+    """(a, γ) of the Gaussian maximum-likelihood fit of offsets ``b`` (``dof`` components per frame summed in b²) with
+    σ = a (R/40)^(−γ) per component."""
+    def nll(p):
+        sig = np.exp(p[0]) * (radius / 40.0) ** (-p[1])
+        return float(np.sum(dof * np.log(sig) + 0.5 * b**2 / sig**2))
+    r = minimize(nll, [np.log(0.05), 0.5], method="Nelder-Mead")
+    return float(np.exp(r.x[0])), float(r.x[1])
+
+
+def floor_radius_law(b0, b1, phases, radii, bins) -> None:
+    """Per phase bin: RMS offsets by radius and the fitted σ = a (R/40)^(−γ) (``--floor-radius all``)."""
+    edges = (12.0, 25.0, 40.0, 80.0, 160.0, 300.0)
+    print("\n| phase, deg | " + " | ".join(f"{lo:g}–{hi:g} px σ0 / σ1" for lo, hi in zip(edges[:-1], edges[1:]))
+          + " | a0 | γ0 | a1 | γ1 |\n|" + "---|" * (len(edges) + 4))
+    for lo, hi in bins:
+        m = (phases >= lo) & (phases < hi)
+        if m.sum() < 5:
+            continue
+        cells = []
+        for r0, r1 in zip(edges[:-1], edges[1:]):
+            k = m & (radii >= r0) & (radii < r1)
+            cells.append(f"{np.sqrt(np.mean(b0[k] ** 2)):.3f} / {np.sqrt(np.mean(b1[k] ** 2) / 2):.3f} ({int(k.sum())})"
+                         if k.any() else "—")
+        a0, g0 = radius_law_fit(b0[m], radii[m], 1)
+        a1, g1 = radius_law_fit(b1[m], radii[m], 2)
+        print(f"| {lo:g}–{hi:g} | " + " | ".join(cells) + f" | {a0:.4f} | {g0:.2f} | {a1:.4f} | {g1:.2f} |")
 
 
 def offset_modes(points, conic) -> tuple[float, float]:
@@ -138,6 +171,9 @@ def main(argv=None) -> int:
     ap.add_argument("--floor-laws", choices=("lunar_lambert", "all"), default="lunar_lambert",
                     help="the floor frames' laws: lunar-Lambert at PSF 0.8 px and phase ≤ 120° (the original), or every "
                          "law, PSF 0.5–1.5 px, phase ≤ 150°")
+    ap.add_argument("--floor-radius", choices=tuple(FLOOR_RADII_PX), default="large",
+                    help="with --floor-laws all: apparent radii 40–300 px (large, the original), 12–40 px (small) or 12–300 px (all, "
+                         "with the radius law of each phase bin)")
     ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
     args = ap.parse_args(argv)
     if args.albedo:
@@ -147,10 +183,11 @@ def main(argv=None) -> int:
     config = ExtractionConfig()
     quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
                          quantum_efficiency=1.0)
-    b0, b1, phases, laws = [], [], [], []
+    b0, b1, phases, laws, radii = [], [], [], [], []
     for k in range(args.scenes):
         name = f"floor_{k}"
-        sc = build(floor_scenario(rng, name) if args.floor_laws == "all" else random_scenario(rng, name, textured=False))
+        sc = build(floor_scenario(rng, name, FLOOR_RADII_PX[args.floor_radius]) if args.floor_laws == "all"
+                   else random_scenario(rng, name, textured=False))
         img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), quiet, np.random.default_rng(0))
         fe = photometric_extract(img, sc.camera, config, body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                  sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
@@ -161,6 +198,7 @@ def main(argv=None) -> int:
         b1.append(m1)
         phases.append(sc.scenario.phase_deg)
         laws.append(sc.scenario.surface.reflectance)
+        radii.append(sc.scenario.radius_px)
     b0, b1, phases = np.array(b0), np.array(b1), np.array(phases)
     print(f"model floor over {len(b0)} noise-free smooth frames: σ0 = RMS b0 = {np.sqrt(np.mean(np.square(b0))):.4f} px, "
           f"σ1 = RMS |b1, b2| = {np.sqrt(np.mean(np.square(b1))):.4f} px (mean b0 {np.mean(b0):+.4f})")
@@ -170,6 +208,9 @@ def main(argv=None) -> int:
         m = (phases >= lo) & (phases < hi)
         if m.any():
             print(f"| {lo:g}–{hi:g} | {int(m.sum())} | {np.sqrt(np.mean(b0[m] ** 2)):.4f} | {np.sqrt(np.mean(b1[m] ** 2)):.4f} |")
+    radii = np.array(radii)
+    if args.floor_radius == "all":
+        floor_radius_law(b0, b1, phases, radii, bins)
     laws = np.array(laws)
     if len(set(laws)) > 1:
         print("\n| law | phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|---|")

@@ -49,13 +49,19 @@ DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
 """Law assumed when none is given and the image does not constrain one (McEwen's lunar-Lambert)."""
 DEFAULT_LAW_SPREAD = (ReflectanceLaw("lambert"), ReflectanceLaw("lommel_seeliger"))
 """With the default law, the offsets are uncertain by the spread between these two extremes."""
-MODEL_FLOOR_PX = ((60.0, 0.009, 0.012), (100.0, 0.007, 0.008), (120.0, 0.031, 0.032), (135.0, 0.101, 0.101),
-                  (180.0, 0.338, 0.377))
-"""(phase up to, deg; σ₀, σ₁ px): what the offset model leaves of the mean and first-harmonic limb offsets on
-noise-free frames with the law and PSF known, by phase angle — near the cusps of crescents it misses most.  To 100°:
-lunar-Lambert frames at PSF 0.8 px (``scripts/calibrate_offset_model.py --scenes 36``); beyond, where that run had 5
-frames (all below 120°), the 200 frames past 100° of ``--floor-only --floor-laws all --scenes 600`` (every law, PSF
-0.5–1.5 px, phase to 150°).  This project's renderer only, never the independent one the benchmark evaluates with."""
+MODEL_FLOOR_PX = ((60.0, 0.0238, 0.71, 0.0193, 0.62), (100.0, 0.0385, 0.89, 0.0301, 1.02),
+                  (120.0, 0.1071, 1.03, 0.0825, 0.99), (135.0, 0.2224, 0.76, 0.1792, 0.80),
+                  (180.0, 0.3313, 0.49, 0.2573, 0.52))
+"""(phase up to, deg; a₀, γ₀, a₁, γ₁): what the offset model leaves of the mean and (each) first-harmonic limb offset
+on noise-free frames with the law and PSF known, σᵢ = aᵢ (R / 40 px)^(−γᵢ) at apparent radius R (:func:`model_floor`):
+the model is built from 1-D limb profiles, which lose accuracy as the limb's curvature over the operator window grows
+(σ ∝ R^−0.5…−1), and near the cusps of crescents it misses most.  Gaussian maximum-likelihood fits per phase bin over
+694 smooth frames of this project's renderer, every law, PSF σ 0.5–1.5 px, radius 12–300 px, phase to 150°
+(``scripts/calibrate_offset_model.py --floor-only --floor-laws all --floor-radius all --scenes 700 --seed 12``);
+never the independent renderer the benchmark evaluates with."""
+FLOOR_RADIUS_RANGE_PX = (12.0, 300.0)
+"""The radii the floor was fitted over: larger limbs get the floor at 300 px (no extrapolation below the calibrated
+values); smaller ones follow the power law up."""
 SCATTER_GAIN = 2.8
 """Factor on the measured limb scatter (:func:`corrected_noise_model`), calibrated so that the centre
 NEES of textured frames of this project's renderer is χ²(2) (``scripts/calibrate_offset_model.py``)."""
@@ -247,15 +253,19 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     return float(np.sqrt(np.sum(arr[:, 0] ** 2))), float(np.sqrt(np.sum(arr[:, 1] ** 2)))
 
 
+def model_floor_px(phase_deg: float, radius_px: float) -> tuple[float, float]:
+    """(σ₀, σ₁) px of :data:`MODEL_FLOOR_PX` at a phase angle (deg) and apparent radius (px)."""
+    a0, g0, a1, g1 = next((row[1:] for row in MODEL_FLOOR_PX if phase_deg <= row[0]), MODEL_FLOOR_PX[-1][1:])
+    r = min(float(radius_px), FLOOR_RADIUS_RANGE_PX[1]) / 40.0
+    return a0 * r**-g0, a1 * r**-g1
+
+
 def model_floor(result: ExtractionResult, sun_dir_cam) -> tuple[float, float]:
-    """(σ₀, σ₁) of :data:`MODEL_FLOOR_PX` at the phase angle of ``result``'s line of sight."""
+    """(σ₀, σ₁) of :func:`model_floor_px` at the phase angle of ``result``'s line of sight and its fitted limb's radius."""
     los = np.asarray(result.measurement.los_cam, dtype=np.float64)
     sun = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
     phase = float(np.degrees(np.arccos(np.clip(-los @ sun, -1.0, 1.0))))
-    for upper, s0, s1 in MODEL_FLOOR_PX:
-        if phase <= upper:
-            return s0, s1
-    return MODEL_FLOOR_PX[-1][1:]
+    return model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))))
 
 
 def corrected_noise_model(extraction: ExtractionResult, *, scatter_gain: float | None = None) -> EdgeNoiseModel:

@@ -121,3 +121,36 @@ def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
         s0, s1 = e.limb_offsets.sigma_px
         assert abs(b[0]) > 0.05  # there is a residual to cover
         assert abs(b[0]) < 2.0 * s0 and np.hypot(b[1], b[2]) < 2.0 * s1, (azimuth, b, s0, s1)
+
+
+def test_small_disks_get_the_model_floor_of_their_radius():
+    """The offset model's 1-D profiles lose accuracy as the limb's curvature over the operator window grows: on
+    noise-free small disks of this renderer (radius 14–30 px, five laws, phase 20–118°; not the calibration's frames)
+    the residual mean and first-harmonic offsets are, in RMS over the frames, 0.4–1.6 of the stated σ₀, σ₁ (the floor at
+    their radius and the consider terms); the floor of a 300 px limb at the same phases would leave them at several σ."""
+    from opnav.sim.sensor import SensorConfig, apply_sensor
+
+    quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
+                         quantum_efficiency=1.0)
+    laws = ("lunar_lambert", "lommel_seeliger", "lambert", "minnaert", "hapke")
+    z, z_large = [], []
+    for k, (radius, phase) in enumerate([(14.0, 20.0), (18.0, 45.0), (22.0, 70.0), (26.0, 95.0), (30.0, 110.0),
+                                         (24.0, 118.0), (20.0, 30.0), (24.0, 85.0), (28.0, 60.0), (17.0, 105.0)]):
+        sc = build(LimbScenario(f"small_{k}", size=160, radius_px=radius, center_px=(80.3 + 0.1 * k, 79.6), phase_deg=phase,
+                                sun_azimuth_deg=37.0 * k, surface=SurfaceConfig(reflectance=laws[k % 5]),
+                                optics=OpticsConfig(psf_sigma_px=0.6 + 0.1 * (k % 6))))
+        img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), quiet, np.random.default_rng(0))
+        e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                                sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law)).extraction
+        assert e.limb_offsets is not None
+        d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px)
+        n = e.limb_points.normal
+        b = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)[0]
+        s0, s1 = e.limb_offsets.sigma_px
+        assert (s0, s1) >= pipeline.model_floor(e, sc.sun_dir_cam)
+        z.append((b[0] / s0, np.hypot(b[1], b[2]) / np.sqrt(2.0) / s1))
+        f0, f1 = pipeline.model_floor_px(phase, 300.0)
+        z_large.append((b[0] / f0, np.hypot(b[1], b[2]) / np.sqrt(2.0) / f1))
+    rms, rms_large = np.sqrt(np.mean(np.square(z), axis=0)), np.sqrt(np.mean(np.square(z_large), axis=0))
+    assert np.all((rms > 0.4) & (rms < 1.6)), (rms, z)
+    assert np.all(rms_large > 2.5), rms_large
