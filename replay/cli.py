@@ -19,6 +19,7 @@ COMMANDS = {
     "export": ("replay.export_cmd", "write dataset frames as 16-bit PNG/TIFF + camera JSON + geometry JSON"),
     "ingest": ("replay.ingest_cmd", "real images with table, SPICE, FITS or PDS geometry into an MCAP dataset"),
     "study": ("replay.study_cmd", "accuracy study: dispersed scenarios × methods × models, local or Dask, resumable, Parquet"),
+    "calibrate-bias": ("replay.calibrate_bias_cmd", "fit the filter's limb-offset bias model (τ, constant fraction) on sequences"),
 }
 
 

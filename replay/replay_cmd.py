@@ -37,7 +37,7 @@ from opnav.photometry import LAWS
 from replay import rerun_log
 from replay.harness import FrameRow, ReplayResult, RowSpool, Selection, Workers, run_replay
 from replay.report import add_verdicts, verdict, write_failure_report, write_report
-from replay.stages import ATTITUDES, build_pipeline, calibrate_psf
+from replay.stages import ATTITUDES, LIMB_BIAS_CONSTANT_FRACTION, LIMB_BIAS_TAU_S, build_pipeline, calibrate_psf
 from replay.staging import Staged
 
 MEASUREMENTS = ("los-diameter", "pixel", "horizon")
@@ -63,6 +63,8 @@ class ReplayOptions:
     start: str | None = None
     end: str | None = None
     image_every: int = 1
+    bias_tau_s: float = LIMB_BIAS_TAU_S
+    bias_constant_fraction: float = LIMB_BIAS_CONSTANT_FRACTION
 
     def as_dict(self) -> dict:
         sel = self.selection
@@ -79,6 +81,8 @@ class ReplayOptions:
             "end": self.end,
             "every": sel.every,
             "image_every": self.image_every,
+            "bias_tau_s": self.bias_tau_s,
+            "bias_constant_fraction": self.bias_constant_fraction,
         }
 
 
@@ -130,6 +134,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--every", type=int, default=1, help="replay every N-th frame (default 1)")
     parser.add_argument("--image-every", type=int, default=1, help="log the raw image every N-th replayed frame (default 1)")
     parser.add_argument("--attitude", choices=ATTITUDES, default="stored", help="camera attitude source (default stored)")
+    parser.add_argument("--bias-tau", dest="bias_tau_s", type=float, default=LIMB_BIAS_TAU_S,
+                        help="limb-offset bias states: Gauss–Markov correlation time, s (inf: a random constant; "
+                             f"default {LIMB_BIAS_TAU_S:g}, from `opnav calibrate-bias`)")
+    parser.add_argument("--bias-constant-fraction", type=float, default=LIMB_BIAS_CONSTANT_FRACTION,
+                        help="limb-offset bias states: fraction of each offset variance constant over the pass, [0, 1) "
+                             f"(default {LIMB_BIAS_CONSTANT_FRACTION:g}, from `opnav calibrate-bias`)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-plots", action="store_true", help="no PNG plots in the report (metrics, CSV and report.md only)")
     parser.add_argument(
@@ -339,6 +349,8 @@ def options_from_args(args: argparse.Namespace) -> ReplayOptions:
         start=args.start,
         end=args.end,
         image_every=args.image_every,
+        bias_tau_s=args.bias_tau_s,
+        bias_constant_fraction=args.bias_constant_fraction,
     )
 
 

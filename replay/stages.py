@@ -88,6 +88,10 @@ def noise_model(method: str) -> EdgeNoiseModel:
     return replace(NOISE_MODEL, window_px=own.window_px, efficiency=own.efficiency)
 
 ATTITUDES = ("stored", "stars")
+LIMB_BIAS_TAU_S = 7000.0
+"""Default ``--bias-tau``: the limb-offset bias states' Gauss–Markov correlation time, s (``filter.ekf``)."""
+LIMB_BIAS_CONSTANT_FRACTION = 0.0
+"""Default ``--bias-constant-fraction``: the part of each frame's offset variance that is constant over the pass."""
 
 MODEL_KINDS = {"los-diameter": ModelKind.LOS_DIAMETER, "pixel": ModelKind.PIXEL_RADIUS, "horizon": ModelKind.POSITION}
 
@@ -324,6 +328,16 @@ def calibrate_psf(frames: Iterable[Frame], info: DatasetInfo, options) -> PsfCal
     return combine_psf(index, sigma, points) if index else None
 
 
+def nav_config(info: DatasetInfo, options) -> NavConfig:
+    """The replay's filter configuration for ``options`` (a ``replay.replay_cmd.ReplayOptions``): the measurement model,
+    the dataset's attitude σ (0 with ``--attitude stars``: each measurement then carries its own attitude covariance,
+    ``with_attitude_covariance``) and the limb-offset bias states with ``--bias-tau``, ``--bias-constant-fraction``."""
+    return NavConfig(model=MODEL_KINDS[options.measurement],
+                     attitude_sigma_rad=0.0 if options.attitude == "stars" else attitude_sigma(info),
+                     limb_bias_states=True, limb_bias_tau_s=options.bias_tau_s,
+                     limb_bias_constant_fraction=options.bias_constant_fraction)
+
+
 def build_pipeline(info: DatasetInfo, options, psf: PsfCalibration | None = None) -> tuple[Pipeline, Body]:
     """The stage callables for ``options`` (a ``replay.replay_cmd.ReplayOptions``) and the dataset's body;
     ``psf`` (:func:`calibrate_psf`): the sequence's PSF for the photometric correction (None: solved per frame).
@@ -336,8 +350,8 @@ def build_pipeline(info: DatasetInfo, options, psf: PsfCalibration | None = None
     Raises
     ------
     ValueError
-        Unknown ``--method``, ``--measurement`` or ``--attitude``, or ``--attitude stars`` on a
-        dataset without a star catalogue.
+        Unknown ``--method``, ``--measurement`` or ``--attitude``, ``--bias-tau`` or ``--bias-constant-fraction`` out of
+        range, or ``--attitude stars`` on a dataset without a star catalogue.
     """
     if options.method not in METHODS:
         raise ValueError(f"--method {options.method!r} is not available; choose one of {', '.join(METHODS)}")
@@ -345,6 +359,10 @@ def build_pipeline(info: DatasetInfo, options, psf: PsfCalibration | None = None
         raise ValueError(f"--measurement {options.measurement!r} is unknown; choose one of {', '.join(MODEL_KINDS)}")
     if options.attitude not in ATTITUDES:
         raise ValueError(f"--attitude {options.attitude!r} is unknown; choose one of {', '.join(ATTITUDES)}")
+    if not options.bias_tau_s > 0:
+        raise ValueError(f"--bias-tau must be > 0 s (inf: a random constant), got {options.bias_tau_s!r}")
+    if not 0.0 <= options.bias_constant_fraction < 1.0:
+        raise ValueError(f"--bias-constant-fraction must be in [0, 1), got {options.bias_constant_fraction!r}")
     stars = options.attitude == "stars"
     catalog = dataset_catalog(info) if stars else None
     body = dataset_body(info)
@@ -355,13 +373,7 @@ def build_pipeline(info: DatasetInfo, options, psf: PsfCalibration | None = None
     if psf is not None and photometry.enabled:
         photometry = replace(photometry, solved_psf_px=psf.sigma_px)
     # replay does not smooth, and the summary comes from running sums: keep no step history (flat memory)
-    # limb-offset bias states, Gauss–Markov τ = 7,000 s: lag-1 autocorrelation ≈ 0.8 at the flyby's 1,555 s cadence
-    nav = NavFilter(
-        # with stars each measurement carries its own attitude covariance (with_attitude_covariance)
-        NavConfig(model=MODEL_KINDS[options.measurement], attitude_sigma_rad=0.0 if stars else attitude_sigma(info),
-                  limb_bias_states=True, limb_bias_tau_s=7000.0),
-        body, keep_steps=False,
-    )
+    nav = NavFilter(nav_config(info, options), body, keep_steps=False)
 
     prior_cov = stored_attitude_cov(info)
     attitude_counts: Counter[str] = Counter()

@@ -5,25 +5,27 @@ Truth: analytic two-body hyperbola (universal-variable Kepler) and exact limb ge
 (``opnav.geometry.limb_truth``); noise: Gaussian with each measurement's stated covariance.
 """
 
-from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
 import pytest
+from bias_fixtures import BIAS_SIGMA_PX
+from bias_fixtures import biased as _biased
+from bias_fixtures import constant_plus_markov as _constant_plus_markov
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from filter.ekf import FilterStep, NavConfig, NavFilter
 from filter.init import InitConfig, InitMode, Prior
-from filter.models import ModelKind, tangent_basis
+from filter.models import ModelKind
 from filter.nees_band import nees_band
 from filter.smoother import rts_smooth
 from filter.synthetic import flyby_scenario, measure_scenario
 from opnav.bodies import get_body
 from opnav.camera import Camera
+from opnav.failure import Failure, FailureCode
 from opnav.measure.measurement import Measurement
 from opnav.stats import mean_chi2_band
-from opnav.failure import Failure, FailureCode
 
 MARS = get_body("Mars")
 CAM = Camera.from_fov(np.radians(20.0), 1024)
@@ -306,29 +308,6 @@ def test_summary_without_step_history_is_identical():
     np.testing.assert_array_equal(full.final_x, [s for s in steps if s.has_state][-1].x_post)
 
 
-BIAS_SIGMA_PX = np.array([1.0, 0.5, 0.5])
-
-
-def _biased(meas, rng, offsets=None, sigmas=None):
-    """Add one constant limb-offset bias b ~ N(0, diag σ²) (or the per-frame ``offsets`` (n, 3)) to
-    every horizon position: p + S b, with S = [m a₀, e₁ a₁, e₂ a₁] per frame (tangent basis of the
-    LOS) so that the consider term S diag(σ²) Sᵀ is 9× the white range and cross-range variances, as
-    on the flyby (≈ 90 % of Σ_p); ``sigmas`` (n, 3) states each frame's own offset σ instead of σ.
-    Returns the measurements and b."""
-    b = BIAS_SIGMA_PX * rng.normal(size=3) if offsets is None else offsets
-    out = []
-    for k, m in enumerate(meas):
-        sig = BIAS_SIGMA_PX if sigmas is None else sigmas[k]
-        basis = tangent_basis(m.los_cam)
-        s_lat = m.range_m * np.sqrt(np.linalg.eigvalsh(m.los_cov)[-1])
-        S = np.stack([3.0 * m.range_sigma_m / BIAS_SIGMA_PX[0] * basis[:, 2],
-                      3.0 * s_lat / BIAS_SIGMA_PX[1] * basis[:, 0], 3.0 * s_lat / BIAS_SIGMA_PX[2] * basis[:, 1]], axis=1)
-        out.append(replace(m, position_cam_m=m.position_cam_m + S @ (b if b.ndim == 1 else b[k]),
-                           position_cov_cam_m2=m.position_cov_cam_m2 + S @ np.diag(sig**2) @ S.T,
-                           position_bias_sensitivity_m_per_px=S, offset_sigma_px=np.array(sig, dtype=np.float64)))
-    return out, b
-
-
 @lru_cache(maxsize=None)
 def _bias_runs(bias_states, mode, n_runs=30, n_steps=15):
     """Runs with a constant common limb-offset bias in every measurement: the scenario and, per run,
@@ -424,17 +403,6 @@ def test_gauss_markov_bias_decays_with_its_time_constant():
         np.testing.assert_allclose(s.stm[6:, 6:], decay * np.eye(3), rtol=1e-12)
         np.testing.assert_allclose(s.Q[6:, 6:], np.eye(3) * (1 - decay**2), rtol=1e-12)  # unit bias states
         np.testing.assert_allclose(s.x_prior[6:], decay * steps[s.index - 1].x_post[6:], rtol=1e-12)
-
-
-def _constant_plus_markov(t_s, f, tau_s, rng):
-    """Offsets b_k = c + g_k (n, 3): c ~ N(0, f Σ_b) fixed, g first-order Gauss–Markov with variance
-    (1 − f) Σ_b and time constant τ, exact discretisation at the times ``t_s``."""
-    sig_g = np.sqrt(1.0 - f) * BIAS_SIGMA_PX
-    g = [sig_g * rng.normal(size=3)]
-    for dt in np.diff(t_s):
-        rho = np.exp(-dt / tau_s)
-        g.append(rho * g[-1] + np.sqrt(1.0 - rho**2) * sig_g * rng.normal(size=3))
-    return np.sqrt(f) * BIAS_SIGMA_PX * rng.normal(size=3) + np.array(g)
 
 
 @lru_cache(maxsize=None)
