@@ -16,8 +16,8 @@ evaluates with.
 3. Albedo gain (``--albedo``: ``ALBEDO_OFFSET_GAIN``, ``ALBEDO_RADIUS_EXPONENT``): on noisy frames at random
    radii (20–300 px), phases (0–90°), laws (lunar-Lambert, Lommel–Seeliger, Lambert), PSF σ (0.6–1.4 px) and
    textures (contrast 0.05–0.35 on 80 % of them, scale 0.02–0.15 R) with the law known, the corrected limb's
-   mean and first-harmonic offsets from the exact conic are fitted as Student-t (ν = 4) with scale
-   g c (R/100)^(−β), c the measured albedo contrast (``opnav.measure.albedo_contrast``).
+   mean and first-harmonic offsets from the exact conic are fitted as Gaussian with σ = g c (R/100)^(−β), c the
+   measured albedo contrast (``opnav.measure.albedo_contrast``), gross failures (> 10 Student-t scales) left out.
 """
 
 from __future__ import annotations
@@ -129,6 +129,21 @@ def t_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, nu: flo
     return float(np.exp(r.x[0])), float(r.x[1])
 
 
+def gaussian_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, dof: int) -> tuple[float, float]:
+    """(g, β) of the Gaussian maximum-likelihood fit of offsets ``b`` (``dof`` components per frame summed in b²) with
+    σ = g c (R/100)^(−β) per component: the standard deviation a covariance must carry (a Student-t scale is not one)."""
+    def nll(p):
+        s = np.exp(p[0]) * (radius / 100.0) ** (-p[1]) * contrast
+        return float(np.sum(dof * np.log(s) + 0.5 * (b / s) ** 2))
+    r = minimize(nll, [np.log(0.6), 0.2], method="Nelder-Mead")
+    return float(np.exp(r.x[0])), float(r.x[1])
+
+
+GROSS_FAILURE_SCALES = 10.0
+"""Frames whose mean offset exceeds this many Student-t scales are gross failures (a limb arc lost in a dark, limb-
+darkened patch), not the texture's offsets, and stay out of the Gaussian fit."""
+
+
 def albedo_gain(scenes: int, seed: int) -> None:
     rng = np.random.default_rng(seed)
     config = ExtractionConfig()
@@ -152,8 +167,15 @@ def albedo_gain(scenes: int, seed: int) -> None:
     radius, c = a[:, 0], a[:, 1]
     g0, beta0 = t_scale_fit(a[:, 2], radius, c)
     g1, beta1 = t_scale_fit(np.r_[a[:, 3], a[:, 4]], np.r_[radius, radius], np.r_[c, c])
-    print(f"albedo gain over {len(a)} textured frames (Student-t ν = 4 scale g·c·(R/100)^−β):")
-    print(f"| offset | g | β |\n|---|---|---|\n| mean b₀ | {g0:.3f} | {beta0:.3f} |\n| first harmonic (each) | {g1:.3f} | {beta1:.3f} |")
+    gross = np.abs(a[:, 2]) > GROSS_FAILURE_SCALES * g0 * c * (radius / 100.0) ** -beta0
+    ok = ~gross
+    h0, gamma0 = gaussian_scale_fit(a[ok, 2], radius[ok], c[ok], 1)
+    h1, gamma1 = gaussian_scale_fit(np.hypot(a[ok, 3], a[ok, 4]), radius[ok], c[ok], 2)
+    print(f"albedo gain over {len(a)} textured frames, σ = g·c·(R/100)^−β ({int(gross.sum())} gross failures, > "
+          f"{GROSS_FAILURE_SCALES:g} t scales, left out of the Gaussian fit):")
+    print("| offset | Gaussian g | β | Student-t (ν = 4) scale g | β |\n|---|---|---|---|---|")
+    print(f"| mean b₀ | {h0:.3f} | {gamma0:.3f} | {g0:.3f} | {beta0:.3f} |")
+    print(f"| first harmonic (each) | {h1:.3f} | {gamma1:.3f} | {g1:.3f} | {beta1:.3f} |")
     print("\n| R, px | frames | RMS b₀ / c | RMS b₁,₂ / c |\n|---|---|---|---|")
     for lo, hi in ((15, 40), (40, 80), (80, 160), (160, 320)):
         m = (radius >= lo) & (radius < hi)

@@ -70,17 +70,18 @@ SCATTER_CORRELATION = 0.95
 is spatially correlated (texture), the white part is the image noise's."""
 SCATTER_LENGTH_PX = (2.0, 60.0)
 """Bounds of the scatter's measured correlation length, px of arc."""
-ALBEDO_OFFSET_GAIN = (0.95, 0.94)
+ALBEDO_OFFSET_GAIN = (1.403, 1.378)
 """(g₀, g₁) px per unit relative albedo contrast at an apparent radius of :data:`ALBEDO_REFERENCE_RADIUS_PX`: the
-scale of the mean and first-harmonic (each component) limb offsets an albedo pattern leaves on the corrected limb
-(eq. C2), fitted with :data:`ALBEDO_RADIUS_EXPONENT` to 104 textured frames of this project's renderer (radius
-20–300 px, contrast 0.05–0.35, texture scale 0.02–0.15 R, three laws, phase 0–90°) as the scale of a Student-t
-(ν = 4: a few frames' offsets are 3–5 times the rest, which a Gaussian σ would be stretched to cover;
-``scripts/calibrate_offset_model.py --albedo``; never the independent renderer)."""
+standard deviation of the mean and (each) first-harmonic limb offset an albedo pattern leaves on the corrected limb
+(eq. C2), fitted with :data:`ALBEDO_RADIUS_EXPONENT` by Gaussian maximum likelihood to 166 textured frames of this
+project's renderer (radius 20–300 px, contrast 0.05–0.35, texture scale 0.02–0.15 R, three laws, phase 0–90°; one gross
+failure, a mean offset of 30 Student-t scales, left out), ``scripts/calibrate_offset_model.py --albedo --scenes 200
+--seed 1``; never the independent renderer.  (Until session 9 these were the fit's Student-t ν = 4 scales,
+0.95 / 0.93, which are not standard deviations: the covariance held half the offsets' variance.)"""
 ALBEDO_REFERENCE_RADIUS_PX = 100.0
-ALBEDO_RADIUS_EXPONENT = 0.14
-"""σ ∝ R^(−0.14): nearly flat once the contrast is taken at the strip's scale (fitted 0.140 for the mean, 0.151 for
-the harmonic)."""
+ALBEDO_RADIUS_EXPONENT = (0.291, 0.205)
+"""(β₀, β₁): σ ∝ R^(−β) for the mean and the first harmonic; small limbs show the texture's offsets more (15–40 px:
+twice the 40–80 px RMS per unit contrast)."""
 CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
 """1σ relative error of a clipped limb's clip level c (eq. P2 of ``opnav.limb.offset_model``; consider term of
 :func:`offset_uncertainty`) by where its brightness scale came from: the law fit on the unsaturated lit disk
@@ -312,9 +313,9 @@ def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
     if not np.isfinite(c):
         return 0.0, 0.0
     radius = float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
-    scale = c * (max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX) ** -ALBEDO_RADIUS_EXPONENT
-    g0, g1 = ALBEDO_OFFSET_GAIN
-    return g0 * scale, g1 * scale
+    r = max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX
+    (g0, g1), (beta0, beta1) = ALBEDO_OFFSET_GAIN, ALBEDO_RADIUS_EXPONENT
+    return g0 * c * r**-beta0, g1 * c * r**-beta1
 
 
 def limb_scatter(extraction: ExtractionResult) -> tuple[float, float]:

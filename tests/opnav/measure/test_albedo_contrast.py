@@ -62,17 +62,17 @@ def test_the_offset_sigma_is_the_gain_times_the_contrast_falling_with_the_radius
     _, e = _frame(0.2)
     c = e.limb_offsets.albedo_contrast
     radius = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
-    g0, g1 = pipeline.ALBEDO_OFFSET_GAIN
-    f = (radius / pipeline.ALBEDO_REFERENCE_RADIUS_PX) ** -pipeline.ALBEDO_RADIUS_EXPONENT
-    assert albedo_offset_sigma(e) == pytest.approx((g0 * c * f, g1 * c * f), rel=1e-12)
+    (g0, g1), (beta0, beta1) = pipeline.ALBEDO_OFFSET_GAIN, pipeline.ALBEDO_RADIUS_EXPONENT
+    r = radius / pipeline.ALBEDO_REFERENCE_RADIUS_PX
+    assert albedo_offset_sigma(e) == pytest.approx((g0 * c * r**-beta0, g1 * c * r**-beta1), rel=1e-12)
     unmeasured = dataclasses.replace(e, limb_offsets=dataclasses.replace(e.limb_offsets, albedo_contrast=float("nan")))
     assert albedo_offset_sigma(unmeasured) == (0.0, 0.0)
 
 
 def test_the_stated_offset_sigma_covers_the_albedo_offsets_and_the_floor_never_lowers_it():
     """On textured frames (seeds the calibration did not draw) the stated σ₀ (the persistent pattern's share, eq. H6,
-    and the albedo floor, eq. C2) covers the corrected limb's mean offset (RMS z 0.92 here; the share alone gives
-    1.01); the floor only ever raises a σ, and a smooth frame is left as it was."""
+    and the albedo floor, eq. C2) covers the corrected limb's mean offset (RMS z 0.67 here with the Gaussian gains, 0.92 with
+    the former Student-t scales; the share alone gives 0.99); the floor only ever raises a σ, and a smooth frame is left as it was."""
     z_with, z_without = [], []
     for seed in range(20, 26):
         sc, e, with_albedo, without = _measured(0.25, seed)
