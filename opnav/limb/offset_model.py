@@ -79,6 +79,9 @@ CORE_PX = 5.0
 EXTENT_PX = 10.0
 """Depth of the profile inside the limb, px: every pixel the operators read (core ± mask ± box) lies within it;
 deeper pixels take the value at this depth."""
+MAX_TILE_CONTRAST = 2.0
+"""A tile's brightest pixel is at most this many times the scale it is divided by (:func:`_tiles`): the limb tiles of
+disks and gibbous bodies peak at 1.2–1.6 times their centre's brightness σ + 2 px inside and keep that scale."""
 PROFILE_STEP_PX = 0.04
 """Grid step of the blurred 1-D profile B(t), px (B is smooth: linear interpolation errs < 1e-4 of the step)."""
 SMOOTH_DEGREE = 6
@@ -267,8 +270,9 @@ def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float 
     the pixel's azimuth on either side).  A pixel's value is B at its centre's signed distance, averaged
     over the pixel box projected on the normal (the trapezoid of two boxes of widths |n_u|, |n_v|, as in
     ``opnav.limb.edge_profile`` eq. 2), cut at ``clip`` (the sensor's saturation level in the same units, eq. P2 of
-    the module note; None: no clip); each tile is scaled by its centre's brightness σ + 2 px inside, clipped alike
-    (the operators do not depend on the scale).
+    the module note; None: no clip); each tile is scaled by its centre's brightness σ + 2 px inside, clipped alike,
+    or by 1/``MAX_TILE_CONTRAST`` of its brightest pixel where that is more (the operators do not depend on the scale;
+    the candidates' threshold, a fraction of the mosaic's largest gradient, does).
     """
     K = len(geom.phi_rad) // 3
     T = TILE_PX
@@ -291,10 +295,12 @@ def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float 
     E = _box_profiles(B, np.tile(_box_kernels(float(t[1] - t[0]), np.abs(n[:, 0]), np.abs(n[:, 1])), (3, 1)))
     value = ((1.0 - np.abs(w)) * _interp_rows(t, E, k, dist) + np.maximum(-w, 0.0) * _interp_rows(t, E, K + k, dist)
              + np.maximum(w, 0.0) * _interp_rows(t, E, 2 * K + k, dist))
-    scale = B[:K, ref]
     if clip is not None:  # eq. P2: the pixels saturate, after the optics and the pixel's own integration
         value = np.minimum(value, clip)
-        scale = np.minimum(scale, clip)
+    # near a crescent's cusp the limb is dim and the disk brightens far inside: the centre's scale alone made that tile
+    # tens of times brighter than the rest, and the gradient threshold then dropped every other tile
+    centre_scale = B[:K, ref] if clip is None else np.minimum(B[:K, ref], clip)
+    scale = np.maximum(centre_scale, value.reshape(T, K, T).max(axis=(0, 2)) / MAX_TILE_CONTRAST)
     mosaic = value / np.where(scale > 0, scale, 1.0)[k]
     return mosaic, centre, R
 

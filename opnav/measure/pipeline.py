@@ -59,9 +59,13 @@ the model is built from 1-D limb profiles, which lose accuracy as the limb's cur
 694 smooth frames of this project's renderer, every law, PSF σ 0.5–1.5 px, radius 12–300 px, phase to 150°
 (``scripts/calibrate_offset_model.py --floor-only --floor-laws all --floor-radius all --scenes 700 --seed 12``);
 never the independent renderer the benchmark evaluates with."""
-FLOOR_RADIUS_RANGE_PX = (12.0, 300.0)
-"""The radii the floor was fitted over: larger limbs get the floor at 300 px (no extrapolation below the calibrated
-values); smaller ones follow the power law up."""
+LARGE_LIMB_FLOOR_PX = ((60.0, 0.009, 0.012), (100.0, 0.007, 0.008), (120.0, 0.031, 0.032), (135.0, 0.101, 0.101),
+                       (180.0, 0.338, 0.377))
+"""(phase up to, deg; σ₀, σ₁ px): the floor's lower bound, its RMS over limbs of 40–300 px (the table in use until
+session 9: lunar-Lambert frames at PSF 0.8 px to 100°, ``--floor-only --floor-laws all --scenes 600`` beyond).  The
+radius law pools five laws whose large-limb residuals differ (Lambert at low phase, Lommel–Seeliger crescents keep
+0.04–0.14 px): held out, the decaying law alone put the independent renderer's Lambert corner disk (NEES 0.36 →
+4.20) and Lommel–Seeliger crescent (1.99 → 4.10) above their NEES band."""
 SCATTER_GAIN = 2.8
 """Factor on the measured limb scatter (:func:`corrected_noise_model`), calibrated so that the centre
 NEES of textured frames of this project's renderer is χ²(2) (``scripts/calibrate_offset_model.py``)."""
@@ -255,10 +259,12 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
 
 
 def model_floor_px(phase_deg: float, radius_px: float) -> tuple[float, float]:
-    """(σ₀, σ₁) px of :data:`MODEL_FLOOR_PX` at a phase angle (deg) and apparent radius (px)."""
+    """(σ₀, σ₁) px of the model floor at a phase angle (deg) and apparent radius (px): :data:`MODEL_FLOOR_PX`'s radius
+    law, never below :data:`LARGE_LIMB_FLOOR_PX`."""
     a0, g0, a1, g1 = next((row[1:] for row in MODEL_FLOOR_PX if phase_deg <= row[0]), MODEL_FLOOR_PX[-1][1:])
-    r = min(float(radius_px), FLOOR_RADIUS_RANGE_PX[1]) / 40.0
-    return a0 * r**-g0, a1 * r**-g1
+    f0, f1 = next((row[1:] for row in LARGE_LIMB_FLOOR_PX if phase_deg <= row[0]), LARGE_LIMB_FLOOR_PX[-1][1:])
+    r = float(radius_px) / 40.0
+    return max(a0 * r**-g0, f0), max(a1 * r**-g1, f1)
 
 
 def model_floor(result: ExtractionResult, sun_dir_cam) -> tuple[float, float]:

@@ -183,3 +183,37 @@ def test_pixel_box_average_of_the_profiles_matches_a_dense_average(sigma):
     E = om._box_profiles(B, om._box_kernels(float(t[1] - t[0]), a, c))
     fast = om._interp_rows(t, E, np.repeat(np.arange(K)[:, None], d.shape[1], axis=1), d)
     assert np.max(np.abs(fast - dense)) < 2e-4 * B.max()
+
+
+def test_a_small_crescent_whose_cusp_tile_outshines_the_rest_is_still_modelled(monkeypatch):
+    """Frames 9 and 11 of ``datasets/enceladus_crescent.toml`` (a 20 px Lommel–Seeliger crescent at 120°): near the cusp
+    the limb is dim and the disk brightens far inside, so a tile scaled by its centre's brightness alone peaked 22× the
+    others and the candidates' threshold (a fraction of the mosaic's largest gradient) left the middle tiles without a
+    point — no profile, the frame measured raw with its +0.65 px radius bias.  With the tiles' contrast capped every tile
+    gets points, and the correction halves the radius error (+0.29…+0.36 px left: the model floor of a 20 px crescent)."""
+    import re
+    from pathlib import Path
+
+    from opnav.bodies import get_body
+    from opnav.measure.pipeline import Photometry, photometric_extract
+    from opnav.sim.scenario import parse_scenario
+    from opnav.sim.simulator import simulate
+
+    text = (Path(__file__).resolve().parents[3] / "datasets" / "enceladus_crescent.toml").read_text(encoding="utf-8")
+    _, frames = simulate(parse_scenario(re.sub(r"(?m)^n_frames = .*$", "n_frames = 12", text), source="enceladus"))
+    frames = list(frames)
+    law, body = ReflectanceLaw("lommel_seeliger"), get_body("Enceladus")
+    for frame in (frames[9], frames[11]):
+        def run():
+            return photometric_extract(frame.image, frame.camera, ExtractionConfig(), body=body,
+                                       R_cam_from_body=frame.R_cam_from_body, sun_dir_cam=frame.sun_dir_cam,
+                                       photometry=Photometry(law=law, psf_sigma_px=0.69)).extraction
+        e = run()
+        assert e.limb_offsets is not None
+        raw = extract(frame.image, frame.camera, ExtractionConfig(), sun_dir_cam=frame.sun_dir_cam)
+        radius_error = [np.sqrt(np.prod(r.fit.ellipse.semi_axes_px)) - frame.truth.apparent_radius_rad * frame.camera.fx
+                        for r in (e, raw)]
+        assert abs(radius_error[0]) < 0.6 * abs(radius_error[1]), radius_error
+        with monkeypatch.context() as m:
+            m.setattr(om, "MAX_TILE_CONTRAST", np.inf)  # the centre's scale alone, as before
+            assert run().limb_offsets is None
