@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from opnav.camera import Camera
 from opnav.geometry import cone_half_angles, limb_cone, limb_conic
-from opnav.limb.ellipse_fit import sampson_distance, sampson_jacobian
+from opnav.limb.ellipse_fit import sampson_distance_xy, sampson_jacobian_xy
 
 F64 = NDArray[np.float64]
 
@@ -128,9 +128,11 @@ def fit_position(
     r0 = np.asarray(r0_m, dtype=np.float64)
     scale = float(np.linalg.norm(r0))
     Kinv = camera.K_inv
+    pu, pv = np.ascontiguousarray(uv.T)
 
     def resid(x: F64) -> F64:
-        return sampson_distance(limb_conic(camera, A, x * scale), uv)
+        C = limb_conic(camera, A, x * scale)
+        return sampson_distance_xy(C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2], pu, pv)  # sampson_distance(C, uv)
 
     def jac(x: F64) -> F64:
         # d is invariant to the conic's positive scale, so differentiate the unnormalised K⁻ᵀ M K⁻¹ and
@@ -143,7 +145,7 @@ def fit_position(
         dM = dM.transpose(1, 0, 2) + dM.transpose(1, 2, 0) - 2.0 * Ar[:, None, None] * A[None, :, :]  # (k, 3, 3)
         dC = Kinv.T @ dM @ Kinv
         dcoef = np.stack([dC[:, 0, 0], 2 * dC[:, 0, 1], dC[:, 1, 1], 2 * dC[:, 0, 2], 2 * dC[:, 1, 2], dC[:, 2, 2]], axis=0)
-        return sign * scale * (sampson_jacobian(C, uv) @ dcoef)
+        return sign * scale * (sampson_jacobian_xy(C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2], pu, pv) @ dcoef)
 
     # MINPACK's LM directly (least_squares(method="lm", x_scale="jac") bit for bit, less overhead)
     x = leastsq(resid, r0 / scale, Dfun=jac, full_output=True, ftol=1e-12, xtol=1e-12, gtol=1e-8, maxfev=200)[0]

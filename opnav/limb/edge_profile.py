@@ -42,8 +42,8 @@ def _psi12(w: F64) -> tuple[F64, F64]:
     return w * cdf + pdf, 0.5 * ((w * w + 1.0) * cdf + w * pdf)
 
 
-def step_profile(t: F64, a: F64, c: F64, sigma: float) -> tuple[F64, F64]:
-    """F(t) of eq. 2 and dF/dt for projected box sides a, c (broadcasting arrays).
+def step_profile(t: F64, a: F64, c: F64, sigma: float, *, slope: bool = True) -> tuple[F64, F64 | None]:
+    """F(t) of eq. 2 and dF/dt (None unless ``slope``) for projected box sides a, c (broadcasting arrays).
 
     For σ ≥ ``GAUSS_APPROX_SIGMA_PX`` the trapezoid ⊗ Gaussian is replaced by a Gaussian of the same
     variance σ² + (a² + c²)/12 (largest difference 2e-3 of the step at σ = 0.5, 4e-4 at 0.8; four
@@ -52,7 +52,7 @@ def step_profile(t: F64, a: F64, c: F64, sigma: float) -> tuple[F64, F64]:
     if sigma >= GAUSS_APPROX_SIGMA_PX:
         s_eff = np.sqrt(sigma * sigma + (a * a + c * c) / 12.0)
         w = t / s_eff
-        return 1.0 - ndtr(w), -np.exp(-0.5 * w * w) / (_SQRT2PI * s_eff)
+        return 1.0 - ndtr(w), (-np.exp(-0.5 * w * w) / (_SQRT2PI * s_eff) if slope else None)
     s = max(float(sigma), MIN_SIGMA_PX)
     a = np.maximum(a, MIN_SIDE)
     c = np.maximum(c, MIN_SIDE)
@@ -64,8 +64,7 @@ def step_profile(t: F64, a: F64, c: F64, sigma: float) -> tuple[F64, F64]:
         g2 = g2 + sign * p2
         g1 = g1 + sign * p1
     mean_phi = s * s * g2 / (a * c)  # E[Φ((t+U)/σ)]
-    d_mean_phi = s * g1 / (a * c)
-    return 1.0 - mean_phi, -d_mean_phi
+    return 1.0 - mean_phi, (-(s * g1 / (a * c)) if slope else None)
 
 
 def _solve_sym3(m: tuple, rhs: tuple) -> tuple[F64, F64, F64]:
@@ -135,18 +134,17 @@ def refine_edges(
             rx, ry = dx - cx, dy - cy
             dist = np.sqrt(rx * rx + ry * ry)  # |x_k − c| ≫ 1 px: no over/underflow for hypot to guard against
             t = dist - radius_px
-            dt_dd = -(rx * nx + ry * ny) / dist
         else:
             t = dx * nx + dy * ny - d[:, None]
-            dt_dd = -np.ones_like(t)
-        F, dF = step_profile(t, a, c, sigma_px)
-        if it == 0:  # linear least squares for (b, κ) at the initial offset
+        F, dF = step_profile(t, a, c, sigma_px, slope=it > 0)
+        if it == 0:  # linear least squares for (b, κ) at the initial offset (no slope needed)
             s1, sF, sFF = F.shape[1], F.sum(1), (F * F).sum(1)
             sy, syF = y.sum(1), (y * F).sum(1)
             det = s1 * sFF - sF * sF
             kappa = (s1 * syF - sF * sy) / det
             b = (sy - kappa * sF) / s1
             continue
+        dt_dd = -(rx * nx + ry * ny) / dist if finite_r else -np.ones_like(t)
         r = y - (b[:, None] + kappa[:, None] * F)
         g = kappa[:, None] * dF * dt_dd  # ∂I/∂d; the other Jacobian columns are 1 and F
         normal_eq = (F.shape[1], F.sum(1), g.sum(1), (F * F).sum(1), (F * g).sum(1), (g * g).sum(1) + 1e-12)

@@ -113,12 +113,8 @@ def sampson_distance(C: F64, uv: F64) -> F64:
     """
     C = np.asarray(C, dtype=np.float64)
     if C.shape == (3, 3):
-        A, B, Cc, D, E, F = C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2]
-        x, y = uv[:, 0], uv[:, 1]
-        gx = A * x + B * y + D  # ½ ∂/∂x of xᵀCx
-        gy = B * x + Cc * y + E
-        r = gx * x + gy * y + D * x + E * y + F  # xᵀCx
-    elif C.ndim == 3 and C.shape[1:] == (3, 3):
+        return sampson_distance_xy(C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2], uv[:, 0], uv[:, 1])
+    if C.ndim == 3 and C.shape[1:] == (3, 3):
         pt = np.vstack([uv.T, np.ones(uv.shape[0])])  # (3, N) homogeneous points
         gx = C[:, 0, :] @ pt  # ½ ∂/∂x of xᵀCx, (K, N)
         gy = C[:, 1, :] @ pt
@@ -133,8 +129,15 @@ def sampson_distance(C: F64, uv: F64) -> F64:
         np.maximum(gx, 1e-300, out=gx)
         r /= gx
         return r
-    else:
-        raise ValueError(f"sampson_distance: conic must be (3, 3) or (K, 3, 3), got shape {C.shape}")
+    raise ValueError(f"sampson_distance: conic must be (3, 3) or (K, 3, 3), got shape {C.shape}")
+
+
+def sampson_distance_xy(A: float, B: float, Cc: float, D: float, E: float, F: float, x: F64, y: F64) -> F64:
+    """:func:`sampson_distance` to the conic with entries C[0, 0] = A, C[0, 1] = B, C[1, 1] = Cc, C[0, 2] = D,
+    C[1, 2] = E, C[2, 2] = F at points (x, y) (the Levenberg–Marquardt loops call it without a 3×3 array)."""
+    gx = A * x + B * y + D  # ½ ∂/∂x of xᵀCx
+    gy = B * x + Cc * y + E
+    r = gx * x + gy * y + D * x + E * y + F  # xᵀCx
     return r / np.maximum(2.0 * np.sqrt(gx * gx + gy * gy), 1e-300)
 
 
@@ -146,10 +149,14 @@ def sampson_jacobian(C: F64, uv: F64) -> F64:
     (2Ax + By + D, Bx + 2Cy + E): d = r/|∇| and ∂d/∂a = φ/|∇| − r (P_x ∂P_x/∂a + P_y ∂P_y/∂a)/|∇|³.
     """
     C = np.asarray(C, dtype=np.float64)
-    x, y = uv[:, 0], uv[:, 1]
-    px = 2.0 * (C[0, 0] * x + C[0, 1] * y + C[0, 2])
-    py = 2.0 * (C[0, 1] * x + C[1, 1] * y + C[1, 2])
-    r = (C[0, 0] * x + 2.0 * C[0, 1] * y + 2.0 * C[0, 2]) * x + (C[1, 1] * y + 2.0 * C[1, 2]) * y + C[2, 2]
+    return sampson_jacobian_xy(C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2], uv[:, 0], uv[:, 1])
+
+
+def sampson_jacobian_xy(A: float, B: float, Cc: float, D: float, E: float, F: float, x: F64, y: F64) -> F64:
+    """:func:`sampson_jacobian` from the conic's entries (as :func:`sampson_distance_xy`)."""
+    px = 2.0 * (A * x + B * y + D)
+    py = 2.0 * (B * x + Cc * y + E)
+    r = (A * x + 2.0 * B * y + 2.0 * D) * x + (Cc * y + 2.0 * E) * y + F
     g2 = np.maximum(px * px + py * py, 1e-300)
     ig = 1.0 / np.sqrt(g2)
     kx = r * ig / g2 * px  # r P_x / |∇|³
@@ -206,12 +213,15 @@ def _refine_sampson(C0: F64, uv: F64) -> F64:
     xn = uv * H[0, 0] + H[:2, 2]
     Cn = normalize_conic(np.linalg.inv(H).T @ C0 @ np.linalg.inv(H))
     a0 = _conic_to_coeffs(Cn)
+    x, y = np.ascontiguousarray(xn.T)
 
-    def resid(a: F64) -> F64:
-        return sampson_distance(_coeffs_to_conic(a / np.linalg.norm(a)), xn)
+    def resid(a: F64) -> F64:  # the distances to _coeffs_to_conic(a / |a|), without the 3×3 array
+        A, B, Cc, D, E, F = a / np.sqrt(a.dot(a))  # np.linalg.norm's arithmetic
+        return sampson_distance_xy(A, B / 2, Cc, D / 2, E / 2, F, x, y)
 
     def jac(a: F64) -> F64:  # d is invariant to the scale of a, so ∂d/∂a needs no normalisation term
-        return sampson_jacobian(_coeffs_to_conic(a), xn)
+        A, B, Cc, D, E, F = a
+        return sampson_jacobian_xy(A, B / 2, Cc, D / 2, E / 2, F, x, y)
 
     # MINPACK's LM (lmder, automatic scaling) directly: what least_squares(method="lm", x_scale="jac",
     # max_nfev=50) runs, bit for bit, without its per-evaluation wrapper
