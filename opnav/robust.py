@@ -170,7 +170,8 @@ def hypothesise_and_verify(
     if r.ndim != 2 or r.shape[0] != J:
         raise ValueError(f"residuals must return ({J}, n) for {J} models, got shape {r.shape}")
     if scoring is Scoring.MSAC:
-        cost = np.fmin(r * r, threshold**2).sum(axis=1)  # eq. R3; fmin: a NaN residual costs t²
+        sq = r * r
+        cost = np.fmin(sq, threshold**2, out=sq).sum(axis=1)  # eq. R3; fmin: a NaN residual costs t²
     else:
         cost = np.count_nonzero(~(np.abs(r) <= threshold), axis=1)  # eq. R2: Nₖ, NaN counts as an outlier
     best = int(np.argmin(cost))  # eq. R1, first on ties

@@ -6,7 +6,11 @@ same run (medians over repeats, interleaved).
     opnav simulate datasets/default.toml -o /tmp/default.mcap --frames 8
     python scripts/bench_extraction_speed.py --repeats 5 --dataset /tmp/default.mcap --methods du canny
     python scripts/bench_extraction_speed.py --repeats 7 --dataset /tmp/default.mcap --methods du --profile du
+    python scripts/bench_extraction_speed.py --repeats 7 --methods du --scenarios full_1024 gibbous_60 crescent_120 \
+        small_r15 border_cut textured_oblate_corner low_snr stars_hot_pixels
 
+With ``--scenarios`` the named scenes of ``opnav.sim.limb_scenarios`` are timed one by one (noise seed 0), and
+each method's median and largest ratio to the baseline over them is printed: issue 17's "every scene type".
 With ``--dataset`` the frames of an opnav MCAP dataset are timed instead of the synthetic scenes
 (every frame, every repeat, methods interleaved; medians over frames × repeats), each frame with its
 Sun direction, body orientation and the dataset's body radii, as replay passes them.
@@ -33,11 +37,11 @@ import numpy as np
 
 from opnav.bodies import body_from_radii
 from opnav.limb import extract, ExtractionConfig, METHODS
-from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
+from opnav.sim.limb_scenarios import SCENARIOS, LimbScenario, build, noisy_image
 from opnav.limb.du.zernike import blur_tables
 from profile_table import print_profile_table
 
-STAGES = ("validate", "segmentation", "edges", "pseudo_edges", "subpixel", "fit", "measure")
+STAGES = ("validate", "segmentation", "edges", "pseudo_edges", "subpixel", "fit", "measure", "saturation")
 
 
 def scenes():
@@ -83,12 +87,16 @@ def time_methods(cases, methods, repeats):
     return times
 
 
-def print_rows(label, times):
+def print_rows(label, times) -> dict[str, float]:
+    """One table row per method; returns each method's ratio of median totals to the baseline's."""
     base = float(np.median(times[BASELINE]["total"]))
+    ratios = {}
     for m, t in times.items():
         med = {s: float(np.median(v)) if v else float("nan") for s, v in t.items()}
         cells = " | ".join("—" if np.isnan(med[s]) else f"{med[s]:.1f}" for s in STAGES)
-        print(f"| {label} | {m} | {cells} | {med['total']:.1f} | {med['total'] / base:.2f} | {med['cpu']:.1f} |")
+        ratios[m] = med["total"] / base
+        print(f"| {label} | {m} | {cells} | {med['total']:.1f} | {ratios[m]:.2f} | {med['cpu']:.1f} |")
+    return ratios
 
 
 def dataset_cases(path):
@@ -116,6 +124,9 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=15)
     p.add_argument("--methods", nargs="*", default=list(METHODS))
     p.add_argument("--dataset", help="time the frames of this opnav MCAP dataset instead of the synthetic scenes")
+    p.add_argument("--scenarios", nargs="+", metavar="NAME", choices=sorted(SCENARIOS),
+                   help="time these opnav.sim.limb_scenarios scenes (noise seed 0) instead, one row each, "
+                        "then each method's median and largest ratio over them")
     p.add_argument("--profile", metavar="METHOD", help="also print a cProfile table (top 15 by own time) of this method")
     a = p.parse_args(argv)
     t = time.perf_counter()
@@ -124,7 +135,18 @@ def main(argv=None) -> int:
     print(f"One-time Zernike 5×5 edge-width table construction: {1e3 * t_tables:.0f} ms (cached per process).\n")
     print("| image | method | " + " | ".join(STAGES) + " | total (ms) | ratio to the OpenCV baseline | CPU time (ms) |")
     print("|---|---|" + "---|" * len(STAGES) + "---|---|---|")
-    if a.dataset:
+    if a.scenarios:
+        cases, ratios = [], []
+        for name in a.scenarios:
+            sc = build(name)
+            kw = {"sun_dir_cam": sc.sun_dir_cam, "body": sc.body, "R_cam_from_body": sc.R_cam_from_body}
+            cases.append((name, noisy_image(sc, 0), sc.camera, kw))
+            ratios.append(print_rows(name, time_methods(cases[-1:], a.methods, a.repeats)))
+        print("\n| method | median ratio over the scenes | largest ratio |\n|---|---|---|")
+        for m in a.methods:
+            r = [x[m] for x in ratios]
+            print(f"| {m} | {np.median(r):.2f} | {max(r):.2f} ({a.scenarios[int(np.argmax(r))]}) |")
+    elif a.dataset:
         cases = list(dataset_cases(a.dataset))
         h, w = cases[0][1].shape
         print_rows(f"{a.dataset} ({len(cases)} frames, {w}×{h})", time_methods(cases, a.methods, a.repeats))

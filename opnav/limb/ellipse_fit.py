@@ -279,10 +279,16 @@ def msac_ellipse(
         usable = (det2 > 0) & np.all(srt[:, 1:] != srt[:, :-1], axis=1)
         return Cs[usable], usable
 
+    def scored_px(Cs: F64) -> F64:
+        """Sampson distances (K, n) of the scoring points, normalised → px (similarity scale), in place."""
+        d = sampson_distance(Cs, xs)
+        d /= H[0, 0]
+        return d
+
     msac = hypothesise_and_verify(
         idx,
         conics,
-        lambda Cs: sampson_distance(Cs, xs) / H[0, 0],  # normalised → px (similarity scale)
+        scored_px,
         threshold=threshold_px,
         scoring=Scoring.MSAC,
         inlier_residuals=lambda Cn: sampson_distance(H.T @ Cn @ H, uv),  # back to pixels
@@ -299,15 +305,17 @@ def msac_ellipse(
         if not isinstance(fit, np.ndarray):
             return fit
         C = fit
-        inliers = np.abs(sampson_distance(C, uv)) < threshold_px
+        d = sampson_distance(C, uv)
+        inliers = np.abs(d) < threshold_px
     if refine and inliers.sum() >= MIN_FIT_POINTS:
         C = _refine_sampson(C, uv[inliers])
-        inliers = np.abs(sampson_distance(C, uv)) < threshold_px
+        d = sampson_distance(C, uv)
+        inliers = np.abs(d) < threshold_px
     try:
         ell = conic_to_ellipse(C)
     except ValueError as exc:
         return Failure(FailureCode.NOT_AN_ELLIPSE, f"{exc}")
-    r = sampson_distance(C, uv[inliers])
+    r = d[inliers]
     return LimbFit(
         conic=normalize_conic(C),
         ellipse=ell,

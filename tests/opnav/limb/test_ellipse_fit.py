@@ -102,3 +102,18 @@ def test_five_point_conics_are_the_cofactor_null_vectors():
     np.testing.assert_allclose(got / scale, want / scale, rtol=0, atol=1e-12)
     p = np.concatenate([xn, np.ones((300, 5, 1))], axis=2)
     np.testing.assert_allclose(np.einsum("kni,kij,knj->kn", p, C, p) / scale, 0.0, atol=1e-12)
+
+
+def test_sampson_from_entries_is_bitwise_the_3x3_form():
+    """The Levenberg–Marquardt loops' entry forms give exactly the values of the 3×3 forms."""
+    from opnav.limb.ellipse_fit import sampson_distance_xy, sampson_jacobian, sampson_jacobian_xy
+
+    rng = np.random.default_rng(7)
+    C = rng.normal(size=(3, 3))
+    C = C + C.T
+    uv = rng.normal(0.0, 300.0, (101, 2))
+    x, y = np.ascontiguousarray(uv.T)
+    entries = (C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2])
+    np.testing.assert_array_equal(sampson_distance_xy(*entries, x, y), sampson_distance(C, uv))
+    np.testing.assert_array_equal(sampson_jacobian_xy(*entries, x, y), sampson_jacobian(C, uv))
+    assert not np.array_equal(sampson_distance_xy(*entries, y, x), sampson_distance(C, uv))

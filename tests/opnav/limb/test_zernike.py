@@ -146,3 +146,16 @@ def test_closed_form_symmetric_3x3_solve_matches_lapack():
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
     singular = (np.ones(2), np.ones(2), np.ones(2), np.ones(2), np.ones(2), np.ones(2))
     assert not np.isfinite(np.stack(_solve_sym3(singular, (np.ones(2),) * 3))).any()  # flagged, not raised
+
+
+@pytest.mark.parametrize("sigma", [0.3, 0.8])
+def test_step_profile_without_slope_gives_the_same_profile(sigma):
+    """``slope=False`` (the refinement's linear start) skips dF/dt only: F is bitwise the same, in both branches."""
+    from opnav.limb.edge_profile import step_profile
+
+    t = np.linspace(-3.0, 3.0, 41)[:, None]
+    a, c = np.array([[0.9], [0.2]])[:, None]
+    F, dF = step_profile(t, a, c, sigma)
+    F0, none = step_profile(t, a, c, sigma, slope=False)
+    assert none is None and dF.shape == F.shape and dF.min() < -0.1
+    np.testing.assert_array_equal(F0, F)
