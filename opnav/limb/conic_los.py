@@ -145,7 +145,8 @@ def fit_position(
         dM = dM.transpose(1, 0, 2) + dM.transpose(1, 2, 0) - 2.0 * Ar[:, None, None] * A[None, :, :]  # (k, 3, 3)
         dC = Kinv.T @ dM @ Kinv
         dcoef = np.stack([dC[:, 0, 0], 2 * dC[:, 0, 1], dC[:, 1, 1], 2 * dC[:, 0, 2], 2 * dC[:, 1, 2], dC[:, 2, 2]], axis=0)
-        return sign * scale * (sampson_jacobian_xy(C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2], pu, pv) @ dcoef)
+        J = np.ascontiguousarray(sampson_jacobian_xy(C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2], pu, pv).T)
+        return sign * scale * (J @ dcoef)  # sampson_jacobian(C, uv) @ dcoef
 
     # MINPACK's LM directly (least_squares(method="lm", x_scale="jac") bit for bit, less overhead)
     x = leastsq(resid, r0 / scale, Dfun=jac, full_output=True, ftol=1e-12, xtol=1e-12, gtol=1e-8, maxfev=200)[0]

@@ -138,7 +138,13 @@ def sampson_distance_xy(A: float, B: float, Cc: float, D: float, E: float, F: fl
     gx = A * x + B * y + D  # ½ ∂/∂x of xᵀCx
     gy = B * x + Cc * y + E
     r = gx * x + gy * y + D * x + E * y + F  # xᵀCx
-    return r / np.maximum(2.0 * np.sqrt(gx * gx + gy * gy), 1e-300)
+    gx *= gx  # in place from here: r / max(2 √(gx² + gy²), 1e-300)
+    gy *= gy
+    gx += gy
+    np.sqrt(gx, out=gx)
+    gx *= 2.0
+    r /= np.maximum(gx, 1e-300, out=gx)
+    return r
 
 
 def sampson_jacobian(C: F64, uv: F64) -> F64:
@@ -149,25 +155,31 @@ def sampson_jacobian(C: F64, uv: F64) -> F64:
     (2Ax + By + D, Bx + 2Cy + E): d = r/|∇| and ∂d/∂a = φ/|∇| − r (P_x ∂P_x/∂a + P_y ∂P_y/∂a)/|∇|³.
     """
     C = np.asarray(C, dtype=np.float64)
-    return sampson_jacobian_xy(C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2], uv[:, 0], uv[:, 1])
+    return np.ascontiguousarray(sampson_jacobian_xy(C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2], uv[:, 0], uv[:, 1]).T)
 
 
 def sampson_jacobian_xy(A: float, B: float, Cc: float, D: float, E: float, F: float, x: F64, y: F64) -> F64:
-    """:func:`sampson_jacobian` from the conic's entries (as :func:`sampson_distance_xy`)."""
-    px = 2.0 * (A * x + B * y + D)
+    """:func:`sampson_jacobian` from the conic's entries (as :func:`sampson_distance_xy`), transposed: (6, N),
+    one contiguous row per coefficient (what MINPACK takes with ``col_deriv``)."""
+    Ax = A * x
+    px = 2.0 * (Ax + B * y + D)
     py = 2.0 * (B * x + Cc * y + E)
-    r = (A * x + 2.0 * B * y + 2.0 * D) * x + (Cc * y + 2.0 * E) * y + F
-    g2 = np.maximum(px * px + py * py, 1e-300)
+    r = (Ax + 2.0 * B * y + 2.0 * D) * x + (Cc * y + 2.0 * E) * y + F
+    g2 = px * px
+    g2 += py * py
+    np.maximum(g2, 1e-300, out=g2)
     ig = 1.0 / np.sqrt(g2)
-    kx = r * ig / g2 * px  # r P_x / |∇|³
-    ky = r * ig / g2 * py
-    J = np.empty((x.size, 6))
-    J[:, 3] = x * ig - kx  # ∂P_x/∂D = 1
-    J[:, 4] = y * ig - ky  # ∂P_y/∂E = 1
-    J[:, 5] = ig
-    J[:, 0] = x * J[:, 3] - x * kx  # φ_A = x², ∂P_x/∂A = 2x
-    J[:, 1] = x * y * ig - kx * y - ky * x  # ∂P_x/∂B = y, ∂P_y/∂B = x
-    J[:, 2] = y * J[:, 4] - y * ky  # φ_C = y², ∂P_y/∂C = 2y
+    q = r * ig
+    q /= g2
+    kx = q * px  # r P_x / |∇|³
+    ky = q * py
+    J = np.empty((6, x.size))
+    np.subtract(x * ig, kx, out=J[3])  # ∂P_x/∂D = 1
+    np.subtract(y * ig, ky, out=J[4])  # ∂P_y/∂E = 1
+    J[5] = ig
+    np.subtract(x * J[3], x * kx, out=J[0])  # φ_A = x², ∂P_x/∂A = 2x
+    J[1] = x * y * ig - kx * y - ky * x  # ∂P_x/∂B = y, ∂P_y/∂B = x
+    np.subtract(y * J[4], y * ky, out=J[2])  # φ_C = y², ∂P_y/∂C = 2y
     return J
 
 
@@ -225,7 +237,7 @@ def _refine_sampson(C0: F64, uv: F64) -> F64:
 
     # MINPACK's LM (lmder, automatic scaling) directly: what least_squares(method="lm", x_scale="jac",
     # max_nfev=50) runs, bit for bit, without its per-evaluation wrapper
-    a = leastsq(resid, a0, Dfun=jac, full_output=True, ftol=1e-8, xtol=1e-8, gtol=1e-8, maxfev=50)[0]
+    a = leastsq(resid, a0, Dfun=jac, full_output=True, col_deriv=True, ftol=1e-8, xtol=1e-8, gtol=1e-8, maxfev=50)[0]
     return normalize_conic(H.T @ _coeffs_to_conic(a / np.linalg.norm(a)) @ H)
 
 

@@ -115,5 +115,5 @@ def test_sampson_from_entries_is_bitwise_the_3x3_form():
     x, y = np.ascontiguousarray(uv.T)
     entries = (C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2])
     np.testing.assert_array_equal(sampson_distance_xy(*entries, x, y), sampson_distance(C, uv))
-    np.testing.assert_array_equal(sampson_jacobian_xy(*entries, x, y), sampson_jacobian(C, uv))
+    np.testing.assert_array_equal(sampson_jacobian_xy(*entries, x, y).T, sampson_jacobian(C, uv))
     assert not np.array_equal(sampson_distance_xy(*entries, y, x), sampson_distance(C, uv))
