@@ -73,6 +73,7 @@ def edge_candidates(
     frac: float = 0.15,
     noise_k: float = 4.0,
     offset_uv: tuple[int, int] = (0, 0),
+    within: NDArray[np.bool_] | None = None,
 ) -> tuple[EdgeCandidates, F64, F64]:
     """Prewitt edge candidates with non-maximum suppression.
 
@@ -86,6 +87,9 @@ def edge_candidates(
         t = max(frac · P99.5(M), noise_k · √6 · noise_dn), eq. 9.
     offset_uv : (int, int)
         Block origin in the full image; returned coordinates are full-image pixels.
+    within : ndarray (h, w) bool, optional
+        Candidates only where True (e.g. the band a later stage keeps): the threshold t still comes from the
+        whole block, so the candidates are exactly those of the whole block that lie where ``within`` is True.
 
     Returns
     -------
@@ -98,7 +102,10 @@ def edge_candidates(
     sub = mag[::2, ::2].ravel()  # the percentile on a 2× sub-grid: same value, a quarter of the work
     p995 = float(np.partition(sub, int(0.995 * (sub.size - 1)))[int(0.995 * (sub.size - 1))])
     t = max(frac * p995, noise_k * np.sqrt(6.0) * noise_dn)
-    above = (mag[1:-1, 1:-1] > t).view(np.uint8)  # eq. 9, inner pixels
+    above = mag[1:-1, 1:-1] > t  # eq. 9, inner pixels
+    if within is not None:
+        above &= within[1:-1, 1:-1]
+    above = above.view(np.uint8)
     nz = cv2.findNonZero(above)  # row-major like np.nonzero, a fraction of its time
     nz = np.zeros((0, 2), dtype=np.intp) if nz is None else nz.reshape(-1, 2).astype(np.intp)
     u, v = nz[:, 0] + 1, nz[:, 1] + 1

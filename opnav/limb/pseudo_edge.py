@@ -68,6 +68,15 @@ def sun_direction_px(camera: Camera, uv: F64, sun_dir_cam: F64) -> F64:
     return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
 
 
+def hull_band(seg: Segmentation, band_px: int) -> NDArray[np.bool_]:
+    """Pixels of the image block ``seg.bbox`` within ``band_px`` (Chebyshev) of the outline of the blob's convex
+    hull: dilated and not eroded by a (2 band_px + 1)² square (the band test of :func:`remove_pseudo_edges`)."""
+    u0, v0, u1, v1 = seg.bbox
+    mask8 = seg.hull[v0:v1, u0:u1].view(np.uint8)
+    k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * band_px + 1, 2 * band_px + 1))
+    return cv2.dilate(mask8, k).astype(bool) & ~cv2.erode(mask8, k).astype(bool)
+
+
 def remove_pseudo_edges(
     image: F64,
     camera: Camera,
@@ -79,6 +88,7 @@ def remove_pseudo_edges(
     probe_px: float = 4.0,
     band_px: int = 3,
     border_px: int = 4,
+    band: NDArray[np.bool_] | None = None,
 ) -> PseudoEdgeRemoval:
     """Classify edge candidates into limb (kept) and pseudo-edges (removed).
 
@@ -92,6 +102,8 @@ def remove_pseudo_edges(
         Direction from the body towards the Sun, camera frame. None: skip eq. 11.
     cos_min, probe_px, band_px, border_px
         See the module note.
+    band : ndarray (block) bool, optional
+        ``hull_band(seg, band_px)`` when the caller has it already (e.g. to find candidates only there).
 
     Returns
     -------
@@ -105,9 +117,7 @@ def remove_pseudo_edges(
     border = (ui < border_px) | (vi < border_px) | (ui >= w - border_px) | (vi >= h - border_px)
 
     u0, v0, u1, v1 = seg.bbox  # the band only matters inside the image block
-    mask8 = seg.hull[v0:v1, u0:u1].view(np.uint8)
-    k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * band_px + 1, 2 * band_px + 1))
-    band = cv2.dilate(mask8, k).astype(bool) & ~cv2.erode(mask8, k).astype(bool)
+    band = hull_band(seg, band_px) if band is None else band
     inside_block = (ui >= u0) & (ui < u1) & (vi >= v0) & (vi < v1)
     off_blob = ~inside_block
     off_blob[inside_block] = ~band[vi[inside_block] - v0, ui[inside_block] - u0]

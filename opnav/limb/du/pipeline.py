@@ -30,7 +30,7 @@ from opnav.limb.edge_profile import refine_edges
 from opnav.limb.ellipse_fit import MIN_FIT_POINTS
 from opnav.limb.fit import fit_limb
 from opnav.limb.points import limb_points, outward_normals
-from opnav.limb.pseudo_edge import remove_pseudo_edges
+from opnav.limb.pseudo_edge import hull_band, remove_pseudo_edges
 from opnav.limb.result import ExtractionResult
 from opnav.limb.segmentation import segment
 from opnav.limb.types import ExpectedBody, ExtractionConfig
@@ -87,15 +87,18 @@ def extract_du(img: F64, camera: Camera, config: ExtractionConfig, *, sun_dir_ca
     u0, v0, u1, v1 = seg.bbox
     t0 = time.perf_counter()
     block = img[v0:v1, u0:u1]
+    band_px = 2 + seg.scale
+    band = hull_band(seg, band_px)  # the pseudo-edge stage keeps nothing outside it: candidates only there
     edges, fh, fv = edge_candidates(
-        block, noise_dn=seg.noise_dn, frac=config.gradient_threshold, noise_k=config.gradient_noise_k, offset_uv=(u0, v0)
+        block, noise_dn=seg.noise_dn, frac=config.gradient_threshold, noise_k=config.gradient_noise_k, offset_uv=(u0, v0),
+        within=band,
     )
     timings["edges"] = 1e3 * (time.perf_counter() - t0)
     t0 = time.perf_counter()
     half = max(config.zernike_size // 2, 1)
     pseudo = remove_pseudo_edges(
         img, camera, seg, edges, sun_dir_cam=sun_dir_cam, cos_min=config.sun_cos_min, probe_px=config.dark_probe_px,
-        band_px=2 + seg.scale, border_px=half + 2,
+        band_px=band_px, border_px=half + 2, band=band,
     )
     timings["pseudo_edges"] = 1e3 * (time.perf_counter() - t0)
     # integer images carry at least the rounding noise 1/√12 DN (a MAD of 0 on a flat 8-bit sky)

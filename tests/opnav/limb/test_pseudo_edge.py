@@ -95,3 +95,32 @@ def test_sun_side_test_passes_the_whole_limb_iff_phase_below_angular_radius(rati
         assert abs(c - np.sqrt(1.0 - rho**2)) < 0.01, (c, rho)
     else:
         assert c < -0.9, (c, rho)
+
+
+def test_band_limited_candidates_are_the_whole_block_ones_in_the_band():
+    """``du`` finds edge candidates only in the hull band: exactly the whole block's candidates there (same threshold,
+    magnitudes, directions, order), and the pseudo-edge stage keeps the same points from either set."""
+    from opnav.image.gradient import edge_candidates
+    from opnav.limb.pseudo_edge import hull_band, remove_pseudo_edges
+    from opnav.limb.segmentation import segment
+
+    sc = build(small("textured_gibbous_band", phase_deg=70.0, n_stars=10,
+                     surface=SurfaceConfig(texture_amplitude=0.3, texture_seed=5)))
+    img, cfg = noisy_image(sc, 0), ExtractionConfig()
+    seg = segment(img, cfg)
+    u0, v0, u1, v1 = seg.bbox
+    band = hull_band(seg, 2 + seg.scale)
+    kw = {"noise_dn": seg.noise_dn, "frac": cfg.gradient_threshold, "noise_k": cfg.gradient_noise_k, "offset_uv": (u0, v0)}
+    full, _, _ = edge_candidates(img[v0:v1, u0:u1], **kw)
+    part, _, _ = edge_candidates(img[v0:v1, u0:u1], within=band, **kw)
+    in_band = band[full.uv_px[:, 1].astype(int) - v0, full.uv_px[:, 0].astype(int) - u0]
+    assert (~in_band).sum() > 100 and in_band.sum() > 100  # interior texture and stars off the band, the limb on it
+    assert part.threshold == full.threshold
+    for f in ("uv_px", "magnitude", "direction_rad"):
+        np.testing.assert_array_equal(getattr(part, f), getattr(full, f)[in_band])
+    pk = {"sun_dir_cam": sc.sun_dir_cam, "cos_min": cfg.sun_cos_min, "probe_px": cfg.dark_probe_px, "band_px": 2 + seg.scale,
+          "border_px": 4}
+    kept_full = full.uv_px[remove_pseudo_edges(img, sc.camera, seg, full, **pk).kept]
+    kept_part = part.uv_px[remove_pseudo_edges(img, sc.camera, seg, part, band=band, **pk).kept]
+    np.testing.assert_array_equal(kept_part, kept_full)
+    assert kept_full.shape[0] > 50
