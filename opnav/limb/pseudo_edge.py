@@ -70,11 +70,12 @@ def sun_direction_px(camera: Camera, uv: F64, sun_dir_cam: F64) -> F64:
 
 def hull_band(seg: Segmentation, band_px: int) -> NDArray[np.bool_]:
     """Pixels of the image block ``seg.bbox`` within ``band_px`` (Chebyshev) of the outline of the blob's convex
-    hull: dilated and not eroded by a (2 band_px + 1)² square (the band test of :func:`remove_pseudo_edges`)."""
+    hull: dilated and not eroded by a (2 band_px + 1)² square (the band test of :func:`remove_pseudo_edges`), in one
+    pass as the morphological gradient (dilation − erosion of the 0/1 hull: 1 exactly there)."""
     u0, v0, u1, v1 = seg.bbox
     mask8 = seg.hull[v0:v1, u0:u1].view(np.uint8)
     k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * band_px + 1, 2 * band_px + 1))
-    return cv2.dilate(mask8, k).astype(bool) & ~cv2.erode(mask8, k).astype(bool)
+    return cv2.morphologyEx(mask8, cv2.MORPH_GRADIENT, k).view(bool)
 
 
 def remove_pseudo_edges(

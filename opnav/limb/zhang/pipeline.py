@@ -28,7 +28,7 @@ from opnav.image.gradient import EdgeCandidates
 from opnav.limb.ellipse_fit import MIN_FIT_POINTS
 from opnav.limb.fit import fit_limb
 from opnav.limb.points import limb_points, outward_normals
-from opnav.limb.pseudo_edge import remove_pseudo_edges
+from opnav.limb.pseudo_edge import hull_band, remove_pseudo_edges
 from opnav.limb.result import ExtractionResult
 from opnav.limb.segmentation import segment
 from opnav.limb.zhang.edges import limb_edge_pixels, subpixel_edges
@@ -83,9 +83,7 @@ def extract_zhang(img: F64, camera, config, *, sun_dir_cam=None, body=None, R_ca
     u0, v0, u1, v1 = seg.bbox
     t0 = time.perf_counter()
     block, repaired = repair_hot_pixels(img[v0:v1, u0:u1], noise)
-    hull8 = seg.hull[v0:v1, u0:u1].astype(np.uint8)
-    k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * (3 + seg.scale) + 1,) * 2)
-    band = cv2.dilate(hull8, k).astype(bool) & ~cv2.erode(hull8, k).astype(bool)  # pseudo_edge's band, 1 px wider
+    band = hull_band(seg, 3 + seg.scale)  # pseudo_edge's band, 1 px wider
     uv_b, theta, strength, thr = limb_edge_pixels(
         block, noise_dn=noise, sky_dn=seg.background_dn, frac=config.gradient_threshold, noise_k=config.gradient_noise_k,
         search_mask=band, options=options)

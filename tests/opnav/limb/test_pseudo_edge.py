@@ -1,5 +1,6 @@
 """Pseudo-edge removal (eq. 10–11 + hull band + background probe) on rendered crescents and textured bodies."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -110,6 +111,8 @@ def test_band_limited_candidates_are_the_whole_block_ones_in_the_band():
     seg = segment(img, cfg)
     u0, v0, u1, v1 = seg.bbox
     band = hull_band(seg, 2 + seg.scale)
+    hull8, k = seg.hull[v0:v1, u0:u1].view(np.uint8), np.ones((2 * (2 + seg.scale) + 1,) * 2, np.uint8)
+    np.testing.assert_array_equal(band, cv2.dilate(hull8, k).astype(bool) & ~cv2.erode(hull8, k).astype(bool))
     kw = {"noise_dn": seg.noise_dn, "frac": cfg.gradient_threshold, "noise_k": cfg.gradient_noise_k, "offset_uv": (u0, v0)}
     full, _, _ = edge_candidates(img[v0:v1, u0:u1], **kw)
     part, _, _ = edge_candidates(img[v0:v1, u0:u1], within=band, **kw)
