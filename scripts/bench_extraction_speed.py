@@ -15,11 +15,11 @@ With ``--dataset`` the frames of an opnav MCAP dataset are timed instead of the 
 (every frame, every repeat, methods interleaved; medians over frames × repeats), each frame with its
 Sun direction, body orientation and the dataset's body radii, as replay passes them.
 
-Stages: validate (dtype/NaN checks, float64 copy), segmentation (§3), edges (Prewitt + NMS on the
-image block; for Canny the whole Canny call), pseudo_edges (eq. 10–11 and the band/probe tests),
+Stages: validate (dtype/NaN checks, float64 copy), segmentation (§3), edges (the hull band, Prewitt on
+the image block, NMS in the band; for Canny the whole Canny call), pseudo_edges (eq. 10–11 and the probe tests),
 subpixel (Zernike / polynomial / Gaussian; for Canny the normals and step probes), fit (MSAC +
 Halir–Flusser + refinement; ``cv2.fitEllipse``), measure (cone → LOS/position, and for the ``du*``
-methods the shape-constrained refit of the known body).  Every method gets the Sun direction and
+methods the shape-constrained refit of the known body), saturation (the saturation level and flagged points).  Every method gets the Sun direction and
 the body, as replay passes them.  "CPU time" is the process CPU time of the whole call (all threads),
 less sensitive than wall time to other jobs on a saturated machine.  The one-time
 construction of the Zernike edge-width tables is reported separately (it is cached per process).
