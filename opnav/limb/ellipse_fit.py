@@ -113,12 +113,8 @@ def sampson_distance(C: F64, uv: F64) -> F64:
     """
     C = np.asarray(C, dtype=np.float64)
     if C.shape == (3, 3):
-        A, B, Cc, D, E, F = C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2]
-        x, y = uv[:, 0], uv[:, 1]
-        gx = A * x + B * y + D  # ½ ∂/∂x of xᵀCx
-        gy = B * x + Cc * y + E
-        r = gx * x + gy * y + D * x + E * y + F  # xᵀCx
-    elif C.ndim == 3 and C.shape[1:] == (3, 3):
+        return sampson_distance_xy(C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2], uv[:, 0], uv[:, 1])
+    if C.ndim == 3 and C.shape[1:] == (3, 3):
         pt = np.vstack([uv.T, np.ones(uv.shape[0])])  # (3, N) homogeneous points
         gx = C[:, 0, :] @ pt  # ½ ∂/∂x of xᵀCx, (K, N)
         gy = C[:, 1, :] @ pt
@@ -133,9 +129,22 @@ def sampson_distance(C: F64, uv: F64) -> F64:
         np.maximum(gx, 1e-300, out=gx)
         r /= gx
         return r
-    else:
-        raise ValueError(f"sampson_distance: conic must be (3, 3) or (K, 3, 3), got shape {C.shape}")
-    return r / np.maximum(2.0 * np.sqrt(gx * gx + gy * gy), 1e-300)
+    raise ValueError(f"sampson_distance: conic must be (3, 3) or (K, 3, 3), got shape {C.shape}")
+
+
+def sampson_distance_xy(A: float, B: float, Cc: float, D: float, E: float, F: float, x: F64, y: F64) -> F64:
+    """:func:`sampson_distance` to the conic with entries C[0, 0] = A, C[0, 1] = B, C[1, 1] = Cc, C[0, 2] = D,
+    C[1, 2] = E, C[2, 2] = F at points (x, y) (the Levenberg–Marquardt loops call it without a 3×3 array)."""
+    gx = A * x + B * y + D  # ½ ∂/∂x of xᵀCx
+    gy = B * x + Cc * y + E
+    r = gx * x + gy * y + D * x + E * y + F  # xᵀCx
+    gx *= gx  # in place from here: r / max(2 √(gx² + gy²), 1e-300)
+    gy *= gy
+    gx += gy
+    np.sqrt(gx, out=gx)
+    gx *= 2.0
+    r /= np.maximum(gx, 1e-300, out=gx)
+    return r
 
 
 def sampson_jacobian(C: F64, uv: F64) -> F64:
@@ -146,21 +155,31 @@ def sampson_jacobian(C: F64, uv: F64) -> F64:
     (2Ax + By + D, Bx + 2Cy + E): d = r/|∇| and ∂d/∂a = φ/|∇| − r (P_x ∂P_x/∂a + P_y ∂P_y/∂a)/|∇|³.
     """
     C = np.asarray(C, dtype=np.float64)
-    x, y = uv[:, 0], uv[:, 1]
-    px = 2.0 * (C[0, 0] * x + C[0, 1] * y + C[0, 2])
-    py = 2.0 * (C[0, 1] * x + C[1, 1] * y + C[1, 2])
-    r = (C[0, 0] * x + 2.0 * C[0, 1] * y + 2.0 * C[0, 2]) * x + (C[1, 1] * y + 2.0 * C[1, 2]) * y + C[2, 2]
-    g2 = np.maximum(px * px + py * py, 1e-300)
+    return np.ascontiguousarray(sampson_jacobian_xy(C[0, 0], C[0, 1], C[1, 1], C[0, 2], C[1, 2], C[2, 2], uv[:, 0], uv[:, 1]).T)
+
+
+def sampson_jacobian_xy(A: float, B: float, Cc: float, D: float, E: float, F: float, x: F64, y: F64) -> F64:
+    """:func:`sampson_jacobian` from the conic's entries (as :func:`sampson_distance_xy`), transposed: (6, N),
+    one contiguous row per coefficient (what MINPACK takes with ``col_deriv``)."""
+    Ax = A * x
+    px = 2.0 * (Ax + B * y + D)
+    py = 2.0 * (B * x + Cc * y + E)
+    r = (Ax + 2.0 * B * y + 2.0 * D) * x + (Cc * y + 2.0 * E) * y + F
+    g2 = px * px
+    g2 += py * py
+    np.maximum(g2, 1e-300, out=g2)
     ig = 1.0 / np.sqrt(g2)
-    kx = r * ig / g2 * px  # r P_x / |∇|³
-    ky = r * ig / g2 * py
-    J = np.empty((x.size, 6))
-    J[:, 3] = x * ig - kx  # ∂P_x/∂D = 1
-    J[:, 4] = y * ig - ky  # ∂P_y/∂E = 1
-    J[:, 5] = ig
-    J[:, 0] = x * J[:, 3] - x * kx  # φ_A = x², ∂P_x/∂A = 2x
-    J[:, 1] = x * y * ig - kx * y - ky * x  # ∂P_x/∂B = y, ∂P_y/∂B = x
-    J[:, 2] = y * J[:, 4] - y * ky  # φ_C = y², ∂P_y/∂C = 2y
+    q = r * ig
+    q /= g2
+    kx = q * px  # r P_x / |∇|³
+    ky = q * py
+    J = np.empty((6, x.size))
+    np.subtract(x * ig, kx, out=J[3])  # ∂P_x/∂D = 1
+    np.subtract(y * ig, ky, out=J[4])  # ∂P_y/∂E = 1
+    J[5] = ig
+    np.subtract(x * J[3], x * kx, out=J[0])  # φ_A = x², ∂P_x/∂A = 2x
+    J[1] = x * y * ig - kx * y - ky * x  # ∂P_x/∂B = y, ∂P_y/∂B = x
+    np.subtract(y * J[4], y * ky, out=J[2])  # φ_C = y², ∂P_y/∂C = 2y
     return J
 
 
@@ -206,16 +225,19 @@ def _refine_sampson(C0: F64, uv: F64) -> F64:
     xn = uv * H[0, 0] + H[:2, 2]
     Cn = normalize_conic(np.linalg.inv(H).T @ C0 @ np.linalg.inv(H))
     a0 = _conic_to_coeffs(Cn)
+    x, y = np.ascontiguousarray(xn.T)
 
-    def resid(a: F64) -> F64:
-        return sampson_distance(_coeffs_to_conic(a / np.linalg.norm(a)), xn)
+    def resid(a: F64) -> F64:  # the distances to _coeffs_to_conic(a / |a|), without the 3×3 array
+        A, B, Cc, D, E, F = a / np.sqrt(a.dot(a))  # np.linalg.norm's arithmetic
+        return sampson_distance_xy(A, B / 2, Cc, D / 2, E / 2, F, x, y)
 
     def jac(a: F64) -> F64:  # d is invariant to the scale of a, so ∂d/∂a needs no normalisation term
-        return sampson_jacobian(_coeffs_to_conic(a), xn)
+        A, B, Cc, D, E, F = a
+        return sampson_jacobian_xy(A, B / 2, Cc, D / 2, E / 2, F, x, y)
 
     # MINPACK's LM (lmder, automatic scaling) directly: what least_squares(method="lm", x_scale="jac",
     # max_nfev=50) runs, bit for bit, without its per-evaluation wrapper
-    a = leastsq(resid, a0, Dfun=jac, full_output=True, ftol=1e-8, xtol=1e-8, gtol=1e-8, maxfev=50)[0]
+    a = leastsq(resid, a0, Dfun=jac, full_output=True, col_deriv=True, ftol=1e-8, xtol=1e-8, gtol=1e-8, maxfev=50)[0]
     return normalize_conic(H.T @ _coeffs_to_conic(a / np.linalg.norm(a)) @ H)
 
 
@@ -269,10 +291,16 @@ def msac_ellipse(
         usable = (det2 > 0) & np.all(srt[:, 1:] != srt[:, :-1], axis=1)
         return Cs[usable], usable
 
+    def scored_px(Cs: F64) -> F64:
+        """Sampson distances (K, n) of the scoring points, normalised → px (similarity scale), in place."""
+        d = sampson_distance(Cs, xs)
+        d /= H[0, 0]
+        return d
+
     msac = hypothesise_and_verify(
         idx,
         conics,
-        lambda Cs: sampson_distance(Cs, xs) / H[0, 0],  # normalised → px (similarity scale)
+        scored_px,
         threshold=threshold_px,
         scoring=Scoring.MSAC,
         inlier_residuals=lambda Cn: sampson_distance(H.T @ Cn @ H, uv),  # back to pixels
@@ -289,15 +317,17 @@ def msac_ellipse(
         if not isinstance(fit, np.ndarray):
             return fit
         C = fit
-        inliers = np.abs(sampson_distance(C, uv)) < threshold_px
+        d = sampson_distance(C, uv)
+        inliers = np.abs(d) < threshold_px
     if refine and inliers.sum() >= MIN_FIT_POINTS:
         C = _refine_sampson(C, uv[inliers])
-        inliers = np.abs(sampson_distance(C, uv)) < threshold_px
+        d = sampson_distance(C, uv)
+        inliers = np.abs(d) < threshold_px
     try:
         ell = conic_to_ellipse(C)
     except ValueError as exc:
         return Failure(FailureCode.NOT_AN_ELLIPSE, f"{exc}")
-    r = sampson_distance(C, uv[inliers])
+    r = d[inliers]
     return LimbFit(
         conic=normalize_conic(C),
         ellipse=ell,
