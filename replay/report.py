@@ -33,24 +33,18 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import textwrap
 from array import array
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from opnav.frame import truth_provenance  # noqa: E402
-from opnav.stats import mean_chi2_band  # noqa: E402
-from replay.harness import (  # noqa: E402
-    FRAME_COLUMNS, INNOVATION_SLOTS, STATUSES, ReplayResult, RowSpool, frame_values, read_frame_values, read_timings,
+from opnav.frame import truth_provenance
+from opnav.stats import mean_chi2_band
+from replay.harness import (
+    FRAME_COLUMNS, STATUSES, ReplayResult, RowSpool, frame_values, read_frame_values, read_timings,
 )  # fmt: skip
-from replay.stages import innovation_components  # noqa: E402
 
 METRICS_VERSION = 1
 
@@ -274,125 +268,6 @@ def compute_metrics(result: ReplayResult, table: _Table | None = None) -> dict:
     return _clean(metrics)
 
 
-def _plots(t: _Table, out: Path, metrics: dict) -> list[str]:
-    keep = t.status != "unreadable"
-    if not keep.any():
-        return []
-    c = {k: v[keep] for k, v in t.col.items()}
-    status = t.status[keep]
-    tt = (c["t_ns"] - c["t_ns"][0]) * 1e-9
-    names = []
-
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    cerr = t.center_error_px[keep]
-    csig = np.stack([c["center_sigma_u_px"], c["center_sigma_v_px"]], axis=1)
-    for i, (lab, col) in enumerate((("u", "C3"), ("v", "C0"))):
-        ax[0].plot(tt, cerr[:, i], ".", color=col, label=f"Δ{lab}")
-        ax[0].plot(tt, 3 * csig[:, i], "-", color=col, lw=0.6, alpha=0.6)
-        ax[0].plot(tt, -3 * csig[:, i], "-", color=col, lw=0.6, alpha=0.6)
-    ax[0].set_ylabel("centre error, px (±3σ reported)")
-    ax[0].legend(loc="upper right")
-    ax[1].semilogy(tt, np.abs(c["los_error_rad"]), ".", label="LOS")
-    ax[1].semilogy(tt, np.abs(c["radius_error_rad"]), ".", label="apparent radius")
-    ax[1].set_ylabel("|error|, rad")
-    ax[1].legend(loc="upper right")
-    status_code = {s: i for i, s in enumerate(STATUSES)}
-    ax[2].plot(tt, [status_code[s] for s in status], "|", ms=12)
-    ax[2].set_yticks(range(len(STATUSES)), STATUSES)
-    ax[2].set_xlabel(TIME_LABEL)
-    fig.suptitle(f"measurement errors against {metrics['dataset']['truth']}")
-    fig.tight_layout()
-    fig.savefig(out / "measurement_errors.png", dpi=90)
-    plt.close(fig)
-    names.append("measurement_errors.png")
-
-    err = np.stack([c["err_along_m"], c["err_cross1_m"], c["err_cross2_m"]], axis=1)
-    sig = np.stack([c["sigma_along_m"], c["sigma_cross1_m"], c["sigma_cross2_m"]], axis=1)
-    if np.isfinite(err).any():
-        fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
-        _error_panels(ax[:3], tt, err, sig, "m", "error")
-        rng = c["range_true_m"]
-        pos_err = np.stack([c["pos_err_x_m"], c["pos_err_y_m"], c["pos_err_z_m"]], axis=1)
-        pos_sig = np.stack([c["sigma_x_m"], c["sigma_y_m"], c["sigma_z_m"]], axis=1)
-        ax[3].semilogy(tt, np.linalg.norm(pos_err, axis=1) / rng, label="‖error‖ / range")
-        ax[3].semilogy(tt, np.linalg.norm(pos_sig, axis=1) / rng, label="1σ / range")
-        ax[3].set_ylabel("fraction of range")
-        ax[3].set_xlabel(TIME_LABEL)
-        ax[3].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
-        fig.suptitle("EKF position error against truth, with ±3σ\n" + textwrap.fill(AXES_NOTE, 100), fontsize="medium")
-        fig.tight_layout()
-        fig.savefig(out / "position_error.png", dpi=90)
-        plt.close(fig)
-        names.append("position_error.png")
-
-        fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-        dof = np.where(c["nis_dof"] > 0, c["nis_dof"], 0)
-        nis_dofs = sorted({int(d) for d in dof[status == "measured"] if d > 0})
-        nis_label = f"NIS ({', '.join(map(str, nis_dofs))} dof)" if nis_dofs else "NIS"
-        for a, key, label, dofs in ((ax[0], "nees", "NEES (position, 3 dof)", np.full(tt.size, 3)), (ax[1], "nis", nis_label, dof)):
-            a.semilogy(tt, c[key], ".", color="C0", label=f"{label}, per step")
-            lo, hi = _per_step_band(dofs)
-            a.plot(tt, lo, "-", color="C1", lw=0.8, label="per-step χ² 95 % bounds")
-            a.plot(tt, hi, "-", color="C1", lw=0.8)
-            m = metrics[key]
-            if m["n"]:
-                a.axhspan(m["lower95"], m["upper95"], color="C2", alpha=0.3,
-                          label=f"95 % bounds of the mean ({m['n']} steps)")  # fmt: skip
-                a.axhline(m["mean"], color="k", lw=1, label=f"mean {m['mean']:.3g}: {verdict(add_verdicts(m))}")
-            a.set_ylabel(label)
-            a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
-        ax[1].set_xlabel(TIME_LABEL)
-        fig.suptitle("filter consistency: NEES against truth, NIS of the used updates")
-        fig.tight_layout()
-        fig.savefig(out / "consistency.png", dpi=90)
-        plt.close(fig)
-        names.append("consistency.png")
-
-    vel = np.stack([c["vel_err_along_mps"], c["vel_err_cross1_mps"], c["vel_err_cross2_mps"]], axis=1)
-    if np.isfinite(vel).any():
-        vsig = np.stack([c["vel_sigma_along_mps"], c["vel_sigma_cross1_mps"], c["vel_sigma_cross2_mps"]], axis=1)
-        names.append(_error_figure(out / "velocity_error.png", tt, vel, vsig, "m/s", "EKF velocity error against truth, with ±3σ"))
-    hor = np.stack([c["meas_err_along_m"], c["meas_err_cross1_m"], c["meas_err_cross2_m"]], axis=1)
-    if np.isfinite(hor).any():
-        hsig = np.stack([c["meas_sigma_along_m"], c["meas_sigma_cross1_m"], c["meas_sigma_cross2_m"]], axis=1)
-        names.append(_error_figure(out / "horizon_position_error.png", tt, hor, hsig, "m",
-                                   "horizon measurement's position error against truth, with ±3σ it reports", style="."))  # fmt: skip
-    innov = np.stack([c[f"innovation_{k}"] for k in range(INNOVATION_SLOTS)], axis=1)
-    if np.isfinite(innov).any():
-        isig = np.stack([c[f"innovation_sigma_{k}"] for k in range(INNOVATION_SLOTS)], axis=1)
-        components = innovation_components(metrics.get("options", {}).get("measurement"))
-        fig, ax = plt.subplots(INNOVATION_SLOTS, 1, figsize=(9, 8), sharex=True)
-        for k, (name, unit) in enumerate(components):
-            ax[k].plot(tt, innov[:, k], ".", color="C0", label="innovation z − h(x⁻)")
-            ax[k].fill_between(tt, -3 * isig[:, k], 3 * isig[:, k], color="C0", alpha=0.2, label="±3√S")
-            ax[k].set_ylabel(f"{name}, {unit}")
-            ax[k].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
-        ax[-1].set_xlabel(TIME_LABEL)
-        fig.suptitle("filter innovations per measurement component, with ±3√S (gated steps included)")
-        fig.tight_layout()
-        fig.savefig(out / "innovation.png", dpi=90)
-        plt.close(fig)
-        names.append("innovation.png")
-
-    crlb = c["center_crlb_px"]
-    if np.isfinite(crlb).any():
-        fig, ax = plt.subplots(figsize=(9, 4))
-        ax.semilogy(tt, np.linalg.norm(cerr, axis=1) / crlb, ".", color="C3", label="‖Δ(u,v)‖ / σ_CRLB")
-        ax.semilogy(tt, np.abs(c["radius_error_rad"]) / c["radius_crlb_rad"], ".", color="C1", label="|Δ radius| / σ_CRLB")
-        ax.axhline(1.0, color="k", lw=1, label="the bound")
-        ax.set_ylabel("error / Cramér–Rao bound")
-        ax.set_xlabel(TIME_LABEL)
-        ax.legend(loc="upper right")
-        fig.suptitle("measurement errors against the Cramér–Rao bound of the truth")
-        fig.tight_layout()
-        fig.savefig(out / "crlb.png", dpi=90)
-        plt.close(fig)
-        names.append("crlb.png")
-
-    names.append(_timing_figure(out / "timing.png", metrics["timing_ms"]))
-    return names
-
-
 TIME_LABEL = "time since the first frame, s"
 AXES_NOTE = ("along-range: body → spacecraft; cross-range 1: ⊥ range and inertial +z (+x when the range is within "
              "26° of z); cross-range 2: completes the right-handed triad")
@@ -407,50 +282,6 @@ def _per_step_band(dofs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         band = mean_chi2_band(int(d), 1)
         lo[dofs == d], hi[dofs == d] = band.lower, band.upper
     return lo, hi
-
-
-def _error_panels(ax, tt: np.ndarray, err: np.ndarray, sig: np.ndarray, unit: str, what: str, style: str = "-") -> None:
-    for i, lab in enumerate(AXIS_NAMES):
-        ax[i].plot(tt, err[:, i], style, color="C0", label=what)
-        ax[i].fill_between(tt, -3 * sig[:, i], 3 * sig[:, i], color="C0", alpha=0.2, label="±3σ")
-        ax[i].set_ylabel(f"{lab}, {unit}")
-        ax[i].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
-
-
-def _error_figure(path: Path, tt: np.ndarray, err: np.ndarray, sig: np.ndarray, unit: str, title: str, style: str = "-") -> str:
-    """Three along/cross-range panels of an error with its ±3σ band; returns the file name."""
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    _error_panels(ax, tt, err, sig, unit, "error", style)
-    ax[-1].set_xlabel(TIME_LABEL)
-    fig.suptitle(f"{title}\n{textwrap.fill(AXES_NOTE, 100)}", fontsize="medium")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path.name
-
-
-def _timing_figure(path: Path, timing_ms: dict[str, float]) -> str:
-    """Median ms per frame: each top-level stage's wall-clock time beside the CPU time of the thread that ran
-    it (``cpu.<stage>``), and the extraction's sub-stages (wall clock) below."""
-    stages = [k for k in timing_ms if "." not in k]
-    subs = [k for k in timing_ms if k.startswith("extraction.")]
-    fig, ax = plt.subplots(2, 1, figsize=(9, 0.35 * (len(stages) + len(subs)) + 3), height_ratios=[max(len(stages), 1), max(len(subs), 1)])
-    y = np.arange(len(stages))
-    ax[0].barh(y - 0.2, [timing_ms[k] for k in stages], height=0.4, color="C0", label="wall clock")
-    ax[0].barh(y + 0.2, [timing_ms.get(f"cpu.{k}", np.nan) for k in stages], height=0.4, color="C1", label="CPU (its thread)")
-    ax[0].set_yticks(y, stages)
-    ax[0].invert_yaxis()
-    ax[0].set_xlabel("median ms per frame")
-    ax[0].legend(loc="lower right", fontsize="small")
-    ax[0].set_title("stages: wall clock and CPU time")
-    ax[1].barh(subs, [timing_ms[k] for k in subs], color="C0")
-    ax[1].invert_yaxis()
-    ax[1].set_xlabel("median ms per frame (wall clock)")
-    ax[1].set_title("extraction sub-stages")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path.name
 
 
 def _tuning_lines(summary: dict) -> list[str]:
@@ -546,7 +377,11 @@ def write_report(
     elif result.spool.resolve() != out.resolve():
         for name in ("frames.csv", "timings.csv"):
             shutil.copyfile(result.spool / name, out / name)
-    plots = _plots(table, out, metrics) if plots else []
+    names = []
+    if plots:
+        from replay.report_plots import write_plots  # matplotlib only when there are plots
+
+        names = write_plots(table, out, metrics)
     fr, c, p = metrics["frames"], metrics["center_error_px"], metrics["position_error_m"]
     lines = [
         f"# Replay report — {title}",
@@ -588,7 +423,7 @@ def write_report(
             f"{verdict(add_verdicts(m))} | {_fmt(m['fraction_inside95'], '.1%')} |"
         )
     cb, cr, rr_ = metrics["center_crlb_px"], metrics["center_error_over_crlb"], metrics["radius_error_over_crlb"]
-    na = lambda v, spec=".3g": "n/a" if v is None else format(v, spec)  # noqa: E731
+    na = lambda v, spec=".3g": "n/a" if v is None else format(v, spec)
     lines += [
         "",
         "Against the Cramér–Rao bound of the truth (per frame error / σ_CRLB; n/a when the dataset carries no bound):",
@@ -631,6 +466,6 @@ def write_report(
         if table.n_problems > len(table.problems):
             lines.append(f"| … | {table.n_problems - len(table.problems)} more in frames.csv | |")
         lines.append("")
-    lines += ["## Plots", ""] + [f"![{n}]({n})" for n in plots] + [""]
+    lines += ["## Plots", ""] + [f"![{n}]({n})" for n in names] + [""]
     (out / "report.md").write_text("\n".join(lines))
     return metrics
