@@ -26,15 +26,12 @@ from pathlib import Path
 from urllib.parse import quote
 
 import numpy as np
-import rerun as rr
 from tqdm import tqdm
 
 from opnav.frame import truth_provenance
 from opnav.mcap_format import DatasetError, DatasetReader
 from opnav.photometry import LAWS
 
-
-from replay import rerun_log
 from replay.harness import FrameRow, ReplayResult, RowSpool, Selection, Workers, run_replay
 from replay.report import add_verdicts, verdict, write_failure_report, write_report
 from replay.stages import ATTITUDES, build_pipeline, calibrate_psf
@@ -163,6 +160,8 @@ def open_sink(rec, args_rrd: Path | None, *, spawn: bool, serve_web: bool, bluep
         rec.spawn(default_blueprint=blueprint)
         return "a spawned Rerun viewer"
     if serve_web:
+        import rerun as rr
+
         url = rec.serve_grpc(default_blueprint=blueprint)
         rr.serve_web_viewer(web_port=WEB_PORT, connect_to=url, open_browser=False)
         viewer = f"http://localhost:{WEB_PORT}/?url={quote(url, safe='')}"
@@ -234,6 +233,7 @@ def _replay_into(
     workers: Workers,
 ) -> ReplayOutcome:
     """:func:`replay_dataset` with the outputs going to ``rrd`` and ``report_dir`` as given."""
+    from replay import rerun_log  # rerun only when a replay logs: ``import replay.replay_cmd`` stays without it
     try:
         reader = DatasetReader(dataset)
     except DatasetError as exc:
