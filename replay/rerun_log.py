@@ -55,6 +55,7 @@ from __future__ import annotations
 import datetime
 import time
 from array import array
+from functools import lru_cache
 
 import numpy as np
 import rerun as rr
@@ -526,8 +527,10 @@ def log_row(rec: rr.RecordingStream, row: FrameRow) -> None:
     rec.log("/log", rr.TextLog(frame_line(row), level=level))
 
 
+@lru_cache(maxsize=64)
 def chi2_bounds(dof: int) -> tuple[float, float]:
-    """Two-sided 95 % interval of one χ²(dof) value (``opnav.stats.mean_chi2_band(dof, 1)``)."""
+    """Two-sided 95 % interval of one χ²(dof) value (``opnav.stats.mean_chi2_band(dof, 1)``); cached: SciPy's
+    quantile costs 1–9 ms a call here and every frame's log asks for it three times."""
     return mean_chi2_band(int(dof), 1).bounds
 
 
