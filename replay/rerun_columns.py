@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from array import array
 from dataclasses import dataclass, field
+from functools import cache
 
 import attrs
 import numpy as np
@@ -102,6 +103,12 @@ def _components(entities) -> list[tuple[rr.ComponentDescriptor, pa.Array]]:
     return out
 
 
+@cache
+def _scalars_descriptor() -> rr.ComponentDescriptor:
+    """The descriptor of ``rr.Scalars``'s one component, as :func:`_components` builds it."""
+    return _components([rr.Scalars(0.0)])[0][0]
+
+
 class ColumnBatcher:
     """Drop-in for the ``rr.RecordingStream`` methods the logging functions use: ``set_time`` and ``log``.
 
@@ -149,8 +156,14 @@ class ColumnBatcher:
             self.rec.log(entity_path, *entities, static=True)
             return
         components = _components(entities)
-        descriptors = tuple(d for d, _ in components)
-        arrays = [a for _, a in components]
+        self._append(entity_path, tuple(d for d, _ in components), [a for _, a in components])
+
+    def log_scalars(self, entity_path: str, values) -> None:
+        """``log(entity_path, rr.Scalars(values))`` without building the archetype (≈ 0.15 ms a row, most of the
+        per-frame logging's CPU): the values as one float64 arrow array under the descriptor ``rr.Scalars`` has."""
+        self._append(entity_path, (_scalars_descriptor(),), [pa.array(np.asarray(values, dtype=np.float64).ravel())])
+
+    def _append(self, entity_path: str, descriptors: tuple, arrays: list[pa.Array]) -> None:
         timelines = tuple(sorted((name, kind) for name, (kind, _) in self._time.items()))
         times = tuple(self._time[name][1] for name, _ in timelines)
         n_bytes = sum(a.get_total_buffer_size() for a in arrays)  # (Array.nbytes is 10× slower)

@@ -357,7 +357,7 @@ def log_truth(rec: rr.RecordingStream, frame: Frame) -> None:
     rec.log("/world/truth/position", rr.Points3D([np.asarray(truth.position_m) * KM], colors=PACKED["true"], radii=[-4.0]))
 
 
-def log_extraction(rec: rr.RecordingStream, frame: Frame, result: ExtractionResult) -> None:
+def log_extraction(rec: ColumnBatcher, frame: Frame, result: ExtractionResult) -> None:
     """Every extraction stage on the image: block, candidates, pseudo-edges, limb points by residual, outliers, fit.
 
     Limb points are coloured by their Sampson distance to the fit (``opnav.limb.ellipse_fit``, + outside); those whose
@@ -400,7 +400,7 @@ def log_extraction(rec: rr.RecordingStream, frame: Frame, result: ExtractionResu
             rec.log(f"{IMAGE}/limb/saturated", rr.Points2D(limb.uv_px[limb.saturated], colors=PACKED["saturated"], radii=[0.8]))
             present.add("limb/saturated")
     if result.saturation is not None:  # every frame, so the series shows where saturation starts and ends
-        rec.log("/photometry/saturated_points", rr.Scalars(np.float64(result.saturation.n_points)))
+        rec.log_scalars("/photometry/saturated_points", np.float64(result.saturation.n_points))
     if fit is not None:  # the fit carries its ellipse (eq. 33–36): no conic_to_ellipse again
         rec.log(f"{IMAGE}/conic/fit", rr.LineStrips2D([_ellipse_strip(frame.camera, fit.ellipse)], colors=PACKED["fit"], radii=[0.4]))
         present.add("conic/fit")
@@ -416,7 +416,7 @@ OFFSET_ARROW_SCALE = 20.0
 """Photometric correction arrows are drawn this many times longer than the offset (0.1 px → 2 px)."""
 
 
-def log_limb_offsets(rec: rr.RecordingStream, result: ExtractionResult) -> None:
+def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
     """The photometric correction of each limb point: an arrow from the corrected point to where the operator
     put the edge (× ``OFFSET_ARROW_SCALE``), its predicted offset and its residual from the refitted limb
     (px, + outward) as per-point values; the law's free parameter, the PSF σ, the offset consider σs and the
@@ -427,24 +427,24 @@ def log_limb_offsets(rec: rr.RecordingStream, result: ExtractionResult) -> None:
     rec.log(f"{IMAGE}/limb/offsets", rr.Arrows2D(origins=limb.uv_px, vectors=OFFSET_ARROW_SCALE * delta[:, None] * limb.normal,
                                                  colors=residual_colors(residual), radii=[0.25]),
             rr.AnyValues(predicted_offset_px=delta, residual_px=residual))
-    rec.log("/photometry/psf_sigma_px", rr.Scalars(np.float64(prof.psf_sigma_px)))
-    rec.log("/photometry/offset_sigma_px", rr.Scalars(np.asarray(prof.sigma_px, dtype=np.float64)))
-    rec.log("/photometry/mean_offset_px", rr.Scalars(np.float64(np.mean(delta))))
+    rec.log_scalars("/photometry/psf_sigma_px", np.float64(prof.psf_sigma_px))
+    rec.log_scalars("/photometry/offset_sigma_px", np.asarray(prof.sigma_px, dtype=np.float64))
+    rec.log_scalars("/photometry/mean_offset_px", np.float64(np.mean(delta)))
     if np.isfinite(prof.albedo_contrast):
-        rec.log("/photometry/albedo_contrast", rr.Scalars(np.float64(prof.albedo_contrast)))
+        rec.log_scalars("/photometry/albedo_contrast", np.float64(prof.albedo_contrast))
     law = prof.law
     if law is not None and law.free_parameter is not None and getattr(law, law.free_parameter) is not None:
-        rec.log(f"/photometry/{law.name}/{law.free_parameter}", rr.Scalars(np.float64(getattr(law, law.free_parameter))))
+        rec.log_scalars(f"/photometry/{law.name}/{law.free_parameter}", np.float64(getattr(law, law.free_parameter)))
 
 
-def log_measurement(rec: rr.RecordingStream, frame: Frame, measurement: Measurement | None) -> None:
+def log_measurement(rec: ColumnBatcher, frame: Frame, measurement: Measurement | None) -> None:
     """Measured centre (image) and LOS ray (3D, from the true camera position to the measured range)."""
     if not measurement:
         rec.log(f"{IMAGE}/center/measured", rr.Clear(recursive=False))
         rec.log("/world/los", rr.Clear(recursive=False))
         return
     if np.isfinite(measurement.nis):
-        rec.log("/filter/limb_nis", rr.Scalars(float(measurement.nis)))  # limb-point residual statistic (≈ 1)
+        rec.log_scalars("/filter/limb_nis", float(measurement.nis))  # limb-point residual statistic (≈ 1)
     center = ideal_to_image_px(frame.camera, np.asarray(measurement.center_px, dtype=np.float64)[None])
     rec.log(f"{IMAGE}/center/measured", rr.Points2D(center, colors=PACKED["measured"], radii=[2.0]))
     if frame.truth is None:
@@ -475,7 +475,7 @@ def log_filter(rec: rr.RecordingStream, step: FilterStep | None) -> None:
     )
 
 
-def log_star_attitude(rec: rr.RecordingStream, frame: Frame, attitude: AttitudeUsed, row: FrameRow) -> None:
+def log_star_attitude(rec: ColumnBatcher, frame: Frame, attitude: AttitudeUsed, row: FrameRow) -> None:
     """Detected stars on the image (matched / unmatched) and the attitude errors against truth (a fallback to the
     stored attitude is in the row's reason, so in the frame's log line).
 
@@ -496,16 +496,16 @@ def log_star_attitude(rec: rr.RecordingStream, frame: Frame, attitude: AttitudeU
             rec.log(f"{IMAGE}/stars/{name}", rr.Clear(recursive=False))
     for source, error in (("stored", row.attitude_error_stored_rad), ("stars", row.attitude_error_stars_rad)):
         if np.all(np.isfinite(error)):
-            rec.log(f"/errors/attitude/{source}", rr.Scalars(error))
+            rec.log_scalars(f"/errors/attitude/{source}", error)
 
 
-def log_row(rec: rr.RecordingStream, row: FrameRow) -> None:
+def log_row(rec: ColumnBatcher, row: FrameRow) -> None:
     """Float64 time series of every error with its ±3σ, NIS/NEES with their per-step χ² 95 % bounds, the
     innovations with ±3√S, stage times; one frame-log line per frame (:func:`frame_line`)."""
 
     def scalars(path: str, *values: float) -> None:
         if np.all(np.isfinite(values)):
-            rec.log(path, rr.Scalars(np.asarray(values, dtype=np.float64)))
+            rec.log_scalars(path, values)
 
     scalars("/errors/center", *row.center_error_px)
     scalars("/errors/los/los", row.los_error_rad)
@@ -553,10 +553,10 @@ def frame_line(row: FrameRow) -> str:
     return f"{line} — {row.reason}" if row.reason else line
 
 
-def log_crlb(rec: rr.RecordingStream, row: FrameRow) -> None:
+def log_crlb(rec: ColumnBatcher, row: FrameRow) -> None:
     """The truth's Cramér–Rao bound of the centre, σ_CRLB = √tr Σ px, beside the centre error (when the truth has one)."""
     if np.isfinite(row.center_crlb_px):
-        rec.log("/errors/center/crlb", rr.Scalars(np.float64(row.center_crlb_px)))
+        rec.log_scalars("/errors/center/crlb", np.float64(row.center_crlb_px))
 
 
 def log_damage(rec: rr.RecordingStream, reason: str) -> None:
@@ -622,7 +622,7 @@ class RecordLogger:
         log_crlb(rec, row)
         rec.end_frame()
         elapsed_ms = 1e3 * (time.perf_counter() - t0)
-        rec.log("/timing/logging", rr.Scalars(elapsed_ms))
+        rec.log_scalars("/timing/logging", elapsed_ms)
         return elapsed_ms
 
     def damage(self, reason: str) -> None:
