@@ -65,7 +65,7 @@ class Preparation:
             from replay.stages import build_pipeline
 
             analyse(build_pipeline(self.info, ReplayOptions(measurement=self.measurement))[0], frame)
-        except BaseException as exc:  # re-raised in the main thread by wait()
+        except BaseException as exc:  # noqa: BLE001 (re-raised in the main thread by wait())
             self.error = exc
 
     def wait(self) -> None:
