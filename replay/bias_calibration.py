@@ -76,14 +76,16 @@ class BiasScore:
     mean_nees: tuple[float, ...]
 
 
-def measure_sequence(path: Path, options: ReplayOptions = ReplayOptions()) -> MeasuredSequence:
-    """Every frame of the dataset at ``path`` measured by replay's stages (module notes, step 1).
+def measure_sequence(path: Path, options: ReplayOptions | None = None) -> MeasuredSequence:
+    """Every frame of the dataset at ``path`` measured by replay's stages (module notes, step 1) with ``options``
+    (default: replay's defaults).
 
     Raises
     ------
     ValueError
         The dataset cannot be opened, or has no readable frame (the message names the file).
     """
+    options = ReplayOptions() if options is None else options
     try:
         reader = DatasetReader(path)
     except DatasetError as exc:

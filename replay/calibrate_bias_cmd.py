@@ -13,6 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from replay.bias_calibration import FRACTION_GRID, TAU_GRID_S, BiasScore, calibrate, measure_sequence
 from replay.replay_cmd import MEASUREMENTS, ReplayOptions
 
@@ -32,7 +34,7 @@ def table(scores: list[BiasScore], names: list[str], top: int) -> str:
     rows = [head, "|" + "---|" * (5 + len(names))]
     best = scores[0].neg_log_likelihood
     for s in scores[:top]:
-        nees = " | ".join("—" if n != n else f"{n:.2f}" for n in s.mean_nees)
+        nees = " | ".join(f"{n:.2f}" if np.isfinite(n) else "—" for n in s.mean_nees)
         rows.append(f"| {s.tau_s:g} | {s.constant_fraction:g} | {s.neg_log_likelihood:.1f} | "
                     f"{s.neg_log_likelihood - best:.1f} | {s.n_updates} | {nees} |")
     return "\n".join(rows)

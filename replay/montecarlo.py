@@ -52,7 +52,7 @@ from opnav.stats import mean_chi2_band  # noqa: E402
 
 from replay.harness import FrameRow, RowSpool, run_replay  # noqa: E402
 from replay.report import AXES_NOTE, TIME_LABEL, add_verdicts, compute_metrics, verdict  # noqa: E402
-from replay.stages import build_pipeline, calibrate_psf  # noqa: E402
+from replay.stages import LIMB_BIAS_CONSTANT_FRACTION, LIMB_BIAS_TAU_S, build_pipeline, calibrate_psf  # noqa: E402
 
 F64 = NDArray[np.float64]
 METRICS_VERSION = 1
@@ -72,6 +72,9 @@ class StudyOptions:
     keep_datasets: bool = False
     """Keep each run's simulated MCAP under ``runs/`` (≈ 34 MB a run of the default scenario); off: each is
     deleted once its replay is done."""
+    bias_tau_s: float = LIMB_BIAS_TAU_S
+    bias_constant_fraction: float = LIMB_BIAS_CONSTANT_FRACTION
+    """The filter's limb-offset bias model, replay's defaults (``--bias-tau``, ``--bias-constant-fraction``)."""
 
     def as_dict(self) -> dict:
         return {"method": self.method, "measurement": self.measurement, "attitude": self.attitude,

@@ -23,6 +23,7 @@ evaluates with.
 from __future__ import annotations
 
 import argparse
+import itertools
 
 import numpy as np
 from scipy.optimize import minimize
@@ -83,14 +84,14 @@ def radius_law_fit(b: np.ndarray, radius: np.ndarray, dof: int) -> tuple[float, 
 def floor_radius_law(b0, b1, phases, radii, bins) -> None:
     """Per phase bin: RMS offsets by radius and the fitted σ = a (R/40)^(−γ) (``--floor-radius all``)."""
     edges = (12.0, 25.0, 40.0, 80.0, 160.0, 300.0)
-    print("\n| phase, deg | " + " | ".join(f"{lo:g}–{hi:g} px σ0 / σ1" for lo, hi in zip(edges[:-1], edges[1:]))
+    print("\n| phase, deg | " + " | ".join(f"{lo:g}–{hi:g} px σ0 / σ1" for lo, hi in itertools.pairwise(edges))
           + " | a0 | γ0 | a1 | γ1 |\n|" + "---|" * (len(edges) + 4))
     for lo, hi in bins:
         m = (phases >= lo) & (phases < hi)
         if m.sum() < 5:
             continue
         cells = []
-        for r0, r1 in zip(edges[:-1], edges[1:]):
+        for r0, r1 in itertools.pairwise(edges):
             k = m & (radii >= r0) & (radii < r1)
             cells.append(f"{np.sqrt(np.mean(b0[k] ** 2)):.3f} / {np.sqrt(np.mean(b1[k] ** 2) / 2):.3f} ({int(k.sum())})"
                          if k.any() else "—")

@@ -204,7 +204,7 @@ def test_a_small_crescent_whose_cusp_tile_outshines_the_rest_is_still_modelled(m
     frames = list(frames)
     law, body = ReflectanceLaw("lommel_seeliger"), get_body("Enceladus")
     for frame in (frames[9], frames[11]):
-        def run():
+        def run(frame=frame):
             return photometric_extract(frame.image, frame.camera, ExtractionConfig(), body=body,
                                        R_cam_from_body=frame.R_cam_from_body, sun_dir_cam=frame.sun_dir_cam,
                                        photometry=Photometry(law=law, psf_sigma_px=0.69)).extraction
