@@ -11,7 +11,9 @@ conic is mapped back afterwards.
 MSAC (Torr & Zisserman 2000; the driver is ``opnav.robust.hypothesise_and_verify``, eq. R1/R3) draws
 ``iterations`` random 5-point samples (seeded), computes the exact conic through each (null vector of the 5×6
 design, by cofactors), scores (a random subset of ≤ 400) points by the truncated squared Sampson distance
-min(d², t²), keeps the best, refits Halir–Flusser on its inliers (d < t) twice,
+min(d², t²) — in blocks of 25, stopping once the standard count of eq. R4 (Fischler & Bolles 1981; Hartley &
+Zisserman eq. 4.18; p = 0.99) for the best inlier ratio so far is reached — keeps the best, refits
+Halir–Flusser on its inliers (d < t) twice,
 then refines the conic by Levenberg–Marquardt (MINPACK) on the Sampson distances of the inliers (the algebraic fit
 is biased on partial arcs such as crescents).  Centre, semi-axes and angle (eq. 33–36) come from
 ``opnav.geometry.conic_to_ellipse``, the eigen-decomposition form of the same expressions (no
@@ -43,7 +45,7 @@ class LimbFit:
 
     ``conic``: 3×3, normalised like ``opnav.geometry.normalize_conic`` (interior negative).
     ``ellipse``: centre/axes/angle of that conic (eq. 33–36). ``inliers``: (N,) bool over LimbPoints.
-    ``rms_residual_px``: RMS Sampson distance of the inliers, px. ``n_iterations``: MSAC samples drawn.
+    ``rms_residual_px``: RMS Sampson distance of the inliers, px. ``n_iterations``: MSAC samples tested.
     """
 
     conic: F64
@@ -249,6 +251,8 @@ def msac_ellipse(
     seed: int = 0,
     refine: bool = True,
     max_score_points: int = 400,
+    confidence: float | None = 0.99,
+    min_iterations: int = 25,
 ) -> LimbFit | Failure:
     """Robust ellipse fit: MSAC around the Halir–Flusser fit (module note).
 
@@ -256,7 +260,7 @@ def msac_ellipse(
     ----------
     uv : ndarray (N, 2), px
     iterations : int
-        Random 5-point samples.
+        Random 5-point samples drawn (the most tested).
     threshold_px : float
         Inlier threshold t on the Sampson distance, px.
     seed : int
@@ -265,6 +269,12 @@ def msac_ellipse(
         Final Sampson-distance refinement on the inliers.
     max_score_points : int
         Samples are scored on a random subset of this many points (the refits use all of them).
+    confidence : float or None
+        p of the adaptive stop (``opnav.robust`` eq. R4; Fischler & Bolles 1981, Hartley & Zisserman
+        eq. 4.18: N = log(1 − p)/log(1 − w⁵) from the best inlier ratio w so far); None tests all
+        ``iterations`` samples.  The draws are the same either way (same seed, same samples).
+    min_iterations : int
+        Block size of the adaptive stop and the fewest samples it tests.
 
     Returns
     -------
@@ -304,6 +314,8 @@ def msac_ellipse(
         threshold=threshold_px,
         scoring=Scoring.MSAC,
         inlier_residuals=lambda Cn: sampson_distance(H.T @ Cn @ H, uv),  # back to pixels
+        confidence=confidence,
+        min_samples=min_iterations,
     )
     if not msac:
         return Failure(FailureCode.NOT_AN_ELLIPSE, "no 5-point sample gave an ellipse")
@@ -319,10 +331,23 @@ def msac_ellipse(
         C = fit
         d = sampson_distance(C, uv)
         inliers = np.abs(d) < threshold_px
-    if refine and inliers.sum() >= MIN_FIT_POINTS:
-        C = _refine_sampson(C, uv[inliers])
-        d = sampson_distance(C, uv)
-        inliers = np.abs(d) < threshold_px
+    fit = _limb_fit(C, d, inliers, msac.n_samples)
+    return refine_fit(fit, uv, threshold_px) if refine and fit else fit
+
+
+def refine_fit(fit: LimbFit, uv: F64, threshold_px: float) -> LimbFit | Failure:
+    """``msac_ellipse``'s last step: Levenberg–Marquardt on the Sampson distances of ``fit``'s inliers
+    among ``uv`` (N, 2) px, then the inliers (d < ``threshold_px``) of the refined conic; ``fit`` itself
+    when it has fewer than ``MIN_FIT_POINTS`` inliers."""
+    if fit.inliers.sum() < MIN_FIT_POINTS:
+        return fit
+    C = _refine_sampson(fit.conic, uv[fit.inliers])
+    d = sampson_distance(C, uv)
+    return _limb_fit(C, d, np.abs(d) < threshold_px, fit.n_iterations)
+
+
+def _limb_fit(C: F64, d: F64, inliers: NDArray[np.bool_], n_iterations: int) -> LimbFit | Failure:
+    """The LimbFit of conic C with Sampson distances d and ``inliers``, or a Failure when C is no ellipse."""
     try:
         ell = conic_to_ellipse(C)
     except ValueError as exc:
@@ -333,5 +358,5 @@ def msac_ellipse(
         ellipse=ell,
         inliers=inliers,
         rms_residual_px=float(np.sqrt(np.mean(r * r))) if r.size else float("nan"),
-        n_iterations=int(iterations),
+        n_iterations=int(n_iterations),
     )

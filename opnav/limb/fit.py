@@ -1,6 +1,7 @@
 """The fit every method ends with: limb points → ellipse → (with a known body) the body's exact limb → LOS.
 
-    MSAC ellipse (Du et al. 2016, eq. 26–36; ``opnav.limb.ellipse_fit``)
+    MSAC ellipse (Du et al. 2016, eq. 26–36; ``opnav.limb.ellipse_fit``; its Levenberg–Marquardt refinement
+       only without a body, or when the body-constrained refit gives no limb: that refit replaces it)
     →  with a body: refit of the inliers as the exact limb conic of the known ellipsoid at an unknown
        position (3 unknowns instead of 5; ``opnav.limb.conic_los.fit_position``)
     →  when a short arc's general conic is not an ellipse: the same refit seeded from a RANSAC circle
@@ -21,7 +22,7 @@ from opnav.failure import Failure, FailureCode
 from opnav.geometry import conic_to_ellipse, limb_conic
 from opnav.limb.circle_fit import ransac_circle
 from opnav.limb.conic_los import ConicMeasurement, fit_position, measure_from_conic
-from opnav.limb.ellipse_fit import MIN_FIT_POINTS, LimbFit, msac_ellipse, sampson_distance
+from opnav.limb.ellipse_fit import MIN_FIT_POINTS, LimbFit, msac_ellipse, refine_fit, sampson_distance
 from opnav.limb.points import LimbPoints
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExtractionConfig
@@ -35,11 +36,11 @@ def fit_limb(method: str, camera: Camera, config: ExtractionConfig, body: Body |
     ``timings`` gains ``fit`` and ``measure``, ms.  Returns the finished result or a failed one.
     """
     t0 = time.perf_counter()
-    fit = msac_ellipse(
-        points.uv_ideal_px, iterations=config.msac_iterations, threshold_px=config.msac_threshold_px, seed=config.seed
-    )
+    constrained = body is not None and config.shape_constrained_fit
+    fit = msac_ellipse(points.uv_ideal_px, iterations=config.msac_iterations, threshold_px=config.msac_threshold_px,
+                       seed=config.seed, refine=not constrained)
     timings["fit"] = 1e3 * (time.perf_counter() - t0)
-    if not fit and fit.code is FailureCode.NOT_AN_ELLIPSE and body is not None and config.shape_constrained_fit:
+    if not fit and fit.code is FailureCode.NOT_AN_ELLIPSE and constrained:
         return _constrained_from_circle(method, camera, config, body, R_cam_from_body, points, fit, timings, stages)
     if not fit:
         return ExtractionResult.failed(method, fit, timings, limb_points=points, **stages)
@@ -50,10 +51,15 @@ def fit_limb(method: str, camera: Camera, config: ExtractionConfig, body: Body |
         radii_m=None if body is None else body.radii_m,
         R_cam_from_body=R_cam_from_body,
     )
-    if body is not None and config.shape_constrained_fit:
+    if constrained:
         refit = _shape_constrained(camera, config, body, R_cam_from_body, points, fit.inliers, meas.position_cam_m, fit.n_iterations)
         if refit is not None:
             fit, meas = refit
+        else:  # no body limb: the free ellipse, refined as without a body
+            fit = refine_fit(fit, points.uv_ideal_px, config.msac_threshold_px)
+            if not fit:
+                return ExtractionResult.failed(method, fit, timings, limb_points=points, **stages)
+            meas = measure_from_conic(fit.conic, camera, radii_m=body.radii_m, R_cam_from_body=R_cam_from_body)
     timings["measure"] = 1e3 * (time.perf_counter() - t0)
     return ExtractionResult(
         method=method, status="ok", reason="", limb_points=points, fit=fit, measurement=meas, timings_ms=timings, **stages
