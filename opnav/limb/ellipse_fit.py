@@ -253,6 +253,7 @@ def msac_ellipse(
     max_score_points: int = 400,
     confidence: float | None = 0.99,
     min_iterations: int = 25,
+    refits: int = 2,
 ) -> LimbFit | Failure:
     """Robust ellipse fit: MSAC around the Halir–Flusser fit (module note).
 
@@ -275,6 +276,8 @@ def msac_ellipse(
         ``iterations`` samples.  The draws are the same either way (same seed, same samples).
     min_iterations : int
         Block size of the adaptive stop and the fewest samples it tests.
+    refits : int
+        Halir–Flusser refits of the inliers after MSAC (≥ 1; one where a body-constrained refit follows).
 
     Returns
     -------
@@ -322,7 +325,7 @@ def msac_ellipse(
     best = H.T @ msac.model @ H  # back to pixels
     inliers = msac.inliers
     C = best
-    for _ in range(2):
+    for _ in range(max(int(refits), 1)):
         if inliers.sum() < MIN_FIT_POINTS:
             return Failure(FailureCode.TOO_FEW_INLIERS, f"{int(inliers.sum())} of {n} points within {threshold_px} px")
         fit = halir_flusser(uv[inliers])

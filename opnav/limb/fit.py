@@ -1,7 +1,8 @@
 """The fit every method ends with: limb points → ellipse → (with a known body) the body's exact limb → LOS.
 
-    MSAC ellipse (Du et al. 2016, eq. 26–36; ``opnav.limb.ellipse_fit``; its Levenberg–Marquardt refinement
-       only without a body, or when the body-constrained refit gives no limb: that refit replaces it)
+    MSAC ellipse (Du et al. 2016, eq. 26–36; ``opnav.limb.ellipse_fit``; with a body one Halir–Flusser refit
+       and no Levenberg–Marquardt refinement — the body-constrained refit replaces them — unless that refit
+       gives no limb)
     →  with a body: refit of the inliers as the exact limb conic of the known ellipsoid at an unknown
        position (3 unknowns instead of 5; ``opnav.limb.conic_los.fit_position``)
     →  when a short arc's general conic is not an ellipse: the same refit seeded from a RANSAC circle
@@ -38,7 +39,7 @@ def fit_limb(method: str, camera: Camera, config: ExtractionConfig, body: Body |
     t0 = time.perf_counter()
     constrained = body is not None and config.shape_constrained_fit
     fit = msac_ellipse(points.uv_ideal_px, iterations=config.msac_iterations, threshold_px=config.msac_threshold_px,
-                       seed=config.seed, refine=not constrained)
+                       seed=config.seed, refine=not constrained, refits=1 if constrained else 2)
     timings["fit"] = 1e3 * (time.perf_counter() - t0)
     if not fit and fit.code is FailureCode.NOT_AN_ELLIPSE and constrained:
         return _constrained_from_circle(method, camera, config, body, R_cam_from_body, points, fit, timings, stages)
