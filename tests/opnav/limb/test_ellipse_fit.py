@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from opnav.failure import Failure
-from opnav.limb.ellipse_fit import halir_flusser, msac_ellipse, sampson_distance
+from opnav.limb.ellipse_fit import halir_flusser, msac_ellipse, refine_fit, sampson_distance
 from opnav.geometry import Ellipse, conic_to_ellipse, ellipse_to_conic
 
 ELLIPSES = [
@@ -117,3 +117,39 @@ def test_sampson_from_entries_is_bitwise_the_3x3_form():
     np.testing.assert_array_equal(sampson_distance_xy(*entries, x, y), sampson_distance(C, uv))
     np.testing.assert_array_equal(sampson_jacobian_xy(*entries, x, y).T, sampson_jacobian(C, uv))
     assert not np.array_equal(sampson_distance_xy(*entries, y, x), sampson_distance(C, uv))
+
+
+def _limb_with_outliers(rng, n: int, fraction: float):
+    """Points on ELLIPSES[0] with 0.05 px noise, ``fraction`` of them moved 3–40 px off (a 240° arc)."""
+    p = ELLIPSES[0].points(n, t=np.linspace(0.3, 0.3 + 4.2, n)) + rng.normal(0, 0.05, (n, 2))
+    out = rng.random(n) < fraction
+    p[out] += rng.normal(0, 15.0, (out.sum(), 2)) + 3.0 * np.sign(rng.normal(size=(out.sum(), 1)))
+    return p
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.3])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_adaptive_stop_finds_the_inliers_of_all_200_samples(fraction, seed):
+    p = _limb_with_outliers(np.random.default_rng(10 + seed), 300, fraction)
+    full = msac_ellipse(p, seed=seed, confidence=None)
+    fast = msac_ellipse(p, seed=seed)  # adaptive: p = 0.99, blocks of 25
+    assert full.n_iterations == 200 and 25 <= fast.n_iterations < 200
+    np.testing.assert_array_equal(fast.inliers, full.inliers)
+    np.testing.assert_allclose(fast.ellipse.center_px, full.ellipse.center_px, atol=1e-6)
+    assert fast.n_iterations % 25 == 0  # whole blocks (the count itself: tests/opnav/test_robust.py)
+    again = msac_ellipse(p, seed=seed)
+    assert again.n_iterations == fast.n_iterations
+    np.testing.assert_array_equal(again.conic, fast.conic)  # same seed, same bytes
+
+
+def test_refits_and_refine_are_optional_steps():
+    p = _limb_with_outliers(np.random.default_rng(5), 200, 0.2)
+    one = msac_ellipse(p, refine=False, refits=1)
+    assert one
+    refined = refine_fit(one, p, 0.5)
+    assert refined.n_iterations == one.n_iterations
+    full = msac_ellipse(p)
+    np.testing.assert_array_equal(refined.inliers, full.inliers)  # LM from one refit lands where it lands from two
+    np.testing.assert_allclose(refined.ellipse.center_px, full.ellipse.center_px, atol=1e-6)
+    d = sampson_distance(refined.conic, p)[refined.inliers]
+    assert refined.rms_residual_px == pytest.approx(np.sqrt(np.mean(d * d)), rel=1e-12)
