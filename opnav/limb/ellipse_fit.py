@@ -11,9 +11,10 @@ conic is mapped back afterwards.
 MSAC (Torr & Zisserman 2000; the driver is ``opnav.robust.hypothesise_and_verify``, eq. R1/R3) draws
 ``iterations`` random 5-point samples (seeded), computes the exact conic through each (null vector of the 5×6
 design, by cofactors), scores (a random subset of ≤ 400) points by the truncated squared Sampson distance
-min(d², t²) — in blocks of 25, stopping once the standard count of eq. R4 (Fischler & Bolles 1981; Hartley &
-Zisserman eq. 4.18; p = 0.99) for the best inlier ratio so far is reached — keeps the best, refits
-Halir–Flusser on its inliers (d < t) twice,
+min(d², t²) (optionally in blocks, stopping at the standard count of eq. R4 — Fischler & Bolles 1981; Hartley &
+Zisserman eq. 4.18 — for the best inlier ratio so far; off by default: on a textured limb the best of the first
+25–100 samples is a worse consensus than the best of 200, and the refits do not recover it), keeps the best,
+refits Halir–Flusser on its inliers (d < t) twice,
 then refines the conic by Levenberg–Marquardt (MINPACK) on the Sampson distances of the inliers (the algebraic fit
 is biased on partial arcs such as crescents).  Centre, semi-axes and angle (eq. 33–36) come from
 ``opnav.geometry.conic_to_ellipse``, the eigen-decomposition form of the same expressions (no
@@ -221,8 +222,9 @@ def _five_point_conics(xn: F64) -> F64:
     )
 
 
-def _refine_sampson(C0: F64, uv: F64) -> F64:
-    """Levenberg–Marquardt (MINPACK lmder) on the Sampson distances, conic in normalised coordinates."""
+def _refine_sampson(C0: F64, uv: F64, tol: float = 1e-8) -> F64:
+    """Levenberg–Marquardt (MINPACK lmder; relative ``ftol`` = ``xtol`` = ``tol``) on the Sampson distances,
+    conic in normalised coordinates."""
     H = _normaliser(uv)
     xn = uv * H[0, 0] + H[:2, 2]
     Cn = normalize_conic(np.linalg.inv(H).T @ C0 @ np.linalg.inv(H))
@@ -239,7 +241,7 @@ def _refine_sampson(C0: F64, uv: F64) -> F64:
 
     # MINPACK's LM (lmder, automatic scaling) directly: what least_squares(method="lm", x_scale="jac",
     # max_nfev=50) runs, bit for bit, without its per-evaluation wrapper
-    a = leastsq(resid, a0, Dfun=jac, full_output=True, col_deriv=True, ftol=1e-8, xtol=1e-8, gtol=1e-8, maxfev=50)[0]
+    a = leastsq(resid, a0, Dfun=jac, full_output=True, col_deriv=True, ftol=tol, xtol=tol, gtol=1e-8, maxfev=50)[0]
     return normalize_conic(H.T @ _coeffs_to_conic(a / np.linalg.norm(a)) @ H)
 
 
@@ -251,9 +253,9 @@ def msac_ellipse(
     seed: int = 0,
     refine: bool = True,
     max_score_points: int = 400,
-    confidence: float | None = 0.99,
+    confidence: float | None = None,
     min_iterations: int = 25,
-    refits: int = 2,
+    refine_tol: float = 1e-8,
 ) -> LimbFit | Failure:
     """Robust ellipse fit: MSAC around the Halir–Flusser fit (module note).
 
@@ -272,12 +274,12 @@ def msac_ellipse(
         Samples are scored on a random subset of this many points (the refits use all of them).
     confidence : float or None
         p of the adaptive stop (``opnav.robust`` eq. R4; Fischler & Bolles 1981, Hartley & Zisserman
-        eq. 4.18: N = log(1 − p)/log(1 − w⁵) from the best inlier ratio w so far); None tests all
-        ``iterations`` samples.  The draws are the same either way (same seed, same samples).
+        eq. 4.18: N = log(1 − p)/log(1 − w⁵) from the best inlier ratio w so far, e.g. 0.99); None (default)
+        tests all ``iterations`` samples.  The draws are the same either way (same seed, same samples).
     min_iterations : int
         Block size of the adaptive stop and the fewest samples it tests.
-    refits : int
-        Halir–Flusser refits of the inliers after MSAC (≥ 1; one where a body-constrained refit follows).
+    refine_tol : float
+        Relative ``ftol``/``xtol`` of the Levenberg–Marquardt refinement.
 
     Returns
     -------
@@ -325,7 +327,7 @@ def msac_ellipse(
     best = H.T @ msac.model @ H  # back to pixels
     inliers = msac.inliers
     C = best
-    for _ in range(max(int(refits), 1)):
+    for _ in range(2):
         if inliers.sum() < MIN_FIT_POINTS:
             return Failure(FailureCode.TOO_FEW_INLIERS, f"{int(inliers.sum())} of {n} points within {threshold_px} px")
         fit = halir_flusser(uv[inliers])
@@ -334,19 +336,11 @@ def msac_ellipse(
         C = fit
         d = sampson_distance(C, uv)
         inliers = np.abs(d) < threshold_px
-    fit = _limb_fit(C, d, inliers, msac.n_samples)
-    return refine_fit(fit, uv, threshold_px) if refine and fit else fit
-
-
-def refine_fit(fit: LimbFit, uv: F64, threshold_px: float) -> LimbFit | Failure:
-    """``msac_ellipse``'s last step: Levenberg–Marquardt on the Sampson distances of ``fit``'s inliers
-    among ``uv`` (N, 2) px, then the inliers (d < ``threshold_px``) of the refined conic; ``fit`` itself
-    when it has fewer than ``MIN_FIT_POINTS`` inliers."""
-    if fit.inliers.sum() < MIN_FIT_POINTS:
-        return fit
-    C = _refine_sampson(fit.conic, uv[fit.inliers])
-    d = sampson_distance(C, uv)
-    return _limb_fit(C, d, np.abs(d) < threshold_px, fit.n_iterations)
+    if refine and inliers.sum() >= MIN_FIT_POINTS:
+        C = _refine_sampson(C, uv[inliers], refine_tol)
+        d = sampson_distance(C, uv)
+        inliers = np.abs(d) < threshold_px
+    return _limb_fit(C, d, inliers, msac.n_samples)
 
 
 def _limb_fit(C: F64, d: F64, inliers: NDArray[np.bool_], n_iterations: int) -> LimbFit | Failure:

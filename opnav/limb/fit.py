@@ -1,8 +1,7 @@
 """The fit every method ends with: limb points → ellipse → (with a known body) the body's exact limb → LOS.
 
-    MSAC ellipse (Du et al. 2016, eq. 26–36; ``opnav.limb.ellipse_fit``; with a body one Halir–Flusser refit
-       and no Levenberg–Marquardt refinement — the body-constrained refit replaces them — unless that refit
-       gives no limb)
+    MSAC ellipse (Du et al. 2016, eq. 26–36; ``opnav.limb.ellipse_fit``; with a body its Levenberg–Marquardt
+       refinement only to 1e-5 relative: it seeds the body-constrained refit's inliers and start, the refit replaces it)
     →  with a body: refit of the inliers as the exact limb conic of the known ellipsoid at an unknown
        position (3 unknowns instead of 5; ``opnav.limb.conic_los.fit_position``)
     →  when a short arc's general conic is not an ellipse: the same refit seeded from a RANSAC circle
@@ -23,10 +22,15 @@ from opnav.failure import Failure, FailureCode
 from opnav.geometry import conic_to_ellipse, limb_conic
 from opnav.limb.circle_fit import ransac_circle
 from opnav.limb.conic_los import ConicMeasurement, fit_position, measure_from_conic
-from opnav.limb.ellipse_fit import MIN_FIT_POINTS, LimbFit, msac_ellipse, refine_fit, sampson_distance
+from opnav.limb.ellipse_fit import MIN_FIT_POINTS, LimbFit, msac_ellipse, sampson_distance
 from opnav.limb.points import LimbPoints
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExtractionConfig
+
+SEED_REFINE_TOL = 1e-5
+"""Relative tolerance of the free ellipse's Levenberg–Marquardt refinement where the body-constrained refit follows
+(1e-8 otherwise): it only picks that refit's inliers and start; 16 instead of 22 evaluations on a textured limb,
+the same centres to 1e-4 px (docs/results/extraction.md, session 9 fit stage)."""
 
 
 def fit_limb(method: str, camera: Camera, config: ExtractionConfig, body: Body | None, R_cam_from_body,
@@ -39,7 +43,7 @@ def fit_limb(method: str, camera: Camera, config: ExtractionConfig, body: Body |
     t0 = time.perf_counter()
     constrained = body is not None and config.shape_constrained_fit
     fit = msac_ellipse(points.uv_ideal_px, iterations=config.msac_iterations, threshold_px=config.msac_threshold_px,
-                       seed=config.seed, refine=not constrained, refits=1 if constrained else 2)
+                       seed=config.seed, refine_tol=SEED_REFINE_TOL if constrained else 1e-8)
     timings["fit"] = 1e3 * (time.perf_counter() - t0)
     if not fit and fit.code is FailureCode.NOT_AN_ELLIPSE and constrained:
         return _constrained_from_circle(method, camera, config, body, R_cam_from_body, points, fit, timings, stages)
@@ -56,11 +60,6 @@ def fit_limb(method: str, camera: Camera, config: ExtractionConfig, body: Body |
         refit = _shape_constrained(camera, config, body, R_cam_from_body, points, fit.inliers, meas.position_cam_m, fit.n_iterations)
         if refit is not None:
             fit, meas = refit
-        else:  # no body limb: the free ellipse, refined as without a body
-            fit = refine_fit(fit, points.uv_ideal_px, config.msac_threshold_px)
-            if not fit:
-                return ExtractionResult.failed(method, fit, timings, limb_points=points, **stages)
-            meas = measure_from_conic(fit.conic, camera, radii_m=body.radii_m, R_cam_from_body=R_cam_from_body)
     timings["measure"] = 1e3 * (time.perf_counter() - t0)
     return ExtractionResult(
         method=method, status="ok", reason="", limb_points=points, fit=fit, measurement=meas, timings_ms=timings, **stages

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from opnav.failure import Failure
-from opnav.limb.ellipse_fit import halir_flusser, msac_ellipse, refine_fit, sampson_distance
+from opnav.limb.ellipse_fit import halir_flusser, msac_ellipse, sampson_distance
 from opnav.geometry import Ellipse, conic_to_ellipse, ellipse_to_conic
 
 ELLIPSES = [
@@ -132,24 +132,20 @@ def _limb_with_outliers(rng, n: int, fraction: float):
 def test_adaptive_stop_finds_the_inliers_of_all_200_samples(fraction, seed):
     p = _limb_with_outliers(np.random.default_rng(10 + seed), 300, fraction)
     full = msac_ellipse(p, seed=seed, confidence=None)
-    fast = msac_ellipse(p, seed=seed)  # adaptive: p = 0.99, blocks of 25
+    fast = msac_ellipse(p, seed=seed, confidence=0.99)  # adaptive: blocks of 25
     assert full.n_iterations == 200 and 25 <= fast.n_iterations < 200
     np.testing.assert_array_equal(fast.inliers, full.inliers)
     np.testing.assert_allclose(fast.ellipse.center_px, full.ellipse.center_px, atol=1e-6)
     assert fast.n_iterations % 25 == 0  # whole blocks (the count itself: tests/opnav/test_robust.py)
-    again = msac_ellipse(p, seed=seed)
+    again = msac_ellipse(p, seed=seed, confidence=0.99)
     assert again.n_iterations == fast.n_iterations
     np.testing.assert_array_equal(again.conic, fast.conic)  # same seed, same bytes
 
 
-def test_refits_and_refine_are_optional_steps():
+def test_a_looser_refinement_keeps_the_inliers_and_the_centre():
     p = _limb_with_outliers(np.random.default_rng(5), 200, 0.2)
-    one = msac_ellipse(p, refine=False, refits=1)
-    assert one
-    refined = refine_fit(one, p, 0.5)
-    assert refined.n_iterations == one.n_iterations
-    full = msac_ellipse(p)
-    np.testing.assert_array_equal(refined.inliers, full.inliers)  # LM from one refit lands where it lands from two
-    np.testing.assert_allclose(refined.ellipse.center_px, full.ellipse.center_px, atol=1e-6)
-    d = sampson_distance(refined.conic, p)[refined.inliers]
-    assert refined.rms_residual_px == pytest.approx(np.sqrt(np.mean(d * d)), rel=1e-12)
+    tight, loose = msac_ellipse(p), msac_ellipse(p, refine_tol=1e-5)  # 1e-5: what fit_limb uses ahead of the body refit
+    np.testing.assert_array_equal(loose.inliers, tight.inliers)
+    np.testing.assert_allclose(loose.ellipse.center_px, tight.ellipse.center_px, atol=1e-4)
+    unrefined = msac_ellipse(p, refine=False)
+    assert np.abs(unrefined.ellipse.center_px - tight.ellipse.center_px).max() > 1e-4  # the refinement does move it
