@@ -34,7 +34,9 @@ hypothesis so far among the scored points and m the sample size: then, with prob
 one sample drawn so far was all inliers.  w of the best so far is a lower bound of the true ratio,
 so the count is conservative; a minimum block keeps a lucky first sample from stopping the search.
 The samples are the caller's, in its order, so the same samples give the same winner (deterministic);
-without ``confidence`` every sample is tested.
+without ``confidence`` every sample is tested.  The rule assumes any all-inlier sample is good enough:
+among structured outliers (texture edges beside a limb) the best of more samples can be a better
+consensus, which is why ``msac_ellipse`` leaves it off (docs/results/extraction.md, session 9 fit stage).
 
 Division of labour
 ------------------
