@@ -11,7 +11,10 @@ conic is mapped back afterwards.
 MSAC (Torr & Zisserman 2000; the driver is ``opnav.robust.hypothesise_and_verify``, eq. R1/R3) draws
 ``iterations`` random 5-point samples (seeded), computes the exact conic through each (null vector of the 5×6
 design, by cofactors), scores (a random subset of ≤ 400) points by the truncated squared Sampson distance
-min(d², t²), keeps the best, refits Halir–Flusser on its inliers (d < t) twice,
+min(d², t²) (optionally in blocks, stopping at the standard count of eq. R4 — Fischler & Bolles 1981; Hartley &
+Zisserman eq. 4.18 — for the best inlier ratio so far; off by default: on a textured limb the best of the first
+25–100 samples is a worse consensus than the best of 200, and the refits do not recover it), keeps the best,
+refits Halir–Flusser on its inliers (d < t) twice,
 then refines the conic by Levenberg–Marquardt (MINPACK) on the Sampson distances of the inliers (the algebraic fit
 is biased on partial arcs such as crescents).  Centre, semi-axes and angle (eq. 33–36) come from
 ``opnav.geometry.conic_to_ellipse``, the eigen-decomposition form of the same expressions (no
@@ -43,7 +46,7 @@ class LimbFit:
 
     ``conic``: 3×3, normalised like ``opnav.geometry.normalize_conic`` (interior negative).
     ``ellipse``: centre/axes/angle of that conic (eq. 33–36). ``inliers``: (N,) bool over LimbPoints.
-    ``rms_residual_px``: RMS Sampson distance of the inliers, px. ``n_iterations``: MSAC samples drawn.
+    ``rms_residual_px``: RMS Sampson distance of the inliers, px. ``n_iterations``: MSAC samples tested.
     """
 
     conic: F64
@@ -219,8 +222,9 @@ def _five_point_conics(xn: F64) -> F64:
     )
 
 
-def _refine_sampson(C0: F64, uv: F64) -> F64:
-    """Levenberg–Marquardt (MINPACK lmder) on the Sampson distances, conic in normalised coordinates."""
+def _refine_sampson(C0: F64, uv: F64, tol: float = 1e-8) -> F64:
+    """Levenberg–Marquardt (MINPACK lmder; relative ``ftol`` = ``xtol`` = ``tol``) on the Sampson distances,
+    conic in normalised coordinates."""
     H = _normaliser(uv)
     xn = uv * H[0, 0] + H[:2, 2]
     Cn = normalize_conic(np.linalg.inv(H).T @ C0 @ np.linalg.inv(H))
@@ -237,7 +241,7 @@ def _refine_sampson(C0: F64, uv: F64) -> F64:
 
     # MINPACK's LM (lmder, automatic scaling) directly: what least_squares(method="lm", x_scale="jac",
     # max_nfev=50) runs, bit for bit, without its per-evaluation wrapper
-    a = leastsq(resid, a0, Dfun=jac, full_output=True, col_deriv=True, ftol=1e-8, xtol=1e-8, gtol=1e-8, maxfev=50)[0]
+    a = leastsq(resid, a0, Dfun=jac, full_output=True, col_deriv=True, ftol=tol, xtol=tol, gtol=1e-8, maxfev=50)[0]
     return normalize_conic(H.T @ _coeffs_to_conic(a / np.linalg.norm(a)) @ H)
 
 
@@ -249,6 +253,9 @@ def msac_ellipse(
     seed: int = 0,
     refine: bool = True,
     max_score_points: int = 400,
+    confidence: float | None = None,
+    min_iterations: int = 25,
+    refine_tol: float = 1e-8,
 ) -> LimbFit | Failure:
     """Robust ellipse fit: MSAC around the Halir–Flusser fit (module note).
 
@@ -256,7 +263,7 @@ def msac_ellipse(
     ----------
     uv : ndarray (N, 2), px
     iterations : int
-        Random 5-point samples.
+        Random 5-point samples drawn (the most tested).
     threshold_px : float
         Inlier threshold t on the Sampson distance, px.
     seed : int
@@ -265,6 +272,14 @@ def msac_ellipse(
         Final Sampson-distance refinement on the inliers.
     max_score_points : int
         Samples are scored on a random subset of this many points (the refits use all of them).
+    confidence : float or None
+        p of the adaptive stop (``opnav.robust`` eq. R4; Fischler & Bolles 1981, Hartley & Zisserman
+        eq. 4.18: N = log(1 − p)/log(1 − w⁵) from the best inlier ratio w so far, e.g. 0.99); None (default)
+        tests all ``iterations`` samples.  The draws are the same either way (same seed, same samples).
+    min_iterations : int
+        Block size of the adaptive stop and the fewest samples it tests.
+    refine_tol : float
+        Relative ``ftol``/``xtol`` of the Levenberg–Marquardt refinement.
 
     Returns
     -------
@@ -304,6 +319,8 @@ def msac_ellipse(
         threshold=threshold_px,
         scoring=Scoring.MSAC,
         inlier_residuals=lambda Cn: sampson_distance(H.T @ Cn @ H, uv),  # back to pixels
+        confidence=confidence,
+        min_samples=min_iterations,
     )
     if not msac:
         return Failure(FailureCode.NOT_AN_ELLIPSE, "no 5-point sample gave an ellipse")
@@ -320,9 +337,14 @@ def msac_ellipse(
         d = sampson_distance(C, uv)
         inliers = np.abs(d) < threshold_px
     if refine and inliers.sum() >= MIN_FIT_POINTS:
-        C = _refine_sampson(C, uv[inliers])
+        C = _refine_sampson(C, uv[inliers], refine_tol)
         d = sampson_distance(C, uv)
         inliers = np.abs(d) < threshold_px
+    return _limb_fit(C, d, inliers, msac.n_samples)
+
+
+def _limb_fit(C: F64, d: F64, inliers: NDArray[np.bool_], n_iterations: int) -> LimbFit | Failure:
+    """The LimbFit of conic C with Sampson distances d and ``inliers``, or a Failure when C is no ellipse."""
     try:
         ell = conic_to_ellipse(C)
     except ValueError as exc:
@@ -333,5 +355,5 @@ def msac_ellipse(
         ellipse=ell,
         inliers=inliers,
         rms_residual_px=float(np.sqrt(np.mean(r * r))) if r.size else float("nan"),
-        n_iterations=int(iterations),
+        n_iterations=int(n_iterations),
     )

@@ -1,6 +1,7 @@
 """The fit every method ends with: limb points → ellipse → (with a known body) the body's exact limb → LOS.
 
-    MSAC ellipse (Du et al. 2016, eq. 26–36; ``opnav.limb.ellipse_fit``)
+    MSAC ellipse (Du et al. 2016, eq. 26–36; ``opnav.limb.ellipse_fit``; with a body its Levenberg–Marquardt
+       refinement only to 1e-5 relative: it seeds the body-constrained refit's inliers and start, the refit replaces it)
     →  with a body: refit of the inliers as the exact limb conic of the known ellipsoid at an unknown
        position (3 unknowns instead of 5; ``opnav.limb.conic_los.fit_position``)
     →  when a short arc's general conic is not an ellipse: the same refit seeded from a RANSAC circle
@@ -26,6 +27,11 @@ from opnav.limb.points import LimbPoints
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExtractionConfig
 
+SEED_REFINE_TOL = 1e-5
+"""Relative tolerance of the free ellipse's Levenberg–Marquardt refinement where the body-constrained refit follows
+(1e-8 otherwise): it only picks that refit's inliers and start; 16 instead of 22 evaluations on a textured limb,
+the same centres to 1e-4 px (docs/results/extraction.md, session 9 fit stage)."""
+
 
 def fit_limb(method: str, camera: Camera, config: ExtractionConfig, body: Body | None, R_cam_from_body,
              points: LimbPoints, timings: dict[str, float], stages: dict) -> ExtractionResult:
@@ -35,11 +41,11 @@ def fit_limb(method: str, camera: Camera, config: ExtractionConfig, body: Body |
     ``timings`` gains ``fit`` and ``measure``, ms.  Returns the finished result or a failed one.
     """
     t0 = time.perf_counter()
-    fit = msac_ellipse(
-        points.uv_ideal_px, iterations=config.msac_iterations, threshold_px=config.msac_threshold_px, seed=config.seed
-    )
+    constrained = body is not None and config.shape_constrained_fit
+    fit = msac_ellipse(points.uv_ideal_px, iterations=config.msac_iterations, threshold_px=config.msac_threshold_px,
+                       seed=config.seed, refine_tol=SEED_REFINE_TOL if constrained else 1e-8)
     timings["fit"] = 1e3 * (time.perf_counter() - t0)
-    if not fit and fit.code is FailureCode.NOT_AN_ELLIPSE and body is not None and config.shape_constrained_fit:
+    if not fit and fit.code is FailureCode.NOT_AN_ELLIPSE and constrained:
         return _constrained_from_circle(method, camera, config, body, R_cam_from_body, points, fit, timings, stages)
     if not fit:
         return ExtractionResult.failed(method, fit, timings, limb_points=points, **stages)
@@ -50,7 +56,7 @@ def fit_limb(method: str, camera: Camera, config: ExtractionConfig, body: Body |
         radii_m=None if body is None else body.radii_m,
         R_cam_from_body=R_cam_from_body,
     )
-    if body is not None and config.shape_constrained_fit:
+    if constrained:
         refit = _shape_constrained(camera, config, body, R_cam_from_body, points, fit.inliers, meas.position_cam_m, fit.n_iterations)
         if refit is not None:
             fit, meas = refit

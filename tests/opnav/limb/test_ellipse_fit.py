@@ -117,3 +117,35 @@ def test_sampson_from_entries_is_bitwise_the_3x3_form():
     np.testing.assert_array_equal(sampson_distance_xy(*entries, x, y), sampson_distance(C, uv))
     np.testing.assert_array_equal(sampson_jacobian_xy(*entries, x, y).T, sampson_jacobian(C, uv))
     assert not np.array_equal(sampson_distance_xy(*entries, y, x), sampson_distance(C, uv))
+
+
+def _limb_with_outliers(rng, n: int, fraction: float):
+    """Points on ELLIPSES[0] with 0.05 px noise, ``fraction`` of them moved 3–40 px off (a 240° arc)."""
+    p = ELLIPSES[0].points(n, t=np.linspace(0.3, 0.3 + 4.2, n)) + rng.normal(0, 0.05, (n, 2))
+    out = rng.random(n) < fraction
+    p[out] += rng.normal(0, 15.0, (out.sum(), 2)) + 3.0 * np.sign(rng.normal(size=(out.sum(), 1)))
+    return p
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.3])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_adaptive_stop_finds_the_inliers_of_all_200_samples(fraction, seed):
+    p = _limb_with_outliers(np.random.default_rng(10 + seed), 300, fraction)
+    full = msac_ellipse(p, seed=seed, confidence=None)
+    fast = msac_ellipse(p, seed=seed, confidence=0.99)  # adaptive: blocks of 25
+    assert full.n_iterations == 200 and 25 <= fast.n_iterations < 200
+    np.testing.assert_array_equal(fast.inliers, full.inliers)
+    np.testing.assert_allclose(fast.ellipse.center_px, full.ellipse.center_px, atol=1e-6)
+    assert fast.n_iterations % 25 == 0  # whole blocks (the count itself: tests/opnav/test_robust.py)
+    again = msac_ellipse(p, seed=seed, confidence=0.99)
+    assert again.n_iterations == fast.n_iterations
+    np.testing.assert_array_equal(again.conic, fast.conic)  # same seed, same bytes
+
+
+def test_a_looser_refinement_keeps_the_inliers_and_the_centre():
+    p = _limb_with_outliers(np.random.default_rng(5), 200, 0.2)
+    tight, loose = msac_ellipse(p), msac_ellipse(p, refine_tol=1e-5)  # 1e-5: what fit_limb uses ahead of the body refit
+    np.testing.assert_array_equal(loose.inliers, tight.inliers)
+    np.testing.assert_allclose(loose.ellipse.center_px, tight.ellipse.center_px, atol=1e-4)
+    unrefined = msac_ellipse(p, refine=False)
+    assert np.abs(unrefined.ellipse.center_px - tight.ellipse.center_px).max() > 1e-4  # the refinement does move it
