@@ -23,21 +23,6 @@ winner's inliers are |r| ≤ t for RANSAC (Mortari's d_min test) and |r| < t for
 quadratic branch of eq. R3).  A residual that is not finite (a hypothesis whose predicted σ is 0,
 say) is an outlier under both rules.
 
-Adaptive stop
--------------
-With a ``confidence`` p the samples are tested in order, a block at a time, and testing stops once
-
-    K ≥ N(w) = ⌈log(1 − p) / log(1 − wᵐ)⌉                                             (R4)
-
-(Fischler & Bolles 1981; Hartley & Zisserman 2003, eq. 4.18), w the inlier ratio of the best
-hypothesis so far among the scored points and m the sample size: then, with probability p, at least
-one sample drawn so far was all inliers.  w of the best so far is a lower bound of the true ratio,
-so the count is conservative; a minimum block keeps a lucky first sample from stopping the search.
-The samples are the caller's, in its order, so the same samples give the same winner (deterministic);
-without ``confidence`` every sample is tested.  The rule assumes any all-inlier sample is good enough:
-among structured outliers (texture edges beside a limb) the best of more samples can be a better
-consensus, which is why ``msac_ellipse`` leaves it off (docs/results/extraction.md, session 9 fit stage).
-
 Division of labour
 ------------------
 The driver owns only eq. R1–R3 and the bookkeeping.  The caller keeps what makes its algorithm:
@@ -68,7 +53,7 @@ from opnav.failure import Failure, FailureCode
 
 F64 = NDArray[np.float64]
 
-__all__ = ["Consensus", "Scoring", "adaptive_sample_count", "hypothesise_and_verify"]
+__all__ = ["Consensus", "Scoring", "hypothesise_and_verify"]
 
 
 class Scoring(StrEnum):
@@ -96,7 +81,7 @@ class Consensus:
     cost : float
         Its cost Cₖ* of eq. (R1): outliers among the scored points (RANSAC) or Σ min(r², t²) (MSAC).
     n_samples : int
-        Samples tested, usable or not (K; fewer than given when the adaptive stop of eq. R4 ended the search).
+        Samples tested, usable or not (K).
     n_usable : int
         Samples that gave a model (J ≤ K).
     """
@@ -109,31 +94,6 @@ class Consensus:
     n_usable: int
 
 
-def adaptive_sample_count(inlier_ratio: float, sample_size: int, confidence: float) -> float:
-    """Samples N(w) of eq. (R4) after which, with probability ``confidence``, one was all inliers.
-
-    ``inf`` when no point is an inlier (w = 0), 0 when every one is (w = 1).
-
-    References
-    ----------
-    Fischler & Bolles 1981, "Random sample consensus"; Hartley & Zisserman 2003, *Multiple View
-    Geometry*, 2nd ed., §4.7.1, eq. 4.18: N = log(1 − p) / log(1 − (1 − ε)ˢ).
-
-    Examples
-    --------
-    >>> adaptive_sample_count(0.5, 5, 0.99), adaptive_sample_count(0.9, 5, 0.99)
-    (146.0, 6.0)
-    """
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
-    good = float(inlier_ratio) ** int(sample_size)
-    if good <= 0.0:
-        return float("inf")
-    if good >= 1.0:
-        return 0.0
-    return float(np.ceil(np.log1p(-confidence) / np.log1p(-good)))
-
-
 def hypothesise_and_verify(
     samples: ArrayLike,
     fit: Callable[[NDArray[np.intp]], tuple[NDArray, NDArray[np.bool_]]],
@@ -142,8 +102,6 @@ def hypothesise_and_verify(
     threshold: float,
     scoring: Scoring = Scoring.MSAC,
     inlier_residuals: Callable[[NDArray], F64] | None = None,
-    confidence: float | None = None,
-    min_samples: int = 25,
 ) -> Consensus | Failure:
     """Score one exact model per minimal sample and keep the best (eq. R1–R3).
 
@@ -165,11 +123,6 @@ def hypothesise_and_verify(
     inlier_residuals : callable, optional
         ``inlier_residuals(model) -> (N,)``: residuals of every point for the winner, from which the
         inlier mask is formed; default the winner's row of ``residuals`` (the scored points).
-    confidence : float, optional
-        p of the adaptive stop (eq. R4): test the samples in blocks of ``min_samples`` and stop once as
-        many were tested as eq. R4 asks for the best hypothesis so far; default: test them all.
-    min_samples : int
-        Block size of the adaptive stop, and the fewest samples it tests.
 
     Returns
     -------
@@ -203,45 +156,28 @@ def hypothesise_and_verify(
     if not threshold > 0:
         raise ValueError(f"threshold must be positive, got {threshold!r}")
     scoring = Scoring(scoring)
-    K, m = idx.shape
-    if confidence is not None and min_samples < 1:
-        raise ValueError(f"min_samples must be >= 1, got {min_samples!r}")
-    block = K if confidence is None else max(int(min_samples), 1)
-    best_cost, best_model, best_row, best_sample, J, tested = np.inf, None, None, None, 0, 0
-    while tested < K:
-        chunk = idx[tested:tested + block]
-        tested += len(chunk)
-        models, usable = fit(chunk)
-        usable = np.asarray(usable)
-        if usable.shape != (len(chunk),) or usable.dtype != np.bool_:
-            raise ValueError(f"fit must return a ({len(chunk)},) bool usable mask, got {usable.dtype} of shape {usable.shape}")
-        j = int(np.count_nonzero(usable))
-        if len(models) != j:
-            raise ValueError(f"fit returned {len(models)} models for {j} usable samples")
-        J += j
-        if j:
-            r = np.asarray(residuals(models))
-            if r.ndim != 2 or r.shape[0] != j:
-                raise ValueError(f"residuals must return ({j}, n) for {j} models, got shape {r.shape}")
-            if scoring is Scoring.MSAC:
-                sq = r * r
-                cost = np.fmin(sq, threshold**2, out=sq).sum(axis=1)  # eq. R3; fmin: a NaN residual costs t²
-            else:
-                cost = np.count_nonzero(~(np.abs(r) <= threshold), axis=1)  # eq. R2: Nₖ, NaN counts as an outlier
-            k = int(np.argmin(cost))  # eq. R1, first on ties (within the block, and across blocks by "<")
-            if cost[k] < best_cost:
-                best_cost, best_model, best_row, best_sample = cost[k], models[k], r[k], chunk[usable][k]
-        if confidence is not None and best_row is not None:
-            w = np.count_nonzero(_inside(best_row, threshold, scoring)) / best_row.size
-            if tested >= adaptive_sample_count(w, m, confidence):  # eq. R4
-                break
+    K = idx.shape[0]
+    models, usable = fit(idx)
+    usable = np.asarray(usable)
+    if usable.shape != (K,) or usable.dtype != np.bool_:
+        raise ValueError(f"fit must return a ({K},) bool usable mask, got {usable.dtype} of shape {usable.shape}")
+    J = int(np.count_nonzero(usable))
+    if len(models) != J:
+        raise ValueError(f"fit returned {len(models)} models for {J} usable samples")
     if J == 0:
-        return Failure(FailureCode.DEGENERATE_POINTS, f"none of {tested} minimal samples gave a model")
-    rb = best_row if inlier_residuals is None else np.asarray(inlier_residuals(best_model))
-    return Consensus(model=best_model, sample=best_sample, inliers=_inside(rb, threshold, scoring),
-                     cost=float(best_cost), n_samples=tested, n_usable=J)
-
-
-def _inside(r: NDArray, threshold: float, scoring: Scoring) -> NDArray[np.bool_]:
-    """The inliers of residuals ``r``: |r| < t for MSAC (eq. R3's quadratic branch), |r| ≤ t for RANSAC."""
-    return np.abs(r) < threshold if scoring is Scoring.MSAC else np.abs(r) <= threshold
+        return Failure(FailureCode.DEGENERATE_POINTS, f"none of {K} minimal samples gave a model")
+    r = np.asarray(residuals(models))
+    if r.ndim != 2 or r.shape[0] != J:
+        raise ValueError(f"residuals must return ({J}, n) for {J} models, got shape {r.shape}")
+    if scoring is Scoring.MSAC:
+        sq = r * r
+        cost = np.fmin(sq, threshold**2, out=sq).sum(axis=1)  # eq. R3; fmin: a NaN residual costs t²
+    else:
+        cost = np.count_nonzero(~(np.abs(r) <= threshold), axis=1)  # eq. R2: Nₖ, NaN counts as an outlier
+    best = int(np.argmin(cost))  # eq. R1, first on ties
+    model = models[best]
+    rb = r[best] if inlier_residuals is None else np.asarray(inlier_residuals(model))
+    inliers = np.abs(rb) < threshold if scoring is Scoring.MSAC else np.abs(rb) <= threshold
+    return Consensus(
+        model=model, sample=idx[usable][best], inliers=inliers, cost=float(cost[best]), n_samples=K, n_usable=J
+    )

@@ -11,10 +11,7 @@ conic is mapped back afterwards.
 MSAC (Torr & Zisserman 2000; the driver is ``opnav.robust.hypothesise_and_verify``, eq. R1/R3) draws
 ``iterations`` random 5-point samples (seeded), computes the exact conic through each (null vector of the 5×6
 design, by cofactors), scores (a random subset of ≤ 400) points by the truncated squared Sampson distance
-min(d², t²) (optionally in blocks, stopping at the standard count of eq. R4 — Fischler & Bolles 1981; Hartley &
-Zisserman eq. 4.18 — for the best inlier ratio so far; off by default: on a textured limb the best of the first
-25–100 samples is a worse consensus than the best of 200, and the refits do not recover it), keeps the best,
-refits Halir–Flusser on its inliers (d < t) twice,
+min(d², t²), keeps the best, refits Halir–Flusser on its inliers (d < t) twice,
 then refines the conic by Levenberg–Marquardt (MINPACK) on the Sampson distances of the inliers (the algebraic fit
 is biased on partial arcs such as crescents).  Centre, semi-axes and angle (eq. 33–36) come from
 ``opnav.geometry.conic_to_ellipse``, the eigen-decomposition form of the same expressions (no
@@ -46,7 +43,7 @@ class LimbFit:
 
     ``conic``: 3×3, normalised like ``opnav.geometry.normalize_conic`` (interior negative).
     ``ellipse``: centre/axes/angle of that conic (eq. 33–36). ``inliers``: (N,) bool over LimbPoints.
-    ``rms_residual_px``: RMS Sampson distance of the inliers, px. ``n_iterations``: MSAC samples tested.
+    ``rms_residual_px``: RMS Sampson distance of the inliers, px. ``n_iterations``: MSAC samples drawn.
     """
 
     conic: F64
@@ -253,8 +250,6 @@ def msac_ellipse(
     seed: int = 0,
     refine: bool = True,
     max_score_points: int = 400,
-    confidence: float | None = None,
-    min_iterations: int = 25,
     refine_tol: float = 1e-8,
 ) -> LimbFit | Failure:
     """Robust ellipse fit: MSAC around the Halir–Flusser fit (module note).
@@ -263,7 +258,7 @@ def msac_ellipse(
     ----------
     uv : ndarray (N, 2), px
     iterations : int
-        Random 5-point samples drawn (the most tested).
+        Random 5-point samples.
     threshold_px : float
         Inlier threshold t on the Sampson distance, px.
     seed : int
@@ -272,12 +267,6 @@ def msac_ellipse(
         Final Sampson-distance refinement on the inliers.
     max_score_points : int
         Samples are scored on a random subset of this many points (the refits use all of them).
-    confidence : float or None
-        p of the adaptive stop (``opnav.robust`` eq. R4; Fischler & Bolles 1981, Hartley & Zisserman
-        eq. 4.18: N = log(1 − p)/log(1 − w⁵) from the best inlier ratio w so far, e.g. 0.99); None (default)
-        tests all ``iterations`` samples.  The draws are the same either way (same seed, same samples).
-    min_iterations : int
-        Block size of the adaptive stop and the fewest samples it tests.
     refine_tol : float
         Relative ``ftol``/``xtol`` of the Levenberg–Marquardt refinement.
 
@@ -319,8 +308,6 @@ def msac_ellipse(
         threshold=threshold_px,
         scoring=Scoring.MSAC,
         inlier_residuals=lambda Cn: sampson_distance(H.T @ Cn @ H, uv),  # back to pixels
-        confidence=confidence,
-        min_samples=min_iterations,
     )
     if not msac:
         return Failure(FailureCode.NOT_AN_ELLIPSE, "no 5-point sample gave an ellipse")
@@ -340,11 +327,6 @@ def msac_ellipse(
         C = _refine_sampson(C, uv[inliers], refine_tol)
         d = sampson_distance(C, uv)
         inliers = np.abs(d) < threshold_px
-    return _limb_fit(C, d, inliers, msac.n_samples)
-
-
-def _limb_fit(C: F64, d: F64, inliers: NDArray[np.bool_], n_iterations: int) -> LimbFit | Failure:
-    """The LimbFit of conic C with Sampson distances d and ``inliers``, or a Failure when C is no ellipse."""
     try:
         ell = conic_to_ellipse(C)
     except ValueError as exc:
@@ -355,5 +337,5 @@ def _limb_fit(C: F64, d: F64, inliers: NDArray[np.bool_], n_iterations: int) -> 
         ellipse=ell,
         inliers=inliers,
         rms_residual_px=float(np.sqrt(np.mean(r * r))) if r.size else float("nan"),
-        n_iterations=int(n_iterations),
+        n_iterations=int(iterations),
     )

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from opnav.failure import Failure, FailureCode
-from opnav.robust import Scoring, adaptive_sample_count, hypothesise_and_verify
+from opnav.robust import Scoring, hypothesise_and_verify
 
 
 def planted_line(rng: np.random.Generator, n: int = 200, outlier_fraction: float = 0.4):
@@ -167,39 +167,3 @@ def test_no_usable_sample_is_a_failure_and_misuse_raises():
         hypothesise_and_verify(np.array([[0]]), fit, lambda m: x, threshold=1.0)
     with pytest.raises(ValueError):
         hypothesise_and_verify(np.array([[0]]), fit, residuals, threshold=1.0, scoring="lmeds")
-
-
-def test_adaptive_sample_count_is_the_standard_formula():
-    for w, m in [(0.5, 5), (0.9, 5), (0.7, 2), (0.3, 3)]:
-        n = np.log(1 - 0.99) / np.log(1 - w**m)  # Hartley & Zisserman eq. 4.18
-        assert adaptive_sample_count(w, m, 0.99) == np.ceil(n)
-    assert adaptive_sample_count(0.5, 5, 0.99) == 146.0
-    assert adaptive_sample_count(0.0, 5, 0.99) == np.inf
-    assert adaptive_sample_count(1.0, 5, 0.99) == 0.0
-    with pytest.raises(ValueError, match="confidence"):
-        adaptive_sample_count(0.5, 5, 1.0)
-
-
-@pytest.mark.parametrize("outlier_fraction", [0.0, 0.4, 0.8])
-def test_adaptive_stop_ends_at_the_first_block_that_meets_the_count(outlier_fraction):
-    rng = np.random.default_rng(5)
-    p, _ = planted_line(rng, n=200, outlier_fraction=outlier_fraction)
-    fit, residuals = line_problem(p)
-    samples = rng.integers(0, len(p), size=(400, 2))
-    got = hypothesise_and_verify(samples, fit, residuals, threshold=0.2, confidence=0.99, min_samples=10)
-    k = got.n_samples
-    assert k % 10 == 0 and 10 <= k <= 400
-
-    def count_after(n):  # N(w) of eq. R4 for the best of the first n samples
-        return adaptive_sample_count(hypothesise_and_verify(samples[:n], fit, residuals, threshold=0.2).inliers.mean(), 2, 0.99)
-
-    assert k == 400 or count_after(k) <= k
-    assert all(count_after(j) > j for j in range(10, k, 10))  # no earlier block met it
-    full = hypothesise_and_verify(samples[:k], fit, residuals, threshold=0.2)  # the same winner as testing those k at once
-    np.testing.assert_array_equal(got.model, full.model)
-    np.testing.assert_array_equal(got.inliers, full.inliers)
-    assert got.cost == full.cost and got.n_usable == full.n_usable
-    if outlier_fraction == 0.0:
-        assert k == 10  # every point an inlier: one block
-    if outlier_fraction == 0.8:
-        assert k > 10  # w ≈ 0.2: N(w) ≈ 113

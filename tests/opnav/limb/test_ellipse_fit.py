@@ -127,21 +127,6 @@ def _limb_with_outliers(rng, n: int, fraction: float):
     return p
 
 
-@pytest.mark.parametrize("fraction", [0.0, 0.3])
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_adaptive_stop_finds_the_inliers_of_all_200_samples(fraction, seed):
-    p = _limb_with_outliers(np.random.default_rng(10 + seed), 300, fraction)
-    full = msac_ellipse(p, seed=seed, confidence=None)
-    fast = msac_ellipse(p, seed=seed, confidence=0.99)  # adaptive: blocks of 25
-    assert full.n_iterations == 200 and 25 <= fast.n_iterations < 200
-    np.testing.assert_array_equal(fast.inliers, full.inliers)
-    np.testing.assert_allclose(fast.ellipse.center_px, full.ellipse.center_px, atol=1e-6)
-    assert fast.n_iterations % 25 == 0  # whole blocks (the count itself: tests/opnav/test_robust.py)
-    again = msac_ellipse(p, seed=seed, confidence=0.99)
-    assert again.n_iterations == fast.n_iterations
-    np.testing.assert_array_equal(again.conic, fast.conic)  # same seed, same bytes
-
-
 def test_a_looser_refinement_keeps_the_inliers_and_the_centre():
     p = _limb_with_outliers(np.random.default_rng(5), 200, 0.2)
     tight, loose = msac_ellipse(p), msac_ellipse(p, refine_tol=1e-5)  # 1e-5: what fit_limb uses ahead of the body refit
