@@ -138,6 +138,22 @@ def test_missing_file_and_bad_flags(tmp_path, capsys, dataset):
     assert "--every" in capsys.readouterr().err
 
 
+def test_bias_model_flags_reach_the_filter_and_bad_values_are_refused(dataset, tmp_path, capsys):
+    """``--bias-tau`` and ``--bias-constant-fraction`` set the filter's bias states (a 12-state filter with a constant
+    part; the report's tuning names both); out-of-range values exit 2 naming the flag, and write no report."""
+    report = tmp_path / "bias"
+    rc = main(["replay", str(dataset), "--rrd", str(tmp_path / "b.rrd"), "--report", str(report), "--frames", "0:4",
+               "--bias-tau", "3000", "--bias-constant-fraction", "0.4", "--no-progress", "--no-plots"])
+    assert rc == 0
+    metrics = json.loads((report / "metrics.json").read_text())
+    assert metrics["filter"]["tuning"]["limb_bias_states"] == {"enabled": True, "tau_s": 3000.0, "constant_fraction": 0.4}
+    assert len(metrics["filter"]["state_labels"]) == 12
+    assert "τ = 3000 s, constant fraction 0.4" in (report / "report.md").read_text()
+    for flag, value in (("--bias-tau", "0"), ("--bias-constant-fraction", "1")):
+        assert main(["replay", str(dataset), "--report", str(tmp_path / "r3"), flag, value, "--no-progress"]) == 2
+        assert flag in capsys.readouterr().err and not (tmp_path / "r3").exists()
+
+
 def test_cli_prints_summary_and_how_to_open(dataset, tmp_path, capsys):
     rrd = tmp_path / "cli.rrd"
     rc = main(["replay", str(dataset), "--rrd", str(rrd), "--report", str(tmp_path / "rep"), "--frames", "0:3", "--no-progress"])
