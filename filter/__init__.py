@@ -12,10 +12,10 @@ Typical use, one frame at a time (see :mod:`filter.ekf`)::
 from filter.ekf import FilterStep, FilterSummary, NavConfig, NavFilter
 from filter.init import InitConfig, InitMode, Prior
 from filter.models import ModelKind
-from filter.nees_band import NeesBand, nees_band
+from filter.nees_band import NeesBand, NeesBandRecorder, nees_band
 from filter.smoother import SmoothedTrack, rts_smooth
 
 __all__ = [
-    "FilterStep", "FilterSummary", "InitConfig", "InitMode", "ModelKind", "NavConfig", "NavFilter", "NeesBand", "Prior",
-    "SmoothedTrack", "nees_band", "rts_smooth",
+    "FilterStep", "FilterSummary", "InitConfig", "InitMode", "ModelKind", "NavConfig", "NavFilter", "NeesBand",
+    "NeesBandRecorder", "Prior", "SmoothedTrack", "nees_band", "rts_smooth",
 ]

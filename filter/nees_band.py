@@ -47,6 +47,60 @@ def _sqrt_psd(C: np.ndarray) -> np.ndarray:
     return V * np.sqrt(np.clip(lam, 0.0, None))
 
 
+class NeesBandRecorder:
+    """:func:`nees_band` one step at a time, for a filter that keeps no step history (``keep_steps=False``): the
+    ``draws`` error trajectories of (B1) advance with every step fed to :meth:`add`, so memory stays flat
+    (draws × n states) and :meth:`band` gives what :func:`nees_band` gives on the same steps."""
+
+    def __init__(self, *, draws: int = 4000, seed: int = 0) -> None:
+        self._rng = np.random.default_rng(seed)
+        self._draws = int(draws)
+        self._e: np.ndarray | None = None
+        self._total = np.zeros(self._draws)
+        self._previous: FilterStep | None = None
+        self._n = 0
+
+    def add(self, step: FilterStep) -> None:
+        """Advance the trajectories by one filter step (steps without a state are skipped)."""
+        if not step.has_state:
+            return
+        P, previous = step.P_post, self._previous
+        if self._e is None:
+            self._e = np.zeros((self._draws, P.shape[0]))
+        if previous is None or step.status == "initialised" or step.index != previous.index + 1:
+            A, cov_u = np.zeros_like(P), P
+        else:
+            A = np.linalg.solve(step.P_prior.T, P.T).T @ step.stm  # eq. (B1): P (P⁻)⁻¹ Φ
+            cov_u = P - A @ previous.P_post @ A.T
+        self._e = self._e @ A.T + self._rng.standard_normal(self._e.shape) @ _sqrt_psd(cov_u).T
+        pos = self._e[:, :3]
+        self._total += np.einsum("di,di->d", pos, np.linalg.solve(P[:3, :3], pos.T).T)
+        self._previous = step
+        self._n += 1
+
+    @property
+    def n_steps(self) -> int:
+        """Steps with a state added so far."""
+        return self._n
+
+    def band(self, probability: float = 0.95) -> NeesBand:
+        """The band over the steps added so far.
+
+        Raises
+        ------
+        ValueError
+            If no step carried a state, or ``probability`` is not in (0, 1).
+        """
+        if not 0.0 < probability < 1.0:
+            raise ValueError(f"probability must be in (0, 1), got {probability!r}")
+        if not self._n:
+            raise ValueError("nees_band: no step carries a state (the filter never initialised)")
+        mean = self._total / self._n
+        a = 0.5 * (1.0 - probability)
+        lo, med, hi = np.quantile(mean, [a, 0.5, 1.0 - a])
+        return NeesBand(float(lo), float(hi), float(med), self._n, float(6.0 / np.var(mean)))
+
+
 def nees_band(steps: Sequence[FilterStep], *, probability: float = 0.95, draws: int = 4000, seed: int = 0) -> NeesBand:
     """Band of the mean position NEES over the steps that carry a state, from ``draws`` error
     trajectories of (B1) (module notes); the NEES of each step uses its posterior position block.
@@ -58,26 +112,7 @@ def nees_band(steps: Sequence[FilterStep], *, probability: float = 0.95, draws: 
     """
     if not 0.0 < probability < 1.0:
         raise ValueError(f"probability must be in (0, 1), got {probability!r}")
-    live = [s for s in steps if s.has_state]
-    if not live:
-        raise ValueError("nees_band: no step carries a state (the filter never initialised)")
-    rng = np.random.default_rng(seed)
-    n = live[0].P_post.shape[0]
-    e = np.zeros((draws, n))
-    total = np.zeros(draws)
-    previous = None
-    for s in live:
-        P = s.P_post
-        if previous is None or s.status == "initialised" or s.index != previous.index + 1:
-            A, cov_u = np.zeros((n, n)), P
-        else:
-            A = np.linalg.solve(s.P_prior.T, P.T).T @ s.stm  # eq. (B1): P (P⁻)⁻¹ Φ
-            cov_u = P - A @ previous.P_post @ A.T
-        e = e @ A.T + rng.standard_normal((draws, n)) @ _sqrt_psd(cov_u).T
-        pos = e[:, :3]
-        total += np.einsum("di,di->d", pos, np.linalg.solve(P[:3, :3], pos.T).T)
-        previous = s
-    mean = total / len(live)
-    a = 0.5 * (1.0 - probability)
-    lo, med, hi = np.quantile(mean, [a, 0.5, 1.0 - a])
-    return NeesBand(float(lo), float(hi), float(med), len(live), float(6.0 / np.var(mean)))
+    recorder = NeesBandRecorder(draws=draws, seed=seed)
+    for step in steps:
+        recorder.add(step)
+    return recorder.band(probability)

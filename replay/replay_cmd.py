@@ -354,6 +354,13 @@ def options_from_args(args: argparse.Namespace) -> ReplayOptions:
     )
 
 
+def _one_run_band(band: dict | None) -> str:
+    """The one-run NEES band (``metrics["nees"]["one_run"]``) and its verdict, or — without one."""
+    if band is None:
+        return "—"
+    return f"{band['lower95']:.3f}–{band['upper95']:.3f}: {verdict(add_verdicts(band))}"
+
+
 def summary_table(metrics: dict) -> str:
     """Short markdown summary of a replay's metrics (printed by replay and demo)."""
 
@@ -377,6 +384,7 @@ def summary_table(metrics: dict) -> str:
         ("mean NEES (95% bounds)",
          f"{f(metrics['nees']['mean'], '.3f')} ({f(metrics['nees']['lower95'], '.3f')}–{f(metrics['nees']['upper95'], '.3f')}): "
          f"{verdict(add_verdicts(metrics['nees']))}"),
+        ("mean NEES, one run's band of correlated errors (eq. B1)", _one_run_band(metrics['nees'].get("one_run"))),
         ("throughput, frames/s", f(metrics.get("throughput_fps"), ".1f")),
     ]  # fmt: skip
     lines = ["| quantity | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows]

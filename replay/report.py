@@ -14,7 +14,10 @@ Statistics (all errors are estimate − truth from the dataset's truth channel):
   of each measurement against its own reported covariance, mean with the same χ² bounds;
 - NEES of the position (3 dof per frame): mean and the two-sided 95% chi-square bounds of the
   mean over N frames, χ²₃ₙ(0.025)/N and χ²₃ₙ(0.975)/N (Bar-Shalom et al. 2001, §5.4); NIS likewise
-  with each frame's measurement dimension, over the frames whose update was used (not gated);
+  with each frame's measurement dimension, over the frames whose update was used (not gated).  Those χ² bounds
+  hold for N independent errors (N Monte Carlo runs); along one run the filter's errors are correlated (bias
+  states barely change), so ``nees.one_run`` adds the band of one run's mean NEES from the filter's own error
+  model (``filter.nees_band``, eq. B1; recorded step by step), its median and its number of independent errors;
 - stage times: median ms per frame of each stage (decode, extraction and its sub-stages,
   measurement, filter, logging);
 - against the Cramér–Rao bound (simulated data, whose truth carries it: ``FrameTruth.crlb_*``):
@@ -231,6 +234,9 @@ def compute_metrics(result: ReplayResult, table: _Table | None = None) -> dict:
     meas_frac = meas_pos / c["range_true_m"][measured]
     crlb = c["center_crlb_px"][measured]
     nees = _chi2_mean_bounds(c["nees"], np.full(c["nees"].size, 3))
+    band = (result.filter_summary or {}).get("nees_one_run_band")
+    if band is not None and nees["mean"] is not None:  # one run's band of correlated errors (filter.nees_band, eq. B1)
+        nees["one_run"] = {"mean": nees["mean"], **band}
     n_meas = int(measured.sum())
     consistency = {
         "center_nees": _chi2_mean_bounds(c["center_nees"][measured], np.full(n_meas, 2)),
@@ -452,6 +458,11 @@ def write_report(
             f"{verdict(add_verdicts(m))}, "
             f"{_fmt(m['fraction_inside95'], '.1%')} of frames inside their own 95% interval |"
         )
+    one_run = metrics["nees"].get("one_run")
+    if one_run is not None:
+        lines.append(f"| mean NEES, one run's 95% band of correlated errors (eq. B1) | {_fmt(one_run['lower95'], '.3f')}–"
+                     f"{_fmt(one_run['upper95'], '.3f')}: {verdict(add_verdicts(one_run))} "
+                     f"(≈ {_fmt(one_run['effective_steps'], '.3g')} independent errors in {one_run['n_steps']} steps) |")
     lines += _tuning_lines(metrics["filter"])
     lines += ["", f"Axes of the along/cross-range errors (plots and `frames.csv`): {AXES_NOTE}."]
     lines += _attitude_lines(metrics["filter"].get("attitude"))

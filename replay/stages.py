@@ -59,6 +59,7 @@ from opnav.stars.catalog import StarCatalog, dataset_catalog
 from opnav.stars.detect import detect_stars
 
 from filter.ekf import FilterStep, NavConfig, NavFilter
+from filter.nees_band import NeesBandRecorder
 from filter.models import ModelKind, attitude_sigmas
 
 from replay.harness import INNOVATION_COMPONENTS, INNOVATION_SLOTS, AttitudeUsed, Pipeline, stored_attitude
@@ -395,6 +396,7 @@ def build_pipeline(info: DatasetInfo, options, psf: PsfCalibration | None = None
         )  # fmt: skip
 
     first_init: list[FilterStep] = []
+    one_run_band = NeesBandRecorder()  # the one-run NEES band of correlated errors (filter.nees_band, eq. B1)
 
     def run_step(frame: Frame, measurement: Measurement | None, attitude: AttitudeUsed | None = None) -> FilterStep:
         if attitude is None or measurement is None:  # stored attitude, or a predict-only step
@@ -406,11 +408,16 @@ def build_pipeline(info: DatasetInfo, options, psf: PsfCalibration | None = None
             step = nav.process_frame(attitude_frame(frame, attitude), with_attitude_covariance(measurement, attitude.cov_rad2, frame.camera))
         if not first_init and step.status == "initialised":
             first_init.append(step)
+        one_run_band.add(step)
         return step
 
     def summary() -> dict:
         out = summary_dict(nav.summary())
         out["tuning"] = tuning_dict(nav.config, first_init[0] if first_init else None)
+        if one_run_band.n_steps:
+            band = one_run_band.band()
+            out["nees_one_run_band"] = {"lower95": band.lower, "upper95": band.upper, "median": band.median,
+                                        "n_steps": band.n_steps, "effective_steps": band.effective_steps}
         out["psf"] = ({"source": "off"} if not photometry.enabled else {"source": "per frame"} if psf is None
                       else {"source": "sequence", **psf.as_dict()})
         if stars:

@@ -507,3 +507,18 @@ def test_bias_states_follow_each_frames_offset_sigma():
     avg = np.mean(nees, axis=0)
     assert lo <= avg.mean() <= hi and np.mean((avg >= lo) & (avg <= hi)) >= 0.8, avg
     assert np.median(ratio) < 0.8, ratio
+
+
+def test_the_step_by_step_recorder_gives_the_band_of_the_kept_steps():
+    """``NeesBandRecorder`` fed each step as it comes (a filter that keeps no history) gives exactly ``nees_band`` of
+    the same steps, and refuses a run without a state."""
+    from filter.nees_band import NeesBandRecorder
+
+    scn, runs = _bias_runs(True, InitMode.PRIOR)
+    steps = runs[0][0]
+    recorder = NeesBandRecorder(draws=2000, seed=4)
+    for s in steps:
+        recorder.add(s)
+    assert recorder.band() == nees_band(steps, draws=2000, seed=4) and recorder.n_steps == len(steps)
+    with pytest.raises(ValueError, match="no step carries a state"):
+        NeesBandRecorder().band()

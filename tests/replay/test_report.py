@@ -267,3 +267,17 @@ def test_metrics_label_the_state_and_report_the_tuning(replayed):
     md = (tmp / "report" / "report.md").read_text()
     assert "## Filter tuning" in md and "| v_x (m/s) |" in md and "cross-range 1: ⊥ range and inertial +z" in md
     assert "start=None" not in md and "end=None" not in md
+
+
+def test_the_mean_nees_gets_its_one_run_band_of_correlated_errors(replayed):
+    """Beside the χ² band of independent steps, the report gives the band of one run's mean NEES from the filter's own
+    error model (``filter.nees_band``, eq. B1), recorded step by step while the replay keeps no history: wider than the
+    χ² band (the bias states keep the errors correlated), with fewer independent errors than steps, and judged."""
+    _, _, _, tmp = replayed
+    metrics = json.loads((tmp / "report" / "metrics.json").read_text())
+    nees, one = metrics["nees"], metrics["nees"]["one_run"]
+    assert one["mean"] == nees["mean"] and one["lower95"] < one["median"] < one["upper95"]
+    assert one["upper95"] - one["lower95"] > nees["upper95"] - nees["lower95"]
+    assert 1.0 <= one["effective_steps"] < one["n_steps"] == metrics["filter"]["n_steps"] - metrics["filter"]["counts"].get("waiting", 0)
+    assert one["inside_band"] is (one["lower95"] <= one["mean"] <= one["upper95"])
+    assert "one run's 95% band of correlated errors (eq. B1)" in (tmp / "report" / "report.md").read_text()
