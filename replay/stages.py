@@ -93,6 +93,9 @@ LIMB_BIAS_TAU_S = 7000.0
 """Default ``--bias-tau``: the limb-offset bias states' Gauss–Markov correlation time, s (``filter.ekf``)."""
 LIMB_BIAS_CONSTANT_FRACTION = 0.0
 """Default ``--bias-constant-fraction``: the part of each frame's offset variance that is constant over the pass."""
+ONE_RUN_BAND_DRAWS = 2000
+"""Error trajectories drawn for the report's one-run NEES band (``filter.nees_band``): its 2.5 / 97.5 % quantiles to
+≈ ±3 % of the band, at ≈ 0.6 ms of the main process's CPU a frame (4,000: twice that)."""
 
 MODEL_KINDS = {"los-diameter": ModelKind.LOS_DIAMETER, "pixel": ModelKind.PIXEL_RADIUS, "horizon": ModelKind.POSITION}
 
@@ -396,7 +399,8 @@ def build_pipeline(info: DatasetInfo, options, psf: PsfCalibration | None = None
         )  # fmt: skip
 
     first_init: list[FilterStep] = []
-    one_run_band = NeesBandRecorder()  # the one-run NEES band of correlated errors (filter.nees_band, eq. B1)
+    # the one-run NEES band of correlated errors (filter.nees_band, eq. B1); 2,000 draws: ≈ 0.6 ms a frame
+    one_run_band = NeesBandRecorder(draws=ONE_RUN_BAND_DRAWS)
 
     def run_step(frame: Frame, measurement: Measurement | None, attitude: AttitudeUsed | None = None) -> FilterStep:
         if attitude is None or measurement is None:  # stored attitude, or a predict-only step
