@@ -104,14 +104,8 @@ class NeesBandRecorder:
 def nees_band(steps: Sequence[FilterStep], *, probability: float = 0.95, draws: int = 4000, seed: int = 0) -> NeesBand:
     """Band of the mean position NEES over the steps that carry a state, from ``draws`` error
     trajectories of (B1) (module notes); the NEES of each step uses its posterior position block.
-
-    Raises
-    ------
-    ValueError
-        If no step carries a state, or ``probability`` is not in (0, 1).
-    """
-    if not 0.0 < probability < 1.0:
-        raise ValueError(f"probability must be in (0, 1), got {probability!r}")
+    :class:`NeesBandRecorder` fed the steps in turn; its :meth:`~NeesBandRecorder.band` raises ValueError if no step
+    carries a state or ``probability`` is not in (0, 1)."""
     recorder = NeesBandRecorder(draws=draws, seed=seed)
     for step in steps:
         recorder.add(step)
