@@ -461,11 +461,22 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
         lit = np.flatnonzero(cov > 0)
         if lit.size == 0:
             return np.zeros(u.shape)
-        if lit.size < u.size:  # gather the lit samples
+        if lit.size < u.size:  # gather the covered samples
             x, y, f, b, cov = x[lit], y[lit], f[lit], b[lit], cov[lit]
             det = det[lit] if np.ndim(det) else det
             out = np.zeros(u.shape)
-    rx, ry, rz, mu0, mu, dn, _ = _surface(scene, x, y, f, b)
+    rx, ry, rz, mu0, mu, dn, _ = _surface(scene, x, y, f, b, all_hit=True if cov is None else None)
+    day = mu0 > 0.0  # every law is exactly 0 where mu0 <= 0: shade only the sunlit samples
+    if not day.all():
+        keep = np.flatnonzero(day)
+        if keep.size == 0:
+            return np.zeros(u.shape)
+        x, y, rx, ry, rz, mu0, mu, dn = (a[keep] for a in (x, y, rx, ry, rz, mu0, mu, dn))
+        det = det[keep] if np.ndim(det) else det
+        cov = None if cov is None else cov[keep]
+        lit = keep if lit is None else lit[keep]
+        if out is None:
+            out = np.zeros(u.shape)
     sun = scene.sun
     phase = np.arccos(np.clip(-(x * sun[0] + y * sun[1] + sun[2]) / dn, -1.0, 1.0))
     albedo = scene.surface.albedo if scene.texture is None else _albedo(scene, rx, ry, rz)
@@ -478,13 +489,15 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
     return out
 
 
-def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
+def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64, *, all_hit: bool | None = None):
     """Surface point (relative to the body centre, camera frame), cos incidence mu0, cos emission mu
     (≥ 1e-12), |d| and the range parameter t for rays d = (x, y, 1) with discriminant f and b = dᵀAr.
-    Rays that just miss are taken at their closest approach, projected radially onto the surface."""
+    Rays that just miss are taken at their closest approach, projected radially onto the surface.
+    ``all_hit``: every f ≥ 0, known to the caller (None: tested here)."""
     a = (b * b - f) / scene.c  # dᵀAd, from f = b² − a·c
-    hit = f >= 0
-    all_hit = bool(np.all(hit))
+    if all_hit is None:
+        hit = f >= 0
+        all_hit = bool(np.all(hit))
     if all_hit:  # interior batches: the near root only
         root = np.sqrt(f)
         t = (b - root) / a
