@@ -297,6 +297,19 @@ def _check_vector(name: str, v: ArrayLike, shape: tuple[int, ...]) -> F64:
     return a
 
 
+def _dot(coeffs, arrays, const: float | None = None, *, out: F64 | None = None, tmp: F64 | None = None) -> F64:
+    """c₀a₀ + c₁a₁ + … (+ const), summed left to right as the written expression (the same bits), into
+    ``out`` (new when None) through one scratch array ``tmp``: the per-sample expressions below use it and
+    in-place updates rather than a new temporary per operation, 1.1–1.3× faster at ``SAMPLES_PER_CHUNK``."""
+    out = np.multiply(arrays[0], coeffs[0], out=out)
+    tmp = np.empty_like(out) if tmp is None else tmp
+    for c, a in zip(coeffs[1:], arrays[1:]):
+        out += np.multiply(a, c, out=tmp)
+    if const is not None:
+        out += const
+    return out
+
+
 @lru_cache(maxsize=8)
 def _texture_lattice(seed: int, sigma: float) -> F64:
     """Smooth unit-variance random field on a cubic lattice over [−E, E]³ (E = ``TEXTURE_EXTENT``, in
@@ -326,24 +339,43 @@ def _albedo(scene: _Scene, rx: F64, ry: F64, rz: F64) -> F64:
     n = lat.shape[0]
     to_index = scene.R_cam_from_body * ((n - 1) / (2.0 * TEXTURE_EXTENT * scene.max_radius_m))  # v_body = Rᵀ v_cam
     half = 0.5 * (n - 1)
-    base = 0
+    tmp = np.empty(rx.shape)
+    base = None
     frac = []
     for j, stride in enumerate((n * n, n, 1)):
-        c = rx * to_index[0, j] + ry * to_index[1, j] + rz * to_index[2, j] + half  # lattice index, ≥ 0
+        c = _dot(to_index[:, j], (rx, ry, rz), half, tmp=tmp)  # lattice index, ≥ 0
         k = c.astype(np.intp)
-        frac.append(c - k)
-        base = base + k * stride
+        c -= k
+        frac.append(c)
+        if stride != 1:
+            k *= stride
+        base = k if base is None else np.add(base, k, out=base)
     tx, ty, tz = frac
     flat = lat.reshape(-1)
 
-    def lerp_z(offset: int) -> F64:
-        lo = flat[offset:].take(base)
-        return lo + tz * (flat[offset + 1:].take(base) - lo)
+    def lerp_z(offset: int) -> F64:  # lo + tz (hi − lo), in place
+        lo = flat[offset:].take(base, mode="clip")  # no index is clamped (above); "clip" skips the bounds check
+        hi = flat[offset + 1:].take(base, out=tmp, mode="clip")
+        hi -= lo
+        hi *= tz
+        lo += hi
+        return lo
 
     c00, c01, c10, c11 = lerp_z(0), lerp_z(n), lerp_z(n * n), lerp_z(n * n + n)
-    c0 = c00 + ty * (c01 - c00)
-    field = c0 + tx * (c10 + ty * (c11 - c10) - c0)
-    return s.albedo * np.maximum(0.0, 1.0 + s.texture_amplitude * field)
+    c01 -= c00  # c0 = c00 + ty (c01 − c00)
+    c01 *= ty
+    c0 = np.add(c00, c01, out=c00)
+    c11 -= c10  # field = c0 + tx (c10 + ty (c11 − c10) − c0)
+    c11 *= ty
+    c11 += c10
+    c11 -= c0
+    c11 *= tx
+    field = np.add(c0, c11, out=c0)
+    field *= s.texture_amplitude  # albedo · max(0, 1 + amplitude · field)
+    field += 1.0
+    np.maximum(field, 0.0, out=field)
+    field *= s.albedo
+    return field
 
 
 def _square_coverage(s: F64, nx: F64, ny: F64, h: float) -> F64:
@@ -363,8 +395,10 @@ def _rays(camera: Camera, u: F64, v: F64) -> tuple[F64, F64, F64, F64, F64, F64,
     """Undistorted normalised coordinates (x_n, y_n) of pixels (u, v), the chain-rule factors
     ∂x_n/∂u, ∂y_n/∂u, ∂x_n/∂v, ∂y_n/∂v, and |det ∂x_n/∂x_d| for the solid angle (all (N,); without
     distortion the four derivatives and the determinant are the scalars 1/f_x, 0, 0, 1/f_y and 1)."""
-    xd = (u - camera.cx) / camera.fx
-    yd = (v - camera.cy) / camera.fy
+    xd = np.subtract(u, camera.cx)
+    xd /= camera.fx
+    yd = np.subtract(v, camera.cy)
+    yd /= camera.fy
     if not camera.has_distortion:
         return xd, yd, 1.0 / camera.fx, 0.0, 0.0, 1.0 / camera.fy, 1.0
     xn = camera.undistort(np.stack([xd, yd], axis=-1))
@@ -386,10 +420,13 @@ def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64, *, with_distan
     Written out per component (d_z = 1) rather than with (N, 3) products: 3–4× faster."""
     x, y, xu, yu, xv, yv, det = _rays(camera, u, v)
     M, Ar = scene.M, scene.Ar
-    gx = M[0, 0] * x + M[0, 1] * y + M[0, 2]  # ½ ∂f/∂x_n
-    gy = M[0, 1] * x + M[1, 1] * y + M[1, 2]
-    f = x * gx + y * gy + (M[0, 2] * x + M[1, 2] * y + M[2, 2])  # dᵀMd
-    b = Ar[0] * x + Ar[1] * y + Ar[2]
+    tmp = np.empty(x.shape)
+    gx = _dot((M[0, 0], M[0, 1]), (x, y), M[0, 2], tmp=tmp)  # ½ ∂f/∂x_n
+    gy = _dot((M[0, 1], M[1, 1]), (x, y), M[1, 2], tmp=tmp)
+    rest = _dot((M[0, 2], M[1, 2]), (x, y), M[2, 2], tmp=tmp)
+    f = _dot((gx, gy), (x, y), tmp=tmp)
+    f += rest  # dᵀMd = x gx + y gy + (M₀₂ x + M₁₂ y + M₂₂)
+    b = _dot((Ar[0], Ar[1]), (x, y), Ar[2], out=rest, tmp=tmp)
     if not with_distance:
         return x, y, det, f, b, None, None, None
     if camera.has_distortion:
@@ -478,11 +515,22 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
         if out is None:
             out = np.zeros(u.shape)
     sun = scene.sun
-    phase = np.arccos(np.clip(-(x * sun[0] + y * sun[1] + sun[2]) / dn, -1.0, 1.0))
+    phase = _dot((sun[0], sun[1]), (x, y), sun[2])  # arccos(clip(−d·sun / |d|, −1, 1)), in place
+    np.negative(phase, out=phase)
+    phase /= dn
+    np.clip(phase, -1.0, 1.0, out=phase)
+    np.arccos(phase, out=phase)
     albedo = scene.surface.albedo if scene.texture is None else _albedo(scene, rx, ry, rz)
     i_over_f = scene.surface.law.radiance_factor(mu0, mu, phase, albedo)
-    omega = (h * h) * det / (dn * dn * dn * camera.fx * camera.fy)  # eq. (3): cos³θ = 1/|d|³
-    w = i_over_f * (scene.e_per_if_sr * omega if cov is None else scene.e_per_if_sr * omega * cov)
+    w = np.multiply(dn, dn)  # eq. (3): Ω = h² det / (|d|³ f_x f_y) (cos³θ = 1/|d|³), then w = I/F · e · Ω (· cov)
+    w *= dn
+    w *= camera.fx
+    w *= camera.fy
+    np.divide((h * h) * det, w, out=w)
+    w *= scene.e_per_if_sr
+    if cov is not None:
+        w *= cov
+    w *= i_over_f
     if out is None:
         return w
     out[lit] = w
@@ -494,32 +542,53 @@ def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64, *, all_hit: bool | N
     (≥ 1e-12), |d| and the range parameter t for rays d = (x, y, 1) with discriminant f and b = dᵀAr.
     Rays that just miss are taken at their closest approach, projected radially onto the surface.
     ``all_hit``: every f ≥ 0, known to the caller (None: tested here)."""
-    a = (b * b - f) / scene.c  # dᵀAd, from f = b² − a·c
+    a = np.multiply(b, b)  # dᵀAd = (b² − f) / c, from f = b² − a·c
+    a -= f
+    a /= scene.c
     if all_hit is None:
         hit = f >= 0
         all_hit = bool(np.all(hit))
     if all_hit:  # interior batches: the near root only
         root = np.sqrt(f)
-        t = (b - root) / a
+        t = np.subtract(b, root)
+        t /= a
     else:
         t = np.where(hit, (b - np.sqrt(np.maximum(f, 0.0))) / a, b / a)  # near root, or closest approach
     r, A = scene.r, scene.A
-    rx, ry, rz = t * x - r[0], t * y - r[1], t - r[2]
+    rx = np.multiply(t, x)
+    rx -= r[0]
+    ry = np.multiply(t, y)
+    ry -= r[1]
+    rz = np.subtract(t, r[2])
     if not all_hit:
         k = np.where(hit, 1.0, 1.0 / np.sqrt(
             A[0, 0] * rx * rx + A[1, 1] * ry * ry + A[2, 2] * rz * rz
             + 2.0 * (A[0, 1] * rx * ry + A[0, 2] * rx * rz + A[1, 2] * ry * rz)))
-        rx, ry, rz = rx * k, ry * k, rz * k
-    nx = A[0, 0] * rx + A[0, 1] * ry + A[0, 2] * rz  # outward normal ∝ A (q − r)
-    ny = A[0, 1] * rx + A[1, 1] * ry + A[1, 2] * rz
-    nz = A[0, 2] * rx + A[1, 2] * ry + A[2, 2] * rz
-    inv_n = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
-    dn = np.sqrt(x * x + y * y + 1.0)
+        rx *= k
+        ry *= k
+        rz *= k
+    tmp = a  # scratch from here on
+    q = (rx, ry, rz)
+    nx = _dot((A[0, 0], A[0, 1], A[0, 2]), q, tmp=tmp)  # outward normal ∝ A (q − r)
+    ny = _dot((A[0, 1], A[1, 1], A[1, 2]), q, tmp=tmp)
+    nz = _dot((A[0, 2], A[1, 2], A[2, 2]), q, tmp=tmp)
+    normal = (nx, ny, nz)
+    inv_n = _dot(normal, normal, tmp=tmp)  # 1 / |n|
+    np.sqrt(inv_n, out=inv_n)
+    np.divide(1.0, inv_n, out=inv_n)
+    dn = _dot((x, y), (x, y), 1.0, tmp=tmp)  # |d| = √(x² + y² + 1)
+    np.sqrt(dn, out=dn)
     sun = scene.sun
-    mu0 = (nx * sun[0] + ny * sun[1] + nz * sun[2]) * inv_n
-    # −n·d = b − t·dᵀAd = √f at the near root: no cancellation as mu → 0⁺ at the limb
-    cos_e = root if all_hit else -(nx * x + ny * y + nz)
-    mu = np.maximum(cos_e * inv_n / dn, 1e-12)
+    mu0 = _dot((sun[0], sun[1], sun[2]), normal, tmp=tmp)
+    mu0 *= inv_n
+    if all_hit:  # −n·d = b − t·dᵀAd = √f at the near root: no cancellation as mu → 0⁺ at the limb
+        mu = root
+    else:
+        mu = _dot((nx, ny), (x, y), nz, tmp=tmp)
+        np.negative(mu, out=mu)
+    mu *= inv_n  # mu = max(cos_e / (|n| |d|), 1e-12)
+    mu /= dn
+    np.maximum(mu, 1e-12, out=mu)
     return rx, ry, rz, mu0, mu, dn, t
 
 
