@@ -503,8 +503,8 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
             det = det[lit] if np.ndim(det) else det
             out = np.zeros(u.shape)
     rx, ry, rz, mu0, mu, dn, _ = _surface(scene, x, y, f, b, all_hit=True if cov is None else None)
-    day = mu0 > 0.0  # every law is exactly 0 where mu0 <= 0: shade only the sunlit samples
-    if not day.all():
+    day = mu0 > 0.0  # every law is exactly 0 where mu0 <= 0: shade only the sunlit samples when a quarter is dark
+    if np.count_nonzero(day) <= 0.75 * day.size:
         keep = np.flatnonzero(day)
         if keep.size == 0:
             return np.zeros(u.shape)
