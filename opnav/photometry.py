@@ -207,10 +207,12 @@ def mcewen_L(phase: ArrayLike) -> F64:
     """McEwen's lunar-Lambert limb parameter L(α), eq. (4), clipped to [0, 1]; ``phase`` in rad."""
     alpha_deg = np.degrees(np.abs(np.asarray(phase, dtype=np.float64)))
     c = MCEWEN_L_COEFFS_DEG
-    L = c[-1] * alpha_deg + c[-2]  # eq. (4) by Horner's rule, as numpy's polyval (without its x·0 pass)
+    L = c[-1] * alpha_deg  # eq. (4) by Horner's rule, as numpy's polyval (without its x·0 pass), in place
+    L += c[-2]
     for coeff in c[-3::-1]:
-        L = L * alpha_deg + coeff
-    return np.clip(L, 0.0, 1.0)
+        L *= alpha_deg
+        L += coeff
+    return np.clip(L, 0.0, 1.0, out=L if isinstance(L, np.ndarray) else None)
 
 
 def lunar_lambert(

@@ -764,18 +764,19 @@ def _centre_lighting(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray
 
 
 def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, *,
-                 coverage_only: bool) -> tuple[F64, tuple[slice, slice] | None]:
-    """Body signal on the image extended by ``pad`` px per side, (H + 2 pad, W + 2 pad), unblurred, and
-    the window of that canvas (rows, cols) holding the traced box grown by ``pad`` px (None: nothing traced).
+                 coverage_only: bool) -> tuple[F64, int, int] | None:
+    """Body signal, unblurred, on the traced box grown by ``pad`` px per side (zero outside the box), and
+    the image row and column of its top-left pixel; None when nothing is traced.  The box lies within the
+    image extended by ``pad`` px per side.
 
     Classification runs on blocks of ``BLOCK_PX``² pixels first: a block whose centre lies deep
     inside (s ≥ 2(near_limb_band_px + B/√2)) or well outside (s ≤ −(limb_band_px + B/√2); eq. 1
     underestimates outside distances) is decided whole, and only blocks near the limb are
     classified pixel by pixel; likewise for the night side and the terminator."""
-    canvas = np.zeros((camera.height + 2 * pad, camera.width + 2 * pad))
     u0, u1, v0, v1 = _box(camera, scene, pad, optics.limb_band_px + 1.0)
     if u0 >= u1 or v0 >= v1:
-        return canvas, None
+        return None
+    canvas = np.zeros((v1 - v0 + 2 * pad, u1 - u0 + 2 * pad))
     try:
         major, minor = conic_to_ellipse(limb_conic(camera, scene.A, scene.r)).semi_axes_px
     except ValueError:
@@ -827,7 +828,7 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     near = inner & (s < near_band)
     inner &= ~near
     n_near = max(optics.supersample, optics.limb_supersample // 2)
-    box = canvas[v0 + pad:v1 + pad, u0 + pad:u1 + pad]
+    box = canvas[pad:pad + shape[0], pad:pad + shape[1]]
     if not coverage_only:  # eq. (5) for the interior and the near-limb pixels whose neighbours are whole
         fitted = near & (s >= (np.inf if margin is None else 1.0 + 1.0 / np.sqrt(2.0) + 2.0 * margin))
         for mask, n in ((inner, optics.supersample), (fitted, max(optics.supersample, 2, optics.limb_supersample // 4))):
@@ -841,9 +842,19 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
         if np.any(mask):
             box[mask] = _accumulate(camera, scene, *pixels(mask), int(n), coverage_only=coverage_only,
                                     interior=interior, margin=band_margin)
-    window = (slice(max(v0, 0), min(v1 + 2 * pad, canvas.shape[0])),
-              slice(max(u0, 0), min(u1 + 2 * pad, canvas.shape[1])))
-    return canvas, window
+    return canvas, v0 - pad, u0 - pad
+
+
+def _on_image(camera: Camera, body: tuple[F64, int, int] | None) -> F64:
+    """An (H, W) image, zero but for the part of ``body`` (array, top row, left column) that falls on it."""
+    image = np.zeros((camera.height, camera.width))
+    if body is not None:
+        a, top, left = body
+        r0, c0 = max(top, 0), max(left, 0)
+        r1, c1 = min(top + a.shape[0], camera.height), min(left + a.shape[1], camera.width)
+        if r0 < r1 and c0 < c1:
+            image[r0:r1, c0:c1] = a[r0 - top:r1 - top, c0 - left:c1 - left]
+    return image
 
 
 def render_coverage(
@@ -867,7 +878,7 @@ def render_coverage(
     optics = OpticsConfig() if optics is None else optics
     scene = _scene(camera, body, R_cam_from_body, r_cam_m, np.array([0.0, 0.0, -1.0]), AU_M, SurfaceConfig(),
                    optics, 1.0, 1.0)
-    return _render_body(camera, scene, optics, 0, coverage_only=True)[0]
+    return _on_image(camera, _render_body(camera, scene, optics, 0, coverage_only=True))
 
 
 def _stars(camera: Camera, scene: _Scene, optics: OpticsConfig, exposure_s: float, qe: float,
@@ -962,12 +973,12 @@ def render_signal(
                    exposure_s, quantum_efficiency)
     sigma = optics.psf_sigma_px
     pad = int(np.ceil(PSF_TRUNCATE_SIGMAS * sigma)) if sigma > 0 else 0
-    canvas, window = _render_body(camera, scene, optics, pad, coverage_only=False)
-    if sigma > 0 and window is not None:  # the canvas is zero outside the window, so only the window is blurred
+    body_box = _render_body(camera, scene, optics, pad, coverage_only=False)
+    if sigma > 0 and body_box is not None:  # zero beyond the box (grown by the kernel's half-width): blur only the box
         k = 2 * pad + 1
-        canvas[window] = cv2.GaussianBlur(canvas[window], (k, k), sigmaX=sigma, sigmaY=sigma,
-                                          borderType=cv2.BORDER_CONSTANT)
-    signal = np.ascontiguousarray(canvas[pad:pad + camera.height, pad:pad + camera.width])
+        box, top, left = body_box
+        body_box = cv2.GaussianBlur(box, (k, k), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_CONSTANT), top, left
+    signal = _on_image(camera, body_box)
     if stars_dir_cam is None:
         if stars_mag is not None:
             raise ValueError("stars_mag given without stars_dir_cam")
