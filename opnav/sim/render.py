@@ -667,12 +667,21 @@ def _interior(camera: Camera, scene: _Scene, inner: NDArray[np.bool_], u0: int, 
     r, c = np.divmod(need, width)
     m = np.zeros(grid.size)
     m[need] = _accumulate(camera, scene, c + (u0 - 1), r + (v0 - 1), n, coverage_only=False, interior=True)
-    at = np.flatnonzero(grid)
-    core, up, down, left, right = (m.take(at + step) for step in (0, -width, width, -1, 1))
-    laplacian = up + down + left + right - 4.0 * core
+    if 4 * np.count_nonzero(inner) >= grid.size:  # dense: the stencil over the whole box by slicing, 2× faster
+        m2 = m.reshape(grid.shape)
+        core, up, down, left, right = m2[1:-1, 1:-1], m2[:-2, 1:-1], m2[2:, 1:-1], m2[1:-1, :-2], m2[1:-1, 2:]
+    else:  # sparse (e.g. a ring): gathers at the pixels
+        at = np.flatnonzero(grid)
+        core, up, down, left, right = (m.take(at + step) for step in (0, -width, width, -1, 1))
+    laplacian = up + down
+    laplacian += left
+    laplacian += right
+    laplacian -= 4.0 * core
     if not np.all(m[need] > 0):
         laplacian[(up <= 0) | (down <= 0) | (left <= 0) | (right <= 0)] = 0.0
-    return core + laplacian / (24.0 * n * n)
+    laplacian /= 24.0 * n * n  # M + Δ₅M / (24 n²)
+    laplacian += core
+    return laplacian[inner] if laplacian.ndim == 2 else laplacian
 
 
 def _box(camera: Camera, scene: _Scene, pad: int, margin: float) -> tuple[int, int, int, int]:
