@@ -104,6 +104,9 @@ PSF_TRUNCATE_SIGMAS = 4.0
 SAMPLES_PER_CHUNK = 1 << 15
 """Rays traced per vectorised batch: each (N,) temporary is 256 KB, so a batch's working set stays in the
 L2 cache (1.3× faster than 2¹⁸ at 1024², the same output) while numpy calls stay large."""
+SUNLIT_GATHER_FRACTION = 0.75
+"""``_trace`` shades only the sunlit samples (mu0 > 0; the others weigh exactly 0) of a batch at most this
+fraction of which is sunlit, and every sample of the others (gathering costs more than it saves there)."""
 TEXTURE_EXTENT = 1.05
 """Half-width of the texture lattice in largest body radii (covers the whole surface)."""
 TEXTURE_MAX_CELLS = 200
@@ -504,7 +507,7 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
             out = np.zeros(u.shape)
     rx, ry, rz, mu0, mu, dn, _ = _surface(scene, x, y, f, b, all_hit=True if cov is None else None)
     day = mu0 > 0.0  # every law is exactly 0 where mu0 <= 0: shade only the sunlit samples when a quarter is dark
-    if np.count_nonzero(day) <= 0.75 * day.size:
+    if np.count_nonzero(day) <= SUNLIT_GATHER_FRACTION * day.size:
         keep = np.flatnonzero(day)
         if keep.size == 0:
             return np.zeros(u.shape)

@@ -376,3 +376,60 @@ def test_limb_band_subcell_classification_changes_nothing(case, monkeypatch):
     full_sig, full_cov = both()
     np.testing.assert_allclose(sig, full_sig, rtol=1e-12, atol=1e-12 * sig.max())
     np.testing.assert_allclose(cov, full_cov, rtol=0, atol=1e-14)
+
+
+def _terminator_scene():
+    """A 120² lunar-Lambert Moon at 90° phase (the terminator across the disk), textured, and its _Scene."""
+    cam = Camera.from_fov(np.radians(10.0), 120)
+    moon = get_body("moon")
+    r = np.array([0.01, -0.006, 1.0]) * moon.radii_m[0] / np.sin(np.radians(10.0) * 0.3)
+    sun = np.cross(r, [0.0, 1.0, 0.0])
+    sun /= np.linalg.norm(sun)
+    surface = SurfaceConfig(texture_amplitude=0.2, texture_seed=2)
+    return cam, moon, r, sun, _scene(cam, moon, np.eye(3), r, sun, SUN_1AU, surface, OpticsConfig(), 5e-5, 0.6)
+
+
+def test_sunlit_only_shading_equals_shading_every_sample(monkeypatch):
+    """_trace shades only the sunlit samples of a batch that is a quarter or more dark (the others weigh
+    exactly 0): bit for bit what shading every sample gives, on batches across the terminator, whole
+    (interior) and cut by the limb; for whole cells also what shading each sample alone gives."""
+    from opnav.sim import render
+
+    cam, _, _, _, scene = _terminator_scene()
+    u, v = (g.ravel().astype(np.float64) for g in np.meshgrid(np.arange(20, 100, 0.37), np.arange(40, 80, 2.3)))
+    inside = render._limb_distance(cam, scene, u, v)[5] > 1.0
+    for interior, (uu, vv) in ((True, (u[inside], v[inside])), (False, (u, v))):
+        batch = render._trace(cam, scene, uu, vv, 0.25, coverage_only=False, interior=interior)
+        assert 0.25 * uu.size <= np.count_nonzero(batch == 0) <= 0.75 * uu.size  # the gathered branch
+        with monkeypatch.context() as m:
+            m.setattr(render, "SUNLIT_GATHER_FRACTION", -1.0)  # never gather: shade every sample
+            np.testing.assert_array_equal(batch, render._trace(cam, scene, uu, vv, 0.25, coverage_only=False,
+                                                               interior=interior))
+        if interior:
+            one = [render._trace(cam, scene, uu[i:i + 1], vv[i:i + 1], 0.25, coverage_only=False, interior=True)[0]
+                   for i in range(uu.size)]
+            np.testing.assert_array_equal(batch, one)
+
+
+def test_interior_stencil_by_slicing_equals_the_gathered_stencil():
+    """_interior's eq. 5 by slicing the padded box (the interior fills ≥ a quarter of it) equals the
+    gathered stencil (the same pixels in a box 4× wider, so sparse) bit for bit."""
+    from opnav.sim import render
+
+    cam, _, _, _, scene = _terminator_scene()
+    dist = render._limb_distance(cam, scene, *(g.ravel().astype(np.float64) for g in np.meshgrid(
+        np.arange(cam.width), np.arange(cam.height))))[5].reshape(cam.height, cam.width)
+    inner = (dist > 8.0)[20:100, 20:100]
+    assert 4 * np.count_nonzero(inner) >= (inner.shape[0] + 2) * (inner.shape[1] + 2)
+    dense = render._interior(cam, scene, inner, 20, 20, 1)
+    sparse_mask = np.pad(inner, 20)
+    assert 4 * np.count_nonzero(sparse_mask) < (sparse_mask.shape[0] + 2) * (sparse_mask.shape[1] + 2)
+    np.testing.assert_array_equal(render._interior(cam, scene, sparse_mask, 0, 0, 1), dense)
+
+
+def test_dot_sums_left_to_right_like_the_written_expression():
+    from opnav.sim.render import _dot
+
+    a, b, c = np.random.default_rng(4).normal(size=(3, 1000)) * [[1e3], [1.0], [1e-3]]
+    np.testing.assert_array_equal(_dot((0.3, -1.7, 2.9), (a, b, c), 0.123), 0.3 * a + -1.7 * b + 2.9 * c + 0.123)
+    np.testing.assert_array_equal(_dot((a, b), (b, c)), a * b + b * c)
