@@ -625,6 +625,8 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
     pixel's, s_c + n·δ (δ its offset): cells predicted beyond ``margin`` + h/√2 outside the limb weigh
     nothing and are not traced, those as far inside are whole (eq. 2 skipped), the rest are traced in
     full; each kind in batches of ``SAMPLES_PER_CHUNK`` gathered from blocks of ``BAND_SAMPLES_PER_BLOCK``.
+    A pixel whose every cell is predicted outside (s_c below −(reach + sure), reach the farthest cell
+    centre's offset) or whole is decided without predicting its cells (the same classes, so the same output).
     ``margin`` must bound the prediction's error (the limb's curvature across the pixel)."""
     offs = _subsample_offsets(n)
     out = np.empty(cols.size)
@@ -632,25 +634,40 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
     per = max(1, (SAMPLES_PER_CHUNK if margin is None else BAND_SAMPLES_PER_BLOCK) // (n * n))
     for i in range(0, cols.size, per):
         c, r = cols[i:i + per], rows[i:i + per]
-        if n == 1:  # the pixel centres themselves
-            u, v = c.astype(np.float64), r.astype(np.float64)
-        else:
+        if margin is None:
+            if n == 1:  # the pixel centres themselves
+                out[i:i + per] = _trace(camera, scene, c.astype(np.float64), r.astype(np.float64), h,
+                                        coverage_only=coverage_only, interior=interior)
+                continue
             u = (c[:, None] + offs[None, :, 0]).ravel()
             v = (r[:, None] + offs[None, :, 1]).ravel()
-        if margin is None:
             w = _trace(camera, scene, u, v, h, coverage_only=coverage_only, interior=interior)
-        else:
-            _, _, _, _, _, s, nu, nv = _limb_distance(camera, scene, c.astype(np.float64), r.astype(np.float64))
-            with np.errstate(invalid="ignore"):
-                pred = (s[:, None] + nu[:, None] * offs[None, :, 0] + nv[:, None] * offs[None, :, 1]).ravel()
-            sure = margin + h / np.sqrt(2.0)
-            whole, outside = pred > sure, pred < -sure
-            w = np.zeros(u.size)
-            for cells, is_whole in ((np.flatnonzero(whole), True), (np.flatnonzero(~whole & ~outside), False)):
-                for k in range(0, cells.size, SAMPLES_PER_CHUNK):  # NaN predictions are traced in full
-                    at = cells[k:k + SAMPLES_PER_CHUNK]
-                    w[at] = _trace(camera, scene, u[at], v[at], h, coverage_only=coverage_only, interior=is_whole)
-        out[i:i + per] = w if n == 1 else w.reshape(-1, n * n).sum(axis=1)
+            out[i:i + per] = w.reshape(-1, n * n).sum(axis=1)
+            continue
+        _, _, _, _, _, s, nu, nv = _limb_distance(camera, scene, c.astype(np.float64), r.astype(np.float64))
+        sure = margin + h / np.sqrt(2.0)
+        reach = (0.5 - 0.5 * h) * np.sqrt(2.0) + 1e-9  # farthest sub-cell centre from the pixel's (+ rounding)
+        with np.errstate(invalid="ignore"):
+            keep = np.flatnonzero(~(s + reach < -sure))  # pixels with a cell not predicted outside (NaN: kept)
+            all_whole = (s[keep] - reach > sure) & np.isfinite(nu[keep])  # every cell predicted whole
+            part = np.flatnonzero(~all_whole)
+            pk = keep[part]
+            pred = s[pk, None] + nu[pk, None] * offs[None, :, 0] + nv[pk, None] * offs[None, :, 1]
+        whole = np.zeros((keep.size, n * n), bool)
+        whole[all_whole] = True
+        whole[part] = pred > sure
+        unsure = np.zeros_like(whole)
+        unsure[part] = ~whole[part] & ~(pred < -sure)  # NaN predictions are traced in full
+        u = (c[keep, None] + offs[None, :, 0]).ravel()
+        v = (r[keep, None] + offs[None, :, 1]).ravel()
+        wk = np.zeros(u.size)
+        for cells, is_whole in ((np.flatnonzero(whole), True), (np.flatnonzero(unsure), False)):
+            for k in range(0, cells.size, SAMPLES_PER_CHUNK):
+                at = cells[k:k + SAMPLES_PER_CHUNK]
+                wk[at] = _trace(camera, scene, u[at], v[at], h, coverage_only=coverage_only, interior=is_whole)
+        w = np.zeros(c.size)
+        w[keep] = wk.reshape(-1, n * n).sum(axis=1)
+        out[i:i + per] = w
     return out
 
 
