@@ -686,7 +686,8 @@ def _interior(camera: Camera, scene: _Scene, inner: NDArray[np.bool_], u0: int, 
     need = np.flatnonzero(need)
     r, c = np.divmod(need, width)
     m = np.zeros(grid.size)
-    m[need] = _accumulate(camera, scene, c + (u0 - 1), r + (v0 - 1), n, coverage_only=False, interior=True)
+    values = _accumulate(camera, scene, c + (u0 - 1), r + (v0 - 1), n, coverage_only=False, interior=True)
+    m[need] = values
     if 4 * np.count_nonzero(inner) >= grid.size:  # dense: the stencil over the whole box by slicing, 2× faster
         m2 = m.reshape(grid.shape)
         core, up, down, left, right = m2[1:-1, 1:-1], m2[:-2, 1:-1], m2[2:, 1:-1], m2[1:-1, :-2], m2[1:-1, 2:]
@@ -697,7 +698,7 @@ def _interior(camera: Camera, scene: _Scene, inner: NDArray[np.bool_], u0: int, 
     laplacian += left
     laplacian += right
     laplacian -= 4.0 * core
-    if not np.all(m[need] > 0):
+    if not np.all(values > 0):
         laplacian[(up <= 0) | (down <= 0) | (left <= 0) | (right <= 0)] = 0.0
     laplacian /= 24.0 * n * n  # M + Δ₅M / (24 n²)
     laplacian += core
