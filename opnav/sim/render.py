@@ -64,9 +64,9 @@ undistortion), A_ap = π D²/4, τ the optics transmission and λ ≈ 600 nm.  T
 obliquity (the fourth cosine of natural vignetting) is not modelled, so a body's total signal
 is its irradiance at the aperture times A_ap, as for stars.
 
-PSF.  The body is rendered onto a canvas that extends ⌈4σ⌉ px past the image on every side,
-blurred with a Gaussian (zero padding) and cropped, so the result does not depend on the
-bounding box or on the image border cutting the body.  Stars are added after the blur as
+PSF.  The body is rendered onto its box grown by ⌈4σ⌉ px on every side (the box may reach ⌈4σ⌉ px
+past the image), blurred with a Gaussian (zero padding) and cropped to the image, so the result does
+not depend on the bounding box or on the image border cutting the body.  Stars are added after the blur as
 pixel-integrated Gaussians of the same σ (``opnav.sim.starfield`` eq. 3).
 
 References
