@@ -164,10 +164,12 @@ def test_shape_constrained_fit_on_a_cut_body():
     assert np.sqrt(np.mean(d**2)) < 0.1
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [0, 2])
 def test_short_arc_without_an_ellipse_falls_back_to_the_known_shape(seed):
     # one ~35 px lit arc of a 250 px Moon cut by the right border (a scene of bench_measurement's
-    # "cut by border" type): the general conic is a hyperbola, the known shape still gives the limb
+    # "cut by border" type): the general conic is a hyperbola, the known shape still gives the limb.
+    # The hyperbola depends on the noise: ≈ 20 % of draws give an ellipse on this arc (11 and 14 of 60
+    # seeds with the sensor's table and ziggurat normals); seeds 0 and 2 give the hyperbola the test needs
     s = LimbScenario("t_short_arc", focal_px=5852.2, radius_px=250.0, center_px=(965.0, 566.0), phase_deg=34.4,
                      sun_azimuth_deg=-4.4)
     sc = build(s)
