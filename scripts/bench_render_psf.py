@@ -124,7 +124,7 @@ def main(argv=None) -> int:
     for angle in args.angles:
         n = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
         p = np.asarray(centre) + np.sqrt(np.prod(axes)) * n
-        i0, j0 = int(round(p[0])) - PATCH_PX // 2, int(round(p[1])) - PATCH_PX // 2
+        i0, j0 = round(p[0]) - PATCH_PX // 2, round(p[1]) - PATCH_PX // 2
         ref, ref0 = brute_patch(sc, i0, j0, args.fine, True), brute_patch(sc, i0, j0, args.fine, False)
         e = (patch_errors(indep, ref, i0, j0, ref.max()), patch_errors(ours[sc.psf_sigma_px], ref, i0, j0, ref.max()),
              patch_errors(ours[0.0], ref0, i0, j0, ref0.max()))
