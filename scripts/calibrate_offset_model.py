@@ -27,6 +27,7 @@ import itertools
 
 import numpy as np
 from scipy.optimize import minimize
+from scipy.spatial.transform import Rotation
 
 from opnav.limb import ExtractionConfig
 from opnav.limb.ellipse_fit import sampson_distance
@@ -60,15 +61,29 @@ FLOOR_RADII_PX = {"large": (40.0, 300.0), "small": (12.0, 40.0), "all": (12.0, 3
 """Apparent-radius ranges of the floor frames (``--floor-radius``), log-uniform."""
 
 
-def floor_scenario(rng, name: str, radii: tuple[float, float] = FLOOR_RADII_PX["large"]) -> LimbScenario:
-    """A smooth floor frame over every law, PSF σ 0.5–1.5 px and phases to 150° (``--floor-laws all``)."""
+TRIAXIAL_AXIS_RATIO = (0.85, 1.0)
+"""Range of the two shorter semi-axes over the longest (uniform) of ``--floor-triaxial`` bodies."""
+MOON_RADIUS_M = 1737400.0
+
+
+def floor_scenario(rng, name: str, radii: tuple[float, float] = FLOOR_RADII_PX["large"], *,
+                   triaxial: bool = False) -> LimbScenario:
+    """A smooth floor frame over every law, PSF σ 0.5–1.5 px and phases to 150° (``--floor-laws all``); with
+    ``triaxial`` a Moon-size ellipsoid whose shorter semi-axes are :data:`TRIAXIAL_AXIS_RATIO` of the longest, at a
+    uniformly random orientation (the osculating-sphere approximation of the model is then tested too)."""
     radius = float(np.exp(rng.uniform(np.log(radii[0]), np.log(radii[1]))))
     margin = radius + 20.0
     centre = (float(rng.uniform(margin, 1024 - margin)), float(rng.uniform(margin, 1024 - margin)))
+    shape = {}
+    if triaxial:
+        ratios = np.sort(rng.uniform(*TRIAXIAL_AXIS_RATIO, size=2))[::-1]
+        euler = Rotation.random(random_state=int(rng.integers(1 << 31))).as_euler("xyz", degrees=True)
+        shape = {"radii_m": (MOON_RADIUS_M, MOON_RADIUS_M * float(ratios[0]), MOON_RADIUS_M * float(ratios[1])),
+                 "euler_deg": tuple(float(x) for x in euler)}
     return LimbScenario(name, radius_px=radius, center_px=centre, phase_deg=float(rng.uniform(0.0, 150.0)),
                         sun_azimuth_deg=float(rng.uniform(0.0, 360.0)),
                         surface=SurfaceConfig(reflectance=str(rng.choice(FLOOR_LAWS))),
-                        optics=OpticsConfig(psf_sigma_px=float(rng.uniform(0.5, 1.5))))
+                        optics=OpticsConfig(psf_sigma_px=float(rng.uniform(0.5, 1.5))), **shape)
 
 
 def radius_law_fit(b: np.ndarray, radius: np.ndarray, dof: int) -> tuple[float, float]:
@@ -81,11 +96,13 @@ def radius_law_fit(b: np.ndarray, radius: np.ndarray, dof: int) -> tuple[float, 
     return float(np.exp(r.x[0])), float(r.x[1])
 
 
-def floor_radius_law(b0, b1, phases, radii, bins) -> None:
-    """Per phase bin: RMS offsets by radius and the fitted σ = a (R/40)^(−γ) (``--floor-radius all``)."""
+def floor_radius_law(b0, b1, phases, radii, bins) -> list[tuple[float, float, float, float, float]]:
+    """Per phase bin: RMS offsets by radius and the fitted σ = a (R/40)^(−γ) (``--floor-radius all``); returns the
+    rows (phase up to, a₀, γ₀, a₁, γ₁) of the bins with at least 5 frames."""
     edges = (12.0, 25.0, 40.0, 80.0, 160.0, 300.0)
     print("\n| phase, deg | " + " | ".join(f"{lo:g}–{hi:g} px σ0 / σ1" for lo, hi in itertools.pairwise(edges))
           + " | a0 | γ0 | a1 | γ1 |\n|" + "---|" * (len(edges) + 4))
+    rows = []
     for lo, hi in bins:
         m = (phases >= lo) & (phases < hi)
         if m.sum() < 5:
@@ -98,6 +115,8 @@ def floor_radius_law(b0, b1, phases, radii, bins) -> None:
         a0, g0 = radius_law_fit(b0[m], radii[m], 1)
         a1, g1 = radius_law_fit(b1[m], radii[m], 2)
         print(f"| {lo:g}–{hi:g} | " + " | ".join(cells) + f" | {a0:.4f} | {g0:.2f} | {a1:.4f} | {g1:.2f} |")
+        rows.append((hi, round(a0, 4), round(g0, 2), round(a1, 4), round(g1, 2)))
+    return rows
 
 
 def offset_modes(points, conic) -> tuple[float, float]:
@@ -197,6 +216,10 @@ def main(argv=None) -> int:
     ap.add_argument("--floor-radius", choices=tuple(FLOOR_RADII_PX), default="large",
                     help="with --floor-laws all: apparent radii 40–300 px (large, the original), 12–40 px (small) or 12–300 px (all, "
                          "with the radius law of each phase bin)")
+    ap.add_argument("--floor-triaxial", action="store_true",
+                    help="with --floor-laws all: triaxial bodies (shorter axes 0.85–1 of the longest) at random orientations")
+    ap.add_argument("--floor-by-law", action="store_true",
+                    help="with --floor-radius all: also the radius law per reflectance law (MODEL_FLOOR_BY_LAW_PX)")
     ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
     args = ap.parse_args(argv)
     if args.albedo:
@@ -209,7 +232,8 @@ def main(argv=None) -> int:
     b0, b1, phases, laws, radii = [], [], [], [], []
     for k in range(args.scenes):
         name = f"floor_{k}"
-        sc = build(floor_scenario(rng, name, FLOOR_RADII_PX[args.floor_radius]) if args.floor_laws == "all"
+        sc = build(floor_scenario(rng, name, FLOOR_RADII_PX[args.floor_radius], triaxial=args.floor_triaxial)
+                   if args.floor_laws == "all"
                    else random_scenario(rng, name, textured=False))
         img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), quiet, np.random.default_rng(0))
         fe = photometric_extract(img, sc.camera, config, body=sc.body, R_cam_from_body=sc.R_cam_from_body,
@@ -232,9 +256,16 @@ def main(argv=None) -> int:
         if m.any():
             print(f"| {lo:g}–{hi:g} | {int(m.sum())} | {np.sqrt(np.mean(b0[m] ** 2)):.4f} | {np.sqrt(np.mean(b1[m] ** 2)):.4f} |")
     radii = np.array(radii)
+    laws = np.array(laws)
     if args.floor_radius == "all":
         floor_radius_law(b0, b1, phases, radii, bins)
-    laws = np.array(laws)
+        if args.floor_by_law:
+            table = {}
+            for law in sorted(set(laws)):
+                m = laws == law
+                print(f"\n{law} ({int(m.sum())} frames):")
+                table[str(law)] = tuple(floor_radius_law(b0[m], b1[m], phases[m], radii[m], bins))
+            print(f"\nMODEL_FLOOR_BY_LAW_PX = {table!r}")
     if len(set(laws)) > 1:
         print("\n| law | phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|---|")
         for law in sorted(set(laws)):

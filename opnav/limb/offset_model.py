@@ -92,6 +92,9 @@ sky test τ_bg = k·noise needs a non-zero noise; 1e-2 is an image with SNR 100 
 scenes give the same offsets over 1e-3–3e-2, docs/results/photometric.md)."""
 TILE_OUTLIER_PX = 0.2
 """A tile's offset farther than this from the median of it and its neighbours is dropped, px."""
+POINT_OUTLIER_PX = 0.2
+"""A tile's point farther than this from the median of its tile's points is left out of the tile's mean, px (a point
+whose operator window reached the tile's seam)."""
 MIN_TILES, POINTS_PER_TILE = 8, 3
 """Tiles along an arc: one per this many points, at least this many (up to ``n_azimuths``).  A short arc (a small
 disk) needs them: the offset rises steeply towards the cusps and the smoothing degree is a third of the tiles.  On 72
@@ -444,7 +447,7 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
     uv, tile = _refined(mosaic, centre, R, config, blur, fit_radius)
     offset = np.hypot(uv[:, 0] - centre[tile, 0], uv[:, 1] - centre[tile, 1]) - R[tile]
-    med = _tile_medians(offset, tile, K)
+    med = _tile_means(offset, tile, K)
     have = np.bincount(tile, minlength=K) >= 3
     med[~have] = np.nan
     have &= _consistent(med, config.max_offset_px if clip is None else config.max_offset_px + CLIPPED_REACH_PX)
@@ -477,6 +480,24 @@ def _consistent(offset: F64, max_offset_px: float) -> NDArray[np.bool_]:
     padded = np.pad(np.where(ok, offset, np.nan), 2, constant_values=np.nan)
     near = np.lib.stride_tricks.sliding_window_view(padded, 5)  # (K, 5): each tile and two on either side
     return ok & (np.abs(offset - np.nanmedian(np.where(ok[:, None], near, 0.0), axis=1)) <= TILE_OUTLIER_PX)
+
+
+def _tile_means(values: F64, tile: NDArray[np.intp], K: int) -> F64:
+    """The mean of ``values`` in each of the ``K`` tiles over the points within :data:`POINT_OUTLIER_PX` of the tile's
+    median (NaN for an empty tile).
+
+    Not the median itself: where the limb profile is far from a blurred step (a bright rim towards a crescent's cusps)
+    the operator's pixel-phase error is bimodal, ±0.05 px between neighbouring points, and a tile's ≈ 8 points give a
+    median anywhere between the two modes, while the fit of the real arc averages both.  On the independent renderer's
+    noise-free Lommel–Seeliger crescent (125°) the tiles' medians fell 0.02–0.11 px short of the real points' offsets
+    beyond 55° from the subsolar point; their trimmed means follow them to ≈ 0.01 px (docs/results/photometric.md)."""
+    med = _tile_medians(values, tile, K)
+    ok = np.abs(values - med[np.minimum(tile, K - 1)]) <= POINT_OUTLIER_PX
+    total = np.bincount(tile[ok], weights=values[ok], minlength=K)
+    count = np.bincount(tile[ok], minlength=K)
+    out = np.full(K, np.nan)
+    out[count > 0] = total[count > 0] / count[count > 0]
+    return out
 
 
 def _tile_medians(values: F64, tile: NDArray[np.intp], K: int) -> F64:

@@ -149,6 +149,40 @@ def test_small_lambert_disks_are_corrected():
     assert np.sqrt(np.mean(np.square(errors))) < 0.25, errors
 
 
+def test_a_tiles_offset_is_the_mean_of_its_points_near_its_median():
+    """Two pixel-phase modes 0.1 px apart and a point on the tile's seam: the tile's offset is the mean of the modes'
+    points (the fit of the real arc averages them), not their median, and the seam point is left out."""
+    values = np.array([0.30, 0.40, 0.30, 0.40, 0.41, -1.3, 0.12, 0.14, 0.16])
+    tile = np.array([0, 0, 0, 0, 0, 0, 2, 2, 2])
+    means = om._tile_means(values, tile, 3)
+    assert means[0] == pytest.approx(np.mean([0.30, 0.40, 0.30, 0.40, 0.41]), abs=1e-12)
+    assert means[2] == pytest.approx(0.14, abs=1e-12) and np.isnan(means[1])
+    assert om._tile_medians(values, tile, 3)[0] == pytest.approx(0.35)
+
+
+@pytest.mark.parametrize("law", ["lommel_seeliger", "hapke"])
+def test_the_model_follows_a_rimmed_crescents_cusps(law):
+    """Towards a crescent's cusps the bright rim narrows and the operator's pixel-phase error splits neighbouring points
+    into two modes; the tiles' trimmed means follow the real points there (noise-free 125° crescents of this renderer,
+    points more than 55° from the subsolar azimuth: mean error ≤ 0.012 px; the tiles' medians fell 0.044–0.060 px
+    short, docs/results/photometric.md)."""
+    for azimuth in (45.0, 200.0):
+        sc = build(LimbScenario("t_om_cusps", size=420, radius_px=150.0, center_px=(210.3, 209.6), phase_deg=125.0,
+                                sun_azimuth_deg=azimuth, surface=SurfaceConfig(reflectance=law),
+                                optics=OpticsConfig(psf_sigma_px=1.0)))
+        res = extract(noise_free(sc), sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                      R_cam_from_body=sc.R_cam_from_body)
+        pts = res.limb_points
+        profile = predict_offsets(pts, res.fit.ellipse, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam,
+                                  radiance=ReflectanceLaw(law).radiance_factor, psf_sigma_px=float(np.median(pts.blur_px)),
+                                  radius_px=om.step_fit_radius(res, ExtractionConfig()))
+        sun = np.arctan2(sc.sun_dir_cam[1], sc.sun_dir_cam[0])
+        cusps = np.abs(np.angle(np.exp(1j * (np.arctan2(pts.normal[:, 1], pts.normal[:, 0]) - sun)))) > np.radians(55.0)
+        true = sampson_distance(sc.truth.conic, pts.uv_ideal_px)
+        assert np.mean(true[cusps]) > 0.25  # the rim puts the cusps' edge far outward: there is something to follow
+        assert abs(np.mean(profile.at(pts.normal)[cusps] - true[cusps])) < 0.02, azimuth
+
+
 def test_tiles_that_disagree_with_their_neighbours_are_dropped():
     off = np.array([0.10, 0.11, -1.2, 0.12, np.nan, 0.13, 0.9, 0.14])
     assert _consistent(off, 1.5).tolist() == [True, True, False, True, False, True, False, True]

@@ -102,13 +102,15 @@ def test_the_consider_terms_compare_profiles_on_the_same_tiles(monkeypatch):
 
 @pytest.mark.parametrize("law", ["lommel_seeliger", "hapke"])
 def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
-    """Past 120° of phase the fast model leaves 0.07–0.11 px of mean and first-harmonic offset on a bright-rimmed limb
-    (noise-free crescents of this renderer at 128°); the stated σ₀, σ₁ (model floor, PSF term) cover them within 2σ.
-    The floor's single 100–180° bin (0.026 / 0.071 px, from five frames below 120°) left b₀ at 3–4σ."""
+    """Past 120° of phase the fast model leaves 0.01–0.08 px of mean and first-harmonic offset on a bright-rimmed limb
+    (noise-free crescents of this renderer at 128°; 0.07–0.11 px before the tiles' offsets were trimmed means); the
+    stated σ₀, σ₁ (model floor, PSF term) cover them within 2σ.  The floor's single 100–180° bin (0.026 / 0.071 px,
+    from five frames below 120°) left b₀ at 3–4σ."""
     from opnav.sim.sensor import SensorConfig, apply_sensor
 
     quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
                          quantum_efficiency=1.0)
+    largest = 0.0
     for azimuth in (150.0, 260.0):
         sc = build(LimbScenario("crescent_floor", size=420, radius_px=150.0, center_px=(210.3, 209.6), phase_deg=128.0,
                                 sun_azimuth_deg=azimuth, surface=SurfaceConfig(reflectance=law), optics=OpticsConfig(psf_sigma_px=1.0)))
@@ -119,8 +121,9 @@ def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
         n = e.limb_points.normal
         b = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)[0]
         s0, s1 = e.limb_offsets.sigma_px
-        assert abs(b[0]) > 0.05  # there is a residual to cover
+        largest = max(largest, abs(b[0]))
         assert abs(b[0]) < 2.0 * s0 and np.hypot(b[1], b[2]) < 2.0 * s1, (azimuth, b, s0, s1)
+    assert largest > 0.015  # there is a residual to cover
 
 
 def test_small_disks_get_the_model_floor_of_their_radius():
