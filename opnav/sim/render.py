@@ -64,9 +64,9 @@ undistortion), A_ap = π D²/4, τ the optics transmission and λ ≈ 600 nm.  T
 obliquity (the fourth cosine of natural vignetting) is not modelled, so a body's total signal
 is its irradiance at the aperture times A_ap, as for stars.
 
-PSF.  The body is rendered onto a canvas that extends ⌈4σ⌉ px past the image on every side,
-blurred with a Gaussian (zero padding) and cropped, so the result does not depend on the
-bounding box or on the image border cutting the body.  Stars are added after the blur as
+PSF.  The body is rendered onto its box grown by ⌈4σ⌉ px on every side (the box may reach ⌈4σ⌉ px
+past the image), blurred with a Gaussian (zero padding) and cropped to the image, so the result does
+not depend on the bounding box or on the image border cutting the body.  Stars are added after the blur as
 pixel-integrated Gaussians of the same σ (``opnav.sim.starfield`` eq. 3).
 
 References
@@ -104,6 +104,9 @@ PSF_TRUNCATE_SIGMAS = 4.0
 SAMPLES_PER_CHUNK = 1 << 15
 """Rays traced per vectorised batch: each (N,) temporary is 256 KB, so a batch's working set stays in the
 L2 cache (1.3× faster than 2¹⁸ at 1024², the same output) while numpy calls stay large."""
+SUNLIT_GATHER_FRACTION = 0.75
+"""``_trace`` shades only the sunlit samples (mu0 > 0; the others weigh exactly 0) of a batch at most this
+fraction of which is sunlit, and every sample of the others (gathering costs more than it saves there)."""
 TEXTURE_EXTENT = 1.05
 """Half-width of the texture lattice in largest body radii (covers the whole surface)."""
 TEXTURE_MAX_CELLS = 200
@@ -297,6 +300,19 @@ def _check_vector(name: str, v: ArrayLike, shape: tuple[int, ...]) -> F64:
     return a
 
 
+def _dot(coeffs, arrays, const: float | None = None, *, out: F64 | None = None, tmp: F64 | None = None) -> F64:
+    """c₀a₀ + c₁a₁ + … (+ const), summed left to right as the written expression (the same bits), into
+    ``out`` (new when None) through one scratch array ``tmp``: the per-sample expressions below use it and
+    in-place updates rather than a new temporary per operation, 1.1–1.3× faster at ``SAMPLES_PER_CHUNK``."""
+    out = np.multiply(arrays[0], coeffs[0], out=out)
+    tmp = np.empty_like(out) if tmp is None else tmp
+    for c, a in zip(coeffs[1:], arrays[1:]):
+        out += np.multiply(a, c, out=tmp)
+    if const is not None:
+        out += const
+    return out
+
+
 @lru_cache(maxsize=8)
 def _texture_lattice(seed: int, sigma: float) -> F64:
     """Smooth unit-variance random field on a cubic lattice over [−E, E]³ (E = ``TEXTURE_EXTENT``, in
@@ -326,24 +342,43 @@ def _albedo(scene: _Scene, rx: F64, ry: F64, rz: F64) -> F64:
     n = lat.shape[0]
     to_index = scene.R_cam_from_body * ((n - 1) / (2.0 * TEXTURE_EXTENT * scene.max_radius_m))  # v_body = Rᵀ v_cam
     half = 0.5 * (n - 1)
-    base = 0
+    tmp = np.empty(rx.shape)
+    base = None
     frac = []
     for j, stride in enumerate((n * n, n, 1)):
-        c = rx * to_index[0, j] + ry * to_index[1, j] + rz * to_index[2, j] + half  # lattice index, ≥ 0
+        c = _dot(to_index[:, j], (rx, ry, rz), half, tmp=tmp)  # lattice index, ≥ 0
         k = c.astype(np.intp)
-        frac.append(c - k)
-        base = base + k * stride
+        c -= k
+        frac.append(c)
+        if stride != 1:
+            k *= stride
+        base = k if base is None else np.add(base, k, out=base)
     tx, ty, tz = frac
     flat = lat.reshape(-1)
 
-    def lerp_z(offset: int) -> F64:
-        lo = flat[offset:].take(base)
-        return lo + tz * (flat[offset + 1:].take(base) - lo)
+    def lerp_z(offset: int) -> F64:  # lo + tz (hi − lo), in place
+        lo = flat[offset:].take(base, mode="clip")  # no index is clamped (above); "clip" skips the bounds check
+        hi = flat[offset + 1:].take(base, out=tmp, mode="clip")
+        hi -= lo
+        hi *= tz
+        lo += hi
+        return lo
 
     c00, c01, c10, c11 = lerp_z(0), lerp_z(n), lerp_z(n * n), lerp_z(n * n + n)
-    c0 = c00 + ty * (c01 - c00)
-    field = c0 + tx * (c10 + ty * (c11 - c10) - c0)
-    return s.albedo * np.maximum(0.0, 1.0 + s.texture_amplitude * field)
+    c01 -= c00  # c0 = c00 + ty (c01 − c00)
+    c01 *= ty
+    c0 = np.add(c00, c01, out=c00)
+    c11 -= c10  # field = c0 + tx (c10 + ty (c11 − c10) − c0)
+    c11 *= ty
+    c11 += c10
+    c11 -= c0
+    c11 *= tx
+    field = np.add(c0, c11, out=c0)
+    field *= s.texture_amplitude  # albedo · max(0, 1 + amplitude · field)
+    field += 1.0
+    np.maximum(field, 0.0, out=field)
+    field *= s.albedo
+    return field
 
 
 def _square_coverage(s: F64, nx: F64, ny: F64, h: float) -> F64:
@@ -363,8 +398,10 @@ def _rays(camera: Camera, u: F64, v: F64) -> tuple[F64, F64, F64, F64, F64, F64,
     """Undistorted normalised coordinates (x_n, y_n) of pixels (u, v), the chain-rule factors
     ∂x_n/∂u, ∂y_n/∂u, ∂x_n/∂v, ∂y_n/∂v, and |det ∂x_n/∂x_d| for the solid angle (all (N,); without
     distortion the four derivatives and the determinant are the scalars 1/f_x, 0, 0, 1/f_y and 1)."""
-    xd = (u - camera.cx) / camera.fx
-    yd = (v - camera.cy) / camera.fy
+    xd = np.subtract(u, camera.cx)
+    xd /= camera.fx
+    yd = np.subtract(v, camera.cy)
+    yd /= camera.fy
     if not camera.has_distortion:
         return xd, yd, 1.0 / camera.fx, 0.0, 0.0, 1.0 / camera.fy, 1.0
     xn = camera.undistort(np.stack([xd, yd], axis=-1))
@@ -386,10 +423,13 @@ def _limb_distance(camera: Camera, scene: _Scene, u: F64, v: F64, *, with_distan
     Written out per component (d_z = 1) rather than with (N, 3) products: 3–4× faster."""
     x, y, xu, yu, xv, yv, det = _rays(camera, u, v)
     M, Ar = scene.M, scene.Ar
-    gx = M[0, 0] * x + M[0, 1] * y + M[0, 2]  # ½ ∂f/∂x_n
-    gy = M[0, 1] * x + M[1, 1] * y + M[1, 2]
-    f = x * gx + y * gy + (M[0, 2] * x + M[1, 2] * y + M[2, 2])  # dᵀMd
-    b = Ar[0] * x + Ar[1] * y + Ar[2]
+    tmp = np.empty(x.shape)
+    gx = _dot((M[0, 0], M[0, 1]), (x, y), M[0, 2], tmp=tmp)  # ½ ∂f/∂x_n
+    gy = _dot((M[0, 1], M[1, 1]), (x, y), M[1, 2], tmp=tmp)
+    rest = _dot((M[0, 2], M[1, 2]), (x, y), M[2, 2], tmp=tmp)
+    f = _dot((gx, gy), (x, y), tmp=tmp)
+    f += rest  # dᵀMd = x gx + y gy + (M₀₂ x + M₁₂ y + M₂₂)
+    b = _dot((Ar[0], Ar[1]), (x, y), Ar[2], out=rest, tmp=tmp)
     if not with_distance:
         return x, y, det, f, b, None, None, None
     if camera.has_distortion:
@@ -461,52 +501,97 @@ def _trace(camera: Camera, scene: _Scene, u: F64, v: F64, h: float, *, coverage_
         lit = np.flatnonzero(cov > 0)
         if lit.size == 0:
             return np.zeros(u.shape)
-        if lit.size < u.size:  # gather the lit samples
+        if lit.size < u.size:  # gather the covered samples
             x, y, f, b, cov = x[lit], y[lit], f[lit], b[lit], cov[lit]
             det = det[lit] if np.ndim(det) else det
             out = np.zeros(u.shape)
-    rx, ry, rz, mu0, mu, dn, _ = _surface(scene, x, y, f, b)
+    rx, ry, rz, mu0, mu, dn, _ = _surface(scene, x, y, f, b, all_hit=True if cov is None else None)
+    day = mu0 > 0.0  # every law is exactly 0 where mu0 <= 0: shade only the sunlit samples when a quarter is dark
+    if np.count_nonzero(day) <= SUNLIT_GATHER_FRACTION * day.size:
+        keep = np.flatnonzero(day)
+        if keep.size == 0:
+            return np.zeros(u.shape)
+        x, y, rx, ry, rz, mu0, mu, dn = (a[keep] for a in (x, y, rx, ry, rz, mu0, mu, dn))
+        det = det[keep] if np.ndim(det) else det
+        cov = None if cov is None else cov[keep]
+        lit = keep if lit is None else lit[keep]
+        if out is None:
+            out = np.zeros(u.shape)
     sun = scene.sun
-    phase = np.arccos(np.clip(-(x * sun[0] + y * sun[1] + sun[2]) / dn, -1.0, 1.0))
+    phase = _dot((sun[0], sun[1]), (x, y), sun[2])  # arccos(clip(−d·sun / |d|, −1, 1)), in place
+    np.negative(phase, out=phase)
+    phase /= dn
+    np.clip(phase, -1.0, 1.0, out=phase)
+    np.arccos(phase, out=phase)
     albedo = scene.surface.albedo if scene.texture is None else _albedo(scene, rx, ry, rz)
     i_over_f = scene.surface.law.radiance_factor(mu0, mu, phase, albedo)
-    omega = (h * h) * det / (dn * dn * dn * camera.fx * camera.fy)  # eq. (3): cos³θ = 1/|d|³
-    w = i_over_f * (scene.e_per_if_sr * omega if cov is None else scene.e_per_if_sr * omega * cov)
+    w = np.multiply(dn, dn)  # eq. (3): Ω = h² det / (|d|³ f_x f_y) (cos³θ = 1/|d|³), then w = I/F · e · Ω (· cov)
+    w *= dn
+    w *= camera.fx
+    w *= camera.fy
+    np.divide((h * h) * det, w, out=w)
+    w *= scene.e_per_if_sr
+    if cov is not None:
+        w *= cov
+    w *= i_over_f
     if out is None:
         return w
     out[lit] = w
     return out
 
 
-def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64):
+def _surface(scene: _Scene, x: F64, y: F64, f: F64, b: F64, *, all_hit: bool | None = None):
     """Surface point (relative to the body centre, camera frame), cos incidence mu0, cos emission mu
     (≥ 1e-12), |d| and the range parameter t for rays d = (x, y, 1) with discriminant f and b = dᵀAr.
-    Rays that just miss are taken at their closest approach, projected radially onto the surface."""
-    a = (b * b - f) / scene.c  # dᵀAd, from f = b² − a·c
-    hit = f >= 0
-    all_hit = bool(np.all(hit))
+    Rays that just miss are taken at their closest approach, projected radially onto the surface.
+    ``all_hit``: every f ≥ 0, known to the caller (None: tested here)."""
+    a = np.multiply(b, b)  # dᵀAd = (b² − f) / c, from f = b² − a·c
+    a -= f
+    a /= scene.c
+    if all_hit is None:
+        hit = f >= 0
+        all_hit = bool(np.all(hit))
     if all_hit:  # interior batches: the near root only
         root = np.sqrt(f)
-        t = (b - root) / a
+        t = np.subtract(b, root)
+        t /= a
     else:
         t = np.where(hit, (b - np.sqrt(np.maximum(f, 0.0))) / a, b / a)  # near root, or closest approach
     r, A = scene.r, scene.A
-    rx, ry, rz = t * x - r[0], t * y - r[1], t - r[2]
+    rx = np.multiply(t, x)
+    rx -= r[0]
+    ry = np.multiply(t, y)
+    ry -= r[1]
+    rz = np.subtract(t, r[2])
     if not all_hit:
         k = np.where(hit, 1.0, 1.0 / np.sqrt(
             A[0, 0] * rx * rx + A[1, 1] * ry * ry + A[2, 2] * rz * rz
             + 2.0 * (A[0, 1] * rx * ry + A[0, 2] * rx * rz + A[1, 2] * ry * rz)))
-        rx, ry, rz = rx * k, ry * k, rz * k
-    nx = A[0, 0] * rx + A[0, 1] * ry + A[0, 2] * rz  # outward normal ∝ A (q − r)
-    ny = A[0, 1] * rx + A[1, 1] * ry + A[1, 2] * rz
-    nz = A[0, 2] * rx + A[1, 2] * ry + A[2, 2] * rz
-    inv_n = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
-    dn = np.sqrt(x * x + y * y + 1.0)
+        rx *= k
+        ry *= k
+        rz *= k
+    tmp = a  # scratch from here on
+    q = (rx, ry, rz)
+    nx = _dot((A[0, 0], A[0, 1], A[0, 2]), q, tmp=tmp)  # outward normal ∝ A (q − r)
+    ny = _dot((A[0, 1], A[1, 1], A[1, 2]), q, tmp=tmp)
+    nz = _dot((A[0, 2], A[1, 2], A[2, 2]), q, tmp=tmp)
+    normal = (nx, ny, nz)
+    inv_n = _dot(normal, normal, tmp=tmp)  # 1 / |n|
+    np.sqrt(inv_n, out=inv_n)
+    np.divide(1.0, inv_n, out=inv_n)
+    dn = _dot((x, y), (x, y), 1.0, tmp=tmp)  # |d| = √(x² + y² + 1)
+    np.sqrt(dn, out=dn)
     sun = scene.sun
-    mu0 = (nx * sun[0] + ny * sun[1] + nz * sun[2]) * inv_n
-    # −n·d = b − t·dᵀAd = √f at the near root: no cancellation as mu → 0⁺ at the limb
-    cos_e = root if all_hit else -(nx * x + ny * y + nz)
-    mu = np.maximum(cos_e * inv_n / dn, 1e-12)
+    mu0 = _dot((sun[0], sun[1], sun[2]), normal, tmp=tmp)
+    mu0 *= inv_n
+    if all_hit:  # −n·d = b − t·dᵀAd = √f at the near root: no cancellation as mu → 0⁺ at the limb
+        mu = root
+    else:
+        mu = _dot((nx, ny), (x, y), nz, tmp=tmp)
+        np.negative(mu, out=mu)
+    mu *= inv_n  # mu = max(cos_e / (|n| |d|), 1e-12)
+    mu /= dn
+    np.maximum(mu, 1e-12, out=mu)
     return rx, ry, rz, mu0, mu, dn, t
 
 
@@ -540,6 +625,8 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
     pixel's, s_c + n·δ (δ its offset): cells predicted beyond ``margin`` + h/√2 outside the limb weigh
     nothing and are not traced, those as far inside are whole (eq. 2 skipped), the rest are traced in
     full; each kind in batches of ``SAMPLES_PER_CHUNK`` gathered from blocks of ``BAND_SAMPLES_PER_BLOCK``.
+    A pixel whose every cell is predicted outside (s_c below −(reach + sure), reach the farthest cell
+    centre's offset) or whole is decided without predicting its cells (the same classes, so the same output).
     ``margin`` must bound the prediction's error (the limb's curvature across the pixel)."""
     offs = _subsample_offsets(n)
     out = np.empty(cols.size)
@@ -547,25 +634,40 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
     per = max(1, (SAMPLES_PER_CHUNK if margin is None else BAND_SAMPLES_PER_BLOCK) // (n * n))
     for i in range(0, cols.size, per):
         c, r = cols[i:i + per], rows[i:i + per]
-        if n == 1:  # the pixel centres themselves
-            u, v = c.astype(np.float64), r.astype(np.float64)
-        else:
+        if margin is None:
+            if n == 1:  # the pixel centres themselves
+                out[i:i + per] = _trace(camera, scene, c.astype(np.float64), r.astype(np.float64), h,
+                                        coverage_only=coverage_only, interior=interior)
+                continue
             u = (c[:, None] + offs[None, :, 0]).ravel()
             v = (r[:, None] + offs[None, :, 1]).ravel()
-        if margin is None:
             w = _trace(camera, scene, u, v, h, coverage_only=coverage_only, interior=interior)
-        else:
-            _, _, _, _, _, s, nu, nv = _limb_distance(camera, scene, c.astype(np.float64), r.astype(np.float64))
-            with np.errstate(invalid="ignore"):
-                pred = (s[:, None] + nu[:, None] * offs[None, :, 0] + nv[:, None] * offs[None, :, 1]).ravel()
-            sure = margin + h / np.sqrt(2.0)
-            whole, outside = pred > sure, pred < -sure
-            w = np.zeros(u.size)
-            for cells, is_whole in ((np.flatnonzero(whole), True), (np.flatnonzero(~whole & ~outside), False)):
-                for k in range(0, cells.size, SAMPLES_PER_CHUNK):  # NaN predictions are traced in full
-                    at = cells[k:k + SAMPLES_PER_CHUNK]
-                    w[at] = _trace(camera, scene, u[at], v[at], h, coverage_only=coverage_only, interior=is_whole)
-        out[i:i + per] = w if n == 1 else w.reshape(-1, n * n).sum(axis=1)
+            out[i:i + per] = w.reshape(-1, n * n).sum(axis=1)
+            continue
+        _, _, _, _, _, s, nu, nv = _limb_distance(camera, scene, c.astype(np.float64), r.astype(np.float64))
+        sure = margin + h / np.sqrt(2.0)
+        reach = (0.5 - 0.5 * h) * np.sqrt(2.0) + 1e-9  # farthest sub-cell centre from the pixel's (+ rounding)
+        with np.errstate(invalid="ignore"):
+            keep = np.flatnonzero(~(s + reach < -sure))  # pixels with a cell not predicted outside (NaN: kept)
+            all_whole = (s[keep] - reach > sure) & np.isfinite(nu[keep])  # every cell predicted whole
+            part = np.flatnonzero(~all_whole)
+            pk = keep[part]
+            pred = s[pk, None] + nu[pk, None] * offs[None, :, 0] + nv[pk, None] * offs[None, :, 1]
+        whole = np.zeros((keep.size, n * n), bool)
+        whole[all_whole] = True
+        whole[part] = pred > sure
+        unsure = np.zeros_like(whole)
+        unsure[part] = ~whole[part] & ~(pred < -sure)  # NaN predictions are traced in full
+        u = (c[keep, None] + offs[None, :, 0]).ravel()
+        v = (r[keep, None] + offs[None, :, 1]).ravel()
+        wk = np.zeros(u.size)
+        for cells, is_whole in ((np.flatnonzero(whole), True), (np.flatnonzero(unsure), False)):
+            for k in range(0, cells.size, SAMPLES_PER_CHUNK):
+                at = cells[k:k + SAMPLES_PER_CHUNK]
+                wk[at] = _trace(camera, scene, u[at], v[at], h, coverage_only=coverage_only, interior=is_whole)
+        w = np.zeros(c.size)
+        w[keep] = wk.reshape(-1, n * n).sum(axis=1)
+        out[i:i + per] = w
     return out
 
 
@@ -584,13 +686,23 @@ def _interior(camera: Camera, scene: _Scene, inner: NDArray[np.bool_], u0: int, 
     need = np.flatnonzero(need)
     r, c = np.divmod(need, width)
     m = np.zeros(grid.size)
-    m[need] = _accumulate(camera, scene, c + (u0 - 1), r + (v0 - 1), n, coverage_only=False, interior=True)
-    at = np.flatnonzero(grid)
-    core, up, down, left, right = (m.take(at + step) for step in (0, -width, width, -1, 1))
-    laplacian = up + down + left + right - 4.0 * core
-    if not np.all(m[need] > 0):
+    values = _accumulate(camera, scene, c + (u0 - 1), r + (v0 - 1), n, coverage_only=False, interior=True)
+    m[need] = values
+    if 4 * np.count_nonzero(inner) >= grid.size:  # dense: the stencil over the whole box by slicing, 2× faster
+        m2 = m.reshape(grid.shape)
+        core, up, down, left, right = m2[1:-1, 1:-1], m2[:-2, 1:-1], m2[2:, 1:-1], m2[1:-1, :-2], m2[1:-1, 2:]
+    else:  # sparse (e.g. a ring): gathers at the pixels
+        at = np.flatnonzero(grid)
+        core, up, down, left, right = (m.take(at + step) for step in (0, -width, width, -1, 1))
+    laplacian = up + down
+    laplacian += left
+    laplacian += right
+    laplacian -= 4.0 * core
+    if not np.all(values > 0):
         laplacian[(up <= 0) | (down <= 0) | (left <= 0) | (right <= 0)] = 0.0
-    return core + laplacian / (24.0 * n * n)
+    laplacian /= 24.0 * n * n  # M + Δ₅M / (24 n²)
+    laplacian += core
+    return laplacian[inner] if laplacian.ndim == 2 else laplacian
 
 
 def _box(camera: Camera, scene: _Scene, pad: int, margin: float) -> tuple[int, int, int, int]:
@@ -682,18 +794,19 @@ def _centre_lighting(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray
 
 
 def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, *,
-                 coverage_only: bool) -> tuple[F64, tuple[slice, slice] | None]:
-    """Body signal on the image extended by ``pad`` px per side, (H + 2 pad, W + 2 pad), unblurred, and
-    the window of that canvas (rows, cols) holding the traced box grown by ``pad`` px (None: nothing traced).
+                 coverage_only: bool) -> tuple[F64, int, int] | None:
+    """Body signal, unblurred, on the traced box grown by ``pad`` px per side (zero outside the box), and
+    the image row and column of its top-left pixel; None when nothing is traced.  The box lies within the
+    image extended by ``pad`` px per side.
 
     Classification runs on blocks of ``BLOCK_PX``² pixels first: a block whose centre lies deep
     inside (s ≥ 2(near_limb_band_px + B/√2)) or well outside (s ≤ −(limb_band_px + B/√2); eq. 1
     underestimates outside distances) is decided whole, and only blocks near the limb are
     classified pixel by pixel; likewise for the night side and the terminator."""
-    canvas = np.zeros((camera.height + 2 * pad, camera.width + 2 * pad))
     u0, u1, v0, v1 = _box(camera, scene, pad, optics.limb_band_px + 1.0)
     if u0 >= u1 or v0 >= v1:
-        return canvas, None
+        return None
+    canvas = np.zeros((v1 - v0 + 2 * pad, u1 - u0 + 2 * pad))
     try:
         major, minor = conic_to_ellipse(limb_conic(camera, scene.A, scene.r)).semi_axes_px
     except ValueError:
@@ -745,7 +858,7 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
     near = inner & (s < near_band)
     inner &= ~near
     n_near = max(optics.supersample, optics.limb_supersample // 2)
-    box = canvas[v0 + pad:v1 + pad, u0 + pad:u1 + pad]
+    box = canvas[pad:pad + shape[0], pad:pad + shape[1]]
     if not coverage_only:  # eq. (5) for the interior and the near-limb pixels whose neighbours are whole
         fitted = near & (s >= (np.inf if margin is None else 1.0 + 1.0 / np.sqrt(2.0) + 2.0 * margin))
         for mask, n in ((inner, optics.supersample), (fitted, max(optics.supersample, 2, optics.limb_supersample // 4))):
@@ -759,9 +872,19 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
         if np.any(mask):
             box[mask] = _accumulate(camera, scene, *pixels(mask), int(n), coverage_only=coverage_only,
                                     interior=interior, margin=band_margin)
-    window = (slice(max(v0, 0), min(v1 + 2 * pad, canvas.shape[0])),
-              slice(max(u0, 0), min(u1 + 2 * pad, canvas.shape[1])))
-    return canvas, window
+    return canvas, v0 - pad, u0 - pad
+
+
+def _on_image(camera: Camera, body: tuple[F64, int, int] | None) -> F64:
+    """An (H, W) image, zero but for the part of ``body`` (array, top row, left column) that falls on it."""
+    image = np.zeros((camera.height, camera.width))
+    if body is not None:
+        a, top, left = body
+        r0, c0 = max(top, 0), max(left, 0)
+        r1, c1 = min(top + a.shape[0], camera.height), min(left + a.shape[1], camera.width)
+        if r0 < r1 and c0 < c1:
+            image[r0:r1, c0:c1] = a[r0 - top:r1 - top, c0 - left:c1 - left]
+    return image
 
 
 def render_coverage(
@@ -785,7 +908,7 @@ def render_coverage(
     optics = OpticsConfig() if optics is None else optics
     scene = _scene(camera, body, R_cam_from_body, r_cam_m, np.array([0.0, 0.0, -1.0]), AU_M, SurfaceConfig(),
                    optics, 1.0, 1.0)
-    return _render_body(camera, scene, optics, 0, coverage_only=True)[0]
+    return _on_image(camera, _render_body(camera, scene, optics, 0, coverage_only=True))
 
 
 def _stars(camera: Camera, scene: _Scene, optics: OpticsConfig, exposure_s: float, qe: float,
@@ -880,12 +1003,12 @@ def render_signal(
                    exposure_s, quantum_efficiency)
     sigma = optics.psf_sigma_px
     pad = int(np.ceil(PSF_TRUNCATE_SIGMAS * sigma)) if sigma > 0 else 0
-    canvas, window = _render_body(camera, scene, optics, pad, coverage_only=False)
-    if sigma > 0 and window is not None:  # the canvas is zero outside the window, so only the window is blurred
+    body_box = _render_body(camera, scene, optics, pad, coverage_only=False)
+    if sigma > 0 and body_box is not None:  # zero beyond the box (grown by the kernel's half-width): blur only the box
         k = 2 * pad + 1
-        canvas[window] = cv2.GaussianBlur(canvas[window], (k, k), sigmaX=sigma, sigmaY=sigma,
-                                          borderType=cv2.BORDER_CONSTANT)
-    signal = np.ascontiguousarray(canvas[pad:pad + camera.height, pad:pad + camera.width])
+        box, top, left = body_box
+        body_box = cv2.GaussianBlur(box, (k, k), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_CONSTANT), top, left
+    signal = _on_image(camera, body_box)
     if stars_dir_cam is None:
         if stars_mag is not None:
             raise ValueError("stars_mag given without stars_dir_cam")
