@@ -13,7 +13,7 @@ the default and the scenario sampling against a finely sampled reference.
 
 Profile section (``profile``): where a 1024² frame's CPU time goes, in the same run — the render's
 sampling tiers (pixels, samples, CPU and ns per sample of each ``_accumulate`` call), the stages of
-``render_frame`` (classification, tracing, PSF, stars, sensor), the sensor's random draws (``sensor.standard_normal``, eq. 7), and a
+``render_frame`` (classification, tracing, PSF, stars, sensor), the sensor's random draws, and a
 cProfile table (CPU clock, ranked by own time); every row also as a ratio to one plain numpy pass
 over a 1024² float64 image (``a * 1.0001``), a yardstick that scales with the machine's load.
 
@@ -64,7 +64,7 @@ from opnav.sim.render import (
     render_signal,
 )
 from opnav.sim.scenario import load_scenario
-from opnav.sim.sensor import POISSON_NORMAL_THRESHOLD_E, SensorConfig, apply_sensor, standard_normal
+from opnav.sim.sensor import POISSON_NORMAL_THRESHOLD_E, SensorConfig, apply_sensor
 from opnav.sim.simulator import dataset_info, plan_simulation, simulate, simulate_frame
 from opnav.sim.starfield import random_catalog
 
@@ -248,8 +248,8 @@ def profile_section(repeats: int) -> None:
         rng = np.random.default_rng(0)
         lit = signal[signal != 0]
         faint, bright = lit[lit < POISSON_NORMAL_THRESHOLD_E], lit[lit >= POISSON_NORMAL_THRESHOLD_E]
-        _, poisson = _median_time(lambda: (rng.poisson(faint), standard_normal(rng, bright.size)), repeats)
-        _, normal = _median_time(lambda: standard_normal(rng, signal.size, SENSOR.read_noise_e), repeats)
+        _, poisson = _median_time(lambda: (rng.poisson(faint), rng.standard_normal(bright.size)), repeats)
+        _, normal = _median_time(lambda: rng.standard_normal(signal.shape, dtype=np.float32), repeats)
         traced = sum(t for *_, t in tier_rows)
         print(f"### {label}: render_frame {1e3 * total:.0f} ms CPU (median of {repeats}) = "
               f"{total / yard:.0f} numpy passes\n")

@@ -10,17 +10,13 @@ applied) the model draws, in this order:
     e = min(e, full_well_e)               pixel saturation (blooming is not modelled)     (4)
     e += σ_read · z'                      read noise, z' ~ N(0, 1) drawn in float32       (5)
     DN = clip(round(e / g + bias), 0, 2^bits − 1)   (eqs. 5–6 in float32)                  (6)
-    z = m_k for k ~ U{0 … 2¹⁶ − 1}, exact tails for k = 0, 2¹⁶ − 1   the normals z, z'   (7)
 
 so that for a flat field the DN mean is S/g + bias and its variance (S + σ_read²)/g² + 1/12
 (the last term from rounding).  Above T = ``POISSON_NORMAL_THRESHOLD_E`` (1000 e⁻) the shot
 noise is the continuity-corrected normal approximation (2'): integer electrons with mean e
 (unbiased to < 1e-12 e⁻) and variance e + 1/12 (8e-5 above Poisson's at T, less beyond), but
 without Poisson's skewness 1/√e (≤ 0.032) — numpy's Poisson sampler costs ≈ 75 ns per draw there,
-a normal ≈ 17.  The normals z of (2') and z' of (5) come from a table (7, :func:`standard_normal`):
-m_k is the mean of N(0, 1) over the k-th of 2¹⁶ equiprobable bins (4e-5 σ wide at the centre), and
-the two outermost bins (|z| > 4.17) are drawn exactly from their tails; ≈ 8 ns a draw against 17 for
-numpy's float32 ziggurat.  Hot pixels are a fixed pattern of the sensor (drawn from
+a normal ≈ 17.  Hot pixels are a fixed pattern of the sensor (drawn from
 ``hot_pixel_seed``, the same in every frame); everything else comes from the caller's
 generator (the Poisson draws in pixel order, then the normals of eq. 2', the cosmic rays, the
 read noise), so a frame is a deterministic function of (signal, config, rng state).
@@ -37,7 +33,6 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import ndtri
 
 F64 = NDArray[np.float64]
 
@@ -179,39 +174,6 @@ def cosmic_ray_hits(shape: tuple[int, int], sensor: SensorConfig,
     return pixels, deposit
 
 
-NORMAL_LEVELS = 1 << 16
-"""Equiprobable bins of the table normal generator (:func:`standard_normal`, eq. 7)."""
-
-
-@lru_cache(maxsize=8)
-def _normal_levels(scale: float) -> NDArray[np.float32]:
-    """``scale`` times the conditional mean of a standard normal in each of the ``NORMAL_LEVELS`` equiprobable
-    bins between its quantiles q_k = Φ⁻¹(k / N): (φ(q_k) − φ(q_{k+1})) · N, rounded to float32 and then
-    multiplied by float32(scale) in float32 (as a float32 draw times the scale would be).  Read-only."""
-    q = ndtri(np.arange(NORMAL_LEVELS + 1) / NORMAL_LEVELS)
-    pdf = np.exp(-0.5 * q * q) / np.sqrt(2.0 * np.pi)
-    levels = ((pdf[:-1] - pdf[1:]) * NORMAL_LEVELS).astype(np.float32) * np.float32(scale)
-    levels.setflags(write=False)
-    return levels
-
-
-def standard_normal(rng: np.random.Generator, n: int, scale: float = 1.0) -> NDArray[np.float32]:
-    """``n`` draws of ``scale`` · N(0, 1) in float32, eq. (7): a uniform 16-bit bin index k per draw gives the
-    bin's conditional mean (:func:`_normal_levels`); the two outermost bins (|z| > 4.17, probability 2⁻¹⁵)
-    are drawn exactly from their tails, z = ±Φ⁻¹(u / N) with u uniform in (0, 1].
-
-    Same mean (0), tails and, to 1.5e-6, variance as a normal; inside |z| ≤ 4.17 each draw is its bin's
-    mean, bins 4e-5 σ wide at the centre, 0.16 σ next to the tails.  2× faster than numpy's float32
-    ziggurat (≈ 8.5 against 18 ms for 2²⁰ draws here: the index draw, its cast and one table gather)."""
-    k = rng.integers(0, NORMAL_LEVELS, size=n, dtype=np.uint16)
-    z = _normal_levels(float(scale)).take(k.astype(np.intp))  # 1.6× faster than take's own cast of k
-    tail = np.flatnonzero(k - np.uint16(1) >= np.uint16(NORMAL_LEVELS - 2))  # k = 0 or N − 1 (uint16 wraps)
-    if tail.size:
-        q = ndtri((1.0 - rng.random(tail.size)) / NORMAL_LEVELS).astype(np.float32)  # ≤ q_1, lower tail
-        z[tail] = np.where(k[tail] == 0, q, -q) * np.float32(scale)
-    return z
-
-
 def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Generator) -> NDArray[np.uint16]:
     """Turn expected electrons into a uint16 image of digital numbers, eqs. (1)–(6).
 
@@ -264,7 +226,7 @@ def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Gener
         faint, bright = np.flatnonzero(~bright), np.flatnonzero(bright)
         e[faint] = rng.poisson(e[faint])
         mean = e[bright]
-        e[bright] = np.rint(mean + np.sqrt(mean) * standard_normal(rng, mean.size))
+        e[bright] = np.rint(mean + np.sqrt(mean) * rng.standard_normal(mean.size))
     pixels, deposit = cosmic_ray_hits(s.shape, sensor, rng)  # eq. (3)
     extra, extra_e = pixels[:0], deposit[:0]  # hits on pixels not stored (e = 0 there: 0 + deposit)
     if lit is None:
@@ -279,7 +241,8 @@ def apply_sensor(signal_e: ArrayLike, sensor: SensorConfig, rng: np.random.Gener
     extra_e = np.minimum(extra_e, sensor.full_well_e)
     # float32 from here on (6e-8 relative; DN < 2¹⁶)
     if sensor.read_noise_e > 0:
-        dn = standard_normal(rng, flat.size, sensor.read_noise_e)  # eq. (5): σ_read z
+        dn = rng.standard_normal(flat.size, dtype=np.float32)  # eq. (5): σ_read z'
+        dn *= np.float32(sensor.read_noise_e)
     else:
         dn = np.zeros(flat.size, dtype=np.float32)
     if lit is None:

@@ -220,13 +220,11 @@ def test_pixel_box_average_of_the_profiles_matches_a_dense_average(sigma):
 
 
 def test_a_small_crescent_whose_cusp_tile_outshines_the_rest_is_still_modelled(monkeypatch):
-    """Frames 7 and 11 of ``datasets/enceladus_crescent.toml`` (a 20 px Lommel–Seeliger crescent at 120°): near the cusp
+    """Frames 9 and 11 of ``datasets/enceladus_crescent.toml`` (a 20 px Lommel–Seeliger crescent at 120°): near the cusp
     the limb is dim and the disk brightens far inside, so a tile scaled by its centre's brightness alone peaked 22× the
     others and the candidates' threshold (a fraction of the mosaic's largest gradient) left the middle tiles without a
-    point — no profile, the frame measured raw with its +0.6…+0.8 px radius bias.  With the tiles' contrast capped every
-    tile gets points, and the correction halves the radius error (+0.26…+0.30 px left: the model floor of a 20 px
-    crescent).  Whether the uncapped tiles fail depends on the frame's noise: frames 6, 7 and 11 do with the sensor's
-    table normals and with numpy's ziggurat before (frame 9, the test's before, only with the latter)."""
+    point — no profile, the frame measured raw with its +0.65 px radius bias.  With the tiles' contrast capped every tile
+    gets points, and the correction halves the radius error (+0.29…+0.36 px left: the model floor of a 20 px crescent)."""
     import re
     from pathlib import Path
 
@@ -239,7 +237,7 @@ def test_a_small_crescent_whose_cusp_tile_outshines_the_rest_is_still_modelled(m
     _, frames = simulate(parse_scenario(re.sub(r"(?m)^n_frames = .*$", "n_frames = 12", text), source="enceladus"))
     frames = list(frames)
     law, body = ReflectanceLaw("lommel_seeliger"), get_body("Enceladus")
-    for frame in (frames[7], frames[11]):
+    for frame in (frames[9], frames[11]):
         def run(frame=frame):
             return photometric_extract(frame.image, frame.camera, ExtractionConfig(), body=body,
                                        R_cam_from_body=frame.R_cam_from_body, sun_dir_cam=frame.sun_dir_cam,

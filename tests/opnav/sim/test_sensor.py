@@ -78,20 +78,21 @@ def test_bad_signal_is_rejected():
 def _dense_sensor(signal, sensor, rng, *, cosmic=True):
     """Eqs. (1)-(6) written densely: Poisson of every pixel below the threshold (zero elsewhere), the normal
     approximation for the rest, a full cosmic-ray image added to all of them."""
-    from opnav.sim.sensor import POISSON_NORMAL_THRESHOLD_E, cosmic_ray_hits, hot_pixel_indices, standard_normal
+    from opnav.sim.sensor import POISSON_NORMAL_THRESHOLD_E, cosmic_ray_hits, hot_pixel_indices
 
     e = signal.copy()
     e.flat[hot_pixel_indices(signal.shape, sensor)] += sensor.hot_pixel_e
     bright = e >= POISSON_NORMAL_THRESHOLD_E
     shot = rng.poisson(np.where(bright, 0.0, e)).astype(np.float64)
-    shot[bright] = np.rint(e[bright] + np.sqrt(e[bright]) * standard_normal(rng, np.count_nonzero(bright)))
+    shot[bright] = np.rint(e[bright] + np.sqrt(e[bright]) * rng.standard_normal(np.count_nonzero(bright)))
     e = shot
     hits = np.zeros(signal.shape)
     pixels, deposit = cosmic_ray_hits(signal.shape, sensor, rng)
     hits.flat[pixels] = deposit
     e = e + hits if cosmic else e
-    e = np.minimum(e.astype(np.float32), np.float32(sensor.full_well_e)) + standard_normal(
-        rng, e.size, sensor.read_noise_e).reshape(e.shape)
+    z = rng.standard_normal(e.shape, dtype=np.float32)
+    z *= np.float32(sensor.read_noise_e)
+    e = np.minimum(e.astype(np.float32), np.float32(sensor.full_well_e)) + z
     dn = e / np.float32(sensor.gain_e_per_dn) + np.float32(sensor.bias_dn)
     return np.clip(np.rint(dn), 0, sensor.max_dn).astype(np.uint16)
 
@@ -126,33 +127,6 @@ def test_sensor_with_dark_current_equals_the_dense_draws():
     dark = signal + sensor.dark_current_e_per_s * sensor.exposure_s
     np.testing.assert_array_equal(apply_sensor(signal, sensor, np.random.default_rng(4)),
                                   _dense_sensor(dark, sensor, np.random.default_rng(4)))
-
-
-def test_table_normal_generator_has_normal_moments_tails_and_quantiles():
-    """standard_normal (sensor.py eq. 7) on 2²² draws: mean, variance, skewness and excess kurtosis within 4
-    sampling errors of N(0, 1)'s; P(|z| > t) for t = 1 … 5 (the last two beyond the table, in the exact tail)
-    within 4 binomial errors; the frequency of each rounded 5·z (read noise of 10 e⁻ at 2 e⁻/DN) within 4
-    errors of the normal's; deterministic, scaled exactly as a float32 draw times the scale."""
-    from scipy import stats
-
-    from opnav.sim.sensor import standard_normal
-
-    n = 1 << 22
-    z = standard_normal(np.random.default_rng(11), n).astype(np.float64)
-    assert z.mean() == pytest.approx(0.0, abs=4.0 / np.sqrt(n))
-    assert z.var() == pytest.approx(1.0, abs=4.0 * np.sqrt(2.0 / n))
-    assert stats.skew(z) == pytest.approx(0.0, abs=4.0 * np.sqrt(6.0 / n))
-    assert stats.kurtosis(z) == pytest.approx(0.0, abs=4.0 * np.sqrt(24.0 / n))
-    for t in (1.0, 2.0, 3.0, 4.0, 4.3, 5.0):
-        p = 2.0 * stats.norm.sf(t)
-        assert np.mean(np.abs(z) > t) == pytest.approx(p, abs=4.0 * np.sqrt(p / n) + 1.0 / n), t
-    assert np.abs(z).max() > 4.17  # the tails are drawn, not clipped at the table's last level
-    k, counts = np.unique(np.rint(5.0 * z), return_counts=True)
-    p = stats.norm.cdf((k + 0.5) / 5.0) - stats.norm.cdf((k - 0.5) / 5.0)
-    assert np.all(np.abs(counts / n - p) < 4.0 * np.sqrt(p / n) + 1.0 / n)
-    a = standard_normal(np.random.default_rng(3), 1000, 7.5)
-    assert a.dtype == np.float32 and a.tobytes() == standard_normal(np.random.default_rng(3), 1000, 7.5).tobytes()
-    np.testing.assert_array_equal(a, standard_normal(np.random.default_rng(3), 1000) * np.float32(7.5))
 
 
 @pytest.mark.parametrize("offset", [-0.5, 0.0, 0.5])
