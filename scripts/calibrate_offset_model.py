@@ -3,7 +3,8 @@
 evaluates with.
 
     python scripts/calibrate_offset_model.py [--scenes 24] [--seeds 3] [--seed 7]
-    python scripts/calibrate_offset_model.py --floor-only --floor-laws all [--floor-radius all] [--scenes 120]
+    python scripts/calibrate_offset_model.py --floor-only --floor-laws all [--floor-radius all] [--floor-triaxial]
+        [--floor-by-law] [--scenes 120]
     python scripts/calibrate_offset_model.py --albedo [--scenes 120] [--seed 1]
 
 1. Model floor (``opnav.measure.pipeline.MODEL_FLOOR_PX``): on noise-free, smooth frames at random
@@ -219,7 +220,7 @@ def main(argv=None) -> int:
     ap.add_argument("--floor-triaxial", action="store_true",
                     help="with --floor-laws all: triaxial bodies (shorter axes 0.85–1 of the longest) at random orientations")
     ap.add_argument("--floor-by-law", action="store_true",
-                    help="with --floor-radius all: also the radius law per reflectance law (MODEL_FLOOR_BY_LAW_PX)")
+                    help="with --floor-radius all: also the radius law per reflectance law (measured; the pipeline pools the laws)")
     ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
     args = ap.parse_args(argv)
     if args.albedo:
@@ -265,7 +266,7 @@ def main(argv=None) -> int:
                 m = laws == law
                 print(f"\n{law} ({int(m.sum())} frames):")
                 table[str(law)] = tuple(floor_radius_law(b0[m], b1[m], phases[m], radii[m], bins))
-            print(f"\nMODEL_FLOOR_BY_LAW_PX = {table!r}")
+            print(f"\nrows (phase up to, a0, γ0, a1, γ1) by law: {table!r}")
     if len(set(laws)) > 1:
         print("\n| law | phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|---|")
         for law in sorted(set(laws)):

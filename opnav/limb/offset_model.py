@@ -487,12 +487,12 @@ def _tile_means(values: F64, tile: NDArray[np.intp], K: int) -> F64:
     median (NaN for an empty tile).
 
     Not the median itself: where the limb profile is far from a blurred step (a bright rim towards a crescent's cusps)
-    the operator's pixel-phase error is bimodal, ±0.05 px between neighbouring points, and a tile's ≈ 8 points give a
+    the operator's pixel-phase error is bimodal, modes ≈ 0.1 px apart on neighbouring points, and a tile's ≈ 8 points give a
     median anywhere between the two modes, while the fit of the real arc averages both.  On the independent renderer's
     noise-free Lommel–Seeliger crescent (125°) the tiles' medians fell 0.02–0.11 px short of the real points' offsets
     beyond 55° from the subsolar point; their trimmed means follow them to ≈ 0.01 px (docs/results/photometric.md)."""
     med = _tile_medians(values, tile, K)
-    ok = np.abs(values - med[np.minimum(tile, K - 1)]) <= POINT_OUTLIER_PX
+    ok = np.abs(values - med[tile]) <= POINT_OUTLIER_PX
     total = np.bincount(tile[ok], weights=values[ok], minlength=K)
     count = np.bincount(tile[ok], minlength=K)
     out = np.full(K, np.nan)
