@@ -92,6 +92,9 @@ sky test τ_bg = k·noise needs a non-zero noise; 1e-2 is an image with SNR 100 
 scenes give the same offsets over 1e-3–3e-2, docs/results/photometric.md)."""
 TILE_OUTLIER_PX = 0.2
 """A tile's offset farther than this from the median of it and its neighbours is dropped, px."""
+EDGE_PIXEL_REACH_PX = 1.0
+"""A tile's candidate pixel is kept within ``max_offset_px`` plus this of the tile's arc, px (the pixel grid's half
+diagonal, rounded up): farther ones are another edge (a crescent's terminator), not the limb."""
 POINT_OUTLIER_PX = 0.2
 """A tile's point farther than this from the median of its tile's points is left out of the tile's mean, px (a point
 whose operator window reached the tile's seam)."""
@@ -330,9 +333,9 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
 
     def modelled(sigma: float) -> float:
         t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
-        mosaic, _, _ = _tiles(geom, t, B, sigma)
+        mosaic, centre, R = _tiles(geom, t, B, sigma)
         cand, _, _ = edge_candidates(mosaic, noise_dn=0.0, frac=config.gradient_threshold, noise_k=config.gradient_noise_k)
-        _, near = _tile_core(cand.uv_px, n_azimuths)
+        _, near = _tile_core(cand.uv_px, centre, R, config.max_offset_px + EDGE_PIXEL_REACH_PX)
         return estimate_blur_px(step_model(gather_patches(mosaic, cand.uv_px[near], size)[0], size), size)
 
     s0, s1 = observed, 0.8 * observed
@@ -370,7 +373,8 @@ def _clipped_profile_cost(image: F64, points: LimbPoints, ellipse: Ellipse, came
     def cost(sigma: float, clip: float) -> float:
         t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
         mosaic, centre, R = _tiles(geom, t, B, sigma, clip)
-        uv, tile = _refined(mosaic, centre, R, config, sigma, fit_radius)
+        uv, tile = _refined(mosaic, centre, R, config, sigma, fit_radius,
+                            config.max_offset_px + CLIPPED_REACH_PX + EDGE_PIXEL_REACH_PX)
         if uv.shape[0] < 3:
             return float("inf")
         normal = uv - centre[tile]
@@ -445,7 +449,8 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
     mosaic, centre, R = _tiles(geom, t, B, sigma, clip)
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
-    uv, tile = _refined(mosaic, centre, R, config, blur, fit_radius)
+    reach = config.max_offset_px + (0.0 if clip is None else CLIPPED_REACH_PX) + EDGE_PIXEL_REACH_PX
+    uv, tile = _refined(mosaic, centre, R, config, blur, fit_radius, reach)
     offset = np.hypot(uv[:, 0] - centre[tile, 0], uv[:, 1] - centre[tile, 1]) - R[tile]
     med = _tile_means(offset, tile, K)
     have = np.bincount(tile, minlength=K) >= 3
@@ -512,11 +517,18 @@ def _tile_medians(values: F64, tile: NDArray[np.intp], K: int) -> F64:
     return out
 
 
-def _tile_core(uv: F64, K: int) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
-    """The tile (of ``K``) of each mosaic pixel ``uv`` (N, 2) and whether it lies within ``CORE_PX`` of that
-    tile's centre (farther pixels see the tile's border)."""
+def _tile_core(uv: F64, centre: F64, R: F64, reach_px: float) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+    """The tile (of the ``len(R)`` tiles) of each mosaic pixel ``uv`` (N, 2) and whether it lies within ``CORE_PX`` of
+    that tile's centre (farther pixels see the tile's border) and within ``reach_px`` of its arc (centre, radius R).
+
+    Only the limb's own edge is kept: a crescent's cusp tile also shows the terminator a few px inside, whose
+    candidates the image's extraction drops as pseudo-edges; there they were a third to a half of a cusp tile's points,
+    and their wider edge widened the mosaic's edge-width estimate (σ 0.997 against the image's 0.969 px on the
+    independent renderer's lunar-Lambert crescent)."""
+    K = len(R)
     tile = np.clip((uv[:, 0] // TILE_PX).astype(np.intp), 0, K - 1)
     near = np.hypot(uv[:, 0] - (tile * TILE_PX + TILE_PX // 2), uv[:, 1] - TILE_PX // 2) <= CORE_PX
+    near &= np.abs(np.hypot(uv[:, 0] - centre[tile, 0], uv[:, 1] - centre[tile, 1]) - R[tile]) <= reach_px
     return tile, near
 
 
@@ -552,11 +564,11 @@ def _mortari_refined(mosaic: F64, centre: F64, R: F64, config: ExtractionConfig,
 
 
 def _refined(mosaic: F64, centre: F64, R: F64, config: ExtractionConfig, blur_px: float,
-             fit_radius: float) -> tuple[F64, NDArray[np.intp]]:
+             fit_radius: float, reach_px: float) -> tuple[F64, NDArray[np.intp]]:
     """The method's sub-pixel points on the mosaic's central arcs and the tile of each: candidate pixels as
     the method finds them (Prewitt + NMS for ``du``; the SDD classification for ``zhang``; samples of the arc
-    for ``mortari``, whose points come from the fitted curve), then its own sub-pixel stage."""
-    K = len(R)
+    for ``mortari``, whose points come from the fitted curve), within ``reach_px`` of their tile's arc, then its own
+    sub-pixel stage."""
     if config.method == "mortari":
         return _mortari_refined(mosaic, centre, R, config, blur_px, fit_radius)
     if config.method == "zhang":  # its own candidate pixels (SDD classification): the 9-sample lines centre on them
@@ -573,7 +585,7 @@ def _refined(mosaic: F64, centre: F64, R: F64, config: ExtractionConfig, blur_px
     else:
         cand, _, _ = edge_candidates(mosaic, noise_dn=0.0, frac=config.gradient_threshold, noise_k=config.gradient_noise_k)
         uv_int, direction = cand.uv_px, cand.direction_rad
-    tile, near = _tile_core(uv_int, K)
+    tile, near = _tile_core(uv_int, centre, R, reach_px)
     uv_int, tile, direction = uv_int[near], tile[near], direction[near]
     if config.method == "zhang":
         uv, _, valid = subpixel_edges(mosaic, uv_int, direction, max_offset_px=config.max_offset_px)

@@ -183,6 +183,19 @@ def test_the_model_follows_a_rimmed_crescents_cusps(law):
         assert abs(np.mean(profile.at(pts.normal)[cusps] - true[cusps])) < 0.02, azimuth
 
 
+def test_a_tiles_candidates_are_those_near_its_arc():
+    """A tile keeps the candidate pixels within CORE_PX of its centre and within the reach of its arc: a crescent's
+    terminator 4 px inside the limb is another edge, not the limb."""
+    T = om.TILE_PX
+    R = np.array([50.0, 50.0])
+    centre = np.array([[T // 2, T // 2 + 50.0], [T + T // 2, T // 2 + 50.0]])  # arcs through each tile's centre
+    uv = np.array([[T // 2, T // 2], [T // 2, T // 2 + 4.0], [T // 2 + 3.0, T // 2 + 0.2], [T + T // 2, T // 2 + 1.0],
+                   [T // 2 + 8.0, T // 2 + 0.7]])
+    tile, near = om._tile_core(uv, centre, R, 2.5)
+    assert tile.tolist() == [0, 0, 0, 1, 0]
+    assert near.tolist() == [True, False, True, True, False]  # 4 px inside: the terminator; 8 px along: the border
+
+
 def test_tiles_that_disagree_with_their_neighbours_are_dropped():
     off = np.array([0.10, 0.11, -1.2, 0.12, np.nan, 0.13, 0.9, 0.14])
     assert _consistent(off, 1.5).tolist() == [True, True, False, True, False, True, False, True]
@@ -220,11 +233,12 @@ def test_pixel_box_average_of_the_profiles_matches_a_dense_average(sigma):
 
 
 def test_a_small_crescent_whose_cusp_tile_outshines_the_rest_is_still_modelled(monkeypatch):
-    """Frames 9 and 11 of ``datasets/enceladus_crescent.toml`` (a 20 px Lommel–Seeliger crescent at 120°): near the cusp
+    """Frames 7 and 11 of ``datasets/enceladus_crescent.toml`` (a 20 px Lommel–Seeliger crescent at 120°): near the cusp
     the limb is dim and the disk brightens far inside, so a tile scaled by its centre's brightness alone peaked 22× the
     others and the candidates' threshold (a fraction of the mosaic's largest gradient) left the middle tiles without a
-    point — no profile, the frame measured raw with its +0.65 px radius bias.  With the tiles' contrast capped every tile
-    gets points, and the correction halves the radius error (+0.29…+0.36 px left: the model floor of a 20 px crescent)."""
+    point — no profile, the frame measured raw with its +0.84 px radius bias.  With the tiles' contrast capped every tile
+    gets points, and the correction leaves +0.15 px (the model floor of a 20 px crescent).  (Frame 9, used before the
+    tiles kept only candidates near their arc, now gets two tiles uncapped; 6, 7 and 11 get none.)"""
     import re
     from pathlib import Path
 
@@ -237,7 +251,7 @@ def test_a_small_crescent_whose_cusp_tile_outshines_the_rest_is_still_modelled(m
     _, frames = simulate(parse_scenario(re.sub(r"(?m)^n_frames = .*$", "n_frames = 12", text), source="enceladus"))
     frames = list(frames)
     law, body = ReflectanceLaw("lommel_seeliger"), get_body("Enceladus")
-    for frame in (frames[9], frames[11]):
+    for frame in (frames[7], frames[11]):
         def run(frame=frame):
             return photometric_extract(frame.image, frame.camera, ExtractionConfig(), body=body,
                                        R_cam_from_body=frame.R_cam_from_body, sun_dir_cam=frame.sun_dir_cam,
