@@ -49,9 +49,9 @@ DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
 """Law assumed when none is given and the image does not constrain one (McEwen's lunar-Lambert)."""
 DEFAULT_LAW_SPREAD = (ReflectanceLaw("lambert"), ReflectanceLaw("lommel_seeliger"))
 """With the default law, the offsets are uncertain by the spread between these two extremes."""
-MODEL_FLOOR_PX = ((60.0, 0.0243, 0.75, 0.0192, 0.65), (100.0, 0.0295, 0.73, 0.0241, 0.91),
-                  (120.0, 0.0467, 0.59, 0.0372, 0.59), (135.0, 0.1567, 1.13, 0.1252, 1.23),
-                  (180.0, 0.1747, 0.56, 0.1185, 0.52))
+MODEL_FLOOR_PX = ((60.0, 0.0242, 0.75, 0.0192, 0.65), (100.0, 0.0281, 0.69, 0.0228, 0.86),
+                  (120.0, 0.0468, 0.49, 0.0375, 0.52), (135.0, 0.0903, 0.70, 0.0663, 0.71),
+                  (180.0, 0.1340, 0.37, 0.0930, 0.35))
 """(phase up to, deg; a₀, γ₀, a₁, γ₁): what the offset model leaves of the mean and (each) first-harmonic limb offset
 on noise-free frames with the law and PSF known, σᵢ = aᵢ (R / 40 px)^(−γᵢ) at apparent radius R (:func:`model_floor`):
 the model is built from 1-D limb profiles, which lose accuracy as the limb's curvature over the operator window grows
@@ -59,13 +59,14 @@ the model is built from 1-D limb profiles, which lose accuracy as the limb's cur
 698 smooth frames of this project's renderer, every law, PSF σ 0.5–1.5 px, radius 12–300 px, phase to 150°
 (``scripts/calibrate_offset_model.py --floor-only --floor-laws all --floor-radius all --scenes 700 --seed 12``);
 never the independent renderer the benchmark evaluates with.  Session 10: refitted after the tiles' offsets became
-trimmed means (``opnav.limb.offset_model._tile_means``), which halved what the model leaves past 100° of phase."""
-LARGE_LIMB_FLOOR_PX = ((60.0, 0.009, 0.012), (100.0, 0.007, 0.008), (120.0, 0.027, 0.030), (135.0, 0.047, 0.049),
-                       (180.0, 0.141, 0.132))
+trimmed means of their points near the tile's arc (``opnav.limb.offset_model._tile_means``, ``_tile_core``), which
+halved what the model leaves past 100° of phase."""
+LARGE_LIMB_FLOOR_PX = ((60.0, 0.009, 0.012), (100.0, 0.007, 0.008), (120.0, 0.034, 0.035), (135.0, 0.049, 0.053),
+                       (180.0, 0.095, 0.090))
 """(phase up to, deg; σ₀, σ₁ px): the floor's lower bound, its RMS over limbs of 40–300 px (the table in use until
 session 9: lunar-Lambert frames at PSF 0.8 px to 100°, ``--floor-only --floor-laws all --scenes 600`` beyond, that
-command re-run in session 10 with the trimmed tile means: 0.031 / 0.032 → 0.027 / 0.030 px to 120°, 0.101 / 0.101 →
-0.047 / 0.049 to 135°, 0.338 / 0.377 → 0.141 / 0.132 beyond).  The
+command re-run in session 10 with the trimmed tile means of the points near each tile's arc: 0.031 / 0.032 → 0.034 /
+0.035 px to 120°, 0.101 / 0.101 → 0.049 / 0.053 to 135°, 0.338 / 0.377 → 0.095 / 0.090 beyond).  The
 radius law pools five laws whose large-limb residuals differ (Lambert at low phase, Lommel–Seeliger crescents keep
 0.04–0.14 px): held out, the decaying law alone put the independent renderer's Lambert corner disk (NEES 0.36 →
 4.20) and Lommel–Seeliger crescent (1.99 → 4.10) above their NEES band."""
