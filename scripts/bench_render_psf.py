@@ -25,11 +25,11 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import independent_render as ir  # noqa: E402
+import independent_render as ir
 
-from opnav.bodies import body_from_radii  # noqa: E402
-from opnav.limb import ExtractionConfig, extract  # noqa: E402
-from opnav.sim.render import AU_M, OpticsConfig, SurfaceConfig, render_signal  # noqa: E402
+from opnav.bodies import body_from_radii
+from opnav.limb import ExtractionConfig, extract
+from opnav.sim.render import AU_M, OpticsConfig, SurfaceConfig, render_signal
 
 PATCH_PX = 9
 """Side of the compared pixel patch around each limb point."""
