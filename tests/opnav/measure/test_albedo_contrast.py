@@ -102,7 +102,7 @@ def test_the_consider_terms_compare_profiles_on_the_same_tiles(monkeypatch):
 
 @pytest.mark.parametrize("law", ["lommel_seeliger", "hapke"])
 def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
-    """Past 120° of phase the fast model leaves 0.01–0.08 px of mean and first-harmonic offset on a bright-rimmed limb
+    """Past 120° of phase the fast model leaves 0.03–0.07 px of mean and first-harmonic offset on a bright-rimmed limb
     (noise-free crescents of this renderer at 128°; 0.07–0.11 px before the tiles' offsets were trimmed means); the
     stated σ₀, σ₁ (model floor, PSF term) cover them within 2σ.  The floor's single 100–180° bin (0.026 / 0.071 px,
     from five frames below 120°) left b₀ at 3–4σ."""
