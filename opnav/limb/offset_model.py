@@ -495,7 +495,8 @@ def _tile_means(values: F64, tile: NDArray[np.intp], K: int) -> F64:
     the operator's pixel-phase error is bimodal, modes ≈ 0.1 px apart on neighbouring points, and a tile's ≈ 8 points give a
     median anywhere between the two modes, while the fit of the real arc averages both.  On the independent renderer's
     noise-free Lommel–Seeliger crescent (125°) the tiles' medians fell 0.02–0.11 px short of the real points' offsets
-    beyond 55° from the subsolar point; their trimmed means follow them to ≈ 0.01 px (docs/results/photometric.md)."""
+    beyond 55° from the subsolar point; their trimmed means (with :func:`_tile_core`'s arc filter) follow them within
+    0.03 px but in the last 12° before one cusp, 0.07 px short (docs/results/photometric.md)."""
     med = _tile_medians(values, tile, K)
     ok = np.abs(values - med[tile]) <= POINT_OUTLIER_PX
     total = np.bincount(tile[ok], weights=values[ok], minlength=K)
