@@ -163,9 +163,10 @@ def test_a_tiles_offset_is_the_mean_of_its_points_near_its_median():
 @pytest.mark.parametrize("law", ["lommel_seeliger", "hapke"])
 def test_the_model_follows_a_rimmed_crescents_cusps(law):
     """Towards a crescent's cusps the bright rim narrows and the operator's pixel-phase error splits neighbouring points
-    into two modes; the tiles' trimmed means follow the real points there (noise-free 125° crescents of this renderer,
-    points more than 55° from the subsolar azimuth: mean error ≤ 0.012 px; the tiles' medians fell 0.044–0.060 px
-    short, docs/results/photometric.md)."""
+    into two modes, and the cusp tiles also show the terminator; the tiles' trimmed means of their candidates near the
+    arc follow the real points there (noise-free 125° crescents of this renderer, points more than 55° from the
+    subsolar azimuth: mean error ≤ 0.015 px at these azimuths; the tiles' medians of all their candidates, the code
+    before session 10, fell 0.044–0.060 px short, docs/results/photometric.md)."""
     for azimuth in (45.0, 200.0):
         sc = build(LimbScenario("t_om_cusps", size=420, radius_px=150.0, center_px=(210.3, 209.6), phase_deg=125.0,
                                 sun_azimuth_deg=azimuth, surface=SurfaceConfig(reflectance=law),
