@@ -335,7 +335,7 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
         t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
         mosaic, centre, R = _tiles(geom, t, B, sigma)
         cand, _, _ = edge_candidates(mosaic, noise_dn=0.0, frac=config.gradient_threshold, noise_k=config.gradient_noise_k)
-        _, near = _tile_core(cand.uv_px, centre, R, config.max_offset_px + EDGE_PIXEL_REACH_PX)
+        _, near = _tile_core(cand.uv_px, centre, R, config.max_offset_px)
         return estimate_blur_px(step_model(gather_patches(mosaic, cand.uv_px[near], size)[0], size), size)
 
     s0, s1 = observed, 0.8 * observed
@@ -373,8 +373,7 @@ def _clipped_profile_cost(image: F64, points: LimbPoints, ellipse: Ellipse, came
     def cost(sigma: float, clip: float) -> float:
         t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
         mosaic, centre, R = _tiles(geom, t, B, sigma, clip)
-        uv, tile = _refined(mosaic, centre, R, config, sigma, fit_radius,
-                            config.max_offset_px + CLIPPED_REACH_PX + EDGE_PIXEL_REACH_PX)
+        uv, tile = _refined(mosaic, centre, R, config, sigma, fit_radius, config.max_offset_px + CLIPPED_REACH_PX)
         if uv.shape[0] < 3:
             return float("inf")
         normal = uv - centre[tile]
@@ -449,13 +448,13 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
     mosaic, centre, R = _tiles(geom, t, B, sigma, clip)
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
-    reach = config.max_offset_px + (0.0 if clip is None else CLIPPED_REACH_PX) + EDGE_PIXEL_REACH_PX
-    uv, tile = _refined(mosaic, centre, R, config, blur, fit_radius, reach)
+    max_offset = config.max_offset_px if clip is None else config.max_offset_px + CLIPPED_REACH_PX
+    uv, tile = _refined(mosaic, centre, R, config, blur, fit_radius, max_offset)
     offset = np.hypot(uv[:, 0] - centre[tile, 0], uv[:, 1] - centre[tile, 1]) - R[tile]
     med = _tile_means(offset, tile, K)
     have = np.bincount(tile, minlength=K) >= 3
     med[~have] = np.nan
-    have &= _consistent(med, config.max_offset_px if clip is None else config.max_offset_px + CLIPPED_REACH_PX)
+    have &= _consistent(med, max_offset)
     if have.sum() < 2:
         return Failure(FailureCode.TOO_FEW_POINTS, "the model's tiles gave fewer than two usable azimuths")
     # the arc's end points keep the end tiles' offsets (no interpolation across the unlit gap of the circle)
@@ -518,9 +517,10 @@ def _tile_medians(values: F64, tile: NDArray[np.intp], K: int) -> F64:
     return out
 
 
-def _tile_core(uv: F64, centre: F64, R: F64, reach_px: float) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+def _tile_core(uv: F64, centre: F64, R: F64, max_offset_px: float) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
     """The tile (of the ``len(R)`` tiles) of each mosaic pixel ``uv`` (N, 2) and whether it lies within ``CORE_PX`` of
-    that tile's centre (farther pixels see the tile's border) and within ``reach_px`` of its arc (centre, radius R).
+    that tile's centre (farther pixels see the tile's border) and within ``max_offset_px`` + :data:`EDGE_PIXEL_REACH_PX`
+    of its arc (centre, radius R): the farthest a limb point may lie from the limb, plus the pixel's rounding.
 
     Only the limb's own edge is kept: a crescent's cusp tile also shows the terminator a few px inside, whose
     candidates the image's extraction drops as pseudo-edges; there they were a third to a half of a cusp tile's points,
@@ -529,7 +529,8 @@ def _tile_core(uv: F64, centre: F64, R: F64, reach_px: float) -> tuple[NDArray[n
     K = len(R)
     tile = np.clip((uv[:, 0] // TILE_PX).astype(np.intp), 0, K - 1)
     near = np.hypot(uv[:, 0] - (tile * TILE_PX + TILE_PX // 2), uv[:, 1] - TILE_PX // 2) <= CORE_PX
-    near &= np.abs(np.hypot(uv[:, 0] - centre[tile, 0], uv[:, 1] - centre[tile, 1]) - R[tile]) <= reach_px
+    reach = max_offset_px + EDGE_PIXEL_REACH_PX
+    near &= np.abs(np.hypot(uv[:, 0] - centre[tile, 0], uv[:, 1] - centre[tile, 1]) - R[tile]) <= reach
     return tile, near
 
 
@@ -565,11 +566,11 @@ def _mortari_refined(mosaic: F64, centre: F64, R: F64, config: ExtractionConfig,
 
 
 def _refined(mosaic: F64, centre: F64, R: F64, config: ExtractionConfig, blur_px: float,
-             fit_radius: float, reach_px: float) -> tuple[F64, NDArray[np.intp]]:
+             fit_radius: float, max_offset_px: float) -> tuple[F64, NDArray[np.intp]]:
     """The method's sub-pixel points on the mosaic's central arcs and the tile of each: candidate pixels as
     the method finds them (Prewitt + NMS for ``du``; the SDD classification for ``zhang``; samples of the arc
-    for ``mortari``, whose points come from the fitted curve), within ``reach_px`` of their tile's arc, then its own
-    sub-pixel stage."""
+    for ``mortari``, whose points come from the fitted curve), near their tile's arc (:func:`_tile_core` with
+    ``max_offset_px``), then its own sub-pixel stage."""
     if config.method == "mortari":
         return _mortari_refined(mosaic, centre, R, config, blur_px, fit_radius)
     if config.method == "zhang":  # its own candidate pixels (SDD classification): the 9-sample lines centre on them
@@ -586,7 +587,7 @@ def _refined(mosaic: F64, centre: F64, R: F64, config: ExtractionConfig, blur_px
     else:
         cand, _, _ = edge_candidates(mosaic, noise_dn=0.0, frac=config.gradient_threshold, noise_k=config.gradient_noise_k)
         uv_int, direction = cand.uv_px, cand.direction_rad
-    tile, near = _tile_core(uv_int, centre, R, reach_px)
+    tile, near = _tile_core(uv_int, centre, R, max_offset_px)
     uv_int, tile, direction = uv_int[near], tile[near], direction[near]
     if config.method == "zhang":
         uv, _, valid = subpixel_edges(mosaic, uv_int, direction, max_offset_px=config.max_offset_px)

@@ -192,7 +192,7 @@ def test_a_tiles_candidates_are_those_near_its_arc():
     centre = np.array([[T // 2, T // 2 + 50.0], [T + T // 2, T // 2 + 50.0]])  # arcs through each tile's centre
     uv = np.array([[T // 2, T // 2], [T // 2, T // 2 + 4.0], [T // 2 + 3.0, T // 2 + 0.2], [T + T // 2, T // 2 + 1.0],
                    [T // 2 + 8.0, T // 2 + 0.7]])
-    tile, near = om._tile_core(uv, centre, R, 2.5)
+    tile, near = om._tile_core(uv, centre, R, ExtractionConfig().max_offset_px)  # arc reach 1.5 + 1 px
     assert tile.tolist() == [0, 0, 0, 1, 0]
     assert near.tolist() == [True, False, True, True, False]  # 4 px inside: the terminator; 8 px along: the border
 
