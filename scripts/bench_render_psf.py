@@ -29,6 +29,7 @@ import independent_render as ir
 
 from opnav.bodies import body_from_radii
 from opnav.limb import ExtractionConfig, extract
+from opnav.limb.ellipse_fit import sampson_distance
 from opnav.sim.render import AU_M, OpticsConfig, SurfaceConfig, render_signal
 
 PATCH_PX = 9
@@ -84,10 +85,7 @@ def limb_harmonics(img: np.ndarray, sc, conic: np.ndarray) -> tuple[float, float
     res = extract(img, sc.camera(), ExtractionConfig(), sun_dir_cam=sc.sun, body=body_from_radii(sc.radii_m),
                   R_cam_from_body=sc.R)
     p = res.limb_points
-    x = np.column_stack([p.uv_ideal_px, np.ones(len(p.uv_ideal_px))])
-    grad = 2.0 * (x @ conic)[:, :2]
-    d = np.einsum("ni,ij,nj->n", x, conic, x) / np.linalg.norm(grad, axis=1)
-    d *= np.sign(np.median(np.einsum("ni,ni->n", grad, p.normal)))  # + outward
+    d = sampson_distance(conic, p.uv_ideal_px)  # + outward (the conic is negative inside)
     phi = np.arctan2(p.normal[:, 1], p.normal[:, 0])
     modes = np.column_stack([np.ones_like(phi), np.cos(phi), np.sin(phi), np.cos(4 * phi), np.sin(4 * phi)])
     c, *_ = np.linalg.lstsq(modes, d, rcond=None)
