@@ -87,14 +87,21 @@ def floor_scenario(rng, name: str, radii: tuple[float, float] = FLOOR_RADII_PX["
                         optics=OpticsConfig(psf_sigma_px=float(rng.uniform(0.5, 1.5))), **shape)
 
 
-def radius_law_fit(b: np.ndarray, radius: np.ndarray, dof: int) -> tuple[float, float]:
+def gaussian_power_fit(b: np.ndarray, radius: np.ndarray, dof: int, *, reference_px: float, start: tuple[float, float],
+                       contrast: np.ndarray | float = 1.0) -> tuple[float, float]:
     """(a, γ) of the Gaussian maximum-likelihood fit of offsets ``b`` (``dof`` components per frame summed in b²) with
-    σ = a (R/40)^(−γ) per component."""
+    σ = a · contrast · (R / ``reference_px``)^(−γ) per component, Nelder–Mead from (a, γ) = ``start``: the standard
+    deviation a covariance must carry (a Student-t scale is not one)."""
     def nll(p):
-        sig = np.exp(p[0]) * (radius / 40.0) ** (-p[1])
+        sig = np.exp(p[0]) * (radius / reference_px) ** (-p[1]) * contrast
         return float(np.sum(dof * np.log(sig) + 0.5 * b**2 / sig**2))
-    r = minimize(nll, [np.log(0.05), 0.5], method="Nelder-Mead")
+    r = minimize(nll, [np.log(start[0]), start[1]], method="Nelder-Mead")
     return float(np.exp(r.x[0])), float(r.x[1])
+
+
+def radius_law_fit(b: np.ndarray, radius: np.ndarray, dof: int) -> tuple[float, float]:
+    """(a, γ) of the floor's radius law σ = a (R/40)^(−γ) per component (:func:`gaussian_power_fit`)."""
+    return gaussian_power_fit(b, radius, dof, reference_px=40.0, start=(0.05, 0.5))
 
 
 def floor_radius_law(b0, b1, phases, radii, bins) -> list[tuple[float, float, float, float, float]]:
@@ -151,13 +158,8 @@ def t_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, nu: flo
 
 
 def gaussian_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, dof: int) -> tuple[float, float]:
-    """(g, β) of the Gaussian maximum-likelihood fit of offsets ``b`` (``dof`` components per frame summed in b²) with
-    σ = g c (R/100)^(−β) per component: the standard deviation a covariance must carry (a Student-t scale is not one)."""
-    def nll(p):
-        s = np.exp(p[0]) * (radius / 100.0) ** (-p[1]) * contrast
-        return float(np.sum(dof * np.log(s) + 0.5 * (b / s) ** 2))
-    r = minimize(nll, [np.log(0.6), 0.2], method="Nelder-Mead")
-    return float(np.exp(r.x[0])), float(r.x[1])
+    """(g, β) of the albedo term σ = g c (R/100)^(−β) per component (:func:`gaussian_power_fit`)."""
+    return gaussian_power_fit(b, radius, dof, reference_px=100.0, start=(0.6, 0.2), contrast=contrast)
 
 
 GROSS_FAILURE_SCALES = 10.0
