@@ -75,11 +75,11 @@ from filter.models import (
     ModelMeasurement,
     ViewGeometry,
     attitude_sigmas,
-    covariance_square_root,
     measurement_jacobian,
     offset_covariance,
     predict_measurement,
     to_model_measurement,
+    unit_bias_jacobians,
     with_bias_states,
 )
 from filter.process_noise import snc_process_noise
@@ -443,9 +443,8 @@ class NavFilter:
         try:
             if self._k:
                 mm, JS = with_bias_states(mm, meas, geom)
-                JSL = JS @ covariance_square_root(offset_covariance(meas))
-                f = self.config.limb_bias_constant_fraction
-                JS = JSL if self._k == 1 else np.hstack([np.sqrt(f) * JSL, np.sqrt(1.0 - f) * JSL])  # b = L (√f c + √(1 − f) g)
+                dc, dg = unit_bias_jacobians(JS, offset_covariance(meas), self.config.limb_bias_constant_fraction)
+                JS = dg if self._k == 1 else np.hstack([dc, dg])  # b = L (√f c + √(1 − f) g)
             else:
                 JS = np.zeros((3, 0))
             z_pred, H = _biased_h_and_H(x_prior, mm, geom, JS)

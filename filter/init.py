@@ -48,9 +48,9 @@ from filter.models import (
     attitude_covariance,
     bias_sensitivity,
     consider_term,
-    covariance_square_root,
     offset_covariance,
     psd_difference,
+    unit_bias_jacobians,
     white_position_covariance,
 )
 
@@ -220,12 +220,6 @@ def _linear_map(M: F64, blocks: list[F64]) -> F64:
     return 0.5 * (P + P.T)
 
 
-def unit_bias_jacobians(fix: PositionFix, constant_fraction: float) -> tuple[F64, F64]:
-    """∂e_r/∂c and ∂e_r/∂g (3, 3) of a fix for the unit bias states (module notes): √f G L and √(1 − f) G L."""
-    GL = fix.G @ covariance_square_root(fix.offset_cov_px2)
-    return np.sqrt(constant_fraction) * GL, np.sqrt(1.0 - constant_fraction) * GL
-
-
 def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: DynamicsConfig,
                                 tau_s: float, constant_fraction: float = 0.0) -> tuple[F64, F64]:
     """State [r, v, g] (9,) and covariance (9, 9) at ``second.t_ns`` with the unit limb-offset bias states, or
@@ -243,8 +237,8 @@ def biased_state_from_two_fixes(first: PositionFix, second: PositionFix, dyn: Dy
     v, jerk = _two_fix_velocity(first, second, dyn, dt)
     rho = float(np.exp(-dt / tau_s))
     I, Z = np.eye(3), np.zeros((3, 3))
-    C1, G1 = unit_bias_jacobians(first, constant_fraction)
-    C2, G2 = unit_bias_jacobians(second, constant_fraction)
+    C1, G1 = unit_bias_jacobians(first.G, first.offset_cov_px2, constant_fraction)  # ∂e_r/∂c, ∂e_r/∂g
+    C2, G2 = unit_bias_jacobians(second.G, second.offset_cov_px2, constant_fraction)
     # inputs u₁, u₂, c, g₂, n; e_r₂ = C₂ c + G₂ g₂ + u₂, e_r₁ = C₁ c + G₁ (ρ g₂ + n) + u₁
     M = np.block([
         [Z, I, C2, G2, Z],
@@ -265,7 +259,7 @@ def biased_state_from_fix_and_velocity(fix: PositionFix, cfg: InitConfig, consta
     """State [r, v, g] (9,) and covariance at ``fix.t_ns`` with the unit bias states (e_r = G L g + u, a-priori
     velocity); with a constant part (f > 0) [r, v, c, g] (12,) (module notes)."""
     I, Z = np.eye(3), np.zeros((3, 3))
-    C, G = unit_bias_jacobians(fix, constant_fraction)
+    C, G = unit_bias_jacobians(fix.G, fix.offset_cov_px2, constant_fraction)
     if constant_fraction == 0:
         M = np.block([[I, Z, G], [Z, I, Z], [Z, Z, I]])
         blocks = [fix.P_white, cfg.velocity_sigma_mps**2 * I, I]

@@ -306,6 +306,14 @@ def covariance_square_root(P: ArrayLike) -> F64:
     return (V * np.sqrt(np.clip(lam, 0.0, None))) @ V.T
 
 
+def unit_bias_jacobians(A: ArrayLike, offset_cov_px2: ArrayLike, constant_fraction: float) -> tuple[F64, F64]:
+    """The Jacobians (3, 3) of a quantity that depends on the limb offsets b through A (3, 3) with respect to the unit
+    bias states c and g of :mod:`filter.ekf`, b = L (√f c + √(1 − f) g), L = P_c^½ (:func:`covariance_square_root` of
+    ``offset_cov_px2``), f = ``constant_fraction``: (√f A L, √(1 − f) A L)."""
+    AL = np.asarray(A, dtype=np.float64) @ covariance_square_root(offset_cov_px2)
+    return np.sqrt(constant_fraction) * AL, np.sqrt(1.0 - constant_fraction) * AL
+
+
 def consider_term(G: ArrayLike, P: ArrayLike) -> F64:
     """G P Gᵀ: the covariance the limb offsets b ~ N(0, P) (P (3, 3)) add through the sensitivity G."""
     G = np.asarray(G, dtype=np.float64)
