@@ -162,6 +162,8 @@ def measurement_fields(result: ExtractionResult, horizon: Measurement | None = N
     prof = result.limb_offsets
     out["psf_sigma_px"] = float(prof.psf_sigma_px) if prof is not None and np.isfinite(prof.psf_sigma_px) else None
     out["albedo_contrast"] = float(prof.albedo_contrast) if prof is not None and np.isfinite(prof.albedo_contrast) else None
+    out["albedo_correlation_px"] = (float(prof.albedo_correlation_px) if prof is not None and np.isfinite(prof.albedo_correlation_px)
+                                    else None)
     sat = result.saturation
     out["saturation"] = None if sat is None else {**sat.as_dict(), "source": saturation_from if sat.source == "given" else sat.source}
     out["timings_ms"] = {k: round(float(v), 3) for k, v in result.timings_ms.items()}

@@ -419,8 +419,9 @@ OFFSET_ARROW_SCALE = 20.0
 def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
     """The photometric correction of each limb point: an arrow from the corrected point to where the operator
     put the edge (× ``OFFSET_ARROW_SCALE``), its predicted offset and its residual from the refitted limb
-    (px, + outward) as per-point values; the law's free parameter, the PSF σ, the offset consider σs and the
-    lit disk's albedo contrast (``opnav.measure.albedo_contrast``) as series under ``/photometry``."""
+    (px, + outward) as per-point values; the law's free parameter, the PSF σ, the offset consider σs, the
+    lit disk's albedo contrast and its pattern's correlation length, px (``opnav.measure.albedo_contrast``) as series
+    under ``/photometry``."""
     limb, fit, prof = result.limb_points, result.fit, result.limb_offsets
     delta = prof.at(limb.normal)
     residual = np.nan_to_num(sampson_distance(fit.conic, limb.uv_ideal_px)) if fit is not None else np.zeros(len(delta))
@@ -432,6 +433,8 @@ def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
     rec.log_scalars("/photometry/mean_offset_px", np.float64(np.mean(delta)))
     if np.isfinite(prof.albedo_contrast):
         rec.log_scalars("/photometry/albedo_contrast", np.float64(prof.albedo_contrast))
+    if np.isfinite(prof.albedo_correlation_px):
+        rec.log_scalars("/photometry/albedo_correlation_px", np.float64(prof.albedo_correlation_px))
     law = prof.law
     if law is not None and law.free_parameter is not None and getattr(law, law.free_parameter) is not None:
         rec.log_scalars(f"/photometry/{law.name}/{law.free_parameter}", np.float64(getattr(law, law.free_parameter)))

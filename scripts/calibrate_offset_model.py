@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation
 from opnav.limb import ExtractionConfig
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.measure.measurement import measure_extraction
-from opnav.measure.pipeline import Photometry, corrected_noise_model, photometric_extract
+from opnav.measure.pipeline import ALBEDO_REFERENCE_RADIUS_PX, Photometry, albedo_length, corrected_noise_model, photometric_extract
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.sim.render import OpticsConfig, SurfaceConfig
 from opnav.sim.sensor import SensorConfig, apply_sensor
@@ -87,16 +87,19 @@ def floor_scenario(rng, name: str, radii: tuple[float, float] = FLOOR_RADII_PX["
                         optics=OpticsConfig(psf_sigma_px=float(rng.uniform(0.5, 1.5))), **shape)
 
 
-def gaussian_power_fit(b: np.ndarray, radius: np.ndarray, dof: int, *, reference_px: float, start: tuple[float, float],
-                       contrast: np.ndarray | float = 1.0) -> tuple[float, float]:
+def gaussian_power_fit(b: np.ndarray, radius: np.ndarray, dof: int, *, reference_px: float, start: tuple[float, ...],
+                       contrast: np.ndarray | float = 1.0, length: np.ndarray | None = None) -> tuple[float, ...]:
     """(a, γ) of the Gaussian maximum-likelihood fit of offsets ``b`` (``dof`` components per frame summed in b²) with
     σ = a · contrast · (R / ``reference_px``)^(−γ) per component, Nelder–Mead from (a, γ) = ``start``: the standard
-    deviation a covariance must carry (a Student-t scale is not one)."""
+    deviation a covariance must carry (a Student-t scale is not one).  With ``length`` ℓ (a pattern's correlation length
+    in units of its reference) σ gains a factor ℓ^δ and the result is (a, γ, δ), from ``start`` (a, γ, δ)."""
     def nll(p):
         sig = np.exp(p[0]) * (radius / reference_px) ** (-p[1]) * contrast
+        if length is not None:
+            sig = sig * length ** p[2]
         return float(np.sum(dof * np.log(sig) + 0.5 * b**2 / sig**2))
-    r = minimize(nll, [np.log(start[0]), start[1]], method="Nelder-Mead")
-    return float(np.exp(r.x[0])), float(r.x[1])
+    r = minimize(nll, [np.log(start[0]), *start[1:]], method="Nelder-Mead")
+    return (float(np.exp(r.x[0])), *map(float, r.x[1:]))
 
 
 def radius_law_fit(b: np.ndarray, radius: np.ndarray, dof: int) -> tuple[float, float]:
@@ -157,9 +160,11 @@ def t_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, nu: flo
     return float(np.exp(r.x[0])), float(r.x[1])
 
 
-def gaussian_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, dof: int) -> tuple[float, float]:
-    """(g, β) of the albedo term σ = g c (R/100)^(−β) per component (:func:`gaussian_power_fit`)."""
-    return gaussian_power_fit(b, radius, dof, reference_px=100.0, start=(0.6, 0.2), contrast=contrast)
+def gaussian_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, length: np.ndarray, dof: int) -> tuple[float, float, float]:
+    """(g, β, δ) of the albedo term σ = g c (R/100)^(−β) ℓ^δ per component, ℓ the pattern's relative correlation length
+    (:func:`opnav.measure.pipeline.albedo_length`; :func:`gaussian_power_fit`)."""
+    return gaussian_power_fit(b, radius, dof, reference_px=ALBEDO_REFERENCE_RADIUS_PX, start=(0.6, 0.2, 0.5),
+                              contrast=contrast, length=length)
 
 
 GROSS_FAILURE_SCALES = 10.0
@@ -185,20 +190,37 @@ def albedo_gain(scenes: int, seed: int) -> None:
         d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px[inl])
         n = e.limb_points.normal[inl]
         b, *_ = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)
-        rows.append((float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px))), e.limb_offsets.albedo_contrast, *b))
+        radius = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
+        rows.append((radius, e.limb_offsets.albedo_contrast, *b, albedo_length(e.limb_offsets.albedo_correlation_px, radius),
+                     sc.scenario.surface.texture_scale))
     a = np.array(rows)
-    radius, c = a[:, 0], a[:, 1]
+    radius, c, length, scale = a[:, 0], a[:, 1], a[:, 5], a[:, 6]
     g0, beta0 = t_scale_fit(a[:, 2], radius, c)
     g1, beta1 = t_scale_fit(np.r_[a[:, 3], a[:, 4]], np.r_[radius, radius], np.r_[c, c])
     gross = np.abs(a[:, 2]) > GROSS_FAILURE_SCALES * g0 * c * (radius / 100.0) ** -beta0
     ok = ~gross
-    h0, gamma0 = gaussian_scale_fit(a[ok, 2], radius[ok], c[ok], 1)
-    h1, gamma1 = gaussian_scale_fit(np.hypot(a[ok, 3], a[ok, 4]), radius[ok], c[ok], 2)
-    print(f"albedo gain over {len(a)} textured frames, σ = g·c·(R/100)^−β ({int(gross.sum())} gross failures, > "
-          f"{GROSS_FAILURE_SCALES:g} t scales, left out of the Gaussian fit):")
-    print("| offset | Gaussian g | β | Student-t (ν = 4) scale g | β |\n|---|---|---|---|---|")
-    print(f"| mean b₀ | {h0:.3f} | {gamma0:.3f} | {g0:.3f} | {beta0:.3f} |")
-    print(f"| first harmonic (each) | {h1:.3f} | {gamma1:.3f} | {g1:.3f} | {beta1:.3f} |")
+    b1 = np.hypot(a[ok, 3], a[ok, 4])
+    h0, gamma0, delta0 = gaussian_scale_fit(a[ok, 2], radius[ok], c[ok], length[ok], 1)
+    h1, gamma1, delta1 = gaussian_scale_fit(b1, radius[ok], c[ok], length[ok], 2)
+    p0, q0 = gaussian_power_fit(a[ok, 2], radius[ok], 1, reference_px=ALBEDO_REFERENCE_RADIUS_PX, start=(0.6, 0.2), contrast=c[ok])
+    p1, q1 = gaussian_power_fit(b1, radius[ok], 2, reference_px=ALBEDO_REFERENCE_RADIUS_PX, start=(0.6, 0.2), contrast=c[ok])
+    print(f"albedo gain over {len(a)} textured frames, σ = g·c·(R/100)^−β·ℓ^δ ({int(gross.sum())} gross failures, > "
+          f"{GROSS_FAILURE_SCALES:g} t scales, left out of the Gaussian fits; ℓ {np.min(length):.3f}–{np.max(length):.3f}):")
+    print("| offset | g | β | δ | without ℓ: g | β | Student-t (ν = 4) scale g | β |\n|---|---|---|---|---|---|---|---|")
+    print(f"| mean b₀ | {h0:.3f} | {gamma0:.3f} | {delta0:.3f} | {p0:.3f} | {q0:.3f} | {g0:.3f} | {beta0:.3f} |")
+    print(f"| first harmonic (each) | {h1:.3f} | {gamma1:.3f} | {delta1:.3f} | {p1:.3f} | {q1:.3f} | {g1:.3f} | {beta1:.3f} |")
+    s0 = h0 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -gamma0 * length**delta0
+    s1 = h1 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -gamma1 * length**delta1
+    t0 = p0 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -q0
+    t1 = p1 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -q1
+    print("\n| texture scale, R | frames | RMS z₀ / z₁ with ℓ | without ℓ |\n|---|---|---|---|")
+    for lo, hi in ((0.0, 0.04), (0.04, 0.08), (0.08, 0.2)):
+        m = ok & (scale >= lo) & (scale < hi)
+        if m.any():
+            def rms(x):
+                return float(np.sqrt(np.mean(np.square(x))))
+            print(f"| {lo:g}–{hi:g} | {int(m.sum())} | {rms(a[m, 2] / s0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[s1[m], s1[m]]):.2f} | "
+                  f"{rms(a[m, 2] / t0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[t1[m], t1[m]]):.2f} |")
     print("\n| R, px | frames | RMS b₀ / c | RMS b₁,₂ / c |\n|---|---|---|---|")
     for lo, hi in ((15, 40), (40, 80), (80, 160), (160, 320)):
         m = (radius >= lo) & (radius < hi)

@@ -85,7 +85,8 @@ class LimbOffsetProfile:
     ``psf_sigma_px`` are what it was predicted from (None / NaN when not recorded); ``sigma_px`` the 1σ
     (σ₀, σ₁) of the mean and first-harmonic offsets it leaves (NaN when not assessed); ``albedo_contrast``
     the lit disk's relative albedo contrast, which the uniform-albedo model does not see
-    (``opnav.measure.albedo_contrast``; NaN when not measured)."""
+    (``opnav.measure.albedo_contrast``; NaN when not measured) and ``albedo_correlation_px`` the correlation length
+    of its pattern, px (eq. C3 there; NaN when not measured)."""
 
     phi_rad: F64
     offset_px: F64
@@ -93,6 +94,7 @@ class LimbOffsetProfile:
     psf_sigma_px: float = float("nan")
     sigma_px: tuple[float, float] = (float("nan"), float("nan"))
     albedo_contrast: float = float("nan")
+    albedo_correlation_px: float = float("nan")
 
     def at(self, normal: ArrayLike) -> F64:
         """Offsets (N,) at unit normals (N, 2), periodic linear interpolation in φ."""

@@ -15,15 +15,23 @@ scatter by the relative albedo contrast.  Only the pattern at the scales a strip
 much larger than the strip tilts the whole profile alike: the independent renderer's ±30 % large-scale Mars
 pattern leaves 0.006 px), so c is taken after the pattern's local mean over a box of twice the strip length
 2√(6R) px is removed (eq. C1: c = 1.4826·MAD(q − ⟨q⟩_box), q = y / (A f) − 1, on a 3×3 box average), less
-the image noise left in that average, measured from each pixel less its 3×3 mean (eq. C1').  ``opnav.measure.pipeline.corrected_noise_model`` turns c into consider terms of
-the mean and first-harmonic limb offsets.
+the image noise left in that average, measured from each pixel less its 3×3 mean (eq. C1').  How far the pattern
+moves the limb per unit c depends on its scale: a pattern fine against the strip averages out along the strip and
+along the arc, a coarse one tips every point's profile alike (on this project's renderer, at like contrast, textures
+of 0.025 R leave 0.44 of the pooled σ, 0.12 R 1.1 of it).  So the pattern's correlation length λ is measured too: the
+lag at which its masked autocorrelation over the grid, less the box-averaged noise's own, falls to 1/e (eq. C3).
+``opnav.measure.pipeline.corrected_noise_model`` turns c and λ into consider terms of the mean and first-harmonic
+limb offsets (eq. C2 of ``opnav.measure.pipeline.albedo_offset_sigma``).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.signal import fftconvolve
 
 from opnav.camera import Camera
 from opnav.image.saturation import NEAR_SATURATION_PX, near_saturation
@@ -31,9 +39,17 @@ from opnav.measure.reflectance_fit import MAX_PIXELS, MIN_PIXELS, clear_of_limb_
 from opnav.photometry import ReflectanceLaw
 
 
+@dataclass(frozen=True)
+class AlbedoContrast:
+    """The lit disk's relative albedo contrast c (eq. C1) and the correlation length of its pattern, px (eq. C3)."""
+
+    contrast: float
+    correlation_px: float
+
+
 def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, shape_matrix: ArrayLike, r_cam_m: ArrayLike,
                     sun_dir_cam: ArrayLike, background_dn: float | None, radius_px: float, psf_sigma_px: float,
-                    bbox: tuple[int, int, int, int], centre_px: ArrayLike | None = None, saturated_dn: float = np.inf) -> float | None:
+                    bbox: tuple[int, int, int, int], centre_px: ArrayLike | None = None, saturated_dn: float = np.inf) -> AlbedoContrast | None:
     """Relative albedo contrast c of the lit disk (eq. C1 of the module note), None with fewer than
     ``MIN_PIXELS`` lit pixels clear of the limb and the terminator (the margins of
     ``opnav.measure.reflectance_fit.estimate_law``).
@@ -91,7 +107,44 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
     g = vv.ravel()[use], uu.ravel()[use]
     hf = (raw[g] - block[g]) / (scale * f[use])
     noise = 1.4826 * float(np.median(np.abs(hf - np.median(hf)))) * np.sqrt(9.0 / 8.0) / 3.0
-    return float(np.sqrt(max(c * c - noise * noise, 0.0)))
+    contrast = float(np.sqrt(max(c * c - noise * noise, 0.0)))
+    pattern = np.where(inside > 0, rel - local, 0.0)
+    return AlbedoContrast(contrast, correlation_length_px(pattern, inside, step, noise))
 
 
-__all__ = ["albedo_contrast"]
+def correlation_length_px(pattern: np.ndarray, mask: np.ndarray, step: int, noise: float) -> float:
+    """Lag, px, at which the pattern's autocorrelation over the disk's grid falls to 1/e (eq. C3): the masked
+    autocorrelation Σ m m' q q' / Σ m m' (by FFT), less the 3×3-averaged image noise's own, (3 − |Δu|)(3 − |Δv|)/9 of
+    ``noise``² within 3 px, normalised at zero lag, averaged over rings of one grid step and interpolated linearly
+    between the rings about 1/e; the longest lag with enough pairs when it never falls that far, NaN without a pattern.
+
+    Parameters
+    ----------
+    pattern : (h, w) — the relative albedo less its local mean on the grid, 0 off ``mask``.
+    mask : (h, w) of 0/1 — grid samples on the lit disk.  step : int — grid spacing, px.
+    noise : float — the image noise left in a 3×3-averaged sample, relative units.
+    """
+    q = np.where(mask > 0, pattern - pattern[mask > 0].mean(), 0.0)
+    pairs = fftconvolve(mask, mask[::-1, ::-1])
+    covariance = fftconvolve(q, q[::-1, ::-1]) / np.maximum(pairs, 1.0)
+    h, w = mask.shape
+    dv, du = np.mgrid[1 - h:h, 1 - w:w] * step
+    tent = np.clip(3.0 - np.abs(du), 0.0, None) * np.clip(3.0 - np.abs(dv), 0.0, None) / 9.0
+    covariance -= noise * noise * tent
+    variance = covariance[h - 1, w - 1]
+    if not variance > 0:
+        return float("nan")
+    ring = np.rint(np.hypot(du, dv) / step).astype(int)
+    keep = pairs > 0.25 * pairs[h - 1, w - 1]
+    sums = np.bincount(ring[keep], weights=covariance[keep] / variance)
+    counts = np.bincount(ring[keep])
+    rho = sums[counts > 0] / counts[counts > 0]
+    lags = np.flatnonzero(counts > 0) * float(step)
+    below = np.flatnonzero(rho < np.exp(-1.0))
+    if below.size == 0:
+        return float(lags[-1])
+    k = int(below[0])
+    return float(np.interp(np.exp(-1.0), [rho[k], rho[k - 1]], [lags[k], lags[k - 1]]))
+
+
+__all__ = ["AlbedoContrast", "albedo_contrast", "correlation_length_px"]

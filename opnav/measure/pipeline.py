@@ -78,18 +78,28 @@ SCATTER_CORRELATION = 0.95
 is spatially correlated (texture), the white part is the image noise's."""
 SCATTER_LENGTH_PX = (2.0, 60.0)
 """Bounds of the scatter's measured correlation length, px of arc."""
-ALBEDO_OFFSET_GAIN = (1.403, 1.378)
-"""(g₀, g₁) px per unit relative albedo contrast at an apparent radius of :data:`ALBEDO_REFERENCE_RADIUS_PX`: the
-standard deviation of the mean and (each) first-harmonic limb offset an albedo pattern leaves on the corrected limb
-(eq. C2), fitted with :data:`ALBEDO_RADIUS_EXPONENT` by Gaussian maximum likelihood to 166 textured frames of this
-project's renderer (radius 20–300 px, contrast 0.05–0.35, texture scale 0.02–0.15 R, three laws, phase 0–90°; one gross
-failure, a mean offset of 30 Student-t scales, left out), ``scripts/calibrate_offset_model.py --albedo --scenes 200
---seed 1``; never the independent renderer.  (Until session 9 these were the fit's Student-t ν = 4 scales,
-0.95 / 0.93, which are not standard deviations: the covariance held half the offsets' variance.)"""
+ALBEDO_OFFSET_GAIN = (1.530, 1.493)
+"""(g₀, g₁) px per unit relative albedo contrast at an apparent radius of :data:`ALBEDO_REFERENCE_RADIUS_PX` and a
+pattern correlation length ℓ = 1 (:func:`albedo_length`): the standard deviation of the mean and (each) first-harmonic
+limb offset an albedo pattern leaves on the corrected limb (eq. C2), fitted with :data:`ALBEDO_RADIUS_EXPONENT` and
+:data:`ALBEDO_LENGTH_EXPONENT` by Gaussian maximum likelihood to 166 textured frames of this project's renderer (radius
+20–300 px, contrast 0.05–0.35, texture scale 0.02–0.15 R, three laws, phase 0–90°; one gross failure, a mean offset of
+30 Student-t scales, left out), ``scripts/calibrate_offset_model.py --albedo --scenes 200 --seed 1``; never the
+independent renderer.  (Until session 9 these were the fit's Student-t ν = 4 scales, 0.95 / 0.93, which are not
+standard deviations; until session 11 the fit had no ℓ, and the fine patterns' σ were 1.3× too large, the coarse
+ones' 1.4× too small.)"""
 ALBEDO_REFERENCE_RADIUS_PX = 100.0
-ALBEDO_RADIUS_EXPONENT = (0.291, 0.205)
-"""(β₀, β₁): σ ∝ R^(−β) for the mean and the first harmonic; small limbs show the texture's offsets more (15–40 px:
-twice the 40–80 px RMS per unit contrast)."""
+ALBEDO_RADIUS_EXPONENT = (0.511, 0.409)
+"""(β₀, β₁): σ ∝ R^(−β) for the mean and the first harmonic at a fixed ℓ; small limbs show the texture's offsets
+more."""
+ALBEDO_REFERENCE_LENGTH = 0.5
+"""The pattern's correlation length (eq. C3 of ``opnav.measure.albedo_contrast``) the gains refer to, in units of the
+strip √(6R) px an operator's window reads into the disk (:func:`albedo_length`)."""
+ALBEDO_LENGTH_EXPONENT = (0.924, 0.821)
+"""(δ₀, δ₁): σ ∝ ℓ^δ.  Patterns fine against the strip average out along it and along the arc; coarse ones tip the
+profile of every point alike (texture scale 0.02–0.04 R: RMS z 0.76 without ℓ, 1.05 with it; 0.08–0.15 R: 1.39, 1.11)."""
+ALBEDO_LENGTH_RANGE = (0.4, 1.5)
+"""ℓ is held within the calibration frames' measured range (0.41–1.46)."""
 CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
 """1σ relative error of a clipped limb's clip level c (eq. P2 of ``opnav.limb.offset_model``; consider term of
 :func:`offset_uncertainty`) by where its brightness scale came from: the law fit on the unsaturated lit disk
@@ -202,9 +212,10 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
         t0 = time.perf_counter()
         clip_for = None if clip is None else (lambda alt: _clip_level(image, camera, config, raw, body, R, sun, photometry, alt, None))
         sigma = offset_uncertainty(result, camera, config, law, estimate, sun, note, clip=clip, clip_for=clip_for)
-        contrast = _albedo_contrast(image, camera, result, body, R, sun, law)
+        contrast, correlation = _albedo_contrast(image, camera, result, body, R, sun, law)
         result = replace(_with_time(result, "photometric_sigma", 1e3 * (time.perf_counter() - t0)),
-                         limb_offsets=replace(result.limb_offsets, sigma_px=sigma, albedo_contrast=contrast))
+                         limb_offsets=replace(result.limb_offsets, sigma_px=sigma, albedo_contrast=contrast,
+                                              albedo_correlation_px=correlation))
     return FrameMeasurement(result, raw, None, law, estimate, note)
 
 
@@ -312,11 +323,21 @@ def corrected_noise_model(extraction: ExtractionResult, *, scatter_gain: float |
     return replace(model, persistent_offset_sigma_px=albedo_offset_sigma(extraction))
 
 
+def albedo_length(correlation_px: float, radius_px: float) -> float:
+    """ℓ: the albedo pattern's correlation length over the strip √(6R) px an operator reads into the disk, in units of
+    :data:`ALBEDO_REFERENCE_LENGTH`, held within :data:`ALBEDO_LENGTH_RANGE` (1 when not measured)."""
+    if not np.isfinite(correlation_px):
+        return 1.0
+    ell = correlation_px / np.sqrt(6.0 * max(radius_px, 1.0)) / ALBEDO_REFERENCE_LENGTH
+    return float(np.clip(ell, *ALBEDO_LENGTH_RANGE))
+
+
 def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
     """(σ₀, σ₁) px of the arc's mean and (each) first-harmonic limb offset that the lit disk's albedo contrast c
     (``limb_offsets.albedo_contrast``, ``opnav.measure.albedo_contrast``) leaves on a limb of apparent radius R:
-    σ = g c (R / R_ref)^(−β) (eq. C2; g, R_ref, β: :data:`ALBEDO_OFFSET_GAIN`, :data:`ALBEDO_REFERENCE_RADIUS_PX`,
-    :data:`ALBEDO_RADIUS_EXPONENT`); (0, 0) when c was not measured.  The fit absorbs these modes, so the limb scatter
+    σ = g c (R / R_ref)^(−β) ℓ^δ (eq. C2; g, R_ref, β, δ: :data:`ALBEDO_OFFSET_GAIN`, :data:`ALBEDO_REFERENCE_RADIUS_PX`,
+    :data:`ALBEDO_RADIUS_EXPONENT`, :data:`ALBEDO_LENGTH_EXPONENT`; ℓ the pattern's relative correlation length,
+    :func:`albedo_length` of ``limb_offsets.albedo_correlation_px``); (0, 0) when c was not measured.  The fit absorbs these modes, so the limb scatter
     (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
     offsets (the filter's bias states carry them)."""
     c = extraction.limb_offsets.albedo_contrast if extraction.limb_offsets is not None else float("nan")
@@ -324,8 +345,9 @@ def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
         return 0.0, 0.0
     radius = float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
     r = max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX
-    (g0, g1), (beta0, beta1) = ALBEDO_OFFSET_GAIN, ALBEDO_RADIUS_EXPONENT
-    return g0 * c * r**-beta0, g1 * c * r**-beta1
+    ell = albedo_length(extraction.limb_offsets.albedo_correlation_px, radius)
+    (g0, g1), (beta0, beta1), (delta0, delta1) = ALBEDO_OFFSET_GAIN, ALBEDO_RADIUS_EXPONENT, ALBEDO_LENGTH_EXPONENT
+    return g0 * c * r**-beta0 * ell**delta0, g1 * c * r**-beta1 * ell**delta1
 
 
 def limb_scatter(extraction: ExtractionResult) -> tuple[float, float]:
@@ -464,11 +486,11 @@ def _frame_law(image, camera, config, raw, body, R, sun, photometry):
     return _with_time(raw, "law_fit", 1e3 * (time.perf_counter() - t0)), law, estimate, note, clip
 
 
-def _albedo_contrast(image, camera, result, body, R, sun, law) -> float:
-    """:func:`opnav.measure.albedo_contrast.albedo_contrast` of the corrected ``result``'s lit disk (NaN when too
-    few of its pixels are clear of the limb and the terminator)."""
+def _albedo_contrast(image, camera, result, body, R, sun, law) -> tuple[float, float]:
+    """(contrast, correlation length px) of :func:`opnav.measure.albedo_contrast.albedo_contrast` on the corrected
+    ``result``'s lit disk (NaN when too few of its pixels are clear of the limb and the terminator)."""
     if result.measurement is None or result.measurement.position_cam_m is None:
-        return float("nan")
+        return float("nan"), float("nan")
     ellipse, seg = result.fit.ellipse, result.segmentation
     radius = float(np.sqrt(np.prod(ellipse.semi_axes_px)))
     if seg is not None:
@@ -481,7 +503,7 @@ def _albedo_contrast(image, camera, result, body, R, sun, law) -> float:
     c = albedo_contrast(image, camera, law=law, shape_matrix=body.shape_matrix(R), r_cam_m=result.measurement.position_cam_m,
                         sun_dir_cam=sun, background_dn=background, radius_px=radius, psf_sigma_px=result.limb_offsets.psf_sigma_px,
                         bbox=bbox, centre_px=ellipse.center_px, saturated_dn=_saturated_dn(result))
-    return float("nan") if c is None else c
+    return (float("nan"), float("nan")) if c is None else (c.contrast, c.correlation_px)
 
 
 def _law_fit(image, camera, raw, body, R, sun, photometry, r_cam_m):

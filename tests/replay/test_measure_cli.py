@@ -104,6 +104,7 @@ def test_every_method_reports_the_horizon_measurement_with_its_noise_model(scene
         sigma = np.asarray(d["offset_sigma_px"])
         assert np.all(sigma >= floor[[0, 1, 1]] - 1e-12)
         assert 0.3 < d["psf_sigma_px"] < 3.0 and 0.0 <= d["albedo_contrast"] < 0.5
+        assert "albedo_correlation_px" in d  # eq. C3 (NaN → None on a disk without a pattern)
         assert np.all(sigma < np.asarray(model.offset_sigmas())), (sigma, model.offset_sigmas())
     elif model.sun_aligned:
         lit = LimbIllumination.from_directions(scene.sun_dir_cam, r, angular_radius_rad=d["apparent_radius_rad"])

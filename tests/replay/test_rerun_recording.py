@@ -150,6 +150,8 @@ def test_the_photometric_correction_is_logged_per_point_and_as_series(replayed):
     assert all(0.3 < float(np.asarray(v.values)[0]) < 3.0 for v in psf.values())
     contrast = rrd_column(rrd, "/photometry/albedo_contrast", "Scalars:scalars")  # measured per frame (test_albedo_contrast)
     assert set(contrast) == set(psf) and all(0.0 < float(np.asarray(v.values)[0]) < 0.3 for v in contrast.values())
+    length = rrd_column(rrd, "/photometry/albedo_correlation_px", "Scalars:scalars")  # eq. C3, px on the lit disk
+    assert set(length) == set(psf) and all(1.0 < float(np.asarray(v.values)[0]) < 100.0 for v in length.values())
 
 
 @pytest.mark.parametrize("kind", ["approach", "flyby"])

@@ -8,6 +8,7 @@ import pytest
 from opnav.limb import ExtractionConfig
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.measure import pipeline
+from opnav.measure.albedo_contrast import correlation_length_px
 from opnav.measure.measurement import measure_extraction
 from opnav.measure.pipeline import (
     Photometry,
@@ -58,15 +59,73 @@ def test_a_disk_too_small_for_the_margins_has_no_contrast():
     assert tiny.limb_offsets is None or np.isnan(tiny.limb_offsets.albedo_contrast)
 
 
-def test_the_offset_sigma_is_the_gain_times_the_contrast_falling_with_the_radius():
+def test_the_offset_sigma_is_the_gain_times_the_contrast_scaled_by_radius_and_correlation_length():
     _, e = _frame(0.2)
-    c = e.limb_offsets.albedo_contrast
+    c, lam = e.limb_offsets.albedo_contrast, e.limb_offsets.albedo_correlation_px
     radius = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
     (g0, g1), (beta0, beta1) = pipeline.ALBEDO_OFFSET_GAIN, pipeline.ALBEDO_RADIUS_EXPONENT
+    delta0, delta1 = pipeline.ALBEDO_LENGTH_EXPONENT
     r = radius / pipeline.ALBEDO_REFERENCE_RADIUS_PX
-    assert albedo_offset_sigma(e) == pytest.approx((g0 * c * r**-beta0, g1 * c * r**-beta1), rel=1e-12)
+    ell = lam / np.sqrt(6.0 * radius) / pipeline.ALBEDO_REFERENCE_LENGTH
+    assert pipeline.ALBEDO_LENGTH_RANGE[0] < ell < pipeline.ALBEDO_LENGTH_RANGE[1]
+    assert albedo_offset_sigma(e) == pytest.approx((g0 * c * r**-beta0 * ell**delta0, g1 * c * r**-beta1 * ell**delta1), rel=1e-12)
     unmeasured = dataclasses.replace(e, limb_offsets=dataclasses.replace(e.limb_offsets, albedo_contrast=float("nan")))
     assert albedo_offset_sigma(unmeasured) == (0.0, 0.0)
+    no_length = dataclasses.replace(e, limb_offsets=dataclasses.replace(e.limb_offsets, albedo_correlation_px=float("nan")))
+    assert albedo_offset_sigma(no_length) == pytest.approx((g0 * c * r**-beta0, g1 * c * r**-beta1), rel=1e-12)
+    coarse = dataclasses.replace(e, limb_offsets=dataclasses.replace(e.limb_offsets, albedo_correlation_px=1e3))
+    assert albedo_offset_sigma(coarse)[0] == pytest.approx(g0 * c * r**-beta0 * pipeline.ALBEDO_LENGTH_RANGE[1] ** delta0, rel=1e-12)
+
+
+def _smooth_field(shape, sigma_px: float, seed: int) -> np.ndarray:
+    from scipy.ndimage import gaussian_filter
+
+    f = gaussian_filter(np.random.default_rng(seed).standard_normal(shape), sigma_px, mode="wrap")
+    return f / f.std()
+
+
+@pytest.mark.parametrize("sigma_px", [2.0, 4.0, 8.0])
+def test_the_correlation_length_of_a_gaussian_field_is_twice_its_smoothing(sigma_px):
+    """White noise smoothed by a Gaussian of σ has the autocorrelation exp(−d²/4σ²), 1/e at d = 2σ (eq. C3); on a disk
+    mask, with a grid step of 1 or 2 px."""
+    yy, xx = np.mgrid[0:240, 0:240]
+    mask = (np.hypot(xx - 119.5, yy - 119.5) < 110).astype(np.float64)
+    field = _smooth_field(mask.shape, sigma_px, 1)
+    assert correlation_length_px(field * mask, mask, 1, 0.0) == pytest.approx(2.0 * sigma_px, rel=0.1)
+    assert correlation_length_px((field * mask)[::2, ::2], mask[::2, ::2], 2, 0.0) == pytest.approx(2.0 * sigma_px, rel=0.12)
+
+
+def test_the_correlation_length_discounts_the_box_averaged_image_noise():
+    """A 3×3 box average of the pattern plus white noise of σ_n: with the noise's own autocorrelation (σ_n/3)² ×
+    (3 − |Δu|)(3 − |Δv|)/9 taken out the length is the noise-free image's; left in, the noise's short correlation
+    drags it far down."""
+    import cv2
+
+    yy, xx = np.mgrid[0:240, 0:240]
+    mask = (np.hypot(xx - 119.5, yy - 119.5) < 110).astype(np.float64)
+    field = 0.1 * _smooth_field(mask.shape, 3.0, 2)
+    sigma_n = 0.3
+    noisy = field + np.random.default_rng(3).normal(0.0, sigma_n, field.shape)
+    clean = correlation_length_px(cv2.blur(field, (3, 3)) * mask, mask, 1, 0.0)
+    with_noise = cv2.blur(noisy, (3, 3)) * mask
+    assert correlation_length_px(with_noise, mask, 1, sigma_n / 3.0) == pytest.approx(clean, rel=0.15)
+    assert correlation_length_px(with_noise, mask, 1, 0.0) < 0.6 * clean
+
+
+def test_a_coarser_albedo_pattern_has_a_longer_measured_correlation_length():
+    """On rendered textured disks (radius 100 px) the measured length grows with the texture scale (7 / 11 / 15 px at
+    0.025 / 0.05 / 0.12 R), and with it the albedo term at a like contrast: the fine pattern averages out along the
+    strip and the arc (``ALBEDO_LENGTH_EXPONENT``)."""
+    lengths = []
+    for scale in (0.025, 0.05, 0.12):
+        sc = build(LimbScenario("albedo", radius_px=100.0, center_px=(512.3, 500.1), phase_deg=30.0, sun_azimuth_deg=40.0,
+                                surface=SurfaceConfig(texture_amplitude=0.15, texture_seed=7, texture_scale=scale),
+                                optics=OpticsConfig(psf_sigma_px=0.8)))
+        e = photometric_extract(noisy_image(sc, 3), sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                                sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law)).extraction
+        lengths.append(e.limb_offsets.albedo_correlation_px)
+    assert lengths[0] < 0.8 * lengths[1] and lengths[1] < 0.85 * lengths[2], lengths
+    assert 4.0 < lengths[0] and lengths[2] < 25.0, lengths
 
 
 def test_the_stated_offset_sigma_covers_the_albedo_offsets_and_the_floor_never_lowers_it():
