@@ -137,11 +137,14 @@ def offset_modes(points, conic) -> tuple[float, float]:
     return float(b[0]), float(np.hypot(b[1], b[2]))
 
 
+ALBEDO_LAWS = ("lunar_lambert", "lommel_seeliger", "lambert")
+
+
 def albedo_scenario(rng, name: str) -> LimbScenario:
     radius = float(np.exp(rng.uniform(np.log(20.0), np.log(300.0))))
     amp = float(rng.choice([0.0, rng.uniform(0.05, 0.35)], p=[0.2, 0.8]))
     scale = float(np.exp(rng.uniform(np.log(0.02), np.log(0.15))))
-    law = str(rng.choice(["lunar_lambert", "lommel_seeliger", "lambert"]))
+    law = str(rng.choice(ALBEDO_LAWS))
     psf = float(rng.uniform(0.6, 1.4))
     margin = radius + 20.0
     return LimbScenario(name, radius_px=radius, center_px=(float(rng.uniform(margin, 1024 - margin)), float(rng.uniform(margin, 1024 - margin))),
@@ -192,9 +195,10 @@ def albedo_gain(scenes: int, seed: int) -> None:
         b, *_ = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)
         radius = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
         rows.append((radius, e.limb_offsets.albedo_contrast, *b, albedo_length(e.limb_offsets.albedo_correlation_px, radius),
-                     sc.scenario.surface.texture_scale))
+                     sc.scenario.surface.texture_scale, ALBEDO_LAWS.index(sc.scenario.surface.reflectance), sc.scenario.phase_deg,
+                     sc.scenario.optics.psf_sigma_px))
     a = np.array(rows)
-    radius, c, length, scale = a[:, 0], a[:, 1], a[:, 5], a[:, 6]
+    radius, c, length, scale, law, phase, psf = a[:, 0], a[:, 1], a[:, 5], a[:, 6], a[:, 7], a[:, 8], a[:, 9]
     g0, beta0 = t_scale_fit(a[:, 2], radius, c)
     g1, beta1 = t_scale_fit(np.r_[a[:, 3], a[:, 4]], np.r_[radius, radius], np.r_[c, c])
     gross = np.abs(a[:, 2]) > GROSS_FAILURE_SCALES * g0 * c * (radius / 100.0) ** -beta0
@@ -213,13 +217,17 @@ def albedo_gain(scenes: int, seed: int) -> None:
     s1 = h1 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -gamma1 * length**delta1
     t0 = p0 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -q0
     t1 = p1 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -q1
-    print("\n| texture scale, R | frames | RMS z₀ / z₁ with ℓ | without ℓ |\n|---|---|---|---|")
-    for lo, hi in ((0.0, 0.04), (0.04, 0.08), (0.08, 0.2)):
-        m = ok & (scale >= lo) & (scale < hi)
+    def rms(x):
+        return float(np.sqrt(np.mean(np.square(x))))
+    groups = ([(f"scale {lo:g}–{hi:g} R", (scale >= lo) & (scale < hi)) for lo, hi in ((0.0, 0.04), (0.04, 0.08), (0.08, 0.2))]
+              + [(f"law {name}", law == k) for k, name in enumerate(ALBEDO_LAWS)]
+              + [(f"phase {lo:g}–{hi:g}°", (phase >= lo) & (phase < hi)) for lo, hi in ((0, 30), (30, 60), (60, 90))]
+              + [(f"PSF {lo:g}–{hi:g} px", (psf >= lo) & (psf < hi)) for lo, hi in ((0.6, 0.9), (0.9, 1.15), (1.15, 1.4))])
+    print("\n| frames by | frames | RMS z₀ / z₁ with ℓ | without ℓ |\n|---|---|---|---|")
+    for label, m in groups:
+        m = m & ok
         if m.any():
-            def rms(x):
-                return float(np.sqrt(np.mean(np.square(x))))
-            print(f"| {lo:g}–{hi:g} | {int(m.sum())} | {rms(a[m, 2] / s0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[s1[m], s1[m]]):.2f} | "
+            print(f"| {label} | {int(m.sum())} | {rms(a[m, 2] / s0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[s1[m], s1[m]]):.2f} | "
                   f"{rms(a[m, 2] / t0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[t1[m], t1[m]]):.2f} |")
     print("\n| R, px | frames | RMS b₀ / c | RMS b₁,₂ / c |\n|---|---|---|---|")
     for lo, hi in ((15, 40), (40, 80), (80, 160), (160, 320)):
