@@ -7,12 +7,12 @@ current renderer and sensor model (numpy 2.4.6), so the test holds later rendere
 the signal as rendered by commit db97e98 (before the speed work of issue 17), against which issue 17's
 deliberate changes are measured (render.py eqs. 4–5).  Rewrite the current arrays, keeping db97e98's::
 
-    python tests/render_reference.py
+    python -P tests/render_reference.py
 
 and db97e98's with the renderer of that commit::
 
     mkdir /tmp/opnav-db97e98 && git archive db97e98 opnav | tar -x -C /tmp/opnav-db97e98
-    PYTHONPATH=/tmp/opnav-db97e98 python tests/render_reference.py --db97e98
+    PYTHONPATH=/tmp/opnav-db97e98 python -P tests/render_reference.py --db97e98
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def render(name: str, sampling: tuple[int, int] | None = None):
 def main(argv: list[str]) -> int:
     old = argv == ["--db97e98"]
     if argv and not old:
-        print("usage: python tests/render_reference.py [--db97e98]", file=sys.stderr)
+        print("usage: python -P tests/render_reference.py [--db97e98]", file=sys.stderr)
         return 2
     arrays = dict(np.load(PATH)) if PATH.exists() else {}
     for name in SCENES:

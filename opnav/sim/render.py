@@ -64,9 +64,13 @@ undistortion), A_ap = π D²/4, τ the optics transmission and λ ≈ 600 nm.  T
 obliquity (the fourth cosine of natural vignetting) is not modelled, so a body's total signal
 is its irradiance at the aperture times A_ap, as for stars.
 
-PSF.  The body is rendered onto its box grown by ⌈4σ⌉ px on every side (the box may reach ⌈4σ⌉ px
-past the image), blurred with a Gaussian (zero padding) and cropped to the image, so the result does
-not depend on the bounding box or on the image border cutting the body.  Stars are added after the blur as
+PSF.  The body is rendered onto its box grown by ⌈4σ⌉ + 1 px on every side (the box may reach that far
+past the image), blurred (zero padding) and cropped to the image, so the result does not depend on the
+bounding box or on the image border cutting the body.  The blur is the exact pixel response of the Gaussian
+to radiance constant over cells (``opnav.sim.psf`` eq. 6): the limb-band pixels blurred sub-cell by sub-cell
+(their ``limb_supersample``² cells, exact coverage), every other pixel as one cell, linear with its neighbours'
+limited slope (eq. 6′).  Until session 11 the pixel values were blurred with the sampled Gaussian, which errs
+across the limb's step by up to 9 % of it at σ = 0.5 px and 1.6 % at 1 px.  Stars are added after the blur as
 pixel-integrated Gaussians of the same σ (``opnav.sim.starfield`` eq. 3).
 
 References
@@ -81,7 +85,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import gaussian_filter
@@ -91,6 +94,7 @@ from opnav.camera import Camera
 from opnav.frame import StarTruth
 from opnav.geometry import conic_to_ellipse, limb_cone, limb_conic, ray_ellipsoid
 from opnav.photometry import DEFAULTS, LAW_PARAMETERS, LAWS, ReflectanceLaw, check_parameter
+from opnav.sim.psf import blur
 from opnav.sim.sensor import SensorConfig, apply_sensor
 from opnav.sim.starfield import draw_stars, star_photon_flux
 
@@ -618,8 +622,9 @@ def _subsample_offsets(n: int) -> F64:
 
 
 def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: int, *, coverage_only: bool,
-                interior: bool = False, margin: float | None = None) -> F64:
-    """Sum of the n×n sub-cell weights of each listed pixel (M,), in batches.
+                interior: bool = False, margin: float | None = None, per_cell: bool = False) -> F64:
+    """Sum of the n×n sub-cell weights of each listed pixel (M,), in batches; with ``per_cell`` the weights
+    themselves (M, n, n), [v, u] order (the PSF blurs a limb pixel cell by cell, eq. 6).
 
     With ``margin`` (px; limb pixels only), each sub-cell's eq. (1) distance is first predicted from its
     pixel's, s_c + n·δ (δ its offset): cells predicted beyond ``margin`` + h/√2 outside the limb weigh
@@ -629,20 +634,19 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
     centre's offset) or whole is decided without predicting its cells (the same classes, so the same output).
     ``margin`` must bound the prediction's error (the limb's curvature across the pixel)."""
     offs = _subsample_offsets(n)
-    out = np.empty(cols.size)
+    out = np.empty((cols.size, n * n))
     h = 1.0 / n
     per = max(1, (SAMPLES_PER_CHUNK if margin is None else BAND_SAMPLES_PER_BLOCK) // (n * n))
     for i in range(0, cols.size, per):
         c, r = cols[i:i + per], rows[i:i + per]
         if margin is None:
             if n == 1:  # the pixel centres themselves
-                out[i:i + per] = _trace(camera, scene, c.astype(np.float64), r.astype(np.float64), h,
-                                        coverage_only=coverage_only, interior=interior)
+                out[i:i + per, 0] = _trace(camera, scene, c.astype(np.float64), r.astype(np.float64), h,
+                                           coverage_only=coverage_only, interior=interior)
                 continue
             u = (c[:, None] + offs[None, :, 0]).ravel()
             v = (r[:, None] + offs[None, :, 1]).ravel()
-            w = _trace(camera, scene, u, v, h, coverage_only=coverage_only, interior=interior)
-            out[i:i + per] = w.reshape(-1, n * n).sum(axis=1)
+            out[i:i + per] = _trace(camera, scene, u, v, h, coverage_only=coverage_only, interior=interior).reshape(-1, n * n)
             continue
         _, _, _, _, _, s, nu, nv = _limb_distance(camera, scene, c.astype(np.float64), r.astype(np.float64))
         sure = margin + h / np.sqrt(2.0)
@@ -665,10 +669,10 @@ def _accumulate(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray, n: 
             for k in range(0, cells.size, SAMPLES_PER_CHUNK):
                 at = cells[k:k + SAMPLES_PER_CHUNK]
                 wk[at] = _trace(camera, scene, u[at], v[at], h, coverage_only=coverage_only, interior=is_whole)
-        w = np.zeros(c.size)
-        w[keep] = wk.reshape(-1, n * n).sum(axis=1)
+        w = np.zeros((c.size, n * n))
+        w[keep] = wk.reshape(-1, n * n)
         out[i:i + per] = w
-    return out
+    return out.reshape(-1, n, n) if per_cell else out.sum(axis=1)
 
 
 def _interior(camera: Camera, scene: _Scene, inner: NDArray[np.bool_], u0: int, v0: int, n: int) -> F64:
@@ -794,10 +798,11 @@ def _centre_lighting(camera: Camera, scene: _Scene, cols: NDArray, rows: NDArray
 
 
 def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, *,
-                 coverage_only: bool) -> tuple[F64, int, int] | None:
-    """Body signal, unblurred, on the traced box grown by ``pad`` px per side (zero outside the box), and
-    the image row and column of its top-left pixel; None when nothing is traced.  The box lies within the
-    image extended by ``pad`` px per side.
+                 coverage_only: bool) -> tuple[F64, int, int, tuple[NDArray, NDArray, F64] | None] | None:
+    """Body signal, unblurred, on the traced box grown by ``pad`` px per side (zero outside the box), the
+    image row and column of its top-left pixel, and the limb-band pixels cell by cell (their rows and columns in
+    the grown box and sub-cell weights (M, n, n), for :func:`opnav.sim.psf.blur`; None with ``coverage_only`` or
+    no limb pixel); None when nothing is traced.  The box lies within the image extended by ``pad`` px per side.
 
     Classification runs on blocks of ``BLOCK_PX``² pixels first: a block whose centre lies deep
     inside (s ≥ 2(near_limb_band_px + B/√2)) or well outside (s ≤ −(limb_band_px + B/√2); eq. 1
@@ -867,12 +872,19 @@ def _render_body(camera: Camera, scene: _Scene, optics: OpticsConfig, pad: int, 
         inner = np.zeros_like(inner)
         near &= ~fitted
     tiers = ((inner, optics.supersample, True, None), (near, n_near, True, None),
-             (terminator, optics.limb_supersample, True, None), (edge, n_edge, False, margin))
+             (terminator, optics.limb_supersample, True, None))
     for mask, n, interior, band_margin in tiers:
         if np.any(mask):
             box[mask] = _accumulate(camera, scene, *pixels(mask), int(n), coverage_only=coverage_only,
                                     interior=interior, margin=band_margin)
-    return canvas, v0 - pad, u0 - pad
+    cells = None
+    if np.any(edge):  # the limb pixels, kept cell by cell for the PSF (eq. 6)
+        cols, rows = pixels(edge)
+        w = _accumulate(camera, scene, cols, rows, int(n_edge), coverage_only=coverage_only, margin=margin,
+                        per_cell=not coverage_only)
+        box[edge] = w if coverage_only else w.sum(axis=(1, 2))
+        cells = None if coverage_only else (rows - v0 + pad, cols - u0 + pad, w)
+    return canvas, v0 - pad, u0 - pad, cells
 
 
 def _on_image(camera: Camera, body: tuple[F64, int, int] | None) -> F64:
@@ -908,7 +920,8 @@ def render_coverage(
     optics = OpticsConfig() if optics is None else optics
     scene = _scene(camera, body, R_cam_from_body, r_cam_m, np.array([0.0, 0.0, -1.0]), AU_M, SurfaceConfig(),
                    optics, 1.0, 1.0)
-    return _on_image(camera, _render_body(camera, scene, optics, 0, coverage_only=True))
+    body = _render_body(camera, scene, optics, 0, coverage_only=True)
+    return _on_image(camera, None if body is None else body[:3])
 
 
 def _stars(camera: Camera, scene: _Scene, optics: OpticsConfig, exposure_s: float, qe: float,
@@ -1003,11 +1016,12 @@ def render_signal(
                    exposure_s, quantum_efficiency)
     sigma = optics.psf_sigma_px
     pad = int(np.ceil(PSF_TRUNCATE_SIGMAS * sigma)) if sigma > 0 else 0
-    body_box = _render_body(camera, scene, optics, pad, coverage_only=False)
-    if sigma > 0 and body_box is not None:  # zero beyond the box (grown by the kernel's half-width): blur only the box
-        k = 2 * pad + 1
-        box, top, left = body_box
-        body_box = cv2.GaussianBlur(box, (k, k), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_CONSTANT), top, left
+    # traced one pixel beyond the kernel's reach, so that every pixel within it has both neighbours for its slope (eq. 6′)
+    body = _render_body(camera, scene, optics, pad + 1 if sigma > 0 else 0, coverage_only=False)
+    body_box = None if body is None else body[:3]
+    if sigma > 0 and body is not None:  # zero beyond the box (grown by the kernel's half-width): blur only the box
+        box, top, left, cells = body
+        body_box = blur(box, sigma, pad, cells), top, left
     signal = _on_image(camera, body_box)
     if stars_dir_cam is None:
         if stars_mag is not None:

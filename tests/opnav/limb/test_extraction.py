@@ -164,10 +164,11 @@ def test_shape_constrained_fit_on_a_cut_body():
     assert np.sqrt(np.mean(d**2)) < 0.1
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [2, 14])
 def test_short_arc_without_an_ellipse_falls_back_to_the_known_shape(seed):
     # one ~35 px lit arc of a 250 px Moon cut by the right border (a scene of bench_measurement's
-    # "cut by border" type): the general conic is a hyperbola, the known shape still gives the limb
+    # "cut by border" type): the general conic is a hyperbola (with 11 of noise seeds 0–39, these among them; the
+    # rest fit an ellipse), the known shape still gives the limb
     s = LimbScenario("t_short_arc", focal_px=5852.2, radius_px=250.0, center_px=(965.0, 566.0), phase_deg=34.4,
                      sun_azimuth_deg=-4.4)
     sc = build(s)
@@ -182,8 +183,9 @@ def test_short_arc_without_an_ellipse_falls_back_to_the_known_shape(seed):
     m = measure_extraction(0, sc.camera, res, image=img, radii_m=sc.body.radii_m, R_cam_from_body=sc.R_cam_from_body,
                            gain_e_per_dn=sc.sensor.gain_e_per_dn)
     e = res.measurement.center_px - sc.truth.center_px
-    assert np.sqrt(e @ np.linalg.solve(m.center_cov_px2, e)) < 3.0  # the limb's σ: ~1 px across, ~7 px along the arc
-    assert np.linalg.norm(e) < 8.0
+    # the limb's σ: ~1 px across, ~7 px along the arc (seed 2: 9.0 px off, 1.4σ; seed 14: 1.6 px, 0.8σ)
+    assert np.sqrt(e @ np.linalg.solve(m.center_cov_px2, e)) < 3.0
+    assert np.linalg.norm(e) < 3.0 * np.sqrt(np.linalg.eigvalsh(m.center_cov_px2)[-1])
     assert abs(res.measurement.range_m - np.linalg.norm(sc.r_cam_m)) < 3.0 * m.range_sigma_m
 
 
@@ -199,7 +201,7 @@ def test_constrained_fit_without_an_elliptic_limb_is_a_failure_not_an_exception(
     s = LimbScenario("t_short_arc", focal_px=5852.2, radius_px=250.0, center_px=(965.0, 566.0), phase_deg=34.4,
                      sun_azimuth_deg=-4.4)
     sc = build(s)
-    img = noisy_image(sc, 0)
+    img = noisy_image(sc, 2)  # a seed whose general conic is a hyperbola (above)
     monkeypatch.setattr(opnav.limb.fit, "conic_to_ellipse", not_definite)
     res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
                   R_cam_from_body=sc.R_cam_from_body)
@@ -227,16 +229,18 @@ def _centre_and_radius_errors(sc, config, seed, photometric=None):
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_photometric_correction_recovers_the_gibbous_limb(gibbous, seed):
-    # phase 50°: the bright lunar-Lambert rim pulls the raw edge ~0.1 px outward, unevenly along the arc
+    # phase 50°: the bright lunar-Lambert rim pulls the raw edge ~0.1 px outward, unevenly along the arc (centre
+    # 0.060 / 0.063 px off, radius +0.095 / +0.099 px at seeds 1 / 2; 0.079 / 0.086 and +0.109 / +0.114 on the renderer
+    # before its exact PSF response, whose blur error added to the offset); render-and-extract leaves 0.018 / 0.015 px
     e_raw, dr_raw, _ = _centre_and_radius_errors(gibbous, ExtractionConfig(), seed)
     e_fix, dr_fix, res = _centre_and_radius_errors(gibbous, ExtractionConfig(), seed, PhotometricModel())
-    assert e_raw > 0.06 and dr_raw > 0.08
-    assert e_fix < 0.03 and e_fix < e_raw / 4
-    assert abs(dr_fix) < 0.03
+    assert e_raw > 0.05 and dr_raw > 0.08
+    assert e_fix < 0.025 and e_fix < e_raw / 3
+    assert abs(dr_fix) < 0.02
     # the stored points are the raw ones moved inward by the stored profile
     _, _, raw = _centre_and_radius_errors(gibbous, ExtractionConfig(), seed)
     delta = res.limb_offsets.at(res.limb_points.normal)
-    assert np.median(delta) > 0.05 and np.allclose(res.limb_points.uv_px + delta[:, None] * res.limb_points.normal,
+    assert np.median(delta) > 0.04 and np.allclose(res.limb_points.uv_px + delta[:, None] * res.limb_points.normal,
                                              raw.limb_points.uv_px)
     # a wrong reflectance law (Lambert darkens towards the limb) predicts the wrong offsets: worse than none
     e_lam, _, _ = _centre_and_radius_errors(

@@ -329,8 +329,10 @@ def _extract(scene, image):
 def test_calibrated_noise_correlation_matches_rendered_seed_scatter(phase_deg):
     """The per-point noise of the du extraction (offset minus the noise-free frame's offset at the same edge
     pixel; points beyond 4 σ left out, as the solve's residual test does) summed along the limb with the b₀
-    and cos(φ − ψ) modes: its seed-to-seed std over 60 seeds (±9 % sampling error) matches √(mᵀ C m) of
-    eq. N1–N3 (κ and the noise correlation of DU_ZERNIKE5, calibrated on other scenes) within 20 %;
+    and cos(φ − ψ) modes: its seed-to-seed std over 240 seeds (±5 % sampling error; over 60 the sums' heavy tail, a
+    few seeds 3–4 MADs out, swung it by 30 % when the renderer's PSF changed) matches √(mᵀ C m) of eq. N1–N3 (κ and
+    the noise correlation of DU_ZERNIKE5, calibrated on other scenes) within 20 % (measured 1.09 / 1.08 at 20°,
+    1.00 / 0.99 at 100°);
     treating the points as independent under-predicts it by ≥ 1.8×."""
     from dataclasses import replace
 
@@ -349,7 +351,7 @@ def test_calibrated_noise_correlation_matches_rendered_seed_scatter(phase_deg):
     ref_off = sampson_distance(scene.truth.conic, ref.uv_ideal_px)
     psi = LimbIllumination.from_directions(scene.sun_dir_cam, scene.r_cam_m, scene.camera.fx, scene.camera.fy).sun_azimuth_rad
     sums, model, indep = [], [], []
-    for seed in range(60):
+    for seed in range(240):
         ext = _extract(scene, noisy_image(scene, 100 + seed))
         lp = ext.limb_points
         d, j = cKDTree(ref.uv_px).query(lp.uv_px)
