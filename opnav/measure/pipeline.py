@@ -49,9 +49,9 @@ DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
 """Law assumed when none is given and the image does not constrain one (McEwen's lunar-Lambert)."""
 DEFAULT_LAW_SPREAD = (ReflectanceLaw("lambert"), ReflectanceLaw("lommel_seeliger"))
 """With the default law, the offsets are uncertain by the spread between these two extremes."""
-MODEL_FLOOR_PX = ((60.0, 0.0242, 0.75, 0.0192, 0.65), (100.0, 0.0281, 0.69, 0.0228, 0.86),
-                  (120.0, 0.0468, 0.49, 0.0375, 0.52), (135.0, 0.0903, 0.70, 0.0663, 0.71),
-                  (180.0, 0.1340, 0.37, 0.0930, 0.35))
+MODEL_FLOOR_PX = ((60.0, 0.0239, 0.77, 0.0182, 0.71), (100.0, 0.0277, 0.70, 0.0206, 0.96),
+                  (120.0, 0.0454, 0.44, 0.0347, 0.45), (135.0, 0.0814, 0.58, 0.0535, 0.50),
+                  (180.0, 0.1785, 0.50, 0.1097, 0.42))
 """(phase up to, deg; a₀, γ₀, a₁, γ₁): what the offset model leaves of the mean and (each) first-harmonic limb offset
 on noise-free frames with the law and PSF known, σᵢ = aᵢ (R / 40 px)^(−γᵢ) at apparent radius R (:func:`model_floor`):
 the model is built from 1-D limb profiles, which lose accuracy as the limb's curvature over the operator window grows
@@ -60,16 +60,30 @@ the model is built from 1-D limb profiles, which lose accuracy as the limb's cur
 (``scripts/calibrate_offset_model.py --floor-only --floor-laws all --floor-radius all --scenes 700 --seed 12``);
 never the independent renderer the benchmark evaluates with.  Session 10: refitted after the tiles' offsets became
 trimmed means of their points near the tile's arc (``opnav.limb.offset_model._tile_means``, ``_tile_core``), which
-halved what the model leaves past 100° of phase."""
-LARGE_LIMB_FLOOR_PX = ((60.0, 0.009, 0.012), (100.0, 0.007, 0.008), (120.0, 0.034, 0.035), (135.0, 0.049, 0.053),
-                       (180.0, 0.095, 0.090))
-"""(phase up to, deg; σ₀, σ₁ px): the floor's lower bound, its RMS over limbs of 40–300 px (the table in use until
-session 9: lunar-Lambert frames at PSF 0.8 px to 100°, ``--floor-only --floor-laws all --scenes 600`` beyond, that
-command re-run in session 10 with the trimmed tile means of the points near each tile's arc: 0.031 / 0.032 → 0.034 /
-0.035 px to 120°, 0.101 / 0.101 → 0.049 / 0.053 to 135°, 0.338 / 0.377 → 0.095 / 0.090 beyond).  The
-radius law pools five laws whose large-limb residuals differ (Lambert at low phase, Lommel–Seeliger crescents keep
-0.04–0.14 px): held out, the decaying law alone put the independent renderer's Lambert corner disk (NEES 0.36 →
-4.20) and Lommel–Seeliger crescent (1.99 → 4.10) above their NEES band."""
+halved what the model leaves past 100° of phase.  Session 11: refitted on the renderer with the exact pixel response of
+the PSF (``opnav.sim.psf``): within ±0.002 px of session 10's below 120°, 135–180° 0.134 → 0.179 px at 40 px (60
+frames in that bin)."""
+LARGE_LIMB_FLOOR_PX = ((60.0, 0.0204, 0.0202), (100.0, 0.0142, 0.0150), (120.0, 0.0342, 0.0344), (135.0, 0.0525, 0.0539),
+                       (180.0, 0.1018, 0.0928))
+"""(phase up to, deg; σ₀, σ₁ px): the floor's lower bound for a law not in :data:`LARGE_LIMB_FLOOR_BY_LAW_PX`, the RMS
+of what the model leaves on limbs of 40–300 px over five laws (``scripts/calibrate_offset_model.py --floor-only
+--floor-laws all --scenes 600``, 600 frames, PSF 0.5–1.5 px; session 11, on the renderer with the PSF's exact pixel
+response, ``opnav.sim.psf``).  Until session 10 one pooled table (0.009 / 0.012 px to 60°) bounded every law."""
+LARGE_LIMB_FLOOR_BY_LAW_PX = {
+    "hapke": ((60.0, 0.0030, 0.0039), (100.0, 0.0137, 0.0138), (120.0, 0.0231, 0.0214), (135.0, 0.0507, 0.0566),
+              (180.0, 0.0966, 0.1002)),
+    "lambert": ((60.0, 0.0424, 0.0397), (100.0, 0.0155, 0.0187), (120.0, 0.0414, 0.0462), (135.0, 0.0522, 0.0568),
+                (180.0, 0.0879, 0.0838)),
+    "lommel_seeliger": ((60.0, 0.0041, 0.0049), (100.0, 0.0122, 0.0120), (120.0, 0.0243, 0.0230), (135.0, 0.0499, 0.0589),
+                        (180.0, 0.1394, 0.1179)),
+    "lunar_lambert": ((60.0, 0.0045, 0.0061), (100.0, 0.0174, 0.0193), (120.0, 0.0333, 0.0367), (135.0, 0.0437, 0.0462),
+                      (180.0, 0.0878, 0.0901)),
+    "minnaert": ((60.0, 0.0101, 0.0154), (100.0, 0.0126, 0.0116), (120.0, 0.0411, 0.0356), (135.0, 0.0618, 0.0490),
+                 (180.0, 0.0894, 0.0680)),
+}
+"""The lower bound by reflectance law (the law the correction used, given or estimated): the same 600 frames' RMS per
+law and phase bin (7–53 frames per cell).  Large limbs differ by law tenfold at low phase: Lambert's dark limb leaves
+0.04 px, Hapke's and Lommel–Seeliger's bright ones 0.003–0.005 px.  The radius law above pools the laws."""
 SCATTER_GAIN = 2.8
 """Factor on the measured limb scatter (:func:`corrected_noise_model`), calibrated so that the centre
 NEES of textured frames of this project's renderer is χ²(2) (``scripts/calibrate_offset_model.py``)."""
@@ -78,7 +92,7 @@ SCATTER_CORRELATION = 0.95
 is spatially correlated (texture), the white part is the image noise's."""
 SCATTER_LENGTH_PX = (2.0, 60.0)
 """Bounds of the scatter's measured correlation length, px of arc."""
-ALBEDO_OFFSET_GAIN = (1.530, 1.493)
+ALBEDO_OFFSET_GAIN = (1.635, 1.567)
 """(g₀, g₁) px per unit relative albedo contrast at an apparent radius of :data:`ALBEDO_REFERENCE_RADIUS_PX` and a
 pattern correlation length ℓ = 1 (:func:`albedo_length`): the standard deviation of the mean and (each) first-harmonic
 limb offset an albedo pattern leaves on the corrected limb (eq. C2), fitted with :data:`ALBEDO_RADIUS_EXPONENT` and
@@ -86,20 +100,21 @@ limb offset an albedo pattern leaves on the corrected limb (eq. C2), fitted with
 20–300 px, contrast 0.05–0.35, texture scale 0.02–0.15 R, three laws, phase 0–90°; one gross failure, a mean offset of
 30 Student-t scales, left out), ``scripts/calibrate_offset_model.py --albedo --scenes 200 --seed 1``; never the
 independent renderer.  (Until session 9 these were the fit's Student-t ν = 4 scales, 0.95 / 0.93, which are not
-standard deviations; until session 11 the fit had no ℓ, and the fine patterns' σ were 1.3× too large, the coarse
-ones' 1.4× too small.)"""
+standard deviations; until session 11 the fit had no ℓ, and the fine patterns' σ were 1.3–1.5× too large, the coarse
+ones' 1.4× too small.  Fitted on the renderer with the PSF's exact pixel response, ``opnav.sim.psf``; on the former
+sampled-Gaussian blur the same frames gave 1.530 / 1.493, β 0.511 / 0.409, δ 0.924 / 0.821.)"""
 ALBEDO_REFERENCE_RADIUS_PX = 100.0
-ALBEDO_RADIUS_EXPONENT = (0.511, 0.409)
+ALBEDO_RADIUS_EXPONENT = (0.570, 0.443)
 """(β₀, β₁): σ ∝ R^(−β) for the mean and the first harmonic at a fixed ℓ; small limbs show the texture's offsets
 more."""
 ALBEDO_REFERENCE_LENGTH = 0.5
 """The pattern's correlation length (eq. C3 of ``opnav.measure.albedo_contrast``) the gains refer to, in units of the
 strip √(6R) px an operator's window reads into the disk (:func:`albedo_length`)."""
-ALBEDO_LENGTH_EXPONENT = (0.924, 0.821)
+ALBEDO_LENGTH_EXPONENT = (1.116, 1.019)
 """(δ₀, δ₁): σ ∝ ℓ^δ.  Patterns fine against the strip average out along it and along the arc; coarse ones tip the
-profile of every point alike (texture scale 0.02–0.04 R: RMS z 0.76 without ℓ, 1.05 with it; 0.08–0.15 R: 1.39, 1.11)."""
+profile of every point alike (texture scale 0.02–0.04 R: RMS z 0.68 without ℓ, 1.04 with it; 0.08–0.15 R: 1.46, 1.13)."""
 ALBEDO_LENGTH_RANGE = (0.4, 1.5)
-"""ℓ is held within the calibration frames' measured range (0.41–1.46)."""
+"""ℓ is held within the calibration frames' measured range (0.41–1.48)."""
 CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
 """1σ relative error of a clipped limb's clip level c (eq. P2 of ``opnav.limb.offset_model``; consider term of
 :func:`offset_uncertainty`) by where its brightness scale came from: the law fit on the unsaturated lit disk
@@ -273,21 +288,25 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     return float(np.sqrt(np.sum(arr[:, 0] ** 2))), float(np.sqrt(np.sum(arr[:, 1] ** 2)))
 
 
-def model_floor_px(phase_deg: float, radius_px: float) -> tuple[float, float]:
-    """(σ₀, σ₁) px of the model floor at a phase angle (deg) and apparent radius (px): :data:`MODEL_FLOOR_PX`'s radius
-    law, never below :data:`LARGE_LIMB_FLOOR_PX`."""
+def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None) -> tuple[float, float]:
+    """(σ₀, σ₁) px of the model floor at a phase angle (deg) and apparent radius (px) for reflectance law ``law``:
+    :data:`MODEL_FLOOR_PX`'s radius law, never below the law's :data:`LARGE_LIMB_FLOOR_BY_LAW_PX` (the pooled
+    :data:`LARGE_LIMB_FLOOR_PX` for another or no law)."""
     a0, g0, a1, g1 = next((row[1:] for row in MODEL_FLOOR_PX if phase_deg <= row[0]), MODEL_FLOOR_PX[-1][1:])
-    f0, f1 = next((row[1:] for row in LARGE_LIMB_FLOOR_PX if phase_deg <= row[0]), LARGE_LIMB_FLOOR_PX[-1][1:])
+    rows = LARGE_LIMB_FLOOR_BY_LAW_PX.get(law, LARGE_LIMB_FLOOR_PX)
+    f0, f1 = next((row[1:] for row in rows if phase_deg <= row[0]), rows[-1][1:])
     r = float(radius_px) / 40.0
     return max(a0 * r**-g0, f0), max(a1 * r**-g1, f1)
 
 
 def model_floor(result: ExtractionResult, sun_dir_cam) -> tuple[float, float]:
-    """(σ₀, σ₁) of :func:`model_floor_px` at the phase angle of ``result``'s line of sight and its fitted limb's radius."""
+    """(σ₀, σ₁) of :func:`model_floor_px` at the phase angle of ``result``'s line of sight, its fitted limb's radius and
+    the law its correction used (``result.limb_offsets.law``)."""
     los = np.asarray(result.measurement.los_cam, dtype=np.float64)
     sun = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
     phase = float(np.degrees(np.arccos(np.clip(-los @ sun, -1.0, 1.0))))
-    return model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))))
+    law = None if result.limb_offsets is None or result.limb_offsets.law is None else result.limb_offsets.law.name
+    return model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))), law)
 
 
 def corrected_noise_model(extraction: ExtractionResult, *, scatter_gain: float | None = None) -> EdgeNoiseModel:
@@ -570,4 +589,4 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
 
 
 __all__ = ["DEFAULT_LAW", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma", "corrected_noise_model", "frame_psf",
-           "limb_scatter", "measure_image", "model_floor", "offset_uncertainty", "photometric_extract"]
+           "limb_scatter", "measure_image", "model_floor", "model_floor_px", "offset_uncertainty", "photometric_extract"]

@@ -189,7 +189,7 @@ def test_small_disks_get_the_model_floor_of_their_radius():
     """The offset model's 1-D profiles lose accuracy as the limb's curvature over the operator window grows: on
     noise-free small disks of this renderer (radius 14–30 px, five laws, phase 20–118°; not the calibration's frames)
     the residual mean and first-harmonic offsets are, in RMS over the frames, 0.4–1.6 of the stated σ₀, σ₁ (the floor at
-    their radius and the consider terms); the large-limb floor at the same phases would leave them at several σ."""
+    their radius and the consider terms); the large-limb floor of their law at the same phases would leave them at several σ."""
     from opnav.sim.sensor import SensorConfig, apply_sensor
 
     quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
@@ -211,7 +211,7 @@ def test_small_disks_get_the_model_floor_of_their_radius():
         s0, s1 = e.limb_offsets.sigma_px
         assert (s0, s1) >= pipeline.model_floor(e, sc.sun_dir_cam)
         z.append((b[0] / s0, np.hypot(b[1], b[2]) / np.sqrt(2.0) / s1))
-        f0, f1 = next(row[1:] for row in pipeline.LARGE_LIMB_FLOOR_PX if phase <= row[0])
+        f0, f1 = next(row[1:] for row in pipeline.LARGE_LIMB_FLOOR_BY_LAW_PX[laws[k % 5]] if phase <= row[0])
         z_large.append((b[0] / f0, np.hypot(b[1], b[2]) / np.sqrt(2.0) / f1))
     rms, rms_large = np.sqrt(np.mean(np.square(z), axis=0)), np.sqrt(np.mean(np.square(z_large), axis=0))
     assert np.all((rms > 0.4) & (rms < 1.6)), (rms, z)
