@@ -76,10 +76,10 @@ def _slopes(canvas: F64, whole: NDArray[np.bool_], axis: int) -> F64:
     has_back, has_ahead = whole[part(None, -2)], whole[part(2, None)]
     a = np.where(has_back, back, ahead)
     b = np.where(has_ahead, ahead, back)
-    g = np.zeros(canvas.shape)
+    g = np.zeros_like(canvas)
     np.copyto(g[part(1, -1)], np.where(np.abs(a) < np.abs(b), a, b), where=(a * b > 0) & (has_back | has_ahead) & whole[part(1, -1)])
-    g[part(0, 1)] = np.where(whole[part(0, 1)] & whole[part(1, 2)], d[part(0, 1)], 0.0)
-    g[part(-1, None)] = np.where(whole[part(-1, None)] & whole[part(-2, -1)], d[part(-1, None)], 0.0)
+    g[part(0, 1)] = np.where(whole[part(0, 1)] & whole[part(1, 2)], d[part(0, 1)], 0)
+    g[part(-1, None)] = np.where(whole[part(-1, None)] & whole[part(-2, -1)], d[part(-1, None)], 0)
     return g
 
 
@@ -87,7 +87,7 @@ def slopes(canvas: F64, whole: NDArray[np.bool_]) -> tuple[F64, F64]:
     """(g_u, g_v) px⁻¹ of the ``whole`` pixel cells (:func:`_slopes` along each axis), scaled together where
     |g_u| + |g_v| > 2P, so that the cell's linear radiance stays ≥ 0 to its corners, P ± g_u/2 ± g_v/2, and so does
     the blurred image (the terminator's kink, the sky's zeros)."""
-    gu, gv = np.zeros(canvas.shape), np.zeros(canvas.shape)
+    gu, gv = np.zeros_like(canvas), np.zeros_like(canvas)
     rows, cols = np.flatnonzero(canvas.any(axis=1)), np.flatnonzero(canvas.any(axis=0))
     if rows.size == 0:
         return gu, gv
@@ -97,8 +97,8 @@ def slopes(canvas: F64, whole: NDArray[np.bool_]) -> tuple[F64, F64]:
     gu[box], gv[box] = _slopes(sub, ok, 1), _slopes(sub, ok, 0)
     total = np.abs(gu)
     total += np.abs(gv)
-    over = np.flatnonzero(total > 2.0 * canvas)
-    scale = 2.0 * canvas.flat[over] / total.flat[over]
+    over = np.flatnonzero(total > 2 * canvas)
+    scale = 2 * canvas.flat[over] / total.flat[over]
     gu.flat[over] *= scale
     gv.flat[over] *= scale
     return gu, gv
@@ -107,9 +107,10 @@ def slopes(canvas: F64, whole: NDArray[np.bool_]) -> tuple[F64, F64]:
 def blur(canvas: F64, sigma: float, half: int, cells: tuple[NDArray, NDArray, F64] | None = None) -> F64:
     """``canvas`` (pixel integrals, zero beyond it) blurred by eq. (6), truncated at ``half`` px.
 
-    Every pixel is a cell of constant radiance, except those in ``cells`` = (rows, cols, w): pixels of ``canvas``
-    (M,) and the weights (M, n, n) of their n × n sub-cells, [v, u] order, each pixel's summing to its value, which
-    are blurred cell by cell.  They must lie at least ``half`` px inside ``canvas``.
+    Every pixel is a cell of linear radiance (its limited slopes, :func:`slopes`, eq. 6′), except those in ``cells`` =
+    (rows, cols, w): pixels of ``canvas`` (M,) and the weights (M, n, n) of their n × n sub-cells, [v, u] order, each
+    pixel's summing to its value, which are blurred cell by cell (constant over each).  They must lie at least ``half``
+    px inside ``canvas``.
     """
     k = cell_weights(sigma, half, 1)[:, 0]
     m1 = slope_weights(sigma, half)[::-1].copy()  # cv2 correlates: the reversed kernel convolves
@@ -117,9 +118,11 @@ def blur(canvas: F64, sigma: float, half: int, cells: tuple[NDArray, NDArray, F6
     whole = np.ones(canvas.shape, bool)
     if cells is not None:
         whole[cells[0], cells[1]] = False
-    gu, gv = slopes(canvas, whole)
-    out += cv2.sepFilter2D(gu, -1, m1, k, borderType=cv2.BORDER_CONSTANT)
-    out += cv2.sepFilter2D(gv, -1, k, m1, borderType=cv2.BORDER_CONSTANT)
+    # the slopes' share is ≈ 4 % of a pixel's difference to its neighbour: float32 keeps it to 1e-8 of the signal
+    gu, gv = slopes(canvas.astype(np.float32), whole)
+    m1, k32 = m1.astype(np.float32), k.astype(np.float32)
+    out += cv2.sepFilter2D(gu, -1, m1, k32, borderType=cv2.BORDER_CONSTANT)
+    out += cv2.sepFilter2D(gv, -1, k32, m1, borderType=cv2.BORDER_CONSTANT)
     if cells is None or len(cells[0]) == 0:
         return np.maximum(out, 0.0, out=out)
     rows, cols, w = cells
