@@ -354,10 +354,10 @@ def albedo_length(correlation_px: float, radius_px: float) -> float:
 def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
     """(σ₀, σ₁) px of the arc's mean and (each) first-harmonic limb offset that the lit disk's albedo contrast c
     (``limb_offsets.albedo_contrast``, ``opnav.measure.albedo_contrast``) leaves on a limb of apparent radius R:
-    σ = g c (R / R_ref)^(−β) ℓ^δ (eq. C2; g, R_ref, β, δ: :data:`ALBEDO_OFFSET_GAIN`, :data:`ALBEDO_REFERENCE_RADIUS_PX`,
-    :data:`ALBEDO_RADIUS_EXPONENT`, :data:`ALBEDO_LENGTH_EXPONENT`; ℓ the pattern's relative correlation length,
-    :func:`albedo_length` of ``limb_offsets.albedo_correlation_px``); (0, 0) when c was not measured.  The fit absorbs these modes, so the limb scatter
-    (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
+    σ = g c (R / R_ref)^(−β) ℓ^δ (eq. C2; g, R_ref, β, δ: :data:`ALBEDO_OFFSET_GAIN`,
+    :data:`ALBEDO_REFERENCE_RADIUS_PX`, :data:`ALBEDO_RADIUS_EXPONENT`, :data:`ALBEDO_LENGTH_EXPONENT`; ℓ the pattern's
+    relative correlation length, :func:`albedo_length` of ``limb_offsets.albedo_correlation_px``); (0, 0) when c was
+    not measured.  The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
     offsets (the filter's bias states carry them)."""
     c = extraction.limb_offsets.albedo_contrast if extraction.limb_offsets is not None else float("nan")
     if not np.isfinite(c):

@@ -57,8 +57,8 @@ def slope_weights(sigma: float, half: int) -> F64:
     d = np.arange(-half, half + 1, dtype=np.float64)[:, None]
     x = d - s[None, :]
     response = ndtr((x + 0.5) / sigma) - ndtr((x - 0.5) / sigma)
-    d_unnormalised = _antiderivative(np.arange(-half, half + 1) + 0.5, sigma) - _antiderivative(np.arange(-half, half + 1) - 0.5, sigma)
-    m1 = (response * s[None, :]) @ (0.5 * weights) / d_unnormalised.sum()
+    total = float(np.sum(_antiderivative(d + 0.5, sigma) - _antiderivative(d - 0.5, sigma)))  # cell_weights' sum
+    m1 = (response * s[None, :]) @ (0.5 * weights) / total
     m1.setflags(write=False)
     return m1
 
@@ -77,7 +77,8 @@ def _slopes(canvas: F64, whole: NDArray[np.bool_], axis: int) -> F64:
     a = np.where(has_back, back, ahead)
     b = np.where(has_ahead, ahead, back)
     g = np.zeros_like(canvas)
-    np.copyto(g[part(1, -1)], np.where(np.abs(a) < np.abs(b), a, b), where=(a * b > 0) & (has_back | has_ahead) & whole[part(1, -1)])
+    agree = (a * b > 0) & (has_back | has_ahead) & whole[part(1, -1)]
+    np.copyto(g[part(1, -1)], np.where(np.abs(a) < np.abs(b), a, b), where=agree)
     g[part(0, 1)] = np.where(whole[part(0, 1)] & whole[part(1, 2)], d[part(0, 1)], 0)
     g[part(-1, None)] = np.where(whole[part(-1, None)] & whole[part(-2, -1)], d[part(-1, None)], 0)
     return g
