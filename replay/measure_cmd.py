@@ -160,10 +160,9 @@ def measurement_fields(result: ExtractionResult, horizon: Measurement | None = N
         if result and not horizon:  # the range and position it promises are missing: the status says so, never "ok"
             out["status"], out["reason"] = horizon.status, f"horizon solve: {horizon.reason}"
     prof = result.limb_offsets
-    out["psf_sigma_px"] = float(prof.psf_sigma_px) if prof is not None and np.isfinite(prof.psf_sigma_px) else None
-    out["albedo_contrast"] = float(prof.albedo_contrast) if prof is not None and np.isfinite(prof.albedo_contrast) else None
-    out["albedo_correlation_px"] = (float(prof.albedo_correlation_px) if prof is not None and np.isfinite(prof.albedo_correlation_px)
-                                    else None)
+    for name in ("psf_sigma_px", "albedo_contrast", "albedo_correlation_px"):
+        value = np.nan if prof is None else getattr(prof, name)
+        out[name] = float(value) if np.isfinite(value) else None
     sat = result.saturation
     out["saturation"] = None if sat is None else {**sat.as_dict(), "source": saturation_from if sat.source == "given" else sat.source}
     out["timings_ms"] = {k: round(float(v), 3) for k, v in result.timings_ms.items()}

@@ -431,10 +431,9 @@ def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
     rec.log_scalars("/photometry/psf_sigma_px", np.float64(prof.psf_sigma_px))
     rec.log_scalars("/photometry/offset_sigma_px", np.asarray(prof.sigma_px, dtype=np.float64))
     rec.log_scalars("/photometry/mean_offset_px", np.float64(np.mean(delta)))
-    if np.isfinite(prof.albedo_contrast):
-        rec.log_scalars("/photometry/albedo_contrast", np.float64(prof.albedo_contrast))
-    if np.isfinite(prof.albedo_correlation_px):
-        rec.log_scalars("/photometry/albedo_correlation_px", np.float64(prof.albedo_correlation_px))
+    for name in ("albedo_contrast", "albedo_correlation_px"):  # measured on lit disks only
+        if np.isfinite(getattr(prof, name)):
+            rec.log_scalars(f"/photometry/{name}", np.float64(getattr(prof, name)))
     law = prof.law
     if law is not None and law.free_parameter is not None and getattr(law, law.free_parameter) is not None:
         rec.log_scalars(f"/photometry/{law.name}/{law.free_parameter}", np.float64(getattr(law, law.free_parameter)))
