@@ -100,7 +100,8 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
     k = max(3, round(2.0 * np.sqrt(6.0 * max(radius_px, 1.0)) / step) | 1)
     local = cv2.blur(rel, (k, k), borderType=cv2.BORDER_CONSTANT) / np.maximum(
         cv2.blur(inside, (k, k), borderType=cv2.BORDER_CONSTANT), 1e-12)
-    high = (rel - local)[inside > 0]
+    pattern = np.where(inside > 0, rel - local, 0.0)
+    high = pattern[inside > 0]
     c = 1.4826 * float(np.median(np.abs(high - np.median(high))))
     # the image noise left in the 3×3 average: a pixel less its 3×3 mean has 8/9 of its white-noise variance, and
     # the PSF leaves the pattern little at that scale (eq. C1')
@@ -108,7 +109,6 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
     hf = (raw[g] - block[g]) / (scale * f[use])
     noise = 1.4826 * float(np.median(np.abs(hf - np.median(hf)))) * np.sqrt(9.0 / 8.0) / 3.0
     contrast = float(np.sqrt(max(c * c - noise * noise, 0.0)))
-    pattern = np.where(inside > 0, rel - local, 0.0)
     return AlbedoContrast(contrast, correlation_length_px(pattern, inside, step, noise))
 
 
