@@ -423,9 +423,10 @@ def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
     lit disk's albedo contrast and its pattern's correlation length, px (``opnav.measure.albedo_contrast``) as series
     under ``/photometry``."""
     limb, fit, prof = result.limb_points, result.fit, result.limb_offsets
-    delta = prof.at(limb.normal)
+    normal = prof.normals(limb)
+    delta = prof.at(normal)
     residual = np.nan_to_num(sampson_distance(fit.conic, limb.uv_ideal_px)) if fit is not None else np.zeros(len(delta))
-    rec.log(f"{IMAGE}/limb/offsets", rr.Arrows2D(origins=limb.uv_px, vectors=OFFSET_ARROW_SCALE * delta[:, None] * limb.normal,
+    rec.log(f"{IMAGE}/limb/offsets", rr.Arrows2D(origins=limb.uv_px, vectors=OFFSET_ARROW_SCALE * delta[:, None] * normal,
                                                  colors=residual_colors(residual), radii=[0.25]),
             rr.AnyValues(predicted_offset_px=delta, residual_px=residual))
     rec.log_scalars("/photometry/psf_sigma_px", np.float64(prof.psf_sigma_px))

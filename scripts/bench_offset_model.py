@@ -52,7 +52,7 @@ def main(argv=None) -> int:
                                    radiance=law.radiance_factor, psf_sigma_px=psf, radius_px=radius)
             t_fast = 1e3 * (time.perf_counter() - t0)
             real = sampson_distance(sc.truth.conic, pts.uv_ideal_px)
-            model = fast.at(pts.normal)
+            model = fast.offsets(pts)
             phi = np.arctan2(pts.normal[:, 1], pts.normal[:, 0])
             order = np.argsort(np.mod(phi - np.median(phi) + np.pi, 2 * np.pi))
             d = np.array([np.median(model[c]) - np.median(real[c]) for c in np.array_split(order, 12)])

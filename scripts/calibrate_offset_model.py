@@ -6,6 +6,7 @@ evaluates with.
     python scripts/calibrate_offset_model.py --floor-only --floor-laws all [--floor-radius all] [--floor-triaxial]
         [--floor-by-law] [--scenes 120]
     python scripts/calibrate_offset_model.py --albedo [--scenes 120] [--seed 1]
+    python scripts/calibrate_offset_model.py --triaxial [--scenes 250] [--seed 31] [--check-seed 32]
 
 1. Model floor (``opnav.measure.pipeline.MODEL_FLOOR_PX``): on noise-free, smooth frames at random
    phases, radii and centres (lunar-Lambert, PSF σ 0.8 px) with the law known, the corrected points'
@@ -19,6 +20,9 @@ evaluates with.
    textures (contrast 0.05–0.35 on 80 % of them, scale 0.02–0.15 R) with the law known, the corrected limb's
    mean and first-harmonic offsets from the exact conic are fitted as Gaussian with σ = g c (R/100)^(−β), c the
    measured albedo contrast (``opnav.measure.albedo_contrast``), gross failures (> 10 Student-t scales) left out.
+4. Triaxial term (``--triaxial``: ``TRIAXIAL_FLOOR_PX``): on the floor's noise-free frames of triaxial bodies (axes
+   0.5–1 of the longest), σ² = floor² + (k η)² with η = 1 − c/a, k fitted per phase bin by Gaussian maximum likelihood
+   (``opnav.measure.pipeline.model_floor``), then checked on frames of another seed.
 """
 
 from __future__ import annotations
@@ -27,13 +31,20 @@ import argparse
 import itertools
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import minimize, minimize_scalar
 from scipy.spatial.transform import Rotation
 
 from opnav.limb import ExtractionConfig
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.measure.measurement import measure_extraction
-from opnav.measure.pipeline import ALBEDO_REFERENCE_RADIUS_PX, Photometry, albedo_length, corrected_noise_model, photometric_extract
+from opnav.measure.pipeline import (
+    ALBEDO_REFERENCE_RADIUS_PX,
+    Photometry,
+    albedo_length,
+    corrected_noise_model,
+    model_floor,
+    photometric_extract,
+)
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.sim.render import OpticsConfig, SurfaceConfig
 from opnav.sim.sensor import SensorConfig, apply_sensor
@@ -68,7 +79,7 @@ MOON_RADIUS_M = 1737400.0
 
 
 def floor_scenario(rng, name: str, radii: tuple[float, float] = FLOOR_RADII_PX["large"], *,
-                   triaxial: bool = False) -> LimbScenario:
+                   triaxial: bool = False, ratios: tuple[float, float] = TRIAXIAL_AXIS_RATIO) -> LimbScenario:
     """A smooth floor frame over every law, PSF σ 0.5–1.5 px and phases to 150° (``--floor-laws all``); with
     ``triaxial`` a Moon-size ellipsoid whose shorter semi-axes are :data:`TRIAXIAL_AXIS_RATIO` of the longest, at a
     uniformly random orientation (the osculating-sphere approximation of the model is then tested too)."""
@@ -77,7 +88,7 @@ def floor_scenario(rng, name: str, radii: tuple[float, float] = FLOOR_RADII_PX["
     centre = (float(rng.uniform(margin, 1024 - margin)), float(rng.uniform(margin, 1024 - margin)))
     shape = {}
     if triaxial:
-        ratios = np.sort(rng.uniform(*TRIAXIAL_AXIS_RATIO, size=2))[::-1]
+        ratios = np.sort(rng.uniform(*ratios, size=2))[::-1]
         euler = Rotation.random(random_state=int(rng.integers(1 << 31))).as_euler("xyz", degrees=True)
         shape = {"radii_m": (MOON_RADIUS_M, MOON_RADIUS_M * float(ratios[0]), MOON_RADIUS_M * float(ratios[1])),
                  "euler_deg": tuple(float(x) for x in euler)}
@@ -237,6 +248,58 @@ def albedo_gain(scenes: int, seed: int) -> None:
             print(f"| {lo}–{hi} | {int(m.sum())} | {np.sqrt(np.mean((a[m, 2] / c[m]) ** 2)):.3f} | {np.sqrt(np.mean(z1 ** 2)):.3f} |")
 
 
+TRIAXIAL_RATIOS = (0.5, 1.0)
+"""Range of the shorter semi-axes over the longest of the ``--triaxial`` frames (a Phobos-like body is 0.7–0.8)."""
+TRIAXIAL_PHASE_BINS = ((0.0, 60.0), (60.0, 120.0), (120.0, 180.0))
+
+
+def triaxial_rows(scenes: int, seed: int) -> np.ndarray:
+    """(η, phase, b₀, |b₁, b₂|, floor σ₀, σ₁) of the corrected limb of ``scenes`` noise-free triaxial floor frames."""
+    rng = np.random.default_rng(seed)
+    quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
+                         quantum_efficiency=1.0)
+    rows = []
+    for k in range(scenes):
+        sc = build(floor_scenario(rng, f"triaxial_{k}", FLOOR_RADII_PX["all"], triaxial=True, ratios=TRIAXIAL_RATIOS))
+        img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), quiet, np.random.default_rng(0))
+        e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                                sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law)).extraction
+        if e.limb_offsets is None:
+            continue
+        radii = np.asarray(sc.body.radii_m)
+        rows.append((1.0 - radii.min() / radii.max(), sc.scenario.phase_deg, *offset_modes(e.limb_points, sc.truth.conic),
+                     *model_floor(e, sc.sun_dir_cam)))
+    return np.array(rows)
+
+
+def triaxial_term(scenes: int, seed: int, check_seed: int) -> None:
+    a = triaxial_rows(scenes, seed)
+    k = np.zeros((len(TRIAXIAL_PHASE_BINS), 2))
+    for i, (lo, hi) in enumerate(TRIAXIAL_PHASE_BINS):
+        m = (a[:, 1] >= lo) & (a[:, 1] < hi)
+        for j, dof in ((0, 1), (1, 2)):
+            eta, b, f = a[m, 0], a[m, 2 + j], a[m, 4 + j]
+
+            def nll(lk, eta=eta, b=b, f=f, dof=dof):
+                s2 = f**2 + (np.exp(lk) * eta) ** 2
+                return float(np.sum(dof * 0.5 * np.log(s2) + 0.5 * b**2 / s2))
+            k[i, j] = float(np.exp(minimize_scalar(nll, bounds=(np.log(1e-3), np.log(2.0)), method="bounded").x))
+    print(f"triaxial term over {len(a)} frames (seed {seed}): σ² = floor² + (k η)²")
+    print("| phase, deg | k₀ px | k₁ px |\n|---|---|---|")
+    for (lo, hi), (k0, k1) in zip(TRIAXIAL_PHASE_BINS, k):
+        print(f"| {lo:g}–{hi:g} | {k0:.3f} | {k1:.3f} |")
+    h = triaxial_rows(scenes, check_seed)
+    kk = k[np.searchsorted([hi for _, hi in TRIAXIAL_PHASE_BINS], h[:, 1], side="right").clip(0, len(k) - 1)]
+    print(f"\ncheck on {len(h)} frames (seed {check_seed}), RMS z₀ / z₁ with the term (without):")
+    print("| η | frames | with | without |\n|---|---|---|---|")
+    for lo, hi in ((0.0, 0.1), (0.1, 0.2), (0.2, 0.35), (0.35, 0.6)):
+        m = (h[:, 0] >= lo) & (h[:, 0] < hi)
+        if m.any():
+            z = [np.sqrt(np.mean((h[m, 2 + j] / np.hypot(h[m, 4 + j], kk[m, j] * h[m, 0])) ** 2 / (1 + j))) for j in (0, 1)]
+            w = [np.sqrt(np.mean((h[m, 2 + j] / h[m, 4 + j]) ** 2 / (1 + j))) for j in (0, 1)]
+            print(f"| {lo:g}–{hi:g} | {int(m.sum())} | {z[0]:.2f} / {z[1]:.2f} | {w[0]:.2f} / {w[1]:.2f} |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", type=int, default=24)
@@ -254,7 +317,12 @@ def main(argv=None) -> int:
     ap.add_argument("--floor-by-law", action="store_true",
                     help="with --floor-radius all: also the radius law per reflectance law (measured; the pipeline pools the laws)")
     ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
+    ap.add_argument("--triaxial", action="store_true", help="only the triaxial term (step 4)")
+    ap.add_argument("--check-seed", type=int, default=32, help="with --triaxial: the seed of the check frames")
     args = ap.parse_args(argv)
+    if args.triaxial:
+        triaxial_term(args.scenes, args.seed, args.check_seed)
+        return 0
     if args.albedo:
         albedo_gain(args.scenes, args.seed)
         return 0

@@ -22,7 +22,8 @@ tiles are laid side by side, and the method's *own* sub-pixel stage (e.g.
 ``opnav.limb.du.pipeline.subpixel_points``: Zernike eq. 12–25 + the blurred-step fit) runs on the
 method's own candidate pixels of that mosaic.  The offset δ_k of the tile's refined points from its
 known arc (median over the ≈ 7–12 points of a tile, which spans the pixel phases) tabulates δ(φ);
-the real points are moved inward by δ(φᵢ) n̂ᵢ (``opnav.limb.points.correct_limb_points``).
+the real points are moved inward by δ(φᵢ) n̂ᵢ (``opnav.limb.points.correct_limb_points``), φᵢ and n̂ᵢ the fitted
+limb's normal at each point (the tiles' offsets are measured along their arcs' normals), not the operator's own.
 
 Saturation.  A sensor clips each pixel at its saturation level L (DN); with the body's brightness scale A (DN per
 unit radiance factor, from the unsaturated lit disk) and the sky b, a tile pixel's value is min(B̄, (L − b)/A),
@@ -56,10 +57,10 @@ from opnav.geometry import Ellipse
 from opnav.image.gradient import bilinear, edge_candidates
 from opnav.image.patches import gather_patches
 from opnav.limb.du.pipeline import subpixel_points
-from opnav.limb.du.zernike import estimate_blur_px, step_model
+from opnav.limb.du.zernike import SIGMA_GRID_PX, estimate_blur_px, step_model
 from opnav.limb.edge_profile import refine_edges
 from opnav.limb.fit import refit_limb
-from opnav.limb.points import LimbOffsetProfile, LimbPoints, correct_limb_points, unwrap_arc
+from opnav.limb.points import LimbOffsetProfile, LimbPoints, correct_limb_points, ellipse_normals, unwrap_arc
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExtractionConfig
 from opnav.limb.zhang.edges import limb_edge_pixels, subpixel_edges
@@ -104,8 +105,13 @@ disk) needs them: the offset rises steeply towards the cusps and the smoothing d
 small disks of this project's renderer (radius 12–25 px, PSF 0.8–1.5 px, Lambert, Lommel–Seeliger, lunar-Lambert,
 phase 30–60°, noise-free) the corrected centre error's RMS fell 0.31 → 0.13 px and its 90th percentile 0.55 → 0.18 px
 against one tile per 6 points, at least 4 (docs/results/photometric.md)."""
-PSF_AZIMUTHS = 8
-"""Tiles of the PSF search (:func:`estimate_psf`): the edge width varies little along the limb."""
+PSF_AZIMUTHS = 16
+"""Tiles of the PSF search (:func:`estimate_psf`).  The edge width varies little along the limb, but each tile's pixel
+phases move the mosaic's width estimate: with 8 tiles a Lambert disk at zero phase (true σ 1 px, whose solve is the
+most sensitive) solved 0.96–1.05 px as the tiles moved by a fraction of a degree, with 16 1.00–1.02 px."""
+SATURATED_STARTS = 3
+"""Times :func:`estimate_psf` shrinks its first σ by 0.7 while the model's edge width is at the end of the width
+estimate's table (the secant needs a slope)."""
 CLIPPED_REACH_PX = 1.5
 """A clipped edge lies this much farther outward than ``ExtractionConfig.max_offset_px`` allows a tile's offset
 (eq. P2: ≈ σ Φ⁻¹(1 − 1/2r) at r× over the level, 1.6 px at 16× for σ = 0.8 px)."""
@@ -127,18 +133,63 @@ class LimbGeometry:
 
     ``phi_rad``: outward image-normal angle atan2(n_v, n_u).  ``cos_limb_sun``: N·s, the incidence cosine
     at the limb itself.  ``cos_phase``: ℓ·s = cos α.  ``radius_px``: the limb's curvature radius there.
+    ``section_radius_px``: the curvature radius of the body's section through the line of sight and the image normal,
+    px, the R of eq. P1's ρ = 1 − x/R (``radius_px`` on a sphere; :func:`limb_geometry` with a :class:`BodyView`).
     """
 
     phi_rad: F64
     cos_limb_sun: F64
     cos_phase: F64
     radius_px: F64
+    section_radius_px: F64
 
 
-def limb_geometry(phi_rad: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: F64) -> LimbGeometry:
+@dataclass(frozen=True)
+class BodyView:
+    """A triaxial body as the camera sees it: its quadric ``A`` (3, 3), (x − r)ᵀ A (x − r) = 1, and centre ``r_m`` (3,),
+    camera frame, m (:func:`body_view`)."""
+
+    A: F64
+    r_m: F64
+
+
+def body_view(result: ExtractionResult, body: Body | None, R_cam_from_body) -> BodyView | None:
+    """The :class:`BodyView` of a non-spherical ``body`` at ``result``'s fitted position (``measurement.position_cam_m``,
+    with the body-to-camera rotation ``R_cam_from_body``); None for a sphere (eq. P1 then holds as it is) or without
+    them."""
+    if body is None or R_cam_from_body is None or result.measurement is None or result.measurement.position_cam_m is None:
+        return None
+    radii = np.asarray(body.radii_m, dtype=np.float64)
+    if np.ptp(radii) <= 1e-9 * radii.max():
+        return None
+    R = np.asarray(R_cam_from_body, dtype=np.float64)
+    return BodyView(R @ np.diag(radii**-2.0) @ R.T, np.asarray(result.measurement.position_cam_m, dtype=np.float64))
+
+
+def section_radius_ratio(los: F64, view: BodyView) -> F64:
+    """R_s / R (K,): the curvature radius of the body's section along each line of sight ``los`` (K, 3, unit) at its limb
+    point over that of the apparent contour there.
+
+    Koenderink's theorem (Koenderink 1984, "What does the occluding contour tell us about solid shape?", Perception
+    13, 321–330): the Gaussian curvature K at a contour point is the product of the contour's apparent curvature and the
+    normal curvature κ_l of the surface along the line of sight, so R_s / R = κ_app / κ_l = K / κ_l².  On the quadric
+    with q = x − r at the limb point (qᵀAq = 1), K = det A / |Aq|⁴ and κ_l = lᵀAl / |Aq|, so R_s / R =
+    det A / (|Aq|² (lᵀAl)²): 1 on a sphere.  The limb point is the ray's point closest to tangency, t = lᵀAr / lᵀAl,
+scaled onto the surface from the centre."""
+    A, r = view.A, view.r_m
+    lAl = np.einsum("ij,jk,ik->i", los, A, los)
+    q = (los @ (A @ r) / lAl)[:, None] * los - r[None, :]
+    q /= np.sqrt(np.einsum("ij,jk,ik->i", q, A, q))[:, None]  # onto the surface: the fitted limb's rays graze it only nearly
+    Aq = q @ A
+    return np.linalg.det(A) / (np.einsum("ij,ij->i", Aq, Aq) * lAl**2)
+
+
+def limb_geometry(phi_rad: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: F64,
+                  view: BodyView | None = None) -> LimbGeometry:
     """The geometry of eq. P1 at the limb points of ``ellipse`` (ideal pixels) whose outward normal angle is
     ``phi_rad`` (K,): the point on the ellipse with that normal, its curvature radius, the line of sight
-    through it and the surface normal ⊥ to it along the image normal."""
+    through it and the surface normal ⊥ to it along the image normal; with ``view`` (a triaxial body) the section
+    radius of :func:`section_radius_ratio`."""
     phi = np.asarray(phi_rad, dtype=np.float64)
     a, b = float(ellipse.semi_axes_px[0]), float(ellipse.semi_axes_px[1])
     th = float(ellipse.angle_rad)
@@ -155,7 +206,8 @@ def limb_geometry(phi_rad: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: F
     N = e - np.einsum("ij,ij->i", e, los)[:, None] * los
     N /= np.linalg.norm(N, axis=1, keepdims=True)
     s = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
-    return LimbGeometry(phi, N @ s, -(los @ s), radius)
+    section = radius if view is None else radius * section_radius_ratio(los, view)
+    return LimbGeometry(phi, N @ s, -(los @ s), radius, section)
 
 
 def blurred_profiles(geom: LimbGeometry, radiance: Radiance, psf_sigma_px: float, *,
@@ -168,7 +220,7 @@ def blurred_profiles(geom: LimbGeometry, radiance: Radiance, psf_sigma_px: float
     """
     sigma = max(round(float(psf_sigma_px), 3), 0.05)
     t, x, G = _blur_kernel(sigma, float(extent_px))
-    R = geom.radius_px[:, None]
+    R = geom.section_radius_px[:, None]
     rho = np.clip(1.0 - x[None, :] / R, -1.0, 1.0)
     mu = np.sqrt(np.clip(1.0 - rho * rho, 0.0, 1.0))
     mu0 = rho * geom.cos_limb_sun[:, None] + mu * geom.cos_phase[:, None]
@@ -311,8 +363,16 @@ def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float 
     return mosaic, centre, R
 
 
+def limb_azimuths(points: LimbPoints, ellipse: Ellipse) -> F64:
+    """The outward normal angles φ (rad, sorted, contiguous along the arc: ``unwrap_arc``) of ``ellipse`` at
+    ``points``: the azimuths a profile of :func:`predict_offsets` is tabulated and read at
+    (``LimbOffsetProfile.normals``)."""
+    normal = ellipse_normals(ellipse, points.uv_ideal_px)
+    return np.sort(unwrap_arc(np.arctan2(normal[:, 1], normal[:, 0])))
+
+
 def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
-                 sun_dir_cam, radiance: Radiance, n_azimuths: int = PSF_AZIMUTHS) -> float:
+                 sun_dir_cam, radiance: Radiance, n_azimuths: int = PSF_AZIMUTHS, view: BodyView | None = None) -> float:
     """The Gaussian PSF σ (px) whose modelled limb gives the edge width the image shows.
 
     The Zernike edge-width estimate (``opnav.limb.du.zernike.estimate_blur_px``) of a limb is not the
@@ -326,10 +386,10 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
     size = config.zernike_size
     uv_int = np.rint(points.uv_px)
     observed = estimate_blur_px(step_model(gather_patches(np.asarray(image, dtype=np.float64), uv_int, size)[0], size), size)
-    phi_sorted = np.sort(unwrap_arc(np.arctan2(points.normal[:, 1], points.normal[:, 0])))
+    phi_sorted = limb_azimuths(points, ellipse)
     phi = np.quantile(phi_sorted, (np.arange(n_azimuths) + 0.5) / n_azimuths)
-    R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam).radius_px
-    geom = limb_geometry(np.concatenate([phi, phi - CORE_PX / R0, phi + CORE_PX / R0]), ellipse, camera, sun_dir_cam)
+    R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam, view).radius_px
+    geom = limb_geometry(np.concatenate([phi, phi - CORE_PX / R0, phi + CORE_PX / R0]), ellipse, camera, sun_dir_cam, view)
 
     def modelled(sigma: float) -> float:
         t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
@@ -338,8 +398,16 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
         _, near = _tile_core(cand.uv_px, centre, R, config.max_offset_px)
         return estimate_blur_px(step_model(gather_patches(mosaic, cand.uv_px[near], size)[0], size), size)
 
-    s0, s1 = observed, 0.8 * observed
-    m0, m1 = modelled(s0), modelled(s1)
+    # the width estimate's table ends at SIGMA_GRID_PX[-1]: a model there says only "wider" (a Lambert disk at zero phase
+    # shows 1.68 px for a 1.0 px PSF, and both starts at 1.68 and 1.34 px gave 2.0: the secant stopped at 1.34 px)
+    s0, m0 = observed, modelled(observed)
+    for _ in range(SATURATED_STARTS):
+        if m0 < SIGMA_GRID_PX[-1]:
+            break
+        s0 *= 0.7
+        m0 = modelled(s0)
+    s1 = 0.8 * s0
+    m1 = modelled(s1)
     for step in range(2):
         if m1 == m0:
             break
@@ -358,16 +426,16 @@ def _normal_profile(img: F64, uv: F64, normal: F64) -> F64:
 
 def _clipped_profile_cost(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
                           sun_dir_cam, radiance: Radiance, background_dn: float, level_dn: float, radius_px: float | None,
-                          n_azimuths: int) -> Callable[[float, float], float]:
+                          n_azimuths: int, view: BodyView | None = None) -> Callable[[float, float], float]:
     """cost(σ, c) of eq. P3: the squared misfit between the image's profile across the limb, (y − b)/(L − b) sampled
     along each point's normal at :data:`CLIP_PROFILE_PX` from the point (median over the points), and the clipped model
     tiles' profile (in units of the clip) sampled the same way around the method's own points on them."""
     img = np.asarray(image, dtype=np.float64)
     observed = (_normal_profile(img, points.uv_px, points.normal) - background_dn) / (level_dn - background_dn)
-    phi_sorted = np.sort(unwrap_arc(np.arctan2(points.normal[:, 1], points.normal[:, 0])))
+    phi_sorted = limb_azimuths(points, ellipse)
     phi = np.quantile(phi_sorted, (np.arange(n_azimuths) + 0.5) / n_azimuths)
-    R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam).radius_px
-    geom = limb_geometry(np.concatenate([phi, phi - CORE_PX / R0, phi + CORE_PX / R0]), ellipse, camera, sun_dir_cam)
+    R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam, view).radius_px
+    geom = limb_geometry(np.concatenate([phi, phi - CORE_PX / R0, phi + CORE_PX / R0]), ellipse, camera, sun_dir_cam, view)
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
 
     def cost(sigma: float, clip: float) -> float:
@@ -387,7 +455,7 @@ def _clipped_profile_cost(image: F64, points: LimbPoints, ellipse: Ellipse, came
 
 def estimate_clip(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
                   sun_dir_cam, radiance: Radiance, psf_sigma_px: float, background_dn: float, level_dn: float,
-                  radius_px: float | None = None, n_azimuths: int = PSF_AZIMUTHS) -> float:
+                  radius_px: float | None = None, n_azimuths: int = PSF_AZIMUTHS, view: BodyView | None = None) -> float:
     """The clip c of eq. P2 (the saturation level in the law's radiance units) of a limb whose lit disk is saturated
     throughout, from the shape of its clipped edge, with the PSF σ known: eq. P3 least squares in ln c.
 
@@ -396,7 +464,8 @@ def estimate_clip(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Came
     clipped high), so one of them must be known.
     """
     cost = _clipped_profile_cost(image, points, ellipse, camera, config, sun_dir_cam=sun_dir_cam, radiance=radiance,
-                                 background_dn=background_dn, level_dn=level_dn, radius_px=radius_px, n_azimuths=n_azimuths)
+                                 background_dn=background_dn, level_dn=level_dn, radius_px=radius_px, n_azimuths=n_azimuths,
+                                 view=view)
     lo, hi = CLIP_SEARCH
     return float(np.exp(minimize_scalar(lambda x: cost(psf_sigma_px, float(np.exp(x))), bounds=(np.log(lo), np.log(hi)),
                                         method="bounded", options={"xatol": 1e-3}).x))
@@ -404,19 +473,20 @@ def estimate_clip(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Came
 
 def estimate_clipped_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
                          sun_dir_cam, radiance: Radiance, clip: float, background_dn: float, level_dn: float,
-                         radius_px: float | None = None, n_azimuths: int = PSF_AZIMUTHS) -> float:
+                         radius_px: float | None = None, n_azimuths: int = PSF_AZIMUTHS, view: BodyView | None = None) -> float:
     """The Gaussian PSF σ (px) of a clipped limb whose clip c (eq. P2) is known (from the unsaturated lit disk): eq. P3
     least squares in σ over :data:`CLIPPED_PSF_SEARCH_PX` (0.78–0.84 px for 0.8 px from 1.5× to 4× over the level,
     ``scripts/bench_saturation.py``; the edge width :func:`estimate_psf` reads gives 0.18 px at 4×)."""
     cost = _clipped_profile_cost(image, points, ellipse, camera, config, sun_dir_cam=sun_dir_cam, radiance=radiance,
-                                 background_dn=background_dn, level_dn=level_dn, radius_px=radius_px, n_azimuths=n_azimuths)
+                                 background_dn=background_dn, level_dn=level_dn, radius_px=radius_px, n_azimuths=n_azimuths,
+                                 view=view)
     lo, hi = CLIPPED_PSF_SEARCH_PX
     return float(minimize_scalar(lambda s: cost(s, clip), bounds=(lo, hi), method="bounded", options={"xatol": 1e-3}).x)
 
 
 def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
                     sun_dir_cam, radiance: Radiance, psf_sigma_px: float | None = None, radius_px: float | None = None,
-                    n_azimuths: int = 24, clip: float | None = None) -> LimbOffsetProfile | Failure:
+                    n_azimuths: int = 24, clip: float | None = None, view: BodyView | None = None) -> LimbOffsetProfile | Failure:
     """The offset profile δ(φ) (px, + outward) of ``config.method``'s points from the geometric limb.
 
     Parameters
@@ -439,12 +509,13 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
         return Failure(FailureCode.TOO_FEW_POINTS, f"{points.uv_px.shape[0]} limb points: no arc to model")
     blur = float(np.median(points.blur_px))
     sigma = blur if psf_sigma_px is None else float(psf_sigma_px)
-    phi_sorted = np.sort(unwrap_arc(np.arctan2(points.normal[:, 1], points.normal[:, 0])))
+    phi_sorted = limb_azimuths(points, ellipse)
     K = int(min(n_azimuths, max(MIN_TILES, phi_sorted.size // POINTS_PER_TILE)))
-    phi = np.quantile(phi_sorted, (np.arange(K) + 0.5) / K)
-    R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam).radius_px
+    phi = np.quantile(phi_sorted, np.r_[0.0, (np.arange(K) + 0.5) / K, 1.0])
+    K += 2
+    R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam, view).radius_px
     delta = CORE_PX / R0
-    geom = limb_geometry(np.concatenate([phi, phi - delta, phi + delta]), ellipse, camera, sun_dir_cam)
+    geom = limb_geometry(np.concatenate([phi, phi - delta, phi + delta]), ellipse, camera, sun_dir_cam, view)
     t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
     mosaic, centre, R = _tiles(geom, t, B, sigma, clip)
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
@@ -457,10 +528,35 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     have &= _consistent(med, max_offset)
     if have.sum() < 2:
         return Failure(FailureCode.TOO_FEW_POINTS, "the model's tiles gave fewer than two usable azimuths")
-    # the arc's end points keep the end tiles' offsets (no interpolation across the unlit gap of the circle)
-    phi_k, off_k = phi[have], _smooth(phi[have], med[have])
+    inner = have.copy()
+    inner[[0, -1]] = False
+    if inner.sum() < 2:
+        return Failure(FailureCode.TOO_FEW_POINTS, "the model's tiles gave fewer than two usable azimuths")
+    phi_k, off_k = phi[inner], _smooth(phi[inner], med[inner])
+    ends = _arc_ends(phi_sorted, phi_k, off_k, max_offset)
+    ends = (med[0] if have[0] else ends[0], med[-1] if have[-1] else ends[1])
     return LimbOffsetProfile(np.concatenate([[phi_sorted[0]], phi_k, [phi_sorted[-1]]]),
-                             np.concatenate([[off_k[0]], off_k, [off_k[-1]]]), psf_sigma_px=sigma)
+                             np.concatenate([[ends[0]], off_k, [ends[1]]]), psf_sigma_px=sigma, ellipse=ellipse)
+
+
+def _arc_ends(phi_sorted: F64, phi_k: F64, off_k: F64, max_offset_px: float) -> tuple[float, float]:
+    """The profile's values at the arc's two end points ``phi_sorted[0]``, ``phi_sorted[-1]``: each end tile's offset
+    continued along the line through it and its neighbour, over at most one tile spacing and within ``max_offset_px``
+    (no interpolation across the unlit gap of the circle).
+
+    Towards a crescent's cusps the offset rises steeply (0.03 px per degree on a 150 px Lommel–Seeliger crescent at
+    125°) and the last tile's centre lies half a spacing or more inside the arc's end: held flat, the profile fell
+    0.09–0.13 px short of the points beyond it on the independent renderer's crescent (docs/results/photometric.md,
+    session 12)."""
+    if len(phi_k) < 2:
+        return float(off_k[0]), float(off_k[-1])
+    spacing = float(np.median(np.diff(phi_k)))
+    out = []
+    for end, (a, b) in ((phi_sorted[0], (0, 1)), (phi_sorted[-1], (-1, -2))):
+        slope = (off_k[a] - off_k[b]) / (phi_k[a] - phi_k[b])
+        reach = float(np.clip(end - phi_k[a], -spacing, spacing))
+        out.append(float(np.clip(off_k[a] + slope * reach, -max_offset_px, max_offset_px)))
+    return out[0], out[1]
 
 
 def _smooth(phi: F64, offset: F64) -> F64:
@@ -610,8 +706,9 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     and fitted again (``opnav.limb.fit.refit_limb``); the profile is kept as ``limb_offsets`` and the time
     as ``timings_ms["photometric"]``.  Without ``psf_sigma_px`` the PSF is :func:`estimate_psf` of ``image``;
     ``n_azimuths`` tiles model the profile (:func:`predict_offsets`), cut at ``clip`` (eq. P2; a clipped limb needs
-    ``psf_sigma_px``: :func:`estimate_clipped_psf`).  A failed ``result``, or one the model cannot cover (no arc, too
-    few usable tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.
+    ``psf_sigma_px``: :func:`estimate_clipped_psf`).  A triaxial ``body`` with ``R_cam_from_body`` gives each azimuth its
+    section radius (:func:`body_view`).  A failed ``result``, or one the model cannot cover (no arc, too few usable
+    tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.
     """
     if not result or result.fit is None or config.method not in MODEL_METHODS:
         return result
@@ -619,12 +716,13 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
         raise ValueError("a clipped limb's PSF is not its edge width: give psf_sigma_px (estimate_clipped_psf) with clip")
     t0 = time.perf_counter()
     radius = step_fit_radius(result, config)
+    view = body_view(result, body, R_cam_from_body)
     if psf_sigma_px is None:
         psf_sigma_px = estimate_psf(image, result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
-                                    radiance=law.radiance_factor)
+                                    radiance=law.radiance_factor, view=view)
     profile = predict_offsets(result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
                               radiance=law.radiance_factor, psf_sigma_px=psf_sigma_px, radius_px=radius, n_azimuths=n_azimuths,
-                              clip=clip)
+                              clip=clip, view=view)
     timings = {**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)}
     if not profile:
         return replace(result, timings_ms=timings)
@@ -632,4 +730,4 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     return replace(out, limb_offsets=replace(profile, law=law)) if out else replace(result, timings_ms=timings)
 
 
-__all__ = ["MODEL_METHODS", "LimbGeometry", "blurred_profiles", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_geometry", "predict_offsets", "step_fit_radius"]
+__all__ = ["MODEL_METHODS", "BodyView", "LimbGeometry", "blurred_profiles", "body_view", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_azimuths", "limb_geometry", "predict_offsets", "section_radius_ratio", "step_fit_radius"]

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from opnav.camera import Camera
+from opnav.geometry import Ellipse
 from opnav.image.gradient import PREWITT_H, PREWITT_V, bilinear
 from opnav.image.patches import gather_patches
 from opnav.photometry import ReflectanceLaw
@@ -81,7 +82,9 @@ def ideal_pixels(camera: Camera, uv: F64) -> F64:
 @dataclass(frozen=True)
 class LimbOffsetProfile:
     """Predicted offset (px, + outward) of the extracted limb points from the geometric limb,
-    tabulated against the outward normal angle φ = atan2(n_v, n_u) (sorted, rad); ``law`` and
+    tabulated against the outward normal angle φ = atan2(n_v, n_u) (sorted, rad) of ``ellipse``, the fitted limb (ideal
+    pixels) the prediction was made on, at each point (:func:`ellipse_normals`; None: of the points' own normals,
+    :meth:`normals`); ``law`` and
     ``psf_sigma_px`` are what it was predicted from (None / NaN when not recorded); ``sigma_px`` the 1σ
     (σ₀, σ₁) of the mean and first-harmonic offsets it leaves (NaN when not assessed); ``albedo_contrast``
     the lit disk's relative albedo contrast, which the uniform-albedo model does not see
@@ -95,11 +98,36 @@ class LimbOffsetProfile:
     sigma_px: tuple[float, float] = (float("nan"), float("nan"))
     albedo_contrast: float = float("nan")
     albedo_correlation_px: float = float("nan")
+    ellipse: Ellipse | None = None
 
     def at(self, normal: ArrayLike) -> F64:
         """Offsets (N,) at unit normals (N, 2), periodic linear interpolation in φ."""
         n = np.asarray(normal, dtype=np.float64)
         return np.interp(np.arctan2(n[:, 1], n[:, 0]), self.phi_rad, self.offset_px, period=2.0 * np.pi)
+
+    def normals(self, points: LimbPoints) -> F64:
+        """The unit normals (N, 2) whose angle φ the profile is read at for ``points``: those of :attr:`ellipse` at
+        the points (ideal pixels), else the points' own.
+
+        Not the operator's normal: where the brightness varies along the limb (a Lambert limb towards the
+        terminator) the edge operator's normal tilts towards the brighter side, by up to 4° on a 40 px disk at
+        40° phase, and the offset there changes by 0.02 px per degree; read at the tilted angle, the profile
+        over-corrected those points by 0.06 px (docs/results/photometric.md, session 12)."""
+        return points.normal if self.ellipse is None else ellipse_normals(self.ellipse, points.uv_ideal_px)
+
+    def offsets(self, points: LimbPoints) -> F64:
+        """The predicted offsets (N,) of ``points``, px (+ outward): :meth:`at` their :meth:`normals`."""
+        return self.at(self.normals(points))
+
+
+def ellipse_normals(ellipse: Ellipse, uv: ArrayLike) -> F64:
+    """Unit outward normals (N, 2) of the level curves of ``ellipse``'s conic through the points ``uv`` (N, 2): its
+    gradient direction 2 (C x)₁,₂ there (interior negative, ``opnav.geometry.normalize_conic``), the ellipse's own
+    normal for a point on it."""
+    C = ellipse.to_conic()
+    uv = np.asarray(uv, dtype=np.float64)
+    g = uv @ C[:2, :2] + C[2, :2]
+    return g / np.linalg.norm(g, axis=1, keepdims=True)
 
 
 def unwrap_arc(phi: F64) -> F64:
@@ -115,8 +143,10 @@ def unwrap_arc(phi: F64) -> F64:
 
 
 def correct_limb_points(points: LimbPoints, profile: LimbOffsetProfile) -> LimbPoints:
-    """Limb points moved inward by the predicted offset at their normal angle: uv − δ(φ) n."""
-    shift = profile.at(points.normal)[:, None] * points.normal
+    """Limb points moved inward by the predicted offset at their normal angle: uv − δ(φ) n, n the profile's
+    :meth:`~LimbOffsetProfile.normals` (the normal its offsets are measured along)."""
+    normal = profile.normals(points)
+    shift = profile.at(normal)[:, None] * normal
     return replace(points, uv_px=points.uv_px - shift, uv_ideal_px=points.uv_ideal_px - shift)
 
 
@@ -124,6 +154,7 @@ __all__ = [
     "LimbOffsetProfile",
     "LimbPoints",
     "correct_limb_points",
+    "ellipse_normals",
     "ideal_pixels",
     "limb_points",
     "outward_normals",

@@ -28,6 +28,8 @@ from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.extraction import extract
 from opnav.limb.offset_model import (
     MODEL_METHODS,
+    BodyView,
+    body_view,
     correct,
     estimate_clip,
     estimate_clipped_psf,
@@ -49,9 +51,9 @@ DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
 """Law assumed when none is given and the image does not constrain one (McEwen's lunar-Lambert)."""
 DEFAULT_LAW_SPREAD = (ReflectanceLaw("lambert"), ReflectanceLaw("lommel_seeliger"))
 """With the default law, the offsets are uncertain by the spread between these two extremes."""
-MODEL_FLOOR_PX = ((60.0, 0.0239, 0.77, 0.0182, 0.71), (100.0, 0.0277, 0.70, 0.0206, 0.96),
-                  (120.0, 0.0454, 0.44, 0.0347, 0.45), (135.0, 0.0814, 0.58, 0.0535, 0.50),
-                  (180.0, 0.1785, 0.50, 0.1097, 0.42))
+MODEL_FLOOR_PX = ((60.0, 0.0129, 0.63, 0.0099, 0.65), (100.0, 0.0147, 0.48, 0.0102, 0.78),
+                  (120.0, 0.0289, 0.68, 0.0183, 0.72), (135.0, 0.0664, 0.68, 0.0367, 0.85),
+                  (180.0, 0.1416, 0.66, 0.0852, 0.78))
 """(phase up to, deg; a₀, γ₀, a₁, γ₁): what the offset model leaves of the mean and (each) first-harmonic limb offset
 on noise-free frames with the law and PSF known, σᵢ = aᵢ (R / 40 px)^(−γᵢ) at apparent radius R (:func:`model_floor`):
 the model is built from 1-D limb profiles, which lose accuracy as the limb's curvature over the operator window grows
@@ -62,28 +64,42 @@ never the independent renderer the benchmark evaluates with.  Session 10: refitt
 trimmed means of their points near the tile's arc (``opnav.limb.offset_model._tile_means``, ``_tile_core``), which
 halved what the model leaves past 100° of phase.  Session 11: refitted on the renderer with the exact pixel response of
 the PSF (``opnav.sim.psf``): within ±0.002 px of session 10's below 120°, 135–180° 0.134 → 0.179 px at 40 px (60
-frames in that bin)."""
-LARGE_LIMB_FLOOR_PX = ((60.0, 0.0204, 0.0202), (100.0, 0.0142, 0.0150), (120.0, 0.0342, 0.0344), (135.0, 0.0525, 0.0539),
-                       (180.0, 0.1018, 0.0928))
+frames in that bin).  Session 12: refitted after the profile came to be read at the fitted limb's normal, with a tile
+at each end of the arc and the PSF solve's saturated starts mended (``opnav.limb.offset_model``): a₀ 0.024 → 0.013 px
+to 60°, 0.028 → 0.015 to 100°, 0.045 → 0.029 to 120°, 0.081 → 0.066 to 135°, 0.179 → 0.142 px past it."""
+LARGE_LIMB_FLOOR_PX = ((60.0, 0.0073, 0.0076), (100.0, 0.0085, 0.0072), (120.0, 0.0161, 0.0130), (135.0, 0.0223, 0.0155),
+                       (180.0, 0.0803, 0.0612))
 """(phase up to, deg; σ₀, σ₁ px): the floor's lower bound for a law not in :data:`LARGE_LIMB_FLOOR_BY_LAW_PX`, the RMS
 of what the model leaves on limbs of 40–300 px over five laws (``scripts/calibrate_offset_model.py --floor-only
---floor-laws all --scenes 600``, 600 frames, PSF 0.5–1.5 px; session 11, on the renderer with the PSF's exact pixel
-response, ``opnav.sim.psf``).  Until session 10 one pooled table (0.009 / 0.012 px to 60°) bounded every law."""
+--floor-laws all --scenes 600``, 600 frames, PSF 0.5–1.5 px; session 12, the model of :data:`MODEL_FLOOR_PX`'s session-12
+note, on the renderer with the PSF's exact pixel response, ``opnav.sim.psf``).  Until session 10 one pooled table
+(0.009 / 0.012 px to 60°) bounded every law."""
 LARGE_LIMB_FLOOR_BY_LAW_PX = {
-    "hapke": ((60.0, 0.0030, 0.0039), (100.0, 0.0137, 0.0138), (120.0, 0.0231, 0.0214), (135.0, 0.0507, 0.0566),
-              (180.0, 0.0966, 0.1002)),
-    "lambert": ((60.0, 0.0424, 0.0397), (100.0, 0.0155, 0.0187), (120.0, 0.0414, 0.0462), (135.0, 0.0522, 0.0568),
-                (180.0, 0.0879, 0.0838)),
-    "lommel_seeliger": ((60.0, 0.0041, 0.0049), (100.0, 0.0122, 0.0120), (120.0, 0.0243, 0.0230), (135.0, 0.0499, 0.0589),
-                        (180.0, 0.1394, 0.1179)),
-    "lunar_lambert": ((60.0, 0.0045, 0.0061), (100.0, 0.0174, 0.0193), (120.0, 0.0333, 0.0367), (135.0, 0.0437, 0.0462),
-                      (180.0, 0.0878, 0.0901)),
-    "minnaert": ((60.0, 0.0101, 0.0154), (100.0, 0.0126, 0.0116), (120.0, 0.0411, 0.0356), (135.0, 0.0618, 0.0490),
-                 (180.0, 0.0894, 0.0680)),
+    "hapke": ((60.0, 0.0033, 0.0039), (100.0, 0.0063, 0.0064), (120.0, 0.0232, 0.0218), (135.0, 0.0139, 0.0168),
+              (180.0, 0.0703, 0.0597)),
+    "lambert": ((60.0, 0.0145, 0.0128), (100.0, 0.0050, 0.0065), (120.0, 0.0101, 0.0115), (135.0, 0.0096, 0.0096),
+                (180.0, 0.0381, 0.0339)),
+    "lommel_seeliger": ((60.0, 0.0034, 0.0045), (100.0, 0.0104, 0.0081), (120.0, 0.0083, 0.0085), (135.0, 0.0153, 0.0176),
+                        (180.0, 0.1375, 0.1054)),
+    "lunar_lambert": ((60.0, 0.0027, 0.0034), (100.0, 0.0082, 0.0085), (120.0, 0.0092, 0.0099), (135.0, 0.0087, 0.0094),
+                      (180.0, 0.0462, 0.0421)),
+    "minnaert": ((60.0, 0.0039, 0.0079), (100.0, 0.0095, 0.0059), (120.0, 0.0259, 0.0161), (135.0, 0.0391, 0.0175),
+                 (180.0, 0.0664, 0.0358)),
 }
 """The lower bound by reflectance law (the law the correction used, given or estimated): the same 600 frames' RMS per
-law and phase bin (7–53 frames per cell).  Large limbs differ by law tenfold at low phase: Lambert's dark limb leaves
-0.04 px, Hapke's and Lommel–Seeliger's bright ones 0.003–0.005 px.  The radius law above pools the laws."""
+law and phase bin (7–53 frames per cell).  Large limbs differ by law fivefold at low phase: Lambert's dark limb leaves
+0.015 px (0.042 px before session 12, when the profile was read at the operator's tilted normals and the PSF solve of a
+Lambert disk at zero phase could stop at 1.3× the PSF), Hapke's, Lommel–Seeliger's and lunar-Lambert's 0.003 px.  The
+radius law above pools the laws."""
+TRIAXIAL_FLOOR_PX = ((60.0, 0.120, 0.091), (120.0, 0.261, 0.169), (180.0, 0.371, 0.231))
+"""(phase up to, deg; k₀, k₁ px): on a triaxial body the model floor gains k η in quadrature, η = 1 − c/a its shortest
+over its longest radius (:func:`model_floor`): the osculating sphere of eq. P1 (with the section radius of
+``opnav.limb.offset_model.section_radius_ratio``) misses more as the body departs from a sphere, by about as much at
+every apparent radius (a fitted R^−γ gave γ = 0.03–0.09).  Gaussian maximum likelihood per phase bin over 247 noise-free
+frames of this renderer (axes 0.5–1 of the longest at random orientations, every law, PSF 0.5–1.5 px, radius 12–300 px,
+phase to 150°; ``scripts/calibrate_offset_model.py --triaxial --scenes 250 --seed 31``), RMS z 1.00–1.04 per bin.  On
+the frames of another seed (32): RMS z₀ / z₁ 0.56 / 0.65 at η < 0.1, 0.71 / 0.76 at 0.1–0.2, 0.94 / 1.02 at 0.2–0.35,
+1.27 / 1.31 at 0.35–0.5, against 1.0–5.4 without the term (docs/results/photometric.md, session 12)."""
 SCATTER_GAIN = 2.8
 """Factor on the measured limb scatter (:func:`corrected_noise_model`), calibrated so that the centre
 NEES of textured frames of this project's renderer is χ²(2) (``scripts/calibrate_offset_model.py``)."""
@@ -92,7 +108,7 @@ SCATTER_CORRELATION = 0.95
 is spatially correlated (texture), the white part is the image noise's."""
 SCATTER_LENGTH_PX = (2.0, 60.0)
 """Bounds of the scatter's measured correlation length, px of arc."""
-ALBEDO_OFFSET_GAIN = (1.635, 1.567)
+ALBEDO_OFFSET_GAIN = (1.599, 1.546)
 """(g₀, g₁) px per unit relative albedo contrast at an apparent radius of :data:`ALBEDO_REFERENCE_RADIUS_PX` and a
 pattern correlation length ℓ = 1 (:func:`albedo_length`): the standard deviation of the mean and (each) first-harmonic
 limb offset an albedo pattern leaves on the corrected limb (eq. C2), fitted with :data:`ALBEDO_RADIUS_EXPONENT` and
@@ -102,15 +118,16 @@ limb offset an albedo pattern leaves on the corrected limb (eq. C2), fitted with
 independent renderer.  (Until session 9 these were the fit's Student-t ν = 4 scales, 0.95 / 0.93, which are not
 standard deviations; until session 11 the fit had no ℓ, and the fine patterns' σ were 1.3–1.5× too large, the coarse
 ones' 1.4× too small.  Fitted on the renderer with the PSF's exact pixel response, ``opnav.sim.psf``; on the former
-sampled-Gaussian blur the same frames gave 1.530 / 1.493, β 0.511 / 0.409, δ 0.924 / 0.821.)"""
+sampled-Gaussian blur the same frames gave 1.530 / 1.493, β 0.511 / 0.409, δ 0.924 / 0.821; before session 12's model
+change, read at the fitted limb's normal with end tiles, 1.635 / 1.567, β 0.570 / 0.443, δ 1.116 / 1.019.)"""
 ALBEDO_REFERENCE_RADIUS_PX = 100.0
-ALBEDO_RADIUS_EXPONENT = (0.570, 0.443)
+ALBEDO_RADIUS_EXPONENT = (0.569, 0.445)
 """(β₀, β₁): σ ∝ R^(−β) for the mean and the first harmonic at a fixed ℓ; small limbs show the texture's offsets
 more."""
 ALBEDO_REFERENCE_LENGTH = 0.5
 """The pattern's correlation length (eq. C3 of ``opnav.measure.albedo_contrast``) the gains refer to, in units of the
 strip √(6R) px an operator's window reads into the disk (:func:`albedo_length`)."""
-ALBEDO_LENGTH_EXPONENT = (1.116, 1.019)
+ALBEDO_LENGTH_EXPONENT = (1.114, 1.038)
 """(δ₀, δ₁): σ ∝ ℓ^δ.  Patterns fine against the strip average out along it and along the arc; coarse ones tip the
 profile of every point alike (texture scale 0.02–0.04 R: RMS z 0.68 without ℓ, 1.04 with it; 0.08–0.15 R: 1.46, 1.13)."""
 ALBEDO_LENGTH_RANGE = (0.4, 1.5)
@@ -226,7 +243,8 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
     if result.limb_offsets is not None:
         t0 = time.perf_counter()
         clip_for = None if clip is None else (lambda alt: _clip_level(image, camera, config, raw, body, R, sun, photometry, alt, None))
-        sigma = offset_uncertainty(result, camera, config, law, estimate, sun, note, clip=clip, clip_for=clip_for)
+        sigma = offset_uncertainty(result, camera, config, law, estimate, sun, note, clip=clip, clip_for=clip_for,
+                                   view=body_view(raw, body, R))
         contrast, correlation = _albedo_contrast(image, camera, result, body, R, sun, law)
         result = replace(_with_time(result, "photometric_sigma", 1e3 * (time.perf_counter() - t0)),
                          limb_offsets=replace(result.limb_offsets, sigma_px=sigma, albedo_contrast=contrast,
@@ -236,7 +254,7 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
 
 def offset_uncertainty(result: ExtractionResult, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw,
                        estimate: LawEstimate | None, sun_dir_cam, note: str, *, clip: Clip | None = None,
-                       clip_for=None) -> tuple[float, float]:
+                       clip_for=None, view: BodyView | None = None) -> tuple[float, float]:
     """(σ₀, σ₁) px of the mean and first-harmonic limb offsets the correction leaves, for this frame.
 
     Root-sum-square of: the model floor at the frame's phase (:func:`model_floor`); the change of the predicted offsets
@@ -252,7 +270,7 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     """
     prof = result.limb_offsets
     pts = result.limb_points
-    normal = pts.normal
+    normal = prof.normals(pts)
     psf = prof.psf_sigma_px
     modes = np.column_stack([np.ones(len(normal)), normal[:, 0], normal[:, 1]])
     base = prof.at(normal)
@@ -268,12 +286,13 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
             other = clip_for(alt) if clip_for is not None and alt != law else clip
             level = (other if isinstance(other, Clip) else clip).level
         return predict_offsets(pts, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
-                               radiance=alt.radiance_factor, psf_sigma_px=sigma_px, n_azimuths=SENSITIVITY_AZIMUTHS, clip=level)
+                               radiance=alt.radiance_factor, psf_sigma_px=sigma_px, n_azimuths=SENSITIVITY_AZIMUTHS, clip=level,
+                               view=view)
 
     same = predicted(law, psf)  # the same tiles as the perturbed profiles, so their difference is the perturbation's
     if isinstance(same, LimbOffsetProfile):
         base = same.at(normal)
-    parts = [model_floor(result, sun_dir_cam), split(predicted(law, psf * (1.0 + PSF_RELATIVE_SIGMA)))]
+    parts = [model_floor(result, sun_dir_cam, view), split(predicted(law, psf * (1.0 + PSF_RELATIVE_SIGMA)))]
     if clip is not None:
         parts.append(split(predicted(law, psf, clip.level * (1.0 + CLIP_RELATIVE_SIGMA[clip.source]))))
     if estimate is not None and estimate.parameter is not None and estimate.sigma > 0:
@@ -299,14 +318,21 @@ def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None) -
     return max(a0 * r**-g0, f0), max(a1 * r**-g1, f1)
 
 
-def model_floor(result: ExtractionResult, sun_dir_cam) -> tuple[float, float]:
+def model_floor(result: ExtractionResult, sun_dir_cam, view: BodyView | None = None) -> tuple[float, float]:
     """(σ₀, σ₁) of :func:`model_floor_px` at the phase angle of ``result``'s line of sight, its fitted limb's radius and
-    the law its correction used (``result.limb_offsets.law``)."""
+    the law its correction used (``result.limb_offsets.law``); for a triaxial body (``view``) with
+    :data:`TRIAXIAL_FLOOR_PX`'s term added in quadrature."""
     los = np.asarray(result.measurement.los_cam, dtype=np.float64)
     sun = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
     phase = float(np.degrees(np.arccos(np.clip(-los @ sun, -1.0, 1.0))))
     law = None if result.limb_offsets is None or result.limb_offsets.law is None else result.limb_offsets.law.name
-    return model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))), law)
+    s0, s1 = model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))), law)
+    if view is None:
+        return s0, s1
+    radii = np.linalg.eigvalsh(view.A) ** -0.5
+    eta = 1.0 - float(radii.min() / radii.max())
+    k0, k1 = next((row[1:] for row in TRIAXIAL_FLOOR_PX if phase <= row[0]), TRIAXIAL_FLOOR_PX[-1][1:])
+    return float(np.hypot(s0, k0 * eta)), float(np.hypot(s1, k1 * eta))
 
 
 def corrected_noise_model(extraction: ExtractionResult, *, scatter_gain: float | None = None) -> EdgeNoiseModel:
@@ -420,7 +446,7 @@ def _corrected(image, camera, config, raw, body, R, sun, photometry):
         return raw, None, None, clip.reason, None
     psf = photometry.solved_psf_px if photometry.psf_sigma_px is None else photometry.psf_sigma_px
     if clip is not None and psf is None:
-        psf = _clipped_psf(image, camera, config, raw, sun, law, clip)
+        psf = _clipped_psf(image, camera, config, raw, body, R, sun, law, clip)
     result = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf,
                      clip=None if clip is None else clip.level)
     if result.limb_offsets is None:
@@ -449,18 +475,19 @@ def frame_psf(image: ArrayLike, camera: Camera, config: ExtractionConfig | None 
     if isinstance(clip, Failure):
         return None
     if clip is None:
-        sigma = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor)
+        sigma = estimate_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
+                             view=body_view(raw, body, R))
     else:
-        sigma = _clipped_psf(image, camera, config, raw, sun, law, clip)
+        sigma = _clipped_psf(image, camera, config, raw, body, R, sun, law, clip)
     return float(sigma), len(raw.limb_points.uv_px)
 
 
-def _clipped_psf(image, camera, config, raw, sun, law, clip: Clip) -> float:
+def _clipped_psf(image, camera, config, raw, body, R, sun, law, clip: Clip) -> float:
     """The PSF σ of ``raw``'s clipped limb from its edge profile (``opnav.limb.offset_model.estimate_clipped_psf``)."""
     _, background = _lit_box(image, raw)
     return estimate_clipped_psf(image, raw.limb_points, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
                                 clip=clip.level, background_dn=background, level_dn=raw.saturation.level_dn,
-                                radius_px=step_fit_radius(raw, config))
+                                radius_px=step_fit_radius(raw, config), view=body_view(raw, body, R))
 
 
 def _no_correction(config, raw, body, sun, photometry) -> str:
@@ -573,7 +600,7 @@ def _clip_level(image, camera, config, raw, body, R, sun, photometry, law, estim
         if isinstance(scale, Failure) and known_psf:  # a lit disk saturated throughout: the clip from the edge's shape
             return Clip(estimate_clip(image, pts, raw.fit.ellipse, camera, config, sun_dir_cam=sun, radiance=law.radiance_factor,
                                       psf_sigma_px=known_psf, background_dn=background, level_dn=sat.level_dn,
-                                      radius_px=step_fit_radius(raw, config)), "edge profile")
+                                      radius_px=step_fit_radius(raw, config), view=body_view(raw, body, R)), "edge profile")
         if isinstance(scale, Failure):
             return Failure(FailureCode.TOO_FEW_POINTS, f"none: the limb is clipped ({sat.n_points} of {len(pts.uv_px)} points see "
                                                        f"pixels saturated at {sat.level_dn:g} DN, {sat.source}) and the lit disk "

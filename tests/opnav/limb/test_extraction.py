@@ -239,9 +239,9 @@ def test_photometric_correction_recovers_the_gibbous_limb(gibbous, seed):
     assert abs(dr_fix) < 0.02
     # the stored points are the raw ones moved inward by the stored profile
     _, _, raw = _centre_and_radius_errors(gibbous, ExtractionConfig(), seed)
-    delta = res.limb_offsets.at(res.limb_points.normal)
-    assert np.median(delta) > 0.04 and np.allclose(res.limb_points.uv_px + delta[:, None] * res.limb_points.normal,
-                                             raw.limb_points.uv_px)
+    normal = res.limb_offsets.normals(raw.limb_points)
+    delta = res.limb_offsets.at(normal)
+    assert np.median(delta) > 0.04 and np.allclose(res.limb_points.uv_px + delta[:, None] * normal, raw.limb_points.uv_px)
     # a wrong reflectance law (Lambert darkens towards the limb) predicts the wrong offsets: worse than none
     e_lam, _, _ = _centre_and_radius_errors(
         gibbous, ExtractionConfig(), seed, PhotometricModel(surface=SurfaceConfig(reflectance="lambert")))

@@ -13,7 +13,7 @@ from opnav.limb import offset_model as om
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.fit import fit_limb
 from opnav.limb.offset_model import _consistent, correct, estimate_psf, predict_offsets
-from opnav.limb.points import correct_limb_points
+from opnav.limb.points import correct_limb_points, ellipse_normals
 from opnav.measure.limb_offset import predict_limb_offsets
 from opnav.photometry import ReflectanceLaw, lommel_seeliger
 from opnav.sim.limb_scenarios import LimbScenario, build
@@ -50,9 +50,9 @@ def test_fast_model_agrees_with_render_and_extract_and_with_the_true_offsets(gib
                                 surface=SurfaceConfig(), psf_sigma_px=psf, group=10)
     true = sampson_distance(sc.truth.conic, pts.uv_ideal_px)  # the operator's real offsets from the exact limb
     assert np.median(true) > 0.03  # the rim moves the raw edge outward: there is something to model
-    assert np.sqrt(np.mean((fast.at(pts.normal) - slow.at(pts.normal)) ** 2)) < 0.015  # slow: groups of 10 points, pattern noise
+    assert np.sqrt(np.mean((fast.offsets(pts) - slow.offsets(pts)) ** 2)) < 0.015  # slow: groups of 10 points, pattern noise
     # point by point the rest is the operator's pixel-phase pattern (σ ≈ 0.014–0.017 px, DU_ZERNIKE5*.pattern_sigma_px)
-    assert np.sqrt(np.mean((fast.at(pts.normal) - true) ** 2)) < 0.025
+    assert np.sqrt(np.mean((fast.offsets(pts) - true) ** 2)) < 0.025
     # what the offsets do to the measurement: centre and radius of the limb refitted with each profile
     config = ExtractionConfig()
 
@@ -78,8 +78,12 @@ def test_correction_removes_the_centre_bias_and_keeps_the_profile(gibbous):
     e_cor = np.linalg.norm(cor.measurement.center_px - sc.truth.center_px)
     assert e_raw > 0.05 and e_cor < 0.02 and e_cor < e_raw / 3, (e_raw, e_cor)
     assert cor.limb_offsets is not None and cor.limb_offsets.law == law and "photometric" in cor.timings_ms
-    delta = cor.limb_offsets.at(cor.limb_points.normal)
-    assert np.allclose(cor.limb_points.uv_px + delta[:, None] * cor.limb_points.normal, res.limb_points.uv_px)
+    # each raw point moved inward along the fitted limb's normal there, by the profile read at that normal's angle
+    assert cor.limb_offsets.ellipse is res.fit.ellipse
+    normal = cor.limb_offsets.normals(res.limb_points)
+    assert np.allclose(normal, ellipse_normals(res.fit.ellipse, res.limb_points.uv_ideal_px))
+    delta = cor.limb_offsets.at(normal)
+    assert np.allclose(cor.limb_points.uv_px + delta[:, None] * normal, res.limb_points.uv_px)
     # a failed extraction passes through unchanged
     failed = extract(np.zeros_like(img), sc.camera, ExtractionConfig())
     assert correct(failed, img, sc.camera, ExtractionConfig(), law, sun_dir_cam=sc.sun_dir_cam, body=sc.body) is failed
@@ -149,6 +153,50 @@ def test_small_lambert_disks_are_corrected():
     assert np.sqrt(np.mean(np.square(errors))) < 0.25, errors
 
 
+def test_the_profile_is_read_at_the_fitted_limbs_normal_not_the_operators():
+    """Towards the terminator a Lambert limb dims along the arc and the edge operator's normal tilts towards the brighter
+    side, here by up to 7° (40 px disk, 60° phase, PSF 1 px, noise-free), where the offset changes by 0.02 px per
+    degree.  The tiles' offsets are measured along their arcs' normals, so the profile is read at, and moves each point
+    along, the fitted limb's normal: the corrected centre is 0.011 px off (raw 0.30 px).  Read at the operator's
+    normals (session 11) the same tiles over-corrected the arc's ends and left 0.063 px."""
+    sc = build(LimbScenario("t_om_tilt", size=160, radius_px=40.0, center_px=(80.3, 79.6), phase_deg=60.0,
+                            sun_azimuth_deg=30.0, surface=SurfaceConfig(reflectance="lambert"),
+                            optics=OpticsConfig(psf_sigma_px=1.0)))
+    res = extract(noise_free(sc), sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                  R_cam_from_body=sc.R_cam_from_body)
+    pts = res.limb_points
+    prof = predict_offsets(pts, res.fit.ellipse, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam,
+                           radiance=ReflectanceLaw("lambert").radiance_factor, psf_sigma_px=1.0,
+                           radius_px=om.step_fit_radius(res, ExtractionConfig()))
+    geometric = prof.normals(pts)
+    tilt = np.abs(np.angle((pts.normal[:, 0] + 1j * pts.normal[:, 1]) / (geometric[:, 0] + 1j * geometric[:, 1])))
+    assert np.degrees(tilt.max()) > 5.0
+
+    def centre_error(profile):
+        fit = fit_limb("du", sc.camera, ExtractionConfig(), sc.body, sc.R_cam_from_body,
+                       correct_limb_points(pts, profile), {}, {})
+        return np.linalg.norm(fit.measurement.center_px - sc.truth.center_px)
+
+    assert np.linalg.norm(res.measurement.center_px - sc.truth.center_px) > 0.25
+    assert centre_error(prof) < 0.02
+    assert centre_error(replace(prof, ellipse=None)) > 0.05
+
+
+def test_the_section_radius_follows_koenderinks_theorem():
+    """An ellipsoid (a, b, c) seen from far along its c axis: at the end of its a axis the section along the line of sight
+    has curvature radius c²/a, the apparent contour b²/a, so R_s / R = c²/b² (c²/a² at the end of the b axis); on a
+    sphere 1 wherever the ray touches it."""
+    a, b, c = 3.0, 2.0, 1.5
+    far = 1e6
+    view = om.BodyView(np.diag([a**-2.0, b**-2.0, c**-2.0]), np.array([0.0, 0.0, far]))
+    los = np.array([[a, 0.0, far], [0.0, b, far]])
+    los /= np.linalg.norm(los, axis=1, keepdims=True)
+    assert np.allclose(om.section_radius_ratio(los, view), [c**2 / b**2, c**2 / a**2], rtol=1e-5)
+    sphere = om.BodyView(np.eye(3) / 4.0, np.array([0.3, -0.2, 50.0]))
+    rays = np.array([[2.0, 0.0, 50.0], [0.3, 2.0, 50.0]]) - [0.0, 0.0, 0.0]
+    assert np.allclose(om.section_radius_ratio(rays / np.linalg.norm(rays, axis=1, keepdims=True), sphere), 1.0)
+
+
 def test_a_tiles_offset_is_the_mean_of_its_points_near_its_median():
     """Two pixel-phase modes 0.1 px apart and a point on the tile's seam: the tile's offset is the mean of the modes'
     points (the fit of the real arc averages them), not their median, and the seam point is left out."""
@@ -162,11 +210,12 @@ def test_a_tiles_offset_is_the_mean_of_its_points_near_its_median():
 
 @pytest.mark.parametrize("law", ["lommel_seeliger", "hapke"])
 def test_the_model_follows_a_rimmed_crescents_cusps(law):
-    """Towards a crescent's cusps the bright rim narrows and the operator's pixel-phase error splits neighbouring points
-    into two modes, and the cusp tiles also show the terminator; the tiles' trimmed means of their candidates near the
-    arc follow the real points there (noise-free 125° crescents of this renderer, points more than 55° from the
-    subsolar azimuth: mean error ≤ 0.015 px at these azimuths; the tiles' medians of all their candidates, the code
-    before session 10, fell 0.044–0.060 px short, docs/results/photometric.md)."""
+    """Towards a crescent's cusps the bright rim narrows and the offset rises steeply (0.03 px per degree); the tiles'
+    trimmed means of their candidates near the arc, read at the fitted limb's normal, with a tile at each end of the arc
+    follow the real points there (noise-free 125° crescents of this renderer, PSF known, points more than 55° from the
+    subsolar azimuth; measured 0.000–0.008 px).  Read at the operator's normal with the profile held flat beyond the
+    last tile (session 11) it was 0.009–0.016 px, and with the tiles' medians of all their candidates (the
+    code before session 10) 0.044–0.060 px (docs/results/photometric.md)."""
     for azimuth in (45.0, 200.0):
         sc = build(LimbScenario("t_om_cusps", size=420, radius_px=150.0, center_px=(210.3, 209.6), phase_deg=125.0,
                                 sun_azimuth_deg=azimuth, surface=SurfaceConfig(reflectance=law),
@@ -175,13 +224,15 @@ def test_the_model_follows_a_rimmed_crescents_cusps(law):
                       R_cam_from_body=sc.R_cam_from_body)
         pts = res.limb_points
         profile = predict_offsets(pts, res.fit.ellipse, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam,
-                                  radiance=ReflectanceLaw(law).radiance_factor, psf_sigma_px=float(np.median(pts.blur_px)),
+                                  radiance=ReflectanceLaw(law).radiance_factor, psf_sigma_px=1.0,
                                   radius_px=om.step_fit_radius(res, ExtractionConfig()))
         sun = np.arctan2(sc.sun_dir_cam[1], sc.sun_dir_cam[0])
-        cusps = np.abs(np.angle(np.exp(1j * (np.arctan2(pts.normal[:, 1], pts.normal[:, 0]) - sun)))) > np.radians(55.0)
+        normal = profile.normals(pts)
+        cusps = np.abs(np.angle(np.exp(1j * (np.arctan2(normal[:, 1], normal[:, 0]) - sun)))) > np.radians(55.0)
         true = sampson_distance(sc.truth.conic, pts.uv_ideal_px)
         assert np.mean(true[cusps]) > 0.25  # the rim puts the cusps' edge far outward: there is something to follow
-        assert abs(np.mean(profile.at(pts.normal)[cusps] - true[cusps])) < 0.02, azimuth
+        error = np.mean(profile.offsets(pts)[cusps] - true[cusps])
+        assert abs(error) < 0.01, azimuth
 
 
 def test_a_tiles_candidates_are_those_near_its_arc():
@@ -220,7 +271,7 @@ def test_pixel_box_average_of_the_profiles_matches_a_dense_average(sigma):
     300 × 300 sub-sample average of the same piecewise-linear profile: < 2e-4 of the peak at any direction
     (the linear interpolation of C₁/C₂ this replaced erred by 6–7e-4)."""
     K = 6
-    geom = om.LimbGeometry(np.zeros(K), np.full(K, 0.3), np.full(K, 0.6), np.full(K, 300.0))
+    geom = om.LimbGeometry(np.zeros(K), np.full(K, 0.3), np.full(K, 0.6), np.full(K, 300.0), np.full(K, 300.0))
     t, B = om.blurred_profiles(geom, lambda m0, m, a: lommel_seeliger(m0, m, a, albedo=1.0), sigma, extent_px=om.EXTENT_PX)
     ang = np.array([0.0, 0.02, np.pi / 4, 0.7, 1.2, np.pi / 2])
     a, c = np.abs(np.cos(ang)), np.abs(np.sin(ang))
@@ -233,13 +284,14 @@ def test_pixel_box_average_of_the_profiles_matches_a_dense_average(sigma):
     assert np.max(np.abs(fast - dense)) < 2e-4 * B.max()
 
 
-def test_a_small_crescent_whose_cusp_tile_outshines_the_rest_is_still_modelled(monkeypatch):
+def test_a_small_crescent_whose_cusp_tile_outshines_the_rest_is_still_modelled():
     """Frames 7 and 11 of ``datasets/enceladus_crescent.toml`` (a 20 px Lommel–Seeliger crescent at 120°): near the cusp
-    the limb is dim and the disk brightens far inside, so a tile scaled by its centre's brightness alone peaked 22× the
-    others and the candidates' threshold (a fraction of the mosaic's largest gradient) left the middle tiles without a
-    point — no profile, the frame measured raw with its +0.84 px radius bias.  With the tiles' contrast capped every tile
-    gets points, and the correction leaves +0.15 px (the model floor of a 20 px crescent).  (Frame 9, used before the
-    tiles kept only candidates near their arc, now gets two tiles uncapped; 6, 7 and 11 get none.)"""
+    the limb is dim and the disk brightens far inside.  With the tiles placed at the operator's normals (session 11) the
+    cusp tile, scaled by its centre's brightness alone, peaked 22× the others and the candidates' threshold (a fraction of
+    the mosaic's largest gradient) left the middle tiles without a point — no profile, the frame measured raw with its
+    +0.84 px radius bias; the tiles' contrast cap (``MAX_TILE_CONTRAST``) mended it.  At the fitted limb's azimuths every
+    tile gets points with or without the cap, and the correction leaves +0.15 px (the model floor of a 20 px
+    crescent)."""
     import re
     from pathlib import Path
 
@@ -253,16 +305,11 @@ def test_a_small_crescent_whose_cusp_tile_outshines_the_rest_is_still_modelled(m
     frames = list(frames)
     law, body = ReflectanceLaw("lommel_seeliger"), get_body("Enceladus")
     for frame in (frames[7], frames[11]):
-        def run(frame=frame):
-            return photometric_extract(frame.image, frame.camera, ExtractionConfig(), body=body,
-                                       R_cam_from_body=frame.R_cam_from_body, sun_dir_cam=frame.sun_dir_cam,
-                                       photometry=Photometry(law=law, psf_sigma_px=0.69)).extraction
-        e = run()
+        e = photometric_extract(frame.image, frame.camera, ExtractionConfig(), body=body,
+                                R_cam_from_body=frame.R_cam_from_body, sun_dir_cam=frame.sun_dir_cam,
+                                photometry=Photometry(law=law, psf_sigma_px=0.69)).extraction
         assert e.limb_offsets is not None
         raw = extract(frame.image, frame.camera, ExtractionConfig(), sun_dir_cam=frame.sun_dir_cam)
         radius_error = [np.sqrt(np.prod(r.fit.ellipse.semi_axes_px)) - frame.truth.apparent_radius_rad * frame.camera.fx
                         for r in (e, raw)]
         assert abs(radius_error[0]) < 0.6 * abs(radius_error[1]), radius_error
-        with monkeypatch.context() as m:
-            m.setattr(om, "MAX_TILE_CONTRAST", np.inf)  # the centre's scale alone, as before
-            assert run().limb_offsets is None

@@ -161,10 +161,11 @@ def test_the_consider_terms_compare_profiles_on_the_same_tiles(monkeypatch):
 
 @pytest.mark.parametrize("law", ["lommel_seeliger", "hapke"])
 def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
-    """Past 120° of phase the fast model leaves 0.03–0.07 px of mean and first-harmonic offset on a bright-rimmed limb
-    (noise-free crescents of this renderer at 128°; 0.07–0.11 px before the tiles' offsets were trimmed means); the
-    stated σ₀, σ₁ (model floor, PSF term) cover them within 2σ.  The floor's single 100–180° bin (0.026 / 0.071 px,
-    from five frames below 120°) left b₀ at 3–4σ."""
+    """Past 120° of phase the fast model leaves 0.005–0.010 px of mean offset on a bright-rimmed limb (noise-free
+    crescents of this renderer at 128°; 0.03–0.07 px before session 12 read the profile at the fitted limb's normal with a
+    tile at each end of the arc, 0.07–0.11 px before the tiles' offsets were trimmed means); the stated σ₀, σ₁ (model
+    floor, PSF term) cover them within 2σ.  The floor's single 100–180° bin (0.026 / 0.071 px, from five frames below
+    120°) left b₀ at 3–4σ."""
     from opnav.sim.sensor import SensorConfig, apply_sensor
 
     quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
@@ -182,14 +183,14 @@ def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
         s0, s1 = e.limb_offsets.sigma_px
         largest = max(largest, abs(b[0]))
         assert abs(b[0]) < 2.0 * s0 and np.hypot(b[1], b[2]) < 2.0 * s1, (azimuth, b, s0, s1)
-    assert largest > 0.015  # there is a residual to cover
+    assert largest > 0.004  # there is a residual to cover
 
 
 def test_small_disks_get_the_model_floor_of_their_radius():
     """The offset model's 1-D profiles lose accuracy as the limb's curvature over the operator window grows: on
     noise-free small disks of this renderer (radius 14–30 px, five laws, phase 20–118°; not the calibration's frames)
     the residual mean and first-harmonic offsets are, in RMS over the frames, 0.4–1.6 of the stated σ₀, σ₁ (the floor at
-    their radius and the consider terms); the large-limb floor of their law at the same phases would leave them at several σ."""
+    their radius and the consider terms); the large-limb floor of their law at the same phases would leave them at 3.3 / 2.3σ."""
     from opnav.sim.sensor import SensorConfig, apply_sensor
 
     quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
@@ -215,4 +216,4 @@ def test_small_disks_get_the_model_floor_of_their_radius():
         z_large.append((b[0] / f0, np.hypot(b[1], b[2]) / np.sqrt(2.0) / f1))
     rms, rms_large = np.sqrt(np.mean(np.square(z), axis=0)), np.sqrt(np.mean(np.square(z_large), axis=0))
     assert np.all((rms > 0.4) & (rms < 1.6)), (rms, z)
-    assert np.all(rms_large > 2.5), rms_large
+    assert np.all(rms_large > 2.0), rms_large
