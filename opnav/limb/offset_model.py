@@ -175,7 +175,7 @@ def section_radius_ratio(los: F64, view: BodyView) -> F64:
     normal curvature κ_l of the surface along the line of sight, so R_s / R = κ_app / κ_l = K / κ_l².  On the quadric
     with q = x − r at the limb point (qᵀAq = 1), K = det A / |Aq|⁴ and κ_l = lᵀAl / |Aq|, so R_s / R =
     det A / (|Aq|² (lᵀAl)²): 1 on a sphere.  The limb point is the ray's point closest to tangency, t = lᵀAr / lᵀAl,
-scaled onto the surface from the centre."""
+    scaled onto the surface from the centre."""
     A, r = view.A, view.r_m
     lAl = np.einsum("ij,jk,ik->i", los, A, los)
     q = (los @ (A @ r) / lAl)[:, None] * los - r[None, :]
@@ -377,10 +377,11 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
 
     The Zernike edge-width estimate (``opnav.limb.du.zernike.estimate_blur_px``) of a limb is not the
     PSF: a limb-darkened profile looks wider than a step (Lambert at zero phase: 1.56 px for a 1.0 px
-    PSF), a bright rim narrower.  The same estimator runs on the image at the limb points and on the
-    model's tiles (K = ``n_azimuths``), and σ is solved from model(σ) = image by secant steps from σ = the
-    observed width and 0.8 of it (model(σ) is close to linear in σ; a single unit-slope step left 0.10 px
-    of error on a Lambert full disk).  A clipped limb's edge width hardly depends on the PSF (at 4× over the level
+    PSF), a bright rim narrower.  The same estimator runs on the image at the limb points' pixels and on the
+    model's tiles (K = ``n_azimuths``) at the pixels of the method's own points on them (at the tiles' candidate pixels
+    instead, a Lambert disk at zero phase solved 1.04–1.05 px for 1.0), and σ is solved from model(σ) = image by
+    secant steps from σ = the observed width and 0.8 of it (model(σ) is close to linear in σ; a single unit-slope step
+    left 0.10 px of error on a Lambert full disk).  A clipped limb's edge width hardly depends on the PSF (at 4× over the level
     the clipped edge's Zernike width is 0.3 px for σ = 0.8 px and 0 for σ ≤ 0.6 px): :func:`estimate_clipped_psf`.
     """
     size = config.zernike_size
@@ -390,13 +391,13 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
     phi = np.quantile(phi_sorted, (np.arange(n_azimuths) + 0.5) / n_azimuths)
     R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam, view).radius_px
     geom = limb_geometry(np.concatenate([phi, phi - CORE_PX / R0, phi + CORE_PX / R0]), ellipse, camera, sun_dir_cam, view)
+    blur, fit_radius = float(np.median(points.blur_px)), float(np.sqrt(np.prod(ellipse.semi_axes_px)))
 
     def modelled(sigma: float) -> float:
         t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
         mosaic, centre, R = _tiles(geom, t, B, sigma)
-        cand, _, _ = edge_candidates(mosaic, noise_dn=0.0, frac=config.gradient_threshold, noise_k=config.gradient_noise_k)
-        _, near = _tile_core(cand.uv_px, centre, R, config.max_offset_px)
-        return estimate_blur_px(step_model(gather_patches(mosaic, cand.uv_px[near], size)[0], size), size)
+        uv, _ = _refined(mosaic, centre, R, config, blur, fit_radius, config.max_offset_px)
+        return estimate_blur_px(step_model(gather_patches(mosaic, np.rint(uv), size)[0], size), size)
 
     # the width estimate's table ends at SIGMA_GRID_PX[-1]: a model there says only "wider" (a Lambert disk at zero phase
     # shows 1.68 px for a 1.0 px PSF, and both starts at 1.68 and 1.34 px gave 2.0: the secant stopped at 1.34 px)

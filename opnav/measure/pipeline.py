@@ -51,9 +51,9 @@ DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
 """Law assumed when none is given and the image does not constrain one (McEwen's lunar-Lambert)."""
 DEFAULT_LAW_SPREAD = (ReflectanceLaw("lambert"), ReflectanceLaw("lommel_seeliger"))
 """With the default law, the offsets are uncertain by the spread between these two extremes."""
-MODEL_FLOOR_PX = ((60.0, 0.0129, 0.63, 0.0099, 0.65), (100.0, 0.0147, 0.48, 0.0102, 0.78),
-                  (120.0, 0.0289, 0.68, 0.0183, 0.72), (135.0, 0.0664, 0.68, 0.0367, 0.85),
-                  (180.0, 0.1416, 0.66, 0.0852, 0.78))
+MODEL_FLOOR_PX = ((60.0, 0.0124, 0.65, 0.0098, 0.66), (100.0, 0.0140, 0.46, 0.0101, 0.77),
+                  (120.0, 0.0291, 0.71, 0.0186, 0.76), (135.0, 0.0610, 0.79, 0.0352, 0.95),
+                  (180.0, 0.1332, 0.76, 0.0821, 0.81))
 """(phase up to, deg; a₀, γ₀, a₁, γ₁): what the offset model leaves of the mean and (each) first-harmonic limb offset
 on noise-free frames with the law and PSF known, σᵢ = aᵢ (R / 40 px)^(−γᵢ) at apparent radius R (:func:`model_floor`):
 the model is built from 1-D limb profiles, which lose accuracy as the limb's curvature over the operator window grows
@@ -65,41 +65,41 @@ trimmed means of their points near the tile's arc (``opnav.limb.offset_model._ti
 halved what the model leaves past 100° of phase.  Session 11: refitted on the renderer with the exact pixel response of
 the PSF (``opnav.sim.psf``): within ±0.002 px of session 10's below 120°, 135–180° 0.134 → 0.179 px at 40 px (60
 frames in that bin).  Session 12: refitted after the profile came to be read at the fitted limb's normal, with a tile
-at each end of the arc and the PSF solve's saturated starts mended (``opnav.limb.offset_model``): a₀ 0.024 → 0.013 px
-to 60°, 0.028 → 0.015 to 100°, 0.045 → 0.029 to 120°, 0.081 → 0.066 to 135°, 0.179 → 0.142 px past it."""
-LARGE_LIMB_FLOOR_PX = ((60.0, 0.0073, 0.0076), (100.0, 0.0085, 0.0072), (120.0, 0.0161, 0.0130), (135.0, 0.0223, 0.0155),
-                       (180.0, 0.0803, 0.0612))
+at each end of the arc and the PSF solve mended (``opnav.limb.offset_model``): a₀ 0.024 → 0.012 px to 60°, 0.028 →
+0.014 to 100°, 0.045 → 0.029 to 120°, 0.081 → 0.061 to 135°, 0.179 → 0.133 px past it."""
+LARGE_LIMB_FLOOR_PX = ((60.0, 0.0069, 0.0077), (100.0, 0.0084, 0.0072), (120.0, 0.0153, 0.0126), (135.0, 0.0241, 0.0175),
+                       (180.0, 0.0859, 0.0671))
 """(phase up to, deg; σ₀, σ₁ px): the floor's lower bound for a law not in :data:`LARGE_LIMB_FLOOR_BY_LAW_PX`, the RMS
 of what the model leaves on limbs of 40–300 px over five laws (``scripts/calibrate_offset_model.py --floor-only
 --floor-laws all --scenes 600``, 600 frames, PSF 0.5–1.5 px; session 12, the model of :data:`MODEL_FLOOR_PX`'s session-12
 note, on the renderer with the PSF's exact pixel response, ``opnav.sim.psf``).  Until session 10 one pooled table
 (0.009 / 0.012 px to 60°) bounded every law."""
 LARGE_LIMB_FLOOR_BY_LAW_PX = {
-    "hapke": ((60.0, 0.0033, 0.0039), (100.0, 0.0063, 0.0064), (120.0, 0.0232, 0.0218), (135.0, 0.0139, 0.0168),
-              (180.0, 0.0703, 0.0597)),
-    "lambert": ((60.0, 0.0145, 0.0128), (100.0, 0.0050, 0.0065), (120.0, 0.0101, 0.0115), (135.0, 0.0096, 0.0096),
-                (180.0, 0.0381, 0.0339)),
-    "lommel_seeliger": ((60.0, 0.0034, 0.0045), (100.0, 0.0104, 0.0081), (120.0, 0.0083, 0.0085), (135.0, 0.0153, 0.0176),
-                        (180.0, 0.1375, 0.1054)),
-    "lunar_lambert": ((60.0, 0.0027, 0.0034), (100.0, 0.0082, 0.0085), (120.0, 0.0092, 0.0099), (135.0, 0.0087, 0.0094),
-                      (180.0, 0.0462, 0.0421)),
-    "minnaert": ((60.0, 0.0039, 0.0079), (100.0, 0.0095, 0.0059), (120.0, 0.0259, 0.0161), (135.0, 0.0391, 0.0175),
-                 (180.0, 0.0664, 0.0358)),
+    "hapke": ((60.0, 0.0031, 0.0039), (100.0, 0.0063, 0.0064), (120.0, 0.0233, 0.0220), (135.0, 0.0181, 0.0198),
+              (180.0, 0.0827, 0.0703)),
+    "lambert": ((60.0, 0.0134, 0.0131), (100.0, 0.0051, 0.0065), (120.0, 0.0094, 0.0111), (135.0, 0.0066, 0.0074),
+                (180.0, 0.0653, 0.0531)),
+    "lommel_seeliger": ((60.0, 0.0033, 0.0045), (100.0, 0.0103, 0.0080), (120.0, 0.0070, 0.0073), (135.0, 0.0223, 0.0221),
+                        (180.0, 0.1412, 0.1092)),
+    "lunar_lambert": ((60.0, 0.0027, 0.0034), (100.0, 0.0081, 0.0085), (120.0, 0.0089, 0.0098), (135.0, 0.0073, 0.0079),
+                      (180.0, 0.0573, 0.0487)),
+    "minnaert": ((60.0, 0.0038, 0.0078), (100.0, 0.0093, 0.0060), (120.0, 0.0245, 0.0156), (135.0, 0.0387, 0.0178),
+                 (180.0, 0.0577, 0.0332)),
 }
 """The lower bound by reflectance law (the law the correction used, given or estimated): the same 600 frames' RMS per
 law and phase bin (7–53 frames per cell).  Large limbs differ by law fivefold at low phase: Lambert's dark limb leaves
-0.015 px (0.042 px before session 12, when the profile was read at the operator's tilted normals and the PSF solve of a
+0.013 px (0.042 px before session 12, when the profile was read at the operator's tilted normals and the PSF solve of a
 Lambert disk at zero phase could stop at 1.3× the PSF), Hapke's, Lommel–Seeliger's and lunar-Lambert's 0.003 px.  The
 radius law above pools the laws."""
-TRIAXIAL_FLOOR_PX = ((60.0, 0.120, 0.091), (120.0, 0.261, 0.169), (180.0, 0.371, 0.231))
+TRIAXIAL_FLOOR_PX = ((60.0, 0.119, 0.090), (120.0, 0.261, 0.168), (180.0, 0.347, 0.218))
 """(phase up to, deg; k₀, k₁ px): on a triaxial body the model floor gains k η in quadrature, η = 1 − c/a its shortest
 over its longest radius (:func:`model_floor`): the osculating sphere of eq. P1 (with the section radius of
 ``opnav.limb.offset_model.section_radius_ratio``) misses more as the body departs from a sphere, by about as much at
 every apparent radius (a fitted R^−γ gave γ = 0.03–0.09).  Gaussian maximum likelihood per phase bin over 247 noise-free
 frames of this renderer (axes 0.5–1 of the longest at random orientations, every law, PSF 0.5–1.5 px, radius 12–300 px,
 phase to 150°; ``scripts/calibrate_offset_model.py --triaxial --scenes 250 --seed 31``), RMS z 1.00–1.04 per bin.  On
-the frames of another seed (32): RMS z₀ / z₁ 0.56 / 0.65 at η < 0.1, 0.71 / 0.76 at 0.1–0.2, 0.94 / 1.02 at 0.2–0.35,
-1.27 / 1.31 at 0.35–0.5, against 1.0–5.4 without the term (docs/results/photometric.md, session 12)."""
+the frames of another seed (32): RMS z₀ / z₁ 0.60 / 0.64 at η < 0.1, 0.67 / 0.75 at 0.1–0.2, 0.93 / 1.01 at 0.2–0.35,
+1.34 / 1.34 at 0.35–0.5, against 1.0–5.7 without the term (docs/results/photometric.md, session 12)."""
 SCATTER_GAIN = 2.8
 """Factor on the measured limb scatter (:func:`corrected_noise_model`), calibrated so that the centre
 NEES of textured frames of this project's renderer is χ²(2) (``scripts/calibrate_offset_model.py``)."""
@@ -119,15 +119,16 @@ independent renderer.  (Until session 9 these were the fit's Student-t ν = 4 sc
 standard deviations; until session 11 the fit had no ℓ, and the fine patterns' σ were 1.3–1.5× too large, the coarse
 ones' 1.4× too small.  Fitted on the renderer with the PSF's exact pixel response, ``opnav.sim.psf``; on the former
 sampled-Gaussian blur the same frames gave 1.530 / 1.493, β 0.511 / 0.409, δ 0.924 / 0.821; before session 12's model
-change, read at the fitted limb's normal with end tiles, 1.635 / 1.567, β 0.570 / 0.443, δ 1.116 / 1.019.)"""
+changes — the profile read at the fitted limb's normal, end tiles, the PSF solve — 1.635 / 1.567, β 0.570 / 0.443, δ
+1.116 / 1.019.)"""
 ALBEDO_REFERENCE_RADIUS_PX = 100.0
-ALBEDO_RADIUS_EXPONENT = (0.569, 0.445)
+ALBEDO_RADIUS_EXPONENT = (0.565, 0.445)
 """(β₀, β₁): σ ∝ R^(−β) for the mean and the first harmonic at a fixed ℓ; small limbs show the texture's offsets
 more."""
 ALBEDO_REFERENCE_LENGTH = 0.5
 """The pattern's correlation length (eq. C3 of ``opnav.measure.albedo_contrast``) the gains refer to, in units of the
 strip √(6R) px an operator's window reads into the disk (:func:`albedo_length`)."""
-ALBEDO_LENGTH_EXPONENT = (1.114, 1.038)
+ALBEDO_LENGTH_EXPONENT = (1.124, 1.038)
 """(δ₀, δ₁): σ ∝ ℓ^δ.  Patterns fine against the strip average out along it and along the arc; coarse ones tip the
 profile of every point alike (texture scale 0.02–0.04 R: RMS z 0.68 without ℓ, 1.04 with it; 0.08–0.15 R: 1.46, 1.13)."""
 ALBEDO_LENGTH_RANGE = (0.4, 1.5)

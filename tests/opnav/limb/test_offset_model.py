@@ -108,6 +108,22 @@ def test_psf_is_solved_from_the_edge_width_a_limb_darkened_limb_shows():
     assert dr(res) < -0.3 and abs(dr(cor)) < 0.05, (dr(res), dr(cor))
 
 
+@pytest.mark.parametrize("centre_u", [160.3, 160.55, 160.8])
+def test_the_psf_solve_of_a_lambert_disk_at_zero_phase_is_unbiased(centre_u):
+    """A 150 px Lambert disk at zero phase shows a 1.68 px edge width for a 1.0 px PSF.  Session 11's solve started at
+    1.68 and 1.34 px, where the model's width is at the end of the width estimate's table (2.0 px), and stopped at
+    1.34 px; with the model's width read at the pixels of its own limb points (as the image's is, not at its candidate
+    pixels, which gave 1.04–1.05 px) and 16 tiles it solves within 0.015 px (measured 0.988–1.002 px)."""
+    sc = build(LimbScenario("t_om_lambert0", size=360, radius_px=150.0, center_px=(centre_u, 178.7), phase_deg=0.0,
+                            surface=SurfaceConfig(reflectance="lambert"), optics=OpticsConfig(psf_sigma_px=1.0)))
+    img = noise_free(sc)
+    res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                  R_cam_from_body=sc.R_cam_from_body)
+    psf = estimate_psf(np.asarray(img, dtype=np.float64), res.limb_points, res.fit.ellipse, sc.camera, ExtractionConfig(),
+                       sun_dir_cam=sc.sun_dir_cam, radiance=ReflectanceLaw("lambert").radiance_factor)
+    assert abs(psf - 1.0) < 0.015, psf
+
+
 @pytest.mark.parametrize("method", ["mortari", "zhang"])
 def test_model_follows_a_soft_limb_darkened_edge(method):
     """A zero-phase Lambert limb puts the edge ≈ 1 px inside the true limb.  Mortari's tiles must find it

@@ -161,7 +161,7 @@ def test_the_consider_terms_compare_profiles_on_the_same_tiles(monkeypatch):
 
 @pytest.mark.parametrize("law", ["lommel_seeliger", "hapke"])
 def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
-    """Past 120° of phase the fast model leaves 0.005–0.010 px of mean offset on a bright-rimmed limb (noise-free
+    """Past 120° of phase the fast model leaves 0.001–0.004 px of mean offset on a bright-rimmed limb (noise-free
     crescents of this renderer at 128°; 0.03–0.07 px before session 12 read the profile at the fitted limb's normal with a
     tile at each end of the arc, 0.07–0.11 px before the tiles' offsets were trimmed means); the stated σ₀, σ₁ (model
     floor, PSF term) cover them within 2σ.  The floor's single 100–180° bin (0.026 / 0.071 px, from five frames below
@@ -183,7 +183,7 @@ def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
         s0, s1 = e.limb_offsets.sigma_px
         largest = max(largest, abs(b[0]))
         assert abs(b[0]) < 2.0 * s0 and np.hypot(b[1], b[2]) < 2.0 * s1, (azimuth, b, s0, s1)
-    assert largest > 0.004  # there is a residual to cover
+    assert largest < 0.012  # what the model leaves on these crescents
 
 
 def test_small_disks_get_the_model_floor_of_their_radius():
