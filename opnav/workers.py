@@ -28,11 +28,25 @@ def _before_fork() -> None:
         _saved_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
 
 
+REDELIVER_DELAY_S = 0.05
+"""A SIGTERM or SIGINT that arrived while a fork had them blocked is sent again this long after the fork returned."""
+
+
 def _after_fork_in_parent() -> None:
+    """Unblock the signals in the parent.  One that arrived during the fork is pending: unblocked here, its handler
+    would run inside this hook, where Python prints and drops the handler's exception (the command line's clean-up
+    ``Terminated``), and the command went on as if never signalled.  So it is taken off first and sent again from
+    another thread once the fork has returned."""
     global _saved_mask
-    if _saved_mask is not None:
-        signal.pthread_sigmask(signal.SIG_SETMASK, _saved_mask)
-        _saved_mask = None
+    if _saved_mask is None:
+        return
+    mask, _saved_mask = _saved_mask, None
+    arrived = sorted(_SIGNALS & signal.sigpending())
+    for sig in arrived:
+        signal.sigtimedwait([sig], 0)
+    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+    for sig in arrived:
+        threading.Timer(REDELIVER_DELAY_S, os.kill, (os.getpid(), sig)).start()
 
 
 def _after_fork_in_child() -> None:
