@@ -28,15 +28,17 @@ def _before_fork() -> None:
         _saved_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
 
 
-REDELIVER_DELAY_S = 0.05
-"""A SIGTERM or SIGINT that arrived while a fork had them blocked is sent again this long after the fork returned."""
+REDELIVER_DELAY_S = 0.01
+"""A SIGTERM or SIGINT that arrived while a fork had them blocked is sent again by another thread this long after the
+hook unblocked them: long enough for the hook to have returned (sent at once, it reached the main thread while the hook
+still waited for the thread to start), short against any command's run after its workers' fork."""
 
 
 def _after_fork_in_parent() -> None:
     """Unblock the signals in the parent.  One that arrived during the fork is pending: unblocked here, its handler
     would run inside this hook, where Python prints and drops the handler's exception (the command line's clean-up
     ``Terminated``), and the command went on as if never signalled.  So it is taken off first and sent again from
-    another thread once the fork has returned."""
+    another thread (:data:`REDELIVER_DELAY_S`)."""
     global _saved_mask
     if _saved_mask is None:
         return

@@ -4,8 +4,6 @@ import os
 import signal
 import time
 
-import pytest
-
 from opnav import workers
 from opnav.workers import worker_forks
 
@@ -54,16 +52,21 @@ def test_a_worker_fork_has_the_default_sigterm_before_it_runs_any_code(tmp_path)
         signal.signal(signal.SIGTERM, previous)
 
 
+class _Ended(Exception):
+    """What the command line's SIGTERM handler raises (``replay.cli.Terminated``), here."""
+
+
 def test_a_sigterm_that_reaches_the_parent_during_a_fork_is_handled_after_it_not_lost():
     """The signals are blocked across the fork; one that arrives then is pending when the parent unblocks them.  Its
     handler must not run inside the after-fork hook, where Python drops a handler's exception (the command line's
     ``Terminated``: a killed ``opnav simulate`` printed "Exception ignored" and wrote its dataset anyway), but after the
     hook has returned, once.  The hooks ``os.fork`` calls are called here in its order."""
     calls = []
+    hook_returned = []
 
     def handler(signum, frame):
-        calls.append(signum)
-        raise KeyboardInterrupt  # as the command line's handler raises: seen only outside the hook
+        calls.append((signum, bool(hook_returned)))
+        raise _Ended
 
     previous = signal.signal(signal.SIGTERM, handler)
     try:
@@ -72,14 +75,11 @@ def test_a_sigterm_that_reaches_the_parent_during_a_fork_is_handled_after_it_not
             os.kill(os.getpid(), signal.SIGTERM)  # arrives during the fork: pending
             try:
                 workers._after_fork_in_parent()
-            except KeyboardInterrupt:
-                pytest.fail("the handler ran inside the after-fork hook")
-            assert calls == []
-            try:
+                hook_returned.append(True)
                 time.sleep(2.0)
-            except KeyboardInterrupt:
+            except _Ended:
                 pass
-        assert calls == [signal.SIGTERM]
+        assert calls == [(signal.SIGTERM, True)]
         assert signal.SIGTERM not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
     finally:
         signal.signal(signal.SIGTERM, previous)
