@@ -2,6 +2,7 @@
 
 import os
 import signal
+import threading
 import time
 
 from opnav import workers
@@ -72,7 +73,8 @@ def test_a_sigterm_that_reaches_the_parent_during_a_fork_is_handled_after_it_not
     try:
         with worker_forks():
             workers._before_fork()
-            os.kill(os.getpid(), signal.SIGTERM)  # arrives during the fork: pending
+            # arrives during the fork, at the main thread (os.kill may hand it to another of the test process's threads)
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
             try:
                 workers._after_fork_in_parent()
                 hook_returned.append(True)
