@@ -73,6 +73,9 @@ FLOOR_RADII_PX = {"large": (40.0, 300.0), "small": (12.0, 40.0), "all": (12.0, 3
 """Apparent-radius ranges of the floor frames (``--floor-radius``), log-uniform."""
 
 
+QUIET = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
+                     quantum_efficiency=1.0)
+"""A noise-free 16-bit sensor: the floor frames' and the triaxial frames' images."""
 TRIAXIAL_AXIS_RATIO = (0.85, 1.0)
 """Range of the two shorter semi-axes over the longest (uniform) of ``--floor-triaxial`` bodies."""
 MOON_RADIUS_M = 1737400.0
@@ -256,12 +259,10 @@ TRIAXIAL_PHASE_BINS = ((0.0, 60.0), (60.0, 120.0), (120.0, 180.0))
 def triaxial_rows(scenes: int, seed: int) -> np.ndarray:
     """(η, phase, b₀, |b₁, b₂|, floor σ₀, σ₁) of the corrected limb of ``scenes`` noise-free triaxial floor frames."""
     rng = np.random.default_rng(seed)
-    quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
-                         quantum_efficiency=1.0)
     rows = []
     for k in range(scenes):
         sc = build(floor_scenario(rng, f"triaxial_{k}", FLOOR_RADII_PX["all"], triaxial=True, ratios=TRIAXIAL_RATIOS))
-        img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), quiet, np.random.default_rng(0))
+        img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), QUIET, np.random.default_rng(0))
         e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                 sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law)).extraction
         if e.limb_offsets is None:
@@ -328,15 +329,13 @@ def main(argv=None) -> int:
         return 0
     rng = np.random.default_rng(args.seed)
     config = ExtractionConfig()
-    quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
-                         quantum_efficiency=1.0)
     b0, b1, phases, laws, radii = [], [], [], [], []
     for k in range(args.scenes):
         name = f"floor_{k}"
         sc = build(floor_scenario(rng, name, FLOOR_RADII_PX[args.floor_radius], triaxial=args.floor_triaxial)
                    if args.floor_laws == "all"
                    else random_scenario(rng, name, textured=False))
-        img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), quiet, np.random.default_rng(0))
+        img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), QUIET, np.random.default_rng(0))
         fe = photometric_extract(img, sc.camera, config, body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                  sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
         if fe.extraction.limb_offsets is None:

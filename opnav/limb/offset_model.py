@@ -210,6 +210,14 @@ def limb_geometry(phi_rad: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: F
     return LimbGeometry(phi, N @ s, -(los @ s), radius, section)
 
 
+def tile_geometry(phi_rad: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: F64,
+                  view: BodyView | None = None) -> LimbGeometry:
+    """:func:`limb_geometry` of the K tiles centred at ``phi_rad`` (K,) and of the arc ``CORE_PX`` to either side of
+    each (3K azimuths: the centres, then φ_k − Δ_k, then φ_k + Δ_k with Δ_k = ``CORE_PX``/R_k), as :func:`_tiles` takes."""
+    delta = CORE_PX / limb_geometry(phi_rad, ellipse, camera, sun_dir_cam, view).radius_px
+    return limb_geometry(np.concatenate([phi_rad, phi_rad - delta, phi_rad + delta]), ellipse, camera, sun_dir_cam, view)
+
+
 def blurred_profiles(geom: LimbGeometry, radiance: Radiance, psf_sigma_px: float, *,
                      extent_px: float) -> tuple[F64, F64]:
     """B_k(t) of the module note on a common grid t (M,) px, −``extent_px`` ≤ t ≤ 6σ + 2: (t, B (K, M)), in
@@ -389,8 +397,7 @@ def estimate_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camera: Camer
     observed = estimate_blur_px(step_model(gather_patches(np.asarray(image, dtype=np.float64), uv_int, size)[0], size), size)
     phi_sorted = limb_azimuths(points, ellipse)
     phi = np.quantile(phi_sorted, (np.arange(n_azimuths) + 0.5) / n_azimuths)
-    R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam, view).radius_px
-    geom = limb_geometry(np.concatenate([phi, phi - CORE_PX / R0, phi + CORE_PX / R0]), ellipse, camera, sun_dir_cam, view)
+    geom = tile_geometry(phi, ellipse, camera, sun_dir_cam, view)
     blur, fit_radius = float(np.median(points.blur_px)), float(np.sqrt(np.prod(ellipse.semi_axes_px)))
 
     def modelled(sigma: float) -> float:
@@ -435,8 +442,7 @@ def _clipped_profile_cost(image: F64, points: LimbPoints, ellipse: Ellipse, came
     observed = (_normal_profile(img, points.uv_px, points.normal) - background_dn) / (level_dn - background_dn)
     phi_sorted = limb_azimuths(points, ellipse)
     phi = np.quantile(phi_sorted, (np.arange(n_azimuths) + 0.5) / n_azimuths)
-    R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam, view).radius_px
-    geom = limb_geometry(np.concatenate([phi, phi - CORE_PX / R0, phi + CORE_PX / R0]), ellipse, camera, sun_dir_cam, view)
+    geom = tile_geometry(phi, ellipse, camera, sun_dir_cam, view)
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
 
     def cost(sigma: float, clip: float) -> float:
@@ -514,9 +520,7 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     K = int(min(n_azimuths, max(MIN_TILES, phi_sorted.size // POINTS_PER_TILE)))
     phi = np.quantile(phi_sorted, np.r_[0.0, (np.arange(K) + 0.5) / K, 1.0])
     K += 2
-    R0 = limb_geometry(phi, ellipse, camera, sun_dir_cam, view).radius_px
-    delta = CORE_PX / R0
-    geom = limb_geometry(np.concatenate([phi, phi - delta, phi + delta]), ellipse, camera, sun_dir_cam, view)
+    geom = tile_geometry(phi, ellipse, camera, sun_dir_cam, view)
     t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
     mosaic, centre, R = _tiles(geom, t, B, sigma, clip)
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
@@ -527,10 +531,8 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     have = np.bincount(tile, minlength=K) >= 3
     med[~have] = np.nan
     have &= _consistent(med, max_offset)
-    if have.sum() < 2:
-        return Failure(FailureCode.TOO_FEW_POINTS, "the model's tiles gave fewer than two usable azimuths")
     inner = have.copy()
-    inner[[0, -1]] = False
+    inner[[0, -1]] = False  # the end tiles give the profile's end values, not its smoothed interior
     if inner.sum() < 2:
         return Failure(FailureCode.TOO_FEW_POINTS, "the model's tiles gave fewer than two usable azimuths")
     phi_k, off_k = phi[inner], _smooth(phi[inner], med[inner])
