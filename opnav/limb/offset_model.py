@@ -48,7 +48,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
-from scipy.signal import fftconvolve
+from scipy.fft import irfft, next_fast_len, rfft
 
 from opnav.bodies import Body
 from opnav.camera import Camera
@@ -316,16 +316,35 @@ def _box_kernel_table(h: float) -> tuple[F64, F64]:
 def _box_profiles(B: F64, kernels: F64) -> F64:
     """The profiles B (J, M) averaged over their pixel boxes: each row convolved with its kernel of
     :func:`_box_kernels`, B extended by its end values."""
-    half = kernels.shape[1] // 2
-    return fftconvolve(np.pad(B, ((0, 0), (half, half)), mode="edge"), kernels, mode="valid", axes=1)
+    width = kernels.shape[1]
+    padded = np.pad(B, ((0, 0), (width // 2, width // 2)), mode="edge")
+    n = next_fast_len(padded.shape[1] + width - 1, real=True)  # scipy.signal.fftconvolve's "valid" part, without its checks
+    return irfft(rfft(padded, n, axis=1) * rfft(kernels, n, axis=1), n, axis=1)[:, width - 1:padded.shape[1]]
 
 
-def _interp_rows(t: F64, E: F64, row: NDArray[np.intp], d: F64) -> F64:
-    """E[row](d) by linear interpolation on the uniform grid t, d clipped to the grid (E is flat beyond it)."""
+def _interp_rows(t: F64, E: F64, rows: tuple[NDArray[np.intp], ...], d: F64) -> tuple[F64, ...]:
+    """E[row](d) for each of ``rows`` by linear interpolation on the uniform grid t, d clipped to the grid (E is flat
+    beyond it); the weights are found once for all of them."""
     f = (np.clip(d, t[0], t[-1]) - t[0]) / (t[1] - t[0])
     i = np.minimum(f.astype(np.intp), E.shape[1] - 2)
     f -= i
-    return E[row, i] * (1.0 - f) + E[row, i + 1] * f
+    g = 1.0 - f
+    flat = E.ravel()
+    out = []
+    for row in rows:
+        j = row * E.shape[1] + i
+        out.append(flat[j] * g + flat[j + 1] * f)
+    return tuple(out)
+
+
+@lru_cache(maxsize=8)
+def _mosaic_grid(K: int) -> tuple[F64, F64, NDArray[np.intp]]:
+    """The pixel rows v, columns u (TILE_PX, K·TILE_PX) of a mosaic of K tiles and the tile of each pixel (read-only)."""
+    pv, pu = np.meshgrid(np.arange(TILE_PX, dtype=np.float64), np.arange(K * TILE_PX, dtype=np.float64), indexing="ij")
+    k = (pu // TILE_PX).astype(np.intp)
+    for a in (pv, pu, k):
+        a.setflags(write=False)
+    return pv, pu, k
 
 
 def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float | None = None) -> tuple[F64, F64, F64]:
@@ -352,15 +371,13 @@ def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float 
     centre = origin + phase - R[:, None] * n  # the arc passes through origin + phase
     shift = psf_sigma_px * psf_sigma_px / (2.0 * R)  # blurred arc: level curves move inward by σ²/2R
     ref = int(np.argmin(np.abs(t + psf_sigma_px + 2.0)))
-    pix = np.arange(T, dtype=np.float64)
-    pv, pu = np.meshgrid(pix, np.arange(K * T, dtype=np.float64), indexing="ij")  # (T, K·T) mosaic pixels
-    k = (pu // T).astype(np.intp)
+    pv, pu, k = _mosaic_grid(K)
     du, dv = pu - centre[k, 0], pv - centre[k, 1]
     dist = np.hypot(du, dv) - R[k] + shift[k]
     w = np.clip(((np.arctan2(dv, du) - phi[k] + np.pi) % (2.0 * np.pi) - np.pi) / delta[k], -1.0, 1.0)
     E = _box_profiles(B, np.tile(_box_kernels(float(t[1] - t[0]), np.abs(n[:, 0]), np.abs(n[:, 1])), (3, 1)))
-    value = ((1.0 - np.abs(w)) * _interp_rows(t, E, k, dist) + np.maximum(-w, 0.0) * _interp_rows(t, E, K + k, dist)
-             + np.maximum(w, 0.0) * _interp_rows(t, E, 2 * K + k, dist))
+    mid, before, after = _interp_rows(t, E, (k, K + k, 2 * K + k), dist)
+    value = (1.0 - np.abs(w)) * mid + np.maximum(-w, 0.0) * before + np.maximum(w, 0.0) * after
     if clip is not None:  # eq. P2: the pixels saturate, after the optics and the pixel's own integration
         value = np.minimum(value, clip)
     # near a crescent's cusp the limb is dim and the disk brightens far inside: the centre's scale alone made that tile
@@ -580,9 +597,12 @@ def _consistent(offset: F64, max_offset_px: float) -> NDArray[np.bool_]:
     ok = np.isfinite(offset) & (np.abs(offset) <= max_offset_px)
     if not ok.any():
         return ok
-    padded = np.pad(np.where(ok, offset, np.nan), 2, constant_values=np.nan)
-    near = np.lib.stride_tricks.sliding_window_view(padded, 5)  # (K, 5): each tile and two on either side
-    return ok & (np.abs(offset - np.nanmedian(np.where(ok[:, None], near, 0.0), axis=1)) <= TILE_OUTLIER_PX)
+    padded = np.pad(np.where(ok, offset, np.inf), 2, constant_values=np.inf)
+    near = np.sort(np.lib.stride_tricks.sliding_window_view(padded, 5), axis=1)  # (K, 5): each tile, two either side
+    count = np.isfinite(near).sum(axis=1)  # ≥ 1 where ok: the tile itself; the missing ones sort last
+    rows = np.arange(len(offset))
+    median = 0.5 * (near[rows, (count - 1) // 2] + near[rows, count // 2])
+    return ok & (np.abs(offset - median) <= TILE_OUTLIER_PX)
 
 
 def _tile_means(values: F64, tile: NDArray[np.intp], K: int) -> F64:

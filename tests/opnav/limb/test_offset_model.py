@@ -296,7 +296,7 @@ def test_pixel_box_average_of_the_profiles_matches_a_dense_average(sigma):
     box = (a[:, None, None] * u[None, :, None] + c[:, None, None] * u[None, None, :]).reshape(K, -1)
     dense = np.array([[np.interp(x + box[k], t, B[k]).mean() for x in d[k]] for k in range(K)])
     E = om._box_profiles(B, om._box_kernels(float(t[1] - t[0]), a, c))
-    fast = om._interp_rows(t, E, np.repeat(np.arange(K)[:, None], d.shape[1], axis=1), d)
+    (fast,) = om._interp_rows(t, E, (np.repeat(np.arange(K)[:, None], d.shape[1], axis=1),), d)
     assert np.max(np.abs(fast - dense)) < 2e-4 * B.max()
 
 
