@@ -39,6 +39,7 @@ from opnav.limb.ellipse_fit import sampson_distance
 from opnav.measure.measurement import measure_extraction
 from opnav.measure.pipeline import (
     ALBEDO_REFERENCE_RADIUS_PX,
+    FLOOR_KNEE_PX,
     Photometry,
     albedo_length,
     corrected_noise_model,
@@ -116,17 +117,26 @@ def gaussian_power_fit(b: np.ndarray, radius: np.ndarray, dof: int, *, reference
     return (float(np.exp(r.x[0])), *map(float, r.x[1:]))
 
 
-def radius_law_fit(b: np.ndarray, radius: np.ndarray, dof: int) -> tuple[float, float]:
-    """(a, γ) of the floor's radius law σ = a (R/40)^(−γ) per component (:func:`gaussian_power_fit`)."""
-    return gaussian_power_fit(b, radius, dof, reference_px=40.0, start=(0.05, 0.5))
+def radius_law_fit(b: np.ndarray, radius: np.ndarray, dof: int) -> tuple[float, float, float]:
+    """(a, γ, γₛ) of the floor's radius law per component, σ = a (R/40)^(−γ) at R ≥ 40 px and a (R/40)^(−γₛ) below
+    (``opnav.measure.pipeline.model_floor_px``), by Gaussian maximum likelihood (Nelder–Mead from a = 0.05, γ = γₛ = 0.5):
+    one power law over 12–300 px left the 12–25 px frames at RMS z 1.3–1.9, the small limbs' slope being 1.1–1.6
+    against 0.4–0.9 above 40 px."""
+    knee = FLOOR_KNEE_PX
+
+    def nll(p):
+        sig = np.exp(p[0]) * (radius / knee) ** -np.where(radius >= knee, p[1], p[2])
+        return float(np.sum(dof * np.log(sig) + 0.5 * b**2 / sig**2))
+    r = minimize(nll, [np.log(0.05), 0.5, 0.5], method="Nelder-Mead")
+    return float(np.exp(r.x[0])), float(r.x[1]), float(r.x[2])
 
 
-def floor_radius_law(b0, b1, phases, radii, bins) -> list[tuple[float, float, float, float, float]]:
+def floor_radius_law(b0, b1, phases, radii, bins) -> list[tuple[float, ...]]:
     """Per phase bin: RMS offsets by radius and the fitted σ = a (R/40)^(−γ) (``--floor-radius all``); returns the
-    rows (phase up to, a₀, γ₀, a₁, γ₁) of the bins with at least 5 frames."""
+    rows (phase up to, a₀, γ₀, γ₀ₛ, a₁, γ₁, γ₁ₛ) of the bins with at least 5 frames."""
     edges = (12.0, 25.0, 40.0, 80.0, 160.0, 300.0)
     print("\n| phase, deg | " + " | ".join(f"{lo:g}–{hi:g} px σ0 / σ1" for lo, hi in itertools.pairwise(edges))
-          + " | a0 | γ0 | a1 | γ1 |\n|" + "---|" * (len(edges) + 4))
+          + " | a0 | γ0 | γ0 below 40 px | a1 | γ1 | γ1 below 40 px |\n|" + "---|" * (len(edges) + 6))
     rows = []
     for lo, hi in bins:
         m = (phases >= lo) & (phases < hi)
@@ -137,10 +147,10 @@ def floor_radius_law(b0, b1, phases, radii, bins) -> list[tuple[float, float, fl
             k = m & (radii >= r0) & (radii < r1)
             cells.append(f"{np.sqrt(np.mean(b0[k] ** 2)):.3f} / {np.sqrt(np.mean(b1[k] ** 2) / 2):.3f} ({int(k.sum())})"
                          if k.any() else "—")
-        a0, g0 = radius_law_fit(b0[m], radii[m], 1)
-        a1, g1 = radius_law_fit(b1[m], radii[m], 2)
-        print(f"| {lo:g}–{hi:g} | " + " | ".join(cells) + f" | {a0:.4f} | {g0:.2f} | {a1:.4f} | {g1:.2f} |")
-        rows.append((hi, round(a0, 4), round(g0, 2), round(a1, 4), round(g1, 2)))
+        a0, g0, h0 = radius_law_fit(b0[m], radii[m], 1)
+        a1, g1, h1 = radius_law_fit(b1[m], radii[m], 2)
+        print(f"| {lo:g}–{hi:g} | " + " | ".join(cells) + f" | {a0:.4f} | {g0:.2f} | {h0:.2f} | {a1:.4f} | {g1:.2f} | {h1:.2f} |")
+        rows.append((hi, round(a0, 4), round(g0, 2), round(h0, 2), round(a1, 4), round(g1, 2), round(h1, 2)))
     return rows
 
 
@@ -358,14 +368,14 @@ def main(argv=None) -> int:
     radii = np.array(radii)
     laws = np.array(laws)
     if args.floor_radius == "all":
-        floor_radius_law(b0, b1, phases, radii, bins)
+        print(f"\nMODEL_FLOOR_PX rows: {tuple(floor_radius_law(b0, b1, phases, radii, bins))!r}")
         if args.floor_by_law:
             table = {}
             for law in sorted(set(laws)):
                 m = laws == law
                 print(f"\n{law} ({int(m.sum())} frames):")
                 table[str(law)] = tuple(floor_radius_law(b0[m], b1[m], phases[m], radii[m], bins))
-            print(f"\nrows (phase up to, a0, γ0, a1, γ1) by law: {table!r}")
+            print(f"\nrows (phase up to, a0, γ0, γ0 below 40 px, a1, γ1, γ1 below 40 px) by law: {table!r}")
     if len(set(laws)) > 1:
         print("\n| law | phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|---|")
         for law in sorted(set(laws)):

@@ -51,11 +51,12 @@ DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
 """Law assumed when none is given and the image does not constrain one (McEwen's lunar-Lambert)."""
 DEFAULT_LAW_SPREAD = (ReflectanceLaw("lambert"), ReflectanceLaw("lommel_seeliger"))
 """With the default law, the offsets are uncertain by the spread between these two extremes."""
-MODEL_FLOOR_PX = ((60.0, 0.0124, 0.65, 0.0098, 0.66), (100.0, 0.0140, 0.46, 0.0101, 0.77),
-                  (120.0, 0.0291, 0.71, 0.0186, 0.76), (135.0, 0.0610, 0.79, 0.0352, 0.95),
-                  (180.0, 0.1332, 0.76, 0.0821, 0.81))
-"""(phase up to, deg; a₀, γ₀, a₁, γ₁): what the offset model leaves of the mean and (each) first-harmonic limb offset
-on noise-free frames with the law and PSF known, σᵢ = aᵢ (R / 40 px)^(−γᵢ) at apparent radius R (:func:`model_floor`):
+MODEL_FLOOR_PX = ((60.0, 0.0086, 0.37, 1.31, 0.0071, 0.40, 1.20), (100.0, 0.0077, 0.00, 1.36, 0.0068, 0.45, 1.38),
+                  (120.0, 0.0223, 0.49, 1.11, 0.0164, 0.66, 0.95), (135.0, 0.0340, 0.33, 1.78, 0.0263, 0.71, 1.47),
+                  (180.0, 0.1254, 0.71, 0.91, 0.0702, 0.69, 1.19))
+"""(phase up to, deg; a₀, γ₀, γ₀ₛ, a₁, γ₁, γ₁ₛ): what the offset model leaves of the mean and (each) first-harmonic limb
+offset on noise-free frames with the law and PSF known, σᵢ = aᵢ (R / 40 px)^(−γᵢ) at apparent radius R ≥ ``FLOOR_KNEE_PX``
+and aᵢ (R / 40 px)^(−γᵢₛ) below it (:func:`model_floor`):
 the model is built from 1-D limb profiles, which lose accuracy as the limb's curvature over the operator window grows
 (σ ∝ R^−0.5…−1), and near the cusps of crescents it misses most.  Gaussian maximum-likelihood fits per phase bin over
 698 smooth frames of this project's renderer, every law, PSF σ 0.5–1.5 px, radius 12–300 px, phase to 150°
@@ -66,7 +67,13 @@ halved what the model leaves past 100° of phase.  Session 11: refitted on the r
 the PSF (``opnav.sim.psf``): within ±0.002 px of session 10's below 120°, 135–180° 0.134 → 0.179 px at 40 px (60
 frames in that bin).  Session 12: refitted after the profile came to be read at the fitted limb's normal, with a tile
 at each end of the arc and the PSF solve mended (``opnav.limb.offset_model``): a₀ 0.024 → 0.012 px to 60°, 0.028 →
-0.014 to 100°, 0.045 → 0.029 to 120°, 0.081 → 0.061 to 135°, 0.179 → 0.133 px past it."""
+0.014 to 100°, 0.045 → 0.029 to 120°, 0.081 → 0.061 to 135°, 0.179 → 0.133 px past it.  Session 13: a slope of its own
+below 40 px (γₛ 0.9–1.8, against γ 0–0.7 above it; the same 698 frames): with one power law over 12–300 px the 12–18 px
+frames of three other seeds (41–43, not calibrated on) stood at RMS z₀ 1.75 / 1.82 (seeds 41 / 43), now 1.38 / 1.28;
+all 299 frames of 12–40 px (seed 41) 1.52 → 1.41, all 399 of 12–300 px (seed 43) 1.03 → 0.98."""
+FLOOR_KNEE_PX = 40.0
+"""Apparent radius, px, below which :data:`MODEL_FLOOR_PX`'s floor follows its small-limb slope γₛ: small limbs lose
+accuracy faster (their few points average the tiles' pixel-phase errors less, and the arc curves more over a window)."""
 LARGE_LIMB_FLOOR_PX = ((60.0, 0.0069, 0.0077), (100.0, 0.0084, 0.0072), (120.0, 0.0153, 0.0126), (135.0, 0.0241, 0.0175),
                        (180.0, 0.0859, 0.0671))
 """(phase up to, deg; σ₀, σ₁ px): the floor's lower bound for a law not in :data:`LARGE_LIMB_FLOOR_BY_LAW_PX`, the RMS
@@ -91,7 +98,7 @@ law and phase bin (7–53 frames per cell).  Large limbs differ by law fivefold 
 0.013 px (0.042 px before session 12, when the profile was read at the operator's tilted normals and the PSF solve of a
 Lambert disk at zero phase could stop at 1.3× the PSF), Hapke's, Lommel–Seeliger's and lunar-Lambert's 0.003 px.  The
 radius law above pools the laws."""
-TRIAXIAL_FLOOR_PX = ((60.0, 0.119, 0.090), (120.0, 0.261, 0.168), (180.0, 0.347, 0.218))
+TRIAXIAL_FLOOR_PX = ((60.0, 0.118, 0.087), (120.0, 0.260, 0.168), (180.0, 0.338, 0.216))
 """(phase up to, deg; k₀, k₁ px): on a triaxial body the model floor gains k η in quadrature, η = 1 − c/a its shortest
 over its longest radius (:func:`model_floor`): the osculating sphere of eq. P1 (with the section radius of
 ``opnav.limb.offset_model.section_radius_ratio``) misses more as the body departs from a sphere, by about as much at
@@ -99,7 +106,8 @@ every apparent radius (a fitted R^−γ gave γ = 0.03–0.09).  Gaussian maximu
 frames of this renderer (axes 0.5–1 of the longest at random orientations, every law, PSF 0.5–1.5 px, radius 12–300 px,
 phase to 150°; ``scripts/calibrate_offset_model.py --triaxial --scenes 250 --seed 31``), RMS z 1.00–1.04 per bin.  On
 the frames of another seed (32): RMS z₀ / z₁ 0.60 / 0.64 at η < 0.1, 0.67 / 0.75 at 0.1–0.2, 0.93 / 1.01 at 0.2–0.35,
-1.34 / 1.34 at 0.35–0.5, against 1.0–5.7 without the term (docs/results/photometric.md, session 12)."""
+1.34 / 1.34 at 0.35–0.5, against 1.0–5.7 without the term (docs/results/photometric.md, session 12).  Session 13, refitted
+over the floor with its small-limb slope: k within 0.009 px of session 12's, RMS z on seed 32 0.61–1.22 / 0.65–1.26."""
 SCATTER_GAIN = 2.8
 """Factor on the measured limb scatter (:func:`corrected_noise_model`), calibrated so that the centre
 NEES of textured frames of this project's renderer is χ²(2) (``scripts/calibrate_offset_model.py``)."""
@@ -310,13 +318,14 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
 
 def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None) -> tuple[float, float]:
     """(σ₀, σ₁) px of the model floor at a phase angle (deg) and apparent radius (px) for reflectance law ``law``:
-    :data:`MODEL_FLOOR_PX`'s radius law, never below the law's :data:`LARGE_LIMB_FLOOR_BY_LAW_PX` (the pooled
+    :data:`MODEL_FLOOR_PX`'s radius law (its small-limb slope below :data:`FLOOR_KNEE_PX`), never below the law's :data:`LARGE_LIMB_FLOOR_BY_LAW_PX` (the pooled
     :data:`LARGE_LIMB_FLOOR_PX` for another or no law)."""
-    a0, g0, a1, g1 = next((row[1:] for row in MODEL_FLOOR_PX if phase_deg <= row[0]), MODEL_FLOOR_PX[-1][1:])
+    a0, g0, h0, a1, g1, h1 = next((row[1:] for row in MODEL_FLOOR_PX if phase_deg <= row[0]), MODEL_FLOOR_PX[-1][1:])
     rows = LARGE_LIMB_FLOOR_BY_LAW_PX.get(law, LARGE_LIMB_FLOOR_PX)
     f0, f1 = next((row[1:] for row in rows if phase_deg <= row[0]), rows[-1][1:])
-    r = float(radius_px) / 40.0
-    return max(a0 * r**-g0, f0), max(a1 * r**-g1, f1)
+    r = float(radius_px) / FLOOR_KNEE_PX
+    small = radius_px < FLOOR_KNEE_PX
+    return max(a0 * r ** -(h0 if small else g0), f0), max(a1 * r ** -(h1 if small else g1), f1)
 
 
 def model_floor(result: ExtractionResult, sun_dir_cam, view: BodyView | None = None) -> tuple[float, float]:
@@ -616,5 +625,5 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
     return replace(result, timings_ms={**result.timings_ms, name: ms})
 
 
-__all__ = ["DEFAULT_LAW", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma", "corrected_noise_model", "frame_psf",
+__all__ = ["DEFAULT_LAW", "FLOOR_KNEE_PX", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma", "corrected_noise_model", "frame_psf",
            "limb_scatter", "measure_image", "model_floor", "model_floor_px", "offset_uncertainty", "photometric_extract"]

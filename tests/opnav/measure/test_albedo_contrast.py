@@ -217,3 +217,15 @@ def test_small_disks_get_the_model_floor_of_their_radius():
     rms, rms_large = np.sqrt(np.mean(np.square(z), axis=0)), np.sqrt(np.mean(np.square(z_large), axis=0))
     assert np.all((rms > 0.4) & (rms < 1.6)), (rms, z)
     assert np.all(rms_large > 2.0), rms_large
+
+
+def test_the_model_floor_takes_its_small_limb_slope_below_the_knee(monkeypatch):
+    """``model_floor_px`` follows a (R/40)^(−γ) from the knee up and a (R/40)^(−γₛ) below it (one power law over 12–300 px
+    left the 12–25 px frames of two other seeds at RMS z 1.3–1.9), continuous at the knee, never below the law's floor."""
+    monkeypatch.setattr(pipeline, "MODEL_FLOOR_PX", ((180.0, 0.02, 0.5, 1.5, 0.01, 0.25, 2.0),))
+    monkeypatch.setattr(pipeline, "LARGE_LIMB_FLOOR_PX", ((180.0, 0.001, 0.002),))
+    knee = pipeline.FLOOR_KNEE_PX
+    for radius, (s0, s1) in ((knee, (0.02, 0.01)), (2.0 * knee, (0.02 * 2.0**-0.5, 0.01 * 2.0**-0.25)),
+                             (0.5 * knee, (0.02 * 2.0**1.5, 0.01 * 2.0**2.0)), (0.999999 * knee, (0.02, 0.01))):
+        assert pipeline.model_floor_px(50.0, radius) == pytest.approx((s0, s1), rel=1e-5), radius
+    assert pipeline.model_floor_px(50.0, 1e6) == pytest.approx((0.001, 0.002))  # the law's floor bounds it below
