@@ -267,8 +267,9 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     """(σ₀, σ₁) px of the mean and first-harmonic limb offsets the correction leaves, for this frame.
 
     Root-sum-square of: the model floor at the frame's phase (:func:`model_floor`); the change of the predicted offsets
-    when the law's free parameter moves by its jackknife σ (estimated law), or between Lambert and
-    Lommel–Seeliger (default law); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA`; on a clipped
+    when the law's free parameter moves by its jackknife σ (estimated law) and, the largest over them, between it and
+    each law the disk fits as well (``LawEstimate.alternatives``, eq. F2 of ``opnav.measure.reflectance_fit``), or
+    between Lambert and Lommel–Seeliger (default law); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA`; on a clipped
     limb (``clip``, eq. P2 of ``opnav.limb.offset_model``) the change when the clip level moves by its
     :data:`CLIP_RELATIVE_SIGMA`, each alternative law with its own clip level (``clip_for(law)``: the same image gives
     another brightness scale under another law), and the changes taken from the clipped model at the same
@@ -309,7 +310,10 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
         lo, hi = _range(estimate.parameter)
         moved = float(np.clip(value + estimate.sigma if value + estimate.sigma <= hi else value - estimate.sigma, lo, hi))
         parts.append(split(predicted(law.with_parameter(estimate.parameter, moved), psf)))
-    elif note.startswith("default"):
+    if estimate is not None and estimate.alternatives:  # laws the disk does not tell from the estimate (eq. F2)
+        spread = [split(predicted(alt, psf)) for alt in estimate.alternatives]
+        parts.append((max(a for a, _ in spread), max(b for _, b in spread)))
+    if estimate is None and note.startswith("default"):
         a, b = (split(predicted(alt, psf)) for alt in DEFAULT_LAW_SPREAD)
         parts.append((max(a[0], b[0]), max(a[1], b[1])))
     arr = np.array(parts)

@@ -9,9 +9,11 @@ intersection.  The pixel values then follow
 with the background b known from the segmentation, the albedo A linear and the law's free parameter
 p (lunar-Lambert L, Minnaert k, Hapke's w) nonlinear.  For each candidate law, A is solved in closed
 form at every p of a grid across p's range and the residual's minimum is refined by a parabola; the
-law with the smallest residual wins.  Pixels within 3σ_PSF + 1.5 px of the limb or the terminator are left out
-(the PSF mixes them with the sky and the night side), and so are saturated pixels and their neighbours (their
-value is the clip level, not the law's; the neighbours are the pixels whose noise the clip truncates).
+law with the smallest residual wins, and the candidates whose residual it does not beat by a clear margin are kept
+as alternatives (eq. F2, :data:`ALTERNATIVE_CHI2`), whose limb offsets the covariance then spans.  Pixels within
+3σ_PSF + 1.5 px of the limb or the terminator are left out (the PSF mixes them with the sky and the night side), and so
+are saturated pixels and their neighbours (their value is the clip level, not the law's; the neighbours are the pixels
+whose noise the clip truncates).
 
 The residuals are not white (albedo texture is spatially correlated), so the formal least-squares
 σ_p would be far too small.  σ_p is the jackknife over ``SECTORS`` angular sectors of the disk:
@@ -48,6 +50,14 @@ SECTORS = 8
 """Angular sectors of the jackknife."""
 MIN_PIXELS = 200
 """Fewer usable pixels than this: no estimate."""
+ALTERNATIVE_CHI2 = 9.0
+"""A candidate whose residual sum of squares exceeds the best's by at most this many times the best's mean square
+residual is one the disk does not tell from the best (eq. F2: (RSS_alt − RSS_best) / (RSS_best / N) ≤ 9, a 3σ rule
+that the texture's correlated residuals only make more lenient).  Near zero phase, where μ₀ ≈ μ over the disk,
+Lommel–Seeliger (lunar-Lambert at L = 1) and Minnaert at k = 0.5 both give a flat disk (Δχ² 2 on a noisy 150 px disk of
+this renderer at 0°, 17 at 5°, ≥ 1700 from 20° on) but part at the limb itself, whose own phase is the body's angular
+radius: the independent renderer's 150 px Lommel–Seeliger full disk, fitted as Minnaert in 3 of 4 frames, kept a
+−0.0105 px radius bias (0.0096 % of range, NEES 7.3) that the parameter's σ (0 for an exactly flat disk) left out."""
 
 
 @dataclass(frozen=True)
@@ -57,7 +67,8 @@ class LawEstimate:
     ``law``: the best law at its fitted parameter.  ``parameter``: the name of its free parameter (None
     for a law without one).  ``sigma``: jackknife 1σ of that parameter.  ``albedo_dn``: A of eq. F1, DN
     per unit radiance factor.  ``rms_dn``: RMS residual.  ``n_pixels``: pixels used.  ``residual_by_law``:
-    RMS residual of every candidate at its best parameter (law name → DN).
+    RMS residual of every candidate at its best parameter (law name → DN).  ``alternatives``: the other candidates, at
+    their best parameters, that the disk does not tell from the best (eq. F2); laws with the best's radiance are left out.
     """
 
     law: ReflectanceLaw
@@ -67,6 +78,7 @@ class LawEstimate:
     rms_dn: float
     n_pixels: int
     residual_by_law: dict[str, float]
+    alternatives: tuple[ReflectanceLaw, ...] = ()
 
 
 def disk_geometry(camera: Camera, uv: F64, shape_matrix: F64, r_cam_m: F64, sun_dir_cam: F64) -> tuple[F64, F64, F64, F64]:
@@ -140,8 +152,19 @@ def estimate_law(image: ArrayLike, camera: Camera, *, shape_matrix: ArrayLike, r
         p_jack = np.array([_best(grids[best_name], y, sector != j)[0] for j in range(SECTORS) if np.any(sector == j)])
         sigma = float(np.sqrt((len(p_jack) - 1) / len(p_jack) * np.sum((p_jack - p_jack.mean()) ** 2)))
     n = int(y.size)
+    at_best = {c.name: c if c.free_parameter is None else c.with_parameter(c.free_parameter, fits[c.name][0]) for c in candidates}
+    alternatives = tuple(alt for other, alt in at_best.items() if other != best_name
+                         and fits[other][2] - rss <= ALTERNATIVE_CHI2 * rss / n and not _same_radiance(alt, law))
     return LawEstimate(law, name, sigma, albedo, float(np.sqrt(rss / n)), n,
-                       {k: float(np.sqrt(v[2] / n)) for k, v in fits.items()})
+                       {k: float(np.sqrt(v[2] / n)) for k, v in fits.items()}, alternatives)
+
+
+def _same_radiance(a: ReflectanceLaw, b: ReflectanceLaw) -> bool:
+    """Whether two laws give the same radiance factor (lunar-Lambert at L = 0 and Minnaert at k = 1 are both Lambert's),
+    to 1e-9 at grazing and normal incidence and emission and phases 0–90°."""
+    mu0, mu, alpha = (g.ravel() for g in np.meshgrid([0.01, 0.1, 0.5, 1.0], [0.01, 0.1, 0.5, 1.0], [0.0, 0.5, 1.5]))
+    fa, fb = a.radiance_factor(mu0, mu, alpha), b.radiance_factor(mu0, mu, alpha)
+    return bool(np.allclose(fa, fb, rtol=1e-9, atol=1e-12))
 
 
 def albedo_scale(image: ArrayLike, camera: Camera, law: ReflectanceLaw, *, shape_matrix: ArrayLike, r_cam_m: ArrayLike,

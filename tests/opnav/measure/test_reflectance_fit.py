@@ -57,3 +57,34 @@ def test_law_fitted_with_the_corrected_position_on_a_lambert_full_disk():
         assert fm.photometry == name, fm.photometry
         radius[name] = float(np.sqrt(np.prod(fm.extraction.fit.ellipse.semi_axes_px)))
     assert abs(radius["estimated"] - radius["given"]) < 0.01, radius
+
+
+def test_a_zero_phase_disk_keeps_the_laws_it_cannot_tell_apart_and_the_covariance_spans_them():
+    """At zero phase μ₀ ≈ μ over the disk: Lommel–Seeliger (lunar-Lambert L = 1) and Minnaert k = 0.5 both give a flat
+    disk, but part at the limb, whose own phase is the body's angular radius.  The estimate keeps Minnaert as an
+    alternative there (eq. F2) and the stated mean-offset σ₀ covers the two laws' offsets' difference; at 50° of phase
+    the disk tells them apart (Δχ² in the thousands) and there is none.  Lambert (L = 0) and Minnaert k = 1 are one law:
+    never an alternative of each other."""
+    from opnav.limb.offset_model import predict_offsets
+    from opnav.measure.pipeline import photometric_extract
+
+    flat = _estimate(SurfaceConfig(reflectance="lommel_seeliger"), phase_deg=0.0)
+    assert flat and {a.name for a in flat.alternatives} == {"minnaert" if flat.law.name == "lunar_lambert" else "lunar_lambert"}
+    minnaert = next(law for law in (flat.law, *flat.alternatives) if law.name == "minnaert")
+    assert abs(minnaert.minnaert_k - 0.5) < 0.05, minnaert
+    assert not _estimate(SurfaceConfig(reflectance="lommel_seeliger")).alternatives
+    lambert = _estimate(SurfaceConfig(reflectance="lambert"), phase_deg=0.0)
+    assert lambert and not lambert.alternatives, lambert
+
+    sc = build(LimbScenario("t_rf_zero", size=320, focal_px=4000.0, radius_px=110.0, center_px=(160.3, 158.6), phase_deg=0.0,
+                            sun_azimuth_deg=-30.0, surface=SurfaceConfig(reflectance="lommel_seeliger")))
+    fm = photometric_extract(noisy_image(sc, 3), sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                             sun_dir_cam=sc.sun_dir_cam, photometry=Photometry())
+    e = fm.extraction
+    assert fm.photometry == "estimated" and fm.law_estimate.alternatives
+    normal = e.limb_offsets.normals(e.limb_points)
+    mean = [np.mean(predict_offsets(e.limb_points, e.fit.ellipse, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam,
+                                    radiance=law.radiance_factor, psf_sigma_px=e.limb_offsets.psf_sigma_px).at(normal))
+            for law in (fm.law, *fm.law_estimate.alternatives)]
+    assert abs(mean[1] - mean[0]) > 0.005  # the laws part at the limb
+    assert e.limb_offsets.sigma_px[0] > 0.8 * abs(mean[1] - mean[0]), (e.limb_offsets.sigma_px, mean)
