@@ -20,8 +20,9 @@ Sun direction; a small tile with an arc of radius R through its centre (at a sub
 differs from tile to tile) is integrated over its pixels (S×S midpoint rule on the smooth B), the
 tiles are laid side by side, and the method's *own* sub-pixel stage (e.g.
 ``opnav.limb.du.pipeline.subpixel_points``: Zernike eq. 12–25 + the blurred-step fit) runs on the
-method's own candidate pixels of that mosaic.  The offset δ_k of the tile's refined points from its
-known arc (median over the ≈ 7–12 points of a tile, which spans the pixel phases) tabulates δ(φ);
+method's own candidate pixels of that mosaic.  The offsets of the tiles' refined points from their known
+arcs, each point at its own azimuth on its arc (a tile's ≈ 7–12 points span the pixel phases), give δ(φ) through a
+smoothing polynomial (:func:`_smooth`);
 the real points are moved inward by δ(φᵢ) n̂ᵢ (``opnav.limb.points.correct_limb_points``), φᵢ and n̂ᵢ the fitted
 limb's normal at each point (the tiles' offsets are measured along their arcs' normals), not the operator's own.
 
@@ -86,7 +87,7 @@ disks and gibbous bodies peak at 1.2–1.6 times their centre's brightness σ + 
 PROFILE_STEP_PX = 0.04
 """Grid step of the blurred 1-D profile B(t), px (B is smooth: linear interpolation errs < 1e-4 of the step)."""
 SMOOTH_DEGREE = 6
-"""Largest degree of the polynomial in φ the tiles' offsets are smoothed with (:func:`_smooth`)."""
+"""Largest degree of the polynomial in φ the tiles' points are smoothed with (:func:`_smooth`)."""
 ZHANG_NOISE_FRACTION = 1e-2
 """Noise level, as a fraction of the noise-free tiles' peak, given to Zhang's edge classification on them (its
 sky test τ_bg = k·noise needs a non-zero noise; 1e-2 is an image with SNR 100 at the lit limb; the simulator's
@@ -552,9 +553,15 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     inner[[0, -1]] = False  # the end tiles give the profile's end values, not its smoothed interior
     if inner.sum() < 2:
         return Failure(FailureCode.TOO_FEW_POINTS, "the model's tiles gave fewer than two usable azimuths")
-    phi_k, off_k = phi[inner], _smooth(phi[inner], med[inner])
+    # each point at its own azimuth on its tile's arc: a tile spans ±CORE_PX/R of the limb, over which the offset curves
+    azimuth = phi[tile] + (np.arctan2(uv[:, 1] - centre[tile, 1], uv[:, 0] - centre[tile, 0]) - phi[tile] + np.pi) % (2 * np.pi) - np.pi
+    kept = np.abs(offset - _tile_medians(offset, tile, K)[tile]) <= POINT_OUTLIER_PX
+    phi_k = phi[inner]
+    use = kept & inner[tile]
+    off_k = _smooth(phi_k, med[inner], azimuth[use], offset[use])
     ends = _arc_ends(phi_sorted, phi_k, off_k, max_offset)
-    ends = (med[0] if have[0] else ends[0], med[-1] if have[-1] else ends[1])
+    ends = tuple(_end_value(azimuth[kept & (tile == e)] - phi[e], offset[kept & (tile == e)], med[e]) if have[e] else ends[i]
+                 for i, e in enumerate((0, K - 1)))
     return LimbOffsetProfile(np.concatenate([[phi_sorted[0]], phi_k, [phi_sorted[-1]]]),
                              np.concatenate([[ends[0]], off_k, [ends[1]]]), psf_sigma_px=sigma, ellipse=ellipse)
 
@@ -579,15 +586,31 @@ def _arc_ends(phi_sorted: F64, phi_k: F64, off_k: F64, max_offset_px: float) -> 
     return out[0], out[1]
 
 
-def _smooth(phi: F64, offset: F64) -> F64:
-    """The tiles' offsets replaced by a least-squares polynomial in φ of degree ≤ ``SMOOTH_DEGREE`` (at most a
-    third of the tiles): each tile carries its own pixel-phase error (≈ 0.005 px over its ≈ 10 points),
-    the photometric offset varies smoothly along the limb."""
-    degree = int(min(SMOOTH_DEGREE, len(phi) // 3))
+def _smooth(phi_k: F64, tile_offset: F64, point_phi: F64, point_offset: F64) -> F64:
+    """The profile at the tiles' azimuths ``phi_k``: the least-squares polynomial in φ of degree ≤ ``SMOOTH_DEGREE`` (at
+    most a third of the tiles) through the tiles' points at their own azimuths ``point_phi`` (each tile carries its own
+    pixel-phase error, ≈ 0.005 px over its ≈ 10 points; the photometric offset varies smoothly along the limb); the
+    tiles' own offsets ``tile_offset`` when there are too few tiles for one.
+
+    Fitted to the points, not to the tiles' means at their centres: a tile's points span ±``CORE_PX``/R of the limb, and
+    where the offset curves along it (towards a limb-darkened limb's faint ends) their mean is not the offset at the
+    centre.  On noise-free 30 / 60 px Lambert disks at 30° of phase (law and PSF known, with :func:`_end_value`) the
+    corrected centre's error fell 0.042 / 0.019 → 0.031 / 0.015 px; over the 300 frames of the development set (``scripts/calibrate_offset_model.py --floor-only
+    --floor-laws all --scenes 300 --seed 5``, with :func:`_end_value`) σ₀ / σ₁ 0.0207 / 0.0161 → 0.0203 / 0.0155 px."""
+    degree = int(min(SMOOTH_DEGREE, len(phi_k) // 3))
     if degree < 1:
-        return offset
-    x = (phi - phi.mean()) / max(float(np.ptp(phi)), 1e-9)
-    return np.polynomial.polynomial.polyval(x, np.polynomial.polynomial.polyfit(x, offset, degree))
+        return tile_offset
+    centre, span = phi_k.mean(), max(float(np.ptp(phi_k)), 1e-9)
+    coef = np.polynomial.polynomial.polyfit((point_phi - centre) / span, point_offset, degree)
+    return np.polynomial.polynomial.polyval((phi_k - centre) / span, coef)
+
+
+def _end_value(dphi: F64, offset: F64, mean: float) -> float:
+    """An end tile's offset at its centre: the intercept of a parabola in the points' azimuth ``dphi`` from the centre
+    (the offset curves most at the arc's ends), its trimmed ``mean`` with fewer than 5 points."""
+    if len(dphi) < 5:
+        return float(mean)
+    return float(np.linalg.lstsq(np.column_stack([np.ones(len(dphi)), dphi, dphi * dphi]), offset, rcond=None)[0][0])
 
 
 def _consistent(offset: F64, max_offset_px: float) -> NDArray[np.bool_]:

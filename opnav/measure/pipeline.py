@@ -51,16 +51,17 @@ DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
 """Law assumed when none is given and the image does not constrain one (McEwen's lunar-Lambert)."""
 DEFAULT_LAW_SPREAD = (ReflectanceLaw("lambert"), ReflectanceLaw("lommel_seeliger"))
 """With the default law, the offsets are uncertain by the spread between these two extremes."""
-MODEL_FLOOR_PX = ((60.0, 0.0086, 0.37, 1.31, 0.0071, 0.40, 1.20), (100.0, 0.0077, 0.00, 1.36, 0.0068, 0.45, 1.38),
-                  (120.0, 0.0223, 0.49, 1.11, 0.0164, 0.66, 0.95), (135.0, 0.0340, 0.33, 1.78, 0.0263, 0.71, 1.47),
-                  (180.0, 0.1254, 0.71, 0.91, 0.0702, 0.69, 1.19))
+MODEL_FLOOR_PX = ((60.0, 0.0060, 0.15, 1.17, 0.0049, 0.14, 1.16), (100.0, 0.0074, 0.08, 1.29, 0.0051, 0.22, 1.54),
+                  (120.0, 0.0179, 0.52, 1.35, 0.0121, 0.62, 1.32), (135.0, 0.0496, 0.63, 1.19, 0.0280, 0.61, 1.20),
+                  (180.0, 0.0919, 0.50, 1.83, 0.0473, 0.40, 2.19))
 """(phase up to, deg; a₀, γ₀, γ₀ₛ, a₁, γ₁, γ₁ₛ): what the offset model leaves of the mean and (each) first-harmonic limb
 offset on noise-free frames with the law and PSF known, σᵢ = aᵢ (R / 40 px)^(−γᵢ) at apparent radius R ≥ ``FLOOR_KNEE_PX``
 and aᵢ (R / 40 px)^(−γᵢₛ) below it (:func:`model_floor`):
 the model is built from 1-D limb profiles, which lose accuracy as the limb's curvature over the operator window grows
 (σ ∝ R^−0.5…−1), and near the cusps of crescents it misses most.  Gaussian maximum-likelihood fits per phase bin over
-698 smooth frames of this project's renderer, every law, PSF σ 0.5–1.5 px, radius 12–300 px, phase to 150°
-(``scripts/calibrate_offset_model.py --floor-only --floor-laws all --floor-radius all --scenes 700 --seed 12``);
+1,396 smooth frames of this project's renderer, every law, PSF σ 0.5–1.5 px, radius 12–300 px, phase to 150°
+(``scripts/calibrate_offset_model.py --floor-only --floor-laws all --floor-radius all --scenes 1400 --seed 12``; 700
+frames until session 12);
 never the independent renderer the benchmark evaluates with.  Session 10: refitted after the tiles' offsets became
 trimmed means of their points near the tile's arc (``opnav.limb.offset_model._tile_means``, ``_tile_core``), which
 halved what the model leaves past 100° of phase.  Session 11: refitted on the renderer with the exact pixel response of
@@ -68,37 +69,39 @@ the PSF (``opnav.sim.psf``): within ±0.002 px of session 10's below 120°, 135�
 frames in that bin).  Session 12: refitted after the profile came to be read at the fitted limb's normal, with a tile
 at each end of the arc and the PSF solve mended (``opnav.limb.offset_model``): a₀ 0.024 → 0.012 px to 60°, 0.028 →
 0.014 to 100°, 0.045 → 0.029 to 120°, 0.081 → 0.061 to 135°, 0.179 → 0.133 px past it.  Session 13: a slope of its own
-below 40 px (γₛ 0.9–1.8, against γ 0–0.7 above it; the same 698 frames): with one power law over 12–300 px the 12–18 px
-frames of three other seeds (41–43, not calibrated on) stood at RMS z₀ 1.75 / 1.82 (seeds 41 / 43), now 1.38 / 1.28;
-all 299 frames of 12–40 px (seed 41) 1.52 → 1.41, all 399 of 12–300 px (seed 43) 1.03 → 0.98."""
+below 40 px (γₛ 1.2–2.2, against γ 0.1–0.6 above it) and, after the profile came to be fitted to the tiles' points at
+their own azimuths (``opnav.limb.offset_model._smooth``), refitted over twice the frames: a₀ 0.006–0.092 px.  On frames
+of other seeds (not calibrated on), RMS z₀ / z₁ over the 299 frames of 12–40 px of seed 41 1.52 / 1.46 → 1.33 / 1.25
+(its 12–18 px frames 1.75 → 1.26), over the 399 frames of 12–300 px of seed 43 1.03 / 0.95 → 0.95 / 0.89."""
 FLOOR_KNEE_PX = 40.0
 """Apparent radius, px, below which :data:`MODEL_FLOOR_PX`'s floor follows its small-limb slope γₛ: small limbs lose
 accuracy faster (their few points average the tiles' pixel-phase errors less, and the arc curves more over a window)."""
-LARGE_LIMB_FLOOR_PX = ((60.0, 0.0069, 0.0077), (100.0, 0.0084, 0.0072), (120.0, 0.0153, 0.0126), (135.0, 0.0241, 0.0175),
-                       (180.0, 0.0859, 0.0671))
+LARGE_LIMB_FLOOR_PX = ((60.0, 0.0062, 0.0068), (100.0, 0.0081, 0.0066), (120.0, 0.0141, 0.0110), (135.0, 0.0236, 0.0160),
+                       (180.0, 0.0843, 0.0643))
 """(phase up to, deg; σ₀, σ₁ px): the floor's lower bound for a law not in :data:`LARGE_LIMB_FLOOR_BY_LAW_PX`, the RMS
 of what the model leaves on limbs of 40–300 px over five laws (``scripts/calibrate_offset_model.py --floor-only
---floor-laws all --scenes 600``, 600 frames, PSF 0.5–1.5 px; session 12, the model of :data:`MODEL_FLOOR_PX`'s session-12
+--floor-laws all --scenes 600``, 600 frames, PSF 0.5–1.5 px; session 13, the model of :data:`MODEL_FLOOR_PX`'s session-13
 note, on the renderer with the PSF's exact pixel response, ``opnav.sim.psf``).  Until session 10 one pooled table
 (0.009 / 0.012 px to 60°) bounded every law."""
 LARGE_LIMB_FLOOR_BY_LAW_PX = {
-    "hapke": ((60.0, 0.0031, 0.0039), (100.0, 0.0063, 0.0064), (120.0, 0.0233, 0.0220), (135.0, 0.0181, 0.0198),
-              (180.0, 0.0827, 0.0703)),
-    "lambert": ((60.0, 0.0134, 0.0131), (100.0, 0.0051, 0.0065), (120.0, 0.0094, 0.0111), (135.0, 0.0066, 0.0074),
-                (180.0, 0.0653, 0.0531)),
-    "lommel_seeliger": ((60.0, 0.0033, 0.0045), (100.0, 0.0103, 0.0080), (120.0, 0.0070, 0.0073), (135.0, 0.0223, 0.0221),
-                        (180.0, 0.1412, 0.1092)),
-    "lunar_lambert": ((60.0, 0.0027, 0.0034), (100.0, 0.0081, 0.0085), (120.0, 0.0089, 0.0098), (135.0, 0.0073, 0.0079),
-                      (180.0, 0.0573, 0.0487)),
-    "minnaert": ((60.0, 0.0038, 0.0078), (100.0, 0.0093, 0.0060), (120.0, 0.0245, 0.0156), (135.0, 0.0387, 0.0178),
-                 (180.0, 0.0577, 0.0332)),
+    "hapke": ((60.0, 0.0032, 0.0040), (100.0, 0.0049, 0.0048), (120.0, 0.0234, 0.0223), (135.0, 0.0139, 0.0147),
+              (180.0, 0.0791, 0.0652)),
+    "lambert": ((60.0, 0.0120, 0.0115), (100.0, 0.0043, 0.0056), (120.0, 0.0083, 0.0097), (135.0, 0.0066, 0.0075),
+                (180.0, 0.0620, 0.0486)),
+    "lommel_seeliger": ((60.0, 0.0032, 0.0044), (100.0, 0.0111, 0.0088), (120.0, 0.0063, 0.0064), (135.0, 0.0205, 0.0199),
+                        (180.0, 0.1385, 0.1056)),
+    "lunar_lambert": ((60.0, 0.0028, 0.0033), (100.0, 0.0063, 0.0065), (120.0, 0.0061, 0.0070), (135.0, 0.0064, 0.0072),
+                      (180.0, 0.0565, 0.0472)),
+    "minnaert": ((60.0, 0.0032, 0.0064), (100.0, 0.0091, 0.0058), (120.0, 0.0229, 0.0128), (135.0, 0.0400, 0.0187),
+                 (180.0, 0.0602, 0.0349)),
 }
 """The lower bound by reflectance law (the law the correction used, given or estimated): the same 600 frames' RMS per
-law and phase bin (7–53 frames per cell).  Large limbs differ by law fivefold at low phase: Lambert's dark limb leaves
-0.013 px (0.042 px before session 12, when the profile was read at the operator's tilted normals and the PSF solve of a
-Lambert disk at zero phase could stop at 1.3× the PSF), Hapke's, Lommel–Seeliger's and lunar-Lambert's 0.003 px.  The
+law and phase bin (7–53 frames per cell).  Large limbs differ by law fourfold at low phase: Lambert's dark limb leaves
+0.012 px (0.042 px before session 12, when the profile was read at the operator's tilted normals and the PSF solve of a
+Lambert disk at zero phase could stop at 1.3× the PSF; 0.013 px before session 13 fitted the profile to the tiles'
+points), Hapke's, Lommel–Seeliger's, Minnaert's and lunar-Lambert's 0.003 px.  The
 radius law above pools the laws."""
-TRIAXIAL_FLOOR_PX = ((60.0, 0.118, 0.087), (120.0, 0.260, 0.168), (180.0, 0.338, 0.216))
+TRIAXIAL_FLOOR_PX = ((60.0, 0.118, 0.089), (120.0, 0.261, 0.170), (180.0, 0.345, 0.224))
 """(phase up to, deg; k₀, k₁ px): on a triaxial body the model floor gains k η in quadrature, η = 1 − c/a its shortest
 over its longest radius (:func:`model_floor`): the osculating sphere of eq. P1 (with the section radius of
 ``opnav.limb.offset_model.section_radius_ratio``) misses more as the body departs from a sphere, by about as much at
@@ -107,7 +110,8 @@ frames of this renderer (axes 0.5–1 of the longest at random orientations, eve
 phase to 150°; ``scripts/calibrate_offset_model.py --triaxial --scenes 250 --seed 31``), RMS z 1.00–1.04 per bin.  On
 the frames of another seed (32): RMS z₀ / z₁ 0.60 / 0.64 at η < 0.1, 0.67 / 0.75 at 0.1–0.2, 0.93 / 1.01 at 0.2–0.35,
 1.34 / 1.34 at 0.35–0.5, against 1.0–5.7 without the term (docs/results/photometric.md, session 12).  Session 13, refitted
-over the floor with its small-limb slope: k within 0.009 px of session 12's, RMS z on seed 32 0.61–1.22 / 0.65–1.26."""
+over the floor with its small-limb slope and the profile fitted to the tiles' points: k within 0.006 px of session 12's,
+RMS z on seed 32 0.62–1.32 / 0.70–1.32."""
 SCATTER_GAIN = 2.8
 """Factor on the measured limb scatter (:func:`corrected_noise_model`), calibrated so that the centre
 NEES of textured frames of this project's renderer is χ²(2) (``scripts/calibrate_offset_model.py``)."""

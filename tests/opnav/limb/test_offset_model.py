@@ -224,6 +224,35 @@ def test_a_tiles_offset_is_the_mean_of_its_points_near_its_median():
     assert om._tile_medians(values, tile, 3)[0] == pytest.approx(0.35)
 
 
+def test_the_profile_is_fitted_to_the_tiles_points_at_their_own_azimuths():
+    """Where the offset curves along the limb a tile's points (±CORE_PX/R about its centre) average to more than the
+    offset at the centre; the polynomial through the points themselves gives the centre's value, and an end tile's
+    parabola in its points' azimuths its own.  δ(φ) = 0.3 + 0.8 φ² on 12 tiles, points at ±0.15 rad."""
+    phi_k = np.linspace(-1.0, 1.0, 12)
+    spread = np.linspace(-0.15, 0.15, 7)
+    point_phi = (phi_k[:, None] + spread[None, :]).ravel()
+    truth = lambda p: 0.3 + 0.8 * p * p  # noqa: E731
+    means = truth(point_phi).reshape(12, 7).mean(axis=1)
+    assert np.max(means - truth(phi_k)) > 0.005  # what the tiles' means at their centres were off by
+    assert np.allclose(om._smooth(phi_k, means, point_phi, truth(point_phi)), truth(phi_k), atol=1e-12)
+    assert om._end_value(spread, truth(1.2 + spread), 0.0) == pytest.approx(truth(1.2), abs=1e-12)
+    assert om._end_value(spread[:4], truth(1.2 + spread[:4]), 0.77) == 0.77  # too few points: the tile's mean
+
+
+def test_a_faint_limb_darkened_end_is_not_over_corrected():
+    """A noise-free 30 px Lambert disk at 30° of phase, law and PSF known: the limb fades to nothing 90° from the Sun's
+    azimuth and the offset steepens towards there; fitted to the tiles' points at their own azimuths the corrected
+    centre is within 0.035 px of the truth (0.042 px from the tiles' means at their centres)."""
+    sc = build(LimbScenario("faint_ends", size=160, radius_px=30.0, center_px=(80.3, 79.6), phase_deg=30.0, sun_azimuth_deg=20.0,
+                            surface=SurfaceConfig(reflectance="lambert"), optics=OpticsConfig(psf_sigma_px=1.0)))
+    img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), QUIET, np.random.default_rng(0))
+    raw = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    out = correct(raw, img.astype(np.float64), sc.camera, ExtractionConfig(), sc.scenario.surface.law, sun_dir_cam=sc.sun_dir_cam,
+                  body=sc.body, R_cam_from_body=sc.R_cam_from_body, psf_sigma_px=1.0)
+    assert out.limb_offsets is not None
+    assert np.hypot(*(out.fit.ellipse.center_px - sc.truth.center_px)) < 0.035
+
+
 @pytest.mark.parametrize("law", ["lommel_seeliger", "hapke"])
 def test_the_model_follows_a_rimmed_crescents_cusps(law):
     """Towards a crescent's cusps the bright rim narrows and the offset rises steeply (0.03 px per degree); the tiles'
