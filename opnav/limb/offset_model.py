@@ -48,8 +48,8 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar
 from scipy.fft import irfft, next_fast_len, rfft
+from scipy.optimize import minimize_scalar
 
 from opnav.bodies import Body
 from opnav.camera import Camera
@@ -319,7 +319,7 @@ def _box_profiles(B: F64, kernels: F64) -> F64:
     :func:`_box_kernels`, B extended by its end values."""
     width = kernels.shape[1]
     padded = np.pad(B, ((0, 0), (width // 2, width // 2)), mode="edge")
-    n = next_fast_len(padded.shape[1] + width - 1, real=True)  # scipy.signal.fftconvolve's "valid" part, without its checks
+    n = next_fast_len(padded.shape[1] + width - 1, real=True)  # fftconvolve's "valid" part without its checks
     return irfft(rfft(padded, n, axis=1) * rfft(kernels, n, axis=1), n, axis=1)[:, width - 1:padded.shape[1]]
 
 
@@ -554,14 +554,15 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     if inner.sum() < 2:
         return Failure(FailureCode.TOO_FEW_POINTS, "the model's tiles gave fewer than two usable azimuths")
     # each point at its own azimuth on its tile's arc: a tile spans ±CORE_PX/R of the limb, over which the offset curves
-    azimuth = phi[tile] + (np.arctan2(uv[:, 1] - centre[tile, 1], uv[:, 0] - centre[tile, 0]) - phi[tile] + np.pi) % (2 * np.pi) - np.pi
+    along = np.arctan2(uv[:, 1] - centre[tile, 1], uv[:, 0] - centre[tile, 0]) - phi[tile]
+    azimuth = phi[tile] + (along + np.pi) % (2 * np.pi) - np.pi
     kept = np.abs(offset - _tile_medians(offset, tile, K)[tile]) <= POINT_OUTLIER_PX
     phi_k = phi[inner]
     use = kept & inner[tile]
     off_k = _smooth(phi_k, med[inner], azimuth[use], offset[use])
     ends = _arc_ends(phi_sorted, phi_k, off_k, max_offset)
-    ends = tuple(_end_value(azimuth[kept & (tile == e)] - phi[e], offset[kept & (tile == e)], med[e]) if have[e] else ends[i]
-                 for i, e in enumerate((0, K - 1)))
+    ends = tuple(_end_value(azimuth[kept & (tile == e)] - phi[e], offset[kept & (tile == e)], med[e]) if have[e]
+                 else ends[i] for i, e in enumerate((0, K - 1)))
     return LimbOffsetProfile(np.concatenate([[phi_sorted[0]], phi_k, [phi_sorted[-1]]]),
                              np.concatenate([[ends[0]], off_k, [ends[1]]]), psf_sigma_px=sigma, ellipse=ellipse)
 
@@ -595,8 +596,9 @@ def _smooth(phi_k: F64, tile_offset: F64, point_phi: F64, point_offset: F64) -> 
     Fitted to the points, not to the tiles' means at their centres: a tile's points span ±``CORE_PX``/R of the limb, and
     where the offset curves along it (towards a limb-darkened limb's faint ends) their mean is not the offset at the
     centre.  On noise-free 30 / 60 px Lambert disks at 30° of phase (law and PSF known, with :func:`_end_value`) the
-    corrected centre's error fell 0.042 / 0.019 → 0.031 / 0.015 px; over the 300 frames of the development set (``scripts/calibrate_offset_model.py --floor-only
-    --floor-laws all --scenes 300 --seed 5``, with :func:`_end_value`) σ₀ / σ₁ 0.0207 / 0.0161 → 0.0203 / 0.0155 px."""
+    corrected centre's error fell 0.042 / 0.019 → 0.031 / 0.015 px; over the 300 frames of the development set
+    (``scripts/calibrate_offset_model.py --floor-only --floor-laws all --scenes 300 --seed 5``, with :func:`_end_value`)
+    σ₀ / σ₁ 0.0207 / 0.0161 → 0.0203 / 0.0155 px."""
     degree = int(min(SMOOTH_DEGREE, len(phi_k) // 3))
     if degree < 1:
         return tile_offset

@@ -273,8 +273,8 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     Root-sum-square of: the model floor at the frame's phase (:func:`model_floor`); the change of the predicted offsets
     when the law's free parameter moves by its jackknife σ (estimated law) and, the largest over them, between it and
     each law the disk fits as well (``LawEstimate.alternatives``, eq. F2 of ``opnav.measure.reflectance_fit``), or
-    between Lambert and Lommel–Seeliger (default law); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA`; on a clipped
-    limb (``clip``, eq. P2 of ``opnav.limb.offset_model``) the change when the clip level moves by its
+    between Lambert and Lommel–Seeliger (default law); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA`;
+    on a clipped limb (``clip``, eq. P2 of ``opnav.limb.offset_model``) the change when the clip level moves by its
     :data:`CLIP_RELATIVE_SIGMA`, each alternative law with its own clip level (``clip_for(law)``: the same image gives
     another brightness scale under another law), and the changes taken from the clipped model at the same
     :data:`SENSITIVITY_AZIMUTHS` (a clipped profile varies faster along the limb than the tiles' spacing).  Each
@@ -326,8 +326,8 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
 
 def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None) -> tuple[float, float]:
     """(σ₀, σ₁) px of the model floor at a phase angle (deg) and apparent radius (px) for reflectance law ``law``:
-    :data:`MODEL_FLOOR_PX`'s radius law (its small-limb slope below :data:`FLOOR_KNEE_PX`), never below the law's :data:`LARGE_LIMB_FLOOR_BY_LAW_PX` (the pooled
-    :data:`LARGE_LIMB_FLOOR_PX` for another or no law)."""
+    :data:`MODEL_FLOOR_PX`'s radius law (its small-limb slope below :data:`FLOOR_KNEE_PX`), never below the law's
+    :data:`LARGE_LIMB_FLOOR_BY_LAW_PX` (the pooled :data:`LARGE_LIMB_FLOOR_PX` for another or no law)."""
     a0, g0, h0, a1, g1, h1 = next((row[1:] for row in MODEL_FLOOR_PX if phase_deg <= row[0]), MODEL_FLOOR_PX[-1][1:])
     rows = LARGE_LIMB_FLOOR_BY_LAW_PX.get(law, LARGE_LIMB_FLOOR_PX)
     f0, f1 = next((row[1:] for row in rows if phase_deg <= row[0]), rows[-1][1:])
@@ -633,5 +633,5 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
     return replace(result, timings_ms={**result.timings_ms, name: ms})
 
 
-__all__ = ["DEFAULT_LAW", "FLOOR_KNEE_PX", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma", "corrected_noise_model", "frame_psf",
-           "limb_scatter", "measure_image", "model_floor", "model_floor_px", "offset_uncertainty", "photometric_extract"]
+__all__ = ["DEFAULT_LAW", "FLOOR_KNEE_PX", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma",
+           "corrected_noise_model", "frame_psf", "limb_scatter", "measure_image", "model_floor", "model_floor_px", "offset_uncertainty", "photometric_extract"]

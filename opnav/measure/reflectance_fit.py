@@ -152,7 +152,8 @@ def estimate_law(image: ArrayLike, camera: Camera, *, shape_matrix: ArrayLike, r
         p_jack = np.array([_best(grids[best_name], y, sector != j)[0] for j in range(SECTORS) if np.any(sector == j)])
         sigma = float(np.sqrt((len(p_jack) - 1) / len(p_jack) * np.sum((p_jack - p_jack.mean()) ** 2)))
     n = int(y.size)
-    at_best = {c.name: c if c.free_parameter is None else c.with_parameter(c.free_parameter, fits[c.name][0]) for c in candidates}
+    at_best = {c.name: c if c.free_parameter is None else c.with_parameter(c.free_parameter, fits[c.name][0])
+               for c in candidates}
     alternatives = tuple(alt for other, alt in at_best.items() if other != best_name
                          and fits[other][2] - rss <= ALTERNATIVE_CHI2 * rss / n and not _same_radiance(alt, law))
     return LawEstimate(law, name, sigma, albedo, float(np.sqrt(rss / n)), n,

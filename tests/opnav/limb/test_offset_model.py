@@ -231,7 +231,8 @@ def test_the_profile_is_fitted_to_the_tiles_points_at_their_own_azimuths():
     phi_k = np.linspace(-1.0, 1.0, 12)
     spread = np.linspace(-0.15, 0.15, 7)
     point_phi = (phi_k[:, None] + spread[None, :]).ravel()
-    truth = lambda p: 0.3 + 0.8 * p * p  # noqa: E731
+    def truth(p):
+        return 0.3 + 0.8 * p * p
     means = truth(point_phi).reshape(12, 7).mean(axis=1)
     assert np.max(means - truth(phi_k)) > 0.005  # what the tiles' means at their centres were off by
     assert np.allclose(om._smooth(phi_k, means, point_phi, truth(point_phi)), truth(phi_k), atol=1e-12)
