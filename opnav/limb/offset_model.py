@@ -609,8 +609,10 @@ def _smooth(phi_k: F64, tile_offset: F64, point_phi: F64, point_offset: F64) -> 
 
 def _end_value(dphi: F64, offset: F64, mean: float) -> float:
     """An end tile's offset at its centre: the intercept of a parabola in the points' azimuth ``dphi`` from the centre
-    (the offset curves most at the arc's ends), its trimmed ``mean`` with fewer than 5 points."""
-    if len(dphi) < 5:
+    (the offset curves most at the arc's ends), its trimmed ``mean`` with fewer than 5 points or fewer than 2 on
+    either side of the centre (the parabola would extrapolate: on the independent renderer's 12 px Lambert disk
+    ``zhang``'s end tiles took the centre 0.36 → 0.86 px off)."""
+    if len(dphi) < 5 or min(int(np.sum(dphi < 0.0)), int(np.sum(dphi > 0.0))) < 2:
         return float(mean)
     return float(np.linalg.lstsq(np.column_stack([np.ones(len(dphi)), dphi, dphi * dphi]), offset, rcond=None)[0][0])
 

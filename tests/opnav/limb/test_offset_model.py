@@ -227,7 +227,8 @@ def test_a_tiles_offset_is_the_mean_of_its_points_near_its_median():
 def test_the_profile_is_fitted_to_the_tiles_points_at_their_own_azimuths():
     """Where the offset curves along the limb a tile's points (±CORE_PX/R about its centre) average to more than the
     offset at the centre; the polynomial through the points themselves gives the centre's value, and an end tile's
-    parabola in its points' azimuths its own.  δ(φ) = 0.3 + 0.8 φ² on 12 tiles, points at ±0.15 rad."""
+    parabola in its points' azimuths its own (but not from points on one side of it only: extrapolated, it took
+    ``zhang``'s 12 px Lambert disk 0.36 → 0.86 px off).  δ(φ) = 0.3 + 0.8 φ² on 12 tiles, points at ±0.15 rad."""
     phi_k = np.linspace(-1.0, 1.0, 12)
     spread = np.linspace(-0.15, 0.15, 7)
     point_phi = (phi_k[:, None] + spread[None, :]).ravel()
@@ -238,6 +239,8 @@ def test_the_profile_is_fitted_to_the_tiles_points_at_their_own_azimuths():
     assert np.allclose(om._smooth(phi_k, means, point_phi, truth(point_phi)), truth(phi_k), atol=1e-12)
     assert om._end_value(spread, truth(1.2 + spread), 0.0) == pytest.approx(truth(1.2), abs=1e-12)
     assert om._end_value(spread[:4], truth(1.2 + spread[:4]), 0.77) == 0.77  # too few points: the tile's mean
+    one_side = np.linspace(0.01, 0.15, 6)
+    assert om._end_value(one_side, truth(1.2 + one_side), 0.77) == 0.77  # no extrapolation from one side of the centre
 
 
 def test_a_faint_limb_darkened_end_is_not_over_corrected():
