@@ -190,8 +190,8 @@ def test_small_disks_get_the_model_floor_of_their_radius():
     """The offset model's 1-D profiles lose accuracy as the limb's curvature over the operator window grows: on
     noise-free small disks of this renderer (radius 14–30 px, five laws, phase 20–118°; not the calibration's frames)
     the residual mean and first-harmonic offsets are, in RMS over the frames, 0.4–1.6 of the stated σ₀, σ₁ (the floor at
-    their radius and the consider terms: 0.56 / 0.57); the large-limb floor of their law at the same phases would leave them
-at 2.0 / 1.4σ (3.3 / 2.3σ before session 13 fitted the profile to the tiles' points at their own azimuths)."""
+    their radius and the consider terms: 0.56 / 0.57); the large-limb floor of their law at the same phases would leave
+    them at 2.0 / 1.4σ (3.3 / 2.3σ before session 13 fitted the profile to the tiles' points at their own azimuths)."""
     from opnav.sim.sensor import SensorConfig, apply_sensor
 
     quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
