@@ -545,7 +545,7 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     max_offset = config.max_offset_px if clip is None else config.max_offset_px + CLIPPED_REACH_PX
     uv, tile = _refined(mosaic, centre, R, config, blur, fit_radius, max_offset)
     offset = np.hypot(uv[:, 0] - centre[tile, 0], uv[:, 1] - centre[tile, 1]) - R[tile]
-    med = _tile_means(offset, tile, K)
+    med, kept = _tile_means(offset, tile, K)
     have = np.bincount(tile, minlength=K) >= 3
     med[~have] = np.nan
     have &= _consistent(med, max_offset)
@@ -556,13 +556,14 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     # each point at its own azimuth on its tile's arc: a tile spans ±CORE_PX/R of the limb, over which the offset curves
     along = np.arctan2(uv[:, 1] - centre[tile, 1], uv[:, 0] - centre[tile, 0]) - phi[tile]
     azimuth = phi[tile] + (along + np.pi) % (2 * np.pi) - np.pi
-    kept = np.abs(offset - _tile_medians(offset, tile, K)[tile]) <= POINT_OUTLIER_PX
     phi_k = phi[inner]
     use = kept & inner[tile]
     off_k = _smooth(phi_k, med[inner], azimuth[use], offset[use])
-    ends = _arc_ends(phi_sorted, phi_k, off_k, max_offset)
-    ends = tuple(_end_value(azimuth[kept & (tile == e)] - phi[e], offset[kept & (tile == e)], med[e]) if have[e]
-                 else ends[i] for i, e in enumerate((0, K - 1)))
+    ends = list(_arc_ends(phi_sorted, phi_k, off_k, max_offset))
+    for i, e in enumerate((0, K - 1)):
+        if have[e]:
+            end = kept & (tile == e)
+            ends[i] = _end_value(azimuth[end] - phi[e], offset[end], med[e])
     return LimbOffsetProfile(np.concatenate([[phi_sorted[0]], phi_k, [phi_sorted[-1]]]),
                              np.concatenate([[ends[0]], off_k, [ends[1]]]), psf_sigma_px=sigma, ellipse=ellipse)
 
@@ -632,9 +633,9 @@ def _consistent(offset: F64, max_offset_px: float) -> NDArray[np.bool_]:
     return ok & (np.abs(offset - median) <= TILE_OUTLIER_PX)
 
 
-def _tile_means(values: F64, tile: NDArray[np.intp], K: int) -> F64:
+def _tile_means(values: F64, tile: NDArray[np.intp], K: int) -> tuple[F64, NDArray[np.bool_]]:
     """The mean of ``values`` in each of the ``K`` tiles over the points within :data:`POINT_OUTLIER_PX` of the tile's
-    median (NaN for an empty tile).
+    median (NaN for an empty tile), and which points those are.
 
     Not the median itself: where the limb profile is far from a blurred step (a bright rim towards a crescent's cusps)
     the operator's pixel-phase error is bimodal, modes ≈ 0.1 px apart on neighbouring points, and a tile's ≈ 8 points give a
@@ -648,7 +649,7 @@ def _tile_means(values: F64, tile: NDArray[np.intp], K: int) -> F64:
     count = np.bincount(tile[ok], minlength=K)
     out = np.full(K, np.nan)
     out[count > 0] = total[count > 0] / count[count > 0]
-    return out
+    return out, ok
 
 
 def _tile_medians(values: F64, tile: NDArray[np.intp], K: int) -> F64:

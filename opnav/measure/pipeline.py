@@ -303,6 +303,10 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
                                radiance=alt.radiance_factor, psf_sigma_px=sigma_px, n_azimuths=SENSITIVITY_AZIMUTHS, clip=level,
                                view=view)
 
+    def widest(alternatives) -> tuple[float, float]:  # the largest change over alternative laws, per mode
+        spread = [split(predicted(alt, psf)) for alt in alternatives]
+        return max(a for a, _ in spread), max(b for _, b in spread)
+
     same = predicted(law, psf)  # the same tiles as the perturbed profiles, so their difference is the perturbation's
     if isinstance(same, LimbOffsetProfile):
         base = same.at(normal)
@@ -315,11 +319,9 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
         moved = float(np.clip(value + estimate.sigma if value + estimate.sigma <= hi else value - estimate.sigma, lo, hi))
         parts.append(split(predicted(law.with_parameter(estimate.parameter, moved), psf)))
     if estimate is not None and estimate.alternatives:  # laws the disk does not tell from the estimate (eq. F2)
-        spread = [split(predicted(alt, psf)) for alt in estimate.alternatives]
-        parts.append((max(a for a, _ in spread), max(b for _, b in spread)))
+        parts.append(widest(estimate.alternatives))
     if estimate is None and note.startswith("default"):
-        a, b = (split(predicted(alt, psf)) for alt in DEFAULT_LAW_SPREAD)
-        parts.append((max(a[0], b[0]), max(a[1], b[1])))
+        parts.append(widest(DEFAULT_LAW_SPREAD))
     arr = np.array(parts)
     return float(np.sqrt(np.sum(arr[:, 0] ** 2))), float(np.sqrt(np.sum(arr[:, 1] ** 2)))
 
@@ -634,4 +636,5 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
 
 
 __all__ = ["DEFAULT_LAW", "FLOOR_KNEE_PX", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma",
-           "corrected_noise_model", "frame_psf", "limb_scatter", "measure_image", "model_floor", "model_floor_px", "offset_uncertainty", "photometric_extract"]
+           "corrected_noise_model", "frame_psf", "limb_scatter", "measure_image", "model_floor", "model_floor_px",
+           "offset_uncertainty", "photometric_extract"]

@@ -218,10 +218,11 @@ def test_a_tiles_offset_is_the_mean_of_its_points_near_its_median():
     points (the fit of the real arc averages them), not their median, and the seam point is left out."""
     values = np.array([0.30, 0.40, 0.30, 0.40, 0.41, -1.3, 0.12, 0.14, 0.16])
     tile = np.array([0, 0, 0, 0, 0, 0, 2, 2, 2])
-    means = om._tile_means(values, tile, 3)
+    means, kept = om._tile_means(values, tile, 3)
     assert means[0] == pytest.approx(np.mean([0.30, 0.40, 0.30, 0.40, 0.41]), abs=1e-12)
     assert means[2] == pytest.approx(0.14, abs=1e-12) and np.isnan(means[1])
     assert om._tile_medians(values, tile, 3)[0] == pytest.approx(0.35)
+    assert not kept[5] and kept.sum() == 8  # the seam point, and only it, left out
 
 
 def test_the_profile_is_fitted_to_the_tiles_points_at_their_own_azimuths():
