@@ -11,7 +11,8 @@ evaluates with.
 1. Model floor (``opnav.measure.pipeline.MODEL_FLOOR_PX``): on noise-free, smooth frames at random
    phases, radii and centres (lunar-Lambert, PSF σ 0.8 px) with the law known, the corrected points'
    offsets from the exact limb conic are split into b₀ + b₁ cos φ + b₂ sin φ; the floor is the RMS of
-   b₀ and of |(b₁, b₂)| over the frames.
+   b₀ and of |(b₁, b₂)| over the frames; with ``--floor-laws all --floor-radius all`` the radius law of each phase bin
+   (``MODEL_FLOOR_PX``) and, with ``--floor-by-law``, each reflectance law's scale on it (``MODEL_FLOOR_LAW_SCALE``).
 2. Scatter gain (``SCATTER_GAIN``): on noisy, albedo-textured frames (amplitude 0.1–0.35, scale
    0.03–0.1 of the radius) the centre NEES (2 dof) is computed for gains 1–4 of the measured limb
    scatter; the gain whose mean NEES is 2 is printed.
@@ -44,7 +45,9 @@ from opnav.measure.pipeline import (
     albedo_length,
     corrected_noise_model,
     model_floor,
+    model_floor_px,
     photometric_extract,
+    radius_law_px,
 )
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.sim.render import OpticsConfig, SurfaceConfig
@@ -152,6 +155,41 @@ def floor_radius_law(b0, b1, phases, radii, bins) -> list[tuple[float, ...]]:
         print(f"| {lo:g}–{hi:g} | " + " | ".join(cells) + f" | {a0:.4f} | {g0:.2f} | {h0:.2f} | {a1:.4f} | {g1:.2f} | {h1:.2f} |")
         rows.append((hi, round(a0, 4), round(g0, 2), round(h0, 2), round(a1, 4), round(g1, 2), round(h1, 2)))
     return rows
+
+
+def law_scales(b0, b1, phases, radii, laws, rows, bins) -> dict[str, tuple[tuple[float, float, float], ...]]:
+    """Per reflectance law and phase bin, the Gaussian maximum-likelihood scale kᵢ = RMS(bᵢ / σᵢ) (b₁ of 2 components)
+    of the offsets over the pooled radius law ``rows`` (``--floor-by-law``: ``opnav.measure.pipeline.MODEL_FLOOR_LAW_SCALE``);
+    prints the table with its frame counts."""
+    pooled = np.array([radius_law_px(rows, p, r) for p, r in zip(phases, radii)])
+    table = {}
+    print("\n| law | " + " | ".join(f"{lo:g}–{hi:g}° k0 / k1 (frames)" for lo, hi in bins) + " |\n|" + "---|" * (len(bins) + 1))
+    for law in sorted(set(laws)):
+        cells, out = [], []
+        for lo, hi in bins:
+            m = (laws == law) & (phases >= lo) & (phases < hi)
+            if m.sum() < 5:
+                cells.append("—")
+                continue
+            k0 = float(np.sqrt(np.mean((b0[m] / pooled[m, 0]) ** 2)))
+            k1 = float(np.sqrt(np.mean((b1[m] / pooled[m, 1]) ** 2) / 2))
+            cells.append(f"{k0:.2f} / {k1:.2f} ({int(m.sum())})")
+            out.append((hi, round(k0, 2), round(k1, 2)))
+        print(f"| {law} | " + " | ".join(cells) + " |")
+        table[str(law)] = tuple(out)
+    return table
+
+
+def floor_check(b0, b1, phases, radii, laws) -> None:
+    """RMS z₀ / z₁ of the frames' offsets against the pipeline's floor as it stands (``model_floor_px`` at each frame's
+    phase, radius and law), by apparent radius: on frames of a seed not calibrated on, how well the floor holds."""
+    floor = np.array([model_floor_px(p, r, str(law)) for p, r, law in zip(phases, radii, laws)])
+    print("\n| radius, px | frames | RMS z0 | RMS z1 |\n|---|---|---|---|")
+    for lo, hi in ((12.0, 40.0), (40.0, 100.0), (100.0, 300.0), (12.0, 300.0)):
+        m = (radii >= lo) & (radii <= hi)
+        if m.any():
+            print(f"| {lo:g}–{hi:g} | {int(m.sum())} | {np.sqrt(np.mean((b0[m] / floor[m, 0]) ** 2)):.2f} | "
+                  f"{np.sqrt(np.mean((b1[m] / floor[m, 1]) ** 2) / 2):.2f} |")
 
 
 def offset_modes(points, conic) -> tuple[float, float]:
@@ -326,7 +364,7 @@ def main(argv=None) -> int:
     ap.add_argument("--floor-triaxial", action="store_true",
                     help="with --floor-laws all: triaxial bodies (shorter axes 0.85–1 of the longest) at random orientations")
     ap.add_argument("--floor-by-law", action="store_true",
-                    help="with --floor-radius all: also the radius law per reflectance law (measured; the pipeline pools the laws)")
+                    help="with --floor-radius all: also each reflectance law's scale on the pooled radius law, per phase bin")
     ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
     ap.add_argument("--triaxial", action="store_true", help="only the triaxial term (step 4)")
     ap.add_argument("--check-seed", type=int, default=32, help="with --triaxial: the seed of the check frames")
@@ -368,14 +406,12 @@ def main(argv=None) -> int:
     radii = np.array(radii)
     laws = np.array(laws)
     if args.floor_radius == "all":
-        print(f"\nMODEL_FLOOR_PX rows: {tuple(floor_radius_law(b0, b1, phases, radii, bins))!r}")
+        rows = tuple(floor_radius_law(b0, b1, phases, radii, bins))
+        print(f"\nMODEL_FLOOR_PX rows: {rows!r}")
         if args.floor_by_law:
-            table = {}
-            for law in sorted(set(laws)):
-                m = laws == law
-                print(f"\n{law} ({int(m.sum())} frames):")
-                table[str(law)] = tuple(floor_radius_law(b0[m], b1[m], phases[m], radii[m], bins))
-            print(f"\nrows (phase up to, a0, γ0, γ0 below 40 px, a1, γ1, γ1 below 40 px) by law: {table!r}")
+            print(f"\nMODEL_FLOOR_LAW_SCALE rows: {law_scales(b0, b1, phases, radii, laws, rows, bins)!r}")
+    if args.floor_laws == "all":
+        floor_check(b0, b1, phases, radii, laws)
     if len(set(laws)) > 1:
         print("\n| law | phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|---|")
         for law in sorted(set(laws)):

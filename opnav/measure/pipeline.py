@@ -51,15 +51,15 @@ DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
 """Law assumed when none is given and the image does not constrain one (McEwen's lunar-Lambert)."""
 DEFAULT_LAW_SPREAD = (ReflectanceLaw("lambert"), ReflectanceLaw("lommel_seeliger"))
 """With the default law, the offsets are uncertain by the spread between these two extremes."""
-MODEL_FLOOR_PX = ((60.0, 0.0060, 0.15, 1.17, 0.0049, 0.14, 1.16), (100.0, 0.0074, 0.08, 1.29, 0.0051, 0.22, 1.54),
-                  (120.0, 0.0179, 0.52, 1.35, 0.0121, 0.62, 1.32), (135.0, 0.0496, 0.63, 1.19, 0.0280, 0.61, 1.20),
-                  (180.0, 0.0919, 0.50, 1.83, 0.0473, 0.40, 2.19))
+MODEL_FLOOR_PX = ((60.0, 0.0060, 0.15, 1.17, 0.0049, 0.14, 1.17), (100.0, 0.0076, 0.09, 1.12, 0.0052, 0.24, 1.35),
+                  (120.0, 0.0178, 0.52, 1.40, 0.0120, 0.61, 1.39), (135.0, 0.0511, 0.65, 1.16, 0.0293, 0.64, 1.17),
+                  (180.0, 0.0927, 0.50, 1.82, 0.0479, 0.41, 2.17))
 """(phase up to, deg; a₀, γ₀, γ₀ₛ, a₁, γ₁, γ₁ₛ): what the offset model leaves of the mean and (each) first-harmonic limb
 offset on noise-free frames with the law and PSF known, σᵢ = aᵢ (R / 40 px)^(−γᵢ) at apparent radius R ≥ ``FLOOR_KNEE_PX``
 and aᵢ (R / 40 px)^(−γᵢₛ) below it (:func:`model_floor`):
 the model is built from 1-D limb profiles, which lose accuracy as the limb's curvature over the operator window grows
 (σ ∝ R^−0.5…−1), and near the cusps of crescents it misses most.  Gaussian maximum-likelihood fits per phase bin over
-1,396 smooth frames of this project's renderer, every law, PSF σ 0.5–1.5 px, radius 12–300 px, phase to 150°
+1,394 smooth frames of this project's renderer, every law, PSF σ 0.5–1.5 px, radius 12–300 px, phase to 150°
 (``scripts/calibrate_offset_model.py --floor-only --floor-laws all --floor-radius all --scenes 1400 --seed 12``; 700
 frames until session 12);
 never the independent renderer the benchmark evaluates with.  Session 10: refitted after the tiles' offsets became
@@ -72,35 +72,29 @@ at each end of the arc and the PSF solve mended (``opnav.limb.offset_model``): a
 below 40 px (γₛ 1.2–2.2, against γ 0.1–0.6 above it) and, after the profile came to be fitted to the tiles' points at
 their own azimuths (``opnav.limb.offset_model._smooth``), refitted over twice the frames: a₀ 0.006–0.092 px.  On frames
 of other seeds (not calibrated on), RMS z₀ / z₁ over the 299 frames of 12–40 px of seed 41 1.52 / 1.46 → 1.33 / 1.25
-(its 12–18 px frames 1.75 → 1.26), over the 399 frames of 12–300 px of seed 43 1.03 / 0.95 → 0.95 / 0.89."""
+(its 12–18 px frames 1.75 → 1.26), over the 399 frames of 12–300 px of seed 43 1.03 / 0.95 → 0.95 / 0.89.  Session 14:
+refitted over the same frames with session 13's final model (a₀ within 0.0003 px) and scaled per law by
+:data:`MODEL_FLOOR_LAW_SCALE`."""
 FLOOR_KNEE_PX = 40.0
 """Apparent radius, px, below which :data:`MODEL_FLOOR_PX`'s floor follows its small-limb slope γₛ: small limbs lose
 accuracy faster (their few points average the tiles' pixel-phase errors less, and the arc curves more over a window)."""
-LARGE_LIMB_FLOOR_PX = ((60.0, 0.0062, 0.0068), (100.0, 0.0081, 0.0066), (120.0, 0.0141, 0.0110), (135.0, 0.0236, 0.0160),
-                       (180.0, 0.0843, 0.0643))
-"""(phase up to, deg; σ₀, σ₁ px): the floor's lower bound for a law not in :data:`LARGE_LIMB_FLOOR_BY_LAW_PX`, the RMS
-of what the model leaves on limbs of 40–300 px over five laws (``scripts/calibrate_offset_model.py --floor-only
---floor-laws all --scenes 600``, 600 frames, PSF 0.5–1.5 px; session 13, the model of :data:`MODEL_FLOOR_PX`'s session-13
-note, on the renderer with the PSF's exact pixel response, ``opnav.sim.psf``).  Until session 10 one pooled table
-(0.009 / 0.012 px to 60°) bounded every law."""
-LARGE_LIMB_FLOOR_BY_LAW_PX = {
-    "hapke": ((60.0, 0.0032, 0.0040), (100.0, 0.0049, 0.0048), (120.0, 0.0234, 0.0223), (135.0, 0.0139, 0.0147),
-              (180.0, 0.0791, 0.0652)),
-    "lambert": ((60.0, 0.0120, 0.0115), (100.0, 0.0043, 0.0056), (120.0, 0.0083, 0.0097), (135.0, 0.0066, 0.0075),
-                (180.0, 0.0620, 0.0486)),
-    "lommel_seeliger": ((60.0, 0.0032, 0.0044), (100.0, 0.0111, 0.0088), (120.0, 0.0063, 0.0064), (135.0, 0.0205, 0.0199),
-                        (180.0, 0.1385, 0.1056)),
-    "lunar_lambert": ((60.0, 0.0028, 0.0033), (100.0, 0.0063, 0.0065), (120.0, 0.0061, 0.0070), (135.0, 0.0064, 0.0072),
-                      (180.0, 0.0565, 0.0472)),
-    "minnaert": ((60.0, 0.0032, 0.0064), (100.0, 0.0091, 0.0058), (120.0, 0.0229, 0.0128), (135.0, 0.0400, 0.0187),
-                 (180.0, 0.0602, 0.0349)),
+MODEL_FLOOR_LAW_SCALE = {
+    "hapke": ((60.0, 0.73, 0.78), (100.0, 1.03, 1.18), (120.0, 0.96, 1.13), (135.0, 1.11, 1.31), (180.0, 1.10, 1.12)),
+    "lambert": ((60.0, 1.81, 1.54), (100.0, 0.79, 0.91), (120.0, 0.95, 1.02), (135.0, 0.79, 0.76), (180.0, 1.23, 1.01)),
+    "lommel_seeliger": ((60.0, 0.72, 0.76), (100.0, 0.97, 1.06), (120.0, 0.79, 0.92), (135.0, 0.81, 0.97),
+                        (180.0, 0.98, 1.04)),
+    "lunar_lambert": ((60.0, 0.59, 0.67), (100.0, 0.62, 0.81), (120.0, 0.79, 0.98), (135.0, 0.87, 1.00), (180.0, 0.91, 0.98)),
+    "minnaert": ((60.0, 0.73, 1.05), (100.0, 1.28, 0.99), (120.0, 1.44, 0.84), (135.0, 1.28, 0.86), (180.0, 0.79, 0.74)),
 }
-"""The lower bound by reflectance law (the law the correction used, given or estimated): the same 600 frames' RMS per
-law and phase bin (7–53 frames per cell).  Large limbs differ by law fourfold at low phase: Lambert's dark limb leaves
-0.012 px (0.042 px before session 12, when the profile was read at the operator's tilted normals and the PSF solve of a
-Lambert disk at zero phase could stop at 1.3× the PSF; 0.013 px before session 13 fitted the profile to the tiles'
-points), Hapke's, Lommel–Seeliger's, Minnaert's and lunar-Lambert's 0.003 px.  The
-radius law above pools the laws."""
+"""(phase up to, deg; k₀, k₁) by reflectance law (the law the correction used, given or estimated): the factor on
+:data:`MODEL_FLOOR_PX`'s pooled radius law for that law, the Gaussian maximum-likelihood scale RMS(bᵢ / σᵢ) of the same
+1,394 frames' offsets per law and phase bin (15–131 frames per cell; ``scripts/calibrate_offset_model.py --floor-only
+--floor-laws all --floor-radius all --floor-by-law --scenes 1400 --seed 12``).  Lambert's dark limb at low phase leaves
+1.8× the pooled floor, lunar-Lambert's bright one 0.6×.  Session 14: replaced the lower bound on large limbs by law (the
+RMS over 40–300 px per law and phase bin, which at 150–300 px stood above the radius law and left those frames at RMS z
+0.1–0.8); on 797 frames of seed 43 (not calibrated on; ``--scenes 800 --seed 43``, its last table) RMS z₀ / z₁ went
+0.89 / 0.85 → 1.07 / 1.05 (100–300 px 0.64 / 0.57 → 0.94 / 0.95) and the law-and-bin cells' mean |ln RMS z₀| / |ln RMS
+z₁| 0.43 / 0.42 → 0.32 / 0.26 (the pooled law alone 0.38 / 0.29)."""
 TRIAXIAL_FLOOR_PX = ((60.0, 0.118, 0.089), (120.0, 0.261, 0.170), (180.0, 0.345, 0.224))
 """(phase up to, deg; k₀, k₁ px): on a triaxial body the model floor gains k η in quadrature, η = 1 − c/a its shortest
 over its longest radius (:func:`model_floor`): the osculating sphere of eq. P1 (with the section radius of
@@ -326,16 +320,22 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     return float(np.sqrt(np.sum(arr[:, 0] ** 2))), float(np.sqrt(np.sum(arr[:, 1] ** 2)))
 
 
-def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None) -> tuple[float, float]:
-    """(σ₀, σ₁) px of the model floor at a phase angle (deg) and apparent radius (px) for reflectance law ``law``:
-    :data:`MODEL_FLOOR_PX`'s radius law (its small-limb slope below :data:`FLOOR_KNEE_PX`), never below the law's
-    :data:`LARGE_LIMB_FLOOR_BY_LAW_PX` (the pooled :data:`LARGE_LIMB_FLOOR_PX` for another or no law)."""
-    a0, g0, h0, a1, g1, h1 = next((row[1:] for row in MODEL_FLOOR_PX if phase_deg <= row[0]), MODEL_FLOOR_PX[-1][1:])
-    rows = LARGE_LIMB_FLOOR_BY_LAW_PX.get(law, LARGE_LIMB_FLOOR_PX)
-    f0, f1 = next((row[1:] for row in rows if phase_deg <= row[0]), rows[-1][1:])
+def radius_law_px(rows, phase_deg: float, radius_px: float) -> tuple[float, float]:
+    """(σ₀, σ₁) px of the radius law ``rows`` (:data:`MODEL_FLOOR_PX`'s form) at a phase angle (deg) and apparent radius
+    (px): aᵢ (R / 40 px)^(−γᵢ) from :data:`FLOOR_KNEE_PX` up, aᵢ (R / 40 px)^(−γᵢₛ) below it."""
+    a0, g0, h0, a1, g1, h1 = next((row[1:] for row in rows if phase_deg <= row[0]), rows[-1][1:])
     r = float(radius_px) / FLOOR_KNEE_PX
     small = radius_px < FLOOR_KNEE_PX
-    return max(a0 * r ** -(h0 if small else g0), f0), max(a1 * r ** -(h1 if small else g1), f1)
+    return a0 * r ** -(h0 if small else g0), a1 * r ** -(h1 if small else g1)
+
+
+def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None) -> tuple[float, float]:
+    """(σ₀, σ₁) px of the model floor at a phase angle (deg) and apparent radius (px) for reflectance law ``law``:
+    :data:`MODEL_FLOOR_PX`'s radius law (:func:`radius_law_px`) times the law's :data:`MODEL_FLOOR_LAW_SCALE` (1 for
+    another or no law)."""
+    s0, s1 = radius_law_px(MODEL_FLOOR_PX, phase_deg, radius_px)
+    k0, k1 = next((row[1:] for row in MODEL_FLOOR_LAW_SCALE.get(law, ()) if phase_deg <= row[0]), (1.0, 1.0))
+    return s0 * k0, s1 * k1
 
 
 def model_floor(result: ExtractionResult, sun_dir_cam, view: BodyView | None = None) -> tuple[float, float]:

@@ -85,8 +85,9 @@ def test_every_method_reports_the_horizon_measurement_with_its_noise_model(scene
     99.9 % χ² ellipse of the reported covariance."""
     from opnav.measure.limb_noise import LimbIllumination, decorrelated_offsets
     from opnav.measure.noise_models import default_noise_model
-    from opnav.measure.pipeline import LARGE_LIMB_FLOOR_BY_LAW_PX, LARGE_LIMB_FLOOR_PX
-    floor = np.min(np.vstack([np.asarray(t)[:, 1:] for t in (LARGE_LIMB_FLOOR_PX, *LARGE_LIMB_FLOOR_BY_LAW_PX.values())]), axis=0)
+    from opnav.measure.pipeline import MODEL_FLOOR_LAW_SCALE, model_floor_px
+    # the scene's 60 px limb at 40° of phase: the floor of the least of the laws the image could be fitted with
+    floor = np.min([model_floor_px(40.0, 61.0, law) for law in (None, *MODEL_FLOOR_LAW_SCALE)], axis=0)
 
     sun = [f"{x:.12f}" for x in scene.sun_dir_cam]
     rc, out, _ = _run(capsys, ["measure", str(files["tiff16"]), "--camera", str(files["camera"]), "--sun-dir", *sun,

@@ -186,12 +186,44 @@ def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
     assert largest < 0.012  # what the model leaves on these crescents
 
 
+def test_a_large_limb_gets_its_laws_model_floor_and_it_covers_the_residual_offsets():
+    """Near zero phase the model leaves a lunar-Lambert limb 0.000–0.002 px of mean offset and a Lambert one
+    +0.002–0.015 px (noise-free 150 px disks of this renderer, PSF known): the floor is the pooled radius law times the
+    law's ``MODEL_FLOOR_LAW_SCALE`` (0.59× for lunar-Lambert, 1.81× for Lambert to 60°), the stated σ₀, σ₁ at least that
+    and covering each disk's residual mean and first-harmonic offsets within 2σ (lunar-Lambert σ₀ 0.0029 px, the pooled
+    law's 0.0049 px; Lambert 0.014–0.019 px, mostly its PSF term)."""
+    from opnav.sim.sensor import SensorConfig, apply_sensor
+
+    quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
+                         quantum_efficiency=1.0)
+    for law in ("lambert", "lunar_lambert"):
+        k0, k1 = pipeline.MODEL_FLOOR_LAW_SCALE[law][0][1:]
+        for k, (phase, centre) in enumerate([(2.0, (210.3, 209.6)), (15.0, (210.6, 210.1))]):
+            sc = build(LimbScenario(f"large_{k}", size=420, radius_px=150.0, center_px=centre, phase_deg=phase,
+                                    sun_azimuth_deg=70.0 * k, surface=SurfaceConfig(reflectance=law),
+                                    optics=OpticsConfig(psf_sigma_px=1.0)))
+            img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), quiet, np.random.default_rng(0))
+            e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                                    sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law,
+                                                                                      psf_sigma_px=1.0)).extraction
+            radius = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
+            p0, p1 = pipeline.radius_law_px(pipeline.MODEL_FLOOR_PX, phase, radius)
+            assert pipeline.model_floor(e, sc.sun_dir_cam) == pytest.approx((k0 * p0, k1 * p1), rel=0.01), (law, phase)
+            d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px)
+            n = e.limb_points.normal
+            b = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)[0]
+            s0, s1 = e.limb_offsets.sigma_px
+            assert s0 >= k0 * p0 * 0.99 and s1 >= k1 * p1 * 0.99
+            assert abs(b[0]) < 2.0 * s0 and np.hypot(b[1], b[2]) / np.sqrt(2.0) < 2.0 * s1, (law, phase, b, s0, s1)
+
+
 def test_small_disks_get_the_model_floor_of_their_radius():
     """The offset model's 1-D profiles lose accuracy as the limb's curvature over the operator window grows: on
     noise-free small disks of this renderer (radius 14–30 px, five laws, phase 20–118°; not the calibration's frames)
     the residual mean and first-harmonic offsets are, in RMS over the frames, 0.4–1.6 of the stated σ₀, σ₁ (the floor at
-    their radius and the consider terms: 0.56 / 0.57); the large-limb floor of their law at the same phases would leave
-    them at 2.0 / 1.4σ (3.3 / 2.3σ before session 13 fitted the profile to the tiles' points at their own azimuths)."""
+    their radius and the consider terms: 0.62 / 0.62); the floor of their law at the knee (40 px) and the same phases
+    would leave them at 1.4 / 1.5σ (before session 14 the large-limb floor of their law: 2.0 / 1.4σ, and 3.3 / 2.3σ
+    before session 13 fitted the profile to the tiles' points at their own azimuths)."""
     from opnav.sim.sensor import SensorConfig, apply_sensor
 
     quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
@@ -213,7 +245,7 @@ def test_small_disks_get_the_model_floor_of_their_radius():
         s0, s1 = e.limb_offsets.sigma_px
         assert (s0, s1) >= pipeline.model_floor(e, sc.sun_dir_cam)
         z.append((b[0] / s0, np.hypot(b[1], b[2]) / np.sqrt(2.0) / s1))
-        f0, f1 = next(row[1:] for row in pipeline.LARGE_LIMB_FLOOR_BY_LAW_PX[laws[k % 5]] if phase <= row[0])
+        f0, f1 = pipeline.model_floor_px(phase, pipeline.FLOOR_KNEE_PX, laws[k % 5])
         z_large.append((b[0] / f0, np.hypot(b[1], b[2]) / np.sqrt(2.0) / f1))
     rms, rms_large = np.sqrt(np.mean(np.square(z), axis=0)), np.sqrt(np.mean(np.square(z_large), axis=0))
     assert np.all((rms > 0.4) & (rms < 1.6)), (rms, z)
@@ -222,11 +254,14 @@ def test_small_disks_get_the_model_floor_of_their_radius():
 
 def test_the_model_floor_takes_its_small_limb_slope_below_the_knee(monkeypatch):
     """``model_floor_px`` follows a (R/40)^(−γ) from the knee up and a (R/40)^(−γₛ) below it (one power law over 12–300 px
-    left the 12–25 px frames of two other seeds at RMS z 1.3–1.9), continuous at the knee, never below the law's floor."""
+    left the 12–25 px frames of two other seeds at RMS z 1.3–1.9), continuous at the knee, scaled per law and phase bin by
+    ``MODEL_FLOOR_LAW_SCALE`` (unscaled for a law it does not list)."""
     monkeypatch.setattr(pipeline, "MODEL_FLOOR_PX", ((180.0, 0.02, 0.5, 1.5, 0.01, 0.25, 2.0),))
-    monkeypatch.setattr(pipeline, "LARGE_LIMB_FLOOR_PX", ((180.0, 0.001, 0.002),))
+    monkeypatch.setattr(pipeline, "MODEL_FLOOR_LAW_SCALE", {"lambert": ((60.0, 2.0, 0.5), (180.0, 3.0, 1.5))})
     knee = pipeline.FLOOR_KNEE_PX
     for radius, (s0, s1) in ((knee, (0.02, 0.01)), (2.0 * knee, (0.02 * 2.0**-0.5, 0.01 * 2.0**-0.25)),
                              (0.5 * knee, (0.02 * 2.0**1.5, 0.01 * 2.0**2.0)), (0.999999 * knee, (0.02, 0.01))):
         assert pipeline.model_floor_px(50.0, radius) == pytest.approx((s0, s1), rel=1e-5), radius
-    assert pipeline.model_floor_px(50.0, 1e6) == pytest.approx((0.001, 0.002))  # the law's floor bounds it below
+        assert pipeline.model_floor_px(50.0, radius, "lommel_seeliger") == pytest.approx((s0, s1), rel=1e-5), radius
+        assert pipeline.model_floor_px(50.0, radius, "lambert") == pytest.approx((2.0 * s0, 0.5 * s1), rel=1e-5), radius
+        assert pipeline.model_floor_px(100.0, radius, "lambert") == pytest.approx((3.0 * s0, 1.5 * s1), rel=1e-5), radius
