@@ -16,8 +16,8 @@ evaluated at t + σ²/(2R), the first-order shift of a blurred arc's level curve
 
 Prediction (per frame, ``K`` limb azimuths, no 2-D render of the frame): for each azimuth φ_k of the
 extracted arc the local geometry (N·s, ℓ·s, R) comes from the fitted limb conic, the camera and the
-Sun direction; a small tile with an arc of radius R through its centre (at a sub-pixel phase that
-differs from tile to tile) is integrated over its pixels (S×S midpoint rule on the smooth B), the
+Sun direction; a small tile with an arc of radius R through its centre (at the sub-pixel phase the limb has there,
+"Pixel phases" below) is integrated over its pixels (S×S midpoint rule on the smooth B), the
 tiles are laid side by side, and the method's *own* sub-pixel stage (e.g.
 ``opnav.limb.du.pipeline.subpixel_points``: Zernike eq. 12–25 + the blurred-step fit) runs on the
 method's own candidate pixels of that mosaic.  The offsets of the tiles' refined points from their known
@@ -26,6 +26,14 @@ smoothing polynomial (:func:`_smooth`);
 the real points are moved inward by δ(φᵢ) n̂ᵢ (``opnav.limb.points.correct_limb_points``), φᵢ and n̂ᵢ the fitted
 limb's normal at each point (the tiles' offsets are measured along their arcs' normals), not the operator's own.
 
+Pixel phases.  The operators' sub-pixel estimates err by 0.005–0.02 px with where the edge lies in its pixel (the
+first harmonic of that error in the edge's pixel phase, measured on this project's renderer).  Over a whole limb this
+cancels, but where a large limb's normal runs along a pixel axis the phase hardly moves along the arc, and a stretch of
+real points keeps one sign.  The tiles therefore take the real limb's sub-pixel phases (:func:`_limb_phases`): a first,
+coarse correction (``MIN_TILES`` tiles at golden-ratio phases) gives the geometric limb; each tile's arc is then placed at
+the pixel phase that limb has at an azimuth drawn, by a golden-ratio sequence, from the tile's own share of the arc, so
+that the tiles sample the phases of the real points they stand for (a tile at the phase of its centre alone stands for
+a stationary stretch of arc by one phase, and took a 300 px border-cut disk 0.0018 → 0.0049 px off).
 Saturation.  A sensor clips each pixel at its saturation level L (DN); with the body's brightness scale A (DN per
 unit radiance factor, from the unsaturated lit disk) and the sky b, a tile pixel's value is min(B̄, (L − b)/A),
 B̄ the pixel-averaged profile (eq. P2): the clipped edge looks sharper than the PSF and lies outward of where the
@@ -126,6 +134,9 @@ CLIP_SEARCH = (0.01, 3.0)
 factor ≈ 1 up to 100× over its saturation level)."""
 PROFILE_NODES = 200
 """Quadrature nodes of the blur integral over the depth x (midpoint rule in u, x = X u²)."""
+GOLDEN = 0.6180339887498949
+"""The golden ratio's fractional part: the low-discrepancy sequence of the tiles' default phases and of the azimuths
+:func:`_limb_phases` draws."""
 
 
 @dataclass(frozen=True)
@@ -192,14 +203,7 @@ def limb_geometry(phi_rad: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: F
     through it and the surface normal ⊥ to it along the image normal; with ``view`` (a triaxial body) the section
     radius of :func:`section_radius_ratio`."""
     phi = np.asarray(phi_rad, dtype=np.float64)
-    a, b = float(ellipse.semi_axes_px[0]), float(ellipse.semi_axes_px[1])
-    th = float(ellipse.angle_rad)
-    local = phi - th
-    t = np.arctan2(b * np.sin(local), a * np.cos(local))  # parameter of the point whose normal is at phi
-    ct, st = np.cos(t), np.sin(t)
-    R2 = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
-    p = ellipse.center_px[None, :] + (R2 @ np.stack([a * ct, b * st]))[:, :].T
-    radius = (a * a * st * st + b * b * ct * ct) ** 1.5 / (a * b)
+    p, radius = _ellipse_points(phi, ellipse)
     n_img = np.stack([np.cos(phi), np.sin(phi)], axis=1)
     rays = camera.K_inv @ np.vstack([p.T, np.ones(len(phi))])
     los = (rays / np.linalg.norm(rays, axis=0)).T  # camera → limb point
@@ -209,6 +213,31 @@ def limb_geometry(phi_rad: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: F
     s = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
     section = radius if view is None else radius * section_radius_ratio(los, view)
     return LimbGeometry(phi, N @ s, -(los @ s), radius, section)
+
+
+def _ellipse_points(phi: F64, ellipse: Ellipse) -> tuple[F64, F64]:
+    """The points (K, 2) of ``ellipse`` whose outward normal angle is ``phi`` (K,) and the curvature radius (K,) there."""
+    a, b = float(ellipse.semi_axes_px[0]), float(ellipse.semi_axes_px[1])
+    th = float(ellipse.angle_rad)
+    local = phi - th
+    t = np.arctan2(b * np.sin(local), a * np.cos(local))  # parameter of the point whose normal is at phi
+    ct, st = np.cos(t), np.sin(t)
+    R2 = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    p = ellipse.center_px[None, :] + (R2 @ np.stack([a * ct, b * st])).T
+    return p, (a * a * st * st + b * b * ct * ct) ** 1.5 / (a * b)
+
+
+def _limb_phases(phi: F64, limb: Ellipse, camera: Camera) -> F64:
+    """Sub-pixel phases (K, 2), px in [−½, ½), of the geometric ``limb`` (ideal pixels) in the image's own (distorted)
+    pixels, for the tiles at azimuths ``phi`` (K,, sorted along the arc): tile k takes the phase at φ_k + u_k s_k, s_k its
+    share of the arc (the spacing of its neighbours) and u_k ∈ [−½, ½) the golden-ratio sequence, so that the tiles
+    sample the phases of the stretches of real limb they stand for (module note, "Pixel phases")."""
+    u = np.mod(np.arange(len(phi)) * GOLDEN, 1.0) - 0.5
+    p, _ = _ellipse_points(np.clip(phi + u * np.gradient(phi), phi[0], phi[-1]), limb)
+    if camera.has_distortion:
+        xd = camera.distort(np.stack([(p[:, 0] - camera.cx) / camera.fx, (p[:, 1] - camera.cy) / camera.fy], axis=1))
+        p = np.stack([camera.fx * xd[:, 0] + camera.cx, camera.fy * xd[:, 1] + camera.cy], axis=1)
+    return p - np.round(p)
 
 
 def tile_geometry(phi_rad: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: F64,
@@ -348,7 +377,8 @@ def _mosaic_grid(K: int) -> tuple[F64, F64, NDArray[np.intp]]:
     return pv, pu, k
 
 
-def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float | None = None) -> tuple[F64, F64, F64]:
+def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float | None = None,
+           phase: F64 | None = None) -> tuple[F64, F64, F64]:
     """The mosaic (TILE_PX, K·TILE_PX) of the K arcs, each arc's centre (K, 2) and radius (K,) in mosaic px.
 
     ``geom`` and ``B`` hold 3K azimuths: the K tile centres φ_k, then φ_k − Δ_k and φ_k + Δ_k with
@@ -358,14 +388,15 @@ def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float 
     ``opnav.limb.edge_profile`` eq. 2), cut at ``clip`` (the sensor's saturation level in the same units, eq. P2 of
     the module note; None: no clip); each tile is scaled by its centre's brightness σ + 2 px inside, clipped alike,
     or by 1/``MAX_TILE_CONTRAST`` of its brightest pixel where that is more (the operators do not depend on the scale;
-    the candidates' threshold, a fraction of the mosaic's largest gradient, does).
+    the candidates' threshold, a fraction of the mosaic's largest gradient, does).  Each arc passes through its tile's
+    centre pixel offset by ``phase`` (K, 2), px in [−½, ½) (:func:`_limb_phases`; None: golden-ratio phases).
     """
     K = len(geom.phi_rad) // 3
     T = TILE_PX
     phi = geom.phi_rad[:K]
     n = np.stack([np.cos(phi), np.sin(phi)], axis=1)
-    golden = 0.6180339887498949
-    phase = np.stack([np.mod(np.arange(K) * golden, 1.0), np.mod(np.arange(K) * golden * golden + 0.37, 1.0)], axis=1) - 0.5
+    if phase is None:
+        phase = np.stack([np.mod(np.arange(K) * GOLDEN, 1.0), np.mod(np.arange(K) * GOLDEN * GOLDEN + 0.37, 1.0)], axis=1) - 0.5
     origin = np.stack([np.arange(K) * T + T // 2, np.full(K, T // 2)], axis=1).astype(np.float64)
     R = geom.radius_px[:K]
     delta = geom.phi_rad[2 * K:] - phi
@@ -511,7 +542,8 @@ def estimate_clipped_psf(image: F64, points: LimbPoints, ellipse: Ellipse, camer
 
 def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config: ExtractionConfig, *,
                     sun_dir_cam, radiance: Radiance, psf_sigma_px: float | None = None, radius_px: float | None = None,
-                    n_azimuths: int = 24, clip: float | None = None, view: BodyView | None = None) -> LimbOffsetProfile | Failure:
+                    n_azimuths: int = 24, clip: float | None = None, view: BodyView | None = None,
+                    phase_from: Ellipse | None = None) -> LimbOffsetProfile | Failure:
     """The offset profile δ(φ) (px, + outward) of ``config.method``'s points from the geometric limb.
 
     Parameters
@@ -527,6 +559,8 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     n_azimuths : int — K, the number of tiles along the arc (quantiles of the points' azimuths).
     clip : float, optional — the sensor's saturation level in the law's radiance units at unit albedo,
         (L − b)/A (eq. P2): the modelled pixels are cut there, as the image's are.
+    phase_from : Ellipse, optional — the geometric limb (ideal pixels; a first correction's refit) whose sub-pixel
+        phases the tiles take (:func:`_limb_phases`); None: golden-ratio phases.
     """
     if config.method not in MODEL_METHODS:
         raise ValueError(f"the fast offset model covers methods {', '.join(MODEL_METHODS)}, not {config.method!r}")
@@ -540,7 +574,8 @@ def predict_offsets(points: LimbPoints, ellipse: Ellipse, camera: Camera, config
     K += 2
     geom = tile_geometry(phi, ellipse, camera, sun_dir_cam, view)
     t, B = blurred_profiles(geom, radiance, sigma, extent_px=EXTENT_PX)
-    mosaic, centre, R = _tiles(geom, t, B, sigma, clip)
+    phase = None if phase_from is None else _limb_phases(phi, phase_from, camera)
+    mosaic, centre, R = _tiles(geom, t, B, sigma, clip, phase)
     fit_radius = float(np.sqrt(np.prod(ellipse.semi_axes_px))) if radius_px is None else float(radius_px)
     max_offset = config.max_offset_px if clip is None else config.max_offset_px + CLIPPED_REACH_PX
     uv, tile = _refined(mosaic, centre, R, config, blur, fit_radius, max_offset)
@@ -752,14 +787,17 @@ def step_fit_radius(result: ExtractionResult, config: ExtractionConfig) -> float
 
 def correct(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
             sun_dir_cam, body: Body | None, R_cam_from_body=None, psf_sigma_px: float | None = None,
-            n_azimuths: int = 24, clip: float | None = None) -> ExtractionResult:
+            n_azimuths: int = 24, clip: float | None = None, match_phases: bool = True) -> ExtractionResult:
     """``result`` with its limb points moved inward by the offsets :func:`predict_offsets` gives for ``law``
     and fitted again (``opnav.limb.fit.refit_limb``); the profile is kept as ``limb_offsets`` and the time
     as ``timings_ms["photometric"]``.  Without ``psf_sigma_px`` the PSF is :func:`estimate_psf` of ``image``;
     ``n_azimuths`` tiles model the profile (:func:`predict_offsets`), cut at ``clip`` (eq. P2; a clipped limb needs
     ``psf_sigma_px``: :func:`estimate_clipped_psf`).  A triaxial ``body`` with ``R_cam_from_body`` gives each azimuth its
     section radius (:func:`body_view`).  A failed ``result``, or one the model cannot cover (no arc, too few usable
-    tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.
+    tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.  With ``match_phases`` the
+    correction is made twice: with ``MIN_TILES`` tiles at golden-ratio phases, then with ``n_azimuths`` tiles at the
+    first one's limb's pixel phases (module note, "Pixel phases"; the first one's when the second gives no profile);
+    without, once at golden-ratio phases.
     """
     if not result or result.fit is None or config.method not in MODEL_METHODS:
         return result
@@ -771,14 +809,26 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     if psf_sigma_px is None:
         psf_sigma_px = estimate_psf(image, result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
                                     radiance=law.radiance_factor, view=view)
-    profile = predict_offsets(result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
-                              radiance=law.radiance_factor, psf_sigma_px=psf_sigma_px, radius_px=radius, n_azimuths=n_azimuths,
-                              clip=clip, view=view)
-    timings = {**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)}
+
+    def predicted(tiles: int, phase_from: Ellipse | None) -> LimbOffsetProfile | Failure:
+        return predict_offsets(result.limb_points, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
+                               radiance=law.radiance_factor, psf_sigma_px=psf_sigma_px, radius_px=radius, n_azimuths=tiles,
+                               clip=clip, view=view, phase_from=phase_from)
+
+    def refit(profile: LimbOffsetProfile) -> ExtractionResult:
+        timings = {**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)}
+        return refit_limb(result, camera, config, body, R_cam_from_body, correct_limb_points(result.limb_points, profile), timings)
+
+    profile = predicted(min(MIN_TILES, n_azimuths) if match_phases else n_azimuths, None)
     if not profile:
-        return replace(result, timings_ms=timings)
-    out = refit_limb(result, camera, config, body, R_cam_from_body, correct_limb_points(result.limb_points, profile), timings)
-    return replace(out, limb_offsets=replace(profile, law=law)) if out else replace(result, timings_ms=timings)
+        return replace(result, timings_ms={**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)})
+    out = refit(profile)
+    if match_phases and out:
+        matched = predicted(n_azimuths, out.fit.ellipse)
+        again = refit(matched) if matched else None
+        if again:
+            profile, out = matched, again
+    return replace(out, limb_offsets=replace(profile, law=law)) if out else replace(result, timings_ms=out.timings_ms)
 
 
 __all__ = ["MODEL_METHODS", "BodyView", "LimbGeometry", "blurred_profiles", "body_view", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_azimuths", "limb_geometry", "predict_offsets", "section_radius_ratio", "step_fit_radius"]

@@ -51,17 +51,17 @@ DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
 """Law assumed when none is given and the image does not constrain one (McEwen's lunar-Lambert)."""
 DEFAULT_LAW_SPREAD = (ReflectanceLaw("lambert"), ReflectanceLaw("lommel_seeliger"))
 """With the default law, the offsets are uncertain by the spread between these two extremes."""
-MODEL_FLOOR_PX = ((60.0, 0.0060, 0.15, 1.17, 0.0049, 0.14, 1.17), (100.0, 0.0076, 0.09, 1.12, 0.0052, 0.24, 1.35),
-                  (120.0, 0.0178, 0.52, 1.40, 0.0120, 0.61, 1.39), (135.0, 0.0511, 0.65, 1.16, 0.0293, 0.64, 1.17),
-                  (180.0, 0.0927, 0.50, 1.82, 0.0479, 0.41, 2.17))
+MODEL_FLOOR_PX = ((60.0, 0.0061, 0.17, 1.18, 0.0042, 0.14, 1.26), (100.0, 0.0060, -0.06, 1.50, 0.0040, 0.22, 1.74),
+                  (120.0, 0.0179, 0.54, 1.48, 0.0085, 0.43, 1.85), (135.0, 0.0510, 0.52, 0.90, 0.0311, 0.75, 0.72),
+                  (180.0, 0.1393, 0.83, 1.70, 0.0748, 0.81, 2.20))
 """(phase up to, deg; a₀, γ₀, γ₀ₛ, a₁, γ₁, γ₁ₛ): what the offset model leaves of the mean and (each) first-harmonic limb
 offset on noise-free frames with the law and PSF known, σᵢ = aᵢ (R / 40 px)^(−γᵢ) at apparent radius R ≥ ``FLOOR_KNEE_PX``
 and aᵢ (R / 40 px)^(−γᵢₛ) below it (:func:`model_floor`):
 the model is built from 1-D limb profiles, which lose accuracy as the limb's curvature over the operator window grows
 (σ ∝ R^−0.5…−1), and near the cusps of crescents it misses most.  Gaussian maximum-likelihood fits per phase bin over
-1,394 smooth frames of this project's renderer, every law, PSF σ 0.5–1.5 px, radius 12–300 px, phase to 150°
-(``scripts/calibrate_offset_model.py --floor-only --floor-laws all --floor-radius all --scenes 1400 --seed 12``; 700
-frames until session 12);
+2,789 smooth frames of this project's renderer, every law, PSF σ 0.5–1.5 px, radius 12–300 px, phase to 150°
+(``scripts/calibrate_offset_model.py --floor-only --floor-laws all --floor-radius all --floor-by-law --scenes 2800 --seed
+12``; 700 frames until session 12, 1,396 in session 13);
 never the independent renderer the benchmark evaluates with.  Session 10: refitted after the tiles' offsets became
 trimmed means of their points near the tile's arc (``opnav.limb.offset_model._tile_means``, ``_tile_core``), which
 halved what the model leaves past 100° of phase.  Session 11: refitted on the renderer with the exact pixel response of
@@ -73,29 +73,30 @@ below 40 px (γₛ 1.2–2.2, against γ 0.1–0.6 above it) and, after the prof
 their own azimuths (``opnav.limb.offset_model._smooth``), refitted over twice the frames: a₀ 0.006–0.092 px.  On frames
 of other seeds (not calibrated on), RMS z₀ / z₁ over the 299 frames of 12–40 px of seed 41 1.52 / 1.46 → 1.33 / 1.25
 (its 12–18 px frames 1.75 → 1.26), over the 399 frames of 12–300 px of seed 43 1.03 / 0.95 → 0.95 / 0.89.  Session 14:
-refitted over the same frames with session 13's final model (a₀ within 0.0003 px) and scaled per law by
-:data:`MODEL_FLOOR_LAW_SCALE`."""
+scaled per law by :data:`MODEL_FLOOR_LAW_SCALE`, refitted after the tiles came to take the limb's own pixel phases
+(``opnav.limb.offset_model._limb_phases``) over twice the frames (the second 1,395 had stood at RMS z 1.3 / 1.2 under a
+fit to the first): RMS z₀ / z₁ over 797 frames of seed 43 (not calibrated on; ``--scenes 800 --seed 43``, its last
+table) 1.04 / 1.00, 12–40 px 0.93 / 0.89, 40–100 px 1.16 / 1.15, 100–300 px 1.04 / 0.98."""
 FLOOR_KNEE_PX = 40.0
 """Apparent radius, px, below which :data:`MODEL_FLOOR_PX`'s floor follows its small-limb slope γₛ: small limbs lose
 accuracy faster (their few points average the tiles' pixel-phase errors less, and the arc curves more over a window)."""
 MODEL_FLOOR_LAW_SCALE = {
-    "hapke": ((60.0, 0.73, 0.78), (100.0, 1.03, 1.18), (120.0, 0.96, 1.13), (135.0, 1.11, 1.31), (180.0, 1.10, 1.12)),
-    "lambert": ((60.0, 1.81, 1.54), (100.0, 0.79, 0.91), (120.0, 0.95, 1.02), (135.0, 0.79, 0.76), (180.0, 1.23, 1.01)),
-    "lommel_seeliger": ((60.0, 0.72, 0.76), (100.0, 0.97, 1.06), (120.0, 0.79, 0.92), (135.0, 0.81, 0.97),
-                        (180.0, 0.98, 1.04)),
-    "lunar_lambert": ((60.0, 0.59, 0.67), (100.0, 0.62, 0.81), (120.0, 0.79, 0.98), (135.0, 0.87, 1.00), (180.0, 0.91, 0.98)),
-    "minnaert": ((60.0, 0.73, 1.05), (100.0, 1.28, 0.99), (120.0, 1.44, 0.84), (135.0, 1.28, 0.86), (180.0, 0.79, 0.74)),
+    "hapke": ((60.0, 0.48, 0.60), (100.0, 0.87, 1.10), (120.0, 0.93, 1.05), (135.0, 1.01, 1.16), (180.0, 1.38, 1.43)),
+    "lambert": ((60.0, 1.87, 1.58), (100.0, 0.78, 0.96), (120.0, 0.72, 0.94), (135.0, 0.70, 0.67), (180.0, 0.91, 0.85)),
+    "lommel_seeliger": ((60.0, 0.55, 0.66), (100.0, 0.92, 1.12), (120.0, 0.81, 0.97), (135.0, 1.10, 1.20),
+                        (180.0, 1.08, 1.14)),
+    "lunar_lambert": ((60.0, 0.50, 0.62), (100.0, 0.67, 0.88), (120.0, 0.66, 0.80), (135.0, 0.58, 0.59), (180.0, 0.68, 0.69)),
+    "minnaert": ((60.0, 0.62, 1.08), (100.0, 1.53, 0.93), (120.0, 1.55, 1.15), (135.0, 1.33, 1.14), (180.0, 0.84, 0.63)),
 }
 """(phase up to, deg; k₀, k₁) by reflectance law (the law the correction used, given or estimated): the factor on
 :data:`MODEL_FLOOR_PX`'s pooled radius law for that law, the Gaussian maximum-likelihood scale RMS(bᵢ / σᵢ) of the same
-1,394 frames' offsets per law and phase bin (15–131 frames per cell; ``scripts/calibrate_offset_model.py --floor-only
---floor-laws all --floor-radius all --floor-by-law --scenes 1400 --seed 12``).  Lambert's dark limb at low phase leaves
-1.8× the pooled floor, lunar-Lambert's bright one 0.6×.  Session 14: replaced the lower bound on large limbs by law (the
+2,789 frames' offsets per law and phase bin (36–235 frames per cell; the command of :data:`MODEL_FLOOR_PX`).
+Lambert's dark limb at low phase leaves 1.9× the pooled floor, lunar-Lambert's bright one 0.5×.  Session 14: replaced the lower bound on large limbs by law (the
 RMS over 40–300 px per law and phase bin, which at 150–300 px stood above the radius law and left those frames at RMS z
-0.1–0.8); on 797 frames of seed 43 (not calibrated on; ``--scenes 800 --seed 43``, its last table) RMS z₀ / z₁ went
-0.89 / 0.85 → 1.07 / 1.05 (100–300 px 0.64 / 0.57 → 0.94 / 0.95) and the law-and-bin cells' mean |ln RMS z₀| / |ln RMS
-z₁| 0.43 / 0.42 → 0.32 / 0.26 (the pooled law alone 0.38 / 0.29)."""
-TRIAXIAL_FLOOR_PX = ((60.0, 0.118, 0.089), (120.0, 0.261, 0.170), (180.0, 0.345, 0.224))
+0.1–0.8); with session 13's model, on 797 frames of seed 43 (not calibrated on) RMS z₀ / z₁ went 0.89 / 0.85 → 1.07 /
+1.05 (100–300 px 0.64 / 0.57 → 0.94 / 0.95) and the law-and-bin cells' mean |ln RMS z₀| / |ln RMS z₁| 0.43 / 0.42 →
+0.32 / 0.26 (the pooled law alone 0.38 / 0.29)."""
+TRIAXIAL_FLOOR_PX = ((60.0, 0.113, 0.090), (120.0, 0.274, 0.174), (180.0, 0.340, 0.228))
 """(phase up to, deg; k₀, k₁ px): on a triaxial body the model floor gains k η in quadrature, η = 1 − c/a its shortest
 over its longest radius (:func:`model_floor`): the osculating sphere of eq. P1 (with the section radius of
 ``opnav.limb.offset_model.section_radius_ratio``) misses more as the body departs from a sphere, by about as much at
@@ -105,7 +106,9 @@ phase to 150°; ``scripts/calibrate_offset_model.py --triaxial --scenes 250 --se
 the frames of another seed (32): RMS z₀ / z₁ 0.60 / 0.64 at η < 0.1, 0.67 / 0.75 at 0.1–0.2, 0.93 / 1.01 at 0.2–0.35,
 1.34 / 1.34 at 0.35–0.5, against 1.0–5.7 without the term (docs/results/photometric.md, session 12).  Session 13, refitted
 over the floor with its small-limb slope and the profile fitted to the tiles' points: k within 0.006 px of session 12's,
-RMS z on seed 32 0.62–1.32 / 0.70–1.32."""
+RMS z on seed 32 0.62–1.32 / 0.70–1.32.  Session 14, refitted over the tiles at the limb's pixel phases and the floor
+scaled by law: 0–60° 0.118 → 0.113, 60–120° 0.261 → 0.274, 120–180° 0.345 → 0.340 px (k₀); RMS z on seed 32 0.58–1.16 /
+0.62–1.20."""
 SCATTER_GAIN = 2.8
 """Factor on the measured limb scatter (:func:`corrected_noise_model`), calibrated so that the centre
 NEES of textured frames of this project's renderer is χ²(2) (``scripts/calibrate_offset_model.py``)."""
@@ -541,7 +544,7 @@ def _frame_law(image, camera, config, raw, body, R, sun, photometry):
         blur = float(np.median(raw.limb_points.blur_px))
         first = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R,
                         psf_sigma_px=photometry.psf_sigma_px or blur, n_azimuths=LAW_REFIT_AZIMUTHS,
-                        clip=None if clip is None else clip.level)
+                        clip=None if clip is None else clip.level, match_phases=False)
         if first.limb_offsets is not None and first.measurement is not None and first.measurement.position_cam_m is not None:
             again = _law_fit(image, camera, raw, body, R, sun, photometry, first.measurement.position_cam_m)
             if again:

@@ -363,3 +363,59 @@ def test_a_small_crescent_whose_cusp_tile_outshines_the_rest_is_still_modelled()
         radius_error = [np.sqrt(np.prod(r.fit.ellipse.semi_axes_px)) - frame.truth.apparent_radius_rad * frame.camera.fx
                         for r in (e, raw)]
         assert abs(radius_error[0]) < 0.6 * abs(radius_error[1]), radius_error
+
+
+def test_the_tiles_take_the_limbs_pixel_phases_drawn_from_their_share_of_the_arc():
+    """``_limb_phases``: tile k's phase is the sub-pixel position, in the image's own (distorted) pixels, of the geometric
+    limb at φ_k + u_k s_k (u_k the golden-ratio sequence in [−½, ½), s_k the tile's share of the arc, kept on the arc);
+    ``_tiles`` then passes each arc through its tile's centre pixel offset by it."""
+    from opnav.camera import Camera
+    from opnav.geometry import Ellipse
+    from opnav.limb.offset_model import GOLDEN, _ellipse_points, _limb_phases, _tiles, blurred_profiles, tile_geometry
+
+    limb = Ellipse(np.array([300.37, 280.81]), np.array([120.0, 110.0]), 0.3)
+    phi = np.linspace(-1.0, 1.5, 9)
+    plain = Camera(fx=2000.0, fy=2000.0, cx=320.0, cy=300.0, width=640, height=600)
+    u = np.mod(np.arange(9) * GOLDEN, 1.0) - 0.5
+    at = np.clip(phi + u * np.gradient(phi), phi[0], phi[-1])
+    p, _ = _ellipse_points(at, limb)
+    phase = _limb_phases(phi, limb, plain)
+    np.testing.assert_allclose(phase, p - np.round(p), atol=1e-12)
+    assert np.all((phase >= -0.5) & (phase <= 0.5))
+    local = (p - limb.center_px) @ np.array([[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]])
+    np.testing.assert_allclose(np.sum(local**2 / np.array([120.0, 110.0]) ** 2, axis=1), 1.0)  # on the limb
+    np.testing.assert_allclose(ellipse_normals(limb, p), np.stack([np.cos(at), np.sin(at)], axis=1), atol=1e-9)
+    bent = replace(plain, dist=(-0.2, 0.05, 0.0, 0.0, 0.0))
+    xd = bent.distort(np.stack([(p[:, 0] - 320.0) / 2000.0, (p[:, 1] - 300.0) / 2000.0], axis=1))
+    q = np.stack([2000.0 * xd[:, 0] + 320.0, 2000.0 * xd[:, 1] + 300.0], axis=1)
+    np.testing.assert_allclose(_limb_phases(phi, limb, bent), q - np.round(q), atol=1e-12)
+    geom = tile_geometry(phi, limb, plain, np.array([0.0, 0.0, -1.0]))
+    t, B = blurred_profiles(geom, ReflectanceLaw("lommel_seeliger").radiance_factor, 1.0, extent_px=om.EXTENT_PX)
+    _, centre, R = _tiles(geom, t, B, 1.0, None, phase)
+    origin = np.stack([np.arange(9) * om.TILE_PX + om.TILE_PX // 2, np.full(9, om.TILE_PX // 2)], axis=1)
+    through = centre + R[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)  # each arc's point at its tile's normal
+    np.testing.assert_allclose(through, origin + phase, atol=1e-9)
+
+
+def test_tiles_at_the_limbs_pixel_phases_remove_most_of_the_pixel_phase_error_of_a_large_gibbous_limb():
+    """The operators' sub-pixel error depends on where the edge lies in its pixel; where a large limb's normal runs along
+    a pixel axis the phase hardly moves and a stretch of real points keeps one sign.  On noise-free 150 px
+    Lommel–Seeliger (45°) and Hapke (60°) gibbous disks at three sub-pixel centres each (law and PSF known) the corrected
+    centre's RMS error is 0.0065 px with the tiles at golden-ratio phases and 0.0039 px at the limb's own phases
+    (``correct(match_phases=True)``, the default); the tiles at their centres' phases alone took a 300 px border-cut disk
+    of the independent renderer 0.0018 → 0.0049 px off, drawn from their share of the arc 0.0018 px."""
+    errors = {False: [], True: []}
+    for law, phase, azimuth in (("lommel_seeliger", 45.0, 30.0), ("hapke", 60.0, 100.0)):
+        for centre in ((210.3, 209.6), (209.85, 210.2), (210.45, 210.05)):
+            sc = build(LimbScenario("gibbous_phase", size=420, radius_px=150.0, center_px=centre, phase_deg=phase,
+                                    sun_azimuth_deg=azimuth, surface=SurfaceConfig(reflectance=law),
+                                    optics=OpticsConfig(psf_sigma_px=1.0)))
+            img = noise_free(sc)
+            raw = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                          R_cam_from_body=sc.R_cam_from_body)
+            for matched in (False, True):
+                e = correct(raw, img, sc.camera, ExtractionConfig(), ReflectanceLaw(law), sun_dir_cam=sc.sun_dir_cam,
+                            body=sc.body, R_cam_from_body=sc.R_cam_from_body, psf_sigma_px=1.0, match_phases=matched)
+                errors[matched].append(np.hypot(*(e.fit.ellipse.center_px - sc.truth.ellipse.center_px)))
+    golden, matched = (float(np.sqrt(np.mean(np.square(errors[k])))) for k in (False, True))
+    assert matched < 0.005 and matched < 0.75 * golden, (golden, matched, errors)

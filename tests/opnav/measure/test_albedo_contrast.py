@@ -187,11 +187,11 @@ def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
 
 
 def test_a_large_limb_gets_its_laws_model_floor_and_it_covers_the_residual_offsets():
-    """Near zero phase the model leaves a lunar-Lambert limb 0.000–0.002 px of mean offset and a Lambert one
-    +0.002–0.015 px (noise-free 150 px disks of this renderer, PSF known): the floor is the pooled radius law times the
-    law's ``MODEL_FLOOR_LAW_SCALE`` (0.59× for lunar-Lambert, 1.81× for Lambert to 60°), the stated σ₀, σ₁ at least that
-    and covering each disk's residual mean and first-harmonic offsets within 2σ (lunar-Lambert σ₀ 0.0029 px, the pooled
-    law's 0.0049 px; Lambert 0.014–0.019 px, mostly its PSF term)."""
+    """Near zero phase the model leaves a lunar-Lambert limb −0.001 to −0.002 px of mean offset and a Lambert one
+    +0.008–0.013 px (noise-free 150 px disks of this renderer, PSF known): the floor is the pooled radius law times the
+    law's ``MODEL_FLOOR_LAW_SCALE`` (0.50× for lunar-Lambert, 1.87× for Lambert to 60°), the stated σ₀, σ₁ at least that
+    and covering each disk's residual mean and first-harmonic offsets within 2σ (lunar-Lambert σ₀ 0.0024–0.0027 px, the
+    pooled law's 0.0049 px; Lambert 0.015–0.016 px, mostly its PSF term)."""
     from opnav.sim.sensor import SensorConfig, apply_sensor
 
     quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
@@ -221,8 +221,8 @@ def test_small_disks_get_the_model_floor_of_their_radius():
     """The offset model's 1-D profiles lose accuracy as the limb's curvature over the operator window grows: on
     noise-free small disks of this renderer (radius 14–30 px, five laws, phase 20–118°; not the calibration's frames)
     the residual mean and first-harmonic offsets are, in RMS over the frames, 0.4–1.6 of the stated σ₀, σ₁ (the floor at
-    their radius and the consider terms: 0.62 / 0.62); the floor of their law at the knee (40 px) and the same phases
-    would leave them at 1.4 / 1.5σ (before session 14 the large-limb floor of their law: 2.0 / 1.4σ, and 3.3 / 2.3σ
+    their radius and the consider terms: 0.71 / 0.78); the floor of their law at the knee (40 px) and the same phases
+    would leave them at 1.8 / 2.3σ (before session 14 the large-limb floor of their law: 2.0 / 1.4σ, and 3.3 / 2.3σ
     before session 13 fitted the profile to the tiles' points at their own azimuths)."""
     from opnav.sim.sensor import SensorConfig, apply_sensor
 
