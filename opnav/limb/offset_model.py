@@ -81,6 +81,11 @@ Radiance = Callable[[F64, F64, F64], F64]
 
 MODEL_METHODS = ("du", "du-poly", "du-gauss", "mortari", "zhang")
 """Methods whose sub-pixel stage the model runs on its tiles (``canny`` gives pixel-level points: no model)."""
+PHASE_MATCHED_METHODS = ("du", "zhang")
+"""Methods whose tiles take the limb's own pixel phases by default (:func:`correct`, module note "Pixel phases"): on the
+independent renderer (``scripts/bench_transfer.py --seeds 4``) ``zhang``'s median centre error went 12.6 → 10.2× the
+CRLB with them, while ``mortari``'s, whose points are samples of its fitted sigmoid curve rather than one estimate per
+pixel, went 4.3 → 5.6× (its 12 px Lambert disk 0.08 → 0.23 px); ``du-poly`` and ``du-gauss`` are not measured."""
 
 TILE_PX = 21
 """Side of one tile, px: the arc's central ±5 px plus the widest operator's reach (zhang's 9-sample lines, ±4 px)."""
@@ -787,15 +792,15 @@ def step_fit_radius(result: ExtractionResult, config: ExtractionConfig) -> float
 
 def correct(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
             sun_dir_cam, body: Body | None, R_cam_from_body=None, psf_sigma_px: float | None = None,
-            n_azimuths: int = 24, clip: float | None = None, match_phases: bool = True) -> ExtractionResult:
+            n_azimuths: int = 24, clip: float | None = None, match_phases: bool | None = None) -> ExtractionResult:
     """``result`` with its limb points moved inward by the offsets :func:`predict_offsets` gives for ``law``
     and fitted again (``opnav.limb.fit.refit_limb``); the profile is kept as ``limb_offsets`` and the time
     as ``timings_ms["photometric"]``.  Without ``psf_sigma_px`` the PSF is :func:`estimate_psf` of ``image``;
     ``n_azimuths`` tiles model the profile (:func:`predict_offsets`), cut at ``clip`` (eq. P2; a clipped limb needs
     ``psf_sigma_px``: :func:`estimate_clipped_psf`).  A triaxial ``body`` with ``R_cam_from_body`` gives each azimuth its
     section radius (:func:`body_view`).  A failed ``result``, or one the model cannot cover (no arc, too few usable
-    tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.  With ``match_phases`` the
-    correction is made twice: with ``MIN_TILES`` tiles at golden-ratio phases, then with ``n_azimuths`` tiles at the
+    tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.  With ``match_phases`` (None:
+    for :data:`PHASE_MATCHED_METHODS`) the correction is made twice: with ``MIN_TILES`` tiles at golden-ratio phases, then with ``n_azimuths`` tiles at the
     first one's limb's pixel phases (module note, "Pixel phases"; the first one's when the second gives no profile);
     without, once at golden-ratio phases.
     """
@@ -804,6 +809,7 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     if clip is not None and psf_sigma_px is None:
         raise ValueError("a clipped limb's PSF is not its edge width: give psf_sigma_px (estimate_clipped_psf) with clip")
     t0 = time.perf_counter()
+    match_phases = config.method in PHASE_MATCHED_METHODS if match_phases is None else match_phases
     radius = step_fit_radius(result, config)
     view = body_view(result, body, R_cam_from_body)
     if psf_sigma_px is None:
@@ -831,4 +837,4 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     return replace(out, limb_offsets=replace(profile, law=law)) if out else replace(result, timings_ms=out.timings_ms)
 
 
-__all__ = ["MODEL_METHODS", "BodyView", "LimbGeometry", "blurred_profiles", "body_view", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_azimuths", "limb_geometry", "predict_offsets", "section_radius_ratio", "step_fit_radius"]
+__all__ = ["MODEL_METHODS", "PHASE_MATCHED_METHODS", "BodyView", "LimbGeometry", "blurred_profiles", "body_view", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_azimuths", "limb_geometry", "predict_offsets", "section_radius_ratio", "step_fit_radius"]

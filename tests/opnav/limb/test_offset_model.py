@@ -402,7 +402,7 @@ def test_tiles_at_the_limbs_pixel_phases_remove_most_of_the_pixel_phase_error_of
     a pixel axis the phase hardly moves and a stretch of real points keeps one sign.  On noise-free 150 px
     Lommel–Seeliger (45°) and Hapke (60°) gibbous disks at three sub-pixel centres each (law and PSF known) the corrected
     centre's RMS error is 0.0065 px with the tiles at golden-ratio phases and 0.0039 px at the limb's own phases
-    (``correct(match_phases=True)``, the default); the tiles at their centres' phases alone took a 300 px border-cut disk
+    (``correct(match_phases=True)``, the default for ``du`` and ``zhang``); the tiles at their centres' phases alone took a 300 px border-cut disk
     of the independent renderer 0.0018 → 0.0049 px off, drawn from their share of the arc 0.0018 px."""
     errors = {False: [], True: []}
     for law, phase, azimuth in (("lommel_seeliger", 45.0, 30.0), ("hapke", 60.0, 100.0)):
@@ -419,3 +419,26 @@ def test_tiles_at_the_limbs_pixel_phases_remove_most_of_the_pixel_phase_error_of
                 errors[matched].append(np.hypot(*(e.fit.ellipse.center_px - sc.truth.ellipse.center_px)))
     golden, matched = (float(np.sqrt(np.mean(np.square(errors[k])))) for k in (False, True))
     assert matched < 0.005 and matched < 0.75 * golden, (golden, matched, errors)
+
+
+@pytest.mark.parametrize("method, calls", [("du", 2), ("zhang", 2), ("mortari", 1)])
+def test_only_the_phase_matched_methods_correct_twice_by_default(monkeypatch, method, calls):
+    """``correct`` predicts twice (8 tiles at golden-ratio phases, then the tiles at that limb's pixel phases) for
+    ``PHASE_MATCHED_METHODS`` and once for ``mortari``, whose points are samples of its fitted curve (the phases took
+    its median centre error on the independent renderer 4.3 → 5.6× the CRLB)."""
+    sc = build(LimbScenario("calls", size=200, radius_px=60.0, center_px=(100.3, 99.6), phase_deg=40.0))
+    img = noise_free(sc)
+    config = ExtractionConfig(method=method)
+    raw = extract(img, sc.camera, config, sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    seen = []
+    original = om.predict_offsets
+
+    def counted(*args, **kwargs):
+        seen.append(kwargs.get("phase_from") is not None)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(om, "predict_offsets", counted)
+    e = correct(raw, img, sc.camera, config, ReflectanceLaw("lunar_lambert"), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                R_cam_from_body=sc.R_cam_from_body, psf_sigma_px=0.8)
+    assert e.limb_offsets is not None
+    assert seen == [False, True][:calls]
