@@ -800,9 +800,9 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     ``psf_sigma_px``: :func:`estimate_clipped_psf`).  A triaxial ``body`` with ``R_cam_from_body`` gives each azimuth its
     section radius (:func:`body_view`).  A failed ``result``, or one the model cannot cover (no arc, too few usable
     tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.  With ``match_phases`` (None:
-    for :data:`PHASE_MATCHED_METHODS`) the correction is made twice: with ``MIN_TILES`` tiles at golden-ratio phases, then with ``n_azimuths`` tiles at the
-    first one's limb's pixel phases (module note, "Pixel phases"; the first one's when the second gives no profile);
-    without, once at golden-ratio phases.
+    for :data:`PHASE_MATCHED_METHODS`) the correction is made twice: with ``MIN_TILES`` tiles at golden-ratio phases,
+    then with ``n_azimuths`` tiles at the first one's limb's pixel phases (module note, "Pixel phases"; the first one's
+    when the second gives no profile or no refit); without, once at golden-ratio phases.
     """
     if not result or result.fit is None or config.method not in MODEL_METHODS:
         return result

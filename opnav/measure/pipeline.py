@@ -91,9 +91,9 @@ MODEL_FLOOR_LAW_SCALE = {
 """(phase up to, deg; k₀, k₁) by reflectance law (the law the correction used, given or estimated): the factor on
 :data:`MODEL_FLOOR_PX`'s pooled radius law for that law, the Gaussian maximum-likelihood scale RMS(bᵢ / σᵢ) of the same
 2,789 frames' offsets per law and phase bin (36–235 frames per cell; the command of :data:`MODEL_FLOOR_PX`).
-Lambert's dark limb at low phase leaves 1.9× the pooled floor, lunar-Lambert's bright one 0.5×.  Session 14: replaced the lower bound on large limbs by law (the
-RMS over 40–300 px per law and phase bin, which at 150–300 px stood above the radius law and left those frames at RMS z
-0.1–0.8); with session 13's model, on 797 frames of seed 43 (not calibrated on) RMS z₀ / z₁ went 0.89 / 0.85 → 1.07 /
+Lambert's dark limb at low phase leaves 1.9× the pooled floor, lunar-Lambert's bright one 0.5×.  Session 14: replaced
+the lower bound on large limbs by law (the RMS over 40–300 px per law and phase bin, which at 150–300 px stood above the
+radius law and left those frames at RMS z 0.1–0.8); with session 13's model, on 797 frames of seed 43 (not calibrated on) RMS z₀ / z₁ went 0.89 / 0.85 → 1.07 /
 1.05 (100–300 px 0.64 / 0.57 → 0.94 / 0.95) and the law-and-bin cells' mean |ln RMS z₀| / |ln RMS z₁| 0.43 / 0.42 →
 0.32 / 0.26 (the pooled law alone 0.38 / 0.29)."""
 TRIAXIAL_FLOOR_PX = ((60.0, 0.113, 0.090), (120.0, 0.274, 0.174), (180.0, 0.340, 0.228))
