@@ -30,10 +30,11 @@ Pixel phases.  The operators' sub-pixel estimates err by 0.005–0.02 px with wh
 first harmonic of that error in the edge's pixel phase, measured on this project's renderer).  Over a whole limb this
 cancels, but where a large limb's normal runs along a pixel axis the phase hardly moves along the arc, and a stretch of
 real points keeps one sign.  The tiles therefore take the real limb's sub-pixel phases (:func:`_limb_phases`): a first,
-coarse correction (``MIN_TILES`` tiles at golden-ratio phases) gives the geometric limb; each tile's arc is then placed at
-the pixel phase that limb has at an azimuth drawn, by a golden-ratio sequence, from the tile's own share of the arc, so
-that the tiles sample the phases of the real points they stand for (a tile at the phase of its centre alone stands for
-a stationary stretch of arc by one phase, and took a 300 px border-cut disk 0.0018 → 0.0049 px off).
+coarse correction (``MIN_TILES`` tiles at golden-ratio phases) gives the geometric limb (:func:`_corrected_limb`); each
+tile's arc is then placed at the pixel phase that limb has at an azimuth drawn, by a golden-ratio sequence, from the
+tile's own share of the arc, so that the tiles sample the phases of the real points they stand for (a tile at the phase
+of its centre alone stands for a stationary stretch of arc by one phase, and took a 300 px border-cut disk 0.0018 →
+0.0049 px off).
 Saturation.  A sensor clips each pixel at its saturation level L (DN); with the body's brightness scale A (DN per
 unit radiance factor, from the unsaturated lit disk) and the sky b, a tile pixel's value is min(B̄, (L − b)/A),
 B̄ the pixel-averaged profile (eq. P2): the clipped edge looks sharper than the PSF and lies outward of where the
@@ -801,8 +802,9 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     section radius (:func:`body_view`).  A failed ``result``, or one the model cannot cover (no arc, too few usable
     tiles), is returned as it is (``limb_offsets`` None): the caller then measures it raw.  With ``match_phases`` (None:
     for :data:`PHASE_MATCHED_METHODS`) the correction is made twice: with ``MIN_TILES`` tiles at golden-ratio phases,
-    then with ``n_azimuths`` tiles at the first one's limb's pixel phases (module note, "Pixel phases"; the first one's
-    when the second gives no profile or no refit); without, once at golden-ratio phases.
+    then with ``n_azimuths`` tiles at the pixel phases of the limb the first would give (:func:`_corrected_limb`; module
+    note, "Pixel phases"; the first one's when the second gives no profile or no refit); without, once at golden-ratio
+    phases.
     """
     if not result or result.fit is None or config.method not in MODEL_METHODS:
         return result
@@ -828,13 +830,23 @@ def correct(result: ExtractionResult, image: F64, camera: Camera, config: Extrac
     profile = predicted(min(MIN_TILES, n_azimuths) if match_phases else n_azimuths, None)
     if not profile:
         return replace(result, timings_ms={**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)})
+    if match_phases:
+        matched = predicted(n_azimuths, _corrected_limb(result.fit.ellipse, profile, result.limb_points))
+        out = refit(matched) if matched else None
+        if out:
+            return replace(out, limb_offsets=replace(matched, law=law))
     out = refit(profile)
-    if match_phases and out:
-        matched = predicted(n_azimuths, out.fit.ellipse)
-        again = refit(matched) if matched else None
-        if again:
-            profile, out = matched, again
     return replace(out, limb_offsets=replace(profile, law=law)) if out else replace(result, timings_ms=out.timings_ms)
+
+
+def _corrected_limb(ellipse: Ellipse, profile: LimbOffsetProfile, points: LimbPoints) -> Ellipse:
+    """The limb a correction by ``profile`` would refit, to first order: ``ellipse`` with its centre moved by −(b₁, b₂) and
+    its semi-axes by −b₀, the least-squares mean and first harmonic b₀ + b₁ n_u + b₂ n_v of the offsets at ``points``
+    (the phases of :func:`_limb_phases` need it to a few hundredths of a pixel; on the development set it gives what the
+    refit gave, σ₀ / σ₁ within 0.0002 px in every phase bin, a refit cheaper)."""
+    n = profile.normals(points)
+    b = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n]), profile.at(n), rcond=None)[0]
+    return Ellipse(ellipse.center_px - b[1:], ellipse.semi_axes_px - b[0], ellipse.angle_rad)
 
 
 __all__ = ["MODEL_METHODS", "PHASE_MATCHED_METHODS", "BodyView", "LimbGeometry", "blurred_profiles", "body_view", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_azimuths", "limb_geometry", "predict_offsets", "section_radius_ratio", "step_fit_radius"]

@@ -401,7 +401,7 @@ def test_tiles_at_the_limbs_pixel_phases_remove_most_of_the_pixel_phase_error_of
     """The operators' sub-pixel error depends on where the edge lies in its pixel; where a large limb's normal runs along
     a pixel axis the phase hardly moves and a stretch of real points keeps one sign.  On noise-free 150 px
     Lommel–Seeliger (45°) and Hapke (60°) gibbous disks at three sub-pixel centres each (law and PSF known) the corrected
-    centre's RMS error is 0.0065 px with the tiles at golden-ratio phases and 0.0039 px at the limb's own phases
+    centre's RMS error is 0.0065 px with the tiles at golden-ratio phases and 0.0038 px at the limb's own phases
     (``correct(match_phases=True)``, the default for ``du`` and ``zhang``); the tiles at their centres' phases alone took a 300 px border-cut disk
     of the independent renderer 0.0018 → 0.0049 px off, drawn from their share of the arc 0.0018 px."""
     errors = {False: [], True: []}
