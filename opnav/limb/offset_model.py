@@ -240,9 +240,9 @@ def _limb_phases(phi: F64, limb: Ellipse, camera: Camera) -> F64:
     sample the phases of the stretches of real limb they stand for (module note, "Pixel phases")."""
     u = np.mod(np.arange(len(phi)) * GOLDEN, 1.0) - 0.5
     p, _ = _ellipse_points(np.clip(phi + u * np.gradient(phi), phi[0], phi[-1]), limb)
-    if camera.has_distortion:
-        xd = camera.distort(np.stack([(p[:, 0] - camera.cx) / camera.fx, (p[:, 1] - camera.cy) / camera.fy], axis=1))
-        p = np.stack([camera.fx * xd[:, 0] + camera.cx, camera.fy * xd[:, 1] + camera.cy], axis=1)
+    if camera.has_distortion:  # the ideal pixel's ray, projected through the lens
+        p = camera.project(np.column_stack([(p[:, 0] - camera.cx) / camera.fx, (p[:, 1] - camera.cy) / camera.fy,
+                                            np.ones(len(p))]))
     return p - np.round(p)
 
 
