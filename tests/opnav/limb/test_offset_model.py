@@ -402,8 +402,9 @@ def test_tiles_at_the_limbs_pixel_phases_remove_most_of_the_pixel_phase_error_of
     a pixel axis the phase hardly moves and a stretch of real points keeps one sign.  On noise-free 150 px
     Lommel–Seeliger (45°) and Hapke (60°) gibbous disks at three sub-pixel centres each (law and PSF known) the corrected
     centre's RMS error is 0.0065 px with the tiles at golden-ratio phases and 0.0038 px at the limb's own phases
-    (``correct(match_phases=True)``, the default for ``du`` and ``zhang``); the tiles at their centres' phases alone took a 300 px border-cut disk
-    of the independent renderer 0.0018 → 0.0049 px off, drawn from their share of the arc 0.0018 px."""
+    (``correct(match_phases=True)``, the default for ``du`` and ``zhang``); the tiles at their centres' phases alone took
+    a 300 px border-cut disk of the independent renderer 0.0018 → 0.0049 px off, drawn from their share of the arc
+    0.0018 px."""
     errors = {False: [], True: []}
     for law, phase, azimuth in (("lommel_seeliger", 45.0, 30.0), ("hapke", 60.0, 100.0)):
         for centre in ((210.3, 209.6), (209.85, 210.2), (210.45, 210.05)):

@@ -19,6 +19,16 @@ from opnav.measure.pipeline import (
 )
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.sim.render import OpticsConfig, SurfaceConfig
+from opnav.sim.sensor import SensorConfig, apply_sensor
+
+QUIET = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
+                     quantum_efficiency=1.0)
+"""A noise-free 16-bit sensor."""
+
+
+def _noise_free(sc):
+    """``sc``'s signal scaled to a 20,000 DN peak on :data:`QUIET`."""
+    return apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), QUIET, np.random.default_rng(0))
 
 
 def _scene(amplitude: float, radius_px: float, seed: int):
@@ -166,15 +176,11 @@ def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
     tile at each end of the arc, 0.07–0.11 px before the tiles' offsets were trimmed means); the stated σ₀, σ₁ (model
     floor, PSF term) cover them within 2σ.  The floor's single 100–180° bin (0.026 / 0.071 px, from five frames below
     120°) left b₀ at 3–4σ."""
-    from opnav.sim.sensor import SensorConfig, apply_sensor
-
-    quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
-                         quantum_efficiency=1.0)
     largest = 0.0
     for azimuth in (150.0, 260.0):
         sc = build(LimbScenario("crescent_floor", size=420, radius_px=150.0, center_px=(210.3, 209.6), phase_deg=128.0,
                                 sun_azimuth_deg=azimuth, surface=SurfaceConfig(reflectance=law), optics=OpticsConfig(psf_sigma_px=1.0)))
-        img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), quiet, np.random.default_rng(0))
+        img = _noise_free(sc)
         e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                 sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law)).extraction
         d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px)
@@ -192,17 +198,13 @@ def test_a_large_limb_gets_its_laws_model_floor_and_it_covers_the_residual_offse
     law's ``MODEL_FLOOR_LAW_SCALE`` (0.50× for lunar-Lambert, 1.87× for Lambert to 60°), the stated σ₀, σ₁ at least that
     and covering each disk's residual mean and first-harmonic offsets within 2σ (lunar-Lambert σ₀ 0.0024–0.0027 px, the
     pooled law's 0.0049 px; Lambert 0.015–0.016 px, mostly its PSF term)."""
-    from opnav.sim.sensor import SensorConfig, apply_sensor
-
-    quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
-                         quantum_efficiency=1.0)
     for law in ("lambert", "lunar_lambert"):
         k0, k1 = pipeline.MODEL_FLOOR_LAW_SCALE[law][0][1:]
         for k, (phase, centre) in enumerate([(2.0, (210.3, 209.6)), (15.0, (210.6, 210.1))]):
             sc = build(LimbScenario(f"large_{k}", size=420, radius_px=150.0, center_px=centre, phase_deg=phase,
                                     sun_azimuth_deg=70.0 * k, surface=SurfaceConfig(reflectance=law),
                                     optics=OpticsConfig(psf_sigma_px=1.0)))
-            img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), quiet, np.random.default_rng(0))
+            img = _noise_free(sc)
             e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                     sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law,
                                                                                       psf_sigma_px=1.0)).extraction
@@ -224,10 +226,6 @@ def test_small_disks_get_the_model_floor_of_their_radius():
     their radius and the consider terms: 0.71 / 0.78); the floor of their law at the knee (40 px) and the same phases
     would leave them at 1.8 / 2.3σ (before session 14 the large-limb floor of their law: 2.0 / 1.4σ, and 3.3 / 2.3σ
     before session 13 fitted the profile to the tiles' points at their own azimuths)."""
-    from opnav.sim.sensor import SensorConfig, apply_sensor
-
-    quiet = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
-                         quantum_efficiency=1.0)
     laws = ("lunar_lambert", "lommel_seeliger", "lambert", "minnaert", "hapke")
     z, z_large = [], []
     for k, (radius, phase) in enumerate([(14.0, 20.0), (18.0, 45.0), (22.0, 70.0), (26.0, 95.0), (30.0, 110.0),
@@ -235,7 +233,7 @@ def test_small_disks_get_the_model_floor_of_their_radius():
         sc = build(LimbScenario(f"small_{k}", size=160, radius_px=radius, center_px=(80.3 + 0.1 * k, 79.6), phase_deg=phase,
                                 sun_azimuth_deg=37.0 * k, surface=SurfaceConfig(reflectance=laws[k % 5]),
                                 optics=OpticsConfig(psf_sigma_px=0.6 + 0.1 * (k % 6))))
-        img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), quiet, np.random.default_rng(0))
+        img = _noise_free(sc)
         e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                 sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law)).extraction
         assert e.limb_offsets is not None
