@@ -3,7 +3,8 @@ and ``opnav replay`` run) on images of the independent renderer (``scripts/indep
 used for calibration), with the photometric correction off, with the law given and with the law
 estimated from the image.
 
-    python scripts/bench_transfer.py [--seeds 30] [--scenes NAME ...] [--method du] [--cache DIR]
+    python scripts/bench_transfer.py [--seeds 30] [--scenes NAME ...] [--method du] [--cache DIR] [--profile-fit]
+                                     [--variants NAME ...]
 
 Prints, per scene and variant: centre error RMS (px) and its ratio to the image's Cramér–Rao bound,
 apparent-radius bias (px), single-image position error RMS (% of range), mean position NEES (3 dof) with
@@ -29,22 +30,26 @@ from opnav.photometry import ReflectanceLaw  # noqa: E402
 from opnav.stats import mean_chi2_band  # noqa: E402
 
 VARIANTS = ("raw", "law given", "law estimated")
+PROFILE_VARIANTS = ("profile fit, law given", "profile fit, law estimated")
+"""With ``--profile-fit``: the same two with ``Photometry(profile_fit=True)`` (``opnav.limb.profile_fit``)."""
 
 
 def scene_law(sc) -> ReflectanceLaw:
     return ReflectanceLaw(sc.law, **sc.law_params)
 
 
-def run_scene(sc, seeds: int, method: str) -> dict[str, dict]:
+def run_scene(sc, seeds: int, method: str, variants=VARIANTS) -> dict[str, dict]:
     camera = sc.camera()
     body = body_from_radii(sc.radii_m)
     tr = ir.truth(sc)
-    options = {"raw": Photometry(enabled=False), "law given": Photometry(law=scene_law(sc)), "law estimated": Photometry()}
-    out = {v: {"e": [], "dr": [], "pos": [], "nees": [], "t_ext": [], "t_cor": [], "fail": 0, "notes": set()} for v in VARIANTS}
+    options = {"raw": Photometry(enabled=False), "law given": Photometry(law=scene_law(sc)), "law estimated": Photometry(),
+               "profile fit, law given": Photometry(law=scene_law(sc), profile_fit=True),
+               "profile fit, law estimated": Photometry(profile_fit=True)}
+    out = {v: {"e": [], "dr": [], "pos": [], "nees": [], "t_ext": [], "t_cor": [], "fail": 0, "notes": set()} for v in variants}
     config = ExtractionConfig(method=method)
     for seed in range(seeds):
         img = ir.noisy_image(sc, seed)
-        for v in VARIANTS:
+        for v in variants:
             fm = measure_image(0, img, camera, config, body=body, R_cam_from_body=sc.R, sun_dir_cam=sc.sun,
                                photometry=options[v], gain_e_per_dn=sc.sensor.gain_e_per_dn)
             s = out[v]
@@ -72,7 +77,13 @@ def main(argv=None) -> int:
     ap.add_argument("--method", default="du")
     ap.add_argument("--cache", type=Path, default=Path("/tmp/opnav_independent_cache"),
                     help="cache of the noise-free renders (default %(default)s)")
+    ap.add_argument("--profile-fit", action="store_true",
+                    help="also the law given and estimated with the limb profile fit (Photometry(profile_fit=True))")
+    ap.add_argument("--variants", nargs="*", default=None, help="only these variants (names as printed)")
     args = ap.parse_args(argv)
+    variants = VARIANTS + (PROFILE_VARIANTS if args.profile_fit else ())
+    if args.variants:
+        variants = tuple(v for v in variants if v in args.variants)
     ir.set_cache_dir(args.cache)
     names = args.scenes or list(ir.scenes())
     print(f"method {args.method}, {args.seeds} noise seeds per scene, scenes from scripts/independent_render.py\n")
@@ -82,9 +93,9 @@ def main(argv=None) -> int:
     for name in names:
         sc = ir.scene(name)
         t0 = time.perf_counter()
-        res = run_scene(sc, args.seeds, args.method)
+        res = run_scene(sc, args.seeds, args.method, variants)
         crlb = res["truth"].crlb_sigma_px
-        for v in VARIANTS:
+        for v in variants:
             s = res[v]
             if not s["e"]:
                 print(f"| {name} | {v} | — | — | — | — | — | — | — | {s['fail']} | |")

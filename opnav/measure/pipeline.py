@@ -37,6 +37,7 @@ from opnav.limb.offset_model import (
     predict_offsets,
     step_fit_radius,
 )
+from opnav.limb.profile_fit import correct_by_profile
 from opnav.limb.points import LimbOffsetProfile, unwrap_arc
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExpectedBody, ExtractionConfig
@@ -183,12 +184,18 @@ class Photometry:
         With ``psf_sigma_px`` None: a PSF σ already solved that way for the sequence
         (``opnav.measure.psf_calibration``), used instead of this frame's own solve and for nothing else (the law
         fit keeps the frame's edge width, as without it).
+    profile_fit : bool
+        True: the limb is placed by the maximum-likelihood fit of the modelled limb profile to the pixels around it
+        (``opnav.limb.profile_fit.correct_by_profile``; the PSF σ fitted with it unless ``psf_sigma_px`` is given)
+        instead of by moving the operator's points by the offset model, which stays where that fit cannot be made
+        (a clipped limb, too few band pixels, no convergence).
     """
 
     enabled: bool = True
     law: ReflectanceLaw | None = None
     psf_sigma_px: float | None = None
     solved_psf_px: float | None = None
+    profile_fit: bool = False
 
     def __post_init__(self) -> None:
         if self.law is not None and not isinstance(self.law, ReflectanceLaw):
@@ -470,8 +477,13 @@ def _corrected(image, camera, config, raw, body, R, sun, photometry):
     psf = photometry.solved_psf_px if photometry.psf_sigma_px is None else photometry.psf_sigma_px
     if clip is not None and psf is None:
         psf = _clipped_psf(image, camera, config, raw, body, R, sun, law, clip)
-    result = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf,
-                     clip=None if clip is None else clip.level)
+    result = raw
+    if photometry.profile_fit and clip is None:
+        result = correct_by_profile(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R,
+                                    psf_sigma_px=psf, fit_psf=photometry.psf_sigma_px is None)
+    if result.limb_offsets is None:
+        result = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf,
+                         clip=None if clip is None else clip.level)
     if result.limb_offsets is None:
         note = f"{note}; the offset model gave no profile: raw limb"
     elif clip is not None:

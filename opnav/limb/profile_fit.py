@@ -1,0 +1,272 @@
+"""Maximum-likelihood fit of the modelled limb profile to the image's own pixels around the limb.
+
+The offset model (``opnav.limb.offset_model``) predicts where an edge operator puts a blurred, limb-darkened edge and
+moves the operator's points by it; what is left is the operator's own error — its noise and the few-millipixel error
+it makes with where the edge lies in its pixel.  This fit skips the operator: every pixel within a few PSF widths of
+the limb is compared with the modelled image of the limb, and the limb's position is the one whose model matches best.
+
+Model (per band pixel i, DN; φᵢ its outward normal angle, dᵢ its signed distance outside the fitted limb, px):
+
+    μᵢ = b + A(φᵢ) · Ē_φᵢ(dᵢ − s(φᵢ) + σ²/2R),   s(φ) = c₀ + c₁ cos φ + c₂ sin φ                        (F1)
+
+Ē_φ is the limb profile B(t) of eq. P1 of ``opnav.limb.offset_model`` (the law's radiance across the limb, blurred by
+a Gaussian PSF σ) averaged over the pixel box projected on the normal (``offset_model._box_profiles``), tabulated at
+azimuths every :data:`AZIMUTH_STEP_DEG` and read between them linearly; σ²/2R is the blurred arc's level-curve shift.
+s(φ) moves the limb along its normals by the three modes a body-constrained limb fit has (mean c₀: range; first
+harmonic c₁, c₂: the centre), the modes of the horizon solve's offset terms (eq. H4 of ``opnav.measure.horizon``).
+A(φ) = Σ aⱼ Pⱼ(x), Legendre polynomials of degree ≤ :data:`BRIGHTNESS_DEGREE` in the arc's position x ∈ [−1, 1], takes
+the brightness scale and smooth albedo along the arc; b is the sky; σ is fitted too.  The fit is Gauss–Newton on
+(c, a, b, σ) with weights 1/var(μᵢ), var = n² + κ (μᵢ − b), n the background noise and κ 1/gain (or fitted to the
+residuals when the gain is not known) — the maximum-likelihood estimate for Gaussian pixel noise, whose covariance
+(JᵀWJ)⁻¹ is the Cramér–Rao bound of the model (Kay 1993, *Fundamentals of Statistical Signal Processing I*, eq. 3.24);
+pixels more than :data:`OUTLIER_Z` σ off (stars, cosmic rays) are dropped after the second iteration.
+
+Band: the pixels within ``2σ + 3`` px inside (at most :data:`MAX_INSIDE_PX`) and ``3σ + 3`` px outside the fitted limb,
+over the azimuths of the extracted limb points (the lit limb; not the terminator or a cut border).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from opnav.bodies import Body
+from opnav.camera import Camera
+from opnav.failure import Failure, FailureCode
+from opnav.geometry import Ellipse
+from opnav.limb.fit import refit_limb
+from opnav.limb.offset_model import (
+    EXTENT_PX,
+    BodyView,
+    Radiance,
+    _box_kernels,
+    _box_profiles,
+    _ellipse_points,
+    blurred_profiles,
+    body_view,
+    limb_azimuths,
+    limb_geometry,
+)
+from opnav.limb.points import LimbOffsetProfile, correct_limb_points, ideal_pixels
+from opnav.limb.result import ExtractionResult
+from opnav.limb.types import ExtractionConfig
+from opnav.photometry import ReflectanceLaw
+
+F64 = NDArray[np.float64]
+
+AZIMUTH_STEP_DEG = 3.0
+"""Spacing of the azimuths the profile Ē_φ is tabulated at (read linearly between them)."""
+MIN_AZIMUTHS = 16
+"""At least this many tabulated azimuths over the arc."""
+BRIGHTNESS_DEGREE = 4
+"""Degree of the Legendre polynomial A(φ) of eq. F1 along the arc."""
+MAX_INSIDE_PX = 8.0
+"""The band reaches at most this far inside the limb, px."""
+MAX_ITERATIONS = 10
+TOLERANCE_PX = 1e-5
+"""Gauss–Newton stops when no limb mode and not σ moves by more than this, px."""
+OUTLIER_Z = 5.0
+"""Pixels this many σ off the model are left out from the third iteration on (stars, cosmic rays, hot pixels)."""
+SIGMA_STEP_PX = 0.01
+"""Forward-difference step of ∂Ē/∂σ, px."""
+MIN_PIXELS = 100
+MIN_CONTRAST = 5.0
+"""The modelled limb must stand this many background σ above the sky."""
+PROFILE_NODE_DEG = 1.0
+"""Spacing of the nodes of the ``limb_offsets`` profile :func:`correct_by_profile` gives (s(φ) is smooth: linear
+interpolation between them errs < 4e-5 of its first harmonic)."""
+MAX_SHIFT_PX = 3.0
+"""A fit whose limb moved farther than this from the starting limb has not converged on the limb."""
+
+
+@dataclass(frozen=True)
+class LimbProfileFit:
+    """The fitted limb displacement s(φ) = c₀ + c₁ cos φ + c₂ sin φ (eq. F1; px, + outward, ideal pixels) from the
+    starting limb, its covariance ``cov_px2`` (3, 3) ((JᵀWJ)⁻¹ scaled by the reduced χ² where that exceeds 1), the
+    fitted PSF σ and its σ (px), the pixels used and dropped, the reduced χ² and the iterations."""
+
+    modes_px: F64
+    cov_px2: F64
+    psf_sigma_px: float
+    psf_sigma_sd_px: float
+    n_pixels: int
+    n_rejected: int
+    chi2_per_dof: float
+    iterations: int
+
+    def shift_px(self, phi_rad: F64) -> F64:
+        """s(φ) at outward normal angles ``phi_rad`` (px, + outward)."""
+        phi = np.asarray(phi_rad, dtype=np.float64)
+        return self.modes_px[0] + self.modes_px[1] * np.cos(phi) + self.modes_px[2] * np.sin(phi)
+
+
+def signed_distance(ellipse: Ellipse, uv: F64) -> tuple[F64, F64]:
+    """(d, φ): the signed distance (px, + outside) of ideal pixels ``uv`` (N, 2) from ``ellipse`` to first order,
+    (q − 1)/|∇q| with q = |(x/a, y/b)| in the ellipse's axes (exact on a circle), and the outward normal angle of the
+    level curve of q through each."""
+    a, b = (float(x) for x in ellipse.semi_axes_px)
+    c, s = np.cos(ellipse.angle_rad), np.sin(ellipse.angle_rad)
+    x, y = uv[:, 0] - ellipse.center_px[0], uv[:, 1] - ellipse.center_px[1]
+    xl, yl = c * x + s * y, -s * x + c * y
+    q = np.maximum(np.hypot(xl / a, yl / b), 1e-12)
+    gx, gy = xl / (a * a * q), yl / (b * b * q)
+    return (q - 1.0) / np.hypot(gx, gy), np.arctan2(s * gx + c * gy, c * gx - s * gy)
+
+
+def band_pixels(ellipse: Ellipse, arc: tuple[float, float], inside_px: float, outside_px: float, camera: Camera,
+                shape: tuple[int, int]) -> NDArray[np.intp]:
+    """Flat indices (sorted) of the image pixels within ``inside_px`` / ``outside_px`` of ``ellipse`` (ideal pixels)
+    across the normals of the ``arc`` (φ from, to; rad), found by sampling the normals every half pixel."""
+    lo, hi = arc
+    step = 0.5 / float(max(ellipse.semi_axes_px))
+    phi = np.arange(lo, hi + step, step)
+    p, _ = _ellipse_points(phi, ellipse)
+    depth = np.arange(-inside_px - 1.0, outside_px + 1.0 + 1e-9, 0.5)
+    q = (p[:, None, :] + depth[None, :, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)[:, None, :]).reshape(-1, 2)
+    if camera.has_distortion:
+        q = camera.project(np.column_stack([(q[:, 0] - camera.cx) / camera.fx, (q[:, 1] - camera.cy) / camera.fy,
+                                            np.ones(len(q))]))
+    iu, iv = np.rint(q[:, 0]).astype(np.intp), np.rint(q[:, 1]).astype(np.intp)
+    ok = (iu >= 0) & (iv >= 0) & (iu < shape[1]) & (iv < shape[0])
+    mask = np.zeros(shape[0] * shape[1], dtype=bool)
+    mask[iv[ok] * shape[1] + iu[ok]] = True
+    return np.flatnonzero(mask)
+
+
+def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], camera: Camera, sun_dir_cam: F64,
+                     radiance: Radiance, psf_sigma_px: float, *, noise_dn: float, gain_e_per_dn: float | None = None,
+                     fit_psf: bool = True, view: BodyView | None = None) -> LimbProfileFit | Failure:
+    """Fit eq. F1 to ``image`` (DN) around ``ellipse`` (the fitted limb, ideal pixels) over ``arc`` (the limb points'
+    outward normal angles, from, to: rad, contiguous), with the PSF σ ``psf_sigma_px`` (the start, with ``fit_psf``; else
+    held); ``noise_dn`` the background noise σ, ``gain_e_per_dn`` the shot noise's (None: fitted), ``view`` a triaxial
+    body (``offset_model.body_view``)."""
+    lo, hi = float(arc[0]), float(arc[1])
+    sigma = float(psf_sigma_px)
+    inside, outside = min(2.0 * sigma + 3.0, MAX_INSIDE_PX), 3.0 * sigma + 3.0
+    flat = band_pixels(ellipse, (lo, hi), inside, outside, camera, image.shape)
+    uv = np.column_stack([flat % image.shape[1], flat // image.shape[1]]).astype(np.float64)
+    d, phi = signed_distance(ellipse, ideal_pixels(camera, uv) if camera.has_distortion else uv)
+    phi = lo + np.mod(phi - lo, 2.0 * np.pi)
+    keep = (phi <= hi) & (d >= -inside) & (d <= outside)
+    y, d, phi = image.ravel()[flat[keep]].astype(np.float64), d[keep], phi[keep]
+    if len(y) < MIN_PIXELS:
+        return Failure(FailureCode.TOO_FEW_POINTS, f"{len(y)} pixels in the limb band: too few for the profile fit")
+    K = max(MIN_AZIMUTHS, int(np.ceil(np.degrees(hi - lo) / AZIMUTH_STEP_DEG)) + 1)
+    phi_k = np.linspace(lo, hi, K)
+    geom = limb_geometry(phi_k, ellipse, camera, sun_dir_cam, view)
+    kernels = None
+    f = (phi - lo) / max(hi - lo, 1e-12) * (K - 1)
+    k0 = np.clip(f.astype(np.intp), 0, K - 2)
+    w1 = f - k0
+    x = 2.0 * (phi - lo) / max(hi - lo, 1e-12) - 1.0
+    brightness = np.polynomial.legendre.legvander(x, BRIGHTNESS_DEGREE)
+    modes = np.column_stack([np.ones_like(phi), np.cos(phi), np.sin(phi)])
+
+    def profile(s: F64, sig: float) -> tuple[F64, F64]:
+        """Ē and ∂Ē/∂d of the pixels, the limb moved out by s (N,), PSF σ ``sig``."""
+        nonlocal kernels
+        t, B = blurred_profiles(geom, radiance, sig, extent_px=EXTENT_PX)
+        h = float(t[1] - t[0])
+        if kernels is None:
+            kernels = _box_kernels(h, np.abs(np.cos(phi_k)), np.abs(np.sin(phi_k)))
+        E = _box_profiles(B, kernels)
+        shift = sig * sig / (2.0 * geom.radius_px)
+        z0 = (np.clip(d - s + shift[k0], t[0], t[-1]) - t[0]) / h
+        z1 = (np.clip(d - s + shift[k0 + 1], t[0], t[-1]) - t[0]) / h
+        out = np.zeros_like(d)
+        slope = np.zeros_like(d)
+        for k, z, w in ((k0, z0, 1.0 - w1), (k0 + 1, z1, w1)):
+            i = np.minimum(z.astype(np.intp), E.shape[1] - 2)
+            g = z - i
+            lo_v, hi_v = E[k, i], E[k, i + 1]
+            out += w * (lo_v + g * (hi_v - lo_v))
+            slope += w * (hi_v - lo_v) / h
+        return out, slope
+
+    c = np.zeros(3)
+    P, _ = profile(modes @ c, sigma)
+    lin = np.linalg.lstsq(np.column_stack([brightness * P[:, None], np.ones_like(P)]), y, rcond=None)[0]
+    a, sky = lin[:-1], float(lin[-1])
+    if not np.max(brightness @ a) * np.max(P) > MIN_CONTRAST * max(float(noise_dn), 1e-6):
+        return Failure(FailureCode.NOT_AN_EDGE, "the limb band shows no limb brighter than the sky")
+    kappa = None if gain_e_per_dn is None else 1.0 / float(gain_e_per_dn)
+    use = np.ones(len(y), dtype=bool)
+    n2 = max(float(noise_dn), 1e-6) ** 2
+    for iteration in range(1, MAX_ITERATIONS + 1):
+        s = modes @ c
+        P, dP = profile(s, sigma)
+        P2 = profile(s, sigma + SIGMA_STEP_PX)[0] if fit_psf else P
+        A = brightness @ a
+        signal = A * P
+        r = y - (sky + signal)
+        if kappa is None and iteration == 1:  # shot noise from the residuals: E[r²] = n² + κ·signal
+            lit = signal > 0
+            kappa = max(float(np.sum((r[lit] ** 2 - n2) * signal[lit]) / max(np.sum(signal[lit] ** 2), 1e-12)), 0.0)
+        var = n2 + kappa * np.maximum(signal, 0.0)
+        if iteration > 2:
+            use = np.abs(r) <= OUTLIER_Z * np.sqrt(var)
+        w = np.where(use, 1.0 / var, 0.0)
+        columns = [-(A * dP)[:, None] * modes, brightness * P[:, None], np.ones_like(P)[:, None]]
+        if fit_psf:
+            columns.append((A * (P2 - P) / SIGMA_STEP_PX)[:, None])
+        J = np.hstack(columns)
+        sw = np.sqrt(w)
+        step = np.linalg.lstsq(J * sw[:, None], r * sw, rcond=None)[0]
+        if not fit_psf:
+            step = np.append(step, 0.0)
+        c += step[:3]
+        a += step[3:-2]
+        sky += float(step[-2])
+        sigma = float(np.clip(sigma + step[-1], 0.05, 5.0))
+        if not np.all(np.isfinite(c)) or np.max(np.abs(c)) > MAX_SHIFT_PX:
+            return Failure(FailureCode.NOT_CONVERGED, f"the profile fit moved the limb {np.max(np.abs(c)):.2f} px: not converged")
+        if max(np.max(np.abs(step[:3])), abs(step[-1])) < TOLERANCE_PX:
+            break
+    JW = J * w[:, None]
+    info = JW.T @ J
+    dof = max(int(use.sum()) - J.shape[1], 1)
+    chi2 = float(np.sum(w * r * r)) / dof
+    try:
+        cov = np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        return Failure(FailureCode.DEGENERATE, "the profile fit's information matrix is singular")
+    scale = max(chi2, 1.0)
+    if not (np.all(np.isfinite(cov[:3, :3])) and np.max(np.diag(cov[:3, :3])) * scale < MAX_SHIFT_PX**2):
+        return Failure(FailureCode.DEGENERATE, "the limb band does not determine the limb's position")
+    sd = float(np.sqrt(scale * cov[-1, -1])) if fit_psf else 0.0
+    return LimbProfileFit(c.copy(), scale * cov[:3, :3], sigma, sd, int(use.sum()),
+                          int((~use).sum()), chi2, iteration)
+
+
+def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
+                       sun_dir_cam, body: Body | None, R_cam_from_body=None, psf_sigma_px: float | None = None,
+                       fit_psf: bool = True) -> ExtractionResult:
+    """``result`` with its limb points moved by the limb displacement :func:`fit_limb_profile` finds for ``law``
+    (``−s(φ)`` as the ``limb_offsets`` profile, every :data:`PROFILE_NODE_DEG` of the arc) and fitted again
+    (``opnav.limb.fit.refit_limb``), the time as ``timings_ms["photometric"]``; the PSF starts from ``psf_sigma_px``
+    (None: the points' median edge width) and is fitted with ``fit_psf``.  A failed ``result``, or one the fit cannot
+    take (too few band pixels, no convergence), is returned as it is (``limb_offsets`` None), with the reason in
+    ``timings_ms`` absent: the caller then corrects it by the offset model or measures it raw."""
+    if not result or result.fit is None:
+        return result
+    t0 = time.perf_counter()
+    points, ellipse = result.limb_points, result.fit.ellipse
+    phi = limb_azimuths(points, ellipse)
+    sigma = float(np.median(points.blur_px)) if psf_sigma_px is None else float(psf_sigma_px)
+    noise = result.noise_dn if np.isfinite(result.noise_dn) else 1.0
+    fit = fit_limb_profile(np.asarray(image, dtype=np.float64), ellipse, (float(phi[0]), float(phi[-1])), camera,
+                           np.asarray(sun_dir_cam, dtype=np.float64), law.radiance_factor, sigma, noise_dn=noise,
+                           fit_psf=fit_psf, view=body_view(result, body, R_cam_from_body))
+    if isinstance(fit, Failure):
+        return result
+    nodes = np.linspace(phi[0], phi[-1], max(2, int(np.ceil(np.degrees(phi[-1] - phi[0]) / PROFILE_NODE_DEG)) + 1))
+    profile = LimbOffsetProfile(nodes, -fit.shift_px(nodes), law=law, psf_sigma_px=fit.psf_sigma_px, ellipse=ellipse)
+    timings = {**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)}
+    out = refit_limb(result, camera, config, body, R_cam_from_body, correct_limb_points(points, profile), timings)
+    return replace(out, limb_offsets=profile) if out else result
+
+
+__all__ = ["LimbProfileFit", "band_pixels", "correct_by_profile", "fit_limb_profile", "signed_distance"]

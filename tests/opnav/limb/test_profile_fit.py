@@ -1,0 +1,144 @@
+"""The maximum-likelihood limb-profile fit (opnav.limb.profile_fit) against the exact limb conic of this project's
+renderer, noise-free and noisy, and its place in the product path (``Photometry(profile_fit=True)``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from opnav.camera import Camera
+from opnav.geometry import Ellipse
+from opnav.limb import ExtractionConfig, extract
+from opnav.limb.ellipse_fit import sampson_distance
+from opnav.limb.offset_model import correct, limb_azimuths
+from opnav.limb.profile_fit import band_pixels, correct_by_profile, fit_limb_profile, signed_distance
+from opnav.measure.pipeline import Photometry, measure_image
+from opnav.photometry import ReflectanceLaw
+from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
+from opnav.sim.render import OpticsConfig, SurfaceConfig
+from opnav.sim.sensor import SensorConfig, apply_sensor
+
+QUIET = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
+                     quantum_efficiency=1.0)
+
+
+def _noise_free(sc):
+    return apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), QUIET, np.random.default_rng(0))
+
+
+def _modes(result, conic):
+    """(b₀, |b₁, b₂|) of the limb points' distances from the exact limb conic: the radius and centre errors, px."""
+    pts = result.limb_points
+    d = sampson_distance(conic, pts.uv_ideal_px)
+    n = pts.normal
+    b = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n]), d, rcond=None)[0]
+    return float(b[0]), float(np.hypot(b[1], b[2]))
+
+
+@pytest.fixture(scope="module")
+def gibbous():
+    sc = build(LimbScenario("t_pf_gibbous", size=512, radius_px=150.0, center_px=(250.4, 262.7), phase_deg=50.0,
+                            sun_azimuth_deg=30.0, surface=SurfaceConfig(reflectance="lommel_seeliger"),
+                            optics=OpticsConfig(psf_sigma_px=0.9)))
+    img = _noise_free(sc)
+    res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    assert res, res.reason
+    return sc, img, res
+
+
+def test_signed_distance_is_exact_on_a_circle_and_points_along_the_normal():
+    circle = Ellipse(np.array([10.0, -4.0]), np.array([50.0, 50.0]), 0.3)
+    phi = np.linspace(-3.0, 3.0, 13)
+    depth = np.linspace(-6.0, 6.0, 13)
+    uv = np.array([10.0, -4.0]) + (50.0 + depth)[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    d, normal = signed_distance(circle, uv)
+    np.testing.assert_allclose(d, depth, atol=1e-12)
+    np.testing.assert_allclose(normal, phi, atol=1e-12)
+
+
+def test_the_band_holds_the_pixels_near_the_arc_and_no_others():
+    camera = Camera(fx=1000.0, fy=1000.0, cx=100.0, cy=100.0, width=200, height=200)
+    circle = Ellipse(np.array([100.2, 99.7]), np.array([60.0, 60.0]), 0.0)
+    flat = band_pixels(circle, (-0.5, 0.5), 3.0, 4.0, camera, (200, 200))
+    uv = np.column_stack([flat % 200, flat // 200]).astype(float)
+    d, phi = signed_distance(circle, uv)
+    reach = 1.0 + np.sqrt(0.5)  # the sampled normals run 1 px beyond the band; a sample's pixel is up to √½ px off
+    assert np.all((d > -3.0 - reach) & (d < 4.0 + reach)) and np.all(np.abs(phi) < 0.5 + reach / 60.0)
+    vv, uu = np.mgrid[0:200, 0:200]
+    r = np.hypot(uu - 100.2, vv - 99.7) - 60.0
+    inner = (r > -2.9) & (r < 3.9) & (np.abs(np.arctan2(vv - 99.7, uu - 100.2)) < 0.49)
+    assert set(np.flatnonzero(inner.ravel())) <= set(flat)  # every pixel of the band's core is there
+
+
+def test_the_fit_finds_the_exact_limb_and_the_psf_on_a_noise_free_gibbous_limb(gibbous):
+    sc, img, res = gibbous
+    law = sc.scenario.surface.law
+    raw0, raw1 = _modes(res, sc.truth.conic)
+    assert abs(raw0) > 0.05 or raw1 > 0.05  # the raw edge is off: there is something to find
+    phi = limb_azimuths(res.limb_points, res.fit.ellipse)
+    fit = fit_limb_profile(img.astype(float), res.fit.ellipse, (phi[0], phi[-1]), sc.camera, sc.sun_dir_cam,
+                           law.radiance_factor, 1.2, noise_dn=1.0)
+    assert fit, fit
+    assert abs(fit.psf_sigma_px - 0.9) < 0.01  # started 0.3 px off
+    out = correct_by_profile(res, img, sc.camera, ExtractionConfig(), law, sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                             R_cam_from_body=sc.R_cam_from_body)
+    b0, b1 = _modes(out, sc.truth.conic)
+    assert abs(b0) < 0.003 and b1 < 0.0015
+    tiles = correct(res, img, sc.camera, ExtractionConfig(), law, sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                    R_cam_from_body=sc.R_cam_from_body)
+    t0, t1 = _modes(tiles, sc.truth.conic)
+    assert b1 < t1  # nearer than the offset model's correction of the operator's points
+    assert out.limb_offsets.psf_sigma_px == pytest.approx(0.9, abs=0.01) and "photometric" in out.timings_ms
+
+
+def test_on_noisy_frames_the_centre_scatters_as_the_fits_covariance_says():
+    sc = build(LimbScenario("t_pf_noisy", size=400, radius_px=100.0, center_px=(200.6, 195.2), phase_deg=30.0,
+                            sun_azimuth_deg=200.0, surface=SurfaceConfig(reflectance="lunar_lambert"), peak_e=3000.0))
+    law = sc.scenario.surface.law
+    err, sd = [], []
+    for seed in range(12):
+        img = noisy_image(sc, seed).astype(float)
+        res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                      R_cam_from_body=sc.R_cam_from_body)
+        phi = limb_azimuths(res.limb_points, res.fit.ellipse)
+        fit = fit_limb_profile(img, res.fit.ellipse, (phi[0], phi[-1]), sc.camera, sc.sun_dir_cam, law.radiance_factor,
+                               float(np.median(res.limb_points.blur_px)), noise_dn=res.noise_dn, gain_e_per_dn=None)
+        assert fit, fit
+        out = correct_by_profile(res, img, sc.camera, ExtractionConfig(), law, sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                                 R_cam_from_body=sc.R_cam_from_body)
+        pts = out.limb_points
+        d = sampson_distance(sc.truth.conic, pts.uv_ideal_px)
+        b = np.linalg.lstsq(np.column_stack([np.ones(len(d)), pts.normal]), d, rcond=None)[0]
+        err.append(b[1:])
+        sd.append(np.sqrt(np.diag(fit.cov_px2)[1:]))
+    rms = np.sqrt(np.mean(np.square(err)))
+    ratio = rms / np.sqrt(np.mean(np.square(sd)))
+    assert 0.5 < ratio < 2.0, (rms, ratio)
+    assert rms < 0.01
+
+
+def test_the_product_path_takes_the_profile_fit_on_request_and_the_offset_model_otherwise(gibbous):
+    sc, img, _ = gibbous
+    law = sc.scenario.surface.law
+    args = dict(body=sc.body, R_cam_from_body=sc.R_cam_from_body, sun_dir_cam=sc.sun_dir_cam)
+    plain = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=law), **args)
+    fitted = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=law, profile_fit=True), **args)
+    assert plain.measurement and fitted.measurement
+    e_plain = np.linalg.norm(plain.measurement.center_px - sc.truth.center_px)
+    e_fit = np.linalg.norm(fitted.measurement.center_px - sc.truth.center_px)
+    assert e_fit < 0.003 and e_fit < e_plain
+    # a known PSF is held: the profile keeps it
+    held = measure_image(0, img, sc.camera, ExtractionConfig(),
+                         photometry=Photometry(law=law, psf_sigma_px=0.95, profile_fit=True), **args)
+    assert held.extraction.limb_offsets.psf_sigma_px == 0.95
+
+
+def test_a_fit_that_has_too_few_pixels_or_runs_away_fails_cleanly(gibbous):
+    sc, img, res = gibbous
+    law = ReflectanceLaw("lommel_seeliger")
+    tiny = fit_limb_profile(img.astype(float), res.fit.ellipse, (0.0, 1e-4), sc.camera, sc.sun_dir_cam,
+                            law.radiance_factor, 0.9, noise_dn=1.0)
+    assert not tiny and "too few" in tiny.reason
+    blank = fit_limb_profile(np.full(img.shape, 100.0), res.fit.ellipse, (-1.0, 1.0), sc.camera, sc.sun_dir_cam,
+                             law.radiance_factor, 0.9, noise_dn=1.0)
+    assert not blank
