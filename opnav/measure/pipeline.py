@@ -37,8 +37,8 @@ from opnav.limb.offset_model import (
     predict_offsets,
     step_fit_radius,
 )
-from opnav.limb.profile_fit import correct_by_profile
 from opnav.limb.points import LimbOffsetProfile, unwrap_arc
+from opnav.limb.profile_fit import correct_by_profile
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExpectedBody, ExtractionConfig
 from opnav.measure.albedo_contrast import albedo_contrast

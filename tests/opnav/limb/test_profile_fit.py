@@ -86,7 +86,7 @@ def test_the_fit_finds_the_exact_limb_and_the_psf_on_a_noise_free_gibbous_limb(g
     assert abs(b0) < 0.003 and b1 < 0.0015
     tiles = correct(res, img, sc.camera, ExtractionConfig(), law, sun_dir_cam=sc.sun_dir_cam, body=sc.body,
                     R_cam_from_body=sc.R_cam_from_body)
-    t0, t1 = _modes(tiles, sc.truth.conic)
+    _, t1 = _modes(tiles, sc.truth.conic)
     assert b1 < t1  # nearer than the offset model's correction of the operator's points
     assert out.limb_offsets.psf_sigma_px == pytest.approx(0.9, abs=0.01) and "photometric" in out.timings_ms
 
@@ -120,7 +120,7 @@ def test_on_noisy_frames_the_centre_scatters_as_the_fits_covariance_says():
 def test_the_product_path_takes_the_profile_fit_on_request_and_the_offset_model_otherwise(gibbous):
     sc, img, _ = gibbous
     law = sc.scenario.surface.law
-    args = dict(body=sc.body, R_cam_from_body=sc.R_cam_from_body, sun_dir_cam=sc.sun_dir_cam)
+    args = {"body": sc.body, "R_cam_from_body": sc.R_cam_from_body, "sun_dir_cam": sc.sun_dir_cam}
     plain = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=law), **args)
     fitted = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=law, profile_fit=True), **args)
     assert plain.measurement and fitted.measurement
