@@ -47,7 +47,7 @@ from opnav.camera import Camera
 from opnav.frame import rotation_from_quat
 from opnav.limb import METHODS, ExtractionConfig, ExtractionResult, extract
 from opnav.measure.measurement import Measurement
-from opnav.measure.pipeline import Photometry, measure_image
+from opnav.measure.pipeline import PROFILE_FIT_DEFAULT, Photometry, measure_image
 from opnav.photometry import LAWS, ReflectanceLaw
 from replay.imageio import ImageReadError, read_image
 
@@ -87,6 +87,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     phot.add_argument("--minnaert-k", type=float, default=None, metavar="K", help="Minnaert exponent k in [0, 1]")
     phot.add_argument("--psf-sigma", type=float, default=None,
                       help="Gaussian PSF σ, px (default: solved from the edge width the image shows)")
+    phot.add_argument("--profile-fit", action=argparse.BooleanOptionalAction, default=PROFILE_FIT_DEFAULT,
+                      help="place the limb by the maximum-likelihood fit of the modelled limb profile to the pixels "
+                           "(opnav.limb.profile_fit) rather than by moving the operator's points by the offset model "
+                           f"(default {'on' if PROFILE_FIT_DEFAULT else 'off'})")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -211,7 +215,7 @@ def _photometry(args: argparse.Namespace) -> Photometry:
             law = ReflectanceLaw(args.reflectance, **params)
         except ValueError as exc:
             raise ValueError(f"--reflectance {args.reflectance}: {exc}") from None
-    return Photometry(law=law, psf_sigma_px=args.psf_sigma)
+    return Photometry(law=law, psf_sigma_px=args.psf_sigma, profile_fit=args.profile_fit)
 
 
 def _rotation(args: argparse.Namespace) -> np.ndarray | None:
@@ -297,7 +301,8 @@ def run_dataset_frame(args: argparse.Namespace) -> int:
         return _error("--reflectance does not apply with --no-photometric")
     try:
         reader, frame = _dataset_frame(args.image, args.frame)
-        options = ReplayOptions(method=args.method, photometric=not args.no_photometric, reflectance=args.reflectance or "dataset")
+        options = ReplayOptions(method=args.method, photometric=not args.no_photometric, reflectance=args.reflectance or "dataset",
+                                profile_fit=args.profile_fit)
         pipeline, _ = build_pipeline(reader.info, options, psf=dataset_psf(reader, options))
     except ValueError as exc:
         return _error(str(exc))

@@ -46,6 +46,7 @@ import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from opnav.mcap_format import DatasetReader, write_dataset  # noqa: E402
+from opnav.measure.pipeline import PROFILE_FIT_DEFAULT  # noqa: E402
 from opnav.sim.scenario import load_scenario, with_overrides  # noqa: E402
 from opnav.sim.simulator import simulate  # noqa: E402
 from opnav.stats import mean_chi2_band  # noqa: E402
@@ -69,6 +70,7 @@ class StudyOptions:
     attitude: str = "stored"
     photometric: bool = True
     reflectance: str = "dataset"
+    profile_fit: bool = PROFILE_FIT_DEFAULT
     keep_datasets: bool = False
     """Keep each run's simulated MCAP under ``runs/`` (≈ 34 MB a run of the default scenario); off: each is
     deleted once its replay is done."""
@@ -78,7 +80,8 @@ class StudyOptions:
 
     def as_dict(self) -> dict:
         return {"method": self.method, "measurement": self.measurement, "attitude": self.attitude,
-                "photometric": self.photometric, "reflectance": self.reflectance, "keep_datasets": self.keep_datasets}
+                "photometric": self.photometric, "reflectance": self.reflectance, "profile_fit": self.profile_fit,
+                "keep_datasets": self.keep_datasets}
 
 
 @dataclass(frozen=True)

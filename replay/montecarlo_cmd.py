@@ -21,6 +21,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from opnav.limb import METHODS
+from opnav.measure.pipeline import PROFILE_FIT_DEFAULT
 from opnav.sim.scenario import ScenarioError, load_scenario
 
 from replay.montecarlo import RunResult, StudyOptions, run_study, write_study
@@ -36,6 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--measurement", choices=tuple(MODEL_KINDS), default="horizon", help="EKF measurement model (default horizon)")
     parser.add_argument("--no-photometric", dest="photometric", action="store_false",
                         help="no photometric limb-offset correction (it is on by default)")
+    parser.add_argument("--profile-fit", action=argparse.BooleanOptionalAction, default=PROFILE_FIT_DEFAULT,
+                        help="place the limb by the limb-profile fit (opnav.limb.profile_fit; as opnav replay)")
     parser.add_argument("--keep-datasets", action="store_true",
                         help="keep each run's simulated MCAP under OUT/runs/ (deleted after its replay by default)")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
@@ -56,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail(str(exc))
     seed = scenario.seed if args.seed is None else args.seed
     options = StudyOptions(method=args.method, measurement=args.measurement, photometric=args.photometric,
-                           keep_datasets=args.keep_datasets)
+                           profile_fit=args.profile_fit, keep_datasets=args.keep_datasets)
     bar = tqdm(total=args.runs, unit="run", file=sys.stderr, desc=scenario.name, disable=args.no_progress)
     failed = []
 

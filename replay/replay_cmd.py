@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from opnav.frame import truth_provenance
 from opnav.mcap_format import DatasetError, DatasetReader
+from opnav.measure.pipeline import PROFILE_FIT_DEFAULT
 from opnav.photometry import LAWS
 
 from replay.harness import FrameRow, ReplayResult, RowSpool, Selection, Workers, run_replay
@@ -55,6 +56,7 @@ class ReplayOptions:
     attitude: str = "stored"
     photometric: bool = True
     reflectance: str = "dataset"
+    profile_fit: bool = PROFILE_FIT_DEFAULT
     psf_per_frame: bool = False
     selection: Selection = Selection()
     start: str | None = None
@@ -72,6 +74,7 @@ class ReplayOptions:
             "attitude": self.attitude,
             "photometric": self.photometric,
             "reflectance": self.reflectance,
+            "profile_fit": self.profile_fit,
             "psf": "per frame" if self.psf_per_frame else "sequence",
             "frames": frames,
             "start": self.start,
@@ -117,6 +120,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reflectance", default="dataset", choices=("dataset", "estimate", *LAWS),
                         help="reflectance law of the correction: the dataset's stated one, else estimated from each "
                              "image (dataset, the default); estimate; or a law at its default parameters")
+    parser.add_argument("--profile-fit", action=argparse.BooleanOptionalAction, default=PROFILE_FIT_DEFAULT,
+                        help="place the limb by the maximum-likelihood fit of the modelled limb profile to the pixels "
+                             "(opnav.limb.profile_fit) rather than by moving the operator's points by the offset model "
+                             f"(default {'on' if PROFILE_FIT_DEFAULT else 'off'})")
     parser.add_argument("--psf-per-frame", action="store_true",
                         help="solve the PSF of the correction on every frame (default: once, from the first frames "
                              "of the dataset, replay.stages.calibrate_psf)")
@@ -344,6 +351,7 @@ def options_from_args(args: argparse.Namespace) -> ReplayOptions:
         attitude=args.attitude,
         photometric=args.photometric,
         reflectance=args.reflectance,
+        profile_fit=args.profile_fit,
         psf_per_frame=args.psf_per_frame,
         selection=Selection(frame_start=a, frame_end=b, every=args.every),
         start=args.start,

@@ -296,14 +296,14 @@ def summary_dict(summary) -> dict:
 def replay_photometry(info: DatasetInfo, options) -> Photometry:
     """The photometric correction of a replay: off with ``--no-photometric``; the law ``--reflectance``
     names, else the one the dataset states (``photometry.*`` metadata, ``datasets/README.md``), else
-    estimated from each image.  ValueError (naming the key) for a malformed stated law."""
+    estimated from each image; the limb placed by the limb-profile fit with ``options.profile_fit``.  ValueError (naming the key) for a malformed stated law."""
     if not options.photometric:
         return Photometry(enabled=False)
     if options.reflectance == "estimate":
-        return Photometry()
+        return Photometry(profile_fit=options.profile_fit)
     if options.reflectance != "dataset":
-        return Photometry(law=ReflectanceLaw(options.reflectance))
-    return Photometry(law=law_from_metadata(info.extra, source="dataset metadata"))
+        return Photometry(law=ReflectanceLaw(options.reflectance), profile_fit=options.profile_fit)
+    return Photometry(law=law_from_metadata(info.extra, source="dataset metadata"), profile_fit=options.profile_fit)
 
 
 def calibrate_psf(frames: Iterable[Frame], info: DatasetInfo, options) -> PsfCalibration | None:

@@ -180,10 +180,11 @@ def law_scales(b0, b1, phases, radii, laws, rows, bins) -> dict[str, tuple[tuple
     return table
 
 
-def floor_check(b0, b1, phases, radii, laws) -> None:
+def floor_check(b0, b1, phases, radii, laws, *, profile_fit: bool = False) -> None:
     """RMS z₀ / z₁ of the frames' offsets against the pipeline's floor as it stands (``model_floor_px`` at each frame's
-    phase, radius and law), by apparent radius: on frames of a seed not calibrated on, how well the floor holds."""
-    floor = np.array([model_floor_px(p, r, str(law)) for p, r, law in zip(phases, radii, laws)])
+    phase, radius and law; the limb-profile fit's with ``profile_fit``), by apparent radius: on frames of a seed not
+    calibrated on, how well the floor holds."""
+    floor = np.array([model_floor_px(p, r, str(law), profile_fit=profile_fit) for p, r, law in zip(phases, radii, laws)])
     print("\n| radius, px | frames | RMS z0 | RMS z1 |\n|---|---|---|---|")
     for lo, hi in ((12.0, 40.0), (40.0, 100.0), (100.0, 300.0), (12.0, 300.0)):
         m = (radii >= lo) & (radii <= hi)
@@ -365,6 +366,9 @@ def main(argv=None) -> int:
                     help="with --floor-laws all: triaxial bodies (shorter axes 0.85–1 of the longest) at random orientations")
     ap.add_argument("--floor-by-law", action="store_true",
                     help="with --floor-radius all: also each reflectance law's scale on the pooled radius law, per phase bin")
+    ap.add_argument("--profile-fit", action="store_true",
+                    help="the floor of the limb-profile fit (Photometry(profile_fit=True); PROFILE_FLOOR_PX) instead of the "
+                         "offset model's")
     ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
     ap.add_argument("--triaxial", action="store_true", help="only the triaxial term (step 4)")
     ap.add_argument("--check-seed", type=int, default=32, help="with --triaxial: the seed of the check frames")
@@ -378,6 +382,7 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(args.seed)
     config = ExtractionConfig()
     b0, b1, phases, laws, radii = [], [], [], [], []
+    fallbacks = 0
     for k in range(args.scenes):
         name = f"floor_{k}"
         sc = build(floor_scenario(rng, name, FLOOR_RADII_PX[args.floor_radius], triaxial=args.floor_triaxial)
@@ -385,8 +390,12 @@ def main(argv=None) -> int:
                    else random_scenario(rng, name, textured=False))
         img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), QUIET, np.random.default_rng(0))
         fe = photometric_extract(img, sc.camera, config, body=sc.body, R_cam_from_body=sc.R_cam_from_body,
-                                 sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
+                                 sun_dir_cam=sc.sun_dir_cam,
+                                 photometry=Photometry(law=sc.scenario.surface.law, profile_fit=args.profile_fit))
         if fe.extraction.limb_offsets is None:
+            continue
+        if args.profile_fit and fe.extraction.limb_offsets.fit_cov_px2 is None:
+            fallbacks += 1
             continue
         m0, m1 = offset_modes(fe.extraction.limb_points, sc.truth.conic)
         b0.append(m0)
@@ -395,6 +404,8 @@ def main(argv=None) -> int:
         laws.append(sc.scenario.surface.reflectance)
         radii.append(sc.scenario.radius_px)
     b0, b1, phases = np.array(b0), np.array(b1), np.array(phases)
+    if args.profile_fit:
+        print(f"limb-profile fit (PROFILE_FLOOR_PX); {fallbacks} frames fell back to the offset model and are left out")
     print(f"model floor over {len(b0)} noise-free smooth frames: σ0 = RMS b0 = {np.sqrt(np.mean(np.square(b0))):.4f} px, "
           f"σ1 = RMS |b1, b2| = {np.sqrt(np.mean(np.square(b1))):.4f} px (mean b0 {np.mean(b0):+.4f})")
     print("\n| phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|")
@@ -411,7 +422,7 @@ def main(argv=None) -> int:
         if args.floor_by_law:
             print(f"\nMODEL_FLOOR_LAW_SCALE rows: {law_scales(b0, b1, phases, radii, laws, rows, bins)!r}")
     if args.floor_laws == "all":
-        floor_check(b0, b1, phases, radii, laws)
+        floor_check(b0, b1, phases, radii, laws, profile_fit=args.profile_fit)
     if len(set(laws)) > 1:
         print("\n| law | phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|---|")
         for law in sorted(set(laws)):

@@ -89,7 +89,9 @@ class LimbOffsetProfile:
     (σ₀, σ₁) of the mean and first-harmonic offsets it leaves (NaN when not assessed); ``albedo_contrast``
     the lit disk's relative albedo contrast, which the uniform-albedo model does not see
     (``opnav.measure.albedo_contrast``; NaN when not measured) and ``albedo_correlation_px`` the correlation length
-    of its pattern, px (eq. C3 there; NaN when not measured)."""
+    of its pattern, px (eq. C3 there; NaN when not measured); ``fit_cov_px2`` (3, 3) px² the covariance of the profile's
+    modes (b₀, b₁, b₂) of [1, cos φ, sin φ] when the profile was measured from the image by the limb-profile fit
+    (``opnav.limb.profile_fit``) rather than predicted (None)."""
 
     phi_rad: F64
     offset_px: F64
@@ -99,6 +101,7 @@ class LimbOffsetProfile:
     albedo_contrast: float = float("nan")
     albedo_correlation_px: float = float("nan")
     ellipse: Ellipse | None = None
+    fit_cov_px2: F64 | None = None
 
     def at(self, normal: ArrayLike) -> F64:
         """Offsets (N,) at unit normals (N, 2), periodic linear interpolation in φ."""

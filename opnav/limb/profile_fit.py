@@ -50,7 +50,7 @@ from opnav.limb.offset_model import (
     limb_azimuths,
     limb_geometry,
 )
-from opnav.limb.points import LimbOffsetProfile, correct_limb_points, ideal_pixels
+from opnav.limb.points import LimbOffsetProfile, LimbPoints, ellipse_normals, ideal_pixels
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExtractionConfig
 from opnav.photometry import ReflectanceLaw
@@ -66,12 +66,15 @@ BRIGHTNESS_DEGREE = 4
 MAX_INSIDE_PX = 8.0
 """The band reaches at most this far inside the limb, px."""
 MAX_ITERATIONS = 10
-TOLERANCE_PX = 1e-5
+TOLERANCE_PX = 1e-4
 """Gauss–Newton stops when no limb mode and not σ moves by more than this, px."""
+KAPPA_ITERATIONS = 3
+"""Without the gain, the shot-noise factor κ is fitted to the residuals in the first this many iterations (the first
+ones' residuals still hold the starting limb's misfit) and held after."""
 OUTLIER_Z = 5.0
 """Pixels this many σ off the model are left out from the third iteration on (stars, cosmic rays, hot pixels)."""
-SIGMA_STEP_PX = 0.01
-"""Forward-difference step of ∂Ē/∂σ, px."""
+SIGMA_NODE_PX = 0.05
+"""Spacing of the three PSF σ the profile is tabulated at (read quadratically between them), px."""
 MIN_PIXELS = 100
 MIN_CONTRAST = 5.0
 """The modelled limb must stand this many background σ above the sky."""
@@ -136,6 +139,54 @@ def band_pixels(ellipse: Ellipse, arc: tuple[float, float], inside_px: float, ou
     return np.flatnonzero(mask)
 
 
+class _Tables:
+    """Ē_φ (eq. F1) tabulated at the azimuths ``phi_k`` for PSF σ at three nodes σ₀ − h, σ₀, σ₀ + h
+    (h = :data:`SIGMA_NODE_PX`), read at the band pixels (azimuth cell ``k0``, weight ``w1``, signed distance ``d``) with
+    the limb moved out by s: linear in t and φ, quadratic (Lagrange) in σ; the nodes move to a σ that leaves them."""
+
+    def __init__(self, geom, radiance: Radiance, phi_k: F64, k0: NDArray[np.intp], w1: F64, d: F64) -> None:
+        self.geom, self.radiance, self.k0, self.w1, self.d = geom, radiance, k0, w1, d
+        self.kernels = None
+        self.centre = None
+        self.phi_k = phi_k
+
+    def _tabulate(self, sigma: float) -> None:
+        rows, shifts = [], []
+        for sig in (sigma - SIGMA_NODE_PX, sigma, sigma + SIGMA_NODE_PX):
+            t, B = blurred_profiles(self.geom, self.radiance, max(sig, 0.05), extent_px=EXTENT_PX)
+            if self.kernels is None:
+                self.kernels = _box_kernels(float(t[1] - t[0]), np.abs(np.cos(self.phi_k)), np.abs(np.sin(self.phi_k)))
+            rows.append(_box_profiles(B, self.kernels))
+            shifts.append(sig * sig / (2.0 * self.geom.radius_px))
+        M = rows[-1].shape[1]  # the grids share their start and step; the wider PSF's reaches farther out, where Ē is flat
+        self.E = np.stack([np.pad(e, ((0, 0), (0, M - e.shape[1])), mode="edge") for e in rows])
+        self.t, self.shift, self.centre = t, np.stack(shifts), sigma
+
+    def read(self, s: F64, sigma: float) -> tuple[F64, F64, F64]:
+        """Ē, ∂Ē/∂d and ∂Ē/∂σ at the band pixels."""
+        if self.centre is None or abs(sigma - self.centre) > SIGMA_NODE_PX:
+            self._tabulate(sigma)
+        t, E = self.t, self.E
+        h, M = float(t[1] - t[0]), E.shape[2]
+        u = (sigma - self.centre) / SIGMA_NODE_PX
+        L = ((u * (u - 1.0) / 2.0, 1.0 - u * u, u * (u + 1.0) / 2.0),
+             ((u - 0.5) / SIGMA_NODE_PX, -2.0 * u / SIGMA_NODE_PX, (u + 0.5) / SIGMA_NODE_PX))
+        value, slope, dsigma = (np.zeros_like(s) for _ in range(3))
+        flat = E.reshape(-1)
+        for j in range(3):
+            for k, w in ((self.k0, 1.0 - self.w1), (self.k0 + 1, self.w1)):
+                z = (np.clip(self.d - s + self.shift[j][k], t[0], t[-1]) - t[0]) / h
+                i = np.minimum(z.astype(np.intp), M - 2)
+                g = z - i
+                at = (j * E.shape[1] + k) * M + i
+                lo_v, hi_v = flat[at], flat[at + 1]
+                v = w * (lo_v + g * (hi_v - lo_v))
+                value += L[0][j] * v
+                dsigma += L[1][j] * v
+                slope += L[0][j] * w * (hi_v - lo_v) / h
+        return value, slope, dsigma
+
+
 def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], camera: Camera, sun_dir_cam: F64,
                      radiance: Radiance, psf_sigma_px: float, *, noise_dn: float, gain_e_per_dn: float | None = None,
                      fit_psf: bool = True, view: BodyView | None = None) -> LimbProfileFit | Failure:
@@ -157,37 +208,16 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     K = max(MIN_AZIMUTHS, int(np.ceil(np.degrees(hi - lo) / AZIMUTH_STEP_DEG)) + 1)
     phi_k = np.linspace(lo, hi, K)
     geom = limb_geometry(phi_k, ellipse, camera, sun_dir_cam, view)
-    kernels = None
     f = (phi - lo) / max(hi - lo, 1e-12) * (K - 1)
     k0 = np.clip(f.astype(np.intp), 0, K - 2)
     w1 = f - k0
     x = 2.0 * (phi - lo) / max(hi - lo, 1e-12) - 1.0
     brightness = np.polynomial.legendre.legvander(x, BRIGHTNESS_DEGREE)
     modes = np.column_stack([np.ones_like(phi), np.cos(phi), np.sin(phi)])
-
-    def profile(s: F64, sig: float) -> tuple[F64, F64]:
-        """Ē and ∂Ē/∂d of the pixels, the limb moved out by s (N,), PSF σ ``sig``."""
-        nonlocal kernels
-        t, B = blurred_profiles(geom, radiance, sig, extent_px=EXTENT_PX)
-        h = float(t[1] - t[0])
-        if kernels is None:
-            kernels = _box_kernels(h, np.abs(np.cos(phi_k)), np.abs(np.sin(phi_k)))
-        E = _box_profiles(B, kernels)
-        shift = sig * sig / (2.0 * geom.radius_px)
-        z0 = (np.clip(d - s + shift[k0], t[0], t[-1]) - t[0]) / h
-        z1 = (np.clip(d - s + shift[k0 + 1], t[0], t[-1]) - t[0]) / h
-        out = np.zeros_like(d)
-        slope = np.zeros_like(d)
-        for k, z, w in ((k0, z0, 1.0 - w1), (k0 + 1, z1, w1)):
-            i = np.minimum(z.astype(np.intp), E.shape[1] - 2)
-            g = z - i
-            lo_v, hi_v = E[k, i], E[k, i + 1]
-            out += w * (lo_v + g * (hi_v - lo_v))
-            slope += w * (hi_v - lo_v) / h
-        return out, slope
+    tables = _Tables(geom, radiance, phi_k, k0, w1, d)
 
     c = np.zeros(3)
-    P, _ = profile(modes @ c, sigma)
+    P, _, _ = tables.read(modes @ c, sigma)
     lin = np.linalg.lstsq(np.column_stack([brightness * P[:, None], np.ones_like(P)]), y, rcond=None)[0]
     a, sky = lin[:-1], float(lin[-1])
     if not np.max(brightness @ a) * np.max(P) > MIN_CONTRAST * max(float(noise_dn), 1e-6):
@@ -196,14 +226,12 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     use = np.ones(len(y), dtype=bool)
     n2 = max(float(noise_dn), 1e-6) ** 2
     for iteration in range(1, MAX_ITERATIONS + 1):
-        s = modes @ c
-        P, dP = profile(s, sigma)
-        P2 = profile(s, sigma + SIGMA_STEP_PX)[0] if fit_psf else P
+        P, dP, dS = tables.read(modes @ c, sigma)
         A = brightness @ a
         signal = A * P
         r = y - (sky + signal)
-        if kappa is None and iteration == 1:  # shot noise from the residuals: E[r²] = n² + κ·signal
-            lit = signal > 0
+        if gain_e_per_dn is None and iteration <= KAPPA_ITERATIONS:  # shot noise from the residuals: E[r²] = n² + κ·signal
+            lit = (signal > 0) & use
             kappa = max(float(np.sum((r[lit] ** 2 - n2) * signal[lit]) / max(np.sum(signal[lit] ** 2), 1e-12)), 0.0)
         var = n2 + kappa * np.maximum(signal, 0.0)
         if iteration > 2:
@@ -211,10 +239,14 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         w = np.where(use, 1.0 / var, 0.0)
         columns = [-(A * dP)[:, None] * modes, brightness * P[:, None], np.ones_like(P)[:, None]]
         if fit_psf:
-            columns.append((A * (P2 - P) / SIGMA_STEP_PX)[:, None])
+            columns.append((A * dS)[:, None])
         J = np.hstack(columns)
-        sw = np.sqrt(w)
-        step = np.linalg.lstsq(J * sw[:, None], r * sw, rcond=None)[0]
+        JW = J * w[:, None]
+        info = JW.T @ J
+        try:
+            step = np.linalg.solve(info, JW.T @ r)
+        except np.linalg.LinAlgError:
+            return Failure(FailureCode.DEGENERATE, "the profile fit's information matrix is singular")
         if not fit_psf:
             step = np.append(step, 0.0)
         c += step[:3]
@@ -225,8 +257,6 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
             return Failure(FailureCode.NOT_CONVERGED, f"the profile fit moved the limb {np.max(np.abs(c)):.2f} px: not converged")
         if max(np.max(np.abs(step[:3])), abs(step[-1])) < TOLERANCE_PX:
             break
-    JW = J * w[:, None]
-    info = JW.T @ J
     dof = max(int(use.sum()) - J.shape[1], 1)
     chi2 = float(np.sum(w * r * r)) / dof
     try:
@@ -244,8 +274,8 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
 def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
                        sun_dir_cam, body: Body | None, R_cam_from_body=None, psf_sigma_px: float | None = None,
                        fit_psf: bool = True) -> ExtractionResult:
-    """``result`` with its limb points moved by the limb displacement :func:`fit_limb_profile` finds for ``law``
-    (``−s(φ)`` as the ``limb_offsets`` profile, every :data:`PROFILE_NODE_DEG` of the arc) and fitted again
+    """``result`` with its limb points moved onto the limb :func:`fit_limb_profile` finds for ``law`` (:func:`onto_limb`;
+    the displacement as the ``limb_offsets`` profile ``−s(φ)``, every :data:`PROFILE_NODE_DEG` of the arc) and fitted again
     (``opnav.limb.fit.refit_limb``), the time as ``timings_ms["photometric"]``; the PSF starts from ``psf_sigma_px``
     (None: the points' median edge width) and is fitted with ``fit_psf``.  A failed ``result``, or one the fit cannot
     take (too few band pixels, no convergence), is returned as it is (``limb_offsets`` None), with the reason in
@@ -263,10 +293,30 @@ def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, con
     if isinstance(fit, Failure):
         return result
     nodes = np.linspace(phi[0], phi[-1], max(2, int(np.ceil(np.degrees(phi[-1] - phi[0]) / PROFILE_NODE_DEG)) + 1))
-    profile = LimbOffsetProfile(nodes, -fit.shift_px(nodes), law=law, psf_sigma_px=fit.psf_sigma_px, ellipse=ellipse)
+    profile = LimbOffsetProfile(nodes, -fit.shift_px(nodes), law=law, psf_sigma_px=fit.psf_sigma_px, ellipse=ellipse,
+                                fit_cov_px2=fit.cov_px2)
     timings = {**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)}
-    out = refit_limb(result, camera, config, body, R_cam_from_body, correct_limb_points(points, profile), timings)
+    out = refit_limb(result, camera, config, body, R_cam_from_body, onto_limb(points, ellipse, fit, camera), timings)
     return replace(out, limb_offsets=profile) if out else result
 
 
-__all__ = ["LimbProfileFit", "band_pixels", "correct_by_profile", "fit_limb_profile", "signed_distance"]
+def onto_limb(points: LimbPoints, ellipse: Ellipse, fit: LimbProfileFit, camera: Camera) -> LimbPoints:
+    """``points`` moved along the normals of ``ellipse`` onto the fitted limb, ``ellipse`` displaced by s(φ) (eq. F1):
+    each point to distance s(φᵢ) outside ``ellipse``, its own scatter about it gone.
+
+    Not the points moved by s alone: their scatter about ``ellipse`` (the operator's photometric offset, which varies
+    along the arc, and its noise) would stay, and a solve that weights them otherwise than the fit that gave ``ellipse``
+    (the horizon solve weights each point by its contrast) would find another limb — on the independent renderer's
+    lunar-Lambert crescent the measured centre fell 0.06–0.07 px off while the fitted limb was within 0.005 px."""
+    d, _ = signed_distance(ellipse, points.uv_ideal_px)
+    normal = ellipse_normals(ellipse, points.uv_ideal_px)
+    move = fit.shift_px(np.arctan2(normal[:, 1], normal[:, 0])) - d
+    ideal = points.uv_ideal_px + move[:, None] * normal
+    uv = ideal
+    if camera.has_distortion:
+        uv = camera.project(np.column_stack([(ideal[:, 0] - camera.cx) / camera.fx, (ideal[:, 1] - camera.cy) / camera.fy,
+                                             np.ones(len(ideal))]))
+    return replace(points, uv_px=uv, uv_ideal_px=ideal)
+
+
+__all__ = ["LimbProfileFit", "band_pixels", "correct_by_profile", "fit_limb_profile", "onto_limb", "signed_distance"]

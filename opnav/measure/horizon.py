@@ -80,6 +80,15 @@ solve has three unknowns and the offset modes are three, so that part moves n ex
 
 would (:func:`persistent_offset_covariance`); S P_c Sᵀ is its share of eq. (H5), which a filter with limb-offset
 bias states carries in the states instead of the white noise.
+
+Modes measured otherwise
+------------------------
+When the limb's position in the three modes comes from another estimate with covariance P_b (the limb-profile fit of
+``opnav.limb.profile_fit``, whose limb displacement moved the points: their own noise has left the modes, since the
+refit of the moved points is the first fit plus that displacement), the per-point part of the covariance is that
+estimate's, and the persistent share stays:
+
+    P_r = S (B⁻¹ P_b B⁻ᵀ + P_c) Sᵀ  (+ eq. H4's consider term)                                    (H7)
 """
 
 from __future__ import annotations
@@ -170,6 +179,12 @@ class PointNoise:
     persistent_sigma_px : ndarray (3,), px, optional
         One-sigmas of the persistent offset coefficients c the scene implies (albedo contrast at the limb): where the
         persistent errors' share falls short of one, the rest is added to the consider term (eq. H4).
+    mode_cov_px2 : ndarray (3, 3), px², optional
+        Covariance of the limb's offset modes b = (b₀, b₁, b₂) of [1, cos φ, sin φ] (identity basis) when the points'
+        position in those modes was measured otherwise (the limb-profile fit, ``opnav.limb.profile_fit``: the points
+        are the operator's moved by that fit's limb displacement, so their own noise has left the modes): the
+        solve's covariance is then S (P_c + persistent share) Sᵀ (eq. H7) instead of eq. (H3)'s, the per-point noise
+        only weighting the points and scoring outliers.  Needs ``normal``.
 
     Raises
     ------
@@ -188,11 +203,18 @@ class PointNoise:
     point_corr: sparse.spmatrix | None = None
     persistent_cov: sparse.spmatrix | None = None
     persistent_sigma_px: ArrayLike | None = None
+    mode_cov_px2: ArrayLike | None = None
 
     def __post_init__(self) -> None:
         if self.sigma_px is None and self.cov_px2 is None:
             raise ValueError("give the limb-point noise: sigma_px (scalar or (N,)) or cov_px2 (N, 2, 2)")
         self.offset_variances()
+        if self.mode_cov_px2 is not None:
+            P = np.asarray(self.mode_cov_px2, dtype=np.float64)
+            if P.shape != (3, 3) or not np.all(np.isfinite(P)) or not np.allclose(P, P.T):
+                raise ValueError(f"mode_cov_px2 must be a finite symmetric (3, 3) matrix, got {P.tolist()!r}")
+            if self.normal is None:
+                raise ValueError("mode_cov_px2 needs the limb normals (normal=...)")
 
     @property
     def offset_sigmas_px(self) -> F64:
@@ -569,6 +591,9 @@ def solve_horizon(
         B = bias_sensitivity(cone, sw, dsw, cov, noise.normal, noise.offset_basis)
         S = J @ B
     share, rest = persistent_offset_covariance(cone, sw, dsw, cov, noise, B)
+    if noise.mode_cov_px2 is not None:  # eq. (H7): the modes were measured by other means, with this covariance
+        Binv = np.linalg.inv(noise.basis)
+        P = S @ (Binv @ np.asarray(noise.mode_cov_px2, dtype=np.float64) @ Binv.T + share) @ S.T
     offset_var = offset_var + rest
     if np.any(offset_var > 0):
         P = P + (S * offset_var) @ S.T  # eq. (H4)

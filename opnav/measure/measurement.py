@@ -335,6 +335,7 @@ def measure_limb_points(
     background_dn: float = 0.0,
     illumination: LimbIllumination | None = None,
     options: HorizonOptions = HorizonOptions(),
+    mode_cov_px2: ArrayLike | None = None,
 ) -> Measurement:
     """:func:`measure_limb` on an extraction's ``LimbPoints``, with per-point covariances from the
     edge-noise model (:mod:`opnav.measure.limb_noise`, eq. N1) evaluated on each point's contrast and blur,
@@ -351,7 +352,9 @@ def measure_limb_points(
     edge midpoint (``background_dn`` + step/2, DN above the bias) is added.  Pixel-level points
     (``blur_px`` NaN, e.g. the Canny baseline) get the model σ at zero blur plus the 1/12 px²
     variance of integer quantisation.  Points whose contrast is not positive (``step_dn`` ≤ 0: not
-    a bright-to-dark edge) are dropped and counted as rejected.
+    a bright-to-dark edge) are dropped and counted as rejected.  ``mode_cov_px2`` (3, 3), px²: the covariance of the
+    limb's offset modes when the points were placed by another estimate of them (the limb-profile fit; eq. H7 of
+    :mod:`opnav.measure.horizon`, ``PointNoise.mode_cov_px2``).
     """
     step = np.asarray(limb_points.step_dn, dtype=np.float64)
     good = np.isfinite(step) & (step > 0)
@@ -383,6 +386,7 @@ def measure_limb_points(
         point_corr=limb_point_correlation(uv, sigma, model=noise_model),
         persistent_cov=persistent_point_covariance(uv, sigma, model=noise_model),
         persistent_sigma_px=_persistent_sigmas(noise_model),
+        mode_cov_px2=mode_cov_px2,
     )
     meas = measure_limb(t_ns, limb_points.method, camera, uv, noise=point_noise, radii_m=radii_m,
                         R_cam_from_body=R_cam_from_body, options=options)
@@ -437,6 +441,9 @@ def measure_extraction(
         are taken at the phase angle and Sun azimuth of the extraction's line of sight (eq. H4,
         :class:`opnav.measure.limb_noise.LimbIllumination`, :meth:`opnav.measure.limb_noise.EdgeNoiseModel.offset_sigmas`).
     options : HorizonOptions.
+
+    When ``result.limb_offsets`` was measured by the limb-profile fit (its ``fit_cov_px2``), that covariance of the
+    limb's modes stands for the points' own noise in the solve's covariance (eq. H7 of :mod:`opnav.measure.horizon`).
     """
     if not result or result.limb_points is None:
         return Measurement.failure(t_ns, result.method, result.failure)
@@ -470,6 +477,7 @@ def measure_extraction(
         background_dn=sky_dn,
         illumination=extraction_illumination(camera, result, sun_dir_cam),
         options=options,
+        mode_cov_px2=None if result.limb_offsets is None or limb_offsets is not None else result.limb_offsets.fit_cov_px2,
     )
 
 

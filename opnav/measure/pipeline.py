@@ -97,6 +97,9 @@ the lower bound on large limbs by law (the RMS over 40–300 px per law and phas
 radius law and left those frames at RMS z 0.1–0.8); with session 13's model, on 797 frames of seed 43 (not calibrated on) RMS z₀ / z₁ went 0.89 / 0.85 → 1.07 /
 1.05 (100–300 px 0.64 / 0.57 → 0.94 / 0.95) and the law-and-bin cells' mean |ln RMS z₀| / |ln RMS z₁| 0.43 / 0.42 →
 0.32 / 0.26 (the pooled law alone 0.38 / 0.29)."""
+PROFILE_FLOOR_PX = MODEL_FLOOR_PX
+"""The model floor of a limb placed by the limb-profile fit (``opnav.limb.profile_fit``), in :data:`MODEL_FLOOR_PX`'s
+form."""
 TRIAXIAL_FLOOR_PX = ((60.0, 0.113, 0.090), (120.0, 0.274, 0.174), (180.0, 0.340, 0.228))
 """(phase up to, deg; k₀, k₁ px): on a triaxial body the model floor gains k η in quadrature, η = 1 − c/a its shortest
 over its longest radius (:func:`model_floor`): the osculating sphere of eq. P1 (with the section radius of
@@ -166,6 +169,11 @@ class Clip:
     source: str
 
 
+PROFILE_FIT_DEFAULT = False
+"""Whether the product path (``opnav measure``, ``opnav replay``, studies) places the limb by the limb-profile fit
+(``Photometry.profile_fit``; ``--profile-fit`` / ``--no-profile-fit``)."""
+
+
 @dataclass(frozen=True)
 class Photometry:
     """How the photometric limb-offset correction is made.
@@ -195,7 +203,7 @@ class Photometry:
     law: ReflectanceLaw | None = None
     psf_sigma_px: float | None = None
     solved_psf_px: float | None = None
-    profile_fit: bool = False
+    profile_fit: bool = PROFILE_FIT_DEFAULT
 
     def __post_init__(self) -> None:
         if self.law is not None and not isinstance(self.law, ReflectanceLaw):
@@ -260,8 +268,9 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
     if result.limb_offsets is not None:
         t0 = time.perf_counter()
         clip_for = None if clip is None else (lambda alt: _clip_level(image, camera, config, raw, body, R, sun, photometry, alt, None))
+        fitted = result.limb_offsets.fit_cov_px2 is not None and photometry.psf_sigma_px is None
         sigma = offset_uncertainty(result, camera, config, law, estimate, sun, note, clip=clip, clip_for=clip_for,
-                                   view=body_view(raw, body, R))
+                                   view=body_view(raw, body, R), psf_fitted=fitted)
         contrast, correlation = _albedo_contrast(image, camera, result, body, R, sun, law)
         result = replace(_with_time(result, "photometric_sigma", 1e3 * (time.perf_counter() - t0)),
                          limb_offsets=replace(result.limb_offsets, sigma_px=sigma, albedo_contrast=contrast,
@@ -271,14 +280,15 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
 
 def offset_uncertainty(result: ExtractionResult, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw,
                        estimate: LawEstimate | None, sun_dir_cam, note: str, *, clip: Clip | None = None,
-                       clip_for=None, view: BodyView | None = None) -> tuple[float, float]:
+                       clip_for=None, view: BodyView | None = None, psf_fitted: bool = False) -> tuple[float, float]:
     """(σ₀, σ₁) px of the mean and first-harmonic limb offsets the correction leaves, for this frame.
 
     Root-sum-square of: the model floor at the frame's phase (:func:`model_floor`); the change of the predicted offsets
     when the law's free parameter moves by its jackknife σ (estimated law) and, the largest over them, between it and
     each law the disk fits as well (``LawEstimate.alternatives``, eq. F2 of ``opnav.measure.reflectance_fit``), or
-    between Lambert and Lommel–Seeliger (default law); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA`;
-    on a clipped limb (``clip``, eq. P2 of ``opnav.limb.offset_model``) the change when the clip level moves by its
+    between Lambert and Lommel–Seeliger (default law); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA` (not
+    with ``psf_fitted``: a PSF solved with the limb by the limb-profile fit, whose covariance holds its uncertainty); on
+    a clipped limb (``clip``, eq. P2 of ``opnav.limb.offset_model``) the change when the clip level moves by its
     :data:`CLIP_RELATIVE_SIGMA`, each alternative law with its own clip level (``clip_for(law)``: the same image gives
     another brightness scale under another law), and the changes taken from the clipped model at the same
     :data:`SENSITIVITY_AZIMUTHS` (a clipped profile varies faster along the limb than the tiles' spacing).  Each
@@ -314,7 +324,9 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     same = predicted(law, psf)  # the same tiles as the perturbed profiles, so their difference is the perturbation's
     if isinstance(same, LimbOffsetProfile):
         base = same.at(normal)
-    parts = [model_floor(result, sun_dir_cam, view), split(predicted(law, psf * (1.0 + PSF_RELATIVE_SIGMA)))]
+    parts = [model_floor(result, sun_dir_cam, view)]
+    if not psf_fitted:  # a PSF the limb-profile fit solved with the limb: its uncertainty is in that fit's covariance
+        parts.append(split(predicted(law, psf * (1.0 + PSF_RELATIVE_SIGMA))))
     if clip is not None:
         parts.append(split(predicted(law, psf, clip.level * (1.0 + CLIP_RELATIVE_SIGMA[clip.source]))))
     if estimate is not None and estimate.parameter is not None and estimate.sigma > 0:
@@ -339,10 +351,13 @@ def radius_law_px(rows, phase_deg: float, radius_px: float) -> tuple[float, floa
     return a0 * r ** -(h0 if small else g0), a1 * r ** -(h1 if small else g1)
 
 
-def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None) -> tuple[float, float]:
+def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None, *,
+                   profile_fit: bool = False) -> tuple[float, float]:
     """(σ₀, σ₁) px of the model floor at a phase angle (deg) and apparent radius (px) for reflectance law ``law``:
     :data:`MODEL_FLOOR_PX`'s radius law (:func:`radius_law_px`) times the law's :data:`MODEL_FLOOR_LAW_SCALE` (1 for
-    another or no law)."""
+    another or no law); with ``profile_fit`` (a limb placed by ``opnav.limb.profile_fit``) :data:`PROFILE_FLOOR_PX`'s."""
+    if profile_fit:
+        return radius_law_px(PROFILE_FLOOR_PX, phase_deg, radius_px)
     s0, s1 = radius_law_px(MODEL_FLOOR_PX, phase_deg, radius_px)
     k0, k1 = next((row[1:] for row in MODEL_FLOOR_LAW_SCALE.get(law, ()) if phase_deg <= row[0]), (1.0, 1.0))
     return s0 * k0, s1 * k1
@@ -356,7 +371,8 @@ def model_floor(result: ExtractionResult, sun_dir_cam, view: BodyView | None = N
     sun = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
     phase = float(np.degrees(np.arccos(np.clip(-los @ sun, -1.0, 1.0))))
     law = None if result.limb_offsets is None or result.limb_offsets.law is None else result.limb_offsets.law.name
-    s0, s1 = model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))), law)
+    fitted = result.limb_offsets is not None and result.limb_offsets.fit_cov_px2 is not None
+    s0, s1 = model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))), law, profile_fit=fitted)
     if view is None:
         return s0, s1
     radii = np.linalg.eigvalsh(view.A) ** -0.5

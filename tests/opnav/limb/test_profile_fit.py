@@ -11,7 +11,7 @@ from opnav.geometry import Ellipse
 from opnav.limb import ExtractionConfig, extract
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.offset_model import correct, limb_azimuths
-from opnav.limb.profile_fit import band_pixels, correct_by_profile, fit_limb_profile, signed_distance
+from opnav.limb.profile_fit import band_pixels, correct_by_profile, fit_limb_profile, onto_limb, signed_distance
 from opnav.measure.pipeline import Photometry, measure_image
 from opnav.photometry import ReflectanceLaw
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
@@ -142,3 +142,17 @@ def test_a_fit_that_has_too_few_pixels_or_runs_away_fails_cleanly(gibbous):
     blank = fit_limb_profile(np.full(img.shape, 100.0), res.fit.ellipse, (-1.0, 1.0), sc.camera, sc.sun_dir_cam,
                              law.radiance_factor, 0.9, noise_dn=1.0)
     assert not blank
+
+
+def test_the_points_are_moved_onto_the_fitted_limb_and_keep_no_scatter_of_their_own(gibbous):
+    sc, img, res = gibbous
+    law = sc.scenario.surface.law
+    phi = limb_azimuths(res.limb_points, res.fit.ellipse)
+    fit = fit_limb_profile(img.astype(float), res.fit.ellipse, (phi[0], phi[-1]), sc.camera, sc.sun_dir_cam,
+                           law.radiance_factor, 0.9, noise_dn=1.0)
+    before, _ = signed_distance(res.fit.ellipse, res.limb_points.uv_ideal_px)
+    assert np.std(before) > 0.01  # the operator's points scatter about their fit
+    moved = onto_limb(res.limb_points, res.fit.ellipse, fit, sc.camera)
+    d, normal = signed_distance(res.fit.ellipse, moved.uv_ideal_px)
+    np.testing.assert_allclose(d, fit.shift_px(normal), atol=1e-5)
+    np.testing.assert_array_equal(moved.normal, res.limb_points.normal)

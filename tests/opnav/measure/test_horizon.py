@@ -194,3 +194,24 @@ def test_harmonic_modes_about_a_reference_angle_are_a_rotation_of_the_plain_ones
     S = rot.bias_sensitivity_m_per_px
     assert np.allclose(S, plain.bias_sensitivity_m_per_px @ M, rtol=1e-9, atol=1e-9 * np.abs(S).max())
     assert np.allclose(rot.position_cov_cam_m2 - plain.position_cov_cam_m2, S @ np.diag([0.01, 0.04, 1e-4]) @ S.T)
+
+
+def test_modes_measured_otherwise_replace_the_point_noise_in_the_covariance():
+    radii, R, r, arc = SCENARIOS["triaxial crescent"]
+    _, uv, normal = limb(radii, R, r, arc=arc)
+    P_b = np.array([[4e-6, 1e-6, 0.0], [1e-6, 2e-6, 0.0], [0.0, 0.0, 1e-6]])  # px², the modes' own estimate
+    fits = [solve_horizon(CAMERA, uv, radii, R, options=CLEAN,
+                          noise=PointNoise(sigma_px=s, normal=normal, mode_cov_px2=P_b, bias_sigma_px=0.01))
+            for s in (0.05, 0.5)]
+    S = fits[0].bias_sensitivity_m_per_px
+    for fit in fits:  # eq. (H7): S P_b Sᵀ plus the consider term, whatever the points' own σ
+        assert np.allclose(fit.position_cov_cam_m2, S @ (P_b + np.diag([1e-4, 0.0, 0.0])) @ S.T, rtol=1e-6)
+    basis = harmonic_basis(0.7)  # the same covariance when the consider modes have another basis
+    rotated = solve_horizon(CAMERA, uv, radii, R, options=CLEAN,
+                            noise=PointNoise(sigma_px=0.1, normal=normal, mode_cov_px2=P_b, offset_basis=basis))
+    S_b = rotated.bias_sensitivity_m_per_px @ np.linalg.inv(basis)
+    assert np.allclose(rotated.position_cov_cam_m2, S_b @ P_b @ S_b.T, rtol=1e-6)
+    with pytest.raises(ValueError, match="normal"):
+        PointNoise(sigma_px=0.1, mode_cov_px2=P_b)
+    with pytest.raises(ValueError, match="symmetric"):
+        PointNoise(sigma_px=0.1, normal=normal, mode_cov_px2=np.ones((2, 2)))
