@@ -22,7 +22,8 @@ residuals when the gain is not known) — the maximum-likelihood estimate for Ga
 pixels more than :data:`OUTLIER_Z` σ off (stars, cosmic rays) are dropped after the second iteration.
 
 Band: the pixels within ``2σ + 3`` px inside (at most :data:`MAX_INSIDE_PX`) and ``3σ + 3`` px outside the fitted limb,
-over the azimuths of the extracted limb points (the lit limb; not the terminator or a cut border).
+over the azimuths of the extracted limb points where the limb is sunlit (:func:`lit_arc`), and not near the terminator
+(:data:`TERMINATOR_SIGMAS`).
 """
 
 from __future__ import annotations
@@ -73,9 +74,27 @@ KAPPA_ITERATIONS = 3
 ones' residuals still hold the starting limb's misfit) and held after."""
 OUTLIER_Z = 5.0
 """Pixels this many σ off the model are left out from the third iteration on (stars, cosmic rays, hot pixels)."""
+TERMINATOR_SIGMAS, TERMINATOR_MARGIN_PX = 4.0, 4.0
+"""Band pixels nearer the terminator than this many PSF σ plus this many px are left out (:func:`terminator_distance`):
+the model blurs each normal's profile along the normal, but the terminator crosses the normals obliquely and its
+blurred kink is not that.  On the development set (noise-free frames of this project's renderer, every law, PSF
+0.5–1.5 px, ``scripts/calibrate_offset_model.py --floor-only --floor-laws all --scenes 300 --seed 5 --profile-fit``)
+σ₀ / σ₁ at 120–135° of phase went 0.0185 / 0.0160 → 0.0117 / 0.0089 → 0.0095 / 0.0067 → 0.0070 / 0.0043 px with no
+clearance, 2σ + 2, 3σ + 3 and 4σ + 4 px (135–180°: 0.0226 / 0.0205 → 0.0071 / 0.0053), unchanged below 100°; on 12–40 px
+limbs (``--floor-radius small --scenes 200``) 0.0568 / 0.0381 → 0.0086 / 0.0043 px at 120–135° (0.0226 / 0.0126 with the
+cap below), with 24 of 200 frames (12 without, 17 capped) left with too few pixels and corrected by the offset model
+instead."""
+TERMINATOR_RADIUS_FRACTION = 0.25
+"""…but at most this fraction of the limb's radius: on a 12 px Lambert disk at 50° with PSF 1.5 px (this renderer, 12
+noisy frames) the full clearance left so short an arc that the centre's RMS error rose 0.024 → 0.111 px; capped, 0.024
+px, while a 40 px Lommel–Seeliger crescent at 125° kept its gain from the clearance (0.054 → 0.018 px, 10 frames)."""
 SIGMA_NODE_PX = 0.05
 """Spacing of the three PSF σ the profile is tabulated at (read quadratically between them), px."""
 MIN_PIXELS = 100
+LIT_ARC_STEP_DEG = 0.5
+LIT_TOLERANCE = 1e-9
+"""N·s above −this counts as sunlit (at zero phase N·s = 0 all round the limb, and all of it is lit)."""
+"""Sampling of the arc where :func:`lit_arc` looks for the sunlit limb."""
 MIN_CONTRAST = 5.0
 """The modelled limb must stand this many background σ above the sky."""
 PROFILE_NODE_DEG = 1.0
@@ -187,6 +206,54 @@ class _Tables:
         return value, slope, dsigma
 
 
+def terminator_distance(uv: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: F64) -> F64:
+    """Distance (px, first order) of ideal pixels ``uv`` (N, 2) from the visible half of the terminator of the sphere
+    whose limb is ``ellipse``, seen orthographically: the ellipse with semi-axes R across the Sun's image direction ŝ and
+    R |cos α| along it (R the limb's geometric-mean radius, α the phase angle), whose visible half lies on the side of
+    ŝ where (u·ŝ) cos α ≤ 0; from pixels on the other side, the distance to the nearer cusp (± R across ŝ)."""
+    c = np.asarray(ellipse.center_px, dtype=np.float64)
+    R = float(np.sqrt(np.prod(ellipse.semi_axes_px)))
+    ray = camera.K_inv @ np.array([c[0], c[1], 1.0])
+    to_camera = -ray / np.linalg.norm(ray)
+    s = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
+    cos_a = float(to_camera @ s)
+    across = s - cos_a * to_camera
+    img = np.array([across[0] * camera.fx, across[1] * camera.fy])
+    if np.linalg.norm(img) < 1e-12:  # Sun behind or in front of the body: the terminator is the limb itself
+        return np.full(len(uv), np.inf)
+    e_s = img / np.linalg.norm(img)
+    e_t = np.array([-e_s[1], e_s[0]])
+    x, y = (uv - c) @ e_t, (uv - c) @ e_s  # across ŝ, along ŝ
+    b = max(R * abs(cos_a), 1e-6)
+    q = np.hypot(x / R, y / b)
+    g = np.hypot(x / (R * R), y / (b * b)) / np.maximum(q, 1e-12)
+    near = np.abs(q - 1.0) / np.maximum(g, 1e-12)
+    cusp = np.minimum(np.hypot(x - R, y), np.hypot(x + R, y))
+    return np.where(y * cos_a <= 0.0, np.minimum(near, cusp), cusp)
+
+
+def lit_arc(lo: float, hi: float, ellipse: Ellipse, camera: Camera, sun_dir_cam: F64,
+            view: BodyView | None = None) -> tuple[float, float] | None:
+    """The longest stretch of the arc [``lo``, ``hi``] (rad) whose limb is sunlit (N·s > 0 at the limb itself, eq. P1),
+    sampled every :data:`LIT_ARC_STEP_DEG`; None when none is.
+
+    Beyond a cusp the limb is dark and the edge the extraction may still find there (noise, or a terminator point its
+    pseudo-edge test kept) is the terminator, whose place the osculating sphere of eq. P1 models less well: on the
+    independent renderer's low-SNR gibbous disk (50°), whose noisy points reach 10–30° past a cusp, the fitted radius
+    fell 0.029 px short over 8 frames, 0.023 px with the arc held to the sunlit limb (0.005 px held to the arc the
+    noise-free frame's points cover, which stops 12° short of the cusps; holding the band farther from them, 10–30 px,
+    took the bias to −0.017 … −0.002 px but the scatter up as much: not done)."""
+    phi = np.linspace(lo, hi, max(2, int(np.ceil(np.degrees(hi - lo) / LIT_ARC_STEP_DEG)) + 1))
+    lit = limb_geometry(phi, ellipse, camera, sun_dir_cam, view).cos_limb_sun > -LIT_TOLERANCE
+    if not lit.any():
+        return None
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], lit.astype(np.int8), [0]])))
+    starts, ends = edges[::2], edges[1::2] - 1
+    k = int(np.argmax(ends - starts))
+    a, b = int(starts[k]), int(ends[k])
+    return (lo if a == 0 else float(phi[a])), (hi if b == len(phi) - 1 else float(phi[b]))
+
+
 def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], camera: Camera, sun_dir_cam: F64,
                      radiance: Radiance, psf_sigma_px: float, *, noise_dn: float, gain_e_per_dn: float | None = None,
                      fit_psf: bool = True, view: BodyView | None = None) -> LimbProfileFit | Failure:
@@ -194,14 +261,21 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     outward normal angles, from, to: rad, contiguous), with the PSF σ ``psf_sigma_px`` (the start, with ``fit_psf``; else
     held); ``noise_dn`` the background noise σ, ``gain_e_per_dn`` the shot noise's (None: fitted), ``view`` a triaxial
     body (``offset_model.body_view``)."""
-    lo, hi = float(arc[0]), float(arc[1])
+    lit = lit_arc(float(arc[0]), float(arc[1]), ellipse, camera, sun_dir_cam, view)
+    if lit is None:
+        return Failure(FailureCode.TOO_FEW_POINTS, "no part of the points' arc is a sunlit limb")
+    lo, hi = lit
     sigma = float(psf_sigma_px)
     inside, outside = min(2.0 * sigma + 3.0, MAX_INSIDE_PX), 3.0 * sigma + 3.0
     flat = band_pixels(ellipse, (lo, hi), inside, outside, camera, image.shape)
     uv = np.column_stack([flat % image.shape[1], flat // image.shape[1]]).astype(np.float64)
-    d, phi = signed_distance(ellipse, ideal_pixels(camera, uv) if camera.has_distortion else uv)
+    ideal = ideal_pixels(camera, uv) if camera.has_distortion else uv
+    d, phi = signed_distance(ellipse, ideal)
     phi = lo + np.mod(phi - lo, 2.0 * np.pi)
     keep = (phi <= hi) & (d >= -inside) & (d <= outside)
+    clearance = min(TERMINATOR_SIGMAS * sigma + TERMINATOR_MARGIN_PX,
+                    TERMINATOR_RADIUS_FRACTION * float(np.sqrt(np.prod(ellipse.semi_axes_px))))
+    keep &= terminator_distance(ideal, ellipse, camera, sun_dir_cam) >= clearance
     y, d, phi = image.ravel()[flat[keep]].astype(np.float64), d[keep], phi[keep]
     if len(y) < MIN_PIXELS:
         return Failure(FailureCode.TOO_FEW_POINTS, f"{len(y)} pixels in the limb band: too few for the profile fit")
@@ -319,4 +393,4 @@ def onto_limb(points: LimbPoints, ellipse: Ellipse, fit: LimbProfileFit, camera:
     return replace(points, uv_px=uv, uv_ideal_px=ideal)
 
 
-__all__ = ["LimbProfileFit", "band_pixels", "correct_by_profile", "fit_limb_profile", "onto_limb", "signed_distance"]
+__all__ = ["LimbProfileFit", "band_pixels", "lit_arc", "correct_by_profile", "fit_limb_profile", "onto_limb", "signed_distance"]

@@ -11,7 +11,15 @@ from opnav.geometry import Ellipse
 from opnav.limb import ExtractionConfig, extract
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.offset_model import correct, limb_azimuths
-from opnav.limb.profile_fit import band_pixels, correct_by_profile, fit_limb_profile, onto_limb, signed_distance
+from opnav.limb.profile_fit import (
+    band_pixels,
+    correct_by_profile,
+    fit_limb_profile,
+    lit_arc,
+    onto_limb,
+    signed_distance,
+    terminator_distance,
+)
 from opnav.measure.pipeline import Photometry, measure_image
 from opnav.photometry import ReflectanceLaw
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
@@ -156,3 +164,38 @@ def test_the_points_are_moved_onto_the_fitted_limb_and_keep_no_scatter_of_their_
     d, normal = signed_distance(res.fit.ellipse, moved.uv_ideal_px)
     np.testing.assert_allclose(d, fit.shift_px(normal), atol=1e-5)
     np.testing.assert_array_equal(moved.normal, res.limb_points.normal)
+
+
+@pytest.mark.parametrize("phase_deg", [40.0, 125.0])
+def test_the_terminator_distance_is_zero_on_the_projected_terminator_and_grows_off_it(phase_deg):
+    camera = Camera(fx=20000.0, fy=20000.0, cx=500.0, cy=500.0, width=1000, height=1000)
+    r = np.array([0.01, -0.005, 1.0]) * 2.0e7  # a 100 km sphere at 20,000 km: 100 px, near the boresight
+    radius_m = 1.0e5
+    to_camera = -r / np.linalg.norm(r)
+    a = np.radians(phase_deg)
+    e1 = np.cross(to_camera, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    sun = np.cos(a) * to_camera + np.sin(a) * e1  # body → Sun at the phase angle
+    e2 = np.cross(sun, e1)
+    e2 /= np.linalg.norm(e2)
+    e3 = np.cross(sun, e2)
+    t = np.linspace(0.05, np.pi - 0.05, 60)  # the visible half of the great circle ⊥ the Sun
+    ring = np.outer(np.cos(t), e2) + np.outer(np.sin(t), e3)
+    ring = np.where((ring @ to_camera)[:, None] >= 0.0, ring, -ring)
+    uv = camera.project(r + radius_m * ring)
+    R_px = camera.fx * radius_m / np.linalg.norm(r)
+    c = camera.project(r[None, :])[0]
+    limb = Ellipse(c, np.array([R_px, R_px]), 0.0)
+    on = terminator_distance(uv, limb, camera, sun)
+    assert np.max(on) < 0.3  # the orthographic model of a 0.005 rad body
+    inward = c + 0.7 * (uv - c)  # well off the terminator, towards the centre
+    assert np.all(terminator_distance(inward, limb, camera, sun) > 2.0)
+
+
+def test_the_lit_arc_stops_at_the_cusps(gibbous):
+    sc, _, res = gibbous
+    phi = limb_azimuths(res.limb_points, res.fit.ellipse)
+    lo, hi = lit_arc(phi[0] - 0.5, phi[-1] + 0.5, res.fit.ellipse, sc.camera, sc.sun_dir_cam)
+    assert hi - lo == pytest.approx(np.pi, abs=0.02)  # a sphere's sunlit limb is half its limb
+    dark = lit_arc(phi[0], phi[-1], res.fit.ellipse, sc.camera, -np.asarray(sc.sun_dir_cam))
+    assert dark is None or dark[1] - dark[0] < 0.1  # the Sun behind: the points' arc is the dark limb
