@@ -84,6 +84,8 @@ clearance, 2σ + 2, 3σ + 3 and 4σ + 4 px (135–180°: 0.0226 / 0.0205 → 0.0
 limbs (``--floor-radius small --scenes 200``) 0.0568 / 0.0381 → 0.0086 / 0.0043 px at 120–135° (0.0226 / 0.0126 with the
 cap below), with 24 of 200 frames (12 without, 17 capped) left with too few pixels and corrected by the offset model
 instead."""
+TERMINATOR_MIN_DEPTH_PX = 1.0
+"""A terminator that lies nowhere deeper than this inside the limb, R (1 − |cos α|) px, is no terminator to keep clear of."""
 TERMINATOR_RADIUS_FRACTION = 0.25
 """…but at most this fraction of the limb's radius: on a 12 px Lambert disk at 50° with PSF 1.5 px (this renderer, 12
 noisy frames) the full clearance left so short an arc that the centre's RMS error rose 0.024 → 0.111 px; capped, 0.024
@@ -92,8 +94,9 @@ SIGMA_NODE_PX = 0.05
 """Spacing of the three PSF σ the profile is tabulated at (read quadratically between them), px."""
 MIN_PIXELS = 100
 LIT_ARC_STEP_DEG = 0.5
-LIT_TOLERANCE = 1e-9
-"""N·s above −this counts as sunlit (at zero phase N·s = 0 all round the limb, and all of it is lit)."""
+LIT_DEPTH_PX = 0.05
+"""A limb whose lit surface starts within this depth of it counts as sunlit (near zero phase N·s < 0 on half of the
+limb by the body's angular size, yet the terminator lies a few thousandths of a pixel inside)."""
 """Sampling of the arc where :func:`lit_arc` looks for the sunlit limb."""
 MIN_CONTRAST = 5.0
 """The modelled limb must stand this many background σ above the sky."""
@@ -210,7 +213,9 @@ def terminator_distance(uv: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: 
     """Distance (px, first order) of ideal pixels ``uv`` (N, 2) from the visible half of the terminator of the sphere
     whose limb is ``ellipse``, seen orthographically: the ellipse with semi-axes R across the Sun's image direction ŝ and
     R |cos α| along it (R the limb's geometric-mean radius, α the phase angle), whose visible half lies on the side of
-    ŝ where (u·ŝ) cos α ≤ 0; from pixels on the other side, the distance to the nearer cusp (± R across ŝ)."""
+    ŝ where (u·ŝ) cos α ≤ 0; from pixels on the other side, the distance to the nearer cusp (± R across ŝ).  Infinite
+    where the terminator lies nowhere more than :data:`TERMINATOR_MIN_DEPTH_PX` inside the limb (near zero or 180° of
+    phase it runs along the limb, crossing the normals square, as the model has it)."""
     c = np.asarray(ellipse.center_px, dtype=np.float64)
     R = float(np.sqrt(np.prod(ellipse.semi_axes_px)))
     ray = camera.K_inv @ np.array([c[0], c[1], 1.0])
@@ -219,7 +224,7 @@ def terminator_distance(uv: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: 
     cos_a = float(to_camera @ s)
     across = s - cos_a * to_camera
     img = np.array([across[0] * camera.fx, across[1] * camera.fy])
-    if np.linalg.norm(img) < 1e-12:  # Sun behind or in front of the body: the terminator is the limb itself
+    if np.linalg.norm(img) < 1e-12 or R * (1.0 - abs(cos_a)) < TERMINATOR_MIN_DEPTH_PX:  # the terminator hugs the limb
         return np.full(len(uv), np.inf)
     e_s = img / np.linalg.norm(img)
     e_t = np.array([-e_s[1], e_s[0]])
@@ -234,8 +239,8 @@ def terminator_distance(uv: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: 
 
 def lit_arc(lo: float, hi: float, ellipse: Ellipse, camera: Camera, sun_dir_cam: F64,
             view: BodyView | None = None) -> tuple[float, float] | None:
-    """The longest stretch of the arc [``lo``, ``hi``] (rad) whose limb is sunlit (N·s > 0 at the limb itself, eq. P1),
-    sampled every :data:`LIT_ARC_STEP_DEG`; None when none is.
+    """The longest stretch of the arc [``lo``, ``hi``] (rad) whose limb is sunlit (N·s ≥ 0 at the limb itself, eq. P1, or
+    the lit surface within :data:`LIT_DEPTH_PX` of it), sampled every :data:`LIT_ARC_STEP_DEG`; None when none is.
 
     Beyond a cusp the limb is dark and the edge the extraction may still find there (noise, or a terminator point its
     pseudo-edge test kept) is the terminator, whose place the osculating sphere of eq. P1 models less well: on the
@@ -244,7 +249,11 @@ def lit_arc(lo: float, hi: float, ellipse: Ellipse, camera: Camera, sun_dir_cam:
     noise-free frame's points cover, which stops 12° short of the cusps; holding the band farther from them, 10–30 px,
     took the bias to −0.017 … −0.002 px but the scatter up as much: not done)."""
     phi = np.linspace(lo, hi, max(2, int(np.ceil(np.degrees(hi - lo) / LIT_ARC_STEP_DEG)) + 1))
-    lit = limb_geometry(phi, ellipse, camera, sun_dir_cam, view).cos_limb_sun > -LIT_TOLERANCE
+    geom = limb_geometry(phi, ellipse, camera, sun_dir_cam, view)
+    # where the limb itself is unlit (N·s < 0), the lit surface starts at ρ = 1/√(1 + (N·s / cos α)²) (eq. P1's μ₀ = 0)
+    ratio = np.where(geom.cos_phase > 0.0, geom.cos_limb_sun / np.maximum(geom.cos_phase, 1e-12), -np.inf)
+    depth = geom.radius_px * (1.0 - 1.0 / np.sqrt(1.0 + ratio * ratio))
+    lit = (geom.cos_limb_sun >= 0.0) | (depth < LIT_DEPTH_PX)
     if not lit.any():
         return None
     edges = np.flatnonzero(np.diff(np.concatenate([[0], lit.astype(np.int8), [0]])))

@@ -301,12 +301,15 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     normal = prof.normals(pts)
     psf = prof.psf_sigma_px
     modes = np.column_stack([np.ones(len(normal)), normal[:, 0], normal[:, 1]])
-    base = prof.at(normal)
+    reference: list[np.ndarray] = []  # the unperturbed model on the perturbed ones' tiles, made when a perturbation needs it
 
     def split(other: LimbOffsetProfile | object) -> tuple[float, float]:
         if not isinstance(other, LimbOffsetProfile):
             return 0.0, 0.0
-        b, *_ = np.linalg.lstsq(modes, other.at(normal) - base, rcond=None)
+        if not reference:  # the same tiles as the perturbed profiles, so their difference is the perturbation's
+            same = predicted(law, psf)
+            reference.append((same if isinstance(same, LimbOffsetProfile) else prof).at(normal))
+        b, *_ = np.linalg.lstsq(modes, other.at(normal) - reference[0], rcond=None)
         return abs(float(b[0])), float(np.hypot(b[1], b[2]))
 
     def predicted(alt: ReflectanceLaw, sigma_px: float, level: float | None = None) -> LimbOffsetProfile | object:
@@ -321,9 +324,6 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
         spread = [split(predicted(alt, psf)) for alt in alternatives]
         return max(a for a, _ in spread), max(b for _, b in spread)
 
-    same = predicted(law, psf)  # the same tiles as the perturbed profiles, so their difference is the perturbation's
-    if isinstance(same, LimbOffsetProfile):
-        base = same.at(normal)
     parts = [model_floor(result, sun_dir_cam, view)]
     if not psf_fitted:  # a PSF the limb-profile fit solved with the limb: its uncertainty is in that fit's covariance
         parts.append(split(predicted(law, psf * (1.0 + PSF_RELATIVE_SIGMA))))

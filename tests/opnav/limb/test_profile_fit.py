@@ -196,6 +196,7 @@ def test_the_lit_arc_stops_at_the_cusps(gibbous):
     sc, _, res = gibbous
     phi = limb_azimuths(res.limb_points, res.fit.ellipse)
     lo, hi = lit_arc(phi[0] - 0.5, phi[-1] + 0.5, res.fit.ellipse, sc.camera, sc.sun_dir_cam)
-    assert hi - lo == pytest.approx(np.pi, abs=0.02)  # a sphere's sunlit limb is half its limb
+    # a sphere's sunlit limb is half its limb, and a degree or two beyond each cusp the lit surface is within 0.05 px
+    assert np.pi <= hi - lo <= np.pi + 0.06
     dark = lit_arc(phi[0], phi[-1], res.fit.ellipse, sc.camera, -np.asarray(sc.sun_dir_cam))
     assert dark is None or dark[1] - dark[0] < 0.1  # the Sun behind: the points' arc is the dark limb
