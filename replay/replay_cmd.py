@@ -75,7 +75,8 @@ class ReplayOptions:
             "photometric": self.photometric,
             "reflectance": self.reflectance,
             "profile_fit": self.profile_fit,
-            "psf": "per frame" if self.psf_per_frame else "sequence",
+            "psf": "fitted with each frame's limb" if self.photometric and self.profile_fit else
+                   "per frame" if self.psf_per_frame else "sequence",
             "frames": frames,
             "start": self.start,
             "end": self.end,

@@ -310,10 +310,11 @@ def calibrate_psf(frames: Iterable[Frame], info: DatasetInfo, options) -> PsfCal
     """The PSF σ replay corrects every frame with (``opnav.measure.psf_calibration``): the per-frame solves of
     the first :data:`CALIBRATION_FRAMES` frames of ``frames`` (the dataset from its start) whose limb the
     correction covered, among the first :data:`CALIBRATION_SCAN`, combined.  None when the correction is off
-    or has no model for the method or body, or no frame gave a solve (each frame then solves its own).
+    or has no model for the method or body, or no frame gave a solve (each frame then solves its own), and with the
+    limb-profile fit (``Photometry.profile_fit``), which solves the PSF with each frame's limb.
     ``opnav measure DATASET --frame N``, study and Monte Carlo call it the same way, so they give replay's numbers."""
     photometry = replay_photometry(info, options)
-    if not photometry.enabled or options.method not in MODEL_METHODS:
+    if not photometry.enabled or photometry.profile_fit or options.method not in MODEL_METHODS:
         return None
     body = dataset_body(info)
     if body.self_luminous:
@@ -422,8 +423,9 @@ def build_pipeline(info: DatasetInfo, options, psf: PsfCalibration | None = None
             band = one_run_band.band()
             out["nees_one_run_band"] = {"lower95": band.lower, "upper95": band.upper, "median": band.median,
                                         "n_steps": band.n_steps, "effective_steps": band.effective_steps}
-        out["psf"] = ({"source": "off"} if not photometry.enabled else {"source": "per frame"} if psf is None
-                      else {"source": "sequence", **psf.as_dict()})
+        out["psf"] = ({"source": "off"} if not photometry.enabled else
+                      {"source": "sequence", **psf.as_dict()} if psf is not None else
+                      {"source": "fitted with each frame's limb"} if photometry.profile_fit else {"source": "per frame"})
         if stars:
             out["attitude"] = {"source": "stars", "catalogue": catalog.source, "frames_with_measurement": dict(attitude_counts),
                                "stored_fallback_reasons": dict(fallback_reasons)}  # fmt: skip

@@ -3,7 +3,7 @@ and ``opnav replay`` run) on images of the independent renderer (``scripts/indep
 used for calibration), with the photometric correction off, with the law given and with the law
 estimated from the image.
 
-    python scripts/bench_transfer.py [--seeds 30] [--scenes NAME ...] [--method du] [--cache DIR] [--profile-fit]
+    python scripts/bench_transfer.py [--seeds 30] [--scenes NAME ...] [--method du] [--cache DIR] [--offset-model]
                                      [--variants NAME ...]
 
 Prints, per scene and variant: centre error RMS (px) and its ratio to the image's Cramér–Rao bound,
@@ -30,8 +30,9 @@ from opnav.photometry import ReflectanceLaw  # noqa: E402
 from opnav.stats import mean_chi2_band  # noqa: E402
 
 VARIANTS = ("raw", "law given", "law estimated")
-PROFILE_VARIANTS = ("profile fit, law given", "profile fit, law estimated")
-"""With ``--profile-fit``: the same two with ``Photometry(profile_fit=True)`` (``opnav.limb.profile_fit``)."""
+OFFSET_MODEL_VARIANTS = ("offset model, law given", "offset model, law estimated")
+"""With ``--offset-model``: the same two with the limb placed by the offset model (``Photometry(profile_fit=False)``)
+instead of the limb-profile fit (``opnav.limb.profile_fit``, the default)."""
 
 
 def scene_law(sc) -> ReflectanceLaw:
@@ -43,8 +44,8 @@ def run_scene(sc, seeds: int, method: str, variants=VARIANTS) -> dict[str, dict]
     body = body_from_radii(sc.radii_m)
     tr = ir.truth(sc)
     options = {"raw": Photometry(enabled=False), "law given": Photometry(law=scene_law(sc)), "law estimated": Photometry(),
-               "profile fit, law given": Photometry(law=scene_law(sc), profile_fit=True),
-               "profile fit, law estimated": Photometry(profile_fit=True)}
+               "offset model, law given": Photometry(law=scene_law(sc), profile_fit=False),
+               "offset model, law estimated": Photometry(profile_fit=False)}
     out = {v: {"e": [], "dr": [], "pos": [], "nees": [], "t_ext": [], "t_cor": [], "fail": 0, "notes": set()} for v in variants}
     config = ExtractionConfig(method=method)
     for seed in range(seeds):
@@ -77,11 +78,11 @@ def main(argv=None) -> int:
     ap.add_argument("--method", default="du")
     ap.add_argument("--cache", type=Path, default=Path("/tmp/opnav_independent_cache"),
                     help="cache of the noise-free renders (default %(default)s)")
-    ap.add_argument("--profile-fit", action="store_true",
-                    help="also the law given and estimated with the limb profile fit (Photometry(profile_fit=True))")
+    ap.add_argument("--offset-model", action="store_true",
+                    help="also the law given and estimated with the limb placed by the offset model (Photometry(profile_fit=False))")
     ap.add_argument("--variants", nargs="*", default=None, help="only these variants (names as printed)")
     args = ap.parse_args(argv)
-    variants = VARIANTS + (PROFILE_VARIANTS if args.profile_fit else ())
+    variants = VARIANTS + (OFFSET_MODEL_VARIANTS if args.offset_model else ())
     if args.variants:
         variants = tuple(v for v in variants if v in args.variants)
     ir.set_cache_dir(args.cache)

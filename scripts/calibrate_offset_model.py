@@ -418,9 +418,10 @@ def main(argv=None) -> int:
     laws = np.array(laws)
     if args.floor_radius == "all":
         rows = tuple(floor_radius_law(b0, b1, phases, radii, bins))
-        print(f"\nMODEL_FLOOR_PX rows: {rows!r}")
+        print(f"\n{'PROFILE_FLOOR_PX' if args.profile_fit else 'MODEL_FLOOR_PX'} rows: {rows!r}")
         if args.floor_by_law:
-            print(f"\nMODEL_FLOOR_LAW_SCALE rows: {law_scales(b0, b1, phases, radii, laws, rows, bins)!r}")
+            name = "PROFILE_FLOOR_LAW_SCALE" if args.profile_fit else "MODEL_FLOOR_LAW_SCALE"
+            print(f"\n{name} rows: {law_scales(b0, b1, phases, radii, laws, rows, bins)!r}")
     if args.floor_laws == "all":
         floor_check(b0, b1, phases, radii, laws, profile_fit=args.profile_fit)
     if len(set(laws)) > 1:

@@ -265,11 +265,13 @@ def lit_arc(lo: float, hi: float, ellipse: Ellipse, camera: Camera, sun_dir_cam:
 
 def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], camera: Camera, sun_dir_cam: F64,
                      radiance: Radiance, psf_sigma_px: float, *, noise_dn: float, gain_e_per_dn: float | None = None,
-                     fit_psf: bool = True, view: BodyView | None = None) -> LimbProfileFit | Failure:
+                     fit_psf: bool = True, view: BodyView | None = None,
+                     saturated_dn: float | None = None) -> LimbProfileFit | Failure:
     """Fit eq. F1 to ``image`` (DN) around ``ellipse`` (the fitted limb, ideal pixels) over ``arc`` (the limb points'
     outward normal angles, from, to: rad, contiguous), with the PSF σ ``psf_sigma_px`` (the start, with ``fit_psf``; else
     held); ``noise_dn`` the background noise σ, ``gain_e_per_dn`` the shot noise's (None: fitted), ``view`` a triaxial
-    body (``offset_model.body_view``)."""
+    body (``offset_model.body_view``); pixels at or above ``saturated_dn`` are left out (the sensor clips each pixel
+    after the optics, so the ones below its level are as the model has them)."""
     lit = lit_arc(float(arc[0]), float(arc[1]), ellipse, camera, sun_dir_cam, view)
     if lit is None:
         return Failure(FailureCode.TOO_FEW_POINTS, "no part of the points' arc is a sunlit limb")
@@ -286,6 +288,9 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
                     TERMINATOR_RADIUS_FRACTION * float(np.sqrt(np.prod(ellipse.semi_axes_px))))
     keep &= terminator_distance(ideal, ellipse, camera, sun_dir_cam) >= clearance
     y, d, phi = image.ravel()[flat[keep]].astype(np.float64), d[keep], phi[keep]
+    if saturated_dn is not None and np.isfinite(saturated_dn):
+        unclipped = y < saturated_dn
+        y, d, phi = y[unclipped], d[unclipped], phi[unclipped]
     if len(y) < MIN_PIXELS:
         return Failure(FailureCode.TOO_FEW_POINTS, f"{len(y)} pixels in the limb band: too few for the profile fit")
     K = max(MIN_AZIMUTHS, int(np.ceil(np.degrees(hi - lo) / AZIMUTH_STEP_DEG)) + 1)
@@ -372,7 +377,8 @@ def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, con
     noise = result.noise_dn if np.isfinite(result.noise_dn) else 1.0
     fit = fit_limb_profile(np.asarray(image, dtype=np.float64), ellipse, (float(phi[0]), float(phi[-1])), camera,
                            np.asarray(sun_dir_cam, dtype=np.float64), law.radiance_factor, sigma, noise_dn=noise,
-                           fit_psf=fit_psf, view=body_view(result, body, R_cam_from_body))
+                           fit_psf=fit_psf, view=body_view(result, body, R_cam_from_body),
+                           saturated_dn=None if result.saturation is None else result.saturation.threshold_dn)
     if isinstance(fit, Failure):
         return result
     nodes = np.linspace(phi[0], phi[-1], max(2, int(np.ceil(np.degrees(phi[-1] - phi[0]) / PROFILE_NODE_DEG)) + 1))

@@ -97,9 +97,24 @@ the lower bound on large limbs by law (the RMS over 40–300 px per law and phas
 radius law and left those frames at RMS z 0.1–0.8); with session 13's model, on 797 frames of seed 43 (not calibrated on) RMS z₀ / z₁ went 0.89 / 0.85 → 1.07 /
 1.05 (100–300 px 0.64 / 0.57 → 0.94 / 0.95) and the law-and-bin cells' mean |ln RMS z₀| / |ln RMS z₁| 0.43 / 0.42 →
 0.32 / 0.26 (the pooled law alone 0.38 / 0.29)."""
-PROFILE_FLOOR_PX = MODEL_FLOOR_PX
+PROFILE_FLOOR_PX = ((60.0, 0.0046, 0.36, 0.38, 0.0027, 0.57, 0.52), (100.0, 0.0030, -0.11, 1.59, 0.0014, 1.13, 1.63),
+                    (120.0, 0.0067, 0.42, 1.71, 0.0058, 1.74, 0.81), (135.0, 0.0118, 0.71, 0.92, 0.0082, 1.40, 0.30),
+                    (180.0, 0.0185, 1.09, 2.34, 0.0130, 1.34, 1.65))
 """The model floor of a limb placed by the limb-profile fit (``opnav.limb.profile_fit``), in :data:`MODEL_FLOOR_PX`'s
-form."""
+form: what the fit leaves of the mean and first-harmonic limb offsets on 2,697 noise-free frames of this project's
+renderer (12–300 px, every law, PSF 0.5–1.5 px, phase to 150°; ``python scripts/calibrate_offset_model.py --floor-only
+--floor-laws all --floor-radius all --floor-by-law --scenes 2800 --seed 12 --profile-fit``, whose 92 frames the fit could
+not take are the offset model's and left out)."""
+PROFILE_FLOOR_LAW_SCALE = {
+    "hapke": ((60.0, 0.64, 0.27), (100.0, 0.71, 1.19), (120.0, 1.12, 1.40), (135.0, 1.17, 1.42), (180.0, 0.97, 1.07)),
+    "lambert": ((60.0, 1.59, 1.64), (100.0, 0.53, 0.88), (120.0, 0.44, 0.61), (135.0, 0.66, 0.76), (180.0, 1.09, 1.18)),
+    "lommel_seeliger": ((60.0, 0.64, 0.34), (100.0, 0.63, 1.23), (120.0, 0.97, 1.32), (135.0, 1.08, 1.20),
+                        (180.0, 1.10, 1.22)),
+    "lunar_lambert": ((60.0, 0.54, 0.27), (100.0, 0.53, 0.69), (120.0, 0.53, 0.64), (135.0, 0.60, 0.78), (180.0, 0.65, 0.79)),
+    "minnaert": ((60.0, 1.04, 1.33), (100.0, 1.82, 0.83), (120.0, 1.48, 0.49), (135.0, 1.26, 0.59), (180.0, 1.25, 0.52)),
+}
+""":data:`MODEL_FLOOR_LAW_SCALE` of :data:`PROFILE_FLOOR_PX`, from the same frames (each cell the Gaussian
+maximum-likelihood scale of its 27–235 frames)."""
 TRIAXIAL_FLOOR_PX = ((60.0, 0.113, 0.090), (120.0, 0.274, 0.174), (180.0, 0.340, 0.228))
 """(phase up to, deg; k₀, k₁ px): on a triaxial body the model floor gains k η in quadrature, η = 1 − c/a its shortest
 over its longest radius (:func:`model_floor`): the osculating sphere of eq. P1 (with the section radius of
@@ -169,7 +184,7 @@ class Clip:
     source: str
 
 
-PROFILE_FIT_DEFAULT = False
+PROFILE_FIT_DEFAULT = True
 """Whether the product path (``opnav measure``, ``opnav replay``, studies) places the limb by the limb-profile fit
 (``Photometry.profile_fit``; ``--profile-fit`` / ``--no-profile-fit``)."""
 
@@ -355,11 +370,11 @@ def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None, *
                    profile_fit: bool = False) -> tuple[float, float]:
     """(σ₀, σ₁) px of the model floor at a phase angle (deg) and apparent radius (px) for reflectance law ``law``:
     :data:`MODEL_FLOOR_PX`'s radius law (:func:`radius_law_px`) times the law's :data:`MODEL_FLOOR_LAW_SCALE` (1 for
-    another or no law); with ``profile_fit`` (a limb placed by ``opnav.limb.profile_fit``) :data:`PROFILE_FLOOR_PX`'s."""
-    if profile_fit:
-        return radius_law_px(PROFILE_FLOOR_PX, phase_deg, radius_px)
-    s0, s1 = radius_law_px(MODEL_FLOOR_PX, phase_deg, radius_px)
-    k0, k1 = next((row[1:] for row in MODEL_FLOOR_LAW_SCALE.get(law, ()) if phase_deg <= row[0]), (1.0, 1.0))
+    another or no law); with ``profile_fit`` (a limb placed by ``opnav.limb.profile_fit``) :data:`PROFILE_FLOOR_PX`'s times
+    :data:`PROFILE_FLOOR_LAW_SCALE`'s."""
+    rows, scales = (PROFILE_FLOOR_PX, PROFILE_FLOOR_LAW_SCALE) if profile_fit else (MODEL_FLOOR_PX, MODEL_FLOOR_LAW_SCALE)
+    s0, s1 = radius_law_px(rows, phase_deg, radius_px)
+    k0, k1 = next((row[1:] for row in scales.get(law, ()) if phase_deg <= row[0]), (1.0, 1.0))
     return s0 * k0, s1 * k1
 
 

@@ -80,14 +80,16 @@ def test_intrinsics_flags_radii_and_methods(scene, files, capsys):
 def test_every_method_reports_the_horizon_measurement_with_its_noise_model(scene, files, capsys, method):
     """With a body every method prints position_cam_m, position_cov_cam_m2, los_cov, apparent_radius_sigma_rad
     and range_m; the consider σs are the frame's own after the default photometric correction (at least the
-    offset model's floor, below the raw model's) and the calibrated raw model's (``default_noise_model``)
+    limb-profile fit's or the offset model's floor, below the raw model's) and the calibrated raw model's (``default_noise_model``)
     for canny, which has no offset model; for the calibrated methods the position error is inside the
     99.9 % χ² ellipse of the reported covariance."""
     from opnav.measure.limb_noise import LimbIllumination, decorrelated_offsets
     from opnav.measure.noise_models import default_noise_model
-    from opnav.measure.pipeline import MODEL_FLOOR_LAW_SCALE, model_floor_px
-    # the scene's 60 px limb at 40° of phase: the floor of the least of the laws the image could be fitted with
-    floor = np.min([model_floor_px(40.0, 61.0, law) for law in (None, *MODEL_FLOOR_LAW_SCALE)], axis=0)
+    from opnav.measure.pipeline import MODEL_FLOOR_LAW_SCALE, PROFILE_FLOOR_LAW_SCALE, model_floor_px
+    # the scene's 60 px limb at 40° of phase: the floor of the least of the laws the image could be fitted with, of the
+    # limb-profile fit (the default) or, where that fit cannot be made, the offset model
+    floor = np.min([model_floor_px(40.0, 61.0, law, profile_fit=fit) for fit, scales in
+                    ((True, PROFILE_FLOOR_LAW_SCALE), (False, MODEL_FLOOR_LAW_SCALE)) for law in (None, *scales)], axis=0)
 
     sun = [f"{x:.12f}" for x in scene.sun_dir_cam]
     rc, out, _ = _run(capsys, ["measure", str(files["tiff16"]), "--camera", str(files["camera"]), "--sun-dir", *sun,

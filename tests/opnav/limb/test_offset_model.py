@@ -357,7 +357,7 @@ def test_a_small_crescent_whose_cusp_tile_outshines_the_rest_is_still_modelled()
     for frame in (frames[7], frames[11]):
         e = photometric_extract(frame.image, frame.camera, ExtractionConfig(), body=body,
                                 R_cam_from_body=frame.R_cam_from_body, sun_dir_cam=frame.sun_dir_cam,
-                                photometry=Photometry(law=law, psf_sigma_px=0.69)).extraction
+                                photometry=Photometry(law=law, psf_sigma_px=0.69, profile_fit=False)).extraction
         assert e.limb_offsets is not None
         raw = extract(frame.image, frame.camera, ExtractionConfig(), sun_dir_cam=frame.sun_dir_cam)
         radius_error = [np.sqrt(np.prod(r.fit.ellipse.semi_axes_px)) - frame.truth.apparent_radius_rad * frame.camera.fx

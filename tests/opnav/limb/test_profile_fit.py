@@ -129,7 +129,7 @@ def test_the_product_path_takes_the_profile_fit_on_request_and_the_offset_model_
     sc, img, _ = gibbous
     law = sc.scenario.surface.law
     args = {"body": sc.body, "R_cam_from_body": sc.R_cam_from_body, "sun_dir_cam": sc.sun_dir_cam}
-    plain = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=law), **args)
+    plain = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=law, profile_fit=False), **args)
     fitted = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=law, profile_fit=True), **args)
     assert plain.measurement and fitted.measurement
     e_plain = np.linalg.norm(plain.measurement.center_px - sc.truth.center_px)

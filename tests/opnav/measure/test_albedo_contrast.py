@@ -193,7 +193,7 @@ def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
 
 
 def test_a_large_limb_gets_its_laws_model_floor_and_it_covers_the_residual_offsets():
-    """Near zero phase the model leaves a lunar-Lambert limb −0.001 to −0.002 px of mean offset and a Lambert one
+    """The offset model (``Photometry(profile_fit=False)``).  Near zero phase the model leaves a lunar-Lambert limb −0.001 to −0.002 px of mean offset and a Lambert one
     +0.008–0.013 px (noise-free 150 px disks of this renderer, PSF known): the floor is the pooled radius law times the
     law's ``MODEL_FLOOR_LAW_SCALE`` (0.50× for lunar-Lambert, 1.87× for Lambert to 60°), the stated σ₀, σ₁ at least that
     and covering each disk's residual mean and first-harmonic offsets within 2σ (lunar-Lambert σ₀ 0.0024–0.0027 px, the
@@ -207,7 +207,7 @@ def test_a_large_limb_gets_its_laws_model_floor_and_it_covers_the_residual_offse
             img = _noise_free(sc)
             e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                     sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law,
-                                                                                      psf_sigma_px=1.0)).extraction
+                                                                                      psf_sigma_px=1.0, profile_fit=False)).extraction
             radius = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
             p0, p1 = pipeline.radius_law_px(pipeline.MODEL_FLOOR_PX, phase, radius)
             assert pipeline.model_floor(e, sc.sun_dir_cam) == pytest.approx((k0 * p0, k1 * p1), rel=0.01), (law, phase)
@@ -220,7 +220,7 @@ def test_a_large_limb_gets_its_laws_model_floor_and_it_covers_the_residual_offse
 
 
 def test_small_disks_get_the_model_floor_of_their_radius():
-    """The offset model's 1-D profiles lose accuracy as the limb's curvature over the operator window grows: on
+    """The offset model's (``Photometry(profile_fit=False)``) 1-D profiles lose accuracy as the limb's curvature over the operator window grows: on
     noise-free small disks of this renderer (radius 14–30 px, five laws, phase 20–118°; not the calibration's frames)
     the residual mean and first-harmonic offsets are, in RMS over the frames, 0.4–1.6 of the stated σ₀, σ₁ (the floor at
     their radius and the consider terms: 0.71 / 0.78); the floor of their law at the knee (40 px) and the same phases
@@ -235,7 +235,8 @@ def test_small_disks_get_the_model_floor_of_their_radius():
                                 optics=OpticsConfig(psf_sigma_px=0.6 + 0.1 * (k % 6))))
         img = _noise_free(sc)
         e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
-                                sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law)).extraction
+                                sun_dir_cam=sc.sun_dir_cam,
+                                photometry=Photometry(law=sc.scenario.surface.law, profile_fit=False)).extraction
         assert e.limb_offsets is not None
         d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px)
         n = e.limb_points.normal
@@ -263,3 +264,35 @@ def test_the_model_floor_takes_its_small_limb_slope_below_the_knee(monkeypatch):
         assert pipeline.model_floor_px(50.0, radius, "lommel_seeliger") == pytest.approx((s0, s1), rel=1e-5), radius
         assert pipeline.model_floor_px(50.0, radius, "lambert") == pytest.approx((2.0 * s0, 0.5 * s1), rel=1e-5), radius
         assert pipeline.model_floor_px(100.0, radius, "lambert") == pytest.approx((3.0 * s0, 1.5 * s1), rel=1e-5), radius
+
+
+def test_the_limb_profile_fits_floor_covers_its_residual_offsets_small_and_large():
+    """The limb-profile fit (the default) on noise-free disks of this renderer, 14–150 px, five laws, phase 20–118° (not
+    the calibration's frames): its floor is ``PROFILE_FLOOR_PX`` × ``PROFILE_FLOOR_LAW_SCALE``, the stated σ₀, σ₁ at least
+    that, and the residual mean and first-harmonic offsets in RMS over the frames within 0.3–1.6 of them (1.11 / 0.74 here);
+    the offset model's floor, which the fit does not need, would state them 1.5 / 2.6× wider (0.74 / 0.29)."""
+    laws = ("lunar_lambert", "lommel_seeliger", "lambert", "minnaert", "hapke")
+    z, z_model = [], []
+    for k, (radius, phase) in enumerate([(14.0, 20.0), (18.0, 45.0), (22.0, 70.0), (26.0, 95.0), (30.0, 110.0),
+                                         (60.0, 118.0), (90.0, 30.0), (120.0, 85.0), (150.0, 60.0), (40.0, 105.0)]):
+        size = int(2 * radius + 60)
+        sc = build(LimbScenario(f"pf_floor_{k}", size=size, radius_px=radius, center_px=(size / 2 + 0.3 + 0.1 * k, size / 2 - 0.4),
+                                phase_deg=phase, sun_azimuth_deg=37.0 * k, surface=SurfaceConfig(reflectance=laws[k % 5]),
+                                optics=OpticsConfig(psf_sigma_px=0.6 + 0.1 * (k % 6))))
+        e = photometric_extract(_noise_free(sc), sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                                sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law)).extraction
+        assert e.limb_offsets is not None and e.limb_offsets.fit_cov_px2 is not None, k
+        radius_fit = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
+        floor = pipeline.model_floor_px(phase, radius_fit, laws[k % 5], profile_fit=True)
+        assert pipeline.model_floor(e, sc.sun_dir_cam) == pytest.approx(floor, rel=0.01)
+        d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px)
+        n = e.limb_points.normal
+        b = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)[0]
+        s0, s1 = e.limb_offsets.sigma_px
+        assert s0 >= 0.99 * floor[0] and s1 >= 0.99 * floor[1]
+        z.append((b[0] / s0, np.hypot(b[1], b[2]) / np.sqrt(2.0) / s1))
+        f0, f1 = pipeline.model_floor_px(phase, radius_fit, laws[k % 5])
+        z_model.append((b[0] / f0, np.hypot(b[1], b[2]) / np.sqrt(2.0) / f1))
+    rms, rms_model = np.sqrt(np.mean(np.square(z), axis=0)), np.sqrt(np.mean(np.square(z_model), axis=0))
+    assert np.all((rms > 0.3) & (rms < 1.6)), (rms, z)
+    assert np.all(rms_model < 0.8 * rms), (rms, rms_model)

@@ -31,7 +31,8 @@ def test_a_gibbous_limb_over_the_level_is_corrected_with_the_clipped_model():
     assert "clipped edge modelled" in fm.photometry and "lit disk" in fm.photometry
     assert e < 0.05 and abs(dr) < 0.05, (e, dr)
     assert abs(fm.extraction.limb_offsets.psf_sigma_px - PSF_PX) < 0.08  # the clipped model's PSF solve
-    e0, dr0, _, old = _errors(sc, img, saturated_points="ignore")  # before: 0.65 px, the PSF solved 0.66 px
+    # before (the offset model with the clipped points ignored): 0.65 px, the PSF solved 0.66 px
+    e0, dr0, _, old = _errors(sc, img, Photometry(profile_fit=False), saturated_points="ignore")
     assert e0 > 0.3 and abs(old.extraction.limb_offsets.psf_sigma_px - PSF_PX) > 0.1, (e0, dr0)
 
 
@@ -40,7 +41,7 @@ def test_a_disk_saturated_throughout_is_corrected_from_its_edge_profile_with_the
     img = image(sc)
     _, dr, _, fm = _errors(sc, img, Photometry(psf_sigma_px=PSF_PX))
     assert "edge profile" in fm.photometry and abs(dr) < 0.12, (dr, fm.photometry)
-    _, dr0, _, _ = _errors(sc, img, Photometry(psf_sigma_px=PSF_PX), saturated_points="ignore")
+    _, dr0, _, _ = _errors(sc, img, Photometry(psf_sigma_px=PSF_PX, profile_fit=False), saturated_points="ignore")
     assert dr0 > 0.9, dr0  # before: the clipped edge 1.0 px outside the limb
 
 
