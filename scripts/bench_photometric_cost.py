@@ -49,7 +49,7 @@ def main() -> None:
         photometric_extract(frames[0].image, frames[0].camera, ExtractionConfig(method=m), body=body,
                             R_cam_from_body=frames[0].R_cam_from_body, sun_dir_cam=frames[0].sun_dir_cam, photometry=Photometry())
         c = time.process_time()
-        psf = calibrate_psf(iter(frames), reader.info, ReplayOptions(method=m))
+        psf = calibrate_psf(iter(frames), reader.info, ReplayOptions(method=m, profile_fit=False))  # the offset model's
         calibration_ms[m] = 1e3 * (time.process_time() - c)
         variants[m]["law given, sequence PSF"] = Photometry(law=law, solved_psf_px=psf.sigma_px, profile_fit=False)
         variants[m]["law estimated, sequence PSF"] = Photometry(solved_psf_px=psf.sigma_px, profile_fit=False)
