@@ -70,7 +70,14 @@ from opnav.limb.du.pipeline import subpixel_points
 from opnav.limb.du.zernike import SIGMA_GRID_PX, estimate_blur_px, step_model
 from opnav.limb.edge_profile import refine_edges
 from opnav.limb.fit import refit_limb
-from opnav.limb.points import LimbOffsetProfile, LimbPoints, correct_limb_points, ellipse_normals, unwrap_arc
+from opnav.limb.points import (
+    LimbOffsetProfile,
+    LimbPoints,
+    correct_limb_points,
+    distorted_pixels,
+    ellipse_normals,
+    unwrap_arc,
+)
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExtractionConfig
 from opnav.limb.zhang.edges import limb_edge_pixels, subpixel_edges
@@ -240,9 +247,7 @@ def _limb_phases(phi: F64, limb: Ellipse, camera: Camera) -> F64:
     sample the phases of the stretches of real limb they stand for (module note, "Pixel phases")."""
     u = np.mod(np.arange(len(phi)) * GOLDEN, 1.0) - 0.5
     p, _ = _ellipse_points(np.clip(phi + u * np.gradient(phi), phi[0], phi[-1]), limb)
-    if camera.has_distortion:  # the ideal pixel's ray, projected through the lens
-        p = camera.project(np.column_stack([(p[:, 0] - camera.cx) / camera.fx, (p[:, 1] - camera.cy) / camera.fy,
-                                            np.ones(len(p))]))
+    p = distorted_pixels(camera, p)  # the ideal pixel's ray, projected through the lens
     return p - np.round(p)
 
 

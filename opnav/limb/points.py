@@ -70,6 +70,16 @@ def step_dn(img: F64, uv: F64, normal: F64, probe_px: float) -> F64:
     return inside - outside
 
 
+def distorted_pixels(camera: Camera, uv_ideal: F64) -> F64:
+    """Ideal pinhole pixels (N, 2) → the camera's measured (distorted) pixels (N, 2), the inverse of :func:`ideal_pixels`
+    (a copy when there is no distortion)."""
+    if not camera.has_distortion:
+        return np.array(uv_ideal, dtype=np.float64)
+    rays = np.column_stack([(uv_ideal[:, 0] - camera.cx) / camera.fx, (uv_ideal[:, 1] - camera.cy) / camera.fy,
+                            np.ones(len(uv_ideal))])
+    return camera.project(rays)
+
+
 def ideal_pixels(camera: Camera, uv: F64) -> F64:
     """Measured (distorted) pixels (N, 2) → ideal pinhole pixels (N, 2) (a copy when there is no distortion)."""
     if not camera.has_distortion:
@@ -157,6 +167,7 @@ __all__ = [
     "LimbOffsetProfile",
     "LimbPoints",
     "correct_limb_points",
+    "distorted_pixels",
     "ellipse_normals",
     "ideal_pixels",
     "limb_points",

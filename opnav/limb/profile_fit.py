@@ -4,6 +4,9 @@ The offset model (``opnav.limb.offset_model``) predicts where an edge operator p
 moves the operator's points by it; what is left is the operator's own error — its noise and the few-millipixel error
 it makes with where the edge lies in its pixel.  This fit skips the operator: every pixel within a few PSF widths of
 the limb is compared with the modelled image of the limb, and the limb's position is the one whose model matches best.
+It is Mortari, de Dilectis and Zanetti's circular-sigmoid least squares (*Position Estimation Using Image Derivative*,
+AAS; § "final estimation", ``opnav.limb.mortari.sigmoid_fit`` eq. S1) with the sigmoid replaced by the reflectance law's
+own blurred, pixel-averaged limb profile and the circle by the three modes of the body-constrained limb.
 
 Model (per band pixel i, DN; φᵢ its outward normal angle, dᵢ its signed distance outside the fitted limb, px):
 
@@ -18,8 +21,9 @@ A(φ) = Σ aⱼ Pⱼ(x), Legendre polynomials of degree ≤ :data:`BRIGHTNESS_DE
 the brightness scale and smooth albedo along the arc; b is the sky; σ is fitted too.  The fit is Gauss–Newton on
 (c, a, b, σ) with weights 1/var(μᵢ), var = n² + κ (μᵢ − b), n the background noise and κ 1/gain (or fitted to the
 residuals when the gain is not known) — the maximum-likelihood estimate for Gaussian pixel noise, whose covariance
-(JᵀWJ)⁻¹ is the Cramér–Rao bound of the model (Kay 1993, *Fundamentals of Statistical Signal Processing I*, eq. 3.24);
-pixels more than :data:`OUTLIER_Z` σ off (stars, cosmic rays) are dropped after the second iteration.
+(JᵀWJ)⁻¹ is the Cramér–Rao bound of the model (the Fisher information of Gaussian data with a known variance; Kay 1993,
+*Fundamentals of Statistical Signal Processing I*, ch. 3); pixels more than :data:`OUTLIER_Z` σ off (stars, cosmic rays)
+are dropped after the second iteration, and saturated ones from the start.
 
 Band: the pixels within ``2σ + 3`` px inside (at most :data:`MAX_INSIDE_PX`) and ``3σ + 3`` px outside the fitted limb,
 over the azimuths of the extracted limb points where the limb is sunlit (:func:`lit_arc`), and not near the terminator
@@ -42,6 +46,7 @@ from opnav.limb.fit import refit_limb
 from opnav.limb.offset_model import (
     EXTENT_PX,
     BodyView,
+    LimbGeometry,
     Radiance,
     _box_kernels,
     _box_profiles,
@@ -51,7 +56,7 @@ from opnav.limb.offset_model import (
     limb_azimuths,
     limb_geometry,
 )
-from opnav.limb.points import LimbOffsetProfile, LimbPoints, ellipse_normals, ideal_pixels
+from opnav.limb.points import LimbOffsetProfile, LimbPoints, distorted_pixels, ellipse_normals, ideal_pixels
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExtractionConfig
 from opnav.photometry import ReflectanceLaw
@@ -67,6 +72,7 @@ BRIGHTNESS_DEGREE = 4
 MAX_INSIDE_PX = 8.0
 """The band reaches at most this far inside the limb, px."""
 MAX_ITERATIONS = 10
+"""Gauss–Newton iterations at most (3–5 are taken)."""
 TOLERANCE_PX = 1e-4
 """Gauss–Newton stops when no limb mode and not σ moves by more than this, px."""
 KAPPA_ITERATIONS = 3
@@ -93,11 +99,12 @@ px, while a 40 px Lommel–Seeliger crescent at 125° kept its gain from the cle
 SIGMA_NODE_PX = 0.05
 """Spacing of the three PSF σ the profile is tabulated at (read quadratically between them), px."""
 MIN_PIXELS = 100
+"""Fewer band pixels than this: no fit."""
 LIT_ARC_STEP_DEG = 0.5
+"""Sampling of the arc where :func:`lit_arc` looks for the sunlit limb."""
 LIT_DEPTH_PX = 0.05
 """A limb whose lit surface starts within this depth of it counts as sunlit (near zero phase N·s < 0 on half of the
 limb by the body's angular size, yet the terminator lies a few thousandths of a pixel inside)."""
-"""Sampling of the arc where :func:`lit_arc` looks for the sunlit limb."""
 MIN_CONTRAST = 5.0
 """The modelled limb must stand this many background σ above the sky."""
 PROFILE_NODE_DEG = 1.0
@@ -152,8 +159,7 @@ def band_pixels(ellipse: Ellipse, arc: tuple[float, float], inside_px: float, ou
     depth = np.arange(-inside_px - 1.0, outside_px + 1.0 + 1e-9, 0.5)
     q = (p[:, None, :] + depth[None, :, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)[:, None, :]).reshape(-1, 2)
     if camera.has_distortion:
-        q = camera.project(np.column_stack([(q[:, 0] - camera.cx) / camera.fx, (q[:, 1] - camera.cy) / camera.fy,
-                                            np.ones(len(q))]))
+        q = distorted_pixels(camera, q)
     iu, iv = np.rint(q[:, 0]).astype(np.intp), np.rint(q[:, 1]).astype(np.intp)
     ok = (iu >= 0) & (iv >= 0) & (iu < shape[1]) & (iv < shape[0])
     mask = np.zeros(shape[0] * shape[1], dtype=bool)
@@ -166,7 +172,7 @@ class _Tables:
     (h = :data:`SIGMA_NODE_PX`), read at the band pixels (azimuth cell ``k0``, weight ``w1``, signed distance ``d``) with
     the limb moved out by s: linear in t and φ, quadratic (Lagrange) in σ; the nodes move to a σ that leaves them."""
 
-    def __init__(self, geom, radiance: Radiance, phi_k: F64, k0: NDArray[np.intp], w1: F64, d: F64) -> None:
+    def __init__(self, geom: LimbGeometry, radiance: Radiance, phi_k: F64, k0: NDArray[np.intp], w1: F64, d: F64) -> None:
         self.geom, self.radiance, self.k0, self.w1, self.d = geom, radiance, k0, w1, d
         self.kernels = None
         self.centre = None
@@ -319,8 +325,8 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         signal = A * P
         r = y - (sky + signal)
         if gain_e_per_dn is None and iteration <= KAPPA_ITERATIONS:  # shot noise from the residuals: E[r²] = n² + κ·signal
-            lit = (signal > 0) & use
-            kappa = max(float(np.sum((r[lit] ** 2 - n2) * signal[lit]) / max(np.sum(signal[lit] ** 2), 1e-12)), 0.0)
+            bright = (signal > 0) & use
+            kappa = max(float(np.sum((r[bright] ** 2 - n2) * signal[bright]) / max(np.sum(signal[bright] ** 2), 1e-12)), 0.0)
         var = n2 + kappa * np.maximum(signal, 0.0)
         if iteration > 2:
             use = np.abs(r) <= OUTLIER_Z * np.sqrt(var)
@@ -366,8 +372,8 @@ def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, con
     the displacement as the ``limb_offsets`` profile ``−s(φ)``, every :data:`PROFILE_NODE_DEG` of the arc) and fitted again
     (``opnav.limb.fit.refit_limb``), the time as ``timings_ms["photometric"]``; the PSF starts from ``psf_sigma_px``
     (None: the points' median edge width) and is fitted with ``fit_psf``.  A failed ``result``, or one the fit cannot
-    take (too few band pixels, no convergence), is returned as it is (``limb_offsets`` None), with the reason in
-    ``timings_ms`` absent: the caller then corrects it by the offset model or measures it raw."""
+    take (too few band pixels, no convergence), is returned as it is (``limb_offsets`` None): the caller then corrects it
+    by the offset model or measures it raw."""
     if not result or result.fit is None:
         return result
     t0 = time.perf_counter()
@@ -401,11 +407,8 @@ def onto_limb(points: LimbPoints, ellipse: Ellipse, fit: LimbProfileFit, camera:
     normal = ellipse_normals(ellipse, points.uv_ideal_px)
     move = fit.shift_px(np.arctan2(normal[:, 1], normal[:, 0])) - d
     ideal = points.uv_ideal_px + move[:, None] * normal
-    uv = ideal
-    if camera.has_distortion:
-        uv = camera.project(np.column_stack([(ideal[:, 0] - camera.cx) / camera.fx, (ideal[:, 1] - camera.cy) / camera.fy,
-                                             np.ones(len(ideal))]))
-    return replace(points, uv_px=uv, uv_ideal_px=ideal)
+    return replace(points, uv_px=distorted_pixels(camera, ideal), uv_ideal_px=ideal)
 
 
-__all__ = ["LimbProfileFit", "band_pixels", "lit_arc", "correct_by_profile", "fit_limb_profile", "onto_limb", "signed_distance"]
+__all__ = ["LimbProfileFit", "band_pixels", "correct_by_profile", "fit_limb_profile", "lit_arc", "onto_limb", "signed_distance",
+           "terminator_distance"]

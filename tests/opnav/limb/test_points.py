@@ -4,8 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from opnav.camera import Camera
 from opnav.geometry import Ellipse
-from opnav.limb.points import LimbOffsetProfile, LimbPoints, correct_limb_points, ellipse_normals
+from opnav.limb.points import (
+    LimbOffsetProfile,
+    LimbPoints,
+    correct_limb_points,
+    distorted_pixels,
+    ellipse_normals,
+    ideal_pixels,
+)
 
 
 def _points(uv: np.ndarray, normal: np.ndarray) -> LimbPoints:
@@ -48,3 +56,13 @@ def test_a_profile_with_its_ellipse_is_read_and_applied_at_the_ellipses_normal()
     own = LimbOffsetProfile(phi, np.array([-0.2, -0.6]))
     assert np.allclose(own.offsets(pts), -0.2 - 0.4 * (az + np.radians(4.0)) / (np.pi / 2))
     assert np.allclose(own.normals(pts), tilted)
+
+
+def test_distorted_pixels_invert_ideal_pixels():
+    camera = Camera(fx=900.0, fy=910.0, cx=512.3, cy=498.7, width=1024, height=1024, dist=(-0.2, 0.05, 0.001, -0.0005, 0.0))
+    uv = np.random.default_rng(3).uniform(20.0, 1000.0, size=(50, 2))
+    ideal = ideal_pixels(camera, uv)
+    assert np.max(np.abs(ideal - uv)) > 1.0  # the lens moves them
+    np.testing.assert_allclose(distorted_pixels(camera, ideal), uv, atol=1e-8)
+    plain = Camera(fx=900.0, fy=910.0, cx=512.3, cy=498.7, width=1024, height=1024)
+    np.testing.assert_array_equal(distorted_pixels(plain, uv), uv)
