@@ -296,7 +296,8 @@ def summary_dict(summary) -> dict:
 def replay_photometry(info: DatasetInfo, options) -> Photometry:
     """The photometric correction of a replay: off with ``--no-photometric``; the law ``--reflectance``
     names, else the one the dataset states (``photometry.*`` metadata, ``datasets/README.md``), else
-    estimated from each image; the limb placed by the limb-profile fit with ``options.profile_fit``.  ValueError (naming the key) for a malformed stated law."""
+    estimated from each image; the limb placed by the limb-profile fit with ``options.profile_fit``.  ValueError
+    (naming the key) for a malformed stated law."""
     if not options.photometric:
         return Photometry(enabled=False)
     if options.reflectance == "estimate":

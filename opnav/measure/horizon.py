@@ -84,9 +84,8 @@ bias states carries in the states instead of the white noise.
 Modes measured otherwise
 ------------------------
 When the limb's position in the three modes comes from another estimate with covariance P_b (the limb-profile fit of
-``opnav.limb.profile_fit``, whose limb displacement moved the points: their own noise has left the modes, since the
-refit of the moved points is the first fit plus that displacement), the per-point part of the covariance is that
-estimate's, and the persistent share stays:
+``opnav.limb.profile_fit``, which places the points on its own limb: their own noise has left them), the per-point part
+of the covariance is that estimate's, and the persistent share stays:
 
     P_r = S (B⁻¹ P_b B⁻ᵀ + P_c) Sᵀ  (+ eq. H4's consider term)                                    (H7)
 """
@@ -181,10 +180,10 @@ class PointNoise:
         persistent errors' share falls short of one, the rest is added to the consider term (eq. H4).
     mode_cov_px2 : ndarray (3, 3), px², optional
         Covariance of the limb's offset modes b = (b₀, b₁, b₂) of [1, cos φ, sin φ] (identity basis) when the points'
-        position in those modes was measured otherwise (the limb-profile fit, ``opnav.limb.profile_fit``: the points
-        are the operator's moved by that fit's limb displacement, so their own noise has left the modes): the
-        solve's covariance is then S (P_c + persistent share) Sᵀ (eq. H7) instead of eq. (H3)'s, the per-point noise
-        only weighting the points and scoring outliers.  Needs ``normal``.
+        position in those modes was measured otherwise (the limb-profile fit, ``opnav.limb.profile_fit``, places the
+        points on its own limb, so their own noise has left them): the solve's covariance is then
+        S (B⁻¹ P_b B⁻ᵀ + persistent share) Sᵀ (eq. H7) instead of eq. (H3)'s, the per-point noise only weighting the
+        points and scoring outliers.  Needs ``normal``.
 
     Raises
     ------

@@ -443,7 +443,8 @@ def measure_extraction(
     options : HorizonOptions.
 
     When ``result.limb_offsets`` was measured by the limb-profile fit (its ``fit_cov_px2``), that covariance of the
-    limb's modes stands for the points' own noise in the solve's covariance (eq. H7 of :mod:`opnav.measure.horizon`).
+    limb's modes stands for the points' own noise in the horizon solve's covariance (eq. H7 of
+    :mod:`opnav.measure.horizon`); the circular-cone solve (no body shape) keeps the points' noise model, wider.
     """
     if not result or result.limb_points is None:
         return Measurement.failure(t_ns, result.method, result.failure)

@@ -380,7 +380,8 @@ def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None, *
 
 def model_floor(result: ExtractionResult, sun_dir_cam, view: BodyView | None = None) -> tuple[float, float]:
     """(σ₀, σ₁) of :func:`model_floor_px` at the phase angle of ``result``'s line of sight, its fitted limb's radius and
-    the law its correction used (``result.limb_offsets.law``); for a triaxial body (``view``) with
+    the law its correction used (``result.limb_offsets.law``), the limb-profile fit's where that fit placed the limb
+    (``limb_offsets.fit_cov_px2``); for a triaxial body (``view``) with
     :data:`TRIAXIAL_FLOOR_PX`'s term added in quadrature."""
     los = np.asarray(result.measurement.los_cam, dtype=np.float64)
     sun = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
@@ -517,6 +518,8 @@ def _corrected(image, camera, config, raw, body, R, sun, photometry):
                          clip=None if clip is None else clip.level)
     if result.limb_offsets is None:
         note = f"{note}; the offset model gave no profile: raw limb"
+    elif photometry.profile_fit and clip is None and result.limb_offsets.fit_cov_px2 is None:
+        note = f"{note}; the limb-profile fit could not be made: offset model"
     elif clip is not None:
         note = (f"{note}; clipped edge modelled ({raw.saturation.n_points} of {len(raw.limb_points.uv_px)} points saturated, "
                 f"scale from the {clip.source})")

@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from render_fixtures import noise_free
 
 from opnav.limb import ExtractionConfig, extract
 from opnav.limb import offset_model as om
@@ -18,14 +19,6 @@ from opnav.measure.limb_offset import predict_limb_offsets
 from opnav.photometry import ReflectanceLaw, lommel_seeliger
 from opnav.sim.limb_scenarios import LimbScenario, build
 from opnav.sim.render import OpticsConfig, SurfaceConfig
-from opnav.sim.sensor import SensorConfig, apply_sensor
-
-QUIET = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
-                     quantum_efficiency=1.0)
-
-
-def noise_free(sc):
-    return apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), QUIET, np.random.default_rng(0))
 
 
 @pytest.fixture(scope="module")
@@ -250,7 +243,7 @@ def test_a_faint_limb_darkened_end_is_not_over_corrected():
     centre is within 0.035 px of the truth (0.042 px from the tiles' means at their centres)."""
     sc = build(LimbScenario("faint_ends", size=160, radius_px=30.0, center_px=(80.3, 79.6), phase_deg=30.0, sun_azimuth_deg=20.0,
                             surface=SurfaceConfig(reflectance="lambert"), optics=OpticsConfig(psf_sigma_px=1.0)))
-    img = apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), QUIET, np.random.default_rng(0))
+    img = noise_free(sc)
     raw = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
     out = correct(raw, img.astype(np.float64), sc.camera, ExtractionConfig(), sc.scenario.surface.law, sun_dir_cam=sc.sun_dir_cam,
                   body=sc.body, R_cam_from_body=sc.R_cam_from_body, psf_sigma_px=1.0)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from render_fixtures import noise_free
 
 from opnav.camera import Camera
 from opnav.geometry import Ellipse
@@ -24,14 +25,6 @@ from opnav.measure.pipeline import Photometry, measure_image
 from opnav.photometry import ReflectanceLaw
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.sim.render import OpticsConfig, SurfaceConfig
-from opnav.sim.sensor import SensorConfig, apply_sensor
-
-QUIET = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
-                     quantum_efficiency=1.0)
-
-
-def _noise_free(sc):
-    return apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), QUIET, np.random.default_rng(0))
 
 
 def _modes(result, conic):
@@ -48,7 +41,7 @@ def gibbous():
     sc = build(LimbScenario("t_pf_gibbous", size=512, radius_px=150.0, center_px=(250.4, 262.7), phase_deg=50.0,
                             sun_azimuth_deg=30.0, surface=SurfaceConfig(reflectance="lommel_seeliger"),
                             optics=OpticsConfig(psf_sigma_px=0.9)))
-    img = _noise_free(sc)
+    img = noise_free(sc)
     res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
     assert res, res.reason
     return sc, img, res

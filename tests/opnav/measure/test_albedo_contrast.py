@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from render_fixtures import noise_free
 
 from opnav.limb import ExtractionConfig
 from opnav.limb.ellipse_fit import sampson_distance
@@ -19,16 +20,6 @@ from opnav.measure.pipeline import (
 )
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.sim.render import OpticsConfig, SurfaceConfig
-from opnav.sim.sensor import SensorConfig, apply_sensor
-
-QUIET = SensorConfig(gain_e_per_dn=1.0, read_noise_e=0.0, shot_noise=False, bias_dn=100.0, bits=16, full_well_e=1e9,
-                     quantum_efficiency=1.0)
-"""A noise-free 16-bit sensor."""
-
-
-def _noise_free(sc):
-    """``sc``'s signal scaled to a 20,000 DN peak on :data:`QUIET`."""
-    return apply_sensor(sc.signal_e * (20000.0 / sc.signal_e.max()), QUIET, np.random.default_rng(0))
 
 
 def _scene(amplitude: float, radius_px: float, seed: int):
@@ -180,7 +171,7 @@ def test_the_model_floor_covers_a_rimmed_crescents_residual_offsets(law):
     for azimuth in (150.0, 260.0):
         sc = build(LimbScenario("crescent_floor", size=420, radius_px=150.0, center_px=(210.3, 209.6), phase_deg=128.0,
                                 sun_azimuth_deg=azimuth, surface=SurfaceConfig(reflectance=law), optics=OpticsConfig(psf_sigma_px=1.0)))
-        img = _noise_free(sc)
+        img = noise_free(sc)
         e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                 sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law)).extraction
         d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px)
@@ -204,7 +195,7 @@ def test_a_large_limb_gets_its_laws_model_floor_and_it_covers_the_residual_offse
             sc = build(LimbScenario(f"large_{k}", size=420, radius_px=150.0, center_px=centre, phase_deg=phase,
                                     sun_azimuth_deg=70.0 * k, surface=SurfaceConfig(reflectance=law),
                                     optics=OpticsConfig(psf_sigma_px=1.0)))
-            img = _noise_free(sc)
+            img = noise_free(sc)
             e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                     sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law,
                                                                                       psf_sigma_px=1.0, profile_fit=False)).extraction
@@ -233,7 +224,7 @@ def test_small_disks_get_the_model_floor_of_their_radius():
         sc = build(LimbScenario(f"small_{k}", size=160, radius_px=radius, center_px=(80.3 + 0.1 * k, 79.6), phase_deg=phase,
                                 sun_azimuth_deg=37.0 * k, surface=SurfaceConfig(reflectance=laws[k % 5]),
                                 optics=OpticsConfig(psf_sigma_px=0.6 + 0.1 * (k % 6))))
-        img = _noise_free(sc)
+        img = noise_free(sc)
         e = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                 sun_dir_cam=sc.sun_dir_cam,
                                 photometry=Photometry(law=sc.scenario.surface.law, profile_fit=False)).extraction
@@ -279,7 +270,7 @@ def test_the_limb_profile_fits_floor_covers_its_residual_offsets_small_and_large
         sc = build(LimbScenario(f"pf_floor_{k}", size=size, radius_px=radius, center_px=(size / 2 + 0.3 + 0.1 * k, size / 2 - 0.4),
                                 phase_deg=phase, sun_azimuth_deg=37.0 * k, surface=SurfaceConfig(reflectance=laws[k % 5]),
                                 optics=OpticsConfig(psf_sigma_px=0.6 + 0.1 * (k % 6))))
-        e = photometric_extract(_noise_free(sc), sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+        e = photometric_extract(noise_free(sc), sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
                                 sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law)).extraction
         assert e.limb_offsets is not None and e.limb_offsets.fit_cov_px2 is not None, k
         radius_fit = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
