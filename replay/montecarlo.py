@@ -46,7 +46,7 @@ import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from opnav.mcap_format import DatasetReader, write_dataset  # noqa: E402
-from opnav.measure.pipeline import PROFILE_FIT_DEFAULT  # noqa: E402
+from opnav.measure.pipeline import PROFILE_FIT_DEFAULT
 from opnav.sim.scenario import load_scenario, with_overrides  # noqa: E402
 from opnav.sim.simulator import simulate  # noqa: E402
 from opnav.stats import mean_chi2_band  # noqa: E402
