@@ -118,7 +118,7 @@ def test_on_noisy_frames_the_centre_scatters_as_the_fits_covariance_says():
     assert rms < 0.01
 
 
-def test_the_product_path_takes_the_profile_fit_on_request_and_the_offset_model_otherwise(gibbous):
+def test_the_product_path_takes_the_profile_fit_on_request_and_the_offset_model_otherwise(gibbous, monkeypatch):
     sc, img, _ = gibbous
     law = sc.scenario.surface.law
     args = {"body": sc.body, "R_cam_from_body": sc.R_cam_from_body, "sun_dir_cam": sc.sun_dir_cam}
@@ -132,6 +132,15 @@ def test_the_product_path_takes_the_profile_fit_on_request_and_the_offset_model_
     held = measure_image(0, img, sc.camera, ExtractionConfig(),
                          photometry=Photometry(law=law, psf_sigma_px=0.95, profile_fit=True), **args)
     assert held.extraction.limb_offsets.psf_sigma_px == 0.95
+    # where the fit cannot be made the offset model corrects the frame, and the note says so
+    from opnav.failure import Failure, FailureCode
+    from opnav.limb import profile_fit
+
+    monkeypatch.setattr(profile_fit, "fit_limb_profile", lambda *a, **k: Failure(FailureCode.TOO_FEW_POINTS, "none"))
+    fallback = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=law), **args)
+    assert fallback.extraction.limb_offsets is not None and fallback.extraction.limb_offsets.fit_cov_px2 is None
+    assert "the limb-profile fit could not be made: offset model" in fallback.photometry
+    np.testing.assert_allclose(fallback.measurement.center_px, plain.measurement.center_px, atol=1e-12)
 
 
 def test_a_fit_that_has_too_few_pixels_or_runs_away_fails_cleanly(gibbous):
