@@ -20,6 +20,7 @@ _SIGNALS = {signal.SIGTERM, signal.SIGINT}
 _lock = threading.Lock()
 _armed = 0
 _saved_mask: set[signal.Signals] | None = None
+_in_hook = False
 
 
 def _before_fork() -> None:
@@ -38,17 +39,33 @@ def _after_fork_in_parent() -> None:
     """Unblock the signals in the parent.  One that arrived during the fork is pending: unblocked here, its handler
     would run inside this hook, where Python prints and drops the handler's exception (the command line's clean-up
     ``Terminated``), and the command went on as if never signalled.  So it is taken off first and sent again from
-    another thread (:data:`REDELIVER_DELAY_S`)."""
-    global _saved_mask
+    another thread (:func:`redeliver_later`); one that arrives in the instant between that and the unblocking runs its
+    handler inside the hook, which :func:`in_fork_hook` tells it (the command line's handlers then redeliver it too)."""
+    global _saved_mask, _in_hook
     if _saved_mask is None:
         return
     mask, _saved_mask = _saved_mask, None
     arrived = sorted(_SIGNALS & signal.sigpending())
     for sig in arrived:
         signal.sigtimedwait([sig], 0)
-    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+    _in_hook = True
+    try:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+    finally:
+        _in_hook = False
     for sig in arrived:
-        threading.Timer(REDELIVER_DELAY_S, os.kill, (os.getpid(), sig)).start()
+        redeliver_later(sig)
+
+
+def in_fork_hook() -> bool:
+    """Whether the parent's after-fork hook is unblocking the signals now: a signal handler that finds so must not
+    raise (the exception would be dropped) but :func:`redeliver_later` its signal."""
+    return _in_hook
+
+
+def redeliver_later(sig: int) -> None:
+    """Send ``sig`` to this process again from another thread after :data:`REDELIVER_DELAY_S`."""
+    threading.Timer(REDELIVER_DELAY_S, os.kill, (os.getpid(), sig)).start()
 
 
 def _after_fork_in_child() -> None:

@@ -10,6 +10,8 @@ import signal
 import sys
 import threading
 
+from opnav.workers import in_fork_hook, redeliver_later
+
 COMMANDS = {
     "simulate": ("replay.simulate_cmd", "render a scenario file into an MCAP dataset"),
     "measure": ("replay.measure_cmd", "extract the limb from one image and print the measurement"),
@@ -54,7 +56,17 @@ class Terminated(BaseException):
 
 
 def _on_sigterm(signum, frame) -> None:
+    if in_fork_hook():  # inside a fork's hook the exception would be dropped: have the signal sent again
+        redeliver_later(signum)
+        return
     raise Terminated
+
+
+def _on_sigint(signum, frame) -> None:
+    if in_fork_hook():
+        redeliver_later(signum)
+        return
+    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,7 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     # products are small, and extra BLAS threads only spin on a machine whose cores the workers already use
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     command = next((a for a in argv if a in COMMANDS), "")
-    previous = signal.signal(signal.SIGTERM, _on_sigterm) if threading.current_thread() is threading.main_thread() else None
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
+    previous_int = signal.signal(signal.SIGINT, _on_sigint) if main_thread else None
     try:
         args = build_parser(argv).parse_args(argv)  # inside: a signal while the sub-command imports is handled too
         return int(args._run(args) or 0)
@@ -79,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if previous_int is not None:
+            signal.signal(signal.SIGINT, previous_int)
 
 
 if __name__ == "__main__":

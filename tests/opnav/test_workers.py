@@ -5,6 +5,8 @@ import signal
 import threading
 import time
 
+import pytest
+
 from opnav import workers
 from opnav.workers import worker_forks
 
@@ -85,3 +87,23 @@ def test_a_sigterm_that_reaches_the_parent_during_a_fork_is_handled_after_it_not
         assert signal.SIGTERM not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+@pytest.mark.parametrize(("signum", "raised"), [(signal.SIGTERM, "Terminated"), (signal.SIGINT, "KeyboardInterrupt")])
+def test_the_command_lines_handlers_redeliver_a_signal_that_lands_inside_the_after_fork_hook(monkeypatch, signum, raised):
+    """A signal that arrives in the instant between the hook's taking pending signals off and its unblocking runs its
+    handler inside the hook (a killed ``opnav replay`` printed "Exception ignored … Terminated" and ran on): there the
+    command line's handlers have it sent again instead of raising; elsewhere they raise."""
+    from replay import cli
+
+    sent = []
+    monkeypatch.setattr(cli, "redeliver_later", sent.append)
+    handler = {signal.SIGTERM: cli._on_sigterm, signal.SIGINT: cli._on_sigint}[signum]
+    monkeypatch.setattr(workers, "_in_hook", True)
+    assert cli.in_fork_hook()
+    handler(signum, None)  # no exception: redelivered
+    assert sent == [signum]
+    monkeypatch.setattr(workers, "_in_hook", False)
+    with pytest.raises(BaseException) as caught:
+        handler(signum, None)
+    assert type(caught.value).__name__ == raised and sent == [signum]
