@@ -378,15 +378,30 @@ def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None, *
     return s0 * k0, s1 * k1
 
 
+def floor_law_name(law: ReflectanceLaw | None) -> str | None:
+    """The law whose floor scale applies to ``law``: itself, but for the parameter values at which a law is another one
+    exactly — lunar-Lambert with L = 0 and Minnaert with k = 1 are Lambert, lunar-Lambert with L = 1 is Lommel–Seeliger
+    (an estimated law lands there at its range's ends: the held-out Lambert full disk's fit gave lunar-Lambert L = 0,
+    whose floor scale, 0.54 / 0.27 at 0–60°, is a third of Lambert's and left its NEES at 4.2 against 1.3 with the law
+    given)."""
+    if law is None:
+        return None
+    if law.name == "lunar_lambert" and law.lunar_lambert_L is not None and law.lunar_lambert_L in (0.0, 1.0):
+        return "lambert" if law.lunar_lambert_L == 0.0 else "lommel_seeliger"
+    if law.name == "minnaert" and law.minnaert_k == 1.0:
+        return "lambert"
+    return law.name
+
+
 def model_floor(result: ExtractionResult, sun_dir_cam, view: BodyView | None = None) -> tuple[float, float]:
     """(σ₀, σ₁) of :func:`model_floor_px` at the phase angle of ``result``'s line of sight, its fitted limb's radius and
-    the law its correction used (``result.limb_offsets.law``), the limb-profile fit's where that fit placed the limb
+    the law its correction used (``result.limb_offsets.law``, :func:`floor_law_name`), the limb-profile fit's where that fit placed the limb
     (``limb_offsets.fit_cov_px2``); for a triaxial body (``view``) with
     :data:`TRIAXIAL_FLOOR_PX`'s term added in quadrature."""
     los = np.asarray(result.measurement.los_cam, dtype=np.float64)
     sun = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
     phase = float(np.degrees(np.arccos(np.clip(-los @ sun, -1.0, 1.0))))
-    law = None if result.limb_offsets is None or result.limb_offsets.law is None else result.limb_offsets.law.name
+    law = None if result.limb_offsets is None else floor_law_name(result.limb_offsets.law)
     fitted = result.limb_offsets is not None and result.limb_offsets.fit_cov_px2 is not None
     s0, s1 = model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))), law, profile_fit=fitted)
     if view is None:
@@ -685,5 +700,5 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
 
 
 __all__ = ["DEFAULT_LAW", "FLOOR_KNEE_PX", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma",
-           "corrected_noise_model", "frame_psf", "limb_scatter", "measure_image", "model_floor", "model_floor_px",
+           "corrected_noise_model", "floor_law_name", "frame_psf", "limb_scatter", "measure_image", "model_floor", "model_floor_px",
            "offset_uncertainty", "photometric_extract"]

@@ -18,6 +18,7 @@ from opnav.measure.pipeline import (
     measure_image,
     photometric_extract,
 )
+from opnav.photometry import ReflectanceLaw
 from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image
 from opnav.sim.render import OpticsConfig, SurfaceConfig
 
@@ -287,3 +288,25 @@ def test_the_limb_profile_fits_floor_covers_its_residual_offsets_small_and_large
     rms, rms_model = np.sqrt(np.mean(np.square(z), axis=0)), np.sqrt(np.mean(np.square(z_model), axis=0))
     assert np.all((rms > 0.3) & (rms < 1.6)), (rms, z)
     assert np.all(rms_model < 0.8 * rms), (rms, rms_model)
+
+
+def test_a_law_at_a_parameter_where_it_is_another_law_gets_that_laws_floor():
+    """Lunar-Lambert with L = 0 and Minnaert with k = 1 are Lambert, lunar-Lambert with L = 1 Lommel–Seeliger: an
+    estimated law at its range's end gets the floor scale of the law it is (the held-out Lambert full disk was fitted as
+    lunar-Lambert L = 0, and its NEES went 1.3 → 4.2 on the lunar-Lambert scale); elsewhere its own."""
+    cases = [(ReflectanceLaw("lunar_lambert", lunar_lambert_L=0.0), "lambert"),
+             (ReflectanceLaw("minnaert", minnaert_k=1.0), "lambert"),
+             (ReflectanceLaw("lunar_lambert", lunar_lambert_L=1.0), "lommel_seeliger"),
+             (ReflectanceLaw("lunar_lambert", lunar_lambert_L=0.4), "lunar_lambert"),
+             (ReflectanceLaw("lunar_lambert"), "lunar_lambert"), (ReflectanceLaw("minnaert", minnaert_k=0.6), "minnaert"),
+             (None, None)]
+    for law, name in cases:
+        assert pipeline.floor_law_name(law) == name, law
+    mu0, mu = np.linspace(0.05, 1.0, 20), np.linspace(1.0, 0.05, 20)
+    alpha = np.full(20, 0.3)
+    lam = ReflectanceLaw("lambert").radiance_factor(mu0, mu, alpha)
+    for law in (cases[0][0], cases[1][0]):  # the same shape as Lambert's, up to its scale
+        r = law.radiance_factor(mu0, mu, alpha)
+        np.testing.assert_allclose(r / r[0], lam / lam[0], rtol=1e-12)
+    assert pipeline.model_floor_px(30.0, 150.0, "lambert", profile_fit=True) != pipeline.model_floor_px(
+        30.0, 150.0, "lunar_lambert", profile_fit=True)
