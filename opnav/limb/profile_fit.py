@@ -56,7 +56,7 @@ from opnav.limb.offset_model import (
     limb_azimuths,
     limb_geometry,
 )
-from opnav.limb.points import LimbOffsetProfile, LimbPoints, distorted_pixels, ellipse_normals, ideal_pixels
+from opnav.limb.points import LimbOffsetProfile, LimbPoints, distorted_pixels, ideal_pixels
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExtractionConfig
 from opnav.photometry import ReflectanceLaw
@@ -403,10 +403,9 @@ def onto_limb(points: LimbPoints, ellipse: Ellipse, fit: LimbProfileFit, camera:
     along the arc, and its noise) would stay, and a solve that weights them otherwise than the fit that gave ``ellipse``
     (the horizon solve weights each point by its contrast) would find another limb — on the independent renderer's
     lunar-Lambert crescent the measured centre fell 0.06–0.07 px off while the fitted limb was within 0.005 px."""
-    d, _ = signed_distance(ellipse, points.uv_ideal_px)
-    normal = ellipse_normals(ellipse, points.uv_ideal_px)
-    move = fit.shift_px(np.arctan2(normal[:, 1], normal[:, 0])) - d
-    ideal = points.uv_ideal_px + move[:, None] * normal
+    d, phi = signed_distance(ellipse, points.uv_ideal_px)
+    move = fit.shift_px(phi) - d
+    ideal = points.uv_ideal_px + move[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
     return replace(points, uv_px=distorted_pixels(camera, ideal), uv_ideal_px=ideal)
 
 
