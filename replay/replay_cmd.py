@@ -35,7 +35,14 @@ from opnav.photometry import LAWS
 
 from replay.harness import FrameRow, ReplayResult, RowSpool, Selection, Workers, run_replay
 from replay.report import add_verdicts, verdict, write_failure_report, write_report
-from replay.stages import ATTITUDES, LIMB_BIAS_CONSTANT_FRACTION, LIMB_BIAS_TAU_S, build_pipeline, calibrate_psf
+from replay.stages import (
+    ATTITUDES,
+    FITTED_PSF_SOURCE,
+    LIMB_BIAS_CONSTANT_FRACTION,
+    LIMB_BIAS_TAU_S,
+    build_pipeline,
+    calibrate_psf,
+)
 from replay.staging import Staged
 
 MEASUREMENTS = ("los-diameter", "pixel", "horizon")
@@ -75,7 +82,7 @@ class ReplayOptions:
             "photometric": self.photometric,
             "reflectance": self.reflectance,
             "profile_fit": self.profile_fit,
-            "psf": "fitted with each frame's limb" if self.photometric and self.profile_fit else
+            "psf": FITTED_PSF_SOURCE if self.photometric and self.profile_fit else
                    "per frame" if self.psf_per_frame else "sequence",
             "frames": frames,
             "start": self.start,

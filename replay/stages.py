@@ -307,6 +307,10 @@ def replay_photometry(info: DatasetInfo, options) -> Photometry:
     return Photometry(law=law_from_metadata(info.extra, source="dataset metadata"), profile_fit=options.profile_fit)
 
 
+FITTED_PSF_SOURCE = "fitted with each frame's limb"
+"""``filter.psf.source`` (and the replay options' ``psf``) when the limb-profile fit solves the PSF with each limb."""
+
+
 def calibrate_psf(frames: Iterable[Frame], info: DatasetInfo, options) -> PsfCalibration | None:
     """The PSF σ replay corrects every frame with (``opnav.measure.psf_calibration``): the per-frame solves of
     the first :data:`CALIBRATION_FRAMES` frames of ``frames`` (the dataset from its start) whose limb the
@@ -426,7 +430,7 @@ def build_pipeline(info: DatasetInfo, options, psf: PsfCalibration | None = None
                                         "n_steps": band.n_steps, "effective_steps": band.effective_steps}
         out["psf"] = ({"source": "off"} if not photometry.enabled else
                       {"source": "sequence", **psf.as_dict()} if psf is not None else
-                      {"source": "fitted with each frame's limb"} if photometry.profile_fit else {"source": "per frame"})
+                      {"source": FITTED_PSF_SOURCE} if photometry.profile_fit else {"source": "per frame"})
         if stars:
             out["attitude"] = {"source": "stars", "catalogue": catalog.source, "frames_with_measurement": dict(attitude_counts),
                                "stored_fallback_reasons": dict(fallback_reasons)}  # fmt: skip
