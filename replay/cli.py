@@ -55,18 +55,21 @@ class Terminated(BaseException):
     """SIGTERM, raised in the main thread so that the commands' clean-up runs as for Ctrl-C."""
 
 
-def _on_sigterm(signum, frame) -> None:
-    if in_fork_hook():  # inside a fork's hook the exception would be dropped: have the signal sent again
-        redeliver_later(signum)
-        return
-    raise Terminated
+def _raising(exception: type[BaseException]):
+    """A signal handler that raises ``exception`` in the main thread, or, inside a fork's hook, where the exception
+    would be dropped, has the signal sent again (``opnav.workers.in_fork_hook``)."""
+
+    def handler(signum, frame) -> None:
+        if in_fork_hook():
+            redeliver_later(signum)
+            return
+        raise exception
+
+    return handler
 
 
-def _on_sigint(signum, frame) -> None:
-    if in_fork_hook():
-        redeliver_later(signum)
-        return
-    raise KeyboardInterrupt
+_on_sigterm = _raising(Terminated)
+_on_sigint = _raising(KeyboardInterrupt)
 
 
 def main(argv: list[str] | None = None) -> int:
