@@ -10,4 +10,5 @@ __all__, __getattr__, __dir__ = attach(__name__, {
     "opnav.image.noise": ["background_stats"],
     "opnav.image.patches": ["gather_patches"],
     "opnav.image.ring_filter": ["ring_filter", "ring_kernel", "ring_noise_gain"],
+    "opnav.image.clipped_sky": ["SkyFloor", "censored_moments", "sky_floor"],
 })

@@ -23,7 +23,11 @@ the brightness scale and smooth albedo along the arc; b is the sky; σ is fitted
 residuals when the gain is not known) — the maximum-likelihood estimate for Gaussian pixel noise, whose covariance
 (JᵀWJ)⁻¹ is the Cramér–Rao bound of the model (the Fisher information of Gaussian data with a known variance; Kay 1993,
 *Fundamentals of Statistical Signal Processing I*, ch. 3); pixels more than :data:`OUTLIER_Z` σ off (stars, cosmic rays)
-are dropped after the second iteration, and saturated ones from the start.
+are dropped after the second iteration, and saturated ones from the start.  Where the sky outside the limb is
+clipped at a floor (a detector that cuts its electrons at zero, a bias-subtracted product clipped at 0 DN:
+``opnav.image.clipped_sky``), each pixel's mean, slope and variance are those of the clipped Gaussian (eqs. K1, K2
+there) and n is the σ under the clip: a fit that took the clipped wing of the limb for a Gaussian one moved the
+limb inward (independent renderer, low-SNR Moon: radius −0.024 → +0.004 px, position NEES 8.6 → 2.6).
 
 Band: the pixels within ``2σ + 3`` px inside (at most :data:`MAX_INSIDE_PX`) and ``3σ + 3`` px outside the fitted limb,
 over the azimuths of the extracted limb points where the limb is sunlit (:func:`lit_arc`), and not near the terminator
@@ -42,6 +46,7 @@ from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.failure import Failure, FailureCode
 from opnav.geometry import Ellipse
+from opnav.image.clipped_sky import censored_moments, sky_floor
 from opnav.limb.fit import refit_limb
 from opnav.limb.offset_model import (
     EXTENT_PX,
@@ -112,6 +117,12 @@ PROFILE_NODE_DEG = 1.0
 interpolation between them errs < 4e-5 of its first harmonic)."""
 MAX_SHIFT_PX = 3.0
 """A fit whose limb moved farther than this from the starting limb has not converged on the limb."""
+SKY_SIGMAS, SKY_MARGIN_PX = 2.0, 2.0
+"""Band pixels farther outside the limb than this many PSF σ plus this many px are the sky that tells a clipped floor
+(``opnav.image.clipped_sky``)."""
+FLOOR_CLEAR_SIGMAS = 3.0
+"""Under a clipped floor, the shot-noise factor κ is fitted only to pixels whose model stands this many noise σ above
+the floor's threshold (where the clip leaves the variance as it is)."""
 
 
 @dataclass(frozen=True)
@@ -299,6 +310,9 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         y, d, phi = y[unclipped], d[unclipped], phi[unclipped]
     if len(y) < MIN_PIXELS:
         return Failure(FailureCode.TOO_FEW_POINTS, f"{len(y)} pixels in the limb band: too few for the profile fit")
+    floor = sky_floor(y[d >= SKY_SIGMAS * sigma + SKY_MARGIN_PX])
+    if floor is not None:  # the sky's noise under the clip, not the clipped pixels' spread
+        noise_dn = floor.sigma_dn
     K = max(MIN_AZIMUTHS, int(np.ceil(np.degrees(hi - lo) / AZIMUTH_STEP_DEG)) + 1)
     phi_k = np.linspace(lo, hi, K)
     geom = limb_geometry(phi_k, ellipse, camera, sun_dir_cam, view)
@@ -316,18 +330,25 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     a, sky = lin[:-1], float(lin[-1])
     if not np.max(brightness @ a) * np.max(P) > MIN_CONTRAST * max(float(noise_dn), 1e-6):
         return Failure(FailureCode.NOT_AN_EDGE, "the limb band shows no limb brighter than the sky")
-    kappa = None if gain_e_per_dn is None else 1.0 / float(gain_e_per_dn)
+    kappa = 0.0 if gain_e_per_dn is None else 1.0 / float(gain_e_per_dn)
     use = np.ones(len(y), dtype=bool)
     n2 = max(float(noise_dn), 1e-6) ** 2
     for iteration in range(1, MAX_ITERATIONS + 1):
         P, dP, dS = tables.read(modes @ c, sigma)
         A = brightness @ a
         signal = A * P
-        r = y - (sky + signal)
+        linear = sky + signal
         if gain_e_per_dn is None and iteration <= KAPPA_ITERATIONS:  # shot noise from the residuals: E[r²] = n² + κ·signal
             bright = (signal > 0) & use
+            if floor is not None:
+                bright &= linear - floor.threshold_dn > FLOOR_CLEAR_SIGMAS * np.sqrt(n2)
+            r = y - linear
             kappa = max(float(np.sum((r[bright] ** 2 - n2) * signal[bright]) / max(np.sum(signal[bright] ** 2), 1e-12)), 0.0)
         var = n2 + kappa * np.maximum(signal, 0.0)
+        slope = None
+        if floor is not None:  # the pixels' mean, slope and variance under the clipped floor (eqs. K1, K2)
+            linear, slope, var = censored_moments(linear, np.sqrt(var), floor)
+        r = y - linear
         if iteration > 2:
             use = np.abs(r) <= OUTLIER_Z * np.sqrt(var)
         w = np.where(use, 1.0 / var, 0.0)
@@ -335,6 +356,8 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         if fit_psf:
             columns.append((A * dS)[:, None])
         J = np.hstack(columns)
+        if slope is not None:
+            J *= slope[:, None]
         JW = J * w[:, None]
         info = JW.T @ J
         try:

@@ -202,3 +202,35 @@ def test_the_lit_arc_stops_at_the_cusps(gibbous):
     assert np.pi <= hi - lo <= np.pi + 0.06
     dark = lit_arc(phi[0], phi[-1], res.fit.ellipse, sc.camera, -np.asarray(sc.sun_dir_cam))
     assert dark is None or dark[1] - dark[0] < 0.1  # the Sun behind: the points' arc is the dark limb
+
+
+def test_under_a_sky_clipped_at_zero_electrons_the_radius_is_unbiased(monkeypatch):
+    """A faint limb (400 e⁻ peak, 15 e⁻ read noise) on a detector that clips its electrons at 0 before the bias: the
+    fit models the clipped floor (``opnav.image.clipped_sky``); taken for a Gaussian sky, the same frames' radius falls
+    short by ≈ 0.02 px (the independent renderer's low-SNR scene: −0.024 px)."""
+    import opnav.limb.profile_fit as profile_fit
+
+    sc = build(LimbScenario("t_pf_floor", size=320, radius_px=100.0, center_px=(160.3, 158.6), phase_deg=50.0,
+                            sun_azimuth_deg=120.0, surface=SurfaceConfig(reflectance="lommel_seeliger")))
+    law = sc.scenario.surface.law
+    signal = sc.signal_e * (400.0 / sc.signal_e.max())
+    sun = np.arctan2(sc.sun_dir_cam[1], sc.sun_dir_cam[0])
+    frames = []
+    for seed in range(24):
+        rng = np.random.default_rng(seed)
+        frames.append(np.rint(np.maximum(rng.poisson(signal) + rng.normal(0.0, 15.0, signal.shape), 0.0) / 4.0 + 100.0))
+
+    def radius_errors():
+        c0 = []
+        for img in frames:
+            fit = fit_limb_profile(img, sc.truth.ellipse, (sun - 1.4, sun + 1.4), sc.camera, sc.sun_dir_cam,
+                                   law.radiance_factor, 1.0, noise_dn=float(np.std(img[:20, :20])), gain_e_per_dn=4.0)
+            assert fit, fit
+            c0.append(fit.modes_px[0])
+        return np.mean(c0), np.std(c0) / np.sqrt(len(c0))
+
+    mean, se = radius_errors()
+    assert abs(mean) < 3.0 * se, (mean, se)
+    monkeypatch.setattr(profile_fit, "sky_floor", lambda values: None)
+    mean, se = radius_errors()
+    assert mean < -4.0 * se, (mean, se)
