@@ -421,7 +421,9 @@ def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
     put the edge (× ``OFFSET_ARROW_SCALE``), its predicted offset and its residual from the refitted limb
     (px, + outward) as per-point values; the law's free parameter, the PSF σ, the offset consider σs, the
     lit disk's albedo contrast and its pattern's correlation length, px (``opnav.measure.albedo_contrast``) as series
-    under ``/photometry``."""
+    under ``/photometry``; for a limb placed by the limb-profile fit (``opnav.limb.profile_fit``) its reduced χ², pixels
+    used and rejected, iterations, the σ of its PSF σ and of its three modes (px), and the clipped sky floor (DN) it
+    modelled, if any, under ``/photometry/profile_fit``."""
     limb, fit, prof = result.limb_points, result.fit, result.limb_offsets
     normal = prof.normals(limb)
     delta = prof.at(normal)
@@ -435,6 +437,14 @@ def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
     for name in ("albedo_contrast", "albedo_correlation_px"):  # measured on lit disks only
         if np.isfinite(getattr(prof, name)):
             rec.log_scalars(f"/photometry/{name}", np.float64(getattr(prof, name)))
+    if prof.fit is not None:  # the limb-profile fit's own diagnostics
+        f = prof.fit
+        for name, value in (("chi2_per_dof", f.chi2_per_dof), ("pixels", f.n_pixels), ("rejected_pixels", f.n_rejected),
+                            ("iterations", f.iterations), ("psf_sigma_sd_px", f.psf_sigma_sd_px)):
+            rec.log_scalars(f"/photometry/profile_fit/{name}", np.float64(value))
+        rec.log_scalars("/photometry/profile_fit/mode_sigma_px", np.sqrt(np.diag(f.cov_px2)))
+        if np.isfinite(f.sky_floor_dn):
+            rec.log_scalars("/photometry/profile_fit/sky_floor_dn", np.float64(f.sky_floor_dn))
     law = prof.law
     if law is not None and law.free_parameter is not None and getattr(law, law.free_parameter) is not None:
         rec.log_scalars(f"/photometry/{law.name}/{law.free_parameter}", np.float64(getattr(law, law.free_parameter)))

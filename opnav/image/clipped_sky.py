@@ -41,6 +41,8 @@ MAX_FRACTION = 0.95
 """…and at most this fraction: above it the sky is flat (no noise to fit under the floor)."""
 MIN_VALUES = 50
 """Fewer sky values than this tell nothing."""
+TOP_QUANTILE = 0.95
+"""The sky values above this quantile are taken as right-censored (stars, hot pixels, cosmic rays)."""
 MIN_SIGMA_QUANTA = 1.0
 """A fitted σ under the floor below this many quanta (1 DN for integer data) is the rounding of a nearly flat sky, not
 a clip: None."""
@@ -62,7 +64,9 @@ class SkyFloor:
 def sky_floor(values: ArrayLike) -> SkyFloor | None:
     """The :class:`SkyFloor` of the sky pixels ``values`` (DN), or None when they are not clipped from below (their lowest
     value holds less than :data:`MIN_FRACTION` or more than :data:`MAX_FRACTION` of them, there are fewer than
-    :data:`MIN_VALUES`, or the σ under the floor is below :data:`MIN_SIGMA_QUANTA` of integer data)."""
+    :data:`MIN_VALUES`, or the σ under the floor is below :data:`MIN_SIGMA_QUANTA` of integer data).  The values above
+    their :data:`TOP_QUANTILE` quantile count only as being above it (right-censored in eq. K0), so that stars and hot
+    pixels among them do not widen the sky."""
     v = np.asarray(values, dtype=np.float64).ravel()
     if v.size < MIN_VALUES:
         return None
@@ -73,23 +77,27 @@ def sky_floor(values: ArrayLike) -> SkyFloor | None:
         return None
     integer = np.array_equal(v, np.rint(v))
     threshold = level + (0.5 if integer else 0.0)
-    mean, sigma = _censored_fit(v[~at], int(at.sum()), threshold)
+    top = float(np.quantile(v, TOP_QUANTILE)) + (0.5 if integer else 0.0)
+    mid = v[~at & (v < top)]
+    mean, sigma = _censored_fit(mid, int(at.sum()), threshold, int(np.sum(v >= top)), top)
     if integer and sigma < MIN_SIGMA_QUANTA:
         return None
     return SkyFloor(level, threshold, float(mean), float(sigma), fraction)
 
 
-def _censored_fit(values: F64, n_censored: int, threshold: float) -> tuple[float, float]:
-    """(μ, s) maximising eq. K0 (Nelder–Mead in (μ, ln s) from the threshold and the uncensored values' spread)."""
+def _censored_fit(values: F64, n_low: int, low: float, n_high: int, high: float) -> tuple[float, float]:
+    """(μ, s) maximising eq. K0 with ``n_high`` values more over ``high`` (each ln Φ((μ − high)/s)): Nelder–Mead in
+    (μ, ln s) from the floor's threshold and the values' spread."""
     n, s1, s2 = values.size, float(values.sum()), float(values @ values)
 
     def nll(p: F64) -> float:
         mu, log_s = p
         s = np.exp(log_s)
-        return -(n_censored * special.log_ndtr((threshold - mu) / s) - n * log_s - (s2 - 2.0 * mu * s1 + n * mu * mu) / (2.0 * s * s))
+        return -(n_low * special.log_ndtr((low - mu) / s) + n_high * special.log_ndtr((mu - high) / s) - n * log_s
+                 - (s2 - 2.0 * mu * s1 + n * mu * mu) / (2.0 * s * s))
 
-    spread = np.sqrt(max(s2 / n - (s1 / n) ** 2, 1e-12))
-    best = optimize.minimize(nll, [threshold, np.log(spread)], method="Nelder-Mead", options={"xatol": 1e-6, "fatol": 1e-9})
+    spread = np.sqrt(max(s2 / max(n, 1) - (s1 / max(n, 1)) ** 2, 1e-12))
+    best = optimize.minimize(nll, [low, np.log(spread)], method="Nelder-Mead", options={"xatol": 1e-6, "fatol": 1e-9})
     return float(best.x[0]), float(np.exp(best.x[1]))
 
 

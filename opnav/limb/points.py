@@ -90,6 +90,29 @@ def ideal_pixels(camera: Camera, uv: F64) -> F64:
 
 
 @dataclass(frozen=True)
+class LimbProfileFit:
+    """The fitted limb displacement s(φ) = c₀ + c₁ cos φ + c₂ sin φ (eq. F1; px, + outward, ideal pixels) from the
+    starting limb, its covariance ``cov_px2`` (3, 3) ((JᵀWJ)⁻¹ scaled by the reduced χ² where that exceeds 1), the
+    fitted PSF σ and its σ (px), the pixels used and dropped, the reduced χ², the iterations and the DN of the clipped
+    sky floor it modelled (``opnav.image.clipped_sky``; NaN: the sky was not clipped)."""
+
+    modes_px: F64
+    cov_px2: F64
+    psf_sigma_px: float
+    psf_sigma_sd_px: float
+    n_pixels: int
+    n_rejected: int
+    chi2_per_dof: float
+    iterations: int
+    sky_floor_dn: float = float("nan")
+
+    def shift_px(self, phi_rad: F64) -> F64:
+        """s(φ) at outward normal angles ``phi_rad`` (px, + outward)."""
+        phi = np.asarray(phi_rad, dtype=np.float64)
+        return self.modes_px[0] + self.modes_px[1] * np.cos(phi) + self.modes_px[2] * np.sin(phi)
+
+
+@dataclass(frozen=True)
 class LimbOffsetProfile:
     """Predicted offset (px, + outward) of the extracted limb points from the geometric limb,
     tabulated against the outward normal angle φ = atan2(n_v, n_u) (sorted, rad) of ``ellipse``, the fitted limb (ideal
@@ -99,9 +122,9 @@ class LimbOffsetProfile:
     (σ₀, σ₁) of the mean and first-harmonic offsets it leaves (NaN when not assessed); ``albedo_contrast``
     the lit disk's relative albedo contrast, which the uniform-albedo model does not see
     (``opnav.measure.albedo_contrast``; NaN when not measured) and ``albedo_correlation_px`` the correlation length
-    of its pattern, px (eq. C3 there; NaN when not measured); ``fit_cov_px2`` (3, 3) px² the covariance of the profile's
-    modes (b₀, b₁, b₂) of [1, cos φ, sin φ] when the profile was measured from the image by the limb-profile fit
-    (``opnav.limb.profile_fit``) rather than predicted (None)."""
+    of its pattern, px (eq. C3 there; NaN when not measured); ``fit`` the limb-profile fit (``opnav.limb.profile_fit``)
+    when the profile was measured from the image rather than predicted (None), whose ``cov_px2`` (3, 3) px² is the
+    covariance of the profile's modes (b₀, b₁, b₂) of [1, cos φ, sin φ] (:attr:`fit_cov_px2`)."""
 
     phi_rad: F64
     offset_px: F64
@@ -111,7 +134,12 @@ class LimbOffsetProfile:
     albedo_contrast: float = float("nan")
     albedo_correlation_px: float = float("nan")
     ellipse: Ellipse | None = None
-    fit_cov_px2: F64 | None = None
+    fit: LimbProfileFit | None = None
+
+    @property
+    def fit_cov_px2(self) -> F64 | None:
+        """The covariance (3, 3) px² of the modes of a profile measured by the limb-profile fit (None: predicted)."""
+        return None if self.fit is None else self.fit.cov_px2
 
     def at(self, normal: ArrayLike) -> F64:
         """Offsets (N,) at unit normals (N, 2), periodic linear interpolation in φ."""
@@ -166,6 +194,7 @@ def correct_limb_points(points: LimbPoints, profile: LimbOffsetProfile) -> LimbP
 __all__ = [
     "LimbOffsetProfile",
     "LimbPoints",
+    "LimbProfileFit",
     "correct_limb_points",
     "distorted_pixels",
     "ellipse_normals",

@@ -18,8 +18,18 @@ azimuths every :data:`AZIMUTH_STEP_DEG` and read between them linearly; σ²/2R 
 s(φ) moves the limb along its normals by the three modes a body-constrained limb fit has (mean c₀: range; first
 harmonic c₁, c₂: the centre), the modes of the horizon solve's offset terms (eq. H4 of ``opnav.measure.horizon``).
 A(φ) = Σ aⱼ Pⱼ(x), Legendre polynomials of degree ≤ :data:`BRIGHTNESS_DEGREE` in the arc's position x ∈ [−1, 1], takes
-the brightness scale and smooth albedo along the arc; b is the sky; σ is fitted too.  The fit is Gauss–Newton on
-(c, a, b, σ) with weights 1/var(μᵢ), var = n² + κ (μᵢ − b), n the background noise and κ 1/gain (or fitted to the
+the brightness scale and smooth albedo along the arc; b is the sky; σ is fitted too.  The albedo also changes away
+from the limb, and the limb's foreshortening packs much surface into the band (5 px inside a 150 px limb reach 15° of
+arc over the surface): an albedo pattern there tilts the profile, which a uniform-albedo model reads as a moved limb
+(the independent renderer's Mars-like pattern: radius −0.027 px).  So on limbs of at least
+:data:`GRADIENT_MIN_RADIUS_PX` the albedo is A(φ) + G(φ) μ to first order in the distance from the limb over the
+surface, μ the emission cosine (≈ that distance over R near the limb), G of degree :data:`GRADIENT_DEGREE`:
+
+    μᵢ = b + A(φᵢ) · Ē_φᵢ(tᵢ) + G(φᵢ) · Ē^μ_φᵢ(tᵢ),   tᵢ = dᵢ − s(φᵢ) + σ²/2R                               (F2)
+
+Ē^μ the same blurred, pixel-averaged profile of the radiance times μ.  The fit is Gauss–Newton on
+(c, a, g, b, σ), each step shortened to move no mode by more than :data:`MAX_STEP_PX` and σ by no more than
+:data:`MAX_SIGMA_STEP` of itself, with weights 1/var(μᵢ), var = n² + κ (μᵢ − b), n the background noise and κ 1/gain (or fitted to the
 residuals when the gain is not known) — the maximum-likelihood estimate for Gaussian pixel noise, whose covariance
 (JᵀWJ)⁻¹ is the Cramér–Rao bound of the model (the Fisher information of Gaussian data with a known variance; Kay 1993,
 *Fundamentals of Statistical Signal Processing I*, ch. 3); pixels more than :data:`OUTLIER_Z` σ off (stars, cosmic rays)
@@ -37,7 +47,7 @@ over the azimuths of the extracted limb points where the limb is sunlit (:func:`
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,7 +71,7 @@ from opnav.limb.offset_model import (
     limb_azimuths,
     limb_geometry,
 )
-from opnav.limb.points import LimbOffsetProfile, LimbPoints, distorted_pixels, ideal_pixels
+from opnav.limb.points import LimbOffsetProfile, LimbPoints, LimbProfileFit, distorted_pixels, ideal_pixels
 from opnav.limb.result import ExtractionResult
 from opnav.limb.types import ExtractionConfig
 from opnav.photometry import ReflectanceLaw
@@ -80,9 +90,10 @@ MAX_ITERATIONS = 10
 """Gauss–Newton iterations at most (3–5 are taken)."""
 TOLERANCE_PX = 1e-4
 """Gauss–Newton stops when no limb mode and not σ moves by more than this, px."""
-KAPPA_ITERATIONS = 3
-"""Without the gain, the shot-noise factor κ is fitted to the residuals in the first this many iterations (the first
-ones' residuals still hold the starting limb's misfit) and held after."""
+KAPPA_ITERATIONS, KAPPA_HOLD_PX = 3, 0.01
+"""Without the gain, the shot-noise factor κ is fitted to the residuals in the first this many iterations and in every
+one after a step that moved the limb by more than this many px (the residuals still hold the starting limb's misfit,
+which a κ held from then would keep in the weights), and held after."""
 OUTLIER_Z = 5.0
 """Pixels this many σ off the model are left out from the third iteration on (stars, cosmic rays, hot pixels)."""
 TERMINATOR_SIGMAS, TERMINATOR_MARGIN_PX = 4.0, 4.0
@@ -115,35 +126,30 @@ MIN_CONTRAST = 5.0
 PROFILE_NODE_DEG = 1.0
 """Spacing of the nodes of the ``limb_offsets`` profile :func:`correct_by_profile` gives (s(φ) is smooth: linear
 interpolation between them errs < 4e-5 of its first harmonic)."""
+GRADIENT_DEGREE = 1
+"""Degree of the Legendre polynomial G(φ) of the albedo's gradient away from the limb (eq. F2).  On the independent
+renderer (``scripts/bench_transfer.py --seeds 10``, law given), degree none / 0 / 1: Mars-like albedo pattern radius
+−0.027 / −0.004 / −0.004 px, centre 0.0040 / 0.0060 / 0.0042 px, position NEES 36 / 3.6 / 2.0; textured gibbous radius
+−0.031 / +0.005 / +0.009 px (position error 0.016 / 0.004 / 0.005 % of range); smooth gibbous and crescent within
+0.0002 px of each other; degree 4, with an arc brightness of degree 8, lost up to 2× in precision on smooth limbs
+(the gradient and the PSF σ shape the edge alike)."""
+GRADIENT_MIN_RADIUS_PX = 40.0
+"""Limbs smaller than this (px) fit no gradient: their band reaches so deep into the disk (μ ≈ 0.8 at 5 px inside a
+15 px limb) that the gradient stands for the law's own darkening — the 15 px Lambert disk's radius went +0.010 →
++0.064 px with it."""
+MAX_STEP_PX, MAX_SIGMA_STEP = 0.5, 0.25
+"""A Gauss–Newton step is shortened so that no limb mode moves by more than this many px and σ by no more than this
+fraction of itself (the brightness gradient of eq. F2 and σ shape the edge alike, and a full first step could throw σ
+to its bound)."""
 MAX_SHIFT_PX = 3.0
 """A fit whose limb moved farther than this from the starting limb has not converged on the limb."""
-SKY_SIGMAS, SKY_MARGIN_PX = 2.0, 2.0
-"""Band pixels farther outside the limb than this many PSF σ plus this many px are the sky that tells a clipped floor
-(``opnav.image.clipped_sky``)."""
+SKY_RING_PX = (4.0, 4.0, 12.0)
+"""(k, near, far): the pixels from kσ + near to kσ + far px outside the limb, across the band's arc, are the sky that
+tells a clipped floor (``opnav.image.clipped_sky``): nearer, the wing of a bright limb a starting limb 0.5 px off leaves
+there (0.3 DN of a 3,000 DN crescent at 3.4σ) read as a sky 0.3 DN brighter and 10 % narrower."""
 FLOOR_CLEAR_SIGMAS = 3.0
 """Under a clipped floor, the shot-noise factor κ is fitted only to pixels whose model stands this many noise σ above
 the floor's threshold (where the clip leaves the variance as it is)."""
-
-
-@dataclass(frozen=True)
-class LimbProfileFit:
-    """The fitted limb displacement s(φ) = c₀ + c₁ cos φ + c₂ sin φ (eq. F1; px, + outward, ideal pixels) from the
-    starting limb, its covariance ``cov_px2`` (3, 3) ((JᵀWJ)⁻¹ scaled by the reduced χ² where that exceeds 1), the
-    fitted PSF σ and its σ (px), the pixels used and dropped, the reduced χ² and the iterations."""
-
-    modes_px: F64
-    cov_px2: F64
-    psf_sigma_px: float
-    psf_sigma_sd_px: float
-    n_pixels: int
-    n_rejected: int
-    chi2_per_dof: float
-    iterations: int
-
-    def shift_px(self, phi_rad: F64) -> F64:
-        """s(φ) at outward normal angles ``phi_rad`` (px, + outward)."""
-        phi = np.asarray(phi_rad, dtype=np.float64)
-        return self.modes_px[0] + self.modes_px[1] * np.cos(phi) + self.modes_px[2] * np.sin(phi)
 
 
 def signed_distance(ellipse: Ellipse, uv: F64) -> tuple[F64, F64]:
@@ -181,10 +187,13 @@ def band_pixels(ellipse: Ellipse, arc: tuple[float, float], inside_px: float, ou
 class _Tables:
     """Ē_φ (eq. F1) tabulated at the azimuths ``phi_k`` for PSF σ at three nodes σ₀ − h, σ₀, σ₀ + h
     (h = :data:`SIGMA_NODE_PX`), read at the band pixels (azimuth cell ``k0``, weight ``w1``, signed distance ``d``) with
-    the limb moved out by s: linear in t and φ, quadratic (Lagrange) in σ; the nodes move to a σ that leaves them."""
+    the limb moved out by s: linear in t and φ, quadratic (Lagrange) in σ; the nodes move to a σ that leaves them.
+    With ``gradient`` the profile of the radiance times μ (eq. F2) is tabulated and read alongside."""
 
-    def __init__(self, geom: LimbGeometry, radiance: Radiance, phi_k: F64, k0: NDArray[np.intp], w1: F64, d: F64) -> None:
-        self.geom, self.radiance, self.k0, self.w1, self.d = geom, radiance, k0, w1, d
+    def __init__(self, geom: LimbGeometry, radiance: Radiance, phi_k: F64, k0: NDArray[np.intp], w1: F64, d: F64,
+                 gradient: bool = False) -> None:
+        self.geom, self.k0, self.w1, self.d = geom, k0, w1, d
+        self.radiances = (radiance,) if not gradient else (radiance, lambda mu0, mu, alpha: radiance(mu0, mu, alpha) * mu)
         self.kernels = None
         self.centre = None
         self.phi_k = phi_k
@@ -192,38 +201,52 @@ class _Tables:
     def _tabulate(self, sigma: float) -> None:
         rows, shifts = [], []
         for sig in (sigma - SIGMA_NODE_PX, sigma, sigma + SIGMA_NODE_PX):
-            t, B = blurred_profiles(self.geom, self.radiance, max(sig, 0.05), extent_px=EXTENT_PX)
+            profiles = [blurred_profiles(self.geom, r, max(sig, 0.05), extent_px=EXTENT_PX) for r in self.radiances]
+            t = profiles[0][0]
             if self.kernels is None:
                 self.kernels = _box_kernels(float(t[1] - t[0]), np.abs(np.cos(self.phi_k)), np.abs(np.sin(self.phi_k)))
-            rows.append(_box_profiles(B, self.kernels))
+            rows.append(np.concatenate([_box_profiles(B, self.kernels) for _, B in profiles]))
             shifts.append(sig * sig / (2.0 * self.geom.radius_px))
         M = rows[-1].shape[1]  # the grids share their start and step; the wider PSF's reaches farther out, where Ē is flat
         self.E = np.stack([np.pad(e, ((0, 0), (0, M - e.shape[1])), mode="edge") for e in rows])
         self.t, self.shift, self.centre = t, np.stack(shifts), sigma
 
     def read(self, s: F64, sigma: float) -> tuple[F64, F64, F64]:
-        """Ē, ∂Ē/∂d and ∂Ē/∂σ at the band pixels."""
+        """Ē, ∂Ē/∂d and ∂Ē/∂σ at the band pixels, each (profiles, N)."""
         if self.centre is None or abs(sigma - self.centre) > SIGMA_NODE_PX:
             self._tabulate(sigma)
         t, E = self.t, self.E
         h, M = float(t[1] - t[0]), E.shape[2]
+        K = len(self.phi_k)
         u = (sigma - self.centre) / SIGMA_NODE_PX
         L = ((u * (u - 1.0) / 2.0, 1.0 - u * u, u * (u + 1.0) / 2.0),
              ((u - 0.5) / SIGMA_NODE_PX, -2.0 * u / SIGMA_NODE_PX, (u + 0.5) / SIGMA_NODE_PX))
-        value, slope, dsigma = (np.zeros_like(s) for _ in range(3))
+        n = len(self.radiances)
+        value, slope, dsigma = (np.zeros((n, len(s))) for _ in range(3))
         flat = E.reshape(-1)
         for j in range(3):
             for k, w in ((self.k0, 1.0 - self.w1), (self.k0 + 1, self.w1)):
                 z = (np.clip(self.d - s + self.shift[j][k], t[0], t[-1]) - t[0]) / h
                 i = np.minimum(z.astype(np.intp), M - 2)
                 g = z - i
-                at = (j * E.shape[1] + k) * M + i
-                lo_v, hi_v = flat[at], flat[at + 1]
-                v = w * (lo_v + g * (hi_v - lo_v))
-                value += L[0][j] * v
-                dsigma += L[1][j] * v
-                slope += L[0][j] * w * (hi_v - lo_v) / h
+                for p in range(n):
+                    at = (j * E.shape[1] + p * K + k) * M + i
+                    lo_v, hi_v = flat[at], flat[at + 1]
+                    v = w * (lo_v + g * (hi_v - lo_v))
+                    value[p] += L[0][j] * v
+                    dsigma[p] += L[1][j] * v
+                    slope[p] += L[0][j] * w * (hi_v - lo_v) / h
         return value, slope, dsigma
+
+
+def _sky_ring(image: F64, ellipse: Ellipse, arc: tuple[float, float], sigma: float, camera: Camera) -> F64:
+    """The image's values in the ring :data:`SKY_RING_PX` outside ``ellipse`` across ``arc``."""
+    k, near, far = SKY_RING_PX
+    a, b = k * sigma + near, k * sigma + far
+    flat = band_pixels(ellipse, arc, -a - 1.0, b - 1.0, camera, image.shape)
+    uv = np.column_stack([flat % image.shape[1], flat // image.shape[1]]).astype(np.float64)
+    d, _ = signed_distance(ellipse, ideal_pixels(camera, uv) if camera.has_distortion else uv)
+    return image.ravel()[flat[(d >= a) & (d <= b)]]
 
 
 def terminator_distance(uv: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: F64) -> F64:
@@ -310,7 +333,7 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         y, d, phi = y[unclipped], d[unclipped], phi[unclipped]
     if len(y) < MIN_PIXELS:
         return Failure(FailureCode.TOO_FEW_POINTS, f"{len(y)} pixels in the limb band: too few for the profile fit")
-    floor = sky_floor(y[d >= SKY_SIGMAS * sigma + SKY_MARGIN_PX])
+    floor = sky_floor(_sky_ring(image, ellipse, (lo, hi), sigma, camera))
     if floor is not None:  # the sky's noise under the clip, not the clipped pixels' spread
         noise_dn = floor.sigma_dn
     K = max(MIN_AZIMUTHS, int(np.ceil(np.degrees(hi - lo) / AZIMUTH_STEP_DEG)) + 1)
@@ -322,23 +345,43 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     x = 2.0 * (phi - lo) / max(hi - lo, 1e-12) - 1.0
     brightness = np.polynomial.legendre.legvander(x, BRIGHTNESS_DEGREE)
     modes = np.column_stack([np.ones_like(phi), np.cos(phi), np.sin(phi)])
-    tables = _Tables(geom, radiance, phi_k, k0, w1, d)
+    radius = float(np.sqrt(np.prod(ellipse.semi_axes_px)))
+    gradient = brightness[:, :GRADIENT_DEGREE + 1] if radius >= GRADIENT_MIN_RADIUS_PX else None
+    tables = _Tables(geom, radiance, phi_k, k0, w1, d, gradient=gradient is not None)
 
     c = np.zeros(3)
     P, _, _ = tables.read(modes @ c, sigma)
-    lin = np.linalg.lstsq(np.column_stack([brightness * P[:, None], np.ones_like(P)]), y, rcond=None)[0]
-    a, sky = lin[:-1], float(lin[-1])
-    if not np.max(brightness @ a) * np.max(P) > MIN_CONTRAST * max(float(noise_dn), 1e-6):
+    design = [brightness * P[0][:, None]] + ([] if gradient is None else [gradient * P[1][:, None]])
+    nb = brightness.shape[1] + (0 if gradient is None else gradient.shape[1])
+    if floor is None:
+        lin = np.linalg.lstsq(np.column_stack([*design, np.ones(len(y))]), y, rcond=None)[0]
+        a, sky = lin[:nb], float(lin[-1])
+    else:  # the sky under the clip; the brightness from the pixels well above it
+        sky = floor.mean_dn
+        lit = y > floor.threshold_dn + FLOOR_CLEAR_SIGMAS * floor.sigma_dn
+        a = np.linalg.lstsq(np.column_stack(design)[lit], y[lit] - sky, rcond=None)[0]
+    P = P[0]
+    if not np.max(brightness @ a[:brightness.shape[1]]) * np.max(P) > MIN_CONTRAST * max(float(noise_dn), 1e-6):
         return Failure(FailureCode.NOT_AN_EDGE, "the limb band shows no limb brighter than the sky")
     kappa = 0.0 if gain_e_per_dn is None else 1.0 / float(gain_e_per_dn)
     use = np.ones(len(y), dtype=bool)
     n2 = max(float(noise_dn), 1e-6) ** 2
+    nA = brightness.shape[1]
+    moving = True
     for iteration in range(1, MAX_ITERATIONS + 1):
-        P, dP, dS = tables.read(modes @ c, sigma)
-        A = brightness @ a
+        Ps, dPs, dSs = tables.read(modes @ c, sigma)
+        P, dP, dS = Ps[0], dPs[0], dSs[0]
+        A = brightness @ a[:nA]
         signal = A * P
+        if gradient is not None:
+            G = gradient @ a[nA:]
+            signal = signal + G * Ps[1]
+            dP_total = A * dP + G * dPs[1]
+            dS_total = A * dS + G * dSs[1]
+        else:
+            dP_total, dS_total = A * dP, A * dS
         linear = sky + signal
-        if gain_e_per_dn is None and iteration <= KAPPA_ITERATIONS:  # shot noise from the residuals: E[r²] = n² + κ·signal
+        if gain_e_per_dn is None and (iteration <= KAPPA_ITERATIONS or moving):  # shot noise: E[r²] = n² + κ·signal
             bright = (signal > 0) & use
             if floor is not None:
                 bright &= linear - floor.threshold_dn > FLOOR_CLEAR_SIGMAS * np.sqrt(n2)
@@ -352,9 +395,12 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         if iteration > 2:
             use = np.abs(r) <= OUTLIER_Z * np.sqrt(var)
         w = np.where(use, 1.0 / var, 0.0)
-        columns = [-(A * dP)[:, None] * modes, brightness * P[:, None], np.ones_like(P)[:, None]]
+        columns = [-dP_total[:, None] * modes, brightness * P[:, None]]
+        if gradient is not None:
+            columns.append(gradient * Ps[1][:, None])
+        columns.append(np.ones_like(P)[:, None])
         if fit_psf:
-            columns.append((A * dS)[:, None])
+            columns.append(dS_total[:, None])
         J = np.hstack(columns)
         if slope is not None:
             J *= slope[:, None]
@@ -366,7 +412,10 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
             return Failure(FailureCode.DEGENERATE, "the profile fit's information matrix is singular")
         if not fit_psf:
             step = np.append(step, 0.0)
+        step *= min(1.0, MAX_STEP_PX / max(float(np.max(np.abs(step[:3]))), 1e-12),
+                    MAX_SIGMA_STEP * sigma / max(abs(float(step[-1])), 1e-12))
         c += step[:3]
+        moving = float(np.max(np.abs(step[:3]))) > KAPPA_HOLD_PX
         a += step[3:-2]
         sky += float(step[-2])
         sigma = float(np.clip(sigma + step[-1], 0.05, 5.0))
@@ -384,8 +433,8 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     if not (np.all(np.isfinite(cov[:3, :3])) and np.max(np.diag(cov[:3, :3])) * scale < MAX_SHIFT_PX**2):
         return Failure(FailureCode.DEGENERATE, "the limb band does not determine the limb's position")
     sd = float(np.sqrt(scale * cov[-1, -1])) if fit_psf else 0.0
-    return LimbProfileFit(c.copy(), scale * cov[:3, :3], sigma, sd, int(use.sum()),
-                          int((~use).sum()), chi2, iteration)
+    return LimbProfileFit(c.copy(), scale * cov[:3, :3], sigma, sd, int(use.sum()), int((~use).sum()), chi2, iteration,
+                          float("nan") if floor is None else floor.level_dn)
 
 
 def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
@@ -411,8 +460,7 @@ def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, con
     if isinstance(fit, Failure):
         return result
     nodes = np.linspace(phi[0], phi[-1], max(2, int(np.ceil(np.degrees(phi[-1] - phi[0]) / PROFILE_NODE_DEG)) + 1))
-    profile = LimbOffsetProfile(nodes, -fit.shift_px(nodes), law=law, psf_sigma_px=fit.psf_sigma_px, ellipse=ellipse,
-                                fit_cov_px2=fit.cov_px2)
+    profile = LimbOffsetProfile(nodes, -fit.shift_px(nodes), law=law, psf_sigma_px=fit.psf_sigma_px, ellipse=ellipse, fit=fit)
     timings = {**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)}
     out = refit_limb(result, camera, config, body, R_cam_from_body, onto_limb(points, ellipse, fit, camera), timings)
     return replace(out, limb_offsets=profile) if out else result

@@ -154,6 +154,42 @@ def test_the_photometric_correction_is_logged_per_point_and_as_series(replayed):
     assert set(length) == set(psf) and all(1.0 < float(np.asarray(v.values)[0]) < 100.0 for v in length.values())
 
 
+def test_the_limb_profile_fits_diagnostics_are_logged_as_series(tmp_path):
+    """A limb placed by the limb-profile fit (the default; the small replay's limbs are clipped and take the offset
+    model): its reduced χ², pixels, rejected pixels, iterations, PSF σ's σ and mode σs under /photometry/profile_fit,
+    and the clipped sky floor only where it modelled one."""
+    from render_fixtures import noise_free
+
+    from opnav.limb import ExtractionConfig
+    from opnav.measure.pipeline import Photometry, photometric_extract
+    from opnav.sim.limb_scenarios import LimbScenario, build
+    from replay.rerun_columns import ColumnBatcher
+
+    sc = build(LimbScenario("t_log_pf", size=256, radius_px=70.0, center_px=(128.4, 126.9), phase_deg=40.0))
+    fe = photometric_extract(noise_free(sc), sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                             sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
+    fit = fe.extraction.limb_offsets.fit
+    assert fit is not None, fe.photometry
+    rrd = tmp_path / "pf.rrd"
+    rec = rerun_log.new_recording("pf")
+    rec.save(rrd)
+    out = ColumnBatcher(rec, frames=2)
+    for k in range(2):
+        rerun_log.set_frame_time(out, k, 1_000_000_000 * k)
+        rerun_log.log_limb_offsets(out, fe.extraction)
+        out.end_frame()
+    out.flush()
+    rec.flush()
+    rec.disconnect()
+    want = {"chi2_per_dof": [fit.chi2_per_dof], "pixels": [fit.n_pixels], "rejected_pixels": [fit.n_rejected],
+            "iterations": [fit.iterations], "psf_sigma_sd_px": [fit.psf_sigma_sd_px], "mode_sigma_px": np.sqrt(np.diag(fit.cov_px2))}
+    for name, value in want.items():
+        got = rrd_column(rrd, f"/photometry/profile_fit/{name}", "Scalars:scalars")
+        assert sorted(got) == [0, 1], name
+        np.testing.assert_array_equal(got[1].values.to_numpy(), np.asarray(value, dtype=np.float64))
+    assert "/photometry/profile_fit/sky_floor_dn" not in rrd_entities(rrd)  # the noise-free sky is not clipped
+
+
 @pytest.mark.parametrize("kind", ["approach", "flyby"])
 def test_the_3d_eye_sees_the_body_and_every_position(kind):
     """:func:`replay.rerun_log.eye_on` on a straight approach leg (the default scenario's: 148,600 → 39,800 km

@@ -26,8 +26,19 @@ def test_a_sky_clipped_at_its_floor_is_told_and_its_gaussian_recovered():
     assert np.std(v) < 0.65 * floor.sigma_dn
     assert floor.mean_dn == pytest.approx(100.0, abs=0.2)
     at = v == v.min()
-    ref = stats.norm.fit(stats.CensoredData(uncensored=v[~at], left=np.full(int(at.sum()), 100.5)))
+    top = np.quantile(v, 0.95) + 0.5
+    ref = stats.norm.fit(stats.CensoredData(uncensored=v[~at & (v < top)], left=np.full(int(at.sum()), 100.5),
+                                            right=np.full(int(np.sum(v >= top)), top)))
     np.testing.assert_allclose((floor.mean_dn, floor.sigma_dn), ref, rtol=1e-5)
+
+
+def test_stars_in_the_sky_do_not_widen_it():
+    v = _clipped_sky(4000, 0.0, 15.0, 4.0, 5)
+    clean = sky_floor(v)
+    v[::100] = 900.0  # 1 % of the sky on stars
+    starry = sky_floor(v)
+    assert starry.sigma_dn == pytest.approx(clean.sigma_dn, rel=0.05)  # the 900 DN pixels read as sky: σ ≈ 60 DN
+    assert starry.mean_dn == pytest.approx(clean.mean_dn, abs=0.1)
 
 
 def test_an_unclipped_a_flat_or_a_rounded_sky_is_no_floor():

@@ -231,6 +231,41 @@ def test_under_a_sky_clipped_at_zero_electrons_the_radius_is_unbiased(monkeypatc
 
     mean, se = radius_errors()
     assert abs(mean) < 3.0 * se, (mean, se)
+    monkeypatch.setattr(profile_fit, "GRADIENT_MIN_RADIUS_PX", np.inf)  # the uniform-albedo model of eq. F1 alone
+    mean, se = radius_errors()
+    assert abs(mean) < 3.0 * se, (mean, se)
     monkeypatch.setattr(profile_fit, "sky_floor", lambda values: None)
     mean, se = radius_errors()
-    assert mean < -4.0 * se, (mean, se)
+    assert mean < -4.0 * se, (mean, se)  # (with eq. F2's gradient, which takes part of the bend, −0.009 px)
+
+
+def test_an_albedo_that_changes_away_from_the_limb_does_not_move_it(monkeypatch):
+    """A smooth albedo pattern, 30 % brighter towards the viewer than at the limb (the foreshortened band reads it as a
+    profile tilted inward): the fit's albedo gradient (eq. F2) keeps the radius and the PSF; the uniform-albedo model of
+    eq. F1 alone moves the limb inward by 0.04 px and widens the PSF."""
+    import opnav.limb.profile_fit as profile_fit
+    import opnav.sim.render as render
+
+    def towards_viewer(scene, rx, ry, rz):  # 1 + 0.3 (r̂ · −ẑ): the camera looks along +z
+        return scene.surface.albedo * (1.0 - 0.3 * rz / np.sqrt(rx * rx + ry * ry + rz * rz))
+
+    monkeypatch.setattr(render, "_albedo", towards_viewer)
+    sc = build(LimbScenario("t_pf_albedo_gradient", size=400, radius_px=150.0, center_px=(200.3, 198.6), phase_deg=30.0,
+                            sun_azimuth_deg=200.0, optics=OpticsConfig(psf_sigma_px=0.8),
+                            surface=SurfaceConfig(reflectance="lommel_seeliger", texture_amplitude=0.1, texture_scale=0.5)))
+    img = noise_free(sc).astype(float)
+    res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    phi = limb_azimuths(res.limb_points, res.fit.ellipse)
+    truth = float(np.sqrt(np.prod(sc.truth.ellipse.semi_axes_px)))
+
+    def radius_error_and_psf():
+        fit = fit_limb_profile(img, res.fit.ellipse, (phi[0], phi[-1]), sc.camera, sc.sun_dir_cam,
+                               sc.scenario.surface.law.radiance_factor, 1.0, noise_dn=1.0)
+        assert fit, fit
+        return float(np.sqrt(np.prod(res.fit.ellipse.semi_axes_px))) + fit.modes_px[0] - truth, fit.psf_sigma_px
+
+    dr, psf = radius_error_and_psf()
+    assert abs(dr) < 0.005 and abs(psf - 0.8) < 0.005, (dr, psf)
+    monkeypatch.setattr(profile_fit, "GRADIENT_MIN_RADIUS_PX", np.inf)
+    dr, psf = radius_error_and_psf()
+    assert dr < -0.02 and psf > 0.81, (dr, psf)
