@@ -199,43 +199,45 @@ class _Tables:
         self.phi_k = phi_k
 
     def _tabulate(self, sigma: float) -> None:
-        rows, shifts = [], []
+        rows = []
         for sig in (sigma - SIGMA_NODE_PX, sigma, sigma + SIGMA_NODE_PX):
             profiles = [blurred_profiles(self.geom, r, max(sig, 0.05), extent_px=EXTENT_PX) for r in self.radiances]
             t = profiles[0][0]
             if self.kernels is None:
                 self.kernels = _box_kernels(float(t[1] - t[0]), np.abs(np.cos(self.phi_k)), np.abs(np.sin(self.phi_k)))
             rows.append(np.concatenate([_box_profiles(B, self.kernels) for _, B in profiles]))
-            shifts.append(sig * sig / (2.0 * self.geom.radius_px))
         M = rows[-1].shape[1]  # the grids share their start and step; the wider PSF's reaches farther out, where Ē is flat
         self.E = np.stack([np.pad(e, ((0, 0), (0, M - e.shape[1])), mode="edge") for e in rows])
-        self.t, self.shift, self.centre = t, np.stack(shifts), sigma
+        self.t, self.centre = t, sigma
 
     def read(self, s: F64, sigma: float) -> tuple[F64, F64, F64]:
-        """Ē, ∂Ē/∂d and ∂Ē/∂σ at the band pixels, each (profiles, N)."""
+        """Ē, ∂Ē/∂d and ∂Ē/∂σ at the band pixels, each (profiles, N): the three nodes' tables combined in σ first (one
+        table and its σ-derivative), then read at t = d − s + σ²/2R with the σ²/2R of this σ (its σ-derivative σ/R
+        added through the slope)."""
         if self.centre is None or abs(sigma - self.centre) > SIGMA_NODE_PX:
             self._tabulate(sigma)
         t, E = self.t, self.E
         h, M = float(t[1] - t[0]), E.shape[2]
         K = len(self.phi_k)
         u = (sigma - self.centre) / SIGMA_NODE_PX
-        L = ((u * (u - 1.0) / 2.0, 1.0 - u * u, u * (u + 1.0) / 2.0),
-             ((u - 0.5) / SIGMA_NODE_PX, -2.0 * u / SIGMA_NODE_PX, (u + 0.5) / SIGMA_NODE_PX))
+        both = np.stack([np.tensordot((u * (u - 1.0) / 2.0, 1.0 - u * u, u * (u + 1.0) / 2.0), E, axes=1),
+                         np.tensordot(((u - 0.5) / SIGMA_NODE_PX, -2.0 * u / SIGMA_NODE_PX, (u + 0.5) / SIGMA_NODE_PX), E, axes=1)])
+        flat, plane = both.reshape(-1), E.shape[1] * M
         n = len(self.radiances)
         value, slope, dsigma = (np.zeros((n, len(s))) for _ in range(3))
-        flat = E.reshape(-1)
-        for j in range(3):
-            for k, w in ((self.k0, 1.0 - self.w1), (self.k0 + 1, self.w1)):
-                z = (np.clip(self.d - s + self.shift[j][k], t[0], t[-1]) - t[0]) / h
-                i = np.minimum(z.astype(np.intp), M - 2)
-                g = z - i
-                for p in range(n):
-                    at = (j * E.shape[1] + p * K + k) * M + i
-                    lo_v, hi_v = flat[at], flat[at + 1]
-                    v = w * (lo_v + g * (hi_v - lo_v))
-                    value[p] += L[0][j] * v
-                    dsigma[p] += L[1][j] * v
-                    slope[p] += L[0][j] * w * (hi_v - lo_v) / h
+        shift = sigma * sigma / (2.0 * self.geom.radius_px)
+        for k, w in ((self.k0, 1.0 - self.w1), (self.k0 + 1, self.w1)):
+            z = (np.clip(self.d - s + shift[k], t[0], t[-1]) - t[0]) / h
+            i = np.minimum(z.astype(np.intp), M - 2)
+            g = z - i
+            for p in range(n):
+                at = (p * K + k) * M + i
+                lo_v, hi_v = flat[at], flat[at + 1]
+                value[p] += w * (lo_v + g * (hi_v - lo_v))
+                slope[p] += w * (hi_v - lo_v) / h
+                lo_s, hi_s = flat[plane + at], flat[plane + at + 1]
+                dsigma[p] += w * (lo_s + g * (hi_s - lo_s))
+        dsigma += slope * (sigma / self.geom.radius_px)[self.k0]
         return value, slope, dsigma
 
 
