@@ -208,7 +208,7 @@ def test_under_a_sky_clipped_at_zero_electrons_the_radius_is_unbiased(monkeypatc
     """A faint limb (400 e⁻ peak, 15 e⁻ read noise) on a detector that clips its electrons at 0 before the bias: the
     fit models the clipped floor (``opnav.image.clipped_sky``); taken for a Gaussian sky, the same frames' radius falls
     short by ≈ 0.02 px (the independent renderer's low-SNR scene: −0.024 px)."""
-    import opnav.limb.profile_fit as profile_fit
+    from opnav.limb import profile_fit
 
     sc = build(LimbScenario("t_pf_floor", size=320, radius_px=100.0, center_px=(160.3, 158.6), phase_deg=50.0,
                             sun_azimuth_deg=120.0, surface=SurfaceConfig(reflectance="lommel_seeliger")))
@@ -243,8 +243,8 @@ def test_an_albedo_that_changes_away_from_the_limb_does_not_move_it(monkeypatch)
     """A smooth albedo pattern, 30 % brighter towards the viewer than at the limb (the foreshortened band reads it as a
     profile tilted inward): the fit's albedo gradient (eq. F2) keeps the radius and the PSF; the uniform-albedo model of
     eq. F1 alone moves the limb inward by 0.04 px and widens the PSF."""
-    import opnav.limb.profile_fit as profile_fit
-    import opnav.sim.render as render
+    from opnav.limb import profile_fit
+    from opnav.sim import render
 
     def towards_viewer(scene, rx, ry, rz):  # 1 + 0.3 (r̂ · −ẑ): the camera looks along +z
         return scene.surface.albedo * (1.0 - 0.3 * rz / np.sqrt(rx * rx + ry * ry + rz * rz))
