@@ -86,10 +86,11 @@ BRIGHTNESS_DEGREE = 4
 """Degree of the Legendre polynomial A(φ) of eq. F1 along the arc."""
 MAX_INSIDE_PX = 8.0
 """The band reaches at most this far inside the limb, px."""
-MAX_ITERATIONS = 15
-"""Gauss–Newton iterations at most (3–7 are taken); a fit that has not converged by then fails (the offset model
-corrects the frame): on thin noise-free crescents of this project's renderer (135–180°) the fits that ran out of
-iterations, shortened steps still walking, had left the limb 0.1–0.6 px off."""
+MAX_ITERATIONS, STILL_MOVING_PX = 15, 5e-4
+"""Gauss–Newton iterations at most (3–7 are taken); a fit whose last step still moved a mode or σ by more than this
+many px fails (the offset model corrects the frame): on thin noise-free crescents of this project's renderer (135–180°)
+the fits that ran out of iterations, shortened steps still walking, had left the limb 0.1–0.6 px off.  Smaller last
+steps are the chatter of a noisy fit whose outlier set changes from one iteration to the next (≈ 1e-4 px)."""
 TOLERANCE_PX = 1e-4
 """Gauss–Newton stops when no limb mode and not σ moves by more than this, px."""
 KAPPA_ITERATIONS, KAPPA_HOLD_PX = 3, 0.01
@@ -428,8 +429,9 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         if max(np.max(np.abs(step[:3])), abs(step[-1])) < TOLERANCE_PX:
             break
     else:
-        return Failure(FailureCode.NOT_CONVERGED, f"the profile fit did not converge in {MAX_ITERATIONS} iterations "
-                                                  f"(last step {np.max(np.abs(step[:3])):.2g} px)")
+        if max(float(np.max(np.abs(step[:3]))), abs(float(step[-1]))) > STILL_MOVING_PX:
+            return Failure(FailureCode.NOT_CONVERGED, f"the profile fit did not converge in {MAX_ITERATIONS} iterations "
+                                                      f"(last step {np.max(np.abs(step[:3])):.2g} px)")
     dof = max(int(use.sum()) - J.shape[1], 1)
     chi2 = float(np.sum(w * r * r)) / dof
     try:
