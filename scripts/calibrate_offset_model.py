@@ -5,7 +5,7 @@ evaluates with.
     python scripts/calibrate_offset_model.py [--scenes 24] [--seeds 3] [--seed 7]
     python scripts/calibrate_offset_model.py --floor-only --floor-laws all [--floor-radius all] [--floor-triaxial]
         [--floor-by-law] [--scenes 120]
-    python scripts/calibrate_offset_model.py --albedo [--scenes 120] [--seed 1]
+    python scripts/calibrate_offset_model.py --albedo [--scenes 120] [--seed 1] [--profile-fit]
     python scripts/calibrate_offset_model.py --triaxial [--scenes 250] [--seed 31] [--check-seed 32]
 
 1. Model floor (``opnav.measure.pipeline.MODEL_FLOOR_PX``): on noise-free, smooth frames at random
@@ -20,7 +20,8 @@ evaluates with.
    radii (20–300 px), phases (0–90°), laws (lunar-Lambert, Lommel–Seeliger, Lambert), PSF σ (0.6–1.4 px) and
    textures (contrast 0.05–0.35 on 80 % of them, scale 0.02–0.15 R) with the law known, the corrected limb's
    mean and first-harmonic offsets from the exact conic are fitted as Gaussian with σ = g c (R/100)^(−β), c the
-   measured albedo contrast (``opnav.measure.albedo_contrast``), gross failures (> 10 Student-t scales) left out.
+   measured albedo contrast (``opnav.measure.albedo_contrast``), gross failures (> 10 Student-t scales) left out; with
+   ``--profile-fit`` for the limb placed by the limb-profile fit (``PROFILE_ALBEDO_OFFSET_GAIN``, its frames only).
 4. Triaxial term (``--triaxial``: ``TRIAXIAL_FLOOR_PX``): on the floor's noise-free frames of triaxial bodies (axes
    0.5–1 of the longest), σ² = floor² + (k η)² with η = 1 − c/a, k fitted per phase bin by Gaussian maximum likelihood
    (``opnav.measure.pipeline.model_floor``), then checked on frames of another seed.
@@ -238,7 +239,7 @@ GROSS_FAILURE_SCALES = 10.0
 darkened patch), not the texture's offsets, and stay out of the Gaussian fit."""
 
 
-def albedo_gain(scenes: int, seed: int) -> None:
+def albedo_gain(scenes: int, seed: int, *, profile_fit: bool = False) -> None:
     rng = np.random.default_rng(seed)
     config = ExtractionConfig()
     rows = []
@@ -248,9 +249,9 @@ def albedo_gain(scenes: int, seed: int) -> None:
             continue
         img = noisy_image(sc, 1000 + k)
         fe = photometric_extract(img, sc.camera, config, body=sc.body, R_cam_from_body=sc.R_cam_from_body,
-                                 sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
+                                 sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law, profile_fit=profile_fit))
         e = fe.extraction
-        if e.limb_offsets is None or not np.isfinite(e.limb_offsets.albedo_contrast):
+        if e.limb_offsets is None or not np.isfinite(e.limb_offsets.albedo_contrast) or (profile_fit and e.limb_offsets.fit is None):
             continue
         inl = e.fit.inliers
         d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px[inl])
@@ -367,8 +368,8 @@ def main(argv=None) -> int:
     ap.add_argument("--floor-by-law", action="store_true",
                     help="with --floor-radius all: also each reflectance law's scale on the pooled radius law, per phase bin")
     ap.add_argument("--profile-fit", action="store_true",
-                    help="the floor of the limb-profile fit (Photometry(profile_fit=True); PROFILE_FLOOR_PX) instead of the "
-                         "offset model's")
+                    help="the floor (PROFILE_FLOOR_PX) or, with --albedo, the albedo gain (PROFILE_ALBEDO_OFFSET_GAIN) of the "
+                         "limb-profile fit (Photometry(profile_fit=True)) instead of the offset model's")
     ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
     ap.add_argument("--triaxial", action="store_true", help="only the triaxial term (step 4)")
     ap.add_argument("--check-seed", type=int, default=32, help="with --triaxial: the seed of the check frames")
@@ -377,7 +378,7 @@ def main(argv=None) -> int:
         triaxial_term(args.scenes, args.seed, args.check_seed)
         return 0
     if args.albedo:
-        albedo_gain(args.scenes, args.seed)
+        albedo_gain(args.scenes, args.seed, profile_fit=args.profile_fit)
         return 0
     rng = np.random.default_rng(args.seed)
     config = ExtractionConfig()

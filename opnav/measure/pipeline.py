@@ -97,21 +97,24 @@ the lower bound on large limbs by law (the RMS over 40–300 px per law and phas
 radius law and left those frames at RMS z 0.1–0.8); with session 13's model, on 797 frames of seed 43 (not calibrated on) RMS z₀ / z₁ went 0.89 / 0.85 → 1.07 /
 1.05 (100–300 px 0.64 / 0.57 → 0.94 / 0.95) and the law-and-bin cells' mean |ln RMS z₀| / |ln RMS z₁| 0.43 / 0.42 →
 0.32 / 0.26 (the pooled law alone 0.38 / 0.29)."""
-PROFILE_FLOOR_PX = ((60.0, 0.0046, 0.36, 0.38, 0.0027, 0.57, 0.52), (100.0, 0.0030, -0.11, 1.59, 0.0014, 1.13, 1.63),
-                    (120.0, 0.0067, 0.42, 1.71, 0.0058, 1.74, 0.81), (135.0, 0.0118, 0.71, 0.92, 0.0082, 1.40, 0.30),
-                    (180.0, 0.0185, 1.09, 2.34, 0.0130, 1.34, 1.65))
+PROFILE_FLOOR_PX = ((60.0, 0.0041, 0.43, 0.52, 0.0027, 0.58, 0.52), (100.0, 0.0026, -0.06, 1.76, 0.0014, 1.13, 1.60),
+                    (120.0, 0.0055, 0.44, 1.98, 0.0060, 1.72, 0.74), (135.0, 0.0088, 0.68, 1.26, 0.0097, 1.44, 0.07),
+                    (180.0, 0.0090, 0.72, 2.41, 0.0079, 0.87, 1.61))
 """The model floor of a limb placed by the limb-profile fit (``opnav.limb.profile_fit``), in :data:`MODEL_FLOOR_PX`'s
 form: what the fit leaves of the mean and first-harmonic limb offsets on 2,697 noise-free frames of this project's
 renderer (12–300 px, every law, PSF 0.5–1.5 px, phase to 150°; ``python scripts/calibrate_offset_model.py --floor-only
---floor-laws all --floor-radius all --floor-by-law --scenes 2800 --seed 12 --profile-fit``, whose 92 frames the fit could
-not take are the offset model's and left out)."""
+--floor-laws all --floor-radius all --floor-by-law --scenes 2800 --seed 12 --profile-fit``, whose frames the fit could
+not take are the offset model's and left out).  Session 16, refitted over 2,712 frames (77 left out) after the fit
+gained its albedo gradient (eq. F2) and lost the fits that ran out of iterations: 0–60° a₀ 0.0046 → 0.0041 px, 135–180°
+0.0185 → 0.0090 px; on 780 frames of seed 43, not calibrated on (``--scenes 800 --seed 43 --profile-fit``), RMS z₀ / z₁
+1.16 / 1.04 (12–40 px 1.49 / 1.12, 40–100 px 0.89 / 0.95, 100–300 px 0.92 / 1.02)."""
 PROFILE_FLOOR_LAW_SCALE = {
-    "hapke": ((60.0, 0.64, 0.27), (100.0, 0.71, 1.19), (120.0, 1.12, 1.40), (135.0, 1.17, 1.42), (180.0, 0.97, 1.07)),
-    "lambert": ((60.0, 1.59, 1.64), (100.0, 0.53, 0.88), (120.0, 0.44, 0.61), (135.0, 0.66, 0.76), (180.0, 1.09, 1.18)),
-    "lommel_seeliger": ((60.0, 0.64, 0.34), (100.0, 0.63, 1.23), (120.0, 0.97, 1.32), (135.0, 1.08, 1.20),
-                        (180.0, 1.10, 1.22)),
-    "lunar_lambert": ((60.0, 0.54, 0.27), (100.0, 0.53, 0.69), (120.0, 0.53, 0.64), (135.0, 0.60, 0.78), (180.0, 0.65, 0.79)),
-    "minnaert": ((60.0, 1.04, 1.33), (100.0, 1.82, 0.83), (120.0, 1.48, 0.49), (135.0, 1.26, 0.59), (180.0, 1.25, 0.52)),
+    "hapke": ((60.0, 0.63, 0.27), (100.0, 0.70, 1.24), (120.0, 1.10, 1.42), (135.0, 1.18, 1.45), (180.0, 1.23, 1.31)),
+    "lambert": ((60.0, 1.51, 1.64), (100.0, 0.52, 0.89), (120.0, 0.36, 0.61), (135.0, 0.67, 0.74), (180.0, 0.73, 0.91)),
+    "lommel_seeliger": ((60.0, 0.69, 0.34), (100.0, 0.61, 1.27), (120.0, 0.96, 1.32), (135.0, 1.13, 1.20),
+                        (180.0, 1.05, 1.14)),
+    "lunar_lambert": ((60.0, 0.60, 0.27), (100.0, 0.53, 0.72), (120.0, 0.50, 0.64), (135.0, 0.55, 0.75), (180.0, 0.80, 0.91)),
+    "minnaert": ((60.0, 1.14, 1.35), (100.0, 1.82, 0.85), (120.0, 1.49, 0.55), (135.0, 1.25, 0.59), (180.0, 1.11, 0.54)),
 }
 """:data:`MODEL_FLOOR_LAW_SCALE` of :data:`PROFILE_FLOOR_PX`, from the same frames (each cell the Gaussian
 maximum-likelihood scale of its 27–235 frames)."""
@@ -159,6 +162,16 @@ strip √(6R) px an operator's window reads into the disk (:func:`albedo_length`
 ALBEDO_LENGTH_EXPONENT = (1.124, 1.038)
 """(δ₀, δ₁): σ ∝ ℓ^δ.  Patterns fine against the strip average out along it and along the arc; coarse ones tip the
 profile of every point alike (texture scale 0.02–0.04 R: RMS z 0.68 without ℓ, 1.04 with it; 0.08–0.15 R: 1.46, 1.13)."""
+PROFILE_ALBEDO_OFFSET_GAIN = (1.306, 1.205)
+PROFILE_ALBEDO_RADIUS_EXPONENT = (0.205, 0.287)
+PROFILE_ALBEDO_LENGTH_EXPONENT = (0.763, 0.848)
+"""(g₀, g₁), (β₀, β₁), (δ₀, δ₁) of :data:`ALBEDO_OFFSET_GAIN`, :data:`ALBEDO_RADIUS_EXPONENT` and
+:data:`ALBEDO_LENGTH_EXPONENT` for a limb placed by the limb-profile fit (``opnav.limb.profile_fit``, its albedo
+gradient of eq. F2 included), fitted the same way to the 153 textured frames of the same draw that the fit took
+(``scripts/calibrate_offset_model.py --albedo --scenes 200 --seed 1 --profile-fit``; one gross failure left out):
+RMS z₀ / z₁ 0.75–1.13 / 0.81–1.15 over the texture scales, 0.96–1.08 over the laws.  The fit follows the brightness
+along the arc and its first-order change away from the limb, so what a pattern leaves falls off more slowly with the
+radius than the offset model's (β 0.21 / 0.29 against 0.57 / 0.45) and less with its scale."""
 ALBEDO_LENGTH_RANGE = (0.4, 1.5)
 """ℓ is held within the calibration frames' measured range (0.41–1.48)."""
 CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
@@ -459,8 +472,8 @@ def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
     (``limb_offsets.albedo_contrast``, ``opnav.measure.albedo_contrast``) leaves on a limb of apparent radius R:
     σ = g c (R / R_ref)^(−β) ℓ^δ (eq. C2; g, R_ref, β, δ: :data:`ALBEDO_OFFSET_GAIN`,
     :data:`ALBEDO_REFERENCE_RADIUS_PX`, :data:`ALBEDO_RADIUS_EXPONENT`, :data:`ALBEDO_LENGTH_EXPONENT`; ℓ the pattern's
-    relative correlation length, :func:`albedo_length` of ``limb_offsets.albedo_correlation_px``); (0, 0) when c was
-    not measured.  The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
+    relative correlation length, :func:`albedo_length` of ``limb_offsets.albedo_correlation_px``; the ``PROFILE_``
+    constants for a limb placed by the limb-profile fit); (0, 0) when c was not measured.  The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
     offsets (the filter's bias states carry them)."""
     c = extraction.limb_offsets.albedo_contrast if extraction.limb_offsets is not None else float("nan")
     if not np.isfinite(c):
@@ -468,7 +481,11 @@ def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
     radius = float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
     r = max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX
     ell = albedo_length(extraction.limb_offsets.albedo_correlation_px, radius)
-    (g0, g1), (beta0, beta1), (delta0, delta1) = ALBEDO_OFFSET_GAIN, ALBEDO_RADIUS_EXPONENT, ALBEDO_LENGTH_EXPONENT
+    if extraction.limb_offsets.fit is not None:
+        (g0, g1), (beta0, beta1), (delta0, delta1) = (PROFILE_ALBEDO_OFFSET_GAIN, PROFILE_ALBEDO_RADIUS_EXPONENT,
+                                                      PROFILE_ALBEDO_LENGTH_EXPONENT)
+    else:
+        (g0, g1), (beta0, beta1), (delta0, delta1) = ALBEDO_OFFSET_GAIN, ALBEDO_RADIUS_EXPONENT, ALBEDO_LENGTH_EXPONENT
     return g0 * c * r**-beta0 * ell**delta0, g1 * c * r**-beta1 * ell**delta1
 
 

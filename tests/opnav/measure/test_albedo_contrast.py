@@ -29,10 +29,10 @@ def _scene(amplitude: float, radius_px: float, seed: int):
     return sc, noisy_image(sc, seed)
 
 
-def _frame(amplitude: float, *, radius_px: float = 100.0, seed: int = 3):
+def _frame(amplitude: float, *, radius_px: float = 100.0, seed: int = 3, profile_fit: bool = True):
     sc, img = _scene(amplitude, radius_px, seed)
     fe = photometric_extract(img, sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
-                             sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
+                             sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law, profile_fit=profile_fit))
     return sc, fe.extraction
 
 
@@ -61,12 +61,17 @@ def test_a_disk_too_small_for_the_margins_has_no_contrast():
     assert tiny.limb_offsets is None or np.isnan(tiny.limb_offsets.albedo_contrast)
 
 
-def test_the_offset_sigma_is_the_gain_times_the_contrast_scaled_by_radius_and_correlation_length():
-    _, e = _frame(0.2)
+@pytest.mark.parametrize("profile_fit", [True, False])
+def test_the_offset_sigma_is_the_gain_times_the_contrast_scaled_by_radius_and_correlation_length(profile_fit):
+    """Eq. C2 with the constants of the placement that put the limb (the limb-profile fit's ``PROFILE_`` ones, else the
+    offset model's)."""
+    _, e = _frame(0.2, profile_fit=profile_fit)
+    assert (e.limb_offsets.fit is not None) == profile_fit
     c, lam = e.limb_offsets.albedo_contrast, e.limb_offsets.albedo_correlation_px
     radius = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
-    (g0, g1), (beta0, beta1) = pipeline.ALBEDO_OFFSET_GAIN, pipeline.ALBEDO_RADIUS_EXPONENT
-    delta0, delta1 = pipeline.ALBEDO_LENGTH_EXPONENT
+    prefix = "PROFILE_" if profile_fit else ""
+    (g0, g1), (beta0, beta1) = getattr(pipeline, f"{prefix}ALBEDO_OFFSET_GAIN"), getattr(pipeline, f"{prefix}ALBEDO_RADIUS_EXPONENT")
+    delta0, delta1 = getattr(pipeline, f"{prefix}ALBEDO_LENGTH_EXPONENT")
     r = radius / pipeline.ALBEDO_REFERENCE_RADIUS_PX
     ell = lam / np.sqrt(6.0 * radius) / pipeline.ALBEDO_REFERENCE_LENGTH
     assert pipeline.ALBEDO_LENGTH_RANGE[0] < ell < pipeline.ALBEDO_LENGTH_RANGE[1]
