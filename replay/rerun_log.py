@@ -422,8 +422,8 @@ def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
     (px, + outward) as per-point values; the law's free parameter, the PSF σ, the offset consider σs, the
     lit disk's albedo contrast and its pattern's correlation length, px (``opnav.measure.albedo_contrast``) as series
     under ``/photometry``; for a limb placed by the limb-profile fit (``opnav.limb.profile_fit``) its reduced χ², pixels
-    used and rejected, iterations, the σ of its PSF σ and of its three modes (px), and the clipped sky floor (DN) it
-    modelled, if any, under ``/photometry/profile_fit``."""
+    used and rejected, iterations, the σ of its PSF σ and of its three modes (px), whether it kept the uniform-albedo
+    model (1) or the full one (0), and the clipped sky floor (DN) it modelled, if any, under ``/photometry/profile_fit``."""
     limb, fit, prof = result.limb_points, result.fit, result.limb_offsets
     normal = prof.normals(limb)
     delta = prof.at(normal)
@@ -440,7 +440,8 @@ def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
     if prof.fit is not None:  # the limb-profile fit's own diagnostics
         f = prof.fit
         for name, value in (("chi2_per_dof", f.chi2_per_dof), ("pixels", f.n_pixels), ("rejected_pixels", f.n_rejected),
-                            ("iterations", f.iterations), ("psf_sigma_sd_px", f.psf_sigma_sd_px)):
+                            ("iterations", f.iterations), ("psf_sigma_sd_px", f.psf_sigma_sd_px),
+                            ("plain_model", float(f.plain_model))):
             rec.log_scalars(f"/photometry/profile_fit/{name}", np.float64(value))
         rec.log_scalars("/photometry/profile_fit/mode_sigma_px", np.sqrt(np.diag(f.cov_px2)))
         if np.isfinite(f.sky_floor_dn):

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 from scipy.spatial.transform import Rotation
 
-from opnav.limb import ExtractionConfig
+from opnav.limb import ExtractionConfig, profile_fit
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.measure.measurement import measure_extraction
 from opnav.measure.pipeline import (
@@ -181,11 +181,11 @@ def law_scales(b0, b1, phases, radii, laws, rows, bins) -> dict[str, tuple[tuple
     return table
 
 
-def floor_check(b0, b1, phases, radii, laws, *, profile_fit: bool = False) -> None:
+def floor_check(b0, b1, phases, radii, laws, *, profile_fit: bool = False, plain: bool = False) -> None:
     """RMS z₀ / z₁ of the frames' offsets against the pipeline's floor as it stands (``model_floor_px`` at each frame's
     phase, radius and law; the limb-profile fit's with ``profile_fit``), by apparent radius: on frames of a seed not
     calibrated on, how well the floor holds."""
-    floor = np.array([model_floor_px(p, r, str(law), profile_fit=profile_fit) for p, r, law in zip(phases, radii, laws)])
+    floor = np.array([model_floor_px(p, r, str(law), profile_fit=profile_fit, plain=plain) for p, r, law in zip(phases, radii, laws)])
     print("\n| radius, px | frames | RMS z0 | RMS z1 |\n|---|---|---|---|")
     for lo, hi in ((12.0, 40.0), (40.0, 100.0), (100.0, 300.0), (12.0, 300.0)):
         m = (radii >= lo) & (radii <= hi)
@@ -370,10 +370,14 @@ def main(argv=None) -> int:
     ap.add_argument("--profile-fit", action="store_true",
                     help="the floor (PROFILE_FLOOR_PX) or, with --albedo, the albedo gain (PROFILE_ALBEDO_OFFSET_GAIN) of the "
                          "limb-profile fit (Photometry(profile_fit=True)) instead of the offset model's")
+    ap.add_argument("--profile-model", choices=("select", "full", "plain"), default="select",
+                    help="with --profile-fit: the brightness model the fit keeps (opnav.limb.profile_fit.MODEL_CHOICE); "
+                         "'plain' calibrates PLAIN_FLOOR_PX, 'full' PROFILE_FLOOR_PX")
     ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
     ap.add_argument("--triaxial", action="store_true", help="only the triaxial term (step 4)")
     ap.add_argument("--check-seed", type=int, default=32, help="with --triaxial: the seed of the check frames")
     args = ap.parse_args(argv)
+    profile_fit.MODEL_CHOICE = args.profile_model
     if args.triaxial:
         triaxial_term(args.scenes, args.seed, args.check_seed)
         return 0
@@ -406,7 +410,7 @@ def main(argv=None) -> int:
         radii.append(sc.scenario.radius_px)
     b0, b1, phases = np.array(b0), np.array(b1), np.array(phases)
     if args.profile_fit:
-        print(f"limb-profile fit (PROFILE_FLOOR_PX); {fallbacks} frames fell back to the offset model and are left out")
+        print(f"limb-profile fit, {args.profile_model} model; {fallbacks} frames fell back to the offset model and are left out")
     print(f"model floor over {len(b0)} noise-free smooth frames: σ0 = RMS b0 = {np.sqrt(np.mean(np.square(b0))):.4f} px, "
           f"σ1 = RMS |b1, b2| = {np.sqrt(np.mean(np.square(b1))):.4f} px (mean b0 {np.mean(b0):+.4f})")
     print("\n| phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|")
@@ -419,12 +423,13 @@ def main(argv=None) -> int:
     laws = np.array(laws)
     if args.floor_radius == "all":
         rows = tuple(floor_radius_law(b0, b1, phases, radii, bins))
-        print(f"\n{'PROFILE_FLOOR_PX' if args.profile_fit else 'MODEL_FLOOR_PX'} rows: {rows!r}")
+        prefix = ("PLAIN" if args.profile_model == "plain" else "PROFILE") if args.profile_fit else "MODEL"
+        print(f"\n{prefix}_FLOOR_PX rows: {rows!r}")
         if args.floor_by_law:
-            name = "PROFILE_FLOOR_LAW_SCALE" if args.profile_fit else "MODEL_FLOOR_LAW_SCALE"
+            name = f"{prefix}_FLOOR_LAW_SCALE"
             print(f"\n{name} rows: {law_scales(b0, b1, phases, radii, laws, rows, bins)!r}")
     if args.floor_laws == "all":
-        floor_check(b0, b1, phases, radii, laws, profile_fit=args.profile_fit)
+        floor_check(b0, b1, phases, radii, laws, profile_fit=args.profile_fit, plain=args.profile_model == "plain")
     if len(set(laws)) > 1:
         print("\n| law | phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|---|")
         for law in sorted(set(laws)):

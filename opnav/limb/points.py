@@ -93,8 +93,9 @@ def ideal_pixels(camera: Camera, uv: F64) -> F64:
 class LimbProfileFit:
     """The fitted limb displacement s(φ) = c₀ + c₁ cos φ + c₂ sin φ (eq. F1; px, + outward, ideal pixels) from the
     starting limb, its covariance ``cov_px2`` (3, 3) ((JᵀWJ)⁻¹ scaled by the reduced χ² where that exceeds 1), the
-    fitted PSF σ and its σ (px), the pixels used and dropped, the reduced χ², the iterations and the DN of the clipped
-    sky floor it modelled (``opnav.image.clipped_sky``; NaN: the sky was not clipped)."""
+    fitted PSF σ and its σ (px), the pixels used and dropped, the reduced χ², the iterations, the DN of the clipped
+    sky floor it modelled (``opnav.image.clipped_sky``; NaN: the sky was not clipped) and whether the data chose the
+    uniform-albedo model (a constant brightness along the arc, no gradient) over the full one of eq. F2."""
 
     modes_px: F64
     cov_px2: F64
@@ -105,6 +106,7 @@ class LimbProfileFit:
     chi2_per_dof: float
     iterations: int
     sky_floor_dn: float = float("nan")
+    plain_model: bool = False
 
     def shift_px(self, phi_rad: F64) -> F64:
         """s(φ) at outward normal angles ``phi_rad`` (px, + outward)."""

@@ -47,7 +47,7 @@ over the azimuths of the extracted limb points where the limb is sunlit (:func:`
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -56,7 +56,7 @@ from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.failure import Failure, FailureCode
 from opnav.geometry import Ellipse
-from opnav.image.clipped_sky import censored_moments, sky_floor
+from opnav.image.clipped_sky import SkyFloor, censored_moments, sky_floor
 from opnav.limb.fit import refit_limb
 from opnav.limb.offset_model import (
     EXTENT_PX,
@@ -140,6 +140,15 @@ GRADIENT_MIN_RADIUS_PX = 40.0
 """Limbs smaller than this (px) fit no gradient: their band reaches so deep into the disk (μ ≈ 0.8 at 5 px inside a
 15 px limb) that the gradient stands for the law's own darkening — the 15 px Lambert disk's radius went +0.010 →
 +0.064 px with it."""
+MODEL_CHOICE = "select"
+"""Which brightness model the fit keeps: "select" — the uniform-albedo one (a constant brightness along the arc, no
+gradient), refitted from the full fit of eq. F2 with its κ and outlier set, where Schwarz's criterion Σ w r² + p ln n
+does not prefer the full one; "full" or "plain" to force one (the floor calibration's ``--profile-model``).  The full
+model's arc brightness and gradient trade with the centre modes (a Legendre P₁ along the arc tilts the profile as a
+first-harmonic shift does): on the independent renderer (``bench_transfer.py --seeds 10``, law given) the chosen model
+took the smooth Lommel–Seeliger gibbous 0.0022 → 0.0014 px (3.3 → 2.2× the CRLB), its crescent 0.0034 → 0.0020 px, the
+Lambert full disk 0.0015 → 0.0011 px, and kept the full model on the Mars-like pattern (0.0042 px) and the textured
+gibbous (0.0228 px), where the plain one alone had left 0.12 and 0.066 px."""
 MAX_STEP_PX, MAX_SIGMA_STEP = 0.5, 0.25
 """A Gauss–Newton step is shortened so that no limb mode moves by more than this many px and σ by no more than this
 fraction of itself (the brightness gradient of eq. F2 and σ shape the edge alike, and a full first step could throw σ
@@ -368,9 +377,81 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     P = P[0]
     if not np.max(brightness @ a[:brightness.shape[1]]) * np.max(P) > MIN_CONTRAST * max(float(noise_dn), 1e-6):
         return Failure(FailureCode.NOT_AN_EDGE, "the limb band shows no limb brighter than the sky")
-    kappa = 0.0 if gain_e_per_dn is None else 1.0 / float(gain_e_per_dn)
-    use = np.ones(len(y), dtype=bool)
-    n2 = max(float(noise_dn), 1e-6) ** 2
+    problem = _Problem(y, modes, tables, floor, max(float(noise_dn), 1e-6) ** 2, gain_e_per_dn, fit_psf)
+    full = _gauss_newton(problem, brightness, gradient, c, a, sky, sigma)
+    if isinstance(full, Failure):
+        return full
+    chosen = full
+    if MODEL_CHOICE != "full" and (brightness.shape[1] > 1 or gradient is not None):  # uniform albedo, unless the data ask more
+        plain = _gauss_newton(problem, brightness[:, :1], None, full.c.copy(), full.a[:1].copy(), full.sky, full.sigma,
+                              kappa=full.kappa, use=full.use)
+        if isinstance(plain, Failure):
+            if MODEL_CHOICE == "plain":
+                return plain
+        elif MODEL_CHOICE == "plain" or plain.bic(full.use.sum()) < full.bic(full.use.sum()):
+            chosen = plain
+    return chosen.result(floor, plain_model=chosen is not full)
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """What every Gauss–Newton fit of one band shares: the pixels ``y`` (DN), the limb modes' columns, the tables, the
+    clipped floor (or None), n² (DN²), the gain (None: κ fitted) and whether σ is fitted."""
+
+    y: F64
+    modes: F64
+    tables: _Tables
+    floor: SkyFloor | None
+    n2: float
+    gain_e_per_dn: float | None
+    fit_psf: bool
+
+
+@dataclass(frozen=True)
+class _Solution:
+    """A converged fit: modes c, brightness (and gradient) coefficients a, sky, σ, κ, the pixels used, the information
+    matrix, the weighted residual sum Σ w r², the iterations."""
+
+    c: F64
+    a: F64
+    sky: float
+    sigma: float
+    kappa: float
+    use: NDArray[np.bool_]
+    info: F64
+    chi2_sum: float
+    iterations: int
+    fit_psf: bool
+
+    def bic(self, n: int) -> float:
+        """Schwarz's criterion Σ w r² + p ln n (p the fitted parameters; Schwarz 1978, *Ann. Statist.* 6, 461)."""
+        return self.chi2_sum + self.info.shape[0] * np.log(max(n, 2))
+
+    def result(self, floor: SkyFloor | None, *, plain_model: bool) -> LimbProfileFit | Failure:
+        dof = max(int(self.use.sum()) - self.info.shape[0], 1)
+        chi2 = self.chi2_sum / dof
+        try:
+            cov = np.linalg.inv(self.info)
+        except np.linalg.LinAlgError:
+            return Failure(FailureCode.DEGENERATE, "the profile fit's information matrix is singular")
+        scale = max(chi2, 1.0)
+        if not (np.all(np.isfinite(cov[:3, :3])) and np.max(np.diag(cov[:3, :3])) * scale < MAX_SHIFT_PX**2):
+            return Failure(FailureCode.DEGENERATE, "the limb band does not determine the limb's position")
+        sd = float(np.sqrt(scale * cov[-1, -1])) if self.fit_psf else 0.0
+        return LimbProfileFit(self.c.copy(), scale * cov[:3, :3], self.sigma, sd, int(self.use.sum()), int((~self.use).sum()),
+                              chi2, self.iterations, float("nan") if floor is None else floor.level_dn, plain_model)
+
+
+def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F64, a: F64, sky: float, sigma: float, *,
+                  kappa: float | None = None, use: NDArray[np.bool_] | None = None) -> _Solution | Failure:
+    """Gauss–Newton on eq. F2 (F1 without ``gradient``) from (c, a, sky, σ); κ fitted to the residuals without the gain
+    unless ``kappa`` is given, the outlier set found from the third iteration unless ``use`` is given (both held)."""
+    y, modes, tables, floor, n2 = problem.y, problem.modes, problem.tables, problem.floor, problem.n2
+    fit_kappa = problem.gain_e_per_dn is None and kappa is None
+    if kappa is None:
+        kappa = 0.0 if problem.gain_e_per_dn is None else 1.0 / float(problem.gain_e_per_dn)
+    fixed_use = use is not None
+    use = np.ones(len(y), dtype=bool) if use is None else use
     nA = brightness.shape[1]
     moving = True
     for iteration in range(1, MAX_ITERATIONS + 1):
@@ -386,7 +467,7 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         else:
             dP_total, dS_total = A * dP, A * dS
         linear = sky + signal
-        if gain_e_per_dn is None and (iteration <= KAPPA_ITERATIONS or moving):  # shot noise: E[r²] = n² + κ·signal
+        if fit_kappa and (iteration <= KAPPA_ITERATIONS or moving):  # shot noise: E[r²] = n² + κ·signal
             bright = (signal > 0) & use
             if floor is not None:
                 bright &= linear - floor.threshold_dn > FLOOR_CLEAR_SIGMAS * np.sqrt(n2)
@@ -397,14 +478,14 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         if floor is not None:  # the pixels' mean, slope and variance under the clipped floor (eqs. K1, K2)
             linear, slope, var = censored_moments(linear, np.sqrt(var), floor)
         r = y - linear
-        if iteration > 2:
+        if iteration > 2 and not fixed_use:
             use = np.abs(r) <= OUTLIER_Z * np.sqrt(var)
         w = np.where(use, 1.0 / var, 0.0)
         columns = [-dP_total[:, None] * modes, brightness * P[:, None]]
         if gradient is not None:
             columns.append(gradient * Ps[1][:, None])
         columns.append(np.ones_like(P)[:, None])
-        if fit_psf:
+        if problem.fit_psf:
             columns.append(dS_total[:, None])
         J = np.hstack(columns)
         if slope is not None:
@@ -415,13 +496,13 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
             step = np.linalg.solve(info, JW.T @ r)
         except np.linalg.LinAlgError:
             return Failure(FailureCode.DEGENERATE, "the profile fit's information matrix is singular")
-        if not fit_psf:
+        if not problem.fit_psf:
             step = np.append(step, 0.0)
         step *= min(1.0, MAX_STEP_PX / max(float(np.max(np.abs(step[:3]))), 1e-12),
                     MAX_SIGMA_STEP * sigma / max(abs(float(step[-1])), 1e-12))
-        c += step[:3]
+        c = c + step[:3]
         moving = float(np.max(np.abs(step[:3]))) > KAPPA_HOLD_PX
-        a += step[3:-2]
+        a = a + step[3:-2]
         sky += float(step[-2])
         sigma = float(np.clip(sigma + step[-1], 0.05, 5.0))
         if not np.all(np.isfinite(c)) or np.max(np.abs(c)) > MAX_SHIFT_PX:
@@ -432,18 +513,7 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         if max(float(np.max(np.abs(step[:3]))), abs(float(step[-1]))) > STILL_MOVING_PX:
             return Failure(FailureCode.NOT_CONVERGED, f"the profile fit did not converge in {MAX_ITERATIONS} iterations "
                                                       f"(last step {np.max(np.abs(step[:3])):.2g} px)")
-    dof = max(int(use.sum()) - J.shape[1], 1)
-    chi2 = float(np.sum(w * r * r)) / dof
-    try:
-        cov = np.linalg.inv(info)
-    except np.linalg.LinAlgError:
-        return Failure(FailureCode.DEGENERATE, "the profile fit's information matrix is singular")
-    scale = max(chi2, 1.0)
-    if not (np.all(np.isfinite(cov[:3, :3])) and np.max(np.diag(cov[:3, :3])) * scale < MAX_SHIFT_PX**2):
-        return Failure(FailureCode.DEGENERATE, "the limb band does not determine the limb's position")
-    sd = float(np.sqrt(scale * cov[-1, -1])) if fit_psf else 0.0
-    return LimbProfileFit(c.copy(), scale * cov[:3, :3], sigma, sd, int(use.sum()), int((~use).sum()), chi2, iteration,
-                          float("nan") if floor is None else floor.level_dn)
+    return _Solution(c, a, sky, sigma, kappa, use, info, float(np.sum(w * r * r)), iteration, problem.fit_psf)
 
 
 def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,

@@ -118,6 +118,22 @@ PROFILE_FLOOR_LAW_SCALE = {
 }
 """:data:`MODEL_FLOOR_LAW_SCALE` of :data:`PROFILE_FLOOR_PX`, from the same frames (each cell the Gaussian
 maximum-likelihood scale of its 27–235 frames)."""
+PLAIN_FLOOR_PX = ((60.0, 0.0085, 0.62, 0.60, 0.0070, 0.71, 0.70), (100.0, 0.0057, 0.32, 1.23, 0.0058, 1.03, 1.36),
+                  (120.0, 0.0091, 0.47, 0.92, 0.0097, 1.21, 1.03), (135.0, 0.0171, 0.69, 0.64, 0.0172, 1.15, 0.44),
+                  (180.0, 0.0193, 0.64, 0.76, 0.0161, 0.81, 0.19))
+PLAIN_FLOOR_LAW_SCALE = {
+    "hapke": ((60.0, 0.45, 0.24), (100.0, 0.59, 0.68), (120.0, 0.69, 0.96), (135.0, 0.65, 0.87), (180.0, 0.56, 0.75)),
+    "lambert": ((60.0, 1.91, 1.83), (100.0, 1.37, 1.59), (120.0, 0.96, 1.23), (135.0, 1.12, 1.23), (180.0, 1.03, 1.19)),
+    "lommel_seeliger": ((60.0, 0.44, 0.25), (100.0, 0.54, 0.63), (120.0, 0.60, 0.88), (135.0, 0.55, 0.72), (180.0, 0.49, 0.67)),
+    "lunar_lambert": ((60.0, 0.39, 0.26), (100.0, 0.65, 0.89), (120.0, 1.08, 1.25), (135.0, 1.04, 1.26), (180.0, 1.17, 1.29)),
+    "minnaert": ((60.0, 0.72, 1.12), (100.0, 1.38, 0.82), (120.0, 1.47, 0.59), (135.0, 1.43, 0.85), (180.0, 1.50, 0.93)),
+}
+""":data:`PROFILE_FLOOR_PX` and :data:`PROFILE_FLOOR_LAW_SCALE` of the limb-profile fit's uniform-albedo model (kept where
+the data choose it, ``opnav.limb.profile_fit.MODEL_CHOICE``), from the same 2,712 frames with that model forced
+(``... --profile-fit --profile-model plain``): 0–60° a₀ / a₁ 0.0085 / 0.0070 px at 40 px (the full model's 0.0041 /
+0.0027), Lambert's 1.9× the pooled law: a constant brightness along the arc cannot take what the 1-D profiles miss
+along it.  Noise-free, so it is the floor of every frame the model could be given; a noisy frame keeps it only where
+the full model fits no better, i.e. where its own model error is below the noise."""
 TRIAXIAL_FLOOR_PX = ((60.0, 0.113, 0.090), (120.0, 0.274, 0.174), (180.0, 0.340, 0.228))
 """(phase up to, deg; k₀, k₁ px): on a triaxial body the model floor gains k η in quadrature, η = 1 − c/a its shortest
 over its longest radius (:func:`model_floor`): the osculating sphere of eq. P1 (with the section radius of
@@ -380,12 +396,16 @@ def radius_law_px(rows, phase_deg: float, radius_px: float) -> tuple[float, floa
 
 
 def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None, *,
-                   profile_fit: bool = False) -> tuple[float, float]:
+                   profile_fit: bool = False, plain: bool = False) -> tuple[float, float]:
     """(σ₀, σ₁) px of the model floor at a phase angle (deg) and apparent radius (px) for reflectance law ``law``:
     :data:`MODEL_FLOOR_PX`'s radius law (:func:`radius_law_px`) times the law's :data:`MODEL_FLOOR_LAW_SCALE` (1 for
     another or no law); with ``profile_fit`` (a limb placed by ``opnav.limb.profile_fit``) :data:`PROFILE_FLOOR_PX`'s times
-    :data:`PROFILE_FLOOR_LAW_SCALE`'s."""
-    rows, scales = (PROFILE_FLOOR_PX, PROFILE_FLOOR_LAW_SCALE) if profile_fit else (MODEL_FLOOR_PX, MODEL_FLOOR_LAW_SCALE)
+    :data:`PROFILE_FLOOR_LAW_SCALE`'s, and with ``plain`` too (that fit's uniform-albedo model) :data:`PLAIN_FLOOR_PX`'s
+    times :data:`PLAIN_FLOOR_LAW_SCALE`'s."""
+    if profile_fit:
+        rows, scales = (PLAIN_FLOOR_PX, PLAIN_FLOOR_LAW_SCALE) if plain else (PROFILE_FLOOR_PX, PROFILE_FLOOR_LAW_SCALE)
+    else:
+        rows, scales = MODEL_FLOOR_PX, MODEL_FLOOR_LAW_SCALE
     s0, s1 = radius_law_px(rows, phase_deg, radius_px)
     k0, k1 = next((row[1:] for row in scales.get(law, ()) if phase_deg <= row[0]), (1.0, 1.0))
     return s0 * k0, s1 * k1
@@ -415,8 +435,9 @@ def model_floor(result: ExtractionResult, sun_dir_cam, view: BodyView | None = N
     sun = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
     phase = float(np.degrees(np.arccos(np.clip(-los @ sun, -1.0, 1.0))))
     law = None if result.limb_offsets is None else floor_law_name(result.limb_offsets.law)
-    fitted = result.limb_offsets is not None and result.limb_offsets.fit_cov_px2 is not None
-    s0, s1 = model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))), law, profile_fit=fitted)
+    fitted = result.limb_offsets is not None and result.limb_offsets.fit is not None
+    s0, s1 = model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))), law, profile_fit=fitted,
+                            plain=fitted and result.limb_offsets.fit.plain_model)
     if view is None:
         return s0, s1
     radii = np.linalg.eigvalsh(view.A) ** -0.5

@@ -182,7 +182,8 @@ def test_the_limb_profile_fits_diagnostics_are_logged_as_series(tmp_path):
     rec.flush()
     rec.disconnect()
     want = {"chi2_per_dof": [fit.chi2_per_dof], "pixels": [fit.n_pixels], "rejected_pixels": [fit.n_rejected],
-            "iterations": [fit.iterations], "psf_sigma_sd_px": [fit.psf_sigma_sd_px], "mode_sigma_px": np.sqrt(np.diag(fit.cov_px2))}
+            "iterations": [fit.iterations], "psf_sigma_sd_px": [fit.psf_sigma_sd_px], "mode_sigma_px": np.sqrt(np.diag(fit.cov_px2)),
+            "plain_model": [float(fit.plain_model)]}
     for name, value in want.items():
         got = rrd_column(rrd, f"/photometry/profile_fit/{name}", "Scalars:scalars")
         assert sorted(got) == [0, 1], name

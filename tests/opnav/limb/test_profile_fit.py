@@ -269,3 +269,51 @@ def test_an_albedo_that_changes_away_from_the_limb_does_not_move_it(monkeypatch)
     monkeypatch.setattr(profile_fit, "GRADIENT_MIN_RADIUS_PX", np.inf)
     dr, psf = radius_error_and_psf()
     assert dr < -0.02 and psf > 0.81, (dr, psf)
+
+
+def test_the_data_choose_the_uniform_albedo_model_on_a_smooth_limb_and_the_full_one_under_a_pattern(monkeypatch):
+    """Schwarz's criterion (``MODEL_CHOICE = "select"``): on noisy frames of a smooth limb the full model's arc brightness
+    and gradient buy no fit and the uniform-albedo model is kept, whose centre scatters less (the full model's brightness
+    trades with the centre modes); under a 30 % albedo pattern towards the viewer the full model is kept and holds the
+    radius."""
+    from opnav.limb import profile_fit
+    from opnav.sim import render
+
+    def frames(sc, peak_e, n):
+        rng = np.random.default_rng(7)
+        signal = sc.signal_e * (peak_e / sc.signal_e.max())
+        return [np.rint(rng.poisson(signal) / 2.0 + rng.normal(100.0, 3.0, signal.shape)) for _ in range(n)]
+
+    def fits(sc, imgs):
+        res = extract(imgs[0], sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                      R_cam_from_body=sc.R_cam_from_body)
+        phi = limb_azimuths(res.limb_points, res.fit.ellipse)
+        out = [fit_limb_profile(img, sc.truth.ellipse, (phi[0], phi[-1]), sc.camera, sc.sun_dir_cam,
+                                sc.scenario.surface.law.radiance_factor, 1.0, noise_dn=3.0, gain_e_per_dn=2.0) for img in imgs]
+        assert all(out), out
+        return out
+
+    smooth = build(LimbScenario("t_pf_select", size=400, radius_px=150.0, center_px=(200.3, 198.6), phase_deg=40.0,
+                                sun_azimuth_deg=200.0, surface=SurfaceConfig(reflectance="lommel_seeliger")))
+    imgs = frames(smooth, 6000.0, 8)
+    chosen = fits(smooth, imgs)
+    assert all(f.plain_model for f in chosen)
+    monkeypatch.setattr(profile_fit, "MODEL_CHOICE", "full")
+    full = fits(smooth, imgs)
+    assert not any(f.plain_model for f in full)
+    rms = [np.sqrt(np.mean([np.sum(f.modes_px[1:] ** 2) for f in x])) for x in (chosen, full)]
+    assert rms[0] < rms[1], rms  # 0.0043 against 0.0050 px over these 8 frames
+    ratio = np.array([np.diag(f.cov_px2)[1:] / np.diag(g.cov_px2)[1:] for f, g in zip(chosen, full)])
+    assert np.all(ratio < 0.9) and np.min(ratio) < 0.7, ratio  # the centre's variance 0.83 / 0.56 of the full model's here
+    monkeypatch.setattr(profile_fit, "MODEL_CHOICE", "select")
+
+    def towards_viewer(scene, rx, ry, rz):
+        return scene.surface.albedo * (1.0 - 0.3 * rz / np.sqrt(rx * rx + ry * ry + rz * rz))
+
+    monkeypatch.setattr(render, "_albedo", towards_viewer)
+    pattern = build(LimbScenario("t_pf_select_pattern", size=400, radius_px=150.0, center_px=(200.3, 198.6), phase_deg=40.0,
+                                 sun_azimuth_deg=200.0,
+                                 surface=SurfaceConfig(reflectance="lommel_seeliger", texture_amplitude=0.1, texture_scale=0.5)))
+    chosen = fits(pattern, frames(pattern, 6000.0, 3))
+    assert not any(f.plain_model for f in chosen)
+    assert abs(np.mean([f.modes_px[0] for f in chosen])) < 0.01
