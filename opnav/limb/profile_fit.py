@@ -319,13 +319,16 @@ def lit_arc(lo: float, hi: float, ellipse: Ellipse, camera: Camera, sun_dir_cam:
 
 def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], camera: Camera, sun_dir_cam: F64,
                      radiance: Radiance, psf_sigma_px: float, *, noise_dn: float, gain_e_per_dn: float | None = None,
-                     fit_psf: bool = True, view: BodyView | None = None,
-                     saturated_dn: float | None = None) -> LimbProfileFit | Failure:
+                     fit_psf: bool = True, view: BodyView | None = None, saturated_dn: float | None = None,
+                     law_known: bool = True) -> LimbProfileFit | Failure:
     """Fit eq. F1 to ``image`` (DN) around ``ellipse`` (the fitted limb, ideal pixels) over ``arc`` (the limb points'
     outward normal angles, from, to: rad, contiguous), with the PSF σ ``psf_sigma_px`` (the start, with ``fit_psf``; else
     held); ``noise_dn`` the background noise σ, ``gain_e_per_dn`` the shot noise's (None: fitted), ``view`` a triaxial
     body (``offset_model.body_view``); pixels at or above ``saturated_dn`` are left out (the sensor clips each pixel
-    after the optics, so the ones below its level are as the model has them)."""
+    after the optics, so the ones below its level are as the model has them).  The uniform-albedo model is a candidate
+    (:data:`MODEL_CHOICE`) only with ``law_known``: the arc brightness of the full model also takes up an estimated
+    law's error along the arc (held out, law estimated, uniform albedo kept: the lunar-Lambert gibbous 0.0020 → 0.0035
+    px, NEES 1.8 → 5.0; the Hapke full disk's NEES 1.9 → 7.0)."""
     lit = lit_arc(float(arc[0]), float(arc[1]), ellipse, camera, sun_dir_cam, view)
     if lit is None:
         return Failure(FailureCode.TOO_FEW_POINTS, "no part of the points' arc is a sunlit limb")
@@ -382,7 +385,7 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     if isinstance(full, Failure):
         return full
     chosen = full
-    if MODEL_CHOICE != "full" and (brightness.shape[1] > 1 or gradient is not None):  # uniform albedo, unless the data ask more
+    if law_known and MODEL_CHOICE != "full" and (brightness.shape[1] > 1 or gradient is not None):  # uniform albedo, unless the data ask more
         plain = _gauss_newton(problem, brightness[:, :1], None, full.c.copy(), full.a[:1].copy(), full.sky, full.sigma,
                               kappa=full.kappa, use=full.use)
         if isinstance(plain, Failure):
@@ -518,13 +521,14 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
 
 def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
                        sun_dir_cam, body: Body | None, R_cam_from_body=None, psf_sigma_px: float | None = None,
-                       fit_psf: bool = True) -> ExtractionResult:
+                       fit_psf: bool = True, law_known: bool = True) -> ExtractionResult:
     """``result`` with its limb points moved onto the limb :func:`fit_limb_profile` finds for ``law`` (:func:`onto_limb`;
     the displacement as the ``limb_offsets`` profile ``−s(φ)``, every :data:`PROFILE_NODE_DEG` of the arc) and fitted again
     (``opnav.limb.fit.refit_limb``), the time as ``timings_ms["photometric"]``; the PSF starts from ``psf_sigma_px``
     (None: the points' median edge width) and is fitted with ``fit_psf``.  A failed ``result``, or one the fit cannot
     take (too few band pixels, no convergence), is returned as it is (``limb_offsets`` None): the caller then corrects it
-    by the offset model or measures it raw."""
+    by the offset model or measures it raw.  ``law_known``: ``law`` was given, not estimated from the image
+    (:func:`fit_limb_profile`)."""
     if not result or result.fit is None:
         return result
     t0 = time.perf_counter()
@@ -535,7 +539,8 @@ def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, con
     fit = fit_limb_profile(np.asarray(image, dtype=np.float64), ellipse, (float(phi[0]), float(phi[-1])), camera,
                            np.asarray(sun_dir_cam, dtype=np.float64), law.radiance_factor, sigma, noise_dn=noise,
                            fit_psf=fit_psf, view=body_view(result, body, R_cam_from_body),
-                           saturated_dn=None if result.saturation is None else result.saturation.threshold_dn)
+                           saturated_dn=None if result.saturation is None else result.saturation.threshold_dn,
+                           law_known=law_known)
     if isinstance(fit, Failure):
         return result
     nodes = np.linspace(phi[0], phi[-1], max(2, int(np.ceil(np.degrees(phi[-1] - phi[0]) / PROFILE_NODE_DEG)) + 1))

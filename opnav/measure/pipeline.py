@@ -565,7 +565,7 @@ def _corrected(image, camera, config, raw, body, R, sun, photometry):
     result = raw
     if photometry.profile_fit and clip is None:
         result = correct_by_profile(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R,
-                                    psf_sigma_px=psf, fit_psf=photometry.psf_sigma_px is None)
+                                    psf_sigma_px=psf, fit_psf=photometry.psf_sigma_px is None, law_known=photometry.law is not None)
     if result.limb_offsets is None:
         result = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf,
                          clip=None if clip is None else clip.level)
