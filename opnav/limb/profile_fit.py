@@ -27,10 +27,12 @@ surface, μ the emission cosine (≈ that distance over R near the limb), G of d
 
     μᵢ = b + A(φᵢ) · Ē_φᵢ(tᵢ) + G(φᵢ) · Ē^μ_φᵢ(tᵢ),   tᵢ = dᵢ − s(φᵢ) + σ²/2R                               (F2)
 
-Ē^μ the same blurred, pixel-averaged profile of the radiance times μ.  The fit is Gauss–Newton on
+Ē^μ the same blurred, pixel-averaged profile of the radiance times μ.  With the law given, the uniform-albedo model
+(one brightness for the arc, no gradient) is fitted after it and kept where Schwarz's criterion prefers it
+(:data:`MODEL_CHOICE`): the full model's brightness terms trade with the centre modes.  The fit is Gauss–Newton on
 (c, a, g, b, σ), each step shortened to move no mode by more than :data:`MAX_STEP_PX` and σ by no more than
-:data:`MAX_SIGMA_STEP` of itself, with weights 1/var(μᵢ), var = n² + κ (μᵢ − b), n the background noise and κ 1/gain (or fitted to the
-residuals when the gain is not known) — the maximum-likelihood estimate for Gaussian pixel noise, whose covariance
+:data:`MAX_SIGMA_STEP` of itself, with weights 1/var(μᵢ), var = n² + κ (μᵢ − b), n the background noise and κ 1/gain
+(or fitted to the residuals when the gain is not known) — the maximum-likelihood estimate for Gaussian pixel noise, whose covariance
 (JᵀWJ)⁻¹ is the Cramér–Rao bound of the model (the Fisher information of Gaussian data with a known variance; Kay 1993,
 *Fundamentals of Statistical Signal Processing I*, ch. 3); pixels more than :data:`OUTLIER_Z` σ off (stars, cosmic rays)
 are dropped after the second iteration, and saturated ones from the start.  Where the sky outside the limb is
@@ -384,16 +386,18 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     full = _gauss_newton(problem, brightness, gradient, c, a, sky, sigma)
     if isinstance(full, Failure):
         return full
-    chosen = full
-    if law_known and MODEL_CHOICE != "full" and (brightness.shape[1] > 1 or gradient is not None):  # uniform albedo, unless the data ask more
-        plain = _gauss_newton(problem, brightness[:, :1], None, full.c.copy(), full.a[:1].copy(), full.sky, full.sigma,
-                              kappa=full.kappa, use=full.use)
-        if isinstance(plain, Failure):
-            if MODEL_CHOICE == "plain":
-                return plain
-        elif MODEL_CHOICE == "plain" or plain.bic(full.use.sum()) < full.bic(full.use.sum()):
-            chosen = plain
-    return chosen.result(floor, plain_model=chosen is not full)
+    if not (law_known and MODEL_CHOICE != "full" and (brightness.shape[1] > 1 or gradient is not None)):
+        return full.result(floor, plain_model=False)
+    # the uniform-albedo model, unless the data ask for more
+    plain = _gauss_newton(problem, brightness[:, :1], None, full.c.copy(), full.a[:1].copy(), full.sky, full.sigma,
+                          kappa=full.kappa, use=full.use)
+    if isinstance(plain, Failure):
+        return plain if MODEL_CHOICE == "plain" else full.result(floor, plain_model=False)
+    if MODEL_CHOICE == "plain" or plain.bic(full.use.sum()) < full.bic(full.use.sum()):
+        out = plain.result(floor, plain_model=True)
+        if not isinstance(out, Failure) or MODEL_CHOICE == "plain":
+            return out
+    return full.result(floor, plain_model=False)
 
 
 @dataclass(frozen=True)
@@ -431,6 +435,8 @@ class _Solution:
         return self.chi2_sum + self.info.shape[0] * np.log(max(n, 2))
 
     def result(self, floor: SkyFloor | None, *, plain_model: bool) -> LimbProfileFit | Failure:
+        """The :class:`LimbProfileFit`: the modes' covariance (JᵀWJ)⁻¹ scaled by the reduced χ² where that exceeds 1, the
+        PSF σ's σ; a Failure where the band does not determine the limb."""
         dof = max(int(self.use.sum()) - self.info.shape[0], 1)
         chi2 = self.chi2_sum / dof
         try:
