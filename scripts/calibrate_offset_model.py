@@ -227,26 +227,6 @@ def t_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, nu: flo
     return float(np.exp(r.x[0])), float(r.x[1])
 
 
-def radius_factor(radius: np.ndarray, beta: float, beta_small: float | None = None) -> np.ndarray:
-    """(R/100)^(−β), and with ``beta_small`` (40/100)^(−β)·(R/40)^(−βₛ) below the floor's knee of 40 px
-    (``opnav.measure.pipeline.albedo_offset_sigma``)."""
-    r = radius / ALBEDO_REFERENCE_RADIUS_PX
-    if beta_small is None:
-        return r**-beta
-    knee = FLOOR_KNEE_PX / ALBEDO_REFERENCE_RADIUS_PX
-    return np.where(radius >= FLOOR_KNEE_PX, r**-beta, knee**-beta * (radius / FLOOR_KNEE_PX) ** -beta_small)
-
-
-def gaussian_knee_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, length: np.ndarray, dof: int) -> tuple[float, ...]:
-    """(g, β, βₛ, δ) of σ = g c :func:`radius_factor` ℓ^δ by Gaussian maximum likelihood (Nelder–Mead): a slope of its
-    own below 40 px, where the limb-profile fit's textured frames leave twice the offsets of larger ones."""
-    def nll(p):
-        sig = np.exp(p[0]) * contrast * radius_factor(radius, p[1], p[2]) * length ** p[3]
-        return float(np.sum(dof * np.log(sig) + 0.5 * b**2 / sig**2))
-    r = minimize(nll, [np.log(1.0), 0.2, 0.5, 0.8], method="Nelder-Mead", options={"maxiter": 4000, "xatol": 1e-6, "fatol": 1e-9})
-    return (float(np.exp(r.x[0])), *map(float, r.x[1:]))
-
-
 def gaussian_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, length: np.ndarray, dof: int) -> tuple[float, float, float]:
     """(g, β, δ) of the albedo term σ = g c (R/100)^(−β) ℓ^δ per component, ℓ the pattern's relative correlation length
     (:func:`opnav.measure.pipeline.albedo_length`; :func:`gaussian_power_fit`)."""
@@ -313,21 +293,6 @@ def albedo_gain(scenes: int, seed: int, *, profile_fit: bool = False) -> None:
         if m.any():
             print(f"| {label} | {int(m.sum())} | {rms(a[m, 2] / s0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[s1[m], s1[m]]):.2f} | "
                   f"{rms(a[m, 2] / t0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[t1[m], t1[m]]):.2f} |")
-    if profile_fit:  # PROFILE_ALBEDO_*: with the small limbs' own slope
-        k0 = gaussian_knee_fit(a[ok, 2], radius[ok], c[ok], length[ok], 1)
-        k1 = gaussian_knee_fit(b1, radius[ok], c[ok], length[ok], 2)
-        print("\nwith a slope of its own below 40 px (PROFILE_ALBEDO_OFFSET_GAIN, _RADIUS_EXPONENT, _SMALL_EXPONENT, "
-              "_LENGTH_EXPONENT):\n| offset | g | β | βₛ | δ |\n|---|---|---|---|---|")
-        for label, k in (("mean b₀", k0), ("first harmonic (each)", k1)):
-            print(f"| {label} | {k[0]:.3f} | {k[1]:.3f} | {k[2]:.3f} | {k[3]:.3f} |")
-        u0 = k0[0] * c * radius_factor(radius, k0[1], k0[2]) * length ** k0[3]
-        u1 = k1[0] * c * radius_factor(radius, k1[1], k1[2]) * length ** k1[3]
-        print("\n| R, px | frames | RMS z₀ / z₁ with the knee | without |\n|---|---|---|---|")
-        for lo, hi in ((15, 40), (40, 80), (80, 160), (160, 320)):
-            m = (radius >= lo) & (radius < hi) & ok
-            if m.any():
-                print(f"| {lo}–{hi} | {int(m.sum())} | {rms(a[m, 2] / u0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[u1[m], u1[m]]):.2f} | "
-                      f"{rms(a[m, 2] / s0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[s1[m], s1[m]]):.2f} |")
     print("\n| R, px | frames | RMS b₀ / c | RMS b₁,₂ / c |\n|---|---|---|---|")
     for lo, hi in ((15, 40), (40, 80), (80, 160), (160, 320)):
         m = (radius >= lo) & (radius < hi)

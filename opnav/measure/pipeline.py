@@ -178,18 +178,16 @@ strip √(6R) px an operator's window reads into the disk (:func:`albedo_length`
 ALBEDO_LENGTH_EXPONENT = (1.124, 1.038)
 """(δ₀, δ₁): σ ∝ ℓ^δ.  Patterns fine against the strip average out along it and along the arc; coarse ones tip the
 profile of every point alike (texture scale 0.02–0.04 R: RMS z 0.68 without ℓ, 1.04 with it; 0.08–0.15 R: 1.46, 1.13)."""
-PROFILE_ALBEDO_OFFSET_GAIN = (1.280, 1.175)
-PROFILE_ALBEDO_RADIUS_EXPONENT = (0.141, 0.181)
-PROFILE_ALBEDO_SMALL_EXPONENT = (0.563, 0.886)
-PROFILE_ALBEDO_LENGTH_EXPONENT = (0.800, 0.907)
-"""(g₀, g₁), (β₀, β₁), (βₛ₀, βₛ₁), (δ₀, δ₁): eq. C2 for a limb placed by the limb-profile fit (``opnav.limb.profile_fit``,
-its albedo gradient of eq. F2 and its choice of model included), with a slope βₛ of its own below :data:`FLOOR_KNEE_PX`,
-fitted by Gaussian maximum likelihood to the 153 textured frames of the albedo draw that the fit took
-(``scripts/calibrate_offset_model.py --albedo --scenes 200 --seed 1 --profile-fit``; one gross failure left out): RMS
-z₀ / z₁ 1.03 / 1.00 at 15–40 px, 0.95 / 0.95 at 40–80, 0.89 / 0.94 at 80–160, 1.13 / 1.12 at 160–320 px (one slope for
-all: 1.07 / 1.07 … 1.16 / 1.18), 0.75–1.15 over the texture scales.  The fit follows the brightness along the arc and its
-first-order change away from the limb, so above 40 px what a pattern leaves hardly falls with the radius (RMS b₀ / c
-1.06–1.40; the offset model's β 0.57 / 0.45) while the small limbs' few pixels leave twice as much (2.18 at 15–40 px)."""
+PROFILE_ALBEDO_OFFSET_GAIN = (1.306, 1.205)
+PROFILE_ALBEDO_RADIUS_EXPONENT = (0.205, 0.287)
+PROFILE_ALBEDO_LENGTH_EXPONENT = (0.763, 0.848)
+"""(g₀, g₁), (β₀, β₁), (δ₀, δ₁) of :data:`ALBEDO_OFFSET_GAIN`, :data:`ALBEDO_RADIUS_EXPONENT` and
+:data:`ALBEDO_LENGTH_EXPONENT` for a limb placed by the limb-profile fit (``opnav.limb.profile_fit``, its albedo
+gradient of eq. F2 included), fitted the same way to the 153 textured frames of the same draw that the fit took
+(``scripts/calibrate_offset_model.py --albedo --scenes 200 --seed 1 --profile-fit``; one gross failure left out):
+RMS z₀ / z₁ 0.75–1.13 / 0.81–1.15 over the texture scales, 0.96–1.08 over the laws.  The fit follows the brightness
+along the arc and its first-order change away from the limb, so what a pattern leaves falls off more slowly with the
+radius than the offset model's (β 0.21 / 0.29 against 0.57 / 0.45) and less with its scale."""
 ALBEDO_LENGTH_RANGE = (0.4, 1.5)
 """ℓ is held within the calibration frames' measured range (0.41–1.48)."""
 CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
@@ -496,30 +494,20 @@ def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
     σ = g c (R / R_ref)^(−β) ℓ^δ (eq. C2; g, R_ref, β, δ: :data:`ALBEDO_OFFSET_GAIN`,
     :data:`ALBEDO_REFERENCE_RADIUS_PX`, :data:`ALBEDO_RADIUS_EXPONENT`, :data:`ALBEDO_LENGTH_EXPONENT`; ℓ the pattern's
     relative correlation length, :func:`albedo_length` of ``limb_offsets.albedo_correlation_px``; the ``PROFILE_``
-    constants for a limb placed by the limb-profile fit, whose radius law has a slope of its own below
-    :data:`FLOOR_KNEE_PX`, :data:`PROFILE_ALBEDO_SMALL_EXPONENT`); (0, 0) when c was not measured.  The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
+    constants for a limb placed by the limb-profile fit); (0, 0) when c was not measured.  The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
     offsets (the filter's bias states carry them)."""
     c = extraction.limb_offsets.albedo_contrast if extraction.limb_offsets is not None else float("nan")
     if not np.isfinite(c):
         return 0.0, 0.0
-    radius = max(float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px))), 1.0)
+    radius = float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
+    r = max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX
     ell = albedo_length(extraction.limb_offsets.albedo_correlation_px, radius)
     if extraction.limb_offsets.fit is not None:
-        (g0, g1), beta, small, (delta0, delta1) = (PROFILE_ALBEDO_OFFSET_GAIN, PROFILE_ALBEDO_RADIUS_EXPONENT,
-                                                   PROFILE_ALBEDO_SMALL_EXPONENT, PROFILE_ALBEDO_LENGTH_EXPONENT)
+        (g0, g1), (beta0, beta1), (delta0, delta1) = (PROFILE_ALBEDO_OFFSET_GAIN, PROFILE_ALBEDO_RADIUS_EXPONENT,
+                                                      PROFILE_ALBEDO_LENGTH_EXPONENT)
     else:
-        (g0, g1), beta, small, (delta0, delta1) = ALBEDO_OFFSET_GAIN, ALBEDO_RADIUS_EXPONENT, (None, None), ALBEDO_LENGTH_EXPONENT
-    f0, f1 = (_radius_factor(radius, b, bs) for b, bs in zip(beta, small))
-    return g0 * c * f0 * ell**delta0, g1 * c * f1 * ell**delta1
-
-
-def _radius_factor(radius_px: float, beta: float, beta_small: float | None) -> float:
-    """(R / R_ref)^(−β) of eq. C2, and with ``beta_small`` (R_knee / R_ref)^(−β) (R / R_knee)^(−βₛ) below
-    :data:`FLOOR_KNEE_PX`."""
-    r = radius_px / ALBEDO_REFERENCE_RADIUS_PX
-    if beta_small is None or radius_px >= FLOOR_KNEE_PX:
-        return r**-beta
-    return (FLOOR_KNEE_PX / ALBEDO_REFERENCE_RADIUS_PX) ** -beta * (radius_px / FLOOR_KNEE_PX) ** -beta_small
+        (g0, g1), (beta0, beta1), (delta0, delta1) = ALBEDO_OFFSET_GAIN, ALBEDO_RADIUS_EXPONENT, ALBEDO_LENGTH_EXPONENT
+    return g0 * c * r**-beta0 * ell**delta0, g1 * c * r**-beta1 * ell**delta1
 
 
 def limb_scatter(extraction: ExtractionResult) -> tuple[float, float]:

@@ -82,16 +82,6 @@ def test_the_offset_sigma_is_the_gain_times_the_contrast_scaled_by_radius_and_co
     assert albedo_offset_sigma(no_length) == pytest.approx((g0 * c * r**-beta0, g1 * c * r**-beta1), rel=1e-12)
     coarse = dataclasses.replace(e, limb_offsets=dataclasses.replace(e.limb_offsets, albedo_correlation_px=1e3))
     assert albedo_offset_sigma(coarse)[0] == pytest.approx(g0 * c * r**-beta0 * pipeline.ALBEDO_LENGTH_RANGE[1] ** delta0, rel=1e-12)
-    small = dataclasses.replace(e, fit=dataclasses.replace(e.fit, ellipse=dataclasses.replace(
-        e.fit.ellipse, semi_axes_px=np.asarray(e.fit.ellipse.semi_axes_px) * (25.0 / radius))))
-    ell = pipeline.albedo_length(lam, 25.0)
-    if profile_fit:  # below the knee, the limb-profile fit's slope of its own
-        (s0, s1), knee = pipeline.PROFILE_ALBEDO_SMALL_EXPONENT, pipeline.FLOOR_KNEE_PX / pipeline.ALBEDO_REFERENCE_RADIUS_PX
-        want = (g0 * c * knee**-beta0 * (25.0 / pipeline.FLOOR_KNEE_PX) ** -s0 * ell**delta0,
-                g1 * c * knee**-beta1 * (25.0 / pipeline.FLOOR_KNEE_PX) ** -s1 * ell**delta1)
-    else:
-        want = (g0 * c * 0.25**-beta0 * ell**delta0, g1 * c * 0.25**-beta1 * ell**delta1)
-    assert albedo_offset_sigma(small) == pytest.approx(want, rel=1e-9)
 
 
 def _smooth_field(shape, sigma_px: float, seed: int) -> np.ndarray:
