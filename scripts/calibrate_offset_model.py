@@ -399,7 +399,7 @@ def main(argv=None) -> int:
                                  photometry=Photometry(law=sc.scenario.surface.law, profile_fit=args.profile_fit))
         if fe.extraction.limb_offsets is None:
             continue
-        if args.profile_fit and fe.extraction.limb_offsets.fit_cov_px2 is None:
+        if args.profile_fit and fe.extraction.limb_offsets.fit is None:
             fallbacks += 1
             continue
         m0, m1 = offset_modes(fe.extraction.limb_points, sc.truth.conic)

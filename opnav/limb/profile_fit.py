@@ -343,8 +343,8 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     d, phi = signed_distance(ellipse, ideal)
     phi = lo + np.mod(phi - lo, 2.0 * np.pi)
     keep = (phi <= hi) & (d >= -inside) & (d <= outside)
-    clearance = min(TERMINATOR_SIGMAS * sigma + TERMINATOR_MARGIN_PX,
-                    TERMINATOR_RADIUS_FRACTION * float(np.sqrt(np.prod(ellipse.semi_axes_px))))
+    radius = float(np.sqrt(np.prod(ellipse.semi_axes_px)))
+    clearance = min(TERMINATOR_SIGMAS * sigma + TERMINATOR_MARGIN_PX, TERMINATOR_RADIUS_FRACTION * radius)
     keep &= terminator_distance(ideal, ellipse, camera, sun_dir_cam) >= clearance
     y, d, phi = image.ravel()[flat[keep]].astype(np.float64), d[keep], phi[keep]
     if saturated_dn is not None and np.isfinite(saturated_dn):
@@ -364,7 +364,6 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     x = 2.0 * (phi - lo) / max(hi - lo, 1e-12) - 1.0
     brightness = np.polynomial.legendre.legvander(x, BRIGHTNESS_DEGREE)
     modes = np.column_stack([np.ones_like(phi), np.cos(phi), np.sin(phi)])
-    radius = float(np.sqrt(np.prod(ellipse.semi_axes_px)))
     gradient = brightness[:, :GRADIENT_DEGREE + 1] if radius >= GRADIENT_MIN_RADIUS_PX else None
     tables = _Tables(geom, radiance, phi_k, k0, w1, d, gradient=gradient is not None)
 

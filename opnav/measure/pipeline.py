@@ -312,7 +312,7 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
     if result.limb_offsets is not None:
         t0 = time.perf_counter()
         clip_for = None if clip is None else (lambda alt: _clip_level(image, camera, config, raw, body, R, sun, photometry, alt, None))
-        fitted = result.limb_offsets.fit_cov_px2 is not None and photometry.psf_sigma_px is None
+        fitted = result.limb_offsets.fit is not None and photometry.psf_sigma_px is None
         sigma = offset_uncertainty(result, camera, config, law, estimate, sun, note, clip=clip, clip_for=clip_for,
                                    view=body_view(raw, body, R), psf_fitted=fitted)
         contrast, correlation = _albedo_contrast(image, camera, result, body, R, sun, law)
@@ -429,7 +429,7 @@ def floor_law_name(law: ReflectanceLaw | None) -> str | None:
 def model_floor(result: ExtractionResult, sun_dir_cam, view: BodyView | None = None) -> tuple[float, float]:
     """(σ₀, σ₁) of :func:`model_floor_px` at the phase angle of ``result``'s line of sight, its fitted limb's radius and
     the law its correction used (``result.limb_offsets.law``, :func:`floor_law_name`), the limb-profile fit's where that fit placed the limb
-    (``limb_offsets.fit_cov_px2``); for a triaxial body (``view``) with
+    (``limb_offsets.fit``); for a triaxial body (``view``) with
     :data:`TRIAXIAL_FLOOR_PX`'s term added in quadrature."""
     los = np.asarray(result.measurement.los_cam, dtype=np.float64)
     sun = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
@@ -571,7 +571,7 @@ def _corrected(image, camera, config, raw, body, R, sun, photometry):
                          clip=None if clip is None else clip.level)
     if result.limb_offsets is None:
         note = f"{note}; the offset model gave no profile: raw limb"
-    elif photometry.profile_fit and clip is None and result.limb_offsets.fit_cov_px2 is None:
+    elif photometry.profile_fit and clip is None and result.limb_offsets.fit is None:
         note = f"{note}; the limb-profile fit could not be made: offset model"
     elif clip is not None:
         note = (f"{note}; clipped edge modelled ({raw.saturation.n_points} of {len(raw.limb_points.uv_px)} points saturated, "
