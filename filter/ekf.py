@@ -21,7 +21,10 @@ share S P_c Sᵀ of the covariance as white noise averages a bias down by √N. 
 (a 20 px disk's offset σ is several times a 400 px disk's), so the states are the offsets in units of each frame's
 own P_c: b_k = L_k g_k, L_k = P_c,k^½ (:func:`filter.models.covariance_square_root`), g ~ N(0, I) first-order
 Gauss–Markov, ġ = −g/τ + white, Φ_gg = e^{−Δt/τ} I, Q_gg = (1 − e^{−2Δt/τ}) I (τ = inf: a random constant).  Each
-frame's b then has exactly its own P_c and the correlation of successive frames' offsets is the states'; a bias
+frame's b then has exactly its own P_c and the correlation of successive frames' offsets is the states' (where the
+offsets' source changes, ``Measurement.offset_regime``, the states are drawn anew from N(0, I): on this project's Moon
+approach the limb-profile fit's fine albedo model takes over at 40 px, the texture's offsets change sign, and bias
+states carried across had thrown the position 2–3σ the other way, filter NEES 5.5 against a one-run band to 5.0); a bias
 state in pixels with one Σ_b for the pass would either under-state the early frames or keep the late ones' position
 σ at the early frames' offset σ.  x = [r, v, g] (9,); the prior is g ~ N(0, I), correlated with the initial position
 as in :mod:`filter.init`.  With ``limb_bias_constant_fraction`` f > 0 the offset is b_k = L_k (√f c + √(1 − f) g_k),
@@ -271,6 +274,7 @@ class NavFilter:
         self._t_ns: int | None = None
         self._pending_fix: PositionFix | None = None
         self._n_rejected_in_row = 0
+        self._offset_regime = ""  # the Measurement.offset_regime the bias states describe
         self._steps: list[FilterStep] = []
         self._n_steps = 0
         self._last_t_ns: int | None = None
@@ -402,10 +406,12 @@ class NavFilter:
                 prior = state_from_two_fixes(first, fix, self.dynamics)
                 x, P = prior.x, prior.P
         self._set_state(t_ns, x, P)
+        self._offset_regime = meas.offset_regime
         return self._record(t_ns, "initialised", "", f"initialised ({cfg.init.mode.value})",
                             x_post=np.array(x), P_post=np.array(P))
 
-    def _predict(self, t_ns: int) -> tuple[float, F64, F64]:
+    def _predict(self, t_ns: int, fresh_bias: bool = False) -> tuple[float, F64, F64]:
+        """Propagate to ``t_ns``; with ``fresh_bias`` the bias states are drawn anew from their prior N(0, I)."""
         ekf = self._ekf
         dt = (t_ns - self._t_ns) * 1e-9
         x = ekf.x.ravel()
@@ -413,10 +419,11 @@ class NavFilter:
         stm, Q = prop.stm, snc_process_noise(dt, self.config.accel_psd_m2_s3)
         x_new = prop.x
         if self._k:
-            decay = float(np.exp(-dt / self.config.limb_bias_tau_s))
+            decay = 0.0 if fresh_bias else float(np.exp(-dt / self.config.limb_bias_tau_s))
             k = 3 * self._k
-            phi_b = np.diag(np.r_[np.ones(k - 3), np.full(3, decay)])  # c constant, g (last) Gauss–Markov
-            q_b = np.diag(np.r_[np.zeros(k - 3), np.full(3, 1.0 - decay**2)])
+            keep = 0.0 if fresh_bias else 1.0
+            phi_b = np.diag(np.r_[np.full(k - 3, keep), np.full(3, decay)])  # c constant, g (last) Gauss–Markov
+            q_b = np.diag(np.r_[np.full(k - 3, 1.0 - keep), np.full(3, 1.0 - decay**2)])
             stm = np.block([[stm, np.zeros((6, k))], [np.zeros((k, 6)), phi_b]])
             Q = np.block([[Q, np.zeros((6, k))], [np.zeros((k, 6)), q_b]])
             x_new = np.concatenate([prop.x, phi_b @ x[6:]])
@@ -432,7 +439,10 @@ class NavFilter:
 
     def _predict_update(self, t_ns: int, meas: Measurement | None, geom: ViewGeometry) -> FilterStep:
         ekf = self._ekf
-        dt, stm, Q = self._predict(t_ns)
+        fresh = meas is not None and bool(meas) and meas.offset_regime != self._offset_regime
+        dt, stm, Q = self._predict(t_ns, fresh_bias=fresh)
+        if fresh:
+            self._offset_regime = meas.offset_regime
         x_prior, P_prior = ekf.x.ravel().copy(), ekf.P.copy()
         common = dict(dt_s=dt, x_prior=x_prior, P_prior=P_prior, x_post=x_prior, P_post=P_prior, stm=stm, Q=Q)
         if meas is None:

@@ -68,6 +68,7 @@ from opnav.camera import Camera
 from opnav.frame import DatasetInfo, Frame, truth_provenance
 from opnav.geometry import conic_to_ellipse
 from opnav.limb.ellipse_fit import sampson_distance
+from opnav.limb.points import ALBEDO_MODELS
 from opnav.limb.result import ExtractionResult
 from opnav.measure.measurement import Measurement
 
@@ -441,7 +442,7 @@ def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
         f = prof.fit
         for name, value in (("chi2_per_dof", f.chi2_per_dof), ("pixels", f.n_pixels), ("rejected_pixels", f.n_rejected),
                             ("iterations", f.iterations), ("psf_sigma_sd_px", f.psf_sigma_sd_px),
-                            ("plain_model", float(f.plain_model))):
+                            ("albedo_model", float(ALBEDO_MODELS.index(f.model)))):
             rec.log_scalars(f"/photometry/profile_fit/{name}", np.float64(value))
         rec.log_scalars("/photometry/profile_fit/mode_sigma_px", np.sqrt(np.diag(f.cov_px2)))
         if np.isfinite(f.sky_floor_dn):

@@ -38,6 +38,7 @@ from scipy.spatial.transform import Rotation
 
 from opnav.limb import ExtractionConfig, profile_fit
 from opnav.limb.ellipse_fit import sampson_distance
+from opnav.limb.points import ALBEDO_MODELS
 from opnav.measure.measurement import measure_extraction
 from opnav.measure.pipeline import (
     ALBEDO_REFERENCE_RADIUS_PX,
@@ -181,11 +182,12 @@ def law_scales(b0, b1, phases, radii, laws, rows, bins) -> dict[str, tuple[tuple
     return table
 
 
-def floor_check(b0, b1, phases, radii, laws, *, profile_fit: bool = False, plain: bool = False) -> None:
+def floor_check(b0, b1, phases, radii, laws, models, *, profile_fit: bool = False) -> None:
     """RMS z₀ / z₁ of the frames' offsets against the pipeline's floor as it stands (``model_floor_px`` at each frame's
-    phase, radius and law; the limb-profile fit's with ``profile_fit``), by apparent radius: on frames of a seed not
-    calibrated on, how well the floor holds."""
-    floor = np.array([model_floor_px(p, r, str(law), profile_fit=profile_fit, plain=plain) for p, r, law in zip(phases, radii, laws)])
+    phase, radius and law; the limb-profile fit's with ``profile_fit``, for the albedo model each frame kept), by
+    apparent radius: on frames of a seed not calibrated on, how well the floor holds."""
+    floor = np.array([model_floor_px(p, r, str(law), profile_fit=profile_fit, plain=m == "plain")
+                      for p, r, law, m in zip(phases, radii, laws, models)])
     print("\n| radius, px | frames | RMS z0 | RMS z1 |\n|---|---|---|---|")
     for lo, hi in ((12.0, 40.0), (40.0, 100.0), (100.0, 300.0), (12.0, 300.0)):
         m = (radii >= lo) & (radii <= hi)
@@ -240,9 +242,12 @@ darkened patch), not the texture's offsets, and stay out of the Gaussian fit."""
 
 
 def albedo_gain(scenes: int, seed: int, *, profile_fit: bool = False) -> None:
+    """Step 3: the rows of ``scenes`` textured frames, then the albedo term fitted to them (:func:`albedo_fit`); with
+    ``profile_fit`` apart for the frames whose limb the fit placed with its fine albedo model
+    (``PROFILE_RICH_ALBEDO_*``) and for the others (``PROFILE_ALBEDO_*``)."""
     rng = np.random.default_rng(seed)
     config = ExtractionConfig()
-    rows = []
+    rows, models = [], []
     for k in range(scenes):
         sc = build(albedo_scenario(rng, f"albedo_{k}"))
         if sc.scenario.surface.texture_amplitude == 0:
@@ -261,7 +266,22 @@ def albedo_gain(scenes: int, seed: int, *, profile_fit: bool = False) -> None:
         rows.append((radius, e.limb_offsets.albedo_contrast, *b, albedo_length(e.limb_offsets.albedo_correlation_px, radius),
                      sc.scenario.surface.texture_scale, ALBEDO_LAWS.index(sc.scenario.surface.reflectance), sc.scenario.phase_deg,
                      sc.scenario.optics.psf_sigma_px))
-    a = np.array(rows)
+        models.append(e.limb_offsets.fit.model if profile_fit else "")
+    a, models = np.array(rows), np.array(models)
+    if not profile_fit:
+        albedo_fit(a, f"{len(a)} textured frames")
+        return
+    rich = models == "rich"
+    albedo_fit(a[~rich], f"{int((~rich).sum())} textured frames the fit placed with its full or uniform albedo model "
+                         "(PROFILE_ALBEDO_*)")
+    if rich.any():
+        albedo_fit(a[rich], f"{int(rich.sum())} textured frames the fit placed with its fine albedo model (PROFILE_RICH_ALBEDO_*)")
+
+
+def albedo_fit(a: np.ndarray, label: str) -> None:
+    """The albedo term σ = g c (R/100)^(−β) ℓ^δ fitted to the rows ``a`` of :func:`albedo_gain` (the whole of the noisy
+    frames' offsets: the terrain, and so the term, persists from frame to frame while the noise does not, and the fit's
+    own covariance holds part of the texture's misfit too), with its RMS z by texture scale, law, phase, PSF and radius."""
     radius, c, length, scale, law, phase, psf = a[:, 0], a[:, 1], a[:, 5], a[:, 6], a[:, 7], a[:, 8], a[:, 9]
     g0, beta0 = t_scale_fit(a[:, 2], radius, c)
     g1, beta1 = t_scale_fit(np.r_[a[:, 3], a[:, 4]], np.r_[radius, radius], np.r_[c, c])
@@ -272,7 +292,7 @@ def albedo_gain(scenes: int, seed: int, *, profile_fit: bool = False) -> None:
     h1, gamma1, delta1 = gaussian_scale_fit(b1, radius[ok], c[ok], length[ok], 2)
     p0, q0 = gaussian_power_fit(a[ok, 2], radius[ok], 1, reference_px=ALBEDO_REFERENCE_RADIUS_PX, start=(0.6, 0.2), contrast=c[ok])
     p1, q1 = gaussian_power_fit(b1, radius[ok], 2, reference_px=ALBEDO_REFERENCE_RADIUS_PX, start=(0.6, 0.2), contrast=c[ok])
-    print(f"albedo gain over {len(a)} textured frames, σ = g·c·(R/100)^−β·ℓ^δ ({int(gross.sum())} gross failures, > "
+    print(f"\nalbedo gain over {label}, σ = g·c·(R/100)^−β·ℓ^δ ({int(gross.sum())} gross failures, > "
           f"{GROSS_FAILURE_SCALES:g} t scales, left out of the Gaussian fits; ℓ {np.min(length):.3f}–{np.max(length):.3f}):")
     print("| offset | g | β | δ | without ℓ: g | β | Student-t (ν = 4) scale g | β |\n|---|---|---|---|---|---|---|---|")
     print(f"| mean b₀ | {h0:.3f} | {gamma0:.3f} | {delta0:.3f} | {p0:.3f} | {q0:.3f} | {g0:.3f} | {beta0:.3f} |")
@@ -286,12 +306,13 @@ def albedo_gain(scenes: int, seed: int, *, profile_fit: bool = False) -> None:
     groups = ([(f"scale {lo:g}–{hi:g} R", (scale >= lo) & (scale < hi)) for lo, hi in ((0.0, 0.04), (0.04, 0.08), (0.08, 0.2))]
               + [(f"law {name}", law == k) for k, name in enumerate(ALBEDO_LAWS)]
               + [(f"phase {lo:g}–{hi:g}°", (phase >= lo) & (phase < hi)) for lo, hi in ((0, 30), (30, 60), (60, 90))]
-              + [(f"PSF {lo:g}–{hi:g} px", (psf >= lo) & (psf < hi)) for lo, hi in ((0.6, 0.9), (0.9, 1.15), (1.15, 1.4))])
+              + [(f"PSF {lo:g}–{hi:g} px", (psf >= lo) & (psf < hi)) for lo, hi in ((0.6, 0.9), (0.9, 1.15), (1.15, 1.4))]
+              + [(f"R {lo}–{hi} px", (radius >= lo) & (radius < hi)) for lo, hi in ((15, 40), (40, 80), (80, 160), (160, 320))])
     print("\n| frames by | frames | RMS z₀ / z₁ with ℓ | without ℓ |\n|---|---|---|---|")
-    for label, m in groups:
+    for name, m in groups:
         m = m & ok
         if m.any():
-            print(f"| {label} | {int(m.sum())} | {rms(a[m, 2] / s0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[s1[m], s1[m]]):.2f} | "
+            print(f"| {name} | {int(m.sum())} | {rms(a[m, 2] / s0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[s1[m], s1[m]]):.2f} | "
                   f"{rms(a[m, 2] / t0[m]):.2f} / {rms(np.r_[a[m, 3], a[m, 4]] / np.r_[t1[m], t1[m]]):.2f} |")
     print("\n| R, px | frames | RMS b₀ / c | RMS b₁,₂ / c |\n|---|---|---|---|")
     for lo, hi in ((15, 40), (40, 80), (80, 160), (160, 320)):
@@ -370,8 +391,8 @@ def main(argv=None) -> int:
     ap.add_argument("--profile-fit", action="store_true",
                     help="the floor (PROFILE_FLOOR_PX) or, with --albedo, the albedo gain (PROFILE_ALBEDO_OFFSET_GAIN) of the "
                          "limb-profile fit (Photometry(profile_fit=True)) instead of the offset model's")
-    ap.add_argument("--profile-model", choices=("select", "full", "plain"), default="select",
-                    help="with --profile-fit: the brightness model the fit keeps (opnav.limb.profile_fit.MODEL_CHOICE); "
+    ap.add_argument("--profile-model", choices=("select", *ALBEDO_MODELS), default="select",
+                    help="with --profile-fit: the albedo model the fit keeps (opnav.limb.profile_fit.MODEL_CHOICE); "
                          "'plain' calibrates PLAIN_FLOOR_PX, 'full' PROFILE_FLOOR_PX")
     ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
     ap.add_argument("--triaxial", action="store_true", help="only the triaxial term (step 4)")
@@ -386,7 +407,7 @@ def main(argv=None) -> int:
         return 0
     rng = np.random.default_rng(args.seed)
     config = ExtractionConfig()
-    b0, b1, phases, laws, radii = [], [], [], [], []
+    b0, b1, phases, laws, radii, models = [], [], [], [], [], []
     fallbacks = 0
     for k in range(args.scenes):
         name = f"floor_{k}"
@@ -408,9 +429,12 @@ def main(argv=None) -> int:
         phases.append(sc.scenario.phase_deg)
         laws.append(sc.scenario.surface.reflectance)
         radii.append(sc.scenario.radius_px)
+        models.append(fe.extraction.limb_offsets.fit.model if args.profile_fit else "")
     b0, b1, phases = np.array(b0), np.array(b1), np.array(phases)
     if args.profile_fit:
-        print(f"limb-profile fit, {args.profile_model} model; {fallbacks} frames fell back to the offset model and are left out")
+        kept = ", ".join(f"{m} {models.count(m)}" for m in ALBEDO_MODELS if m in models)
+        print(f"limb-profile fit, {args.profile_model} model (kept: {kept}); {fallbacks} frames fell back to the offset "
+              "model and are left out")
     print(f"model floor over {len(b0)} noise-free smooth frames: σ0 = RMS b0 = {np.sqrt(np.mean(np.square(b0))):.4f} px, "
           f"σ1 = RMS |b1, b2| = {np.sqrt(np.mean(np.square(b1))):.4f} px (mean b0 {np.mean(b0):+.4f})")
     print("\n| phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|")
@@ -429,7 +453,7 @@ def main(argv=None) -> int:
             name = f"{prefix}_FLOOR_LAW_SCALE"
             print(f"\n{name} rows: {law_scales(b0, b1, phases, radii, laws, rows, bins)!r}")
     if args.floor_laws == "all":
-        floor_check(b0, b1, phases, radii, laws, profile_fit=args.profile_fit, plain=args.profile_model == "plain")
+        floor_check(b0, b1, phases, radii, laws, models, profile_fit=args.profile_fit)
     if len(set(laws)) > 1:
         print("\n| law | phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|---|")
         for law in sorted(set(laws)):

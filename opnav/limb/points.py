@@ -89,13 +89,18 @@ def ideal_pixels(camera: Camera, uv: F64) -> F64:
     return np.stack([camera.fx * xn[:, 0] + camera.cx, camera.fy * xn[:, 1] + camera.cy], axis=1)
 
 
+ALBEDO_MODELS = ("plain", "full", "rich")
+"""The limb-profile fit's albedo models, fewest terms first (``LimbProfileFit.model``; Rerun logs the index)."""
+
+
 @dataclass(frozen=True)
 class LimbProfileFit:
     """The fitted limb displacement s(φ) = c₀ + c₁ cos φ + c₂ sin φ (eq. F1; px, + outward, ideal pixels) from the
     starting limb, its covariance ``cov_px2`` (3, 3) ((JᵀWJ)⁻¹ scaled by the reduced χ² where that exceeds 1), the
     fitted PSF σ and its σ (px), the pixels used and dropped, the reduced χ², the iterations, the DN of the clipped
-    sky floor it modelled (``opnav.image.clipped_sky``; NaN: the sky was not clipped) and whether the data chose the
-    uniform-albedo model (a constant brightness along the arc, no gradient) over the full one of eq. F2."""
+    sky floor it modelled (``opnav.image.clipped_sky``; NaN: the sky was not clipped) and the albedo model the data
+    chose (``opnav.limb.profile_fit.MODEL_CHOICE``): "full" (eq. F2), "plain" (a constant brightness along the arc, no
+    gradient) or "rich" (finer albedo terms)."""
 
     modes_px: F64
     cov_px2: F64
@@ -106,7 +111,11 @@ class LimbProfileFit:
     chi2_per_dof: float
     iterations: int
     sky_floor_dn: float = float("nan")
-    plain_model: bool = False
+    model: str = "full"
+
+    def __post_init__(self) -> None:
+        if self.model not in ALBEDO_MODELS:
+            raise ValueError(f"LimbProfileFit.model must be one of {', '.join(ALBEDO_MODELS)}, got {self.model!r}")
 
     def shift_px(self, phi_rad: F64) -> F64:
         """s(φ) at outward normal angles ``phi_rad`` (px, + outward)."""
@@ -194,6 +203,7 @@ def correct_limb_points(points: LimbPoints, profile: LimbOffsetProfile) -> LimbP
 
 
 __all__ = [
+    "ALBEDO_MODELS",
     "LimbOffsetProfile",
     "LimbPoints",
     "LimbProfileFit",

@@ -27,9 +27,11 @@ surface, μ the emission cosine (≈ that distance over R near the limb), G of d
 
     μᵢ = b + A(φᵢ) · Ē_φᵢ(tᵢ) + G(φᵢ) · Ē^μ_φᵢ(tᵢ),   tᵢ = dᵢ − s(φᵢ) + σ²/2R                               (F2)
 
-Ē^μ the same blurred, pixel-averaged profile of the radiance times μ.  With the law given, the uniform-albedo model
-(one brightness for the arc, no gradient) is fitted after it and kept where Schwarz's criterion prefers it
-(:data:`MODEL_CHOICE`): the full model's brightness terms trade with the centre modes.  The fit is Gauss–Newton on
+Ē^μ the same blurred, pixel-averaged profile of the radiance times μ.  Two other albedo models are fitted after it and
+kept where Schwarz's criterion prefers them (:data:`MODEL_CHOICE`): with the law given the uniform one (one brightness
+for the arc, no gradient), since the full model's brightness terms trade with the centre modes; on limbs of at least
+:data:`GRADIENT_MIN_RADIUS_PX` a fine one (A and G of degrees :data:`RICH_BRIGHTNESS_DEGREE` and
+:data:`RICH_GRADIENT_DEGREE`), which follows a surface pattern that changes many times along the arc.  The fit is Gauss–Newton on
 (c, a, g, b, σ), each step shortened to move no mode by more than :data:`MAX_STEP_PX` and σ by no more than
 :data:`MAX_SIGMA_STEP` of itself, with weights 1/var(μᵢ), var = n² + κ (μᵢ − b), n the background noise and κ 1/gain
 (or fitted to the residuals when the gain is not known) — the maximum-likelihood estimate for Gaussian pixel noise, whose covariance
@@ -143,14 +145,36 @@ GRADIENT_MIN_RADIUS_PX = 40.0
 15 px limb) that the gradient stands for the law's own darkening — the 15 px Lambert disk's radius went +0.010 →
 +0.064 px with it."""
 MODEL_CHOICE = "select"
-"""Which brightness model the fit keeps: "select" — the uniform-albedo one (a constant brightness along the arc, no
-gradient), refitted from the full fit of eq. F2 with its κ and outlier set, where Schwarz's criterion Σ w r² + p ln n
-does not prefer the full one; "full" or "plain" to force one (the floor calibration's ``--profile-model``).  The full
-model's arc brightness and gradient trade with the centre modes (a Legendre P₁ along the arc tilts the profile as a
-first-harmonic shift does): on the independent renderer (``bench_transfer.py --seeds 10``, law given) the chosen model
-took the smooth Lommel–Seeliger gibbous 0.0022 → 0.0014 px (3.3 → 2.2× the CRLB), its crescent 0.0034 → 0.0020 px, the
-Lambert full disk 0.0015 → 0.0011 px, and kept the full model on the Mars-like pattern (0.0042 px) and the textured
-gibbous (0.0228 px), where the plain one alone had left 0.12 and 0.066 px."""
+"""Which albedo model the fit keeps: "select" — the one Schwarz's criterion Σ w r² + p ln n prefers among the full
+model of eq. F2, the uniform-albedo one (a constant brightness along the arc, no gradient; a candidate with the law
+given only) and the fine one (:data:`RICH_BRIGHTNESS_DEGREE`, :data:`RICH_GRADIENT_DEGREE`; on limbs of at least
+:data:`GRADIENT_MIN_RADIUS_PX`), the last two refitted from the full fit with its outlier set, the uniform one with its
+κ too, the fine one with κ fitted anew without the gain (the full model's κ takes up the part of a pattern it cannot
+follow, which left the fine model's reduced χ² at 0.2–0.3 and its covariance 2× too wide); "full", "plain" or
+"rich" to force one where it is a candidate (the floor calibration's ``--profile-model``).  The full model's arc
+brightness and gradient trade with the centre modes (a Legendre P₁ along the arc tilts the profile as a first-harmonic
+shift does): on the independent renderer (``bench_transfer.py --seeds 10``, law given) the uniform model took the smooth
+Lommel–Seeliger gibbous 0.0022 → 0.0014 px (3.3 → 2.2× the CRLB), its crescent 0.0034 → 0.0020 px, the Lambert full
+disk 0.0015 → 0.0011 px, and the full model stayed on the Mars-like pattern (0.0042 px) and the textured gibbous
+(0.0228 px), where the plain one alone had left 0.12 and 0.066 px."""
+WALD_SKIP_MARGIN = 10.0
+"""The uniform-albedo model is not fitted where the full fit's Wald statistic puts its Schwarz criterion this much
+higher ("very strong" evidence against it on Kass and Raftery's scale, *J. Am. Stat. Assoc.* 90, 773, 1995): on this
+project's textured default frames the statistic came within 7–87 of the refitted models' difference of 21–98 (it
+errs low), and within 0.1 of it on smooth frames (where the uniform model won by 19–46)."""
+RICH_BRIGHTNESS_DEGREE, RICH_GRADIENT_DEGREE = 24, 12
+"""Degrees of A(φ) and G(φ) in the fine albedo model (:data:`MODEL_CHOICE`).  A surface pattern of 0.02–0.15 R
+changes the albedo many times along the arc and across the band, which the full model's degrees 4 and 1 cannot follow:
+on 107 textured noisy frames of this project's renderer at 40–320 px (``calibrate_offset_model.py --albedo`` draw,
+seed 1, the law given, models forced), the RMS mean limb offset b₀ / first harmonic b₁,₂ fell from 0.182 / 0.186,
+0.148 / 0.124, 0.112 / 0.098, 0.154 / 0.125 px (full) to 0.125 / 0.126, 0.079 / 0.078, 0.091 / 0.079, 0.071 / 0.074 px
+with degrees 12 and 6 and 0.123 / 0.125, 0.070 / 0.076, 0.079 / 0.074, 0.072 / 0.062 px with 24 and 12 (R 40–60, 60–100,
+100–160, 160–320 px).  Chosen by the data (``"select"``) it was kept on 213 of the 216 textured frames ≥ 40 px of the
+draws of seeds 1 and 2, and the RMS offset |b| over them fell 0.265 → 0.133 px for patterns of 0.08–0.2 R, 0.318 → 0.149
+at 0.05–0.08 R, 0.315 → 0.199 at 0.03–0.05 R, but only 0.194 → 0.173 px below 0.03 R, where it is worse than the full
+model on half the frames (the ratio's quartiles 0.46 / 1.03 / 1.74): a pattern that fine is followed by neither.  Held
+out (the independent renderer, 0.02 R texture, 200 px, 30 seeds) the textured gibbous went 0.022 → 0.050 px and its
+crescent 0.078 → 0.034 px; this project's flyby, whose texture is 0.05 R, ended at 0.0030 % of range (0.0299 %)."""
 MAX_STEP_PX, MAX_SIGMA_STEP = 0.5, 0.25
 """A Gauss–Newton step is shortened so that no limb mode moves by more than this many px and σ by no more than this
 fraction of itself (the brightness gradient of eq. F2 and σ shape the edge alike, and a full first step could throw σ
@@ -385,18 +409,29 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     full = _gauss_newton(problem, brightness, gradient, c, a, sky, sigma)
     if isinstance(full, Failure):
         return full
-    if not (law_known and MODEL_CHOICE != "full" and (brightness.shape[1] > 1 or gradient is not None)):
-        return full.result(floor, plain_model=False)
-    # the uniform-albedo model, unless the data ask for more
-    plain = _gauss_newton(problem, brightness[:, :1], None, full.c.copy(), full.a[:1].copy(), full.sky, full.sigma,
-                          kappa=full.kappa, use=full.use)
-    if isinstance(plain, Failure):
-        return plain if MODEL_CHOICE == "plain" else full.result(floor, plain_model=False)
-    if MODEL_CHOICE == "plain" or plain.bic(full.use.sum()) < full.bic(full.use.sum()):
-        out = plain.result(floor, plain_model=True)
-        if not isinstance(out, Failure) or MODEL_CHOICE == "plain":
+    fits = {"full": full}
+    if law_known and (MODEL_CHOICE == "plain" or MODEL_CHOICE == "select" and not full.rules_out_plain()):
+        # the uniform-albedo model, unless the data ask for more
+        fits["plain"] = _gauss_newton(problem, brightness[:, :1], None, full.c.copy(), full.a[:1].copy(), full.sky, full.sigma,
+                                      kappa=full.kappa, use=full.use)
+    if gradient is not None and MODEL_CHOICE in ("select", "rich"):
+        # the fine albedo model, where the data ask for more still (its first terms are the full model's)
+        rich_b = np.polynomial.legendre.legvander(x, RICH_BRIGHTNESS_DEGREE)
+        start = np.zeros(rich_b.shape[1] + RICH_GRADIENT_DEGREE + 1)
+        start[:brightness.shape[1]] = full.a[:brightness.shape[1]]
+        start[rich_b.shape[1]:rich_b.shape[1] + gradient.shape[1]] = full.a[brightness.shape[1]:]
+        fits["rich"] = _gauss_newton(problem, rich_b, rich_b[:, :RICH_GRADIENT_DEGREE + 1], full.c.copy(), start, full.sky,
+                                     full.sigma, use=full.use)
+    if MODEL_CHOICE != "select":  # forced, where that model is a candidate
+        m = MODEL_CHOICE if MODEL_CHOICE in fits else "full"
+        return fits[m] if isinstance(fits[m], Failure) else fits[m].result(floor, model=m)
+    n = int(full.use.sum())
+    ranked = sorted((m for m in fits if not isinstance(fits[m], Failure)), key=lambda m: fits[m].bic(n))
+    for m in ranked[:-1]:  # by Schwarz's criterion; the next where a chosen model's band does not determine the limb
+        out = fits[m].result(floor, model=m)
+        if not isinstance(out, Failure):
             return out
-    return full.result(floor, plain_model=False)
+    return fits[ranked[-1]].result(floor, model=ranked[-1])
 
 
 @dataclass(frozen=True)
@@ -416,7 +451,7 @@ class _Problem:
 @dataclass(frozen=True)
 class _Solution:
     """A converged fit: modes c, brightness (and gradient) coefficients a, sky, σ, κ, the pixels used, the information
-    matrix, the weighted residual sum Σ w r², the iterations."""
+    matrix, the weighted residual sum Σ w r² and Σ ln var over the pixels used, the iterations."""
 
     c: F64
     a: F64
@@ -426,14 +461,32 @@ class _Solution:
     use: NDArray[np.bool_]
     info: F64
     chi2_sum: float
+    log_var_sum: float
     iterations: int
     fit_psf: bool
 
-    def bic(self, n: int) -> float:
-        """Schwarz's criterion Σ w r² + p ln n (p the fitted parameters; Schwarz 1978, *Ann. Statist.* 6, 461)."""
-        return self.chi2_sum + self.info.shape[0] * np.log(max(n, 2))
+    def rules_out_plain(self) -> bool:
+        """Whether the Wald statistic of this full fit's arc-brightness and gradient terms, W = θᵀ C⁻¹ θ (θ their
+        coefficients but the mean brightness, C their block of info⁻¹), puts the uniform-albedo model's Schwarz
+        criterion :data:`WALD_SKIP_MARGIN` or more above this fit's (W − q ln n, q = len θ: the likelihood-ratio
+        statistic to first order; Wald 1943) — then that model is not fitted.  True also when there is no such term."""
+        q = self.a.shape[0] - 1
+        if q == 0:
+            return True
+        block = slice(4, 4 + q)  # after the three modes and the mean brightness
+        theta = self.a[1:]
+        try:
+            w = float(theta @ np.linalg.solve(np.linalg.inv(self.info)[block, block], theta))
+        except np.linalg.LinAlgError:
+            return False
+        return w - q * np.log(max(int(self.use.sum()), 2)) >= WALD_SKIP_MARGIN
 
-    def result(self, floor: SkyFloor | None, *, plain_model: bool) -> LimbProfileFit | Failure:
+    def bic(self, n: int) -> float:
+        """Schwarz's criterion −2 ln L + p ln n = Σ (r²/var + ln var) + p ln n up to a constant (p the fitted parameters;
+        Schwarz 1978, *Ann. Statist.* 6, 461): the ln var term compares fits whose κ, and so whose variances, differ."""
+        return self.chi2_sum + self.log_var_sum + self.info.shape[0] * np.log(max(n, 2))
+
+    def result(self, floor: SkyFloor | None, *, model: str) -> LimbProfileFit | Failure:
         """The :class:`LimbProfileFit`: the modes' covariance (JᵀWJ)⁻¹ scaled by the reduced χ² where that exceeds 1, the
         PSF σ's σ; a Failure where the band does not determine the limb."""
         dof = max(int(self.use.sum()) - self.info.shape[0], 1)
@@ -447,7 +500,7 @@ class _Solution:
             return Failure(FailureCode.DEGENERATE, "the limb band does not determine the limb's position")
         sd = float(np.sqrt(scale * cov[-1, -1])) if self.fit_psf else 0.0
         return LimbProfileFit(self.c.copy(), scale * cov[:3, :3], self.sigma, sd, int(self.use.sum()), int((~self.use).sum()),
-                              chi2, self.iterations, float("nan") if floor is None else floor.level_dn, plain_model)
+                              chi2, self.iterations, float("nan") if floor is None else floor.level_dn, model)
 
 
 def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F64, a: F64, sky: float, sigma: float, *,
@@ -521,7 +574,8 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
         if max(float(np.max(np.abs(step[:3]))), abs(float(step[-1]))) > STILL_MOVING_PX:
             return Failure(FailureCode.NOT_CONVERGED, f"the profile fit did not converge in {MAX_ITERATIONS} iterations "
                                                       f"(last step {np.max(np.abs(step[:3])):.2g} px)")
-    return _Solution(c, a, sky, sigma, kappa, use, info, float(np.sum(w * r * r)), iteration, problem.fit_psf)
+    return _Solution(c, a, sky, sigma, kappa, use, info, float(np.sum(w * r * r)), float(np.sum(np.log(var[use]))), iteration,
+                     problem.fit_psf)
 
 
 def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,

@@ -45,6 +45,9 @@ from opnav.measure.noise_models import default_noise_model
 
 F64 = NDArray[np.float64]
 
+FINE_ALBEDO_REGIME = "fine albedo model"
+"""``Measurement.offset_regime`` of a limb the limb-profile fit placed with its fine albedo model."""
+
 
 def _nan(*shape: int) -> F64:
     return np.full(shape, np.nan)
@@ -110,6 +113,11 @@ class Measurement:
         (a horizon measurement's LOS moves through ``position_bias_sensitivity_m_per_px``).
     radius_bias_sensitivity_rad_per_px : ndarray (3,), rad/px
         Without a body shape: ∂apparent_radius_rad/∂(b₀, b₁, b₂); NaN otherwise.
+    offset_regime : str
+        What the persistent offsets come from: :data:`FINE_ALBEDO_REGIME` where the limb-profile fit placed the limb
+        with its fine albedo model (``opnav.limb.profile_fit.MODEL_CHOICE``), whose texture error is another
+        realisation than the coarser models' on the same terrain; "" otherwise.  A filter that keeps the offsets as bias
+        states starts them afresh where it changes (``filter.ekf``).
     """
 
     t_ns: int
@@ -136,6 +144,7 @@ class Measurement:
     offset_cov_px2: F64 = field(default_factory=lambda: _nan(3, 3))
     los_bias_sensitivity_per_px: F64 = field(default_factory=lambda: _nan(3, 3))
     radius_bias_sensitivity_rad_per_px: F64 = field(default_factory=lambda: _nan(3))
+    offset_regime: str = ""
 
     def __bool__(self) -> bool:
         return self.status == "ok"
@@ -466,7 +475,8 @@ def measure_extraction(
     if limb_offsets is None and result.limb_offsets is None:
         noise_model = saturated_noise_model(noise_model, result)
     sky_dn = 0.0 if bias_dn is None or seg is None else max(seg.background_dn - bias_dn, 0.0)  # signal above the bias off the body
-    return measure_limb_points(
+    fit = None if result.limb_offsets is None or limb_offsets is not None else result.limb_offsets.fit
+    meas = measure_limb_points(
         t_ns,
         camera,
         points,
@@ -478,8 +488,9 @@ def measure_extraction(
         background_dn=sky_dn,
         illumination=extraction_illumination(camera, result, sun_dir_cam),
         options=options,
-        mode_cov_px2=None if result.limb_offsets is None or limb_offsets is not None else result.limb_offsets.fit_cov_px2,
+        mode_cov_px2=None if fit is None else result.limb_offsets.fit_cov_px2,
     )
+    return replace(meas, offset_regime=FINE_ALBEDO_REGIME) if meas and fit is not None and fit.model == "rich" else meas
 
 
 SATURATED_LIMB_SIGMA_PX = (1.6, 0.3)

@@ -187,7 +187,23 @@ gradient of eq. F2 included), fitted the same way to the 153 textured frames of 
 (``scripts/calibrate_offset_model.py --albedo --scenes 200 --seed 1 --profile-fit``; one gross failure left out):
 RMS z₀ / z₁ 0.75–1.13 / 0.81–1.15 over the texture scales, 0.96–1.08 over the laws.  The fit follows the brightness
 along the arc and its first-order change away from the limb, so what a pattern leaves falls off more slowly with the
-radius than the offset model's (β 0.21 / 0.29 against 0.57 / 0.45) and less with its scale."""
+radius than the offset model's (β 0.21 / 0.29 against 0.57 / 0.45) and less with its scale.  Fitted while the fit
+chose between its full and uniform-albedo models only (``--profile-model full`` gives the full model's alone); they stay
+for the frames that keep those models now that a finer one is a candidate (:data:`PROFILE_RICH_ALBEDO_OFFSET_GAIN`)."""
+PROFILE_RICH_ALBEDO_OFFSET_GAIN = (0.653, 0.609)
+PROFILE_RICH_ALBEDO_RADIUS_EXPONENT = (0.404, 0.327)
+PROFILE_RICH_ALBEDO_LENGTH_EXPONENT = (0.036, -0.017)
+"""The same for a limb the fit placed with its fine albedo model (``LimbProfileFit.model == "rich"``,
+``opnav.limb.profile_fit.RICH_BRIGHTNESS_DEGREE``), fitted to the 319 textured frames of the draws of seeds 1, 2 and 3
+that chose it (40–320 px; ``calibrate_offset_model.py --albedo --scenes 200 --seed 1 --profile-fit``, ``--seed 2``,
+``--seed 3``): RMS z₀ / z₁ 0.96–1.04 / 0.93–1.05 over the texture scales, 0.98–1.01 / 0.92–1.04 over the radii; on the
+draw of seed 4 (114 frames, not fitted) 0.94 / 0.94 (0.84 / 0.80 at 40–80 px, 1.02 / 0.98 at 160–320 px).  As for the full model the term takes the whole of the noisy
+frames' offsets (the terrain persists from frame to frame; the fit's own covariance, which the measurement adds, holds
+part of the texture's misfit too): fitted beside that covariance instead (0.34 / 0.38, β 0.29 / 0.35), the flyby's
+filter NEES rose 3.1 → 4.8 and the Moon approach's 5.7 (above its one-run band) while each frame's centre NEES stayed
+inside or below its band.  The fine model follows the pattern along the arc and across the band: what it leaves is half
+of the full model's at 100 px, falls off faster with the radius (β 0.40 / 0.33) and hardly depends on the pattern's
+correlation length (δ 0.04 / −0.02)."""
 ALBEDO_LENGTH_RANGE = (0.4, 1.5)
 """ℓ is held within the calibration frames' measured range (0.41–1.48)."""
 CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
@@ -437,7 +453,7 @@ def model_floor(result: ExtractionResult, sun_dir_cam, view: BodyView | None = N
     law = None if result.limb_offsets is None else floor_law_name(result.limb_offsets.law)
     fitted = result.limb_offsets is not None and result.limb_offsets.fit is not None
     s0, s1 = model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))), law, profile_fit=fitted,
-                            plain=fitted and result.limb_offsets.fit.plain_model)
+                            plain=fitted and result.limb_offsets.fit.model == "plain")
     if view is None:
         return s0, s1
     radii = np.linalg.eigvalsh(view.A) ** -0.5
@@ -494,7 +510,8 @@ def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
     σ = g c (R / R_ref)^(−β) ℓ^δ (eq. C2; g, R_ref, β, δ: :data:`ALBEDO_OFFSET_GAIN`,
     :data:`ALBEDO_REFERENCE_RADIUS_PX`, :data:`ALBEDO_RADIUS_EXPONENT`, :data:`ALBEDO_LENGTH_EXPONENT`; ℓ the pattern's
     relative correlation length, :func:`albedo_length` of ``limb_offsets.albedo_correlation_px``; the ``PROFILE_``
-    constants for a limb placed by the limb-profile fit); (0, 0) when c was not measured.  The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
+    constants for a limb placed by the limb-profile fit, the ``PROFILE_RICH_`` ones where it kept its fine albedo model);
+    (0, 0) when c was not measured.  The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
     offsets (the filter's bias states carry them)."""
     c = extraction.limb_offsets.albedo_contrast if extraction.limb_offsets is not None else float("nan")
     if not np.isfinite(c):
@@ -502,7 +519,11 @@ def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
     radius = float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
     r = max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX
     ell = albedo_length(extraction.limb_offsets.albedo_correlation_px, radius)
-    if extraction.limb_offsets.fit is not None:
+    fit = extraction.limb_offsets.fit
+    if fit is not None and fit.model == "rich":
+        (g0, g1), (beta0, beta1), (delta0, delta1) = (PROFILE_RICH_ALBEDO_OFFSET_GAIN, PROFILE_RICH_ALBEDO_RADIUS_EXPONENT,
+                                                      PROFILE_RICH_ALBEDO_LENGTH_EXPONENT)
+    elif fit is not None:
         (g0, g1), (beta0, beta1), (delta0, delta1) = (PROFILE_ALBEDO_OFFSET_GAIN, PROFILE_ALBEDO_RADIUS_EXPONENT,
                                                       PROFILE_ALBEDO_LENGTH_EXPONENT)
     else:

@@ -5,6 +5,7 @@ Truth: analytic two-body hyperbola (universal-variable Kepler) and exact limb ge
 (``opnav.geometry.limb_truth``); noise: Gaussian with each measurement's stated covariance.
 """
 
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -403,6 +404,46 @@ def test_gauss_markov_bias_decays_with_its_time_constant():
         np.testing.assert_allclose(s.stm[6:, 6:], decay * np.eye(3), rtol=1e-12)
         np.testing.assert_allclose(s.Q[6:, 6:], np.eye(3) * (1 - decay**2), rtol=1e-12)  # unit bias states
         np.testing.assert_allclose(s.x_prior[6:], decay * steps[s.index - 1].x_post[6:], rtol=1e-12)
+
+
+def _regime_switch_nees(n_runs=30, n_steps=15, switch=7):
+    """Mean position NEES per step (from the second) over runs whose constant limb offset is drawn anew at step
+    ``switch`` (another error source from then on), the measurements from there labelled by ``Measurement.offset_regime``."""
+    scn = _scenario(_irregular_times(n_steps, 3600.0, seed=41))
+    nees = []
+    for k in range(n_runs):
+        rng = np.random.default_rng(4000 + k)
+        meas, q_meas, _ = measure_scenario(scn, rng, **NOISE)
+        offsets = np.where(np.arange(n_steps)[:, None] < switch, BIAS_SIGMA_PX * rng.normal(size=3),
+                           BIAS_SIGMA_PX * rng.normal(size=3))
+        meas, _ = _biased(meas, rng, offsets)
+        meas = [replace(m, offset_regime="fine albedo model") if i >= switch else m for i, m in enumerate(meas)]
+        nav = NavFilter(_config(ModelKind.POSITION, limb_bias_states=True), MARS)
+        steps = _run(nav, scn, meas, q_meas)
+        nees.append([(s.x_post[:3] - x[:3]) @ np.linalg.solve(s.P_post[:3, :3], s.x_post[:3] - x[:3])
+                     for s, x in zip(steps[1:], scn.x_true[1:])])
+    return np.mean(nees, axis=0)
+
+
+def test_bias_states_start_afresh_where_the_offsets_source_changes():
+    """A constant limb offset that is drawn anew halfway (the limb-profile fit switching to its fine albedo model):
+    with the switch labelled (``Measurement.offset_regime``) the bias states are drawn from their prior N(0, I) at that
+    step (Φ = 0, Q = I, no correlation with the position left; elsewhere τ = inf holds them) and the position NEES over
+    30 runs stays in its 95 % band."""
+    scn = _scenario(_irregular_times(15, 3600.0, seed=41))
+    meas, q_meas, _ = measure_scenario(scn, np.random.default_rng(5), **NOISE)
+    meas, _ = _biased(meas, np.random.default_rng(6))
+    meas = [replace(m, offset_regime="fine albedo model") if i >= 7 else m for i, m in enumerate(meas)]
+    steps = _run(NavFilter(_config(ModelKind.POSITION, limb_bias_states=True), MARS), scn, meas, q_meas)
+    s = steps[7]
+    np.testing.assert_array_equal(s.stm[6:, 6:], 0.0)
+    np.testing.assert_array_equal(s.x_prior[6:], 0.0)
+    np.testing.assert_allclose(s.P_prior[6:, 6:], np.eye(3), atol=1e-15)
+    np.testing.assert_allclose(s.P_prior[:6, 6:], 0.0, atol=1e-15)
+    assert all(np.all(t.stm[6:, 6:] == np.eye(3)) for t in steps[2:] if t.index != 7)  # τ = inf elsewhere
+    lo, hi = _band(3, 30)
+    nees = _regime_switch_nees()
+    assert lo <= nees.mean() <= hi and np.mean((nees >= lo) & (nees <= hi)) >= 0.8, nees
 
 
 @lru_cache(maxsize=None)

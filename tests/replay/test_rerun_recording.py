@@ -11,6 +11,7 @@ import rerun as rr
 from replay_fixtures import make_dataset, rrd_column, rrd_entities
 from scipy.stats import chi2
 
+from opnav.limb.points import ALBEDO_MODELS
 from opnav.mcap_format import DatasetReader
 from replay import rerun_log
 from replay.replay_cmd import ReplayOptions, replay_dataset
@@ -183,7 +184,7 @@ def test_the_limb_profile_fits_diagnostics_are_logged_as_series(tmp_path):
     rec.disconnect()
     want = {"chi2_per_dof": [fit.chi2_per_dof], "pixels": [fit.n_pixels], "rejected_pixels": [fit.n_rejected],
             "iterations": [fit.iterations], "psf_sigma_sd_px": [fit.psf_sigma_sd_px], "mode_sigma_px": np.sqrt(np.diag(fit.cov_px2)),
-            "plain_model": [float(fit.plain_model)]}
+            "albedo_model": [float(ALBEDO_MODELS.index(fit.model))]}
     for name, value in want.items():
         got = rrd_column(rrd, f"/photometry/profile_fit/{name}", "Scalars:scalars")
         assert sorted(got) == [0, 1], name

@@ -297,10 +297,10 @@ def test_the_data_choose_the_uniform_albedo_model_on_a_smooth_limb_and_the_full_
                                 sun_azimuth_deg=200.0, surface=SurfaceConfig(reflectance="lommel_seeliger")))
     imgs = frames(smooth, 6000.0, 8)
     chosen = fits(smooth, imgs)
-    assert all(f.plain_model for f in chosen)
+    assert all(f.model == "plain" for f in chosen)
     monkeypatch.setattr(profile_fit, "MODEL_CHOICE", "full")
     full = fits(smooth, imgs)
-    assert not any(f.plain_model for f in full)
+    assert all(f.model == "full" for f in full)
     rms = [np.sqrt(np.mean([np.sum(f.modes_px[1:] ** 2) for f in x])) for x in (chosen, full)]
     assert rms[0] < rms[1], rms  # 0.0043 against 0.0050 px over these 8 frames
     ratio = np.array([np.diag(f.cov_px2)[1:] / np.diag(g.cov_px2)[1:] for f, g in zip(chosen, full)])
@@ -315,5 +315,32 @@ def test_the_data_choose_the_uniform_albedo_model_on_a_smooth_limb_and_the_full_
                                  sun_azimuth_deg=200.0,
                                  surface=SurfaceConfig(reflectance="lommel_seeliger", texture_amplitude=0.1, texture_scale=0.5)))
     chosen = fits(pattern, frames(pattern, 6000.0, 3))
-    assert not any(f.plain_model for f in chosen)
+    assert not any(f.model == "plain" for f in chosen)
     assert abs(np.mean([f.modes_px[0] for f in chosen])) < 0.01
+
+
+def test_the_data_choose_the_fine_albedo_model_under_a_surface_pattern_and_it_holds_the_limb(monkeypatch):
+    """A textured limb (30 % contrast at 0.05 R, this project's renderer, 8 textures, the gain fitted as in the product
+    path): Schwarz's criterion keeps the fine albedo model (``RICH_BRIGHTNESS_DEGREE``) on every frame, whose limb modes
+    are nearer the truth than the full model's forced on the same frames (the full model's degrees 4 and 1 cannot follow
+    a pattern that changes many times along the arc and across the band): RMS 0.128 against 0.173 px here."""
+    from opnav.limb import profile_fit
+
+    errors = {"select": [], "full": []}
+    for seed in range(3, 11):
+        sc = build(LimbScenario(f"t_pf_rich_{seed}", size=400, radius_px=150.0, center_px=(200.3, 198.6), phase_deg=40.0,
+                                sun_azimuth_deg=200.0, surface=SurfaceConfig(reflectance="lommel_seeliger", texture_amplitude=0.3,
+                                                                             texture_scale=0.05, texture_seed=seed)))
+        rng = np.random.default_rng(seed)
+        signal = sc.signal_e * (6000.0 / sc.signal_e.max())
+        img = np.rint(rng.poisson(signal) / 2.0 + rng.normal(100.0, 3.0, signal.shape))
+        res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+        phi = limb_azimuths(res.limb_points, res.fit.ellipse)
+        for choice, modes in errors.items():
+            monkeypatch.setattr(profile_fit, "MODEL_CHOICE", choice)
+            f = fit_limb_profile(img, sc.truth.ellipse, (phi[0], phi[-1]), sc.camera, sc.sun_dir_cam,
+                                 sc.scenario.surface.law.radiance_factor, 1.0, noise_dn=3.0)
+            assert f and f.model == ("rich" if choice == "select" else "full"), (seed, choice, f)
+            modes.append(f.modes_px)
+    rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in errors.items()}
+    assert rms["select"] < 0.85 * rms["full"], rms

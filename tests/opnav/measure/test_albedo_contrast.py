@@ -61,15 +61,21 @@ def test_a_disk_too_small_for_the_margins_has_no_contrast():
     assert tiny.limb_offsets is None or np.isnan(tiny.limb_offsets.albedo_contrast)
 
 
-@pytest.mark.parametrize("profile_fit", [True, False])
-def test_the_offset_sigma_is_the_gain_times_the_contrast_scaled_by_radius_and_correlation_length(profile_fit):
-    """Eq. C2 with the constants of the placement that put the limb (the limb-profile fit's ``PROFILE_`` ones, else the
-    offset model's)."""
+@pytest.mark.parametrize("placement", ["offset model", "profile fit, full", "profile fit, rich"])
+def test_the_offset_sigma_is_the_gain_times_the_contrast_scaled_by_radius_and_correlation_length(placement):
+    """Eq. C2 with the constants of the placement that put the limb: the limb-profile fit's ``PROFILE_RICH_`` ones where it
+    kept its fine albedo model (as the data choose on this textured frame), its ``PROFILE_`` ones for its other models,
+    else the offset model's."""
+    profile_fit = placement != "offset model"
     _, e = _frame(0.2, profile_fit=profile_fit)
     assert (e.limb_offsets.fit is not None) == profile_fit
+    if profile_fit:
+        assert e.limb_offsets.fit.model == "rich"
+        fit = dataclasses.replace(e.limb_offsets.fit, model=placement.rsplit(" ", 1)[-1])
+        e = dataclasses.replace(e, limb_offsets=dataclasses.replace(e.limb_offsets, fit=fit))
     c, lam = e.limb_offsets.albedo_contrast, e.limb_offsets.albedo_correlation_px
     radius = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
-    prefix = "PROFILE_" if profile_fit else ""
+    prefix = {"offset model": "", "profile fit, full": "PROFILE_", "profile fit, rich": "PROFILE_RICH_"}[placement]
     (g0, g1), (beta0, beta1) = getattr(pipeline, f"{prefix}ALBEDO_OFFSET_GAIN"), getattr(pipeline, f"{prefix}ALBEDO_RADIUS_EXPONENT")
     delta0, delta1 = getattr(pipeline, f"{prefix}ALBEDO_LENGTH_EXPONENT")
     r = radius / pipeline.ALBEDO_REFERENCE_RADIUS_PX
