@@ -21,7 +21,8 @@ evaluates with.
    textures (contrast 0.05–0.35 on 80 % of them, scale 0.02–0.15 R) with the law known, the corrected limb's
    mean and first-harmonic offsets from the exact conic are fitted as Gaussian with σ = g c (R/100)^(−β), c the
    measured albedo contrast (``opnav.measure.albedo_contrast``), gross failures (> 10 Student-t scales) left out; with
-   ``--profile-fit`` for the limb placed by the limb-profile fit (``PROFILE_ALBEDO_OFFSET_GAIN``, its frames only).
+   ``--profile-fit`` for the limb placed by the limb-profile fit, apart for the frames it placed with its fine albedo
+   model (``PROFILE_RICH_ALBEDO_*``) and the others (``PROFILE_ALBEDO_OFFSET_GAIN``).
 4. Triaxial term (``--triaxial``: ``TRIAXIAL_FLOOR_PX``): on the floor's noise-free frames of triaxial bodies (axes
    0.5–1 of the longest), σ² = floor² + (k η)² with η = 1 − c/a, k fitted per phase bin by Gaussian maximum likelihood
    (``opnav.measure.pipeline.model_floor``), then checked on frames of another seed.

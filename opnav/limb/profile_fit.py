@@ -145,7 +145,7 @@ GRADIENT_MIN_RADIUS_PX = 40.0
 15 px limb) that the gradient stands for the law's own darkening — the 15 px Lambert disk's radius went +0.010 →
 +0.064 px with it."""
 MODEL_CHOICE = "select"
-"""Which albedo model the fit keeps: "select" — the one Schwarz's criterion Σ w r² + p ln n prefers among the full
+"""Which albedo model the fit keeps: "select" — the one Schwarz's criterion (``_Solution.bic``) prefers among the full
 model of eq. F2, the uniform-albedo one (a constant brightness along the arc, no gradient; a candidate with the law
 given only) and the fine one (:data:`RICH_BRIGHTNESS_DEGREE`, :data:`RICH_GRADIENT_DEGREE`; on limbs of at least
 :data:`GRADIENT_MIN_RADIUS_PX`), the last two refitted from the full fit with its outlier set, the uniform one with its
@@ -469,7 +469,8 @@ class _Solution:
         """Whether the Wald statistic of this full fit's arc-brightness and gradient terms, W = θᵀ C⁻¹ θ (θ their
         coefficients but the mean brightness, C their block of info⁻¹), puts the uniform-albedo model's Schwarz
         criterion :data:`WALD_SKIP_MARGIN` or more above this fit's (W − q ln n, q = len θ: the likelihood-ratio
-        statistic to first order; Wald 1943) — then that model is not fitted.  True also when there is no such term."""
+        statistic to first order; Wald 1943, *Trans. Am. Math. Soc.* 54, 426) — then that model is not fitted.  True
+        also when there is no such term."""
         q = self.a.shape[0] - 1
         if q == 0:
             return True

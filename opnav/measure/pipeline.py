@@ -197,13 +197,14 @@ PROFILE_RICH_ALBEDO_LENGTH_EXPONENT = (0.036, -0.017)
 ``opnav.limb.profile_fit.RICH_BRIGHTNESS_DEGREE``), fitted to the 319 textured frames of the draws of seeds 1, 2 and 3
 that chose it (40–320 px; ``calibrate_offset_model.py --albedo --scenes 200 --seed 1 --profile-fit``, ``--seed 2``,
 ``--seed 3``): RMS z₀ / z₁ 0.96–1.04 / 0.93–1.05 over the texture scales, 0.98–1.01 / 0.92–1.04 over the radii; on the
-draw of seed 4 (114 frames, not fitted) 0.94 / 0.94 (0.84 / 0.80 at 40–80 px, 1.02 / 0.98 at 160–320 px).  As for the full model the term takes the whole of the noisy
-frames' offsets (the terrain persists from frame to frame; the fit's own covariance, which the measurement adds, holds
-part of the texture's misfit too): fitted beside that covariance instead (0.34 / 0.38, β 0.29 / 0.35), the flyby's
-filter NEES rose 3.1 → 4.8 and the Moon approach's 5.7 (above its one-run band) while each frame's centre NEES stayed
-inside or below its band.  The fine model follows the pattern along the arc and across the band: what it leaves is half
-of the full model's at 100 px, falls off faster with the radius (β 0.40 / 0.33) and hardly depends on the pattern's
-correlation length (δ 0.04 / −0.02)."""
+draw of seed 4 (115 frames, not fitted) 0.96 / 0.96 (0.84 / 0.81 at 40–80 px, 1.05 / 1.01 at 160–320 px).  As for the
+full model the term takes the whole of the noisy frames' offsets (the terrain persists from frame to frame; the fit's
+own covariance, which the measurement adds, holds part of the texture's misfit too): fitted beside that covariance
+instead (0.34 / 0.38, β 0.29 / 0.35; before the fine model's κ was fitted anew and the filter's bias states started
+afresh at a change of model) the flyby's filter NEES rose 3.3 → 4.8 and the Moon approach's to 5.7, above its one-run
+band, while each frame's centre NEES stayed inside or below its band.  The fine model follows the pattern along the arc
+and across the band: what it leaves is half of the full model's at 100 px, falls off faster with the radius (β 0.40 /
+0.33) and hardly depends on the pattern's correlation length (δ 0.04 / −0.02)."""
 ALBEDO_LENGTH_RANGE = (0.4, 1.5)
 """ℓ is held within the calibration frames' measured range (0.41–1.48)."""
 CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
