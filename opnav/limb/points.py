@@ -98,9 +98,10 @@ class LimbProfileFit:
     """The fitted limb displacement s(φ) = c₀ + c₁ cos φ + c₂ sin φ (eq. F1; px, + outward, ideal pixels) from the
     starting limb, its covariance ``cov_px2`` (3, 3) ((JᵀWJ)⁻¹ scaled by the reduced χ² where that exceeds 1), the
     fitted PSF σ and its σ (px), the pixels used and dropped, the reduced χ², the iterations, the DN of the clipped
-    sky floor it modelled (``opnav.image.clipped_sky``; NaN: the sky was not clipped) and the albedo model the data
+    sky floor it modelled (``opnav.image.clipped_sky``; NaN: the sky was not clipped), the albedo model the data
     chose (``opnav.limb.profile_fit.MODEL_CHOICE``): "full" (eq. F2), "plain" (a constant brightness along the arc, no
-    gradient) or "rich" (finer albedo terms)."""
+    gradient) or "rich" (finer albedo terms), and −2 ln L of that fit up to a constant, Σ (r²/var + ln var) over the
+    pixels used (what fits of one band with other laws compare by)."""
 
     modes_px: F64
     cov_px2: F64
@@ -112,6 +113,7 @@ class LimbProfileFit:
     iterations: int
     sky_floor_dn: float = float("nan")
     model: str = "full"
+    neg2_log_likelihood: float = float("nan")
 
     def __post_init__(self) -> None:
         if self.model not in ALBEDO_MODELS:

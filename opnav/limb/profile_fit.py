@@ -501,7 +501,8 @@ class _Solution:
             return Failure(FailureCode.DEGENERATE, "the limb band does not determine the limb's position")
         sd = float(np.sqrt(scale * cov[-1, -1])) if self.fit_psf else 0.0
         return LimbProfileFit(self.c.copy(), scale * cov[:3, :3], self.sigma, sd, int(self.use.sum()), int((~self.use).sum()),
-                              chi2, self.iterations, float("nan") if floor is None else floor.level_dn, model)
+                              chi2, self.iterations, float("nan") if floor is None else floor.level_dn, model,
+                              self.chi2_sum + self.log_var_sum)
 
 
 def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F64, a: F64, sky: float, sigma: float, *,

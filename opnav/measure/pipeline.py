@@ -52,6 +52,11 @@ DEFAULT_LAW = ReflectanceLaw("lunar_lambert")
 """Law assumed when none is given and the image does not constrain one (McEwen's lunar-Lambert)."""
 DEFAULT_LAW_SPREAD = (ReflectanceLaw("lambert"), ReflectanceLaw("lommel_seeliger"))
 """With the default law, the offsets are uncertain by the spread between these two extremes."""
+PROFILE_LAW_MARGIN = 10.0
+"""Where the law would default and the limb-profile fit places the limb, the band is fitted with :data:`DEFAULT_LAW` and
+each law of :data:`DEFAULT_LAW_SPREAD` and the likeliest kept; the others whose −2 ln L is within this much of it
+("very strong" evidence against the rest on Kass and Raftery's scale, *J. Am. Stat. Assoc.* 90, 773, 1995) stay in the
+offsets' spread (:func:`offset_uncertainty`)."""
 MODEL_FLOOR_PX = ((60.0, 0.0061, 0.17, 1.18, 0.0042, 0.14, 1.26), (100.0, 0.0060, -0.06, 1.50, 0.0040, 0.22, 1.74),
                   (120.0, 0.0179, 0.54, 1.48, 0.0085, 0.43, 1.85), (135.0, 0.0510, 0.52, 0.90, 0.0311, 0.75, 0.72),
                   (180.0, 0.1393, 0.83, 1.70, 0.0748, 0.81, 2.20))
@@ -244,8 +249,9 @@ class Photometry:
     enabled : bool
         False: the raw limb (``--no-photometric``).
     law : ReflectanceLaw or None
-        The body's reflectance law; None: estimated from the image (:func:`estimate_law`), or
-        :data:`DEFAULT_LAW` when the lit disk is too small to constrain it.
+        The body's reflectance law; None: estimated from the image (:func:`estimate_law`), or, when the lit disk is too
+        small to constrain it, :data:`DEFAULT_LAW` — with the limb-profile fit the likeliest of it and
+        :data:`DEFAULT_LAW_SPREAD` by the fit of the limb's own profile (:data:`PROFILE_LAW_MARGIN`).
     psf_sigma_px : float or None
         Gaussian PSF σ, px, known (the law fit and the correction use it); None: solved through the offset model
         from the edge width the image shows (``opnav.limb.offset_model.estimate_psf``).
@@ -325,13 +331,13 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
     R = None if R_cam_from_body is None else np.asarray(R_cam_from_body, dtype=np.float64)
     sun = None if sun_dir_cam is None else np.asarray(sun_dir_cam, dtype=np.float64)
     raw = extract(image, camera, config, sun_dir_cam=sun, body=body, R_cam_from_body=R, expected=expected)
-    result, law, estimate, note, clip = _corrected(image, camera, config, raw, body, R, sun, photometry)
+    result, law, estimate, note, clip, spread = _corrected(image, camera, config, raw, body, R, sun, photometry)
     if result.limb_offsets is not None:
         t0 = time.perf_counter()
         clip_for = None if clip is None else (lambda alt: _clip_level(image, camera, config, raw, body, R, sun, photometry, alt, None))
         fitted = result.limb_offsets.fit is not None and photometry.psf_sigma_px is None
         sigma = offset_uncertainty(result, camera, config, law, estimate, sun, note, clip=clip, clip_for=clip_for,
-                                   view=body_view(raw, body, R), psf_fitted=fitted)
+                                   view=body_view(raw, body, R), psf_fitted=fitted, default_spread=spread)
         contrast, correlation = _albedo_contrast(image, camera, result, body, R, sun, law)
         result = replace(_with_time(result, "photometric_sigma", 1e3 * (time.perf_counter() - t0)),
                          limb_offsets=replace(result.limb_offsets, sigma_px=sigma, albedo_contrast=contrast,
@@ -341,13 +347,15 @@ def photometric_extract(image: ArrayLike, camera: Camera, config: ExtractionConf
 
 def offset_uncertainty(result: ExtractionResult, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw,
                        estimate: LawEstimate | None, sun_dir_cam, note: str, *, clip: Clip | None = None,
-                       clip_for=None, view: BodyView | None = None, psf_fitted: bool = False) -> tuple[float, float]:
+                       clip_for=None, view: BodyView | None = None, psf_fitted: bool = False,
+                       default_spread: tuple[ReflectanceLaw, ...] = DEFAULT_LAW_SPREAD) -> tuple[float, float]:
     """(σ₀, σ₁) px of the mean and first-harmonic limb offsets the correction leaves, for this frame.
 
     Root-sum-square of: the model floor at the frame's phase (:func:`model_floor`); the change of the predicted offsets
     when the law's free parameter moves by its jackknife σ (estimated law) and, the largest over them, between it and
     each law the disk fits as well (``LawEstimate.alternatives``, eq. F2 of ``opnav.measure.reflectance_fit``), or
-    between Lambert and Lommel–Seeliger (default law); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA` (not
+    between it and each of ``default_spread`` (a defaulted law: Lambert and Lommel–Seeliger; those the limb profile did
+    not rule out where it chose the law, :data:`PROFILE_LAW_MARGIN`); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA` (not
     with ``psf_fitted``: a PSF solved with the limb by the limb-profile fit, whose covariance holds its uncertainty); on
     a clipped limb (``clip``, eq. P2 of ``opnav.limb.offset_model``) the change when the clip level moves by its
     :data:`CLIP_RELATIVE_SIGMA`, each alternative law with its own clip level (``clip_for(law)``: the same image gives
@@ -397,8 +405,8 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
         parts.append(split(predicted(law.with_parameter(estimate.parameter, moved), psf)))
     if estimate is not None and estimate.alternatives:  # laws the disk does not tell from the estimate (eq. F2)
         parts.append(widest(estimate.alternatives))
-    if estimate is None and note.startswith("default"):
-        parts.append(widest(DEFAULT_LAW_SPREAD))
+    if estimate is None and note.startswith("default") and default_spread:
+        parts.append(widest(default_spread))
     arr = np.array(parts)
     return float(np.sqrt(np.sum(arr[:, 0] ** 2))), float(np.sqrt(np.sum(arr[:, 1] ** 2)))
 
@@ -572,22 +580,35 @@ def _range(parameter: str) -> tuple[float, float]:
 
 
 def _corrected(image, camera, config, raw, body, R, sun, photometry):
-    """(result, law, law estimate, note, clip of :func:`_clip_level`) of the photometric step; a clipped limb whose
-    brightness scale the image does not give is left raw, the note says why."""
+    """(result, law, law estimate, note, clip of :func:`_clip_level`, the laws a defaulted law's offsets spread over) of the
+    photometric step; a clipped limb whose brightness scale the image does not give is left raw, the note says why."""
     why = _no_correction(config, raw, body, sun, photometry)
     if why:
-        return raw, None, None, why, None
+        return raw, None, None, why, None, DEFAULT_LAW_SPREAD
     image = np.asarray(image, dtype=np.float64)
     raw, law, estimate, note, clip = _frame_law(image, camera, config, raw, body, R, sun, photometry)
     if isinstance(clip, Failure):
-        return raw, None, None, clip.reason, None
+        return raw, None, None, clip.reason, None, DEFAULT_LAW_SPREAD
     psf = photometry.solved_psf_px if photometry.psf_sigma_px is None else photometry.psf_sigma_px
     if clip is not None and psf is None:
         psf = _clipped_psf(image, camera, config, raw, body, R, sun, law, clip)
-    result = raw
+    result, spread = raw, DEFAULT_LAW_SPREAD
     if photometry.profile_fit and clip is None:
-        result = correct_by_profile(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R,
-                                    psf_sigma_px=psf, fit_psf=photometry.psf_sigma_px is None, law_known=photometry.law is not None)
+        laws = (law, *DEFAULT_LAW_SPREAD) if estimate is None and note.startswith("default") else (law,)
+        fits = {}
+        for alt in laws:  # a defaulted law: the one the limb profile finds likeliest
+            out = correct_by_profile(raw, image, camera, config, alt, sun_dir_cam=sun, body=body, R_cam_from_body=R,
+                                     psf_sigma_px=psf, fit_psf=photometry.psf_sigma_px is None, law_known=photometry.law is not None)
+            if out.limb_offsets is not None:
+                fits[alt] = out
+        if fits:
+            best = min(fits, key=lambda alt: fits[alt].limb_offsets.fit.neg2_log_likelihood)
+            result = fits[best]
+            if len(laws) > 1:
+                like = fits[best].limb_offsets.fit.neg2_log_likelihood
+                spread = tuple(alt for alt in laws if alt != best and (
+                    alt not in fits or fits[alt].limb_offsets.fit.neg2_log_likelihood - like < PROFILE_LAW_MARGIN))
+                law, note = best, f"{note}; {best.name} chosen by the limb profile"
     if result.limb_offsets is None:
         result = correct(raw, image, camera, config, law, sun_dir_cam=sun, body=body, R_cam_from_body=R, psf_sigma_px=psf,
                          clip=None if clip is None else clip.level)
@@ -598,7 +619,7 @@ def _corrected(image, camera, config, raw, body, R, sun, photometry):
     elif clip is not None:
         note = (f"{note}; clipped edge modelled ({raw.saturation.n_points} of {len(raw.limb_points.uv_px)} points saturated, "
                 f"scale from the {clip.source})")
-    return result, law, estimate, note, clip
+    return result, law, estimate, note, clip, spread
 
 
 def frame_psf(image: ArrayLike, camera: Camera, config: ExtractionConfig | None = None, *, body: Body | None,

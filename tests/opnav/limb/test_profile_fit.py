@@ -11,7 +11,7 @@ from opnav.camera import Camera
 from opnav.geometry import Ellipse
 from opnav.limb import ExtractionConfig, extract
 from opnav.limb.ellipse_fit import sampson_distance
-from opnav.limb.offset_model import correct, limb_azimuths
+from opnav.limb.offset_model import body_view, correct, limb_azimuths
 from opnav.limb.profile_fit import (
     band_pixels,
     correct_by_profile,
@@ -344,3 +344,34 @@ def test_the_data_choose_the_fine_albedo_model_under_a_surface_pattern_and_it_ho
             modes.append(f.modes_px)
     rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in errors.items()}
     assert rms["select"] < 0.85 * rms["full"], rms
+
+
+@pytest.mark.parametrize("reflectance", ["lambert", "lommel_seeliger"])
+def test_where_the_law_would_default_the_limb_profile_chooses_it(reflectance):
+    """A 12 px disk (PSF 1.5 px, this project's renderer, 3 noise draws): no lit-disk pixel is clear of the limb, so no
+    law can be fitted to the disk and it would default to lunar-Lambert; the limb-profile fit of each candidate law keeps
+    the true one with no other within ``PROFILE_LAW_MARGIN`` (so no law spread in the covariance), and the centre is
+    within 0.06 px (the default law left the Lambert disk 0.43–0.47 px off; the independent renderer's 12 px Lambert
+    disk: 0.232 → 0.025 px)."""
+    from opnav.measure import pipeline
+
+    sc = build(LimbScenario(f"t_pf_law_{reflectance}", size=200, radius_px=12.0, center_px=(100.3, 99.6), phase_deg=30.0,
+                            sun_azimuth_deg=200.0, surface=SurfaceConfig(reflectance=reflectance), optics=OpticsConfig(psf_sigma_px=1.5)))
+    args = {"body": sc.body, "R_cam_from_body": sc.R_cam_from_body, "sun_dir_cam": sc.sun_dir_cam}
+    for seed in (3, 4, 5):
+        img = noisy_image(sc, seed)
+        unknown = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(), **args)
+        assert unknown.photometry.startswith("default") and f"{reflectance} chosen by the limb profile" in unknown.photometry
+        assert unknown.law.name == reflectance and unknown.extraction.limb_offsets.fit is not None
+        error = np.linalg.norm(unknown.measurement.center_px - sc.truth.center_px)
+        assert error < 0.06, (seed, error)
+        if reflectance == "lambert":
+            default = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=pipeline.DEFAULT_LAW), **args)
+            assert error < 0.25 * np.linalg.norm(default.measurement.center_px - sc.truth.center_px)
+        kw = {"psf_fitted": True, "view": body_view(unknown.raw, sc.body, sc.R_cam_from_body)}
+        alone = pipeline.offset_uncertainty(unknown.extraction, sc.camera, ExtractionConfig(), unknown.law, None, sc.sun_dir_cam,
+                                            unknown.photometry, default_spread=(), **kw)
+        spread = pipeline.offset_uncertainty(unknown.extraction, sc.camera, ExtractionConfig(), unknown.law, None, sc.sun_dir_cam,
+                                             unknown.photometry, default_spread=(pipeline.DEFAULT_LAW,), **kw)
+        np.testing.assert_allclose(unknown.extraction.limb_offsets.sigma_px, alone, rtol=1e-12)
+        assert spread[0] > alone[0]
