@@ -482,10 +482,15 @@ class _Solution:
             return False
         return w - q * np.log(max(int(self.use.sum()), 2)) >= WALD_SKIP_MARGIN
 
+    @property
+    def neg2_log_likelihood(self) -> float:
+        """−2 ln L up to a constant, Σ (r²/var + ln var) over the pixels used."""
+        return self.chi2_sum + self.log_var_sum
+
     def bic(self, n: int) -> float:
-        """Schwarz's criterion −2 ln L + p ln n = Σ (r²/var + ln var) + p ln n up to a constant (p the fitted parameters;
-        Schwarz 1978, *Ann. Statist.* 6, 461): the ln var term compares fits whose κ, and so whose variances, differ."""
-        return self.chi2_sum + self.log_var_sum + self.info.shape[0] * np.log(max(n, 2))
+        """Schwarz's criterion −2 ln L + p ln n (p the fitted parameters; Schwarz 1978, *Ann. Statist.* 6, 461): the
+        ln var term of −2 ln L compares fits whose κ, and so whose variances, differ."""
+        return self.neg2_log_likelihood + self.info.shape[0] * np.log(max(n, 2))
 
     def result(self, floor: SkyFloor | None, *, model: str) -> LimbProfileFit | Failure:
         """The :class:`LimbProfileFit`: the modes' covariance (JᵀWJ)⁻¹ scaled by the reduced χ² where that exceeds 1, the
@@ -502,7 +507,7 @@ class _Solution:
         sd = float(np.sqrt(scale * cov[-1, -1])) if self.fit_psf else 0.0
         return LimbProfileFit(self.c.copy(), scale * cov[:3, :3], self.sigma, sd, int(self.use.sum()), int((~self.use).sum()),
                               chi2, self.iterations, float("nan") if floor is None else floor.level_dn, model,
-                              self.chi2_sum + self.log_var_sum)
+                              self.neg2_log_likelihood)
 
 
 def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F64, a: F64, sky: float, sigma: float, *,
