@@ -20,9 +20,9 @@ from decimal import Decimal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
-__all__ = ["ChiSquareBand", "chi2_gate", "mean_chi2_band"]
+__all__ = ["ChiSquareBand", "chi2_gate", "chi2_quantile", "mean_chi2_band"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,13 @@ def _positive_int(name: str, value: int) -> int:
     return k
 
 
+def chi2_quantile(probability: ArrayLike, dof: ArrayLike) -> NDArray[np.float64]:
+    """χ²(``dof``) quantile at ``probability`` (broadcast; inf at 1, NaN outside [0, 1]): 2 P⁻¹(dof/2, p), P the
+    regularised lower incomplete gamma function — ``scipy.stats.chi2.ppf``'s own formula and the same doubles, without
+    importing ``scipy.stats`` (≈ 0.3 s of every command's start-up)."""
+    return 2.0 * gammaincinv(np.asarray(dof, dtype=np.float64) / 2.0, probability)
+
+
 def _tails(probability: float) -> tuple[float, float]:
     """(1 − p)/2 and (1 + p)/2, computed in decimal from repr(p) and rounded once to a double."""
     p = Decimal(repr(float(probability)))
@@ -74,7 +81,7 @@ def mean_chi2_band(dof: int, n: int, probability: float = 0.95) -> ChiSquareBand
     n = _positive_int("n", n)
     if not 0.0 < probability < 1.0:
         raise ValueError(f"probability must be in (0, 1), got {probability!r}")
-    lo, hi = chi2.ppf(_tails(probability), dof * n) / n
+    lo, hi = chi2_quantile(_tails(probability), dof * n) / n
     return ChiSquareBand(float(lo), float(hi), float(probability))
 
 
@@ -84,4 +91,4 @@ def chi2_gate(dof: int, probability: float) -> float:
     dof = _positive_int("dof", dof)
     if not probability > 0.0:
         raise ValueError(f"probability must be > 0, got {probability!r}")
-    return float("inf") if probability >= 1.0 else float(chi2.ppf(probability, dof))
+    return float("inf") if probability >= 1.0 else float(chi2_quantile(probability, dof))

@@ -39,7 +39,6 @@ from dataclasses import replace
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from opnav.bodies import BODIES, Body, body_from_radii
 from opnav.failure import Failure, FailureCode
@@ -57,6 +56,7 @@ from opnav.measure.noise_models import default_noise_model
 from opnav.stars.attitude import star_attitude, with_attitude_covariance
 from opnav.stars.catalog import StarCatalog, dataset_catalog
 from opnav.stars.detect import detect_stars
+from opnav.stats import chi2_quantile
 
 from filter.ekf import FilterStep, NavConfig, NavFilter
 from filter.nees_band import NeesBandRecorder
@@ -258,7 +258,7 @@ def tuning_dict(config: NavConfig, first: FilterStep | None) -> dict:
     """The filter's tuning for the report: process noise, gate, attitude σ, bias states, initialisation and the
     initial one-sigmas √diag P₀ of the first initialised step (None before one), in the order of
     :func:`state_labels`."""
-    gate = float(chi2.ppf(config.gate_probability, MEASUREMENT_DOF)) if config.gate_probability < 1 else None
+    gate = float(chi2_quantile(config.gate_probability, MEASUREMENT_DOF)) if config.gate_probability < 1 else None
     p0 = None if first is None else np.sqrt(np.diag(np.asarray(first.P_post, dtype=np.float64))).tolist()
     return {
         "model": config.model.value,

@@ -260,9 +260,10 @@ def tile_geometry(phi_rad: F64, ellipse: Ellipse, camera: Camera, sun_dir_cam: F
 
 
 def blurred_profiles(geom: LimbGeometry, radiance: Radiance, psf_sigma_px: float, *,
-                     extent_px: float) -> tuple[F64, F64]:
+                     extent_px: float, times_mu: bool = False) -> tuple[F64, F64]:
     """B_k(t) of the module note on a common grid t (M,) px, −``extent_px`` ≤ t ≤ 6σ + 2: (t, B (K, M)), in
-    units of the law's radiance factor at unit albedo.
+    units of the law's radiance factor at unit albedo; with ``times_mu`` also the profiles of the radiance times the
+    emission cosine μ below them (B (2K, M); the law evaluated once for both).
 
     B(t) = ∫₀^∞ I(x) g_σ(t + x) dx by the midpoint rule in u with x = X u² (the √x rim of eq. P1 becomes
     a smooth integrand), one matrix product for all K profiles.
@@ -275,6 +276,8 @@ def blurred_profiles(geom: LimbGeometry, radiance: Radiance, psf_sigma_px: float
     mu0 = rho * geom.cos_limb_sun[:, None] + mu * geom.cos_phase[:, None]
     alpha = np.broadcast_to(np.arccos(np.clip(geom.cos_phase, -1.0, 1.0))[:, None], mu.shape)
     I = np.where(mu0 > 0, radiance(np.maximum(mu0, 0.0), mu, alpha), 0.0)
+    if times_mu:
+        I = np.concatenate([I, I * mu])
     return t, I @ G.T
 
 
@@ -354,13 +357,19 @@ def _box_kernel_table(h: float) -> tuple[F64, F64]:
     return angles, table
 
 
-def _box_profiles(B: F64, kernels: F64) -> F64:
+def _box_profiles(B: F64, kernels: F64, spectra: dict[int, NDArray[np.complex128]] | None = None) -> F64:
     """The profiles B (J, M) averaged over their pixel boxes: each row convolved with its kernel of
-    :func:`_box_kernels`, B extended by its end values."""
+    :func:`_box_kernels`, B extended by its end values; ``spectra`` keeps the kernels' transforms by length for the
+    next call with the same kernels (half the work)."""
     width = kernels.shape[1]
     padded = np.pad(B, ((0, 0), (width // 2, width // 2)), mode="edge")
     n = next_fast_len(padded.shape[1] + width - 1, real=True)  # fftconvolve's "valid" part without its checks
-    return irfft(rfft(padded, n, axis=1) * rfft(kernels, n, axis=1), n, axis=1)[:, width - 1:padded.shape[1]]
+    spectrum = None if spectra is None else spectra.get(n)
+    if spectrum is None:
+        spectrum = rfft(kernels, n, axis=1)
+        if spectra is not None:
+            spectra[n] = spectrum
+    return irfft(rfft(padded, n, axis=1) * spectrum, n, axis=1)[:, width - 1:padded.shape[1]]
 
 
 def _interp_rows(t: F64, E: F64, rows: tuple[NDArray[np.intp], ...], d: F64) -> tuple[F64, ...]:

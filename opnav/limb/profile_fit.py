@@ -231,22 +231,24 @@ class _Tables:
     def __init__(self, geom: LimbGeometry, radiance: Radiance, phi_k: F64, k0: NDArray[np.intp], w1: F64, d: F64,
                  gradient: bool = False) -> None:
         self.geom, self.k0, self.w1, self.d = geom, k0, w1, d
-        self.radiances = (radiance,) if not gradient else (radiance, lambda mu0, mu, alpha: radiance(mu0, mu, alpha) * mu)
-        self.kernels = None
+        self.radiance, self.gradient = radiance, gradient
+        self.profiles = 2 if gradient else 1
+        self.kernels, self.spectra = None, {}
         self.centre = None
         self.phi_k = phi_k
 
     def _tabulate(self, sigma: float) -> None:
         rows = []
         for sig in (sigma - SIGMA_NODE_PX, sigma, sigma + SIGMA_NODE_PX):
-            profiles = [blurred_profiles(self.geom, r, max(sig, 0.05), extent_px=EXTENT_PX) for r in self.radiances]
-            t = profiles[0][0]
+            t, B = blurred_profiles(self.geom, self.radiance, max(sig, 0.05), extent_px=EXTENT_PX, times_mu=self.gradient)
             if self.kernels is None:
-                self.kernels = _box_kernels(float(t[1] - t[0]), np.abs(np.cos(self.phi_k)), np.abs(np.sin(self.phi_k)))
-            rows.append(np.concatenate([_box_profiles(B, self.kernels) for _, B in profiles]))
+                kernels = _box_kernels(float(t[1] - t[0]), np.abs(np.cos(self.phi_k)), np.abs(np.sin(self.phi_k)))
+                self.kernels = np.tile(kernels, (self.profiles, 1))
+            rows.append(_box_profiles(B, self.kernels, self.spectra))
         M = rows[-1].shape[1]  # the grids share their start and step; the wider PSF's reaches farther out, where Ē is flat
-        self.E = np.stack([np.pad(e, ((0, 0), (0, M - e.shape[1])), mode="edge") for e in rows])
-        self.t, self.centre = t, sigma
+        E = np.stack([np.pad(e, ((0, 0), (0, M - e.shape[1])), mode="edge") for e in rows])
+        self.E = E.reshape(3, -1)
+        self.t, self.M, self.centre = t, M, sigma
 
     def read(self, s: F64, sigma: float) -> tuple[F64, F64, F64]:
         """Ē, ∂Ē/∂d and ∂Ē/∂σ at the band pixels, each (profiles, N): the three nodes' tables combined in σ first (one
@@ -254,14 +256,14 @@ class _Tables:
         added through the slope)."""
         if self.centre is None or abs(sigma - self.centre) > SIGMA_NODE_PX:
             self._tabulate(sigma)
-        t, E = self.t, self.E
-        h, M = float(t[1] - t[0]), E.shape[2]
+        t, M = self.t, self.M
+        h = float(t[1] - t[0])
         K = len(self.phi_k)
         u = (sigma - self.centre) / SIGMA_NODE_PX
-        both = np.stack([np.tensordot((u * (u - 1.0) / 2.0, 1.0 - u * u, u * (u + 1.0) / 2.0), E, axes=1),
-                         np.tensordot(((u - 0.5) / SIGMA_NODE_PX, -2.0 * u / SIGMA_NODE_PX, (u + 0.5) / SIGMA_NODE_PX), E, axes=1)])
-        flat, plane = both.reshape(-1), E.shape[1] * M
-        n = len(self.radiances)
+        lagrange = np.array([[u * (u - 1.0) / 2.0, 1.0 - u * u, u * (u + 1.0) / 2.0],
+                             [(u - 0.5) / SIGMA_NODE_PX, -2.0 * u / SIGMA_NODE_PX, (u + 0.5) / SIGMA_NODE_PX]])
+        flat = (lagrange @ self.E).reshape(-1)  # the table at σ, then its σ-derivative
+        plane, n = self.E.shape[1], self.profiles
         value, slope, dsigma = (np.zeros((n, len(s))) for _ in range(3))
         shift = sigma * sigma / (2.0 * self.geom.radius_px)
         for k, w in ((self.k0, 1.0 - self.w1), (self.k0 + 1, self.w1)):
@@ -521,6 +523,9 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
     fixed_use = use is not None
     use = np.ones(len(y), dtype=bool) if use is None else use
     nA = brightness.shape[1]
+    nG = 0 if gradient is None else gradient.shape[1]
+    J = np.empty((len(y), 3 + nA + nG + 1 + int(problem.fit_psf)))  # modes, brightness, gradient, sky, σ
+    J[:, 3 + nA + nG] = 1.0
     moving = True
     for iteration in range(1, MAX_ITERATIONS + 1):
         Ps, dPs, dSs = tables.read(modes @ c, sigma)
@@ -549,19 +554,20 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
         if iteration > 2 and not fixed_use:
             use = np.abs(r) <= OUTLIER_Z * np.sqrt(var)
         w = np.where(use, 1.0 / var, 0.0)
-        columns = [-dP_total[:, None] * modes, brightness * P[:, None]]
+        np.multiply(-dP_total[:, None], modes, out=J[:, :3])
+        np.multiply(brightness, P[:, None], out=J[:, 3:3 + nA])
         if gradient is not None:
-            columns.append(gradient * Ps[1][:, None])
-        columns.append(np.ones_like(P)[:, None])
+            np.multiply(gradient, Ps[1][:, None], out=J[:, 3 + nA:3 + nA + nG])
         if problem.fit_psf:
-            columns.append(dS_total[:, None])
-        J = np.hstack(columns)
+            J[:, -1] = dS_total
         if slope is not None:
+            J[:, 3 + nA + nG] = 1.0
             J *= slope[:, None]
-        JW = J * w[:, None]
-        info = JW.T @ J
+        root_w = np.sqrt(w)
+        Jw = J * root_w[:, None]
+        info = Jw.T @ Jw  # a symmetric product (BLAS syrk): half a general one's work
         try:
-            step = np.linalg.solve(info, JW.T @ r)
+            step = np.linalg.solve(info, Jw.T @ (root_w * r))
         except np.linalg.LinAlgError:
             return Failure(FailureCode.DEGENERATE, "the profile fit's information matrix is singular")
         if not problem.fit_psf:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.signal import fftconvolve
+from scipy.fft import irfftn, next_fast_len, rfftn
 
 from opnav.camera import Camera
 from opnav.image.saturation import NEAR_SATURATION_PX, near_saturation
@@ -112,6 +112,14 @@ def albedo_contrast(image: ArrayLike, camera: Camera, *, law: ReflectanceLaw, sh
     return AlbedoContrast(contrast, correlation_length_px(pattern, inside, step, noise))
 
 
+def _autocorrelation(x: np.ndarray) -> np.ndarray:
+    """The full 2-D autocorrelation of ``x`` (2h − 1, 2w − 1), zero lag at (h − 1, w − 1), by FFT: ``scipy.signal.fftconvolve``
+    of ``x`` with ``x`` reversed, the same doubles, without importing ``scipy.signal`` (≈ 0.2 s of start-up)."""
+    shape = [2 * n - 1 for n in x.shape]
+    fast = [next_fast_len(n, real=True) for n in shape]
+    return irfftn(rfftn(x, fast) * rfftn(x[::-1, ::-1], fast), fast)[:shape[0], :shape[1]]
+
+
 def correlation_length_px(pattern: np.ndarray, mask: np.ndarray, step: int, noise: float) -> float:
     """Lag, px, at which the pattern's autocorrelation over the disk's grid falls to 1/e (eq. C3): the masked
     autocorrelation Σ m m' q q' / Σ m m' (by FFT), less the 3×3-averaged image noise's own, (3 − |Δu|)(3 − |Δv|)/9 of
@@ -125,8 +133,8 @@ def correlation_length_px(pattern: np.ndarray, mask: np.ndarray, step: int, nois
     noise : float — the image noise left in a 3×3-averaged sample, relative units.
     """
     q = np.where(mask > 0, pattern - pattern[mask > 0].mean(), 0.0)
-    pairs = fftconvolve(mask, mask[::-1, ::-1])
-    covariance = fftconvolve(q, q[::-1, ::-1]) / np.maximum(pairs, 1.0)
+    pairs = _autocorrelation(mask)
+    covariance = _autocorrelation(q) / np.maximum(pairs, 1.0)
     h, w = mask.shape
     dv, du = np.mgrid[1 - h:h, 1 - w:w] * step
     tent = np.clip(3.0 - np.abs(du), 0.0, None) * np.clip(3.0 - np.abs(dv), 0.0, None) / 9.0

@@ -47,7 +47,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
-from scipy.stats import chi2
 
 from opnav.camera import Camera
 from opnav.failure import Failure, FailureCode
@@ -55,6 +54,7 @@ from opnav.frame import rotation_from_quat
 from opnav.measure.horizon import rays_and_jacobians
 from opnav.measure.measurement import Measurement
 from opnav.stars.catalog import StarCatalog
+from opnav.stats import chi2_quantile
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -195,7 +195,7 @@ def _identify(
     C = P[:, None] + cov_px2[None] + options.floor_px**2 * np.eye(2)  # (M, N, 2, 2)
     r = uv[None] - pred[:, None]  # (M, N, 2)
     d2 = np.einsum("mni,mni->mn", r, np.linalg.solve(C, r[..., None])[..., 0])  # eq. (2)
-    cand = d2 <= chi2.ppf(options.gate_probability, 2)
+    cand = d2 <= chi2_quantile(options.gate_probability, 2)
     unique = cand & (cand.sum(axis=1, keepdims=True) == 1) & (cand.sum(axis=0, keepdims=True) == 1)
     rows, cols = np.nonzero(unique)
     return _Matches(idx[rows].astype(np.int64), cols.astype(np.int64), len(idx))
@@ -310,7 +310,7 @@ def star_attitude(
     c = cov[m.detection_index] + options.floor_px**2 * np.eye(2)
     stat = float(np.einsum("ni,ni->", res, np.linalg.solve(c, res[..., None])[..., 0]))
     dof = 2 * len(a) - 3
-    limit = float(chi2.ppf(options.consistency_probability, dof))
+    limit = float(chi2_quantile(options.consistency_probability, dof))
     if not stat <= limit:
         return _failure(Failure(FailureCode.INCONSISTENT, f"post-fit residual χ² {stat:.4g} > χ²_{dof} limit {limit:.4g} "
                         f"({len(a)} matched stars)"), m, res, n_det, m.n_predicted)  # fmt: skip
