@@ -44,6 +44,7 @@ from opnav.measure.measurement import measure_extraction
 from opnav.measure.pipeline import (
     ALBEDO_REFERENCE_RADIUS_PX,
     FLOOR_KNEE_PX,
+    FLOOR_PSF_REFERENCE_PX,
     Photometry,
     albedo_length,
     corrected_noise_model,
@@ -123,23 +124,29 @@ def gaussian_power_fit(b: np.ndarray, radius: np.ndarray, dof: int, *, reference
     return (float(np.exp(r.x[0])), *map(float, r.x[1:]))
 
 
-def radius_law_fit(b: np.ndarray, radius: np.ndarray, dof: int) -> tuple[float, float, float]:
+def radius_law_fit(b: np.ndarray, radius: np.ndarray, dof: int, psf: np.ndarray | None = None) -> tuple[float, ...]:
     """(a, γ, γₛ) of the floor's radius law per component, σ = a (R/40)^(−γ) at R ≥ 40 px and a (R/40)^(−γₛ) below
     (``opnav.measure.pipeline.model_floor_px``), by Gaussian maximum likelihood (Nelder–Mead from a = 0.05, γ = γₛ = 0.5):
     one power law over 12–300 px left the 12–25 px frames at RMS z 1.3–1.9, the small limbs' slope being 1.1–1.6
-    against 0.4–0.9 above 40 px."""
+    against 0.4–0.9 above 40 px.  With ``psf`` (each frame's PSF σ, px) also κ of a factor (σ / 1 px)^κ:
+    (a, γ, γₛ, κ)."""
     knee = FLOOR_KNEE_PX
+    scaled = np.ones_like(radius) if psf is None else psf / FLOOR_PSF_REFERENCE_PX
 
     def nll(p):
         sig = np.exp(p[0]) * (radius / knee) ** -np.where(radius >= knee, p[1], p[2])
+        if psf is not None:
+            sig = sig * scaled ** p[3]
         return float(np.sum(dof * np.log(sig) + 0.5 * b**2 / sig**2))
-    r = minimize(nll, [np.log(0.05), 0.5, 0.5], method="Nelder-Mead")
-    return float(np.exp(r.x[0])), float(r.x[1]), float(r.x[2])
+    r = minimize(nll, [np.log(0.05), 0.5, 0.5] + ([] if psf is None else [1.0]), method="Nelder-Mead",
+                 options={"maxiter": 4000, "maxfev": 4000})
+    return (float(np.exp(r.x[0])), *map(float, r.x[1:]))
 
 
-def floor_radius_law(b0, b1, phases, radii, bins) -> list[tuple[float, ...]]:
+def floor_radius_law(b0, b1, phases, radii, bins, psf=None) -> list[tuple[float, ...]]:
     """Per phase bin: RMS offsets by radius and the fitted σ = a (R/40)^(−γ) (``--floor-radius all``); returns the
-    rows (phase up to, a₀, γ₀, γ₀ₛ, a₁, γ₁, γ₁ₛ) of the bins with at least 5 frames."""
+    rows (phase up to, a₀, γ₀, γ₀ₛ, a₁, γ₁, γ₁ₛ) of the bins with at least 5 frames, with ``psf`` (each frame's PSF σ)
+    σ = a (R/40)^(−γ) (σ_PSF / 1 px)^κ and the rows (…, κ₀, κ₁)."""
     edges = (12.0, 25.0, 40.0, 80.0, 160.0, 300.0)
     print("\n| phase, deg | " + " | ".join(f"{lo:g}–{hi:g} px σ0 / σ1" for lo, hi in itertools.pairwise(edges))
           + " | a0 | γ0 | γ0 below 40 px | a1 | γ1 | γ1 below 40 px |\n|" + "---|" * (len(edges) + 6))
@@ -153,18 +160,22 @@ def floor_radius_law(b0, b1, phases, radii, bins) -> list[tuple[float, ...]]:
             k = m & (radii >= r0) & (radii < r1)
             cells.append(f"{np.sqrt(np.mean(b0[k] ** 2)):.3f} / {np.sqrt(np.mean(b1[k] ** 2) / 2):.3f} ({int(k.sum())})"
                          if k.any() else "—")
-        a0, g0, h0 = radius_law_fit(b0[m], radii[m], 1)
-        a1, g1, h1 = radius_law_fit(b1[m], radii[m], 2)
-        print(f"| {lo:g}–{hi:g} | " + " | ".join(cells) + f" | {a0:.4f} | {g0:.2f} | {h0:.2f} | {a1:.4f} | {g1:.2f} | {h1:.2f} |")
-        rows.append((hi, round(a0, 4), round(g0, 2), round(h0, 2), round(a1, 4), round(g1, 2), round(h1, 2)))
+        a0, g0, h0, *k0 = radius_law_fit(b0[m], radii[m], 1, None if psf is None else psf[m])
+        a1, g1, h1, *k1 = radius_law_fit(b1[m], radii[m], 2, None if psf is None else psf[m])
+        kappa = "" if psf is None else f" κ0 {k0[0]:.2f} κ1 {k1[0]:.2f} |"
+        print(f"| {lo:g}–{hi:g} | " + " | ".join(cells) + f" | {a0:.4f} | {g0:.2f} | {h0:.2f} | {a1:.4f} | {g1:.2f} | {h1:.2f} |"
+              + kappa)
+        rows.append((hi, round(a0, 4), round(g0, 2), round(h0, 2), round(a1, 4), round(g1, 2), round(h1, 2),
+                     *(round(k, 2) for k in (*k0, *k1))))
     return rows
 
 
-def law_scales(b0, b1, phases, radii, laws, rows, bins) -> dict[str, tuple[tuple[float, float, float], ...]]:
+def law_scales(b0, b1, phases, radii, laws, rows, bins, psf=None) -> dict[str, tuple[tuple[float, float, float], ...]]:
     """Per reflectance law and phase bin, the Gaussian maximum-likelihood scale kᵢ = RMS(bᵢ / σᵢ) (b₁ of 2 components)
     of the offsets over the pooled radius law ``rows`` (``--floor-by-law``: ``opnav.measure.pipeline.MODEL_FLOOR_LAW_SCALE``);
     prints the table with its frame counts."""
-    pooled = np.array([radius_law_px(rows, p, r) for p, r in zip(phases, radii)])
+    psf = np.full(len(radii), FLOOR_PSF_REFERENCE_PX) if psf is None else psf
+    pooled = np.array([radius_law_px(rows, p, r, s) for p, r, s in zip(phases, radii, psf)])
     table = {}
     print("\n| law | " + " | ".join(f"{lo:g}–{hi:g}° k0 / k1 (frames)" for lo, hi in bins) + " |\n|" + "---|" * (len(bins) + 1))
     for law in sorted(set(laws)):
@@ -183,12 +194,13 @@ def law_scales(b0, b1, phases, radii, laws, rows, bins) -> dict[str, tuple[tuple
     return table
 
 
-def floor_check(b0, b1, phases, radii, laws, models, *, profile_fit: bool = False) -> None:
+def floor_check(b0, b1, phases, radii, laws, models, *, profile_fit: bool = False, psf=None) -> None:
     """RMS z₀ / z₁ of the frames' offsets against the pipeline's floor as it stands (``model_floor_px`` at each frame's
     phase, radius and law; the limb-profile fit's with ``profile_fit``, for the albedo model each frame kept), by
     apparent radius: on frames of a seed not calibrated on, how well the floor holds."""
-    floor = np.array([model_floor_px(p, r, str(law), profile_fit=profile_fit, plain=m == "plain")
-                      for p, r, law, m in zip(phases, radii, laws, models)])
+    psf = [None] * len(radii) if psf is None else psf
+    floor = np.array([model_floor_px(p, r, str(law), profile_fit=profile_fit, plain=m == "plain", psf_sigma_px=s)
+                      for p, r, law, m, s in zip(phases, radii, laws, models, psf)])
     print("\n| radius, px | frames | RMS z0 | RMS z1 |\n|---|---|---|---|")
     for lo, hi in ((12.0, 40.0), (40.0, 100.0), (100.0, 300.0), (12.0, 300.0)):
         m = (radii >= lo) & (radii <= hi)
@@ -408,7 +420,7 @@ def main(argv=None) -> int:
         return 0
     rng = np.random.default_rng(args.seed)
     config = ExtractionConfig()
-    b0, b1, phases, laws, radii, models = [], [], [], [], [], []
+    b0, b1, phases, laws, radii, models, psfs = [], [], [], [], [], [], []
     fallbacks = 0
     for k in range(args.scenes):
         name = f"floor_{k}"
@@ -431,6 +443,7 @@ def main(argv=None) -> int:
         laws.append(sc.scenario.surface.reflectance)
         radii.append(sc.scenario.radius_px)
         models.append(fe.extraction.limb_offsets.fit.model if args.profile_fit else "")
+        psfs.append(fe.extraction.limb_offsets.psf_sigma_px)  # the fitted σ with the limb-profile fit, as the floor reads it
     b0, b1, phases = np.array(b0), np.array(b1), np.array(phases)
     if args.profile_fit:
         kept = ", ".join(f"{m} {models.count(m)}" for m in ALBEDO_MODELS if m in models)
@@ -446,15 +459,16 @@ def main(argv=None) -> int:
             print(f"| {lo:g}–{hi:g} | {int(m.sum())} | {np.sqrt(np.mean(b0[m] ** 2)):.4f} | {np.sqrt(np.mean(b1[m] ** 2)):.4f} |")
     radii = np.array(radii)
     laws = np.array(laws)
+    psf = np.array(psfs) if args.profile_fit else None  # the profile fit's floors scale with the PSF; the offset model's not
     if args.floor_radius == "all":
-        rows = tuple(floor_radius_law(b0, b1, phases, radii, bins))
+        rows = tuple(floor_radius_law(b0, b1, phases, radii, bins, psf))
         prefix = ("PLAIN" if args.profile_model == "plain" else "PROFILE") if args.profile_fit else "MODEL"
         print(f"\n{prefix}_FLOOR_PX rows: {rows!r}")
         if args.floor_by_law:
             name = f"{prefix}_FLOOR_LAW_SCALE"
-            print(f"\n{name} rows: {law_scales(b0, b1, phases, radii, laws, rows, bins)!r}")
+            print(f"\n{name} rows: {law_scales(b0, b1, phases, radii, laws, rows, bins, psf)!r}")
     if args.floor_laws == "all":
-        floor_check(b0, b1, phases, radii, laws, models, profile_fit=args.profile_fit)
+        floor_check(b0, b1, phases, radii, laws, models, profile_fit=args.profile_fit, psf=psf)
     if len(set(laws)) > 1:
         print("\n| law | phase, deg | frames | σ0 px | σ1 px |\n|---|---|---|---|---|")
         for law in sorted(set(laws)):

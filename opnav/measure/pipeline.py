@@ -83,6 +83,8 @@ scaled per law by :data:`MODEL_FLOOR_LAW_SCALE`, refitted after the tiles came t
 (``opnav.limb.offset_model._limb_phases``) over twice the frames (the second 1,395 had stood at RMS z 1.3 / 1.2 under a
 fit to the first): RMS z₀ / z₁ over 797 frames of seed 43 (not calibrated on; ``--scenes 800 --seed 43``, its last
 table) 1.04 / 1.00, 12–40 px 0.93 / 0.89, 40–100 px 1.16 / 1.15, 100–300 px 1.04 / 0.98."""
+FLOOR_PSF_REFERENCE_PX = 1.0
+"""PSF σ, px, at which :data:`PROFILE_FLOOR_PX`'s and :data:`PLAIN_FLOOR_PX`'s rows give their aᵢ."""
 FLOOR_KNEE_PX = 40.0
 """Apparent radius, px, below which :data:`MODEL_FLOOR_PX`'s floor follows its small-limb slope γₛ: small limbs lose
 accuracy faster (their few points average the tiles' pixel-phase errors less, and the arc curves more over a window)."""
@@ -102,9 +104,11 @@ the lower bound on large limbs by law (the RMS over 40–300 px per law and phas
 radius law and left those frames at RMS z 0.1–0.8); with session 13's model, on 797 frames of seed 43 (not calibrated on) RMS z₀ / z₁ went 0.89 / 0.85 → 1.07 /
 1.05 (100–300 px 0.64 / 0.57 → 0.94 / 0.95) and the law-and-bin cells' mean |ln RMS z₀| / |ln RMS z₁| 0.43 / 0.42 →
 0.32 / 0.26 (the pooled law alone 0.38 / 0.29)."""
-PROFILE_FLOOR_PX = ((60.0, 0.0041, 0.43, 0.52, 0.0027, 0.58, 0.52), (100.0, 0.0026, -0.06, 1.76, 0.0014, 1.13, 1.60),
-                    (120.0, 0.0055, 0.44, 1.98, 0.0060, 1.72, 0.74), (135.0, 0.0088, 0.68, 1.26, 0.0097, 1.44, 0.07),
-                    (180.0, 0.0090, 0.72, 2.41, 0.0079, 0.87, 1.61))
+PROFILE_FLOOR_PX = ((60.0, 0.0041, 0.42, 0.54, 0.0027, 0.57, 0.50, 0.54, 0.64),
+                    (100.0, 0.0027, -0.04, 1.57, 0.0012, 0.98, 1.48, 0.73, 1.41),
+                    (120.0, 0.0052, 0.40, 1.77, 0.0050, 1.60, 0.66, 1.01, 1.42),
+                    (135.0, 0.0074, 0.55, 1.22, 0.0082, 1.46, -0.08, 1.13, 1.69),
+                    (180.0, 0.0089, 0.78, 2.31, 0.0093, 1.19, 1.27, 1.14, 1.71))
 """The model floor of a limb placed by the limb-profile fit (``opnav.limb.profile_fit``), in :data:`MODEL_FLOOR_PX`'s
 form: what the fit leaves of the mean and first-harmonic limb offsets on 2,697 noise-free frames of this project's
 renderer (12–300 px, every law, PSF 0.5–1.5 px, phase to 150°; ``python scripts/calibrate_offset_model.py --floor-only
@@ -112,33 +116,42 @@ renderer (12–300 px, every law, PSF 0.5–1.5 px, phase to 150°; ``python scr
 not take are the offset model's and left out).  Session 16, refitted over 2,712 frames (77 left out) after the fit
 gained its albedo gradient (eq. F2) and lost the fits that ran out of iterations: 0–60° a₀ 0.0046 → 0.0041 px, 135–180°
 0.0185 → 0.0090 px; on 780 frames of seed 43, not calibrated on (``--scenes 800 --seed 43 --profile-fit``), RMS z₀ / z₁
-1.16 / 1.04 (12–40 px 1.49 / 1.12, 40–100 px 0.89 / 0.95, 100–300 px 0.92 / 1.02)."""
+1.16 / 1.04 (12–40 px 1.49 / 1.12, 40–100 px 0.89 / 0.95, 100–300 px 0.92 / 1.02).  Session 18: times (σ_PSF / 1 px)^κᵢ
+(the rows' last two columns, :func:`radius_law_px`), σ_PSF the fit's own: the fit's model error grows with the blur (the
+same 40 noise-free scenes at PSF 0.5 / 1.0 / 1.5 px: first-harmonic RMS 0.0011 / 0.0015 / 0.0019 px at 0–30° and 0.0007 /
+0.0016 / 0.0040 px at 100–150°, the model chosen by the data), which a floor pooled over PSF 0.5–1.5 px overstated at
+0.5 px and understated at 1.5 px; refitted with --profile-model full over the same 2,712 frames (κ₀ 0.54–1.14, κ₁
+0.64–1.71; aᵢ at 1 px within 0.001 px of the rows before); on the 783 frames of seed 43 RMS z₀ / z₁ 1.16 / 0.88 (12–40 px
+1.51 / 1.11, 40–100 px 0.86 / 0.61, 100–300 px 0.92 / 0.79; the rows before 1.15 / 0.87)."""
 PROFILE_FLOOR_LAW_SCALE = {
-    "hapke": ((60.0, 0.63, 0.27), (100.0, 0.70, 1.24), (120.0, 1.10, 1.42), (135.0, 1.18, 1.45), (180.0, 1.23, 1.31)),
-    "lambert": ((60.0, 1.51, 1.64), (100.0, 0.52, 0.89), (120.0, 0.36, 0.61), (135.0, 0.67, 0.74), (180.0, 0.73, 0.91)),
-    "lommel_seeliger": ((60.0, 0.69, 0.34), (100.0, 0.61, 1.27), (120.0, 0.96, 1.32), (135.0, 1.13, 1.20),
-                        (180.0, 1.05, 1.14)),
-    "lunar_lambert": ((60.0, 0.60, 0.27), (100.0, 0.53, 0.72), (120.0, 0.50, 0.64), (135.0, 0.55, 0.75), (180.0, 0.80, 0.91)),
-    "minnaert": ((60.0, 1.14, 1.35), (100.0, 1.82, 0.85), (120.0, 1.49, 0.55), (135.0, 1.25, 0.59), (180.0, 1.11, 0.54)),
+    "hapke": ((60.0, 0.65, 0.28), (100.0, 0.65, 1.15), (120.0, 1.06, 1.42), (135.0, 1.10, 1.34), (180.0, 1.12, 1.26)),
+    "lambert": ((60.0, 1.47, 1.62), (100.0, 0.51, 0.90), (120.0, 0.33, 0.57), (135.0, 0.68, 0.81), (180.0, 0.73, 1.02)),
+    "lommel_seeliger": ((60.0, 0.70, 0.35), (100.0, 0.58, 1.32), (120.0, 0.95, 1.34), (135.0, 1.10, 1.19),
+                        (180.0, 1.03, 1.14)),
+    "lunar_lambert": ((60.0, 0.61, 0.29), (100.0, 0.51, 0.67), (120.0, 0.44, 0.60), (135.0, 0.55, 0.78), (180.0, 0.77, 0.87)),
+    "minnaert": ((60.0, 1.16, 1.34), (100.0, 1.88, 0.87), (120.0, 1.56, 0.53), (135.0, 1.31, 0.66), (180.0, 1.28, 0.49)),
 }
 """:data:`MODEL_FLOOR_LAW_SCALE` of :data:`PROFILE_FLOOR_PX`, from the same frames (each cell the Gaussian
 maximum-likelihood scale of its 27–235 frames)."""
-PLAIN_FLOOR_PX = ((60.0, 0.0085, 0.62, 0.60, 0.0070, 0.71, 0.70), (100.0, 0.0057, 0.32, 1.23, 0.0058, 1.03, 1.36),
-                  (120.0, 0.0091, 0.47, 0.92, 0.0097, 1.21, 1.03), (135.0, 0.0171, 0.69, 0.64, 0.0172, 1.15, 0.44),
-                  (180.0, 0.0193, 0.64, 0.76, 0.0161, 0.81, 0.19))
+PLAIN_FLOOR_PX = ((60.0, 0.0082, 0.59, 0.61, 0.0070, 0.73, 0.70, 0.74, 0.94),
+                  (100.0, 0.0055, 0.26, 1.17, 0.0053, 1.02, 1.32, 0.81, 1.40),
+                  (120.0, 0.0084, 0.42, 0.74, 0.0076, 1.11, 0.90, 1.11, 1.75),
+                  (135.0, 0.0142, 0.56, 0.59, 0.0140, 1.09, 0.39, 1.26, 1.65),
+                  (180.0, 0.0174, 0.60, 0.60, 0.0165, 1.00, -0.09, 1.22, 1.65))
 PLAIN_FLOOR_LAW_SCALE = {
-    "hapke": ((60.0, 0.45, 0.24), (100.0, 0.59, 0.68), (120.0, 0.69, 0.96), (135.0, 0.65, 0.87), (180.0, 0.56, 0.75)),
-    "lambert": ((60.0, 1.91, 1.83), (100.0, 1.37, 1.59), (120.0, 0.96, 1.23), (135.0, 1.12, 1.23), (180.0, 1.03, 1.19)),
-    "lommel_seeliger": ((60.0, 0.44, 0.25), (100.0, 0.54, 0.63), (120.0, 0.60, 0.88), (135.0, 0.55, 0.72), (180.0, 0.49, 0.67)),
-    "lunar_lambert": ((60.0, 0.39, 0.26), (100.0, 0.65, 0.89), (120.0, 1.08, 1.25), (135.0, 1.04, 1.26), (180.0, 1.17, 1.29)),
-    "minnaert": ((60.0, 0.72, 1.12), (100.0, 1.38, 0.82), (120.0, 1.47, 0.59), (135.0, 1.43, 0.85), (180.0, 1.50, 0.93)),
+    "hapke": ((60.0, 0.47, 0.25), (100.0, 0.57, 0.66), (120.0, 0.65, 0.97), (135.0, 0.58, 0.76), (180.0, 0.60, 0.83)),
+    "lambert": ((60.0, 1.90, 1.81), (100.0, 1.32, 1.63), (120.0, 0.87, 1.23), (135.0, 1.12, 1.26), (180.0, 1.02, 1.31)),
+    "lommel_seeliger": ((60.0, 0.46, 0.26), (100.0, 0.54, 0.61), (120.0, 0.58, 0.88), (135.0, 0.53, 0.71), (180.0, 0.43, 0.59)),
+    "lunar_lambert": ((60.0, 0.41, 0.26), (100.0, 0.61, 0.84), (120.0, 1.03, 1.25), (135.0, 1.02, 1.32), (180.0, 1.11, 1.27)),
+    "minnaert": ((60.0, 0.76, 1.10), (100.0, 1.43, 0.81), (120.0, 1.57, 0.60), (135.0, 1.48, 0.80), (180.0, 1.53, 0.87)),
 }
 """:data:`PROFILE_FLOOR_PX` and :data:`PROFILE_FLOOR_LAW_SCALE` of the limb-profile fit's uniform-albedo model (kept where
 the data choose it, ``opnav.limb.profile_fit.MODEL_CHOICE``), from the same 2,712 frames with that model forced
 (``... --profile-fit --profile-model plain``): 0–60° a₀ / a₁ 0.0085 / 0.0070 px at 40 px (the full model's 0.0041 /
 0.0027), Lambert's 1.9× the pooled law: a constant brightness along the arc cannot take what the 1-D profiles miss
 along it.  Noise-free, so it is the floor of every frame the model could be given; a noisy frame keeps it only where
-the full model fits no better, i.e. where its own model error is below the noise."""
+the full model fits no better, i.e. where its own model error is below the noise.  Session 18: with the PSF factor of
+:data:`PROFILE_FLOOR_PX` (κ₀ 0.74–1.26, κ₁ 0.94–1.75), refitted over 2,725 frames of seed 12."""
 TRIAXIAL_FLOOR_PX = ((60.0, 0.113, 0.090), (120.0, 0.274, 0.174), (180.0, 0.340, 0.228))
 """(phase up to, deg; k₀, k₁ px): on a triaxial body the model floor gains k η in quadrature, η = 1 − c/a its shortest
 over its longest radius (:func:`model_floor`): the osculating sphere of eq. P1 (with the section radius of
@@ -411,27 +424,35 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     return float(np.sqrt(np.sum(arr[:, 0] ** 2))), float(np.sqrt(np.sum(arr[:, 1] ** 2)))
 
 
-def radius_law_px(rows, phase_deg: float, radius_px: float) -> tuple[float, float]:
+def radius_law_px(rows, phase_deg: float, radius_px: float, psf_sigma_px: float | None = None) -> tuple[float, float]:
     """(σ₀, σ₁) px of the radius law ``rows`` (:data:`MODEL_FLOOR_PX`'s form) at a phase angle (deg) and apparent radius
-    (px): aᵢ (R / 40 px)^(−γᵢ) from :data:`FLOOR_KNEE_PX` up, aᵢ (R / 40 px)^(−γᵢₛ) below it."""
-    a0, g0, h0, a1, g1, h1 = next((row[1:] for row in rows if phase_deg <= row[0]), rows[-1][1:])
+    (px): aᵢ (R / 40 px)^(−γᵢ) from :data:`FLOOR_KNEE_PX` up, aᵢ (R / 40 px)^(−γᵢₛ) below it; rows with two more
+    columns (κ₀, κ₁: :data:`PROFILE_FLOOR_PX`'s form) times (σ / :data:`FLOOR_PSF_REFERENCE_PX`)^κᵢ at PSF σ
+    ``psf_sigma_px`` (None: the reference)."""
+    row = next((row[1:] for row in rows if phase_deg <= row[0]), rows[-1][1:])
+    a0, g0, h0, a1, g1, h1 = row[:6]
     r = float(radius_px) / FLOOR_KNEE_PX
     small = radius_px < FLOOR_KNEE_PX
-    return a0 * r ** -(h0 if small else g0), a1 * r ** -(h1 if small else g1)
+    s0, s1 = a0 * r ** -(h0 if small else g0), a1 * r ** -(h1 if small else g1)
+    if len(row) > 6 and psf_sigma_px is not None:
+        p = float(psf_sigma_px) / FLOOR_PSF_REFERENCE_PX
+        s0, s1 = s0 * p ** row[6], s1 * p ** row[7]
+    return s0, s1
 
 
 def model_floor_px(phase_deg: float, radius_px: float, law: str | None = None, *,
-                   profile_fit: bool = False, plain: bool = False) -> tuple[float, float]:
+                   profile_fit: bool = False, plain: bool = False, psf_sigma_px: float | None = None) -> tuple[float, float]:
     """(σ₀, σ₁) px of the model floor at a phase angle (deg) and apparent radius (px) for reflectance law ``law``:
     :data:`MODEL_FLOOR_PX`'s radius law (:func:`radius_law_px`) times the law's :data:`MODEL_FLOOR_LAW_SCALE` (1 for
-    another or no law); with ``profile_fit`` (a limb placed by ``opnav.limb.profile_fit``) :data:`PROFILE_FLOOR_PX`'s times
+    another or no law); with ``profile_fit`` (a limb placed by ``opnav.limb.profile_fit``) :data:`PROFILE_FLOOR_PX`'s at
+    the PSF σ ``psf_sigma_px`` (that fit's; None: :data:`FLOOR_PSF_REFERENCE_PX`) times
     :data:`PROFILE_FLOOR_LAW_SCALE`'s, and with ``plain`` too (that fit's uniform-albedo model) :data:`PLAIN_FLOOR_PX`'s
     times :data:`PLAIN_FLOOR_LAW_SCALE`'s."""
     if profile_fit:
         rows, scales = (PLAIN_FLOOR_PX, PLAIN_FLOOR_LAW_SCALE) if plain else (PROFILE_FLOOR_PX, PROFILE_FLOOR_LAW_SCALE)
     else:
         rows, scales = MODEL_FLOOR_PX, MODEL_FLOOR_LAW_SCALE
-    s0, s1 = radius_law_px(rows, phase_deg, radius_px)
+    s0, s1 = radius_law_px(rows, phase_deg, radius_px, psf_sigma_px)
     k0, k1 = next((row[1:] for row in scales.get(law, ()) if phase_deg <= row[0]), (1.0, 1.0))
     return s0 * k0, s1 * k1
 
@@ -462,7 +483,8 @@ def model_floor(result: ExtractionResult, sun_dir_cam, view: BodyView | None = N
     law = None if result.limb_offsets is None else floor_law_name(result.limb_offsets.law)
     fitted = result.limb_offsets is not None and result.limb_offsets.fit is not None
     s0, s1 = model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))), law, profile_fit=fitted,
-                            plain=fitted and result.limb_offsets.fit.model == "plain")
+                            plain=fitted and result.limb_offsets.fit.model == "plain",
+                            psf_sigma_px=result.limb_offsets.psf_sigma_px if fitted else None)
     if view is None:
         return s0, s1
     radii = np.linalg.eigvalsh(view.A) ** -0.5

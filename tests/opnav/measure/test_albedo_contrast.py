@@ -269,6 +269,24 @@ def test_the_model_floor_takes_its_small_limb_slope_below_the_knee(monkeypatch):
         assert pipeline.model_floor_px(100.0, radius, "lambert") == pytest.approx((3.0 * s0, 1.5 * s1), rel=1e-5), radius
 
 
+def test_the_limb_profile_fits_floor_scales_with_the_psf_it_fitted(monkeypatch):
+    """The limb-profile fit's floor rows carry κ₀, κ₁: σᵢ × (σ_PSF / 1 px)^κᵢ at the PSF σ the fit solved (its model error
+    grows with the blur: on noise-free frames of this renderer the same scenes' first-harmonic offset 2–7× larger at 1.5
+    px than at 0.5 px), the reference σ where none is given; the offset model's rows, with no such columns, do not
+    scale."""
+    monkeypatch.setattr(pipeline, "PROFILE_FLOOR_PX", ((180.0, 0.02, 0.5, 1.5, 0.01, 0.25, 2.0, 0.5, 1.5),))
+    monkeypatch.setattr(pipeline, "PROFILE_FLOOR_LAW_SCALE", {})
+    monkeypatch.setattr(pipeline, "MODEL_FLOOR_PX", ((180.0, 0.02, 0.5, 1.5, 0.01, 0.25, 2.0),))
+    monkeypatch.setattr(pipeline, "MODEL_FLOOR_LAW_SCALE", {})
+    knee = pipeline.FLOOR_KNEE_PX
+    assert pipeline.model_floor_px(50.0, knee, profile_fit=True) == pytest.approx((0.02, 0.01))
+    assert pipeline.model_floor_px(50.0, knee, profile_fit=True, psf_sigma_px=1.0) == pytest.approx((0.02, 0.01))
+    for psf in (0.5, 1.5, 2.0):
+        assert pipeline.model_floor_px(50.0, 2.0 * knee, profile_fit=True, psf_sigma_px=psf) == pytest.approx(
+            (0.02 * 2.0**-0.5 * psf**0.5, 0.01 * 2.0**-0.25 * psf**1.5), rel=1e-9), psf
+        assert pipeline.model_floor_px(50.0, 2.0 * knee, psf_sigma_px=psf) == pytest.approx((0.02 * 2.0**-0.5, 0.01 * 2.0**-0.25))
+
+
 def test_the_limb_profile_fits_floor_covers_its_residual_offsets_small_and_large():
     """The limb-profile fit (the default) on noise-free disks of this renderer, 14–150 px, five laws, phase 20–118° (not
     the calibration's frames): its floor is ``PROFILE_FLOOR_PX`` × ``PROFILE_FLOOR_LAW_SCALE``, the stated σ₀, σ₁ at least
@@ -286,7 +304,8 @@ def test_the_limb_profile_fits_floor_covers_its_residual_offsets_small_and_large
                                 sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law)).extraction
         assert e.limb_offsets is not None and e.limb_offsets.fit_cov_px2 is not None, k
         radius_fit = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
-        floor = pipeline.model_floor_px(phase, radius_fit, laws[k % 5], profile_fit=True)
+        floor = pipeline.model_floor_px(phase, radius_fit, laws[k % 5], profile_fit=True, plain=e.limb_offsets.fit.model == "plain",
+                                        psf_sigma_px=e.limb_offsets.psf_sigma_px)
         assert pipeline.model_floor(e, sc.sun_dir_cam) == pytest.approx(floor, rel=0.01)
         d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px)
         n = e.limb_points.normal
