@@ -12,7 +12,9 @@ evaluates with.
    phases, radii and centres (lunar-Lambert, PSF σ 0.8 px) with the law known, the corrected points'
    offsets from the exact limb conic are split into b₀ + b₁ cos φ + b₂ sin φ; the floor is the RMS of
    b₀ and of |(b₁, b₂)| over the frames; with ``--floor-laws all --floor-radius all`` the radius law of each phase bin
-   (``MODEL_FLOOR_PX``) and, with ``--floor-by-law``, each reflectance law's scale on it (``MODEL_FLOOR_LAW_SCALE``).
+   (``MODEL_FLOOR_PX``) and, with ``--floor-by-law``, each reflectance law's scale on it (``MODEL_FLOOR_LAW_SCALE``);
+   with ``--profile-fit`` the limb-profile fit's floor (``PROFILE_FLOOR_PX``, ``PLAIN_FLOOR_PX``), whose radius law
+   also scales with the PSF σ that fit solved, (σ / 1 px)^κ per phase bin.
 2. Scatter gain (``SCATTER_GAIN``): on noisy, albedo-textured frames (amplitude 0.1–0.35, scale
    0.03–0.1 of the radius) the centre NEES (2 dof) is computed for gains 1–4 of the measured limb
    scatter; the gain whose mean NEES is 2 is printed.
