@@ -34,14 +34,11 @@ from __future__ import annotations
 
 import argparse
 import itertools
-from dataclasses import replace
 
-import cv2
 import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 from scipy.spatial.transform import Rotation
 
-from opnav.camera import Camera
 from opnav.limb import ExtractionConfig, profile_fit
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.points import ALBEDO_MODELS
@@ -58,8 +55,8 @@ from opnav.measure.pipeline import (
     photometric_extract,
     radius_law_px,
 )
-from opnav.sim.limb_scenarios import LimbScenario, Scene, build, noisy_image
-from opnav.sim.render import AU_M, OpticsConfig, SurfaceConfig, render_signal
+from opnav.sim.limb_scenarios import LimbScenario, build, noisy_image, reference_signal
+from opnav.sim.render import OpticsConfig, SurfaceConfig
 from opnav.sim.sensor import SensorConfig, apply_sensor
 
 GAINS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
@@ -112,28 +109,6 @@ def floor_scenario(rng, name: str, radii: tuple[float, float] = FLOOR_RADII_PX["
                         sun_azimuth_deg=float(rng.uniform(0.0, 360.0)),
                         surface=SurfaceConfig(reflectance=str(rng.choice(FLOOR_LAWS))),
                         optics=OpticsConfig(psf_sigma_px=float(rng.uniform(0.5, 1.5))), **shape)
-
-
-def reference_signal(sc: Scene, factor: int) -> np.ndarray:
-    """Noise-free electrons of ``sc`` rendered a second way, independent of the PSF and limb sampling of
-    ``opnav.sim.psf`` and the renderer's pixel tiers: unblurred on a grid ``factor``× finer (``limb_supersample`` 4
-    there) over the body's box, blurred there by the Gaussian PSF, binned back to pixels (``--floor-reference``).  At
-    8× the limb-profile fit's offsets agree with a 16× grid's within 5e-4 px; at 4× they do not."""
-    cam, sigma = sc.camera, sc.scenario.optics.psf_sigma_px
-    c = np.asarray(sc.truth.center_px, dtype=np.float64)
-    reach = float(sc.scenario.radius_px) * 1.2 + 6.0 * sigma + 10.0
-    u0, v0 = max(int(c[0] - reach), 0), max(int(c[1] - reach), 0)
-    u1, v1 = min(int(c[0] + reach) + 1, cam.width), min(int(c[1] + reach) + 1, cam.height)
-    fine = Camera(cam.fx * factor, cam.fy * factor, (cam.cx - u0 + 0.5) * factor - 0.5, (cam.cy - v0 + 0.5) * factor - 0.5,
-                  (u1 - u0) * factor, (v1 - v0) * factor)
-    hi, _ = render_signal(fine, sc.body, sc.R_cam_from_body, sc.r_cam_m, sc.sun_dir_cam, AU_M, surface=sc.scenario.surface,
-                          optics=replace(sc.scenario.optics, psf_sigma_px=0.0, limb_supersample=4, supersample=1),
-                          exposure_s=sc.sensor.exposure_s, quantum_efficiency=sc.sensor.quantum_efficiency)
-    k = 2 * int(np.ceil(6.0 * sigma * factor)) + 1
-    hi = cv2.GaussianBlur(hi, (k, k), sigma * factor, borderType=cv2.BORDER_CONSTANT)
-    out = np.zeros((cam.height, cam.width))
-    out[v0:v1, u0:u1] = hi.reshape(v1 - v0, factor, u1 - u0, factor).sum(axis=(1, 3))
-    return out
 
 
 def gaussian_power_fit(b: np.ndarray, radius: np.ndarray, dof: int, *, reference_px: float, start: tuple[float, ...],

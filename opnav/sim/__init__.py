@@ -12,5 +12,5 @@ __all__, __getattr__, __dir__ = attach(__name__, {
     "opnav.sim.ephemeris": ["SunGeometry", "sun_from_body"],
     "opnav.sim.pointing": ["look_at", "perturb_attitude"],
     "opnav.sim.crlb": ["BodyBound", "CenterBound", "body_bound", "center_bound"],
-    "opnav.sim.limb_scenarios": ["LimbScenario", "Scene", "noisy_image"],
+    "opnav.sim.limb_scenarios": ["LimbScenario", "Scene", "noisy_image", "reference_signal"],
 })

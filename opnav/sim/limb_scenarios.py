@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
@@ -164,6 +165,29 @@ def build(s: LimbScenario | str) -> Scene:
                  stars_dir_cam=stars_dir, stars_mag=stars_mag)
     truth = limb_truth(camera, body.radii_m, R, r)
     return Scene(s, camera, body, R, r, sun, sensor, sig, truth, stars_dir, stars_mag)
+
+
+def reference_signal(sc: Scene, factor: int) -> F64:
+    """Noise-free electrons of ``sc`` rendered a second way, free of the pixel response of ``opnav.sim.psf`` (eq. 6′'s
+    linear cells) and of the renderer's pixel tiers: unblurred on a grid ``factor``× finer (``limb_supersample`` 4
+    there) over the body's box, blurred there by the Gaussian PSF, binned back to pixels — the frames the limb-profile
+    fit's floor is calibrated on (``scripts/calibrate_offset_model.py --floor-reference``).  At 8× the fit's offsets
+    agree with a 16× grid's within 5e-4 px; at 4× they do not.  Bodies without stars only."""
+    cam, sigma = sc.camera, sc.scenario.optics.psf_sigma_px
+    c = np.asarray(sc.truth.center_px, dtype=np.float64)
+    reach = float(sc.scenario.radius_px) * 1.2 + 6.0 * sigma + 10.0
+    u0, v0 = max(int(c[0] - reach), 0), max(int(c[1] - reach), 0)
+    u1, v1 = min(int(c[0] + reach) + 1, cam.width), min(int(c[1] + reach) + 1, cam.height)
+    fine = Camera(cam.fx * factor, cam.fy * factor, (cam.cx - u0 + 0.5) * factor - 0.5, (cam.cy - v0 + 0.5) * factor - 0.5,
+                  (u1 - u0) * factor, (v1 - v0) * factor)
+    hi, _ = render_signal(fine, sc.body, sc.R_cam_from_body, sc.r_cam_m, sc.sun_dir_cam, AU_M, surface=sc.scenario.surface,
+                          optics=replace(sc.scenario.optics, psf_sigma_px=0.0, limb_supersample=4, supersample=1),
+                          exposure_s=sc.sensor.exposure_s, quantum_efficiency=sc.sensor.quantum_efficiency)
+    k = 2 * int(np.ceil(6.0 * sigma * factor)) + 1
+    hi = cv2.GaussianBlur(hi, (k, k), sigma * factor, borderType=cv2.BORDER_CONSTANT)
+    out = np.zeros((cam.height, cam.width))
+    out[v0:v1, u0:u1] = hi.reshape(v1 - v0, factor, u1 - u0, factor).sum(axis=(1, 3))
+    return out
 
 
 def noisy_image(scene: Scene, seed: int) -> F64 | NDArray[np.uint16]:
