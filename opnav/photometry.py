@@ -80,6 +80,7 @@ Equation numbers of the 2012 edition are as cited by its users; the book was not
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -90,6 +91,9 @@ F64 = NDArray[np.float64]
 
 MCEWEN_L_COEFFS_DEG = (1.0, -0.019, 2.42e-4, -1.46e-6)
 """Coefficients of McEwen's L(α) polynomial, eq. (4), lowest power first, α in degrees."""
+
+H_APPROXIMATIONS = ("1981", "2002")
+"""Hapke's approximations of Chandrasekhar's H function (:func:`chandrasekhar_h`), this module's first."""
 
 LAWS = ("lambert", "lommel_seeliger", "lunar_lambert", "minnaert", "hapke")
 """Names of the reflectance laws, as used by ``ReflectanceLaw.name`` and ``SurfaceConfig.reflectance``."""
@@ -283,11 +287,17 @@ def minnaert(
     return np.where(ok, np.asarray(albedo, dtype=np.float64) * f, 0.0)
 
 
-def chandrasekhar_h(x: ArrayLike, w: float) -> F64:
-    """Hapke's approximation of Chandrasekhar's H function for isotropic scatterers, eq. (7).
+def chandrasekhar_h(x: ArrayLike, w: float, approximation: str = "1981") -> F64:
+    """Hapke's approximation of Chandrasekhar's H function for isotropic scatterers, eq. (7) or (7′).
 
-    H(x) = (1 + 2x) / (1 + 2γx), γ = √(1 − w): H ≡ 1 at w = 0, H = 1 + 2x at w = 1; within
-    4.1 % of the exact H for x in [0, 1].
+    ``"1981"``: H(x) ≈ (1 + 2x) / (1 + 2γx), γ = √(1 − w), eq. (7): H ≡ 1 at w = 0, H = 1 + 2x at w = 1;
+    within 4.1 % of the exact H for x in [0, 1].  ``"2002"``: Hapke's second approximation (Hapke 2002,
+    *Icarus* 157, 523, eq. 13),
+
+        H(x) ≈ 1 / {1 − w x [r₀ + (1 − 2 r₀ x)/2 · ln((1 + x)/x)]},   r₀ = (1 − γ)/(1 + γ)             (7′)
+
+    within 1 % (x ln((1 + x)/x) → 0 as x → 0, so H(0) = 1).  A law named "hapke" pins neither: the two
+    differ by up to 3 % at w = 0.5 (:meth:`ReflectanceLaw.variants`).
 
     Parameters
     ----------
@@ -295,12 +305,21 @@ def chandrasekhar_h(x: ArrayLike, w: float) -> F64:
         Cosine mu0 or mu, ≥ 0.
     w : float
         Single-scattering albedo in [0, 1].
+    approximation : str
+        ``"1981"`` (eq. 7, this module's law) or ``"2002"`` (eq. 7′).
     """
     if not (np.isfinite(w) and 0.0 <= w <= 1.0):
         raise ValueError(f"chandrasekhar_h: w must be in [0, 1], got {w!r}")
+    if approximation not in H_APPROXIMATIONS:
+        raise ValueError(f"chandrasekhar_h: approximation must be one of {H_APPROXIMATIONS}, got {approximation!r}")
     x = np.asarray(x, dtype=np.float64)
     gamma = np.sqrt(1.0 - w)  # Hapke 2012 eq. 8.22b
-    return (1.0 + 2.0 * x) / (1.0 + 2.0 * gamma * x)  # eq. (7)
+    if approximation == "1981":
+        return (1.0 + 2.0 * x) / (1.0 + 2.0 * gamma * x)  # eq. (7)
+    r0 = (1.0 - gamma) / (1.0 + gamma)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xlog = np.where(x > 0.0, x * np.log1p(1.0 / np.where(x > 0.0, x, 1.0)), 0.0)
+    return 1.0 / (1.0 - w * (r0 * x + 0.5 * (1.0 - 2.0 * r0 * x) * xlog))  # eq. (7′)
 
 
 def henyey_greenstein(phase: ArrayLike, asymmetry: float) -> F64:
@@ -331,6 +350,7 @@ def hapke_imsa(
     asymmetry: float = DEFAULTS["asymmetry"],  # type: ignore[assignment]
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"],  # type: ignore[assignment]
     opposition_width: float = DEFAULTS["opposition_width"],  # type: ignore[assignment]
+    h_function: str = "1981",
 ) -> F64:
     """Hapke's physical radiance factor with isotropic multiple scattering, eq. (6) with eqs. (7)–(9).
 
@@ -342,6 +362,8 @@ def hapke_imsa(
         Phase angle α, rad.
     single_scattering_albedo, asymmetry, opposition_amplitude, opposition_width : float
         w, ξ, B0 and h; see the module table.
+    h_function : str
+        The approximation of H, eq. (7) ``"1981"`` or (7′) ``"2002"`` (:func:`chandrasekhar_h`).
 
     Returns
     -------
@@ -355,7 +377,7 @@ def hapke_imsa(
     ok = _visible(mu0, mu)
     m0, m = np.where(ok, mu0, 1.0), np.where(ok, mu, 1.0)
     single = (1.0 + opposition_surge(phase, opposition_amplitude, opposition_width)) * henyey_greenstein(phase, asymmetry)
-    multiple = chandrasekhar_h(m0, w) * chandrasekhar_h(m, w) - 1.0
+    multiple = chandrasekhar_h(m0, w, h_function) * chandrasekhar_h(m, w, h_function) - 1.0
     r = 0.25 * w * m0 / (m0 + m) * (single + multiple)  # eq. (6)
     return np.where(ok, r, 0.0)
 
@@ -366,11 +388,13 @@ def hapke_normal_albedo(
     asymmetry: float = DEFAULTS["asymmetry"],  # type: ignore[assignment]
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"],  # type: ignore[assignment]
     opposition_width: float = DEFAULTS["opposition_width"],  # type: ignore[assignment]
+    h_function: str = "1981",
 ) -> float:
     """Hapke's physical I/F at mu0 = mu = 1, α = 0, the denominator R(1, 1, 0) of eq. (10):
     (w/8)·[(1 + B0)·p(0) + H(1)² − 1]."""
     return float(hapke_imsa(1.0, 1.0, 0.0, single_scattering_albedo=single_scattering_albedo, asymmetry=asymmetry,
-                            opposition_amplitude=opposition_amplitude, opposition_width=opposition_width))
+                            opposition_amplitude=opposition_amplitude, opposition_width=opposition_width,
+                            h_function=h_function))
 
 
 def hapke(
@@ -383,6 +407,7 @@ def hapke(
     asymmetry: float = DEFAULTS["asymmetry"],  # type: ignore[assignment]
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"],  # type: ignore[assignment]
     opposition_width: float = DEFAULTS["opposition_width"],  # type: ignore[assignment]
+    h_function: str = "1981",
 ) -> F64:
     """Hapke radiance factor normalised to ``albedo`` at mu0 = mu = 1 and α = 0, eq. (10).
 
@@ -390,8 +415,8 @@ def hapke(
     ----------
     mu0, mu, phase, albedo
         As :func:`lambert`; ``phase`` (rad) enters through eqs. (8)–(9).
-    single_scattering_albedo, asymmetry, opposition_amplitude, opposition_width : float
-        w, ξ, B0 and h of :func:`hapke_imsa`.
+    single_scattering_albedo, asymmetry, opposition_amplitude, opposition_width, h_function
+        w, ξ, B0, h and the H approximation of :func:`hapke_imsa`.
 
     Returns
     -------
@@ -400,9 +425,14 @@ def hapke(
         physical I/F, eq. (6).
     """
     params = {"single_scattering_albedo": single_scattering_albedo, "asymmetry": asymmetry,
-                  "opposition_amplitude": opposition_amplitude, "opposition_width": opposition_width}
+              "opposition_amplitude": opposition_amplitude, "opposition_width": opposition_width, "h_function": h_function}
     shape = hapke_imsa(mu0, mu, phase, **params) / hapke_normal_albedo(**params)  # eq. (10)
     return np.asarray(albedo, dtype=np.float64) * shape
+
+
+def _hapke_radiance(mu0: ArrayLike, mu: ArrayLike, phase: ArrayLike, albedo: float | ArrayLike = 1.0, **kwargs) -> F64:
+    """:func:`hapke` in :meth:`ReflectanceLaw.radiance_factor`'s signature (``albedo`` positional too)."""
+    return hapke(mu0, mu, phase, albedo=albedo, **kwargs)
 
 
 Reflectance = Callable[..., F64]
@@ -514,6 +544,15 @@ class ReflectanceLaw:
             I/F, zero where mu0 ≤ 0 or mu ≤ 0.
         """
         return REFLECTANCE[self.name](mu0, mu, phase, albedo=albedo, **self._kwargs())
+
+    def variants(self) -> tuple[Callable[..., F64], ...]:
+        """Radiance factors (as :meth:`radiance_factor`) of the other published forms of this law at the same
+        parameters — what its name and parameters leave open: for Hapke the H function of eq. (7′) instead of
+        eq. (7) (:func:`chandrasekhar_h`); () for the laws given in closed form."""
+        if self.name != "hapke":
+            return ()
+        kwargs = self._kwargs()
+        return tuple(functools.partial(_hapke_radiance, h_function=h, **kwargs) for h in H_APPROXIMATIONS[1:])
 
     def _kwargs(self) -> dict[str, float | None]:
         if self.name == "lunar_lambert":

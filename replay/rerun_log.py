@@ -445,6 +445,8 @@ def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
                             ("albedo_model", float(ALBEDO_MODELS.index(f.model)))):
             rec.log_scalars(f"/photometry/profile_fit/{name}", np.float64(value))
         rec.log_scalars("/photometry/profile_fit/mode_sigma_px", np.sqrt(np.diag(f.cov_px2)))
+        if f.form_cov_px2 is not None:  # the law's other forms' change of the modes (Hapke's H)
+            rec.log_scalars("/photometry/profile_fit/form_sigma_px", np.sqrt(np.diag(f.form_cov_px2)))
         if np.isfinite(f.sky_floor_dn):
             rec.log_scalars("/photometry/profile_fit/sky_floor_dn", np.float64(f.sky_floor_dn))
     law = prof.law

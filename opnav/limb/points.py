@@ -100,8 +100,10 @@ class LimbProfileFit:
     fitted PSF σ and its σ (px), the pixels used and dropped, the reduced χ², the iterations, the DN of the clipped
     sky floor it modelled (``opnav.image.clipped_sky``; NaN: the sky was not clipped), the albedo model the data
     chose (``opnav.limb.profile_fit.MODEL_CHOICE``): "full" (eq. F2), "plain" (a constant brightness along the arc, no
-    gradient) or "rich" (finer albedo terms), and −2 ln L of that fit up to a constant, Σ (r²/var + ln var) over the
-    pixels used (what fits of one band with other laws compare by)."""
+    gradient) or "rich" (finer albedo terms), −2 ln L of that fit up to a constant, Σ (r²/var + ln var) over the
+    pixels used (what fits of one band with other laws compare by), and ``form_cov_px2`` (3, 3) px²: the mean of
+    Δₖ Δₖᵀ over the changes Δₖ of the modes when the same band is fitted with each of the law's other published forms
+    (``ReflectanceLaw.variants``), a consider covariance of known direction (None for a law with none)."""
 
     modes_px: F64
     cov_px2: F64
@@ -114,6 +116,7 @@ class LimbProfileFit:
     sky_floor_dn: float = float("nan")
     model: str = "full"
     neg2_log_likelihood: float = float("nan")
+    form_cov_px2: F64 | None = None
 
     def __post_init__(self) -> None:
         if self.model not in ALBEDO_MODELS:
@@ -137,7 +140,7 @@ class LimbOffsetProfile:
     (``opnav.measure.albedo_contrast``; NaN when not measured) and ``albedo_correlation_px`` the correlation length
     of its pattern, px (eq. C3 there; NaN when not measured); ``fit`` the limb-profile fit (``opnav.limb.profile_fit``)
     when the profile was measured from the image rather than predicted (None), whose ``cov_px2`` (3, 3) px² is the
-    covariance of the profile's modes (b₀, b₁, b₂) of [1, cos φ, sin φ] (:attr:`fit_cov_px2`)."""
+    covariance of the profile's modes (b₀, b₁, b₂) of [1, cos φ, sin φ] (with its ``form_cov_px2``: :attr:`fit_cov_px2`)."""
 
     phi_rad: F64
     offset_px: F64
@@ -151,8 +154,11 @@ class LimbOffsetProfile:
 
     @property
     def fit_cov_px2(self) -> F64 | None:
-        """The covariance (3, 3) px² of the modes of a profile measured by the limb-profile fit (None: predicted)."""
-        return None if self.fit is None else self.fit.cov_px2
+        """The covariance (3, 3) px² of the modes of a profile measured by the limb-profile fit (None: predicted): the
+        fit's own plus its law-form consider term (``LimbProfileFit.form_cov_px2``)."""
+        if self.fit is None:
+            return None
+        return self.fit.cov_px2 if self.fit.form_cov_px2 is None else self.fit.cov_px2 + self.fit.form_cov_px2
 
     def at(self, normal: ArrayLike) -> F64:
         """Offsets (N,) at unit normals (N, 2), periodic linear interpolation in φ."""

@@ -348,7 +348,7 @@ def lit_arc(lo: float, hi: float, ellipse: Ellipse, camera: Camera, sun_dir_cam:
 def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], camera: Camera, sun_dir_cam: F64,
                      radiance: Radiance, psf_sigma_px: float, *, noise_dn: float, gain_e_per_dn: float | None = None,
                      fit_psf: bool = True, view: BodyView | None = None, saturated_dn: float | None = None,
-                     law_known: bool = True) -> LimbProfileFit | Failure:
+                     law_known: bool = True, model: str | None = None) -> LimbProfileFit | Failure:
     """Fit eq. F1 to ``image`` (DN) around ``ellipse`` (the fitted limb, ideal pixels) over ``arc`` (the limb points'
     outward normal angles, from, to: rad, contiguous), with the PSF σ ``psf_sigma_px`` (the start, with ``fit_psf``; else
     held); ``noise_dn`` the background noise σ, ``gain_e_per_dn`` the shot noise's (None: fitted), ``view`` a triaxial
@@ -356,7 +356,9 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     after the optics, so the ones below its level are as the model has them).  The uniform-albedo model is a candidate
     (:data:`MODEL_CHOICE`) only with ``law_known``: the arc brightness of the full model also takes up an estimated
     law's error along the arc (held out, law estimated, uniform albedo kept: the lunar-Lambert gibbous 0.0020 → 0.0035
-    px, NEES 1.8 → 5.0; the Hapke full disk's NEES 1.9 → 7.0)."""
+    px, NEES 1.8 → 5.0; the Hapke full disk's NEES 1.9 → 7.0).  ``model`` forces one albedo model where it is a
+    candidate, as :data:`MODEL_CHOICE` does (None: :data:`MODEL_CHOICE`)."""
+    choice = MODEL_CHOICE if model is None else model
     lit = lit_arc(float(arc[0]), float(arc[1]), ellipse, camera, sun_dir_cam, view)
     if lit is None:
         return Failure(FailureCode.TOO_FEW_POINTS, "no part of the points' arc is a sunlit limb")
@@ -412,11 +414,11 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     if isinstance(full, Failure):
         return full
     fits = {"full": full}
-    if law_known and (MODEL_CHOICE == "plain" or MODEL_CHOICE == "select" and not full.rules_out_plain()):
+    if law_known and (choice == "plain" or choice == "select" and not full.rules_out_plain()):
         # the uniform-albedo model, unless the data ask for more
         fits["plain"] = _gauss_newton(problem, brightness[:, :1], None, full.c.copy(), full.a[:1].copy(), full.sky, full.sigma,
                                       kappa=full.kappa, use=full.use)
-    if gradient is not None and MODEL_CHOICE in ("select", "rich"):
+    if gradient is not None and choice in ("select", "rich"):
         # the fine albedo model, where the data ask for more still (its first terms are the full model's)
         rich_b = np.polynomial.legendre.legvander(x, RICH_BRIGHTNESS_DEGREE)
         start = np.zeros(rich_b.shape[1] + RICH_GRADIENT_DEGREE + 1)
@@ -424,8 +426,8 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         start[rich_b.shape[1]:rich_b.shape[1] + gradient.shape[1]] = full.a[brightness.shape[1]:]
         fits["rich"] = _gauss_newton(problem, rich_b, rich_b[:, :RICH_GRADIENT_DEGREE + 1], full.c.copy(), start, full.sky,
                                      full.sigma, use=full.use)
-    if MODEL_CHOICE != "select":  # forced, where that model is a candidate
-        m = MODEL_CHOICE if MODEL_CHOICE in fits else "full"
+    if choice != "select":  # forced, where that model is a candidate
+        m = choice if choice in fits else "full"
         return fits[m] if isinstance(fits[m], Failure) else fits[m].result(floor, model=m)
     n = int(full.use.sum())
     ranked = sorted((m for m in fits if not isinstance(fits[m], Failure)), key=lambda m: fits[m].bic(n))
@@ -600,7 +602,10 @@ def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, con
     (None: the points' median edge width) and is fitted with ``fit_psf``.  A failed ``result``, or one the fit cannot
     take (too few band pixels, no convergence), is returned as it is (``limb_offsets`` None): the caller then corrects it
     by the offset model or measures it raw.  ``law_known``: ``law`` was given, not estimated from the image
-    (:func:`fit_limb_profile`)."""
+    (:func:`fit_limb_profile`).  Where the law has other published forms (``ReflectanceLaw.variants``: Hapke's H
+    function), the band is fitted with each of them too, with the albedo model the law's fit chose, and the changes Δₖ of the modes give the fit's consider covariance
+    ``form_cov_px2`` = mean Δₖ Δₖᵀ, which the measurement adds to the modes' covariance (eq. H7 of
+    ``opnav.measure.horizon``): an error of known direction, not an isotropic σ."""
     if not result or result.fit is None:
         return result
     t0 = time.perf_counter()
@@ -608,13 +613,22 @@ def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, con
     phi = limb_azimuths(points, ellipse)
     sigma = float(np.median(points.blur_px)) if psf_sigma_px is None else float(psf_sigma_px)
     noise = result.noise_dn if np.isfinite(result.noise_dn) else 1.0
-    fit = fit_limb_profile(np.asarray(image, dtype=np.float64), ellipse, (float(phi[0]), float(phi[-1])), camera,
-                           np.asarray(sun_dir_cam, dtype=np.float64), law.radiance_factor, sigma, noise_dn=noise,
-                           fit_psf=fit_psf, view=body_view(result, body, R_cam_from_body),
-                           saturated_dn=None if result.saturation is None else result.saturation.threshold_dn,
-                           law_known=law_known)
+    image = np.asarray(image, dtype=np.float64)
+    view = body_view(result, body, R_cam_from_body)
+
+    def fitted(radiance, model=None):
+        return fit_limb_profile(image, ellipse, (float(phi[0]), float(phi[-1])), camera, np.asarray(sun_dir_cam, dtype=np.float64),
+                                radiance, sigma, noise_dn=noise, fit_psf=fit_psf, view=view,
+                                saturated_dn=None if result.saturation is None else result.saturation.threshold_dn,
+                                law_known=law_known, model=model)
+
+    fit = fitted(law.radiance_factor)
     if isinstance(fit, Failure):
         return result
+    forms = [other for other in (fitted(form, fit.model) for form in law.variants()) if not isinstance(other, Failure)]
+    if forms:  # eq. F1's modes under the law's other forms (Hapke's H): what the law's name leaves open
+        change = np.array([other.modes_px - fit.modes_px for other in forms])
+        fit = replace(fit, form_cov_px2=change.T @ change / len(forms))
     nodes = np.linspace(phi[0], phi[-1], max(2, int(np.ceil(np.degrees(phi[-1] - phi[0]) / PROFILE_NODE_DEG)) + 1))
     profile = LimbOffsetProfile(nodes, -fit.shift_px(nodes), law=law, psf_sigma_px=fit.psf_sigma_px, ellipse=ellipse, fit=fit)
     timings = {**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)}

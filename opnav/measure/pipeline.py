@@ -368,8 +368,11 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     when the law's free parameter moves by its jackknife σ (estimated law) and, the largest over them, between it and
     each law the disk fits as well (``LawEstimate.alternatives``, eq. F2 of ``opnav.measure.reflectance_fit``), or
     between it and each of ``default_spread`` (a defaulted law: Lambert and Lommel–Seeliger; those the limb profile did
-    not rule out where it chose the law, :data:`PROFILE_LAW_MARGIN`); the change when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA` (not
-    with ``psf_fitted``: a PSF solved with the limb by the limb-profile fit, whose covariance holds its uncertainty); on
+    not rule out where it chose the law, :data:`PROFILE_LAW_MARGIN`); the largest change between the law and its other
+    published forms at the same parameters (``ReflectanceLaw.variants``: Hapke's H function of eq. 7′ of
+    ``opnav.photometry``, which a law named "hapke" does not pin, given or estimated) — not for a limb placed by the
+    limb-profile fit, which carries that change in its modes' covariance (``LimbProfileFit.form_cov_px2``); the change
+    when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA` (not with ``psf_fitted``: a PSF solved with the limb by the limb-profile fit, whose covariance holds its uncertainty); on
     a clipped limb (``clip``, eq. P2 of ``opnav.limb.offset_model``) the change when the clip level moves by its
     :data:`CLIP_RELATIVE_SIGMA`, each alternative law with its own clip level (``clip_for(law)``: the same image gives
     another brightness scale under another law), and the changes taken from the clipped model at the same
@@ -394,16 +397,15 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
         b, *_ = np.linalg.lstsq(modes, other.at(normal) - reference[0], rcond=None)
         return abs(float(b[0])), float(np.hypot(b[1], b[2]))
 
-    def predicted(alt: ReflectanceLaw, sigma_px: float, level: float | None = None) -> LimbOffsetProfile | object:
+    def predicted(alt: ReflectanceLaw, sigma_px: float, level: float | None = None, radiance=None) -> LimbOffsetProfile | object:
         if level is None and clip is not None:
             other = clip_for(alt) if clip_for is not None and alt != law else clip
             level = (other if isinstance(other, Clip) else clip).level
         return predict_offsets(pts, result.fit.ellipse, camera, config, sun_dir_cam=sun_dir_cam,
-                               radiance=alt.radiance_factor, psf_sigma_px=sigma_px, n_azimuths=SENSITIVITY_AZIMUTHS, clip=level,
-                               view=view)
+                               radiance=alt.radiance_factor if radiance is None else radiance, psf_sigma_px=sigma_px,
+                               n_azimuths=SENSITIVITY_AZIMUTHS, clip=level, view=view)
 
-    def widest(alternatives) -> tuple[float, float]:  # the largest change over alternative laws, per mode
-        spread = [split(predicted(alt, psf)) for alt in alternatives]
+    def widest(spread) -> tuple[float, float]:  # the largest of the changes, per mode
         return max(a for a, _ in spread), max(b for _, b in spread)
 
     parts = [model_floor(result, sun_dir_cam, view)]
@@ -417,9 +419,11 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
         moved = float(np.clip(value + estimate.sigma if value + estimate.sigma <= hi else value - estimate.sigma, lo, hi))
         parts.append(split(predicted(law.with_parameter(estimate.parameter, moved), psf)))
     if estimate is not None and estimate.alternatives:  # laws the disk does not tell from the estimate (eq. F2)
-        parts.append(widest(estimate.alternatives))
+        parts.append(widest([split(predicted(alt, psf)) for alt in estimate.alternatives]))
     if estimate is None and note.startswith("default") and default_spread:
-        parts.append(widest(default_spread))
+        parts.append(widest([split(predicted(alt, psf)) for alt in default_spread]))
+    if prof.fit is None and law.variants():  # what the law's name leaves open (Hapke's H function)
+        parts.append(widest([split(predicted(law, psf, radiance=form)) for form in law.variants()]))
     arr = np.array(parts)
     return float(np.sqrt(np.sum(arr[:, 0] ** 2))), float(np.sqrt(np.sum(arr[:, 1] ** 2)))
 

@@ -185,6 +185,25 @@ def test_chandrasekhar_h_formula_limits_and_accuracy():
     assert worst[0.1] < 0.005 and worst[0.5] < 0.025 and max(worst.values()) < 0.041, worst
 
 
+def test_hapke_2002_h_is_within_one_percent_of_the_exact_h_and_is_a_variant_of_the_law():
+    x = np.linspace(0.0, 1.0, 101)
+    worst = {w: np.max(np.abs(chandrasekhar_h(x, w, "2002") / _exact_h(w, x) - 1)) for w in (0.1, 0.5, 0.9, 0.99, 1.0)}
+    assert max(worst.values()) < 0.01, worst  # eq. 7′: "within 1 %", against eq. 7's 4 %
+    assert worst[0.5] < 0.25 * np.max(np.abs(chandrasekhar_h(x, 0.5) / _exact_h(0.5, x) - 1))
+    assert chandrasekhar_h(0.0, 0.7, "2002") == 1.0 and np.all(chandrasekhar_h(x, 0.0, "2002") == 1.0)
+    with pytest.raises(ValueError, match="approximation must be one of"):
+        chandrasekhar_h(x, 0.5, "1986")
+    law = ReflectanceLaw("hapke", single_scattering_albedo=0.5, asymmetry=-0.2)
+    (form,) = law.variants()
+    mu0, mu, phase = np.array([0.9, 0.3, 0.05]), np.array([0.4, 0.8, 0.05]), np.array([0.6, 0.6, 0.0])
+    params = {"single_scattering_albedo": 0.5, "asymmetry": -0.2, "opposition_amplitude": 1.0, "opposition_width": 0.06}
+    expected = hapke_imsa(mu0, mu, phase, h_function="2002", **params) / hapke_imsa(1.0, 1.0, 0.0, h_function="2002", **params)
+    np.testing.assert_allclose(form(mu0, mu, phase), expected, rtol=1e-14)
+    assert form(1.0, 1.0, 0.0) == pytest.approx(1.0, rel=1e-15)  # normalised as the law
+    assert not np.allclose(form(mu0, mu, phase), law.radiance_factor(mu0, mu, phase), rtol=1e-3)
+    assert all(ReflectanceLaw(name).variants() == () for name in ("lambert", "lommel_seeliger", "lunar_lambert", "minnaert"))
+
+
 def test_hapke_tends_to_lommel_seeliger_as_w_goes_to_zero():
     """Isotropic particles, no surge: R = (w/4)·mu0/(mu0 + mu)·H(mu0)H(mu), and H → 1 as w → 0."""
     iso = {"asymmetry": 0.0, "opposition_amplitude": 0.0}
