@@ -27,6 +27,14 @@ from opnav.camera import Camera
 F64 = NDArray[np.float64]
 
 
+def phase_angle_deg(los_cam: ArrayLike, sun_dir_cam: ArrayLike) -> float:
+    """Phase angle (deg) at a body seen along the unit line of sight ``los_cam`` (camera → body) with the Sun in the
+    direction ``sun_dir_cam`` (body → Sun, any length): the angle between the directions to the Sun and to the camera."""
+    los = np.asarray(los_cam, dtype=np.float64)
+    sun = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
+    return float(np.degrees(np.arccos(np.clip(-los @ sun, -1.0, 1.0))))
+
+
 def limb_cone(A: ArrayLike, r: ArrayLike) -> F64:
     """Cone matrix M of eq. (1): rays d with dᵀ M d = 0 graze the ellipsoid (camera frame)."""
     A = np.asarray(A, dtype=np.float64)

@@ -17,6 +17,8 @@ and evaluates it (:meth:`ReflectanceLaw.radiance_factor`).
     Hapke (IMSA)        R(mu0, mu, α) = (w/4)·mu0/(mu0 + mu)·{[1 + B(α)]·p(α)
                                          + H(mu0)·H(mu) − 1}                         (6)
       H function        H(x) ≈ (1 + 2x) / (1 + 2γx),   γ = √(1 − w)                  (7)
+                        H(x) ≈ 1 / {1 − w x [r₀ + (1 − 2r₀x)/2 · ln((1 + x)/x)]},
+                        r₀ = (1 − γ)/(1 + γ)                                        (7′)
       phase function    p(α) = (1 − ξ²) / (1 + 2ξ·cos α + ξ²)^(3/2)                  (8)
       opposition surge  B(α) = B0 / (1 + tan(α/2) / h)                               (9)
     Hapke, normalised   I/F = A·R(mu0, mu, α) / R(1, 1, 0)                           (10)
@@ -57,8 +59,11 @@ The free parameter an estimator varies (:attr:`ReflectanceLaw.free_parameter`) i
 lunar-Lambert, k for Minnaert and w for Hapke; Lambert and Lommel–Seeliger have none.  Eq. (7)
 is Hapke's 1981 approximation of Chandrasekhar's H function for isotropic scatterers: within
 4.1 % of the exact function for all w and x in [0, 1], the error largest near w = 0.99, x = 0.13
-(2 % at w = 0.5); the tests check it against the exact H solved from its integral equation.  Macroscopic roughness (Hapke
-1984) and the coherent-backscatter surge are not modelled.
+(2 % at w = 0.5); eq. (7′) is his 2002 one, within 1 %, the default since session 19 (before it, eq. 7).  The tests
+check both against the exact H solved from its integral equation.  A law stated as "hapke" alone leaves the H
+function open (``ReflectanceLaw.h_function`` None): it is evaluated with eq. (7′) and the change to eq. (7) is a
+consider term of the limb (:meth:`ReflectanceLaw.variants`).  Macroscopic roughness (Hapke 1984) and the
+coherent-backscatter surge are not modelled.
 
 References
 ----------
@@ -68,6 +73,8 @@ Minnaert, M. (1941), The reciprocity principle in lunar photometry, ApJ 93, 403�
 Hapke, B. (1981), Bidirectional reflectance spectroscopy 1. Theory, JGR 86(B4), 3039–3054
 (bidirectional reflectance with isotropic multiple scattering, eq. 16 → eq. 6 here as π·r; the
 H-function approximation, eq. 7).
+Hapke, B. (2002), Bidirectional reflectance spectroscopy 5. The coherent backscatter opposition effect and
+anisotropic scattering, Icarus 157, 523–534 (the H-function approximation, eq. 13 → eq. 7′ here).
 Hapke, B. (1986), Bidirectional reflectance spectroscopy 4. The extinction coefficient and the
 opposition effect, Icarus 67, 264–280 (B0, h and the surge of eq. 9).
 Hapke, B. (2012), Theory of Reflectance and Emittance Spectroscopy, 2nd ed., Cambridge UP:
@@ -92,8 +99,8 @@ F64 = NDArray[np.float64]
 MCEWEN_L_COEFFS_DEG = (1.0, -0.019, 2.42e-4, -1.46e-6)
 """Coefficients of McEwen's L(α) polynomial, eq. (4), lowest power first, α in degrees."""
 
-H_APPROXIMATIONS = ("1981", "2002")
-"""Hapke's approximations of Chandrasekhar's H function (:func:`chandrasekhar_h`), this module's first."""
+H_APPROXIMATIONS = ("2002", "1981")
+"""Hapke's approximations of Chandrasekhar's H function (:func:`chandrasekhar_h`), the default (the closer one) first."""
 
 LAWS = ("lambert", "lommel_seeliger", "lunar_lambert", "minnaert", "hapke")
 """Names of the reflectance laws, as used by ``ReflectanceLaw.name`` and ``SurfaceConfig.reflectance``."""
@@ -287,7 +294,7 @@ def minnaert(
     return np.where(ok, np.asarray(albedo, dtype=np.float64) * f, 0.0)
 
 
-def chandrasekhar_h(x: ArrayLike, w: float, approximation: str = "1981") -> F64:
+def chandrasekhar_h(x: ArrayLike, w: float, approximation: str = "2002") -> F64:
     """Hapke's approximation of Chandrasekhar's H function for isotropic scatterers, eq. (7) or (7′).
 
     ``"1981"``: H(x) ≈ (1 + 2x) / (1 + 2γx), γ = √(1 − w), eq. (7): H ≡ 1 at w = 0, H = 1 + 2x at w = 1;
@@ -296,8 +303,8 @@ def chandrasekhar_h(x: ArrayLike, w: float, approximation: str = "1981") -> F64:
 
         H(x) ≈ 1 / {1 − w x [r₀ + (1 − 2 r₀ x)/2 · ln((1 + x)/x)]},   r₀ = (1 − γ)/(1 + γ)             (7′)
 
-    within 1 % (x ln((1 + x)/x) → 0 as x → 0, so H(0) = 1).  A law named "hapke" pins neither: the two
-    differ by up to 3 % at w = 0.5 (:meth:`ReflectanceLaw.variants`).
+    within 1 % (x ln((1 + x)/x) → 0 as x → 0, so H(0) = 1).  A law named "hapke" pins neither unless its
+    ``ReflectanceLaw.h_function`` does: the two differ by up to 3 % at w = 0.5 (:meth:`ReflectanceLaw.variants`).
 
     Parameters
     ----------
@@ -306,7 +313,7 @@ def chandrasekhar_h(x: ArrayLike, w: float, approximation: str = "1981") -> F64:
     w : float
         Single-scattering albedo in [0, 1].
     approximation : str
-        ``"1981"`` (eq. 7, this module's law) or ``"2002"`` (eq. 7′).
+        ``"2002"`` (eq. 7′, this module's default) or ``"1981"`` (eq. 7).
     """
     if not (np.isfinite(w) and 0.0 <= w <= 1.0):
         raise ValueError(f"chandrasekhar_h: w must be in [0, 1], got {w!r}")
@@ -350,7 +357,7 @@ def hapke_imsa(
     asymmetry: float = DEFAULTS["asymmetry"],  # type: ignore[assignment]
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"],  # type: ignore[assignment]
     opposition_width: float = DEFAULTS["opposition_width"],  # type: ignore[assignment]
-    h_function: str = "1981",
+    h_function: str = "2002",
 ) -> F64:
     """Hapke's physical radiance factor with isotropic multiple scattering, eq. (6) with eqs. (7)–(9).
 
@@ -388,7 +395,7 @@ def hapke_normal_albedo(
     asymmetry: float = DEFAULTS["asymmetry"],  # type: ignore[assignment]
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"],  # type: ignore[assignment]
     opposition_width: float = DEFAULTS["opposition_width"],  # type: ignore[assignment]
-    h_function: str = "1981",
+    h_function: str = "2002",
 ) -> float:
     """Hapke's physical I/F at mu0 = mu = 1, α = 0, the denominator R(1, 1, 0) of eq. (10):
     (w/8)·[(1 + B0)·p(0) + H(1)² − 1]."""
@@ -407,7 +414,7 @@ def hapke(
     asymmetry: float = DEFAULTS["asymmetry"],  # type: ignore[assignment]
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"],  # type: ignore[assignment]
     opposition_width: float = DEFAULTS["opposition_width"],  # type: ignore[assignment]
-    h_function: str = "1981",
+    h_function: str = "2002",
 ) -> F64:
     """Hapke radiance factor normalised to ``albedo`` at mu0 = mu = 1 and α = 0, eq. (10).
 
@@ -481,6 +488,9 @@ class ReflectanceLaw:
     opposition_width : float
         h > 0 of eq. (9): the surge halves at tan(α/2) = h; 0.02–0.1 for regoliths (smaller =
         more porous surface).
+    h_function : str or None
+        Hapke only: the H function the law is stated with, ``"2002"`` (eq. 7′) or ``"1981"`` (eq. 7); None leaves it
+        open — the law is evaluated with the first of :data:`H_APPROXIMATIONS` and the other is a :meth:`variants`.
     """
 
     name: str
@@ -490,6 +500,7 @@ class ReflectanceLaw:
     asymmetry: float = DEFAULTS["asymmetry"]  # type: ignore[assignment]
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"]  # type: ignore[assignment]
     opposition_width: float = DEFAULTS["opposition_width"]  # type: ignore[assignment]
+    h_function: str | None = None
 
     def __post_init__(self) -> None:
         if self.name not in LAWS:
@@ -501,6 +512,9 @@ class ReflectanceLaw:
                 raise ValueError(f"ReflectanceLaw.{p} = {getattr(self, p)!r} does not apply to the {self.name!r} law "
                                  f"(its parameters: {', '.join(used) or 'none'})")
             object.__setattr__(self, p, value)  # plain float (or None), so equal laws compare and hash equal
+        if self.h_function is not None and (self.name != "hapke" or self.h_function not in H_APPROXIMATIONS):
+            raise ValueError(f"ReflectanceLaw.h_function must be None or, for the 'hapke' law, one of "
+                             f"{', '.join(map(repr, H_APPROXIMATIONS))}; got {self.h_function!r} for {self.name!r}")
 
     @property
     def free_parameter(self) -> str | None:
@@ -547,11 +561,12 @@ class ReflectanceLaw:
 
     def variants(self) -> tuple[Callable[..., F64], ...]:
         """Radiance factors (as :meth:`radiance_factor`) of the other published forms of this law at the same
-        parameters — what its name and parameters leave open: for Hapke the H function of eq. (7′) instead of
-        eq. (7) (:func:`chandrasekhar_h`); () for the laws given in closed form."""
-        if self.name != "hapke":
+        parameters — what its name and parameters leave open: for Hapke with no ``h_function`` stated the H function of
+        eq. (7) instead of eq. (7′) (:func:`chandrasekhar_h`); () for a Hapke law whose H is stated and for the laws
+        given in closed form."""
+        if self.name != "hapke" or self.h_function is not None:
             return ()
-        kwargs = self._kwargs()
+        kwargs = self.parameters()
         return tuple(functools.partial(_hapke_radiance, h_function=h, **kwargs) for h in H_APPROXIMATIONS[1:])
 
     def _kwargs(self) -> dict[str, float | None]:
@@ -559,4 +574,6 @@ class ReflectanceLaw:
             return {"L": self.lunar_lambert_L}
         if self.name == "minnaert":
             return {"k": self.minnaert_k}
+        if self.name == "hapke":
+            return {**self.parameters(), "h_function": self.h_function or H_APPROXIMATIONS[0]}
         return self.parameters()

@@ -370,5 +370,6 @@ def run(args: argparse.Namespace) -> int:
     fields = measurement_fields(result, horizon, saturation_from="--saturation-dn")
     fields["photometric"] = result.limb_offsets is not None
     fields["photometric_note"] = note
-    fields["reflectance"] = None if law is None else {"law": law.name, **law.parameters()}
+    fields["reflectance"] = None if law is None else {"law": law.name, **law.parameters(),
+                                                      **({"h_function": law.h_function} if law.h_function else {})}
     return _print(args, fields, result)

@@ -441,7 +441,7 @@ def log_limb_offsets(rec: ColumnBatcher, result: ExtractionResult) -> None:
     if prof.fit is not None:  # the limb-profile fit's own diagnostics
         f = prof.fit
         for name, value in (("chi2_per_dof", f.chi2_per_dof), ("pixels", f.n_pixels), ("rejected_pixels", f.n_rejected),
-                            ("iterations", f.iterations), ("psf_sigma_sd_px", f.psf_sigma_sd_px),
+                            ("iterations", f.iterations), ("psf_sigma_sd_px", f.psf_sigma_sd_px), ("band_contrast", f.band_contrast),
                             ("albedo_model", float(ALBEDO_MODELS.index(f.model)))):
             rec.log_scalars(f"/photometry/profile_fit/{name}", np.float64(value))
         rec.log_scalars("/photometry/profile_fit/mode_sigma_px", np.sqrt(np.diag(f.cov_px2)))

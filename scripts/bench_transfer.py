@@ -36,7 +36,8 @@ instead of the limb-profile fit (``opnav.limb.profile_fit``, the default)."""
 
 
 def scene_law(sc) -> ReflectanceLaw:
-    return ReflectanceLaw(sc.law, **sc.law_params)
+    """The law the scene is rendered with, stated in full (Hapke's with the renderer's H function)."""
+    return ReflectanceLaw(sc.law, **sc.law_params, h_function=sc.hapke_H if sc.law == "hapke" else None)
 
 
 def run_scene(sc, seeds: int, method: str, variants=VARIANTS) -> dict[str, dict]:

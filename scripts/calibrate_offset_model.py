@@ -42,13 +42,18 @@ from scipy.spatial.transform import Rotation
 from opnav.limb import ExtractionConfig, profile_fit
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.points import ALBEDO_MODELS
+from opnav.limb.profile_fit import GRADIENT_MIN_RADIUS_PX
 from opnav.measure.measurement import measure_extraction
 from opnav.measure.pipeline import (
     ALBEDO_REFERENCE_RADIUS_PX,
     FLOOR_KNEE_PX,
     FLOOR_PSF_REFERENCE_PX,
+    PROFILE_BAND_ALBEDO_OFFSET_GAIN,
+    PROFILE_BAND_ALBEDO_PHASE_EXPONENT,
+    PROFILE_BAND_ALBEDO_RADIUS_EXPONENT,
     Photometry,
     albedo_length,
+    band_phase_factor,
     corrected_noise_model,
     model_floor,
     model_floor_px,
@@ -235,6 +240,76 @@ def albedo_scenario(rng, name: str) -> LimbScenario:
                         optics=OpticsConfig(psf_sigma_px=psf))
 
 
+def band_albedo_scenario(rng, name: str) -> LimbScenario:
+    """A textured limb the limb-profile fit places without its albedo gradient (12–40 px), full to crescent
+    (phase 0–150°), every law, PSF 0.5–1.5 px: the frames of ``--albedo-band``."""
+    radius = float(np.exp(rng.uniform(np.log(12.0), np.log(GRADIENT_MIN_RADIUS_PX))))
+    amp = float(rng.uniform(0.02, 0.3))
+    scale = float(np.exp(rng.uniform(np.log(0.02), np.log(0.15))))
+    margin = radius + 20.0
+    return LimbScenario(name, radius_px=radius, center_px=(float(rng.uniform(margin, 1024 - margin)), float(rng.uniform(margin, 1024 - margin))),
+                        phase_deg=float(rng.uniform(0.0, 150.0)), sun_azimuth_deg=float(rng.uniform(0.0, 360.0)),
+                        surface=SurfaceConfig(reflectance=str(rng.choice(FLOOR_LAWS)), texture_amplitude=amp,
+                                              texture_seed=int(rng.integers(1 << 16)), texture_scale=scale),
+                        optics=OpticsConfig(psf_sigma_px=float(rng.uniform(0.5, 1.5))))
+
+
+def band_albedo_gain(scenes: int, seed: int) -> None:
+    """Step 3b: the band-contrast albedo term of limbs the profile fit places without its gradient,
+    σ = g c_b (R/100)^(−β) per component (``PROFILE_BAND_ALBEDO_*`` of ``opnav.measure.pipeline``; c_b the fit's
+    ``band_contrast``, eq. F3 of ``opnav.limb.profile_fit``), fitted by Gaussian maximum likelihood to the mean and
+    first-harmonic offsets of ``scenes`` noisy textured frames (:func:`band_albedo_scenario`), law given."""
+    rng = np.random.default_rng(seed)
+    config = ExtractionConfig()
+    rows = []
+    for k in range(scenes):
+        sc = build(band_albedo_scenario(rng, f"band_albedo_{k}"))
+        fe = photometric_extract(noisy_image(sc, 2000 + k), sc.camera, config, body=sc.body, R_cam_from_body=sc.R_cam_from_body,
+                                 sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
+        e = fe.extraction
+        fit = None if e.limb_offsets is None else e.limb_offsets.fit
+        if fit is None or fit.gradient or not np.isfinite(fit.band_contrast) or fit.band_contrast <= 0:
+            continue
+        inl = e.fit.inliers
+        d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px[inl])
+        n = e.limb_points.normal[inl]
+        b, *_ = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)
+        rows.append((float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px))), fit.band_contrast, *b, sc.scenario.phase_deg,
+                     sc.scenario.surface.texture_amplitude, FLOOR_LAWS.index(sc.scenario.surface.reflectance)))
+    a = np.array(rows)
+    radius, c, phase, amp, law = a[:, 0], a[:, 1], a[:, 5], a[:, 6], a[:, 7]
+    b1 = np.hypot(a[:, 3], a[:, 4])
+    lit = band_phase_factor(phase)
+    g0, beta0, delta0 = gaussian_power_fit(a[:, 2], radius, 1, reference_px=ALBEDO_REFERENCE_RADIUS_PX, start=(1.0, 0.2, 1.0),
+                                           contrast=c, length=lit)
+    g1, beta1, delta1 = gaussian_power_fit(b1, radius, 2, reference_px=ALBEDO_REFERENCE_RADIUS_PX, start=(1.0, 0.2, 1.0),
+                                           contrast=c, length=lit)
+    print(f"band-contrast albedo term over {len(a)} textured frames of 12–{GRADIENT_MIN_RADIUS_PX:g} px "
+          f"(of {scenes}), σ = g·c_b·(R/100)^−β·(1 + α/90°)^δ:")
+    print(f"PROFILE_BAND_ALBEDO_OFFSET_GAIN = ({g0:.3f}, {g1:.3f})\nPROFILE_BAND_ALBEDO_RADIUS_EXPONENT = ({beta0:.3f}, {beta1:.3f})"
+          f"\nPROFILE_BAND_ALBEDO_PHASE_EXPONENT = ({delta0:.3f}, {delta1:.3f})")
+    (h0, h1), (gamma0, gamma1), (e0, e1) = (PROFILE_BAND_ALBEDO_OFFSET_GAIN, PROFILE_BAND_ALBEDO_RADIUS_EXPONENT,
+                                            PROFILE_BAND_ALBEDO_PHASE_EXPONENT)
+    t0 = h0 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -gamma0 * lit**e0
+    t1 = h1 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -gamma1 * lit**e1
+    print(f"with the constants in opnav.measure.pipeline ({h0}, {h1}; {gamma0}, {gamma1}; {e0}, {e1}): RMS z₀ / z₁ "
+          f"{np.sqrt(np.mean((a[:, 2] / t0) ** 2)):.2f} / {np.sqrt(np.mean((np.r_[a[:, 3], a[:, 4]] / np.r_[t1, t1]) ** 2)):.2f}")
+    s0 = g0 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -beta0 * lit**delta0
+    s1 = g1 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -beta1 * lit**delta1
+    print(f"c_b against the texture amplitude: median ratio {np.median(c / amp):.3f} (quartiles "
+          f"{np.percentile(c / amp, 25):.3f} / {np.percentile(c / amp, 75):.3f})")
+    print("\n| frames by | frames | RMS z₀ / z₁ |\n|---|---|---|")
+    groups = ([(f"phase {lo:g}–{hi:g}°", (phase >= lo) & (phase < hi)) for lo, hi in ((0, 60), (60, 100), (100, 150))]
+              + [(f"R {lo}–{hi} px", (radius >= lo) & (radius < hi)) for lo, hi in ((12, 20), (20, 30), (30, 40))]
+              + [(f"amplitude {lo:g}–{hi:g}", (amp >= lo) & (amp < hi)) for lo, hi in ((0.02, 0.08), (0.08, 0.16), (0.16, 0.3))]
+              + [(f"law {name}", law == k) for k, name in enumerate(FLOOR_LAWS)])
+    for name, m in groups:
+        if m.any():
+            z0 = a[m, 2] / s0[m]
+            z1 = np.r_[a[m, 3], a[m, 4]] / np.r_[s1[m], s1[m]]
+            print(f"| {name} | {int(m.sum())} | {np.sqrt(np.mean(z0**2)):.2f} / {np.sqrt(np.mean(z1**2)):.2f} |")
+
+
 def t_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, nu: float = 4.0) -> tuple[float, float]:
     """(g, β) of the Student-t (ν) maximum-likelihood fit of offsets ``b`` with scale g c (R/100)^(−β)."""
     def nll(p):
@@ -413,6 +488,8 @@ def main(argv=None) -> int:
                     help="the floor frames rendered on a grid F× finer, blurred there and binned (reference_signal; 8 "
                          "suffices), not by the renderer's own PSF and pixel tiers (0, the default)")
     ap.add_argument("--albedo", action="store_true", help="only the albedo gain (step 3)")
+    ap.add_argument("--albedo-band", action="store_true",
+                    help="only the band-contrast albedo term of limbs the profile fit places without its gradient (step 3b)")
     ap.add_argument("--triaxial", action="store_true", help="only the triaxial term (step 4)")
     ap.add_argument("--check-seed", type=int, default=32, help="with --triaxial: the seed of the check frames")
     args = ap.parse_args(argv)
@@ -422,6 +499,9 @@ def main(argv=None) -> int:
         return 0
     if args.albedo:
         albedo_gain(args.scenes, args.seed, profile_fit=args.profile_fit)
+        return 0
+    if args.albedo_band:
+        band_albedo_gain(args.scenes, args.seed)
         return 0
     rng = np.random.default_rng(args.seed)
     config = ExtractionConfig()

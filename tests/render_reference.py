@@ -63,7 +63,8 @@ def render(name: str, sampling: tuple[int, int] | None = None):
     ss, ls = (ss, ls) if sampling is None else sampling
     cam, R, r, sun = geometry(name)
     dirs, mags = random_catalog(300, seed=3, mag_min=-12.0, mag_max=-8.0)
-    surface = SurfaceConfig(reflectance=law, albedo=0.12, texture_amplitude=0.2, texture_seed=5, texture_scale=0.08)
+    form = {"h_function": "1981"} if law == "hapke" else {}  # the H function the stored scene was rendered with
+    surface = SurfaceConfig(reflectance=law, albedo=0.12, texture_amplitude=0.2, texture_seed=5, texture_scale=0.08, **form)
     optics = OpticsConfig(psf_sigma_px=0.8, supersample=ss, limb_supersample=ls)
     return render_frame(cam, BODY, R, r, sun, AU_M, surface=surface, optics=optics, sensor=SENSOR,
                         rng=np.random.default_rng(7), stars_dir_cam=dirs, stars_mag=mags)

@@ -103,7 +103,10 @@ class LimbProfileFit:
     gradient) or "rich" (finer albedo terms), −2 ln L of that fit up to a constant, Σ (r²/var + ln var) over the
     pixels used (what fits of one band with other laws compare by), and ``form_cov_px2`` (3, 3) px²: the mean of
     Δₖ Δₖᵀ over the changes Δₖ of the modes when the same band is fitted with each of the law's other published forms
-    (``ReflectanceLaw.variants``), a consider covariance of known direction (None for a law with none)."""
+    (``ReflectanceLaw.variants``), a consider covariance of known direction (None for a law with none);
+    ``band_contrast`` the relative albedo contrast the fit leaves in its band (eq. F3 of ``opnav.limb.profile_fit``;
+    NaN: too few pixels), ``gradient`` whether the albedo's gradient away from the limb was fitted (limbs of at
+    least ``opnav.limb.profile_fit.GRADIENT_MIN_RADIUS_PX``) and ``phase_deg`` the phase angle at the body's centre."""
 
     modes_px: F64
     cov_px2: F64
@@ -117,6 +120,9 @@ class LimbProfileFit:
     model: str = "full"
     neg2_log_likelihood: float = float("nan")
     form_cov_px2: F64 | None = None
+    band_contrast: float = float("nan")
+    gradient: bool = False
+    phase_deg: float = float("nan")
 
     def __post_init__(self) -> None:
         if self.model not in ALBEDO_MODELS:

@@ -46,6 +46,16 @@ limb inward (independent renderer, low-SNR Moon: radius −0.024 → +0.004 px, 
 Band: the pixels within ``2σ + 3`` px inside (at most :data:`MAX_INSIDE_PX`) and ``3σ + 3`` px outside the fitted limb,
 over the azimuths of the extracted limb points where the limb is sunlit (:func:`lit_arc`), and not near the terminator
 (:data:`TERMINATOR_SIGMAS`).
+
+What the fit leaves in the band: an albedo pattern finer than A(φ) and G(φ) follow leaves residuals rᵢ that are
+correlated from pixel to pixel (the pattern is blurred by the PSF), while the image noise is not; so the relative
+albedo contrast the fit leaves in the band is
+
+    c_b² = mean over neighbouring pixel pairs (i, j) of qᵢ qⱼ,   qᵢ = rᵢ / (μᵢ − b)                                  (F3)
+
+(``LimbProfileFit.band_contrast``; pixels used and :data:`BAND_CONTRAST_SNR` noise σ above the sky; 0 where the mean
+is negative) — the measure of the surface's pattern on a limb whose lit disk is too small or too thin to give one
+(``opnav.measure.pipeline.albedo_offset_sigma``, eq. C4).
 """
 
 from __future__ import annotations
@@ -59,7 +69,7 @@ from numpy.typing import NDArray
 from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.failure import Failure, FailureCode
-from opnav.geometry import Ellipse
+from opnav.geometry import Ellipse, phase_angle_deg
 from opnav.image.clipped_sky import SkyFloor, censored_moments, sky_floor
 from opnav.limb.fit import refit_limb
 from opnav.limb.offset_model import (
@@ -179,6 +189,8 @@ MAX_STEP_PX, MAX_SIGMA_STEP = 0.5, 0.25
 """A Gauss–Newton step is shortened so that no limb mode moves by more than this many px and σ by no more than this
 fraction of itself (the brightness gradient of eq. F2 and σ shape the edge alike, and a full first step could throw σ
 to its bound)."""
+BAND_CONTRAST_SNR = 10.0
+"""The band's albedo contrast (eq. F3) is read on pixels whose modelled signal stands this many noise σ above the sky."""
 MAX_SHIFT_PX = 3.0
 """A fit whose limb moved farther than this from the starting limb has not converged on the limb."""
 SKY_RING_PX = (4.0, 4.0, 12.0)
@@ -374,10 +386,11 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
     radius = float(np.sqrt(np.prod(ellipse.semi_axes_px)))
     clearance = min(TERMINATOR_SIGMAS * sigma + TERMINATOR_MARGIN_PX, TERMINATOR_RADIUS_FRACTION * radius)
     keep &= terminator_distance(ideal, ellipse, camera, sun_dir_cam) >= clearance
-    y, d, phi = image.ravel()[flat[keep]].astype(np.float64), d[keep], phi[keep]
+    flat = flat[keep]
+    y, d, phi = image.ravel()[flat].astype(np.float64), d[keep], phi[keep]
     if saturated_dn is not None and np.isfinite(saturated_dn):
         unclipped = y < saturated_dn
-        y, d, phi = y[unclipped], d[unclipped], phi[unclipped]
+        y, d, phi, flat = y[unclipped], d[unclipped], phi[unclipped], flat[unclipped]
     if len(y) < MIN_PIXELS:
         return Failure(FailureCode.TOO_FEW_POINTS, f"{len(y)} pixels in the limb band: too few for the profile fit")
     floor = sky_floor(_sky_ring(image, ellipse, (lo, hi), sigma, camera))
@@ -426,16 +439,32 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         start[rich_b.shape[1]:rich_b.shape[1] + gradient.shape[1]] = full.a[brightness.shape[1]:]
         fits["rich"] = _gauss_newton(problem, rich_b, rich_b[:, :RICH_GRADIENT_DEGREE + 1], full.c.copy(), start, full.sky,
                                      full.sigma, use=full.use)
+    pairs = _neighbours(flat, image.shape[1])
     if choice != "select":  # forced, where that model is a candidate
         m = choice if choice in fits else "full"
-        return fits[m] if isinstance(fits[m], Failure) else fits[m].result(floor, model=m)
+        return fits[m] if isinstance(fits[m], Failure) else fits[m].result(floor, model=m, pairs=pairs, gradient=gradient is not None)
     n = int(full.use.sum())
     ranked = sorted((m for m in fits if not isinstance(fits[m], Failure)), key=lambda m: fits[m].bic(n))
     for m in ranked[:-1]:  # by Schwarz's criterion; the next where a chosen model's band does not determine the limb
-        out = fits[m].result(floor, model=m)
+        out = fits[m].result(floor, model=m, pairs=pairs, gradient=gradient is not None)
         if not isinstance(out, Failure):
             return out
-    return fits[ranked[-1]].result(floor, model=ranked[-1])
+    return fits[ranked[-1]].result(floor, model=ranked[-1], pairs=pairs, gradient=gradient is not None)
+
+
+def _neighbours(flat: NDArray[np.intp], width: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """(i, j): the index pairs of band pixels (flat image indices ``flat``, sorted as :func:`band_pixels` gives them)
+    side by side or one above the other."""
+    first, second = [], []
+    for offset, same_row in ((1, True), (width, False)):
+        k = np.searchsorted(flat, flat + offset)
+        hit = k < len(flat)
+        hit[hit] &= flat[k[hit]] == flat[hit] + offset
+        if same_row:
+            hit &= (flat % width) != width - 1
+        first.append(np.flatnonzero(hit))
+        second.append(k[hit])
+    return np.concatenate(first), np.concatenate(second)
 
 
 @dataclass(frozen=True)
@@ -455,7 +484,8 @@ class _Problem:
 @dataclass(frozen=True)
 class _Solution:
     """A converged fit: modes c, brightness (and gradient) coefficients a, sky, σ, κ, the pixels used, the information
-    matrix, the weighted residual sum Σ w r² and Σ ln var over the pixels used, the iterations."""
+    matrix, the weighted residual sum Σ w r² and Σ ln var over the pixels used, the iterations, and per pixel the residual,
+    the modelled signal above the sky and the variance."""
 
     c: F64
     a: F64
@@ -468,6 +498,9 @@ class _Solution:
     log_var_sum: float
     iterations: int
     fit_psf: bool
+    residual: F64
+    signal: F64
+    var: F64
 
     def rules_out_plain(self) -> bool:
         """Whether the Wald statistic of this full fit's arc-brightness and gradient terms, W = θᵀ C⁻¹ θ (θ their
@@ -496,9 +529,24 @@ class _Solution:
         ln var term of −2 ln L compares fits whose κ, and so whose variances, differ."""
         return self.neg2_log_likelihood + self.info.shape[0] * np.log(max(n, 2))
 
-    def result(self, floor: SkyFloor | None, *, model: str) -> LimbProfileFit | Failure:
+    def band_contrast(self, pairs: tuple[NDArray[np.intp], NDArray[np.intp]]) -> float:
+        """The relative albedo contrast the fit leaves in the band, c_b (eq. F3): √(mean qᵢqⱼ) over the neighbouring
+        pixel pairs (i, j) both used, both :data:`BAND_CONTRAST_SNR` noise σ above the sky, q = r / signal (NaN with
+        fewer than :data:`MIN_PIXELS` such pairs)."""
+        i, j = pairs
+        ok = self.use[i] & self.use[j]
+        bright = self.signal > BAND_CONTRAST_SNR * np.sqrt(self.var)
+        ok &= bright[i] & bright[j]
+        if ok.sum() < MIN_PIXELS:
+            return float("nan")
+        q = self.residual / np.where(bright, self.signal, 1.0)
+        return float(np.sqrt(max(float(np.mean(q[i[ok]] * q[j[ok]])), 0.0)))
+
+    def result(self, floor: SkyFloor | None, *, model: str, pairs: tuple[NDArray[np.intp], NDArray[np.intp]],
+               gradient: bool) -> LimbProfileFit | Failure:
         """The :class:`LimbProfileFit`: the modes' covariance (JᵀWJ)⁻¹ scaled by the reduced χ² where that exceeds 1, the
-        PSF σ's σ; a Failure where the band does not determine the limb."""
+        PSF σ's σ, the band contrast over the neighbouring pixels ``pairs`` (eq. F3), ``gradient`` whether the albedo's
+        gradient was a candidate; a Failure where the band does not determine the limb."""
         dof = max(int(self.use.sum()) - self.info.shape[0], 1)
         chi2 = self.chi2_sum / dof
         try:
@@ -511,7 +559,7 @@ class _Solution:
         sd = float(np.sqrt(scale * cov[-1, -1])) if self.fit_psf else 0.0
         return LimbProfileFit(self.c.copy(), scale * cov[:3, :3], self.sigma, sd, int(self.use.sum()), int((~self.use).sum()),
                               chi2, self.iterations, float("nan") if floor is None else floor.level_dn, model,
-                              self.neg2_log_likelihood)
+                              self.neg2_log_likelihood, band_contrast=self.band_contrast(pairs), gradient=gradient)
 
 
 def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F64, a: F64, sky: float, sigma: float, *,
@@ -590,7 +638,7 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
             return Failure(FailureCode.NOT_CONVERGED, f"the profile fit did not converge in {MAX_ITERATIONS} iterations "
                                                       f"(last step {np.max(np.abs(step[:3])):.2g} px)")
     return _Solution(c, a, sky, sigma, kappa, use, info, float(np.sum(w * r * r)), float(np.sum(np.log(var[use]))), iteration,
-                     problem.fit_psf)
+                     problem.fit_psf, r, signal, var)
 
 
 def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
@@ -629,6 +677,8 @@ def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, con
     if forms:  # eq. F1's modes under the law's other forms (Hapke's H): what the law's name leaves open
         change = np.array([other.modes_px - fit.modes_px for other in forms])
         fit = replace(fit, form_cov_px2=change.T @ change / len(forms))
+    if result.measurement is not None and result.measurement.los_cam is not None:
+        fit = replace(fit, phase_deg=phase_angle_deg(result.measurement.los_cam, sun_dir_cam))
     nodes = np.linspace(phi[0], phi[-1], max(2, int(np.ceil(np.degrees(phi[-1] - phi[0]) / PROFILE_NODE_DEG)) + 1))
     profile = LimbOffsetProfile(nodes, -fit.shift_px(nodes), law=law, psf_sigma_px=fit.psf_sigma_px, ellipse=ellipse, fit=fit)
     timings = {**result.timings_ms, "photometric": 1e3 * (time.perf_counter() - t0)}

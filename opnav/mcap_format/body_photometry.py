@@ -8,16 +8,20 @@ Stored as ``DatasetInfo.extra`` entries (the ``opnav.extra`` metadata record), a
     photometry.<parameter>  the law's parameters by their ``ReflectanceLaw`` field names, decimal numbers
                             (``photometry.lunar_lambert_L = "mcewen"`` for McEwen's L(α)); omitted ones
                             take the library's defaults
+    photometry.h_function   Hapke only, optional: the H function the law is stated with, "2002" or "1981"
+                            (``ReflectanceLaw.h_function``); omitted, it is left open (the correction then
+                            carries the change between the two as a consider term)
 
 A dataset without ``photometry.law`` has no stated law (replay then estimates it from each image).
 """
 
 from __future__ import annotations
 
-from opnav.photometry import LAW_PARAMETERS, ReflectanceLaw
+from opnav.photometry import H_APPROXIMATIONS, LAW_PARAMETERS, ReflectanceLaw
 
 PREFIX = "photometry."
 LAW_KEY = PREFIX + "law"
+H_FUNCTION_KEY = PREFIX + "h_function"
 MCEWEN = "mcewen"
 
 
@@ -26,6 +30,8 @@ def law_metadata(law: ReflectanceLaw) -> dict[str, str]:
     out = {LAW_KEY: law.name}
     for name, value in law.parameters().items():
         out[PREFIX + name] = MCEWEN if value is None else repr(float(value))
+    if law.h_function is not None:
+        out[H_FUNCTION_KEY] = law.h_function
     return out
 
 
@@ -46,9 +52,15 @@ def law_from_metadata(extra: dict[str, str], *, source: str = "dataset") -> Refl
     name = extra[LAW_KEY]
     if name not in LAW_PARAMETERS:
         raise ValueError(f"{source}: {LAW_KEY} = {name!r} is not one of {', '.join(LAW_PARAMETERS)}")
-    params: dict[str, float | None] = {}
+    params: dict[str, float | str | None] = {}
     for key, text in extra.items():
         if not key.startswith(PREFIX) or key == LAW_KEY:
+            continue
+        if key == H_FUNCTION_KEY:
+            if name != "hapke" or text not in H_APPROXIMATIONS:
+                raise ValueError(f"{source}: {key} = {text!r} applies to the 'hapke' law only, as one of "
+                                 f"{', '.join(map(repr, H_APPROXIMATIONS))} (the law is {name!r})")
+            params["h_function"] = text
             continue
         p = key[len(PREFIX):]
         if p not in LAW_PARAMETERS[name]:
@@ -67,4 +79,4 @@ def law_from_metadata(extra: dict[str, str], *, source: str = "dataset") -> Refl
         raise ValueError(f"{source}: {exc}") from None
 
 
-__all__ = ["LAW_KEY", "law_from_metadata", "law_metadata"]
+__all__ = ["H_FUNCTION_KEY", "LAW_KEY", "law_from_metadata", "law_metadata"]

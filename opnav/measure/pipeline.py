@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.failure import Failure, FailureCode
+from opnav.geometry import phase_angle_deg
 from opnav.image.noise import background_stats
 from opnav.limb.ellipse_fit import sampson_distance
 from opnav.limb.extraction import extract
@@ -106,9 +107,9 @@ radius law and left those frames at RMS z 0.1–0.8); with session 13's model, o
 0.32 / 0.26 (the pooled law alone 0.38 / 0.29)."""
 PROFILE_FLOOR_PX = ((60.0, 0.0041, 0.42, 0.54, 0.0027, 0.57, 0.50, 0.54, 0.64),
                     (100.0, 0.0027, -0.04, 1.57, 0.0012, 0.98, 1.48, 0.73, 1.41),
-                    (120.0, 0.0052, 0.40, 1.77, 0.0050, 1.60, 0.66, 1.01, 1.42),
-                    (135.0, 0.0074, 0.55, 1.22, 0.0082, 1.46, -0.08, 1.13, 1.69),
-                    (180.0, 0.0089, 0.78, 2.31, 0.0093, 1.19, 1.27, 1.14, 1.71))
+                    (120.0, 0.0052, 0.40, 1.76, 0.0050, 1.60, 0.65, 1.01, 1.43),
+                    (135.0, 0.0074, 0.55, 1.21, 0.0082, 1.46, -0.08, 1.13, 1.69),
+                    (180.0, 0.0098, 0.85, 1.54, 0.0101, 1.26, 0.46, 1.13, 1.75))
 """The model floor of a limb placed by the limb-profile fit (``opnav.limb.profile_fit``), in :data:`MODEL_FLOOR_PX`'s
 form: what the fit leaves of the mean and first-harmonic limb offsets on 2,697 noise-free frames of this project's
 renderer (12–300 px, every law, PSF 0.5–1.5 px, phase to 150°; ``python scripts/calibrate_offset_model.py --floor-only
@@ -124,26 +125,31 @@ same 40 noise-free scenes at PSF 0.5 / 1.0 / 1.5 px: first-harmonic RMS 0.0011 /
 0.64–1.71; aᵢ at 1 px within 0.001 px of the rows before); on the 783 frames of seed 43 RMS z₀ / z₁ 1.16 / 0.88 (12–40 px
 1.51 / 1.11, 40–100 px 0.86 / 0.61, 100–300 px 0.92 / 0.79; the rows before 1.15 / 0.87)."""
 PROFILE_FLOOR_LAW_SCALE = {
-    "hapke": ((60.0, 0.65, 0.28), (100.0, 0.65, 1.15), (120.0, 1.06, 1.42), (135.0, 1.10, 1.34), (180.0, 1.12, 1.26)),
-    "lambert": ((60.0, 1.47, 1.62), (100.0, 0.51, 0.90), (120.0, 0.33, 0.57), (135.0, 0.68, 0.81), (180.0, 0.73, 1.02)),
-    "lommel_seeliger": ((60.0, 0.70, 0.35), (100.0, 0.58, 1.32), (120.0, 0.95, 1.34), (135.0, 1.10, 1.19),
-                        (180.0, 1.03, 1.14)),
-    "lunar_lambert": ((60.0, 0.61, 0.29), (100.0, 0.51, 0.67), (120.0, 0.44, 0.60), (135.0, 0.55, 0.78), (180.0, 0.77, 0.87)),
-    "minnaert": ((60.0, 1.16, 1.34), (100.0, 1.88, 0.87), (120.0, 1.56, 0.53), (135.0, 1.31, 0.66), (180.0, 1.28, 0.49)),
+    "hapke": ((60.0, 0.64, 0.28), (100.0, 0.65, 1.15), (120.0, 1.07, 1.43), (135.0, 1.11, 1.34), (180.0, 1.05, 1.14)),
+    "lambert": ((60.0, 1.47, 1.62), (100.0, 0.51, 0.90), (120.0, 0.33, 0.57), (135.0, 0.68, 0.81), (180.0, 0.76, 1.09)),
+    "lommel_seeliger": ((60.0, 0.70, 0.35), (100.0, 0.58, 1.32), (120.0, 0.95, 1.34),
+                        (135.0, 1.10, 1.19), (180.0, 1.03, 1.15)),
+    "lunar_lambert": ((60.0, 0.61, 0.29), (100.0, 0.51, 0.67), (120.0, 0.44, 0.60),
+                      (135.0, 0.55, 0.78), (180.0, 0.84, 0.94)),
+    "minnaert": ((60.0, 1.16, 1.34), (100.0, 1.88, 0.87), (120.0, 1.56, 0.53),
+                 (135.0, 1.31, 0.66), (180.0, 1.29, 0.49)),
 }
 """:data:`MODEL_FLOOR_LAW_SCALE` of :data:`PROFILE_FLOOR_PX`, from the same frames (each cell the Gaussian
 maximum-likelihood scale of its 27–235 frames)."""
 PLAIN_FLOOR_PX = ((60.0, 0.0082, 0.59, 0.61, 0.0070, 0.73, 0.70, 0.74, 0.94),
                   (100.0, 0.0055, 0.26, 1.17, 0.0053, 1.02, 1.32, 0.81, 1.40),
-                  (120.0, 0.0084, 0.42, 0.74, 0.0076, 1.11, 0.90, 1.11, 1.75),
-                  (135.0, 0.0142, 0.56, 0.59, 0.0140, 1.09, 0.39, 1.26, 1.65),
-                  (180.0, 0.0174, 0.60, 0.60, 0.0165, 1.00, -0.09, 1.22, 1.65))
+                  (120.0, 0.0083, 0.41, 0.75, 0.0076, 1.11, 0.91, 1.11, 1.76),
+                  (135.0, 0.0142, 0.56, 0.59, 0.0139, 1.09, 0.39, 1.26, 1.65),
+                  (180.0, 0.0173, 0.60, 0.63, 0.0165, 0.99, -0.07, 1.22, 1.66))
 PLAIN_FLOOR_LAW_SCALE = {
-    "hapke": ((60.0, 0.47, 0.25), (100.0, 0.57, 0.66), (120.0, 0.65, 0.97), (135.0, 0.58, 0.76), (180.0, 0.60, 0.83)),
-    "lambert": ((60.0, 1.90, 1.81), (100.0, 1.32, 1.63), (120.0, 0.87, 1.23), (135.0, 1.12, 1.26), (180.0, 1.02, 1.31)),
-    "lommel_seeliger": ((60.0, 0.46, 0.26), (100.0, 0.54, 0.61), (120.0, 0.58, 0.88), (135.0, 0.53, 0.71), (180.0, 0.43, 0.59)),
-    "lunar_lambert": ((60.0, 0.41, 0.26), (100.0, 0.61, 0.84), (120.0, 1.03, 1.25), (135.0, 1.02, 1.32), (180.0, 1.11, 1.27)),
-    "minnaert": ((60.0, 0.76, 1.10), (100.0, 1.43, 0.81), (120.0, 1.57, 0.60), (135.0, 1.48, 0.80), (180.0, 1.53, 0.87)),
+    "hapke": ((60.0, 0.46, 0.25), (100.0, 0.56, 0.65), (120.0, 0.63, 0.95), (135.0, 0.56, 0.75), (180.0, 0.59, 0.81)),
+    "lambert": ((60.0, 1.90, 1.81), (100.0, 1.32, 1.63), (120.0, 0.88, 1.23), (135.0, 1.12, 1.27), (180.0, 1.02, 1.30)),
+    "lommel_seeliger": ((60.0, 0.46, 0.26), (100.0, 0.54, 0.61), (120.0, 0.58, 0.88),
+                        (135.0, 0.53, 0.72), (180.0, 0.43, 0.58)),
+    "lunar_lambert": ((60.0, 0.41, 0.26), (100.0, 0.61, 0.84), (120.0, 1.04, 1.24),
+                      (135.0, 1.02, 1.33), (180.0, 1.11, 1.26)),
+    "minnaert": ((60.0, 0.76, 1.10), (100.0, 1.43, 0.81), (120.0, 1.58, 0.60),
+                 (135.0, 1.48, 0.80), (180.0, 1.53, 0.86)),
 }
 """:data:`PROFILE_FLOOR_PX` and :data:`PROFILE_FLOOR_LAW_SCALE` of the limb-profile fit's uniform-albedo model (kept where
 the data choose it, ``opnav.limb.profile_fit.MODEL_CHOICE``), from the same 2,712 frames with that model forced
@@ -223,6 +229,11 @@ afresh at a change of model) the flyby's filter NEES rose 3.3 → 4.8 and the Mo
 band, while each frame's centre NEES stayed inside or below its band.  The fine model follows the pattern along the arc
 and across the band: what it leaves is half of the full model's at 100 px, falls off faster with the radius (β 0.40 /
 0.33) and hardly depends on the pattern's correlation length (δ 0.04 / −0.02)."""
+PROFILE_BAND_ALBEDO_OFFSET_GAIN = (0.900, 1.052)
+PROFILE_BAND_ALBEDO_RADIUS_EXPONENT = (0.430, 0.443)
+PROFILE_BAND_ALBEDO_PHASE_EXPONENT = (1.001, 0.523)
+"""(g₀, g₁), (β₀, β₁), (δ₀, δ₁) of eq. C4 (:func:`albedo_offset_sigma`): the mean and first-harmonic offsets per unit band
+contrast c_b of a limb the profile fit placed without its albedo gradient."""
 ALBEDO_LENGTH_RANGE = (0.4, 1.5)
 """ℓ is held within the calibration frames' measured range (0.41–1.48)."""
 CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
@@ -481,9 +492,7 @@ def model_floor(result: ExtractionResult, sun_dir_cam, view: BodyView | None = N
     the law its correction used (``result.limb_offsets.law``, :func:`floor_law_name`), the limb-profile fit's where that fit placed the limb
     (``limb_offsets.fit``); for a triaxial body (``view``) with
     :data:`TRIAXIAL_FLOOR_PX`'s term added in quadrature."""
-    los = np.asarray(result.measurement.los_cam, dtype=np.float64)
-    sun = np.asarray(sun_dir_cam, dtype=np.float64) / np.linalg.norm(sun_dir_cam)
-    phase = float(np.degrees(np.arccos(np.clip(-los @ sun, -1.0, 1.0))))
+    phase = phase_angle_deg(result.measurement.los_cam, sun_dir_cam)
     law = None if result.limb_offsets is None else floor_law_name(result.limb_offsets.law)
     fitted = result.limb_offsets is not None and result.limb_offsets.fit is not None
     s0, s1 = model_floor_px(phase, float(np.sqrt(np.prod(result.fit.ellipse.semi_axes_px))), law, profile_fit=fitted,
@@ -539,6 +548,11 @@ def albedo_length(correlation_px: float, radius_px: float) -> float:
     return float(np.clip(ell, *ALBEDO_LENGTH_RANGE))
 
 
+def band_phase_factor(phase_deg):
+    """1 + α/90°: the phase factor of eq. C4 (a crescent's thin lit band shows its pattern more)."""
+    return 1.0 + np.asarray(phase_deg, dtype=np.float64) / 90.0
+
+
 def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
     """(σ₀, σ₁) px of the arc's mean and (each) first-harmonic limb offset that the lit disk's albedo contrast c
     (``limb_offsets.albedo_contrast``, ``opnav.measure.albedo_contrast``) leaves on a limb of apparent radius R:
@@ -546,15 +560,30 @@ def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
     :data:`ALBEDO_REFERENCE_RADIUS_PX`, :data:`ALBEDO_RADIUS_EXPONENT`, :data:`ALBEDO_LENGTH_EXPONENT`; ℓ the pattern's
     relative correlation length, :func:`albedo_length` of ``limb_offsets.albedo_correlation_px``; the ``PROFILE_``
     constants for a limb placed by the limb-profile fit, the ``PROFILE_RICH_`` ones where it kept its fine albedo model);
-    (0, 0) when c was not measured.  The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
+    (0, 0) when c was not measured.  A limb the profile fit placed without the albedo's gradient (smaller than
+    ``opnav.limb.profile_fit.GRADIENT_MIN_RADIUS_PX``: small disks and crescents, whose lit disk seldom gives c) takes
+    instead the contrast the fit leaves in its own band, c_b (``LimbProfileFit.band_contrast``, eq. F3 there):
+
+        σ = g_b c_b (R / R_ref)^(−β_b) (1 + α/90°)^δ_b                                                   (C4)
+
+    (α the phase angle, ``LimbProfileFit.phase_deg``; :data:`PROFILE_BAND_ALBEDO_OFFSET_GAIN`,
+    :data:`PROFILE_BAND_ALBEDO_RADIUS_EXPONENT`, :data:`PROFILE_BAND_ALBEDO_PHASE_EXPONENT`).  The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
     offsets (the filter's bias states carry them)."""
+    fit = None if extraction.limb_offsets is None else extraction.limb_offsets.fit
+    radius = float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
+    r = max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX
+    if fit is not None and not fit.gradient:  # the band's own contrast, eq. C4
+        cb = fit.band_contrast
+        if not (np.isfinite(cb) and cb > 0):
+            return 0.0, 0.0
+        (g0, g1), (beta0, beta1), (d0, d1) = (PROFILE_BAND_ALBEDO_OFFSET_GAIN, PROFILE_BAND_ALBEDO_RADIUS_EXPONENT,
+                                              PROFILE_BAND_ALBEDO_PHASE_EXPONENT)
+        lit = band_phase_factor(fit.phase_deg)
+        return g0 * cb * r**-beta0 * lit**d0, g1 * cb * r**-beta1 * lit**d1
     c = extraction.limb_offsets.albedo_contrast if extraction.limb_offsets is not None else float("nan")
     if not np.isfinite(c):
         return 0.0, 0.0
-    radius = float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
-    r = max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX
     ell = albedo_length(extraction.limb_offsets.albedo_correlation_px, radius)
-    fit = extraction.limb_offsets.fit
     if fit is not None and fit.model == "rich":
         (g0, g1), (beta0, beta1), (delta0, delta1) = (PROFILE_RICH_ALBEDO_OFFSET_GAIN, PROFILE_RICH_ALBEDO_RADIUS_EXPONENT,
                                                       PROFILE_RICH_ALBEDO_LENGTH_EXPONENT)
@@ -807,5 +836,5 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
 
 
 __all__ = ["DEFAULT_LAW", "FLOOR_KNEE_PX", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma",
-           "corrected_noise_model", "floor_law_name", "frame_psf", "limb_scatter", "measure_image", "model_floor", "model_floor_px",
+           "band_phase_factor", "corrected_noise_model", "floor_law_name", "frame_psf", "limb_scatter", "measure_image", "model_floor", "model_floor_px",
            "offset_uncertainty", "photometric_extract"]

@@ -93,7 +93,7 @@ from opnav.bodies import Body
 from opnav.camera import Camera
 from opnav.frame import StarTruth
 from opnav.geometry import conic_to_ellipse, limb_cone, limb_conic, ray_ellipsoid
-from opnav.photometry import DEFAULTS, LAW_PARAMETERS, LAWS, ReflectanceLaw, check_parameter
+from opnav.photometry import DEFAULTS, H_APPROXIMATIONS, LAW_PARAMETERS, LAWS, ReflectanceLaw, check_parameter
 from opnav.sim.psf import blur
 from opnav.sim.sensor import SensorConfig, apply_sensor
 from opnav.sim.starfield import draw_stars, star_photon_flux
@@ -154,6 +154,9 @@ class SurfaceConfig:
     single_scattering_albedo, asymmetry, opposition_amplitude, opposition_width : float
         Hapke's w in (0, 1], Henyey–Greenstein ξ in (−1, 1) (< 0 backscattering), surge amplitude
         B0 ≥ 0 and width h > 0; see ``opnav.photometry.ReflectanceLaw``.
+    h_function : str
+        The H function Hapke's law is rendered with: ``"2002"`` (eq. 7′ of ``opnav.photometry``, the default) or
+        ``"1981"`` (eq. 7).
 
     The law parameters are read only by their own law (``opnav.photometry.LAW_PARAMETERS``);
     the others are validated but ignored, and :attr:`law` leaves them at their defaults.
@@ -170,10 +173,14 @@ class SurfaceConfig:
     asymmetry: float = DEFAULTS["asymmetry"]
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"]
     opposition_width: float = DEFAULTS["opposition_width"]
+    h_function: str = H_APPROXIMATIONS[0]
 
     def __post_init__(self) -> None:
         if self.reflectance not in LAWS:
             raise ValueError(f"reflectance must be one of {sorted(LAWS)}, got {self.reflectance!r}")
+        if self.h_function not in H_APPROXIMATIONS:
+            raise ValueError(f"SurfaceConfig.h_function must be one of {', '.join(map(repr, H_APPROXIMATIONS))}, "
+                             f"got {self.h_function!r}")
         if not (np.isfinite(self.albedo) and self.albedo >= 0):
             raise ValueError(f"SurfaceConfig.albedo must be >= 0, got {self.albedo!r}")
         for name in DEFAULTS:
@@ -185,14 +192,17 @@ class SurfaceConfig:
 
     @property
     def law(self) -> ReflectanceLaw:
-        """The reflectance law with its own parameters (the other laws' parameters at their defaults)."""
-        return ReflectanceLaw(self.reflectance, **{p: getattr(self, p) for p in LAW_PARAMETERS[self.reflectance]})
+        """The reflectance law with its own parameters (the other laws' parameters at their defaults) as it is rendered:
+        Hapke's with its H function stated (:attr:`h_function`)."""
+        form = {"h_function": self.h_function} if self.reflectance == "hapke" else {}
+        return ReflectanceLaw(self.reflectance, **{p: getattr(self, p) for p in LAW_PARAMETERS[self.reflectance]}, **form)
 
     def with_law(self, law: ReflectanceLaw) -> SurfaceConfig:
-        """This surface (albedo, texture) with ``law`` and its parameters instead of the current law."""
+        """This surface (albedo, texture) with ``law`` and its parameters instead of the current law (a Hapke law
+        that leaves its H function open is rendered with the default one)."""
         if not isinstance(law, ReflectanceLaw):
             raise ValueError(f"law must be an opnav.photometry.ReflectanceLaw, got {type(law).__name__}")
-        return replace(self, reflectance=law.name, **law.parameters())
+        return replace(self, reflectance=law.name, **law.parameters(), h_function=law.h_function or H_APPROXIMATIONS[0])
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,8 @@ top level   ``name`` (default: file stem), ``seed`` (int ≥ 0, default 0)
             [surface] ``reflectance`` is one of :data:`opnav.photometry.LAWS`; a law's parameters
             may be given only with that law: ``lunar_lambert_L`` ("lunar_lambert"), ``minnaert_k``
             ("minnaert"), ``single_scattering_albedo``, ``asymmetry``, ``opposition_amplitude``,
-            ``opposition_width`` ("hapke"); omitted ones take their defaults
+            ``opposition_width``, ``h_function`` ("2002" or "1981": Hapke's H function) ("hapke");
+            omitted ones take their defaults
 [stars]     ``enabled``, ``count`` (all-sky), ``mag_min``, ``mag_max``, ``seed`` (default: scenario seed)
 """
 
@@ -475,6 +476,9 @@ def _parse_surface(t: _Table) -> SurfaceConfig:
             law = next(law for law, params in LAW_PARAMETERS.items() if name in params)
             raise t.fail(name, t.data[name], f'applies only to reflectance = "{law}" (here reflectance = '
                                              f'"{surface.reflectance}")')
+    if t.has("h_function") and surface.reflectance != "hapke":
+        raise t.fail("h_function", t.data["h_function"], f'applies only to reflectance = "hapke" (here reflectance = '
+                                                         f'"{surface.reflectance}")')
     return surface
 
 

@@ -1,4 +1,5 @@
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ from opnav.bodies import body_from_radii
 from opnav.camera import Camera
 from opnav.photometry import (
     DEFAULTS,
+    H_APPROXIMATIONS,
     LAW_PARAMETERS,
     LAWS,
     PARAMETER_RANGES,
@@ -122,9 +124,14 @@ def test_minnaert_closed_form_lambert_at_k1_flat_at_k_half():
     assert minnaert(0.0, 0.0, 0.0, albedo=1.0, k=0.3) == 0.0  # no 0 ** (k − 1) at the limb
 
 
-def _hapke_scalar(mu0, mu, g, w, xi, b0, h):
-    """Eqs. (6)–(9) written out once more, scalar, from the formulae in the module note."""
-    H = lambda x: (1 + 2 * x) / (1 + 2 * math.sqrt(1 - w) * x)
+def _hapke_scalar(mu0, mu, g, w, xi, b0, h, form="2002"):
+    """Eqs. (6)–(9) with the H of eq. (7′) or (7) written out once more, scalar, from the formulae in the module note."""
+    gamma = math.sqrt(1 - w)
+    r0 = (1 - gamma) / (1 + gamma)
+    if form == "1981":
+        H = lambda x: (1 + 2 * x) / (1 + 2 * gamma * x)
+    else:
+        H = lambda x: 1 / (1 - w * x * (r0 + (1 - 2 * r0 * x) / 2 * math.log((1 + x) / x)))
     p = (1 - xi**2) / (1 + 2 * xi * math.cos(g) + xi**2) ** 1.5
     B = b0 / (1 + math.tan(g / 2) / h)
     return w / 4 * mu0 / (mu0 + mu) * ((1 + B) * p + H(mu0) * H(mu) - 1)
@@ -135,8 +142,10 @@ def test_hapke_closed_form_and_hand_values():
     got = hapke_imsa(MU0, MU, PHASE, **params)
     want = [_hapke_scalar(a, b, g, 0.4, -0.3, 0.8, 0.05) for a, b, g in zip(MU0, MU, PHASE)]
     np.testing.assert_allclose(got, want, rtol=1e-13)
-    # w = 1, isotropic, no surge: H(x) = 1 + 2x, so R(1, 1, 0) = ¼·½·(1 + 9 − 1) = 9/8 and R(1, ½, ·) = ¼·⅔·(1 + 6 − 1) = 1
-    iso = {"single_scattering_albedo": 1.0, "asymmetry": 0.0, "opposition_amplitude": 0.0}
+    old = [_hapke_scalar(a, b, g, 0.4, -0.3, 0.8, 0.05, "1981") for a, b, g in zip(MU0, MU, PHASE)]
+    np.testing.assert_allclose(hapke_imsa(MU0, MU, PHASE, **params, h_function="1981"), old, rtol=1e-13)
+    # w = 1, isotropic, no surge, eq. 7: H(x) = 1 + 2x, so R(1, 1, 0) = ¼·½·(1 + 9 − 1) = 9/8 and R(1, ½, ·) = ¼·⅔·(1 + 6 − 1) = 1
+    iso = {"single_scattering_albedo": 1.0, "asymmetry": 0.0, "opposition_amplitude": 0.0, "h_function": "1981"}
     assert hapke_imsa(1.0, 1.0, 0.0, **iso) == pytest.approx(9 / 8, rel=1e-15)
     assert hapke_imsa(1.0, 0.5, 0.7, **iso) == pytest.approx(1.0, rel=1e-15)
     # normalised law = physical / R(1, 1, 0); albedo = R(1, 1, 0) restores the physical I/F
@@ -174,34 +183,41 @@ def _exact_h(w, x, n=64):
 
 def test_chandrasekhar_h_formula_limits_and_accuracy():
     x = np.linspace(0.0, 1.0, 101)
-    np.testing.assert_allclose(chandrasekhar_h(x, 0.36), (1 + 2 * x) / (1 + 2 * 0.8 * x), rtol=1e-15)  # γ = 0.8
-    assert np.all(chandrasekhar_h(x, 0.0) == 1.0)  # w → 0: no multiple scattering
-    np.testing.assert_allclose(chandrasekhar_h(x, 1.0), 1 + 2 * x, rtol=1e-15)  # conservative: γ = 0
-    np.testing.assert_allclose(chandrasekhar_h(x, 1e-9), 1.0, atol=1e-9)
-    assert chandrasekhar_h(0.0, 0.7) == 1.0  # H(0) = 1 for every w
-    # against the exact H: the approximation is within 4.1 % (Hapke's "few per cent"), largest near w = 0.99
-    assert _exact_h(1.0, np.array([1.0]))[0] == pytest.approx(2.9078, abs=1e-4)  # Chandrasekhar's H(1), w = 1
-    worst = {w: np.max(np.abs(chandrasekhar_h(x, w) / _exact_h(w, x) - 1)) for w in (0.1, 0.5, 0.9, 0.99)}
-    assert worst[0.1] < 0.005 and worst[0.5] < 0.025 and max(worst.values()) < 0.041, worst
-
-
-def test_hapke_2002_h_is_within_one_percent_of_the_exact_h_and_is_a_variant_of_the_law():
-    x = np.linspace(0.0, 1.0, 101)
-    worst = {w: np.max(np.abs(chandrasekhar_h(x, w, "2002") / _exact_h(w, x) - 1)) for w in (0.1, 0.5, 0.9, 0.99, 1.0)}
-    assert max(worst.values()) < 0.01, worst  # eq. 7′: "within 1 %", against eq. 7's 4 %
-    assert worst[0.5] < 0.25 * np.max(np.abs(chandrasekhar_h(x, 0.5) / _exact_h(0.5, x) - 1))
-    assert chandrasekhar_h(0.0, 0.7, "2002") == 1.0 and np.all(chandrasekhar_h(x, 0.0, "2002") == 1.0)
+    old = lambda x, w: chandrasekhar_h(x, w, "1981")
+    np.testing.assert_allclose(old(x, 0.36), (1 + 2 * x) / (1 + 2 * 0.8 * x), rtol=1e-15)  # γ = 0.8
+    np.testing.assert_allclose(old(x, 1.0), 1 + 2 * x, rtol=1e-15)  # conservative: γ = 0
+    for form in H_APPROXIMATIONS:
+        assert np.all(chandrasekhar_h(x, 0.0, form) == 1.0)  # w → 0: no multiple scattering
+        np.testing.assert_allclose(chandrasekhar_h(x, 1e-9, form), 1.0, atol=1e-8)
+        assert chandrasekhar_h(0.0, 0.7, form) == 1.0  # H(0) = 1 for every w
     with pytest.raises(ValueError, match="approximation must be one of"):
         chandrasekhar_h(x, 0.5, "1986")
-    law = ReflectanceLaw("hapke", single_scattering_albedo=0.5, asymmetry=-0.2)
+    # against the exact H: eq. 7 within 4.1 % (Hapke's "few per cent"), largest near w = 0.99; eq. 7′ within 1 %
+    assert _exact_h(1.0, np.array([1.0]))[0] == pytest.approx(2.9078, abs=1e-4)  # Chandrasekhar's H(1), w = 1
+    worst = {w: np.max(np.abs(old(x, w) / _exact_h(w, x) - 1)) for w in (0.1, 0.5, 0.9, 0.99)}
+    assert worst[0.1] < 0.005 and worst[0.5] < 0.025 and max(worst.values()) < 0.041, worst
+    new = {w: np.max(np.abs(chandrasekhar_h(x, w) / _exact_h(w, x) - 1)) for w in (0.1, 0.5, 0.9, 0.99, 1.0)}
+    assert max(new.values()) < 0.01 and new[0.5] < 0.25 * worst[0.5], new  # the default: eq. 7′
+
+
+def test_a_hapke_law_without_its_h_function_has_the_other_form_as_a_variant():
+    params = {"single_scattering_albedo": 0.5, "asymmetry": -0.2, "opposition_amplitude": 1.0, "opposition_width": 0.06}
+    law = ReflectanceLaw("hapke", **params)
     (form,) = law.variants()
     mu0, mu, phase = np.array([0.9, 0.3, 0.05]), np.array([0.4, 0.8, 0.05]), np.array([0.6, 0.6, 0.0])
-    params = {"single_scattering_albedo": 0.5, "asymmetry": -0.2, "opposition_amplitude": 1.0, "opposition_width": 0.06}
-    expected = hapke_imsa(mu0, mu, phase, h_function="2002", **params) / hapke_imsa(1.0, 1.0, 0.0, h_function="2002", **params)
-    np.testing.assert_allclose(form(mu0, mu, phase), expected, rtol=1e-14)
+    shape = lambda h: hapke_imsa(mu0, mu, phase, h_function=h, **params) / hapke_imsa(1.0, 1.0, 0.0, h_function=h, **params)
+    np.testing.assert_allclose(law.radiance_factor(mu0, mu, phase), shape("2002"), rtol=1e-14)  # evaluated with eq. 7′
+    np.testing.assert_allclose(form(mu0, mu, phase), shape("1981"), rtol=1e-14)  # the other form
     assert form(1.0, 1.0, 0.0) == pytest.approx(1.0, rel=1e-15)  # normalised as the law
     assert not np.allclose(form(mu0, mu, phase), law.radiance_factor(mu0, mu, phase), rtol=1e-3)
+    stated = ReflectanceLaw("hapke", **params, h_function="1981")
+    assert stated.variants() == () and stated != law and stated.parameters() == law.parameters()
+    np.testing.assert_allclose(stated.radiance_factor(mu0, mu, phase), shape("1981"), rtol=1e-14)
+    assert ReflectanceLaw("hapke", **params, h_function="2002").radiance_factor(0.3, 0.8, 0.6) == law.radiance_factor(0.3, 0.8, 0.6)
     assert all(ReflectanceLaw(name).variants() == () for name in ("lambert", "lommel_seeliger", "lunar_lambert", "minnaert"))
+    for kwargs in ({"name": "lambert", "h_function": "2002"}, {"name": "hapke", "h_function": "1986"}):
+        with pytest.raises(ValueError, match="ReflectanceLaw.h_function must be None or, for the 'hapke' law"):
+            ReflectanceLaw(**kwargs)
 
 
 def test_hapke_tends_to_lommel_seeliger_as_w_goes_to_zero():
@@ -300,7 +316,11 @@ def test_surface_config_law_and_with_law():
     assert SurfaceConfig(reflectance="minnaert", minnaert_k=0.6).law == ReflectanceLaw("minnaert", minnaert_k=0.6)
     hp = ReflectanceLaw("hapke", single_scattering_albedo=0.5, asymmetry=-0.1, opposition_amplitude=0.0, opposition_width=0.2)
     s = SurfaceConfig(albedo=0.3, texture_amplitude=0.1).with_law(hp)
-    assert s.reflectance == "hapke" and s.law == hp and s.albedo == 0.3 and s.texture_amplitude == 0.1
+    assert s.reflectance == "hapke" and s.albedo == 0.3 and s.texture_amplitude == 0.1
+    assert s.law == replace(hp, h_function=H_APPROXIMATIONS[0])  # an open H function is rendered with the default
+    assert s.with_law(replace(hp, h_function="1981")).law == replace(hp, h_function="1981")
+    with pytest.raises(ValueError, match="SurfaceConfig.h_function must be one of"):
+        SurfaceConfig(reflectance="hapke", h_function="exact")
     assert s.with_law(ReflectanceLaw("lunar_lambert", lunar_lambert_L=0.2)).law.lunar_lambert_L == 0.2
     for kwargs, message in (({"minnaert_k": -1.0}, r"SurfaceConfig.minnaert_k must be in \[0, 1\], got -1.0"),
                             ({"opposition_width": -0.1}, "SurfaceConfig.opposition_width must be > 0"),

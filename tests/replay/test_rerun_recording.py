@@ -157,20 +157,21 @@ def test_the_photometric_correction_is_logged_per_point_and_as_series(replayed):
 
 def test_the_limb_profile_fits_diagnostics_are_logged_as_series(tmp_path):
     """A limb placed by the limb-profile fit (the default; the small replay's limbs are clipped and take the offset
-    model): its reduced χ², pixels, rejected pixels, iterations, PSF σ's σ, mode σs and (a Hapke law) the σs of its
-    form term under /photometry/profile_fit, and the clipped sky floor only where it modelled one."""
+    model): its reduced χ², pixels, rejected pixels, iterations, PSF σ's σ, band contrast, mode σs and (a Hapke law)
+    the σs of its form term under /photometry/profile_fit, and the clipped sky floor only where it modelled one."""
     from render_fixtures import noise_free
 
     from opnav.limb import ExtractionConfig
     from opnav.measure.pipeline import Photometry, photometric_extract
     from opnav.sim.limb_scenarios import LimbScenario, build
+    from opnav.photometry import ReflectanceLaw
     from opnav.sim.render import SurfaceConfig
     from replay.rerun_columns import ColumnBatcher
 
     sc = build(LimbScenario("t_log_pf", size=256, radius_px=70.0, center_px=(128.4, 126.9), phase_deg=40.0,
                             surface=SurfaceConfig(reflectance="hapke")))
     fe = photometric_extract(noise_free(sc), sc.camera, ExtractionConfig(), body=sc.body, R_cam_from_body=sc.R_cam_from_body,
-                             sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=sc.scenario.surface.law))
+                             sun_dir_cam=sc.sun_dir_cam, photometry=Photometry(law=ReflectanceLaw("hapke")))  # H left open
     fit = fe.extraction.limb_offsets.fit
     assert fit is not None, fe.photometry
     rrd = tmp_path / "pf.rrd"
@@ -186,7 +187,8 @@ def test_the_limb_profile_fits_diagnostics_are_logged_as_series(tmp_path):
     rec.disconnect()
     want = {"chi2_per_dof": [fit.chi2_per_dof], "pixels": [fit.n_pixels], "rejected_pixels": [fit.n_rejected],
             "iterations": [fit.iterations], "psf_sigma_sd_px": [fit.psf_sigma_sd_px], "mode_sigma_px": np.sqrt(np.diag(fit.cov_px2)),
-            "albedo_model": [float(ALBEDO_MODELS.index(fit.model))], "form_sigma_px": np.sqrt(np.diag(fit.form_cov_px2))}
+            "albedo_model": [float(ALBEDO_MODELS.index(fit.model))], "form_sigma_px": np.sqrt(np.diag(fit.form_cov_px2)),
+            "band_contrast": [fit.band_contrast]}
     for name, value in want.items():
         got = rrd_column(rrd, f"/photometry/profile_fit/{name}", "Scalars:scalars")
         assert sorted(got) == [0, 1], name

@@ -378,19 +378,17 @@ def test_where_the_law_would_default_the_limb_profile_chooses_it(reflectance):
 
 
 def test_the_hapke_form_the_law_leaves_open_is_a_consider_term_of_its_own_direction(monkeypatch):
-    """A Hapke limb (w = 0.6, 120 px, 100° of phase, PSF 1 px) rendered noise-free with the H function of eq. 7′ of
-    ``opnav.photometry`` (Hapke 2002) and measured with the law "hapke" given, whose H is eq. 7 (1981): fitted from the
-    true limb, the law's form leaves its modes ε ≈ 4.6 mpx off and the other form ≲ ⅓ of that; the fit's form covariance
-    is rank one with the size and direction of the change between the two (so it states that error, not an isotropic
-    σ), it widens the position covariance, and a law given in closed form has none."""
-    surface = SurfaceConfig(reflectance="hapke", single_scattering_albedo=0.6)
-    law = surface.law
+    """A Hapke limb (w = 0.6, 120 px, 100° of phase, PSF 1 px) rendered noise-free with the H function of eq. 7 of
+    ``opnav.photometry`` (Hapke 1981) and measured with the law "hapke" given without its H function, which is then
+    evaluated with eq. 7′ (Hapke 2002): fitted from the true limb, that form leaves the modes ε ≈ 3.4 mpx off and
+    the true one 0.7 mpx; the fit's form covariance is rank one with the size and direction of the change between the
+    two (so it states that error, not an isotropic σ), it widens the position covariance, and a law whose H function
+    is stated, or a law given in closed form, has none."""
+    surface = SurfaceConfig(reflectance="hapke", single_scattering_albedo=0.6, h_function="1981")
+    law = ReflectanceLaw("hapke", single_scattering_albedo=0.6)
     (form,) = law.variants()
-    spec = LimbScenario("t_pf_hapke_form", size=360, radius_px=120.0, center_px=(180.3, 179.6), phase_deg=100.0,
-                        sun_azimuth_deg=120.0, surface=surface, optics=OpticsConfig(psf_sigma_px=1.0))
-    with monkeypatch.context() as m:  # this renderer with the other form of the law
-        m.setattr(ReflectanceLaw, "radiance_factor", lambda self, mu0, mu, phase, albedo=1.0: form(mu0, mu, phase, albedo))
-        sc = build(spec)
+    sc = build(LimbScenario("t_pf_hapke_form", size=360, radius_px=120.0, center_px=(180.3, 179.6), phase_deg=100.0,
+                            sun_azimuth_deg=120.0, surface=surface, optics=OpticsConfig(psf_sigma_px=1.0)))
     img = noise_free(sc)
     args = {"body": sc.body, "R_cam_from_body": sc.R_cam_from_body, "sun_dir_cam": sc.sun_dir_cam}
     fm = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=law), **args)
@@ -410,8 +408,10 @@ def test_the_hapke_form_the_law_leaves_open_is_a_consider_term_of_its_own_direct
         m.setattr(ReflectanceLaw, "variants", lambda self: ())
         bare = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=law), **args)
     assert bare.extraction.limb_offsets.fit.form_cov_px2 is None
+    stated = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=surface.law), **args)
+    assert surface.law.h_function == "1981" and stated.extraction.limb_offsets.fit.form_cov_px2 is None
     grown = fm.measurement.position_cov_cam_m2 - bare.measurement.position_cov_cam_m2
     assert np.all(np.linalg.eigvalsh(grown) > -1e-9 * np.trace(bare.measurement.position_cov_cam_m2))
-    assert np.trace(grown) > 2.0 * np.trace(bare.measurement.position_cov_cam_m2)  # 6.9× here: the range mode
+    assert np.trace(grown) > 2.0 * np.trace(bare.measurement.position_cov_cam_m2)  # 3.6× here: the range mode
     lambertian = measure_image(0, img, sc.camera, ExtractionConfig(), photometry=Photometry(law=ReflectanceLaw("lambert")), **args)
     assert lambertian.extraction.limb_offsets.fit.form_cov_px2 is None

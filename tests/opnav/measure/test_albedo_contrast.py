@@ -340,3 +340,49 @@ def test_a_law_at_a_parameter_where_it_is_another_law_gets_that_laws_floor():
         np.testing.assert_allclose(r / r[0], lam / lam[0], rtol=1e-12)
     assert pipeline.model_floor_px(30.0, 150.0, "lambert", profile_fit=True) != pipeline.model_floor_px(
         30.0, 150.0, "lunar_lambert", profile_fit=True)
+
+
+def test_a_small_crescents_band_contrast_tells_its_texture_and_its_term_covers_the_offsets(monkeypatch):
+    """25 px Lommel–Seeliger crescents at 110° (PSF 1 px, this renderer, noisy), 12 % texture of 0.06 R, six texture
+    draws: the lit disk gives no albedo contrast and the profile fit takes no gradient, so the texture's offsets are
+    carried by eq. C4 on the band contrast c_b (eq. F3 of ``opnav.limb.profile_fit``).  c_b is ≥ 4× the same smooth
+    crescents' (medians 0.050 against 0.001), the term is eq. C4 exactly, its σ₀ covers the mean offsets (RMS z
+    0.4–1.5; 0.66 here), and without it the mean centre NEES is 19.8 against 0.95 with it."""
+    textured, smooth, z, nees_with, nees_without = [], [], [], [], []
+    for k in range(6):
+        for amp in (0.12, 0.0):
+            sc = build(LimbScenario(f"t_band_{k}_{amp}", size=160, radius_px=25.0, center_px=(80.3, 79.6), phase_deg=110.0,
+                                    sun_azimuth_deg=40.0 * k, optics=OpticsConfig(psf_sigma_px=1.0),
+                                    surface=SurfaceConfig(reflectance="lommel_seeliger", texture_amplitude=amp, texture_seed=k,
+                                                          texture_scale=0.06)))
+            img = noisy_image(sc, k)
+            args = {"body": sc.body, "R_cam_from_body": sc.R_cam_from_body, "sun_dir_cam": sc.sun_dir_cam,
+                    "photometry": Photometry(law=sc.scenario.surface.law)}
+            fm = measure_image(0, img, sc.camera, ExtractionConfig(), **args)
+            e, fit = fm.extraction, fm.extraction.limb_offsets.fit
+            assert fit is not None and not fit.gradient and np.isnan(e.limb_offsets.albedo_contrast)
+            if amp == 0.0:
+                smooth.append(fit.band_contrast)
+                continue
+            textured.append(fit.band_contrast)
+            r = np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)) / pipeline.ALBEDO_REFERENCE_RADIUS_PX
+            s0, s1 = pipeline.albedo_offset_sigma(e)
+            lit = pipeline.band_phase_factor(fit.phase_deg)
+            g, beta, delta = (pipeline.PROFILE_BAND_ALBEDO_OFFSET_GAIN, pipeline.PROFILE_BAND_ALBEDO_RADIUS_EXPONENT,
+                              pipeline.PROFILE_BAND_ALBEDO_PHASE_EXPONENT)
+            assert fit.phase_deg == pytest.approx(110.0, abs=0.5)
+            assert (s0, s1) == pytest.approx([g[i] * fit.band_contrast * r ** -beta[i] * lit ** delta[i] for i in (0, 1)], rel=1e-12)
+            inl = e.fit.inliers
+            n = e.limb_points.normal[inl]
+            b = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n]), sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px[inl]),
+                                rcond=None)[0]
+            z.append(b[0] / s0)
+            for out, gain in ((nees_with, g), (nees_without, (0.0, 0.0))):
+                with monkeypatch.context() as m:
+                    m.setattr(pipeline, "PROFILE_BAND_ALBEDO_OFFSET_GAIN", gain)
+                    meas = measure_image(0, img, sc.camera, ExtractionConfig(), **args).measurement
+                err = meas.center_px - sc.truth.center_px
+                out.append(float(err @ np.linalg.solve(meas.center_cov_px2, err)))
+    assert np.median(textured) > 4.0 * np.median(smooth), (textured, smooth)
+    assert 0.4 < np.sqrt(np.mean(np.square(z))) < 1.5, z
+    assert np.mean(nees_without) > 5.0 * np.mean(nees_with), (nees_with, nees_without)

@@ -155,9 +155,14 @@ def test_surface_reflectance_laws_and_their_keys():
     sc = parse_scenario(_sub("albedo = 0.17", 'reflectance = "hapke"\nsingle_scattering_albedo = 0.3\nasymmetry = -0.25\n'
                                               "opposition_amplitude = 0.9\nopposition_width = 0.07"), source="h.toml")
     assert sc.surface.law == ReflectanceLaw("hapke", single_scattering_albedo=0.3, asymmetry=-0.25,
-                                            opposition_amplitude=0.9, opposition_width=0.07)
-    sc = parse_scenario(_sub("albedo = 0.17", 'reflectance = "hapke"\nsingle_scattering_albedo = 1'), source="h.toml")
-    assert sc.surface.law == ReflectanceLaw("hapke", single_scattering_albedo=1.0)  # others at their defaults
+                                            opposition_amplitude=0.9, opposition_width=0.07, h_function="2002")
+    sc = parse_scenario(_sub("albedo = 0.17", 'reflectance = "hapke"\nsingle_scattering_albedo = 1\nh_function = "1981"'),
+                        source="h.toml")
+    assert sc.surface.law == ReflectanceLaw("hapke", single_scattering_albedo=1.0, h_function="1981")  # others at defaults
+    with pytest.raises(ScenarioError, match=r'h\.toml: surface\.h_function = "1981" applies only to reflectance = "hapke"'):
+        parse_scenario(_sub("albedo = 0.17", 'h_function = "1981"'), source="h.toml")
+    with pytest.raises(ScenarioError, match=r"SurfaceConfig.h_function must be one of '2002', '1981'"):
+        parse_scenario(_sub("albedo = 0.17", 'reflectance = "hapke"\nh_function = "1990"'), source="h.toml")
     sc = parse_scenario(_sub("albedo = 0.17", 'reflectance = "lunar_lambert"\nlunar_lambert_L = 0.4'), source="l.toml")
     assert sc.surface.law == ReflectanceLaw("lunar_lambert", lunar_lambert_L=0.4)
 
