@@ -53,8 +53,10 @@ from opnav.measure.pipeline import (
     PROFILE_BAND_ALBEDO_RADIUS_EXPONENT,
     Photometry,
     albedo_length,
+    band_albedo_sigma,
     band_phase_factor,
     corrected_noise_model,
+    disk_albedo_sigma,
     model_floor,
     model_floor_px,
     photometric_extract,
@@ -275,8 +277,18 @@ def band_albedo_gain(scenes: int, seed: int) -> None:
         n = e.limb_points.normal[inl]
         b, *_ = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)
         rows.append((float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px))), fit.band_contrast, *b, sc.scenario.phase_deg,
-                     sc.scenario.surface.texture_amplitude, FLOOR_LAWS.index(sc.scenario.surface.reflectance)))
+                     sc.scenario.surface.texture_amplitude, FLOOR_LAWS.index(sc.scenario.surface.reflectance),
+                     *disk_albedo_sigma(e), *band_albedo_sigma(e)))
     a = np.array(rows)
+    disk = a[:, 8] > 0
+    if disk.any():  # the frames whose lit disk gives eq. C2 too: which term states their offsets
+        print(f"{int(disk.sum())} of the frames have the lit disk's contrast too; RMS z₀ / z₁ there (the constants in "
+              "opnav.measure.pipeline):")
+        for name, s0, s1 in (("eq. C2 (lit disk)", a[disk, 8], a[disk, 9]), ("eq. C4 (band)", a[disk, 10], a[disk, 11]),
+                             ("the larger", np.maximum(a[disk, 8], a[disk, 10]), np.maximum(a[disk, 9], a[disk, 11]))):
+            z0 = a[disk, 2] / s0
+            z1 = np.r_[a[disk, 3], a[disk, 4]] / np.r_[s1, s1]
+            print(f"  {name}: {np.sqrt(np.mean(z0**2)):.2f} / {np.sqrt(np.mean(z1**2)):.2f}")
     radius, c, phase, amp, law = a[:, 0], a[:, 1], a[:, 5], a[:, 6], a[:, 7]
     b1 = np.hypot(a[:, 3], a[:, 4])
     lit = band_phase_factor(phase)
@@ -298,16 +310,16 @@ def band_albedo_gain(scenes: int, seed: int) -> None:
     s1 = g1 * c * (radius / ALBEDO_REFERENCE_RADIUS_PX) ** -beta1 * lit**delta1
     print(f"c_b against the texture amplitude: median ratio {np.median(c / amp):.3f} (quartiles "
           f"{np.percentile(c / amp, 25):.3f} / {np.percentile(c / amp, 75):.3f})")
-    print("\n| frames by | frames | RMS z₀ / z₁ |\n|---|---|---|")
+    print("\n| frames by | frames | RMS z₀ / z₁, this fit | with the constants in opnav.measure.pipeline |\n|---|---|---|---|")
     groups = ([(f"phase {lo:g}–{hi:g}°", (phase >= lo) & (phase < hi)) for lo, hi in ((0, 60), (60, 100), (100, 150))]
               + [(f"R {lo}–{hi} px", (radius >= lo) & (radius < hi)) for lo, hi in ((12, 20), (20, 30), (30, 40))]
               + [(f"amplitude {lo:g}–{hi:g}", (amp >= lo) & (amp < hi)) for lo, hi in ((0.02, 0.08), (0.08, 0.16), (0.16, 0.3))]
               + [(f"law {name}", law == k) for k, name in enumerate(FLOOR_LAWS)])
     for name, m in groups:
         if m.any():
-            z0 = a[m, 2] / s0[m]
-            z1 = np.r_[a[m, 3], a[m, 4]] / np.r_[s1[m], s1[m]]
-            print(f"| {name} | {int(m.sum())} | {np.sqrt(np.mean(z0**2)):.2f} / {np.sqrt(np.mean(z1**2)):.2f} |")
+            rms = [np.sqrt(np.mean(np.square(z))) for z in (a[m, 2] / s0[m], np.r_[a[m, 3], a[m, 4]] / np.r_[s1[m], s1[m]],
+                                                             a[m, 2] / t0[m], np.r_[a[m, 3], a[m, 4]] / np.r_[t1[m], t1[m]])]
+            print(f"| {name} | {int(m.sum())} | {rms[0]:.2f} / {rms[1]:.2f} | {rms[2]:.2f} / {rms[3]:.2f} |")
 
 
 def t_scale_fit(b: np.ndarray, radius: np.ndarray, contrast: np.ndarray, nu: float = 4.0) -> tuple[float, float]:

@@ -51,10 +51,10 @@ What the fit leaves in the band: an albedo pattern finer than A(φ) and G(φ) fo
 correlated from pixel to pixel (the pattern is blurred by the PSF), while the image noise is not; so the relative
 albedo contrast the fit leaves in the band is
 
-    c_b² = mean over neighbouring pixel pairs (i, j) of qᵢ qⱼ,   qᵢ = rᵢ / (μᵢ − b)                                  (F3)
+    c_b² = mean over neighbouring pixel pairs (i, j) of qᵢ qⱼ − k·s.e.,   qᵢ = rᵢ / (μᵢ − b)                          (F3)
 
-(``LimbProfileFit.band_contrast``; pixels used and :data:`BAND_CONTRAST_SNR` noise σ above the sky; 0 where the mean
-is negative) — the measure of the surface's pattern on a limb whose lit disk is too small or too thin to give one
+(``LimbProfileFit.band_contrast``; pixels used and :data:`BAND_CONTRAST_SNR` noise σ above the sky; k
+:data:`BAND_CONTRAST_SE` standard errors of the mean taken off; 0 where that is negative) — the measure of the surface's pattern on a limb whose lit disk is too small or too thin to give one
 (``opnav.measure.pipeline.albedo_offset_sigma``, eq. C4).
 """
 
@@ -191,6 +191,9 @@ fraction of itself (the brightness gradient of eq. F2 and σ shape the edge alik
 to its bound)."""
 BAND_CONTRAST_SNR = 10.0
 """The band's albedo contrast (eq. F3) is read on pixels whose modelled signal stands this many noise σ above the sky."""
+BAND_CONTRAST_SE = 2.0
+"""c_b² of eq. F3 is the pairs' mean less this many of its standard errors (the noise's own products average to zero,
+but not on a few hundred pairs): a smooth limb's c_b is then zero."""
 MAX_SHIFT_PX = 3.0
 """A fit whose limb moved farther than this from the starting limb has not converged on the limb."""
 SKY_RING_PX = (4.0, 4.0, 12.0)
@@ -530,9 +533,9 @@ class _Solution:
         return self.neg2_log_likelihood + self.info.shape[0] * np.log(max(n, 2))
 
     def band_contrast(self, pairs: tuple[NDArray[np.intp], NDArray[np.intp]]) -> float:
-        """The relative albedo contrast the fit leaves in the band, c_b (eq. F3): √(mean qᵢqⱼ) over the neighbouring
-        pixel pairs (i, j) both used, both :data:`BAND_CONTRAST_SNR` noise σ above the sky, q = r / signal (NaN with
-        fewer than :data:`MIN_PIXELS` such pairs)."""
+        """The relative albedo contrast the fit leaves in the band, c_b (eq. F3): √(mean qᵢqⱼ − k s.e.) over the
+        neighbouring pixel pairs (i, j) both used, both :data:`BAND_CONTRAST_SNR` noise σ above the sky, q = r / signal,
+        k = :data:`BAND_CONTRAST_SE` (NaN with fewer than :data:`MIN_PIXELS` such pairs)."""
         i, j = pairs
         ok = self.use[i] & self.use[j]
         bright = self.signal > BAND_CONTRAST_SNR * np.sqrt(self.var)
@@ -540,7 +543,8 @@ class _Solution:
         if ok.sum() < MIN_PIXELS:
             return float("nan")
         q = self.residual / np.where(bright, self.signal, 1.0)
-        return float(np.sqrt(max(float(np.mean(q[i[ok]] * q[j[ok]])), 0.0)))
+        qq = q[i[ok]] * q[j[ok]]
+        return float(np.sqrt(max(float(np.mean(qq)) - BAND_CONTRAST_SE * float(np.std(qq)) / np.sqrt(len(qq)), 0.0)))
 
     def result(self, floor: SkyFloor | None, *, model: str, pairs: tuple[NDArray[np.intp], NDArray[np.intp]],
                gradient: bool) -> LimbProfileFit | Failure:

@@ -229,11 +229,19 @@ afresh at a change of model) the flyby's filter NEES rose 3.3 → 4.8 and the Mo
 band, while each frame's centre NEES stayed inside or below its band.  The fine model follows the pattern along the arc
 and across the band: what it leaves is half of the full model's at 100 px, falls off faster with the radius (β 0.40 /
 0.33) and hardly depends on the pattern's correlation length (δ 0.04 / −0.02)."""
-PROFILE_BAND_ALBEDO_OFFSET_GAIN = (0.900, 1.052)
-PROFILE_BAND_ALBEDO_RADIUS_EXPONENT = (0.430, 0.443)
-PROFILE_BAND_ALBEDO_PHASE_EXPONENT = (1.001, 0.523)
+PROFILE_BAND_ALBEDO_OFFSET_GAIN = (0.908, 1.050)
+PROFILE_BAND_ALBEDO_RADIUS_EXPONENT = (0.491, 0.490)
+PROFILE_BAND_ALBEDO_PHASE_EXPONENT = (0.963, 0.548)
 """(g₀, g₁), (β₀, β₁), (δ₀, δ₁) of eq. C4 (:func:`albedo_offset_sigma`): the mean and first-harmonic offsets per unit band
-contrast c_b of a limb the profile fit placed without its albedo gradient."""
+contrast c_b of a limb the profile fit placed without its albedo gradient, fitted by Gaussian maximum likelihood to the
+253 textured noisy frames of this project's renderer with c_b > 0 that the fit took of ``python
+scripts/calibrate_offset_model.py --albedo-band --scenes 400 --seed 21`` (12–40 px, every law, phase 0–150°, PSF 0.5–1.5
+px, texture 2–30 % of 0.02–0.15 R; never the independent renderer).  On the 245 of seed 22 (not fitted): RMS z₀ / z₁
+1.16 / 1.05; by phase bin (0–60°, 60–100°, 100–150°) 1.27 / 0.93, 0.96 / 1.15, 1.10 / 1.18; by radius (12–20, 20–30,
+30–40 px) 1.27 / 0.85, 1.07 / 1.12, 1.09 / 1.14; by texture amplitude (below 8 %, 8–16 %, 16–30 %) 1.54 / 1.19, 0.78 /
+0.87, 1.10 / 1.07 — the faintest patterns' c_b is the one eq. F3's standard-error margin cuts most.  Fitted without the
+phase factor, the crescents' RMS z was 1.4–1.6 and the full disks' 0.7–0.8.  c_b is 0.25–0.42 of the texture amplitude
+(quartiles)."""
 ALBEDO_LENGTH_RANGE = (0.4, 1.5)
 """ℓ is held within the calibration frames' measured range (0.41–1.48)."""
 CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
@@ -554,35 +562,53 @@ def band_phase_factor(phase_deg):
 
 
 def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
-    """(σ₀, σ₁) px of the arc's mean and (each) first-harmonic limb offset that the lit disk's albedo contrast c
-    (``limb_offsets.albedo_contrast``, ``opnav.measure.albedo_contrast``) leaves on a limb of apparent radius R:
-    σ = g c (R / R_ref)^(−β) ℓ^δ (eq. C2; g, R_ref, β, δ: :data:`ALBEDO_OFFSET_GAIN`,
-    :data:`ALBEDO_REFERENCE_RADIUS_PX`, :data:`ALBEDO_RADIUS_EXPONENT`, :data:`ALBEDO_LENGTH_EXPONENT`; ℓ the pattern's
-    relative correlation length, :func:`albedo_length` of ``limb_offsets.albedo_correlation_px``; the ``PROFILE_``
-    constants for a limb placed by the limb-profile fit, the ``PROFILE_RICH_`` ones where it kept its fine albedo model);
-    (0, 0) when c was not measured.  A limb the profile fit placed without the albedo's gradient (smaller than
-    ``opnav.limb.profile_fit.GRADIENT_MIN_RADIUS_PX``: small disks and crescents, whose lit disk seldom gives c) takes
-    instead the contrast the fit leaves in its own band, c_b (``LimbProfileFit.band_contrast``, eq. F3 there):
+    """(σ₀, σ₁) px of the arc's mean and (each) first-harmonic limb offset that the surface's albedo pattern leaves on a
+    limb of apparent radius R.
+
+    From the lit disk's albedo contrast c (``limb_offsets.albedo_contrast``, ``opnav.measure.albedo_contrast``):
+    σ = g c (R / R_ref)^(−β) ℓ^δ (eq. C2; g, R_ref, β, δ: :data:`ALBEDO_OFFSET_GAIN`, :data:`ALBEDO_REFERENCE_RADIUS_PX`,
+    :data:`ALBEDO_RADIUS_EXPONENT`, :data:`ALBEDO_LENGTH_EXPONENT`; ℓ the pattern's relative correlation length,
+    :func:`albedo_length` of ``limb_offsets.albedo_correlation_px``; the ``PROFILE_`` constants for a limb placed by the
+    limb-profile fit, the ``PROFILE_RICH_`` ones where it kept its fine albedo model); none when c was not measured.  A
+    limb the profile fit placed without the albedo's gradient (smaller than ``opnav.limb.profile_fit.GRADIENT_MIN_RADIUS_PX``:
+    small disks and crescents, whose lit disk seldom gives c) has the contrast the fit leaves in its own band, c_b
+    (``LimbProfileFit.band_contrast``, eq. F3 there):
 
         σ = g_b c_b (R / R_ref)^(−β_b) (1 + α/90°)^δ_b                                                   (C4)
 
     (α the phase angle, ``LimbProfileFit.phase_deg``; :data:`PROFILE_BAND_ALBEDO_OFFSET_GAIN`,
-    :data:`PROFILE_BAND_ALBEDO_RADIUS_EXPONENT`, :data:`PROFILE_BAND_ALBEDO_PHASE_EXPONENT`).  The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from frame to frame, so they are persistent
-    offsets (the filter's bias states carry them)."""
+    :data:`PROFILE_BAND_ALBEDO_RADIUS_EXPONENT`, :data:`PROFILE_BAND_ALBEDO_PHASE_EXPONENT`), which is taken where c_b is
+    measured and positive: on the calibration draws' frames that give both (``calibrate_offset_model.py --albedo-band``,
+    seeds 21 / 22, 143 / 160 frames) eq. C4 states the offsets at RMS z₀ / z₁ 0.95 / 0.92 and 1.20 / 1.00, eq. C2 at 1.14 /
+    1.06 and 1.19 / 1.06, the larger of the two at 0.86 / 0.81 and 0.88 / 0.80 (and end to end the larger left the Mars
+    flyby's filter NEES below its band, 2.53 against 2.58–3.46).  (0, 0) when neither was measured.
+    The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from
+    frame to frame, so they are persistent offsets (the filter's bias states carry them)."""
+    band = band_albedo_sigma(extraction)
+    return band if band[0] > 0 or band[1] > 0 else disk_albedo_sigma(extraction)
+
+
+def band_albedo_sigma(extraction: ExtractionResult) -> tuple[float, float]:
+    """(σ₀, σ₁) px of eq. C4 (:func:`albedo_offset_sigma`); (0, 0) for a limb the profile fit did not place without its
+    albedo gradient or whose band contrast is not measured."""
     fit = None if extraction.limb_offsets is None else extraction.limb_offsets.fit
-    radius = float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
-    r = max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX
-    if fit is not None and not fit.gradient:  # the band's own contrast, eq. C4
-        cb = fit.band_contrast
-        if not (np.isfinite(cb) and cb > 0):
-            return 0.0, 0.0
-        (g0, g1), (beta0, beta1), (d0, d1) = (PROFILE_BAND_ALBEDO_OFFSET_GAIN, PROFILE_BAND_ALBEDO_RADIUS_EXPONENT,
-                                              PROFILE_BAND_ALBEDO_PHASE_EXPONENT)
-        lit = band_phase_factor(fit.phase_deg)
-        return g0 * cb * r**-beta0 * lit**d0, g1 * cb * r**-beta1 * lit**d1
+    if fit is None or fit.gradient or not np.isfinite(fit.band_contrast):
+        return 0.0, 0.0
+    r = max(float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px))), 1.0) / ALBEDO_REFERENCE_RADIUS_PX
+    (g0, g1), (beta0, beta1), (d0, d1) = (PROFILE_BAND_ALBEDO_OFFSET_GAIN, PROFILE_BAND_ALBEDO_RADIUS_EXPONENT,
+                                          PROFILE_BAND_ALBEDO_PHASE_EXPONENT)
+    cb, lit = fit.band_contrast, band_phase_factor(fit.phase_deg)
+    return g0 * cb * r**-beta0 * lit**d0, g1 * cb * r**-beta1 * lit**d1
+
+
+def disk_albedo_sigma(extraction: ExtractionResult) -> tuple[float, float]:
+    """(σ₀, σ₁) px of eq. C2 (:func:`albedo_offset_sigma`); (0, 0) where the lit disk's contrast is not measured."""
+    fit = None if extraction.limb_offsets is None else extraction.limb_offsets.fit
     c = extraction.limb_offsets.albedo_contrast if extraction.limb_offsets is not None else float("nan")
     if not np.isfinite(c):
         return 0.0, 0.0
+    radius = float(np.sqrt(np.prod(extraction.fit.ellipse.semi_axes_px)))
+    r = max(radius, 1.0) / ALBEDO_REFERENCE_RADIUS_PX
     ell = albedo_length(extraction.limb_offsets.albedo_correlation_px, radius)
     if fit is not None and fit.model == "rich":
         (g0, g1), (beta0, beta1), (delta0, delta1) = (PROFILE_RICH_ALBEDO_OFFSET_GAIN, PROFILE_RICH_ALBEDO_RADIUS_EXPONENT,
@@ -835,6 +861,6 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
     return replace(result, timings_ms={**result.timings_ms, name: ms})
 
 
-__all__ = ["DEFAULT_LAW", "FLOOR_KNEE_PX", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma",
-           "band_phase_factor", "corrected_noise_model", "floor_law_name", "frame_psf", "limb_scatter", "measure_image", "model_floor", "model_floor_px",
+__all__ = ["DEFAULT_LAW", "FLOOR_KNEE_PX", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma", "band_albedo_sigma",
+           "band_phase_factor", "corrected_noise_model", "disk_albedo_sigma", "floor_law_name", "frame_psf", "limb_scatter", "measure_image", "model_floor", "model_floor_px",
            "offset_uncertainty", "photometric_extract"]

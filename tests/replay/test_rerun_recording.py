@@ -163,8 +163,8 @@ def test_the_limb_profile_fits_diagnostics_are_logged_as_series(tmp_path):
 
     from opnav.limb import ExtractionConfig
     from opnav.measure.pipeline import Photometry, photometric_extract
-    from opnav.sim.limb_scenarios import LimbScenario, build
     from opnav.photometry import ReflectanceLaw
+    from opnav.sim.limb_scenarios import LimbScenario, build
     from opnav.sim.render import SurfaceConfig
     from replay.rerun_columns import ColumnBatcher
 
