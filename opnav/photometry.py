@@ -73,10 +73,10 @@ Minnaert, M. (1941), The reciprocity principle in lunar photometry, ApJ 93, 403�
 Hapke, B. (1981), Bidirectional reflectance spectroscopy 1. Theory, JGR 86(B4), 3039–3054
 (bidirectional reflectance with isotropic multiple scattering, eq. 16 → eq. 6 here as π·r; the
 H-function approximation, eq. 7).
-Hapke, B. (2002), Bidirectional reflectance spectroscopy 5. The coherent backscatter opposition effect and
-anisotropic scattering, Icarus 157, 523–534 (the H-function approximation, eq. 13 → eq. 7′ here).
 Hapke, B. (1986), Bidirectional reflectance spectroscopy 4. The extinction coefficient and the
 opposition effect, Icarus 67, 264–280 (B0, h and the surge of eq. 9).
+Hapke, B. (2002), Bidirectional reflectance spectroscopy 5. The coherent backscatter opposition effect and
+anisotropic scattering, Icarus 157, 523–534 (the H-function approximation, eq. 13 → eq. 7′ here).
 Hapke, B. (2012), Theory of Reflectance and Emittance Spectroscopy, 2nd ed., Cambridge UP:
 §8 (Lambert and Lommel–Seeliger laws, eqs. 1–2; the isotropic multiple-scattering
 approximation, IMSA, eq. 6; γ = √(1 − w), eq. 8.22b; H-function approximations, §8.5),
@@ -294,7 +294,7 @@ def minnaert(
     return np.where(ok, np.asarray(albedo, dtype=np.float64) * f, 0.0)
 
 
-def chandrasekhar_h(x: ArrayLike, w: float, approximation: str = "2002") -> F64:
+def chandrasekhar_h(x: ArrayLike, w: float, approximation: str = H_APPROXIMATIONS[0]) -> F64:
     """Hapke's approximation of Chandrasekhar's H function for isotropic scatterers, eq. (7) or (7′).
 
     ``"1981"``: H(x) ≈ (1 + 2x) / (1 + 2γx), γ = √(1 − w), eq. (7): H ≡ 1 at w = 0, H = 1 + 2x at w = 1;
@@ -357,7 +357,7 @@ def hapke_imsa(
     asymmetry: float = DEFAULTS["asymmetry"],  # type: ignore[assignment]
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"],  # type: ignore[assignment]
     opposition_width: float = DEFAULTS["opposition_width"],  # type: ignore[assignment]
-    h_function: str = "2002",
+    h_function: str = H_APPROXIMATIONS[0],
 ) -> F64:
     """Hapke's physical radiance factor with isotropic multiple scattering, eq. (6) with eqs. (7)–(9).
 
@@ -395,7 +395,7 @@ def hapke_normal_albedo(
     asymmetry: float = DEFAULTS["asymmetry"],  # type: ignore[assignment]
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"],  # type: ignore[assignment]
     opposition_width: float = DEFAULTS["opposition_width"],  # type: ignore[assignment]
-    h_function: str = "2002",
+    h_function: str = H_APPROXIMATIONS[0],
 ) -> float:
     """Hapke's physical I/F at mu0 = mu = 1, α = 0, the denominator R(1, 1, 0) of eq. (10):
     (w/8)·[(1 + B0)·p(0) + H(1)² − 1]."""
@@ -414,7 +414,7 @@ def hapke(
     asymmetry: float = DEFAULTS["asymmetry"],  # type: ignore[assignment]
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"],  # type: ignore[assignment]
     opposition_width: float = DEFAULTS["opposition_width"],  # type: ignore[assignment]
-    h_function: str = "2002",
+    h_function: str = H_APPROXIMATIONS[0],
 ) -> F64:
     """Hapke radiance factor normalised to ``albedo`` at mu0 = mu = 1 and α = 0, eq. (10).
 

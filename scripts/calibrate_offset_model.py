@@ -249,8 +249,9 @@ def band_albedo_scenario(rng, name: str) -> LimbScenario:
     amp = float(rng.uniform(0.02, 0.3))
     scale = float(np.exp(rng.uniform(np.log(0.02), np.log(0.15))))
     margin = radius + 20.0
-    return LimbScenario(name, radius_px=radius, center_px=(float(rng.uniform(margin, 1024 - margin)), float(rng.uniform(margin, 1024 - margin))),
-                        phase_deg=float(rng.uniform(0.0, 150.0)), sun_azimuth_deg=float(rng.uniform(0.0, 360.0)),
+    centre = (float(rng.uniform(margin, 1024 - margin)), float(rng.uniform(margin, 1024 - margin)))
+    return LimbScenario(name, radius_px=radius, center_px=centre, phase_deg=float(rng.uniform(0.0, 150.0)),
+                        sun_azimuth_deg=float(rng.uniform(0.0, 360.0)),
                         surface=SurfaceConfig(reflectance=str(rng.choice(FLOOR_LAWS)), texture_amplitude=amp,
                                               texture_seed=int(rng.integers(1 << 16)), texture_scale=scale),
                         optics=OpticsConfig(psf_sigma_px=float(rng.uniform(0.5, 1.5))))

@@ -105,7 +105,7 @@ class LimbProfileFit:
     Δₖ Δₖᵀ over the changes Δₖ of the modes when the same band is fitted with each of the law's other published forms
     (``ReflectanceLaw.variants``), a consider covariance of known direction (None for a law with none);
     ``band_contrast`` the relative albedo contrast the fit leaves in its band (eq. F3 of ``opnav.limb.profile_fit``;
-    NaN: too few pixels), ``gradient`` whether the albedo's gradient away from the limb was fitted (limbs of at
+    NaN: too few pixels), ``gradient`` whether the albedo's gradient away from the limb was a candidate (limbs of at
     least ``opnav.limb.profile_fit.GRADIENT_MIN_RADIUS_PX``) and ``phase_deg`` the phase angle at the body's centre."""
 
     modes_px: F64

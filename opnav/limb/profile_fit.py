@@ -54,8 +54,9 @@ albedo contrast the fit leaves in the band is
     c_b² = mean over neighbouring pixel pairs (i, j) of qᵢ qⱼ − k·s.e.,   qᵢ = rᵢ / (μᵢ − b)                          (F3)
 
 (``LimbProfileFit.band_contrast``; pixels used and :data:`BAND_CONTRAST_SNR` noise σ above the sky; k
-:data:`BAND_CONTRAST_SE` standard errors of the mean taken off; 0 where that is negative) — the measure of the surface's pattern on a limb whose lit disk is too small or too thin to give one
-(``opnav.measure.pipeline.albedo_offset_sigma``, eq. C4).
+:data:`BAND_CONTRAST_SE` standard errors of the mean taken off; 0 where that is negative) — the measure of the surface's
+pattern on a limb whose lit disk is too small or too thin to give one (``opnav.measure.pipeline.albedo_offset_sigma``,
+eq. C4).
 """
 
 from __future__ import annotations
@@ -655,9 +656,10 @@ def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, con
     take (too few band pixels, no convergence), is returned as it is (``limb_offsets`` None): the caller then corrects it
     by the offset model or measures it raw.  ``law_known``: ``law`` was given, not estimated from the image
     (:func:`fit_limb_profile`).  Where the law has other published forms (``ReflectanceLaw.variants``: Hapke's H
-    function), the band is fitted with each of them too, with the albedo model the law's fit chose, and the changes Δₖ of the modes give the fit's consider covariance
-    ``form_cov_px2`` = mean Δₖ Δₖᵀ, which the measurement adds to the modes' covariance (eq. H7 of
-    ``opnav.measure.horizon``): an error of known direction, not an isotropic σ."""
+    function left open), the band is fitted with each of them too, with the albedo model the law's fit chose, and the
+    changes Δₖ of the modes give the fit's consider covariance ``form_cov_px2`` = mean Δₖ Δₖᵀ, which the measurement
+    adds to the modes' covariance (eq. H7 of ``opnav.measure.horizon``): an error of known direction, not an isotropic
+    σ.  The fit's ``phase_deg`` is the phase angle along ``result``'s line of sight."""
     if not result or result.fit is None:
         return result
     t0 = time.perf_counter()

@@ -391,7 +391,8 @@ def offset_uncertainty(result: ExtractionResult, camera: Camera, config: Extract
     published forms at the same parameters (``ReflectanceLaw.variants``: Hapke's H function of eq. 7′ of
     ``opnav.photometry``, which a law named "hapke" does not pin, given or estimated) — not for a limb placed by the
     limb-profile fit, which carries that change in its modes' covariance (``LimbProfileFit.form_cov_px2``); the change
-    when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA` (not with ``psf_fitted``: a PSF solved with the limb by the limb-profile fit, whose covariance holds its uncertainty); on
+    when the PSF σ moves by :data:`PSF_RELATIVE_SIGMA` (not with ``psf_fitted``: a PSF solved with the limb by the
+    limb-profile fit, whose covariance holds its uncertainty); on
     a clipped limb (``clip``, eq. P2 of ``opnav.limb.offset_model``) the change when the clip level moves by its
     :data:`CLIP_RELATIVE_SIGMA`, each alternative law with its own clip level (``clip_for(law)``: the same image gives
     another brightness scale under another law), and the changes taken from the clipped model at the same
@@ -527,7 +528,7 @@ def corrected_noise_model(extraction: ExtractionResult, *, scatter_gain: float |
     into the limb's position, where the residuals cannot show it), added to that pattern in quadrature and marked
     persistent (``persistent_pattern_sigma_px``: the same terrain from frame to frame, so its exact share in the
     offset modes joins ``Measurement.offset_cov_px2``, which the filter's bias states carry); and the mean and
-    first-harmonic offsets the lit disk's albedo contrast implies (:func:`albedo_offset_sigma`, eq. C2) as the
+    first-harmonic offsets the albedo pattern implies (:func:`albedo_offset_sigma`, eqs. C2 and C4) as the
     persistent offsets' floor (``persistent_offset_sigma_px``): where the pattern's share in a mode falls short of
     it, the solve adds the rest to the frame's consider term (eq. H6 of :mod:`opnav.measure.horizon`).
     """
@@ -862,5 +863,5 @@ def _with_time(result: ExtractionResult, name: str, ms: float) -> ExtractionResu
 
 
 __all__ = ["DEFAULT_LAW", "FLOOR_KNEE_PX", "Clip", "FrameMeasurement", "Photometry", "albedo_offset_sigma", "band_albedo_sigma",
-           "band_phase_factor", "corrected_noise_model", "disk_albedo_sigma", "floor_law_name", "frame_psf", "limb_scatter", "measure_image", "model_floor", "model_floor_px",
-           "offset_uncertainty", "photometric_extract"]
+           "band_phase_factor", "corrected_noise_model", "disk_albedo_sigma", "floor_law_name", "frame_psf", "limb_scatter",
+           "measure_image", "model_floor", "model_floor_px", "offset_uncertainty", "photometric_extract"]
