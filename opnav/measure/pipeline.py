@@ -229,19 +229,21 @@ afresh at a change of model) the flyby's filter NEES rose 3.3 → 4.8 and the Mo
 band, while each frame's centre NEES stayed inside or below its band.  The fine model follows the pattern along the arc
 and across the band: what it leaves is half of the full model's at 100 px, falls off faster with the radius (β 0.40 /
 0.33) and hardly depends on the pattern's correlation length (δ 0.04 / −0.02)."""
-PROFILE_BAND_ALBEDO_OFFSET_GAIN = (0.908, 1.050)
-PROFILE_BAND_ALBEDO_RADIUS_EXPONENT = (0.491, 0.490)
-PROFILE_BAND_ALBEDO_PHASE_EXPONENT = (0.963, 0.548)
+PROFILE_BAND_ALBEDO_OFFSET_GAIN = (1.635, 1.623)
+PROFILE_BAND_ALBEDO_RADIUS_EXPONENT = (0.245, 0.287)
+PROFILE_BAND_ALBEDO_PHASE_EXPONENT = (0.744, 0.483)
 """(g₀, g₁), (β₀, β₁), (δ₀, δ₁) of eq. C4 (:func:`albedo_offset_sigma`): the mean and first-harmonic offsets per unit band
 contrast c_b of a limb the profile fit placed without its albedo gradient, fitted by Gaussian maximum likelihood to the
-253 textured noisy frames of this project's renderer with c_b > 0 that the fit took of ``python
-scripts/calibrate_offset_model.py --albedo-band --scenes 400 --seed 21`` (12–40 px, every law, phase 0–150°, PSF 0.5–1.5
-px, texture 2–30 % of 0.02–0.15 R; never the independent renderer).  On the 245 of seed 22 (not fitted): RMS z₀ / z₁
-1.16 / 1.05; by phase bin (0–60°, 60–100°, 100–150°) 1.27 / 0.93, 0.96 / 1.15, 1.10 / 1.18; by radius (12–20, 20–30,
-30–40 px) 1.27 / 0.85, 1.07 / 1.12, 1.09 / 1.14; by texture amplitude (below 8 %, 8–16 %, 16–30 %) 1.54 / 1.19, 0.78 /
-0.87, 1.10 / 1.07 — the faintest patterns' c_b is the one eq. F3's standard-error margin cuts most.  Fitted without the
-phase factor, the crescents' RMS z was 1.4–1.6 and the full disks' 0.7–0.8.  c_b is 0.25–0.42 of the texture amplitude
-(quartiles)."""
+512 textured noisy frames of this project's renderer with c_b > 0 that the fit took of ``python
+scripts/calibrate_offset_model.py --albedo-band --scenes 800 --seed 21`` (12–40 px, every law, phase 0–150°, PSF 0.5–1.5
+px, texture 2–30 % of 0.02–0.15 R; never the independent renderer).  On the 263 of seed 23 (not fitted): RMS z₀ / z₁
+1.25 / 0.98; by phase bin (0–60°, 60–100°, 100–150°) 1.48 / 0.99, 0.72 / 0.77, 1.15 / 1.15; by radius (12–20, 20–30,
+30–40 px) 1.52 / 1.06, 1.08 / 0.97, 0.76 / 0.74; by texture amplitude (below 8 %, 8–16 %, 16–30 %) 1.78 / 1.00, 0.94 /
+0.88, 1.17 / 1.07 — the faintest patterns' c_b is the one eq. F3's standard-error margin cuts most.  The constants are
+uncertain: g and β trade (the frames span 12–40 px, R_ref is 100 px), and the fit on the first 400 of those frames gave
+0.908 / 1.050, 0.491 / 0.490, 0.963 / 0.548, with RMS z 1.36 / 1.06 on seed 23 and 1.16 / 1.05 on seed 22.  Fitted
+without the phase factor, the crescents' RMS z was 1.4–1.6 and the full disks' 0.7–0.8.  c_b is 0.25–0.41 of the
+texture amplitude (quartiles)."""
 ALBEDO_LENGTH_RANGE = (0.4, 1.5)
 """ℓ is held within the calibration frames' measured range (0.41–1.48)."""
 CLIP_RELATIVE_SIGMA = {"lit disk": 0.02, "edge profile": 0.15}
@@ -579,10 +581,9 @@ def albedo_offset_sigma(extraction: ExtractionResult) -> tuple[float, float]:
 
     (α the phase angle, ``LimbProfileFit.phase_deg``; :data:`PROFILE_BAND_ALBEDO_OFFSET_GAIN`,
     :data:`PROFILE_BAND_ALBEDO_RADIUS_EXPONENT`, :data:`PROFILE_BAND_ALBEDO_PHASE_EXPONENT`), which is taken where c_b is
-    measured and positive: on the calibration draws' frames that give both (``calibrate_offset_model.py --albedo-band``,
-    seeds 21 / 22, 143 / 160 frames) eq. C4 states the offsets at RMS z₀ / z₁ 0.95 / 0.92 and 1.20 / 1.00, eq. C2 at 1.14 /
-    1.06 and 1.19 / 1.06, the larger of the two at 0.86 / 0.81 and 0.88 / 0.80 (and end to end the larger left the Mars
-    flyby's filter NEES below its band, 2.53 against 2.58–3.46).  (0, 0) when neither was measured.
+    measured and positive: on the 165 frames of the held-out draw that give both (``calibrate_offset_model.py
+    --albedo-band --scenes 400 --seed 23``) eq. C4 states the offsets at RMS z₀ / z₁ 0.85 / 0.76, eq. C2 at 1.08 / 1.04,
+    the larger of the two at 0.73 / 0.66.  (0, 0) when neither was measured.
     The fit absorbs these modes, so the limb scatter (:func:`limb_scatter`) cannot show them; the terrain is the same from
     frame to frame, so they are persistent offsets (the filter's bias states carry them)."""
     band = band_albedo_sigma(extraction)

@@ -347,7 +347,7 @@ def test_a_small_crescents_band_contrast_tells_its_texture_and_its_term_covers_t
     draws: the lit disk gives no albedo contrast and the profile fit takes no gradient, so the texture's offsets are
     carried by eq. C4 on the band contrast c_b (eq. F3 of ``opnav.limb.profile_fit``).  c_b is 0.038–0.07 on the
     textured crescents and 0 on the same smooth ones, the term is eq. C4 exactly, its σ₀ covers the mean offsets (RMS z
-    0.4–1.5; 0.67 here), and without it the mean centre NEES is 19.8 against 0.95 with it."""
+    0.4–1.5; 0.62 here), and without it the mean centre NEES is 19.8 against 0.79 with it."""
     textured, smooth, z, nees_with, nees_without = [], [], [], [], []
     for k in range(6):
         for amp in (0.12, 0.0):
