@@ -218,10 +218,15 @@ def floor_check(b0, b1, phases, radii, laws, models, *, profile_fit: bool = Fals
                   f"{np.sqrt(np.mean((b1[m] / floor[m, 1]) ** 2) / 2):.2f} |")
 
 
+def offset_coefficients(conic, uv_ideal_px: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(b₀, b₁, b₂): the points' distances from the true limb ``conic`` fitted by b₀ + b₁ n_u + b₂ n_v (least squares)."""
+    d = sampson_distance(conic, uv_ideal_px)
+    b, *_ = np.linalg.lstsq(np.column_stack([np.ones(len(normal)), normal[:, 0], normal[:, 1]]), d, rcond=None)
+    return b
+
+
 def offset_modes(points, conic) -> tuple[float, float]:
-    d = sampson_distance(conic, points.uv_ideal_px)
-    n = points.normal
-    b, *_ = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)
+    b = offset_coefficients(conic, points.uv_ideal_px, points.normal)
     return float(b[0]), float(np.hypot(b[1], b[2]))
 
 
@@ -274,9 +279,7 @@ def band_albedo_gain(scenes: int, seed: int) -> None:
         if fit is None or fit.gradient or not np.isfinite(fit.band_contrast) or fit.band_contrast <= 0:
             continue
         inl = e.fit.inliers
-        d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px[inl])
-        n = e.limb_points.normal[inl]
-        b, *_ = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)
+        b = offset_coefficients(sc.truth.conic, e.limb_points.uv_ideal_px[inl], e.limb_points.normal[inl])
         rows.append((float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px))), fit.band_contrast, *b, sc.scenario.phase_deg,
                      sc.scenario.surface.texture_amplitude, FLOOR_LAWS.index(sc.scenario.surface.reflectance),
                      *disk_albedo_sigma(e), *band_albedo_sigma(e)))
@@ -362,9 +365,7 @@ def albedo_gain(scenes: int, seed: int, *, profile_fit: bool = False) -> None:
         if e.limb_offsets is None or not np.isfinite(e.limb_offsets.albedo_contrast) or (profile_fit and e.limb_offsets.fit is None):
             continue
         inl = e.fit.inliers
-        d = sampson_distance(sc.truth.conic, e.limb_points.uv_ideal_px[inl])
-        n = e.limb_points.normal[inl]
-        b, *_ = np.linalg.lstsq(np.column_stack([np.ones(len(n)), n[:, 0], n[:, 1]]), d, rcond=None)
+        b = offset_coefficients(sc.truth.conic, e.limb_points.uv_ideal_px[inl], e.limb_points.normal[inl])
         radius = float(np.sqrt(np.prod(e.fit.ellipse.semi_axes_px)))
         rows.append((radius, e.limb_offsets.albedo_contrast, *b, albedo_length(e.limb_offsets.albedo_correlation_px, radius),
                      sc.scenario.surface.texture_scale, ALBEDO_LAWS.index(sc.scenario.surface.reflectance), sc.scenario.phase_deg,

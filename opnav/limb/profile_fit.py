@@ -444,16 +444,20 @@ def fit_limb_profile(image: F64, ellipse: Ellipse, arc: tuple[float, float], cam
         fits["rich"] = _gauss_newton(problem, rich_b, rich_b[:, :RICH_GRADIENT_DEGREE + 1], full.c.copy(), start, full.sky,
                                      full.sigma, use=full.use)
     pairs = _neighbours(flat, image.shape[1])
+
+    def result(m: str) -> LimbProfileFit | Failure:
+        return fits[m].result(floor, model=m, pairs=pairs, gradient=gradient is not None)
+
     if choice != "select":  # forced, where that model is a candidate
         m = choice if choice in fits else "full"
-        return fits[m] if isinstance(fits[m], Failure) else fits[m].result(floor, model=m, pairs=pairs, gradient=gradient is not None)
+        return fits[m] if isinstance(fits[m], Failure) else result(m)
     n = int(full.use.sum())
     ranked = sorted((m for m in fits if not isinstance(fits[m], Failure)), key=lambda m: fits[m].bic(n))
     for m in ranked[:-1]:  # by Schwarz's criterion; the next where a chosen model's band does not determine the limb
-        out = fits[m].result(floor, model=m, pairs=pairs, gradient=gradient is not None)
+        out = result(m)
         if not isinstance(out, Failure):
             return out
-    return fits[ranked[-1]].result(floor, model=ranked[-1], pairs=pairs, gradient=gradient is not None)
+    return result(ranked[-1])
 
 
 def _neighbours(flat: NDArray[np.intp], width: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
