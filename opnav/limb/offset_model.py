@@ -268,8 +268,18 @@ def blurred_profiles(geom: LimbGeometry, radiance: Radiance, psf_sigma_px: float
     B(t) = ∫₀^∞ I(x) g_σ(t + x) dx by the midpoint rule in u with x = X u² (the √x rim of eq. P1 becomes
     a smooth integrand), one matrix product for all K profiles.
     """
-    sigma = max(round(float(psf_sigma_px), 3), 0.05)
-    t, x, G = _blur_kernel(sigma, float(extent_px))
+    t, B = blurred_profile_nodes(geom, radiance, (psf_sigma_px,), extent_px=extent_px, times_mu=times_mu)
+    return t, B[0]
+
+
+def blurred_profile_nodes(geom: LimbGeometry, radiance: Radiance, psf_sigmas_px: tuple[float, ...], *,
+                          extent_px: float, times_mu: bool = False) -> tuple[F64, F64]:
+    """:func:`blurred_profiles` at several PSF σ at once: (t (M,), B (n, rows, M)) on the widest σ's grid, the
+    narrower ones' rows extended by their end values (where B is flat), with the law evaluated once at the depth nodes
+    of the widest σ (X = ``extent_px`` + 6 σ_max)."""
+    sigmas = [max(round(float(s), 3), 0.05) for s in psf_sigmas_px]
+    X = float(extent_px) + 6.0 * max(sigmas)
+    x = _depth_nodes(X)[0]
     R = geom.section_radius_px[:, None]
     rho = np.clip(1.0 - x[None, :] / R, -1.0, 1.0)
     mu = np.sqrt(np.clip(1.0 - rho * rho, 0.0, 1.0))
@@ -278,23 +288,37 @@ def blurred_profiles(geom: LimbGeometry, radiance: Radiance, psf_sigma_px: float
     I = np.where(mu0 > 0, radiance(np.maximum(mu0, 0.0), mu, alpha), 0.0)
     if times_mu:
         I = np.concatenate([I, I * mu])
-    return t, I @ G.T
+    kernels = [_blur_kernel(s, float(extent_px), X) for s in sigmas]
+    t = max((k[0] for k in kernels), key=len)  # the grids share their start and step
+    B = np.empty((len(sigmas), I.shape[0], len(t)))
+    for out, (tj, G) in zip(B, kernels):
+        np.matmul(I, G.T, out=out[:, :len(tj)])
+        out[:, len(tj):] = out[:, len(tj) - 1:len(tj)]
+    return t, B
+
+
+@lru_cache(maxsize=16)
+def _depth_nodes(X: float) -> tuple[F64, F64]:
+    """Depth nodes x (N,) and their weights of the midpoint rule in u over [0, X], x = X u² (dx = 2X u du)."""
+    u = (np.arange(PROFILE_NODES) + 0.5) / PROFILE_NODES
+    x, w = X * u * u, 2.0 * X * u / PROFILE_NODES
+    for a in (x, w):
+        a.setflags(write=False)
+    return x, w
 
 
 @lru_cache(maxsize=64)
-def _blur_kernel(sigma: float, extent_px: float) -> tuple[F64, F64, F64]:
-    """Grid t (M,), depth nodes x (N,) and the weighted Gaussian G (M, N) with B = I(x) Gᵀ (cached per σ:
-    a sequence's frames share a few σ values at the 1e-3 px rounding, which moves δ by < 1e-4 px)."""
-    X = extent_px + 6.0 * sigma
-    u = (np.arange(PROFILE_NODES) + 0.5) / PROFILE_NODES
-    x = X * u * u
-    w = 2.0 * X * u / PROFILE_NODES  # dx = 2X u du
+def _blur_kernel(sigma: float, extent_px: float, X: float) -> tuple[F64, F64]:
+    """Grid t (M,) and the weighted Gaussian G (M, N) with B = I(x) Gᵀ at the depth nodes of ``X``
+    (:func:`_depth_nodes`), cached per σ: a sequence's frames share a few σ values at the 1e-3 px rounding, which
+    moves δ by < 1e-4 px, and the profile fit's σ nodes are multiples of its node spacing."""
+    x, w = _depth_nodes(X)
     t = np.arange(-extent_px, 6.0 * sigma + 2.0, PROFILE_STEP_PX)
     z = (t[:, None] + x[None, :]) / sigma
     G = np.exp(-0.5 * z * z) * (w / (sigma * np.sqrt(2.0 * np.pi)))[None, :]
-    for a in (t, x, G):
+    for a in (t, G):
         a.setflags(write=False)
-    return t, x, G
+    return t, G
 
 
 def _box_average_exact(B: F64, h: float, a: F64, c: F64) -> F64:
@@ -358,15 +382,15 @@ def _box_kernel_table(h: float) -> tuple[F64, F64]:
 
 
 def _box_profiles(B: F64, kernels: F64, spectra: dict[int, NDArray[np.complex128]] | None = None) -> F64:
-    """The profiles B (J, M) averaged over their pixel boxes: each row convolved with its kernel of
-    :func:`_box_kernels`, B extended by its end values; ``spectra`` keeps the kernels' transforms by length for the
-    next call with the same kernels (half the work)."""
+    """The profiles B (J·n, M) averaged over their pixel boxes: row i convolved with kernel i mod J of ``kernels``
+    (J, L; :func:`_box_kernels`), B extended by its end values; ``spectra`` keeps the kernels' transforms by length for
+    the next call with the same kernels (half the work)."""
     width = kernels.shape[1]
     padded = np.pad(B, ((0, 0), (width // 2, width // 2)), mode="edge")
     n = next_fast_len(padded.shape[1] + width - 1, real=True)  # fftconvolve's "valid" part without its checks
     spectrum = None if spectra is None else spectra.get(n)
     if spectrum is None:
-        spectrum = rfft(kernels, n, axis=1)
+        spectrum = np.tile(rfft(kernels, n, axis=1), (B.shape[0] // kernels.shape[0], 1))
         if spectra is not None:
             spectra[n] = spectrum
     return irfft(rfft(padded, n, axis=1) * spectrum, n, axis=1)[:, width - 1:padded.shape[1]]
@@ -427,7 +451,7 @@ def _tiles(geom: LimbGeometry, t: F64, B: F64, psf_sigma_px: float, clip: float 
     du, dv = pu - centre[k, 0], pv - centre[k, 1]
     dist = np.hypot(du, dv) - R[k] + shift[k]
     w = np.clip(((np.arctan2(dv, du) - phi[k] + np.pi) % (2.0 * np.pi) - np.pi) / delta[k], -1.0, 1.0)
-    E = _box_profiles(B, np.tile(_box_kernels(float(t[1] - t[0]), np.abs(n[:, 0]), np.abs(n[:, 1])), (3, 1)))
+    E = _box_profiles(B, _box_kernels(float(t[1] - t[0]), np.abs(n[:, 0]), np.abs(n[:, 1])))
     mid, before, after = _interp_rows(t, E, (k, K + k, 2 * K + k), dist)
     value = (1.0 - np.abs(w)) * mid + np.maximum(-w, 0.0) * before + np.maximum(w, 0.0) * after
     if clip is not None:  # eq. P2: the pixels saturate, after the optics and the pixel's own integration
@@ -863,4 +887,4 @@ def _corrected_limb(ellipse: Ellipse, profile: LimbOffsetProfile, points: LimbPo
     return Ellipse(ellipse.center_px - b[1:], ellipse.semi_axes_px - b[0], ellipse.angle_rad)
 
 
-__all__ = ["MODEL_METHODS", "PHASE_MATCHED_METHODS", "BodyView", "LimbGeometry", "blurred_profiles", "body_view", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_azimuths", "limb_geometry", "predict_offsets", "section_radius_ratio", "step_fit_radius"]
+__all__ = ["MODEL_METHODS", "PHASE_MATCHED_METHODS", "BodyView", "LimbGeometry", "blurred_profile_nodes", "blurred_profiles", "body_view", "correct", "estimate_clip", "estimate_clipped_psf", "estimate_psf", "limb_azimuths", "limb_geometry", "predict_offsets", "section_radius_ratio", "step_fit_radius"]

@@ -81,7 +81,7 @@ from opnav.limb.offset_model import (
     _box_kernels,
     _box_profiles,
     _ellipse_points,
-    blurred_profiles,
+    blurred_profile_nodes,
     body_view,
     limb_azimuths,
     limb_geometry,
@@ -106,7 +106,11 @@ MAX_ITERATIONS, STILL_MOVING_PX = 15, 5e-4
 many px fails (the offset model corrects the frame): on thin noise-free crescents of this project's renderer (135–180°)
 the fits that ran out of iterations, shortened steps still walking, had left the limb 0.1–0.6 px off.  Smaller last
 steps are the chatter of a noisy fit whose outlier set changes from one iteration to the next (≈ 1e-4 px)."""
-TOLERANCE_PX = 1e-4
+REVERSAL_RATIO = 0.5
+"""A step that turns the modes back by more than this fraction of the last step is halved: the profile is read linearly
+between its tabulated nodes, so its slope jumps there, and Gauss–Newton can cycle between two points about the optimum
+(on a Mars flyby frame, ±3e-4 px in the modes and ±2e-4 px in σ until the iterations ran out)."""
+TOLERANCE_PX, TOLERANCE_SD = 1e-4, 0.05
 """Gauss–Newton stops when no limb mode and not σ moves by more than this, px."""
 KAPPA_ITERATIONS, KAPPA_HOLD_PX = 3, 0.01
 """Without the gain, the shot-noise factor κ is fitted to the residuals in the first this many iterations and in every
@@ -240,60 +244,57 @@ def band_pixels(ellipse: Ellipse, arc: tuple[float, float], inside_px: float, ou
 
 class _Tables:
     """Ē_φ (eq. F1) tabulated at the azimuths ``phi_k`` for PSF σ at three nodes σ₀ − h, σ₀, σ₀ + h
-    (h = :data:`SIGMA_NODE_PX`), read at the band pixels (azimuth cell ``k0``, weight ``w1``, signed distance ``d``) with
-    the limb moved out by s: linear in t and φ, quadratic (Lagrange) in σ; the nodes move to a σ that leaves them.
-    With ``gradient`` the profile of the radiance times μ (eq. F2) is tabulated and read alongside."""
+    (h = :data:`SIGMA_NODE_PX`, σ₀ the multiple of h nearest the σ asked for), read at the band pixels (azimuth cell
+    ``k0``, weight ``w1``, signed distance ``d``) with the limb moved out by s: linear in t and φ, quadratic (Lagrange) in
+    σ (the three tabulated together, :func:`opnav.limb.offset_model.blurred_profile_nodes`); the nodes move to the
+    multiple of h nearest a σ that leaves them.  With ``gradient`` the profile of the radiance times μ (eq. F2) is
+    tabulated and read alongside."""
 
     def __init__(self, geom: LimbGeometry, radiance: Radiance, phi_k: F64, k0: NDArray[np.intp], w1: F64, d: F64,
                  gradient: bool = False) -> None:
-        self.geom, self.k0, self.w1, self.d = geom, k0, w1, d
+        self.geom, self.d = geom, d
         self.radiance, self.gradient = radiance, gradient
         self.profiles = 2 if gradient else 1
         self.kernels, self.spectra = None, {}
         self.centre = None
         self.phi_k = phi_k
+        self.k0 = k0
+        cells = np.stack([k0, k0 + 1])  # (2, N): the azimuth cells either side of each pixel, weighted as ``weights``
+        self.weights = np.stack([1.0 - w1, w1])
+        self.cell_radius = geom.radius_px[cells]
+        self.rows = (np.arange(self.profiles)[:, None, None] * len(phi_k) + cells[None]).astype(np.intp)  # (profiles, 2, N)
 
     def _tabulate(self, sigma: float) -> None:
-        rows = []
-        for sig in (sigma - SIGMA_NODE_PX, sigma, sigma + SIGMA_NODE_PX):
-            t, B = blurred_profiles(self.geom, self.radiance, max(sig, 0.05), extent_px=EXTENT_PX, times_mu=self.gradient)
-            if self.kernels is None:
-                kernels = _box_kernels(float(t[1] - t[0]), np.abs(np.cos(self.phi_k)), np.abs(np.sin(self.phi_k)))
-                self.kernels = np.tile(kernels, (self.profiles, 1))
-            rows.append(_box_profiles(B, self.kernels, self.spectra))
-        M = rows[-1].shape[1]  # the grids share their start and step; the wider PSF's reaches farther out, where Ē is flat
-        E = np.stack([np.pad(e, ((0, 0), (0, M - e.shape[1])), mode="edge") for e in rows])
-        self.E = E.reshape(3, -1)
-        self.t, self.M, self.centre = t, M, sigma
+        j = max(int(round(sigma / SIGMA_NODE_PX)), 1)
+        t, B = blurred_profile_nodes(self.geom, self.radiance, tuple(max(i * SIGMA_NODE_PX, 0.05) for i in (j - 1, j, j + 1)),
+                                     extent_px=EXTENT_PX, times_mu=self.gradient)
+        if self.kernels is None:
+            self.kernels = _box_kernels(float(t[1] - t[0]), np.abs(np.cos(self.phi_k)), np.abs(np.sin(self.phi_k)))
+        M = len(t)
+        self.E = _box_profiles(B.reshape(-1, M), self.kernels, self.spectra).reshape(3, -1)
+        self.t, self.M, self.centre = t, M, j * SIGMA_NODE_PX
 
     def read(self, s: F64, sigma: float) -> tuple[F64, F64, F64]:
-        """Ē, ∂Ē/∂d and ∂Ē/∂σ at the band pixels, each (profiles, N): the three nodes' tables combined in σ first (one
-        table and its σ-derivative), then read at t = d − s + σ²/2R with the σ²/2R of this σ (its σ-derivative σ/R
-        added through the slope)."""
+        """Ē, ∂Ē/∂d and ∂Ē/∂σ at the band pixels, each (profiles, N): the three nodes' tables read at
+        t = d − s + σ²/2R with the σ²/2R of this σ (its σ-derivative σ/R added through the slope), then combined in σ
+        (the table at σ and its σ-derivative)."""
         if self.centre is None or abs(sigma - self.centre) > SIGMA_NODE_PX:
             self._tabulate(sigma)
         t, M = self.t, self.M
         h = float(t[1] - t[0])
-        K = len(self.phi_k)
         u = (sigma - self.centre) / SIGMA_NODE_PX
         lagrange = np.array([[u * (u - 1.0) / 2.0, 1.0 - u * u, u * (u + 1.0) / 2.0],
                              [(u - 0.5) / SIGMA_NODE_PX, -2.0 * u / SIGMA_NODE_PX, (u + 0.5) / SIGMA_NODE_PX]])
-        flat = (lagrange @ self.E).reshape(-1)  # the table at σ, then its σ-derivative
-        plane, n = self.E.shape[1], self.profiles
-        value, slope, dsigma = (np.zeros((n, len(s))) for _ in range(3))
-        shift = sigma * sigma / (2.0 * self.geom.radius_px)
-        for k, w in ((self.k0, 1.0 - self.w1), (self.k0 + 1, self.w1)):
-            z = (np.clip(self.d - s + shift[k], t[0], t[-1]) - t[0]) / h
-            i = np.minimum(z.astype(np.intp), M - 2)
-            g = z - i
-            for p in range(n):
-                at = (p * K + k) * M + i
-                lo_v, hi_v = flat[at], flat[at + 1]
-                value[p] += w * (lo_v + g * (hi_v - lo_v))
-                slope[p] += w * (hi_v - lo_v) / h
-                lo_s, hi_s = flat[plane + at], flat[plane + at + 1]
-                dsigma[p] += w * (lo_s + g * (hi_s - lo_s))
-        dsigma += slope * (sigma / self.geom.radius_px)[self.k0]
+        z = (np.clip(self.d - s + (0.5 * sigma * sigma) / self.cell_radius, t[0], t[-1]) - t[0]) / h  # (2, N)
+        i = np.minimum(z.astype(np.intp), M - 2)
+        g = z - i
+        at = (self.rows * M + i).ravel()
+        shape = (2,) + self.rows.shape
+        lo = (lagrange @ np.take(self.E, at, axis=1)).reshape(shape)  # (table at σ, its σ-derivative; profiles, 2, N)
+        diff = (lagrange @ np.take(self.E, at + 1, axis=1)).reshape(shape) - lo
+        value = ((lo[0] + g * diff[0]) * self.weights).sum(axis=1)
+        slope = (diff[0] * self.weights).sum(axis=1) / h
+        dsigma = ((lo[1] + g * diff[1]) * self.weights).sum(axis=1) + slope * (sigma / self.geom.radius_px)[self.k0]
         return value, slope, dsigma
 
 
@@ -585,7 +586,8 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
     nG = 0 if gradient is None else gradient.shape[1]
     J = np.empty((len(y), 3 + nA + nG + 1 + int(problem.fit_psf)))  # modes, brightness, gradient, sky, σ
     J[:, 3 + nA + nG] = 1.0
-    moving = True
+    moving, last = True, np.zeros(3)
+    moved = [0, 1, 2, -1] if problem.fit_psf else [0, 1, 2]
     for iteration in range(1, MAX_ITERATIONS + 1):
         Ps, dPs, dSs = tables.read(modes @ c, sigma)
         P, dP, dS = Ps[0], dPs[0], dSs[0]
@@ -633,6 +635,9 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
             step = np.append(step, 0.0)
         step *= min(1.0, MAX_STEP_PX / max(float(np.max(np.abs(step[:3]))), 1e-12),
                     MAX_SIGMA_STEP * sigma / max(abs(float(step[-1])), 1e-12))
+        if iteration > 2 and step[:3] @ last < 0.0 and np.max(np.abs(step[:3])) > REVERSAL_RATIO * np.max(np.abs(last)):
+            step *= 0.5  # the step undoes most of the last one: halved, so that a fit that cycles settles between
+        last = step[:3]
         c = c + step[:3]
         moving = float(np.max(np.abs(step[:3]))) > KAPPA_HOLD_PX
         a = a + step[3:-2]
@@ -640,7 +645,7 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
         sigma = float(np.clip(sigma + step[-1], 0.05, 5.0))
         if not np.all(np.isfinite(c)) or np.max(np.abs(c)) > MAX_SHIFT_PX:
             return Failure(FailureCode.NOT_CONVERGED, f"the profile fit moved the limb {np.max(np.abs(c)):.2f} px: not converged")
-        if max(np.max(np.abs(step[:3])), abs(step[-1])) < TOLERANCE_PX:
+        if np.all(np.abs(step[moved]) < _tolerance(info, problem.fit_psf)):
             break
     else:
         if max(float(np.max(np.abs(step[:3]))), abs(float(step[-1]))) > STILL_MOVING_PX:
@@ -648,6 +653,17 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
                                                       f"(last step {np.max(np.abs(step[:3])):.2g} px)")
     return _Solution(c, a, sky, sigma, kappa, use, info, float(np.sum(w * r * r)), float(np.sum(np.log(var[use]))), iteration,
                      problem.fit_psf, r, signal, var)
+
+
+def _tolerance(info: F64, fit_psf: bool) -> F64:
+    """The steps of the modes (and σ) below which Gauss–Newton stops: :data:`TOLERANCE_SD` of each one's standard
+    deviation (info⁻¹), at least :data:`TOLERANCE_PX`."""
+    try:
+        var = np.diag(np.linalg.inv(info))
+    except np.linalg.LinAlgError:
+        return np.full(4 if fit_psf else 3, TOLERANCE_PX)
+    var = var[[0, 1, 2, -1]] if fit_psf else var[:3]
+    return np.maximum(TOLERANCE_SD * np.sqrt(np.maximum(var, 0.0)), TOLERANCE_PX)
 
 
 def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
