@@ -265,7 +265,7 @@ class _Tables:
         self.rows = (np.arange(self.profiles)[:, None, None] * len(phi_k) + cells[None]).astype(np.intp)  # (profiles, 2, N)
 
     def _tabulate(self, sigma: float) -> None:
-        j = max(int(round(sigma / SIGMA_NODE_PX)), 1)
+        j = max(round(sigma / SIGMA_NODE_PX), 1)
         t, B = blurred_profile_nodes(self.geom, self.radiance, tuple(max(i * SIGMA_NODE_PX, 0.05) for i in (j - 1, j, j + 1)),
                                      extent_px=EXTENT_PX, times_mu=self.gradient)
         if self.kernels is None:
