@@ -237,9 +237,15 @@ def band_pixels(ellipse: Ellipse, arc: tuple[float, float], inside_px: float, ou
         q = distorted_pixels(camera, q)
     iu, iv = np.rint(q[:, 0]).astype(np.intp), np.rint(q[:, 1]).astype(np.intp)
     ok = (iu >= 0) & (iv >= 0) & (iu < shape[1]) & (iv < shape[0])
-    mask = np.zeros(shape[0] * shape[1], dtype=bool)
-    mask[iv[ok] * shape[1] + iu[ok]] = True
-    return np.flatnonzero(mask)
+    iu, iv = iu[ok], iv[ok]
+    if not len(iu):
+        return np.zeros(0, dtype=np.intp)
+    u0, v0 = int(iu.min()), int(iv.min())
+    width = int(iu.max()) - u0 + 1
+    mask = np.zeros((int(iv.max()) - v0 + 1) * width, dtype=bool)  # the samples' bounding box, not the whole image
+    mask[(iv - v0) * width + (iu - u0)] = True
+    local = np.flatnonzero(mask)
+    return (local // width + v0) * shape[1] + local % width + u0
 
 
 class _Tables:
