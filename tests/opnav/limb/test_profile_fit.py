@@ -71,6 +71,38 @@ def test_the_band_holds_the_pixels_near_the_arc_and_no_others():
     assert set(np.flatnonzero(inner.ravel())) <= set(flat)  # every pixel of the band's core is there
 
 
+def test_the_tables_read_the_profile_at_any_sigma_and_their_slopes_are_its_derivatives(gibbous):
+    """``_Tables.read`` between its σ nodes against the profile tabulated at that σ itself (eq. F1), and its slopes
+    against finite differences of what it reads."""
+    from opnav.limb.offset_model import EXTENT_PX, _box_kernels, _box_profiles, blurred_profiles, limb_geometry
+    from opnav.limb.profile_fit import _Tables
+
+    sc, _, res = gibbous
+    phi_k = np.linspace(-1.0, 1.0, 41)
+    geom = limb_geometry(phi_k, res.fit.ellipse, sc.camera, sc.sun_dir_cam)
+    rng = np.random.default_rng(3)
+    f = rng.uniform(0.0, len(phi_k) - 1.0, 500)
+    k0 = np.minimum(f.astype(np.intp), len(phi_k) - 2)
+    d = rng.uniform(-5.0, 5.0, 500)
+    law = ReflectanceLaw("lommel_seeliger").radiance_factor
+    tables = _Tables(geom, law, phi_k, k0, f - k0, d, gradient=True)
+    s, sigma = rng.uniform(-0.3, 0.3, 500), 0.832  # between the nodes 0.80 and 0.85 (a σ blurred_profiles keeps as it is)
+    value, slope, dsigma = tables.read(s, sigma)
+    t, B = blurred_profiles(geom, law, sigma, extent_px=EXTENT_PX, times_mu=True)
+    E = _box_profiles(B, _box_kernels(float(t[1] - t[0]), np.abs(np.cos(phi_k)), np.abs(np.sin(phi_k))))
+    at = d - s + sigma**2 / (2.0 * geom.radius_px[np.stack([k0, k0 + 1])])
+    for p in range(2):
+        rows = [np.array([np.interp(at[j, i], t, E[p * len(phi_k) + k0[i] + j]) for i in range(500)]) for j in (0, 1)]
+        direct = (1.0 - (f - k0)) * rows[0] + (f - k0) * rows[1]
+        np.testing.assert_allclose(value[p], direct, atol=2e-5 * np.max(np.abs(E)))
+    eps = 1e-4
+    ahead, back = tables.read(s - eps, sigma)[0], tables.read(s + eps, sigma)[0]
+    inside = np.abs((ahead - back) / (2.0 * eps) - slope) < 1e-3 * np.max(np.abs(slope))  # not across a grid node
+    assert inside.mean() > 0.9
+    up, down = tables.read(s, sigma + eps)[0], tables.read(s, sigma - eps)[0]
+    np.testing.assert_allclose((up - down) / (2.0 * eps), dsigma, atol=1e-3 * np.max(np.abs(dsigma)))
+
+
 def test_the_fit_finds_the_exact_limb_and_the_psf_on_a_noise_free_gibbous_limb(gibbous):
     sc, img, res = gibbous
     law = sc.scenario.surface.law
