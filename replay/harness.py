@@ -40,14 +40,12 @@ never against another output of the same algorithm.
 from __future__ import annotations
 
 import csv
-import gc
 import multiprocessing
 import os
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
-from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from multiprocessing.shared_memory import SharedMemory
 from pathlib import Path
@@ -870,37 +868,6 @@ def run_replay(
     -------
     ReplayResult
     """
-    with _collector_held():
-        return _run_replay(info, frames, pipeline, selection=selection, skipped=skipped, on_record=on_record,
-                           on_damage=on_damage, progress=progress, spool=spool, workers=workers)
-
-
-GC_THRESHOLD = 50_000
-"""Python's youngest-generation collection threshold during a replay (700 by default): a frame allocates tens of
-thousands of small objects (Rerun batches, rows, dataclasses), and each default collection walked them again —
-2–4 ms of the main process's CPU per 1024² frame (docs/results/replay.md, session 20)."""
-
-
-@contextmanager
-def _collector_held() -> Iterator[None]:
-    """The cyclic garbage collector set for a replay: what exists before it (modules, tables, the pipeline) frozen out
-    of its scans (``gc.freeze``; forked workers inherit it, and their pages stay shared) and its youngest generation
-    collected every :data:`GC_THRESHOLD` allocations; both restored after."""
-    old = gc.get_threshold()
-    gc.freeze()
-    gc.set_threshold(GC_THRESHOLD, *old[1:])
-    try:
-        yield
-    finally:
-        gc.set_threshold(*old)
-        gc.unfreeze()
-
-
-def _run_replay(info: DatasetInfo, frames: Iterable[Frame], pipeline: Pipeline, *, selection: Selection,
-                skipped: Callable[[], Sequence] | None, on_record: Callable[[FrameRecord], float] | None,
-                on_damage: Callable[[str], None] | None, progress: Callable[[FrameRow], None] | None,
-                spool: RowSpool | None, workers: Workers) -> ReplayResult:
-    """:func:`run_replay` under the tuned collector."""
     skipped = skipped or (lambda: ())
     n_seen_skipped = 0
     damage: list[str] = []
