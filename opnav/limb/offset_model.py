@@ -383,14 +383,15 @@ def _box_kernel_table(h: float) -> tuple[F64, F64]:
 
 def _box_profiles(B: F64, kernels: F64, spectra: dict[int, NDArray[np.complex128]] | None = None) -> F64:
     """The profiles B (J·n, M) averaged over their pixel boxes: row i convolved with kernel i mod J of ``kernels``
-    (J, L; :func:`_box_kernels`), B extended by its end values; ``spectra`` keeps the kernels' transforms by length for
-    the next call with the same kernels (half the work)."""
+    (J, L; :func:`_box_kernels`), B extended by its end values, in B's precision (float32: a third of float64's time,
+    errors ~1e-7 of B); ``spectra`` keeps the kernels' transforms by length for the next call with the same kernels
+    (half the work)."""
     width = kernels.shape[1]
     padded = np.pad(B, ((0, 0), (width // 2, width // 2)), mode="edge")
     n = next_fast_len(padded.shape[1] + width - 1, real=True)  # fftconvolve's "valid" part without its checks
     spectrum = None if spectra is None else spectra.get(n)
     if spectrum is None:
-        spectrum = np.tile(rfft(kernels, n, axis=1), (B.shape[0] // kernels.shape[0], 1))
+        spectrum = np.tile(rfft(kernels.astype(B.dtype), n, axis=1), (B.shape[0] // kernels.shape[0], 1))
         if spectra is not None:
             spectra[n] = spectrum
     return irfft(rfft(padded, n, axis=1) * spectrum, n, axis=1)[:, width - 1:padded.shape[1]]

@@ -277,7 +277,7 @@ class _Tables:
         if self.kernels is None:
             self.kernels = _box_kernels(float(t[1] - t[0]), np.abs(np.cos(self.phi_k)), np.abs(np.sin(self.phi_k)))
         M = len(t)
-        self.E = _box_profiles(B.reshape(-1, M), self.kernels, self.spectra).reshape(3, -1)
+        self.E = _box_profiles(B.reshape(-1, M).astype(np.float32), self.kernels, self.spectra).reshape(3, -1)
         self.t, self.M, self.centre = t, M, j * SIGMA_NODE_PX
 
     def read(self, s: F64, sigma: float) -> tuple[F64, F64, F64]:
