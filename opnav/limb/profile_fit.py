@@ -111,7 +111,10 @@ REVERSAL_RATIO = 0.5
 between its tabulated nodes, so its slope jumps there, and Gauss–Newton can cycle between two points about the optimum
 (on a Mars flyby frame, ±3e-4 px in the modes and ±2e-4 px in σ until the iterations ran out)."""
 TOLERANCE_PX, TOLERANCE_SD = 1e-4, 0.05
-"""Gauss–Newton stops when no limb mode and not σ moves by more than this, px."""
+"""Gauss–Newton stops when no limb mode and not σ moves by more than ``TOLERANCE_SD`` of its own standard deviation
+(from that iteration's information matrix), nor by less than ``TOLERANCE_PX``: the next step, a tenth of the last or
+less, would move them by < 1 % of their σ.  Against 1e-4 px alone it saved about one iteration in three and moved the
+modes by ≤ 5e-4 px, ≤ 5 % of their σ (36 fits from the demo, Mars flyby and Enceladus sequences)."""
 KAPPA_ITERATIONS, KAPPA_HOLD_PX = 3, 0.01
 """Without the gain, the shot-noise factor κ is fitted to the residuals in the first this many iterations and in every
 one after a step that moved the limb by more than this many px (the residuals still hold the starting limb's misfit,
@@ -633,10 +636,15 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
         root_w = np.sqrt(w)
         Jw = J * root_w[:, None]
         info = Jw.T @ Jw  # a symmetric product (BLAS syrk): half a general one's work
+        rhs = np.zeros((info.shape[0], 1 + len(moved)))  # the step, and the columns of info⁻¹ of the modes (and σ)
+        rhs[:, 0] = Jw.T @ (root_w * r)
+        rhs[moved, np.arange(1, 1 + len(moved))] = 1.0
         try:
-            step = np.linalg.solve(info, Jw.T @ (root_w * r))
+            solved = np.linalg.solve(info, rhs)
         except np.linalg.LinAlgError:
             return Failure(FailureCode.DEGENERATE, "the profile fit's information matrix is singular")
+        step = solved[:, 0]
+        tolerance = np.maximum(TOLERANCE_SD * np.sqrt(np.maximum(solved[moved, np.arange(1, 1 + len(moved))], 0.0)), TOLERANCE_PX)
         if not problem.fit_psf:
             step = np.append(step, 0.0)
         step *= min(1.0, MAX_STEP_PX / max(float(np.max(np.abs(step[:3]))), 1e-12),
@@ -651,7 +659,7 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
         sigma = float(np.clip(sigma + step[-1], 0.05, 5.0))
         if not np.all(np.isfinite(c)) or np.max(np.abs(c)) > MAX_SHIFT_PX:
             return Failure(FailureCode.NOT_CONVERGED, f"the profile fit moved the limb {np.max(np.abs(c)):.2f} px: not converged")
-        if np.all(np.abs(step[moved]) < _tolerance(info, problem.fit_psf)):
+        if np.all(np.abs(step[moved]) < tolerance):
             break
     else:
         if max(float(np.max(np.abs(step[:3]))), abs(float(step[-1]))) > STILL_MOVING_PX:
@@ -659,17 +667,6 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
                                                       f"(last step {np.max(np.abs(step[:3])):.2g} px)")
     return _Solution(c, a, sky, sigma, kappa, use, info, float(np.sum(w * r * r)), float(np.sum(np.log(var[use]))), iteration,
                      problem.fit_psf, r, signal, var)
-
-
-def _tolerance(info: F64, fit_psf: bool) -> F64:
-    """The steps of the modes (and σ) below which Gauss–Newton stops: :data:`TOLERANCE_SD` of each one's standard
-    deviation (info⁻¹), at least :data:`TOLERANCE_PX`."""
-    try:
-        var = np.diag(np.linalg.inv(info))
-    except np.linalg.LinAlgError:
-        return np.full(4 if fit_psf else 3, TOLERANCE_PX)
-    var = var[[0, 1, 2, -1]] if fit_psf else var[:3]
-    return np.maximum(TOLERANCE_SD * np.sqrt(np.maximum(var, 0.0)), TOLERANCE_PX)
 
 
 def correct_by_profile(result: ExtractionResult, image: F64, camera: Camera, config: ExtractionConfig, law: ReflectanceLaw, *,
