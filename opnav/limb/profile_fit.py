@@ -199,9 +199,15 @@ fraction of itself (the brightness gradient of eq. F2 and σ shape the edge alik
 to its bound)."""
 BAND_CONTRAST_SNR = 10.0
 """The band's albedo contrast (eq. F3) is read on pixels whose modelled signal stands this many noise σ above the sky."""
-BAND_CONTRAST_SE = 2.0
-"""c_b² of eq. F3 is the pairs' mean less this many of its standard errors (the noise's own products average to zero,
-but not on a few hundred pairs): a smooth limb's c_b is then zero."""
+BAND_CONTRAST_SE = 1.0
+"""c_b² of eq. F3 is the pairs' mean less this many of its standard errors. The noise's own products average to zero,
+but not on a few hundred pairs, so a smooth limb's c_b is zero on 84 % of its noise draws.  The margin also biases the
+c_b of faint patterns low; with 2 SE (sessions 19–20), eq. C4 held out on seed 23 gave RMS z₀ 1.78 for textures below
+8 % and 2.08 for Lommel–Seeliger limbs.  The Enceladus crescent's 24–40 px frames (5 % texture) then had a centre error
+of 0.138 px RMS against 0.070 px stated (centre NEES 6.4), while without the texture it was 0.016 px.  With 1 SE and
+eq. C4 refitted, those groups held out were 1.11 and 1.29 (``opnav.measure.pipeline.PROFILE_BAND_ALBEDO_OFFSET_GAIN``).
+The independent renderer's smooth 12 px Lambert disk then went from NEES 2.23 to 2.11, just below its band
+(2.19–3.94)."""
 MAX_SHIFT_PX = 3.0
 """A fit whose limb moved farther than this from the starting limb has not converged on the limb."""
 SKY_RING_PX = (4.0, 4.0, 12.0)

@@ -229,20 +229,30 @@ afresh at a change of model) the flyby's filter NEES rose 3.3 → 4.8 and the Mo
 band, while each frame's centre NEES stayed inside or below its band.  The fine model follows the pattern along the arc
 and across the band: what it leaves is half of the full model's at 100 px, falls off faster with the radius (β 0.40 /
 0.33) and hardly depends on the pattern's correlation length (δ 0.04 / −0.02)."""
-PROFILE_BAND_ALBEDO_OFFSET_GAIN = (1.635, 1.623)
-PROFILE_BAND_ALBEDO_RADIUS_EXPONENT = (0.245, 0.287)
-PROFILE_BAND_ALBEDO_PHASE_EXPONENT = (0.744, 0.483)
+PROFILE_BAND_ALBEDO_OFFSET_GAIN = (1.543, 1.375)
+PROFILE_BAND_ALBEDO_RADIUS_EXPONENT = (0.144, 0.298)
+PROFILE_BAND_ALBEDO_PHASE_EXPONENT = (1.267, 0.843)
 """(g₀, g₁), (β₀, β₁), (δ₀, δ₁) of eq. C4 (:func:`albedo_offset_sigma`): the mean and first-harmonic offsets per unit band
-contrast c_b of a limb the profile fit placed without its albedo gradient, fitted by Gaussian maximum likelihood to the
-512 textured noisy frames of this project's renderer with c_b > 0 that the fit took of ``python
-scripts/calibrate_offset_model.py --albedo-band --scenes 800 --seed 21`` (12–40 px, every law, phase 0–150°, PSF 0.5–1.5
-px, texture 2–30 % of 0.02–0.15 R; never the independent renderer).  On the 263 of seed 23 (not fitted): RMS z₀ / z₁
-1.25 / 0.98; by phase bin (0–60°, 60–100°, 100–150°) 1.48 / 0.99, 0.72 / 0.77, 1.15 / 1.15; by radius (12–20, 20–30,
-30–40 px) 1.52 / 1.06, 1.08 / 0.97, 0.76 / 0.74; by texture amplitude (below 8 %, 8–16 %, 16–30 %) 1.78 / 1.00, 0.94 /
-0.88, 1.17 / 1.07 — the faintest patterns' c_b is the one eq. F3's standard-error margin cuts most.  The constants are
-uncertain: g and β trade (the frames span 12–40 px, R_ref is 100 px), and the fit on the first 400 of those frames gave
-0.908 / 1.050, 0.491 / 0.490, 0.963 / 0.548, with RMS z 1.36 / 1.06 on seed 23 and 1.16 / 1.05 on seed 22.  Fitted
-without the phase factor, the crescents' RMS z was 1.4–1.6 and the full disks' 0.7–0.8.  c_b is 0.25–0.41 of the
+contrast c_b of a limb the profile fit placed without its albedo gradient.
+
+Fitted by Gaussian maximum likelihood to the 539 textured noisy frames with c_b > 0 among those of ``python
+scripts/calibrate_offset_model.py --albedo-band --scenes 800 --seed 21``: 12–40 px, every law, phase 0–150°, PSF
+0.5–1.5 px, texture 2–30 % of 0.02–0.15 R, this project's renderer only (never the independent one).  c_b is eq. F3 with
+a margin of one standard error (``opnav.limb.profile_fit.BAND_CONTRAST_SE``, session 20).
+
+Held out on the 282 such frames of seed 23 (not fitted), RMS z₀ / z₁:
+
+| frames | with these constants | with 2 SE and its constants (sessions 19–20) |
+|---|---|---|
+| all | 1.13 / 1.00 | 1.25 / 0.98 |
+| phase 0–60° / 60–100° / 100–150° | 1.19 / 0.92, 0.63 / 0.69, 1.37 / 1.35 | 1.48 / 0.99, 0.72 / 0.77, 1.15 / 1.15 |
+| radius 12–20 / 20–30 / 30–40 px | 1.13 / 0.91, 0.92 / 0.86, 1.23 / 1.23 | 1.52 / 1.06, 1.08 / 0.97, 0.76 / 0.74 |
+| texture below 8 % / 8–16 % / 16–30 % | 1.11 / 0.84, 0.89 / 0.81, 1.36 / 1.25 | 1.78 / 1.00, 0.94 / 0.88, 1.17 / 1.07 |
+| Lommel–Seeliger / lunar-Lambert limbs | 1.29 / 1.01, 1.43 / 1.30 | 2.08 / 1.26, 0.88 / 0.76 |
+
+The constants are uncertain because g and β trade: the frames span 12–40 px and R_ref is 100 px.  A 1.5-SE margin gave
+g 3.70 / 2.84 with β −0.55 / −0.27; with 2 SE, the first 400 frames alone gave 0.908 / 1.050 and 0.491 / 0.490.
+Fitted without the phase factor, the crescents' RMS z was 1.4–1.6 and the full disks' 0.7–0.8.  c_b is 0.27–0.42 of the
 texture amplitude (quartiles)."""
 ALBEDO_LENGTH_RANGE = (0.4, 1.5)
 """ℓ is held within the calibration frames' measured range (0.41–1.48)."""

@@ -345,9 +345,9 @@ def test_a_law_at_a_parameter_where_it_is_another_law_gets_that_laws_floor():
 def test_a_small_crescents_band_contrast_tells_its_texture_and_its_term_covers_the_offsets(monkeypatch):
     """25 px Lommel–Seeliger crescents at 110° (PSF 1 px, this renderer, noisy), 12 % texture of 0.06 R, six texture
     draws: the lit disk gives no albedo contrast and the profile fit takes no gradient, so the texture's offsets are
-    carried by eq. C4 on the band contrast c_b (eq. F3 of ``opnav.limb.profile_fit``).  c_b is 0.038–0.07 on the
-    textured crescents and 0 on the same smooth ones, the term is eq. C4 exactly, its σ₀ covers the mean offsets (RMS z
-    0.4–1.5; 0.62 here), and without it the mean centre NEES is 19.8 against 0.79 with it."""
+    carried by eq. C4 on the band contrast c_b (eq. F3 of ``opnav.limb.profile_fit``).  c_b is 0.040–0.065 on the
+    textured crescents and 0 on five of the same smooth ones (0.0023 on the sixth: one standard error is taken off), the term is eq. C4 exactly, its σ₀ covers the mean offsets (RMS z
+    0.4–1.5; 0.48 here), and without it the mean centre NEES is 19.8 against 0.57 with it."""
     textured, smooth, z, nees_with, nees_without = [], [], [], [], []
     for k in range(6):
         for amp in (0.12, 0.0):
@@ -383,6 +383,6 @@ def test_a_small_crescents_band_contrast_tells_its_texture_and_its_term_covers_t
                     meas = measure_image(0, img, sc.camera, ExtractionConfig(), **args).measurement
                 err = meas.center_px - sc.truth.center_px
                 out.append(float(err @ np.linalg.solve(meas.center_cov_px2, err)))
-    assert min(textured) > 0.02 and max(smooth) == 0.0, (textured, smooth)  # eq. F3 less its standard errors
+    assert min(textured) > 0.02 and max(smooth) < 0.1 * min(textured), (textured, smooth)  # eq. F3 less one standard error
     assert 0.4 < np.sqrt(np.mean(np.square(z))) < 1.5, z
     assert np.mean(nees_without) > 5.0 * np.mean(nees_with), (nees_with, nees_without)
