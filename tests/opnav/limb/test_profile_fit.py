@@ -150,6 +150,37 @@ def test_on_noisy_frames_the_centre_scatters_as_the_fits_covariance_says():
     assert rms < 0.01
 
 
+def test_gauss_newton_stops_within_a_small_part_of_the_modes_sigma_of_where_it_converges(monkeypatch):
+    """The fit stops once no mode moves by more than ``TOLERANCE_SD`` of its σ (``opnav.limb.profile_fit``): on noisy
+    textured frames its modes are then within a tenth of their σ of the fit run to 1e-7 px, in fewer iterations."""
+    import opnav.limb.profile_fit as pf
+
+    sc = build(LimbScenario("t_pf_stop", size=300, radius_px=80.0, center_px=(150.3, 148.8), phase_deg=40.0,
+                            sun_azimuth_deg=120.0, surface=SurfaceConfig(reflectance="lommel_seeliger", texture_amplitude=0.1,
+                                                                         texture_scale=0.05), peak_e=3000.0))
+    law = sc.scenario.surface.law
+    gaps, saved = [], []
+    for seed in range(4):
+        img = noisy_image(sc, seed).astype(float)
+        res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
+                      R_cam_from_body=sc.R_cam_from_body)
+        phi = limb_azimuths(res.limb_points, res.fit.ellipse)
+        fits = []
+        for tolerance in ((pf.TOLERANCE_PX, pf.TOLERANCE_SD), (1e-7, 0.0)):
+            with monkeypatch.context() as m:
+                m.setattr(pf, "TOLERANCE_PX", tolerance[0])
+                m.setattr(pf, "TOLERANCE_SD", tolerance[1])
+                fits.append(fit_limb_profile(img, res.fit.ellipse, (phi[0], phi[-1]), sc.camera, sc.sun_dir_cam,
+                                             law.radiance_factor, float(np.median(res.limb_points.blur_px)),
+                                             noise_dn=res.noise_dn, gain_e_per_dn=None))
+        early, late = fits
+        assert early and late and early.model == late.model
+        gaps.append(np.max(np.abs(early.modes_px - late.modes_px) / np.sqrt(np.diag(late.cov_px2))))
+        saved.append(late.iterations - early.iterations)
+    assert max(gaps) < 0.1, gaps
+    assert sum(saved) > 0, saved
+
+
 def test_the_product_path_takes_the_profile_fit_on_request_and_the_offset_model_otherwise(gibbous, monkeypatch):
     sc, img, _ = gibbous
     law = sc.scenario.surface.law
