@@ -124,16 +124,20 @@ def test_the_fit_finds_the_exact_limb_and_the_psf_on_a_noise_free_gibbous_limb(g
     assert out.limb_offsets.psf_sigma_px == pytest.approx(0.9, abs=0.01) and "photometric" in out.timings_ms
 
 
+def _noisy_limb(sc, seed: int):
+    """(image, extraction, limb azimuths of its points) of noise draw ``seed`` of scene ``sc``."""
+    img = noisy_image(sc, seed).astype(float)
+    res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body, R_cam_from_body=sc.R_cam_from_body)
+    return img, res, limb_azimuths(res.limb_points, res.fit.ellipse)
+
+
 def test_on_noisy_frames_the_centre_scatters_as_the_fits_covariance_says():
     sc = build(LimbScenario("t_pf_noisy", size=400, radius_px=100.0, center_px=(200.6, 195.2), phase_deg=30.0,
                             sun_azimuth_deg=200.0, surface=SurfaceConfig(reflectance="lunar_lambert"), peak_e=3000.0))
     law = sc.scenario.surface.law
     err, sd = [], []
     for seed in range(12):
-        img = noisy_image(sc, seed).astype(float)
-        res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
-                      R_cam_from_body=sc.R_cam_from_body)
-        phi = limb_azimuths(res.limb_points, res.fit.ellipse)
+        img, res, phi = _noisy_limb(sc, seed)
         fit = fit_limb_profile(img, res.fit.ellipse, (phi[0], phi[-1]), sc.camera, sc.sun_dir_cam, law.radiance_factor,
                                float(np.median(res.limb_points.blur_px)), noise_dn=res.noise_dn, gain_e_per_dn=None)
         assert fit, fit
@@ -161,10 +165,7 @@ def test_gauss_newton_stops_within_a_small_part_of_the_modes_sigma_of_where_it_c
     law = sc.scenario.surface.law
     gaps, saved = [], []
     for seed in range(4):
-        img = noisy_image(sc, seed).astype(float)
-        res = extract(img, sc.camera, ExtractionConfig(), sun_dir_cam=sc.sun_dir_cam, body=sc.body,
-                      R_cam_from_body=sc.R_cam_from_body)
-        phi = limb_azimuths(res.limb_points, res.fit.ellipse)
+        img, res, phi = _noisy_limb(sc, seed)
         fits = []
         for tolerance in ((pf.TOLERANCE_PX, pf.TOLERANCE_SD), (1e-7, 0.0)):
             with monkeypatch.context() as m:
