@@ -175,6 +175,16 @@ def check_parameter(owner: str, name: str, value: object, *, label: str | None =
     return float(value)  # type: ignore[arg-type]
 
 
+def _checked_values(owner: str, name: str, value: object, *, label: str) -> float | F64:
+    """:func:`check_parameter` of a scalar, or of each element of an array (returned as a float64 array)."""
+    if np.ndim(value) == 0:
+        return check_parameter(owner, name, value, label=label)
+    values = np.asarray(value, dtype=np.float64)
+    for v in values.ravel():
+        check_parameter(owner, name, float(v), label=label)
+    return values
+
+
 def _visible(mu0: F64, mu: F64) -> NDArray[np.bool_]:
     return (mu0 > 0.0) & (mu > 0.0)
 
@@ -310,12 +320,13 @@ def chandrasekhar_h(x: ArrayLike, w: float, approximation: str = H_APPROXIMATION
     ----------
     x : array_like
         Cosine mu0 or mu, ≥ 0.
-    w : float
-        Single-scattering albedo in [0, 1].
+    w : float or array_like
+        Single-scattering albedo in [0, 1]; an array (e.g. (G, 1)) broadcasts against ``x``.
     approximation : str
         ``"2002"`` (eq. 7′, this module's default) or ``"1981"`` (eq. 7).
     """
-    if not (np.isfinite(w) and 0.0 <= w <= 1.0):
+    w_values = np.asarray(w, dtype=np.float64)
+    if not np.all(np.isfinite(w_values) & (w_values >= 0.0) & (w_values <= 1.0)):
         raise ValueError(f"chandrasekhar_h: w must be in [0, 1], got {w!r}")
     if approximation not in H_APPROXIMATIONS:
         raise ValueError(f"chandrasekhar_h: approximation must be one of {H_APPROXIMATIONS}, got {approximation!r}")
@@ -368,7 +379,8 @@ def hapke_imsa(
     phase : array_like
         Phase angle α, rad.
     single_scattering_albedo, asymmetry, opposition_amplitude, opposition_width : float
-        w, ξ, B0 and h; see the module table.
+        w, ξ, B0 and h; see the module table.  w may be an array (e.g. (G, 1)): the terms in the angles alone are then
+        computed once and broadcast (each value checked; the same bits as one call per value).
     h_function : str
         The approximation of H, eq. (7) ``"1981"`` or (7′) ``"2002"`` (:func:`chandrasekhar_h`).
 
@@ -377,8 +389,7 @@ def hapke_imsa(
     ndarray
         I/F = π·r(i, e, α), zero where mu0 ≤ 0 or mu ≤ 0.
     """
-    w = check_parameter("hapke", "single_scattering_albedo", single_scattering_albedo,
-                        label="hapke: single_scattering_albedo")
+    w = _checked_values("hapke", "single_scattering_albedo", single_scattering_albedo, label="hapke: single_scattering_albedo")
     mu0 = np.asarray(mu0, dtype=np.float64)
     mu = np.asarray(mu, dtype=np.float64)
     ok = _visible(mu0, mu)
@@ -398,10 +409,10 @@ def hapke_normal_albedo(
     h_function: str = H_APPROXIMATIONS[0],
 ) -> float:
     """Hapke's physical I/F at mu0 = mu = 1, α = 0, the denominator R(1, 1, 0) of eq. (10):
-    (w/8)·[(1 + B0)·p(0) + H(1)² − 1]."""
-    return float(hapke_imsa(1.0, 1.0, 0.0, single_scattering_albedo=single_scattering_albedo, asymmetry=asymmetry,
-                            opposition_amplitude=opposition_amplitude, opposition_width=opposition_width,
-                            h_function=h_function))
+    (w/8)·[(1 + B0)·p(0) + H(1)² − 1] (an array for an array w)."""
+    r = hapke_imsa(1.0, 1.0, 0.0, single_scattering_albedo=single_scattering_albedo, asymmetry=asymmetry,
+                   opposition_amplitude=opposition_amplitude, opposition_width=opposition_width, h_function=h_function)
+    return float(r) if np.ndim(r) == 0 else r
 
 
 def hapke(
@@ -558,6 +569,18 @@ class ReflectanceLaw:
             I/F, zero where mu0 ≤ 0 or mu ≤ 0.
         """
         return REFLECTANCE[self.name](mu0, mu, phase, albedo=albedo, **self._kwargs())
+
+    def radiance_factors(self, name: str, values: ArrayLike, mu0: ArrayLike, mu: ArrayLike, phase: ArrayLike) -> F64:
+        """:meth:`radiance_factor` at unit albedo with parameter ``name`` set to each of ``values`` (G,): (G, …).
+
+        Hapke's w is evaluated in one call, with the terms in the angles alone computed once (:func:`hapke_imsa`).
+        Every other parameter is evaluated one value at a time.  Either way, each value is checked as
+        :meth:`with_parameter` checks it, and the result has the same bits as the calls one by one.
+        """
+        values = np.asarray(values, dtype=np.float64)
+        if self.name == "hapke" and name == "single_scattering_albedo":
+            return REFLECTANCE["hapke"](mu0, mu, phase, albedo=1.0, **{**self._kwargs(), name: values[:, None]})
+        return np.stack([self.with_parameter(name, float(v)).radiance_factor(mu0, mu, phase) for v in values])
 
     def variants(self) -> tuple[Callable[..., F64], ...]:
         """Radiance factors (as :meth:`radiance_factor`) of the other published forms of this law at the same

@@ -215,6 +215,8 @@ def _grid(law: ReflectanceLaw, mu0: F64, mu: F64, alpha: F64) -> tuple[F64, F64]
     if law.free_parameter is None:
         return np.array([np.nan]), law.radiance_factor(mu0, mu, alpha)[None, :]
     values, laws = _grid_laws(law)
+    if law.name == "hapke":  # one call for the grid of w (ReflectanceLaw.radiance_factors), the same bits
+        return values, law.radiance_factors(law.free_parameter, values, mu0, mu, alpha)
     return values, np.stack([g.radiance_factor(mu0, mu, alpha) for g in laws])
 
 

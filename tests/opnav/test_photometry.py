@@ -359,3 +359,19 @@ def test_minnaert_k1_renders_as_lambert_and_hapke_renders():
     np.testing.assert_allclose(hp_ls, ls, rtol=1e-5, atol=1e-9 * ls.max())
     hp, _, _ = _render("hapke", rho, sun=sun)
     assert np.all(np.isfinite(hp)) and hp.sum() > 0 and np.array_equal(hp > 0, ls > 0)
+
+
+@pytest.mark.parametrize("law", [ReflectanceLaw("hapke"), ReflectanceLaw("hapke", h_function="1981"),
+                                 ReflectanceLaw("minnaert"), ReflectanceLaw("lunar_lambert", lunar_lambert_L=0.5)])
+def test_radiance_factors_over_a_parameter_grid_are_the_one_by_one_calls_to_the_bit(law):
+    """``ReflectanceLaw.radiance_factors`` (Hapke's w in one broadcast call) against one call per value, over lit and
+    unlit points and phases 0–140°; a value outside the parameter's range is refused naming the parameter."""
+    rng = np.random.default_rng(5)
+    mu0, mu, phase = rng.uniform(-0.1, 1.0, 400), rng.uniform(-0.05, 1.0, 400), rng.uniform(0.0, 2.5, 400)
+    name = law.free_parameter
+    values = np.linspace(0.05, 0.95, 7)
+    grid = law.radiance_factors(name, values, mu0, mu, phase)
+    one_by_one = np.stack([law.with_parameter(name, float(v)).radiance_factor(mu0, mu, phase) for v in values])
+    assert grid.shape == (7, 400) and np.array_equal(grid, one_by_one)
+    with pytest.raises(ValueError, match=name if law.name != "hapke" else "single_scattering_albedo"):
+        law.radiance_factors(name, np.array([0.5, 1.5]), mu0, mu, phase)
