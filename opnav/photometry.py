@@ -304,7 +304,7 @@ def minnaert(
     return np.where(ok, np.asarray(albedo, dtype=np.float64) * f, 0.0)
 
 
-def chandrasekhar_h(x: ArrayLike, w: float, approximation: str = H_APPROXIMATIONS[0]) -> F64:
+def chandrasekhar_h(x: ArrayLike, w: float | ArrayLike, approximation: str = H_APPROXIMATIONS[0]) -> F64:
     """Hapke's approximation of Chandrasekhar's H function for isotropic scatterers, eq. (7) or (7′).
 
     ``"1981"``: H(x) ≈ (1 + 2x) / (1 + 2γx), γ = √(1 − w), eq. (7): H ≡ 1 at w = 0, H = 1 + 2x at w = 1;
@@ -407,7 +407,7 @@ def hapke_normal_albedo(
     opposition_amplitude: float = DEFAULTS["opposition_amplitude"],  # type: ignore[assignment]
     opposition_width: float = DEFAULTS["opposition_width"],  # type: ignore[assignment]
     h_function: str = H_APPROXIMATIONS[0],
-) -> float:
+) -> float | F64:
     """Hapke's physical I/F at mu0 = mu = 1, α = 0, the denominator R(1, 1, 0) of eq. (10):
     (w/8)·[(1 + B0)·p(0) + H(1)² − 1] (an array for an array w)."""
     r = hapke_imsa(1.0, 1.0, 0.0, single_scattering_albedo=single_scattering_albedo, asymmetry=asymmetry,
