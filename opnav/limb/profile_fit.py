@@ -273,10 +273,9 @@ class _Tables:
         self.kernels, self.spectra = None, {}
         self.centre = None
         self.phi_k = phi_k
-        self.k0 = k0
         cells = np.stack([k0, k0 + 1])  # (2, N): the azimuth cells either side of each pixel, weighted as ``weights``
         self.weights = np.stack([1.0 - w1, w1])
-        self.cell_radius = geom.radius_px[cells]
+        self.cell_radius = geom.radius_px[cells]  # (2, N); row 0 is the pixel's own cell k0
         self.rows = (np.arange(self.profiles)[:, None, None] * len(phi_k) + cells[None]).astype(np.intp)  # (profiles, 2, N)
 
     def _tabulate(self, sigma: float) -> None:
@@ -309,7 +308,7 @@ class _Tables:
         diff = (lagrange @ np.take(self.E, at + 1, axis=1)).reshape(shape) - lo
         value = ((lo[0] + g * diff[0]) * self.weights).sum(axis=1)
         slope = (diff[0] * self.weights).sum(axis=1) / h
-        dsigma = ((lo[1] + g * diff[1]) * self.weights).sum(axis=1) + slope * (sigma / self.geom.radius_px)[self.k0]
+        dsigma = ((lo[1] + g * diff[1]) * self.weights).sum(axis=1) + slope * (sigma / self.cell_radius[0])
         return value, slope, dsigma
 
 
@@ -603,6 +602,7 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
     J[:, 3 + nA + nG] = 1.0
     moving, last = True, np.zeros(3)
     moved = [0, 1, 2, -1] if problem.fit_psf else [0, 1, 2]
+    unit = np.arange(1, 1 + len(moved))  # the right-hand sides' columns of info⁻¹ for the ``moved`` parameters
     for iteration in range(1, MAX_ITERATIONS + 1):
         Ps, dPs, dSs = tables.read(modes @ c, sigma)
         P, dP, dS = Ps[0], dPs[0], dSs[0]
@@ -644,13 +644,13 @@ def _gauss_newton(problem: _Problem, brightness: F64, gradient: F64 | None, c: F
         info = Jw.T @ Jw  # a symmetric product (BLAS syrk): half a general one's work
         rhs = np.zeros((info.shape[0], 1 + len(moved)))  # the step, and the columns of info⁻¹ of the modes (and σ)
         rhs[:, 0] = Jw.T @ (root_w * r)
-        rhs[moved, np.arange(1, 1 + len(moved))] = 1.0
+        rhs[moved, unit] = 1.0
         try:
             solved = np.linalg.solve(info, rhs)
         except np.linalg.LinAlgError:
             return Failure(FailureCode.DEGENERATE, "the profile fit's information matrix is singular")
         step = solved[:, 0]
-        tolerance = np.maximum(TOLERANCE_SD * np.sqrt(np.maximum(solved[moved, np.arange(1, 1 + len(moved))], 0.0)), TOLERANCE_PX)
+        tolerance = np.maximum(TOLERANCE_SD * np.sqrt(np.maximum(solved[moved, unit], 0.0)), TOLERANCE_PX)
         if not problem.fit_psf:
             step = np.append(step, 0.0)
         step *= min(1.0, MAX_STEP_PX / max(float(np.max(np.abs(step[:3]))), 1e-12),
